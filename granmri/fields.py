@@ -1,0 +1,298 @@
+"""The displacement-field container: an :class:`xarray.Dataset` D(y, z).
+
+Schema (DESIGN.md section 2): coordinates ``y`` and ``z`` in mm, strictly
+ascending; data variables ``D`` (dimensionless mean displacement, NaN where there
+is no data), ``D_sem`` (standard error of the mean) and ``count`` (samples behind
+each cell), all with dims ``("z", "y")``; string attributes ``source``,
+``history``, ``scene`` (JSON) and ``granmri_version``.  Extra data variables (for
+example ``band_density``) are allowed and kept.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from granmri import __version__
+
+__all__ = [
+    "FieldError",
+    "make_field",
+    "validate_field",
+    "save_field",
+    "load_field",
+    "plot_field",
+    "field_rms_difference",
+]
+
+REQUIRED_VARS = ("D", "D_sem", "count")
+REQUIRED_ATTRS = ("source", "history", "scene", "granmri_version")
+DIMS = ("z", "y")
+
+
+class FieldError(ValueError):
+    """A dataset or file that does not follow the displacement-field schema."""
+
+
+def make_field(y, z, D, D_sem=None, count=None, *, source="", history="", scene=None, **extra):
+    """Build a displacement field.
+
+    Parameters
+    ----------
+    y, z : array_like
+        Cell-frame coordinates of the cell centres, mm, strictly ascending.
+    D : array_like, shape (len(z), len(y))
+        Mean displacement divided by the slider displacement (dimensionless);
+        NaN where there is no data.
+    D_sem : array_like, optional
+        Standard error of the mean of ``D``; NaN (unknown) if omitted.
+    count : array_like, optional
+        Number of samples behind each cell; 1 where ``D`` is finite if omitted.
+    source, history : str
+        Where the field came from and what was done to it.
+    scene : dict, str or object with ``to_dict()``, optional
+        The scene description; stored as JSON in the ``scene`` attribute.
+    **extra : array_like
+        Further ``(z, y)`` data variables, for example ``band_density``.
+
+    Returns
+    -------
+    xarray.Dataset
+        A validated field.
+    """
+    y = np.asarray(y, dtype=float)
+    z = np.asarray(z, dtype=float)
+    D = np.asarray(D, dtype=float)
+    if D_sem is None:
+        D_sem = np.full(D.shape, np.nan)
+    if count is None:
+        count = np.isfinite(D).astype(np.int64)
+    data_vars = {
+        "D": (DIMS, D),
+        "D_sem": (DIMS, np.asarray(D_sem, dtype=float)),
+        "count": (DIMS, np.asarray(count).astype(np.int64)),
+    }
+    for key, val in extra.items():
+        data_vars[key] = (DIMS, np.asarray(val))
+    ds = xr.Dataset(data_vars, coords={"y": ("y", y), "z": ("z", z)})
+    ds["y"].attrs["units"] = "mm"
+    ds["z"].attrs["units"] = "mm"
+    ds["D"].attrs["units"] = "1"
+    ds.attrs.update(
+        source=str(source),
+        history=str(history),
+        scene=_scene_json(scene),
+        granmri_version=__version__,
+    )
+    validate_field(ds)
+    return ds
+
+
+def _scene_json(scene) -> str:
+    if scene is None:
+        return "{}"
+    if isinstance(scene, str):
+        json.loads(scene)  # must be JSON
+        return scene
+    if hasattr(scene, "to_dict"):
+        scene = scene.to_dict()
+    return json.dumps(scene, sort_keys=True)
+
+
+def validate_field(ds, *, name="dataset"):
+    """Check that ``ds`` follows the field schema; raise :class:`FieldError` naming the problem.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+    name : str
+        How to call the dataset in messages (for example its file name).
+    """
+    if not isinstance(ds, xr.Dataset):
+        raise FieldError(f"{name}: expected an xarray.Dataset, got {type(ds).__name__}")
+    for c in ("y", "z"):
+        if c not in ds.coords:
+            raise FieldError(f"{name}: missing coordinate {c!r}")
+        v = np.asarray(ds[c].values, dtype=float)
+        if v.ndim != 1 or v.size == 0:
+            raise FieldError(f"{name}: coordinate {c!r} must be a non-empty 1-D array")
+        if not np.all(np.isfinite(v)):
+            raise FieldError(f"{name}: coordinate {c!r} has non-finite values")
+        if v.size > 1 and not np.all(np.diff(v) > 0):
+            raise FieldError(f"{name}: coordinate {c!r} is not strictly ascending")
+    for var in REQUIRED_VARS:
+        if var not in ds.data_vars:
+            raise FieldError(f"{name}: missing data variable {var!r}")
+    for var in ds.data_vars:
+        if tuple(ds[var].dims) != DIMS:
+            raise FieldError(
+                f"{name}: variable {var!r} has dims {tuple(ds[var].dims)}, expected {DIMS}"
+            )
+    for attr in REQUIRED_ATTRS:
+        if attr not in ds.attrs:
+            raise FieldError(f"{name}: missing attribute {attr!r}")
+        if not isinstance(ds.attrs[attr], str):
+            raise FieldError(f"{name}: attribute {attr!r} must be a string")
+    try:
+        json.loads(ds.attrs["scene"])
+    except json.JSONDecodeError as exc:
+        raise FieldError(f"{name}: attribute 'scene' is not JSON ({exc})") from None
+    return ds
+
+
+def atomic_write(path, write):
+    """Write a file through a temporary name in the same folder, then rename it.
+
+    Parameters
+    ----------
+    path : str or Path
+        Final file name.
+    write : callable
+        ``write(tmp_path)`` writes the content to the temporary path.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def save_field(ds, path):
+    """Validate ``ds`` and save it as NetCDF (scipy engine) atomically.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A field.
+    path : str or Path
+        Output ``.nc`` file; written under a temporary name and renamed.
+
+    Returns
+    -------
+    Path
+    """
+    validate_field(ds, name=str(path))
+    out = ds.copy()
+    out["count"] = out["count"].astype(np.int32)  # NetCDF3 has no int64
+    for var in out.data_vars:
+        if out[var].dtype == np.int64:
+            out[var] = out[var].astype(np.int32)
+        elif out[var].dtype == bool:
+            out[var] = out[var].astype(np.int8)
+    return atomic_write(path, lambda tmp: out.to_netcdf(tmp, engine="scipy"))
+
+
+def load_field(path):
+    """Load and validate a field saved by :func:`save_field`.
+
+    Raises
+    ------
+    FileNotFoundError
+        If ``path`` does not exist.
+    FieldError
+        If the file is not NetCDF or does not follow the schema; the message names
+        the file.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such field file")
+    try:
+        with xr.open_dataset(path, engine="scipy") as f:
+            ds = f.load()
+    except Exception as exc:  # scipy raises TypeError/ValueError on non-NetCDF files
+        raise FieldError(f"{path}: not a NetCDF field file ({exc})") from None
+    validate_field(ds, name=str(path))
+    ds["count"] = ds["count"].astype(np.int64)
+    return ds
+
+
+def scene_dict(ds) -> dict:
+    """The scene stored in a field's ``scene`` attribute, as a dict."""
+    return json.loads(ds.attrs.get("scene", "{}") or "{}")
+
+
+def field_rms_difference(a, b):
+    """RMS of ``a.D - b.D`` over cells where both are finite, after interpolating ``b`` onto ``a``.
+
+    Returns
+    -------
+    rms : float
+        NaN if the fields share no cells with data.
+    n : int
+        Number of cells compared.
+    """
+    bi = b["D"].interp(y=a["y"], z=a["z"])
+    diff = (a["D"] - bi).values
+    ok = np.isfinite(diff)
+    if not ok.any():
+        return float("nan"), 0
+    return float(np.sqrt(np.mean(diff[ok] ** 2))), int(ok.sum())
+
+
+def plot_field(ds, ax=None, scene=None, *, var="D", cmap="viridis", vmin=None, vmax=None, title=None):
+    """Draw a field variable as a (y, z) map with a colour bar and mm axes.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A field.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw into; a new figure if omitted.
+    scene : object with ``material_index(y, z)``, optional
+        A :class:`model.Scene` (or anything with that method); its material
+        interfaces are drawn as white lines.
+    var : str
+        Variable to draw (``"D"`` by default).
+    cmap, vmin, vmax, title
+        Passed to matplotlib; ``D`` defaults to the range 0..1.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+    """
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(5.5, 4.5))
+    if var == "D":
+        vmin = 0.0 if vmin is None else vmin
+        vmax = 1.0 if vmax is None else vmax
+    y = ds["y"].values
+    z = ds["z"].values
+    im = ax.pcolormesh(y, z, ds[var].values, shading="nearest", cmap=cmap, vmin=vmin, vmax=vmax)
+    ax.figure.colorbar(im, ax=ax, label=var)
+    if scene is not None:
+        draw_interfaces(ax, scene, (y.min(), y.max()), (z.min(), z.max()))
+    ax.set_xlabel("y (mm)")
+    ax.set_ylabel("z (mm)")
+    ax.set_aspect("equal")
+    if title:
+        ax.set_title(title)
+    return ax
+
+
+def draw_interfaces(ax, scene, yrange=None, zrange=None, *, color="w", n=600, **kw):
+    """Draw the material interfaces of ``scene`` (anything with ``material_index(y, z)``,
+    ``width`` and ``height``) on ``ax`` as contour lines."""
+    y0, y1 = yrange if yrange is not None else (0.0, scene.width)
+    z0, z1 = zrange if zrange is not None else (0.0, scene.height)
+    yy = np.linspace(y0, y1, n)
+    zz = np.linspace(z0, z1, n)
+    Y, Z = np.meshgrid(yy, zz)
+    idx = np.asarray(scene.material_index(Y.ravel(), Z.ravel())).reshape(Y.shape)
+    if np.unique(idx).size > 1:
+        levels = np.arange(idx.min(), idx.max()) + 0.5
+        ax.contour(Y, Z, idx, levels=levels, colors=color, linewidths=1.0, **kw)
+    return ax
