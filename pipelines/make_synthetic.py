@@ -1,0 +1,73 @@
+#!/usr/bin/env python3
+"""Render a synthetic dataset of known truth from a model field.
+
+    make_synthetic.py SCENE --mri [--field FIELD.nc] [--format nifti|dicom|paravision|tiff|npz] -o DIR/
+    make_synthetic.py SCENE --excavation [--field FIELD.nc] -o DIR/
+
+Without ``--field`` the Monte Carlo model is run for the scene first
+(``--realizations`` bands, ``--seed``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from granmri.cli import InputError, run_cli  # noqa: E402
+
+
+def parse(argv):
+    ap = argparse.ArgumentParser(prog="make_synthetic.py", description=__doc__.splitlines()[1])
+    ap.add_argument("scene", help="scene TOML file or the name of a shipped scene (model/scenes)")
+    kind = ap.add_mutually_exclusive_group(required=True)
+    kind.add_argument("--mri", action="store_true", help="render an MRI scan series")
+    kind.add_argument("--excavation", action="store_true", help="render excavation layer photos")
+    ap.add_argument("--field", help="displacement field (.nc) to render; default: run the model")
+    ap.add_argument("--format", default="npz", choices=["nifti", "dicom", "paravision", "tiff", "npz"],
+                    help="MRI scan file format (default npz)")
+    ap.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    ap.add_argument("--realizations", type=int, default=400,
+                    help="Monte Carlo realizations when no --field is given (default 400)")
+    ap.add_argument("--scans", type=int, default=None, help="MRI: number of scans (default 20)")
+    ap.add_argument("--layers", type=int, default=None, help="excavation: number of layers (default 22)")
+    ap.add_argument("-o", "--out", required=True, help="output dataset folder")
+    return ap.parse_args(argv)
+
+
+def model_field(scene, args):
+    """The field to render: ``--field`` if given, else a Monte Carlo ensemble."""
+    from granmri.fields import load_field
+
+    if args.field:
+        return load_field(args.field)
+    from model.ensemble import simulate
+
+    return simulate(scene, args.realizations, seed=args.seed, progress=True)
+
+
+def main(argv):
+    args = parse(argv)
+    from model import load_scene
+
+    scene = load_scene(args.scene)
+    field = model_field(scene, args)
+    out = Path(args.out)
+    if args.mri:
+        from data_synthetic.mri import make_dataset
+
+        kw = {} if args.scans is None else {"n_scans": args.scans}
+        info = make_dataset(field, scene, out, fmt=args.format, seed=args.seed, **kw)
+    else:
+        from data_synthetic.excavation import make_dataset
+
+        kw = {} if args.layers is None else {"n_layers": args.layers}
+        info = make_dataset(field, scene, out, seed=args.seed, **kw)
+    print(f"make_synthetic.py: wrote {out}/ ({info})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run_cli(main, prog="make_synthetic.py"))

@@ -1,0 +1,69 @@
+#!/usr/bin/env python3
+"""Run the reference model for a scene.
+
+    simulate.py SCENE --method narrow-band -o OUT/
+    simulate.py SCENE --method ensemble -n N [--seed S] [--mesh-policy P] [--target-sem X]
+                [--workers K] [--scheduler ADDRESS] [--checkpoint FILE] -o OUT/
+
+``narrow-band`` writes the least-strength band (``band.csv``), its strength
+(``band.json``) and a figure of the band over the scene; ``ensemble`` runs the
+fluctuating narrow band and writes ``field.nc`` and figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from granmri.cli import InputError, run_cli  # noqa: E402
+
+
+def parse(argv):
+    ap = argparse.ArgumentParser(prog="simulate.py", description=__doc__.splitlines()[1])
+    ap.add_argument("scene", help="scene TOML file or the name of a shipped scene (model/scenes)")
+    ap.add_argument("--method", required=True, choices=["narrow-band", "ensemble"])
+    ap.add_argument("-o", "--out", required=True, help="output folder")
+    ap.add_argument("--resolution", type=float, default=None,
+                    help="narrow-band: grid spacing of the numerical solver, mm (default: automatic)")
+    ap.add_argument("-n", type=int, default=1000, help="ensemble: realizations (default 1000)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--mesh-policy", default="fixed", help="ensemble: fixed, pool:K or fresh")
+    ap.add_argument("--target-sem", type=float, default=None)
+    ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--scheduler", default=None, help="ensemble: dask scheduler address")
+    ap.add_argument("--checkpoint", default=None)
+    ap.add_argument("--grid", type=float, default=0.25, help="ensemble: output grid, mm")
+    ap.add_argument("--scale", type=float, default=1.0, help="ensemble: mesh scale (a multiplier)")
+    return ap.parse_args(argv)
+
+
+def run_narrow_band(scene, args, out: Path):
+    from model.analytic import narrow_band_report
+
+    line = narrow_band_report(scene, out, resolution=args.resolution)
+    print(f"simulate.py: {line}")
+    return 0
+
+
+def run_ensemble(scene, args, out: Path):
+    """Ensemble branch (issue 3)."""
+    raise InputError("--method ensemble is not available yet")
+
+
+def main(argv):
+    args = parse(argv)
+    from model import load_scene
+
+    scene = load_scene(args.scene)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if args.method == "narrow-band":
+        return run_narrow_band(scene, args, out)
+    return run_ensemble(scene, args, out)
+
+
+if __name__ == "__main__":
+    sys.exit(run_cli(main, prog="simulate.py"))
