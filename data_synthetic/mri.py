@@ -20,6 +20,9 @@ Low-level building blocks (used by the tracer-location tests too):
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from functools import lru_cache
+
 import numpy as np
 
 __all__ = [
@@ -27,6 +30,11 @@ __all__ = [
     "add_rician_noise",
     "slab_profile",
     "blurred_disc_profile",
+    "Acquisition",
+    "field_sampler",
+    "place_tracers",
+    "render_series",
+    "make_dataset",
 ]
 
 
@@ -71,6 +79,7 @@ def blurred_disc_profile(rho, radius, psf_sigma):
     return out
 
 
+@lru_cache(maxsize=16)
 def _profile_table(r_max, psf_sigma, dr=0.01):
     """Tabulate the blurred-disc profile f(rho; R) for R, rho on a grid of step ``dr`` (px).
 
@@ -94,7 +103,10 @@ def _profile_table(r_max, psf_sigma, dr=0.01):
     cum = np.concatenate(
         [np.zeros((1, rho.size)), np.cumsum(0.5 * (g[1:] + g[:-1]) * (dr / k), axis=0)]
     )
-    return R, rho, cum[::k]
+    table = cum[::k].copy()
+    for a in (R, rho, table):
+        a.setflags(write=False)
+    return R, rho, table
 
 
 def draw_tracers(
@@ -167,13 +179,14 @@ def draw_tracers(
     rows, cols, rad, amp = rows[keep], cols[keep], rad[keep], amp[keep]
     r_max = float(rad.max())
     sharp = psf_sigma_px < 0.05
-    reach = r_max + (0.0 if sharp else 4.0 * psf_sigma_px) + 1.0
+    reach = r_max + (0.0 if sharp else 3.5 * psf_sigma_px) + 1.0
     half = int(np.ceil(reach))
     off = np.arange(-half, half + 1)
     # sub-sample offsets within a pixel
     sub = (np.arange(oversample) + 0.5) / oversample - 0.5
     if not sharp:
-        R, rho_g, table = _profile_table(r_max, psf_sigma_px)
+        # tabulate up to r_max rounded up to 0.5 px so that calls share a cached table
+        R, rho_g, table = _profile_table(float(np.ceil(r_max * 2 + 1e-9) / 2), float(psf_sigma_px))
         dR = R[1] - R[0]
         drho = rho_g[1] - rho_g[0]
         # table index along R for each disc (bilinear: weights along R)
@@ -283,3 +296,554 @@ def slab_profile(dz, radius, thickness):
     edge = np.maximum(np.abs(dz) - h, 0.0)
     disc = np.where(L > 0, np.sqrt(np.maximum(r * r - edge * edge, 0.0)), 0.0)
     return fill, disc
+
+
+# --------------------------------------------------------------------------------------
+# Scan series with ground truth
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Acquisition:
+    """Parameters of a synthetic MRI experiment (defaults: the paper's acquisition).
+
+    Attributes
+    ----------
+    n_scans : int
+        Scans, one per slider step (20-30 in the paper).
+    step : float
+        Slider displacement between scans, mm.
+    pixel_size : float
+        In-plane pixel size, mm (isotropic).
+    slice_spacing, slice_thickness : float
+        Distance between slice centres and slab thickness, mm (``slice_thickness``
+        None: equal to the spacing).
+    z_range : tuple or None
+        (z_min, z_max) of the slice centres, mm; None: the full cell height.
+    fov_x : float
+        Field of view along x, mm (narrower than the tracers' x-range, so tracers
+        leave and enter it).
+    wall_margin : float
+        Image margin beyond each wall, mm (across the cell).
+    tracer_diameter, diameter_sd : float
+        Poppy-seed diameter mean and standard deviation, mm.
+    density : float
+        Tracers per mm^3 (default one per 8 mm^3).
+    min_separation : float
+        Smallest centre distance between two tracers, mm (hard-core placement).
+    snr : float
+        Peak signal of a tracer centred in its slice divided by the noise sigma.
+    psf_sigma : float
+        Gaussian in-plane point-spread function, mm.
+    jitter : float
+        Standard deviation of the random displacement per step in x, y and z, mm.
+    signal : float
+        Image value of a voxel completely filled by seed material (scanner units).
+    binarize : float or None
+        None: grey-level images; a number: images thresholded at that fraction of
+        the peak tracer signal (values 0/1), as the paper's Fig. 3c.
+    x_axis : str
+        Image axis along x: "cols" (default) or "rows".
+    """
+
+    n_scans: int = 20
+    step: float = 2.5
+    pixel_size: float = 0.156
+    slice_spacing: float = 0.8
+    slice_thickness: float | None = None
+    z_range: tuple | None = None
+    fov_x: float = 40.0
+    wall_margin: float = 0.5
+    tracer_diameter: float = 0.75
+    diameter_sd: float = 0.04
+    density: float = 0.125
+    min_separation: float = 0.85
+    snr: float = 15.0
+    psf_sigma: float = 0.1
+    jitter: float = 0.02
+    signal: float = 1000.0
+    binarize: float | None = None
+    x_axis: str = "cols"
+
+    def __post_init__(self):
+        pos = ["n_scans", "step", "pixel_size", "slice_spacing", "fov_x", "tracer_diameter", "density", "snr", "signal"]
+        for k in pos:
+            v = getattr(self, k)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"Acquisition.{k} must be > 0, got {v}")
+        for k in ["wall_margin", "diameter_sd", "min_separation", "psf_sigma", "jitter"]:
+            v = getattr(self, k)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"Acquisition.{k} must be >= 0, got {v}")
+        if self.slice_thickness is not None and not self.slice_thickness > 0:
+            raise ValueError(f"Acquisition.slice_thickness must be > 0, got {self.slice_thickness}")
+        if self.x_axis not in ("cols", "rows"):
+            raise ValueError(f"Acquisition.x_axis must be 'cols' or 'rows', got {self.x_axis!r}")
+        if self.binarize is not None and not (0 < self.binarize < 1.5):
+            raise ValueError(f"Acquisition.binarize must be a fraction of the peak signal, got {self.binarize}")
+        if int(self.n_scans) != self.n_scans or self.n_scans < 2:
+            raise ValueError(f"Acquisition.n_scans must be an integer >= 2, got {self.n_scans}")
+
+    @property
+    def thickness(self) -> float:
+        return float(self.slice_thickness or self.slice_spacing)
+
+    def peak_signal(self) -> float:
+        """Noise-free peak image value of a mean-size tracer centred in its slice."""
+        d = self.tracer_diameter
+        fill = min(d, self.thickness) / self.thickness
+        s = self.psf_sigma / self.pixel_size
+        R = 0.5 * d / self.pixel_size
+        blur = 1.0 if s < 0.05 else 1.0 - np.exp(-R * R / (2 * s * s))
+        return float(self.signal * fill * blur)
+
+    def noise_sigma(self) -> float:
+        """Rician noise sigma (per quadrature channel) giving the requested SNR."""
+        return self.peak_signal() / self.snr
+
+
+def field_sampler(field):
+    """D(y, z) of a field as a vectorised function with clamping at the grid edges.
+
+    NaN cells are filled from the nearest cell with data.
+
+    Parameters
+    ----------
+    field : xarray.Dataset
+        A displacement field (granmri.fields schema).
+
+    Returns
+    -------
+    callable
+        ``f(y, z) -> D`` for arrays of mm coordinates (bilinear interpolation).
+    """
+    from scipy import ndimage
+    from scipy.interpolate import RegularGridInterpolator
+
+    y = np.asarray(field["y"].values, dtype=float)
+    z = np.asarray(field["z"].values, dtype=float)
+    D = np.asarray(field["D"].values, dtype=float)
+    bad = ~np.isfinite(D)
+    if bad.all():
+        raise ValueError("field has no finite D values")
+    if bad.any():
+        idx = ndimage.distance_transform_edt(bad, return_distances=False, return_indices=True)
+        D = D[tuple(idx)]
+    if y.size == 1 or z.size == 1:  # degenerate grids: pad to allow interpolation
+        if y.size == 1:
+            y = np.array([y[0] - 1, y[0] + 1]); D = np.repeat(D, 2, axis=1)
+        if z.size == 1:
+            z = np.array([z[0] - 1, z[0] + 1]); D = np.repeat(D, 2, axis=0)
+    interp = RegularGridInterpolator((z, y), D, method="linear", bounds_error=False, fill_value=None)
+
+    def f(yq, zq):
+        yq = np.clip(np.asarray(yq, dtype=float), y[0], y[-1])
+        zq = np.clip(np.asarray(zq, dtype=float), z[0], z[-1])
+        shape = np.broadcast(yq, zq).shape
+        pts = np.column_stack([np.broadcast_to(zq, shape).ravel(), np.broadcast_to(yq, shape).ravel()])
+        return interp(pts).reshape(shape)
+
+    return f
+
+
+def place_tracers(n, lo, hi, min_separation, rng, *, max_rounds=50):
+    """Random 3-D positions in a box with no two closer than ``min_separation``.
+
+    Random sequential addition in rounds: candidates uniform in the box; one of
+    every too-close pair is dropped; repeat until ``n`` are placed.
+
+    Parameters
+    ----------
+    n : int
+        Number of points.
+    lo, hi : array_like, shape (3,)
+        Box corners, mm.
+    min_separation : float
+        Hard-core distance, mm (0: independent uniform points, a Poisson pattern).
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    numpy.ndarray, shape (n, 3)
+    """
+    from scipy.spatial import cKDTree
+
+    lo = np.asarray(lo, dtype=float)
+    hi = np.asarray(hi, dtype=float)
+    n = int(n)
+    if n <= 0:
+        return np.zeros((0, 3))
+    if min_separation <= 0:
+        return lo + rng.random((n, 3)) * (hi - lo)
+    vol = float(np.prod(hi - lo))
+    phi = n * (np.pi / 6) * min_separation**3 / vol
+    if phi > 0.3:
+        raise ValueError(
+            f"place_tracers: {n} tracers with min_separation {min_separation} mm fill {phi:.2f} of the box; too dense"
+        )
+    pts = np.zeros((0, 3))
+    for _ in range(max_rounds):
+        need = n - len(pts)
+        if need <= 0:
+            break
+        cand = lo + rng.random((int(need * 1.1) + 10, 3)) * (hi - lo)
+        if len(pts):
+            d, _ = cKDTree(pts).query(cand, distance_upper_bound=min_separation)
+            cand = cand[~np.isfinite(d)]
+        tree = cKDTree(cand)
+        pairs = tree.query_pairs(min_separation, output_type="ndarray")
+        drop = np.zeros(len(cand), bool)
+        for i, j in pairs:  # greedy: drop the later one unless the earlier is already dropped
+            if not drop[i]:
+                drop[j] = True
+        pts = np.vstack([pts, cand[~drop][:need]])
+    if len(pts) < n:
+        raise RuntimeError(f"place_tracers: placed only {len(pts)} of {n} tracers")
+    return pts
+
+
+def _geometry(scene, acq: Acquisition):
+    W, H = float(scene.width), float(scene.height)
+    px = acq.pixel_size
+    t = acq.thickness
+    if acq.z_range is None:
+        z0, z1 = 0.5 * acq.slice_spacing, H - 0.5 * acq.slice_spacing
+    else:
+        z0, z1 = map(float, acq.z_range)
+        if not (0 <= z0 <= z1 <= H):
+            raise ValueError(f"z_range {acq.z_range} must lie inside the cell height 0..{H} mm")
+    nz = int(np.floor((z1 - z0) / acq.slice_spacing + 1e-9)) + 1
+    slice_z = z0 + acq.slice_spacing * np.arange(nz)
+    n_rows = int(np.ceil((W + 2 * acq.wall_margin) / px))
+    wall0 = (0.5 * (n_rows * px - W)) / px - 0.5  # pixel coordinate of y = 0 (pixel centres at integers)
+    n_cols = int(round(acq.fov_x / px))
+    return dict(W=W, H=H, px=px, t=t, slice_z=slice_z, n_rows=n_rows, n_cols=n_cols, wall0=wall0)
+
+
+def _simulate_motion(field, scene, acq: Acquisition, geo, rng):
+    """Tracer diameters and positions (n_scans, n, 3) plus intended D per scan."""
+    Dfun = field_sampler(field)
+    px, W, H = geo["px"], geo["W"], geo["H"]
+    Dg = np.asarray(field["D"].values, dtype=float)
+    dmax = float(np.nanmax(Dg)) if np.isfinite(Dg).any() else 1.0
+    dmin = float(np.nanmin(Dg)) if np.isfinite(Dg).any() else 0.0
+    travel = (acq.n_scans - 1) * acq.step
+    margin = acq.tracer_diameter + 4 * acq.jitter * np.sqrt(acq.n_scans) + 0.5
+    fov_lo, fov_hi = -0.5 * px, (geo["n_cols"] - 0.5) * px
+    x_lo = fov_lo - margin - travel * max(dmax, 0.0)
+    x_hi = fov_hi + margin - travel * min(dmin, 0.0)
+    r_max = 0.5 * acq.tracer_diameter + 3 * acq.diameter_sd
+    z_lo = max(0.0, geo["slice_z"][0] - 0.5 * geo["t"] - r_max - 0.5)
+    z_hi = min(H, geo["slice_z"][-1] + 0.5 * geo["t"] + r_max + 0.5)
+    lo = np.array([x_lo, 0.5 * acq.tracer_diameter, max(z_lo, 0.5 * acq.tracer_diameter)])
+    hi = np.array([x_hi, W - 0.5 * acq.tracer_diameter, min(z_hi, H - 0.5 * acq.tracer_diameter)])
+    n = rng.poisson(acq.density * float(np.prod(hi - lo)))
+    pos0 = place_tracers(n, lo, hi, acq.min_separation, rng)
+    diam = np.clip(acq.tracer_diameter + acq.diameter_sd * rng.standard_normal(n), 0.2 * acq.tracer_diameter, None)
+    pos = np.empty((acq.n_scans, n, 3))
+    Dk = np.empty((acq.n_scans, n))
+    pos[0] = pos0
+    for k in range(acq.n_scans):
+        Dk[k] = Dfun(pos[k, :, 1], pos[k, :, 2])
+        if k + 1 < acq.n_scans:
+            nxt = pos[k].copy()
+            nxt[:, 0] += Dk[k] * acq.step
+            if acq.jitter > 0:
+                nxt += acq.jitter * rng.standard_normal((n, 3))
+                r = 0.5 * diam
+                nxt[:, 1] = np.clip(nxt[:, 1], r, W - r)
+                nxt[:, 2] = np.clip(nxt[:, 2], r, H - r)
+            pos[k + 1] = nxt
+    return diam, pos, Dk
+
+
+def _render_scan(pos, diam, acq: Acquisition, geo, rng, sigma):
+    """One scan's slices (float32, (slices, rows, cols)) from tracer positions (n, 3) mm."""
+    px, t = geo["px"], geo["t"]
+    n_rows, n_cols = geo["n_rows"], geo["n_cols"]
+    s_px = acq.psf_sigma / px
+    cols = pos[:, 0] / px
+    rows = geo["wall0"] + pos[:, 1] / px
+    r = 0.5 * diam
+    reach = (r / px + 4 * s_px + 2)
+    inx = (cols > -reach) & (cols < n_cols - 1 + reach)
+    out = np.empty((geo["slice_z"].size, n_rows, n_cols), dtype=np.float32)
+    for s, zs in enumerate(geo["slice_z"]):
+        sel = inx & (np.abs(pos[:, 2] - zs) < r + 0.5 * t)
+        fill, rad = slab_profile(pos[sel, 2] - zs, r[sel], t)
+        img = draw_tracers((n_rows, n_cols), rows[sel], cols[sel], rad / px, acq.signal * fill, psf_sigma_px=s_px)
+        img = add_rician_noise(img, sigma, rng)
+        if acq.binarize is not None:
+            img = (img > acq.binarize * acq.peak_signal()).astype(np.float32)
+        out[s] = img if acq.x_axis == "cols" else img.T
+    return out
+
+
+def _truth_frame(pos, diam, Dk, acq: Acquisition, geo):
+    import pandas as pd
+
+    px, t = geo["px"], geo["t"]
+    s_px = acq.psf_sigma / px
+    n_cols = geo["n_cols"]
+    sz = geo["slice_z"]
+    frames = []
+    pid = np.arange(pos.shape[1])
+    r = 0.5 * diam
+    for k in range(pos.shape[0]):
+        x, y, z = pos[k, :, 0], pos[k, :, 1], pos[k, :, 2]
+        cols = x / px
+        rows = geo["wall0"] + y / px
+        vis = (cols > -0.5) & (cols < n_cols - 0.5) & (z > sz[0] - 0.5 * t - r) & (z < sz[-1] + 0.5 * t + r)
+        sl = np.clip(np.rint((z - sz[0]) / acq.slice_spacing), 0, sz.size - 1).astype(int)
+        fill, rad = slab_profile(z - sz[sl], r, t)
+        radp = rad / px
+        amp = acq.signal * fill
+        peak = amp * (1.0 if s_px < 0.05 else 1 - np.exp(-radp**2 / (2 * s_px**2)))
+        frames.append(
+            pd.DataFrame(
+                dict(
+                    x=x[vis], y=y[vis], z=z[vis], x_px=cols[vis], y_px=rows[vis], slice=sl[vis],
+                    scan=k, frame=k, particle=pid[vis], dx_true=Dk[k, vis] * acq.step, D_true=Dk[k, vis],
+                    diameter=diam[vis], mass=(amp * np.pi * radp**2)[vis], size=radp[vis], signal=peak[vis],
+                )
+            )
+        )
+    return pd.concat(frames, ignore_index=True)
+
+
+def _series_meta(scene, acq: Acquisition, geo, seed, sigma, n_tracers):
+    from dataclasses import asdict
+
+    a = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(acq).items() if v is not None}
+    return dict(
+        source="data_synthetic.mri.render_series",
+        scene=scene.name,
+        seed=int(seed),
+        x_origin_mm=0.0,
+        noise_sigma=float(sigma),
+        peak_signal=float(acq.peak_signal()),
+        n_tracers=int(n_tracers),
+        cell_width_mm=geo["W"],
+        acquisition=a,
+    )
+
+
+def _prepare(field, scene, seed, acq):
+    geo = _geometry(scene, acq)
+    rng = np.random.default_rng(seed)
+    diam, pos, Dk = _simulate_motion(field, scene, acq, geo, rng)
+    return geo, rng, diam, pos, Dk
+
+
+def _walls(geo, acq):
+    w0 = geo["wall0"]
+    return (w0, w0 + geo["W"] / geo["px"])
+
+
+def render_series(field, scene, *, seed, progress=False, **params):
+    """Synthetic MRI scans of a sheared cell and the truth behind them.
+
+    Tracers (poppy seeds) sit at random 3-D positions (hard-core, ``density`` per
+    mm^3) in an x-range wider than the field of view; between scans every tracer
+    moves by ``D(y, z) * step`` in x (D of the field at its position) plus a random
+    jitter in x, y, z; each horizontal slice images the tracers with the slab
+    profile (:func:`slab_profile`: partial volume), the in-plane PSF
+    (:func:`draw_tracers`) and Rician noise (:func:`add_rician_noise`).
+
+    Image geometry: rows are y (across the cell, walls inside the image at
+    ``series.walls_px``; ``row = walls_px[0] + y / pixel_size``), columns are x
+    (``col = x / pixel_size``: the cell-frame x origin is the centre of column 0),
+    unless ``x_axis="rows"``.  Slice heights are cell-frame z.
+
+    Parameters
+    ----------
+    field : xarray.Dataset
+        Displacement field D(y, z) (granmri.fields schema).
+    scene : model.Scene
+        The cell (width, height).
+    seed : int
+        Random seed: tracer placement, sizes, jitter and noise.
+    progress : bool
+        Show a tqdm bar over scans.
+    **params
+        Fields of :class:`Acquisition` (``n_scans``, ``step``, ``pixel_size``,
+        ``slice_spacing``, ``snr``, ``density``, ``binarize``, ...).
+
+    Returns
+    -------
+    series : granmri.io.ScanSeries
+        In memory, with ``meta`` holding the acquisition parameters, the noise
+        sigma and ``x_origin_mm``.
+    truth : pandas.DataFrame
+        One row per tracer per scan while the tracer is inside the field of view
+        (in x) and the imaged height range: ``x, y, z`` (mm, cell frame),
+        ``x_px, y_px`` (pixel coordinates along x and y), ``slice`` (nearest slice
+        index), ``scan`` and ``frame``, ``particle`` (true id), ``dx_true`` (the
+        intended displacement D * step of the next step, mm), ``D_true``,
+        ``diameter`` (mm), ``mass`` (noise-free integrated intensity in the nearest
+        slice), ``size`` (disc radius there, px), ``signal`` (noise-free peak there).
+    """
+    from granmri.io import Scan, ScanSeries
+
+    acq = params.pop("acquisition", None) or Acquisition(**params)
+    geo, rng, diam, pos, Dk = _prepare(field, scene, seed, acq)
+    sigma = acq.noise_sigma()
+    scans = []
+    it = range(acq.n_scans)
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc="rendering MRI scans", unit="scan")
+    ps = (geo["px"], geo["px"])
+    for k in it:
+        data = _render_scan(pos[k], diam, acq, geo, rng, sigma)
+        scans.append(Scan(data, ps, geo["slice_z"], geo["t"], {"scan": k, "synthetic": True}))
+    truth = _truth_frame(pos, diam, Dk, acq, geo)
+    series = ScanSeries(
+        scans=tuple(scans), step=acq.step, x_axis=acq.x_axis, walls_px=_walls(geo, acq),
+        slice_z=geo["slice_z"], path=None, meta=_series_meta(scene, acq, geo, seed, sigma, pos.shape[1]),
+    )
+    return series, truth
+
+
+def plot_preview(scan_image, truth_slice, *, pixel_size, walls_px=None, title="", ax=None, x_axis="cols"):
+    """Draw one slice with the true tracer positions marked (circles of the seed size).
+
+    Parameters
+    ----------
+    scan_image : numpy.ndarray
+        2-D slice image.
+    truth_slice : pandas.DataFrame
+        Truth rows of that scan and slice (columns ``x_px, y_px, size``).
+    pixel_size : float
+        mm per pixel (for the axis labels).
+    walls_px : tuple, optional
+        Wall positions (pixels) drawn as dashed lines.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import EllipseCollection
+
+    img = scan_image if x_axis == "cols" else scan_image.T
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(7.5, 7.5 * img.shape[0] / img.shape[1] + 0.6), dpi=110)
+    else:
+        fig = ax.figure
+    ext = (-0.5 * pixel_size, (img.shape[1] - 0.5) * pixel_size, (img.shape[0] - 0.5) * pixel_size, -0.5 * pixel_size)
+    ax.imshow(img, cmap="gray", extent=ext, interpolation="nearest")
+    xy = np.column_stack([truth_slice["x_px"], truth_slice["y_px"]]) * pixel_size
+    d = 2 * np.maximum(truth_slice["size"].to_numpy(), 1.0) * pixel_size + 0.2
+    ax.add_collection(EllipseCollection(d, d, 0, units="xy", offsets=xy, offset_transform=ax.transData,
+                                        facecolors="none", edgecolors="tab:red", linewidths=0.6))
+    if walls_px is not None:
+        for w in walls_px:
+            ax.axhline(w * pixel_size, color="tab:cyan", ls="--", lw=0.8)
+    ax.set_xlabel("image x (mm, shear direction)")
+    ax.set_ylabel("image y (mm, across the cell)")
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def make_dataset(field, scene, out, *, fmt="npz", seed=0, n_scans=20, progress=True,
+                 npz_dtype=None, truth_name="truth.csv", preview_scan=0, **params):
+    """Render a synthetic MRI dataset folder with its truth.
+
+    Writes into ``out``: one scan per step (``scan_000.<ext>``, ... in ``fmt``),
+    ``experiment.toml`` (step, x axis, wall positions, slice heights, the
+    acquisition parameters and seed under ``[meta]``), the truth table
+    (``truth.csv``; ``truth_name="truth.csv.gz"`` compresses it), the field it
+    came from (``field.nc``) and ``preview.png`` (a mid-height slice of scan
+    ``preview_scan`` with the true tracer positions circled).  Scans are rendered
+    and written one at a time (low memory); every file is written atomically.
+
+    Parameters
+    ----------
+    field : xarray.Dataset
+        Displacement field D(y, z).
+    scene : model.Scene
+    out : str or Path
+        Output folder (created).
+    fmt : str
+        Scan format: "npz", "nifti", "dicom", "paravision" or "tiff".
+    seed : int
+        Random seed.
+    n_scans : int
+        Number of scans.
+    progress : bool
+        tqdm bar over the scans.
+    npz_dtype : str, optional
+        With ``fmt="npz"``: "uint8"/"uint16" quantises the stored images
+        (slope/offset kept) to make a small dataset.
+    **params
+        Further :class:`Acquisition` fields.
+
+    Returns
+    -------
+    str
+        A one-line summary (scans, slices, image size, tracers, noise, time).
+    """
+    import time
+    from pathlib import Path
+
+    from granmri.fields import atomic_write, save_field
+    from granmri.io import FORMATS, Scan, _EXT, _write_npz, write_experiment, write_scan
+
+    if fmt not in FORMATS:
+        raise ValueError(f"make_dataset: fmt must be one of {FORMATS}, got {fmt!r}")
+    t0 = time.time()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    acq = Acquisition(n_scans=n_scans, **params)
+    geo, rng, diam, pos, Dk = _prepare(field, scene, seed, acq)
+    sigma = acq.noise_sigma()
+    truth = _truth_frame(pos, diam, Dk, acq, geo)
+    names = [f"scan_{k:03d}{_EXT[fmt]}" for k in range(acq.n_scans)]
+    ps = (geo["px"], geo["px"])
+    it = range(acq.n_scans)
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc=f"rendering {fmt} scans", unit="scan")
+    preview_img = None
+    mid = geo["slice_z"].size // 2
+    for k in it:
+        data = _render_scan(pos[k], diam, acq, geo, rng, sigma)
+        scan = Scan(data, ps, geo["slice_z"], geo["t"], {"scan": k, "synthetic": True, "seed": int(seed)})
+        if fmt == "npz":
+            _write_npz(scan, out / names[k], dtype=npz_dtype)
+        else:
+            write_scan(scan, out / names[k], format=fmt)
+        if k == preview_scan:
+            preview_img = data[mid]
+    meta = _series_meta(scene, acq, geo, seed, sigma, pos.shape[1])
+    meta["field"] = "field.nc"
+    meta["truth"] = truth_name
+    write_experiment(out, step_mm=acq.step, x_axis=acq.x_axis, walls_px=_walls(geo, acq),
+                     slice_z_mm=geo["slice_z"], scans=names, meta=meta)
+    tr = truth.copy()
+    for c in ("x", "y", "z", "x_px", "y_px", "dx_true", "D_true", "diameter", "size"):
+        tr[c] = tr[c].round(5)
+    for c in ("mass", "signal"):
+        tr[c] = tr[c].round(2)
+    atomic_write(out / truth_name, lambda tmp: tr.to_csv(tmp, index=False,
+                                                         compression="gzip" if truth_name.endswith(".gz") else None))
+    save_field(field, out / "field.nc")
+    if preview_img is not None:
+        import matplotlib.pyplot as plt
+
+        sel = truth[(truth.scan == preview_scan) & (truth.slice == mid)]
+        fig = plot_preview(preview_img, sel, pixel_size=geo["px"], walls_px=_walls(geo, acq), x_axis=acq.x_axis,
+                           title=f"{scene.name}: scan {preview_scan}, slice {mid} (z = {geo['slice_z'][mid]:.2f} mm); "
+                                 f"red: true tracers nearest this slice")
+        atomic_write(out / "preview.png", lambda tmp: fig.savefig(tmp, format="png"))
+        plt.close(fig)
+    dt = time.time() - t0
+    return (f"{acq.n_scans} {fmt} scans of {geo['slice_z'].size} slices x {geo['n_rows']} x {geo['n_cols']} px, "
+            f"{pos.shape[1]} tracers, {len(truth)} truth rows, noise sigma {sigma:.1f} (SNR {acq.snr:g}), {dt:.1f} s")

@@ -1,0 +1,699 @@
+"""Reading and writing MRI scans and scan series.
+
+A :class:`Scan` is one 3-D acquisition: a stack of horizontal slices
+``data[slice, row, col]`` (float32, the scanner's real units after the format's
+scaling is applied), the in-plane pixel size ``(row, col)`` in mm, the height of
+each slice ``slice_z`` (mm, the scanner's slice position) and the slab thickness.
+A :class:`ScanSeries` is one experiment: a scan per slider step plus the
+experiment metadata of an ``experiment.toml`` file.
+
+Formats (detected from the path and its contents by :func:`scan_format`):
+
+``paravision``
+    A Bruker ParaVision scan folder (``<scan>/pdata/1/2dseq``) or its
+    ``pdata/N`` folder: ``2dseq`` decoded with ``visu_pars``.
+``nifti``
+    ``.nii`` / ``.nii.gz`` via nibabel; ``scl_slope``/``scl_inter`` applied.
+``dicom``
+    A folder of single-slice DICOM files or one (multi-frame) ``.dcm`` file via
+    pydicom; RescaleSlope/Intercept applied; slices sorted by position.
+``tiff``
+    ``.tif``/``.tiff`` stack via tifffile; geometry from the file's granmri
+    description or a JSON sidecar ``<name>.json``.
+``npz``
+    NumPy ``.npz`` with arrays ``data``, ``pixel_size``, ``slice_z``,
+    ``slice_thickness`` and ``meta_json``.
+
+``experiment.toml`` (keys; lengths in mm)::
+
+    step_mm = 2.5                 # slider displacement between successive scans
+    x_axis = "cols"               # image axis along the shear direction x: "cols" or "rows"
+    walls_px = [3.2, 259.6]       # image coordinate (pixels, across = the other axis) of
+                                  # the walls y = 0 and y = W; omit to estimate from tracers
+    slice_z_mm = [0.4, 1.2, ...]  # height of each slice in the cell frame; default: scan slice_z
+    scans = ["scan_000.npz", ...] # optional; default: every scan entry of the folder, sorted
+    [meta]                        # anything else (free-form)
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from granmri.fields import atomic_write
+
+__all__ = [
+    "ScanError",
+    "Scan",
+    "ScanSeries",
+    "read_scan",
+    "write_scan",
+    "scan_format",
+    "read_series",
+    "write_series",
+    "read_experiment",
+    "write_experiment",
+    "FORMATS",
+]
+
+FORMATS = ("paravision", "nifti", "dicom", "tiff", "npz")
+_EXT = {"nifti": ".nii.gz", "dicom": "", "paravision": "", "tiff": ".tif", "npz": ".npz"}
+
+
+class ScanError(ValueError):
+    """A scan file or folder that cannot be read; the message names the file."""
+
+
+# --------------------------------------------------------------------------------------
+# Containers
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class Scan:
+    """One 3-D MRI acquisition: a stack of horizontal slices.
+
+    Attributes
+    ----------
+    data : numpy.ndarray
+        float32, shape (slices, rows, cols), scanner units (scaling applied).
+    pixel_size : tuple of float
+        (row, col) pixel size, mm.
+    slice_z : numpy.ndarray
+        Height of each slice centre, mm (scanner coordinate), shape (slices,).
+    slice_thickness : float
+        Slab thickness, mm.
+    meta : dict
+        The source's own parameters (for example ``visu_pars`` entries), JSON-able
+        where possible.
+    """
+
+    data: np.ndarray
+    pixel_size: tuple
+    slice_z: np.ndarray
+    slice_thickness: float
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        data = np.asarray(self.data)
+        if data.ndim == 2:
+            data = data[None]
+        if data.ndim != 3 or min(data.shape) < 1:
+            raise ScanError(f"Scan.data must have shape (slices, rows, cols), got {data.shape}")
+        data = np.ascontiguousarray(data, dtype=np.float32)
+        ps = tuple(float(v) for v in np.ravel(self.pixel_size))
+        if len(ps) != 2 or not all(math.isfinite(v) and v > 0 for v in ps):
+            raise ScanError(f"Scan.pixel_size must be two positive mm values (row, col), got {self.pixel_size}")
+        sz = np.atleast_1d(np.asarray(self.slice_z, dtype=float)).copy()
+        if sz.shape != (data.shape[0],):
+            raise ScanError(
+                f"Scan.slice_z must have one height per slice ({data.shape[0]}), got shape {sz.shape}"
+            )
+        if not np.all(np.isfinite(sz)):
+            raise ScanError("Scan.slice_z has non-finite values")
+        st = float(self.slice_thickness)
+        if not (math.isfinite(st) and st > 0):
+            raise ScanError(f"Scan.slice_thickness must be a positive mm value, got {self.slice_thickness}")
+        data.setflags(write=False)
+        sz.setflags(write=False)
+        object.__setattr__(self, "data", data)
+        object.__setattr__(self, "pixel_size", ps)
+        object.__setattr__(self, "slice_z", sz)
+        object.__setattr__(self, "slice_thickness", st)
+        object.__setattr__(self, "meta", dict(self.meta or {}))
+
+    @property
+    def shape(self):
+        """(slices, rows, cols)."""
+        return self.data.shape
+
+    @property
+    def n_slices(self) -> int:
+        return self.data.shape[0]
+
+    def same_as(self, other, *, rtol=1e-6, atol=0.0, geometry_atol=1e-6) -> bool:
+        """True if ``other`` has the same data (within ``rtol``/``atol``) and geometry."""
+        return (
+            self.shape == other.shape
+            and np.allclose(self.data, other.data, rtol=rtol, atol=atol)
+            and np.allclose(self.pixel_size, other.pixel_size, atol=geometry_atol, rtol=0)
+            and np.allclose(self.slice_z, other.slice_z, atol=geometry_atol, rtol=0)
+            and abs(self.slice_thickness - other.slice_thickness) <= geometry_atol
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class ScanSeries:
+    """A scan per slider step, with the experiment metadata.
+
+    Attributes
+    ----------
+    scans : tuple
+        One entry per step, in order: a :class:`Scan` (in memory) or a path that
+        :meth:`load` reads on demand (so iterating a long series keeps one scan
+        in memory at a time).
+    step : float
+        Slider displacement between successive scans, mm.
+    x_axis : str
+        Image axis along the shear direction x: ``"cols"`` (default; rows are y)
+        or ``"rows"``.
+    walls_px : tuple of float or None
+        Image coordinate (pixels, along the across-cell axis, pixel centres at
+        integers) of the walls y = 0 and y = W; None: estimate from the tracers.
+    slice_z : numpy.ndarray
+        Height of each slice in the cell frame, mm.
+    path : Path or None
+        The series folder (None for an in-memory series).
+    meta : dict
+        Further experiment metadata (the ``[meta]`` table of experiment.toml and
+        for synthetic data the renderer's parameters).
+    """
+
+    scans: tuple
+    step: float
+    x_axis: str = "cols"
+    walls_px: tuple | None = None
+    slice_z: np.ndarray | None = None
+    path: Path | None = None
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        scans = tuple(s if isinstance(s, Scan) else Path(s) for s in self.scans)
+        if not scans:
+            raise ScanError("ScanSeries: no scans")
+        step = float(self.step)
+        if not (math.isfinite(step) and step != 0):
+            raise ScanError(f"ScanSeries.step must be a non-zero mm value, got {self.step}")
+        if self.x_axis not in ("cols", "rows"):
+            raise ScanError(f"ScanSeries.x_axis must be 'cols' or 'rows', got {self.x_axis!r}")
+        walls = self.walls_px
+        if walls is not None:
+            walls = tuple(float(w) for w in walls)
+            if len(walls) != 2 or not all(math.isfinite(w) for w in walls) or walls[0] == walls[1]:
+                raise ScanError(f"ScanSeries.walls_px must be two different pixel positions, got {self.walls_px}")
+        sz = self.slice_z
+        if sz is None:
+            first = scans[0] if isinstance(scans[0], Scan) else read_scan(scans[0])
+            sz = first.slice_z
+        sz = np.atleast_1d(np.asarray(sz, dtype=float)).copy()
+        sz.setflags(write=False)
+        object.__setattr__(self, "scans", scans)
+        object.__setattr__(self, "step", step)
+        object.__setattr__(self, "walls_px", walls)
+        object.__setattr__(self, "slice_z", sz)
+        object.__setattr__(self, "path", None if self.path is None else Path(self.path))
+        object.__setattr__(self, "meta", dict(self.meta or {}))
+
+    def __len__(self):
+        return len(self.scans)
+
+    def load(self, i) -> Scan:
+        """Scan ``i`` (read from disk if the series holds a path); checks its slice count."""
+        s = self.scans[i]
+        scan = s if isinstance(s, Scan) else read_scan(s)
+        if scan.n_slices != self.slice_z.size:
+            where = s if not isinstance(s, Scan) else f"scan {i}"
+            raise ScanError(
+                f"{where}: has {scan.n_slices} slices but the series has {self.slice_z.size} slice heights"
+            )
+        return scan
+
+    __getitem__ = load
+
+    def __iter__(self):
+        for i in range(len(self.scans)):
+            yield self.load(i)
+
+    def image_xy(self, image):
+        """Re-orient a 2-D slice image so that rows are y and columns are x."""
+        return image if self.x_axis == "cols" else np.swapaxes(image, -1, -2)
+
+
+# --------------------------------------------------------------------------------------
+# Format detection and dispatch
+# --------------------------------------------------------------------------------------
+
+
+def _lower_name(p: Path) -> str:
+    return p.name.lower()
+
+
+def scan_format(path) -> str:
+    """The format of a scan file or folder: one of :data:`FORMATS`.
+
+    Raises
+    ------
+    FileNotFoundError
+        If ``path`` does not exist.
+    ScanError
+        If the format is not recognised.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"{p}: no such scan file or folder")
+    name = _lower_name(p)
+    if p.is_file():
+        if name.endswith(".nii") or name.endswith(".nii.gz"):
+            return "nifti"
+        if name.endswith(".npz"):
+            return "npz"
+        if name.endswith(".tif") or name.endswith(".tiff"):
+            return "tiff"
+        if name.endswith(".dcm") or name.endswith(".ima"):
+            return "dicom"
+        if name in ("2dseq", "visu_pars"):
+            return "paravision"
+        with open(p, "rb") as fh:
+            head = fh.read(132)
+        if head[128:132] == b"DICM":
+            return "dicom"
+        if head[:4] in (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+"):
+            return "tiff"
+        if head[:2] == b"PK":
+            return "npz"
+        raise ScanError(f"{p}: unrecognised scan file (expected .nii[.gz], .dcm, .tif, .npz or a ParaVision 2dseq)")
+    # a folder
+    from granmri._bruker import is_paravision_dir
+
+    if is_paravision_dir(p):
+        return "paravision"
+    files = [f for f in p.iterdir() if f.is_file() and not f.name.startswith(".")]
+    if any(_lower_name(f).endswith(".dcm") for f in files):
+        return "dicom"
+    for f in files:
+        with open(f, "rb") as fh:
+            head = fh.read(132)
+        if head[128:132] == b"DICM":
+            return "dicom"
+    raise ScanError(
+        f"{p}: folder is neither a ParaVision scan (pdata/N/2dseq + visu_pars) nor a DICOM series"
+    )
+
+
+def read_scan(path) -> Scan:
+    """Read one scan in any supported format (detected by :func:`scan_format`).
+
+    Parameters
+    ----------
+    path : str or Path
+        A file (``.nii``, ``.nii.gz``, ``.dcm``, ``.tif``, ``.npz``) or folder
+        (ParaVision scan or ``pdata/N`` folder, DICOM series folder).
+
+    Returns
+    -------
+    Scan
+
+    Raises
+    ------
+    FileNotFoundError, ScanError
+        With a message naming the file and what was wrong.
+    """
+    p = Path(path)
+    fmt = scan_format(p)
+    reader = {
+        "paravision": _read_paravision,
+        "nifti": _read_nifti,
+        "dicom": _read_dicom,
+        "tiff": _read_tiff,
+        "npz": _read_npz,
+    }[fmt]
+    return reader(p)
+
+
+def write_scan(scan, path, format=None):
+    """Write a :class:`Scan` so that :func:`read_scan` gives it back.
+
+    Parameters
+    ----------
+    scan : Scan
+    path : str or Path
+        Output file or folder; written atomically (temporary name, then rename).
+    format : str, optional
+        One of :data:`FORMATS`; default from the path's suffix (``.nii``/``.nii.gz``,
+        ``.tif``/``.tiff``, ``.npz``, ``.dcm`` = one multi-frame DICOM file); a path
+        without a suffix needs ``format`` (``"paravision"`` or ``"dicom"`` write a folder).
+
+    Returns
+    -------
+    Path
+        The written path.
+    """
+    if not isinstance(scan, Scan):
+        raise TypeError(f"write_scan: expected a Scan, got {type(scan).__name__}")
+    p = Path(path)
+    name = _lower_name(p)
+    if format is None:
+        if name.endswith(".nii") or name.endswith(".nii.gz"):
+            format = "nifti"
+        elif name.endswith(".tif") or name.endswith(".tiff"):
+            format = "tiff"
+        elif name.endswith(".npz"):
+            format = "npz"
+        elif name.endswith(".dcm"):
+            format = "dicom"
+        else:
+            raise ValueError(f"write_scan: cannot tell the format of {p}; pass format= one of {FORMATS}")
+    if format not in FORMATS:
+        raise ValueError(f"write_scan: format must be one of {FORMATS}, got {format!r}")
+    writer = {
+        "paravision": _write_paravision,
+        "nifti": _write_nifti,
+        "dicom": _write_dicom,
+        "tiff": _write_tiff,
+        "npz": _write_npz,
+    }[format]
+    return writer(scan, p)
+
+
+# --------------------------------------------------------------------------------------
+# NPZ
+# --------------------------------------------------------------------------------------
+
+
+def _meta_json(meta) -> str:
+    return json.dumps(meta, default=_json_default, sort_keys=True)
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, (Path,)):
+        return str(o)
+    if isinstance(o, bytes):
+        return o.decode("latin-1")
+    return str(o)
+
+
+def _read_npz(p: Path) -> Scan:
+    try:
+        with np.load(p, allow_pickle=False) as f:
+            keys = set(f.files)
+            missing = {"data", "pixel_size", "slice_z", "slice_thickness"} - keys
+            if missing:
+                raise ScanError(f"{p}: npz scan lacks array(s) {sorted(missing)}")
+            data = f["data"]
+            if "data_slope" in keys:  # quantised storage: data * slope + offset
+                data = data.astype(np.float32) * np.float32(f["data_slope"]) + np.float32(f["data_offset"])
+            meta = json.loads(str(f["meta_json"])) if "meta_json" in keys else {}
+            return Scan(data, f["pixel_size"], f["slice_z"], float(f["slice_thickness"]), meta)
+    except ScanError:
+        raise
+    except Exception as exc:
+        raise ScanError(f"{p}: not a readable npz scan ({type(exc).__name__}: {exc})") from None
+
+
+def _write_npz(scan: Scan, p: Path, *, dtype=None):
+    """Write ``scan`` as a compressed npz.  ``dtype`` = "uint8"/"uint16" quantises the
+    data with a slope/offset (stored as ``data_slope``/``data_offset``)."""
+    arrays = dict(
+        pixel_size=np.asarray(scan.pixel_size, dtype=float),
+        slice_z=np.asarray(scan.slice_z, dtype=float),
+        slice_thickness=np.asarray(scan.slice_thickness, dtype=float),
+        meta_json=np.asarray(_meta_json(scan.meta)),
+    )
+    if dtype is None:
+        arrays["data"] = scan.data
+    else:
+        info = np.iinfo(dtype)
+        lo, hi = float(scan.data.min()), float(scan.data.max())
+        slope = (hi - lo) / (info.max - 0) if hi > lo else 1.0
+        q = np.rint((scan.data - lo) / slope).clip(0, info.max).astype(dtype)
+        arrays.update(data=q, data_slope=np.asarray(slope, dtype=np.float32), data_offset=np.asarray(lo, dtype=np.float32))
+
+    def w(tmp):
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+
+    return atomic_write(p, w)
+
+
+# --------------------------------------------------------------------------------------
+# Format readers/writers implemented in the sections below
+# --------------------------------------------------------------------------------------
+
+
+def _read_paravision(p: Path) -> Scan:
+    from granmri._bruker import read_paravision
+
+    data, pixel_size, slice_z, thickness, meta = read_paravision(p)
+    return Scan(data, pixel_size, slice_z, thickness, meta)
+
+
+def _write_paravision(scan: Scan, p: Path):
+    from granmri._bruker import write_paravision
+
+    return write_paravision(p, scan.data, scan.pixel_size, scan.slice_z, scan.slice_thickness, scan.meta)
+
+
+def _read_nifti(p: Path) -> Scan:
+    raise ScanError(f"{p}: NIfTI reading not implemented yet")
+
+
+def _write_nifti(scan: Scan, p: Path):
+    raise ScanError(f"{p}: NIfTI writing not implemented yet")
+
+
+def _read_dicom(p: Path) -> Scan:
+    raise ScanError(f"{p}: DICOM reading not implemented yet")
+
+
+def _write_dicom(scan: Scan, p: Path):
+    raise ScanError(f"{p}: DICOM writing not implemented yet")
+
+
+def _read_tiff(p: Path) -> Scan:
+    raise ScanError(f"{p}: TIFF reading not implemented yet")
+
+
+def _write_tiff(scan: Scan, p: Path):
+    raise ScanError(f"{p}: TIFF writing not implemented yet")
+
+
+# --------------------------------------------------------------------------------------
+# Series and experiment.toml
+# --------------------------------------------------------------------------------------
+
+_SKIP = {"experiment.toml", "truth.csv", "truth.csv.gz", "field.nc", "readme.md", "preview.png"}
+
+
+def _natural_key(p: Path):
+    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", p.name)]
+
+
+def _scan_entries(folder: Path):
+    out = []
+    for f in sorted(folder.iterdir(), key=_natural_key):
+        n = f.name.lower()
+        if n.startswith(".") or n in _SKIP or n.endswith(".json") or n.endswith(".png") or n.endswith(".csv"):
+            continue
+        if f.is_file() and any(n.endswith(e) for e in (".nii", ".nii.gz", ".npz", ".tif", ".tiff", ".dcm")):
+            out.append(f)
+        elif f.is_dir():
+            try:
+                scan_format(f)
+            except ScanError:
+                continue
+            out.append(f)
+    return out
+
+
+def read_experiment(path) -> dict:
+    """Read and check ``experiment.toml`` (a file, or a folder holding it).
+
+    Returns
+    -------
+    dict
+        With keys ``step_mm`` (float), ``x_axis`` (str), ``walls_px`` (tuple or None),
+        ``slice_z_mm`` (list or None), ``scans`` (list or None), ``meta`` (dict).
+    """
+    p = Path(path)
+    if p.is_dir():
+        p = p / "experiment.toml"
+    if not p.is_file():
+        raise FileNotFoundError(f"{p}: no experiment.toml (slider step, x axis, slice heights)")
+    try:
+        d = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ScanError(f"{p}: not valid TOML ({exc})") from None
+    known = {"step_mm", "x_axis", "walls_px", "slice_z_mm", "scans", "meta"}
+    unknown = set(d) - known
+    if unknown:
+        raise ScanError(f"{p}: unknown key(s) {sorted(unknown)}; expected {sorted(known)}")
+    if "step_mm" not in d:
+        raise ScanError(f"{p}: missing 'step_mm' (slider displacement between scans, mm)")
+    step = d["step_mm"]
+    if not isinstance(step, (int, float)) or isinstance(step, bool) or not math.isfinite(step) or step == 0:
+        raise ScanError(f"{p}: 'step_mm' must be a non-zero number of mm, got {step!r}")
+    x_axis = d.get("x_axis", "cols")
+    if x_axis not in ("cols", "rows"):
+        raise ScanError(f"{p}: 'x_axis' must be \"cols\" or \"rows\", got {x_axis!r}")
+    walls = d.get("walls_px")
+    if walls is not None:
+        if not (isinstance(walls, list) and len(walls) == 2 and all(isinstance(w, (int, float)) for w in walls)):
+            raise ScanError(f"{p}: 'walls_px' must be two numbers (pixel positions of y=0 and y=W), got {walls!r}")
+        walls = tuple(float(w) for w in walls)
+    sz = d.get("slice_z_mm")
+    if sz is not None and not (isinstance(sz, list) and all(isinstance(v, (int, float)) for v in sz)):
+        raise ScanError(f"{p}: 'slice_z_mm' must be a list of heights in mm")
+    scans = d.get("scans")
+    if scans is not None and not (isinstance(scans, list) and all(isinstance(v, str) for v in scans)):
+        raise ScanError(f"{p}: 'scans' must be a list of file/folder names")
+    meta = d.get("meta", {})
+    if not isinstance(meta, dict):
+        raise ScanError(f"{p}: 'meta' must be a table")
+    return dict(step_mm=float(step), x_axis=x_axis, walls_px=walls, slice_z_mm=sz, scans=scans, meta=meta)
+
+
+def _toml_value(v):
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        v = float(v)
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)  # TOML basic strings accept JSON escapes
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if v is None:
+        return '""'
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def write_experiment(path, *, step_mm, x_axis="cols", walls_px=None, slice_z_mm=None, scans=None, meta=None):
+    """Write ``experiment.toml`` atomically (see the module docstring for the keys).
+
+    ``meta`` may hold scalars, strings, lists and one level of nested tables.
+    """
+    lines = [f"step_mm = {_toml_value(float(step_mm))}", f"x_axis = {_toml_value(x_axis)}"]
+    if walls_px is not None:
+        lines.append(f"walls_px = {_toml_value([float(w) for w in walls_px])}")
+    if slice_z_mm is not None:
+        lines.append(f"slice_z_mm = {_toml_value([round(float(v), 6) for v in slice_z_mm])}")
+    if scans is not None:
+        lines.append(f"scans = {_toml_value([str(s) for s in scans])}")
+    meta = dict(meta or {})
+    flat = {k: v for k, v in meta.items() if not isinstance(v, dict)}
+    tables = {k: v for k, v in meta.items() if isinstance(v, dict)}
+    if meta:
+        lines.append("")
+        lines.append("[meta]")
+        for k, v in flat.items():
+            lines.append(f"{json.dumps(str(k))} = {_toml_value(v)}")
+        for t, sub in tables.items():
+            lines.append("")
+            lines.append(f"[meta.{json.dumps(str(t))}]")
+            for k, v in sub.items():
+                if isinstance(v, dict):
+                    v = json.dumps(v, default=_json_default)
+                lines.append(f"{json.dumps(str(k))} = {_toml_value(v)}")
+    text = "\n".join(lines) + "\n"
+    p = Path(path)
+    if p.is_dir():
+        p = p / "experiment.toml"
+    return atomic_write(p, lambda tmp: Path(tmp).write_text(text))
+
+
+def read_series(path) -> ScanSeries:
+    """Read a scan series folder: ``experiment.toml`` plus one scan per slider step.
+
+    Scans are not read here (only the first one when ``slice_z_mm`` is absent);
+    :meth:`ScanSeries.load` and iteration read them one at a time.
+
+    Parameters
+    ----------
+    path : str or Path
+        The series folder (or its experiment.toml).
+
+    Returns
+    -------
+    ScanSeries
+    """
+    p = Path(path)
+    folder = p.parent if p.is_file() else p
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{folder}: no such scan series folder")
+    exp = read_experiment(folder)
+    if exp["scans"] is not None:
+        entries = [folder / s for s in exp["scans"]]
+        for e in entries:
+            if not e.exists():
+                raise FileNotFoundError(f"{e}: listed in {folder / 'experiment.toml'} 'scans' but missing")
+    else:
+        entries = _scan_entries(folder)
+    if not entries:
+        raise ScanError(f"{folder}: experiment.toml found but no scans (.nii/.npz/.tif/.dcm files or scan folders)")
+    sz = exp["slice_z_mm"]
+    return ScanSeries(
+        scans=tuple(entries),
+        step=exp["step_mm"],
+        x_axis=exp["x_axis"],
+        walls_px=exp["walls_px"],
+        slice_z=None if sz is None else np.asarray(sz, dtype=float),
+        path=folder,
+        meta=exp["meta"],
+    )
+
+
+def write_series(series: ScanSeries, folder, *, format="npz", names=None, progress=False, **kw):
+    """Write every scan of ``series`` and its ``experiment.toml`` into ``folder``.
+
+    Parameters
+    ----------
+    series : ScanSeries
+    folder : str or Path
+    format : str
+        Scan format (one of :data:`FORMATS`).
+    names : list of str, optional
+        Scan file names (default ``scan_000<ext>``...).
+    progress : bool
+        Show a tqdm bar.
+    **kw
+        Passed to the npz writer (``dtype="uint8"`` quantises).
+
+    Returns
+    -------
+    list of Path
+        The scan paths.
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    if names is None:
+        names = [f"scan_{i:03d}{_EXT[format]}" for i in range(len(series))]
+    it = range(len(series))
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc=f"writing {format} scans", unit="scan")
+    paths = []
+    for i in it:
+        scan = series.load(i)
+        out = folder / names[i]
+        if format == "npz":
+            _write_npz(scan, out, **kw)
+        else:
+            write_scan(scan, out, format=format)
+        paths.append(out)
+    write_experiment(
+        folder,
+        step_mm=series.step,
+        x_axis=series.x_axis,
+        walls_px=series.walls_px,
+        slice_z_mm=series.slice_z,
+        scans=names,
+        meta=series.meta,
+    )
+    return paths
