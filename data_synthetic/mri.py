@@ -567,7 +567,8 @@ def _render_scan(pos, diam, acq: Acquisition, geo, rng, sigma):
     r = 0.5 * diam
     reach = (r / px + 4 * s_px + 2)
     inx = (cols > -reach) & (cols < n_cols - 1 + reach)
-    out = np.empty((geo["slice_z"].size, n_rows, n_cols), dtype=np.float32)
+    shp = (n_rows, n_cols) if acq.x_axis == "cols" else (n_cols, n_rows)
+    out = np.empty((geo["slice_z"].size,) + shp, dtype=np.float32)
     for s, zs in enumerate(geo["slice_z"]):
         sel = inx & (np.abs(pos[:, 2] - zs) < r + 0.5 * t)
         fill, rad = slab_profile(pos[sel, 2] - zs, r[sel], t)

@@ -74,3 +74,154 @@ def test_slab_profile_partial_volume():
     # half-way out: the slab edge through the centre -> fill r/t, radius r
     f, q = slab_profile(t / 2, r, t)
     assert f == pytest.approx(r / t) and q == pytest.approx(r)
+
+
+# ---------------------------------------------------------------- series rendering
+
+from granmri.fields import make_field  # noqa: E402
+from granmri.profiles import erf_step  # noqa: E402
+from data_synthetic import mri  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def scene():
+    from model import load_scene
+
+    return load_scene("open_y066")
+
+
+@pytest.fixture(scope="module")
+def erf_field(scene):
+    """An open-cell-like field: erf step in y whose centre moves out with height."""
+    y = np.linspace(0, scene.width, 81)
+    z = np.linspace(0, scene.height, 69)
+    yc = 20 + 6.0 * z / scene.height
+    w = 0.8 + 0.08 * z
+    return make_field(y, z, erf_step(y[None, :], yc[:, None], w[:, None]), source="test erf", scene=scene)
+
+
+@pytest.fixture(scope="module")
+def small_series(erf_field, scene):
+    kw = dict(n_scans=4, z_range=(8.0, 12.0), fov_x=20.0, jitter=0.02)
+    series, truth = mri.render_series(erf_field, scene, seed=3, **kw)
+    return series, truth, mri.Acquisition(**kw)
+
+
+def test_series_geometry(small_series, scene):
+    series, truth, acq = small_series
+    assert len(series) == 4 and series.step == 2.5 and series.x_axis == "cols"
+    s0 = series.load(0)
+    assert s0.data.dtype == np.float32
+    assert s0.shape == (6, int(np.ceil((scene.width + 1.0) / 0.156)), round(20.0 / 0.156))
+    assert np.allclose(series.slice_z, 8.0 + 0.8 * np.arange(6)) and s0.slice_thickness == 0.8
+    assert s0.pixel_size == (0.156, 0.156)
+    w0, w1 = series.walls_px
+    assert (w1 - w0) * 0.156 == pytest.approx(scene.width)
+    # pixel coordinates of the truth follow the documented mapping
+    assert np.allclose(truth.y_px, w0 + truth.y / 0.156) and np.allclose(truth.x_px, truth.x / 0.156)
+    # tracers leave and enter the field of view
+    ids0 = set(truth.particle[truth.scan == 0])
+    ids3 = set(truth.particle[truth.scan == 3])
+    assert len(ids0 - ids3) > 20 and len(ids3 - ids0) > 20
+
+
+def test_tracer_count_per_slice_matches_density(small_series, scene):
+    series, truth, acq = small_series
+    r = acq.tracer_diameter / 2
+    vol_per_slice = acq.density * 20.0 * (scene.width - 2 * r) * acq.slice_spacing
+    for k in range(len(series)):
+        t = truth[truth.scan == k]
+        for zs in series.slice_z:
+            n = int((np.abs(t.z - zs) < acq.slice_spacing / 2).sum())
+            # hard-core placement is sub-Poisson: within 3.5 Poisson sigmas
+            assert abs(n - vol_per_slice) < 3.5 * np.sqrt(vol_per_slice), (k, zs, n, vol_per_slice)
+        # all slices of one scan together (scans share their tracers, so test each scan)
+        n_all = int(sum((np.abs(t.z - zs) < acq.slice_spacing / 2).sum() for zs in series.slice_z))
+        exp_all = vol_per_slice * len(series.slice_z)
+        assert abs(n_all - exp_all) < 3 * np.sqrt(exp_all), (k, n_all, exp_all)
+
+
+def test_truth_displacement_is_field_times_step(small_series, erf_field):
+    series, truth, acq = small_series
+    Dref = erf_field["D"].interp(y=("p", truth.y.to_numpy()), z=("p", truth.z.to_numpy())).values
+    assert np.allclose(truth.D_true, Dref, atol=1e-9)
+    assert np.allclose(truth.dx_true, Dref * 2.5, atol=1e-9)
+    # the actual motion is the intended one plus the jitter (sd 0.02 mm per axis)
+    a = truth[truth.scan == 1].set_index("particle")
+    b = truth[truth.scan == 2].set_index("particle")
+    both = a.index.intersection(b.index)
+    resid = (b.x[both] - a.x[both]) - a.dx_true[both]
+    assert abs(resid.mean()) < 4 * 0.02 / np.sqrt(len(both))
+    assert resid.std() == pytest.approx(0.02, rel=0.1)
+    assert (a.dx_true.max() > 2.4) and (a.dx_true.min() < 0.1)  # moving and fixed parts both present
+
+
+def test_measured_snr_matches_request(small_series):
+    series, truth, acq = small_series
+    sigma = acq.noise_sigma()
+    vals, bgs = [], []
+    r = acq.tracer_diameter / 2
+    for k in range(len(series)):
+        scan = series.load(k)
+        t = truth[truth.scan == k]
+        for s, zs in enumerate(series.slice_z):
+            img = scan.data[s].astype(float)
+            near = t[np.abs(t.z - zs) < r + 0.4]
+            mask = np.ones(img.shape, bool)
+            yy, xx = np.mgrid[: img.shape[0], : img.shape[1]]
+            for _, row in near.iterrows():
+                mask[max(0, int(row.y_px) - 6): int(row.y_px) + 7, max(0, int(row.x_px) - 6): int(row.x_px) + 7] = False
+            bgs.append(img[mask])
+            # bright tracers away from the image edges; normalise by their noise-free peak
+            # relative to that of a centred mean-size tracer (the SNR definition)
+            c = t[(t.slice == s) & (t.signal > 0.6 * acq.peak_signal()) & (t.x_px > 3) & (t.x_px < img.shape[1] - 4)]
+            vals.append(img[np.rint(c.y_px).astype(int), np.rint(c.x_px).astype(int)] / (c.signal / acq.peak_signal()))
+    bg = np.concatenate(bgs)
+    sigma_meas = np.sqrt(np.mean(bg**2) / 2)  # Rayleigh background: E[M^2] = 2 sigma^2
+    peak_meas = np.concatenate(vals).mean()
+    assert len(np.concatenate(vals)) > 100
+    assert sigma_meas == pytest.approx(sigma, rel=0.03)
+    snr = peak_meas / sigma_meas
+    assert snr == pytest.approx(acq.snr, rel=0.10)
+    # (it is in fact much closer: the plateau of a 2.4 px disc blurred by 0.64 px is flat)
+    assert snr == pytest.approx(acq.snr, rel=0.04)
+
+
+def test_brightness_falls_as_slice_moves_off_tracer(scene):
+    acq = mri.Acquisition(n_scans=2, z_range=(2.0, 2.0), fov_x=4.0, snr=1e9, psf_sigma=0.1)
+    geo = mri._geometry(scene, acq)
+    dzs = np.linspace(0.0, 0.85, 35)
+    peaks, masses = [], []
+    for dz in dzs:
+        pos = np.array([[2.0, 20.0, 2.0 + dz]])
+        img = mri._render_scan(pos, np.array([0.75]), acq, geo, np.random.default_rng(0), 1e-9)[0]
+        peaks.append(img.max())
+        masses.append(img.sum())
+    peaks, masses = np.array(peaks), np.array(masses)
+    assert peaks[0] == pytest.approx(acq.peak_signal(), rel=2e-3)
+    assert np.all(np.diff(masses) <= 1e-3) and np.all(np.diff(peaks) <= 1e-3)
+    part = (dzs > 0.4 - 0.375 + 1e-9) & (dzs < 0.775)
+    assert np.all(np.diff(masses[part]) < 0) and np.all(np.diff(peaks[part]) < 0)
+    assert masses[dzs >= 0.78].max() < 1e-3 * masses[0]  # (only the 1e-9 noise)
+
+
+def test_binarized_and_transposed(erf_field, scene):
+    kw = dict(n_scans=2, z_range=(10.0, 10.8), fov_x=10.0)
+    s_grey, tr = mri.render_series(erf_field, scene, seed=5, **kw)
+    s_bin, tr_b = mri.render_series(erf_field, scene, seed=5, binarize=0.5, **kw)
+    s_rows, _ = mri.render_series(erf_field, scene, seed=5, x_axis="rows", **kw)
+    g, b = s_grey.load(0).data, s_bin.load(0).data
+    assert set(np.unique(b)) <= {0.0, 1.0}
+    peak = mri.Acquisition(**kw).peak_signal()
+    assert np.array_equal(b, (g > 0.5 * peak).astype(np.float32))  # same seed -> same noise
+    assert np.array_equal(s_rows.load(0).data, np.swapaxes(g, 1, 2)) and s_rows.x_axis == "rows"
+    assert tr.equals(tr_b)
+
+
+def test_bad_parameters(erf_field, scene):
+    with pytest.raises(ValueError, match="snr"):
+        mri.render_series(erf_field, scene, seed=0, snr=0)
+    with pytest.raises(ValueError, match="z_range"):
+        mri.render_series(erf_field, scene, seed=0, z_range=(0, 99))
+    with pytest.raises(TypeError):
+        mri.render_series(erf_field, scene, seed=0, no_such_parameter=1)
