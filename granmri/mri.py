@@ -1,0 +1,305 @@
+"""From a series of MRI scans of a sheared cell to the displacement field D(y, z).
+
+:func:`analyze` runs the whole chain: locate the tracers of every scan
+(:func:`granmri.tracers.locate_series`), link them between successive scans with
+a displacement prediction (:func:`granmri.tracers.link`) and bin the
+x-displacements of the links divided by the slider step on a (y, z) grid in the
+cell frame (:func:`displacement_field`).  Each cell's value is a clipped mean: values
+farther than ``clip`` robust standard deviations (1.4826 MAD, at least
+``min_spread``) from the cell's median are dropped before averaging, so a
+mislinked tracer does not drag a cell's mean; ``D_sem`` is the standard deviation of
+the kept values over sqrt(n).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field as dc_field
+
+import numpy as np
+import pandas as pd
+
+from granmri.fields import make_field
+from granmri.tracers import PAPER_TRACER_MM, link, locate_series
+
+__all__ = ["Grid", "link_displacements", "displacement_field", "MRIResult", "analyze"]
+
+
+@dataclass(frozen=True)
+class Grid:
+    """Binning of D(y, z): cell sizes in mm and the extent (None: from the data).
+
+    Attributes
+    ----------
+    dy : float
+        Cell size across the cell, mm.
+    dz : float or None
+        Cell size in height, mm (None: the slice spacing, one layer per slice).
+    y_range : (float, float) or None
+        Edges of the outermost cells in y, mm (None: 0..cell width).
+    z_range : (float, float) or None
+        Edges in z, mm (None: half a layer below the lowest and above the highest
+        slice).
+    """
+
+    dy: float = 1.0
+    dz: float | None = None
+    y_range: tuple | None = None
+    z_range: tuple | None = None
+
+
+def link_displacements(tracks, step):
+    """One row per link: the x-displacement divided by the slider displacement.
+
+    Parameters
+    ----------
+    tracks : pandas.DataFrame
+        Linked tracers (:func:`granmri.tracers.link`): ``x, y, z`` (mm),
+        ``frame``, ``particle``.
+    step : float
+        Slider displacement per frame, mm (non-zero).
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``y, z`` (mm, link midpoint), ``dx`` (mm), ``D`` (= dx / (step * frames
+        between the two scans)), ``frame`` (of the first scan), ``particle``.
+    """
+    if step is None or not np.isfinite(step) or step == 0:
+        raise ValueError(f"slider step must be a non-zero displacement in mm, got {step!r}: D = dx / step is undefined")
+    t = tracks[tracks["particle"] >= 0].sort_values(["particle", "frame"], kind="stable")
+    p = t["particle"].to_numpy()
+    same = p[1:] == p[:-1]
+    x, y, z, f = (t[c].to_numpy(float) for c in ("x", "y", "z", "frame"))
+    dfr = (f[1:] - f[:-1])[same]
+    dx = (x[1:] - x[:-1])[same]
+    return pd.DataFrame({
+        "y": 0.5 * (y[1:] + y[:-1])[same], "z": 0.5 * (z[1:] + z[:-1])[same],
+        "dx": dx, "D": dx / (step * dfr), "frame": f[:-1][same].astype(int), "particle": p[:-1][same],
+    })
+
+
+def _clipped_stats(v, clip, min_spread):
+    med = np.median(v)
+    s = max(1.4826 * np.median(np.abs(v - med)), min_spread)
+    keep = np.abs(v - med) <= clip * s
+    k = v[keep]
+    n = k.size
+    mean = float(k.mean())
+    sd = float(k.std(ddof=1)) if n > 1 else np.nan
+    return mean, sd / np.sqrt(n) if n > 1 else np.nan, n, int(v.size - n)
+
+
+def displacement_field(
+    series_or_tracks,
+    *,
+    grid=Grid(),
+    step=None,
+    cell_width=None,
+    slice_z=None,
+    min_count=5,
+    clip=3.0,
+    min_spread=0.02,
+    scene=None,
+    source="granmri.mri.displacement_field",
+    **analyze_kw,
+):
+    """D(y, z) from the linked tracers of a scan series.
+
+    Parameters
+    ----------
+    series_or_tracks : granmri.io.ScanSeries or pandas.DataFrame
+        A series (located and linked here with :func:`analyze`) or an already
+        linked tracer table in the cell frame (``x, y, z, frame, particle``).
+    grid : Grid
+        Cell sizes and extent.
+    step : float, optional
+        Slider displacement per frame, mm (default: the series' ``step``; required
+        with a table).
+    cell_width : float, optional
+        Cell width W, mm: the default y extent 0..W (default: from the series'
+        walls or the tracers' extent).
+    slice_z : array_like, optional
+        Slice heights, mm: the default z layers (default: the series' slice
+        heights, or the distinct tracer heights rounded to 0.1 mm).
+    min_count : int
+        Cells with fewer kept samples get D = NaN.
+    clip : float
+        Outlier rejection: values farther than ``clip`` robust standard
+        deviations from the cell median are dropped.
+    min_spread : float
+        Floor of the robust standard deviation, in units of D.
+    scene : dict or object with ``to_dict()``, optional
+        Stored in the field's ``scene`` attribute.
+    source : str
+        The field's ``source`` attribute.
+    **analyze_kw
+        Passed to :func:`analyze` when a series is given.
+
+    Returns
+    -------
+    xarray.Dataset
+        A field (:func:`granmri.fields.make_field`) with ``D``, ``D_sem``,
+        ``count`` (kept samples) and ``outliers`` (rejected samples) per cell.
+    """
+    if isinstance(series_or_tracks, pd.DataFrame):
+        tracks = series_or_tracks
+        if step is None:
+            raise ValueError("displacement_field: give step= (slider displacement per scan, mm) with a tracer table")
+        history = "binned from a linked tracer table"
+    else:
+        res = analyze(series_or_tracks, grid=grid, step=step, min_count=min_count, clip=clip,
+                      min_spread=min_spread, scene=scene, **analyze_kw)
+        return res.field
+    links = link_displacements(tracks, step)
+    if cell_width is None:
+        cell_width = float(np.ceil(tracks["y"].max())) if len(tracks) else 1.0
+    y0, y1 = grid.y_range if grid.y_range is not None else (0.0, float(cell_width))
+    if grid.z_range is not None:
+        z0, z1 = grid.z_range
+        dz = grid.dz or 0.8
+    else:
+        if slice_z is None:
+            slice_z = np.unique(np.round(tracks["z"].to_numpy(), 1)) if len(tracks) else np.array([0.0])
+        sz = np.sort(np.asarray(slice_z, float))
+        dz = grid.dz or (float(np.median(np.diff(sz))) if sz.size > 1 else 0.8)
+        z0, z1 = sz[0] - 0.5 * dz, sz[-1] + 0.5 * dz
+    ny = max(1, int(round((y1 - y0) / grid.dy)))
+    nz = max(1, int(round((z1 - z0) / dz)))
+    ye = np.linspace(y0, y1, ny + 1)
+    ze = np.linspace(z0, z1, nz + 1)
+    D = np.full((nz, ny), np.nan)
+    S = np.full((nz, ny), np.nan)
+    C = np.zeros((nz, ny), dtype=np.int64)
+    O = np.zeros((nz, ny), dtype=np.int64)
+    if len(links):
+        iy = np.searchsorted(ye, links["y"].to_numpy(), side="right") - 1
+        iz = np.searchsorted(ze, links["z"].to_numpy(), side="right") - 1
+        ok = (iy >= 0) & (iy < ny) & (iz >= 0) & (iz < nz)
+        key = (iz * ny + iy)[ok]
+        vals = links["D"].to_numpy()[ok]
+        order = np.argsort(key, kind="stable")
+        key, vals = key[order], vals[order]
+        starts = np.r_[0, np.nonzero(np.diff(key))[0] + 1] if key.size else np.zeros(0, int)
+        ends = np.r_[starts[1:], key.size] if key.size else np.zeros(0, int)
+        for s, e in zip(starts, ends):
+            k = key[s]
+            m, se, n, nout = _clipped_stats(vals[s:e], clip, min_spread)
+            C.flat[k] = n
+            O.flat[k] = nout
+            if n >= min_count:
+                D.flat[k] = m
+                S.flat[k] = se
+    return make_field(0.5 * (ye[1:] + ye[:-1]), 0.5 * (ze[1:] + ze[:-1]), D, S, C, source=source,
+                      history=f"{history}; {len(links)} links; clipped mean (clip={clip}, min_count={min_count})",
+                      scene=scene, outliers=O)
+
+
+@dataclass(frozen=True)
+class MRIResult:
+    """Everything :func:`analyze` produced.
+
+    Attributes
+    ----------
+    field : xarray.Dataset
+        D(y, z).
+    tracks : pandas.DataFrame
+        Located and linked tracers (cell frame, mm).
+    links : pandas.DataFrame
+        One row per link (:func:`link_displacements`).
+    summary : dict
+        JSON-able numbers: tracers per scan, links and rejections per scan pair,
+        walls, timings.
+    link_report : granmri.tracers.LinkReport
+    """
+
+    field: object
+    tracks: pd.DataFrame
+    links: pd.DataFrame
+    summary: dict
+    link_report: object = dc_field(default=None)
+
+
+def analyze(
+    series,
+    *,
+    grid=Grid(),
+    step=None,
+    diameter=PAPER_TRACER_MM,
+    min_count=5,
+    clip=3.0,
+    min_spread=0.02,
+    scene=None,
+    locate_kw=None,
+    link_kw=None,
+    progress=False,
+):
+    """Locate, link and bin: the displacement field of a scan series.
+
+    Parameters
+    ----------
+    series : granmri.io.ScanSeries
+        The scans with the experiment metadata (slider step, x axis, walls, slice
+        heights).
+    grid : Grid
+        Binning of the field.
+    step : float, optional
+        Slider displacement per scan, mm (default ``series.step``).
+    diameter : float
+        Tracer diameter, mm.
+    min_count, clip, min_spread
+        See :func:`displacement_field`.
+    scene : optional
+        Stored in the field's ``scene`` attribute (default: ``series.meta["scene"]``
+        when it is a dict).
+    locate_kw, link_kw : dict, optional
+        Extra arguments of :func:`granmri.tracers.locate_series` and
+        :func:`granmri.tracers.link`.
+    progress : bool
+        Show progress bars.
+
+    Returns
+    -------
+    MRIResult
+    """
+    import time
+
+    step = float(series.step if step is None else step)
+    if not np.isfinite(step) or step == 0:
+        raise ValueError(f"slider step must be a non-zero displacement in mm, got {step!r}")
+    t0 = time.perf_counter()
+    tracers, info = locate_series(series, diameter, progress=progress, **(locate_kw or {}))
+    t1 = time.perf_counter()
+    if len(series) < 2:
+        tracks = tracers.copy()
+        tracks["particle"] = -1
+        tracks["link_cost"] = np.nan
+        tracks["dx_pred"] = np.nan
+        report = None
+        pairs = []
+    else:
+        kw = dict(step=step)
+        kw.update(link_kw or {})
+        tracks, report = link(tracers, return_report=True, **kw)
+        pairs = report.pairs.to_dict(orient="records")
+    t2 = time.perf_counter()
+    if scene is None and isinstance(series.meta.get("scene"), dict):
+        scene = series.meta["scene"]
+    fld = displacement_field(tracks, grid=grid, step=step, cell_width=info["cell_width_mm"],
+                             slice_z=series.slice_z, min_count=min_count, clip=clip, min_spread=min_spread,
+                             scene=scene, source=f"granmri.mri.analyze({series.path or 'in-memory series'})")
+    t3 = time.perf_counter()
+    links = link_displacements(tracks, step)
+    summary = dict(
+        n_scans=len(series), step_mm=step, frames=info["frames"], walls_px=info["walls_px"],
+        walls_estimated=info["walls_estimated"], cell_width_mm=info["cell_width_mm"],
+        pixel_size_mm=info["pixel_size_mm"], slices=int(len(series.slice_z)),
+        tracers_per_scan=info["n_per_scan"], link_pairs=pairs, n_links=int(len(links)),
+        links_rejected=int(sum(p["rejected"] for p in pairs)),
+        outliers_clipped=int(fld["outliers"].values.sum()),
+        cells_with_data=int(np.isfinite(fld["D"].values).sum()),
+        seconds=dict(locate=round(t1 - t0, 3), link=round(t2 - t1, 3), field=round(t3 - t2, 3),
+                     total=round(t3 - t0, 3)),
+    )
+    if len(series) < 2:
+        summary["warning"] = "a single scan: nothing to link, D(y,z) is empty"
+    return MRIResult(field=fld, tracks=tracks, links=links, summary=summary, link_report=report)
