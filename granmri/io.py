@@ -441,9 +441,12 @@ def _write_npz(scan: Scan, p: Path, *, dtype=None):
 
 
 def _read_paravision(p: Path) -> Scan:
-    from granmri._bruker import read_paravision
+    from granmri._bruker import ParaVisionError, read_paravision
 
-    data, pixel_size, slice_z, thickness, meta = read_paravision(p)
+    try:
+        data, pixel_size, slice_z, thickness, meta = read_paravision(p)
+    except ParaVisionError as exc:
+        raise ScanError(str(exc)) from None
     return Scan(data, pixel_size, slice_z, thickness, meta)
 
 
