@@ -538,14 +538,32 @@ def locate_scan(
     inner[1:-1] = same_prev[1:-1] & same_prev[2:]
     is_min = np.zeros(len(det), dtype=bool)
     is_min[1:-1] = inner[1:-1] & (m[1:-1] < m[:-2]) & (m[1:-1] < m[2:])
-    # start a new seed after each minimum slice (the minimum goes with the brighter side)
+    # start a new seed at each minimum slice; the minimum slice (a faint cap) goes
+    # with the neighbour closer to it in the image plane
     cut = np.zeros(len(det), dtype=bool)
-    idx = np.nonzero(is_min)[0]
-    for i in idx:
-        if m[i - 1] >= m[i + 1]:
-            cut[i] = True
-        else:
+    xp = det["x_px"].to_numpy()
+    yp = det["y_px"].to_numpy()
+    jj = det["_j"].to_numpy()
+    near = lambda a, b: np.hypot(xp[a] - xp[b], yp[a] - yp[b])  # noqa: E731
+    for i in np.nonzero(is_min)[0]:
+        if near(i, i - 1) <= near(i, i + 1):
             cut[i + 1] = True
+        else:
+            cut[i] = True
+    # a seed of diameter d spans at most floor((d + t) / spacing) + 1 slices: cut longer
+    # chains at their largest in-plane jump
+    spacing = float(np.median(np.diff(np.sort(slice_z)))) if nsl > 1 else thickness
+    n_max = int(np.floor((float(diameter) + thickness) / max(spacing, 1e-9) + 1e-9)) + 1
+    seg = np.cumsum(new | cut) - 1
+    starts_s = np.r_[0, np.nonzero(np.diff(seg))[0] + 1]
+    ends_s = np.r_[starts_s[1:], seg.size]
+    todo = [(a, b) for a, b in zip(starts_s, ends_s) if b - a > n_max]
+    while todo:
+        a, b = todo.pop()
+        jumps = np.hypot(np.diff(xp[a:b]), np.diff(yp[a:b]))
+        k = a + 1 + int(np.argmax(jumps))
+        cut[k] = True
+        todo.extend((u, v) for u, v in ((a, k), (k, b)) if v - u > n_max)
     seed = np.cumsum(new | cut) - 1
     det["_s"] = seed
     grp = det.groupby("_s", sort=True)
@@ -578,6 +596,25 @@ def locate_scan(
             need = (col >= 0) & (col < width) & (jj <= j_hi + 1)
             if need.any():
                 M[need, col[need]] = _aperture_mass(sigs[jj], ys[need], xs[need], ap)
+        # a slice outside a seed's own chain where another seed was detected at the
+        # same place measures that other seed: leave it out of the height fit
+        sl_det = det["_j"].to_numpy()
+        seed_of = det["_s"].to_numpy()
+        tree_by_slice = {}
+        for jj in range(nsl):
+            sel = sl_det == jj
+            if sel.any():
+                tree_by_slice[jj] = (cKDTree(np.column_stack([yp[sel], xp[sel]])), seed_of[sel])
+        gidx = np.arange(len(agg))
+        for jn, colfun in ((j_lo - 1, lambda g: np.zeros(g.size, int)), (j_hi + 1, lambda g: j_hi[g] + 1 - k_lo[g])):
+            for jj, (tree, owners) in tree_by_slice.items():
+                gs = gidx[jn == jj]
+                if gs.size == 0:
+                    continue
+                d, nn = tree.query(np.column_stack([ys[gs], xs[gs]]), distance_upper_bound=merge_radius)
+                hit = np.isfinite(d)
+                if hit.any():
+                    M[gs[hit], colfun(gs[hit])] = np.nan
         if z_method == "centroid":
             ks = k_lo[:, None] + np.arange(width)[None, :]
             valid = (ks >= 0) & (ks < nsl) & np.isfinite(M)
