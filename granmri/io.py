@@ -456,28 +456,395 @@ def _write_paravision(scan: Scan, p: Path):
     return write_paravision(p, scan.data, scan.pixel_size, scan.slice_z, scan.slice_thickness, scan.meta)
 
 
+# ---- NIfTI ---------------------------------------------------------------------------
+
+_GEOM_TAG = "granmri:"
+
+
+def _uniform_spacing(slice_z, where):
+    z = np.asarray(slice_z, dtype=float)
+    if z.size == 1:
+        return 1.0
+    dz = np.diff(z)
+    if not np.allclose(dz, dz[0], rtol=1e-5, atol=1e-6) or dz[0] <= 0:
+        raise ScanError(f"{where}: needs evenly spaced ascending slices, got slice_z {z.tolist()}")
+    return float(dz[0])
+
+
 def _read_nifti(p: Path) -> Scan:
-    raise ScanError(f"{p}: NIfTI reading not implemented yet")
+    import nibabel as nib
+
+    try:
+        img = nib.load(str(p))
+        arr = np.asarray(img.dataobj, dtype=np.float64)  # applies scl_slope / scl_inter
+    except Exception as exc:
+        raise ScanError(f"{p}: cannot read NIfTI image ({type(exc).__name__}: {exc}); truncated or not NIfTI?") from None
+    if arr.ndim == 4 and arr.shape[3] == 1:
+        arr = arr[..., 0]
+    if arr.ndim == 2:
+        arr = arr[..., None]
+    if arr.ndim != 3:
+        raise ScanError(f"{p}: NIfTI image has shape {arr.shape}; expected a 3-D (x, y, slice) volume")
+    if not np.all(np.isfinite(arr)):
+        raise ScanError(f"{p}: NIfTI image contains NaN or infinite values")
+    hdr = img.header
+    zooms = hdr.get_zooms()[:3]
+    aff = img.affine
+    normal = aff[:3, 2] / np.linalg.norm(aff[:3, 2])
+    k = np.arange(arr.shape[2])
+    centres = (aff[:3, :3] @ np.vstack([np.zeros_like(k), np.zeros_like(k), k])).T + aff[:3, 3]
+    slice_z = np.round(centres @ normal, 6)  # the header holds float32: keep 1e-6 mm
+    descrip = hdr["descrip"].tobytes().split(b"\0")[0].decode("latin-1", "replace")
+    thickness = float(zooms[2])
+    if descrip.startswith(_GEOM_TAG):
+        try:
+            thickness = float(json.loads(descrip[len(_GEOM_TAG):])["t"])
+        except (ValueError, KeyError):
+            pass
+    data = arr.transpose(2, 1, 0)  # (i=x, j=y, k=slice) -> (slice, row=y, col=x)
+    order = np.argsort(slice_z, kind="stable")
+    meta = {"format": "nifti", "file": str(p), "descrip": descrip,
+            "scl_slope": _float_or_none(hdr["scl_slope"]), "scl_inter": _float_or_none(hdr["scl_inter"])}
+    ps = (float(f"{float(zooms[1]):.7g}"), float(f"{float(zooms[0]):.7g}"))  # float32 -> shortest decimal
+    return Scan(data[order], ps, slice_z[order], thickness, meta)
+
+
+def _float_or_none(v):
+    v = float(v)
+    return v if math.isfinite(v) else None
 
 
 def _write_nifti(scan: Scan, p: Path):
-    raise ScanError(f"{p}: NIfTI writing not implemented yet")
+    import nibabel as nib
+
+    dz = _uniform_spacing(scan.slice_z, p)
+    arr = np.ascontiguousarray(scan.data.transpose(2, 1, 0))
+    aff = np.diag([scan.pixel_size[1], scan.pixel_size[0], dz, 1.0])
+    aff[2, 3] = scan.slice_z[0]
+    img = nib.Nifti1Image(arr, aff)
+    img.set_data_dtype(np.float32)
+    img.header.set_xyzt_units("mm")
+    img.header["descrip"] = (_GEOM_TAG + json.dumps({"t": scan.slice_thickness}))[:79].encode()
+    img.header.set_qform(aff, code=1)
+    img.header.set_sform(aff, code=1)
+    suffix = ".nii.gz" if p.name.lower().endswith(".gz") else ".nii"
+    return atomic_write(p, lambda tmp: _nib_save(img, tmp, suffix))
+
+
+def _nib_save(img, tmp, suffix):
+    import os
+
+    import nibabel as nib
+
+    # nibabel chooses compression by the file name: save under the right suffix, then move
+    t2 = str(tmp) + suffix
+    try:
+        nib.save(img, t2)
+        os.replace(t2, tmp)
+    finally:
+        if os.path.exists(t2):
+            os.unlink(t2)
+
+
+# ---- DICOM ---------------------------------------------------------------------------
+
+_MR_STORAGE = "1.2.840.10008.5.1.4.1.1.4"
+_ENH_MR_STORAGE = "1.2.840.10008.5.1.4.1.1.4.1"
+
+
+def _dicom_normal(ds, where):
+    iop = getattr(ds, "ImageOrientationPatient", None)
+    if iop is None:
+        return np.array([0.0, 0.0, 1.0])
+    iop = np.asarray([float(v) for v in iop])
+    if iop.size != 6:
+        raise ScanError(f"{where}: ImageOrientationPatient must have 6 values")
+    n = np.cross(iop[:3], iop[3:])
+    return n / np.linalg.norm(n)
+
+
+def _rescale(obj, default=(1.0, 0.0)):
+    s = getattr(obj, "RescaleSlope", None)
+    i = getattr(obj, "RescaleIntercept", None)
+    return (float(s) if s is not None else default[0], float(i) if i is not None else default[1])
+
+
+def _dicom_pixels(ds, where):
+    try:
+        return ds.pixel_array
+    except Exception as exc:
+        raise ScanError(f"{where}: cannot decode DICOM pixel data ({type(exc).__name__}: {exc})") from None
 
 
 def _read_dicom(p: Path) -> Scan:
-    raise ScanError(f"{p}: DICOM reading not implemented yet")
+    import pydicom
+
+    files = [p] if p.is_file() else sorted(
+        f for f in p.iterdir() if f.is_file() and not f.name.startswith(".") and not f.name.lower().endswith(".json")
+    )
+    dsets = []
+    for f in files:
+        try:
+            dsets.append((f, pydicom.dcmread(f)))
+        except Exception as exc:
+            if p.is_file():
+                raise ScanError(f"{f}: not a readable DICOM file ({type(exc).__name__}: {exc})") from None
+            continue  # foreign files in a DICOM folder are skipped
+    dsets = [(f, d) for f, d in dsets if "PixelData" in d]
+    if not dsets:
+        raise ScanError(f"{p}: no DICOM images (files with pixel data)")
+    uids = sorted({str(getattr(d, "SeriesInstanceUID", "")) for _, d in dsets})
+    if len(uids) > 1:
+        raise ScanError(f"{p}: DICOM files from {len(uids)} different series (SeriesInstanceUID {', '.join(uids[:3])}"
+                        f"{', ...' if len(uids) > 3 else ''}); put one series per folder")
+    slices, zs, thick, spacing = [], [], [], []
+    for f, d in dsets:
+        nf = int(getattr(d, "NumberOfFrames", 1) or 1)
+        px = _dicom_pixels(d, f).astype(np.float64)
+        if nf == 1:
+            px = px[None]
+        shared = d.SharedFunctionalGroupsSequence[0] if "SharedFunctionalGroupsSequence" in d else None
+        perframe = d.PerFrameFunctionalGroupsSequence if "PerFrameFunctionalGroupsSequence" in d else None
+        normal = _dicom_normal(d, f)
+        if shared is not None and "PlaneOrientationSequence" in shared:
+            normal = _dicom_normal(shared.PlaneOrientationSequence[0], f)
+        pm = shared.PixelMeasuresSequence[0] if shared is not None and "PixelMeasuresSequence" in shared else d
+        if "PixelSpacing" not in pm:
+            raise ScanError(f"{f}: no PixelSpacing (pixel size) in the DICOM header")
+        spacing.append(tuple(float(v) for v in pm.PixelSpacing))
+        thick.append(float(getattr(pm, "SliceThickness", 0) or 0))
+        glob_rs = _rescale(d)
+        if shared is not None and "PixelValueTransformationSequence" in shared:
+            glob_rs = _rescale(shared.PixelValueTransformationSequence[0], glob_rs)
+        for i in range(nf):
+            rs = glob_rs
+            pos = getattr(d, "ImagePositionPatient", None)
+            if perframe is not None:
+                fg = perframe[i]
+                if "PlanePositionSequence" in fg:
+                    pos = fg.PlanePositionSequence[0].ImagePositionPatient
+                if "PixelValueTransformationSequence" in fg:
+                    rs = _rescale(fg.PixelValueTransformationSequence[0], rs)
+            if pos is None:
+                raise ScanError(f"{f}: no ImagePositionPatient for frame {i}; cannot place the slice")
+            zs.append(float(np.dot([float(v) for v in pos], normal)))
+            slices.append(px[i] * rs[0] + rs[1])
+    if len({s.shape for s in slices}) > 1:
+        raise ScanError(f"{p}: DICOM slices differ in size {sorted({s.shape for s in slices})}")
+    if len(set(spacing)) > 1:
+        raise ScanError(f"{p}: DICOM slices differ in PixelSpacing {sorted(set(spacing))}")
+    zs = np.asarray(zs)
+    order = np.argsort(zs, kind="stable")
+    if np.any(np.diff(zs[order]) == 0):
+        raise ScanError(f"{p}: two DICOM slices share the same position; not one 3-D scan")
+    data = np.stack(slices)[order]
+    t = thick[0] if thick[0] > 0 else (float(np.median(np.diff(zs[order]))) if zs.size > 1 else 1.0)
+    d0 = dsets[0][1]
+    meta = {"format": "dicom", "source": str(p), "SeriesInstanceUID": uids[0],
+            "SeriesDescription": str(getattr(d0, "SeriesDescription", "")),
+            "Modality": str(getattr(d0, "Modality", ""))}
+    return Scan(data, spacing[0], zs[order], t, meta)
+
+
+def _int16_slope(a):
+    lo, hi = float(a.min()), float(a.max())
+    if np.all(a == np.rint(a)) and lo >= -32768 and hi <= 32767:
+        return 1.0, 0.0
+    inter = 0.5 * (hi + lo)
+    slope = (hi - lo) / 65534.0 if hi > lo else 1.0
+    return slope, inter
+
+
+def _dicom_base(scan: Scan, series_uid, study_uid, sop_class):
+    import pydicom
+    from pydicom.dataset import Dataset, FileMetaDataset
+    from pydicom.uid import ExplicitVRLittleEndian, generate_uid
+
+    ds = Dataset()
+    ds.file_meta = FileMetaDataset()
+    ds.file_meta.TransferSyntaxUID = ExplicitVRLittleEndian
+    ds.file_meta.MediaStorageSOPClassUID = sop_class
+    sop = generate_uid()
+    ds.file_meta.MediaStorageSOPInstanceUID = sop
+    ds.SOPClassUID = sop_class
+    ds.SOPInstanceUID = sop
+    ds.Modality = "MR"
+    ds.SeriesInstanceUID = series_uid
+    ds.StudyInstanceUID = study_uid
+    ds.FrameOfReferenceUID = series_uid
+    ds.SeriesDescription = str(scan.meta.get("SeriesDescription", "granmri scan"))[:64]
+    ds.PatientName = "granmri"
+    ds.PatientID = "granmri"
+    ds.Rows, ds.Columns = scan.data.shape[1], scan.data.shape[2]
+    ds.SamplesPerPixel = 1
+    ds.PhotometricInterpretation = "MONOCHROME2"
+    ds.BitsAllocated = 16
+    ds.BitsStored = 16
+    ds.HighBit = 15
+    ds.PixelRepresentation = 1
+    ds.ImageOrientationPatient = [1, 0, 0, 0, 1, 0]
+    del pydicom
+    return ds, generate_uid
+
+
+def _fmt_ds(v):
+    """A DICOM decimal string (at most 16 characters) as close to ``v`` as possible."""
+    for prec in range(15, 0, -1):
+        s = f"{v:.{prec}g}"
+        if len(s) <= 16:
+            return s
+    return "0"
 
 
 def _write_dicom(scan: Scan, p: Path):
-    raise ScanError(f"{p}: DICOM writing not implemented yet")
+    import os
+    import shutil
+    import tempfile
+
+    from pydicom.dataset import Dataset
+    from pydicom.sequence import Sequence
+    from pydicom.uid import generate_uid
+
+    series_uid, study_uid = generate_uid(), generate_uid()
+    n = scan.n_slices
+    if p.name.lower().endswith(".dcm"):  # one multi-frame file
+        ds, _ = _dicom_base(scan, series_uid, study_uid, _ENH_MR_STORAGE)
+        ds.NumberOfFrames = n
+        slope, inter = _int16_slope(scan.data)
+        raw = np.rint((scan.data.astype(np.float64) - inter) / slope).clip(-32768, 32767).astype("<i2")
+        shared = Dataset()
+        pm = Dataset()
+        pm.PixelSpacing = [_fmt_ds(v) for v in scan.pixel_size]
+        pm.SliceThickness = _fmt_ds(scan.slice_thickness)
+        shared.PixelMeasuresSequence = Sequence([pm])
+        po = Dataset()
+        po.ImageOrientationPatient = [1, 0, 0, 0, 1, 0]
+        shared.PlaneOrientationSequence = Sequence([po])
+        pv = Dataset()
+        pv.RescaleSlope = _fmt_ds(slope)
+        pv.RescaleIntercept = _fmt_ds(inter)
+        pv.RescaleType = "US"
+        shared.PixelValueTransformationSequence = Sequence([pv])
+        ds.SharedFunctionalGroupsSequence = Sequence([shared])
+        frames = []
+        for z in scan.slice_z:
+            fg = Dataset()
+            pp = Dataset()
+            pp.ImagePositionPatient = [0, 0, _fmt_ds(z)]
+            fg.PlanePositionSequence = Sequence([pp])
+            frames.append(fg)
+        ds.PerFrameFunctionalGroupsSequence = Sequence(frames)
+        ds.PixelData = raw.tobytes()
+        return atomic_write(p, lambda tmp: ds.save_as(tmp, enforce_file_format=True))
+    # a folder of single-slice files, written in a temporary folder and renamed
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent))
+    try:
+        for i in range(n):
+            ds, _ = _dicom_base(scan, series_uid, study_uid, _MR_STORAGE)
+            a = scan.data[i].astype(np.float64)
+            slope, inter = _int16_slope(a)
+            ds.InstanceNumber = i + 1
+            ds.PixelSpacing = [_fmt_ds(v) for v in scan.pixel_size]
+            ds.SliceThickness = _fmt_ds(scan.slice_thickness)
+            ds.ImagePositionPatient = [0, 0, _fmt_ds(scan.slice_z[i])]
+            ds.SliceLocation = _fmt_ds(scan.slice_z[i])
+            ds.RescaleSlope = _fmt_ds(slope)
+            ds.RescaleIntercept = _fmt_ds(inter)
+            ds.PixelData = np.rint((a - inter) / slope).clip(-32768, 32767).astype("<i2").tobytes()
+            ds.save_as(tmp / f"slice_{i:04d}.dcm", enforce_file_format=True)
+        if p.exists():
+            old = p.with_name(f".{p.name}.old")
+            if old.exists():
+                shutil.rmtree(old)
+            os.replace(p, old)
+            os.replace(tmp, p)
+            shutil.rmtree(old)
+        else:
+            os.replace(tmp, p)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return p
+
+
+# ---- TIFF ----------------------------------------------------------------------------
+
+
+def _sidecar(p: Path):
+    for c in (p.with_suffix(".json"), p.with_name(p.name + ".json")):
+        if c.is_file():
+            return c
+    return None
+
+
+def _geometry_from(d, where):
+    try:
+        ps = [float(v) for v in d["pixel_size_mm"]]
+        sz = [float(v) for v in d["slice_z_mm"]]
+        t = float(d["slice_thickness_mm"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ScanError(f"{where}: geometry needs pixel_size_mm [row, col], slice_z_mm [...] and "
+                        f"slice_thickness_mm ({type(exc).__name__}: {exc})") from None
+    return ps, sz, t, d.get("meta", {})
 
 
 def _read_tiff(p: Path) -> Scan:
-    raise ScanError(f"{p}: TIFF reading not implemented yet")
+    import tifffile
+
+    try:
+        with tifffile.TiffFile(p) as tf:
+            arr = tf.asarray()
+            desc = tf.pages[0].description if len(tf.pages) else ""
+    except Exception as exc:
+        raise ScanError(f"{p}: cannot read TIFF ({type(exc).__name__}: {exc})") from None
+    arr = np.asarray(arr)
+    if arr.ndim == 2:
+        arr = arr[None]
+    if arr.ndim != 3:
+        raise ScanError(f"{p}: TIFF holds shape {arr.shape}; expected a stack of 2-D grey slices")
+    if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+        raise ScanError(f"{p}: TIFF contains NaN or infinite values; expected finite image values")
+    geom = None
+    if desc:
+        try:
+            d = json.loads(desc)
+            if isinstance(d, dict) and "granmri" in d:
+                geom = _geometry_from(d["granmri"], f"{p} (ImageDescription)")
+        except json.JSONDecodeError:
+            pass
+    if geom is None:
+        sc = _sidecar(p)
+        if sc is None:
+            raise ScanError(f"{p}: TIFF has no geometry (no granmri ImageDescription) and no JSON sidecar "
+                            f"{p.with_suffix('.json').name} with pixel_size_mm, slice_z_mm, slice_thickness_mm")
+        try:
+            d = json.loads(sc.read_text())
+        except json.JSONDecodeError as exc:
+            raise ScanError(f"{sc}: not valid JSON ({exc})") from None
+        geom = _geometry_from(d, str(sc))
+    ps, sz, t, meta = geom
+    if len(sz) != arr.shape[0]:
+        raise ScanError(f"{p}: {arr.shape[0]} slices but geometry gives {len(sz)} slice heights")
+    meta = dict(meta)
+    meta.update(format="tiff", file=str(p))
+    return Scan(arr.astype(np.float32), ps, sz, t, meta)
 
 
-def _write_tiff(scan: Scan, p: Path):
-    raise ScanError(f"{p}: TIFF writing not implemented yet")
+def _write_tiff(scan: Scan, p: Path, *, sidecar=False):
+    import tifffile
+
+    geom = {"pixel_size_mm": list(scan.pixel_size), "slice_z_mm": scan.slice_z.tolist(),
+            "slice_thickness_mm": scan.slice_thickness}
+    desc = json.dumps({"granmri": geom})
+
+    def w(tmp):
+        tifffile.imwrite(tmp, scan.data, description=desc, metadata=None, photometric="minisblack")
+
+    out = atomic_write(p, w)
+    if sidecar:
+        atomic_write(p.with_suffix(".json"), lambda tmp: Path(tmp).write_text(json.dumps(geom, indent=1)))
+    return out
 
 
 # --------------------------------------------------------------------------------------
