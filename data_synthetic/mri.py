@@ -753,7 +753,7 @@ def plot_preview(scan_image, truth_slice, *, pixel_size, walls_px=None, title=""
 
 
 def make_dataset(field, scene, out, *, fmt="npz", seed=0, n_scans=20, progress=True,
-                 npz_dtype=None, truth_name="truth.csv", preview_scan=0, **params):
+                 npz_dtype=None, npz_quantum=None, truth_name="truth.csv", preview_scan=0, **params):
     """Render a synthetic MRI dataset folder with its truth.
 
     Writes into ``out``: one scan per step (``scan_000.<ext>``, ... in ``fmt``),
@@ -782,6 +782,9 @@ def make_dataset(field, scene, out, *, fmt="npz", seed=0, n_scans=20, progress=T
     npz_dtype : str, optional
         With ``fmt="npz"``: "uint8"/"uint16" quantises the stored images
         (slope/offset kept) to make a small dataset.
+    npz_quantum : float, optional
+        With ``npz_dtype``: the quantisation step in units of the noise sigma
+        (for example 0.5; adds sigma * quantum / sqrt(12) of rounding noise).
     **params
         Further :class:`Acquisition` fields.
 
@@ -818,7 +821,8 @@ def make_dataset(field, scene, out, *, fmt="npz", seed=0, n_scans=20, progress=T
         data = _render_scan(pos[k], diam, acq, geo, rng, sigma)
         scan = Scan(data, ps, geo["slice_z"], geo["t"], {"scan": k, "synthetic": True, "seed": int(seed)})
         if fmt == "npz":
-            _write_npz(scan, out / names[k], dtype=npz_dtype)
+            _write_npz(scan, out / names[k], dtype=npz_dtype,
+                       quantum=None if npz_quantum is None else npz_quantum * sigma)
         else:
             write_scan(scan, out / names[k], format=fmt)
         if k == preview_scan:
@@ -828,11 +832,10 @@ def make_dataset(field, scene, out, *, fmt="npz", seed=0, n_scans=20, progress=T
     meta["truth"] = truth_name
     write_experiment(out, step_mm=acq.step, x_axis=acq.x_axis, walls_px=_walls(geo, acq),
                      slice_z_mm=geo["slice_z"], scans=names, meta=meta)
-    tr = truth.copy()
-    for c in ("x", "y", "z", "x_px", "y_px", "dx_true", "D_true", "diameter", "size"):
-        tr[c] = tr[c].round(5)
-    for c in ("mass", "signal"):
-        tr[c] = tr[c].round(2)
+    tr = truth.copy()  # rounded to 0.1 um, 1e-3 px, 1e-5 in D: far below any measurement error
+    for c, dec in (("x", 4), ("y", 4), ("z", 4), ("dx_true", 5), ("D_true", 5), ("diameter", 4),
+                   ("x_px", 3), ("y_px", 3), ("size", 3), ("mass", 0), ("signal", 1)):
+        tr[c] = tr[c].round(dec)
     atomic_write(out / truth_name, lambda tmp: tr.to_csv(tmp, index=False,
                                                          compression="gzip" if truth_name.endswith(".gz") else None))
     save_field(field, out / "field.nc")

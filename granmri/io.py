@@ -410,9 +410,14 @@ def _read_npz(p: Path) -> Scan:
         raise ScanError(f"{p}: not a readable npz scan ({type(exc).__name__}: {exc})") from None
 
 
-def _write_npz(scan: Scan, p: Path, *, dtype=None):
-    """Write ``scan`` as a compressed npz.  ``dtype`` = "uint8"/"uint16" quantises the
-    data with a slope/offset (stored as ``data_slope``/``data_offset``)."""
+def _write_npz(scan: Scan, p: Path, *, dtype=None, quantum=None):
+    """Write ``scan`` as a compressed npz.
+
+    ``dtype`` = "uint8"/"uint16" quantises the data, stored as ``data_slope`` and
+    ``data_offset`` (value = stored * slope + offset): with ``quantum=None`` the
+    data range is spread over the integer range; with ``quantum`` (image units)
+    the slope is ``quantum``, the offset 0 and larger values are clipped (small
+    files when the noise is a few quanta)."""
     arrays = dict(
         pixel_size=np.asarray(scan.pixel_size, dtype=float),
         slice_z=np.asarray(scan.slice_z, dtype=float),
@@ -423,8 +428,11 @@ def _write_npz(scan: Scan, p: Path, *, dtype=None):
         arrays["data"] = scan.data
     else:
         info = np.iinfo(dtype)
-        lo, hi = float(scan.data.min()), float(scan.data.max())
-        slope = (hi - lo) / (info.max - 0) if hi > lo else 1.0
+        if quantum is None:
+            lo, hi = float(scan.data.min()), float(scan.data.max())
+            slope = (hi - lo) / (info.max - 0) if hi > lo else 1.0
+        else:
+            lo, slope = 0.0, float(quantum)
         q = np.rint((scan.data - lo) / slope).clip(0, info.max).astype(dtype)
         arrays.update(data=q, data_slope=np.asarray(slope, dtype=np.float32), data_offset=np.asarray(lo, dtype=np.float32))
 

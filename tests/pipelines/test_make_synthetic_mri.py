@@ -1,0 +1,66 @@
+"""make_synthetic.py --mri: a rendered dataset folder that read_series reads, with its truth."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from granmri.fields import load_field, make_field, save_field
+from granmri.io import read_scan, read_series
+from granmri.profiles import erf_step
+
+ROOT = Path(__file__).resolve().parents[2]
+PROG = ROOT / "pipelines" / "make_synthetic.py"
+
+
+@pytest.fixture(scope="module")
+def field_file(tmp_path_factory):
+    from model import load_scene
+
+    scene = load_scene("open_y066")
+    y = np.linspace(0, scene.width, 81)
+    z = np.linspace(0, scene.height, 69)
+    D = erf_step(y[None, :], (20 + 6.0 * z / scene.height)[:, None], (0.8 + 0.08 * z)[:, None])
+    p = tmp_path_factory.mktemp("field") / "erf.nc"
+    save_field(make_field(y, z, D, source="test erf", scene=scene), p)
+    return p
+
+
+def _run(*args):
+    return subprocess.run([sys.executable, str(PROG), *map(str, args)], capture_output=True, text=True, cwd=ROOT,
+                          env={"MPLBACKEND": "Agg", "NUMBA_CACHE_DIR": str(ROOT / ".numba_cache"), "PATH": "/usr/bin:/bin"})
+
+
+@pytest.mark.parametrize("fmt", ["npz", "paravision"])
+def test_make_synthetic_mri_dataset(tmp_path, field_file, fmt):
+    out = tmp_path / "ds"
+    r = _run("open_y066", "--mri", "--field", field_file, "--format", fmt, "--scans", 2, "--seed", 7, "-o", out)
+    assert r.returncode == 0, r.stderr
+    assert "2 " + fmt + " scans of 42 slices" in r.stdout
+    for f in ("experiment.toml", "truth.csv", "field.nc", "preview.png"):
+        assert (out / f).is_file(), f
+    ser = read_series(out)
+    assert len(ser) == 2 and ser.step == 2.5 and ser.slice_z.size == 42
+    assert ser.meta["seed"] == 7 and ser.meta["scene"] == "open_y066"
+    scan = ser.load(1)
+    assert scan.shape == (42, 263, 256) and scan.pixel_size == pytest.approx((0.156, 0.156))
+    truth = pd.read_csv(out / "truth.csv")
+    assert {"x", "y", "z", "x_px", "y_px", "slice", "scan", "frame", "particle", "dx_true", "D_true"} <= set(truth)
+    # full height: tracers in every slice, 40 x 40 x 0.8 mm / 8 mm^3 = 160 centres per slice
+    per_slice = truth[truth.scan == 0].groupby("slice").size()
+    assert per_slice.size == 42 and abs(per_slice.iloc[1:-1].mean() - 160 * 39.25 / 40) < 3 * np.sqrt(160 / 40)
+    # the truth sits on bright pixels of the written scans
+    t1 = truth[(truth.scan == 1) & (truth.signal > 600)]
+    vals = scan.data[t1.slice, np.rint(t1.y_px).astype(int), np.rint(t1.x_px).clip(0, 255).astype(int)]
+    assert np.median(vals) > 10 * ser.meta["noise_sigma"]
+    # the field is stored with the data
+    assert load_field(out / "field.nc")["D"].shape == load_field(field_file)["D"].shape
+
+
+def test_make_synthetic_mri_bad_input(tmp_path):
+    r = _run("open_y066", "--mri", "--field", tmp_path / "nope.nc", "-o", tmp_path / "ds")
+    assert r.returncode == 2 and "nope.nc" in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
