@@ -233,7 +233,9 @@ def field_rms_difference(a, b):
     n : int
         Number of cells compared.
     """
-    bi = b["D"].interp(y=a["y"], z=a["z"])
+    same = (a["y"].size == b["y"].size and a["z"].size == b["z"].size
+            and np.allclose(a["y"], b["y"]) and np.allclose(a["z"], b["z"]))
+    bi = b["D"].assign_coords(y=a["y"], z=a["z"]) if same else b["D"].interp(y=a["y"], z=a["z"])
     diff = (a["D"] - bi).values
     ok = np.isfinite(diff)
     if not ok.any():

@@ -547,8 +547,22 @@ class Scene:
         shape = np.broadcast(y, z).shape
         if self.pressure == "uniform":
             return np.ones(shape)
+        kinds = {k for k, _ in self.boundary_lines()}
+        if kinds <= {"h"}:  # material depends on z only: p is piecewise linear in z
+            zb, pb = self._pressure_profile_z
+            return np.interp(np.clip(z, 0.0, self.height), zb, pb) * np.ones(shape)
+        if kinds <= {"v"}:  # material depends on y only: p linear in z in each column
+            rho = self.density_values[self.material_index(y, np.zeros_like(y))]
+            return self.top_pressure + rho * (self.height - np.clip(z, 0.0, self.height)) * np.ones(shape)
         yb, zb = np.broadcast_arrays(y, z)
         return (self.top_pressure + self.column_weight(yb.ravel(), zb.ravel())).reshape(shape)
+
+    @cached_property
+    def _pressure_profile_z(self):
+        zb = np.unique(np.clip([0.0, self.height] + [v for k, v in self.boundary_lines() if k == "h"],
+                               0.0, self.height))
+        pb = self.top_pressure + self.column_weight(np.full(zb.size, 0.5 * self.width), zb)
+        return zb, pb
 
     def tau_at(self, y, z):
         """Local shear strength mu * p at (y, z)."""

@@ -18,7 +18,7 @@ from granmri.cli import run_cli  # noqa: E402
 
 
 def narrow_band_demo(out: Path):
-    from model.analytic import paper_figures
+    from model.report import paper_figures
 
     paper_figures(out / "narrow_band")
 

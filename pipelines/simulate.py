@@ -41,7 +41,7 @@ def parse(argv):
 
 
 def run_narrow_band(scene, args, out: Path):
-    from model.analytic import narrow_band_report
+    from model.report import narrow_band_report
 
     line = narrow_band_report(scene, out, resolution=args.resolution)
     print(f"simulate.py: {line}")

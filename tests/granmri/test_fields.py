@@ -1,0 +1,102 @@
+"""The displacement-field container: build, validate, save, load, plot."""
+
+import json
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from granmri.fields import FieldError, field_rms_difference, load_field, make_field, plot_field, save_field
+
+
+def small_field():
+    y = np.linspace(0.5, 44.5, 45)
+    z = np.linspace(0.5, 39.5, 40)
+    D = np.clip((y[None, :] - 20) / 5 + 0 * z[:, None], 0, 1)
+    D[0, 0] = np.nan
+    return make_field(y, z, D, np.full(D.shape, 0.01), np.full(D.shape, 7), source="unit test",
+                      history="made", scene={"name": "x"}, band_density=np.zeros(D.shape))
+
+
+def test_round_trip(tmp_path):
+    ds = small_field()
+    p = save_field(ds, tmp_path / "f.nc")
+    back = load_field(p)
+    assert np.array_equal(back["D"].values, ds["D"].values, equal_nan=True)
+    assert np.array_equal(back["y"].values, ds["y"].values)
+    assert back["count"].dtype == np.int64 and int(back["count"].max()) == 7
+    assert json.loads(back.attrs["scene"]) == {"name": "x"}
+    assert "band_density" in back
+    assert not list(tmp_path.glob(".*tmp"))  # no temporary left
+
+
+def test_save_is_atomic_on_failure(tmp_path, monkeypatch):
+    ds = small_field()
+    target = tmp_path / "f.nc"
+    target.write_bytes(b"old")
+
+    def boom(self, path, **kw):
+        open(path, "wb").write(b"partial")
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(xr.Dataset, "to_netcdf", boom)
+    with pytest.raises(RuntimeError):
+        save_field(ds, target)
+    assert target.read_bytes() == b"old"
+    assert list(tmp_path.iterdir()) == [target]
+
+
+def test_load_rejects_non_field_files(tmp_path):
+    txt = tmp_path / "notes.nc"
+    txt.write_text("hello")
+    with pytest.raises(FieldError, match="notes.nc.*not a NetCDF"):
+        load_field(txt)
+    with pytest.raises(FileNotFoundError, match="missing.nc"):
+        load_field(tmp_path / "missing.nc")
+
+
+def test_load_names_missing_variable(tmp_path):
+    ds = small_field().drop_vars("D_sem")
+    p = tmp_path / "nosem.nc"
+    ds.to_netcdf(p, engine="scipy")
+    with pytest.raises(FieldError, match="nosem.nc.*D_sem"):
+        load_field(p)
+
+
+def test_load_names_wrong_dims(tmp_path):
+    ds = small_field()
+    ds["D"] = ds["D"].transpose("y", "z")
+    p = tmp_path / "dims.nc"
+    ds.to_netcdf(p, engine="scipy")
+    with pytest.raises(FieldError, match="dims.nc.*'D'.*dims"):
+        load_field(p)
+
+
+def test_load_names_non_ascending(tmp_path):
+    ds = small_field().isel(y=slice(None, None, -1))
+    p = tmp_path / "desc.nc"
+    ds.to_netcdf(p, engine="scipy")
+    with pytest.raises(FieldError, match="desc.nc.*'y' is not strictly ascending"):
+        load_field(p)
+
+
+def test_rms_difference():
+    a = small_field()
+    b = a.copy(deep=True)
+    b["D"] = b["D"] + 0.1
+    rms, n = field_rms_difference(a, b)
+    assert rms == pytest.approx(0.1)
+    assert n == a["D"].size - 1
+
+
+def test_plot_field_draws_interfaces():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from model import load_scene
+
+    ax = plot_field(small_field(), scene=load_scene("closed_h10"))
+    assert ax.get_xlabel() == "y (mm)"
+    assert len(ax.collections) >= 2  # the map and the interface contour
+    # the colour bar spans D = 0..1
+    assert ax.collections[0].get_clim() == (0.0, 1.0)

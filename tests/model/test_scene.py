@@ -1,0 +1,197 @@
+"""Scenes: loading, round trip, validation rules (one test per rule), physics helpers."""
+
+import math
+
+import numpy as np
+import pytest
+
+from model import Scene, SceneError, list_scenes, load_scene
+
+BASE = {
+    "name": "t",
+    "cell": "closed",
+    "width": 45.0,
+    "height": 40.0,
+    "pressure": "hydrostatic",
+    "load": 3.0,
+    "materials": {
+        "corundum": {"mu": 0.6544, "density": 2.0, "grain": 0.33, "a_over_d": 0.11},
+        "glass": {"mu": 0.4020, "density": 1.5, "grain": 0.48, "a_over_d": 0.42},
+    },
+    "layers": [{"material": "corundum", "below": 10.0}, {"material": "glass"}],
+}
+
+
+def make(**kw):
+    import copy
+
+    d = copy.deepcopy(BASE)
+    d.update(kw)
+    return d
+
+
+def test_shipped_scenes_load_and_round_trip():
+    names = list_scenes()
+    for want in ["closed_h05", "closed_h08", "closed_h10", "closed_h11", "closed_h125", "closed_h14",
+                 "open_y030", "open_y066", "open_y094", "split_glass", "split_corundum",
+                 "refraction_tilted", "gedanken_reflection"]:
+        assert want in names
+    for n in names:
+        s = load_scene(n)
+        assert Scene.from_dict(s.to_dict()) == s
+
+
+def test_paper_geometry_of_shipped_scenes():
+    s = load_scene("closed_h125")
+    assert (s.width, s.height, s.load) == (45.0, 40.0, 3.0)
+    assert s.material_names[s.material_index(10.0, 12.4)] == "corundum"
+    assert s.material_names[s.material_index(10.0, 12.5)] == "glass"
+    o = load_scene("open_y094")
+    assert (o.width, o.height, o.split, o.load) == (40.0, 34.0, 20.0, 0.0)
+    assert o.material_names[o.material_index(29.3, 5.0)] == "corundum"
+    assert o.material_names[o.material_index(29.4, 5.0)] == "glass"
+
+
+def test_hydrostatic_pressure_values():
+    s = Scene.from_dict(BASE)
+    # mean column weight: 10 mm of corundum (2.0) + 30 mm of glass (1.5) = 65; load 3 -> 195
+    assert s.top_pressure == pytest.approx(195.0)
+    assert s.pressure_at(5.0, 40.0) == pytest.approx(195.0)
+    assert s.pressure_at(5.0, 10.0) == pytest.approx(195.0 + 45.0)
+    assert s.pressure_at(5.0, 0.0) == pytest.approx(195.0 + 65.0)
+    o = load_scene("open_y066")
+    assert o.pressure_at(10.0, 34.0) == 0.0  # free surface
+    assert o.pressure_at(10.0, 0.0) == pytest.approx(2.0 * 34)
+    assert o.pressure_at(30.0, 0.0) == pytest.approx(1.5 * 34)
+
+
+def test_general_column_weight_matches_fast_paths():
+    rng = np.random.default_rng(1)
+    y, z = rng.uniform(0, 45, 200), rng.uniform(0, 40, 200)
+    s = Scene.from_dict(BASE)
+    assert np.allclose(s.pressure_at(y, z), s.top_pressure + s.column_weight(y, z))
+
+
+def test_segment_strength_exact_split_at_interface():
+    s = Scene.from_dict(make(pressure="uniform", load=0.0))
+    # vertical segment from z=5 to z=15 crosses the interface at 10: 5 mm of each
+    v = s.segment_strength([[3.0, 5.0]], [[3.0, 15.0]])[0]
+    assert v == pytest.approx(5 * 0.6544 + 5 * 0.4020, rel=1e-12)
+    h = Scene.from_dict(BASE)
+    # hydrostatic: integral of mu * p, p linear in z in each layer
+    v = h.segment_strength([[3.0, 5.0]], [[3.0, 15.0]])[0]
+    p = lambda z: h.pressure_at(3.0, z)  # noqa: E731
+    want = 0.6544 * 5 * p(7.5) + 0.4020 * 5 * p(12.5)
+    assert v == pytest.approx(want, rel=1e-12)
+
+
+def test_polygon_layer():
+    s = load_scene("refraction_tilted")
+    assert s.material_names[s.material_index(40.0, 5.0)] == "corundum"
+    assert s.material_names[s.material_index(5.0, 30.0)] == "glass"
+
+
+@pytest.mark.parametrize(
+    "change, key",
+    [
+        (dict(colour=1), "colour"),
+        (dict(materials={"corundum": {"mu": 0.6, "hardness": 3}}, layers=[{"material": "corundum"}]), "hardness"),
+        (dict(layers=[{"material": "corundum", "below": 10.0, "thickness": 2}, {"material": "glass"}]), "thickness"),
+        (dict(band={"start": [0, 0], "middle": [1, 1]}), "band.middle"),
+    ],
+)
+def test_unknown_keys_named(change, key):
+    with pytest.raises(SceneError, match=key):
+        Scene.from_dict(make(**change))
+
+
+def test_missing_materials_named():
+    d = make()
+    del d["materials"]
+    with pytest.raises(SceneError, match="materials"):
+        Scene.from_dict(d)
+    with pytest.raises(SceneError, match="materials"):
+        Scene.from_dict(make(materials={}))
+
+
+def test_layer_with_undefined_material_named():
+    with pytest.raises(SceneError, match=r"layers\[1\].material.*sand"):
+        Scene.from_dict(make(layers=[{"material": "corundum", "below": 5.0}, {"material": "sand"}]))
+
+
+@pytest.mark.parametrize("mu", [0.0, -0.3])
+def test_nonpositive_mu_named(mu):
+    d = make()
+    d["materials"]["glass"]["mu"] = mu
+    with pytest.raises(SceneError, match="materials.glass.mu"):
+        Scene.from_dict(d)
+
+
+@pytest.mark.parametrize("key", ["width", "load"])
+def test_nonfinite_numbers_named(key):
+    with pytest.raises(SceneError, match=key):
+        Scene.from_dict(make(**{key: math.nan}))
+    with pytest.raises(SceneError, match=key):
+        Scene.from_dict(make(**{key: math.inf}))
+
+
+def test_nonfinite_material_number_named():
+    d = make()
+    d["materials"]["corundum"]["density"] = math.nan
+    with pytest.raises(SceneError, match="materials.corundum.density"):
+        Scene.from_dict(d)
+
+
+def test_negative_load_named():
+    with pytest.raises(SceneError, match="load"):
+        Scene.from_dict(make(load=-1.0))
+
+
+def test_split_outside_cell_named():
+    with pytest.raises(SceneError, match="split"):
+        Scene.from_dict(make(cell="open", split=50.0))
+    with pytest.raises(SceneError, match="split"):
+        Scene.from_dict(make(cell="open", split=0.0))
+
+
+def test_band_end_outside_or_inside_cell_named():
+    with pytest.raises(SceneError, match="band.start"):
+        Scene.from_dict(make(band={"start": [-1.0, 0.0]}))
+    with pytest.raises(SceneError, match="band.end"):
+        Scene.from_dict(make(band={"end": [20.0, 20.0]}))  # interior, not on the boundary
+
+
+def test_self_intersecting_polygon_named():
+    bow = [[0, 0], [10, 10], [10, 0], [0, 10]]
+    with pytest.raises(SceneError, match=r"layers\[0\].polygon.*self-intersects"):
+        Scene.from_dict(make(layers=[{"material": "corundum", "polygon": bow}, {"material": "glass"}]))
+
+
+def test_point_without_layer_named():
+    with pytest.raises(SceneError, match="belongs to no layer"):
+        Scene.from_dict(make(layers=[{"material": "corundum", "below": 10.0}]))
+
+
+def test_load_scene_file_errors_name_file(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = 'x'\ncell = 'closed'\nwidth = 45\nheight = 40\nwobble = 1\n"
+                   "[materials.a]\nmu = 0.5\n[[layers]]\nmaterial = 'a'\n")
+    with pytest.raises(SceneError, match=r"bad.toml.*wobble"):
+        load_scene(bad)
+    broken = tmp_path / "broken.toml"
+    broken.write_text("name = \n")
+    with pytest.raises(SceneError, match="broken.toml.*TOML"):
+        load_scene(broken)
+    nanfile = tmp_path / "nan.toml"
+    nanfile.write_text("name = 'x'\ncell = 'closed'\nwidth = nan\nheight = 40\n"
+                       "[materials.a]\nmu = 0.5\n[[layers]]\nmaterial = 'a'\n")
+    with pytest.raises(SceneError, match=r"nan.toml.*width"):
+        load_scene(nanfile)
+    with pytest.raises(FileNotFoundError, match="nope.toml"):
+        load_scene(tmp_path / "nope.toml")
+
+
+def test_scene_is_frozen():
+    s = Scene.from_dict(BASE)
+    with pytest.raises(Exception):
+        s.width = 3.0
