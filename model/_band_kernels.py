@@ -1,0 +1,312 @@
+"""Numba kernels of the weakest band: an exact bucket shortest-path search (Dial's
+circular buckets, label-correcting inside a bucket, multi-target early stop; faster
+than binary, 4-ary, lazy and radix heaps and bidirectional search on these meshes,
+see benchmarks/bench_band.py), the counter-based random numbers R of a realization, and the
+batch kernel that runs many realizations in parallel (nogil, one heap per thread) and
+rasterizes each band.  Plain arrays and scalars only; tested against
+``scipy.sparse.csgraph.dijkstra`` and pure-numpy rasterization in tests/model.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_S30 = np.uint64(30)
+_S27 = np.uint64(27)
+_S31 = np.uint64(31)
+_S11 = np.uint64(11)
+_INV53 = 1.0 / 9007199254740992.0  # 2**-53
+
+
+@njit(cache=True, inline="always")
+def u01(key, e):
+    """Uniform number in (0, 1) for bond ``e`` of the realization with ``key``
+    (SplitMix64 stream position e+1 from key)."""
+    z = key + (np.uint64(e) + np.uint64(1)) * _GOLDEN
+    z = (z ^ (z >> _S30)) * _M1
+    z = (z ^ (z >> _S27)) * _M2
+    z = z ^ (z >> _S31)
+    return (np.float64(z >> _S11) + 0.5) * _INV53
+
+
+@njit(cache=True)
+def hashed_uniforms(key, n):
+    """The n numbers u01(key, 0..n-1)."""
+    out = np.empty(n)
+    for e in range(n):
+        out[e] = u01(key, e)
+    return out
+
+
+@njit(cache=True)
+def bucket_dijkstra(indptr, indices, edge_of, wbase, R, key, use_hash, source, is_target,
+                    delta, nbuckets, dist, pred, bnext, bprev, bslot, heads):
+    """Shortest path from ``source`` to the nearest node with ``is_target``: a
+    label-correcting bucket search (Dial's buckets of width ``delta``, circular, with
+    re-scans inside a bucket; exact: every distance is final when its bucket is done).
+
+    Bond weight per CSR entry j: ``wbase[j] * R[edge_of[j]]`` (``use_hash`` False) or
+    ``wbase[j] * u01(key, edge_of[j])``.  ``nbuckets`` must be a power of two above max(wbase)/delta + 1.
+    Work arrays of length n: dist (float64), pred, bnext, bprev, bslot (int32); heads
+    (int32, nbuckets).  Returns the target reached, or -1.
+    """
+    n = dist.shape[0]
+    for v in range(n):
+        dist[v] = np.inf
+        pred[v] = -1
+        bslot[v] = -1
+    for b in range(nbuckets):
+        heads[b] = -1
+    inv = 1.0 / delta
+    mask = nbuckets - 1
+    dist[source] = 0.0
+    heads[0] = source
+    bnext[source] = -1
+    bprev[source] = -1
+    bslot[source] = 0
+    count = 1
+    cur = 0
+    best = np.inf
+    bt = -1
+    if is_target[source]:
+        return source
+    while count > 0:
+        slot = cur & mask
+        while heads[slot] != -1:
+            u = heads[slot]
+            nx = bnext[u]
+            heads[slot] = nx
+            if nx != -1:
+                bprev[nx] = -1
+            bslot[u] = -1
+            count -= 1
+            du = dist[u]
+            for j in range(indptr[u], indptr[u + 1]):
+                v = indices[j]
+                if use_hash:
+                    w = wbase[j] * u01(key, edge_of[j])
+                else:
+                    w = wbase[j] * R[edge_of[j]]
+                nd = du + w
+                if nd < dist[v]:
+                    dist[v] = nd
+                    pred[v] = u
+                    if is_target[v]:
+                        if nd < best:
+                            best = nd
+                            bt = v
+                        continue   # a target is never expanded
+                    ns = int(nd * inv) & mask
+                    os_ = bslot[v]
+                    if os_ != ns:
+                        if os_ != -1:
+                            pn = bprev[v]
+                            nn = bnext[v]
+                            if pn != -1:
+                                bnext[pn] = nn
+                            else:
+                                heads[os_] = nn
+                            if nn != -1:
+                                bprev[nn] = pn
+                        else:
+                            count += 1
+                        h = heads[ns]
+                        bnext[v] = h
+                        bprev[v] = -1
+                        if h != -1:
+                            bprev[h] = v
+                        heads[ns] = v
+                        bslot[v] = ns
+        if best < (cur + 1) * delta:
+            return bt
+        cur += 1
+    return bt
+
+
+@njit(cache=True)
+def walk_path(pred, target, out):
+    """Nodes from the source to ``target`` (following ``pred``) into ``out``; returns
+    their number."""
+    m = 0
+    v = target
+    while v >= 0:
+        out[m] = v
+        m += 1
+        v = pred[v]
+    # reverse
+    for i in range(m // 2):
+        t = out[i]
+        out[i] = out[m - 1 - i]
+        out[m - 1 - i] = t
+    return m
+
+
+@njit(cache=True)
+def fill_polygon(py, pz, m, gy, ny, gz, nz, flip, acc):
+    """Add 1 to ``acc[j, k]`` for every cell centre ((k + 1/2) gy, (j + 1/2) gz) inside
+    the closed polygon (py[:m], pz[:m]) (even-odd rule; ``flip`` is an (nz, ny + 1)
+    uint8 scratch array of zeros, left zeroed)."""
+    for i in range(m):
+        ya = py[i]
+        za = pz[i]
+        i2 = i + 1 if i + 1 < m else 0
+        yb = py[i2]
+        zb = pz[i2]
+        if za == zb:
+            continue
+        zlo = min(za, zb)
+        zhi = max(za, zb)
+        j0 = int(np.ceil(zlo / gz - 0.5))
+        j1 = int(np.ceil(zhi / gz - 0.5))  # rows j0..j1-1 have zlo <= zc < zhi
+        if j0 < 0:
+            j0 = 0
+        if j1 > nz:
+            j1 = nz
+        for j in range(j0, j1):
+            zc = (j + 0.5) * gz
+            yc = ya + (zc - za) * (yb - ya) / (zb - za)
+            k0 = int(np.floor(yc / gy - 0.5)) + 1
+            if k0 < 0:
+                k0 = 0
+            if k0 > ny:
+                k0 = ny
+            flip[j, k0] ^= 1
+    for j in range(nz):
+        p = 0
+        for k in range(ny):
+            p ^= flip[j, k]
+            flip[j, k] = 0
+            acc[j, k] += p
+        flip[j, ny] = 0
+
+
+@njit(cache=True)
+def mark_band(py, pz, m, gy, ny, gz, nz, stamp, tag, acc):
+    """Add 1 to ``acc[j, k]`` once for every cell the polyline (py[:m], pz[:m]) passes
+    through (``stamp`` holds the last ``tag`` that marked a cell)."""
+    step = 0.25 * min(gy, gz)
+    for i in range(m - 1):
+        ya = py[i]
+        za = pz[i]
+        dy = py[i + 1] - ya
+        dz = pz[i + 1] - za
+        L = np.sqrt(dy * dy + dz * dz)
+        ns = int(L / step) + 1
+        for s in range(ns + 1):
+            t = s / ns
+            k = int((ya + t * dy) / gy)
+            j = int((za + t * dz) / gz)
+            if k >= ny:
+                k = ny - 1
+            if j >= nz:
+                j = nz - 1
+            if k < 0:
+                k = 0
+            if j < 0:
+                j = 0
+            if stamp[j, k] != tag:
+                stamp[j, k] = tag
+                acc[j, k] += 1
+
+
+@njit(cache=True)
+def _run_chunk(c, points, indptr, indices, edge_of, wbase, source, is_target, delta, nbuckets,
+               keys, tags, corners_y, corners_z, gy, ny, gz, nz, nchunks,
+               D_acc, B_acc, strength, zmax, yend, zend, length, npath):
+    n = points.shape[0]
+    nr = keys.shape[0]
+    nc = corners_y.shape[0]
+    dummyR = np.empty(0)
+    dist = np.empty(n)
+    pred = np.empty(n, dtype=np.int32)
+    bn = np.empty(n, dtype=np.int32)
+    bp = np.empty(n, dtype=np.int32)
+    bs = np.empty(n, dtype=np.int32)
+    heads = np.empty(nbuckets, dtype=np.int32)
+    path = np.empty(n, dtype=np.int32)
+    py = np.empty(n + nc)
+    pz = np.empty(n + nc)
+    flip = np.zeros((nz, ny + 1), dtype=np.uint8)
+    stamp = np.full((nz, ny), -1, dtype=np.int64)
+    lo = (c * nr) // nchunks
+    hi = ((c + 1) * nr) // nchunks
+    for r in range(lo, hi):
+        t = bucket_dijkstra(indptr, indices, edge_of, wbase, dummyR, keys[r], True, source,
+                            is_target, delta, nbuckets, dist, pred, bn, bp, bs, heads)
+        if t < 0:
+            npath[r] = -1
+            strength[r] = np.inf
+            zmax[r] = np.nan
+            yend[r] = np.nan
+            zend[r] = np.nan
+            length[r] = np.nan
+            continue
+        m = walk_path(pred, t, path)
+        zm = -np.inf
+        L = 0.0
+        for i in range(m):
+            py[i] = points[path[i], 0]
+            pz[i] = points[path[i], 1]
+            if pz[i] > zm:
+                zm = pz[i]
+            if i > 0:
+                L += np.sqrt((py[i] - py[i - 1]) ** 2 + (pz[i] - pz[i - 1]) ** 2)
+        strength[r] = dist[t]
+        zmax[r] = zm
+        yend[r] = py[m - 1]
+        zend[r] = pz[m - 1]
+        length[r] = L
+        npath[r] = m
+        mark_band(py, pz, m, gy, ny, gz, nz, stamp, tags[r], B_acc[c])
+        for i in range(nc):
+            py[m + i] = corners_y[i]
+            pz[m + i] = corners_z[i]
+        fill_polygon(py, pz, m + nc, gy, ny, gz, nz, flip, D_acc[c])
+
+
+@njit(cache=True)
+def _outputs(nr, nz, ny, nchunks):
+    D_acc = np.zeros((nchunks, nz, ny), dtype=np.int64)
+    B_acc = np.zeros((nchunks, nz, ny), dtype=np.int64)
+    stats = np.empty((5, nr))
+    npath = np.empty(nr, dtype=np.int64)
+    return D_acc, B_acc, stats, npath
+
+
+@njit(cache=True, parallel=True)
+def run_batch(points, indptr, indices, edge_of, wbase, source, is_target, delta, nbuckets,
+              keys, tags, corners_y, corners_z, gy, ny, gz, nz, nchunks):
+    """Weakest bands of the realizations with ``keys`` (one uint64 each; ``tags``: their
+    unique int64 indices) in ``nchunks`` parallel chunks (one work set per chunk), each
+    band rasterized on the (nz, ny) grid of cells gz x gy mm.
+
+    ``corners_*`` are the boundary corners walked from the band's end back to its start
+    around the moving part.  Returns ``D_acc`` and ``B_acc`` ((nchunks, nz, ny) int64
+    counts of "inside the moving part" and "crossed by the band"), ``stats`` (5, nr):
+    strength, z_max, y_end, z_end and length (mm) of each band, and ``npath`` (number of
+    path nodes; -1 where the target cannot be reached).
+    """
+    nr = keys.shape[0]
+    D_acc, B_acc, stats, npath = _outputs(nr, nz, ny, nchunks)
+    for c in prange(nchunks):
+        _run_chunk(c, points, indptr, indices, edge_of, wbase, source, is_target, delta, nbuckets,
+                   keys, tags, corners_y, corners_z, gy, ny, gz, nz, nchunks,
+                   D_acc, B_acc, stats[0], stats[1], stats[2], stats[3], stats[4], npath)
+    return D_acc, B_acc, stats, npath
+
+
+@njit(cache=True)
+def run_batch_serial(points, indptr, indices, edge_of, wbase, source, is_target, delta, nbuckets,
+                     keys, tags, corners_y, corners_z, gy, ny, gz, nz, nchunks):
+    """:func:`run_batch` on the calling thread only (for dask workers and workers=1)."""
+    nr = keys.shape[0]
+    D_acc, B_acc, stats, npath = _outputs(nr, nz, ny, nchunks)
+    for c in range(nchunks):
+        _run_chunk(c, points, indptr, indices, edge_of, wbase, source, is_target, delta, nbuckets,
+                   keys, tags, corners_y, corners_z, gy, ny, gz, nz, nchunks,
+                   D_acc, B_acc, stats[0], stats[1], stats[2], stats[3], stats[4], npath)
+    return D_acc, B_acc, stats, npath
