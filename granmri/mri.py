@@ -19,9 +19,10 @@ import numpy as np
 import pandas as pd
 
 from granmri.fields import make_field
-from granmri.tracers import PAPER_TRACER_MM, link, locate_series
+from granmri.tracers import PAPER_TRACER_MM, _fill_table, link, locate_series
 
-__all__ = ["Grid", "link_displacements", "displacement_field", "MRIResult", "analyze"]
+__all__ = ["Grid", "link_displacements", "displacement_field", "MRIResult", "analyze", "save_analysis",
+           "zone_summary", "plot_profiles", "plot_slice_tracks", "plot_subpixel_histogram"]
 
 
 @dataclass(frozen=True)
@@ -99,6 +100,7 @@ def displacement_field(
     min_count=5,
     clip=3.0,
     min_spread=0.02,
+    gradient_correction=True,
     scene=None,
     source="granmri.mri.displacement_field",
     **analyze_kw,
@@ -128,6 +130,10 @@ def displacement_field(
         deviations from the cell median are dropped.
     min_spread : float
         Floor of the robust standard deviation, in units of D.
+    gradient_correction : bool
+        Move every sample to its cell centre along the local gradient of D (from a
+        first pass) before averaging, so that tracers sitting off-centre in a cell
+        of the shear zone do not bias it.
     scene : dict or object with ``to_dict()``, optional
         Stored in the field's ``scene`` attribute.
     source : str
@@ -167,29 +173,46 @@ def displacement_field(
     nz = max(1, int(round((z1 - z0) / dz)))
     ye = np.linspace(y0, y1, ny + 1)
     ze = np.linspace(z0, z1, nz + 1)
+    yc = 0.5 * (ye[1:] + ye[:-1])
+    zc = 0.5 * (ze[1:] + ze[:-1])
     D = np.full((nz, ny), np.nan)
     S = np.full((nz, ny), np.nan)
     C = np.zeros((nz, ny), dtype=np.int64)
     O = np.zeros((nz, ny), dtype=np.int64)
     if len(links):
-        iy = np.searchsorted(ye, links["y"].to_numpy(), side="right") - 1
-        iz = np.searchsorted(ze, links["z"].to_numpy(), side="right") - 1
+        ly = links["y"].to_numpy()
+        lz = links["z"].to_numpy()
+        iy = np.searchsorted(ye, ly, side="right") - 1
+        iz = np.searchsorted(ze, lz, side="right") - 1
         ok = (iy >= 0) & (iy < ny) & (iz >= 0) & (iz < nz)
         key = (iz * ny + iy)[ok]
-        vals = links["D"].to_numpy()[ok]
+        raw = links["D"].to_numpy()[ok]
+        dyc = (yc[iy[ok]] - ly[ok])
+        dzc = (zc[iz[ok]] - lz[ok])
         order = np.argsort(key, kind="stable")
-        key, vals = key[order], vals[order]
+        key, raw, dyc, dzc = key[order], raw[order], dyc[order], dzc[order]
         starts = np.r_[0, np.nonzero(np.diff(key))[0] + 1] if key.size else np.zeros(0, int)
         ends = np.r_[starts[1:], key.size] if key.size else np.zeros(0, int)
-        for s, e in zip(starts, ends):
-            k = key[s]
-            m, se, n, nout = _clipped_stats(vals[s:e], clip, min_spread)
-            C.flat[k] = n
-            O.flat[k] = nout
-            if n >= min_count:
-                D.flat[k] = m
-                S.flat[k] = se
-    return make_field(0.5 * (ye[1:] + ye[:-1]), 0.5 * (ze[1:] + ze[:-1]), D, S, C, source=source,
+        vals = raw
+        # pass 1: plain cell statistics; pass 2 (gradient_correction): every sample is
+        # moved to its cell centre along the local gradient of pass 1, so that where
+        # D is steep (the shear zone) a cell's few tracers sitting off-centre do not
+        # shift its value
+        for npass in range(2 if gradient_correction else 1):
+            if npass == 1:
+                F = _fill_table(D)
+                gz, gy = np.gradient(F, zc, yc) if (nz > 1 and ny > 1) else (np.zeros_like(F), np.zeros_like(F))
+                if ny > 1 and nz == 1:
+                    gy = np.gradient(F[0], yc)[None, :]
+                vals = raw + gy.flat[key] * dyc + gz.flat[key] * dzc
+            for s, e in zip(starts, ends):
+                k = key[s]
+                m, se, n, nout = _clipped_stats(vals[s:e], clip, min_spread)
+                C.flat[k] = n
+                O.flat[k] = nout
+                D.flat[k] = m if n >= min_count else np.nan
+                S.flat[k] = se if n >= min_count else np.nan
+    return make_field(yc, zc, D, S, C, source=source,
                       history=f"{history}; {len(links)} links; clipped mean (clip={clip}, min_count={min_count})",
                       scene=scene, outliers=O)
 
@@ -303,3 +326,206 @@ def analyze(
     if len(series) < 2:
         summary["warning"] = "a single scan: nothing to link, D(y,z) is empty"
     return MRIResult(field=fld, tracks=tracks, links=links, summary=summary, link_report=report)
+
+
+# --------------------------------------------------------------------------------------
+# Outputs: files and figures
+# --------------------------------------------------------------------------------------
+
+
+def _json_ready(o):
+    if isinstance(o, dict):
+        return {str(k): _json_ready(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_json_ready(v) for v in o]
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating, float)):
+        v = float(o)
+        return v if np.isfinite(v) else None
+    if isinstance(o, np.bool_):
+        return bool(o)
+    if isinstance(o, np.ndarray):
+        return _json_ready(o.tolist())
+    return o
+
+
+def write_json(path, obj):
+    """Write ``obj`` as indented JSON atomically (NaN written as null)."""
+    import json
+
+    from granmri.fields import atomic_write
+
+    text = json.dumps(_json_ready(obj), indent=2, sort_keys=False)
+    return atomic_write(path, lambda tmp: open(tmp, "w").write(text + "\n"))
+
+
+def save_figure(fig, path, dpi=110):
+    """Save a matplotlib figure as PNG atomically and close it."""
+    import matplotlib.pyplot as plt
+
+    from granmri.fields import atomic_write
+
+    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=dpi, bbox_inches="tight"))
+    plt.close(fig)
+    return path
+
+
+def zone_summary(fld):
+    """Zone centre and width per height from erf fits of D(y) (``granmri.profiles.zone_table``),
+    as a list of dicts (mm)."""
+    from granmri.profiles import zone_table
+
+    zt = zone_table(fld, along="y", min_count=1)
+    return [dict(z=r.z, center=r.center, width=r.width, center_err=r.center_err, width_err=r.width_err,
+                 ok=bool(r.ok)) for r in zt.itertuples()]
+
+
+def plot_profiles(fld, ax=None, n=6, truth=None):
+    """D(y) at ``n`` heights with their erf fits (and a reference field's D(y) dashed)."""
+    import matplotlib.pyplot as plt
+
+    from granmri.profiles import fit_erf
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6.5, 4.5))
+    z = fld["z"].values
+    rows = np.unique(np.linspace(0, z.size - 1, min(n, z.size)).round().astype(int))
+    y = fld["y"].values
+    yy = np.linspace(y[0], y[-1], 400)
+    colors = plt.cm.viridis(np.linspace(0, 0.9, rows.size))
+    for c, i in zip(colors, rows):
+        D = fld["D"].values[i]
+        S = fld["D_sem"].values[i]
+        ax.errorbar(y, D, yerr=S, fmt="o", ms=3, color=c, label=f"z = {z[i]:.1f} mm")
+        fit = fit_erf(y, D, S)
+        if fit.ok:
+            ax.plot(yy, fit(yy), "-", color=c, lw=1)
+        if truth is not None:
+            ax.plot(truth["y"].values, truth["D"].interp(z=z[i]).values, "--", color=c, lw=0.8)
+    ax.set_xlabel("y (mm)")
+    ax.set_ylabel("D")
+    ax.set_ylim(-0.1, 1.15)
+    ax.legend(fontsize=7, loc="best")
+    ax.set_title("D(y) profiles, erf fits" + (" (dashed: model)" if truth is not None else ""))
+    return ax
+
+
+def plot_slice_tracks(series, tracks, *, scan=None, slice_index=None, ax=None, pixel_size=None):
+    """One slice with the tracers located in it: linked ones (green, with the arrow to
+    their position in the next scan) and unlinked ones (red)."""
+    import matplotlib.pyplot as plt
+
+    from granmri.tracers import _XYScan
+
+    n = len(series)
+    scan = n // 2 if scan is None else scan
+    scan = min(scan, max(0, n - 2))
+    sc = _XYScan(series.load(scan), series)
+    if slice_index is None:
+        slice_index = sc.data.shape[0] // 2
+    img = np.asarray(sc.data[slice_index])
+    if ax is None:
+        _, ax = plt.subplots(figsize=(7, 7))
+    ax.imshow(img, cmap="gray", origin="upper", interpolation="nearest")
+    t = tracks[(tracks["scan"] == scan) & (tracks["slice"] == slice_index)]
+    linked = t["particle"] >= 0
+    ax.scatter(t.loc[~linked, "x_px"], t.loc[~linked, "y_px"], s=40, facecolors="none", edgecolors="r",
+               lw=0.8, label=f"unlinked ({int((~linked).sum())})")
+    ax.scatter(t.loc[linked, "x_px"], t.loc[linked, "y_px"], s=40, facecolors="none", edgecolors="lime",
+               lw=0.8, label=f"linked ({int(linked.sum())})")
+    nxt = tracks[tracks["scan"] == scan + 1].set_index("particle")
+    pl = t[linked]
+    pl = pl[pl["particle"].isin(nxt.index)]
+    if len(pl):
+        b = nxt.loc[pl["particle"].to_numpy()]
+        ax.quiver(pl["x_px"].to_numpy(), pl["y_px"].to_numpy(), b["x_px"].to_numpy() - pl["x_px"].to_numpy(),
+                  b["y_px"].to_numpy() - pl["y_px"].to_numpy(), angles="xy", scale_units="xy", scale=1,
+                  color="yellow", width=0.002, label="to next scan")
+    ax.set_xlabel("x (px, along the shear)")
+    ax.set_ylabel("y (px, across)")
+    zc = float(sc.slice_z[slice_index])
+    ax.set_title(f"scan {scan}, slice {slice_index} (z = {zc:.1f} mm): located and linked tracers")
+    ax.legend(loc="upper right", fontsize=7)
+    return ax
+
+
+def plot_subpixel_histogram(tracks, ax=None, bins=20):
+    """Histogram of the fractional pixel positions (flat = no sub-pixel bias) with the
+    Poisson band of a flat histogram."""
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(5.5, 3.8))
+    fx = tracks["x_px"].to_numpy() % 1.0
+    fy = tracks["y_px"].to_numpy() % 1.0
+    edges = np.linspace(0, 1, bins + 1)
+    ax.hist([fx, fy], bins=edges, label=["x", "y"], histtype="step", lw=1.2)
+    mean = fx.size / bins
+    ax.axhspan(mean - 2 * np.sqrt(mean), mean + 2 * np.sqrt(mean), color="0.85", zorder=0,
+               label="flat +- 2 sqrt(N)")
+    ax.set_xlabel("fractional pixel position")
+    ax.set_ylabel("tracers")
+    ax.set_title("sub-pixel bias check")
+    ax.legend(fontsize=7)
+    return ax
+
+
+def save_analysis(result, series, out, *, scene=None, progress_note=None):
+    """Write the outputs of :func:`analyze` into the folder ``out``.
+
+    Files: ``field.nc`` (D, D_sem, count, outliers), ``tracks.csv`` (one row per
+    located tracer, with ``particle``), ``summary.json`` (tracers per scan, links and
+    rejections per scan pair, zone centre and width per height, timings) and the
+    figures ``field.png`` (D(y, z)), ``profiles.png`` (D(y) with erf fits),
+    ``slice_tracks.png`` (a slice with the located and linked tracers) and
+    ``subpixel.png`` (the bias check).  Every file is written under a temporary
+    name and renamed.
+
+    Returns
+    -------
+    dict
+        The summary as written.
+    """
+    from pathlib import Path
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from granmri.fields import atomic_write, plot_field, save_field
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    fld = result.field
+    save_field(fld, out / "field.nc")
+    cols = [c for c in ("scan", "frame", "particle", "x", "y", "z", "x_px", "y_px", "slice", "n_slices", "mass",
+                        "size", "signal", "link_cost", "dx_pred") if c in result.tracks.columns]
+    atomic_write(out / "tracks.csv", lambda tmp: result.tracks[cols].to_csv(tmp, index=False, float_format="%.5g"))
+    summary = dict(result.summary)
+    tk = result.tracks
+    per_scan = tk.groupby("scan").agg(located=("x", "size"), linked=("particle", lambda p: int((p >= 0).sum())))
+    summary["per_scan"] = [dict(scan=int(s), located=int(r.located), in_a_track=int(r.linked))
+                           for s, r in per_scan.iterrows()]
+    summary["zones"] = zone_summary(fld)
+    fr = np.r_[tk["x_px"].to_numpy() % 1, tk["y_px"].to_numpy() % 1]
+    if fr.size >= 50:
+        from scipy.stats import chisquare
+
+        cnt = np.histogram(fr, bins=10, range=(0, 1))[0]
+        summary["subpixel_flatness_pvalue"] = float(chisquare(cnt).pvalue)
+    write_json(out / "summary.json", summary)
+    fig, ax = plt.subplots(figsize=(6.5, 5))
+    plot_field(fld, ax=ax, scene=scene, title="measured D(y, z)")
+    zs = summary["zones"]
+    zz = [r["z"] for r in zs if r["ok"]]
+    cc = [r["center"] for r in zs if r["ok"]]
+    ax.plot(cc, zz, "w.", ms=3, label="zone centre (erf fit)")
+    ax.legend(loc="upper left", fontsize=7)
+    save_figure(fig, out / "field.png")
+    save_figure(plot_profiles(fld).figure, out / "profiles.png")
+    if len(series) >= 1 and len(tk):
+        save_figure(plot_slice_tracks(series, tk).figure, out / "slice_tracks.png")
+        save_figure(plot_subpixel_histogram(tk).figure, out / "subpixel.png")
+    return summary

@@ -626,8 +626,8 @@ def locate_scan(
             z = _fit_heights(M, zs, k_lo, float(diameter), thickness)
         else:
             raise ValueError(f"locate_scan: z_method must be 'fit', 'centroid' or 'peak', got {z_method!r}")
-        # a seed centred outside the imaged range cannot be placed beyond it
-        z = np.clip(z, zs[0], zs[-1])
+        # a seed centred outside the imaged slabs cannot be placed beyond them
+        z = np.clip(z, zs[0] - 0.5 * thickness, zs[-1] + 0.5 * thickness)
     out = pd.DataFrame({
         "x": xs * pcol, "y": ys * prow, "z": z, "x_px": xs, "y_px": ys,
         "mass": agg["mass"].to_numpy(), "size": size, "signal": agg["signal"].to_numpy(),
@@ -1064,13 +1064,18 @@ def link(
 
 
 def _frame_numbers(series):
-    """Slider step number of each scan: the trailing integers of the scan file names
-    when they are distinct and increasing (so a missing scan leaves a gap), else 0..n-1."""
+    """Slider step number of each scan: ``meta["scan"]`` of in-memory scans or the
+    trailing integers of the scan file names, when they are increasing (so a missing
+    scan leaves a gap), else 0..n-1."""
     import re
 
     n = len(series.scans)
     nums = []
     for s in series.scans:
+        meta = getattr(s, "meta", None)
+        if isinstance(meta, dict) and isinstance(meta.get("scan"), (int, np.integer)):
+            nums.append(int(meta["scan"]))  # in-memory scan that knows its step
+            continue
         if not hasattr(s, "name"):
             return np.arange(n)
         m = re.findall(r"(\d+)", s.name)

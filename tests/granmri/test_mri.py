@@ -1,0 +1,149 @@
+"""D(y, z) from synthetic scan series of known truth (data_synthetic.mri.render_series)."""
+
+import numpy as np
+import pytest
+from scipy.special import erf
+
+from data_synthetic.mri import render_series
+from granmri.fields import field_rms_difference, make_field
+from granmri.io import Scan, ScanError, ScanSeries
+from granmri.mri import Grid, analyze, displacement_field, link_displacements
+from granmri.profiles import zone_table
+from model import load_scene
+
+SCENE = load_scene("open_y066")
+Z_RANGE = (10.0, 13.2)  # 5 slices: a band of heights keeps the tests fast
+
+
+def toy_field(slope=0.3, width=1.5, moving=True):
+    y = np.linspace(0, 40, 81)
+    z = np.linspace(0, 34, 35)
+    Y, Z = np.meshgrid(y, z)
+    D = 0.5 * (1 + erf((Y - (20 + slope * Z)) / width)) if moving else np.zeros_like(Y)
+    return make_field(y, z, D, source="toy erf field")
+
+
+@pytest.fixture(scope="module")
+def field():
+    return toy_field()
+
+
+@pytest.fixture(scope="module")
+def rendered(field):
+    return render_series(field, SCENE, seed=11, n_scans=6, z_range=Z_RANGE, fov_x=25.0)
+
+
+@pytest.fixture(scope="module")
+def result(rendered):
+    series, _ = rendered
+    return analyze(series)
+
+
+def test_field_matches_truth(result, field):
+    fld = result.field
+    rms, n = field_rms_difference(fld, field)
+    # the fixed side has ~2.5 tracers per 1 x 0.8 mm cell in a 25 mm field of view,
+    # each seen in every scan: a few cells stay below min_count
+    assert n >= 0.75 * fld["D"].size
+    assert rms <= 0.03, rms
+    zt = zone_table(fld)
+    zr = zone_table(field.interp(z=fld["z"]))
+    ok = zt["ok"].to_numpy() & zr["ok"].to_numpy()
+    assert ok.all()
+    assert np.max(np.abs(zt["center"] - zr["center"])[ok]) <= 0.3
+    # error bars: the fixed and moving plateaus scatter by about D_sem
+    flat = (np.abs(field["D"].interp(y=fld["y"], z=fld["z"]).values - 0.5) > 0.49) & np.isfinite(fld["D"].values)
+    pull = np.abs(fld["D"].values - field["D"].interp(y=fld["y"], z=fld["z"]).values)[flat] / fld["D_sem"].values[flat]
+    assert np.median(pull) < 2.0
+
+
+def test_links_mostly_right(result, rendered):
+    from scipy.spatial import cKDTree
+
+    _, truth = rendered
+    tk = result.tracks.copy()
+    tk["tid"] = -1
+    for s in tk["scan"].unique():
+        a = tk["scan"] == s
+        b = truth[truth["scan"] == s]
+        d, i = cKDTree(b[["x", "y", "z"]].to_numpy()).query(tk.loc[a, ["x", "y", "z"]].to_numpy())
+        tk.loc[a, "tid"] = np.where(d < 0.5, b["particle"].to_numpy()[i], -1)
+    o = tk[tk["particle"] >= 0].sort_values(["particle", "frame"])
+    same = o["particle"].to_numpy()[1:] == o["particle"].to_numpy()[:-1]
+    ta, tb = o["tid"].to_numpy()[:-1][same], o["tid"].to_numpy()[1:][same]
+    known = (ta >= 0) & (tb >= 0)
+    assert known.mean() > 0.85
+    assert np.mean(ta[known] != tb[known]) <= 0.01
+
+
+def test_outliers_do_not_drag_a_cell(result, field):
+    tracks = result.tracks
+    links = link_displacements(tracks, 2.5)
+    assert np.allclose(links["D"], links["dx"] / 2.5)
+    # mislink 10 % of the fixed side's tracers: their next position jumps a full step
+    bad = tracks.copy()
+    rng = np.random.default_rng(0)
+    fixed = (bad["y"] < 15) & (bad["particle"] >= 0) & (bad["frame"] > 0)
+    hit = fixed & (rng.random(len(bad)) < 0.1)
+    bad.loc[hit, "x"] += 2.5
+    clean = displacement_field(tracks, step=2.5, cell_width=40.0, slice_z=np.arange(10.0, 13.3, 0.8))
+    robust = displacement_field(bad, step=2.5, cell_width=40.0, slice_z=np.arange(10.0, 13.3, 0.8))
+    plain = displacement_field(bad, step=2.5, cell_width=40.0, slice_z=np.arange(10.0, 13.3, 0.8), clip=np.inf)
+    sel = dict(y=slice(0, 15))
+    well = clean["count"].sel(**sel).values >= 10  # cells with enough samples for a median
+    d_rob = np.nanmax(np.abs(robust["D"].sel(**sel) - clean["D"].sel(**sel)).values[well])
+    d_plain = np.nanmax(np.abs(plain["D"].sel(**sel) - clean["D"].sel(**sel)).values[well])
+    assert d_rob < 0.02 < 0.05 < d_plain, (d_rob, d_plain)
+    assert int(robust["outliers"].sel(**sel).sum()) > 0.8 * hit.sum()
+
+
+def test_binarized_series():
+    f = toy_field()
+    series, _ = render_series(f, SCENE, seed=12, n_scans=4, z_range=Z_RANGE, fov_x=25.0, binarize=0.3)
+    assert set(np.unique(series.load(0).data)) <= {0.0, 1.0}
+    res = analyze(series)
+    rms, n = field_rms_difference(res.field, f)
+    assert n > 100 and rms <= 0.05, rms
+
+
+def test_no_moving_tracers():
+    f = toy_field(moving=False)
+    series, _ = render_series(f, SCENE, seed=13, n_scans=3, z_range=(10.0, 11.6), fov_x=25.0)
+    res = analyze(series, min_count=2)
+    D = res.field["D"].values
+    assert np.isfinite(D).mean() > 0.8
+    assert np.nanmax(np.abs(D)) < 0.03
+    assert res.summary["n_links"] > 0.9 * min(res.summary["tracers_per_scan"]) * 2
+
+
+def test_missing_scan_and_single_scan(rendered, field):
+    series, _ = rendered
+    scans = [series.load(i) for i in (0, 1, 3, 4)]  # scan 2 lost: meta["scan"] keeps the step numbers
+    gap = ScanSeries(scans=tuple(scans), step=series.step, walls_px=series.walls_px, slice_z=series.slice_z)
+    res = analyze(gap)
+    assert res.summary["frames"] == [0, 1, 3, 4]
+    assert field_rms_difference(res.field, field)[0] <= 0.03
+    one = ScanSeries(scans=(series.load(0),), step=series.step, walls_px=series.walls_px, slice_z=series.slice_z)
+    res1 = analyze(one)
+    assert "single scan" in res1.summary["warning"]
+    assert not np.isfinite(res1.field["D"].values).any()
+    assert len(res1.tracks) > 100
+
+
+def test_zero_or_missing_step(result):
+    with pytest.raises(ValueError, match="step"):
+        link_displacements(result.tracks, 0.0)
+    with pytest.raises(ValueError, match="step"):
+        displacement_field(result.tracks)  # a table needs the step
+    with pytest.raises(ScanError, match="step"):
+        ScanSeries(scans=(Scan(np.zeros((1, 8, 8)), (0.156, 0.156), [0.0], 0.8),), step=0.0)
+
+
+def test_walls_estimated_from_tracers(rendered, field):
+    series, _ = rendered
+    nowalls = ScanSeries(scans=series.scans, step=series.step, walls_px=None, slice_z=series.slice_z)
+    res = analyze(nowalls, grid=Grid(dy=1.0))
+    assert res.summary["walls_estimated"]
+    assert abs(res.summary["cell_width_mm"] - 40.0) < 0.3
+    assert np.allclose(res.summary["walls_px"], series.walls_px, atol=2.0)
+    assert field_rms_difference(res.field, field)[0] <= 0.04
