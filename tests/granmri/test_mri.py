@@ -147,3 +147,22 @@ def test_walls_estimated_from_tracers(rendered, field):
     assert abs(res.summary["cell_width_mm"] - 40.0) < 0.3
     assert np.allclose(res.summary["walls_px"], series.walls_px, atol=2.0)
     assert field_rms_difference(res.field, field)[0] <= 0.04
+
+
+def test_blank_and_saturated_slices(rendered, field):
+    series, _ = rendered
+    scans = []
+    for i in range(len(series)):
+        s = series.load(i)
+        d = np.array(s.data)
+        d[1] = 0.0  # a slice without tracers (empty image)
+        d[3] = d.max()  # a saturated slice
+        scans.append(Scan(d, s.pixel_size, s.slice_z, s.slice_thickness, s.meta))
+    bad = ScanSeries(scans=tuple(scans), step=series.step, walls_px=series.walls_px, slice_z=series.slice_z)
+    res = analyze(bad)
+    D = res.field["D"]
+    # the good slices still give the field; the lost ones are not invented
+    good = D.sel(z=[10.0, 11.6, 13.2], method="nearest")
+    rms, n = field_rms_difference(good.to_dataset(name="D"), field)
+    assert n > 60 and rms <= 0.05, rms
+    assert res.summary["tracers_per_scan"][0] > 300
