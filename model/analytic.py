@@ -557,7 +557,8 @@ def critical_thickness(scene: Scene, *, tol=0.05, resolution=None, stencil=8):
     -------
     CriticalResult
         If the band escapes for every thickness below the filling height, ``value``
-        approaches the height (and likewise 0 if it never escapes).
+        approaches the height (and likewise 0 if it never escapes).  ``closed_form``
+        is the uniform-pressure formula for uniform-pressure scenes, None otherwise.
     """
     if scene.cell != "closed":
         raise SceneError(f"scene {scene.name!r}: critical_thickness needs a closed cell")
@@ -580,7 +581,8 @@ def critical_thickness(scene: Scene, *, tol=0.05, resolution=None, stencil=8):
 
     # h = 0 (no lower layer) counts as escaped, h = H (no upper layer) as staying
     value, br, n = _bisect(escaped, 0.0, scene.height, tol)
-    cf = critical_thickness_closed(scene.width, lo_m.mu, hi_m.mu) if low_name == hi_m.name else None
+    uniform = scene.pressure == "uniform"
+    cf = critical_thickness_closed(scene.width, lo_m.mu, hi_m.mu) if (low_name == hi_m.name and uniform) else None
     return CriticalResult(value=value, bracket=br, closed_form=cf, closed_form_name="W/2 sqrt((mu_h-mu_l)/(mu_h+mu_l)) (uniform p)",
                           evaluations=n)
 

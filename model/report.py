@@ -112,6 +112,14 @@ PAPER_OPEN = ("open_y030", "open_y066", "open_y094")
 PAPER_OTHER = ("refraction_tilted", "gedanken_reflection", "split_glass", "split_corundum")
 
 
+def _equal_density(scene):
+    d = scene.to_dict()
+    rho = max(m["density"] for m in d["materials"].values())
+    for m in d["materials"].values():
+        m["density"] = rho
+    return Scene.from_dict(d)
+
+
 def paper_figures(out, *, resolution=None, critical_resolution=0.5, progress=True) -> dict:
     """The narrow-band model on the paper's scenes.
 
@@ -152,6 +160,8 @@ def paper_figures(out, *, resolution=None, critical_resolution=0.5, progress=Tru
                                                       resolution=critical_resolution)),
         ("closed_hydrostatic", lambda: critical_thickness(closed, resolution=critical_resolution)),
         ("open_hydrostatic", lambda: critical_distance(opened, resolution=critical_resolution)),
+        ("open_equal_density", lambda: critical_distance(_equal_density(opened),
+                                                         resolution=critical_resolution)),
     ]
     for key, job in tqdm(jobs, desc="critical geometries", disable=not progress):
         r = job()
@@ -159,7 +169,8 @@ def paper_figures(out, *, resolution=None, critical_resolution=0.5, progress=Tru
                     "closed_form_mm": r.closed_form, "closed_form": r.closed_form_name,
                     "evaluations": r.evaluations}
     res["closed_uniform"]["closed_form_mm"] = critical_thickness_closed(closed.width, mu_l, mu_h)
-    res["open_hydrostatic"]["closed_form_mm"] = critical_distance_open(opened.height, mu_l, mu_h)
+    for key in ("open_hydrostatic", "open_equal_density"):
+        res[key]["closed_form_mm"] = critical_distance_open(opened.height, mu_l, mu_h)
     atomic_write(out / "critical.json", lambda tmp: Path(tmp).write_text(json.dumps(res, indent=2)))
     lines = [
         "# Narrow-band model: critical geometries",
@@ -178,6 +189,13 @@ def paper_figures(out, *, resolution=None, critical_resolution=0.5, progress=Tru
         f"| open cell H = {opened.height:g} mm, free surface: y_c | "
         f"{res['open_hydrostatic']['closed_form_mm']:.2f} (straight segments) | "
         f"{res['open_hydrostatic']['numerical_mm']:.2f} |",
+        f"| open cell, both densities equal (the estimate's assumption): y_c | "
+        f"{res['open_equal_density']['closed_form_mm']:.2f} (straight segments) | "
+        f"{res['open_equal_density']['numerical_mm']:.2f} |",
+        "",
+        "The open-cell estimate assumes straight band segments; the numerical optimum is "
+        "curved, so it is reported beside the estimate, not replaced by it. With the paper's "
+        "densities the glass column is lighter too, which moves y_c further out.",
         "",
     ]
     atomic_write(out / "critical.md", lambda tmp: Path(tmp).write_text("\n".join(lines)))
