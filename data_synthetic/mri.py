@@ -851,3 +851,58 @@ def make_dataset(field, scene, out, *, fmt="npz", seed=0, n_scans=20, progress=T
     dt = time.time() - t0
     return (f"{acq.n_scans} {fmt} scans of {geo['slice_z'].size} slices x {geo['n_rows']} x {geo['n_cols']} px, "
             f"{pos.shape[1]} tracers, {len(truth)} truth rows, noise sigma {sigma:.1f} (SNR {acq.snr:g}), {dt:.1f} s")
+
+
+def smooth_band_field(scene, *, width0=0.6, width_top=2.5, exponent=0.67, moving="right", dy=0.25, dz=0.25,
+                      resolution=None):
+    """A smooth stand-in for a Monte Carlo field: an erf step across the narrow band.
+
+    The band centre y_c(z) is the least-strength narrow band of the scene
+    (:func:`model.analytic.narrow_band`); the zone width grows with height as
+    ``w(z) = width0 + (width_top - width0) * (z / H) ** exponent`` (erf width as in
+    :func:`granmri.profiles.erf_step`), the way split-bottom zones widen upwards.
+    Used when no Monte Carlo field is available; not a model prediction of the
+    width.
+
+    Parameters
+    ----------
+    scene : model.Scene
+        An open (split-bottom) cell, whose band runs from the bottom to the top.
+    width0, width_top : float
+        Erf width at the bottom and at the top surface, mm.
+    exponent : float
+        Growth exponent of the width with height.
+    moving : {"right", "left"}
+        Which side of the band moves with the slider (D = 1): larger y or smaller y.
+    dy, dz : float
+        Grid spacing of the field, mm.
+    resolution : float, optional
+        Narrow-band solver grid, mm (default: the solver's).
+
+    Returns
+    -------
+    xarray.Dataset
+        A field (granmri.fields schema), ``source`` naming the construction.
+    """
+    from granmri.fields import make_field
+    from granmri.profiles import erf_step
+    from model.analytic import narrow_band
+
+    band = narrow_band(scene, resolution)
+    path = band.path
+    order = np.argsort(path[:, 1], kind="stable")
+    zp, yp = path[order, 1], path[order, 0]
+    zp, idx = np.unique(zp, return_index=True)
+    yp = yp[idx]
+    y = np.arange(0.5 * dy, scene.width, dy)
+    z = np.arange(0.5 * dz, scene.height, dz)
+    yc = np.interp(z, zp, yp)
+    w = width0 + (width_top - width0) * (z / scene.height) ** exponent
+    D = erf_step(y[None, :], yc[:, None], w[:, None])
+    if moving == "left":
+        D = 1.0 - D
+    elif moving != "right":
+        raise ValueError(f"moving must be 'right' or 'left', got {moving!r}")
+    src = (f"data_synthetic.mri.smooth_band_field: erf step across model.analytic.narrow_band "
+           f"(strength {band.strength:.2f}), width {width0}..{width_top} mm (z/H)^{exponent}, moving {moving}")
+    return make_field(y, z, D, source=src, history=src, scene=scene)

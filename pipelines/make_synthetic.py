@@ -33,6 +33,11 @@ def parse(argv):
                     help="Monte Carlo realizations when no --field is given (default 400)")
     ap.add_argument("--scans", type=int, default=None, help="MRI: number of scans (default 20)")
     ap.add_argument("--layers", type=int, default=None, help="excavation: number of layers (default 22)")
+    ap.add_argument("--z-range", type=float, nargs=2, default=None, metavar=("ZMIN", "ZMAX"),
+                    help="MRI: heights of the first and last slice centre, mm (default: full height)")
+    ap.add_argument("--fov-x", type=float, default=None, help="MRI: field of view along x, mm (default 40)")
+    ap.add_argument("--compact", action="store_true",
+                    help="MRI (npz): store images as uint8 in steps of half the noise sigma and truth.csv.gz")
     ap.add_argument("-o", "--out", required=True, help="output dataset folder")
     return ap.parse_args(argv)
 
@@ -59,7 +64,18 @@ def main(argv):
         from data_synthetic.mri import make_dataset
 
         kw = {} if args.scans is None else {"n_scans": args.scans}
-        info = make_dataset(field, scene, out, fmt=args.format, seed=args.seed, **kw)
+        if args.z_range is not None:
+            kw["z_range"] = tuple(args.z_range)
+        if args.fov_x is not None:
+            kw["fov_x"] = args.fov_x
+        if args.compact:
+            if args.format != "npz":
+                raise InputError("--compact needs --format npz")
+            kw.update(npz_dtype="uint8", npz_quantum=0.5, truth_name="truth.csv.gz")
+        try:
+            info = make_dataset(field, scene, out, fmt=args.format, seed=args.seed, **kw)
+        except ValueError as exc:
+            raise InputError(str(exc)) from None
     else:
         from data_synthetic.excavation import make_dataset
 
