@@ -437,8 +437,10 @@ def _write_npz(scan: Scan, p: Path, *, dtype=None, quantum=None):
         arrays.update(data=q, data_slope=np.asarray(slope, dtype=np.float32), data_offset=np.asarray(lo, dtype=np.float32))
 
     def w(tmp):
+        # float32 images with noise hardly compress (10 %) but zlib costs ~1 s per scan:
+        # compress only quantised data
         with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
+            (np.savez if dtype is None else np.savez_compressed)(fh, **arrays)
 
     return atomic_write(p, w)
 

@@ -225,3 +225,34 @@ def test_bad_parameters(erf_field, scene):
         mri.render_series(erf_field, scene, seed=0, z_range=(0, 99))
     with pytest.raises(TypeError):
         mri.render_series(erf_field, scene, seed=0, no_such_parameter=1)
+
+
+# ---------------------------------------------------------------- the committed reference dataset
+
+def test_reference_dataset_is_consistent():
+    from pathlib import Path
+
+    import pandas as pd
+
+    from granmri.fields import load_field
+    from granmri.io import read_series
+
+    ref = Path(__file__).resolve().parents[2] / "data_synthetic" / "reference" / "mri_open_y066"
+    size = sum(f.stat().st_size for f in ref.iterdir())
+    assert size < 10e6
+    ser = read_series(ref)
+    assert len(ser) == 20 and ser.step == 2.5 and ser.slice_z.size == 20 and ser.meta["seed"] == 0
+    sigma = ser.meta["noise_sigma"]
+    truth = pd.read_csv(ref / "truth.csv.gz")
+    field = load_field(ref / "field.nc")
+    # truth displacement = D(y, z) * step of the stored field
+    Dref = field["D"].interp(y=("p", truth.y.to_numpy()), z=("p", truth.z.to_numpy())).values
+    # (y, z are stored to 0.1 um; on the steepest part of the zone that moves D * step by < 5e-4 mm)
+    assert np.allclose(truth.dx_true, 2.5 * Dref, atol=5e-4)
+    scan = ser.load(19)
+    t = truth[(truth.scan == 19) & (truth.signal > 0.7 * ser.meta["peak_signal"])]
+    vals = scan.data[t.slice, np.rint(t.y_px).astype(int), np.rint(t.x_px).clip(0, 159).astype(int)]
+    assert np.median(vals / t.signal) == pytest.approx(1.0, abs=0.05)
+    # background noise survives the uint8 storage: Rayleigh E[M^2] = 2 sigma^2 (+ quantum^2/12)
+    bg = scan.data[:, 20:40, :][scan.data[:, 20:40, :] < 4 * sigma]
+    assert np.sqrt(np.mean(bg.astype(float) ** 2) / 2) == pytest.approx(sigma, rel=0.08)

@@ -230,3 +230,34 @@ def test_series_without_scan_list_and_errors(tmp_path):
     (d / "experiment.toml").unlink()
     with pytest.raises(FileNotFoundError, match="no experiment.toml"):
         read_series(d)
+
+
+def test_paravision_frame_groups_and_3d_frames(tmp_path):
+    from granmri._jcamp import read_jcamp, write_jcamp
+
+    s = _scan(integral=True)
+    io.write_scan(s, tmp_path / "pv", format="paravision")
+    vp_path = tmp_path / "pv/pdata/1/visu_pars"
+    vp = read_jcamp(vp_path)
+    # a non-slice frame group (echoes) cannot be one Scan
+    vp2 = dict(vp, VisuFGOrderDesc=[(4, "FG_ECHO", "", 0, 0)])
+    write_jcamp(vp_path, {k: v for k, v in vp2.items() if k not in ("TITLE", "JCAMPDX", "DATATYPE", "ORIGIN")})
+    with pytest.raises(ScanError, match="frame group FG_ECHO of length 4"):
+        read_scan(tmp_path / "pv")
+    # one 3-D frame of 4 slices: slice_z = position + (k + 1/2) * extent_z / size_z
+    vp3 = {k: v for k, v in vp.items() if k not in ("TITLE", "JCAMPDX", "DATATYPE", "ORIGIN", "VisuFGOrderDesc",
+                                                     "VisuFGOrderDescDim", "VisuGroupDepVals", "VisuCoreFrameThickness")}
+    vp3.update(VisuCoreDim=3, VisuCoreFrameCount=1, VisuCoreSize=np.array([20, 30, 4]),
+               VisuCoreExtent=np.array([4.0, 4.68, 3.2]), VisuCorePosition=np.array([[0.0, 0.0, 0.6]]),
+               VisuCoreOrientation=np.eye(3).reshape(1, 9), VisuCoreDataSlope=np.array([1.0]),
+               VisuCoreDataOffs=np.array([0.0]))
+    write_jcamp(vp_path, vp3)
+    r = read_scan(tmp_path / "pv")
+    assert r.shape == (4, 30, 20) and np.allclose(r.slice_z, 1.0 + 0.8 * np.arange(4))
+    assert r.slice_thickness == pytest.approx(0.8) and r.pixel_size == pytest.approx((0.156, 0.2))
+    assert np.array_equal(r.data, s.data)
+    # a required parameter missing
+    del vp3["VisuCoreExtent"]
+    write_jcamp(vp_path, vp3)
+    with pytest.raises(ScanError, match="visu_pars: missing parameter VisuCoreExtent"):
+        read_scan(tmp_path / "pv")
