@@ -89,11 +89,12 @@ def _robust_background(img):
     cover ~10 % of a slice); the mean and standard deviation of the pixels within
     3.5 sigma of the median refine them (the centroid needs the *mean* level).
     """
-    med = float(np.median(img))
-    mad = float(np.median(np.abs(img - med))) * 1.4826
+    sub = img[::2, ::2].ravel() if img.size > 4096 else img.ravel()  # a quarter of the pixels is plenty
+    med = float(np.median(sub))
+    mad = float(np.median(np.abs(sub - med))) * 1.4826
     if mad <= 0:
         return med, 0.0
-    sel = img[np.abs(img - med) < 3.5 * mad]
+    sel = sub[np.abs(sub - med) < 3.5 * mad]
     if sel.size < 16:
         return med, mad
     return float(sel.mean()), float(sel.std())
@@ -140,21 +141,23 @@ def _patches(padded, pad, r, c, offs):
     return padded[R, C]
 
 
-def _weighted_centroid(sig_padded, pad, r0, c0, sigma_w, half, max_iterations, tolerance):
-    """Iterative Gaussian-weighted centroid (mean shift) of spots starting at (r0, c0).
+def _weighted_centroid_numpy(sig, r0, c0, sigma_w, half, max_iterations, tolerance):
+    """Slow reference of :func:`granmri._tracers_kernels.weighted_centroid` (vectorised numpy).
 
-    Returns the refined positions, the number of iterations used and a
-    convergence flag per spot.
+    Iterative Gaussian-weighted centroid (mean shift) of spots starting at the
+    pixels (r0, c0) of the background-subtracted image ``sig``; each step is
+    clipped to 1 px; pixels outside the image count as zero.
     """
+    pad = half + 2
+    sig_padded = np.pad(np.asarray(sig, dtype=np.float64), pad, mode="constant")
     offs = np.arange(-half, half + 1, dtype=float)
     ioffs = np.arange(-half, half + 1)
-    r = r0.astype(float).copy()
-    c = c0.astype(float).copy()
+    r = np.asarray(r0).astype(float).copy()
+    c = np.asarray(c0).astype(float).copy()
     inv2s2 = 1.0 / (2.0 * sigma_w * sigma_w)
     active = np.ones(r.size, dtype=bool)
-    H = sig_padded.shape[0] - 2 * pad
-    W = sig_padded.shape[1] - 2 * pad
-    for it in range(max_iterations):
+    H, W = sig.shape
+    for _ in range(max_iterations):
         if not active.any():
             break
         ia = np.nonzero(active)[0]
@@ -174,7 +177,28 @@ def _weighted_centroid(sig_padded, pad, r0, c0, sigma_w, half, max_iterations, t
         c[ia] += sc
         done = (np.abs(sr) < tolerance) & (np.abs(sc) < tolerance)
         active[ia[done | ~ok]] = False
-    return r, c, ~active
+    return r, c
+
+
+def _photometry_numpy(sig, r, c, radius):
+    """Slow reference of :func:`granmri._tracers_kernels.photometry`: aperture sums and
+    radii of gyration (positive part) within ``radius`` px of float positions."""
+    ah = int(np.ceil(radius))
+    pad = ah + 1
+    sig_p = np.pad(np.asarray(sig, dtype=np.float64), pad, mode="constant")
+    ioffs = np.arange(-ah, ah + 1)
+    rb = np.clip(np.rint(r).astype(np.int64), 0, sig.shape[0] - 1)
+    cb = np.clip(np.rint(c).astype(np.int64), 0, sig.shape[1] - 1)
+    P = _patches(sig_p, pad, rb, cb, ioffs)
+    dy = (rb - r)[:, None, None] + ioffs[None, :, None]
+    dx = (cb - c)[:, None, None] + ioffs[None, None, :]
+    rr2 = dy * dy + dx * dx
+    aperture = rr2 <= radius * radius
+    mass = (P * aperture).sum(axis=(1, 2))
+    Ppos = np.clip(P, 0, None) * aperture
+    tot = Ppos.sum(axis=(1, 2))
+    gyr = np.sqrt(np.where(tot > 0, (Ppos * rr2).sum(axis=(1, 2)) / np.where(tot > 0, tot, 1), 0) / 2.0)
+    return mass, gyr
 
 
 def locate(
@@ -193,6 +217,7 @@ def locate(
     binary=None,
     min_area=None,
     max_drift=None,
+    engine="numba",
 ):
     """Locate bright tracers in one 2-D image to sub-pixel accuracy.
 
@@ -238,6 +263,9 @@ def locate(
     max_drift : float, optional
         Drop spots whose refined centre moved farther than this from the maximum,
         pixels (default ``diameter / 2``).
+    engine : {"numba", "numpy"}
+        Refinement and photometry kernels: compiled (default) or the slow numpy
+        reference.
 
     Returns
     -------
@@ -268,7 +296,8 @@ def locate(
     bg, noise = _robust_background(img)
     sig = img - bg
     attrs = {"background": bg, "noise": noise}
-    sm = ndimage.gaussian_filter(sig, noise_size, mode="nearest") if noise_size > 0 else sig
+    sig32 = sig.astype(np.float32)
+    sm = ndimage.gaussian_filter(sig32, noise_size, mode="nearest") if noise_size > 0 else sig32
     if threshold is None:
         factor = 1.0 / (2.0 * np.sqrt(np.pi) * noise_size) if noise_size > 0 else 1.0
         threshold = 5.0 * noise * factor
@@ -303,36 +332,30 @@ def locate(
     if weight_sigma is None:
         weight_sigma = 0.35 * float(diameter)
     half = int(np.ceil(max(3.0 * weight_sigma, 0.5 * diameter + 1.0)))
-    pad = half + 2
-    sig_p = np.pad(sig, pad, mode="constant")
+    if engine == "numba":
+        from granmri._tracers_kernels import photometry, weighted_centroid
+    elif engine == "numpy":
+        photometry, weighted_centroid = _photometry_numpy, _weighted_centroid_numpy
+    else:
+        raise ValueError(f"locate: engine must be 'numba' or 'numpy', got {engine!r}")
+    r0 = r0.astype(np.int64)
+    c0 = c0.astype(np.int64)
     if refine:
-        r, c, _conv = _weighted_centroid(sig_p, pad, r0, c0, weight_sigma, half, max_iterations, tolerance)
+        r, c = weighted_centroid(sig, r0, c0, float(weight_sigma), half, int(max_iterations), float(tolerance))
         if max_drift is None:
             max_drift = 0.5 * float(diameter)
         ok = np.hypot(r - r0, c - c0) <= max_drift
         r, c, hgt = r[ok], c[ok], hgt[ok]
     else:
         r, c = r0.astype(float), c0.astype(float)
-    # photometry in a circular aperture around the (nearest-pixel) centre
+    # photometry in a circular aperture
     ap = 0.5 * float(diameter) + 0.5
+    mass, gyr = photometry(sig, r, c, ap)
     ah = int(np.ceil(ap))
-    ioffs = np.arange(-ah, ah + 1)
-    rb = np.clip(np.rint(r).astype(np.int64), 0, img.shape[0] - 1)
-    cb = np.clip(np.rint(c).astype(np.int64), 0, img.shape[1] - 1)
-    P = _patches(sig_p, pad, rb, cb, ioffs) if ah <= pad else None
-    if P is None:  # pragma: no cover - only for huge diameters
-        sig_p = np.pad(sig, ah + 1, mode="constant")
-        P = _patches(sig_p, ah + 1, rb, cb, ioffs)
-    dy = (rb - r)[:, None, None] + ioffs[None, :, None]
-    dx = (cb - c)[:, None, None] + ioffs[None, None, :]
-    rr2 = dy * dy + dx * dx
-    aperture = rr2 <= ap * ap
-    mass = (P * aperture).sum(axis=(1, 2))
-    Ppos = np.clip(P, 0, None) * aperture
-    tot = Ppos.sum(axis=(1, 2))
-    gyr = np.sqrt(np.where(tot > 0, (Ppos * rr2).sum(axis=(1, 2)) / np.where(tot > 0, tot, 1), 0) / 2.0)
+    oo = np.arange(-ah, ah + 1)
+    n_ap = int(((oo[:, None] ** 2 + oo[None, :] ** 2) <= ap * ap).sum())
     if minmass is None:
-        minmass = 5.0 * noise * np.sqrt(aperture[0].sum()) if r.size else 0.0
+        minmass = 5.0 * noise * np.sqrt(n_ap)
     keep = mass >= minmass
     df = pd.DataFrame({"x_px": c[keep], "y_px": r[keep], "mass": mass[keep],
                        "size": gyr[keep], "signal": hgt[keep]})
@@ -375,16 +398,10 @@ def slab_mass_model(dz, diameter, thickness):
 
 def _aperture_mass(sig_slice, r, c, radius):
     """Aperture sums of one background-subtracted slice at float positions (forced photometry)."""
-    ah = int(np.ceil(radius))
-    pad = ah + 1
-    P = np.pad(sig_slice, pad, mode="constant")
-    rb = np.clip(np.rint(r).astype(np.int64), 0, sig_slice.shape[0] - 1)
-    cb = np.clip(np.rint(c).astype(np.int64), 0, sig_slice.shape[1] - 1)
-    ioffs = np.arange(-ah, ah + 1)
-    patch = _patches(P, pad, rb, cb, ioffs)
-    dy = (rb - r)[:, None, None] + ioffs[None, :, None]
-    dx = (cb - c)[:, None, None] + ioffs[None, None, :]
-    return (patch * ((dy * dy + dx * dx) <= radius * radius)).sum(axis=(1, 2))
+    from granmri._tracers_kernels import photometry
+
+    return photometry(np.asarray(sig_slice, dtype=np.float64), np.asarray(r, float), np.asarray(c, float),
+                      float(radius))[0]
 
 
 def _fit_heights(M, slice_z, k_lo, diameter_mm, thickness_mm, dz_step=0.005):

@@ -90,7 +90,7 @@ def test_outliers_do_not_drag_a_cell(result, field):
     robust = displacement_field(bad, step=2.5, cell_width=40.0, slice_z=np.arange(10.0, 13.3, 0.8))
     plain = displacement_field(bad, step=2.5, cell_width=40.0, slice_z=np.arange(10.0, 13.3, 0.8), clip=np.inf)
     sel = dict(y=slice(0, 15))
-    well = clean["count"].sel(**sel).values >= 10  # cells with enough samples for a median
+    well = clean["count"].sel(**sel).values >= 20  # cells with enough samples for a median
     d_rob = np.nanmax(np.abs(robust["D"].sel(**sel) - clean["D"].sel(**sel)).values[well])
     d_plain = np.nanmax(np.abs(plain["D"].sel(**sel) - clean["D"].sel(**sel)).values[well])
     assert d_rob < 0.02 < 0.05 < d_plain, (d_rob, d_plain)

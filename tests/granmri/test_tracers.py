@@ -223,8 +223,9 @@ def test_link_paper_density_16px_steps(paper_density_tracks):
     assert t.loc[(t.y < 12) & (t.n > 5), "dx"].abs().max() < 0.1
     assert (t.loc[(t.y > 30) & (t.n > 5), "dx"] - 2.5).abs().max() < 0.1
     # plain nearest neighbour (no prediction) fails at this density: why we predict
-    nn = link(tr.drop(columns="truth"), predict=None, step=2.5, search_range=2.0)
-    nn["truth"] = tr["truth"].to_numpy()
+    two = tr[tr["frame"] < 2]
+    nn = link(two.drop(columns="truth"), predict=None, step=2.5, search_range=2.0)
+    nn["truth"] = two["truth"].to_numpy()
     n_nn, wrong_nn, _ = _link_errors(nn)
     assert wrong_nn > 0.05 * n_nn
 
@@ -275,3 +276,24 @@ def test_link_bad_input_and_degenerate_series():
     out["truth"] = tr["truth"].to_numpy()
     n, wrong, possible = _link_errors(out)
     assert wrong == 0 and n >= 0.98 * possible
+
+
+def test_numba_kernels_match_numpy_reference(snr10_images):
+    from granmri import _tracers_kernels as K
+    from granmri.tracers import _photometry_numpy, _weighted_centroid_numpy
+
+    img, _, r, c = snr10_images[2]
+    sig = img.astype(np.float64) - np.median(img)
+    r0 = np.rint(r).astype(np.int64)
+    c0 = np.rint(c).astype(np.int64)
+    r0[:3] = [0, 255, 3]  # spots at the image edge: outside pixels count as zero in both
+    for args in ((1.7, 6, 20, 1e-3), (1.2, 4, 1, 1e-3), (2.0, 7, 50, 1e-6)):
+        a = K.weighted_centroid(sig, r0, c0, *args)
+        b = _weighted_centroid_numpy(sig, r0, c0, *args)
+        np.testing.assert_allclose(a, b, atol=1e-9)
+    rf, cf = r + 0.3, c - 0.2
+    for rad in (1.5, 2.9, 3.0):
+        np.testing.assert_allclose(K.photometry(sig, rf, cf, rad), _photometry_numpy(sig, rf, cf, rad), atol=1e-8)
+    # and locate gives the same table with either engine
+    a, b = locate(img, engine="numba"), locate(img, engine="numpy")
+    np.testing.assert_allclose(a.to_numpy(), b.to_numpy(), atol=1e-8)

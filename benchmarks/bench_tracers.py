@@ -1,0 +1,400 @@
+#!/usr/bin/env python3
+"""Tracer location and linking: granmri against trackpy, and the speed-accuracy table.
+
+    python benchmarks/bench_tracers.py [--quick] [--no-table-file]
+
+Prints, on synthetic data of known truth (data_synthetic.mri building blocks and
+render_series):
+
+1. location on 2-D images of isolated tracers (0.75 mm seeds at 0.156 mm/px, PSF
+   0.1 mm, Rician noise) at SNR 3..50: radial RMS position error, detection rate,
+   false detections, sub-pixel bias (chi-square p-value of the fractional-position
+   histogram) and time per 263 x 256 image -- granmri.tracers.locate against
+   trackpy.locate (diameter 5, its default band-pass and centroid refinement,
+   minmass tuned to the data);
+2. linking at the paper's density and 16 px (2.5 mm) steps on the same 3-D tracer
+   tables: wrong links, missed links, links to strangers for tracers leaving the
+   field of view, time -- granmri.tracers.link against trackpy.link with
+   NearestVelocityPredict, without and with an oracle initial velocity field;
+3. the speed-accuracy table of our own settings, also written to
+   docs/mri-speed-accuracy.md;
+4. the full-height series of 20 scans at the paper's acquisition, analysed end to
+   end (time, RMS of D against the truth field).
+
+The machine is shared (2 cores, other engineers' jobs running), so timings are
+pessimistic; ratios are taken in one run on the same inputs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from scipy.spatial import cKDTree
+from scipy.special import erf
+from scipy.stats import chisquare
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from data_synthetic.mri import add_rician_noise, draw_tracers, render_series  # noqa: E402
+from granmri.fields import field_rms_difference, make_field  # noqa: E402
+from granmri.tracers import PAPER_DIAMETER_PX, link, locate, locate_scan  # noqa: E402
+
+PX = 0.156
+PSF_PX = 0.1 / PX
+SHAPE = (263, 256)
+
+try:
+    import trackpy as tp
+
+    tp.quiet()
+    TRACKPY = f"trackpy {tp.__version__}"
+except Exception as exc:  # pragma: no cover - reported in the output
+    tp = None
+    TRACKPY = f"trackpy failed to import ({exc}); peer: scipy centre of mass + cKDTree nearest neighbour"
+
+
+def isolated_image(rng, n=220, sep=9.0, margin=8.0, snr=10.0):
+    cand = rng.uniform(margin, np.array(SHAPE) - margin, (6 * n, 2))
+    tree_pts = []
+    for p in cand:
+        if not tree_pts or np.min(np.sum((np.asarray(tree_pts) - p) ** 2, axis=1)) > sep * sep:
+            tree_pts.append(p)
+        if len(tree_pts) == n:
+            break
+    pts = np.asarray(tree_pts)
+    clean = draw_tracers(SHAPE, pts[:, 0], pts[:, 1], 0.5 * PAPER_DIAMETER_PX, 1.0, psf_sigma_px=PSF_PX)
+    peak = 1.0 - np.exp(-(0.5 * PAPER_DIAMETER_PX) ** 2 / (2 * PSF_PX ** 2))
+    return add_rician_noise(clean, peak / snr, rng), pts[:, 0], pts[:, 1]
+
+
+def score(df, rows, cols, tol=2.0):
+    if len(df) == 0:
+        return dict(rms=np.nan, found=0.0, false=0, pvalue=np.nan)
+    d, i = cKDTree(np.column_stack([rows, cols])).query(df[["y_px", "x_px"]].to_numpy())
+    ok = d < tol
+    uniq = np.unique(i[ok]).size
+    fr = np.r_[df["x_px"].to_numpy()[ok] % 1, df["y_px"].to_numpy()[ok] % 1]
+    return dict(rms=float(np.sqrt(np.mean(d[ok] ** 2))), found=uniq / rows.size, false=int((~ok).sum()),
+                frac=fr)
+
+
+def trackpy_locate(img):
+    """trackpy.locate with a comparable diameter (odd: 5 px) and minmass tuned to the data."""
+    if tp is None:
+        from scipy import ndimage
+
+        bg = np.median(img)
+        lab, n = ndimage.label(ndimage.gaussian_filter(img, 1) > bg + 3 * np.std(img))
+        com = np.asarray(ndimage.center_of_mass(img - bg, lab, np.arange(1, n + 1))).reshape(-1, 2)
+        return pd.DataFrame({"x_px": com[:, 1], "y_px": com[:, 0]})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        f = tp.locate(img, 5, minmass=0, separation=PAPER_DIAMETER_PX)
+        if len(f):
+            f = f[f["mass"] > 0.3 * np.median(f["mass"].nlargest(max(1, len(f) // 2)))]
+    return pd.DataFrame({"x_px": f["x"].to_numpy(), "y_px": f["y"].to_numpy()})
+
+
+def bench_location(snrs, n_images, out_lines):
+    print("\n== 1. location on 2-D images (isolated tracers, radial RMS error in px) ==")
+    print(f"peer: {TRACKPY}")
+    hdr = (f"{'SNR':>4} | {'granmri rms':>11} {'found':>6} {'false':>5} {'bias p':>6} {'ms/img':>6} | "
+           f"{'trackpy rms':>11} {'found':>6} {'false':>5} {'bias p':>6} {'ms/img':>6} | {'err ratio':>9} {'speed ratio':>11}")
+    print(hdr)
+    rows = []
+    rng = np.random.default_rng(2026)
+    for snr in snrs:
+        imgs = [isolated_image(rng, snr=snr) for _ in range(n_images)]
+        res = {}
+        for name, fn in (("granmri", lambda im: locate(im, PAPER_DIAMETER_PX)), ("trackpy", trackpy_locate)):
+            fn(imgs[0][0])  # warm-up (imports, caches)
+            t0 = time.perf_counter()
+            dets = [fn(im) for im, _, _ in imgs]
+            dt = (time.perf_counter() - t0) / len(imgs)
+            sc = [score(d, r, c) for d, (_, r, c) in zip(dets, imgs)]
+            frac = np.concatenate([s["frac"] for s in sc if "frac" in s])
+            p = chisquare(np.histogram(frac, bins=10, range=(0, 1))[0]).pvalue if frac.size > 50 else np.nan
+            rms = float(np.sqrt(np.nanmean([s["rms"] ** 2 for s in sc])))
+            res[name] = dict(rms=rms, found=np.mean([s["found"] for s in sc]),
+                             false=np.mean([s["false"] for s in sc]), p=p, ms=1e3 * dt)
+        g, t = res["granmri"], res["trackpy"]
+        line = (f"{snr:>4} | {g['rms']:>11.3f} {g['found']:>6.3f} {g['false']:>5.1f} {g['p']:>6.2f} {g['ms']:>6.1f} | "
+                f"{t['rms']:>11.3f} {t['found']:>6.3f} {t['false']:>5.1f} {t['p']:>6.2f} {t['ms']:>6.1f} | "
+                f"{t['rms'] / g['rms']:>9.2f} {t['ms'] / g['ms']:>11.2f}")
+        print(line)
+        rows.append(dict(snr=snr, granmri=g, trackpy=t))
+    print("err ratio = trackpy RMS / granmri RMS (>1: granmri more accurate); "
+          "speed ratio = trackpy time / granmri time (>1: granmri faster)")
+    return rows
+
+
+def toy_field(slope=0.3, width=1.5):
+    y = np.linspace(0, 40, 161)
+    z = np.linspace(0, 34, 69)
+    Y, Z = np.meshgrid(y, z)
+    return make_field(y, z, 0.5 * (1 + erf((Y - (20 + slope * Z)) / width)), source="benchmark toy erf field")
+
+
+def truth_ids(tracks, truth, tol=0.5):
+    tid = np.full(len(tracks), -1)
+    for s in np.unique(tracks["scan"]):
+        a = np.nonzero(tracks["scan"].to_numpy() == s)[0]
+        b = truth[truth["scan"] == s]
+        d, i = cKDTree(b[["x", "y", "z"]].to_numpy()).query(tracks[["x", "y", "z"]].to_numpy()[a])
+        tid[a] = np.where(d < tol, b["particle"].to_numpy()[i], -1)
+    return tid
+
+
+def link_quality(tracks, pid_col, tid):
+    t = tracks.assign(_tid=tid, _pid=tracks[pid_col].to_numpy())
+    t = t[t["_pid"] >= 0].sort_values(["_pid", "frame"])
+    same = t["_pid"].to_numpy()[1:] == t["_pid"].to_numpy()[:-1]
+    a, b = t["_tid"].to_numpy()[:-1][same], t["_tid"].to_numpy()[1:][same]
+    known = (a >= 0) & (b >= 0)
+    wrong = int((known & (a != b)).sum())
+    # possible links: the same truth id in successive frames
+    tt = pd.DataFrame({"tid": tid, "frame": tracks["frame"].to_numpy()})
+    tt = tt[tt["tid"] >= 0].sort_values(["tid", "frame"])
+    possible = int(((tt["tid"].to_numpy()[1:] == tt["tid"].to_numpy()[:-1])
+                    & (np.diff(tt["frame"].to_numpy()) == 1)).sum())
+    right = int((known & (a == b)).sum())
+    present = set(zip(tt["tid"], tt["frame"]))
+    fa = t["frame"].to_numpy()[:-1][same]
+    strangers = int(sum((x, f + 1) not in present for x, f in zip(a[known], fa[known])))
+    return dict(links=int(same.sum()), wrong=wrong, wrong_pct=100.0 * wrong / max(1, known.sum()),
+                found_pct=100.0 * right / max(1, possible), strangers=strangers)
+
+
+def bench_linking(quick, out_lines):
+    print("\n== 2. linking at the paper's density (1 seed / 8 mm^3), 2.5 mm = 16 px steps ==")
+    n_scans = 6 if quick else 10
+    series, truth = render_series(toy_field(), _scene(), seed=5, n_scans=n_scans, z_range=(10.0, 14.0))
+    from granmri.tracers import locate_series
+
+    t0 = time.perf_counter()
+    tracers, info = locate_series(series)
+    t_loc = time.perf_counter() - t0
+    tid = truth_ids(tracers, truth)
+    print(f"{n_scans} scans x {len(series.slice_z)} slices, {len(tracers)} located tracers "
+          f"(3-D location {t_loc:.1f} s); the same table goes to both linkers")
+    results = {}
+    t0 = time.perf_counter()
+    ours = link(tracers, step=series.step)
+    results["granmri link (auto prediction)"] = (link_quality(ours, "particle", tid), time.perf_counter() - t0)
+    if tp is not None:
+        f = tracers[["x", "y", "z", "frame"]].copy()
+        for name, kw in (("trackpy NearestVelocityPredict", {}),
+                         ("trackpy NearestVelocityPredict + oracle v0", "oracle")):
+            if kw == "oracle":
+                f0 = truth[truth["scan"] == 0]
+                guess_pos = f0[["x", "y", "z"]].to_numpy()
+                guess_v = np.column_stack([f0["dx_true"].to_numpy(), np.zeros(len(f0)), np.zeros(len(f0))])
+                pred = tp.predict.NearestVelocityPredict(initial_guess_positions=guess_pos,
+                                                         initial_guess_vels=guess_v, pos_columns=["x", "y", "z"])
+            else:
+                pred = tp.predict.NearestVelocityPredict()
+            t0 = time.perf_counter()
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    lk = pred.link_df(f, 0.7, pos_columns=["x", "y", "z"], adaptive_stop=0.1, adaptive_step=0.9)
+                q = link_quality(lk.reindex(f.index), "particle", tid)
+                results[name] = (q, time.perf_counter() - t0)
+            except Exception as exc:
+                results[name] = (dict(error=str(exc)[:80]), time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                lk = tp.link(f, 2.8, pos_columns=["x", "y", "z"], adaptive_stop=0.2, adaptive_step=0.9)
+            results["trackpy nearest neighbour (range 2.8 mm)"] = (link_quality(lk.reindex(f.index), "particle", tid),
+                                                                   time.perf_counter() - t0)
+        except Exception as exc:
+            results["trackpy nearest neighbour (range 2.8 mm)"] = (dict(error=str(exc)[:80]),
+                                                                   time.perf_counter() - t0)
+    print(f"{'linker':<44} {'links':>7} {'wrong %':>8} {'found %':>8} {'strangers':>9} {'time s':>7}")
+    base_t = results["granmri link (auto prediction)"][1]
+    for name, (q, dt) in results.items():
+        if "error" in q:
+            print(f"{name:<44} failed: {q['error']}  ({dt:.1f} s)")
+            continue
+        print(f"{name:<44} {q['links']:>7} {q['wrong_pct']:>8.2f} {q['found_pct']:>8.2f} {q['strangers']:>9} "
+              f"{dt:>7.2f}  (time ratio {dt / base_t:.2f})")
+    print("wrong % = links joining two different true seeds (of links whose ends match a true seed); "
+          "found % = true links recovered; strangers = links from a seed that left the field of view")
+    return results, tracers, truth, series
+
+
+def _scene():
+    from model import load_scene
+
+    return load_scene("open_y066")
+
+
+def bench_settings(quick, tracers, truth, series, lines):
+    print("\n== 3. speed-accuracy table of our own settings ==")
+    rng = np.random.default_rng(7)
+    imgs = [isolated_image(rng, snr=10.0) for _ in range(3 if quick else 6)]
+    rows = []
+
+    def loc_row(label, **kw):
+        locate(imgs[0][0], **kw)
+        t0 = time.perf_counter()
+        dets = [locate(im, **kw) for im, _, _ in imgs]
+        dt = (time.perf_counter() - t0) / len(imgs)
+        sc = [score(d, r, c) for d, (_, r, c) in zip(dets, imgs)]
+        rms = float(np.sqrt(np.mean([s["rms"] ** 2 for s in sc])))
+        rows.append(("locate (SNR 10, 2-D)", label, f"RMS {rms:.3f} px", f"{1e3 * dt:.1f} ms/image"))
+
+    loc_row("pixel maximum only (refine=False)", refine=False)
+    loc_row("1 centroid iteration", max_iterations=1)
+    loc_row("3 centroid iterations", max_iterations=3)
+    loc_row("default (<= 20 iterations, tol 1e-3 px)")
+    loc_row("weight sigma 0.25 d", weight_sigma=0.25 * PAPER_DIAMETER_PX)
+    loc_row("weight sigma 0.45 d", weight_sigma=0.45 * PAPER_DIAMETER_PX)
+    loc_row("no detection smoothing (noise_size=0)", noise_size=0)
+
+    from granmri.tracers import _XYScan
+
+    scan = _XYScan(series.load(0), series)
+    tr0 = truth[truth["scan"] == 0]
+    inner = tr0[(tr0["z"] > series.slice_z[0] + 0.4) & (tr0["z"] < series.slice_z[-1] - 0.4)
+                & (tr0["x"] > 0.5) & (tr0["x"] < 39.5)]
+    for zm in ("peak", "centroid", "fit"):
+        t0 = time.perf_counter()
+        df = locate_scan(scan, z_method=zm)
+        dt = time.perf_counter() - t0
+        d, i = cKDTree(df[["x", "y", "z"]].to_numpy()).query(inner[["x", "y", "z"]].to_numpy())
+        ok = d < 0.5
+        dz = df["z"].to_numpy()[i[ok]] - inner["z"].to_numpy()[ok]
+        rows.append(("heights (locate_scan)", f"z_method={zm}",
+                     f"z RMS {np.sqrt(np.mean(dz ** 2)):.3f} mm, {100 * np.mean(np.abs(dz) < 0.2):.1f} % within 0.2 mm",
+                     f"{dt:.2f} s/scan ({len(series.slice_z)} slices)"))
+
+    tid = truth_ids(tracers, truth)
+    for label, kw in (("vote only (iterations=1)", dict(iterations=1)),
+                      ("vote + 1 refinement (iterations=2)", dict(iterations=2)),
+                      ("default (iterations=3)", {}),
+                      ("search_range 0.5 mm", dict(search_range=0.5)),
+                      ("search_range 1.0 mm", dict(search_range=1.0)),
+                      ("no prediction (nearest neighbour, range 2.8 mm)", dict(predict=None, search_range=2.8))):
+        t0 = time.perf_counter()
+        out = link(tracers, step=series.step, **kw)
+        dt = time.perf_counter() - t0
+        q = link_quality(out, "particle", tid)
+        rows.append(("link", label, f"wrong {q['wrong_pct']:.2f} %, found {q['found_pct']:.1f} %",
+                     f"{dt:.2f} s ({len(tracers)} tracers)"))
+
+    from granmri.mri import Grid, analyze
+
+    fld_true = toy_field()
+    for label, grid, gc in (("dy 1.0 mm (default)", Grid(dy=1.0), True), ("dy 0.5 mm", Grid(dy=0.5), True),
+                            ("dy 1.0 mm, no gradient correction", Grid(dy=1.0), False)):
+        from granmri.mri import displacement_field
+
+        t0 = time.perf_counter()
+        linked = link(tracers, step=series.step)
+        fld = displacement_field(linked, grid=grid, step=series.step, cell_width=40.0, slice_z=series.slice_z,
+                                 gradient_correction=gc)
+        dt = time.perf_counter() - t0
+        rms, n = field_rms_difference(fld, fld_true)
+        rows.append(("field (binning)", label, f"RMS {rms:.4f} over {n} cells", f"{dt:.2f} s (link + bin)"))
+    w = max(len(r[1]) for r in rows)
+    for r in rows:
+        print(f"{r[0]:<22} {r[1]:<{w}}  {r[2]:<48} {r[3]}")
+    return rows
+
+
+def bench_full_series(quick):
+    print("\n== 4. full-height series, 20 scans, paper acquisition (40 mm FOV, 0.8 mm slices, SNR 15) ==")
+    from granmri.mri import analyze
+    from granmri.profiles import zone_table
+
+    f = toy_field()
+    n_scans = 8 if quick else 20
+    t0 = time.perf_counter()
+    series, truth = render_series(f, _scene(), seed=9, n_scans=n_scans)
+    t_render = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res = analyze(series)
+    t_an = time.perf_counter() - t0
+    rms, n = field_rms_difference(res.field, f)
+    zt = zone_table(res.field)
+    zr = zone_table(f.interp(z=res.field["z"]))
+    ok = zt["ok"].to_numpy() & zr["ok"].to_numpy()
+    dc = np.abs(zt["center"].to_numpy() - zr["center"].to_numpy())[ok]
+    print(f"{n_scans} scans x {len(series.slice_z)} slices of {series.load(0).shape[1:]} px "
+          f"(rendering {t_render:.1f} s, not counted)")
+    print(f"analysis: {t_an:.1f} s on {os.cpu_count()} cores (loaded machine) "
+          f"[locate {res.summary['seconds']['locate']:.1f} s, link {res.summary['seconds']['link']:.1f} s]; "
+          f"{len(res.tracks)} tracers, {res.summary['n_links']} links")
+    print(f"D RMS vs truth field {rms:.4f} over {n} cells; zone centre max |diff| {dc.max():.3f} mm "
+          f"over {ok.sum()} heights; bar: <= 60 s -> {'PASS' if t_an <= 60 else 'FAIL'}")
+    return dict(n_scans=n_scans, slices=len(series.slice_z), seconds=t_an, rms=rms, zone_max=float(dc.max()))
+
+
+def write_table(loc_rows, link_results, setting_rows, full, path):
+    lines = ["# MRI tracer pipeline: speed and accuracy", "",
+             "Written by `benchmarks/bench_tracers.py` (synthetic data of known truth: 0.75 mm seeds,",
+             "0.156 mm pixels, 0.8 mm slices, PSF 0.1 mm, Rician noise, 1 seed per 8 mm^3, 2.5 mm steps).",
+             f"Timings on a shared 2-core machine with other jobs running: pessimistic. Peer: {TRACKPY}.", "",
+             "## Location against trackpy (2-D, isolated tracers; radial RMS error, px)", "",
+             "| SNR | granmri RMS | found | bias p | ms/image | trackpy RMS | found | bias p | ms/image | error ratio | speed ratio |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in loc_rows:
+        g, t = r["granmri"], r["trackpy"]
+        lines.append(f"| {r['snr']} | {g['rms']:.3f} | {g['found']:.3f} | {g['p']:.2f} | {g['ms']:.1f} | "
+                     f"{t['rms']:.3f} | {t['found']:.3f} | {t['p']:.2f} | {t['ms']:.1f} | "
+                     f"{t['rms'] / g['rms']:.2f} | {t['ms'] / g['ms']:.2f} |")
+    lines += ["", "error ratio = trackpy / granmri RMS; speed ratio = trackpy / granmri time (both > 1: granmri "
+              "better); bias p = chi-square p-value of the fractional-position histogram (flat: p not small).", "",
+              "## Linking against trackpy (3-D tracer tables from locate_series, 16 px steps)", "",
+              "| linker | links | wrong % | found % | strangers | time s |", "|---|---|---|---|---|---|"]
+    for name, (q, dt) in link_results.items():
+        if "error" in q:
+            lines.append(f"| {name} | failed: {q['error']} | | | | {dt:.1f} |")
+        else:
+            lines.append(f"| {name} | {q['links']} | {q['wrong_pct']:.2f} | {q['found_pct']:.1f} | "
+                         f"{q['strangers']} | {dt:.2f} |")
+    lines += ["", "## Our settings: what each refinement step costs and gains", "",
+              "| step | setting | accuracy | cost |", "|---|---|---|---|"]
+    for r in setting_rows:
+        lines.append(f"| {r[0]} | {r[1]} | {r[2]} | {r[3]} |")
+    if full:
+        lines += ["", "## Full-height series", "",
+                  f"{full['n_scans']} scans x {full['slices']} slices at the paper's acquisition: analysed in "
+                  f"{full['seconds']:.1f} s (bar 60 s); D RMS vs truth {full['rms']:.4f}; zone centre max "
+                  f"|diff| {full['zone_max']:.3f} mm."]
+    text = "\n".join(lines) + "\n"
+    from granmri.fields import atomic_write
+
+    atomic_write(path, lambda tmp: open(tmp, "w").write(text))
+    print(f"\nwrote {path}")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    ap.add_argument("--quick", action="store_true", help="fewer images and scans")
+    ap.add_argument("--no-table-file", action="store_true", help="do not write docs/mri-speed-accuracy.md")
+    args = ap.parse_args(argv)
+    print("bench_tracers: timings on a shared, loaded 2-core machine (pessimistic)")
+    snrs = (3, 5, 10, 20, 50)
+    loc_rows = bench_location(snrs, 2 if args.quick else 4, None)
+    link_results, tracers, truth, series = bench_linking(args.quick, None)
+    setting_rows = bench_settings(args.quick, tracers, truth, series, None)
+    full = bench_full_series(args.quick)
+    if not args.no_table_file:
+        write_table(loc_rows, link_results, setting_rows, full, ROOT / "docs" / "mri-speed-accuracy.md")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

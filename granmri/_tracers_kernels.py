@@ -1,0 +1,118 @@
+"""Numba kernels of :mod:`granmri.tracers` (plain arrays in, plain arrays out).
+
+Each kernel has a slow numpy reference in :mod:`granmri.tracers`
+(``_weighted_centroid_numpy``, ``_photometry_numpy``) and a test comparing both.
+Pixels outside the image count as zero.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def weighted_centroid(sig, r0, c0, sigma_w, half, max_iterations, tolerance):
+    """Iterative Gaussian-weighted centroid (mean shift) of every spot.
+
+    Parameters
+    ----------
+    sig : float64 array (rows, cols)
+        Background-subtracted image.
+    r0, c0 : int64 arrays
+        Starting pixels (row, col).
+    sigma_w : float
+        Weight standard deviation, px.
+    half : int
+        Half width of the square window, px.
+    max_iterations : int
+    tolerance : float
+        Stop when both coordinates move less than this, px.
+
+    Returns
+    -------
+    r, c : float64 arrays
+        Refined positions (each step clipped to 1 px).
+    """
+    H, W = sig.shape
+    n = r0.size
+    r = r0.astype(np.float64)
+    c = c0.astype(np.float64)
+    inv = 1.0 / (2.0 * sigma_w * sigma_w)
+    m = 2 * half + 1
+    wx = np.empty(m)
+    for k in range(n):
+        for _ in range(max_iterations):
+            rb = int(np.rint(r[k]))
+            cb = int(np.rint(c[k]))
+            rb = min(max(rb, 0), H - 1)
+            cb = min(max(cb, 0), W - 1)
+            for j in range(m):
+                dx = cb - half + j - c[k]
+                wx[j] = np.exp(-dx * dx * inv)
+            s = 0.0
+            sr = 0.0
+            sc = 0.0
+            for i in range(m):
+                y = rb - half + i
+                if y < 0 or y >= H:
+                    continue
+                dy = y - r[k]
+                wy = np.exp(-dy * dy * inv)
+                for j in range(m):
+                    x = cb - half + j
+                    if x < 0 or x >= W:
+                        continue
+                    w = wy * wx[j] * sig[y, x]
+                    s += w
+                    sr += w * dy
+                    sc += w * (x - c[k])
+            if s <= 0.0:
+                break
+            dr = min(max(sr / s, -1.0), 1.0)
+            dc = min(max(sc / s, -1.0), 1.0)
+            r[k] += dr
+            c[k] += dc
+            if abs(dr) < tolerance and abs(dc) < tolerance:
+                break
+    return r, c
+
+
+@njit(cache=True)
+def photometry(sig, r, c, radius):
+    """Aperture sum and radius of gyration around float positions.
+
+    The aperture holds the pixels within ``radius`` of the position (window centred
+    on the nearest pixel).  Returns ``mass`` (sum of ``sig``), ``size`` (sqrt of
+    half the mean squared distance, weighted by the positive part of ``sig``).
+    """
+    H, W = sig.shape
+    n = r.size
+    ah = int(np.ceil(radius))
+    r2max = radius * radius
+    mass = np.zeros(n)
+    size = np.zeros(n)
+    for k in range(n):
+        rb = min(max(int(np.rint(r[k])), 0), H - 1)
+        cb = min(max(int(np.rint(c[k])), 0), W - 1)
+        tot = 0.0
+        mom = 0.0
+        s = 0.0
+        for y in range(rb - ah, rb + ah + 1):
+            if y < 0 or y >= H:
+                continue
+            dy = y - r[k]
+            for x in range(cb - ah, cb + ah + 1):
+                if x < 0 or x >= W:
+                    continue
+                dx = x - c[k]
+                d2 = dy * dy + dx * dx
+                if d2 <= r2max:
+                    v = sig[y, x]
+                    s += v
+                    if v > 0:
+                        tot += v
+                        mom += v * d2
+        mass[k] = s
+        size[k] = np.sqrt(mom / tot / 2.0) if tot > 0 else 0.0
+    return mass, size
