@@ -39,38 +39,12 @@ def parse(argv):
     return ap.parse_args(argv)
 
 
-def compare_fields(measured, reference):
-    """RMS difference and zone-centre differences of a measured field from a reference field.
-
-    Returns a dict: ``rms`` (over cells with data in both), ``n_cells``,
-    ``max_abs``, ``zone_center_diff`` (per height where both erf fits converged:
-    z, measured, reference, difference, mm) and ``zone_center_max_abs_diff``.
-    """
-    import numpy as np
-
-    from granmri.fields import field_rms_difference
-    from granmri.profiles import zone_table
-
-    rms, n = field_rms_difference(measured, reference)
-    ref_i = reference["D"].interp(y=measured["y"], z=measured["z"])
-    diff = (measured["D"] - ref_i).values
-    zm = zone_table(measured)
-    zr = zone_table(reference.interp(z=measured["z"]))
-    rows = []
-    for a, b in zip(zm.itertuples(), zr.itertuples()):
-        if a.ok and b.ok:
-            rows.append(dict(z=a.z, measured=a.center, reference=b.center, diff=a.center - b.center))
-    dmax = max((abs(r["diff"]) for r in rows), default=float("nan"))
-    return dict(rms=rms, n_cells=n, max_abs=float(np.nanmax(np.abs(diff))) if n else float("nan"),
-                zone_center_diff=rows, zone_center_max_abs_diff=dmax)
-
-
 def run(dataset, out, *, dy=1.0, dz=None, min_count=5, search_range=0.7, diameter=0.75, compare=None,
         progress=True):
     """Analyse ``dataset`` into ``out``; returns the summary dict (also written to summary.json)."""
     from granmri.fields import load_field
     from granmri.io import read_series
-    from granmri.mri import Grid, analyze, save_analysis, write_json
+    from granmri.mri import Grid, analyze, compare_fields, save_analysis, write_json
 
     for name, v in (("--dy", dy), ("--search-range", search_range), ("--diameter", diameter)):
         if not v > 0:
