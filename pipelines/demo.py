@@ -1,7 +1,14 @@
 #!/usr/bin/env python3
 """The demo: the toolkit's main job on the embedded default data, written to out/demo/.
 
-Currently: the narrow-band model on the paper's scenes, with a figure per scene and
+Main part (``out/demo/mri/``): the MRI pipeline on the committed synthetic reference
+dataset ``data_synthetic/reference/mri_open_y066/`` (20 scans of the open_y066 cell,
+rendered from the model field stored beside it as ``field.nc``): tracers located and
+linked, D(y, z) measured, compared with the model field (measured, model and
+difference side by side; ``summary.md`` and ``summary.png``, one page with the RMS
+difference and the zone centres).
+
+Then: the narrow-band model on the paper's scenes, with a figure per scene and
 a summary of the critical thickness and distance (closed form beside numerical).
 """
 
@@ -17,6 +24,43 @@ sys.path.insert(0, str(ROOT))
 from granmri.cli import run_cli  # noqa: E402
 
 
+MRI_REFERENCE = ROOT / "data_synthetic" / "reference" / "mri_open_y066"
+
+
+def mri_demo(out: Path, dataset: Path = MRI_REFERENCE):
+    """Analyse the synthetic MRI reference dataset and compare it with its model field.
+
+    Writes ``out/mri/analysis/`` (field.nc, tracks.csv, summary.json, figures) and
+    ``out/mri/`` (comparison.png, comparison.json, summary.md, summary.png).
+    Returns the comparison numbers.
+    """
+    import time
+
+    from granmri.fields import load_field
+    from granmri.io import read_experiment, read_series
+    from granmri.mri import analyze, save_analysis, write_comparison
+
+    t0 = time.perf_counter()
+    exp = read_experiment(dataset)
+    model_field = load_field(dataset / str(exp["meta"].get("field", "field.nc")))
+    scene = None
+    try:
+        from model import load_scene
+
+        scene = load_scene(str(exp["meta"].get("scene", "open_y066")))
+    except Exception:  # the maps are drawn without interfaces
+        scene = None
+    series = read_series(dataset)
+    res = analyze(series, scene=scene, progress=True)
+    summary = save_analysis(res, series, out / "mri" / "analysis", scene=scene)
+    cmp = write_comparison(res.field, model_field, out / "mri", scene=scene, analysis_summary=summary,
+                           dataset=dataset.name)
+    print(f"demo.py: MRI {dataset.name}: {summary['n_scans']} scans, {summary['n_links']} links, "
+          f"RMS vs model {cmp['rms']:.4f}, zone centre max |diff| {cmp['zone_center_max_abs_diff']:.3f} mm "
+          f"({time.perf_counter() - t0:.1f} s); wrote {out / 'mri'}/")
+    return cmp
+
+
 def narrow_band_demo(out: Path):
     from model.report import paper_figures
 
@@ -29,6 +73,7 @@ def main(argv):
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    mri_demo(out)
     narrow_band_demo(out)
     print(f"demo.py: wrote {out}/")
     return 0
