@@ -616,9 +616,12 @@ def _series_meta(scene, acq: Acquisition, geo, seed, sigma, n_tracers):
     from dataclasses import asdict
 
     a = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(acq).items() if v is not None}
+    import json
+
     return dict(
         source="data_synthetic.mri.render_series",
         scene=scene.name,
+        scene_json=json.dumps(scene.to_dict(), sort_keys=True),
         seed=int(seed),
         x_origin_mm=0.0,
         noise_sigma=float(sigma),
@@ -733,7 +736,9 @@ def plot_preview(scan_image, truth_slice, *, pixel_size, walls_px=None, title=""
 
     img = scan_image if x_axis == "cols" else scan_image.T
     if ax is None:
-        fig, ax = plt.subplots(figsize=(7.5, 7.5 * img.shape[0] / img.shape[1] + 0.6), dpi=110)
+        aspect = img.shape[0] / img.shape[1]
+        w = float(np.clip(9.0 / aspect, 3.0, 7.5))
+        fig, ax = plt.subplots(figsize=(w + 0.6, min(w * aspect, 9.0) + 0.6), dpi=100)
     else:
         fig = ax.figure
     ext = (-0.5 * pixel_size, (img.shape[1] - 0.5) * pixel_size, (img.shape[0] - 0.5) * pixel_size, -0.5 * pixel_size)

@@ -34,7 +34,7 @@ def _run(*args):
                           env={"MPLBACKEND": "Agg", "NUMBA_CACHE_DIR": str(ROOT / ".numba_cache"), "PATH": "/usr/bin:/bin"})
 
 
-@pytest.mark.parametrize("fmt", ["npz", "paravision"])
+@pytest.mark.parametrize("fmt", ["paravision"])
 def test_make_synthetic_mri_dataset(tmp_path, field_file, fmt):
     out = tmp_path / "ds"
     r = _run("open_y066", "--mri", "--field", field_file, "--format", fmt, "--scans", 2, "--seed", 7, "-o", out)
@@ -64,3 +64,22 @@ def test_make_synthetic_mri_bad_input(tmp_path):
     r = _run("open_y066", "--mri", "--field", tmp_path / "nope.nc", "-o", tmp_path / "ds")
     assert r.returncode == 2 and "nope.nc" in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("fmt", ["npz", "nifti", "dicom", "tiff"])
+def test_make_dataset_every_format_reads_back(tmp_path, field_file, fmt):
+    from model import load_scene
+
+    from data_synthetic.mri import make_dataset
+
+    info = make_dataset(load_field(field_file), load_scene("open_y066"), tmp_path / fmt, fmt=fmt, seed=2,
+                        n_scans=2, z_range=(10.0, 11.6), fov_x=8.0, progress=False)
+    assert info.startswith(f"2 {fmt} scans of 3 slices x 263 x 51 px")
+    ser = read_series(tmp_path / fmt)
+    truth = pd.read_csv(tmp_path / fmt / "truth.csv")
+    t = truth[(truth.scan == 1) & (truth.signal > 600) & (truth.x_px > 1) & (truth.x_px < 49)]
+    sc = ser.load(1)
+    assert sc.shape == (3, 263, 51) and np.allclose(sc.slice_z, [10.0, 10.8, 11.6], atol=1e-5)
+    vals = sc.data[t.slice, np.rint(t.y_px).astype(int), np.rint(t.x_px).astype(int)]
+    # DICOM stores int16 with a rescale: tiny error; the others are exact float32
+    assert np.median(vals / t.signal) == pytest.approx(1.0, abs=0.05)
