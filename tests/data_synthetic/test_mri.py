@@ -256,3 +256,40 @@ def test_reference_dataset_is_consistent():
     # background noise survives the uint8 storage: Rayleigh E[M^2] = 2 sigma^2 (+ quantum^2/12)
     bg = scan.data[:, 20:40, :][scan.data[:, 20:40, :] < 4 * sigma]
     assert np.sqrt(np.mean(bg.astype(float) ** 2) / 2) == pytest.approx(sigma, rel=0.08)
+
+
+# ---------------------------------------------------------------- helpers and extremes
+
+def test_place_tracers_hard_core_and_count():
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(0)
+    lo, hi = [0, 0, 0], [20, 20, 10]
+    pts = mri.place_tracers(500, lo, hi, 0.85, rng)  # 1 per 8 mm^3
+    assert pts.shape == (500, 3) and np.all(pts >= lo) and np.all(pts <= hi)
+    d, _ = cKDTree(pts).query(pts, k=2)
+    assert d[:, 1].min() >= 0.85
+    with pytest.raises(ValueError, match="too dense"):
+        mri.place_tracers(20000, lo, hi, 0.85, rng)
+    assert mri.place_tracers(0, lo, hi, 0.85, rng).shape == (0, 3)
+
+
+def test_field_sampler_fills_nan_and_clamps(scene):
+    y = np.array([0.0, 10.0, 20.0])
+    z = np.array([0.0, 5.0, 10.0])
+    D = np.array([[0.0, 0.5, 1.0], [0.5, 0.5, 1.0], [np.nan, 0.5, 1.0]])
+    f = mri.field_sampler(make_field(y, z, D))
+    assert f(5.0, 0.0) == pytest.approx(0.25)  # bilinear
+    assert f(0.0, 10.0) == pytest.approx(0.5)  # a NaN cell takes its nearest neighbours' value
+    assert f(-3.0, 0.0) == pytest.approx(0.0) and f(99.0, 99.0) == pytest.approx(1.0)  # clamped
+    with pytest.raises(ValueError, match="no finite D"):
+        mri.field_sampler(make_field(y, z, np.full((3, 3), np.nan)))
+
+
+def test_empty_cell_renders_pure_noise(erf_field, scene):
+    series, truth = mri.render_series(erf_field, scene, seed=1, n_scans=2, z_range=(5.0, 5.0), fov_x=5.0,
+                                      density=1e-7)
+    assert len(truth) == 0
+    img = series.load(0).data.astype(float)
+    sigma = mri.Acquisition().noise_sigma()
+    assert np.sqrt(np.mean(img**2) / 2) == pytest.approx(sigma, rel=0.03)
