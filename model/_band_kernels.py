@@ -44,26 +44,31 @@ def hashed_uniforms(key, n):
 
 @njit(cache=True)
 def bucket_dijkstra(indptr, indices, edge_of, wbase, R, key, use_hash, source, is_target,
-                    delta, nbuckets, dist, pred, bnext, bprev, bslot, heads):
-    """Shortest path from ``source`` to the nearest node with ``is_target``: a
-    label-correcting bucket search (Dial's buckets of width ``delta``, circular, with
-    re-scans inside a bucket; exact: every distance is final when its bucket is done).
+                    delta, nbuckets, dist, pred, bnext, bprev, bslot, heads, hk, hn):
+    """Shortest path from ``source`` to the nearest node with ``is_target``: Dijkstra
+    with a two-level queue (Dial's circular buckets of width ``delta`` as doubly linked
+    lists; the current bucket is emptied into a lazy binary heap, so every node is
+    scanned once, in exact distance order, whatever the spread of the weights).
 
     Bond weight per CSR entry j: ``wbase[j] * R[edge_of[j]]`` (``use_hash`` False) or
-    ``wbase[j] * u01(key, edge_of[j])``.  ``nbuckets`` must be a power of two above max(wbase)/delta + 1.
-    Work arrays of length n: dist (float64), pred, bnext, bprev, bslot (int32); heads
-    (int32, nbuckets).  Returns the target reached, or -1.
+    ``wbase[j] * u01(key, edge_of[j])``.  ``nbuckets`` must be a power of two above
+    max weight / delta + 1.  Work arrays of length n: dist (float64), pred, bnext,
+    bprev, bslot (int32); heads (int32, nbuckets); heap hk (float64), hn (int32) of
+    length at least the number of CSR entries + 1.  Targets are never expanded.
+    Returns the target reached, or -1.
     """
     n = dist.shape[0]
     for v in range(n):
         dist[v] = np.inf
         pred[v] = -1
-        bslot[v] = -1
+        bslot[v] = -1        # -1: in no bucket, >= 0: bucket slot, -2: in the heap, -3: done
     for b in range(nbuckets):
         heads[b] = -1
+    dist[source] = 0.0
+    if is_target[source]:
+        return source
     inv = 1.0 / delta
     mask = nbuckets - 1
-    dist[source] = 0.0
     heads[0] = source
     bnext[source] = -1
     bprev[source] = -1
@@ -72,21 +77,60 @@ def bucket_dijkstra(indptr, indices, edge_of, wbase, R, key, use_hash, source, i
     cur = 0
     best = np.inf
     bt = -1
-    if is_target[source]:
-        return source
     while count > 0:
         slot = cur & mask
-        while heads[slot] != -1:
-            u = heads[slot]
+        # move the bucket into the heap
+        size = 0
+        u = heads[slot]
+        while u != -1:
             nx = bnext[u]
-            heads[slot] = nx
-            if nx != -1:
-                bprev[nx] = -1
-            bslot[u] = -1
+            bslot[u] = -2
+            d = dist[u]
+            i = size
+            size += 1
+            while i > 0:
+                p = (i - 1) >> 1
+                if hk[p] <= d:
+                    break
+                hk[i] = hk[p]
+                hn[i] = hn[p]
+                i = p
+            hk[i] = d
+            hn[i] = u
             count -= 1
-            du = dist[u]
+            u = nx
+        heads[slot] = -1
+        while size > 0:
+            du = hk[0]
+            u = hn[0]
+            size -= 1
+            if size > 0:
+                k = hk[size]
+                x = hn[size]
+                i = 0
+                while True:
+                    c = 2 * i + 1
+                    if c >= size:
+                        break
+                    if c + 1 < size and hk[c + 1] < hk[c]:
+                        c += 1
+                    if hk[c] >= k:
+                        break
+                    hk[i] = hk[c]
+                    hn[i] = hn[c]
+                    i = c
+                hk[i] = k
+                hn[i] = x
+            if bslot[u] == -3 or du > dist[u]:
+                continue
+            if best <= du:
+                return bt
+            bslot[u] = -3
             for j in range(indptr[u], indptr[u + 1]):
                 v = indices[j]
+                os_ = bslot[v]
+                if os_ == -3:
+                    continue
                 if use_hash:
                     w = wbase[j] * u01(key, edge_of[j])
                 else:
@@ -100,10 +144,35 @@ def bucket_dijkstra(indptr, indices, edge_of, wbase, R, key, use_hash, source, i
                             best = nd
                             bt = v
                         continue   # a target is never expanded
-                    ns = int(nd * inv) & mask
-                    os_ = bslot[v]
+                    bk = int(nd * inv)
+                    if bk <= cur or os_ == -2:
+                        # into the current heap (lazy: an older entry becomes stale)
+                        if os_ >= 0:
+                            pn = bprev[v]
+                            nn = bnext[v]
+                            if pn != -1:
+                                bnext[pn] = nn
+                            else:
+                                heads[os_] = nn
+                            if nn != -1:
+                                bprev[nn] = pn
+                            count -= 1
+                        bslot[v] = -2
+                        i = size
+                        size += 1
+                        while i > 0:
+                            p = (i - 1) >> 1
+                            if hk[p] <= nd:
+                                break
+                            hk[i] = hk[p]
+                            hn[i] = hn[p]
+                            i = p
+                        hk[i] = nd
+                        hn[i] = v
+                        continue
+                    ns = bk & mask
                     if os_ != ns:
-                        if os_ != -1:
+                        if os_ >= 0:
                             pn = bprev[v]
                             nn = bnext[v]
                             if pn != -1:
@@ -227,6 +296,8 @@ def _run_chunk(c, points, indptr, indices, edge_of, wbase, source, is_target, de
     bp = np.empty(n, dtype=np.int32)
     bs = np.empty(n, dtype=np.int32)
     heads = np.empty(nbuckets, dtype=np.int32)
+    hk = np.empty(indices.shape[0] + 1)
+    hn = np.empty(indices.shape[0] + 1, dtype=np.int32)
     path = np.empty(n, dtype=np.int32)
     py = np.empty(n + nc)
     pz = np.empty(n + nc)
@@ -236,7 +307,7 @@ def _run_chunk(c, points, indptr, indices, edge_of, wbase, source, is_target, de
     hi = ((c + 1) * nr) // nchunks
     for r in range(lo, hi):
         t = bucket_dijkstra(indptr, indices, edge_of, wbase, dummyR, keys[r], True, source,
-                            is_target, delta, nbuckets, dist, pred, bn, bp, bs, heads)
+                            is_target, delta, nbuckets, dist, pred, bn, bp, bs, heads, hk, hn)
         if t < 0:
             npath[r] = -1
             strength[r] = np.inf

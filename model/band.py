@@ -124,10 +124,12 @@ def weakest_band(mesh, R) -> Band:
     bs = np.empty(n, dtype=np.int32)
     delta, nb = bucket_parameters(mesh.entry_strength * R[mesh.edge_of])
     heads = np.empty(nb, dtype=np.int32)
+    hk = np.empty(len(mesh.indices) + 1)
+    hn = np.empty(len(mesh.indices) + 1, dtype=np.int32)
     src = int(mesh.sources[0])
     t = K.bucket_dijkstra(mesh.indptr, mesh.indices, mesh.edge_of, mesh.entry_strength, R,
                           np.uint64(0), False, src, _target_mask(mesh), delta, nb,
-                          dist, pred, bn, bp, bs, heads)
+                          dist, pred, bn, bp, bs, heads, hk, hn)
     if t < 0:
         raise BandUnreachableError(
             f"mesh of scene {mesh.scene_name!r}: the band cannot reach its target from node {src} "

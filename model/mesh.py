@@ -273,6 +273,24 @@ def build_mesh(scene, seed, *, scale=1.0, memory_budget=None) -> Mesh:
               & (np.isclose(bnd[:, 1], 0) | np.isclose(bnd[:, 1], H)))
     bnd = bnd[(dmin > 0.3 * amin_local) | (corner & (dmin > 1e-12 * W))]
     bnd = np.concatenate([special, bnd])
+    # an interior helper node 0.3 a inside each band end, its nearest neighbour, so the
+    # end always has a bond into the cell (Delaunay holds the nearest-neighbour graph)
+    helpers = []
+    for p in special:
+        inward = np.array([float(p[0] <= 0) - float(p[0] >= W), float(p[1] <= 0) - float(p[1] >= H)])
+        if not inward.any():
+            continue
+        inward /= np.hypot(*inward)
+        a_here = a_vals[scene.material_index(np.clip(p[0], 1e-9, W - 1e-9), np.clip(p[1], 1e-9, H - 1e-9))]
+        helpers.append(p + 0.3 * float(a_here) * inward)
+    if helpers:
+        helpers = np.array(helpers)
+        for m_ in range(len(pts)):   # clear lattice points closer than the helper
+            q = pts[m_]
+            if len(q):
+                dd = np.min(np.hypot(q[:, None, 0] - special[None, :, 0], q[:, None, 1] - special[None, :, 1]), axis=1)
+                pts[m_] = q[dd > 0.45 * float(a_vals.min())]
+        bnd = np.concatenate([bnd, helpers])
     # unique boundary nodes (corners appear on two sides)
     key = np.round(bnd / (1e-9 * max(W, H))).astype(np.int64)
     _, first = np.unique(key, axis=0, return_index=True)

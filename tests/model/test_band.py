@@ -1,0 +1,107 @@
+"""The weakest-band kernel against scipy.sparse.csgraph.dijkstra, and its extremes."""
+
+import numpy as np
+import pytest
+
+from model import load_scene
+from model.band import BandUnreachableError, realization_R, weakest_band
+from model.mesh import build_mesh
+from tests.model.naive import path_weight, scipy_band
+
+SCENES = ["closed_h10", "open_y066", "refraction_tilted", "gedanken_reflection", "split_glass"]
+
+
+@pytest.fixture(scope="module")
+def meshes():
+    return {name: build_mesh(load_scene(name), 3, scale=4.0) for name in SCENES}
+
+
+@pytest.mark.parametrize("k", range(20))
+def test_kernel_equals_scipy(k):
+    """Same strength to 1e-9 relative on 20 random meshes and weight sets; the path is
+    a chain of bonds whose weights add up to the strength."""
+    scene = load_scene(SCENES[k % len(SCENES)])
+    mesh = build_mesh(scene, 100 + k, scale=4.0 + 0.5 * (k % 3))
+    R = np.random.default_rng(k).uniform(size=mesh.n_edges)
+    band = weakest_band(mesh, R)
+    ref, _ = scipy_band(mesh, R)
+    assert band.strength == pytest.approx(ref, rel=1e-9)
+    assert band.nodes[0] == mesh.sources[0] and band.nodes[-1] in set(mesh.targets)
+    assert path_weight(mesh, R, band.nodes) == pytest.approx(band.strength, rel=1e-12)
+    np.testing.assert_array_equal(band.path, mesh.points[band.nodes])
+
+
+def test_hashed_R_is_uniform_and_reproducible(meshes):
+    m = meshes["closed_h10"]
+    R = realization_R(m, 5, 17)
+    assert np.all((R > 0) & (R < 1))
+    n = R.size
+    assert abs(R.mean() - 0.5) < 5 * np.sqrt(1 / 12 / n)
+    assert abs(R.var() - 1 / 12) < 5 * np.sqrt(1 / 180 / n)
+    np.testing.assert_array_equal(R, realization_R(m, 5, 17))
+    R2 = realization_R(m, 5, 18)
+    assert abs(np.corrcoef(R, R2)[0, 1]) < 5 / np.sqrt(n)
+
+
+def test_zero_strength_bonds_on_free_surface(meshes):
+    """Open cell without load: pressure 0 at the top, so bonds along it have zero
+    strength; the kernel still agrees with scipy."""
+    m = meshes["open_y066"]
+    top = np.all(np.isclose(m.points[m.edges, 1], load_scene("open_y066").height), axis=1)
+    assert top.sum() > 10 and np.all(m.base_strength[top] == 0)
+    R = np.random.default_rng(1).uniform(size=m.n_edges)
+    # also make a band of interior bonds free
+    R[np.random.default_rng(2).random(m.n_edges) < 0.05] = 0.0
+    assert weakest_band(m, R).strength == pytest.approx(scipy_band(m, R)[0], rel=1e-9)
+
+
+def test_R_arbitrarily_close_to_zero(meshes):
+    m = meshes["closed_h10"]
+    R = 1e-300 * np.random.default_rng(4).uniform(size=m.n_edges)
+    band = weakest_band(m, R)
+    ref, _ = scipy_band(m, R)
+    assert ref > 0 and band.strength == pytest.approx(ref, rel=1e-9)
+    # mixed scales: most bonds tiny, a few of order one
+    R2 = np.where(np.random.default_rng(5).random(m.n_edges) < 0.9, 1e-12, 1.0) * np.random.default_rng(6).uniform(size=m.n_edges)
+    assert weakest_band(m, R2).strength == pytest.approx(scipy_band(m, R2)[0], rel=1e-9)
+
+
+def test_unreachable_target_is_a_clear_error(meshes):
+    m = meshes["closed_h10"]
+    t = int(m.targets[0])
+    base = m.base_strength.copy()
+    base[(m.edges[:, 0] == t) | (m.edges[:, 1] == t)] = np.inf
+    cut = m.with_strength(base)
+    with pytest.raises(BandUnreachableError, match="cannot reach its target"):
+        weakest_band(cut, np.full(m.n_edges, 0.5))
+
+
+def test_bad_R_is_refused(meshes):
+    m = meshes["split_glass"]
+    with pytest.raises(ValueError, match="one number per bond"):
+        weakest_band(m, np.ones(3))
+    R = np.full(m.n_edges, 0.5)
+    R[7] = 1.5
+    with pytest.raises(ValueError, match=r"\[0, 1\]"):
+        weakest_band(m, R)
+
+
+def test_tiny_mesh_of_a_few_dozen_nodes():
+    scene = load_scene("split_glass")
+    m = build_mesh(scene, 0, scale=20.0)
+    assert 20 <= m.n_nodes <= 150
+    for k in range(5):
+        R = np.random.default_rng(k).uniform(size=m.n_edges)
+        assert weakest_band(m, R).strength == pytest.approx(scipy_band(m, R)[0], rel=1e-9)
+
+
+@pytest.mark.parametrize("ratio", [1.0, 20.0])
+def test_friction_ratio_extremes(ratio):
+    scene = load_scene("open_y066")
+    mats = scene.to_dict()["materials"]
+    mats["corundum"]["mu"] = mats["glass"]["mu"] * ratio
+    sc = scene.replace(materials=mats)
+    m = build_mesh(sc, 2, scale=4.0)
+    R = np.random.default_rng(3).uniform(size=m.n_edges)
+    b = weakest_band(m, R)
+    assert b.strength == pytest.approx(scipy_band(m, R)[0], rel=1e-9)
