@@ -616,9 +616,16 @@ def _read_dicom(p: Path) -> Scan:
         shared = d.SharedFunctionalGroupsSequence[0] if "SharedFunctionalGroupsSequence" in d else None
         perframe = d.PerFrameFunctionalGroupsSequence if "PerFrameFunctionalGroupsSequence" in d else None
         normal = _dicom_normal(d, f)
-        if shared is not None and "PlaneOrientationSequence" in shared:
-            normal = _dicom_normal(shared.PlaneOrientationSequence[0], f)
-        pm = shared.PixelMeasuresSequence[0] if shared is not None and "PixelMeasuresSequence" in shared else d
+        fg0 = perframe[0] if perframe is not None and len(perframe) else None
+        for grp in (shared, fg0):  # enhanced multi-frame: shared or (first) per-frame groups
+            if grp is not None and "PlaneOrientationSequence" in grp:
+                normal = _dicom_normal(grp.PlaneOrientationSequence[0], f)
+                break
+        pm = d
+        for grp in (shared, fg0):
+            if grp is not None and "PixelMeasuresSequence" in grp:
+                pm = grp.PixelMeasuresSequence[0]
+                break
         if "PixelSpacing" not in pm:
             raise ScanError(f"{f}: no PixelSpacing (pixel size) in the DICOM header")
         spacing.append(tuple(float(v) for v in pm.PixelSpacing))
@@ -806,6 +813,12 @@ def _read_tiff(p: Path) -> Scan:
         with tifffile.TiffFile(p) as tf:
             arr = tf.asarray()
             desc = tf.pages[0].description if len(tf.pages) else ""
+            imagej = tf.imagej_metadata
+            res = None
+            if len(tf.pages):
+                tags = tf.pages[0].tags
+                if "XResolution" in tags and "YResolution" in tags:
+                    res = (tags["YResolution"].value, tags["XResolution"].value)
     except Exception as exc:
         raise ScanError(f"{p}: cannot read TIFF ({type(exc).__name__}: {exc})") from None
     arr = np.asarray(arr)
@@ -823,6 +836,8 @@ def _read_tiff(p: Path) -> Scan:
                 geom = _geometry_from(d["granmri"], f"{p} (ImageDescription)")
         except json.JSONDecodeError:
             pass
+    if geom is None and _sidecar(p) is None and imagej is not None:
+        geom = _imagej_geometry(imagej, res, arr.shape[0], p)
     if geom is None:
         sc = _sidecar(p)
         if sc is None:
@@ -839,6 +854,28 @@ def _read_tiff(p: Path) -> Scan:
     meta = dict(meta)
     meta.update(format="tiff", file=str(p))
     return Scan(arr.astype(np.float32), ps, sz, t, meta)
+
+
+_UNIT_MM = {"mm": 1.0, "millimeter": 1.0, "micron": 1e-3, "um": 1e-3, "\u00b5m": 1e-3, "\\u00B5m": 1e-3,
+            "cm": 10.0, "nm": 1e-6}
+
+
+def _imagej_geometry(ij, res, n, p):
+    """Geometry of an ImageJ (Fiji) TIFF: XResolution/YResolution in pixels per unit,
+    'spacing' between slices and 'unit'; None if incomplete."""
+    unit = str(ij.get("unit", "")).strip()
+    scale = _UNIT_MM.get(unit) or _UNIT_MM.get(unit.lower())
+    if res is None or scale is None or (n > 1 and "spacing" not in ij):
+        return None
+    try:
+        ps = [float(r[1]) / float(r[0]) * scale for r in res]  # (num, den) pixels per unit
+    except (TypeError, ZeroDivisionError, IndexError):
+        return None
+    if not all(math.isfinite(v) and v > 0 for v in ps):
+        return None
+    dz = float(ij.get("spacing", 1.0)) * scale
+    z0 = float(ij.get("granmri_z0", 0.0))
+    return ps, (z0 + dz * np.arange(n)).tolist(), dz, {"imagej": {k: str(v) for k, v in ij.items()}}
 
 
 def _write_tiff(scan: Scan, p: Path, *, sidecar=False):

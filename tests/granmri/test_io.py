@@ -261,3 +261,44 @@ def test_paravision_frame_groups_and_3d_frames(tmp_path):
     write_jcamp(vp_path, vp3)
     with pytest.raises(ScanError, match="visu_pars: missing parameter VisuCoreExtent"):
         read_scan(tmp_path / "pv")
+
+
+def test_imagej_tiff_geometry(tmp_path):
+    import tifffile
+
+    s = _scan()
+    tifffile.imwrite(tmp_path / "fiji.tif", s.data, imagej=True, resolution=(1 / 0.2, 1 / 0.156),
+                     metadata={"spacing": 0.8, "unit": "micron", "axes": "ZYX"})
+    r = read_scan(tmp_path / "fiji.tif")  # unit micron: 0.156 microns per pixel = 0.156e-3 mm
+    assert r.pixel_size == pytest.approx((0.156e-3, 0.2e-3), rel=1e-6)
+    tifffile.imwrite(tmp_path / "fiji_mm.tif", s.data, imagej=True, resolution=(1 / 0.2, 1 / 0.156),
+                     metadata={"spacing": 0.8, "unit": "mm", "axes": "ZYX"})
+    r = read_scan(tmp_path / "fiji_mm.tif")
+    assert r.pixel_size == pytest.approx((0.156, 0.2), rel=1e-6) and r.slice_thickness == pytest.approx(0.8)
+    assert np.allclose(r.slice_z, 0.8 * np.arange(4)) and np.array_equal(r.data, s.data)
+
+
+def test_enhanced_dicom_per_frame_pixel_measures(tmp_path):
+    import pydicom
+    from pydicom.sequence import Sequence
+
+    s = _scan(integral=True)
+    p = write_scan(s, tmp_path / "mf.dcm")
+    ds = pydicom.dcmread(p)
+    pm = ds.SharedFunctionalGroupsSequence[0].PixelMeasuresSequence
+    del ds.SharedFunctionalGroupsSequence[0].PixelMeasuresSequence
+    for fg in ds.PerFrameFunctionalGroupsSequence:
+        fg.PixelMeasuresSequence = Sequence([pm[0]])
+    ds.save_as(p)
+    assert read_scan(p).same_as(s, rtol=0)
+    for fg in ds.PerFrameFunctionalGroupsSequence:
+        del fg.PixelMeasuresSequence
+    ds.save_as(p)
+    with pytest.raises(ScanError, match="mf.dcm: no PixelSpacing"):
+        read_scan(p)
+
+
+def test_npz_missing_arrays(tmp_path):
+    np.savez(tmp_path / "bad.npz", data=np.zeros((1, 2, 2)))
+    with pytest.raises(ScanError, match=r"bad.npz: npz scan lacks array\(s\) \['pixel_size', 'slice_thickness', 'slice_z'\]"):
+        read_scan(tmp_path / "bad.npz")
