@@ -19,7 +19,9 @@ Formats (detected from the path and its contents by :func:`scan_format`):
     pydicom; RescaleSlope/Intercept applied; slices sorted by position.
 ``tiff``
     ``.tif``/``.tiff`` stack via tifffile; geometry from the file's granmri
-    description or a JSON sidecar ``<name>.json``.
+    description, else a JSON sidecar ``<name>.json`` (keys ``pixel_size_mm``
+    [row, col], ``slice_z_mm`` [...], ``slice_thickness_mm``), else ImageJ/Fiji
+    metadata (resolution tags, ``spacing``, ``unit``); NaN values are refused.
 ``npz``
     NumPy ``.npz`` with arrays ``data``, ``pixel_size``, ``slice_z``,
     ``slice_thickness`` and ``meta_json``.
