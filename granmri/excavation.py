@@ -457,8 +457,8 @@ def rectify(photo, rig: Rig, z, *, res=0.1, name="photo", min_markers=3, wall_ma
     min_markers : int
         Fewest markers needed; at least one on each side of the cell.
     wall_margin : float
-        Layer pixels whose line of sight passes within this distance (mm) of a wall's
-        top edge are masked as not visible.
+        Layer pixels closer than this (mm) to a wall, or whose line of sight passes within
+        this distance of a wall's top edge, are masked as not visible.
 
     Returns
     -------
@@ -521,6 +521,8 @@ def rectify(photo, rig: Rig, z, *, res=0.1, name="photo", min_markers=3, wall_ma
     s = (0.0 - Zl) / (C[2] - Zl)
     Qy = yc + s * (C[1] - yc)
     vis_y = (Qy > wall_margin) & (Qy < rig.width - wall_margin)
+    # and not at the foot of the far wall, whose face blurs into the last pixels
+    vis_y &= (yc > wall_margin) & (yc < rig.width - wall_margin)
     # inside the photo
     XX, YY = np.meshgrid(xs, yc)
     P = np.stack([XX.ravel(), YY.ravel(), np.ones(XX.size)])
@@ -741,7 +743,7 @@ def learn_palette(rectified, *, k=6, merge=0.05, samples=20000, min_share=0.003,
     return Palette(centers=centers, side=tuple(side), names=names)
 
 
-def classify(rectified: Rectified, palette: Palette | None = None, *, max_unknown=0.3,
+def classify(rectified: Rectified, palette: Palette | None = None, *, max_unknown=0.1,
              band_mm=2.0) -> Classification:
     """Label each pixel of a rectified layer by colour class.
 

@@ -1,0 +1,220 @@
+"""Synthetic excavation photos: the renderer's truth, and the analysis end to end on small
+photos, including the awkward inputs of issue 6 (hidden marker, boundary out of view,
+another material's colours, grey-scale and EXIF-rotated photos)."""
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+
+from data_synthetic.excavation import (Camera, default_rig, demo_field, layer_heights, layer_texture,
+                                       render_layers, score, truth_boundary)
+from granmri.excavation import (ExcavationError, analyze, classify, layer_profile, learn_palette, read_photo,
+                                rectify, save_rig)
+from model import load_scene
+
+SMALL = Camera(image_size=(900, 600))
+
+
+@pytest.fixture(scope="module")
+def closed():
+    scene = load_scene("closed_h10")
+    field = demo_field(scene)
+    # two glass layers (brown/grey) above two corundum layers (dark blue/white)
+    photos, layers, truth = render_layers(field, scene, seed=3, z=[24.0, 15.0, 7.0, 2.5], S=55.0, camera=SMALL)
+    return scene, field, photos, layers, truth
+
+
+def _decode(b):
+    return cv2.imdecode(np.frombuffer(b, np.uint8), cv2.IMREAD_COLOR)
+
+
+def _write(tmp_path, photos, layers, truth, names=None):
+    d = tmp_path / "photos"
+    d.mkdir(exist_ok=True)
+    for n, p in zip(layers["photo"], photos):
+        (d / n).write_bytes(p)
+    layers.to_csv(tmp_path / "layers.csv", index=False)
+    save_rig(truth["rig"], tmp_path / "rig.json")
+    return d
+
+
+def test_layer_heights_uneven_and_apart():
+    rng = np.random.default_rng(0)
+    for n in (20, 22, 25):
+        z = layer_heights(rng, n, 40.0)
+        assert len(z) == n and np.all(np.diff(z) < 0)  # excavation order
+        gaps = -np.diff(z)
+        assert gaps.min() >= 1.0 - 1e-9 and gaps.std() > 0.1
+        assert z.min() >= 1.0 and z.max() <= 38.5
+    with pytest.raises(ValueError, match="do not fit"):
+        layer_heights(rng, 40, 20.0)
+
+
+def test_truth_boundary_follows_the_field():
+    scene = load_scene("closed_h10")
+    f = demo_field(scene)
+    y = np.array([0.3, 22.5, 44.7])
+    xb, D = truth_boundary(f, 5.0, y, 30.0, 55.0)
+    Dref = f["D"].interp(z=5.0, y=np.clip(y, f.y.values[0], f.y.values[-1])).values
+    np.testing.assert_allclose(D, Dref, atol=1e-9)
+    np.testing.assert_allclose(xb, 30 + 55 * Dref)
+
+
+def test_texture_boundary_is_unbiased():
+    # the area of upstream colour in each row integrates to x_b (smear is symmetric)
+    res = 0.05
+    ny, nx = 400, 1200
+    ys = (np.arange(ny) + 0.5) * res
+    xb = 28.0 + 0.2 * ys
+    up_c, dn_c = np.array([0.0, 0.0, 1.0], np.float32), np.array([1.0, 1.0, 1.0], np.float32)
+    tex = layer_texture(xb, [(0.4, (up_c, dn_c), False)], np.zeros(ny, int), 0.0, nx, ny, res, salt=5)
+    up = tex[..., 0] < 0.5 * tex[..., 2]  # blue grains (gaps keep the hue)
+    est = up.sum(axis=1) * res
+    # each row crosses ~50 grains; its mixing zone has a handful: mean over 50 grain rows
+    assert abs(np.mean(est - xb)) < 0.06
+    assert np.std(est - xb) < 0.6
+
+
+def test_markers_and_rectification_accuracy(closed):
+    scene, field, photos, layers, truth = closed
+    rig = truth["rig"]
+    tm = truth["markers"]
+    for i, b in enumerate(photos):
+        img = _decode(b)
+        r = rectify(img, rig, float(layers["z_mm"][i]), name=layers["photo"][i])
+        assert r.markers_found == (0, 1, 2, 3, 4, 5)
+        assert r.marker_rms_mm < 0.1
+        # the true corner pixels, mapped by the estimated rim homography, land within 0.1 mm
+        m = tm[tm["photo"] == layers["photo"][i]]
+        R, _ = cv2.Rodrigues(r.pose[0])
+        K = rig.camera_matrix(img.shape)
+        H0 = K @ np.column_stack([R[:, 0], R[:, 1], r.pose[1]])
+        xy = cv2.perspectiveTransform(m[["u_px", "v_px"]].to_numpy().reshape(-1, 1, 2), np.linalg.inv(H0))
+        err = np.hypot(xy[:, 0, 0] - m["x_mm"], xy[:, 0, 1] - m["y_mm"])
+        assert err.max() < 0.1
+
+
+def test_end_to_end_small_photos(closed, tmp_path):
+    scene, field, photos, layers, truth = closed
+    d = _write(tmp_path, photos, layers, truth)
+    res = analyze(d, tmp_path / "layers.csv", progress=False)
+    assert abs(res.x0 - 30.0) < 0.3
+    per, summ = score(res, truth)
+    assert summ["marker_err_max_mm"] < 0.1
+    assert summ["D_rms_max"] < 0.02, per
+    assert summ["zone_err_max_mm"] < 0.3, per
+    # 4 layers 4.5-9 mm apart are too few to stitch (the pipeline test uses 20); at the
+    # layers' own heights the stitched field is the measured profile
+    for _, lay in layers.iterrows():
+        row = res.field["D"].sel(z=lay["z_mm"]).values
+        b = res.binned[int(np.flatnonzero(res.layers["photo"] == lay["photo"])[0])]
+        np.testing.assert_allclose(row, b["D"].to_numpy(), atol=1e-9)
+    # 4 layers of two materials: the palette found both pairs of colours, sides right
+    C = np.asarray(res.palette.centers)
+
+    def side_near(rg):
+        d = np.hypot(*(C - np.asarray(rg)).T)
+        assert d.min() < 0.06, (rg, C)
+        return res.palette.side[int(np.argmin(d))]
+
+    assert side_near((0.0, 0.0)) == 0  # dark blue upstream (linear-light chromaticity)
+    assert side_near((1 / 3, 1 / 3)) == 1  # white / grey downstream
+    assert side_near((0.87, 0.07)) == 0  # brown upstream
+
+
+def test_a_layer_of_the_other_materials_colours(closed):
+    scene, field, photos, layers, truth = closed
+    rig = truth["rig"]
+    rects = [rectify(_decode(photos[i]), rig, float(layers["z_mm"][i]), name=layers["photo"][i]) for i in (2, 3)]
+    glass = rectify(_decode(photos[0]), rig, float(layers["z_mm"][0]), name=layers["photo"][0])
+    corundum_only = learn_palette(rects)
+    with pytest.raises(ExcavationError, match=r"layer_01.jpg: \d+% of the visible layer matches no colour"):
+        classify(glass, corundum_only)
+    # learned from all layers (what analyze does) it is read correctly
+    pal = learn_palette(rects + [glass])
+    p = layer_profile(classify(glass, pal), glass.x, glass.y, x0=30.0, S=55.0)
+    tb = truth["boundaries"]
+    t = tb[tb["photo"] == "layer_01.jpg"]
+    assert np.nanmax(np.abs(p["D"] - np.interp(p["y"], t["y_mm"], t["D"]))) < 0.03
+
+
+def test_hidden_marker(closed):
+    scene, field, photos, layers, truth = closed
+    rig = truth["rig"]
+    img = _decode(photos[2])
+    tm = truth["markers"]
+    m = tm[(tm["photo"] == layers["photo"][2])]
+
+    def cover(im, mid):
+        c = m[m["id"] == mid][["u_px", "v_px"]].to_numpy()
+        ctr = c.mean(axis=0)
+        poly = (ctr + 1.4 * (c - ctr)).astype(np.int32)
+        cv2.fillPoly(im, [poly], (200, 200, 200))  # a finger / a grain heap on it
+
+    one = img.copy()
+    cover(one, 1)
+    r = rectify(one, rig, float(layers["z_mm"][2]), name="one_hidden.jpg")
+    assert r.markers_found == (0, 2, 3, 4, 5)
+    full = rectify(img, rig, float(layers["z_mm"][2]))
+    # the layer maps to the same place within 0.05 mm: compare where x_b lands
+    cls = learn_palette([full])
+    pa = layer_profile(classify(full, cls), full.x, full.y, x0=30.0, S=55.0)
+    pb = layer_profile(classify(r, cls), r.x, r.y, x0=30.0, S=55.0)
+    assert np.nanmedian(np.abs(pa["x_b"] - pb["x_b"])) < 0.05
+    side = img.copy()
+    for mid in (3, 4, 5):  # a whole rim hidden
+        cover(side, mid)
+    with pytest.raises(ExcavationError, match=r"side.jpg: found markers \[0, 1, 2\] of \[0, 1, 2, 3, 4, 5\]"):
+        rectify(side, rig, float(layers["z_mm"][2]), name="side.jpg")
+
+
+def test_boundary_leaves_the_photo():
+    scene = load_scene("open_y066")
+    field = demo_field(scene)
+    # a shear so large that the moved part's boundary (x0 + S) lies beyond the view (120 mm)
+    photos, layers, truth = render_layers(field, scene, seed=4, z=[20.0], S=100.0, camera=SMALL)
+    rig = truth["rig"]
+    r = rectify(_decode(photos[0]), rig, 20.0, name="far.jpg")
+    p = layer_profile(classify(r, learn_palette([r])), r.x, r.y, x0=30.0, S=100.0)
+    t = truth["boundaries"]
+    xt = np.interp(p["y"], t["y_mm"], t["x_b_mm"])
+    beyond = p["flag"] == "beyond_right"
+    assert beyond.sum() > 50
+    assert (xt[beyond] > 118.0).all() and p.loc[beyond, "D"].isna().all()
+    ok = p["flag"] == "ok"
+    assert ok.sum() > 100
+    err = np.abs(p.loc[ok, "x_b"] - xt[ok])
+    assert np.median(err) < 0.3
+    # rows where the boundary runs almost along the row (dx_b/dy ~ 25 here: one grain in y
+    # spans 10 mm in x) are read poorly, and say so through their scatter x_b_err
+    assert np.percentile(err, 90) < 3.0
+    big = err > 3.0
+    assert (p.loc[ok, "x_b_err"][big] > 1.0).all()
+
+
+def test_grey_scale_and_exif_rotated_photos(closed, tmp_path):
+    from PIL import Image
+
+    scene, field, photos, layers, truth = closed
+    rig = truth["rig"]
+    img = _decode(photos[3])
+    grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    cv2.imwrite(str(tmp_path / "grey.jpg"), grey)
+    with pytest.raises(ExcavationError, match="grey.jpg: grey-scale photo"):
+        read_photo(tmp_path / "grey.jpg")
+    # the camera held upright: pixels stored rotated, EXIF says how to show them
+    im = Image.open(__import__("io").BytesIO(photos[3]))
+    ex = im.getexif()
+    ex[0x0112] = 8  # "rotate 270 CW to display"
+    im.transpose(Image.Transpose.ROTATE_270).save(tmp_path / "rot.jpg", exif=ex, quality=95)
+    back = read_photo(tmp_path / "rot.jpg")
+    assert back.shape == img.shape
+    z = float(layers["z_mm"][3])
+    a = rectify(img, rig, z)
+    b = rectify(back, rig, z, name="rot.jpg")
+    assert b.marker_rms_mm < 0.1
+    pal = learn_palette([a])
+    pa = layer_profile(classify(a, pal), a.x, a.y, x0=30.0, S=55.0)
+    pb = layer_profile(classify(b, pal), b.x, b.y, x0=30.0, S=55.0)
+    assert np.nanmedian(np.abs(pa["D"] - pb["D"])) < 0.003
