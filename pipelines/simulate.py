@@ -49,8 +49,31 @@ def run_narrow_band(scene, args, out: Path):
 
 
 def run_ensemble(scene, args, out: Path):
-    """Ensemble branch (issue 3)."""
-    raise InputError("--method ensemble is not available yet")
+    """Ensemble branch (issue 3): the fluctuating narrow band, ``field.nc`` and figures."""
+    from model.ensemble import ensemble_report, parse_mesh_policy
+
+    if args.n < 1:
+        raise InputError(f"-n must be >= 1 realizations, got {args.n}")
+    if args.workers is not None and args.workers < 1:
+        raise InputError(f"--workers must be >= 1, got {args.workers}")
+    parse_mesh_policy(args.mesh_policy)
+    client = None
+    if args.scheduler:
+        try:
+            from distributed import Client
+
+            client = Client(args.scheduler, timeout="10s")
+        except OSError as exc:
+            raise InputError(f"--scheduler {args.scheduler}: cannot connect ({exc})") from None
+    try:
+        line = ensemble_report(scene, out, args.n, seed=args.seed, mesh_policy=args.mesh_policy,
+                               grid=args.grid, scale=args.scale, target_sem=args.target_sem,
+                               workers=args.workers, client=client, checkpoint=args.checkpoint)
+    finally:
+        if client is not None:
+            client.close()
+    print(f"simulate.py: {line}")
+    return 0
 
 
 def main(argv):
