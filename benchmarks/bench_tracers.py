@@ -86,8 +86,10 @@ def score(df, rows, cols, tol=2.0):
                 frac=fr)
 
 
-def trackpy_locate(img):
-    """trackpy.locate with a comparable diameter (odd: 5 px) and minmass tuned to the data."""
+def trackpy_locate(img, diameter=9, minmass=0.0):
+    """trackpy.locate (its band-pass and iterative centroid, numba engine) with a given
+    odd diameter and minmass; the peer when trackpy does not import is a scipy
+    centre of mass of thresholded blobs."""
     if tp is None:
         from scipy import ndimage
 
@@ -97,10 +99,23 @@ def trackpy_locate(img):
         return pd.DataFrame({"x_px": com[:, 1], "y_px": com[:, 0]})
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        f = tp.locate(img, 5, minmass=0, separation=PAPER_DIAMETER_PX)
-        if len(f):
-            f = f[f["mass"] > 0.3 * np.median(f["mass"].nlargest(max(1, len(f) // 2)))]
-    return pd.DataFrame({"x_px": f["x"].to_numpy(), "y_px": f["y"].to_numpy()})
+        f = tp.locate(img, diameter, minmass=minmass, separation=PAPER_DIAMETER_PX)
+    return pd.DataFrame({"x_px": f["x"].to_numpy(), "y_px": f["y"].to_numpy(), "mass": f["mass"].to_numpy()})
+
+
+def tune_trackpy(img, rows, cols, diameter):
+    """The minmass that maximizes (found - false) on one image of known truth: trackpy at its best."""
+    f = trackpy_locate(img, diameter)
+    if "mass" not in f or len(f) == 0:
+        return 0.0
+    best = (-np.inf, 0.0)
+    for q in np.linspace(0, 0.95, 39):
+        mm = float(np.quantile(f["mass"], q))
+        sc = score(f[f["mass"] >= mm], rows, cols)
+        val = sc["found"] * rows.size - sc["false"]
+        if val > best[0]:
+            best = (val, mm)
+    return best[1]
 
 
 def bench_location(snrs, n_images, out_lines):
@@ -114,7 +129,12 @@ def bench_location(snrs, n_images, out_lines):
     for snr in snrs:
         imgs = [isolated_image(rng, snr=snr) for _ in range(n_images)]
         res = {}
-        for name, fn in (("granmri", lambda im: locate(im, PAPER_DIAMETER_PX)), ("trackpy", trackpy_locate)):
+        tune = isolated_image(rng, snr=snr)  # a separate image to tune trackpy's minmass on
+        peers = [("granmri", lambda im: locate(im, PAPER_DIAMETER_PX))]
+        for d in (5, 9):
+            mm = tune_trackpy(tune[0], tune[1], tune[2], d) if tp is not None else 0.0
+            peers.append((f"trackpy d={d}", lambda im, d=d, mm=mm: trackpy_locate(im, d, mm)))
+        for name, fn in peers:
             fn(imgs[0][0])  # warm-up (imports, caches)
             t0 = time.perf_counter()
             dets = [fn(im) for im, _, _ in imgs]
@@ -125,6 +145,12 @@ def bench_location(snrs, n_images, out_lines):
             rms = float(np.sqrt(np.nanmean([s["rms"] ** 2 for s in sc])))
             res[name] = dict(rms=rms, found=np.mean([s["found"] for s in sc]),
                              false=np.mean([s["false"] for s in sc]), p=p, ms=1e3 * dt)
+        # trackpy at its best: the diameter with the smaller error at this SNR
+        best = min((k for k in res if k.startswith("trackpy")), key=lambda k: res[k]["rms"])
+        res["trackpy"] = dict(res[best], label=best)
+        t5 = res["trackpy d=5"]
+        print(f"     (trackpy d=5, the comparable diameter: rms {t5['rms']:.3f}, found {t5['found']:.3f}, "
+              f"bias p {t5['p']:.2f}, {t5['ms']:.1f} ms; best trackpy here: {best})")
         g, t = res["granmri"], res["trackpy"]
         line = (f"{snr:>4} | {g['rms']:>11.3f} {g['found']:>6.3f} {g['false']:>5.1f} {g['p']:>6.2f} {g['ms']:>6.1f} | "
                 f"{t['rms']:>11.3f} {t['found']:>6.3f} {t['false']:>5.1f} {t['p']:>6.2f} {t['ms']:>6.1f} | "

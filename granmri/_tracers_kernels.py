@@ -12,15 +12,15 @@ from numba import njit
 
 
 @njit(cache=True)
-def weighted_centroid(sig, r0, c0, sigma_w, half, max_iterations, tolerance):
+def weighted_centroid(sig, r0, c0, sigma_w, half, max_iterations, tolerance, ring_radius=0.0):
     """Iterative Gaussian-weighted centroid (mean shift) of every spot.
 
     Parameters
     ----------
     sig : float64 array (rows, cols)
         Background-subtracted image.
-    r0, c0 : int64 arrays
-        Starting pixels (row, col).
+    r0, c0 : arrays (int64 or float64; one compiled version each)
+        Starting positions (row, col), px.
     sigma_w : float
         Weight standard deviation, px.
     half : int
@@ -28,6 +28,13 @@ def weighted_centroid(sig, r0, c0, sigma_w, half, max_iterations, tolerance):
     max_iterations : int
     tolerance : float
         Stop when both coordinates move less than this, px.
+    ring_radius : float
+        0: Gaussian weight exp(-rho^2 / 2 sigma_w^2) (converges to the maximum of the
+        image smoothed by a Gaussian).  > 0: ring weight
+        exp(-(rho - ring_radius)^2 / 2 sigma_w^2) / max(rho, 0.5), the mean-shift
+        kernel of a disc template of that radius with edges blurred by sigma_w
+        (converges to the maximum of the image's cross-correlation with the disc:
+        the matched filter).
 
     Returns
     -------
@@ -63,10 +70,16 @@ def weighted_centroid(sig, r0, c0, sigma_w, half, max_iterations, tolerance):
                     x = cb - half + j
                     if x < 0 or x >= W:
                         continue
-                    w = wy * wx[j] * sig[y, x]
+                    dxx = x - c[k]
+                    if ring_radius > 0.0:
+                        rho = np.sqrt(dy * dy + dxx * dxx)
+                        t = rho - ring_radius
+                        w = np.exp(-t * t * inv) / max(rho, 0.5) * sig[y, x]
+                    else:
+                        w = wy * wx[j] * sig[y, x]
                     s += w
                     sr += w * dy
-                    sc += w * (x - c[k])
+                    sc += w * dxx
             if s <= 0.0:
                 break
             dr = min(max(sr / s, -1.0), 1.0)

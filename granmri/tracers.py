@@ -5,10 +5,12 @@ Three steps, each a public function:
 * :func:`locate` finds tracer centres in one 2-D image (grey-level or binarized)
   to sub-pixel accuracy: background and noise from robust statistics, a light
   Gaussian smoothing, local maxima above a noise threshold, then an iterative
-  Gaussian-weighted centroid (mean shift).  The weight is centred on the current
-  sub-pixel estimate, so a constant background, the pixel grid and the patch
-  edges give no sub-pixel bias (the fixed point is the maximum of the image
-  convolved with the weight, which is the centre of any symmetric spot).
+  Gaussian-weighted centroid (mean shift) polished with the mean-shift kernel of
+  the disc template (a ring at the disc edge: the matched filter).  The weights
+  are centred on the current sub-pixel estimate, so a constant background, the
+  pixel grid and the patch edges give no sub-pixel bias (the fixed point is the
+  maximum of the image correlated with a symmetric kernel, which is the centre of
+  any symmetric spot).
   Binarized images are located as the centroids of their connected blobs.
 * :func:`locate_scan` merges the detections of neighbouring slices of one scan
   into one tracer per seed; its height ``z`` comes from the partial-volume
@@ -141,7 +143,7 @@ def _patches(padded, pad, r, c, offs):
     return padded[R, C]
 
 
-def _weighted_centroid_numpy(sig, r0, c0, sigma_w, half, max_iterations, tolerance):
+def _weighted_centroid_numpy(sig, r0, c0, sigma_w, half, max_iterations, tolerance, ring_radius=0.0):
     """Slow reference of :func:`granmri._tracers_kernels.weighted_centroid` (vectorised numpy).
 
     Iterative Gaussian-weighted centroid (mean shift) of spots starting at the
@@ -166,7 +168,11 @@ def _weighted_centroid_numpy(sig, r0, c0, sigma_w, half, max_iterations, toleran
         P = _patches(sig_padded, pad, rb, cb, ioffs)
         dy = (rb - r[ia])[:, None, None] + offs[None, :, None]
         dx = (cb - c[ia])[:, None, None] + offs[None, None, :]
-        w = np.exp(-(dy * dy + dx * dx) * inv2s2) * P
+        if ring_radius > 0:
+            rho = np.sqrt(dy * dy + dx * dx)
+            w = np.exp(-((rho - ring_radius) ** 2) * inv2s2) / np.maximum(rho, 0.5) * P
+        else:
+            w = np.exp(-(dy * dy + dx * dx) * inv2s2) * P
         s = w.sum(axis=(1, 2))
         ok = s > 0
         sr = np.where(ok, (w * dy).sum(axis=(1, 2)) / np.where(ok, s, 1.0), 0.0)
@@ -217,6 +223,8 @@ def locate(
     binary=None,
     min_area=None,
     max_drift=None,
+    kernel="ring",
+    ring_width=0.8,
     engine="numba",
 ):
     """Locate bright tracers in one 2-D image to sub-pixel accuracy.
@@ -263,6 +271,16 @@ def locate(
     max_drift : float, optional
         Drop spots whose refined centre moved farther than this from the maximum,
         pixels (default ``diameter / 2``).
+    kernel : {"gauss", "ring"}
+        Weight of the iterative centroid: ``"gauss"``, a Gaussian of
+        ``weight_sigma`` only (converges to the maximum of the Gaussian-smoothed
+        image), or ``"ring"`` (default): the Gaussian result polished with a ring
+        weight at the disc edge (radius ``diameter / 2``, width ``ring_width``), the
+        mean-shift kernel of the disc template, which converges to the matched-filter
+        maximum (about 10 % smaller errors).  Both are unbiased for symmetric spots;
+        see docs/mri-speed-accuracy.md.
+    ring_width : float
+        Edge width of the ring kernel, pixels (about the PSF sigma plus the pixel).
     engine : {"numba", "numpy"}
         Refinement and photometry kernels: compiled (default) or the slow numpy
         reference.
@@ -340,8 +358,19 @@ def locate(
         raise ValueError(f"locate: engine must be 'numba' or 'numpy', got {engine!r}")
     r0 = r0.astype(np.int64)
     c0 = c0.astype(np.int64)
+    if kernel not in ("gauss", "ring"):
+        raise ValueError(f"locate: kernel must be 'gauss' or 'ring', got {kernel!r}")
     if refine:
-        r, c = weighted_centroid(sig, r0, c0, float(weight_sigma), half, int(max_iterations), float(tolerance))
+        r, c = weighted_centroid(sig, r0, c0, float(weight_sigma), half, int(max_iterations), float(tolerance), 0.0)
+        if kernel == "ring":  # matched-filter polish, started from the Gaussian fixed point
+            ring_r = 0.5 * float(diameter)
+            rh = int(np.ceil(ring_r + 3.0 * float(ring_width)))
+            rr_, cc_ = weighted_centroid(sig, r, c, float(ring_width), rh, int(max_iterations), float(tolerance),
+                                         ring_r)
+            # the kernel starts from the pixel; keep the Gaussian result where it wandered off
+            moved = np.hypot(rr_ - r, cc_ - c) <= 1.0
+            r = np.where(moved, rr_, r)
+            c = np.where(moved, cc_, c)
         if max_drift is None:
             max_drift = 0.5 * float(diameter)
         ok = np.hypot(r - r0, c - c0) <= max_drift

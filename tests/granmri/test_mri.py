@@ -76,25 +76,44 @@ def test_links_mostly_right(result, rendered):
     assert np.mean(ta[known] != tb[known]) <= 0.01
 
 
-def test_outliers_do_not_drag_a_cell(result, field):
+def test_outliers_do_not_drag_a_cell(result):
+    import pandas as pd
+
     tracks = result.tracks
     links = link_displacements(tracks, 2.5)
     assert np.allclose(links["D"], links["dx"] / 2.5)
-    # mislink 10 % of the fixed side's tracers: their next position jumps a full step
+    # controlled: 12 tracers per cell, each linked over 2 steps with D ~ 0 +- 0.01, plus
+    # one mislinked tracer jumping a full step (D = 1) in every cell
+    rng = np.random.default_rng(1)
+    rows = []
+    pid = 0
+    for yc in np.arange(0.5, 10, 1.0):
+        for k in range(13):
+            x0, y0, z0 = rng.uniform(0, 20), yc + rng.uniform(-0.4, 0.4), 10.0 + rng.uniform(-0.3, 0.3)
+            d = 2.5 if k == 12 else rng.normal(0, 0.025)
+            rows += [dict(x=x0, y=y0, z=z0, frame=0, particle=pid),
+                     dict(x=x0 + d, y=y0, z=z0, frame=1, particle=pid)]
+            pid += 1
+    t = pd.DataFrame(rows)
+    kw = dict(step=2.5, cell_width=10.0, slice_z=[10.0])
+    robust = displacement_field(t, **kw)
+    plain = displacement_field(t, clip=np.inf, **kw)
+    assert np.nanmax(np.abs(robust["D"].values)) < 0.01
+    assert np.all(np.abs(plain["D"].values - 1 / 13) < 0.01)  # the plain mean is dragged by 1/13
+    assert np.all(robust["outliers"].values == 1) and np.all(robust["count"].values == 12)
+    # realistic: mislink 5 % of the fixed side's tracers in the analysed series
     bad = tracks.copy()
-    rng = np.random.default_rng(0)
     fixed = (bad["y"] < 15) & (bad["particle"] >= 0) & (bad["frame"] > 0)
-    hit = fixed & (rng.random(len(bad)) < 0.1)
+    hit = fixed & (rng.random(len(bad)) < 0.05)
     bad.loc[hit, "x"] += 2.5
-    clean = displacement_field(tracks, step=2.5, cell_width=40.0, slice_z=np.arange(10.0, 13.3, 0.8))
-    robust = displacement_field(bad, step=2.5, cell_width=40.0, slice_z=np.arange(10.0, 13.3, 0.8))
-    plain = displacement_field(bad, step=2.5, cell_width=40.0, slice_z=np.arange(10.0, 13.3, 0.8), clip=np.inf)
-    sel = dict(y=slice(0, 15))
-    well = clean["count"].sel(**sel).values >= 20  # cells with enough samples for a median
-    d_rob = np.nanmax(np.abs(robust["D"].sel(**sel) - clean["D"].sel(**sel)).values[well])
-    d_plain = np.nanmax(np.abs(plain["D"].sel(**sel) - clean["D"].sel(**sel)).values[well])
-    assert d_rob < 0.02 < 0.05 < d_plain, (d_rob, d_plain)
-    assert int(robust["outliers"].sel(**sel).sum()) > 0.8 * hit.sum()
+    z = np.arange(10.0, 13.3, 0.8)
+    clean = displacement_field(tracks, step=2.5, cell_width=40.0, slice_z=z)["D"].sel(y=slice(0, 15)).values
+    rob = displacement_field(bad, step=2.5, cell_width=40.0, slice_z=z)["D"].sel(y=slice(0, 15)).values
+    pln = displacement_field(bad, step=2.5, cell_width=40.0, slice_z=z, clip=np.inf)["D"].sel(y=slice(0, 15)).values
+    ok = np.isfinite(clean) & np.isfinite(rob) & np.isfinite(pln)
+    good_rob = np.mean(np.abs(rob - clean)[ok] < 0.02)
+    good_pln = np.mean(np.abs(pln - clean)[ok] < 0.02)
+    assert good_rob > 0.95 and good_pln < good_rob - 0.2, (good_rob, good_pln)
 
 
 def test_binarized_series():

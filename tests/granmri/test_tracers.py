@@ -287,13 +287,18 @@ def test_numba_kernels_match_numpy_reference(snr10_images):
     r0 = np.rint(r).astype(np.int64)
     c0 = np.rint(c).astype(np.int64)
     r0[:3] = [0, 255, 3]  # spots at the image edge: outside pixels count as zero in both
-    for args in ((1.7, 6, 20, 1e-3), (1.2, 4, 1, 1e-3), (2.0, 7, 50, 1e-6)):
+    for args in ((1.7, 6, 20, 1e-3, 0.0), (1.2, 4, 1, 1e-3, 0.0), (2.0, 7, 50, 1e-6, 0.0), (0.8, 5, 20, 1e-3, 2.4)):
         a = K.weighted_centroid(sig, r0, c0, *args)
         b = _weighted_centroid_numpy(sig, r0, c0, *args)
         np.testing.assert_allclose(a, b, atol=1e-9)
+    # float starting points (the ring polish starts from the Gaussian result)
+    a = K.weighted_centroid(sig, r0 + 0.3, c0 - 0.4, 0.8, 5, 20, 1e-3, 2.4)
+    b = _weighted_centroid_numpy(sig, r0 + 0.3, c0 - 0.4, 0.8, 5, 20, 1e-3, 2.4)
+    np.testing.assert_allclose(a, b, atol=1e-9)
     rf, cf = r + 0.3, c - 0.2
     for rad in (1.5, 2.9, 3.0):
         np.testing.assert_allclose(K.photometry(sig, rf, cf, rad), _photometry_numpy(sig, rf, cf, rad), atol=1e-8)
     # and locate gives the same table with either engine
-    a, b = locate(img, engine="numba"), locate(img, engine="numpy")
-    np.testing.assert_allclose(a.to_numpy(), b.to_numpy(), atol=1e-8)
+    for kernel in ("gauss", "ring"):
+        a, b = locate(img, engine="numba", kernel=kernel), locate(img, engine="numpy", kernel=kernel)
+        np.testing.assert_allclose(a.to_numpy(), b.to_numpy(), atol=1e-8)
