@@ -36,6 +36,8 @@ def parse(argv):
     ap.add_argument("--z-range", type=float, nargs=2, default=None, metavar=("ZMIN", "ZMAX"),
                     help="MRI: heights of the first and last slice centre, mm (default: full height)")
     ap.add_argument("--fov-x", type=float, default=None, help="MRI: field of view along x, mm (default 40)")
+    ap.add_argument("--binarize", type=float, default=None, metavar="FRACTION",
+                    help="MRI: threshold the images at FRACTION of the peak tracer signal (0/1 images, paper Fig. 3c)")
     ap.add_argument("--compact", action="store_true",
                     help="MRI (npz): store images as uint8 in steps of half the noise sigma and truth.csv.gz")
     ap.add_argument("-o", "--out", required=True, help="output dataset folder")
@@ -68,6 +70,8 @@ def main(argv):
             kw["z_range"] = tuple(args.z_range)
         if args.fov_x is not None:
             kw["fov_x"] = args.fov_x
+        if args.binarize is not None:
+            kw["binarize"] = args.binarize
         if args.compact:
             if args.format != "npz":
                 raise InputError("--compact needs --format npz")
