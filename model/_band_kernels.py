@@ -256,30 +256,46 @@ def fill_polygon(py, pz, m, gy, ny, gz, nz, flip, acc):
 @njit(cache=True)
 def mark_band(py, pz, m, gy, ny, gz, nz, stamp, tag, acc):
     """Add 1 to ``acc[j, k]`` once for every cell the polyline (py[:m], pz[:m]) passes
-    through (``stamp`` holds the last ``tag`` that marked a cell)."""
-    step = 0.25 * min(gy, gz)
+    through (exact grid traversal of each segment; ``stamp`` holds the last ``tag`` that
+    marked a cell)."""
     for i in range(m - 1):
-        ya = py[i]
-        za = pz[i]
-        dy = py[i + 1] - ya
-        dz = pz[i + 1] - za
-        L = np.sqrt(dy * dy + dz * dz)
-        ns = int(L / step) + 1
-        for s in range(ns + 1):
-            t = s / ns
-            k = int((ya + t * dy) / gy)
-            j = int((za + t * dz) / gz)
-            if k >= ny:
-                k = ny - 1
-            if j >= nz:
-                j = nz - 1
-            if k < 0:
-                k = 0
-            if j < 0:
-                j = 0
+        y0 = py[i]
+        z0 = pz[i]
+        dy = py[i + 1] - y0
+        dz = pz[i + 1] - z0
+        k = min(max(int(np.floor(y0 / gy)), 0), ny - 1)
+        j = min(max(int(np.floor(z0 / gz)), 0), nz - 1)
+        k1 = min(max(int(np.floor(py[i + 1] / gy)), 0), ny - 1)
+        j1 = min(max(int(np.floor(pz[i + 1] / gz)), 0), nz - 1)
+        sk = 1 if dy > 0 else -1
+        sj = 1 if dz > 0 else -1
+        if dy != 0:
+            tmy = ((k + (1 if dy > 0 else 0)) * gy - y0) / dy
+            tdy = gy / abs(dy)
+        else:
+            tmy = np.inf
+            tdy = np.inf
+        if dz != 0:
+            tmz = ((j + (1 if dz > 0 else 0)) * gz - z0) / dz
+            tdz = gz / abs(dz)
+        else:
+            tmz = np.inf
+            tdz = np.inf
+        steps = abs(k1 - k) + abs(j1 - j)
+        for _ in range(steps + 1):
             if stamp[j, k] != tag:
                 stamp[j, k] = tag
                 acc[j, k] += 1
+            if k == k1 and j == j1:
+                break
+            if tmy < tmz:
+                k += sk
+                tmy += tdy
+            else:
+                j += sj
+                tmz += tdz
+            if k < 0 or k >= ny or j < 0 or j >= nz:
+                break
 
 
 @njit(cache=True)
