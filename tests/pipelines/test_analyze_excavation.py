@@ -1,0 +1,127 @@
+"""pipelines/analyze_excavation.py and make_synthetic.py --excavation end to end: a
+20-layer synthetic dataset (small photos) analysed within the issue's tolerances, the
+outputs present and well formed, bad input answered with one line and exit status 2."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from data_synthetic.excavation import Camera, demo_field, make_dataset
+from granmri.cli import run_cli
+from granmri.fields import field_rms_difference, load_field, save_field
+from model import load_scene
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "pipelines"))
+import analyze_excavation  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("exc") / "closed"
+    scene = load_scene("closed_h10")
+    info = make_dataset(demo_field(scene), scene, out, seed=7, n_layers=20, camera=Camera(image_size=(720, 480)),
+                        progress=False)
+    return out, info
+
+
+def test_dataset_layout(dataset):
+    out, info = dataset
+    assert info.startswith("20 layers")
+    layers = pd.read_csv(out / "layers.csv")
+    assert list(layers.columns) == ["photo", "z_mm", "S_mm"]
+    assert len(layers) == 20 and (np.diff(layers["z_mm"]) <= -1.0 + 1e-9).all()
+    assert 50 <= layers["S_mm"].iloc[0] <= 60
+    for n in layers["photo"]:
+        assert (out / "photos" / n).read_bytes()[:2] == b"\xff\xd8"  # JPEG
+    b = pd.read_csv(out / "truth" / "boundaries.csv")
+    assert set(b["photo"]) == set(layers["photo"])
+    f = load_field(out / "truth" / "field.nc")
+    for _, lay in layers.iloc[::5].iterrows():
+        t = b[b["photo"] == lay["photo"]]
+        D = f["D"].interp(z=lay["z_mm"], y=t["y_mm"].clip(f.y.values[0], f.y.values[-1])).values
+        np.testing.assert_allclose(t["D"], D, atol=2e-6)  # CSV keeps 6 digits
+    params = json.loads((out / "truth" / "params.json").read_text())
+    assert params["seed"] == 7 and params["camera"]["jpeg_quality"] == 85
+    assert (out / "preview.png").stat().st_size > 10000
+
+
+def test_analyze_pipeline(dataset, tmp_path, capsys):
+    out, _ = dataset
+    res = tmp_path / "res"
+    rc = run_cli(analyze_excavation.main, [str(out / "photos"), str(out / "layers.csv"), "-o", str(res),
+                                           "--truth", str(out / "truth" / "field.nc"), "-q"])
+    assert rc == 0, capsys.readouterr().err
+    f = load_field(res / "field.nc")
+    truth = load_field(out / "truth" / "field.nc")
+    rms, n = field_rms_difference(f, truth)
+    assert rms < 0.03 and n > 2000
+    assert f.z.values[0] == pytest.approx(pd.read_csv(out / "layers.csv")["z_mm"].min())
+    summ = json.loads((res / "summary.json").read_text())
+    assert summ["truth"]["field_rms"] == pytest.approx(rms)
+    assert abs(summ["x0_mm"] - 30.0) < 0.3
+    assert len(summ["layers"]) == 20
+    # 720 px photos: 0.25 mm per pixel, so 0.1 mm is 0.4 px (12 MP photos: benchmark)
+    assert max(L["marker_rms_mm"] for L in summ["layers"]) < 0.1
+    assert max(L["marker_max_mm"] for L in summ["layers"]) < 0.2
+    # a layer below the arched band's apex has two zone centres, symmetric about W/2
+    two = [L for L in summ["layers"] if [z["part"] for z in L["zones"]] == ["left", "right"]
+           and all(z["ok"] for z in L["zones"])]
+    assert two
+    for L in two:
+        c = [z["center"] for z in L["zones"]]
+        assert abs((c[0] + c[1]) / 2 - 22.5) < 1.0
+    p = pd.read_csv(res / "profiles" / "layer_01.csv")
+    assert list(p.columns) == ["y", "x_b", "x_b_err", "D", "D_err", "valid_frac", "flag"]
+    for fig in ("montage.png", "field.png", "profiles.png"):
+        assert (res / fig).stat().st_size > 20000
+    assert "RMS" in capsys.readouterr().out
+
+
+def _run(args):
+    return subprocess.run([sys.executable, str(ROOT / "pipelines" / "analyze_excavation.py"), *args],
+                          capture_output=True, text=True, cwd=ROOT)
+
+
+def test_bad_input_one_line(dataset, tmp_path):
+    out, _ = dataset
+    lay = pd.read_csv(out / "layers.csv")
+    bad = tmp_path / "missing.csv"
+    lay2 = lay.copy()
+    lay2.loc[3, "photo"] = "layer_99.jpg"
+    lay2.to_csv(bad, index=False)
+    (tmp_path / "rig.json").write_bytes((out / "rig.json").read_bytes())
+    r = _run([str(out / "photos"), str(bad), "-o", str(tmp_path / "o1"), "-q"])
+    assert r.returncode == 2
+    assert r.stderr.count("\n") == 1 and "line 5: photo" in r.stderr and "layer_99.jpg is listed but missing" in r.stderr
+    rep = tmp_path / "rep.csv"
+    lay3 = lay.copy()
+    lay3.loc[6, "z_mm"] = lay3.loc[5, "z_mm"]
+    lay3.to_csv(rep, index=False)
+    r = _run([str(out / "photos"), str(rep), "-o", str(tmp_path / "o2"), "-q"])
+    assert r.returncode == 2 and "repeats line 7" in r.stderr and r.stderr.count("\n") == 1
+    norig = tmp_path / "norig"
+    norig.mkdir()
+    lay.to_csv(norig / "layers.csv", index=False)
+    r = _run([str(out / "photos"), str(norig / "layers.csv"), "-o", str(tmp_path / "o3"), "-q"])
+    assert r.returncode == 2 and "no rig.json" in r.stderr
+    assert not (tmp_path / "o1" / "field.nc").exists()
+
+
+def test_make_synthetic_excavation(tmp_path):
+    scene = load_scene("open_y066")
+    fpath = tmp_path / "f.nc"
+    save_field(demo_field(scene), fpath)
+    out = tmp_path / "ds"
+    r = subprocess.run([sys.executable, str(ROOT / "pipelines" / "make_synthetic.py"), "open_y066", "--excavation",
+                        "--field", str(fpath), "--layers", "2", "-o", str(out)], capture_output=True, text=True,
+                       cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    assert "2 layers" in r.stdout and "seed 0" in r.stdout
+    assert len(list((out / "photos").glob("*.jpg"))) == 2
+    assert (out / "rig.json").is_file() and (out / "truth" / "field.nc").is_file()
