@@ -186,7 +186,9 @@ def draw_tracers(
     sub = (np.arange(oversample) + 0.5) / oversample - 0.5
     if not sharp:
         # tabulate up to r_max rounded up to 0.5 px so that calls share a cached table
-        R, rho_g, table = _profile_table(float(np.ceil(r_max * 2 + 1e-9) / 2), float(psf_sigma_px))
+        # (grid step 0.01 px up to radius 5 px, coarser beyond so big discs stay cheap)
+        r_tab = float(np.ceil(r_max * 2 + 1e-9) / 2)
+        R, rho_g, table = _profile_table(r_tab, float(psf_sigma_px), dr=0.01 * max(1.0, r_tab / 5.0))
         dR = R[1] - R[0]
         drho = rho_g[1] - rho_g[0]
         # table index along R for each disc (bilinear: weights along R)
