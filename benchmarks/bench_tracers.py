@@ -179,7 +179,7 @@ def truth_ids(tracks, truth, tol=0.5):
     return tid
 
 
-def link_quality(tracks, pid_col, tid):
+def link_quality(tracks, pid_col, tid, truth=None):
     t = tracks.assign(_tid=tid, _pid=tracks[pid_col].to_numpy())
     t = t[t["_pid"] >= 0].sort_values(["_pid", "frame"])
     same = t["_pid"].to_numpy()[1:] == t["_pid"].to_numpy()[:-1]
@@ -192,9 +192,13 @@ def link_quality(tracks, pid_col, tid):
     possible = int(((tt["tid"].to_numpy()[1:] == tt["tid"].to_numpy()[:-1])
                     & (np.diff(tt["frame"].to_numpy()) == 1)).sum())
     right = int((known & (a == b)).sum())
-    present = set(zip(tt["tid"], tt["frame"]))
     fa = t["frame"].to_numpy()[:-1][same]
-    strangers = int(sum((x, f + 1) not in present for x, f in zip(a[known], fa[known])))
+    if truth is not None:  # seeds that left (or entered) the imaged volume: no truth row in the other scan
+        present = set(zip(truth["particle"], truth["scan"]))
+        strangers = int(sum((x, f + 1) not in present for x, f in zip(a, fa) if x >= 0)
+                        + sum((y, f) not in present for y, f in zip(b, fa) if y >= 0))
+    else:
+        strangers = -1
     return dict(links=int(same.sum()), wrong=wrong, wrong_pct=100.0 * wrong / max(1, known.sum()),
                 found_pct=100.0 * right / max(1, possible), strangers=strangers)
 
@@ -214,7 +218,7 @@ def bench_linking(quick, out_lines):
     results = {}
     t0 = time.perf_counter()
     ours = link(tracers, step=series.step)
-    results["granmri link (auto prediction)"] = (link_quality(ours, "particle", tid), time.perf_counter() - t0)
+    results["granmri link (auto prediction)"] = (link_quality(ours, "particle", tid, truth), time.perf_counter() - t0)
     if tp is not None:
         f = tracers[["x", "y", "z", "frame"]].copy()
         for name, kw in (("trackpy NearestVelocityPredict", {}),
@@ -232,7 +236,7 @@ def bench_linking(quick, out_lines):
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
                     lk = pred.link_df(f, 0.7, pos_columns=["x", "y", "z"], adaptive_stop=0.1, adaptive_step=0.9)
-                q = link_quality(lk.reindex(f.index), "particle", tid)
+                q = link_quality(lk.reindex(f.index), "particle", tid, truth)
                 results[name] = (q, time.perf_counter() - t0)
             except Exception as exc:
                 results[name] = (dict(error=str(exc)[:80]), time.perf_counter() - t0)
@@ -241,7 +245,7 @@ def bench_linking(quick, out_lines):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 lk = tp.link(f, 2.8, pos_columns=["x", "y", "z"], adaptive_stop=0.2, adaptive_step=0.9)
-            results["trackpy nearest neighbour (range 2.8 mm)"] = (link_quality(lk.reindex(f.index), "particle", tid),
+            results["trackpy nearest neighbour (range 2.8 mm)"] = (link_quality(lk.reindex(f.index), "particle", tid, truth),
                                                                    time.perf_counter() - t0)
         except Exception as exc:
             results["trackpy nearest neighbour (range 2.8 mm)"] = (dict(error=str(exc)[:80]),
@@ -255,7 +259,8 @@ def bench_linking(quick, out_lines):
         print(f"{name:<44} {q['links']:>7} {q['wrong_pct']:>8.2f} {q['found_pct']:>8.2f} {q['strangers']:>9} "
               f"{dt:>7.2f}  (time ratio {dt / base_t:.2f})")
     print("wrong % = links joining two different true seeds (of links whose ends match a true seed); "
-          "found % = true links recovered; strangers = links from a seed that left the field of view")
+          "found % = true links recovered; strangers = links from a seed that left the imaged volume "
+          "or to one that entered it (must be 0)")
     return results, tracers, truth, series
 
 
@@ -315,8 +320,9 @@ def bench_settings(quick, tracers, truth, series, lines):
         t0 = time.perf_counter()
         out = link(tracers, step=series.step, **kw)
         dt = time.perf_counter() - t0
-        q = link_quality(out, "particle", tid)
-        rows.append(("link", label, f"wrong {q['wrong_pct']:.2f} %, found {q['found_pct']:.1f} %",
+        q = link_quality(out, "particle", tid, truth)
+        rows.append(("link", label, f"wrong {q['wrong_pct']:.2f} %, found {q['found_pct']:.1f} %, "
+                     f"strangers {q['strangers']}",
                      f"{dt:.2f} s ({len(tracers)} tracers)"))
 
     from granmri.mri import Grid, analyze

@@ -109,7 +109,7 @@ def _is_binary(img):
     return bool(np.all((img == lo) | (img == hi)))
 
 
-def _locate_binary(img, diameter, pixel_size, min_area):
+def _locate_binary(img, diameter, pixel_size, min_area, edge_margin=None):
     lo, hi = float(img.min()), float(img.max())
     mask = img > 0.5 * (lo + hi)
     lab, n = ndimage.label(mask, structure=np.ones((3, 3)))
@@ -124,6 +124,10 @@ def _locate_binary(img, diameter, pixel_size, min_area):
     if min_area is None:
         min_area = max(2.0, np.pi * (0.2 * diameter) ** 2)
     keep = area >= min_area
+    m = 0.5 * float(diameter) if edge_margin is None else float(edge_margin)
+    if m > 0:
+        H, W = img.shape
+        keep &= (com[:, 0] >= m) & (com[:, 0] <= H - 1 - m) & (com[:, 1] >= m) & (com[:, 1] <= W - 1 - m)
     df = pd.DataFrame({"x_px": com[keep, 1], "y_px": com[keep, 0], "mass": area[keep],
                        "size": size[keep], "signal": np.full(int(keep.sum()), hi - lo)})
     return _add_mm(df, pixel_size)
@@ -225,6 +229,7 @@ def locate(
     max_drift=None,
     kernel="ring",
     ring_width=0.8,
+    edge_margin=None,
     engine="numba",
 ):
     """Locate bright tracers in one 2-D image to sub-pixel accuracy.
@@ -271,6 +276,9 @@ def locate(
     max_drift : float, optional
         Drop spots whose refined centre moved farther than this from the maximum,
         pixels (default ``diameter / 2``).
+    edge_margin : float, optional
+        Drop spots centred closer than this to the image border, pixels (default
+        ``diameter / 2``: a spot cut by the border has a biased centre; 0 keeps all).
     kernel : {"gauss", "ring"}
         Weight of the iterative centroid: ``"gauss"``, a Gaussian of
         ``weight_sigma`` only (converges to the maximum of the Gaussian-smoothed
@@ -310,7 +318,7 @@ def locate(
     if binary is None:
         binary = _is_binary(img)
     if binary:
-        return _locate_binary(img, diameter, pixel_size, min_area)
+        return _locate_binary(img, diameter, pixel_size, min_area, edge_margin)
     bg, noise = _robust_background(img)
     sig = img - bg
     attrs = {"background": bg, "noise": noise}
@@ -386,6 +394,11 @@ def locate(
     if minmass is None:
         minmass = 5.0 * noise * np.sqrt(n_ap)
     keep = mass >= minmass
+    if edge_margin is None:
+        edge_margin = 0.5 * float(diameter)
+    if edge_margin > 0:  # spots cut by the image border have biased centres
+        H, W = img.shape
+        keep &= (r >= edge_margin) & (r <= H - 1 - edge_margin) & (c >= edge_margin) & (c <= W - 1 - edge_margin)
     df = pd.DataFrame({"x_px": c[keep], "y_px": r[keep], "mass": mass[keep],
                        "size": gyr[keep], "signal": hgt[keep]})
     df = _add_mm(df, pixel_size)

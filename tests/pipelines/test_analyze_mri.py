@@ -51,7 +51,12 @@ def test_pipeline_outputs(dataset, tmp_path, capsys):
     assert not list(out.glob(".*.tmp"))  # no half-written files left
     summary = json.loads((out / "summary.json").read_text())
     assert summary["n_scans"] == 5 and len(summary["tracers_per_scan"]) == 5
-    assert min(summary["tracers_per_scan"]) > 0.8 * 25 * 40 * 3.6 / 8  # FOV x width x imaged height x density
+    import pandas as pd
+
+    truth = pd.read_csv(dataset / "truth.csv")
+    n_true = truth.groupby("scan").size().to_numpy()  # seeds seen by any slice, caps included
+    located = np.asarray(summary["tracers_per_scan"])
+    assert np.all(located > 0.8 * n_true) and np.all(located < 1.02 * n_true), (located, n_true)
     assert summary["comparison"]["rms"] <= 0.03
     assert summary["comparison"]["zone_center_max_abs_diff"] <= 0.3
     assert len(summary["zones"]) == 4 and all(z["ok"] for z in summary["zones"])
