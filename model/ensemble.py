@@ -477,8 +477,13 @@ def plot_bands(scene, out_png, *, seed=0, mesh_policy="fixed", scale=1.0, n_band
     fig, axes = plt.subplots(1, 2, figsize=(12, 5.2))
     colors = plt.cm.tab10(np.arange(n_bands) % 10)
     mesh0 = None
+    kind, k = parse_mesh_policy(mesh_policy)
+    built = {}
     for i in range(n_bands):
-        mesh = mesh_for(scene, seed, mesh_policy, i, scale=scale)
+        mid = _mesh_id(kind, k, i)
+        if mid not in built:
+            built[mid] = mesh_for(scene, seed, mesh_policy, i, scale=scale)
+        mesh = built[mid]
         mesh0 = mesh0 or mesh
         band = weakest_band(mesh, realization_R(mesh, seed, i))
         for ax in axes:

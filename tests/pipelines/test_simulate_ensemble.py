@@ -1,0 +1,67 @@
+"""pipelines/simulate.py --method ensemble: outputs, resume, bad input."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from granmri.fields import load_field
+
+ROOT = Path(__file__).resolve().parents[2]
+PROG = ROOT / "pipelines" / "simulate.py"
+
+
+def run(*args):
+    return subprocess.run([sys.executable, str(PROG), *map(str, args)], capture_output=True, text=True,
+                          cwd=ROOT, timeout=300)
+
+
+def test_ensemble_outputs_and_resume(tmp_path):
+    out = tmp_path / "out"
+    ck = tmp_path / "ck.npz"
+    r = run("open_y066", "--method", "ensemble", "-n", "40", "--scale", "4", "--seed", "3",
+            "--checkpoint", ck, "-o", out)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.count("\n") == 1 and "40 realizations" in r.stdout
+    ds = load_field(out / "field.nc")
+    assert int(ds["count"].max()) == 40 and "band_density" in ds
+    D = ds["D"].values
+    assert D[:, 0].max() == 0 and D[:, -1].min() == 1
+    bands = pd.read_csv(out / "bands.csv")
+    assert len(bands) == 40 and np.allclose(bands["z_end_mm"], 34.0)
+    for png in ("ensemble.png", "bands.png"):
+        assert (out / png).stat().st_size > 20_000
+    # asking for more with the same checkpoint resumes; the result equals a fresh run
+    r2 = run("open_y066", "--method", "ensemble", "-n", "56", "--scale", "4", "--seed", "3",
+             "--checkpoint", ck, "-o", tmp_path / "resumed")
+    assert r2.returncode == 0, r2.stderr
+    r3 = run("open_y066", "--method", "ensemble", "-n", "56", "--scale", "4", "--seed", "3",
+             "--workers", "1", "-o", tmp_path / "fresh")
+    assert r3.returncode == 0, r3.stderr
+    a = load_field(tmp_path / "resumed" / "field.nc")
+    b = load_field(tmp_path / "fresh" / "field.nc")
+    np.testing.assert_array_equal(a["D"].values, b["D"].values)
+    # a checkpoint of another seed is refused in one line and left untouched
+    before = ck.read_bytes()
+    r4 = run("open_y066", "--method", "ensemble", "-n", "60", "--scale", "4", "--seed", "4",
+             "--checkpoint", ck, "-o", tmp_path / "x")
+    assert r4.returncode == 2
+    err = r4.stderr.strip().splitlines()
+    assert len(err) == 1 and "seed = 3, not 4" in err[0] and "Traceback" not in r4.stderr
+    assert ck.read_bytes() == before
+
+
+@pytest.mark.parametrize("args, word", [
+    (["-n", "0"], "-n"),
+    (["--mesh-policy", "pool:x"], "mesh_policy"),
+    (["--scale", "0.0005"], "use scale >="),
+    (["--grid", "-1"], "grid"),
+])
+def test_bad_arguments_one_line(tmp_path, args, word):
+    r = run("closed_h10", "--method", "ensemble", *args, "-o", tmp_path)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and word in lines[0], r.stderr
