@@ -665,7 +665,8 @@ def score(result, truth, *, dy=0.5):
         estimated rim-plane homography, against their known mm positions),
         ``D_rms_rows`` (per image row), ``D_rms`` (0.5 mm y bins), ``D_bias``,
         ``n_bins``, ``zone_err_mm`` (largest |centre - true centre| over the layer's erf
-        steps; NaN where neither has a step), ``zone_parts``.
+        steps seen on both sides; NaN where there is none), ``zone_parts``,
+        ``zones_at_wall`` (true steps not scored: centre within one width of the seen edge).
     summary : dict
         ``marker_err_max_mm``, ``D_rms_max``, ``D_rms_mean``, ``zone_err_max_mm``,
         ``field_rms`` (stitched vs true field between the first and last layer),
@@ -716,8 +717,13 @@ def score(result, truth, *, dy=0.5):
         zerr = np.nan
         seen = binned["y"].to_numpy()[np.isfinite(binned["D"].to_numpy())]
         lo_seen, hi_seen = (seen.min(), seen.max()) if seen.size else (np.inf, -np.inf)
-        # a step whose centre lies in the part of the layer hidden behind a wall cannot be measured
-        tz = tz[tz["ok"] & (tz["center"] > lo_seen + dy) & (tz["center"] < hi_seen - dy)]
+        # a step is scored if both its sides were seen: its centre at least one erf width
+        # (and one bin) inside the seen part of the layer; a step against a wall, or hidden
+        # behind one, has only its upper part in view and an ill-conditioned fit
+        margin = np.maximum(tz["width"].abs().fillna(0.0), dy)
+        inside = tz["ok"] & (tz["center"] > lo_seen + margin) & (tz["center"] < hi_seen - margin)
+        n_edge = int((tz["ok"] & ~inside).sum())
+        tz = tz[inside]
         parts = ",".join(tz["part"])
         if len(tz):
             e = []
@@ -728,11 +734,13 @@ def score(result, truth, *, dy=0.5):
         rows.append({"photo": photo, "z_mm": float(lay["z_mm"]), "marker_err_max_mm": merr,
                      "D_rms_rows": float(np.sqrt(np.nanmean(d_rows ** 2))),
                      "D_rms": float(np.sqrt(np.nanmean(d_bins ** 2))), "D_bias": float(np.nanmean(d_bins)),
-                     "n_bins": int(np.isfinite(d_bins).sum()), "zone_err_mm": zerr, "zone_parts": parts})
+                     "n_bins": int(np.isfinite(d_bins).sum()), "zone_err_mm": zerr, "zone_parts": parts,
+                     "zones_at_wall": n_edge})
     per = pd.DataFrame(rows)
     frms, ncell = field_rms_difference(result.field, truth["field"])
     summary = {"marker_err_max_mm": float(per["marker_err_max_mm"].max()), "D_rms_max": float(per["D_rms"].max()),
                "D_rms_mean": float(per["D_rms"].mean()), "zone_err_max_mm": float(np.nanmax(per["zone_err_mm"]))
                if per["zone_err_mm"].notna().any() else float("nan"),
-               "field_rms": frms, "field_cells": ncell}
+               "field_rms": frms, "field_cells": ncell, "zones_scored": int(sum(len(p.split(",")) for p in per["zone_parts"] if p)),
+               "zones_at_wall": int(per["zones_at_wall"].sum())}
     return per, summary
