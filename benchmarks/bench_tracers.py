@@ -286,12 +286,16 @@ def bench_settings(quick, tracers, truth, series, lines):
         rows.append(("locate (SNR 10, 2-D)", label, f"RMS {rms:.3f} px", f"{1e3 * dt:.1f} ms/image"))
 
     loc_row("pixel maximum only (refine=False)", refine=False)
-    loc_row("1 centroid iteration", max_iterations=1)
-    loc_row("3 centroid iterations", max_iterations=3)
-    loc_row("default (<= 20 iterations, tol 1e-3 px)")
-    loc_row("weight sigma 0.25 d", weight_sigma=0.25 * PAPER_DIAMETER_PX)
-    loc_row("weight sigma 0.45 d", weight_sigma=0.45 * PAPER_DIAMETER_PX)
-    loc_row("no detection smoothing (noise_size=0)", noise_size=0)
+    loc_row("Gaussian centroid, 1 iteration", kernel="gauss", max_iterations=1)
+    loc_row("Gaussian centroid, 3 iterations", kernel="gauss", max_iterations=3)
+    loc_row("Gaussian centroid, converged (tol 1e-3 px)", kernel="gauss")
+    loc_row("Gaussian centroid, weight sigma 0.25 d", kernel="gauss", weight_sigma=0.25 * PAPER_DIAMETER_PX)
+    loc_row("Gaussian centroid, weight sigma 0.45 d", kernel="gauss", weight_sigma=0.45 * PAPER_DIAMETER_PX)
+    loc_row("+ ring (matched-filter) polish = default", kernel="ring")
+    loc_row("+ ring polish, ring width 0.6 px", kernel="ring", ring_width=0.6)
+    loc_row("+ ring polish, ring width 1.0 px", kernel="ring", ring_width=1.0)
+    loc_row("default without detection smoothing (noise_size=0)", noise_size=0)
+    loc_row("default, numpy reference kernels (engine='numpy')", engine="numpy")
 
     from granmri.tracers import _XYScan
 
