@@ -1,0 +1,142 @@
+"""Physics of the fluctuating narrow band on coarse meshes (scale 3-4, CI-sized);
+the same figures at paper resolution are in benchmarks/bench_speed_accuracy.py."""
+
+import numpy as np
+import pytest
+
+from granmri.profiles import fit_erf
+from model import load_scene
+from model.ensemble import run
+
+CLOSED = {"closed_h05": 5.0, "closed_h08": 8.0, "closed_h10": 10.0, "closed_h11": 11.0,
+          "closed_h125": 12.5, "closed_h14": 14.0}
+
+
+def centre_line_rows(ds):
+    """y where D crosses 1/2 in every row (linear interpolation), mm."""
+    D, y = ds["D"].values, ds["y"].values
+    out = np.full(len(ds["z"]), np.nan)
+    for j, row in enumerate(D):
+        k = int(np.argmax(row >= 0.5))
+        if k > 0:
+            out[j] = y[k - 1] + (0.5 - row[k - 1]) / (row[k] - row[k - 1]) * (y[k] - y[k - 1])
+    return out
+
+
+def test_closed_series_escape_and_critical_thickness():
+    """The band escapes the corundum for h = 5, 8, 10 mm and stays in it at 14 mm; the
+    escaping fraction crosses 1/2 between 11.5 and 13.5 mm (paper: 12.5 mm)."""
+    n = 100
+    frac = {}
+    for name, h in CLOSED.items():
+        res = run(load_scene(name), n, seed=1, scale=4.0, grid=0.5, progress=False)
+        frac[h] = float(np.mean(res.z_max > h + 1.0))     # reaches at least 1 mm into the glass
+    err = 3 * np.sqrt(0.25 / n)
+    for h in (5.0, 8.0, 10.0):
+        assert frac[h] > 0.5 + err, frac
+    assert frac[14.0] < 0.5 - err, frac
+    hs = np.array(sorted(frac))
+    f = np.array([frac[h] for h in hs])
+    i = int(np.nonzero((f[:-1] >= 0.5) & (f[1:] < 0.5))[0][0])
+    h_half = hs[i] + (f[i] - 0.5) / (f[i] - f[i + 1]) * (hs[i + 1] - hs[i])
+    assert 11.5 <= h_half <= 13.5, (h_half, frac)
+
+
+def test_open_cell_leaves_corundum_at_the_critical_angle():
+    """open_y066: the zone centre line in the corundum rises at an angle beta from the
+    interface normal with sin(beta) within 10 % of mu_l / mu_h."""
+    s = load_scene("open_y066")
+    res = run(s, 300, seed=1, scale=3.0, grid=0.25, progress=False)
+    yc = centre_line_rows(res.field)
+    z = res.field["z"].values
+    sel = (yc > s.split + 0.5) & (yc < 26.6 - 0.7)
+    slope = np.polyfit(yc[sel], z[sel], 1)[0]
+    sin_beta = np.sin(np.arctan(slope))
+    ratio = s.material("glass").mu / s.material("corundum").mu
+    assert sin_beta == pytest.approx(ratio, rel=0.10)
+    assert np.mean(res.y_end > 26.6) > 0.95          # the zone ends in the glass
+
+
+def test_open_cell_both_branches_at_9_4_mm():
+    """open_y094 (interface near y_c = 9.3 mm): some bands end in the corundum (vertical
+    branch), most in the glass."""
+    s = load_scene("open_y094")
+    res = run(s, 300, seed=2, scale=3.0, grid=0.5, progress=False)
+    in_glass = float(np.mean(res.y_end > 29.4))
+    err = 3 * np.sqrt(in_glass * (1 - in_glass) / 300)
+    assert 0.02 + err < 1 - in_glass and in_glass > 0.5, in_glass
+    # and far from the interface (y030 reaches the glass almost at once) only one branch
+    r3 = run(load_scene("open_y030"), 100, seed=2, scale=3.0, grid=0.5, progress=False)
+    assert np.mean(r3.y_end > 23.0) > 0.97
+
+
+def test_single_material_split_cell_symmetric_and_widening():
+    s = load_scene("split_glass")
+    # a fixed mesh has its own small asymmetry (beyond D_sem, see the D_sem test);
+    # fresh meshes average it out
+    res = run(s, 300, seed=3, scale=3.0, grid=0.5, mesh_policy="fresh", progress=False)
+    ds = res.field
+    D, sem, y, z = ds["D"].values, ds["D_sem"].values, ds["y"].values, ds["z"].values
+    # mirror about the split: D(split + d) = 1 - D(split - d) within the statistical error
+    k = len(y) // 2
+    left, right = D[:, :k][:, ::-1], D[:, k:]
+    e = np.hypot(sem[:, :k][:, ::-1], sem[:, k:])
+    zone = (e > 0)
+    chi2 = np.mean(((left - (1 - right))[zone] / e[zone]) ** 2)
+    # neighbouring cells are correlated, so chi2/dof scatters more than for independent
+    # cells; its mean must still be about one
+    assert 0.5 < chi2 < 1.6, chi2
+    widths = {}
+    for zz in (4.0, 16.0, 30.0):
+        j = int(np.argmin(np.abs(z - zz)))
+        fit = fit_erf(y, D[j], sem[j], fix_levels=True)
+        assert fit.ok and abs(fit.center - s.split) < 3 * fit.center_err + 0.3
+        widths[zz] = fit.width
+    assert widths[4.0] < widths[16.0] < widths[30.0], widths
+
+
+def test_refraction_scene_obeys_snell():
+    """refraction_tilted: mu_g sin(theta_g) = mu_c sin(theta_c) along the ensemble's
+    centre line (theta from the interface normal)."""
+    s = load_scene("refraction_tilted")
+    res = run(s, 200, seed=1, scale=3.0, grid=0.25, progress=False)
+    D, y, z = res.field["D"].values, res.field["y"].values, res.field["z"].values
+    zc = np.full(len(y), np.nan)
+    for k in range(len(y)):
+        col = D[:, k]
+        j = int(np.argmax(col < 0.5))
+        if j > 0:
+            zc[k] = z[j - 1] + (col[j - 1] - 0.5) / (col[j - 1] - col[j]) * (z[j] - z[j - 1])
+    iface = 10 + y * 20 / 45
+    cross = y[np.nanargmin(np.abs(zc - iface))]
+    t = np.array([45.0, 20.0]) / np.hypot(45.0, 20.0)
+    nrm = np.array([-t[1], t[0]])
+
+    def theta(sel):
+        p = np.polyfit(y[sel], zc[sel], 1)
+        d = np.array([1.0, p[0]]) / np.hypot(1.0, p[0])
+        return np.arccos(abs(d @ nrm))
+
+    tg = theta((y > 4) & (y < cross - 3))
+    tc = theta((y > cross + 3) & (y < 41))
+    ratio = s.material("glass").mu * np.sin(tg) / (s.material("corundum").mu * np.sin(tc))
+    # measured 0.89-0.91 at scale 2-3 (the glass mesh is 5.5x coarser than the corundum
+    # one, so the finite-size excess of the effective friction differs between them)
+    assert ratio == pytest.approx(1.0, abs=0.15), ratio
+
+
+def test_d_sem_is_honest_for_fresh_meshes():
+    """Across 20 ensembles with different seeds, the spread of D agrees with the mean
+    D_sem within 20 % (mesh_policy = "fresh")."""
+    s = load_scene("split_glass")
+    Ds, sems = [], []
+    for seed in range(20):
+        f = run(s, 25, seed=100 + seed, scale=4.0, grid=1.0, mesh_policy="fresh", progress=False).field
+        Ds.append(f["D"].values)
+        sems.append(f["D_sem"].values)
+    Ds, sems = np.array(Ds), np.array(sems)
+    zone = (Ds.mean(0) > 0.15) & (Ds.mean(0) < 0.85)
+    spread = Ds.std(0, ddof=1)[zone]
+    mean_sem = sems.mean(0)[zone]
+    assert zone.sum() > 30
+    assert np.mean(spread) == pytest.approx(np.mean(mean_sem), rel=0.20)
