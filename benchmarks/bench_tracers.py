@@ -22,7 +22,8 @@ render_series):
    end (time, RMS of D against the truth field).
 
 The machine is shared (2 cores, other engineers' jobs running), so timings are
-pessimistic; ratios are taken in one run on the same inputs.
+pessimistic; location times are the best of 3 runs per image, and ratios are taken
+in one run on the same inputs.
 """
 
 from __future__ import annotations
@@ -136,15 +137,25 @@ def bench_location(snrs, n_images, out_lines):
             peers.append((f"trackpy d={d}", lambda im, d=d, mm=mm: trackpy_locate(im, d, mm)))
         for name, fn in peers:
             fn(imgs[0][0])  # warm-up (imports, caches)
-            t0 = time.perf_counter()
-            dets = [fn(im) for im, _, _ in imgs]
-            dt = (time.perf_counter() - t0) / len(imgs)
-            sc = [score(d, r, c) for d, (_, r, c) in zip(dets, imgs)]
+        dets = {name: [] for name, _ in peers}
+        times = {name: [] for name, _ in peers}
+        for im, _, _ in imgs:  # interleaved, best of 3 per image: the machine is shared
+            best = {name: np.inf for name, _ in peers}
+            for _ in range(3):
+                for name, fn in peers:
+                    t0 = time.perf_counter()
+                    d = fn(im)
+                    best[name] = min(best[name], time.perf_counter() - t0)
+            for name, fn in peers:
+                dets[name].append(fn(im))
+                times[name].append(best[name])
+        for name, _ in peers:
+            sc = [score(d, r, c) for d, (_, r, c) in zip(dets[name], imgs)]
             frac = np.concatenate([s["frac"] for s in sc if "frac" in s])
             p = chisquare(np.histogram(frac, bins=10, range=(0, 1))[0]).pvalue if frac.size > 50 else np.nan
             rms = float(np.sqrt(np.nanmean([s["rms"] ** 2 for s in sc])))
             res[name] = dict(rms=rms, found=np.mean([s["found"] for s in sc]),
-                             false=np.mean([s["false"] for s in sc]), p=p, ms=1e3 * dt)
+                             false=np.mean([s["false"] for s in sc]), p=p, ms=1e3 * float(np.mean(times[name])))
         # trackpy at its best: the diameter with the smaller error at this SNR
         best = min((k for k in res if k.startswith("trackpy")), key=lambda k: res[k]["rms"])
         res["trackpy"] = dict(res[best], label=best)
@@ -278,9 +289,16 @@ def bench_settings(quick, tracers, truth, series, lines):
 
     def loc_row(label, **kw):
         locate(imgs[0][0], **kw)
-        t0 = time.perf_counter()
-        dets = [locate(im, **kw) for im, _, _ in imgs]
-        dt = (time.perf_counter() - t0) / len(imgs)
+        dets, times = [], []
+        for im, _, _ in imgs:  # best of 3 (shared machine)
+            best = np.inf
+            for _ in range(3):
+                t0 = time.perf_counter()
+                d = locate(im, **kw)
+                best = min(best, time.perf_counter() - t0)
+            dets.append(d)
+            times.append(best)
+        dt = float(np.mean(times))
         sc = [score(d, r, c) for d, (_, r, c) in zip(dets, imgs)]
         rms = float(np.sqrt(np.mean([s["rms"] ** 2 for s in sc])))
         rows.append(("locate (SNR 10, 2-D)", label, f"RMS {rms:.3f} px", f"{1e3 * dt:.1f} ms/image"))
@@ -381,7 +399,8 @@ def write_table(loc_rows, link_results, setting_rows, full, path):
     lines = ["# MRI tracer pipeline: speed and accuracy", "",
              "Written by `benchmarks/bench_tracers.py` (synthetic data of known truth: 0.75 mm seeds,",
              "0.156 mm pixels, 0.8 mm slices, PSF 0.1 mm, Rician noise, 1 seed per 8 mm^3, 2.5 mm steps).",
-             f"Timings on a shared 2-core machine with other jobs running: pessimistic. Peer: {TRACKPY}.", "",
+             f"Timings on a shared 2-core machine with other jobs running: pessimistic (location: best of 3 "
+             f"runs per image). Peer: {TRACKPY}.", "",
              "## Location against trackpy (2-D, isolated tracers; radial RMS error, px)", "",
              "| SNR | granmri RMS | found | bias p | ms/image | trackpy RMS | found | bias p | ms/image | error ratio | speed ratio |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]

@@ -129,3 +129,42 @@ def photometry(sig, r, c, radius):
         mass[k] = s
         size[k] = np.sqrt(mom / tot / 2.0) if tot > 0 else 0.0
     return mass, size
+
+
+@njit(cache=True)
+def local_maxima(img, threshold, half):
+    """Pixels above ``threshold`` that are >= every pixel within ``half`` (square window).
+
+    Equivalent to ``(img == maximum_filter(img, 2 half + 1, mode="nearest")) &
+    (img > threshold)`` (pixels beyond the border are ignored).
+
+    Returns
+    -------
+    rows, cols : int64 arrays
+        In row-major order.
+    """
+    H, W = img.shape
+    rows = np.empty(H * W // 4 + 16, dtype=np.int64)
+    cols = np.empty(H * W // 4 + 16, dtype=np.int64)
+    n = 0
+    for y in range(H):
+        for x in range(W):
+            v = img[y, x]
+            if not v > threshold:
+                continue
+            is_max = True
+            for yy in range(max(0, y - half), min(H, y + half + 1)):
+                for xx in range(max(0, x - half), min(W, x + half + 1)):
+                    if img[yy, xx] > v:
+                        is_max = False
+                        break
+                if not is_max:
+                    break
+            if is_max:
+                if n == rows.size:
+                    rows = np.concatenate((rows, np.empty(rows.size, dtype=np.int64)))
+                    cols = np.concatenate((cols, np.empty(cols.size, dtype=np.int64)))
+                rows[n] = y
+                cols[n] = x
+                n += 1
+    return rows[:n], cols[:n]

@@ -190,6 +190,13 @@ def _weighted_centroid_numpy(sig, r0, c0, sigma_w, half, max_iterations, toleran
     return r, c
 
 
+def _local_maxima_numpy(img, threshold, half):
+    """Slow reference of :func:`granmri._tracers_kernels.local_maxima` (scipy maximum filter)."""
+    peak = (img == ndimage.maximum_filter(img, size=2 * half + 1, mode="nearest")) & (img > threshold)
+    r, c = np.nonzero(peak)
+    return r.astype(np.int64), c.astype(np.int64)
+
+
 def _photometry_numpy(sig, r, c, radius):
     """Slow reference of :func:`granmri._tracers_kernels.photometry`: aperture sums and
     radii of gyration (positive part) within ``radius`` px of float positions."""
@@ -309,6 +316,8 @@ def locate(
     if not np.isfinite(diameter) or diameter <= 1:
         raise ValueError(f"locate: diameter must be > 1 pixel, got {diameter!r}")
     pixel_size = _pixel_pair(pixel_size)
+    if engine not in ("numba", "numpy"):
+        raise ValueError(f"locate: engine must be 'numba' or 'numpy', got {engine!r}")
     if img.size == 0:
         return _empty(pixel_size)
     if not np.all(np.isfinite(img)):
@@ -333,9 +342,13 @@ def locate(
     threshold = max(float(threshold), 1e-6 * ptp)
     if separation is None:
         separation = float(diameter)
-    size = 2 * int(np.floor(separation / 2)) + 1
-    peak = (sm == ndimage.maximum_filter(sm, size=size, mode="nearest")) & (sm > threshold)
-    r0, c0 = np.nonzero(peak)
+    half_sep = int(np.floor(separation / 2))
+    if engine == "numba":
+        from granmri._tracers_kernels import local_maxima
+
+        r0, c0 = local_maxima(sm, np.float32(threshold), half_sep)
+    else:
+        r0, c0 = _local_maxima_numpy(sm, threshold, half_sep)
     if r0.size == 0:
         return _empty(pixel_size)
     hgt = sm[r0, c0]
@@ -360,16 +373,15 @@ def locate(
     half = int(np.ceil(max(3.0 * weight_sigma, 0.5 * diameter + 1.0)))
     if engine == "numba":
         from granmri._tracers_kernels import photometry, weighted_centroid
-    elif engine == "numpy":
-        photometry, weighted_centroid = _photometry_numpy, _weighted_centroid_numpy
     else:
-        raise ValueError(f"locate: engine must be 'numba' or 'numpy', got {engine!r}")
+        photometry, weighted_centroid = _photometry_numpy, _weighted_centroid_numpy
     r0 = r0.astype(np.int64)
     c0 = c0.astype(np.int64)
     if kernel not in ("gauss", "ring"):
         raise ValueError(f"locate: kernel must be 'gauss' or 'ring', got {kernel!r}")
     if refine:
-        r, c = weighted_centroid(sig, r0, c0, float(weight_sigma), half, int(max_iterations), float(tolerance), 0.0)
+        tol_g = max(float(tolerance), 0.02) if kernel == "ring" else float(tolerance)  # the ring polish follows
+        r, c = weighted_centroid(sig, r0, c0, float(weight_sigma), half, int(max_iterations), tol_g, 0.0)
         if kernel == "ring":  # matched-filter polish, started from the Gaussian fixed point
             ring_r = 0.5 * float(diameter)
             rh = int(np.ceil(ring_r + 3.0 * float(ring_width)))

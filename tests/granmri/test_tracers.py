@@ -298,6 +298,17 @@ def test_numba_kernels_match_numpy_reference(snr10_images):
     rf, cf = r + 0.3, c - 0.2
     for rad in (1.5, 2.9, 3.0):
         np.testing.assert_allclose(K.photometry(sig, rf, cf, rad), _photometry_numpy(sig, rf, cf, rad), atol=1e-8)
+    from scipy import ndimage
+
+    from granmri.tracers import _local_maxima_numpy
+
+    sm = ndimage.gaussian_filter(sig, 1.0).astype(np.float32)
+    sm[10:13, 20:23] = sm.max()  # a plateau: every pixel of it is a (tied) maximum in both
+    for half in (1, 2, 3):
+        a = K.local_maxima(sm, np.float32(0.05), half)
+        b = _local_maxima_numpy(sm, 0.05, half)
+        np.testing.assert_array_equal(a[0], b[0])
+        np.testing.assert_array_equal(a[1], b[1])
     # and locate gives the same table with either engine
     for kernel in ("gauss", "ring"):
         a, b = locate(img, engine="numba", kernel=kernel), locate(img, engine="numpy", kernel=kernel)
