@@ -8,7 +8,10 @@ Prints:
    tracers (one paper slice) and the centroid / pixel error of each against the exact
    (quadrature) profile;
 2. the time to render and write a full-height 20-scan series of the open_y066 scene
-   in each scan format (the issue asks for < 2 min with make_synthetic.py).
+   in each scan format (the issue asks for < 2 min with make_synthetic.py);
+3. the renderer's statistics on 20 full-height scans: tracer centres per slice against
+   the requested density, measured SNR against the request, truth displacement
+   against D(y, z) * step.
 
 Run: .venv/bin/python benchmarks/bench_render_mri.py [--quick]
 Timings are wall-clock on the shared 2-core machine (other engineers' jobs running:
@@ -111,7 +114,53 @@ def bench_series(quick):
               f"({verdict}), {size:7.1f} MB written")
 
 
+def bench_stats(quick):
+    from model import load_scene
+
+    from data_synthetic.mri import Acquisition
+
+    scene = load_scene("open_y066")
+    field = smooth_band_field(scene)
+    n_scans = 4 if quick else 20
+    acq = Acquisition(n_scans=n_scans)
+    series, truth = render_series(field, scene, seed=11, n_scans=n_scans)
+    r = acq.tracer_diameter / 2
+    expect = acq.density * (series.load(0).shape[2] * acq.pixel_size) * (scene.width - 2 * r) * acq.slice_spacing
+    counts = np.array([(np.abs(truth[truth.scan == k].z - zs) < acq.slice_spacing / 2).sum()
+                       for k in range(n_scans) for zs in series.slice_z[1:-1]])
+    print(f"\n3. statistics of {n_scans} full-height scans (seed 11)")
+    n_sl = len(series.slice_z) - 2
+    print(f"   tracer centres per slice: mean {counts.mean():.1f}, sd {counts.std():.1f}; requested density gives "
+          f"{expect:.1f} (Poisson sd {np.sqrt(expect):.1f} per slice; the mean over all slices of a scan has "
+          f"Poisson sd {np.sqrt(expect * n_sl) / n_sl:.1f}, and the scans share their tracers)")
+    sig, peaks, bgs = acq.noise_sigma(), [], []
+    for k in range(n_scans):
+        sc = series.load(k)
+        t = truth[truth.scan == k]
+        for s, zs in enumerate(series.slice_z):
+            img = sc.data[s].astype(float)
+            near = t[np.abs(t.z - zs) < r + 0.5]
+            mask = np.ones(img.shape, bool)
+            for yy, xx in zip(near.y_px.astype(int), near.x_px.astype(int)):
+                mask[max(0, yy - 6): yy + 7, max(0, xx - 6): xx + 7] = False
+            mask[:, :4] = mask[:, -4:] = False  # tracers just outside the field of view have tails inside
+            bgs.append(img[mask])
+            c = t[(t.slice == s) & (t.signal > 0.6 * acq.peak_signal()) & (t.x_px > 3) & (t.x_px < img.shape[1] - 4)]
+            peaks.append(img[np.rint(c.y_px).astype(int), np.rint(c.x_px).astype(int)] / (c.signal / acq.peak_signal()))
+    bg = np.concatenate(bgs)
+    s_meas = np.sqrt(np.mean(bg**2) / 2)
+    snr = np.concatenate(peaks).mean() / s_meas
+    print(f"   noise sigma: requested {sig:.2f}, measured {s_meas:.2f} ({100 * (s_meas / sig - 1):+.2f} %) "
+          f"from {bg.size} background pixels")
+    print(f"   SNR: requested {acq.snr:g}, measured {snr:.2f} ({100 * (snr / acq.snr - 1):+.2f} %) "
+          f"from {np.concatenate(peaks).size} tracer centres")
+    Dref = field["D"].interp(y=("p", truth.y.to_numpy()), z=("p", truth.z.to_numpy())).values
+    print(f"   truth dx_true - D(y,z) * step: max |diff| {np.abs(truth.dx_true - 2.5 * Dref).max():.2e} mm "
+          f"over {len(truth)} rows")
+
+
 if __name__ == "__main__":
     print(f"load average at start: {os.getloadavg()[0]:.2f} (2 cores, shared machine)")
     bench_draw()
     bench_series("--quick" in sys.argv)
+    bench_stats("--quick" in sys.argv)

@@ -171,6 +171,7 @@ def test_measured_snr_matches_request(small_series):
             yy, xx = np.mgrid[: img.shape[0], : img.shape[1]]
             for _, row in near.iterrows():
                 mask[max(0, int(row.y_px) - 6): int(row.y_px) + 7, max(0, int(row.x_px) - 6): int(row.x_px) + 7] = False
+            mask[:, :4] = mask[:, -4:] = False  # tails of tracers just outside the field of view
             bgs.append(img[mask])
             # bright tracers away from the image edges; normalise by their noise-free peak
             # relative to that of a centred mean-size tracer (the SNR definition)
@@ -180,7 +181,7 @@ def test_measured_snr_matches_request(small_series):
     sigma_meas = np.sqrt(np.mean(bg**2) / 2)  # Rayleigh background: E[M^2] = 2 sigma^2
     peak_meas = np.concatenate(vals).mean()
     assert len(np.concatenate(vals)) > 100
-    assert sigma_meas == pytest.approx(sigma, rel=0.03)
+    assert sigma_meas == pytest.approx(sigma, rel=0.02)  # ~1e5 background pixels: 0.2 % statistical error
     snr = peak_meas / sigma_meas
     assert snr == pytest.approx(acq.snr, rel=0.10)
     # (it is in fact much closer: the plateau of a 2.4 px disc blurred by 0.64 px is flat)
