@@ -302,3 +302,12 @@ def test_npz_missing_arrays(tmp_path):
     np.savez(tmp_path / "bad.npz", data=np.zeros((1, 2, 2)))
     with pytest.raises(ScanError, match=r"bad.npz: npz scan lacks array\(s\) \['pixel_size', 'slice_thickness', 'slice_z'\]"):
         read_scan(tmp_path / "bad.npz")
+
+
+@pytest.mark.parametrize("fmt, name", [("paravision", "pv"), ("dicom", "dd"), ("npz", "a.npz")])
+def test_overwrite_replaces_atomically(tmp_path, fmt, name):
+    a, b = _scan(seed=1, integral=True), _scan(seed=2, n=2, integral=True)
+    write_scan(a, tmp_path / name, format=fmt)
+    write_scan(b, tmp_path / name, format=fmt)
+    assert read_scan(tmp_path / name).same_as(b, rtol=0)
+    assert sorted(f.name for f in tmp_path.iterdir()) == [name]  # no temporary or old copies left

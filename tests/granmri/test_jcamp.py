@@ -85,3 +85,15 @@ def test_format_roundtrip():
     assert d["I"] == 3 and d["F"] == 0.1 and d["E"] == "FG_SLICE" and d["T"] == "some text"
     assert np.array_equal(d["A"], params["A"])  # repr() keeps every bit
     assert d["W"] == ["mm", "mm"] and d["S"] == params["S"]
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(allow_nan=False, allow_infinity=False, width=64), min_size=1, max_size=40),
+       st.integers(-10**9, 10**9), st.sampled_from(["FG_SLICE", "littleEndian", "_16BIT_SGN_INT"]))
+def test_format_parse_roundtrip_property(values, i, word):
+    d = parse_jcamp(format_jcamp({"V": np.array(values), "I": i, "W": word}))
+    assert np.array_equal(d["V"].astype(float), np.array(values)) and d["I"] == i and d["W"] == word
