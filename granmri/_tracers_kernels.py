@@ -168,3 +168,64 @@ def local_maxima(img, threshold, half):
                 cols[n] = x
                 n += 1
     return rows[:n], cols[:n]
+
+
+@njit(cache=True)
+def _slab_fraction(dz, r, h):
+    a = min(max(-dz - h, -r), r)
+    b = min(max(-dz + h, -r), r)
+    fa = r * r * a - a * a * a / 3.0
+    fb = r * r * b - b * b * b / 3.0
+    return max(fb - fa, 0.0) / (4.0 / 3.0 * r * r * r)
+
+
+@njit(cache=True)
+def fit_heights(m, zk, valid, z_start, diameter, thickness, grids):
+    """Height of each seed from its partial-volume mass profile (grid search).
+
+    For seed ``g`` the model of the mass in slice ``j`` is
+    ``A * slab_fraction(z - zk[g, j])`` (sphere volume inside the slab); ``A`` is
+    solved in closed form and ``z`` maximizes ``mo |mo| / mm`` (least squares)
+    on each grid of offsets in turn, every grid centred on the previous best,
+    starting at ``z_start``.
+
+    Parameters
+    ----------
+    m, zk : float64 arrays (n, w)
+        Masses (clipped >= 0; 0 where not valid) and slice heights, mm.
+    valid : bool array (n, w)
+    z_start : float64 array (n,)
+    diameter, thickness : float
+        Sphere diameter and slab thickness, mm.
+    grids : tuple of float64 arrays
+        Offsets searched in turn, mm.
+
+    Returns
+    -------
+    float64 array (n,)
+    """
+    n, w = m.shape
+    r = 0.5 * diameter
+    h = 0.5 * thickness
+    out = z_start.copy()
+    for grid in grids:
+        for g in range(n):
+            centre = out[g]
+            best = -np.inf
+            zbest = centre
+            for t in range(grid.size):
+                zt = centre + grid[t]
+                mm = 0.0
+                mo = 0.0
+                for j in range(w):
+                    if valid[g, j]:
+                        f = _slab_fraction(zt - zk[g, j], r, h)
+                        mm += f * f
+                        mo += f * m[g, j]
+                if mm > 0.0:
+                    sc = mo * abs(mo) / mm
+                    if sc > best:
+                        best = sc
+                        zbest = zt
+            out[g] = zbest
+    return out

@@ -458,12 +458,14 @@ def _aperture_mass(sig_slice, r, c, radius):
                       float(radius))[0]
 
 
-def _fit_heights(M, slice_z, k_lo, diameter_mm, thickness_mm, dz_step=0.005):
+def _fit_heights(M, slice_z, k_lo, diameter_mm, thickness_mm, dz_step=0.005, engine="numba"):
     """Least-squares heights from mass profiles.
 
     ``M[g, j]`` is the mass of group ``g`` in slice ``k_lo[g] + j`` (NaN outside the
     scan).  The model is ``A * slab_mass_model(z - slice_z)`` with the amplitude
-    ``A`` solved in closed form for each trial height on a fine grid.
+    ``A`` solved in closed form for each trial height on a coarse (0.05 mm) then a
+    fine (``dz_step``) grid.  ``engine="numpy"`` is the slow reference of
+    :func:`granmri._tracers_kernels.fit_heights`.
     """
     n, w = M.shape
     nz = slice_z.size
@@ -474,9 +476,14 @@ def _fit_heights(M, slice_z, k_lo, diameter_mm, thickness_mm, dz_step=0.005):
     tot = m.sum(axis=1)
     zc = np.where(tot > 0, (m * zk).sum(axis=1) / np.where(tot > 0, tot, 1), zk[:, w // 2])
     span = 0.5 * (thickness_mm + diameter_mm)
-    out = zc.copy()
     coarse = 0.05
-    for grid in (np.arange(-span, span + coarse / 2, coarse), np.arange(-coarse, coarse + dz_step / 2, dz_step)):
+    grids = (np.arange(-span, span + coarse / 2, coarse), np.arange(-coarse, coarse + dz_step / 2, dz_step))
+    if engine == "numba":
+        from granmri._tracers_kernels import fit_heights
+
+        return fit_heights(m, zk, valid, zc, float(diameter_mm), float(thickness_mm), grids)
+    out = zc.copy()
+    for grid in grids:
         chunk = max(1, 1_000_000 // (grid.size * w))
         centre = out.copy()
         for s in range(0, n, chunk):
@@ -694,7 +701,7 @@ def locate_scan(
             t = mm.sum(axis=1)
             z = np.where(t > 0, (mm * zk).sum(axis=1) / np.where(t > 0, t, 1), zs[jb])
         elif z_method == "fit":
-            z = _fit_heights(M, zs, k_lo, float(diameter), thickness)
+            z = _fit_heights(M, zs, k_lo, float(diameter), thickness, engine=locate_kw.get("engine", "numba"))
         else:
             raise ValueError(f"locate_scan: z_method must be 'fit', 'centroid' or 'peak', got {z_method!r}")
         # a seed centred outside the imaged slabs cannot be placed beyond them

@@ -313,3 +313,23 @@ def test_numba_kernels_match_numpy_reference(snr10_images):
     for kernel in ("gauss", "ring"):
         a, b = locate(img, engine="numba", kernel=kernel), locate(img, engine="numpy", kernel=kernel)
         np.testing.assert_allclose(a.to_numpy(), b.to_numpy(), atol=1e-8)
+
+
+def test_height_fit_kernel_matches_numpy_reference():
+    from granmri.tracers import _fit_heights
+
+    rng = np.random.default_rng(4)
+    slice_z = 0.4 + 0.8 * np.arange(10)
+    z_true = rng.uniform(1.0, 7.0, 300)
+    k_lo = np.clip(np.floor((z_true - 0.4) / 0.8).astype(int) - 1, -1, 9)
+    w = 4
+    ks = k_lo[:, None] + np.arange(w)[None, :]
+    M = 1000 * slab_mass_model(z_true[:, None] - slice_z[np.clip(ks, 0, 9)], 0.75, 0.8)
+    M += rng.normal(0, 20, M.shape)
+    M[ks > 9] = np.nan
+    a = _fit_heights(M, slice_z, k_lo, 0.75, 0.8, engine="numba")
+    b = _fit_heights(M, slice_z, k_lo, 0.75, 0.8, engine="numpy")
+    np.testing.assert_allclose(a, b, atol=1e-9)
+    # 2 % mass noise; a seed near a slice centre has only tiny caps outside it, so its height
+    # is least certain there (the cap volume grows with the square of the offset)
+    assert np.sqrt(np.mean((a - z_true) ** 2)) < 0.08
