@@ -123,3 +123,19 @@ def test_pipeline_blank_dataset(dataset, tmp_path, capsys):
         write_scan(Scan(np.zeros_like(s.data), s.pixel_size, s.slice_z, s.slice_thickness), f, format="npz")
     rc, so, se = _run([str(ds), "-o", str(tmp_path / "o"), "--no-progress"], capsys)
     assert rc == 2 and "no tracers" in se
+
+
+REFERENCE = ROOT / "data_synthetic" / "reference" / "mri_open_y066"
+
+
+@pytest.mark.skipif(not (REFERENCE / "experiment.toml").is_file(), reason="reference dataset not present")
+def test_reference_dataset_matches_its_model_field(tmp_path, capsys):
+    """The issue's bar: D(y,z) of the committed reference dataset within RMS 0.03 of the
+    model field it was rendered from, the zone centre within 0.3 mm at every height."""
+    rc, so, se = _run([str(REFERENCE), "-o", str(tmp_path / "ref"), "--compare", str(REFERENCE / "field.nc"),
+                       "--no-progress"], capsys)
+    assert rc == 0, se
+    cmp = json.loads((tmp_path / "ref" / "summary.json").read_text())["comparison"]
+    assert cmp["rms"] <= 0.03 and cmp["n_cells"] > 500
+    assert cmp["zone_center_max_abs_diff"] <= 0.3
+    assert len(cmp["zone_center_diff"]) >= 0.9 * len(read_experiment(REFERENCE)["slice_z_mm"])
