@@ -185,3 +185,12 @@ def test_blank_and_saturated_slices(rendered, field):
     rms, n = field_rms_difference(good.to_dataset(name="D"), field)
     assert n > 60 and rms <= 0.05, rms
     assert res.summary["tracers_per_scan"][0] > 300
+
+
+def test_shear_along_image_rows(field):
+    """x_axis = "rows" (the shear runs down the image columns): the same field comes out."""
+    series, _ = render_series(field, SCENE, seed=14, n_scans=4, z_range=(10.0, 12.4), fov_x=25.0, x_axis="rows")
+    assert series.x_axis == "rows" and series.load(0).shape[1] == 160  # rows are x
+    res = analyze(series)
+    rms, n = field_rms_difference(res.field, field)
+    assert n > 100 and rms <= 0.03, rms
