@@ -401,6 +401,22 @@ def write_table(loc_rows, link_results, setting_rows, full, path):
              "0.156 mm pixels, 0.8 mm slices, PSF 0.1 mm, Rician noise, 1 seed per 8 mm^3, 2.5 mm steps).",
              f"Timings on a shared 2-core machine with other jobs running: pessimistic (location: best of 3 "
              f"runs per image). Peer: {TRACKPY}.", "",
+             "## Method in one paragraph", "",
+             "`granmri.tracers.locate`: robust background (median/MAD of the slice, then the mean of the "
+             "background pixels), 1-px Gaussian smoothing for detection, local maxima above 5 sigma of the "
+             "smoothed noise (separation = one diameter), an iterative Gaussian-weighted centroid (mean shift, "
+             "sigma 0.35 d) polished with the mean-shift kernel of the disc template (a ring at the disc edge: "
+             "the matched-filter maximum); both kernels are centred on the current sub-pixel estimate, so the "
+             "fixed point of a symmetric spot is its centre (no pull to pixel centres). `locate_scan` chains "
+             "the detections of adjacent slices (mutual nearest within d/2, split at brightness minima or when "
+             "longer than a seed can span) and fits the sphere-in-slab volume fraction to the aperture masses "
+             "in the detected slices and the slices above and below (forced photometry). `link` votes for the "
+             "mode of candidate displacements in (y, z) cells, then refines the prediction with the median "
+             "displacement of the 12 nearest linked tracers pooled over all scan pairs, and assigns links by "
+             "minimum cost on each connected group of candidates (`scipy.optimize.linear_sum_assignment`), "
+             "staying unlinked costing half the squared search range. `granmri.mri.displacement_field` bins "
+             "dx / step with a clipped mean (3 robust sigma) after moving each sample to its cell centre along "
+             "the local gradient.", "",
              "## Location against trackpy (2-D, isolated tracers; radial RMS error, px)", "",
              "| SNR | granmri RMS | found | bias p | ms/image | trackpy RMS | found | bias p | ms/image | error ratio | speed ratio |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
