@@ -33,7 +33,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from data_synthetic.excavation import Camera, demo_field, render_layers, score  # noqa: E402
-from granmri.excavation import (analyze, classify, layer_profile, learn_palette, read_photo,  # noqa: E402
+from granmri.excavation import (analyze, classify, layer_profile, learn_palette,  # noqa: E402
                                 rectify, save_rig)
 from model import load_scene  # noqa: E402
 

@@ -33,7 +33,7 @@ from __future__ import annotations
 import io
 import json
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -672,7 +672,7 @@ def score(result, truth, *, dy=0.5):
         ``field_rms`` (stitched vs true field between the first and last layer),
         ``field_cells``.
     """
-    from granmri.excavation import bin_profile, layer_zones
+    from granmri.excavation import layer_zones
     from granmri.fields import field_rms_difference
 
     rig = truth["rig"]

@@ -4,10 +4,9 @@ another material's colours, grey-scale and EXIF-rotated photos)."""
 
 import cv2
 import numpy as np
-import pandas as pd
 import pytest
 
-from data_synthetic.excavation import (Camera, default_rig, demo_field, layer_heights, layer_texture,
+from data_synthetic.excavation import (Camera, demo_field, layer_heights, layer_texture,
                                        render_layers, score, truth_boundary)
 from granmri.excavation import (ExcavationError, analyze, classify, layer_profile, learn_palette, read_photo,
                                 rectify, save_rig)
