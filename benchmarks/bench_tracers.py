@@ -395,7 +395,32 @@ def bench_full_series(quick):
     return dict(n_scans=n_scans, slices=len(series.slice_z), seconds=t_an, rms=rms, zone_max=float(dc.max()))
 
 
-def write_table(loc_rows, link_results, setting_rows, full, path):
+def bench_end_to_end_snr(quick):
+    print("\n== 5. end to end against image quality (6 scans x 6 slices, 40 mm FOV) ==")
+    from granmri.mri import analyze
+
+    f = toy_field()
+    rows = []
+    cases = [("SNR 5", dict(snr=5.0)), ("SNR 10", dict(snr=10.0)), ("SNR 15 (paper default)", dict(snr=15.0)),
+             ("SNR 30", dict(snr=30.0)), ("binarized at 0.3 x peak (paper Fig. 3c)", dict(binarize=0.3))]
+    if quick:
+        cases = cases[1:3] + cases[4:]
+    print(f"{'images':<40} {'tracers/scan':>12} {'wrong %':>8} {'found %':>8} {'D RMS':>7} {'time s':>7}")
+    for label, kw in cases:
+        series, truth = render_series(f, _scene(), seed=21, n_scans=6, z_range=(10.0, 14.0), **kw)
+        t0 = time.perf_counter()
+        res = analyze(series)
+        dt = time.perf_counter() - t0
+        tid = truth_ids(res.tracks, truth)
+        q = link_quality(res.tracks, "particle", tid, truth)
+        rms, n = field_rms_difference(res.field, f)
+        nps = int(np.mean(res.summary["tracers_per_scan"]))
+        print(f"{label:<40} {nps:>12} {q['wrong_pct']:>8.2f} {q['found_pct']:>8.1f} {rms:>7.4f} {dt:>7.2f}")
+        rows.append((label, nps, q["wrong_pct"], q["found_pct"], rms, dt))
+    return rows
+
+
+def write_table(loc_rows, link_results, setting_rows, full, path, snr_rows=()):
     lines = ["# MRI tracer pipeline: speed and accuracy", "",
              "Written by `benchmarks/bench_tracers.py` (synthetic data of known truth: 0.75 mm seeds,",
              "0.156 mm pixels, 0.8 mm slices, PSF 0.1 mm, Rician noise, 1 seed per 8 mm^3, 2.5 mm steps).",
@@ -444,6 +469,12 @@ def write_table(loc_rows, link_results, setting_rows, full, path):
                   f"{full['n_scans']} scans x {full['slices']} slices at the paper's acquisition: analysed in "
                   f"{full['seconds']:.1f} s (bar 60 s); D RMS vs truth {full['rms']:.4f}; zone centre max "
                   f"|diff| {full['zone_max']:.3f} mm."]
+    if snr_rows:
+        lines += ["", "## End to end against image quality (6 scans x 6 slices, 40 mm FOV, toy erf field)", "",
+                  "| images | tracers/scan | wrong links % | links found % | D RMS vs truth | analysis s |",
+                  "|---|---|---|---|---|---|"]
+        for r in snr_rows:
+            lines.append(f"| {r[0]} | {r[1]} | {r[2]:.2f} | {r[3]:.1f} | {r[4]:.4f} | {r[5]:.2f} |")
     text = "\n".join(lines) + "\n"
     from granmri.fields import atomic_write
 
@@ -462,8 +493,9 @@ def main(argv=None):
     link_results, tracers, truth, series = bench_linking(args.quick, None)
     setting_rows = bench_settings(args.quick, tracers, truth, series, None)
     full = bench_full_series(args.quick)
+    snr_rows = bench_end_to_end_snr(args.quick)
     if not args.no_table_file:
-        write_table(loc_rows, link_results, setting_rows, full, ROOT / "docs" / "mri-speed-accuracy.md")
+        write_table(loc_rows, link_results, setting_rows, full, ROOT / "docs" / "mri-speed-accuracy.md", snr_rows)
     return 0
 
 
