@@ -43,8 +43,117 @@ def hashed_uniforms(key, n):
 
 
 @njit(cache=True)
+def _label_correcting(indptr, indices, edge_of, wbase, R, key, use_hash, source, is_target,
+                      delta, nbuckets, dist, pred, bnext, bprev, bslot, heads, max_scans):
+    """Shortest path from ``source`` to the nearest node with ``is_target``: a
+    label-correcting bucket search (Dial's buckets of width ``delta``, circular, with
+    re-scans inside a bucket; exact: every distance is final when its bucket is done).
+
+    Bond weight per CSR entry j: ``wbase[j] * R[edge_of[j]]`` (``use_hash`` False) or
+    ``wbase[j] * u01(key, edge_of[j])``.  ``nbuckets`` must be a power of two above max(wbase)/delta + 1.
+    Work arrays of length n: dist (float64), pred, bnext, bprev, bslot (int32); heads
+    (int32, nbuckets).  Returns the target reached, -1 if none is reachable, or -2 if
+    more than ``max_scans`` node scans were needed (weights far below ``delta``).
+    """
+    scans = 0
+    n = dist.shape[0]
+    for v in range(n):
+        dist[v] = np.inf
+        pred[v] = -1
+        bslot[v] = -1
+    for b in range(nbuckets):
+        heads[b] = -1
+    inv = 1.0 / delta
+    mask = nbuckets - 1
+    dist[source] = 0.0
+    heads[0] = source
+    bnext[source] = -1
+    bprev[source] = -1
+    bslot[source] = 0
+    count = 1
+    cur = 0
+    best = np.inf
+    bt = -1
+    if is_target[source]:
+        return source
+    while count > 0:
+        slot = cur & mask
+        while heads[slot] != -1:
+            u = heads[slot]
+            nx = bnext[u]
+            heads[slot] = nx
+            if nx != -1:
+                bprev[nx] = -1
+            bslot[u] = -1
+            count -= 1
+            scans += 1
+            if scans > max_scans:
+                return -2
+            du = dist[u]
+            for j in range(indptr[u], indptr[u + 1]):
+                v = indices[j]
+                if use_hash:
+                    w = wbase[j] * u01(key, edge_of[j])
+                else:
+                    w = wbase[j] * R[edge_of[j]]
+                nd = du + w
+                if nd < dist[v]:
+                    dist[v] = nd
+                    pred[v] = u
+                    if is_target[v]:
+                        if nd < best:
+                            best = nd
+                            bt = v
+                        continue   # a target is never expanded
+                    ns = int(nd * inv) & mask
+                    os_ = bslot[v]
+                    if os_ != ns:
+                        if os_ != -1:
+                            pn = bprev[v]
+                            nn = bnext[v]
+                            if pn != -1:
+                                bnext[pn] = nn
+                            else:
+                                heads[os_] = nn
+                            if nn != -1:
+                                bprev[nn] = pn
+                        else:
+                            count += 1
+                        h = heads[ns]
+                        bnext[v] = h
+                        bprev[v] = -1
+                        if h != -1:
+                            bprev[h] = v
+                        heads[ns] = v
+                        bslot[v] = ns
+        if best < (cur + 1) * delta:
+            return bt
+        cur += 1
+    return bt
+
+
+@njit(cache=True)
 def bucket_dijkstra(indptr, indices, edge_of, wbase, R, key, use_hash, source, is_target,
                     delta, nbuckets, dist, pred, bnext, bprev, bslot, heads, hk, hn):
+    """Shortest path from ``source`` to the nearest node with ``is_target``.
+
+    Runs :func:`_label_correcting` (fastest on these meshes) and, if it needs more than
+    3 n + 1000 node scans (a weight distribution with very many weights far below the
+    bucket width), falls back to :func:`_two_level` (every node scanned once).  Same
+    arguments as :func:`_two_level`; returns the target reached, or -1.
+    """
+    n = dist.shape[0]
+    t = _label_correcting(indptr, indices, edge_of, wbase, R, key, use_hash, source, is_target,
+                          delta, nbuckets, dist, pred, bnext, bprev, bslot, heads, 3 * n + 1000)
+    if t != -2:
+        return t
+    return _two_level(indptr, indices, edge_of, wbase, R, key, use_hash, source, is_target,
+                      delta, nbuckets, dist, pred, bnext, bprev, bslot, heads, hk, hn)
+
+
+@njit(cache=True)
+def _two_level(indptr, indices, edge_of, wbase, R, key, use_hash, source, is_target,
+               delta, nbuckets, dist, pred, bnext, bprev, bslot, heads, hk, hn):
     """Shortest path from ``source`` to the nearest node with ``is_target``: Dijkstra
     with a two-level queue (Dial's circular buckets of width ``delta`` as doubly linked
     lists; the current bucket is emptied into a lazy binary heap, so every node is

@@ -105,3 +105,43 @@ def test_friction_ratio_extremes(ratio):
     R = np.random.default_rng(3).uniform(size=m.n_edges)
     b = weakest_band(m, R)
     assert b.strength == pytest.approx(scipy_band(m, R)[0], rel=1e-9)
+
+
+def _work(mesh, R):
+    from model.band import bucket_parameters
+
+    n = mesh.n_nodes
+    delta, nb = bucket_parameters(mesh.entry_strength * R[mesh.edge_of])
+    arrs = dict(dist=np.empty(n), pred=np.empty(n, dtype=np.int32),
+                bn=np.empty(n, dtype=np.int32), bp=np.empty(n, dtype=np.int32),
+                bs=np.empty(n, dtype=np.int32), heads=np.empty(nb, dtype=np.int32))
+    tm = np.zeros(n, dtype=np.bool_)
+    tm[mesh.targets] = True
+    args = (mesh.indptr, mesh.indices, mesh.edge_of, mesh.entry_strength, R, np.uint64(0), False,
+            int(mesh.sources[0]), tm, delta, nb, arrs["dist"], arrs["pred"], arrs["bn"], arrs["bp"],
+            arrs["bs"], arrs["heads"])
+    return args, arrs
+
+
+@pytest.mark.parametrize("k", range(6))
+def test_both_bucket_kernels_equal_scipy(k, meshes):
+    """The label-correcting kernel and the two-level (bucket + heap) fallback each give
+    scipy's strength."""
+    from model import _band_kernels as K
+
+    mesh = meshes[SCENES[k % len(SCENES)]]
+    R = np.random.default_rng(50 + k).uniform(size=mesh.n_edges)
+    if k >= 3:   # very spread weights: the case the fallback exists for
+        R = R * np.where(np.random.default_rng(k).random(mesh.n_edges) < 0.9, 1e-9, 1.0)
+    ref, _ = scipy_band(mesh, R)
+    args, arrs = _work(mesh, R)
+    t = K._label_correcting(*args, 3 * mesh.n_nodes + 1000)
+    if k < 3:
+        assert arrs["dist"][t] == pytest.approx(ref, rel=1e-9)
+    else:   # re-scans explode: the kernel gives up (-2) and the caller falls back
+        assert t == -2 or arrs["dist"][t] == pytest.approx(ref, rel=1e-9)
+    hk = np.empty(len(mesh.indices) + 1)
+    hn = np.empty(len(mesh.indices) + 1, dtype=np.int32)
+    t = K._two_level(*args, hk, hn)
+    assert arrs["dist"][t] == pytest.approx(ref, rel=1e-9)
+    assert weakest_band(mesh, R).strength == pytest.approx(ref, rel=1e-9)
