@@ -570,3 +570,23 @@ def ensemble_report(scene, out, n, *, seed=0, mesh_policy="fixed", grid=0.25, sc
     return (f"{scene.name}: {res.n} realizations in {dt:.1f} s, max D_sem "
             f"{float(res.field['D_sem'].max()):.4f}; wrote field.nc, bands.csv, ensemble.png, "
             f"bands.png to {out}")
+
+
+# ----------------------------------------------------------------- measurements
+def centre_line(ds, along="y"):
+    """Where D crosses 1/2 along every row (``along="y"``: y at each z) or column
+    (``along="z"``: z at each y), by linear interpolation at the first crossing; NaN where
+    D does not cross.  Returns an array over the other coordinate, mm."""
+    if along not in ("y", "z"):
+        raise ValueError(f"along must be 'y' or 'z', got {along!r}")
+    other = "z" if along == "y" else "y"
+    D = ds["D"].transpose(other, along).values
+    x = ds[along].values
+    out = np.full(D.shape[0], np.nan)
+    for i, row in enumerate(D):
+        above = row >= 0.5
+        if above.all() or not above.any():
+            continue
+        k = int(np.argmax(above != above[0]))
+        out[i] = x[k - 1] + (0.5 - row[k - 1]) / (row[k] - row[k - 1]) * (x[k] - x[k - 1])
+    return out

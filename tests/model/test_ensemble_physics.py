@@ -6,21 +6,10 @@ import pytest
 
 from granmri.profiles import fit_erf
 from model import load_scene
-from model.ensemble import run
+from model.ensemble import centre_line, run
 
 CLOSED = {"closed_h05": 5.0, "closed_h08": 8.0, "closed_h10": 10.0, "closed_h11": 11.0,
           "closed_h125": 12.5, "closed_h14": 14.0}
-
-
-def centre_line_rows(ds):
-    """y where D crosses 1/2 in every row (linear interpolation), mm."""
-    D, y = ds["D"].values, ds["y"].values
-    out = np.full(len(ds["z"]), np.nan)
-    for j, row in enumerate(D):
-        k = int(np.argmax(row >= 0.5))
-        if k > 0:
-            out[j] = y[k - 1] + (0.5 - row[k - 1]) / (row[k] - row[k - 1]) * (y[k] - y[k - 1])
-    return out
 
 
 def test_closed_series_escape_and_critical_thickness():
@@ -47,7 +36,7 @@ def test_open_cell_leaves_corundum_at_the_critical_angle():
     interface normal with sin(beta) within 10 % of mu_l / mu_h."""
     s = load_scene("open_y066")
     res = run(s, 300, seed=1, scale=3.0, grid=0.25, progress=False)
-    yc = centre_line_rows(res.field)
+    yc = centre_line(res.field, along="y")
     z = res.field["z"].values
     sel = (yc > s.split + 0.5) & (yc < 26.6 - 0.7)
     slope = np.polyfit(yc[sel], z[sel], 1)[0]
@@ -100,13 +89,8 @@ def test_refraction_scene_obeys_snell():
     centre line (theta from the interface normal)."""
     s = load_scene("refraction_tilted")
     res = run(s, 200, seed=1, scale=3.0, grid=0.25, progress=False)
-    D, y, z = res.field["D"].values, res.field["y"].values, res.field["z"].values
-    zc = np.full(len(y), np.nan)
-    for k in range(len(y)):
-        col = D[:, k]
-        j = int(np.argmax(col < 0.5))
-        if j > 0:
-            zc[k] = z[j - 1] + (col[j - 1] - 0.5) / (col[j - 1] - col[j]) * (z[j] - z[j - 1])
+    y = res.field["y"].values
+    zc = centre_line(res.field, along="z")
     iface = 10 + y * 20 / 45
     cross = y[np.nanargmin(np.abs(zc - iface))]
     t = np.array([45.0, 20.0]) / np.hypot(45.0, 20.0)
