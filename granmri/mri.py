@@ -446,7 +446,8 @@ def plot_slice_tracks(series, tracks, *, scan=None, slice_index=None, ax=None, p
     ax.set_xlabel("x (px, along the shear)")
     ax.set_ylabel("y (px, across)")
     zc = float(sc.slice_z[slice_index])
-    ax.set_title(f"scan {scan}, slice {slice_index} (z = {zc:.1f} mm): located and linked tracers")
+    ax.set_title(f"scan {scan}, slice {slice_index} (z = {zc:.1f} mm): tracers centred in this slice\n"
+                 "(uncircled spots: caps of seeds centred in the slices above or below)", fontsize=9)
     ax.legend(loc="upper right", fontsize=7)
     return ax
 
