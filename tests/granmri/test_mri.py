@@ -74,6 +74,12 @@ def test_links_mostly_right(result, rendered):
     known = (ta >= 0) & (tb >= 0)
     assert known.mean() > 0.85
     assert np.mean(ta[known] != tb[known]) <= 0.01
+    # no link from a seed that left the imaged volume, none to a seed that just entered it
+    present = set(zip(truth["particle"], truth["scan"]))
+    fa = o["frame"].to_numpy()[:-1][same]
+    assert sum((a, f + 1) not in present for a, f in zip(ta, fa) if a >= 0) == 0
+    assert sum((b, f) not in present for b, f in zip(tb, fa) if b >= 0) == 0
+    assert (truth.groupby("particle")["scan"].min() > 0).sum() > 50  # there were seeds entering
 
 
 def test_outliers_do_not_drag_a_cell(result):
