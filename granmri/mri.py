@@ -473,7 +473,7 @@ def plot_subpixel_histogram(tracks, ax=None, bins=20):
     return ax
 
 
-def save_analysis(result, series, out, *, scene=None, progress_note=None):
+def save_analysis(result, series, out, *, scene=None):
     """Write the outputs of :func:`analyze` into the folder ``out``.
 
     Files: ``field.nc`` (D, D_sem, count, outliers), ``tracks.csv`` (one row per
