@@ -630,8 +630,10 @@ class Palette:
 class Classification:
     """Result of :func:`classify`: ``labels`` (class index, -1 unclassified),
     ``side`` (0 upstream, 1 downstream, -1 unknown) per pixel, the palette, the
-    unclassified fraction of the visible pixels, the visibility mask and ``up``, the
-    fraction of each pixel's area covered by upstream colour (0..1, NaN if unusable)."""
+    unclassified fraction of the visible pixels, the visibility mask, optionally ``up``,
+    the fraction of each pixel's area covered by upstream colour (0..1, NaN if
+    unusable), and ``linear``, the layer in linear light (NaN where unusable) from which
+    :func:`layer_profile` computes those fractions locally."""
 
     labels: np.ndarray
     side: np.ndarray
@@ -639,6 +641,8 @@ class Classification:
     unknown_fraction: float
     visible: np.ndarray | None = None
     up: np.ndarray | None = None
+    linear: np.ndarray | None = None
+    band_mm: float = 0.5
 
 
 def _samples(rect: Rectified, n, rng, min_total):
@@ -744,7 +748,7 @@ def learn_palette(rectified, *, k=6, merge=0.05, samples=20000, min_share=0.003,
 
 
 def classify(rectified: Rectified, palette: Palette | None = None, *, max_unknown=0.1,
-             band_mm=2.0) -> Classification:
+             band_mm=0.5) -> Classification:
     """Label each pixel of a rectified layer by colour class.
 
     Parameters
@@ -756,8 +760,8 @@ def classify(rectified: Rectified, palette: Palette | None = None, *, max_unknow
     max_unknown : float
         Largest tolerated fraction of visible pixels that match no class.
     band_mm : float
-        Height of the row bands in which the upstream and downstream colours are
-        averaged for the area fraction ``up``.
+        Height of the row bands in which :func:`layer_profile` averages the upstream and
+        downstream colours next to the boundary.
 
     Returns
     -------
@@ -788,8 +792,10 @@ def classify(rectified: Rectified, palette: Palette | None = None, *, max_unknow
             f"({', '.join(palette.names)}); a layer of another material's colours?")
     side_lut = np.array(list(palette.side) + [SIDE_NONE], dtype=np.int8)
     side = side_lut[lab]  # -1 indexes the appended SIDE_NONE
-    up = _up_fraction(rectified, lab, side, dmin, tot, vis & ~dark, palette, band_mm=band_mm)
-    return Classification(labels=lab, side=side, palette=palette, unknown_fraction=unknown, visible=vis, up=up)
+    lin = linearize(rectified.image)
+    lin[~(vis & ~dark)] = np.nan
+    return Classification(labels=lab, side=side, palette=palette, unknown_fraction=unknown, visible=vis,
+                          linear=lin, band_mm=band_mm)
 
 
 def _block_median(v, by, bx):
@@ -875,7 +881,8 @@ def layer_profile(labels, x, y, *, x0=None, S, window=4.0, min_valid=0.5, edge=1
         Width of the integration window around the coarse boundary, mm (a few grains
         more than the boundary's smear).
     min_valid : float
-        Rows whose window has a smaller fraction of classified pixels are ``hidden``.
+        Rows whose window has a smaller fraction of visible pixels are ``hidden``, of
+        classified pixels ``unclassified``.
     edge : float
         A boundary closer than this (mm) to the end of the view is reported as having
         left the photo (``beyond_left`` / ``beyond_right``, x_b NaN).
@@ -886,12 +893,17 @@ def layer_profile(labels, x, y, *, x0=None, S, window=4.0, min_valid=0.5, edge=1
     -------
     pandas.DataFrame
         One row per image row: ``y``, ``x_b``, ``x_b_err`` (mm), ``D``, ``D_err``,
-        ``valid_frac``, ``flag`` (``ok``, ``hidden``, ``beyond_left``, ``beyond_right``).
+        ``valid_frac``, ``flag`` (``ok``, ``hidden`` (behind a wall), ``unclassified`` (too
+        few pixels of a known colour near the boundary), ``beyond_left``,
+        ``beyond_right`` (the boundary left the photo)).
     """
+    lin = None
     if isinstance(labels, Classification):
         side = labels.side
         visible = labels.visible if labels.visible is not None else side >= 0
         soft = labels.up
+        lin = labels.linear if soft is None else None
+        band_mm = labels.band_mm
     else:
         side = np.asarray(labels)
         visible = side >= 0
@@ -913,9 +925,10 @@ def layer_profile(labels, x, y, *, x0=None, S, window=4.0, min_valid=0.5, edge=1
     cost = cd + (cu[:, -1:] - cu)  # downstream left of the split + upstream right of it
     j = np.argmin(cost, axis=1)
     w = max(1, int(round(window / (2 * res))))
-    jl = np.clip(j - w, 0, nx)
-    jr = np.clip(j + w, 0, nx)
     r = np.arange(ny)
+    if lin is not None:
+        soft = _local_fractions(lin, side, j, res, band_rows=max(1, int(round(band_mm / abs(y[1] - y[0])))
+                                                                   if ny > 1 else 1))
     if soft is not None:
         # soft area fractions: upstream share a, downstream share 1 - a of every usable pixel
         ok = np.isfinite(soft) & visible
@@ -925,6 +938,8 @@ def layer_profile(labels, x, y, *, x0=None, S, window=4.0, min_valid=0.5, edge=1
         np.cumsum(a, axis=1, out=cu[:, 1:])
         np.cumsum(ok - a, axis=1, out=cd[:, 1:])
         known = ok
+        # the coarse split again, now with the mixed pixels counted
+        j = np.argmin(cd + (cu[:, -1:] - cu), axis=1)
     else:
         known = side >= 0
     # visible but unclassified pixels (dark gaps, highlights) take the side of the coarse
@@ -944,9 +959,10 @@ def layer_profile(labels, x, y, *, x0=None, S, window=4.0, min_valid=0.5, edge=1
         span = np.maximum(jr - jl, 1)
         with np.errstate(invalid="ignore", divide="ignore"):
             xb = x_edge0 + jl * res + span * res * nu / nv
-        return xb, nv / span, nv
+        nk = nv - (ck[r, jr] - ck[r, jl])  # classified (not imputed) pixels
+        return xb, nv / span, nk / span
 
-    xb, valid_frac, nv = integrate(j, np.full(ny, w))
+    xb, valid_frac, known_frac = integrate(j, np.full(ny, w))
     # second pass: re-centred on the first estimate, widened where the boundary runs
     # obliquely (a smear of a grain in y spreads it over slope * grain in x)
     if ny > 2:
@@ -956,13 +972,15 @@ def layer_profile(labels, x, y, *, x0=None, S, window=4.0, min_valid=0.5, edge=1
         slope = np.where(np.isfinite(slope), slope, 0.0)
         ext = np.minimum(np.ceil(slope * 0.8 / res), int(round(15.0 / res))).astype(int)
         jc = np.where(np.isfinite(xb), np.round((xb - x_edge0) / res - 0.5), j).astype(int)
-        xb, valid_frac, nv = integrate(jc, w + ext)
+        xb, valid_frac, known_frac = integrate(jc, w + ext)
     flag = np.full(ny, "ok", dtype=object)
-    hidden = (valid_frac < min_valid) | (nv == 0)
+    hidden = (valid_frac < min_valid) | ~np.isfinite(xb)
+    unclassified = ~hidden & (known_frac < min_valid)
     xlo, xhi = x[0] - 0.5 * res, x[-1] + 0.5 * res
-    left = ~hidden & (xb < xlo + edge)
-    right = ~hidden & (xb > xhi - edge)
+    left = ~hidden & ~unclassified & (xb < xlo + edge)
+    right = ~hidden & ~unclassified & (xb > xhi - edge)
     flag[hidden] = "hidden"
+    flag[unclassified] = "unclassified"
     flag[left] = "beyond_left"
     flag[right] = "beyond_right"
     xb = np.where(flag == "ok", xb, np.nan)
@@ -972,6 +990,66 @@ def layer_profile(labels, x, y, *, x0=None, S, window=4.0, min_valid=0.5, edge=1
     D = (xb - x0) / S
     return pd.DataFrame({"y": y, "x_b": xb, "x_b_err": xb_err, "D": D, "D_err": xb_err / S,
                          "valid_frac": valid_frac, "flag": flag.astype(str)})
+
+
+def _local_fractions(lin, side, j, res, *, band_rows=5, near=0.0, far=12.0, min_pixels=10):
+    """Per pixel, the fraction of its area covered by upstream colour (0..1, NaN where
+    unusable), from a two-colour mixture model fitted next to the boundary.
+
+    For every row band the mean linear-light colour of the upstream pixels between
+    ``far`` and ``near`` mm before the coarse split ``j`` and of the downstream pixels
+    between ``near`` and ``far`` mm after it are the two end members; a pixel shared by
+    two grains is a sum of the two (light adds linearly), scaled by its shading, so the
+    least-squares weights A, B of the end members give its area fraction A / (A + B).
+    The end members are local, so a lighting gradient across the photo does not matter.
+    Bands without enough pure pixels on both sides keep the hard labels."""
+    ny, nx = side.shape
+    col = np.arange(nx)[None, :]
+    jj = j[:, None]
+    dn_, df_ = int(round(near / res)), int(round(far / res))
+    ok = np.isfinite(lin).all(axis=-1)
+    L = (col >= jj - df_) & (col < jj - dn_) & (side == SIDE_UP) & ok
+    R = (col >= jj + dn_) & (col < jj + df_) & (side == SIDE_DOWN) & ok
+    l0 = np.where(ok[..., None], lin, 0.0)
+    SL = np.einsum("ij,ijk->ik", L.astype(np.float32), l0)
+    SR = np.einsum("ij,ijk->ik", R.astype(np.float32), l0)
+    nL, nR = L.sum(1).astype(float), R.sum(1).astype(float)
+    if band_rows > 1:
+        from scipy.ndimage import uniform_filter1d
+
+        SL = uniform_filter1d(SL, band_rows, axis=0, mode="nearest") * band_rows
+        SR = uniform_filter1d(SR, band_rows, axis=0, mode="nearest") * band_rows
+        nL = uniform_filter1d(nL, band_rows, mode="nearest") * band_rows
+        nR = uniform_filter1d(nR, band_rows, mode="nearest") * band_rows
+    known = ok & (side >= 0)
+    up = np.where(known, (side == SIDE_UP).astype(np.float32), np.nan).astype(np.float32)
+    good = (nL >= min_pixels) & (nR >= min_pixels)
+    if not good.any():
+        return up
+    cu = SL[good] / nL[good, None]
+    cd = SR[good] / nR[good, None]
+    # p = A cu + B cd by least squares per pixel: A = s f, B = s (1 - f) for a pixel of
+    # which the fraction f is upstream grain and the whole is shaded by s (grain shading,
+    # gaps, highlights scale both alike), so f = A / (A + B)
+    uu = (cu * cu).sum(1)
+    dd = (cd * cd).sum(1)
+    ud = (cu * cd).sum(1)
+    det = np.maximum(uu * dd - ud * ud, 1e-12)
+    pg = l0[good]
+    pu = np.einsum("ijk,ik->ij", pg, cu)
+    pdn = np.einsum("ijk,ik->ij", pg, cd)
+    A = (dd[:, None] * pu - ud[:, None] * pdn) / det[:, None]
+    B = (uu[:, None] * pdn - ud[:, None] * pu) / det[:, None]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        a = A / (A + B)
+        resid = pg - A[..., None] * cu[:, None, :] - B[..., None] * cd[:, None, :]
+        off = np.sqrt((resid * resid).sum(-1) / np.maximum((pg * pg).sum(-1), 1e-12))
+    sub = np.clip(a, 0.0, 1.0).astype(np.float32)
+    kg = known[good]
+    # an unclassified pixel (a mixture of the two colours) is used if the mixture explains it
+    sub[~ok[good] | ~np.isfinite(a) | (~kg & (off > 0.25)) | ((A + B) <= 0)] = np.nan
+    up[good] = sub
+    return up
 
 
 def _local_scatter(v, half):

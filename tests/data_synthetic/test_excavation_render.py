@@ -185,11 +185,13 @@ def test_boundary_leaves_the_photo():
     assert ok.sum() > 100
     err = np.abs(p.loc[ok, "x_b"] - xt[ok])
     assert np.median(err) < 0.3
-    # rows where the boundary runs almost along the row (dx_b/dy ~ 25 here: one grain in y
-    # spans 10 mm in x) are read poorly, and say so through their scatter x_b_err
-    assert np.percentile(err, 90) < 3.0
-    big = err > 3.0
-    assert (p.loc[ok, "x_b_err"][big] > 1.0).all()
+    # where the boundary runs almost along the rows (dx_b/dy ~ 25 here: one grain in y
+    # spans 10 mm in x) a row is read to about a mm
+    assert np.percentile(err, 90) < 1.5
+    # worse only in the row that straddles the material interface (y = 26.6 mm), whose
+    # pixels mix four colours
+    big = p.loc[ok, "y"][err > 3.0]
+    assert (np.abs(big - 26.6) < 0.3).all()
 
 
 def test_grey_scale_and_exif_rotated_photos(closed, tmp_path):
