@@ -53,9 +53,17 @@ x than the row's average.  A user palette (:meth:`Palette.from_colors`) may be g
 
 Per row (an image row of the rectified layer at height y), the boundary is first
 located coarsely by the best single split of the row into upstream | downstream
-pixels, then refined by integrating the upstream indicator over a window around it:
-``x_b = x_left + window * n_up / (n_up + n_down)``, exact for a sharp boundary and
-unbiased for a boundary smeared symmetrically over a grain or two.  D(y) is not
+pixels, then refined by integrating the upstream *area fraction* over a window around
+it: ``x_b = x_left + res * sum(f)``, exact for a sharp boundary and unbiased for a
+boundary smeared symmetrically over a grain or two.  The fraction f of a pixel shared by
+grains of both colours comes from a two-colour mixture model in linear light (the photo
+is decoded from sRGB): the pixel is A * c_up + B * c_down with the two end-member colours
+averaged next to the boundary in its row band, and f = A / (A + B), which neither a
+lighting gradient nor grain shading changes.  A threshold on colour would count mixed
+pixels as the brighter colour (a 20 % white pixel already looks white in
+chromaticity) and bias x_b by a few tenths of a mm.  Where the boundary runs obliquely
+the window widens with the local slope; rows hidden behind a wall, of unknown colour, or
+whose boundary left the view are flagged, not guessed.  D(y) is not
 assumed to be one step: a closed cell's layer below the band's apex shows D = 1 in the
 middle falling to 0 at both walls, and each row is read on its own.  Zone centres
 (:func:`layer_zones`) fit one erf step where the profile has one step, and fit the
@@ -796,68 +804,6 @@ def classify(rectified: Rectified, palette: Palette | None = None, *, max_unknow
     lin[~(vis & ~dark)] = np.nan
     return Classification(labels=lab, side=side, palette=palette, unknown_fraction=unknown, visible=vis,
                           linear=lin, band_mm=band_mm)
-
-
-def _block_median(v, by, bx):
-    """NaN-aware medians of v over blocks of by x bx pixels -> (nby, nbx)."""
-    ny, nx = v.shape
-    nby, nbx = -(-ny // by), -(-nx // bx)
-    pad = np.full((nby * by, nbx * bx), np.nan, np.float32)
-    pad[:ny, :nx] = v
-    blk = pad.reshape(nby, by, nbx, bx).transpose(0, 2, 1, 3).reshape(nby, nbx, -1)
-    with np.errstate(all="ignore"):
-        import warnings
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            return np.nanmedian(blk, axis=-1)
-
-
-def _up_fraction(rect, lab, side, dmin, tot, usable, palette, *, band_mm=2.0, block_mm=6.0):
-    """Per pixel, the fraction of its area covered by upstream-coloured grains (0..1).
-
-    The photo is linearized and divided by a smooth illumination field (block medians of
-    each pixel's brightness relative to its colour class), then each pixel is projected
-    onto the line between the mean upstream and downstream colours of its row band:
-    a pixel shared by two grains lies on that line in linear light, so the projection is
-    its area fraction (the boundary integral needs no threshold)."""
-    lin = linearize(rect.image)
-    res = rect.res
-    ny, nx = lab.shape
-    pure = usable & (lab >= 0) & (dmin < 0.5 * palette.max_dist)
-    k = len(palette.side)
-    T = np.ones(k, np.float32)
-    for c in range(k):
-        m = pure & (lab == c)
-        if m.any():
-            T[c] = np.median(tot[m])
-    ratio = np.where(pure, tot / T[np.clip(lab, 0, k - 1)], np.nan).astype(np.float32)
-    b = max(4, int(round(block_mm / res)))
-    Lb = _block_median(ratio, b, b)
-    if not np.isfinite(Lb).any():
-        return np.where(usable, (side == SIDE_UP).astype(np.float32), np.nan).astype(np.float32)
-    fill = np.nanmedian(Lb)
-    Lb = np.where(np.isfinite(Lb), Lb, fill).astype(np.float32)
-    L = cv2.resize(Lb, (Lb.shape[1] * b, Lb.shape[0] * b), interpolation=cv2.INTER_LINEAR)[:ny, :nx]
-    f = lin / np.maximum(L, 1e-3)[..., None]
-    up = np.where(usable, (side == SIDE_UP).astype(np.float32), np.nan).astype(np.float32)
-    hb = max(2, int(round(band_mm / res)))
-    for r0 in range(0, ny, hb):
-        sl = slice(r0, min(r0 + hb, ny))
-        pu = pure[sl] & (side[sl] == SIDE_UP)
-        pd_ = pure[sl] & (side[sl] == SIDE_DOWN)
-        if pu.sum() < 20 or pd_.sum() < 20:
-            continue
-        fb = f[sl]
-        cu = fb[pu].mean(axis=0)
-        cd = fb[pd_].mean(axis=0)
-        e = cu - cd
-        n2 = float(np.dot(e, e))
-        if n2 < 1e-6:
-            continue
-        a = np.clip(((fb - cd) @ e) / n2, 0.0, 1.0)
-        up[sl] = np.where(usable[sl], a, np.nan)
-    return up
 
 
 # ------------------------------------------------------------------ profiles
