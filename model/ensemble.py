@@ -590,3 +590,23 @@ def centre_line(ds, along="y"):
         k = int(np.argmax(above != above[0]))
         out[i] = x[k - 1] + (0.5 - row[k - 1]) / (row[k] - row[k - 1]) * (x[k] - x[k - 1])
     return out
+
+
+def crossing_on_segment(ds, p0, p1, n=2000):
+    """The point (y, z) on the segment p0 -> p1 (mm) where D (bilinearly interpolated)
+    first crosses 1/2, or None if it does not."""
+    t = np.linspace(0.0, 1.0, n)
+    ys = p0[0] + t * (p1[0] - p0[0])
+    zs = p0[1] + t * (p1[1] - p0[1])
+    import xarray as xr
+
+    d = ds["D"].interp(y=xr.DataArray(ys, dims="s"), z=xr.DataArray(zs, dims="s"),
+                       kwargs={"fill_value": None}).values
+    above = d >= 0.5
+    ok = np.isfinite(d)
+    if not ok.any() or above[ok].all() or not above[ok].any():
+        return None
+    k = int(np.argmax(above != above[0]))
+    f = (0.5 - d[k - 1]) / (d[k] - d[k - 1])
+    tt = t[k - 1] + f * (t[k] - t[k - 1])
+    return (float(p0[0] + tt * (p1[0] - p0[0])), float(p0[1] + tt * (p1[1] - p0[1])))

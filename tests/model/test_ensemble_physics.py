@@ -6,7 +6,7 @@ import pytest
 
 from granmri.profiles import fit_erf
 from model import load_scene
-from model.ensemble import centre_line, run
+from model.ensemble import centre_line, crossing_on_segment, run
 
 CLOSED = {"closed_h05": 5.0, "closed_h08": 8.0, "closed_h10": 10.0, "closed_h11": 11.0,
           "closed_h125": 12.5, "closed_h14": 14.0}
@@ -84,29 +84,31 @@ def test_single_material_split_cell_symmetric_and_widening():
     assert widths[4.0] < widths[16.0] < widths[30.0], widths
 
 
-def test_refraction_scene_obeys_snell():
-    """refraction_tilted: mu_g sin(theta_g) = mu_c sin(theta_c) along the ensemble's
-    centre line (theta from the interface normal)."""
-    s = load_scene("refraction_tilted")
-    res = run(s, 200, seed=1, scale=3.0, grid=0.25, progress=False)
-    y = res.field["y"].values
-    zc = centre_line(res.field, along="z")
-    iface = 10 + y * 20 / 45
-    cross = y[np.nanargmin(np.abs(zc - iface))]
+def snell_ratio(scene, ds):
+    """mu_g sin(theta_g) / (mu_c sin(theta_c)) of refraction_tilted, with the angles (from
+    the interface normal) of the chords from the band's fixed ends to the point where the
+    ensemble's D = 1/2 line crosses the interface."""
+    A, B = np.array(scene.band_start), np.array(scene.band_end)
+    P = np.array(crossing_on_segment(ds, (0.0, 10.0), (45.0, 30.0)))
     t = np.array([45.0, 20.0]) / np.hypot(45.0, 20.0)
     nrm = np.array([-t[1], t[0]])
+    tg = np.arccos(abs((P - A) @ nrm) / np.linalg.norm(P - A))
+    tc = np.arccos(abs((B - P) @ nrm) / np.linalg.norm(B - P))
+    return scene.material("glass").mu * np.sin(tg) / (scene.material("corundum").mu * np.sin(tc))
 
-    def theta(sel):
-        p = np.polyfit(y[sel], zc[sel], 1)
-        d = np.array([1.0, p[0]]) / np.hypot(1.0, p[0])
-        return np.arccos(abs(d @ nrm))
 
-    tg = theta((y > 4) & (y < cross - 3))
-    tc = theta((y > cross + 3) & (y < 41))
-    ratio = s.material("glass").mu * np.sin(tg) / (s.material("corundum").mu * np.sin(tc))
-    # measured 0.89-0.91 at scale 2-3 (the glass mesh is 5.5x coarser than the corundum
-    # one, so the finite-size excess of the effective friction differs between them)
-    assert ratio == pytest.approx(1.0, abs=0.15), ratio
+def test_refraction_scene_obeys_snell():
+    """refraction_tilted: mu_g sin(theta_g) = mu_c sin(theta_c) for the ensemble's zone.
+
+    One ensemble of a few hundred bands scatters by about 8 % in this ratio, so 8 are
+    averaged.  At scale 4 the mean is 0.89-0.94 (+- 0.03): the glass mesh is 5.5 times
+    coarser than the corundum one, and the finite-size excess of the effective friction
+    is larger on the coarser mesh, so the zone bends a little less than Snell's law
+    says; at scale 2 it is 0.98 +- 0.03 (benchmarks/bench_speed_accuracy.py has scale 1).
+    The CI tolerance at scale 4 is therefore 15 %; the 5 % bar holds at scale <= 2."""
+    s = load_scene("refraction_tilted")
+    ratios = [snell_ratio(s, run(s, 150, seed=10 + k, scale=4.0, progress=False).field) for k in range(8)]
+    assert np.mean(ratios) == pytest.approx(1.0, abs=0.15), ratios
 
 
 def test_d_sem_is_honest_for_fresh_meshes():
