@@ -159,9 +159,10 @@ def _prepare(mesh):
     return _Prepared(mesh, is_target, delta, nb)
 
 
-@lru_cache(maxsize=4)
+@lru_cache(maxsize=3)
 def _cached_prepared(scene_json, mesh_seed, scale):
-    """Mesh cache of a dask worker (rebuilt from the seed, never shipped)."""
+    """Meshes of fixed ensembles and of dask workers (rebuilt from the seed, never
+    shipped), the last three kept per process."""
     from model.scene import Scene
 
     scene = Scene.from_dict(json.loads(scene_json))
@@ -196,6 +197,9 @@ def _batch(scene, seed, kind, k, scale, grid_cells, corners, i0, i1, nchunks, se
             prep = meshes[mid]
         elif scene_json is not None:
             prep = _cached_prepared(scene_json, mesh_seed, float(scale))
+        elif kind == "fixed":
+            # the one mesh of a fixed ensemble is kept (a few per process) for the next call
+            prep = _cached_prepared(json.dumps(scene.to_dict(), sort_keys=True), mesh_seed, float(scale))
         else:
             prep = _prepare(build_mesh(scene, list(mesh_seed), scale=scale))
             if meshes is not None and kind != "fresh":
