@@ -145,18 +145,18 @@ def main(argv=None):
     out()
 
     # 3. mesh scale
-    scales = (4.0, 2.0, 1.0) if not q else (4.0, 2.0)
-    n3 = 500 if not q else 200
-    out(f"## 3. Mesh scale against zone width and time (closed_h10, n = {n3}, fixed mesh)")
+    scales = ((4.0, 500), (2.0, 500), (1.0, 500), (0.5, 200)) if not q else ((4.0, 200), (2.0, 200))
+    out("## 3. Mesh scale against zone width and time (closed_h10, fixed mesh; time includes the mesh)")
     out()
-    out("| scale | nodes | time (s) | zone width at y = W/2 (mm) | zone centre z (mm) |")
-    out("|---|---|---|---|---|")
-    for sc in scales:
+    out("| scale | nodes | n | time (s) | time per realization (ms) | zone width at y = W/2 (mm) | zone centre z (mm) |")
+    out("|---|---|---|---|---|---|---|")
+    for sc, n3 in scales:
         from model.mesh import estimate_mesh
 
         r, dt = timed(run, s, n3, seed=2, scale=sc, progress=False)
         w, we, c = column_width(r.field, s.width / 2)
-        out(f"| {sc:g} | {estimate_mesh(s, scale=sc)['nodes']} | {dt:.1f} | {w:.2f} +- {we:.2f} | {c:.2f} |")
+        out(f"| {sc:g} | {estimate_mesh(s, scale=sc)['nodes']} | {n3} | {dt:.1f} | {1e3 * dt / n3:.0f} | "
+            f"{w:.2f} +- {we:.2f} | {c:.2f} |")
     out()
     out("The zone width is set by a (the calibration a/d): halving a narrows the zone.")
     out()

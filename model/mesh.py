@@ -309,8 +309,10 @@ def build_mesh(scene, seed, *, scale=1.0, memory_budget=None) -> Mesh:
     e = np.concatenate([s[:, [0, 1]], s[:, [1, 2]], s[:, [2, 0]]])
     del s
     e.sort(axis=1)
-    ekey = np.unique(e[:, 0] * n + e[:, 1])
+    ekey = e[:, 0] * n + e[:, 1]
     del e
+    ekey.sort()
+    ekey = ekey[np.r_[True, ekey[1:] != ekey[:-1]]]
     edges = np.stack([ekey // n, ekey % n], axis=1).astype(np.int32)
     del ekey
     # walls
