@@ -59,7 +59,8 @@ class Mesh:
     walls : numpy.ndarray, (n,) uint8
         Bit mask of the walls each node lies on (1 left, 2 right, 4 bottom, 8 top).
     scene_name : str
-    seed : int
+    seed : int or tuple of int
+        The seed the mesh was built from.
     scale : float
     """
 
@@ -74,7 +75,7 @@ class Mesh:
     targets: np.ndarray
     walls: np.ndarray
     scene_name: str = ""
-    seed: int = 0
+    seed: object = 0
     scale: float = 1.0
 
     @property
@@ -343,7 +344,7 @@ def build_mesh(scene, seed, *, scale=1.0, memory_budget=None) -> Mesh:
         targets = np.array([_nearest(points, end)], dtype=np.int64)
     else:
         targets = np.nonzero(walls & TOP)[0].astype(np.int64)
-    seed_val = int(seed) if np.ndim(seed) == 0 else 0
+    seed_val = int(seed) if np.ndim(seed) == 0 else tuple(int(v) for v in seed)
     return Mesh(points, edges, base, indptr, indices, edge_of, base[edge_of], sources, targets, walls,
                 scene.name, seed_val, float(scale))
 

@@ -105,6 +105,23 @@ def test_friction_ratio_extremes(ratio):
     R = np.random.default_rng(3).uniform(size=m.n_edges)
     b = weakest_band(m, R)
     assert b.strength == pytest.approx(scipy_band(m, R)[0], rel=1e-9)
+    from model.ensemble import run
+
+    res = run(sc, 40, seed=1, scale=4.0, grid=0.5, progress=False)
+    D = res.field["D"].values
+    assert np.all(np.isfinite(D)) and D.min() == 0 and D.max() == 1
+    if ratio == 20.0:
+        # sin(beta_c) = 1/20: the band runs to the glass almost horizontally and ends there
+        from model.ensemble import centre_line
+
+        assert np.all(res.y_end > 26.6)
+        yc = centre_line(res.field, along="y")
+        z = res.field["z"].values
+        assert np.all(yc[(z > 3) & (z < 30)] > 26.6)   # in the glass from 3 mm up
+    else:
+        # one material in effect: the zone rises from the split, centred near it
+        # (an open split-bottom cell's zone drifts outward, towards y > split, with height)
+        assert 20.0 < np.median(res.y_end) < 30.0
 
 
 def _work(mesh, R):
