@@ -301,12 +301,7 @@ def build_mesh(scene, seed, *, scale=1.0, memory_budget=None) -> Mesh:
     n = len(points)
     if n < 3:
         raise ValueError(f"mesh of scene {scene.name!r} at scale={scale:g} has only {n} nodes")
-    tri = Delaunay(points)
-    if len(getattr(tri, "coplanar", ())) > 0:
-        raise RuntimeError(f"Delaunay triangulation of scene {scene.name!r} dropped "
-                           f"{len(tri.coplanar)} coincident nodes; try another seed")
-    s = tri.simplices.astype(np.int64)
-    del tri
+    s = _delaunay(points, scene.name)
     e = np.concatenate([s[:, [0, 1]], s[:, [1, 2]], s[:, [2, 0]]])
     del s
     e.sort(axis=1)
@@ -347,6 +342,25 @@ def build_mesh(scene, seed, *, scale=1.0, memory_budget=None) -> Mesh:
     seed_val = int(seed) if np.ndim(seed) == 0 else tuple(int(v) for v in seed)
     return Mesh(points, edges, base, indptr, indices, edge_of, base[edge_of], sources, targets, walls,
                 scene.name, seed_val, float(scale))
+
+
+def _delaunay(points, name):
+    """Triangles (T x 3, int64) of the Delaunay triangulation of the points: Shewchuk's
+    Triangle (about 10x faster; the same triangles for points in general position), else
+    scipy's Qhull."""
+    try:
+        import triangle
+
+        r = triangle.triangulate({"vertices": points}, "Qz")
+        if len(r["vertices"]) == len(points) and "triangles" in r:
+            return np.asarray(r["triangles"], dtype=np.int64)
+    except ImportError:
+        pass
+    tri = Delaunay(points)
+    if len(getattr(tri, "coplanar", ())) > 0:
+        raise RuntimeError(f"Delaunay triangulation of scene {name!r} dropped "
+                           f"{len(tri.coplanar)} coincident nodes; try another seed")
+    return tri.simplices.astype(np.int64)
 
 
 def _morton_order(points, h):

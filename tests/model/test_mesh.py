@@ -111,3 +111,15 @@ def test_too_large_mesh_is_refused_before_allocating():
         build_mesh(s, 0, scale=1.0, memory_budget=10e6)
     with pytest.raises(ValueError, match="scale"):
         build_mesh(s, 0, scale=-1.0)
+
+
+def test_triangle_and_qhull_give_the_same_delaunay_triangles(closed):
+    """The fast path (Shewchuk's Triangle) against scipy's Qhull on a mesh's points."""
+    from scipy.spatial import Delaunay
+
+    from model.mesh import _delaunay
+
+    _, m = closed
+    a = {tuple(t) for t in np.sort(_delaunay(m.points, "x"), axis=1)}
+    b = {tuple(t) for t in np.sort(Delaunay(m.points).simplices, axis=1)}
+    assert a == b
