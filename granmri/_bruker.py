@@ -4,6 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
+from granmri._jcamp import JcampError, read_jcamp, write_jcamp
+from granmri.fields import atomic_write_dir
+
 
 def _pdata_dirs(p: Path):
     pd = p / "pdata"
@@ -18,15 +23,6 @@ def is_paravision_dir(p) -> bool:
     if (p / "2dseq").exists() or (p / "visu_pars").exists():
         return True
     return bool(_pdata_dirs(p)) or (p / "acqp").exists() or (p / "method").exists()
-
-
-import os  # noqa: E402
-import shutil  # noqa: E402
-import tempfile  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-from granmri._jcamp import JcampError, read_jcamp, write_jcamp  # noqa: E402
 
 WORD_TYPES = {
     "_16BIT_SGN_INT": "i2",
@@ -226,24 +222,11 @@ def write_paravision(path, data, pixel_size, slice_z, thickness, meta=None, *, w
         "VisuFGOrderDesc": [(n, "FG_SLICE", "", 0, 2)],
         "VisuGroupDepVals": [("VisuCoreOrientation", 0), ("VisuCorePosition", 0)],
     }
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent))
-    try:
+    def fill(tmp):
         pd = tmp / "pdata" / "1"
         pd.mkdir(parents=True)
         write_jcamp(pd / "visu_pars", vp, strings=("VisuCreator",))
         raw.tofile(pd / "2dseq")
-        if p.exists():
-            old = p.with_name(f".{p.name}.old")
-            if old.exists():
-                shutil.rmtree(old)
-            os.replace(p, old)
-            os.replace(tmp, p)
-            shutil.rmtree(old)
-        else:
-            os.replace(tmp, p)
-    except BaseException:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
-        raise
+
+    atomic_write_dir(p, fill)
     return p

@@ -172,6 +172,38 @@ def atomic_write(path, write):
     return path
 
 
+def atomic_write_dir(path, write):
+    """Write a folder under a temporary name in the same parent, then swap it in.
+
+    Parameters
+    ----------
+    path : str or Path
+        Final folder; an existing one is replaced only once the new one is complete.
+    write : callable
+        ``write(tmp_dir)`` fills the temporary folder (a :class:`pathlib.Path`).
+    """
+    import shutil
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    try:
+        write(tmp)
+        if path.exists():
+            old = path.with_name(f".{path.name}.old")
+            if old.exists():
+                shutil.rmtree(old)
+            os.replace(path, old)
+            os.replace(tmp, path)
+            shutil.rmtree(old)
+        else:
+            os.replace(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return path
+
+
 def save_field(ds, path):
     """Validate ``ds`` and save it as NetCDF (scipy engine) atomically.
 

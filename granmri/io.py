@@ -48,7 +48,7 @@ from pathlib import Path
 
 import numpy as np
 
-from granmri.fields import atomic_write
+from granmri.fields import atomic_write, atomic_write_dir
 
 __all__ = [
     "ScanError",
@@ -716,10 +716,6 @@ def _fmt_ds(v):
 
 
 def _write_dicom(scan: Scan, p: Path):
-    import os
-    import shutil
-    import tempfile
-
     from pydicom.dataset import Dataset
     from pydicom.sequence import Sequence
     from pydicom.uid import generate_uid
@@ -756,9 +752,7 @@ def _write_dicom(scan: Scan, p: Path):
         ds.PixelData = raw.tobytes()
         return atomic_write(p, lambda tmp: ds.save_as(tmp, enforce_file_format=True))
     # a folder of single-slice files, written in a temporary folder and renamed
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent))
-    try:
+    def fill(tmp):
         for i in range(n):
             ds, _ = _dicom_base(scan, series_uid, study_uid, _MR_STORAGE)
             a = scan.data[i].astype(np.float64)
@@ -772,18 +766,8 @@ def _write_dicom(scan: Scan, p: Path):
             ds.RescaleIntercept = _fmt_ds(inter)
             ds.PixelData = np.rint((a - inter) / slope).clip(-32768, 32767).astype("<i2").tobytes()
             ds.save_as(tmp / f"slice_{i:04d}.dcm", enforce_file_format=True)
-        if p.exists():
-            old = p.with_name(f".{p.name}.old")
-            if old.exists():
-                shutil.rmtree(old)
-            os.replace(p, old)
-            os.replace(tmp, p)
-            shutil.rmtree(old)
-        else:
-            os.replace(tmp, p)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+
+    atomic_write_dir(p, fill)
     return p
 
 
