@@ -99,7 +99,8 @@ def main(argv=None):
         zone = (D > 0.05) & (D < 0.95)
         out(f"| {n} | {dt:.1f} | {S.max():.4f} | {np.median(S[zone]):.4f} |")
     out()
-    out("D_sem falls as 1/sqrt(n): about 0.5/sqrt(n) at the zone centre.")
+    out("D_sem falls as 1/sqrt(n): about 0.5/sqrt(n) at the zone centre. The fixed mesh is built once and kept "
+        "between calls (same scene, seed and scale), so only the first row includes building it.")
     out()
 
     # 2. mesh reuse
