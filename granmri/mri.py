@@ -19,11 +19,12 @@ import numpy as np
 import pandas as pd
 
 from granmri.fields import make_field
+from granmri.profiles import plot_profiles
+from granmri.report import save_figure, write_json
 from granmri.tracers import PAPER_TRACER_MM, _fill_table, link, locate_series
 
 __all__ = ["Grid", "link_displacements", "displacement_field", "MRIResult", "analyze", "save_analysis",
-           "zone_summary", "plot_profiles", "plot_slice_tracks", "plot_subpixel_histogram", "compare_fields",
-           "plot_comparison", "write_comparison", "write_json", "save_figure"]
+           "zone_summary", "plot_slice_tracks", "plot_subpixel_histogram"]
 
 
 @dataclass(frozen=True)
@@ -334,44 +335,6 @@ def analyze(
 # --------------------------------------------------------------------------------------
 
 
-def _json_ready(o):
-    if isinstance(o, dict):
-        return {str(k): _json_ready(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_json_ready(v) for v in o]
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (np.floating, float)):
-        v = float(o)
-        return v if np.isfinite(v) else None
-    if isinstance(o, np.bool_):
-        return bool(o)
-    if isinstance(o, np.ndarray):
-        return _json_ready(o.tolist())
-    return o
-
-
-def write_json(path, obj):
-    """Write ``obj`` as indented JSON atomically (NaN written as null)."""
-    import json
-
-    from granmri.fields import atomic_write
-
-    text = json.dumps(_json_ready(obj), indent=2, sort_keys=False)
-    return atomic_write(path, lambda tmp: open(tmp, "w").write(text + "\n"))
-
-
-def save_figure(fig, path, dpi=110):
-    """Save a matplotlib figure as PNG atomically and close it."""
-    import matplotlib.pyplot as plt
-
-    from granmri.fields import atomic_write
-
-    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=dpi, bbox_inches="tight"))
-    plt.close(fig)
-    return path
-
-
 def zone_summary(fld):
     """Zone centre and width per height from erf fits of D(y) (``granmri.profiles.zone_table``),
     as a list of dicts (mm)."""
@@ -380,36 +343,6 @@ def zone_summary(fld):
     zt = zone_table(fld, along="y", min_count=1)
     return [dict(z=r.z, center=r.center, width=r.width, center_err=r.center_err, width_err=r.width_err,
                  ok=bool(r.ok)) for r in zt.itertuples()]
-
-
-def plot_profiles(fld, ax=None, n=6, truth=None):
-    """D(y) at ``n`` heights with their erf fits (and a reference field's D(y) dashed)."""
-    import matplotlib.pyplot as plt
-
-    from granmri.profiles import fit_erf
-
-    if ax is None:
-        _, ax = plt.subplots(figsize=(6.5, 4.5))
-    z = fld["z"].values
-    rows = np.unique(np.linspace(0, z.size - 1, min(n, z.size)).round().astype(int))
-    y = fld["y"].values
-    yy = np.linspace(y[0], y[-1], 400)
-    colors = plt.cm.viridis(np.linspace(0, 0.9, rows.size))
-    for c, i in zip(colors, rows):
-        D = fld["D"].values[i]
-        S = fld["D_sem"].values[i]
-        ax.errorbar(y, D, yerr=S, fmt="o", ms=3, color=c, label=f"z = {z[i]:.1f} mm")
-        fit = fit_erf(y, D, S)
-        if fit.ok:
-            ax.plot(yy, fit(yy), "-", color=c, lw=1)
-        if truth is not None:
-            ax.plot(truth["y"].values, truth["D"].interp(z=z[i]).values, "--", color=c, lw=0.8)
-    ax.set_xlabel("y (mm)")
-    ax.set_ylabel("D")
-    ax.set_ylim(-0.1, 1.15)
-    ax.legend(fontsize=7, loc="best")
-    ax.set_title("D(y) profiles, erf fits" + (" (dashed: model)" if truth is not None else ""))
-    return ax
 
 
 def plot_slice_tracks(series, tracks, *, scan=None, slice_index=None, ax=None, pixel_size=None):
@@ -531,181 +464,3 @@ def save_analysis(result, series, out, *, scene=None):
         save_figure(plot_slice_tracks(series, tk).figure, out / "slice_tracks.png")
         save_figure(plot_subpixel_histogram(tk).figure, out / "subpixel.png")
     return summary
-
-
-# --------------------------------------------------------------------------------------
-# Comparison with a reference (model) field
-# --------------------------------------------------------------------------------------
-
-
-def compare_fields(measured, reference):
-    """RMS difference and zone-centre differences of a measured field from a reference field.
-
-    Parameters
-    ----------
-    measured, reference : xarray.Dataset
-        Fields; the reference is interpolated onto the measured grid.
-
-    Returns
-    -------
-    dict
-        ``rms`` (over cells with data in both), ``n_cells``, ``max_abs``,
-        ``zone_center_diff`` (per height where both erf fits converged: ``z``,
-        ``measured``, ``reference``, ``diff``, mm), ``zone_center_max_abs_diff``
-        and ``zone_center_rms_diff`` (mm).
-    """
-    from granmri.fields import field_rms_difference
-    from granmri.profiles import zone_table
-
-    rms, n = field_rms_difference(measured, reference)
-    ref_i = reference["D"].interp(y=measured["y"], z=measured["z"])
-    diff = (measured["D"] - ref_i).values
-    zm = zone_table(measured)
-    zr = zone_table(reference.interp(z=measured["z"]))
-    rows = []
-    for a, b in zip(zm.itertuples(), zr.itertuples()):
-        if a.ok and b.ok:
-            rows.append(dict(z=a.z, measured=a.center, reference=b.center, diff=a.center - b.center,
-                             width_measured=a.width, width_reference=b.width))
-    dc = np.array([r["diff"] for r in rows])
-    return dict(rms=rms, n_cells=n, max_abs=float(np.nanmax(np.abs(diff))) if n else float("nan"),
-                zone_center_diff=rows,
-                zone_center_max_abs_diff=float(np.max(np.abs(dc))) if dc.size else float("nan"),
-                zone_center_rms_diff=float(np.sqrt(np.mean(dc ** 2))) if dc.size else float("nan"))
-
-
-def plot_comparison(measured, reference, *, scene=None, title=None):
-    """Measured, reference and difference maps side by side, on the measured grid.
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-    """
-    import matplotlib.pyplot as plt
-
-    from granmri.fields import plot_field
-
-    ref_i = reference.interp(y=measured["y"], z=measured["z"])
-    diff = measured.copy()
-    diff["D"] = measured["D"] - ref_i["D"]
-    lim = float(np.nanmax(np.abs(diff["D"].values))) if np.isfinite(diff["D"].values).any() else 0.1
-    lim = max(lim, 0.02)
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2), constrained_layout=True)
-    plot_field(measured, ax=axes[0], scene=scene, title="measured D(y, z)")
-    plot_field(ref_i, ax=axes[1], scene=scene, title="model D(y, z)")
-    plot_field(diff, ax=axes[2], scene=scene, cmap="RdBu_r", vmin=-lim, vmax=lim, title="measured - model")
-    cmp = compare_fields(measured, reference)
-    zz = [r["z"] for r in cmp["zone_center_diff"]]
-    for ax, key, lab in ((axes[0], "measured", "zone centre"), (axes[1], "reference", "zone centre")):
-        ax.plot([r[key] for r in cmp["zone_center_diff"]], zz, "w.", ms=3, label=lab)
-        ax.legend(loc="upper left", fontsize=7)
-    if title:
-        fig.suptitle(title)
-    return fig
-
-
-def write_comparison(measured, reference, out, *, scene=None, analysis_summary=None, dataset="",
-                     reference_name="model field"):
-    """Compare a measured field with its reference and write the one-page report.
-
-    Writes into ``out``: ``comparison.png`` (measured, reference and difference side
-    by side), ``comparison.json`` (:func:`compare_fields`), ``summary.md`` and
-    ``summary.png`` (one page: the numbers, the three maps, zone centre and width
-    against height, D(y) profiles).
-
-    Returns
-    -------
-    dict
-        The comparison numbers.
-    """
-    from pathlib import Path
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from granmri.fields import atomic_write, plot_field
-
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    cmp = compare_fields(measured, reference)
-    write_json(out / "comparison.json", cmp)
-    save_figure(plot_comparison(measured, reference, scene=scene,
-                                title=f"{dataset}: measured vs {reference_name}"), out / "comparison.png")
-    s = analysis_summary or {}
-    lines = [
-        f"# MRI demo: {dataset}", "",
-        f"Measured D(y, z) from {s.get('n_scans', '?')} synthetic MRI scans "
-        f"({s.get('slices', '?')} slices each) against the {reference_name} they were rendered from.", "",
-        "| quantity | value |", "|---|---|",
-        f"| RMS difference of D (cells with data) | **{cmp['rms']:.4f}** over {cmp['n_cells']} cells (bar 0.03) |",
-        f"| largest difference of D in a cell | {cmp['max_abs']:.3f} |",
-        f"| zone centre, largest difference over heights | {cmp['zone_center_max_abs_diff']:.3f} mm (bar 0.3 mm) |",
-        f"| zone centre, RMS difference over heights | {cmp['zone_center_rms_diff']:.3f} mm |",
-    ]
-    if s:
-        tps = s.get("tracers_per_scan", [])
-        lines += [
-            f"| tracers located per scan | {min(tps) if tps else 0} - {max(tps) if tps else 0} |",
-            f"| links | {s.get('n_links', 0)} ({s.get('links_rejected', 0)} rejected candidates, "
-            f"{s.get('outliers_clipped', 0)} outliers clipped in cells) |",
-            f"| analysis time | {s.get('seconds', {}).get('total', float('nan')):.1f} s "
-            f"(locate {s.get('seconds', {}).get('locate', float('nan')):.1f} s, "
-            f"link {s.get('seconds', {}).get('link', float('nan')):.1f} s) |",
-        ]
-    lines += ["", "Zone centre per height (erf fits of D(y)):", "",
-              "| z (mm) | measured (mm) | model (mm) | difference (mm) | width measured (mm) | width model (mm) |",
-              "|---|---|---|---|---|---|"]
-    for r in cmp["zone_center_diff"]:
-        lines.append(f"| {r['z']:.1f} | {r['measured']:.2f} | {r['reference']:.2f} | {r['diff']:+.3f} | "
-                     f"{r['width_measured']:.2f} | {r['width_reference']:.2f} |")
-    lines += ["", "Measured widths include the broadening by the binning (cells of "
-              f"{float(np.median(np.diff(measured['y'].values))) if measured['y'].size > 1 else float('nan'):.2f} mm "
-              "in y, one slice in z) and by the tracers' height errors; they are upper bounds where the model "
-              "zone is narrower than a cell.", "", "Figures: `comparison.png` (measured, model, difference), `summary.png` (this page), and in "
-              "`analysis/`: `field.png`, `profiles.png`, `slice_tracks.png`, `subpixel.png`."]
-    text = "\n".join(lines) + "\n"
-    atomic_write(out / "summary.md", lambda tmp: open(tmp, "w").write(text))
-
-    # the one-page PNG
-    ref_i = reference.interp(y=measured["y"], z=measured["z"])
-    diff = measured.copy()
-    diff["D"] = measured["D"] - ref_i["D"]
-    lim = max(0.02, float(np.nanmax(np.abs(diff["D"].values))) if cmp["n_cells"] else 0.1)
-    fig = plt.figure(figsize=(11.7, 7.2))
-    gs = fig.add_gridspec(3, 3, height_ratios=[0.22, 0.75, 1.0], hspace=0.4, wspace=0.3)
-    axt = fig.add_subplot(gs[0, :])
-    axt.axis("off")
-    txt = (f"MRI demo - {dataset}\n"
-           f"RMS difference of D: {cmp['rms']:.4f} over {cmp['n_cells']} cells (bar 0.03);   "
-           f"zone centre: max |diff| {cmp['zone_center_max_abs_diff']:.3f} mm, "
-           f"RMS {cmp['zone_center_rms_diff']:.3f} mm (bar 0.3 mm)\n")
-    if s:
-        txt += (f"{s.get('n_scans', '?')} scans x {s.get('slices', '?')} slices; {s.get('n_links', 0)} links; "
-                f"analysis {s.get('seconds', {}).get('total', float('nan')):.1f} s")
-    axt.text(0.0, 1.0, txt, va="top", ha="left", fontsize=11, family="monospace")
-    a1, a2, a3 = (fig.add_subplot(gs[1, i]) for i in range(3))
-    plot_field(measured, ax=a1, scene=scene, title="measured D")
-    plot_field(ref_i, ax=a2, scene=scene, title=reference_name)
-    plot_field(diff, ax=a3, scene=scene, cmap="RdBu_r", vmin=-lim, vmax=lim, title="measured - model")
-    b1 = fig.add_subplot(gs[2, 0])
-    zz = [r["z"] for r in cmp["zone_center_diff"]]
-    b1.plot([r["measured"] for r in cmp["zone_center_diff"]], zz, "o", ms=3, label="measured")
-    b1.plot([r["reference"] for r in cmp["zone_center_diff"]], zz, "-", label="model")
-    b1.set_xlabel("zone centre y (mm)")
-    b1.set_ylabel("z (mm)")
-    b1.legend(fontsize=7)
-    b1.set_title("zone centre vs height")
-    b2 = fig.add_subplot(gs[2, 1])
-    b2.plot([r["width_measured"] for r in cmp["zone_center_diff"]], zz, "o", ms=3, label="measured")
-    b2.plot([r["width_reference"] for r in cmp["zone_center_diff"]], zz, "-", label="model")
-    b2.set_xlabel("zone width (mm, erf)")
-    b2.set_ylabel("z (mm)")
-    b2.legend(fontsize=7)
-    b2.set_title("zone width vs height")
-    b3 = fig.add_subplot(gs[2, 2])
-    plot_profiles(measured, ax=b3, n=4, truth=reference)
-    b3.legend(fontsize=6)
-    save_figure(fig, out / "summary.png", dpi=100)
-    return cmp

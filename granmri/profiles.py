@@ -18,7 +18,7 @@ import pandas as pd
 from scipy.optimize import curve_fit
 from scipy.special import erf
 
-__all__ = ["ErfFit", "erf_step", "fit_erf", "zone_table"]
+__all__ = ["ErfFit", "erf_step", "fit_erf", "zone_table", "plot_profiles"]
 
 
 def erf_step(x, center, width, low=0.0, high=1.0):
@@ -161,3 +161,47 @@ def zone_table(ds, along="y", *, fix_levels=False, min_count=1):
                      "center_err": fit.center_err, "width_err": fit.width_err,
                      "low": fit.low, "high": fit.high, "rms": fit.rms, "n": fit.n, "ok": fit.ok})
     return pd.DataFrame(rows)
+
+
+def plot_profiles(fld, ax=None, n=6, truth=None):
+    """Draw D(y) with its error bars at ``n`` heights of a field, their erf fits, and a
+    reference field's D(y) dashed.
+
+    Parameters
+    ----------
+    fld : xarray.Dataset
+        A displacement field.
+    ax : matplotlib.axes.Axes, optional
+    n : int
+        Number of heights, spread over the field's z range.
+    truth : xarray.Dataset, optional
+        A reference field (for example the model) to draw dashed.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+    """
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6.5, 4.5))
+    z = fld["z"].values
+    rows = np.unique(np.linspace(0, z.size - 1, min(n, z.size)).round().astype(int))
+    y = fld["y"].values
+    yy = np.linspace(y[0], y[-1], 400)
+    colors = plt.cm.viridis(np.linspace(0, 0.9, rows.size))
+    for c, i in zip(colors, rows):
+        D = fld["D"].values[i]
+        S = fld["D_sem"].values[i]
+        ax.errorbar(y, D, yerr=S, fmt="o", ms=3, color=c, label=f"z = {z[i]:.1f} mm")
+        fit = fit_erf(y, D, S)
+        if fit.ok:
+            ax.plot(yy, fit(yy), "-", color=c, lw=1)
+        if truth is not None:
+            ax.plot(truth["y"].values, truth["D"].interp(z=z[i]).values, "--", color=c, lw=0.8)
+    ax.set_xlabel("y (mm)")
+    ax.set_ylabel("D")
+    ax.set_ylim(-0.1, 1.15)
+    ax.legend(fontsize=7, loc="best")
+    ax.set_title("D(y) profiles, erf fits" + (" (dashed: model)" if truth is not None else ""))
+    return ax

@@ -5,7 +5,6 @@ Used by ``pipelines/simulate.py --method narrow-band`` and by the demo.
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -13,6 +12,7 @@ import numpy as np
 import pandas as pd
 
 from granmri.fields import atomic_write, draw_interfaces
+from granmri.report import save_figure, write_json
 from model.analytic import (
     critical_angle,
     critical_distance,
@@ -65,10 +65,6 @@ def plot_band(scene: Scene, band, ax=None, *, title=None):
     return ax
 
 
-def _save_fig(fig, path):
-    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=130, bbox_inches="tight", format="png"))
-
-
 def narrow_band_report(scene: Scene, out, *, resolution=None) -> str:
     """Solve the narrow band for ``scene`` and write ``band.csv`` (y, z mm), ``band.json``
     (strength, resolution, length per material) and ``band.png`` to ``out``.
@@ -96,11 +92,10 @@ def narrow_band_report(scene: Scene, out, *, resolution=None) -> str:
         "end": list(map(float, band.path[-1])),
         "scene_dict": scene.to_dict(),
     }
-    atomic_write(out / "band.json", lambda tmp: Path(tmp).write_text(json.dumps(info, indent=2)))
+    write_json(out / "band.json", info)
     fig, ax = plt.subplots(figsize=(5.5, 5))
     plot_band(scene, band, ax, title=f"{scene.name}: strength {band.strength:.4g}")
-    _save_fig(fig, out / "band.png")
-    plt.close(fig)
+    save_figure(fig, out / "band.png", dpi=130)
     lens = ", ".join(f"{m} {v:.1f} mm" for m, v in info["length_in_mm"].items())
     return (f"{scene.name}: band strength {band.strength:.6g} (grid {band.grid_strength:.6g}, "
             f"resolution {band.resolution:.3g} mm), ends at ({band.path[-1, 0]:.2f}, {band.path[-1, 1]:.2f}) mm; "
@@ -147,8 +142,7 @@ def paper_figures(out, *, resolution=None, critical_resolution=0.5, progress=Tru
     for ax in axes.ravel()[len(names):]:
         ax.axis("off")
     fig.suptitle("Narrow-band model: least-strength band of each paper scene (grey: friction)")
-    _save_fig(fig, out / "bands.png")
-    plt.close(fig)
+    save_figure(fig, out / "bands.png", dpi=130)
 
     closed = load_scene("closed_h10")
     opened = load_scene("open_y066")
@@ -171,7 +165,7 @@ def paper_figures(out, *, resolution=None, critical_resolution=0.5, progress=Tru
     res["closed_uniform"]["closed_form_mm"] = critical_thickness_closed(closed.width, mu_l, mu_h)
     for key in ("open_hydrostatic", "open_equal_density"):
         res[key]["closed_form_mm"] = critical_distance_open(opened.height, mu_l, mu_h)
-    atomic_write(out / "critical.json", lambda tmp: Path(tmp).write_text(json.dumps(res, indent=2)))
+    write_json(out / "critical.json", res)
     lines = [
         "# Narrow-band model: critical geometries",
         "",

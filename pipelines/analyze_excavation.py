@@ -19,8 +19,6 @@ With ``--truth`` the errors against a known field are printed and stored too.
 from __future__ import annotations
 
 import argparse
-import io
-import json
 import math
 import sys
 from pathlib import Path
@@ -56,21 +54,11 @@ def parse(argv):
     return a
 
 
-def _json_safe(v):
-    if isinstance(v, (np.floating, float)):
-        return None if not np.isfinite(v) else float(v)
-    if isinstance(v, (np.integer,)):
-        return int(v)
-    if isinstance(v, (np.bool_,)):
-        return bool(v)
-    return v
-
-
 def summary_dict(res, args_dict):
     layers = []
     for i, row in res.layers.reset_index(drop=True).iterrows():
-        zones = [{k: _json_safe(v) for k, v in z.items()} for z in res.zones[i].to_dict("records")]
-        layers.append({k: _json_safe(v) for k, v in row.items() if k != "line"} | {"zones": zones,
+        zones = [dict(z) for z in res.zones[i].to_dict("records")]
+        layers.append({k: v for k, v in row.items() if k != "line"} | {"zones": zones,
                                                                                  "profile": f"profiles/layer_{i + 1:02d}.csv"})
     return {"x0_mm": res.x0, "rig": res.rig.to_dict(), "palette": res.palette.to_dict(),
             "options": args_dict, "layers": layers,
@@ -85,14 +73,12 @@ def figures(res, out):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from granmri.fields import atomic_write, plot_field
+    from granmri.fields import plot_field
     from granmri.profiles import erf_step
+    from granmri.report import save_figure
 
     def save(fig, name):
-        buf = io.BytesIO()
-        fig.savefig(buf, dpi=110)
-        plt.close(fig)
-        atomic_write(out / name, lambda tmp: Path(tmp).write_bytes(buf.getvalue()))
+        save_figure(fig, out / name)
 
     n = len(res.rectified)
     nc = 4 if n > 8 else 2
@@ -157,7 +143,9 @@ def figures(res, out):
 def main(argv):
     args = parse(argv)
     from granmri.excavation import analyze
-    from granmri.fields import atomic_write, field_rms_difference, load_field, save_field
+    from granmri.compare import compare_fields
+    from granmri.fields import atomic_write, load_field, save_field
+    from granmri.report import write_json
 
     out = Path(args.out)
     photo_dir = Path(args.photo_dir)
@@ -173,10 +161,9 @@ def main(argv):
     opts = {k: v for k, v in vars(args).items() if k not in ("out",)}
     summ = summary_dict(res, opts)
     if truth is not None:
-        rms, ncell = field_rms_difference(res.field, truth)
-        summ["truth"] = {"file": str(args.truth), "field_rms": rms, "cells": ncell}
-    text = json.dumps(summ, indent=1, default=str)
-    atomic_write(out / "summary.json", lambda tmp: Path(tmp).write_text(text))
+        cmp = compare_fields(res.field, truth)
+        summ["truth"] = {"file": str(args.truth), "field_rms": cmp["rms"], "cells": cmp["n_cells"], **cmp}
+    write_json(out / "summary.json", summ)
     if not args.no_figures:
         figures(res, out)
     L = res.layers
@@ -184,8 +171,9 @@ def main(argv):
           f"x0 = {res.x0:.2f} mm, marker residual max {L['marker_max_mm'].max():.3f} mm, "
           f"rows read {L['rows_ok'].sum()}/{sum(len(p) for p in res.profiles)} -> {out}/")
     if truth is not None:
-        print(f"analyze_excavation.py: stitched D(y,z) vs {args.truth}: RMS {summ['truth']['field_rms']:.4f} "
-              f"over {summ['truth']['cells']} cells")
+        t = summ["truth"]
+        print(f"analyze_excavation.py: stitched D(y,z) vs {args.truth}: RMS {t['rms']:.4f} over {t['n_cells']} "
+              f"cells, zone centre (along {t['along']}) max |diff| {t['zone_center_max_abs_diff']:.3f} mm")
     return 0
 
 

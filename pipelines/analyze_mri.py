@@ -44,7 +44,9 @@ def run(dataset, out, *, dy=1.0, dz=None, min_count=5, search_range=0.7, diamete
     """Analyse ``dataset`` into ``out``; returns the summary dict (also written to summary.json)."""
     from granmri.fields import load_field
     from granmri.io import read_series
-    from granmri.mri import Grid, analyze, compare_fields, save_analysis, write_json
+    from granmri.compare import compare_fields
+    from granmri.mri import Grid, analyze, save_analysis
+    from granmri.report import write_json
 
     for name, v in (("--dy", dy), ("--search-range", search_range), ("--diameter", diameter)):
         if not v > 0:

@@ -38,7 +38,8 @@ def mri_demo(out: Path, dataset: Path = MRI_REFERENCE):
 
     from granmri.fields import load_field
     from granmri.io import read_experiment, read_series
-    from granmri.mri import analyze, save_analysis, write_comparison
+    from granmri.compare import write_comparison
+    from granmri.mri import analyze, save_analysis
 
     t0 = time.perf_counter()
     exp = read_experiment(dataset)
@@ -54,6 +55,7 @@ def mri_demo(out: Path, dataset: Path = MRI_REFERENCE):
     res = analyze(series, scene=scene, progress=True)
     summary = save_analysis(res, series, out / "mri" / "analysis", scene=scene)
     cmp = write_comparison(res.field, model_field, out / "mri", scene=scene, analysis_summary=summary,
+                           title=f"MRI demo: {dataset.name} measured vs the model field it was rendered from",
                            dataset=dataset.name)
     print(f"demo.py: MRI {dataset.name}: {summary['n_scans']} scans, {summary['n_links']} links, "
           f"RMS vs model {cmp['rms']:.4f}, zone centre max |diff| {cmp['zone_center_max_abs_diff']:.3f} mm "

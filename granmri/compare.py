@@ -1,0 +1,234 @@
+"""Experiment beside model: the difference of two displacement fields.
+
+:func:`compare_fields` gives the RMS difference of D and the zone-centre difference
+along the field's profiles (D(y) at each height for open cells, D(z) at each y for
+closed cells, where the region below the band moves and every column has one step);
+:func:`plot_comparison` draws measured, model and difference side by side, and
+:func:`write_comparison` writes the one-page report (``comparison.png``,
+``comparison.json``, ``summary.md``, ``summary.png``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from granmri.fields import atomic_write, field_rms_difference, plot_field, scene_dict
+from granmri.profiles import plot_profiles, zone_table
+from granmri.report import save_figure, write_json
+
+__all__ = ["profile_axis", "compare_fields", "plot_comparison", "write_comparison"]
+
+
+def profile_axis(ds) -> str:
+    """Direction of a field's zone profiles: ``"z"`` (D(z) per column) for a closed cell,
+    ``"y"`` (D(y) per height) otherwise, from the field's ``scene`` attribute."""
+    return "z" if scene_dict(ds).get("cell") == "closed" else "y"
+
+
+def _on_grid(reference, measured):
+    same = (reference["y"].size == measured["y"].size and reference["z"].size == measured["z"].size
+            and np.allclose(reference["y"], measured["y"]) and np.allclose(reference["z"], measured["z"]))
+    if same:
+        return reference.assign_coords(y=measured["y"], z=measured["z"])
+    return reference.interp(y=measured["y"], z=measured["z"])
+
+
+def compare_fields(measured, reference, *, along=None):
+    """RMS difference and zone-centre differences of a measured field from a reference field.
+
+    Parameters
+    ----------
+    measured, reference : xarray.Dataset
+        Fields; the reference is interpolated onto the measured grid.
+    along : {"y", "z"}, optional
+        Direction of the erf profiles; default :func:`profile_axis` of ``measured``
+        (falling back to the reference's scene).
+
+    Returns
+    -------
+    dict
+        ``rms`` (over cells with data in both), ``n_cells``, ``max_abs``, ``along``,
+        ``zone_center_diff`` (one row per profile where both erf fits converged: the
+        fixed coordinate under its name, ``measured``, ``reference``, ``diff``,
+        ``width_measured``, ``width_reference``, mm), ``zone_center_max_abs_diff`` and
+        ``zone_center_rms_diff`` (mm).
+    """
+    if along is None:
+        along = profile_axis(measured) if scene_dict(measured) else profile_axis(reference)
+    other = "z" if along == "y" else "y"
+    rms, n = field_rms_difference(measured, reference)
+    ref_i = _on_grid(reference, measured)
+    diff = (measured["D"] - ref_i["D"]).values
+    zm = zone_table(measured, along=along)
+    zr = zone_table(ref_i, along=along)
+    rows = []
+    for a, b in zip(zm.itertuples(), zr.itertuples()):
+        if a.ok and b.ok:
+            rows.append({other: getattr(a, other), "measured": a.center, "reference": b.center,
+                         "diff": a.center - b.center, "width_measured": a.width, "width_reference": b.width})
+    dc = np.array([r["diff"] for r in rows])
+    return dict(rms=rms, n_cells=n, along=along,
+                max_abs=float(np.nanmax(np.abs(diff))) if n else float("nan"),
+                zone_center_diff=rows,
+                zone_center_max_abs_diff=float(np.max(np.abs(dc))) if dc.size else float("nan"),
+                zone_center_rms_diff=float(np.sqrt(np.mean(dc ** 2))) if dc.size else float("nan"))
+
+
+def _difference(measured, reference):
+    ref_i = _on_grid(reference, measured)
+    diff = measured.copy()
+    diff["D"] = measured["D"] - ref_i["D"]
+    vals = diff["D"].values
+    lim = max(0.02, float(np.nanmax(np.abs(vals)))) if np.isfinite(vals).any() else 0.1
+    return ref_i, diff, lim
+
+
+def _centre_points(cmp):
+    other = "z" if cmp["along"] == "y" else "y"
+    fixed = [r[other] for r in cmp["zone_center_diff"]]
+    pts = {}
+    for key in ("measured", "reference"):
+        c = [r[key] for r in cmp["zone_center_diff"]]
+        pts[key] = (c, fixed) if cmp["along"] == "y" else (fixed, c)
+    return pts
+
+
+def plot_comparison(measured, reference, *, scene=None, title=None, cmp=None):
+    """Measured, reference and difference maps side by side, on the measured grid, with
+    the zone centres of both marked.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    import matplotlib.pyplot as plt
+
+    ref_i, diff, lim = _difference(measured, reference)
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2), constrained_layout=True)
+    plot_field(measured, ax=axes[0], scene=scene, title="measured D(y, z)")
+    plot_field(ref_i, ax=axes[1], scene=scene, title="model D(y, z)")
+    plot_field(diff, ax=axes[2], scene=scene, cmap="RdBu_r", vmin=-lim, vmax=lim, title="measured - model")
+    cmp = compare_fields(measured, reference) if cmp is None else cmp
+    pts = _centre_points(cmp)
+    for ax, key in ((axes[0], "measured"), (axes[1], "reference")):
+        ax.plot(*pts[key], "w.", ms=3, label="zone centre")
+        ax.legend(loc="upper left", fontsize=7)
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def write_comparison(measured, reference, out, *, scene=None, analysis_summary=None, dataset="",
+                     reference_name="model field", title=None, bars=(0.03, 0.3)):
+    """Compare a measured field with its reference and write the one-page report.
+
+    Writes into ``out``: ``comparison.png`` (measured, reference and difference side
+    by side), ``comparison.json`` (:func:`compare_fields`), ``summary.md`` and
+    ``summary.png`` (one page: the numbers, the three maps, zone centre and width
+    along the profiles, D(y) profiles).
+
+    Parameters
+    ----------
+    measured, reference : xarray.Dataset
+    out : str or Path
+    scene : model.Scene, optional
+        Draws the material interfaces.
+    analysis_summary : dict, optional
+        An MRI analysis summary (``n_scans``, ``slices``, ``tracers_per_scan``,
+        ``n_links``, ``links_rejected``, ``outliers_clipped``, ``seconds``) to quote.
+    dataset, reference_name, title : str
+        Names used in the headings.
+    bars : (float, float)
+        The quality bars quoted beside the RMS difference and the zone-centre difference.
+
+    Returns
+    -------
+    dict
+        The comparison numbers.
+    """
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    cmp = compare_fields(measured, reference)
+    title = title or f"{dataset}: measured vs {reference_name}"
+    write_json(out / "comparison.json", cmp)
+    save_figure(plot_comparison(measured, reference, scene=scene, title=title, cmp=cmp), out / "comparison.png")
+    s = analysis_summary or {}
+    along = cmp["along"]
+    other = "z" if along == "y" else "y"
+    prof = "D(y) at each height" if along == "y" else "D(z) in each column y"
+    lines = [f"# {title}", ""]
+    if s.get("n_scans"):
+        lines += [f"Measured D(y, z) from {s.get('n_scans', '?')} MRI scans ({s.get('slices', '?')} slices each) "
+                  f"against the {reference_name}.", ""]
+    lines += [
+        "| quantity | value |", "|---|---|",
+        f"| RMS difference of D (cells with data) | **{cmp['rms']:.4f}** over {cmp['n_cells']} cells (bar {bars[0]}) |",
+        f"| largest difference of D in a cell | {cmp['max_abs']:.3f} |",
+        f"| zone centre, largest difference | {cmp['zone_center_max_abs_diff']:.3f} mm (bar {bars[1]} mm) |",
+        f"| zone centre, RMS difference | {cmp['zone_center_rms_diff']:.3f} mm |",
+    ]
+    if s.get("n_scans"):
+        tps = s.get("tracers_per_scan", [])
+        sec = s.get("seconds", {})
+        lines += [
+            f"| tracers located per scan | {min(tps) if tps else 0} - {max(tps) if tps else 0} |",
+            f"| links | {s.get('n_links', 0)} ({s.get('links_rejected', 0)} rejected candidates, "
+            f"{s.get('outliers_clipped', 0)} outliers clipped in cells) |",
+            f"| analysis time | {sec.get('total', float('nan')):.1f} s (locate {sec.get('locate', float('nan')):.1f} s, "
+            f"link {sec.get('link', float('nan')):.1f} s) |",
+        ]
+    lines += ["", f"Zone centre from erf fits of {prof}:", "",
+              f"| {other} (mm) | measured (mm) | model (mm) | difference (mm) | width measured (mm) | width model (mm) |",
+              "|---|---|---|---|---|---|"]
+    for r in cmp["zone_center_diff"]:
+        lines.append(f"| {r[other]:.1f} | {r['measured']:.2f} | {r['reference']:.2f} | {r['diff']:+.3f} | "
+                     f"{r['width_measured']:.2f} | {r['width_reference']:.2f} |")
+    step = np.median(np.diff(measured[along].values)) if measured[along].size > 1 else float("nan")
+    lines += ["", f"Measured widths include the broadening by the binning (cells of {step:.2f} mm along "
+              f"{along}); they are upper bounds where the model zone is narrower than a cell.", "",
+              "Figures: `comparison.png` (measured, model, difference) and `summary.png` (this page)."]
+    text = "\n".join(lines) + "\n"
+    atomic_write(out / "summary.md", lambda tmp: open(tmp, "w").write(text))
+
+    ref_i, diff, lim = _difference(measured, reference)
+    fig = plt.figure(figsize=(11.7, 7.2))
+    gs = fig.add_gridspec(3, 3, height_ratios=[0.22, 0.75, 1.0], hspace=0.4, wspace=0.3)
+    axt = fig.add_subplot(gs[0, :])
+    axt.axis("off")
+    txt = (f"{title}\n"
+           f"RMS difference of D: {cmp['rms']:.4f} over {cmp['n_cells']} cells (bar {bars[0]});   "
+           f"zone centre: max |diff| {cmp['zone_center_max_abs_diff']:.3f} mm, "
+           f"RMS {cmp['zone_center_rms_diff']:.3f} mm (bar {bars[1]} mm)\n")
+    if s.get("n_scans"):
+        txt += (f"{s.get('n_scans', '?')} scans x {s.get('slices', '?')} slices; {s.get('n_links', 0)} links; "
+                f"analysis {s.get('seconds', {}).get('total', float('nan')):.1f} s")
+    axt.text(0.0, 1.0, txt, va="top", ha="left", fontsize=11, family="monospace")
+    a1, a2, a3 = (fig.add_subplot(gs[1, i]) for i in range(3))
+    plot_field(measured, ax=a1, scene=scene, title="measured D")
+    plot_field(ref_i, ax=a2, scene=scene, title=reference_name)
+    plot_field(diff, ax=a3, scene=scene, cmap="RdBu_r", vmin=-lim, vmax=lim, title="measured - model")
+    fixed = [r[other] for r in cmp["zone_center_diff"]]
+    for col, (key_m, key_r, lab) in enumerate((("measured", "reference", "zone centre"),
+                                                ("width_measured", "width_reference", "zone width (erf)"))):
+        ax = fig.add_subplot(gs[2, col])
+        for key, style, name in ((key_m, "o", "measured"), (key_r, "-", "model")):
+            v = [r[key] for r in cmp["zone_center_diff"]]
+            if along == "y":
+                ax.plot(v, fixed, style, ms=3, label=name)
+                ax.set_xlabel(f"{lab} y (mm)")
+                ax.set_ylabel("z (mm)")
+            else:
+                ax.plot(fixed, v, style, ms=3, label=name)
+                ax.set_xlabel("y (mm)")
+                ax.set_ylabel(f"{lab} z (mm)")
+        ax.legend(fontsize=7)
+        ax.set_title(f"{lab} along the profiles")
+    b3 = fig.add_subplot(gs[2, 2])
+    plot_profiles(measured, ax=b3, n=4, truth=ref_i)
+    b3.legend(fontsize=6)
+    save_figure(fig, out / "summary.png", dpi=100)
+    return cmp

@@ -1,0 +1,49 @@
+"""Writing results: JSON summaries and figures, each written atomically.
+
+Every pipeline writes its ``summary.json`` through :func:`write_json` (NaN and
+infinities become ``null``, numpy scalars plain numbers) and its figures through
+:func:`save_figure`, so an interrupted run leaves no half-written file.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from granmri.fields import atomic_write
+
+__all__ = ["json_ready", "write_json", "save_figure"]
+
+
+def json_ready(o):
+    """``o`` with numpy scalars and arrays turned into plain Python, non-finite floats into None."""
+    if isinstance(o, dict):
+        return {str(k): json_ready(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [json_ready(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return json_ready(o.tolist())
+    if isinstance(o, (np.bool_, bool)):
+        return bool(o)
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, (np.floating, float)):
+        v = float(o)
+        return v if np.isfinite(v) else None
+    return o
+
+
+def write_json(path, obj):
+    """Write ``obj`` as indented JSON atomically (NaN written as null). Returns the path."""
+    text = json.dumps(json_ready(obj), indent=2, sort_keys=False, default=str)
+    return atomic_write(path, lambda tmp: open(tmp, "w").write(text + "\n"))
+
+
+def save_figure(fig, path, dpi=110):
+    """Save a matplotlib figure as PNG atomically and close it. Returns the path."""
+    import matplotlib.pyplot as plt
+
+    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=dpi, bbox_inches="tight"))
+    plt.close(fig)
+    return path

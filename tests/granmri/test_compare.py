@@ -1,0 +1,61 @@
+"""Experiment beside model: field differences and zone-centre differences."""
+
+import json
+
+import numpy as np
+import pytest
+
+from granmri.compare import compare_fields, profile_axis, write_comparison
+from granmri.fields import make_field
+from granmri.profiles import erf_step
+
+
+def open_field(shift=0.0, noise=0.0, seed=0):
+    y = np.arange(0.25, 40, 0.5)
+    z = np.arange(0.5, 34, 1.0)
+    D = erf_step(y[None, :], 20 + 0.25 * z[:, None] + shift, 1.5)
+    D = D + np.random.default_rng(seed).normal(0, noise, D.shape) if noise else D
+    return make_field(y, z, D, np.full(D.shape, max(noise, 1e-3)), scene={"cell": "open", "name": "o"})
+
+
+def closed_field(shift=0.0):
+    y = np.arange(0.25, 45, 0.5)
+    z = np.arange(0.25, 40, 0.5)
+    top = 10 + 0.004 * y * (45 - y)  # an arch
+    D = 1 - erf_step(z[:, None], top[None, :] + shift, 1.0)
+    return make_field(y, z, D, np.full(D.shape, 1e-3), scene={"cell": "closed", "name": "c"})
+
+
+def test_profile_axis_follows_the_cell():
+    assert profile_axis(open_field()) == "y"
+    assert profile_axis(closed_field()) == "z"
+
+
+def test_open_cell_zone_shift_is_measured_along_y():
+    c = compare_fields(open_field(shift=0.2), open_field())
+    assert c["along"] == "y"
+    assert c["zone_center_max_abs_diff"] == pytest.approx(0.2, abs=1e-3)
+    assert all(r["diff"] == pytest.approx(0.2, abs=1e-3) for r in c["zone_center_diff"])
+    assert 0 < c["rms"] < 0.2
+
+
+def test_closed_cell_zone_shift_is_measured_along_z():
+    c = compare_fields(closed_field(shift=-0.3), closed_field())
+    assert c["along"] == "z"
+    assert c["zone_center_rms_diff"] == pytest.approx(0.3, abs=1e-3)
+    assert "y" in c["zone_center_diff"][0]
+
+
+def test_identical_fields_and_noise_level():
+    assert compare_fields(open_field(), open_field())["rms"] == 0.0
+    c = compare_fields(open_field(noise=0.02, seed=3), open_field())
+    assert c["rms"] == pytest.approx(0.02, rel=0.1)
+
+
+def test_write_comparison_report(tmp_path):
+    cmp = write_comparison(open_field(shift=0.1), open_field(), tmp_path, dataset="unit")
+    for f in ("comparison.png", "comparison.json", "summary.md", "summary.png"):
+        assert (tmp_path / f).stat().st_size > 0
+    back = json.loads((tmp_path / "comparison.json").read_text())
+    assert back["zone_center_max_abs_diff"] == pytest.approx(cmp["zone_center_max_abs_diff"])
+    assert "0.100" in (tmp_path / "summary.md").read_text()
