@@ -213,20 +213,20 @@ def write_comparison(measured, reference, out, *, scene=None, analysis_summary=N
     plot_field(diff, ax=a3, scene=scene, cmap="RdBu_r", vmin=-lim, vmax=lim, title="measured - model")
     fixed = [r[other] for r in cmp["zone_center_diff"]]
     for col, (key_m, key_r, lab) in enumerate((("measured", "reference", "zone centre"),
-                                                ("width_measured", "width_reference", "zone width (erf)"))):
+                                                ("width_measured", "width_reference", "zone width"))):
         ax = fig.add_subplot(gs[2, col])
         for key, style, name in ((key_m, "o", "measured"), (key_r, "-", "model")):
             v = [r[key] for r in cmp["zone_center_diff"]]
             if along == "y":
                 ax.plot(v, fixed, style, ms=3, label=name)
-                ax.set_xlabel(f"{lab} y (mm)")
+                ax.set_xlabel(f"{lab}{' y' if col == 0 else ''} (mm)")
                 ax.set_ylabel("z (mm)")
             else:
                 ax.plot(fixed, v, style, ms=3, label=name)
                 ax.set_xlabel("y (mm)")
-                ax.set_ylabel(f"{lab} z (mm)")
+                ax.set_ylabel(f"{lab}{' z' if col == 0 else ''} (mm)")
         ax.legend(fontsize=7)
-        ax.set_title(f"{lab} along the profiles")
+        ax.set_title(f"{lab} (erf fits of D({along}))")
     b3 = fig.add_subplot(gs[2, 2])
     plot_profiles(measured, ax=b3, n=4, truth=ref_i)
     b3.legend(fontsize=6)

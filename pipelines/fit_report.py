@@ -1,0 +1,113 @@
+#!/usr/bin/env python3
+"""Set a measured displacement field beside the model of its scene.
+
+    fit_report.py FIELD.nc SCENE -o OUT/ [--model MODEL.nc] [-n N] [--seed S] [--scale X]
+                  [--calibrate MATERIAL]
+
+FIELD.nc is a measured field (from analyze_mri.py or analyze_excavation.py). The model
+is the fluctuating narrow band of SCENE (``-n`` realizations, or ``--model`` a field
+computed before) and its deterministic narrow band. Writes ``comparison.png``,
+``comparison.json``, ``summary.md`` and ``summary.png`` (measured, model, difference,
+zone centres and widths), ``band.png`` (the measured field with the narrow band and
+the model's D = 1/2 line over it) and ``report.json``. With ``--calibrate`` (a
+single-material split-bottom measurement) it also fits that material's a/d.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from granmri.cli import InputError, run_cli  # noqa: E402
+
+
+def parse(argv):
+    ap = argparse.ArgumentParser(prog="fit_report.py", description=__doc__.splitlines()[1])
+    ap.add_argument("field", help="measured displacement field (.nc)")
+    ap.add_argument("scene", help="scene TOML file or the name of a shipped scene (model/scenes)")
+    ap.add_argument("-o", "--out", required=True, help="output folder")
+    ap.add_argument("--model", help="model field (.nc) to compare with instead of running the ensemble")
+    ap.add_argument("-n", type=int, default=1000, help="Monte Carlo realizations (default 1000)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--scale", type=float, default=1.0, help="Monte Carlo mesh scale (default 1)")
+    ap.add_argument("--calibrate", metavar="MATERIAL", help="also fit a/d of this material")
+    args = ap.parse_args(argv)
+    if args.n < 1:
+        raise InputError(f"-n must be at least 1, got {args.n}")
+    if not args.scale > 0:
+        raise InputError(f"--scale must be > 0, got {args.scale}")
+    return args
+
+
+def band_figure(measured, scene, band, model, path):
+    """The measured field with the narrow band and the model's D = 1/2 contour drawn over it."""
+    import matplotlib.pyplot as plt
+
+    from granmri.fields import plot_field
+    from granmri.report import save_figure
+
+    fig, ax = plt.subplots(figsize=(6.5, 5))
+    plot_field(measured, ax=ax, scene=scene, title=f"measured D(y, z), {scene.name}")
+    ax.plot(band.path[:, 0], band.path[:, 1], "-", color="crimson", lw=1.8, label="narrow band")
+    cs = ax.contour(model["y"].values, model["z"].values, model["D"].values, levels=[0.5], colors="orange",
+                    linewidths=1.2, linestyles="--")
+    ax.plot([], [], "--", color="orange", label="Monte Carlo D = 1/2")
+    del cs
+    ax.set_xlim(0, scene.width)
+    ax.set_ylim(0, scene.height)
+    ax.legend(loc="upper left", fontsize=8)
+    save_figure(fig, path)
+
+
+def main(argv):
+    args = parse(argv)
+    from granmri.compare import write_comparison
+    from granmri.fields import load_field, save_field
+    from granmri.report import write_json
+    from model import load_scene
+    from model.analytic import narrow_band
+
+    measured = load_field(args.field)
+    scene = load_scene(args.scene)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    if args.model:
+        model = load_field(args.model)
+    else:
+        from model.ensemble import simulate
+
+        model = simulate(scene, args.n, seed=args.seed, scale=args.scale, progress=True)
+        save_field(model, out / "model_field.nc")
+    band = narrow_band(scene)
+    cmp = write_comparison(measured, model, out, scene=scene, dataset=Path(args.field).name,
+                           reference_name=f"model ({scene.name})",
+                           title=f"{Path(args.field).name} beside the model of {scene.name}")
+    band_figure(measured, scene, band, model, out / "band.png")
+    report = {"field": str(args.field), "scene": scene.to_dict(), "comparison": cmp,
+              "narrow_band": {"strength": band.strength, "end": band.path[-1].tolist(),
+                              "length_in_mm": {m: band.length_in(m) for m in scene.material_names}},
+              "model": str(args.model) if args.model else {"n": args.n, "seed": args.seed, "scale": args.scale}}
+    if args.calibrate:
+        from model.calibrate import calibrate_a_over_d
+
+        cal = calibrate_a_over_d(measured, scene, material=args.calibrate, seed=args.seed)
+        report["calibration"] = {"material": cal.material, "a_over_d": cal.a_over_d,
+                                 "a_over_d_err": cal.a_over_d_err, "width_measured_mm": cal.width_measured,
+                                 "scene_a_over_d": scene.material(cal.material).a_over_d}
+    write_json(out / "report.json", report)
+    line = (f"fit_report.py: {Path(args.field).name} vs {scene.name}: RMS {cmp['rms']:.4f} over {cmp['n_cells']} "
+            f"cells, zone centre max |diff| {cmp['zone_center_max_abs_diff']:.3f} mm (along {cmp['along']})")
+    if args.calibrate:
+        c = report["calibration"]
+        line += f"; a/d({c['material']}) = {c['a_over_d']:.3f} +- {c['a_over_d_err']:.3f}"
+    print(f"{line} ({time.perf_counter() - t0:.0f} s); wrote {out}/")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run_cli(main, prog="fit_report.py"))

@@ -1,0 +1,59 @@
+"""pipelines/fit_report.py: experiment beside model, end to end and bad input."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+PROG = ROOT / "pipelines" / "fit_report.py"
+
+
+def run(*args):
+    return subprocess.run([sys.executable, str(PROG), *map(str, args)], capture_output=True, text=True,
+                          cwd=ROOT, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def model_run(tmp_path_factory):
+    """The model of split_glass run once (coarse mesh), compared with itself."""
+    out = tmp_path_factory.mktemp("fit")
+    r = run(ROOT / "data_synthetic" / "reference" / "mri_open_y066" / "field.nc", "split_glass",
+            "-o", out / "a", "-n", "64", "--scale", "3")
+    assert r.returncode == 0, r.stderr
+    return out, r
+
+
+def test_report_files_and_self_comparison(model_run):
+    out, r = model_run
+    a = out / "a"
+    for f in ("comparison.png", "summary.md", "summary.png", "band.png", "report.json", "model_field.nc"):
+        assert (a / f).stat().st_size > 0
+    # the model field compared with itself: no difference at all
+    r2 = run(a / "model_field.nc", "split_glass", "-o", out / "b", "--model", a / "model_field.nc")
+    assert r2.returncode == 0, r2.stderr
+    rep = json.loads((out / "b" / "report.json").read_text())
+    assert rep["comparison"]["rms"] == 0.0
+    assert rep["comparison"]["zone_center_max_abs_diff"] == 0.0
+    # the narrow band of a single-material split cell is vertical from the split to the top
+    assert rep["narrow_band"]["end"] == [20.0, 34.0]
+
+
+def test_open_y066_reference_differs_from_a_glass_cell(model_run):
+    out, _ = model_run
+    rep = json.loads((out / "a" / "report.json").read_text())
+    # the layered open_y066 field is not a pure-glass split cell: its zone sits far off the split
+    assert rep["comparison"]["zone_center_max_abs_diff"] > 2.0
+
+
+def test_bad_input(tmp_path):
+    r = run(tmp_path / "nope.nc", "split_glass", "-o", tmp_path)
+    assert r.returncode == 2 and "nope.nc" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    bad = tmp_path / "bad.nc"
+    bad.write_text("not netcdf")
+    r = run(bad, "split_glass", "-o", tmp_path)
+    assert r.returncode == 2 and "bad.nc" in r.stderr and "Traceback" not in r.stderr
+    r = run(bad, "split_glass", "-o", tmp_path, "-n", "0")
+    assert r.returncode == 2 and "-n" in r.stderr
