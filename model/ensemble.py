@@ -221,9 +221,10 @@ def _dask_batch(scene_json, seed, kind, k, scale, grid_cells, corners, i0, i1):
 
 # ------------------------------------------------------------------ checkpoints
 def _ck_meta(scene, seed, mesh_policy, grid, scale, shape):
-    return {"version": CHECKPOINT_VERSION, "scene": scene.to_dict(), "seed": int(seed),
+    meta = {"version": CHECKPOINT_VERSION, "scene": scene.to_dict(), "seed": int(seed),
             "mesh_policy": str(mesh_policy), "grid": float(grid), "scale": float(scale),
             "shape": list(shape)}
+    return json.loads(json.dumps(meta, sort_keys=True))   # as it reads back from the file
 
 
 def _digest(meta_json, arrays):
