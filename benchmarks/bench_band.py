@@ -26,12 +26,39 @@ import scipy.sparse as sp  # noqa: E402
 from scipy.sparse.csgraph import dijkstra  # noqa: E402
 
 
+def write_doc_section(path, title, lines):
+    """Replace (or append) the section ``## title`` of the markdown file ``path`` with
+    ``lines`` (atomic write)."""
+    from granmri.fields import atomic_write
+
+    path = Path(path)
+    text = path.read_text() if path.exists() else ""
+    head = f"## {title}"
+    body = head + "\n\n" + "\n".join(f"    {ln}" for ln in lines) + "\n"
+    if head in text:
+        a = text.index(head)
+        b = text.find("\n## ", a + len(head))
+        text = text[:a] + body + ("" if b < 0 else text[b + 1:])
+    else:
+        text = text.rstrip("\n") + "\n\n" + body
+    atomic_write(path, lambda tmp: Path(tmp).write_text(text))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument("--scene", default="closed_h10")
     ap.add_argument("--scale", type=float, default=1.0)
     ap.add_argument("--reps", type=int, default=12)
+    ap.add_argument("--doc", default=None, help="also write the results as a section of this markdown file "
+                    "(e.g. docs/speed-accuracy.md)")
     args = ap.parse_args(argv)
+    printed = []
+
+    def print(*a, **k):  # noqa: A001 - collect what is printed for --doc
+        import builtins
+
+        printed.append(" ".join(str(x) for x in a))
+        builtins.print(*a, **k)
 
     import numba
 
@@ -106,6 +133,9 @@ def main(argv=None):
           f"(ratio scipy/kernel {np.median(t_scipy) / np.median(t_ours_hash):.2f}x)")
     print(f"largest relative strength difference to scipy: {max(rel):.2e}")
     print(f"load average at end {os.getloadavg()[0]:.2f}")
+
+    if args.doc:
+        write_doc_section(args.doc, f"Kernel against scipy (benchmarks/bench_band.py), {args.scene}", printed)
 
 
 if __name__ == "__main__":

@@ -28,7 +28,16 @@ def main(argv=None):
     ap.add_argument("--scale", type=float, default=1.0)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--progress", action="store_true")
+    ap.add_argument("--doc", default=None, help="also write the results as a section of this markdown file "
+                    "(e.g. docs/speed-accuracy.md)")
     args = ap.parse_args(argv)
+    printed = []
+
+    def print(*a, **k):  # noqa: A001 - collect what is printed for --doc
+        import builtins
+
+        printed.append(" ".join(str(x) for x in a))
+        builtins.print(*a, **k)
 
     import numpy as np
 
@@ -56,6 +65,12 @@ def main(argv=None):
           f"{np.mean(res.z_max > scene.layers[0].below + 1.0):.3f}")
     print(f"bars: <= 60 s -> {'met' if wall <= 60 else 'NOT met'}; <= 2 GB -> {'met' if peak <= 2 else 'NOT met'}; "
           f"load average at end {os.getloadavg()[0]:.2f}")
+
+    if args.doc:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        from bench_band import write_doc_section
+
+        write_doc_section(args.doc, f"Whole ensemble (benchmarks/bench_ensemble.py), {args.scene}", printed)
 
 
 if __name__ == "__main__":

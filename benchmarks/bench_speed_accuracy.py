@@ -213,6 +213,11 @@ def main(argv=None):
     out()
     out(f"load average at end {os.getloadavg()[0]:.1f}")
     text = "\n".join(lines) + "\n"
+    # keep the sections written by bench_band.py / bench_ensemble.py --doc
+    prev = Path(args.out).read_text() if Path(args.out).exists() else ""
+    cut = [i for i in (prev.find("\n## Kernel against scipy"), prev.find("\n## Whole ensemble")) if i >= 0]
+    if cut:
+        text += prev[min(cut):]
     atomic_write(args.out, lambda tmp: Path(tmp).write_text(text))
     print(f"wrote {args.out}")
 
