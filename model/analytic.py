@@ -515,6 +515,19 @@ def _two_materials(scene):
     return lo, hi
 
 
+def _one_interface(scene, tol, cell, key, fn, what):
+    """Check that ``scene`` is a ``cell`` cell whose first layer is {material, key}; return
+    its dict and layer list (to vary the interface in)."""
+    if scene.cell != cell:
+        raise SceneError(f"scene {scene.name!r}: {fn} needs {'an' if cell == 'open' else 'a'} {cell} cell")
+    _check_tol(tol)
+    d = scene.to_dict()
+    layers = d["layers"]
+    if not layers or key not in layers[0] or len(layers[0]) != 2:
+        raise SceneError(f"scene {scene.name!r}: {fn} needs 'layers[0]' = {{material, {key}}} ({what})")
+    return d, layers
+
+
 def _check_tol(tol):
     if not (isinstance(tol, (int, float)) and math.isfinite(tol) and tol > 0):
         raise ValueError(f"tol must be a positive number of mm, got {tol!r}")
@@ -560,14 +573,7 @@ def critical_thickness(scene: Scene, *, tol=0.05, resolution=None, stencil=8):
         approaches the height (and likewise 0 if it never escapes).  ``closed_form``
         is the uniform-pressure formula for uniform-pressure scenes, None otherwise.
     """
-    if scene.cell != "closed":
-        raise SceneError(f"scene {scene.name!r}: critical_thickness needs a closed cell")
-    _check_tol(tol)
-    d = scene.to_dict()
-    layers = d["layers"]
-    if not layers or "below" not in layers[0] or len(layers[0]) != 2:
-        raise SceneError(f"scene {scene.name!r}: critical_thickness needs 'layers[0]' = "
-                         "{material, below} (one horizontal interface)")
+    d, layers = _one_interface(scene, tol, "closed", "below", "critical_thickness", "one horizontal interface")
     low_name = layers[0]["material"]
     upper = [L["material"] for L in layers[1:]]
     lo_m, hi_m = _two_materials(scene)
@@ -602,14 +608,8 @@ def critical_distance(scene: Scene, *, tol=0.05, resolution=None, stencil=8):
     CriticalResult
         Beside the paper's straight-segment estimate ``critical_distance_open``.
     """
-    if scene.cell != "open":
-        raise SceneError(f"scene {scene.name!r}: critical_distance needs an open cell")
-    _check_tol(tol)
-    d = scene.to_dict()
-    layers = d["layers"]
-    if not layers or "left_of" not in layers[0] or len(layers[0]) != 2:
-        raise SceneError(f"scene {scene.name!r}: critical_distance needs 'layers[0]' = "
-                         "{material, left_of} (one vertical interface right of the split)")
+    d, layers = _one_interface(scene, tol, "open", "left_of", "critical_distance",
+                               "one vertical interface right of the split")
     lo_m, hi_m = _two_materials(scene)
     split = scene.split
     other = lo_m.name if layers[0]["material"] == hi_m.name else hi_m.name
