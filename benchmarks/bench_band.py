@@ -87,9 +87,8 @@ def main(argv=None):
     # work arrays of the kernel, allocated once as the ensemble driver does
     dist = np.empty(n)
     pred = np.empty(n, dtype=np.int32)
-    bn, bp, bs = (np.empty(n, dtype=np.int32) for _ in range(3))
-    hk = np.empty(len(mesh.indices) + 1)
-    hn = np.empty(len(mesh.indices) + 1, dtype=np.int32)
+    bk = np.empty(n, dtype=np.int32)
+    w_work = np.empty(E)
     path = np.empty(n, dtype=np.int32)
     weakest_band(mesh, realization_R(mesh, 0, 0))          # compile / load the cache
     t_ours, t_ours_hash, t_scipy, rel = [], [], [], []
@@ -107,24 +106,27 @@ def main(argv=None):
         # ours, explicit R (what weakest_band does, without its allocations)
         wR = mesh.entry_strength * R[mesh.edge_of]
         delta, nb = bucket_parameters(wR)
-        heads = np.empty(nb, dtype=np.int32)
+        stack = np.empty((nb, K.stack_capacity(n)), dtype=np.uint32)
+        sizes = np.empty(nb, dtype=np.int64)
         t = time.perf_counter()
-        t1 = K.bucket_dijkstra(mesh.indptr, mesh.indices, mesh.edge_of, mesh.entry_strength, R,
-                               np.uint64(0), False, src, is_t, delta, nb, dist, pred, bn, bp, bs,
-                               heads, hk, hn)
+        t1 = K.bucket_dijkstra(mesh.indptr, mesh.indices, mesh.edge_of, mesh.entry_strength, mesh.base_strength,
+                               R, np.uint64(0), False, src, is_t, delta, nb, dist, pred, bk, w_work, stack, sizes)
         K.walk_path(pred, t1, path)
+        assert t1 >= 0, f"kernel returned {t1} (-4: bucket stacks too small)"
         t_ours.append(time.perf_counter() - t)
         rel.append(abs(dist[t1] - d[tt]) / d[tt])
         # ours as the ensemble runs it: R from the counter-based generator inside the kernel
         delta2, nb2 = bucket_parameters(mesh.entry_strength)
-        heads2 = np.empty(2 * nb2, dtype=np.int32)
+        stack2 = np.empty((2 * nb2, K.stack_capacity(n)), dtype=np.uint32)
+        sizes2 = np.empty(2 * nb2, dtype=np.int64)
         t = time.perf_counter()
-        t2 = K.bucket_dijkstra(mesh.indptr, mesh.indices, mesh.edge_of, mesh.entry_strength, R,
-                               realization_key(7, i), True, src, is_t, 0.5 * delta2, 2 * nb2,
-                               dist, pred, bn, bp, bs, heads2, hk, hn)
+        t2 = K.bucket_dijkstra(mesh.indptr, mesh.indices, mesh.edge_of, mesh.entry_strength, mesh.base_strength,
+                               R, realization_key(7, i), True, src, is_t, 0.5 * delta2, 2 * nb2,
+                               dist, pred, bk, w_work, stack2, sizes2)
         K.walk_path(pred, t2, path)
+        assert t2 >= 0, f"kernel returned {t2} (-4: bucket stacks too small)"
         t_ours_hash.append(time.perf_counter() - t)
-        assert abs(dist[t2] - d[tt]) <= 1e-9 * d[tt]
+        assert abs(dist[t2] - d[tt]) <= 1e-9 * d[tt], (i, t2, tt, dist[t2], d[tt], t1)
     ms = lambda v: 1e3 * float(np.median(v))  # noqa: E731
     print(f"scipy dijkstra + predecessors + path walk: median {ms(t_scipy):.1f} ms over {args.reps} realizations")
     print(f"kernel, explicit R                       : median {ms(t_ours):.1f} ms  "

@@ -1,16 +1,20 @@
 """Numba kernels of the weakest band: an exact bucket shortest-path search (Dial's
-circular buckets, label-correcting inside a bucket, multi-target early stop; faster
-than binary, 4-ary, lazy and radix heaps and bidirectional search on these meshes,
-see benchmarks/bench_band.py), the counter-based random numbers R of a realization, and the
-batch kernel that runs many realizations in parallel (nogil, one heap per thread) and
-rasterizes each band.  Plain arrays and scalars only; tested against
+circular buckets as LIFO stacks with lazy deletion, label-correcting inside a bucket,
+multi-target early stop, bond weights of the realization computed in one sequential
+pass first, software prefetch of the next nodes; faster than binary, 4-ary, lazy and
+radix heaps, doubly linked buckets and bidirectional search on these meshes, see
+benchmarks/bench_band.py), the counter-based random numbers R of a realization, and the
+batch kernel that runs many realizations in parallel (nogil, one work set per thread)
+and rasterizes each band.  Plain arrays and scalars only; tested against
 ``scipy.sparse.csgraph.dijkstra`` and pure-numpy rasterization in tests/model.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from llvmlite import ir
+from numba import njit, prange, types
+from numba.extending import intrinsic
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -42,49 +46,112 @@ def hashed_uniforms(key, n):
     return out
 
 
-@njit(cache=True)
-def _label_correcting(indptr, indices, edge_of, wbase, R, key, use_hash, source, is_target,
-                      delta, nbuckets, dist, pred, bnext, bprev, bslot, heads, max_scans):
-    """Shortest path from ``source`` to the nearest node with ``is_target``: a
-    label-correcting bucket search (Dial's buckets of width ``delta``, circular, with
-    re-scans inside a bucket; exact: every distance is final when its bucket is done).
+@intrinsic
+def _prefetch(typingctx, arr, idx):
+    """Hint the processor to fetch ``arr.ravel()[idx]`` into the cache (no effect on
+    results)."""
+    if not isinstance(arr, types.Array):
+        return None
+    sig = types.void(arr, idx)
 
-    Bond weight per CSR entry j: ``wbase[j] * R[edge_of[j]]`` (``use_hash`` False) or
-    ``wbase[j] * u01(key, edge_of[j])``.  ``nbuckets`` must be a power of two above max(wbase)/delta + 1.
-    Work arrays of length n: dist (float64), pred, bnext, bprev, bslot (int32); heads
-    (int32, nbuckets).  Returns the target reached, -1 if none is reachable, or -2 if
-    more than ``max_scans`` node scans were needed (weights far below ``delta``).
+    def codegen(context, builder, signature, args):
+        aryty, idxty = signature.args
+        ary = context.make_array(aryty)(context, builder, args[0])
+        i = context.cast(builder, args[1], idxty, types.intp)
+        i8p = ir.IntType(8).as_pointer()
+        ptr = builder.bitcast(builder.gep(ary.data, [i]), i8p)
+        mod = builder.module
+        fnty = ir.FunctionType(ir.VoidType(), [i8p, ir.IntType(32), ir.IntType(32), ir.IntType(32)])
+        try:
+            fn = mod.get_global("llvm.prefetch.p0")
+        except KeyError:
+            fn = ir.Function(mod, fnty, name="llvm.prefetch.p0")
+        i32 = ir.IntType(32)
+        builder.call(fn, [ptr, ir.Constant(i32, 0), ir.Constant(i32, 3), ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@njit(cache=True)
+def edge_base(edge_of, wbase, n_edges):
+    """Base strength per bond (length ``n_edges``) from the per-entry copy ``wbase``
+    (bonds outside the adjacency get inf)."""
+    out = np.full(n_edges, np.inf)
+    for j in range(edge_of.shape[0]):
+        out[edge_of[j]] = wbase[j]
+    return out
+
+
+@njit(cache=True)
+def edge_weights(base_e, R, key, use_hash, w):
+    """Bond weights of one realization into ``w``: ``base_e[e] * R[e]`` (``use_hash``
+    False) or ``base_e[e] * u01(key, e)``."""
+    if use_hash:
+        for e in range(w.shape[0]):
+            w[e] = base_e[e] * u01(key, e)
+    else:
+        for e in range(w.shape[0]):
+            w[e] = base_e[e] * R[e]
+
+
+@njit(cache=True)
+def _stack_search(indptr, indices, edge_of, w, source, is_target, delta, nbuckets, dist, pred, bk,
+                  stack, sizes, max_scans):
+    """Shortest path from ``source`` to the nearest node with ``is_target``: a
+    label-correcting bucket search (Dial's circular buckets of width ``delta``, each a
+    LIFO stack with lazy deletion, re-scans inside a bucket; exact: every distance is
+    final when its bucket is done).
+
+    ``indices`` and ``edge_of`` are the CSR entries as uint32, ``w`` the weight per bond.
+    Work arrays: dist (float64, n), pred, bk (int32, n: the bucket a node is queued in,
+    -1 none, -3 target), stack (uint32, (nbuckets, cap)), sizes (int64, nbuckets).
+    ``nbuckets`` must be a power of two above max(w)/delta + 1.  Returns the target
+    reached, -1 if none is reachable, -2 if more than ``max_scans`` node scans were
+    needed (weights far below ``delta``), or -4 if a bucket held more than cap entries.
     """
-    scans = 0
     n = dist.shape[0]
     for v in range(n):
         dist[v] = np.inf
-        pred[v] = -1
-        bslot[v] = -1
+        bk[v] = -3 if is_target[v] else -1
+    dist[source] = 0.0
+    pred[source] = -1
+    if is_target[source]:
+        return source
+    cap = stack.shape[1]
     for b in range(nbuckets):
-        heads[b] = -1
+        sizes[b] = 0
     inv = 1.0 / delta
     mask = nbuckets - 1
-    dist[source] = 0.0
-    heads[0] = source
-    bnext[source] = -1
-    bprev[source] = -1
-    bslot[source] = 0
+    stack[0, 0] = np.uint32(source)
+    sizes[0] = 1
+    bk[source] = 0
     count = 1
     cur = 0
     best = np.inf
     bt = -1
-    if is_target[source]:
-        return source
+    scans = 0
     while count > 0:
+        if cur >= 2147483647:
+            return -2
         slot = cur & mask
-        while heads[slot] != -1:
-            u = heads[slot]
-            nx = bnext[u]
-            heads[slot] = nx
-            if nx != -1:
-                bprev[nx] = -1
-            bslot[u] = -1
+        while sizes[slot] > 0:
+            k0 = sizes[slot] - 1
+            u = stack[slot, k0]
+            sizes[slot] = k0
+            if k0 >= 1:      # the next entries are (usually) the next nodes to scan
+                n1 = stack[slot, k0 - 1]
+                j1 = indptr[n1]
+                _prefetch(indices, j1)
+                _prefetch(edge_of, j1)
+                if k0 >= 2:
+                    n2 = stack[slot, k0 - 2]
+                    _prefetch(indptr, n2)
+                    _prefetch(dist, n2)
+                    _prefetch(bk, n2)
+            if bk[u] != cur:
+                continue     # stale: the node moved to a lower bucket, or was scanned
+            bk[u] = -1
             count -= 1
             scans += 1
             if scans > max_scans:
@@ -92,40 +159,27 @@ def _label_correcting(indptr, indices, edge_of, wbase, R, key, use_hash, source,
             du = dist[u]
             for j in range(indptr[u], indptr[u + 1]):
                 v = indices[j]
-                if use_hash:
-                    w = wbase[j] * u01(key, edge_of[j])
-                else:
-                    w = wbase[j] * R[edge_of[j]]
-                nd = du + w
+                nd = du + w[edge_of[j]]
                 if nd < dist[v]:
                     dist[v] = nd
                     pred[v] = u
-                    if is_target[v]:
+                    b = bk[v]
+                    if b == -3:
                         if nd < best:
                             best = nd
                             bt = v
                         continue   # a target is never expanded
-                    ns = int(nd * inv) & mask
-                    os_ = bslot[v]
-                    if os_ != ns:
-                        if os_ != -1:
-                            pn = bprev[v]
-                            nn = bnext[v]
-                            if pn != -1:
-                                bnext[pn] = nn
-                            else:
-                                heads[os_] = nn
-                            if nn != -1:
-                                bprev[nn] = pn
-                        else:
+                    nb_ = int(nd * inv)
+                    if nb_ != b:
+                        if b == -1:
                             count += 1
-                        h = heads[ns]
-                        bnext[v] = h
-                        bprev[v] = -1
-                        if h != -1:
-                            bprev[h] = v
-                        heads[ns] = v
-                        bslot[v] = ns
+                        bk[v] = nb_
+                        s = nb_ & mask
+                        k = sizes[s]
+                        if k == cap:
+                            return -4
+                        stack[s, k] = v
+                        sizes[s] = k + 1
         if best < (cur + 1) * delta:
             return bt
         cur += 1
@@ -133,22 +187,68 @@ def _label_correcting(indptr, indices, edge_of, wbase, R, key, use_hash, source,
 
 
 @njit(cache=True)
-def bucket_dijkstra(indptr, indices, edge_of, wbase, R, key, use_hash, source, is_target,
-                    delta, nbuckets, dist, pred, bnext, bprev, bslot, heads, hk, hn):
+def _label_correcting(indptr, indices, edge_of, wbase, R, key, use_hash, source, is_target,
+                      delta, nbuckets, dist, pred, bnext, bprev, bslot, heads, max_scans):
+    """:func:`_stack_search` with bond weight ``wbase[j] * R[edge_of[j]]`` (``use_hash``
+    False) or ``wbase[j] * u01(key, edge_of[j])`` per CSR entry j (allocates its work
+    arrays; ``bnext``, ``bprev``, ``heads`` unused, ``bslot`` is the bucket array).
+    Returns the target reached, -1 if none is reachable, or -2 if more than
+    ``max_scans`` node scans were needed."""
+    n_edges = 0
+    for j in range(edge_of.shape[0]):
+        if edge_of[j] + 1 > n_edges:
+            n_edges = edge_of[j] + 1
+    w = np.empty(n_edges)
+    edge_weights(edge_base(edge_of, wbase, n_edges), R, key, use_hash, w)
+    cap = 1024
+    while True:
+        stack = np.empty((nbuckets, cap), dtype=np.uint32)
+        sizes = np.empty(nbuckets, dtype=np.int64)
+        t = _stack_search(indptr, indices.view(np.uint32), edge_of.view(np.uint32), w, source,
+                          is_target, delta, nbuckets, dist, pred, bslot, stack, sizes, max_scans)
+        if t != -4:
+            return t
+        cap *= 4
+
+
+@njit(cache=True)
+def bucket_dijkstra(indptr, indices, edge_of, wbase, base_e, R, key, use_hash, source, is_target,
+                    delta, nbuckets, dist, pred, bk, w, stack, sizes):
     """Shortest path from ``source`` to the nearest node with ``is_target``.
 
-    Runs :func:`_label_correcting` (fastest on these meshes) and, if it needs more than
-    3 n + 1000 node scans (a weight distribution with very many weights far below the
-    bucket width), falls back to :func:`_two_level` (every node scanned once).  Same
-    arguments as :func:`_two_level`; returns the target reached, or -1.
+    Computes the bond weights ``base_e * R`` (or ``base_e * u01(key, e)`` if
+    ``use_hash``) into ``w`` (float64, one per bond) and runs :func:`_stack_search`
+    (fastest on these meshes); if it needs more than 3 n + 1000 node scans (a weight
+    distribution with very many weights far below the bucket width) it falls back to
+    :func:`_two_level` (every node scanned once; per-entry base strengths ``wbase``).
+    ``indices``, ``edge_of``: the CSR entries (int32); ``base_e`` the base strength
+    per bond; work arrays dist (float64, n), pred, bk (int32, n), stack (uint32,
+    (nbuckets, cap)), sizes (int64, nbuckets).  Returns the target reached, -1 if none
+    is reachable, or -4 if ``stack`` is too small (enlarge cap and call again).
     """
     n = dist.shape[0]
-    t = _label_correcting(indptr, indices, edge_of, wbase, R, key, use_hash, source, is_target,
-                          delta, nbuckets, dist, pred, bnext, bprev, bslot, heads, 3 * n + 1000)
+    if w.shape[0] != base_e.shape[0] or (not use_hash and R.shape[0] != base_e.shape[0]):
+        raise ValueError("bucket_dijkstra: w (and R) must have one entry per bond, like base_e")
+    edge_weights(base_e, R, key, use_hash, w)
+    t = _stack_search(indptr, indices.view(np.uint32), edge_of.view(np.uint32), w, source, is_target,
+                      delta, nbuckets, dist, pred, bk, stack, sizes, 3 * n + 1000)
     if t != -2:
         return t
+    m = indices.shape[0]
     return _two_level(indptr, indices, edge_of, wbase, R, key, use_hash, source, is_target,
-                      delta, nbuckets, dist, pred, bnext, bprev, bslot, heads, hk, hn)
+                      delta, nbuckets, dist, pred, np.empty(n, dtype=np.int32), np.empty(n, dtype=np.int32),
+                      bk, np.empty(nbuckets, dtype=np.int32), np.empty(m + 1), np.empty(m + 1, dtype=np.int32))
+
+
+@njit(cache=True)
+def stack_capacity(n):
+    """First capacity (entries per bucket) of the bucket stacks of a search on ``n``
+    nodes: a power of two above 16 sqrt(n) (a bucket holds part of a wavefront; the
+    callers double it when a search reports -4)."""
+    c = 1024
+    while c < 16.0 * np.sqrt(n):
+        c *= 2
+    return c
 
 
 @njit(cache=True)
@@ -415,14 +515,18 @@ def _run_chunk(c, points, indptr, indices, edge_of, wbase, source, is_target, de
     nr = keys.shape[0]
     nc = corners_y.shape[0]
     dummyR = np.empty(0)
+    E = 0
+    for j in range(edge_of.shape[0]):
+        if edge_of[j] + 1 > E:
+            E = edge_of[j] + 1
+    base_e = edge_base(edge_of, wbase, E)
+    w = np.empty(E)
     dist = np.empty(n)
     pred = np.empty(n, dtype=np.int32)
-    bn = np.empty(n, dtype=np.int32)
-    bp = np.empty(n, dtype=np.int32)
-    bs = np.empty(n, dtype=np.int32)
-    heads = np.empty(nbuckets, dtype=np.int32)
-    hk = np.empty(indices.shape[0] + 1)
-    hn = np.empty(indices.shape[0] + 1, dtype=np.int32)
+    bk = np.empty(n, dtype=np.int32)
+    cap = stack_capacity(n)
+    stack = np.empty((nbuckets, cap), dtype=np.uint32)
+    sizes = np.empty(nbuckets, dtype=np.int64)
     path = np.empty(n, dtype=np.int32)
     py = np.empty(n + nc)
     pz = np.empty(n + nc)
@@ -431,8 +535,13 @@ def _run_chunk(c, points, indptr, indices, edge_of, wbase, source, is_target, de
     lo = (c * nr) // nchunks
     hi = ((c + 1) * nr) // nchunks
     for r in range(lo, hi):
-        t = bucket_dijkstra(indptr, indices, edge_of, wbase, dummyR, keys[r], True, source,
-                            is_target, delta, nbuckets, dist, pred, bn, bp, bs, heads, hk, hn)
+        while True:
+            t = bucket_dijkstra(indptr, indices, edge_of, wbase, base_e, dummyR, keys[r], True, source,
+                                is_target, delta, nbuckets, dist, pred, bk, w, stack, sizes)
+            if t != -4:
+                break
+            cap *= 2
+            stack = np.empty((nbuckets, cap), dtype=np.uint32)
         if t < 0:
             npath[r] = -1
             strength[r] = np.inf

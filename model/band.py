@@ -119,17 +119,20 @@ def weakest_band(mesh, R) -> Band:
     n = mesh.n_nodes
     dist = np.empty(n)
     pred = np.empty(n, dtype=np.int32)
-    bn = np.empty(n, dtype=np.int32)
-    bp = np.empty(n, dtype=np.int32)
-    bs = np.empty(n, dtype=np.int32)
+    bk = np.empty(n, dtype=np.int32)
+    w = np.empty(mesh.n_edges)
     delta, nb = bucket_parameters(mesh.entry_strength * R[mesh.edge_of])
-    heads = np.empty(nb, dtype=np.int32)
-    hk = np.empty(len(mesh.indices) + 1)
-    hn = np.empty(len(mesh.indices) + 1, dtype=np.int32)
+    sizes = np.empty(nb, dtype=np.int64)
     src = int(mesh.sources[0])
-    t = K.bucket_dijkstra(mesh.indptr, mesh.indices, mesh.edge_of, mesh.entry_strength, R,
-                          np.uint64(0), False, src, _target_mask(mesh), delta, nb,
-                          dist, pred, bn, bp, bs, heads, hk, hn)
+    cap = K.stack_capacity(n)
+    while True:
+        stack = np.empty((nb, cap), dtype=np.uint32)
+        t = K.bucket_dijkstra(mesh.indptr, mesh.indices, mesh.edge_of, mesh.entry_strength, mesh.base_strength,
+                              R, np.uint64(0), False, src, _target_mask(mesh), delta, nb,
+                              dist, pred, bk, w, stack, sizes)
+        if t != -4:
+            break
+        cap *= 4
     if t < 0:
         raise BandUnreachableError(
             f"mesh of scene {mesh.scene_name!r}: the band cannot reach its target from node {src} "
