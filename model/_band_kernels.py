@@ -126,12 +126,12 @@ def _stack_search(indptr, indices, edge_of, w, source, is_target, delta, nbucket
     stack[0, 0] = np.uint32(source)
     sizes[0] = 1
     bk[source] = 0
-    count = 1
+    maxb = 0         # the highest bucket ever filled
     cur = 0
     best = np.inf
     bt = -1
     scans = 0
-    while count > 0:
+    while cur <= maxb:
         if cur >= 2147483647:
             return -2
         slot = cur & mask
@@ -152,7 +152,6 @@ def _stack_search(indptr, indices, edge_of, w, source, is_target, delta, nbucket
             if bk[u] != cur:
                 continue     # stale: the node moved to a lower bucket, or was scanned
             bk[u] = -1
-            count -= 1
             scans += 1
             if scans > max_scans:
                 return -2
@@ -171,8 +170,7 @@ def _stack_search(indptr, indices, edge_of, w, source, is_target, delta, nbucket
                         continue   # a target is never expanded
                     nb_ = int(nd * inv)
                     if nb_ != b:
-                        if b == -1:
-                            count += 1
+                        maxb = max(maxb, nb_)
                         bk[v] = nb_
                         s = nb_ & mask
                         k = sizes[s]
