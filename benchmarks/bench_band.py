@@ -38,7 +38,7 @@ def write_doc_section(path, title, lines):
     if head in text:
         a = text.index(head)
         b = text.find("\n## ", a + len(head))
-        text = text[:a] + body + ("" if b < 0 else text[b + 1:])
+        text = text[:a] + body + ("" if b < 0 else "\n" + text[b + 1:])   # keep the blank line before the next section
     else:
         text = text.rstrip("\n") + "\n\n" + body
     atomic_write(path, lambda tmp: Path(tmp).write_text(text))
