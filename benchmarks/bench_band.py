@@ -25,23 +25,7 @@ import numpy as np  # noqa: E402
 import scipy.sparse as sp  # noqa: E402
 from scipy.sparse.csgraph import dijkstra  # noqa: E402
 
-
-def write_doc_section(path, title, lines):
-    """Replace (or append) the section ``## title`` of the markdown file ``path`` with
-    ``lines`` (atomic write)."""
-    from granmri.fields import atomic_write
-
-    path = Path(path)
-    text = path.read_text() if path.exists() else ""
-    head = f"## {title}"
-    body = head + "\n\n" + "\n".join(f"    {ln}" for ln in lines) + "\n"
-    if head in text:
-        a = text.index(head)
-        b = text.find("\n## ", a + len(head))
-        text = text[:a] + body + ("" if b < 0 else "\n" + text[b + 1:])   # keep the blank line before the next section
-    else:
-        text = text.rstrip("\n") + "\n\n" + body
-    atomic_write(path, lambda tmp: Path(tmp).write_text(text))
+from _doc import recorder, write_doc_section  # noqa: E402
 
 
 def main(argv=None):
@@ -53,12 +37,7 @@ def main(argv=None):
                     "(e.g. docs/speed-accuracy.md)")
     args = ap.parse_args(argv)
     printed = []
-
-    def print(*a, **k):  # noqa: A001 - collect what is printed for --doc
-        import builtins
-
-        printed.append(" ".join(str(x) for x in a))
-        builtins.print(*a, **k)
+    print = recorder(printed)  # noqa: A001 - what is printed is kept for --doc
 
     import numba
 

@@ -20,6 +20,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache"))
 
+from _doc import recorder, write_doc_section  # noqa: E402
+
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
@@ -32,12 +34,7 @@ def main(argv=None):
                     "(e.g. docs/speed-accuracy.md)")
     args = ap.parse_args(argv)
     printed = []
-
-    def print(*a, **k):  # noqa: A001 - collect what is printed for --doc
-        import builtins
-
-        printed.append(" ".join(str(x) for x in a))
-        builtins.print(*a, **k)
+    print = recorder(printed)  # noqa: A001 - what is printed is kept for --doc
 
     import numpy as np
 
@@ -68,8 +65,6 @@ def main(argv=None):
 
     if args.doc:
         sys.path.insert(0, str(Path(__file__).resolve().parent))
-        from bench_band import write_doc_section
-
         write_doc_section(args.doc, f"Whole ensemble (benchmarks/bench_ensemble.py), {args.scene}", printed)
 
 

@@ -32,7 +32,7 @@ import numpy as np  # noqa: E402
 from granmri.fields import atomic_write  # noqa: E402
 from granmri.profiles import fit_erf  # noqa: E402
 from model import load_scene  # noqa: E402
-from model.ensemble import centre_line, crossing_on_segment, run  # noqa: E402
+from model.ensemble import centre_line, run, snell_ratio  # noqa: E402
 
 CLOSED = {"closed_h05": 5.0, "closed_h08": 8.0, "closed_h10": 10.0, "closed_h11": 11.0,
           "closed_h125": 12.5, "closed_h14": 14.0}
@@ -49,18 +49,6 @@ def column_width(ds, y):
     k = int(np.argmin(np.abs(ds["y"].values - y)))
     f = fit_erf(ds["z"].values, ds["D"].values[:, k], ds["D_sem"].values[:, k], fix_levels=True)
     return f.width, f.width_err, f.center
-
-
-def snell_ratio(scene, ds):
-    """mu_g sin(theta_g) / (mu_c sin(theta_c)) of refraction_tilted from the chords of the
-    band's fixed ends to the point where D = 1/2 crosses the interface."""
-    A, B = np.array(scene.band_start), np.array(scene.band_end)
-    P = np.array(crossing_on_segment(ds, (0.0, 10.0), (45.0, 30.0)))
-    t = np.array([45.0, 20.0]) / np.hypot(45.0, 20.0)
-    nrm = np.array([-t[1], t[0]])
-    tg = np.arccos(abs((P - A) @ nrm) / np.linalg.norm(P - A))
-    tc = np.arccos(abs((B - P) @ nrm) / np.linalg.norm(B - P))
-    return scene.material("glass").mu * np.sin(tg) / (scene.material("corundum").mu * np.sin(tc)), tg, tc
 
 
 def main(argv=None):
@@ -206,7 +194,8 @@ def main(argv=None):
     out("| scale | ensembles | theta_glass (deg) | theta_corundum (deg) | ratio |")
     out("|---|---|---|---|---|")
     for sc, m in (((4.0, 10), (2.0, 6), (1.0, 4)) if not q else ((4.0, 4),)):
-        vals = [snell_ratio(rt, run(rt, 200, seed=10 + k, scale=sc, progress=False).field) for k in range(m)]
+        vals = [snell_ratio(rt, run(rt, 200, seed=10 + k, scale=sc, progress=False).field,
+                            ((0.0, 10.0), (45.0, 30.0))) for k in range(m)]
         rr = np.array([v[0] for v in vals])
         out(f"| {sc:g} | {m} | {np.degrees(np.mean([v[1] for v in vals])):.1f} | "
             f"{np.degrees(np.mean([v[2] for v in vals])):.1f} | {rr.mean():.3f} +- {rr.std(ddof=1) / np.sqrt(m):.3f} |")

@@ -347,7 +347,7 @@ def bench_settings(quick, tracers, truth, series, lines):
                      f"strangers {q['strangers']}",
                      f"{dt:.2f} s ({len(tracers)} tracers)"))
 
-    from granmri.mri import Grid, analyze
+    from granmri.mri import Grid
 
     fld_true = toy_field()
     for label, grid, gc in (("dy 1.0 mm (default)", Grid(dy=1.0), True), ("dy 0.5 mm", Grid(dy=0.5), True),

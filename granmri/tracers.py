@@ -587,7 +587,6 @@ def locate_scan(
     J = det["_j"].to_numpy()
     R = det["y_px"].to_numpy()
     C = det["x_px"].to_numpy()
-    Ms = det["mass"].to_numpy()
     gid = np.arange(len(det))
     starts = np.searchsorted(J, np.arange(nsl + 1))
     for j in range(nsl - 1):

@@ -249,6 +249,36 @@ def stack_capacity(n):
     return c
 
 
+@njit(cache=True, inline="always")
+def _heap_push(hk, hn, size, key, node):
+    """Sift (key, node) up into the binary heap hk/hn holding ``size`` entries; returns
+    the new size."""
+    i = size
+    while i > 0:
+        p = (i - 1) >> 1
+        if hk[p] <= key:
+            break
+        hk[i] = hk[p]
+        hn[i] = hn[p]
+        i = p
+    hk[i] = key
+    hn[i] = node
+    return size + 1
+
+
+@njit(cache=True, inline="always")
+def _unlink(v, slot, heads, bnext, bprev):
+    """Remove node ``v`` from the doubly linked bucket list ``slot``."""
+    pn = bprev[v]
+    nn = bnext[v]
+    if pn != -1:
+        bnext[pn] = nn
+    else:
+        heads[slot] = nn
+    if nn != -1:
+        bprev[nn] = pn
+
+
 @njit(cache=True)
 def _two_level(indptr, indices, edge_of, wbase, R, key, use_hash, source, is_target,
                delta, nbuckets, dist, pred, bnext, bprev, bslot, heads, hk, hn):
@@ -292,18 +322,7 @@ def _two_level(indptr, indices, edge_of, wbase, R, key, use_hash, source, is_tar
         while u != -1:
             nx = bnext[u]
             bslot[u] = -2
-            d = dist[u]
-            i = size
-            size += 1
-            while i > 0:
-                p = (i - 1) >> 1
-                if hk[p] <= d:
-                    break
-                hk[i] = hk[p]
-                hn[i] = hn[p]
-                i = p
-            hk[i] = d
-            hn[i] = u
+            size = _heap_push(hk, hn, size, dist[u], u)
             count -= 1
             u = nx
         heads[slot] = -1
@@ -355,39 +374,15 @@ def _two_level(indptr, indices, edge_of, wbase, R, key, use_hash, source, is_tar
                     if bk <= cur or os_ == -2:
                         # into the current heap (lazy: an older entry becomes stale)
                         if os_ >= 0:
-                            pn = bprev[v]
-                            nn = bnext[v]
-                            if pn != -1:
-                                bnext[pn] = nn
-                            else:
-                                heads[os_] = nn
-                            if nn != -1:
-                                bprev[nn] = pn
+                            _unlink(v, os_, heads, bnext, bprev)
                             count -= 1
                         bslot[v] = -2
-                        i = size
-                        size += 1
-                        while i > 0:
-                            p = (i - 1) >> 1
-                            if hk[p] <= nd:
-                                break
-                            hk[i] = hk[p]
-                            hn[i] = hn[p]
-                            i = p
-                        hk[i] = nd
-                        hn[i] = v
+                        size = _heap_push(hk, hn, size, nd, v)
                         continue
                     ns = bk & mask
                     if os_ != ns:
                         if os_ >= 0:
-                            pn = bprev[v]
-                            nn = bnext[v]
-                            if pn != -1:
-                                bnext[pn] = nn
-                            else:
-                                heads[os_] = nn
-                            if nn != -1:
-                                bprev[nn] = pn
+                            _unlink(v, os_, heads, bnext, bprev)
                         else:
                             count += 1
                         h = heads[ns]

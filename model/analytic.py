@@ -24,7 +24,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import minimize
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
@@ -207,22 +206,22 @@ def _grid_graph(scene: Scene, h, K):
     pa, pb = pts[ia], pts[ib]
     tol = 1e-9 * max(scene.width, scene.height)
     wa, wb = _wall_of(pa[:, 0], pa[:, 1], scene, tol), _wall_of(pb[:, 0], pb[:, 1], scene, tol)
-    w = scene.segment_strength(pa, pb)
     keep = np.ones(ia.size, dtype=bool)
+    interior = np.ones(ia.size, dtype=bool)   # bonds on no wall
+    w = np.empty(ia.size)
     free_top = scene.cell == "open"
     for wall in ("left", "right", "bottom", "top"):
         on = wa[wall] & wb[wall]
-        if wall == "top" and free_top:
-            # a band ends where it first reaches the free surface: bonds along the surface
-            # (zero strength at zero pressure) would only let it slide there for free
-            keep &= ~on
-            continue
-        mu_w = scene.wall_friction(wall)
+        interior &= ~on
+        mu_w = None if (wall == "top" and free_top) else scene.wall_friction(wall)
+        # a band ends where it first reaches a free surface: bonds along it (zero strength
+        # at zero pressure) would only let it slide there for free
         if mu_w is None:
             keep &= ~on
         else:
             mid = 0.5 * (pa[on] + pb[on])
             w[on] = mu_w * scene.pressure_at(mid[:, 0], mid[:, 1]) * np.hypot(*(pb[on] - pa[on]).T)
+    w[interior] = scene.segment_strength(pa[interior], pb[interior])
     return pts, ia[keep], ib[keep], w[keep], ids, ys, zs
 
 

@@ -13,7 +13,6 @@ for any number of ``workers``, any batch split, on a dask cluster and after a re
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 import math
 from dataclasses import dataclass
@@ -28,7 +27,7 @@ from model.band import BandUnreachableError, realization_keys
 from model.mesh import build_mesh, check_memory
 
 __all__ = ["simulate", "run", "EnsembleResult", "output_grid", "parse_mesh_policy",
-           "mesh_for", "CheckpointError"]
+           "mesh_for", "CheckpointError", "crossing_on_segment", "snell_ratio"]
 
 CHECKPOINT_VERSION = 1
 
@@ -615,3 +614,42 @@ def crossing_on_segment(ds, p0, p1, n=2000):
     f = (0.5 - d[k - 1]) / (d[k] - d[k - 1])
     tt = t[k - 1] + f * (t[k] - t[k - 1])
     return (float(p0[0] + tt * (p1[0] - p0[0])), float(p0[1] + tt * (p1[1] - p0[1])))
+
+
+def snell_ratio(scene, ds, line):
+    """Snell's law for an ensemble field whose band crosses one straight interface.
+
+    The zone's crossing P is where D = 1/2 meets the interface (:func:`crossing_on_segment`);
+    the angles are those of the chords from the band's fixed start and end to P,
+    measured from the interface normal.
+
+    Parameters
+    ----------
+    scene : model.Scene
+        A closed cell with fixed band ends on either side of the interface.
+    ds : xarray.Dataset
+        Its ensemble field.
+    line : ((y0, z0), (y1, z1))
+        The interface as a segment, mm.
+
+    Returns
+    -------
+    (ratio, theta_start, theta_end) : float, float, float
+        ``mu_start sin(theta_start) / (mu_end sin(theta_end))`` (1 obeys Snell's law) and
+        the two angles, rad; mu is that of the material each chord runs in.
+    """
+    (y0, z0), (y1, z1) = line
+    A, B = (np.array(p, dtype=float) for p in scene.band_ends)
+    P = crossing_on_segment(ds, (y0, z0), (y1, z1))
+    if P is None:
+        raise ValueError("the ensemble's D = 1/2 line does not cross the interface segment")
+    P = np.array(P)
+    t = np.array([y1 - y0, z1 - z0], dtype=float)
+    t /= np.linalg.norm(t)
+    nrm = np.array([-t[1], t[0]])
+    ta = np.arccos(abs((P - A) @ nrm) / np.linalg.norm(P - A))
+    tb = np.arccos(abs((B - P) @ nrm) / np.linalg.norm(B - P))
+    # the material of each chord, read at its midpoint (a band end may lie on an interface)
+    mu_a, mu_b = scene.mu_at(*(0.5 * (A + P))), scene.mu_at(*(0.5 * (P + B)))
+    return float(mu_a * np.sin(ta) / (mu_b * np.sin(tb))), float(ta), float(tb)
+

@@ -1,6 +1,5 @@
 """Tests of the scan readers and writers (granmri.io)."""
 
-import gzip
 import json
 import shutil
 from pathlib import Path

@@ -57,9 +57,9 @@ def test_closed_forms_of_the_paper():
 
 def test_refraction_angle_and_its_limit():
     bc = critical_angle(MU_L, MU_H)
-    # from high to low friction: exactly at the critical angle the band grazes the interface
-    assert refraction_angle(bc, MU_H, MU_L) is None or refraction_angle(bc, MU_H, MU_L) == pytest.approx(math.pi / 2)
-    assert refraction_angle(bc + 0.01, MU_L / MU_L * MU_L, MU_H) is not None  # low -> high always refracts
+    # from high to low friction: just below the critical angle the band grazes the interface
+    assert refraction_angle(bc - 1e-9, MU_H, MU_L) == pytest.approx(math.pi / 2, abs=1e-3)
+    assert refraction_angle(bc + 0.01, MU_L, MU_H) is not None  # low -> high always refracts
     assert refraction_angle(bc + 0.01, MU_H, MU_L) is None
     t = refraction_angle(0.3, MU_L, MU_H)
     assert MU_L * math.sin(0.3) == pytest.approx(MU_H * math.sin(t))

@@ -6,7 +6,9 @@ import pytest
 
 from granmri.profiles import fit_erf
 from model import load_scene
-from model.ensemble import centre_line, crossing_on_segment, run
+from model.ensemble import centre_line, run, snell_ratio
+
+INTERFACE = ((0.0, 10.0), (45.0, 30.0))  # refraction_tilted's tilted interface, mm
 
 CLOSED = {"closed_h05": 5.0, "closed_h08": 8.0, "closed_h10": 10.0, "closed_h11": 11.0,
           "closed_h125": 12.5, "closed_h14": 14.0}
@@ -84,19 +86,6 @@ def test_single_material_split_cell_symmetric_and_widening():
     assert widths[4.0] < widths[16.0] < widths[30.0], widths
 
 
-def snell_ratio(scene, ds):
-    """mu_g sin(theta_g) / (mu_c sin(theta_c)) of refraction_tilted, with the angles (from
-    the interface normal) of the chords from the band's fixed ends to the point where the
-    ensemble's D = 1/2 line crosses the interface."""
-    A, B = np.array(scene.band_start), np.array(scene.band_end)
-    P = np.array(crossing_on_segment(ds, (0.0, 10.0), (45.0, 30.0)))
-    t = np.array([45.0, 20.0]) / np.hypot(45.0, 20.0)
-    nrm = np.array([-t[1], t[0]])
-    tg = np.arccos(abs((P - A) @ nrm) / np.linalg.norm(P - A))
-    tc = np.arccos(abs((B - P) @ nrm) / np.linalg.norm(B - P))
-    return scene.material("glass").mu * np.sin(tg) / (scene.material("corundum").mu * np.sin(tc))
-
-
 def test_refraction_scene_obeys_snell():
     """refraction_tilted: mu_g sin(theta_g) = mu_c sin(theta_c) for the ensemble's zone.
 
@@ -107,7 +96,8 @@ def test_refraction_scene_obeys_snell():
     says; at scale 2 it is 0.98 +- 0.03 (benchmarks/bench_speed_accuracy.py has scale 1).
     The CI tolerance at scale 4 is therefore 15 %; the 5 % bar holds at scale <= 2."""
     s = load_scene("refraction_tilted")
-    ratios = [snell_ratio(s, run(s, 150, seed=10 + k, scale=4.0, progress=False).field) for k in range(8)]
+    ratios = [snell_ratio(s, run(s, 150, seed=10 + k, scale=4.0, progress=False).field, INTERFACE)[0]
+              for k in range(8)]
     assert np.mean(ratios) == pytest.approx(1.0, abs=0.15), ratios
 
 

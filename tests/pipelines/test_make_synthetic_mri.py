@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from granmri.fields import load_field, make_field, save_field
-from granmri.io import read_scan, read_series
+from granmri.io import read_series
 from granmri.profiles import erf_step
 
 ROOT = Path(__file__).resolve().parents[2]

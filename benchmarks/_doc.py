@@ -1,0 +1,34 @@
+"""Shared by the benchmarks that write their printout into a section of docs/*.md."""
+
+from __future__ import annotations
+
+import builtins
+from pathlib import Path
+
+from granmri.fields import atomic_write
+
+
+def recorder(lines):
+    """A ``print`` that also appends each printed line to ``lines``."""
+
+    def _print(*a, **k):
+        lines.append(" ".join(str(x) for x in a))
+        builtins.print(*a, **k)
+
+    return _print
+
+
+def write_doc_section(path, title, lines):
+    """Replace (or append) the section ``## title`` of the markdown file ``path`` with
+    ``lines`` (atomic write)."""
+    path = Path(path)
+    text = path.read_text() if path.exists() else ""
+    head = f"## {title}"
+    body = head + "\n\n" + "\n".join(f"    {ln}" for ln in lines) + "\n"
+    if head in text:
+        a = text.index(head)
+        b = text.find("\n## ", a + len(head))
+        text = text[:a] + body + ("" if b < 0 else "\n" + text[b + 1:])   # keep the blank line before the next section
+    else:
+        text = text.rstrip("\n") + "\n\n" + body
+    atomic_write(path, lambda tmp: Path(tmp).write_text(text))
