@@ -1,7 +1,8 @@
 """Numba kernels of the weakest band: an exact bucket shortest-path search (Dial's
 circular buckets as LIFO stacks with lazy deletion, label-correcting inside a bucket,
 multi-target early stop, bond weights of the realization computed in one sequential
-pass first, software prefetch of the next nodes; faster than binary, 4-ary, lazy and
+pass first, software prefetch of the next nodes, flat unsigned indexing of the
+stacks and the adjacency so that no index needs a negative-index check; faster than binary, 4-ary, lazy and
 radix heaps, doubly linked buckets and bidirectional search on these meshes, see
 benchmarks/bench_band.py), the counter-based random numbers R of a realization, and the
 batch kernel that runs many realizations in parallel (nogil, one work set per thread)
@@ -119,11 +120,14 @@ def _stack_search(indptr, indices, edge_of, w, source, is_target, delta, nbucket
     if is_target[source]:
         return source
     cap = stack.shape[1]
+    flat = stack.reshape(-1)    # flat, unsigned indexing: no negative-index wraparound in the loops
+    ucap = np.uint64(cap)
+    uptr = indptr.view(np.uint64)
     for b in range(nbuckets):
         sizes[b] = 0
     inv = 1.0 / delta
     mask = nbuckets - 1
-    stack[0, 0] = np.uint32(source)
+    flat[0] = np.uint32(source)
     sizes[0] = 1
     bk[source] = 0
     maxb = 0         # the highest bucket ever filled
@@ -135,17 +139,18 @@ def _stack_search(indptr, indices, edge_of, w, source, is_target, delta, nbucket
         if cur >= 2147483647:
             return -2
         slot = cur & mask
+        row = np.uint64(slot) * ucap
         while sizes[slot] > 0:
             k0 = sizes[slot] - 1
-            u = stack[slot, k0]
+            u = flat[row + np.uint64(k0)]
             sizes[slot] = k0
             if k0 >= 1:      # the next entries are (usually) the next nodes to scan
-                n1 = stack[slot, k0 - 1]
+                n1 = flat[row + np.uint64(k0 - 1)]
                 j1 = indptr[n1]
                 _prefetch(indices, j1)
                 _prefetch(edge_of, j1)
                 if k0 >= 2:
-                    n2 = stack[slot, k0 - 2]
+                    n2 = flat[row + np.uint64(k0 - 2)]
                     _prefetch(indptr, n2)
                     _prefetch(dist, n2)
                     _prefetch(bk, n2)
@@ -156,7 +161,7 @@ def _stack_search(indptr, indices, edge_of, w, source, is_target, delta, nbucket
             if scans > max_scans:
                 return -2
             du = dist[u]
-            for j in range(indptr[u], indptr[u + 1]):
+            for j in range(uptr[u], uptr[u + 1]):
                 v = indices[j]
                 nd = du + w[edge_of[j]]
                 if nd < dist[v]:
@@ -176,7 +181,7 @@ def _stack_search(indptr, indices, edge_of, w, source, is_target, delta, nbucket
                         k = sizes[s]
                         if k == cap:
                             return -4
-                        stack[s, k] = v
+                        flat[np.uint64(s) * ucap + np.uint64(k)] = v
                         sizes[s] = k + 1
         if best < (cur + 1) * delta:
             return bt
