@@ -66,7 +66,6 @@ def main(argv=None):
     # work arrays of the kernel, allocated once as the ensemble driver does
     dist = np.empty(n)
     pred = np.empty(n, dtype=np.int32)
-    bk = np.empty(n, dtype=np.int32)
     w_work = np.empty(E)
     path = np.empty(n, dtype=np.int32)
     weakest_band(mesh, realization_R(mesh, 0, 0))          # compile / load the cache
@@ -87,6 +86,7 @@ def main(argv=None):
         delta, nb = bucket_parameters(wR)
         stack = np.empty((nb, K.stack_capacity(n)), dtype=np.uint32)
         sizes = np.empty(nb, dtype=np.int64)
+        bk = np.empty(n, dtype=K.slot_dtype(nb))
         t = time.perf_counter()
         t1 = K.bucket_dijkstra(mesh.indptr, mesh.indices, mesh.edge_of, mesh.entry_strength, mesh.base_strength,
                                R, np.uint64(0), False, src, is_t, delta, nb, dist, pred, bk, w_work, stack, sizes)
@@ -98,10 +98,11 @@ def main(argv=None):
         delta2, nb2 = bucket_parameters(mesh.entry_strength)
         stack2 = np.empty((2 * nb2, K.stack_capacity(n)), dtype=np.uint32)
         sizes2 = np.empty(2 * nb2, dtype=np.int64)
+        bk2 = np.empty(n, dtype=K.slot_dtype(2 * nb2))
         t = time.perf_counter()
         t2 = K.bucket_dijkstra(mesh.indptr, mesh.indices, mesh.edge_of, mesh.entry_strength, mesh.base_strength,
                                R, realization_key(7, i), True, src, is_t, 0.5 * delta2, 2 * nb2,
-                               dist, pred, bk, w_work, stack2, sizes2)
+                               dist, pred, bk2, w_work, stack2, sizes2)
         K.walk_path(pred, t2, path)
         assert t2 >= 0, f"kernel returned {t2} (-4: bucket stacks too small)"
         t_ours_hash.append(time.perf_counter() - t)

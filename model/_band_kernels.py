@@ -104,9 +104,12 @@ def _stack_search(indptr, indices, edge_of, w, source, is_target, delta, nbucket
     LIFO stack with lazy deletion, re-scans inside a bucket; exact: every distance is
     final when its bucket is done).
 
-    ``indices`` and ``edge_of`` are the CSR entries as uint32, ``w`` the weight per bond.
-    Work arrays: dist (float64, n), pred, bk (int32, n: the bucket a node is queued in,
-    -1 none, -3 target), stack (uint32, (nbuckets, cap)), sizes (int64, nbuckets).
+    ``indptr`` (int32), ``indices`` and ``edge_of`` (uint32) are the CSR adjacency, ``w``
+    the weight per bond.  Work arrays: dist (float64, n), pred (int32, n), bk (n, int16
+    if nbuckets <= 2**15 else int32, see :func:`slot_dtype`: the slot of the circular
+    bucket a node is queued in, -1 none, -3 target; a slot names one bucket, because
+    every queued node lies in the nbuckets buckets from the current one on), stack
+    (uint32, (nbuckets, cap)), sizes (int64, nbuckets).
     ``nbuckets`` must be a power of two above max(w)/delta + 1.  Returns the target
     reached, -1 if none is reachable, -2 if more than ``max_scans`` node scans were
     needed (weights far below ``delta``), or -4 if a bucket held more than cap entries.
@@ -122,7 +125,7 @@ def _stack_search(indptr, indices, edge_of, w, source, is_target, delta, nbucket
     cap = stack.shape[1]
     flat = stack.reshape(-1)    # flat, unsigned indexing: no negative-index wraparound in the loops
     ucap = np.uint64(cap)
-    uptr = indptr.view(np.uint64)
+    uptr = indptr.view(np.uint32)
     for b in range(nbuckets):
         sizes[b] = 0
     inv = 1.0 / delta
@@ -154,7 +157,7 @@ def _stack_search(indptr, indices, edge_of, w, source, is_target, delta, nbucket
                     _prefetch(indptr, n2)
                     _prefetch(dist, n2)
                     _prefetch(bk, n2)
-            if bk[u] != cur:
+            if bk[u] != slot:
                 continue     # stale: the node moved to a lower bucket, or was scanned
             bk[u] = -1
             scans += 1
@@ -174,10 +177,10 @@ def _stack_search(indptr, indices, edge_of, w, source, is_target, delta, nbucket
                             bt = v
                         continue   # a target is never expanded
                     nb_ = int(nd * inv)
-                    if nb_ != b:
+                    s = nb_ & mask
+                    if s != b:
                         maxb = max(maxb, nb_)
-                        bk[v] = nb_
-                        s = nb_ & mask
+                        bk[v] = s
                         k = sizes[s]
                         if k == cap:
                             return -4
@@ -224,14 +227,17 @@ def bucket_dijkstra(indptr, indices, edge_of, wbase, base_e, R, key, use_hash, s
     (fastest on these meshes); if it needs more than 3 n + 1000 node scans (a weight
     distribution with very many weights far below the bucket width) it falls back to
     :func:`_two_level` (every node scanned once; per-entry base strengths ``wbase``).
-    ``indices``, ``edge_of``: the CSR entries (int32); ``base_e`` the base strength
-    per bond; work arrays dist (float64, n), pred, bk (int32, n), stack (uint32,
-    (nbuckets, cap)), sizes (int64, nbuckets).  Returns the target reached, -1 if none
-    is reachable, or -4 if ``stack`` is too small (enlarge cap and call again).
+    ``indptr``, ``indices``, ``edge_of``: the CSR adjacency (int32); ``base_e`` the base
+    strength per bond; work arrays dist (float64, n), pred (int32, n), bk (n, of
+    :func:`slot_dtype` (nbuckets) or int32), stack (uint32, (nbuckets, cap)), sizes
+    (int64, nbuckets).  Returns the target reached, -1 if none is reachable, or -4 if
+    ``stack`` is too small (enlarge cap and call again).
     """
     n = dist.shape[0]
     if w.shape[0] != base_e.shape[0] or (not use_hash and R.shape[0] != base_e.shape[0]):
         raise ValueError("bucket_dijkstra: w (and R) must have one entry per bond, like base_e")
+    if bk.itemsize == 2 and nbuckets > 32768:
+        raise ValueError("bucket_dijkstra: more than 2**15 buckets need an int32 bk array")
     edge_weights(base_e, R, key, use_hash, w)
     t = _stack_search(indptr, indices.view(np.uint32), edge_of.view(np.uint32), w, source, is_target,
                       delta, nbuckets, dist, pred, bk, stack, sizes, 3 * n + 1000)
@@ -241,6 +247,13 @@ def bucket_dijkstra(indptr, indices, edge_of, wbase, base_e, R, key, use_hash, s
     return _two_level(indptr, indices, edge_of, wbase, R, key, use_hash, source, is_target,
                       delta, nbuckets, dist, pred, np.empty(n, dtype=np.int32), np.empty(n, dtype=np.int32),
                       bk, np.empty(nbuckets, dtype=np.int32), np.empty(m + 1), np.empty(m + 1, dtype=np.int32))
+
+
+def slot_dtype(nbuckets):
+    """The dtype of the kernel's bucket-slot array ``bk`` for ``nbuckets`` circular
+    buckets: int16 up to 2**15 buckets (half the bytes of int32 in the search's working
+    set), else int32."""
+    return np.dtype(np.int16) if nbuckets <= 32768 else np.dtype(np.int32)
 
 
 @njit(cache=True)
@@ -506,9 +519,9 @@ def mark_band(py, pz, m, gy, ny, gz, nz, stamp, tag, acc):
 
 
 @njit(cache=True)
-def _run_chunk(c, points, indptr, indices, edge_of, wbase, source, is_target, delta, nbuckets,
-               keys, tags, corners_y, corners_z, gy, ny, gz, nz, nchunks,
-               D_acc, B_acc, strength, zmax, yend, zend, length, npath):
+def _run_chunk_with(bk, c, points, indptr, indices, edge_of, wbase, source, is_target, delta, nbuckets,
+                    keys, tags, corners_y, corners_z, gy, ny, gz, nz, nchunks,
+                    D_acc, B_acc, strength, zmax, yend, zend, length, npath):
     n = points.shape[0]
     nr = keys.shape[0]
     nc = corners_y.shape[0]
@@ -521,7 +534,6 @@ def _run_chunk(c, points, indptr, indices, edge_of, wbase, source, is_target, de
     w = np.empty(E)
     dist = np.empty(n)
     pred = np.empty(n, dtype=np.int32)
-    bk = np.empty(n, dtype=np.int32)
     cap = stack_capacity(n)
     stack = np.empty((nbuckets, cap), dtype=np.uint32)
     sizes = np.empty(nbuckets, dtype=np.int64)
@@ -569,6 +581,25 @@ def _run_chunk(c, points, indptr, indices, edge_of, wbase, source, is_target, de
             py[m + i] = corners_y[i]
             pz[m + i] = corners_z[i]
         fill_polygon(py, pz, m + nc, gy, ny, gz, nz, flip, D_acc[c])
+
+
+@njit(cache=True)
+def _run_chunk(c, points, indptr, indices, edge_of, wbase, source, is_target, delta, nbuckets,
+               keys, tags, corners_y, corners_z, gy, ny, gz, nz, nchunks,
+               D_acc, B_acc, strength, zmax, yend, zend, length, npath):
+    """Realizations of chunk ``c`` of :func:`run_batch` (the bucket-slot array ``bk`` as
+    int16 when the buckets allow it, see :func:`slot_dtype`)."""
+    n = points.shape[0]
+    if nbuckets <= 32768:
+        bk = np.empty(n, dtype=np.int16)
+        _run_chunk_with(bk, c, points, indptr, indices, edge_of, wbase, source, is_target, delta, nbuckets,
+                        keys, tags, corners_y, corners_z, gy, ny, gz, nz, nchunks,
+                        D_acc, B_acc, strength, zmax, yend, zend, length, npath)
+    else:
+        bk32 = np.empty(n, dtype=np.int32)
+        _run_chunk_with(bk32, c, points, indptr, indices, edge_of, wbase, source, is_target, delta, nbuckets,
+                        keys, tags, corners_y, corners_z, gy, ny, gz, nz, nchunks,
+                        D_acc, B_acc, strength, zmax, yend, zend, length, npath)
 
 
 @njit(cache=True)

@@ -119,9 +119,9 @@ def weakest_band(mesh, R) -> Band:
     n = mesh.n_nodes
     dist = np.empty(n)
     pred = np.empty(n, dtype=np.int32)
-    bk = np.empty(n, dtype=np.int32)
     w = np.empty(mesh.n_edges)
     delta, nb = bucket_parameters(mesh.entry_strength * R[mesh.edge_of])
+    bk = np.empty(n, dtype=K.slot_dtype(nb))
     sizes = np.empty(nb, dtype=np.int64)
     src = int(mesh.sources[0])
     cap = K.stack_capacity(n)

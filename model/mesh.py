@@ -402,8 +402,9 @@ def _pressure_integral(scene, a, b, gauss=5):
 
 
 def _csr(n, edges, use):
-    """Symmetric CSR adjacency of the bonds ``edges[use]``; returns indptr (int64),
-    indices (int32) and edge_of (int32, the bond of each entry)."""
+    """Symmetric CSR adjacency of the bonds ``edges[use]``; returns indptr, indices and
+    edge_of (the bond of each entry), all int32 (4 bytes a node less than int64 in the
+    kernel's working set)."""
     eid = np.nonzero(use)[0].astype(np.int32)
     u = edges[eid, 0]
     v = edges[eid, 1]
@@ -412,6 +413,8 @@ def _csr(n, edges, use):
     ed = np.concatenate([eid, eid])
     order = np.argsort(src, kind="stable")
     counts = np.bincount(src, minlength=n)
-    indptr = np.zeros(n + 1, dtype=np.int64)
+    if 2 * len(eid) >= 2**31:
+        raise ValueError(f"mesh too large for int32 adjacency ({2 * len(eid)} entries)")
+    indptr = np.zeros(n + 1, dtype=np.int32)
     np.cumsum(counts, out=indptr[1:])
     return indptr, dst[order].astype(np.int32), ed[order].astype(np.int32)

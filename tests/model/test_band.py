@@ -162,3 +162,43 @@ def test_both_bucket_kernels_equal_scipy(k, meshes):
     t = K._two_level(*args, hk, hn)
     assert arrs["dist"][t] == pytest.approx(ref, rel=1e-9)
     assert weakest_band(mesh, R).strength == pytest.approx(ref, rel=1e-9)
+
+
+@pytest.mark.parametrize("name", ["closed_h10", "open_y066"])
+def test_int16_and_int32_bucket_slots_agree(name, meshes):
+    """The search stores bucket slots, int16 when the buckets allow it: the same
+    target, strength and predecessors as with int32 slots, and both equal scipy."""
+    from model import _band_kernels as K
+    from model.band import bucket_parameters
+
+    m = meshes[name]
+    assert m.indptr.dtype == np.int32
+    R = np.random.default_rng(9).uniform(size=m.n_edges)
+    delta, nb = bucket_parameters(m.entry_strength * R[m.edge_of])
+    assert K.slot_dtype(nb) == np.int16 and K.slot_dtype(32769) == np.int32
+    out = []
+    for dt in (np.int16, np.int32):
+        n = m.n_nodes
+        dist, pred = np.empty(n), np.empty(n, dtype=np.int32)
+        is_t = np.zeros(n, dtype=np.bool_)
+        is_t[m.targets] = True
+        t = K.bucket_dijkstra(m.indptr, m.indices, m.edge_of, m.entry_strength, m.base_strength, R, np.uint64(0),
+                              False, int(m.sources[0]), is_t, delta, nb, dist, pred, np.empty(n, dtype=dt),
+                              np.empty(m.n_edges), np.empty((nb, K.stack_capacity(n)), dtype=np.uint32),
+                              np.empty(nb, dtype=np.int64))
+        out.append((t, dist[t], pred.copy()))
+    assert out[0][0] == out[1][0] and out[0][1] == out[1][1]
+    np.testing.assert_array_equal(out[0][2][np.isfinite(dist)], out[1][2][np.isfinite(dist)])
+    assert out[0][1] == pytest.approx(scipy_band(m, R)[0], rel=1e-9)
+
+
+def test_int16_slots_refused_beyond_2_15_buckets(meshes):
+    from model import _band_kernels as K
+
+    m = meshes["closed_h10"]
+    n, nb = m.n_nodes, 1 << 16
+    with pytest.raises(ValueError, match="int32 bk"):
+        K.bucket_dijkstra(m.indptr, m.indices, m.edge_of, m.entry_strength, m.base_strength, np.empty(0),
+                          np.uint64(1), True, int(m.sources[0]), np.zeros(n, dtype=np.bool_), 1.0, nb,
+                          np.empty(n), np.empty(n, dtype=np.int32), np.empty(n, dtype=np.int16),
+                          np.empty(m.n_edges), np.empty((nb, 8), dtype=np.uint32), np.empty(nb, dtype=np.int64))
