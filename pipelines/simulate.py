@@ -63,7 +63,7 @@ def run_ensemble(scene, args, out: Path):
             from distributed import Client
 
             client = Client(args.scheduler, timeout="10s")
-        except OSError as exc:
+        except (OSError, ValueError, TypeError) as exc:   # unreachable, or not an address
             raise InputError(f"--scheduler {args.scheduler}: cannot connect ({exc})") from None
     try:
         line = ensemble_report(scene, out, args.n, seed=args.seed, mesh_policy=args.mesh_policy,

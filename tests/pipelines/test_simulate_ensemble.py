@@ -65,3 +65,68 @@ def test_bad_arguments_one_line(tmp_path, args, word):
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and word in lines[0], r.stderr
+
+
+def _free_port():
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_separate_scheduler_process(tmp_path):
+    """--scheduler ADDRESS: a dask scheduler and a worker in processes of their own (as on
+    a cluster); the worker builds its meshes from the seed, and the field equals the one
+    of a local run bit for bit."""
+    pytest.importorskip("distributed")
+    import os
+    import time
+
+    port = _free_port()
+    addr = f"tcp://127.0.0.1:{port}"
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(ROOT / ".numba_cache"), PYTHONPATH=str(ROOT))
+    procs = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+                               "--port", str(port), "--no-dashboard"], env=env, cwd=tmp_path,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        procs.append(subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", addr, "--nworkers", "1",
+                                       "--nthreads", "1", "--no-dashboard", "--local-directory", str(tmp_path)],
+                                      env=env, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        from distributed import Client
+
+        deadline = time.time() + 60
+        while True:   # wait for the worker to join
+            try:
+                with Client(addr, timeout="5s") as c:
+                    if c.scheduler_info()["workers"]:
+                        break
+            except OSError:
+                pass
+            assert time.time() < deadline, "dask worker did not join the scheduler within 60 s"
+            time.sleep(0.5)
+        r = run("open_y066", "--method", "ensemble", "-n", "24", "--scale", "4", "--seed", "5",
+                "--mesh-policy", "pool:2", "--scheduler", addr, "-o", tmp_path / "dask")
+        assert r.returncode == 0, r.stderr
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            p.wait(timeout=30)
+    local = run("open_y066", "--method", "ensemble", "-n", "24", "--scale", "4", "--seed", "5",
+                "--mesh-policy", "pool:2", "--workers", "1", "-o", tmp_path / "local")
+    assert local.returncode == 0, local.stderr
+    a = load_field(tmp_path / "dask" / "field.nc")
+    b = load_field(tmp_path / "local" / "field.nc")
+    for v in ("D", "D_sem", "count", "band_density"):
+        np.testing.assert_array_equal(a[v].values, b[v].values)
+
+
+@pytest.mark.parametrize("addr", ["unreachable", "nonsense://x", "localhost:notaport"])
+def test_bad_scheduler_one_line(tmp_path, addr):
+    if addr == "unreachable":   # nobody listens there: refused until the 10 s timeout
+        addr = f"tcp://127.0.0.1:{_free_port()}"
+    r = run("open_y066", "--method", "ensemble", "-n", "4", "--scale", "4", "--scheduler", addr, "-o", tmp_path)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--scheduler" in lines[0] and "cannot connect" in lines[0], r.stderr
