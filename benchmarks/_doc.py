@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import builtins
+from datetime import datetime, timezone
 from pathlib import Path
 
 from granmri.fields import atomic_write
@@ -20,11 +21,12 @@ def recorder(lines):
 
 def write_doc_section(path, title, lines):
     """Replace (or append) the section ``## title`` of the markdown file ``path`` with
-    ``lines`` (atomic write)."""
+    ``lines``, headed by the time they were written (atomic write)."""
     path = Path(path)
     text = path.read_text() if path.exists() else ""
     head = f"## {title}"
-    body = head + "\n\n" + "\n".join(f"    {ln}" for ln in lines) + "\n"
+    when = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    body = head + f"\n\nWritten {when}.\n\n" + "\n".join(f"    {ln}" for ln in lines) + "\n"
     if head in text:
         a = text.index(head)
         b = text.find("\n## ", a + len(head))
