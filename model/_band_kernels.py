@@ -3,14 +3,17 @@ circular buckets as LIFO stacks with lazy deletion, label-correcting inside a bu
 multi-target early stop, bond weights of the realization computed in one sequential
 pass first, software prefetch of the next nodes, flat unsigned indexing of the stacks
 and the adjacency so that no index needs a negative-index check, int32 CSR offsets and
-int16 bucket slots to keep the randomly accessed working set small; faster than
+int16 bucket slots to keep the randomly accessed working set small), the counter-based
+random numbers R of a realization, and the batch kernel that runs many realizations in
+parallel (nogil, one work set per thread) and rasterizes each band.  Plain arrays and
+scalars only; tested against ``scipy.sparse.csgraph.dijkstra`` and pure-numpy
+rasterization in tests/model; benchmarks/bench_band.py times the search against scipy.
+
+On the paper-resolution meshes this search was measured as fast as or faster than
 binary, 4-ary, lazy and radix heaps, doubly linked buckets, bidirectional search,
-branch-free relaxation, batched prefetching, packed or delta-coded adjacency and
-column or distance node orders on these meshes, see benchmarks/bench_band.py), the
-counter-based random numbers R of a realization, and the batch kernel that runs many
-realizations in parallel (nogil, one work set per thread) and rasterizes each band.
-Plain arrays and scalars only; tested against ``scipy.sparse.csgraph.dijkstra`` and
-pure-numpy rasterization in tests/model.
+branch-free relaxation, two-phase (bit-mask) relaxation, batched prefetching, packed,
+interleaved or delta-coded adjacency and column or distance node orders (one-off
+experiments; their figures are in the closing notes of the simulator's issue).
 """
 
 from __future__ import annotations
