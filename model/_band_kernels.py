@@ -81,16 +81,6 @@ def _prefetch(typingctx, arr, idx):
 
 
 @njit(cache=True)
-def edge_base(edge_of, wbase, n_edges):
-    """Base strength per bond (length ``n_edges``) from the per-entry copy ``wbase``
-    (bonds outside the adjacency get inf)."""
-    out = np.full(n_edges, np.inf)
-    for j in range(edge_of.shape[0]):
-        out[edge_of[j]] = wbase[j]
-    return out
-
-
-@njit(cache=True)
 def edge_weights(base_e, R, key, use_hash, w):
     """Bond weights of one realization into ``w``: ``base_e[e] * R[e]`` (``use_hash``
     False) or ``base_e[e] * u01(key, e)``."""
@@ -196,31 +186,6 @@ def _stack_search(indptr, indices, edge_of, w, source, is_target, delta, nbucket
             return bt
         cur += 1
     return bt
-
-
-@njit(cache=True)
-def _label_correcting(indptr, indices, edge_of, wbase, R, key, use_hash, source, is_target,
-                      delta, nbuckets, dist, pred, bnext, bprev, bslot, heads, max_scans):
-    """:func:`_stack_search` with bond weight ``wbase[j] * R[edge_of[j]]`` (``use_hash``
-    False) or ``wbase[j] * u01(key, edge_of[j])`` per CSR entry j (allocates its work
-    arrays; ``bnext``, ``bprev``, ``heads`` unused, ``bslot`` is the bucket array).
-    Returns the target reached, -1 if none is reachable, or -2 if more than
-    ``max_scans`` node scans were needed."""
-    n_edges = 0
-    for j in range(edge_of.shape[0]):
-        if edge_of[j] + 1 > n_edges:
-            n_edges = edge_of[j] + 1
-    w = np.empty(n_edges)
-    edge_weights(edge_base(edge_of, wbase, n_edges), R, key, use_hash, w)
-    cap = 1024
-    while True:
-        stack = np.empty((nbuckets, cap), dtype=np.uint32)
-        sizes = np.empty(nbuckets, dtype=np.int64)
-        t = _stack_search(indptr, indices.view(np.uint32), edge_of.view(np.uint32), w, source,
-                          is_target, delta, nbuckets, dist, pred, bslot, stack, sizes, max_scans)
-        if t != -4:
-            return t
-        cap *= 4
 
 
 @njit(cache=True)
@@ -525,19 +490,16 @@ def mark_band(py, pz, m, gy, ny, gz, nz, stamp, tag, acc):
 
 
 @njit(cache=True)
-def _run_chunk_with(bk, c, points, indptr, indices, edge_of, wbase, source, is_target, delta, nbuckets,
-                    keys, tags, corners_y, corners_z, gy, ny, gz, nz, nchunks,
-                    D_acc, B_acc, strength, zmax, yend, zend, length, npath):
+def _run_chunk(c, points, indptr, indices, edge_of, wbase, base_e, source, is_target, delta, nbuckets, bk,
+               keys, tags, corners_y, corners_z, gy, ny, gz, nz, nchunks,
+               D_acc, B_acc, strength, zmax, yend, zend, length, npath):
+    """Realizations of chunk ``c`` of :func:`run_batch` (``bk``: this chunk's bucket-slot
+    work array)."""
     n = points.shape[0]
     nr = keys.shape[0]
     nc = corners_y.shape[0]
-    dummyR = np.empty(0)
-    E = 0
-    for j in range(edge_of.shape[0]):
-        if edge_of[j] + 1 > E:
-            E = edge_of[j] + 1
-    base_e = edge_base(edge_of, wbase, E)
-    w = np.empty(E)
+    noR = np.empty(0)       # R comes from the counter-based generator
+    w = np.empty(base_e.shape[0])
     dist = np.empty(n)
     pred = np.empty(n, dtype=np.int32)
     cap = stack_capacity(n)
@@ -552,7 +514,7 @@ def _run_chunk_with(bk, c, points, indptr, indices, edge_of, wbase, source, is_t
     hi = ((c + 1) * nr) // nchunks
     for r in range(lo, hi):
         while True:
-            t = bucket_dijkstra(indptr, indices, edge_of, wbase, base_e, dummyR, keys[r], True, source,
+            t = bucket_dijkstra(indptr, indices, edge_of, wbase, base_e, noR, keys[r], True, source,
                                 is_target, delta, nbuckets, dist, pred, bk, w, stack, sizes)
             if t != -4:
                 break
@@ -590,25 +552,6 @@ def _run_chunk_with(bk, c, points, indptr, indices, edge_of, wbase, source, is_t
 
 
 @njit(cache=True)
-def _run_chunk(c, points, indptr, indices, edge_of, wbase, source, is_target, delta, nbuckets,
-               keys, tags, corners_y, corners_z, gy, ny, gz, nz, nchunks,
-               D_acc, B_acc, strength, zmax, yend, zend, length, npath):
-    """Realizations of chunk ``c`` of :func:`run_batch` (the bucket-slot array ``bk`` as
-    int16 when the buckets allow it, see :func:`slot_dtype`)."""
-    n = points.shape[0]
-    if nbuckets <= 32768:
-        bk = np.empty(n, dtype=np.int16)
-        _run_chunk_with(bk, c, points, indptr, indices, edge_of, wbase, source, is_target, delta, nbuckets,
-                        keys, tags, corners_y, corners_z, gy, ny, gz, nz, nchunks,
-                        D_acc, B_acc, strength, zmax, yend, zend, length, npath)
-    else:
-        bk32 = np.empty(n, dtype=np.int32)
-        _run_chunk_with(bk32, c, points, indptr, indices, edge_of, wbase, source, is_target, delta, nbuckets,
-                        keys, tags, corners_y, corners_z, gy, ny, gz, nz, nchunks,
-                        D_acc, B_acc, strength, zmax, yend, zend, length, npath)
-
-
-@njit(cache=True)
 def _outputs(nr, nz, ny, nchunks):
     D_acc = np.zeros((nchunks, nz, ny), dtype=np.int64)
     B_acc = np.zeros((nchunks, nz, ny), dtype=np.int64)
@@ -618,13 +561,15 @@ def _outputs(nr, nz, ny, nchunks):
 
 
 @njit(cache=True, parallel=True)
-def run_batch(points, indptr, indices, edge_of, wbase, source, is_target, delta, nbuckets,
+def run_batch(points, indptr, indices, edge_of, wbase, base_e, source, is_target, delta, nbuckets, bk,
               keys, tags, corners_y, corners_z, gy, ny, gz, nz, nchunks):
     """Weakest bands of the realizations with ``keys`` (one uint64 each; ``tags``: their
     unique int64 indices) in ``nchunks`` parallel chunks (one work set per chunk), each
     band rasterized on the (nz, ny) grid of cells gz x gy mm.
 
-    ``corners_*`` are the boundary corners walked from the band's end back to its start
+    ``wbase`` and ``base_e`` are the mesh's base strengths per CSR entry and per bond,
+    ``bk`` the (nchunks, n) work array of bucket slots (dtype :func:`slot_dtype`
+    (nbuckets)).  ``corners_*`` are the boundary corners walked from the band's end back to its start
     around the moving part.  Returns ``D_acc`` and ``B_acc`` ((nchunks, nz, ny) int64
     counts of "inside the moving part" and "crossed by the band"), ``stats`` (5, nr):
     strength, z_max, y_end, z_end and length (mm) of each band, and ``npath`` (number of
@@ -633,20 +578,20 @@ def run_batch(points, indptr, indices, edge_of, wbase, source, is_target, delta,
     nr = keys.shape[0]
     D_acc, B_acc, stats, npath = _outputs(nr, nz, ny, nchunks)
     for c in prange(nchunks):
-        _run_chunk(c, points, indptr, indices, edge_of, wbase, source, is_target, delta, nbuckets,
+        _run_chunk(c, points, indptr, indices, edge_of, wbase, base_e, source, is_target, delta, nbuckets, bk[c],
                    keys, tags, corners_y, corners_z, gy, ny, gz, nz, nchunks,
                    D_acc, B_acc, stats[0], stats[1], stats[2], stats[3], stats[4], npath)
     return D_acc, B_acc, stats, npath
 
 
 @njit(cache=True)
-def run_batch_serial(points, indptr, indices, edge_of, wbase, source, is_target, delta, nbuckets,
+def run_batch_serial(points, indptr, indices, edge_of, wbase, base_e, source, is_target, delta, nbuckets, bk,
                      keys, tags, corners_y, corners_z, gy, ny, gz, nz, nchunks):
     """:func:`run_batch` on the calling thread only (for dask workers and workers=1)."""
     nr = keys.shape[0]
     D_acc, B_acc, stats, npath = _outputs(nr, nz, ny, nchunks)
     for c in range(nchunks):
-        _run_chunk(c, points, indptr, indices, edge_of, wbase, source, is_target, delta, nbuckets,
+        _run_chunk(c, points, indptr, indices, edge_of, wbase, base_e, source, is_target, delta, nbuckets, bk[c],
                    keys, tags, corners_y, corners_z, gy, ny, gz, nz, nchunks,
                    D_acc, B_acc, stats[0], stats[1], stats[2], stats[3], stats[4], npath)
     return D_acc, B_acc, stats, npath

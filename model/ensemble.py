@@ -172,8 +172,9 @@ def _run_on(prep, keys, tags, corners, grid_cells, nchunks, serial):
     m = prep.mesh
     gy, ny, gz, nz = grid_cells
     fn = K.run_batch_serial if serial else K.run_batch
-    D_acc, B_acc, stats, npath = fn(m.points, m.indptr, m.indices, m.edge_of, m.entry_strength,
-                                    int(m.sources[0]), prep.is_target, prep.delta, prep.nbuckets,
+    bk = np.empty((nchunks, m.n_nodes), dtype=K.slot_dtype(prep.nbuckets))
+    D_acc, B_acc, stats, npath = fn(m.points, m.indptr, m.indices, m.edge_of, m.entry_strength, m.base_strength,
+                                    int(m.sources[0]), prep.is_target, prep.delta, prep.nbuckets, bk,
                                     keys, tags, corners[0], corners[1], gy, ny, gz, nz, nchunks)
     return D_acc.sum(axis=0), B_acc.sum(axis=0), stats, npath
 

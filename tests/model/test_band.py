@@ -152,7 +152,16 @@ def test_both_bucket_kernels_equal_scipy(k, meshes):
         R = R * np.where(np.random.default_rng(k).random(mesh.n_edges) < 0.9, 1e-9, 1.0)
     ref, _ = scipy_band(mesh, R)
     args, arrs = _work(mesh, R)
-    t = K._label_correcting(*args, 3 * mesh.n_nodes + 1000)
+    delta, nb = args[9], args[10]
+    cap = 1024
+    while True:   # the stack search on the weights base * R, as bucket_dijkstra runs it
+        t = K._stack_search(mesh.indptr, mesh.indices.view(np.uint32), mesh.edge_of.view(np.uint32),
+                            mesh.base_strength * R, int(mesh.sources[0]), args[8], delta, nb, arrs["dist"],
+                            arrs["pred"], arrs["bs"], np.empty((nb, cap), dtype=np.uint32),
+                            np.empty(nb, dtype=np.int64), 3 * mesh.n_nodes + 1000)
+        if t != -4:
+            break
+        cap *= 4
     if k < 3:
         assert arrs["dist"][t] == pytest.approx(ref, rel=1e-9)
     else:   # re-scans explode: the kernel gives up (-2) and the caller falls back
