@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from granmri.fields import atomic_write, field_rms_difference, plot_field, scene_dict
+from granmri.fields import atomic_write, field_rms_difference, on_grid, plot_field, scene_dict
 from granmri.profiles import plot_profiles, zone_table
 from granmri.report import save_figure, write_json
 
@@ -25,14 +25,6 @@ def profile_axis(ds) -> str:
     """Direction of a field's zone profiles: ``"z"`` (D(z) per column) for a closed cell,
     ``"y"`` (D(y) per height) otherwise, from the field's ``scene`` attribute."""
     return "z" if scene_dict(ds).get("cell") == "closed" else "y"
-
-
-def _on_grid(reference, measured):
-    same = (reference["y"].size == measured["y"].size and reference["z"].size == measured["z"].size
-            and np.allclose(reference["y"], measured["y"]) and np.allclose(reference["z"], measured["z"]))
-    if same:
-        return reference.assign_coords(y=measured["y"], z=measured["z"])
-    return reference.interp(y=measured["y"], z=measured["z"])
 
 
 def compare_fields(measured, reference, *, along=None):
@@ -58,8 +50,8 @@ def compare_fields(measured, reference, *, along=None):
     if along is None:
         along = profile_axis(measured) if scene_dict(measured) else profile_axis(reference)
     other = "z" if along == "y" else "y"
-    rms, n = field_rms_difference(measured, reference)
-    ref_i = _on_grid(reference, measured)
+    ref_i = on_grid(reference, measured)
+    rms, n = field_rms_difference(measured, ref_i)
     diff = (measured["D"] - ref_i["D"]).values
     zm = zone_table(measured, along=along)
     zr = zone_table(ref_i, along=along)
@@ -77,7 +69,7 @@ def compare_fields(measured, reference, *, along=None):
 
 
 def _difference(measured, reference):
-    ref_i = _on_grid(reference, measured)
+    ref_i = on_grid(reference, measured)
     diff = measured.copy()
     diff["D"] = measured["D"] - ref_i["D"]
     vals = diff["D"].values

@@ -28,6 +28,7 @@ __all__ = [
     "load_field",
     "plot_field",
     "field_rms_difference",
+    "on_grid",
 ]
 
 REQUIRED_VARS = ("D", "D_sem", "count")
@@ -258,6 +259,20 @@ def scene_dict(ds) -> dict:
     return json.loads(ds.attrs.get("scene", "{}") or "{}")
 
 
+def on_grid(field, like):
+    """``field`` (a field, or one of its variables) on the (y, z) grid of ``like``.
+
+    Where the two grids agree (to rounding) the values are kept and only relabelled
+    with ``like``'s coordinates; otherwise they are interpolated linearly (NaN outside
+    ``field``'s grid).
+    """
+    same = (field["y"].size == like["y"].size and field["z"].size == like["z"].size
+            and np.allclose(field["y"], like["y"]) and np.allclose(field["z"], like["z"]))
+    if same:
+        return field.assign_coords(y=like["y"], z=like["z"])
+    return field.interp(y=like["y"], z=like["z"])
+
+
 def field_rms_difference(a, b):
     """RMS of ``a.D - b.D`` over cells where both are finite, after interpolating ``b`` onto ``a``.
 
@@ -268,10 +283,7 @@ def field_rms_difference(a, b):
     n : int
         Number of cells compared.
     """
-    same = (a["y"].size == b["y"].size and a["z"].size == b["z"].size
-            and np.allclose(a["y"], b["y"]) and np.allclose(a["z"], b["z"]))
-    bi = b["D"].assign_coords(y=a["y"], z=a["z"]) if same else b["D"].interp(y=a["y"], z=a["z"])
-    diff = (a["D"] - bi).values
+    diff = (a["D"] - on_grid(b["D"], a)).values
     ok = np.isfinite(diff)
     if not ok.any():
         return float("nan"), 0

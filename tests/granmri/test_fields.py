@@ -100,3 +100,19 @@ def test_plot_field_draws_interfaces():
     assert len(ax.collections) >= 2  # the map and the interface contour
     # the colour bar spans D = 0..1
     assert ax.collections[0].get_clim() == (0.0, 1.0)
+
+
+def test_on_grid_relabels_the_same_grid_and_interpolates_another():
+    from granmri.fields import on_grid
+
+    a = small_field()
+    # the same grid up to rounding: values kept, coordinates taken from the target
+    b = a.assign_coords(y=a["y"].values + 1e-12)
+    same = on_grid(b, a)
+    assert np.array_equal(same["D"].values, a["D"].values, equal_nan=True)
+    assert np.array_equal(same["y"].values, a["y"].values)
+    # another grid: linear interpolation (D is linear in y on 20..25), NaN outside
+    like = make_field([21.0, 22.5, 50.0], [5.0, 6.5], np.zeros((2, 3)))
+    got = on_grid(a["D"], like).values
+    np.testing.assert_allclose(got[:, :2], [[0.2, 0.5], [0.2, 0.5]], atol=1e-12)
+    assert np.isnan(got[:, 2]).all()
