@@ -1,22 +1,21 @@
 """pipelines/simulate.py --method ensemble: outputs, resume, bad input."""
 
+import os
+import socket
 import subprocess
 import sys
-from pathlib import Path
+import time
 
 import numpy as np
 import pandas as pd
 import pytest
 
 from granmri.fields import load_field
-
-ROOT = Path(__file__).resolve().parents[2]
-PROG = ROOT / "pipelines" / "simulate.py"
+from tests.pipelines.programs import ROOT, run_program
 
 
 def run(*args):
-    return subprocess.run([sys.executable, str(PROG), *map(str, args)], capture_output=True, text=True,
-                          cwd=ROOT, timeout=300)
+    return run_program("simulate.py", *args)
 
 
 def test_ensemble_outputs_and_resume(tmp_path):
@@ -68,8 +67,6 @@ def test_bad_arguments_one_line(tmp_path, args, word):
 
 
 def _free_port():
-    import socket
-
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
@@ -80,9 +77,6 @@ def test_separate_scheduler_process(tmp_path):
     a cluster); the worker builds its meshes from the seed, and the field equals the one
     of a local run bit for bit."""
     pytest.importorskip("distributed")
-    import os
-    import time
-
     port = _free_port()
     addr = f"tcp://127.0.0.1:{port}"
     env = dict(os.environ, NUMBA_CACHE_DIR=str(ROOT / ".numba_cache"), PYTHONPATH=str(ROOT))

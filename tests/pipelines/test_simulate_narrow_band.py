@@ -1,20 +1,15 @@
 """pipelines/simulate.py --method narrow-band: outputs, summary line, bad input."""
 
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 import pandas as pd
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
-PROG = ROOT / "pipelines" / "simulate.py"
+from tests.pipelines.programs import run_program
 
 
 def run(*args):
-    return subprocess.run([sys.executable, str(PROG), *map(str, args)], capture_output=True, text=True,
-                          cwd=ROOT, timeout=300)
+    return run_program("simulate.py", *args)
 
 
 def test_narrow_band_outputs(tmp_path):
