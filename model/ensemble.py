@@ -587,14 +587,17 @@ def centre_line(ds, along="y"):
     other = "z" if along == "y" else "y"
     D = ds["D"].transpose(other, along).values
     x = ds[along].values
-    out = np.full(D.shape[0], np.nan)
-    for i, row in enumerate(D):
-        above = row >= 0.5
-        if above.all() or not above.any():
-            continue
-        k = int(np.argmax(above != above[0]))
-        out[i] = x[k - 1] + (0.5 - row[k - 1]) / (row[k] - row[k - 1]) * (x[k] - x[k - 1])
-    return out
+    return np.array([_half_crossing(row, x) for row in D])
+
+
+def _half_crossing(d, x):
+    """x where the samples d(x) first cross 1/2 (linear interpolation), NaN if they do
+    not."""
+    above = d >= 0.5
+    if above.all() or not above.any():
+        return np.nan
+    k = int(np.argmax(above != above[0]))
+    return x[k - 1] + (0.5 - d[k - 1]) / (d[k] - d[k - 1]) * (x[k] - x[k - 1])
 
 
 def crossing_on_segment(ds, p0, p1, n=2000):
@@ -611,9 +614,7 @@ def crossing_on_segment(ds, p0, p1, n=2000):
     ok = np.isfinite(d)
     if not ok.any() or above[ok].all() or not above[ok].any():
         return None
-    k = int(np.argmax(above != above[0]))
-    f = (0.5 - d[k - 1]) / (d[k] - d[k - 1])
-    tt = t[k - 1] + f * (t[k] - t[k - 1])
+    tt = _half_crossing(d, t)
     return (float(p0[0] + tt * (p1[0] - p0[0])), float(p0[1] + tt * (p1[1] - p0[1])))
 
 
