@@ -94,11 +94,13 @@ def test_refraction_scene_obeys_snell():
     coarser than the corundum one, and the finite-size excess of the effective friction
     is larger on the coarser mesh, so the zone bends a little less than Snell's law
     says; at scale 2 it is 0.98 +- 0.03 (benchmarks/bench_speed_accuracy.py has scale 1).
-    The CI tolerance at scale 4 is therefore 15 %; the 5 % bar holds at scale <= 2."""
+    The CI tolerance at scale 4 is therefore 15 % below 1 (these seeds: 0.892 +- 0.013);
+    the bias only lowers the ratio, so above 1 no more than 2 standard errors of the mean
+    of 8 (0.03) are allowed.  The 5 % bar holds at scale <= 2."""
     s = load_scene("refraction_tilted")
     ratios = [snell_ratio(s, run(s, 150, seed=10 + k, scale=4.0, progress=False).field, INTERFACE)[0]
               for k in range(8)]
-    assert np.mean(ratios) == pytest.approx(1.0, abs=0.15), ratios
+    assert 0.85 < np.mean(ratios) < 1.03, ratios
 
 
 def test_d_sem_is_honest_for_fresh_meshes():
