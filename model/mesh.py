@@ -267,9 +267,8 @@ def build_mesh(scene, seed, *, scale=1.0, memory_budget=None) -> Mesh:
     special = [np.array(start, float)] + ([np.array(end, float)] if end is not None else [])
     special = np.array(special)
     # drop wall nodes too close to a special point
-    amin_local = a_vals[scene.material_index(np.clip(bnd[:, 0], 1e-9, W - 1e-9),
-                                             np.clip(bnd[:, 1], 1e-9, H - 1e-9))]
-    dmin = np.min(np.hypot(bnd[:, None, 0] - special[None, :, 0], bnd[:, None, 1] - special[None, :, 1]), axis=1)
+    amin_local = _a_inside(scene, a_vals, bnd[:, 0], bnd[:, 1])
+    dmin = _distance_to(bnd, special)
     corner = ((np.isclose(bnd[:, 0], 0) | np.isclose(bnd[:, 0], W))
               & (np.isclose(bnd[:, 1], 0) | np.isclose(bnd[:, 1], H)))
     bnd = bnd[(dmin > 0.3 * amin_local) | (corner & (dmin > 1e-12 * W))]
@@ -282,15 +281,14 @@ def build_mesh(scene, seed, *, scale=1.0, memory_budget=None) -> Mesh:
         if not inward.any():
             continue
         inward /= np.hypot(*inward)
-        a_here = a_vals[scene.material_index(np.clip(p[0], 1e-9, W - 1e-9), np.clip(p[1], 1e-9, H - 1e-9))]
+        a_here = _a_inside(scene, a_vals, p[0], p[1])
         helpers.append(p + 0.3 * float(a_here) * inward)
     if helpers:
         helpers = np.array(helpers)
         for m_ in range(len(pts)):   # clear lattice points closer than the helper
             q = pts[m_]
             if len(q):
-                dd = np.min(np.hypot(q[:, None, 0] - special[None, :, 0], q[:, None, 1] - special[None, :, 1]), axis=1)
-                pts[m_] = q[dd > 0.45 * float(a_vals.min())]
+                pts[m_] = q[_distance_to(q, special) > 0.45 * float(a_vals.min())]
         bnd = np.concatenate([bnd, helpers])
     # unique boundary nodes (corners appear on two sides)
     key = np.round(bnd / (1e-9 * max(W, H))).astype(np.int64)
@@ -342,6 +340,19 @@ def build_mesh(scene, seed, *, scale=1.0, memory_budget=None) -> Mesh:
     seed_val = int(seed) if np.ndim(seed) == 0 else tuple(int(v) for v in seed)
     return Mesh(points, edges, base, indptr, indices, edge_of, base[edge_of], sources, targets, walls,
                 scene.name, seed_val, float(scale))
+
+
+def _a_inside(scene, a_vals, y, z):
+    """Lattice constant of the material at (y, z), the point moved a hair inside the cell
+    (so that a point on a wall gets the material next to it)."""
+    W, H = scene.width, scene.height
+    return a_vals[scene.material_index(np.clip(y, 1e-9, W - 1e-9), np.clip(z, 1e-9, H - 1e-9))]
+
+
+def _distance_to(points, special):
+    """Distance (mm) of each point (n x 2) to the nearest of the ``special`` points."""
+    return np.min(np.hypot(points[:, None, 0] - special[None, :, 0], points[:, None, 1] - special[None, :, 1]),
+                  axis=1)
 
 
 def _delaunay(points, name):
