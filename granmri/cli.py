@@ -7,14 +7,23 @@ stderr and exits with status 2; no traceback reaches the user.
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 
-__all__ = ["InputError", "run_cli"]
+__all__ = ["InputError", "run_cli", "require_positive"]
 
 
 class InputError(ValueError):
     """Bad input to a pipeline; the message names the file, field or parameter."""
+
+
+def require_positive(name, value, what="a positive number of mm"):
+    """Return ``value`` if it is a finite number > 0, else raise :class:`InputError`
+    ``"{name} must be {what}, got {value}"`` (``name`` as the user typed it, ``--res``)."""
+    if not (value > 0 and math.isfinite(value)):
+        raise InputError(f"{name} must be {what}, got {value}")
+    return value
 
 
 def run_cli(main, argv=None, *, prog=None):

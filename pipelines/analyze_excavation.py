@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from granmri.cli import InputError, run_cli  # noqa: E402
+from granmri.cli import require_positive, run_cli  # noqa: E402
 
 
 def parse(argv):
@@ -45,12 +45,8 @@ def parse(argv):
     ap.add_argument("--no-figures", action="store_true", help="skip the figures")
     ap.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     a = ap.parse_args(argv)
-    if not (a.res > 0 and math.isfinite(a.res)):
-        raise InputError(f"--res must be a positive number of mm, got {a.res}")
-    for k in ("dy", "dz"):
-        v = getattr(a, k)
-        if not (v > 0 and math.isfinite(v)):
-            raise InputError(f"--{k} must be a positive number of mm, got {v}")
+    for k in ("res", "dy", "dz"):
+        require_positive(f"--{k}", getattr(a, k))
     return a
 
 
@@ -148,11 +144,8 @@ def main(argv):
     from granmri.report import write_json
 
     out = Path(args.out)
-    photo_dir = Path(args.photo_dir)
-    if not photo_dir.is_dir():
-        raise FileNotFoundError(f"{photo_dir}: no such photo folder")
     truth = load_field(args.truth) if args.truth else None
-    res = analyze(photo_dir, args.layers, rig=args.rig, res=args.res, x0=args.x0, dy=args.dy, dz=args.dz,
+    res = analyze(args.photo_dir, args.layers, rig=args.rig, res=args.res, x0=args.x0, dy=args.dy, dz=args.dz,
                   workers=args.workers, progress=not args.quiet)
     save_field(res.field, out / "field.nc")
     for i, p in enumerate(res.profiles):

@@ -22,7 +22,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from granmri.cli import InputError, run_cli  # noqa: E402
+from granmri.cli import InputError, require_positive, run_cli  # noqa: E402
 
 
 def parse(argv):
@@ -38,8 +38,7 @@ def parse(argv):
     args = ap.parse_args(argv)
     if args.n < 1:
         raise InputError(f"-n must be at least 1, got {args.n}")
-    if not args.scale > 0:
-        raise InputError(f"--scale must be > 0, got {args.scale}")
+    require_positive("--scale", args.scale, "a positive number")
     return args
 
 
@@ -53,10 +52,9 @@ def band_figure(measured, scene, band, model, path):
     fig, ax = plt.subplots(figsize=(6.5, 5))
     plot_field(measured, ax=ax, scene=scene, title=f"measured D(y, z), {scene.name}")
     ax.plot(band.path[:, 0], band.path[:, 1], "-", color="crimson", lw=1.8, label="narrow band")
-    cs = ax.contour(model["y"].values, model["z"].values, model["D"].values, levels=[0.5], colors="orange",
-                    linewidths=1.2, linestyles="--")
-    ax.plot([], [], "--", color="orange", label="Monte Carlo D = 1/2")
-    del cs
+    ax.contour(model["y"].values, model["z"].values, model["D"].values, levels=[0.5], colors="orange",
+               linewidths=1.2, linestyles="--")
+    ax.plot([], [], "--", color="orange", label="Monte Carlo D = 1/2")  # legend entry of the contour
     ax.set_xlim(0, scene.width)
     ax.set_ylim(0, scene.height)
     ax.legend(loc="upper left", fontsize=8)

@@ -83,6 +83,16 @@ def test_analyze_pipeline(dataset, tmp_path, capsys):
     assert "RMS" in capsys.readouterr().out
 
 
+@pytest.mark.parametrize("opt, value", [("--res", "0"), ("--dy", "-0.5"), ("--dz", "inf")])
+def test_bad_grid_option_one_line(tmp_path, capsys, opt, value):
+    rc = run_cli(analyze_excavation.main, [str(tmp_path), str(tmp_path / "layers.csv"), "-o", str(tmp_path / "o"),
+                                           opt, value], prog="analyze_excavation.py")
+    assert rc == 2
+    assert capsys.readouterr().err == (f"analyze_excavation.py: error: {opt} must be a positive number of mm, "
+                                       f"got {float(value)}\n")
+    assert not (tmp_path / "o").exists()
+
+
 def _run(args):
     return subprocess.run([sys.executable, str(ROOT / "pipelines" / "analyze_excavation.py"), *args],
                           capture_output=True, text=True, cwd=ROOT)
