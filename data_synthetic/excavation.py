@@ -96,6 +96,13 @@ class Camera:
     def focal_px(self) -> float:
         return self.image_size[0] * self.distance / self.fov_mm
 
+    def matrix(self) -> np.ndarray:
+        """The 3x3 intrinsic matrix: focal length :attr:`focal_px`, principal point at the
+        picture's centre (pixel centres at integers)."""
+        w, h = self.image_size
+        f = self.focal_px
+        return np.array([[f, 0.0, (w - 1) / 2], [0.0, f, (h - 1) / 2], [0.0, 0.0, 1.0]])
+
 
 def default_rig(scene, camera: Camera = Camera(), *, x_range=(0.0, 120.0)) -> Rig:
     """Six 10-mm ArUco markers (DICT_4X4_50, ids 0-5) on the two rims at x = 5, 60, 115 mm,
@@ -229,7 +236,6 @@ def layer_texture(xb_y, materials, mat_rows, x_lo, nx, ny, res, *, salt, smear=0
     out = np.zeros((ny, nx, 3), np.float32)
     xs = x_lo + (np.arange(nx) + 0.5) * res
     ys = (np.arange(ny) + 0.5) * res
-    yq = ys
     for m in np.unique(mat_rows):
         grain, (c_up, c_dn), is_round = materials[int(m)]
         a = float(grain)
@@ -258,7 +264,7 @@ def layer_texture(xb_y, materials, mat_rows, x_lo, nx, ny, res, *, salt, smear=0
             gx = (bx + 0.1 + 0.8 * _hash(bx, by, salt * 16 + 1)) * a
             gy = (by + 0.1 + 0.8 * _hash(bx, by, salt * 16 + 2)) * a
             off = smear * a * ndtri(_hash(bx, by, salt * 16 + 3))
-            xb_g = np.interp(gy, yq, xb_y)
+            xb_g = np.interp(gy, ys, xb_y)
             up = (gx + off) < xb_g
             shade = 0.72 + 0.36 * _hash(bx, by, salt * 16 + 4)
             base = np.where(up[..., None], c_up, c_dn).astype(np.float32)
@@ -295,8 +301,7 @@ def camera_pose(rng, camera: Camera, rig: Rig, *, tries=200):
         ``tilt_deg``, ``azimuth_deg``, ``roll_deg``, ``distance_mm``.
     """
     w, h = camera.image_size
-    f = camera.focal_px
-    K = np.array([[f, 0, (w - 1) / 2], [0, f, (h - 1) / 2], [0, 0, 1]])
+    K = camera.matrix()
     x0, x1 = rig.x_range
     W = rig.width
     half = rig.marker_size / 2 + 1.5
@@ -362,8 +367,8 @@ def render_photo(field, scene, z, S, *, rng, camera: Camera, rig: Rig, x0=30.0, 
     """
     w, h = camera.image_size
     f = camera.focal_px
-    cxp, cyp = (w - 1) / 2, (h - 1) / 2
-    K = np.array([[f, 0, cxp], [0, f, cyp], [0, 0, 1]])
+    cxp, cyp = (w - 1) / 2, (h - 1) / 2  # Python floats: the float32 ray arrays stay float32
+    K = camera.matrix()
     R, t, pinfo = pose if pose is not None else camera_pose(rng, camera, rig)
     C = -R.T @ t
     W = rig.width
@@ -672,7 +677,7 @@ def score(result, truth, *, dy=0.5):
         ``field_rms`` (stitched vs true field between the first and last layer),
         ``field_cells``.
     """
-    from granmri.excavation import layer_zones
+    from granmri.excavation import _plane_homography, layer_zones
     from granmri.fields import field_rms_difference
 
     rig = truth["rig"]
@@ -704,8 +709,7 @@ def score(result, truth, *, dy=0.5):
             rvec, tvec = rect.pose
             shape = (rig.image_size[1], rig.image_size[0])
             K = rig.camera_matrix(shape)
-            R, _ = cv2.Rodrigues(np.asarray(rvec, float))
-            H0 = K @ np.column_stack([R[:, 0], R[:, 1], np.asarray(tvec, float).reshape(3)])
+            H0 = _plane_homography(K, np.asarray(rvec, float), np.asarray(tvec, float), 0.0)
             uv = m[["u_px", "v_px"]].to_numpy(float).reshape(-1, 1, 2)
             xy = cv2.perspectiveTransform(uv, np.linalg.inv(H0)).reshape(-1, 2)
             merr = float(np.max(np.hypot(xy[:, 0] - m["x_mm"], xy[:, 1] - m["y_mm"])))

@@ -74,8 +74,8 @@ from __future__ import annotations
 
 import json
 import math
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -1324,17 +1324,16 @@ def analyze(photo_dir, layers_csv, *, rig=None, res=0.1, x0=None, S=None, dy=0.5
 
     def one(i):
         row = table.iloc[i]
-        name = str(row["path"])
-        img = read_photo(row["path"])
-        rect = rectify(img, rig, float(row["z_mm"]), res=res, name=name)
-        return rect
+        return rectify(read_photo(row["path"]), rig, float(row["z_mm"]), res=res, name=str(row["path"]))
+
+    from tqdm import tqdm
 
     rects = [None] * len(table)
-    bar = _progress(len(table), progress, "rectifying layers")
+    bar = tqdm(total=len(table), desc="rectifying layers", unit="photo", disable=not progress)
     with ThreadPoolExecutor(max_workers=max(1, int(workers))) as ex:
         futs = {ex.submit(one, i): i for i in range(len(table))}
         try:
-            for f in _as_completed(futs):
+            for f in as_completed(futs):
                 rects[futs[f]] = f.result()
                 bar.update(1)
         except BaseException:
@@ -1378,31 +1377,7 @@ def analyze(photo_dir, layers_csv, *, rig=None, res=0.1, x0=None, S=None, dy=0.5
     out["rows_hidden"] = [int((p["flag"] == "hidden").sum()) for p in profiles]
     out["rows_beyond"] = [int(p["flag"].str.startswith("beyond").sum()) for p in profiles]
     out["unknown_fraction"] = [c.unknown_fraction for c in classes]
-    thumbs = [Rectified(image=r.image[::thumb, ::thumb].copy(), visible=r.visible[::thumb, ::thumb].copy(),
-                        x=r.x[::thumb], y=r.y[::thumb], res=r.res * thumb, z=r.z,
-                        marker_rms_mm=r.marker_rms_mm, marker_max_mm=r.marker_max_mm,
-                        markers_found=r.markers_found, name=r.name, pose=r.pose) for r in rects]
+    thumbs = [replace(r, image=r.image[::thumb, ::thumb].copy(), visible=r.visible[::thumb, ::thumb].copy(),
+                      x=r.x[::thumb], y=r.y[::thumb], res=r.res * thumb) for r in rects]
     return ExcavationResult(layers=out, profiles=profiles, binned=binned, zones=zones, field=fld,
                             rectified=thumbs, palette=palette, x0=x0v, rig=rig)
-
-
-def _as_completed(futs):
-    from concurrent.futures import as_completed
-
-    return as_completed(futs)
-
-
-class _NoBar:
-    def update(self, n=1):
-        pass
-
-    def close(self):
-        pass
-
-
-def _progress(total, enabled, desc):
-    if not enabled:
-        return _NoBar()
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=desc, unit="photo")

@@ -36,7 +36,9 @@ def test_open_cell_zone_shift_is_measured_along_y():
     assert c["along"] == "y"
     assert c["zone_center_max_abs_diff"] == pytest.approx(0.2, abs=1e-3)
     assert all(r["diff"] == pytest.approx(0.2, abs=1e-3) for r in c["zone_center_diff"])
-    assert 0 < c["rms"] < 0.2
+    # a step of erf width w shifted by d << w differs by d D'(y): RMS d / sqrt(w sqrt(2 pi) L)
+    # over a row of length L (second order in d / w = 0.13: below 2 %)
+    assert c["rms"] == pytest.approx(0.2 / np.sqrt(1.5 * np.sqrt(2 * np.pi) * 40.0), rel=0.02)
 
 
 def test_closed_cell_zone_shift_is_measured_along_z():
@@ -49,7 +51,8 @@ def test_closed_cell_zone_shift_is_measured_along_z():
 def test_identical_fields_and_noise_level():
     assert compare_fields(open_field(), open_field())["rms"] == 0.0
     c = compare_fields(open_field(noise=0.02, seed=3), open_field())
-    assert c["rms"] == pytest.approx(0.02, rel=0.1)
+    # the RMS of N = 2720 normal deviates scatters by 1 / sqrt(2 N) = 1.4 % (relative): 3.7 sigma
+    assert c["rms"] == pytest.approx(0.02, rel=0.05)
 
 
 def test_write_comparison_report(tmp_path):

@@ -153,29 +153,31 @@ def test_stitch_never_extrapolates():
         stitch(profs, [3.0, 3.0])
 
 
-def test_read_layers_errors(tmp_path):
+def _photos(tmp_path):
     for n in ("a.jpg", "b.jpg", "c.jpg"):
         (tmp_path / n).write_bytes(b"x")
+
+
+def test_read_layers(tmp_path):
+    _photos(tmp_path)
     good = tmp_path / "layers.csv"
     good.write_text("photo,z_mm,S_mm\na.jpg,10,55\nb.jpg,8.5,55\nc.jpg,7,\n")
     t = read_layers(good)
     assert list(t["z_mm"]) == [10, 8.5, 7] and np.isnan(t["S_mm"].iloc[2])
-    missing = tmp_path / "m.csv"
-    missing.write_text("photo,z_mm,S_mm\na.jpg,10,55\nzz.jpg,8,55\n")
-    with pytest.raises(FileNotFoundError, match=r"line 3: photo .*zz.jpg is listed but missing"):
-        read_layers(missing)
-    rep = tmp_path / "r.csv"
-    rep.write_text("photo,z_mm\na.jpg,10\nb.jpg,8\nc.jpg,8\n")
-    with pytest.raises(ExcavationError, match=r"line 4: z_mm = 8 repeats line 3"):
-        read_layers(rep)
-    order = tmp_path / "o.csv"
-    order.write_text("photo,z_mm\na.jpg,10\nb.jpg,8\nc.jpg,9\n")
-    with pytest.raises(ExcavationError, match=r"line 4: z_mm = 9 is out of order"):
-        read_layers(order)
-    nocol = tmp_path / "n.csv"
-    nocol.write_text("file,z\na.jpg,1\n")
-    with pytest.raises(ExcavationError, match="missing column 'photo'"):
-        read_layers(nocol)
+
+
+@pytest.mark.parametrize("text, error, match", [
+    ("photo,z_mm,S_mm\na.jpg,10,55\nzz.jpg,8,55\n", FileNotFoundError, r"line 3: photo .*zz.jpg is listed but missing"),
+    ("photo,z_mm\na.jpg,10\nb.jpg,8\nc.jpg,8\n", ExcavationError, r"line 4: z_mm = 8 repeats line 3"),
+    ("photo,z_mm\na.jpg,10\nb.jpg,8\nc.jpg,9\n", ExcavationError, r"line 4: z_mm = 9 is out of order"),
+    ("file,z\na.jpg,1\n", ExcavationError, "missing column 'photo'"),
+], ids=["missing photo", "repeated height", "out of order", "missing column"])
+def test_read_layers_errors(tmp_path, text, error, match):
+    _photos(tmp_path)
+    bad = tmp_path / "bad.csv"
+    bad.write_text(text)
+    with pytest.raises(error, match=match):
+        read_layers(bad)
 
 
 def test_read_photo_grey_and_exif(tmp_path):
@@ -220,7 +222,8 @@ def test_rig_checks():
     rig = Rig(width=45, rim_z=40, markers=((0, 5, -8), (1, 60, -8), (2, 5, 53)), marker_size=10,
               camera=(1000, 1000, 599.5, 399.5), image_size=(1200, 800))
     K = rig.camera_matrix((400, 600))
-    np.testing.assert_allclose(K[0, 0], 500) and np.testing.assert_allclose(K[0, 2], 299.5)
+    # half-size photo: f halves, and pixel centres at integers put cx at (599.5 + 0.5) / 2 - 0.5
+    np.testing.assert_allclose([K[0, 0], K[1, 1], K[0, 2], K[1, 2]], [500, 500, 299.5, 199.5])
     with pytest.raises(ExcavationError, match="calibrated for 1200x800"):
         rig.camera_matrix((1200, 800))  # rotated without EXIF
     assert Rig.from_dict(rig.to_dict()) == rig
