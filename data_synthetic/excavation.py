@@ -43,6 +43,7 @@ from scipy.special import ndtri
 
 from granmri.excavation import Rig, save_rig
 from granmri.fields import atomic_write, make_field, save_field
+from granmri.report import write_text
 
 __all__ = ["Camera", "default_rig", "demo_field", "layer_heights", "truth_boundary", "layer_texture",
            "camera_pose", "render_photo", "render_layers", "make_dataset", "score", "WALL_THICKNESS"]
@@ -614,8 +615,7 @@ def make_dataset(field, scene, out, *, seed, n_layers=22, camera: Camera | None 
               "scene": scene.name, "camera": {k: (list(v) if isinstance(v, tuple) else v)
                                               for k, v in camera.__dict__.items()},
               "field_source": field.attrs.get("source", "")}
-    text = json.dumps(params, indent=1)
-    atomic_write(out / "truth" / "params.json", lambda tmp: Path(tmp).write_text(text))
+    write_text(out / "truth" / "params.json", json.dumps(params, indent=1))
     if preview:
         _preview(out / "preview.png", photos, layers, truth, scene)
     size = sum(len(p) for p in photos) / 1e6

@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from granmri.fields import atomic_write, field_rms_difference, on_grid, plot_field, scene_dict
+from granmri.fields import field_rms_difference, on_grid, plot_field, scene_dict
 from granmri.profiles import plot_profiles, zone_table
-from granmri.report import save_figure, write_json
+from granmri.report import save_figure, write_json, write_text
 
 __all__ = ["profile_axis", "compare_fields", "plot_comparison", "write_comparison"]
 
@@ -184,7 +184,7 @@ def write_comparison(measured, reference, out, *, scene=None, analysis_summary=N
               f"{along}); they are upper bounds where the model zone is narrower than a cell.", "",
               "Figures: `comparison.png` (measured, model, difference) and `summary.png` (this page)."]
     text = "\n".join(lines) + "\n"
-    atomic_write(out / "summary.md", lambda tmp: open(tmp, "w").write(text))
+    write_text(out / "summary.md", text)
 
     ref_i, diff, lim = _difference(measured, reference)
     fig = plt.figure(figsize=(11.7, 7.2))

@@ -1,19 +1,21 @@
 """Writing results: JSON summaries and figures, each written atomically.
 
 Every pipeline writes its ``summary.json`` through :func:`write_json` (NaN and
-infinities become ``null``, numpy scalars plain numbers) and its figures through
-:func:`save_figure`, so an interrupted run leaves no half-written file.
+infinities become ``null``, numpy scalars plain numbers), its text files through
+:func:`write_text` and its figures through :func:`save_figure`, so an interrupted run
+leaves no half-written file.
 """
 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 
 from granmri.fields import atomic_write
 
-__all__ = ["json_ready", "write_json", "save_figure"]
+__all__ = ["json_ready", "write_text", "write_json", "save_figure"]
 
 
 def json_ready(o):
@@ -34,10 +36,14 @@ def json_ready(o):
     return o
 
 
+def write_text(path, text):
+    """Write ``text`` to ``path`` atomically. Returns the path."""
+    return atomic_write(path, lambda tmp: Path(tmp).write_text(text))
+
+
 def write_json(path, obj):
     """Write ``obj`` as indented JSON atomically (NaN written as null). Returns the path."""
-    text = json.dumps(json_ready(obj), indent=2, sort_keys=False, default=str)
-    return atomic_write(path, lambda tmp: open(tmp, "w").write(text + "\n"))
+    return write_text(path, json.dumps(json_ready(obj), indent=2, sort_keys=False, default=str) + "\n")
 
 
 def save_figure(fig, path, dpi=110):
