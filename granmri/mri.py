@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from granmri.fields import make_field
-from granmri.profiles import plot_profiles
+from granmri.profiles import plot_profiles, zone_table
 from granmri.report import save_figure, write_json
 from granmri.tracers import PAPER_TRACER_MM, _fill_table, link, locate_series
 
@@ -141,7 +141,8 @@ def displacement_field(
     source : str
         The field's ``source`` attribute.
     **analyze_kw
-        Passed to :func:`analyze` when a series is given.
+        Passed to :func:`analyze` when a series is given (``cell_width``,
+        ``slice_z`` and ``source`` then come from the series).
 
     Returns
     -------
@@ -149,16 +150,22 @@ def displacement_field(
         A field (:func:`granmri.fields.make_field`) with ``D``, ``D_sem``,
         ``count`` (kept samples) and ``outliers`` (rejected samples) per cell.
     """
-    if isinstance(series_or_tracks, pd.DataFrame):
-        tracks = series_or_tracks
-        if step is None:
-            raise ValueError("displacement_field: give step= (slider displacement per scan, mm) with a tracer table")
-        history = "binned from a linked tracer table"
-    else:
+    if not isinstance(series_or_tracks, pd.DataFrame):
         res = analyze(series_or_tracks, grid=grid, step=step, min_count=min_count, clip=clip,
-                      min_spread=min_spread, scene=scene, **analyze_kw)
+                      min_spread=min_spread, gradient_correction=gradient_correction, scene=scene, **analyze_kw)
         return res.field
-    links = link_displacements(tracks, step)
+    tracks = series_or_tracks
+    if step is None:
+        raise ValueError("displacement_field: give step= (slider displacement per scan, mm) with a tracer table")
+    return _bin_links(link_displacements(tracks, step), tracks, grid=grid, cell_width=cell_width, slice_z=slice_z,
+                      min_count=min_count, clip=clip, min_spread=min_spread, gradient_correction=gradient_correction,
+                      scene=scene, source=source)
+
+
+def _bin_links(links, tracks, *, grid, cell_width, slice_z, min_count, clip, min_spread, gradient_correction,
+               scene, source):
+    """The field of :func:`displacement_field` from its links (:func:`link_displacements`
+    of ``tracks``; ``tracks`` gives the default extent)."""
     if cell_width is None:
         cell_width = float(np.ceil(tracks["y"].max())) if len(tracks) else 1.0
     y0, y1 = grid.y_range if grid.y_range is not None else (0.0, float(cell_width))
@@ -203,9 +210,8 @@ def displacement_field(
         for npass in range(2 if gradient_correction else 1):
             if npass == 1:
                 F = _fill_table(D)
-                gz, gy = np.gradient(F, zc, yc) if (nz > 1 and ny > 1) else (np.zeros_like(F), np.zeros_like(F))
-                if ny > 1 and nz == 1:
-                    gy = np.gradient(F[0], yc)[None, :]
+                gz = np.gradient(F, zc, axis=0) if nz > 1 else np.zeros_like(F)
+                gy = np.gradient(F, yc, axis=1) if ny > 1 else np.zeros_like(F)
                 vals = raw + gy.flat[key] * dyc + gz.flat[key] * dzc
             for s, e in zip(starts, ends):
                 k = key[s]
@@ -215,7 +221,8 @@ def displacement_field(
                 D.flat[k] = m if n >= min_count else np.nan
                 S.flat[k] = se if n >= min_count else np.nan
     return make_field(yc, zc, D, S, C, source=source,
-                      history=f"{history}; {len(links)} links; clipped mean (clip={clip}, min_count={min_count})",
+                      history=f"binned from a linked tracer table; {len(links)} links; "
+                              f"clipped mean (clip={clip}, min_count={min_count})",
                       scene=scene, outliers=O)
 
 
@@ -253,6 +260,7 @@ def analyze(
     min_count=5,
     clip=3.0,
     min_spread=0.02,
+    gradient_correction=True,
     scene=None,
     locate_kw=None,
     link_kw=None,
@@ -271,7 +279,7 @@ def analyze(
         Slider displacement per scan, mm (default ``series.step``).
     diameter : float
         Tracer diameter, mm.
-    min_count, clip, min_spread
+    min_count, clip, min_spread, gradient_correction
         See :func:`displacement_field`.
     scene : optional
         Stored in the field's ``scene`` attribute (default: ``series.meta["scene"]``
@@ -309,11 +317,11 @@ def analyze(
     t2 = time.perf_counter()
     if scene is None and isinstance(series.meta.get("scene"), dict):
         scene = series.meta["scene"]
-    fld = displacement_field(tracks, grid=grid, step=step, cell_width=info["cell_width_mm"],
-                             slice_z=series.slice_z, min_count=min_count, clip=clip, min_spread=min_spread,
-                             scene=scene, source=f"granmri.mri.analyze({series.path or 'in-memory series'})")
-    t3 = time.perf_counter()
     links = link_displacements(tracks, step)
+    fld = _bin_links(links, tracks, grid=grid, cell_width=info["cell_width_mm"], slice_z=series.slice_z,
+                     min_count=min_count, clip=clip, min_spread=min_spread, gradient_correction=gradient_correction,
+                     scene=scene, source=f"granmri.mri.analyze({series.path or 'in-memory series'})")
+    t3 = time.perf_counter()
     summary = dict(
         n_scans=len(series), step_mm=step, frames=info["frames"], walls_px=info["walls_px"],
         walls_estimated=info["walls_estimated"], cell_width_mm=info["cell_width_mm"],
@@ -338,8 +346,6 @@ def analyze(
 def zone_summary(fld):
     """Zone centre and width per height from erf fits of D(y) (``granmri.profiles.zone_table``),
     as a list of dicts (mm)."""
-    from granmri.profiles import zone_table
-
     zt = zone_table(fld, along="y", min_count=1)
     return [dict(z=r.z, center=r.center, width=r.width, center_err=r.center_err, width_err=r.width_err,
                  ok=bool(r.ok)) for r in zt.itertuples()]

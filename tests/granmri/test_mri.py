@@ -122,6 +122,40 @@ def test_outliers_do_not_drag_a_cell(result):
     assert good_rob > 0.95 and good_pln < good_rob - 0.2, (good_rob, good_pln)
 
 
+def test_series_and_table_give_the_same_field(rendered, result):
+    """displacement_field of a series is analyze's field; gradient_correction reaches it."""
+    series, _ = rendered
+    kw = dict(step=series.step, cell_width=result.summary["cell_width_mm"], slice_z=series.slice_z)
+    np.testing.assert_array_equal(displacement_field(result.tracks, **kw)["D"].values, result.field["D"].values)
+    plain = displacement_field(series, gradient_correction=False)["D"].values
+    np.testing.assert_array_equal(plain, displacement_field(result.tracks, gradient_correction=False, **kw)["D"].values)
+    assert not np.array_equal(plain, result.field["D"].values, equal_nan=True)
+
+
+@pytest.mark.parametrize("dy", [10.0, 5.0])
+def test_gradient_correction_in_height(dy):
+    """D = 0.1 z and every tracer in the upper half of its layer (the same height offsets
+    in every cell): the plain cell mean is 0.1 (z_c + 0.2 mm); moved along the gradient,
+    each sample gives D at the cell centre, also with one cell across (dy = the cell width)."""
+    import pandas as pd
+
+    rng = np.random.default_rng(2)
+    zc = 10.0 + 0.8 * np.arange(5)
+    off = np.tile(np.linspace(0.01, 0.39, 20), 2)  # 20 tracers in each half of the cell's width
+    z = (zc[:, None] + off[None, :]).ravel()
+    y = (np.repeat([0.0, 5.0], 20)[None, :] + rng.uniform(0.5, 4.5, (5, 40))).ravel()
+    x = rng.uniform(0.0, 20.0, z.size)
+    n = z.size
+    t = pd.DataFrame(dict(x=np.r_[x, x + 0.25 * z], y=np.r_[y, y], z=np.r_[z, z], frame=np.repeat([0, 1], n),
+                          particle=np.r_[np.arange(n), np.arange(n)]))
+    kw = dict(grid=Grid(dy=dy), step=2.5, cell_width=10.0, slice_z=zc)
+    plain = displacement_field(t, gradient_correction=False, **kw)["D"].values
+    fld = displacement_field(t, **kw)
+    assert fld["D"].shape == (5, int(10.0 / dy)) and np.all(fld["outliers"].values == 0)
+    np.testing.assert_allclose(plain, np.broadcast_to(0.1 * (zc[:, None] + 0.2), plain.shape), atol=1e-9)
+    np.testing.assert_allclose(fld["D"].values, np.broadcast_to(0.1 * zc[:, None], plain.shape), atol=1e-9)
+
+
 def test_binarized_series():
     f = toy_field()
     series, _ = render_series(f, SCENE, seed=12, n_scans=4, z_range=Z_RANGE, fov_x=25.0, binarize=0.3)
