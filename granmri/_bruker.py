@@ -174,7 +174,7 @@ def read_paravision(path):
     return stack[order], pixel_size, slice_z[order], thickness, meta
 
 
-def write_paravision(path, data, pixel_size, slice_z, thickness, meta=None, *, word_type="_32BIT_FLOAT"):
+def write_paravision(path, data, pixel_size, slice_z, thickness, *, word_type="_32BIT_FLOAT"):
     """Write a minimal ParaVision scan folder ``path/pdata/1/{2dseq,visu_pars}`` (atomically:
     built in a temporary folder, then renamed).
 
@@ -186,12 +186,12 @@ def write_paravision(path, data, pixel_size, slice_z, thickness, meta=None, *, w
     if word_type not in WORD_TYPES:
         raise ValueError(f"write_paravision: word_type must be one of {sorted(WORD_TYPES)}")
     dt = np.dtype("<" + WORD_TYPES[word_type])
+    lo = data.reshape(n, -1).min(1).astype(float)  # per frame
+    hi = data.reshape(n, -1).max(1).astype(float)
     if dt.kind == "f":
         raw, slope, offs = data.astype(dt), np.ones(n), np.zeros(n)
     else:
         info = np.iinfo(dt)
-        lo = data.reshape(n, -1).min(1).astype(float)
-        hi = data.reshape(n, -1).max(1).astype(float)
         integral = np.all(data == np.rint(data)) and lo.min() >= info.min and hi.max() <= info.max
         if integral:
             slope, offs = np.ones(n), np.zeros(n)
@@ -211,8 +211,8 @@ def write_paravision(path, data, pixel_size, slice_z, thickness, meta=None, *, w
         "VisuCoreUnits": ["mm", "mm"],
         "VisuCoreOrientation": np.tile(np.eye(3).ravel(), (n, 1)).astype(int),
         "VisuCorePosition": np.column_stack([np.zeros(n), np.zeros(n), np.asarray(slice_z, dtype=float)]),
-        "VisuCoreDataMin": data.reshape(n, -1).min(1).astype(float),
-        "VisuCoreDataMax": data.reshape(n, -1).max(1).astype(float),
+        "VisuCoreDataMin": lo,
+        "VisuCoreDataMax": hi,
         "VisuCoreDataOffs": offs,
         "VisuCoreDataSlope": slope,
         "VisuCoreFrameType": "MAGNITUDE_IMAGE",

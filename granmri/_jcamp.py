@@ -203,9 +203,7 @@ def parse_jcamp(text, *, name="<jcamp>"):
             rest.append(line)
         elif line.strip():
             raise JcampError(f"{name}: line {ln}: text before the first ## record")
-    else:
-        flush()
-        return out
+    flush()  # the last record of a file without ##END= (after ##END= there is none)
     return out
 
 

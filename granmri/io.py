@@ -66,6 +66,13 @@ __all__ = [
 
 FORMATS = ("paravision", "nifti", "dicom", "tiff", "npz")
 _EXT = {"nifti": ".nii.gz", "dicom": "", "paravision": "", "tiff": ".tif", "npz": ".npz"}
+# file name endings (lower case) that name a format: read, written and listed in a series folder
+_SUFFIX_FORMAT = {".nii": "nifti", ".nii.gz": "nifti", ".npz": "npz", ".tif": "tiff", ".tiff": "tiff", ".dcm": "dicom"}
+
+
+def _suffix_format(name):
+    """The format named by the ending of a lower-case file name, or None."""
+    return next((f for e, f in _SUFFIX_FORMAT.items() if name.endswith(e)), None)
 
 
 class ScanError(ValueError):
@@ -233,7 +240,8 @@ class ScanSeries:
             yield self.load(i)
 
     def image_xy(self, image):
-        """Re-orient a 2-D slice image so that rows are y and columns are x."""
+        """Re-orient a slice image (or a stack of them: the last two axes) so that rows
+        are y and columns are x."""
         return image if self.x_axis == "cols" else np.swapaxes(image, -1, -2)
 
 
@@ -261,14 +269,9 @@ def scan_format(path) -> str:
         raise FileNotFoundError(f"{p}: no such scan file or folder")
     name = _lower_name(p)
     if p.is_file():
-        if name.endswith(".nii") or name.endswith(".nii.gz"):
-            return "nifti"
-        if name.endswith(".npz"):
-            return "npz"
-        if name.endswith(".tif") or name.endswith(".tiff"):
-            return "tiff"
-        if name.endswith(".dcm") or name.endswith(".ima"):
-            return "dicom"
+        fmt = _suffix_format(name) or ("dicom" if name.endswith(".ima") else None)
+        if fmt is not None:
+            return fmt
         if name in ("2dseq", "visu_pars"):
             return "paravision"
         with open(p, "rb") as fh:
@@ -349,17 +352,9 @@ def write_scan(scan, path, format=None):
     if not isinstance(scan, Scan):
         raise TypeError(f"write_scan: expected a Scan, got {type(scan).__name__}")
     p = Path(path)
-    name = _lower_name(p)
     if format is None:
-        if name.endswith(".nii") or name.endswith(".nii.gz"):
-            format = "nifti"
-        elif name.endswith(".tif") or name.endswith(".tiff"):
-            format = "tiff"
-        elif name.endswith(".npz"):
-            format = "npz"
-        elif name.endswith(".dcm"):
-            format = "dicom"
-        else:
+        format = _suffix_format(_lower_name(p))
+        if format is None:
             raise ValueError(f"write_scan: cannot tell the format of {p}; pass format= one of {FORMATS}")
     if format not in FORMATS:
         raise ValueError(f"write_scan: format must be one of {FORMATS}, got {format!r}")
@@ -465,7 +460,7 @@ def _read_paravision(p: Path) -> Scan:
 def _write_paravision(scan: Scan, p: Path):
     from granmri._bruker import write_paravision
 
-    return write_paravision(p, scan.data, scan.pixel_size, scan.slice_z, scan.slice_thickness, scan.meta)
+    return write_paravision(p, scan.data, scan.pixel_size, scan.slice_z, scan.slice_thickness)
 
 
 # ---- NIfTI ---------------------------------------------------------------------------
@@ -665,17 +660,20 @@ def _read_dicom(p: Path) -> Scan:
     return Scan(data, spacing[0], zs[order], t, meta)
 
 
-def _int16_slope(a):
+def _int16_pixels(a):
+    """``a`` stored as int16 with a rescale: (little-endian int16 array, slope, intercept);
+    integer data that fits is stored as is."""
+    a = np.asarray(a, dtype=np.float64)
     lo, hi = float(a.min()), float(a.max())
     if np.all(a == np.rint(a)) and lo >= -32768 and hi <= 32767:
-        return 1.0, 0.0
-    inter = 0.5 * (hi + lo)
-    slope = (hi - lo) / 65534.0 if hi > lo else 1.0
-    return slope, inter
+        slope, inter = 1.0, 0.0
+    else:
+        inter = 0.5 * (hi + lo)
+        slope = (hi - lo) / 65534.0 if hi > lo else 1.0
+    return np.rint((a - inter) / slope).clip(-32768, 32767).astype("<i2"), slope, inter
 
 
 def _dicom_base(scan: Scan, series_uid, study_uid, sop_class):
-    import pydicom
     from pydicom.dataset import Dataset, FileMetaDataset
     from pydicom.uid import ExplicitVRLittleEndian, generate_uid
 
@@ -702,8 +700,7 @@ def _dicom_base(scan: Scan, series_uid, study_uid, sop_class):
     ds.HighBit = 15
     ds.PixelRepresentation = 1
     ds.ImageOrientationPatient = [1, 0, 0, 0, 1, 0]
-    del pydicom
-    return ds, generate_uid
+    return ds
 
 
 def _fmt_ds(v):
@@ -723,10 +720,9 @@ def _write_dicom(scan: Scan, p: Path):
     series_uid, study_uid = generate_uid(), generate_uid()
     n = scan.n_slices
     if p.name.lower().endswith(".dcm"):  # one multi-frame file
-        ds, _ = _dicom_base(scan, series_uid, study_uid, _ENH_MR_STORAGE)
+        ds = _dicom_base(scan, series_uid, study_uid, _ENH_MR_STORAGE)
         ds.NumberOfFrames = n
-        slope, inter = _int16_slope(scan.data)
-        raw = np.rint((scan.data.astype(np.float64) - inter) / slope).clip(-32768, 32767).astype("<i2")
+        raw, slope, inter = _int16_pixels(scan.data)
         shared = Dataset()
         pm = Dataset()
         pm.PixelSpacing = [_fmt_ds(v) for v in scan.pixel_size]
@@ -754,9 +750,8 @@ def _write_dicom(scan: Scan, p: Path):
     # a folder of single-slice files, written in a temporary folder and renamed
     def fill(tmp):
         for i in range(n):
-            ds, _ = _dicom_base(scan, series_uid, study_uid, _MR_STORAGE)
-            a = scan.data[i].astype(np.float64)
-            slope, inter = _int16_slope(a)
+            ds = _dicom_base(scan, series_uid, study_uid, _MR_STORAGE)
+            raw, slope, inter = _int16_pixels(scan.data[i])
             ds.InstanceNumber = i + 1
             ds.PixelSpacing = [_fmt_ds(v) for v in scan.pixel_size]
             ds.SliceThickness = _fmt_ds(scan.slice_thickness)
@@ -764,7 +759,7 @@ def _write_dicom(scan: Scan, p: Path):
             ds.SliceLocation = _fmt_ds(scan.slice_z[i])
             ds.RescaleSlope = _fmt_ds(slope)
             ds.RescaleIntercept = _fmt_ds(inter)
-            ds.PixelData = np.rint((a - inter) / slope).clip(-32768, 32767).astype("<i2").tobytes()
+            ds.PixelData = raw.tobytes()
             ds.save_as(tmp / f"slice_{i:04d}.dcm", enforce_file_format=True)
 
     atomic_write_dir(p, fill)
@@ -822,10 +817,10 @@ def _read_tiff(p: Path) -> Scan:
                 geom = _geometry_from(d["granmri"], f"{p} (ImageDescription)")
         except json.JSONDecodeError:
             pass
-    if geom is None and _sidecar(p) is None and imagej is not None:
+    sc = _sidecar(p) if geom is None else None
+    if geom is None and sc is None and imagej is not None:
         geom = _imagej_geometry(imagej, res, arr.shape[0], p)
     if geom is None:
-        sc = _sidecar(p)
         if sc is None:
             raise ScanError(f"{p}: TIFF has no geometry (no granmri ImageDescription) and no JSON sidecar "
                             f"{p.with_suffix('.json').name} with pixel_size_mm, slice_z_mm, slice_thickness_mm")
@@ -897,7 +892,7 @@ def _scan_entries(folder: Path):
         n = f.name.lower()
         if n.startswith(".") or n in _SKIP or n.endswith(".json") or n.endswith(".png") or n.endswith(".csv"):
             continue
-        if f.is_file() and any(n.endswith(e) for e in (".nii", ".nii.gz", ".npz", ".tif", ".tiff", ".dcm")):
+        if f.is_file() and _suffix_format(n) is not None:
             out.append(f)
         elif f.is_dir():
             try:
