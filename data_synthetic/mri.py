@@ -419,31 +419,17 @@ def field_sampler(field):
     callable
         ``f(y, z) -> D`` for arrays of mm coordinates (bilinear interpolation).
     """
-    from scipy import ndimage
-    from scipy.interpolate import RegularGridInterpolator
+    from granmri.tracers import _fill_table, _table_predictor  # the linker's (y, z) tables: same operation
 
-    y = np.asarray(field["y"].values, dtype=float)
-    z = np.asarray(field["z"].values, dtype=float)
     D = np.asarray(field["D"].values, dtype=float)
-    bad = ~np.isfinite(D)
-    if bad.all():
+    if not np.isfinite(D).any():
         raise ValueError("field has no finite D values")
-    if bad.any():
-        idx = ndimage.distance_transform_edt(bad, return_distances=False, return_indices=True)
-        D = D[tuple(idx)]
-    if y.size == 1 or z.size == 1:  # degenerate grids: pad to allow interpolation
-        if y.size == 1:
-            y = np.array([y[0] - 1, y[0] + 1]); D = np.repeat(D, 2, axis=1)
-        if z.size == 1:
-            z = np.array([z[0] - 1, z[0] + 1]); D = np.repeat(D, 2, axis=0)
-    interp = RegularGridInterpolator((z, y), D, method="linear", bounds_error=False, fill_value=None)
+    predict = _table_predictor(np.asarray(field["y"].values, dtype=float), np.asarray(field["z"].values, dtype=float),
+                               _fill_table(D))
 
     def f(yq, zq):
-        yq = np.clip(np.asarray(yq, dtype=float), y[0], y[-1])
-        zq = np.clip(np.asarray(zq, dtype=float), z[0], z[-1])
         shape = np.broadcast(yq, zq).shape
-        pts = np.column_stack([np.broadcast_to(zq, shape).ravel(), np.broadcast_to(yq, shape).ravel()])
-        return interp(pts).reshape(shape)
+        return predict(np.broadcast_to(yq, shape).ravel(), np.broadcast_to(zq, shape).ravel()).reshape(shape)
 
     return f
 
@@ -641,7 +627,7 @@ def _prepare(field, scene, seed, acq):
     return geo, rng, diam, pos, Dk
 
 
-def _walls(geo, acq):
+def _walls(geo):
     w0 = geo["wall0"]
     return (w0, w0 + geo["W"] / geo["px"])
 
@@ -706,7 +692,7 @@ def render_series(field, scene, *, seed, progress=False, **params):
         scans.append(Scan(data, ps, geo["slice_z"], geo["t"], {"scan": k, "synthetic": True}))
     truth = _truth_frame(pos, diam, Dk, acq, geo)
     series = ScanSeries(
-        scans=tuple(scans), step=acq.step, x_axis=acq.x_axis, walls_px=_walls(geo, acq),
+        scans=tuple(scans), step=acq.step, x_axis=acq.x_axis, walls_px=_walls(geo),
         slice_z=geo["slice_z"], path=None, meta=_series_meta(scene, acq, geo, seed, sigma, pos.shape[1]),
     )
     return series, truth
@@ -837,7 +823,7 @@ def make_dataset(field, scene, out, *, fmt="npz", seed=0, n_scans=20, progress=T
     meta = _series_meta(scene, acq, geo, seed, sigma, pos.shape[1])
     meta["field"] = "field.nc"
     meta["truth"] = truth_name
-    write_experiment(out, step_mm=acq.step, x_axis=acq.x_axis, walls_px=_walls(geo, acq),
+    write_experiment(out, step_mm=acq.step, x_axis=acq.x_axis, walls_px=_walls(geo),
                      slice_z_mm=geo["slice_z"], scans=names, meta=meta)
     tr = truth.copy()  # rounded to 0.1 um, 1e-3 px, 1e-5 in D: far below any measurement error
     for c, dec in (("x", 4), ("y", 4), ("z", 4), ("dx_true", 5), ("D_true", 5), ("diameter", 4),
@@ -850,7 +836,7 @@ def make_dataset(field, scene, out, *, fmt="npz", seed=0, n_scans=20, progress=T
         import matplotlib.pyplot as plt
 
         sel = truth[(truth.scan == preview_scan) & (truth.slice == mid)]
-        fig = plot_preview(preview_img, sel, pixel_size=geo["px"], walls_px=_walls(geo, acq), x_axis=acq.x_axis,
+        fig = plot_preview(preview_img, sel, pixel_size=geo["px"], walls_px=_walls(geo), x_axis=acq.x_axis,
                            title=f"{scene.name}: scan {preview_scan}, slice {mid} (z = {geo['slice_z'][mid]:.2f} mm); "
                                  f"red: true tracers nearest this slice")
         atomic_write(out / "preview.png", lambda tmp: fig.savefig(tmp, format="png"))

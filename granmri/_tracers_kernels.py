@@ -1,7 +1,8 @@
 """Numba kernels of :mod:`granmri.tracers` (plain arrays in, plain arrays out).
 
 Each kernel has a slow numpy reference in :mod:`granmri.tracers`
-(``_weighted_centroid_numpy``, ``_photometry_numpy``) and a test comparing both.
+(``_weighted_centroid_numpy``, ``_photometry_numpy``, ``_local_maxima_numpy``,
+``_fit_heights(engine="numpy")``) and a test comparing both.
 Pixels outside the image count as zero.
 """
 

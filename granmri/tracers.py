@@ -126,11 +126,16 @@ def _locate_binary(img, diameter, pixel_size, min_area, edge_margin=None):
     keep = area >= min_area
     m = 0.5 * float(diameter) if edge_margin is None else float(edge_margin)
     if m > 0:
-        H, W = img.shape
-        keep &= (com[:, 0] >= m) & (com[:, 0] <= H - 1 - m) & (com[:, 1] >= m) & (com[:, 1] <= W - 1 - m)
+        keep &= _inside(com[:, 0], com[:, 1], img.shape, m)
     df = pd.DataFrame({"x_px": com[keep, 1], "y_px": com[keep, 0], "mass": area[keep],
                        "size": size[keep], "signal": np.full(int(keep.sum()), hi - lo)})
     return _add_mm(df, pixel_size)
+
+
+def _inside(r, c, shape, margin):
+    """Centres (r, c) at least ``margin`` px from the border of an image of ``shape``."""
+    H, W = shape
+    return (r >= margin) & (r <= H - 1 - margin) & (c >= margin) & (c <= W - 1 - margin)
 
 
 def _add_mm(df, pixel_size):
@@ -366,7 +371,6 @@ def locate(
                 if not drop[a]:
                     for j in nbrs[a]:
                         drop[j] = True
-                    drop[a] = False
             r0, c0, hgt = r0[~drop], c0[~drop], hgt[~drop]
     if weight_sigma is None:
         weight_sigma = 0.35 * float(diameter)
@@ -409,8 +413,7 @@ def locate(
     if edge_margin is None:
         edge_margin = 0.5 * float(diameter)
     if edge_margin > 0:  # spots cut by the image border have biased centres
-        H, W = img.shape
-        keep &= (r >= edge_margin) & (r <= H - 1 - edge_margin) & (c >= edge_margin) & (c <= W - 1 - edge_margin)
+        keep &= _inside(r, c, img.shape, edge_margin)
     df = pd.DataFrame({"x_px": c[keep], "y_px": r[keep], "mass": mass[keep],
                        "size": gyr[keep], "signal": hgt[keep]})
     df = _add_mm(df, pixel_size)
@@ -948,6 +951,17 @@ def _assign(A, B, pred_dx, search_range, z_weight):
     return ia, ib, cost, rejected, n_amb
 
 
+def _link_samples(res, pos):
+    """(y, z) midpoints and x-displacements per unit frame of the links of one
+    linking round (the ``run`` results of :func:`link`)."""
+    ly, lz, ldx = [], [], []
+    for fa, fb, a, b, ia, ib, *_ in res:
+        ly.append(0.5 * (pos[a[ia], 1] + pos[b[ib], 1]))
+        lz.append(0.5 * (pos[a[ia], 2] + pos[b[ib], 2]))
+        ldx.append((pos[b[ib], 0] - pos[a[ia], 0]) / float(fb - fa))
+    return tuple(np.concatenate(v) if v else np.zeros(0) for v in (ly, lz, ldx))
+
+
 def link(
     tracers,
     *,
@@ -1070,15 +1084,10 @@ def link(
                                                        bin_z=bin_z, yz_range=yz_range))
         res = run(lambda f, a: votes[f](pos[a, 1], pos[a, 2]))
         for _ in range(max(0, int(iterations) - 1)):
-            ly, lz, ldx = [], [], []
-            for fa, fb, a, b, ia, ib, cost, rej, amb, pdx in res:
-                ly.append(0.5 * (pos[a[ia], 1] + pos[b[ib], 1]))
-                lz.append(0.5 * (pos[a[ia], 2] + pos[b[ib], 2]))
-                ldx.append((pos[b[ib], 0] - pos[a[ia], 0]) / float(fb - fa))
-            ly, lz, ldx = (np.concatenate(v) if v else np.zeros(0) for v in (ly, lz, ldx))
+            ly, lz, ldx = _link_samples(res, pos)
             if ldx.size < 3:
                 break
-            ztree = cKDTree(np.column_stack([ly, lz / 1.0]))
+            ztree = cKDTree(np.column_stack([ly, lz]))
             k = int(min(neighbours, ldx.size))
 
             def knn(f, a, ztree=ztree, ldx=ldx, k=k):
@@ -1096,16 +1105,12 @@ def link(
     dx_pred = np.full(len(df), np.nan)
     nxt = np.full(len(df), -1, dtype=np.int64)
     rows = []
-    ly, lz, ldx = [], [], []
     for fa, fb, a, b, ia, ib, cost, rej, amb, pdx in res:
         nxt[a[ia]] = b[ib]
         cost_in[b[ib]] = cost
         dx_pred[a] = pdx
         rows.append(dict(frame_a=int(fa), frame_b=int(fb), n_a=int(a.size), n_b=int(b.size),
                          linked=int(ia.size), rejected=int(rej), ambiguous=int(amb)))
-        ly.append(0.5 * (pos[a[ia], 1] + pos[b[ib], 1]))
-        lz.append(0.5 * (pos[a[ia], 2] + pos[b[ib], 2]))
-        ldx.append((pos[b[ib], 0] - pos[a[ia], 0]) / float(fb - fa))
     # tracks: follow next pointers from every tracer that no one links to
     has_prev = np.zeros(len(df), dtype=bool)
     has_prev[nxt[nxt >= 0]] = True
@@ -1124,10 +1129,7 @@ def link(
     df["dx_pred"] = dx_pred
     if not return_report:
         return df
-    if ly:
-        ly, lz, ldx = (np.concatenate(v) for v in (ly, lz, ldx))
-    else:
-        ly = lz = ldx = np.zeros(0)
+    ly, lz, ldx = _link_samples(res, pos)
     yc, zc, T, N = predict_table(ldx, ly, lz, bin_y=bin_y, bin_z=bin_z, yz_range=yz_range)
     Y, Z = np.meshgrid(yc, zc)
     table = pd.DataFrame({"y": Y.ravel(), "z": Z.ravel(), "dx": T.ravel(), "n": N.ravel()})
@@ -1169,7 +1171,7 @@ class _XYScan:
     """A scan view with rows = y and columns = x and the series' slice heights."""
 
     def __init__(self, scan, series):
-        self.data = scan.data if series.x_axis == "cols" else np.swapaxes(scan.data, -1, -2)
+        self.data = series.image_xy(scan.data)
         ps = tuple(scan.pixel_size)
         self.pixel_size = ps if series.x_axis == "cols" else (ps[1], ps[0])
         self.slice_z = series.slice_z if series.slice_z is not None and len(series.slice_z) == scan.data.shape[0] \

@@ -168,7 +168,6 @@ def test_measured_snr_matches_request(small_series):
             img = scan.data[s].astype(float)
             near = t[np.abs(t.z - zs) < r + 0.4]
             mask = np.ones(img.shape, bool)
-            yy, xx = np.mgrid[: img.shape[0], : img.shape[1]]
             for _, row in near.iterrows():
                 mask[max(0, int(row.y_px) - 6): int(row.y_px) + 7, max(0, int(row.x_px) - 6): int(row.x_px) + 7] = False
             mask[:, :4] = mask[:, -4:] = False  # tails of tracers just outside the field of view
