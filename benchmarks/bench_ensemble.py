@@ -36,10 +36,8 @@ def main(argv=None):
     printed = []
     print = recorder(printed)  # noqa: A001 - what is printed is kept for --doc
 
-    import numpy as np
-
     from model import load_scene
-    from model.ensemble import run
+    from model.ensemble import escaping_fraction, run
     from model.mesh import estimate_mesh
 
     scene = load_scene(args.scene)
@@ -59,7 +57,7 @@ def main(argv=None):
           f"{res.n / wall:.1f} realizations/s; max D_sem {float(ds['D_sem'].max()):.4f}")
     print(f"peak resident memory {peak:.2f} GB")
     print(f"escaping fraction (band reaches 1 mm into the glass): "
-          f"{np.mean(res.z_max > scene.layers[0].below + 1.0):.3f}")
+          f"{escaping_fraction(res, scene.layers[0].below):.3f}")
     print(f"bars: <= 60 s -> {'met' if wall <= 60 else 'NOT met'}; <= 2 GB -> {'met' if peak <= 2 else 'NOT met'}; "
           f"load average at end {os.getloadavg()[0]:.2f}")
 

@@ -32,7 +32,7 @@ import numpy as np  # noqa: E402
 from granmri.fields import atomic_write  # noqa: E402
 from granmri.profiles import fit_erf  # noqa: E402
 from model import load_scene  # noqa: E402
-from model.ensemble import centre_line, run, snell_ratio  # noqa: E402
+from model.ensemble import escaping_fraction, exit_sine, half_crossing, run, snell_ratio  # noqa: E402
 
 CLOSED = {"closed_h05": 5.0, "closed_h08": 8.0, "closed_h10": 10.0, "closed_h11": 11.0,
           "closed_h125": 12.5, "closed_h14": 14.0}
@@ -162,23 +162,16 @@ def main(argv=None):
     frac = {}
     for name, h in CLOSED.items():
         r = run(load_scene(name), n4, seed=1, scale=sc4, grid=0.5, progress=False)
-        frac[h] = float(np.mean(r.z_max > h + 1.0))
+        frac[h] = escaping_fraction(r, h)
         out(f"| {name} | {h:g} | {frac[h]:.2f} |")
-    hs = np.array(sorted(frac))
-    f = np.array([frac[h] for h in hs])
-    cr = np.nonzero((f[:-1] >= 0.5) & (f[1:] < 0.5))[0]
-    if cr.size:
-        i = int(cr[0])
-        h_half = hs[i] + (f[i] - 0.5) / (f[i] - f[i + 1]) * (hs[i + 1] - hs[i])
+    h_half = half_crossing(list(frac), list(frac.values()))
+    if np.isfinite(h_half):
         out()
         out(f"The escaping fraction crosses 1/2 at h = {h_half:.2f} mm (bar: 11.5-13.5 mm; paper 12.5 mm).")
     out()
     o = load_scene("open_y066")
     r = run(o, 300, seed=1, scale=sc4, progress=False)
-    yc = centre_line(r.field, along="y")
-    z = r.field["z"].values
-    sel = (yc > o.split + 0.5) & (yc < 26.6 - 0.7)
-    sb = float(np.sin(np.arctan(np.polyfit(yc[sel], z[sel], 1)[0])))
+    sb = exit_sine(o, r.field, 26.6)
     ratio = o.material("glass").mu / o.material("corundum").mu
     out(f"open_y066 (n = 300): sine of the angle at which the zone leaves the corundum {sb:.3f}, "
         f"mu_l/mu_h = {ratio:.3f} ({100 * (sb / ratio - 1):+.1f} %; bar 10 %).")

@@ -27,7 +27,8 @@ from model.band import BandUnreachableError, realization_keys
 from model.mesh import build_mesh, check_memory
 
 __all__ = ["simulate", "run", "EnsembleResult", "output_grid", "parse_mesh_policy",
-           "mesh_for", "CheckpointError", "crossing_on_segment", "snell_ratio"]
+           "mesh_for", "CheckpointError", "centre_line", "half_crossing", "crossing_on_segment",
+           "snell_ratio", "escaping_fraction", "exit_sine"]
 
 CHECKPOINT_VERSION = 1
 
@@ -587,12 +588,14 @@ def centre_line(ds, along="y"):
     other = "z" if along == "y" else "y"
     D = ds["D"].transpose(other, along).values
     x = ds[along].values
-    return np.array([_half_crossing(row, x) for row in D])
+    return np.array([half_crossing(x, row) for row in D])
 
 
-def _half_crossing(d, x):
+def half_crossing(x, d):
     """x where the samples d(x) first cross 1/2 (linear interpolation), NaN if they do
-    not."""
+    not (e.g. the thickness at which an escaping fraction falls through 1/2)."""
+    d = np.asarray(d, dtype=float)
+    x = np.asarray(x, dtype=float)
     above = d >= 0.5
     if above.all() or not above.any():
         return np.nan
@@ -614,7 +617,7 @@ def crossing_on_segment(ds, p0, p1, n=2000):
     ok = np.isfinite(d)
     if not ok.any() or above[ok].all() or not above[ok].any():
         return None
-    tt = _half_crossing(d, t)
+    tt = half_crossing(t, d)
     return (float(p0[0] + tt * (p1[0] - p0[0])), float(p0[1] + tt * (p1[1] - p0[1])))
 
 
@@ -655,3 +658,22 @@ def snell_ratio(scene, ds, line):
     mu_a, mu_b = scene.mu_at(*(0.5 * (A + P))), scene.mu_at(*(0.5 * (P + B)))
     return float(mu_a * np.sin(ta) / (mu_b * np.sin(tb))), float(ta), float(tb)
 
+
+def escaping_fraction(res, h, margin=1.0):
+    """Fraction of the bands of an ensemble (:class:`EnsembleResult`) of a closed cell
+    whose highest point lies more than ``margin`` mm above the layer top ``h`` (mm): the
+    bands that escape the bottom layer."""
+    return float(np.mean(res.z_max > h + margin))
+
+
+def exit_sine(scene, ds, interface_y, *, inset=(0.5, 0.7)):
+    """Sine of the angle (from the vertical) at which the zone of an open split cell
+    leaves the split towards a vertical interface at ``interface_y`` (mm): a straight
+    line fitted to the zone centre line (:func:`centre_line`) over the rows whose centre
+    lies between ``split + inset[0]`` and ``interface_y - inset[1]``."""
+    yc = centre_line(ds, along="y")
+    z = ds["z"].values
+    sel = (yc > scene.split + inset[0]) & (yc < interface_y - inset[1])
+    if sel.sum() < 2:
+        raise ValueError(f"fewer than 2 rows of the zone centre lie between the split and y = {interface_y} mm")
+    return float(np.sin(np.arctan(np.polyfit(yc[sel], z[sel], 1)[0])))

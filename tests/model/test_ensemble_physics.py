@@ -6,7 +6,7 @@ import pytest
 
 from granmri.profiles import fit_erf
 from model import load_scene
-from model.ensemble import centre_line, run, snell_ratio
+from model.ensemble import escaping_fraction, exit_sine, half_crossing, run, snell_ratio
 
 INTERFACE = ((0.0, 10.0), (45.0, 30.0))  # refraction_tilted's tilted interface, mm
 
@@ -21,15 +21,12 @@ def test_closed_series_escape_and_critical_thickness():
     frac = {}
     for name, h in CLOSED.items():
         res = run(load_scene(name), n, seed=1, scale=4.0, grid=0.5, progress=False)
-        frac[h] = float(np.mean(res.z_max > h + 1.0))     # reaches at least 1 mm into the glass
+        frac[h] = escaping_fraction(res, h)     # reaches at least 1 mm into the glass
     err = 3 * np.sqrt(0.25 / n)
     for h in (5.0, 8.0, 10.0):
         assert frac[h] > 0.5 + err, frac
     assert frac[14.0] < 0.5 - err, frac
-    hs = np.array(sorted(frac))
-    f = np.array([frac[h] for h in hs])
-    i = int(np.nonzero((f[:-1] >= 0.5) & (f[1:] < 0.5))[0][0])
-    h_half = hs[i] + (f[i] - 0.5) / (f[i] - f[i + 1]) * (hs[i + 1] - hs[i])
+    h_half = half_crossing(list(frac), list(frac.values()))
     assert 11.5 <= h_half <= 13.5, (h_half, frac)
 
 
@@ -38,11 +35,7 @@ def test_open_cell_leaves_corundum_at_the_critical_angle():
     interface normal with sin(beta) within 10 % of mu_l / mu_h."""
     s = load_scene("open_y066")
     res = run(s, 300, seed=1, scale=3.0, grid=0.25, progress=False)
-    yc = centre_line(res.field, along="y")
-    z = res.field["z"].values
-    sel = (yc > s.split + 0.5) & (yc < 26.6 - 0.7)
-    slope = np.polyfit(yc[sel], z[sel], 1)[0]
-    sin_beta = np.sin(np.arctan(slope))
+    sin_beta = exit_sine(s, res.field, 26.6)
     ratio = s.material("glass").mu / s.material("corundum").mu
     assert sin_beta == pytest.approx(ratio, rel=0.10)
     assert np.mean(res.y_end > 26.6) > 0.95          # the zone ends in the glass
