@@ -20,8 +20,9 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from granmri.fields import atomic_write
 from model import load_scene
-from model.analytic import narrow_band
+from model.analytic import default_resolution, narrow_band
 
 
 def exact_refraction():
@@ -51,7 +52,7 @@ def main():
         if exact is None:
             exact = narrow_band(sc, 0.1, stencil=12).strength
             print(f"{name}: reference strength {exact:.8g} (resolution 0.1 mm, stencil 12, polished)")
-        for res in (1.0, 0.5, 0.28125):
+        for res in (1.0, 0.5, default_resolution(sc)):
             for K in (4, 8):
                 for refine in (False, True):
                     t = time.perf_counter()
@@ -61,10 +62,12 @@ def main():
                     print(f"{name:22s} {res:7.3f} {K:7d} {str(refine):>6s} {dt:7.2f} {ge:10.4f} {e:8.4f}")
                     rows.append(f"| {name} | {res:.3f} | {K} | {refine} | {dt:.2f} | {ge:.4f} | {e:.4f} |")
     out = Path(__file__).resolve().parents[1] / "docs" / "narrow-band-speed-accuracy.md"
-    out.write_text("# Narrow-band solver: speed and accuracy\n\n" + head + "\n\nWritten by "
-                   "`python3 run.py bench benchmarks/bench_narrow_band.py`. Errors are relative to the "
-                   "exact strength of each scene; the default is resolution = max(W, H)/160 "
-                   "(0.281 mm here), stencil 8, polish on.\n\n" + "\n".join(rows) + "\n")
+    text = ("# Narrow-band solver: speed and accuracy\n\n" + head + "\n\nWritten by "
+            "`python3 run.py bench benchmarks/bench_narrow_band.py`. Errors are relative to the "
+            "exact strength of each scene; the default is resolution = max(W, H)/160 "
+            "(each scene's last resolution: 0.281 mm for the 45 mm cells, 0.25 mm for the "
+            "40 mm open cell), stencil 8, polish on.\n\n" + "\n".join(rows) + "\n")
+    atomic_write(out, lambda tmp: Path(tmp).write_text(text))
     print(f"wrote {out}")
 
 

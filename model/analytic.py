@@ -10,9 +10,9 @@ the functional for any scene numerically:
    ``stencil`` (all coprime offsets up to that many cells, so directions are
    resolved to a few degrees), the strength of each edge integrated exactly along
    it (``Scene.segment_strength``);
-2. a polish of that path as a free polyline: its vertices are moved by L-BFGS on
-   the exact strength of the polyline, which removes the grid's direction and
-   position quantisation (needed for angles such as Snell's law).
+2. a polish of that path as a free polyline: its vertices are moved by a pattern
+   search on the exact strength of the polyline (:func:`_polish`), which removes the
+   grid's direction and position quantisation (needed for angles such as Snell's law).
 
 All angles are in radians, lengths in mm.  The closed form and the numerical answer
 are reported side by side (:class:`CriticalResult`); neither replaces the other.
@@ -118,13 +118,14 @@ class NarrowBand:
         """Length of the band (mm) inside ``material`` (name)."""
         idx = self.scene.material_names.index(material)
         a, b = self.path[:-1], self.path[1:]
+        seg = np.hypot(*(b - a).T)
         total = 0.0
         n = 16
         for k in range(n):
             t = (k + 0.5) / n
             m = a + t * (b - a)
             inside = self.scene.material_index(m[:, 0], m[:, 1]) == idx
-            total += np.sum(np.hypot(*(b - a).T)[inside]) / n
+            total += np.sum(seg[inside]) / n
         return float(total)
 
     @property
@@ -274,7 +275,7 @@ def _grid_path(scene: Scene, h, K):
     if not np.any(np.isfinite(dt)):
         raise _no_band(scene)
     path = pts[_chain(pred, src, targets[int(np.argmin(dt))])]
-    return path, float(np.sum(scene.segment_strength(path[:-1], path[1:])))
+    return path, _strength(scene, path)
 
 
 def _grid_branches(scene: Scene, h, K, node_in_branch):
@@ -416,8 +417,9 @@ def narrow_band(scene: Scene, resolution=None, *, stencil=8, refine=True) -> Nar
     ----------
     scene : Scene
     resolution : float, optional
-        Grid spacing, mm (default :func:`default_resolution`, 0.25 mm for the paper's
-        cells).  Halving it costs about 4x the time.
+        Grid spacing, mm (default :func:`default_resolution`: 0.281 mm for the paper's
+        45 mm closed cell, 0.25 mm for its 40 mm open cell).  Halving it costs about 3-4x
+        the time (``benchmarks/bench_narrow_band.py``).
     stencil : int
         Largest grid offset of an edge, cells (default 8: directions resolved to
         about 7 degrees before the polish).
@@ -437,14 +439,15 @@ def narrow_band(scene: Scene, resolution=None, *, stencil=8, refine=True) -> Nar
     """
     h = _check_resolution(scene, resolution, stencil)
     path, s_grid = _grid_path(scene, h, int(stencil))
-    best, s_best = _refined(scene, path, h) if refine else (path, s_grid)
+    best, s_best = _refined(scene, path, s_grid, h) if refine else (path, s_grid)
     return NarrowBand(path=best, strength=s_best, grid_strength=s_grid, resolution=h,
                       stencil=int(stencil), scene=scene)
 
 
-def _refined(scene, path, h):
-    """Polish a grid path in three stages (simplified, coarse and fine vertices)."""
-    best, s_best = path, _strength(scene, path)
+def _refined(scene, path, strength, h):
+    """Polish a grid path of strength ``strength`` in three stages (simplified, coarse
+    and fine vertices); the best of the path and its polished versions."""
+    best, s_best = path, strength
     free_end = scene.cell == "open"
     big = 2 * max(scene.width, scene.height)
     for spacing, simplify in ((big, h), (8 * h, None), (2 * h, None)):
@@ -472,12 +475,12 @@ def _branch_band(scene, resolution, stencil, node_in_branch):
     (see :func:`_grid_branches`), so that which branch wins is decided by the polished,
     not the grid, strengths."""
     h = _check_resolution(scene, resolution, stencil)
-    cands = _grid_branches(scene, h, int(stencil), node_in_branch)
+    cands = [(p, _strength(scene, p)) for p in _grid_branches(scene, h, int(stencil), node_in_branch)]
     if not cands:
         raise _no_band(scene)
-    polished = [_refined(scene, p, h) for p in cands]
+    polished = [_refined(scene, p, s, h) for p, s in cands]
     path, s = min(polished, key=lambda ps: ps[1])
-    return NarrowBand(path=path, strength=s, grid_strength=min(_strength(scene, p) for p in cands),
+    return NarrowBand(path=path, strength=s, grid_strength=min(s for _, s in cands),
                       resolution=h, stencil=int(stencil), scene=scene)
 
 
@@ -533,14 +536,13 @@ def _check_tol(tol):
 
 
 def _bisect(predicate, lo, hi, tol, max_iter=60):
-    """Bisection on a boolean switch; ``predicate(lo)`` and ``predicate(hi)`` are known to
-    differ (they are the geometry's limiting cases, not evaluated)."""
+    """Bisection on a boolean switch; ``predicate`` is taken as true at ``lo`` and false
+    at ``hi`` (they are the geometry's limiting cases, not evaluated)."""
     n = 0
-    p_lo = True
     while hi - lo > tol and n < max_iter:
         mid = 0.5 * (lo + hi)
         n += 1
-        if predicate(mid) == p_lo:
+        if predicate(mid):
             lo = mid
         else:
             hi = mid

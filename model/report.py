@@ -16,9 +16,7 @@ from granmri.report import save_figure, write_json
 from model.analytic import (
     critical_angle,
     critical_distance,
-    critical_distance_open,
     critical_thickness,
-    critical_thickness_closed,
     narrow_band,
 )
 from model.scene import Scene, load_scene
@@ -43,7 +41,8 @@ def plot_band(scene: Scene, band, ax=None, *, title=None):
     yy = np.linspace(0, scene.width, 300)
     zz = np.linspace(0, scene.height, 300)
     Y, Z = np.meshgrid(yy, zz)
-    mu = scene.mu_at(Y.ravel(), Z.ravel()).reshape(Y.shape)
+    idx = scene.material_index(Y.ravel(), Z.ravel())
+    mu = scene.mu_values[idx].reshape(Y.shape)
     ax.pcolormesh(Y, Z, mu, shading="auto", cmap="Greys", vmin=0.0, vmax=1.2 * scene.mu_values.max())
     draw_interfaces(ax, scene, color="0.3")
     ax.plot(path[:, 0], path[:, 1], "-", color="crimson", lw=2)
@@ -51,8 +50,8 @@ def plot_band(scene: Scene, band, ax=None, *, title=None):
     ax.plot(*start, "o", color="crimson")
     if end is not None:
         ax.plot(*end, "o", color="crimson")
-    for m in scene.materials:
-        sel = scene.material_index(Y.ravel(), Z.ravel()) == scene.material_names.index(m.name)
+    for k, m in enumerate(scene.materials):
+        sel = idx == k
         if sel.any():
             yc, zc = np.median(Y.ravel()[sel]), np.median(Z.ravel()[sel])
             ax.text(yc, zc, f"{m.name}\nmu={m.mu:.3g}", ha="center", va="center", fontsize=7, color="navy")
@@ -162,9 +161,6 @@ def paper_figures(out, *, resolution=None, critical_resolution=0.5, progress=Tru
         res[key] = {"numerical_mm": r.value, "bracket_mm": list(r.bracket),
                     "closed_form_mm": r.closed_form, "closed_form": r.closed_form_name,
                     "evaluations": r.evaluations}
-    res["closed_uniform"]["closed_form_mm"] = critical_thickness_closed(closed.width, mu_l, mu_h)
-    for key in ("open_hydrostatic", "open_equal_density"):
-        res[key]["closed_form_mm"] = critical_distance_open(opened.height, mu_l, mu_h)
     write_json(out / "critical.json", res)
     lines = [
         "# Narrow-band model: critical geometries",

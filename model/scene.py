@@ -97,8 +97,9 @@ class Layer:
         return m
 
     def lines(self):
-        """The straight boundary pieces of the layer's region: list of ((y0, z0), (y1, z1)),
-        with ``None`` coordinates meaning infinite horizontal/vertical lines."""
+        """The straight boundary pieces of the layer's region: a list of ``("h", z)``
+        (horizontal line), ``("v", y)`` (vertical line) and ``("s", (y0, z0, y1, z1))``
+        (polygon edge) entries, as in :meth:`Scene.boundary_lines`."""
         out = []
         if self.below is not None:
             out.append(("h", self.below))

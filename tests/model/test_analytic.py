@@ -20,6 +20,12 @@ from model.analytic import (
 )
 
 MU_L, MU_H = 0.4020, 0.6544
+# Polished strengths against exact optima (uniform pressure): the polish (pattern
+# search down to 1/100 of the grid step) lands 2e-9 .. 4e-9 (relative) from them in the
+# tests below, the grid path alone 4e-5 .. 7e-5 off (2e-3 at friction ratio 20).
+# POLISHED leaves a 250x margin and fails if the polish stops working, which a
+# tolerance of 1e-4 or more would not notice.
+POLISHED = 1e-6
 
 
 def two_layer(h, *, mu_l=MU_L, mu_h=MU_H, pressure="uniform", load=0.0, **kw):
@@ -75,7 +81,7 @@ def test_closed_forms_reject_bad_friction(bad):
 def test_total_reflection_strength_and_critical_angle():
     h = 8.0
     band = narrow_band(two_layer(h))
-    assert band.strength == pytest.approx(escape_strength(h), rel=5e-4)
+    assert band.strength == pytest.approx(escape_strength(h), rel=POLISHED)
     p = band.path
     on = np.nonzero(p[:, 1] >= h - 1e-9)[0]
     first, last = on[0], on[-1]
@@ -120,7 +126,7 @@ def test_refraction_obeys_snell():
 def test_gedanken_reflection_exact():
     s = load_scene("gedanken_reflection")  # ends 10 mm below an interface at 20 mm
     band = narrow_band(s)
-    assert band.strength == pytest.approx(escape_strength(10.0), rel=1e-4)
+    assert band.strength == pytest.approx(escape_strength(10.0), rel=POLISHED)
 
 
 # ------------------------------------------------- solver, hydrostatic pressure
@@ -178,7 +184,7 @@ def test_friction_ratio_twenty():
     r = critical_thickness(s, resolution=0.5)
     assert r.value == pytest.approx(critical_thickness_closed(45, 0.05, 1.0), rel=0.005)
     band = narrow_band(s, resolution=0.5)
-    assert band.strength == pytest.approx(escape_strength(10.0, mu_l=0.05, mu_h=1.0), rel=5e-4)
+    assert band.strength == pytest.approx(escape_strength(10.0, mu_l=0.05, mu_h=1.0), rel=POLISHED)
 
 
 def test_interface_at_wall_split_and_surface():
@@ -211,7 +217,7 @@ def test_one_cell_wide_layer_is_used():
         "layers": [{"material": "hi", "below": 8.0}, {"material": "lo", "below": 8.0 + h}, {"material": "hi"}],
     })
     band = narrow_band(s, resolution=h)
-    assert band.strength == pytest.approx(escape_strength(8.0), rel=5e-4)
+    assert band.strength == pytest.approx(escape_strength(8.0), rel=POLISHED)
     assert band.length_in("lo") > 20.0
 
 

@@ -23,7 +23,10 @@ def test_recovers_the_a_over_d_of_a_synthetic_field():
     cal = calibrate_a_over_d(measured, _glass(0.42), trial_values=(0.8, 1.6, 3.2), n=250, seed=5)
     assert cal.material == "glass"
     assert cal.exponent > 0.1                       # wider zones on coarser meshes
-    assert abs(cal.a_over_d - truth) < max(3 * cal.a_over_d_err, 0.05 * truth) + 0.2 * truth
+    # the reported error covers the miss (3 sigma) and is informative: over measured seeds
+    # 99/7/3 it is 0.16-0.22 of a/d (the 6 % width error divided by the exponent, about 0.3)
+    assert abs(cal.a_over_d - truth) < 3 * cal.a_over_d_err
+    assert 0 < cal.a_over_d_err < 0.3 * truth
     assert cal.a_over_d == pytest.approx(truth, rel=0.25)
     assert list(cal.trials.columns) == ["a_over_d", "width", "width_err"]
     # the simulated width grows monotonically with a/d

@@ -1,5 +1,6 @@
 """Scenes: loading, round trip, validation rules (one test per rule), physics helpers."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -68,8 +69,11 @@ def test_hydrostatic_pressure_values():
 def test_general_column_weight_matches_fast_paths():
     rng = np.random.default_rng(1)
     y, z = rng.uniform(0, 45, 200), rng.uniform(0, 40, 200)
-    s = Scene.from_dict(BASE)
+    s = Scene.from_dict(BASE)  # horizontal interface: the z-only fast path
     assert np.allclose(s.pressure_at(y, z), s.top_pressure + s.column_weight(y, z))
+    o = load_scene("open_y066")  # vertical interface: the per-column fast path
+    y, z = rng.uniform(0, 40, 200), rng.uniform(0, 34, 200)
+    assert np.allclose(o.pressure_at(y, z), o.top_pressure + o.column_weight(y, z))
 
 
 def test_segment_strength_exact_split_at_interface():
@@ -193,5 +197,5 @@ def test_load_scene_file_errors_name_file(tmp_path):
 
 def test_scene_is_frozen():
     s = Scene.from_dict(BASE)
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         s.width = 3.0
