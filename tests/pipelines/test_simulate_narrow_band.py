@@ -20,8 +20,12 @@ def test_narrow_band_outputs(tmp_path):
     assert list(band.columns) == ["y", "z"]
     assert (band["y"].iloc[0], band["z"].iloc[0]) == (0.0, 10.0)
     info = json.loads((tmp_path / "band.json").read_text())
-    # two legs at the critical angle and 45 - 2*10*tan(beta_c) mm along the interface
-    assert info["strength"] == pytest.approx(0.4020 * 45 + 20 * (0.6544 ** 2 - 0.4020 ** 2) ** 0.5, rel=1e-3)
+    # two legs at the critical angle and 45 - 2*10*tan(beta_c) mm along the interface; the
+    # polished band at 0.5 mm is 2e-8 (relative) from it, the grid path alone 5e-5, so 1e-6
+    # checks that the program reports the polished strength
+    exact = 0.4020 * 45 + 20 * (0.6544 ** 2 - 0.4020 ** 2) ** 0.5
+    assert info["strength"] == pytest.approx(exact, rel=1e-6)
+    assert info["grid_strength"] >= info["strength"]
     assert (tmp_path / "band.png").stat().st_size > 10_000
 
 
