@@ -12,6 +12,9 @@
 3. The depth correction against what a user might do instead: apply the homography of
    the rim markers to the layer as if it lay in the rim plane (no pose, no layer height).
    Reported as the D(y) error of both, and their ratio.
+4. The committed reference dataset ``data_synthetic/reference/excavation_closed_h10/``
+   (Monte Carlo field) analysed and scored against its ``truth/`` folder: the figures
+   quoted in ``data_synthetic/reference/README.md``.
 
 Every figure printed is measured in this run; the machine's load is printed alongside
 (the timings were taken on a machine shared with other jobs when the load is > 2).
@@ -26,13 +29,14 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from data_synthetic.excavation import Camera, demo_field, render_layers, score  # noqa: E402
+from data_synthetic.excavation import Camera, demo_field, read_truth, render_layers, score  # noqa: E402
 from granmri.excavation import (analyze, classify, layer_profile, learn_palette,  # noqa: E402
                                 rectify, save_rig)
 from model import load_scene  # noqa: E402
@@ -142,6 +146,19 @@ def depth_correction(data):
           f"{deep['D_rms_rim_homography'].mean() / deep['D_rms_pose'].mean():.1f}x")
 
 
+def reference():
+    d = ROOT / "data_synthetic" / "reference" / "excavation_closed_h10"
+    print(f"4. the committed reference dataset {d.relative_to(ROOT)}/ against its truth/:")
+    truth = read_truth(d)
+    t0 = time.perf_counter()
+    res = analyze(d / "photos", d / "layers.csv", workers=2, progress=False)
+    dt = time.perf_counter() - t0
+    per, summ = score(res, truth)
+    report(f"{len(per)} layers, analysed in {dt:.1f} s, x0 = {res.x0:.2f} mm found (true {truth['x0']:.2f} mm)",
+           summ, per)
+    return summ
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description="excavation speed and accuracy benchmark")
     ap.add_argument("--layers", type=int, default=25)
@@ -153,6 +170,7 @@ def main(argv=None):
         speed(args)
     data = accuracy(args)
     depth_correction(data)
+    reference()
     return 0
 
 

@@ -46,7 +46,8 @@ from granmri.fields import atomic_write, make_field, save_field
 from granmri.report import write_text
 
 __all__ = ["Camera", "default_rig", "demo_field", "layer_heights", "truth_boundary", "layer_texture",
-           "camera_pose", "render_photo", "render_layers", "make_dataset", "score", "WALL_THICKNESS"]
+           "camera_pose", "render_photo", "render_layers", "make_dataset", "read_truth", "score",
+           "WALL_THICKNESS"]
 
 WALL_THICKNESS = 16.0  # mm, the rim on either side that carries the markers
 
@@ -622,6 +623,27 @@ def make_dataset(field, scene, out, *, seed, n_layers=22, camera: Camera | None 
     return (f"{len(layers)} layers z = {layers['z_mm'].min():.2f}..{layers['z_mm'].max():.2f} mm, "
             f"S = {truth['S']:.1f} mm, {camera.image_size[0]}x{camera.image_size[1]} px JPEG q{camera.jpeg_quality} "
             f"({size:.1f} MB), seed {seed}")
+
+
+def read_truth(folder) -> dict:
+    """The truth of a dataset written by :func:`make_dataset`, read back from ``folder``.
+
+    Returns
+    -------
+    dict
+        ``field``, ``rig``, ``x0``, ``S``, ``boundaries``, ``markers`` and ``poses``, as
+        :func:`render_layers` returns them (for :func:`score`).
+    """
+    from granmri.excavation import load_rig
+    from granmri.fields import load_field
+
+    folder = Path(folder)
+    t = folder / "truth"
+    params = json.loads((t / "params.json").read_text())
+    return {"field": load_field(t / "field.nc"), "rig": load_rig(folder / "rig.json"),
+            "x0": float(params["x0_mm"]), "S": float(params["S_mm"]),
+            "boundaries": pd.read_csv(t / "boundaries.csv"), "markers": pd.read_csv(t / "markers_px.csv"),
+            "poses": pd.read_csv(t / "poses.csv")}
 
 
 def _preview(path, photos, layers, truth, scene):
