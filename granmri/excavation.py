@@ -84,6 +84,7 @@ import pandas as pd
 
 from granmri.fields import make_field
 from granmri.profiles import fit_erf
+from granmri.report import read_document
 
 __all__ = [
     "ExcavationError",
@@ -230,14 +231,8 @@ class Rig:
 
 def load_rig(path) -> Rig:
     """Read a rig (marker layout + camera calibration) from a JSON file."""
-    p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"{p}: no such rig file (marker layout and camera calibration)")
-    try:
-        d = json.loads(p.read_text())
-    except json.JSONDecodeError as exc:
-        raise ExcavationError(f"{p}: not JSON ({exc})") from None
-    return Rig.from_dict(d, source=str(p))
+    d = read_document(path, "json", ExcavationError, "no such rig file (marker layout and camera calibration)")
+    return Rig.from_dict(d, source=str(path))
 
 
 def save_rig(rig: Rig, path):

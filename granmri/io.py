@@ -42,13 +42,13 @@ from __future__ import annotations
 import json
 import math
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from granmri.fields import atomic_write, atomic_write_dir
+from granmri.report import read_document
 
 __all__ = [
     "ScanError",
@@ -915,12 +915,7 @@ def read_experiment(path) -> dict:
     p = Path(path)
     if p.is_dir():
         p = p / "experiment.toml"
-    if not p.is_file():
-        raise FileNotFoundError(f"{p}: no experiment.toml (slider step, x axis, slice heights)")
-    try:
-        d = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ScanError(f"{p}: not valid TOML ({exc})") from None
+    d = read_document(p, "toml", ScanError, "no experiment.toml (slider step, x axis, slice heights)")
     known = {"step_mm", "x_axis", "walls_px", "slice_z_mm", "scans", "meta"}
     unknown = set(d) - known
     if unknown:

@@ -1,21 +1,24 @@
-"""Writing results: JSON summaries and figures, each written atomically.
+"""Writing results: JSON summaries and figures, each written atomically; reading the
+TOML and JSON documents the toolkit is configured with.
 
 Every pipeline writes its ``summary.json`` through :func:`write_json` (NaN and
 infinities become ``null``, numpy scalars plain numbers), its text files through
 :func:`write_text` and its figures through :func:`save_figure`, so an interrupted run
-leaves no half-written file.
+leaves no half-written file.  Scenes, rigs and ``experiment.toml`` are read through
+:func:`read_document`, so a missing or broken file gives the same kind of message.
 """
 
 from __future__ import annotations
 
 import json
+import tomllib
 from pathlib import Path
 
 import numpy as np
 
 from granmri.fields import atomic_write
 
-__all__ = ["json_ready", "write_text", "write_json", "save_figure"]
+__all__ = ["json_ready", "write_text", "write_json", "save_figure", "read_document"]
 
 
 def json_ready(o):
@@ -53,3 +56,31 @@ def save_figure(fig, path, dpi=110):
     atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=dpi, bbox_inches="tight"))
     plt.close(fig)
     return path
+
+
+def read_document(path, fmt, error, missing):
+    """The content of the TOML or JSON file ``path``.
+
+    Parameters
+    ----------
+    path : str or Path
+    fmt : {"toml", "json"}
+    error : type
+        Exception class (a ``ValueError``) raised if the file does not parse; the message
+        names the file.
+    missing : str
+        What the file should have held, for the message if it does not exist.
+
+    Raises
+    ------
+    FileNotFoundError
+        ``"<path>: <missing>"`` if there is no such file.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"{p}: {missing}")
+    parse, bad = {"toml": (tomllib.loads, tomllib.TOMLDecodeError), "json": (json.loads, json.JSONDecodeError)}[fmt]
+    try:
+        return parse(p.read_text())
+    except bad as exc:
+        raise error(f"{p}: not valid {fmt.upper()} ({exc})") from None

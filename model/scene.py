@@ -8,7 +8,6 @@ validated :class:`Scene`.  Lengths are mm, angles in scene files are degrees.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -677,14 +676,10 @@ def load_scene(path) -> Scene:
     SceneError
         If the file is not TOML or breaks a rule; the message names the file and key.
     """
+    from granmri.report import read_document   # (xarray behind it: not at import of model)
+
     p = scene_path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"{p}: no such scene file")
-    try:
-        d = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise SceneError(f"{p}: not valid TOML ({exc})") from None
-    return Scene.from_dict(d, source=str(p))
+    return Scene.from_dict(read_document(p, "toml", SceneError, "no such scene file"), source=str(p))
 
 
 def list_scenes():
