@@ -6,7 +6,7 @@ import builtins
 from datetime import datetime, timezone
 from pathlib import Path
 
-from granmri.fields import atomic_write
+from granmri.report import write_text
 
 
 def recorder(lines):
@@ -33,4 +33,4 @@ def write_doc_section(path, title, lines):
         text = text[:a] + body + ("" if b < 0 else "\n" + text[b + 1:])   # keep the blank line before the next section
     else:
         text = text.rstrip("\n") + "\n\n" + body
-    atomic_write(path, lambda tmp: Path(tmp).write_text(text))
+    write_text(path, text)

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from granmri.fields import atomic_write
+from granmri.report import write_text
 from model import load_scene
 from model.analytic import default_resolution, narrow_band
 
@@ -67,7 +67,7 @@ def main():
             "exact strength of each scene; the default is resolution = max(W, H)/160 "
             "(each scene's last resolution: 0.281 mm for the 45 mm cells, 0.25 mm for the "
             "40 mm open cell), stencil 8, polish on.\n\n" + "\n".join(rows) + "\n")
-    atomic_write(out, lambda tmp: Path(tmp).write_text(text))
+    write_text(out, text)
     print(f"wrote {out}")
 
 

@@ -29,7 +29,7 @@ os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache"))
 
 import numpy as np  # noqa: E402
 
-from granmri.fields import atomic_write  # noqa: E402
+from granmri.report import write_text  # noqa: E402
 from granmri.profiles import fit_erf  # noqa: E402
 from model import load_scene  # noqa: E402
 from model.ensemble import escaping_fraction, exit_sine, half_crossing, run, snell_ratio  # noqa: E402
@@ -200,7 +200,7 @@ def main(argv=None):
     cut = [i for i in (prev.find("\n## Kernel against scipy"), prev.find("\n## Whole ensemble")) if i >= 0]
     if cut:
         text += prev[min(cut):]
-    atomic_write(args.out, lambda tmp: Path(tmp).write_text(text))
+    write_text(args.out, text)
     print(f"wrote {args.out}")
 
 

@@ -476,9 +476,9 @@ def write_table(loc_rows, link_results, setting_rows, full, path, snr_rows=()):
         for r in snr_rows:
             lines.append(f"| {r[0]} | {r[1]} | {r[2]:.2f} | {r[3]:.1f} | {r[4]:.4f} | {r[5]:.2f} |")
     text = "\n".join(lines) + "\n"
-    from granmri.fields import atomic_write
+    from granmri.report import write_text
 
-    atomic_write(path, lambda tmp: open(tmp, "w").write(text))
+    write_text(path, text)
     print(f"\nwrote {path}")
 
 

@@ -84,7 +84,7 @@ import pandas as pd
 
 from granmri.fields import make_field
 from granmri.profiles import fit_erf
-from granmri.report import read_document
+from granmri.report import read_document, write_text
 
 __all__ = [
     "ExcavationError",
@@ -237,10 +237,7 @@ def load_rig(path) -> Rig:
 
 def save_rig(rig: Rig, path):
     """Write a rig as JSON (atomically)."""
-    from granmri.fields import atomic_write
-
-    text = json.dumps(rig.to_dict(), indent=1)
-    return atomic_write(path, lambda tmp: Path(tmp).write_text(text))
+    return write_text(path, json.dumps(rig.to_dict(), indent=1))
 
 
 # ----------------------------------------------------------------------- inputs

@@ -48,7 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from granmri.fields import atomic_write, atomic_write_dir
-from granmri.report import read_document
+from granmri.report import read_document, write_text
 
 __all__ = [
     "ScanError",
@@ -871,7 +871,7 @@ def _write_tiff(scan: Scan, p: Path, *, sidecar=False):
 
     out = atomic_write(p, w)
     if sidecar:
-        atomic_write(p.with_suffix(".json"), lambda tmp: Path(tmp).write_text(json.dumps(geom, indent=1)))
+        write_text(p.with_suffix(".json"), json.dumps(geom, indent=1))
     return out
 
 
@@ -997,7 +997,7 @@ def write_experiment(path, *, step_mm, x_axis="cols", walls_px=None, slice_z_mm=
     p = Path(path)
     if p.is_dir():
         p = p / "experiment.toml"
-    return atomic_write(p, lambda tmp: Path(tmp).write_text(text))
+    return write_text(p, text)
 
 
 def read_series(path) -> ScanSeries:

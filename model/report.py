@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 
 from granmri.fields import atomic_write, draw_interfaces
-from granmri.report import save_figure, write_json
+from granmri.report import save_figure, write_json, write_text
 from model.analytic import (
     critical_angle,
     critical_distance,
@@ -188,5 +188,5 @@ def paper_figures(out, *, resolution=None, critical_resolution=0.5, progress=Tru
         "densities the glass column is lighter too, which moves y_c further out.",
         "",
     ]
-    atomic_write(out / "critical.md", lambda tmp: Path(tmp).write_text("\n".join(lines)))
+    write_text(out / "critical.md", "\n".join(lines))
     return res
