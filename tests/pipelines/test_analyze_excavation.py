@@ -3,9 +3,7 @@
 outputs present and well formed, bad input answered with one line and exit status 2."""
 
 import json
-import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -15,8 +13,8 @@ from data_synthetic.excavation import Camera, demo_field, make_dataset
 from granmri.cli import run_cli
 from granmri.fields import field_rms_difference, load_field, save_field
 from model import load_scene
+from tests.pipelines.programs import ROOT, run_program
 
-ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "pipelines"))
 import analyze_excavation  # noqa: E402
 
@@ -112,8 +110,7 @@ def test_bad_grid_option_one_line(tmp_path, capsys, opt, value):
 
 
 def _run(args):
-    return subprocess.run([sys.executable, str(ROOT / "pipelines" / "analyze_excavation.py"), *args],
-                          capture_output=True, text=True, cwd=ROOT)
+    return run_program("analyze_excavation.py", *args, timeout=None)
 
 
 def test_bad_input_one_line(dataset, tmp_path):
@@ -146,9 +143,8 @@ def test_make_synthetic_excavation(tmp_path):
     fpath = tmp_path / "f.nc"
     save_field(demo_field(scene), fpath)
     out = tmp_path / "ds"
-    r = subprocess.run([sys.executable, str(ROOT / "pipelines" / "make_synthetic.py"), "open_y066", "--excavation",
-                        "--field", str(fpath), "--layers", "2", "-o", str(out)], capture_output=True, text=True,
-                       cwd=ROOT)
+    r = run_program("make_synthetic.py", "open_y066", "--excavation", "--field", fpath, "--layers", "2", "-o", out,
+                    timeout=None)
     assert r.returncode == 0, r.stderr
     assert "2 layers" in r.stdout and "seed 0" in r.stdout
     assert len(list((out / "photos").glob("*.jpg"))) == 2

@@ -1,19 +1,14 @@
 """pipelines/fit_report.py: experiment beside model, end to end and bad input."""
 
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
-PROG = ROOT / "pipelines" / "fit_report.py"
+from tests.pipelines.programs import ROOT, run_program
 
 
 def run(*args):
-    return subprocess.run([sys.executable, str(PROG), *map(str, args)], capture_output=True, text=True,
-                          cwd=ROOT, timeout=600)
+    return run_program("fit_report.py", *args, timeout=600)
 
 
 @pytest.fixture(scope="module")

@@ -1,9 +1,5 @@
 """make_synthetic.py --mri: a rendered dataset folder that read_series reads, with its truth."""
 
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 import pandas as pd
 import pytest
@@ -11,9 +7,7 @@ import pytest
 from granmri.fields import load_field, make_field, save_field
 from granmri.io import read_series
 from granmri.profiles import erf_step
-
-ROOT = Path(__file__).resolve().parents[2]
-PROG = ROOT / "pipelines" / "make_synthetic.py"
+from tests.pipelines.programs import ROOT, run_program
 
 
 @pytest.fixture(scope="module")
@@ -30,8 +24,9 @@ def field_file(tmp_path_factory):
 
 
 def _run(*args):
-    return subprocess.run([sys.executable, str(PROG), *map(str, args)], capture_output=True, text=True, cwd=ROOT,
-                          env={"MPLBACKEND": "Agg", "NUMBA_CACHE_DIR": str(ROOT / ".numba_cache"), "PATH": "/usr/bin:/bin"})
+    # a bare environment: the program must not depend on the caller's variables
+    return run_program("make_synthetic.py", *args, timeout=None,
+                       env={"MPLBACKEND": "Agg", "NUMBA_CACHE_DIR": str(ROOT / ".numba_cache"), "PATH": "/usr/bin:/bin"})
 
 
 @pytest.mark.parametrize("fmt", ["paravision"])
