@@ -21,7 +21,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from granmri.cli import InputError, run_cli  # noqa: E402
+from granmri.cli import InputError, require_positive, run_cli  # noqa: E402
 
 
 def parse(argv):
@@ -48,11 +48,9 @@ def run(dataset, out, *, dy=1.0, dz=None, min_count=5, search_range=0.7, diamete
     from granmri.mri import Grid, analyze, save_analysis
     from granmri.report import write_json
 
-    for name, v in (("--dy", dy), ("--search-range", search_range), ("--diameter", diameter)):
-        if not v > 0:
-            raise InputError(f"{name} must be a positive length in mm, got {v}")
-    if dz is not None and not dz > 0:
-        raise InputError(f"--dz must be a positive length in mm, got {dz}")
+    for name, v in (("--dy", dy), ("--search-range", search_range), ("--diameter", diameter), ("--dz", dz)):
+        if v is not None:
+            require_positive(name, v, "a positive length in mm")
     if min_count < 1:
         raise InputError(f"--min-count must be >= 1, got {min_count}")
     ref = load_field(compare) if compare else None
