@@ -48,13 +48,17 @@ def main(argv):
               "bench [benchmark script] | python [args]")
         return 2
     cmd, rest = argv[0], argv[1:]
+    if cmd == "bench" and not rest:
+        names = " ".join(sorted(p.name for p in (ROOT / "benchmarks").glob("bench_*.py")))
+        print(f"run.py: error: bench needs a benchmark script, one of benchmarks/: {names}", file=sys.stderr)
+        return 2
     ensure_env("test,bench" if cmd == "bench" else "test")
     if cmd == "demo":
         args = [str(PY), str(ROOT / "pipelines" / "demo.py"), *rest]
     elif cmd == "test":
         args = [str(PY), "-m", "pytest", "-q", *rest]
     elif cmd == "bench":
-        args = [str(PY), *rest] if rest else [str(PY), str(ROOT / "benchmarks" / "run_all.py")]
+        args = [str(PY), *rest]
     else:
         args = [str(PY), *rest]
     return subprocess.call(args, cwd=ROOT, env=env())
