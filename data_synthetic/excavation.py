@@ -42,8 +42,8 @@ import pandas as pd
 from scipy.special import ndtri
 
 from granmri.excavation import Rig, save_rig
-from granmri.fields import atomic_write, make_field, save_field
-from granmri.report import write_text
+from granmri.fields import make_field, save_field
+from granmri.report import atomic_write, write_text
 
 __all__ = ["Camera", "default_rig", "demo_field", "layer_heights", "truth_boundary", "layer_texture",
            "camera_pose", "render_photo", "render_layers", "make_dataset", "read_truth", "score",

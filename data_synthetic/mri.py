@@ -789,7 +789,8 @@ def make_dataset(field, scene, out, *, fmt="npz", seed=0, n_scans=20, progress=T
     import time
     from pathlib import Path
 
-    from granmri.fields import atomic_write, save_field
+    from granmri.fields import save_field
+    from granmri.report import atomic_write
     from granmri.io import FORMATS, Scan, _EXT, _write_npz, write_experiment, write_scan
 
     if fmt not in FORMATS:

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from granmri._jcamp import JcampError, read_jcamp, write_jcamp
-from granmri.fields import atomic_write_dir
+from granmri.report import atomic_write_dir
 
 
 def _pdata_dirs(p: Path):

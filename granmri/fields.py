@@ -11,17 +11,19 @@ example ``band_density``) are allowed and kept.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
+import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
 
 from granmri import __version__
+from granmri.report import atomic_write
 
 __all__ = [
     "FieldError",
+    "Grid",
     "make_field",
     "validate_field",
     "save_field",
@@ -38,6 +40,90 @@ DIMS = ("z", "y")
 
 class FieldError(ValueError):
     """A dataset or file that does not follow the displacement-field schema."""
+
+
+@dataclass(frozen=True)
+class Grid:
+    """The cells of a D(y, z) field: cell sizes and extent, mm.
+
+    One grid type for every producer of fields: MRI binning
+    (:func:`granmri.mri.displacement_field`), excavation stitching
+    (:func:`granmri.excavation.stitch`) and the Monte Carlo ensemble's output
+    (:func:`model.montecarlo.ensemble.run`).  Where a producer accepts a float as its
+    grid, the float ``g`` is shorthand for ``Grid(dy=g, dz=g)`` (:meth:`of`).
+
+    Attributes
+    ----------
+    dy : float
+        Cell size across the cell, mm.
+    dz : float or None
+        Cell size in height, mm (None: the producer's default, for example the MRI
+        slice spacing, one layer per slice).
+    y_range : (float, float) or None
+        Edges of the outermost cells in y, mm (None: the producer's default, usually
+        0..W).
+    z_range : (float, float) or None
+        Edges of the outermost cells in z, mm (None: the producer's default).
+    """
+
+    dy: float = 1.0
+    dz: float | None = None
+    y_range: tuple | None = None
+    z_range: tuple | None = None
+
+    def __post_init__(self):
+        for name in ("dy", "dz"):
+            v = getattr(self, name)
+            if v is None and name == "dz":
+                continue
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
+                    or not math.isfinite(v) or v <= 0:
+                raise ValueError(f"Grid: {name} must be a positive cell size in mm, got {v!r}")
+        for name in ("y_range", "z_range"):
+            r = getattr(self, name)
+            if r is None:
+                continue
+            if len(r) != 2 or not all(math.isfinite(float(x)) for x in r) or not float(r[0]) < float(r[1]):
+                raise ValueError(f"Grid: {name} must be (low, high) in mm with low < high, got {r!r}")
+
+    @classmethod
+    def of(cls, grid, *, name="grid"):
+        """A :class:`Grid` from a grid or from the shorthand float (cells of ``grid`` mm
+        in y and z); ``name`` is the parameter named in the error."""
+        if isinstance(grid, cls):
+            return grid
+        if isinstance(grid, bool) or not isinstance(grid, (int, float, np.integer, np.floating)) \
+                or not math.isfinite(grid) or grid <= 0:
+            raise ValueError(f"{name} must be a Grid or a positive cell size in mm, got {grid!r}")
+        return cls(dy=float(grid), dz=float(grid))
+
+    def step(self, axis, default=None):
+        """The cell size along ``axis`` ("y" or "z"), mm, or ``default`` where unset."""
+        v = self.dy if axis == "y" else self.dz
+        if v is None:
+            v = default
+        if v is None:
+            raise ValueError(f"Grid: no cell size in {axis} (give d{axis}=)")
+        return float(v)
+
+    def extent(self, axis, default):
+        """The (low, high) edges along ``axis``, mm: this grid's range or ``default``."""
+        r = self.y_range if axis == "y" else self.z_range
+        lo, hi = (default if r is None else r)
+        return float(lo), float(hi)
+
+    def edges(self, axis, default_range, default_step=None):
+        """Cell edges along ``axis``, mm: the extent cut into ``round(length / step)``
+        equal cells (at least one), so each cell is about the grid's step."""
+        lo, hi = self.extent(axis, default_range)
+        n = max(1, int(round((hi - lo) / self.step(axis, default_step))))
+        return np.linspace(lo, hi, n + 1)
+
+    def centres(self, axis, default_range, default_step=None):
+        """Cell centres along ``axis``, mm (the midpoints of :meth:`edges`)."""
+        e = self.edges(axis, default_range, default_step)
+        return 0.5 * (e[1:] + e[:-1])
+
 
 
 def make_field(y, z, D, D_sem=None, count=None, *, source="", history="", scene=None, **extra):
@@ -144,65 +230,6 @@ def validate_field(ds, *, name="dataset"):
     except json.JSONDecodeError as exc:
         raise FieldError(f"{name}: attribute 'scene' is not JSON ({exc})") from None
     return ds
-
-
-def atomic_write(path, write):
-    """Write a file through a temporary name in the same folder, then rename it.
-
-    Parameters
-    ----------
-    path : str or Path
-        Final file name.
-    write : callable
-        ``write(tmp_path)`` writes the content to the temporary path.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; a result file gets the usual mode
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
-
-
-def atomic_write_dir(path, write):
-    """Write a folder under a temporary name in the same parent, then swap it in.
-
-    Parameters
-    ----------
-    path : str or Path
-        Final folder; an existing one is replaced only once the new one is complete.
-    write : callable
-        ``write(tmp_dir)`` fills the temporary folder (a :class:`pathlib.Path`).
-    """
-    import shutil
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
-    try:
-        write(tmp)
-        if path.exists():
-            old = path.with_name(f".{path.name}.old")
-            if old.exists():
-                shutil.rmtree(old)
-            os.replace(path, old)
-            os.replace(tmp, path)
-            shutil.rmtree(old)
-        else:
-            os.replace(tmp, path)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return path
 
 
 def save_field(ds, path):

@@ -47,8 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
-from granmri.fields import atomic_write, atomic_write_dir
-from granmri.report import read_document, write_text
+from granmri.report import atomic_write, atomic_write_dir, read_document, write_text
 
 __all__ = [
     "ScanError",

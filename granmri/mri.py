@@ -435,7 +435,8 @@ def save_analysis(result, series, out, *, scene=None):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from granmri.fields import atomic_write, plot_field, save_field
+    from granmri.fields import plot_field, save_field
+    from granmri.report import atomic_write
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

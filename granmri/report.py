@@ -11,14 +11,73 @@ leaves no half-written file.  Scenes, rigs and ``experiment.toml`` are read thro
 from __future__ import annotations
 
 import json
+import os
+import tempfile
 import tomllib
 from pathlib import Path
 
 import numpy as np
 
-from granmri.fields import atomic_write
+__all__ = ["atomic_write", "atomic_write_dir", "json_ready", "write_text", "write_json", "save_figure", "read_document"]
 
-__all__ = ["json_ready", "write_text", "write_json", "save_figure", "read_document"]
+
+def atomic_write(path, write):
+    """Write a file through a temporary name in the same folder, then rename it.
+
+    Parameters
+    ----------
+    path : str or Path
+        Final file name.
+    write : callable
+        ``write(tmp_path)`` writes the content to the temporary path.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; a result file gets the usual mode
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def atomic_write_dir(path, write):
+    """Write a folder under a temporary name in the same parent, then swap it in.
+
+    Parameters
+    ----------
+    path : str or Path
+        Final folder; an existing one is replaced only once the new one is complete.
+    write : callable
+        ``write(tmp_dir)`` fills the temporary folder (a :class:`pathlib.Path`).
+    """
+    import shutil
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    try:
+        write(tmp)
+        if path.exists():
+            old = path.with_name(f".{path.name}.old")
+            if old.exists():
+                shutil.rmtree(old)
+            os.replace(path, old)
+            os.replace(tmp, path)
+            shutil.rmtree(old)
+        else:
+            os.replace(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return path
 
 
 def json_ready(o):
@@ -84,3 +143,11 @@ def read_document(path, fmt, error, missing):
         return parse(p.read_text())
     except bad as exc:
         raise error(f"{p}: not valid {fmt.upper()} ({exc})") from None
+
+
+# ---------------------------------------------------------------- MRI analysis
+# (what analyze_mri.py writes: granmri.mri results to files and figures)
+
+
+# ---------------------------------------------------------------- excavation analysis
+# (what analyze_excavation.py writes: granmri.excavation results to files and figures)

@@ -21,7 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from granmri.fields import atomic_write, make_field
+from granmri.fields import make_field
+from granmri.report import atomic_write
 from model import _band_kernels as K
 from model.band import BandUnreachableError, realization_keys
 from model.mesh import build_mesh, check_memory

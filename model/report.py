@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from granmri.fields import atomic_write, draw_interfaces
-from granmri.report import save_figure, write_json, write_text
+from granmri.fields import draw_interfaces
+from granmri.report import atomic_write, save_figure, write_json, write_text
 from model.analytic import (
     critical_angle,
     critical_distance,

@@ -140,8 +140,8 @@ def main(argv):
     args = parse(argv)
     from granmri.excavation import analyze
     from granmri.compare import compare_fields
-    from granmri.fields import atomic_write, load_field, save_field
-    from granmri.report import write_json
+    from granmri.fields import load_field, save_field
+    from granmri.report import atomic_write, write_json
 
     out = Path(args.out)
     truth = load_field(args.truth) if args.truth else None
