@@ -791,7 +791,7 @@ def make_dataset(field, scene, out, *, fmt="npz", seed=0, n_scans=20, progress=T
 
     from granmri.fields import save_field
     from granmri.report import atomic_write
-    from granmri.io import FORMATS, Scan, _EXT, _write_npz, write_experiment, write_scan
+    from granmri.io import FORMATS, Scan, format_suffix, write_experiment, write_npz, write_scan
 
     if fmt not in FORMATS:
         raise ValueError(f"make_dataset: fmt must be one of {FORMATS}, got {fmt!r}")
@@ -802,7 +802,7 @@ def make_dataset(field, scene, out, *, fmt="npz", seed=0, n_scans=20, progress=T
     geo, rng, diam, pos, Dk = _prepare(field, scene, seed, acq)
     sigma = acq.noise_sigma()
     truth = _truth_frame(pos, diam, Dk, acq, geo)
-    names = [f"scan_{k:03d}{_EXT[fmt]}" for k in range(acq.n_scans)]
+    names = [f"scan_{k:03d}{format_suffix(fmt)}" for k in range(acq.n_scans)]
     ps = (geo["px"], geo["px"])
     it = range(acq.n_scans)
     if progress:
@@ -815,8 +815,8 @@ def make_dataset(field, scene, out, *, fmt="npz", seed=0, n_scans=20, progress=T
         data = _render_scan(pos[k], diam, acq, geo, rng, sigma)
         scan = Scan(data, ps, geo["slice_z"], geo["t"], {"scan": k, "synthetic": True, "seed": int(seed)})
         if fmt == "npz":
-            _write_npz(scan, out / names[k], dtype=npz_dtype,
-                       quantum=None if npz_quantum is None else npz_quantum * sigma)
+            write_npz(scan, out / names[k], dtype=npz_dtype,
+                      quantum=None if npz_quantum is None else npz_quantum * sigma)
         else:
             write_scan(scan, out / names[k], format=fmt)
         if k == preview_scan:

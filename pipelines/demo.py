@@ -43,11 +43,11 @@ def mri_demo(out: Path, dataset: Path = MRI_REFERENCE):
 
     t0 = time.perf_counter()
     exp = read_experiment(dataset)
-    model_field = load_field(dataset / str(exp["meta"].get("field", "field.nc")))
+    model_field = load_field(dataset / str(exp.meta.get("field", "field.nc")))
     from model import SceneError, load_scene
 
     try:
-        scene = load_scene(str(exp["meta"].get("scene", "open_y066")))
+        scene = load_scene(str(exp.meta.get("scene", "open_y066")))
     except (FileNotFoundError, SceneError) as exc:  # the maps are drawn without interfaces
         print(f"demo.py: no scene for the interfaces ({exc})")
         scene = None

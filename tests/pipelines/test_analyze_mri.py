@@ -71,8 +71,8 @@ def test_pipeline_scan_missing_from_series(dataset, tmp_path, capsys):
     shutil.copytree(dataset, ds)
     (ds / "scan_002.npz").unlink()
     exp = read_experiment(ds)
-    write_experiment(ds, step_mm=exp["step_mm"], x_axis=exp["x_axis"], walls_px=exp["walls_px"],
-                     slice_z_mm=exp["slice_z_mm"], scans=[s for s in exp["scans"] if s != "scan_002.npz"])
+    write_experiment(ds, step_mm=exp.step_mm, x_axis=exp.x_axis, walls_px=exp.walls_px,
+                     slice_z_mm=exp.slice_z_mm, scans=[s for s in exp.scans if s != "scan_002.npz"])
     rc, so, se = _run([str(ds), "-o", str(tmp_path / "o"), "--compare", str(ds / "field.nc"), "--no-progress"],
                       capsys)
     assert rc == 0, se
@@ -138,4 +138,4 @@ def test_reference_dataset_matches_its_model_field(tmp_path, capsys):
     cmp = json.loads((tmp_path / "ref" / "summary.json").read_text())["comparison"]
     assert cmp["rms"] <= 0.03 and cmp["n_cells"] > 500
     assert cmp["zone_center_max_abs_diff"] <= 0.3
-    assert len(cmp["zone_center_diff"]) >= 0.9 * len(read_experiment(REFERENCE)["slice_z_mm"])
+    assert len(cmp["zone_center_diff"]) >= 0.9 * len(read_experiment(REFERENCE).slice_z_mm)

@@ -1,13 +1,13 @@
-"""Tests of the JCAMP-DX parameter parser (granmri._jcamp)."""
+"""Tests of the JCAMP-DX parameter parser (granmri.io.jcamp)."""
 
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from granmri._jcamp import JcampError, format_jcamp, parse_jcamp, read_jcamp
+from granmri.io.jcamp import JcampError, format_jcamp, parse_jcamp, read_jcamp
 
-DATA = Path(__file__).resolve().parents[1] / "data" / "bruker_banana" / "good"
+DATA = Path(__file__).resolve().parents[2] / "data" / "bruker_banana" / "good"
 
 TEXT = """##TITLE=Parameter List
 ##JCAMPDX=4.24

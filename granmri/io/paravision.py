@@ -1,4 +1,8 @@
-"""Bruker ParaVision scan folders: 2dseq decoded with visu_pars (private; use granmri.io)."""
+"""Bruker ParaVision scan folders: ``<scan>/pdata/N/2dseq`` decoded with ``visu_pars``.
+
+A scan folder, its ``pdata/N`` folder or the ``2dseq``/``visu_pars`` file names the
+scan; the parameter files are JCAMP-DX (:mod:`granmri.io.jcamp`).
+"""
 
 from __future__ import annotations
 
@@ -6,8 +10,11 @@ from pathlib import Path
 
 import numpy as np
 
-from granmri._jcamp import JcampError, read_jcamp, write_jcamp
+from granmri.io.jcamp import JcampError, read_jcamp, write_jcamp
+from granmri.io.scan import Scan, ScanError
 from granmri.report import atomic_write_dir
+
+__all__ = ["read_paravision", "write_paravision", "is_paravision_dir", "resolve_pdata", "WORD_TYPES", "BYTE_ORDERS"]
 
 
 def _pdata_dirs(p: Path):
@@ -24,6 +31,8 @@ def is_paravision_dir(p) -> bool:
         return True
     return bool(_pdata_dirs(p)) or (p / "acqp").exists() or (p / "method").exists()
 
+
+# VisuCoreWordType -> numpy dtype code; VisuCoreByteOrder -> numpy byte-order character
 WORD_TYPES = {
     "_16BIT_SGN_INT": "i2",
     "_32BIT_SGN_INT": "i4",
@@ -31,10 +40,6 @@ WORD_TYPES = {
     "_32BIT_FLOAT": "f4",
 }
 BYTE_ORDERS = {"littleEndian": "<", "bigEndian": ">"}
-
-
-class ParaVisionError(ValueError):
-    """A ParaVision folder that cannot be decoded; the message names the file."""
 
 
 def resolve_pdata(path) -> Path:
@@ -57,7 +62,7 @@ def _get(vp, key, where, default=None, required=True):
     if key in vp:
         return vp[key]
     if required and default is None:
-        raise ParaVisionError(f"{where}: missing parameter {key}")
+        raise ScanError(f"{where}: missing parameter {key}")
     return default
 
 
@@ -66,27 +71,29 @@ def _per_frame(v, n, key, where):
     if a.size == 1:
         return np.repeat(a, n)
     if a.size != n:
-        raise ParaVisionError(f"{where}: {key} has {a.size} values, expected 1 or one per frame ({n})")
+        raise ScanError(f"{where}: {key} has {a.size} values, expected 1 or one per frame ({n})")
     return a
 
 
-def read_paravision(path):
+def read_paravision(path) -> Scan:
     """Decode ``2dseq`` with ``visu_pars``.
 
     Returns
     -------
-    data : numpy.ndarray
-        float32 (slices, rows, cols) = raw * VisuCoreDataSlope + VisuCoreDataOffs per
-        frame, slices sorted by height.
-    pixel_size : tuple
-        (row, col) mm = VisuCoreExtent / VisuCoreSize.
-    slice_z : numpy.ndarray
-        Slice positions along the slice normal (VisuCorePosition . normal of
-        VisuCoreOrientation), mm.
-    thickness : float
-        VisuCoreFrameThickness, mm.
-    meta : dict
-        The visu_pars parameters (JSON-able) and the folder.
+    Scan
+        ``data``: float32 (slices, rows, cols) = raw * VisuCoreDataSlope +
+        VisuCoreDataOffs per frame, slices sorted by height; ``pixel_size``: (row, col)
+        mm = VisuCoreExtent / VisuCoreSize; ``slice_z``: slice positions along the
+        slice normal (VisuCorePosition . normal of VisuCoreOrientation), mm;
+        ``slice_thickness``: VisuCoreFrameThickness, mm; ``meta``: the visu_pars
+        parameters (JSON-able) and the folder.
+
+    Raises
+    ------
+    FileNotFoundError
+        If the folder, ``2dseq`` or ``visu_pars`` is missing.
+    ScanError
+        If ``visu_pars`` is malformed or does not describe ``2dseq``.
     """
     pd = resolve_pdata(path)
     vp_path, seq_path = pd / "visu_pars", pd / "2dseq"
@@ -97,40 +104,40 @@ def read_paravision(path):
     try:
         vp = read_jcamp(vp_path)
     except JcampError as exc:
-        raise ParaVisionError(str(exc)) from None
+        raise ScanError(str(exc)) from None
     w = str(vp_path)
     wt = _get(vp, "VisuCoreWordType", w)
     if wt not in WORD_TYPES:
-        raise ParaVisionError(f"{w}: unknown VisuCoreWordType {wt!r}; expected one of {sorted(WORD_TYPES)}")
+        raise ScanError(f"{w}: unknown VisuCoreWordType {wt!r}; expected one of {sorted(WORD_TYPES)}")
     bo = _get(vp, "VisuCoreByteOrder", w, "littleEndian", required=False)
     if bo not in BYTE_ORDERS:
-        raise ParaVisionError(f"{w}: unknown VisuCoreByteOrder {bo!r}; expected littleEndian or bigEndian")
+        raise ScanError(f"{w}: unknown VisuCoreByteOrder {bo!r}; expected littleEndian or bigEndian")
     dtype = np.dtype(BYTE_ORDERS[bo] + WORD_TYPES[wt])
     size = np.atleast_1d(np.asarray(_get(vp, "VisuCoreSize", w), dtype=int))
     dim = int(vp.get("VisuCoreDim", size.size))
     if dim not in (2, 3) or size.size != dim:
-        raise ParaVisionError(f"{w}: VisuCoreDim {dim} with VisuCoreSize {size.tolist()}; only 2-D or 3-D frames supported")
+        raise ScanError(f"{w}: VisuCoreDim {dim} with VisuCoreSize {size.tolist()}; only 2-D or 3-D frames supported")
     nframes = int(vp.get("VisuCoreFrameCount", 1))
     extent = np.atleast_1d(np.asarray(_get(vp, "VisuCoreExtent", w), dtype=float))
     if extent.size != dim:
-        raise ParaVisionError(f"{w}: VisuCoreExtent has {extent.size} values, expected {dim}")
+        raise ScanError(f"{w}: VisuCoreExtent has {extent.size} values, expected {dim}")
     # frame groups: only slice groups (or groups of length 1) make a slice stack
     groups = vp.get("VisuFGOrderDesc", [])
     if isinstance(groups, tuple):
         groups = [groups]
     glen = [int(g[0]) for g in groups] if groups else [nframes]
     if groups and int(np.prod(glen)) != nframes:
-        raise ParaVisionError(f"{w}: VisuFGOrderDesc lengths {glen} do not multiply to VisuCoreFrameCount {nframes}")
+        raise ScanError(f"{w}: VisuFGOrderDesc lengths {glen} do not multiply to VisuCoreFrameCount {nframes}")
     for g in groups or []:
         if int(g[0]) > 1 and str(g[1]) != "FG_SLICE":
-            raise ParaVisionError(
+            raise ScanError(
                 f"{w}: frame group {g[1]} of length {g[0]}; only slice stacks (FG_SLICE) can be read as one Scan"
             )
     n_pix = int(np.prod(size))
     expected = n_pix * nframes * dtype.itemsize
     actual = seq_path.stat().st_size
     if actual != expected:
-        raise ParaVisionError(
+        raise ScanError(
             f"{seq_path}: {actual} bytes, but visu_pars says {nframes} frames x {' x '.join(map(str, size))} "
             f"x {dtype.itemsize} bytes ({wt}) = {expected} bytes"
         )
@@ -149,16 +156,16 @@ def read_paravision(path):
     if pos.shape[0] == 1:
         pos = np.repeat(pos, nframes, axis=0)
     if orient.shape[0] != nframes or pos.shape[0] != nframes:
-        raise ParaVisionError(f"{w}: VisuCoreOrientation/VisuCorePosition do not give one entry per frame ({nframes})")
+        raise ScanError(f"{w}: VisuCoreOrientation/VisuCorePosition do not give one entry per frame ({nframes})")
     normal = orient[:, 6:9]
     z0 = np.einsum("ij,ij->i", pos, normal)
     if dim == 2:
         thick = vp.get("VisuCoreFrameThickness")
         if thick is None:
-            raise ParaVisionError(f"{w}: missing parameter VisuCoreFrameThickness (slice thickness)")
+            raise ScanError(f"{w}: missing parameter VisuCoreFrameThickness (slice thickness)")
         thick = _per_frame(thick, nframes, "VisuCoreFrameThickness", w)
         if not np.allclose(thick, thick[0]):
-            raise ParaVisionError(f"{w}: VisuCoreFrameThickness differs between frames ({thick.tolist()})")
+            raise ScanError(f"{w}: VisuCoreFrameThickness differs between frames ({thick.tolist()})")
         stack = data  # (frames, rows, cols)
         slice_z = z0
         thickness = float(thick[0])
@@ -171,17 +178,18 @@ def read_paravision(path):
     pixel_size = (float(extent[1] / size[1]), float(extent[0] / size[0]))
     meta = {"format": "paravision", "pdata": str(pd), "word_type": wt, "byte_order": bo,
             "visu_pars": {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in vp.items()}}
-    return stack[order], pixel_size, slice_z[order], thickness, meta
+    return Scan(stack[order], pixel_size, slice_z[order], thickness, meta)
 
 
-def write_paravision(path, data, pixel_size, slice_z, thickness, *, word_type="_32BIT_FLOAT"):
-    """Write a minimal ParaVision scan folder ``path/pdata/1/{2dseq,visu_pars}`` (atomically:
-    built in a temporary folder, then renamed).
+def write_paravision(scan: Scan, path, *, word_type="_32BIT_FLOAT") -> Path:
+    """Write ``scan`` as a minimal ParaVision scan folder ``path/pdata/1/{2dseq,visu_pars}``
+    (atomically: built in a temporary folder, then renamed).  Returns the path.
 
     ``word_type="_16BIT_SGN_INT"`` stores int16 with a per-frame VisuCoreDataSlope/Offs.
     """
     p = Path(path)
-    data = np.asarray(data, dtype=np.float32)
+    data = np.asarray(scan.data, dtype=np.float32)
+    pixel_size, slice_z, thickness = scan.pixel_size, scan.slice_z, scan.slice_thickness
     n, rows, cols = data.shape
     if word_type not in WORD_TYPES:
         raise ValueError(f"write_paravision: word_type must be one of {sorted(WORD_TYPES)}")

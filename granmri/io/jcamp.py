@@ -1,5 +1,5 @@
 """A JCAMP-DX parameter-file parser and writer for Bruker ParaVision files
-(``visu_pars``, ``acqp``, ``method``, ``reco``) (private; used by granmri._bruker).
+(``visu_pars``, ``acqp``, ``method``, ``reco``); used by :mod:`granmri.io.paravision`.
 
 Supported syntax:
 
@@ -274,6 +274,6 @@ def format_jcamp(params, *, title="Parameter List", strings=()):
     return "\n".join(lines) + "\n"
 
 
-def write_jcamp(path, params, **kw):
+def write_jcamp(path, params, *, title="Parameter List", strings=()):
     """Write :func:`format_jcamp` text to ``path`` (plain write; callers handle atomicity)."""
-    Path(path).write_text(format_jcamp(params, **kw), encoding="latin-1")
+    Path(path).write_text(format_jcamp(params, title=title, strings=strings), encoding="latin-1")
