@@ -24,8 +24,10 @@ The markers stay on the rim (they are not moved to the layer's height); the anal
 (:mod:`granmri.excavation`) solves the camera pose from them and projects the layer's
 own plane, using the known layer height and the calibrated camera matrix.
 
-``render_layers`` returns the photos (JPEG bytes), the layer table and the truth;
-``make_dataset`` writes a dataset folder (see :func:`make_dataset`).
+``render_layers`` returns the photos (JPEG bytes), the layer table and the truth
+(:class:`RenderedLayers`, :class:`ExcavationTruth`); ``make_dataset`` writes a dataset
+folder (see :func:`make_dataset`), ``read_truth`` reads its truth back and ``score``
+scores an analysis against it (:class:`ExcavationScore`).
 """
 
 from __future__ import annotations
@@ -39,15 +41,16 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pandas as pd
+import xarray as xr
 from scipy.special import ndtri
 
 from granmri.excavation import Rig, save_rig
-from granmri.fields import make_field, save_field
+from granmri.fields import Grid, make_field, save_field
 from granmri.report import atomic_write, write_text
 
-__all__ = ["Camera", "default_rig", "demo_field", "layer_heights", "truth_boundary", "layer_texture",
-           "camera_pose", "render_photo", "render_layers", "make_dataset", "read_truth", "score",
-           "WALL_THICKNESS"]
+__all__ = ["Camera", "ExcavationTruth", "RenderedLayers", "ExcavationScore", "default_rig", "demo_field",
+           "layer_heights", "truth_boundary", "layer_texture", "camera_pose", "render_photo", "render_layers",
+           "make_dataset", "read_truth", "score", "WALL_THICKNESS"]
 
 WALL_THICKNESS = 16.0  # mm, the rim on either side that carries the markers
 
@@ -104,6 +107,94 @@ class Camera:
         w, h = self.image_size
         f = self.focal_px
         return np.array([[f, 0.0, (w - 1) / 2], [0.0, f, (h - 1) / 2], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True, eq=False)
+class ExcavationTruth:
+    """The ground truth of a synthetic excavation (:func:`render_layers`, :func:`read_truth`).
+
+    Attributes
+    ----------
+    field : xarray.Dataset
+        The true D(y, z).
+    rig : granmri.excavation.Rig
+        Marker layout and camera calibration.
+    x0, S : float
+        Stripe boundary before shear and total shear, mm.
+    boundaries : pandas.DataFrame
+        True boundary per layer: ``photo``, ``z_mm``, ``y_mm``, ``x_b_mm``, ``D``.
+    markers : pandas.DataFrame
+        True marker corners per photo: ``photo``, ``id``, ``corner``, ``u_px``, ``v_px``,
+        ``x_mm``, ``y_mm``.
+    poses : pandas.DataFrame
+        Camera placement per photo.
+    """
+
+    field: xr.Dataset
+    rig: Rig
+    x0: float
+    S: float
+    boundaries: pd.DataFrame
+    markers: pd.DataFrame
+    poses: pd.DataFrame
+
+
+@dataclass(frozen=True, eq=False)
+class RenderedLayers:
+    """Result of :func:`render_layers`.
+
+    Attributes
+    ----------
+    photos : list of bytes
+        JPEG files, excavation order.
+    layers : pandas.DataFrame
+        The layer table: ``photo`` (file name), ``z_mm``, ``S_mm``.
+    truth : ExcavationTruth
+    """
+
+    photos: list[bytes]
+    layers: pd.DataFrame
+    truth: ExcavationTruth
+
+
+@dataclass(frozen=True, eq=False)
+class ExcavationScore:
+    """Errors of an excavation analysis against the truth (:func:`score`).
+
+    Attributes
+    ----------
+    per_layer : pandas.DataFrame
+        ``photo``, ``z_mm``, ``marker_err_max_mm`` (true corner pixels mapped by the
+        estimated rim-plane homography, against their known mm positions),
+        ``D_rms_rows`` (per image row), ``D_rms`` (in the y bins of the grid),
+        ``D_bias``, ``n_bins``, ``zone_err_mm`` (largest |centre - true centre| over the
+        layer's erf steps seen on both sides; NaN where there is none), ``zone_parts``,
+        ``zones_at_wall`` (true steps not scored: centre within one width of the seen edge).
+    marker_err_max_mm : float
+        Largest marker error over the photos, mm.
+    D_rms_max, D_rms_mean : float
+        Largest and mean per-layer ``D_rms``.
+    zone_err_max_mm : float
+        Largest zone-centre error, mm (NaN if no step was scored).
+    field_rms : float
+        Stitched vs true field between the first and last layer.
+    field_cells : int
+        Cells behind ``field_rms``.
+    zones_scored : int
+        Erf steps scored (seen on both sides).
+    zones_at_wall : int
+        True steps against a wall, not scored.
+    """
+
+    per_layer: pd.DataFrame
+    marker_err_max_mm: float
+    D_rms_max: float
+    D_rms_mean: float
+    zone_err_max_mm: float
+    field_rms: float
+    field_cells: int
+    zones_scored: int
+    zones_at_wall: int
 
 
 def default_rig(scene, camera: Camera = Camera(), *, x_range=(0.0, 120.0)) -> Rig:
@@ -210,7 +301,7 @@ def _rgb(name):
     return _to_linear(np.minimum(np.asarray(to_rgb(name), np.float32), 0.93))
 
 
-def layer_texture(xb_y, materials, mat_rows, x_lo, nx, ny, res, *, salt, smear=0.6, chunk=256):
+def layer_texture(xb_y, materials, mat_rows, x_lo, nx, ny, pixel_size, *, salt, smear=0.6, chunk=256):
     """Render the grains of an exposed layer (cell frame, rows y, columns x), RGB float32.
 
     Parameters
@@ -222,9 +313,9 @@ def layer_texture(xb_y, materials, mat_rows, x_lo, nx, ny, res, *, salt, smear=0
     mat_rows : numpy.ndarray, (ny,) int
         Material index of each row.
     x_lo : float
-        Left edge of the texture, mm; pixel j's centre is x_lo + (j + 0.5) res.
+        Left edge of the texture, mm; pixel j's centre is x_lo + (j + 0.5) pixel_size.
     nx, ny : int
-    res : float
+    pixel_size : float
         Texture pixel size, mm.
     salt : int
         Random stream of this layer.
@@ -236,8 +327,8 @@ def layer_texture(xb_y, materials, mat_rows, x_lo, nx, ny, res, *, salt, smear=0
     numpy.ndarray, (ny, nx, 3) float32
     """
     out = np.zeros((ny, nx, 3), np.float32)
-    xs = x_lo + (np.arange(nx) + 0.5) * res
-    ys = (np.arange(ny) + 0.5) * res
+    xs = x_lo + (np.arange(nx) + 0.5) * pixel_size
+    ys = (np.arange(ny) + 0.5) * pixel_size
     for m in np.unique(mat_rows):
         grain, (c_up, c_dn), is_round = materials[int(m)]
         a = float(grain)
@@ -500,7 +591,7 @@ def _jpeg(img, quality):
 
 
 def render_layers(field, scene, *, seed, n_layers=22, z=None, S=None, x0=30.0, camera: Camera | None = None,
-                  rig: Rig | None = None, progress=False, smear=0.6):
+                  rig: Rig | None = None, progress=False, smear=0.6) -> RenderedLayers:
     """Photographs of the excavated layers of a sheared cell, with ground truth.
 
     Parameters
@@ -525,14 +616,10 @@ def render_layers(field, scene, *, seed, n_layers=22, z=None, S=None, x0=30.0, c
 
     Returns
     -------
-    photos : list of bytes
-        JPEG files (quality ``camera.jpeg_quality``), excavation order.
-    layers : pandas.DataFrame
-        ``photo`` (file name), ``z_mm``, ``S_mm``.
-    truth : dict
-        ``field``, ``rig``, ``x0``, ``S``, ``boundaries`` (DataFrame: ``photo``, ``z_mm``,
-        ``y_mm``, ``x_b_mm``, ``D``), ``markers`` (DataFrame: ``photo``, ``id``, ``corner``,
-        ``u_px``, ``v_px``, ``x_mm``, ``y_mm``), ``poses`` (DataFrame per photo).
+    RenderedLayers
+        ``photos`` (JPEG files, quality ``camera.jpeg_quality``, excavation order),
+        ``layers`` (``photo`` file name, ``z_mm``, ``S_mm``) and ``truth``
+        (:class:`ExcavationTruth`).
     """
     camera = camera or Camera()
     rig = rig or default_rig(scene, camera)
@@ -564,9 +651,9 @@ def render_layers(field, scene, *, seed, n_layers=22, z=None, S=None, x0=30.0, c
                       "rvec": json.dumps(np.round(rvec.ravel(), 8).tolist()),
                       "tvec_mm": json.dumps(np.round(t, 6).tolist())})
     layers = pd.DataFrame({"photo": names, "z_mm": zs, "S_mm": Sv})
-    truth = {"field": field, "rig": rig, "x0": float(x0), "S": Sv, "boundaries": pd.concat(bnd, ignore_index=True),
-             "markers": pd.DataFrame(mk), "poses": pd.DataFrame(poses)}
-    return photos, layers, truth
+    truth = ExcavationTruth(field=field, rig=rig, x0=float(x0), S=Sv, boundaries=pd.concat(bnd, ignore_index=True),
+                            markers=pd.DataFrame(mk), poses=pd.DataFrame(poses))
+    return RenderedLayers(photos=photos, layers=layers, truth=truth)
 
 
 def _write_bytes(path, data):
@@ -578,7 +665,7 @@ def _write_csv(path, df):
 
 
 def make_dataset(field, scene, out, *, seed, n_layers=22, camera: Camera | None = None, x0=30.0, S=None,
-                 preview=True, progress=True) -> str:
+                 preview=True, progress=False) -> str:
     """Render an excavation dataset folder.
 
     Layout of ``out``::
@@ -602,17 +689,18 @@ def make_dataset(field, scene, out, *, seed, n_layers=22, camera: Camera | None 
     """
     out = Path(out)
     camera = camera or Camera()
-    photos, layers, truth = render_layers(field, scene, seed=seed, n_layers=n_layers, camera=camera, x0=x0, S=S,
-                                          progress=progress)
+    rendered = render_layers(field, scene, seed=seed, n_layers=n_layers, camera=camera, x0=x0, S=S,
+                             progress=progress)
+    photos, layers, truth = rendered.photos, rendered.layers, rendered.truth
     for name, data in zip(layers["photo"], photos):
         _write_bytes(out / "photos" / name, data)
     _write_csv(out / "layers.csv", layers)
-    save_rig(truth["rig"], out / "rig.json")
+    save_rig(truth.rig, out / "rig.json")
     save_field(field, out / "truth" / "field.nc")
-    _write_csv(out / "truth" / "boundaries.csv", truth["boundaries"])
-    _write_csv(out / "truth" / "markers_px.csv", truth["markers"])
-    _write_csv(out / "truth" / "poses.csv", truth["poses"])
-    params = {"seed": int(seed), "n_layers": int(len(layers)), "x0_mm": truth["x0"], "S_mm": truth["S"],
+    _write_csv(out / "truth" / "boundaries.csv", truth.boundaries)
+    _write_csv(out / "truth" / "markers_px.csv", truth.markers)
+    _write_csv(out / "truth" / "poses.csv", truth.poses)
+    params = {"seed": int(seed), "n_layers": int(len(layers)), "x0_mm": truth.x0, "S_mm": truth.S,
               "scene": scene.name, "camera": {k: (list(v) if isinstance(v, tuple) else v)
                                               for k, v in camera.__dict__.items()},
               "field_source": field.attrs.get("source", "")}
@@ -621,18 +709,18 @@ def make_dataset(field, scene, out, *, seed, n_layers=22, camera: Camera | None 
         _preview(out / "preview.png", photos, layers, truth, scene)
     size = sum(len(p) for p in photos) / 1e6
     return (f"{len(layers)} layers z = {layers['z_mm'].min():.2f}..{layers['z_mm'].max():.2f} mm, "
-            f"S = {truth['S']:.1f} mm, {camera.image_size[0]}x{camera.image_size[1]} px JPEG q{camera.jpeg_quality} "
+            f"S = {truth.S:.1f} mm, {camera.image_size[0]}x{camera.image_size[1]} px JPEG q{camera.jpeg_quality} "
             f"({size:.1f} MB), seed {seed}")
 
 
-def read_truth(folder) -> dict:
+def read_truth(folder) -> ExcavationTruth:
     """The truth of a dataset written by :func:`make_dataset`, read back from ``folder``.
 
     Returns
     -------
-    dict
-        ``field``, ``rig``, ``x0``, ``S``, ``boundaries``, ``markers`` and ``poses``, as
-        :func:`render_layers` returns them (for :func:`score`).
+    ExcavationTruth
+        As :func:`render_layers` returns it (for :func:`score`; the CSV files keep 6
+        significant digits).
     """
     from granmri.excavation import load_rig
     from granmri.fields import load_field
@@ -640,10 +728,10 @@ def read_truth(folder) -> dict:
     folder = Path(folder)
     t = folder / "truth"
     params = json.loads((t / "params.json").read_text())
-    return {"field": load_field(t / "field.nc"), "rig": load_rig(folder / "rig.json"),
-            "x0": float(params["x0_mm"]), "S": float(params["S_mm"]),
-            "boundaries": pd.read_csv(t / "boundaries.csv"), "markers": pd.read_csv(t / "markers_px.csv"),
-            "poses": pd.read_csv(t / "poses.csv")}
+    return ExcavationTruth(field=load_field(t / "field.nc"), rig=load_rig(folder / "rig.json"),
+                           x0=float(params["x0_mm"]), S=float(params["S_mm"]),
+                           boundaries=pd.read_csv(t / "boundaries.csv"), markers=pd.read_csv(t / "markers_px.csv"),
+                           poses=pd.read_csv(t / "poses.csv"))
 
 
 def _preview(path, photos, layers, truth, scene):
@@ -664,7 +752,7 @@ def _preview(path, photos, layers, truth, scene):
         ax.set_title(f"{layers['photo'][i]}: z = {layers['z_mm'][i]:.2f} mm", fontsize=9)
         ax.set_axis_off()
     ax = fig.add_subplot(1, 3, 3)
-    plot_field(truth["field"], ax=ax, scene=scene, title=f"true D(y,z), S = {truth['S']:.1f} mm")
+    plot_field(truth.field, ax=ax, scene=scene, title=f"true D(y,z), S = {truth.S:.1f} mm")
     for zz in layers["z_mm"]:
         ax.axhline(zz, color="r", lw=0.5, alpha=0.7)
     ax.text(0.02, 0.98, "red: layer heights", transform=ax.transAxes, va="top", color="r", fontsize=8)
@@ -675,39 +763,33 @@ def _preview(path, photos, layers, truth, scene):
     _write_bytes(path, buf.getvalue())
 
 
-def score(result, truth, *, dy=0.5):
+def score(result, truth: ExcavationTruth, *, grid=0.5) -> ExcavationScore:
     """Errors of an :func:`granmri.excavation.analyze` result against the truth.
 
     Parameters
     ----------
     result : granmri.excavation.ExcavationResult
-    truth : dict
-        From :func:`render_layers` (or read back from a dataset's ``truth/``: needs
-        ``field``, ``boundaries``, ``markers``, ``rig``).
+    truth : ExcavationTruth
+        From :func:`render_layers` or :func:`read_truth`.
+    grid : granmri.fields.Grid or float
+        The analysis's grid (its y cells are the bins the truth is averaged in).
 
     Returns
     -------
-    per_layer : pandas.DataFrame
-        ``photo``, ``z_mm``, ``marker_err_max_mm`` (true corner pixels mapped by the
-        estimated rim-plane homography, against their known mm positions),
-        ``D_rms_rows`` (per image row), ``D_rms`` (0.5 mm y bins), ``D_bias``,
-        ``n_bins``, ``zone_err_mm`` (largest |centre - true centre| over the layer's erf
-        steps seen on both sides; NaN where there is none), ``zone_parts``,
-        ``zones_at_wall`` (true steps not scored: centre within one width of the seen edge).
-    summary : dict
-        ``marker_err_max_mm``, ``D_rms_max``, ``D_rms_mean``, ``zone_err_max_mm``,
-        ``field_rms`` (stitched vs true field between the first and last layer),
-        ``field_cells``.
+    ExcavationScore
+        Per-layer errors and their summary.
     """
-    from granmri.excavation import _plane_homography, layer_zones
+    from granmri.excavation import layer_zones, plane_homography
     from granmri.fields import field_rms_difference
 
-    rig = truth["rig"]
-    tb = truth["boundaries"]
-    tm = truth["markers"]
+    grid = Grid.of(grid)
+    dy = grid.step("y")
+    rig = truth.rig
+    tb = truth.boundaries
+    tm = truth.markers
     rows = []
     W = rig.width
-    edges = np.linspace(0.0, W, int(round(W / dy)) + 1)
+    edges = grid.edges("y", (0.0, W))
     for i, lay in result.layers.reset_index(drop=True).iterrows():
         photo = Path(str(lay["photo"])).name
         rect = result.rectified[i]
@@ -731,7 +813,7 @@ def score(result, truth, *, dy=0.5):
             rvec, tvec = rect.pose
             shape = (rig.image_size[1], rig.image_size[0])
             K = rig.camera_matrix(shape)
-            H0 = _plane_homography(K, np.asarray(rvec, float), np.asarray(tvec, float), 0.0)
+            H0 = plane_homography(K, np.asarray(rvec, float), np.asarray(tvec, float), 0.0)
             uv = m[["u_px", "v_px"]].to_numpy(float).reshape(-1, 1, 2)
             xy = cv2.perspectiveTransform(uv, np.linalg.inv(H0)).reshape(-1, 2)
             merr = float(np.max(np.hypot(xy[:, 0] - m["x_mm"], xy[:, 1] - m["y_mm"])))
@@ -763,10 +845,10 @@ def score(result, truth, *, dy=0.5):
                      "n_bins": int(np.isfinite(d_bins).sum()), "zone_err_mm": zerr, "zone_parts": parts,
                      "zones_at_wall": n_edge})
     per = pd.DataFrame(rows)
-    frms, ncell = field_rms_difference(result.field, truth["field"])
-    summary = {"marker_err_max_mm": float(per["marker_err_max_mm"].max()), "D_rms_max": float(per["D_rms"].max()),
-               "D_rms_mean": float(per["D_rms"].mean()), "zone_err_max_mm": float(np.nanmax(per["zone_err_mm"]))
-               if per["zone_err_mm"].notna().any() else float("nan"),
-               "field_rms": frms, "field_cells": ncell, "zones_scored": int(sum(len(p.split(",")) for p in per["zone_parts"] if p)),
-               "zones_at_wall": int(per["zones_at_wall"].sum())}
-    return per, summary
+    frms, ncell = field_rms_difference(result.field, truth.field)
+    return ExcavationScore(
+        per_layer=per, marker_err_max_mm=float(per["marker_err_max_mm"].max()), D_rms_max=float(per["D_rms"].max()),
+        D_rms_mean=float(per["D_rms"].mean()),
+        zone_err_max_mm=float(np.nanmax(per["zone_err_mm"])) if per["zone_err_mm"].notna().any() else float("nan"),
+        field_rms=frms, field_cells=ncell, zones_scored=int(sum(len(p.split(",")) for p in per["zone_parts"] if p)),
+        zones_at_wall=int(per["zones_at_wall"].sum()))

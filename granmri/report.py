@@ -151,3 +151,157 @@ def read_document(path, fmt, error, missing):
 
 # ---------------------------------------------------------------- excavation analysis
 # (what analyze_excavation.py writes: granmri.excavation results to files and figures)
+
+
+def excavation_summary(result, *, options=None) -> dict:
+    """The ``summary.json`` content of an excavation analysis (:func:`save_excavation`).
+
+    Parameters
+    ----------
+    result : granmri.excavation.ExcavationResult
+    options : dict, optional
+        The options the analysis was run with, stored as they are under ``options``.
+
+    Returns
+    -------
+    dict
+        ``x0_mm``, ``rig``, ``palette``, ``options``, ``layers`` (per layer: the layer
+        table's row without ``line``, its ``zones`` and its ``profile`` file) and
+        ``field`` (y and z range, finite cells).
+    """
+    layers = []
+    for i, row in result.layers.reset_index(drop=True).iterrows():
+        zones = [dict(z) for z in result.zones[i].to_dict("records")]
+        layers.append({k: v for k, v in row.items() if k != "line"} | {"zones": zones,
+                                                                         "profile": f"profiles/layer_{i + 1:02d}.csv"})
+    return {"x0_mm": result.x0, "rig": result.rig.to_dict(), "palette": result.palette.to_dict(),
+            "options": options, "layers": layers,
+            "field": {"y_mm": [float(result.field.y.min()), float(result.field.y.max())],
+                      "z_mm": [float(result.field.z.min()), float(result.field.z.max())],
+                      "finite_cells": int(np.isfinite(result.field.D.values).sum())}}
+
+
+def excavation_figures(result, out):
+    """Write ``montage.png`` (rectified layers with the boundaries found), ``field.png``
+    (the stitched D(y, z)) and ``profiles.png`` (D(y) per layer with its erf fits) into
+    the folder ``out``."""
+    import math
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from granmri.fields import plot_field
+    from granmri.profiles import erf_step
+
+    out = Path(out)
+
+    def save(fig, name):
+        save_figure(fig, out / name)
+
+    n = len(result.rectified)
+    nc = 4 if n > 8 else 2
+    nr = int(math.ceil(n / nc))
+    fig, axs = plt.subplots(nr, nc, figsize=(4.2 * nc, 1.9 * nr + 0.4), squeeze=False)
+    for k, ax in enumerate(axs.ravel()):
+        if k >= n:
+            ax.set_axis_off()
+            continue
+        r = result.rectified[k]
+        img = r.image[..., ::-1].copy()
+        img[~r.visible] = (img[~r.visible] * 0.35).astype(np.uint8)
+        ps = r.pixel_size
+        ext = (r.x[0] - ps / 2, r.x[-1] + ps / 2, r.y[0] - ps / 2, r.y[-1] + ps / 2)
+        ax.imshow(img, origin="lower", extent=ext, interpolation="nearest")
+        p = result.profiles[k]
+        ax.plot(p["x_b"], p["y"], "r-", lw=0.8)
+        ax.axvline(result.x0, color="yellow", lw=0.6, ls="--")
+        ax.set_title(f"z = {r.z:.2f} mm  ({Path(r.name).name})", fontsize=7)
+        ax.tick_params(labelsize=6)
+    fig.suptitle("rectified layers (top view, dimmed: hidden behind a wall); red: boundary x_b(y); "
+                 "yellow: x0", fontsize=8)
+    fig.tight_layout()
+    save(fig, "montage.png")
+
+    fig, ax = plt.subplots(figsize=(6, 5))
+    plot_field(result.field, ax=ax, title="D(y, z) from excavation")
+    for zz in result.layers["z_mm"]:
+        ax.axhline(zz, color="w", lw=0.3, alpha=0.6)
+    fig.tight_layout()
+    save(fig, "field.png")
+
+    nc = 5 if n > 10 else 3
+    nr = int(math.ceil(n / nc))
+    fig, axs = plt.subplots(nr, nc, figsize=(2.6 * nc, 1.9 * nr + 0.4), squeeze=False, sharex=True, sharey=True)
+    order = np.argsort(result.layers["z_mm"].to_numpy())[::-1]
+    for k, ax in enumerate(axs.ravel()):
+        if k >= n:
+            ax.set_axis_off()
+            continue
+        i = order[k]
+        b = result.binned[i]
+        ax.errorbar(b["y"], b["D"], yerr=b["D_sem"], fmt=".", ms=2, lw=0.5, color="k")
+        W = result.rig.width
+        for _, zf in result.zones[i].iterrows():
+            if not zf["ok"]:
+                continue
+            yy = np.linspace(0, W / 2, 100) if zf["part"] == "left" else (
+                np.linspace(W / 2, W, 100) if zf["part"] == "right" else np.linspace(0, W, 200))
+            ax.plot(yy, erf_step(yy, zf["center"], zf["width"], zf["low"], zf["high"]), "r-", lw=0.8)
+            ax.axvline(zf["center"], color="r", lw=0.4, ls=":")
+        ax.set_title(f"z = {result.layers['z_mm'].iloc[i]:.2f} mm", fontsize=7)
+        ax.set_ylim(-0.1, 1.1)
+        ax.tick_params(labelsize=6)
+    for ax in axs[-1]:
+        ax.set_xlabel("y (mm)", fontsize=7)
+    fig.suptitle("D(y) per layer (0.5 mm bins) with erf fits (red; closed-cell humps: halves fitted separately)",
+                 fontsize=8)
+    fig.tight_layout()
+    save(fig, "profiles.png")
+
+
+def save_excavation(result, out, *, options=None, truth=None, truth_file=None, figures=True) -> dict:
+    """Write what ``pipelines/analyze_excavation.py`` writes, each file atomically.
+
+    Into the folder ``out``: ``field.nc`` (the stitched D(y, z)),
+    ``profiles/layer_NN.csv`` (per image row, table order), ``summary.json``
+    (:func:`excavation_summary`, with ``truth`` the errors against the true field) and,
+    unless ``figures`` is False, the figures of :func:`excavation_figures`.
+
+    Parameters
+    ----------
+    result : granmri.excavation.ExcavationResult
+    out : str or Path
+    options : dict, optional
+        The options of the run, stored in the summary.
+    truth : xarray.Dataset, optional
+        A known field to score the result against (:func:`granmri.compare.compare_fields`).
+    truth_file : str, optional
+        The file ``truth`` was read from, named in the summary.
+    figures : bool
+
+    Returns
+    -------
+    dict
+        The summary written to ``summary.json``.
+    """
+    from granmri.compare import compare_fields
+    from granmri.fields import save_field
+
+    out = Path(out)
+    save_field(result.field, out / "field.nc")
+    for i, p in enumerate(result.profiles):
+        atomic_write(out / "profiles" / f"layer_{i + 1:02d}.csv",
+                     lambda tmp, p=p: p.to_csv(tmp, index=False, float_format="%.5g"))
+    summ = excavation_summary(result, options=options)
+    if truth is not None:
+        cmp = compare_fields(result.field, truth)
+        summ["truth"] = {"file": str(truth_file), "field_rms": cmp["rms"], "cells": cmp["n_cells"], **cmp}
+    write_json(out / "summary.json", summ)
+    if figures:
+        excavation_figures(result, out)
+    return summ
+
+
+__all__ += ["excavation_summary", "excavation_figures", "save_excavation"]

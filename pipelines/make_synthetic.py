@@ -81,7 +81,7 @@ def main(argv):
         from data_synthetic.excavation import make_dataset
 
         kw = {} if args.layers is None else {"n_layers": args.layers}
-        info = make_dataset(field, scene, out, seed=args.seed, **kw)
+        info = make_dataset(field, scene, out, seed=args.seed, progress=True, **kw)
     print(f"make_synthetic.py: wrote {out}/ ({info})")
     return 0
 

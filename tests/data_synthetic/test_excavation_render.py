@@ -20,8 +20,8 @@ def closed():
     scene = load_scene("closed_h10")
     field = demo_field(scene)
     # two glass layers (brown/grey) above two corundum layers (dark blue/white)
-    photos, layers, truth = render_layers(field, scene, seed=3, z=[24.0, 15.0, 7.0, 2.5], S=55.0, camera=SMALL)
-    return scene, field, photos, layers, truth
+    r = render_layers(field, scene, seed=3, z=[24.0, 15.0, 7.0, 2.5], S=55.0, camera=SMALL)
+    return scene, field, r.photos, r.layers, r.truth
 
 
 def _decode(b):
@@ -34,7 +34,7 @@ def _write(tmp_path, photos, layers, truth, names=None):
     for n, p in zip(layers["photo"], photos):
         (d / n).write_bytes(p)
     layers.to_csv(tmp_path / "layers.csv", index=False)
-    save_rig(truth["rig"], tmp_path / "rig.json")
+    save_rig(truth.rig, tmp_path / "rig.json")
     return d
 
 
@@ -62,14 +62,14 @@ def test_truth_boundary_follows_the_field():
 
 def test_texture_boundary_is_unbiased():
     # the area of upstream colour in each row integrates to x_b (smear is symmetric)
-    res = 0.05
+    pixel_size = 0.05
     ny, nx = 400, 1200
-    ys = (np.arange(ny) + 0.5) * res
+    ys = (np.arange(ny) + 0.5) * pixel_size
     xb = 28.0 + 0.2 * ys
     up_c, dn_c = np.array([0.0, 0.0, 1.0], np.float32), np.array([1.0, 1.0, 1.0], np.float32)
-    tex = layer_texture(xb, [(0.4, (up_c, dn_c), False)], np.zeros(ny, int), 0.0, nx, ny, res, salt=5)
+    tex = layer_texture(xb, [(0.4, (up_c, dn_c), False)], np.zeros(ny, int), 0.0, nx, ny, pixel_size, salt=5)
     up = tex[..., 0] < 0.5 * tex[..., 2]  # blue grains (gaps keep the hue)
-    est = up.sum(axis=1) * res
+    est = up.sum(axis=1) * pixel_size
     # each row crosses ~50 grains; its mixing zone has a handful: mean over 50 grain rows
     assert abs(np.mean(est - xb)) < 0.06
     assert np.std(est - xb) < 0.6
@@ -77,8 +77,8 @@ def test_texture_boundary_is_unbiased():
 
 def test_markers_and_rectification_accuracy(closed):
     scene, field, photos, layers, truth = closed
-    rig = truth["rig"]
-    tm = truth["markers"]
+    rig = truth.rig
+    tm = truth.markers
     for i, b in enumerate(photos):
         img = _decode(b)
         r = rectify(img, rig, float(layers["z_mm"][i]), name=layers["photo"][i])
@@ -99,10 +99,10 @@ def test_end_to_end_small_photos(closed, tmp_path):
     d = _write(tmp_path, photos, layers, truth)
     res = analyze(d, tmp_path / "layers.csv", progress=False)
     assert abs(res.x0 - 30.0) < 0.3
-    per, summ = score(res, truth)
-    assert summ["marker_err_max_mm"] < 0.1
-    assert summ["D_rms_max"] < 0.02, per
-    assert summ["zone_err_max_mm"] < 0.3, per
+    s = score(res, truth)
+    assert s.marker_err_max_mm < 0.1
+    assert s.D_rms_max < 0.02, s.per_layer
+    assert s.zone_err_max_mm < 0.3, s.per_layer
     # 4 layers 4.5-9 mm apart are too few to stitch (the pipeline test uses 20); at the
     # layers' own heights the stitched field is the measured profile
     for _, lay in layers.iterrows():
@@ -124,7 +124,7 @@ def test_end_to_end_small_photos(closed, tmp_path):
 
 def test_a_layer_of_the_other_materials_colours(closed):
     scene, field, photos, layers, truth = closed
-    rig = truth["rig"]
+    rig = truth.rig
     rects = [rectify(_decode(photos[i]), rig, float(layers["z_mm"][i]), name=layers["photo"][i]) for i in (2, 3)]
     glass = rectify(_decode(photos[0]), rig, float(layers["z_mm"][0]), name=layers["photo"][0])
     corundum_only = learn_palette(rects)
@@ -133,16 +133,16 @@ def test_a_layer_of_the_other_materials_colours(closed):
     # learned from all layers (what analyze does) it is read correctly
     pal = learn_palette(rects + [glass])
     p = layer_profile(classify(glass, pal), glass.x, glass.y, x0=30.0, S=55.0)
-    tb = truth["boundaries"]
+    tb = truth.boundaries
     t = tb[tb["photo"] == "layer_01.jpg"]
     assert np.nanmax(np.abs(p["D"] - np.interp(p["y"], t["y_mm"], t["D"]))) < 0.03
 
 
 def test_hidden_marker(closed):
     scene, field, photos, layers, truth = closed
-    rig = truth["rig"]
+    rig = truth.rig
     img = _decode(photos[2])
-    tm = truth["markers"]
+    tm = truth.markers
     m = tm[(tm["photo"] == layers["photo"][2])]
 
     def cover(im, mid):
@@ -172,11 +172,12 @@ def test_boundary_leaves_the_photo():
     scene = load_scene("open_y066")
     field = demo_field(scene)
     # a shear so large that the moved part's boundary (x0 + S) lies beyond the view (120 mm)
-    photos, layers, truth = render_layers(field, scene, seed=4, z=[20.0], S=100.0, camera=SMALL)
-    rig = truth["rig"]
+    rendered = render_layers(field, scene, seed=4, z=[20.0], S=100.0, camera=SMALL)
+    photos, truth = rendered.photos, rendered.truth
+    rig = truth.rig
     r = rectify(_decode(photos[0]), rig, 20.0, name="far.jpg")
     p = layer_profile(classify(r, learn_palette([r])), r.x, r.y, x0=30.0, S=100.0)
-    t = truth["boundaries"]
+    t = truth.boundaries
     xt = np.interp(p["y"], t["y_mm"], t["x_b_mm"])
     beyond = p["flag"] == "beyond_right"
     assert beyond.sum() > 50
@@ -198,7 +199,7 @@ def test_grey_scale_and_exif_rotated_photos(closed, tmp_path):
     from PIL import Image
 
     scene, field, photos, layers, truth = closed
-    rig = truth["rig"]
+    rig = truth.rig
     img = _decode(photos[3])
     grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
     cv2.imwrite(str(tmp_path / "grey.jpg"), grey)

@@ -50,21 +50,23 @@ def test_dataset_layout(dataset):
 
 
 def test_read_truth_gives_back_what_was_rendered(dataset):
-    from data_synthetic.excavation import read_truth, render_layers
+    from data_synthetic.excavation import ExcavationTruth, read_truth, render_layers
 
     out, _ = dataset
     scene = load_scene("closed_h10")
-    _, layers, truth = render_layers(demo_field(scene), scene, seed=7, n_layers=20,
-                                     camera=Camera(image_size=(720, 480)))  # as the fixture made it
+    rendered = render_layers(demo_field(scene), scene, seed=7, n_layers=20,
+                             camera=Camera(image_size=(720, 480)))  # as the fixture made it
+    layers, truth = rendered.layers, rendered.truth
     back = read_truth(out)
-    assert back["rig"] == truth["rig"]
-    assert back["x0"] == truth["x0"] and back["S"] == truth["S"] == layers["S_mm"].iloc[0]
-    assert field_rms_difference(back["field"], truth["field"]) == (0.0, truth["field"]["D"].size)
+    assert isinstance(back, ExcavationTruth) and isinstance(truth, ExcavationTruth)
+    assert back.rig == truth.rig
+    assert back.x0 == truth.x0 and back.S == truth.S == layers["S_mm"].iloc[0]
+    assert field_rms_difference(back.field, truth.field) == (0.0, truth.field["D"].size)
     for key in ("boundaries", "markers", "poses"):
-        assert list(back[key].columns) == list(truth[key].columns)
-        assert len(back[key]) == len(truth[key])
+        assert list(getattr(back, key).columns) == list(getattr(truth, key).columns)
+        assert len(getattr(back, key)) == len(getattr(truth, key))
     # the CSV files keep 6 significant digits
-    np.testing.assert_allclose(back["markers"]["u_px"], truth["markers"]["u_px"], rtol=1e-5)
+    np.testing.assert_allclose(back.markers["u_px"], truth.markers["u_px"], rtol=1e-5)
 
 
 def test_analyze_pipeline(dataset, tmp_path, capsys):

@@ -1,0 +1,43 @@
+"""Reading a layer photo (:func:`read_photo`: EXIF orientation applied) and refusing
+grey-scale ones (:func:`check_colour`), since the colour classes need colour."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from granmri.excavation.rig import ExcavationError
+
+__all__ = ["read_photo", "check_colour"]
+
+
+def read_photo(path) -> np.ndarray:
+    """Read a colour photo as a BGR uint8 array, with its EXIF orientation applied.
+
+    Raises
+    ------
+    FileNotFoundError
+        If the file does not exist.
+    ExcavationError
+        If it is not an image or it is grey-scale (all channels equal).
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"{p}: no such photo")
+    img = cv2.imread(str(p), cv2.IMREAD_COLOR)  # applies the EXIF orientation
+    if img is None:
+        raise ExcavationError(f"{p}: not a readable image")
+    check_colour(img, name=str(p))
+    return img
+
+
+def check_colour(img, *, name="photo"):
+    """Raise :class:`ExcavationError` if ``img`` is grey-scale (2-D or R = G = B)."""
+    if img.ndim != 3 or img.shape[2] < 3:
+        raise ExcavationError(f"{name}: grey-scale photo; the colour classes need a colour photo")
+    sub = img[::7, ::7, :3].astype(np.int16)
+    spread = np.abs(sub[..., 0] - sub[..., 1]) + np.abs(sub[..., 1] - sub[..., 2])
+    if np.percentile(spread, 99) <= 6:
+        raise ExcavationError(f"{name}: grey-scale photo (R = G = B); the colour classes need a colour photo")

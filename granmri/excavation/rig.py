@@ -1,0 +1,138 @@
+"""The excavation rig: the ArUco marker layout on the cell rim and the calibrated camera
+(:class:`Rig`, read and written as JSON by :func:`load_rig` / :func:`save_rig`), and
+:class:`ExcavationError`, the error of every bad excavation input."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from granmri.report import read_document, write_text
+
+__all__ = ["ExcavationError", "Rig", "load_rig", "save_rig"]
+
+
+class ExcavationError(ValueError):
+    """Bad excavation input (photo, layer table, rig); the message names the file."""
+
+
+@dataclass(frozen=True)
+class Rig:
+    """The marker layout on the cell rim and the calibrated camera.
+
+    Attributes
+    ----------
+    width : float
+        Inner cell width W, mm (y runs 0..W between the walls' inner faces).
+    rim_z : float
+        Height of the rim (the plane of the markers) above the cell bottom, mm.
+    markers : tuple of (int, float, float)
+        ArUco id and centre (x, y) on the rim plane, mm.  Markers are printed so that
+        they read correctly from above: the marker image's columns run along +x and its
+        rows along -y.
+    marker_size : float
+        Side of a marker's outer black square, mm.
+    camera : tuple of float
+        Intrinsic matrix entries (fx, fy, cx, cy), px, for photos of ``image_size``.
+    image_size : tuple of int
+        (width, height) in px of the photos the calibration refers to; photos of a
+        uniformly scaled size use a scaled matrix.
+    x_range : tuple of float
+        Part of the cell (x, mm) that :func:`rectify` resamples.
+    dictionary : str
+        Name of the ArUco dictionary (an attribute of ``cv2.aruco``).
+    """
+
+    width: float
+    rim_z: float
+    markers: tuple[tuple[int, float, float], ...]
+    marker_size: float
+    camera: tuple[float, float, float, float]
+    image_size: tuple[int, int]
+    x_range: tuple[float, float] = (0.0, 120.0)
+    dictionary: str = "DICT_4X4_50"
+
+    def __post_init__(self):
+        if not (self.width > 0 and math.isfinite(self.width)):
+            raise ExcavationError(f"rig: 'width' must be a positive number of mm, got {self.width}")
+        if len(self.markers) < 3:
+            raise ExcavationError("rig: 'markers' needs at least 3 markers")
+        if len(self.camera) != 4 or not all(c > 0 for c in self.camera[:2]):
+            raise ExcavationError("rig: 'camera' must be [fx, fy, cx, cy] with positive focal lengths")
+        if self.x_range[1] <= self.x_range[0]:
+            raise ExcavationError(f"rig: 'x_range' must be increasing, got {list(self.x_range)}")
+        if not hasattr(cv2.aruco, self.dictionary):
+            raise ExcavationError(f"rig: unknown ArUco dictionary {self.dictionary!r}")
+
+    def corners(self) -> dict:
+        """Marker corners on the rim plane: {id: (4, 2) array of (x, y) mm} in ArUco order
+        (top-left, top-right, bottom-right, bottom-left of the marker image)."""
+        h = self.marker_size / 2
+        out = {}
+        for mid, xc, yc in self.markers:
+            out[int(mid)] = np.array([[xc - h, yc + h], [xc + h, yc + h],
+                                      [xc + h, yc - h], [xc - h, yc - h]], dtype=float)
+        return out
+
+    def camera_matrix(self, shape=None) -> np.ndarray:
+        """The 3x3 intrinsic matrix, scaled to a photo of array ``shape`` (rows, cols).
+
+        Raises
+        ------
+        ExcavationError
+            If the photo's size is not a uniform scale of the calibrated size.
+        """
+        fx, fy, cx, cy = self.camera
+        K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+        if shape is None:
+            return K
+        h, w = shape[:2]
+        W0, H0 = self.image_size
+        sx, sy = w / W0, h / H0
+        if abs(sx - sy) > 0.01 * max(sx, sy):
+            raise ExcavationError(
+                f"photo is {w}x{h} px but the camera was calibrated for {W0}x{H0} px "
+                "(not a uniform scale; a photo rotated without an EXIF tag?)")
+        s = 0.5 * (sx + sy)
+        # pixel centres at integers: u' + 0.5 = s (u + 0.5)
+        return np.array([[fx * s, 0.0, (cx + 0.5) * s - 0.5],
+                         [0.0, fy * s, (cy + 0.5) * s - 0.5], [0.0, 0.0, 1.0]])
+
+    def to_dict(self) -> dict:
+        return {"width": self.width, "rim_z": self.rim_z,
+                "markers": [[int(m), float(x), float(y)] for m, x, y in self.markers],
+                "marker_size": self.marker_size, "camera": list(self.camera),
+                "image_size": list(self.image_size), "x_range": list(self.x_range),
+                "dictionary": self.dictionary}
+
+    @classmethod
+    def from_dict(cls, d, *, source="rig"):
+        need = ("width", "rim_z", "markers", "marker_size", "camera", "image_size")
+        for k in need:
+            if k not in d:
+                raise ExcavationError(f"{source}: missing key {k!r}")
+        try:
+            return cls(width=float(d["width"]), rim_z=float(d["rim_z"]),
+                       markers=tuple((int(m[0]), float(m[1]), float(m[2])) for m in d["markers"]),
+                       marker_size=float(d["marker_size"]),
+                       camera=tuple(float(c) for c in d["camera"]),
+                       image_size=tuple(int(c) for c in d["image_size"]),
+                       x_range=tuple(float(c) for c in d.get("x_range", (0.0, 120.0))),
+                       dictionary=str(d.get("dictionary", "DICT_4X4_50")))
+        except (TypeError, ValueError, IndexError) as exc:
+            raise ExcavationError(f"{source}: {exc}") from None
+
+
+def load_rig(path) -> Rig:
+    """Read a rig (marker layout + camera calibration) from a JSON file."""
+    d = read_document(path, "json", ExcavationError, "no such rig file (marker layout and camera calibration)")
+    return Rig.from_dict(d, source=str(path))
+
+
+def save_rig(rig: Rig, path):
+    """Write a rig as JSON (atomically)."""
+    return write_text(path, json.dumps(rig.to_dict(), indent=1))
