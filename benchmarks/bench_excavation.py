@@ -47,19 +47,19 @@ def write(d, photos, layers, truth):
     for n, p in zip(layers["photo"], photos):
         (d / "photos" / n).write_bytes(p)
     layers.to_csv(d / "layers.csv", index=False)
-    save_rig(truth["rig"], d / "rig.json")
+    save_rig(truth.rig, d / "rig.json")
 
 
-def report(label, summ, per):
+def report(label, s):
     print(f"  {label}:")
     print(f"    rectification error at the markers (true corners, max over photos): "
-          f"{summ['marker_err_max_mm']:.4f} mm   (issue: <= 0.1 mm)")
-    print(f"    D(y) per layer, RMS vs truth (0.5 mm bins): max {summ['D_rms_max']:.4f}, "
-          f"mean {summ['D_rms_mean']:.4f}   (issue: <= 0.02)")
-    print(f"    stitched D(y,z) RMS vs true field between first and last layer: {summ['field_rms']:.4f} "
-          f"over {summ['field_cells']} cells   (issue: <= 0.03)")
-    print(f"    zone centre per layer, max |error|: {summ['zone_err_max_mm']:.3f} mm over "
-          f"{summ['zones_scored']} steps seen on both sides ({summ['zones_at_wall']} steps against a wall "
+          f"{s.marker_err_max_mm:.4f} mm   (issue: <= 0.1 mm)")
+    print(f"    D(y) per layer, RMS vs truth (0.5 mm bins): max {s.D_rms_max:.4f}, "
+          f"mean {s.D_rms_mean:.4f}   (issue: <= 0.02)")
+    print(f"    stitched D(y,z) RMS vs true field between first and last layer: {s.field_rms:.4f} "
+          f"over {s.field_cells} cells   (issue: <= 0.03)")
+    print(f"    zone centre per layer, max |error|: {s.zone_err_max_mm:.3f} mm over "
+          f"{s.zones_scored} steps seen on both sides ({s.zones_at_wall} steps against a wall "
           f"not scored)   (issue: <= 0.3 mm)")
 
 
@@ -78,8 +78,8 @@ def speed(args):
     with tempfile.TemporaryDirectory(prefix="bench_exc_") as tmp:
         d = Path(tmp)
         t0 = time.perf_counter()
-        photos, layers, truth = render_layers(field, scene, seed=args.seed, n_layers=args.layers, camera=cam,
-                                              progress=True)
+        rendered = render_layers(field, scene, seed=args.seed, n_layers=args.layers, camera=cam, progress=True)
+        photos, layers, truth = rendered.photos, rendered.layers, rendered.truth
         write(d, photos, layers, truth)
         mb = sum(len(p) for p in photos) / 1e6
         del photos
@@ -91,9 +91,9 @@ def speed(args):
         t_an = time.perf_counter() - t0
         print(f"  analyze(workers=2): {t_an:.1f} s for {args.layers} photos = {t_an / args.layers:.2f} s/photo; "
               f"target 60 s -> ratio {t_an / 60.0:.2f} (<= 1 passes)")
-        per, summ = score(res, truth)
-        report("accuracy at 12 MP", summ, per)
-        return t_an, summ
+        s = score(res, truth)
+        report("accuracy at 12 MP", s)
+        return t_an, s
 
 
 def accuracy(args):
@@ -102,16 +102,17 @@ def accuracy(args):
     for name in ("closed_h10", "open_y066"):
         scene = load_scene(name)
         field = demo_field(scene)
-        photos, layers, truth = render_layers(field, scene, seed=args.seed + 1, n_layers=22, camera=Camera())
+        rendered = render_layers(field, scene, seed=args.seed + 1, n_layers=22, camera=Camera())
+        photos, layers, truth = rendered.photos, rendered.layers, rendered.truth
         with tempfile.TemporaryDirectory(prefix="bench_exc_") as tmp:
             d = Path(tmp)
             write(d, photos, layers, truth)
             t0 = time.perf_counter()
             res = analyze(d / "photos", d / "layers.csv", workers=2, progress=False)
             dt = time.perf_counter() - t0
-        per, summ = score(res, truth)
-        report(f"{name} (analytic field), analysed in {dt:.1f} s", summ, per)
-        out[name] = (photos, layers, truth, summ)
+        s = score(res, truth)
+        report(f"{name} (analytic field), analysed in {dt:.1f} s", s)
+        out[name] = (photos, layers, truth, s)
     return out
 
 
@@ -119,8 +120,8 @@ def depth_correction(data):
     print("3. depth correction vs the rim homography applied to the layer (what one gets without the")
     print("   camera calibration and layer height), closed_h10, 1200 x 800 px, x0 = 30 mm given:")
     photos, layers, truth, _ = data["closed_h10"]
-    rig = truth["rig"]
-    tb = truth["boundaries"]
+    rig = truth.rig
+    tb = truth.boundaries
     rows = []
     rects_ok, rects_rim = [], []
     for i, b in enumerate(photos):
@@ -133,7 +134,7 @@ def depth_correction(data):
         t = tb[tb["photo"] == layers["photo"][i]]
         e = []
         for r in (rects_ok[i], rects_rim[i]):
-            p = layer_profile(classify(r, pal), r.x, r.y, x0=30.0, S=truth["S"])
+            p = layer_profile(classify(r, pal), r.x, r.y, x0=30.0, S=truth.S)
             d = p["D"] - np.interp(p["y"], t["y_mm"], t["D"])
             e.append(float(np.sqrt(np.nanmean(d ** 2))))
         rows.append({"z_mm": float(layers["z_mm"][i]), "depth_mm": rig.rim_z - float(layers["z_mm"][i]),
@@ -153,10 +154,10 @@ def reference():
     t0 = time.perf_counter()
     res = analyze(d / "photos", d / "layers.csv", workers=2, progress=False)
     dt = time.perf_counter() - t0
-    per, summ = score(res, truth)
-    report(f"{len(per)} layers, analysed in {dt:.1f} s, x0 = {res.x0:.2f} mm found (true {truth['x0']:.2f} mm)",
-           summ, per)
-    return summ
+    s = score(res, truth)
+    report(f"{len(s.per_layer)} layers, analysed in {dt:.1f} s, x0 = {res.x0:.2f} mm found (true {truth.x0:.2f} mm)",
+           s)
+    return s
 
 
 def main(argv=None):
