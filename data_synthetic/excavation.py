@@ -48,7 +48,7 @@ from granmri.excavation import Rig, save_rig
 from granmri.fields import Grid, make_field, save_field
 from granmri.report import atomic_write, write_text
 
-__all__ = ["Camera", "ExcavationTruth", "RenderedLayers", "ExcavationScore", "default_rig", "demo_field",
+__all__ = ["Camera", "TrueBoundary", "CameraPose", "RenderedPhoto", "ExcavationTruth", "RenderedLayers", "ExcavationScore", "default_rig", "demo_field",
            "layer_heights", "truth_boundary", "layer_texture", "camera_pose", "render_photo", "render_layers",
            "make_dataset", "read_truth", "score", "WALL_THICKNESS"]
 
@@ -107,6 +107,68 @@ class Camera:
         w, h = self.image_size
         f = self.focal_px
         return np.array([[f, 0.0, (w - 1) / 2], [0.0, f, (h - 1) / 2], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True, eq=False)
+class TrueBoundary:
+    """Result of :func:`truth_boundary`: the colour boundary ``x_b`` (mm) and ``D`` at
+    the requested y."""
+
+    x_b: np.ndarray
+    D: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class CameraPose:
+    """A camera placement (:func:`camera_pose`).
+
+    Attributes
+    ----------
+    R : numpy.ndarray, (3, 3)
+        World (rim frame: x, y, Z = z - rim_z) to camera rotation.
+    t : numpy.ndarray, (3,)
+        Translation, mm.
+    tilt_deg, azimuth_deg, roll_deg : float
+        Tilt of the optical axis from the vertical, its direction, roll about it.
+    distance_mm : float
+        Distance from the aim point.
+    """
+
+    R: np.ndarray
+    t: np.ndarray
+    tilt_deg: float
+    azimuth_deg: float
+    roll_deg: float
+    distance_mm: float
+
+    def info(self) -> dict:
+        """``tilt_deg``, ``azimuth_deg``, ``roll_deg``, ``distance_mm`` (the columns of
+        ``truth/poses.csv``)."""
+        return {"tilt_deg": self.tilt_deg, "azimuth_deg": self.azimuth_deg, "roll_deg": self.roll_deg,
+                "distance_mm": self.distance_mm}
+
+
+@dataclass(frozen=True, eq=False)
+class RenderedPhoto:
+    """Result of :func:`render_photo`.
+
+    Attributes
+    ----------
+    image : numpy.ndarray, (h, w, 3) uint8
+        BGR photo before JPEG compression.
+    pose : CameraPose
+    markers : dict
+        {marker id: (4, 2) true corner pixels}.
+    y, x_b, D : numpy.ndarray
+        The true boundary on a 0.05 mm y grid (mm, mm, dimensionless).
+    """
+
+    image: np.ndarray
+    pose: CameraPose
+    markers: dict[int, np.ndarray]
+    y: np.ndarray
+    x_b: np.ndarray
+    D: np.ndarray
 
 
 @dataclass(frozen=True, eq=False)
@@ -257,7 +319,7 @@ def layer_heights(rng, n, height, *, min_gap=1.0, max_gap=2.2, bottom=1.0, top_m
     return np.round(z[::-1], 2)
 
 
-def truth_boundary(field, z, y, x0, S):
+def truth_boundary(field, z, y, x0, S) -> TrueBoundary:
     """x_b(y) = x0 + S * D(y, z), D interpolated linearly in z and y (y clipped to the
     field's range)."""
     fy = field["y"].values
@@ -272,7 +334,7 @@ def truth_boundary(field, z, y, x0, S):
         row = (1 - t) * Dm[k] + t * Dm[k + 1]
     row = np.where(np.isfinite(row), row, 0.0)
     D = np.interp(np.clip(y, fy[0], fy[-1]), fy, row)
-    return x0 + S * D, D
+    return TrueBoundary(x_b=x0 + S * D, D=D)
 
 
 def _hash(cx, cy, salt):
@@ -382,16 +444,12 @@ def layer_texture(xb_y, materials, mat_rows, x_lo, nx, ny, pixel_size, *, salt, 
     return out
 
 
-def camera_pose(rng, camera: Camera, rig: Rig, *, tries=200):
+def camera_pose(rng, camera: Camera, rig: Rig, *, tries=200) -> CameraPose:
     """A random camera placement whose picture contains all markers and the layer view.
 
     Returns
     -------
-    R : numpy.ndarray (3, 3)
-        World (rim frame: x, y, Z = z - rim_z) to camera rotation.
-    t : numpy.ndarray (3,)
-    info : dict
-        ``tilt_deg``, ``azimuth_deg``, ``roll_deg``, ``distance_mm``.
+    CameraPose
     """
     w, h = camera.image_size
     K = camera.matrix()
@@ -425,13 +483,13 @@ def camera_pose(rng, camera: Camera, rig: Rig, *, tries=200):
         q = (K @ (R @ check.T + t[:, None]))
         u, v = q[0] / q[2], q[1] / q[2]
         if u.min() > 0.02 * w and u.max() < 0.98 * w and v.min() > 0.02 * h and v.max() < 0.98 * h:
-            return R, t, {"tilt_deg": math.degrees(tilt), "azimuth_deg": math.degrees(az),
-                          "roll_deg": math.degrees(roll), "distance_mm": dist}
+            return CameraPose(R=R, t=t, tilt_deg=math.degrees(tilt), azimuth_deg=math.degrees(az),
+                              roll_deg=math.degrees(roll), distance_mm=dist)
     raise ValueError("camera_pose: no placement fits the markers into the picture; widen Camera.fov_mm")
 
 
 def render_photo(field, scene, z, S, *, rng, camera: Camera, rig: Rig, x0=30.0, salt=0, pose=None,
-                 smear=0.6):
+                 smear=0.6) -> RenderedPhoto:
     """Render one layer photo (before JPEG compression).
 
     Parameters
@@ -448,21 +506,21 @@ def render_photo(field, scene, z, S, *, rng, camera: Camera, rig: Rig, x0=30.0, 
         Stripe boundary before shear, mm.
     salt : int
         Random stream for the grains of this layer.
-    pose : tuple (R, t, info), optional
+    pose : CameraPose, optional
         Camera placement (default: :func:`camera_pose`).
 
     Returns
     -------
-    image : numpy.ndarray, (h, w, 3) uint8 BGR
-    info : dict
-        ``pose`` (R, t, info), ``markers`` {id: (4, 2) true corner pixels}, ``y``, ``x_b``,
-        ``D`` (true boundary on a 0.05 mm y grid).
+    RenderedPhoto
+        The BGR image, the pose, the true marker corner pixels and the true boundary on
+        a 0.05 mm y grid.
     """
     w, h = camera.image_size
     f = camera.focal_px
     cxp, cyp = (w - 1) / 2, (h - 1) / 2  # Python floats: the float32 ray arrays stay float32
     K = camera.matrix()
-    R, t, pinfo = pose if pose is not None else camera_pose(rng, camera, rig)
+    pose = pose if pose is not None else camera_pose(rng, camera, rig)
+    R, t = pose.R, pose.t
     C = -R.T @ t
     W = rig.width
     Zl = float(z) - rig.rim_z
@@ -495,7 +553,8 @@ def render_photo(field, scene, z, S, *, rng, camera: Camera, rig: Rig, x0=30.0, 
     nty = int(math.ceil(W / tres))
     ty = (np.arange(nty) + 0.5) * tres
     yfine = np.arange(0.0, W + 0.05, 0.05)
-    xb_fine, D_fine = truth_boundary(field, z, yfine, x0, S)
+    tb = truth_boundary(field, z, yfine, x0, S)
+    xb_fine, D_fine = tb.x_b, tb.D
     xb_rows = np.interp(ty, yfine, xb_fine)
     mats = []
     for m in scene.materials:
@@ -579,8 +638,8 @@ def render_photo(field, scene, z, S, *, rng, camera: Camera, rig: Rig, x0=30.0, 
     noise = rng.standard_normal(img.shape, dtype=np.float32)
     img += noise * (camera.noise_dn / 255.0 * 0.3 + 0.02 * np.sqrt(np.maximum(img, 0)) * 0.3)
     out = (_to_srgb(img) * 255.0 + 0.5).astype(np.uint8)
-    return out[..., ::-1].copy(), {"pose": (R, t, pinfo), "markers": true_corners, "y": yfine,
-                                   "x_b": xb_fine, "D": D_fine}
+    return RenderedPhoto(image=out[..., ::-1].copy(), pose=pose, markers=true_corners, y=yfine, x_b=xb_fine,
+                         D=D_fine)
 
 
 def _jpeg(img, quality):
@@ -635,17 +694,16 @@ def render_layers(field, scene, *, seed, n_layers=22, z=None, S=None, x0=30.0, c
         it = tqdm(it, desc="rendering layers", unit="photo")
     corners_mm = rig.corners()
     for i in it:
-        img, info = render_photo(field, scene, float(zs[i]), Sv, rng=rng, camera=camera, rig=rig, x0=x0,
-                                 salt=seed * 1000 + i, smear=smear)
-        photos.append(_jpeg(img, camera.jpeg_quality))
-        del img
-        bnd.append(pd.DataFrame({"photo": names[i], "z_mm": zs[i], "y_mm": info["y"], "x_b_mm": info["x_b"],
-                                 "D": info["D"]}))
-        for mid, c in info["markers"].items():
+        ph = render_photo(field, scene, float(zs[i]), Sv, rng=rng, camera=camera, rig=rig, x0=x0,
+                          salt=seed * 1000 + i, smear=smear)
+        photos.append(_jpeg(ph.image, camera.jpeg_quality))
+        bnd.append(pd.DataFrame({"photo": names[i], "z_mm": zs[i], "y_mm": ph.y, "x_b_mm": ph.x_b, "D": ph.D}))
+        for mid, c in ph.markers.items():
             for k in range(4):
                 mk.append({"photo": names[i], "id": mid, "corner": k, "u_px": c[k, 0], "v_px": c[k, 1],
                            "x_mm": corners_mm[mid][k, 0], "y_mm": corners_mm[mid][k, 1]})
-        R, t, pinfo = info["pose"]
+        R, t, pinfo = ph.pose.R, ph.pose.t, ph.pose.info()
+        del ph  # the full-size image
         rvec, _ = cv2.Rodrigues(R)
         poses.append({"photo": names[i], "z_mm": zs[i], **{k: round(v, 4) for k, v in pinfo.items()},
                       "rvec": json.dumps(np.round(rvec.ravel(), 8).tolist()),

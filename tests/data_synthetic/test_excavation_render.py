@@ -54,7 +54,8 @@ def test_truth_boundary_follows_the_field():
     scene = load_scene("closed_h10")
     f = demo_field(scene)
     y = np.array([0.3, 22.5, 44.7])
-    xb, D = truth_boundary(f, 5.0, y, 30.0, 55.0)
+    tb = truth_boundary(f, 5.0, y, 30.0, 55.0)
+    xb, D = tb.x_b, tb.D
     Dref = f["D"].interp(z=5.0, y=np.clip(y, f.y.values[0], f.y.values[-1])).values
     np.testing.assert_allclose(D, Dref, atol=1e-9)
     np.testing.assert_allclose(xb, 30 + 55 * Dref)
