@@ -24,8 +24,10 @@ The markers stay on the rim (they are not moved to the layer's height); the anal
 (:mod:`granmri.excavation`) solves the camera pose from them and projects the layer's
 own plane, using the known layer height and the calibrated camera matrix.
 
-``render_layers`` returns the photos (JPEG bytes), the layer table and the truth;
-``make_dataset`` writes a dataset folder (see :func:`make_dataset`).
+``render_layers`` returns the photos (JPEG bytes), the layer table and the truth
+(:class:`RenderedLayers`, :class:`ExcavationTruth`); ``make_dataset`` writes a dataset
+folder (see :func:`make_dataset`), ``read_truth`` reads its truth back and ``score``
+scores an analysis against it (:class:`ExcavationScore`).
 """
 
 from __future__ import annotations
@@ -39,15 +41,16 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pandas as pd
+import xarray as xr
 from scipy.special import ndtri
 
 from granmri.excavation import Rig, save_rig
-from granmri.fields import make_field, save_field
+from granmri.fields import Grid, make_field, save_field
 from granmri.report import atomic_write, write_text
 
-__all__ = ["Camera", "default_rig", "demo_field", "layer_heights", "truth_boundary", "layer_texture",
-           "camera_pose", "render_photo", "render_layers", "make_dataset", "read_truth", "score",
-           "WALL_THICKNESS"]
+__all__ = ["Camera", "TrueBoundary", "CameraPose", "RenderedPhoto", "ExcavationTruth", "RenderedLayers", "ExcavationScore", "default_rig", "demo_field",
+           "layer_heights", "truth_boundary", "layer_texture", "camera_pose", "render_photo", "render_layers",
+           "make_dataset", "read_truth", "score", "WALL_THICKNESS"]
 
 WALL_THICKNESS = 16.0  # mm, the rim on either side that carries the markers
 
@@ -104,6 +107,156 @@ class Camera:
         w, h = self.image_size
         f = self.focal_px
         return np.array([[f, 0.0, (w - 1) / 2], [0.0, f, (h - 1) / 2], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True, eq=False)
+class TrueBoundary:
+    """Result of :func:`truth_boundary`: the colour boundary ``x_b`` (mm) and ``D`` at
+    the requested y."""
+
+    x_b: np.ndarray
+    D: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class CameraPose:
+    """A camera placement (:func:`camera_pose`).
+
+    Attributes
+    ----------
+    R : numpy.ndarray, (3, 3)
+        World (rim frame: x, y, Z = z - rim_z) to camera rotation.
+    t : numpy.ndarray, (3,)
+        Translation, mm.
+    tilt_deg, azimuth_deg, roll_deg : float
+        Tilt of the optical axis from the vertical, its direction, roll about it.
+    distance_mm : float
+        Distance from the aim point.
+    """
+
+    R: np.ndarray
+    t: np.ndarray
+    tilt_deg: float
+    azimuth_deg: float
+    roll_deg: float
+    distance_mm: float
+
+    def info(self) -> dict:
+        """``tilt_deg``, ``azimuth_deg``, ``roll_deg``, ``distance_mm`` (the columns of
+        ``truth/poses.csv``)."""
+        return {"tilt_deg": self.tilt_deg, "azimuth_deg": self.azimuth_deg, "roll_deg": self.roll_deg,
+                "distance_mm": self.distance_mm}
+
+
+@dataclass(frozen=True, eq=False)
+class RenderedPhoto:
+    """Result of :func:`render_photo`.
+
+    Attributes
+    ----------
+    image : numpy.ndarray, (h, w, 3) uint8
+        BGR photo before JPEG compression.
+    pose : CameraPose
+    markers : dict
+        {marker id: (4, 2) true corner pixels}.
+    y, x_b, D : numpy.ndarray
+        The true boundary on a 0.05 mm y grid (mm, mm, dimensionless).
+    """
+
+    image: np.ndarray
+    pose: CameraPose
+    markers: dict[int, np.ndarray]
+    y: np.ndarray
+    x_b: np.ndarray
+    D: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class ExcavationTruth:
+    """The ground truth of a synthetic excavation (:func:`render_layers`, :func:`read_truth`).
+
+    Attributes
+    ----------
+    field : xarray.Dataset
+        The true D(y, z).
+    rig : granmri.excavation.Rig
+        Marker layout and camera calibration.
+    x0, S : float
+        Stripe boundary before shear and total shear, mm.
+    boundaries : pandas.DataFrame
+        True boundary per layer: ``photo``, ``z_mm``, ``y_mm``, ``x_b_mm``, ``D``.
+    markers : pandas.DataFrame
+        True marker corners per photo: ``photo``, ``id``, ``corner``, ``u_px``, ``v_px``,
+        ``x_mm``, ``y_mm``.
+    poses : pandas.DataFrame
+        Camera placement per photo.
+    """
+
+    field: xr.Dataset
+    rig: Rig
+    x0: float
+    S: float
+    boundaries: pd.DataFrame
+    markers: pd.DataFrame
+    poses: pd.DataFrame
+
+
+@dataclass(frozen=True, eq=False)
+class RenderedLayers:
+    """Result of :func:`render_layers`.
+
+    Attributes
+    ----------
+    photos : list of bytes
+        JPEG files, excavation order.
+    layers : pandas.DataFrame
+        The layer table: ``photo`` (file name), ``z_mm``, ``S_mm``.
+    truth : ExcavationTruth
+    """
+
+    photos: list[bytes]
+    layers: pd.DataFrame
+    truth: ExcavationTruth
+
+
+@dataclass(frozen=True, eq=False)
+class ExcavationScore:
+    """Errors of an excavation analysis against the truth (:func:`score`).
+
+    Attributes
+    ----------
+    per_layer : pandas.DataFrame
+        ``photo``, ``z_mm``, ``marker_err_max_mm`` (true corner pixels mapped by the
+        estimated rim-plane homography, against their known mm positions),
+        ``D_rms_rows`` (per image row), ``D_rms`` (in the y bins of the grid),
+        ``D_bias``, ``n_bins``, ``zone_err_mm`` (largest |centre - true centre| over the
+        layer's erf steps seen on both sides; NaN where there is none), ``zone_parts``,
+        ``zones_at_wall`` (true steps not scored: centre within one width of the seen edge).
+    marker_err_max_mm : float
+        Largest marker error over the photos, mm.
+    D_rms_max, D_rms_mean : float
+        Largest and mean per-layer ``D_rms``.
+    zone_err_max_mm : float
+        Largest zone-centre error, mm (NaN if no step was scored).
+    field_rms : float
+        Stitched vs true field between the first and last layer.
+    field_cells : int
+        Cells behind ``field_rms``.
+    zones_scored : int
+        Erf steps scored (seen on both sides).
+    zones_at_wall : int
+        True steps against a wall, not scored.
+    """
+
+    per_layer: pd.DataFrame
+    marker_err_max_mm: float
+    D_rms_max: float
+    D_rms_mean: float
+    zone_err_max_mm: float
+    field_rms: float
+    field_cells: int
+    zones_scored: int
+    zones_at_wall: int
 
 
 def default_rig(scene, camera: Camera = Camera(), *, x_range=(0.0, 120.0)) -> Rig:
@@ -166,7 +319,7 @@ def layer_heights(rng, n, height, *, min_gap=1.0, max_gap=2.2, bottom=1.0, top_m
     return np.round(z[::-1], 2)
 
 
-def truth_boundary(field, z, y, x0, S):
+def truth_boundary(field, z, y, x0, S) -> TrueBoundary:
     """x_b(y) = x0 + S * D(y, z), D interpolated linearly in z and y (y clipped to the
     field's range)."""
     fy = field["y"].values
@@ -181,7 +334,7 @@ def truth_boundary(field, z, y, x0, S):
         row = (1 - t) * Dm[k] + t * Dm[k + 1]
     row = np.where(np.isfinite(row), row, 0.0)
     D = np.interp(np.clip(y, fy[0], fy[-1]), fy, row)
-    return x0 + S * D, D
+    return TrueBoundary(x_b=x0 + S * D, D=D)
 
 
 def _hash(cx, cy, salt):
@@ -210,7 +363,7 @@ def _rgb(name):
     return _to_linear(np.minimum(np.asarray(to_rgb(name), np.float32), 0.93))
 
 
-def layer_texture(xb_y, materials, mat_rows, x_lo, nx, ny, res, *, salt, smear=0.6, chunk=256):
+def layer_texture(xb_y, materials, mat_rows, x_lo, nx, ny, pixel_size, *, salt, smear=0.6, chunk=256):
     """Render the grains of an exposed layer (cell frame, rows y, columns x), RGB float32.
 
     Parameters
@@ -222,9 +375,9 @@ def layer_texture(xb_y, materials, mat_rows, x_lo, nx, ny, res, *, salt, smear=0
     mat_rows : numpy.ndarray, (ny,) int
         Material index of each row.
     x_lo : float
-        Left edge of the texture, mm; pixel j's centre is x_lo + (j + 0.5) res.
+        Left edge of the texture, mm; pixel j's centre is x_lo + (j + 0.5) pixel_size.
     nx, ny : int
-    res : float
+    pixel_size : float
         Texture pixel size, mm.
     salt : int
         Random stream of this layer.
@@ -236,8 +389,8 @@ def layer_texture(xb_y, materials, mat_rows, x_lo, nx, ny, res, *, salt, smear=0
     numpy.ndarray, (ny, nx, 3) float32
     """
     out = np.zeros((ny, nx, 3), np.float32)
-    xs = x_lo + (np.arange(nx) + 0.5) * res
-    ys = (np.arange(ny) + 0.5) * res
+    xs = x_lo + (np.arange(nx) + 0.5) * pixel_size
+    ys = (np.arange(ny) + 0.5) * pixel_size
     for m in np.unique(mat_rows):
         grain, (c_up, c_dn), is_round = materials[int(m)]
         a = float(grain)
@@ -291,16 +444,12 @@ def layer_texture(xb_y, materials, mat_rows, x_lo, nx, ny, res, *, salt, smear=0
     return out
 
 
-def camera_pose(rng, camera: Camera, rig: Rig, *, tries=200):
+def camera_pose(rng, camera: Camera, rig: Rig, *, tries=200) -> CameraPose:
     """A random camera placement whose picture contains all markers and the layer view.
 
     Returns
     -------
-    R : numpy.ndarray (3, 3)
-        World (rim frame: x, y, Z = z - rim_z) to camera rotation.
-    t : numpy.ndarray (3,)
-    info : dict
-        ``tilt_deg``, ``azimuth_deg``, ``roll_deg``, ``distance_mm``.
+    CameraPose
     """
     w, h = camera.image_size
     K = camera.matrix()
@@ -334,13 +483,13 @@ def camera_pose(rng, camera: Camera, rig: Rig, *, tries=200):
         q = (K @ (R @ check.T + t[:, None]))
         u, v = q[0] / q[2], q[1] / q[2]
         if u.min() > 0.02 * w and u.max() < 0.98 * w and v.min() > 0.02 * h and v.max() < 0.98 * h:
-            return R, t, {"tilt_deg": math.degrees(tilt), "azimuth_deg": math.degrees(az),
-                          "roll_deg": math.degrees(roll), "distance_mm": dist}
+            return CameraPose(R=R, t=t, tilt_deg=math.degrees(tilt), azimuth_deg=math.degrees(az),
+                              roll_deg=math.degrees(roll), distance_mm=dist)
     raise ValueError("camera_pose: no placement fits the markers into the picture; widen Camera.fov_mm")
 
 
 def render_photo(field, scene, z, S, *, rng, camera: Camera, rig: Rig, x0=30.0, salt=0, pose=None,
-                 smear=0.6):
+                 smear=0.6) -> RenderedPhoto:
     """Render one layer photo (before JPEG compression).
 
     Parameters
@@ -357,21 +506,21 @@ def render_photo(field, scene, z, S, *, rng, camera: Camera, rig: Rig, x0=30.0, 
         Stripe boundary before shear, mm.
     salt : int
         Random stream for the grains of this layer.
-    pose : tuple (R, t, info), optional
+    pose : CameraPose, optional
         Camera placement (default: :func:`camera_pose`).
 
     Returns
     -------
-    image : numpy.ndarray, (h, w, 3) uint8 BGR
-    info : dict
-        ``pose`` (R, t, info), ``markers`` {id: (4, 2) true corner pixels}, ``y``, ``x_b``,
-        ``D`` (true boundary on a 0.05 mm y grid).
+    RenderedPhoto
+        The BGR image, the pose, the true marker corner pixels and the true boundary on
+        a 0.05 mm y grid.
     """
     w, h = camera.image_size
     f = camera.focal_px
     cxp, cyp = (w - 1) / 2, (h - 1) / 2  # Python floats: the float32 ray arrays stay float32
     K = camera.matrix()
-    R, t, pinfo = pose if pose is not None else camera_pose(rng, camera, rig)
+    pose = pose if pose is not None else camera_pose(rng, camera, rig)
+    R, t = pose.R, pose.t
     C = -R.T @ t
     W = rig.width
     Zl = float(z) - rig.rim_z
@@ -404,7 +553,8 @@ def render_photo(field, scene, z, S, *, rng, camera: Camera, rig: Rig, x0=30.0, 
     nty = int(math.ceil(W / tres))
     ty = (np.arange(nty) + 0.5) * tres
     yfine = np.arange(0.0, W + 0.05, 0.05)
-    xb_fine, D_fine = truth_boundary(field, z, yfine, x0, S)
+    tb = truth_boundary(field, z, yfine, x0, S)
+    xb_fine, D_fine = tb.x_b, tb.D
     xb_rows = np.interp(ty, yfine, xb_fine)
     mats = []
     for m in scene.materials:
@@ -488,8 +638,8 @@ def render_photo(field, scene, z, S, *, rng, camera: Camera, rig: Rig, x0=30.0, 
     noise = rng.standard_normal(img.shape, dtype=np.float32)
     img += noise * (camera.noise_dn / 255.0 * 0.3 + 0.02 * np.sqrt(np.maximum(img, 0)) * 0.3)
     out = (_to_srgb(img) * 255.0 + 0.5).astype(np.uint8)
-    return out[..., ::-1].copy(), {"pose": (R, t, pinfo), "markers": true_corners, "y": yfine,
-                                   "x_b": xb_fine, "D": D_fine}
+    return RenderedPhoto(image=out[..., ::-1].copy(), pose=pose, markers=true_corners, y=yfine, x_b=xb_fine,
+                         D=D_fine)
 
 
 def _jpeg(img, quality):
@@ -500,7 +650,7 @@ def _jpeg(img, quality):
 
 
 def render_layers(field, scene, *, seed, n_layers=22, z=None, S=None, x0=30.0, camera: Camera | None = None,
-                  rig: Rig | None = None, progress=False, smear=0.6):
+                  rig: Rig | None = None, progress=False, smear=0.6) -> RenderedLayers:
     """Photographs of the excavated layers of a sheared cell, with ground truth.
 
     Parameters
@@ -525,14 +675,10 @@ def render_layers(field, scene, *, seed, n_layers=22, z=None, S=None, x0=30.0, c
 
     Returns
     -------
-    photos : list of bytes
-        JPEG files (quality ``camera.jpeg_quality``), excavation order.
-    layers : pandas.DataFrame
-        ``photo`` (file name), ``z_mm``, ``S_mm``.
-    truth : dict
-        ``field``, ``rig``, ``x0``, ``S``, ``boundaries`` (DataFrame: ``photo``, ``z_mm``,
-        ``y_mm``, ``x_b_mm``, ``D``), ``markers`` (DataFrame: ``photo``, ``id``, ``corner``,
-        ``u_px``, ``v_px``, ``x_mm``, ``y_mm``), ``poses`` (DataFrame per photo).
+    RenderedLayers
+        ``photos`` (JPEG files, quality ``camera.jpeg_quality``, excavation order),
+        ``layers`` (``photo`` file name, ``z_mm``, ``S_mm``) and ``truth``
+        (:class:`ExcavationTruth`).
     """
     camera = camera or Camera()
     rig = rig or default_rig(scene, camera)
@@ -548,25 +694,24 @@ def render_layers(field, scene, *, seed, n_layers=22, z=None, S=None, x0=30.0, c
         it = tqdm(it, desc="rendering layers", unit="photo")
     corners_mm = rig.corners()
     for i in it:
-        img, info = render_photo(field, scene, float(zs[i]), Sv, rng=rng, camera=camera, rig=rig, x0=x0,
-                                 salt=seed * 1000 + i, smear=smear)
-        photos.append(_jpeg(img, camera.jpeg_quality))
-        del img
-        bnd.append(pd.DataFrame({"photo": names[i], "z_mm": zs[i], "y_mm": info["y"], "x_b_mm": info["x_b"],
-                                 "D": info["D"]}))
-        for mid, c in info["markers"].items():
+        ph = render_photo(field, scene, float(zs[i]), Sv, rng=rng, camera=camera, rig=rig, x0=x0,
+                          salt=seed * 1000 + i, smear=smear)
+        photos.append(_jpeg(ph.image, camera.jpeg_quality))
+        bnd.append(pd.DataFrame({"photo": names[i], "z_mm": zs[i], "y_mm": ph.y, "x_b_mm": ph.x_b, "D": ph.D}))
+        for mid, c in ph.markers.items():
             for k in range(4):
                 mk.append({"photo": names[i], "id": mid, "corner": k, "u_px": c[k, 0], "v_px": c[k, 1],
                            "x_mm": corners_mm[mid][k, 0], "y_mm": corners_mm[mid][k, 1]})
-        R, t, pinfo = info["pose"]
+        R, t, pinfo = ph.pose.R, ph.pose.t, ph.pose.info()
+        del ph  # the full-size image
         rvec, _ = cv2.Rodrigues(R)
         poses.append({"photo": names[i], "z_mm": zs[i], **{k: round(v, 4) for k, v in pinfo.items()},
                       "rvec": json.dumps(np.round(rvec.ravel(), 8).tolist()),
                       "tvec_mm": json.dumps(np.round(t, 6).tolist())})
     layers = pd.DataFrame({"photo": names, "z_mm": zs, "S_mm": Sv})
-    truth = {"field": field, "rig": rig, "x0": float(x0), "S": Sv, "boundaries": pd.concat(bnd, ignore_index=True),
-             "markers": pd.DataFrame(mk), "poses": pd.DataFrame(poses)}
-    return photos, layers, truth
+    truth = ExcavationTruth(field=field, rig=rig, x0=float(x0), S=Sv, boundaries=pd.concat(bnd, ignore_index=True),
+                            markers=pd.DataFrame(mk), poses=pd.DataFrame(poses))
+    return RenderedLayers(photos=photos, layers=layers, truth=truth)
 
 
 def _write_bytes(path, data):
@@ -578,7 +723,7 @@ def _write_csv(path, df):
 
 
 def make_dataset(field, scene, out, *, seed, n_layers=22, camera: Camera | None = None, x0=30.0, S=None,
-                 preview=True, progress=True) -> str:
+                 preview=True, progress=False) -> str:
     """Render an excavation dataset folder.
 
     Layout of ``out``::
@@ -602,17 +747,18 @@ def make_dataset(field, scene, out, *, seed, n_layers=22, camera: Camera | None 
     """
     out = Path(out)
     camera = camera or Camera()
-    photos, layers, truth = render_layers(field, scene, seed=seed, n_layers=n_layers, camera=camera, x0=x0, S=S,
-                                          progress=progress)
+    rendered = render_layers(field, scene, seed=seed, n_layers=n_layers, camera=camera, x0=x0, S=S,
+                             progress=progress)
+    photos, layers, truth = rendered.photos, rendered.layers, rendered.truth
     for name, data in zip(layers["photo"], photos):
         _write_bytes(out / "photos" / name, data)
     _write_csv(out / "layers.csv", layers)
-    save_rig(truth["rig"], out / "rig.json")
+    save_rig(truth.rig, out / "rig.json")
     save_field(field, out / "truth" / "field.nc")
-    _write_csv(out / "truth" / "boundaries.csv", truth["boundaries"])
-    _write_csv(out / "truth" / "markers_px.csv", truth["markers"])
-    _write_csv(out / "truth" / "poses.csv", truth["poses"])
-    params = {"seed": int(seed), "n_layers": int(len(layers)), "x0_mm": truth["x0"], "S_mm": truth["S"],
+    _write_csv(out / "truth" / "boundaries.csv", truth.boundaries)
+    _write_csv(out / "truth" / "markers_px.csv", truth.markers)
+    _write_csv(out / "truth" / "poses.csv", truth.poses)
+    params = {"seed": int(seed), "n_layers": int(len(layers)), "x0_mm": truth.x0, "S_mm": truth.S,
               "scene": scene.name, "camera": {k: (list(v) if isinstance(v, tuple) else v)
                                               for k, v in camera.__dict__.items()},
               "field_source": field.attrs.get("source", "")}
@@ -621,18 +767,18 @@ def make_dataset(field, scene, out, *, seed, n_layers=22, camera: Camera | None 
         _preview(out / "preview.png", photos, layers, truth, scene)
     size = sum(len(p) for p in photos) / 1e6
     return (f"{len(layers)} layers z = {layers['z_mm'].min():.2f}..{layers['z_mm'].max():.2f} mm, "
-            f"S = {truth['S']:.1f} mm, {camera.image_size[0]}x{camera.image_size[1]} px JPEG q{camera.jpeg_quality} "
+            f"S = {truth.S:.1f} mm, {camera.image_size[0]}x{camera.image_size[1]} px JPEG q{camera.jpeg_quality} "
             f"({size:.1f} MB), seed {seed}")
 
 
-def read_truth(folder) -> dict:
+def read_truth(folder) -> ExcavationTruth:
     """The truth of a dataset written by :func:`make_dataset`, read back from ``folder``.
 
     Returns
     -------
-    dict
-        ``field``, ``rig``, ``x0``, ``S``, ``boundaries``, ``markers`` and ``poses``, as
-        :func:`render_layers` returns them (for :func:`score`).
+    ExcavationTruth
+        As :func:`render_layers` returns it (for :func:`score`; the CSV files keep 6
+        significant digits).
     """
     from granmri.excavation import load_rig
     from granmri.fields import load_field
@@ -640,10 +786,10 @@ def read_truth(folder) -> dict:
     folder = Path(folder)
     t = folder / "truth"
     params = json.loads((t / "params.json").read_text())
-    return {"field": load_field(t / "field.nc"), "rig": load_rig(folder / "rig.json"),
-            "x0": float(params["x0_mm"]), "S": float(params["S_mm"]),
-            "boundaries": pd.read_csv(t / "boundaries.csv"), "markers": pd.read_csv(t / "markers_px.csv"),
-            "poses": pd.read_csv(t / "poses.csv")}
+    return ExcavationTruth(field=load_field(t / "field.nc"), rig=load_rig(folder / "rig.json"),
+                           x0=float(params["x0_mm"]), S=float(params["S_mm"]),
+                           boundaries=pd.read_csv(t / "boundaries.csv"), markers=pd.read_csv(t / "markers_px.csv"),
+                           poses=pd.read_csv(t / "poses.csv"))
 
 
 def _preview(path, photos, layers, truth, scene):
@@ -664,7 +810,7 @@ def _preview(path, photos, layers, truth, scene):
         ax.set_title(f"{layers['photo'][i]}: z = {layers['z_mm'][i]:.2f} mm", fontsize=9)
         ax.set_axis_off()
     ax = fig.add_subplot(1, 3, 3)
-    plot_field(truth["field"], ax=ax, scene=scene, title=f"true D(y,z), S = {truth['S']:.1f} mm")
+    plot_field(truth.field, ax=ax, scene=scene, title=f"true D(y,z), S = {truth.S:.1f} mm")
     for zz in layers["z_mm"]:
         ax.axhline(zz, color="r", lw=0.5, alpha=0.7)
     ax.text(0.02, 0.98, "red: layer heights", transform=ax.transAxes, va="top", color="r", fontsize=8)
@@ -675,39 +821,33 @@ def _preview(path, photos, layers, truth, scene):
     _write_bytes(path, buf.getvalue())
 
 
-def score(result, truth, *, dy=0.5):
+def score(result, truth: ExcavationTruth, *, grid=0.5) -> ExcavationScore:
     """Errors of an :func:`granmri.excavation.analyze` result against the truth.
 
     Parameters
     ----------
     result : granmri.excavation.ExcavationResult
-    truth : dict
-        From :func:`render_layers` (or read back from a dataset's ``truth/``: needs
-        ``field``, ``boundaries``, ``markers``, ``rig``).
+    truth : ExcavationTruth
+        From :func:`render_layers` or :func:`read_truth`.
+    grid : granmri.fields.Grid or float
+        The analysis's grid (its y cells are the bins the truth is averaged in).
 
     Returns
     -------
-    per_layer : pandas.DataFrame
-        ``photo``, ``z_mm``, ``marker_err_max_mm`` (true corner pixels mapped by the
-        estimated rim-plane homography, against their known mm positions),
-        ``D_rms_rows`` (per image row), ``D_rms`` (0.5 mm y bins), ``D_bias``,
-        ``n_bins``, ``zone_err_mm`` (largest |centre - true centre| over the layer's erf
-        steps seen on both sides; NaN where there is none), ``zone_parts``,
-        ``zones_at_wall`` (true steps not scored: centre within one width of the seen edge).
-    summary : dict
-        ``marker_err_max_mm``, ``D_rms_max``, ``D_rms_mean``, ``zone_err_max_mm``,
-        ``field_rms`` (stitched vs true field between the first and last layer),
-        ``field_cells``.
+    ExcavationScore
+        Per-layer errors and their summary.
     """
-    from granmri.excavation import _plane_homography, layer_zones
+    from granmri.excavation import layer_zones, plane_homography
     from granmri.fields import field_rms_difference
 
-    rig = truth["rig"]
-    tb = truth["boundaries"]
-    tm = truth["markers"]
+    grid = Grid.of(grid)
+    dy = grid.step("y")
+    rig = truth.rig
+    tb = truth.boundaries
+    tm = truth.markers
     rows = []
     W = rig.width
-    edges = np.linspace(0.0, W, int(round(W / dy)) + 1)
+    edges = grid.edges("y", (0.0, W))
     for i, lay in result.layers.reset_index(drop=True).iterrows():
         photo = Path(str(lay["photo"])).name
         rect = result.rectified[i]
@@ -731,7 +871,7 @@ def score(result, truth, *, dy=0.5):
             rvec, tvec = rect.pose
             shape = (rig.image_size[1], rig.image_size[0])
             K = rig.camera_matrix(shape)
-            H0 = _plane_homography(K, np.asarray(rvec, float), np.asarray(tvec, float), 0.0)
+            H0 = plane_homography(K, np.asarray(rvec, float), np.asarray(tvec, float), 0.0)
             uv = m[["u_px", "v_px"]].to_numpy(float).reshape(-1, 1, 2)
             xy = cv2.perspectiveTransform(uv, np.linalg.inv(H0)).reshape(-1, 2)
             merr = float(np.max(np.hypot(xy[:, 0] - m["x_mm"], xy[:, 1] - m["y_mm"])))
@@ -763,10 +903,10 @@ def score(result, truth, *, dy=0.5):
                      "n_bins": int(np.isfinite(d_bins).sum()), "zone_err_mm": zerr, "zone_parts": parts,
                      "zones_at_wall": n_edge})
     per = pd.DataFrame(rows)
-    frms, ncell = field_rms_difference(result.field, truth["field"])
-    summary = {"marker_err_max_mm": float(per["marker_err_max_mm"].max()), "D_rms_max": float(per["D_rms"].max()),
-               "D_rms_mean": float(per["D_rms"].mean()), "zone_err_max_mm": float(np.nanmax(per["zone_err_mm"]))
-               if per["zone_err_mm"].notna().any() else float("nan"),
-               "field_rms": frms, "field_cells": ncell, "zones_scored": int(sum(len(p.split(",")) for p in per["zone_parts"] if p)),
-               "zones_at_wall": int(per["zones_at_wall"].sum())}
-    return per, summary
+    frms, ncell = field_rms_difference(result.field, truth.field)
+    return ExcavationScore(
+        per_layer=per, marker_err_max_mm=float(per["marker_err_max_mm"].max()), D_rms_max=float(per["D_rms"].max()),
+        D_rms_mean=float(per["D_rms"].mean()),
+        zone_err_max_mm=float(np.nanmax(per["zone_err_mm"])) if per["zone_err_mm"].notna().any() else float("nan"),
+        field_rms=frms, field_cells=ncell, zones_scored=int(sum(len(p.split(",")) for p in per["zone_parts"] if p)),
+        zones_at_wall=int(per["zones_at_wall"].sum()))
