@@ -106,11 +106,11 @@ def bench_series(quick):
     for fmt in ("npz", "nifti", "paravision", "tiff", "dicom"):
         with tempfile.TemporaryDirectory(dir="/tmp") as tmp:
             t = time.perf_counter()
-            make_dataset(field, scene, Path(tmp) / "ds", fmt=fmt, seed=0, n_scans=n_scans, progress=False)
+            make_dataset(field, scene, Path(tmp) / "ds", format=fmt, seed=0, n_scans=n_scans, progress=False)
             dt = time.perf_counter() - t
             size = sum(f.stat().st_size for f in (Path(tmp) / "ds").rglob("*") if f.is_file()) / 1e6
         verdict = "quick run, not the 20-scan check" if quick else ("< 2 min" if dt < 120 else ">= 2 min")
-        print(f"   make_dataset fmt={fmt:10s}: {dt:6.1f} s for {n_scans} scans "
+        print(f"   make_dataset format={fmt:10s}: {dt:6.1f} s for {n_scans} scans "
               f"({verdict}), {size:7.1f} MB written")
 
 

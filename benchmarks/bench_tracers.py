@@ -221,14 +221,15 @@ def bench_linking(quick, out_lines):
     from granmri.tracers import locate_series
 
     t0 = time.perf_counter()
-    tracers, info = locate_series(series)
+    located = locate_series(series, keep_views=(0,))  # scan 0's x/y view also serves the settings table
+    tracers = located.tracers
     t_loc = time.perf_counter() - t0
     tid = truth_ids(tracers, truth)
     print(f"{n_scans} scans x {len(series.slice_z)} slices, {len(tracers)} located tracers "
           f"(3-D location {t_loc:.1f} s); the same table goes to both linkers")
     results = {}
     t0 = time.perf_counter()
-    ours = link(tracers, step=series.step)
+    ours = link(tracers, step=series.step).tracks
     results["granmri link (auto prediction)"] = (link_quality(ours, "particle", tid, truth), time.perf_counter() - t0)
     if tp is not None:
         f = tracers[["x", "y", "z", "frame"]].copy()
@@ -272,7 +273,7 @@ def bench_linking(quick, out_lines):
     print("wrong % = links joining two different true seeds (of links whose ends match a true seed); "
           "found % = true links recovered; strangers = links from a seed that left the imaged volume "
           "or to one that entered it (must be 0)")
-    return results, tracers, truth, series
+    return results, tracers, truth, series, located.views[0]
 
 
 def _scene():
@@ -281,7 +282,7 @@ def _scene():
     return load_scene("open_y066")
 
 
-def bench_settings(quick, tracers, truth, series, lines):
+def bench_settings(quick, tracers, truth, series, scan, lines):
     print("\n== 3. speed-accuracy table of our own settings ==")
     rng = np.random.default_rng(7)
     imgs = [isolated_image(rng, snr=10.0) for _ in range(3 if quick else 6)]
@@ -307,17 +308,14 @@ def bench_settings(quick, tracers, truth, series, lines):
     loc_row("Gaussian centroid, 1 iteration", kernel="gauss", max_iterations=1)
     loc_row("Gaussian centroid, 3 iterations", kernel="gauss", max_iterations=3)
     loc_row("Gaussian centroid, converged (tol 1e-3 px)", kernel="gauss")
-    loc_row("Gaussian centroid, weight sigma 0.25 d", kernel="gauss", weight_sigma=0.25 * PAPER_DIAMETER_PX)
-    loc_row("Gaussian centroid, weight sigma 0.45 d", kernel="gauss", weight_sigma=0.45 * PAPER_DIAMETER_PX)
+    loc_row("Gaussian centroid, weight sigma 0.25 d", kernel="gauss", weight_sigma_px=0.25 * PAPER_DIAMETER_PX)
+    loc_row("Gaussian centroid, weight sigma 0.45 d", kernel="gauss", weight_sigma_px=0.45 * PAPER_DIAMETER_PX)
     loc_row("+ ring (matched-filter) polish = default", kernel="ring")
-    loc_row("+ ring polish, ring width 0.6 px", kernel="ring", ring_width=0.6)
-    loc_row("+ ring polish, ring width 1.0 px", kernel="ring", ring_width=1.0)
-    loc_row("default without detection smoothing (noise_size=0)", noise_size=0)
+    loc_row("+ ring polish, ring width 0.6 px", kernel="ring", ring_width_px=0.6)
+    loc_row("+ ring polish, ring width 1.0 px", kernel="ring", ring_width_px=1.0)
+    loc_row("default without detection smoothing (noise_size_px=0)", noise_size_px=0)
     loc_row("default, numpy reference kernels (engine='numpy')", engine="numpy")
 
-    from granmri.tracers import _XYScan
-
-    scan = _XYScan(series.load(0), series)
     tr0 = truth[truth["scan"] == 0]
     inner = tr0[(tr0["z"] > series.slice_z[0] + 0.4) & (tr0["z"] < series.slice_z[-1] - 0.4)
                 & (tr0["x"] > 0.5) & (tr0["x"] < 39.5)]
@@ -325,7 +323,7 @@ def bench_settings(quick, tracers, truth, series, lines):
         t0 = time.perf_counter()
         df = locate_scan(scan, z_method=zm)
         dt = time.perf_counter() - t0
-        d, i = cKDTree(df[["x", "y", "z"]].to_numpy()).query(inner[["x", "y", "z"]].to_numpy())
+        d, i = cKDTree(df[["x_image", "y_image", "z"]].to_numpy()).query(inner[["x", "y", "z"]].to_numpy())
         ok = d < 0.5
         dz = df["z"].to_numpy()[i[ok]] - inner["z"].to_numpy()[ok]
         rows.append(("heights (locate_scan)", f"z_method={zm}",
@@ -340,14 +338,14 @@ def bench_settings(quick, tracers, truth, series, lines):
                       ("search_range 1.0 mm", dict(search_range=1.0)),
                       ("no prediction (nearest neighbour, range 2.8 mm)", dict(predict=None, search_range=2.8))):
         t0 = time.perf_counter()
-        out = link(tracers, step=series.step, **kw)
+        out = link(tracers, step=series.step, **kw).tracks
         dt = time.perf_counter() - t0
         q = link_quality(out, "particle", tid, truth)
         rows.append(("link", label, f"wrong {q['wrong_pct']:.2f} %, found {q['found_pct']:.1f} %, "
                      f"strangers {q['strangers']}",
                      f"{dt:.2f} s ({len(tracers)} tracers)"))
 
-    from granmri.mri import Grid
+    from granmri.fields import Grid
 
     fld_true = toy_field()
     for label, grid, gc in (("dy 1.0 mm (default)", Grid(dy=1.0), True), ("dy 0.5 mm", Grid(dy=0.5), True),
@@ -355,7 +353,7 @@ def bench_settings(quick, tracers, truth, series, lines):
         from granmri.mri import displacement_field
 
         t0 = time.perf_counter()
-        linked = link(tracers, step=series.step)
+        linked = link(tracers, step=series.step).tracks
         fld = displacement_field(linked, grid=grid, step=series.step, cell_width=40.0, slice_z=series.slice_z,
                                  gradient_correction=gc)
         dt = time.perf_counter() - t0
@@ -490,8 +488,8 @@ def main(argv=None):
     print("bench_tracers: timings on a shared, loaded 2-core machine (pessimistic)")
     snrs = (3, 5, 10, 20, 50)
     loc_rows = bench_location(snrs, 2 if args.quick else 4, None)
-    link_results, tracers, truth, series = bench_linking(args.quick, None)
-    setting_rows = bench_settings(args.quick, tracers, truth, series, None)
+    link_results, tracers, truth, series, scan0 = bench_linking(args.quick, None)
+    setting_rows = bench_settings(args.quick, tracers, truth, series, scan0, None)
     full = bench_full_series(args.quick)
     snr_rows = bench_end_to_end_snr(args.quick)
     if not args.no_table_file:

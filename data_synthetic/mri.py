@@ -262,15 +262,15 @@ def add_rician_noise(image, sigma, rng):
     return np.hypot(re, im).astype(np.float32)
 
 
-def slab_profile(dz, radius, thickness):
+def slab_profile(dz, diameter, thickness):
     """Partial-volume disc of a sphere seen by a slab: brightness fraction and disc radius.
 
     Parameters
     ----------
     dz : array_like
         Sphere centre height minus slab centre height, mm.
-    radius : float or array_like
-        Sphere radius, mm.
+    diameter : float or array_like
+        Sphere diameter, mm (as in :func:`granmri.tracers.slab_mass_model`).
     thickness : float
         Slab (slice) thickness, mm.
 
@@ -278,17 +278,17 @@ def slab_profile(dz, radius, thickness):
     -------
     fill : numpy.ndarray
         Length of the sphere's vertical diameter inside the slab divided by the slab
-        thickness (0..min(1, 2 radius / thickness)): the brightness of the disc centre
+        thickness (0..min(1, diameter / thickness)): the brightness of the disc centre
         relative to a fully filled voxel.
     disc_radius : numpy.ndarray
         Radius of the sphere's largest horizontal cross-section inside the slab, mm:
-        ``radius`` while the sphere's centre is inside the slab, else
-        ``sqrt(radius**2 - (|dz| - thickness/2)**2)``; zero where the sphere misses
+        the sphere's radius ``r = diameter / 2`` while its centre is inside the slab,
+        else ``sqrt(r**2 - (|dz| - thickness/2)**2)``; zero where the sphere misses
         the slab.  Both ``fill`` and ``disc_radius`` are non-increasing in ``|dz|``
         (``fill`` strictly decreasing once the slab no longer holds the whole sphere).
     """
     dz = np.asarray(dz, dtype=float)
-    r = np.asarray(radius, dtype=float)
+    r = 0.5 * np.asarray(diameter, dtype=float)
     h = 0.5 * float(thickness)
     # overlap interval in the sphere's frame (centre at 0): [a, b]
     a = np.maximum(-r, -dz - h)
@@ -407,7 +407,9 @@ class Acquisition:
 def field_sampler(field):
     """D(y, z) of a field as a vectorised function with clamping at the grid edges.
 
-    NaN cells are filled from the nearest cell with data.
+    NaN cells are filled from the nearest cell with data
+    (:func:`granmri.tracers.fill_table`, :func:`granmri.tracers.table_interpolator`:
+    the same operations as the linker's displacement tables).
 
     Parameters
     ----------
@@ -419,13 +421,13 @@ def field_sampler(field):
     callable
         ``f(y, z) -> D`` for arrays of mm coordinates (bilinear interpolation).
     """
-    from granmri.tracers import _fill_table, _table_predictor  # the linker's (y, z) tables: same operation
+    from granmri.tracers import fill_table, table_interpolator  # the one (y, z) table interpolator
 
     D = np.asarray(field["D"].values, dtype=float)
     if not np.isfinite(D).any():
         raise ValueError("field has no finite D values")
-    predict = _table_predictor(np.asarray(field["y"].values, dtype=float), np.asarray(field["z"].values, dtype=float),
-                               _fill_table(D))
+    predict = table_interpolator(np.asarray(field["y"].values, dtype=float),
+                                 np.asarray(field["z"].values, dtype=float), fill_table(D))
 
     def f(yq, zq):
         shape = np.broadcast(yq, zq).shape
@@ -559,7 +561,7 @@ def _render_scan(pos, diam, acq: Acquisition, geo, rng, sigma):
     out = np.empty((geo["slice_z"].size,) + shp, dtype=np.float32)
     for s, zs in enumerate(geo["slice_z"]):
         sel = inx & (np.abs(pos[:, 2] - zs) < r + 0.5 * t)
-        fill, rad = slab_profile(pos[sel, 2] - zs, r[sel], t)
+        fill, rad = slab_profile(pos[sel, 2] - zs, diam[sel], t)
         img = draw_tracers((n_rows, n_cols), rows[sel], cols[sel], rad / px, acq.signal * fill, psf_sigma_px=s_px)
         img = add_rician_noise(img, sigma, rng)
         if acq.binarize is not None:
@@ -584,7 +586,7 @@ def _truth_frame(pos, diam, Dk, acq: Acquisition, geo):
         rows = geo["wall0"] + y / px
         vis = (cols > -0.5) & (cols < n_cols - 0.5) & (z > sz[0] - 0.5 * t - r) & (z < sz[-1] + 0.5 * t + r)
         sl = np.clip(np.rint((z - sz[0]) / acq.slice_spacing), 0, sz.size - 1).astype(int)
-        fill, rad = slab_profile(z - sz[sl], r, t)
+        fill, rad = slab_profile(z - sz[sl], diam, t)
         radp = rad / px
         amp = acq.signal * fill
         peak = amp * (1.0 if s_px < 0.05 else 1 - np.exp(-radp**2 / (2 * s_px**2)))
@@ -745,11 +747,11 @@ def plot_preview(scan_image, truth_slice, *, pixel_size, walls_px=None, title=""
     return fig
 
 
-def make_dataset(field, scene, out, *, fmt="npz", seed=0, n_scans=20, progress=True,
+def make_dataset(field, scene, out, *, format="npz", seed=0, n_scans=20, progress=False,
                  npz_dtype=None, npz_quantum=None, truth_name="truth.csv", preview_scan=0, **params):
     """Render a synthetic MRI dataset folder with its truth.
 
-    Writes into ``out``: one scan per step (``scan_000.<ext>``, ... in ``fmt``),
+    Writes into ``out``: one scan per step (``scan_000.<ext>``, ... in ``format``),
     ``experiment.toml`` (step, x axis, wall positions, slice heights, the
     acquisition parameters and seed under ``[meta]``), the truth table
     (``truth.csv``; ``truth_name="truth.csv.gz"`` compresses it), the field it
@@ -764,7 +766,7 @@ def make_dataset(field, scene, out, *, fmt="npz", seed=0, n_scans=20, progress=T
     scene : model.Scene
     out : str or Path
         Output folder (created).
-    fmt : str
+    format : str
         Scan format: "npz", "nifti", "dicom", "paravision" or "tiff".
     seed : int
         Random seed.
@@ -773,7 +775,7 @@ def make_dataset(field, scene, out, *, fmt="npz", seed=0, n_scans=20, progress=T
     progress : bool
         tqdm bar over the scans.
     npz_dtype : str, optional
-        With ``fmt="npz"``: "uint8"/"uint16" quantises the stored images
+        With ``format="npz"``: "uint8"/"uint16" quantises the stored images
         (slope/offset kept) to make a small dataset.
     npz_quantum : float, optional
         With ``npz_dtype``: the quantisation step in units of the noise sigma
@@ -793,8 +795,9 @@ def make_dataset(field, scene, out, *, fmt="npz", seed=0, n_scans=20, progress=T
     from granmri.report import atomic_write
     from granmri.io import FORMATS, Scan, _EXT, _write_npz, write_experiment, write_scan
 
+    fmt = format  # the builtin ``format`` stays usable below
     if fmt not in FORMATS:
-        raise ValueError(f"make_dataset: fmt must be one of {FORMATS}, got {fmt!r}")
+        raise ValueError(f"make_dataset: format must be one of {FORMATS}, got {fmt!r}")
     t0 = time.time()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -13,41 +13,17 @@ the kept values over sqrt(n).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field as dc_field
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
+import xarray as xr
 
-from granmri.fields import make_field
-from granmri.profiles import plot_profiles, zone_table
-from granmri.report import save_figure, write_json
-from granmri.tracers import PAPER_TRACER_MM, _fill_table, link, locate_series
+from granmri.fields import Grid, make_field
+from granmri.profiles import zone_table
+from granmri.tracers import PAPER_TRACER_MM, LinkReport, XYScan, fill_table, link, locate_series
 
-__all__ = ["Grid", "link_displacements", "displacement_field", "MRIResult", "analyze", "save_analysis",
-           "zone_summary", "plot_slice_tracks", "plot_subpixel_histogram"]
-
-
-@dataclass(frozen=True)
-class Grid:
-    """Binning of D(y, z): cell sizes in mm and the extent (None: from the data).
-
-    Attributes
-    ----------
-    dy : float
-        Cell size across the cell, mm.
-    dz : float or None
-        Cell size in height, mm (None: the slice spacing, one layer per slice).
-    y_range : (float, float) or None
-        Edges of the outermost cells in y, mm (None: 0..cell width).
-    z_range : (float, float) or None
-        Edges in z, mm (None: half a layer below the lowest and above the highest
-        slice).
-    """
-
-    dy: float = 1.0
-    dz: float | None = None
-    y_range: tuple | None = None
-    z_range: tuple | None = None
+__all__ = ["link_displacements", "displacement_field", "MRIResult", "analyze", "zone_summary"]
 
 
 def link_displacements(tracks, step):
@@ -114,8 +90,10 @@ def displacement_field(
     series_or_tracks : granmri.io.ScanSeries or pandas.DataFrame
         A series (located and linked here with :func:`analyze`) or an already
         linked tracer table in the cell frame (``x, y, z, frame, particle``).
-    grid : Grid
-        Cell sizes and extent.
+    grid : granmri.fields.Grid or float
+        Cell sizes and extent (a float ``g``: ``Grid(dy=g, dz=g)``).  Unset: ``dz``
+        the slice spacing (one layer per slice), ``y_range`` 0..W, ``z_range`` half a
+        layer below the lowest and above the highest slice.
     step : float, optional
         Slider displacement per frame, mm (default: the series' ``step``; required
         with a table).
@@ -150,6 +128,7 @@ def displacement_field(
         A field (:func:`granmri.fields.make_field`) with ``D``, ``D_sem``,
         ``count`` (kept samples) and ``outliers`` (rejected samples) per cell.
     """
+    grid = Grid.of(grid)
     if not isinstance(series_or_tracks, pd.DataFrame):
         res = analyze(series_or_tracks, grid=grid, step=step, min_count=min_count, clip=clip,
                       min_spread=min_spread, gradient_correction=gradient_correction, scene=scene, **analyze_kw)
@@ -168,20 +147,16 @@ def _bin_links(links, tracks, *, grid, cell_width, slice_z, min_count, clip, min
     of ``tracks``; ``tracks`` gives the default extent)."""
     if cell_width is None:
         cell_width = float(np.ceil(tracks["y"].max())) if len(tracks) else 1.0
-    y0, y1 = grid.y_range if grid.y_range is not None else (0.0, float(cell_width))
+    ye = grid.edges("y", (0.0, float(cell_width)))
     if grid.z_range is not None:
-        z0, z1 = grid.z_range
-        dz = grid.dz or 0.8
+        ze = grid.edges("z", grid.z_range, 0.8)
     else:
         if slice_z is None:
             slice_z = np.unique(np.round(tracks["z"].to_numpy(), 1)) if len(tracks) else np.array([0.0])
         sz = np.sort(np.asarray(slice_z, float))
-        dz = grid.dz or (float(np.median(np.diff(sz))) if sz.size > 1 else 0.8)
-        z0, z1 = sz[0] - 0.5 * dz, sz[-1] + 0.5 * dz
-    ny = max(1, int(round((y1 - y0) / grid.dy)))
-    nz = max(1, int(round((z1 - z0) / dz)))
-    ye = np.linspace(y0, y1, ny + 1)
-    ze = np.linspace(z0, z1, nz + 1)
+        dz = grid.step("z", float(np.median(np.diff(sz))) if sz.size > 1 else 0.8)
+        ze = grid.edges("z", (sz[0] - 0.5 * dz, sz[-1] + 0.5 * dz), dz)
+    ny, nz = ye.size - 1, ze.size - 1
     yc = 0.5 * (ye[1:] + ye[:-1])
     zc = 0.5 * (ze[1:] + ze[:-1])
     D = np.full((nz, ny), np.nan)
@@ -209,7 +184,7 @@ def _bin_links(links, tracks, *, grid, cell_width, slice_z, min_count, clip, min
         # shift its value
         for npass in range(2 if gradient_correction else 1):
             if npass == 1:
-                F = _fill_table(D)
+                F = fill_table(D)
                 gz = np.gradient(F, zc, axis=0) if nz > 1 else np.zeros_like(F)
                 gy = np.gradient(F, yc, axis=1) if ny > 1 else np.zeros_like(F)
                 vals = raw + gy.flat[key] * dyc + gz.flat[key] * dzc
@@ -241,14 +216,19 @@ class MRIResult:
     summary : dict
         JSON-able numbers: tracers per scan, links and rejections per scan pair,
         walls, timings.
-    link_report : granmri.tracers.LinkReport
+    link_report : granmri.tracers.LinkReport or None
+        None for a single scan (nothing to link).
+    view : granmri.tracers.XYScan or None
+        The x/y view of the scan shown by the slice figure (``view_scan`` of
+        :func:`analyze`), kept from the location so no scan is loaded twice.
     """
 
-    field: object
+    field: xr.Dataset
     tracks: pd.DataFrame
     links: pd.DataFrame
     summary: dict
-    link_report: object = dc_field(default=None)
+    link_report: LinkReport | None = None
+    view: XYScan | None = None
 
 
 def analyze(
@@ -264,6 +244,7 @@ def analyze(
     scene=None,
     locate_kw=None,
     link_kw=None,
+    view_scan=None,
     progress=False,
 ):
     """Locate, link and bin: the displacement field of a scan series.
@@ -273,8 +254,8 @@ def analyze(
     series : granmri.io.ScanSeries
         The scans with the experiment metadata (slider step, x axis, walls, slice
         heights).
-    grid : Grid
-        Binning of the field.
+    grid : granmri.fields.Grid or float
+        Binning of the field (see :func:`displacement_field`).
     step : float, optional
         Slider displacement per scan, mm (default ``series.step``).
     diameter : float
@@ -287,6 +268,9 @@ def analyze(
     locate_kw, link_kw : dict, optional
         Extra arguments of :func:`granmri.tracers.locate_series` and
         :func:`granmri.tracers.link`.
+    view_scan : int, optional
+        The scan whose x/y view is kept in the result for the slice figure (default:
+        the middle scan that has a next one, ``min(n // 2, n - 2)``).
     progress : bool
         Show progress bars.
 
@@ -299,8 +283,13 @@ def analyze(
     step = float(series.step if step is None else step)
     if not np.isfinite(step) or step == 0:
         raise ValueError(f"slider step must be a non-zero displacement in mm, got {step!r}")
+    grid = Grid.of(grid)
+    n = len(series)
+    if view_scan is None:
+        view_scan = min(n // 2, max(0, n - 2))
     t0 = time.perf_counter()
-    tracers, info = locate_series(series, diameter, progress=progress, **(locate_kw or {}))
+    located = locate_series(series, diameter, progress=progress, keep_views=(view_scan,), **(locate_kw or {}))
+    tracers = located.tracers
     t1 = time.perf_counter()
     if len(series) < 2:
         tracks = tracers.copy()
@@ -312,21 +301,22 @@ def analyze(
     else:
         kw = dict(step=step)
         kw.update(link_kw or {})
-        tracks, report = link(tracers, return_report=True, **kw)
+        linked = link(tracers, **kw)
+        tracks, report = linked.tracks, linked.report
         pairs = report.pairs.to_dict(orient="records")
     t2 = time.perf_counter()
     if scene is None and isinstance(series.meta.get("scene"), dict):
         scene = series.meta["scene"]
     links = link_displacements(tracks, step)
-    fld = _bin_links(links, tracks, grid=grid, cell_width=info["cell_width_mm"], slice_z=series.slice_z,
+    fld = _bin_links(links, tracks, grid=grid, cell_width=located.cell_width, slice_z=series.slice_z,
                      min_count=min_count, clip=clip, min_spread=min_spread, gradient_correction=gradient_correction,
                      scene=scene, source=f"granmri.mri.analyze({series.path or 'in-memory series'})")
     t3 = time.perf_counter()
     summary = dict(
-        n_scans=len(series), step_mm=step, frames=info["frames"], walls_px=info["walls_px"],
-        walls_estimated=info["walls_estimated"], cell_width_mm=info["cell_width_mm"],
-        pixel_size_mm=info["pixel_size_mm"], slices=int(len(series.slice_z)),
-        tracers_per_scan=info["n_per_scan"], link_pairs=pairs, n_links=int(len(links)),
+        n_scans=len(series), step_mm=step, frames=list(located.frames), walls_px=list(located.walls_px),
+        walls_estimated=located.walls_estimated, cell_width_mm=located.cell_width,
+        pixel_size_mm=list(located.pixel_size), slices=int(len(series.slice_z)),
+        tracers_per_scan=list(located.n_per_scan), link_pairs=pairs, n_links=int(len(links)),
         links_rejected=int(sum(p["rejected"] for p in pairs)),
         outliers_clipped=int(fld["outliers"].values.sum()),
         cells_with_data=int(np.isfinite(fld["D"].values).sum()),
@@ -335,12 +325,8 @@ def analyze(
     )
     if len(series) < 2:
         summary["warning"] = "a single scan: nothing to link, D(y,z) is empty"
-    return MRIResult(field=fld, tracks=tracks, links=links, summary=summary, link_report=report)
-
-
-# --------------------------------------------------------------------------------------
-# Outputs: files and figures
-# --------------------------------------------------------------------------------------
+    return MRIResult(field=fld, tracks=tracks, links=links, summary=summary, link_report=report,
+                     view=located.views.get(view_scan))
 
 
 def zone_summary(fld):
@@ -349,125 +335,3 @@ def zone_summary(fld):
     zt = zone_table(fld, along="y", min_count=1)
     return [dict(z=r.z, center=r.center, width=r.width, center_err=r.center_err, width_err=r.width_err,
                  ok=bool(r.ok)) for r in zt.itertuples()]
-
-
-def plot_slice_tracks(series, tracks, *, scan=None, slice_index=None, ax=None, pixel_size=None):
-    """One slice with the tracers located in it: linked ones (green, with the arrow to
-    their position in the next scan) and unlinked ones (red)."""
-    import matplotlib.pyplot as plt
-
-    from granmri.tracers import _XYScan
-
-    n = len(series)
-    scan = n // 2 if scan is None else scan
-    scan = min(scan, max(0, n - 2))
-    sc = _XYScan(series.load(scan), series)
-    if slice_index is None:
-        slice_index = sc.data.shape[0] // 2
-    img = np.asarray(sc.data[slice_index])
-    if ax is None:
-        _, ax = plt.subplots(figsize=(7, 7))
-    ax.imshow(img, cmap="gray", origin="upper", interpolation="nearest")
-    t = tracks[(tracks["scan"] == scan) & (tracks["slice"] == slice_index)]
-    linked = t["particle"] >= 0
-    ax.scatter(t.loc[~linked, "x_px"], t.loc[~linked, "y_px"], s=40, facecolors="none", edgecolors="r",
-               lw=0.8, label=f"unlinked ({int((~linked).sum())})")
-    ax.scatter(t.loc[linked, "x_px"], t.loc[linked, "y_px"], s=40, facecolors="none", edgecolors="lime",
-               lw=0.8, label=f"linked ({int(linked.sum())})")
-    nxt = tracks[tracks["scan"] == scan + 1].set_index("particle")
-    pl = t[linked]
-    pl = pl[pl["particle"].isin(nxt.index)]
-    if len(pl):
-        b = nxt.loc[pl["particle"].to_numpy()]
-        ax.quiver(pl["x_px"].to_numpy(), pl["y_px"].to_numpy(), b["x_px"].to_numpy() - pl["x_px"].to_numpy(),
-                  b["y_px"].to_numpy() - pl["y_px"].to_numpy(), angles="xy", scale_units="xy", scale=1,
-                  color="yellow", width=0.002, label="to next scan")
-    ax.set_xlabel("x (px, along the shear)")
-    ax.set_ylabel("y (px, across)")
-    zc = float(sc.slice_z[slice_index])
-    ax.set_title(f"scan {scan}, slice {slice_index} (z = {zc:.1f} mm): tracers centred in this slice\n"
-                 "(uncircled spots: caps of seeds centred in the slices above or below)", fontsize=9)
-    ax.legend(loc="upper right", fontsize=7)
-    return ax
-
-
-def plot_subpixel_histogram(tracks, ax=None, bins=20):
-    """Histogram of the fractional pixel positions (flat = no sub-pixel bias) with the
-    Poisson band of a flat histogram."""
-    import matplotlib.pyplot as plt
-
-    if ax is None:
-        _, ax = plt.subplots(figsize=(5.5, 3.8))
-    fx = tracks["x_px"].to_numpy() % 1.0
-    fy = tracks["y_px"].to_numpy() % 1.0
-    edges = np.linspace(0, 1, bins + 1)
-    ax.hist([fx, fy], bins=edges, label=["x", "y"], histtype="step", lw=1.2)
-    mean = fx.size / bins
-    ax.axhspan(mean - 2 * np.sqrt(mean), mean + 2 * np.sqrt(mean), color="0.85", zorder=0,
-               label="flat +- 2 sqrt(N)")
-    ax.set_xlabel("fractional pixel position")
-    ax.set_ylabel("tracers")
-    ax.set_title("sub-pixel bias check")
-    ax.legend(fontsize=7)
-    return ax
-
-
-def save_analysis(result, series, out, *, scene=None):
-    """Write the outputs of :func:`analyze` into the folder ``out``.
-
-    Files: ``field.nc`` (D, D_sem, count, outliers), ``tracks.csv`` (one row per
-    located tracer, with ``particle``), ``summary.json`` (tracers per scan, links and
-    rejections per scan pair, zone centre and width per height, timings) and the
-    figures ``field.png`` (D(y, z)), ``profiles.png`` (D(y) with erf fits),
-    ``slice_tracks.png`` (a slice with the located and linked tracers) and
-    ``subpixel.png`` (the bias check).  Every file is written under a temporary
-    name and renamed.
-
-    Returns
-    -------
-    dict
-        The summary as written.
-    """
-    from pathlib import Path
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from granmri.fields import plot_field, save_field
-    from granmri.report import atomic_write
-
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    fld = result.field
-    save_field(fld, out / "field.nc")
-    cols = [c for c in ("scan", "frame", "particle", "x", "y", "z", "x_px", "y_px", "slice", "n_slices", "mass",
-                        "size", "signal", "link_cost", "dx_pred") if c in result.tracks.columns]
-    atomic_write(out / "tracks.csv", lambda tmp: result.tracks[cols].to_csv(tmp, index=False, float_format="%.5g"))
-    summary = dict(result.summary)
-    tk = result.tracks
-    per_scan = tk.groupby("scan").agg(located=("x", "size"), linked=("particle", lambda p: int((p >= 0).sum())))
-    summary["per_scan"] = [dict(scan=int(s), located=int(r.located), in_a_track=int(r.linked))
-                           for s, r in per_scan.iterrows()]
-    summary["zones"] = zone_summary(fld)
-    fr = np.r_[tk["x_px"].to_numpy() % 1, tk["y_px"].to_numpy() % 1]
-    if fr.size >= 50:
-        from scipy.stats import chisquare
-
-        cnt = np.histogram(fr, bins=10, range=(0, 1))[0]
-        summary["subpixel_flatness_pvalue"] = float(chisquare(cnt).pvalue)
-    write_json(out / "summary.json", summary)
-    fig, ax = plt.subplots(figsize=(6.5, 5))
-    plot_field(fld, ax=ax, scene=scene, title="measured D(y, z)")
-    zs = summary["zones"]
-    zz = [r["z"] for r in zs if r["ok"]]
-    cc = [r["center"] for r in zs if r["ok"]]
-    ax.plot(cc, zz, "w.", ms=3, label="zone centre (erf fit)")
-    ax.legend(loc="upper left", fontsize=7)
-    save_figure(fig, out / "field.png")
-    save_figure(plot_profiles(fld).figure, out / "profiles.png")
-    if len(series) >= 1 and len(tk):
-        save_figure(plot_slice_tracks(series, tk).figure, out / "slice_tracks.png")
-        save_figure(plot_subpixel_histogram(tk).figure, out / "subpixel.png")
-    return summary

@@ -18,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["atomic_write", "atomic_write_dir", "json_ready", "write_text", "write_json", "save_figure", "read_document"]
+__all__ = ["atomic_write", "atomic_write_dir", "json_ready", "write_text", "write_json", "save_figure", "read_document",
+           "save_mri_analysis", "plot_slice_tracks", "plot_subpixel_histogram"]
 
 
 def atomic_write(path, write):
@@ -147,6 +148,148 @@ def read_document(path, fmt, error, missing):
 
 # ---------------------------------------------------------------- MRI analysis
 # (what analyze_mri.py writes: granmri.mri results to files and figures)
+
+
+def plot_slice_tracks(view, tracks, *, slice_index=None, ax=None):
+    """One slice with the tracers located in it: linked ones (green, with the arrow to
+    their position in the next scan) and unlinked ones (red).
+
+    Parameters
+    ----------
+    view : granmri.tracers.XYScan
+        The x/y view of the scan drawn (``MRIResult.view``; its ``index`` selects the
+        tracers of ``tracks``).
+    tracks : pandas.DataFrame
+        Linked tracers (``MRIResult.tracks``).
+    slice_index : int, optional
+        Slice drawn (default: the middle one).
+    ax : matplotlib Axes, optional
+
+    Returns
+    -------
+    matplotlib Axes
+    """
+    import matplotlib.pyplot as plt
+
+    scan = view.index
+    if slice_index is None:
+        slice_index = view.data.shape[0] // 2
+    img = np.asarray(view.data[slice_index])
+    if ax is None:
+        _, ax = plt.subplots(figsize=(7, 7))
+    ax.imshow(img, cmap="gray", origin="upper", interpolation="nearest")
+    t = tracks[(tracks["scan"] == scan) & (tracks["slice"] == slice_index)]
+    linked = t["particle"] >= 0
+    ax.scatter(t.loc[~linked, "x_px"], t.loc[~linked, "y_px"], s=40, facecolors="none", edgecolors="r",
+               lw=0.8, label=f"unlinked ({int((~linked).sum())})")
+    ax.scatter(t.loc[linked, "x_px"], t.loc[linked, "y_px"], s=40, facecolors="none", edgecolors="lime",
+               lw=0.8, label=f"linked ({int(linked.sum())})")
+    nxt = tracks[tracks["scan"] == scan + 1].set_index("particle")
+    pl = t[linked]
+    pl = pl[pl["particle"].isin(nxt.index)]
+    if len(pl):
+        b = nxt.loc[pl["particle"].to_numpy()]
+        ax.quiver(pl["x_px"].to_numpy(), pl["y_px"].to_numpy(), b["x_px"].to_numpy() - pl["x_px"].to_numpy(),
+                  b["y_px"].to_numpy() - pl["y_px"].to_numpy(), angles="xy", scale_units="xy", scale=1,
+                  color="yellow", width=0.002, label="to next scan")
+    ax.set_xlabel("x (px, along the shear)")
+    ax.set_ylabel("y (px, across)")
+    zc = float(view.slice_z[slice_index])
+    ax.set_title(f"scan {scan}, slice {slice_index} (z = {zc:.1f} mm): tracers centred in this slice\n"
+                 "(uncircled spots: caps of seeds centred in the slices above or below)", fontsize=9)
+    ax.legend(loc="upper right", fontsize=7)
+    return ax
+
+
+def plot_subpixel_histogram(tracks, ax=None, bins=20):
+    """Histogram of the fractional pixel positions (flat = no sub-pixel bias) with the
+    Poisson band of a flat histogram."""
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(5.5, 3.8))
+    fx = tracks["x_px"].to_numpy() % 1.0
+    fy = tracks["y_px"].to_numpy() % 1.0
+    edges = np.linspace(0, 1, bins + 1)
+    ax.hist([fx, fy], bins=edges, label=["x", "y"], histtype="step", lw=1.2)
+    mean = fx.size / bins
+    ax.axhspan(mean - 2 * np.sqrt(mean), mean + 2 * np.sqrt(mean), color="0.85", zorder=0,
+               label="flat +- 2 sqrt(N)")
+    ax.set_xlabel("fractional pixel position")
+    ax.set_ylabel("tracers")
+    ax.set_title("sub-pixel bias check")
+    ax.legend(fontsize=7)
+    return ax
+
+
+def save_mri_analysis(result, out, *, scene=None):
+    """Write the outputs of :func:`granmri.mri.analyze` into the folder ``out``.
+
+    Files: ``field.nc`` (D, D_sem, count, outliers), ``tracks.csv`` (one row per
+    located tracer, with ``particle``), ``summary.json`` (tracers per scan, links and
+    rejections per scan pair, zone centre and width per height, timings) and the
+    figures ``field.png`` (D(y, z)), ``profiles.png`` (D(y) with erf fits),
+    ``slice_tracks.png`` (a slice with the located and linked tracers) and
+    ``subpixel.png`` (the bias check).  Every file is written under a temporary
+    name and renamed.
+
+    Parameters
+    ----------
+    result : granmri.mri.MRIResult
+    out : str or Path
+        Output folder (created).
+    scene : model.Scene, optional
+        Interfaces drawn on the field figure.
+
+    Returns
+    -------
+    dict
+        The summary as written.
+    """
+    from pathlib import Path
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from granmri.fields import plot_field, save_field
+    from granmri.mri import zone_summary
+    from granmri.profiles import plot_profiles
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    fld = result.field
+    save_field(fld, out / "field.nc")
+    cols = [c for c in ("scan", "frame", "particle", "x", "y", "z", "x_px", "y_px", "slice", "n_slices", "mass",
+                        "size", "signal", "link_cost", "dx_pred") if c in result.tracks.columns]
+    atomic_write(out / "tracks.csv", lambda tmp: result.tracks[cols].to_csv(tmp, index=False, float_format="%.5g"))
+    summary = dict(result.summary)
+    tk = result.tracks
+    per_scan = tk.groupby("scan").agg(located=("x", "size"), linked=("particle", lambda p: int((p >= 0).sum())))
+    summary["per_scan"] = [dict(scan=int(s), located=int(r.located), in_a_track=int(r.linked))
+                           for s, r in per_scan.iterrows()]
+    summary["zones"] = zone_summary(fld)
+    fr = np.r_[tk["x_px"].to_numpy() % 1, tk["y_px"].to_numpy() % 1]
+    if fr.size >= 50:
+        from scipy.stats import chisquare
+
+        cnt = np.histogram(fr, bins=10, range=(0, 1))[0]
+        summary["subpixel_flatness_pvalue"] = float(chisquare(cnt).pvalue)
+    write_json(out / "summary.json", summary)
+    fig, ax = plt.subplots(figsize=(6.5, 5))
+    plot_field(fld, ax=ax, scene=scene, title="measured D(y, z)")
+    zs = summary["zones"]
+    zz = [r["z"] for r in zs if r["ok"]]
+    cc = [r["center"] for r in zs if r["ok"]]
+    ax.plot(cc, zz, "w.", ms=3, label="zone centre (erf fit)")
+    ax.legend(loc="upper left", fontsize=7)
+    save_figure(fig, out / "field.png")
+    save_figure(plot_profiles(fld).figure, out / "profiles.png")
+    if result.view is not None and len(tk):
+        save_figure(plot_slice_tracks(result.view, tk).figure, out / "slice_tracks.png")
+        save_figure(plot_subpixel_histogram(tk).figure, out / "subpixel.png")
+    return summary
 
 
 # ---------------------------------------------------------------- excavation analysis

@@ -42,11 +42,11 @@ def parse(argv):
 def run(dataset, out, *, dy=1.0, dz=None, min_count=5, search_range=0.7, diameter=0.75, compare=None,
         progress=True):
     """Analyse ``dataset`` into ``out``; returns the summary dict (also written to summary.json)."""
-    from granmri.fields import load_field
+    from granmri.fields import Grid, load_field
     from granmri.io import read_series
     from granmri.compare import compare_fields
-    from granmri.mri import Grid, analyze, save_analysis
-    from granmri.report import write_json
+    from granmri.mri import analyze
+    from granmri.report import save_mri_analysis, write_json
 
     for name, v in (("--dy", dy), ("--search-range", search_range), ("--diameter", diameter), ("--dz", dz)):
         if v is not None:
@@ -61,7 +61,7 @@ def run(dataset, out, *, dy=1.0, dz=None, min_count=5, search_range=0.7, diamete
     n_tr = len(res.tracks)
     if n_tr == 0:
         raise InputError(f"{dataset}: no tracers found in any scan (blank or saturated images?)")
-    summary = save_analysis(res, series, out)
+    summary = save_mri_analysis(res, out)
     summary["dataset"] = str(dataset)
     summary["seconds"]["analysis_wall"] = round(time.perf_counter() - t0, 3)
     if ref is not None:

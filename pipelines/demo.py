@@ -39,7 +39,8 @@ def mri_demo(out: Path, dataset: Path = MRI_REFERENCE):
     from granmri.fields import load_field
     from granmri.io import read_experiment, read_series
     from granmri.compare import write_comparison
-    from granmri.mri import analyze, save_analysis
+    from granmri.mri import analyze
+    from granmri.report import save_mri_analysis
 
     t0 = time.perf_counter()
     exp = read_experiment(dataset)
@@ -53,7 +54,7 @@ def mri_demo(out: Path, dataset: Path = MRI_REFERENCE):
         scene = None
     series = read_series(dataset)
     res = analyze(series, scene=scene, progress=True)
-    summary = save_analysis(res, series, out / "mri" / "analysis", scene=scene)
+    summary = save_mri_analysis(res, out / "mri" / "analysis", scene=scene)
     cmp = write_comparison(res.field, model_field, out / "mri", scene=scene, analysis_summary=summary,
                            title=f"MRI demo: {dataset.name} measured vs the model field it was rendered from",
                            dataset=dataset.name)

@@ -76,7 +76,7 @@ def main(argv):
             if args.format != "npz":
                 raise InputError("--compact needs --format npz")
             kw.update(npz_dtype="uint8", npz_quantum=0.5, truth_name="truth.csv.gz")
-        info = make_dataset(field, scene, out, fmt=args.format, seed=args.seed, **kw)
+        info = make_dataset(field, scene, out, format=args.format, seed=args.seed, progress=True, **kw)
     else:
         from data_synthetic.excavation import make_dataset
 

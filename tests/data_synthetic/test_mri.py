@@ -63,7 +63,7 @@ def test_rician_noise_statistics():
 def test_slab_profile_partial_volume():
     r, t = 0.375, 0.8
     dz = np.linspace(0.0, 1.2, 121)
-    fill, rad = slab_profile(dz, r, t)
+    fill, rad = slab_profile(dz, 2 * r, t)
     # centred sphere inside the slab fills 2r/t, radius r
     assert fill[0] == pytest.approx(2 * r / t) and rad[0] == pytest.approx(r)
     assert np.all(np.diff(fill) <= 1e-12) and np.all(np.diff(rad) <= 1e-12)
@@ -72,7 +72,7 @@ def test_slab_profile_partial_volume():
     assert np.all(np.diff(fill[part]) < 0)
     assert np.all(fill[dz >= t / 2 + r] == 0) and np.all(rad[dz >= t / 2 + r] == 0)
     # half-way out: the slab edge through the centre -> fill r/t, radius r
-    f, q = slab_profile(t / 2, r, t)
+    f, q = slab_profile(t / 2, 2 * r, t)
     assert f == pytest.approx(r / t) and q == pytest.approx(r)
 
 

@@ -5,9 +5,9 @@ import pytest
 from scipy.special import erf
 
 from data_synthetic.mri import render_series
-from granmri.fields import field_rms_difference, make_field
+from granmri.fields import Grid, field_rms_difference, make_field
 from granmri.io import Scan, ScanError, ScanSeries
-from granmri.mri import Grid, analyze, displacement_field, link_displacements
+from granmri.mri import analyze, displacement_field, link_displacements
 from granmri.profiles import zone_table
 from model import load_scene
 
@@ -107,6 +107,9 @@ def test_outliers_do_not_drag_a_cell(result):
     assert np.nanmax(np.abs(robust["D"].values)) < 0.01
     assert np.all(np.abs(plain["D"].values - 1 / 13) < 0.01)  # the plain mean is dragged by 1/13
     assert np.all(robust["outliers"].values == 1) and np.all(robust["count"].values == 12)
+    # a float grid is shorthand for Grid(dy=g, dz=g)
+    np.testing.assert_array_equal(displacement_field(t, grid=1.0, **kw)["D"].values,
+                                  displacement_field(t, grid=Grid(dy=1.0, dz=1.0), **kw)["D"].values)
     # realistic: mislink 5 % of the fixed side's tracers in the analysed series
     bad = tracks.copy()
     fixed = (bad["y"] < 15) & (bad["particle"] >= 0) & (bad["frame"] > 0)
@@ -130,6 +133,10 @@ def test_series_and_table_give_the_same_field(rendered, result):
     plain = displacement_field(series, gradient_correction=False)["D"].values
     np.testing.assert_array_equal(plain, displacement_field(result.tracks, gradient_correction=False, **kw)["D"].values)
     assert not np.array_equal(plain, result.field["D"].values, equal_nan=True)
+    # the x/y view of the slice figure's scan is kept from the location (loaded once)
+    v = result.view
+    assert v.index == 3 and v.data.shape[0] == len(series.slice_z)
+    np.testing.assert_array_equal(v.data, series.image_xy(series.load(3).data))
 
 
 @pytest.mark.parametrize("dy", [10.0, 5.0])

@@ -67,7 +67,7 @@ def test_make_dataset_every_format_reads_back(tmp_path, field_file, fmt):
 
     from data_synthetic.mri import make_dataset
 
-    info = make_dataset(load_field(field_file), load_scene("open_y066"), tmp_path / fmt, fmt=fmt, seed=2,
+    info = make_dataset(load_field(field_file), load_scene("open_y066"), tmp_path / fmt, format=fmt, seed=2,
                         n_scans=2, z_range=(10.0, 11.6), fov_x=8.0, progress=False)
     assert info.startswith(f"2 {fmt} scans of 3 slices x 263 x 51 px")
     ser = read_series(tmp_path / fmt)

@@ -1,0 +1,117 @@
+"""Linking across scans (granmri.tracers.link) against synthetic tracks of known truth."""
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy.special import erf
+
+from data_synthetic.mri import place_tracers
+from granmri.tracers import link
+
+
+def _tracks_truth(seed, *, n_frames=6, step=2.5, D=None, L=40.0, W=40.0, H=6.0, jitter=0.02,
+                  loc_err=(0.02, 0.02, 0.08), skip=()):
+    """Tracer positions (no images) moving by D(y, z) * step, seen in 0 <= x < L."""
+    rng = np.random.default_rng(seed)
+    if D is None:
+        D = lambda y, z: 0.5 * (1 + erf((y - (20 + 0.5 * z)) / 1.5))  # noqa: E731
+    travel = step * n_frames
+    P = place_tracers(int((L + travel + 4) * W * H / 8), [-travel - 2, 0.4, 0.4], [L + 2, W - 0.4, H - 0.4],
+                      0.85, rng)
+    rows = []
+    for f in range(n_frames):
+        vis = (P[:, 0] >= 0) & (P[:, 0] < L)
+        if f not in skip:
+            q = P[vis] + rng.normal(0, loc_err, (int(vis.sum()), 3))
+            rows.append(pd.DataFrame(dict(x=q[:, 0], y=q[:, 1], z=q[:, 2], frame=f, truth=np.nonzero(vis)[0])))
+        P[:, 0] += D(P[:, 1], P[:, 2]) * step
+        P += rng.normal(0, jitter, P.shape)
+    return pd.concat(rows, ignore_index=True)
+
+
+def _link_errors(out):
+    o = out[out["particle"] >= 0].sort_values(["particle", "frame"])
+    same = o["particle"].to_numpy()[1:] == o["particle"].to_numpy()[:-1]
+    t = o["truth"].to_numpy()
+    wrong = (t[1:] != t[:-1])[same]
+    # links that should exist: the same truth id in successive present frames
+    tt = out.sort_values(["truth", "frame"])
+    frames = np.unique(out["frame"])
+    nxt = {a: b for a, b in zip(frames[:-1], frames[1:])}
+    tf = tt["frame"].to_numpy()
+    tid = tt["truth"].to_numpy()
+    possible = ((tid[1:] == tid[:-1]) & (np.array([nxt.get(f, -1) for f in tf[:-1]]) == tf[1:])).sum()
+    return int(same.sum()), int(wrong.sum()), int(possible)
+
+
+@pytest.fixture(scope="module")
+def paper_density_tracks():
+    return _tracks_truth(7)
+
+
+def test_link_paper_density_16px_steps(paper_density_tracks):
+    tr = paper_density_tracks
+    res = link(tr.drop(columns="truth"), step=2.5)
+    out, rep = res.tracks, res.report
+    out["truth"] = tr["truth"].to_numpy()
+    n, wrong, possible = _link_errors(out)
+    assert wrong <= 0.01 * n, (wrong, n)
+    assert n >= 0.98 * possible  # and nearly every true link is made
+    # the prediction recovers the field: moving side ~2.5 mm, fixed side ~0
+    t = rep.table
+    assert t.loc[(t.y < 12) & (t.n > 5), "dx"].abs().max() < 0.1
+    assert (t.loc[(t.y > 30) & (t.n > 5), "dx"] - 2.5).abs().max() < 0.1
+    # plain nearest neighbour (no prediction) fails at this density: why we predict
+    two = tr[tr["frame"] < 2]
+    nn = link(two.drop(columns="truth"), predict=None, step=2.5, search_range=2.0).tracks
+    nn["truth"] = two["truth"].to_numpy()
+    n_nn, wrong_nn, _ = _link_errors(nn)
+    assert wrong_nn > 0.05 * n_nn
+
+
+def test_link_leaving_and_entering_tracers_never_linked_to_strangers(paper_density_tracks):
+    tr = paper_density_tracks
+    out = link(tr.drop(columns="truth"), step=2.5).tracks
+    out["truth"] = tr["truth"].to_numpy()
+    present = set(zip(tr["truth"], tr["frame"]))
+    o = out[out["particle"] >= 0].sort_values(["particle", "frame"])
+    a, b = o.iloc[:-1], o.iloc[1:]
+    same = a["particle"].to_numpy() == b["particle"].to_numpy()
+    a, b = a[same], b[same]
+    leaving = np.array([(t, f + 1) not in present for t, f in zip(a["truth"], a["frame"])])
+    entering = np.array([(t, f - 1) not in present for t, f in zip(b["truth"], b["frame"])])
+    assert leaving.sum() == 0 and entering.sum() == 0
+    # there were tracers leaving and entering in the moving part
+    assert (out.groupby("truth")["frame"].min() > 0).sum() > 100
+
+
+def test_link_missing_scan_and_no_moving_tracers():
+    tr = _tracks_truth(8, n_frames=6, skip=(3,))
+    out = link(tr.drop(columns="truth"), step=2.5).tracks
+    out["truth"] = tr["truth"].to_numpy()
+    n, wrong, possible = _link_errors(out)
+    assert wrong <= 0.01 * n and n >= 0.97 * possible
+    still = _tracks_truth(9, n_frames=4, D=lambda y, z: np.zeros_like(y))
+    out = link(still.drop(columns="truth"), step=2.5).tracks
+    out["truth"] = still["truth"].to_numpy()
+    n, wrong, possible = _link_errors(out)
+    assert wrong <= 0.01 * n and n >= 0.98 * possible
+
+
+def test_link_bad_input_and_degenerate_series():
+    tr = _tracks_truth(3, n_frames=2, W=10.0, L=10.0)
+    with pytest.raises(ValueError, match="frame"):
+        link(tr.drop(columns="frame"))
+    with pytest.raises(ValueError, match="search_range"):
+        link(tr, search_range=0)
+    with pytest.raises(ValueError, match="step"):
+        link(tr, step=0.0)
+    one = tr[tr["frame"] == 0]
+    out = link(one.drop(columns="truth"), step=2.5).tracks
+    assert (out["particle"] == -1).all()
+    # a callable prediction is used as given (the true field)
+    out = link(tr.drop(columns="truth"), step=2.5,
+               predict=lambda y, z: 2.5 * 0.5 * (1 + erf((y - (20 + 0.5 * z)) / 1.5))).tracks
+    out["truth"] = tr["truth"].to_numpy()
+    n, wrong, possible = _link_errors(out)
+    assert wrong == 0 and n >= 0.98 * possible

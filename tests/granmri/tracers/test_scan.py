@@ -1,0 +1,81 @@
+"""3-D location within one scan (granmri.tracers.scan) against synthetic truth."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from data_synthetic.mri import add_rician_noise, draw_tracers, place_tracers, slab_profile
+from granmri.tracers import locate_scan, slab_mass_model
+
+PX = 0.156
+
+def test_slab_mass_model_integrates_to_one():
+    dz = np.linspace(-3, 3, 6001)
+    # slices every 0.8 mm tile z: the fractions over all slices sum to 1
+    for z0 in (0.0, 0.13, 0.4):
+        tot = slab_mass_model(z0 - 0.8 * np.arange(-5, 6), 0.75, 0.8).sum()
+        assert tot == pytest.approx(1.0, abs=1e-12)
+    m = slab_mass_model(dz, 0.75, 0.8)
+    assert m.max() == pytest.approx(1.0) and m[0] == 0.0
+    assert np.all(np.diff(m[dz >= 0]) <= 1e-15)  # falls off the slice centre
+
+
+def _render_scan(P, diam, slice_z, thickness, rng, *, shape=(128, 128), snr=15.0):
+    """Compose one scan from the renderer's building blocks (slab profile, discs, noise)."""
+    data = []
+    for zs in slice_z:
+        fill, rad = slab_profile(P[:, 2] - zs, diam, thickness)
+        m = fill > 0
+        img = draw_tracers(shape, P[m, 1] / PX, P[m, 0] / PX, rad[m] / PX, fill[m], psf_sigma_px=0.64)
+        data.append(add_rician_noise(img, 1.0 / snr, rng))
+    return SimpleNamespace(data=np.array(data), pixel_size=(PX, PX), slice_z=np.asarray(slice_z),
+                           slice_thickness=thickness)
+
+
+def test_locate_scan_heights_within_quarter_spacing():
+    rng = np.random.default_rng(5)
+    L = 128 * PX
+    P = place_tracers(int(L * L * 6.4 / 8), [0.4, 0.4, 0.4], [L - 0.4, L - 0.4, 6.0], 0.85, rng)
+    slice_z = 0.4 + 0.8 * np.arange(8)
+    scan = _render_scan(P, 0.75, slice_z, 0.8, rng)
+    df = locate_scan(scan)
+    inner = P[(P[:, 2] > 1.2) & (P[:, 2] < 5.2) & (P[:, 0] > 0.8) & (P[:, 0] < L - 0.8)
+              & (P[:, 1] > 0.8) & (P[:, 1] < L - 0.8)]
+    d, i = cKDTree(df[["x_image", "y_image", "z"]].to_numpy()).query(inner)
+    assert np.mean(d < 0.4) > 0.95  # nearly every seed found once, in 3-D (stacked seeds are hard)
+    ok = d < 0.4
+    dz = df["z"].to_numpy()[i[ok]] - inner[ok, 2]
+    dxy = np.hypot(df["x_image"].to_numpy()[i[ok]] - inner[ok, 0], df["y_image"].to_numpy()[i[ok]] - inner[ok, 1])
+    spacing = 0.8
+    assert np.sqrt(np.mean(dz ** 2)) < 0.25 * spacing / 2, np.sqrt(np.mean(dz ** 2))
+    assert np.mean(np.abs(dz) < 0.25 * spacing) > 0.95
+    assert abs(np.mean(dz)) < 0.02  # no height bias
+    assert np.median(dxy) / PX < 0.15
+    # a plain mass-weighted centroid is worse than the partial-volume fit
+    dfc = locate_scan(scan, z_method="centroid")
+    dc, ic = cKDTree(dfc[["x_image", "y_image", "z"]].to_numpy()).query(inner)
+    dzc = dfc["z"].to_numpy()[ic[dc < 0.4]] - inner[dc < 0.4, 2]
+    assert np.sqrt(np.mean(dz ** 2)) < np.sqrt(np.mean(dzc ** 2))
+
+
+
+def test_height_fit_kernel_matches_numpy_reference():
+    from granmri.tracers.scan import _fit_heights
+
+    rng = np.random.default_rng(4)
+    slice_z = 0.4 + 0.8 * np.arange(10)
+    z_true = rng.uniform(1.0, 7.0, 300)
+    k_lo = np.clip(np.floor((z_true - 0.4) / 0.8).astype(int) - 1, -1, 9)
+    w = 4
+    ks = k_lo[:, None] + np.arange(w)[None, :]
+    M = 1000 * slab_mass_model(z_true[:, None] - slice_z[np.clip(ks, 0, 9)], 0.75, 0.8)
+    M += rng.normal(0, 20, M.shape)
+    M[ks > 9] = np.nan
+    a = _fit_heights(M, slice_z, k_lo, 0.75, 0.8, engine="numba")
+    b = _fit_heights(M, slice_z, k_lo, 0.75, 0.8, engine="numpy")
+    np.testing.assert_allclose(a, b, atol=1e-9)
+    # 2 % mass noise; a seed near a slice centre has only tiny caps outside it, so its height
+    # is least certain there (the cap volume grows with the square of the offset)
+    assert np.sqrt(np.mean((a - z_true) ** 2)) < 0.08
