@@ -32,7 +32,7 @@ def link_displacements(tracks, step):
     Parameters
     ----------
     tracks : pandas.DataFrame
-        Linked tracers (:func:`granmri.tracers.link`): ``x, y, z`` (mm),
+        Linked tracers (``tracks`` of :func:`granmri.tracers.link`): ``x, y, z`` (mm),
         ``frame``, ``particle``.
     step : float
         Slider displacement per frame, mm (non-zero).
