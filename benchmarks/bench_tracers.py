@@ -357,7 +357,8 @@ def bench_settings(quick, tracers, truth, series, scan, lines):
         fld = displacement_field(linked, grid=grid, step=series.step, cell_width=40.0, slice_z=series.slice_z,
                                  gradient_correction=gc)
         dt = time.perf_counter() - t0
-        rms, n = field_rms_difference(fld, fld_true)
+        fd = field_rms_difference(fld, fld_true)
+        rms, n = fd.rms, fd.n_cells
         rows.append(("field (binning)", label, f"RMS {rms:.4f} over {n} cells", f"{dt:.2f} s (link + bin)"))
     w = max(len(r[1]) for r in rows)
     for r in rows:
@@ -378,7 +379,8 @@ def bench_full_series(quick):
     t0 = time.perf_counter()
     res = analyze(series)
     t_an = time.perf_counter() - t0
-    rms, n = field_rms_difference(res.field, f)
+    fd = field_rms_difference(res.field, f)
+    rms, n = fd.rms, fd.n_cells
     zt = zone_table(res.field)
     zr = zone_table(f.interp(z=res.field["z"]))
     ok = zt["ok"].to_numpy() & zr["ok"].to_numpy()
@@ -411,7 +413,8 @@ def bench_end_to_end_snr(quick):
         dt = time.perf_counter() - t0
         tid = truth_ids(res.tracks, truth)
         q = link_quality(res.tracks, "particle", tid, truth)
-        rms, n = field_rms_difference(res.field, f)
+        fd = field_rms_difference(res.field, f)
+        rms, n = fd.rms, fd.n_cells
         nps = int(np.mean(res.summary["tracers_per_scan"]))
         print(f"{label:<40} {nps:>12} {q['wrong_pct']:>8.2f} {q['found_pct']:>8.1f} {rms:>7.4f} {dt:>7.2f}")
         rows.append((label, nps, q["wrong_pct"], q["found_pct"], rms, dt))

@@ -903,7 +903,8 @@ def score(result, truth: ExcavationTruth, *, grid=0.5) -> ExcavationScore:
                      "n_bins": int(np.isfinite(d_bins).sum()), "zone_err_mm": zerr, "zone_parts": parts,
                      "zones_at_wall": n_edge})
     per = pd.DataFrame(rows)
-    frms, ncell = field_rms_difference(result.field, truth.field)
+    fd = field_rms_difference(result.field, truth.field)
+    frms, ncell = fd.rms, fd.n_cells
     return ExcavationScore(
         per_layer=per, marker_err_max_mm=float(per["marker_err_max_mm"].max()), D_rms_max=float(per["D_rms"].max()),
         D_rms_mean=float(per["D_rms"].mean()),

@@ -51,7 +51,8 @@ def compare_fields(measured, reference, *, along=None):
         along = profile_axis(measured) if scene_dict(measured) else profile_axis(reference)
     other = "z" if along == "y" else "y"
     ref_i = on_grid(reference, measured)
-    rms, n = field_rms_difference(measured, ref_i)
+    fd = field_rms_difference(measured, ref_i)
+    rms, n = fd.rms, fd.n_cells
     diff = (measured["D"] - ref_i["D"]).values
     zm = zone_table(measured, along=along)
     zr = zone_table(ref_i, along=along)

@@ -29,6 +29,7 @@ __all__ = [
     "save_field",
     "load_field",
     "plot_field",
+    "FieldDifference",
     "field_rms_difference",
     "on_grid",
 ]
@@ -300,21 +301,35 @@ def on_grid(field, like):
     return field.interp(y=like["y"], z=like["z"])
 
 
-def field_rms_difference(a, b):
+@dataclass(frozen=True)
+class FieldDifference:
+    """The RMS difference of two fields' D (:func:`field_rms_difference`).
+
+    Attributes
+    ----------
+    rms : float
+        RMS of ``a.D - b.D`` over the cells compared (dimensionless); NaN if none.
+    n_cells : int
+        Number of cells where both fields have data.
+    """
+
+    rms: float
+    n_cells: int
+
+
+def field_rms_difference(a, b) -> FieldDifference:
     """RMS of ``a.D - b.D`` over cells where both are finite, after interpolating ``b`` onto ``a``.
 
     Returns
     -------
-    rms : float
-        NaN if the fields share no cells with data.
-    n : int
-        Number of cells compared.
+    FieldDifference
+        ``rms`` (NaN if the fields share no cells with data) and ``n_cells``.
     """
     diff = (a["D"] - on_grid(b["D"], a)).values
     ok = np.isfinite(diff)
     if not ok.any():
-        return float("nan"), 0
-    return float(np.sqrt(np.mean(diff[ok] ** 2))), int(ok.sum())
+        return FieldDifference(float("nan"), 0)
+    return FieldDifference(float(np.sqrt(np.mean(diff[ok] ** 2))), int(ok.sum()))
 
 
 def plot_field(ds, ax=None, scene=None, *, var="D", cmap="viridis", vmin=None, vmax=None, title=None):

@@ -2,7 +2,7 @@
 
 One module per stage:
 
-* :mod:`granmri.tracers.locate` -- :func:`locate`: tracer centres in one 2-D image
+* :mod:`granmri.tracers.location` -- :func:`locate`: tracer centres in one 2-D image
   to sub-pixel accuracy (lengths in pixels, ``diameter_px``);
 * :mod:`granmri.tracers.scan` -- :func:`locate_scan`: one row per seed of one scan,
   merged across its slices, with the height from the partial-volume profile
@@ -10,7 +10,7 @@ One module per stage:
 * :mod:`granmri.tracers.predict` -- the displacement prediction of the linker
   (:func:`vote_table`, :func:`predict_table`, :class:`DisplacementTable`,
   :func:`fill_table`, :func:`table_interpolator`);
-* :mod:`granmri.tracers.link` -- :func:`link`: tracers linked between successive
+* :mod:`granmri.tracers.linking` -- :func:`link`: tracers linked between successive
   scans (:class:`LinkResult`, :class:`LinkReport`);
 * :mod:`granmri.tracers.series` -- :func:`locate_series`: every scan of a series in
   the cell frame (:class:`LocatedSeries`, the x/y view :class:`XYScan`,
@@ -25,8 +25,8 @@ as ``x_image, y_image``; :func:`locate_scan` adds ``z`` (mm), ``slice``,
 in the private :mod:`granmri.tracers._kernels`.
 """
 
-from granmri.tracers.link import LinkReport, LinkResult, link
-from granmri.tracers.locate import (
+from granmri.tracers.linking import LinkReport, LinkResult, link
+from granmri.tracers.location import (
     PAPER_DIAMETER_PX,
     PAPER_PIXEL_MM,
     PAPER_TRACER_MM,

@@ -1,10 +1,10 @@
 """Numba kernels of :mod:`granmri.tracers` (plain arrays in, plain arrays out).
 
-Called by :mod:`granmri.tracers.locate` (``weighted_centroid``, ``photometry``,
+Called by :mod:`granmri.tracers.location` (``weighted_centroid``, ``photometry``,
 ``local_maxima``) and :mod:`granmri.tracers.scan` (``photometry``, ``fit_heights``).
 Each kernel has a slow numpy reference beside its caller
 (``_weighted_centroid_numpy``, ``_photometry_numpy``, ``_local_maxima_numpy`` in
-:mod:`granmri.tracers.locate`; ``_fit_heights(engine="numpy")`` in
+:mod:`granmri.tracers.location`; ``_fit_heights(engine="numpy")`` in
 :mod:`granmri.tracers.scan`) and a test comparing both.
 Pixels outside the image count as zero.
 """

@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 from scipy.spatial import cKDTree
 
-from granmri.tracers.locate import PAPER_TRACER_MM, locate, pixel_pair, robust_background
+from granmri.tracers.location import PAPER_TRACER_MM, locate, pixel_pair, robust_background
 
 __all__ = ["locate_scan", "slab_mass_model", "SCAN_COLUMNS"]
 

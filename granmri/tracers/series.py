@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from granmri.tracers.locate import PAPER_TRACER_MM
+from granmri.tracers.location import PAPER_TRACER_MM
 from granmri.tracers.scan import locate_scan
 
 __all__ = ["XYScan", "xy_view", "frame_numbers", "estimate_walls", "LocatedSeries", "locate_series"]

@@ -84,7 +84,8 @@ def test_rms_difference():
     a = small_field()
     b = a.copy(deep=True)
     b["D"] = b["D"] + 0.1
-    rms, n = field_rms_difference(a, b)
+    fd = field_rms_difference(a, b)
+    rms, n = fd.rms, fd.n_cells
     assert rms == pytest.approx(0.1)
     assert n == a["D"].size - 1
 

@@ -41,7 +41,8 @@ def result(rendered):
 
 def test_field_matches_truth(result, field):
     fld = result.field
-    rms, n = field_rms_difference(fld, field)
+    fd = field_rms_difference(fld, field)
+    rms, n = fd.rms, fd.n_cells
     # the fixed side has ~2.5 tracers per 1 x 0.8 mm cell in a 25 mm field of view,
     # each seen in every scan: a few cells stay below min_count
     assert n >= 0.75 * fld["D"].size
@@ -168,7 +169,8 @@ def test_binarized_series():
     series, _ = render_series(f, SCENE, seed=12, n_scans=4, z_range=Z_RANGE, fov_x=25.0, binarize=0.3)
     assert set(np.unique(series.load(0).data)) <= {0.0, 1.0}
     res = analyze(series)
-    rms, n = field_rms_difference(res.field, f)
+    fd = field_rms_difference(res.field, f)
+    rms, n = fd.rms, fd.n_cells
     assert n > 100 and rms <= 0.05, rms
 
 
@@ -188,7 +190,7 @@ def test_missing_scan_and_single_scan(rendered, field):
     gap = ScanSeries(scans=tuple(scans), step=series.step, walls_px=series.walls_px, slice_z=series.slice_z)
     res = analyze(gap)
     assert res.summary["frames"] == [0, 1, 3, 4]
-    assert field_rms_difference(res.field, field)[0] <= 0.03
+    assert field_rms_difference(res.field, field).rms <= 0.03
     one = ScanSeries(scans=(series.load(0),), step=series.step, walls_px=series.walls_px, slice_z=series.slice_z)
     res1 = analyze(one)
     assert "single scan" in res1.summary["warning"]
@@ -212,7 +214,7 @@ def test_walls_estimated_from_tracers(rendered, field):
     assert res.summary["walls_estimated"]
     assert abs(res.summary["cell_width_mm"] - 40.0) < 0.3
     assert np.allclose(res.summary["walls_px"], series.walls_px, atol=2.0)
-    assert field_rms_difference(res.field, field)[0] <= 0.04
+    assert field_rms_difference(res.field, field).rms <= 0.04
 
 
 def test_blank_and_saturated_slices(rendered, field):
@@ -229,7 +231,8 @@ def test_blank_and_saturated_slices(rendered, field):
     D = res.field["D"]
     # the good slices still give the field; the lost ones are not invented
     good = D.sel(z=[10.0, 11.6, 13.2], method="nearest")
-    rms, n = field_rms_difference(good.to_dataset(name="D"), field)
+    fd = field_rms_difference(good.to_dataset(name="D"), field)
+    rms, n = fd.rms, fd.n_cells
     assert n > 60 and rms <= 0.05, rms
     assert res.summary["tracers_per_scan"][0] > 300
 
@@ -239,5 +242,6 @@ def test_shear_along_image_rows(field):
     series, _ = render_series(field, SCENE, seed=14, n_scans=4, z_range=(10.0, 12.4), fov_x=25.0, x_axis="rows")
     assert series.x_axis == "rows" and series.load(0).shape[1] == 160  # rows are x
     res = analyze(series)
-    rms, n = field_rms_difference(res.field, field)
+    fd = field_rms_difference(res.field, field)
+    rms, n = fd.rms, fd.n_cells
     assert n > 100 and rms <= 0.03, rms

@@ -11,7 +11,7 @@ import pytest
 
 from data_synthetic.excavation import Camera, demo_field, make_dataset
 from granmri.cli import run_cli
-from granmri.fields import field_rms_difference, load_field, save_field
+from granmri.fields import FieldDifference, field_rms_difference, load_field, save_field
 from model import load_scene
 from tests.pipelines.programs import ROOT, run_program
 
@@ -61,7 +61,7 @@ def test_read_truth_gives_back_what_was_rendered(dataset):
     assert isinstance(back, ExcavationTruth) and isinstance(truth, ExcavationTruth)
     assert back.rig == truth.rig
     assert back.x0 == truth.x0 and back.S == truth.S == layers["S_mm"].iloc[0]
-    assert field_rms_difference(back.field, truth.field) == (0.0, truth.field["D"].size)
+    assert field_rms_difference(back.field, truth.field) == FieldDifference(0.0, truth.field["D"].size)
     for key in ("boundaries", "markers", "poses"):
         assert list(getattr(back, key).columns) == list(getattr(truth, key).columns)
         assert len(getattr(back, key)) == len(getattr(truth, key))
@@ -77,7 +77,8 @@ def test_analyze_pipeline(dataset, tmp_path, capsys):
     assert rc == 0, capsys.readouterr().err
     f = load_field(res / "field.nc")
     truth = load_field(out / "truth" / "field.nc")
-    rms, n = field_rms_difference(f, truth)
+    fd = field_rms_difference(f, truth)
+    rms, n = fd.rms, fd.n_cells
     assert rms < 0.03 and n > 2000
     assert f.z.values[0] == pytest.approx(pd.read_csv(out / "layers.csv")["z_mm"].min())
     summ = json.loads((res / "summary.json").read_text())

@@ -123,7 +123,7 @@ def test_locate_clipped_tracer_peaks(snr10_images):
 
 def test_numba_kernels_match_numpy_reference(snr10_images):
     from granmri.tracers import _kernels as K
-    from granmri.tracers.locate import _photometry_numpy, _weighted_centroid_numpy
+    from granmri.tracers.location import _photometry_numpy, _weighted_centroid_numpy
 
     img, _, r, c = snr10_images[2]
     sig = img.astype(np.float64) - np.median(img)
@@ -143,7 +143,7 @@ def test_numba_kernels_match_numpy_reference(snr10_images):
         np.testing.assert_allclose(K.photometry(sig, rf, cf, rad), _photometry_numpy(sig, rf, cf, rad), atol=1e-8)
     from scipy import ndimage
 
-    from granmri.tracers.locate import _local_maxima_numpy
+    from granmri.tracers.location import _local_maxima_numpy
 
     sm = ndimage.gaussian_filter(sig, 1.0).astype(np.float32)
     sm[10:13, 20:23] = sm.max()  # a plateau: every pixel of it is a (tied) maximum in both
