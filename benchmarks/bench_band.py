@@ -43,9 +43,9 @@ def main(argv=None):
 
     numba.set_num_threads(1)
     from model import load_scene
-    from model import _band_kernels as K
-    from model.band import bucket_parameters, realization_key, realization_R, weakest_band
-    from model.mesh import build_mesh
+    from model.montecarlo import _band_kernels as K
+    from model.montecarlo.band import bucket_parameters, realization_key, realization_R, weakest_band
+    from model.montecarlo.mesh import build_mesh
 
     scene = load_scene(args.scene)
     t = time.perf_counter()

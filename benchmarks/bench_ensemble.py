@@ -37,8 +37,9 @@ def main(argv=None):
     print = recorder(printed)  # noqa: A001 - what is printed is kept for --doc
 
     from model import load_scene
-    from model.ensemble import escaping_fraction, run
-    from model.mesh import estimate_mesh
+    from model.measure import escaping_fraction
+    from model.montecarlo.ensemble import run
+    from model.montecarlo.mesh import estimate_mesh
 
     scene = load_scene(args.scene)
     est = estimate_mesh(scene, scale=args.scale)

@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Narrow-band solver: strength error against exact answers, and time, for each grid
-resolution and stencil (the speed-accuracy trade of ``model.analytic.narrow_band``).
+resolution and stencil (the speed-accuracy trade of ``model.narrow_band.narrow_band``).
 
 References: the hydrostatic closed_h14 arch against the solver itself at 0.1 mm and
 stencil 12 (self-convergence); exact answers for the gedankenexperiment (two legs at the critical angle plus the run
@@ -22,7 +22,7 @@ from scipy.optimize import minimize_scalar
 
 from granmri.report import write_text
 from model import load_scene
-from model.analytic import default_resolution, narrow_band
+from model.narrow_band import default_resolution, narrow_band
 
 
 def exact_refraction():

@@ -32,7 +32,8 @@ import numpy as np  # noqa: E402
 from granmri.report import write_text  # noqa: E402
 from granmri.profiles import fit_erf  # noqa: E402
 from model import load_scene  # noqa: E402
-from model.ensemble import escaping_fraction, exit_sine, half_crossing, run, snell_ratio  # noqa: E402
+from model.measure import escaping_fraction, exit_sine, half_crossing, snell_ratio  # noqa: E402
+from model.montecarlo.ensemble import run  # noqa: E402
 
 CLOSED = {"closed_h05": 5.0, "closed_h08": 8.0, "closed_h10": 10.0, "closed_h11": 11.0,
           "closed_h125": 12.5, "closed_h14": 14.0}
@@ -140,7 +141,7 @@ def main(argv=None):
     out("| scale | nodes | n | time (s) | time per realization (ms) | zone width at y = W/2 (mm) | zone centre z (mm) |")
     out("|---|---|---|---|---|---|---|")
     for sc, n3 in scales:
-        from model.mesh import estimate_mesh
+        from model.montecarlo.mesh import estimate_mesh
 
         r, dt = timed(run, s, n3, seed=2, scale=sc, progress=False)
         w, we, c = column_width(r.field, s.width / 2)

@@ -880,7 +880,7 @@ def smooth_band_field(scene, *, width0=0.6, width_top=2.5, exponent=0.67, moving
     """
     from granmri.fields import make_field
     from granmri.profiles import erf_step
-    from model.analytic import narrow_band
+    from model.narrow_band import narrow_band
 
     band = narrow_band(scene, resolution)
     path = band.path

@@ -1,9 +1,13 @@
 """model: the reference physics.
 
-Scenes (:mod:`model.scene`), the deterministic narrow-band model
-(:mod:`model.analytic`), and the fluctuating narrow band: random mesh
-(:mod:`model.mesh`), weakest-band kernel (:mod:`model.band`), Monte Carlo ensembles
-(:mod:`model.ensemble`) and the a/d calibration (:mod:`model.calibrate`).
+Scenes (:mod:`model.scene`); the variational narrow-band model: the paper's closed
+forms (:mod:`model.analytic`) and the numerical solver of the functional for any
+scene (:mod:`model.narrow_band`); the fluctuating narrow band (Monte Carlo,
+:mod:`model.montecarlo`: random mesh, weakest-band kernel, ensembles, checkpoints and
+the a/d calibration); measurements of fields and bands (:mod:`model.measure`: centre
+lines, crossings, angles, Snell ratio, exit sine); and the model side's figures and
+files (:mod:`model.report`).  The package itself exports the scene names (importing
+it loads neither numba nor xarray).
 """
 
 from model.scene import Layer, Material, Scene, SceneError, list_scenes, load_scene, scene_path

@@ -1,6 +1,8 @@
-"""Figures and files for the narrow-band model: one scene's band, and the paper's scenes.
+"""Figures and files of the model side: the narrow band of one scene and of the paper's
+scenes, and the Monte Carlo ensemble's field, bands and figures.
 
-Used by ``pipelines/simulate.py --method narrow-band`` and by the demo.
+Used by ``pipelines/simulate.py`` (``--method narrow-band`` and ``--method ensemble``)
+and by the demo.
 """
 
 from __future__ import annotations
@@ -13,15 +15,12 @@ import pandas as pd
 
 from granmri.fields import draw_interfaces
 from granmri.report import atomic_write, save_figure, write_json, write_text
-from model.analytic import (
-    critical_angle,
-    critical_distance,
-    critical_thickness,
-    narrow_band,
-)
+from model.analytic import critical_angle
+from model.narrow_band import critical_distance, critical_thickness, narrow_band
 from model.scene import Scene, load_scene
 
-__all__ = ["plot_band", "narrow_band_report", "paper_figures"]
+__all__ = ["plot_band", "narrow_band_report", "paper_figures", "plot_bands", "plot_ensemble",
+           "ensemble_report"]
 
 
 def plot_band(scene: Scene, band, ax=None, *, title=None):
@@ -114,13 +113,13 @@ def _equal_density(scene):
     return Scene.from_dict(d)
 
 
-def paper_figures(out, *, resolution=None, critical_resolution=0.5, progress=True) -> dict:
+def paper_figures(out, *, resolution=None, critical_resolution=0.5, progress=False) -> dict:
     """The narrow-band model on the paper's scenes.
 
     Writes ``bands.png`` (every shipped paper scene with its band), ``critical.json``
     and ``critical.md`` (critical angle, closed-cell critical thickness and open-cell
     critical distance: closed forms beside the numerical bisection, for uniform and
-    hydrostatic pressure) into ``out``.
+    hydrostatic pressure) into ``out``; ``progress`` shows tqdm bars (default False).
 
     Returns
     -------
@@ -190,3 +189,128 @@ def paper_figures(out, *, resolution=None, critical_resolution=0.5, progress=Tru
     ]
     write_text(out / "critical.md", "\n".join(lines))
     return res
+
+
+# ------------------------------------------------------------------ Monte Carlo ensemble
+def plot_bands(scene, path, *, seed=0, mesh_policy="fixed", scale=1.0, n_bands=4, window=None):
+    """Figure in the style of the paper's Fig. 4: a few single-realization bands over the
+    scene (left) and over the mesh in a window around the band's start (right), written
+    to the PNG file ``path``; returns ``path``.
+
+    Parameters
+    ----------
+    window : (y0, y1, z0, z1), optional
+        Zoom window, mm (default: 8 mm wide around the band start).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection
+
+    from model.montecarlo.band import realization_R, weakest_band
+    from model.montecarlo.ensemble import mesh_for, mesh_index
+
+    W, H = scene.width, scene.height
+    start, _ = scene.band_ends
+    if window is None:
+        w = min(3.0 * scale, W, H)
+        y0 = float(np.clip(start[0] - w / 2, 0, W - w))
+        z0 = float(np.clip(start[1] - w / 2, 0, H - w))
+        window = (y0, y0 + w, z0, z0 + w)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5.2))
+    colors = plt.cm.tab10(np.arange(n_bands) % 10)
+    mesh0 = None
+    built = {}
+    for i in range(n_bands):
+        mid = mesh_index(mesh_policy, i)
+        if mid not in built:
+            built[mid] = mesh_for(scene, seed, mesh_policy, i, scale=scale)
+        mesh = built[mid]
+        mesh0 = mesh0 or mesh
+        band = weakest_band(mesh, realization_R(mesh, seed, i))
+        for ax in axes:
+            ax.plot(band.path[:, 0], band.path[:, 1], color=colors[i], lw=1.4,
+                    label=f"realization {i}")
+    ax = axes[0]
+    draw_interfaces(ax, scene, color="k", linestyles="dashed")
+    ax.set_xlim(0, W)
+    ax.set_ylim(0, H)
+    ax.set_title(f"{scene.name}: {n_bands} weakest bands ({mesh0.n_nodes} nodes, scale {scale:g})")
+    ax.legend(loc="upper left", fontsize=8)
+    ax = axes[1]
+    p = mesh0.points
+    y0, y1, z0, z1 = window
+    inwin = lambda q: (q[:, 0] >= y0) & (q[:, 0] <= y1) & (q[:, 1] >= z0) & (q[:, 1] <= z1)  # noqa: E731
+    sel = inwin(p[mesh0.edges[:, 0]]) | inwin(p[mesh0.edges[:, 1]])
+    fin = np.isfinite(mesh0.base_strength)
+    segs = p[mesh0.edges[sel & fin]]
+    ax.add_collection(LineCollection(segs, colors="0.6", linewidths=0.4))
+    wall = p[mesh0.edges[sel & ~fin]]
+    if len(wall):
+        ax.add_collection(LineCollection(wall, colors="r", linewidths=0.8, label="wall bonds (no band)"))
+    draw_interfaces(ax, scene, (y0, y1), (z0, z1), color="k", linestyles="dashed")
+    ax.set_xlim(y0, y1)
+    ax.set_ylim(z0, z1)
+    ax.set_title(f"mesh of realization 0 (mesh policy {mesh_policy}) near the band start")
+    for a in axes:
+        a.set_aspect("equal")
+        a.set_xlabel("y (mm)")
+        a.set_ylabel("z (mm)")
+    fig.tight_layout()
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+    plt.close(fig)
+    return path
+
+
+def plot_ensemble(scene, ds, path):
+    """D(y, z) with the interfaces and the band density side by side, written to the PNG
+    file ``path``; returns ``path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from granmri.fields import plot_field
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5))
+    N = int(ds.attrs.get("n_realizations", ds["count"].max()))
+    plot_field(ds, axes[0], scene, title=f"{scene.name}: D, {N} realizations "
+               f"(max D_sem {float(ds['D_sem'].max()):.3f})")
+    bd = ds["band_density"].values
+    vmax = float(np.quantile(bd[bd > 0], 0.99)) if np.any(bd > 0) else 1.0
+    plot_field(ds, axes[1], scene, var="band_density", cmap="magma", vmin=0, vmax=vmax,
+               title="band density (fraction of bands crossing a cell)")
+    fig.tight_layout()
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+    plt.close(fig)
+    return path
+
+
+def ensemble_report(scene, out, n, *, seed=0, mesh_policy="fixed", grid=0.25, scale=1.0,
+                    target_sem=None, workers=None, client=None, checkpoint=None, progress=False):
+    """Run an ensemble and write ``field.nc``, ``bands.csv`` (one row per realization),
+    ``ensemble.png`` (D and band density) and ``bands.png`` (single bands over the mesh)
+    into the folder ``out``; returns a one-line summary.  The parameters after ``out``
+    are those of :func:`model.montecarlo.ensemble.run`."""
+    import time
+
+    from granmri.fields import save_field
+    from model.montecarlo.ensemble import run
+
+    out = Path(out)
+    t0 = time.perf_counter()
+    res = run(scene, n, seed=seed, mesh_policy=mesh_policy, grid=grid, scale=scale,
+              target_sem=target_sem, workers=workers, client=client, checkpoint=checkpoint,
+              progress=progress)
+    dt = time.perf_counter() - t0
+    save_field(res.field, out / "field.nc")
+    df = pd.DataFrame({"realization": np.arange(res.n), "strength": res.strength,
+                       "z_max_mm": res.z_max, "y_end_mm": res.y_end, "z_end_mm": res.z_end,
+                       "length_mm": res.length})
+    atomic_write(out / "bands.csv", lambda tmp: df.to_csv(tmp, index=False))
+    plot_ensemble(scene, res.field, out / "ensemble.png")
+    plot_bands(scene, out / "bands.png", seed=seed, mesh_policy=mesh_policy, scale=scale)
+    return (f"{scene.name}: {res.n} realizations in {dt:.1f} s, max D_sem "
+            f"{float(res.field['D_sem'].max()):.4f}; wrote field.nc, bands.csv, ensemble.png, "
+            f"bands.png to {out}")

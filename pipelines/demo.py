@@ -66,7 +66,7 @@ def mri_demo(out: Path, dataset: Path = MRI_REFERENCE):
 def narrow_band_demo(out: Path):
     from model.report import paper_figures
 
-    paper_figures(out / "narrow_band")
+    paper_figures(out / "narrow_band", progress=True)
 
 
 def main(argv):

@@ -67,7 +67,7 @@ def main(argv):
     from granmri.fields import load_field, save_field
     from granmri.report import write_json
     from model import load_scene
-    from model.analytic import narrow_band
+    from model.narrow_band import narrow_band
 
     measured = load_field(args.field)
     scene = load_scene(args.scene)
@@ -77,7 +77,7 @@ def main(argv):
     if args.model:
         model = load_field(args.model)
     else:
-        from model.ensemble import simulate
+        from model.montecarlo.ensemble import simulate
 
         model = simulate(scene, args.n, seed=args.seed, scale=args.scale, progress=True)
         save_field(model, out / "model_field.nc")
@@ -91,7 +91,7 @@ def main(argv):
                               "length_in_mm": {m: band.length_in(m) for m in scene.material_names}},
               "model": str(args.model) if args.model else {"n": args.n, "seed": args.seed, "scale": args.scale}}
     if args.calibrate:
-        from model.calibrate import calibrate_a_over_d
+        from model.montecarlo.calibrate import calibrate_a_over_d
 
         cal = calibrate_a_over_d(measured, scene, material=args.calibrate, seed=args.seed)
         report["calibration"] = {"material": cal.material, "a_over_d": cal.a_over_d,

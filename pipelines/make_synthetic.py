@@ -50,7 +50,7 @@ def model_field(scene, args):
 
     if args.field:
         return load_field(args.field)
-    from model.ensemble import simulate
+    from model.montecarlo.ensemble import simulate
 
     return simulate(scene, args.realizations, seed=args.seed, progress=True)
 

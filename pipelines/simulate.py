@@ -50,7 +50,8 @@ def run_narrow_band(scene, args, out: Path):
 
 def run_ensemble(scene, args, out: Path):
     """Ensemble branch (issue 3): the fluctuating narrow band, ``field.nc`` and figures."""
-    from model.ensemble import ensemble_report, parse_mesh_policy
+    from model.montecarlo.ensemble import parse_mesh_policy
+    from model.report import ensemble_report
 
     if args.n < 1:
         raise InputError(f"-n must be >= 1 realizations, got {args.n}")
@@ -68,7 +69,8 @@ def run_ensemble(scene, args, out: Path):
     try:
         line = ensemble_report(scene, out, args.n, seed=args.seed, mesh_policy=args.mesh_policy,
                                grid=args.grid, scale=args.scale, target_sem=args.target_sem,
-                               workers=args.workers, client=client, checkpoint=args.checkpoint)
+                               workers=args.workers, client=client, checkpoint=args.checkpoint,
+                               progress=True)
     finally:
         if client is not None:
             client.close()

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import Delaunay
 
-__all__ = ["Mesh", "build_mesh", "estimate_mesh", "available_memory"]
+__all__ = ["Mesh", "build_mesh", "estimate_mesh", "check_memory", "available_memory"]
 
 # wall bits of a node
 LEFT, RIGHT, BOTTOM, TOP = 1, 2, 4, 8
@@ -75,7 +75,7 @@ class Mesh:
     targets: np.ndarray
     walls: np.ndarray
     scene_name: str = ""
-    seed: object = 0
+    seed: int | tuple | list = 0
     scale: float = 1.0
 
     @property
@@ -153,19 +153,19 @@ def _check_scale(scale):
         raise ValueError(f"scale must be a positive finite number (a multiplier of a), got {scale!r}")
 
 
-def check_memory(scene, *, scale=1.0, copies=1, budget=None):
-    """Refuse (MemoryError) a mesh that would not fit into ``budget`` bytes
+def check_memory(scene, *, scale=1.0, copies=1, memory_budget=None):
+    """Refuse (MemoryError) a mesh that would not fit into ``memory_budget`` bytes
     (default: 80 % of the available memory); the message says how large it would be and
     which ``scale`` would fit."""
     est = estimate_mesh(scene, scale=scale)
     need = est["build_bytes"] + (copies - 1) * est["mesh_bytes"]
-    if budget is None:
-        budget = 0.8 * available_memory()
-    if need > budget:
-        fit = scale * math.sqrt(need / budget) * 1.05
+    if memory_budget is None:
+        memory_budget = 0.8 * available_memory()
+    if need > memory_budget:
+        fit = scale * math.sqrt(need / memory_budget) * 1.05
         raise MemoryError(
             f"mesh of scene {scene.name!r} at scale={scale:g} would have about {est['nodes']:.3g} nodes "
-            f"and need about {need / 1e9:.3g} GB, but only {budget / 1e9:.3g} GB are available; "
+            f"and need about {need / 1e9:.3g} GB, but only {memory_budget / 1e9:.3g} GB are available; "
             f"use scale >= {fit:.3g}")
     return est
 
@@ -234,7 +234,7 @@ def build_mesh(scene, seed, *, scale=1.0, memory_budget=None) -> Mesh:
         its size and the ``scale`` that would fit.
     """
     _check_scale(scale)
-    check_memory(scene, scale=scale, budget=memory_budget)
+    check_memory(scene, scale=scale, memory_budget=memory_budget)
     rng = np.random.default_rng(seed)
     W, H = scene.width, scene.height
     a_vals = scene.a_values * scale

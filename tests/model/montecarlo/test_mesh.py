@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from model import load_scene
-from model.mesh import build_mesh, estimate_mesh
+from model.montecarlo.mesh import build_mesh, estimate_mesh
 
 
 @pytest.fixture(scope="module")
@@ -117,7 +117,7 @@ def test_triangle_and_qhull_give_the_same_delaunay_triangles(closed):
     """The fast path (Shewchuk's Triangle) against scipy's Qhull on a mesh's points."""
     from scipy.spatial import Delaunay
 
-    from model.mesh import _delaunay
+    from model.montecarlo.mesh import _delaunay
 
     _, m = closed
     a = {tuple(t) for t in np.sort(_delaunay(m.points, "x"), axis=1)}

@@ -6,7 +6,8 @@ import pytest
 
 from granmri.profiles import fit_erf
 from model import load_scene
-from model.ensemble import escaping_fraction, exit_sine, half_crossing, run, snell_ratio
+from model.measure import escaping_fraction, exit_sine, half_crossing, snell_ratio
+from model.montecarlo.ensemble import run
 
 INTERFACE = ((0.0, 10.0), (45.0, 30.0))  # refraction_tilted's tilted interface, mm
 

@@ -2,7 +2,7 @@
 of least total strength sum(base_strength * R) (paper eq. (MCforce)).
 
 The shortest-path kernel (an exact bucket search with a multi-target early stop;
-zero-weight bonds allowed) is in :mod:`model._band_kernels`.  The random
+zero-weight bonds allowed) is in :mod:`model.montecarlo._band_kernels`.  The random
 numbers of realization i of an ensemble seeded with ``seed`` come from a counter-based
 generator keyed by :func:`realization_key` (seed, i), so a realization can be redone
 anywhere, in any order: :func:`realization_R` gives its R array.
@@ -14,9 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from model import _band_kernels as K
+from model.montecarlo import _band_kernels as K
 
-__all__ = ["Band", "weakest_band", "realization_key", "realization_R", "BandUnreachableError"]
+__all__ = ["Band", "weakest_band", "realization_key", "realization_keys", "realization_R", "bucket_parameters",
+           "BandUnreachableError"]
 
 
 class BandUnreachableError(ValueError):
@@ -96,7 +97,7 @@ def weakest_band(mesh, R) -> Band:
 
     Parameters
     ----------
-    mesh : model.mesh.Mesh
+    mesh : model.montecarlo.mesh.Mesh
     R : array_like, shape (E,)
         One random factor per bond, in [0, 1] (uniform in (0, 1) for the paper's model).
 

@@ -65,13 +65,13 @@ def mean_zone_width(ds, z_range):
     return float(np.mean(w)), err
 
 
-def calibrate_a_over_d(field, scene, *, material=None, trial_values=None, n=300, seed=0,
+def calibrate_a_over_d(ds, scene, *, material=None, trial_values=None, n=300, seed=0,
                        z_range=None, grid=None, progress=False):
-    """Fit a/d of one material so that the simulated zone width matches ``field``.
+    """Fit a/d of one material so that the simulated zone width matches ``ds``.
 
     Parameters
     ----------
-    field : xarray.Dataset
+    ds : xarray.Dataset
         A measured displacement field of a straight split-bottom cell (rows D(y) at each
         height z, rising across the zone).
     scene : model.Scene
@@ -85,14 +85,14 @@ def calibrate_a_over_d(field, scene, *, material=None, trial_values=None, n=300,
     seed : int
     z_range : (float, float), optional
         Heights used, mm (default 0.2 H .. 0.8 H: away from the split and the surface).
-    grid : float, optional
+    grid : granmri.fields.Grid or float, optional
         Output grid of the simulations (default: the field's y spacing).
 
     Returns
     -------
     Calibration
     """
-    from model.ensemble import run
+    from model.montecarlo.ensemble import run
 
     if scene.cell != "open":
         raise ValueError(f"scene {scene.name!r}: calibration needs a split-bottom (open) cell, got {scene.cell!r}")
@@ -110,9 +110,9 @@ def calibrate_a_over_d(field, scene, *, material=None, trial_values=None, n=300,
     if z_range is None:
         z_range = (0.2 * scene.height, 0.8 * scene.height)
     if grid is None:
-        yv = field["y"].values
+        yv = ds["y"].values
         grid = float(np.median(np.diff(yv))) if yv.size > 1 else 0.5
-    w_meas, e_meas = mean_zone_width(field, z_range)
+    w_meas, e_meas = mean_zone_width(ds, z_range)
     rows = []
     for k, ad in enumerate(trials):
         mats = scene.to_dict()["materials"]

@@ -12,13 +12,14 @@ import numpy as np
 import pytest
 
 from granmri.fields import validate_field
-from model import _band_kernels as K
+from model.montecarlo import _band_kernels as K
 from model import load_scene
-from model.band import realization_R, weakest_band
-from model.ensemble import CheckpointError, mesh_for, moving_corners, output_grid, run, simulate
-from tests.model.naive import crossed_cells, inside_polygon, scipy_band
+from model.montecarlo.band import realization_R, weakest_band
+from model.montecarlo.checkpoint import CheckpointError
+from model.montecarlo.ensemble import mesh_for, moving_corners, output_grid, run, simulate
+from tests.model.montecarlo.naive import crossed_cells, inside_polygon, scipy_band
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 OPEN = "open_y066"
 SCALE = 4.0
 
@@ -56,7 +57,8 @@ def test_single_realization_field_is_the_band_polygon(open_scene):
     band = weakest_band(mesh, R)
     assert res.strength[0] == pytest.approx(scipy_band(mesh, R)[0], rel=1e-9)
     assert res.strength[0] == pytest.approx(band.strength, rel=1e-12)
-    y, z, gy, gz = output_grid(s, 0.5)
+    g = output_grid(s, 0.5)
+    y, z, gy, gz = g.y, g.z, g.dy, g.dz
     cy, cz = moving_corners(s)
     poly = np.concatenate([band.path, np.stack([cy, cz], 1)])
     Y, Z = np.meshgrid(y, z)
@@ -132,7 +134,7 @@ def test_killed_run_resumes_identically(open_scene, tmp_path):
     of an uninterrupted run."""
     ck = tmp_path / "kill.ckpt"
     code = (f"import sys; sys.path.insert(0, {str(ROOT)!r});"
-            "from model import load_scene; from model.ensemble import run;"
+            "from model import load_scene; from model.montecarlo.ensemble import run;"
             f"run(load_scene({OPEN!r}), 100000, seed=3, scale={SCALE}, progress=False, "
             f"checkpoint={str(ck)!r}, batch_size=4, workers=1)")
     env = dict(os.environ, NUMBA_CACHE_DIR=str(ROOT / ".numba_cache"))

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from model import load_scene
-from model.band import BandUnreachableError, realization_R, weakest_band
-from model.mesh import build_mesh
-from tests.model.naive import path_weight, scipy_band
+from model.montecarlo.band import BandUnreachableError, realization_R, weakest_band
+from model.montecarlo.mesh import build_mesh
+from tests.model.montecarlo.naive import path_weight, scipy_band
 
 SCENES = ["closed_h10", "open_y066", "refraction_tilted", "gedanken_reflection", "split_glass"]
 
@@ -105,14 +105,14 @@ def test_friction_ratio_extremes(ratio):
     R = np.random.default_rng(3).uniform(size=m.n_edges)
     b = weakest_band(m, R)
     assert b.strength == pytest.approx(scipy_band(m, R)[0], rel=1e-9)
-    from model.ensemble import run
+    from model.montecarlo.ensemble import run
 
     res = run(sc, 40, seed=1, scale=4.0, grid=0.5, progress=False)
     D = res.field["D"].values
     assert np.all(np.isfinite(D)) and D.min() == 0 and D.max() == 1
     if ratio == 20.0:
         # sin(beta_c) = 1/20: the band runs to the glass almost horizontally and ends there
-        from model.ensemble import centre_line
+        from model.measure import centre_line
 
         assert np.all(res.y_end > 26.6)
         yc = centre_line(res.field, along="y")
@@ -125,7 +125,7 @@ def test_friction_ratio_extremes(ratio):
 
 
 def _work(mesh, R):
-    from model.band import bucket_parameters
+    from model.montecarlo.band import bucket_parameters
 
     n = mesh.n_nodes
     delta, nb = bucket_parameters(mesh.entry_strength * R[mesh.edge_of])
@@ -144,7 +144,7 @@ def _work(mesh, R):
 def test_both_bucket_kernels_equal_scipy(k, meshes):
     """The label-correcting kernel and the two-level (bucket + heap) fallback each give
     scipy's strength."""
-    from model import _band_kernels as K
+    from model.montecarlo import _band_kernels as K
 
     mesh = meshes[SCENES[k % len(SCENES)]]
     R = np.random.default_rng(50 + k).uniform(size=mesh.n_edges)
@@ -177,8 +177,8 @@ def test_both_bucket_kernels_equal_scipy(k, meshes):
 def test_int16_and_int32_bucket_slots_agree(name, meshes):
     """The search stores bucket slots, int16 when the buckets allow it: the same
     target, strength and predecessors as with int32 slots, and both equal scipy."""
-    from model import _band_kernels as K
-    from model.band import bucket_parameters
+    from model.montecarlo import _band_kernels as K
+    from model.montecarlo.band import bucket_parameters
 
     m = meshes[name]
     assert m.indptr.dtype == np.int32
@@ -202,7 +202,7 @@ def test_int16_and_int32_bucket_slots_agree(name, meshes):
 
 
 def test_int16_slots_refused_beyond_2_15_buckets(meshes):
-    from model import _band_kernels as K
+    from model.montecarlo import _band_kernels as K
 
     m = meshes["closed_h10"]
     n, nb = m.n_nodes, 1 << 16

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from model import load_scene
-from model.calibrate import calibrate_a_over_d, mean_zone_width
-from model.ensemble import run
+from model.montecarlo.calibrate import calibrate_a_over_d, mean_zone_width
+from model.montecarlo.ensemble import run
 
 
 def _glass(ad):

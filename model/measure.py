@@ -1,0 +1,185 @@
+"""Measurements of fields and bands: zone centre lines, crossings, angles, Snell ratio.
+
+What the tests, benchmarks and reports read off a D(y, z) field (:func:`centre_line`,
+:func:`half_crossing`, :func:`crossing_on_segment`, :func:`snell_ratio`,
+:func:`exit_sine`), off an ensemble's bands (:func:`escaping_fraction`) and off a
+band's path (:func:`interface_angles`, :func:`resample_path`).  Lengths in mm, angles
+in radians.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["centre_line", "half_crossing", "crossing_on_segment", "snell_ratio",
+           "escaping_fraction", "exit_sine", "interface_angles", "resample_path"]
+
+
+def centre_line(ds, along="y"):
+    """Where D crosses 1/2 along every row (``along="y"``: y at each z) or column
+    (``along="z"``: z at each y), by linear interpolation at the first crossing; NaN where
+    D does not cross.  Returns an array over the other coordinate, mm."""
+    if along not in ("y", "z"):
+        raise ValueError(f"along must be 'y' or 'z', got {along!r}")
+    other = "z" if along == "y" else "y"
+    D = ds["D"].transpose(other, along).values
+    x = ds[along].values
+    return np.array([half_crossing(x, row) for row in D])
+
+
+def half_crossing(x, d):
+    """x where the samples d(x) first cross 1/2 (linear interpolation), NaN if they do
+    not (e.g. the thickness at which an escaping fraction falls through 1/2)."""
+    d = np.asarray(d, dtype=float)
+    x = np.asarray(x, dtype=float)
+    above = d >= 0.5
+    if above.all() or not above.any():
+        return np.nan
+    k = int(np.argmax(above != above[0]))
+    return x[k - 1] + (0.5 - d[k - 1]) / (d[k] - d[k - 1]) * (x[k] - x[k - 1])
+
+
+def crossing_on_segment(ds, p0, p1, n=2000):
+    """The point (y, z) on the segment p0 -> p1 (mm) where D (bilinearly interpolated)
+    first crosses 1/2, or None if it does not."""
+    t = np.linspace(0.0, 1.0, n)
+    ys = p0[0] + t * (p1[0] - p0[0])
+    zs = p0[1] + t * (p1[1] - p0[1])
+    import xarray as xr
+
+    d = ds["D"].interp(y=xr.DataArray(ys, dims="s"), z=xr.DataArray(zs, dims="s"),
+                       kwargs={"fill_value": None}).values
+    above = d >= 0.5
+    ok = np.isfinite(d)
+    if not ok.any() or above[ok].all() or not above[ok].any():
+        return None
+    tt = half_crossing(t, d)
+    return (float(p0[0] + tt * (p1[0] - p0[0])), float(p0[1] + tt * (p1[1] - p0[1])))
+
+
+def snell_ratio(scene, ds, line):
+    """Snell's law for an ensemble field whose band crosses one straight interface.
+
+    The zone's crossing P is where D = 1/2 meets the interface (:func:`crossing_on_segment`);
+    the angles are those of the chords from the band's fixed start and end to P,
+    measured from the interface normal.
+
+    Parameters
+    ----------
+    scene : model.Scene
+        A closed cell with fixed band ends on either side of the interface.
+    ds : xarray.Dataset
+        Its ensemble field.
+    line : ((y0, z0), (y1, z1))
+        The interface as a segment, mm.
+
+    Returns
+    -------
+    (ratio, theta_start, theta_end) : float, float, float
+        ``mu_start sin(theta_start) / (mu_end sin(theta_end))`` (1 obeys Snell's law) and
+        the two angles, rad; mu is that of the material each chord runs in.
+    """
+    (y0, z0), (y1, z1) = line
+    A, B = (np.array(p, dtype=float) for p in scene.band_ends)
+    P = crossing_on_segment(ds, (y0, z0), (y1, z1))
+    if P is None:
+        raise ValueError("the ensemble's D = 1/2 line does not cross the interface segment")
+    P = np.array(P)
+    t = np.array([y1 - y0, z1 - z0], dtype=float)
+    t /= np.linalg.norm(t)
+    nrm = np.array([-t[1], t[0]])
+    ta = np.arccos(abs((P - A) @ nrm) / np.linalg.norm(P - A))
+    tb = np.arccos(abs((B - P) @ nrm) / np.linalg.norm(B - P))
+    # the material of each chord, read at its midpoint (a band end may lie on an interface)
+    mu_a, mu_b = scene.mu_at(*(0.5 * (A + P))), scene.mu_at(*(0.5 * (P + B)))
+    return float(mu_a * np.sin(ta) / (mu_b * np.sin(tb))), float(ta), float(tb)
+
+
+def escaping_fraction(res, h, margin=1.0):
+    """Fraction of the bands of an ensemble (:class:`~model.montecarlo.EnsembleResult`) of a closed cell
+    whose highest point lies more than ``margin`` mm above the layer top ``h`` (mm): the
+    bands that escape the bottom layer."""
+    return float(np.mean(res.z_max > h + margin))
+
+
+def exit_sine(scene, ds, interface_y, *, inset=(0.5, 0.7)):
+    """Sine of the angle (from the vertical) at which the zone of an open split cell
+    leaves the split towards a vertical interface at ``interface_y`` (mm): a straight
+    line fitted to the zone centre line (:func:`centre_line`) over the rows whose centre
+    lies between ``split + inset[0]`` and ``interface_y - inset[1]``."""
+    yc = centre_line(ds, along="y")
+    z = ds["z"].values
+    sel = (yc > scene.split + inset[0]) & (yc < interface_y - inset[1])
+    if sel.sum() < 2:
+        raise ValueError(f"fewer than 2 rows of the zone centre lie between the split and y = {interface_y} mm")
+    return float(np.sin(np.arctan(np.polyfit(yc[sel], z[sel], 1)[0])))
+
+
+def interface_angles(path, *, line, skip=0.5, reach=10.0):
+    """Angles (rad, from the interface normal) of the band on either side of where it
+    first crosses a straight interface.
+
+    Parameters
+    ----------
+    path : (N, 2) array
+        Band vertices (y, z), mm.
+    line : ((y0, z0), (y1, z1))
+        Two points of the interface line.
+    skip, reach : float
+        The direction on each side is the mean direction from the crossing to the
+        path points between ``skip`` and ``skip + reach`` mm from it (the path is
+        resampled every 0.1 mm first).
+
+    Returns
+    -------
+    (theta_before, theta_after, crossing) : float, float, (2,) array
+    """
+    (y0, z0), (y1, z1) = line
+    t = np.array([y1 - y0, z1 - z0], dtype=float)
+    t /= np.linalg.norm(t)
+    nrm = np.array([-t[1], t[0]])
+    side = (path - np.array([y0, z0])) @ nrm
+    ch = np.nonzero(np.sign(side[:-1]) != np.sign(side[1:]))[0]
+    if ch.size == 0:
+        raise ValueError("the path does not cross the interface line")
+    k = int(ch[0])
+    f = side[k] / (side[k] - side[k + 1])
+    cross = path[k] + f * (path[k + 1] - path[k])
+    q = resample_path(path, 0.1)
+    sq = (q - np.array([y0, z0])) @ nrm
+    dist = np.hypot(*(q - cross).T)
+    sel = (dist > skip) & (dist < skip + reach)
+
+    def angle(mask):
+        if not mask.any():
+            raise ValueError("no band points between skip and skip + reach of the crossing")
+        v = ((q[mask] - cross) / dist[mask][:, None]).mean(axis=0)
+        v /= np.linalg.norm(v)
+        return float(math.acos(min(1.0, abs(v @ nrm))))
+
+    s0 = np.sign(side[k])
+    return angle(sel & (np.sign(sq) == s0)), angle(sel & (np.sign(sq) == -s0)), cross
+
+
+def resample_path(path, spacing):
+    """The polyline ``path`` ((N, 2) array of (y, z), mm) resampled every ``spacing`` mm
+    or less along its length, its own vertices kept (so kinks survive); a path of zero
+    length is returned as a copy."""
+    seg = np.hypot(*np.diff(path, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    L = s[-1]
+    if L <= 0:
+        return path.copy()
+    n = max(2, int(math.ceil(L / spacing)))
+    t = np.linspace(0.0, L, n + 1)
+    # keep original corners too, so kinks survive
+    t = np.unique(np.concatenate([t, s]))
+    y = np.interp(t, s, path[:, 0])
+    z = np.interp(t, s, path[:, 1])
+    out = np.column_stack([y, z])
+    keep = np.concatenate([[True], np.hypot(*np.diff(out, axis=0).T) > 1e-6 * max(L, 1.0)])
+    out = out[keep]
+    out[-1] = path[-1]
+    return out
