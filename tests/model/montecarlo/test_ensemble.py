@@ -208,3 +208,26 @@ def test_bad_arguments(open_scene):
         run(open_scene, 4, target_sem=0, progress=False)
     with pytest.raises(MemoryError, match="use scale >="):
         run(open_scene, 4, scale=0.001, progress=False)
+
+
+def test_output_grid_takes_a_grid_or_the_float_shorthand(open_scene):
+    """granmri.fields.Grid and the float shorthand give the same cells (bit for bit) and
+    the same field; a grid that does not cover the whole cell is refused."""
+    from granmri.fields import Grid
+
+    s = open_scene
+    for g in (0.25, 0.5, 1.0):
+        a, b = output_grid(s, g), output_grid(s, Grid(dy=g, dz=g))
+        n = int(round(s.width / g))
+        assert np.array_equal(a.y, (np.arange(n) + 0.5) * s.width / n)
+        assert np.array_equal(a.y, b.y) and np.array_equal(a.z, b.z) and (a.dy, a.dz) == (b.dy, b.dz)
+    c = output_grid(s, Grid(dy=0.5, dz=1.0, y_range=(0, s.width)))
+    assert c.dy == s.width / len(c.y) and c.dz == s.height / len(c.z) and len(c.z) == int(round(s.height))
+    f1 = run(s, 6, seed=2, scale=SCALE, grid=1.0, progress=False).field
+    f2 = run(s, 6, seed=2, scale=SCALE, grid=Grid(dy=1.0), progress=False).field
+    for v in ("D", "D_sem", "count", "band_density", "y", "z"):
+        assert np.array_equal(f1[v].values, f2[v].values, equal_nan=True)
+    with pytest.raises(ValueError, match="y_range"):
+        output_grid(s, Grid(dy=0.5, y_range=(1.0, 10.0)))
+    with pytest.raises(ValueError, match="larger than the cell"):
+        output_grid(s, Grid(dy=0.5, dz=2 * s.height))
