@@ -372,7 +372,9 @@ def run(scene, n, *, seed=0, mesh_policy="fixed", grid=0.25, scale=1.0, target_s
     ------
     ValueError
         On a bad ``n``, ``seed``, ``mesh_policy``, ``target_sem``, ``grid`` or
-        ``workers``, or a mesh that would not fit in memory.
+        ``workers``.
+    MemoryError
+        If the mesh would not fit in memory (the message names a ``scale`` that fits).
     CheckpointError
         If ``checkpoint`` is corrupted or was made for another ensemble.
     BandUnreachableError
