@@ -12,13 +12,14 @@ import numpy as np
 import pytest
 
 from granmri.fields import validate_field
-from model import _band_kernels as K
+from model.montecarlo import _band_kernels as K
 from model import load_scene
-from model.band import realization_R, weakest_band
-from model.ensemble import CheckpointError, mesh_for, moving_corners, output_grid, run, simulate
-from tests.model.naive import crossed_cells, inside_polygon, scipy_band
+from model.montecarlo.band import realization_R, weakest_band
+from model.montecarlo.checkpoint import CheckpointError
+from model.montecarlo.ensemble import mesh_for, moving_corners, output_grid, run, simulate
+from tests.model.montecarlo.naive import crossed_cells, inside_polygon, scipy_band
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 OPEN = "open_y066"
 SCALE = 4.0
 
@@ -56,7 +57,8 @@ def test_single_realization_field_is_the_band_polygon(open_scene):
     band = weakest_band(mesh, R)
     assert res.strength[0] == pytest.approx(scipy_band(mesh, R)[0], rel=1e-9)
     assert res.strength[0] == pytest.approx(band.strength, rel=1e-12)
-    y, z, gy, gz = output_grid(s, 0.5)
+    g = output_grid(s, 0.5)
+    y, z, gy, gz = g.y, g.z, g.dy, g.dz
     cy, cz = moving_corners(s)
     poly = np.concatenate([band.path, np.stack([cy, cz], 1)])
     Y, Z = np.meshgrid(y, z)
@@ -132,7 +134,7 @@ def test_killed_run_resumes_identically(open_scene, tmp_path):
     of an uninterrupted run."""
     ck = tmp_path / "kill.ckpt"
     code = (f"import sys; sys.path.insert(0, {str(ROOT)!r});"
-            "from model import load_scene; from model.ensemble import run;"
+            "from model import load_scene; from model.montecarlo.ensemble import run;"
             f"run(load_scene({OPEN!r}), 100000, seed=3, scale={SCALE}, progress=False, "
             f"checkpoint={str(ck)!r}, batch_size=4, workers=1)")
     env = dict(os.environ, NUMBA_CACHE_DIR=str(ROOT / ".numba_cache"))
@@ -206,3 +208,26 @@ def test_bad_arguments(open_scene):
         run(open_scene, 4, target_sem=0, progress=False)
     with pytest.raises(MemoryError, match="use scale >="):
         run(open_scene, 4, scale=0.001, progress=False)
+
+
+def test_output_grid_takes_a_grid_or_the_float_shorthand(open_scene):
+    """granmri.fields.Grid and the float shorthand give the same cells (bit for bit) and
+    the same field; a grid that does not cover the whole cell is refused."""
+    from granmri.fields import Grid
+
+    s = open_scene
+    for g in (0.25, 0.5, 1.0):
+        a, b = output_grid(s, g), output_grid(s, Grid(dy=g, dz=g))
+        n = int(round(s.width / g))
+        assert np.array_equal(a.y, (np.arange(n) + 0.5) * s.width / n)
+        assert np.array_equal(a.y, b.y) and np.array_equal(a.z, b.z) and (a.dy, a.dz) == (b.dy, b.dz)
+    c = output_grid(s, Grid(dy=0.5, dz=1.0, y_range=(0, s.width)))
+    assert c.dy == s.width / len(c.y) and c.dz == s.height / len(c.z) and len(c.z) == int(round(s.height))
+    f1 = run(s, 6, seed=2, scale=SCALE, grid=1.0, progress=False).field
+    f2 = run(s, 6, seed=2, scale=SCALE, grid=Grid(dy=1.0), progress=False).field
+    for v in ("D", "D_sem", "count", "band_density", "y", "z"):
+        assert np.array_equal(f1[v].values, f2[v].values, equal_nan=True)
+    with pytest.raises(ValueError, match="y_range"):
+        output_grid(s, Grid(dy=0.5, y_range=(1.0, 10.0)))
+    with pytest.raises(ValueError, match="larger than the cell"):
+        output_grid(s, Grid(dy=0.5, dz=2 * s.height))
