@@ -44,7 +44,7 @@ def main(argv=None):
     scene = load_scene(args.scene)
     est = estimate_mesh(scene, scale=args.scale)
     load0 = os.getloadavg()[0]
-    print(f"bench_ensemble: {scene.name}, n = {args.n}, scale {args.scale:g} (~{est['nodes']} nodes), "
+    print(f"bench_ensemble: {scene.name}, n = {args.n}, scale {args.scale:g} (~{est.nodes} nodes), "
           f"{args.workers} workers, machine {platform.machine()} with {os.cpu_count()} cores, "
           f"load average {load0:.2f} at start (a shared machine: timings pessimistic if load > 0)")
     # warm the numba cache so compilation is not timed

@@ -145,7 +145,7 @@ def main(argv=None):
 
         r, dt = timed(run, s, n3, seed=2, scale=sc, progress=False)
         w, we, c = column_width(r.field, s.width / 2)
-        out(f"| {sc:g} | {estimate_mesh(s, scale=sc)['nodes']} | {n3} | {dt:.1f} | {1e3 * dt / n3:.0f} | "
+        out(f"| {sc:g} | {estimate_mesh(s, scale=sc).nodes} | {n3} | {dt:.1f} | {1e3 * dt / n3:.0f} | "
             f"{w:.2f} +- {we:.2f} | {c:.2f} |")
     out()
     out("The zone width is set by a (the calibration a/d): halving a narrows the zone.")
@@ -190,9 +190,9 @@ def main(argv=None):
     for sc, m in (((4.0, 10), (2.0, 6), (1.0, 4)) if not q else ((4.0, 4),)):
         vals = [snell_ratio(rt, run(rt, 200, seed=10 + k, scale=sc, progress=False).field,
                             ((0.0, 10.0), (45.0, 30.0))) for k in range(m)]
-        rr = np.array([v[0] for v in vals])
-        out(f"| {sc:g} | {m} | {np.degrees(np.mean([v[1] for v in vals])):.1f} | "
-            f"{np.degrees(np.mean([v[2] for v in vals])):.1f} | {rr.mean():.3f} +- {rr.std(ddof=1) / np.sqrt(m):.3f} |")
+        rr = np.array([v.ratio for v in vals])
+        out(f"| {sc:g} | {m} | {np.degrees(np.mean([v.theta_start for v in vals])):.1f} | "
+            f"{np.degrees(np.mean([v.theta_end for v in vals])):.1f} | {rr.mean():.3f} +- {rr.std(ddof=1) / np.sqrt(m):.3f} |")
     out()
     out(f"load average at end {os.getloadavg()[0]:.1f}")
     text = "\n".join(lines) + "\n"

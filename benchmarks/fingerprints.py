@@ -8,7 +8,7 @@ layout): the demo; a 40-realization ensemble of closed_h10 and of open_y066; the
 excavation pipeline on the reference dataset ``excavation_closed_h10``; and the narrow
 band of every shipped scene.  Prints one SHA-256 per output: of the data arrays and
 coordinates of each ``field.nc``, of each CSV, and of each JSON/Markdown summary with
-run times and the output folder removed.  ``--against`` compares with an earlier run
+run times, the output folder and the checkout's path removed.  ``--against`` compares with an earlier run
 and exits 1 on any difference.
 """
 
@@ -36,7 +36,7 @@ def _scrub(o, out):
     if isinstance(o, list):
         return [_scrub(v, out) for v in o]
     if isinstance(o, str):
-        return o.replace(str(out), "OUT")
+        return o.replace(str(out), "OUT").replace(str(ROOT), "ROOT")
     return o
 
 
@@ -45,7 +45,7 @@ def _hash_bytes(b: bytes) -> str:
 
 
 def fingerprint_file(p: Path, out: Path) -> str:
-    """The hash of one output file, with run times and the output folder removed."""
+    """The hash of one output file, with run times, the output folder and the checkout's path removed."""
     if p.suffix == ".nc":
         import xarray as xr
 
@@ -58,9 +58,9 @@ def fingerprint_file(p: Path, out: Path) -> str:
     if p.suffix == ".json":
         return _hash_bytes(json.dumps(_scrub(json.loads(p.read_text()), out), sort_keys=True).encode())
     if p.suffix in (".md", ".txt"):
-        text = p.read_text().replace(str(out), "OUT")
+        text = p.read_text().replace(str(out), "OUT").replace(str(ROOT), "ROOT")
         return _hash_bytes(_TIME_TEXT.sub("T", text).encode())
-    return _hash_bytes(p.read_bytes().replace(str(out).encode(), b"OUT"))
+    return _hash_bytes(p.read_bytes().replace(str(out).encode(), b"OUT").replace(str(ROOT).encode(), b"ROOT"))
 
 
 def _run(args, **kw):

@@ -855,7 +855,7 @@ def smooth_band_field(scene, *, width0=0.6, width_top=2.5, exponent=0.67, moving
     """A smooth stand-in for a Monte Carlo field: an erf step across the narrow band.
 
     The band centre y_c(z) is the least-strength narrow band of the scene
-    (:func:`model.analytic.narrow_band`); the zone width grows with height as
+    (:func:`model.narrow_band.narrow_band`); the zone width grows with height as
     ``w(z) = width0 + (width_top - width0) * (z / H) ** exponent`` (erf width as in
     :func:`granmri.profiles.erf_step`), the way split-bottom zones widen upwards.
     Used when no Monte Carlo field is available; not a model prediction of the
@@ -900,6 +900,6 @@ def smooth_band_field(scene, *, width0=0.6, width_top=2.5, exponent=0.67, moving
         D = 1.0 - D
     elif moving != "right":
         raise ValueError(f"moving must be 'right' or 'left', got {moving!r}")
-    src = (f"data_synthetic.mri.smooth_band_field: erf step across model.analytic.narrow_band "
+    src = (f"data_synthetic.mri.smooth_band_field: erf step across model.narrow_band.narrow_band "
            f"(strength {band.strength:.2f}), width {width0}..{width_top} mm (z/H)^{exponent}, moving {moving}")
     return make_field(y, z, D, source=src, history=src, scene=scene)

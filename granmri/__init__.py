@@ -8,3 +8,5 @@ never imports :mod:`model`.
 """
 
 __version__ = "0.1.0"
+
+__all__ = ["__version__", "fields", "io", "tracers", "mri", "excavation", "profiles", "compare", "report", "cli"]

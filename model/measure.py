@@ -10,12 +10,34 @@ in radians.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["centre_line", "half_crossing", "crossing_on_segment", "snell_ratio",
+__all__ = ["SnellRatio", "InterfaceAngles", "centre_line", "half_crossing", "crossing_on_segment", "snell_ratio",
            "escaping_fraction", "exit_sine", "interface_angles", "resample_path"]
 
+
+
+@dataclass(frozen=True, eq=False)
+class SnellRatio:
+    """Snell's law measured on a field (:func:`snell_ratio`); angles in rad from the
+    interface normal, the crossing in mm."""
+
+    ratio: float
+    theta_start: float
+    theta_end: float
+    crossing: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class InterfaceAngles:
+    """A path's angles on either side of an interface (:func:`interface_angles`); rad
+    from the interface normal, the crossing (y, z) in mm."""
+
+    theta_before: float
+    theta_after: float
+    crossing: np.ndarray
 
 def centre_line(ds, along="y"):
     """Where D crosses 1/2 along every row (``along="y"``: y at each z) or column
@@ -77,9 +99,10 @@ def snell_ratio(scene, ds, line):
 
     Returns
     -------
-    (ratio, theta_start, theta_end) : float, float, float
-        ``mu_start sin(theta_start) / (mu_end sin(theta_end))`` (1 obeys Snell's law) and
-        the two angles, rad; mu is that of the material each chord runs in.
+    SnellRatio
+        ``ratio`` = ``mu_start sin(theta_start) / (mu_end sin(theta_end))`` (1 obeys
+        Snell's law), the two angles ``theta_start``, ``theta_end`` (rad; mu is that of
+        the material each chord runs in) and the ``crossing`` P (y, z), mm.
     """
     (y0, z0), (y1, z1) = line
     A, B = (np.array(p, dtype=float) for p in scene.band_ends)
@@ -94,7 +117,7 @@ def snell_ratio(scene, ds, line):
     tb = np.arccos(abs((B - P) @ nrm) / np.linalg.norm(B - P))
     # the material of each chord, read at its midpoint (a band end may lie on an interface)
     mu_a, mu_b = scene.mu_at(*(0.5 * (A + P))), scene.mu_at(*(0.5 * (P + B)))
-    return float(mu_a * np.sin(ta) / (mu_b * np.sin(tb))), float(ta), float(tb)
+    return SnellRatio(float(mu_a * np.sin(ta) / (mu_b * np.sin(tb))), float(ta), float(tb), P)
 
 
 def escaping_fraction(res, h, margin=1.0):
@@ -134,7 +157,9 @@ def interface_angles(path, *, line, skip=0.5, reach=10.0):
 
     Returns
     -------
-    (theta_before, theta_after, crossing) : float, float, (2,) array
+    InterfaceAngles
+        ``theta_before``, ``theta_after`` (rad, from the interface normal, before and
+        after the crossing along the path) and the ``crossing`` (y, z), mm.
     """
     (y0, z0), (y1, z1) = line
     t = np.array([y1 - y0, z1 - z0], dtype=float)
@@ -160,7 +185,7 @@ def interface_angles(path, *, line, skip=0.5, reach=10.0):
         return float(math.acos(min(1.0, abs(v @ nrm))))
 
     s0 = np.sign(side[k])
-    return angle(sel & (np.sign(sq) == s0)), angle(sel & (np.sign(sq) == -s0)), cross
+    return InterfaceAngles(angle(sel & (np.sign(sq) == s0)), angle(sel & (np.sign(sq) == -s0)), cross)
 
 
 def resample_path(path, spacing):

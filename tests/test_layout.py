@@ -76,7 +76,7 @@ def _violations(path: Path, source=None):
                 out.append(f"{where}:{line}: imports the private module {target} of another package")
             continue                                 # names of an own private module are fine
         for n in names:
-            if n.startswith("_") and not n.startswith("__"):
+            if n.startswith("_") and not n.startswith("__") and target != package:   # own package's private module
                 out.append(f"{where}:{line}: imports the private name {n} from {target}")
     return out
 
@@ -90,17 +90,18 @@ def test_no_private_cross_imports_and_one_direction():
     ("from model.scene import Scene\n", "against the direction"),
     ("from granmri.tracers import _fill_table\n", "private name _fill_table"),
     ("from granmri.io._jcamp import parse\n", "private module granmri.io._jcamp"),
-    ("from ..io._jcamp import parse\n", "private module granmri.io._jcamp"),
+    ("from .io._jcamp import parse\n", "private module granmri.io._jcamp"),
 ])
 def test_the_walker_sees_each_kind_of_violation(source, expected):
     """A planted violation in a granmri module is reported (the check itself can fail)."""
-    found = _violations(ROOT / "granmri" / "tracers" / "probe.py", source)
+    found = _violations(ROOT / "granmri" / "probe.py", source)
     assert len(found) == 1 and expected in found[0]
 
 
 def test_own_private_module_is_allowed():
     """A package's module may import its own private kernel module and its names."""
-    source = "from granmri.tracers._kernels import locate_kernel\nfrom ._kernels import _x\n"
+    source = ("from granmri.tracers._kernels import locate_kernel\nfrom ._kernels import _x\n"
+              "from granmri.tracers import _kernels as K\n")
     assert _violations(ROOT / "granmri" / "tracers" / "locate.py", source) == []
 def test_every_package_lists_its_public_names():
     """Each package ``__init__`` defines ``__all__``, and every listed name exists (a

@@ -117,14 +117,15 @@ def estimate_walls(y_px, radius_px):
 
     Returns
     -------
-    (float, float)
-        Pixel coordinates of y = 0 and y = W.
+    numpy.ndarray
+        Shape (2,): the pixel coordinates of y = 0 and y = W (the pair a
+        ``ScanSeries.walls_px`` holds).
     """
     y = np.asarray(y_px, float)
     if y.size < 20:
         raise ValueError(f"estimate_walls: need at least 20 tracers to estimate the walls, got {y.size}")
     q = min(0.5, 2.0 / y.size)
-    return float(np.quantile(y, q) - radius_px), float(np.quantile(y, 1 - q) + radius_px)
+    return np.array([float(np.quantile(y, q) - radius_px), float(np.quantile(y, 1 - q) + radius_px)])
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ from model.montecarlo.band import (
     realization_R,
     weakest_band,
 )
-from model.montecarlo.calibrate import Calibration, calibrate_a_over_d, mean_zone_width
+from model.montecarlo.calibrate import Calibration, ZoneWidth, calibrate_a_over_d, mean_zone_width
 from model.montecarlo.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from model.montecarlo.ensemble import (
     MESH_SEED_TAG,
@@ -31,14 +31,14 @@ from model.montecarlo.ensemble import (
     run,
     simulate,
 )
-from model.montecarlo.mesh import Mesh, available_memory, build_mesh, check_memory, estimate_mesh
+from model.montecarlo.mesh import Mesh, MeshEstimate, available_memory, build_mesh, check_memory, estimate_mesh
 
 __all__ = [
-    "Mesh", "build_mesh", "estimate_mesh", "check_memory", "available_memory",
+    "Mesh", "MeshEstimate", "build_mesh", "estimate_mesh", "check_memory", "available_memory",
     "Band", "weakest_band", "realization_key", "realization_keys", "realization_R",
     "bucket_parameters", "BandUnreachableError",
     "run", "simulate", "EnsembleResult", "OutputGrid", "output_grid", "parse_mesh_policy",
     "mesh_index", "mesh_seed", "mesh_for", "moving_corners", "MESH_SEED_TAG",
     "CheckpointError", "save_checkpoint", "load_checkpoint",
-    "Calibration", "calibrate_a_over_d", "mean_zone_width",
+    "Calibration", "ZoneWidth", "calibrate_a_over_d", "mean_zone_width",
 ]

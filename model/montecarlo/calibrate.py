@@ -18,7 +18,7 @@ import pandas as pd
 
 from granmri.profiles import zone_table
 
-__all__ = ["Calibration", "calibrate_a_over_d", "mean_zone_width"]
+__all__ = ["Calibration", "ZoneWidth", "calibrate_a_over_d", "mean_zone_width"]
 
 
 @dataclass(frozen=True)
@@ -50,7 +50,23 @@ class Calibration:
     z_range: tuple
 
 
-def mean_zone_width(ds, z_range):
+@dataclass(frozen=True)
+class ZoneWidth:
+    """The mean erf width of a field's zone over a height range (:func:`mean_zone_width`).
+
+    Attributes
+    ----------
+    width : float
+        Mean erf width, mm.
+    sem : float
+        Its standard error, mm (from the scatter of the rows, which are correlated).
+    """
+
+    width: float
+    sem: float
+
+
+def mean_zone_width(ds, z_range) -> ZoneWidth:
     """Mean erf width (mm) and its standard error over the rows of ``ds`` with z in
     ``z_range`` whose fit succeeded (rows fitted with :func:`granmri.profiles.zone_table`)."""
     t = zone_table(ds, along="y", fix_levels=True)
@@ -62,7 +78,7 @@ def mean_zone_width(ds, z_range):
     e = np.where(np.isfinite(e) & (e > 0), e, np.nanmedian(e[e > 0]) if np.any(e > 0) else 0.05)
     # neighbouring rows are strongly correlated: use the scatter of the rows, not 1/sqrt(N)
     err = float(max(np.sqrt(np.mean(e**2) / len(w)), np.std(w, ddof=1) / np.sqrt(max(1, len(w) / 4))))
-    return float(np.mean(w)), err
+    return ZoneWidth(float(np.mean(w)), err)
 
 
 def calibrate_a_over_d(ds, scene, *, material=None, trial_values=None, n=300, seed=0,
@@ -112,14 +128,16 @@ def calibrate_a_over_d(ds, scene, *, material=None, trial_values=None, n=300, se
     if grid is None:
         yv = ds["y"].values
         grid = float(np.median(np.diff(yv))) if yv.size > 1 else 0.5
-    w_meas, e_meas = mean_zone_width(ds, z_range)
+    zw = mean_zone_width(ds, z_range)
+    w_meas, e_meas = zw.width, zw.sem
     rows = []
     for k, ad in enumerate(trials):
         mats = scene.to_dict()["materials"]
         mats[material]["a_over_d"] = float(ad)
         sc = scene.replace(materials=mats)
         res = run(sc, n, seed=seed + k, grid=grid, mesh_policy="pool:10", progress=progress)
-        w, e = mean_zone_width(res.field, z_range)
+        zw = mean_zone_width(res.field, z_range)
+        w, e = zw.width, zw.sem
         rows.append({"a_over_d": float(ad), "width": w, "width_err": e})
     tab = pd.DataFrame(rows)
     x = np.log(tab["a_over_d"].to_numpy())

@@ -170,7 +170,7 @@ def _grid_meta(grid):
 def moving_corners(scene):
     """Cell corners on the boundary walk from the band's end back to its start around the
     moving part (closed cell: the part that holds the bottom's middle; open cell: the
-    part that holds the right wall), as arrays (y, z)."""
+    part that holds the right wall), as an (N, 2) array of (y, z) rows, mm, in walk order."""
     W, H = scene.width, scene.height
     P = 2 * (W + H)
 
@@ -199,9 +199,7 @@ def moving_corners(scene):
         if 0 < d < span:
             out.append((d, xy))
     out.sort()
-    cy = np.array([xy[0] for _, xy in out], dtype=float)
-    cz = np.array([xy[1] for _, xy in out], dtype=float)
-    return cy, cz
+    return np.array([xy for _, xy in out], dtype=float).reshape(-1, 2)
 
 
 @dataclass(frozen=True, eq=False)
@@ -251,7 +249,8 @@ def _run_on(prep, keys, tags, corners, grid_cells, nchunks, serial):
     bk = np.empty((nchunks, m.n_nodes), dtype=K.slot_dtype(prep.nbuckets))
     D_acc, B_acc, stats, npath = fn(m.points, m.indptr, m.indices, m.edge_of, m.entry_strength, m.base_strength,
                                     int(m.sources[0]), prep.is_target, prep.delta, prep.nbuckets, bk,
-                                    keys, tags, corners[0], corners[1], gy, ny, gz, nz, nchunks)
+                                    keys, tags, np.ascontiguousarray(corners[:, 0]),
+                                    np.ascontiguousarray(corners[:, 1]), gy, ny, gz, nz, nchunks)
     return D_acc.sum(axis=0), B_acc.sum(axis=0), stats, npath
 
 
@@ -270,7 +269,7 @@ class _BatchSpec:
     k: int
     scale: float
     grid_cells: tuple
-    corners: tuple
+    corners: np.ndarray
     nchunks: int = 1
     serial: bool = True
     scene_json: str | None = None
@@ -492,12 +491,10 @@ def run(scene, n, *, seed=0, mesh_policy="fixed", grid=0.25, scale=1.0, target_s
 
     N = n_done
     Dm = D / N
-    # the provenance names the pre-issue-10 module path on purpose: it is written into
-    # every field (and from there into the synthetic datasets' params.json), unchanged
-    prov = (f"fluctuating narrow band (model.ensemble): n={N} realizations, seed={seed}, "
+    prov = (f"fluctuating narrow band (model.montecarlo.ensemble): n={N} realizations, seed={seed}, "
             f"mesh_policy={mesh_policy}, scale={scale:g}, grid={gy:.4g} x {gz:.4g} mm")
     ds = make_field(y, z, Dm, _sem(D, N), np.full((nz, ny), N, dtype=np.int64),
-                    source="model.ensemble.simulate", history=prov, scene=scene,
+                    source="model.montecarlo.simulate", history=prov, scene=scene,
                     band_density=B / N)
     ds.attrs.update(n_realizations=int(N), seed=int(seed), mesh_policy=str(mesh_policy),
                     mesh_scale=float(scale))

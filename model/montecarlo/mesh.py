@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import Delaunay
 
-__all__ = ["Mesh", "build_mesh", "estimate_mesh", "check_memory", "available_memory"]
+__all__ = ["Mesh", "MeshEstimate", "build_mesh", "estimate_mesh", "check_memory", "available_memory"]
 
 # wall bits of a node
 LEFT, RIGHT, BOTTOM, TOP = 1, 2, 4, 8
@@ -130,22 +130,32 @@ def _material_areas(scene, n=400):
     return areas, idx, ys, zs
 
 
-def estimate_mesh(scene, *, scale=1.0):
+@dataclass(frozen=True)
+class MeshEstimate:
+    """Expected size of a mesh (:func:`estimate_mesh`): node and bond counts, and the
+    memory (bytes) while building and of the finished mesh."""
+
+    nodes: int
+    edges: int
+    build_bytes: int
+    mesh_bytes: int
+
+
+def estimate_mesh(scene, *, scale=1.0) -> MeshEstimate:
     """Estimated size of the mesh :func:`build_mesh` would make.
 
     Returns
     -------
-    dict
+    MeshEstimate
         ``nodes``, ``edges`` (expected counts), ``build_bytes`` (peak memory while
-        building) and ``mesh_bytes`` (memory of the finished mesh).
+        building) and ``mesh_bytes`` (memory of the finished mesh), bytes.
     """
     _check_scale(scale)
     areas, _, _, _ = _material_areas(scene, n=200)
     a = scene.a_values * scale
     nodes = float(np.sum(areas / a**2)) + 2 * (scene.width + scene.height) / float(a.min()) + 8
-    return {"nodes": int(nodes), "edges": int(3 * nodes),
-            "build_bytes": int(nodes * BUILD_BYTES_PER_NODE),
-            "mesh_bytes": int(nodes * MESH_BYTES_PER_NODE)}
+    return MeshEstimate(nodes=int(nodes), edges=int(3 * nodes), build_bytes=int(nodes * BUILD_BYTES_PER_NODE),
+                        mesh_bytes=int(nodes * MESH_BYTES_PER_NODE))
 
 
 def _check_scale(scale):
@@ -158,13 +168,13 @@ def check_memory(scene, *, scale=1.0, copies=1, memory_budget=None):
     (default: 80 % of the available memory); the message says how large it would be and
     which ``scale`` would fit."""
     est = estimate_mesh(scene, scale=scale)
-    need = est["build_bytes"] + (copies - 1) * est["mesh_bytes"]
+    need = est.build_bytes + (copies - 1) * est.mesh_bytes
     if memory_budget is None:
         memory_budget = 0.8 * available_memory()
     if need > memory_budget:
         fit = scale * math.sqrt(need / memory_budget) * 1.05
         raise MemoryError(
-            f"mesh of scene {scene.name!r} at scale={scale:g} would have about {est['nodes']:.3g} nodes "
+            f"mesh of scene {scene.name!r} at scale={scale:g} would have about {est.nodes:.3g} nodes "
             f"and need about {need / 1e9:.3g} GB, but only {memory_budget / 1e9:.3g} GB are available; "
             f"use scale >= {fit:.3g}")
     return est

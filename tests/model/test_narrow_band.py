@@ -83,7 +83,8 @@ def test_critical_thickness_uniform_matches_closed_form():
 def test_refraction_obeys_snell():
     s = load_scene("refraction_tilted")
     band = narrow_band(s)
-    t_glass, t_cor, cross = interface_angles(band.path, line=((0.0, 10.0), (45.0, 30.0)))
+    ang = interface_angles(band.path, line=((0.0, 10.0), (45.0, 30.0)))
+    t_glass, t_cor, cross = ang.theta_before, ang.theta_after, ang.crossing
     assert MU_L * math.sin(t_glass) == pytest.approx(MU_H * math.sin(t_cor), rel=0.01)
     # and the strength is the exact two-segment optimum
     A, B = np.array([0.0, 36.0]), np.array([45.0, 4.0])

@@ -34,7 +34,7 @@ def test_recovers_the_a_over_d_of_a_synthetic_field():
 
 
 def test_zone_width_grows_with_a():
-    w = [mean_zone_width(run(_glass(ad), 150, seed=1, grid=0.5, progress=False).field, (8, 26))[0]
+    w = [mean_zone_width(run(_glass(ad), 150, seed=1, grid=0.5, progress=False).field, (8, 26)).width
          for ad in (0.8, 3.2)]
     assert w[1] > 1.3 * w[0]
 

@@ -59,7 +59,8 @@ def test_single_realization_field_is_the_band_polygon(open_scene):
     assert res.strength[0] == pytest.approx(band.strength, rel=1e-12)
     g = output_grid(s, 0.5)
     y, z, gy, gz = g.y, g.z, g.dy, g.dz
-    cy, cz = moving_corners(s)
+    c = moving_corners(s)
+    cy, cz = c[:, 0], c[:, 1]
     poly = np.concatenate([band.path, np.stack([cy, cz], 1)])
     Y, Z = np.meshgrid(y, z)
     inside = inside_polygon(poly[:, 0], poly[:, 1], Y, Z)

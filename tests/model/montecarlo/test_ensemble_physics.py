@@ -92,7 +92,7 @@ def test_refraction_scene_obeys_snell():
     the bias only lowers the ratio, so above 1 no more than 2 standard errors of the mean
     of 8 (0.03) are allowed.  The 5 % bar holds at scale <= 2."""
     s = load_scene("refraction_tilted")
-    ratios = [snell_ratio(s, run(s, 150, seed=10 + k, scale=4.0, progress=False).field, INTERFACE)[0]
+    ratios = [snell_ratio(s, run(s, 150, seed=10 + k, scale=4.0, progress=False).field, INTERFACE).ratio
               for k in range(8)]
     assert 0.85 < np.mean(ratios) < 1.03, ratios
 

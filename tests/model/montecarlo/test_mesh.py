@@ -94,11 +94,11 @@ def test_mesh_is_a_function_of_the_seed():
 
 def test_scale_sets_the_resolution():
     s = load_scene("closed_h10")
-    est = [estimate_mesh(s, scale=k)["nodes"] for k in (1.0, 2.0)]
+    est = [estimate_mesh(s, scale=k).nodes for k in (1.0, 2.0)]
     assert est[0] == pytest.approx(375_000, rel=0.05)      # the paper's resolution
     assert est[1] == pytest.approx(est[0] / 4, rel=0.05)
     m = build_mesh(s, 0, scale=4.0)
-    assert m.n_nodes == pytest.approx(estimate_mesh(s, scale=4.0)["nodes"], rel=0.05)
+    assert m.n_nodes == pytest.approx(estimate_mesh(s, scale=4.0).nodes, rel=0.05)
 
 
 def test_too_large_mesh_is_refused_before_allocating():
