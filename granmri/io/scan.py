@@ -29,8 +29,10 @@ class Scan:
         (row, col) pixel size, mm.
     slice_z : numpy.ndarray
         Height of each slice centre, mm (scanner coordinate), shape (slices,).
-    slice_thickness : float
-        Slab thickness, mm.
+    slice_thickness : float or None
+        Slab (slice) thickness, mm; None when the file does not give it (a DICOM
+        slice without SliceThickness): nothing is invented, and a computation that
+        needs it calls :meth:`require_thickness`, which raises a ScanError naming it.
     meta : dict
         The source's own parameters (for example ``visu_pars`` entries), JSON-able
         where possible.
@@ -39,7 +41,7 @@ class Scan:
     data: np.ndarray
     pixel_size: tuple[float, float]
     slice_z: np.ndarray
-    slice_thickness: float
+    slice_thickness: float | None
     meta: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -59,9 +61,9 @@ class Scan:
             )
         if not np.all(np.isfinite(sz)):
             raise ScanError("Scan.slice_z has non-finite values")
-        st = float(self.slice_thickness)
-        if not (math.isfinite(st) and st > 0):
-            raise ScanError(f"Scan.slice_thickness must be a positive mm value, got {self.slice_thickness}")
+        st = None if self.slice_thickness is None else float(self.slice_thickness)
+        if st is not None and not (math.isfinite(st) and st > 0):
+            raise ScanError(f"Scan.slice_thickness must be a positive mm value or None, got {self.slice_thickness}")
         data.setflags(write=False)
         sz.setflags(write=False)
         object.__setattr__(self, "data", data)
@@ -79,14 +81,26 @@ class Scan:
     def n_slices(self) -> int:
         return self.data.shape[0]
 
+    def require_thickness(self, needed_for="this computation") -> float:
+        """The slice thickness in mm, or a ScanError naming the scan and ``needed_for``
+        when the file did not give it (``slice_thickness`` None)."""
+        if self.slice_thickness is not None:
+            return self.slice_thickness
+        src = next((str(self.meta[k]) for k in ("source", "file", "pdata") if k in self.meta), "scan")
+        raise ScanError(f"{src}: slice thickness unknown (the file gives none, e.g. no SliceThickness); "
+                        f"{needed_for} needs it")
+
     def same_as(self, other, *, rtol=1e-6, atol=0.0, geometry_atol=1e-6) -> bool:
-        """True if ``other`` has the same data (within ``rtol``/``atol``) and geometry."""
+        """True if ``other`` has the same data (within ``rtol``/``atol``) and geometry
+        (a thickness None equals only None)."""
+        t1, t2 = self.slice_thickness, other.slice_thickness
         return (
             self.shape == other.shape
             and np.allclose(self.data, other.data, rtol=rtol, atol=atol)
             and np.allclose(self.pixel_size, other.pixel_size, atol=geometry_atol, rtol=0)
             and np.allclose(self.slice_z, other.slice_z, atol=geometry_atol, rtol=0)
-            and abs(self.slice_thickness - other.slice_thickness) <= geometry_atol
+            and ((t1 is None and t2 is None)
+                 or (t1 is not None and t2 is not None and abs(t1 - t2) <= geometry_atol))
         )
 
 
