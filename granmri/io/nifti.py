@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from granmri.io._common import guarded, new_scan
 from granmri.io.scan import Scan, ScanError
 from granmri.report import atomic_write
 
@@ -29,14 +30,72 @@ def _uniform_spacing(slice_z, where):
     return float(dz[0])
 
 
-def read_nifti(path) -> Scan:
-    """Read a ``.nii`` or ``.nii.gz`` scan; slices sorted by height along the slice normal."""
+@guarded("NIfTI")
+def read_nifti(path, *, frame=None) -> Scan:
+    """Read a ``.nii`` or ``.nii.gz`` scan; slices sorted by height along the slice normal.
+
+    Parameters
+    ----------
+    path : str or Path
+        A NIfTI-1 or NIfTI-2 file holding one 3-D (x, y, slice) volume (or a 2-D image).
+    frame : int, optional
+        Of a 4-D file (x, y, slice, volume): the volume to read (0-based).  None
+        (default): a 4-D file with more than one volume is refused.
+
+    Returns
+    -------
+    Scan
+        ``data`` (slice, row = y, col = x) float32 with ``scl_slope``/``scl_inter``
+        applied; ``pixel_size`` (row, col) = (pixdim[2], pixdim[1]) mm; ``slice_z``: the
+        affine applied to each slice centre, projected on the slice normal (third
+        affine column), mm; ``slice_thickness``: pixdim[3] mm (or the thickness
+        written by :func:`write_nifti`), None for a 2-D image without pixdim[3].
+
+    Raises
+    ------
+    FileNotFoundError, ScanError
+        ScanError naming the file for anything that is not one image volume: CIFTI-2
+        (a brain-model matrix, no image grid), 4-D files with several volumes and
+        no ``frame``, 5-D and higher, NaN values, unreadable files.
+    """
     import nibabel as nib
 
     p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"{p}: no such NIfTI file")
     try:
         img = nib.load(str(p))
-        arr = np.asarray(img.dataobj, dtype=np.float64)  # applies scl_slope / scl_inter
+    except Exception as exc:
+        raise ScanError(f"{p}: cannot read NIfTI image ({type(exc).__name__}: {exc}); truncated or not NIfTI?") from None
+    cifti = getattr(nib, "Cifti2Image", None)
+    if cifti is not None and isinstance(img, cifti):
+        try:
+            intent = img.nifti_header.get_intent()[0]
+        except Exception:
+            intent = "unknown intent"
+        raise ScanError(f"{p}: CIFTI-2 file ({intent}), not an image volume: it holds a {' x '.join(map(str, img.shape))} "
+                        "matrix over brain models, no image grid; expected a NIfTI (x, y, slice) volume")
+    if not isinstance(img, (nib.Nifti1Image, nib.Nifti2Image)):
+        raise ScanError(f"{p}: {type(img).__name__}, not a NIfTI image; expected a NIfTI-1 or NIfTI-2 volume")
+    shape = tuple(int(v) for v in img.shape)
+    kind = "NIfTI-2" if isinstance(img, nib.Nifti2Image) else "NIfTI"
+    if len(shape) == 4 and (shape[3] > 1 or frame is not None):
+        if frame is None:
+            raise ScanError(f"{p}: 4-D {kind} with {shape[3]} volumes (shape {shape}); expected one 3-D (x, y, slice) "
+                            f"volume: select one with read_scan(path, frame=k), k = 0 ... {shape[3] - 1}")
+        if isinstance(frame, bool) or not isinstance(frame, (int, np.integer)) or not 0 <= int(frame) < shape[3]:
+            raise ScanError(f"{p}: frame={frame!r}: expected a volume index 0 ... {shape[3] - 1} of this 4-D {kind}")
+        vol = int(frame)
+    elif frame is not None:
+        raise ScanError(f"{p}: frame={frame!r} given, but this {kind} image of shape {shape} has no volumes to "
+                        "select from (frame= selects a volume of a 4-D NIfTI)")
+    else:
+        vol = None
+    if len(shape) > 4 or len(shape) < 2:
+        raise ScanError(f"{p}: {len(shape)}-D {kind} image of shape {shape}; expected a 3-D (x, y, slice) volume")
+    try:
+        dataobj = img.dataobj if vol is None else img.dataobj[..., vol]
+        arr = np.asarray(dataobj, dtype=np.float64)  # applies scl_slope / scl_inter
     except Exception as exc:
         raise ScanError(f"{p}: cannot read NIfTI image ({type(exc).__name__}: {exc}); truncated or not NIfTI?") from None
     if arr.ndim == 4 and arr.shape[3] == 1:
@@ -48,25 +107,29 @@ def read_nifti(path) -> Scan:
     if not np.all(np.isfinite(arr)):
         raise ScanError(f"{p}: NIfTI image contains NaN or infinite values")
     hdr = img.header
-    zooms = hdr.get_zooms()[:3]
+    pixdim = [float(v) for v in hdr["pixdim"][1:4]]
     aff = img.affine
     normal = aff[:3, 2] / np.linalg.norm(aff[:3, 2])
     k = np.arange(arr.shape[2])
     centres = (aff[:3, :3] @ np.vstack([np.zeros_like(k), np.zeros_like(k), k])).T + aff[:3, 3]
     slice_z = np.round(centres @ normal, 6)  # the header holds float32: keep 1e-6 mm
     descrip = hdr["descrip"].tobytes().split(b"\0")[0].decode("latin-1", "replace")
-    thickness = float(zooms[2])
+    zooms = hdr.get_zooms()
+    thickness = float(zooms[2]) if len(zooms) > 2 else (pixdim[2] if pixdim[2] > 0 else None)
     if descrip.startswith(_GEOM_TAG):
         try:
-            thickness = float(json.loads(descrip[len(_GEOM_TAG):])["t"])
-        except (ValueError, KeyError):
+            t = json.loads(descrip[len(_GEOM_TAG):])["t"]
+            thickness = None if t is None else float(t)
+        except (ValueError, KeyError, TypeError):
             pass
     data = arr.transpose(2, 1, 0)  # (i=x, j=y, k=slice) -> (slice, row=y, col=x)
     order = np.argsort(slice_z, kind="stable")
     meta = {"format": "nifti", "file": str(p), "descrip": descrip,
             "scl_slope": _float_or_none(hdr["scl_slope"]), "scl_inter": _float_or_none(hdr["scl_inter"])}
+    if vol is not None:
+        meta["frame"] = vol
     ps = (float(f"{float(zooms[1]):.7g}"), float(f"{float(zooms[0]):.7g}"))  # float32 -> shortest decimal
-    return Scan(data[order], ps, slice_z[order], thickness, meta)
+    return new_scan(p, data[order], ps, slice_z[order], thickness, meta)
 
 
 def _float_or_none(v):
@@ -87,7 +150,7 @@ def write_nifti(scan: Scan, path) -> Path:
     img = nib.Nifti1Image(arr, aff)
     img.set_data_dtype(np.float32)
     img.header.set_xyzt_units("mm")
-    img.header["descrip"] = (_GEOM_TAG + json.dumps({"t": scan.slice_thickness}))[:79].encode()
+    img.header["descrip"] = (_GEOM_TAG + json.dumps({"t": scan.slice_thickness}))[:79].encode()  # t may be null
     img.header.set_qform(aff, code=1)
     img.header.set_sform(aff, code=1)
     suffix = ".nii.gz" if p.name.lower().endswith(".gz") else ".nii"

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from granmri.io._common import no_frame
 from granmri.io.scan import Scan, ScanError, json_default
 from granmri.report import atomic_write
 
@@ -18,9 +19,29 @@ def _meta_json(meta) -> str:
     return json.dumps(meta, default=json_default, sort_keys=True)
 
 
-def read_npz(path) -> Scan:
-    """Read an npz scan written by :func:`write_npz` (or by hand with the same arrays)."""
+def read_npz(path, *, frame=None) -> Scan:
+    """Read an npz scan written by :func:`write_npz` (or by hand with the same arrays).
+
+    Parameters
+    ----------
+    path : str or Path
+    frame : None
+        An npz scan has no frame groups: anything but None is refused.
+
+    Returns
+    -------
+    Scan
+        ``slice_thickness`` None where the file stores NaN (thickness not known).
+
+    Raises
+    ------
+    FileNotFoundError, ScanError
+        ScanError naming the file for missing arrays, invalid geometry or unreadable files.
+    """
     p = Path(path)
+    no_frame(frame, p, "an npz scan")
+    if not p.exists():
+        raise FileNotFoundError(f"{p}: no such npz scan")
     try:
         with np.load(p, allow_pickle=False) as f:
             keys = set(f.files)
@@ -31,8 +52,12 @@ def read_npz(path) -> Scan:
             if "data_slope" in keys:  # quantised storage: data * slope + offset
                 data = data.astype(np.float32) * np.float32(f["data_slope"]) + np.float32(f["data_offset"])
             meta = json.loads(str(f["meta_json"])) if "meta_json" in keys else {}
-            return Scan(data, f["pixel_size"], f["slice_z"], float(f["slice_thickness"]), meta)
-    except ScanError:
+            t = float(f["slice_thickness"])
+            try:
+                return Scan(data, f["pixel_size"], f["slice_z"], None if np.isnan(t) else t, meta)
+            except ScanError as exc:
+                raise ScanError(f"{p}: {exc}") from None
+    except (ScanError, FileNotFoundError):
         raise
     except Exception as exc:
         raise ScanError(f"{p}: not a readable npz scan ({type(exc).__name__}: {exc})") from None
@@ -50,7 +75,7 @@ def write_npz(scan: Scan, path, *, dtype=None, quantum=None) -> Path:
     arrays = dict(
         pixel_size=np.asarray(scan.pixel_size, dtype=float),
         slice_z=np.asarray(scan.slice_z, dtype=float),
-        slice_thickness=np.asarray(scan.slice_thickness, dtype=float),
+        slice_thickness=np.asarray(np.nan if scan.slice_thickness is None else scan.slice_thickness, dtype=float),
         meta_json=np.asarray(_meta_json(scan.meta)),
     )
     if dtype is None:

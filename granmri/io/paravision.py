@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from granmri.io.jcamp import JcampError, read_jcamp, write_jcamp
+from granmri.io._common import guarded, new_scan
 from granmri.io.scan import Scan, ScanError
 from granmri.report import atomic_write_dir
 
@@ -44,13 +45,16 @@ BYTE_ORDERS = {"littleEndian": "<", "bigEndian": ">"}
 
 def resolve_pdata(path) -> Path:
     """The ``pdata/N`` folder holding ``2dseq`` and ``visu_pars`` for a scan folder,
-    a pdata/N folder, or a ``2dseq``/``visu_pars`` file (lowest N if several)."""
+    a pdata/N folder, or a ``2dseq``/``visu_pars`` file (lowest N if several).  A scan
+    folder that holds its own ``visu_pars`` (ParaVision 6 and later) but no ``2dseq``
+    resolves to its ``pdata/N``."""
     p = Path(path)
     if p.is_file() and p.name in ("2dseq", "visu_pars"):
         return p.parent
-    if (p / "2dseq").exists() or (p / "visu_pars").exists():
-        return p
     dirs = _pdata_dirs(p)
+    # a scan folder may hold its own visu_pars (PV 6 and later): the data are in pdata/N
+    if (p / "2dseq").exists() or ((p / "visu_pars").exists() and not dirs):
+        return p
     if dirs:
         return dirs[0]
     if (p / "pdata").is_dir():
@@ -75,8 +79,109 @@ def _per_frame(v, n, key, where):
     return a
 
 
-def read_paravision(path) -> Scan:
+# names of the frame groups in refusals; "repetition" is accepted for FG_CYCLE in frame=
+_GROUP_WHAT = {"FG_ECHO": "echo images", "FG_CYCLE": "repetitions", "FG_MOVIE": "movie frames",
+               "FG_DIFFUSION": "diffusion images", "FG_COMPLEX": "complex parts", "FG_IRMODE": "inversion times",
+               "FG_ISA": "ISA results", "FG_DTI": "diffusion tensor images", "FG_CARDIAC_MOVIE": "cardiac phases"}
+_ALIASES = {"REPETITION": "FG_CYCLE", "REPETITIONS": "FG_CYCLE", "CYCLE": "FG_CYCLE", "ECHOES": "FG_ECHO"}
+
+
+def _frame_groups(vp, nframes, w):
+    """VisuFGOrderDesc as a list of (length, group id, comment), innermost (fastest) first."""
+    groups = vp.get("VisuFGOrderDesc", [])
+    if isinstance(groups, tuple):
+        groups = [groups]
+    if not isinstance(groups, list):
+        raise ScanError(f"{w}: malformed VisuFGOrderDesc {groups!r}; expected (length, <FG_...>, <comment>, start, count)")
+    out = []
+    for g in groups:
+        if not (isinstance(g, tuple) and len(g) >= 2):
+            raise ScanError(f"{w}: malformed VisuFGOrderDesc entry {g!r}; expected (length, <FG_...>, <comment>, start, count)")
+        out.append((int(g[0]), str(g[1]), str(g[2]) if len(g) > 2 else ""))
+    if out and int(np.prod([g[0] for g in out])) != nframes:
+        raise ScanError(f"{w}: VisuFGOrderDesc lengths {[g[0] for g in out]} do not multiply to "
+                        f"VisuCoreFrameCount {nframes}")
+    ids = [g[1] for g in out if g[0] > 1]
+    if len(set(ids)) != len(ids):
+        raise ScanError(f"{w}: VisuFGOrderDesc names a frame group twice ({ids}); cannot tell the frames apart")
+    return out
+
+
+def _group_key(k, ids, frame, w):
+    key = str(k).strip().upper()
+    key = _ALIASES.get(key, key if key.startswith("FG_") else "FG_" + key)
+    if key not in ids:
+        raise ScanError(f"{w}: frame={frame!r} names {k!r}, but this scan's frame groups are {ids} (VisuFGOrderDesc)")
+    return key
+
+
+def _select_frames(groups, nframes, frame, w):
+    """Indices of the frames selected by ``frame`` (see :func:`read_paravision`) and the
+    selection as {group id: index}."""
+    selectable = [g for g in groups if g[0] > 1 and g[1] != "FG_SLICE"]
+    ids = [g[1] for g in groups]
+    if frame is None:
+        sel = {}
+    elif isinstance(frame, (int, np.integer)) and not isinstance(frame, bool):
+        if len(selectable) != 1:
+            raise ScanError(f"{w}: frame={frame} is an index into the one non-slice frame group, but this scan has "
+                            f"{len(selectable)} ({[g[1] for g in selectable]}); pass frame={{'FG_...': i, ...}}")
+        sel = {selectable[0][1]: int(frame)}
+    elif isinstance(frame, dict):
+        sel = {}
+        for k, v in frame.items():
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+                raise ScanError(f"{w}: frame={frame!r}: the index of {k!r} must be an integer, got {v!r}")
+            sel[_group_key(k, ids, frame, w)] = int(v)
+    else:
+        raise ScanError(f"{w}: frame must be None, an int or a dict {{frame group: index}}, got {frame!r}")
+    for n, gid, _ in groups:
+        if gid in sel and not 0 <= sel[gid] < n:
+            raise ScanError(f"{w}: frame={frame!r}: {gid} index {sel[gid]} out of range 0 ... {n - 1}")
+    missing = [g for g in selectable if g[1] not in sel]
+    if missing:
+        n, gid, comment = missing[0]
+        what = comment or _GROUP_WHAT.get(gid, "frames")
+        more = f"; also to select: {[g[1] for g in missing[1:]]}" if len(missing) > 1 else ""
+        raise ScanError(f"{w}: frame group {gid} of length {n} ({what}); a Scan is one slice stack: select one with "
+                        f"read_scan(path, frame={{'{gid}': i}}), i = 0 ... {n - 1}{more}")
+    idx = np.arange(nframes)
+    keep = np.ones(nframes, dtype=bool)
+    stride = 1
+    for n, gid, _ in groups:
+        if gid in sel:
+            keep &= (idx // stride) % n == sel[gid]
+        stride *= n
+    return idx[keep], sel
+
+
+def _distinct(rows, atol):
+    """Representatives of the distinct rows (within ``atol``) of a 2-D array."""
+    reps = []
+    for r in rows:
+        if not any(np.allclose(r, q, atol=atol, rtol=0) for q in reps):
+            reps.append(r)
+    return reps
+
+
+@guarded("ParaVision scan")
+def read_paravision(path, *, frame=None) -> Scan:
     """Decode ``2dseq`` with ``visu_pars``.
+
+    Parameters
+    ----------
+    path : str or Path
+        A scan folder (its lowest ``pdata/N``), a ``pdata/N`` folder, or its ``2dseq``
+        or ``visu_pars`` file.
+    frame : None, int or dict, optional
+        Which frames of the frame groups other than the slices (``VisuFGOrderDesc``:
+        ``FG_ECHO`` echoes, ``FG_CYCLE`` repetitions, ``FG_MOVIE``, ``FG_DIFFUSION``,
+        ...) make the scan.  A dict ``{group: index}`` (0-based) with the group id as in
+        ``visu_pars`` (``"FG_ECHO"``) or without the prefix, any case (``"echo"``,
+        ``"cycle"``; ``"repetition"`` = FG_CYCLE); an int: the index into the one such
+        group of the scan.  Every such group of length > 1 must be selected; the slice
+        group (``FG_SLICE``) may be selected too (one slice).  None (default): the scan
+        must have no such group.
 
     Returns
     -------
@@ -84,16 +189,22 @@ def read_paravision(path) -> Scan:
         ``data``: float32 (slices, rows, cols) = raw * VisuCoreDataSlope +
         VisuCoreDataOffs per frame, slices sorted by height; ``pixel_size``: (row, col)
         mm = VisuCoreExtent / VisuCoreSize; ``slice_z``: slice positions along the
-        slice normal (VisuCorePosition . normal of VisuCoreOrientation), mm;
-        ``slice_thickness``: VisuCoreFrameThickness, mm; ``meta``: the visu_pars
-        parameters (JSON-able) and the folder.
+        slice normal (VisuCorePosition . normal of VisuCoreOrientation), mm; for 3-D
+        frames one per partition, position + (k + 1/2) VisuCoreExtent[2] /
+        VisuCoreSize[2]; ``slice_thickness``: VisuCoreFrameThickness for 2-D frames
+        (None if absent), the partition thickness VisuCoreExtent[2] / VisuCoreSize[2]
+        for 3-D frames (not the slab), mm; ``meta``: the visu_pars parameters
+        (JSON-able), the folder and the selected ``frame``.
 
     Raises
     ------
     FileNotFoundError
         If the folder, ``2dseq`` or ``visu_pars`` is missing.
     ScanError
-        If ``visu_pars`` is malformed or does not describe ``2dseq``.
+        If ``visu_pars`` is malformed or does not describe ``2dseq``, if the frames are
+        not one slice stack (several orientations: a localizer; several echoes or
+        repetitions not selected with ``frame``; two frames at one position), or if
+        ``VisuCoreTransposition`` is set (transposed frames are not supported).
     """
     pd = resolve_pdata(path)
     vp_path, seq_path = pd / "visu_pars", pd / "2dseq"
@@ -108,7 +219,7 @@ def read_paravision(path) -> Scan:
     w = str(vp_path)
     wt = _get(vp, "VisuCoreWordType", w)
     if wt not in WORD_TYPES:
-        raise ScanError(f"{w}: unknown VisuCoreWordType {wt!r}; expected one of {sorted(WORD_TYPES)}")
+        raise ScanError(f"{w}: unknown VisuCoreWordType {wt!r}; supported: {sorted(WORD_TYPES)}")
     bo = _get(vp, "VisuCoreByteOrder", w, "littleEndian", required=False)
     if bo not in BYTE_ORDERS:
         raise ScanError(f"{w}: unknown VisuCoreByteOrder {bo!r}; expected littleEndian or bigEndian")
@@ -121,18 +232,8 @@ def read_paravision(path) -> Scan:
     extent = np.atleast_1d(np.asarray(_get(vp, "VisuCoreExtent", w), dtype=float))
     if extent.size != dim:
         raise ScanError(f"{w}: VisuCoreExtent has {extent.size} values, expected {dim}")
-    # frame groups: only slice groups (or groups of length 1) make a slice stack
-    groups = vp.get("VisuFGOrderDesc", [])
-    if isinstance(groups, tuple):
-        groups = [groups]
-    glen = [int(g[0]) for g in groups] if groups else [nframes]
-    if groups and int(np.prod(glen)) != nframes:
-        raise ScanError(f"{w}: VisuFGOrderDesc lengths {glen} do not multiply to VisuCoreFrameCount {nframes}")
-    for g in groups or []:
-        if int(g[0]) > 1 and str(g[1]) != "FG_SLICE":
-            raise ScanError(
-                f"{w}: frame group {g[1]} of length {g[0]}; only slice stacks (FG_SLICE) can be read as one Scan"
-            )
+    groups = _frame_groups(vp, nframes, w)
+    picked, sel = _select_frames(groups, nframes, frame, w)
     n_pix = int(np.prod(size))
     expected = n_pix * nframes * dtype.itemsize
     actual = seq_path.stat().st_size
@@ -141,10 +242,17 @@ def read_paravision(path) -> Scan:
             f"{seq_path}: {actual} bytes, but visu_pars says {nframes} frames x {' x '.join(map(str, size))} "
             f"x {dtype.itemsize} bytes ({wt}) = {expected} bytes"
         )
-    raw = np.fromfile(seq_path, dtype=dtype).reshape((nframes,) + tuple(size[::-1]))
-    slope = _per_frame(vp.get("VisuCoreDataSlope", 1.0), nframes, "VisuCoreDataSlope", w)
-    offs = _per_frame(vp.get("VisuCoreDataOffs", 0.0), nframes, "VisuCoreDataOffs", w)
-    bcast = (nframes,) + (1,) * dim
+    trans = vp.get("VisuCoreTransposition")
+    if trans is not None:
+        tr = _per_frame(trans, nframes, "VisuCoreTransposition", w)[picked]
+        if np.any(tr != 0):
+            raise ScanError(f"{w}: VisuCoreTransposition {sorted(set(tr.astype(int).tolist()))} (frames stored "
+                            "with swapped axes, as PV 360 localizers write) is not supported; expected 0")
+    raw = np.fromfile(seq_path, dtype=dtype).reshape((nframes,) + tuple(size[::-1]))[picked]
+    slope = _per_frame(vp.get("VisuCoreDataSlope", 1.0), nframes, "VisuCoreDataSlope", w)[picked]
+    offs = _per_frame(vp.get("VisuCoreDataOffs", 0.0), nframes, "VisuCoreDataOffs", w)[picked]
+    nsel = picked.size
+    bcast = (nsel,) + (1,) * dim
     data = (raw.astype(np.float64) * slope.reshape(bcast) + offs.reshape(bcast)).astype(np.float32)
     orient = vp.get("VisuCoreOrientation")
     orient = (np.tile(np.eye(3).ravel(), (nframes, 1)) if orient is None
@@ -157,28 +265,45 @@ def read_paravision(path) -> Scan:
         pos = np.repeat(pos, nframes, axis=0)
     if orient.shape[0] != nframes or pos.shape[0] != nframes:
         raise ScanError(f"{w}: VisuCoreOrientation/VisuCorePosition do not give one entry per frame ({nframes})")
+    orient, pos = orient[picked], pos[picked]
+    protocol = str(vp.get("VisuAcquisitionProtocol", "") or "")
+    kinds = _distinct(orient, 1e-5)
+    if len(kinds) > 1:
+        normals = ", ".join("(" + ", ".join(f"{v:.3g}" for v in 0.0 + np.round(o[6:9], 3)) + ")" for o in kinds[:6])
+        slice_group = next((g[1] for g in groups if g[0] > 1 and g[1] not in sel), None) or "the frames"
+        where = f"frame group {slice_group}" if slice_group != "the frames" else f"the {nsel} frames"
+        proto = f", protocol '{protocol}'" if protocol else ""
+        raise ScanError(f"{w}: {where} holds {len(kinds)} orientations (slice normals {normals}; a localizer{proto}), "
+                        "not one slice stack: expected parallel slices of one orientation")
     normal = orient[:, 6:9]
     z0 = np.einsum("ij,ij->i", pos, normal)
     if dim == 2:
         thick = vp.get("VisuCoreFrameThickness")
-        if thick is None:
-            raise ScanError(f"{w}: missing parameter VisuCoreFrameThickness (slice thickness)")
-        thick = _per_frame(thick, nframes, "VisuCoreFrameThickness", w)
-        if not np.allclose(thick, thick[0]):
-            raise ScanError(f"{w}: VisuCoreFrameThickness differs between frames ({thick.tolist()})")
+        thickness = None
+        if thick is not None:
+            thick = _per_frame(thick, nframes, "VisuCoreFrameThickness", w)[picked]
+            if not np.allclose(thick, thick[0]):
+                raise ScanError(f"{w}: VisuCoreFrameThickness differs between frames ({thick.tolist()})")
+            thickness = float(thick[0])
         stack = data  # (frames, rows, cols)
         slice_z = z0
-        thickness = float(thick[0])
     else:
-        dz = extent[2] / size[2]
+        dz = extent[2] / size[2]  # the partition; VisuCoreFrameThickness is the whole slab
         stack = data.reshape((-1,) + tuple(size[1::-1]))
         slice_z = (z0[:, None] + (np.arange(size[2]) + 0.5) * dz).ravel()
-        thickness = float(np.atleast_1d(vp.get("VisuCoreFrameThickness", dz))[0])
+        thickness = float(dz)
     order = np.argsort(slice_z, kind="stable")
+    zs = slice_z[order]
+    same = np.flatnonzero(np.abs(np.diff(zs)) <= 1e-9 * max(1.0, float(np.abs(zs).max())))
+    if same.size:
+        raise ScanError(f"{w}: {nsel} frames with {np.unique(zs).size} distinct slice positions (z = {zs[same[0]]:g} mm "
+                        "twice); not one slice stack: expected one frame per slice position")
     pixel_size = (float(extent[1] / size[1]), float(extent[0] / size[0]))
     meta = {"format": "paravision", "pdata": str(pd), "word_type": wt, "byte_order": bo,
             "visu_pars": {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in vp.items()}}
-    return Scan(stack[order], pixel_size, slice_z[order], thickness, meta)
+    if sel:
+        meta["frame"] = dict(sel)
+    return new_scan(w, stack[order], pixel_size, zs, thickness, meta)
 
 
 def write_paravision(scan: Scan, path, *, word_type="_32BIT_FLOAT") -> Path:
@@ -189,7 +314,7 @@ def write_paravision(scan: Scan, path, *, word_type="_32BIT_FLOAT") -> Path:
     """
     p = Path(path)
     data = np.asarray(scan.data, dtype=np.float32)
-    pixel_size, slice_z, thickness = scan.pixel_size, scan.slice_z, scan.slice_thickness
+    pixel_size, slice_z, thickness = scan.pixel_size, scan.slice_z, scan.slice_thickness  # thickness may be None
     n, rows, cols = data.shape
     if word_type not in WORD_TYPES:
         raise ValueError(f"write_paravision: word_type must be one of {sorted(WORD_TYPES)}")
@@ -215,7 +340,7 @@ def write_paravision(scan: Scan, path, *, word_type="_32BIT_FLOAT") -> Path:
         "VisuCoreSize": np.array([cols, rows]),
         "VisuCoreDimDesc": ["spatial", "spatial"],
         "VisuCoreExtent": np.array([cols * pixel_size[1], rows * pixel_size[0]]),
-        "VisuCoreFrameThickness": np.array([float(thickness)]),
+        "VisuCoreFrameThickness": None if thickness is None else np.array([float(thickness)]),
         "VisuCoreUnits": ["mm", "mm"],
         "VisuCoreOrientation": np.tile(np.eye(3).ravel(), (n, 1)).astype(int),
         "VisuCorePosition": np.column_stack([np.zeros(n), np.zeros(n), np.asarray(slice_z, dtype=float)]),
@@ -233,7 +358,7 @@ def write_paravision(scan: Scan, path, *, word_type="_32BIT_FLOAT") -> Path:
     def fill(tmp):
         pd = tmp / "pdata" / "1"
         pd.mkdir(parents=True)
-        write_jcamp(pd / "visu_pars", vp, strings=("VisuCreator",))
+        write_jcamp(pd / "visu_pars", {k: v for k, v in vp.items() if v is not None}, strings=("VisuCreator",))
         raw.tofile(pd / "2dseq")
 
     atomic_write_dir(p, fill)

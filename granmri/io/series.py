@@ -154,7 +154,7 @@ def scan_format(path) -> str:
 
 
 
-def read_scan(path) -> Scan:
+def read_scan(path, *, frame=None) -> Scan:
     """Read one scan in any supported format (detected by :func:`scan_format`).
 
     Parameters
@@ -162,6 +162,14 @@ def read_scan(path) -> Scan:
     path : str or Path
         A file (``.nii``, ``.nii.gz``, ``.dcm``, ``.tif``, ``.npz``) or folder
         (ParaVision scan or ``pdata/N`` folder, DICOM series folder).
+    frame : None, int or dict, optional
+        Which frames make the scan where the file holds more than one slice stack.
+        ParaVision: ``{frame group: index}`` for the groups other than the slices
+        (``{"FG_ECHO": 1}``, ``{"FG_CYCLE": 3}``; ``"echo"``, ``"cycle"`` or
+        ``"repetition"`` also name them), or an int when the scan has one such group
+        (see :func:`granmri.io.paravision.read_paravision`).  NIfTI: the volume index
+        of a 4-D file.  Other formats: must be None.  Default None: a file holding
+        several stacks is refused, naming the groups to select from.
 
     Returns
     -------
@@ -173,7 +181,7 @@ def read_scan(path) -> Scan:
         With a message naming the file and what was wrong.
     """
     p = Path(path)
-    return _TABLE[scan_format(p)].read(p)
+    return _TABLE[scan_format(p)].read(p, frame=frame)
 
 
 def write_scan(scan, path, format=None) -> Path:

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from granmri.io._common import guarded, new_scan, no_frame
 from granmri.io.scan import Scan, ScanError
 from granmri.report import atomic_write, write_text
 
@@ -29,18 +30,44 @@ def _geometry_from(d, where):
     try:
         ps = [float(v) for v in d["pixel_size_mm"]]
         sz = [float(v) for v in d["slice_z_mm"]]
-        t = float(d["slice_thickness_mm"])
+        t = d["slice_thickness_mm"]
+        t = None if t is None else float(t)  # null: the thickness is not known
     except (KeyError, TypeError, ValueError) as exc:
         raise ScanError(f"{where}: geometry needs pixel_size_mm [row, col], slice_z_mm [...] and "
-                        f"slice_thickness_mm ({type(exc).__name__}: {exc})") from None
+                        f"slice_thickness_mm (a number or null) ({type(exc).__name__}: {exc})") from None
     return ps, sz, t, d.get("meta", {})
 
 
-def read_tiff(path) -> Scan:
-    """Read a TIFF stack (one page per slice) with its geometry (see the module docstring)."""
+@guarded("TIFF")
+def read_tiff(path, *, frame=None) -> Scan:
+    """Read a TIFF stack (one page per slice) with its geometry (see the module docstring).
+
+    Parameters
+    ----------
+    path : str or Path
+    frame : None
+        A TIFF stack has no frame groups: anything but None is refused.
+
+    Returns
+    -------
+    Scan
+        ``pixel_size`` (row, col) mm, ``slice_z`` mm and ``slice_thickness`` mm (None
+        where the geometry gives null) from the granmri description, the JSON
+        sidecar or the ImageJ metadata.  Resolution tags alone (dots per inch) give
+        no geometry: such a file is refused.
+
+    Raises
+    ------
+    FileNotFoundError, ScanError
+        ScanError naming the file: no geometry, shapes other than a stack of grey
+        slices, NaN values, unreadable files.
+    """
     import tifffile
 
     p = Path(path)
+    no_frame(frame, p, "a TIFF stack")
+    if not p.exists():
+        raise FileNotFoundError(f"{p}: no such TIFF file")
     try:
         with tifffile.TiffFile(p) as tf:
             arr = tf.asarray()
@@ -57,7 +84,8 @@ def read_tiff(path) -> Scan:
     if arr.ndim == 2:
         arr = arr[None]
     if arr.ndim != 3:
-        raise ScanError(f"{p}: TIFF holds shape {arr.shape}; expected a stack of 2-D grey slices")
+        raise ScanError(f"{p}: TIFF holds shape {arr.shape} (colour samples, channels or time points?); "
+                        "expected a stack of 2-D grey slices")
     if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
         raise ScanError(f"{p}: TIFF contains NaN or infinite values; expected finite image values")
     geom = None
@@ -85,7 +113,7 @@ def read_tiff(path) -> Scan:
         raise ScanError(f"{p}: {arr.shape[0]} slices but geometry gives {len(sz)} slice heights")
     meta = dict(meta)
     meta.update(format="tiff", file=str(p))
-    return Scan(arr.astype(np.float32), ps, sz, t, meta)
+    return new_scan(p, arr.astype(np.float32), ps, sz, t, meta)
 
 
 _UNIT_MM = {"mm": 1.0, "millimeter": 1.0, "micron": 1e-3, "um": 1e-3, "\u00b5m": 1e-3, "\\u00B5m": 1e-3,
