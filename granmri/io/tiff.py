@@ -101,8 +101,16 @@ def read_tiff(path, *, frame=None) -> Scan:
         geom = _imagej_geometry(imagej, res, arr.shape[0], p)
     if geom is None:
         if sc is None:
+            if imagej is not None:
+                why = (f"; its ImageJ metadata give no length unit and slice spacing (unit "
+                       f"{str(imagej.get('unit', ''))!r}, spacing {imagej.get('spacing', 'absent')})")
+            elif res is not None:
+                why = "; resolution tags (dots per inch or cm, ResolutionUnit) are not a scan geometry"
+            else:
+                why = ""
             raise ScanError(f"{p}: TIFF has no geometry (no granmri ImageDescription) and no JSON sidecar "
-                            f"{p.with_suffix('.json').name} with pixel_size_mm, slice_z_mm, slice_thickness_mm")
+                            f"{p.with_suffix('.json').name} with pixel_size_mm, slice_z_mm, slice_thickness_mm"
+                            f"{why}")
         try:
             d = json.loads(sc.read_text())
         except json.JSONDecodeError as exc:
