@@ -30,7 +30,9 @@ _KINDS = {_MR_STORAGE: "MR image", _ENH_MR_STORAGE: "Enhanced MR image",
 _PIXEL_KEYS = ("PixelData", "FloatPixelData", "DoubleFloatPixelData")
 # header fields that tell apart several images at one slice position
 _DISTINGUISH = ("EchoNumbers", "EchoTime", "ImageType", "TemporalPositionIdentifier", "AcquisitionNumber",
-                "TriggerTime", "InversionTime", "DiffusionBValue", "SeriesNumber")
+                "TriggerTime", "InversionTime", "DiffusionBValue", "SeriesNumber",
+                # per frame of an enhanced multi-frame file
+                "EffectiveEchoTime", "TemporalPositionIndex", "StackID", "FrameType")
 
 
 def _kind(ds):
@@ -191,9 +193,20 @@ def _frames(f, d):
     for i in range(nf):
         rs = rss[i]
         img = px[i] if rs == (1.0, 0.0) else px[i] * rs[0] + rs[1]
+        ftags = tags
+        if nf > 1:
+            ftags = dict(tags, frame=str(i))
+            fg = perframe[i] if perframe is not None else None
+            for key, attrs in (("MREchoSequence", ("EffectiveEchoTime",)),
+                               ("FrameContentSequence", ("TemporalPositionIndex", "StackID")),
+                               ("MRImageFrameTypeSequence", ("FrameType",))):
+                item = _group(fg, shared, key)
+                for a in attrs:
+                    if item is not None and a in item:
+                        ftags[a] = str(getattr(item, a))
         out.append(dict(image=img, z=float(np.dot(poss[i], _normal(iops[i]))), iop=iops[i],
                         spacing=tuple(float(v) for v in pms[i].PixelSpacing), thickness=_thickness(pms[i]),
-                        tags=dict(tags, frame=str(i)) if nf > 1 else tags, file=f))
+                        tags=ftags, file=f))
     return out
 
 

@@ -204,7 +204,8 @@ def read_paravision(path, *, frame=None) -> Scan:
         If ``visu_pars`` is malformed or does not describe ``2dseq``, if the frames are
         not one slice stack (several orientations: a localizer; several echoes or
         repetitions not selected with ``frame``; two frames at one position), or if
-        ``VisuCoreTransposition`` is set (transposed frames are not supported).
+        ``VisuCoreTransposition`` is set or ``VisuCoreDiskSliceOrder`` is reversed
+        (not supported).
     """
     pd = resolve_pdata(path)
     vp_path, seq_path = pd / "visu_pars", pd / "2dseq"
@@ -248,6 +249,10 @@ def read_paravision(path, *, frame=None) -> Scan:
         if np.any(tr != 0):
             raise ScanError(f"{w}: VisuCoreTransposition {sorted(set(tr.astype(int).tolist()))} (frames stored "
                             "with swapped axes, as PV 360 localizers write) is not supported; expected 0")
+    disk = str(vp.get("VisuCoreDiskSliceOrder", "disk_normal_slice_order") or "disk_normal_slice_order")
+    if disk != "disk_normal_slice_order":
+        raise ScanError(f"{w}: VisuCoreDiskSliceOrder {disk} (frames stored in reverse slice order) is not "
+                        "supported; expected disk_normal_slice_order")
     raw = np.fromfile(seq_path, dtype=dtype).reshape((nframes,) + tuple(size[::-1]))[picked]
     slope = _per_frame(vp.get("VisuCoreDataSlope", 1.0), nframes, "VisuCoreDataSlope", w)[picked]
     offs = _per_frame(vp.get("VisuCoreDataOffs", 0.0), nframes, "VisuCoreDataOffs", w)[picked]

@@ -26,7 +26,17 @@ of formats and file endings is ``_TABLE`` below):
     metadata (resolution tags, ``spacing``, ``unit``); NaN values are refused.
 ``npz``
     NumPy ``.npz`` with arrays ``data``, ``pixel_size``, ``slice_z``,
-    ``slice_thickness`` and ``meta_json``.
+    ``slice_thickness`` (NaN: not known) and ``meta_json``.
+
+What a reader cannot read as one slice stack it refuses with a :class:`ScanError`
+saying what the file is and what was expected (localizers and other stacks of several
+orientations, several series, CIFTI-2, 4-D volumes, Siemens mosaics that do not tile,
+echoes or repetitions at one position); no other exception than ScanError or
+FileNotFoundError leaves a reader.  Nothing is invented: a thickness the file does not
+give is None (:meth:`Scan.require_thickness` raises where a computation needs it).
+Where a file holds several stacks that are told apart by a frame index (ParaVision
+echo or repetition frame groups, the volumes of a 4-D NIfTI), ``read_scan(path,
+frame=...)`` selects one.
 
 ``experiment.toml`` (keys; lengths in mm)::
 
@@ -181,7 +191,13 @@ def read_scan(path, *, frame=None) -> Scan:
         With a message naming the file and what was wrong.
     """
     p = Path(path)
-    return _TABLE[scan_format(p)].read(p, frame=frame)
+    try:
+        fmt = scan_format(p)
+    except (ScanError, FileNotFoundError):
+        raise
+    except OSError as exc:  # unreadable (permissions, a device, ...)
+        raise ScanError(f"{p}: cannot open the scan ({type(exc).__name__}: {exc})") from None
+    return _TABLE[fmt].read(p, frame=frame)
 
 
 def write_scan(scan, path, format=None) -> Path:

@@ -232,7 +232,7 @@ def test_pv_scan_folder_with_its_own_visu_pars(tmp_path):
     _assert_equal(read_scan(scan), *_pv_reference(BANANA / "pdata/1"))
 
 
-def test_pv_transposition_refused_and_missing_thickness_none(tmp_path):
+def test_pv_transposition_and_reverse_disk_order_refused_missing_thickness_none(tmp_path):
     scan = _copy(BANANA, tmp_path / "scan")
     vp = scan / "pdata/1/visu_pars"
     _set_records(vp, VisuCoreTransposition="( 5 )\n0 0 0 0 0")
@@ -240,7 +240,12 @@ def test_pv_transposition_refused_and_missing_thickness_none(tmp_path):
     _set_records(vp, VisuCoreTransposition="( 5 )\n1 1 1 1 1")
     with pytest.raises(ScanError, match=r"visu_pars: VisuCoreTransposition \[1\] .* is not supported; expected 0"):
         read_scan(scan)
-    _set_records(vp, VisuCoreTransposition=None, VisuCoreFrameThickness=None)
+    _set_records(vp, VisuCoreTransposition=None, VisuCoreDiskSliceOrder="disk_reverse_slice_order")
+    with pytest.raises(ScanError, match=r"visu_pars: VisuCoreDiskSliceOrder disk_reverse_slice_order .* not supported"):
+        read_scan(scan)
+    _set_records(vp, VisuCoreDiskSliceOrder="disk_normal_slice_order")
+    _assert_equal(read_scan(scan), *_pv_reference(BANANA / "pdata/1"))
+    _set_records(vp, VisuCoreDiskSliceOrder=None, VisuCoreFrameThickness=None)
     s = read_scan(scan)
     assert s.slice_thickness is None  # not invented
     with pytest.raises(ScanError, match=r"pdata/1: slice thickness unknown .*; the tracer height fit needs it"):
@@ -491,3 +496,22 @@ def test_damaged_real_files_give_only_scan_errors(tmp_path, cut):
     seq.write_bytes(seq.read_bytes()[: int(seq.stat().st_size * cut)])
     with pytest.raises(ScanError, match=r"2dseq: \d+ bytes, but visu_pars says 5 frames"):
         read_scan(seq.parents[2])
+
+
+def test_dicom_enhanced_echoes_at_one_position_named(tmp_path):
+    """An enhanced multi-frame file holding 2 echoes x 2 slices (per-frame MREchoSequence)."""
+    import pydicom
+    from pydicom.dataset import Dataset
+    from pydicom.sequence import Sequence
+
+    p = write_scan(make_scan(integral=True), tmp_path / "mf.dcm")
+    ds = pydicom.dcmread(p)
+    for i, fg in enumerate(ds.PerFrameFunctionalGroupsSequence):
+        fg.PlanePositionSequence[0].ImagePositionPatient = [0, 0, 1.0 + 0.8 * (i // 2)]
+        echo = Dataset()
+        echo.EffectiveEchoTime = 10.0 * (1 + i % 2)
+        fg.MREchoSequence = Sequence([echo])
+    ds.save_as(p)
+    with pytest.raises(ScanError, match=r"mf.dcm: 2 DICOM images share the same position z = 1.0000 mm \(mf.dcm\), "
+                                        r"differing in EffectiveEchoTime, frame: several echoes"):
+        read_scan(p)
