@@ -299,14 +299,15 @@ def read_dicom(path, *, frame=None) -> Scan:
                         "expected parallel slices of one orientation")
     shapes = sorted({fr["image"].shape for fr in frames})
     if len(shapes) > 1:
-        raise ScanError(f"{p}: DICOM slices differ in size {shapes}")
+        raise ScanError(f"{p}: DICOM slices differ in size {shapes}; expected one slice stack of one size")
     spacing = sorted({fr["spacing"] for fr in frames})
     if len(spacing) > 1:
-        raise ScanError(f"{p}: DICOM slices differ in PixelSpacing {spacing}")
+        raise ScanError(f"{p}: DICOM slices differ in PixelSpacing {spacing}; expected one pixel size")
     thick = {fr["thickness"] for fr in frames}
     if len(thick) > 1:
         raise ScanError(f"{p}: DICOM slices differ in SliceThickness "
-                        f"{sorted(thick, key=lambda t: -1 if t is None else t)} (None: absent or empty)")
+                        f"{sorted(thick, key=lambda t: -1 if t is None else t)} (None: absent or empty); "
+                        "expected one slice thickness")
     zs = np.asarray([fr["z"] for fr in frames])
     order = np.argsort(zs, kind="stable")
     dup = np.flatnonzero(np.diff(zs[order]) == 0)

@@ -87,7 +87,8 @@ class Scan:
         if self.slice_thickness is not None:
             return self.slice_thickness
         src = next((str(self.meta[k]) for k in ("source", "file", "pdata") if k in self.meta), "scan")
-        raise ScanError(f"{src}: slice thickness unknown (the file gives none, e.g. no SliceThickness); "
+        raise ScanError(f"{src}: slice thickness unknown (not given by the file: no SliceThickness, "
+                        "VisuCoreFrameThickness or slice_thickness_mm); "
                         f"{needed_for} needs it")
 
     def same_as(self, other, *, rtol=1e-6, atol=0.0, geometry_atol=1e-6) -> bool:
