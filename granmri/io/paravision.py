@@ -278,7 +278,11 @@ def read_paravision(path, *, frame=None) -> Scan:
         slice_group = next((g[1] for g in groups if g[0] > 1 and g[1] not in sel), None) or "the frames"
         where = f"frame group {slice_group}" if slice_group != "the frames" else f"the {nsel} frames"
         proto = f", protocol '{protocol}'" if protocol else ""
-        raise ScanError(f"{w}: {where} holds {len(kinds)} orientations (slice normals {normals}; a localizer{proto}), "
+        if len(_distinct([o[6:9] for o in kinds], 1e-5)) > 1:
+            what = f"slice normals {normals}; a localizer{proto}"
+        else:
+            what = f"one slice normal {normals.split('), ')[0].rstrip(')')}) but different in-plane axes{proto}"
+        raise ScanError(f"{w}: {where} holds {len(kinds)} orientations ({what}), "
                         "not one slice stack: expected parallel slices of one orientation")
     normal = orient[:, 6:9]
     z0 = np.einsum("ij,ij->i", pos, normal)
