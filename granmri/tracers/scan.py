@@ -340,9 +340,15 @@ def locate_scan(
     slice_z = np.asarray(scan.slice_z, dtype=float).reshape(-1)
     if slice_z.size != data.shape[0]:
         raise ValueError(f"locate_scan: {slice_z.size} slice heights for {data.shape[0]} slices")
-    thickness = float(getattr(scan, "slice_thickness", np.nan))
-    if not np.isfinite(thickness) or thickness <= 0:
-        thickness = float(np.median(np.diff(np.sort(slice_z)))) if slice_z.size > 1 else diameter
+    thickness = getattr(scan, "slice_thickness", None)
+    if thickness is None:
+        if hasattr(scan, "require_thickness"):
+            scan.require_thickness("the tracers' partial-volume height fit (locate_scan)")
+        raise ValueError("locate_scan: the scan's slice thickness is unknown; the partial-volume "
+                         "height fit needs it (give the scan a slice_thickness in mm)")
+    thickness = float(thickness)
+    if not (np.isfinite(thickness) and thickness > 0):
+        raise ValueError(f"locate_scan: slice thickness must be a positive number of mm, got {thickness}")
     pmean = 0.5 * (prow + pcol)
     dpx = float(diameter) / pmean
     if merge_radius_px is None:

@@ -79,3 +79,18 @@ def test_height_fit_kernel_matches_numpy_reference():
     # 2 % mass noise; a seed near a slice centre has only tiny caps outside it, so its height
     # is least certain there (the cap volume grows with the square of the offset)
     assert np.sqrt(np.mean((a - z_true) ** 2)) < 0.08
+
+
+def test_unknown_thickness_is_an_error_not_the_spacing():
+    """A scan whose file gave no slice thickness (None) is refused by the height fit with
+    a message naming the thickness and the file; the spacing is not taken instead."""
+    from granmri.io import Scan, ScanError
+
+    data = np.zeros((3, 16, 16), np.float32)
+    scan = Scan(data=data, pixel_size=(0.156, 0.156), slice_z=np.array([0.0, 0.8, 1.6]),
+                slice_thickness=None, meta={"source": "slices.dcm"})
+    with pytest.raises(ScanError, match=r"slices\.dcm: slice thickness unknown.*locate_scan"):
+        locate_scan(scan, 0.75)
+    view = SimpleNamespace(data=data, pixel_size=(0.156, 0.156), slice_z=[0.0, 0.8, 1.6], slice_thickness=None)
+    with pytest.raises(ValueError, match="slice thickness is unknown"):
+        locate_scan(view, 0.75)
