@@ -83,7 +83,8 @@ def main(argv=None):
         t_scipy.append(time.perf_counter() - t)
         # ours, explicit R (what weakest_band does, without its allocations)
         wR = mesh.entry_strength * R[mesh.edge_of]
-        delta, nb = bucket_parameters(wR)
+        bp_ = bucket_parameters(wR)
+        delta, nb = bp_.delta, bp_.nbuckets
         stack = np.empty((nb, K.stack_capacity(n)), dtype=np.uint32)
         sizes = np.empty(nb, dtype=np.int64)
         bk = np.empty(n, dtype=K.slot_dtype(nb))
@@ -95,7 +96,8 @@ def main(argv=None):
         t_ours.append(time.perf_counter() - t)
         rel.append(abs(dist[t1] - d[tt]) / d[tt])
         # ours as the ensemble runs it: R from the counter-based generator inside the kernel
-        delta2, nb2 = bucket_parameters(mesh.entry_strength)
+        bp_ = bucket_parameters(mesh.entry_strength)
+        delta2, nb2 = bp_.delta, bp_.nbuckets
         stack2 = np.empty((2 * nb2, K.stack_capacity(n)), dtype=np.uint32)
         sizes2 = np.empty(2 * nb2, dtype=np.int64)
         bk2 = np.empty(n, dtype=K.slot_dtype(2 * nb2))

@@ -32,6 +32,7 @@ from granmri.tracers.location import (
     PAPER_TRACER_MM,
     locate,
     pixel_pair,
+    Background,
     robust_background,
 )
 from granmri.tracers.predict import DisplacementTable, fill_table, predict_table, table_interpolator, vote_table
@@ -43,6 +44,7 @@ __all__ = [
     "PAPER_TRACER_MM",
     "PAPER_DIAMETER_PX",
     "locate",
+    "Background",
     "robust_background",
     "pixel_pair",
     "locate_scan",

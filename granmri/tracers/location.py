@@ -17,12 +17,15 @@ Every length of this module is in pixels (names ending in ``_px``) except the
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import pandas as pd
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
 __all__ = [
+    "Background",
     "PAPER_PIXEL_MM",
     "PAPER_TRACER_MM",
     "PAPER_DIAMETER_PX",
@@ -71,6 +74,15 @@ def pixel_pair(pixel_size):
     return float(p[0]), float(p[1])
 
 
+@dataclass(frozen=True)
+class Background:
+    """An image's background (:func:`robust_background`): ``level`` and the noise
+    standard deviation ``noise``, image units."""
+
+    level: float
+    noise: float
+
+
 def robust_background(img):
     """Background level (mean of the background pixels) and noise standard deviation.
 
@@ -87,18 +99,18 @@ def robust_background(img):
 
     Returns
     -------
-    (float, float)
-        Background level and noise standard deviation, image units.
+    Background
+        ``level`` and noise standard deviation ``noise``, image units.
     """
     sub = img[::2, ::2].ravel() if img.size > 4096 else img.ravel()  # a quarter of the pixels is plenty
     med = float(np.median(sub))
     mad = float(np.median(np.abs(sub - med))) * 1.4826
     if mad <= 0:
-        return med, 0.0
+        return Background(med, 0.0)
     sel = sub[np.abs(sub - med) < 3.5 * mad]
     if sel.size < 16:
-        return med, mad
-    return float(sel.mean()), float(sel.std())
+        return Background(med, mad)
+    return Background(float(sel.mean()), float(sel.std()))
 
 
 def _is_binary(img):
@@ -334,7 +346,8 @@ def locate(
         binary = _is_binary(img)
     if binary:
         return _locate_binary(img, diameter_px, pixel_size, min_area_px, edge_margin_px)
-    bg, noise = robust_background(img)
+    b = robust_background(img)
+    bg, noise = b.level, b.noise
     sig = img - bg
     attrs = {"background": bg, "noise": noise}
     sig32 = sig.astype(np.float32)

@@ -123,7 +123,7 @@ def _locate_slices(data, order, diameter_px, progress, locate_kw):
         df = locate(img, diameter_px, **locate_kw)
         bg = df.attrs.get("background")
         if bg is None:
-            bg, _ = robust_background(img)
+            bg = robust_background(img).level
         df["_j"] = j
         per.append(df)
         sigs[j] = img - bg

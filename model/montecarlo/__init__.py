@@ -10,6 +10,7 @@ a/d calibration (:mod:`~model.montecarlo.calibrate`).
 from model.montecarlo.band import (
     Band,
     BandUnreachableError,
+    BucketParameters,
     bucket_parameters,
     realization_key,
     realization_keys,
@@ -27,6 +28,7 @@ from model.montecarlo.ensemble import (
     mesh_seed,
     moving_corners,
     output_grid,
+    MeshPolicy,
     parse_mesh_policy,
     run,
     simulate,
@@ -36,8 +38,8 @@ from model.montecarlo.mesh import Mesh, MeshEstimate, available_memory, build_me
 __all__ = [
     "Mesh", "MeshEstimate", "build_mesh", "estimate_mesh", "check_memory", "available_memory",
     "Band", "weakest_band", "realization_key", "realization_keys", "realization_R",
-    "bucket_parameters", "BandUnreachableError",
-    "run", "simulate", "EnsembleResult", "OutputGrid", "output_grid", "parse_mesh_policy",
+    "BucketParameters", "bucket_parameters", "BandUnreachableError",
+    "run", "simulate", "EnsembleResult", "OutputGrid", "output_grid", "MeshPolicy", "parse_mesh_policy",
     "mesh_index", "mesh_seed", "mesh_for", "moving_corners", "MESH_SEED_TAG",
     "CheckpointError", "save_checkpoint", "load_checkpoint",
     "Calibration", "ZoneWidth", "calibrate_a_over_d", "mean_zone_width",

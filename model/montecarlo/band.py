@@ -16,7 +16,7 @@ import numpy as np
 
 from model.montecarlo import _band_kernels as K
 
-__all__ = ["Band", "weakest_band", "realization_key", "realization_keys", "realization_R", "bucket_parameters",
+__all__ = ["BucketParameters", "Band", "weakest_band", "realization_key", "realization_keys", "realization_R", "bucket_parameters",
            "BandUnreachableError"]
 
 
@@ -70,7 +70,16 @@ def realization_R(mesh, seed, i) -> np.ndarray:
     return K.hashed_uniforms(realization_key(seed, i), mesh.n_edges)
 
 
-def bucket_parameters(weights, *, max_buckets=1 << 22):
+@dataclass(frozen=True)
+class BucketParameters:
+    """The kernel's bucket queue (:func:`bucket_parameters`): bucket width ``delta``
+    (in bond-strength units) and the number ``nbuckets`` of circular buckets."""
+
+    delta: float
+    nbuckets: int
+
+
+def bucket_parameters(weights, *, max_buckets=1 << 22) -> BucketParameters:
     """Bucket width (``0.4 *`` the mean bond weight) and the number of circular
     buckets (a power of two above max weight / width + 1) for the kernel."""
     w = np.asarray(weights, dtype=float)
@@ -82,7 +91,7 @@ def bucket_parameters(weights, *, max_buckets=1 << 22):
         delta = wmax / (max_buckets - 2)
         need = wmax / delta + 2.0
     nb = 1 << max(1, int(np.ceil(np.log2(need))))
-    return delta, nb
+    return BucketParameters(delta, nb)
 
 
 def _target_mask(mesh):
@@ -121,7 +130,8 @@ def weakest_band(mesh, R) -> Band:
     dist = np.empty(n)
     pred = np.empty(n, dtype=np.int32)
     w = np.empty(mesh.n_edges)
-    delta, nb = bucket_parameters(mesh.entry_strength * R[mesh.edge_of])
+    bp = bucket_parameters(mesh.entry_strength * R[mesh.edge_of])
+    delta, nb = bp.delta, bp.nbuckets
     bk = np.empty(n, dtype=K.slot_dtype(nb))
     sizes = np.empty(nb, dtype=np.int64)
     src = int(mesh.sources[0])

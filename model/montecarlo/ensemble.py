@@ -34,7 +34,7 @@ if TYPE_CHECKING:
 
     from model.scene import Scene
 
-__all__ = ["run", "simulate", "EnsembleResult", "OutputGrid", "output_grid", "parse_mesh_policy",
+__all__ = ["MeshPolicy", "run", "simulate", "EnsembleResult", "OutputGrid", "output_grid", "parse_mesh_policy",
            "mesh_index", "mesh_seed", "mesh_for", "moving_corners", "MESH_SEED_TAG"]
 
 MESH_SEED_TAG = 7
@@ -67,20 +67,37 @@ class EnsembleResult:
     n: int
 
 
-def parse_mesh_policy(policy):
-    """``("fixed", 1)``, ``("pool", K)`` or ``("fresh", 0)`` from a policy string."""
+@dataclass(frozen=True)
+class MeshPolicy:
+    """How an ensemble's realizations share meshes (:func:`parse_mesh_policy`).
+
+    Attributes
+    ----------
+    kind : {"fixed", "pool", "fresh"}
+        One mesh for all, a pool of ``k`` meshes used in turn, or a new mesh each.
+    k : int
+        Meshes in the pool (1 for fixed, 0 for fresh).
+    """
+
+    kind: str
+    k: int
+
+
+def parse_mesh_policy(policy) -> MeshPolicy:
+    """The :class:`MeshPolicy` of a policy string: ``"fixed"`` (kind "fixed", k 1),
+    ``"pool:K"`` (kind "pool", k K >= 1) or ``"fresh"`` (kind "fresh", k 0)."""
     p = str(policy).strip()
     if p == "fixed":
-        return "fixed", 1
+        return MeshPolicy("fixed", 1)
     if p == "fresh":
-        return "fresh", 0
+        return MeshPolicy("fresh", 0)
     if p.startswith("pool:"):
         try:
             k = int(p[5:])
         except ValueError:
             k = 0
         if k >= 1:
-            return "pool", k
+            return MeshPolicy("pool", k)
     raise ValueError(f"mesh_policy must be \"fixed\", \"pool:K\" (K >= 1) or \"fresh\", got {policy!r}")
 
 
@@ -91,7 +108,8 @@ def _mesh_id(kind, k, i):
 def mesh_index(mesh_policy, i):
     """Index of the mesh that realization ``i`` uses under ``mesh_policy`` (0 for
     ``fixed``, i mod K for ``pool:K``, i for ``fresh``)."""
-    kind, k = parse_mesh_policy(mesh_policy)
+    mp = parse_mesh_policy(mesh_policy)
+    kind, k = mp.kind, mp.k
     return _mesh_id(kind, k, i)
 
 
@@ -103,7 +121,8 @@ def mesh_seed(seed, mesh_id):
 
 def mesh_for(scene, seed, mesh_policy, i, *, scale=1.0):
     """The mesh realization ``i`` of an ensemble uses (built from the seed)."""
-    kind, k = parse_mesh_policy(mesh_policy)
+    mp = parse_mesh_policy(mesh_policy)
+    kind, k = mp.kind, mp.k
     return build_mesh(scene, list(mesh_seed(seed, _mesh_id(kind, k, i))), scale=scale)
 
 
@@ -213,7 +232,8 @@ class _Prepared:
 def _prepare(mesh):
     is_target = np.zeros(mesh.n_nodes, dtype=np.bool_)
     is_target[mesh.targets] = True
-    delta, nb = bucket_parameters(mesh.entry_strength)   # weights = base * R, R ~ U(0,1)
+    bp = bucket_parameters(mesh.entry_strength)   # weights = base * R, R ~ U(0,1)
+    delta, nb = bp.delta, bp.nbuckets
     delta *= 0.5
     nb *= 2
     return _Prepared(mesh, is_target, delta, nb)
@@ -387,7 +407,8 @@ def run(scene, n, *, seed=0, mesh_policy="fixed", grid=0.25, scale=1.0, target_s
     n = int(n)
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
-    kind, k = parse_mesh_policy(mesh_policy)
+    mp = parse_mesh_policy(mesh_policy)
+    kind, k = mp.kind, mp.k
     if target_sem is not None and not (math.isfinite(target_sem) and target_sem > 0):
         raise ValueError(f"target_sem must be a positive number, got {target_sem!r}")
     cells = output_grid(scene, grid)

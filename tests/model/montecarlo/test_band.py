@@ -128,7 +128,8 @@ def _work(mesh, R):
     from model.montecarlo.band import bucket_parameters
 
     n = mesh.n_nodes
-    delta, nb = bucket_parameters(mesh.entry_strength * R[mesh.edge_of])
+    bp_ = bucket_parameters(mesh.entry_strength * R[mesh.edge_of])
+    delta, nb = bp_.delta, bp_.nbuckets
     arrs = dict(dist=np.empty(n), pred=np.empty(n, dtype=np.int32),
                 bn=np.empty(n, dtype=np.int32), bp=np.empty(n, dtype=np.int32),
                 bs=np.empty(n, dtype=np.int32), heads=np.empty(nb, dtype=np.int32))
@@ -183,7 +184,8 @@ def test_int16_and_int32_bucket_slots_agree(name, meshes):
     m = meshes[name]
     assert m.indptr.dtype == np.int32
     R = np.random.default_rng(9).uniform(size=m.n_edges)
-    delta, nb = bucket_parameters(m.entry_strength * R[m.edge_of])
+    bp_ = bucket_parameters(m.entry_strength * R[m.edge_of])
+    delta, nb = bp_.delta, bp_.nbuckets
     assert K.slot_dtype(nb) == np.int16 and K.slot_dtype(32769) == np.int32
     out = []
     for dt in (np.int16, np.int32):
