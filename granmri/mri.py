@@ -9,6 +9,14 @@ farther than ``clip`` robust standard deviations (1.4826 MAD, at least
 ``min_spread``) from the cell's median are dropped before averaging, so a
 mislinked tracer does not drag a cell's mean; ``D_sem`` is the standard deviation of
 the kept values over sqrt(n).
+
+The user's geometry is checked against the data before a field is made
+(:func:`check_motion`: the tracers' motion between successive scans, before linking,
+against the x axis and the step's sign; a clear disagreement is a
+:class:`GeometryError` naming the option), and the field afterwards
+(:func:`field_warnings`: few links, D outside [-0.1, 1.1], profiles that do not rise
+monotonically, fewer than 10 cells across), as warnings in the summary, errors with
+``strict=True``.  :func:`localizer_bottom` finds the cell bottom in a localizer.
 """
 
 from __future__ import annotations
@@ -23,7 +31,8 @@ from granmri.fields import Grid, make_field
 from granmri.profiles import zone_table
 from granmri.tracers import PAPER_TRACER_MM, LinkReport, XYScan, fill_table, link, locate_series
 
-__all__ = ["link_displacements", "displacement_field", "MRIResult", "analyze", "zone_summary"]
+__all__ = ["link_displacements", "displacement_field", "MRIResult", "analyze", "zone_summary", "GeometryError",
+           "MotionCheck", "check_motion", "field_warnings", "BottomEstimate", "localizer_bottom"]
 
 
 def link_displacements(tracks, step):
@@ -245,6 +254,8 @@ def analyze(
     locate_kw=None,
     link_kw=None,
     view_scan=None,
+    check=True,
+    strict=False,
     progress=False,
 ):
     """Locate, link and bin: the displacement field of a scan series.
@@ -271,12 +282,26 @@ def analyze(
     view_scan : int, optional
         The scan whose x/y view is kept in the result for the slice figure (default:
         the middle scan that has a next one, ``min(n // 2, n - 2)``).
+    check : bool
+        Check the geometry against the data (:func:`check_motion` before linking:
+        a clear motion along another direction than the step's is a
+        :class:`GeometryError`; :func:`field_warnings` after binning, listed in
+        ``summary["warnings"]``).
+    strict : bool
+        The warnings are a :class:`GeometryError` too.
     progress : bool
         Show progress bars.
 
     Returns
     -------
     MRIResult
+
+    Raises
+    ------
+    GeometryError
+        If the tracers move along another axis or against the step's sign (the
+        message names the option to change and what the data show), or with
+        ``strict`` if a check of the field fails.
     """
     import time
 
@@ -290,6 +315,11 @@ def analyze(
     t0 = time.perf_counter()
     located = locate_series(series, diameter, progress=progress, keep_views=(view_scan,), **(locate_kw or {}))
     tracers = located.tracers
+    motion = None
+    if check and n > 1:
+        motion = check_motion(tracers, step)
+        if motion.direction is not None and not motion.agrees:
+            raise GeometryError(f"{series.path or 'series'}: " + _motion_error(motion, step, series.x_axis))
     t1 = time.perf_counter()
     if len(series) < 2:
         tracks = tracers.copy()
@@ -325,6 +355,14 @@ def analyze(
     )
     if len(series) < 2:
         summary["warning"] = "a single scan: nothing to link, D(y,z) is empty"
+    if check and n > 1:
+        linkable = int(sum(c for c, f in zip(located.n_per_scan, located.frames) if f + 1 in set(located.frames)))
+        warnings = field_warnings(fld, n_links=len(links), n_linkable=linkable, motion=motion)
+        summary["motion_check"] = motion.to_dict()
+        summary["warnings"] = warnings
+        if strict and warnings:
+            raise GeometryError(f"{series.path or 'series'}: {len(warnings)} check(s) failed (strict): "
+                                + "; ".join(warnings))
     return MRIResult(field=fld, tracks=tracks, links=links, summary=summary, link_report=report,
                      view=located.views.get(view_scan))
 
@@ -335,3 +373,307 @@ def zone_summary(fld):
     zt = zone_table(fld, along="y", min_count=1)
     return [dict(z=r.z, center=r.center, width=r.width, center_err=r.center_err, width_err=r.width_err,
                  ok=bool(r.ok)) for r in zt.itertuples()]
+
+
+class GeometryError(ValueError):
+    """The user's geometry (step, x axis) disagrees with the data, or (``strict``) the
+    field fails a check; the message names the option and what the data show."""
+
+
+@dataclass(frozen=True)
+class MotionCheck:
+    """What :func:`check_motion` found.
+
+    Attributes
+    ----------
+    direction : str or None
+        Where the tracers that move by about one step go between successive scans,
+        in the frame the user gave: ``"+x"``, ``"-x"``, ``"+y"``, ``"-y"``; None if
+        no such motion stands out from the random pairs.
+    expected : str
+        ``"+x"`` for a positive step, ``"-x"`` for a negative one.
+    counts : dict
+        Tracer pairs (a tracer and one in the next scan, same slice) whose
+        displacement lies in the sector of each direction (0.5 to 1.3 steps along
+        it, within max(0.3 mm, 0.1 step) across it).
+    displacement_mm : float or None
+        Median displacement along ``direction`` of the pairs in its sector, mm.
+    scan_pairs : int
+        Successive scan pairs examined.
+    """
+
+    direction: str | None
+    expected: str
+    counts: dict
+    displacement_mm: float | None
+    scan_pairs: int
+
+    @property
+    def agrees(self) -> bool:
+        return self.direction == self.expected
+
+    def to_dict(self):
+        return dict(direction=self.direction, expected=self.expected, counts=dict(self.counts),
+                    displacement_mm=self.displacement_mm, scan_pairs=self.scan_pairs)
+
+
+_DIRS = {"+x": (1.0, 0.0), "-x": (-1.0, 0.0), "+y": (0.0, 1.0), "-y": (0.0, -1.0)}
+
+
+def check_motion(tracers, step, *, max_pairs=4) -> MotionCheck:
+    """The direction in which tracers move by about one step between successive scans.
+
+    For a few pairs of successive scans (consecutive ``frame``), every tracer is paired
+    with every tracer of the next scan in the same slice within 1.5 steps in (x, y);
+    the pairs are counted in four sectors: 0.5 to 1.3 |step| along +x, -x, +y, -y and
+    within max(0.3 mm, 0.1 |step|) across.  Random pairs fill the four sectors alike;
+    the tracers that move with the slider (D near 1, the moving part of a split-bottom
+    or closed cell) fill one.  The linker is not used, so a wrong axis or sign cannot
+    bias the answer.
+
+    Parameters
+    ----------
+    tracers : pandas.DataFrame
+        Located tracers in the cell frame (``x, y`` mm, ``slice``, ``frame``), as
+        :func:`granmri.tracers.locate_series` gives them.
+    step : float
+        The slider step the user gave, mm (signed).
+    max_pairs : int
+        Scan pairs examined (spread over the series).
+
+    Returns
+    -------
+    MotionCheck
+        ``direction`` is the sector with the most pairs when it has at least 30, at
+        least twice the runner-up and 5 sigma (Poisson) above it; else None.
+    """
+    from scipy.spatial import cKDTree
+
+    s = abs(float(step))
+    expected = "+x" if step > 0 else "-x"
+    counts = {k: 0 for k in _DIRS}
+    frames = np.unique(tracers["frame"].to_numpy()) if len(tracers) else np.zeros(0, int)
+    cand = [f for f in frames[:-1] if f + 1 in set(frames.tolist())]
+    if len(cand) > max_pairs:
+        cand = [cand[i] for i in np.unique(np.linspace(0, len(cand) - 1, max_pairs).round().astype(int))]
+    vecs = []
+    by = {f: g for f, g in tracers.groupby("frame")} if len(tracers) else {}
+    for f in cand:
+        a, b = by[f], by[f + 1]
+        for sl, ga in a.groupby("slice"):
+            gb = b[b["slice"] == sl]
+            if gb.empty:
+                continue
+            pb = gb[["x", "y"]].to_numpy(float)
+            pa = ga[["x", "y"]].to_numpy(float)
+            tree = cKDTree(pb)
+            for i, nb in enumerate(tree.query_ball_point(pa, 1.5 * s)):
+                if nb:
+                    vecs.append(pb[nb] - pa[i])
+    v = np.concatenate(vecs) if vecs else np.zeros((0, 2))
+    across = max(0.3, 0.1 * s)
+    along_of = {}
+    for k, d in _DIRS.items():
+        al = v @ np.asarray(d)
+        ac = np.abs(v @ np.asarray((-d[1], d[0])))
+        m = (al >= 0.5 * s) & (al <= 1.3 * s) & (ac <= across)
+        counts[k] = int(m.sum())
+        along_of[k] = al[m]
+    order = sorted(counts, key=counts.get, reverse=True)
+    c1, c2 = counts[order[0]], counts[order[1]]
+    direction = order[0] if (c1 >= 30 and c1 >= 2 * c2 and c1 > c2 + 5 * np.sqrt(c2 + 1)) else None
+    disp = float(np.median(along_of[direction])) if direction else None
+    return MotionCheck(direction=direction, expected=expected, counts=counts, displacement_mm=disp,
+                       scan_pairs=len(cand))
+
+
+def _motion_error(mc: MotionCheck, step, x_axis):
+    """The GeometryError message of a disagreeing motion check."""
+    shown = f"the tracers that move go {mc.direction[0]}{mc.displacement_mm:.2f} mm along " \
+            f"{'x' if mc.direction[1] == 'x' else 'y'} per scan " \
+            f"({mc.counts[mc.direction]} tracer pairs, {mc.counts[mc.expected]} along {mc.expected})"
+    if mc.direction[1] == "x":
+        return (f"the step's sign is wrong: {shown}, but the step is {step:+g} mm; "
+                f"use --step {-step:g} (experiment.toml: step_mm = {-step:g})")
+    other = "rows" if x_axis == "cols" else "cols"
+    return (f"the x axis is wrong: {shown}, across the cell, not along x_axis = '{x_axis}' (the image "
+            f"{x_axis}); use --x-axis {other} (experiment.toml: x_axis = \"{other}\")")
+
+
+def field_warnings(fld, *, n_links, n_linkable, motion=None, min_cells_across=10):
+    """The checks of a measured field that are warnings (errors with ``strict``).
+
+    Parameters
+    ----------
+    fld : xarray.Dataset
+        The field (``D``, ``D_sem``, coords ``y``, ``z``).
+    n_links : int
+        Links behind the field.
+    n_linkable : int
+        Tracers in the scans that have a next scan (the most links there could be).
+    motion : MotionCheck, optional
+        A check that found no motion of the step's size gives a warning.
+    min_cells_across : int
+        Fewest cells across the cell (y) for erf profiles to mean something.
+
+    Returns
+    -------
+    list of str
+        One sentence per failed check: fewer than 30 % of the tracers linked (or
+        fewer than 100 links); D outside [-0.1, 1.1] in more than 5 % of the cells with
+        data; heights whose D(y) profile does not rise monotonically (a fall larger than
+        0.1 + 3 standard errors between neighbouring cells against the profile's trend,
+        or a total rise below 0.5); fewer than ``min_cells_across`` cells across; no
+        motion of the step's size.
+    """
+    out = []
+    if motion is not None and motion.direction is None:
+        out.append(f"no tracer motion of the step's size (0.5 to 1.3 steps) stands out "
+                   f"between successive scans (pairs per direction {motion.counts}): the step, or the scans' "
+                   "tracers, are not what the analysis assumes (scans without tracers?)")
+    frac = n_links / n_linkable if n_linkable else 0.0
+    if n_links < 100 or frac < 0.3:
+        out.append(f"few links: {n_links} links for {n_linkable} tracers that have a next scan ({100 * frac:.0f} %); "
+                   "expected most tracers linked (at least 30 % and 100 links)")
+    D = fld["D"].values
+    fin = np.isfinite(D)
+    if fin.any():
+        bad = (D[fin] < -0.1) | (D[fin] > 1.1)
+        if bad.mean() > 0.05:
+            out.append(f"D outside [-0.1, 1.1] in {100 * bad.mean():.0f} % of the {int(fin.sum())} cells with data "
+                       "(more than 5 %): D = dx / step should lie between 0 and 1")
+    ny = int(fld.sizes["y"])
+    if ny < min_cells_across:
+        out.append(f"only {ny} cells across the cell (fewer than {min_cells_across}): the profiles D(y) cannot "
+                   "resolve a shear zone; use a smaller --dy")
+    else:
+        S = fld["D_sem"].values if "D_sem" in fld else np.zeros_like(D)
+        bad_z = []
+        for j, z in enumerate(fld["z"].values):
+            row, sem = D[j], S[j]
+            k = np.isfinite(row)
+            if k.sum() < 5:
+                continue
+            r, e = row[k], np.nan_to_num(sem[k], nan=0.0)
+            trend = np.mean(r[-3:]) - np.mean(r[:3])
+            sgn = 1.0 if trend >= 0 else -1.0
+            falls = -sgn * np.diff(r) - (0.1 + 3 * np.hypot(e[1:], e[:-1]))
+            if abs(trend) < 0.5 or np.any(falls > 0):
+                bad_z.append(float(z))
+        if bad_z:
+            out.append(f"the profiles D(y) do not rise monotonically at {len(bad_z)} of {int(fld.sizes['z'])} "
+                       f"heights (z = {', '.join(f'{z:g}' for z in bad_z[:8])}{' ...' if len(bad_z) > 8 else ''} mm): "
+                       "a fall against the trend beyond the noise, or a rise below 0.5")
+    return out
+
+
+@dataclass(frozen=True)
+class BottomEstimate:
+    """The cell bottom found in a localizer (:func:`localizer_bottom`).
+
+    Attributes
+    ----------
+    bottom_mm : float
+        Scanner coordinate of the packing's bottom edge along the slice normal, mm.
+    sd_mm : float
+        Its standard deviation, mm.
+    n_tracers : int
+        Tracers located in the localizer frames used.
+    frames : tuple of int
+        The localizer frames whose plane contains the normal.
+    source : str
+        The localizer's folder.
+    """
+
+    bottom_mm: float
+    sd_mm: float
+    n_tracers: int
+    frames: tuple
+    source: str
+
+    def to_dict(self):
+        return dict(bottom_mm=self.bottom_mm, sd_mm=self.sd_mm, n_tracers=self.n_tracers, frames=list(self.frames),
+                    source=self.source)
+
+
+def localizer_bottom(path, normal, *, up="+z", diameter=PAPER_TRACER_MM, k=3, window_mm=5.0) -> BottomEstimate:
+    """The packing's bottom edge in a localizer (a TriPilot scan of several orientations).
+
+    The tracers are located (:func:`granmri.tracers.locate`) in the localizer frames
+    whose plane contains the slice normal ``normal`` (vertical planes for horizontal
+    slices), and their centres' coordinates along the normal are pooled.  Seeds
+    rest on the bottom, so the centres start one radius above it; with a density
+    ``lam`` of centres per mm along the normal (counted in the lowest ``window_mm``),
+    the gap from there to the ``k``-th lowest centre is Gamma(k, lam): the bottom is
+    the k-th lowest centre minus the radius minus k / lam, with standard deviation
+    sqrt(k) / lam (k = 3 tolerates two spurious detections below the packing).
+
+    Parameters
+    ----------
+    path : str or Path
+        The localizer scan folder (ParaVision).
+    normal : sequence of 3 float
+        The slice normal of the image stacks (scanner coordinates).
+    up : {"+z", "-z"}
+        The cell's up along ``normal``; for ``"-z"`` the bottom is the highest edge.
+    diameter : float
+        Tracer diameter, mm.
+    k : int
+        Order statistic used.
+    window_mm : float
+        Height above the lowest centres over which the density is counted, mm.
+
+    Returns
+    -------
+    BottomEstimate
+
+    Raises
+    ------
+    GeometryError
+        If no frame contains the normal or fewer than 10 tracers are found (the
+        message names ``--bottom``).
+    """
+    from granmri.io import read_frame_geometry, resolve_pdata
+    from granmri.io.paravision import WORD_TYPES, BYTE_ORDERS
+    from granmri.io.jcamp import read_jcamp
+    from granmri.tracers import locate
+
+    n = np.asarray(normal, dtype=float)
+    n = n / np.linalg.norm(n)
+    g = read_frame_geometry(path)
+    pd_ = resolve_pdata(path)
+    vp = read_jcamp(pd_ / "visu_pars")
+    if len(g.size) != 2:
+        raise GeometryError(f"{path}: a 3-D localizer; give the cell bottom with --bottom")
+    cols, rows = g.size
+    dt = np.dtype(BYTE_ORDERS.get(vp.get("VisuCoreByteOrder", "littleEndian"), "<")
+                  + WORD_TYPES[vp["VisuCoreWordType"]])
+    raw = np.fromfile(pd_ / "2dseq", dtype=dt).reshape(g.n_frames, rows, cols)
+    slope = np.broadcast_to(np.atleast_1d(np.asarray(vp.get("VisuCoreDataSlope", 1.0), float)), (g.n_frames,))
+    offs = np.broadcast_to(np.atleast_1d(np.asarray(vp.get("VisuCoreDataOffs", 0.0), float)), (g.n_frames,))
+    px = (g.extent[1] / rows, g.extent[0] / cols)  # (row, col)
+    sgn = 1.0 if up == "+z" else -1.0
+    heights, used = [], []
+    for f in range(g.n_frames):
+        o = g.orientation[f]
+        if abs(o[2] @ n) > 0.1:  # the plane does not contain the normal
+            continue
+        img = raw[f].astype(float) * slope[f] + offs[f]
+        found = locate(img, diameter / min(px))
+        if len(found) == 0:
+            continue
+        c, r = found["x_px"].to_numpy(float), found["y_px"].to_numpy(float)
+        P = g.position[f] + np.outer((c + 0.5) * px[1], o[0]) + np.outer((r + 0.5) * px[0], o[1])
+        heights.append(sgn * (P @ n))
+        used.append(f)
+    h = np.sort(np.concatenate(heights)) if heights else np.zeros(0)
+    if not used:
+        raise GeometryError(f"{path}: no localizer frame contains the slice normal {tuple(np.round(n, 3))} (none "
+                            "shows the packing's height); give the cell bottom with --bottom")
+    if h.size < 10:
+        raise GeometryError(f"{path}: only {h.size} tracers in the localizer frames {used}; cannot find the packing's "
+                            "bottom edge: give it with --bottom")
+    lam = max(np.sum(h <= h[0] + window_mm) - 1, 1) / window_mm
+    b = h[k - 1] - 0.5 * diameter - k / lam
+    return BottomEstimate(bottom_mm=float(sgn * b), sd_mm=float(np.sqrt(k) / lam), n_tracers=int(h.size),
+                          frames=tuple(used), source=str(path))

@@ -6,6 +6,8 @@ scan; the parameter files are JCAMP-DX (:mod:`granmri.io.jcamp`).
 
 from __future__ import annotations
 
+import datetime as _dt
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +17,8 @@ from granmri.io._common import guarded, new_scan
 from granmri.io.scan import Scan, ScanError
 from granmri.report import atomic_write_dir
 
-__all__ = ["read_paravision", "write_paravision", "is_paravision_dir", "resolve_pdata", "WORD_TYPES", "BYTE_ORDERS"]
+__all__ = ["read_paravision", "write_paravision", "write_paravision_frames", "ParaVisionHeader", "FrameGeometry",
+           "read_frame_geometry", "is_paravision_dir", "resolve_pdata", "WORD_TYPES", "BYTE_ORDERS"]
 
 
 def _pdata_dirs(p: Path):
@@ -315,44 +318,299 @@ def read_paravision(path, *, frame=None) -> Scan:
     return new_scan(w, stack[order], pixel_size, zs, thickness, meta)
 
 
-def write_paravision(scan: Scan, path, *, word_type="_32BIT_FLOAT") -> Path:
-    """Write ``scan`` as a minimal ParaVision scan folder ``path/pdata/1/{2dseq,visu_pars}``
-    (atomically: built in a temporary folder, then renamed).  Returns the path.
+@dataclass(frozen=True)
+class FrameGeometry:
+    """The frame geometry of a ParaVision reconstruction, from ``visu_pars`` alone
+    (``2dseq`` is not read): what :func:`granmri.io.read_study` tabulates.
 
-    ``word_type="_16BIT_SGN_INT"`` stores int16 with a per-frame VisuCoreDataSlope/Offs.
+    Attributes
+    ----------
+    pdata : Path
+        The ``pdata/N`` folder.
+    size : tuple of int
+        VisuCoreSize: (cols, rows) or (cols, rows, partitions).
+    extent : tuple of float
+        VisuCoreExtent, mm.
+    orientation : numpy.ndarray, shape (frames, 3, 3)
+        VisuCoreOrientation per frame; rows: the image column axis, the image row
+        axis and the slice normal, in scanner coordinates.
+    position : numpy.ndarray, shape (frames, 3)
+        VisuCorePosition per frame: the scanner coordinates of the outer corner of
+        the frame's first pixel, mm.
+    thickness : float or None
+        The slice thickness (2-D frames: VisuCoreFrameThickness; 3-D: the partition
+        VisuCoreExtent[2] / VisuCoreSize[2]), mm; None when not given.
+    groups : tuple
+        VisuFGOrderDesc as (length, group id, comment), innermost first.
+    protocol : str
+        VisuAcquisitionProtocol ("" if absent).
     """
-    p = Path(path)
-    data = np.asarray(scan.data, dtype=np.float32)
-    pixel_size, slice_z, thickness = scan.pixel_size, scan.slice_z, scan.slice_thickness  # thickness may be None
-    n, rows, cols = data.shape
-    if word_type not in WORD_TYPES:
-        raise ValueError(f"write_paravision: word_type must be one of {sorted(WORD_TYPES)}")
+
+    pdata: Path
+    size: tuple
+    extent: tuple
+    orientation: np.ndarray
+    position: np.ndarray
+    thickness: float | None
+    groups: tuple
+    protocol: str
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.orientation.shape[0])
+
+
+@guarded("ParaVision visu_pars")
+def read_frame_geometry(path) -> FrameGeometry:
+    """The :class:`FrameGeometry` of a scan folder, ``pdata/N`` folder or ``visu_pars``
+    file, from ``visu_pars`` only.
+
+    Raises
+    ------
+    FileNotFoundError
+        If there is no ``visu_pars``.
+    ScanError
+        If it is malformed (the message names the file and the parameter).
+    """
+    pd = resolve_pdata(path)
+    vp_path = pd / "visu_pars"
+    if not vp_path.is_file():
+        raise FileNotFoundError(f"{vp_path}: missing (visu_pars describes the reconstruction's frames)")
+    try:
+        vp = read_jcamp(vp_path)
+    except JcampError as exc:
+        raise ScanError(str(exc)) from None
+    w = str(vp_path)
+    size = tuple(int(v) for v in np.atleast_1d(np.asarray(_get(vp, "VisuCoreSize", w), dtype=int)))
+    extent = tuple(float(v) for v in np.atleast_1d(np.asarray(_get(vp, "VisuCoreExtent", w), dtype=float)))
+    if len(extent) != len(size) or len(size) not in (2, 3):
+        raise ScanError(f"{w}: VisuCoreSize {list(size)} and VisuCoreExtent {list(extent)}; expected 2 or 3 values each")
+    nframes = int(vp.get("VisuCoreFrameCount", 1))
+    groups = tuple(_frame_groups(vp, nframes, w))
+    orient = vp.get("VisuCoreOrientation")
+    orient = (np.tile(np.eye(3).ravel(), (nframes, 1)) if orient is None
+              else np.asarray(orient, dtype=float).reshape(-1, 9))
+    pos = vp.get("VisuCorePosition")
+    pos = np.zeros((nframes, 3)) if pos is None else np.asarray(pos, dtype=float).reshape(-1, 3)
+    if orient.shape[0] == 1:
+        orient = np.repeat(orient, nframes, axis=0)
+    if pos.shape[0] == 1:
+        pos = np.repeat(pos, nframes, axis=0)
+    if orient.shape[0] != nframes or pos.shape[0] != nframes:
+        raise ScanError(f"{w}: VisuCoreOrientation/VisuCorePosition do not give one entry per frame ({nframes})")
+    if len(size) == 3:
+        thickness = extent[2] / size[2]
+    else:
+        t = vp.get("VisuCoreFrameThickness")
+        thickness = None if t is None else float(np.atleast_1d(np.asarray(t, dtype=float))[0])
+    return FrameGeometry(pdata=pd, size=size, extent=extent, orientation=orient.reshape(-1, 3, 3), position=pos,
+                         thickness=thickness, groups=groups, protocol=str(vp.get("VisuAcquisitionProtocol", "") or ""))
+
+
+@dataclass(frozen=True)
+class ParaVisionHeader:
+    """What a scanner records about an acquisition besides the frames: written into
+    ``acqp``, ``method``, ``visu_pars`` and the study's ``subject`` file.
+
+    Attributes
+    ----------
+    scan_number : int
+        The scan (experiment) number, the scan folder's name.
+    protocol : str
+        The protocol name (ACQ_protocol_name, VisuAcquisitionProtocol), for example
+        ``"1_Localizer"`` or ``"FLASH_tracers"``; "" (default): VisuAcquisitionProtocol
+        is not written.
+    method : str
+        The method (ACQ_method, Method), for example ``"FLASH"``.
+    acq_time : datetime.datetime
+        Start of the acquisition (ACQ_time, ACQ_abs_time, VisuAcqDate); naive = UTC.
+    scan_time_s : float
+        Duration of the acquisition, s (VisuAcqScanTime in ms).
+    echo_time_ms, repetition_time_ms : float
+        TE and TR, ms.
+    subject_id, study_id : str
+        The subject and study names (VisuSubjectId, VisuStudyId).
+    study_number : int
+        VisuStudyNumber.
+    sw_version : str
+        ACQ_sw_version.
+    """
+
+    scan_number: int = 1
+    protocol: str = ""
+    method: str = "FLASH"
+    acq_time: _dt.datetime = _dt.datetime(2000, 1, 1)
+    scan_time_s: float = 60.0
+    echo_time_ms: float = 3.0
+    repetition_time_ms: float = 100.0
+    subject_id: str = "granmri"
+    study_id: str = "granmri"
+    study_number: int = 1
+    sw_version: str = "PV 5.1"
+
+
+def _pv_time(t: _dt.datetime) -> str:
+    """ParaVision 5 date text, ``<12:20:46 30 Nov 2011>`` (day padded with a space)."""
+    return f"{t:%H:%M:%S} {t.day:2d} {t:%b %Y}"
+
+
+def _abs_time(t: _dt.datetime) -> int:
+    if t.tzinfo is None:
+        t = t.replace(tzinfo=_dt.timezone.utc)
+    return int(t.timestamp())
+
+
+def _quantise(data, word_type):
+    """Raw frames, per-frame VisuCoreDataSlope and VisuCoreDataOffs for ``word_type``."""
+    n = data.shape[0]
     dt = np.dtype("<" + WORD_TYPES[word_type])
     lo = data.reshape(n, -1).min(1).astype(float)  # per frame
     hi = data.reshape(n, -1).max(1).astype(float)
     if dt.kind == "f":
-        raw, slope, offs = data.astype(dt), np.ones(n), np.zeros(n)
+        return data.astype(dt), np.ones(n), np.zeros(n), lo, hi
+    info = np.iinfo(dt)
+    integral = np.all(data == np.rint(data)) and lo.min() >= info.min and hi.max() <= info.max
+    if integral:
+        slope, offs = np.ones(n), np.zeros(n)
     else:
-        info = np.iinfo(dt)
-        integral = np.all(data == np.rint(data)) and lo.min() >= info.min and hi.max() <= info.max
-        if integral:
-            slope, offs = np.ones(n), np.zeros(n)
-        else:
-            slope = np.where(hi > lo, (hi - lo) / (info.max - max(info.min, 0)), 1.0)
-            offs = lo - max(info.min, 0) * slope
-        raw = np.rint((data - offs[:, None, None]) / slope[:, None, None]).clip(info.min, info.max).astype(dt)
+        slope = np.where(hi > lo, (hi - lo) / (info.max - max(info.min, 0)), 1.0)
+        offs = lo - max(info.min, 0) * slope
+    raw = np.rint((data - offs[:, None, None]) / slope[:, None, None]).clip(info.min, info.max).astype(dt)
+    return raw, slope, offs, lo, hi
+
+
+def _orient_names(normal):
+    """The ParaVision slice orientation word of a normal (axial = along the bore, z)."""
+    k = int(np.argmax(np.abs(normal)))
+    return ("sagittal", "coronal", "axial")[k]
+
+
+def write_paravision_frames(path, data, *, pixel_size, orientation=None, position=None, thickness=None,
+                            word_type="_16BIT_SGN_INT", header=ParaVisionHeader()) -> Path:
+    """Write frames as a ParaVision scan folder, as a scanner writes it: ``acqp``,
+    ``method``, ``pdata/1/{2dseq, visu_pars, reco}`` (atomically: built in a temporary
+    folder, then renamed).
+
+    Parameters
+    ----------
+    path : str or Path
+        The scan folder (named by the scan number inside a study).
+    data : array_like, shape (frames, rows, cols)
+        The frames, scanner units.
+    pixel_size : (float, float)
+        (row, col) pixel size, mm (the same for every frame).
+    orientation : array_like, shape (3, 3) or (frames, 3, 3), optional
+        VisuCoreOrientation: rows are the image column axis, the image row axis and
+        the slice normal in scanner coordinates (orthonormal, right-handed); default
+        the identity.
+    position : array_like, shape (frames, 3), optional
+        VisuCorePosition: scanner coordinates of the outer corner of each frame's
+        first pixel, mm; default zeros.
+    thickness : float, optional
+        Slice thickness, mm (VisuCoreFrameThickness); None: not written.
+    word_type : str
+        One of :data:`WORD_TYPES`; integer types store a per-frame
+        VisuCoreDataSlope/VisuCoreDataOffs (RECO_map_slope = 1 / slope, as ParaVision).
+    header : ParaVisionHeader
+        Protocol, method, times and names.
+
+    Returns
+    -------
+    Path
+    """
+    p = Path(path)
+    data = np.asarray(data, dtype=np.float32)
+    if data.ndim == 2:
+        data = data[None]
+    if data.ndim != 3:
+        raise ValueError(f"write_paravision_frames: data must be (frames, rows, cols), got shape {data.shape}")
+    n, rows, cols = data.shape
+    if word_type not in WORD_TYPES:
+        raise ValueError(f"write_paravision_frames: word_type must be one of {sorted(WORD_TYPES)}")
+    o = np.eye(3) if orientation is None else np.asarray(orientation, dtype=float)
+    o = np.broadcast_to(o.reshape(-1, 3, 3), (n, 3, 3)) if o.size in (9, 9 * n) else None
+    if o is None:
+        raise ValueError("write_paravision_frames: orientation must be (3, 3) or (frames, 3, 3)")
+    for m in o:
+        if not (np.allclose(m @ m.T, np.eye(3), atol=1e-6) and np.linalg.det(m) > 0):
+            raise ValueError(f"write_paravision_frames: orientation {m.tolist()} is not a rotation (orthonormal, "
+                             "right-handed rows: column axis, row axis, normal)")
+    pos = np.zeros((n, 3)) if position is None else np.asarray(position, dtype=float).reshape(n, 3)
+    raw, slope, offs, lo, hi = _quantise(data, word_type)
+    ps_row, ps_col = (float(v) for v in pixel_size)
+    extent = np.array([cols * ps_col, rows * ps_row])
+    t = header.acq_time
+    normals = o[:, 2, :]
+    slice_off = np.einsum("ij,ij->i", pos, normals) + 0.0  # along the normal
+    centre = pos + 0.5 * extent[0] * o[:, 0, :] + 0.5 * extent[1] * o[:, 1, :]
+    read_off = np.einsum("ij,ij->i", centre, o[:, 0, :]) + 0.0
+    phase_off = np.einsum("ij,ij->i", centre, o[:, 1, :]) + 0.0
+    orients = [_orient_names(nv) for nv in normals]
+    proto = header.protocol
+    sw = header.sw_version
+    acqp = {
+        "PULPROG": f"{header.method}.ppg",
+        "ACQ_dim": 2,
+        "ACQ_dim_desc": ["Spatial", "Spatial"],
+        "ACQ_size": np.array([2 * cols, rows]),
+        "ACQ_protocol_name": proto,
+        "ACQ_scan_name": proto,
+        "ACQ_method": header.method,
+        "ACQ_fov": extent / 10.0,  # cm
+        "ACQ_slice_thick": float(thickness) if thickness is not None else 0.0,
+        "ACQ_slice_offset": slice_off,
+        "ACQ_read_offset": read_off,
+        "ACQ_phase1_offset": phase_off,
+        "NSLICES": n,
+        "ACQ_echo_time": np.array([float(header.echo_time_ms)]),
+        "ACQ_repetition_time": np.array([float(header.repetition_time_ms)]),
+        "ACQ_scan_time": int(round(header.scan_time_s * 1000)),
+        "ACQ_time": _pv_time(t),
+        "ACQ_abs_time": _abs_time(t),
+        "ACQ_sw_version": sw,
+        "NR": 1,
+        "NI": n,
+        "BYTORDA": "little",
+    }
+    method = {
+        "Method": header.method,
+        "PVM_EchoTime": float(header.echo_time_ms),
+        "PVM_RepetitionTime": float(header.repetition_time_ms),
+        "PVM_NAverages": 1,
+        "PVM_NRepetitions": 1,
+        "PVM_ScanTimeStr": _scan_time_str(header.scan_time_s),
+        "PVM_Fov": extent,
+        "PVM_SpatResol": np.array([ps_col, ps_row]),
+        "PVM_Matrix": np.array([cols, rows]),
+        "PVM_SliceThick": float(thickness) if thickness is not None else 0.0,
+        "PVM_NSPacks": 1 if len(set(orients)) == 1 else n,
+        "PVM_SPackArrNSlices": np.array([n]) if len(set(orients)) == 1 else np.ones(n, dtype=int),
+        "PVM_SPackArrSliceOrient": [orients[0]] if len(set(orients)) == 1 else orients,
+    }
+    reco = {
+        "RECO_size": np.array([cols, rows]),
+        "RECO_fov": extent / 10.0,  # cm
+        "RECO_wordtype": word_type,
+        "RECO_map_mode": "PERCENTILE_MAPPING" if word_type != "_32BIT_FLOAT" else "NO_MAPPING",
+        "RECO_map_offset": offs / np.where(slope != 0, slope, 1.0),
+        "RECO_map_slope": 1.0 / slope,
+        "RECO_byte_order": "littleEndian",
+        "RECO_transposition": np.zeros(n, dtype=int),
+        "RECO_image_type": "MAGNITUDE_IMAGE",
+    }
     vp = {
         "VisuVersion": 1,
         "VisuCreator": "granmri",
+        "VisuCreationDate": _pv_time(t),
         "VisuCoreFrameCount": n,
         "VisuCoreDim": 2,
         "VisuCoreSize": np.array([cols, rows]),
         "VisuCoreDimDesc": ["spatial", "spatial"],
-        "VisuCoreExtent": np.array([cols * pixel_size[1], rows * pixel_size[0]]),
+        "VisuCoreExtent": extent,
         "VisuCoreFrameThickness": None if thickness is None else np.array([float(thickness)]),
         "VisuCoreUnits": ["mm", "mm"],
-        "VisuCoreOrientation": np.tile(np.eye(3).ravel(), (n, 1)).astype(int),
-        "VisuCorePosition": np.column_stack([np.zeros(n), np.zeros(n), np.asarray(slice_z, dtype=float)]),
+        "VisuCoreOrientation": (np.round(o.reshape(n, 9), 12) + 0.0),
+        "VisuCorePosition": pos,
         "VisuCoreDataMin": lo,
         "VisuCoreDataMax": hi,
         "VisuCoreDataOffs": offs,
@@ -363,12 +621,69 @@ def write_paravision(scan: Scan, path, *, word_type="_32BIT_FLOAT") -> Path:
         "VisuFGOrderDescDim": 1,
         "VisuFGOrderDesc": [(n, "FG_SLICE", "", 0, 2)],
         "VisuGroupDepVals": [("VisuCoreOrientation", 0), ("VisuCorePosition", 0)],
+        "VisuSubjectName": header.subject_id,
+        "VisuSubjectId": header.subject_id,
+        "VisuStudyDate": _pv_time(t),
+        "VisuStudyId": header.study_id,
+        "VisuStudyNumber": int(header.study_number),
+        "VisuExperimentNumber": int(header.scan_number),
+        "VisuProcessingNumber": 1,
+        "VisuAcqSoftwareVersion": sw.replace("PV ", ""),
+        "VisuAcqDate": _pv_time(t),
+        "VisuAcqSequenceName": f"{header.method} (pvm)",
+        "VisuAcqRepetitionTime": np.array([float(header.repetition_time_ms)]),
+        "VisuAcqEchoTime": np.array([float(header.echo_time_ms)]),
+        "VisuAcquisitionProtocol": proto or None,
+        "VisuAcqScanTime": int(round(header.scan_time_s * 1000)),
     }
+    strings = ("VisuCreator", "VisuCreationDate", "VisuSubjectName", "VisuSubjectId", "VisuStudyDate", "VisuStudyId",
+               "VisuAcqSoftwareVersion", "VisuAcqDate", "VisuAcqSequenceName", "VisuAcquisitionProtocol",
+               "ACQ_protocol_name", "ACQ_scan_name", "ACQ_method", "ACQ_time", "ACQ_sw_version", "PULPROG",
+               "PVM_ScanTimeStr")
+
     def fill(tmp):
         pd = tmp / "pdata" / "1"
         pd.mkdir(parents=True)
-        write_jcamp(pd / "visu_pars", {k: v for k, v in vp.items() if v is not None}, strings=("VisuCreator",))
+        write_jcamp(tmp / "acqp", acqp, strings=strings)
+        write_jcamp(tmp / "method", method, strings=strings)
+        write_jcamp(pd / "reco", reco, strings=strings)
+        write_jcamp(pd / "visu_pars", {k: v for k, v in vp.items() if v is not None}, strings=strings)
         raw.tofile(pd / "2dseq")
 
     atomic_write_dir(p, fill)
     return p
+
+
+def _scan_time_str(seconds):
+    ms = int(round(seconds * 1000))
+    h, rest = divmod(ms, 3600_000)
+    m, rest = divmod(rest, 60_000)
+    s, ms = divmod(rest, 1000)
+    return f"{h}h{m}m{s}s{ms}ms"
+
+
+def write_paravision(scan: Scan, path, *, word_type="_32BIT_FLOAT", orientation=None, corner=(0.0, 0.0),
+                     header=ParaVisionHeader()) -> Path:
+    """Write ``scan`` as a ParaVision scan folder (``acqp``, ``method``,
+    ``pdata/1/{2dseq, visu_pars, reco}``; see :func:`write_paravision_frames`) that
+    :func:`read_paravision` reads back.  Returns the path.
+
+    Parameters
+    ----------
+    scan : Scan
+    path : str or Path
+    word_type : str
+        ``"_16BIT_SGN_INT"`` stores int16 with a per-frame VisuCoreDataSlope/Offs.
+    orientation : array_like, shape (3, 3), optional
+        Rows: the image column axis, row axis and slice normal in scanner
+        coordinates (default the identity).
+    corner : (float, float)
+        In-plane scanner coordinates (along the column and the row axis) of the outer
+        corner of the first pixel, mm: the field of view's offset.
+    header : ParaVisionHeader
+    """
+    o = np.eye(3) if orientation is None else np.asarray(orientation, dtype=float).reshape(3, 3)
+    z = np.asarray(scan.slice_z, dtype=float)
+    pos = corner[0] * o[0] + corner[1] * o[1] + z[:, None] * o[2]
+    return write_paravision_frames(path, scan.data, pixel_size=scan.pixel_size, orientation=o, position=pos,
+                                   thickness=scan.slice_thickness, word_type=word_type, header=header)

@@ -130,6 +130,10 @@ class ScanSeries:
     meta : dict
         Further experiment metadata (the ``[meta]`` table of experiment.toml and
         for synthetic data the renderer's parameters).
+    frames : tuple of int or None
+        Slider step number of each scan (increasing; a gap is a missed step); None:
+        from the scan names (:func:`granmri.tracers.frame_numbers`).  A study's scans
+        get 0, 1, ...: their scan numbers are not slider steps.
     """
 
     scans: tuple[Scan | Path, ...]
@@ -139,6 +143,7 @@ class ScanSeries:
     slice_z: np.ndarray | None = None
     path: Path | None = None
     meta: dict = field(default_factory=dict)
+    frames: tuple[int, ...] | None = None
 
     def __post_init__(self):
         scans = tuple(s if isinstance(s, Scan) else Path(s) for s in self.scans)
@@ -168,6 +173,12 @@ class ScanSeries:
         object.__setattr__(self, "slice_z", sz)
         object.__setattr__(self, "path", None if self.path is None else Path(self.path))
         object.__setattr__(self, "meta", dict(self.meta or {}))
+        if self.frames is not None:
+            fr = tuple(int(f) for f in self.frames)
+            if len(fr) != len(scans) or any(b <= a for a, b in zip(fr, fr[1:])):
+                raise ScanError(f"ScanSeries.frames must be one increasing slider step number per scan "
+                                f"({len(scans)}), got {list(self.frames)}")
+            object.__setattr__(self, "frames", fr)
 
     def __len__(self):
         return len(self.scans)

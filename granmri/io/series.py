@@ -46,6 +46,8 @@ frame=...)`` selects one.
                                   # the walls y = 0 and y = W; omit to estimate from tracers
     slice_z_mm = [0.4, 1.2, ...]  # height of each slice in the cell frame; default: scan slice_z
     scans = ["scan_000.npz", ...] # optional; default: every scan entry of the folder, sorted
+    frames = [0, 1, 2, ...]       # optional: slider step number of each scan (increasing; a gap
+                                  # is a missed step); default: the trailing numbers of the names
     [meta]                        # anything else (free-form)
 """
 
@@ -274,6 +276,8 @@ class Experiment:
         Height of each slice in the cell frame, mm; None: take the scans' slice_z.
     scans : tuple of str or None
         Scan file/folder names in order; None: every scan entry of the folder.
+    frames : tuple of int or None
+        Slider step number of each scan; None: from the scan names.
     meta : dict
         The ``[meta]`` table (free-form).
     """
@@ -284,6 +288,7 @@ class Experiment:
     slice_z_mm: tuple[float, ...] | None = None
     scans: tuple[str, ...] | None = None
     meta: dict = field(default_factory=dict)
+    frames: tuple[int, ...] | None = None
 
 
 def read_experiment(path) -> Experiment:
@@ -297,7 +302,7 @@ def read_experiment(path) -> Experiment:
     if p.is_dir():
         p = p / "experiment.toml"
     d = read_document(p, "toml", ScanError, "no experiment.toml (slider step, x axis, slice heights)")
-    known = {"step_mm", "x_axis", "walls_px", "slice_z_mm", "scans", "meta"}
+    known = {"step_mm", "x_axis", "walls_px", "slice_z_mm", "scans", "frames", "meta"}
     unknown = set(d) - known
     if unknown:
         raise ScanError(f"{p}: unknown key(s) {sorted(unknown)}; expected {sorted(known)}")
@@ -320,12 +325,21 @@ def read_experiment(path) -> Experiment:
     scans = d.get("scans")
     if scans is not None and not (isinstance(scans, list) and all(isinstance(v, str) for v in scans)):
         raise ScanError(f"{p}: 'scans' must be a list of file/folder names")
+    frames = d.get("frames")
+    if frames is not None:
+        if not (isinstance(frames, list) and all(isinstance(v, int) and not isinstance(v, bool) for v in frames)
+                and all(b > a for a, b in zip(frames, frames[1:]))):
+            raise ScanError(f"{p}: 'frames' must be increasing integers (the slider step number of each scan), "
+                            f"got {frames!r}")
+        if scans is not None and len(frames) != len(scans):
+            raise ScanError(f"{p}: 'frames' has {len(frames)} entries but 'scans' {len(scans)}; expected one per scan")
     meta = d.get("meta", {})
     if not isinstance(meta, dict):
         raise ScanError(f"{p}: 'meta' must be a table")
     return Experiment(step_mm=float(step), x_axis=x_axis, walls_px=walls,
                       slice_z_mm=None if sz is None else tuple(sz),
-                      scans=None if scans is None else tuple(scans), meta=meta)
+                      scans=None if scans is None else tuple(scans), meta=meta,
+                      frames=None if frames is None else tuple(frames))
 
 
 def _toml_value(v):
@@ -349,7 +363,8 @@ def _toml_value(v):
     raise TypeError(f"cannot write {type(v).__name__} to TOML")
 
 
-def write_experiment(path, *, step_mm, x_axis="cols", walls_px=None, slice_z_mm=None, scans=None, meta=None):
+def write_experiment(path, *, step_mm, x_axis="cols", walls_px=None, slice_z_mm=None, scans=None, meta=None,
+                     frames=None):
     """Write ``experiment.toml`` atomically (see the module docstring for the keys).
 
     ``meta`` may hold scalars, strings, lists and one level of nested tables.
@@ -361,6 +376,8 @@ def write_experiment(path, *, step_mm, x_axis="cols", walls_px=None, slice_z_mm=
         lines.append(f"slice_z_mm = {_toml_value([round(float(v), 6) for v in slice_z_mm])}")
     if scans is not None:
         lines.append(f"scans = {_toml_value([str(s) for s in scans])}")
+    if frames is not None:
+        lines.append(f"frames = {_toml_value([int(f) for f in frames])}")
     meta = dict(meta or {})
     flat = {k: v for k, v in meta.items() if not isinstance(v, dict)}
     tables = {k: v for k, v in meta.items() if isinstance(v, dict)}
@@ -412,6 +429,8 @@ def read_series(path) -> ScanSeries:
         entries = _scan_entries(folder)
     if not entries:
         raise ScanError(f"{folder}: experiment.toml found but no scans (.nii/.npz/.tif/.dcm files or scan folders)")
+    if exp.frames is not None and len(exp.frames) != len(entries):
+        raise ScanError(f"{folder / 'experiment.toml'}: 'frames' has {len(exp.frames)} entries for {len(entries)} scans")
     sz = exp.slice_z_mm
     return ScanSeries(
         scans=tuple(entries),
@@ -421,6 +440,7 @@ def read_series(path) -> ScanSeries:
         slice_z=None if sz is None else np.asarray(sz, dtype=float),
         path=folder,
         meta=exp.meta,
+        frames=exp.frames,
     )
 
 
@@ -474,5 +494,6 @@ def write_series(series: ScanSeries, folder, *, format="npz", names=None, dtype=
         slice_z_mm=series.slice_z,
         scans=names,
         meta=series.meta,
+        frames=series.frames,
     )
     return paths

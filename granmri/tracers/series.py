@@ -74,7 +74,8 @@ def xy_view(series, index):
 def frame_numbers(series):
     """Slider step number of each scan.
 
-    ``meta["scan"]`` of in-memory scans or the trailing integers of the scan file
+    ``series.frames`` when given (a study's scans), else ``meta["scan"]`` of
+    in-memory scans or the trailing integers of the scan file
     names, when they are increasing (so a missing scan leaves a gap), else 0..n-1;
     shifted so that the first is 0.
 
@@ -87,6 +88,9 @@ def frame_numbers(series):
     numpy.ndarray of int
     """
     n = len(series.scans)
+    if getattr(series, "frames", None) is not None:
+        f = np.asarray(series.frames, dtype=int)
+        return f - f.min()
     nums = []
     for s in series.scans:
         meta = getattr(s, "meta", None)
