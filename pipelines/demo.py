@@ -6,7 +6,12 @@ dataset ``data_synthetic/reference/mri_open_y066/`` (20 scans of the open_y066 c
 rendered from the model field stored beside it as ``field.nc``): tracers located and
 linked, D(y, z) measured, compared with the model field (measured, model and
 difference side by side; ``summary.md`` and ``summary.png``, one page with the RMS
-difference and the zone centres).
+difference and the zone centres).  The same dataset is then written as the ParaVision
+study a scanner would have written (``out/demo/mri/study/``: a TriPilot localizer, the 20
+scans at scanner coordinates, int16 with per-frame slope, and one scan of another
+geometry; built on the fly by ``data_synthetic.study``) and analysed as a user would,
+``analyze_mri.py STUDY --step 2.5 --bottom B`` (``out/demo/mri/study_analysis/``); both
+RMS differences from the model field are printed.
 
 Then: the narrow-band model on the paper's scenes, with a figure per scene and
 a summary of the critical thickness and distance (closed form beside numerical).
@@ -61,6 +66,37 @@ def mri_demo(out: Path, dataset: Path = MRI_REFERENCE):
     print(f"demo.py: MRI {dataset.name}: {summary['n_scans']} scans, {summary['n_links']} links, "
           f"RMS vs model {cmp['rms']:.4f}, zone centre max |diff| {cmp['zone_center_max_abs_diff']:.3f} mm "
           f"({time.perf_counter() - t0:.1f} s); wrote {out / 'mri'}/")
+    study_demo(out, dataset, model_field, cmp)
+    return cmp
+
+
+def study_demo(out: Path, dataset: Path, model_field, series_cmp):
+    """Write ``dataset`` as a ParaVision study and analyse it with ``analyze_mri.py STUDY
+    --step 2.5 --bottom B`` and nothing else; print its RMS from the model field beside
+    the series' one (``series_cmp``).  Returns the study's comparison numbers."""
+    import json
+    import time
+
+    sys.path.insert(0, str(ROOT / "pipelines"))
+    import analyze_mri
+
+    from data_synthetic.study import write_reference_study
+    from granmri.compare import compare_fields
+    from granmri.fields import load_field
+
+    t0 = time.perf_counter()
+    study = write_reference_study(dataset, out / "mri" / "study")
+    res_dir = out / "mri" / "study_analysis"
+    rc = analyze_mri.main([str(study.path), "--step", "2.5", "--bottom", f"{study.bottom_mm:g}", "-o", str(res_dir)])
+    if rc:
+        raise RuntimeError(f"analyze_mri.py on the demo study {study.path} failed ({rc})")
+    summary = json.loads((res_dir / "summary.json").read_text())
+    cmp = compare_fields(load_field(res_dir / "field.nc"), model_field)
+    skipped = ", ".join(f"{d['scan']} ({d['reason']})" for d in summary["study"]["skipped"])
+    print(f"demo.py: MRI as a ParaVision study ({len(summary['study']['scans'])} scans used; skipped {skipped}): "
+          f"RMS vs model {cmp['rms']:.4f} over {cmp['n_cells']} cells (npz series: {series_cmp['rms']:.4f} over "
+          f"{series_cmp['n_cells']}; difference {cmp['rms'] - series_cmp['rms']:+.4f}) "
+          f"({time.perf_counter() - t0:.1f} s); wrote {res_dir}/")
     return cmp
 
 

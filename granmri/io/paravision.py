@@ -626,8 +626,6 @@ def write_paravision_frames(path, data, *, pixel_size, orientation=None, positio
         "VisuStudyDate": _pv_time(t),
         "VisuStudyId": header.study_id,
         "VisuStudyNumber": int(header.study_number),
-        "VisuExperimentNumber": int(header.scan_number),
-        "VisuProcessingNumber": 1,
         "VisuAcqSoftwareVersion": sw.replace("PV ", ""),
         "VisuAcqDate": _pv_time(t),
         "VisuAcqSequenceName": f"{header.method} (pvm)",
