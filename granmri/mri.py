@@ -444,8 +444,9 @@ def check_motion(tracers, step, *, max_pairs=4) -> MotionCheck:
     Returns
     -------
     MotionCheck
-        ``direction`` is the sector with the most pairs when it has at least 30, at
-        least twice the runner-up and 5 sigma (Poisson) above it; else None.
+        ``direction`` is the sector with the most pairs when its excess over the
+        background (the median of the other three) is at least 30 pairs, 5 sigma
+        (Poisson) and three times the runner-up's excess; else None.
     """
     from scipy.spatial import cKDTree
 
@@ -480,8 +481,9 @@ def check_motion(tracers, step, *, max_pairs=4) -> MotionCheck:
         counts[k] = int(m.sum())
         along_of[k] = al[m]
     order = sorted(counts, key=counts.get, reverse=True)
-    c1, c2 = counts[order[0]], counts[order[1]]
-    direction = order[0] if (c1 >= 30 and c1 >= 2 * c2 and c1 > c2 + 5 * np.sqrt(c2 + 1)) else None
+    bg = float(np.median([counts[k] for k in order[1:]]))  # random pairs: the same in every sector
+    e1, e2 = counts[order[0]] - bg, counts[order[1]] - bg
+    direction = order[0] if (e1 >= 30 and e1 > 5 * np.sqrt(bg + 1) and e1 > 3 * max(e2, 0.0)) else None
     disp = float(np.median(along_of[direction])) if direction else None
     return MotionCheck(direction=direction, expected=expected, counts=counts, displacement_mm=disp,
                        scan_pairs=len(cand))

@@ -245,3 +245,116 @@ def test_shear_along_image_rows(field):
     fd = field_rms_difference(res.field, field)
     rms, n = fd.rms, fd.n_cells
     assert n > 100 and rms <= 0.03, rms
+
+
+# --- geometry checks against the data (issue 11 item 3) -------------------------------------------
+
+def _tracer_table(rng, step=2.5, n=600, moving=True, swap=False):
+    """Two scans of tracers in 3 slices; those at y > 20 mm move by ``step`` along x."""
+    import pandas as pd
+
+    rows = []
+    for sl in range(3):
+        x, y = rng.uniform(0, 25, n), rng.uniform(0, 40, n)
+        x2 = x + (step * (y > 20) if moving else 0.0) + 0.02 * rng.standard_normal(n)
+        y2 = y + 0.02 * rng.standard_normal(n)
+        for f, (a, b) in enumerate(((x, y), (x2, y2))):
+            if swap:
+                a, b = b, a
+            rows.append(pd.DataFrame(dict(x=a, y=b, slice=sl, frame=f)))
+    return pd.concat(rows, ignore_index=True)
+
+
+@pytest.mark.parametrize("step, swap, seen", [(2.5, False, "+x"), (-2.5, False, "+x"), (2.5, True, "+y")])
+def test_check_motion_finds_the_direction(step, swap, seen):
+    """The motion seen in tracer pairs, whatever the step the user gave: a wrong sign or a
+    swapped axis is seen as a disagreement; the moving tracers' displacement is measured."""
+    from granmri.mri import check_motion
+
+    for seed in range(3):
+        t = _tracer_table(np.random.default_rng(seed), swap=swap)
+        mc = check_motion(t, step)
+        assert mc.direction == seen and mc.expected == ("+x" if step > 0 else "-x")
+        assert mc.agrees == (seen == mc.expected)
+        assert abs(mc.displacement_mm - 2.5) < 0.02
+        assert mc.counts[seen] > 800  # ~900 moving tracers; random pairs ~50 per sector
+
+
+def test_check_motion_none_without_motion():
+    from granmri.mri import check_motion
+
+    for seed in range(3):
+        mc = check_motion(_tracer_table(np.random.default_rng(seed), moving=False), 2.5)
+        assert mc.direction is None and not mc.agrees
+
+
+def test_analyze_refuses_wrong_sign_and_axis(rendered, result):
+    """A wrong step sign or x axis is a GeometryError naming the option and what the data
+    show, not a confident field (the issue: mean D 0.085 with the sign wrong, D = 0 with
+    the axis wrong)."""
+    import dataclasses
+
+    from granmri.mri import GeometryError
+
+    series, _ = rendered
+    assert result.summary["motion_check"]["direction"] == "+x" and result.summary["warnings"] == []
+    with pytest.raises(GeometryError, match=r"step's sign is wrong: the tracers that move go \+2\.\d+ mm along x.*"
+                                            r"use --step 2\.5 \(experiment.toml: step_mm = 2\.5\)"):
+        analyze(series, step=-series.step)
+    rows = dataclasses.replace(series, x_axis="rows")
+    with pytest.raises(GeometryError, match=r"x axis is wrong: .* along y .*not along x_axis = 'rows'.*"
+                                            r"use --x-axis cols"):
+        analyze(rows)
+
+
+def test_field_warnings_each_check():
+    """Each check of the field fires on its defect and stays quiet on a clean erf field."""
+    from granmri.mri import field_warnings
+
+    y = np.arange(0.5, 40, 1.0)
+    z = np.arange(0.4, 4.5, 0.8)
+    Y, Z = np.meshgrid(y, z)
+    good = 0.5 * (1 + erf((Y - 20) / 2.0))
+    sem = np.full_like(good, 0.01)
+
+    def fld(D, yy=y):
+        return make_field(yy, z, D, sem[:, : len(yy)], np.full(D.shape, 20), source="test")
+
+    assert field_warnings(fld(good), n_links=5000, n_linkable=6000) == []
+    w = field_warnings(fld(good), n_links=1000, n_linkable=6000)
+    assert len(w) == 1 and w[0].startswith("few links: 1000 links for 6000 tracers")
+    high = good.copy()
+    high[:, -4:] = 1.3  # 10 % of the cells
+    w = field_warnings(fld(high), n_links=5000, n_linkable=6000)
+    assert any("D outside [-0.1, 1.1] in 10 %" in s for s in w)
+    bumpy = good.copy()
+    bumpy[2, 30] = 0.5  # a fall of 0.5 in a rising profile at z = 2.0
+    w = field_warnings(fld(bumpy), n_links=5000, n_linkable=6000)
+    assert len(w) == 1 and "do not rise monotonically at 1 of 6 heights (z = 2 mm)" in w[0]
+    flat = np.zeros_like(good)  # no rise at all
+    assert any("6 of 6 heights" in s for s in field_warnings(fld(flat), n_links=5000, n_linkable=6000))
+    coarse = fld(good[:, ::5], y[::5])  # 8 cells across
+    assert any("only 8 cells across" in s for s in field_warnings(coarse, n_links=5000, n_linkable=6000))
+
+
+def test_phantom_without_tracers_is_flagged():
+    """The real banana phantom (tests/data/bruker_banana, no tracers) as a series of three
+    identical scans: 1439 "tracers" per scan and 2878 links, but no motion of the step's size
+    and no rising profile: warnings, and
+    errors with strict=True (the issue: 2,878 'tracers' and a confident field)."""
+    from pathlib import Path
+
+    from granmri.io import read_scan
+    from granmri.mri import GeometryError
+
+    banana = read_scan(Path(__file__).resolve().parents[1] / "data" / "bruker_banana" / "good")
+    cell_z = banana.slice_z - banana.slice_z.min() + 1.0
+    series = ScanSeries(scans=(banana,) * 3, step=2.5, slice_z=cell_z, frames=(0, 1, 2))
+    res = analyze(series)
+    w = res.summary["warnings"]
+    assert res.summary["n_links"] > 2000  # a confident-looking field without the checks
+    assert res.summary["motion_check"]["direction"] is None
+    assert any(s.startswith("no tracer motion of the step's size") for s in w), w
+    assert any("do not rise monotonically" in s for s in w), w
+    with pytest.raises(GeometryError, match="check\\(s\\) failed \\(strict\\): no tracer motion"):
+        analyze(series, strict=True)
