@@ -605,7 +605,8 @@ def localizer_bottom(path, normal, *, up="+z", diameter=PAPER_TRACER_MM, k=3, wi
     whose plane contains the slice normal ``normal`` (vertical planes for horizontal
     slices), and their centres' coordinates along the normal are pooled.  Seeds
     rest on the bottom, so the centres start one radius above it; with a density
-    ``lam`` of centres per mm along the normal (counted in the lowest ``window_mm``),
+    ``lam`` of centres per mm along the normal (counted in the lowest ``window_mm``, at
+    most half the tracers' extent),
     the gap from there to the ``k``-th lowest centre is Gamma(k, lam): the bottom is
     the k-th lowest centre minus the radius minus k / lam, with standard deviation
     sqrt(k) / lam (k = 3 tolerates two spurious detections below the packing).
@@ -675,7 +676,8 @@ def localizer_bottom(path, normal, *, up="+z", diameter=PAPER_TRACER_MM, k=3, wi
     if h.size < 10:
         raise GeometryError(f"{path}: only {h.size} tracers in the localizer frames {used}; cannot find the packing's "
                             "bottom edge: give it with --bottom")
-    lam = max(np.sum(h <= h[0] + window_mm) - 1, 1) / window_mm
+    window = min(float(window_mm), 0.5 * float(h[-1] - h[0]))  # inside the packing's tracers
+    lam = max(np.sum(h <= h[0] + window) - 1, 1) / window
     b = h[k - 1] - 0.5 * diameter - k / lam
     return BottomEstimate(bottom_mm=float(sgn * b), sd_mm=float(np.sqrt(k) / lam), n_tracers=int(h.size),
                           frames=tuple(used), source=str(path))

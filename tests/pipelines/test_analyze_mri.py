@@ -128,14 +128,150 @@ def test_pipeline_blank_dataset(dataset, tmp_path, capsys):
 REFERENCE = ROOT / "data_synthetic" / "reference" / "mri_open_y066"
 
 
+@pytest.fixture(scope="module")
+def reference_run(tmp_path_factory):
+    """The committed reference series analysed once (output folder), shared by two tests."""
+    out = tmp_path_factory.mktemp("ref") / "ref"
+    rc = run_cli(analyze_mri.main, [str(REFERENCE), "-o", str(out), "--compare", str(REFERENCE / "field.nc"),
+                                    "--no-progress"], prog="analyze_mri.py")
+    assert rc == 0
+    return out
+
+
 @pytest.mark.skipif(not (REFERENCE / "experiment.toml").is_file(), reason="reference dataset not present")
-def test_reference_dataset_matches_its_model_field(tmp_path, capsys):
+def test_reference_dataset_matches_its_model_field(reference_run):
     """The issue's bar: D(y,z) of the committed reference dataset within RMS 0.03 of the
     model field it was rendered from, the zone centre within 0.3 mm at every height."""
-    rc, so, se = _run([str(REFERENCE), "-o", str(tmp_path / "ref"), "--compare", str(REFERENCE / "field.nc"),
-                       "--no-progress"], capsys)
-    assert rc == 0, se
-    cmp = json.loads((tmp_path / "ref" / "summary.json").read_text())["comparison"]
+    cmp = json.loads((reference_run / "summary.json").read_text())["comparison"]
     assert cmp["rms"] <= 0.03 and cmp["n_cells"] > 500
     assert cmp["zone_center_max_abs_diff"] <= 0.3
     assert len(cmp["zone_center_diff"]) >= 0.9 * len(read_experiment(REFERENCE).slice_z_mm)
+
+
+# --- ParaVision studies (issue 11 items 1-3, 6) ---------------------------------------------------
+
+@pytest.fixture(scope="module")
+def study(dataset, tmp_path_factory):
+    """The 5-scan dataset written as a ParaVision study: localizer = scan 1, the scans 2, 3,
+    5, 6, 7, and scan 4 of another geometry (11 -> here 4 slices, 2 x 2 binned pixels)."""
+    from data_synthetic.study import write_reference_study
+
+    return write_reference_study(dataset, tmp_path_factory.mktemp("pv") / "study", other_after=2)
+
+
+def _summary(out):
+    return json.loads((out / "summary.json").read_text())
+
+
+def test_study_end_to_end_and_written_experiment(study, dataset, tmp_path, capsys):
+    """STUDY --step --bottom: the image scans of one geometry in acquisition order, the
+    localizer and the scan of another geometry skipped and named, heights in the cell
+    frame; --write-experiment gives an experiment.toml whose series run gives the same
+    field (catches wrong scans, frames or heights in it)."""
+    out, exp = tmp_path / "o", tmp_path / "exp" / "experiment.toml"
+    rc, so, se = _run([str(study.path), "--step", "2.5", "--bottom", f"{study.bottom_mm}", "-o", str(out),
+                       "--compare", str(dataset / "field.nc"), "--write-experiment", str(exp), "--no-progress"],
+                      capsys)
+    assert rc == 0, se
+    s = _summary(out)
+    assert s["study"]["scans"] == [2, 3, 5, 6, 7] and s["frames"] == [0, 1, 2, 3, 4]
+    reasons = {d["scan"]: d["reason"] for d in s["study"]["skipped"]}
+    assert reasons[1] == "localizer" and reasons[4].startswith("another geometry than scan 2 (matrix, pixel size")
+    assert "skipped scans 1 (localizer), 4 (another geometry" in so
+    fld = load_field(out / "field.nc")
+    assert np.allclose(fld["z"].values, read_experiment(dataset).slice_z_mm, atol=1e-9)  # 10.0 ... 12.4 mm
+    assert s["comparison"]["rms"] <= 0.03 and s["warnings"] == []
+    e = read_experiment(exp)
+    assert e.step_mm == 2.5 and e.frames == (0, 1, 2, 3, 4) and [Path(n).name for n in e.scans] == ["2", "3", "5", "6",
+                                                                                                  "7"]
+    rc, so, se = _run([str(exp.parent), "-o", str(tmp_path / "o2"), "--no-progress"], capsys)
+    assert rc == 0, se
+    f2 = load_field(tmp_path / "o2" / "field.nc")
+    assert np.allclose(f2["D"].values, fld["D"].values, equal_nan=True, atol=1e-12)
+
+
+def test_study_list(study, capsys):
+    rc, so, se = _run(["--list", str(study.path)], capsys)
+    assert rc == 0, se
+    lines = so.splitlines()
+    assert len(lines) == 1 + 7
+    assert lines[1].split()[:3] == ["1", "localizer", "-"] and "1_Tripilot" in lines[1]
+    assert lines[2].split()[:4] == ["2", "image", "stack", "0"] and "FLASH_tracers_20sl" in lines[2]
+    assert lines[4].split()[:4] == ["4", "image", "stack", "1"] and "FLASH_overview_11sl" in lines[4]
+
+
+@pytest.mark.parametrize("case, expect", [
+    ("no_step", "needs --step MM"),
+    ("wrong_sign", "the step's sign is wrong: the tracers that move go +2."),
+    ("wrong_axis", "use --x-axis cols"),
+    ("no_localizer", "--bottom MM"),
+    ("bad_scans", "--scans lists scan(s) [99]"),
+    ("series_with_step", "--step: option(s) of a ParaVision study"),
+])
+def test_study_bad_input_one_line(study, dataset, tmp_path, capsys, case, expect):
+    path, b = study.path, ["--bottom", f"{study.bottom_mm}"]
+    args = {"no_step": b, "wrong_sign": ["--step", "-2.5", *b], "wrong_axis": ["--step", "2.5", "--x-axis", "rows", *b],
+            "no_localizer": ["--step", "2.5"], "bad_scans": ["--step", "2.5", "--scans", "2-3,99", *b],
+            "series_with_step": ["--step", "2.5"]}[case]
+    if case == "no_localizer":
+        path = tmp_path / "st"
+        shutil.copytree(study.path, path)
+        shutil.rmtree(path / "1")
+    if case == "series_with_step":
+        path = dataset
+    rc, so, se = _run([str(path), *args, "-o", str(tmp_path / "o"), "--no-progress"], capsys)
+    assert rc == 2
+    lines = [ln for ln in se.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("analyze_mri.py: error:"), se
+    assert expect in lines[0], lines[0]
+
+
+def test_warnings_on_stderr_errors_with_strict(dataset, tmp_path, capsys):
+    """--dy 50 (one cell across): a warning on stderr and in summary.json, exit 0; with
+    --strict an error naming the check."""
+    rc, so, se = _run([str(dataset), "-o", str(tmp_path / "o"), "--dy", "50", "--no-progress"], capsys)
+    assert rc == 0, se
+    assert "analyze_mri.py: warning: only 1 cells across the cell" in se
+    assert any(w.startswith("only 1 cells across") for w in _summary(tmp_path / "o")["warnings"])
+    rc, so, se = _run([str(dataset), "-o", str(tmp_path / "o2"), "--dy", "50", "--strict", "--no-progress"], capsys)
+    assert rc == 2 and "check(s) failed (strict): only 1 cells across" in se
+
+
+def test_bottom_from_the_localizer(tmp_path, capsys):
+    """Without --bottom the cell bottom comes from the study's TriPilot localizer, with its
+    uncertainty, in summary.json; it agrees with the true one within 4 standard deviations
+    (over 8 seeds the error was -0.16 +- 0.60 sd)."""
+    from data_synthetic.mri import make_dataset
+    from data_synthetic.study import write_reference_study
+
+    y = np.linspace(0, 40, 81)
+    z = np.linspace(0, 34, 35)
+    Y, Z = np.meshgrid(y, z)
+    f = make_field(y, z, 0.5 * (1 + erf((Y - 20) / 1.5)), source="toy")
+    make_dataset(f, load_scene("open_y066"), tmp_path / "ds", n_scans=2, z_range=(0.4, 2.0), fov_x=25.0, seed=5)
+    st = write_reference_study(tmp_path / "ds", tmp_path / "study", other_after=0)
+    rc, so, se = _run([str(st.path), "--step", "2.5", "-o", str(tmp_path / "o"), "--no-progress"], capsys)
+    assert rc == 0, se
+    b = _summary(tmp_path / "o")["study"]["bottom"]
+    assert b["source"] == "localizer scan 1 (1_Tripilot)" and b["frames"] == [0, 1]  # the two vertical planes
+    assert 0.05 < b["sd_mm"] < 0.6 and abs(b["bottom_mm"] - st.bottom_mm) <= 4 * b["sd_mm"]
+    assert "cell bottom from localizer scan 1:" in se
+
+
+@pytest.mark.skipif(not (REFERENCE / "experiment.toml").is_file(), reason="reference dataset not present")
+def test_reference_as_study_matches_the_series(reference_run, tmp_path, capsys):
+    """Issue 11 item 6: the reference dataset written as a ParaVision study (int16 with
+    per-frame slope, scanner offsets, a localizer and a scan of another geometry) and
+    analysed with --step 2.5 --bottom B only: D(y,z) RMS from the model field within
+    0.002 of the npz series' (measured: 0.0082 vs 0.0075)."""
+    from data_synthetic.study import write_reference_study
+    from granmri.compare import compare_fields
+
+    st = write_reference_study(REFERENCE, tmp_path / "study")
+    model = load_field(REFERENCE / "field.nc")
+    rc, so, se = _run([str(st.path), "--step", "2.5", "--bottom", f"{st.bottom_mm}", "-o", str(tmp_path / "s"),
+                       "--no-progress"], capsys)
+    assert rc == 0, se
+    a = compare_fields(load_field(tmp_path / "s" / "field.nc"), model)
+    b = compare_fields(load_field(reference_run / "field.nc"), model)
+    assert a["n_cells"] > 700 and abs(a["rms"] - b["rms"]) <= 0.002, (a["rms"], b["rms"])
