@@ -310,6 +310,11 @@ def analyze(
         raise ValueError(f"slider step must be a non-zero displacement in mm, got {step!r}")
     grid = Grid.of(grid)
     n = len(series)
+    sz = np.asarray(series.slice_z, dtype=float)
+    if check and sz.size and sz.min() < 0:
+        raise GeometryError(f"{series.path or 'series'}: slice heights {sz.min():g} ... {sz.max():g} mm lie below "
+                            "the cell bottom (z = 0): they are scanner coordinates, not heights in the cell frame; "
+                            "give the heights (experiment.toml: slice_z_mm) or analyse the study with --bottom")
     if view_scan is None:
         view_scan = min(n // 2, max(0, n - 2))
     t0 = time.perf_counter()

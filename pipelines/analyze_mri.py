@@ -177,6 +177,11 @@ def run(dataset, out, *, dy=1.0, dz=None, min_count=5, search_range=0.7, diamete
     summary["seconds"]["analysis_wall"] = round(time.perf_counter() - t0, 3)
     if ref is not None:
         summary["comparison"] = dict(reference=str(compare), **compare_fields(res.field, ref))
+        if not summary["comparison"]["n_cells"]:
+            z, zr = res.field["z"].values, ref["z"].values
+            raise InputError(f"{compare}: the field (z {z.min():g} ... {z.max():g} mm) and the reference (z "
+                             f"{zr.min():g} ... {zr.max():g} mm) share no cell with data; are the slice heights "
+                             "in the cell frame (slice_z_mm, --bottom)?")
     write_json(Path(out) / "summary.json", summary)
     if write_experiment:
         write_used_experiment(write_experiment, series, res)

@@ -275,3 +275,16 @@ def test_reference_as_study_matches_the_series(reference_run, tmp_path, capsys):
     a = compare_fields(load_field(tmp_path / "s" / "field.nc"), model)
     b = compare_fields(load_field(reference_run / "field.nc"), model)
     assert a["n_cells"] > 700 and abs(a["rms"] - b["rms"]) <= 0.002, (a["rms"], b["rms"])
+
+
+def test_scanner_heights_in_a_series_refused(dataset, tmp_path, capsys):
+    """An experiment.toml that lists a study's scans without slice_z_mm: the heights are the
+    scanner's (-10.0 ... -7.6 mm here), an error naming slice_z_mm and --bottom (the issue:
+    "RMS null over 0 cells" with exit 0)."""
+    from data_synthetic.study import write_reference_study
+    from granmri.io import write_experiment
+
+    st = write_reference_study(dataset, tmp_path / "st", bottom_mm=-20.0, other_after=0)
+    write_experiment(tmp_path, step_mm=2.5, scans=[str(st.path / n) for n in ("2", "3", "4")])
+    rc, so, se = _run([str(tmp_path), "-o", str(tmp_path / "o"), "--no-progress"], capsys)
+    assert rc == 2 and "below the cell bottom (z = 0): they are scanner coordinates" in se and "slice_z_mm" in se
