@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from granmri.io._common import guarded, new_scan, no_frame
+from granmri.io._common import guarded, new_scan
 from granmri.io.scan import Scan, ScanError
 from granmri.report import atomic_write, atomic_write_dir
 
@@ -33,6 +33,67 @@ _DISTINGUISH = ("EchoNumbers", "EchoTime", "ImageType", "TemporalPositionIdentif
                 "TriggerTime", "InversionTime", "DiffusionBValue", "SeriesNumber",
                 # per frame of an enhanced multi-frame file
                 "EffectiveEchoTime", "TemporalPositionIndex", "StackID", "FrameType")
+
+
+# what frame= may name: aliases -> header fields (the first that varies is used), in the
+# order an int frame= picks the field that tells apart images at one position
+_SELECT = {"ECHO": ("EchoNumbers", "EffectiveEchoTime", "EchoTime"),
+           "PHASE": ("TemporalPositionIdentifier", "TemporalPositionIndex", "TriggerTime"),
+           "TEMPORAL": ("TemporalPositionIdentifier", "TemporalPositionIndex", "TriggerTime"),
+           "REPETITION": ("AcquisitionNumber", "TemporalPositionIdentifier", "TemporalPositionIndex"),
+           "INVERSION": ("InversionTime",), "DIFFUSION": ("DiffusionBValue",)}
+_SELECT_ORDER = ("EchoNumbers", "EffectiveEchoTime", "EchoTime", "TemporalPositionIdentifier", "TemporalPositionIndex",
+                 "TriggerTime", "AcquisitionNumber", "InversionTime", "DiffusionBValue")
+
+
+def _value_key(v):
+    try:
+        return (0, float(v), "")
+    except (TypeError, ValueError):
+        return (1, 0.0, str(v))
+
+
+def _unique_positions(frames):
+    zs = [fr["z"] for fr in frames]
+    return len(set(zs)) == len(zs)
+
+
+def _select_frames(frames, frame, where):
+    """The frames selected by ``frame`` (see :func:`read_dicom`) and the selection {field: value}."""
+    if isinstance(frame, bool) or not isinstance(frame, (int, np.integer, dict)):
+        raise ScanError(f"{where}: frame must be None, an int or a dict {{field: index}}, got {frame!r}")
+    varying = [k for k in _SELECT_ORDER if len({fr["tags"].get(k) for fr in frames}) > 1
+               and all(k in fr["tags"] for fr in frames)]
+    if not varying and _unique_positions(frames):
+        raise ScanError(f"{where}: frame={frame!r} given, but this DICOM scan has no frame groups to select from: "
+                        f"one image per slice position ({len(frames)} images, no echoes, phases or repetitions)")
+    if isinstance(frame, dict):
+        if len(frame) != 1:
+            raise ScanError(f"{where}: frame={frame!r}: name one header field (for example {{'echo': 1}})")
+        (name, index), = frame.items()
+        key = str(name).strip()
+        cands = _SELECT.get(key.upper(), next(((k,) for k in _SELECT_ORDER if k.lower() == key.lower()), ()))
+        field = next((k for k in cands if k in varying), None)
+        if field is None:
+            raise ScanError(f"{where}: frame={frame!r}: {name!r} does not tell these DICOM images apart (fields that "
+                            f"vary: {varying or 'none'}; names: echo, phase, repetition, inversion, diffusion or a "
+                            "field name)")
+    else:
+        index = frame
+        sep = [k for k in varying if all(_unique_positions([fr for fr in frames if fr["tags"][k] == v])
+                                         for v in {fr["tags"][k] for fr in frames})]
+        if not sep:
+            raise ScanError(f"{where}: frame={frame}: no header field tells apart the images at one position "
+                            f"(fields that vary: {varying or 'none'})")
+        field = sep[0]
+    if isinstance(index, bool) or not isinstance(index, (int, np.integer)):
+        raise ScanError(f"{where}: frame={frame!r}: the index must be an integer, got {index!r}")
+    values = sorted({fr["tags"][field] for fr in frames}, key=_value_key)
+    if not 0 <= int(index) < len(values):
+        raise ScanError(f"{where}: frame={frame!r}: {field} index {index} out of range 0 ... {len(values) - 1} "
+                        f"(values {values})")
+    v = values[int(index)]
+    return [fr for fr in frames if fr["tags"][field] == v], {field: v}
 
 
 def _kind(ds):
@@ -237,8 +298,15 @@ def read_dicom(path, *, frame=None) -> Scan:
     path : str or Path
         A DICOM file (single-slice, enhanced multi-frame, parametric map or Siemens
         mosaic) or a folder of the single-slice files of one series.
-    frame : None
-        DICOM has no frame groups to select from: anything but None is refused.
+    frame : None, int or dict, optional
+        Which images make the scan when several share a slice position (echoes,
+        cardiac phases, repetitions): ``{field: i}`` selects the i-th (0-based) of the
+        sorted distinct values of a header field, named as in the header
+        (``"EchoNumbers"``, ``"EffectiveEchoTime"``, ``"TemporalPositionIdentifier"``,
+        ...) or by an alias (``"echo"``, ``"phase"``, ``"repetition"``,
+        ``"inversion"``, ``"diffusion"``: the first such field that varies); an int:
+        the index into the field that tells apart the images at one position.  None
+        (default): images at one position are refused, naming the fields to select by.
 
     Returns
     -------
@@ -258,7 +326,6 @@ def read_dicom(path, *, frame=None) -> Scan:
     import pydicom
 
     p = Path(path)
-    no_frame(frame, p, "a DICOM scan")
     if not p.exists():
         raise FileNotFoundError(f"{p}: no such DICOM file or folder")
     files = [p] if p.is_file() else sorted(
@@ -286,6 +353,9 @@ def read_dicom(path, *, frame=None) -> Scan:
         raise ScanError(f"{p}: {len(dsets)} DICOM images of which {len(mosaics)} Siemens mosaics (each one volume: "
                         "a time or diffusion series); expected one mosaic file or one slice stack")
     frames = [fr for f, d in dsets for fr in _frames(f, d)]
+    selected = None
+    if frame is not None:
+        frames, selected = _select_frames(frames, frame, p)
     d0 = dsets[0][1]
     desc = str(getattr(d0, "SeriesDescription", "") or "")
     which, reps = _orientation_groups([fr["iop"] for fr in frames])
@@ -319,9 +389,13 @@ def read_dicom(path, *, frame=None) -> Scan:
         why = (f", differing in {', '.join(differ)}: several echoes, phases or repetitions of one slice stack"
                if differ else "")
         names = sorted({fr["file"].name for fr in same})
+        sel = [k for k in _SELECT_ORDER if k in differ]
+        how = (f"; select one with read_scan(path, frame={{'{sel[0]}': i}}), i = 0 ... "
+               f"{len({fr['tags'].get(sel[0]) for fr in frames}) - 1}" if sel and selected is None else "")
         raise ScanError(f"{p}: {len(same)} DICOM images share the same position z = {z:.4f} mm "
                         f"({', '.join(names[:4])}{', ...' if len(names) > 4 else ''}){why}; not one 3-D scan: "
-                        "expected one image per slice position (put each echo, phase or repetition in its own folder)")
+                        "expected one image per slice position (put each echo, phase or repetition in its own "
+                        f"folder){how}")
     dtype = np.float32 if all(fr["image"].dtype == np.float32 for fr in frames) else np.float64
     data = np.stack([frames[i]["image"] for i in order]).astype(dtype, copy=False)
     meta = {"format": "dicom", "source": str(p), "SeriesInstanceUID": uids[0],
@@ -329,6 +403,8 @@ def read_dicom(path, *, frame=None) -> Scan:
             "SOPClassUID": str(getattr(d0, "SOPClassUID", "")), "kind": _kind(d0)}
     if mosaics:
         meta["mosaic_images"] = len(frames)
+    if selected is not None:
+        meta["frame"] = selected
     return new_scan(p, data, spacing[0], zs[order], next(iter(thick)), meta)
 
 

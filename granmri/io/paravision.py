@@ -158,6 +158,25 @@ def _select_frames(groups, nframes, frame, w):
     return idx[keep], sel
 
 
+def _exchanged(t, dim):
+    """The dimensions (0-based, VisuCoreSize order) that VisuCoreTransposition ``t``
+    exchanges: t < dim exchanges t - 1 and t, t = dim exchanges 0 and dim - 1."""
+    return (0, dim - 1) if t >= dim else (t - 1, t)
+
+
+def _untranspose(frame, size, t):
+    """One frame of 2dseq (flat) as a C array of shape ``size[::-1]``: a frame with
+    VisuCoreTransposition ``t`` is stored with two dimensions exchanged, so it is read in
+    its stored shape and swapped back."""
+    dim = len(size)
+    if t == 0:
+        return frame.reshape(tuple(size[::-1]))
+    a, b = _exchanged(t, dim)
+    stored = list(size)
+    stored[a], stored[b] = stored[b], stored[a]
+    return np.swapaxes(frame.reshape(tuple(stored[::-1])), dim - 1 - a, dim - 1 - b)
+
+
 def _distinct(rows, atol):
     """Representatives of the distinct rows (within ``atol``) of a 2-D array."""
     reps = []
@@ -206,9 +225,17 @@ def read_paravision(path, *, frame=None) -> Scan:
     ScanError
         If ``visu_pars`` is malformed or does not describe ``2dseq``, if the frames are
         not one slice stack (several orientations: a localizer; several echoes or
-        repetitions not selected with ``frame``; two frames at one position), or if
-        ``VisuCoreTransposition`` is set or ``VisuCoreDiskSliceOrder`` is reversed
-        (not supported).
+        repetitions not selected with ``frame``; two frames at one position), if
+        ``VisuCoreDiskSliceOrder`` is reversed (not supported) or if
+        ``VisuCoreTransposition`` exchanges two dimensions of equal length (whether
+        the stored layout is exchanged then cannot be told).
+
+    Notes
+    -----
+    A frame with ``VisuCoreTransposition`` t != 0 is stored with two dimensions
+    exchanged (t < VisuCoreDim: dimensions t - 1 and t; t = VisuCoreDim: the first and
+    the last); it is read in its stored shape and swapped back, so ``data`` follows
+    VisuCoreSize and VisuCoreOrientation as for t = 0.
     """
     pd = resolve_pdata(path)
     vp_path, seq_path = pd / "visu_pars", pd / "2dseq"
@@ -247,16 +274,27 @@ def read_paravision(path, *, frame=None) -> Scan:
             f"x {dtype.itemsize} bytes ({wt}) = {expected} bytes"
         )
     trans = vp.get("VisuCoreTransposition")
+    tr = np.zeros(nframes, dtype=int)
     if trans is not None:
-        tr = _per_frame(trans, nframes, "VisuCoreTransposition", w)[picked]
-        if np.any(tr != 0):
-            raise ScanError(f"{w}: VisuCoreTransposition {sorted(set(tr.astype(int).tolist()))} (frames stored "
-                            "with swapped axes, as PV 360 localizers write) is not supported; expected 0")
+        tr = _per_frame(trans, nframes, "VisuCoreTransposition", w).astype(int)
+        bad = sorted({int(t) for t in tr[picked] if not 0 <= t <= dim})
+        if bad:
+            raise ScanError(f"{w}: VisuCoreTransposition {bad}; expected 0 ... {dim} (VisuCoreDim {dim})")
+        for t in sorted({int(t) for t in tr[picked] if t}):
+            a, b = _exchanged(t, dim)
+            if size[a] == size[b]:
+                raise ScanError(f"{w}: VisuCoreTransposition {t} on frames whose exchanged dimensions have equal "
+                                f"length ({size[a]} x {size[b]}): whether the stored layout is exchanged cannot be "
+                                "told (ParaVision 360 localizers store square frames unexchanged); not supported, "
+                                "expected 0 or frames of unequal exchanged dimensions")
     disk = str(vp.get("VisuCoreDiskSliceOrder", "disk_normal_slice_order") or "disk_normal_slice_order")
     if disk != "disk_normal_slice_order":
         raise ScanError(f"{w}: VisuCoreDiskSliceOrder {disk} (frames stored in reverse slice order) is not "
                         "supported; expected disk_normal_slice_order")
-    raw = np.fromfile(seq_path, dtype=dtype).reshape((nframes,) + tuple(size[::-1]))[picked]
+    flat = np.fromfile(seq_path, dtype=dtype).reshape(nframes, n_pix)[picked]
+    raw = np.empty((picked.size,) + tuple(size[::-1]), dtype=dtype)
+    for j, f in enumerate(picked):
+        raw[j] = _untranspose(flat[j], size, int(tr[f]))
     slope = _per_frame(vp.get("VisuCoreDataSlope", 1.0), nframes, "VisuCoreDataSlope", w)[picked]
     offs = _per_frame(vp.get("VisuCoreDataOffs", 0.0), nframes, "VisuCoreDataOffs", w)[picked]
     nsel = picked.size

@@ -35,8 +35,8 @@ echoes or repetitions at one position); no other exception than ScanError or
 FileNotFoundError leaves a reader.  Nothing is invented: a thickness the file does not
 give is None (:meth:`Scan.require_thickness` raises where a computation needs it).
 Where a file holds several stacks that are told apart by a frame index (ParaVision
-echo or repetition frame groups, the volumes of a 4-D NIfTI), ``read_scan(path,
-frame=...)`` selects one.
+echo or repetition frame groups, the volumes of a 4-D NIfTI, DICOM echoes or phases at
+one position), ``read_scan(path, frame=...)`` selects one.
 
 ``experiment.toml`` (keys; lengths in mm)::
 
@@ -180,7 +180,10 @@ def read_scan(path, *, frame=None) -> Scan:
         (``{"FG_ECHO": 1}``, ``{"FG_CYCLE": 3}``; ``"echo"``, ``"cycle"`` or
         ``"repetition"`` also name them), or an int when the scan has one such group
         (see :func:`granmri.io.paravision.read_paravision`).  NIfTI: the volume index
-        of a 4-D file.  Other formats: must be None.  Default None: a file holding
+        of a 4-D file.  DICOM: ``{field: i}`` (``"echo"``, ``"phase"``,
+        ``"repetition"`` or a header field such as ``"EchoNumbers"``) or an int, for
+        images that share a slice position (see :func:`granmri.io.dicom.read_dicom`).
+        Other formats: must be None.  Default None: a file holding
         several stacks is refused, naming the groups to select from.
 
     Returns

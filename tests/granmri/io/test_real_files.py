@@ -232,14 +232,13 @@ def test_pv_scan_folder_with_its_own_visu_pars(tmp_path):
     _assert_equal(read_scan(scan), *_pv_reference(BANANA / "pdata/1"))
 
 
-def test_pv_transposition_and_reverse_disk_order_refused_missing_thickness_none(tmp_path):
+def test_pv_zero_transposition_and_reverse_disk_order_refused_missing_thickness_none(tmp_path):
     scan = _copy(BANANA, tmp_path / "scan")
     vp = scan / "pdata/1/visu_pars"
     _set_records(vp, VisuCoreTransposition="( 5 )\n0 0 0 0 0")
     _assert_equal(read_scan(scan), *_pv_reference(BANANA / "pdata/1"))
-    _set_records(vp, VisuCoreTransposition="( 5 )\n1 1 1 1 1")
-    with pytest.raises(ScanError, match=r"visu_pars: VisuCoreTransposition \[1\] .* is not supported; expected 0"):
-        read_scan(scan)
+    _set_records(vp, VisuCoreTransposition="( 5 )\n1 1 1 1 1")  # the real 2dseq is not stored transposed
+    assert not read_scan(scan).same_as(read_scan(BANANA))  # so the frames read differently (see test_pv_transposition_applied)
     _set_records(vp, VisuCoreTransposition=None, VisuCoreDiskSliceOrder="disk_reverse_slice_order")
     with pytest.raises(ScanError, match=r"visu_pars: VisuCoreDiskSliceOrder disk_reverse_slice_order .* not supported"):
         read_scan(scan)
@@ -515,3 +514,93 @@ def test_dicom_enhanced_echoes_at_one_position_named(tmp_path):
     with pytest.raises(ScanError, match=r"mf.dcm: 2 DICOM images share the same position z = 1.0000 mm \(mf.dcm\), "
                                         r"differing in EffectiveEchoTime, frame: several echoes"):
         read_scan(p)
+
+
+def test_pv_transposition_applied(tmp_path):
+    """VisuCoreTransposition (as PV 360 writes it): the banana's real frames (80 x 64) stored
+    with their two dimensions exchanged, some frames only, read back equal to the real scan;
+    a transposition of equal-length dimensions is refused (cannot be told from the layout)."""
+    scan = _copy(BANANA, tmp_path / "scan")
+    ref = read_scan(BANANA)
+    seq = scan / "pdata/1/2dseq"
+    raw = np.fromfile(seq, dtype="<i2").reshape(5, 64, 80)
+    trans = [1, 0, 1, 2, 0]  # 2 = VisuCoreDim: the first and last dimension, the same pair in 2-D
+    np.concatenate([(f.T if t else f).ravel() for f, t in zip(raw, trans)]).astype("<i2").tofile(seq)
+    vp = scan / "pdata/1/visu_pars"
+    _set_records(vp, VisuCoreTransposition="( 5 )\n" + " ".join(map(str, trans)))
+    s = read_scan(scan)
+    assert s.same_as(ref, rtol=0, atol=0) and s.pixel_size == ref.pixel_size
+    _set_records(vp, VisuCoreTransposition="( 5 )\n0 0 0 0 0")
+    assert not read_scan(scan).same_as(ref)  # the exchanged frames do not read right without it
+    _set_records(vp, VisuCoreTransposition="( 5 )\n3 0 0 0 0")
+    with pytest.raises(ScanError, match=r"VisuCoreTransposition \[3\]; expected 0 \.\.\. 2"):
+        read_scan(scan)
+    square = _copy(BANANA, tmp_path / "sq")
+    raw = np.fromfile(square / "pdata/1/2dseq", dtype="<i2").reshape(5, 64, 80)[:, :, :64]
+    raw.astype("<i2").tofile(square / "pdata/1/2dseq")
+    _set_records(square / "pdata/1/visu_pars", VisuCoreSize="( 2 )\n64 64", VisuCoreExtent="( 2 )\n35.2 44",
+                 VisuCoreTransposition="( 5 )\n1 1 1 1 1")
+    with pytest.raises(ScanError, match=r"VisuCoreTransposition 1 on frames whose exchanged dimensions have equal "
+                                        r"length \(64 x 64\)"):
+        read_scan(square)
+
+
+def _echo_folder(tmp_path, tes=(10.0, 20.0)):
+    """MR_small (pydicom, real) as a folder of echoes of one slice, echo k scaled by k + 1."""
+    import pydicom
+
+    d = tmp_path / "echoes"
+    d.mkdir()
+    for i, te in enumerate(tes):
+        ds = pydicom.dcmread(DATA / "pydicom/MR_small.dcm")
+        ds.EchoTime = te
+        ds.EchoNumbers = i + 1
+        ds.PixelData = (ds.pixel_array * (i + 1)).astype(ds.pixel_array.dtype).tobytes()
+        ds.SOPInstanceUID = f"{ds.SOPInstanceUID}.{i + 1}"
+        ds.save_as(d / f"e{i}.dcm")
+    return d
+
+
+def test_dicom_echo_selected_with_frame(tmp_path):
+    """Echoes at one position are refused naming how to select one; frame={'echo': i},
+    {'EchoNumbers': i}, {'EchoTime': i} or frame=i reads echo i equal to pydicom's pixels."""
+    import pydicom
+
+    d = _echo_folder(tmp_path)
+    with pytest.raises(ScanError, match=r"several echoes.*select one with read_scan\(path, frame=\{'EchoNumbers': i\}\), "
+                                        r"i = 0 \.\.\. 1"):
+        read_scan(d)
+    ref = read_scan(DATA / "pydicom/MR_small.dcm")
+    for frame, k in [({"echo": 0}, 0), ({"echo": 1}, 1), ({"EchoNumbers": 1}, 1), ({"EchoTime": 0}, 0), (1, 1)]:
+        s = read_scan(d, frame=frame)
+        want = pydicom.dcmread(d / f"e{k}.dcm").pixel_array
+        assert np.array_equal(s.data[0], want) and np.allclose(s.slice_z, ref.slice_z)
+        assert s.pixel_size == ref.pixel_size and s.slice_thickness == ref.slice_thickness
+    assert read_scan(d, frame={"echo": 1}).meta["frame"] == {"EchoNumbers": "2"}
+    with pytest.raises(ScanError, match=r"EchoNumbers index 2 out of range 0 \.\.\. 1"):
+        read_scan(d, frame={"echo": 2})
+    with pytest.raises(ScanError, match=r"'phase' does not tell these DICOM images apart \(fields that vary: "
+                                        r"\['EchoNumbers', 'EchoTime'\]"):
+        read_scan(d, frame={"phase": 0})
+
+
+def test_dicom_enhanced_echo_selected_with_frame(tmp_path):
+    """An enhanced file of 2 echoes x 2 slices (per-frame MREchoSequence): frame={'echo': i}
+    gives the two slices of echo i, in height order."""
+    import pydicom
+    from pydicom.dataset import Dataset
+    from pydicom.sequence import Sequence
+
+    p = write_scan(make_scan(integral=True), tmp_path / "mf.dcm")
+    ds = pydicom.dcmread(p)
+    for i, fg in enumerate(ds.PerFrameFunctionalGroupsSequence):
+        fg.PlanePositionSequence[0].ImagePositionPatient = [0, 0, 1.0 + 0.8 * (i // 2)]
+        echo = Dataset()
+        echo.EffectiveEchoTime = 10.0 * (1 + i % 2)
+        fg.MREchoSequence = Sequence([echo])
+    ds.save_as(p)
+    px = pydicom.dcmread(p).pixel_array
+    for k in (0, 1):
+        s = read_scan(p, frame={"echo": k})
+        assert np.allclose(s.slice_z, [1.0, 1.8]) and s.meta["frame"] == {"EffectiveEchoTime": f"{10.0 * (k + 1)}"}
+        assert np.array_equal(s.data, px[[k, k + 2]].astype(np.float32))
