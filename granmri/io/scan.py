@@ -191,8 +191,13 @@ class ScanSeries:
         scan = s if isinstance(s, Scan) else read_scan(s)
         if scan.n_slices != self.slice_z.size:
             where = s if not isinstance(s, Scan) else f"scan {i}"
+            first = self.scans[0]
+            origin = (f"the first scan, {first}" if not isinstance(first, Scan) else "the first scan")
             raise ScanError(
-                f"{where}: has {scan.n_slices} slices but the series has {self.slice_z.size} slice heights"
+                f"{where}: has {scan.n_slices} slices but the series has {self.slice_z.size} slice heights "
+                f"(experiment.toml slice_z_mm, else {origin}): the scans of a series share one geometry; list "
+                "them in experiment.toml 'scans', or analyse the ParaVision study, which skips scans of another "
+                "geometry"
             )
         return scan
 
