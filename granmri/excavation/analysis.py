@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
+from granmri.excavation.calibration import LensCheck, lens_check
 from granmri.excavation.colours import Palette, classify, learn_palette
 from granmri.excavation.layers import read_layers
 from granmri.excavation.photos import read_photo
@@ -46,6 +47,10 @@ class ExcavationResult:
     palette : Palette
     x0 : float
     rig : Rig
+    lens : LensCheck
+        The lens check of the photo set (:func:`lens_check`).
+    warnings : tuple of str
+        What the analysis warns about (a lens distortion the rig does not describe).
     """
 
     layers: pd.DataFrame
@@ -57,6 +62,8 @@ class ExcavationResult:
     palette: Palette
     x0: float
     rig: Rig
+    lens: LensCheck | None = None
+    warnings: tuple[str, ...] = ()
 
 
 def analyze(photo_dir, layers_csv, *, rig=None, pixel_size=0.1, x0=None, S=None, grid=0.5, window=4.0,
@@ -120,7 +127,8 @@ def analyze(photo_dir, layers_csv, *, rig=None, pixel_size=0.1, x0=None, S=None,
 
     def one(i):
         row = table.iloc[i]
-        return rectify(read_photo(row["path"]), rig, float(row["z_mm"]), pixel_size=pixel_size,
+        # the sensor's frame (EXIF orientation not applied): the calibration's frame
+        return rectify(read_photo(row["path"], sensor_frame=True), rig, float(row["z_mm"]), pixel_size=pixel_size,
                        name=str(row["path"]))
 
     from tqdm import tqdm
@@ -139,6 +147,7 @@ def analyze(photo_dir, layers_csv, *, rig=None, pixel_size=0.1, x0=None, S=None,
             raise
         finally:
             bar.close()
+    lens = lens_check(rects, rig)
     if palette is None:
         palette = learn_palette(rects)
     classes = [classify(r, palette) for r in rects]
@@ -176,4 +185,5 @@ def analyze(photo_dir, layers_csv, *, rig=None, pixel_size=0.1, x0=None, S=None,
     thumbs = [replace(r, image=r.image[::thumb, ::thumb].copy(), visible=r.visible[::thumb, ::thumb].copy(),
                       x=r.x[::thumb], y=r.y[::thumb], pixel_size=r.pixel_size * thumb) for r in rects]
     return ExcavationResult(layers=out, profiles=profiles, binned=binned, zones=zones, field=fld,
-                            rectified=thumbs, palette=palette, x0=x0v, rig=rig)
+                            rectified=thumbs, palette=palette, x0=x0v, rig=rig, lens=lens,
+                            warnings=tuple(w for w in (lens.warning,) if w))

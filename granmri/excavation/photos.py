@@ -13,8 +13,18 @@ from granmri.excavation.rig import ExcavationError
 __all__ = ["read_photo", "check_colour"]
 
 
-def read_photo(path) -> np.ndarray:
+def read_photo(path, *, sensor_frame=False) -> np.ndarray:
     """Read a colour photo as a BGR uint8 array, with its EXIF orientation applied.
+
+    Parameters
+    ----------
+    path : str or Path
+    sensor_frame : bool
+        Return the pixels as the sensor recorded them, ignoring the EXIF orientation tag
+        (a phone held upright stores a landscape array and a "rotate 90" tag).  The lens
+        calibration (principal point, distortion) belongs to the sensor's frame, so the
+        geometry (:func:`analyze`, :func:`calibrate_camera`) reads photos this way; a
+        photo whose pixels were rotated by software (no tag) has lost that frame.
 
     Raises
     ------
@@ -26,7 +36,8 @@ def read_photo(path) -> np.ndarray:
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"{p}: no such photo")
-    img = cv2.imread(str(p), cv2.IMREAD_COLOR)  # applies the EXIF orientation
+    flags = cv2.IMREAD_COLOR | (cv2.IMREAD_IGNORE_ORIENTATION if sensor_frame else 0)
+    img = cv2.imread(str(p), flags)  # applies the EXIF orientation unless told not to
     if img is None:
         raise ExcavationError(f"{p}: not a readable image")
     check_colour(img, name=str(p))

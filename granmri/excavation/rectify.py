@@ -8,9 +8,9 @@ to the rim markers maps the *rim plane*; applied to the layer it would be wrong 
 parallax of that depth (a scale error of depth / camera distance, about 10 % for a 30 mm
 deep layer seen from 300 mm, i.e. several mm at the ends of the view).  We do not put
 markers on the layer (they would hide material and cannot be fixed to loose grains).
-Instead the camera is *calibrated once* (intrinsic matrix, as from a chessboard
-calibration; photos are assumed free of lens distortion or undistorted beforehand) and
-stored in the rig file with the marker layout.  For each photo the full camera pose is
+Instead the camera is *calibrated once* (intrinsic matrix and lens distortion, from a
+chessboard or ChArUco calibration: ``pipelines/calibrate_camera.py``) and stored in the
+rig file with the marker layout.  For each photo the full camera pose is
 solved from the rim markers (:func:`cv2.solvePnP`, planar IPPE then Levenberg-Marquardt
 refinement), and the homography of the plane Z = z - rim_z is built from that pose
 (:func:`plane_homography`): ``H_z = K [r1 r2 (r3 * (z - rim_z) + t)]``.  The layer
@@ -19,6 +19,17 @@ hidden behind a wall (the ray from the camera to a layer point must pass through
 cell opening at the rim); hidden pixels are masked, never classified.  The
 rectification error is reported at the markers (residual of the detected corners
 mapped onto the rim plane, mm).
+
+Lens distortion is handled in every geometric step rather than by undistorting the
+photo first (which would resample a 24-megapixel photo once more and blur it): the
+markers are detected in the photo as taken, their corners undistorted as points before
+the pose and the marker residual, and the resampling map of the layer grid is the
+pinhole projection followed by the distortion (:func:`cv2.remap`).  A rig without
+distortion takes exactly the pinhole path (:func:`cv2.warpPerspective`).
+
+The rim's inner edges (the tops of the walls' inner faces, y = 0 and y = W on the rim
+plane) are straight; their bow in the undistorted photo is measured for the lens check
+of :func:`granmri.excavation.calibration.lens_check` (:attr:`Rectified.rim_bow_px`).
 """
 
 from __future__ import annotations
@@ -31,7 +42,7 @@ import numpy as np
 from granmri.excavation.colours import linearize
 from granmri.excavation.rig import ExcavationError, Rig
 
-__all__ = ["Rectified", "find_markers", "plane_homography", "rectify"]
+__all__ = ["Rectified", "find_markers", "plane_homography", "rectify", "undistort_px", "distort_px", "rim_bows", "local_scale"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,6 +69,15 @@ class Rectified:
     pose : tuple
         (rvec, tvec) of the camera, rim-plane frame (x, y, Z = z - rim_z); empty if
         unknown.
+    corners_px, corners_mm : numpy.ndarray, (n, 2)
+        The detected marker corners in the photo as taken (px, distorted) and their
+        known rim-plane positions (mm).
+    image_shape : tuple of int
+        (rows, cols) of the photo.
+    rim_bow_px, rim_bow_sigma_px : tuple of float
+        Per rim edge seen (y = 0, y = W): bow of the edge in the undistorted photo
+        (sagitta of a parabola fitted across the edge's length, px; a straight edge has
+        none) and its standard error.
     """
 
     image: np.ndarray
@@ -71,6 +91,11 @@ class Rectified:
     markers_found: tuple[int, ...]
     name: str = "photo"
     pose: tuple[np.ndarray, np.ndarray] | tuple[()] = ()
+    corners_px: np.ndarray | None = None
+    corners_mm: np.ndarray | None = None
+    image_shape: tuple[int, int] = (0, 0)
+    rim_bow_px: tuple[float, ...] = ()
+    rim_bow_sigma_px: tuple[float, ...] = ()
 
 
 def _detector(rig: Rig, subpix: bool):
@@ -192,13 +217,15 @@ def rectify(photo, rig: Rig, z, *, pixel_size=0.1, name="photo", min_markers=3, 
     obj_xy = np.concatenate([corners[i] for i in ids])
     obj = np.column_stack([obj_xy, np.zeros(len(obj_xy))]).astype(np.float64)
     K = rig.camera_matrix(photo.shape)
-    ok, rvec, tvec = cv2.solvePnP(obj, img_pts, K, None, flags=cv2.SOLVEPNP_IPPE)
+    dist = rig.distortion_coeffs()  # normalized coordinates: not scaled with the photo
+    ok, rvec, tvec = cv2.solvePnP(obj, img_pts, K, dist, flags=cv2.SOLVEPNP_IPPE)
     if not ok:
         raise ExcavationError(f"{name}: could not solve the camera pose from markers {ids}")
-    rvec, tvec = cv2.solvePnPRefineLM(obj, img_pts, K, None, rvec, tvec)
+    rvec, tvec = cv2.solvePnPRefineLM(obj, img_pts, K, dist, rvec, tvec)
     # residual at the markers on the rim plane (mm)
     H0 = plane_homography(K, rvec, tvec, 0.0)
-    back = cv2.perspectiveTransform(img_pts.reshape(-1, 1, 2), np.linalg.inv(H0)).reshape(-1, 2)
+    ideal = img_pts if dist is None else undistort_px(img_pts, K, dist)
+    back = cv2.perspectiveTransform(ideal.reshape(-1, 1, 2), np.linalg.inv(H0)).reshape(-1, 2)
     err = np.linalg.norm(back - obj_xy, axis=1)
     R, _ = cv2.Rodrigues(rvec)
     C = -R.T @ tvec.reshape(3)
@@ -215,14 +242,22 @@ def rectify(photo, rig: Rig, z, *, pixel_size=0.1, name="photo", min_markers=3, 
     H = plane_homography(K, rvec, tvec, Zl)
     src, Hs = photo, H.copy()
     # pre-shrink a much finer photo so the resampling does not alias
-    px_per_mm = _local_scale(H, 0.5 * (x0 + x1), 0.5 * rig.width)
+    px_per_mm = local_scale(H, 0.5 * (x0 + x1), 0.5 * rig.width)
     while px_per_mm * pixel_size > 2.5:
         src = cv2.pyrDown(src)
         Hs = np.diag([0.5, 0.5, 1.0]) @ Hs
         px_per_mm /= 2
-    M = Hs @ A
-    img = cv2.warpPerspective(src, M, (nx, ny), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                              borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))
+    if dist is None:
+        M = Hs @ A
+        img = cv2.warpPerspective(src, M, (nx, ny), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                  borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))
+    else:
+        # pinhole projection of the grid, then the lens; pyrDown's pixel i sits at 2 i
+        XX, YY = np.meshgrid(xs, yc)
+        ud, vd = distort_px(H, dist, K, XX, YY)
+        f = src.shape[1] / photo.shape[1]
+        img = cv2.remap(src, (ud * f).astype(np.float32), (vd * f).astype(np.float32), cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))
     # visibility: the line of sight must pass through the cell opening at the rim
     s = (0.0 - Zl) / (C[2] - Zl)
     Qy = yc + s * (C[1] - yc)
@@ -231,19 +266,164 @@ def rectify(photo, rig: Rig, z, *, pixel_size=0.1, name="photo", min_markers=3, 
     vis_y &= (yc > wall_margin) & (yc < rig.width - wall_margin)
     # inside the photo
     XX, YY = np.meshgrid(xs, yc)
-    P = np.stack([XX.ravel(), YY.ravel(), np.ones(XX.size)])
-    q = H @ P
-    u, v = q[0] / q[2], q[1] / q[2]
+    if dist is None:
+        P = np.stack([XX.ravel(), YY.ravel(), np.ones(XX.size)])
+        q = H @ P
+        u, v = q[0] / q[2], q[1] / q[2]
+    else:
+        u, v = distort_px(H, dist, K, XX, YY)
+        u, v = u.ravel(), v.ravel()
     h, w = photo.shape[:2]
     inside = ((u >= 1) & (u <= w - 2) & (v >= 1) & (v <= h - 2)).reshape(ny, nx)
     visible = inside & vis_y[:, None]
+    bows = rim_bows(photo, rig, K, dist, rvec, tvec)
     return Rectified(image=img, visible=visible, x=xs, y=yc, pixel_size=float(pixel_size), z=float(z),
                      marker_rms_mm=float(np.sqrt(np.mean(err ** 2))), marker_max_mm=float(err.max()),
-                     markers_found=tuple(ids), name=str(name), pose=(rvec.ravel(), tvec.ravel()))
+                     markers_found=tuple(ids), name=str(name), pose=(rvec.ravel(), tvec.ravel()),
+                     corners_px=img_pts.copy(), corners_mm=obj_xy.copy(), image_shape=tuple(photo.shape[:2]),
+                     rim_bow_px=tuple(b[0] for b in bows), rim_bow_sigma_px=tuple(b[1] for b in bows))
 
 
-def _local_scale(H, x, y, d=1.0):
+def local_scale(H, x, y, d=1.0):
     """Photo pixels per mm of a plane homography near (x, y)."""
     p = np.array([[x, y], [x + d, y], [x, y + d]], dtype=float).reshape(-1, 1, 2)
     q = cv2.perspectiveTransform(p, H).reshape(-1, 2)
     return float(np.sqrt(np.linalg.norm(q[1] - q[0]) * np.linalg.norm(q[2] - q[0])) / d)
+
+
+_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+
+
+def undistort_px(pts, K, dist):
+    """Photo pixels (as taken, (n, 2)) to the pixels of a distortion-free pinhole with the
+    same matrix ``K`` (iterated to 1e-12, so a wide lens converges)."""
+    pts = np.asarray(pts, np.float64).reshape(-1, 1, 2)
+    out = cv2.undistortPointsIter(pts, K, np.asarray(dist, float), None, K, _UNDISTORT_CRITERIA)
+    return out.reshape(-1, 2)
+
+
+def distort_px(H, dist, K, X, Y):
+    """Photo pixels (as taken, with the lens) of rim-frame points (X, Y) on the plane of
+    the homography ``H`` (:func:`plane_homography`, built with ``K``).
+
+    Returns
+    -------
+    (u, v) : numpy.ndarray
+        Arrays of the shape of ``X``, px.
+    """
+    k1, k2, p1, p2, k3 = (float(c) for c in dist)
+    q0 = H[0, 0] * X + H[0, 1] * Y + H[0, 2]
+    q1 = H[1, 0] * X + H[1, 1] * Y + H[1, 2]
+    q2 = H[2, 0] * X + H[2, 1] * Y + H[2, 2]
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    a = (q0 / q2 - cx) / fx
+    b = (q1 / q2 - cy) / fy
+    r2 = a * a + b * b
+    rad = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    ad = a * rad + 2 * p1 * a * b + p2 * (r2 + 2 * a * a)
+    bd = b * rad + p1 * (r2 + 2 * b * b) + 2 * p2 * a * b
+    return fx * ad + cx, fy * bd + cy
+
+
+def rim_bows(photo, rig: Rig, K, dist, rvec, tvec, *, n=48, half_mm=2.0):
+    """Bow of the rim's inner edges (y = 0 and y = W at the rim, straight lines) in the
+    undistorted photo.
+
+    Along each edge ``n`` profiles across it (+-``half_mm``) are read from the photo
+    (grey, bilinear), the edge is put at the steepest step of each (sub-pixel), the
+    points are undistorted with the rig's lens and a parabola is fitted to their offset
+    from the chord (outliers beyond 4 robust sigma dropped).  Through a lens described
+    correctly the edge is straight: the bow is noise.
+
+    Returns
+    -------
+    list of (bow_px, sigma_px)
+        One per edge with at least 24 usable profiles; the sagitta of the fitted
+        parabola over the edge's measured length and its standard error, px; negative
+        when the edge bows towards the principal point (barrel distortion).
+    """
+    R, _ = cv2.Rodrigues(rvec)
+    x0, x1 = rig.x_range
+    h, w = photo.shape[:2]
+    H0 = plane_homography(K, rvec, tvec, 0.0)
+    scale = local_scale(H0, 0.5 * (x0 + x1), 0.5 * rig.width)
+    ns = max(24, int(2 * half_mm * scale * 2))
+    s = np.linspace(-half_mm, half_mm, ns)
+    xk = np.linspace(x0 + 3.0, x1 - 3.0, n)
+    out = []
+    for ye, sign in ((0.0, -1.0), (rig.width, 1.0)):
+        X = np.repeat(xk[:, None], ns, axis=1)
+        Y = ye + sign * np.repeat(s[None, :], n, axis=0)  # s > 0 towards the rim
+        if dist is None:
+            q = H0 @ np.stack([X.ravel(), Y.ravel(), np.ones(X.size)])
+            u, v = (q[0] / q[2]).reshape(X.shape), (q[1] / q[2]).reshape(X.shape)
+        else:
+            u, v = distort_px(H0, dist, K, X, Y)
+        ok = (u.min(1) > 2) & (u.max(1) < w - 3) & (v.min(1) > 2) & (v.max(1) < h - 3)
+        if ok.sum() < 12:
+            continue
+        prof = cv2.remap(photo, u.astype(np.float32), v.astype(np.float32), cv2.INTER_LINEAR)
+        g = prof.astype(np.float32).mean(axis=2) if prof.ndim == 3 else prof.astype(np.float32)
+        g = linearize(np.clip(g, 0, 255).astype(np.uint8)).astype(float)
+        dg = np.abs(np.diff(g, axis=1))  # the rim (grey) against a dark wall face or the grains
+        # the rim edge is the step nearest the rim side (s grows towards the rim): a deep
+        # layer also shows the foot of the wall face, a parallel edge further in
+        k = np.empty(n, int)
+        for j in range(n):
+            row = dg[j]
+            big = np.flatnonzero(row >= 0.5 * row.max())
+            kj = int(big[-1])
+            while kj > 0 and row[kj - 1] > row[kj]:
+                kj -= 1
+            k[j] = kj
+        inner = (k > 0) & (k < ns - 2)
+        kk = np.clip(k, 1, ns - 3)
+        ym, y0, yp = (dg[np.arange(n), kk - 1], dg[np.arange(n), kk], dg[np.arange(n), kk + 1])
+        den = ym - 2 * y0 + yp
+        frac = np.where(np.abs(den) > 1e-12, 0.5 * (ym - yp) / np.where(den == 0, 1, den), 0.0)
+        sk = s[0] + (kk + 0.5 + np.clip(frac, -0.5, 0.5)) * (s[1] - s[0])
+        strong = y0 > 0.05  # a step of at least 5 % of full scale in linear light
+        use = ok & inner & strong
+        if use.sum() < 24:
+            continue
+        P = np.column_stack([xk[use], ye + sign * sk[use]])
+        if dist is None:
+            q = H0 @ np.column_stack([P, np.ones(len(P))]).T
+            pts = np.column_stack([q[0] / q[2], q[1] / q[2]])
+        else:
+            uu, vv = distort_px(H0, dist, K, P[:, 0], P[:, 1])
+            pts = undistort_px(np.column_stack([uu, vv]), K, dist)
+        out_e = _bow(pts, K[:2, 2])
+        if out_e is not None:
+            out.append(out_e)
+    return out
+
+
+def _bow(pts, centre, floor_px=0.03):
+    """Sagitta (px) of a parabola fitted to points along a line, and its standard error
+    (the point scatter floored at ``floor_px``).  Signed with the offset measured away
+    from ``centre`` (the principal point): a barrel distortion (k1 < 0) bows every
+    straight line negative, a pincushion positive."""
+    c = pts.mean(0)
+    _, _, vt = np.linalg.svd(pts - c, full_matrices=False)
+    nrm = vt[1] if np.dot(vt[1], c - np.asarray(centre, float)) >= 0 else -vt[1]
+    t = (pts - c) @ vt[0]
+    d = (pts - c) @ nrm
+    keep = np.ones(len(t), bool)
+    for _ in range(3):
+        A = np.column_stack([np.ones(keep.sum()), t[keep], t[keep] ** 2])
+        coef, *_ = np.linalg.lstsq(A, d[keep], rcond=None)
+        res = d - (coef[0] + coef[1] * t + coef[2] * t ** 2)
+        mad = 1.4826 * np.median(np.abs(res[keep] - np.median(res[keep])))
+        new = np.abs(res) <= max(4 * mad, 1e-6)
+        if new.sum() < 24 or (new == keep).all():
+            break
+        keep = new
+    A = np.column_stack([np.ones(keep.sum()), t[keep], t[keep] ** 2])
+    coef, *_ = np.linalg.lstsq(A, d[keep], rcond=None)
+    res = d[keep] - A @ coef
+    dof = max(keep.sum() - 3, 1)
+    s2 = max(float(res @ res) / dof, floor_px ** 2)
+    cov = s2 * np.linalg.inv(A.T @ A)
+    half = 0.5 * (t[keep].max() - t[keep].min())
+    return float(coef[2] * half ** 2), float(np.sqrt(cov[2, 2]) * half ** 2)
