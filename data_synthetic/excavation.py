@@ -14,11 +14,17 @@ What is rendered (cell frame: x along the shear, y across 0..W, z up):
 * The cell: the walls' inner faces (seen below the rim when the camera looks in at an
   angle; they hide part of a deep layer), the rim (the top of the walls, at ``rim_z`` =
   the filling height) with ArUco markers printed on it, a dark table around.
-* The camera: a pinhole (intrinsics in the rig file, no lens distortion) about 300 mm
-  above the rim, re-placed for every layer: tilt up to ``tilt_max_deg`` in a random
-  direction, roll about the optical axis, distance and aim jittered; the layer sinks
-  below the fixed rim, so it appears smaller and shifted by parallax.  Then a lighting
-  gradient, vignetting, a colour cast, optical blur, sensor noise and JPEG compression.
+* The camera: a pinhole (intrinsics in the rig file) with, optionally, OpenCV's lens
+  distortion (``Camera.distortion``: k1, k2, p1, p2, k3; every pixel's ray is the
+  undistorted direction of that pixel, so straight lines bend as through the lens)
+  about 300 mm above the rim, re-placed for every layer: tilt up to ``tilt_max_deg`` in
+  a random direction, roll about the optical axis, distance and aim jittered; the layer
+  sinks below the fixed rim, so it appears smaller and shifted by parallax.  Then a
+  lighting gradient, vignetting, exposure and white balance drawn per photo, optical
+  blur, sensor noise and JPEG compression, with an EXIF orientation tag if asked
+  (the pixels stay in the sensor's frame, as a phone stores them).  :meth:`Camera.phone`
+  is a phone's wide lens used closer (12 MP by default, 8-24 MP as asked);
+  :func:`render_board_photos` renders the calibration photo set of the same camera.
 
 The markers stay on the rim (they are not moved to the layer's height); the analysis
 (:mod:`granmri.excavation`) solves the camera pose from them and projects the layer's
@@ -50,6 +56,7 @@ from granmri.report import atomic_write, write_text
 
 __all__ = ["Camera", "TrueBoundary", "CameraPose", "RenderedPhoto", "ExcavationTruth", "RenderedLayers", "ExcavationScore", "default_rig", "demo_field",
            "layer_heights", "truth_boundary", "layer_texture", "camera_pose", "render_photo", "render_layers",
+           "RenderedBoards", "render_board_photos",
            "make_dataset", "read_truth", "score", "WALL_THICKNESS"]
 
 WALL_THICKNESS = 16.0  # mm, the rim on either side that carries the markers
@@ -82,6 +89,16 @@ class Camera:
     vignetting : tuple of float
         Range of the relative darkening at the picture's corners.
     jpeg_quality : int
+    distortion : tuple of float
+        Lens distortion (k1, k2, p1, p2, k3), OpenCV's model in normalized coordinates;
+        empty: none.
+    exposure : tuple of float
+        Range of the overall exposure factor drawn per photo (linear light).
+    white_balance : tuple of float
+        Range of the per-channel gain drawn per photo (a white-balance change).
+    orientations : tuple of int
+        EXIF orientation tags (1 upright, 3, 6, 8 rotated) written to the photos in turn;
+        the pixels are the sensor's in every case.
     """
 
     image_size: tuple = (1200, 800)
@@ -96,10 +113,34 @@ class Camera:
     light_gradient: tuple = (0.1, 0.3)
     vignetting: tuple = (0.15, 0.35)
     jpeg_quality: int = 85
+    distortion: tuple = ()
+    exposure: tuple = (0.9, 1.05)
+    white_balance: tuple = (0.95, 1.05)
+    orientations: tuple = (1,)
 
     @property
     def focal_px(self) -> float:
         return self.image_size[0] * self.distance / self.fov_mm
+
+    @classmethod
+    def phone(cls, megapixels=12.0, **kw) -> "Camera":
+        """A phone's main camera: a wide lens (about 68 degrees across, a 26 mm
+        equivalent) with its barrel distortion (k1 = -0.18, k2 = 0.05, a slight
+        decentring), held 150 mm above the rim, 4:3 photos of ``megapixels`` (8-24),
+        auto exposure and white balance changing from photo to photo, strong
+        vignetting, JPEG q90.  ``kw`` overrides any field."""
+        mp = float(megapixels)
+        if not 1.0 <= mp <= 64.0:
+            raise ValueError(f"Camera.phone: megapixels must be in 1..64, got {megapixels}")
+        w = int(round(math.sqrt(mp * 1e6 * 4 / 3) / 8)) * 8
+        h = int(round(w * 3 / 4 / 8)) * 8
+        d = 150.0
+        args = dict(image_size=(w, h), fov_mm=2 * d * math.tan(math.radians(34.0)), distance=d, tilt_max_deg=12.0,
+                    roll_max_deg=10.0, aim_jitter=(4.0, 3.0), blur_px=0.9 * w / 4000 + 0.3, noise_dn=3.0,
+                    vignetting=(0.35, 0.5), jpeg_quality=90, distortion=(-0.18, 0.05, 4e-4, -3e-4, 0.0),
+                    exposure=(0.65, 1.25), white_balance=(0.85, 1.15))
+        args.update(kw)
+        return cls(**args)
 
     def matrix(self) -> np.ndarray:
         """The 3x3 intrinsic matrix: focal length :attr:`focal_px`, principal point at the
@@ -226,8 +267,9 @@ class ExcavationScore:
     Attributes
     ----------
     per_layer : pandas.DataFrame
-        ``photo``, ``z_mm``, ``marker_err_max_mm`` (true corner pixels mapped by the
-        estimated rim-plane homography, against their known mm positions),
+        ``photo``, ``z_mm``, ``marker_err_max_mm`` (true corner pixels, undistorted with
+        the analysis's lens, mapped by the estimated rim-plane homography, against their
+        known mm positions),
         ``D_rms_rows`` (per image row), ``D_rms`` (in the y bins of the grid),
         ``D_bias``, ``n_bins``, ``zone_err_mm`` (largest |centre - true centre| over the
         layer's erf steps seen on both sides; NaN where there is none), ``zone_parts``,
@@ -261,7 +303,8 @@ class ExcavationScore:
 
 def default_rig(scene, camera: Camera = Camera(), *, x_range=(0.0, 120.0)) -> Rig:
     """Six 10-mm ArUco markers (DICT_4X4_50, ids 0-5) on the two rims at x = 5, 60, 115 mm,
-    the rim at the filling height, and the camera's intrinsics."""
+    the rim at the filling height, and the camera's intrinsics and lens distortion (the
+    true camera: what a perfect calibration would give)."""
     W = float(scene.width)
     yl, yr = -WALL_THICKNESS / 2, W + WALL_THICKNESS / 2
     xs = (5.0, 60.0, 115.0)
@@ -270,7 +313,7 @@ def default_rig(scene, camera: Camera = Camera(), *, x_range=(0.0, 120.0)) -> Ri
     f = camera.focal_px
     return Rig(width=W, rim_z=float(scene.height), markers=markers, marker_size=10.0,
                camera=(f, f, (w - 1) / 2, (h - 1) / 2), image_size=(int(w), int(h)),
-               x_range=tuple(map(float, x_range)))
+               x_range=tuple(map(float, x_range)), distortion=tuple(map(float, camera.distortion)))
 
 
 def demo_field(scene, *, ny=91, nz=None, width=2.0):
@@ -480,8 +523,14 @@ def camera_pose(rng, camera: Camera, rig: Rig, *, tries=200) -> CameraPose:
         yc_ = np.cross(zc, xc_)
         R = np.stack([xc_, yc_, zc])
         t = -R @ C
-        q = (K @ (R @ check.T + t[:, None]))
-        u, v = q[0] / q[2], q[1] / q[2]
+        if camera.distortion:
+            if np.any((R @ check.T + t[:, None])[2] <= 0):
+                continue
+            uv = _project(K, camera.distortion, R, t, check)
+            u, v = uv[:, 0], uv[:, 1]
+        else:
+            q = (K @ (R @ check.T + t[:, None]))
+            u, v = q[0] / q[2], q[1] / q[2]
         if u.min() > 0.02 * w and u.max() < 0.98 * w and v.min() > 0.02 * h and v.max() < 0.98 * h:
             return CameraPose(R=R, t=t, tilt_deg=math.degrees(tilt), azimuth_deg=math.degrees(az),
                               roll_deg=math.degrees(roll), distance_mm=dist)
@@ -524,9 +573,12 @@ def render_photo(field, scene, z, S, *, rng, camera: Camera, rig: Rig, x0=30.0, 
     C = -R.T @ t
     W = rig.width
     Zl = float(z) - rig.rim_z
-    # rays
-    a = ((np.arange(w, dtype=np.float32) - cxp) / f)[None, :]
-    b = ((np.arange(h, dtype=np.float32) - cyp) / f)[:, None]
+    # rays: each pixel's undistorted direction (a, b, 1) in the camera frame
+    if camera.distortion:
+        a, b = _pixel_rays(K, camera.distortion, w, h)
+    else:
+        a = ((np.arange(w, dtype=np.float32) - cxp) / f)[None, :]
+        b = ((np.arange(h, dtype=np.float32) - cyp) / f)[:, None]
     Rf = R.astype(np.float32)
     dxw = Rf[0, 0] * a + Rf[1, 0] * b + Rf[2, 0]
     dyw = Rf[0, 1] * a + Rf[1, 1] * b + Rf[2, 1]
@@ -585,15 +637,15 @@ def render_photo(field, scene, z, S, *, rng, camera: Camera, rig: Rig, x0=30.0, 
         corners = np.array([[xc - s / 2, yc + s / 2], [xc + s / 2, yc + s / 2],
                             [xc + s / 2, yc - s / 2], [xc - s / 2, yc - s / 2]])
         P = np.column_stack([corners, np.zeros(4)])
-        q = K @ (R @ P.T + t[:, None])
-        true_corners[int(mid)] = np.column_stack([q[0] / q[2], q[1] / q[2]])
+        true_corners[int(mid)] = _project(K, camera.distortion, R, t, P)
         mg = 1.5 * cell
         big = np.array([[xc - s / 2 - mg, yc - s / 2 - mg, 0], [xc + s / 2 + mg, yc + s / 2 + mg, 0],
                         [xc - s / 2 - mg, yc + s / 2 + mg, 0], [xc + s / 2 + mg, yc - s / 2 - mg, 0]])
-        qb = K @ (R @ big.T + t[:, None])
-        ub, vb = qb[0] / qb[2], qb[1] / qb[2]
-        u0, u1 = max(int(ub.min()) - 2, 0), min(int(ub.max()) + 3, w)
-        v0, v1 = max(int(vb.min()) - 2, 0), min(int(vb.max()) + 3, h)
+        qb = _project(K, camera.distortion, R, t, big)
+        ub, vb = qb[:, 0], qb[:, 1]
+        pad = 2 if not camera.distortion else 6
+        u0, u1 = max(int(ub.min()) - pad, 0), min(int(ub.max()) + pad + 1, w)
+        v0, v1 = max(int(vb.min()) - pad, 0), min(int(vb.max()) + pad + 1, h)
         if u1 <= u0 or v1 <= v0:
             continue
         # 4x4 supersampling of the marker and its white margin (anti-aliased edges)
@@ -604,7 +656,13 @@ def render_photo(field, scene, z, S, *, rng, camera: Camera, rig: Rig, x0=30.0, 
         offs = (np.arange(4) + 0.5) / 4 - 0.5
         for ou in offs:
             for ov in offs:
-                q = Hinv @ np.stack([(uu + ou).ravel(), (vv + ov).ravel(), np.ones(uu.size)])
+                su, sv = (uu + ou).ravel(), (vv + ov).ravel()
+                if camera.distortion:  # the smooth ray maps, read between their pixels
+                    m_u, m_v = su.astype(np.float32).reshape(uu.shape), sv.astype(np.float32).reshape(uu.shape)
+                    sa = cv2.remap(a, m_u, m_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).ravel()
+                    sb = cv2.remap(b, m_u, m_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).ravel()
+                    su, sv = K[0, 0] * sa.astype(np.float64) + K[0, 2], K[1, 1] * sb.astype(np.float64) + K[1, 2]
+                q = Hinv @ np.stack([su, sv, np.ones(uu.size)])
                 X = (q[0] / q[2]).reshape(uu.shape)
                 Y = (q[1] / q[2]).reshape(uu.shape)
                 inm = (np.abs(X - xc) < s / 2 + mg) & (np.abs(Y - yc) < s / 2 + mg)
@@ -627,9 +685,9 @@ def render_photo(field, scene, z, S, *, rng, camera: Camera, rig: Rig, x0=30.0, 
     al = rng.uniform(0, 2 * math.pi)
     vig = rng.uniform(*camera.vignetting)
     rmax2 = 1.0 + (h / w) ** 2
-    illum = rng.uniform(0.9, 1.05) * (1 + g * (math.cos(al) * un + math.sin(al) * vn) / 1.2) \
+    illum = rng.uniform(*camera.exposure) * (1 + g * (math.cos(al) * un + math.sin(al) * vn) / 1.2) \
         * (1 - vig * (un ** 2 + vn ** 2) / rmax2)
-    cast = rng.uniform(0.95, 1.05, 3).astype(np.float32)
+    cast = rng.uniform(*camera.white_balance, 3).astype(np.float32)
     img *= illum[..., None].astype(np.float32)
     img *= cast
     if camera.blur_px > 0:
@@ -642,11 +700,73 @@ def render_photo(field, scene, z, S, *, rng, camera: Camera, rig: Rig, x0=30.0, 
                          D=D_fine)
 
 
-def _jpeg(img, quality):
+def _jpeg(img, quality, orientation=1):
+    """JPEG bytes of a BGR image; an EXIF orientation tag other than 1 is written in an
+    APP1 segment after the start of image (the pixels unchanged: the sensor's frame)."""
     ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
     if not ok:
         raise RuntimeError("JPEG encoding failed")
-    return buf.tobytes()
+    data = buf.tobytes()
+    if int(orientation) == 1:
+        return data
+    if int(orientation) not in range(2, 9):
+        raise ValueError(f"EXIF orientation must be 1..8, got {orientation}")
+    import struct
+
+    # little-endian TIFF: header, one IFD with one entry (0x0112 SHORT 1), no next IFD
+    tiff = b"II*\x00" + struct.pack("<I", 8) + struct.pack("<H", 1) \
+        + struct.pack("<HHIHH", 0x0112, 3, 1, int(orientation), 0) + struct.pack("<I", 0)
+    body = b"Exif\x00\x00" + tiff
+    app1 = b"\xff\xe1" + struct.pack(">H", len(body) + 2) + body
+    return data[:2] + app1 + data[2:]
+
+
+def _undistort(K, dist, u, v):
+    """Distorted pixels (u, v) to ideal pinhole pixels of the same K (iterated)."""
+    pts = np.column_stack([np.ravel(u), np.ravel(v)]).astype(np.float64).reshape(-1, 1, 2)
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 60, 1e-10)
+    out = cv2.undistortPoints(pts, K, np.asarray(dist, float), None, None, K, crit).reshape(-1, 2)
+    return out[:, 0].reshape(np.shape(u)), out[:, 1].reshape(np.shape(u))
+
+
+def _project(K, dist, R, t, P):
+    """Pixels (n, 2) of world points P (n, 3) through the lens (none if ``dist`` empty)."""
+    rvec, _ = cv2.Rodrigues(np.asarray(R, float))
+    d = np.asarray(dist, float) if len(dist) else None
+    q, _ = cv2.projectPoints(np.asarray(P, float).reshape(-1, 1, 3), rvec, np.asarray(t, float).reshape(3, 1), K, d)
+    return q.reshape(-1, 2)
+
+
+def _pixel_rays(K, dist, w, h, step=8):
+    """Undistorted normalized ray (a, b) of every pixel, (h, w) float32 each: exact on a
+    grid every ``step`` px, bicubic in between (the lens map is smooth), then polished
+    per pixel by fixed-point iterations of the lens model."""
+    gu = np.arange(0, w + step, step, dtype=np.float64)
+    gv = np.arange(0, h + step, step, dtype=np.float64)
+    U, V = np.meshgrid(gu, gv)
+    iu, iv = _undistort(K, dist, U, V)
+    ga = ((iu - K[0, 2]) / K[0, 0]).astype(np.float32)
+    gb = ((iv - K[1, 2]) / K[1, 1]).astype(np.float32)
+    mu = np.broadcast_to((np.arange(w, dtype=np.float32) / step)[None, :], (h, w))
+    mv = np.broadcast_to((np.arange(h, dtype=np.float32) / step)[:, None], (h, w))
+    mu, mv = np.ascontiguousarray(mu), np.ascontiguousarray(mv)
+    a = cv2.remap(ga, mu, mv, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE)
+    b = cv2.remap(gb, mu, mv, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE)
+    del mu, mv
+    # remap's map coordinates are fixed point (1/32 of a grid step): polish the estimate by
+    # fixed-point iterations of the lens model, x = (x_d - tangential(x)) / radial(x)
+    k1, k2, p1, p2, k3 = (float(c) for c in dist)
+    xd = ((np.arange(w, dtype=np.float32) - float(K[0, 2])) / float(K[0, 0]))[None, :]
+    yd = ((np.arange(h, dtype=np.float32) - float(K[1, 2])) / float(K[1, 1]))[:, None]
+    for _ in range(6):
+        r2 = a * a + b * b
+        rad = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        ab = a * b
+        a_new = (xd - (2 * p1 * ab + p2 * (r2 + 2 * a * a))) / rad
+        b = (yd - (p1 * (r2 + 2 * b * b) + 2 * p2 * ab)) / rad
+        a = a_new
+        del r2, rad, ab, a_new
+    return a, b
 
 
 def render_layers(field, scene, *, seed, n_layers=22, z=None, S=None, x0=30.0, camera: Camera | None = None,
@@ -696,7 +816,7 @@ def render_layers(field, scene, *, seed, n_layers=22, z=None, S=None, x0=30.0, c
     for i in it:
         ph = render_photo(field, scene, float(zs[i]), Sv, rng=rng, camera=camera, rig=rig, x0=x0,
                           salt=seed * 1000 + i, smear=smear)
-        photos.append(_jpeg(ph.image, camera.jpeg_quality))
+        photos.append(_jpeg(ph.image, camera.jpeg_quality, camera.orientations[i % len(camera.orientations)]))
         bnd.append(pd.DataFrame({"photo": names[i], "z_mm": zs[i], "y_mm": ph.y, "x_b_mm": ph.x_b, "D": ph.D}))
         for mid, c in ph.markers.items():
             for k in range(4):
@@ -712,6 +832,158 @@ def render_layers(field, scene, *, seed, n_layers=22, z=None, S=None, x0=30.0, c
     truth = ExcavationTruth(field=field, rig=rig, x0=float(x0), S=Sv, boundaries=pd.concat(bnd, ignore_index=True),
                             markers=pd.DataFrame(mk), poses=pd.DataFrame(poses))
     return RenderedLayers(photos=photos, layers=layers, truth=truth)
+
+
+@dataclass(frozen=True, eq=False)
+class RenderedBoards:
+    """Result of :func:`render_board_photos`.
+
+    Attributes
+    ----------
+    photos : list of bytes
+        JPEG files.
+    names : list of str
+        File names (``board_NN.jpg``).
+    corners : list of numpy.ndarray
+        True corner pixels per photo, (n, 2), in the order of
+        :meth:`granmri.excavation.Board.object_points`.
+    poses : pandas.DataFrame
+        ``photo``, ``tilt_deg``, ``distance_mm``, ``rvec``, ``tvec_mm`` (board frame to
+        camera).
+    camera : Camera
+    board : granmri.excavation.Board
+    """
+
+    photos: list[bytes]
+    names: list[str]
+    corners: list[np.ndarray]
+    poses: pd.DataFrame
+    camera: Camera
+    board: object
+
+
+def render_board_photos(camera: Camera, board, *, seed, n=12, tilt_deg=(10.0, 45.0), fill=(0.45, 0.8),
+                        tries=400) -> RenderedBoards:
+    """Photos of a flat calibration board taken with ``camera`` (its lens, blur, noise,
+    vignetting, exposure, JPEG and EXIF orientation tags), the calibration set of the
+    camera that takes the layer photos.
+
+    The board (:class:`granmri.excavation.Board`, printed on white paper with a margin
+    of one square, on a grey table) is placed at a random position in the picture, tilted
+    by ``tilt_deg`` about a random axis and rolled at random, at a distance at which it
+    spans ``fill`` of the picture's width; every corner stays in the picture.  Each pixel
+    is the average of 2x2 samples of the board's picture through the lens.
+
+    Parameters
+    ----------
+    camera : Camera
+    board : granmri.excavation.Board or str
+    seed : int
+    n : int
+        Number of photos.
+    tilt_deg, fill : tuple of float
+        Ranges of the board's tilt (degrees) and of its width over the picture's width.
+
+    Returns
+    -------
+    RenderedBoards
+    """
+    from granmri.excavation import parse_board
+
+    board = parse_board(board) if isinstance(board, str) else board
+    rng = np.random.default_rng(seed)
+    w, h = camera.image_size
+    K = camera.matrix()
+    f = camera.focal_px
+    if camera.distortion:
+        a, b = _pixel_rays(K, camera.distortion, w, h)
+    else:
+        a = np.broadcast_to(((np.arange(w, dtype=np.float32) - K[0, 2]) / f)[None, :], (h, w))
+        b = np.broadcast_to(((np.arange(h, dtype=np.float32) - K[1, 2]) / f)[:, None], (h, w))
+    BW, BH = board.size_mm
+    m = board.square  # white paper margin
+    obj = board.object_points()
+    outline = np.array([[-m, -m, 0], [BW + m, -m, 0], [BW + m, BH + m, 0], [-m, BH + m, 0]], float)
+    photos, names, corners, poses = [], [], [], []
+    for i in range(n):
+        for _ in range(tries):
+            tilt = math.radians(rng.uniform(*tilt_deg))
+            ax = rng.uniform(0, 2 * math.pi)
+            roll = rng.uniform(0, 2 * math.pi)
+            Rt, _ = cv2.Rodrigues(np.array([math.cos(ax), math.sin(ax), 0.0]) * tilt)
+            Rr, _ = cv2.Rodrigues(np.array([0.0, 0.0, roll]))
+            R = Rt @ Rr
+            dist = f * max(BW, BH) / (rng.uniform(*fill) * w)
+            target = np.array([rng.uniform(-0.35, 0.35) * w / f, rng.uniform(-0.35, 0.35) * h / f, 1.0])
+            t = dist * target - R @ np.array([BW / 2, BH / 2, 0.0])
+            pts = np.vstack([obj, outline[:, :3]])
+            if np.any((R @ pts.T + t[:, None])[2] <= 0.1 * dist):
+                continue
+            uv = _project(K, camera.distortion, R, t, pts)
+            if (uv[:, 0].min() > 0.02 * w and uv[:, 0].max() < 0.98 * w and uv[:, 1].min() > 0.02 * h
+                    and uv[:, 1].max() < 0.98 * h):
+                break
+        else:
+            raise ValueError("render_board_photos: no board placement fits the picture; a smaller board?")
+        # pixel footprint on the board -> texture resolution (2 texels per pixel)
+        k_sq = max(8, int(round(2.0 * f / dist * board.square)))
+        ppm = k_sq / board.square
+        tex = board.texture(k_sq).astype(np.float32) / 255.0
+        tex = _to_linear(0.06 + 0.84 * tex)
+        nrm = [float(v) for v in R[:, 2]]  # Python floats keep the float32 arrays float32
+        c = float(R[:, 2] @ t)
+        acc = np.zeros((h, w), np.float32)
+        Rt_ = R.T.astype(np.float32)
+        tt = t.astype(np.float32)
+        for ou in (-0.25, 0.25):
+            for ov in (-0.25, 0.25):
+                # sample rays a quarter pixel off the centre (the ray maps are smooth)
+                aa = a + np.float32(ou / f)
+                bb = b + np.float32(ov / f)
+                den = nrm[0] * aa + nrm[1] * bb + nrm[2]
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    sc = np.float32(c) / den
+                X0, X1, X2 = sc * aa - tt[0], sc * bb - tt[1], sc - tt[2]
+                bx = Rt_[0, 0] * X0 + Rt_[0, 1] * X1 + Rt_[0, 2] * X2
+                by = Rt_[1, 0] * X0 + Rt_[1, 1] * X1 + Rt_[1, 2] * X2
+                del X0, X1, X2, aa, bb, den
+                val = cv2.remap(tex, (bx * ppm - 0.5).astype(np.float32), (by * ppm - 0.5).astype(np.float32),
+                                cv2.INTER_LINEAR,
+                                borderMode=cv2.BORDER_REPLICATE)
+                paper = (bx >= -m) & (bx <= BW + m) & (by >= -m) & (by <= BH + m) & (sc > 0)
+                onboard = (bx >= 0) & (bx <= BW) & (by >= 0) & (by <= BH)
+                val = np.where(onboard, val, np.float32(_to_linear(0.90)))
+                acc += np.where(paper, val, np.float32(_to_linear(0.30)))
+                del bx, by, val, paper, onboard, sc
+        img = np.repeat((acc / 4)[..., None], 3, axis=2)
+        del acc
+        un = ((np.arange(w, dtype=np.float32) - K[0, 2]) / (w / 2))[None, :]
+        vn = ((np.arange(h, dtype=np.float32) - K[1, 2]) / (w / 2))[:, None]
+        g = rng.uniform(*camera.light_gradient)
+        al = rng.uniform(0, 2 * math.pi)
+        vig = rng.uniform(*camera.vignetting)
+        illum = rng.uniform(*camera.exposure) * (1 + g * (math.cos(al) * un + math.sin(al) * vn) / 1.2) \
+            * (1 - vig * (un ** 2 + vn ** 2) / (1.0 + (h / w) ** 2))
+        img *= illum[..., None].astype(np.float32)
+        img *= rng.uniform(*camera.white_balance, 3).astype(np.float32)
+        if camera.blur_px > 0:
+            img = cv2.GaussianBlur(img, (0, 0), camera.blur_px)
+        noise = rng.standard_normal(img.shape, dtype=np.float32)
+        img += noise * (camera.noise_dn / 255.0 * 0.3 + 0.02 * np.sqrt(np.maximum(img, 0)) * 0.3)
+        del noise
+        out = (_to_srgb(img) * 255.0 + 0.5).astype(np.uint8)[..., ::-1]
+        del img
+        name = f"board_{i + 1:02d}.jpg"
+        photos.append(_jpeg(np.ascontiguousarray(out), camera.jpeg_quality,
+                            camera.orientations[i % len(camera.orientations)]))
+        names.append(name)
+        corners.append(_project(K, camera.distortion, R, t, obj))
+        rvec, _ = cv2.Rodrigues(R)
+        poses.append({"photo": name, "tilt_deg": round(math.degrees(tilt), 3), "distance_mm": round(dist, 3),
+                      "rvec": json.dumps(np.round(rvec.ravel(), 8).tolist()),
+                      "tvec_mm": json.dumps(np.round(t, 6).tolist())})
+    return RenderedBoards(photos=photos, names=names, corners=corners, poses=pd.DataFrame(poses), camera=camera,
+                          board=board)
 
 
 def _write_bytes(path, data):
@@ -837,7 +1109,7 @@ def score(result, truth: ExcavationTruth, *, grid=0.5) -> ExcavationScore:
     ExcavationScore
         Per-layer errors and their summary.
     """
-    from granmri.excavation import layer_zones, plane_homography
+    from granmri.excavation import layer_zones, plane_homography, undistort_px
     from granmri.fields import field_rms_difference
 
     grid = Grid.of(grid)
@@ -869,10 +1141,14 @@ def score(result, truth: ExcavationTruth, *, grid=0.5) -> ExcavationScore:
         merr = np.nan
         if len(m) and rect.pose:
             rvec, tvec = rect.pose
-            shape = (rig.image_size[1], rig.image_size[0])
-            K = rig.camera_matrix(shape)
+            # the analysis's own camera (a calibrated one may differ from the truth)
+            arig = result.rig
+            shape = rect.image_shape if rect.image_shape[0] else (arig.image_size[1], arig.image_size[0])
+            K = arig.camera_matrix(shape)
             H0 = plane_homography(K, np.asarray(rvec, float), np.asarray(tvec, float), 0.0)
             uv = m[["u_px", "v_px"]].to_numpy(float).reshape(-1, 1, 2)
+            if arig.has_distortion:
+                uv = undistort_px(uv, K, arig.distortion_coeffs()).reshape(-1, 1, 2)
             xy = cv2.perspectiveTransform(uv, np.linalg.inv(H0)).reshape(-1, 2)
             merr = float(np.max(np.hypot(xy[:, 0] - m["x_mm"], xy[:, 1] - m["y_mm"])))
         # zone centres: the same fits on the true profile

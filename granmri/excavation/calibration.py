@@ -114,18 +114,21 @@ class Board:
         d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
         return cv2.aruco.CharucoBoard((self.cols, self.rows), self.square, self.marker, d)
 
-    def texture(self, px_per_mm: float) -> np.ndarray:
-        """The board's picture (uint8 grey, white outside the squares), rows along +y from
-        y = 0, ``px_per_mm`` texels per mm, the squared area only; texel j covers
-        [j, j + 1) / px_per_mm mm."""
-        W, H = self.size_mm
-        w, h = int(round(W * px_per_mm)), int(round(H * px_per_mm))
+    def texture(self, px_per_square: int) -> np.ndarray:
+        """The board's picture (uint8 grey: black 0, white 255), the squared area only,
+        rows along +y from y = 0, ``px_per_square`` texels per square (an integer, so
+        every square edge falls on a texel boundary); texel j covers
+        [j, j + 1) * square / px_per_square mm."""
+        k = int(px_per_square)
+        if k < 4:
+            raise ExcavationError(f"board texture: need at least 4 texels per square, got {px_per_square}")
+        nx, ny = (self.cols + 1, self.rows + 1) if self.kind == "chessboard" else (self.cols, self.rows)
         if self.kind == "charuco":
-            img = self._charuco().generateImage((w, h), marginSize=0, borderBits=1)
+            img = self._charuco().generateImage((nx * k, ny * k), marginSize=0, borderBits=1)
             return np.ascontiguousarray(img)
-        jx = (np.arange(w) + 0.5) / px_per_mm // self.square
-        jy = (np.arange(h) + 0.5) / px_per_mm // self.square
-        return np.where((jx[None, :] + jy[:, None]) % 2 == 0, 0, 255).astype(np.uint8)
+        j = np.arange(nx * k) // k
+        i = np.arange(ny * k) // k
+        return np.where((j[None, :] + i[:, None]) % 2 == 0, 0, 255).astype(np.uint8)
 
 
 def parse_board(spec: str) -> Board:

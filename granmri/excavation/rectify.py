@@ -298,7 +298,7 @@ def undistort_px(pts, K, dist):
     """Photo pixels (as taken, (n, 2)) to the pixels of a distortion-free pinhole with the
     same matrix ``K`` (iterated to 1e-12, so a wide lens converges)."""
     pts = np.asarray(pts, np.float64).reshape(-1, 1, 2)
-    out = cv2.undistortPointsIter(pts, K, np.asarray(dist, float), None, K, _UNDISTORT_CRITERIA)
+    out = cv2.undistortPoints(pts, K, np.asarray(dist, float), None, None, K, _UNDISTORT_CRITERIA)
     return out.reshape(-1, 2)
 
 
