@@ -926,9 +926,8 @@ def render_board_photos(camera: Camera, board, *, seed, n=12, tilt_deg=(10.0, 45
         else:
             raise ValueError("render_board_photos: no board placement fits the picture; a smaller board?")
         # pixel footprint on the board -> texture resolution (2 texels per pixel)
-        k_sq = max(8, int(round(2.0 * f / dist * board.square)))
-        ppm = k_sq / board.square
-        tex = board.texture(k_sq).astype(np.float32) / 255.0
+        tex = board.texture(max(8, int(round(2.0 * f / dist * board.square)))).astype(np.float32) / 255.0
+        ppm = tex.shape[1] / BW  # texels per mm (an integer number per square)
         tex = _to_linear(0.06 + 0.84 * tex)
         nrm = [float(v) for v in R[:, 2]]  # Python floats keep the float32 arrays float32
         c = float(R[:, 2] @ t)

@@ -308,16 +308,27 @@ def excavation_summary(result, *, options=None) -> dict:
     Returns
     -------
     dict
-        ``x0_mm``, ``rig``, ``palette``, ``options``, ``layers`` (per layer: the layer
-        table's row without ``line``, its ``zones`` and its ``profile`` file) and
-        ``field`` (y and z range, finite cells).
+        ``x0_mm``, ``rig``, ``camera`` (the camera model, intrinsics, image size, lens
+        distortion or None, the calibration record and the lens check of
+        :func:`granmri.excavation.lens_check`), ``warnings`` (a lens distortion the rig
+        does not describe, naming ``calibrate_camera.py``), ``palette``, ``options``,
+        ``layers`` (per layer: the layer table's row without ``line``, its ``zones`` and
+        its ``profile`` file) and ``field`` (y and z range, finite cells).
     """
     layers = []
     for i, row in result.layers.reset_index(drop=True).iterrows():
         zones = [dict(z) for z in result.zones[i].to_dict("records")]
         layers.append({k: v for k, v in row.items() if k != "line"} | {"zones": zones,
                                                                          "profile": f"profiles/layer_{i + 1:02d}.csv"})
-    return {"x0_mm": result.x0, "rig": result.rig.to_dict(), "palette": result.palette.to_dict(),
+    rig = result.rig
+    lens = getattr(result, "lens", None)
+    camera = {"model": "pinhole with lens distortion (k1, k2, p1, p2, k3)" if rig.has_distortion else
+              "pinhole (no lens distortion given)", "fx_fy_cx_cy_px": list(rig.camera),
+              "image_size_px": list(rig.image_size),
+              "distortion_k1_k2_p1_p2_k3": list(rig.distortion) if rig.has_distortion else None,
+              "calibration": rig.calibration, "lens_check": lens.to_dict() if lens is not None else None}
+    return {"x0_mm": result.x0, "rig": rig.to_dict(), "camera": camera,
+            "warnings": list(getattr(result, "warnings", ())), "palette": result.palette.to_dict(),
             "options": options, "layers": layers,
             "field": {"y_mm": [float(result.field.y.min()), float(result.field.y.max())],
                       "z_mm": [float(result.field.z.min()), float(result.field.z.max())],

@@ -61,6 +61,8 @@ def main(argv):
     opts = {k: v for k, v in vars(args).items() if k not in ("out",)}
     summ = save_excavation(result, out, options=opts, truth=truth, truth_file=args.truth,
                            figures=not args.no_figures)
+    for w in result.warnings:
+        print(f"analyze_excavation.py: warning: {w}", file=sys.stderr)
     L = result.layers
     print(f"analyze_excavation.py: {len(L)} layers z = {L['z_mm'].min():.2f}..{L['z_mm'].max():.2f} mm, "
           f"x0 = {result.x0:.2f} mm, marker residual max {L['marker_max_mm'].max():.3f} mm, "

@@ -117,15 +117,23 @@ class Board:
     def texture(self, px_per_square: int) -> np.ndarray:
         """The board's picture (uint8 grey: black 0, white 255), the squared area only,
         rows along +y from y = 0, ``px_per_square`` texels per square (an integer, so
-        every square edge falls on a texel boundary); texel j covers
+        every square edge falls on a texel boundary; a ChArUco board may come back a few
+        texels per square larger, read it from the shape); texel j covers
         [j, j + 1) * square / px_per_square mm."""
         k = int(px_per_square)
         if k < 4:
             raise ExcavationError(f"board texture: need at least 4 texels per square, got {px_per_square}")
         nx, ny = (self.cols + 1, self.rows + 1) if self.kind == "chessboard" else (self.cols, self.rows)
         if self.kind == "charuco":
-            img = self._charuco().generateImage((nx * k, ny * k), marginSize=0, borderBits=1)
-            return np.ascontiguousarray(img)
+            # OpenCV 5.1 fails an assertion for a few sizes (rounding of the marker's
+            # place): take the next size that works; the caller reads k from the shape
+            for kk in range(k, k + 8):
+                try:
+                    img = self._charuco().generateImage((nx * kk, ny * kk), marginSize=0, borderBits=1)
+                except cv2.error:
+                    continue
+                return np.ascontiguousarray(img)
+            raise ExcavationError(f"board texture: OpenCV could not draw {self.spec} at {k} px per square")
         j = np.arange(nx * k) // k
         i = np.arange(ny * k) // k
         return np.where((j[None, :] + i[:, None]) % 2 == 0, 0, 255).astype(np.uint8)

@@ -30,3 +30,18 @@ def test_read_photo_grey_and_exif(tmp_path):
     assert back[20, 5, 2] > 150 and back[20, 50, 0] > 150  # BGR: red left, blue right
     with pytest.raises(FileNotFoundError, match="nope.jpg"):
         read_photo(tmp_path / "nope.jpg")
+
+
+def test_read_photo_sensor_frame_ignores_the_exif_tag(tmp_path):
+    from PIL import Image
+
+    rgb = np.zeros((40, 60, 3), np.uint8)
+    rgb[:, :20] = (200, 30, 30)
+    rgb[:, 20:] = (30, 30, 200)
+    im = Image.fromarray(rgb)
+    ex = im.getexif()
+    ex[0x0112] = 8
+    im.save(tmp_path / "t.jpg", exif=ex, quality=95)  # pixels as the sensor took them, tag "rotate 90 CCW"
+    assert read_photo(tmp_path / "t.jpg").shape == (60, 40, 3)  # shown upright
+    raw = read_photo(tmp_path / "t.jpg", sensor_frame=True)
+    assert raw.shape == (40, 60, 3) and raw[20, 5, 2] > 150 and raw[20, 50, 0] > 150
