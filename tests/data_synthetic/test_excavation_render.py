@@ -221,3 +221,64 @@ def test_grey_scale_and_exif_rotated_photos(closed, tmp_path):
     pa = layer_profile(classify(a, pal), a.x, a.y, x0=30.0, S=55.0)
     pb = layer_profile(classify(b, pal), b.x, b.y, x0=30.0, S=55.0)
     assert np.nanmedian(np.abs(pa["D"] - pb["D"])) < 0.003
+
+
+def test_phone_camera_sizes():
+    for mp in (8, 12, 24):
+        w, h = Camera.phone(mp).image_size
+        assert abs(w * h / 1e6 - mp) < 0.05 * mp and abs(w / h - 4 / 3) < 0.01
+    ph = Camera.phone(12)
+    assert ph.distortion[0] < -0.1 and ph.exposure[1] / ph.exposure[0] > 1.5 and ph.white_balance == (0.85, 1.15)
+    with pytest.raises(ValueError, match="megapixels"):
+        Camera.phone(0.1)
+
+
+@pytest.fixture(scope="module")
+def phone_set():
+    """A phone's wide lens (1 MP to stay fast), EXIF tags as a phone held in turn portrait,
+    upside down and portrait the other way."""
+    scene = load_scene("closed_h10")
+    cam = Camera.phone(1.0, orientations=(6, 3, 8))
+    r = render_layers(demo_field(scene), scene, seed=21, z=[30.0, 17.0, 4.0], S=55.0, camera=cam)
+    return cam, r
+
+
+def test_lens_distortion_rendered_and_undistorted(phone_set, tmp_path):
+    from dataclasses import replace
+
+    from PIL import Image
+
+    cam, r = phone_set
+    d = _write(tmp_path, r.photos, r.layers, r.truth)
+    rig = r.truth.rig
+    assert rig.distortion == tuple(cam.distortion)
+    # the tags are written, the pixels stay the sensor's
+    for i, o in enumerate((6, 3, 8)):
+        with Image.open(d / r.layers["photo"][i]) as im:
+            assert im.getexif().get(0x0112, 1) == o and im.size == cam.image_size
+    assert read_photo(d / "layer_01.jpg").shape[:2] == cam.image_size  # shown upright: portrait
+    raw = read_photo(d / "layer_01.jpg", sensor_frame=True)
+    assert raw.shape[:2] == cam.image_size[::-1]
+    # the true (distorted) marker corners are where the detector finds them, and the
+    # rectification through the lens maps them onto the rim within 0.1 mm
+    tm = r.truth.markers
+    rr = rectify(raw, rig, 30.0, name="layer_01.jpg")
+    m = tm[tm["photo"] == "layer_01.jpg"].sort_values(["id", "corner"])
+    e = np.hypot(*(rr.corners_px - m[["u_px", "v_px"]].to_numpy()).T)
+    # ArUco corners on a 1 MP photo: a few tenths of a px (the lens moves them by tens of px)
+    assert e.max() < 0.5 and np.sqrt(np.mean(e ** 2)) < 0.25
+    assert rr.marker_max_mm < 0.1
+    pin = replace(rig, distortion=())
+    assert rectify(raw, pin, 30.0).marker_max_mm > 2 * rr.marker_max_mm
+    # end to end with the true lens: within the issue's tolerances, no warning
+    res = analyze(d, tmp_path / "layers.csv", progress=False)
+    s = score(res, r.truth)
+    assert s.marker_err_max_mm < 0.1 and s.D_rms_max < 0.02, s.per_layer
+    assert res.warnings == () and res.lens.rim_edges >= 4
+    # the same photos analysed as a pinhole: the lens check warns and names the program
+    res0 = analyze(d, tmp_path / "layers.csv", rig=pin, progress=False)
+    assert len(res0.warnings) == 1 and "calibrate_camera.py" in res0.warnings[0]
+    assert res0.lens.marker_z > 6 and res0.lens.rim_z > 6 and res0.lens.rim_bow_mm < 0  # barrel
+    assert res0.lens.k1_extra < -0.05
+    s0 = score(res0, replace(r.truth, rig=pin))
+    assert s0.marker_err_max_mm > 3 * s.marker_err_max_mm
