@@ -253,8 +253,7 @@ def rectify(photo, rig: Rig, z, *, pixel_size=0.1, name="photo", min_markers=3, 
                                   borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))
     else:
         # pinhole projection of the grid, then the lens; pyrDown's pixel i sits at 2 i
-        XX, YY = np.meshgrid(xs, yc)
-        ud, vd = distort_px(H, dist, K, XX, YY)
+        ud, vd = distort_px(H, dist, K, *np.meshgrid(xs, yc))
         f = src.shape[1] / photo.shape[1]
         img = cv2.remap(src, (ud * f).astype(np.float32), (vd * f).astype(np.float32), cv2.INTER_LINEAR,
                         borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))
@@ -271,8 +270,7 @@ def rectify(photo, rig: Rig, z, *, pixel_size=0.1, name="photo", min_markers=3, 
         q = H @ P
         u, v = q[0] / q[2], q[1] / q[2]
     else:
-        u, v = distort_px(H, dist, K, XX, YY)
-        u, v = u.ravel(), v.ravel()
+        u, v = ud.ravel(), vd.ravel()
     h, w = photo.shape[:2]
     inside = ((u >= 1) & (u <= w - 2) & (v >= 1) & (v <= h - 2)).reshape(ny, nx)
     visible = inside & vis_y[:, None]
