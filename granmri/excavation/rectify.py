@@ -254,7 +254,7 @@ def rectify(photo, rig: Rig, z, *, pixel_size=0.1, name="photo", min_markers=3, 
     else:
         # pinhole projection of the grid, then the lens; pyrDown's pixel i sits at 2 i
         ud, vd = distort_px(H, dist, K, *np.meshgrid(xs, yc))
-        f = src.shape[1] / photo.shape[1]
+        f = float(np.linalg.norm(Hs[0]) / np.linalg.norm(H[0]))  # 0.5 per pyrDown (not the size ratio)
         img = cv2.remap(src, (ud * f).astype(np.float32), (vd * f).astype(np.float32), cv2.INTER_LINEAR,
                         borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))
     # visibility: the line of sight must pass through the cell opening at the rim
