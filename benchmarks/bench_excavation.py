@@ -287,9 +287,13 @@ def speed24(args, out):
         del r
         out(f"  rendered in {time.perf_counter() - t0:.0f} s ({mb:.0f} MB of JPEG; not counted)")
         out(f"  {load_note()}")
+        c0 = time.process_time()
         res, dt = _analyse(d, truth.rig)
+        cpu = time.process_time() - c0
         out(f"  analyze(workers=2): {dt:.1f} s for 25 photos = {dt / 25:.2f} s/photo; target 60 s -> ratio "
             f"{dt / 60.0:.2f} (<= 1 passes){'' if os.getloadavg()[0] <= 2 else ' (machine shared: pessimistic)'}")
+        out(f"  CPU time of the analysis (all threads): {cpu:.1f} s, i.e. at least {cpu / 2:.1f} s on 2 idle cores; "
+            f"{load_note()}")
         s = score(res, truth)
         out(f"  accuracy: D(y) RMS per layer max {s.D_rms_max:.4f}, stitched RMS {s.field_rms:.4f}, "
             f"true-corner error max {s.marker_err_max_mm:.3f} mm, warnings: {len(res.warnings)}")
