@@ -76,6 +76,17 @@ def test_charuco_and_refusals(tmp_path):
     assert len(cal.per_photo_px) == 6 and cal.rms_px < 0.2
     assert abs(cal.distortion[0] - LENS[0]) <= 5 * cal.std["k1"] + 1e-9
     assert abs(cal.camera[0] - CAM.focal_px) <= 5 * cal.std["fx"]
+    # a large photo: searched at a reduced size, refined at full resolution
+    ch = parse_board("charuco:8x6:7:5")
+
+    def err(g, k):
+        ip, op = find_board(g, ch, max_detect_px=1000)
+        ids = [int(np.flatnonzero((ch.object_points() == o).all(1))[0]) for o in op]
+        return len(ip), float(np.sqrt(np.mean((ip - ((rb.corners[0][ids] + 0.5) * k - 0.5)) ** 2)))
+
+    n1, e1 = err(_grey(rb.photos[0]), 1)
+    n3, e3 = err(cv2.resize(_grey(rb.photos[0]), None, fx=3, fy=3, interpolation=cv2.INTER_CUBIC), 3)
+    assert n3 >= 20 and e1 < 0.25 and e3 < 3 * e1 + 0.1  # as good as at the photo's own size (units x3)
     # wrong board size: not found, the photos named
     with pytest.raises(ExcavationError, match=r"found in 0 of 6 photos.*board_01.jpg"):
         calibrate_camera([(n, _grey(p)) for n, p in zip(rb.names, rb.photos)], "chessboard:8x5:7")
