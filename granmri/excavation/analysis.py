@@ -127,9 +127,13 @@ def analyze(photo_dir, layers_csv, *, rig=None, pixel_size=0.1, x0=None, S=None,
 
     def one(i):
         row = table.iloc[i]
-        # the sensor's frame (EXIF orientation not applied): the calibration's frame
-        return rectify(read_photo(row["path"], sensor_frame=True), rig, float(row["z_mm"]), pixel_size=pixel_size,
-                       name=str(row["path"]))
+        # the sensor's frame (EXIF orientation not applied) is the calibration's frame; a
+        # photo rotated by software with a tag that turns it back is read as displayed
+        img = read_photo(row["path"], sensor_frame=True)
+        if not rig.fits(img.shape):
+            shown = read_photo(row["path"])
+            img = shown if rig.fits(shown.shape) else img
+        return rectify(img, rig, float(row["z_mm"]), pixel_size=pixel_size, name=str(row["path"]))
 
     from tqdm import tqdm
 

@@ -140,6 +140,14 @@ class Rig:
                                       [xc + h, yc - h], [xc - h, yc - h]], dtype=float)
         return out
 
+    def fits(self, shape) -> bool:
+        """True if a photo of array ``shape`` (rows, cols) is a uniform scale of the
+        calibrated image size (so :meth:`camera_matrix` accepts it)."""
+        h, w = shape[:2]
+        W0, H0 = self.image_size
+        sx, sy = w / W0, h / H0
+        return abs(sx - sy) <= 0.01 * max(sx, sy)
+
     def camera_matrix(self, shape=None) -> np.ndarray:
         """The 3x3 intrinsic matrix, scaled to a photo of array ``shape`` (rows, cols).
 
@@ -158,7 +166,7 @@ class Rig:
         h, w = shape[:2]
         W0, H0 = self.image_size
         sx, sy = w / W0, h / H0
-        if abs(sx - sy) > 0.01 * max(sx, sy):
+        if not self.fits(shape):
             raise ExcavationError(
                 f"photo is {w}x{h} px but the camera was calibrated for {W0}x{H0} px "
                 "(not a uniform scale; a photo rotated without an EXIF tag?)")

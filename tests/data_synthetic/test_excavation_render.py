@@ -282,3 +282,31 @@ def test_lens_distortion_rendered_and_undistorted(phone_set, tmp_path):
     assert res0.lens.k1_extra < -0.05
     s0 = score(res0, replace(r.truth, rig=pin))
     assert s0.marker_err_max_mm > 3 * s.marker_err_max_mm
+
+
+def test_analyze_reads_the_frame_that_fits_the_calibration(closed, tmp_path):
+    """A phone stores the sensor's pixels and a tag (read as taken); software that rotated
+    the pixels and tagged them back is read as displayed; untagged rotated pixels are
+    refused with the sizes named."""
+    from PIL import Image
+
+    scene, field, photos, layers, truth = closed
+    sel = layers.iloc[[0, 3]].reset_index(drop=True)
+    d = tmp_path / "photos"
+    d.mkdir()
+    for k, (i, mode) in enumerate(((0, "sensor"), (3, "software"))):
+        im = Image.open(__import__("io").BytesIO(photos[i]))
+        ex = im.getexif()
+        if mode == "sensor":
+            ex[0x0112] = 6
+            im.save(d / sel["photo"][k], exif=ex, quality=95)
+        else:
+            ex[0x0112] = 8
+            im.transpose(Image.Transpose.ROTATE_270).save(d / sel["photo"][k], exif=ex, quality=95)
+    sel.to_csv(tmp_path / "layers.csv", index=False)
+    save_rig(truth.rig, tmp_path / "rig.json")
+    res = analyze(d, tmp_path / "layers.csv", progress=False)
+    assert (res.layers["marker_max_mm"] < 0.1).all()
+    Image.open(__import__("io").BytesIO(photos[0])).transpose(Image.Transpose.ROTATE_90).save(d / sel["photo"][0])
+    with pytest.raises(ExcavationError, match=r"photo is 600x900 px but the camera was calibrated for 900x600"):
+        analyze(d, tmp_path / "layers.csv", progress=False)
