@@ -23,8 +23,10 @@ def read_photo(path, *, sensor_frame=False) -> np.ndarray:
         Return the pixels as the sensor recorded them, ignoring the EXIF orientation tag
         (a phone held upright stores a landscape array and a "rotate 90" tag).  The lens
         calibration (principal point, distortion) belongs to the sensor's frame, so the
-        geometry (:func:`analyze`, :func:`calibrate_camera`) reads photos this way; a
-        photo whose pixels were rotated by software (no tag) has lost that frame.
+        geometry (:func:`analyze`, :func:`calibrate_camera`) reads photos this way
+        (:func:`analyze` falls back to the displayed frame when only that one fits the
+        calibrated size); a photo whose pixels were rotated by software without a tag
+        has lost that frame.
 
     Raises
     ------
