@@ -18,13 +18,88 @@ from granmri.fields import field_rms_difference, on_grid, plot_field, scene_dict
 from granmri.profiles import plot_profiles, zone_table
 from granmri.report import save_figure, write_json, write_text
 
-__all__ = ["profile_axis", "compare_fields", "plot_comparison", "write_comparison"]
+__all__ = ["profile_axis", "check_same_cell", "check_field_scene", "compare_fields", "plot_comparison", "write_comparison"]
 
 
 def profile_axis(ds) -> str:
     """Direction of a field's zone profiles: ``"z"`` (D(z) per column) for a closed cell,
     ``"y"`` (D(y) per height) otherwise, from the field's ``scene`` attribute."""
     return "z" if scene_dict(ds).get("cell") == "closed" else "y"
+
+
+def check_same_cell(measured, reference, *, names=("measured field", "reference field"), min_overlap=0.5):
+    """Refuse to compare fields of different cells.
+
+    The cells differ if both fields carry a scene (``scene`` attr) whose ``cell`` kind,
+    ``width``, ``height`` or ``split`` differ (by more than 0.01 mm), or if fewer than
+    ``min_overlap`` of the measured field's cells with data lie inside the reference's
+    (y, z) extent.
+
+    Raises
+    ------
+    ValueError
+        Naming both fields and what differs.
+    """
+    _same_geometry(scene_dict(measured), scene_dict(reference), names)
+    D = measured["D"].transpose("z", "y").values
+    Y, Z = np.meshgrid(measured["y"].values, measured["z"].values)
+    has = np.isfinite(D)
+    if has.any():
+        ry, rz = reference["y"].values, reference["z"].values
+        inside = ((Y >= ry.min() - 1e-9) & (Y <= ry.max() + 1e-9) & (Z >= rz.min() - 1e-9) & (Z <= rz.max() + 1e-9))
+        frac = float((inside & has).sum() / has.sum())
+        if frac < min_overlap:
+            raise ValueError(f"{names[1]} covers y {ry.min():g}..{ry.max():g}, z {rz.min():g}..{rz.max():g} mm, "
+                             f"only {frac:.0%} of the {names[0]}'s cells with data; another cell?")
+
+
+def _same_geometry(a, b, names):
+    if not (a and b):
+        return
+    for key in ("cell", "width", "height", "split"):
+        va, vb = a.get(key), b.get(key)
+        if va is None or vb is None:
+            continue
+        same = (abs(float(va) - float(vb)) <= 0.01 if isinstance(va, (int, float)) and
+                isinstance(vb, (int, float)) else va == vb)
+        if not same:
+            raise ValueError(f"{names[1]} is of another cell than the {names[0]}: {key} {vb!r} "
+                             f"(scene {b.get('name', '?')!r}) against {va!r} (scene {a.get('name', '?')!r})")
+
+
+def check_field_scene(ds, scene, *, name="field"):
+    """Refuse a field that is not of ``scene``'s cell.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A field; its ``scene`` attr (if any) must have the scene's ``cell`` kind, width,
+        height and split, and its (y, z) extent must span the cell (0..width, 0..height)
+        to within one grid cell.
+    scene : object with ``to_dict()``, ``width`` and ``height``
+        A :class:`model.Scene`.
+    name : str
+        The field's name in messages (its file).
+
+    Raises
+    ------
+    ValueError
+    """
+    sd = scene.to_dict()
+    _same_geometry(sd, scene_dict(ds), (f"scene {sd.get('name', '?')!r}", name))
+    for c, top in (("y", float(scene.width)), ("z", float(scene.height))):
+        v = ds[c].values
+        step = float(np.median(np.diff(v))) if v.size > 1 else top
+        if v.min() > step + 1e-9 or v.max() < top - step - 1e-9:
+            raise ValueError(f"{name}: {c} spans {v.min():g}..{v.max():g} mm, but the cell of scene "
+                             f"{sd.get('name', '?')!r} spans {c} 0..{top:g} mm")
+
+
+def _verdict(value, bar):
+    """``"within the bar"`` / ``"above the bar"`` for a difference against its bar."""
+    if not np.isfinite(value):
+        return "not measured"
+    return "within the bar" if value <= bar else "ABOVE the bar"
 
 
 def compare_fields(measured, reference, *, along=None):
@@ -38,6 +113,11 @@ def compare_fields(measured, reference, *, along=None):
         Direction of the erf profiles; default :func:`profile_axis` of ``measured``
         (falling back to the reference's scene).
 
+    Raises
+    ------
+    ValueError
+        The fields are of different cells (:func:`check_same_cell`).
+
     Returns
     -------
     dict
@@ -47,6 +127,7 @@ def compare_fields(measured, reference, *, along=None):
         ``width_measured``, ``width_reference``, mm), ``zone_center_max_abs_diff`` and
         ``zone_center_rms_diff`` (mm).
     """
+    check_same_cell(measured, reference)
     if along is None:
         along = profile_axis(measured) if scene_dict(measured) else profile_axis(reference)
     other = "z" if along == "y" else "y"
@@ -159,9 +240,11 @@ def write_comparison(measured, reference, out, *, scene=None, analysis_summary=N
                   f"against the {reference_name}.", ""]
     lines += [
         "| quantity | value |", "|---|---|",
-        f"| RMS difference of D (cells with data) | **{cmp['rms']:.4f}** over {cmp['n_cells']} cells (bar {bars[0]}) |",
+        f"| RMS difference of D (cells with data) | **{cmp['rms']:.4f}** over {cmp['n_cells']} cells "
+        f"(bar {bars[0]}: {_verdict(cmp['rms'], bars[0])}) |",
         f"| largest difference of D in a cell | {cmp['max_abs']:.3f} |",
-        f"| zone centre, largest difference | {cmp['zone_center_max_abs_diff']:.3f} mm (bar {bars[1]} mm) |",
+        f"| zone centre, largest difference | {cmp['zone_center_max_abs_diff']:.3f} mm "
+        f"(bar {bars[1]} mm: {_verdict(cmp['zone_center_max_abs_diff'], bars[1])}) |",
         f"| zone centre, RMS difference | {cmp['zone_center_rms_diff']:.3f} mm |",
     ]
     if s.get("n_scans"):
@@ -171,7 +254,8 @@ def write_comparison(measured, reference, out, *, scene=None, analysis_summary=N
             f"| tracers located per scan | {min(tps) if tps else 0} - {max(tps) if tps else 0} |",
             f"| links | {s.get('n_links', 0)} ({s.get('links_rejected', 0)} rejected candidates, "
             f"{s.get('outliers_clipped', 0)} outliers clipped in cells) |",
-            f"| analysis time | {sec.get('total', float('nan')):.1f} s (locate {sec.get('locate', float('nan')):.1f} s, "
+            f"| analysis time (locate, link, bin; reading and writing not included) | "
+            f"{sec.get('total', float('nan')):.1f} s (locate {sec.get('locate', float('nan')):.1f} s, "
             f"link {sec.get('link', float('nan')):.1f} s) |",
         ]
     lines += ["", f"Zone centre from erf fits of {prof}:", "",
@@ -193,12 +277,14 @@ def write_comparison(measured, reference, out, *, scene=None, analysis_summary=N
     axt = fig.add_subplot(gs[0, :])
     axt.axis("off")
     txt = (f"{title}\n"
-           f"RMS difference of D: {cmp['rms']:.4f} over {cmp['n_cells']} cells (bar {bars[0]});   "
+           f"RMS difference of D: {cmp['rms']:.4f} over {cmp['n_cells']} cells (bar {bars[0]}: "
+           f"{_verdict(cmp['rms'], bars[0])})\n"
            f"zone centre: max |diff| {cmp['zone_center_max_abs_diff']:.3f} mm, "
-           f"RMS {cmp['zone_center_rms_diff']:.3f} mm (bar {bars[1]} mm)\n")
+           f"RMS {cmp['zone_center_rms_diff']:.3f} mm (bar {bars[1]} mm on the max: "
+           f"{_verdict(cmp['zone_center_max_abs_diff'], bars[1])})\n")
     if s.get("n_scans"):
         txt += (f"{s.get('n_scans', '?')} scans x {s.get('slices', '?')} slices; {s.get('n_links', 0)} links; "
-                f"analysis {s.get('seconds', {}).get('total', float('nan')):.1f} s")
+                f"analysis {s.get('seconds', {}).get('total', float('nan')):.1f} s (locate, link, bin)")
     axt.text(0.0, 1.0, txt, va="top", ha="left", fontsize=11, family="monospace")
     a1, a2, a3 = (fig.add_subplot(gs[1, i]) for i in range(3))
     plot_field(measured, ax=a1, scene=scene, title="measured D")

@@ -28,6 +28,8 @@ __all__ = [
     "validate_field",
     "save_field",
     "load_field",
+    "save_field_csv",
+    "field_table",
     "plot_field",
     "FieldDifference",
     "field_rms_difference",
@@ -258,6 +260,45 @@ def save_field(ds, path):
     return atomic_write(path, lambda tmp: out.to_netcdf(tmp, engine="scipy"))
 
 
+def field_table(ds):
+    """The field as a table, one row per (y, z) cell.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A field.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``y``, ``z`` (mm, cell centres), ``D``, ``D_sem`` (dimensionless; NaN
+        where there is no data) and ``count`` (samples behind the cell), z-major
+        (all y of the lowest z first).
+    """
+    import pandas as pd
+
+    validate_field(ds)
+    Y, Z = np.meshgrid(ds["y"].values, ds["z"].values)
+    return pd.DataFrame({"y": Y.ravel(), "z": Z.ravel(),
+                         "D": ds["D"].transpose("z", "y").values.ravel(),
+                         "D_sem": ds["D_sem"].transpose("z", "y").values.ravel(),
+                         "count": ds["count"].transpose("z", "y").values.ravel().astype(np.int64)})
+
+
+def save_field_csv(ds, path):
+    """Write the field as CSV (``y, z, D, D_sem, count``, :func:`field_table`) atomically.
+
+    Empty ``D`` / ``D_sem`` cells mean no data.  ``pandas.read_csv(path)`` reads it
+    back; lengths in mm.
+
+    Returns
+    -------
+    Path
+    """
+    tab = field_table(ds)
+    return atomic_write(path, lambda tmp: tab.to_csv(tmp, index=False, float_format="%.6g"))
+
+
 def load_field(path):
     """Load and validate a field saved by :func:`save_field`.
 
@@ -332,8 +373,20 @@ def field_rms_difference(a, b) -> FieldDifference:
     return FieldDifference(float(np.sqrt(np.mean(diff[ok] ** 2))), int(ok.sum()))
 
 
-def plot_field(ds, ax=None, scene=None, *, var="D", cmap="viridis", vmin=None, vmax=None, title=None):
+#: Colour-bar labels of the field variables (D is displacement / slider displacement).
+VAR_LABELS = {"D": "D (slider displacement fraction)",
+              "D_sem": "D_sem (slider displacement fraction)",
+              "band_density": "band density (fraction of bands)",
+              "count": "count (samples)"}
+
+
+def plot_field(ds, ax=None, scene=None, *, var="D", cmap="viridis", vmin=None, vmax=None, title=None,
+               label=None, nodata_note=True):
     """Draw a field variable as a (y, z) map with a colour bar and mm axes.
+
+    The colour bar is as tall as the map; it shows an arrow (``extend``) where the data
+    go beyond ``vmin`` / ``vmax``.  Cells without data (NaN) are drawn light grey and,
+    if there are any and ``nodata_note``, named in a note under the map.
 
     Parameters
     ----------
@@ -348,12 +401,17 @@ def plot_field(ds, ax=None, scene=None, *, var="D", cmap="viridis", vmin=None, v
         Variable to draw (``"D"`` by default).
     cmap, vmin, vmax, title
         Passed to matplotlib; ``D`` defaults to the range 0..1.
+    label : str, optional
+        Colour-bar label (default: :data:`VAR_LABELS`, with units).
+    nodata_note : bool
+        Name the grey no-data cells under the map.
 
     Returns
     -------
     matplotlib.axes.Axes
     """
     import matplotlib.pyplot as plt
+    from mpl_toolkits.axes_grid1 import make_axes_locatable
 
     if ax is None:
         _, ax = plt.subplots(figsize=(5.5, 4.5))
@@ -362,15 +420,27 @@ def plot_field(ds, ax=None, scene=None, *, var="D", cmap="viridis", vmin=None, v
         vmax = 1.0 if vmax is None else vmax
     y = ds["y"].values
     z = ds["z"].values
-    im = ax.pcolormesh(y, z, ds[var].values, shading="nearest", cmap=cmap, vmin=vmin, vmax=vmax)
-    ax.figure.colorbar(im, ax=ax, label=var)
+    vals = ds[var].transpose("z", "y").values
+    cm = plt.get_cmap(cmap).copy()
+    cm.set_bad("0.85")
+    im = ax.pcolormesh(y, z, vals, shading="nearest", cmap=cm, vmin=vmin, vmax=vmax)
+    fin = vals[np.isfinite(vals)]
+    lo, hi = im.norm.vmin, im.norm.vmax
+    over = fin.size and fin.max() > hi * (1 + 1e-9) + 1e-12
+    under = fin.size and fin.min() < lo - 1e-9 * abs(lo) - 1e-12
+    extend = "both" if over and under else "max" if over else "min" if under else "neither"
+    ax.set_aspect("equal")
+    cax = make_axes_locatable(ax).append_axes("right", size="4%", pad=0.08)
+    ax.figure.colorbar(im, cax=cax, label=label or VAR_LABELS.get(var, var), extend=extend)
     if scene is not None:
         draw_interfaces(ax, scene, (y.min(), y.max()), (z.min(), z.max()))
     ax.set_xlabel("y (mm)")
     ax.set_ylabel("z (mm)")
-    ax.set_aspect("equal")
     if title:
-        ax.set_title(title)
+        ax.set_title(title, fontsize=9)
+    if nodata_note and np.isnan(vals).any():
+        ax.text(0.0, -0.14, "light grey: no data", transform=ax.transAxes, fontsize=7, va="top", ha="left",
+                color="0.3")
     return ax
 
 

@@ -10,6 +10,7 @@ leaves no half-written file.  Scenes, rigs and ``experiment.toml`` are read thro
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import tempfile
@@ -18,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["atomic_write", "atomic_write_dir", "json_ready", "write_text", "write_json", "save_figure", "read_document",
+__all__ = ["atomic_write", "atomic_write_dir", "staged_dir", "json_ready", "write_text", "write_json", "save_figure", "read_document",
            "save_mri_analysis", "plot_slice_tracks", "plot_subpixel_histogram"]
 
 
@@ -49,8 +50,46 @@ def atomic_write(path, write):
     return path
 
 
+@contextlib.contextmanager
+def staged_dir(path):
+    """Stage a folder: yield a temporary folder in the same parent as ``path``; when the
+    block ends without an exception, swap it in as ``path`` (an existing ``path`` is
+    replaced only then), otherwise remove it.
+
+    Yields
+    ------
+    pathlib.Path
+        The temporary folder.
+    """
+    import shutil
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; an output folder gets the usual mode
+    try:
+        yield tmp
+        if path.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".old", dir=path.parent))
+            os.replace(path, old / "x")
+            os.replace(tmp, path)
+            shutil.rmtree(old)
+        else:
+            os.replace(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def _umask():
+    m = os.umask(0)
+    os.umask(m)
+    return m
+
+
 def atomic_write_dir(path, write):
-    """Write a folder under a temporary name in the same parent, then swap it in.
+    """Write a folder under a temporary name in the same parent, then swap it in
+    (:func:`staged_dir`).
 
     Parameters
     ----------
@@ -59,26 +98,9 @@ def atomic_write_dir(path, write):
     write : callable
         ``write(tmp_dir)`` fills the temporary folder (a :class:`pathlib.Path`).
     """
-    import shutil
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
-    try:
+    with staged_dir(path) as tmp:
         write(tmp)
-        if path.exists():
-            old = path.with_name(f".{path.name}.old")
-            if old.exists():
-                shutil.rmtree(old)
-            os.replace(path, old)
-            os.replace(tmp, path)
-            shutil.rmtree(old)
-        else:
-            os.replace(tmp, path)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return path
+    return Path(path)
 
 
 def json_ready(o):
@@ -448,3 +470,86 @@ def save_excavation(result, out, *, options=None, truth=None, truth_file=None, f
 
 
 __all__ += ["excavation_summary", "excavation_figures", "save_excavation"]
+
+
+# ---------------------------------------------------------------- figure checks
+_UNIT = ("(", ")")
+
+
+def _has_unit(label):
+    label = label.strip()
+    return bool(label) and "(" in label and label.rstrip().endswith(")")
+
+
+def figure_problems(fig, *, min_overlap_px=1.0):
+    """What is wrong with a figure a program writes, as a list of one-line strings.
+
+    Checked after ``fig.canvas.draw()``:
+
+    - text artists (titles, labels, tick labels, legends, notes) whose window extents
+      overlap by more than ``min_overlap_px`` pixels in both directions;
+    - colour bars taller (vertical) or wider (horizontal) than the axes they belong to;
+    - axes whose tick labels are shown but whose axis label names no unit in
+      parentheses (``"y (mm)"``, ``"D (slider displacement fraction)"``); a figure-wide
+      ``supxlabel`` / ``supylabel`` with a unit counts for every axes.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+
+    Returns
+    -------
+    list of str
+        Empty for a figure that reads.
+    """
+    from matplotlib.text import Text
+
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    texts = []
+    for t in fig.findobj(Text):
+        if not t.get_visible() or not t.get_text().strip() or t.get_alpha() == 0:
+            continue
+        if t.axes is not None and not t.axes.get_visible():
+            continue
+        bb = t.get_window_extent(r)
+        if bb.width <= 0 or bb.height <= 0:
+            continue
+        texts.append((t, bb))
+    out = []
+    for i in range(len(texts)):
+        ti, bi = texts[i]
+        for j in range(i + 1, len(texts)):
+            tj, bj = texts[j]
+            dx = min(bi.x1, bj.x1) - max(bi.x0, bj.x0)
+            dy = min(bi.y1, bj.y1) - max(bi.y0, bj.y0)
+            if dx > min_overlap_px and dy > min_overlap_px:
+                out.append(f"text {ti.get_text()!r} overlaps {tj.get_text()!r} ({dx:.0f} x {dy:.0f} px)")
+    sup = {"x": getattr(fig, "_supxlabel", None), "y": getattr(fig, "_supylabel", None)}
+    sup = {k: (v is not None and v.get_visible() and _has_unit(v.get_text())) for k, v in sup.items()}
+    for ax in fig.axes:
+        if not ax.get_visible() or not ax.axison:
+            continue
+        cb = getattr(ax, "_colorbar", None)
+        if cb is not None:
+            parent = cb.mappable.axes
+            if parent is not None:
+                pb, cbb = parent.get_window_extent(r), ax.get_window_extent(r)
+                if cb.orientation == "vertical" and cbb.height > pb.height + 1.5:
+                    out.append(f"colour bar {cb.ax.get_ylabel()!r} is {cbb.height:.0f} px tall, its map "
+                               f"{pb.height:.0f} px")
+                if cb.orientation == "horizontal" and cbb.width > pb.width + 1.5:
+                    out.append(f"colour bar {cb.ax.get_xlabel()!r} is {cbb.width:.0f} px wide, its map "
+                               f"{pb.width:.0f} px")
+            long = ax.yaxis if cb.orientation == "vertical" else ax.xaxis
+            if not _has_unit(long.get_label_text()):
+                out.append(f"colour bar label {long.get_label_text()!r} names no unit")
+            continue
+        for name, axis in (("x", ax.xaxis), ("y", ax.yaxis)):
+            shown = any(tl.get_visible() and tl.get_text().strip() for tl in axis.get_ticklabels())
+            if shown and not (_has_unit(axis.get_label_text()) or sup[name]):
+                out.append(f"axes {ax.get_title()!r}: {name} label {axis.get_label_text()!r} names no unit")
+    return out
+
+
+__all__ += ["figure_problems"]

@@ -19,7 +19,7 @@ from model.analytic import critical_angle
 from model.narrow_band import critical_distance, critical_thickness, narrow_band
 from model.scene import Scene, load_scene
 
-__all__ = ["plot_band", "narrow_band_report", "paper_figures", "plot_bands", "plot_ensemble",
+__all__ = ["STRENGTH_UNITS", "plot_band", "narrow_band_report", "paper_figures", "plot_bands", "plot_ensemble",
            "ensemble_report"]
 
 
@@ -44,7 +44,7 @@ def plot_band(scene: Scene, band, ax=None, *, title=None):
     mu = scene.mu_values[idx].reshape(Y.shape)
     ax.pcolormesh(Y, Z, mu, shading="auto", cmap="Greys", vmin=0.0, vmax=1.2 * scene.mu_values.max())
     draw_interfaces(ax, scene, color="0.3")
-    ax.plot(path[:, 0], path[:, 1], "-", color="crimson", lw=2)
+    ax.plot(path[:, 0], path[:, 1], "-", color="crimson", lw=2, label="band")
     start, end = scene.band_ends
     ax.plot(*start, "o", color="crimson")
     if end is not None:
@@ -53,7 +53,8 @@ def plot_band(scene: Scene, band, ax=None, *, title=None):
         sel = idx == k
         if sel.any():
             yc, zc = np.median(Y.ravel()[sel]), np.median(Z.ravel()[sel])
-            ax.text(yc, zc, f"{m.name}\nmu={m.mu:.3g}", ha="center", va="center", fontsize=7, color="navy")
+            ax.text(yc, zc, f"{m.name}\nmu={m.mu:.3g}", ha="center", va="center", fontsize=7, color="k",
+                    bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="none", alpha=0.8))
     ax.set_xlim(0, scene.width)
     ax.set_ylim(0, scene.height)
     ax.set_aspect("equal")
@@ -82,6 +83,7 @@ def narrow_band_report(scene: Scene, out, *, resolution=None) -> str:
     info = {
         "scene": scene.name,
         "strength": band.strength,
+        "strength_units": STRENGTH_UNITS,
         "grid_strength": band.grid_strength,
         "resolution_mm": band.resolution,
         "stencil": band.stencil,
@@ -92,13 +94,18 @@ def narrow_band_report(scene: Scene, out, *, resolution=None) -> str:
     }
     write_json(out / "band.json", info)
     fig, ax = plt.subplots(figsize=(5.5, 5))
-    plot_band(scene, band, ax, title=f"{scene.name}: strength {band.strength:.4g}")
+    plot_band(scene, band, ax, title=f"{scene.name}: strength S = {band.strength:.4g} {STRENGTH_UNITS_SHORT}")
     save_figure(fig, out / "band.png", dpi=130)
     lens = ", ".join(f"{m} {v:.1f} mm" for m, v in info["length_in_mm"].items())
-    return (f"{scene.name}: band strength {band.strength:.6g} (grid {band.grid_strength:.6g}, "
-            f"resolution {band.resolution:.3g} mm), ends at ({band.path[-1, 0]:.2f}, {band.path[-1, 1]:.2f}) mm; "
-            f"length in {lens}; wrote {out}/band.csv, band.json, band.png")
+    return (f"{scene.name}: band strength S = {band.strength:.6g} {STRENGTH_UNITS_SHORT} (grid "
+            f"{band.grid_strength:.6g}, resolution {band.resolution:.3g} mm), ends at ({band.path[-1, 0]:.2f}, "
+            f"{band.path[-1, 1]:.2f}) mm; length in {lens}; band.csv, band.json, band.png")
 
+
+#: Units of a band strength S = integral of mu p dl: p is the pressure divided by g, in
+#: g/cm^3 * mm (top load plus the weight of the column above); only ratios matter.
+STRENGTH_UNITS = "(g/cm^3) mm^2: integral of mu p dl with p = pressure / g in (g/cm^3) mm"
+STRENGTH_UNITS_SHORT = "(g/cm^3) mm^2"
 
 PAPER_CLOSED = ("closed_h05", "closed_h08", "closed_h10", "closed_h11", "closed_h125", "closed_h14")
 PAPER_OPEN = ("open_y030", "open_y066", "open_y094")
@@ -136,10 +143,12 @@ def paper_figures(out, *, resolution=None, critical_resolution=0.5, progress=Fal
     for ax, name in zip(axes.ravel(), tqdm(names, desc="narrow bands", disable=not progress)):
         sc = load_scene(name)
         band = narrow_band(sc, resolution)
-        plot_band(sc, band, ax, title=f"{name}: S = {band.strength:.4g}")
+        plot_band(sc, band, ax, title=f"{name}: S = {band.strength:.4g} {STRENGTH_UNITS_SHORT}")
     for ax in axes.ravel()[len(names):]:
         ax.axis("off")
-    fig.suptitle("Narrow-band model: least-strength band of each paper scene (grey: friction)")
+    fig.suptitle("Narrow-band model: least-strength band (red) of each paper scene; grey shade: friction mu, "
+                 "dark lines: interfaces; S = integral of mu p dl, p = pressure / g")
+    fig.tight_layout()
     save_figure(fig, out / "bands.png", dpi=130)
 
     closed = load_scene("closed_h10")
@@ -236,7 +245,7 @@ def plot_bands(scene, path, *, seed=0, mesh_policy="fixed", scale=1.0, n_bands=4
     draw_interfaces(ax, scene, color="k", linestyles="dashed")
     ax.set_xlim(0, W)
     ax.set_ylim(0, H)
-    ax.set_title(f"{scene.name}: {n_bands} weakest bands ({mesh0.n_nodes} nodes, scale {scale:g})")
+    ax.set_title(f"{scene.name}: {n_bands} weakest bands\n({mesh0.n_nodes} nodes, scale {scale:g}; dashed: interfaces)")
     ax.legend(loc="upper left", fontsize=8)
     ax = axes[1]
     p = mesh0.points
@@ -252,15 +261,15 @@ def plot_bands(scene, path, *, seed=0, mesh_policy="fixed", scale=1.0, n_bands=4
     draw_interfaces(ax, scene, (y0, y1), (z0, z1), color="k", linestyles="dashed")
     ax.set_xlim(y0, y1)
     ax.set_ylim(z0, z1)
-    ax.set_title(f"mesh of realization 0 (mesh policy {mesh_policy}) near the band start")
+    if len(wall):
+        ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(f"mesh of realization 0 (mesh policy {mesh_policy})\nnear the band start; dashed: interfaces")
     for a in axes:
         a.set_aspect("equal")
         a.set_xlabel("y (mm)")
         a.set_ylabel("z (mm)")
     fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def plot_ensemble(scene, ds, path):
@@ -275,27 +284,29 @@ def plot_ensemble(scene, ds, path):
 
     fig, axes = plt.subplots(1, 2, figsize=(12, 5))
     N = int(ds.attrs.get("n_realizations", ds["count"].max()))
-    plot_field(ds, axes[0], scene, title=f"{scene.name}: D, {N} realizations "
-               f"(max D_sem {float(ds['D_sem'].max()):.3f})")
+    plot_field(ds, axes[0], scene, title=f"{scene.name}: D, {N} realizations\n"
+               f"(max D_sem {float(ds['D_sem'].max()):.3f}; white lines: interfaces)")
     bd = ds["band_density"].values
     vmax = float(np.quantile(bd[bd > 0], 0.99)) if np.any(bd > 0) else 1.0
     plot_field(ds, axes[1], scene, var="band_density", cmap="magma", vmin=0, vmax=vmax,
-               title="band density (fraction of bands crossing a cell)")
+               title="band density (fraction of bands crossing a cell)\n"
+                     "colour scale to its 99th percentile; arrow: higher values")
     fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def ensemble_report(scene, out, n, *, seed=0, mesh_policy="fixed", grid=0.25, scale=1.0,
-                    target_sem=None, workers=None, client=None, checkpoint=None, progress=False):
-    """Run an ensemble and write ``field.nc``, ``bands.csv`` (one row per realization),
-    ``ensemble.png`` (D and band density) and ``bands.png`` (single bands over the mesh)
-    into the folder ``out``; returns a one-line summary.  The parameters after ``out``
-    are those of :func:`model.montecarlo.ensemble.run`."""
+                    target_sem=None, workers=None, client=None, checkpoint=None, progress=False, csv=False):
+    """Run an ensemble and write ``field.nc``, ``bands.csv`` (one row per realization;
+    ``strength`` is sum l mu p R over the band's bonds with R uniform in (0, 1), in the
+    units of :data:`STRENGTH_UNITS` but on a lower scale than the narrow band's S, since
+    the weakest band runs through weak bonds), ``ensemble.png`` (D and band density),
+    ``bands.png`` (single bands over the mesh) and, with ``csv``, ``field.csv``
+    (:func:`granmri.fields.save_field_csv`) into the folder ``out``; returns a one-line
+    summary.  The other parameters are those of :func:`model.montecarlo.ensemble.run`."""
     import time
 
-    from granmri.fields import save_field
+    from granmri.fields import save_field, save_field_csv
     from model.montecarlo.ensemble import run
 
     out = Path(out)
@@ -305,12 +316,14 @@ def ensemble_report(scene, out, n, *, seed=0, mesh_policy="fixed", grid=0.25, sc
               progress=progress)
     dt = time.perf_counter() - t0
     save_field(res.field, out / "field.nc")
+    if csv:
+        save_field_csv(res.field, out / "field.csv")
     df = pd.DataFrame({"realization": np.arange(res.n), "strength": res.strength,
                        "z_max_mm": res.z_max, "y_end_mm": res.y_end, "z_end_mm": res.z_end,
                        "length_mm": res.length})
     atomic_write(out / "bands.csv", lambda tmp: df.to_csv(tmp, index=False))
     plot_ensemble(scene, res.field, out / "ensemble.png")
     plot_bands(scene, out / "bands.png", seed=seed, mesh_policy=mesh_policy, scale=scale)
+    files = "field.nc, " + ("field.csv, " if csv else "") + "bands.csv, ensemble.png, bands.png"
     return (f"{scene.name}: {res.n} realizations in {dt:.1f} s, max D_sem "
-            f"{float(res.field['D_sem'].max()):.4f}; wrote field.nc, bands.csv, ensemble.png, "
-            f"bands.png to {out}")
+            f"{float(res.field['D_sem'].max()):.4f}; {files}")

@@ -422,6 +422,31 @@ class Scene:
             j = int(np.argmax(idx < 0))
             raise SceneError(f"'layers': point (y={yy.ravel()[j]:.3g}, z={zz.ravel()[j]:.3g}) mm belongs "
                              "to no layer; add a last layer without conditions")
+        self._check_layer_coverage()
+
+    def _check_layer_coverage(self):
+        """Refuse a layer that covers no part of the cell: a condition outside the cell
+        (``below = 50`` in a 40 mm cell), a polygon outside it, or a region all taken by
+        the layers before it.  Such a layer would be accepted and silently unused."""
+        lim = {"below": ("z", self.height), "above": ("z", self.height),
+               "left_of": ("y", self.width), "right_of": ("y", self.width)}
+        for i, L in enumerate(self.layers):
+            for k, (c, top) in lim.items():
+                v = getattr(L, k)
+                if v is not None and not (0 <= v <= top):
+                    raise SceneError(f"'layers[{i}].{k}' = {v:g} lies outside the cell ({c} 0..{top:g} mm)")
+        n = 401
+        yy, zz = np.meshgrid((np.arange(n) + 0.5) * self.width / n, (np.arange(n) + 0.5) * self.height / n)
+        y, z = yy.ravel(), zz.ravel()
+        free = np.ones(y.size, dtype=bool)
+        for i, L in enumerate(self.layers):
+            m = free & L.contains(y, z)
+            if not m.any():
+                why = ("its region is taken by the layers before it" if L.contains(y, z).any()
+                       else "its conditions select no point of the cell")
+                raise SceneError(f"'layers[{i}]' (material {L.material!r}) covers no part of the cell "
+                                 f"0..{self.width:g} x 0..{self.height:g} mm: {why}")
+            free &= ~m
 
     def on_boundary(self, y, z, tol=1e-9) -> bool:
         """Whether (y, z) (mm) lies on the cell's rectangular boundary."""

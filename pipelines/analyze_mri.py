@@ -1,15 +1,17 @@
 #!/usr/bin/env python3
-"""Analyse an MRI scan series: tracers -> links -> D(y, z).
+"""Analyse an MRI scan series: locate the tracers, link them between scans, bin D(y, z).
 
     analyze_mri.py DATASET -o OUT/ [--dy MM] [--dz MM] [--min-count N] [--search-range MM]
-                   [--compare FIELD.nc]
+                   [--compare FIELD.nc] [--csv]
 
 DATASET is a series folder (``experiment.toml`` plus one scan per slider step in any
 format ``granmri.io.read_series`` reads).  Writes ``OUT/field.nc``, ``tracks.csv``,
 ``summary.json`` and the figures ``field.png``, ``profiles.png``,
 ``slice_tracks.png`` and ``subpixel.png``.  With ``--compare`` the RMS difference
 from a reference field (for example the model field a synthetic dataset was
-rendered from) goes into the summary.
+rendered from) goes into the summary; ``--csv`` also writes ``field.csv``
+(y, z, D, D_sem, count).  OUT/ is written as a whole at the end: an interrupted run
+leaves the previous output or none.
 """
 
 from __future__ import annotations
@@ -21,13 +23,15 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from granmri.cli import InputError, require_positive, run_cli  # noqa: E402
+from granmri.cli import (help_text, InputError, check_output, command_line, output_folder, require_positive,  # noqa: E402
+                         run_cli)
 
 
 def parse(argv):
-    ap = argparse.ArgumentParser(prog="analyze_mri.py", description=__doc__.splitlines()[1])
+    ap = argparse.ArgumentParser(prog="analyze_mri.py", description=help_text(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("dataset", help="scan series folder (experiment.toml + scans)")
-    ap.add_argument("-o", "--out", required=True, help="output folder")
+    ap.add_argument("-o", "--out", required=True,
+                    help="output folder (new, or one written by a granmri program before: it is replaced)")
     ap.add_argument("--dy", type=float, default=1.0, help="cell size across the cell, mm (default 1.0)")
     ap.add_argument("--dz", type=float, default=None, help="cell size in height, mm (default: slice spacing)")
     ap.add_argument("--min-count", type=int, default=5, help="fewest samples for a cell to get a value (default 5)")
@@ -35,12 +39,26 @@ def parse(argv):
                     help="largest distance between a tracer's predicted and found position, mm (default 0.7)")
     ap.add_argument("--diameter", type=float, default=0.75, help="tracer diameter, mm (default 0.75)")
     ap.add_argument("--compare", default=None, help="reference field (.nc) to compare the result with")
+    ap.add_argument("--csv", action="store_true", help="also write field.csv (y, z, D, D_sem, count)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bars")
-    return ap.parse_args(argv)
+    args = ap.parse_args(argv)
+    check_options(dy=args.dy, dz=args.dz, min_count=args.min_count, search_range=args.search_range,
+                  diameter=args.diameter)
+    check_output(args.out, inputs=[args.dataset, args.compare])
+    return args
+
+
+def check_options(*, dy, dz, min_count, search_range, diameter):
+    """Refuse bad option values (one-line :class:`InputError`) before any work."""
+    for name, v in (("--dy", dy), ("--search-range", search_range), ("--diameter", diameter), ("--dz", dz)):
+        if v is not None:
+            require_positive(name, v, "a positive length in mm")
+    if min_count < 1:
+        raise InputError(f"--min-count must be >= 1, got {min_count}")
 
 
 def run(dataset, out, *, dy=1.0, dz=None, min_count=5, search_range=0.7, diameter=0.75, compare=None,
-        progress=True):
+        progress=True, csv=False):
     """Analyse ``dataset`` into ``out``; returns the summary dict (also written to summary.json)."""
     from granmri.fields import Grid, load_field
     from granmri.io import read_series
@@ -48,11 +66,7 @@ def run(dataset, out, *, dy=1.0, dz=None, min_count=5, search_range=0.7, diamete
     from granmri.mri import analyze
     from granmri.report import save_mri_analysis, write_json
 
-    for name, v in (("--dy", dy), ("--search-range", search_range), ("--diameter", diameter), ("--dz", dz)):
-        if v is not None:
-            require_positive(name, v, "a positive length in mm")
-    if min_count < 1:
-        raise InputError(f"--min-count must be >= 1, got {min_count}")
+    check_options(dy=dy, dz=dz, min_count=min_count, search_range=search_range, diameter=diameter)
     ref = load_field(compare) if compare else None
     series = read_series(dataset)
     t0 = time.perf_counter()
@@ -62,6 +76,10 @@ def run(dataset, out, *, dy=1.0, dz=None, min_count=5, search_range=0.7, diamete
     if n_tr == 0:
         raise InputError(f"{dataset}: no tracers found in any scan (blank or saturated images?)")
     summary = save_mri_analysis(res, out)
+    if csv:
+        from granmri.fields import save_field_csv
+
+        save_field_csv(res.field, Path(out) / "field.csv")
     summary["dataset"] = str(dataset)
     summary["seconds"]["analysis_wall"] = round(time.perf_counter() - t0, 3)
     if ref is not None:
@@ -72,14 +90,16 @@ def run(dataset, out, *, dy=1.0, dz=None, min_count=5, search_range=0.7, diamete
 
 def main(argv):
     args = parse(argv)
-    summary, res, _ = run(args.dataset, args.out, dy=args.dy, dz=args.dz, min_count=args.min_count,
-                          search_range=args.search_range, diameter=args.diameter, compare=args.compare,
-                          progress=not args.no_progress)
+    with output_folder(args.out, inputs=[args.dataset, args.compare],
+                       note=command_line("analyze_mri.py", argv)) as tmp:
+        summary, res, _ = run(args.dataset, tmp, dy=args.dy, dz=args.dz, min_count=args.min_count,
+                              search_range=args.search_range, diameter=args.diameter, compare=args.compare,
+                              progress=not args.no_progress, csv=args.csv)
     msg = (f"analyze_mri.py: {summary['n_scans']} scans, {len(res.tracks)} tracers, {summary['n_links']} links, "
            f"{summary['cells_with_data']} cells in {summary['seconds']['total']:.1f} s")
     if "comparison" in summary:
         msg += f"; RMS vs reference {summary['comparison']['rms']:.4f}"
-    print(msg + f"; wrote {args.out}/")
+    print(msg + f"; wrote {Path(args.out)}/")
     return 0
 
 

@@ -10,6 +10,9 @@ difference and the zone centres).
 
 Then: the narrow-band model on the paper's scenes, with a figure per scene and
 a summary of the critical thickness and distance (closed form beside numerical).
+
+OUT/ (default out/demo/) is written as a whole at the end: an interrupted run leaves
+the previous output or none.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from granmri.cli import run_cli  # noqa: E402
+from granmri.cli import help_text, check_output, command_line, output_folder, run_cli  # noqa: E402
 
 
 MRI_REFERENCE = ROOT / "data_synthetic" / "reference" / "mri_open_y066"
@@ -59,8 +62,9 @@ def mri_demo(out: Path, dataset: Path = MRI_REFERENCE):
                            title=f"MRI demo: {dataset.name} measured vs the model field it was rendered from",
                            dataset=dataset.name)
     print(f"demo.py: MRI {dataset.name}: {summary['n_scans']} scans, {summary['n_links']} links, "
-          f"RMS vs model {cmp['rms']:.4f}, zone centre max |diff| {cmp['zone_center_max_abs_diff']:.3f} mm "
-          f"({time.perf_counter() - t0:.1f} s); wrote {out / 'mri'}/")
+          f"RMS vs model {cmp['rms']:.4f}, zone centre max |diff| {cmp['zone_center_max_abs_diff']:.3f} mm; "
+          f"analysis {summary['seconds']['total']:.1f} s (locate, link, bin; {time.perf_counter() - t0:.1f} s "
+          "with reading, figures and files)")
     return cmp
 
 
@@ -71,14 +75,17 @@ def narrow_band_demo(out: Path):
 
 
 def main(argv):
-    ap = argparse.ArgumentParser(prog="demo.py")
-    ap.add_argument("-o", "--out", default=str(ROOT / "out" / "demo"))
+    ap = argparse.ArgumentParser(prog="demo.py", description=help_text(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog="Takes no input: the data are committed in the checkout.")
+    ap.add_argument("-o", "--out", default=str(ROOT / "out" / "demo"),
+                    help="output folder (default out/demo/ in the checkout; new, or one written by a granmri "
+                         "program before: it is replaced)")
     args = ap.parse_args(argv)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    mri_demo(out)
-    narrow_band_demo(out)
-    print(f"demo.py: wrote {out}/")
+    out = check_output(args.out, inputs=[MRI_REFERENCE])
+    with output_folder(out, inputs=[MRI_REFERENCE], note=command_line("demo.py", argv)) as tmp:
+        mri_demo(tmp)
+        narrow_band_demo(tmp)
+    print(f"demo.py: wrote {out}/ (mri/, narrow_band/)")
     return 0
 
 

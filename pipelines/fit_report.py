@@ -1,16 +1,20 @@
 #!/usr/bin/env python3
-"""Set a measured displacement field beside the model of its scene.
+"""Set a measured displacement field beside the model of its scene (Monte Carlo field,
+narrow band, zone centres and widths); optionally fit a material's a/d.
 
     fit_report.py FIELD.nc SCENE -o OUT/ [--model MODEL.nc] [-n N] [--seed S] [--scale X]
-                  [--calibrate MATERIAL]
+                  [--calibrate MATERIAL] [--csv]
 
-FIELD.nc is a measured field (from analyze_mri.py or analyze_excavation.py). The model
-is the fluctuating narrow band of SCENE (``-n`` realizations, or ``--model`` a field
-computed before) and its deterministic narrow band. Writes ``comparison.png``,
-``comparison.json``, ``summary.md`` and ``summary.png`` (measured, model, difference,
-zone centres and widths), ``band.png`` (the measured field with the narrow band and
-the model's D = 1/2 line over it) and ``report.json``. With ``--calibrate`` (a
-single-material split-bottom measurement) it also fits that material's a/d.
+FIELD.nc is a measured field (from analyze_mri.py or analyze_excavation.py) of the
+scene's cell. The model is the fluctuating narrow band of SCENE (``-n`` realizations, or
+``--model`` a field computed before) and its deterministic narrow band. Writes
+``comparison.png``, ``comparison.json``, ``summary.md`` and ``summary.png`` (measured,
+model, difference, zone centres and widths), ``band.png`` (the measured field with the
+narrow band and the model's D = 1/2 line over it), ``report.json`` and, when the
+ensemble runs, ``model_field.nc`` (with ``--csv`` also ``model_field.csv``). With
+``--calibrate`` (a single-material split-bottom measurement) it also fits that
+material's a/d.  OUT/ is written as a whole at the end: an interrupted run leaves the
+previous output or none.
 """
 
 from __future__ import annotations
@@ -22,23 +26,35 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from granmri.cli import InputError, require_positive, run_cli  # noqa: E402
+from granmri.cli import (help_text, InputError, check_output, command_line, output_folder, require_int,  # noqa: E402
+                         require_positive, run_cli)
 
 
 def parse(argv):
-    ap = argparse.ArgumentParser(prog="fit_report.py", description=__doc__.splitlines()[1])
+    ap = argparse.ArgumentParser(prog="fit_report.py", description=help_text(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("field", help="measured displacement field (.nc)")
     ap.add_argument("scene", help="scene TOML file or the name of a shipped scene (model/scenes)")
-    ap.add_argument("-o", "--out", required=True, help="output folder")
+    ap.add_argument("-o", "--out", required=True,
+                    help="output folder (new, or one written by a granmri program before: it is replaced)")
     ap.add_argument("--model", help="model field (.nc) to compare with instead of running the ensemble")
-    ap.add_argument("-n", type=int, default=1000, help="Monte Carlo realizations (default 1000)")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--scale", type=float, default=1.0, help="Monte Carlo mesh scale (default 1)")
-    ap.add_argument("--calibrate", metavar="MATERIAL", help="also fit a/d of this material")
+    ap.add_argument("-n", type=int, default=None, help="Monte Carlo realizations (default 1000)")
+    ap.add_argument("--seed", type=int, default=0,
+                    help="random seed of the Monte Carlo ensemble and the calibration; the same seed gives "
+                         "the same model field (default 0)")
+    ap.add_argument("--scale", type=float, default=1.0,
+                    help="Monte Carlo mesh scale, a multiplier of the lattice constant (default 1)")
+    ap.add_argument("--calibrate", metavar="MATERIAL",
+                    help="also fit a/d of this material (an open, single-material scene)")
+    ap.add_argument("--csv", action="store_true", help="also write model_field.csv (y, z, D, D_sem, count)")
     args = ap.parse_args(argv)
-    if args.n < 1:
-        raise InputError(f"-n must be at least 1, got {args.n}")
+    if args.model and args.n is not None:
+        raise InputError("-n applies only without --model (the ensemble is not run)")
+    if args.model and args.csv:
+        raise InputError("--csv applies only without --model (no model field is written)")
+    args.n = 1000 if args.n is None else args.n
+    require_int("-n", args.n, 1, "at least 1 realization")
     require_positive("--scale", args.scale, "a positive number")
+    check_output(args.out, inputs=[args.field, args.model])
     return args
 
 
@@ -50,7 +66,7 @@ def band_figure(measured, scene, band, model, path):
     from granmri.report import save_figure
 
     fig, ax = plt.subplots(figsize=(6.5, 5))
-    plot_field(measured, ax=ax, scene=scene, title=f"measured D(y, z), {scene.name}")
+    plot_field(measured, ax=ax, scene=scene, title=f"measured D(y, z), {scene.name}\n(white lines: interfaces)")
     ax.plot(band.path[:, 0], band.path[:, 1], "-", color="crimson", lw=1.8, label="narrow band")
     ax.contour(model["y"].values, model["z"].values, model["D"].values, levels=[0.5], colors="orange",
                linewidths=1.2, linestyles="--")
@@ -63,41 +79,50 @@ def band_figure(measured, scene, band, model, path):
 
 def main(argv):
     args = parse(argv)
-    from granmri.compare import write_comparison
-    from granmri.fields import load_field, save_field
+    from granmri.compare import check_field_scene, check_same_cell, write_comparison
+    from granmri.fields import load_field, save_field, save_field_csv
     from granmri.report import write_json
     from model import load_scene
+    from model.montecarlo.calibrate import calibration_material
     from model.narrow_band import narrow_band
 
     measured = load_field(args.field)
     scene = load_scene(args.scene)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
+    check_field_scene(measured, scene, name=args.field)
+    if args.calibrate:
+        calibration_material(scene, args.calibrate)
+    model = None
     if args.model:
         model = load_field(args.model)
-    else:
-        from model.montecarlo.ensemble import simulate
+        check_same_cell(measured, model, names=(args.field, args.model))
+    out = Path(args.out)
+    t0 = time.perf_counter()
+    with output_folder(out, inputs=[args.field, args.model], note=command_line("fit_report.py", argv)) as tmp:
+        if model is None:
+            from model.montecarlo.ensemble import simulate
 
-        model = simulate(scene, args.n, seed=args.seed, scale=args.scale, progress=True)
-        save_field(model, out / "model_field.nc")
-    band = narrow_band(scene)
-    cmp = write_comparison(measured, model, out, scene=scene, dataset=Path(args.field).name,
-                           reference_name=f"model ({scene.name})",
-                           title=f"{Path(args.field).name} beside the model of {scene.name}")
-    band_figure(measured, scene, band, model, out / "band.png")
-    report = {"field": str(args.field), "scene": scene.to_dict(), "comparison": cmp,
-              "narrow_band": {"strength": band.strength, "end": band.path[-1].tolist(),
-                              "length_in_mm": {m: band.length_in(m) for m in scene.material_names}},
-              "model": str(args.model) if args.model else {"n": args.n, "seed": args.seed, "scale": args.scale}}
-    if args.calibrate:
-        from model.montecarlo.calibrate import calibrate_a_over_d
+            model = simulate(scene, args.n, seed=args.seed, scale=args.scale, progress=True)
+            save_field(model, tmp / "model_field.nc")
+            if args.csv:
+                save_field_csv(model, tmp / "model_field.csv")
+        band = narrow_band(scene)
+        cmp = write_comparison(measured, model, tmp, scene=scene, dataset=Path(args.field).name,
+                               reference_name=f"model ({scene.name})",
+                               title=f"{Path(args.field).name} beside the model of {scene.name}")
+        band_figure(measured, scene, band, model, tmp / "band.png")
+        report = {"field": str(args.field), "scene": scene.to_dict(), "comparison": cmp,
+                  "narrow_band": {"strength": band.strength, "strength_units": "(g/cm^3) mm^2",
+                                  "end": band.path[-1].tolist(),
+                                  "length_in_mm": {m: band.length_in(m) for m in scene.material_names}},
+                  "model": str(args.model) if args.model else {"n": args.n, "seed": args.seed, "scale": args.scale}}
+        if args.calibrate:
+            from model.montecarlo.calibrate import calibrate_a_over_d
 
-        cal = calibrate_a_over_d(measured, scene, material=args.calibrate, seed=args.seed)
-        report["calibration"] = {"material": cal.material, "a_over_d": cal.a_over_d,
-                                 "a_over_d_err": cal.a_over_d_err, "width_measured_mm": cal.width_measured,
-                                 "scene_a_over_d": scene.material(cal.material).a_over_d}
-    write_json(out / "report.json", report)
+            cal = calibrate_a_over_d(measured, scene, material=args.calibrate, seed=args.seed)
+            report["calibration"] = {"material": cal.material, "a_over_d": cal.a_over_d,
+                                     "a_over_d_err": cal.a_over_d_err, "width_measured_mm": cal.width_measured,
+                                     "scene_a_over_d": scene.material(cal.material).a_over_d}
+        write_json(tmp / "report.json", report)
     line = (f"fit_report.py: {Path(args.field).name} vs {scene.name}: RMS {cmp['rms']:.4f} over {cmp['n_cells']} "
             f"cells, zone centre max |diff| {cmp['zone_center_max_abs_diff']:.3f} mm (along {cmp['along']})")
     if args.calibrate:

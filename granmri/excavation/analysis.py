@@ -113,8 +113,9 @@ def analyze(photo_dir, layers_csv, *, rig=None, pixel_size=0.1, x0=None, S=None,
                 rig = cand
                 break
         else:
-            raise FileNotFoundError(f"no rig.json beside {layers_csv} or in {photo_dir} "
-                                    "(marker layout and camera calibration); pass rig=")
+            raise FileNotFoundError(f"no rig.json beside {layers_csv} or in {photo_dir}: the rig file "
+                                    "(marker layout and camera calibration) is needed; name it with --rig "
+                                    "(analyze_excavation.py) or rig= (granmri.excavation.analyze)")
     if not isinstance(rig, Rig):
         rig = load_rig(rig)
 

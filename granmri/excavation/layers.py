@@ -36,7 +36,8 @@ def read_layers(layers_csv, photo_dir=None) -> pd.DataFrame:
         The table or a listed photo is missing (the message names the line).
     ExcavationError
         A column is missing, a height is not a number, repeated, or out of order (the
-        heights must strictly decrease, the excavation order, or strictly increase).
+        heights must strictly decrease, the excavation order, or strictly increase), or a
+        photo beside the listed ones (same folder and file type) is not listed.
     """
     p = Path(layers_csv)
     if not p.is_file():
@@ -57,7 +58,9 @@ def read_layers(layers_csv, photo_dir=None) -> pd.DataFrame:
     lines = np.arange(len(df)) + 2
     for i in range(len(df)):
         if not np.isfinite(z[i]):
-            raise ExcavationError(f"{p} line {lines[i]}: z_mm = {df['z_mm'].iloc[i]!r} is not a number")
+            raw = df["z_mm"].iloc[i]
+            what = "is empty" if pd.isna(raw) else f"= {str(raw)!r} is not a number"
+            raise ExcavationError(f"{p} line {lines[i]}: z_mm {what}; expected the layer height in mm")
         if np.isfinite(S[i]) and S[i] <= 0:
             raise ExcavationError(f"{p} line {lines[i]}: S_mm = {S[i]} must be > 0")
     seen = {}
@@ -79,5 +82,23 @@ def read_layers(layers_csv, photo_dir=None) -> pd.DataFrame:
         if not q.is_file():
             raise FileNotFoundError(f"{p} line {lines[i]}: photo {q} is listed but missing")
         paths.append(q)
+    _check_unlisted(p, paths)
     return pd.DataFrame({"photo": df["photo"].astype(str).to_numpy(), "z_mm": z, "S_mm": S,
                          "path": paths, "line": lines})
+
+
+def _check_unlisted(table, paths):
+    """Refuse photos beside the listed ones (same folder, same file type) that the table
+    does not list: a forgotten layer would silently be left out of D(y, z)."""
+    listed = {q.resolve() for q in paths}
+    unlisted = []
+    for folder in sorted({q.parent for q in paths}):
+        kinds = {q.suffix.lower() for q in paths if q.parent == folder}
+        unlisted += [f for f in sorted(folder.iterdir())
+                     if f.is_file() and f.suffix.lower() in kinds and not f.name.startswith(".")
+                     and f.resolve() not in listed]
+    if unlisted:
+        more = f" and {len(unlisted) - 3} more" if len(unlisted) > 3 else ""
+        raise ExcavationError(f"{table}: photos in {unlisted[0].parent} are not listed: "
+                              f"{', '.join(f.name for f in unlisted[:3])}{more}; add a line per photo "
+                              "(photo, z_mm[, S_mm]) or move the photo out of the folder")

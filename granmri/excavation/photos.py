@@ -21,11 +21,12 @@ def read_photo(path) -> np.ndarray:
     FileNotFoundError
         If the file does not exist.
     ExcavationError
-        If it is not an image or it is grey-scale (all channels equal).
+        If it is not an image, a truncated JPEG or grey-scale (all channels equal).
     """
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"{p}: no such photo")
+    _check_complete_jpeg(p)
     img = cv2.imread(str(p), cv2.IMREAD_COLOR)  # applies the EXIF orientation
     if img is None:
         raise ExcavationError(f"{p}: not a readable image")
@@ -41,3 +42,18 @@ def check_colour(img, *, name="photo"):
     spread = np.abs(sub[..., 0] - sub[..., 1]) + np.abs(sub[..., 1] - sub[..., 2])
     if np.percentile(spread, 99) <= 6:
         raise ExcavationError(f"{name}: grey-scale photo (R = G = B); the colour classes need a colour photo")
+
+
+def _check_complete_jpeg(p):
+    """Refuse a truncated JPEG (no end-of-image marker near its end): OpenCV would decode
+    it with the missing part grey, and the markers or boundaries there would be lost."""
+    with open(p, "rb") as fh:
+        if fh.read(2) != b"\xff\xd8":
+            return  # not a JPEG
+        fh.seek(0, 2)
+        size = fh.tell()
+        fh.seek(max(0, size - 4096))
+        tail = fh.read()
+    if b"\xff\xd9" not in tail:
+        raise ExcavationError(f"{p}: truncated JPEG (no end-of-image marker; {size} bytes); "
+                              "copy the photo again from the camera")

@@ -18,7 +18,7 @@ import pandas as pd
 
 from granmri.profiles import zone_table
 
-__all__ = ["Calibration", "ZoneWidth", "calibrate_a_over_d", "mean_zone_width"]
+__all__ = ["Calibration", "ZoneWidth", "calibrate_a_over_d", "calibration_material", "mean_zone_width"]
 
 
 @dataclass(frozen=True)
@@ -81,6 +81,29 @@ def mean_zone_width(ds, z_range) -> ZoneWidth:
     return ZoneWidth(float(np.mean(w)), err)
 
 
+def calibration_material(scene, material=None) -> str:
+    """The material :func:`calibrate_a_over_d` would calibrate in ``scene``.
+
+    Lets a program refuse before any work.
+
+    Raises
+    ------
+    ValueError
+        The scene is not an open cell, has no material ``material``, or has several
+        and none was named.
+    """
+    if scene.cell != "open":
+        raise ValueError(f"scene {scene.name!r}: calibration needs a split-bottom (open) cell, got {scene.cell!r}")
+    names = scene.material_names
+    if material is None:
+        if len(names) != 1:
+            raise ValueError(f"scene {scene.name!r} has materials {names}; say which one to calibrate")
+        material = names[0]
+    if material not in names:
+        raise ValueError(f"scene {scene.name!r} has no material {material!r} (has {', '.join(names)})")
+    return material
+
+
 def calibrate_a_over_d(ds, scene, *, material=None, trial_values=None, n=300, seed=0,
                        z_range=None, grid=None, progress=False):
     """Fit a/d of one material so that the simulated zone width matches ``ds``.
@@ -110,15 +133,7 @@ def calibrate_a_over_d(ds, scene, *, material=None, trial_values=None, n=300, se
     """
     from model.montecarlo.ensemble import run
 
-    if scene.cell != "open":
-        raise ValueError(f"scene {scene.name!r}: calibration needs a split-bottom (open) cell, got {scene.cell!r}")
-    names = scene.material_names
-    if material is None:
-        if len(names) != 1:
-            raise ValueError(f"scene {scene.name!r} has materials {names}; say which one to calibrate")
-        material = names[0]
-    if material not in names:
-        raise ValueError(f"scene {scene.name!r} has no material {material!r} (has {', '.join(names)})")
+    material = calibration_material(scene, material)
     a0 = scene.material(material).a_over_d
     trials = np.asarray(trial_values if trial_values is not None else (0.5 * a0, a0, 2 * a0), dtype=float)
     if trials.size < 2 or np.any(trials <= 0):
