@@ -374,8 +374,8 @@ def field_rms_difference(a, b) -> FieldDifference:
 
 
 #: Colour-bar labels of the field variables (D is displacement / slider displacement).
-VAR_LABELS = {"D": "D (slider displacement fraction)",
-              "D_sem": "D_sem (slider displacement fraction)",
+VAR_LABELS = {"D": "D (fraction of slider travel)",
+              "D_sem": "D_sem (fraction of slider travel)",
               "band_density": "band density (fraction of bands)",
               "count": "count (samples)"}
 
@@ -386,7 +386,7 @@ def plot_field(ds, ax=None, scene=None, *, var="D", cmap="viridis", vmin=None, v
 
     The colour bar is as tall as the map; it shows an arrow (``extend``) where the data
     go beyond ``vmin`` / ``vmax``.  Cells without data (NaN) are drawn light grey and,
-    if there are any and ``nodata_note``, named in a note under the map.
+    if there are any and ``nodata_note``, named in the colour-bar label.
 
     Parameters
     ----------
@@ -404,15 +404,13 @@ def plot_field(ds, ax=None, scene=None, *, var="D", cmap="viridis", vmin=None, v
     label : str, optional
         Colour-bar label (default: :data:`VAR_LABELS`, with units).
     nodata_note : bool
-        Name the grey no-data cells under the map.
+        Name the grey no-data cells in the colour-bar label.
 
     Returns
     -------
     matplotlib.axes.Axes
     """
     import matplotlib.pyplot as plt
-    from mpl_toolkits.axes_grid1 import make_axes_locatable
-
     if ax is None:
         _, ax = plt.subplots(figsize=(5.5, 4.5))
     if var == "D":
@@ -430,17 +428,17 @@ def plot_field(ds, ax=None, scene=None, *, var="D", cmap="viridis", vmin=None, v
     under = fin.size and fin.min() < lo - 1e-9 * abs(lo) - 1e-12
     extend = "both" if over and under else "max" if over else "min" if under else "neither"
     ax.set_aspect("equal")
-    cax = make_axes_locatable(ax).append_axes("right", size="4%", pad=0.08)
-    ax.figure.colorbar(im, cax=cax, label=label or VAR_LABELS.get(var, var), extend=extend)
+    cax = ax.inset_axes([1.03, 0.0, 0.04, 1.0])  # as tall as the map; part of the axes for tight layouts
+    label = label or VAR_LABELS.get(var, var)
+    if nodata_note and np.isnan(vals).any():  # the grey cells are named on the colour bar
+        label = label[:-1] + "; light grey: no data)" if label.endswith(")") else label + " (light grey: no data)"
+    ax.figure.colorbar(im, cax=cax, label=label, extend=extend)
     if scene is not None:
         draw_interfaces(ax, scene, (y.min(), y.max()), (z.min(), z.max()))
     ax.set_xlabel("y (mm)")
     ax.set_ylabel("z (mm)")
     if title:
         ax.set_title(title, fontsize=9)
-    if nodata_note and np.isnan(vals).any():
-        ax.text(0.0, -0.14, "light grey: no data", transform=ax.transAxes, fontsize=7, va="top", ha="left",
-                color="0.3")
     return ax
 
 

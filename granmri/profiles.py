@@ -199,9 +199,12 @@ def plot_profiles(fld, ax=None, n=6, truth=None):
             ax.plot(yy, fit(yy), "-", color=c, lw=1)
         if truth is not None:
             ax.plot(truth["y"].values, truth["D"].interp(z=z[i]).values, "--", color=c, lw=0.8)
+    from granmri.fields import VAR_LABELS
+
     ax.set_xlabel("y (mm)")
-    ax.set_ylabel("D")
+    ax.set_ylabel(VAR_LABELS["D"])
     ax.set_ylim(-0.1, 1.15)
+    ax.set_xlim(y[0], y[-1])
     ax.legend(fontsize=7, loc="best")
     ax.set_title("D(y) profiles, erf fits" + (" (dashed: model)" if truth is not None else ""))
     return ax

@@ -199,28 +199,45 @@ def plot_slice_tracks(view, tracks, *, slice_index=None, ax=None):
     img = np.asarray(view.data[slice_index])
     if ax is None:
         _, ax = plt.subplots(figsize=(7, 7))
-    ax.imshow(img, cmap="gray", origin="upper", interpolation="nearest")
+    py, px = map(float, view.pixel_size)  # mm per pixel along rows (y) and columns (x)
+    ny, nx = img.shape
+    ax.imshow(img, cmap="gray", origin="upper", interpolation="nearest",
+              extent=(-0.5 * px, (nx - 0.5) * px, (ny - 0.5) * py, -0.5 * py))
     t = tracks[(tracks["scan"] == scan) & (tracks["slice"] == slice_index)]
     linked = t["particle"] >= 0
-    ax.scatter(t.loc[~linked, "x_px"], t.loc[~linked, "y_px"], s=40, facecolors="none", edgecolors="r",
-               lw=0.8, label=f"unlinked ({int((~linked).sum())})")
-    ax.scatter(t.loc[linked, "x_px"], t.loc[linked, "y_px"], s=40, facecolors="none", edgecolors="lime",
-               lw=0.8, label=f"linked ({int(linked.sum())})")
+    ax.scatter(t.loc[~linked, "x_px"] * px, t.loc[~linked, "y_px"] * py, s=40, facecolors="none",
+               edgecolors="r", lw=0.8, label=f"unlinked ({int((~linked).sum())})")
+    ax.scatter(t.loc[linked, "x_px"] * px, t.loc[linked, "y_px"] * py, s=40, facecolors="none",
+               edgecolors="lime", lw=0.8, label=f"linked ({int(linked.sum())})")
     nxt = tracks[tracks["scan"] == scan + 1].set_index("particle")
     pl = t[linked]
     pl = pl[pl["particle"].isin(nxt.index)]
     if len(pl):
         b = nxt.loc[pl["particle"].to_numpy()]
-        ax.quiver(pl["x_px"].to_numpy(), pl["y_px"].to_numpy(), b["x_px"].to_numpy() - pl["x_px"].to_numpy(),
-                  b["y_px"].to_numpy() - pl["y_px"].to_numpy(), angles="xy", scale_units="xy", scale=1,
+        ax.quiver(pl["x_px"].to_numpy() * px, pl["y_px"].to_numpy() * py,
+                  (b["x_px"].to_numpy() - pl["x_px"].to_numpy()) * px,
+                  (b["y_px"].to_numpy() - pl["y_px"].to_numpy()) * py, angles="xy", scale_units="xy", scale=1,
                   color="yellow", width=0.002, label="to next scan")
-    ax.set_xlabel("x (px, along the shear)")
-    ax.set_ylabel("y (px, across)")
+    ax.set_xlabel("x (mm from the image's first column, along the shear)")
+    ax.set_ylabel("y (mm from the image's first row, across)")
     zc = float(view.slice_z[slice_index])
-    ax.set_title(f"scan {scan}, slice {slice_index} (z = {zc:.1f} mm): tracers centred in this slice\n"
-                 "(uncircled spots: caps of seeds centred in the slices above or below)", fontsize=9)
+    ax.set_title(f"scan {scan}, slice {slice_index} (z = {zc:.1f} mm, pixel {px:.3g} x {py:.3g} mm): tracers "
+                 "centred in this slice\n(uncircled spots: caps of seeds centred in the slices above or below)",
+                 fontsize=9)
     ax.legend(loc="upper right", fontsize=7)
     return ax
+
+
+def subpixel_flatness(tracks):
+    """Chi-square p-value that the fractional pixel positions (x and y together, 10 bins)
+    are flat, i.e. that the sub-pixel location has no bias towards pixel centres; None
+    with fewer than 50 positions."""
+    fr = np.r_[tracks["x_px"].to_numpy() % 1, tracks["y_px"].to_numpy() % 1]
+    if fr.size < 50:
+        return None
+    from scipy.stats import chisquare
+
+    return float(chisquare(np.histogram(fr, bins=10, range=(0, 1))[0]).pvalue)
 
 
 def plot_subpixel_histogram(tracks, ax=None, bins=20):
@@ -237,9 +254,13 @@ def plot_subpixel_histogram(tracks, ax=None, bins=20):
     mean = fx.size / bins
     ax.axhspan(mean - 2 * np.sqrt(mean), mean + 2 * np.sqrt(mean), color="0.85", zorder=0,
                label="flat +- 2 sqrt(N)")
-    ax.set_xlabel("fractional pixel position")
-    ax.set_ylabel("tracers")
-    ax.set_title("sub-pixel bias check")
+    ax.set_xlabel("fractional pixel position (px)")
+    ax.set_ylabel("tracers (count)")
+    title = "sub-pixel bias check"
+    p = subpixel_flatness(tracks)
+    if p is not None:
+        title += f": flatness p = {p:.2g} ({'flat' if p >= 0.01 else 'NOT flat'} at the 1 % level)"
+    ax.set_title(title, fontsize=9)
     ax.legend(fontsize=7)
     return ax
 
@@ -292,12 +313,9 @@ def save_mri_analysis(result, out, *, scene=None):
     summary["per_scan"] = [dict(scan=int(s), located=int(r.located), in_a_track=int(r.linked))
                            for s, r in per_scan.iterrows()]
     summary["zones"] = zone_summary(fld)
-    fr = np.r_[tk["x_px"].to_numpy() % 1, tk["y_px"].to_numpy() % 1]
-    if fr.size >= 50:
-        from scipy.stats import chisquare
-
-        cnt = np.histogram(fr, bins=10, range=(0, 1))[0]
-        summary["subpixel_flatness_pvalue"] = float(chisquare(cnt).pvalue)
+    p = subpixel_flatness(tk)
+    if p is not None:
+        summary["subpixel_flatness_pvalue"] = p
     write_json(out / "summary.json", summary)
     fig, ax = plt.subplots(figsize=(6.5, 5))
     plot_field(fld, ax=ax, scene=scene, title="measured D(y, z)")
@@ -506,9 +524,17 @@ def figure_problems(fig, *, min_overlap_px=1.0):
 
     fig.canvas.draw()
     r = fig.canvas.get_renderer()
+    undrawn = set()  # tick labels of ticks outside the view (matplotlib keeps but does not draw them)
+    for ax in fig.axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            lo, hi = sorted(axis.get_view_interval())
+            tol = 1e-9 * max(1.0, abs(hi - lo))
+            for tick in axis.get_major_ticks() + axis.get_minor_ticks():
+                if not (lo - tol <= tick.get_loc() <= hi + tol):
+                    undrawn.update((id(tick.label1), id(tick.label2)))
     texts = []
     for t in fig.findobj(Text):
-        if not t.get_visible() or not t.get_text().strip() or t.get_alpha() == 0:
+        if not t.get_visible() or not t.get_text().strip() or t.get_alpha() == 0 or id(t) in undrawn:
             continue
         if t.axes is not None and not t.axes.get_visible():
             continue

@@ -19,7 +19,7 @@ from model.analytic import critical_angle
 from model.narrow_band import critical_distance, critical_thickness, narrow_band
 from model.scene import Scene, load_scene
 
-__all__ = ["STRENGTH_UNITS", "plot_band", "narrow_band_report", "paper_figures", "plot_bands", "plot_ensemble",
+__all__ = ["strength_units", "plot_band", "narrow_band_report", "paper_bands", "paper_figures", "plot_bands", "plot_ensemble",
            "ensemble_report"]
 
 
@@ -83,7 +83,7 @@ def narrow_band_report(scene: Scene, out, *, resolution=None) -> str:
     info = {
         "scene": scene.name,
         "strength": band.strength,
-        "strength_units": STRENGTH_UNITS,
+        "strength_units": strength_units(scene, long=True),
         "grid_strength": band.grid_strength,
         "resolution_mm": band.resolution,
         "stencil": band.stencil,
@@ -94,18 +94,23 @@ def narrow_band_report(scene: Scene, out, *, resolution=None) -> str:
     }
     write_json(out / "band.json", info)
     fig, ax = plt.subplots(figsize=(5.5, 5))
-    plot_band(scene, band, ax, title=f"{scene.name}: strength S = {band.strength:.4g} {STRENGTH_UNITS_SHORT}")
+    plot_band(scene, band, ax, title=f"{scene.name}: strength S = {band.strength:.4g} {strength_units(scene)}")
     save_figure(fig, out / "band.png", dpi=130)
     lens = ", ".join(f"{m} {v:.1f} mm" for m, v in info["length_in_mm"].items())
-    return (f"{scene.name}: band strength S = {band.strength:.6g} {STRENGTH_UNITS_SHORT} (grid "
+    return (f"{scene.name}: band strength S = {band.strength:.6g} {strength_units(scene)} (grid "
             f"{band.grid_strength:.6g}, resolution {band.resolution:.3g} mm), ends at ({band.path[-1, 0]:.2f}, "
             f"{band.path[-1, 1]:.2f}) mm; length in {lens}; band.csv, band.json, band.png")
 
 
-#: Units of a band strength S = integral of mu p dl: p is the pressure divided by g, in
-#: g/cm^3 * mm (top load plus the weight of the column above); only ratios matter.
-STRENGTH_UNITS = "(g/cm^3) mm^2: integral of mu p dl with p = pressure / g in (g/cm^3) mm"
-STRENGTH_UNITS_SHORT = "(g/cm^3) mm^2"
+def strength_units(scene, long=False) -> str:
+    """Units of a band strength S = integral of mu p dl in ``scene``: with hydrostatic
+    pressure p is the pressure divided by g, in (g/cm^3) mm (top load plus the weight of
+    the column above), so S is in (g/cm^3) mm^2; with uniform pressure p = 1 and S is in
+    mm.  Only ratios of strengths matter.  ``long`` adds the definition."""
+    if scene.pressure == "uniform":
+        return "mm: integral of mu dl, uniform pressure p = 1" if long else "mm"
+    return ("(g/cm^3) mm^2: integral of mu p dl, p = pressure / g in (g/cm^3) mm" if long
+            else "(g/cm^3) mm^2")
 
 PAPER_CLOSED = ("closed_h05", "closed_h08", "closed_h10", "closed_h11", "closed_h125", "closed_h14")
 PAPER_OPEN = ("open_y030", "open_y066", "open_y094")
@@ -118,6 +123,29 @@ def _equal_density(scene):
     for m in d["materials"].values():
         m["density"] = rho
     return Scene.from_dict(d)
+
+
+def paper_bands(path, *, names=None, resolution=None, progress=False):
+    """The figure ``bands.png`` of :func:`paper_figures`: the least-strength band of each
+    scene of ``names`` (default: every shipped paper scene), written to ``path``."""
+    import matplotlib.pyplot as plt
+    from tqdm import tqdm
+
+    names = names or (PAPER_CLOSED + PAPER_OPEN + PAPER_OTHER)
+    nc = min(5, len(names))
+    nr = int(math.ceil(len(names) / nc))
+    fig, axes = plt.subplots(nr, nc, figsize=(4 * nc, 4 * nr + 0.6), squeeze=False)
+    for ax, name in zip(axes.ravel(), tqdm(names, desc="narrow bands", disable=not progress)):
+        sc = load_scene(name)
+        band = narrow_band(sc, resolution)
+        plot_band(sc, band, ax, title=f"{name}\nS = {band.strength:.4g} {strength_units(sc)}")
+    for ax in axes.ravel()[len(names):]:
+        ax.axis("off")
+    fig.suptitle("Narrow-band model: least-strength band (red) of each paper scene; grey shade: friction mu, "
+                 "dark lines: interfaces;\nS = integral of mu p dl along the band, p = pressure / g "
+                 "(top load + weight above)")
+    fig.tight_layout()
+    return save_figure(fig, path, dpi=130)
 
 
 def paper_figures(out, *, resolution=None, critical_resolution=0.5, progress=False) -> dict:
@@ -133,23 +161,11 @@ def paper_figures(out, *, resolution=None, critical_resolution=0.5, progress=Fal
     dict
         The critical values written to ``critical.json``.
     """
-    import matplotlib.pyplot as plt
     from tqdm import tqdm
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    names = PAPER_CLOSED + PAPER_OPEN + PAPER_OTHER
-    fig, axes = plt.subplots(3, 5, figsize=(20, 12))
-    for ax, name in zip(axes.ravel(), tqdm(names, desc="narrow bands", disable=not progress)):
-        sc = load_scene(name)
-        band = narrow_band(sc, resolution)
-        plot_band(sc, band, ax, title=f"{name}: S = {band.strength:.4g} {STRENGTH_UNITS_SHORT}")
-    for ax in axes.ravel()[len(names):]:
-        ax.axis("off")
-    fig.suptitle("Narrow-band model: least-strength band (red) of each paper scene; grey shade: friction mu, "
-                 "dark lines: interfaces; S = integral of mu p dl, p = pressure / g")
-    fig.tight_layout()
-    save_figure(fig, out / "bands.png", dpi=130)
+    paper_bands(out / "bands.png", resolution=resolution, progress=progress)
 
     closed = load_scene("closed_h10")
     opened = load_scene("open_y066")
@@ -299,7 +315,7 @@ def ensemble_report(scene, out, n, *, seed=0, mesh_policy="fixed", grid=0.25, sc
                     target_sem=None, workers=None, client=None, checkpoint=None, progress=False, csv=False):
     """Run an ensemble and write ``field.nc``, ``bands.csv`` (one row per realization;
     ``strength`` is sum l mu p R over the band's bonds with R uniform in (0, 1), in the
-    units of :data:`STRENGTH_UNITS` but on a lower scale than the narrow band's S, since
+    units of :func:`strength_units` but on a lower scale than the narrow band's S, since
     the weakest band runs through weak bonds), ``ensemble.png`` (D and band density),
     ``bands.png`` (single bands over the mesh) and, with ``csv``, ``field.csv``
     (:func:`granmri.fields.save_field_csv`) into the folder ``out``; returns a one-line

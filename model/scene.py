@@ -427,23 +427,43 @@ class Scene:
     def _check_layer_coverage(self):
         """Refuse a layer that covers no part of the cell: a condition outside the cell
         (``below = 50`` in a 40 mm cell), a polygon outside it, or a region all taken by
-        the layers before it.  Such a layer would be accepted and silently unused."""
+        the layers before it.  Such a layer would be accepted and silently unused.  An
+        interface put exactly on the cell's boundary (``below = 0``, ``left_of = width``:
+        one material everywhere, a numerical extreme) is allowed."""
         lim = {"below": ("z", self.height), "above": ("z", self.height),
                "left_of": ("y", self.width), "right_of": ("y", self.width)}
+        edge = False  # some interface lies exactly on the cell's boundary (a numerical extreme)
         for i, L in enumerate(self.layers):
             for k, (c, top) in lim.items():
                 v = getattr(L, k)
                 if v is not None and not (0 <= v <= top):
                     raise SceneError(f"'layers[{i}].{k}' = {v:g} lies outside the cell ({c} 0..{top:g} mm)")
-        n = 401
-        yy, zz = np.meshgrid((np.arange(n) + 0.5) * self.width / n, (np.arange(n) + 0.5) * self.height / n)
+                edge |= v is not None and v in (0.0, top)
+        # sample points: the midpoints between all breakpoints of the layers' conditions
+        # (and of a uniform 400-cell grid), so every rectangle they cut out gets a point
+        by, bz = [np.linspace(0, self.width, 401)], [np.linspace(0, self.height, 401)]
+        for L in self.layers:
+            by.append([v for v in (L.left_of, L.right_of) if v is not None])
+            bz.append([v for v in (L.below, L.above) if v is not None])
+            if L.polygon is not None:
+                by.append([q[0] for q in L.polygon])
+                bz.append([q[1] for q in L.polygon])
+        ys = np.unique(np.clip(np.concatenate(by), 0, self.width))
+        zs = np.unique(np.clip(np.concatenate(bz), 0, self.height))
+        yy, zz = np.meshgrid(0.5 * (ys[1:] + ys[:-1]), 0.5 * (zs[1:] + zs[:-1]))
         y, z = yy.ravel(), zz.ravel()
         free = np.ones(y.size, dtype=bool)
         for i, L in enumerate(self.layers):
             m = free & L.contains(y, z)
             if not m.any():
-                why = ("its region is taken by the layers before it" if L.contains(y, z).any()
-                       else "its conditions select no point of the cell")
+                if L.contains(y, z).any():
+                    if edge:  # an interface put on the wall, split or surface on purpose: allowed
+                        continue
+                    why = "its region is taken by the layers before it"
+                else:
+                    why = "its conditions select no point of the cell"
+                    if edge and L.polygon is None:
+                        continue
                 raise SceneError(f"'layers[{i}]' (material {L.material!r}) covers no part of the cell "
                                  f"0..{self.width:g} x 0..{self.height:g} mm: {why}")
             free &= ~m

@@ -85,6 +85,7 @@ def main(argv):
     from model import load_scene
     from model.montecarlo.calibrate import calibration_material
     from model.narrow_band import narrow_band
+    from model.report import strength_units
 
     measured = load_field(args.field)
     scene = load_scene(args.scene)
@@ -111,7 +112,7 @@ def main(argv):
                                title=f"{Path(args.field).name} beside the model of {scene.name}")
         band_figure(measured, scene, band, model, tmp / "band.png")
         report = {"field": str(args.field), "scene": scene.to_dict(), "comparison": cmp,
-                  "narrow_band": {"strength": band.strength, "strength_units": "(g/cm^3) mm^2",
+                  "narrow_band": {"strength": band.strength, "strength_units": strength_units(scene, long=True),
                                   "end": band.path[-1].tolist(),
                                   "length_in_mm": {m: band.length_in(m) for m in scene.material_names}},
                   "model": str(args.model) if args.model else {"n": args.n, "seed": args.seed, "scale": args.scale}}

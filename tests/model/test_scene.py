@@ -199,3 +199,34 @@ def test_scene_is_frozen():
     s = Scene.from_dict(BASE)
     with pytest.raises(dataclasses.FrozenInstanceError):
         s.width = 3.0
+
+
+def _two_layers(**first):
+    return {"name": "t", "cell": "closed", "width": 45.0, "height": 40.0, "pressure": "uniform", "load": 0.0,
+            "materials": {"a": {"mu": 0.6, "density": 2.0, "grain": 0.3, "a_over_d": 0.1},
+                          "b": {"mu": 0.4, "density": 1.5, "grain": 0.5, "a_over_d": 0.4}},
+            "layers": [{"material": "a", **first}, {"material": "b"}]}
+
+
+@pytest.mark.parametrize("first, msg", [
+    ({"below": 50.0}, r"'layers\[0\].below' = 50 lies outside the cell \(z 0..40 mm\)"),
+    ({"left_of": -1.0}, r"'layers\[0\].left_of' = -1 lies outside the cell"),
+    ({"polygon": [[50, 1], [60, 1], [55, 9]]}, r"'layers\[0\]' \(material 'a'\) covers no part of the cell.*select no"),
+])
+def test_layer_covering_no_part_of_the_cell_is_refused(first, msg):
+    """A layer outside the cell used to be accepted and silently unused (issue 16)."""
+    with pytest.raises(SceneError, match=msg):
+        Scene.from_dict(_two_layers(**first))
+
+
+def test_layer_shadowed_by_earlier_layers_is_refused():
+    d = _two_layers(below=20.0)
+    d["layers"].append({"material": "a", "below": 5.0})  # after a layer that fills the rest
+    with pytest.raises(SceneError, match=r"'layers\[2\]'.*taken by the layers before it"):
+        Scene.from_dict(d)
+
+
+def test_thin_layer_and_interface_on_the_boundary_are_accepted():
+    assert Scene.from_dict(_two_layers(below=0.03)).material_index(10.0, 0.01) == 0  # thinner than any grid
+    assert Scene.from_dict(_two_layers(below=0.0)).material_index(10.0, 0.0) == 1  # interface at the bottom
+    assert Scene.from_dict(_two_layers(below=40.0)).material_index(10.0, 39.9) == 0  # ... at the top
