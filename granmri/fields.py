@@ -419,8 +419,7 @@ def plot_field(ds, ax=None, scene=None, *, var="D", cmap="viridis", vmin=None, v
     y = ds["y"].values
     z = ds["z"].values
     vals = ds[var].transpose("z", "y").values
-    cm = plt.get_cmap(cmap).copy()
-    cm.set_bad("0.85")
+    cm = plt.get_cmap(cmap).with_extremes(bad="0.85")
     im = ax.pcolormesh(y, z, vals, shading="nearest", cmap=cm, vmin=vmin, vmax=vmax)
     fin = vals[np.isfinite(vals)]
     lo, hi = im.norm.vmin, im.norm.vmax

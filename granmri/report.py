@@ -386,7 +386,7 @@ def excavation_figures(result, out):
     n = len(result.rectified)
     nc = 4 if n > 8 else 2
     nr = int(math.ceil(n / nc))
-    fig, axs = plt.subplots(nr, nc, figsize=(4.2 * nc, 1.9 * nr + 0.4), squeeze=False)
+    fig, axs = plt.subplots(nr, nc, figsize=(4.2 * nc, 2.4 * nr + 0.8), squeeze=False)
     for k, ax in enumerate(axs.ravel()):
         if k >= n:
             ax.set_axis_off()
@@ -400,17 +400,20 @@ def excavation_figures(result, out):
         p = result.profiles[k]
         ax.plot(p["x_b"], p["y"], "r-", lw=0.8)
         ax.axvline(result.x0, color="yellow", lw=0.6, ls="--")
-        ax.set_title(f"z = {r.z:.2f} mm  ({Path(r.name).name})", fontsize=7)
-        ax.tick_params(labelsize=6)
+        ax.set_title(f"z = {r.z:.2f} mm  ({Path(r.name).name})", fontsize=9)
+        ax.tick_params(labelsize=8)
     fig.suptitle("rectified layers (top view, dimmed: hidden behind a wall); red: boundary x_b(y); "
-                 "yellow: x0", fontsize=8)
-    fig.tight_layout()
+                 "yellow dashed: x0, the boundary before the shear", fontsize=10)
+    fig.supxlabel("x (mm, along the cell)", fontsize=9)
+    fig.supylabel("y (mm, across the cell)", fontsize=9)
+    fig.tight_layout(h_pad=1.2)
     save(fig, "montage.png")
 
     fig, ax = plt.subplots(figsize=(6, 5))
     plot_field(result.field, ax=ax, title="D(y, z) from excavation")
-    for zz in result.layers["z_mm"]:
-        ax.axhline(zz, color="w", lw=0.3, alpha=0.6)
+    for k, zz in enumerate(result.layers["z_mm"]):
+        ax.axhline(zz, color="w", lw=0.6, ls=":", alpha=0.9, label="photographed layers" if k == 0 else None)
+    ax.legend(loc="upper right", fontsize=8, framealpha=0.8)
     fig.tight_layout()
     save(fig, "field.png")
 
@@ -433,13 +436,13 @@ def excavation_figures(result, out):
                 np.linspace(W / 2, W, 100) if zf["part"] == "right" else np.linspace(0, W, 200))
             ax.plot(yy, erf_step(yy, zf["center"], zf["width"], zf["low"], zf["high"]), "r-", lw=0.8)
             ax.axvline(zf["center"], color="r", lw=0.4, ls=":")
-        ax.set_title(f"z = {result.layers['z_mm'].iloc[i]:.2f} mm", fontsize=7)
+        ax.set_title(f"z = {result.layers['z_mm'].iloc[i]:.2f} mm", fontsize=9)
         ax.set_ylim(-0.1, 1.1)
-        ax.tick_params(labelsize=6)
-    for ax in axs[-1]:
-        ax.set_xlabel("y (mm)", fontsize=7)
+        ax.tick_params(labelsize=8)
+    fig.supxlabel("y (mm)", fontsize=10)
+    fig.supylabel("D (fraction of slider travel)", fontsize=10)
     fig.suptitle("D(y) per layer (0.5 mm bins) with erf fits (red; closed-cell humps: halves fitted separately)",
-                 fontsize=8)
+                 fontsize=10)
     fig.tight_layout()
     save(fig, "profiles.png")
 

@@ -15,6 +15,8 @@ from granmri.report import figure_problems  # noqa: E402
 
 def figure_name(fname):
     """``field.png`` for the temporary name ``.field.png.abc123.tmp`` the atomic writer uses."""
+    if not isinstance(fname, (str, Path)):
+        return "preview.png"  # a figure rendered into a buffer (the synthetic datasets' previews)
     name = Path(str(fname)).name
     m = re.fullmatch(r"\.(.+)\.[^.]+\.tmp", name)
     return m.group(1) if m else name
