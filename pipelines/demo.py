@@ -18,7 +18,9 @@ the previous output or none.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -82,10 +84,12 @@ def main(argv):
                          "program before: it is replaced)")
     args = ap.parse_args(argv)
     out = check_output(args.out, inputs=[MRI_REFERENCE])
+    t0 = time.perf_counter()
     with output_folder(out, inputs=[MRI_REFERENCE], note=command_line("demo.py", argv)) as tmp:
         mri_demo(tmp)
         narrow_band_demo(tmp)
-    print(f"demo.py: wrote {out}/ (mri/, narrow_band/)")
+    print(f"demo.py: wrote {out}/ (mri/, narrow_band/) in {time.perf_counter() - t0:.0f} s; "
+          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     return 0
 
 
