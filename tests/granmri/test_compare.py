@@ -62,3 +62,34 @@ def test_write_comparison_report(tmp_path):
     back = json.loads((tmp_path / "comparison.json").read_text())
     assert back["zone_center_max_abs_diff"] == pytest.approx(cmp["zone_center_max_abs_diff"])
     assert "0.100" in (tmp_path / "summary.md").read_text()
+
+
+def test_fields_of_different_cells_are_refused():
+    """analyze_mri.py --compare against a field of another cell printed an RMS."""
+    from granmri.compare import check_field_scene
+
+    with pytest.raises(ValueError, match=r"reference field is of another cell than the measured field: cell 'closed'"):
+        compare_fields(open_field(), closed_field())
+    moved = open_field()
+    moved = moved.assign_coords(y=moved.y + 100.0)  # same kind of cell, no overlap
+    moved.attrs["scene"] = "{}"
+    with pytest.raises(ValueError, match=r"covers y 100.25..139.75.*only 0% of the measured field's cells"):
+        compare_fields(open_field(), moved)
+
+    class Scene:
+        width, height = 40.0, 34.0
+
+        def to_dict(self):
+            return {"name": "s", "cell": "open", "width": 40.0, "height": 34.0}
+
+    check_field_scene(open_field(), Scene())  # spans the cell to within a grid cell
+    with pytest.raises(ValueError, match=r"f.nc is of another cell than the scene 's': cell 'closed'"):
+        check_field_scene(closed_field(), Scene(), name="f.nc")
+    with pytest.raises(ValueError, match=r"f.nc: z spans 0.5..16.5 mm, but the cell of scene 's' spans z 0..34"):
+        check_field_scene(open_field().isel(z=slice(0, 17)), Scene(), name="f.nc")
+
+
+def test_summary_states_a_verdict_beside_each_bar(tmp_path):
+    write_comparison(open_field(shift=0.35), open_field(), tmp_path, dataset="d")  # RMS 0.029, centre 0.35 mm
+    md = (tmp_path / "summary.md").read_text()
+    assert "(bar 0.3 mm: ABOVE the bar)" in md and "(bar 0.03: within the bar)" in md

@@ -31,3 +31,24 @@ def test_read_layers_errors(tmp_path, text, error, match):
     bad.write_text(text)
     with pytest.raises(error, match=match):
         read_layers(bad)
+
+
+def test_photo_in_the_folder_but_not_listed_is_refused(tmp_path):
+    """A photo left out of layers.csv used to be ignored: a layer silently missing."""
+    _photos(tmp_path)
+    (tmp_path / "preview.png").write_bytes(b"x")  # another file type is not a layer photo
+    t = tmp_path / "layers.csv"
+    t.write_text("photo,z_mm\na.jpg,10\nc.jpg,7\n")
+    with pytest.raises(ExcavationError, match=r"layers.csv: photos in .* are not listed: b.jpg; add a line"):
+        read_layers(t)
+
+
+def test_empty_height_names_the_line_not_numpy(tmp_path):
+    _photos(tmp_path)
+    t = tmp_path / "layers.csv"
+    t.write_text("photo,z_mm\na.jpg,10\nb.jpg,\nc.jpg,7\n")
+    with pytest.raises(ExcavationError, match=r"line 3: z_mm is empty; expected the layer height in mm$"):
+        read_layers(t)
+    t.write_text("photo,z_mm\na.jpg,10\nb.jpg,abc\nc.jpg,7\n")
+    with pytest.raises(ExcavationError, match=r"line 3: z_mm = 'abc' is not a number"):
+        read_layers(t)

@@ -30,3 +30,17 @@ def test_read_photo_grey_and_exif(tmp_path):
     assert back[20, 5, 2] > 150 and back[20, 50, 0] > 150  # BGR: red left, blue right
     with pytest.raises(FileNotFoundError, match="nope.jpg"):
         read_photo(tmp_path / "nope.jpg")
+
+
+def test_truncated_jpeg_is_refused_by_name(tmp_path):
+    """A truncated JPEG decoded with its lower part grey and was reported as
+    'found markers []'; now the photo is named as truncated."""
+    from PIL import Image
+
+    rng = np.random.default_rng(1)
+    Image.fromarray(rng.integers(0, 255, (120, 160, 3), dtype=np.uint8)).save(tmp_path / "p.jpg", quality=90)
+    data = (tmp_path / "p.jpg").read_bytes()
+    assert read_photo(tmp_path / "p.jpg").shape == (120, 160, 3)  # the whole photo is read
+    (tmp_path / "cut.jpg").write_bytes(data[: len(data) // 2])
+    with pytest.raises(ExcavationError, match=r"cut.jpg: truncated JPEG"):
+        read_photo(tmp_path / "cut.jpg")
