@@ -38,14 +38,14 @@ def test_mri_analysis_and_comparison_figures(tmp_path, monkeypatch):
 
     scene = load_scene("open_y066")
     f = toy_field(scene)
-    make_dataset(f, scene, tmp_path / "ds", n_scans=2, z_range=(6.0, 22.0), fov_x=12.0, seed=3,
-                 npz_dtype="uint16")
-    res = analyze(read_series(tmp_path / "ds"), scene=scene, min_count=1)
     with checked_figures(monkeypatch) as found:
+        make_dataset(f, scene, tmp_path / "ds", n_scans=2, z_range=(6.0, 22.0), fov_x=12.0, seed=3,
+                     npz_dtype="uint16")
+        res = analyze(read_series(tmp_path / "ds"), scene=scene, min_count=1)
         s = save_mri_analysis(res, tmp_path / "mri", scene=scene)
         write_comparison(res.field, f, tmp_path / "cmp", scene=scene, analysis_summary=s, dataset="ds",
                          title="ds: measured vs the model field it was rendered from")
-    assert_clean(found, ["field.png", "profiles.png", "slice_tracks.png", "subpixel.png", "comparison.png",
+    assert_clean(found, ["preview.png", "field.png", "profiles.png", "slice_tracks.png", "subpixel.png", "comparison.png",
                          "summary.png"])
 
 

@@ -44,11 +44,13 @@ def test_open_y066_reference_differs_from_a_glass_cell(model_run):
 
 
 def test_bad_input(tmp_path):
-    r = run(tmp_path / "nope.nc", "split_glass", "-o", tmp_path)
+    out = tmp_path / "out"
+    r = run(tmp_path / "nope.nc", "split_glass", "-o", out)
     assert r.returncode == 2 and "nope.nc" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     bad = tmp_path / "bad.nc"
     bad.write_text("not netcdf")
-    r = run(bad, "split_glass", "-o", tmp_path)
+    r = run(bad, "split_glass", "-o", out)
     assert r.returncode == 2 and "bad.nc" in r.stderr and "Traceback" not in r.stderr
-    r = run(bad, "split_glass", "-o", tmp_path, "-n", "0")
+    r = run(bad, "split_glass", "-o", out, "-n", "0")
     assert r.returncode == 2 and "-n" in r.stderr
+    assert not out.exists()  # refused before the output folder is made

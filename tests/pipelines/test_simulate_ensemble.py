@@ -55,12 +55,12 @@ def test_ensemble_outputs_and_resume(tmp_path):
 
 @pytest.mark.parametrize("args, word", [
     (["-n", "0"], "-n"),
-    (["--mesh-policy", "pool:x"], "mesh_policy"),
+    (["--mesh-policy", "pool:x"], "--mesh-policy"),
     (["--scale", "0.0005"], "use scale >="),
     (["--grid", "-1"], "grid"),
 ])
 def test_bad_arguments_one_line(tmp_path, args, word):
-    r = run("closed_h10", "--method", "ensemble", *args, "-o", tmp_path)
+    r = run("closed_h10", "--method", "ensemble", *args, "-o", tmp_path / "out")
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and word in lines[0], r.stderr
