@@ -73,8 +73,9 @@ def check_output(path, *, inputs=(), option="-o"):
     ----------
     path : str or Path
         The output folder the user named. It may not exist yet (it is created), or be a
-        folder written by a granmri program before (it holds :data:`MARKER`) or an
-        empty folder; those are replaced at the end of a successful run.
+        folder written by a granmri program before (it holds :data:`MARKER`, or, from
+        an older version, one of the programs' summary files) or an empty folder;
+        those are replaced at the end of a successful run.
     inputs : sequence of str or Path
         Input files and folders of the run; none may lie inside the output folder (it
         is replaced, and inputs are never modified).
@@ -95,7 +96,7 @@ def check_output(path, *, inputs=(), option="-o"):
             if not parent.is_dir():
                 raise InputError(f"{option} {p}: {parent} is a file, not a folder")
             break
-    if p.is_dir() and any(p.iterdir()) and not (p / MARKER).is_file():
+    if p.is_dir() and any(p.iterdir()) and not _written_by_granmri(p):
         raise InputError(f"{option} {p}: the folder exists and was not written by a granmri program; "
                          "name a new folder (it is replaced as a whole)")
     out = p.resolve()
@@ -107,6 +108,15 @@ def check_output(path, *, inputs=(), option="-o"):
             raise InputError(f"{option} {p}: holds the input {q}; the output folder is replaced as a whole, "
                              "name another one")
     return p
+
+
+#: Files by which an output folder of an older version (before :data:`MARKER`) is known.
+_OUTPUT_FILES = ("summary.json", "band.json", "report.json", "field.nc", "experiment.toml", "layers.csv",
+                 "critical.md", "mri", "narrow_band")
+
+
+def _written_by_granmri(p):
+    return (p / MARKER).is_file() or any((p / n).exists() for n in _OUTPUT_FILES)
 
 
 @contextlib.contextmanager

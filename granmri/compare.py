@@ -18,7 +18,8 @@ from granmri.fields import field_rms_difference, on_grid, plot_field, scene_dict
 from granmri.profiles import plot_profiles, zone_table
 from granmri.report import save_figure, write_json, write_text
 
-__all__ = ["profile_axis", "check_same_cell", "check_field_scene", "compare_fields", "plot_comparison", "write_comparison"]
+__all__ = ["profile_axis", "check_same_cell", "check_field_scene", "compare_fields", "plot_comparison",
+           "write_comparison"]
 
 
 def profile_axis(ds) -> str:

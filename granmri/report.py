@@ -19,7 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["atomic_write", "atomic_write_dir", "staged_dir", "json_ready", "write_text", "write_json", "save_figure", "read_document",
+__all__ = ["atomic_write", "atomic_write_dir", "staged_dir", "json_ready", "write_text", "write_json", "save_figure",
+           "read_document",
            "save_mri_analysis", "plot_slice_tracks", "plot_subpixel_histogram"]
 
 

@@ -19,7 +19,8 @@ from model.analytic import critical_angle
 from model.narrow_band import critical_distance, critical_thickness, narrow_band
 from model.scene import Scene, load_scene
 
-__all__ = ["strength_units", "plot_band", "narrow_band_report", "paper_bands", "paper_figures", "plot_bands", "plot_ensemble",
+__all__ = ["strength_units", "plot_band", "narrow_band_report", "paper_bands", "paper_figures", "plot_bands",
+           "plot_ensemble",
            "ensemble_report"]
 
 

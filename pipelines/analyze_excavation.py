@@ -31,12 +31,13 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from granmri.cli import (help_text, check_output, command_line, output_folder, require_int, require_positive,  # noqa: E402
-                         run_cli)
+from granmri.cli import (check_output, command_line, help_text, output_folder, require_int,  # noqa: E402
+                         require_positive, run_cli)
 
 
 def parse(argv):
-    ap = argparse.ArgumentParser(prog="analyze_excavation.py", description=help_text(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(prog="analyze_excavation.py", description=help_text(__doc__),
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("photo_dir", help="folder of the layer photos")
     ap.add_argument("layers", help="layer table CSV: photo, z_mm[, S_mm] (see above)")
     ap.add_argument("-o", "--out", required=True,

@@ -23,12 +23,13 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from granmri.cli import (help_text, InputError, check_output, command_line, output_folder, require_positive,  # noqa: E402
-                         run_cli)
+from granmri.cli import (InputError, check_output, command_line, help_text, output_folder,  # noqa: E402
+                         require_positive, run_cli)
 
 
 def parse(argv):
-    ap = argparse.ArgumentParser(prog="analyze_mri.py", description=help_text(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(prog="analyze_mri.py", description=help_text(__doc__),
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("dataset", help="scan series folder (experiment.toml + scans)")
     ap.add_argument("-o", "--out", required=True,
                     help="output folder (new, or one written by a granmri program before: it is replaced)")

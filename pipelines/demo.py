@@ -26,7 +26,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from granmri.cli import help_text, check_output, command_line, output_folder, run_cli  # noqa: E402
+from granmri.cli import check_output, command_line, help_text, output_folder, run_cli  # noqa: E402
 
 
 MRI_REFERENCE = ROOT / "data_synthetic" / "reference" / "mri_open_y066"
@@ -77,7 +77,8 @@ def narrow_band_demo(out: Path):
 
 
 def main(argv):
-    ap = argparse.ArgumentParser(prog="demo.py", description=help_text(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter,
+    ap = argparse.ArgumentParser(prog="demo.py", description=help_text(__doc__),
+                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog="Takes no input: the data are committed in the checkout.")
     ap.add_argument("-o", "--out", default=str(ROOT / "out" / "demo"),
                     help="output folder (default out/demo/ in the checkout; new, or one written by a granmri "

@@ -26,12 +26,13 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from granmri.cli import (help_text, InputError, check_output, command_line, output_folder, require_int,  # noqa: E402
-                         require_positive, run_cli)
+from granmri.cli import (InputError, check_output, command_line, help_text, output_folder,  # noqa: E402
+                         require_int, require_positive, run_cli)
 
 
 def parse(argv):
-    ap = argparse.ArgumentParser(prog="fit_report.py", description=help_text(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(prog="fit_report.py", description=help_text(__doc__),
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("field", help="measured displacement field (.nc)")
     ap.add_argument("scene", help="scene TOML file or the name of a shipped scene (model/scenes)")
     ap.add_argument("-o", "--out", required=True,

@@ -21,8 +21,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from granmri.cli import (help_text, InputError, check_output, command_line, output_folder, require_int,  # noqa: E402
-                         require_positive, run_cli)
+from granmri.cli import (InputError, check_output, command_line, help_text, output_folder,  # noqa: E402
+                         require_int, require_positive, run_cli)
 
 MRI_ONLY = ("format", "scans", "z_range", "fov_x", "binarize", "compact")
 
@@ -30,7 +30,8 @@ MRI_ONLY = ("format", "scans", "z_range", "fov_x", "binarize", "compact")
 def parse(argv):
     from model.scene import list_scenes
 
-    ap = argparse.ArgumentParser(prog="make_synthetic.py", description=help_text(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter,
+    ap = argparse.ArgumentParser(prog="make_synthetic.py", description=help_text(__doc__),
+                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog="shipped scenes: " + ", ".join(list_scenes()))
     ap.add_argument("scene", help="scene TOML file or the name of a shipped scene (listed below)")
     kind = ap.add_mutually_exclusive_group(required=True)

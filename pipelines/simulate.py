@@ -26,8 +26,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from granmri.cli import (help_text, InputError, check_output, command_line, output_folder, require_int,  # noqa: E402
-                         require_positive, run_cli)
+from granmri.cli import (InputError, check_output, command_line, help_text, output_folder,  # noqa: E402
+                         require_int, require_positive, run_cli)
 
 
 def scene_epilog():
@@ -37,7 +37,8 @@ def scene_epilog():
 
 
 def parse(argv):
-    ap = argparse.ArgumentParser(prog="simulate.py", description=help_text(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter,
+    ap = argparse.ArgumentParser(prog="simulate.py", description=help_text(__doc__),
+                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog=scene_epilog())
     ap.add_argument("scene", help="scene TOML file or the name of a shipped scene (listed below)")
     ap.add_argument("--method", required=True, choices=["narrow-band", "ensemble"],

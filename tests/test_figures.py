@@ -45,8 +45,8 @@ def test_mri_analysis_and_comparison_figures(tmp_path, monkeypatch):
         s = save_mri_analysis(res, tmp_path / "mri", scene=scene)
         write_comparison(res.field, f, tmp_path / "cmp", scene=scene, analysis_summary=s, dataset="ds",
                          title="ds: measured vs the model field it was rendered from")
-    assert_clean(found, ["preview.png", "field.png", "profiles.png", "slice_tracks.png", "subpixel.png", "comparison.png",
-                         "summary.png"])
+    assert_clean(found, ["preview.png", "field.png", "profiles.png", "slice_tracks.png", "subpixel.png",
+                         "comparison.png", "summary.png"])
 
 
 def test_excavation_figures(tmp_path, monkeypatch):
