@@ -83,11 +83,17 @@ def main(argv):
     ap.add_argument("-o", "--out", default=str(ROOT / "out" / "demo"),
                     help="output folder (default out/demo/ in the checkout; new, or one written by a granmri "
                          "program before: it is replaced)")
+    ap.add_argument("--csv", action="store_true",
+                    help="also write mri/analysis/field.csv (the measured field: y, z, D, D_sem, count)")
     args = ap.parse_args(argv)
     out = check_output(args.out, inputs=[MRI_REFERENCE])
     t0 = time.perf_counter()
     with output_folder(out, inputs=[MRI_REFERENCE], note=command_line("demo.py", argv)) as tmp:
         mri_demo(tmp)
+        if args.csv:
+            from granmri.fields import load_field, save_field_csv
+
+            save_field_csv(load_field(tmp / "mri" / "analysis" / "field.nc"), tmp / "mri" / "analysis" / "field.csv")
         narrow_band_demo(tmp)
     print(f"demo.py: wrote {out}/ (mri/, narrow_band/) in {time.perf_counter() - t0:.0f} s; "
           f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")

@@ -8,7 +8,7 @@ Without ``--field`` the Monte Carlo model is run for the scene first
 (``--realizations`` bands, ``--seed``); a given field must be of the scene's cell.
 ``--mri`` writes one scan per slider step, ``experiment.toml``, the truth table and
 ``field.nc``; ``--excavation`` writes ``photos/``, ``layers.csv``, ``rig.json`` and
-``truth/``.  DIR/ is written as a whole at the end: an interrupted run leaves the
+``truth/``; ``--csv`` also writes the field as CSV.  DIR/ is written as a whole at the end: an interrupted run leaves the
 previous output or none.
 """
 
@@ -55,6 +55,9 @@ def parse(argv):
                          "(0/1 images, paper Fig. 3c)")
     ap.add_argument("--compact", action="store_true",
                     help="MRI (npz): store images as uint8 in steps of half the noise sigma and truth.csv.gz")
+    ap.add_argument("--csv", action="store_true",
+                    help="also write the rendered field as CSV (y, z, D, D_sem, count): field.csv (MRI) or "
+                         "truth/field.csv (excavation)")
     ap.add_argument("-o", "--out", required=True,
                     help="output dataset folder (new, or one written by a granmri program before: it is replaced)")
     args = ap.parse_args(argv)
@@ -134,6 +137,10 @@ def main(argv):
 
             kw = {} if args.layers is None else {"n_layers": args.layers}
             info = make_dataset(field, scene, tmp, seed=args.seed, progress=True, **kw)
+        if args.csv:
+            from granmri.fields import save_field_csv
+
+            save_field_csv(field, tmp / ("field.csv" if args.mri else "truth/field.csv"))
     print(f"make_synthetic.py: wrote {Path(args.out)}/ ({info})")
     return 0
 

@@ -117,3 +117,23 @@ def test_on_grid_relabels_the_same_grid_and_interpolates_another():
     got = on_grid(a["D"], like).values
     np.testing.assert_allclose(got[:, :2], [[0.2, 0.5], [0.2, 0.5]], atol=1e-12)
     assert np.isnan(got[:, 2]).all()
+
+
+def test_field_csv_round_trip(tmp_path):
+    """save_field_csv: one row per cell, z-major, NaN as an empty cell; the values come
+    back to the CSV's 6 significant digits (catches a transposed or shifted table)."""
+    import pandas as pd
+
+    from granmri.fields import save_field_csv
+
+    y = np.array([0.5, 1.5, 2.5])
+    z = np.array([1.0, 3.0])
+    D = np.array([[0.0, 0.25, np.nan], [0.5, 0.75, 1.0]])
+    f = make_field(y, z, D, np.full(D.shape, 0.01), np.array([[4, 5, 0], [6, 7, 8]]), source="t")
+    save_field_csv(f, tmp_path / "f.csv")
+    text = (tmp_path / "f.csv").read_text().splitlines()
+    assert text[0] == "y,z,D,D_sem,count" and text[3] == "2.5,1,,0.01,0"
+    tab = pd.read_csv(tmp_path / "f.csv")
+    assert list(tab["z"]) == [1, 1, 1, 3, 3, 3] and list(tab["y"]) == [0.5, 1.5, 2.5] * 2
+    np.testing.assert_allclose(tab["D"], D.ravel(), equal_nan=True)
+    assert list(tab["count"]) == [4, 5, 0, 6, 7, 8]

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 from scipy.special import erf
 
@@ -42,17 +43,21 @@ def _run(args, capsys):
 
 def test_pipeline_outputs(dataset, tmp_path, capsys):
     out = tmp_path / "res"
-    rc, so, se = _run([str(dataset), "-o", str(out), "--compare", str(dataset / "field.nc"), "--no-progress"],
-                      capsys)
+    rc, so, se = _run([str(dataset), "-o", str(out), "--compare", str(dataset / "field.nc"), "--no-progress",
+                       "--csv"], capsys)
     assert rc == 0, se
+    tab = pd.read_csv(out / "field.csv")  # the same field as field.nc, one row per cell
+    nc = load_field(out / "field.nc")
+    assert len(tab) == nc["D"].size and list(tab.columns) == ["y", "z", "D", "D_sem", "count"]
+    np.testing.assert_allclose(tab["D"].to_numpy(), nc["D"].transpose("z", "y").values.ravel(), rtol=1e-5,
+                               equal_nan=True)
+    assert (tab["count"].to_numpy() == nc["count"].transpose("z", "y").values.ravel()).all()
     for name in ("field.nc", "tracks.csv", "summary.json", "field.png", "profiles.png", "slice_tracks.png",
                  "subpixel.png"):
         assert (out / name).is_file(), name
     assert not list(out.glob(".*.tmp"))  # no half-written files left
     summary = json.loads((out / "summary.json").read_text())
     assert summary["n_scans"] == 5 and len(summary["tracers_per_scan"]) == 5
-    import pandas as pd
-
     truth = pd.read_csv(dataset / "truth.csv")
     n_true = truth.groupby("scan").size().to_numpy()  # seeds seen by any slice, caps included
     located = np.asarray(summary["tracers_per_scan"])
