@@ -18,15 +18,16 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import re
+import shlex
 import shutil
 import signal
 import sys
-import tempfile
 import threading
 from pathlib import Path
 
 __all__ = ["InputError", "run_cli", "require_positive", "require_int", "check_output", "output_folder",
-           "is_interrupt", "MARKER"]
+           "is_interrupt", "command_line", "help_text", "MARKER"]
 
 #: The file every program writes into its output folder (program and arguments); an
 #: existing folder is replaced only if it holds this file or is empty.
@@ -224,12 +225,8 @@ def _interrupted(prog):
 
 def command_line(prog, argv):
     """``prog`` and its arguments as one shell-quoted line (written into :data:`MARKER`)."""
-    import shlex
-
     return shlex.join([prog, *map(str, argv)])
 
-
-__all__ += ["command_line"]
 
 
 def help_text(doc):
@@ -238,9 +235,4 @@ def help_text(doc):
     with ``formatter_class=argparse.RawDescriptionHelpFormatter``."""
     paras = [p for p in doc.strip().split("\n\n")
              if not all(line.startswith("    ") for line in p.splitlines() if line.strip())]
-    import re
-
     return re.sub(r":\w+:`([^`]*)`", r"\1", "\n\n".join(paras)).replace("``", "")
-
-
-__all__ += ["help_text"]

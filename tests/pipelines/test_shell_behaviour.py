@@ -4,11 +4,14 @@ Each program runs as a subprocess, as a user runs it.  The programs of one test 
 the same time (they mostly wait for imports and numba's cache), so the file stays fast.
 """
 
+import re
 import signal
 import subprocess
 import sys
 import threading
 import time
+
+import pytest
 
 from granmri.cli import MARKER
 from tests.pipelines.programs import ROOT
@@ -159,3 +162,36 @@ def test_output_option_naming_a_file_or_a_foreign_folder(tmp_path):
     assert time.monotonic() - t0 < 60  # refused before the work (the demo alone works for a minute)
     assert f.read_text() == "keep me\n" and (foreign / "notes.txt").read_text() == "mine\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file", "mine"]
+
+
+MORE_BAD = [  # checked in parse(), before any file is read or written (in-process: cheap)
+    ("simulate", ["s", "--method", "ensemble", "--scale", "0"], "--scale"),
+    ("simulate", ["s", "--method", "ensemble", "--target-sem", "-1"], "--target-sem"),
+    ("simulate", ["s", "--method", "narrow-band", "--resolution", "0"], "--resolution"),
+    ("simulate", ["s", "--method", "narrow-band", "--csv"], "--csv"),
+    ("make_synthetic", ["s", "--mri", "--fov-x", "0"], "--fov-x"),
+    ("make_synthetic", ["s", "--mri", "--binarize", "2"], "--binarize"),
+    ("make_synthetic", ["s", "--mri", "--compact", "--format", "nifti"], "--compact"),
+    ("make_synthetic", ["s", "--excavation", "--scans", "5"], "--scans applies to --mri only"),
+    ("make_synthetic", ["s", "--mri", "--field", "f.nc", "--realizations", "5"], "--realizations"),
+    ("analyze_mri", ["d", "--search-range", "0"], "--search-range"),
+    ("analyze_mri", ["d", "--diameter", "-1"], "--diameter"),
+    ("analyze_mri", ["d", "--dz", "nan"], "--dz"),
+    ("analyze_excavation", ["p", "l.csv", "--res", "0"], "--res"),
+    ("analyze_excavation", ["p", "l.csv", "--dy", "-1"], "--dy"),
+    ("fit_report", ["f.nc", "s", "--scale", "0"], "--scale"),
+    ("fit_report", ["f.nc", "s", "--model", "m.nc", "-n", "10"], "-n applies only without --model"),
+]
+
+
+@pytest.mark.parametrize("name, args, what", MORE_BAD)
+def test_more_bad_options_refused_while_parsing(tmp_path, monkeypatch, name, args, what):
+    import importlib
+
+    from granmri.cli import InputError
+
+    monkeypatch.syspath_prepend(str(ROOT / "pipelines"))
+    mod = importlib.import_module(name)
+    with pytest.raises(InputError, match=re.escape(what)):
+        mod.parse([*args, "-o", str(tmp_path / "out")])
+    assert not (tmp_path / "out").exists()
