@@ -123,7 +123,7 @@ def estimate_walls(y_px, radius_px):
     """
     y = np.asarray(y_px, float)
     if y.size < 20:
-        raise ValueError(f"too few tracers to find the cell walls: {y.size} located, need at least 20 "
+        raise ValueError(f"too few tracers to find the cell walls: {y.size} located, need at least 20 tracers "
                          "(blank or saturated images? else give walls_px in experiment.toml)")
     q = min(0.5, 2.0 / y.size)
     return np.array([float(np.quantile(y, q) - radius_px), float(np.quantile(y, 1 - q) + radius_px)])
