@@ -185,7 +185,7 @@ def plot_comparison(measured, reference, *, scene=None, title=None, cmp=None):
     plot_field(measured, ax=axes[0], scene=scene, title="measured D(y, z)")
     plot_field(ref_i, ax=axes[1], scene=scene, title="model D(y, z)")
     plot_field(diff, ax=axes[2], scene=scene, cmap="RdBu_r", vmin=-lim, vmax=lim, title="measured - model",
-               label="D difference (fraction of slider travel)")
+               label="D diff. (slider = 1)")
     cmp = compare_fields(measured, reference) if cmp is None else cmp
     pts = _centre_points(cmp)
     for ax, key in ((axes[0], "measured"), (axes[1], "reference")):
@@ -275,7 +275,7 @@ def write_comparison(measured, reference, out, *, scene=None, analysis_summary=N
 
     ref_i, diff, lim = _difference(measured, reference)
     fig = plt.figure(figsize=(15, 9.5))
-    gs = fig.add_gridspec(3, 3, height_ratios=[0.2, 0.8, 0.8], hspace=0.45, wspace=0.5)
+    gs = fig.add_gridspec(3, 3, height_ratios=[0.2, 0.8, 0.8], hspace=0.45, wspace=0.6)
     axt = fig.add_subplot(gs[0, :])
     axt.axis("off")
     txt = (f"{title}\n"
@@ -292,7 +292,7 @@ def write_comparison(measured, reference, out, *, scene=None, analysis_summary=N
     plot_field(measured, ax=a1, scene=scene, title="measured D")
     plot_field(ref_i, ax=a2, scene=scene, title=reference_name)
     plot_field(diff, ax=a3, scene=scene, cmap="RdBu_r", vmin=-lim, vmax=lim, title="measured - model",
-               label="D difference (fraction of slider travel)")
+               label="D diff. (slider = 1)")
     fixed = [r[other] for r in cmp["zone_center_diff"]]
     for col, (key_m, key_r, lab) in enumerate((("measured", "reference", "zone centre"),
                                                 ("width_measured", "width_reference", "zone width"))):

@@ -373,9 +373,10 @@ def field_rms_difference(a, b) -> FieldDifference:
     return FieldDifference(float(np.sqrt(np.mean(diff[ok] ** 2))), int(ok.sum()))
 
 
-#: Colour-bar labels of the field variables (D is displacement / slider displacement).
-VAR_LABELS = {"D": "D (fraction of slider travel)",
-              "D_sem": "D_sem (fraction of slider travel)",
+#: Axis and colour-bar labels of the field variables with their units: D is the
+#: displacement divided by the slider's (dimensionless, "slider = 1").
+VAR_LABELS = {"D": "D (slider = 1)",
+              "D_sem": "D_sem (slider = 1)",
               "band_density": "band density (fraction of bands)",
               "count": "count (samples)"}
 
@@ -386,7 +387,7 @@ def plot_field(ds, ax=None, scene=None, *, var="D", cmap="viridis", vmin=None, v
 
     The colour bar is as tall as the map; it shows an arrow (``extend``) where the data
     go beyond ``vmin`` / ``vmax``.  Cells without data (NaN) are drawn light grey and,
-    if there are any and ``nodata_note``, named in the colour-bar label.
+    if there are any and ``nodata_note``, named in the title.
 
     Parameters
     ----------
@@ -404,7 +405,7 @@ def plot_field(ds, ax=None, scene=None, *, var="D", cmap="viridis", vmin=None, v
     label : str, optional
         Colour-bar label (default: :data:`VAR_LABELS`, with units).
     nodata_note : bool
-        Name the grey no-data cells in the colour-bar label.
+        Name the grey no-data cells in the title.
 
     Returns
     -------
@@ -429,13 +430,15 @@ def plot_field(ds, ax=None, scene=None, *, var="D", cmap="viridis", vmin=None, v
     ax.set_aspect("equal")
     cax = ax.inset_axes([1.03, 0.0, 0.04, 1.0])  # as tall as the map; part of the axes for tight layouts
     label = label or VAR_LABELS.get(var, var)
-    if nodata_note and np.isnan(vals).any():  # the grey cells are named on the colour bar
-        label = label[:-1] + "; light grey: no data)" if label.endswith(")") else label + " (light grey: no data)"
+    if ax.get_data_ratio() < 0.75 and " (" in label:  # a flat map has a short bar: the unit on a second line
+        label = label.replace(" (", "\n(", 1)
     ax.figure.colorbar(im, cax=cax, label=label, extend=extend)
     if scene is not None:
         draw_interfaces(ax, scene, (y.min(), y.max()), (z.min(), z.max()))
     ax.set_xlabel("y (mm)")
     ax.set_ylabel("z (mm)")
+    if nodata_note and np.isnan(vals).any():  # the grey cells are named in the title
+        title = f"{title} (grey: no data)" if title else "grey: no data"
     if title:
         ax.set_title(title, fontsize=9)
     return ax

@@ -396,6 +396,7 @@ def excavation_figures(result, out):
     import matplotlib.pyplot as plt
 
     from granmri.fields import plot_field
+    from granmri.fields import VAR_LABELS
     from granmri.profiles import erf_step
 
     out = Path(out)
@@ -460,7 +461,7 @@ def excavation_figures(result, out):
         ax.set_ylim(-0.1, 1.1)
         ax.tick_params(labelsize=8)
     fig.supxlabel("y (mm)", fontsize=10)
-    fig.supylabel("D (fraction of slider travel)", fontsize=10)
+    fig.supylabel(VAR_LABELS["D"], fontsize=10)
     fig.suptitle("D(y) per layer (0.5 mm bins) with erf fits (red; closed-cell humps: halves fitted separately)",
                  fontsize=10)
     fig.tight_layout()
@@ -529,7 +530,8 @@ def figure_problems(fig, *, min_overlap_px=1.0):
 
     - text artists (titles, labels, tick labels, legends, notes) whose window extents
       overlap by more than ``min_overlap_px`` pixels in both directions;
-    - colour bars taller (vertical) or wider (horizontal) than the axes they belong to;
+    - colour bars taller (vertical) or wider (horizontal) than the axes they belong to,
+      or whose label runs past the bar;
     - axes whose tick labels are shown but whose axis label names no unit in
       parentheses (``"y (mm)"``, ``"D (slider displacement fraction)"``); a figure-wide
       ``supxlabel`` / ``supylabel`` with a unit counts for every axes.
@@ -576,7 +578,8 @@ def figure_problems(fig, *, min_overlap_px=1.0):
                 out.append(f"text {ti.get_text()!r} overlaps {tj.get_text()!r} ({dx:.0f} x {dy:.0f} px)")
     sup = {"x": getattr(fig, "_supxlabel", None), "y": getattr(fig, "_supylabel", None)}
     sup = {k: (v is not None and v.get_visible() and _has_unit(v.get_text())) for k, v in sup.items()}
-    for ax in fig.axes:
+    every = list(fig.axes) + [c for a in fig.axes for c in a.child_axes]  # inset colour bars are children
+    for ax in every:
         if not ax.get_visible() or not ax.axison:
             continue
         cb = getattr(ax, "_colorbar", None)
@@ -593,6 +596,11 @@ def figure_problems(fig, *, min_overlap_px=1.0):
             long = ax.yaxis if cb.orientation == "vertical" else ax.xaxis
             if not _has_unit(long.get_label_text()):
                 out.append(f"colour bar label {long.get_label_text()!r} names no unit")
+            lab, cbb = long.label.get_window_extent(r), ax.get_window_extent(r)
+            size, room = (lab.height, cbb.height) if cb.orientation == "vertical" else (lab.width, cbb.width)
+            if long.label.get_text() and size > room + 4:
+                out.append(f"colour bar label {long.get_label_text()!r} ({size:.0f} px) runs past its bar "
+                           f"({room:.0f} px)")
             continue
         for name, axis in (("x", ax.xaxis), ("y", ax.yaxis)):
             shown = any(tl.get_visible() and tl.get_text().strip() for tl in axis.get_ticklabels())

@@ -56,7 +56,7 @@ def test_excavation_figures(tmp_path, monkeypatch):
 
     scene = load_scene("closed_h10")
     with checked_figures(monkeypatch) as found:
-        make_dataset(demo_field(scene), scene, tmp_path / "ds", seed=7, n_layers=3,
+        make_dataset(demo_field(scene), scene, tmp_path / "ds", seed=7, n_layers=6,
                      camera=Camera(image_size=(480, 320)))
         r = analyze(tmp_path / "ds" / "photos", tmp_path / "ds" / "layers.csv")
         save_excavation(r, tmp_path / "exc")
@@ -92,13 +92,22 @@ def test_checker_finds_what_it_must():
     ax.text(0.5, 0.5, "one label", transform=ax.transAxes)
     ax.text(0.52, 0.5, "one label", transform=ax.transAxes)
     im = ax.imshow(np.zeros((2, 10)))
-    fig.colorbar(im, ax=ax, label="D (fraction of slider travel)")
+    fig.colorbar(im, ax=ax, label="D (slider = 1)")
     probs = figure_problems(fig)
     plt.close(fig)
     assert any("overlaps" in p for p in probs)
     assert any(p.startswith("colour bar") and "tall" in p for p in probs)
     assert any("y label 'D' names no unit" in p for p in probs)
     assert not any("x label" in p for p in probs)
+    # an inset colour bar (a child axes, as plot_field makes) is checked too: its label is too long
+    fig, ax = plt.subplots(figsize=(4, 3))
+    ax.set_xlabel("y (mm)")
+    ax.set_ylabel("z (mm)")
+    im = ax.imshow(np.zeros((2, 10)))
+    fig.colorbar(im, cax=ax.inset_axes([1.03, 0, 0.04, 1]), label="a label far longer than the bar (mm)")
+    probs = figure_problems(fig)
+    plt.close(fig)
+    assert len(probs) == 1 and "runs past its bar" in probs[0]
 
 
 def test_field_colour_bar_marks_values_beyond_its_range():
