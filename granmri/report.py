@@ -10,6 +10,7 @@ leaves no half-written file.  Scenes, rigs and ``experiment.toml`` are read thro
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import tempfile
@@ -18,7 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["atomic_write", "atomic_write_dir", "json_ready", "write_text", "write_json", "save_figure", "read_document",
+__all__ = ["atomic_write", "atomic_write_dir", "staged_dir", "json_ready", "write_text", "write_json", "save_figure",
+           "read_document",
            "save_mri_analysis", "plot_slice_tracks", "plot_subpixel_histogram"]
 
 
@@ -49,8 +51,65 @@ def atomic_write(path, write):
     return path
 
 
+@contextlib.contextmanager
+def staged_dir(path):
+    """Stage a folder: yield a temporary folder in the same parent as ``path``; when the
+    block ends without an exception, swap it in as ``path`` (an existing ``path`` is
+    replaced only then), otherwise remove it.
+
+    Yields
+    ------
+    pathlib.Path
+        The temporary folder.
+    """
+    import shutil
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; an output folder gets the usual mode
+    try:
+        yield tmp
+        with _sigint_deferred():  # Ctrl-C during the swap takes effect after it
+            if path.exists():
+                old = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".old", dir=path.parent))
+                os.replace(path, old / "x")
+                os.replace(tmp, path)
+            else:
+                old = None
+                os.replace(tmp, path)
+        if old is not None:
+            shutil.rmtree(old)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+@contextlib.contextmanager
+def _sigint_deferred():
+    """Block SIGINT in the block (main thread, POSIX); a pending one arrives after it."""
+    import signal
+    import threading
+
+    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    prev = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, prev)
+
+
+def _umask():
+    m = os.umask(0)
+    os.umask(m)
+    return m
+
+
 def atomic_write_dir(path, write):
-    """Write a folder under a temporary name in the same parent, then swap it in.
+    """Write a folder under a temporary name in the same parent, then swap it in
+    (:func:`staged_dir`).
 
     Parameters
     ----------
@@ -59,26 +118,9 @@ def atomic_write_dir(path, write):
     write : callable
         ``write(tmp_dir)`` fills the temporary folder (a :class:`pathlib.Path`).
     """
-    import shutil
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
-    try:
+    with staged_dir(path) as tmp:
         write(tmp)
-        if path.exists():
-            old = path.with_name(f".{path.name}.old")
-            if old.exists():
-                shutil.rmtree(old)
-            os.replace(path, old)
-            os.replace(tmp, path)
-            shutil.rmtree(old)
-        else:
-            os.replace(tmp, path)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return path
+    return Path(path)
 
 
 def json_ready(o):
@@ -177,28 +219,45 @@ def plot_slice_tracks(view, tracks, *, slice_index=None, ax=None):
     img = np.asarray(view.data[slice_index])
     if ax is None:
         _, ax = plt.subplots(figsize=(7, 7))
-    ax.imshow(img, cmap="gray", origin="upper", interpolation="nearest")
+    py, px = map(float, view.pixel_size)  # mm per pixel along rows (y) and columns (x)
+    ny, nx = img.shape
+    ax.imshow(img, cmap="gray", origin="upper", interpolation="nearest",
+              extent=(-0.5 * px, (nx - 0.5) * px, (ny - 0.5) * py, -0.5 * py))
     t = tracks[(tracks["scan"] == scan) & (tracks["slice"] == slice_index)]
     linked = t["particle"] >= 0
-    ax.scatter(t.loc[~linked, "x_px"], t.loc[~linked, "y_px"], s=40, facecolors="none", edgecolors="r",
-               lw=0.8, label=f"unlinked ({int((~linked).sum())})")
-    ax.scatter(t.loc[linked, "x_px"], t.loc[linked, "y_px"], s=40, facecolors="none", edgecolors="lime",
-               lw=0.8, label=f"linked ({int(linked.sum())})")
+    ax.scatter(t.loc[~linked, "x_px"] * px, t.loc[~linked, "y_px"] * py, s=40, facecolors="none",
+               edgecolors="r", lw=0.8, label=f"unlinked ({int((~linked).sum())})")
+    ax.scatter(t.loc[linked, "x_px"] * px, t.loc[linked, "y_px"] * py, s=40, facecolors="none",
+               edgecolors="lime", lw=0.8, label=f"linked ({int(linked.sum())})")
     nxt = tracks[tracks["scan"] == scan + 1].set_index("particle")
     pl = t[linked]
     pl = pl[pl["particle"].isin(nxt.index)]
     if len(pl):
         b = nxt.loc[pl["particle"].to_numpy()]
-        ax.quiver(pl["x_px"].to_numpy(), pl["y_px"].to_numpy(), b["x_px"].to_numpy() - pl["x_px"].to_numpy(),
-                  b["y_px"].to_numpy() - pl["y_px"].to_numpy(), angles="xy", scale_units="xy", scale=1,
+        ax.quiver(pl["x_px"].to_numpy() * px, pl["y_px"].to_numpy() * py,
+                  (b["x_px"].to_numpy() - pl["x_px"].to_numpy()) * px,
+                  (b["y_px"].to_numpy() - pl["y_px"].to_numpy()) * py, angles="xy", scale_units="xy", scale=1,
                   color="yellow", width=0.002, label="to next scan")
-    ax.set_xlabel("x (px, along the shear)")
-    ax.set_ylabel("y (px, across)")
+    ax.set_xlabel("x (mm from the image's first column, along the shear)")
+    ax.set_ylabel("y (mm from the image's first row, across)")
     zc = float(view.slice_z[slice_index])
-    ax.set_title(f"scan {scan}, slice {slice_index} (z = {zc:.1f} mm): tracers centred in this slice\n"
-                 "(uncircled spots: caps of seeds centred in the slices above or below)", fontsize=9)
+    ax.set_title(f"scan {scan}, slice {slice_index} (z = {zc:.1f} mm, pixel {px:.3g} x {py:.3g} mm): tracers "
+                 "centred in this slice\n(uncircled spots: caps of seeds centred in the slices above or below)",
+                 fontsize=9)
     ax.legend(loc="upper right", fontsize=7)
     return ax
+
+
+def subpixel_flatness(tracks):
+    """Chi-square p-value that the fractional pixel positions (x and y together, 10 bins)
+    are flat, i.e. that the sub-pixel location has no bias towards pixel centres; None
+    with fewer than 50 positions."""
+    fr = np.r_[tracks["x_px"].to_numpy() % 1, tracks["y_px"].to_numpy() % 1]
+    if fr.size < 50:
+        return None
+    from scipy.stats import chisquare
+
+    return float(chisquare(np.histogram(fr, bins=10, range=(0, 1))[0]).pvalue)
 
 
 def plot_subpixel_histogram(tracks, ax=None, bins=20):
@@ -215,9 +274,13 @@ def plot_subpixel_histogram(tracks, ax=None, bins=20):
     mean = fx.size / bins
     ax.axhspan(mean - 2 * np.sqrt(mean), mean + 2 * np.sqrt(mean), color="0.85", zorder=0,
                label="flat +- 2 sqrt(N)")
-    ax.set_xlabel("fractional pixel position")
-    ax.set_ylabel("tracers")
-    ax.set_title("sub-pixel bias check")
+    ax.set_xlabel("fractional pixel position (px)")
+    ax.set_ylabel("tracers (count)")
+    title = "sub-pixel bias check"
+    p = subpixel_flatness(tracks)
+    if p is not None:
+        title += f": flatness p = {p:.2g} ({'flat' if p >= 0.01 else 'NOT flat'} at the 1 % level)"
+    ax.set_title(title, fontsize=9)
     ax.legend(fontsize=7)
     return ax
 
@@ -270,12 +333,9 @@ def save_mri_analysis(result, out, *, scene=None):
     summary["per_scan"] = [dict(scan=int(s), located=int(r.located), in_a_track=int(r.linked))
                            for s, r in per_scan.iterrows()]
     summary["zones"] = zone_summary(fld)
-    fr = np.r_[tk["x_px"].to_numpy() % 1, tk["y_px"].to_numpy() % 1]
-    if fr.size >= 50:
-        from scipy.stats import chisquare
-
-        cnt = np.histogram(fr, bins=10, range=(0, 1))[0]
-        summary["subpixel_flatness_pvalue"] = float(chisquare(cnt).pvalue)
+    p = subpixel_flatness(tk)
+    if p is not None:
+        summary["subpixel_flatness_pvalue"] = p
     write_json(out / "summary.json", summary)
     fig, ax = plt.subplots(figsize=(6.5, 5))
     plot_field(fld, ax=ax, scene=scene, title="measured D(y, z)")
@@ -347,6 +407,7 @@ def excavation_figures(result, out):
     import matplotlib.pyplot as plt
 
     from granmri.fields import plot_field
+    from granmri.fields import VAR_LABELS
     from granmri.profiles import erf_step
 
     out = Path(out)
@@ -357,7 +418,7 @@ def excavation_figures(result, out):
     n = len(result.rectified)
     nc = 4 if n > 8 else 2
     nr = int(math.ceil(n / nc))
-    fig, axs = plt.subplots(nr, nc, figsize=(4.2 * nc, 1.9 * nr + 0.4), squeeze=False)
+    fig, axs = plt.subplots(nr, nc, figsize=(4.2 * nc, 2.4 * nr + 0.8), squeeze=False)
     for k, ax in enumerate(axs.ravel()):
         if k >= n:
             ax.set_axis_off()
@@ -371,17 +432,20 @@ def excavation_figures(result, out):
         p = result.profiles[k]
         ax.plot(p["x_b"], p["y"], "r-", lw=0.8)
         ax.axvline(result.x0, color="yellow", lw=0.6, ls="--")
-        ax.set_title(f"z = {r.z:.2f} mm  ({Path(r.name).name})", fontsize=7)
-        ax.tick_params(labelsize=6)
+        ax.set_title(f"z = {r.z:.2f} mm  ({Path(r.name).name})", fontsize=9)
+        ax.tick_params(labelsize=8)
     fig.suptitle("rectified layers (top view, dimmed: hidden behind a wall); red: boundary x_b(y); "
-                 "yellow: x0", fontsize=8)
-    fig.tight_layout()
+                 "yellow dashed: x0, the boundary before the shear", fontsize=10)
+    fig.supxlabel("x (mm, along the cell)", fontsize=9)
+    fig.supylabel("y (mm, across the cell)", fontsize=9)
+    fig.tight_layout(h_pad=1.2)
     save(fig, "montage.png")
 
     fig, ax = plt.subplots(figsize=(6, 5))
     plot_field(result.field, ax=ax, title="D(y, z) from excavation")
-    for zz in result.layers["z_mm"]:
-        ax.axhline(zz, color="w", lw=0.3, alpha=0.6)
+    for k, zz in enumerate(result.layers["z_mm"]):
+        ax.axhline(zz, color="w", lw=0.6, ls=":", alpha=0.9, label="photographed layers" if k == 0 else None)
+    ax.legend(loc="upper right", fontsize=8, framealpha=0.8)
     fig.tight_layout()
     save(fig, "field.png")
 
@@ -404,13 +468,13 @@ def excavation_figures(result, out):
                 np.linspace(W / 2, W, 100) if zf["part"] == "right" else np.linspace(0, W, 200))
             ax.plot(yy, erf_step(yy, zf["center"], zf["width"], zf["low"], zf["high"]), "r-", lw=0.8)
             ax.axvline(zf["center"], color="r", lw=0.4, ls=":")
-        ax.set_title(f"z = {result.layers['z_mm'].iloc[i]:.2f} mm", fontsize=7)
+        ax.set_title(f"z = {result.layers['z_mm'].iloc[i]:.2f} mm", fontsize=9)
         ax.set_ylim(-0.1, 1.1)
-        ax.tick_params(labelsize=6)
-    for ax in axs[-1]:
-        ax.set_xlabel("y (mm)", fontsize=7)
+        ax.tick_params(labelsize=8)
+    fig.supxlabel("y (mm)", fontsize=10)
+    fig.supylabel(VAR_LABELS["D"], fontsize=10)
     fig.suptitle("D(y) per layer (0.5 mm bins) with erf fits (red; closed-cell humps: halves fitted separately)",
-                 fontsize=8)
+                 fontsize=10)
     fig.tight_layout()
     save(fig, "profiles.png")
 
@@ -459,3 +523,101 @@ def save_excavation(result, out, *, options=None, truth=None, truth_file=None, f
 
 
 __all__ += ["excavation_summary", "excavation_figures", "save_excavation"]
+
+
+# ---------------------------------------------------------------- figure checks
+_UNIT = ("(", ")")
+
+
+def _has_unit(label):
+    label = label.strip()
+    return bool(label) and "(" in label and label.rstrip().endswith(")")
+
+
+def figure_problems(fig, *, min_overlap_px=1.0):
+    """What is wrong with a figure a program writes, as a list of one-line strings.
+
+    Checked after ``fig.canvas.draw()``:
+
+    - text artists (titles, labels, tick labels, legends, notes) whose window extents
+      overlap by more than ``min_overlap_px`` pixels in both directions;
+    - colour bars taller (vertical) or wider (horizontal) than the axes they belong to,
+      or whose label runs past the bar;
+    - axes whose tick labels are shown but whose axis label names no unit in
+      parentheses (``"y (mm)"``, ``"D (slider displacement fraction)"``); a figure-wide
+      ``supxlabel`` / ``supylabel`` with a unit counts for every axes.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+
+    Returns
+    -------
+    list of str
+        Empty for a figure that reads.
+    """
+    from matplotlib.text import Text
+
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    undrawn = set()  # tick labels of ticks outside the view (matplotlib keeps but does not draw them)
+    for ax in fig.axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            lo, hi = sorted(axis.get_view_interval())
+            tol = 1e-9 * max(1.0, abs(hi - lo))
+            for tick in axis.get_major_ticks() + axis.get_minor_ticks():
+                if not (lo - tol <= tick.get_loc() <= hi + tol):
+                    undrawn.update((id(tick.label1), id(tick.label2)))
+    texts = []
+    for t in fig.findobj(Text):
+        if not t.get_visible() or not t.get_text().strip() or t.get_alpha() == 0 or id(t) in undrawn:
+            continue
+        if t.axes is not None and not t.axes.get_visible():
+            continue
+        bb = t.get_window_extent(r)
+        if bb.width <= 0 or bb.height <= 0:
+            continue
+        texts.append((t, bb))
+    out = []
+    for i in range(len(texts)):
+        ti, bi = texts[i]
+        for j in range(i + 1, len(texts)):
+            tj, bj = texts[j]
+            dx = min(bi.x1, bj.x1) - max(bi.x0, bj.x0)
+            dy = min(bi.y1, bj.y1) - max(bi.y0, bj.y0)
+            if dx > min_overlap_px and dy > min_overlap_px:
+                out.append(f"text {ti.get_text()!r} overlaps {tj.get_text()!r} ({dx:.0f} x {dy:.0f} px)")
+    sup = {"x": getattr(fig, "_supxlabel", None), "y": getattr(fig, "_supylabel", None)}
+    sup = {k: (v is not None and v.get_visible() and _has_unit(v.get_text())) for k, v in sup.items()}
+    every = list(fig.axes) + [c for a in fig.axes for c in a.child_axes]  # inset colour bars are children
+    for ax in every:
+        if not ax.get_visible() or not ax.axison:
+            continue
+        cb = getattr(ax, "_colorbar", None)
+        if cb is not None:
+            parent = cb.mappable.axes
+            if parent is not None:
+                pb, cbb = parent.get_window_extent(r), ax.get_window_extent(r)
+                if cb.orientation == "vertical" and cbb.height > pb.height + 1.5:
+                    out.append(f"colour bar {cb.ax.get_ylabel()!r} is {cbb.height:.0f} px tall, its map "
+                               f"{pb.height:.0f} px")
+                if cb.orientation == "horizontal" and cbb.width > pb.width + 1.5:
+                    out.append(f"colour bar {cb.ax.get_xlabel()!r} is {cbb.width:.0f} px wide, its map "
+                               f"{pb.width:.0f} px")
+            long = ax.yaxis if cb.orientation == "vertical" else ax.xaxis
+            if not _has_unit(long.get_label_text()):
+                out.append(f"colour bar label {long.get_label_text()!r} names no unit")
+            lab, cbb = long.label.get_window_extent(r), ax.get_window_extent(r)
+            size, room = (lab.height, cbb.height) if cb.orientation == "vertical" else (lab.width, cbb.width)
+            if long.label.get_text() and size > room + 4:
+                out.append(f"colour bar label {long.get_label_text()!r} ({size:.0f} px) runs past its bar "
+                           f"({room:.0f} px)")
+            continue
+        for name, axis in (("x", ax.xaxis), ("y", ax.yaxis)):
+            shown = any(tl.get_visible() and tl.get_text().strip() for tl in axis.get_ticklabels())
+            if shown and not (_has_unit(axis.get_label_text()) or sup[name]):
+                out.append(f"axes {ax.get_title()!r}: {name} label {axis.get_label_text()!r} names no unit")
+    return out
+
+
+__all__ += ["figure_problems"]

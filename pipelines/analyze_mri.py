@@ -2,7 +2,7 @@
 """Analyse an MRI scan series or a ParaVision study: tracers -> links -> D(y, z).
 
     analyze_mri.py DATASET -o OUT/ [--dy MM] [--dz MM] [--min-count N] [--search-range MM]
-                   [--compare FIELD.nc] [--strict]
+                   [--compare FIELD.nc] [--strict] [--csv]
     analyze_mri.py STUDY_DIR --step MM [--scans 5-24] [--bottom MM] [--up +z|-z]
                    [--x-axis cols|rows] [--write-experiment FILE] -o OUT/ [...]
     analyze_mri.py --list STUDY_DIR
@@ -18,7 +18,9 @@ localizer of the study, with its uncertainty) and ``--up``.  Writes
 ``profiles.png``, ``slice_tracks.png`` and ``subpixel.png``.  With ``--compare`` the
 RMS difference from a reference field goes into the summary.  The geometry is checked
 against the data: a motion along another axis or against the step's sign is an error;
-the field's checks are warnings (errors with ``--strict``).
+the field's checks are warnings (errors with ``--strict``).  ``--csv`` also writes
+``field.csv`` (y, z, D, D_sem, count).  OUT/ is written as a whole at the end: an
+interrupted run leaves the previous output or none.
 """
 
 from __future__ import annotations
@@ -31,15 +33,19 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from granmri.cli import InputError, require_positive, run_cli  # noqa: E402
+from granmri.cli import (InputError, check_output, command_line, help_text, output_folder,  # noqa: E402
+                         require_positive, run_cli)
 
 STUDY_OPTIONS = ("step", "scans", "bottom", "up", "x_axis")
 
 
 def parse(argv):
-    ap = argparse.ArgumentParser(prog="analyze_mri.py", description=__doc__.splitlines()[1])
+    ap = argparse.ArgumentParser(prog="analyze_mri.py", description=help_text(__doc__),
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("dataset", help="scan series folder (experiment.toml + scans) or ParaVision study folder")
-    ap.add_argument("-o", "--out", default=None, help="output folder (required unless --list)")
+    ap.add_argument("-o", "--out", default=None,
+                    help="output folder (required unless --list; new, or one written by a granmri program "
+                         "before: it is replaced)")
     ap.add_argument("--list", action="store_true", help="print the table of the study's scans and exit")
     ap.add_argument("--step", type=float, default=None,
                     help="study: slider displacement between successive scans, mm (signed; required)")
@@ -62,7 +68,27 @@ def parse(argv):
     ap.add_argument("--diameter", type=float, default=0.75, help="tracer diameter, mm (default 0.75)")
     ap.add_argument("--compare", default=None, help="reference field (.nc) to compare the result with")
     ap.add_argument("--no-progress", action="store_true", help="no progress bars")
-    return ap.parse_args(argv)
+    ap.add_argument("--csv", action="store_true", help="also write field.csv (y, z, D, D_sem, count)")
+    args = ap.parse_args(argv)
+    if args.list:
+        return args
+    if args.out is None:
+        raise InputError("-o/--out OUT is required (the output folder)")
+    check_options(dy=args.dy, dz=args.dz, min_count=args.min_count, search_range=args.search_range,
+                  diameter=args.diameter, step=args.step)
+    check_output(args.out, inputs=[args.dataset, args.compare])
+    return args
+
+
+def check_options(*, dy, dz, min_count, search_range, diameter, step=None):
+    """Refuse bad option values (one-line :class:`InputError`) before any work."""
+    for name, v in (("--dy", dy), ("--search-range", search_range), ("--diameter", diameter), ("--dz", dz)):
+        if v is not None:
+            require_positive(name, v, "a positive length in mm")
+    if min_count < 1:
+        raise InputError(f"--min-count must be >= 1, got {min_count}")
+    if step is not None and (step == 0 or step != step or abs(step) == float("inf")):
+        raise InputError(f"--step must be a non-zero displacement in mm, got {step}")
 
 
 def list_study(dataset):
@@ -139,7 +165,7 @@ def write_used_experiment(path, series, result):
 
 def run(dataset, out, *, dy=1.0, dz=None, min_count=5, search_range=0.7, diameter=0.75, compare=None,
         progress=True, step=None, scans=None, bottom=None, up=None, x_axis=None, strict=False,
-        write_experiment=None):
+        write_experiment=None, csv=False):
     """Analyse ``dataset`` into ``out``; returns the summary dict (also written to summary.json)."""
     from granmri.fields import Grid, load_field
     from granmri.io import is_study, read_series
@@ -147,11 +173,7 @@ def run(dataset, out, *, dy=1.0, dz=None, min_count=5, search_range=0.7, diamete
     from granmri.mri import analyze
     from granmri.report import save_mri_analysis, write_json
 
-    for name, v in (("--dy", dy), ("--search-range", search_range), ("--diameter", diameter), ("--dz", dz)):
-        if v is not None:
-            require_positive(name, v, "a positive length in mm")
-    if min_count < 1:
-        raise InputError(f"--min-count must be >= 1, got {min_count}")
+    check_options(dy=dy, dz=dz, min_count=min_count, search_range=search_range, diameter=diameter, step=step)
     ref = load_field(compare) if compare else None
     study = None
     if is_study(dataset):
@@ -183,6 +205,10 @@ def run(dataset, out, *, dy=1.0, dz=None, min_count=5, search_range=0.7, diamete
                              f"{zr.min():g} ... {zr.max():g} mm) share no cell with data; are the slice heights "
                              "in the cell frame (slice_z_mm, --bottom)?")
     write_json(Path(out) / "summary.json", summary)
+    if csv:
+        from granmri.fields import save_field_csv
+
+        save_field_csv(res.field, Path(out) / "field.csv")
     if write_experiment:
         write_used_experiment(write_experiment, series, res)
     return summary, res, series
@@ -193,12 +219,13 @@ def main(argv):
     if args.list:
         print(list_study(args.dataset))
         return 0
-    if args.out is None:
-        raise InputError("-o/--out OUT is required (the output folder)")
-    summary, res, _ = run(args.dataset, args.out, dy=args.dy, dz=args.dz, min_count=args.min_count,
-                          search_range=args.search_range, diameter=args.diameter, compare=args.compare,
-                          progress=not args.no_progress, step=args.step, scans=args.scans, bottom=args.bottom,
-                          up=args.up, x_axis=args.x_axis, strict=args.strict, write_experiment=args.write_experiment)
+    with output_folder(args.out, inputs=[args.dataset, args.compare],
+                       note=command_line("analyze_mri.py", argv)) as tmp:
+        summary, res, _ = run(args.dataset, tmp, dy=args.dy, dz=args.dz, min_count=args.min_count,
+                              search_range=args.search_range, diameter=args.diameter, compare=args.compare,
+                              progress=not args.no_progress, step=args.step, scans=args.scans,
+                              bottom=args.bottom, up=args.up, x_axis=args.x_axis, strict=args.strict,
+                              write_experiment=args.write_experiment, csv=args.csv)
     for w in summary.get("warnings", []):
         print(f"analyze_mri.py: warning: {w}", file=sys.stderr)
     msg = (f"analyze_mri.py: {summary['n_scans']} scans, {len(res.tracks)} tracers, {summary['n_links']} links, "
@@ -207,7 +234,7 @@ def main(argv):
         msg += "; skipped scans " + ", ".join(f"{d['scan']} ({d['reason']})" for d in summary["study"]["skipped"])
     if "comparison" in summary:
         msg += f"; RMS vs reference {summary['comparison']['rms']:.4f}"
-    print(msg + f"; wrote {args.out}/")
+    print(msg + f"; wrote {Path(args.out)}/")
     return 0
 
 

@@ -45,3 +45,17 @@ def test_read_photo_sensor_frame_ignores_the_exif_tag(tmp_path):
     assert read_photo(tmp_path / "t.jpg").shape == (60, 40, 3)  # shown upright
     raw = read_photo(tmp_path / "t.jpg", sensor_frame=True)
     assert raw.shape == (40, 60, 3) and raw[20, 5, 2] > 150 and raw[20, 50, 0] > 150
+
+
+def test_truncated_jpeg_is_refused_by_name(tmp_path):
+    """A truncated JPEG decoded with its lower part grey and was reported as
+    'found markers []'; now the photo is named as truncated."""
+    from PIL import Image
+
+    rng = np.random.default_rng(1)
+    Image.fromarray(rng.integers(0, 255, (120, 160, 3), dtype=np.uint8)).save(tmp_path / "p.jpg", quality=90)
+    data = (tmp_path / "p.jpg").read_bytes()
+    assert read_photo(tmp_path / "p.jpg").shape == (120, 160, 3)  # the whole photo is read
+    (tmp_path / "cut.jpg").write_bytes(data[: len(data) // 2])
+    with pytest.raises(ExcavationError, match=r"cut.jpg: truncated JPEG"):
+        read_photo(tmp_path / "cut.jpg")
