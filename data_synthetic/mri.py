@@ -35,6 +35,8 @@ __all__ = [
     "place_tracers",
     "render_series",
     "make_dataset",
+    "widened_field",
+    "transient_field",
 ]
 
 
@@ -436,6 +438,97 @@ def field_sampler(field):
     return f
 
 
+def _step_samplers(field, n_steps):
+    """One :func:`field_sampler` per slider step of a field with ``D_step`` (None without)."""
+    if "D_step" not in field:
+        return None
+    m = field["step"].size
+    if m < n_steps or not np.array_equal(field["step"].values[:n_steps], np.arange(n_steps)):
+        raise ValueError(f"field: D_step holds steps {list(field['step'].values[:5])}... ({m} steps); a series of "
+                         f"{n_steps + 1} scans needs the steps 0..{n_steps - 1}")
+    return [field_sampler(field.isel(step=k)[["D_step"]].rename(D_step="D")) for k in range(n_steps)]
+
+
+def widened_field(field, sigma):
+    """A wider zone: D(y) of every height smoothed by a Gaussian of ``sigma`` mm along y.
+
+    An erf step of width w becomes one of width ``sqrt(w**2 + 2 sigma**2)`` about the
+    same centre (the erf width as in :func:`granmri.profiles.erf_step`); the start field
+    of a transient (:func:`transient_field`) in which the zone narrows.
+
+    Parameters
+    ----------
+    field : xarray.Dataset
+        A displacement field (granmri.fields schema) on a uniform y grid.
+    sigma : float
+        Standard deviation of the smoothing, mm (> 0).
+
+    Returns
+    -------
+    xarray.Dataset
+        A field on the same grid (NaN cells filled from their neighbours before smoothing).
+    """
+    from scipy.ndimage import gaussian_filter1d
+
+    from granmri.fields import make_field
+    from granmri.tracers import fill_table
+
+    if not (np.isfinite(sigma) and sigma > 0):
+        raise ValueError(f"widened_field: sigma must be a positive length in mm, got {sigma!r}")
+    y = field["y"].values
+    dy = float(np.median(np.diff(y))) if y.size > 1 else 1.0
+    D = gaussian_filter1d(fill_table(np.asarray(field["D"].values, float)), sigma / dy, axis=1, mode="nearest")
+    src = f"data_synthetic.mri.widened_field(sigma={sigma} mm) of {field.attrs.get('source', '')}"
+    return make_field(y, field["z"].values, D, source=src, history=src, scene=field.attrs.get("scene", "{}"))
+
+
+def transient_field(stationary, start, *, steps, n_steps):
+    """The truth of a series whose field moves from ``start`` to ``stationary`` over the first ``steps`` steps.
+
+    Step k (the displacement between scans k and k + 1) has
+    ``D_k = start + (stationary - start) * min(k / steps, 1)``: step 0 is the start
+    field, steps ``steps`` and later the stationary one (the transient ends at step
+    ``steps``).
+
+    Parameters
+    ----------
+    stationary : xarray.Dataset
+        The stationary field (its grid is the output's).
+    start : xarray.Dataset
+        The start field, for example a wider zone (:func:`widened_field`) or another
+        scene's field; interpolated onto the stationary grid.
+    steps : int
+        Length K of the transient, steps (0: a stationary series).
+    n_steps : int
+        Steps in the series (scans - 1), > ``steps``.
+
+    Returns
+    -------
+    xarray.Dataset
+        A field whose ``D`` is the mean over the steps (the integral an excavation of the
+        same shear would measure), with ``D_step`` per step
+        (:func:`granmri.fields.add_steps`); render it with :func:`render_series` or
+        :func:`make_dataset`.
+    """
+    from granmri.fields import add_steps, make_field, on_grid
+    from granmri.tracers import fill_table
+
+    steps, n_steps = int(steps), int(n_steps)
+    if steps < 0 or n_steps < 1 or steps >= n_steps:
+        raise ValueError(f"transient_field: need 0 <= steps < n_steps, got steps={steps}, n_steps={n_steps}")
+    D1 = fill_table(np.asarray(stationary["D"].values, float))
+    D0 = np.asarray(on_grid(start["D"], stationary).values, float)
+    D0 = np.where(np.isfinite(D0), D0, D1)
+    a = np.minimum(np.arange(n_steps) / steps, 1.0) if steps > 0 else np.ones(n_steps)
+    Dk = D0[None] + (D1 - D0)[None] * a[:, None, None]
+    src = (f"data_synthetic.mri.transient_field: {stationary.attrs.get('source', '')} reached over {steps} of "
+           f"{n_steps} steps from {start.attrs.get('source', '')}")
+    base = make_field(stationary["y"].values, stationary["z"].values, Dk.mean(axis=0), source=src,
+                      history=src + "; D is the mean over the steps", scene=stationary.attrs.get("scene", "{}"))
+    base.attrs["transient_steps"] = str(steps)
+    return add_steps(base, np.arange(n_steps), Dk)
+
+
 def place_tracers(n, lo, hi, min_separation, rng, *, max_rounds=50):
     """Random 3-D positions in a box with no two closer than ``min_separation``.
 
@@ -513,8 +606,9 @@ def _geometry(scene, acq: Acquisition):
 def _simulate_motion(field, scene, acq: Acquisition, geo, rng):
     """Tracer diameters and positions (n_scans, n, 3) plus intended D per scan."""
     Dfun = field_sampler(field)
+    step_funs = _step_samplers(field, acq.n_scans - 1)
     px, W, H = geo["px"], geo["W"], geo["H"]
-    Dg = np.asarray(field["D"].values, dtype=float)
+    Dg = np.asarray(field["D_step" if step_funs else "D"].values, dtype=float)
     dmax = float(np.nanmax(Dg)) if np.isfinite(Dg).any() else 1.0
     dmin = float(np.nanmin(Dg)) if np.isfinite(Dg).any() else 0.0
     travel = (acq.n_scans - 1) * acq.step
@@ -534,7 +628,7 @@ def _simulate_motion(field, scene, acq: Acquisition, geo, rng):
     Dk = np.empty((acq.n_scans, n))
     pos[0] = pos0
     for k in range(acq.n_scans):
-        Dk[k] = Dfun(pos[k, :, 1], pos[k, :, 2])
+        Dk[k] = (step_funs[min(k, len(step_funs) - 1)] if step_funs else Dfun)(pos[k, :, 1], pos[k, :, 2])
         if k + 1 < acq.n_scans:
             nxt = pos[k].copy()
             nxt[:, 0] += Dk[k] * acq.step
@@ -652,7 +746,10 @@ def render_series(field, scene, *, seed, progress=False, **params):
     Parameters
     ----------
     field : xarray.Dataset
-        Displacement field D(y, z) (granmri.fields schema).
+        Displacement field D(y, z) (granmri.fields schema).  A field with ``D_step``
+        (:func:`transient_field`) moves the tracers of step k by its ``D_step[k]``
+        (it must hold the steps 0 .. n_scans - 2); the truth's ``D_true`` is then the
+        field of each tracer's step.
     scene : model.Scene
         The cell (width, height).
     seed : int

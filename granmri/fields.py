@@ -6,6 +6,12 @@ is no data), ``D_sem`` (standard error of the mean) and ``count`` (samples behin
 each cell), all with dims ``("z", "y")``; string attributes ``source``,
 ``history``, ``scene`` (JSON) and ``granmri_version``.  Extra data variables (for
 example ``band_density``) are allowed and kept.
+
+A time-resolved field (:func:`granmri.mri.displacement_field_per_step`) carries, beside
+the average ``D(z, y)``, variables with dims ``("step", "z", "y")`` (``D_step``,
+``D_sem_step``, ``count_step``: the field of each slider step) and an integer
+coordinate ``step`` (strictly ascending step numbers; step k is the displacement
+between scans k and k + 1).
 """
 
 from __future__ import annotations
@@ -32,11 +38,13 @@ __all__ = [
     "FieldDifference",
     "field_rms_difference",
     "on_grid",
+    "add_steps",
 ]
 
 REQUIRED_VARS = ("D", "D_sem", "count")
 REQUIRED_ATTRS = ("source", "history", "scene", "granmri_version")
 DIMS = ("z", "y")
+STEP_DIMS = ("step", "z", "y")
 
 
 class FieldError(ValueError):
@@ -181,6 +189,48 @@ def make_field(y, z, D, D_sem=None, count=None, *, source="", history="", scene=
     return ds
 
 
+def add_steps(ds, step, D_step, D_sem_step=None, count_step=None):
+    """A field with the field of every slider step beside its average.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A field (its ``D``, ``D_sem``, ``count`` stay the average, dims ``(z, y)``).
+    step : array_like of int
+        Step numbers, strictly ascending (step k: the displacement between scans k and
+        k + 1).
+    D_step : array_like, shape (len(step), len(z), len(y))
+        D of each step (dimensionless); NaN where a step has no data.
+    D_sem_step, count_step : array_like, optional
+        Their standard errors (NaN if omitted) and sample counts (1 where ``D_step`` is
+        finite if omitted).
+
+    Returns
+    -------
+    xarray.Dataset
+        A validated copy of ``ds`` with ``D_step``, ``D_sem_step``, ``count_step``
+        (dims ``("step", "z", "y")``) and the coordinate ``step``.
+    """
+    D_step = np.asarray(D_step, dtype=float)
+    step = np.asarray(step).astype(np.int64)
+    shape = (step.size, ds["z"].size, ds["y"].size)
+    if D_step.shape != shape:
+        raise FieldError(f"add_steps: D_step has shape {D_step.shape}, expected (step, z, y) = {shape}")
+    if D_sem_step is None:
+        D_sem_step = np.full(shape, np.nan)
+    if count_step is None:
+        count_step = np.isfinite(D_step).astype(np.int64)
+    out = ds.copy()
+    out = out.assign_coords(step=("step", step))
+    out["step"].attrs["long_name"] = "slider step (displacement between scans step and step + 1)"
+    out["D_step"] = (STEP_DIMS, D_step)
+    out["D_sem_step"] = (STEP_DIMS, np.asarray(D_sem_step, dtype=float))
+    out["count_step"] = (STEP_DIMS, np.asarray(count_step).astype(np.int64))
+    out["D_step"].attrs["units"] = "1"
+    validate_field(out, name="add_steps")
+    return out
+
+
 def _scene_json(scene) -> str:
     if scene is None:
         return "{}"
@@ -216,11 +266,21 @@ def validate_field(ds, *, name="dataset"):
     for var in REQUIRED_VARS:
         if var not in ds.data_vars:
             raise FieldError(f"{name}: missing data variable {var!r}")
+    stepped = [var for var in ds.data_vars if tuple(ds[var].dims) == STEP_DIMS]
     for var in ds.data_vars:
-        if tuple(ds[var].dims) != DIMS:
+        if tuple(ds[var].dims) != DIMS and (var in REQUIRED_VARS or tuple(ds[var].dims) != STEP_DIMS):
             raise FieldError(
                 f"{name}: variable {var!r} has dims {tuple(ds[var].dims)}, expected {DIMS}"
+                + ("" if var in REQUIRED_VARS else f" or {STEP_DIMS}")
             )
+    if stepped or "step" in ds.dims:
+        if "step" not in ds.coords:
+            raise FieldError(f"{name}: variables {stepped} have a step dimension but no coordinate 'step'")
+        st = np.asarray(ds["step"].values)
+        if st.ndim != 1 or st.size == 0 or not np.issubdtype(st.dtype, np.integer):
+            raise FieldError(f"{name}: coordinate 'step' must be a non-empty 1-D array of integer step numbers")
+        if st.size > 1 and not np.all(np.diff(st) > 0):
+            raise FieldError(f"{name}: coordinate 'step' is not strictly ascending")
     for attr in REQUIRED_ATTRS:
         if attr not in ds.attrs:
             raise FieldError(f"{name}: missing attribute {attr!r}")
@@ -250,6 +310,8 @@ def save_field(ds, path):
     validate_field(ds, name=str(path))
     out = ds.copy()
     out["count"] = out["count"].astype(np.int32)  # NetCDF3 has no int64
+    if "step" in out.coords and out["step"].dtype == np.int64:
+        out = out.assign_coords(step=out["step"].astype(np.int32))
     for var in out.data_vars:
         if out[var].dtype == np.int64:
             out[var] = out[var].astype(np.int32)
@@ -279,6 +341,8 @@ def load_field(path):
         raise FieldError(f"{path}: not a NetCDF field file ({exc})") from None
     validate_field(ds, name=str(path))
     ds["count"] = ds["count"].astype(np.int64)
+    if "count_step" in ds:
+        ds["count_step"] = ds["count_step"].astype(np.int64)
     return ds
 
 

@@ -19,11 +19,12 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
-from granmri.fields import Grid, make_field
+from granmri.fields import Grid, add_steps, make_field
 from granmri.profiles import zone_table
 from granmri.tracers import PAPER_TRACER_MM, LinkReport, XYScan, fill_table, link, locate_series
 
-__all__ = ["link_displacements", "displacement_field", "MRIResult", "analyze", "zone_summary"]
+__all__ = ["link_displacements", "displacement_field", "MRIResult", "analyze", "zone_summary",
+           "displacement_field_per_step"]
 
 
 def link_displacements(tracks, step):
@@ -335,3 +336,86 @@ def zone_summary(fld):
     zt = zone_table(fld, along="y", min_count=1)
     return [dict(z=r.z, center=r.center, width=r.width, center_err=r.center_err, width_err=r.width_err,
                  ok=bool(r.ok)) for r in zt.itertuples()]
+
+
+def displacement_field_per_step(tracks, field, *, step, min_count=3, clip=3.0, min_spread=0.02,
+                                gradient_correction=True):
+    """The field of every slider step beside the average: D(step, z, y).
+
+    The links of one step (tracers seen in scans k and k + 1) are binned on the grid of
+    the average field ``field`` with the same clipped mean as :func:`displacement_field`;
+    with ``gradient_correction`` every sample is moved to its cell centre along the
+    gradient of the average field (a step has too few tracers per cell for its own
+    gradient).  Links across a missing scan (two steps at once) are left out of the
+    per-step fields (they stay in the average).
+
+    Parameters
+    ----------
+    tracks : pandas.DataFrame
+        Linked tracers (``MRIResult.tracks``): ``x, y, z`` (mm), ``frame``, ``particle``.
+    field : xarray.Dataset
+        The average field of the same tracks (``MRIResult.field``): its grid is used,
+        its ``D``, ``D_sem``, ``count`` stay the average.
+    step : float
+        Slider displacement per scan, mm (non-zero).
+    min_count : int
+        Cells of a step with fewer kept samples get D = NaN (a step has about 1 / (n - 1)
+        of the average's samples, hence the lower default than the average's 5).
+    clip, min_spread, gradient_correction
+        See :func:`displacement_field`.
+
+    Returns
+    -------
+    xarray.Dataset
+        ``field`` with ``D_step``, ``D_sem_step``, ``count_step`` (dims ``(step, z, y)``)
+        and the integer coordinate ``step`` (:func:`granmri.fields.add_steps`); steps
+        with no link across one scan are absent.
+    """
+    if min_count < 1:
+        raise ValueError(f"min_count must be >= 1, got {min_count}")
+    links = link_displacements(tracks, step)
+    t = tracks[tracks["particle"] >= 0].sort_values(["particle", "frame"], kind="stable")
+    p = t["particle"].to_numpy()
+    f = t["frame"].to_numpy(float)
+    gap = (f[1:] - f[:-1])[p[1:] == p[:-1]]
+    links = links[gap == 1]
+    yc, zc = field["y"].values, field["z"].values
+    ny, nz = yc.size, zc.size
+    ye = np.r_[yc[0] - 0.5 * (yc[1] - yc[0]) if ny > 1 else yc[0] - 0.5, 0.5 * (yc[1:] + yc[:-1]),
+               yc[-1] + 0.5 * (yc[-1] - yc[-2]) if ny > 1 else yc[0] + 0.5]
+    dz0 = (zc[1] - zc[0]) if nz > 1 else 0.8
+    ze = np.r_[zc[0] - 0.5 * dz0, 0.5 * (zc[1:] + zc[:-1]), zc[-1] + 0.5 * ((zc[-1] - zc[-2]) if nz > 1 else dz0)]
+    steps = np.unique(links["frame"].to_numpy()).astype(np.int64)
+    ns = steps.size
+    D = np.full((ns, nz, ny), np.nan)
+    S = np.full((ns, nz, ny), np.nan)
+    C = np.zeros((ns, nz, ny), dtype=np.int64)
+    if len(links):
+        ly, lz = links["y"].to_numpy(), links["z"].to_numpy()
+        iy = np.searchsorted(ye, ly, side="right") - 1
+        iz = np.searchsorted(ze, lz, side="right") - 1
+        ik = np.searchsorted(steps, links["frame"].to_numpy())
+        ok = (iy >= 0) & (iy < ny) & (iz >= 0) & (iz < nz)
+        iy, iz, ik = iy[ok], iz[ok], ik[ok]
+        vals = links["D"].to_numpy()[ok]
+        if gradient_correction:
+            F = fill_table(np.asarray(field["D"].values, float))
+            gz = np.gradient(F, zc, axis=0) if nz > 1 else np.zeros_like(F)
+            gy = np.gradient(F, yc, axis=1) if ny > 1 else np.zeros_like(F)
+            vals = vals + gy[iz, iy] * (yc[iy] - ly[ok]) + gz[iz, iy] * (zc[iz] - lz[ok])
+        key = (ik * nz + iz) * ny + iy
+        order = np.argsort(key, kind="stable")
+        key, vals = key[order], vals[order]
+        starts = np.r_[0, np.nonzero(np.diff(key))[0] + 1] if key.size else np.zeros(0, int)
+        ends = np.r_[starts[1:], key.size] if key.size else np.zeros(0, int)
+        for s0, e0 in zip(starts, ends):
+            k = key[s0]
+            m, se, n, _ = _clipped_stats(vals[s0:e0], clip, min_spread)
+            C.flat[k] = n
+            if n >= min_count:
+                D.flat[k] = m
+                S.flat[k] = se
+    out = add_steps(field, steps, D, S, C)
+    out.attrs["history"] = (field.attrs.get("history", "") + f"; per step: {len(links)} single-step links in "
+                            f"{ns} steps, clipped mean (clip={clip}, min_count={min_count})")
+    return out

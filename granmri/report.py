@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["atomic_write", "atomic_write_dir", "json_ready", "write_text", "write_json", "save_figure", "read_document",
-           "save_mri_analysis", "plot_slice_tracks", "plot_subpixel_histogram"]
+           "save_mri_analysis", "plot_slice_tracks", "plot_subpixel_histogram", "plot_zone_steps", "plot_step_fields",
+           "plot_excavation_comparison", "save_mri_per_step"]
 
 
 def atomic_write(path, write):
@@ -290,6 +291,165 @@ def save_mri_analysis(result, out, *, scene=None):
         save_figure(plot_slice_tracks(result.view, tk).figure, out / "slice_tracks.png")
         save_figure(plot_subpixel_histogram(tk).figure, out / "subpixel.png")
     return summary
+
+
+def plot_zone_steps(per_step, *, n_heights=5, axs=None):
+    """Zone centre and width against step at a few heights, with the detected end of the
+    transient (:func:`granmri.transient.analyze_per_step`).
+
+    Parameters
+    ----------
+    per_step : granmri.transient.PerStepResult
+    n_heights : int
+        Heights drawn, spread over those with fits.
+    axs : pair of matplotlib Axes, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    import matplotlib.pyplot as plt
+
+    zt = per_step.zones
+    coord = "z" if "z" in zt.columns else "y"
+    if axs is None:
+        fig, axs = plt.subplots(1, 2, figsize=(10, 4))
+    fig = axs[0].figure
+    okh = zt[zt["ok"]].groupby(coord).size()
+    hs = okh.index.to_numpy()[okh.to_numpy() >= 0.5 * zt["step"].nunique()]
+    if hs.size:
+        hs = hs[np.unique(np.linspace(0, hs.size - 1, min(n_heights, hs.size)).round().astype(int))]
+    colors = plt.cm.viridis(np.linspace(0, 0.9, max(hs.size, 1)))
+    for c, h in zip(colors, hs):
+        r = zt[(zt[coord] == h) & zt["ok"]]
+        for ax, col in zip(axs, ("center", "width")):
+            ax.errorbar(r["step"], r[col], yerr=r[col + "_err"], fmt="o-", ms=3, lw=0.8, color=c,
+                        label=f"{coord} = {h:.1f} mm")
+    st = per_step.stationarity
+    for ax, col in zip(axs, ("centre", "width")):
+        if st is not None:
+            ax.axvline(st.end - 0.5, color="r", ls="--", lw=1,
+                       label=f"stationary from step {st.end} (+- {st.end_err:.1f}; alpha {st.alpha:g})")
+        ax.set_xlabel("step")
+        ax.set_ylabel(f"zone {col} (mm)")
+    axs[0].legend(fontsize=7)
+    axs[0].set_title("zone centre against step (erf fits of each step)", fontsize=9)
+    axs[1].set_title("zone width against step", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def plot_step_fields(field, steps=None, *, scene=None):
+    """D(y, z) maps of chosen steps of a field with a step dimension.
+
+    Parameters
+    ----------
+    field : xarray.Dataset
+        With ``D_step`` (:func:`granmri.mri.displacement_field_per_step`).
+    steps : sequence of int, optional
+        Step numbers drawn (default: the first, second, middle and last).
+    scene : model.Scene, optional
+        Interfaces drawn.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    import matplotlib.pyplot as plt
+
+    from granmri.fields import plot_field
+    from granmri.transient import step_field
+
+    all_steps = field["step"].values
+    if steps is None:
+        steps = sorted({int(all_steps[0]), int(all_steps[min(1, all_steps.size - 1)]),
+                        int(all_steps[all_steps.size // 2]), int(all_steps[-1])})
+    fig, axs = plt.subplots(1, len(steps), figsize=(4.2 * len(steps), 3.8), squeeze=False)
+    for ax, k in zip(axs[0], steps):
+        plot_field(step_field(field, int(k)), ax=ax, scene=scene, title=f"D of step {int(k)}")
+    fig.tight_layout()
+    return fig
+
+
+def plot_excavation_comparison(comparison, *, scene=None):
+    """MRI beside excavation (:func:`granmri.transient.excavation_comparison`): the stationary
+    MRI field, the MRI steps integrated as an excavation measures them, the excavation
+    field, their difference, the part the transient explains and the rest.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    import matplotlib.pyplot as plt
+
+    from granmri.fields import draw_interfaces
+
+    m = comparison.maps
+    d = np.abs(np.r_[m["difference"].values.ravel(), m["transient"].values.ravel()])
+    lim = float(np.nanpercentile(d, 99)) if np.isfinite(d).any() else 0.1
+    lim = max(lim, 0.01)
+    panels = [("stationary", "MRI, stationary steps", "viridis", 0, 1),
+              ("integral", f"MRI steps integrated over {comparison.shear:.0f} mm", "viridis", 0, 1),
+              ("excavation", "excavation", "viridis", 0, 1),
+              ("difference", f"excavation - MRI stationary (RMS {comparison.rms_difference:.3f})", "RdBu_r", -lim, lim),
+              ("transient", f"explained by the transient (RMS {comparison.rms_transient:.3f})", "RdBu_r", -lim, lim),
+              ("residual", f"excavation - MRI integral (RMS {comparison.rms_residual:.3f})", "RdBu_r", -lim, lim)]
+    fig, axs = plt.subplots(2, 3, figsize=(13, 8))
+    y, z = m["y"].values, m["z"].values
+    for ax, (var, title, cmap, lo, hi) in zip(axs.ravel(), panels):
+        im = ax.pcolormesh(y, z, m[var].values, shading="nearest", cmap=cmap, vmin=lo, vmax=hi)
+        fig.colorbar(im, ax=ax, label="D" if lo == 0 else "difference of D")
+        if scene is not None:
+            draw_interfaces(ax, scene, (y.min(), y.max()), (z.min(), z.max()))
+        ax.set_title(title, fontsize=8)
+        ax.set_xlabel("y (mm)")
+        ax.set_ylabel("z (mm)")
+        ax.set_aspect("equal")
+    fig.suptitle(f"MRI beside excavation: transient until step {comparison.end}; the transient explains "
+                 f"{100 * comparison.explained:.0f} % of the difference's power", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def save_mri_per_step(per_step, out, *, scene=None):
+    """Write the per-step analysis (:func:`granmri.transient.analyze_per_step`) into ``out``.
+
+    Files: ``field.nc`` (the average field with ``D_step``, ``D_sem_step``,
+    ``count_step`` per step; it replaces the average-only file), ``zones_per_step.csv``
+    (zone centre and width per step and height), ``zone_steps.png`` (zone centre and width
+    against step, the detected end of the transient) and ``field_steps.png`` (D maps of
+    the first, second, middle and last step, and of the first stationary step).
+
+    Parameters
+    ----------
+    per_step : granmri.transient.PerStepResult
+    out : str or Path
+    scene : model.Scene, optional
+        Interfaces drawn on the maps.
+
+    Returns
+    -------
+    dict
+        ``summary.json``'s ``per_step`` entry (:meth:`PerStepResult.to_dict`).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+
+    from granmri.fields import save_field
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    save_field(per_step.field, out / "field.nc")
+    atomic_write(out / "zones_per_step.csv",
+                 lambda tmp: per_step.zones.to_csv(tmp, index=False, float_format="%.5g"))
+    save_figure(plot_zone_steps(per_step), out / "zone_steps.png")
+    st = per_step.field["step"].values
+    chosen = {int(st[0]), int(st[min(1, st.size - 1)]), int(st[st.size // 2]), int(st[-1])}
+    if per_step.stationarity is not None and per_step.stationarity.end in st:
+        chosen.add(int(per_step.stationarity.end))
+    save_figure(plot_step_fields(per_step.field, sorted(chosen), scene=scene), out / "field_steps.png")
+    return per_step.to_dict()
 
 
 # ---------------------------------------------------------------- excavation analysis

@@ -2,14 +2,17 @@
 """Analyse an MRI scan series: tracers -> links -> D(y, z).
 
     analyze_mri.py DATASET -o OUT/ [--dy MM] [--dz MM] [--min-count N] [--search-range MM]
-                   [--compare FIELD.nc]
+                   [--compare FIELD.nc] [--per-step]
 
 DATASET is a series folder (``experiment.toml`` plus one scan per slider step in any
 format ``granmri.io.read_series`` reads).  Writes ``OUT/field.nc``, ``tracks.csv``,
 ``summary.json`` and the figures ``field.png``, ``profiles.png``,
 ``slice_tracks.png`` and ``subpixel.png``.  With ``--compare`` the RMS difference
 from a reference field (for example the model field a synthetic dataset was
-rendered from) goes into the summary.
+rendered from) goes into the summary.  With ``--per-step`` ``field.nc`` also holds the
+field of every step, and ``zones_per_step.csv``, ``zone_steps.png``, ``field_steps.png``
+and the summary's ``per_step`` give the zone per step and the end of the initial
+transient (``granmri.transient``).
 """
 
 from __future__ import annotations
@@ -35,12 +38,14 @@ def parse(argv):
                     help="largest distance between a tracer's predicted and found position, mm (default 0.7)")
     ap.add_argument("--diameter", type=float, default=0.75, help="tracer diameter, mm (default 0.75)")
     ap.add_argument("--compare", default=None, help="reference field (.nc) to compare the result with")
+    ap.add_argument("--per-step", action="store_true",
+                    help="also the field of every step, the zone against step and the end of the initial transient")
     ap.add_argument("--no-progress", action="store_true", help="no progress bars")
     return ap.parse_args(argv)
 
 
 def run(dataset, out, *, dy=1.0, dz=None, min_count=5, search_range=0.7, diameter=0.75, compare=None,
-        progress=True):
+        progress=True, per_step=False):
     """Analyse ``dataset`` into ``out``; returns the summary dict (also written to summary.json)."""
     from granmri.fields import Grid, load_field
     from granmri.io import read_series
@@ -62,6 +67,11 @@ def run(dataset, out, *, dy=1.0, dz=None, min_count=5, search_range=0.7, diamete
     if n_tr == 0:
         raise InputError(f"{dataset}: no tracers found in any scan (blank or saturated images?)")
     summary = save_mri_analysis(res, out)
+    if per_step:
+        from granmri.report import save_mri_per_step
+        from granmri.transient import analyze_per_step
+
+        summary["per_step"] = save_mri_per_step(analyze_per_step(res), out)
     summary["dataset"] = str(dataset)
     summary["seconds"]["analysis_wall"] = round(time.perf_counter() - t0, 3)
     if ref is not None:
@@ -74,7 +84,7 @@ def main(argv):
     args = parse(argv)
     summary, res, _ = run(args.dataset, args.out, dy=args.dy, dz=args.dz, min_count=args.min_count,
                           search_range=args.search_range, diameter=args.diameter, compare=args.compare,
-                          progress=not args.no_progress)
+                          progress=not args.no_progress, per_step=args.per_step)
     msg = (f"analyze_mri.py: {summary['n_scans']} scans, {len(res.tracks)} tracers, {summary['n_links']} links, "
            f"{summary['cells_with_data']} cells in {summary['seconds']['total']:.1f} s")
     if "comparison" in summary:

@@ -2,6 +2,7 @@
 """Render a synthetic dataset of known truth from a model field.
 
     make_synthetic.py SCENE --mri [--field FIELD.nc] [--format nifti|dicom|paravision|tiff|npz] -o DIR/
+    make_synthetic.py SCENE --mri --transient K [--transient-start FIELD.nc | --transient-widen MM] -o DIR/
     make_synthetic.py SCENE --excavation [--field FIELD.nc] -o DIR/
 
 Without ``--field`` the Monte Carlo model is run for the scene first
@@ -40,6 +41,14 @@ def parse(argv):
                     help="MRI: threshold the images at FRACTION of the peak tracer signal (0/1 images, paper Fig. 3c)")
     ap.add_argument("--compact", action="store_true",
                     help="MRI (npz): store images as uint8 in steps of half the noise sigma and truth.csv.gz")
+    ap.add_argument("--transient", type=int, default=None, metavar="K",
+                    help="MRI: the field moves from a start field to the stationary one over the first K steps "
+                         "(field.nc then holds the truth of every step)")
+    ap.add_argument("--transient-start", default=None, metavar="FIELD.nc",
+                    help="MRI with --transient: the start field (for example another scene's field)")
+    ap.add_argument("--transient-widen", type=float, default=1.5, metavar="MM",
+                    help="MRI with --transient and no --transient-start: start from the zone widened by a "
+                         "Gaussian of MM along y (default 1.5)")
     ap.add_argument("-o", "--out", required=True, help="output dataset folder")
     return ap.parse_args(argv)
 
@@ -55,11 +64,32 @@ def model_field(scene, args):
     return simulate(scene, args.realizations, seed=args.seed, progress=True)
 
 
+def transient_truth(field, args, n_scans):
+    """The truth of a series with an initial transient of ``--transient`` steps."""
+    from data_synthetic.mri import transient_field, widened_field
+    from granmri.fields import load_field
+
+    if not 0 <= args.transient < n_scans - 1:
+        raise InputError(f"--transient must be a number of steps from 0 to {n_scans - 2} "
+                         f"(the series has {n_scans - 1} steps), got {args.transient}")
+    if args.transient_start:
+        start = load_field(args.transient_start)
+    else:
+        if not args.transient_widen > 0:
+            raise InputError(f"--transient-widen must be a positive length in mm, got {args.transient_widen}")
+        start = widened_field(field, args.transient_widen)
+    return transient_field(field, start, steps=args.transient, n_steps=n_scans - 1)
+
+
 def main(argv):
     args = parse(argv)
     from model import load_scene
 
     scene = load_scene(args.scene)
+    if (args.transient is not None or args.transient_start) and not args.mri:
+        raise InputError("--transient and --transient-start render MRI series: give --mri")
+    if args.transient_start and args.transient is None:
+        raise InputError("--transient-start needs --transient K")
     field = model_field(scene, args)
     out = Path(args.out)
     if args.mri:
@@ -72,6 +102,8 @@ def main(argv):
             kw["fov_x"] = args.fov_x
         if args.binarize is not None:
             kw["binarize"] = args.binarize
+        if args.transient is not None:
+            field = transient_truth(field, args, kw.get("n_scans", 20))
         if args.compact:
             if args.format != "npz":
                 raise InputError("--compact needs --format npz")

@@ -1,0 +1,116 @@
+"""Series with an initial transient (data_synthetic.mri.transient_field / widened_field) and their
+analysis step by step (granmri.transient) end to end on a thin slab of heights."""
+
+import numpy as np
+import pytest
+from scipy.special import erf
+
+from data_synthetic.mri import field_sampler, render_series, transient_field, widened_field
+from granmri.fields import make_field
+from granmri.mri import analyze
+from granmri.profiles import zone_table
+from granmri.transient import analyze_per_step, excavation_comparison
+from model import load_scene
+
+SCENE = load_scene("open_y066")
+
+
+def toy(center=20.0, width=1.0):
+    y = np.linspace(0, 40, 161)
+    z = np.linspace(0, 34, 35)
+    Y, Z = np.meshgrid(y, z)
+    return make_field(y, z, 0.5 * (1 + erf((Y - (center + 0.3 * Z)) / width)), source=f"toy erf at {center}")
+
+
+def test_widened_field_width():
+    """Smoothing an erf of width w by a Gaussian of sigma gives an erf of width sqrt(w^2 + 2 sigma^2)."""
+    f = toy(width=1.0)
+    w = widened_field(f, 1.5)
+    zt = zone_table(w.isel(z=slice(5, 30)), fix_levels=True)
+    np.testing.assert_allclose(zt["width"], np.sqrt(1.0 + 2 * 1.5 ** 2), rtol=0.02)
+    np.testing.assert_allclose(zt["center"], 20 + 0.3 * zt["z"], atol=0.02)
+    with pytest.raises(ValueError, match="sigma"):
+        widened_field(f, 0.0)
+
+
+def test_transient_field_steps():
+    f, s = toy(), toy(center=23.0)
+    tf = transient_field(f, s, steps=4, n_steps=10)
+    D = tf["D_step"].values
+    np.testing.assert_allclose(D[0], s["D"].values)
+    np.testing.assert_allclose(D[2], 0.5 * (s["D"].values + f["D"].values))
+    for k in range(4, 10):
+        np.testing.assert_allclose(D[k], f["D"].values)
+    np.testing.assert_allclose(tf["D"].values, D.mean(axis=0))  # the integral of the steps
+    with pytest.raises(ValueError, match="steps"):
+        transient_field(f, s, steps=10, n_steps=10)
+
+
+def test_rendered_tracers_move_with_their_step():
+    """The truth's D_true of scan k is D_step[k] at the tracer; a series longer than the field's
+    steps is refused."""
+    f, s = toy(), toy(center=23.0)
+    tf = transient_field(f, s, steps=2, n_steps=4)
+    series, truth = render_series(tf, SCENE, seed=3, n_scans=5, z_range=(10.0, 10.8), fov_x=10.0)
+    for k in range(4):
+        t = truth[truth["scan"] == k]
+        ref = field_sampler(tf.isel(step=k)[["D_step"]].rename(D_step="D"))(t["y"].to_numpy(), t["z"].to_numpy())
+        np.testing.assert_allclose(t["D_true"], ref, atol=1e-12)
+    t0 = truth[truth["scan"] == 0]
+    assert np.abs(t0["D_true"] - field_sampler(f)(t0["y"].to_numpy(), t0["z"].to_numpy())).max() > 0.3
+    with pytest.raises(ValueError, match="needs the steps"):
+        render_series(tf, SCENE, seed=3, n_scans=7, z_range=(10.0, 10.8), fov_x=10.0)
+
+
+@pytest.fixture(scope="module")
+def transient_run():
+    """12 scans, the zone 4 mm off for the first K = 3 steps, 4 slices."""
+    f, s = toy(), toy(center=24.0)
+    tf = transient_field(f, s, steps=3, n_steps=11)
+    series, _ = render_series(tf, SCENE, seed=21, n_scans=12, z_range=(10.0, 12.4), fov_x=25.0)
+    res = analyze(series)
+    return tf, f, res, analyze_per_step(res, n_boot=50)
+
+
+def test_per_step_field_end_and_excavation(transient_run):
+    tf, f, res, ps = transient_run
+    fld = ps.field
+    assert fld["D_step"].shape == (11,) + res.field["D"].shape
+    # per-step D against the truth of each step (cells with data)
+    d = fld["D_step"].values - tf.interp(y=fld.y, z=fld.z)["D_step"].values
+    ok = np.isfinite(d)
+    assert ok.mean() > 0.5 and np.sqrt(np.mean(d[ok] ** 2)) <= 0.05
+    # the zone centre of the first step is 4 mm off, of the last on the truth
+    zt = ps.zones
+    first = zt[(zt.step == 0) & zt.ok]
+    last = zt[(zt.step == 10) & zt.ok]
+    # (each scan pair linked with its own prediction: with the pooled one the first step's
+    # centre came out 3.8 mm off, on the stationary one; a step's fit scatters by ~0.3 mm)
+    for rows, c0 in ((first, 24.0), (last, 20.0)):
+        err = np.abs(rows["center"] - (c0 + 0.3 * rows["z"]))
+        assert len(rows) >= 3 and np.median(err) < 0.4 and err.max() < 1.5, err
+    st = ps.stationarity
+    assert abs(st.end - 3) <= 1 and st.p_value < 0.01
+    assert abs(np.mean(st.center_shift) - 4.0) < 0.4
+    # MRI beside the excavation of the same shear (the truth's integral): the transient explains
+    # most of the difference from the stationary MRI field
+    c = excavation_comparison(ps, tf, step=2.5)
+    assert c.rms_difference > 0.03 and c.explained > 0.7 and c.rms_residual < 0.02, c.to_dict()
+
+
+def test_report_figures(transient_run, tmp_path):
+    import json
+
+    from granmri.fields import load_field
+    from granmri.report import plot_excavation_comparison, save_figure, save_mri_per_step, write_json
+
+    tf, f, res, ps = transient_run
+    d = save_mri_per_step(ps, tmp_path)
+    write_json(tmp_path / "s.json", d)
+    back = json.loads((tmp_path / "s.json").read_text())
+    assert back["stationarity"]["end"] == ps.stationarity.end and back["steps"] == list(range(11))
+    for name in ("field.nc", "zones_per_step.csv", "zone_steps.png", "field_steps.png"):
+        assert (tmp_path / name).is_file(), name
+    assert load_field(tmp_path / "field.nc")["D_step"].shape[0] == 11
+    save_figure(plot_excavation_comparison(excavation_comparison(ps, tf, step=2.5), scene=SCENE), tmp_path / "e.png")
+    assert (tmp_path / "e.png").stat().st_size > 10000
