@@ -404,17 +404,21 @@ def displacement_field_per_step(tracks, field, *, step, min_count=3, clip=3.0, m
             gy = np.gradient(F, yc, axis=1) if ny > 1 else np.zeros_like(F)
             vals = vals + gy[iz, iy] * (yc[iy] - ly[ok]) + gz[iz, iy] * (zc[iz] - lz[ok])
         key = (ik * nz + iz) * ny + iy
-        order = np.argsort(key, kind="stable")
-        key, vals = key[order], vals[order]
-        starts = np.r_[0, np.nonzero(np.diff(key))[0] + 1] if key.size else np.zeros(0, int)
-        ends = np.r_[starts[1:], key.size] if key.size else np.zeros(0, int)
-        for s0, e0 in zip(starts, ends):
-            k = key[s0]
-            m, se, n, _ = _clipped_stats(vals[s0:e0], clip, min_spread)
-            C.flat[k] = n
-            if n >= min_count:
-                D.flat[k] = m
-                S.flat[k] = se
+        # the clipped mean of _clipped_stats for every cell of every step at once
+        g = pd.DataFrame({"k": key, "v": vals})
+        med = g.groupby("k")["v"].transform("median").to_numpy()
+        dev = np.abs(vals - med)
+        mad = pd.Series(dev).groupby(key).transform("median").to_numpy()
+        keep = dev <= clip * np.maximum(1.4826 * mad, min_spread)
+        st = g[keep].groupby("k")["v"].agg(["count", "mean", "std"])
+        k = st.index.to_numpy()
+        n = st["count"].to_numpy()
+        C.flat[k] = n
+        good = n >= min_count
+        D.flat[k[good]] = st["mean"].to_numpy()[good]
+        S.flat[k[good]] = (st["std"].to_numpy() / np.sqrt(n))[good]
+    if ns == 0:
+        raise ValueError("displacement_field_per_step: no link between two successive scans; no step has a field")
     out = add_steps(field, steps, D, S, C)
     out.attrs["history"] = (field.attrs.get("history", "") + f"; per step: {len(links)} single-step links in "
                             f"{ns} steps, clipped mean (clip={clip}, min_count={min_count})")

@@ -483,7 +483,7 @@ def grid_of(field):
     return Grid(dy=out["y"][0], dz=out["z"][0], y_range=out["y"][1], z_range=out["z"][1])
 
 
-def analyze_per_step(result, *, step=None, min_count=2, along=None, alpha=0.05, n_null=999, n_boot=100, seed=0,
+def analyze_per_step(result, *, step=None, min_count=2, along=None, alpha=0.05, n_null=499, n_boot=50, seed=0,
                      clip=3.0, min_spread=0.02, relink=True, link_kw=None):
     """Per-step fields, zones per step and the stationarity test from an MRI analysis.
 
@@ -520,9 +520,13 @@ def analyze_per_step(result, *, step=None, min_count=2, along=None, alpha=0.05, 
     t0 = time.perf_counter()
     step = float(result.summary["step_mm"] if step is None else step)
     along = profile_axis(result.field) if along is None else along
+    if result.tracks["frame"].nunique() < 2 if len(result.tracks) else True:
+        raise ValueError("per-step analysis: the series has fewer than 2 scans with tracers; there is no step")
     pairs = link_pairs(result.tracks, step=step, link_kw=link_kw) if relink else result.tracks
     fld = displacement_field_per_step(pairs, result.field, step=step, min_count=min_count, clip=clip,
                                       min_spread=min_spread)
+    if fld["step"].size == 0:
+        raise ValueError("per-step analysis: no tracer was linked between two successive scans")
     zones = zones_per_step(fld, along=along)
     st, stationary, warning = None, None, ""
     try:

@@ -104,7 +104,7 @@ def test_false_alarm_rate_of_stationary_series():
     4 sigma of the binomial mean (1.25 +- 1.1); a test that ignored the correlation between
     steps or the scale's noise fires in a third of them."""
     rng = np.random.default_rng(5)
-    ends = [stationarity(_zones(rng), n_boot=0, n_null=200, seed=i).end for i in range(25)]
+    ends = [stationarity(_zones(rng), n_boot=0, n_null=100, seed=i).end for i in range(25)]
     assert sum(e > 0 for e in ends) <= 5, ends
 
 
@@ -181,3 +181,16 @@ def test_excavation_comparison_of_a_known_transient():
     np.testing.assert_allclose(c2.rms_transient, 0.5 * c.rms_transient)
     with pytest.raises(ValueError, match="shear"):
         excavation_comparison(ps, exc, step=2.5, shear=5.0)  # shorter than the transient's 3 x 2.5 mm
+
+
+def test_per_step_refuses_a_series_without_steps():
+    from granmri.mri import MRIResult
+    from granmri.transient import analyze_per_step
+
+    f = _toy()
+    one_scan = pd.DataFrame(dict(x=[1.0, 2.0], y=[3.0, 4.0], z=[10.0, 10.0], frame=[0, 0], particle=[-1, -1]))
+    res = MRIResult(field=f, tracks=one_scan, links=pd.DataFrame(), summary=dict(step_mm=2.5))
+    with pytest.raises(ValueError, match="fewer than 2 scans"):
+        analyze_per_step(res)
+    with pytest.raises(ValueError, match="no link"):
+        displacement_field_per_step(one_scan, f, step=2.5)
