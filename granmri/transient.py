@@ -9,8 +9,8 @@ the initial transient from the per-step fields of :func:`granmri.mri.displacemen
   weigh by their noisy standard errors);
 * :func:`stationarity`: the step after which the field no longer changes.  Each step k
   is compared with the mean of the steps after it, feature by feature (zone centre and
-  width at each height, in units of their scatter between steps, each deviation capped at
-  one scatter so that the fits' heavy tails do not count); the transient ends at the step
+  width at each height, in units of their scatter between steps, each deviation weighed
+  by a bounded score so that the fits' heavy tails do not count); the transient ends at the step
   after the last k that differs significantly.  Successive steps share most tracers, so
   their fits are correlated; the threshold is the ``1 - alpha`` quantile of the largest
   statistic over the steps in Gaussian series with the data's scatter and correlation
@@ -38,8 +38,8 @@ from granmri.mri import displacement_field, displacement_field_per_step
 from granmri.profiles import fit_erf
 from granmri.tracers import fill_table, link
 
-__all__ = ["link_pairs", "zones_per_step", "Stationarity", "stationarity", "PerStepResult", "analyze_per_step",
-           "ExcavationComparison", "excavation_comparison", "step_field"]
+__all__ = ["link_pairs", "pairs_to_relink", "zones_per_step", "Stationarity", "stationarity", "PerStepResult",
+           "analyze_per_step", "ExcavationComparison", "excavation_comparison", "step_field", "grid_of"]
 
 
 def step_field(field, step):
@@ -54,22 +54,24 @@ def step_field(field, step):
                       history=field.attrs.get("history", "") + f"; step {step}", scene=field.attrs.get("scene", "{}"))
 
 
-def link_pairs(tracks, *, step, link_kw=None):
-    """Link every pair of successive scans on its own, each with its own displacement prediction.
+def link_pairs(tracks, *, step, relink=None, link_kw=None):
+    """The links of every pair of successive scans, the chosen pairs linked again on their own.
 
     :func:`granmri.tracers.link` pools its prediction over all scan pairs (steady shear);
     in a transient the early steps' displacements differ from the pooled prediction by more
     than the search range where the zone moves, and their tracers there stay unlinked, so
-    those steps would look like the stationary ones.  Linked pair by pair, each step's vote
-    finds its own displacements.
+    those steps would look like the stationary ones.  Linked on its own, a pair's vote finds
+    its own displacements.
 
     Parameters
     ----------
     tracks : pandas.DataFrame
-        Located tracers (``MRIResult.tracks``; ``particle``, ``link_cost``, ``dx_pred`` are
-        replaced).
+        Located and linked tracers (``MRIResult.tracks``).
     step : float
         Slider displacement per scan, mm.
+    relink : iterable of int, optional
+        First frames of the pairs linked again with their own prediction (None: all pairs);
+        the other pairs keep the links of ``tracks``.
     link_kw : dict, optional
         Extra arguments of :func:`granmri.tracers.link`.
 
@@ -83,12 +85,16 @@ def link_pairs(tracks, *, step, link_kw=None):
     """
     cols = [c for c in tracks.columns if c not in ("particle", "link_cost", "dx_pred", "pair")]
     frames = np.unique(tracks["frame"].to_numpy())
+    again = None if relink is None else {int(f) for f in relink}
     out, offset = [], 0
     for fa, fb in zip(frames[:-1], frames[1:]):
-        sub = tracks.loc[tracks["frame"].isin([fa, fb]), cols]
-        if (sub["frame"] == fa).sum() == 0 or (sub["frame"] == fb).sum() == 0:
+        sel = tracks["frame"].isin([fa, fb])
+        if (tracks.loc[sel, "frame"] == fa).sum() == 0 or (tracks.loc[sel, "frame"] == fb).sum() == 0:
             continue
-        t = link(sub, step=step, **(link_kw or {})).tracks
+        if again is None or int(fa) in again:
+            t = link(tracks.loc[sel, cols], step=step, **(link_kw or {})).tracks
+        else:
+            t = tracks.loc[sel].copy()
         t["pair"] = int(fa)
         pid = t["particle"].to_numpy()
         t["particle"] = np.where(pid >= 0, pid + offset, -1)
@@ -97,6 +103,30 @@ def link_pairs(tracks, *, step, link_kw=None):
     if not out:
         return tracks.iloc[:0].assign(pair=pd.Series(dtype=int))
     return pd.concat(out, ignore_index=True)
+
+
+def pairs_to_relink(report):
+    """First frames of the scan pairs whose share of linked tracers falls short of the series'.
+
+    A pair whose displacements the pooled prediction misses (a transient) links fewer of its
+    tracers: those with ``linked / min(n_a, n_b)`` below the median by more than
+    max(0.02, 3 x 1.4826 MAD) are linked again on their own (:func:`link_pairs`).
+
+    Parameters
+    ----------
+    report : granmri.tracers.LinkReport or None
+
+    Returns
+    -------
+    list of int
+    """
+    if report is None or not len(report.pairs):
+        return []
+    p = report.pairs
+    f = p["linked"].to_numpy(float) / np.maximum(np.minimum(p["n_a"], p["n_b"]).to_numpy(float), 1)
+    med = np.median(f)
+    cut = med - max(0.02, 3 * 1.4826 * np.median(np.abs(f - med)))
+    return [int(a) for a in p["frame_a"].to_numpy()[f < cut]]
 
 
 def zones_per_step(field, *, along="y", min_count=1):
@@ -484,7 +514,7 @@ def grid_of(field):
 
 
 def analyze_per_step(result, *, step=None, min_count=2, along=None, alpha=0.05, n_null=499, n_boot=50, seed=0,
-                     clip=3.0, min_spread=0.02, relink=True, link_kw=None):
+                     clip=3.0, min_spread=0.02, relink="auto", link_kw=None):
     """Per-step fields, zones per step and the stationarity test from an MRI analysis.
 
     Parameters
@@ -501,10 +531,12 @@ def analyze_per_step(result, *, step=None, min_count=2, along=None, alpha=0.05, 
         See :func:`stationarity`.
     clip, min_spread
         See :func:`granmri.mri.displacement_field`.
-    relink : bool
-        Link every scan pair with its own prediction (:func:`link_pairs`; the average's
-        pooled prediction misses the early steps of a transient whose zone moves by more
-        than the search range); False: use the average's links.
+    relink : {"auto", "all", "none"}
+        Which scan pairs are linked again with their own prediction (:func:`link_pairs`; the
+        average's pooled prediction misses the early steps of a transient whose zone moves
+        by more than the search range): "auto" those that link a smaller share of their
+        tracers than the others (:func:`pairs_to_relink`), "all", or "none" (the average's
+        links).
     link_kw : dict, optional
         Extra arguments of :func:`granmri.tracers.link` for ``relink`` (for example the
         ``search_range`` the average was linked with).
@@ -522,7 +554,10 @@ def analyze_per_step(result, *, step=None, min_count=2, along=None, alpha=0.05, 
     along = profile_axis(result.field) if along is None else along
     if result.tracks["frame"].nunique() < 2 if len(result.tracks) else True:
         raise ValueError("per-step analysis: the series has fewer than 2 scans with tracers; there is no step")
-    pairs = link_pairs(result.tracks, step=step, link_kw=link_kw) if relink else result.tracks
+    if relink not in ("auto", "all", "none"):
+        raise ValueError(f"relink must be 'auto', 'all' or 'none', got {relink!r}")
+    again = {"auto": pairs_to_relink(result.link_report), "all": None, "none": []}[relink]
+    pairs = link_pairs(result.tracks, step=step, relink=again, link_kw=link_kw)
     fld = displacement_field_per_step(pairs, result.field, step=step, min_count=min_count, clip=clip,
                                       min_spread=min_spread)
     if fld["step"].size == 0:
@@ -542,7 +577,7 @@ def analyze_per_step(result, *, step=None, min_count=2, along=None, alpha=0.05, 
         sub = tk[tk["frame"] >= st.end]
         if sub["frame"].nunique() >= 2:
             stationary = displacement_field(sub, source=src + f"; steps >= {st.end}", **kw)
-        sub = pairs[pairs["pair"] < st.end] if relink else tk[tk["frame"] <= st.end]
+        sub = pairs[pairs["pair"] < st.end]
         if st.end > int(fld["step"].values[0]) and sub["frame"].nunique() >= 2:
             # few steps: a lower min_count than the average's, so that the zone's cells have data
             transient = displacement_field(sub, source=src + f"; steps < {st.end}", min_count=2, **kw)

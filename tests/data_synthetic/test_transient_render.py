@@ -96,6 +96,11 @@ def test_per_step_field_end_and_excavation(transient_run):
     from granmri.mri import displacement_field, displacement_field_per_step
     from granmri.transient import grid_of, link_pairs
 
+    from granmri.transient import pairs_to_relink
+
+    # the pairs whose displacements the pooled prediction misses link fewer tracers: relinked
+    again = pairs_to_relink(res.link_report)
+    assert {0, 1} <= set(again) and not set(again) & set(range(4, 11)), (again, res.link_report.pairs)
     pairs = link_pairs(res.tracks, step=2.5)
     one = displacement_field(pairs[pairs["pair"] == 5], grid=grid_of(res.field), step=2.5, min_count=2,
                              gradient_correction=False)
