@@ -852,7 +852,8 @@ def make_dataset(field, scene, out, *, format="npz", seed=0, n_scans=20, progres
     ``experiment.toml`` (step, x axis, wall positions, slice heights, the
     acquisition parameters and seed under ``[meta]``), the truth table
     (``truth.csv``; ``truth_name="truth.csv.gz"`` compresses it), the field it
-    came from (``field.nc``) and ``preview.png`` (a mid-height slice of scan
+    came from (``field.nc``; for a transient field, :func:`transient_field`, the truth of
+    every step as ``D_step`` beside their mean ``D``) and ``preview.png`` (a mid-height slice of scan
     ``preview_scan`` with the true tracer positions circled).  Scans are rendered
     and written one at a time (low memory); every file is written atomically.
 

@@ -15,8 +15,8 @@ the initial transient from the per-step fields of :func:`granmri.mri.displacemen
   their fits are correlated; the threshold is the ``1 - alpha`` quantile of the largest
   statistic over the steps in Gaussian series with the data's scatter and correlation
   between steps (a variogram growing linearly over ``decorrelation`` steps), put through
-  the same procedure.  On stationary synthetic series at the paper's acquisition the rate
-  of false alarms measured 4 % at ``alpha = 0.05`` (``benchmarks/bench_transient.py``).
+  the same procedure.  On 20 stationary synthetic series at the paper's acquisition 1 false
+  alarm at ``alpha = 0.05`` (``benchmarks/bench_transient.py``, docs/mri-transient.md).
   The end's uncertainty comes from a parametric bootstrap; the amplitude is the first
   step's departure from the stationary field;
 * :func:`analyze_per_step`: the three together from an :class:`granmri.mri.MRIResult`;
