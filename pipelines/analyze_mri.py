@@ -2,7 +2,7 @@
 """Analyse an MRI scan series or a ParaVision study: tracers -> links -> D(y, z).
 
     analyze_mri.py DATASET -o OUT/ [--dy MM] [--dz MM] [--min-count N] [--search-range MM]
-                   [--compare FIELD.nc] [--strict] [--csv]
+                   [--compare FIELD.nc] [--strict] [--csv] [--per-step]
     analyze_mri.py STUDY_DIR --step MM [--scans 5-24] [--bottom MM] [--up +z|-z]
                    [--x-axis cols|rows] [--write-experiment FILE] -o OUT/ [...]
     analyze_mri.py --list STUDY_DIR
@@ -19,7 +19,10 @@ localizer of the study, with its uncertainty) and ``--up``.  Writes
 RMS difference from a reference field goes into the summary.  The geometry is checked
 against the data: a motion along another axis or against the step's sign is an error;
 the field's checks are warnings (errors with ``--strict``).  ``--csv`` also writes
-``field.csv`` (y, z, D, D_sem, count).  OUT/ is written as a whole at the end: an
+``field.csv`` (y, z, D, D_sem, count).  With ``--per-step`` ``field.nc`` also holds the
+field of every step, and ``zones_per_step.csv``, ``zone_steps.png``, ``field_steps.png``
+and the summary's ``per_step`` give the zone per step and the end of the initial
+transient (``granmri.transient``).  OUT/ is written as a whole at the end: an
 interrupted run leaves the previous output or none.
 """
 
@@ -67,8 +70,12 @@ def parse(argv):
                     help="largest distance between a tracer's predicted and found position, mm (default 0.7)")
     ap.add_argument("--diameter", type=float, default=0.75, help="tracer diameter, mm (default 0.75)")
     ap.add_argument("--compare", default=None, help="reference field (.nc) to compare the result with")
+    ap.add_argument("--per-step", action="store_true",
+                    help="also the field of every step, the zone against step and the end of the initial transient")
     ap.add_argument("--no-progress", action="store_true", help="no progress bars")
     ap.add_argument("--csv", action="store_true", help="also write field.csv (y, z, D, D_sem, count)")
+    ap.add_argument("--per-step", action="store_true",
+                    help="also the field of every step, the zone against step and the end of the initial transient")
     args = ap.parse_args(argv)
     if args.list:
         return args
@@ -165,7 +172,7 @@ def write_used_experiment(path, series, result):
 
 def run(dataset, out, *, dy=1.0, dz=None, min_count=5, search_range=0.7, diameter=0.75, compare=None,
         progress=True, step=None, scans=None, bottom=None, up=None, x_axis=None, strict=False,
-        write_experiment=None, csv=False):
+        write_experiment=None, csv=False, per_step=False):
     """Analyse ``dataset`` into ``out``; returns the summary dict (also written to summary.json)."""
     from granmri.fields import Grid, load_field
     from granmri.io import is_study, read_series
@@ -193,6 +200,16 @@ def run(dataset, out, *, dy=1.0, dz=None, min_count=5, search_range=0.7, diamete
     if n_tr == 0:
         raise InputError(f"{dataset}: no tracers found in any scan (blank or saturated images?)")
     summary = save_mri_analysis(res, out)
+    if per_step:
+        from granmri.report import save_mri_per_step
+        from granmri.transient import analyze_per_step
+
+        summary["per_step"] = save_mri_per_step(analyze_per_step(res), out)
+    if per_step:
+        from granmri.report import save_mri_per_step
+        from granmri.transient import analyze_per_step
+
+        summary["per_step"] = save_mri_per_step(analyze_per_step(res), out)
     summary["dataset"] = str(dataset)
     if study is not None:
         summary["study"] = study
@@ -225,7 +242,7 @@ def main(argv):
                               search_range=args.search_range, diameter=args.diameter, compare=args.compare,
                               progress=not args.no_progress, step=args.step, scans=args.scans,
                               bottom=args.bottom, up=args.up, x_axis=args.x_axis, strict=args.strict,
-                              write_experiment=args.write_experiment, csv=args.csv)
+                              write_experiment=args.write_experiment, csv=args.csv, per_step=args.per_step)
     for w in summary.get("warnings", []):
         print(f"analyze_mri.py: warning: {w}", file=sys.stderr)
     msg = (f"analyze_mri.py: {summary['n_scans']} scans, {len(res.tracks)} tracers, {summary['n_links']} links, "

@@ -2,6 +2,7 @@
 """Render a synthetic dataset of known truth (MRI scans or excavation photos) from a model field.
 
     make_synthetic.py SCENE --mri [--field FIELD.nc] [--format nifti|dicom|paravision|tiff|npz] -o DIR/
+    make_synthetic.py SCENE --mri --transient K [--transient-start FIELD.nc | --transient-widen MM] -o DIR/
     make_synthetic.py SCENE --excavation [--field FIELD.nc] -o DIR/
 
 Without ``--field`` the Monte Carlo model is run for the scene first
@@ -55,6 +56,15 @@ def parse(argv):
                          "(0/1 images, paper Fig. 3c)")
     ap.add_argument("--compact", action="store_true",
                     help="MRI (npz): store images as uint8 in steps of half the noise sigma and truth.csv.gz")
+    ap.add_argument("--transient", type=int, default=None, metavar="K",
+                    help="MRI: the field moves from a start field to the stationary one over the first K steps "
+                         "(field.nc then holds the truth of every step; default: none, a stationary field)")
+    ap.add_argument("--transient-start", default=None, metavar="FIELD.nc",
+                    help="MRI with --transient: the start field (for example another scene's field; default: "
+                         "the stationary field widened by --transient-widen)")
+    ap.add_argument("--transient-widen", type=float, default=1.5, metavar="MM",
+                    help="MRI with --transient and no --transient-start: start from the zone widened by a "
+                         "Gaussian of MM along y (default 1.5)")
     ap.add_argument("--csv", action="store_true",
                     help="also write the rendered field as CSV (y, z, D, D_sem, count): field.csv (MRI) or "
                          "truth/field.csv (excavation)")
@@ -84,7 +94,18 @@ def parse(argv):
             raise InputError(f"--z-range ZMIN ZMAX must be two heights with ZMIN < ZMAX, got {z0:g} {z1:g}")
     if args.compact and args.format != "npz":
         raise InputError("--compact needs --format npz")
-    check_output(args.out, inputs=[args.field])
+    if (args.transient is not None or args.transient_start) and not args.mri:
+        raise InputError("--transient and --transient-start render MRI series: give --mri")
+    if args.transient_start and args.transient is None:
+        raise InputError("--transient-start needs --transient K")
+    if args.transient is not None:
+        n_steps = (20 if args.scans is None else args.scans) - 1
+        if not 0 <= args.transient < n_steps:
+            raise InputError(f"--transient must be a number of steps from 0 to {n_steps - 1} "
+                             f"(the series has {n_steps} steps), got {args.transient}")
+        if args.transient_start is None:
+            require_positive("--transient-widen", args.transient_widen)
+    check_output(args.out, inputs=[args.field, args.transient_start])
     return args
 
 
@@ -103,6 +124,18 @@ def model_field(scene, args):
     return simulate(scene, args.realizations, seed=args.seed, progress=True)
 
 
+def transient_truth(field, args, n_scans):
+    """The truth of a series with an initial transient of ``--transient`` steps."""
+    from data_synthetic.mri import transient_field, widened_field
+    from granmri.fields import load_field
+
+    if args.transient_start:
+        start = load_field(args.transient_start)
+    else:
+        start = widened_field(field, args.transient_widen)
+    return transient_field(field, start, steps=args.transient, n_steps=n_scans - 1)
+
+
 def main(argv):
     args = parse(argv)
     from model import load_scene
@@ -116,7 +149,7 @@ def main(argv):
     # a given field is read and checked against the scene before any file is written
     field = model_field(scene, args) if args.field else None
     note = command_line("make_synthetic.py", argv)
-    with output_folder(args.out, inputs=[args.field], note=note) as tmp:
+    with output_folder(args.out, inputs=[args.field, args.transient_start], note=note) as tmp:
         if field is None:
             field = model_field(scene, args)
         if args.mri:
@@ -129,6 +162,8 @@ def main(argv):
                 kw["fov_x"] = args.fov_x
             if args.binarize is not None:
                 kw["binarize"] = args.binarize
+            if args.transient is not None:
+                field = transient_truth(field, args, kw.get("n_scans", 20))
             if args.compact:
                 kw.update(npz_dtype="uint8", npz_quantum=0.5, truth_name="truth.csv.gz")
             info = make_dataset(field, scene, tmp, format=args.format, seed=args.seed, progress=True, **kw)
