@@ -110,3 +110,37 @@ def test_x0_and_shear_estimates():
     assert abs(estimate_shear(xb, x0) - 55.0) < 0.2
     with pytest.raises(ExcavationError, match="S_mm"):
         estimate_shear(np.full(10, 30.0), 30.0)
+
+
+def oblique_boundary_rms(seed, slope=4.0, smear=0.5, pixel_size=0.1):
+    """Per-row RMS error (mm) of x_b for an oblique boundary x_b = 10 + slope * y smeared
+    along its normal by ``smear`` mm (standard deviation): every pixel is upstream with
+    probability 1 - Phi(d / (smear sqrt(1 + slope**2))), d its x-distance to the boundary
+    (grains as small as a pixel).  Also used by benchmarks/bench_test_tolerances.py."""
+    from scipy.special import ndtr
+
+    rng = np.random.default_rng(seed)
+    x, y = _grid(nx=1000, ny=200, pixel_size=pixel_size)
+    xb = 10.0 + slope * y
+    sx = smear * np.hypot(1.0, slope)
+    p_up = 1.0 - ndtr((x[None, :] - xb[:, None]) / sx)
+    side = np.where(rng.random(p_up.shape) < p_up, 0, 1).astype(np.int8)
+    p = layer_profile(side, x, y, x0=10.0, S=20.0)
+    ok = (p["flag"] == "ok").to_numpy()
+    assert ok.all()
+    return float(np.sqrt(np.mean((p["x_b"].to_numpy() - xb) ** 2)))
+
+
+@pytest.mark.parametrize("seed", [0, 7])
+def test_oblique_boundary_read_at_the_counting_noise_floor(seed):
+    """The second pass widens the integration window with the boundary's slope.  A
+    boundary at slope 4 smeared by 0.5 mm along its normal is smeared over 2.06 mm in x,
+    beyond the 2 mm half-window: without the widening each row is pulled towards its
+    noisy coarse split (RMS 0.439 +- 0.018 mm over 10 seeds with the widening dropped).
+    With it, the reading sits at the Bernoulli floor of summed area fractions,
+    sqrt(pixel_size * sx / sqrt(pi)) = 0.341 mm (measured 0.348 +- 0.012 mm over 10
+    seeds).  Bar: docs/test-tolerances.md row "excavation oblique boundary RMS"."""
+    sx = 0.5 * np.hypot(1.0, 4.0)
+    floor = np.sqrt(0.1 * sx / np.sqrt(np.pi))
+    rms = oblique_boundary_rms(seed)
+    assert 0.85 * floor < rms < 0.396, (rms, floor)
