@@ -94,3 +94,33 @@ def test_unknown_thickness_is_an_error_not_the_spacing():
     view = SimpleNamespace(data=data, pixel_size=(0.156, 0.156), slice_z=[0.0, 0.8, 1.6], slice_thickness=None)
     with pytest.raises(ValueError, match="slice thickness is unknown"):
         locate_scan(view, 0.75)
+
+
+def thick_slice_height_errors(seed, thickness=1.2, spacing=0.8, n_slices=8):
+    """Height errors (mm) of locate_scan on a scan whose slices are ``thickness`` thick every
+    ``spacing`` mm (overlapping slabs, thickness != spacing as in real scans), for the seeds
+    between the second and the last-but-one slice centre.  Returns (found fraction, RMS
+    of z - z_true).  Also used by benchmarks/bench_test_tolerances.py."""
+    rng = np.random.default_rng(seed)
+    L = 128 * PX
+    P = place_tracers(int(L * L * n_slices * spacing / 8), [0.4, 0.4, 0.0], [L - 0.4, L - 0.4, n_slices * spacing],
+                      0.85, rng)
+    slice_z = 0.4 + spacing * np.arange(n_slices)
+    df = locate_scan(_render_scan(P, 0.75, slice_z, thickness, rng))
+    inner = P[(P[:, 2] > slice_z[1]) & (P[:, 2] < slice_z[-2]) & (P[:, 0] > 0.8) & (P[:, 0] < L - 0.8)
+              & (P[:, 1] > 0.8) & (P[:, 1] < L - 0.8)]
+    d, i = cKDTree(df[["x_image", "y_image", "z"]].to_numpy()).query(inner)
+    ok = d < 0.5
+    dz = df["z"].to_numpy()[i[ok]] - inner[ok, 2]
+    return float(ok.mean()), float(np.sqrt(np.mean(dz ** 2)))
+
+
+@pytest.mark.parametrize("seed", [3])
+def test_heights_use_the_slice_thickness_not_the_spacing(seed):
+    """1.2 mm slabs every 0.8 mm: the partial-volume fit with the right thickness gives a
+    height RMS of 0.093 +- 0.004 mm (10 seeds, docs/test-tolerances.md row "tracer
+    heights, thickness 1.2 mm, spacing 0.8 mm"); taking the spacing for the thickness
+    gives 0.134 +- 0.007 mm.  Bar: mean + 4 sigma."""
+    found, rms = thick_slice_height_errors(seed)
+    assert found > 0.9
+    assert rms < 0.107, rms
