@@ -156,3 +156,34 @@ def test_numba_kernels_match_numpy_reference(snr10_images):
     for kernel in ("gauss", "ring"):
         a, b = locate(img, engine="numba", kernel=kernel), locate(img, engine="numpy", kernel=kernel)
         np.testing.assert_allclose(a.to_numpy(), b.to_numpy(), atol=1e-8)
+
+
+def ring_polish_gain(seed, n_images=4):
+    """RMS radial error (px) of the Gaussian centroid and of the ring-polished one on the
+    same SNR-10 images (200 isolated paper seeds per 256 x 256 image), and their ratio.
+    Also used by benchmarks/bench_test_tolerances.py."""
+    rng = np.random.default_rng(seed)
+    imgs = []
+    for _ in range(n_images):
+        r, c = _isolated_spots(rng, 200)
+        clean = draw_tracers((256, 256), r, c, 0.5 * PAPER_DIAMETER_PX, 1.0, psf_sigma_px=0.64)
+        imgs.append((add_rician_noise(clean, 0.1, rng), r, c))
+    rms = {}
+    for kernel in ("gauss", "ring"):
+        e = []
+        for img, r, c in imgs:
+            m, rr, cc, _ = _match(locate(img, PAPER_DIAMETER_PX, kernel=kernel), r, c)
+            e.append(np.hypot(m["y_px"] - rr, m["x_px"] - cc))
+        rms[kernel] = float(np.sqrt(np.mean(np.concatenate(e) ** 2)))
+    return rms["gauss"], rms["ring"], rms["ring"] / rms["gauss"]
+
+
+@pytest.mark.parametrize("seed", [21])
+def test_ring_polish_gains_what_it_claims(seed):
+    """The ring (matched-filter) polish lowers the error of the Gaussian centroid on the
+    same images: ratio 0.926 +- 0.010 over 10 seeds (docs/test-tolerances.md row "ring
+    polish gain"), bar at mean + 4 sigma = 0.967; with the polish dropped the ratio is 1.
+    The ring RMS itself: 0.0866 +- 0.0020 px, bar 0.095 px (the Gaussian alone: 0.0936)."""
+    gauss, ring, ratio = ring_polish_gain(seed)
+    assert ratio < 0.967, (gauss, ring)
+    assert ring < 0.095
