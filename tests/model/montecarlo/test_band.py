@@ -211,3 +211,45 @@ def test_int16_slots_refused_beyond_2_15_buckets(meshes):
                           np.uint64(1), True, int(m.sources[0]), np.zeros(n, dtype=np.bool_), 1.0, nb,
                           np.empty(n), np.empty(n, dtype=np.int32), np.empty(n, dtype=np.int16),
                           np.empty(m.n_edges), np.empty((nb, 8), dtype=np.uint32), np.empty(nb, dtype=np.int64))
+
+
+def _early_stop_graph():
+    """Five nodes, bucket width 1: the source s reaches target t1 first, through a in
+    bucket 0 (d = 0.5 + 1.2 = 1.7), but the nearest target is t2 through b in bucket 1
+    (d = 1.1 + 0.1 = 1.2).  A search may stop only once its best target lies below the
+    start of the next unscanned bucket; one that stops a bucket too soon
+    (best < (cur + 2) delta) returns t1 at 1.7."""
+    edges = np.array([(0, 1), (1, 3), (0, 2), (2, 4)])  # s-a, a-t1, s-b, b-t2
+    w = np.array([0.5, 1.2, 1.1, 0.1])
+    n = 5
+    nbr = [[] for _ in range(n)]
+    for e, (u, v) in enumerate(edges):
+        nbr[u].append((v, e))
+        nbr[v].append((u, e))
+    indptr = np.cumsum([0] + [len(x) for x in nbr]).astype(np.int32)
+    indices = np.array([v for x in nbr for v, _ in x], dtype=np.int32)
+    edge_of = np.array([e for x in nbr for _, e in x], dtype=np.int32)
+    is_target = np.zeros(n, dtype=np.bool_)
+    is_target[[3, 4]] = True
+    return indptr, indices, edge_of, w, is_target
+
+
+def test_early_stop_waits_for_the_next_bucket():
+    """Both bucket kernels on a graph built so that stopping one bucket early gives a
+    longer path (the stop condition, not only agreement with scipy on random meshes,
+    where such a pair of targets is rare)."""
+    from model.montecarlo import _band_kernels as K
+
+    indptr, indices, edge_of, w, is_target = _early_stop_graph()
+    n, nb, delta = 5, 4, 1.0
+    dist, pred = np.empty(n), np.empty(n, dtype=np.int32)
+    t = K._stack_search(indptr, indices.view(np.uint32), edge_of.view(np.uint32), w, 0, is_target, delta, nb,
+                        dist, pred, np.empty(n, dtype=K.slot_dtype(nb)), np.empty((nb, 16), dtype=np.uint32),
+                        np.empty(nb, dtype=np.int64), 1000)
+    assert t == 4 and dist[4] == pytest.approx(1.2, abs=1e-12) and pred[4] == 2
+    wbase = w[edge_of]  # per CSR entry; R = 1
+    t2 = K._two_level(indptr, indices, edge_of, wbase, np.ones(4), np.uint64(0), False, 0, is_target, delta, nb,
+                      dist, pred, np.empty(n, dtype=np.int32), np.empty(n, dtype=np.int32),
+                      np.empty(n, dtype=np.int32), np.empty(nb, dtype=np.int32), np.empty(len(indices) + 1),
+                      np.empty(len(indices) + 1, dtype=np.int32))
+    assert t2 == 4 and dist[4] == pytest.approx(1.2, abs=1e-12)
