@@ -45,7 +45,8 @@ def mri_accuracy(seed, **render):
     assert zt["ok"].all()
     dc = zt["center"].to_numpy() - zc
     dw = zt["width"].to_numpy() - WIDTH
-    return dict(moving=float(D[moving].mean()), fixed=float(D[fixed].mean()),
+    rms = float(np.sqrt(np.mean((D[fin] - truth[fin]) ** 2)))
+    return dict(rms=rms, moving=float(D[moving].mean()), fixed=float(D[fixed].mean()),
                 center_median=float(np.median(np.abs(dc))), center_max=float(np.max(np.abs(dc))),
                 width_median=float(np.median(dw)), width_max=float(np.max(np.abs(dw))))
 

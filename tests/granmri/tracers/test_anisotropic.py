@@ -46,20 +46,14 @@ def _positions(rng, n=30, margin=0.8):
     return np.array(pts)
 
 
-@pytest.mark.parametrize("x_axis", ["cols", "rows"])
-def test_locate_series_non_square_pixels_x_and_y_in_mm(x_axis):
-    """x (mm) comes from the column pixel size, y from the row pixel size; each is
-    checked against the truth, and the scale of x and y (slope of measured against true
-    position): over 10 seeds the RMS errors are 0.0113 +- 0.0012 mm (x) and 0.0089 +-
-    0.0009 mm (y), the slopes 1 +- 0.0008 (docs/test-tolerances.md rows "non-square
-    pixels ..."); bars at mean + 4 sigma.  A 2 % error in the x pixel size moves x by
-    0.2 mm at x = 10 mm (slope 1.02), x computed with the row pixel size by 40 %.  With
-    the shear along the image rows the scan is stored transposed and the pixel sizes swap
-    with it."""
-    rng = np.random.default_rng(2)
+def anisotropic_errors(seed, x_axis="cols"):
+    """locate_series on a two-scan series of binned non-square-pixel scans: RMS errors of
+    x and y (mm) and the slopes of measured against true x and y, over the tracers of the
+    first scan.  Also used by benchmarks/bench_test_tolerances.py."""
+    rng = np.random.default_rng(seed)
     xy = _positions(rng)
     scans = []
-    for k in range(2):
+    for _ in range(2):
         s = _binned_scan(xy, rng)
         if x_axis == "rows":
             s = Scan(data=np.ascontiguousarray(np.swapaxes(s.data, 1, 2)), pixel_size=s.pixel_size[::-1],
@@ -74,10 +68,22 @@ def test_locate_series_non_square_pixels_x_and_y_in_mm(x_axis):
     d, i = cKDTree(xy).query(tr[["x", "y"]].to_numpy())
     ok = d < 0.3
     assert ok.sum() >= 0.9 * len(xy)
-    ex = tr["x"].to_numpy()[ok] - xy[i[ok], 0]
-    ey = tr["y"].to_numpy()[ok] - xy[i[ok], 1]
-    assert np.sqrt(np.mean(ex ** 2)) < 0.016 and np.sqrt(np.mean(ey ** 2)) < 0.013, (ex.std(), ey.std())
-    # scale: least-squares slope of measured against true position
-    for meas, true in ((tr["x"].to_numpy()[ok], xy[i[ok], 0]), (tr["y"].to_numpy()[ok], xy[i[ok], 1])):
-        slope = np.polyfit(true, meas, 1)[0]
-        assert slope == pytest.approx(1.0, abs=3.2e-3)
+    x, y, xt, yt = tr["x"].to_numpy()[ok], tr["y"].to_numpy()[ok], xy[i[ok], 0], xy[i[ok], 1]
+    return dict(x_rms=float(np.sqrt(np.mean((x - xt) ** 2))), y_rms=float(np.sqrt(np.mean((y - yt) ** 2))),
+                x_slope=float(np.polyfit(xt, x, 1)[0]), y_slope=float(np.polyfit(yt, y, 1)[0]))
+
+
+@pytest.mark.parametrize("x_axis", ["cols", "rows"])
+def test_locate_series_non_square_pixels_x_and_y_in_mm(x_axis):
+    """x (mm) comes from the column pixel size, y from the row pixel size; each is
+    checked against the truth, and the scale of x and y (slope of measured against true
+    position): over 10 seeds the RMS errors are 0.0113 +- 0.0012 mm (x) and 0.0089 +-
+    0.0009 mm (y), the slopes 1 +- 0.0008 (docs/test-tolerances.md rows "non-square
+    pixels ..."); bars at mean + 4 sigma.  A 2 % error in the x pixel size moves x by
+    0.2 mm at x = 10 mm (slope 1.02), x computed with the row pixel size by 40 %.  With
+    the shear along the image rows the scan is stored transposed and the pixel sizes swap
+    with it."""
+    e = anisotropic_errors(2, x_axis)
+    assert e["x_rms"] < 0.016 and e["y_rms"] < 0.013, e
+    assert e["x_slope"] == pytest.approx(1.0, abs=3.2e-3)
+    assert e["y_slope"] == pytest.approx(1.0, abs=3.2e-3)

@@ -118,9 +118,10 @@ def thick_slice_height_errors(seed, thickness=1.2, spacing=0.8, n_slices=8):
 @pytest.mark.parametrize("seed", [3])
 def test_heights_use_the_slice_thickness_not_the_spacing(seed):
     """1.2 mm slabs every 0.8 mm: the partial-volume fit with the right thickness gives a
-    height RMS of 0.093 +- 0.004 mm (10 seeds, docs/test-tolerances.md row "tracer
-    heights, thickness 1.2 mm, spacing 0.8 mm"); taking the spacing for the thickness
-    gives 0.134 +- 0.007 mm.  Bar: mean + 4 sigma."""
+    height RMS of 0.092 +- 0.008 mm (seeds 0..9: 0.080 .. 0.107; docs/test-tolerances.md
+    rows "tracer heights, thickness 1.2 mm, spacing 0.8 mm"); taking the spacing for the
+    thickness gives 0.134 +- 0.007 mm (0.125 .. 0.145).  Bar 0.116 mm: mean + 2.9 sigma,
+    between the two; found fraction 0.965 +- 0.014, bar 0.91 (4 sigma)."""
     found, rms = thick_slice_height_errors(seed)
-    assert found > 0.9
-    assert rms < 0.107, rms
+    assert found > 0.91
+    assert rms < 0.116, rms
