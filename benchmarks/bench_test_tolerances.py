@@ -26,11 +26,12 @@ from tests.granmri.excavation.test_profiles import oblique_boundary_rms
 from tests.granmri.test_mri_accuracy import WIDTH, mri_accuracy
 from tests.granmri.tracers.test_anisotropic import anisotropic_errors
 from tests.granmri.tracers.test_location import ring_polish_gain
-from tests.granmri.tracers.test_scan import thick_slice_height_errors
+from tests.granmri.tracers.test_scan import scan_height_errors, thick_slice_height_errors
 
 MEASUREMENTS = {
     "oblique": lambda s: {"rms": oblique_boundary_rms(s)},
     "heights": lambda s: dict(zip(("found", "rms"), thick_slice_height_errors(s))),
+    "heights08": scan_height_errors,
     "aniso_cols": lambda s: anisotropic_errors(s, "cols"),
     "aniso_rows": lambda s: anisotropic_errors(s, "rows"),
     "ring": lambda s: dict(zip(("gauss", "ring", "ratio"), ring_polish_gain(s))),
@@ -53,6 +54,7 @@ class Row:
 
 
 _MRI = "tests/granmri/test_mri_accuracy.py::"
+_H08 = "tests/granmri/tracers/test_scan.py::test_locate_scan_heights_within_quarter_spacing"
 ROWS = [
     Row("excavation oblique boundary RMS (mm)", "oblique", "rms", 0.396, "upper",
         "tests/granmri/excavation/test_profiles.py::test_oblique_boundary_read_at_the_counting_noise_floor"),
@@ -60,6 +62,15 @@ ROWS = [
         "tests/granmri/tracers/test_scan.py::test_heights_use_the_slice_thickness_not_the_spacing"),
     Row("tracer heights, thickness 1.2 mm, spacing 0.8 mm: found fraction", "heights", "found", 0.91, "lower",
         "tests/granmri/tracers/test_scan.py::test_heights_use_the_slice_thickness_not_the_spacing"),
+    Row("tracer heights, thickness = spacing 0.8 mm: found fraction", "heights08", "found", 0.88, "lower", _H08),
+    Row("tracer heights, thickness = spacing 0.8 mm: RMS (mm)", "heights08", "rms", 0.135, "upper", _H08),
+    Row("tracer heights, thickness = spacing 0.8 mm: within a quarter spacing", "heights08", "quarter", 0.85,
+        "lower", _H08),
+    Row("tracer heights, thickness = spacing 0.8 mm: bias (mm)", "heights08", "bias", 0.025, "abs", _H08),
+    Row("tracer heights, thickness = spacing 0.8 mm: median in-plane error (px)", "heights08", "xy_median_px", 0.097,
+        "upper", _H08),
+    Row("tracer heights, thickness = spacing 0.8 mm: plain centroid RMS (mm), for reference", "heights08",
+        "centroid_rms", math.nan, "info", "-"),
     Row("non-square pixels, x along columns: x RMS (mm)", "aniso_cols", "x_rms", 0.016, "upper",
         "tests/granmri/tracers/test_anisotropic.py::test_locate_series_non_square_pixels_x_and_y_in_mm[cols]"),
     Row("non-square pixels, x along columns: y RMS (mm)", "aniso_cols", "y_rms", 0.013, "upper",
@@ -83,11 +94,13 @@ ROWS = [
     Row("MRI fixed plateau", "mri", "fixed", 0.001, "abs", _MRI + "test_plateaus_at_zero_and_one", 0.0),
     Row("MRI zone width (median over heights), error (mm)", "mri", "width_median", 0.11, "abs",
         _MRI + "test_zone_centres_and_widths", math.sqrt(WIDTH ** 2 + 1 / 6) - WIDTH),
-    Row("MRI zone centre (median over heights), |error| (mm)", "mri", "center_median", 0.24, "upper",
+    Row("MRI zone centre (median over heights), |error| (mm)", "mri", "center_median", 0.239, "upper",
         _MRI + "test_zone_centres_and_widths"),
     Row("MRI zone centre (largest over heights), |error| (mm), not tested", "mri", "center_max", math.nan, "info", "-"),
     Row("MRI zone width (largest over heights), |error| (mm), not tested", "mri", "width_max", math.nan, "info", "-"),
-    Row("MRI field RMS of D (tests/granmri/test_mri.py bar 0.03)", "mri", "rms", math.nan, "info", "-"),
+    Row("MRI field RMS of D", "mri", "rms", 0.02, "upper", "tests/granmri/test_mri.py::test_field_matches_truth"),
+    Row("MRI zone centre (median over heights), |error| (mm), test_mri", "mri", "center_median", 0.239, "upper",
+        "tests/granmri/test_mri.py::test_field_matches_truth"),
 ]
 
 

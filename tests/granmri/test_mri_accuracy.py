@@ -77,4 +77,4 @@ def test_zone_centres_and_widths(acc):
     cells, see docs/test-tolerances.md), so the medians are tested."""
     binned = np.sqrt(WIDTH ** 2 + 1.0 / 6.0) - WIDTH
     assert abs(acc["width_median"] - binned) < 0.11, acc
-    assert acc["center_median"] < 0.24, acc
+    assert acc["center_median"] < 0.239, acc

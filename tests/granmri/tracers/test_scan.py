@@ -34,8 +34,13 @@ def _render_scan(P, diam, slice_z, thickness, rng, *, shape=(128, 128), snr=15.0
                            slice_thickness=thickness)
 
 
-def test_locate_scan_heights_within_quarter_spacing():
-    rng = np.random.default_rng(5)
+def scan_height_errors(seed):
+    """locate_scan on one 128 x 128 x 8-slice scan (0.8 mm slices every 0.8 mm, SNR 15,
+    paper seeds at the paper's density), against the truth for the seeds away from the
+    first and last slices and the edges: found fraction, height RMS, fraction within a
+    quarter spacing, height bias (mm), median in-plane error (px), and the height RMS of
+    the plain mass-weighted centroid.  Also used by benchmarks/bench_test_tolerances.py."""
+    rng = np.random.default_rng(seed)
     L = 128 * PX
     P = place_tracers(int(L * L * 6.4 / 8), [0.4, 0.4, 0.4], [L - 0.4, L - 0.4, 6.0], 0.85, rng)
     slice_z = 0.4 + 0.8 * np.arange(8)
@@ -44,21 +49,33 @@ def test_locate_scan_heights_within_quarter_spacing():
     inner = P[(P[:, 2] > 1.2) & (P[:, 2] < 5.2) & (P[:, 0] > 0.8) & (P[:, 0] < L - 0.8)
               & (P[:, 1] > 0.8) & (P[:, 1] < L - 0.8)]
     d, i = cKDTree(df[["x_image", "y_image", "z"]].to_numpy()).query(inner)
-    assert np.mean(d < 0.4) > 0.95  # nearly every seed found once, in 3-D (stacked seeds are hard)
     ok = d < 0.4
     dz = df["z"].to_numpy()[i[ok]] - inner[ok, 2]
     dxy = np.hypot(df["x_image"].to_numpy()[i[ok]] - inner[ok, 0], df["y_image"].to_numpy()[i[ok]] - inner[ok, 1])
-    spacing = 0.8
-    assert np.sqrt(np.mean(dz ** 2)) < 0.25 * spacing / 2, np.sqrt(np.mean(dz ** 2))
-    assert np.mean(np.abs(dz) < 0.25 * spacing) > 0.95
-    assert abs(np.mean(dz)) < 0.02  # no height bias
-    assert np.median(dxy) / PX < 0.15
-    # a plain mass-weighted centroid is worse than the partial-volume fit
     dfc = locate_scan(scan, z_method="centroid")
     dc, ic = cKDTree(dfc[["x_image", "y_image", "z"]].to_numpy()).query(inner)
     dzc = dfc["z"].to_numpy()[ic[dc < 0.4]] - inner[dc < 0.4, 2]
-    assert np.sqrt(np.mean(dz ** 2)) < np.sqrt(np.mean(dzc ** 2))
+    return dict(found=float(np.mean(ok)), rms=float(np.sqrt(np.mean(dz ** 2))),
+                quarter=float(np.mean(np.abs(dz) < 0.2)), bias=float(np.mean(dz)),
+                xy_median_px=float(np.median(dxy) / PX), centroid_rms=float(np.sqrt(np.mean(dzc ** 2))))
 
+
+@pytest.mark.parametrize("seed", [5])
+def test_locate_scan_heights_within_quarter_spacing(seed):
+    """Bars from the spread over seeds 0..9 (docs/test-tolerances.md rows "tracer
+    heights, thickness = spacing 0.8 mm ..."), at 4 sigma: found 0.943 +- 0.016 (stacked
+    seeds are hard), height RMS 0.091 +- 0.011 mm, within a quarter spacing 0.934 +-
+    0.022, bias -0.002 +- 0.006 mm, median in-plane error 0.074 +- 0.006 px; the
+    partial-volume fit beats the plain centroid (0.119 +- 0.007 mm) on the same scan.
+    The former bars (found > 0.95, RMS < 0.1, quarter > 0.95) passed for this seed and
+    failed for most others."""
+    e = scan_height_errors(seed)
+    assert e["found"] > 0.88, e
+    assert e["rms"] < 0.135, e
+    assert e["quarter"] > 0.85, e
+    assert abs(e["bias"]) < 0.025, e
+    assert e["xy_median_px"] < 0.097, e
+    assert e["rms"] < e["centroid_rms"], e
 
 
 def test_height_fit_kernel_matches_numpy_reference():
