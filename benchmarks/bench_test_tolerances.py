@@ -15,18 +15,21 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from granmri.report import write_text
-from tests.granmri.excavation.test_profiles import oblique_boundary_rms
-from tests.granmri.test_mri_accuracy import WIDTH, mri_accuracy
-from tests.granmri.tracers.test_anisotropic import anisotropic_errors
-from tests.granmri.tracers.test_location import ring_polish_gain
-from tests.granmri.tracers.test_scan import scan_height_errors, thick_slice_height_errors
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the tests package of this checkout
+
+from granmri.report import write_text  # noqa: E402
+from tests.granmri.excavation.test_profiles import oblique_boundary_rms  # noqa: E402
+from tests.granmri.test_mri_accuracy import WIDTH, mri_accuracy  # noqa: E402
+from tests.granmri.tracers.test_anisotropic import anisotropic_errors  # noqa: E402
+from tests.granmri.tracers.test_location import ring_polish_gain  # noqa: E402
+from tests.granmri.tracers.test_scan import scan_height_errors, thick_slice_height_errors  # noqa: E402
 
 MEASUREMENTS = {
     "oblique": lambda s: {"rms": oblique_boundary_rms(s)},

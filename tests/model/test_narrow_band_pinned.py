@@ -73,3 +73,25 @@ def test_open_cell_free_end_polished():
     assert band.strength == pytest.approx(17.410720732402062, rel=PIN)
     assert band.path[-1, 0] == pytest.approx(18.3515625, abs=0.02)
     assert abs(band.path[-1, 0] - opt.x) < 0.3
+
+
+def _escapes(h, resolution=0.5):
+    """The switch criterion of critical_thickness at one thickness: the least-strength
+    band of the two branches (solved and polished separately) runs more than a tenth of
+    the width in the glass."""
+    from model.narrow_band import _branch_band
+
+    d = load_scene("closed_h10").to_dict()
+    scene = Scene.from_dict({**d, "layers": [{**d["layers"][0], "below": float(h)}] + d["layers"][1:]})
+    band = _branch_band(scene, resolution, 8, lambda y, z: z >= h)
+    return band.length_in("glass") > 0.1 * scene.width
+
+
+def test_critical_thickness_closed_h10_pinned():
+    """critical_thickness(closed_h10, resolution=0.5) is 12.83 mm (bisection to 0.05 mm;
+    the paper says "about 1.3 cm", tested in test_narrow_band.py).  Pinned here without
+    the bisection (issue 18 item 7): the band escapes the corundum at 12.83 - 0.1 mm and
+    stays in it at 12.83 + 0.1 mm, so the switch lies within 0.1 mm of the pinned value
+    (two thicknesses, four polished solves, instead of about 20)."""
+    assert _escapes(12.73)
+    assert not _escapes(12.93)
