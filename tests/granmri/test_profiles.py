@@ -93,3 +93,50 @@ def test_fit_erf_width_of_a_logistic_profile():
     assert f.center == pytest.approx(c, abs=1e-6)
     assert f.width == pytest.approx(w_ref, rel=1e-3)
     assert w_ref / b == pytest.approx(2.4027, rel=1e-4)
+
+
+def test_fit_erf_errors_are_absolute_and_bad_sigmas_filled():
+    """Survivors of the mutation run (docs/mutation-testing.md): the standard errors are
+    absolute (they scale with the given sigma: three times the sigma, three times the
+    error), and zero or non-finite sigmas take the median of the others (the fit with
+    them equals the fit with the median put in by hand)."""
+    rng = np.random.default_rng(8)
+    x = np.linspace(0, 40, 161)
+    D = erf_step(x, 21.0, 2.0) + rng.normal(0, 0.03, x.size)
+    a = fit_erf(x, D, np.full(x.size, 0.03))
+    b = fit_erf(x, D, np.full(x.size, 0.09))
+    assert b.center_err == pytest.approx(3 * a.center_err, rel=1e-6)
+    assert b.width_err == pytest.approx(3 * a.width_err, rel=1e-6)
+    assert b.center == pytest.approx(a.center, abs=1e-9)
+    s = np.linspace(0.02, 0.04, x.size)
+    bad = s.copy()
+    bad[[5, 80, 150]] = [0.0, np.nan, np.inf]
+    filled = s.copy()
+    filled[[5, 80, 150]] = np.median(s[np.isfinite(bad) & (bad > 0)])
+    f, g = fit_erf(x, D, bad), fit_erf(x, D, filled)
+    assert f.center == pytest.approx(g.center, abs=1e-9) and f.width == pytest.approx(g.width, abs=1e-9)
+    assert f.center_err == pytest.approx(g.center_err, rel=1e-9)
+    # no usable sigma at all: unit sigmas (absolute), as documented
+    h, one = fit_erf(x, D, np.full(x.size, np.nan)), fit_erf(x, D, np.ones(x.size))
+    assert h.center_err == pytest.approx(one.center_err, rel=1e-9)
+    # sigmas below 1e-3 are floored there: a near-zero sigma cannot pin the fit to one point
+    tiny = np.full(x.size, 0.03)
+    tiny[60] = 1e-9
+    floor = tiny.copy()
+    floor[60] = 1e-3
+    assert fit_erf(x, D, tiny).center == pytest.approx(fit_erf(x, D, floor).center, abs=1e-9)
+
+
+def test_zone_table_weights_by_d_sem():
+    """zone_table weights each cell by its D_sem: a cell far off the profile with a huge
+    D_sem leaves the centre where the others put it; without its error bar it drags it."""
+    y = np.linspace(0, 40, 81)
+    z = np.array([5.0, 10.0])
+    D = erf_step(y[None, :], 20.0, 1.5) * np.ones((2, 1))
+    D[:, 36] = 1.0  # y = 18: a wrong cell on the fixed side
+    sem = np.full(D.shape, 0.01)
+    sem[:, 36] = 100.0
+    weighted = zone_table(make_field(y, z, D, D_sem=sem))
+    plain = zone_table(make_field(y, z, D))
+    assert np.allclose(weighted["center"], 20.0, atol=1e-3)
+    assert np.all(np.abs(plain["center"] - 20.0) > 0.05)
