@@ -67,3 +67,38 @@ def test_stitch_grid_rule():
     assert len(ds.y) == 64
     with pytest.raises(ValueError, match="grid"):
         stitch(profs, zs, grid=-1.0)
+
+
+def test_stitch_pchip_sem_and_default_width():
+    """Survivors of the mutation run (docs/mutation-testing.md): with four layers and a
+    curved D(z) the "pchip" method is scipy's PchipInterpolator through the layer values
+    (and differs from straight lines); D_sem between two layers is propagated with the
+    linear weights, sqrt(((1 - t) s_lo)^2 + (t s_hi)^2); without ``width`` the y range
+    ends half a row beyond the last profile row (0.1 mm rows up to y = 9.95: width 10)."""
+    from scipy.interpolate import PchipInterpolator
+
+    y = np.arange(0.05, 10, 0.1)
+    zs = np.array([1.0, 2.0, 4.0, 8.0])
+    g = lambda z: z ** 2 / 64  # noqa: E731  curved in z, flat in y
+    rng = np.random.default_rng(0)
+    profs = []
+    for k, z in enumerate(zs):  # row scatter grows with k: different D_sem per layer
+        profs.append(_profile(y, g(z) + rng.normal(0, 0.002 * (k + 1), y.size)))
+    pch = stitch(profs, zs, grid=0.5, method="pchip")
+    lin = stitch(profs, zs, grid=0.5, method="linear")
+    assert pch.y.values[-1] == pytest.approx(9.75) and pch.sizes["y"] == 20  # 0..10 in 0.5 mm cells
+    at = {float(z): i for i, z in enumerate(pch.z.values)}
+    for j in (0, 7, 19):
+        dk = np.array([pch.D.values[at[z], j] for z in zs])
+        sk = np.array([pch.D_sem.values[at[z], j] for z in zs])
+        assert np.all(sk > 0)
+        ref = PchipInterpolator(zs, dk)(pch.z.values)
+        np.testing.assert_allclose(pch.D.values[:, j], ref, atol=1e-12)
+        z = 6.0  # midway between the layers at 4 and 8 mm: t = 0.5
+        np.testing.assert_allclose(lin.D.values[at[z], j], 0.5 * (dk[2] + dk[3]), atol=1e-12)
+        assert abs(pch.D.values[at[z], j] - lin.D.values[at[z], j]) > 0.01
+        expect = np.sqrt((0.5 * sk[2]) ** 2 + (0.5 * sk[3]) ** 2)
+        assert pch.D_sem.values[at[z], j] == pytest.approx(expect, rel=1e-12)
+        z = 5.0  # t = 0.25
+        expect = np.sqrt((0.75 * sk[2]) ** 2 + (0.25 * sk[3]) ** 2)
+        assert lin.D_sem.values[at[z], j] == pytest.approx(expect, rel=1e-12)
