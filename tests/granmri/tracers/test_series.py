@@ -47,3 +47,39 @@ def test_estimate_walls_needs_tracers():
     assert lo < 10.0 and hi > 200.0
     with pytest.raises(ValueError, match="20 tracers"):
         estimate_walls(np.arange(5.0), 2.0)
+
+
+def test_frame_numbers_walls_and_reversed_walls(tmp_path):
+    """Survivors of the mutation run (docs/mutation-testing.md): frame numbers from the
+    trailing integers of increasing file names keep a missing scan's gap, non-increasing
+    names fall back to 0..n-1, in-memory scans use meta["scan"]; estimate_walls is the
+    2/n and 1 - 2/n quantiles widened by the radius; walls given high-to-low flip y."""
+    from granmri.io import Scan, ScanSeries
+
+    names = lambda *ns: tuple(tmp_path / f"scan_{k:03d}.npz" for k in ns)  # noqa: E731  never read
+    z = np.array([0.0])
+    np.testing.assert_array_equal(frame_numbers(ScanSeries(scans=names(2, 3, 5), step=2.5, slice_z=z)), [0, 1, 3])
+    np.testing.assert_array_equal(frame_numbers(ScanSeries(scans=names(5, 3), step=2.5, slice_z=z)), [0, 1])
+    np.testing.assert_array_equal(frame_numbers(ScanSeries(scans=names(4, 4), step=2.5, slice_z=z)), [0, 1])
+    mem = [Scan(data=np.zeros((1, 4, 4), np.float32), pixel_size=(0.2, 0.2), slice_z=z, slice_thickness=0.8,
+                meta={"scan": k}) for k in (4, 6, 7)]
+    np.testing.assert_array_equal(frame_numbers(ScanSeries(scans=tuple(mem), step=2.5)), [0, 2, 3])
+    y = np.linspace(10.0, 200.0, 400)
+    lo, hi = estimate_walls(y, 2.0)
+    assert lo == pytest.approx(np.quantile(y, 2 / 400) - 2.0, abs=1e-12)
+    assert hi == pytest.approx(np.quantile(y, 1 - 2 / 400) + 2.0, abs=1e-12)
+
+
+def test_walls_high_to_low_flip_y_and_estimated_walls_use_the_row_pixel(series):
+    """walls_px = (w1, w0) reversed gives y = (w0' - y_px) * pixel_size: the same tracers at
+    W - y; walls estimated from the cloud are widened by the seed radius in row pixels."""
+    import dataclasses
+
+    res = locate_series(series)
+    w0, w1 = res.walls_px
+    flipped = locate_series(dataclasses.replace(series, walls_px=(w1, w0)))
+    np.testing.assert_allclose(flipped.tracers["y"], res.cell_width - res.tracers["y"], atol=1e-9)
+    est = locate_series(dataclasses.replace(series, walls_px=None))
+    assert est.walls_estimated
+    ref = estimate_walls(res.tracers["y_px"].to_numpy(), 0.5 * 0.75 / res.pixel_size[0])
+    np.testing.assert_allclose(est.walls_px, ref, atol=1e-9)
