@@ -74,8 +74,6 @@ def parse(argv):
                     help="also the field of every step, the zone against step and the end of the initial transient")
     ap.add_argument("--no-progress", action="store_true", help="no progress bars")
     ap.add_argument("--csv", action="store_true", help="also write field.csv (y, z, D, D_sem, count)")
-    ap.add_argument("--per-step", action="store_true",
-                    help="also the field of every step, the zone against step and the end of the initial transient")
     args = ap.parse_args(argv)
     if args.list:
         return args
@@ -200,11 +198,6 @@ def run(dataset, out, *, dy=1.0, dz=None, min_count=5, search_range=0.7, diamete
     if n_tr == 0:
         raise InputError(f"{dataset}: no tracers found in any scan (blank or saturated images?)")
     summary = save_mri_analysis(res, out)
-    if per_step:
-        from granmri.report import save_mri_per_step
-        from granmri.transient import analyze_per_step
-
-        summary["per_step"] = save_mri_per_step(analyze_per_step(res), out)
     if per_step:
         from granmri.report import save_mri_per_step
         from granmri.transient import analyze_per_step
