@@ -18,8 +18,11 @@ __all__ = ["SceneError", "Material", "Layer", "Scene", "load_scene", "scene_path
 
 SCENE_DIR = Path(__file__).with_name("scenes")
 
-_TOP_KEYS = {"name", "cell", "width", "height", "split", "pressure", "load",
+_TOP_KEYS = {"name", "cell", "width", "height", "split", "pressure", "load", "janssen",
              "materials", "layers", "band", "walls", "description"}
+_PRESSURES = ("hydrostatic", "equilibrated", "uniform")
+_JANSSEN_KEYS = {"k", "wall_friction"}
+_CALIBRATION_KEYS = ("grain", "a_over_d")
 _MATERIAL_KEYS = {"mu", "density", "grain", "a_over_d", "colors"}
 _LAYER_KEYS = {"material", "below", "above", "left_of", "right_of", "polygon"}
 _BAND_KEYS = {"start", "end"}
@@ -41,10 +44,11 @@ class Material:
         Effective friction coefficient (> 0).
     density : float
         Bulk density, g/cm^3 (only ratios matter).
-    grain : float
-        Grain diameter d, mm.
-    a_over_d : float
-        Monte Carlo mesh constant a divided by d.
+    grain : float or None
+        Grain diameter d, mm; None if the scene does not give it (no default: the
+        Monte Carlo mesh refuses an uncalibrated material, :meth:`Scene.require_calibration`).
+    a_over_d : float or None
+        Monte Carlo mesh constant a divided by d (calibrated per material); None if not given.
     colors : tuple of str
         Two colour names for excavation stripes (renderers only).
     """
@@ -52,13 +56,23 @@ class Material:
     name: str
     mu: float
     density: float = 1.0
-    grain: float = 0.5
-    a_over_d: float = 0.4
+    grain: float | None = None
+    a_over_d: float | None = None
     colors: tuple = ()
 
     @property
     def a(self) -> float:
-        """Monte Carlo lattice constant a = a_over_d * grain, mm."""
+        """Monte Carlo lattice constant a = a_over_d * grain, mm.
+
+        Raises
+        ------
+        SceneError
+            If ``grain`` or ``a_over_d`` is not given (naming the missing keys)."""
+        missing = [f"materials.{self.name}.{k}" for k in _CALIBRATION_KEYS if getattr(self, k) is None]
+        if missing:
+            raise SceneError(f"material {self.name!r} is not calibrated for the Monte Carlo mesh: missing "
+                             f"{', '.join(repr(m) for m in missing)} (no default; glass beads: grain 0.48, "
+                             "a_over_d 0.42; corundum: grain 0.33, a_over_d 0.11)")
         return self.a_over_d * self.grain
 
 
@@ -171,9 +185,19 @@ class Scene:
         Cell width (y runs 0..width) and filling height (z runs 0..height), mm.
     split : float or None
         Split line position (open cells), mm.
-    pressure : {"hydrostatic", "uniform"}
+    pressure : {"hydrostatic", "equilibrated", "uniform"}
+        ``"hydrostatic"``: per column, p(y, z) = top load + weight of the column above
+        (y, z) with each material's density; ``"equilibrated"``: laterally equilibrated,
+        p(z) = top load + integral from z to the top of the mean density across the cell
+        at each height (a function of depth only); ``"uniform"``: p = 1.  The two
+        hydrostatic forms agree for horizontal layers; across a vertical interface the
+        per-column form jumps by the density ratio.
     load : float
         Top load in units of the total weight of the grains.
+    janssen : tuple
+        ``(("k", K), ("wall_friction", mu_w))`` for Janssen screening of the hydrostatic
+        forms by the side walls (y = 0, width), or empty (no screening); see
+        :attr:`screening_length`.
     materials : tuple of Material
     layers : tuple of Layer
         First match wins; a point matched by no layer is an error at validation.
@@ -194,6 +218,7 @@ class Scene:
     split: float | None = None
     pressure: str = "hydrostatic"
     load: float = 0.0
+    janssen: tuple = ()
     band_start: tuple | None = None
     band_end: tuple | None = None
     walls: tuple = ()
@@ -292,6 +317,17 @@ class Scene:
             raise SceneError(f"{where}unknown key 'walls.{sorted(unk)[0]}'")
         for k, v in walls.items():
             _check_number(v, f"walls.{k}", where)
+        janssen = d.get("janssen", {}) or {}
+        if not isinstance(janssen, dict):
+            raise SceneError(f"{where}'janssen' must be a table with keys k, wall_friction")
+        unk = set(janssen) - _JANSSEN_KEYS
+        if unk:
+            raise SceneError(f"{where}unknown key 'janssen.{sorted(unk)[0]}' (allowed: k, wall_friction)")
+        for k in sorted(_JANSSEN_KEYS):
+            if janssen and k not in janssen:
+                raise SceneError(f"{where}missing key 'janssen.{k}'")
+            if k in janssen:
+                _check_number(janssen[k], f"janssen.{k}", where)
         for key in ("width", "height", "split", "load"):
             if key in d:
                 _check_number(d[key], key, where)
@@ -304,6 +340,7 @@ class Scene:
                 split=None if d.get("split") is None else float(d["split"]),
                 pressure=str(d.get("pressure", "hydrostatic")),
                 load=float(d.get("load", 0.0)),
+                janssen=tuple(sorted((k, float(v)) for k, v in janssen.items())),
                 materials=tuple(materials),
                 layers=tuple(layers),
                 band_start=ends.get("start"),
@@ -332,10 +369,13 @@ class Scene:
         }
         if self.split is not None:
             d["split"] = self.split
+        if self.janssen:
+            d["janssen"] = dict(self.janssen)
         if self.description:
             d["description"] = self.description
         for m in self.materials:
-            md = {"mu": m.mu, "density": m.density, "grain": m.grain, "a_over_d": m.a_over_d}
+            md = {"mu": m.mu, "density": m.density}
+            md.update({k: getattr(m, k) for k in _CALIBRATION_KEYS if getattr(m, k) is not None})
             if m.colors:
                 md["colors"] = list(m.colors)
             d["materials"][m.name] = md
@@ -372,8 +412,19 @@ class Scene:
     def _validate(self):
         if self.cell not in ("closed", "open"):
             raise SceneError(f"'cell' must be \"closed\" or \"open\", got {self.cell!r}")
-        if self.pressure not in ("hydrostatic", "uniform"):
-            raise SceneError(f"'pressure' must be \"hydrostatic\" or \"uniform\", got {self.pressure!r}")
+        if self.pressure not in _PRESSURES:
+            raise SceneError(f"'pressure' must be one of {', '.join(repr(p) for p in _PRESSURES)}, "
+                             f"got {self.pressure!r}")
+        jd = dict(self.janssen)
+        if jd:
+            if set(jd) != _JANSSEN_KEYS:
+                raise SceneError("'janssen' needs exactly the keys k, wall_friction")
+            if self.pressure == "uniform":
+                raise SceneError("'janssen' screening applies to a hydrostatic pressure, not to "
+                                 "pressure = \"uniform\"")
+            for k, v in jd.items():
+                if not math.isfinite(v) or v <= 0:
+                    raise SceneError(f"'janssen.{k}' must be > 0, got {v}")
         for key in ("width", "height"):
             v = getattr(self, key)
             if not math.isfinite(v) or v <= 0:
@@ -386,8 +437,10 @@ class Scene:
         for m in self.materials:
             if not math.isfinite(m.mu) or m.mu <= 0:
                 raise SceneError(f"'materials.{m.name}.mu' must be > 0, got {m.mu}")
-            for k in ("density", "grain", "a_over_d"):
+            for k in ("density",) + _CALIBRATION_KEYS:
                 v = getattr(m, k)
+                if v is None and k in _CALIBRATION_KEYS:
+                    continue
                 if not math.isfinite(v) or v <= 0:
                     raise SceneError(f"'materials.{m.name}.{k}' must be > 0, got {v}")
         for i, L in enumerate(self.layers):
@@ -515,9 +568,12 @@ class Scene:
             return np.empty(y.shape + (0,))
         return np.stack(cols, axis=-1)
 
-    def column_weight(self, y, z):
+    def column_weight(self, y, z, *, screening=None):
         """Integral of density from z up to the top of the filling, g/cm^3 * mm (exact for
-        piecewise straight layer boundaries)."""
+        piecewise straight layer boundaries).
+
+        With ``screening`` = lambda (mm) each height z' is weighted by
+        exp(-(z' - z) / lambda): the weight carried at z under Janssen screening."""
         y = np.asarray(y, dtype=float).ravel()
         z = np.clip(np.asarray(z, dtype=float).ravel(), 0.0, self.height)
         y, z = np.broadcast_arrays(y, z)
@@ -526,13 +582,48 @@ class Scene:
         pts = np.concatenate([z[:, None], np.clip(np.nan_to_num(cr, nan=H), z[:, None], H), np.full((len(z), 1), H)], axis=1)
         pts.sort(axis=1)
         mid = 0.5 * (pts[:, 1:] + pts[:, :-1])
-        dz = np.diff(pts, axis=1)
         rho = self.density_values[self.material_index(np.repeat(y[:, None], mid.shape[1], 1), mid)]
-        return (rho * dz).sum(axis=1)
+        if screening is None:
+            return (rho * np.diff(pts, axis=1)).sum(axis=1)
+        e = np.exp(-(pts - z[:, None]) / screening)
+        return (rho * screening * (e[:, :-1] - e[:, 1:])).sum(axis=1)
+
+    def row_density(self, z):
+        """Mean density across the cell (y = 0..width) at each height z (mm), g/cm^3
+        (exact for piecewise straight layer boundaries)."""
+        z = np.clip(np.asarray(z, dtype=float).ravel(), 0.0, self.height)
+        W = self.width
+        cols = []
+        for kind, v in self.boundary_lines():
+            if kind == "v":
+                cols.append(np.full(z.shape, v))
+            elif kind == "s":
+                y0, z0, y1, z1 = v
+                if z0 == z1:
+                    continue
+                t = (z - z0) / (z1 - z0)
+                cols.append(np.where((t >= 0) & (t <= 1), y0 + t * (y1 - y0), np.nan))
+        cr = np.stack(cols, axis=-1) if cols else np.empty(z.shape + (0,))
+        pts = np.concatenate([np.zeros((len(z), 1)), np.clip(np.nan_to_num(cr, nan=W), 0.0, W),
+                              np.full((len(z), 1), W)], axis=1)
+        pts.sort(axis=1)
+        mid = 0.5 * (pts[:, 1:] + pts[:, :-1])
+        rho = self.density_values[self.material_index(mid, np.repeat(z[:, None], mid.shape[1], 1))]
+        return (rho * np.diff(pts, axis=1)).sum(axis=1) / W
+
+    @property
+    def screening_length(self) -> float | None:
+        """Janssen screening length lambda = width / (2 K mu_w), mm (None without
+        ``janssen``): the pressure at depth s below the top obeys dp/ds = rho - p / lambda,
+        so it saturates at rho * lambda deep in the cell instead of growing linearly."""
+        jd = dict(self.janssen)
+        if not jd:
+            return None
+        return self.width / (2.0 * jd["k"] * jd["wall_friction"])
 
     @cached_property
     def top_pressure(self) -> float:
-        """The top load as a pressure: ``load`` times the mean column weight."""
+        """The top load as a pressure: ``load`` times the mean column weight (unscreened)."""
         if self.load == 0:
             return 0.0
         n = 4000
@@ -540,29 +631,72 @@ class Scene:
         return float(self.load * self.column_weight(ys, np.zeros(n)).mean())
 
     def pressure_at(self, y, z):
-        """Local pressure p at (y, z): ``uniform`` gives 1; ``hydrostatic`` gives
-        top load + weight of the column above (units of g/cm^3 * mm; only ratios matter)."""
+        """Local pressure p at (y, z), by the scene's ``pressure`` model.
+
+        ``uniform``: 1.  ``hydrostatic`` (per column): top load + weight of the column
+        above (y, z).  ``equilibrated``: top load + integral from z to the top of the mean
+        density across the cell at each height (:meth:`row_density`), the same at every y.
+        With ``janssen`` both hydrostatic forms are screened (:attr:`screening_length`):
+        the load decays as exp(-depth / lambda) and each layer's weight as
+        exp(-(its height - z) / lambda).  Units of g/cm^3 * mm; only ratios matter."""
         y = np.asarray(y, dtype=float)
         z = np.asarray(z, dtype=float)
         shape = np.broadcast(y, z).shape
         if self.pressure == "uniform":
             return np.ones(shape)
         kinds = {k for k, _ in self.boundary_lines()}
-        if kinds <= {"h"}:  # material depends on z only: p is piecewise linear in z
+        lam = self.screening_length
+        if self.pressure == "equilibrated" or kinds <= {"h"}:
+            # a function of depth only (for horizontal layers the two forms agree)
             zb, pb = self._pressure_profile_z
             return np.interp(np.clip(z, 0.0, self.height), zb, pb) * np.ones(shape)
-        if kinds <= {"v"}:  # material depends on y only: p linear in z in each column
+        zc = np.clip(z, 0.0, self.height)
+        top = self.top_pressure * (1.0 if lam is None else np.exp(-(self.height - zc) / lam))
+        if kinds <= {"v"} and lam is None:  # material depends on y only: p linear in z in each column
             rho = self.density_values[self.material_index(y, np.zeros_like(y))]
-            return self.top_pressure + rho * (self.height - np.clip(z, 0.0, self.height)) * np.ones(shape)
+            return top + rho * (self.height - zc) * np.ones(shape)
         yb, zb = np.broadcast_arrays(y, z)
-        return (self.top_pressure + self.column_weight(yb.ravel(), zb.ravel())).reshape(shape)
+        w = self.column_weight(yb.ravel(), zb.ravel(), screening=lam).reshape(shape)
+        return top + w
 
     @cached_property
     def _pressure_profile_z(self):
-        zb = np.unique(np.clip([0.0, self.height] + [v for k, v in self.boundary_lines() if k == "h"],
-                               0.0, self.height))
-        pb = self.top_pressure + self.column_weight(np.full(zb.size, 0.5 * self.width), zb)
-        return zb, pb
+        """(z nodes, p at the nodes) of a pressure that depends on depth only: exact at the
+        nodes; between them linear (exact for piecewise constant mean density without
+        screening; else nodes every height/4000 keep the error below 1e-7 relative)."""
+        H = self.height
+        lam = self.screening_length
+        brk = [0.0, H]
+        for k, v in self.boundary_lines():
+            if k == "h":
+                brk.append(v)
+            elif k == "s":
+                brk += [v[1], v[3]]
+        brk = np.unique(np.clip(brk, 0.0, H))
+        horizontal_only = {k for k, _ in self.boundary_lines()} <= {"h"}
+        if horizontal_only and lam is None:
+            zb = brk
+        else:
+            n = 4000
+            parts = [np.linspace(a, b, max(2, int(math.ceil(n * (b - a) / H)) + 1))
+                     for a, b in zip(brk[:-1], brk[1:])]
+            zb = np.unique(np.concatenate(parts))
+        if horizontal_only:      # density depends on z only: per column is exact at any y
+            pb = self.column_weight(np.full(zb.size, 0.5 * self.width), zb, screening=lam)
+        else:
+            mid = 0.5 * (zb[1:] + zb[:-1])
+            rho = self.row_density(mid)
+            dz = np.diff(zb)
+            if lam is None:
+                inc = rho * dz
+                pb = np.concatenate([np.cumsum(inc[::-1])[::-1], [0.0]])
+            else:
+                pb = np.zeros(zb.size)
+                e = np.exp(-dz / lam)
+                for i in range(zb.size - 2, -1, -1):
+                    pb[i] = pb[i + 1] * e[i] + rho[i] * lam * (1.0 - e[i])
+        top = self.top_pressure * (1.0 if lam is None else np.exp(-(H - zb) / lam))
+        return zb, top + pb
 
     def tau_at(self, y, z):
         """Local shear strength mu * p at (y, z)."""

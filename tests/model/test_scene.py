@@ -60,10 +60,97 @@ def test_hydrostatic_pressure_values():
     assert s.pressure_at(5.0, 40.0) == pytest.approx(195.0)
     assert s.pressure_at(5.0, 10.0) == pytest.approx(195.0 + 45.0)
     assert s.pressure_at(5.0, 0.0) == pytest.approx(195.0 + 65.0)
-    o = load_scene("open_y066")
+    o = load_scene("open_y066").replace(pressure="hydrostatic")   # per column
     assert o.pressure_at(10.0, 34.0) == 0.0  # free surface
     assert o.pressure_at(10.0, 0.0) == pytest.approx(2.0 * 34)
     assert o.pressure_at(30.0, 0.0) == pytest.approx(1.5 * 34)
+
+
+def test_open_paper_scenes_use_the_equilibrated_pressure():
+    """The paper's y_c assumes one pressure growing linearly with depth: the shipped open
+    cells say ``equilibrated``; the pressure is the mean density (26.6 mm of corundum at
+    2.0, 13.4 mm of glass at 1.5 across 40 mm) times the depth, the same on both sides
+    of the interface (catches a per-column pressure that jumps by 2.0/1.5 there)."""
+    o = load_scene("open_y066")
+    assert o.pressure == "equilibrated"
+    rho = (26.6 * 2.0 + 13.4 * 1.5) / 40.0
+    y = np.array([1.0, 26.5, 26.7, 39.0])
+    for z in (0.0, 10.0, 33.0):
+        assert np.allclose(o.pressure_at(y, np.full(4, z)), rho * (34.0 - z), rtol=1e-12)
+    assert o.row_density(np.array([0.0, 17.0]))[1] == pytest.approx(rho, rel=1e-12)
+
+
+def test_equilibrated_agrees_with_per_column_for_horizontal_layers():
+    """closed cells (horizontal layers): the two hydrostatic forms give the same numbers."""
+    s = Scene.from_dict(BASE)
+    e = s.replace(pressure="equilibrated")
+    rng = np.random.default_rng(4)
+    y, z = rng.uniform(0, 45, 300), rng.uniform(0, 40, 300)
+    assert np.array_equal(s.pressure_at(y, z), e.pressure_at(y, z))
+
+
+def test_equilibrated_tilted_interface_is_the_mean_density_integral():
+    """refraction_tilted's interface runs from (0, 10) to (45, 30): the corundum fraction
+    of a row at height z is 1 below 10, (30 - z)/20 between, 0 above.  The pressure at
+    the bottom is the integral of the row density (exact: 10 mm of corundum, 20 mm
+    with the fraction falling linearly, 10 mm of glass); a midpoint or per-column slip
+    changes it by more than the 1e-9 asked."""
+    t = load_scene("refraction_tilted").replace(pressure="equilibrated")
+    rc, rg = t.material("corundum").density, t.material("glass").density
+    H = t.height
+    want = 10 * rc + 20 * 0.5 * (rc + rg) + (H - 30) * rg
+    assert t.pressure_at(np.array([1.0, 44.0]), np.zeros(2)) == pytest.approx([want, want], rel=1e-9)
+    assert t.row_density(np.array([20.0]))[0] == pytest.approx(0.5 * (rc + rg), rel=1e-12)
+
+
+def test_janssen_screening_closed_form():
+    """With Janssen screening dp/ds = rho - p/lambda (s the depth): one material, no load,
+    p = rho lambda (1 - exp(-s/lambda)), lambda = W / (2 K mu_w); with a top load p0 it
+    adds p0 exp(-s/lambda).  Checked for the per-column and the equilibrated form and for
+    layers (each layer's weight screened from its own height)."""
+    d = make(materials={"a": {"mu": 0.5, "density": 1.5}}, layers=[{"material": "a"}], load=0.0,
+             janssen={"k": 0.5, "wall_friction": 0.4})
+    s = Scene.from_dict(d)
+    lam = 45.0 / (2 * 0.5 * 0.4)
+    assert s.screening_length == pytest.approx(lam)
+    z = np.array([0.0, 13.0, 40.0])
+    want = 1.5 * lam * (1 - np.exp(-(40.0 - z) / lam))
+    assert s.pressure_at(np.full(3, 7.0), z) == pytest.approx(want, rel=1e-9)
+    assert s.replace(pressure="equilibrated").pressure_at(np.full(3, 7.0), z) == pytest.approx(want, rel=1e-9)
+    s2 = Scene.from_dict({**BASE, "janssen": {"k": 0.5, "wall_friction": 0.4}})
+    p0 = s2.top_pressure
+    # z = 0: glass 30 mm on top screened, corundum 10 mm below; load decays over 40 mm
+    e = lambda s_: np.exp(-s_ / lam)  # noqa: E731
+    want0 = p0 * e(40) + 1.5 * lam * (e(10) - e(40)) + 2.0 * lam * (1 - e(10))
+    assert s2.pressure_at(3.0, 0.0) == pytest.approx(want0, rel=1e-9)
+    o = load_scene("open_y066").replace(pressure="hydrostatic", janssen={"k": 0.5, "wall_friction": 0.4})
+    lam_o = 40.0 / (2 * 0.5 * 0.4)
+    assert o.pressure_at(np.array([10.0, 30.0]), np.zeros(2)) == pytest.approx(
+        np.array([2.0, 1.5]) * lam_o * (1 - np.exp(-34.0 / lam_o)), rel=1e-9)
+
+
+@pytest.mark.parametrize("change, key", [
+    (dict(pressure="lithostatic"), "pressure"),
+    (dict(janssen={"k": 0.5}), "janssen.wall_friction"),
+    (dict(janssen={"k": 0.5, "wall_friction": 0.3, "x": 1}), "janssen.x"),
+    (dict(janssen={"k": -0.5, "wall_friction": 0.3}), "janssen.k"),
+    (dict(pressure="uniform", janssen={"k": 0.5, "wall_friction": 0.3}), "janssen"),
+])
+def test_pressure_model_errors_named(change, key):
+    with pytest.raises(SceneError, match=key):
+        Scene.from_dict(make(**change))
+
+
+def test_uncalibrated_material_refused_by_the_mesh_naming_the_keys():
+    """No silent 0.5 mm / 0.4: a material without grain or a_over_d loads (the narrow band
+    does not need them) but its lattice constant is an error naming both keys."""
+    s = Scene.from_dict(make(materials={"corundum": {"mu": 0.6544, "grain": 0.33},
+                                        "glass": {"mu": 0.4020}}))
+    assert s.material("glass").grain is None and "grain" not in s.to_dict()["materials"]["glass"]
+    with pytest.raises(SceneError, match=r"materials.glass.grain.*materials.glass.a_over_d"):
+        s.material("glass").a
+    with pytest.raises(SceneError, match=r"materials.corundum.a_over_d"):
+        s.a_values
 
 
 def test_general_column_weight_matches_fast_paths():
@@ -71,7 +158,7 @@ def test_general_column_weight_matches_fast_paths():
     y, z = rng.uniform(0, 45, 200), rng.uniform(0, 40, 200)
     s = Scene.from_dict(BASE)  # horizontal interface: the z-only fast path
     assert np.allclose(s.pressure_at(y, z), s.top_pressure + s.column_weight(y, z))
-    o = load_scene("open_y066")  # vertical interface: the per-column fast path
+    o = load_scene("open_y066").replace(pressure="hydrostatic")  # vertical interface: the per-column fast path
     y, z = rng.uniform(0, 40, 200), rng.uniform(0, 34, 200)
     assert np.allclose(o.pressure_at(y, z), o.top_pressure + o.column_weight(y, z))
 
