@@ -19,14 +19,15 @@ def recorder(lines):
     return _print
 
 
-def write_doc_section(path, title, lines):
+def write_doc_section(path, title, lines, *, verbatim=False):
     """Replace (or append) the section ``## title`` of the markdown file ``path`` with
-    ``lines``, headed by the time they were written (atomic write)."""
+    ``lines``, headed by the time they were written (atomic write); the lines are
+    indented as a code block unless ``verbatim`` (markdown tables stay tables)."""
     path = Path(path)
     text = path.read_text() if path.exists() else ""
     head = f"## {title}"
     when = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    body = head + f"\n\nWritten {when}.\n\n" + "\n".join(f"    {ln}" for ln in lines) + "\n"
+    body = head + f"\n\nWritten {when}.\n\n" + "\n".join(ln if verbatim else f"    {ln}" for ln in lines) + "\n"
     if head in text:
         a = text.index(head)
         b = text.find("\n## ", a + len(head))

@@ -1,10 +1,15 @@
 """Measurements of fields and bands: zone centre lines, crossings, angles, Snell ratio.
 
 What the tests, benchmarks and reports read off a D(y, z) field (:func:`centre_line`,
-:func:`half_crossing`, :func:`crossing_on_segment`, :func:`snell_ratio`,
-:func:`exit_sine`), off an ensemble's bands (:func:`escaping_fraction`) and off a
-band's path (:func:`interface_angles`, :func:`resample_path`).  Lengths in mm, angles
-in radians.
+:func:`half_crossing`, :func:`centre_points`, :func:`crossing_on_segment`,
+:func:`snell_ratio`, :func:`exit_angle`, :func:`incidence_angles`), off an ensemble's
+bands (:func:`escaping_fraction`) and off a band's path (:func:`interface_angles`,
+:func:`resample_path`).  Lengths in mm, angles in radians.
+
+One convention for every angle: measured from the normal of the interface in
+question (Snell's law mu_1 sin(theta_1) = mu_2 sin(theta_2), critical angle
+sin(beta_c) = mu_l / mu_h); the field measurements carry a standard error
+(:class:`MeasuredAngle`).
 """
 
 from __future__ import annotations
@@ -14,8 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SnellRatio", "InterfaceAngles", "centre_line", "half_crossing", "crossing_on_segment", "snell_ratio",
-           "escaping_fraction", "exit_sine", "interface_angles", "resample_path"]
+__all__ = ["SnellRatio", "InterfaceAngles", "MeasuredAngle", "centre_line", "centre_points", "half_crossing",
+           "crossing_on_segment", "snell_ratio", "escaping_fraction", "exit_angle", "incidence_angles",
+           "interface_angles", "resample_path"]
 
 
 
@@ -127,17 +133,136 @@ def escaping_fraction(res, h, margin=1.0):
     return float(np.mean(res.z_max > h + margin))
 
 
-def exit_sine(scene, ds, interface_y, *, inset=(0.5, 0.7)):
-    """Sine of the angle (from the vertical) at which the zone of an open split cell
-    leaves the split towards a vertical interface at ``interface_y`` (mm): a straight
-    line fitted to the zone centre line (:func:`centre_line`) over the rows whose centre
-    lies between ``split + inset[0]`` and ``interface_y - inset[1]``."""
-    yc = centre_line(ds, along="y")
-    z = ds["z"].values
+@dataclass(frozen=True)
+class MeasuredAngle:
+    """An angle read off a field, measured from the interface normal, with its error.
+
+    Attributes
+    ----------
+    angle, angle_err : float
+        Angle from the interface normal and its standard error, rad.
+    sine, sine_err : float
+        sin(angle) and its standard error.
+    points : int
+        Centre-line points the line was fitted to.
+    """
+
+    angle: float
+    angle_err: float
+    sine: float
+    sine_err: float
+    points: int
+
+    @property
+    def inverse_sine(self):
+        """(1 / sin(angle), its standard error): the quantity of the paper's Fig. 7."""
+        return 1.0 / self.sine, self.sine_err / self.sine ** 2
+
+
+def centre_points(ds, along="y"):
+    """The D = 1/2 line with errors: for every row (``along="y"``: y at each z) or column
+    (``along="z"``: z at each y) where D crosses 1/2, the crossing (linear
+    interpolation, :func:`half_crossing`) and its standard error D_sem / |dD/dx| there.
+
+    Returns
+    -------
+    (other, position, error) : three numpy arrays, mm
+        The other coordinate of each crossing row, the crossing and its error; rows
+        without a crossing are left out."""
+    if along not in ("y", "z"):
+        raise ValueError(f"along must be 'y' or 'z', got {along!r}")
+    other = "z" if along == "y" else "y"
+    D = ds["D"].transpose(other, along).values
+    S = ds["D_sem"].transpose(other, along).values
+    x = ds[along].values
+    o = ds[other].values
+    oo, pp, ee = [], [], []
+    for j in range(D.shape[0]):
+        d = D[j]
+        above = d >= 0.5
+        if above.all() or not above.any() or not np.all(np.isfinite(d)):
+            continue
+        k = int(np.argmax(above != above[0]))
+        slope = (d[k] - d[k - 1]) / (x[k] - x[k - 1])
+        pos = x[k - 1] + (0.5 - d[k - 1]) / slope
+        sem = 0.5 * (S[j, k] + S[j, k - 1])
+        # a cell with D_sem 0 still has the grid's quantisation: a floor of a twentieth cell
+        err = max(sem / abs(slope), 0.05 * (x[k] - x[k - 1]))
+        oo.append(o[j])
+        pp.append(pos)
+        ee.append(err)
+    return np.array(oo), np.array(pp), np.array(ee)
+
+
+def _line_angle(u, v, err, normal_along_u):
+    """Weighted straight line v = c + s u through points with errors ``err`` on v; the
+    angle of the line from the normal (``normal_along_u``: the normal points along u,
+    else along v), with its error from the fit's covariance (scaled by the reduced
+    chi^2 where it exceeds 1)."""
+    if u.size < 3:
+        raise ValueError(f"need at least 3 centre-line points to fit the zone's direction, got {u.size}")
+    w = 1.0 / err
+    A = np.column_stack([np.ones_like(u), u]) * w[:, None]
+    coef, res, *_ = np.linalg.lstsq(A, v * w, rcond=None)
+    cov = np.linalg.inv(A.T @ A)
+    chi2 = float(np.sum((A @ coef - v * w) ** 2)) / max(1, u.size - 2)
+    s, s_err = coef[1], math.sqrt(cov[1, 1] * max(1.0, chi2))
+    # the line's direction (1, s) in (u, v)
+    if normal_along_u:
+        ang = math.atan(abs(s))                  # from the u axis
+    else:
+        ang = math.atan(1.0 / abs(s)) if s != 0 else math.pi / 2   # from the v axis
+    dang = s_err / (1.0 + s * s)
+    return MeasuredAngle(angle=float(ang), angle_err=float(dang), sine=float(math.sin(ang)),
+                         sine_err=float(abs(math.cos(ang)) * dang), points=int(u.size))
+
+
+def exit_angle(scene, ds, interface_y, *, inset=(0.5, 0.7)):
+    """Angle, from the interface normal (the horizontal, for the vertical interface at
+    ``interface_y``), at which the zone of an open split cell leaves the split towards
+    the interface: a weighted straight line z(y) fitted to the D = 1/2 line
+    (:func:`centre_points`, rows of constant z) over the rows whose crossing lies between
+    ``split + inset[0]`` and ``interface_y - inset[1]`` (mm).
+
+    Returns
+    -------
+    MeasuredAngle
+        rad from the interface normal; sin(angle) = mu_l / mu_h is total reflection at
+        the critical angle.
+    """
+    z, yc, err = centre_points(ds, along="y")
     sel = (yc > scene.split + inset[0]) & (yc < interface_y - inset[1])
-    if sel.sum() < 2:
-        raise ValueError(f"fewer than 2 rows of the zone centre lie between the split and y = {interface_y} mm")
-    return float(np.sin(np.arctan(np.polyfit(yc[sel], z[sel], 1)[0])))
+    if sel.sum() < 3:
+        raise ValueError(f"fewer than 3 rows of the zone centre lie between the split and y = {interface_y} mm")
+    # fit y(z) (errors are in y), then the angle from the horizontal: tan = dz/dy
+    m = _line_angle(z[sel], yc[sel], err[sel], normal_along_u=False)
+    return m
+
+
+def incidence_angles(scene, ds, h, *, window=(0.3, 0.9)):
+    """Angles of incidence, from the interface normal (the vertical, for the horizontal
+    interface at z = ``h``), of a closed cell's zone on each side: a weighted straight
+    line y(z) fitted to the D = 1/2 line (:func:`centre_points`, columns of constant y,
+    z of the crossing in each column) over the columns whose crossing lies between
+    ``window[0] * h`` and ``window[1] * h`` (mm), left and right of the cell's middle.
+
+    Returns
+    -------
+    (MeasuredAngle, MeasuredAngle)
+        Left and right side, rad from the interface normal (paper Fig. 7: 1/sin of it,
+        mu_h / mu_l for a zone reflected at the critical angle).
+    """
+    y, zc, err = centre_points(ds, along="z")
+    sel = (zc > window[0] * h) & (zc < window[1] * h)
+    out = []
+    for side in (y < 0.5 * scene.width, y >= 0.5 * scene.width):
+        k = sel & side
+        if k.sum() < 3:
+            raise ValueError(f"fewer than 3 columns of the zone centre lie between z = {window[0] * h:.3g} and "
+                             f"{window[1] * h:.3g} mm on one side of the cell")
+        # fit z(y) with errors in z; the angle from the vertical normal: tan = dy/dz
+        out.append(_line_angle(y[k], zc[k], err[k], normal_along_u=False))
+    return tuple(out)
 
 
 def interface_angles(path, *, line, skip=0.5, reach=10.0):

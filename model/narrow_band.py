@@ -371,6 +371,9 @@ def narrow_band(scene: Scene, resolution=None, *, stencil=8, refine=True) -> Nar
         If no band can connect the start to the end.
     ValueError
         If ``resolution`` or ``stencil`` is not positive.
+    MemoryError
+        Before building the grid, if it would not fit into memory (naming the
+        ``resolution`` that would).
     """
     h = _check_resolution(scene, resolution, stencil)
     path, s_grid = _grid_path(scene, h, int(stencil))
@@ -394,7 +397,13 @@ def _refined(scene, path, strength, h):
     return best, s_best
 
 
-def _check_resolution(scene, resolution, stencil):
+GRID_BYTES_PER_EDGE = 400
+"""Peak bytes per edge of the narrow band's grid graph while it is built (end indices and
+points of every edge, the crossings of each edge with the interfaces, the weights and
+the sparse matrix)."""
+
+
+def _check_resolution(scene, resolution, stencil, memory_budget=None):
     h = default_resolution(scene) if resolution is None else float(resolution)
     if not (math.isfinite(h) and h > 0):
         raise ValueError(f"resolution must be a positive number of mm, got {resolution!r}")
@@ -402,6 +411,12 @@ def _check_resolution(scene, resolution, stencil):
         raise ValueError(f"resolution {h} mm is coarser than half the cell ({scene.width} x {scene.height} mm)")
     if int(stencil) < 1:
         raise ValueError(f"stencil must be >= 1, got {stencil!r}")
+    from model.montecarlo.ensemble import check_grid_memory
+
+    nodes = (math.ceil(scene.width / h) + 1) * (math.ceil(scene.height / h) + 1)
+    per_node = GRID_BYTES_PER_EDGE * len(_stencil(int(stencil)))
+    check_grid_memory(nodes, f"narrow-band grid {h:g} mm (stencil {int(stencil)}) of scene {scene.name!r}",
+                      "resolution", h, per_cell=per_node, memory_budget=memory_budget, unit="nodes")
     return h
 
 
@@ -426,23 +441,39 @@ class CriticalResult:
 
     Attributes
     ----------
-    value : float
-        Numerical critical position, mm (midpoint of the final bracket).
+    value : float or None
+        Numerical critical position, mm (midpoint of the final bracket); None when there
+        is no switch (``switch`` False).
     bracket : tuple of float
-        Final bracket (lo, hi), mm: at ``lo`` and ``hi`` the band takes different branches.
+        Final bracket (lo, hi), mm: at ``lo`` and ``hi`` the band takes different branches
+        (without a switch: the last bracket of the bisection, for the record).
     closed_form : float or None
         The paper's formula for this geometry (uniform pressure closed cell, or the
         open-cell straight-segment estimate), mm; None where no formula applies.
     closed_form_name : str
     evaluations : int
         Narrow-band solutions computed.
+    switch : bool
+        Whether the band jumps between two branches inside the range: the bands at the
+        two ends of the final bracket lie more than max(0.5 mm, 10 tol) apart (Hausdorff
+        distance).  A band that changes continuously (equal frictions, where the "escape"
+        is only the band's own arch crossing the interface) or a bracket stuck at an end
+        of the range is no switch.
+    jump : float
+        Hausdorff distance between the bands at the two ends of the final bracket, mm
+        (NaN when the bracket touches an end of the range).
+    reason : str
+        Why there is no switch ("" when there is one).
     """
 
-    value: float
+    value: float | None
     bracket: tuple
     closed_form: float | None
     closed_form_name: str
     evaluations: int
+    switch: bool = True
+    jump: float = float("nan")
+    reason: str = ""
 
 
 def _two_materials(scene):
@@ -468,6 +499,33 @@ def _one_interface(scene, tol, cell, key, fn, what):
 def _check_tol(tol):
     if not (isinstance(tol, (int, float)) and math.isfinite(tol) and tol > 0):
         raise ValueError(f"tol must be a positive number of mm, got {tol!r}")
+
+
+def _hausdorff(p, q, spacing):
+    a, b = resample_path(p, spacing), resample_path(q, spacing)
+    d = np.hypot(a[:, None, 0] - b[None, :, 0], a[:, None, 1] - b[None, :, 1])
+    return float(max(d.min(axis=1).max(), d.min(axis=0).max()))
+
+
+def _critical(predicate, bands, lo, hi, tol, cf, cf_name, what):
+    """Bisect ``predicate`` on [lo, hi] (``bands`` collects the band of each evaluated
+    position) and decide whether the final bracket holds a switch: both its ends evaluated
+    and their bands more than max(0.5 mm, 10 tol) apart."""
+    value, br, n = _bisect(predicate, lo, hi, tol)
+    if br[0] == lo or br[1] == hi:
+        end = "lowest" if br[0] == lo else "highest"
+        return CriticalResult(value=None, bracket=br, closed_form=cf, closed_form_name=cf_name, evaluations=n,
+                              switch=False, reason=f"the band takes one branch for every {what} from the "
+                              f"{end} end of the range on (no switch farther than {tol} mm from it)")
+    jump = _hausdorff(bands[br[0]].path, bands[br[1]].path, 0.25 * tol + 0.05)
+    thr = max(0.5, 10 * tol)
+    if jump <= thr:
+        return CriticalResult(value=None, bracket=br, closed_form=cf, closed_form_name=cf_name, evaluations=n,
+                              switch=False, jump=jump,
+                              reason=f"the band changes continuously across {br[0]:.3g}-{br[1]:.3g} mm (bands "
+                              f"{jump:.3g} mm apart, a switch needs more than {thr:.3g} mm)")
+    return CriticalResult(value=value, bracket=br, closed_form=cf, closed_form_name=cf_name, evaluations=n,
+                          switch=True, jump=jump)
 
 
 def _bisect(predicate, lo, hi, tol, max_iter=60):
@@ -505,9 +563,10 @@ def critical_thickness(scene: Scene, *, tol=0.05, resolution=None, stencil=8):
     Returns
     -------
     CriticalResult
-        If the band escapes for every thickness below the filling height, ``value``
-        approaches the height (and likewise 0 if it never escapes).  ``closed_form``
-        is the uniform-pressure formula for uniform-pressure scenes, None otherwise.
+        ``switch`` False and ``value`` None (with the ``reason``) when the band does not
+        jump between branches: it escapes for every thickness, never escapes, or changes
+        continuously (equal frictions).  ``closed_form`` is the uniform-pressure formula
+        for uniform-pressure scenes, None otherwise.
     """
     d, layers = _one_interface(scene, tol, "closed", "below", "critical_thickness", "one horizontal interface")
     low_name = layers[0]["material"]
@@ -515,18 +574,19 @@ def critical_thickness(scene: Scene, *, tol=0.05, resolution=None, stencil=8):
     lo_m, hi_m = _two_materials(scene)
     up_name = upper[0] if upper else hi_m.name
 
+    bands = {}
+
     def escaped(h):
         layers[0]["below"] = float(h)
         s = Scene.from_dict({**d, "layers": layers})
-        band = _branch_band(s, resolution, stencil, lambda y, z: z >= h)
+        band = bands[h] = _branch_band(s, resolution, stencil, lambda y, z: z >= h)
         return band.length_in(up_name) > 0.1 * s.width
 
     # h = 0 (no lower layer) counts as escaped, h = H (no upper layer) as staying
-    value, br, n = _bisect(escaped, 0.0, scene.height, tol)
     uniform = scene.pressure == "uniform"
     cf = critical_thickness_closed(scene.width, lo_m.mu, hi_m.mu) if (low_name == hi_m.name and uniform) else None
-    return CriticalResult(value=value, bracket=br, closed_form=cf, closed_form_name="W/2 sqrt((mu_h-mu_l)/(mu_h+mu_l)) (uniform p)",
-                          evaluations=n)
+    return _critical(escaped, bands, 0.0, scene.height, tol, cf,
+                     "W/2 sqrt((mu_h-mu_l)/(mu_h+mu_l)) (uniform p)", "thickness")
 
 
 def critical_distance(scene: Scene, *, tol=0.05, resolution=None, stencil=8):
@@ -542,7 +602,12 @@ def critical_distance(scene: Scene, *, tol=0.05, resolution=None, stencil=8):
     Returns
     -------
     CriticalResult
-        Beside the paper's straight-segment estimate ``critical_distance_open``.
+        Beside the paper's straight-segment estimate ``critical_distance_open`` where its
+        assumption holds (free surface, pressure linear in depth the same at every y:
+        ``equilibrated``, or ``hydrostatic`` with equal densities; otherwise
+        ``closed_form`` is None);
+        ``switch`` False and ``value`` None (with the ``reason``) when there is no jump
+        between the branches.
     """
     d, layers = _one_interface(scene, tol, "open", "left_of", "critical_distance",
                                "one vertical interface right of the split")
@@ -550,15 +615,19 @@ def critical_distance(scene: Scene, *, tol=0.05, resolution=None, stencil=8):
     split = scene.split
     other = lo_m.name if layers[0]["material"] == hi_m.name else hi_m.name
 
+    bands = {}
+
     def bent(dist):
         layers[0]["left_of"] = float(split + dist)
         s = Scene.from_dict({**d, "layers": layers})
-        band = _branch_band(s, resolution, stencil, lambda y, z: y >= split + dist)
+        band = bands[dist] = _branch_band(s, resolution, stencil, lambda y, z: y >= split + dist)
         return band.length_in(other) > 0.1 * s.height
 
     # distance 0 (interface at the split) counts as bent, the far wall as vertical
-    value, br, n = _bisect(bent, 0.0, scene.width - split, tol)
-    cf = critical_distance_open(scene.height, lo_m.mu, hi_m.mu) if layers[0]["material"] == hi_m.name else None
-    return CriticalResult(value=value, bracket=br, closed_form=cf,
-                          closed_form_name="H (sqrt(r^2-1) - sqrt(r^2-r)) (straight segments)",
-                          evaluations=n)
+    # the estimate assumes one pressure, zero at the top and linear with depth
+    depth_linear = (scene.pressure == "equilibrated" or (scene.pressure == "hydrostatic"
+                    and len(set(scene.density_values)) == 1)) and not scene.janssen and scene.load == 0
+    cf = (critical_distance_open(scene.height, lo_m.mu, hi_m.mu)
+          if layers[0]["material"] == hi_m.name and depth_linear else None)
+    return _critical(bent, bands, 0.0, scene.width - split, tol, cf,
+                     "H (sqrt(r^2-1) - sqrt(r^2-r)) (straight segments)", "distance")

@@ -8,6 +8,7 @@ and by the demo.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +20,7 @@ from model.analytic import critical_angle
 from model.narrow_band import critical_distance, critical_thickness, narrow_band
 from model.scene import Scene, load_scene
 
-__all__ = ["plot_band", "narrow_band_report", "paper_figures", "plot_bands", "plot_ensemble",
+__all__ = ["plot_band", "narrow_band_report", "paper_figures", "PaperFigures", "plot_bands", "plot_ensemble",
            "ensemble_report"]
 
 
@@ -105,26 +106,43 @@ PAPER_OPEN = ("open_y030", "open_y066", "open_y094")
 PAPER_OTHER = ("refraction_tilted", "gedanken_reflection", "split_glass", "split_corundum")
 
 
-def _equal_density(scene):
-    d = scene.to_dict()
-    rho = max(m["density"] for m in d["materials"].values())
-    for m in d["materials"].values():
-        m["density"] = rho
-    return Scene.from_dict(d)
+@dataclass(frozen=True)
+class PaperFigures:
+    """What :func:`paper_figures` wrote: the critical geometries of ``critical.json``.
+
+    Attributes
+    ----------
+    mu_low, mu_high : float
+        The paper's frictions.
+    critical_angle_deg : float
+        arcsin(mu_low / mu_high), degrees.
+    critical : pandas.DataFrame
+        One row per geometry (index ``key``: ``closed_uniform``, ``closed_hydrostatic``,
+        ``open_equilibrated``, ``open_per_column``) with ``pressure``, ``numerical_mm``
+        (NaN without a switch), ``switch``, ``bracket_lo_mm``, ``bracket_hi_mm``,
+        ``closed_form_mm`` (NaN where no formula applies), ``closed_form``,
+        ``evaluations``.
+    """
+
+    mu_low: float
+    mu_high: float
+    critical_angle_deg: float
+    critical: pd.DataFrame
 
 
-def paper_figures(out, *, resolution=None, critical_resolution=0.5, progress=False) -> dict:
+def paper_figures(out, *, resolution=None, critical_resolution=0.5, progress=False) -> PaperFigures:
     """The narrow-band model on the paper's scenes.
 
     Writes ``bands.png`` (every shipped paper scene with its band), ``critical.json``
     and ``critical.md`` (critical angle, closed-cell critical thickness and open-cell
-    critical distance: closed forms beside the numerical bisection, for uniform and
-    hydrostatic pressure) into ``out``; ``progress`` shows tqdm bars (default False).
+    critical distance: closed forms beside the numerical bisection for the pressure model
+    each formula assumes; the open cell's per-column hydrostatic pressure, another model,
+    in a row of its own without a closed form) into ``out``; ``progress`` shows tqdm
+    bars (default False).
 
     Returns
     -------
-    dict
-        The critical values written to ``critical.json``.
+    PaperFigures
     """
     import matplotlib.pyplot as plt
     from tqdm import tqdm
@@ -143,48 +161,70 @@ def paper_figures(out, *, resolution=None, critical_resolution=0.5, progress=Fal
     save_figure(fig, out / "bands.png", dpi=130)
 
     closed = load_scene("closed_h10")
-    opened = load_scene("open_y066")
+    opened = load_scene("open_y066")            # pressure = "equilibrated" (the estimate's assumption)
     mu_l, mu_h = sorted(closed.mu_values)
-    res = {"mu_low": mu_l, "mu_high": mu_h,
-           "critical_angle_deg": math.degrees(critical_angle(mu_l, mu_h))}
+    crit_deg = math.degrees(critical_angle(mu_l, mu_h))
     jobs = [
-        ("closed_uniform", lambda: critical_thickness(closed.replace(pressure="uniform", load=0.0),
-                                                      resolution=critical_resolution)),
-        ("closed_hydrostatic", lambda: critical_thickness(closed, resolution=critical_resolution)),
-        ("open_hydrostatic", lambda: critical_distance(opened, resolution=critical_resolution)),
-        ("open_equal_density", lambda: critical_distance(_equal_density(opened),
-                                                         resolution=critical_resolution)),
+        ("closed_uniform", closed.replace(pressure="uniform", load=0.0), critical_thickness),
+        ("closed_hydrostatic", closed, critical_thickness),
+        ("open_equilibrated", opened.replace(pressure="equilibrated"), critical_distance),
+        ("open_per_column", opened.replace(pressure="hydrostatic"), critical_distance),
     ]
-    for key, job in tqdm(jobs, desc="critical geometries", disable=not progress):
-        r = job()
-        res[key] = {"numerical_mm": r.value, "bracket_mm": list(r.bracket),
-                    "closed_form_mm": r.closed_form, "closed_form": r.closed_form_name,
-                    "evaluations": r.evaluations}
-    write_json(out / "critical.json", res)
+    rows = []
+    for key, sc, fn in tqdm(jobs, desc="critical geometries", disable=not progress):
+        r = fn(sc, resolution=critical_resolution)
+        rows.append({"key": key, "pressure": sc.pressure,
+                     "numerical_mm": np.nan if r.value is None else r.value, "switch": r.switch,
+                     "bracket_lo_mm": r.bracket[0], "bracket_hi_mm": r.bracket[1],
+                     "closed_form_mm": np.nan if r.closed_form is None else r.closed_form,
+                     "closed_form": r.closed_form_name, "evaluations": r.evaluations})
+    tab = pd.DataFrame(rows).set_index("key")
+    res = PaperFigures(mu_low=float(mu_l), mu_high=float(mu_h), critical_angle_deg=crit_deg, critical=tab)
+    write_json(out / "critical.json", {
+        "mu_low": res.mu_low, "mu_high": res.mu_high, "critical_angle_deg": crit_deg,
+        **{k: {"pressure": row["pressure"], "switch": bool(row["switch"]),
+               "numerical_mm": None if not row["switch"] else float(row["numerical_mm"]),
+               "bracket_mm": [float(row["bracket_lo_mm"]), float(row["bracket_hi_mm"])],
+               "closed_form_mm": None if np.isnan(row["closed_form_mm"]) else float(row["closed_form_mm"]),
+               "closed_form": row["closed_form"], "evaluations": int(row["evaluations"])}
+           for k, row in tab.iterrows()}})
+
+    def num(key):
+        row = tab.loc[key]
+        return f"{row['numerical_mm']:.2f}" if row["switch"] else "no switch"
+
+    cf_open = tab.loc["open_equilibrated", "closed_form_mm"]
     lines = [
         "# Narrow-band model: critical geometries",
         "",
         f"mu_low = {mu_l}, mu_high = {mu_h} (ratio {mu_h / mu_l:.4f}); critical angle "
-        f"{res['critical_angle_deg']:.2f} deg. Numerical values by bisection on the band's switch "
-        f"(grid {critical_resolution} mm, polished), to 0.05 mm.",
+        f"{crit_deg:.2f} deg. Numerical values by bisection on the band's switch "
+        f"(grid {critical_resolution} mm, polished), to 0.05 mm. Each closed form stands beside "
+        "the numerical value for the pressure model it assumes.",
         "",
-        "| geometry | closed form (mm) | numerical (mm) |",
+        "| geometry | pressure | closed form (mm) | numerical (mm) |",
+        "|---|---|---|---|",
+        f"| closed cell W = {closed.width:g} mm: h_c | uniform | "
+        f"{tab.loc['closed_uniform', 'closed_form_mm']:.2f} | {num('closed_uniform')} |",
+        f"| closed cell, load {closed.load:g}x, densities "
+        f"{'/'.join(f'{m.density:g}' for m in closed.materials)}: h_c | hydrostatic (per column = "
+        f"equilibrated for horizontal layers) | (paper: about 13) | {num('closed_hydrostatic')} |",
+        f"| open cell H = {opened.height:g} mm, free surface: y_c | equilibrated (linear in depth, "
+        f"the estimate's assumption; the shipped open scenes) | {cf_open:.2f} (straight segments) | "
+        f"{num('open_equilibrated')} |",
+        "",
+        "Another pressure model, no closed form (the paper's estimate does not apply to it):",
+        "",
+        "| geometry | pressure | numerical (mm) |",
         "|---|---|---|",
-        f"| closed cell W = {closed.width:g} mm, uniform pressure: h_c | "
-        f"{res['closed_uniform']['closed_form_mm']:.2f} | {res['closed_uniform']['numerical_mm']:.2f} |",
-        f"| closed cell, hydrostatic, load {closed.load:g}x, densities "
-        f"{'/'.join(f'{m.density:g}' for m in closed.materials)}: h_c | (paper: about 13) | "
-        f"{res['closed_hydrostatic']['numerical_mm']:.2f} |",
-        f"| open cell H = {opened.height:g} mm, free surface: y_c | "
-        f"{res['open_hydrostatic']['closed_form_mm']:.2f} (straight segments) | "
-        f"{res['open_hydrostatic']['numerical_mm']:.2f} |",
-        f"| open cell, both densities equal (the estimate's assumption): y_c | "
-        f"{res['open_equal_density']['closed_form_mm']:.2f} (straight segments) | "
-        f"{res['open_equal_density']['numerical_mm']:.2f} |",
+        f"| open cell, densities {'/'.join(f'{m.density:g}' for m in opened.materials)}: y_c | "
+        f"hydrostatic per column (p jumps by the density ratio at the interface) | {num('open_per_column')} |",
         "",
         "The open-cell estimate assumes straight band segments; the numerical optimum is "
-        "curved, so it is reported beside the estimate, not replaced by it. With the paper's "
-        "densities the glass column is lighter too, which moves y_c further out.",
+        "curved, so it is reported beside the estimate, not replaced by it. With the per-column "
+        "pressure the glass column is lighter, so the band meets the interface below the critical "
+        "angle and y_c moves further out; that number is a different model, not a correction of "
+        "the estimate.",
         "",
     ]
     write_text(out / "critical.md", "\n".join(lines))

@@ -34,7 +34,7 @@ if TYPE_CHECKING:
 
     from model.scene import Scene
 
-__all__ = ["run", "simulate", "EnsembleResult", "OutputGrid", "output_grid", "parse_mesh_policy",
+__all__ = ["run", "simulate", "EnsembleResult", "OutputGrid", "output_grid", "check_grid_memory", "parse_mesh_policy",
            "mesh_index", "mesh_seed", "mesh_for", "moving_corners", "MESH_SEED_TAG"]
 
 MESH_SEED_TAG = 7
@@ -125,7 +125,28 @@ class OutputGrid:
     dz: float
 
 
-def output_grid(scene, grid) -> OutputGrid:
+GRID_BYTES_PER_CELL = 160
+"""Peak bytes per output cell while an ensemble runs: the integer sums of the driver and
+of a batch, the field's D, D_sem, count and band_density, and their temporaries."""
+
+
+def check_grid_memory(cells, what, setting, size, *, per_cell=GRID_BYTES_PER_CELL, memory_budget=None,
+                      unit="cells"):
+    """Refuse (MemoryError) a grid of ``cells`` cells of ``per_cell`` bytes each that would
+    not fit into ``memory_budget`` bytes (default 80 % of the available memory), before
+    anything is allocated; the message names ``what``, its size and the value of
+    ``setting`` (a cell size ``size``, mm, in 2-D) that would fit."""
+    from model.montecarlo.mesh import available_memory
+
+    need = float(cells) * per_cell
+    budget = 0.8 * available_memory() if memory_budget is None else float(memory_budget)
+    if need > budget:
+        fit = size * math.sqrt(need / budget) * 1.05
+        raise MemoryError(f"{what} would have {float(cells):.3g} {unit} and need about {need / 1e9:.3g} GB, but "
+                          f"only {budget / 1e9:.3g} GB are available; use {setting} >= {fit:.3g} mm")
+
+
+def output_grid(scene, grid, *, memory_budget=None) -> OutputGrid:
     """Cell centres (y, z) of the output grid covering [0, W] x [0, H] with cells of
     about ``grid`` mm, and the exact cell sizes (dy, dz).
 
@@ -137,9 +158,18 @@ def output_grid(scene, grid) -> OutputGrid:
         has square cells).  Its ranges, if given, must be the whole cell (0, W) and
         (0, H): the bands are rasterized over the whole cross-section.
 
+    memory_budget : float, optional
+        Bytes the ensemble's grids may use (default 80 % of the available memory).
+
     Returns
     -------
     OutputGrid
+
+    Raises
+    ------
+    MemoryError
+        Before any allocation, if the grid's arrays would not fit (naming the ``grid``
+        cell size that would).
     """
     g = Grid.of(grid, name="grid")
     W, H = scene.width, scene.height
@@ -155,6 +185,8 @@ def output_grid(scene, grid) -> OutputGrid:
     # kernels' rasterization (Grid.centres differs from it in the last bit for some sizes)
     ny = max(1, int(round(W / sy)))
     nz = max(1, int(round(H / sz)))
+    check_grid_memory(ny * nz, f"output grid {sy:g} x {sz:g} mm of scene {scene.name!r}", "grid", min(sy, sz),
+                      memory_budget=memory_budget)
     gy, gz = W / ny, H / nz
     return OutputGrid(y=(np.arange(ny) + 0.5) * gy, z=(np.arange(nz) + 0.5) * gz, dy=gy, dz=gz)
 

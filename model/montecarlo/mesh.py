@@ -150,7 +150,7 @@ def estimate_mesh(scene, *, scale=1.0) -> MeshEstimate:
         ``nodes``, ``edges`` (expected counts), ``build_bytes`` (peak memory while
         building) and ``mesh_bytes`` (memory of the finished mesh), bytes.
     """
-    _check_scale(scale)
+    _check_scale(scale, scene)
     areas, _, _, _ = _material_areas(scene, n=200)
     a = scene.a_values * scale
     nodes = float(np.sum(areas / a**2)) + 2 * (scene.width + scene.height) / float(a.min()) + 8
@@ -158,9 +158,18 @@ def estimate_mesh(scene, *, scale=1.0) -> MeshEstimate:
                         mesh_bytes=int(nodes * MESH_BYTES_PER_NODE))
 
 
-def _check_scale(scale):
+def _check_scale(scale, scene=None):
     if not (isinstance(scale, (int, float, np.floating)) and math.isfinite(scale) and scale > 0):
         raise ValueError(f"scale must be a positive finite number (a multiplier of a), got {scale!r}")
+    if scene is not None:
+        # a lattice coarser than a quarter of the cell's smaller side cannot place its
+        # points (and the band ends' helper nodes) inside the cell
+        a_max = float(np.max(scene.a_values)) * scale
+        limit = 0.25 * min(scene.width, scene.height)
+        if a_max > limit:
+            raise ValueError(f"scale={scale:g} makes the mesh constant a = {a_max:.3g} mm, more than a quarter of "
+                             f"the cell's smaller side ({limit:.3g} mm) of scene {scene.name!r}; use scale <= "
+                             f"{scale * limit / a_max:.3g}")
 
 
 def check_memory(scene, *, scale=1.0, copies=1, memory_budget=None):
@@ -242,8 +251,13 @@ def build_mesh(scene, seed, *, scale=1.0, memory_budget=None) -> Mesh:
     MemoryError
         Before allocating anything large, if the mesh would not fit; the message gives
         its size and the ``scale`` that would fit.
+    ValueError
+        If ``scale`` is not positive, or so large that a exceeds a quarter of the cell's
+        smaller side (the message gives the largest scale that fits).
+    SceneError
+        If a material has no ``grain`` or ``a_over_d`` (naming the missing keys).
     """
-    _check_scale(scale)
+    _check_scale(scale, scene)
     check_memory(scene, scale=scale, memory_budget=memory_budget)
     rng = np.random.default_rng(seed)
     W, H = scene.width, scene.height
@@ -305,6 +319,10 @@ def build_mesh(scene, seed, *, scale=1.0, memory_budget=None) -> Mesh:
     _, first = np.unique(key, axis=0, return_index=True)
     bnd = bnd[np.sort(first)]
     points = np.concatenate([bnd] + pts)
+    tol = 1e-9 * max(W, H)
+    if np.any((points < -tol) | (points > np.array([W, H]) + tol)):
+        raise RuntimeError(f"mesh of scene {scene.name!r} at scale={scale:g}: a node lies outside the cell "
+                           "(a bug: please report it with the scene and the scale)")
     points = points[_morton_order(points, float(a_vals.min()))]
     n = len(points)
     if n < 3:

@@ -121,7 +121,8 @@ def test_hydrostatic_band_bent_in_one_material():
 
 def test_critical_thickness_hydrostatic_paper_value():
     r = critical_thickness(load_scene("closed_h10"), resolution=0.5)
-    assert 12.5 <= r.value <= 13.5  # the paper's "about 1.3 cm"
+    assert r.switch and 12.5 <= r.value <= 13.5  # the paper's "about 1.3 cm"
+    assert r.jump > 5.0   # the escaped band runs in the glass, the other below h
 
 
 def test_critical_distance_open_beside_estimate():
@@ -139,7 +140,8 @@ def test_friction_ratio_one_has_no_interface_effect():
     band = narrow_band(s, resolution=1.0)
     assert band.strength == pytest.approx(0.5 * 45, rel=1e-6)
     r = critical_thickness(s, resolution=1.0)
-    assert math.isfinite(r.value) and r.value < 0.05
+    # no switch: the band stays on the bottom for every thickness (value None, not ~0)
+    assert not r.switch and r.value is None and r.bracket[1] < 0.05 and "no switch" in r.reason
     assert critical_thickness_closed(45, 0.5, 0.5) == 0.0
     assert critical_angle(0.5, 0.5) == pytest.approx(math.pi / 2)
 
@@ -147,7 +149,20 @@ def test_friction_ratio_one_has_no_interface_effect():
 def test_friction_ratio_barely_above_one():
     s = two_layer(10.0, mu_l=0.5, mu_h=0.5 * (1 + 1e-9))
     r = critical_thickness(s, resolution=1.0)
-    assert abs(r.value - critical_thickness_closed(45, 0.5, 0.5 * (1 + 1e-9))) < 0.05
+    # h_c = 0.0005 mm: below the 0.05 mm tolerance, reported as no switch away from h = 0
+    assert critical_thickness_closed(45, 0.5, 0.5 * (1 + 1e-9)) < 0.001
+    assert not r.switch and r.bracket[0] == 0.0 and r.bracket[1] < 0.05
+
+
+def test_equal_frictions_hydrostatic_is_no_switch():
+    """Equal frictions, hydrostatic pressure: the band's own arch (about 2 mm high) crosses
+    the interface as h falls, so the "escaped" test flips near h = 2 mm, but the band
+    changes continuously there; the result says no switch instead of a number (the
+    bug: 1.99 mm reported as a critical thickness)."""
+    s = two_layer(10.0, mu_l=0.5, mu_h=0.5, pressure="hydrostatic", load=3.0)
+    r = critical_thickness(s, resolution=1.5)
+    assert not r.switch and r.value is None and "continuously" in r.reason
+    assert 1.0 < r.bracket[0] < 3.5 and r.jump < 0.5
 
 
 def test_friction_ratio_twenty():
@@ -203,3 +218,11 @@ def test_bad_resolution_is_a_clear_error():
         critical_thickness(load_scene("open_y066"))
     with pytest.raises(SceneError, match="open cell"):
         critical_distance(load_scene("closed_h10"))
+
+
+def test_grid_too_fine_refused_before_allocation_naming_the_resolution():
+    """--resolution 0.02 used to die in numpy ("Unable to allocate 5.88 GiB"); the grid
+    is estimated first (about 300 bytes per edge measured, 400 assumed) and refused with
+    the resolution that would fit."""
+    with pytest.raises(MemoryError, match=r"narrow-band grid 0.002 mm .* nodes .* use resolution >= "):
+        narrow_band(load_scene("open_y066"), 0.002)

@@ -232,3 +232,20 @@ def test_output_grid_takes_a_grid_or_the_float_shorthand(open_scene):
         output_grid(s, Grid(dy=0.5, y_range=(1.0, 10.0)))
     with pytest.raises(ValueError, match="larger than the cell"):
         output_grid(s, Grid(dy=0.5, dz=2 * s.height))
+
+
+def test_output_grid_too_fine_refused_naming_the_grid_that_fits():
+    """--grid 1e-4 used to ask numpy for 1.31 TiB; now the grid is estimated first and the
+    refusal names a cell size, which then fits the same budget."""
+    import re
+
+    from model.montecarlo.ensemble import output_grid
+
+    s = load_scene("open_y066")
+    with pytest.raises(MemoryError, match=r"output grid .* use grid >= "):
+        output_grid(s, 1e-4)
+    with pytest.raises(MemoryError, match=r"use grid >= ") as exc:
+        output_grid(s, 0.1, memory_budget=1e6)
+    fit = float(re.search(r"grid >= ([0-9.e+-]+) mm", str(exc.value)).group(1))
+    g = output_grid(s, fit, memory_budget=1e6)
+    assert g.y.size * g.z.size * 160 <= 1e6

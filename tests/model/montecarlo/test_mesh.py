@@ -123,3 +123,20 @@ def test_triangle_and_qhull_give_the_same_delaunay_triangles(closed):
     a = {tuple(t) for t in np.sort(_delaunay(m.points, "x"), axis=1)}
     b = {tuple(t) for t in np.sort(Delaunay(m.points).simplices, axis=1)}
     assert a == b
+
+
+@pytest.mark.parametrize("scale", [50.0, 1e4])
+def test_huge_scale_refused_naming_the_scale_that_fits(scale):
+    """scale 1e4 used to put a band end's helper node outside the cell and return a band
+    reaching z = 77 mm in a 40 mm cell; now a refusal names the largest scale that fits,
+    and that scale builds a mesh with every node inside the cell."""
+    import re
+
+    s = load_scene("closed_h10")
+    with pytest.raises(ValueError, match=r"scale <= ") as exc:
+        build_mesh(s, 0, scale=scale)
+    with pytest.raises(ValueError, match=r"scale <= "):
+        estimate_mesh(s, scale=scale)
+    fit = float(re.search(r"scale <= ([0-9.e+]+)", str(exc.value)).group(1))
+    m = build_mesh(s, 0, scale=0.999 * fit)
+    assert np.all(m.points >= 0) and np.all(m.points[:, 0] <= s.width) and np.all(m.points[:, 1] <= s.height)
