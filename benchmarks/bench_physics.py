@@ -42,13 +42,16 @@ import numpy as np  # noqa: E402
 from benchmarks._doc import write_doc_section  # noqa: E402
 from model import load_scene  # noqa: E402
 from model.measure import (escaping_fraction, exit_angle, half_crossing, incidence_angles,  # noqa: E402
-                           interface_angles, snell_ratio)
+                           resample_path, snell_ratio)
 from model.montecarlo.ensemble import run  # noqa: E402
 from model.narrow_band import narrow_band  # noqa: E402
 
 CLOSED = {"closed_h05": 5.0, "closed_h08": 8.0, "closed_h10": 10.0, "closed_h11": 11.0,
           "closed_h125": 12.5, "closed_h14": 14.0}
 DOC = ROOT / "docs" / "physics-paper-resolution.md"
+POLICY = "pool:10"
+"""Mesh policy of the field measurements (sections 2, 3): a fixed mesh biases D by its own
+disorder beyond D_sem (docs/speed-accuracy.md section 2), ten meshes average most of it."""
 
 
 def section_branches(out, scales, n):
@@ -71,24 +74,29 @@ def section_branches(out, scales, n):
 
 def section_exit(out, scales, n):
     out(f"open_y066: angle from the interface normal (the horizontal) at which the zone leaves the split, "
-        f"from the D = 1/2 line (weighted line fit, standard error), n = {n}, seed 1, grid 0.25 mm; beside the "
+        f"from the D = 1/2 line (weighted line fit, standard error), n = {n}, seed 1, grid 0.25 mm, mesh policy {POLICY}; "
+        "beside the "
         "narrow band's own path for the same scene (angles of the polished path on the corundum side of "
         "the interface, 0.5-6 mm from its crossing; the chord from the split to the crossing) and "
         "mu_l/mu_h (total reflection).")
     out("")
-    out("| pressure | narrow band: sin at the interface | narrow band: sin of the chord | scale | ensemble: sin(exit angle) | ensemble - narrow band chord |")
-    out("|---|---|---|---|---|---|")
+    out("| pressure | narrow band: sin at the interface | narrow band: sin of the chord | scale | ensemble: sin(exit angle) | ensemble - narrow band chord | bands ending in the glass |")
+    out("|---|---|---|---|---|---|---|")
     for pm in ("equilibrated", "hydrostatic"):
         s = load_scene("open_y066").replace(pressure=pm)
         nb = narrow_band(s)
-        ia = interface_angles(nb.path, line=((26.6, 0.0), (26.6, 34.0)), skip=0.5, reach=5.5)
-        P = ia.crossing
+        q = resample_path(nb.path, 0.05)
+        k = int(np.argmax(q[:, 0] >= 26.6 - 1e-6))      # first point on the interface
+        P = q[k]
+        dist = np.hypot(*(q[:k] - P).T)
+        v = (P - q[:k][(dist > 0.5) & (dist < 6.0)]).mean(axis=0)
+        sin_if = abs(v[1]) / np.hypot(*v)                # from the horizontal normal
         chord = math.sin(math.atan2(P[1], P[0] - s.split))
         for sc in scales:
-            r = run(s, n, seed=1, scale=sc, grid=0.25)
+            r = run(s, n, seed=1, scale=sc, grid=0.25, mesh_policy=POLICY)
             m = exit_angle(s, r.field, 26.6)
-            out(f"| {pm} | {math.sin(ia.theta_before):.3f} | {chord:.3f} | {sc:g} | {m.sine:.3f} +- {m.sine_err:.3f} | "
-                f"{m.sine - chord:+.3f} |")
+            out(f"| {pm} | {sin_if:.3f} | {chord:.3f} | {sc:g} | {m.sine:.3f} +- {m.sine_err:.3f} | "
+                f"{m.sine - chord:+.3f} | {np.mean(r.y_end > 26.6):.3f} |")
     mu = load_scene("open_y066").mu_values
     out("")
     out(f"mu_l/mu_h = {min(mu) / max(mu):.3f}.")
@@ -100,14 +108,14 @@ def section_fig7(out, scales, n):
     ratio = max(mu) / min(mu)
     out(f"Closed series (paper Fig. 7): 1/sin beta of the angle of incidence beta (from the interface normal, "
         f"the vertical) on each side of the zone, from the D = 1/2 line between 0.3 h and 0.9 h, n = {n}, "
-        f"seed 1, grid 0.25 mm; mu_h/mu_l = {ratio:.4f}. Escaping fraction: bands reaching 1 mm into the glass.")
+        f"seed 1, grid 0.25 mm, mesh policy {POLICY}; mu_h/mu_l = {ratio:.4f}. Escaping fraction: bands reaching 1 mm into the glass.")
     out("")
     out("| scale | scene | h (mm) | escaping fraction | 1/sin beta left | 1/sin beta right | mean / (mu_h/mu_l) - 1 |")
     out("|---|---|---|---|---|---|---|")
     for sc in scales:
         frac = {}
         for name, h in CLOSED.items():
-            r = run(load_scene(name), n, seed=1, scale=sc, grid=0.25)
+            r = run(load_scene(name), n, seed=1, scale=sc, grid=0.25, mesh_policy=POLICY)
             frac[h] = escaping_fraction(r, h)
             try:
                 L, R = incidence_angles(load_scene(name), r.field, h)
@@ -164,7 +172,7 @@ def main(argv=None):
         elif sec == "2":
             section_exit(out, scales, 300 if not args.quick else 150)
         elif sec == "3":
-            section_fig7(out, scales, 200 if not args.quick else 100)
+            section_fig7(out, scales, 400 if not args.quick else 100)
         elif sec == "4":
             section_snell(out, scales, 4 if not args.quick else 2)
         else:

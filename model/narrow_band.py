@@ -299,6 +299,21 @@ def _polish(scene: Scene, path, *, spacing, free_end, step, simplify=None, min_s
     P = resample_path(_simplify(path, simplify) if simplify else path, spacing)
     m = len(P)
     W, H = scene.width, scene.height
+    # interior vertices stay off every wall that carries no band (and off an open cell's
+    # free surface), as the grid keeps off them by leaving out the bonds along them; a
+    # wall with a friction may carry the band.  The continuum band may come arbitrarily
+    # close to a wall at the same strength, so the margin is tiny (1e-6 of the cell)
+    off = 1e-6 * max(W, H)
+
+    def lim(wall):
+        mu_w = None if (wall == "top" and scene.cell == "open") else scene.wall_friction(wall)
+        return 0.0 if mu_w is not None else off
+
+    y_lo, y_hi = lim("left"), W - lim("right")
+    z_lo, z_hi = lim("bottom"), H - lim("top")
+    # (a simplified path's chord may run along a wall: move its vertices off first)
+    P[1:-1, 0] = np.clip(P[1:-1, 0], y_lo, y_hi)
+    P[1:-1, 1] = np.clip(P[1:-1, 1], z_lo, z_hi)
     seg = scene.segment_strength
     min_step = step * 1e-4 if min_step is None else min_step
     sweeps = 0
@@ -311,8 +326,8 @@ def _polish(scene: Scene, path, *, spacing, free_end, step, simplify=None, min_s
                 prev, cur, nxt = P[k - 1], P[k], P[k + 1]
                 base = seg(prev, cur) + seg(cur, nxt)
                 cand = cur[:, None, :] + step * _DIRS[None, :, :]
-                cand[..., 0] = np.clip(cand[..., 0], 0.0, W)
-                cand[..., 1] = np.clip(cand[..., 1], 0.0, H)
+                cand[..., 0] = np.clip(cand[..., 0], y_lo, y_hi)
+                cand[..., 1] = np.clip(cand[..., 1], z_lo, z_hi)
                 nd = len(_DIRS)
                 c2 = cand.reshape(-1, 2)
                 vals = (seg(np.repeat(prev, nd, 0), c2) + seg(c2, np.repeat(nxt, nd, 0))).reshape(-1, nd)

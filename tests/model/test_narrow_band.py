@@ -226,3 +226,21 @@ def test_grid_too_fine_refused_before_allocation_naming_the_resolution():
     the resolution that would fit."""
     with pytest.raises(MemoryError, match=r"narrow-band grid 0.002 mm .* nodes .* use resolution >= "):
         narrow_band(load_scene("open_y066"), 0.002)
+
+
+def test_polish_keeps_the_band_off_walls_without_friction():
+    """A cell two grains wide (1 mm, uniform pressure): the straight line along the
+    bottom would be the cheapest band, but the bottom carries none; the grid leaves out
+    the bonds along it and the polish keeps every interior vertex off it (the bug: the
+    polish laid the band on the wall; the continuum band may come as close as it likes
+    at the same strength, so the margin is 1e-6 of the cell)."""
+    d = {"name": "narrow", "cell": "closed", "width": 1.0, "height": 4.0, "pressure": "uniform", "load": 0.0,
+         "materials": {"g": {"mu": 0.4}}, "layers": [{"material": "g"}]}
+    from model import Scene
+
+    s = Scene.from_dict(d)
+    band = narrow_band(s, 0.05)
+    inner = band.path[1:-1]
+    assert inner.size and inner[:, 1].min() >= 4e-6 * (1 - 1e-9)
+    assert band.strength == pytest.approx(0.4 * 1.0, rel=1e-5)
+    assert np.all((inner[:, 0] > 0) & (inner[:, 0] < 1.0))

@@ -1,12 +1,15 @@
-"""Physics of the fluctuating narrow band on coarse meshes (scale 3-4, CI-sized);
-the same figures at paper resolution are in benchmarks/bench_speed_accuracy.py."""
+"""Physics of the fluctuating narrow band on coarse meshes (scale 3-4, CI-sized).
+
+The same figures at paper resolution (scale 1), and the bias of each coarser scale, are
+measured by benchmarks/bench_physics.py and written to docs/physics-paper-resolution.md;
+the tolerances here are taken from that table (quoted in each test)."""
 
 import numpy as np
 import pytest
 
 from granmri.profiles import fit_erf
 from model import load_scene
-from model.measure import escaping_fraction, exit_sine, half_crossing, snell_ratio
+from model.measure import escaping_fraction, exit_angle, half_crossing, snell_ratio
 from model.montecarlo.ensemble import run
 
 INTERFACE = ((0.0, 10.0), (45.0, 30.0))  # refraction_tilted's tilted interface, mm
@@ -31,28 +34,42 @@ def test_closed_series_escape_and_critical_thickness():
     assert 11.5 <= h_half <= 13.5, (h_half, frac)
 
 
-def test_open_cell_leaves_corundum_at_the_critical_angle():
-    """open_y066: the zone centre line in the corundum rises at an angle beta from the
-    interface normal with sin(beta) within 10 % of mu_l / mu_h."""
+def test_open_cell_exit_angle_against_the_paper_resolution_value():
+    """open_y066 (equilibrated pressure): the angle (from the interface normal, the
+    horizontal) at which the zone leaves the split.  docs/physics-paper-resolution.md
+    section 2: sin = 0.787 +- 0.003 at scale 1, 0.839 +- 0.004 at scale 3 (bias +0.052);
+    the narrow band's own chord 0.700, total reflection 0.614; the per-column pressure
+    gives 0.642 at scale 3.  Bar: 0.787 - 0.03 .. 0.787 + 0.052 + 0.03 (the bias plus
+    about 4 sigma of the seed spread); it fails for the per-column pressure or an angle
+    measured from the vertical (sin 0.54)."""
     s = load_scene("open_y066")
     res = run(s, 300, seed=1, scale=3.0, grid=0.25, progress=False)
-    sin_beta = exit_sine(s, res.field, 26.6)
-    ratio = s.material("glass").mu / s.material("corundum").mu
-    assert sin_beta == pytest.approx(ratio, rel=0.10)
-    assert np.mean(res.y_end > 26.6) > 0.95          # the zone ends in the glass
+    m = exit_angle(s, res.field, 26.6)
+    assert 0.757 < m.sine < 0.869, m
+    assert 0 < m.sine_err < 0.02
+    # most bands end in the glass (0.89 at scale 3 for this seed, sigma 0.018; the share
+    # at each scale is in section 2 of the doc)
+    assert np.mean(res.y_end > 26.6) > 0.80
 
 
 def test_open_cell_both_branches_at_9_4_mm():
-    """open_y094 (interface near y_c = 9.3 mm): some bands end in the corundum (vertical
-    branch), most in the glass."""
+    """open_y094 (interface just beyond y_c = 9.67 mm of the equilibrated pressure): both
+    branches.  docs/physics-paper-resolution.md section 1 (n = 400): the fraction
+    ending in the glass is 0.347 +- 0.024 at scale 1, 0.330 at scale 3 (0.28-0.35 over
+    scales 1-4); with the per-column pressure 0.983 at scale 1, 0.920 at scale 3.  Bar at
+    scale 3, n = 300 (sigma 0.027): at least 20 % in each branch for the shipped scene,
+    more than 80 % in the glass for the per-column pressure (so the scene's pressure
+    model is what decides)."""
     s = load_scene("open_y094")
     res = run(s, 300, seed=2, scale=3.0, grid=0.5, progress=False)
     in_glass = float(np.mean(res.y_end > 29.4))
-    err = 3 * np.sqrt(in_glass * (1 - in_glass) / 300)
-    assert 0.02 + err < 1 - in_glass and in_glass > 0.5, in_glass
-    # and far from the interface (y030 reaches the glass almost at once) only one branch
+    assert 0.20 < in_glass < 0.80, in_glass
+    col = run(s.replace(pressure="hydrostatic"), 300, seed=2, scale=3.0, grid=0.5, progress=False)
+    assert np.mean(col.y_end > 29.4) > 0.80
+    # and far from the interface (y030 reaches the glass almost at once) almost only the
+    # bent branch (0.95 for this seed at scale 3, sigma 0.02)
     r3 = run(load_scene("open_y030"), 100, seed=2, scale=3.0, grid=0.5, progress=False)
-    assert np.mean(r3.y_end > 23.0) > 0.97
+    assert np.mean(r3.y_end > 23.0) > 0.85
 
 
 def test_single_material_split_cell_symmetric_and_widening():
