@@ -42,7 +42,7 @@ import numpy as np  # noqa: E402
 from benchmarks._doc import write_doc_section  # noqa: E402
 from model import load_scene  # noqa: E402
 from model.measure import (escaping_fraction, exit_angle, half_crossing, incidence_angles,  # noqa: E402
-                           resample_path, snell_ratio)
+                           refraction_angles, resample_path, snell_ratio)
 from model.montecarlo.ensemble import run  # noqa: E402
 from model.narrow_band import narrow_band  # noqa: E402
 
@@ -138,12 +138,24 @@ def section_snell(out, scales, m):
         "band ends to the interface crossing of D = 1/2; mean and standard error over ensembles of 200 bands "
         "(seeds 10...).")
     out("")
-    out("| scale | ensembles | ratio | ratio - 1 |")
-    out("|---|---|---|---|")
+    out("Second ratio: from the refraction angles of the D = 1/2 line itself (`model.measure.refraction_angles`, "
+        "weighted line fits 1-9 mm from the interface on each side, angles from the interface normal; exact "
+        "narrow band 37.8 deg in the glass, 22.1 deg in the corundum).")
+    out("")
+    out("| scale | ensembles | chord ratio | chord ratio - 1 | theta_glass (deg) | theta_corundum (deg) | D = 1/2 line ratio |")
+    out("|---|---|---|---|---|---|---|")
+    line = ((0.0, 10.0), (45.0, 30.0))
     for sc in scales:
-        rr = np.array([snell_ratio(rt, run(rt, 200, seed=10 + k, scale=sc).field, ((0.0, 10.0), (45.0, 30.0))).ratio
-                       for k in range(m)])
-        out(f"| {sc:g} | {m} | {rr.mean():.3f} +- {rr.std(ddof=1) / math.sqrt(m):.3f} | {rr.mean() - 1:+.3f} |")
+        rr, ra = [], []
+        for k in range(m):
+            f = run(rt, 200, seed=10 + k, scale=sc).field
+            rr.append(snell_ratio(rt, f, line).ratio)
+            ra.append(refraction_angles(rt, f, line))
+        rr = np.array(rr)
+        q = np.array([a.ratio[0] for a in ra])
+        out(f"| {sc:g} | {m} | {rr.mean():.3f} +- {rr.std(ddof=1) / math.sqrt(m):.3f} | {rr.mean() - 1:+.3f} | "
+            f"{np.degrees(np.mean([a.before.angle for a in ra])):.1f} | "
+            f"{np.degrees(np.mean([a.after.angle for a in ra])):.1f} | {q.mean():.3f} +- {q.std(ddof=1) / math.sqrt(m):.3f} |")
     out("")
 
 

@@ -32,7 +32,7 @@ import numpy as np  # noqa: E402
 from granmri.report import write_text  # noqa: E402
 from granmri.profiles import fit_erf  # noqa: E402
 from model import load_scene  # noqa: E402
-from model.measure import escaping_fraction, exit_sine, half_crossing, snell_ratio  # noqa: E402
+from model.measure import escaping_fraction, exit_angle, half_crossing, snell_ratio  # noqa: E402
 from model.montecarlo.ensemble import run  # noqa: E402
 
 CLOSED = {"closed_h05": 5.0, "closed_h08": 8.0, "closed_h10": 10.0, "closed_h11": 11.0,
@@ -172,10 +172,11 @@ def main(argv=None):
     out()
     o = load_scene("open_y066")
     r = run(o, 300, seed=1, scale=sc4, progress=False)
-    sb = exit_sine(o, r.field, 26.6)
+    m = exit_angle(o, r.field, 26.6)
     ratio = o.material("glass").mu / o.material("corundum").mu
-    out(f"open_y066 (n = 300): sine of the angle at which the zone leaves the corundum {sb:.3f}, "
-        f"mu_l/mu_h = {ratio:.3f} ({100 * (sb / ratio - 1):+.1f} %; bar 10 %).")
+    out(f"open_y066 (n = 300, pressure {o.pressure}): sine of the angle (from the interface normal) at which the "
+        f"zone leaves the split {m.sine:.3f} +- {m.sine_err:.3f}, mu_l/mu_h = {ratio:.3f}; the narrow band's own "
+        "prediction for the scene is in docs/physics-paper-resolution.md (benchmarks/bench_physics.py).")
     r = run(load_scene("open_y094"), 300, seed=2, scale=sc4, progress=False)
     out(f"open_y094 (n = 300): {np.mean(r.y_end > 29.4):.2f} of the bands end in the glass, "
         f"{np.mean(r.y_end <= 29.4):.2f} in the corundum (both branches).")

@@ -2,7 +2,8 @@
 
 What the tests, benchmarks and reports read off a D(y, z) field (:func:`centre_line`,
 :func:`half_crossing`, :func:`centre_points`, :func:`crossing_on_segment`,
-:func:`snell_ratio`, :func:`exit_angle`, :func:`incidence_angles`), off an ensemble's
+:func:`snell_ratio`, :func:`exit_angle`, :func:`incidence_angles`,
+:func:`refraction_angles`), off an ensemble's
 bands (:func:`escaping_fraction`) and off a band's path (:func:`interface_angles`,
 :func:`resample_path`).  Lengths in mm, angles in radians.
 
@@ -19,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SnellRatio", "InterfaceAngles", "MeasuredAngle", "centre_line", "centre_points", "half_crossing",
+__all__ = ["SnellRatio", "InterfaceAngles", "MeasuredAngle", "RefractionAngles", "refraction_angles", "centre_line", "centre_points", "half_crossing",
            "crossing_on_segment", "snell_ratio", "escaping_fraction", "exit_angle", "incidence_angles",
            "interface_angles", "resample_path"]
 
@@ -263,6 +264,97 @@ def incidence_angles(scene, ds, h, *, window=(0.3, 0.9)):
         # fit z(y) with errors in z; the angle from the vertical normal: tan = dy/dz
         out.append(_line_angle(y[k], zc[k], err[k], normal_along_u=False))
     return tuple(out)
+
+
+@dataclass(frozen=True, eq=False)
+class RefractionAngles:
+    """A zone's angles on either side of a straight interface, read off its D = 1/2 line
+    (:func:`refraction_angles`); angles from the interface normal with standard errors,
+    the crossing (y, z) in mm."""
+
+    before: MeasuredAngle
+    after: MeasuredAngle
+    mu_before: float
+    mu_after: float
+    crossing: np.ndarray
+
+    @property
+    def ratio(self):
+        """(mu_before sin(before) / (mu_after sin(after)), its standard error): 1 obeys
+        Snell's law."""
+        r = self.mu_before * self.before.sine / (self.mu_after * self.after.sine)
+        return r, r * math.hypot(self.before.sine_err / self.before.sine, self.after.sine_err / self.after.sine)
+
+
+def refraction_angles(scene, ds, line, *, along="z", skip=1.0, reach=8.0):
+    """Refraction angles of a zone at a straight interface, from its D = 1/2 line.
+
+    The D = 1/2 line is read with errors (:func:`centre_points`; ``along="z"``: z at each
+    column y, for zones that run across the cell; ``"y"``: y at each row z, for zones that
+    rise); a weighted straight line is fitted on each side of the interface to the points
+    between ``skip`` and ``skip + reach`` mm (measured along the interface normal) from it,
+    and each line's angle is measured from the interface normal.
+
+    Parameters
+    ----------
+    scene : model.Scene
+    ds : xarray.Dataset
+        The field (``D``, ``D_sem``).
+    line : ((y0, z0), (y1, z1))
+        Two points of the interface, mm.
+
+    Returns
+    -------
+    RefractionAngles
+        ``before`` on the side of the zone's first points (smallest y or z), ``after`` on
+        the other, the friction of each side and the crossing (the mean of the points
+        where the two fitted lines meet the interface).
+    """
+    (y0, z0), (y1, z1) = line
+    t = np.array([y1 - y0, z1 - z0], dtype=float)
+    t /= np.linalg.norm(t)
+    nrm = np.array([-t[1], t[0]])
+    u, v, err = centre_points(ds, along=along)
+    pts = np.column_stack([u, v]) if along == "z" else np.column_stack([v, u])
+    dist = (pts - np.array([y0, z0])) @ nrm
+    first = np.sign(dist[0]) if dist.size else 1.0
+    sides = []
+    for sgn in (first, -first):
+        k = (np.sign(dist) == sgn) & (np.abs(dist) > skip) & (np.abs(dist) < skip + reach)
+        if k.sum() < 3:
+            raise ValueError(f"fewer than 3 points of the D = 1/2 line lie {skip:g}-{skip + reach:g} mm from the "
+                             "interface on one side")
+        w = 1.0 / err[k]
+        A = np.column_stack([np.ones(k.sum()), u[k]]) * w[:, None]
+        coef = np.linalg.lstsq(A, v[k] * w, rcond=None)[0]
+        cov = np.linalg.inv(A.T @ A)
+        chi2 = float(np.sum((A @ coef - v[k] * w) ** 2)) / max(1, k.sum() - 2)
+        sl, sl_err = coef[1], math.sqrt(cov[1, 1] * max(1.0, chi2))
+
+        def angle_of(slope):
+            d = np.array([1.0, slope]) if along == "z" else np.array([slope, 1.0])
+            return math.acos(min(1.0, abs(d @ nrm) / np.linalg.norm(d)))
+
+        ang = angle_of(sl)
+        h = 1e-6 * max(1.0, abs(sl))
+        dang = abs(angle_of(sl + h) - angle_of(sl - h)) / (2 * h) * sl_err
+        mid = pts[k].mean(axis=0)
+        # where this side's fitted line meets the interface
+        c0 = coef[0]
+        q0 = np.array([y0, z0]) @ nrm
+        if along == "z":
+            uu = (q0 - c0 * nrm[1]) / (nrm[0] + sl * nrm[1])
+            hit = np.array([uu, c0 + sl * uu])
+        else:
+            uu = (q0 - c0 * nrm[0]) / (sl * nrm[0] + nrm[1])
+            hit = np.array([c0 + sl * uu, uu])
+        sides.append((MeasuredAngle(angle=float(ang), angle_err=float(dang), sine=float(math.sin(ang)),
+                                    sine_err=float(abs(math.cos(ang)) * dang), points=int(k.sum())),
+                      float(scene.mu_at(*mid)), hit))
+    # the crossing: the mean of where the two fitted lines meet the interface
+    cross = 0.5 * (sides[0][2] + sides[1][2])
+    return RefractionAngles(before=sides[0][0], after=sides[1][0], mu_before=sides[0][1], mu_after=sides[1][1],
+                            crossing=cross)
 
 
 def interface_angles(path, *, line, skip=0.5, reach=10.0):
