@@ -50,13 +50,13 @@ CLOSED = {"closed_h05": 5.0, "closed_h08": 8.0, "closed_h10": 10.0, "closed_h11"
           "closed_h125": 12.5, "closed_h14": 14.0}
 DOC = ROOT / "docs" / "physics-paper-resolution.md"
 POLICY = "pool:10"
-"""Mesh policy of the field measurements (sections 2, 3): a fixed mesh biases D by its own
+"""Mesh policy of every ensemble here but Snell's (section 4: fixed, seeds differ): a fixed mesh biases D by its own
 disorder beyond D_sem (docs/speed-accuracy.md section 2), ten meshes average most of it."""
 
 
 def section_branches(out, scales, n):
     out("open_y094: fraction of the bands ending beyond the interface (y_end > 29.4 mm, the bent branch "
-        f"into the glass) and in the corundum (the vertical branch), n = {n}, seed 2, fixed mesh; "
+        f"into the glass) and in the corundum (the vertical branch), n = {n}, seed 2, mesh policy {POLICY}; "
         "binomial standard error in brackets.")
     out("")
     out("| pressure | scale | in the glass | in the corundum | time (s) |")
@@ -65,7 +65,7 @@ def section_branches(out, scales, n):
         s = load_scene("open_y094").replace(pressure=pm)
         for sc in scales:
             t = time.perf_counter()
-            r = run(s, n, seed=2, scale=sc, grid=0.5)
+            r = run(s, n, seed=2, scale=sc, grid=0.5, mesh_policy=POLICY)
             f = float(np.mean(r.y_end > 29.4))
             e = math.sqrt(f * (1 - f) / n)
             out(f"| {pm} | {sc:g} | {f:.3f} ({e:.3f}) | {1 - f:.3f} ({e:.3f}) | {time.perf_counter() - t:.1f} |")

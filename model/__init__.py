@@ -5,8 +5,9 @@ forms (:mod:`model.analytic`) and the numerical solver of the functional for any
 scene (:mod:`model.narrow_band`); the fluctuating narrow band (Monte Carlo,
 :mod:`model.montecarlo`: random mesh, weakest-band kernel, ensembles, checkpoints and
 the a/d calibration); measurements of fields and bands (:mod:`model.measure`: centre
-lines, crossings, angles, Snell ratio, exit sine); and the model side's figures and
-files (:mod:`model.report`).  The package itself exports the scene names (importing
+lines, crossings, angles from the interface normal with errors, Snell ratio); the
+choice of the cheapest model for a question (:mod:`model.solve`); and the model side's
+figures and files (:mod:`model.report`).  The package itself exports the scene names (importing
 it loads neither numba nor xarray).
 """
 

@@ -20,7 +20,7 @@ from model.analytic import critical_angle
 from model.narrow_band import critical_distance, critical_thickness, narrow_band
 from model.scene import Scene, load_scene
 
-__all__ = ["plot_band", "narrow_band_report", "paper_figures", "PaperFigures", "plot_bands", "plot_ensemble",
+__all__ = ["plot_band", "narrow_band_report", "auto_report", "paper_figures", "PaperFigures", "plot_bands", "plot_ensemble",
            "ensemble_report"]
 
 
@@ -64,9 +64,11 @@ def plot_band(scene: Scene, band, ax=None, *, title=None):
     return ax
 
 
-def narrow_band_report(scene: Scene, out, *, resolution=None) -> str:
-    """Solve the narrow band for ``scene`` and write ``band.csv`` (y, z mm), ``band.json``
-    (strength, resolution, length per material) and ``band.png`` to ``out``.
+def narrow_band_report(scene: Scene, out, *, resolution=None, band=None, choices=()) -> str:
+    """Solve the narrow band for ``scene`` (or take ``band``, a solved
+    :class:`~model.narrow_band.NarrowBand`) and write ``band.csv`` (y, z mm), ``band.json``
+    (strength, resolution, length per material, and the ``choices`` of
+    :func:`model.solve.solve` if given) and ``band.png`` to ``out``.
 
     Returns
     -------
@@ -77,7 +79,8 @@ def narrow_band_report(scene: Scene, out, *, resolution=None) -> str:
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    band = narrow_band(scene, resolution)
+    if band is None:
+        band = narrow_band(scene, resolution)
     df = pd.DataFrame({"y": band.path[:, 0], "z": band.path[:, 1]})
     atomic_write(out / "band.csv", lambda tmp: df.to_csv(tmp, index=False, float_format="%.6f"))
     info = {
@@ -91,6 +94,8 @@ def narrow_band_report(scene: Scene, out, *, resolution=None) -> str:
         "end": list(map(float, band.path[-1])),
         "scene_dict": scene.to_dict(),
     }
+    if choices:
+        info["choices"] = [vars(c) for c in choices]
     write_json(out / "band.json", info)
     fig, ax = plt.subplots(figsize=(5.5, 5))
     plot_band(scene, band, ax, title=f"{scene.name}: strength {band.strength:.4g}")
@@ -354,3 +359,36 @@ def ensemble_report(scene, out, n, *, seed=0, mesh_policy="fixed", grid=0.25, sc
     return (f"{scene.name}: {res.n} realizations in {dt:.1f} s, max D_sem "
             f"{float(res.field['D_sem'].max()):.4f}; wrote field.nc, bands.csv, ensemble.png, "
             f"bands.png to {out}")
+
+
+def auto_report(scene, out, want, tolerance=None, *, seed=0, workers=None, progress=False) -> str:
+    """:func:`model.solve.solve` for ``want`` and write its result into ``out``: the band
+    files of :func:`narrow_band_report` (``"band"``), ``critical.json`` (``"critical"``) or
+    the ensemble files of :func:`ensemble_report` (the ensemble wants), each with
+    ``choices.json``: every choice and its expected error.  Returns a one-line summary."""
+    from model.solve import Choice, ensemble_plan, solve
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    if want in ("field", "zone_width", "branch_fractions"):
+        kw, choices = ensemble_plan(scene, want, 0.02 if tolerance is None else tolerance)
+        n = kw.pop("n")
+        line = ensemble_report(scene, out, n, seed=seed, workers=workers, progress=progress, **kw)
+        method = "ensemble"
+    else:
+        sol = solve(scene, want, tolerance, seed=seed, workers=workers, progress=progress)
+        choices, method = list(sol.choices), sol.method
+        if want == "band":
+            line = narrow_band_report(scene, out, band=sol.result, choices=choices)
+        else:
+            r = sol.result
+            write_json(out / "critical.json", {
+                "scene": scene.name, "method": method, "switch": bool(r.switch),
+                "value_mm": r.value, "bracket_mm": list(map(float, r.bracket)), "closed_form_mm": r.closed_form,
+                "closed_form": r.closed_form_name, "reason": r.reason, "evaluations": r.evaluations})
+            val = f"{r.value:.3f} mm" if r.switch else f"no switch ({r.reason})"
+            line = f"{scene.name}: critical {'thickness' if scene.cell == 'closed' else 'distance'} {val}; wrote critical.json"
+    choices = [c if isinstance(c, Choice) else Choice(**c) for c in choices]
+    write_json(out / "choices.json", {"want": want, "tolerance": tolerance, "method": method,
+                                      "choices": [vars(c) for c in choices]})
+    return f"auto ({method}): {line}; choices in choices.json"

@@ -2,12 +2,16 @@
 """Run the reference model for a scene.
 
     simulate.py SCENE --method narrow-band -o OUT/
+    simulate.py SCENE --method auto --want band|critical|field|zone_width|branch_fractions
+                [--tolerance T] -o OUT/
     simulate.py SCENE --method ensemble -n N [--seed S] [--mesh-policy P] [--target-sem X]
                 [--workers K] [--scheduler ADDRESS] [--checkpoint FILE] -o OUT/
 
 ``narrow-band`` writes the least-strength band (``band.csv``), its strength
 (``band.json``) and a figure of the band over the scene; ``ensemble`` runs the
-fluctuating narrow band and writes ``field.nc`` and figures.
+fluctuating narrow band and writes ``field.nc`` and figures; ``auto`` picks the
+cheapest model that answers ``--want`` within ``--tolerance`` (``model.solve``) and writes
+its files and ``choices.json`` (each choice and its expected error).
 """
 
 from __future__ import annotations
@@ -24,7 +28,12 @@ from granmri.cli import InputError, run_cli  # noqa: E402
 def parse(argv):
     ap = argparse.ArgumentParser(prog="simulate.py", description=__doc__.splitlines()[1])
     ap.add_argument("scene", help="scene TOML file or the name of a shipped scene (model/scenes)")
-    ap.add_argument("--method", required=True, choices=["narrow-band", "ensemble"])
+    ap.add_argument("--method", required=True, choices=["narrow-band", "ensemble", "auto"])
+    ap.add_argument("--want", default="band", choices=["band", "critical", "field", "zone_width", "branch_fractions"],
+                    help="auto: the question (default band)")
+    ap.add_argument("--tolerance", type=float, default=None,
+                    help="auto: relative strength error (band), mm (critical) or standard error of D or of a "
+                         "fraction (ensemble wants); default 1e-4, 0.05, 0.02")
     ap.add_argument("-o", "--out", required=True, help="output folder")
     ap.add_argument("--resolution", type=float, default=None,
                     help="narrow-band: grid spacing of the numerical solver, mm (default: automatic)")
@@ -87,6 +96,11 @@ def main(argv):
     out.mkdir(parents=True, exist_ok=True)
     if args.method == "narrow-band":
         return run_narrow_band(scene, args, out)
+    if args.method == "auto":
+        from model.report import auto_report
+
+        print(f"simulate.py: {auto_report(scene, out, args.want, args.tolerance, seed=args.seed, workers=args.workers, progress=True)}")
+        return 0
     return run_ensemble(scene, args, out)
 
 
