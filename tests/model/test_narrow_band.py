@@ -160,7 +160,7 @@ def test_equal_frictions_hydrostatic_is_no_switch():
     changes continuously there; the result says no switch instead of a number (the
     bug: 1.99 mm reported as a critical thickness)."""
     s = two_layer(10.0, mu_l=0.5, mu_h=0.5, pressure="hydrostatic", load=3.0)
-    r = critical_thickness(s, resolution=1.5)
+    r = critical_thickness(s, resolution=2.5)
     assert not r.switch and r.value is None and "continuously" in r.reason
     assert 1.0 < r.bracket[0] < 3.5 and r.jump < 0.5
 

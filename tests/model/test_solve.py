@@ -28,7 +28,8 @@ def test_uniform_closed_cell_critical_thickness_is_the_closed_form():
 
 
 def test_band_tolerance_picks_grid_or_polish_and_refuses_the_unreachable():
-    s = load_scene("gedanken_reflection")
+    s = load_scene("gedanken_reflection").replace(width=12.0, height=10.0, band={"start": [0.0, 2.0], "end": [12.0, 2.0]},
+                                                  layers=[{"material": "corundum", "below": 5.0}, {"material": "glass"}])
     coarse = solve(s, "band", 1e-2)
     assert coarse.method == "narrow-band" and coarse.choices[-1].value == "False"
     with pytest.raises(ValueError, match=r"tolerance >= 1e-05"):

@@ -9,7 +9,7 @@ import pytest
 
 from granmri.profiles import fit_erf
 from model import load_scene
-from model.measure import escaping_fraction, exit_angle, half_crossing, snell_ratio
+from model.measure import escaping_fraction, exit_angle, half_crossing, incidence_angles, snell_ratio
 from model.montecarlo.ensemble import run
 
 INTERFACE = ((0.0, 10.0), (45.0, 30.0))  # refraction_tilted's tilted interface, mm
@@ -32,6 +32,20 @@ def test_closed_series_escape_and_critical_thickness():
     assert frac[14.0] < 0.5 - err, frac
     h_half = half_crossing(list(frac), list(frac.values()))
     assert 11.5 <= h_half <= 13.5, (h_half, frac)
+
+
+def test_closed_cell_angle_of_incidence_fig7():
+    """Paper Fig. 7 at CI scale: closed_h08 (below the split), the angle of incidence beta
+    from the interface normal on each side of the zone, 1/sin beta against mu_h/mu_l =
+    1.628.  docs/physics-paper-resolution.md section 3 (n = 400, pool:10): -3.6 % +- 1.0 %
+    at scale 3, within 3 % at scale 1.  Bar at scale 3, n = 200 (fit error about 1.4 %):
+    the bias plus 4 sigma, -9.2 % .. +2.0 %; an angle from the horizontal would be -22 %."""
+    s = load_scene("closed_h08")
+    res = run(s, 200, seed=1, scale=3.0, grid=0.25, mesh_policy="pool:10", progress=False)
+    L, R = incidence_angles(s, res.field, 8.0)
+    ratio = s.material("corundum").mu / s.material("glass").mu
+    mean = 0.5 * (L.inverse_sine[0] + R.inverse_sine[0])
+    assert -0.092 < mean / ratio - 1 < 0.020, (L, R)
 
 
 def test_open_cell_exit_angle_against_the_paper_resolution_value():
