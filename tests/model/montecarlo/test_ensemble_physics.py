@@ -51,15 +51,16 @@ def test_closed_cell_angle_of_incidence_fig7():
 def test_open_cell_exit_angle_against_the_paper_resolution_value():
     """open_y066 (equilibrated pressure): the angle (from the interface normal, the
     horizontal) at which the zone leaves the split.  docs/physics-paper-resolution.md
-    section 2: sin = 0.787 +- 0.003 at scale 1, 0.839 +- 0.004 at scale 3 (bias +0.052);
-    the narrow band's own chord 0.700, total reflection 0.614; the per-column pressure
-    gives 0.642 at scale 3.  Bar: 0.787 - 0.03 .. 0.787 + 0.052 + 0.03 (the bias plus
-    about 4 sigma of the seed spread); it fails for the per-column pressure or an angle
-    measured from the vertical (sin 0.54)."""
+    section 2 (pool:10): sin = 0.772 +- 0.003 at scale 1, 0.801 at scale 3 (bias
+    +0.03; a fixed mesh with this seed: 0.839, +0.067); the narrow band's own chord
+    0.700, total reflection 0.614; the per-column pressure gives 0.640 at scale 3.  Bar:
+    0.772 - 0.03 .. 0.772 + 0.067 + 0.03 (the fixed-mesh bias plus about 6 sigma of the
+    fit); it fails for the per-column pressure or an angle measured from the vertical
+    (sin 0.54)."""
     s = load_scene("open_y066")
     res = run(s, 300, seed=1, scale=3.0, grid=0.25, progress=False)
     m = exit_angle(s, res.field, 26.6)
-    assert 0.757 < m.sine < 0.869, m
+    assert 0.742 < m.sine < 0.869, m
     assert 0 < m.sine_err < 0.02
     # most bands end in the glass (0.89 at scale 3 for this seed, sigma 0.018; the share
     # at each scale is in section 2 of the doc)
@@ -68,12 +69,12 @@ def test_open_cell_exit_angle_against_the_paper_resolution_value():
 
 def test_open_cell_both_branches_at_9_4_mm():
     """open_y094 (interface just beyond y_c = 9.67 mm of the equilibrated pressure): both
-    branches.  docs/physics-paper-resolution.md section 1 (n = 400): the fraction
-    ending in the glass is 0.347 +- 0.024 at scale 1, 0.330 at scale 3 (0.28-0.35 over
-    scales 1-4); with the per-column pressure 0.983 at scale 1, 0.920 at scale 3.  Bar at
-    scale 3, n = 300 (sigma 0.027): at least 20 % in each branch for the shipped scene,
-    more than 80 % in the glass for the per-column pressure (so the scene's pressure
-    model is what decides)."""
+    branches.  docs/physics-paper-resolution.md section 1 (n = 400, pool:10): the
+    fraction ending in the glass is 0.305 +- 0.023 at scale 1, 0.295 at scale 3 (0.25-0.31
+    over scales 1-4; a fixed mesh: 0.347 and 0.330); with the per-column pressure 0.98 at
+    scale 1, 0.92 at scale 3 (fixed mesh).  Bar at scale 3, n = 300 (sigma 0.027): at
+    least 20 % in each branch for the shipped scene, more than 80 % in the glass for the
+    per-column pressure (so the scene's pressure model is what decides)."""
     s = load_scene("open_y094")
     res = run(s, 300, seed=2, scale=3.0, grid=0.5, progress=False)
     in_glass = float(np.mean(res.y_end > 29.4))
