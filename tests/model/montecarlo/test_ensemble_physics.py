@@ -71,8 +71,8 @@ def test_open_cell_both_branches_at_9_4_mm():
     """open_y094 (interface just beyond y_c = 9.67 mm of the equilibrated pressure): both
     branches.  docs/physics-paper-resolution.md section 1 (n = 400, pool:10): the
     fraction ending in the glass is 0.305 +- 0.023 at scale 1, 0.295 at scale 3 (0.25-0.31
-    over scales 1-4; a fixed mesh: 0.347 and 0.330); with the per-column pressure 0.98 at
-    scale 1, 0.92 at scale 3 (fixed mesh).  Bar at scale 3, n = 300 (sigma 0.027): at
+    over scales 1-4; a fixed mesh: 0.347 and 0.330); with the per-column pressure 0.993 at
+    scale 1, 0.905 at scale 3.  Bar at scale 3, n = 300 (sigma 0.027): at
     least 20 % in each branch for the shipped scene, more than 80 % in the glass for the
     per-column pressure (so the scene's pressure model is what decides)."""
     s = load_scene("open_y094")
