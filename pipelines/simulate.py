@@ -2,6 +2,8 @@
 """Run the reference model for a scene: the narrow band or the Monte Carlo ensemble.
 
     simulate.py SCENE --method narrow-band -o OUT/ [--resolution MM]
+    simulate.py SCENE --method auto --want band|critical|field|zone_width|branch_fractions
+                [--tolerance T] -o OUT/
     simulate.py SCENE --method ensemble -n N [--seed S] [--mesh-policy P] [--target-sem X]
                 [--workers K] [--scheduler ADDRESS] [--checkpoint FILE] [--csv] -o OUT/
 
@@ -16,6 +18,9 @@ lower scale than the narrow band's S and only comparable with each other),
 ``ensemble.png`` and ``bands.png``; ``--csv`` also writes ``field.csv``.
 OUT/ is written as a whole at the end: an interrupted run leaves the previous
 output or none.
+``auto`` picks the cheapest model that answers ``--want`` within ``--tolerance``
+(``model.solve``) and writes its files and ``choices.json`` (each choice and its expected
+error).
 """
 
 from __future__ import annotations
@@ -41,9 +46,15 @@ def parse(argv):
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog=scene_epilog())
     ap.add_argument("scene", help="scene TOML file or the name of a shipped scene (listed below)")
-    ap.add_argument("--method", required=True, choices=["narrow-band", "ensemble"],
+    ap.add_argument("--method", required=True, choices=["narrow-band", "ensemble", "auto"],
                     help="narrow-band: the deterministic least-strength band; ensemble: the Monte Carlo "
-                         "fluctuating narrow band, D(y, z)")
+                         "fluctuating narrow band, D(y, z); auto: the cheapest model that answers --want "
+                         "within --tolerance")
+    ap.add_argument("--want", default=None, choices=["band", "critical", "field", "zone_width", "branch_fractions"],
+                    help="auto: the question (default band)")
+    ap.add_argument("--tolerance", type=float, default=None,
+                    help="auto: relative strength error (band), mm (critical) or standard error of D or of a "
+                         "fraction (ensemble wants); default 1e-4, 0.05, 0.02")
     ap.add_argument("-o", "--out", required=True,
                     help="output folder (new, or one written by a granmri program before: it is replaced)")
     ap.add_argument("--resolution", type=float, default=None,
@@ -69,11 +80,12 @@ def parse(argv):
     args = ap.parse_args(argv)
     require_int("-n", args.n, 1, "at least 1 realization")
     require_int("--workers", args.workers, 1)
-    for name in ("resolution", "target_sem", "grid", "scale"):
+    for name in ("resolution", "target_sem", "grid", "scale", "tolerance"):
         v = getattr(args, name)
         if v is not None:
             require_positive("--" + name.replace("_", "-"), v,
-                             "a positive number" if name in ("scale", "target_sem") else "a positive number of mm")
+                             "a positive number" if name in ("scale", "target_sem", "tolerance")
+                             else "a positive number of mm")
     from model.montecarlo.ensemble import parse_mesh_policy
 
     try:
@@ -86,6 +98,11 @@ def parse(argv):
                            ("--target-sem", args.target_sem), ("--workers", args.workers), ("--csv", args.csv)):
             if given:
                 raise InputError(f"{opt} applies to --method ensemble only")
+    if args.method != "auto":
+        for opt, given in (("--want", args.want), ("--tolerance", args.tolerance)):
+            if given is not None:
+                raise InputError(f"{opt} applies to --method auto only")
+    args.want = args.want or "band"
     check_output(args.out, inputs=[args.checkpoint])
     if args.checkpoint and Path(args.checkpoint).is_dir():
         raise InputError(f"--checkpoint {args.checkpoint}: is a folder, expected a file")
@@ -125,6 +142,11 @@ def main(argv):
         with output_folder(args.out, inputs=[args.checkpoint], note=command_line("simulate.py", argv)) as tmp:
             if args.method == "narrow-band":
                 line = run_narrow_band(scene, args, tmp)
+            elif args.method == "auto":
+                from model.report import auto_report
+
+                line = auto_report(scene, tmp, args.want, args.tolerance, seed=args.seed, workers=args.workers,
+                                   progress=True)
             else:
                 line = run_ensemble(scene, args, tmp, client)
     finally:
