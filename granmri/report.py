@@ -286,7 +286,7 @@ def plot_subpixel_histogram(tracks, ax=None, bins=20):
     return ax
 
 
-def save_mri_analysis(result, out, *, scene=None):
+def save_mri_analysis(result, out, *, scene=None, extra=None, per_step=None):
     """Write the outputs of :func:`granmri.mri.analyze` into the folder ``out``.
 
     Files: ``field.nc`` (D, D_sem, count, outliers), ``tracks.csv`` (one row per
@@ -304,11 +304,16 @@ def save_mri_analysis(result, out, *, scene=None):
         Output folder (created).
     scene : model.Scene, optional
         Interfaces drawn on the field figure.
+    extra : dict, optional
+        Entries added to ``summary.json`` (the program's: dataset, study, comparison).
+    per_step : granmri.transient.PerStepResult, optional
+        The per-step analysis: ``field.nc`` then holds the per-step variables and
+        :func:`save_mri_per_step` writes its files; its summary goes under ``per_step``.
 
     Returns
     -------
     dict
-        The summary as written.
+        The summary as written (each file is written once).
     """
     from pathlib import Path
 
@@ -324,7 +329,8 @@ def save_mri_analysis(result, out, *, scene=None):
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     fld = result.field
-    save_field(fld, out / "field.nc")
+    if per_step is None:
+        save_field(fld, out / "field.nc")
     cols = [c for c in ("scan", "frame", "particle", "x", "y", "z", "x_px", "y_px", "slice", "n_slices", "mass",
                         "size", "signal", "link_cost", "dx_pred") if c in result.tracks.columns]
     atomic_write(out / "tracks.csv", lambda tmp: result.tracks[cols].to_csv(tmp, index=False, float_format="%.5g"))
@@ -337,6 +343,9 @@ def save_mri_analysis(result, out, *, scene=None):
     p = subpixel_flatness(tk)
     if p is not None:
         summary["subpixel_flatness_pvalue"] = p
+    if per_step is not None:
+        summary["per_step"] = save_mri_per_step(per_step, out, scene=scene)
+    summary.update(extra or {})
     write_json(out / "summary.json", summary)
     fig, ax = plt.subplots(figsize=(6.5, 5))
     plot_field(fld, ax=ax, scene=scene, title="measured D(y, z)")

@@ -8,6 +8,7 @@ and by the demo.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,12 +18,15 @@ import pandas as pd
 from granmri.fields import draw_interfaces
 from granmri.report import atomic_write, save_figure, write_json, write_text
 from model.analytic import critical_angle
-from model.narrow_band import critical_distance, critical_thickness, narrow_band
+from model.narrow_band import NarrowBand, critical_distance, critical_thickness, narrow_band
 from model.scene import Scene, load_scene
+
+if TYPE_CHECKING:
+    from model.montecarlo.calibrate import Calibration
 
 __all__ = ["strength_units", "plot_band", "narrow_band_report", "auto_report", "paper_bands", "paper_figures",
            "PaperFigures", "plot_bands", "plot_ensemble",
-           "ensemble_report"]
+           "ensemble_report", "FitReport", "plot_fit_band", "write_fit_report"]
 
 
 def plot_band(scene: Scene, band, ax=None, *, title=None):
@@ -422,3 +426,83 @@ def auto_report(scene, out, want, tolerance=None, *, seed=0, workers=None, progr
     write_json(out / "choices.json", {"want": want, "tolerance": tolerance, "method": method,
                                       "choices": [vars(c) for c in choices]})
     return f"auto ({method}): {line}; choices in choices.json"
+
+
+# ------------------------------------------------------------------ experiment beside model
+@dataclass(frozen=True, eq=False)
+class FitReport:
+    """What :func:`write_fit_report` wrote: the comparison numbers of
+    :func:`granmri.compare.write_comparison`, the narrow band, the calibration (or None)
+    and the ``report.json`` document."""
+
+    comparison: dict
+    band: NarrowBand
+    calibration: Calibration | None
+    report: dict
+
+
+def plot_fit_band(measured, scene, band, model, path):
+    """The measured field with the narrow band and the model's D = 1/2 contour drawn over
+    it, written to the PNG file ``path``; returns ``path``."""
+    import matplotlib.pyplot as plt
+
+    from granmri.fields import plot_field
+
+    fig, ax = plt.subplots(figsize=(6.5, 5))
+    plot_field(measured, ax=ax, scene=scene, title=f"measured D(y, z), {scene.name}\n(white lines: interfaces)")
+    ax.plot(band.path[:, 0], band.path[:, 1], "-", color="crimson", lw=1.8, label="narrow band")
+    ax.contour(model["y"].values, model["z"].values, model["D"].values, levels=[0.5], colors="orange",
+               linewidths=1.2, linestyles="--")
+    ax.plot([], [], "--", color="orange", label="Monte Carlo D = 1/2")  # legend entry of the contour
+    ax.set_xlim(0, scene.width)
+    ax.set_ylim(0, scene.height)
+    ax.legend(loc="upper left", fontsize=8)
+    return save_figure(fig, path)
+
+
+def write_fit_report(measured, scene, out, *, model=None, n=1000, seed=0, scale=1.0, calibrate=None, csv=False,
+                     field_name="field", model_name=None, progress=False) -> FitReport:
+    """A measured field beside the model of its scene, written into the folder ``out``
+    (what ``fit_report.py`` writes).
+
+    Files: ``model_field.nc`` (and ``.csv`` with ``csv``; only when ``model`` is None: the
+    Monte Carlo ensemble of ``n`` realizations, ``seed``, mesh ``scale``, is run),
+    ``comparison.png``, ``comparison.json``, ``summary.md``, ``summary.png``
+    (:func:`granmri.compare.write_comparison`), ``band.png`` (:func:`plot_fit_band`) and
+    ``report.json`` (comparison, narrow band with its strength units, model, and the a/d
+    calibration of the material ``calibrate`` if given).
+
+    Returns
+    -------
+    FitReport
+    """
+    from granmri.compare import write_comparison
+    from granmri.fields import save_field, save_field_csv
+    from model.montecarlo.calibrate import calibrate_a_over_d
+
+    out = Path(out)
+    if model is None:
+        from model.montecarlo.ensemble import simulate
+
+        model = simulate(scene, n, seed=seed, scale=scale, progress=progress)
+        save_field(model, out / "model_field.nc")
+        if csv:
+            save_field_csv(model, out / "model_field.csv")
+    band = narrow_band(scene)
+    name = Path(field_name).name
+    cmp = write_comparison(measured, model, out, scene=scene, dataset=name, reference_name=f"model ({scene.name})",
+                           title=f"{name} beside the model of {scene.name}")
+    plot_fit_band(measured, scene, band, model, out / "band.png")
+    report = {"field": str(field_name), "scene": scene.to_dict(), "comparison": cmp,
+              "narrow_band": {"strength": band.strength, "strength_units": strength_units(scene, long=True),
+                              "end": band.path[-1].tolist(),
+                              "length_in_mm": {m: band.length_in(m) for m in scene.material_names}},
+              "model": model_name if model_name else {"n": n, "seed": seed, "scale": scale}}
+    cal = None
+    if calibrate:
+        cal = calibrate_a_over_d(measured, scene, material=calibrate, seed=seed)
+        report["calibration"] = {"material": cal.material, "a_over_d": cal.a_over_d,
+                                 "a_over_d_err": cal.a_over_d_err, "width_measured_mm": cal.width_measured,
+                                 "scene_a_over_d": scene.material(cal.material).a_over_d}
+    write_json(out / "report.json", report)
+    return FitReport(comparison=cmp, band=band, calibration=cal, report=report)

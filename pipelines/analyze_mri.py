@@ -176,7 +176,7 @@ def run(dataset, out, *, dy=1.0, dz=None, min_count=5, search_range=0.7, diamete
     from granmri.io import is_study, read_series
     from granmri.compare import compare_fields
     from granmri.mri import analyze
-    from granmri.report import save_mri_analysis, write_json
+    from granmri.report import save_mri_analysis
 
     check_options(dy=dy, dz=dz, min_count=min_count, search_range=search_range, diameter=diameter, step=step)
     ref = load_field(compare) if compare else None
@@ -197,24 +197,23 @@ def run(dataset, out, *, dy=1.0, dz=None, min_count=5, search_range=0.7, diamete
     n_tr = len(res.tracks)
     if n_tr == 0:
         raise InputError(f"{dataset}: no tracers found in any scan (blank or saturated images?)")
-    summary = save_mri_analysis(res, out)
-    if per_step:
-        from granmri.report import save_mri_per_step
-        from granmri.transient import analyze_per_step
-
-        summary["per_step"] = save_mri_per_step(analyze_per_step(res), out)
-    summary["dataset"] = str(dataset)
+    extra = {"dataset": str(dataset)}
     if study is not None:
-        summary["study"] = study
-    summary["seconds"]["analysis_wall"] = round(time.perf_counter() - t0, 3)
+        extra["study"] = study
     if ref is not None:
-        summary["comparison"] = dict(reference=str(compare), **compare_fields(res.field, ref))
-        if not summary["comparison"]["n_cells"]:
+        extra["comparison"] = dict(reference=str(compare), **compare_fields(res.field, ref))
+        if not extra["comparison"]["n_cells"]:
             z, zr = res.field["z"].values, ref["z"].values
             raise InputError(f"{compare}: the field (z {z.min():g} ... {z.max():g} mm) and the reference (z "
                              f"{zr.min():g} ... {zr.max():g} mm) share no cell with data; are the slice heights "
                              "in the cell frame (slice_z_mm, --bottom)?")
-    write_json(Path(out) / "summary.json", summary)
+    per = None
+    if per_step:
+        from granmri.transient import analyze_per_step
+
+        per = analyze_per_step(res)
+    extra["seconds"] = dict(res.summary["seconds"], analysis_wall=round(time.perf_counter() - t0, 3))
+    summary = save_mri_analysis(res, out, extra=extra, per_step=per)
     if csv:
         from granmri.fields import save_field_csv
 

@@ -59,34 +59,13 @@ def parse(argv):
     return args
 
 
-def band_figure(measured, scene, band, model, path):
-    """The measured field with the narrow band and the model's D = 1/2 contour drawn over it."""
-    import matplotlib.pyplot as plt
-
-    from granmri.fields import plot_field
-    from granmri.report import save_figure
-
-    fig, ax = plt.subplots(figsize=(6.5, 5))
-    plot_field(measured, ax=ax, scene=scene, title=f"measured D(y, z), {scene.name}\n(white lines: interfaces)")
-    ax.plot(band.path[:, 0], band.path[:, 1], "-", color="crimson", lw=1.8, label="narrow band")
-    ax.contour(model["y"].values, model["z"].values, model["D"].values, levels=[0.5], colors="orange",
-               linewidths=1.2, linestyles="--")
-    ax.plot([], [], "--", color="orange", label="Monte Carlo D = 1/2")  # legend entry of the contour
-    ax.set_xlim(0, scene.width)
-    ax.set_ylim(0, scene.height)
-    ax.legend(loc="upper left", fontsize=8)
-    save_figure(fig, path)
-
-
 def main(argv):
     args = parse(argv)
-    from granmri.compare import check_field_scene, check_same_cell, write_comparison
-    from granmri.fields import load_field, save_field, save_field_csv
-    from granmri.report import write_json
+    from granmri.compare import check_field_scene, check_same_cell
+    from granmri.fields import load_field
     from model import load_scene
     from model.montecarlo.calibrate import calibration_material
-    from model.narrow_band import narrow_band
-    from model.report import strength_units
+    from model.report import write_fit_report
 
     measured = load_field(args.field)
     scene = load_scene(args.scene)
@@ -100,31 +79,10 @@ def main(argv):
     out = Path(args.out)
     t0 = time.perf_counter()
     with output_folder(out, inputs=[args.field, args.model], note=command_line("fit_report.py", argv)) as tmp:
-        if model is None:
-            from model.montecarlo.ensemble import simulate
-
-            model = simulate(scene, args.n, seed=args.seed, scale=args.scale, progress=True)
-            save_field(model, tmp / "model_field.nc")
-            if args.csv:
-                save_field_csv(model, tmp / "model_field.csv")
-        band = narrow_band(scene)
-        cmp = write_comparison(measured, model, tmp, scene=scene, dataset=Path(args.field).name,
-                               reference_name=f"model ({scene.name})",
-                               title=f"{Path(args.field).name} beside the model of {scene.name}")
-        band_figure(measured, scene, band, model, tmp / "band.png")
-        report = {"field": str(args.field), "scene": scene.to_dict(), "comparison": cmp,
-                  "narrow_band": {"strength": band.strength, "strength_units": strength_units(scene, long=True),
-                                  "end": band.path[-1].tolist(),
-                                  "length_in_mm": {m: band.length_in(m) for m in scene.material_names}},
-                  "model": str(args.model) if args.model else {"n": args.n, "seed": args.seed, "scale": args.scale}}
-        if args.calibrate:
-            from model.montecarlo.calibrate import calibrate_a_over_d
-
-            cal = calibrate_a_over_d(measured, scene, material=args.calibrate, seed=args.seed)
-            report["calibration"] = {"material": cal.material, "a_over_d": cal.a_over_d,
-                                     "a_over_d_err": cal.a_over_d_err, "width_measured_mm": cal.width_measured,
-                                     "scene_a_over_d": scene.material(cal.material).a_over_d}
-        write_json(tmp / "report.json", report)
+        fit = write_fit_report(measured, scene, tmp, model=model, n=args.n, seed=args.seed, scale=args.scale,
+                               calibrate=args.calibrate, csv=args.csv, field_name=str(args.field),
+                               model_name=str(args.model) if args.model else None, progress=True)
+    cmp, report = fit.comparison, fit.report
     line = (f"fit_report.py: {Path(args.field).name} vs {scene.name}: RMS {cmp['rms']:.4f} over {cmp['n_cells']} "
             f"cells, zone centre max |diff| {cmp['zone_center_max_abs_diff']:.3f} mm (along {cmp['along']})")
     if args.calibrate:

@@ -71,6 +71,8 @@ def parse(argv):
     ap.add_argument("--workers", type=int, default=None,
                     help="ensemble: threads (default: all cores); the result does not depend on it")
     ap.add_argument("--scheduler", default=None, help="ensemble: dask scheduler address (default: local threads)")
+    ap.add_argument("--scheduler-timeout", type=float, default=10.0,
+                    help="ensemble: seconds to wait for the dask scheduler to answer (default 10)")
     ap.add_argument("--checkpoint", default=None,
                     help="ensemble: checkpoint file; an interrupted run resumes from it (default: none)")
     ap.add_argument("--grid", type=float, default=0.25, help="ensemble: output grid spacing, mm (default 0.25)")
@@ -80,11 +82,11 @@ def parse(argv):
     args = ap.parse_args(argv)
     require_int("-n", args.n, 1, "at least 1 realization")
     require_int("--workers", args.workers, 1)
-    for name in ("resolution", "target_sem", "grid", "scale", "tolerance"):
+    for name in ("resolution", "target_sem", "grid", "scale", "tolerance", "scheduler_timeout"):
         v = getattr(args, name)
         if v is not None:
             require_positive("--" + name.replace("_", "-"), v,
-                             "a positive number" if name in ("scale", "target_sem", "tolerance")
+                             "a positive number" if name in ("scale", "target_sem", "tolerance", "scheduler_timeout")
                              else "a positive number of mm")
     from model.montecarlo.ensemble import parse_mesh_policy
 
@@ -135,7 +137,7 @@ def main(argv):
         try:
             from distributed import Client
 
-            client = Client(args.scheduler, timeout="10s")
+            client = Client(args.scheduler, timeout=f"{args.scheduler_timeout:g}s")
         except (OSError, ValueError, TypeError) as exc:   # unreachable, or not an address
             raise InputError(f"--scheduler {args.scheduler}: cannot connect ({exc})") from None
     try:

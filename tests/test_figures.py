@@ -4,7 +4,6 @@ overlapping text, colour bars no taller than their maps, a unit on every axis.
 Each figure is made by the library function the program calls, on small inputs; the
 check runs as the figure is saved (tests/figures.py)."""
 
-import sys
 
 import numpy as np
 import pytest
@@ -64,18 +63,15 @@ def test_excavation_figures(tmp_path, monkeypatch):
 
 
 def test_model_figures(tmp_path, monkeypatch):
-    sys.path.insert(0, str(ROOT / "pipelines"))
-    import fit_report
-
     from model.narrow_band import narrow_band
-    from model.report import ensemble_report, narrow_band_report, paper_bands
+    from model.report import ensemble_report, narrow_band_report, paper_bands, plot_fit_band
 
     sc = load_scene("open_y066")
     with checked_figures(monkeypatch) as found:
         narrow_band_report(sc, tmp_path / "nb", resolution=1.0)
         paper_bands(tmp_path / "paper.png", names=("closed_h10", "open_y066", "refraction_tilted"), resolution=1.0)
         ensemble_report(load_scene("closed_h10"), tmp_path / "mc", 4, scale=6)
-        fit_report.band_figure(toy_field(sc), sc, narrow_band(sc, 1.0), toy_field(sc), tmp_path / "fit_band.png")
+        plot_fit_band(toy_field(sc), sc, narrow_band(sc, 1.0), toy_field(sc), tmp_path / "fit_band.png")
     assert_clean(found, ["band.png", "paper.png", "ensemble.png", "bands.png", "fit_band.png"])
 
 

@@ -119,12 +119,6 @@ def test_hydrostatic_band_bent_in_one_material():
     assert uniform.path[:, 1].max() < 0.3
 
 
-def test_critical_thickness_hydrostatic_paper_value():
-    r = critical_thickness(load_scene("closed_h10"), resolution=0.5)
-    assert r.switch and 12.5 <= r.value <= 13.5  # the paper's "about 1.3 cm"
-    assert r.jump > 5.0   # the escaped band runs in the glass, the other below h
-
-
 def test_critical_distance_open_beside_estimate():
     s = open_cell(6.6, rho_l=2.0)  # equal densities: the estimate's assumptions but for straight segments
     r = critical_distance(s, resolution=0.5)

@@ -118,9 +118,10 @@ def test_separate_scheduler_process(tmp_path):
 
 @pytest.mark.parametrize("addr", ["unreachable", "nonsense://x", "localhost:notaport"])
 def test_bad_scheduler_one_line(tmp_path, addr):
-    if addr == "unreachable":   # nobody listens there: refused until the 10 s timeout
+    if addr == "unreachable":   # nobody listens there: refused until the (shortened) timeout
         addr = f"tcp://127.0.0.1:{_free_port()}"
-    r = run("open_y066", "--method", "ensemble", "-n", "4", "--scale", "4", "--scheduler", addr, "-o", tmp_path)
+    r = run("open_y066", "--method", "ensemble", "-n", "4", "--scale", "4", "--scheduler", addr,
+            "--scheduler-timeout", "1", "-o", tmp_path)
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "--scheduler" in lines[0] and "cannot connect" in lines[0], r.stderr
