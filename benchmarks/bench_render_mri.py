@@ -96,7 +96,9 @@ def bench_series(quick):
     field = smooth_band_field(scene)
     n_scans = 4 if quick else 20
     t = time.perf_counter()
-    series, truth = render_series(field, scene, seed=0, n_scans=n_scans)
+    rendered = render_series(field, scene, seed=0, n_scans=n_scans)
+    series = rendered.series
+    truth = rendered.truth
     dt = time.perf_counter() - t
     s0 = series.load(0)
     print(f"\n2. open_y066, full height: {n_scans} scans x {s0.shape[0]} slices x {s0.shape[1]} x {s0.shape[2]} px, "
@@ -123,7 +125,9 @@ def bench_stats(quick):
     field = smooth_band_field(scene)
     n_scans = 4 if quick else 20
     acq = Acquisition(n_scans=n_scans)
-    series, truth = render_series(field, scene, seed=11, n_scans=n_scans)
+    rendered = render_series(field, scene, seed=11, n_scans=n_scans)
+    series = rendered.series
+    truth = rendered.truth
     r = acq.tracer_diameter / 2
     expect = acq.density * (series.load(0).shape[2] * acq.pixel_size) * (scene.width - 2 * r) * acq.slice_spacing
     counts = np.array([(np.abs(truth[truth.scan == k].z - zs) < acq.slice_spacing / 2).sum()

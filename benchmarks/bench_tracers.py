@@ -217,7 +217,9 @@ def link_quality(tracks, pid_col, tid, truth=None):
 def bench_linking(quick, out_lines):
     print("\n== 2. linking at the paper's density (1 seed / 8 mm^3), 2.5 mm = 16 px steps ==")
     n_scans = 6 if quick else 10
-    series, truth = render_series(toy_field(), _scene(), seed=5, n_scans=n_scans, z_range=(10.0, 14.0))
+    rendered = render_series(toy_field(), _scene(), seed=5, n_scans=n_scans, z_range=(10.0, 14.0))
+    series = rendered.series
+    truth = rendered.truth
     from granmri.tracers import locate_series
 
     t0 = time.perf_counter()
@@ -374,7 +376,9 @@ def bench_full_series(quick):
     f = toy_field()
     n_scans = 8 if quick else 20
     t0 = time.perf_counter()
-    series, truth = render_series(f, _scene(), seed=9, n_scans=n_scans)
+    rendered = render_series(f, _scene(), seed=9, n_scans=n_scans)
+    series = rendered.series
+    truth = rendered.truth
     t_render = time.perf_counter() - t0
     t0 = time.perf_counter()
     res = analyze(series)
@@ -407,7 +411,9 @@ def bench_end_to_end_snr(quick):
         cases = cases[1:3] + cases[4:]
     print(f"{'images':<40} {'tracers/scan':>12} {'wrong %':>8} {'found %':>8} {'D RMS':>7} {'time s':>7}")
     for label, kw in cases:
-        series, truth = render_series(f, _scene(), seed=21, n_scans=6, z_range=(10.0, 14.0), **kw)
+        rendered = render_series(f, _scene(), seed=21, n_scans=6, z_range=(10.0, 14.0), **kw)
+        series = rendered.series
+        truth = rendered.truth
         t0 = time.perf_counter()
         res = analyze(series)
         dt = time.perf_counter() - t0

@@ -45,7 +45,8 @@ WIDEN = 1.5
 
 
 def one(field, scene, seed):
-    series, _ = render_series(field, scene, seed=seed, **ACQ)
+    rendered = render_series(field, scene, seed=seed, **ACQ)
+    series = rendered.series
     t0 = time.perf_counter()
     res = analyze(series)
     t1 = time.perf_counter()

@@ -22,10 +22,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from granmri.io import ScanSeries
+
 __all__ = [
+    "RenderedSeries",
     "draw_tracers",
     "add_rician_noise",
     "slab_profile",
@@ -728,7 +735,24 @@ def _walls(geo):
     return (w0, w0 + geo["W"] / geo["px"])
 
 
-def render_series(field, scene, *, seed, progress=False, **params):
+@dataclass(frozen=True, eq=False)
+class RenderedSeries:
+    """A synthetic scan series and the truth behind it (:func:`render_series`).
+
+    Attributes
+    ----------
+    series : granmri.io.ScanSeries
+        The scans, in memory.
+    truth : pandas.DataFrame
+        One row per tracer per scan (positions in mm, cell frame; see
+        :func:`render_series`).
+    """
+
+    series: ScanSeries
+    truth: pd.DataFrame
+
+
+def render_series(field, scene, *, seed, progress=False, **params) -> RenderedSeries:
     """Synthetic MRI scans of a sheared cell and the truth behind them.
 
     Tracers (poppy seeds) sit at random 3-D positions (hard-core, ``density`` per
@@ -762,11 +786,10 @@ def render_series(field, scene, *, seed, progress=False, **params):
 
     Returns
     -------
-    series : granmri.io.ScanSeries
-        In memory, with ``meta`` holding the acquisition parameters, the noise
-        sigma and ``x_origin_mm``.
-    truth : pandas.DataFrame
-        One row per tracer per scan while the tracer is inside the field of view
+    RenderedSeries
+        ``series`` (a granmri.io.ScanSeries in memory, with ``meta`` holding the
+        acquisition parameters, the noise sigma and ``x_origin_mm``) and ``truth`` (a
+        pandas.DataFrame): one row per tracer per scan while the tracer is inside the field of view
         (in x) and the imaged height range: ``x, y, z`` (mm, cell frame),
         ``x_px, y_px`` (pixel coordinates along x and y), ``slice`` (nearest slice
         index), ``scan`` and ``frame``, ``particle`` (true id), ``dx_true`` (the
@@ -794,7 +817,7 @@ def render_series(field, scene, *, seed, progress=False, **params):
         scans=tuple(scans), step=acq.step, x_axis=acq.x_axis, walls_px=_walls(geo),
         slice_z=geo["slice_z"], path=None, meta=_series_meta(scene, acq, geo, seed, sigma, pos.shape[1]),
     )
-    return series, truth
+    return RenderedSeries(series=series, truth=truth)
 
 
 def plot_preview(scan_image, truth_slice, *, pixel_size, walls_px=None, title="", ax=None, x_axis="cols"):

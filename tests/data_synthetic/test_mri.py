@@ -103,7 +103,9 @@ def erf_field(scene):
 @pytest.fixture(scope="module")
 def small_series(erf_field, scene):
     kw = dict(n_scans=4, z_range=(8.0, 12.0), fov_x=20.0, jitter=0.02)
-    series, truth = mri.render_series(erf_field, scene, seed=3, **kw)
+    rendered = mri.render_series(erf_field, scene, seed=3, **kw)
+    series = rendered.series
+    truth = rendered.truth
     return series, truth, mri.Acquisition(**kw)
 
 
@@ -207,9 +209,14 @@ def test_brightness_falls_as_slice_moves_off_tracer(scene):
 
 def test_binarized_and_transposed(erf_field, scene):
     kw = dict(n_scans=2, z_range=(10.0, 10.8), fov_x=10.0)
-    s_grey, tr = mri.render_series(erf_field, scene, seed=5, **kw)
-    s_bin, tr_b = mri.render_series(erf_field, scene, seed=5, binarize=0.5, **kw)
-    s_rows, _ = mri.render_series(erf_field, scene, seed=5, x_axis="rows", **kw)
+    rendered = mri.render_series(erf_field, scene, seed=5, **kw)
+    s_grey = rendered.series
+    tr = rendered.truth
+    rendered = mri.render_series(erf_field, scene, seed=5, binarize=0.5, **kw)
+    s_bin = rendered.series
+    tr_b = rendered.truth
+    rendered = mri.render_series(erf_field, scene, seed=5, x_axis="rows", **kw)
+    s_rows = rendered.series
     g, b = s_grey.load(0).data, s_bin.load(0).data
     assert set(np.unique(b)) <= {0.0, 1.0}
     peak = mri.Acquisition(**kw).peak_signal()
@@ -287,8 +294,10 @@ def test_field_sampler_fills_nan_and_clamps(scene):
 
 
 def test_empty_cell_renders_pure_noise(erf_field, scene):
-    series, truth = mri.render_series(erf_field, scene, seed=1, n_scans=2, z_range=(5.0, 5.0), fov_x=5.0,
+    rendered = mri.render_series(erf_field, scene, seed=1, n_scans=2, z_range=(5.0, 5.0), fov_x=5.0,
                                       density=1e-7)
+    series = rendered.series
+    truth = rendered.truth
     assert len(truth) == 0
     img = series.load(0).data.astype(float)
     sigma = mri.Acquisition().noise_sigma()

@@ -51,7 +51,9 @@ def test_rendered_tracers_move_with_their_step():
     steps is refused."""
     f, s = toy(), toy(center=23.0)
     tf = transient_field(f, s, steps=2, n_steps=4)
-    series, truth = render_series(tf, SCENE, seed=3, n_scans=5, z_range=(10.0, 10.8), fov_x=10.0)
+    rendered = render_series(tf, SCENE, seed=3, n_scans=5, z_range=(10.0, 10.8), fov_x=10.0)
+    series = rendered.series
+    truth = rendered.truth
     for k in range(4):
         t = truth[truth["scan"] == k]
         ref = field_sampler(tf.isel(step=k)[["D_step"]].rename(D_step="D"))(t["y"].to_numpy(), t["z"].to_numpy())
@@ -67,7 +69,8 @@ def transient_run():
     """12 scans, the zone 4 mm off for the first K = 3 steps, 4 slices."""
     f, s = toy(), toy(center=24.0)
     tf = transient_field(f, s, steps=3, n_steps=11)
-    series, _ = render_series(tf, SCENE, seed=21, n_scans=12, z_range=(10.0, 12.4), fov_x=25.0)
+    rendered = render_series(tf, SCENE, seed=21, n_scans=12, z_range=(10.0, 12.4), fov_x=25.0)
+    series = rendered.series
     res = analyze(series)
     return tf, f, res, analyze_per_step(res, n_boot=50)
 

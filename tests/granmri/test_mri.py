@@ -35,7 +35,7 @@ def rendered(field):
 
 @pytest.fixture(scope="module")
 def result(rendered):
-    series, _ = rendered
+    series = rendered.series
     return analyze(series)
 
 
@@ -63,7 +63,7 @@ def test_field_matches_truth(result, field):
 def test_links_mostly_right(result, rendered):
     from scipy.spatial import cKDTree
 
-    _, truth = rendered
+    truth = rendered.truth
     tk = result.tracks.copy()
     tk["tid"] = -1
     for s in tk["scan"].unique():
@@ -130,7 +130,7 @@ def test_outliers_do_not_drag_a_cell(result):
 
 def test_series_and_table_give_the_same_field(rendered, result):
     """displacement_field of a series is analyze's field; gradient_correction reaches it."""
-    series, _ = rendered
+    series = rendered.series
     kw = dict(step=series.step, cell_width=result.summary["cell_width_mm"], slice_z=series.slice_z)
     np.testing.assert_array_equal(displacement_field(result.tracks, **kw)["D"].values, result.field["D"].values)
     plain = displacement_field(series, gradient_correction=False)["D"].values
@@ -168,7 +168,8 @@ def test_gradient_correction_in_height(dy):
 
 def test_binarized_series():
     f = toy_field()
-    series, _ = render_series(f, SCENE, seed=12, n_scans=4, z_range=Z_RANGE, fov_x=25.0, binarize=0.3)
+    rendered = render_series(f, SCENE, seed=12, n_scans=4, z_range=Z_RANGE, fov_x=25.0, binarize=0.3)
+    series = rendered.series
     assert set(np.unique(series.load(0).data)) <= {0.0, 1.0}
     res = analyze(series)
     fd = field_rms_difference(res.field, f)
@@ -178,7 +179,8 @@ def test_binarized_series():
 
 def test_no_moving_tracers():
     f = toy_field(moving=False)
-    series, _ = render_series(f, SCENE, seed=13, n_scans=3, z_range=(10.0, 11.6), fov_x=25.0)
+    rendered = render_series(f, SCENE, seed=13, n_scans=3, z_range=(10.0, 11.6), fov_x=25.0)
+    series = rendered.series
     res = analyze(series, min_count=2)
     D = res.field["D"].values
     assert np.isfinite(D).mean() > 0.8
@@ -187,7 +189,7 @@ def test_no_moving_tracers():
 
 
 def test_missing_scan_and_single_scan(rendered, field):
-    series, _ = rendered
+    series = rendered.series
     scans = [series.load(i) for i in (0, 1, 3, 4)]  # scan 2 lost: meta["scan"] keeps the step numbers
     gap = ScanSeries(scans=tuple(scans), step=series.step, walls_px=series.walls_px, slice_z=series.slice_z)
     res = analyze(gap)
@@ -210,7 +212,7 @@ def test_zero_or_missing_step(result):
 
 
 def test_walls_estimated_from_tracers(rendered, field):
-    series, _ = rendered
+    series = rendered.series
     nowalls = ScanSeries(scans=series.scans, step=series.step, walls_px=None, slice_z=series.slice_z)
     res = analyze(nowalls, grid=Grid(dy=1.0))
     assert res.summary["walls_estimated"]
@@ -220,7 +222,7 @@ def test_walls_estimated_from_tracers(rendered, field):
 
 
 def test_blank_and_saturated_slices(rendered, field):
-    series, _ = rendered
+    series = rendered.series
     scans = []
     for i in range(len(series)):
         s = series.load(i)
@@ -241,7 +243,8 @@ def test_blank_and_saturated_slices(rendered, field):
 
 def test_shear_along_image_rows(field):
     """x_axis = "rows" (the shear runs down the image columns): the same field comes out."""
-    series, _ = render_series(field, SCENE, seed=14, n_scans=4, z_range=(10.0, 12.4), fov_x=25.0, x_axis="rows")
+    rendered = render_series(field, SCENE, seed=14, n_scans=4, z_range=(10.0, 12.4), fov_x=25.0, x_axis="rows")
+    series = rendered.series
     assert series.x_axis == "rows" and series.load(0).shape[1] == 160  # rows are x
     res = analyze(series)
     fd = field_rms_difference(res.field, field)
@@ -298,7 +301,7 @@ def test_analyze_refuses_wrong_sign_and_axis(rendered, result):
 
     from granmri.mri import GeometryError
 
-    series, _ = rendered
+    series = rendered.series
     assert result.summary["motion_check"]["direction"] == "+x" and result.summary["warnings"] == []
     with pytest.raises(GeometryError, match=r"step's sign is wrong: the tracers that move go \+2\.\d+ mm along x.*"
                                             r"use --step 2\.5 \(experiment.toml: step_mm = 2\.5\)"):

@@ -33,7 +33,8 @@ def mri_accuracy(seed, **render):
     field = toy_field()
     kw = dict(n_scans=6, z_range=(10.0, 13.2), fov_x=25.0)
     kw.update(render)
-    series, _ = render_series(field, SCENE, seed=seed, **kw)
+    rendered = render_series(field, SCENE, seed=seed, **kw)
+    series = rendered.series
     fld = analyze(series).field
     truth = field["D"].interp(y=fld["y"], z=fld["z"]).values
     D = fld["D"].values

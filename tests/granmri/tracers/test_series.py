@@ -17,7 +17,7 @@ def series():
     Y, Z = np.meshgrid(y, z)
     f = make_field(y, z, 0.5 * (1 + erf((Y - (20 + 0.3 * Z)) / 1.5)), source="toy")
     return render_series(f, load_scene("open_y066"), seed=4, n_scans=2, z_range=(10.0, 10.8), fov_x=8.0,
-                         x_axis="rows")[0]
+                         x_axis="rows").series
 
 
 def test_locate_series_cell_frame_columns_and_views(series):
