@@ -187,6 +187,17 @@ def _distinct(rows, atol):
 
 
 @guarded("ParaVision scan")
+def _visu_pars(vp_path, needed_for):
+    """The parsed ``visu_pars`` at ``vp_path`` and its name for messages; a missing file is
+    a FileNotFoundError saying what it is ``needed_for``, a malformed one a ScanError."""
+    if not vp_path.is_file():
+        raise FileNotFoundError(f"{vp_path}: missing ({needed_for})")
+    try:
+        return read_jcamp(vp_path), str(vp_path)
+    except JcampError as exc:
+        raise ScanError(str(exc)) from None
+
+
 def read_paravision(path, *, frame=None) -> Scan:
     """Decode ``2dseq`` with ``visu_pars``.
 
@@ -239,15 +250,9 @@ def read_paravision(path, *, frame=None) -> Scan:
     """
     pd = resolve_pdata(path)
     vp_path, seq_path = pd / "visu_pars", pd / "2dseq"
-    if not vp_path.is_file():
-        raise FileNotFoundError(f"{vp_path}: missing (visu_pars is needed to decode {seq_path.name})")
+    vp, w = _visu_pars(vp_path, f"visu_pars is needed to decode {seq_path.name}")
     if not seq_path.is_file():
         raise FileNotFoundError(f"{seq_path}: missing (the image data file 2dseq of this reconstruction)")
-    try:
-        vp = read_jcamp(vp_path)
-    except JcampError as exc:
-        raise ScanError(str(exc)) from None
-    w = str(vp_path)
     wt = _get(vp, "VisuCoreWordType", w)
     if wt not in WORD_TYPES:
         raise ScanError(f"{w}: unknown VisuCoreWordType {wt!r}; supported: {sorted(WORD_TYPES)}")
@@ -411,14 +416,7 @@ def read_frame_geometry(path) -> FrameGeometry:
         If it is malformed (the message names the file and the parameter).
     """
     pd = resolve_pdata(path)
-    vp_path = pd / "visu_pars"
-    if not vp_path.is_file():
-        raise FileNotFoundError(f"{vp_path}: missing (visu_pars describes the reconstruction's frames)")
-    try:
-        vp = read_jcamp(vp_path)
-    except JcampError as exc:
-        raise ScanError(str(exc)) from None
-    w = str(vp_path)
+    vp, w = _visu_pars(pd / "visu_pars", "visu_pars describes the reconstruction's frames")
     size = tuple(int(v) for v in np.atleast_1d(np.asarray(_get(vp, "VisuCoreSize", w), dtype=int)))
     extent = tuple(float(v) for v in np.atleast_1d(np.asarray(_get(vp, "VisuCoreExtent", w), dtype=float)))
     if len(extent) != len(size) or len(size) not in (2, 3):
