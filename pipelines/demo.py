@@ -80,6 +80,8 @@ def study_demo(out: Path, dataset: Path, model_field, series_cmp):
     """Write ``dataset`` as a ParaVision study and analyse it with ``analyze_mri.py STUDY
     --step 2.5 --bottom B`` and nothing else; print its RMS from the model field beside
     the series' one (``series_cmp``).  Returns the study's comparison numbers."""
+    import contextlib
+    import io
     import json
     import time
 
@@ -93,7 +95,9 @@ def study_demo(out: Path, dataset: Path, model_field, series_cmp):
     t0 = time.perf_counter()
     study = write_reference_study(dataset, out / "mri" / "study")
     res_dir = out / "mri" / "study_analysis"
-    rc = analyze_mri.main([str(study.path), "--step", "2.5", "--bottom", f"{study.bottom_mm:g}", "-o", str(res_dir)])
+    with contextlib.redirect_stdout(io.StringIO()):   # its "wrote" line names the demo's staging folder
+        rc = analyze_mri.main([str(study.path), "--step", "2.5", "--bottom", f"{study.bottom_mm:g}",
+                               "-o", str(res_dir)])
     if rc:
         raise RuntimeError(f"analyze_mri.py on the demo study {study.path} failed ({rc})")
     summary = json.loads((res_dir / "summary.json").read_text())
@@ -102,7 +106,7 @@ def study_demo(out: Path, dataset: Path, model_field, series_cmp):
     print(f"demo.py: MRI as a ParaVision study ({len(summary['study']['scans'])} scans used; skipped {skipped}): "
           f"RMS vs model {cmp['rms']:.4f} over {cmp['n_cells']} cells (npz series: {series_cmp['rms']:.4f} over "
           f"{series_cmp['n_cells']}; difference {cmp['rms'] - series_cmp['rms']:+.4f}) "
-          f"({time.perf_counter() - t0:.1f} s)")
+          f"({time.perf_counter() - t0:.1f} s; analysis in mri/study_analysis/)")
     return cmp
 
 

@@ -95,5 +95,5 @@ def test_critical_thickness_closed_h10_pinned():
     (two thicknesses, four polished solves, instead of about 20)."""
     assert _escapes(12.73)
     assert not _escapes(12.93)
-    assert 12.5 <= 12.73 and 12.93 <= 13.5   # so within the paper's "about 1.3 cm" (the bisection itself:
-    #                                          test_critical_thickness_uniform_matches_closed_form, the demo)
+    # the switch therefore lies in (12.73, 12.93) mm, inside the paper's "about 1.3 cm" (12.5-13.5);
+    # the bisection itself is tested by test_critical_thickness_uniform_matches_closed_form
