@@ -4,6 +4,7 @@
     make_synthetic.py SCENE --mri [--field FIELD.nc] [--format nifti|dicom|paravision|tiff|npz] -o DIR/
     make_synthetic.py SCENE --mri --transient K [--transient-start FIELD.nc | --transient-widen MM] -o DIR/
     make_synthetic.py SCENE --excavation [--field FIELD.nc] -o DIR/
+    make_synthetic.py --series [--only PATTERN] [--surrogate] -o data_synthetic/series/
 
 Without ``--field`` the Monte Carlo model is run for the scene first
 (``--realizations`` bands, ``--seed``); a given field must be of the scene's cell.
@@ -11,6 +12,18 @@ Without ``--field`` the Monte Carlo model is run for the scene first
 ``field.nc``; ``--excavation`` writes ``photos/``, ``layers.csv``, ``rig.json`` and
 ``truth/``; ``--csv`` also writes the field as CSV.  DIR/ is written as a whole at the end: an interrupted run leaves the
 previous output or none.
+
+``--series`` makes the synthetic series of the paper's scenes (closed cells h = 5, 8, 10,
+11, 12.5, 14 mm; open cells y = 3.0, 6.6, 9.4 mm), each as MRI and as excavation: per
+scene the Monte Carlo truth (``--realizations``, ``--scale``, the scene's seed), then per
+method the raw data rendered by this program and analysed by ``analyze_mri.py`` or
+``analyze_excavation.py``; DIR/NAME/ gets the measured ``field.nc`` (float32, on a grid
+spanning the cell) and ``meta.json`` (seeds, commands, versions, times), DIR/series.toml
+lists the experiments.  The raw data are regenerated from the seeds (``--keep-raw WORK/``
+keeps them).  ``--only`` picks experiments by name (shell patterns, comma separated:
+``'*_mri'``); ``--surrogate`` also writes the Monte Carlo surrogate's cache of every
+scene into DIR/surrogate_cache/ (``model.surrogate``; ``--surrogate-only``: that alone).  Each DIR/NAME/ is replaced as a
+whole when it is complete.
 """
 
 from __future__ import annotations
@@ -34,10 +47,28 @@ def parse(argv):
     ap = argparse.ArgumentParser(prog="make_synthetic.py", description=help_text(__doc__),
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog="shipped scenes: " + ", ".join(list_scenes()))
-    ap.add_argument("scene", help="scene TOML file or the name of a shipped scene (listed below)")
+    ap.add_argument("scene", nargs="?", default=None,
+                    help="scene TOML file or the name of a shipped scene (listed below); not with --series")
     kind = ap.add_mutually_exclusive_group(required=True)
     kind.add_argument("--mri", action="store_true", help="render an MRI scan series")
     kind.add_argument("--excavation", action="store_true", help="render excavation layer photos")
+    kind.add_argument("--series", action="store_true",
+                      help="the synthetic series of the paper's scenes, MRI and excavation, measured (see above)")
+    ap.add_argument("--only", default=None, metavar="PATTERN",
+                    help="--series: experiments to make, shell patterns on their names, comma separated "
+                         "(default all 18)")
+    ap.add_argument("--keep-raw", default=None, metavar="WORK",
+                    help="--series: keep the truth fields, raw data and analyses in this folder (default: a "
+                         "temporary folder, removed)")
+    ap.add_argument("--surrogate", action="store_true",
+                    help="--series: also write the Monte Carlo surrogate cache of each scene into "
+                         "OUT/surrogate_cache/")
+    ap.add_argument("--surrogate-only", action="store_true",
+                    help="--series: only the surrogate cache (no experiments; series.toml rewritten from the folder)")
+    ap.add_argument("--surrogate-n", type=int, default=SERIES_SURROGATE_N,
+                    help=f"--series --surrogate: realizations per grid ratio (default {SERIES_SURROGATE_N})")
+    ap.add_argument("--scale", type=float, default=None,
+                    help="mesh scale of the model run (default 1; --series: 2)")
     ap.add_argument("--field", help="displacement field (.nc) of the scene's cell to render; default: run the model")
     ap.add_argument("--format", default=None, choices=["nifti", "dicom", "paravision", "tiff", "npz"],
                     help="MRI: scan file format (default npz)")
@@ -71,6 +102,17 @@ def parse(argv):
     ap.add_argument("-o", "--out", required=True,
                     help="output dataset folder (new, or one written by a granmri program before: it is replaced)")
     args = ap.parse_args(argv)
+    if args.series:
+        return parse_series(args)
+    if args.scene is None:
+        raise InputError("give a SCENE (or --series)")
+    for k in ("only", "keep_raw"):
+        if getattr(args, k) is not None:
+            raise InputError(f"--{k.replace('_', '-')} applies to --series only")
+    if args.surrogate or args.surrogate_only:
+        raise InputError("--surrogate and --surrogate-only apply to --series only")
+    args.scale = 1.0 if args.scale is None else args.scale
+    require_positive("--scale", args.scale, "a positive mesh scale")
     if args.excavation:
         for k in MRI_ONLY:
             if getattr(args, k) not in (None, False):
@@ -121,7 +163,7 @@ def model_field(scene, args):
         return field
     from model.montecarlo.ensemble import simulate
 
-    return simulate(scene, args.realizations, seed=args.seed, progress=True)
+    return simulate(scene, args.realizations, seed=args.seed, scale=args.scale, progress=True)
 
 
 def transient_truth(field, args, n_scans):
@@ -138,6 +180,8 @@ def transient_truth(field, args, n_scans):
 
 def main(argv):
     args = parse(argv)
+    if args.series:
+        return make_series(args, argv)
     from model import load_scene
 
     scene = load_scene(args.scene)
@@ -177,6 +221,272 @@ def main(argv):
 
             save_field_csv(field, tmp / ("field.csv" if args.mri else "truth/field.csv"))
     print(f"make_synthetic.py: wrote {Path(args.out)}/ ({info})")
+    return 0
+
+
+# --------------------------------------------------------------------------- the series
+#: The series of the paper's scenes: (scene, seed).  The seed seeds the scene's Monte
+#: Carlo truth and the rendering of both methods.
+SERIES = (("closed_h05", 5), ("closed_h08", 8), ("closed_h10", 10), ("closed_h11", 11), ("closed_h125", 125),
+          ("closed_h14", 14), ("open_y030", 30), ("open_y066", 66), ("open_y094", 94))
+SERIES_TITLE = "Closed and open cells, paper scenes"
+#: The compact acquisitions of the series (options of this program): 8 MRI scans of a
+#: 20 mm field of view along x, closed cells up to z = 24.4 mm (the zone stays below
+#: about 20 mm; the glass above does not move), open cells over the full height; 18
+#: excavation layers.
+SERIES_MRI = ("--scans", "8", "--fov-x", "20", "--compact")
+SERIES_MRI_CLOSED_Z = ("--z-range", "0.4", "24.4")
+SERIES_EXCAVATION = ("--layers", "18")
+SERIES_REALIZATIONS = 1000
+SERIES_SCALE = 2.0
+#: The truth averages over 10 meshes (a fixed mesh's disorder biases D beyond its D_sem).
+SERIES_MESH_POLICY = "pool:10"
+SERIES_SURROGATE_SEED = 0
+SERIES_SURROGATE_N = 200
+SERIES_FORBIDDEN = ("field", "format", "scans", "layers", "z_range", "fov_x", "binarize", "compact", "transient",
+                    "transient_start", "csv")
+
+
+def series_plan():
+    """The series' experiments in order: a list of dicts name, scene, method, seed."""
+    return [{"name": f"{scene}_{method}", "scene": scene, "method": method, "seed": seed}
+            for scene, seed in SERIES for method in ("mri", "excavation")]
+
+
+def parse_series(args):
+    """Check the options of ``--series``."""
+    import fnmatch
+
+    if args.scene is not None:
+        raise InputError("--series makes the series' own scenes; give no SCENE")
+    for k in SERIES_FORBIDDEN:
+        if getattr(args, k) not in (None, False):
+            raise InputError(f"--{k.replace('_', '-')} does not apply to --series (its acquisitions are fixed)")
+    if args.seed != 0:
+        raise InputError("--seed does not apply to --series (each scene has its seed, in series.toml)")
+    args.realizations = SERIES_REALIZATIONS if args.realizations is None else args.realizations
+    require_int("--realizations", args.realizations, 1)
+    require_int("--surrogate-n", args.surrogate_n, 4)
+    if args.surrogate_n % 4:
+        raise InputError(f"--surrogate-n must be a multiple of 4 (the surrogate's sub-ensembles), got {args.surrogate_n}")
+    args.surrogate = args.surrogate or args.surrogate_only
+    args.scale = SERIES_SCALE if args.scale is None else args.scale
+    require_positive("--scale", args.scale, "a positive mesh scale")
+    plan = series_plan()
+    if args.only:
+        pats = [p.strip() for p in args.only.split(",") if p.strip()]
+        plan = [e for e in plan if any(fnmatch.fnmatchcase(e["name"], p) for p in pats)]
+        if not plan:
+            names = ", ".join(e["name"] for e in series_plan())
+            raise InputError(f"--only {args.only}: matches no experiment of the series ({names})")
+    args.plan = plan
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"-o {out}: is a file; expected the series folder")
+    for e in ([] if args.surrogate_only else plan):
+        check_output(out / e["name"])
+    if args.keep_raw is not None:
+        kr = Path(args.keep_raw).resolve()
+        if kr == out.resolve() or out.resolve() in kr.parents:
+            raise InputError(f"--keep-raw {args.keep_raw}: inside the series folder -o {out}; name another folder")
+    return args
+
+
+def _versions():
+    import platform
+    import subprocess
+
+    import numba
+    import numpy
+    import scipy
+    import xarray
+
+    import granmri
+
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=Path(__file__).resolve().parents[1],
+                                capture_output=True, text=True, timeout=10).stdout.strip()
+    except OSError:
+        commit = ""
+    return {"granmri": granmri.__version__, "git_commit": commit, "python": platform.python_version(),
+            "numpy": numpy.__version__, "scipy": scipy.__version__, "numba": numba.__version__,
+            "xarray": xarray.__version__}
+
+
+def _truth_noise(field):
+    """Largest D_sem of a Monte Carlo field and its median in the zone (0.05 < D < 0.95)."""
+    import numpy as np
+
+    D, S = field["D"].values, field["D_sem"].values
+    zone = (D > 0.05) & (D < 0.95)
+    return {"D_sem_max": round(float(np.nanmax(S)), 5),
+            "D_sem_median_zone": round(float(np.nanmedian(S[zone])), 5) if zone.any() else None}
+
+
+def compact_field(field, scene, *, history=""):
+    """A measured field stored compactly: D, D_sem float32, count int32, nothing else,
+    the scene attached, the grid extended with empty rows and columns (no data) so that
+    it spans the scene's cell (``granmri.compare.check_field_scene``)."""
+    import numpy as np
+
+    from granmri.fields import make_field
+
+    def span(v, top):
+        v = np.asarray(v, float)
+        step = float(np.median(np.diff(v))) if v.size > 1 else top
+        lo = int(max(0, np.ceil((v[0] - step) / step - 1e-9)))
+        hi = int(max(0, np.ceil((top - step - v[-1]) / step - 1e-9)))
+        return np.concatenate([v[0] - step * np.arange(lo, 0, -1), v, v[-1] + step * np.arange(1, hi + 1)]), lo
+
+    y, iy = span(field["y"].values, scene.width)
+    z, iz = span(field["z"].values, scene.height)
+    shape = (z.size, y.size)
+    out = {}
+    for var, fill in (("D", np.nan), ("D_sem", np.nan), ("count", 0)):
+        a = np.full(shape, fill, dtype=float)
+        v = field[var].transpose("z", "y").values
+        a[iz:iz + v.shape[0], iy:iy + v.shape[1]] = v
+        out[var] = a
+    hist = "; ".join(h for h in (field.attrs.get("history", ""), history) if h)
+    f = make_field(y, z, out["D"], out["D_sem"], out["count"], source=field.attrs.get("source", ""),
+                   history=hist, scene=scene)
+    f["D"] = f["D"].astype(np.float32)
+    f["D_sem"] = f["D_sem"].astype(np.float32)
+    f["y"] = f["y"].astype(np.float32)
+    f["z"] = f["z"].astype(np.float32)
+    return f
+
+
+def _write_series_toml(out, args):
+    import json
+
+    from granmri.report import write_text
+    from model.surrogate import DEFAULT_RATIOS
+
+    lines = [f'title = "{SERIES_TITLE}"', "",
+             "# The settings of the committed Monte Carlo surrogate cache: model.surrogate.fit_friction_ratio_mc(",
+             "#   field, scene, **model.surrogate.series_settings(this file)) reads it instead of running the",
+             "# Monte Carlo.  scale is the mesh scale of the truth fields (each experiment's meta.json).",
+             "[surrogate]", 'cache = "surrogate_cache"', f"n = {int(args.surrogate_n)}",
+             f"seed = {SERIES_SURROGATE_SEED}", f"scale = {float(args.scale)!r}", "grid = 0.5", "splits = 4",
+             "ratios = [" + ", ".join(repr(float(r)) for r in DEFAULT_RATIOS) + "]", ""]
+    for e in series_plan():
+        meta = out / e["name"] / "meta.json"
+        if not (out / e["name"] / "field.nc").is_file() or not meta.is_file():
+            continue
+        m = json.loads(meta.read_text())
+        lines += ["[[experiment]]", f'name = "{e["name"]}"', f'field = "{e["name"]}/field.nc"',
+                  f'scene = "{e["scene"]}"', f'method = "{e["method"]}"', f'seed = {int(m["seed"])}', ""]
+    write_text(out / "series.toml", "\n".join(lines))
+
+
+def _run(cmd, cwd):
+    """Run a pipeline program; an error is a RuntimeError with its last line."""
+    import subprocess
+
+    res = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True)
+    if res.returncode != 0:
+        last = (res.stderr.strip().splitlines() or ["no message"])[-1]
+        raise RuntimeError(f"{' '.join(map(str, cmd[1:3]))}: failed ({last})")
+    return (res.stdout.strip().splitlines() or [""])[-1]
+
+
+def make_series(args, argv):
+    """Make the series' experiments (:func:`parse_series`): truth, raw data, analysis,
+    compact measured field and meta.json per experiment; series.toml; the surrogate
+    cache with ``--surrogate``."""
+    import shlex
+    import tempfile
+    import time
+
+    from granmri.fields import field_rms_difference, load_field, save_field
+    from granmri.report import write_json
+    from model import load_scene
+    from model.montecarlo import simulate
+
+    root = Path(__file__).resolve().parents[1]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    versions = _versions()
+    py = sys.executable
+    rel = lambda p: str(Path(p).resolve().relative_to(root)) if root in Path(p).resolve().parents else str(p)  # noqa: E731
+    tmp_ctx = tempfile.TemporaryDirectory(prefix="granmri_series_") if args.keep_raw is None else None
+    work = Path(tmp_ctx.name if tmp_ctx else args.keep_raw)
+    work.mkdir(parents=True, exist_ok=True)
+    t_all = time.perf_counter()
+    try:
+        truths = {}
+        for e in ([] if args.surrogate_only else args.plan):
+            t0 = time.perf_counter()
+            scene = load_scene(e["scene"])
+            seed = e["seed"]
+            wdir = work / e["name"]
+            tfile = work / f"truth_{e['scene']}.nc"
+            if e["scene"] not in truths:
+                t = time.perf_counter()
+                truth = simulate(scene, args.realizations, seed=seed, scale=args.scale, mesh_policy=SERIES_MESH_POLICY,
+                                 progress=True)
+                save_field(truth, tfile)
+                truths[e["scene"]] = {"realizations": args.realizations, "seed": seed, "scale": args.scale,
+                                      "mesh_policy": SERIES_MESH_POLICY, "grid_mm": 0.25, **_truth_noise(truth),
+                                      "time_s": round(time.perf_counter() - t, 1),
+                                      "command": (f"model.montecarlo.simulate(load_scene({e['scene']!r}), "
+                                                  f"{args.realizations}, seed={seed}, scale={args.scale:g}, "
+                                                  f"mesh_policy={SERIES_MESH_POLICY!r})")}
+            raw, an = wdir / "raw", wdir / "analysis"
+            if e["method"] == "mri":
+                acq = list(SERIES_MRI) + (list(SERIES_MRI_CLOSED_Z) if scene.cell == "closed" else [])
+                render = ["make_synthetic.py", e["scene"], "--mri", "--field", str(tfile), "--seed", str(seed),
+                          *acq, "-o", str(raw)]
+                analyze = [py, str(root / "pipelines" / "analyze_mri.py"), str(raw), "-o", str(an), "--no-progress"]
+            else:
+                render = ["make_synthetic.py", e["scene"], "--excavation", "--field", str(tfile), "--seed",
+                          str(seed), *SERIES_EXCAVATION, "-o", str(raw)]
+                analyze = [py, str(root / "pipelines" / "analyze_excavation.py"), str(raw / "photos"),
+                           str(raw / "layers.csv"), "-o", str(an), "-q", "--no-figures"]
+            t = time.perf_counter()
+            render_line = _run([py, str(root / "pipelines" / "make_synthetic.py"), *render[1:]], root)
+            t_render = time.perf_counter() - t
+            t = time.perf_counter()
+            analyze_line = _run(analyze, root)
+            t_analyze = time.perf_counter() - t
+            measured = load_field(an / "field.nc")
+            truth = load_field(tfile)
+            diff = field_rms_difference(measured, truth)
+            field = compact_field(measured, scene, history=f"series {e['name']}: float32, grid spanning the cell")
+            meta = {"name": e["name"], "scene": e["scene"], "method": e["method"], "seed": seed,
+                    "truth": truths[e["scene"]],
+                    "render": {"command": shlex.join(["pipelines/" + render[0], *render[1:]]).replace(str(work), "WORK"),
+                               "output": render_line.replace(str(work), "WORK"), "time_s": round(t_render, 1)},
+                    "analysis": {"command": shlex.join(["pipelines/" + Path(analyze[1]).name, *analyze[2:]]).replace(
+                                     str(work), "WORK"),
+                                 "output": analyze_line.replace(str(work), "WORK"), "time_s": round(t_analyze, 1)},
+                    "measured_vs_truth": {"rms_D": round(diff.rms, 5), "n_cells": diff.n_cells},
+                    "series_command": shlex.join(["pipelines/make_synthetic.py", *argv]),
+                    "versions": versions, "time_s": round(time.perf_counter() - t0, 1)}
+            with output_folder(out / e["name"], note=command_line("make_synthetic.py", argv)) as tmp:
+                save_field(field, tmp / "field.nc")
+                write_json(tmp / "meta.json", meta)
+            print(f"make_synthetic.py: {e['name']}: D RMS {diff.rms:.4f} against the truth over {diff.n_cells} "
+                  f"cells ({meta['time_s']:.0f} s: render {t_render:.0f} s, analysis {t_analyze:.0f} s)", flush=True)
+        _write_series_toml(out, args)
+        if args.surrogate:
+            from model.surrogate import DEFAULT_RATIOS, surrogate
+
+            for scene_name in dict.fromkeys(e["scene"] for e in args.plan):
+                sur = surrogate(load_scene(scene_name), DEFAULT_RATIOS, n=args.surrogate_n, seed=SERIES_SURROGATE_SEED,
+                                scale=args.scale, grid=0.5, splits=4, cache_dir=out / "surrogate_cache",
+                                progress=True)
+                for old in (out / "surrogate_cache").glob(f"{scene_name}-*.nc"):
+                    if old.name != Path(sur.cache_file).name:
+                        old.unlink()
+                print(f"make_synthetic.py: surrogate {scene_name}: {len(sur.ratios)} ratios x {sur.n} realizations "
+                      f"({'cached' if sur.cache_hit else f'{sur.cost_s:.0f} s'}) -> {rel(sur.cache_file)}", flush=True)
+    finally:
+        if tmp_ctx is not None:
+            tmp_ctx.cleanup()
+    done = "the surrogate cache" if args.surrogate_only else f"{len(args.plan)} experiments"
+    print(f"make_synthetic.py: wrote {done} into {out}/ in {time.perf_counter() - t_all:.0f} s")
     return 0
 
 

@@ -1,0 +1,82 @@
+"""data_synthetic/series/: the committed synthetic series (series.toml, measured fields, the
+surrogate cache) and the friction ratio the surrogate fits to its measured fields."""
+
+import json
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from granmri.compare import check_field_scene
+from granmri.fields import load_field
+from model import load_scene
+from model.surrogate import cache_key, fit_friction_ratio_mc, series_settings
+
+ROOT = Path(__file__).resolve().parents[2]
+SERIES = ROOT / "data_synthetic" / "series"
+TOML = SERIES / "series.toml"
+PAPER_RATIO = 0.6544 / 0.4020
+SCENES = ["closed_h05", "closed_h08", "closed_h10", "closed_h11", "closed_h125", "closed_h14",
+          "open_y030", "open_y066", "open_y094"]
+
+
+@pytest.fixture(scope="module")
+def plan():
+    with open(TOML, "rb") as f:
+        return tomllib.load(f)
+
+
+def test_series_toml_lists_every_scene_as_mri_and_excavation(plan):
+    assert plan["title"]
+    exps = plan["experiment"]
+    names = [e["name"] for e in exps]
+    assert len(set(names)) == len(names) == 18
+    assert {(e["scene"], e["method"]) for e in exps} == {(s, m) for s in SCENES for m in ("mri", "excavation")}
+    for e in exps:
+        assert set(e) == {"name", "field", "scene", "method", "seed"}, e
+        assert isinstance(e["seed"], int)
+
+
+@pytest.mark.parametrize("i", range(18))
+def test_every_field_exists_matches_its_cell_and_is_a_displacement(plan, i):
+    e = plan["experiment"][i]
+    path = TOML.parent / e["field"]
+    field = load_field(path)
+    scene = load_scene(e["scene"])
+    check_field_scene(field, scene, name=str(path))       # raises on another cell
+    D = field["D"].values
+    assert np.isfinite(D).sum() > 300, e["name"]
+    assert -0.1 <= np.nanmin(D) and np.nanmax(D) <= 1.1, (e["name"], np.nanmin(D), np.nanmax(D))
+    meta = json.loads((path.parent / "meta.json").read_text())
+    assert meta["seed"] == e["seed"] and meta["scene"] == e["scene"] and meta["method"] == e["method"]
+    # the pipeline measured the truth: D within 0.03 RMS of it (the MRI and excavation
+    # pipelines reach about 0.01 on the reference datasets)
+    assert meta["measured_vs_truth"]["rms_D"] < 0.03, meta["measured_vs_truth"]
+
+
+def test_committed_surrogate_cache_covers_every_scene(plan):
+    kw = series_settings(TOML)
+    for s in SCENES:
+        key = cache_key(load_scene(s), kw["ratios"], n=kw["n"], seed=kw["seed"], scale=kw["scale"],
+                        grid=kw["grid"], splits=kw["splits"])
+        assert (kw["cache_dir"] / f"{s}-{key[:16]}.nc").is_file(), s
+
+
+def test_committed_data_stay_small():
+    size = sum(p.stat().st_size for p in SERIES.rglob("*") if p.is_file())
+    cache = sum(p.stat().st_size for p in (SERIES / "surrogate_cache").glob("*.nc"))
+    assert size < 3.0e6 and cache < 1.5e6, (size, cache)
+
+
+@pytest.mark.parametrize("name", ["closed_h10_mri", "open_y066_excavation"])
+def test_surrogate_recovers_the_paper_ratio_from_a_measured_field(plan, name):
+    # a field rendered from an independent truth (other seeds and meshes) and measured by
+    # the pipelines; the fit reads the committed cache (no Monte Carlo).  The truth's own
+    # Monte Carlo noise is not in the error bar, so the bar is 3 error bars, and 3 %
+    e = next(x for x in plan["experiment"] if x["name"] == name)
+    fit = fit_friction_ratio_mc(load_field(TOML.parent / e["field"]), load_scene(e["scene"]),
+                                **series_settings(TOML))
+    assert fit.cache_hit
+    assert abs(fit.value - PAPER_RATIO) <= 3 * fit.error, (fit.value, fit.error)
+    assert abs(fit.value / PAPER_RATIO - 1) <= 0.03, fit.value
