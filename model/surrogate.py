@@ -11,9 +11,10 @@ points.  The measured field is compared with it cell by cell,
     chi2(r) = sum_cells (D_meas - D(r))^2 / (D_sem_meas^2 + sem_floor^2 + D_sem_model(r)^2),
 
 over the cells where the zone lies at some grid ratio (D of the surrogate between 0.01
-and 0.99) or in the measurement; D_sem_model is the binomial standard error of the
-ensemble's D (with (k + 1) / (n + 2) for the fraction, so a cell that never moved still
-has an error of about 1 / n).  The fitted ratio is the minimum of chi2 on a fine grid
+and 0.99) or in the measurement; D_sem_model is the binomial standard error of an
+ensemble of n realizations at the measured D (with (n D + 1) / (n + 2) for the fraction,
+so a cell that never moved still has an error of about 1 / n; taken at the measured D,
+not at D(r), so that the weights do not change with r and pull the minimum).  The fitted ratio is the minimum of chi2 on a fine grid
 of r.  Its error bar adds in quadrature
 
 * the measurement's part: the half-width of the interval where chi2 <= chi2_min + 1,
@@ -408,10 +409,13 @@ def _scan(d, var_m, Mk, r, n, blocks=None, nblocks=1):
     onehot = np.zeros((d.size, nblocks))
     onehot[np.arange(d.size), np.zeros(d.size, int) if blocks is None else blocks] = 1.0
 
+    # the model's binomial variance taken at the measured D, not at the model's own D(r):
+    # weights that change with r would pull the minimum towards a wider zone
+    p = (np.clip(d, 0.0, 1.0) * n + 1.0) / (n + 2.0)
+    var = var_m + p * (1.0 - p) / max(n - 1.0, 1.0)
+
     def chi2_at(rr):
         D = np.clip(interp(rr), 0.0, 1.0)                  # (len(rr), cells)
-        p = (D * n + 1.0) / (n + 2.0)
-        var = var_m + p * (1.0 - p) / max(n - 1.0, 1.0)
         return ((d - D) ** 2 / var) @ onehot              # (len(rr), nblocks)
 
     rf = np.linspace(r[0], r[-1], 801)
