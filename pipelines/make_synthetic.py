@@ -76,7 +76,7 @@ def parse(argv):
                     help="random seed of the model run and the rendering; the same seed gives the same "
                          "dataset (default 0)")
     ap.add_argument("--realizations", type=int, default=None,
-                    help="Monte Carlo realizations when no --field is given (default 400)")
+                    help="Monte Carlo realizations when no --field is given (default 400; --series: 1000)")
     ap.add_argument("--scans", type=int, default=None, help="MRI: number of scans, >= 2 (default 20)")
     ap.add_argument("--layers", type=int, default=None, help="excavation: number of layers, >= 1 (default 22)")
     ap.add_argument("--z-range", type=float, nargs=2, default=None, metavar=("ZMIN", "ZMAX"),
