@@ -105,7 +105,7 @@ def calibration_material(scene, material=None) -> str:
 
 
 def calibrate_a_over_d(ds, scene, *, material=None, trial_values=None, n=300, seed=0,
-                       z_range=None, grid=None, progress=False):
+                       z_range=None, grid=None, mesh_policy="pool:10", progress=False):
     """Fit a/d of one material so that the simulated zone width matches ``ds``.
 
     Parameters
@@ -126,6 +126,10 @@ def calibrate_a_over_d(ds, scene, *, material=None, trial_values=None, n=300, se
         Heights used, mm (default 0.2 H .. 0.8 H: away from the split and the surface).
     grid : granmri.fields.Grid or float, optional
         Output grid of the simulations (default: the field's y spacing).
+    mesh_policy : str
+        Of the trial ensembles (default ``"pool:10"``: ten meshes in turn, about 2 GB at
+        paper resolution; ``"fixed"``, one mesh, needs a tenth of it and biases the
+        width by the mesh's own disorder, ``docs/speed-accuracy.md``).
 
     Returns
     -------
@@ -150,7 +154,7 @@ def calibrate_a_over_d(ds, scene, *, material=None, trial_values=None, n=300, se
         mats = scene.to_dict()["materials"]
         mats[material]["a_over_d"] = float(ad)
         sc = scene.replace(materials=mats)
-        res = run(sc, n, seed=seed + k, grid=grid, mesh_policy="pool:10", progress=progress)
+        res = run(sc, n, seed=seed + k, grid=grid, mesh_policy=mesh_policy, progress=progress)
         zw = mean_zone_width(res.field, z_range)
         w, e = zw.width, zw.sem
         rows.append({"a_over_d": float(ad), "width": w, "width_err": e})

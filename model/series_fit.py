@@ -1,0 +1,587 @@
+"""A series of experiments fitted as one: what ``pipelines/fit_series.py`` computes.
+
+A series file (``SERIES.toml``, :func:`read_series`) lists measured fields with their
+scenes; :func:`fit_series` measures each (:func:`model.fit.measure_experiment`), sets it
+beside the Monte Carlo model of its scene (run once per scene and kept in a cache keyed
+by the scene, the ensemble's settings and the code version, :func:`model_field`), estimates
+the friction ratio mu_h / mu_l three ways (closed form, narrow-band path fit, the Monte
+Carlo surrogate of :mod:`model.surrogate` where it is installed), finds where the series
+switches branch (h_c, y_c) beside the closed forms, the narrow band's bisection and the
+Monte Carlo fields, and takes the a/d calibration (run coarse, or reused from a
+``report.json`` / ``calibration.json`` written before).
+
+The report (HTML page, figures, ``summary.md``, ``report.json``) is written by
+:mod:`model.series_report`.  Lengths in mm.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from model.fit import (Estimate, ExperimentMeasurement, ModelComparison, RatioFit, combine, compare_experiment,
+                       fit_ratio_narrow_band, measure_experiment, ratio_from_angle, switch_position)
+
+__all__ = ["SeriesError", "ExperimentSpec", "CalibrationSpec", "ModelSettings", "SeriesSpec", "read_series",
+           "model_field", "cache_key", "ExperimentFit", "CalibrationResult", "SeriesFit", "fit_series",
+           "critical_geometries", "default_cache"]
+
+METHODS = ("mri", "excavation")
+
+
+class SeriesError(ValueError):
+    """A bad series file; the message names the file and the key."""
+
+
+@dataclass(frozen=True)
+class ExperimentSpec:
+    """One ``[[experiment]]`` of a series file.
+
+    Attributes
+    ----------
+    name : str
+    field : pathlib.Path
+        The measured field (``field.nc`` of ``analyze_mri.py`` / ``analyze_excavation.py``).
+    scene : str
+        The scene as given (a shipped name or a TOML path, resolved against the series file).
+    method : {"mri", "excavation"}
+    seed : int or None
+        Recorded (the seed the synthetic data were rendered with).
+    """
+
+    name: str
+    field: Path
+    scene: str
+    method: str
+    seed: int | None = None
+
+
+@dataclass(frozen=True)
+class CalibrationSpec:
+    """One ``[[calibration]]`` of a series file: either ``report`` (a ``report.json`` of
+    ``fit_report.py --calibrate`` or a ``calibration.json`` of this report, reused) or
+    ``field`` + ``scene`` (+ ``material``) to calibrate, coarse with ``n`` realizations
+    per trial and ``mesh_policy``."""
+
+    report: Path | None = None
+    field: Path | None = None
+    scene: str | None = None
+    material: str | None = None
+    n: int = 100
+    mesh_policy: str = "fixed"
+
+
+@dataclass(frozen=True)
+class ModelSettings:
+    """The Monte Carlo model of every scene (``[model]`` of a series file): ``n``
+    realizations, ``seed``, mesh ``scale``, output ``grid`` (mm) and ``mesh_policy``."""
+
+    n: int = 300
+    seed: int = 0
+    scale: float = 3.0
+    grid: float = 0.5
+    mesh_policy: str = "pool:10"
+
+
+@dataclass(frozen=True)
+class SeriesSpec:
+    """A parsed series file (:func:`read_series`)."""
+
+    path: Path
+    title: str
+    experiments: tuple
+    calibrations: tuple = ()
+    model: ModelSettings = ModelSettings()
+    surrogate: dict = field(default_factory=dict)
+
+
+_TOP = {"title", "experiment", "calibration", "model", "surrogate"}
+_EXP = {"name", "field", "scene", "method", "seed"}
+_CAL = {"report", "field", "scene", "material", "n", "mesh_policy"}
+_MODEL = {"n", "seed", "scale", "grid", "mesh_policy"}
+
+
+def _unknown(d, allowed, where, path):
+    extra = sorted(set(d) - allowed)
+    if extra:
+        raise SeriesError(f"{path}: unknown key {extra[0]!r} in {where} (allowed: {', '.join(sorted(allowed))})")
+
+
+def _scene_arg(value, base):
+    """A scene as written in a series file: a shipped name stays a name; a path (with
+    ``.toml`` or a slash) is resolved against the series file's folder."""
+    v = str(value)
+    if v.endswith(".toml") or "/" in v:
+        return str((base / v).resolve()) if not Path(v).is_absolute() else v
+    return v
+
+
+def read_series(path) -> SeriesSpec:
+    """Read and check a series file.
+
+    Raises
+    ------
+    FileNotFoundError
+        No such file, or a listed field does not exist (naming the experiment).
+    SeriesError
+        Not TOML, an unknown or missing key, a bad method, a repeated name.
+    """
+    from granmri.report import read_document
+
+    p = Path(path)
+    d = read_document(p, "toml", SeriesError, "no such series file (SERIES.toml)")
+    _unknown(d, _TOP, "the series file", p)
+    base = p.resolve().parent
+    exps = d.get("experiment")
+    if not isinstance(exps, list) or not exps:
+        raise SeriesError(f"{p}: needs at least one [[experiment]] (name, field, scene, method)")
+    out, seen = [], set()
+    for i, e in enumerate(exps):
+        where = f"experiment {i + 1}"
+        if not isinstance(e, dict):
+            raise SeriesError(f"{p}: {where} is not a table")
+        _unknown(e, _EXP, where, p)
+        for key in ("name", "field", "scene", "method"):
+            if key not in e:
+                raise SeriesError(f"{p}: {where} has no {key!r}")
+        name = str(e["name"])
+        if name in seen:
+            raise SeriesError(f"{p}: experiment name {name!r} repeats")
+        seen.add(name)
+        if e["method"] not in METHODS:
+            raise SeriesError(f"{p}: experiment {name!r}: method must be one of {', '.join(METHODS)}, "
+                              f"got {e['method']!r}")
+        seed = e.get("seed")
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
+            raise SeriesError(f"{p}: experiment {name!r}: seed must be an integer, got {seed!r}")
+        fpath = (base / str(e["field"])).resolve()
+        if not fpath.is_file():
+            raise FileNotFoundError(f"{p}: experiment {name!r}: no such field file {e['field']!r} ({fpath})")
+        out.append(ExperimentSpec(name=name, field=fpath, scene=_scene_arg(e["scene"], base),
+                                  method=str(e["method"]), seed=seed))
+    cals = []
+    for i, c in enumerate(d.get("calibration", []) or []):
+        where = f"calibration {i + 1}"
+        _unknown(c, _CAL, where, p)
+        if ("report" in c) == ("field" in c):
+            raise SeriesError(f"{p}: {where} needs either 'report' (a report.json to reuse) or 'field' + 'scene'")
+        if "field" in c and "scene" not in c:
+            raise SeriesError(f"{p}: {where} has a 'field' but no 'scene'")
+        rp = (base / str(c["report"])).resolve() if "report" in c else None
+        fp = (base / str(c["field"])).resolve() if "field" in c else None
+        for q, key in ((rp, "report"), (fp, "field")):
+            if q is not None and not q.is_file():
+                raise FileNotFoundError(f"{p}: {where}: no such {key} file {c[key]!r} ({q})")
+        n = c.get("n", 100)
+        if isinstance(n, bool) or not isinstance(n, int) or n < 2:
+            raise SeriesError(f"{p}: {where}: n must be an integer >= 2, got {n!r}")
+        cals.append(CalibrationSpec(report=rp, field=fp, scene=_scene_arg(c["scene"], base) if "scene" in c else None,
+                                    material=c.get("material"), n=n, mesh_policy=str(c.get("mesh_policy", "fixed"))))
+    m = d.get("model", {}) or {}
+    _unknown(m, _MODEL, "[model]", p)
+    ms = ModelSettings(**{k: m[k] for k in _MODEL if k in m})
+    if not (isinstance(ms.n, int) and ms.n >= 2):
+        raise SeriesError(f"{p}: [model] n must be an integer >= 2, got {ms.n!r}")
+    for key in ("scale", "grid"):
+        v = getattr(ms, key)
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            raise SeriesError(f"{p}: [model] {key} must be a positive number, got {v!r}")
+    sur = d.get("surrogate", {}) or {}
+    if not isinstance(sur, dict):
+        raise SeriesError(f"{p}: [surrogate] must be a table (options of model.surrogate.fit_friction_ratio_mc)")
+    return SeriesSpec(path=p, title=str(d.get("title", p.stem)), experiments=tuple(out), calibrations=tuple(cals),
+                      model=ms, surrogate=dict(sur))
+
+
+# ------------------------------------------------------------------ the model, cached
+def _code_version():
+    """granmri's version and a hash of the Monte Carlo model's source files."""
+    import granmri
+
+    h = hashlib.sha256()
+    for f in sorted((Path(__file__).parent / "montecarlo").glob("*.py")):
+        h.update(f.read_bytes())
+    return f"{granmri.__version__}+{h.hexdigest()[:12]}"
+
+
+def cache_key(scene, settings: ModelSettings, what="field") -> str:
+    """The cache key of a model result: the scene, the ensemble settings and the code
+    version (:func:`_code_version`), hashed."""
+    doc = json.dumps({"what": what, "scene": scene.to_dict(), "settings": vars(settings), "code": _code_version()},
+                     sort_keys=True, default=str)
+    return hashlib.sha256(doc.encode()).hexdigest()[:24]
+
+
+def default_cache() -> Path:
+    """``$XDG_CACHE_HOME/granmri`` (default ``~/.cache/granmri``): where model fields are kept."""
+    import os
+
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "granmri"
+
+
+@dataclass(frozen=True, eq=False)
+class _Cached:
+    field: object
+    cache_hit: bool
+    cost_s: float
+
+
+def model_field(scene, settings: ModelSettings, *, cache=None, progress=False) -> _Cached:
+    """The Monte Carlo field of ``scene`` (:func:`model.montecarlo.ensemble.simulate`), read
+    from ``cache`` (a folder, or None for none) when it was computed before with the same
+    key (:func:`cache_key`), else computed and stored there (atomically)."""
+    from granmri.fields import load_field, save_field
+    from model.montecarlo.ensemble import simulate
+
+    t0 = time.perf_counter()
+    path = None
+    if cache is not None:
+        path = Path(cache) / f"field-{scene.name}-{cache_key(scene, settings)}.nc"
+        if path.is_file():
+            try:
+                return _Cached(load_field(path), True, time.perf_counter() - t0)
+            except ValueError:
+                pass   # a broken cache file is recomputed
+    ds = simulate(scene, settings.n, seed=settings.seed, scale=settings.scale, grid=settings.grid,
+                  mesh_policy=settings.mesh_policy, progress=progress)
+    if path is not None:
+        save_field(ds, path)
+    return _Cached(ds, False, time.perf_counter() - t0)
+
+
+def _cached_json(cache, key, compute):
+    if cache is None:
+        return compute(), False
+    path = Path(cache) / f"{key}.json"
+    if path.is_file():
+        try:
+            return json.loads(path.read_text()), True
+        except ValueError:
+            pass
+    from granmri.report import write_json
+
+    val = compute()
+    write_json(path, val)
+    return val, False
+
+
+# ------------------------------------------------------------------ the series
+@dataclass(frozen=True, eq=False)
+class ExperimentFit:
+    """One experiment of a series: its measurement, the model's, their comparison and
+    the ratio estimates: ``ratio_angle`` (closed form), ``ratio_band`` (narrow-band path
+    fit), ``ratio_band_model`` (the same fit on the Monte Carlo field of the scene, whose
+    ratio is known), ``ratio_band_corrected`` (``ratio_band`` times scene ratio /
+    ``ratio_band_model``: the narrow band's path is not the fluctuating zone's, and the
+    model field measures by how much), ``ratio_mc`` (None where :mod:`model.surrogate` is
+    not installed; ``mc_info`` its ``ratios``, ``cost_s``, ``cache_hit``)."""
+
+    spec: ExperimentSpec
+    measurement: ExperimentMeasurement
+    model: ExperimentMeasurement
+    comparison: ModelComparison
+    ratio_angle: Estimate
+    ratio_band: RatioFit
+    ratio_band_model: RatioFit
+    ratio_band_corrected: Estimate
+    ratio_mc: Estimate | None
+    mc_info: dict
+    model_cache_hit: bool
+    model_cost_s: float
+    measure_cost_s: float
+
+
+@dataclass(frozen=True, eq=False)
+class CalibrationResult:
+    """The a/d calibration shown in the report: ``material``, ``estimate`` (a/d with its
+    error), the scene's value, the measured width, the trials table (a/d, width,
+    width_err; None when reused from a file without it), where it came from and its
+    cost."""
+
+    material: str
+    estimate: Estimate
+    scene_value: float | None
+    width_measured: float | None
+    width_measured_err: float | None
+    trials: list | None
+    source: str
+    cost_s: float
+    exponent: float | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class SeriesFit:
+    """Everything the series report shows (:func:`fit_series`).
+
+    Attributes
+    ----------
+    spec : SeriesSpec
+    experiments : tuple of ExperimentFit
+    ratio : dict of str to Estimate
+        ``angle``, ``band``, ``band_corrected``, ``mc`` (combined over the experiments)
+        and ``scene`` (the scenes' own mu_h / mu_l, error 0).
+    switch : dict
+        ``closed`` and ``open``: dicts with ``measured``, ``model_mc`` (Estimate, from the
+        Monte Carlo fields), ``closed_form`` and ``narrow_band`` (Estimate, missing when not
+        applicable) and ``positions``.
+    calibrations : tuple of CalibrationResult
+    timings : dict
+        Seconds per stage.
+    surrogate : str
+        ``"model.surrogate"`` or why it was not used.
+    """
+
+    spec: SeriesSpec
+    experiments: tuple
+    ratio: dict
+    switch: dict
+    calibrations: tuple
+    timings: dict
+    surrogate: str
+
+
+def _surrogate():
+    try:
+        from model import surrogate
+    except ImportError as exc:
+        return None, f"model.surrogate is not installed ({exc})"
+    if not hasattr(surrogate, "fit_friction_ratio_mc"):
+        return None, "model.surrogate has no fit_friction_ratio_mc"
+    return surrogate.fit_friction_ratio_mc, "model.surrogate.fit_friction_ratio_mc"
+
+
+def critical_geometries(scene, *, cache=None, resolution=1.0, tol=0.1) -> dict:
+    """The closed form and the narrow band's bisection (:func:`model.narrow_band.critical_thickness`
+    / ``critical_distance`` at grid ``resolution``, bracket ``tol`` mm) of the critical
+    interface position of ``scene``'s geometry, cached like the model fields.
+
+    Returns
+    -------
+    dict
+        ``closed_form`` and ``narrow_band``: :class:`Estimate` (error: half the final
+        bracket for the bisection, 0 for the formula; missing with the reason where there
+        is no formula for the scene's pressure or no switch), ``cost_s``, ``cache_hit``.
+    """
+    from model.narrow_band import critical_distance, critical_thickness
+
+    fn = critical_thickness if scene.cell == "closed" else critical_distance
+    t0 = time.perf_counter()
+
+    def compute():
+        r = fn(scene, tol=tol, resolution=resolution)
+        return {"value": r.value, "bracket": list(r.bracket), "closed_form": r.closed_form,
+                "closed_form_name": r.closed_form_name, "switch": r.switch, "reason": r.reason}
+
+    doc = json.dumps({"scene": scene.to_dict(), "resolution": resolution, "tol": tol,
+                      "code": _code_version()}, sort_keys=True)
+    key = f"critical-{scene.name}-{hashlib.sha256(doc.encode()).hexdigest()[:24]}"
+    r, hit = _cached_json(cache, key, compute)
+    what = "h_c" if scene.cell == "closed" else "y_c (from the split)"
+    if r["closed_form"] is not None:
+        cf = Estimate(float(r["closed_form"]), 0.0, r["closed_form_name"], "exact for its assumptions")
+    elif scene.cell == "closed":
+        from model.analytic import critical_thickness_closed
+
+        lo, hi = sorted(scene.mu_values)
+        cf = Estimate(critical_thickness_closed(scene.width, float(lo), float(hi)), 0.0,
+                      "W/2 sqrt((mu_h-mu_l)/(mu_h+mu_l)) (uniform p)",
+                      f"assumes uniform pressure; the scene's is {scene.pressure} (paper: about 13 mm)")
+    else:
+        cf = Estimate.missing("closed form", f"no formula for {what} with {scene.pressure} pressure")
+    if r["switch"]:
+        nb = Estimate(float(r["value"]), 0.5 * (r["bracket"][1] - r["bracket"][0]),
+                      f"narrow band bisection, grid {resolution:g} mm", "error: half the final bracket")
+    else:
+        nb = Estimate.missing("narrow band bisection", r["reason"])
+    return {"closed_form": cf, "narrow_band": nb, "cost_s": time.perf_counter() - t0, "cache_hit": hit}
+
+
+def _skipped():
+    e = np.array([])
+    return RatioFit(Estimate.missing("narrow-band path fit", "not run (band_fit False, --no-band-fit)"), e, e, 0,
+                    0.0, float("nan"))
+
+
+def _corrected(meas: Estimate, model: Estimate, ratio) -> Estimate:
+    """``meas`` times ``ratio`` / ``model``: the estimator's bias measured on a model field
+    of known ratio and divided out; relative errors added in quadrature."""
+    method = "narrow-band path fit, corrected on the Monte Carlo model"
+    if not meas.ok:
+        return Estimate.missing(method, meas.note)
+    if not model.ok:
+        return Estimate.missing(method, f"the model field gives no narrow-band fit ({model.note})")
+    v = meas.value * ratio / model.value
+    e = v * math.hypot(meas.error / meas.value, model.error / model.value)
+    return Estimate(v, e, method, f"model field fits {model.value:.4f} +- {model.error:.4f} at ratio {ratio:.4f}",
+                    meas.n)
+
+
+def _position(spec_scene, cell):
+    """The series coordinate of a scene: h (closed) or the interface's distance from the split (open)."""
+    from model.fit import interface_position
+
+    x = interface_position(spec_scene)
+    return x if cell == "closed" else x - spec_scene.split
+
+
+def _calibrate(cs: CalibrationSpec, cache, progress) -> CalibrationResult:
+    from granmri.fields import load_field
+    from granmri.report import read_document
+    from model import load_scene
+
+    t0 = time.perf_counter()
+    if cs.report is not None:
+        d = read_document(cs.report, "json", SeriesError, "no such calibration file")
+        c = d.get("calibration", d)
+        for key in ("material", "a_over_d", "a_over_d_err"):
+            if key not in c:
+                raise SeriesError(f"{cs.report}: no calibration {key!r} (a report.json of fit_report.py "
+                                  "--calibrate or a calibration.json of fit_series.py)")
+        return CalibrationResult(
+            material=str(c["material"]),
+            estimate=Estimate(float(c["a_over_d"]), float(c["a_over_d_err"]), "reused", str(cs.report)),
+            scene_value=c.get("scene_a_over_d"), width_measured=c.get("width_measured_mm"),
+            width_measured_err=c.get("width_measured_err_mm"), trials=c.get("trials"),
+            source=f"reused from {cs.report}", cost_s=time.perf_counter() - t0, exponent=c.get("exponent"))
+    from model.montecarlo.calibrate import calibrate_a_over_d, calibration_material
+
+    scene = load_scene(cs.scene)
+    ds = load_field(cs.field)
+    from granmri.compare import check_field_scene
+
+    check_field_scene(ds, scene, name=str(cs.field))
+    material = calibration_material(scene, cs.material)
+    cal = calibrate_a_over_d(ds, scene, material=material, n=cs.n, mesh_policy=cs.mesh_policy, progress=progress)
+    return CalibrationResult(
+        material=cal.material, estimate=Estimate(cal.a_over_d, cal.a_over_d_err, "calibrate_a_over_d",
+                                                 f"{cs.n} realizations per trial, mesh policy {cs.mesh_policy}"),
+        scene_value=scene.material(material).a_over_d, width_measured=cal.width_measured,
+        width_measured_err=cal.width_measured_err, trials=cal.trials.to_dict("records"),
+        source=f"calibrated on {cs.field} ({scene.name}), {cs.n} realizations per trial, mesh policy "
+               f"{cs.mesh_policy}", cost_s=time.perf_counter() - t0, exponent=cal.exponent)
+
+
+def fit_series(spec: SeriesSpec, *, cache=None, critical=True, band_fit=True, progress=False) -> SeriesFit:
+    """Fit every experiment of a series and the series as a whole.
+
+    Parameters
+    ----------
+    spec : SeriesSpec
+    cache : str or Path, optional
+        Folder of the model cache (None: nothing kept).
+    critical : bool
+        Compute the narrow band's critical geometries (a bisection per cell kind, cached).
+    band_fit : bool
+        Fit the narrow band's path to the closed cells' centre lines (a few seconds per
+        experiment and per scene's model field).
+    progress : bool
+        tqdm bars (default False).
+
+    Raises
+    ------
+    ValueError
+        A field of another cell than its scene (naming both), an unknown scene.
+
+    Returns
+    -------
+    SeriesFit
+    """
+    from tqdm.auto import tqdm
+
+    from granmri.fields import load_field
+    from model import load_scene
+
+    timings = {}
+    t0 = time.perf_counter()
+    loaded = []
+    for e in spec.experiments:
+        scene = load_scene(e.scene)
+        ds = load_field(e.field)
+        from granmri.compare import check_field_scene
+
+        check_field_scene(ds, scene, name=f"experiment {e.name!r} ({e.field})")
+        loaded.append((e, scene, ds))
+    timings["load_s"] = time.perf_counter() - t0
+    mc_fn, sur_note = _surrogate()
+    models = {}
+    exps = []
+    t_model = t_meas = t_band = t_mc = 0.0
+    for e, scene, ds in tqdm(loaded, desc="experiments", disable=not progress):
+        key = json.dumps(scene.to_dict(), sort_keys=True)
+        t = time.perf_counter()
+        first = key not in models
+        if first:
+            got = model_field(scene, spec.model, cache=cache, progress=progress)
+            mm = measure_experiment(got.field, scene, name=f"model {scene.name}", method="model")
+            ra_m = ratio_from_angle(mm)
+            models[key] = (got, mm, fit_ratio_narrow_band(mm, start=ra_m.value if ra_m.ok else None)
+                           if band_fit else _skipped())
+        got, mm, rb_model = models[key]
+        t_model += time.perf_counter() - t
+        t = time.perf_counter()
+        meas = measure_experiment(ds, scene, name=e.name, method=e.method)
+        cmp = compare_experiment(meas, mm)
+        ra = ratio_from_angle(meas)
+        dt_meas = time.perf_counter() - t
+        t_meas += dt_meas
+        t = time.perf_counter()
+        rb = fit_ratio_narrow_band(meas, start=ra.value if ra.ok else None) if band_fit else _skipped()
+        t_band += time.perf_counter() - t
+        rb_c = _corrected(rb.estimate, rb_model.estimate, float(max(scene.mu_values) / min(scene.mu_values)))
+        rmc, info = None, {}
+        if mc_fn is not None:
+            t = time.perf_counter()
+            res = mc_fn(ds, scene, **spec.surrogate)
+            t_mc += time.perf_counter() - t
+            rmc = Estimate(float(res.value), float(res.error), "Monte Carlo surrogate",
+                           f"{len(np.atleast_1d(res.ratios))} ratios", len(np.atleast_1d(res.ratios)))
+            info = {"ratios": np.atleast_1d(res.ratios).tolist(), "cost_s": float(res.cost_s),
+                    "cache_hit": bool(res.cache_hit)}
+        exps.append(ExperimentFit(spec=e, measurement=meas, model=mm, comparison=cmp, ratio_angle=ra,
+                                  ratio_band=rb, ratio_band_model=rb_model, ratio_band_corrected=rb_c, ratio_mc=rmc, mc_info=info, model_cache_hit=got.cache_hit,
+                                  model_cost_s=got.cost_s if first else 0.0, measure_cost_s=dt_meas))
+    timings.update(model_s=t_model, measure_s=t_meas, band_fit_s=t_band, surrogate_s=t_mc)
+    scene_ratios = sorted({round(float(max(s.mu_values) / min(s.mu_values)), 6) for _, s, _ in loaded})
+    ratio = {"angle": combine([x.ratio_angle for x in exps], "closed form 1/sin(beta), weighted mean"),
+             "band": combine([x.ratio_band.estimate for x in exps], "narrow-band path fit, weighted mean"),
+             "band_corrected": combine([x.ratio_band_corrected for x in exps],
+                                       "narrow-band path fit corrected on the model, weighted mean"),
+             "mc": (combine([x.ratio_mc for x in exps], "Monte Carlo surrogate, weighted mean") if mc_fn else
+                    Estimate.missing("Monte Carlo surrogate", sur_note)),
+             "scene": Estimate(scene_ratios[0], 0.0, "the scenes' mu_h / mu_l",
+                               "" if len(scene_ratios) == 1 else f"scenes differ: {scene_ratios}")}
+    t = time.perf_counter()
+    switch = {}
+    for cell in ("closed", "open"):
+        sel = [x for x in exps if x.measurement.scene.cell == cell]
+        if not sel:
+            continue
+        pos = [_position(x.measurement.scene, cell) for x in sel]
+        what = "h" if cell == "closed" else "y"
+        meas_sw = switch_position(pos, [x.measurement.fraction.value for x in sel],
+                                  [x.measurement.fraction.error for x in sel], what=what)
+        # the model: one point per scene
+        seen = {}
+        for p, x in zip(pos, sel):
+            seen[p] = x.model.fraction
+        ps = sorted(seen)
+        mod_sw = switch_position(ps, [seen[p].value for p in ps], [seen[p].error for p in ps], what=what)
+        entry = {"positions": pos, "measured": meas_sw, "model_mc": mod_sw}
+        if critical:
+            geo = critical_geometries(sel[0].measurement.scene, cache=cache)
+            entry.update(closed_form=geo["closed_form"], narrow_band=geo["narrow_band"],
+                         critical_cost_s=geo["cost_s"], critical_cache_hit=geo["cache_hit"])
+        switch[cell] = entry
+    timings["critical_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    cals = tuple(_calibrate(c, cache, progress) for c in spec.calibrations)
+    timings["calibration_s"] = time.perf_counter() - t
+    timings["total_s"] = time.perf_counter() - t0
+    return SeriesFit(spec=spec, experiments=tuple(exps), ratio=ratio, switch=switch, calibrations=cals,
+                     timings=timings, surrogate=sur_note)

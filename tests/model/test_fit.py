@@ -1,0 +1,113 @@
+"""model.fit: the zone of one experiment measured with errors, the model beside it, and
+the friction ratio mu_h / mu_l estimated from fields the fitted function did not make
+(straight critical-angle segments for the closed form; a finer narrow band for the path
+fit; mixtures of two zones for the branch fractions)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from model import load_scene
+from model.fit import (compare_experiment, fit_ratio_narrow_band, measure_experiment, ratio_from_angle,
+                       split_profile, switch_position)
+from model.narrow_band import narrow_band
+from tests.model.fit_fields import RATIO, band_closed, open_zone, straight_closed
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_closed_form_ratio_on_straight_segments(seed):
+    """A zone rising at the critical angle (straight, the paper's picture) with binomial
+    noise: 1/sin(beta) gives mu_h/mu_l within its error bar (4 sigma) and within 3 %."""
+    sc = load_scene("closed_h10")
+    m = measure_experiment(straight_closed(sc, 10.0, seed=seed), sc, name="straight")
+    assert m.fraction.value == pytest.approx(1.0, abs=0.01)
+    a = ratio_from_angle(m)
+    assert abs(a.value - RATIO) < 4 * a.error
+    assert abs(a.value / RATIO - 1) < 0.03
+    assert 0 < a.error < 0.05
+
+
+def test_band_fit_on_a_finer_narrow_band_field():
+    """The narrow band solved finer (0.6 mm, stencil 6) than the fit solves it (1 mm,
+    stencil 4), erf-smoothed and noisy: the path fit recovers 1.63 within its error bar
+    (4 sigma) and 3 %, in less than 10 s; the closed form on the same (curved) zone reads
+    it 3-4 % high, the curvature of the band under hydrostatic pressure."""
+    sc = load_scene("closed_h10")
+    band = narrow_band(sc, 0.6, stencil=6)
+    m = measure_experiment(band_closed(sc, band.path, seed=3), sc, name="band")
+    f = fit_ratio_narrow_band(m)
+    e = f.estimate
+    assert e.ok, e.note
+    assert abs(e.value - RATIO) < 4 * e.error
+    assert abs(e.value / RATIO - 1) < 0.03
+    assert f.cost_s < 10
+    assert ratio_from_angle(m).value / RATIO - 1 > 0.01
+
+
+def test_branch_fraction_and_both_branches_of_a_split_closed_zone():
+    """A closed cell's zone of which 40 % escaped and 60 % run flat 3 mm above the bottom: the
+    fraction is 0.40 within 4 sigma (and 0.03), both centre lines are found in the middle
+    columns, and the estimators refuse (the zone is not one branch)."""
+    sc = load_scene("closed_h125")
+    ds = straight_closed(sc, 12.5, fraction=0.4, seed=5, lower=3.0)
+    m = measure_experiment(ds, sc, name="split")
+    f = m.fraction
+    assert abs(f.value - 0.4) < max(4 * f.error, 0.03)
+    t = m.branches.table
+    mid = t[(t["other"] > 20) & (t["other"] < 25)]
+    assert mid["split"].all()
+    assert np.allclose(mid["centre_1"], 3.0, atol=0.3)
+    assert np.allclose(mid["centre_2"], 12.5, atol=0.3)
+    assert not ratio_from_angle(m).ok and "fraction" in ratio_from_angle(m).note
+    assert not fit_ratio_narrow_band(m).estimate.ok
+
+
+def test_split_profile_single_step_stays_single():
+    x = np.arange(0, 20, 0.5)
+    from granmri.profiles import erf_step
+
+    d = erf_step(x, 9.3, 1.2)
+    sp = split_profile(x, d, np.full(x.size, 0.01))
+    assert not sp.split and sp.centres[0] == pytest.approx(9.3, abs=0.01)
+
+
+def test_open_cell_bent_fraction_and_no_closed_form():
+    sc = load_scene("open_y094")
+    m = measure_experiment(open_zone(sc, fraction=0.3, seed=2), sc, name="open")
+    assert abs(m.fraction.value - 0.3) < max(4 * m.fraction.error, 0.03)
+    assert not ratio_from_angle(m).ok and "open cell" in ratio_from_angle(m).note
+    assert not fit_ratio_narrow_band(m).estimate.ok
+
+
+def test_cell_mismatch_names_both():
+    """An open-cell field against a closed scene is an error naming the field and the scene."""
+    field = open_zone(load_scene("open_y066"), seed=0)
+    with pytest.raises(ValueError) as err:
+        measure_experiment(field, load_scene("closed_h10"), name="exp.nc")
+    msg = str(err.value)
+    assert "exp.nc" in msg and "closed_h10" in msg and "open_y066" in msg
+
+
+def test_model_noise_counts_in_the_comparison():
+    """The same zone measured twice (independent noise): every difference is within
+    4 sigma of the combined error; a model shifted by 1 mm is flagged."""
+    sc = load_scene("closed_h08")
+    a = measure_experiment(straight_closed(sc, 8.0, seed=10, n=200), sc, name="a")
+    b = measure_experiment(straight_closed(sc, 8.0, seed=11, n=200), sc, name="b")
+    c = compare_experiment(a, b)
+    assert c.centre_summary["verdict"] == "consistent", c.centre_summary
+    assert all(q.verdict == "consistent" for q in c.quantities), [q.to_dict() for q in c.quantities]
+    # the difference's error holds both errors
+    row = c.centre.iloc[len(c.centre) // 2]
+    assert row["error"] == pytest.approx(math.hypot(row["measured_err"], row["model_err"]))
+    shifted = measure_experiment(straight_closed(sc, 9.0, seed=11, n=200), sc, name="shifted")
+    assert compare_experiment(a, shifted).centre_summary["verdict"] == "differs"
+
+
+def test_switch_position():
+    e = switch_position([5, 8, 10, 11, 12.5, 14], [1, 1, 1, 0.8, 0.3, 0.0], [0.01] * 6)
+    # linear between (11, 0.8) and (12.5, 0.3): 0.5 at 11.9
+    assert e.value == pytest.approx(11.9)
+    assert e.error == pytest.approx(math.hypot(0.4 * 0.01, 0.6 * 0.01) / (0.5 / 1.5))
+    assert not switch_position([3, 6.6], [1.0, 0.9], [0.01, 0.01], what="y").ok
