@@ -6,7 +6,11 @@ import importlib.util
 import json
 import math
 import re
+import sys
+import types
+from dataclasses import dataclass
 
+import numpy as np
 import pytest
 
 from granmri.cli import run_cli
@@ -54,33 +58,74 @@ def fill_cache(cache, experiments=EXPERIMENTS):
         save_field(make(sc, 90 + k), cache / f"field-{sc.name}-{cache_key(sc, SETTINGS)}.nc")
 
 
+@dataclass(frozen=True)
+class _StubResult:
+    value: float
+    error: float
+    ratios: np.ndarray
+    cost_s: float
+    cache_hit: bool
+
+
+def _stub_surrogate(calls):
+    """A stand-in for model.surrogate (helper `series`): fit_friction_ratio_mc(field, scene,
+    **options) -> frozen dataclass with value, error, ratios, cost_s, cache_hit."""
+    mod = types.ModuleType("model.surrogate")
+
+    def fit_friction_ratio_mc(field, scene, **options):
+        calls.append((scene.name, options))
+        return _StubResult(1.62 if scene.cell == "closed" else 1.64, 0.02, np.linspace(1.4, 1.9, 6), 0.5, True)
+
+    mod.fit_friction_ratio_mc = fit_friction_ratio_mc
+    return mod
+
+
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
     base = tmp_path_factory.mktemp("series")
-    series = write_series(base / "data")
+    cal = {"material": "glass", "a_over_d": 0.41, "a_over_d_err": 0.03, "scene_a_over_d": 0.42,
+           "width_measured_mm": 1.2, "width_measured_err_mm": 0.05, "exponent": 0.5,
+           "trials": [{"a_over_d": a, "width": 1.2 * (a / 0.41) ** 0.5, "width_err": 0.04} for a in (0.21, 0.42, 0.84)]}
+    (base / "data").mkdir()
+    (base / "data" / "cal.json").write_text(json.dumps(cal))
+    series = write_series(base / "data", extra='\n[surrogate]\ngrid_points = 6\n\n[[calibration]]\nreport = "cal.json"\n')
     cache = base / "cache"
     cache.mkdir()
     fill_cache(cache)
     out = base / "out"
-    rc = run_cli(_main(), [str(series), "-o", str(out), "--cache", str(cache), "--no-critical", "--no-band-fit"],
-                 prog="fit_series.py")
+    calls = []
+    import model
+
+    with pytest.MonkeyPatch.context() as mp:
+        stub = _stub_surrogate(calls)
+        mp.setitem(sys.modules, "model.surrogate", stub)
+        mp.setattr(model, "surrogate", stub, raising=False)
+        rc = run_cli(_main(), [str(series), "-o", str(out), "--cache", str(cache), "--no-critical", "--no-band-fit"],
+                     prog="fit_series.py")
     assert rc == 0
+    # the surrogate was called once per experiment with the [surrogate] options of the file
+    assert calls == [(e[1], {"grid_points": 6}) for e in EXPERIMENTS]
     return out
 
 
 def test_files_and_figures(report):
     for name in ("report.html", "report.json", "summary.md", "fig7.png", "fig7.pdf", "paths.png", "widths.png",
-                 "fractions.png", "ratio.png"):
+                 "fractions.png", "ratio.png", "calibration.png", "calibration.pdf"):
         assert (report / name).stat().st_size > 0, name
     doc = json.loads((report / "report.json").read_text())
     assert doc["figure_problems"] == {}
+    # the reused a/d calibration, in summary.md and report.json
+    assert doc["calibration"][0]["a_over_d"]["value"] == 0.41
+    assert "| glass | 0.410 ± 0.030 |" in (report / "summary.md").read_text()
     # every model field came from the cache
     assert all(x["model"]["cache_hit"] for x in doc["experiments"])
     # the closed form on the straight zone of h = 8 mm recovers the ratio within 3 %
     fr = doc["friction_ratio"]
     assert abs(fr["angle"]["value"] / fr["scene"]["value"] - 1) < 0.03
-    assert fr["mc"]["value"] is None  # no model.surrogate here: the reason is given
-    assert fr["mc"]["note"]
+    # the surrogate's estimates (a stub here) combined with their errors, cost and cache state kept
+    assert fr["mc"]["value"] == pytest.approx((2 * 1.62 + 1.64) / 3)
+    assert fr["mc"]["error"] == pytest.approx(0.02 / math.sqrt(3))
+    assert all(x["ratio_mc"]["cache_hit"] and x["ratio_mc"]["cost_s"] == 0.5 for x in doc["experiments"])
     # the closed series switches between 8 mm (escaped) and 12.5 mm (30 % escaped)
     sw = doc["switch"]["closed"]["measured"]
     assert 8.0 < sw["value"] < 12.5 and sw["error"] > 0
