@@ -59,7 +59,7 @@ def main(argv=None):
     out("|---|---|---|---|---|---|---|---|---|")
     per = {}
 
-    def row(kind, name, ds, sc):
+    def row(kind, name, ds, sc, cost=""):
         m = measure_experiment(ds, sc, name=name)
         a = ratio_from_angle(m)
         f = fit_ratio_narrow_band(m, start=a.value if a.ok else None)
@@ -71,7 +71,7 @@ def main(argv=None):
                 return f"n/a ({e.note})", "", ""
             return f"{e.value:.4f} +- {e.error:.4f}", f"{e.value / RATIO - 1:+.1%}", f"{(e.value - RATIO) / e.error:+.1f}"
 
-        out(f"| {kind} | {name} | " + " | ".join(cols(a)) + " | " + " | ".join(cols(b)) + f" | {f.cost_s:.1f} |")
+        out(f"| {kind} | {name}{cost} | " + " | ".join(cols(a)) + " | " + " | ".join(cols(b)) + f" | {f.cost_s:.1f} |")
 
     for name in SCENES:
         sc = load_scene(name)
@@ -84,8 +84,8 @@ def main(argv=None):
             sc = load_scene(name)
             t0 = time.perf_counter()
             got = model_field(sc, st, cache=args.cache)
-            row(f"Monte Carlo scale {scale:g} (n {args.n}{', cached' if got.cache_hit else f', {time.perf_counter() - t0:.0f} s'})",
-                name, got.field, sc)
+            row(f"Monte Carlo scale {scale:g} (n {args.n})", name, got.field, sc,
+                " (cached)" if got.cache_hit else f" ({time.perf_counter() - t0:.0f} s)")
     out("")
     out("Combined over the four scenes (weighted mean, errors scaled by sqrt(chi2/dof) where the scenes scatter):")
     out("")
@@ -94,8 +94,13 @@ def main(argv=None):
     for kind, ab in per.items():
         a = combine([x for x, _ in ab])
         b = combine([y for _, y in ab])
-        out(f"| {kind} | {a.value:.4f} +- {a.error:.4f} | {a.value / RATIO - 1:+.1%} | "
-            f"{b.value:.4f} +- {b.error:.4f} | {b.value / RATIO - 1:+.1%} |")
+
+        def both(e):
+            if not e.ok:
+                return "n/a | "
+            return f"{e.value:.4f} +- {e.error:.4f} ({e.n} scenes) | {e.value / RATIO - 1:+.1%}"
+
+        out(f"| {kind} | {both(a)} | {both(b)} |")
     write_doc_section(ROOT / "docs" / "fit-estimators.md", "Friction-ratio estimators on known truths", lines,
                       verbatim=True)
 
