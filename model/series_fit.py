@@ -29,7 +29,7 @@ from model.fit import (Estimate, ExperimentMeasurement, ModelComparison, RatioFi
                        fit_ratio_narrow_band, measure_experiment, ratio_from_angle, switch_position)
 
 __all__ = ["SeriesError", "ExperimentSpec", "CalibrationSpec", "ModelSettings", "SeriesSpec", "read_series",
-           "model_field", "cache_key", "ExperimentFit", "CalibrationResult", "SeriesFit", "fit_series",
+           "model_field", "CachedField", "cache_key", "ExperimentFit", "CalibrationResult", "SeriesFit", "fit_series",
            "critical_geometries", "default_cache"]
 
 METHODS = ("mri", "excavation")
@@ -226,13 +226,16 @@ def default_cache() -> Path:
 
 
 @dataclass(frozen=True, eq=False)
-class _Cached:
+class CachedField:
+    """A model field (:func:`model_field`): the ``field`` (xarray.Dataset), whether it came
+    from the cache (``cache_hit``) and the seconds it took (``cost_s``)."""
+
     field: object
     cache_hit: bool
     cost_s: float
 
 
-def model_field(scene, settings: ModelSettings, *, cache=None, progress=False) -> _Cached:
+def model_field(scene, settings: ModelSettings, *, cache=None, progress=False) -> CachedField:
     """The Monte Carlo field of ``scene`` (:func:`model.montecarlo.ensemble.simulate`), read
     from ``cache`` (a folder, or None for none) when it was computed before with the same
     key (:func:`cache_key`), else computed and stored there (atomically)."""
@@ -245,14 +248,14 @@ def model_field(scene, settings: ModelSettings, *, cache=None, progress=False) -
         path = Path(cache) / f"field-{scene.name}-{cache_key(scene, settings)}.nc"
         if path.is_file():
             try:
-                return _Cached(load_field(path), True, time.perf_counter() - t0)
+                return CachedField(load_field(path), True, time.perf_counter() - t0)
             except ValueError:
                 pass   # a broken cache file is recomputed
     ds = simulate(scene, settings.n, seed=settings.seed, scale=settings.scale, grid=settings.grid,
                   mesh_policy=settings.mesh_policy, progress=progress)
     if path is not None:
         save_field(ds, path)
-    return _Cached(ds, False, time.perf_counter() - t0)
+    return CachedField(ds, False, time.perf_counter() - t0)
 
 
 def _cached_json(cache, key, compute):
