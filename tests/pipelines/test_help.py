@@ -10,7 +10,7 @@ import pytest
 
 from tests.pipelines.programs import ROOT
 
-PROGRAMS = ["simulate", "make_synthetic", "analyze_mri", "analyze_excavation", "fit_report", "demo"]
+PROGRAMS = ["simulate", "make_synthetic", "analyze_mri", "analyze_excavation", "fit_report", "fit_series", "demo"]
 
 
 class Captured(Exception):
