@@ -44,7 +44,11 @@ from model.measure import MeasuredAngle, centre_points, exit_angle, incidence_an
 __all__ = ["Estimate", "ProfileSplit", "split_profile", "BranchLines", "ExperimentMeasurement",
            "measure_experiment", "interface_position", "Difference", "ModelComparison", "compare_experiment",
            "RatioFit", "ratio_from_angle", "fit_ratio_narrow_band", "with_ratio", "combine", "switch_position",
-           "Z_BAR", "MIN_FRACTION"]
+           "Z_BAR", "MIN_FRACTION", "WIDE_WINDOW"]
+
+#: The window (fractions of h) of the angles of incidence where the default 0.3-0.9 h
+#: holds fewer than 3 columns of the centre line (a thin layer on a 1 mm grid).
+WIDE_WINDOW = (0.1, 0.95)
 
 #: A model-measurement difference is "consistent" when |difference| / combined error is
 #: at most this (4 sigma: no false alarm over the ~100 profiles of a field).
@@ -358,7 +362,9 @@ def measure_experiment(ds, scene, *, name="field", method="") -> ExperimentMeasu
     ----------
     ds : xarray.Dataset
         A field (``D``, ``D_sem``); errors come from ``D_sem`` (a floor of 0.005 where
-        it is missing or zero).
+        it is missing or zero).  Rows and columns without any data are left out (a
+        measured field spans the cell with empty rows); a profile with an empty cell
+        inside gives no centre point (:func:`model.measure.centre_points`).
     scene : model.Scene
         Its scene: a closed cell with one horizontal interface (``closed_h*``) or an
         open cell with one vertical interface (``open_y*``).
@@ -376,11 +382,13 @@ def measure_experiment(ds, scene, *, name="field", method="") -> ExperimentMeasu
     ExperimentMeasurement
     """
     check_field_scene(ds, scene, name=name)
+    ds = _with_data(ds)
     h = interface_position(scene)
     closed = scene.cell == "closed"
     along = "z" if closed else "y"
     other = "y" if closed else "z"
-    o, c, e = centre_points(ds, along=along)
+    filled = _gaps_filled(ds, along)
+    o, c, e = centre_points(filled, along=along)
     centre = pd.DataFrame({"other": o, "centre": c, "error": e})
     D = ds["D"].transpose(other, along).values
     S = ds["D_sem"].transpose(other, along).values if "D_sem" in ds else np.full(D.shape, np.nan)
@@ -404,10 +412,16 @@ def measure_experiment(ds, scene, *, name="field", method="") -> ExperimentMeasu
     angles = {}
     try:
         if closed:
-            left, right = incidence_angles(scene, ds, h)
+            try:
+                left, right = incidence_angles(scene, filled, h)
+            except ValueError:
+                # a thin layer on a coarse grid: the window 0.3-0.9 h holds too few columns
+                left, right = incidence_angles(scene, filled, h, window=WIDE_WINDOW)
+                notes.append(f"angles of incidence over {WIDE_WINDOW[0]:g}-{WIDE_WINDOW[1]:g} h (too few "
+                             "columns in 0.3-0.9 h)")
             angles = {"incidence_left": left, "incidence_right": right}
         else:
-            angles = {"exit": exit_angle(scene, ds, h)}
+            angles = {"exit": exit_angle(scene, filled, h)}
     except ValueError as exc:
         notes.append(f"angles not measured: {exc}")
     one = tab[~tab["split"].astype(bool)]
@@ -416,6 +430,56 @@ def measure_experiment(ds, scene, *, name="field", method="") -> ExperimentMeasu
     return ExperimentMeasurement(name=str(name), method=str(method), scene=scene, interface=h, along=along,
                                  centre=centre, branches=BranchLines(tab), fraction=fraction, angles=angles,
                                  widths=widths, notes=tuple(notes))
+
+
+def _with_data(ds):
+    """``ds`` without its rows and columns that hold no data at all (a measured field is
+    extended with empty rows to span the cell; :func:`model.measure.centre_points` leaves
+    out every profile with an empty cell)."""
+    D = ds["D"].transpose("z", "y").values
+    fin = np.isfinite(D)
+    zk, yk = fin.any(axis=1), fin.any(axis=0)
+    if zk.all() and yk.all():
+        return ds
+    return ds.isel(z=np.nonzero(zk)[0], y=np.nonzero(yk)[0])
+
+
+def _gaps_filled(ds, along, max_gap=3):
+    """``ds`` with the empty cells of each profile (along ``along``) of at most ``max_gap``
+    cells filled by linear interpolation between their neighbours, D_sem the larger
+    neighbour's times 1.5 (an MRI cell without a tracer inside the field), and the empty
+    cells at a profile's ends with the nearest value where that is saturated (within 0.1
+    of 0 or 1); :func:`model.measure.centre_points` would leave out the whole profile.
+    Longer gaps stay empty."""
+    other = "z" if along == "y" else "y"
+    D = ds["D"].transpose(other, along).values.copy()
+    S = ds["D_sem"].transpose(other, along).values.copy()
+    bad = ~np.isfinite(D)
+    if not bad.any():
+        return ds
+    idx = np.arange(D.shape[1])
+    for j in np.nonzero(bad.any(axis=1))[0]:
+        ok = ~bad[j]
+        if ok.sum() < 2:
+            continue
+        k = np.nonzero(bad[j])[0]
+        first, last = idx[ok][0], idx[ok][-1]
+        for end, sel in ((first, k < first), (last, k > last)):
+            if min(abs(D[j, end]), abs(1 - D[j, end])) < 0.1:
+                D[j, k[sel]] = D[j, end]
+                S[j, k[sel]] = 1.5 * S[j, end] if np.isfinite(S[j, end]) else np.nan
+        k = k[(k > first) & (k < last)]
+        for i in k:
+            lo, hi = idx[ok][idx[ok] < i][-1], idx[ok][idx[ok] > i][0]
+            if hi - lo - 1 > max_gap:
+                continue
+            t = (i - lo) / (hi - lo)
+            D[j, i] = (1 - t) * D[j, lo] + t * D[j, hi]
+            S[j, i] = 1.5 * np.nanmax([S[j, lo], S[j, hi]])
+    out = ds.copy()
+    out["D"] = ((other, along), D)
+    out["D_sem"] = ((other, along), S)
+    return out.transpose(*ds["D"].dims)
 
 
 def _branch_fraction(tab, scene, h) -> Estimate:
@@ -684,7 +748,8 @@ def fit_ratio_narrow_band(meas: ExperimentMeasurement, *, start=None, resolution
     -------
     RatioFit
         Missing (with the reason) where the zone does not take the branch the fit needs
-        (at least :data:`MIN_FRACTION` escaped / bent) or has fewer than 6 points.
+        (at least :data:`MIN_FRACTION` escaped / bent) or has fewer than 5 points (the
+        points over :data:`WIDE_WINDOW` are taken where ``window`` holds fewer than 6).
     """
     from model.narrow_band import narrow_band
 
@@ -706,6 +771,8 @@ def fit_ratio_narrow_band(meas: ExperimentMeasurement, *, start=None, resolution
                        "is not one branch")
     u, v, err = _fit_points(meas, window)
     if u.size < 6:
+        u, v, err = _fit_points(meas, WIDE_WINDOW)
+    if u.size < 5:
         return missing(f"only {u.size} centre-line points to fit")
     w = 1.0 / np.maximum(err, 1e-3) ** 2
     groups = [u <= 0.5 * sc.width, u > 0.5 * sc.width]

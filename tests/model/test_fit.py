@@ -111,3 +111,20 @@ def test_switch_position():
     assert e.value == pytest.approx(11.9)
     assert e.error == pytest.approx(math.hypot(0.4 * 0.01, 0.6 * 0.01) / (0.5 / 1.5))
     assert not switch_position([3, 6.6], [1.0, 0.9], [0.01, 0.01], what="y").ok
+
+
+def test_cells_without_data_do_not_lose_the_profiles():
+    """An MRI-like field: 6 % of the cells without a tracer (NaN) and empty rows above the
+    packing, as analyze_mri.py writes it spanning the cell: the centre line keeps most
+    profiles and the closed form still recovers the ratio within 4 sigma and 3 %."""
+    sc = load_scene("closed_h10")
+    ds = straight_closed(sc, 10.0, seed=4)
+    D = ds["D"].values.copy()
+    rng = np.random.default_rng(4)
+    D[rng.random(D.shape) < 0.06] = np.nan
+    D[ds["z"].values > 30, :] = np.nan
+    ds["D"] = (ds["D"].dims, D)
+    m = measure_experiment(ds, sc, name="gappy")
+    assert len(m.centre) >= 0.9 * ds["y"].size
+    a = ratio_from_angle(m)
+    assert abs(a.value - RATIO) < 4 * a.error and abs(a.value / RATIO - 1) < 0.03
