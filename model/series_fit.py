@@ -192,9 +192,11 @@ def read_series(path) -> SeriesSpec:
         v = getattr(ms, key)
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
             raise SeriesError(f"{p}: [model] {key} must be a positive number, got {v!r}")
-    sur = d.get("surrogate", {}) or {}
-    if not isinstance(sur, dict):
+    sur = dict(d.get("surrogate", {}) or {})
+    if not isinstance(d.get("surrogate", {}), dict):
         raise SeriesError(f"{p}: [surrogate] must be a table (options of model.surrogate.fit_friction_ratio_mc)")
+    if "cache_dir" in sur:   # a folder named in the file is relative to it
+        sur["cache_dir"] = str((base / str(sur["cache_dir"])).resolve())
     return SeriesSpec(path=p, title=str(d.get("title", p.stem)), experiments=tuple(out), calibrations=tuple(cals),
                       model=ms, surrogate=dict(sur))
 
@@ -357,6 +359,21 @@ def _surrogate():
     if not hasattr(surrogate, "fit_friction_ratio_mc"):
         return None, "model.surrogate has no fit_friction_ratio_mc"
     return surrogate.fit_friction_ratio_mc, "model.surrogate.fit_friction_ratio_mc"
+
+
+def _surrogate_options(fn, options, cache, progress):
+    """The options of the series file's ``[surrogate]`` table, with ``cache_dir`` (the series
+    cache's ``surrogate`` folder) and ``progress`` added where the function takes them and
+    the file does not set them."""
+    import inspect
+
+    out = dict(options)
+    params = inspect.signature(fn).parameters
+    if "cache_dir" in params and "cache_dir" not in out and cache is not None:
+        out["cache_dir"] = str(Path(cache) / "surrogate")
+    if "progress" in params and "progress" not in out:
+        out["progress"] = progress
+    return out
 
 
 def critical_geometries(scene, *, cache=None, resolution=1.0, tol=0.1) -> dict:
@@ -540,7 +557,7 @@ def fit_series(spec: SeriesSpec, *, cache=None, critical=True, band_fit=True, pr
         rmc, info = None, {}
         if mc_fn is not None:
             t = time.perf_counter()
-            res = mc_fn(ds, scene, **spec.surrogate)
+            res = mc_fn(ds, scene, **_surrogate_options(mc_fn, spec.surrogate, cache, progress))
             t_mc += time.perf_counter() - t
             rmc = Estimate(float(res.value), float(res.error), "Monte Carlo surrogate",
                            f"{len(np.atleast_1d(res.ratios))} ratios", len(np.atleast_1d(res.ratios)))
