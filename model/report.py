@@ -460,6 +460,34 @@ def plot_fit_band(measured, scene, band, model, path):
     return save_figure(fig, path)
 
 
+def _write_calibration(cal, scene, out):
+    """The a/d calibration of :func:`write_fit_report` in ``summary.md`` (a section added)
+    and in ``calibration.png``."""
+    import matplotlib.pyplot as plt
+
+    from model.html import format_value
+    from model.series_report import plot_calibration
+
+    sv = scene.material(cal.material).a_over_d
+    lines = ["", f"## a/d calibration of {cal.material}", "",
+             "| quantity | value |", "|---|---|",
+             f"| a/d fitted | **{format_value(cal.a_over_d, cal.a_over_d_err)}** (scene: {sv:g}) |",
+             f"| measured zone width (rows z {cal.z_range[0]:.1f}-{cal.z_range[1]:.1f} mm) | "
+             f"{format_value(cal.width_measured, cal.width_measured_err)} mm |",
+             f"| width ~ (a/d)^k of the trials | k = {cal.exponent:.3f} |", "",
+             "| trial a/d | simulated width (mm) |", "|---|---|"]
+    lines += [f"| {r.a_over_d:.4g} | {format_value(r.width, r.width_err)} |" for r in cal.trials.itertuples()]
+    lines += ["", "Figure: `calibration.png`.", ""]
+    path = Path(out) / "summary.md"
+    write_text(path, path.read_text() + "\n".join(lines))
+    fig, ax = plt.subplots(figsize=(6, 4.4))
+    plot_calibration(ax, material=cal.material, a_over_d=cal.a_over_d, a_over_d_err=cal.a_over_d_err,
+                     trials=cal.trials.to_dict("records"), exponent=cal.exponent, width=cal.width_measured,
+                     width_err=cal.width_measured_err, scene_value=sv)
+    fig.tight_layout()
+    save_figure(fig, Path(out) / "calibration.png")
+
+
 def write_fit_report(measured, scene, out, *, model=None, n=1000, seed=0, scale=1.0, calibrate=None, csv=False,
                      field_name="field", model_name=None, progress=False) -> FitReport:
     """A measured field beside the model of its scene, written into the folder ``out``
@@ -470,7 +498,8 @@ def write_fit_report(measured, scene, out, *, model=None, n=1000, seed=0, scale=
     ``comparison.png``, ``comparison.json``, ``summary.md``, ``summary.png``
     (:func:`granmri.compare.write_comparison`), ``band.png`` (:func:`plot_fit_band`) and
     ``report.json`` (comparison, narrow band with its strength units, model, and the a/d
-    calibration of the material ``calibrate`` if given).
+    calibration of the material ``calibrate`` if given: then also a section of
+    ``summary.md`` and ``calibration.png``, the trials' widths against a/d).
 
     Returns
     -------
@@ -503,6 +532,9 @@ def write_fit_report(measured, scene, out, *, model=None, n=1000, seed=0, scale=
         cal = calibrate_a_over_d(measured, scene, material=calibrate, seed=seed)
         report["calibration"] = {"material": cal.material, "a_over_d": cal.a_over_d,
                                  "a_over_d_err": cal.a_over_d_err, "width_measured_mm": cal.width_measured,
+                                 "width_measured_err_mm": cal.width_measured_err, "exponent": cal.exponent,
+                                 "trials": cal.trials.to_dict("records"),
                                  "scene_a_over_d": scene.material(cal.material).a_over_d}
+        _write_calibration(cal, scene, out)
     write_json(out / "report.json", report)
     return FitReport(comparison=cmp, band=band, calibration=cal, report=report)

@@ -32,7 +32,7 @@ from granmri.report import atomic_write, figure_problems, write_json, write_text
 from model import html as H
 from model.fit import Estimate, Z_BAR
 
-__all__ = ["series_document", "series_figures", "write_series_report", "versions"]
+__all__ = ["series_document", "series_figures", "write_series_report", "versions", "plot_calibration"]
 
 FIGURES = ("fig7", "paths", "widths", "fractions", "ratio", "calibration")
 
@@ -351,38 +351,49 @@ def _ratio(fit):
     return fig
 
 
+def plot_calibration(ax, *, material, a_over_d, a_over_d_err, trials=None, exponent=None, width=None,
+                     width_err=None, scene_value=None, source=""):
+    """The a/d calibration on ``ax``: the Monte Carlo trials' zone width against a/d
+    (log-log, ``trials``: records with ``a_over_d``, ``width``, ``width_err``; omitted for a
+    reused calibration without them) with the fitted power law, the measured width, the
+    fitted a/d with its error and the scene's value."""
+    if trials:
+        ad = np.array([t["a_over_d"] for t in trials])
+        w = np.array([t["width"] for t in trials])
+        we = np.array([t["width_err"] for t in trials])
+        ax.errorbar(ad, w, yerr=we, fmt="o", color="C1", label="Monte Carlo trials")
+        if exponent:
+            xx = np.geomspace(ad.min() * 0.8, ad.max() * 1.25, 50)
+            k = int(np.argmin(np.abs(ad - a_over_d)))
+            ax.plot(xx, w[k] * (xx / ad[k]) ** exponent, "-", color="C1", lw=0.8,
+                    label=f"width ~ (a/d)^{exponent:.2f}")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+    if width is not None:
+        ax.axhline(width, color="C0", lw=1, label="measured width")
+        if width_err:
+            ax.axhspan(width - width_err, width + width_err, color="C0", alpha=0.15, lw=0)
+    ax.axvline(a_over_d, color="C2", lw=1, label=f"fitted a/d = {H.format_value(a_over_d, a_over_d_err)}")
+    if a_over_d_err and np.isfinite(a_over_d_err):
+        ax.axvspan(max(a_over_d - a_over_d_err, 1e-3), a_over_d + a_over_d_err, color="C2", alpha=0.15, lw=0)
+    if scene_value:
+        ax.axvline(scene_value, color="k", ls="--", lw=1, label=f"scene a/d = {scene_value:g}")
+    ax.set_xlabel("a/d (-)")
+    ax.set_ylabel("erf zone width (mm)")
+    ax.set_title(f"a/d of {material}" + (f"\n({source[:70]})" if source else ""), fontsize=9)
+    ax.legend(fontsize=7, loc="best")
+    return ax
+
+
 def _calibration(fit):
     import matplotlib.pyplot as plt
 
     cals = fit.calibrations
     fig, axes = plt.subplots(1, len(cals), figsize=(6 * len(cals), 4.4), squeeze=False)
     for ax, c in zip(axes[0], cals):
-        if c.trials:
-            ad = np.array([t["a_over_d"] for t in c.trials])
-            w = np.array([t["width"] for t in c.trials])
-            we = np.array([t["width_err"] for t in c.trials])
-            ax.errorbar(ad, w, yerr=we, fmt="o", color="C1", label="Monte Carlo trials")
-            if c.exponent:
-                xx = np.geomspace(ad.min() * 0.8, ad.max() * 1.25, 50)
-                k = np.argmin(np.abs(ad - c.estimate.value))
-                ax.plot(xx, w[k] * (xx / ad[k]) ** c.exponent, "-", color="C1", lw=0.8,
-                        label=f"width ~ (a/d)^{c.exponent:.2f}")
-            ax.set_xscale("log")
-            ax.set_yscale("log")
-        if c.width_measured is not None:
-            ax.axhline(c.width_measured, color="C0", lw=1, label="measured width")
-            if c.width_measured_err:
-                ax.axhspan(c.width_measured - c.width_measured_err, c.width_measured + c.width_measured_err,
-                           color="C0", alpha=0.15, lw=0)
-        e = c.estimate
-        ax.axvline(e.value, color="C2", lw=1, label=f"fitted a/d = {H.format_value(e.value, e.error)}")
-        ax.axvspan(e.value - e.error, e.value + e.error, color="C2", alpha=0.15, lw=0)
-        if c.scene_value:
-            ax.axvline(c.scene_value, color="k", ls="--", lw=1, label=f"scene a/d = {c.scene_value:g}")
-        ax.set_xlabel("a/d (-)")
-        ax.set_ylabel("erf zone width (mm)")
-        ax.set_title(f"a/d of {c.material}\n({c.source[:70]})", fontsize=9)
-        ax.legend(fontsize=7, loc="best")
+        plot_calibration(ax, material=c.material, a_over_d=c.estimate.value, a_over_d_err=c.estimate.error,
+                         trials=c.trials, exponent=c.exponent, width=c.width_measured,
+                         width_err=c.width_measured_err, scene_value=c.scene_value, source=c.source)
     fig.tight_layout()
     return fig
 

@@ -13,7 +13,7 @@ model, difference, zone centres and widths), ``band.png`` (the measured field wi
 narrow band and the model's D = 1/2 line over it), ``report.json`` and, when the
 ensemble runs, ``model_field.nc`` (with ``--csv`` also ``model_field.csv``). With
 ``--calibrate`` (a single-material split-bottom measurement) it also fits that
-material's a/d.  OUT/ is written as a whole at the end: an interrupted run leaves the
+material's a/d (in ``report.json``, a section of ``summary.md`` and ``calibration.png``).  OUT/ is written as a whole at the end: an interrupted run leaves the
 previous output or none.
 """
 

@@ -199,3 +199,21 @@ def test_program_bad_input_exit_status(tmp_path):
     r = run_program("fit_series.py", tmp_path / "missing.toml", "-o", tmp_path / "out", timeout=120)
     assert r.returncode == 2
     assert len(r.stderr.strip().splitlines()) == 1 and "missing.toml" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_fit_report_calibration_in_summary_and_figure(tmp_path):
+    """fit_report.py --calibrate: the a/d calibration in summary.md and calibration.png
+    (not only report.json)."""
+    import pandas as pd
+
+    from model.montecarlo.calibrate import Calibration
+    from model.report import _write_calibration
+
+    trials = pd.DataFrame({"a_over_d": [0.21, 0.42, 0.84], "width": [0.9, 1.2, 1.6], "width_err": [0.04] * 3})
+    cal = Calibration(material="glass", a_over_d=0.41, a_over_d_err=0.03, exponent=0.41, width_measured=1.19,
+                      width_measured_err=0.05, trials=trials, z_range=(6.8, 27.2))
+    (tmp_path / "summary.md").write_text("# fit\n")
+    _write_calibration(cal, load_scene("split_glass"), tmp_path)
+    md = (tmp_path / "summary.md").read_text()
+    assert md.startswith("# fit\n") and "| a/d fitted | **0.410 ± 0.030** (scene: 0.42) |" in md
+    assert (tmp_path / "calibration.png").stat().st_size > 0
