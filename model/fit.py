@@ -868,8 +868,10 @@ def combine(estimates, method="weighted mean") -> Estimate:
 
 def switch_position(positions, fractions, errors, *, what="h") -> Estimate:
     """Where a series' branch fraction falls through 1/2: linear interpolation between
-    the two bracketing experiments (positions sorted), the error propagated from their
-    fraction errors (the fraction is ~1 on one side of the switch and ~0 on the other).
+    the two bracketing experiments (positions sorted; experiments at one position
+    averaged, weighted), the error propagated from their fraction errors (where both
+    bracketing fractions are saturated, within 0.05 of 0 or 1, the bracket / sqrt(12) is
+    added: the switch is only known to lie in it).
 
     Returns
     -------
@@ -881,6 +883,17 @@ def switch_position(positions, fractions, errors, *, what="h") -> Estimate:
     e = np.asarray(errors, float)
     ok = np.isfinite(x) & np.isfinite(f)
     x, f, e = x[ok], f[ok], e[ok]
+    # experiments at one position (the MRI and the excavation of a scene) are one point:
+    # their weighted mean
+    ux = np.unique(x)
+    if ux.size < x.size:
+        fm, em = [], []
+        for v in ux:
+            k = x == v
+            w = 1 / np.maximum(e[k], 1e-9) ** 2
+            fm.append(float(np.sum(w * f[k]) / np.sum(w)))
+            em.append(float(1 / math.sqrt(np.sum(w))))
+        x, f, e = ux, np.array(fm), np.array(em)
     o = np.argsort(x)
     x, f, e = x[o], f[o], e[o]
     method = "branch fraction through 1/2"

@@ -321,7 +321,7 @@ def _fractions(fit):
 def _ratio(fit):
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(max(6.0, 0.55 * len(fit.experiments) + 3), 4.6))
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.45 * len(fit.experiments) + 3), 5.2))
     names = [x.spec.name for x in fit.experiments]
     k = np.arange(len(names))
     for j, (key, col, lab) in enumerate((("angle", "C0", "(a) closed form 1/sin(beta)"),
@@ -342,7 +342,7 @@ def _ratio(fit):
     s = fit.ratio["scene"]
     ax.axhline(s.value, color="k", ls="--", lw=1, label=f"the scenes' mu_h/mu_l = {s.value:.4f}")
     ax.set_xticks(k)
-    ax.set_xticklabels(names, rotation=40, ha="right", fontsize=7)
+    ax.set_xticklabels(names, rotation=90, fontsize=7)
     ax.set_xlabel("experiment (-)")
     ax.set_ylabel("mu_h / mu_l (-)")
     ax.set_title("friction ratio per experiment (bands: combined, 1 sigma)", fontsize=10)

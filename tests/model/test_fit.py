@@ -111,6 +111,9 @@ def test_switch_position():
     assert e.value == pytest.approx(11.9)
     assert e.error == pytest.approx(math.hypot(0.4 * 0.01, 0.6 * 0.01) / (0.5 / 1.5))
     assert not switch_position([3, 6.6], [1.0, 0.9], [0.01, 0.01], what="y").ok
+    # MRI and excavation at the same thickness: one point, their weighted mean
+    d = switch_position([11, 11, 12.5, 12.5], [0.7, 0.9, 0.3, 0.3], [0.02, 0.02, 0.01, 0.03])
+    assert d.value == pytest.approx(11 + 0.3 / 0.5 * 1.5)
 
 
 def test_cells_without_data_do_not_lose_the_profiles():
