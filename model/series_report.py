@@ -159,13 +159,16 @@ def _fig7(fit, doc):
     fig, axes = plt.subplots(1, n, figsize=(6.2 * n, 4.6), squeeze=False)
     ax = axes[0, 0]
     ratio = doc["friction_ratio"]["scene"]["value"]
+    model_drawn = set()
     for x in closed:
         if not x.measurement.fraction.value >= 0.5:
             continue   # the D = 1/2 line follows the branch that stayed: not an angle of incidence
         h = _pos(x)
+        srcs = [(x.measurement, "C0")] + ([(x.model, "C1")] if h not in model_drawn else [])
+        model_drawn.add(h)
         for side, dx in (("incidence_left", -0.12), ("incidence_right", 0.12)):
-            off = dx + (0.05 if x.spec.method == "excavation" else -0.05)
-            for src, col in ((x.measurement, "C0"), (x.model, "C1")):
+            for src, col in srcs:
+                off = dx + (0.05 if x.spec.method == "excavation" else -0.05) if col == "C0" else dx
                 a = src.angles.get(side)
                 if a is not None:
                     ax.errorbar(h + off + (0.25 if col == "C1" else 0), a.sine, yerr=a.sine_err,
@@ -189,11 +192,16 @@ def _fig7(fit, doc):
     ax.set_ylim(0.3, 1.08)
     if opened:
         ax = axes[0, 1]
+        model_drawn = set()
         for x in opened:
             if not x.measurement.fraction.value >= 0.5:
                 continue
             y = _pos(x)
-            for src, col, mk in ((x.measurement, "C0", _MARK.get(x.spec.method, "o")), (x.model, "C1", "^")):
+            srcs = [(x.measurement, "C0", _MARK.get(x.spec.method, "o"))]
+            if y not in model_drawn:
+                srcs.append((x.model, "C1", "^"))
+            model_drawn.add(y)
+            for src, col, mk in srcs:
                 a = src.angles.get("exit")
                 if a is not None:
                     ax.errorbar(y + (0.08 if col == "C1" else 0) + (0.04 if x.spec.method == "excavation" else 0),
