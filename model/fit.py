@@ -726,23 +726,36 @@ def fit_ratio_narrow_band(meas: ExperimentMeasurement, *, start=None, resolution
     chi^2(r) = sum over the centre-line points of ((v - v_band(u; r)) / err)^2, with
     ``v`` the D = 1/2 line (:func:`model.measure.centre_points`, errors from D_sem) and
     ``v_band`` the polished narrow band of the scene at ratio r, over the rising parts of
-    a closed cell's zone (0.2 h < z < 0.9 h); a free offset in z per side absorbs the
-    shift of the D = 1/2 line from the band's path (the zone's width and asymmetry), so
-    the ratio is read from the path's direction.  Open cells get no estimate: the
-    fluctuating zone does not follow the narrow band's exit from the split.  The ratio is found by evaluating r
-    around ``start`` (default: the scene's ratio) in steps of ``step`` (relative) and a
-    parabola through the lowest three; the error is where chi^2 rises by
-    max(1, chi2_min / dof) (profile likelihood).
+    a closed cell's zone (``window``: 0.2 h < z < 0.9 h); a free offset in z per side
+    absorbs the shift of the D = 1/2 line from the band's path (the zone's width and
+    asymmetry), so the ratio is read from the path's direction.  Open cells get no
+    estimate: the fluctuating zone does not follow the narrow band's exit from the
+    split.  The ratio is found by evaluating r around ``start`` (default: the scene's
+    ratio) in steps of ``step`` (relative) and a parabola through the lowest points; the
+    error is where chi^2 rises by max(1, chi2_min / dof) (profile likelihood).
+
+    The narrow band under hydrostatic pressure curves below the interface, so the fit
+    reads a zone of straight critical-angle segments about 4 % low and Monte Carlo
+    fields at paper resolution about 3 % low (``docs/fit-estimators.md``); the series
+    fit divides out the bias measured on the model field of the scene
+    (:mod:`model.series_fit`, ``ratio_band_corrected``).
 
     Parameters
     ----------
     meas : ExperimentMeasurement
     start : float, optional
+        First ratio tried (default the scene's).
     resolution, stencil
         Of :func:`model.narrow_band.narrow_band` (default 1 mm, 4: about 0.5 s a band on
         the paper's closed cell; the polish removes the grid's direction quantisation).
     step : float
+        Relative step between the ratios tried.
     max_evaluations : int
+        Narrow bands solved at most.
+    offset : bool
+        Profile out a free z offset per side (default True).
+    window : (float, float)
+        Fractions of h between which the centre line is fitted.
 
     Returns
     -------
