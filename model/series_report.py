@@ -567,14 +567,17 @@ def _summary_md(doc):
     else:
         lines.append("No `[[calibration]]` in the series file (none shown).")
     lines += ["", "## Experiments", "",
-              "| experiment | method | scene | branch fraction | model | ratio (a) | ratio (b) | centre line vs model |",
-              "|---|---|---|---|---|---|---|---|"]
+              "| experiment | method | scene | branch fraction | model | ratio (a) | ratio (b) | ratio (b') | ratio (c) "
+              "| centre line vs model |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
     for x in doc["experiments"]:
         c = x["comparison"]["centre"]
         lines.append(f"| {x['name']} | {x['method']} | {x['scene']} | {f(x['fraction']['value'], x['fraction']['error'])}"
                      f" | {f(x['model']['fraction']['value'], x['model']['fraction']['error'])} | "
                      f"{f(x['ratio_angle']['value'], x['ratio_angle']['error'])} | "
-                     f"{f(x['ratio_band']['value'], x['ratio_band']['error'])} | {c['verdict']} "
+                     f"{f(x['ratio_band']['value'], x['ratio_band']['error'])} | "
+                     f"{f(x['ratio_band_corrected']['value'], x['ratio_band_corrected']['error'])} | "
+                     f"{f(x['ratio_mc']['value'], x['ratio_mc']['error'])} | {c['verdict']} "
                      f"(max abs z {f(c['max_abs_z'], digits=1)}) |")
     t = doc["timings_s"]
     lines += ["", f"Total {t.get('total_s', float('nan')):.0f} s. Figures: "
