@@ -192,11 +192,16 @@ def read_series(path) -> SeriesSpec:
         v = getattr(ms, key)
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
             raise SeriesError(f"{p}: [model] {key} must be a positive number, got {v!r}")
-    sur = dict(d.get("surrogate", {}) or {})
     if not isinstance(d.get("surrogate", {}), dict):
         raise SeriesError(f"{p}: [surrogate] must be a table (options of model.surrogate.fit_friction_ratio_mc)")
-    if "cache_dir" in sur:   # a folder named in the file is relative to it
-        sur["cache_dir"] = str((base / str(sur["cache_dir"])).resolve())
+    from model.surrogate import series_settings   # the one reader of [surrogate] (its cache relative to the file)
+
+    try:
+        sur = series_settings(p)
+    except ValueError as exc:
+        raise SeriesError(str(exc)) from None
+    if "cache_dir" in sur:
+        sur["cache_dir"] = str(Path(sur["cache_dir"]).resolve())
     return SeriesSpec(path=p, title=str(d.get("title", p.stem)), experiments=tuple(out), calibrations=tuple(cals),
                       model=ms, surrogate=dict(sur))
 

@@ -369,7 +369,11 @@ def _write_series_toml(out, args):
              "# Monte Carlo.  scale is the mesh scale of the truth fields (each experiment's meta.json).",
              "[surrogate]", 'cache = "surrogate_cache"', f"n = {int(args.surrogate_n)}",
              f"seed = {SERIES_SURROGATE_SEED}", f"scale = {float(args.scale)!r}", "grid = 0.5", "splits = 4",
-             "ratios = [" + ", ".join(repr(float(r)) for r in DEFAULT_RATIOS) + "]", ""]
+             "ratios = [" + ", ".join(repr(float(r)) for r in DEFAULT_RATIOS) + "]", "",
+             "# The Monte Carlo model each experiment is compared with (model.series_fit): the truth's mesh",
+             "# scale and mesh policy, fewer realizations.",
+             "[model]", "n = 300", "seed = 1", f"scale = {float(args.scale)!r}", "grid = 0.5",
+             f'mesh_policy = "{SERIES_MESH_POLICY}"', ""]
     for e in series_plan():
         meta = out / e["name"] / "meta.json"
         if not (out / e["name"] / "field.nc").is_file() or not meta.is_file():
