@@ -21,7 +21,7 @@ Low-level building blocks (used by the tracer-location tests too):
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -37,6 +37,10 @@ __all__ = [
     "add_rician_noise",
     "slab_profile",
     "blurred_disc_profile",
+    "SeedShapes",
+    "seed_shapes",
+    "CoilProfile",
+    "draw_seeds",
     "Acquisition",
     "field_sampler",
     "place_tracers",
@@ -310,13 +314,337 @@ def slab_profile(dz, diameter, thickness):
 
 
 # --------------------------------------------------------------------------------------
+# Seeds as a scanner sees them: ellipsoids in a slab, k-space, coil
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class SeedShapes:
+    """The shape, orientation and signal of every seed (:func:`seed_shapes`).
+
+    Attributes
+    ----------
+    diameter : numpy.ndarray, shape (n,)
+        Volume-equivalent diameter, mm (the diameter of the sphere of the same volume).
+    axes : numpy.ndarray, shape (n, 3)
+        Semi-axes of the ellipsoid, mm, longest first.
+    rotation : numpy.ndarray, shape (n, 3, 3)
+        Rotation from the seed's body frame to the cell frame: column ``i`` is the
+        direction of semi-axis ``axes[:, i]`` in cell (x, y, z) coordinates.
+    amplitude : numpy.ndarray, shape (n,)
+        Image value of a voxel filled by this seed's material, scanner units (the
+        acquisition's ``signal`` times the seed's oil content, mean 1).
+    """
+
+    diameter: np.ndarray
+    axes: np.ndarray
+    rotation: np.ndarray
+    amplitude: np.ndarray
+
+    def subset(self, index):
+        """The seeds ``index`` (an index array or boolean mask)."""
+        return SeedShapes(self.diameter[index], self.axes[index], self.rotation[index], self.amplitude[index])
+
+    @cached_property
+    def inverse_form(self) -> np.ndarray:
+        """``R diag(axes**2) R^T`` (n, 3, 3), mm^2: the seed is ``d^T inv(form) d <= 1``;
+        the square root of its diagonal is the seed's half extent along x, y, z."""
+        return (self.rotation * (self.axes**2)[:, None, :]) @ np.swapaxes(self.rotation, 1, 2)
+
+    @cached_property
+    def form(self) -> np.ndarray:
+        """``R diag(axes**-2) R^T`` (n, 3, 3), mm^-2: points ``d`` (mm from the centre)
+        with ``d^T form d <= 1`` are inside the seed."""
+        return (self.rotation * (self.axes**-2.0)[:, None, :]) @ np.swapaxes(self.rotation, 1, 2)
+
+    @cached_property
+    def half_extent(self) -> np.ndarray:
+        """Half the seed's extent along x, y and z (n, 3), mm."""
+        return np.sqrt(np.einsum("nii->ni", self.inverse_form))
+
+    @property
+    def aspect(self) -> np.ndarray:
+        """Longest over shortest axis (n,)."""
+        return self.axes[:, 0] / self.axes[:, 2]
+
+    @property
+    def volume(self) -> np.ndarray:
+        """Seed volume (n,), mm^3."""
+        return 4.0 / 3.0 * np.pi * np.prod(self.axes, axis=1)
+
+
+def _random_rotations(n, rng):
+    """Uniformly distributed 3-D rotations (n, 3, 3): normalised Gaussian quaternions."""
+    q = rng.standard_normal((n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], axis=-1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], axis=-1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=-1),
+    ], axis=1)
+
+
+def seed_shapes(n, rng, *, diameter=0.75, diameter_sd=0.06, aspect_max=1.5, signal=1000.0, signal_sd=0.15):
+    """Random poppy seeds: triaxial ellipsoids of random size, elongation, orientation and oil content.
+
+    The volume-equivalent diameter is normal (``diameter``, ``diameter_sd``; at least
+    0.2 ``diameter``); the ratio of the longest to the shortest axis is uniform on
+    [1, ``aspect_max``] and the middle axis uniform between them; the orientation is
+    uniform over all 3-D rotations; the signal of seed material is log-normal with
+    mean ``signal`` and relative standard deviation ``signal_sd``.
+
+    Parameters
+    ----------
+    n : int
+        Number of seeds.
+    rng : numpy.random.Generator
+    diameter, diameter_sd : float
+        Mean and standard deviation of the volume-equivalent diameter, mm.
+    aspect_max : float
+        Largest ratio of the longest to the shortest axis (>= 1; 1: spheres).
+    signal : float
+        Mean image value of a voxel filled by seed material, scanner units.
+    signal_sd : float
+        Relative standard deviation of that value between seeds (oil content).
+
+    Returns
+    -------
+    SeedShapes
+    """
+    n = int(n)
+    if aspect_max < 1:
+        raise ValueError(f"seed_shapes: aspect_max must be >= 1, got {aspect_max}")
+    diam = np.clip(diameter + diameter_sd * rng.standard_normal(n), 0.2 * diameter, None)
+    alpha = 1.0 + (aspect_max - 1.0) * rng.random(n)
+    beta = 1.0 + (alpha - 1.0) * rng.random(n)
+    c = 0.5 * diam / np.cbrt(alpha * beta)
+    axes = np.column_stack([alpha * c, beta * c, c])
+    rot = _random_rotations(n, rng)
+    s = np.sqrt(np.log1p(signal_sd**2))
+    amp = signal * np.exp(s * rng.standard_normal(n) - 0.5 * s * s)
+    return SeedShapes(diameter=diam, axes=axes, rotation=rot, amplitude=amp)
+
+
+@dataclass(frozen=True, eq=False)
+class CoilProfile:
+    """A smooth receive-coil sensitivity over a box of the cell frame.
+
+    ``S(x, y, z) = 1 + sum c_ijl cos(pi i X) cos(pi j Y) cos(pi l Z)`` with ``X, Y, Z``
+    the coordinates scaled to 0..1 over the box (clamped outside it) and
+    ``i, j, l = 0, 1, 2`` (not all 0): variations on the scale of the field of view.
+
+    Attributes
+    ----------
+    lo, hi : numpy.ndarray, shape (3,)
+        Box corners (x, y, z), mm.
+    coefficients : numpy.ndarray, shape (3, 3, 3)
+        ``c_ijl`` (``c_000 = 0``).
+    """
+
+    lo: np.ndarray
+    hi: np.ndarray
+    coefficients: np.ndarray
+
+    @classmethod
+    def random(cls, lo, hi, variation, rng):
+        """Random smooth coil profile whose largest deviation from 1 over the box is ``variation``.
+
+        Coefficients are normal with standard deviation ``1 / (1 + i + j + l)``,
+        then scaled so that ``max |S - 1|`` on a 17^3 grid over the box (within ~1 %
+        of the true maximum) equals ``variation``.
+
+        Parameters
+        ----------
+        lo, hi : array_like, shape (3,)
+            Box corners (x, y, z), mm.
+        variation : float
+            Largest relative deviation of the sensitivity from 1 (0.3: 0.7 .. 1.3).
+        rng : numpy.random.Generator
+        """
+        lo = np.asarray(lo, float)
+        hi = np.asarray(hi, float)
+        if not np.all(hi >= lo):
+            raise ValueError(f"CoilProfile.random: box hi {hi} must be >= lo {lo}")
+        if not (0 <= variation < 1):
+            raise ValueError(f"CoilProfile.random: variation must be in [0, 1), got {variation}")
+        i = np.arange(3)
+        order = i[:, None, None] + i[None, :, None] + i[None, None, :]
+        c = rng.standard_normal((3, 3, 3)) / (1.0 + order)
+        c[0, 0, 0] = 0.0
+        prof = cls(lo, hi, c)
+        g = np.linspace(0, 1, 17)
+        X = lo[:, None] + (hi - lo)[:, None] * g[None, :]
+        dev = np.abs(prof.grid(X[0], X[1], X[2]) - 1.0).max()
+        scale = variation / dev if dev > 0 else 0.0
+        return cls(lo, hi, c * scale)
+
+    def _basis(self, v, axis):
+        span = self.hi[axis] - self.lo[axis]
+        u = np.clip((np.asarray(v, float) - self.lo[axis]) / (span if span > 0 else 1.0), 0.0, 1.0)
+        return np.cos(np.pi * np.arange(3)[:, None] * u.reshape(1, -1))  # (3, m)
+
+    def __call__(self, x, y, z):
+        """Sensitivity at points (arrays of mm, broadcast together)."""
+        x, y, z = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float), np.asarray(z, float))
+        bx, by, bz = self._basis(x, 0), self._basis(y, 1), self._basis(z, 2)
+        return (1.0 + np.einsum("ijl,im,jm,lm->m", self.coefficients, bx, by, bz, optimize=True)).reshape(x.shape)
+
+    def grid(self, x, y, z):
+        """Sensitivity on the grid ``x`` x ``y`` x ``z`` (1-D arrays, mm): array (z, y, x)."""
+        bx, by, bz = self._basis(x, 0), self._basis(y, 1), self._basis(z, 2)
+        czy = np.einsum("ijl,jb,lc->icb", self.coefficients, by, bz, optimize=True)  # (3, z, y)
+        return 1.0 + np.tensordot(czy, bx, axes=([0], [0]))  # (z, y, x)
+
+
+def _odd(n):
+    return int(n) + (1 - int(n) % 2)
+
+
+def draw_seeds(shape, rows_px, cols_px, dz, seeds, *, pixel_size, thickness, psf_sigma_px=0.38, k_space=True,
+               oversample=3, pad_px=8, engine="numba"):
+    """Noise-free image of ellipsoidal seeds in one slab, with the scanner's point-spread function.
+
+    The object is the seed material's length along z inside the slab (thickness
+    ``thickness``) divided by the thickness, times the seed's ``amplitude`` (a voxel
+    filled with seed material has the value ``amplitude``); it is evaluated
+    exactly (the chord of the ellipsoid through the slab) at the centres of a grid
+    ``oversample`` times finer than the pixels.  ``k_space=True``: the fine image's
+    spectrum is cut to the acquisition matrix (frequencies below the pixels' Nyquist
+    frequency: k-space truncation, hence Gibbs ringing beside edges and negative
+    lobes) and multiplied by a Gaussian of standard deviation ``psf_sigma_px`` in
+    the image plane (filtering / T2* blur); ``k_space=False``: only the Gaussian,
+    then sampled at the pixel centres (no ringing).  The image is padded by
+    ``pad_px`` on each side before the Fourier transform (no wrap-around).
+
+    Parameters
+    ----------
+    shape : tuple of int
+        Image shape (rows, cols); rows are y, columns x (pixel centres at integers).
+    rows_px, cols_px : array_like, shape (n,)
+        Seed centres (the centroids of their volumes), pixels.
+    dz : array_like, shape (n,)
+        Seed centre height minus slab centre height, mm.
+    seeds : SeedShapes
+        Shapes, orientations and amplitudes of the ``n`` seeds.
+    pixel_size : float
+        mm per pixel (isotropic).
+    thickness : float
+        Slab thickness, mm.
+    psf_sigma_px : float
+        Gaussian in-plane PSF standard deviation, pixels.
+    k_space : bool
+        Truncate k-space to the acquisition matrix (Gibbs ringing).
+    oversample : int
+        Fine-grid points per pixel along each axis (3 keeps the centroid exact to ~1e-3 px).
+    pad_px : int
+        Padding against wrap-around of the Fourier transform, pixels.
+    engine : {"numba", "numpy"}
+        The chord deposit: the numba kernel or its slow numpy reference.
+
+    Returns
+    -------
+    numpy.ndarray
+        float32 image of ``shape`` (negative values where the ringing undershoots).
+    """
+    import scipy.fft as sfft
+
+    shape = tuple(int(s) for s in shape)
+    if len(shape) != 2 or min(shape) < 1:
+        raise ValueError(f"draw_seeds: shape must be (rows, cols) > 0, got {shape}")
+    q = int(oversample)
+    if q < 1:
+        raise ValueError(f"draw_seeds: oversample must be >= 1, got {oversample}")
+    if psf_sigma_px < 0 or thickness <= 0 or pixel_size <= 0:
+        raise ValueError("draw_seeds: psf_sigma_px must be >= 0, thickness and pixel_size > 0")
+    rows = np.atleast_1d(np.asarray(rows_px, float))
+    cols = np.atleast_1d(np.asarray(cols_px, float))
+    dz = np.atleast_1d(np.asarray(dz, float))
+    n = rows.size
+    if cols.size != n or dz.size != n or seeds.axes.shape[0] != n:
+        raise ValueError(f"draw_seeds: rows_px, cols_px, dz and seeds must have the same length ({n})")
+    H, W = shape
+    Mr, Mc = _odd(H + 2 * pad_px), _odd(W + 2 * pad_px)
+    pr, pc = pad_px, pad_px  # coarse pixels before the image in the padded matrix
+    Qr, Qc = q * Mr, q * Mc
+    fine = np.zeros((Qr, Qc), dtype=np.float32)
+    form = seeds.form
+    ext = seeds.half_extent
+    h = 0.5 * float(thickness)
+    fpx = pixel_size / q
+    # seeds that reach the slab and the padded grid
+    hx, hy = ext[:, 0] / pixel_size, ext[:, 1] / pixel_size
+    keep = ((np.abs(dz) < ext[:, 2] + h) & (rows + pr + hy > -1) & (rows + pr - hy < Mr)
+            & (cols + pc + hx > -1) & (cols + pc - hx < Mc) & (seeds.amplitude != 0))
+    if keep.any():
+        idx = np.nonzero(keep)[0]
+        args = (q * (rows[idx] + pr), q * (cols[idx] + pc), dz[idx], np.ascontiguousarray(form[idx]),
+                seeds.amplitude[idx] / float(thickness), h, fpx,
+                np.ceil(hy[idx] * q).astype(np.int64) + 1, np.ceil(hx[idx] * q).astype(np.int64) + 1)
+        if engine == "numba":
+            from data_synthetic._kernels import deposit_seeds
+
+            deposit_seeds(fine, *args)
+        elif engine == "numpy":
+            _deposit_seeds_numpy(fine, *args)
+        else:
+            raise ValueError(f"draw_seeds: engine must be 'numba' or 'numpy', got {engine!r}")
+    if not fine.any():
+        return np.zeros(shape, np.float32)
+    spec = sfft.rfft2(fine)
+    s2 = 2.0 * np.pi**2 * float(psf_sigma_px) ** 2
+    if k_space:
+        kr = np.r_[0:(Mr + 1) // 2, -(Mr - 1) // 2:0]  # cycles per padded matrix
+        kc = np.arange((Mc + 1) // 2)
+        sub = spec[np.r_[0:(Mr + 1) // 2, Qr - (Mr - 1) // 2:Qr], : kc.size]
+        gain = np.exp(-s2 * ((kr / Mr)[:, None] ** 2 + (kc / Mc)[None, :] ** 2)) / (q * q)
+        img = sfft.irfft2(sub * gain, s=(Mr, Mc))
+    else:
+        kr = sfft.fftfreq(Qr) * q  # cycles per coarse pixel
+        kc = sfft.rfftfreq(Qc) * q
+        img = sfft.irfft2(spec * np.exp(-s2 * (kr[:, None] ** 2 + kc[None, :] ** 2)), s=(Qr, Qc))[::q, ::q]
+    return np.ascontiguousarray(img[pr:pr + H, pc:pc + W], dtype=np.float32)
+
+
+def _deposit_seeds_numpy(fine, fr, fc, dz, form, weight, h, fpx, hr, hc):
+    """Slow reference of :func:`data_synthetic._kernels.deposit_seeds` (same arguments)."""
+    Qr, Qc = fine.shape
+    for i in range(fr.size):
+        u = np.rint(fr[i]).astype(np.int64) + np.arange(-hr[i], hr[i] + 1)
+        v = np.rint(fc[i]).astype(np.int64) + np.arange(-hc[i], hc[i] + 1)
+        u, v = u[(u >= 0) & (u < Qr)], v[(v >= 0) & (v < Qc)]
+        dy = ((u - fr[i]) * fpx)[:, None]
+        dx = ((v - fc[i]) * fpx)[None, :]
+        F = form[i]
+        b = F[0, 2] * dx + F[1, 2] * dy
+        c = F[0, 0] * dx * dx + 2 * F[0, 1] * dx * dy + F[1, 1] * dy * dy - 1.0
+        disc = b * b - F[2, 2] * c
+        root = np.sqrt(np.maximum(disc, 0.0))
+        lo = np.maximum((-b - root) / F[2, 2], -dz[i] - h)
+        hi = np.minimum((-b + root) / F[2, 2], -dz[i] + h)
+        fine[np.ix_(u, v)] += (np.where(disc > 0, np.maximum(hi - lo, 0.0), 0.0) * weight[i]).astype(np.float32)
+
+
+@lru_cache(maxsize=32)
+def _sphere_peak(diameter, thickness, pixel_size, psf_sigma, k_space, oversample, signal):
+    """Noise-free peak of a sphere centred in its slab on a pixel centre (draw_seeds)."""
+    r = 0.5 * diameter
+    sph = SeedShapes(diameter=np.array([diameter]), axes=np.full((1, 3), r), rotation=np.eye(3)[None],
+                     amplitude=np.array([signal]))
+    m = int(np.ceil(r / pixel_size)) + 12
+    img = draw_seeds((2 * m + 1, 2 * m + 1), [m], [m], [0.0], sph, pixel_size=pixel_size, thickness=thickness,
+                     psf_sigma_px=psf_sigma / pixel_size, k_space=k_space, oversample=oversample)
+    return float(img[m, m])
+
+
+# --------------------------------------------------------------------------------------
 # Scan series with ground truth
 # --------------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
 class Acquisition:
-    """Parameters of a synthetic MRI experiment (defaults: the paper's acquisition).
+    """Parameters of a synthetic MRI experiment (defaults: the paper's acquisition, realistic seeds).
 
     Attributes
     ----------
@@ -325,10 +653,10 @@ class Acquisition:
     step : float
         Slider displacement between scans, mm.
     pixel_size : float
-        In-plane pixel size, mm (isotropic).
+        In-plane pixel size, mm (isotropic); the acquisition matrix is the image.
     slice_spacing, slice_thickness : float
         Distance between slice centres and slab thickness, mm (``slice_thickness``
-        None: equal to the spacing).
+        None: equal to the spacing).  The slab profile is rectangular.
     z_range : tuple or None
         (z_min, z_max) of the slice centres, mm; None: the full cell height.
     fov_x : float
@@ -337,19 +665,44 @@ class Acquisition:
     wall_margin : float
         Image margin beyond each wall, mm (across the cell).
     tracer_diameter, diameter_sd : float
-        Poppy-seed diameter mean and standard deviation, mm.
+        Mean and standard deviation of the seeds' volume-equivalent diameter, mm
+        (poppy seeds: 0.75 mm in the paper; 0.06 mm, 8 %, the spread of a sieved batch).
+    aspect_max : float
+        Seeds are triaxial ellipsoids whose longest-to-shortest axis ratio is uniform
+        on [1, ``aspect_max``] (dimensionless; 1.5: kidney-shaped poppy seeds
+        about 0.9 x 0.75 x 0.6 mm), middle axis uniform between, at uniformly random
+        3-D orientations (fixed per seed through the series).
+    signal_sd : float
+        Relative standard deviation of the seeds' signal (oil content; log-normal,
+        mean 1; dimensionless, default 0.15).
+    coil_variation : float
+        Largest relative deviation of the receive-coil sensitivity from 1 over the
+        imaged volume (:class:`CoilProfile`, smooth on the scale of the field of view;
+        dimensionless, default 0.3: the sensitivity spans about 0.7 .. 1.3).  The
+        noise is uniform (a magnitude image is not normalised by the coil).
+    k_space : bool
+        Cut the seeds' spectrum to the acquisition matrix (k-space truncation:
+        Gibbs ringing and negative lobes beside edges) before the Gaussian PSF;
+        False: the Gaussian PSF alone (:func:`draw_seeds`).
+    oversample : int
+        Fine-grid points per pixel along each axis on which the seeds are evaluated
+        before the Fourier transform (3).
     density : float
         Tracers per mm^3 (default one per 8 mm^3).
     min_separation : float
-        Smallest centre distance between two tracers, mm (hard-core placement).
+        Smallest centre distance between two tracers, mm (hard-core placement; 1.0:
+        the longest seed of aspect 1.5 is about 1 mm long).
     snr : float
-        Peak signal of a tracer centred in its slice divided by the noise sigma.
+        Peak signal of a mean sphere of the mean signal centred in its slice (at
+        coil sensitivity 1) divided by the noise sigma.
     psf_sigma : float
-        Gaussian in-plane point-spread function, mm.
+        Gaussian in-plane point-spread function beside the k-space truncation, mm
+        (0.06 mm, 0.38 px: readout filter and T2* blur; the truncation itself adds
+        a sinc of about 0.45 px).
     jitter : float
         Standard deviation of the random displacement per step in x, y and z, mm.
     signal : float
-        Image value of a voxel completely filled by seed material (scanner units).
+        Mean image value of a voxel completely filled by seed material (scanner units).
     binarize : float or None
         None: grey-level images; a number: images thresholded at that fraction of
         the peak tracer signal (values 0/1), as the paper's Fig. 3c.
@@ -366,11 +719,16 @@ class Acquisition:
     fov_x: float = 40.0
     wall_margin: float = 0.5
     tracer_diameter: float = 0.75
-    diameter_sd: float = 0.04
+    diameter_sd: float = 0.06
+    aspect_max: float = 1.5
+    signal_sd: float = 0.15
+    coil_variation: float = 0.3
+    k_space: bool = True
+    oversample: int = 3
     density: float = 0.125
-    min_separation: float = 0.85
+    min_separation: float = 1.0
     snr: float = 15.0
-    psf_sigma: float = 0.1
+    psf_sigma: float = 0.06
     jitter: float = 0.02
     signal: float = 1000.0
     binarize: float | None = None
@@ -382,10 +740,16 @@ class Acquisition:
             v = getattr(self, k)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"Acquisition.{k} must be > 0, got {v}")
-        for k in ["wall_margin", "diameter_sd", "min_separation", "psf_sigma", "jitter"]:
+        for k in ["wall_margin", "diameter_sd", "min_separation", "psf_sigma", "jitter", "signal_sd"]:
             v = getattr(self, k)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"Acquisition.{k} must be >= 0, got {v}")
+        if not (np.isfinite(self.aspect_max) and self.aspect_max >= 1):
+            raise ValueError(f"Acquisition.aspect_max must be >= 1 (longest / shortest axis), got {self.aspect_max}")
+        if not (0 <= self.coil_variation < 1):
+            raise ValueError(f"Acquisition.coil_variation must be in [0, 1), got {self.coil_variation}")
+        if int(self.oversample) != self.oversample or self.oversample < 1:
+            raise ValueError(f"Acquisition.oversample must be an integer >= 1, got {self.oversample}")
         if self.slice_thickness is not None and not self.slice_thickness > 0:
             raise ValueError(f"Acquisition.slice_thickness must be > 0, got {self.slice_thickness}")
         if self.x_axis not in ("cols", "rows"):
@@ -395,18 +759,25 @@ class Acquisition:
         if int(self.n_scans) != self.n_scans or self.n_scans < 2:
             raise ValueError(f"Acquisition.n_scans must be an integer >= 2, got {self.n_scans}")
 
+    @classmethod
+    def ideal(cls, **params):
+        """The idealised seeds of the renderer before issue 12: spheres of 0.75 +- 0.04 mm,
+        one signal, no coil profile, no k-space truncation, a 0.1 mm Gaussian PSF, hard
+        core 0.85 mm; ``params`` override any field."""
+        base = dict(diameter_sd=0.04, aspect_max=1.0, signal_sd=0.0, coil_variation=0.0, k_space=False,
+                    psf_sigma=0.1, min_separation=0.85)
+        base.update(params)
+        return cls(**base)
+
     @property
     def thickness(self) -> float:
         return float(self.slice_thickness or self.slice_spacing)
 
     def peak_signal(self) -> float:
-        """Noise-free peak image value of a mean-size tracer centred in its slice."""
-        d = self.tracer_diameter
-        fill = min(d, self.thickness) / self.thickness
-        s = self.psf_sigma / self.pixel_size
-        R = 0.5 * d / self.pixel_size
-        blur = 1.0 if s < 0.05 else 1.0 - np.exp(-R * R / (2 * s * s))
-        return float(self.signal * fill * blur)
+        """Noise-free peak image value of a sphere of the mean diameter and signal centred
+        in its slice on a pixel centre, at coil sensitivity 1 (:func:`draw_seeds`)."""
+        return _sphere_peak(float(self.tracer_diameter), self.thickness, float(self.pixel_size),
+                            float(self.psf_sigma), bool(self.k_space), int(self.oversample), float(self.signal))
 
     def noise_sigma(self) -> float:
         """Rician noise sigma (per quadrature channel) giving the requested SNR."""
@@ -611,7 +982,7 @@ def _geometry(scene, acq: Acquisition):
 
 
 def _simulate_motion(field, scene, acq: Acquisition, geo, rng):
-    """Tracer diameters and positions (n_scans, n, 3) plus intended D per scan."""
+    """Seed shapes, positions (n_scans, n, 3) and intended D per scan."""
     Dfun = field_sampler(field)
     step_funs = _step_samplers(field, acq.n_scans - 1)
     px, W, H = geo["px"], geo["W"], geo["H"]
@@ -619,18 +990,25 @@ def _simulate_motion(field, scene, acq: Acquisition, geo, rng):
     dmax = float(np.nanmax(Dg)) if np.isfinite(Dg).any() else 1.0
     dmin = float(np.nanmin(Dg)) if np.isfinite(Dg).any() else 0.0
     travel = (acq.n_scans - 1) * acq.step
-    margin = acq.tracer_diameter + 4 * acq.jitter * np.sqrt(acq.n_scans) + 0.5
+    r_long = 0.5 * acq.tracer_diameter * acq.aspect_max ** (2 / 3)
+    margin = 2 * r_long + 4 * acq.jitter * np.sqrt(acq.n_scans) + 0.5
     fov_lo, fov_hi = -0.5 * px, (geo["n_cols"] - 0.5) * px
     x_lo = fov_lo - margin - travel * max(dmax, 0.0)
     x_hi = fov_hi + margin - travel * min(dmin, 0.0)
-    r_max = 0.5 * acq.tracer_diameter + 3 * acq.diameter_sd
+    r_max = r_long + 3 * acq.diameter_sd
     z_lo = max(0.0, geo["slice_z"][0] - 0.5 * geo["t"] - r_max - 0.5)
     z_hi = min(H, geo["slice_z"][-1] + 0.5 * geo["t"] + r_max + 0.5)
     lo = np.array([x_lo, 0.5 * acq.tracer_diameter, max(z_lo, 0.5 * acq.tracer_diameter)])
     hi = np.array([x_hi, W - 0.5 * acq.tracer_diameter, min(z_hi, H - 0.5 * acq.tracer_diameter)])
     n = rng.poisson(acq.density * float(np.prod(hi - lo)))
     pos0 = place_tracers(n, lo, hi, acq.min_separation, rng)
-    diam = np.clip(acq.tracer_diameter + acq.diameter_sd * rng.standard_normal(n), 0.2 * acq.tracer_diameter, None)
+    seeds = seed_shapes(n, rng, diameter=acq.tracer_diameter, diameter_sd=acq.diameter_sd,
+                        aspect_max=acq.aspect_max, signal=acq.signal, signal_sd=acq.signal_sd)
+    ext = seeds.half_extent
+    ylo, yhi = ext[:, 1], W - ext[:, 1]
+    zlo, zhi = ext[:, 2], H - ext[:, 2]
+    pos0[:, 1] = np.clip(pos0[:, 1], ylo, yhi)  # a seed touches the wall at most
+    pos0[:, 2] = np.clip(pos0[:, 2], zlo, zhi)
     pos = np.empty((acq.n_scans, n, 3))
     Dk = np.empty((acq.n_scans, n))
     pos[0] = pos0
@@ -641,62 +1019,91 @@ def _simulate_motion(field, scene, acq: Acquisition, geo, rng):
             nxt[:, 0] += Dk[k] * acq.step
             if acq.jitter > 0:
                 nxt += acq.jitter * rng.standard_normal((n, 3))
-                r = 0.5 * diam
-                nxt[:, 1] = np.clip(nxt[:, 1], r, W - r)
-                nxt[:, 2] = np.clip(nxt[:, 2], r, H - r)
+                nxt[:, 1] = np.clip(nxt[:, 1], ylo, yhi)
+                nxt[:, 2] = np.clip(nxt[:, 2], zlo, zhi)
             pos[k + 1] = nxt
-    return diam, pos, Dk
+    return seeds, pos, Dk
 
 
-def _render_scan(pos, diam, acq: Acquisition, geo, rng, sigma):
-    """One scan's slices (float32, (slices, rows, cols)) from tracer positions (n, 3) mm."""
+def _coil(acq: Acquisition, geo, rng):
+    """The series' coil profile over the image volume and its map per slice (slices, rows, cols)."""
+    px, w0, t = geo["px"], geo["wall0"], geo["t"]
+    sz = geo["slice_z"]
+    lo = [-0.5 * px, (-0.5 - w0) * px, sz[0] - 0.5 * t]
+    hi = [(geo["n_cols"] - 0.5) * px, (geo["n_rows"] - 0.5 - w0) * px, sz[-1] + 0.5 * t]
+    coil = CoilProfile.random(lo, hi, acq.coil_variation, rng)
+    maps = coil.grid(np.arange(geo["n_cols"]) * px, (np.arange(geo["n_rows"]) - w0) * px, sz).astype(np.float32)
+    return coil, maps
+
+
+def _render_scan(pos, seeds, acq: Acquisition, geo, rng, sigma, coil_maps):
+    """One scan's slices (float32, (slices, rows, cols)) from seed centres (n, 3) mm, and the
+    noise-free value at each seed's nearest pixel of its nearest slice (NaN outside)."""
     px, t = geo["px"], geo["t"]
     n_rows, n_cols = geo["n_rows"], geo["n_cols"]
-    s_px = acq.psf_sigma / px
+    sz = geo["slice_z"]
     cols = pos[:, 0] / px
     rows = geo["wall0"] + pos[:, 1] / px
-    r = 0.5 * diam
-    reach = (r / px + 4 * s_px + 2)
+    ext = seeds.half_extent
+    reach = ext[:, 0] / px + 12
     inx = (cols > -reach) & (cols < n_cols - 1 + reach)
+    near = np.clip(np.rint((pos[:, 2] - sz[0]) / acq.slice_spacing), 0, sz.size - 1).astype(int)
+    ri, ci = np.rint(rows).astype(int), np.rint(cols).astype(int)
+    on = (ri >= 0) & (ri < n_rows) & (ci >= 0) & (ci < n_cols)
+    peak = np.full(pos.shape[0], np.nan)
     shp = (n_rows, n_cols) if acq.x_axis == "cols" else (n_cols, n_rows)
-    out = np.empty((geo["slice_z"].size,) + shp, dtype=np.float32)
-    for s, zs in enumerate(geo["slice_z"]):
-        sel = inx & (np.abs(pos[:, 2] - zs) < r + 0.5 * t)
-        fill, rad = slab_profile(pos[sel, 2] - zs, diam[sel], t)
-        img = draw_tracers((n_rows, n_cols), rows[sel], cols[sel], rad / px, acq.signal * fill, psf_sigma_px=s_px)
+    out = np.empty((sz.size,) + shp, dtype=np.float32)
+    for s, zs in enumerate(sz):
+        sel = np.nonzero(inx & (np.abs(pos[:, 2] - zs) < ext[:, 2] + 0.5 * t))[0]
+        sub = seeds.subset(sel)
+        img = draw_seeds((n_rows, n_cols), rows[sel], cols[sel], pos[sel, 2] - zs, sub, pixel_size=px,
+                         thickness=t, psf_sigma_px=acq.psf_sigma / px, k_space=acq.k_space,
+                         oversample=acq.oversample)
+        img *= coil_maps[s]
+        here = on & (near == s)
+        peak[here] = img[ri[here], ci[here]]
         img = add_rician_noise(img, sigma, rng)
         if acq.binarize is not None:
             img = (img > acq.binarize * acq.peak_signal()).astype(np.float32)
         out[s] = img if acq.x_axis == "cols" else img.T
-    return out
+    return out, peak
 
 
-def _truth_frame(pos, diam, Dk, acq: Acquisition, geo):
+def _truth_frame(pos, seeds, Dk, acq: Acquisition, geo, coil, peaks):
     import pandas as pd
 
+    from granmri.tracers import slab_mass_model
+
     px, t = geo["px"], geo["t"]
-    s_px = acq.psf_sigma / px
     n_cols = geo["n_cols"]
     sz = geo["slice_z"]
     frames = []
     pid = np.arange(pos.shape[1])
-    r = 0.5 * diam
+    hz = seeds.half_extent[:, 2]
+    vol = seeds.volume
+    area0 = 0.75 * vol / hz  # largest horizontal cross-section, mm^2
+    aspect = seeds.aspect
     for k in range(pos.shape[0]):
         x, y, z = pos[k, :, 0], pos[k, :, 1], pos[k, :, 2]
         cols = x / px
         rows = geo["wall0"] + y / px
-        vis = (cols > -0.5) & (cols < n_cols - 0.5) & (z > sz[0] - 0.5 * t - r) & (z < sz[-1] + 0.5 * t + r)
+        vis = (cols > -0.5) & (cols < n_cols - 0.5) & (z > sz[0] - 0.5 * t - hz) & (z < sz[-1] + 0.5 * t + hz)
         sl = np.clip(np.rint((z - sz[0]) / acq.slice_spacing), 0, sz.size - 1).astype(int)
-        fill, rad = slab_profile(z - sz[sl], diam, t)
-        radp = rad / px
-        amp = acq.signal * fill
-        peak = amp * (1.0 if s_px < 0.05 else 1 - np.exp(-radp**2 / (2 * s_px**2)))
+        dz = z - sz[sl]
+        frac = slab_mass_model(dz, 2 * hz, t)
+        zc = np.clip(0.0, -dz - 0.5 * t, -dz + 0.5 * t)  # height in the slab nearest the seed's centre
+        area = area0 * np.maximum(1.0 - (zc / hz) ** 2, 0.0)
+        S = coil(x, y, z)
+        amp = seeds.amplitude * S
         frames.append(
             pd.DataFrame(
                 dict(
                     x=x[vis], y=y[vis], z=z[vis], x_px=cols[vis], y_px=rows[vis], slice=sl[vis],
                     scan=k, frame=k, particle=pid[vis], dx_true=Dk[k, vis] * acq.step, D_true=Dk[k, vis],
-                    diameter=diam[vis], mass=(amp * np.pi * radp**2)[vis], size=radp[vis], signal=peak[vis],
+                    diameter=seeds.diameter[vis], extent_z=2 * hz[vis], aspect=aspect[vis],
+                    amplitude=(seeds.amplitude / acq.signal)[vis], coil=S[vis],
+                    mass=(amp * vol * frac / (t * px * px))[vis], size=(np.sqrt(area / np.pi) / px)[vis],
+                    signal=peaks[k, vis],
                 )
             )
         )
@@ -726,8 +1133,9 @@ def _series_meta(scene, acq: Acquisition, geo, seed, sigma, n_tracers):
 def _prepare(field, scene, seed, acq):
     geo = _geometry(scene, acq)
     rng = np.random.default_rng(seed)
-    diam, pos, Dk = _simulate_motion(field, scene, acq, geo, rng)
-    return geo, rng, diam, pos, Dk
+    seeds, pos, Dk = _simulate_motion(field, scene, acq, geo, rng)
+    coil, maps = _coil(acq, geo, rng)
+    return geo, rng, seeds, pos, Dk, coil, maps
 
 
 def _walls(geo):
@@ -800,9 +1208,10 @@ def render_series(field, scene, *, seed, progress=False, **params) -> RenderedSe
     from granmri.io import Scan, ScanSeries
 
     acq = params.pop("acquisition", None) or Acquisition(**params)
-    geo, rng, diam, pos, Dk = _prepare(field, scene, seed, acq)
+    geo, rng, seeds, pos, Dk, coil, maps = _prepare(field, scene, seed, acq)
     sigma = acq.noise_sigma()
     scans = []
+    peaks = np.empty(pos.shape[:2])
     it = range(acq.n_scans)
     if progress:
         from tqdm import tqdm
@@ -810,9 +1219,9 @@ def render_series(field, scene, *, seed, progress=False, **params) -> RenderedSe
         it = tqdm(it, desc="rendering MRI scans", unit="scan")
     ps = (geo["px"], geo["px"])
     for k in it:
-        data = _render_scan(pos[k], diam, acq, geo, rng, sigma)
+        data, peaks[k] = _render_scan(pos[k], seeds, acq, geo, rng, sigma, maps)
         scans.append(Scan(data, ps, geo["slice_z"], geo["t"], {"scan": k, "synthetic": True}))
-    truth = _truth_frame(pos, diam, Dk, acq, geo)
+    truth = _truth_frame(pos, seeds, Dk, acq, geo, coil, peaks)
     series = ScanSeries(
         scans=tuple(scans), step=acq.step, x_axis=acq.x_axis, walls_px=_walls(geo),
         slice_z=geo["slice_z"], path=None, meta=_series_meta(scene, acq, geo, seed, sigma, pos.shape[1]),
@@ -923,9 +1332,9 @@ def make_dataset(field, scene, out, *, format="npz", seed=0, n_scans=20, progres
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     acq = Acquisition(n_scans=n_scans, **params)
-    geo, rng, diam, pos, Dk = _prepare(field, scene, seed, acq)
+    geo, rng, seeds, pos, Dk, coil, maps = _prepare(field, scene, seed, acq)
     sigma = acq.noise_sigma()
-    truth = _truth_frame(pos, diam, Dk, acq, geo)
+    peaks = np.empty(pos.shape[:2])
     names = [f"scan_{k:03d}{format_suffix(fmt)}" for k in range(acq.n_scans)]
     ps = (geo["px"], geo["px"])
     it = range(acq.n_scans)
@@ -936,7 +1345,7 @@ def make_dataset(field, scene, out, *, format="npz", seed=0, n_scans=20, progres
     preview_img = None
     mid = geo["slice_z"].size // 2
     for k in it:
-        data = _render_scan(pos[k], diam, acq, geo, rng, sigma)
+        data, peaks[k] = _render_scan(pos[k], seeds, acq, geo, rng, sigma, maps)
         scan = Scan(data, ps, geo["slice_z"], geo["t"], {"scan": k, "synthetic": True, "seed": int(seed)})
         if fmt == "npz":
             write_npz(scan, out / names[k], dtype=npz_dtype,
@@ -945,6 +1354,7 @@ def make_dataset(field, scene, out, *, format="npz", seed=0, n_scans=20, progres
             write_scan(scan, out / names[k], format=fmt)
         if k == preview_scan:
             preview_img = data[mid]
+    truth = _truth_frame(pos, seeds, Dk, acq, geo, coil, peaks)
     meta = _series_meta(scene, acq, geo, seed, sigma, pos.shape[1])
     meta["field"] = "field.nc"
     meta["truth"] = truth_name
@@ -952,7 +1362,7 @@ def make_dataset(field, scene, out, *, format="npz", seed=0, n_scans=20, progres
                      slice_z_mm=geo["slice_z"], scans=names, meta=meta)
     tr = truth.copy()  # rounded to 0.1 um, 1e-3 px, 1e-5 in D: far below any measurement error
     for c, dec in (("x", 4), ("y", 4), ("z", 4), ("dx_true", 5), ("D_true", 5), ("diameter", 4),
-                   ("x_px", 3), ("y_px", 3), ("size", 3), ("mass", 0), ("signal", 1)):
+                   ("extent_z", 4), ("aspect", 4), ("amplitude", 4), ("coil", 4), ("x_px", 3), ("y_px", 3), ("size", 3), ("mass", 0), ("signal", 1)):
         tr[c] = tr[c].round(dec)
     atomic_write(out / truth_name, lambda tmp: tr.to_csv(tmp, index=False,
                                                          compression="gzip" if truth_name.endswith(".gz") else None))

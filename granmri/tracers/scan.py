@@ -32,8 +32,11 @@ def slab_mass_model(dz, diameter, thickness):
     ----------
     dz : array_like
         Sphere centre height minus slab centre height, mm.
-    diameter : float
-        Sphere (tracer) diameter, mm.
+    diameter : float or array_like
+        Sphere (tracer) diameter, mm (broadcast against ``dz``).  For an ellipsoid
+        the same profile holds with its vertical extent as the diameter: every
+        horizontal cross-section of an ellipsoid has the area ``A0 (1 - u**2 / h**2)``
+        at the height ``u`` from its centre (``h`` half its vertical extent).
     thickness : float
         Slab (slice) thickness, mm.
 
@@ -43,7 +46,7 @@ def slab_mass_model(dz, diameter, thickness):
         Volume inside the slab divided by the sphere's volume (0..1).
     """
     dz = np.asarray(dz, dtype=float)
-    r = 0.5 * float(diameter)
+    r = 0.5 * np.asarray(diameter, dtype=float)
     h = 0.5 * float(thickness)
     a = np.clip(-dz - h, -r, r)
     b = np.clip(-dz + h, -r, r)

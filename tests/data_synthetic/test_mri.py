@@ -189,22 +189,28 @@ def test_measured_snr_matches_request(small_series):
     assert snr == pytest.approx(acq.snr, rel=0.04)
 
 
-def test_brightness_falls_as_slice_moves_off_tracer(scene):
-    acq = mri.Acquisition(n_scans=2, z_range=(2.0, 2.0), fov_x=4.0, snr=1e9, psf_sigma=0.1)
-    geo = mri._geometry(scene, acq)
-    dzs = np.linspace(0.0, 0.85, 35)
+def test_brightness_falls_as_slice_moves_off_tracer():
+    """Partial volume: the image mass of a tilted ellipsoid is its volume inside the slab
+    (slab_mass_model with the seed's vertical extent as the diameter), and both mass and
+    peak fall monotonically as the slab moves off the seed."""
+    from granmri.tracers import slab_mass_model
+
+    seeds = mri.seed_shapes(1, np.random.default_rng(4), diameter_sd=0.0, aspect_max=1.5, signal_sd=0.0)
+    seeds = mri.SeedShapes(seeds.diameter, np.array([[0.45, 0.375, 0.3]]), seeds.rotation, seeds.amplitude)
+    hz = seeds.half_extent[0, 2]
+    dzs = np.linspace(0.0, hz + 0.45, 35)
     peaks, masses = [], []
     for dz in dzs:
-        pos = np.array([[2.0, 20.0, 2.0 + dz]])
-        img = mri._render_scan(pos, np.array([0.75]), acq, geo, np.random.default_rng(0), 1e-9)[0]
+        img = mri.draw_seeds((41, 41), [20.3], [20.6], [dz], seeds, pixel_size=0.156, thickness=0.8)
         peaks.append(img.max())
-        masses.append(img.sum())
+        masses.append(img.astype(float).sum())
     peaks, masses = np.array(peaks), np.array(masses)
-    assert peaks[0] == pytest.approx(acq.peak_signal(), rel=2e-3)
-    assert np.all(np.diff(masses) <= 1e-3) and np.all(np.diff(peaks) <= 1e-3)
-    part = (dzs > 0.4 - 0.375 + 1e-9) & (dzs < 0.775)
+    expect = 1000.0 * seeds.volume[0] * slab_mass_model(dzs, 2 * hz, 0.8) / (0.8 * 0.156**2)
+    # exact to the fine grid's sampling of the seed (3 points per pixel: ~1 % of the mass)
+    np.testing.assert_allclose(masses, expect, rtol=0.015, atol=0.002 * expect[0])
+    part = (dzs > 0.4 - hz + 1e-9) & (dzs < 0.4 + hz - 0.02)
     assert np.all(np.diff(masses[part]) < 0) and np.all(np.diff(peaks[part]) < 0)
-    assert masses[dzs >= 0.78].max() < 1e-3 * masses[0]  # (only the 1e-9 noise)
+    assert masses[dzs >= 0.4 + hz].max() == 0.0
 
 
 def test_binarized_and_transposed(erf_field, scene):
