@@ -106,15 +106,85 @@ def _fit_heights(M, slice_z, k_lo, diameter, thickness, dz_step=0.005, engine="n
     return out
 
 
+def _fit_extents(M, slice_z, k_lo, diameter, thickness, mass_noise, *, extent_sd=0.1, model_error=0.05,
+                 n_grid=15, engine="numba"):
+    """Least-squares heights and effective diameters from mass profiles (non-spherical seeds).
+
+    Every horizontal cross-section of an ellipsoid (at any orientation) has the area
+    ``A0 (1 - u**2 / h**2)`` at the height ``u`` from its centroid, ``2 h`` its
+    vertical extent: its mass profile across the slices is :func:`slab_mass_model`
+    with the diameter ``2 h``.  For each trial diameter ``d`` on a grid from 0.65 to
+    1.5 times ``diameter`` the height is fitted as in :func:`_fit_heights`; the pair
+    with the least ``chi2 / var + ((d - diameter) / (extent_sd diameter))**2`` is kept
+    (``var = mass_noise**2 + (model_error * largest mass)**2``; a Gaussian prior on the
+    extent: where the profile cannot tell the extent, for example a seed inside one
+    slab, the nominal one is used).
+
+    Parameters
+    ----------
+    M, slice_z, k_lo :
+        As :func:`_fit_heights`.
+    diameter, thickness : float
+        Nominal seed diameter and slab thickness, mm.
+    mass_noise : numpy.ndarray, shape (n,)
+        Standard deviation of one aperture mass of each seed (image units).
+    extent_sd : float
+        Relative standard deviation of the prior on the effective diameter (0.1: the
+        vertical extent of 0.75 +- 0.06 mm seeds of aspect ratio 1..1.5 at random
+        orientations spreads by 0.079 mm, 10.5 %).
+    model_error : float
+        Relative error of the mass model (the aperture misses part of the PSF's tails
+        and catches part of the neighbours' light), a fraction of the largest mass.
+    n_grid : int
+        Trial diameters.
+
+    Returns
+    -------
+    z : numpy.ndarray, shape (n,)
+        Heights, mm.
+    d : numpy.ndarray, shape (n,)
+        Effective diameters (vertical extents), mm.
+    """
+    n, w = M.shape
+    nz = slice_z.size
+    ks = k_lo[:, None] + np.arange(w)[None, :]
+    valid = (ks >= 0) & (ks < nz) & np.isfinite(M)
+    zk = slice_z[np.clip(ks, 0, nz - 1)]
+    m = np.where(valid, np.clip(M, 0, None), 0.0)
+    m2 = (m * m).sum(axis=1)
+    # noise of one mass plus the model error (aperture losses, neighbours' light): a fraction
+    # ``model_error`` of the seed's largest slice mass
+    var = (np.asarray(mass_noise, float) ** 2 + (model_error * m.max(axis=1)) ** 2
+           + 1e-24 * (m2 + 1.0))
+    ds = float(diameter) * np.linspace(0.65, 1.5, int(n_grid))
+    best = np.full(n, np.inf)
+    z_out = np.zeros(n)
+    d_out = np.full(n, float(diameter))
+    for d in ds:
+        z = _fit_heights(M, slice_z, k_lo, d, thickness, engine=engine)
+        f = slab_mass_model(z[:, None] - zk, d, thickness) * valid
+        ff = (f * f).sum(axis=1)
+        fm = (f * m).sum(axis=1)
+        chi2 = m2 - np.where((ff > 0) & (fm > 0), fm * fm / np.where(ff > 0, ff, 1), 0.0)
+        score = chi2 / var + ((d - diameter) / (extent_sd * diameter)) ** 2
+        better = score < best
+        best[better] = score[better]
+        z_out[better] = z[better]
+        d_out[better] = d
+    return z_out, d_out
+
+
 def _locate_slices(data, order, diameter_px, progress, locate_kw):
     """Stage 1: :func:`granmri.tracers.locate` on every slice, in ascending height.
 
     Returns the detections (``_j``: rank of the slice's height) sorted by ``_j`` and
-    the background-subtracted slices by rank.
+    the background-subtracted slices by rank and the background noise of each slice
+    (image units).
     """
     nsl = data.shape[0]
     per = []
     sigs = {}
+    noise = {}
     it = range(nsl)
     if progress:
         from tqdm import tqdm
@@ -130,10 +200,11 @@ def _locate_slices(data, order, diameter_px, progress, locate_kw):
         df["_j"] = j
         per.append(df)
         sigs[j] = img - bg
+        noise[j] = robust_background(img).noise
     det = pd.concat(per, ignore_index=True) if per else pd.DataFrame()
     if len(det):
         det = det.sort_values("_j", kind="stable").reset_index(drop=True)
-    return det, sigs
+    return det, sigs, np.array([noise[j] for j in range(nsl)])
 
 
 def _chain_slices(det, nsl, merge_radius_px):
@@ -269,9 +340,11 @@ def _mass_profiles(det, seeds, sigs, nsl, aperture_px, merge_radius_px):
     return M, k_lo, width
 
 
-def _seed_heights(M, k_lo, width, zs, jb, nsl, z_method, diameter, thickness, engine):
+def _seed_heights(M, k_lo, width, zs, jb, nsl, z_method, diameter, thickness, engine, mass_noise):
     """Stage 6: the seeds' heights (mm) from their mass profiles (``zs``: slice heights
-    by rank), clipped to the imaged slabs."""
+    by rank), clipped to the imaged slabs, and their effective diameters (mm; the
+    nominal one unless ``z_method="fit"``)."""
+    d_eff = np.full(M.shape[0], float(diameter))
     if z_method == "centroid":
         ks = k_lo[:, None] + np.arange(width)[None, :]
         valid = (ks >= 0) & (ks < nsl) & np.isfinite(M)
@@ -279,12 +352,14 @@ def _seed_heights(M, k_lo, width, zs, jb, nsl, z_method, diameter, thickness, en
         zk = zs[np.clip(ks, 0, nsl - 1)]
         t = mm.sum(axis=1)
         z = np.where(t > 0, (mm * zk).sum(axis=1) / np.where(t > 0, t, 1), zs[jb])
-    elif z_method == "fit":
+    elif z_method == "sphere":
         z = _fit_heights(M, zs, k_lo, float(diameter), thickness, engine=engine)
+    elif z_method == "fit":
+        z, d_eff = _fit_extents(M, zs, k_lo, float(diameter), thickness, mass_noise, engine=engine)
     else:
-        raise ValueError(f"locate_scan: z_method must be 'fit', 'centroid' or 'peak', got {z_method!r}")
+        raise ValueError(f"locate_scan: z_method must be 'fit', 'sphere', 'centroid' or 'peak', got {z_method!r}")
     # a seed centred outside the imaged slabs cannot be placed beyond them
-    return np.clip(z, zs[0] - 0.5 * thickness, zs[-1] + 0.5 * thickness)
+    return np.clip(z, zs[0] - 0.5 * thickness, zs[-1] + 0.5 * thickness), d_eff
 
 
 def locate_scan(
@@ -318,9 +393,13 @@ def locate_scan(
     merge_radius_px : float, optional
         Largest in-plane distance between the detections of one seed in adjacent
         slices, pixels (default half the diameter in pixels).
-    z_method : {"fit", "centroid", "peak"}
-        Height from the model fit (default), the mass-weighted mean of the slice
-        heights, or the height of the brightest slice.
+    z_method : {"fit", "sphere", "centroid", "peak"}
+        Height from the partial-volume fit with an effective diameter per seed (the
+        seed's vertical extent: any ellipsoid has the sphere's profile with its
+        vertical extent as the diameter; fitted on a grid of 0.65 .. 1.5 ``diameter``
+        with a 10 % Gaussian prior on it; default), the fit with the fixed
+        ``diameter`` (spheres), the mass-weighted mean of the slice heights, or the
+        height of the brightest slice.
     progress : bool
         Show a tqdm bar over the slices.
     **locate_kw
@@ -358,7 +437,7 @@ def locate_scan(
         merge_radius_px = 0.5 * dpx
     order = np.argsort(slice_z, kind="stable")
     nsl = data.shape[0]
-    det, sigs = _locate_slices(data, order, dpx, progress, locate_kw)
+    det, sigs, noise = _locate_slices(data, order, dpx, progress, locate_kw)
     if len(det) == 0:
         return pd.DataFrame({c: pd.Series(dtype=float) for c in SCAN_COLUMNS})
     det["_g"] = _chain_slices(det, nsl, merge_radius_px)
@@ -370,9 +449,12 @@ def locate_scan(
     if z_method == "peak":
         z = zs[seeds["jb"]]
     else:
-        M, k_lo, width = _mass_profiles(det, seeds, sigs, nsl, 0.5 * dpx + 0.5, merge_radius_px)
-        z = _seed_heights(M, k_lo, width, zs, seeds["jb"], nsl, z_method, diameter, thickness,
-                          locate_kw.get("engine", "numba"))
+        aperture = 0.5 * dpx + 0.5
+        M, k_lo, width = _mass_profiles(det, seeds, sigs, nsl, aperture, merge_radius_px)
+        # one aperture mass: the noise of about pi aperture^2 pixels (the seed's brightest slice's noise)
+        mass_noise = noise[seeds["jb"]] * np.sqrt(np.pi) * aperture
+        z, _ = _seed_heights(M, k_lo, width, zs, seeds["jb"], nsl, z_method, diameter, thickness,
+                             locate_kw.get("engine", "numba"), mass_noise)
     xs, ys = seeds["xs"], seeds["ys"]
     return pd.DataFrame({
         "x_image": xs * pcol, "y_image": ys * prow, "z": z, "x_px": xs, "y_px": ys,
