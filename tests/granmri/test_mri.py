@@ -117,7 +117,12 @@ def test_outliers_do_not_drag_a_cell(result):
     bad = tracks.copy()
     fixed = (bad["y"] < 15) & (bad["particle"] >= 0) & (bad["frame"] > 0)
     hit = fixed & (rng.random(len(bad)) < 0.05)
-    bad.loc[hit, "x"] += 2.5
+    # a mislink: the track jumps a step onto another seed and stays there (its later
+    # frames move with it), so exactly one link of the track is 2.5 mm off
+    bad = bad.sort_values(["particle", "frame"])
+    jumps = hit.reindex(bad.index).astype(int).groupby(bad["particle"]).cumsum()
+    bad["x"] += 2.5 * jumps
+    bad = bad.sort_index()
     z = np.arange(10.0, 13.3, 0.8)
     clean = displacement_field(tracks, step=2.5, cell_width=40.0, slice_z=z)["D"].sel(y=slice(0, 15)).values
     rob = displacement_field(bad, step=2.5, cell_width=40.0, slice_z=z)["D"].sel(y=slice(0, 15)).values

@@ -1,0 +1,192 @@
+#!/usr/bin/env python3
+"""The MRI pipeline on the realistic renderer's full-height 20-scan series (issue 12, item 4).
+
+Renders the open_y066 scene at the paper's acquisition with the realistic seeds of
+``data_synthetic.mri.Acquisition`` (tilted ellipsoids of aspect ratio 1 .. 1.5, size and
+oil-content spread, coil sensitivity +-30 %, k-space truncation beside the PSF, Rician
+noise): 20 scans x 42 slices x 263 x 256 px.  The field is
+``data_synthetic.mri.smooth_band_field(scene)`` (default; an erf step across the
+narrow band) or a field file given with ``--field`` (for example the Monte Carlo field
+``data_synthetic/reference/mri_open_y066/field.nc``).  Prints and writes to
+docs/mri-series-realistic.md:
+
+1. the time to render the 20 scans;
+2. the series accuracy of ``granmri.mri.analyze`` at its defaults against the truth:
+   wrong links (links joining two different true seeds, of the links whose two ends
+   match a true seed within 0.5 mm), links found, D RMS against the field the tracers
+   moved with, the largest |zone-centre difference| over the heights, tracer position
+   errors (in-plane RMS, height RMS) -- for the realistic seeds and, for comparison,
+   the idealised spheres of ``Acquisition.ideal()`` (the renderer before issue 12);
+   bars: <= 1 % wrong links, D RMS <= 0.01, zone centre within 0.1 mm at every height;
+3. the partial-volume height fit of ``locate_scan`` on one scan of the realistic
+   renderer (16 slices, 25 mm field of view, two seeds): height RMS for the fit with
+   an effective diameter per seed (``z_method="fit"``, default), the fixed-diameter
+   sphere fit and the plain centroid, at slice thickness 0.8 (= spacing), 1.2 and
+   0.6 mm with 0.8 mm spacing; bar: a quarter of the spacing (0.2 mm).
+
+Run: python3 run.py bench benchmarks/bench_mri_series.py [--quick] [--field FIELD.nc]
+(``--quick``: 8 scans and no idealised-seed row, nothing written).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from _doc import recorder, write_doc_section  # noqa: E402
+from bench_tracers import link_quality, truth_ids  # noqa: E402
+
+DOC = ROOT / "docs" / "mri-series-realistic.md"
+
+
+def position_errors(tracks, truth, tol=0.5):
+    """In-plane and height RMS (mm) of located tracers matched to the truth of their scan."""
+    dxy, dz = [], []
+    for s in np.unique(tracks["scan"]):
+        a = tracks[tracks["scan"] == s]
+        b = truth[truth["scan"] == s]
+        d, i = cKDTree(b[["x", "y", "z"]].to_numpy()).query(a[["x", "y", "z"]].to_numpy())
+        ok = d < tol
+        bb = b.iloc[i[ok]]
+        dxy.append(np.hypot(a["x"].to_numpy()[ok] - bb["x"].to_numpy(), a["y"].to_numpy()[ok] - bb["y"].to_numpy()))
+        dz.append(a["z"].to_numpy()[ok] - bb["z"].to_numpy())
+    dxy, dz = np.concatenate(dxy), np.concatenate(dz)
+    return float(np.sqrt(np.mean(dxy ** 2))), float(np.sqrt(np.mean(dz ** 2)))
+
+
+def series_accuracy(field, scene, acq, seed, label, print):
+    from data_synthetic.mri import render_series
+    from granmri.compare import compare_fields
+    from granmri.mri import analyze
+
+    t0 = time.perf_counter()
+    rendered = render_series(field, scene, seed=seed, acquisition=acq)
+    t_render = time.perf_counter() - t0
+    series, truth = rendered.series, rendered.truth
+    t0 = time.perf_counter()
+    res = analyze(series)
+    t_an = time.perf_counter() - t0
+    q = link_quality(res.tracks, "particle", truth_ids(res.tracks, truth), truth)
+    cmp = compare_fields(res.field, field)
+    dc = np.array([r["diff"] for r in cmp["zone_center_diff"]])
+    zs = np.array([r["z"] for r in cmp["zone_center_diff"]])
+    n_heights = res.field["z"].size
+    xy, zr = position_errors(res.tracks, truth)
+    row = dict(label=label, render_s=t_render, analysis_s=t_an, wrong_pct=q["wrong_pct"], found_pct=q["found_pct"],
+               links=q["links"], rms=cmp["rms"], n_cells=cmp["n_cells"], zone_max=float(np.abs(dc).max()),
+               zone_at=float(zs[np.argmax(np.abs(dc))]), n_zone=int(dc.size), n_heights=int(n_heights),
+               xy_rms=xy, z_rms=zr, shape=series.load(0).shape, n_scans=len(series),
+               per_height=list(zip(zs.tolist(), dc.tolist())))
+    print(f"{label}: {row['n_scans']} scans of {row['shape']} rendered in {t_render:.1f} s; analysis {t_an:.1f} s")
+    print(f"  wrong links {q['wrong_pct']:.2f} % of {q['links']} (bar <= 1 %: {'PASS' if q['wrong_pct'] <= 1 else 'FAIL'}), "
+          f"links found {q['found_pct']:.1f} %")
+    print(f"  D RMS vs truth {cmp['rms']:.4f} over {cmp['n_cells']} cells (bar <= 0.01: "
+          f"{'PASS' if cmp['rms'] <= 0.01 else 'FAIL'})")
+    print(f"  zone centre max |diff| {row['zone_max']:.3f} mm at z = {row['zone_at']:.2f} mm over {dc.size} of "
+          f"{n_heights} heights (bar <= 0.1 mm at every height: "
+          f"{'PASS' if row['zone_max'] <= 0.1 and dc.size == n_heights else 'FAIL'})")
+    print(f"  tracer position RMS: in-plane {xy * 1000:.1f} um, height {zr * 1000:.1f} um")
+    return row
+
+
+def height_fit_table(print, seeds=(0, 1)):
+    from data_synthetic.mri import render_series, smooth_band_field
+    from granmri.tracers import locate_scan
+    from model import load_scene
+
+    scene = load_scene("open_y066")
+    f = smooth_band_field(scene)
+    zr = (6.0, 18.0)
+    rows = []
+    print(f"{'thickness / spacing mm':<24} {'z_method':<10} {'height RMS mm':>14} {'bias mm':>8} {'found %':>8} "
+          f"{'bar 0.2 mm':>10}")
+    for th in (0.8, 1.2, 0.6):
+        for zm in ("fit", "sphere", "centroid"):
+            dz_all, found = [], []
+            for s in seeds:
+                r = render_series(f, scene, seed=s, n_scans=2, z_range=zr, fov_x=25.0, slice_thickness=th)
+                scan = r.series.load(0)
+                t = r.truth[r.truth.scan == 0]
+                t = t[(t.z > zr[0] + 0.5) & (t.z < zr[1] - 0.5) & (t.x_px > 5) & (t.x_px < scan.data.shape[2] - 5)]
+                df = locate_scan(scan, z_method=zm)
+                P = np.column_stack([t.x_px * 0.156, t.y_px * 0.156, t.z])
+                d, i = cKDTree(df[["x_image", "y_image", "z"]].to_numpy()).query(P)
+                ok = d < 0.5
+                dz_all.append(df.z.to_numpy()[i[ok]] - t.z.to_numpy()[ok])
+                found.append(ok.mean())
+            dz = np.concatenate(dz_all)
+            rms = float(np.sqrt(np.mean(dz ** 2)))
+            rows.append((th, zm, rms, float(dz.mean()), 100 * float(np.mean(found))))
+            print(f"{f'{th:.1f} / 0.8':<24} {zm:<10} {rms:>14.4f} {dz.mean():>8.4f} {100 * np.mean(found):>8.1f} "
+                  f"{'PASS' if rms <= 0.2 else 'FAIL':>10}")
+    return rows
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--field", default=None, help="field .nc of the open_y066 cell (default: smooth_band_field)")
+    ap.add_argument("--seed", type=int, default=9)
+    args = ap.parse_args(argv)
+    from data_synthetic.mri import Acquisition, smooth_band_field
+    from granmri.fields import load_field
+    from model import load_scene
+
+    lines = []
+    pr = recorder(lines)
+    scene = load_scene("open_y066")
+    if args.field:
+        field, fname = load_field(args.field), f"the field {Path(args.field).relative_to(ROOT) if Path(args.field).resolve().is_relative_to(ROOT) else args.field}"
+    else:
+        field, fname = smooth_band_field(scene), "data_synthetic.mri.smooth_band_field(open_y066)"
+    n = 8 if args.quick else 20
+    load = os.getloadavg()[0]
+    pr(f"open_y066, {fname}, seed {args.seed}, {n} scans, full height and field of view; "
+       f"{os.cpu_count()} cores, load average {load:.1f}")
+    rows = [series_accuracy(field, scene, Acquisition(n_scans=n), args.seed, "realistic seeds (Acquisition())", pr)]
+    if not args.quick:
+        rows.append(series_accuracy(field, scene, Acquisition.ideal(n_scans=n), args.seed,
+                                    "idealised spheres (Acquisition.ideal())", pr))
+    pr("")
+    pr("zone centre difference per height (realistic seeds), mm:")
+    pr("  " + ", ".join(f"z {z:.1f}: {d:+.3f}" for z, d in rows[0]["per_height"]))
+    pr("")
+    pr("partial-volume heights of locate_scan on one scan (realistic seeds, z 6 .. 18 mm, 25 mm FOV, seeds 0, 1):")
+    hrows = height_fit_table(pr)
+    if args.quick:
+        return 0
+    md = [f"Command: `python3 run.py bench benchmarks/bench_mri_series.py{' --field ' + args.field if args.field else ''}` "
+          f"({fname}; seed {args.seed}; {os.cpu_count()} cores, load average {load:.1f}).", "",
+          "Full-height 20-scan series of open_y066 (42 slices x 263 x 256 px), `granmri.mri.analyze` at its "
+          "defaults against the truth.  Bars (issue 12): wrong links <= 1 %, D RMS <= 0.01, zone centre within "
+          "0.1 mm at every height.", "",
+          "| seeds | render s | analysis s | wrong links % | links found % | D RMS | cells | zone centre max mm "
+          "(heights) | in-plane RMS um | height RMS um |",
+          "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        md.append(f"| {r['label']} | {r['render_s']:.1f} | {r['analysis_s']:.1f} | {r['wrong_pct']:.2f} | "
+                  f"{r['found_pct']:.1f} | {r['rms']:.4f} | {r['n_cells']} | {r['zone_max']:.3f} at z {r['zone_at']:.1f} "
+                  f"({r['n_zone']}/{r['n_heights']}) | {r['xy_rms'] * 1000:.1f} | {r['z_rms'] * 1000:.1f} |")
+    md += ["", "Zone centre difference per height (realistic seeds), mm: "
+           + ", ".join(f"{z:.1f}: {d:+.3f}" for z, d in rows[0]["per_height"]), "",
+           "Partial-volume heights of `locate_scan` on one realistic scan (z 6 .. 18 mm, 25 mm field of view, "
+           "seeds 0 and 1; 0.8 mm spacing); bar a quarter of the spacing, 0.2 mm:", "",
+           "| thickness mm | z_method | height RMS mm | bias mm | found % |", "|---|---|---|---|---|"]
+    md += [f"| {th:.1f} | {zm} | {rms:.4f} | {b:+.4f} | {fo:.1f} |" for th, zm, rms, b, fo in hrows]
+    write_doc_section(DOC, "Realistic seeds: the full-height series and the height fit", md, verbatim=True)
+    print(f"wrote {DOC.relative_to(ROOT)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,176 @@
+"""Seeds as a scanner sees them (issue 12): the ellipsoidal seeds, the coil profile, the
+k-space truncation and the noise of data_synthetic.mri, against known answers."""
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from data_synthetic import mri
+from granmri.fields import make_field
+from model import load_scene
+
+PX = 0.156
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return load_scene("open_y066")
+
+
+@pytest.fixture(scope="module")
+def flat_field(scene):
+    y = np.linspace(0, scene.width, 5)
+    z = np.linspace(0, scene.height, 5)
+    return make_field(y, z, np.zeros((5, 5)), source="test: no motion", scene=scene)
+
+
+def test_seed_kernel_matches_numpy_reference():
+    rng = np.random.default_rng(2)
+    n = 25
+    seeds = mri.seed_shapes(n, rng)
+    rows, cols = rng.uniform(-3, 43, n), rng.uniform(-3, 43, n)  # some beyond the edges
+    dz = rng.uniform(-0.8, 0.8, n)
+    for k_space in (True, False):
+        a = mri.draw_seeds((40, 40), rows, cols, dz, seeds, pixel_size=PX, thickness=0.8, k_space=k_space)
+        b = mri.draw_seeds((40, 40), rows, cols, dz, seeds, pixel_size=PX, thickness=0.8, k_space=k_space,
+                           engine="numpy")
+        np.testing.assert_allclose(a, b, atol=1e-4 * float(np.abs(b).max()))
+
+
+def test_seed_shape_distributions():
+    """Aspect ratio uniform on [1, 1.5], volume-equivalent diameter 0.75 +- 0.06 mm,
+    oil-content spread 15 % about the mean signal, orientations uniform on the sphere;
+    bars 4 standard errors of the mean (n = 20000)."""
+    n = 20000
+    s = mri.seed_shapes(n, np.random.default_rng(7))
+    a = s.aspect
+    assert a.min() >= 1.0 and a.max() <= 1.5 + 1e-12
+    assert abs(a.mean() - 1.25) < 4 * (0.5 / np.sqrt(12)) / np.sqrt(n)
+    assert stats.kstest((a - 1.0) / 0.5, "uniform").pvalue > 1e-4
+    assert np.all(s.axes[:, 0] >= s.axes[:, 1]) and np.all(s.axes[:, 1] >= s.axes[:, 2])
+    # the volume is that of the volume-equivalent sphere
+    np.testing.assert_allclose(s.volume, np.pi / 6 * s.diameter ** 3, rtol=1e-12)
+    assert abs(s.diameter.mean() - 0.75) < 4 * 0.06 / np.sqrt(n)
+    assert s.diameter.std() == pytest.approx(0.06, rel=4 / np.sqrt(2 * n))
+    amp = s.amplitude / 1000.0
+    assert abs(amp.mean() - 1.0) < 4 * 0.15 / np.sqrt(n)
+    assert amp.std() == pytest.approx(0.15, rel=0.05)  # log-normal: the sd of the sd is ~1.2x the normal one
+    # rotations: orthonormal, and the long axis's z component uniform in |cos| (isotropic)
+    R = s.rotation
+    np.testing.assert_allclose(R @ np.swapaxes(R, 1, 2), np.broadcast_to(np.eye(3), R.shape), atol=1e-12)
+    cz = np.abs(R[:, 2, 0])
+    assert abs(cz.mean() - 0.5) < 4 / np.sqrt(12 * n)
+    # the half extents are those of the ellipsoid: a point on the surface along z
+    h = s.half_extent
+    assert np.all(h <= s.axes[:, :1] + 1e-12) and np.all(h >= s.axes[:, 2:] - 1e-12)
+
+
+def test_coil_profile_range_and_smoothness():
+    """Largest deviation from 1 over the box is the requested variation (scaled on a 17^3
+    grid: within 2 % of it on a 41^3 grid), the profile is smooth on the scale of the box."""
+    lo, hi = np.array([0.0, -1.0, 0.4]), np.array([40.0, 41.0, 33.6])
+    g = np.linspace(0, 1, 41)
+    for seed in range(5):
+        coil = mri.CoilProfile.random(lo, hi, 0.3, np.random.default_rng(seed))
+        S = coil.grid(*(lo[:, None] + (hi - lo)[:, None] * g[None, :]))
+        dev = np.abs(S - 1).max()
+        assert 0.3 <= dev < 0.3 * 1.02, dev
+        assert S.min() >= 0.7 * 0.99 and S.max() <= 1.3 * 1.01
+        # smooth: neighbouring grid points (1 mm apart along x) differ by < 0.3 * pi * 2 / 40 * 2 per mm
+        assert np.abs(np.diff(S, axis=2)).max() < 0.1
+        # point evaluation agrees with the grid
+        x, y, z = lo + (hi - lo) * np.array([0.3, 0.55, 0.8])
+        assert coil(x, y, z) == pytest.approx(S[32, 22, 12], abs=1e-12)
+    assert np.all(mri.CoilProfile.random(lo, hi, 0.0, np.random.default_rng(0)).grid([0, 9], [3], [4]) == 1.0)
+
+
+def test_truth_is_the_seed_centroid():
+    """An isolated seed (random size, elongation and tilt) rendered without noise in thin
+    slabs that tile z: the first moments of its images are its centroid (in-plane to
+    0.03 px: the k-space truncation's tails beyond the 41 px window; in z to 5 um: the
+    slabs' midpoint rule) and their sum is its volume x amplitude (to the fine grid's 1 %)."""
+    rng = np.random.default_rng(11)
+    seeds = mri.seed_shapes(12, rng)
+    t = 0.05
+    zs = np.arange(-0.6, 0.6, t) + 0.5 * t
+    rr, cc = np.mgrid[:41, :41]
+    for i in range(12):
+        one = seeds.subset([i])
+        r0, c0, z0 = 20 + rng.random(), 20 + rng.random(), rng.uniform(-0.05, 0.05)
+        stack = np.array([mri.draw_seeds((41, 41), [r0], [c0], [z0 - z], one, pixel_size=PX, thickness=t)
+                          for z in zs], dtype=float)
+        m = stack.sum()
+        assert (stack.sum(axis=0) * rr).sum() / m == pytest.approx(r0, abs=0.03)
+        assert (stack.sum(axis=0) * cc).sum() / m == pytest.approx(c0, abs=0.03)
+        assert stack.sum(axis=(1, 2)) @ zs / m == pytest.approx(z0, abs=0.005)
+        assert m == pytest.approx(one.amplitude[0] * one.volume[0] / (t * PX * PX), rel=0.01)
+
+
+def test_series_truth_matches_its_images(flat_field, scene):
+    """Isolated seeds of a noise-free rendered series: the moments of the magnitude image
+    over the slices a seed reaches sit at the truth's position (to 0.25 px: the magnitude
+    rectifies the ringing of the neighbours), and the image mass is proportional to
+    amplitude x coil x volume (the ratio spreads by < 2 %; without the coil factor it
+    would spread by the coil's ~6 %; it is a few per cent above 1 because the magnitude
+    image rectifies the ringing's negative lobes)."""
+    kw = dict(n_scans=2, z_range=(7.05, 12.95), slice_spacing=0.1, fov_x=25.0, density=0.01, snr=1e9,
+              min_separation=3.0)
+    r = mri.render_series(flat_field, scene, seed=3, **kw)
+    data = r.series.load(0).data.astype(float)
+    sz = r.series.slice_z
+    t = r.truth[r.truth.scan == 0]
+    inner = t[(t.z > 7.7) & (t.z < 12.3) & (t.x_px > 12) & (t.x_px < data.shape[2] - 13)]
+    assert len(inner) >= 15
+    assert inner.coil.max() - inner.coil.min() > 0.15  # the coil profile does vary under them
+    rr, cc = np.mgrid[-12:13, -12:13]
+    ratios = []
+    for _, s in inner.iterrows():
+        r0, c0 = int(round(s.y_px)), int(round(s.x_px))
+        here = np.abs(sz - s.z) < 0.5 * s.extent_z + 0.05  # the slices the seed reaches
+        win = data[here, r0 - 12:r0 + 13, c0 - 12:c0 + 13]
+        m = win.sum()
+        assert (win.sum(axis=(0, 2)) @ rr[:, 0] / m + r0) == pytest.approx(s.y_px, abs=0.25)
+        assert (win.sum(axis=(0, 1)) @ cc[0] / m + c0) == pytest.approx(s.x_px, abs=0.25)
+        assert (win.sum(axis=(1, 2)) @ sz[here] / m) == pytest.approx(s.z, abs=0.02)
+        ratios.append(m / (1000.0 * s.amplitude * s.coil * np.pi / 6 * s.diameter ** 3 / (0.1 * PX * PX)))
+    ratios = np.array(ratios)
+    assert ratios.std() < 0.02 and 1.0 < ratios.mean() < 1.12, ratios
+    assert (ratios * inner.coil.to_numpy()).std() > 2 * ratios.std()
+
+
+def test_gibbs_ringing_only_with_k_space_truncation():
+    """A flat disc (a 4 mm sphere cut by a 0.2 mm slab through its centre) has the Gibbs
+    overshoot inside its edge and a negative lobe outside with k-space truncation (9 % and
+    -5 % without a PSF, reduced by the 0.38 px Gaussian), none without."""
+    big = mri.SeedShapes(np.array([4.0]), np.full((1, 3), 2.0), np.eye(3)[None], np.array([1.0]))
+    kw = dict(pixel_size=PX, thickness=0.2)
+    for psf, over, under in ((0.0, 1.06, -0.03), (0.38, 1.01, -0.005)):
+        on = mri.draw_seeds((61, 61), [30.2], [30.4], [0.0], big, psf_sigma_px=psf, k_space=True, **kw)
+        plateau = float(np.median(on[25:36, 25:36]))
+        assert plateau == pytest.approx(1.0, abs=0.01)
+        assert on.max() > over * plateau and on.min() < under * plateau, (psf, on.max(), on.min())
+        off = mri.draw_seeds((61, 61), [30.2], [30.4], [0.0], big, psf_sigma_px=psf, k_space=False, **kw)
+        assert off.max() <= 1.0 + 1e-4 and off.min() >= -1e-4, (psf, off.max(), off.min())
+
+
+def test_rician_background_statistics(flat_field, scene):
+    """The background of an empty cell is Rayleigh: mean sigma sqrt(pi/2), mean square
+    2 sigma^2 (1e5 pixels: standard errors 0.2 %, bars 1 %)."""
+    r = mri.render_series(flat_field, scene, seed=1, n_scans=2, z_range=(5.0, 6.6), fov_x=10.0, density=1e-7)
+    assert len(r.truth) == 0
+    img = np.concatenate([r.series.load(k).data.ravel() for k in range(2)]).astype(float)
+    assert img.size > 1e5
+    sigma = mri.Acquisition().noise_sigma()
+    assert img.mean() == pytest.approx(sigma * np.sqrt(np.pi / 2), rel=0.01)
+    assert np.mean(img ** 2) == pytest.approx(2 * sigma ** 2, rel=0.01)
+    assert img.std() == pytest.approx(sigma * np.sqrt(2 - np.pi / 2), rel=0.01)
+
+
+def test_ideal_acquisition_is_the_sphere_renderer():
+    a = mri.Acquisition.ideal(snr=20.0)
+    assert (a.aspect_max, a.signal_sd, a.coil_variation, a.k_space, a.psf_sigma, a.snr) == (1.0, 0.0, 0.0, False, 0.1,
+                                                                                            20.0)
+    with pytest.raises(ValueError, match="aspect_max"):
+        mri.Acquisition(aspect_max=0.9)
+    with pytest.raises(ValueError, match="coil_variation"):
+        mri.Acquisition(coil_variation=1.2)
