@@ -29,7 +29,11 @@ from tests.granmri.excavation.test_profiles import oblique_boundary_rms  # noqa:
 from tests.granmri.test_mri_accuracy import WIDTH, mri_accuracy  # noqa: E402
 from tests.granmri.tracers.test_anisotropic import anisotropic_errors  # noqa: E402
 from tests.granmri.tracers.test_location import ring_polish_gain  # noqa: E402
-from tests.granmri.tracers.test_scan import scan_height_errors, thick_slice_height_errors  # noqa: E402
+from tests.granmri.tracers.test_scan import (  # noqa: E402
+    realistic_height_errors,
+    scan_height_errors,
+    thick_slice_height_errors,
+)
 
 MEASUREMENTS = {
     "oblique": lambda s: {"rms": oblique_boundary_rms(s)},
@@ -39,6 +43,8 @@ MEASUREMENTS = {
     "aniso_rows": lambda s: anisotropic_errors(s, "rows"),
     "ring": lambda s: dict(zip(("gauss", "ring", "ratio"), ring_polish_gain(s))),
     "mri": mri_accuracy,
+    "real12": lambda s: dict(zip(("found", "rms", "bias"), realistic_height_errors(s, 1.2))),
+    "real06": lambda s: dict(zip(("found", "rms", "bias"), realistic_height_errors(s, 0.6))),
 }
 
 
@@ -105,6 +111,12 @@ ROWS = [
     Row("MRI zone centre (median over heights), |error| (mm), test_mri", "mri", "center_median", 0.239, "upper",
         "tests/granmri/test_mri.py::test_field_matches_truth"),
 ]
+_REAL = "tests/granmri/tracers/test_scan.py::test_realistic_seed_heights_within_a_quarter_spacing"
+for _t, _key, _m, _b in (("1.2", "real12", "rms", 0.103), ("1.2", "real12", "found", 0.935),
+                         ("1.2", "real12", "bias", 0.017), ("0.6", "real06", "rms", 0.196),
+                         ("0.6", "real06", "found", 0.90), ("0.6", "real06", "bias", 0.043)):
+    ROWS.append(Row(f"realistic seeds, thickness {_t} mm, spacing 0.8 mm: height {_m}" + (" (mm)" if _m != "found" else ""),
+                    _key, _m, _b, {"rms": "upper", "found": "lower", "bias": "abs"}[_m], f"{_REAL}[{_t}]"))
 
 
 def _bound(row, mean, sd):

@@ -1360,9 +1360,9 @@ def make_dataset(field, scene, out, *, format="npz", seed=0, n_scans=20, progres
     meta["truth"] = truth_name
     write_experiment(out, step_mm=acq.step, x_axis=acq.x_axis, walls_px=_walls(geo),
                      slice_z_mm=geo["slice_z"], scans=names, meta=meta)
-    tr = truth.copy()  # rounded to 0.1 um, 1e-3 px, 1e-5 in D: far below any measurement error
+    tr = truth.copy()  # rounded to 0.1 um, 1e-3 px, 1e-5 in D, 0.1 % in the seeds' factors: below any error
     for c, dec in (("x", 4), ("y", 4), ("z", 4), ("dx_true", 5), ("D_true", 5), ("diameter", 4),
-                   ("extent_z", 4), ("aspect", 4), ("amplitude", 4), ("coil", 4), ("x_px", 3), ("y_px", 3), ("size", 3), ("mass", 0), ("signal", 1)):
+                   ("extent_z", 3), ("aspect", 3), ("amplitude", 3), ("coil", 3), ("x_px", 3), ("y_px", 3), ("size", 3), ("mass", 0), ("signal", 0)):
         tr[c] = tr[c].round(dec)
     atomic_write(out / truth_name, lambda tmp: tr.to_csv(tmp, index=False,
                                                          compression="gzip" if truth_name.endswith(".gz") else None))

@@ -142,3 +142,48 @@ def test_heights_use_the_slice_thickness_not_the_spacing(seed):
     found, rms = thick_slice_height_errors(seed)
     assert found > 0.91
     assert rms < 0.116, rms
+
+
+def realistic_height_errors(seed, thickness=1.2, spacing=0.8, z_method="fit"):
+    """Height errors of locate_scan on one scan of the realistic renderer (issue 12: tilted
+    ellipsoidal seeds of aspect 1 .. 1.5, size and oil spread, coil profile, k-space
+    truncation, Rician noise; 8 slices ``thickness`` thick every ``spacing`` mm, 20 mm
+    field of view) for the seeds between the second and the last-but-one slice centre:
+    (found fraction, height RMS in mm, height bias in mm).  Also used by
+    benchmarks/bench_test_tolerances.py."""
+    from data_synthetic.mri import render_series
+    from granmri.fields import make_field
+    from model import load_scene
+
+    scene = load_scene("open_y066")
+    still = make_field(np.linspace(0, 40, 3), np.linspace(0, 34, 3), np.zeros((3, 3)), source="no motion")
+    z0 = 6.0
+    r = render_series(still, scene, seed=seed, n_scans=2, z_range=(z0, z0 + 7 * spacing), slice_spacing=spacing,
+                      slice_thickness=thickness, fov_x=20.0)
+    scan = r.series.load(0)
+    t = r.truth[r.truth.scan == 0]
+    sz = r.series.slice_z
+    t = t[(t.z > sz[1]) & (t.z < sz[-2]) & (t.x_px > 5) & (t.x_px < scan.data.shape[2] - 6)]
+    df = locate_scan(scan, z_method=z_method)
+    P = np.column_stack([t.x_px * PX, t.y_px * PX, t.z])
+    d, i = cKDTree(df[["x_image", "y_image", "z"]].to_numpy()).query(P)
+    ok = d < 0.5
+    dz = df["z"].to_numpy()[i[ok]] - t.z.to_numpy()[ok]
+    return float(ok.mean()), float(np.sqrt(np.mean(dz ** 2))), float(dz.mean())
+
+
+@pytest.mark.parametrize("thickness", [1.2, 0.6])
+def test_realistic_seed_heights_within_a_quarter_spacing(thickness):
+    """Issue 12: on the realistic renderer (non-spherical seeds at random tilts), slices
+    1.2 mm (overlapping) or 0.6 mm (with gaps) thick every 0.8 mm, the height fit with an
+    effective diameter per seed places the seeds within a quarter of the spacing (RMS).
+    Seeds 0..9 (docs/test-tolerances.md rows "realistic seeds, thickness ..."): 1.2 mm:
+    height RMS 0.0675 +- 0.0089 mm, found 0.9675 +- 0.0082, bias -0.0019 +- 0.0038 mm;
+    0.6 mm: 0.1716 +- 0.0062 mm (gaps: a seed inside one slab has no profile), found
+    0.955 +- 0.013, bias -0.006 +- 0.009 mm.  Bars at 4 sigma (and below a quarter
+    spacing, 0.2 mm)."""
+    found, rms, bias = realistic_height_errors(2, thickness)
+    bars = {1.2: (0.103, 0.935, 0.017), 0.6: (0.196, 0.90, 0.043)}[thickness]
+    assert rms < bars[0] <= 0.2, rms
+    assert found > bars[1], found
+    assert abs(bias) < bars[2], bias
