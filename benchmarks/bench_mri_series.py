@@ -183,7 +183,8 @@ def main(argv=None):
            "seeds 0 and 1; 0.8 mm spacing); bar a quarter of the spacing, 0.2 mm:", "",
            "| thickness mm | z_method | height RMS mm | bias mm | found % |", "|---|---|---|---|---|"]
     md += [f"| {th:.1f} | {zm} | {rms:.4f} | {b:+.4f} | {fo:.1f} |" for th, zm, rms, b, fo in hrows]
-    write_doc_section(DOC, "Realistic seeds: the full-height series and the height fit", md, verbatim=True)
+    kind = "Monte Carlo field" if args.field else "smooth_band_field"
+    write_doc_section(DOC, f"Realistic seeds: the full-height series ({kind}) and the height fit", md, verbatim=True)
     print(f"wrote {DOC.relative_to(ROOT)}")
     return 0
 

@@ -1,21 +1,26 @@
 """Synthetic MRI scans of a sheared cell, with ground truth.
 
-The scanner sees poppy-seed tracers (spheres of diameter ~0.75 mm) in horizontal
-slices.  Each slice is an (x, y) image at a height ``slice_z`` with a slab
-thickness ``t``; a seed whose centre sits ``dz`` above the slice centre shows up as
-a bright disc whose
+The scanner sees poppy-seed tracers in horizontal slices.  Each slice is an (x, y)
+image at a height ``slice_z`` with a slab thickness ``t``.  The seeds are drawn as a
+scanner sees them (:class:`Acquisition` holds every parameter with its default):
 
-* brightness is the fraction of the slab thickness the seed fills along its axis
-  (partial volume), and
-* radius is that of the seed's largest horizontal cross-section inside the slab
-  (the full radius while the seed's centre is in the slab, the chord
-  ``sqrt(r**2 - dz_edge**2)`` beyond);
+* triaxial ellipsoids (:func:`seed_shapes`: volume-equivalent diameter 0.75 +- 0.06 mm,
+  longest / shortest axis 1 .. 1.5, uniformly random 3-D orientations) whose signal
+  varies from seed to seed (oil content, 15 %);
+* the image of a slab is the length of seed material along z inside the slab divided
+  by ``t`` (partial volume, exact for any tilt), evaluated on a grid 3x finer than the
+  pixels (:func:`draw_seeds`);
+* its spectrum is cut to the acquisition matrix (k-space truncation: Gibbs ringing)
+  and multiplied by a Gaussian in-plane point-spread function;
+* a smooth receive-coil sensitivity (:class:`CoilProfile`, within +-30 %) multiplies
+  the image, and Rician noise (magnitude of a complex Gaussian) is added.
 
-the disc is blurred by a Gaussian in-plane point-spread function, sampled at the
-pixel centres, and Rician noise (magnitude of a complex Gaussian) is added.
+The truth of a seed is the centroid of its volume.  ``Acquisition.ideal()`` gives the
+renderer before issue 12 (spheres, one signal, no coil, no ringing).
 
 Low-level building blocks (used by the tracer-location tests too):
-:func:`draw_tracers`, :func:`add_rician_noise`, :func:`slab_profile`.
+:func:`draw_seeds`, :func:`draw_tracers` (blurred discs), :func:`add_rician_noise`,
+:func:`slab_profile`.
 """
 
 from __future__ import annotations
@@ -1163,12 +1168,13 @@ class RenderedSeries:
 def render_series(field, scene, *, seed, progress=False, **params) -> RenderedSeries:
     """Synthetic MRI scans of a sheared cell and the truth behind them.
 
-    Tracers (poppy seeds) sit at random 3-D positions (hard-core, ``density`` per
-    mm^3) in an x-range wider than the field of view; between scans every tracer
-    moves by ``D(y, z) * step`` in x (D of the field at its position) plus a random
-    jitter in x, y, z; each horizontal slice images the tracers with the slab
-    profile (:func:`slab_profile`: partial volume), the in-plane PSF
-    (:func:`draw_tracers`) and Rician noise (:func:`add_rician_noise`).
+    Tracers (poppy seeds, :func:`seed_shapes`) sit at random 3-D positions (hard-core,
+    ``density`` per mm^3) in an x-range wider than the field of view; between scans
+    every tracer moves by ``D(y, z) * step`` in x (D of the field at its position) plus
+    a random jitter in x, y, z (its orientation stays); each horizontal slice images
+    the seeds inside its slab (:func:`draw_seeds`: partial volume, k-space truncation,
+    in-plane PSF), times the series' coil profile (:class:`CoilProfile`), with Rician
+    noise (:func:`add_rician_noise`).
 
     Image geometry: rows are y (across the cell, walls inside the image at
     ``series.walls_px``; ``row = walls_px[0] + y / pixel_size``), columns are x
@@ -1198,12 +1204,19 @@ def render_series(field, scene, *, seed, progress=False, **params) -> RenderedSe
         ``series`` (a granmri.io.ScanSeries in memory, with ``meta`` holding the
         acquisition parameters, the noise sigma and ``x_origin_mm``) and ``truth`` (a
         pandas.DataFrame): one row per tracer per scan while the tracer is inside the field of view
-        (in x) and the imaged height range: ``x, y, z`` (mm, cell frame),
-        ``x_px, y_px`` (pixel coordinates along x and y), ``slice`` (nearest slice
-        index), ``scan`` and ``frame``, ``particle`` (true id), ``dx_true`` (the
-        intended displacement D * step of the next step, mm), ``D_true``,
-        ``diameter`` (mm), ``mass`` (noise-free integrated intensity in the nearest
-        slice), ``size`` (disc radius there, px), ``signal`` (noise-free peak there).
+        (in x) and the imaged height range: ``x, y, z`` (mm, cell frame: the
+        centroid of the seed's volume), ``x_px, y_px`` (pixel coordinates along x
+        and y), ``slice`` (nearest slice index), ``scan`` and ``frame``,
+        ``particle`` (true id), ``dx_true`` (the intended displacement D * step of
+        the next step, mm), ``D_true``, ``diameter`` (volume-equivalent, mm),
+        ``extent_z`` (the seed's vertical extent, mm), ``aspect`` (longest over
+        shortest axis), ``amplitude`` (the seed's signal over ``signal``: its oil
+        content), ``coil`` (the coil sensitivity at the seed), ``mass`` (noise-free
+        integrated intensity in the nearest slice, image units x px^2: amplitude x
+        coil x the seed's volume in that slab / (thickness x pixel area)),
+        ``size`` (radius of the disc of the seed's largest cross-section in that
+        slab, px), ``signal`` (noise-free image value at the seed's nearest pixel
+        of that slice, before the magnitude).
     """
     from granmri.io import Scan, ScanSeries
 

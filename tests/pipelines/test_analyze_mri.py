@@ -268,7 +268,9 @@ def test_reference_as_study_matches_the_series(reference_run, tmp_path, capsys):
     """Issue 11 item 6: the reference dataset written as a ParaVision study (int16 with
     per-frame slope, scanner offsets, a localizer and a scan of another geometry) and
     analysed with --step 2.5 --bottom B only: D(y,z) RMS from the model field within
-    0.002 of the npz series' (measured: 0.0082 vs 0.0075)."""
+    0.002 of the npz series' (measured: 0.0156 vs 0.0140 on the dataset of issue 12; 0.0082
+    vs 0.0075 before; the difference is mostly one cell at z = 0.4 mm whose few tracers sit
+    on a step narrower than the cell, data_synthetic/reference/README.md)."""
     from data_synthetic.study import write_reference_study
     from granmri.compare import compare_fields
 
