@@ -146,7 +146,8 @@ def main(argv=None):
     pr = recorder(lines)
     scene = load_scene("open_y066")
     if args.field:
-        field, fname = load_field(args.field), f"the field {Path(args.field).relative_to(ROOT) if Path(args.field).resolve().is_relative_to(ROOT) else args.field}"
+        fp = Path(args.field).resolve()
+        field, fname = load_field(fp), f"the field {fp.relative_to(ROOT) if fp.is_relative_to(ROOT) else fp}"
     else:
         field, fname = smooth_band_field(scene), "data_synthetic.mri.smooth_band_field(open_y066)"
     n = 8 if args.quick else 20

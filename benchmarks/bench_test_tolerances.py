@@ -75,7 +75,7 @@ ROWS = [
     Row("tracer heights, thickness = spacing 0.8 mm: RMS (mm)", "heights08", "rms", 0.135, "upper", _H08),
     Row("tracer heights, thickness = spacing 0.8 mm: within a quarter spacing", "heights08", "quarter", 0.85,
         "lower", _H08),
-    Row("tracer heights, thickness = spacing 0.8 mm: bias (mm)", "heights08", "bias", 0.025, "abs", _H08),
+    Row("tracer heights, thickness = spacing 0.8 mm: bias (mm)", "heights08", "bias", 0.022, "abs", _H08),
     Row("tracer heights, thickness = spacing 0.8 mm: median in-plane error (px)", "heights08", "xy_median_px", 0.097,
         "upper", _H08),
     Row("tracer heights, thickness = spacing 0.8 mm: plain centroid RMS (mm), for reference", "heights08",
@@ -103,12 +103,12 @@ ROWS = [
     Row("MRI fixed plateau", "mri", "fixed", 0.001, "abs", _MRI + "test_plateaus_at_zero_and_one", 0.0),
     Row("MRI zone width (median over heights), error (mm)", "mri", "width_median", 0.11, "abs",
         _MRI + "test_zone_centres_and_widths", math.sqrt(WIDTH ** 2 + 1 / 6) - WIDTH),
-    Row("MRI zone centre (median over heights), |error| (mm)", "mri", "center_median", 0.239, "upper",
+    Row("MRI zone centre (median over heights), |error| (mm)", "mri", "center_median", 0.118, "upper",
         _MRI + "test_zone_centres_and_widths"),
     Row("MRI zone centre (largest over heights), |error| (mm), not tested", "mri", "center_max", math.nan, "info", "-"),
     Row("MRI zone width (largest over heights), |error| (mm), not tested", "mri", "width_max", math.nan, "info", "-"),
-    Row("MRI field RMS of D", "mri", "rms", 0.02, "upper", "tests/granmri/test_mri.py::test_field_matches_truth"),
-    Row("MRI zone centre (median over heights), |error| (mm), test_mri", "mri", "center_median", 0.239, "upper",
+    Row("MRI field RMS of D", "mri", "rms", 0.0183, "upper", "tests/granmri/test_mri.py::test_field_matches_truth"),
+    Row("MRI zone centre (median over heights), |error| (mm), test_mri", "mri", "center_median", 0.118, "upper",
         "tests/granmri/test_mri.py::test_field_matches_truth"),
 ]
 _REAL = "tests/granmri/tracers/test_scan.py::test_realistic_seed_heights_within_a_quarter_spacing"
@@ -202,7 +202,8 @@ NOTES = """## Notes
   issue 18's hand-back, not changed here.
 - **What each bar catches** (each bug planted alone, the test failing): the oblique-window
   widening dropped (RMS 0.439 +- 0.018 mm); the slice spacing taken for the thickness in
-  the height fit (0.134 +- 0.007 mm over seeds 0..9, smallest 0.125); x from the row pixel size or a 2 % x pixel size
+  the height fit (0.130 +- 0.007 mm over seeds 0..9, smallest 0.117, with the
+  effective-diameter fit of issue 12; 0.134 +- 0.007, smallest 0.125, before); x from the row pixel size or a 2 % x pixel size
   (slope 1.02); the ring polish dropped (ratio 1); the slider step 2 % off (moving
   plateau 0.98).
 """

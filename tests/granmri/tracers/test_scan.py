@@ -63,17 +63,18 @@ def scan_height_errors(seed):
 @pytest.mark.parametrize("seed", [5])
 def test_locate_scan_heights_within_quarter_spacing(seed):
     """Bars from the spread over seeds 0..9 (docs/test-tolerances.md rows "tracer
-    heights, thickness = spacing 0.8 mm ..."), at 4 sigma: found 0.943 +- 0.016 (stacked
-    seeds are hard), height RMS 0.091 +- 0.011 mm, within a quarter spacing 0.934 +-
-    0.022, bias -0.002 +- 0.006 mm, median in-plane error 0.074 +- 0.006 px; the
-    partial-volume fit beats the plain centroid (0.119 +- 0.007 mm) on the same scan.
+    heights, thickness = spacing 0.8 mm ..."), at 4 sigma: found 0.949 +- 0.015 (stacked
+    seeds are hard), height RMS 0.090 +- 0.012 mm, within a quarter spacing 0.937 +-
+    0.023, bias -0.001 +- 0.005 mm, median in-plane error 0.0735 +- 0.006 px (with the
+    effective-diameter fit of issue 12); the partial-volume fit beats the plain centroid
+    (0.118 +- 0.007 mm) on the same scan.
     The former bars (found > 0.95, RMS < 0.1, quarter > 0.95) passed for this seed and
     failed for most others."""
     e = scan_height_errors(seed)
     assert e["found"] > 0.88, e
     assert e["rms"] < 0.135, e
     assert e["quarter"] > 0.85, e
-    assert abs(e["bias"]) < 0.025, e
+    assert abs(e["bias"]) < 0.022, e
     assert e["xy_median_px"] < 0.097, e
     assert e["rms"] < e["centroid_rms"], e
 
@@ -135,10 +136,11 @@ def thick_slice_height_errors(seed, thickness=1.2, spacing=0.8, n_slices=8):
 @pytest.mark.parametrize("seed", [3])
 def test_heights_use_the_slice_thickness_not_the_spacing(seed):
     """1.2 mm slabs every 0.8 mm: the partial-volume fit with the right thickness gives a
-    height RMS of 0.092 +- 0.008 mm (seeds 0..9: 0.080 .. 0.107; docs/test-tolerances.md
-    rows "tracer heights, thickness 1.2 mm, spacing 0.8 mm"); taking the spacing for the
-    thickness gives 0.134 +- 0.007 mm (0.125 .. 0.145).  Bar 0.116 mm: mean + 2.9 sigma,
-    between the two; found fraction 0.965 +- 0.014, bar 0.91 (4 sigma)."""
+    height RMS of 0.097 +- 0.008 mm (seeds 0..9: 0.087 .. 0.111; docs/test-tolerances.md
+    rows "tracer heights, thickness 1.2 mm, spacing 0.8 mm"; 0.092 with the fixed-diameter
+    fit before issue 12); taking the spacing for the thickness gives 0.130 +- 0.007 mm
+    (0.117 .. ; 0.134 before).  Bar 0.116 mm: mean + 2.3 sigma, between the two; found
+    fraction 0.967 +- 0.012, bar 0.91 (4 sigma)."""
     found, rms = thick_slice_height_errors(seed)
     assert found > 0.91
     assert rms < 0.116, rms
