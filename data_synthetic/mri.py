@@ -541,7 +541,8 @@ def draw_seeds(shape, rows_px, cols_px, dz, seeds, *, pixel_size, thickness, psf
     k_space : bool
         Truncate k-space to the acquisition matrix (Gibbs ringing).
     oversample : int
-        Fine-grid points per pixel along each axis (3 keeps the centroid exact to ~1e-3 px).
+        Fine-grid points per pixel along each axis (3: pixel values within 1.5 % of the
+        seed's peak and masses within 1 % of the converged image, centroids within 0.02 px).
     pad_px : int
         Padding against wrap-around of the Fourier transform, pixels.
     engine : {"numba", "numpy"}
@@ -703,7 +704,7 @@ class Acquisition:
     psf_sigma : float
         Gaussian in-plane point-spread function beside the k-space truncation, mm
         (0.06 mm, 0.38 px: readout filter and T2* blur; the truncation itself adds
-        a sinc of about 0.45 px).
+        a sinc of 1.2 px full width at half maximum).
     jitter : float
         Standard deviation of the random displacement per step in x, y and z, mm.
     signal : float
