@@ -80,11 +80,17 @@ def series_accuracy(field, scene, acq, seed, label, print):
     cmp = compare_fields(res.field, field)
     dc = np.array([r["diff"] for r in cmp["zone_center_diff"]])
     zs = np.array([r["z"] for r in cmp["zone_center_diff"]])
+    # the same with unweighted erf fits on both sides (without D_sem): where the field is not
+    # an erf (the Monte Carlo band near the top), fits weighted by the two fields' different
+    # D_sem put the centre of the same profile up to 0.2 mm apart
+    plain = compare_fields(res.field.drop_vars("D_sem", errors="ignore"), field.drop_vars("D_sem", errors="ignore"))
+    du = np.array([r["diff"] for r in plain["zone_center_diff"]])
     n_heights = res.field["z"].size
     xy, zr = position_errors(res.tracks, truth)
     row = dict(label=label, render_s=t_render, analysis_s=t_an, wrong_pct=q["wrong_pct"], found_pct=q["found_pct"],
                links=q["links"], rms=cmp["rms"], n_cells=cmp["n_cells"], zone_max=float(np.abs(dc).max()),
                zone_at=float(zs[np.argmax(np.abs(dc))]), n_zone=int(dc.size), n_heights=int(n_heights),
+               zone_max_unweighted=float(np.abs(du).max()), n_zone_unweighted=int(du.size),
                xy_rms=xy, z_rms=zr, shape=series.load(0).shape, n_scans=len(series),
                per_height=list(zip(zs.tolist(), dc.tolist())))
     print(f"{label}: {row['n_scans']} scans of {row['shape']} rendered in {t_render:.1f} s; analysis {t_an:.1f} s")
@@ -95,6 +101,8 @@ def series_accuracy(field, scene, acq, seed, label, print):
     print(f"  zone centre max |diff| {row['zone_max']:.3f} mm at z = {row['zone_at']:.2f} mm over {dc.size} of "
           f"{n_heights} heights (bar <= 0.1 mm at every height: "
           f"{'PASS' if row['zone_max'] <= 0.1 and dc.size == n_heights else 'FAIL'})")
+    print(f"  zone centre max |diff| with unweighted erf fits on both sides: {row['zone_max_unweighted']:.3f} mm "
+          f"over {du.size} heights")
     print(f"  tracer position RMS: in-plane {xy * 1000:.1f} um, height {zr * 1000:.1f} um")
     return row
 
@@ -172,13 +180,18 @@ def main(argv=None):
           "defaults against the truth.  Bars (issue 12): wrong links <= 1 %, D RMS <= 0.01, zone centre within "
           "0.1 mm at every height.", "",
           "| seeds | render s | analysis s | wrong links % | links found % | D RMS | cells | zone centre max mm "
-          "(heights) | in-plane RMS um | height RMS um |",
-          "|---|---|---|---|---|---|---|---|---|---|"]
+          "(heights) | same, unweighted erf fits | in-plane RMS um | height RMS um |",
+          "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         md.append(f"| {r['label']} | {r['render_s']:.1f} | {r['analysis_s']:.1f} | {r['wrong_pct']:.2f} | "
                   f"{r['found_pct']:.1f} | {r['rms']:.4f} | {r['n_cells']} | {r['zone_max']:.3f} at z {r['zone_at']:.1f} "
-                  f"({r['n_zone']}/{r['n_heights']}) | {r['xy_rms'] * 1000:.1f} | {r['z_rms'] * 1000:.1f} |")
-    md += ["", "Zone centre difference per height (realistic seeds), mm: "
+                  f"({r['n_zone']}/{r['n_heights']}) | {r['zone_max_unweighted']:.3f} ({r['n_zone_unweighted']}) | "
+                  f"{r['xy_rms'] * 1000:.1f} | {r['z_rms'] * 1000:.1f} |")
+    md += ["", "The zone centre is compared as `granmri.compare.compare_fields` does (erf fits weighted by each "
+           "field's D_sem); where the field is not an erf (the Monte Carlo band near the top) the two differently "
+           "weighted fits of the same profile differ by up to 0.2 mm, so the same comparison with unweighted fits on "
+           "both sides is given beside it.", "",
+           "Zone centre difference per height (realistic seeds), mm: "
            + ", ".join(f"{z:.1f}: {d:+.3f}" for z, d in rows[0]["per_height"]), "",
            "Partial-volume heights of `locate_scan` on one realistic scan (z 6 .. 18 mm, 25 mm field of view, "
            "seeds 0 and 1; 0.8 mm spacing); bar a quarter of the spacing, 0.2 mm:", "",
