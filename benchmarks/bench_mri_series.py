@@ -81,8 +81,7 @@ def series_accuracy(field, scene, acq, seed, label, print):
     dc = np.array([r["diff"] for r in cmp["zone_center_diff"]])
     zs = np.array([r["z"] for r in cmp["zone_center_diff"]])
     # the same with unweighted erf fits on both sides (without D_sem): where the field is not
-    # an erf (the Monte Carlo band near the top), fits weighted by the two fields' different
-    # D_sem put the centre of the same profile up to 0.2 mm apart
+    # an erf (the Monte Carlo band in the upper half) the centre depends on the fit's weights
     plain = compare_fields(res.field.drop_vars("D_sem", errors="ignore"), field.drop_vars("D_sem", errors="ignore"))
     du = np.array([r["diff"] for r in plain["zone_center_diff"]])
     n_heights = res.field["z"].size
@@ -188,9 +187,9 @@ def main(argv=None):
                   f"({r['n_zone']}/{r['n_heights']}) | {r['zone_max_unweighted']:.3f} ({r['n_zone_unweighted']}) | "
                   f"{r['xy_rms'] * 1000:.1f} | {r['z_rms'] * 1000:.1f} |")
     md += ["", "The zone centre is compared as `granmri.compare.compare_fields` does (erf fits weighted by each "
-           "field's D_sem); where the field is not an erf (the Monte Carlo band near the top) the two differently "
-           "weighted fits of the same profile differ by up to 0.2 mm, so the same comparison with unweighted fits on "
-           "both sides is given beside it.", "",
+           "field's D_sem) and, beside it, with unweighted fits on both sides: the centre of a profile that is not "
+           "an erf (the Monte Carlo band in the upper half) depends on the fit's weights by up to 0.2 mm, and the "
+           "unweighted fit of the measured field is the noisier one on the erf field.", "",
            "Zone centre difference per height (realistic seeds), mm: "
            + ", ".join(f"{z:.1f}: {d:+.3f}" for z, d in rows[0]["per_height"]), "",
            "Partial-volume heights of `locate_scan` on one realistic scan (z 6 .. 18 mm, 25 mm field of view, "
