@@ -1,29 +1,33 @@
 #!/usr/bin/env python3
-"""Tracer location and linking: granmri against trackpy, and the speed-accuracy table.
+"""Tracer location and linking: granmri against trackpy, and the speed-accuracy tables.
 
-    python benchmarks/bench_tracers.py [--quick] [--no-table-file]
+    python benchmarks/bench_tracers.py [--quick] [--location-only] [--no-table-file]
 
-Prints, on synthetic data of known truth (data_synthetic.mri building blocks and
-render_series):
+Prints, on synthetic data of known truth, and writes to docs/mri-speed-accuracy.md:
 
-1. location on 2-D images of isolated tracers (0.75 mm seeds at 0.156 mm/px, PSF
-   0.1 mm, Rician noise) at SNR 3..50: radial RMS position error, detection rate,
-   false detections, sub-pixel bias (chi-square p-value of the fractional-position
-   histogram) and time per 263 x 256 image -- granmri.tracers.locate against
-   trackpy.locate (diameter 5, its default band-pass and centroid refinement,
-   minmass tuned to the data);
+1. location on 2-D images of the spot families of issue 12 (Gaussian spots of sigma
+   1-3 px, discs of 3-15 px through a PSF, ellipses of aspect 1-1.5 at random
+   orientation, on flat and +-30 % backgrounds, bright and dark (invert=True), and the
+   renderer's paper seeds) at SNR 3/5/10/20/50, and trackpy.artificial.draw_spots
+   images at noise 400/1200/2400: radial RMS position error, detection fraction,
+   false detections, the sub-pixel bias and the time per image --
+   granmri.tracers.locate with no setting against trackpy.locate at its best
+   (diameter swept over odd values, minmass tuned on the truth for <= 1 % false
+   detections), timed on the same images after warm-up;
+1b. the cost and gain of each refinement step of locate;
 2. linking at the paper's density and 16 px (2.5 mm) steps on the same 3-D tracer
    tables: wrong links, missed links, links to strangers for tracers leaving the
    field of view, time -- granmri.tracers.link against trackpy.link with
    NearestVelocityPredict, without and with an oracle initial velocity field;
-3. the speed-accuracy table of our own settings, also written to
-   docs/mri-speed-accuracy.md;
+3. the speed-accuracy table of our own settings (heights, linking, binning);
 4. the full-height series of 20 scans at the paper's acquisition, analysed end to
-   end (time, RMS of D against the truth field).
+   end (time, RMS of D against the truth field);
+5. end to end against image quality.
 
-The machine is shared (2 cores, other engineers' jobs running), so timings are
-pessimistic; location times are the best of 3 runs per image, and ratios are taken
-in one run on the same inputs.
+``--location-only`` runs 1 and 1b (about 5 minutes) and replaces only their sections
+of the table file.  The machine is shared (2 cores, other engineers' jobs running), so
+timings are pessimistic; location times are the best of 3 runs per image, and ratios
+are taken in one run on the same inputs.
 """
 
 from __future__ import annotations
@@ -62,8 +66,9 @@ except Exception as exc:  # pragma: no cover - reported in the output
     TRACKPY = f"trackpy failed to import ({exc}); peer: scipy centre of mass + cKDTree nearest neighbour"
 
 
-def isolated_image(rng, n=220, sep=9.0, margin=8.0, snr=10.0):
-    cand = rng.uniform(margin, np.array(SHAPE) - margin, (6 * n, 2))
+def isolated_image(rng, n=220, sep=9.0, margin=8.0, snr=10.0, shape=SHAPE):
+    """The renderer's isolated paper seeds (0.75 mm at 0.156 mm/px, PSF 0.1 mm) with Rician noise, peak / sigma = snr."""
+    cand = rng.uniform(margin, np.array(shape) - margin, (6 * n, 2))
     tree_pts = []
     for p in cand:
         if not tree_pts or np.min(np.sum((np.asarray(tree_pts) - p) ** 2, axis=1)) > sep * sep:
@@ -71,106 +76,309 @@ def isolated_image(rng, n=220, sep=9.0, margin=8.0, snr=10.0):
         if len(tree_pts) == n:
             break
     pts = np.asarray(tree_pts)
-    clean = draw_tracers(SHAPE, pts[:, 0], pts[:, 1], 0.5 * PAPER_DIAMETER_PX, 1.0, psf_sigma_px=PSF_PX)
+    clean = draw_tracers(shape, pts[:, 0], pts[:, 1], 0.5 * PAPER_DIAMETER_PX, 1.0, psf_sigma_px=PSF_PX)
     peak = 1.0 - np.exp(-(0.5 * PAPER_DIAMETER_PX) ** 2 / (2 * PSF_PX ** 2))
     return add_rician_noise(clean, peak / snr, rng), pts[:, 0], pts[:, 1]
 
 
-def score(df, rows, cols, tol=2.0):
-    if len(df) == 0:
-        return dict(rms=np.nan, found=0.0, false=0, pvalue=np.nan)
-    d, i = cKDTree(np.column_stack([rows, cols])).query(df[["y_px", "x_px"]].to_numpy())
-    ok = d < tol
-    uniq = np.unique(i[ok]).size
-    fr = np.r_[df["x_px"].to_numpy()[ok] % 1, df["y_px"].to_numpy()[ok] % 1]
-    return dict(rms=float(np.sqrt(np.mean(d[ok] ** 2))), found=uniq / rows.size, false=int((~ok).sum()),
-                frac=fr)
+# ---------------------------------------------------------------------------------------
+# 1. location: the spot families of issue 12 and trackpy.artificial images
+# ---------------------------------------------------------------------------------------
+
+FAMILIES = {  # name: (kind, size px: Gaussian sigma or disc / ellipse mean diameter, PSF sigma px, background, invert)
+    "Gaussian sigma 1": ("gauss", 1.0, 0.0, "flat", False),
+    "Gaussian sigma 2": ("gauss", 2.0, 0.0, "flat", False),
+    "Gaussian sigma 3": ("gauss", 3.0, 0.0, "flat", False),
+    "disc d 3 + PSF": ("disc", 3.0, 0.64, "flat", False),
+    "disc d 7 + PSF": ("disc", 7.0, 0.64, "flat", False),
+    "disc d 15 + PSF": ("disc", 15.0, 0.64, "flat", False),
+    "ellipse d 6, aspect 1-1.5 + PSF": ("ellipse", 6.0, 0.64, "flat", False),
+    "ellipse, +-30 % background": ("ellipse", 6.0, 0.64, "varying", False),
+    "ellipse, dark on +-30 % bright (invert)": ("ellipse", 6.0, 0.64, "varying", True),
+    "Gaussian sigma 2, dark on +-30 % bright (invert)": ("gauss", 2.0, 0.0, "varying", True),
+    "paper seeds (renderer, Rician)": ("paper", PAPER_DIAMETER_PX, PSF_PX, "flat", False),
+}
 
 
-def trackpy_locate(img, diameter=9, minmass=0.0):
-    """trackpy.locate (its band-pass and iterative centroid, numba engine) with a given
-    odd diameter and minmass; the peer when trackpy does not import is a scipy
-    centre of mass of thresholded blobs."""
-    if tp is None:
+def _extent(kind, size, psf):
+    if kind == "gauss":
+        return 3.0 * size
+    return 0.5 * size * (1.25 if kind == "ellipse" else 1.0) + 3.0 * psf
+
+
+def _positions(rng, shape, sep, margin, n_max=400):
+    pts = np.empty((0, 2))
+    for p in rng.uniform(margin, np.array(shape) - margin, (30 * n_max, 2)):
+        if len(pts) == 0 or np.min(np.sum((pts - p) ** 2, axis=1)) > sep * sep:
+            pts = np.vstack([pts, p])
+        if len(pts) >= n_max:
+            break
+    return pts
+
+
+def family_image(rng, family, snr, shape=(256, 256), oversample=4):
+    """One image of a spot family of issue 12 and its truth (rows, cols).
+
+    Spots are drawn on a 4x finer grid (Gaussians analytically; discs and ellipses as
+    anti-aliased sharp shapes blurred by the PSF there) and averaged over each pixel;
+    random positions, at least two spot extents apart.  Background 0.3 (flat) or a coil
+    sensitivity of +-30 % multiplying background and spots; ``invert``: dark spots of
+    depth 1 on a background of 2.  Gaussian noise of sigma 1 / snr (SNR = the drawn
+    spot's peak contrast over the noise).  The paper family is the renderer's
+    (draw_tracers + Rician noise, peak / sigma = snr).
+    """
+    kind, size, psf, bgkind, invert = FAMILIES[family]
+    if kind == "paper":
+        img, r, c = isolated_image(rng, snr=snr, shape=shape)
+        return img, r, c
+    ext = _extent(kind, size, psf)
+    pts = _positions(rng, shape, max(12.0, 2.0 * ext + 4.0), ext + 5.0)
+    H, W = shape
+    k = int(oversample)
+    fine = np.zeros((H * k, W * k), np.float32)
+    f = (np.arange(k) + 0.5) / k - 0.5
+    box = int(np.ceil(ext + 2))
+    for py, px in pts:
+        rb, cb = int(round(py)), int(round(px))
+        ys = ((rb + np.arange(-box, box + 1))[:, None] + f[None, :]).ravel() - py
+        xs = ((cb + np.arange(-box, box + 1))[:, None] + f[None, :]).ravel() - px
+        Y, X = np.meshgrid(ys, xs, indexing="ij")
+        if kind == "gauss":
+            v = np.exp(-0.5 * (Y * Y + X * X) / size ** 2)
+        else:
+            if kind == "disc":
+                a = b = 0.5 * size
+                th = 0.0
+            else:
+                asp = rng.uniform(1.0, 1.5)
+                a, b = 0.5 * size * np.sqrt(asp), 0.5 * size / np.sqrt(asp)
+                th = rng.uniform(0, np.pi)
+            u = np.cos(th) * X + np.sin(th) * Y
+            w = -np.sin(th) * X + np.cos(th) * Y
+            q = np.sqrt((u / a) ** 2 + (w / b) ** 2)
+            g = np.sqrt((u / a ** 2) ** 2 + (w / b ** 2) ** 2) / np.maximum(q, 1e-9)
+            v = np.clip(0.5 - (q - 1.0) / np.maximum(g, 1e-9) * k, 0.0, 1.0)  # anti-aliased edge
+        r0, c0 = (rb - box) * k, (cb - box) * k
+        fine[r0:r0 + v.shape[0], c0:c0 + v.shape[1]] += v.astype(np.float32)
+    if psf > 0:
         from scipy import ndimage
 
-        bg = np.median(img)
-        lab, n = ndimage.label(ndimage.gaussian_filter(img, 1) > bg + 3 * np.std(img))
-        com = np.asarray(ndimage.center_of_mass(img - bg, lab, np.arange(1, n + 1))).reshape(-1, 2)
-        return pd.DataFrame({"x_px": com[:, 1], "y_px": com[:, 0]})
+        fine = ndimage.gaussian_filter(fine, psf * k, mode="constant")
+    img = fine.reshape(H, k, W, k).mean(axis=(1, 3)).astype(np.float64)
+    if bgkind == "varying":
+        yy, xx = np.mgrid[0:H, 0:W]
+        ph = rng.uniform(0, 2 * np.pi, 2)
+        sens = 1.0 + 0.3 * np.sin(2 * np.pi * xx / (1.3 * W) + ph[0]) * np.cos(2 * np.pi * yy / (1.7 * H) + ph[1])
+    else:
+        sens = 1.0
+    img = sens * ((2.0 - img) if invert else (0.3 + img))
+    return img + rng.normal(0.0, 1.0 / snr, shape), pts[:, 0], pts[:, 1]
+
+
+def artificial_image(rng, noise, n=120, shape=(256, 256), sep=14.0):
+    """trackpy.artificial.draw_spots: 120 Gaussian spots of size 1.6 px at least 14 px
+    apart, 12-bit, uniform noise up to ``noise`` (the peer's own generator)."""
+    from trackpy.artificial import draw_spots
+
+    pts = _positions(rng, shape, sep, 8.0, n_max=n)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        f = tp.locate(img, diameter, minmass=minmass, separation=PAPER_DIAMETER_PX)
+        img = draw_spots(shape, pts, 1.6, noise_level=int(noise), bitdepth=12)
+    return img.astype(np.float64), pts[:, 0], pts[:, 1]
+
+
+def _match(x, y, rows, cols, tol):
+    d, i = cKDTree(np.column_stack([rows, cols])).query(np.column_stack([y, x]))
+    ok = d < tol
+    return d, i, ok
+
+
+def score(df, rows, cols, tol=2.0):
+    """RMS radial error (px), found fraction, false detections, mean error (y, x) and the
+    true fractional positions and errors of the matched spots."""
+    if len(df) == 0:
+        return dict(rms=np.nan, found=0.0, false=0, ey=np.zeros(0), ex=np.zeros(0), fr=np.zeros(0))
+    x, y = df["x_px"].to_numpy(), df["y_px"].to_numpy()
+    d, i, ok = _match(x, y, rows, cols, tol)
+    uniq = np.unique(i[ok]).size
+    return dict(rms=float(np.sqrt(np.mean(d[ok] ** 2))), found=uniq / rows.size, false=int((~ok).sum()),
+                ey=y[ok] - rows[i[ok]], ex=x[ok] - cols[i[ok]], fr=np.r_[cols[i[ok]] % 1, rows[i[ok]] % 1])
+
+
+def trackpy_locate(img, diameter=9, minmass=0.0, invert=False):
+    """trackpy.locate (its band-pass and iterative centroid, numba engine) with a given
+    odd diameter and minmass."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        f = tp.locate(img, int(diameter), minmass=minmass, invert=invert, engine="numba")
     return pd.DataFrame({"x_px": f["x"].to_numpy(), "y_px": f["y"].to_numpy(), "mass": f["mass"].to_numpy()})
 
 
-def tune_trackpy(img, rows, cols, diameter):
-    """The minmass that maximizes (found - false) on one image of known truth: trackpy at its best."""
-    f = trackpy_locate(img, diameter)
-    if "mass" not in f or len(f) == 0:
-        return 0.0
-    best = (-np.inf, 0.0)
-    for q in np.linspace(0, 0.95, 39):
-        mm = float(np.quantile(f["mass"], q))
-        sc = score(f[f["mass"] >= mm], rows, cols)
-        val = sc["found"] * rows.size - sc["false"]
-        if val > best[0]:
-            best = (val, mm)
-    return best[1]
+def trackpy_best(imgs, diameters, invert=False, tol=2.0):
+    """trackpy at its best on images of known truth: for each odd diameter the lowest
+    minmass with at most 1 % false detections (over all images; the detection is then
+    the largest it can be), and the diameter of the smallest RMS error."""
+    best = None
+    max_found = 0.0
+    for dia in diameters:
+        feats = [trackpy_locate(im, dia, 0.0, invert) for im, _, _ in imgs]
+        mass = np.concatenate([f["mass"].to_numpy() for f in feats]) if feats else np.zeros(0)
+        true_n = sum(r.size for _, r, _ in imgs)
+        if mass.size == 0:
+            continue
+        # false flags, by image
+        flags = []
+        for f, (_, r, c) in zip(feats, imgs):
+            d, i, ok = _match(f["x_px"].to_numpy(), f["y_px"].to_numpy(), r, c, tol)
+            flags.append(~ok)
+        false = np.concatenate(flags)
+        order = np.argsort(-mass, kind="stable")
+        cum_false = np.cumsum(false[order])
+        allowed = np.nonzero(cum_false <= 0.01 * true_n)[0]
+        mm = float(mass[order][allowed[-1]]) if allowed.size else float(mass.max()) + 1.0
+        sc = [score(f[f["mass"] >= mm], r, c, tol) for f, (_, r, c) in zip(feats, imgs)]
+        e2 = np.concatenate([s["ey"] ** 2 + s["ex"] ** 2 for s in sc])
+        res = dict(diameter=int(dia), minmass=mm, rms=float(np.sqrt(np.mean(e2))) if e2.size else np.nan,
+                   found=float(np.mean([s["found"] for s in sc])), false=float(np.mean([s["false"] for s in sc])))
+        max_found = max(max_found, res["found"])
+        if np.isfinite(res["rms"]) and (best is None or res["rms"] < best["rms"]):
+            best = res
+    if best is not None:
+        best["max_found"] = max_found
+    return best
 
 
-def bench_location(snrs, n_images, out_lines):
-    print("\n== 1. location on 2-D images (isolated tracers, radial RMS error in px) ==")
-    print(f"peer: {TRACKPY}")
-    hdr = (f"{'SNR':>4} | {'granmri rms':>11} {'found':>6} {'false':>5} {'bias p':>6} {'ms/img':>6} | "
-           f"{'trackpy rms':>11} {'found':>6} {'false':>5} {'bias p':>6} {'ms/img':>6} | {'err ratio':>9} {'speed ratio':>11}")
-    print(hdr)
+def _timed(fn, imgs, repeats=3):
+    """Mean over the images of the best of ``repeats`` runs, s; and the last outputs."""
+    fn(imgs[0][0])  # warm-up (numba compilation, caches)
+    times, outs = [], []
+    for im, _, _ in imgs:
+        best = np.inf
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            out = fn(im)
+            best = min(best, time.perf_counter() - t0)
+        times.append(best)
+        outs.append(out)
+    return float(np.mean(times)), outs
+
+
+def _ours(imgs, invert=False, **kw):
+    dt, dets = _timed(lambda im: locate(im, invert=invert, **kw), imgs)
+    sc = [score(d, r, c) for d, (_, r, c) in zip(dets, imgs)]
+    ey = np.concatenate([s["ey"] for s in sc])
+    ex = np.concatenate([s["ex"] for s in sc])
+    fr = np.concatenate([s["fr"] for s in sc])
+    n = max(ey.size, 1)
+    p = chisquare(np.histogram(fr, bins=10, range=(0, 1))[0]).pvalue if fr.size > 50 else np.nan
+    rms = float(np.sqrt(np.mean(ey ** 2 + ex ** 2))) if ey.size else np.nan
+    # the mean error (bias) against its standard error: |z| < 3 is no measurable bias
+    z = max(abs(ey.mean()) / (ey.std() / np.sqrt(n) + 1e-12), abs(ex.mean()) / (ex.std() / np.sqrt(n) + 1e-12)) \
+        if ey.size > 2 else np.nan
+    return dict(rms=rms, found=float(np.mean([s["found"] for s in sc])), false=float(np.mean([s["false"] for s in sc])),
+                p=p, z=z, bias=(float(ey.mean()) if ey.size else np.nan, float(ex.mean()) if ex.size else np.nan),
+                ms=1e3 * dt, n=int(np.mean([r.size for _, r, _ in imgs])))
+
+
+def _peer_time(imgs, best, invert=False):
+    dt, _ = _timed(lambda im: trackpy_locate(im, best["diameter"], best["minmass"], invert), imgs)
+    return 1e3 * dt
+
+
+def _row_line(name, level, g, t):
+    if t is None:
+        return (f"| {name} | {level} | {g['n']} | {g['rms']:.3f} | {g['found']:.3f} | {g['false']:.1f} | {g['p']:.2f} | "
+                f"{g['z']:.1f} | {g['ms']:.1f} | - | - | - | - | - | - | - |")
+    err = t["rms"] / g["rms"] if g["rms"] > 0 else np.nan
+    spd = t["ms"] / g["ms"] if g["ms"] > 0 else np.nan
+    ok = (g["rms"] <= t["rms"] * 1.0) and (g["found"] >= t["max_found"] - 1e-9) and (g["false"] <= 0.01 * g["n"]) \
+        and (spd >= 1.5)
+    return (f"| {name} | {level} | {g['n']} | {g['rms']:.3f} | {g['found']:.3f} | {g['false']:.1f} | {g['p']:.2f} | "
+            f"{g['z']:.1f} | {g['ms']:.1f} | {t['rms']:.3f} (d={t['diameter']}) | {t['max_found']:.3f} | "
+            f"{t['false']:.1f} | {t['ms']:.1f} | {err:.2f} | {spd:.2f} | {'yes' if ok else 'NO'} |")
+
+
+LOC_HEADER = ["| spots | SNR / noise | spots per image | granmri RMS px | found | false / image | bias p | bias z | "
+              "ms/image | trackpy best RMS px | trackpy found | false / image | ms/image | error ratio | speed ratio "
+              "| all bars |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+
+
+def bench_location(snrs, n_images, families=None):
+    """Every family at every SNR (and the trackpy.artificial images): granmri.locate
+    without any setting against trackpy at its best."""
+    print("\n== 1. location: the spot families of issue 12, no setting given (radial RMS error in px) ==")
+    print(f"peer: {TRACKPY}, diameter swept over odd values, minmass tuned on the truth (<= 1 % false)")
+    lines = list(LOC_HEADER)
+    print("\n".join(lines))
     rows = []
     rng = np.random.default_rng(2026)
-    for snr in snrs:
-        imgs = [isolated_image(rng, snr=snr) for _ in range(n_images)]
-        res = {}
-        tune = isolated_image(rng, snr=snr)  # a separate image to tune trackpy's minmass on
-        peers = [("granmri", lambda im: locate(im, PAPER_DIAMETER_PX))]
-        for d in (5, 9):
-            mm = tune_trackpy(tune[0], tune[1], tune[2], d) if tp is not None else 0.0
-            peers.append((f"trackpy d={d}", lambda im, d=d, mm=mm: trackpy_locate(im, d, mm)))
-        for name, fn in peers:
-            fn(imgs[0][0])  # warm-up (imports, caches)
-        dets = {name: [] for name, _ in peers}
-        times = {name: [] for name, _ in peers}
-        for im, _, _ in imgs:  # interleaved, best of 3 per image: the machine is shared
-            best = {name: np.inf for name, _ in peers}
-            for _ in range(3):
-                for name, fn in peers:
-                    t0 = time.perf_counter()
-                    d = fn(im)
-                    best[name] = min(best[name], time.perf_counter() - t0)
-            for name, fn in peers:
-                dets[name].append(fn(im))
-                times[name].append(best[name])
-        for name, _ in peers:
-            sc = [score(d, r, c) for d, (_, r, c) in zip(dets[name], imgs)]
-            frac = np.concatenate([s["frac"] for s in sc if "frac" in s])
-            p = chisquare(np.histogram(frac, bins=10, range=(0, 1))[0]).pvalue if frac.size > 50 else np.nan
-            rms = float(np.sqrt(np.nanmean([s["rms"] ** 2 for s in sc])))
-            res[name] = dict(rms=rms, found=np.mean([s["found"] for s in sc]),
-                             false=np.mean([s["false"] for s in sc]), p=p, ms=1e3 * float(np.mean(times[name])))
-        # trackpy at its best: the diameter with the smaller error at this SNR
-        best = min((k for k in res if k.startswith("trackpy")), key=lambda k: res[k]["rms"])
-        res["trackpy"] = dict(res[best], label=best)
-        t5 = res["trackpy d=5"]
-        print(f"     (trackpy d=5, the comparable diameter: rms {t5['rms']:.3f}, found {t5['found']:.3f}, "
-              f"bias p {t5['p']:.2f}, {t5['ms']:.1f} ms; best trackpy here: {best})")
-        g, t = res["granmri"], res["trackpy"]
-        line = (f"{snr:>4} | {g['rms']:>11.3f} {g['found']:>6.3f} {g['false']:>5.1f} {g['p']:>6.2f} {g['ms']:>6.1f} | "
-                f"{t['rms']:>11.3f} {t['found']:>6.3f} {t['false']:>5.1f} {t['p']:>6.2f} {t['ms']:>6.1f} | "
-                f"{t['rms'] / g['rms']:>9.2f} {t['ms'] / g['ms']:>11.2f}")
+    for fam in (families or FAMILIES):
+        kind, size, psf, bgkind, invert = FAMILIES[fam]
+        ext = _extent("disc" if kind == "paper" else kind, size, psf)
+        diameters = list(range(3, int(2 * ext + 4), 2))
+        for snr in snrs:
+            imgs = [family_image(rng, fam, snr) for _ in range(n_images)]
+            g = _ours(imgs, invert=invert)
+            t = None
+            if tp is not None:
+                t = trackpy_best(imgs, diameters, invert=invert)
+                if t is not None:
+                    t["ms"] = _peer_time(imgs, t, invert)
+            line = _row_line(fam, snr, g, t)
+            print(line)
+            lines.append(line)
+            rows.append(dict(family=fam, level=snr, granmri=g, trackpy=t))
+    if tp is not None:
+        for noise in (400, 1200, 2400):
+            imgs = [artificial_image(rng, noise) for _ in range(n_images)]
+            g = _ours(imgs)
+            t = trackpy_best(imgs, (3, 5, 7, 9, 11))
+            t["ms"] = _peer_time(imgs, t)
+            g7 = _ours(imgs, diameter_px=7)
+            fam = "trackpy.artificial (size 1.6, 12 bit)"
+            line = _row_line(fam, f"noise {noise}", g, t)
+            print(line + f"   [locate(img, 7): RMS {g7['rms']:.3f}, found {g7['found']:.3f}]")
+            lines.append(line)
+            rows.append(dict(family=fam, level=noise, granmri=g, trackpy=t, g7=g7))
+    notes = ["", "RMS: radial error of the matched spots (within 2 px of a true centre); found: true spots matched; "
+             "false: detections matching none; bias p: chi-square p-value of the histogram of the true fractional "
+             "positions of the matched spots (flat: p not small; it tests detection, the position bias is z); "
+             "bias z: the larger of |mean error| / standard error over x and y (no measurable bias: z < 3); "
+             "trackpy best: the odd diameter of the smallest RMS, minmass the lowest with <= 1 % false detections; "
+             "trackpy found: the largest over the diameters; error ratio = trackpy / granmri RMS; speed ratio = "
+             "trackpy / granmri time (same images, after warm-up, best of 3); all bars: RMS no worse than "
+             "trackpy's best, found at least trackpy's, <= 1 % false, speed ratio >= 1.5."]
+    return rows, lines + notes
+
+
+def bench_refinement(n_images):
+    """The cost and gain of each refinement step on a few families at SNR 10."""
+    print("\n== 1b. what each refinement step costs and gains (SNR 10) ==")
+    steps = [("pixel maximum (refine=False)", dict(refine=False)),
+             ("Gaussian-weighted centroid (kernel='gauss')", dict(kernel="gauss")),
+             ("centroid + ring polish of a disc of the diameter (kernel='ring', the old default)", dict(kernel="ring")),
+             ("+ least-squares fit, Gaussian of the measured rms (profile='gauss')", dict(profile="gauss")),
+             ("+ fit of the measured profile, fixed size (fit_size=False)", dict(fit_size=False)),
+             ("+ size factor per spot = default", {}),
+             ("default, flat background (background='flat')", dict(background="flat")),
+             ("default, numpy reference kernels (engine='numpy')", dict(engine="numpy"))]
+    fams = ["Gaussian sigma 1", "disc d 7 + PSF", "disc d 15 + PSF", "ellipse, +-30 % background",
+            "paper seeds (renderer, Rician)"]
+    rng = np.random.default_rng(77)
+    lines = ["| step | " + " | ".join(fams) + " |", "|---|" + "---|" * len(fams)]
+    print(lines[0])
+    imgs = {f: [family_image(rng, f, 10.0) for _ in range(n_images)] for f in fams}
+    for label, kw in steps:
+        cells = []
+        for f in fams:
+            g = _ours(imgs[f], invert=FAMILIES[f][4], **kw)
+            cells.append(f"{g['rms']:.3f} px, {g['found']:.3f}, {g['ms']:.1f} ms")
+        line = f"| {label} | " + " | ".join(cells) + " |"
         print(line)
-        rows.append(dict(snr=snr, granmri=g, trackpy=t))
-    print("err ratio = trackpy RMS / granmri RMS (>1: granmri more accurate); "
-          "speed ratio = trackpy time / granmri time (>1: granmri faster)")
-    return rows
+        lines.append(line)
+    lines += ["", "Each cell: radial RMS error, found fraction, time per 256 x 256 image (same images in a row)."]
+    return lines
 
 
 def toy_field(slope=0.3, width=1.5):
@@ -286,37 +494,7 @@ def _scene():
 
 def bench_settings(quick, tracers, truth, series, scan, lines):
     print("\n== 3. speed-accuracy table of our own settings ==")
-    rng = np.random.default_rng(7)
-    imgs = [isolated_image(rng, snr=10.0) for _ in range(3 if quick else 6)]
     rows = []
-
-    def loc_row(label, **kw):
-        locate(imgs[0][0], **kw)
-        dets, times = [], []
-        for im, _, _ in imgs:  # best of 3 (shared machine)
-            best = np.inf
-            for _ in range(3):
-                t0 = time.perf_counter()
-                d = locate(im, **kw)
-                best = min(best, time.perf_counter() - t0)
-            dets.append(d)
-            times.append(best)
-        dt = float(np.mean(times))
-        sc = [score(d, r, c) for d, (_, r, c) in zip(dets, imgs)]
-        rms = float(np.sqrt(np.mean([s["rms"] ** 2 for s in sc])))
-        rows.append(("locate (SNR 10, 2-D)", label, f"RMS {rms:.3f} px", f"{1e3 * dt:.1f} ms/image"))
-
-    loc_row("pixel maximum only (refine=False)", refine=False)
-    loc_row("Gaussian centroid, 1 iteration", kernel="gauss", max_iterations=1)
-    loc_row("Gaussian centroid, 3 iterations", kernel="gauss", max_iterations=3)
-    loc_row("Gaussian centroid, converged (tol 1e-3 px)", kernel="gauss")
-    loc_row("Gaussian centroid, weight sigma 0.25 d", kernel="gauss", weight_sigma_px=0.25 * PAPER_DIAMETER_PX)
-    loc_row("Gaussian centroid, weight sigma 0.45 d", kernel="gauss", weight_sigma_px=0.45 * PAPER_DIAMETER_PX)
-    loc_row("+ ring (matched-filter) polish = default", kernel="ring")
-    loc_row("+ ring polish, ring width 0.6 px", kernel="ring", ring_width_px=0.6)
-    loc_row("+ ring polish, ring width 1.0 px", kernel="ring", ring_width_px=1.0)
-    loc_row("default without detection smoothing (noise_size_px=0)", noise_size_px=0)
-    loc_row("default, numpy reference kernels (engine='numpy')", engine="numpy")
 
     tr0 = truth[truth["scan"] == 0]
     inner = tr0[(tr0["z"] > series.slice_z[0] + 0.4) & (tr0["z"] < series.slice_z[-1] - 0.4)
@@ -427,47 +605,54 @@ def bench_end_to_end_snr(quick):
     return rows
 
 
-def write_table(loc_rows, link_results, setting_rows, full, path, snr_rows=()):
+LOC_TITLE = "Location: the spot families of issue 12 against trackpy at its best"
+STEPS_TITLE = "Location: what each refinement step costs and gains"
+METHOD = ("`granmri.tracers.locate` measures the spots before it locates them: robust background (median/MAD, "
+          "then the mean of the background pixels; a surface of block medians when the image has a smooth "
+          "background), the spot scale from the image's autocorrelation when no diameter is given, detection as "
+          "local maxima of the image smoothed at that scale (a matched filter) above 3.5 sigma of the smoothed "
+          "noise, a Gaussian-weighted centroid, the radial profile (a disc with Gaussian-blurred edges, a "
+          "Gaussian for radius 0) fitted to the stacked brightest isolated spots, and a least-squares fit of that "
+          "profile to every spot (centre, amplitude, local background, size factor) in a tapered window centred "
+          "on the current estimate; a spot is kept when its fitted amplitude is 4.5 times its noise. Every model "
+          "and window is symmetric about the current estimate, so a point-symmetric spot has its fixed point at "
+          "its centre (no pull to pixel centres). `locate_scan` chains "
+          "the detections of adjacent slices (mutual nearest within d/2, split at brightness minima or when "
+          "longer than a seed can span) and fits the sphere-in-slab volume fraction to the aperture masses "
+          "in the detected slices and the slices above and below (forced photometry). `link` votes for the "
+          "mode of candidate displacements in (y, z) cells, then refines the prediction with the median "
+          "displacement of the 12 nearest linked tracers pooled over all scan pairs, and assigns links by "
+          "minimum cost on each connected group of candidates (`scipy.optimize.linear_sum_assignment`), "
+          "staying unlinked costing half the squared search range. `granmri.mri.displacement_field` bins "
+          "dx / step with a clipped mean (3 robust sigma) after moving each sample to its cell centre along "
+          "the local gradient.")
+
+
+def write_location_sections(path, loc_lines, step_lines):
+    """Replace the two location sections of ``path`` (the rest of the file stays)."""
+    from benchmarks._doc import write_doc_section
+
+    write_doc_section(path, LOC_TITLE, loc_lines, verbatim=True)
+    write_doc_section(path, STEPS_TITLE, step_lines, verbatim=True)
+
+
+def write_table(loc_lines, step_lines, link_results, setting_rows, full, path, snr_rows=()):
     lines = ["# MRI tracer pipeline: speed and accuracy", "",
-             "Written by `benchmarks/bench_tracers.py` (synthetic data of known truth: 0.75 mm seeds,",
+             "Written by `benchmarks/bench_tracers.py` (synthetic data of known truth: the spot families of "
+             "issue 12, trackpy.artificial images, and the renderer's 0.75 mm seeds at",
              "0.156 mm pixels, 0.8 mm slices, PSF 0.1 mm, Rician noise, 1 seed per 8 mm^3, 2.5 mm steps).",
              f"Timings on a shared 2-core machine with other jobs running: pessimistic (location: best of 3 "
              f"runs per image). Peer: {TRACKPY}.", "",
-             "## Method in one paragraph", "",
-             "`granmri.tracers.locate`: robust background (median/MAD of the slice, then the mean of the "
-             "background pixels), 1-px Gaussian smoothing for detection, local maxima above 5 sigma of the "
-             "smoothed noise (separation = one diameter), an iterative Gaussian-weighted centroid (mean shift, "
-             "sigma 0.35 d) polished with the mean-shift kernel of the disc template (a ring at the disc edge: "
-             "the matched-filter maximum); both kernels are centred on the current sub-pixel estimate, so the "
-             "fixed point of a symmetric spot is its centre (no pull to pixel centres). `locate_scan` chains "
-             "the detections of adjacent slices (mutual nearest within d/2, split at brightness minima or when "
-             "longer than a seed can span) and fits the sphere-in-slab volume fraction to the aperture masses "
-             "in the detected slices and the slices above and below (forced photometry). `link` votes for the "
-             "mode of candidate displacements in (y, z) cells, then refines the prediction with the median "
-             "displacement of the 12 nearest linked tracers pooled over all scan pairs, and assigns links by "
-             "minimum cost on each connected group of candidates (`scipy.optimize.linear_sum_assignment`), "
-             "staying unlinked costing half the squared search range. `granmri.mri.displacement_field` bins "
-             "dx / step with a clipped mean (3 robust sigma) after moving each sample to its cell centre along "
-             "the local gradient.", "",
-             "## Location against trackpy (2-D, isolated tracers; radial RMS error, px)", "",
-             "| SNR | granmri RMS | found | bias p | ms/image | trackpy RMS | found | bias p | ms/image | error ratio | speed ratio |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for r in loc_rows:
-        g, t = r["granmri"], r["trackpy"]
-        lines.append(f"| {r['snr']} | {g['rms']:.3f} | {g['found']:.3f} | {g['p']:.2f} | {g['ms']:.1f} | "
-                     f"{t['rms']:.3f} | {t['found']:.3f} | {t['p']:.2f} | {t['ms']:.1f} | "
-                     f"{t['rms'] / g['rms']:.2f} | {t['ms'] / g['ms']:.2f} |")
-    lines += ["", "error ratio = trackpy / granmri RMS; speed ratio = trackpy / granmri time (both > 1: granmri "
-              "better); bias p = chi-square p-value of the fractional-position histogram (flat: p not small).", "",
-              "## Linking against trackpy (3-D tracer tables from locate_series, 16 px steps)", "",
-              "| linker | links | wrong % | found % | strangers | time s |", "|---|---|---|---|---|---|"]
+             "## Method in one paragraph", "", METHOD, "",
+             "## Linking against trackpy (3-D tracer tables from locate_series, 16 px steps)", "",
+             "| linker | links | wrong % | found % | strangers | time s |", "|---|---|---|---|---|---|"]
     for name, (q, dt) in link_results.items():
         if "error" in q:
             lines.append(f"| {name} | failed: {q['error']} | | | | {dt:.1f} |")
         else:
             lines.append(f"| {name} | {q['links']} | {q['wrong_pct']:.2f} | {q['found_pct']:.1f} | "
                          f"{q['strangers']} | {dt:.2f} |")
-    lines += ["", "## Our settings: what each refinement step costs and gains", "",
+    lines += ["", "## Our settings: what each step of heights, linking and binning costs and gains", "",
               "| step | setting | accuracy | cost |", "|---|---|---|---|"]
     for r in setting_rows:
         lines.append(f"| {r[0]} | {r[1]} | {r[2]} | {r[3]} |")
@@ -486,23 +671,33 @@ def write_table(loc_rows, link_results, setting_rows, full, path, snr_rows=()):
     from granmri.report import write_text
 
     write_text(path, text)
+    write_location_sections(path, loc_lines, step_lines)
     print(f"\nwrote {path}")
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument("--quick", action="store_true", help="fewer images and scans")
+    ap.add_argument("--location-only", action="store_true",
+                    help="only the location sections (1, 1b); they replace their sections of the table file")
     ap.add_argument("--no-table-file", action="store_true", help="do not write docs/mri-speed-accuracy.md")
     args = ap.parse_args(argv)
     print("bench_tracers: timings on a shared, loaded 2-core machine (pessimistic)")
     snrs = (3, 5, 10, 20, 50)
-    loc_rows = bench_location(snrs, 2 if args.quick else 4, None)
+    _, loc_lines = bench_location(snrs, 2)
+    step_lines = bench_refinement(2)
+    path = ROOT / "docs" / "mri-speed-accuracy.md"
+    if args.location_only:
+        if not args.no_table_file:
+            write_location_sections(path, loc_lines, step_lines)
+            print(f"\nwrote the location sections of {path}")
+        return 0
     link_results, tracers, truth, series, scan0 = bench_linking(args.quick, None)
     setting_rows = bench_settings(args.quick, tracers, truth, series, scan0, None)
     full = bench_full_series(args.quick)
     snr_rows = bench_end_to_end_snr(args.quick)
     if not args.no_table_file:
-        write_table(loc_rows, link_results, setting_rows, full, ROOT / "docs" / "mri-speed-accuracy.md", snr_rows)
+        write_table(loc_lines, step_lines, link_results, setting_rows, full, path, snr_rows)
     return 0
 
 

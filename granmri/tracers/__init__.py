@@ -3,7 +3,8 @@
 One module per stage:
 
 * :mod:`granmri.tracers.location` -- :func:`locate`: tracer centres in one 2-D image
-  to sub-pixel accuracy (lengths in pixels, ``diameter_px``);
+  to sub-pixel accuracy, from the spots' measured profile (:class:`SpotProfile`,
+  :func:`measure_profile`, :func:`disc_profile`; lengths in pixels, ``diameter_px``);
 * :mod:`granmri.tracers.scan` -- :func:`locate_scan`: one row per seed of one scan,
   merged across its slices, with the height from the partial-volume profile
   (:func:`slab_mass_model`);
@@ -22,7 +23,8 @@ frame; from :func:`locate_series` on), ``x_px, y_px`` (pixels: column, row),
 as ``x_image, y_image``; :func:`locate_scan` adds ``z`` (mm), ``slice``,
 ``n_slices``; :func:`locate_series` adds ``scan``, ``frame``; :func:`link` adds
 ``particle`` (-1: unlinked), ``link_cost`` and ``dx_pred``.  The numba kernels are
-in the private :mod:`granmri.tracers._kernels`.
+in the private :mod:`granmri.tracers._kernels` and :mod:`granmri.tracers._spot_kernels`
+(the least-squares fits of :func:`locate`).
 """
 
 from granmri.tracers.linking import LinkReport, LinkResult, link
@@ -30,7 +32,10 @@ from granmri.tracers.location import (
     PAPER_DIAMETER_PX,
     PAPER_PIXEL_MM,
     PAPER_TRACER_MM,
+    SpotProfile,
+    disc_profile,
     locate,
+    measure_profile,
     pixel_pair,
     Background,
     robust_background,
@@ -44,6 +49,9 @@ __all__ = [
     "PAPER_TRACER_MM",
     "PAPER_DIAMETER_PX",
     "locate",
+    "SpotProfile",
+    "measure_profile",
+    "disc_profile",
     "Background",
     "robust_background",
     "pixel_pair",

@@ -157,6 +157,16 @@ def local_maxima(img, threshold, half):
             if not v > threshold:
                 continue
             is_max = True
+            # the 3 x 3 neighbourhood first: most pixels of a spot fail there
+            for yy in range(max(0, y - 1), min(H, y + 2)):
+                for xx in range(max(0, x - 1), min(W, x + 2)):
+                    if img[yy, xx] > v:
+                        is_max = False
+                        break
+                if not is_max:
+                    break
+            if not is_max:
+                continue
             for yy in range(max(0, y - half), min(H, y + half + 1)):
                 for xx in range(max(0, x - half), min(W, x + half + 1)):
                     if img[yy, xx] > v:

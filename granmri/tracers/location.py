@@ -1,15 +1,19 @@
-"""2-D tracer location: sub-pixel centres of the bright tracers in one image.
+"""2-D tracer location: sub-pixel centres of the bright (or dark) tracers in one image.
 
-:func:`locate` finds tracer centres in one 2-D image (grey-level or binarized) to
-sub-pixel accuracy: background and noise from robust statistics
-(:func:`robust_background`), a light Gaussian smoothing, local maxima above a noise
-threshold, then an iterative Gaussian-weighted centroid (mean shift) polished with
-the mean-shift kernel of the disc template (a ring at the disc edge: the matched
-filter).  The weights are centred on the current sub-pixel estimate, so a constant
-background, the pixel grid and the patch edges give no sub-pixel bias (the fixed
-point is the maximum of the image correlated with a symmetric kernel, which is the
-centre of any symmetric spot).  Binarized images are located as the centroids of
-their connected blobs.
+:func:`locate` measures the spots before it locates them: background and noise from
+robust statistics (:func:`robust_background`; a smooth background surface when the
+image has one), the spot scale from the image's autocorrelation (when no diameter is
+given), detection as local maxima of the image smoothed at that scale (a matched
+filter), then the spots' radial profile (:class:`SpotProfile`, a disc blurred by a
+Gaussian, which is a Gaussian for a zero radius) fitted to the stacked brightest
+isolated spots (:func:`measure_profile`), and a least-squares fit of that profile to
+every spot (centre, amplitude, local background and a size factor, in a tapered
+window centred on the current estimate), started from an iterative Gaussian-weighted
+centroid.  Every model and window is symmetric about the current estimate, so a
+point-symmetric spot (Gaussian, blurred disc, ellipse) has its fixed point at its
+centre: no pull to pixel centres, whatever the spot.  The older mean-shift
+refinements (``kernel="gauss"``, ``"ring"``) remain for comparison.  Binarized
+images are located as the centroids of their connected blobs.
 
 Every length of this module is in pixels (names ending in ``_px``) except the
 ``x_image, y_image`` columns (mm, image frame) added with a ``pixel_size``.
@@ -26,10 +30,13 @@ from scipy.spatial import cKDTree
 
 __all__ = [
     "Background",
+    "SpotProfile",
     "PAPER_PIXEL_MM",
     "PAPER_TRACER_MM",
     "PAPER_DIAMETER_PX",
     "locate",
+    "measure_profile",
+    "disc_profile",
     "robust_background",
     "pixel_pair",
 ]
@@ -234,15 +241,497 @@ def _photometry_numpy(sig, r, c, radius):
     return mass, gyr
 
 
+def disc_profile(r_px, radius_px, sigma_px):
+    """Radial profile of a disc with Gaussian-blurred edges, 1 at the centre.
+
+    ``[erf((R - r) / (sqrt(2) s)) + erf((R + r) / (sqrt(2) s))] / (2 erf(R / (sqrt(2) s)))``:
+    the profile of a 1-D box of half-width R blurred by a Gaussian of s, taken along
+    the radius.  It is exactly a Gaussian of s for R -> 0 and a sharp disc for
+    s -> 0, and within a few per cent of a 2-D disc blurred by a Gaussian between
+    (for R >> s the error is of order s^2 / R^2 at the edge).  It is the template of
+    the fit of :func:`locate`: a closed form, cheap to fit to the stacked spots.
+
+    Parameters
+    ----------
+    r_px : array_like
+        Distances from the centre, px.
+    radius_px : float
+        Disc radius R, px (0: a Gaussian of ``sigma_px``).
+    sigma_px : float
+        Edge blur s, px (> 0).
+
+    Returns
+    -------
+    numpy.ndarray
+        The profile at ``r_px``, 1 at the centre.
+    """
+    from scipy.special import erf
+
+    r = np.abs(np.asarray(r_px, dtype=float))
+    R, s = float(radius_px), float(sigma_px)
+    if not (s > 0 and R >= 0):
+        raise ValueError(f"disc_profile: sigma_px must be > 0 and radius_px >= 0, got {sigma_px!r}, {radius_px!r}")
+    k = 1.0 / (np.sqrt(2.0) * s)
+    if R * k < 1e-3:
+        return np.exp(-0.5 * (r / s) ** 2)
+    return (erf((R - r) * k) + erf((R + r) * k)) / (2.0 * erf(R * k))
+
+
+@dataclass(frozen=True)
+class SpotProfile:
+    """The radial profile of the spots of an image (:func:`measure_profile`): a disc of
+    ``radius_px`` with edges blurred by ``sigma_px`` (:func:`disc_profile`; a Gaussian
+    when the radius is 0).
+
+    ``n_spots`` is the number of spots it was measured on (0: given, not measured).
+    """
+
+    radius_px: float
+    sigma_px: float
+    n_spots: int = 0
+
+    def __post_init__(self):
+        if not (np.isfinite(self.radius_px) and self.radius_px >= 0):
+            raise ValueError(f"SpotProfile: radius_px must be >= 0 px, got {self.radius_px!r}")
+        if not (np.isfinite(self.sigma_px) and self.sigma_px > 0):
+            raise ValueError(f"SpotProfile: sigma_px must be > 0 px, got {self.sigma_px!r}")
+
+    @property
+    def rms_px(self):
+        """Root-mean-square radius along one axis, px: sqrt(R^2 / 4 + sigma^2)."""
+        return float(np.sqrt(0.25 * self.radius_px ** 2 + self.sigma_px ** 2))
+
+    @property
+    def diameter_px(self):
+        """Equivalent diameter, px: 4 rms (the disc's diameter for a sharp disc)."""
+        return 4.0 * self.rms_px
+
+    @property
+    def is_gaussian(self):
+        """True when the disc is smaller than its blur (the profile is nearly Gaussian)."""
+        return self.radius_px < self.sigma_px
+
+    def __call__(self, r_px):
+        """The profile at distances ``r_px`` (1 at the centre)."""
+        return disc_profile(r_px, self.radius_px, self.sigma_px)
+
+    def window(self):
+        """(inner, outer) radius of the fit window, px: weight 1 within the disc plus 2
+        sigma, a smoothstep taper over the next max(1.5, sigma) px."""
+        w_in = self.radius_px + 2.0 * self.sigma_px
+        return w_in, w_in + max(1.5, self.sigma_px)
+
+
+def _template_tables(profile, du=0.02):
+    w_in, w_out = profile.window()
+    u = np.arange(0.0, w_out + 2.0, du)  # u = rho / lam <= w_out inside the window
+    t = profile(u)
+    d = np.gradient(t, du)
+    d[0] = 0.0
+    return t, d, du, w_in, w_out
+
+
+def _autocorrelation_rms(sig, max_lag=40):
+    """Per-axis rms radius of the spots from the image's autocorrelation, px.
+
+    For sparse spots the autocorrelation near zero lag is the sum of the spots'
+    autocorrelations (white noise only adds to lag 0, which is left out); its
+    half-maximum radius is 1.64 times the per-axis rms radius for a Gaussian
+    (1.665) as for a sharp disc (1.616).  The zero-lag value is extrapolated from a
+    Gaussian fit of the lags above 0.
+    """
+    H, W = sig.shape
+    L = int(min(max_lag, H // 3, W // 3))
+    if L < 3:
+        return np.nan
+    from scipy import fft as sfft
+
+    f = sfft.rfft2(sig.astype(np.float32))
+    ac = sfft.fftshift(sfft.irfft2((f.real * f.real + f.imag * f.imag).astype(np.float32), s=sig.shape))
+    cy, cx = H // 2, W // 2
+    blk = ac[cy - L:cy + L + 1, cx - L:cx + L + 1]
+    o = np.arange(-L, L + 1)
+    rr = np.hypot(o[:, None], o[None, :])
+    ri = np.rint(rr).astype(int).ravel()
+    prof = np.bincount(ri, blk.ravel()) / np.maximum(np.bincount(ri), 1)
+    prof = prof[:L + 1]
+    prof = prof - np.median(prof[L // 2:])
+    p1 = prof[1]
+    if not p1 > 0:
+        return np.nan
+    # lags from 1 down to a quarter of lag 1: log-linear in r^2 for a Gaussian
+    k = 2
+    while k < L and prof[k] > 0.25 * p1:
+        k += 1
+    lags = np.arange(1, k + 1)
+    vals = prof[1:k + 1]
+    ok = vals > 0
+    if ok.sum() >= 2:
+        slope, icpt = np.polyfit(lags[ok] ** 2.0, np.log(vals[ok]), 1)
+        a0 = np.exp(icpt) if slope < 0 else p1
+    else:
+        a0 = 2.0 * p1
+    a0 = max(a0, p1)
+    # half-maximum radius by linear interpolation
+    below = np.nonzero(prof[1:] < 0.5 * a0)[0]
+    if below.size == 0:
+        return np.nan
+    j = below[0] + 1
+    if j == 1:
+        hw = float(np.clip(0.5 * a0 / max(a0 - p1, 1e-30), 0.3, 1.0))
+    else:
+        y0, y1 = prof[j - 1], prof[j]
+        hw = (j - 1) + (y0 - 0.5 * a0) / (y0 - y1)
+    return float(hw / 1.64)
+
+
+def _background_surface(img, level, noise, block):
+    """A smooth background of ``img``: bilinear interpolation of block medians, or the
+    constant ``level`` when the block medians vary by less than 2 noise sigma."""
+    H, W = img.shape
+    nb_r, nb_c = max(1, H // block), max(1, W // block)
+    if nb_r * nb_c < 4:
+        return level
+    br, bc = H // nb_r, W // nb_c
+    sub = img[:nb_r * br, :nb_c * bc].reshape(nb_r, br, nb_c, bc)[:, ::2, :, ::2]  # a quarter of the pixels
+    med = np.median(sub.transpose(0, 2, 1, 3).reshape(nb_r, nb_c, -1), axis=2)
+    if np.ptp(med) < 2.0 * noise:
+        return level
+    yc = (np.arange(nb_r) + 0.5) * br - 0.5
+    xc = (np.arange(nb_c) + 0.5) * bc - 0.5
+    # block coordinates of every pixel (the border half-blocks extrapolate linearly: one
+    # ghost block on each side, continuing the first and last differences)
+    ry = (np.arange(H) - yc[0]) / br + 1.0
+    rx = (np.arange(W) - xc[0]) / bc + 1.0
+    pad = np.pad(med, 1, mode="edge")
+    if nb_r > 1:
+        pad[0, 1:-1], pad[-1, 1:-1] = 2 * med[0] - med[1], 2 * med[-1] - med[-2]
+    if nb_c > 1:
+        pad[:, 0], pad[:, -1] = 2 * pad[:, 1] - pad[:, 2], 2 * pad[:, -2] - pad[:, -3]
+    return ndimage.map_coordinates(pad, np.meshgrid(ry, rx, indexing="ij"), order=1, mode="nearest")
+
+
+def _fit_disc_profile(r, v, wts, R0, s0, iterations=20):
+    """Least-squares a + b disc_profile(r; R, s) to the binned profile (r, v) with
+    weights ``wts`` (Levenberg-Marquardt on R >= 0, projected, and log s; a and b
+    solved in closed form at each trial).  Returns (R, s)."""
+    w2 = wts * wts
+    S0 = w2.sum()
+    Sv = (w2 * v).sum()
+
+    def cost(R, q):
+        t = disc_profile(r, R, np.exp(q))
+        St, Stt, Stv = (w2 * t).sum(), (w2 * t * t).sum(), (w2 * t * v).sum()
+        det = S0 * Stt - St * St
+        if det <= 0:
+            return np.inf, None
+        a = (Stt * Sv - St * Stv) / det
+        b = (S0 * Stv - St * Sv) / det
+        res = wts * (a + b * t - v)
+        return float(res @ res), res
+
+    R, q = max(R0, 0.0), np.log(s0)
+    c0, res = cost(R, q)
+    if res is None:
+        return np.nan, np.nan
+    mu = 1e-2
+    hR, hq = 1e-4 * max(1.0, s0), 1e-4
+    for _ in range(iterations):
+        _, rR = cost(R + hR, q)
+        _, rq = cost(R, q + hq)
+        if rR is None or rq is None:
+            break
+        J = np.column_stack([(rR - res) / hR, (rq - res) / hq])
+        JtJ = J.T @ J
+        g = J.T @ res
+        improved = False
+        for _ in range(8):
+            try:
+                step = np.linalg.solve(JtJ + mu * np.diag(np.diag(JtJ) + 1e-12), -g)
+            except np.linalg.LinAlgError:
+                break
+            R1, q1 = max(R + step[0], 0.0), q + step[1]
+            c1, r1 = cost(R1, q1)
+            if c1 < c0:
+                dc = c0 - c1
+                R, q, c0, res = R1, q1, c1, r1
+                mu = max(mu / 3.0, 1e-6)
+                improved = True
+                break
+            mu *= 4.0
+        if not improved or dc <= 1e-7 * c0 or (R == 0.0 and abs(step[1]) < 1e-5):
+            break
+    return float(R), float(np.exp(q))
+
+
+def measure_profile(sig, rows_px, cols_px, rms_px, *, max_spots=60, order=None, engine="numba"):
+    """The spots' radial profile from the stacked brightest isolated spots.
+
+    The pixels within ``3 rms_px + 2`` px of each spot centre (spots whose nearest
+    neighbour is farther than twice that radius; the first ``max_spots`` in
+    ``order``) are binned by distance; a + b :func:`disc_profile` (radius, sigma) is
+    fitted to the binned mean (least squares, Levenberg-Marquardt).
+
+    Parameters
+    ----------
+    sig : numpy.ndarray
+        Background-subtracted image, bright spots.
+    rows_px, cols_px : array_like
+        Spot centres (sub-pixel), px.
+    rms_px : float
+        A first estimate of the per-axis rms radius, px (sets the stacking radius).
+    max_spots : int
+        Most spots stacked.
+    order : array_like, optional
+        Spot indices, brightest first (default: the given order).
+    engine : {"numba", "numpy"}
+        The profile fit's kernel or its slow numpy reference.
+
+    Returns
+    -------
+    SpotProfile or None
+        None with fewer than 3 usable spots.
+    """
+    r = np.asarray(rows_px, float)
+    c = np.asarray(cols_px, float)
+    if r.size < 3 or not np.isfinite(rms_px) or rms_px <= 0:
+        return None
+    r_fit = 3.0 * rms_px + 2.0
+    if r.size > 1:
+        dnn = cKDTree(np.column_stack([r, c])).query(np.column_stack([r, c]), k=2)[0][:, 1]
+    else:
+        dnn = np.full(r.size, np.inf)
+    idx = np.arange(r.size) if order is None else np.asarray(order)
+    iso = idx[dnn[idx] > 2.0 * r_fit]
+    if iso.size < 3:
+        iso = idx[dnn[idx] > r_fit]
+    if iso.size < 3:
+        return None
+    iso = iso[:max_spots]
+    h = int(np.ceil(r_fit))
+    H, W = sig.shape
+    iso = iso[(r[iso] >= h) & (r[iso] <= H - 1 - h) & (c[iso] >= h) & (c[iso] <= W - 1 - h)]
+    if iso.size < 3:
+        return None
+    rb = np.rint(r[iso]).astype(np.int64)
+    cb = np.rint(c[iso]).astype(np.int64)
+    offs = np.arange(-h, h + 1)
+    P = sig[rb[:, None, None] + offs[None, :, None], cb[:, None, None] + offs[None, None, :]]
+    dy = (rb - r[iso])[:, None, None] + offs[None, :, None]
+    dx = (cb - c[iso])[:, None, None] + offs[None, None, :]
+    rho = np.hypot(dy, dx).ravel()
+    sel = rho < r_fit
+    rho, val = rho[sel], P.ravel()[sel]
+    dr = max(0.1, min(0.25, rms_px / 6.0))
+    bi = (rho / dr).astype(np.int64)
+    cnt = np.bincount(bi)
+    good = cnt > 0
+    rmean = (np.bincount(bi, rho) / np.maximum(cnt, 1))[good]
+    vmean = (np.bincount(bi, val) / np.maximum(cnt, 1))[good]
+    wts = np.sqrt(cnt[good])
+
+    if engine == "numba":
+        from granmri.tracers._spot_kernels import fit_profile
+
+        R, s = fit_profile(rmean, vmean, wts * wts, 1.2 * rms_px, 0.6 * rms_px, 20)
+    else:
+        R, s = _fit_disc_profile(rmean, vmean, wts, 1.2 * rms_px, 0.6 * rms_px, iterations=20)
+    if not (np.isfinite(R) and np.isfinite(s)) or s < 0.2 or s > 4.0 * rms_px + 2.0 or R > 6.0 * rms_px + 4.0:
+        return None
+    return SpotProfile(R, s, int(iso.size))
+
+
+def _fit_spots_numpy(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_hi, max_iterations,
+                     tolerance):
+    """Slow reference of :func:`granmri.tracers._spot_kernels.fit_spots` (numpy per spot)."""
+    H, W = sig.shape
+    out = np.zeros((np.size(r0), 8))
+    u_tab = np.arange(tab_t.size) * du
+    npar = 5 if fit_size else 4
+
+    def table(tab, u):
+        return np.where(u < u_tab[-1], np.interp(u, u_tab, tab), 0.0)
+
+    def taper(rho, r1, r2):
+        x = np.clip((r2 - rho) / (r2 - r1), 0.0, 1.0)
+        return x * x * (3.0 - 2.0 * x)
+
+    def window(cy, cx, lam):
+        half = int(np.ceil(w_out + 0.5))
+        rb, cb = int(np.rint(cy)), int(np.rint(cx))
+        ys = np.arange(rb - half, rb + half + 1)
+        xs = np.arange(cb - half, cb + half + 1)
+        ys, xs = ys[(ys >= 0) & (ys < H)], xs[(xs >= 0) & (xs < W)]
+        Y, X = np.meshgrid(ys, xs, indexing="ij")
+        dy, dx = Y - cy, X - cx
+        rho = np.hypot(dy, dx)
+        w = taper(rho, w_in, w_out)
+        m = w > 0
+        return dy[m], dx[m], rho[m], w[m], sig[Y[m], X[m]]
+
+    for k in range(np.size(r0)):
+        cy, cx, lam = float(r0[k]), float(c0[k]), 1.0
+        failed, it_done = False, 0
+        dy, dx, rho, w, v = window(cy, cx, lam)
+        t = table(tab_t, rho / lam)
+        s0, s1, s11, sy, s1y = w.sum(), (w * t).sum(), (w * t * t).sum(), (w * v).sum(), (w * t * v).sum()
+        det = s0 * s11 - s1 * s1
+        if s0 <= 0 or abs(det) < 1e-300:
+            failed = True
+            a = b = 0.0
+        else:
+            a = (s11 * sy - s1 * s1y) / det
+            b = (s0 * s1y - s1 * sy) / det
+        for it in range(1, max_iterations + 1):
+            if failed:
+                break
+            dy, dx, rho, w, v = window(cy, cx, lam)
+            u = rho / lam
+            t, d = table(tab_t, u), table(tab_d, u)
+            g = np.where(rho > 1e-12, -b * d / (lam * np.where(rho > 1e-12, rho, 1.0)), 0.0)
+            J = np.column_stack([np.ones_like(t), t, g * dy, g * dx, -b * d * u / lam])[:, :npar]
+            res = v - a - b * t
+            A = (J * w[:, None]).T @ J
+            A[np.diag_indices(npar)] *= 1.0 + 1e-9
+            try:
+                step = np.linalg.solve(A, (J * w[:, None]).T @ res)
+            except np.linalg.LinAlgError:
+                failed = True
+                break
+            a += step[0]
+            b += step[1]
+            dr, dc = np.clip(step[2], -1, 1), np.clip(step[3], -1, 1)
+            cy += dr
+            cx += dc
+            if fit_size:
+                lam = min(max(lam + np.clip(step[4], -0.25, 0.25), lam_lo), lam_hi)
+            it_done = it
+            if abs(dr) < tolerance and abs(dc) < tolerance:
+                break
+        dy, dx, rho, w, v = window(cy, cx, lam)
+        t = table(tab_t, rho / lam)
+        s22 = ((w * t) ** 2).sum()
+        wt = (w * t * v).sum() / np.sqrt(s22) if s22 > 0 else 0.0
+        tc = t - ((w * t).sum() / w.sum() if w.sum() > 0 else 0.0)
+        den = ((w * tc) ** 2).sum()
+        free = b * (w * tc * tc).sum() / np.sqrt(den) if den > 0 else 0.0
+        out[k] = (cy, cx, a, b, lam, wt, -1.0 if failed else float(it_done), free)
+    return out
+
+
+def _tilt_coefficient(profile):
+    """Shift of the fitted centre per unit relative brightness gradient, px^2.
+
+    A spot whose brightness is multiplied by (1 + g . (x - c)) (a smooth coil
+    sensitivity S, g = grad S / S) is fitted with the symmetric template off its
+    centre by ``kappa g``: ``kappa = -sum w x T dT/dx / sum w (dT/dx)^2`` over the fit
+    window (sigma^2 for a Gaussian of sigma).
+    """
+    w_in, w_out = profile.window()
+    o = np.arange(-np.ceil(w_out), np.ceil(w_out) + 0.001, 0.25)
+    X, Y = np.meshgrid(o, o)
+    rho = np.hypot(X, Y)
+    x = np.clip((w_out - rho) / (w_out - w_in), 0.0, 1.0)
+    w = x * x * (3.0 - 2.0 * x)
+    t = profile(rho)
+    h = 1e-3
+    tx = (profile(np.hypot(X + h, Y)) - profile(np.hypot(X - h, Y))) / (2 * h)
+    den = (w * tx * tx).sum()
+    return float(-(w * X * t * tx).sum() / den) if den > 0 else 0.0
+
+
+def _sensitivity_gradient(r, c, amp, shape, min_spots=30):
+    """grad S / S at each spot (rows, cols; 1/px) from a quadratic surface fitted to the
+    logarithm of the fitted amplitudes (robust: spots beyond 3 MAD dropped once), or
+    None with fewer than ``min_spots`` spots."""
+    ok = amp > 0
+    if ok.sum() < min_spots:
+        return None
+    H, W = shape
+    L = 0.5 * max(H, W)
+    y, x = (r - 0.5 * (H - 1)) / L, (c - 0.5 * (W - 1)) / L
+    A = np.column_stack([np.ones_like(x), x, y, x * x, x * y, y * y])
+    la = np.log(np.where(ok, amp, 1.0))
+    sel = ok.copy()
+    for _ in range(2):
+        coef = np.linalg.lstsq(A[sel], la[sel], rcond=None)[0]
+        res = la - A @ coef
+        mad = 1.4826 * np.median(np.abs(res[sel] - np.median(res[sel])))
+        sel = ok & (np.abs(res) < 3.0 * max(mad, 1e-12))
+        if sel.sum() < min_spots:
+            return None
+    gx = (coef[1] + 2 * coef[3] * x + coef[4] * y) / L
+    gy = (coef[2] + coef[4] * x + 2 * coef[5] * y) / L
+    return gy, gx
+
+
+def _noise_skewness(sig, noise):
+    """Skewness of the background pixels of the background-subtracted ``sig`` (within
+    3.5 noise sigma of 0, a sixteenth of the pixels; Gaussian 0, Rayleigh 0.63, truncated)."""
+    sub = sig[::4, ::4].ravel() if sig.size > 16384 else sig.ravel()
+    x = sub[np.abs(sub) < 3.5 * noise]  # sig: background subtracted
+    if x.size < 16 or noise <= 0:
+        return 0.0
+    z = (x - x.mean()) / max(x.std(), 1e-300)
+    return float(np.mean(z ** 3))
+
+
+def _drop_close(r, c, score, separation):
+    """Indices kept when, of two points closer than ``separation``, the lower score is dropped (greedy)."""
+    keep = np.ones(r.size, dtype=bool)
+    if r.size < 2:
+        return keep
+    tree = cKDTree(np.column_stack([r, c]).astype(float))
+    pairs = tree.query_pairs(separation, output_type="ndarray")
+    if len(pairs) == 0:
+        return keep
+    nbrs = [[] for _ in range(r.size)]
+    for i, j in pairs:
+        nbrs[i].append(j)
+        nbrs[j].append(i)
+    for a in np.argsort(-score, kind="stable"):  # highest first
+        if keep[a]:
+            for j in nbrs[a]:
+                keep[j] = False
+    return keep
+
+
+def _detect(sig, noise, sigma_d, threshold, separation_px, engine):
+    """Local maxima of ``sig`` smoothed by a Gaussian of ``sigma_d`` above ``threshold``
+    (default 3.5 sigma of the smoothed noise), no two within ``separation_px``."""
+    sig32 = sig.astype(np.float32)
+    sm = ndimage.gaussian_filter(sig32, sigma_d, mode="nearest", truncate=3.0) if sigma_d > 0 else sig32
+    if threshold is None:
+        factor = 1.0 / (2.0 * np.sqrt(np.pi) * sigma_d) if sigma_d > 0 else 1.0
+        threshold = 3.5 * noise * factor
+    ptp = float(np.ptp(sm))
+    if ptp <= 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
+    threshold = max(float(threshold), 1e-6 * ptp)
+    half_sep = max(1, int(np.floor(separation_px / 2)))
+    if engine == "numba":
+        from granmri.tracers._kernels import local_maxima
+
+        r0, c0 = local_maxima(sm, np.float32(threshold), half_sep)
+    else:
+        r0, c0 = _local_maxima_numpy(sm, threshold, half_sep)
+    hgt = sm[r0, c0].astype(float)
+    keep = _drop_close(r0, c0, hgt, separation_px)  # plateaus and close pairs: keep the higher maximum
+    return r0[keep].astype(np.int64), c0[keep].astype(np.int64), hgt[keep]
+
+
 def locate(
     image,
-    diameter_px=PAPER_DIAMETER_PX,
+    diameter_px=None,
     *,
+    invert=False,
+    profile=None,
     pixel_size=None,
     threshold=None,
     minmass=None,
+    min_snr=None,
     separation_px=None,
-    noise_size_px=1.0,
+    noise_size_px=None,
     weight_sigma_px=None,
     refine=True,
     max_iterations=20,
@@ -250,188 +739,254 @@ def locate(
     binary=None,
     min_area_px=None,
     max_drift_px=None,
-    kernel="ring",
+    kernel="fit",
     ring_width_px=0.8,
     edge_margin_px=None,
+    fit_size=True,
+    correct_tilt=True,
+    background="auto",
     engine="numba",
 ):
-    """Locate bright tracers in one 2-D image to sub-pixel accuracy.
+    """Locate the tracers of one 2-D image to sub-pixel accuracy, measuring their spots.
 
     Parameters
     ----------
     image : array_like, shape (rows, cols)
-        Grey-level magnitude image (any units; Rician or Gaussian noise) or a
-        binarized image (two values).  Rows are y, columns x.
-    diameter_px : float
-        Tracer diameter, pixels (default: the paper's 0.75 mm seeds at 0.156 mm per
-        pixel, about 4.8 px).  Sets the refinement window and the default
-        separation.
+        Grey-level magnitude image (any units; Rician, Gaussian or uniform noise) or
+        a binarized image (two values).  Rows are y, columns x.
+    diameter_px : float, optional
+        Tracer diameter, pixels: the scale of detection (smoothing sigma d / 4), the
+        default separation, edge margin and photometry aperture.  Default: measured
+        from the image (the autocorrelation's width, then the fitted profile's
+        equivalent diameter 4 rms).  The refinement always uses the measured profile.
+    invert : bool
+        Dark tracers on a bright background (the image is negated first).
+    profile : SpotProfile, "gauss" or None
+        Template of the fit: None (default) measures it (:func:`measure_profile`);
+        "gauss" uses a Gaussian of the measured rms radius; a :class:`SpotProfile`
+        is used as given.
     pixel_size : float or (float, float), optional
-        Pixel size (row, col), mm per pixel; adds the columns ``x_image, y_image``
-        (mm, image frame).
+        Pixel size (row, col), mm per pixel; adds the columns ``x_image, y_image``.
     threshold : float, optional
-        Minimum smoothed peak height above the background, image units.  Default:
-        5 standard deviations of the smoothed background noise.
+        Minimum smoothed peak height above the background of a candidate, image
+        units (default 3.5 sigma of the smoothed noise).
     minmass : float, optional
-        Minimum integrated brightness above the background in the aperture of
-        radius ``diameter_px / 2 + 0.5`` px, image units x pixels.  Default: 5 times
-        the noise of that aperture sum.
+        Minimum aperture mass (image units x pixels).  Default: none with
+        ``kernel="fit"`` (``min_snr`` decides), 5 noise sigma of the aperture sum
+        with the mean-shift kernels.
+    min_snr : float, optional
+        ``kernel="fit"``: minimum matched-filter signal-to-noise ratio of a spot
+        (the fitted profile correlated with the image at the spot's centre, over its
+        noise).  Default 4.5 (about one false detection per 256 x 256 image of
+        Gaussian noise), 5 when the background noise is skewed (skewness > 0.3: the
+        Rayleigh floor of a magnitude image, whose tail is heavier).
     separation_px : float, optional
-        Minimum distance between two maxima, pixels (default ``diameter_px``); the
-        weaker of two closer maxima is dropped.
-    noise_size_px : float
-        Standard deviation of the Gaussian smoothing used for detection, pixels.
+        Minimum distance between two spots, pixels (default the diameter).
+    noise_size_px : float, optional
+        Standard deviation of the detection smoothing, pixels (default the spots'
+        rms radius, a matched filter; 0: none).
     weight_sigma_px : float, optional
-        Standard deviation of the Gaussian weight of the centroid, pixels
-        (default ``0.35 * diameter_px``).
+        Gaussian weight of the centroid, pixels (default ``0.35 * diameter``).
     refine : bool
-        Run the iterative weighted centroid (True) or keep the pixel of the
-        maximum (False; for the speed-accuracy table).
+        Refine (True) or keep the pixel of the maximum (False).
     max_iterations : int
-        Maximum centroid iterations.
+        Maximum iterations of the centroid and of the fit.
     tolerance_px : float
         Stop when a spot's position changes less than this, pixels.
     binary : bool, optional
         Treat the image as binarized (connected-blob centroids).  Default: detected
         (exactly two distinct values).
     min_area_px : float, optional
-        Binarized images: smallest blob kept, pixels (default
-        ``max(2, pi (0.2 diameter_px)**2)``).
+        Binarized images: smallest blob kept, pixels.
     max_drift_px : float, optional
         Drop spots whose refined centre moved farther than this from the maximum,
-        pixels (default ``diameter_px / 2``).
+        pixels (default half the diameter, at least 1.5 px).
+    kernel : {"fit", "gauss", "ring"}
+        Refinement: ``"fit"`` (default), the least-squares fit of the measured
+        profile started from the Gaussian-weighted centroid; ``"gauss"``, the
+        Gaussian-weighted centroid alone (mean shift); ``"ring"``, the centroid
+        polished with the ring kernel of a disc of the diameter.  See
+        docs/mri-speed-accuracy.md.
+    ring_width_px : float
+        Edge width of the ring kernel, pixels.
     edge_margin_px : float, optional
         Drop spots centred closer than this to the image border, pixels (default
-        ``diameter_px / 2``: a spot cut by the border has a biased centre; 0 keeps all).
-    kernel : {"gauss", "ring"}
-        Weight of the iterative centroid: ``"gauss"``, a Gaussian of
-        ``weight_sigma_px`` only (converges to the maximum of the Gaussian-smoothed
-        image), or ``"ring"`` (default): the Gaussian result polished with a ring
-        weight at the disc edge (radius ``diameter_px / 2``, width ``ring_width_px``), the
-        mean-shift kernel of the disc template, which converges to the matched-filter
-        maximum (about 10 % smaller errors).  Both are unbiased for symmetric spots;
-        see docs/mri-speed-accuracy.md.
-    ring_width_px : float
-        Edge width of the ring kernel, pixels (about the PSF sigma plus the pixel).
+        half the diameter; 0 keeps all).
+    fit_size : bool
+        ``kernel="fit"``: fit a size factor per spot (spots of one image differ in
+        size, e.g. seeds cut by a slice); it is orthogonal to the centre.
+    correct_tilt : bool
+        ``kernel="fit"``: correct the centres for a smooth brightness gradient across
+        the image (a coil sensitivity), measured from the fitted amplitudes (a
+        quadratic surface of their logarithm, at least 30 spots): the symmetric
+        template sees a tilted spot off its centre by kappa grad S / S
+        (kappa = sigma^2 for a Gaussian).
+    background : {"auto", "flat"}
+        ``"auto"``: subtract a smooth background surface (block medians) when the
+        image has one; ``"flat"``: a constant level.
     engine : {"numba", "numpy"}
-        Refinement and photometry kernels: compiled (default) or the slow numpy
-        reference.
+        Compiled kernels (default) or the slow numpy references.
 
     Returns
     -------
     pandas.DataFrame
         One row per tracer: ``x_px`` (column), ``y_px`` (row) in pixels (pixel
         centres at integers), ``mass`` (integrated brightness above background in
-        the aperture), ``size`` (radius of gyration, px), ``signal`` (smoothed peak
-        height above background), plus ``x_image, y_image`` (mm, image frame: column
-        and row times the pixel size) when ``pixel_size`` is given.
+        the aperture of radius ``diameter / 2 + 0.5``), ``size`` (radius of
+        gyration, px), ``signal`` (the fitted peak amplitude above the local
+        background with ``kernel="fit"``, else the smoothed peak height), plus
+        ``x_image, y_image`` (mm, image frame) when ``pixel_size`` is given.
+        ``attrs``: ``background`` (level), ``noise`` (sigma), ``diameter_px`` (used),
+        ``profile_radius_px``, ``profile_sigma_px`` (the fitted template).
         Empty (with these columns) when nothing is found, for example on a blank or
         saturated (constant) image.
     """
     img = np.asarray(image, dtype=np.float64)
     if img.ndim != 2:
         raise ValueError(f"locate: image must be 2-D (rows, cols), got shape {img.shape}")
-    if not np.isfinite(diameter_px) or diameter_px <= 1:
-        raise ValueError(f"locate: diameter_px must be > 1 pixel, got {diameter_px!r}")
+    if diameter_px is not None and (not np.isfinite(diameter_px) or diameter_px <= 1):
+        raise ValueError(f"locate: diameter_px must be > 1 pixel (or None: measured), got {diameter_px!r}")
     pixel_size = pixel_pair(pixel_size)
     if engine not in ("numba", "numpy"):
         raise ValueError(f"locate: engine must be 'numba' or 'numpy', got {engine!r}")
+    if kernel not in ("fit", "gauss", "ring"):
+        raise ValueError(f"locate: kernel must be 'fit', 'gauss' or 'ring', got {kernel!r}")
+    if background not in ("auto", "flat"):
+        raise ValueError(f"locate: background must be 'auto' or 'flat', got {background!r}")
+    if not (profile is None or profile == "gauss" or isinstance(profile, SpotProfile)):
+        raise ValueError(f"locate: profile must be None, 'gauss' or a SpotProfile, got {profile!r}")
     if img.size == 0:
         return _empty(pixel_size)
     if not np.all(np.isfinite(img)):
         bad = ~np.isfinite(img)
         img = img.copy()
         img[bad] = np.median(img[~bad]) if (~bad).any() else 0.0
+    if invert:
+        img = -img
     if binary is None:
         binary = _is_binary(img)
     if binary:
-        return _locate_binary(img, diameter_px, pixel_size, min_area_px, edge_margin_px)
+        d_bin = diameter_px
+        if d_bin is None:  # from the median blob area
+            lo, hi = float(img.min()), float(img.max())
+            lab, n = ndimage.label(img > 0.5 * (lo + hi), structure=np.ones((3, 3)))
+            areas = np.bincount(lab.ravel())[1:] if n else np.array([np.pi * PAPER_DIAMETER_PX ** 2 / 4])
+            d_bin = max(1.5, 2.0 * np.sqrt(np.median(areas[areas >= 2] if (areas >= 2).any() else areas) / np.pi))
+        return _locate_binary(img, d_bin, pixel_size, min_area_px, edge_margin_px)
     b = robust_background(img)
     bg, noise = b.level, b.noise
-    sig = img - bg
-    attrs = {"background": bg, "noise": noise}
-    sig32 = sig.astype(np.float32)
-    sm = ndimage.gaussian_filter(sig32, noise_size_px, mode="nearest") if noise_size_px > 0 else sig32
-    if threshold is None:
-        factor = 1.0 / (2.0 * np.sqrt(np.pi) * noise_size_px) if noise_size_px > 0 else 1.0
-        threshold = 5.0 * noise * factor
-    ptp = float(np.ptp(sm))
-    if ptp <= 0:
-        return _empty(pixel_size)
-    threshold = max(float(threshold), 1e-6 * ptp)
-    if separation_px is None:
-        separation_px = float(diameter_px)
-    half_sep = int(np.floor(separation_px / 2))
-    if engine == "numba":
-        from granmri.tracers._kernels import local_maxima
-
-        r0, c0 = local_maxima(sm, np.float32(threshold), half_sep)
+    surface = _background_surface(img, bg, noise, max(16, int(4 * (diameter_px or 8.0)))) \
+        if background == "auto" and noise > 0 else bg
+    sig = img - surface
+    if not np.isscalar(surface):
+        noise = robust_background(sig).noise
+    attrs = {"background": bg, "noise": noise, "background_surface": not np.isscalar(surface)}
+    if isinstance(profile, SpotProfile):
+        rms0 = profile.rms_px
+    elif diameter_px is not None:
+        rms0 = 0.25 * float(diameter_px)
     else:
-        r0, c0 = _local_maxima_numpy(sm, threshold, half_sep)
-    if r0.size == 0:
-        return _empty(pixel_size)
-    hgt = sm[r0, c0]
-    # plateaus and close pairs: keep the higher maximum
-    if r0.size > 1:
-        tree = cKDTree(np.column_stack([r0, c0]).astype(float))
-        pairs = tree.query_pairs(separation_px, output_type="ndarray")
-        if len(pairs):
-            drop = np.zeros(r0.size, dtype=bool)
-            nbrs = [[] for _ in range(r0.size)]
-            for i, j in pairs:
-                nbrs[i].append(j)
-                nbrs[j].append(i)
-            for a in np.argsort(-hgt, kind="stable"):  # greedy, highest first
-                if not drop[a]:
-                    for j in nbrs[a]:
-                        drop[j] = True
-            r0, c0, hgt = r0[~drop], c0[~drop], hgt[~drop]
-    if weight_sigma_px is None:
-        weight_sigma_px = 0.35 * float(diameter_px)
-    half = int(np.ceil(max(3.0 * weight_sigma_px, 0.5 * diameter_px + 1.0)))
+        rms0 = _autocorrelation_rms(sig)
+        if not np.isfinite(rms0):
+            rms0 = 0.25 * PAPER_DIAMETER_PX
+    rms0 = float(np.clip(rms0, 0.5, 25.0))
     if engine == "numba":
         from granmri.tracers._kernels import photometry, weighted_centroid
+        from granmri.tracers._spot_kernels import fit_spots
     else:
-        photometry, weighted_centroid = _photometry_numpy, _weighted_centroid_numpy
-    r0 = r0.astype(np.int64)
-    c0 = c0.astype(np.int64)
-    if kernel not in ("gauss", "ring"):
-        raise ValueError(f"locate: kernel must be 'gauss' or 'ring', got {kernel!r}")
-    if refine:
-        tol_g = max(float(tolerance_px), 0.02) if kernel == "ring" else float(tolerance_px)  # the ring polish follows
-        r, c = weighted_centroid(sig, r0, c0, float(weight_sigma_px), half, int(max_iterations), tol_g, 0.0)
-        if kernel == "ring":  # matched-filter polish, started from the Gaussian fixed point
-            ring_r = 0.5 * float(diameter_px)
+        photometry, weighted_centroid, fit_spots = _photometry_numpy, _weighted_centroid_numpy, _fit_spots_numpy
+
+    def detect_and_centre(rms):
+        d = float(diameter_px) if diameter_px is not None else 4.0 * rms
+        sep = float(separation_px) if separation_px is not None else d
+        sd = float(noise_size_px) if noise_size_px is not None else max(rms, 0.7)
+        r0, c0, hgt = _detect(sig, noise, sd, threshold, sep, engine)
+        return d, sep, sd, r0, c0, hgt
+
+    d, sep, sd, r0, c0, hgt = detect_and_centre(rms0)
+    if r0.size == 0:
+        return _empty(pixel_size)
+    if not refine:
+        r, c, sgn = r0.astype(float), c0.astype(float), hgt
+    elif kernel in ("gauss", "ring"):
+        ws = float(weight_sigma_px) if weight_sigma_px is not None else 0.35 * d
+        half = int(np.ceil(max(3.0 * ws, 0.5 * d + 1.0)))
+        tol_g = max(float(tolerance_px), 0.02) if kernel == "ring" else float(tolerance_px)
+        r, c = weighted_centroid(sig, r0, c0, ws, half, int(max_iterations), tol_g, 0.0)
+        if kernel == "ring":  # matched-filter polish of a disc of the diameter
+            ring_r = 0.5 * d
             rh = int(np.ceil(ring_r + 3.0 * float(ring_width_px)))
-            rr_, cc_ = weighted_centroid(sig, r, c, float(ring_width_px), rh, int(max_iterations), float(tolerance_px),
-                                         ring_r)
-            # the kernel starts from the pixel; keep the Gaussian result where it wandered off
+            rr_, cc_ = weighted_centroid(sig, r, c, float(ring_width_px), rh, int(max_iterations),
+                                         float(tolerance_px), ring_r)
             moved = np.hypot(rr_ - r, cc_ - c) <= 1.0
             r = np.where(moved, rr_, r)
             c = np.where(moved, cc_, c)
-        if max_drift_px is None:
-            max_drift_px = 0.5 * float(diameter_px)
-        ok = np.hypot(r - r0, c - c0) <= max_drift_px
-        r, c, hgt = r[ok], c[ok], hgt[ok]
+        md = 0.5 * d if max_drift_px is None else float(max_drift_px)
+        ok = np.hypot(r - r0, c - c0) <= md
+        r, c, sgn = r[ok], c[ok], hgt[ok]
     else:
-        r, c = r0.astype(float), c0.astype(float)
+        def centre(rms, r0, c0):
+            ws = float(weight_sigma_px) if weight_sigma_px is not None else max(rms, 0.7)
+            half = int(np.ceil(3.0 * ws))
+            return weighted_centroid(sig, r0, c0, ws, half, min(int(max_iterations), 10), 0.05, 0.0)
+
+        rc, cc = centre(rms0, r0, c0)
+        if isinstance(profile, SpotProfile):
+            prof = profile
+        else:
+            prof = measure_profile(sig, rc, cc, rms0, order=np.argsort(-hgt, kind="stable"), engine=engine)
+            if prof is None:
+                prof = SpotProfile(0.0, rms0)
+            elif diameter_px is None and abs(prof.rms_px / rms0 - 1.0) > 0.3:
+                # the autocorrelation's scale was off: detect again at the measured one
+                rms0 = prof.rms_px
+                d, sep, sd, r0, c0, hgt = detect_and_centre(rms0)
+                if r0.size == 0:
+                    return _empty(pixel_size)
+                rc, cc = centre(rms0, r0, c0)
+            if profile == "gauss":
+                prof = SpotProfile(0.0, prof.rms_px, prof.n_spots)
+        if diameter_px is None:
+            d = prof.diameter_px
+            sep = float(separation_px) if separation_px is not None else d
+        tab_t, tab_d, du, w_in, w_out = _template_tables(prof)
+        res = fit_spots(sig, rc.astype(np.float64), cc.astype(np.float64), tab_t, tab_d, du, w_in, w_out,
+                        bool(fit_size), 0.5, 2.0, min(int(max_iterations), 10), float(tolerance_px))
+        r, c, amp, mf, nit = res[:, 0], res[:, 1], res[:, 3], res[:, 5], res[:, 6]
+        snr = mf / noise if noise > 0 else np.where(mf > 0, np.inf, 0.0)
+        if min_snr is None:  # a skewed noise (the Rayleigh floor of a magnitude image) has a heavier tail
+            min_snr = 5.0 if _noise_skewness(sig, noise) > 0.3 else 4.5
+        md = max(0.5 * d, 1.5) if max_drift_px is None else float(max_drift_px)
+        # and significant with the local background free (a smooth background residual
+        # raises the matched filter but not the fitted amplitude)
+        snr_free = res[:, 7] / noise if noise > 0 else snr
+        ok = (nit >= 0) & np.isfinite(r) & np.isfinite(c) & (np.hypot(r - r0, c - c0) <= md) & (snr >= min_snr) \
+            & (snr_free >= min_snr - 1.5)
+        r, c, sgn, snr = r[ok], c[ok], amp[ok], snr[ok]
+        if correct_tilt:  # a smooth sensitivity tilts each spot: the fitted centre moves kappa grad S / S
+            g = _sensitivity_gradient(r, c, sgn, img.shape)
+            if g is not None:
+                kappa = _tilt_coefficient(prof)
+                r, c = r - kappa * g[0], c - kappa * g[1]
+                attrs["sensitivity_range"] = float(np.ptp(np.log(np.clip(sgn, 1e-300, None))))
+        keep = _drop_close(r, c, snr, 0.5 * min(sep, d))  # two starts that converged on one spot
+        r, c, sgn = r[keep], c[keep], sgn[keep]
+        attrs.update(profile_radius_px=prof.radius_px, profile_sigma_px=prof.sigma_px)
+    attrs["diameter_px"] = d
     # photometry in a circular aperture
-    ap = 0.5 * float(diameter_px) + 0.5
-    mass, gyr = photometry(sig, r, c, ap)
-    ah = int(np.ceil(ap))
-    oo = np.arange(-ah, ah + 1)
-    n_ap = int(((oo[:, None] ** 2 + oo[None, :] ** 2) <= ap * ap).sum())
-    if minmass is None:
+    ap = 0.5 * float(d) + 0.5
+    mass, gyr = photometry(sig, np.asarray(r, float), np.asarray(c, float), ap)
+    if minmass is None and kernel != "fit":
+        ah = int(np.ceil(ap))
+        oo = np.arange(-ah, ah + 1)
+        n_ap = int(((oo[:, None] ** 2 + oo[None, :] ** 2) <= ap * ap).sum())
         minmass = 5.0 * noise * np.sqrt(n_ap)
-    keep = mass >= minmass
-    if edge_margin_px is None:
-        edge_margin_px = 0.5 * float(diameter_px)
-    if edge_margin_px > 0:  # spots cut by the image border have biased centres
-        keep &= _inside(r, c, img.shape, edge_margin_px)
+    keep = mass >= minmass if minmass is not None else np.ones(mass.size, dtype=bool)
+    em = 0.5 * float(d) if edge_margin_px is None else float(edge_margin_px)
+    if em > 0:  # spots cut by the image border have biased centres
+        keep &= _inside(r, c, img.shape, em)
     df = pd.DataFrame({"x_px": c[keep], "y_px": r[keep], "mass": mass[keep],
-                       "size": gyr[keep], "signal": hgt[keep]})
+                       "size": gyr[keep], "signal": np.asarray(sgn, float)[keep]})
     df = _add_mm(df, pixel_size)
     df.attrs.update(attrs)
     return df
-
-

@@ -187,3 +187,198 @@ def test_ring_polish_gains_what_it_claims(seed):
     gauss, ring, ratio = ring_polish_gain(seed)
     assert ratio < 0.967, (gauss, ring)
     assert ring < 0.095
+
+
+# --- issue 12 items 2 and 3: spots of every family, measured by locate -------------------
+# An independent generator: Gaussian spots integrated exactly over each pixel (erf), discs
+# and ellipses drawn as anti-aliased sharp shapes on a 5x finer grid, blurred there by the
+# PSF and averaged over each pixel; optional +-30 % coil sensitivity and dark-on-bright.
+
+from scipy import ndimage as _ndi  # noqa: E402
+from scipy.special import erf as _erf  # noqa: E402
+
+FAMILIES = {  # name: (kind, size px, psf px, varying background, invert)
+    "gauss1": ("gauss", 1.0, 0.0, False, False),
+    "gauss3": ("gauss", 3.0, 0.0, False, False),
+    "disc3": ("disc", 3.0, 0.64, False, False),
+    "disc15": ("disc", 15.0, 0.64, False, False),
+    "ellipse": ("ellipse", 6.0, 0.64, False, False),
+    "ellipse_bg_invert": ("ellipse", 6.0, 0.64, True, True),
+}
+
+
+def _spread_points(rng, n, shape, sep, margin):
+    pts = np.empty((0, 2))
+    for p in rng.uniform(margin, np.array(shape) - margin, (40 * n, 2)):
+        if len(pts) == 0 or np.min(np.sum((pts - p) ** 2, axis=1)) > sep * sep:
+            pts = np.vstack([pts, p])
+        if len(pts) == n:
+            break
+    return pts
+
+
+def family_image(rng, family, snr, shape=(192, 192), n=200):
+    """(image, rows, cols) of one family; SNR = the drawn peak contrast over the Gaussian noise."""
+    kind, size, psf, varying, invert = FAMILIES[family]
+    ext = 3.0 * size if kind == "gauss" else 0.5 * size * 1.25 + 3.0 * psf
+    pts = _spread_points(rng, n, shape, max(12.0, 2 * ext + 4), ext + 5)
+    H, W = shape
+    img = np.zeros(shape)
+    if kind == "gauss":
+        s2 = np.sqrt(2.0) * size
+        yy, xx = np.arange(H), np.arange(W)
+        for py, px in pts:  # exact pixel integrals of a Gaussian of peak 1
+            gy = 0.5 * (_erf((yy + 0.5 - py) / s2) - _erf((yy - 0.5 - py) / s2)) * np.sqrt(2 * np.pi) * size
+            gx = 0.5 * (_erf((xx + 0.5 - px) / s2) - _erf((xx - 0.5 - px) / s2)) * np.sqrt(2 * np.pi) * size
+            img += np.outer(gy, gx)
+    else:
+        k = 5
+        fine = np.zeros((H * k, W * k))
+        f = (np.arange(k) + 0.5) / k - 0.5
+        box = int(np.ceil(ext + 2))
+        for py, px in pts:
+            rb, cb = int(round(py)), int(round(px))
+            Y, X = np.meshgrid(((rb + np.arange(-box, box + 1))[:, None] + f).ravel() - py,
+                               ((cb + np.arange(-box, box + 1))[:, None] + f).ravel() - px, indexing="ij")
+            asp = rng.uniform(1.0, 1.5) if kind == "ellipse" else 1.0
+            th = rng.uniform(0, np.pi)
+            a, b = 0.5 * size * np.sqrt(asp), 0.5 * size / np.sqrt(asp)
+            u, w = np.cos(th) * X + np.sin(th) * Y, -np.sin(th) * X + np.cos(th) * Y
+            q = np.hypot(u / a, w / b)
+            grad = np.hypot(u / a ** 2, w / b ** 2) / np.maximum(q, 1e-9)
+            fine[(rb - box) * k:(rb + box + 1) * k, (cb - box) * k:(cb + box + 1) * k] += \
+                np.clip(0.5 - (q - 1) / np.maximum(grad, 1e-9) * k, 0, 1)
+        img = _ndi.gaussian_filter(fine, psf * k, mode="constant").reshape(H, k, W, k).mean(axis=(1, 3))
+    sens = 1.0
+    if varying:
+        yy, xx = np.mgrid[0:H, 0:W]
+        sens = 1.0 + 0.3 * np.sin(2 * np.pi * xx / (1.3 * W) + 0.7) * np.cos(2 * np.pi * yy / (1.7 * H) + 0.3)
+    img = sens * ((2.0 - img) if invert else (0.3 + img))
+    return img + rng.normal(0, 1.0 / snr, shape), pts[:, 0], pts[:, 1]
+
+
+def family_errors(seed, family, snr=10.0):
+    """locate with no setting on one image of ``family``: dict of rms (radial, px), found,
+    false, mean error (y, x) and its standard error, and the mean x error for true
+    fractional x positions in (0.1, 0.4) and (0.6, 0.9) with their standard errors.
+    Also used to measure the seed spread behind the tolerances below."""
+    rng = np.random.default_rng(seed)
+    img, r, c = family_image(rng, family, snr)
+    df = locate(img, invert=FAMILIES[family][4])
+    m, rr, cc, ok = _match(df, r, c, tol=2.0)
+    ey, ex = m["y_px"].to_numpy() - rr, m["x_px"].to_numpy() - cc
+    n = ey.size
+    fr = cc % 1
+    lo, hi = (fr > 0.1) & (fr < 0.4), (fr > 0.6) & (fr < 0.9)
+    return dict(rms=float(np.sqrt(np.mean(ey ** 2 + ex ** 2))), found=np.unique(np.c_[rr, cc], axis=0).shape[0] / r.size,
+                false=int((~ok).sum()), n=r.size, bias=(ey.mean(), ex.mean()), se=(ey.std() / np.sqrt(n), ex.std() / np.sqrt(n)),
+                frac=(ex[lo].mean(), ex[lo].std() / np.sqrt(lo.sum()), ex[hi].mean(), ex[hi].std() / np.sqrt(hi.sum())),
+                profile=(df.attrs["profile_radius_px"], df.attrs["profile_sigma_px"]))
+
+
+# RMS bars (px) at SNR 10: mean + 4 sd of the radial RMS over seeds 0..9 (measured with
+# family_errors; mean +- sd, largest): gauss1 0.1234 +- 0.0057 (0.1345), gauss3 0.1118 +-
+# 0.0082 (0.1231), disc3 0.1172 +- 0.0045 (0.1233), disc15 0.0469 +- 0.0040 (0.0545),
+# ellipse 0.0769 +- 0.0049 (0.0828), ellipse_bg_invert 0.0827 +- 0.0052 (0.0899).  Every
+# seed found every spot; at most 1 false detection (disc3, ellipse_bg_invert); the largest
+# |mean error| / standard error over the seeds 2.2, in a half of the pixel 2.5.
+RMS_BAR = {"gauss1": 0.146, "gauss3": 0.144, "disc3": 0.135, "disc15": 0.063, "ellipse": 0.096,
+           "ellipse_bg_invert": 0.103}
+
+
+@pytest.mark.parametrize("family", list(FAMILIES))
+def test_locate_measures_every_spot_family_without_bias(family):
+    """No setting given: Gaussian spots (sigma 1, 3 px), discs of 3 and 15 px through a PSF,
+    ellipses of aspect 1-1.5 at random orientation, and dark ellipses on a +-30 % bright
+    background (invert=True): every spot found, no false one, the RMS within its measured
+    bar, and no bias: the mean error and the mean error at fractional positions in either
+    half of the pixel are within 4 standard errors of 0 (no pull to pixel centres)."""
+    e = family_errors(3, family)
+    assert e["found"] >= 0.99 and e["false"] <= max(1, 0.01 * e["n"]), e
+    assert e["rms"] < RMS_BAR[family], e
+    for b, se in zip(e["bias"], e["se"]):
+        assert abs(b) < 4 * se, e
+    lo, se_lo, hi, se_hi = e["frac"]
+    assert abs(lo) < 4 * se_lo and abs(hi) < 4 * se_hi, e
+
+
+def test_locate_measures_the_profile():
+    """The fitted profile names the spot: a Gaussian of sigma 3 px has a per-axis rms radius
+    of 3 px (the disc part at most the blur), a disc of 15 px through a 0.64 px PSF a
+    radius of 7.5 px and an edge blur of about the PSF plus the pixel (sqrt(0.64^2 + 1/12))."""
+    from granmri.tracers import SpotProfile
+
+    R, s = family_errors(1, "gauss3")["profile"]
+    p = SpotProfile(R, s)
+    assert abs(p.rms_px - 3.0) < 0.15 and R < s, (R, s)
+    R, s = family_errors(1, "disc15")["profile"]
+    assert abs(R - 7.5) < 0.2 and 0.55 < s < 0.95, (R, s)
+
+
+def test_invert_locates_dark_spots_as_their_bright_twins():
+    """invert=True on the negated image gives the bright image's table."""
+    rng = np.random.default_rng(4)
+    img, r, c = family_image(rng, "disc3", 10.0)
+    a = locate(img)
+    b = locate(5.0 - img, invert=True)
+    np.testing.assert_allclose(a[["x_px", "y_px"]].to_numpy(), b[["x_px", "y_px"]].to_numpy(), atol=1e-9)
+
+
+def artificial_style_image(rng, noise, n=120, shape=(256, 256), size=1.6, sep=14.0, bitdepth=12):
+    """Spots as trackpy.artificial.draw_spots draws them, written here independently:
+    max_value exp(-d^2 / size^2) evaluated at pixel centres in a box of 4 size around each
+    centre, truncated to integers, on uniform integer noise 0..noise, clipped to the bit
+    depth."""
+    pts = _spread_points(rng, n, shape, sep, 8.0)
+    top = 2 ** bitdepth - 1
+    img = rng.integers(0, noise + 1, shape).astype(np.int64)
+    m = 4 * size
+    for py, px in pts:
+        ys = np.arange(max(int(np.floor(py - m / 2)), 0), min(int(np.ceil(py + m / 2 + 1)), shape[0]))
+        xs = np.arange(max(int(np.floor(px - m / 2)), 0), min(int(np.ceil(px + m / 2 + 1)), shape[1]))
+        d2 = ((ys[:, None] - py) ** 2 + (xs[None, :] - px) ** 2) / size ** 2
+        img[np.ix_(ys, xs)] += (top * np.exp(-d2)).astype(np.int64)
+    return np.clip(img, 0, top).astype(np.uint16), pts[:, 0], pts[:, 1]
+
+
+def test_locate_on_trackpy_artificial_style_spots():
+    """The peer's synthetic spots (issue 12: locate(img, 7) gave 0.54/0.46/0.61 px RMS and
+    found 84 % at noise 2400, where trackpy.locate(img, 7) gives 0.038/0.104/0.238 px and
+    finds all): now at or below trackpy's RMS, every spot found, no false detection.
+    Over seeds 0..9 (both diameters): RMS 0.0318 +- 0.0011 px (noise 400), 0.1000 +- 0.0045
+    (1200), 0.2229 +- 0.0082 (2400); bars mean + 4 sd (0.036, 0.118, 0.256), below trackpy's."""
+    for noise, bar in ((400, 0.036), (1200, 0.118), (2400, 0.256)):
+        img, r, c = artificial_style_image(np.random.default_rng(noise), noise)
+        for d in (None, 7):
+            df = locate(img, d)
+            m, rr, cc, ok = _match(df, r, c, tol=2.0)
+            rms = np.sqrt(np.mean((m["y_px"] - rr) ** 2 + (m["x_px"] - cc) ** 2))
+            assert rms < bar, (noise, d, rms)
+            assert ok.sum() >= 0.99 * r.size and (~ok).sum() <= 1, (noise, d, ok.sum(), (~ok).sum())
+
+
+def test_fit_kernels_match_numpy_reference():
+    """The spot fit and the profile fit: numba kernels against their numpy references."""
+    from granmri.tracers import _spot_kernels as K
+    from granmri.tracers.location import SpotProfile, _fit_disc_profile, _fit_spots_numpy, _template_tables
+
+    rng = np.random.default_rng(6)
+    img, r, c = family_image(rng, "ellipse", 10.0, shape=(96, 96), n=30)
+    sig = img - 0.3
+    r0, c0 = r + rng.uniform(-0.5, 0.5, r.size), c + rng.uniform(-0.5, 0.5, r.size)
+    r0[:2], c0[:2] = [1.0, 94.6], [50.0, 2.2]  # windows cut by the image border
+    for prof, fit_size, it in ((SpotProfile(2.9, 0.8), True, 10), (SpotProfile(0.0, 1.6), False, 3),
+                               (SpotProfile(2.9, 0.8), True, 1)):
+        tabs = _template_tables(prof)
+        a = K.fit_spots(sig, r0, c0, *tabs, fit_size, 0.5, 2.0, it, 1e-4)
+        b = _fit_spots_numpy(sig, r0, c0, *tabs, fit_size, 0.5, 2.0, it, 1e-4)
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)  # the border start diverges (n_iter -1)
+    rb = np.linspace(0.05, 8, 40)
+    from granmri.tracers.location import disc_profile
+
+    v = 0.1 + 2.0 * disc_profile(rb, 3.0, 0.7) + rng.normal(0, 0.01, rb.size)
+    w = rng.uniform(1, 3, rb.size)
+    a = K.fit_profile(rb, v, w * w, 2.0, 1.0, 20)
+    b = _fit_disc_profile(rb, v, w, 2.0, 1.0, iterations=20)
+    np.testing.assert_allclose(a, b, rtol=1e-5)
+    assert abs(a[0] - 3.0) < 0.05 and abs(a[1] - 0.7) < 0.05

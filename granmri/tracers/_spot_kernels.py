@@ -1,0 +1,394 @@
+"""Numba kernels of the least-squares fits of :func:`granmri.tracers.locate`.
+
+``fit_profile`` fits the radial profile of the stacked spots (the slow reference is
+``_fit_disc_profile`` in :mod:`granmri.tracers.location`); ``fit_spots`` fits ``a + b T(rho / lam)`` (a radially symmetric template ``T``
+tabulated on a radius grid, a local background ``a``, an amplitude ``b``, a size
+factor ``lam``) to every spot, in a tapered window centred on the current estimate
+(Gauss-Newton).  Its slow numpy reference is ``_fit_spots_numpy`` in
+:mod:`granmri.tracers.location`; a test compares both.  Pixels outside the image
+have zero weight.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _table(tab, u, inv_du):
+    """Linear interpolation of ``tab`` (grid step 1 / inv_du from 0) at u >= 0; 0 beyond."""
+    t = u * inv_du
+    i = int(t)
+    if i >= tab.size - 1:
+        return 0.0
+    f = t - i
+    return tab[i] * (1.0 - f) + tab[i + 1] * f
+
+
+@njit(cache=True)
+def _table2(tab_t, tab_d, u, inv_du):
+    """Both tables at u (one index computation)."""
+    t = u * inv_du
+    i = int(t)
+    if i >= tab_t.size - 1:
+        return 0.0, 0.0
+    f = t - i
+    return tab_t[i] * (1.0 - f) + tab_t[i + 1] * f, tab_d[i] * (1.0 - f) + tab_d[i + 1] * f
+
+
+@njit(cache=True)
+def _taper(rho, r1, r2):
+    """1 within r1, 0 beyond r2, a smoothstep (3 x^2 - 2 x^3) between."""
+    if rho <= r1:
+        return 1.0
+    if rho >= r2:
+        return 0.0
+    x = (r2 - rho) / (r2 - r1)
+    return x * x * (3.0 - 2.0 * x)
+
+
+@njit(cache=True)
+def _solve(A, v, n):
+    """Solve the symmetric positive system A x = v (n x n, Gaussian elimination with
+    partial pivoting, in place).  Returns False when singular."""
+    for k in range(n):
+        p = k
+        for i in range(k + 1, n):
+            if abs(A[i, k]) > abs(A[p, k]):
+                p = i
+        if abs(A[p, k]) < 1e-300:
+            return False
+        if p != k:
+            for j in range(n):
+                A[k, j], A[p, j] = A[p, j], A[k, j]
+            v[k], v[p] = v[p], v[k]
+        for i in range(k + 1, n):
+            f = A[i, k] / A[k, k]
+            for j in range(k, n):
+                A[i, j] -= f * A[k, j]
+            v[i] -= f * v[k]
+    for k in range(n - 1, -1, -1):
+        s = v[k]
+        for j in range(k + 1, n):
+            s -= A[k, j] * v[j]
+        v[k] = s / A[k, k]
+    return True
+
+
+@njit(cache=True)
+def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_hi, max_iterations, tolerance):
+    """Least-squares fit of a radial template to every spot (Gauss-Newton).
+
+    Parameters
+    ----------
+    sig : float64 array (rows, cols)
+        Background-subtracted image.
+    r0, c0 : float64 arrays (n,)
+        Starting centres (row, col), px.
+    tab_t, tab_d : float64 arrays (m,)
+        Template ``T(u)`` (1 at u = 0) and its derivative ``dT/du`` on the grid
+        ``u = k du``, px (0 beyond the table).
+    du : float
+        Grid step of the tables, px.
+    w_in, w_out : float
+        Window: weight 1 within ``w_in`` of the current centre, a smoothstep taper
+        to 0 at ``w_out``, px (independent of ``lam``, which is then orthogonal to the
+        centre).
+    fit_size : bool
+        Fit the size factor ``lam`` (else fixed at 1).
+    lam_lo, lam_hi : float
+        Bounds of ``lam``.
+    max_iterations : int
+    tolerance : float
+        Stop when both coordinates move less than this, px.
+
+    Returns
+    -------
+    out : float64 array (n, 8)
+        Columns row, col, a, b, lam, the matched filter ``sum w T sig / sqrt(sum
+        (w T)^2)`` at the final centre (the background known: its noise is the
+        image noise), the number of iterations (negative: the normal equations
+        were singular) and the amplitude's significance with the local background
+        free, ``b sum w Tc^2 / sqrt(sum (w Tc)^2)`` with ``Tc = T - <T>_w``.
+    """
+    H, W = sig.shape
+    n = r0.size
+    out = np.zeros((n, 8))
+    inv_du = 1.0 / du
+    A = np.empty((5, 5))
+    v = np.empty(5)
+    J = np.empty(5)
+    npar = 5 if fit_size else 4
+    r2sq = w_out * w_out
+    for k in range(n):
+        cy = r0[k]
+        cx = c0[k]
+        lam = 1.0
+        # linear start: a, b from the template at the starting centre
+        a = 0.0
+        b = 0.0
+        it_done = 0
+        failed = False
+        for it in range(max_iterations + 1):
+            half = int(np.ceil(w_out + 0.5))
+            rb = int(np.rint(cy))
+            cb = int(np.rint(cx))
+            r1 = w_in
+            r2 = w_out
+            if it == 0:
+                # a, b by linear least squares (weighted)
+                s0 = 0.0
+                s1 = 0.0
+                s11 = 0.0
+                sy = 0.0
+                s1y = 0.0
+                for y in range(rb - half, rb + half + 1):
+                    if y < 0 or y >= H:
+                        continue
+                    dy = y - cy
+                    for x in range(cb - half, cb + half + 1):
+                        if x < 0 or x >= W:
+                            continue
+                        dx = x - cx
+                        rr = dy * dy + dx * dx
+                        if rr >= r2sq:
+                            continue
+                        rho = np.sqrt(rr)
+                        w = _taper(rho, r1, r2)
+                        t = _table(tab_t, rho / lam, inv_du)
+                        s0 += w
+                        s1 += w * t
+                        s11 += w * t * t
+                        sy += w * sig[y, x]
+                        s1y += w * t * sig[y, x]
+                det = s0 * s11 - s1 * s1
+                if s0 <= 0.0 or abs(det) < 1e-300:
+                    failed = True
+                    break
+                a = (s11 * sy - s1 * s1y) / det
+                b = (s0 * s1y - s1 * sy) / det
+                continue
+            for i in range(5):
+                v[i] = 0.0
+                for j in range(5):
+                    A[i, j] = 0.0
+            for y in range(rb - half, rb + half + 1):
+                if y < 0 or y >= H:
+                    continue
+                dy = y - cy
+                for x in range(cb - half, cb + half + 1):
+                    if x < 0 or x >= W:
+                        continue
+                    dx = x - cx
+                    rr = dy * dy + dx * dx
+                    if rr >= r2sq:
+                        continue
+                    rho = np.sqrt(rr)
+                    w = _taper(rho, r1, r2)
+                    u = rho / lam
+                    t, d = _table2(tab_t, tab_d, u, inv_du)
+                    res = sig[y, x] - a - b * t
+                    J[0] = 1.0
+                    J[1] = t
+                    if rho > 1e-12:
+                        g = -b * d / (lam * rho)
+                        J[2] = g * dy
+                        J[3] = g * dx
+                    else:
+                        J[2] = 0.0
+                        J[3] = 0.0
+                    J[4] = -b * d * u / lam
+                    for i in range(npar):
+                        wi = w * J[i]
+                        v[i] += wi * res
+                        for j in range(i, npar):
+                            A[i, j] += wi * J[j]
+            for i in range(npar):
+                for j in range(i):
+                    A[i, j] = A[j, i]
+                A[i, i] *= 1.0 + 1e-9
+            if not _solve(A, v, npar):
+                failed = True
+                break
+            a += v[0]
+            b += v[1]
+            dr = min(max(v[2], -1.0), 1.0)
+            dc = min(max(v[3], -1.0), 1.0)
+            cy += dr
+            cx += dc
+            if fit_size:
+                lam = min(max(lam + min(max(v[4], -0.25), 0.25), lam_lo), lam_hi)
+            it_done = it
+            if abs(dr) < tolerance and abs(dc) < tolerance:
+                break
+        # matched-filter weight of the amplitude at the final centre
+        half = int(np.ceil(w_out + 0.5))
+        rb = int(np.rint(cy))
+        cb = int(np.rint(cx))
+        r1 = w_in
+        r2 = w_out
+        s1y = 0.0
+        s22 = 0.0
+        f0 = 0.0
+        f1 = 0.0
+        f11 = 0.0
+        g0 = 0.0
+        g1 = 0.0
+        g11 = 0.0
+        for y in range(rb - half, rb + half + 1):
+            if y < 0 or y >= H:
+                continue
+            dy = y - cy
+            for x in range(cb - half, cb + half + 1):
+                if x < 0 or x >= W:
+                    continue
+                dx = x - cx
+                rr = dy * dy + dx * dx
+                if rr >= r2sq:
+                    continue
+                rho = np.sqrt(rr)
+                w = _taper(rho, r1, r2)
+                t = _table(tab_t, rho / lam, inv_du)
+                s1y += w * t * sig[y, x]
+                s22 += w * t * w * t
+                f0 += w
+                f1 += w * t
+                f11 += w * t * t
+                g0 += w * w
+                g1 += w * w * t
+                g11 += w * w * t * t
+        wt = s1y / np.sqrt(s22) if s22 > 0 else 0.0
+        # the amplitude's significance with the local background free: b sum w Tc^2 /
+        # sqrt(sum w^2 Tc^2), Tc = T - <T>_w (noise units: the image noise)
+        m = f1 / f0 if f0 > 0 else 0.0
+        den = g11 - 2.0 * m * g1 + m * m * g0
+        out[k, 7] = b * (f11 - m * f1) / np.sqrt(den) if den > 0 else 0.0
+        out[k, 0] = cy
+        out[k, 1] = cx
+        out[k, 2] = a
+        out[k, 3] = b
+        out[k, 4] = lam
+        out[k, 5] = wt
+        out[k, 6] = -1.0 if failed else float(it_done)
+    return out
+
+
+@njit(cache=True)
+def _disc(r, R, s):
+    """disc_profile of :mod:`granmri.tracers.location` at one radius (1 at the centre)."""
+    k = 1.0 / (np.sqrt(2.0) * s)
+    if R * k < 1e-3:
+        return np.exp(-0.5 * (r / s) ** 2)
+    return (math.erf((R - r) * k) + math.erf((R + r) * k)) / (2.0 * math.erf(R * k))
+
+
+@njit(cache=True)
+def _profile_cost(r, v, w2, R, s, res):
+    """Weighted residuals (into ``res``) and cost of a + b disc(r; R, s), a and b in closed form."""
+    n = r.size
+    S0 = 0.0
+    St = 0.0
+    Stt = 0.0
+    Sv = 0.0
+    Stv = 0.0
+    for i in range(n):
+        t = _disc(r[i], R, s)
+        res[i] = t
+        S0 += w2[i]
+        St += w2[i] * t
+        Stt += w2[i] * t * t
+        Sv += w2[i] * v[i]
+        Stv += w2[i] * t * v[i]
+    det = S0 * Stt - St * St
+    if det <= 0.0:
+        return np.inf
+    a = (Stt * Sv - St * Stv) / det
+    b = (S0 * Stv - St * Sv) / det
+    c = 0.0
+    for i in range(n):
+        e = np.sqrt(w2[i]) * (a + b * res[i] - v[i])
+        res[i] = e
+        c += e * e
+    return c
+
+
+@njit(cache=True)
+def fit_profile(r, v, w2, R0, s0, iterations):
+    """Least-squares a + b disc(r; R, s) to a binned radial profile (Levenberg-Marquardt
+    on R >= 0, projected, and log s; a, b in closed form; forward-difference Jacobian).
+
+    Parameters
+    ----------
+    r, v, w2 : float64 arrays (n,)
+        Bin radii (px), mean values and squared weights (counts).
+    R0, s0 : float
+        Starting radius and edge blur, px.
+    iterations : int
+
+    Returns
+    -------
+    (R, s) : floats, px
+    """
+    n = r.size
+    res = np.empty(n)
+    rR = np.empty(n)
+    rq = np.empty(n)
+    R = max(R0, 0.0)
+    q = np.log(s0)
+    c0 = _profile_cost(r, v, w2, R, np.exp(q), res)
+    if not np.isfinite(c0):
+        return np.nan, np.nan
+    mu = 1e-2
+    hR = 1e-4 * max(1.0, s0)
+    hq = 1e-4
+    for _ in range(iterations):
+        cR = _profile_cost(r, v, w2, R + hR, np.exp(q), rR)
+        cq = _profile_cost(r, v, w2, R, np.exp(q + hq), rq)
+        if not (np.isfinite(cR) and np.isfinite(cq)):
+            break
+        a11 = 0.0
+        a12 = 0.0
+        a22 = 0.0
+        g1 = 0.0
+        g2 = 0.0
+        for i in range(n):
+            j1 = (rR[i] - res[i]) / hR
+            j2 = (rq[i] - res[i]) / hq
+            a11 += j1 * j1
+            a12 += j1 * j2
+            a22 += j2 * j2
+            g1 += j1 * res[i]
+            g2 += j2 * res[i]
+        improved = False
+        dc = 0.0
+        d1 = 0.0
+        d2 = 0.0
+        for _ in range(8):
+            m11 = a11 * (1.0 + mu) + 1e-12
+            m22 = a22 * (1.0 + mu) + 1e-12
+            det = m11 * m22 - a12 * a12
+            if det <= 0.0:
+                mu *= 4.0
+                continue
+            d1 = -(m22 * g1 - a12 * g2) / det
+            d2 = -(m11 * g2 - a12 * g1) / det
+            R1 = max(R + d1, 0.0)
+            q1 = q + d2
+            c1 = _profile_cost(r, v, w2, R1, np.exp(q1), rR)
+            if c1 < c0:
+                dc = c0 - c1
+                R = R1
+                q = q1
+                c0 = c1
+                for i in range(n):
+                    res[i] = rR[i]
+                mu = max(mu / 3.0, 1e-6)
+                improved = True
+                break
+            mu *= 4.0
+        if not improved or dc <= 1e-7 * c0 or (R == 0.0 and abs(d2) < 1e-5):
+            break
+    return R, np.exp(q)
