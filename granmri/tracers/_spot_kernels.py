@@ -79,7 +79,8 @@ def _solve(A, v, n):
 
 
 @njit(cache=True)
-def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_hi, max_iterations, tolerance):
+def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_hi, max_iterations, tolerance,
+              size_amplitude=0.0):
     """Least-squares fit of a radial template to every spot (Gauss-Newton).
 
     Parameters
@@ -98,7 +99,11 @@ def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_
         to 0 at ``w_out``, px (independent of ``lam``, which is then orthogonal to the
         centre).
     fit_size : bool
-        Fit the size factor ``lam`` (else fixed at 1).
+        Fit the size factor ``lam`` (else fixed at 1) ...
+    size_amplitude : float
+        ... of the spots whose starting amplitude significance (``b`` times
+        ``sqrt(sum w (T - <T>_w)^2)``, image units) is at least this: a faint spot's
+        size is noise, and fitting it costs position precision.
     lam_lo, lam_hi : float
         Bounds of ``lam``.
     max_iterations : int
@@ -121,7 +126,6 @@ def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_
     A = np.empty((5, 5))
     v = np.empty(5)
     J = np.empty(5)
-    npar = 5 if fit_size else 4
     r2sq = w_out * w_out
     for k in range(n):
         cy = r0[k]
@@ -132,6 +136,7 @@ def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_
         b = 0.0
         it_done = 0
         failed = False
+        npar = 4
         for it in range(max_iterations + 1):
             half = int(np.ceil(w_out + 0.5))
             rb = int(np.rint(cy))
@@ -170,6 +175,8 @@ def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_
                     break
                 a = (s11 * sy - s1 * s1y) / det
                 b = (s0 * s1y - s1 * sy) / det
+                if fit_size and b * np.sqrt(max(s11 - s1 * s1 / s0, 0.0)) >= size_amplitude:
+                    npar = 5
                 continue
             for i in range(5):
                 v[i] = 0.0
@@ -219,7 +226,7 @@ def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_
             dc = min(max(v[3], -1.0), 1.0)
             cy += dr
             cx += dc
-            if fit_size:
+            if npar == 5:
                 lam = min(max(lam + min(max(v[4], -0.25), 0.25), lam_lo), lam_hi)
             it_done = it
             if abs(dr) < tolerance and abs(dc) < tolerance:

@@ -408,7 +408,19 @@ def _background_surface(img, level, noise, block):
         pad[0, 1:-1], pad[-1, 1:-1] = 2 * med[0] - med[1], 2 * med[-1] - med[-2]
     if nb_c > 1:
         pad[:, 0], pad[:, -1] = 2 * pad[:, 1] - pad[:, 2], 2 * pad[:, -2] - pad[:, -3]
-    return ndimage.map_coordinates(pad, np.meshgrid(ry, rx, indexing="ij"), order=1, mode="nearest")
+    return _linear_weights(ry, pad.shape[0]) @ pad @ _linear_weights(rx, pad.shape[1]).T
+
+
+def _linear_weights(u, n):
+    """(len(u), n) matrix of linear interpolation at the fractional indices ``u`` (clamped to the grid)."""
+    u = np.clip(u, 0.0, n - 1.0)
+    i = np.minimum(u.astype(np.int64), n - 2) if n > 1 else np.zeros(u.size, np.int64)
+    f = u - i
+    M = np.zeros((u.size, n))
+    M[np.arange(u.size), i] = 1.0 - f
+    if n > 1:
+        M[np.arange(u.size), i + 1] += f
+    return M
 
 
 def _fit_disc_profile(r, v, wts, R0, s0, iterations=20):
@@ -542,12 +554,11 @@ def measure_profile(sig, rows_px, cols_px, rms_px, *, max_spots=60, order=None, 
 
 
 def _fit_spots_numpy(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_hi, max_iterations,
-                     tolerance):
+                     tolerance, size_amplitude=0.0):
     """Slow reference of :func:`granmri.tracers._spot_kernels.fit_spots` (numpy per spot)."""
     H, W = sig.shape
     out = np.zeros((np.size(r0), 8))
     u_tab = np.arange(tab_t.size) * du
-    npar = 5 if fit_size else 4
 
     def table(tab, u):
         return np.where(u < u_tab[-1], np.interp(u, u_tab, tab), 0.0)
@@ -582,6 +593,7 @@ def _fit_spots_numpy(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_l
         else:
             a = (s11 * sy - s1 * s1y) / det
             b = (s0 * s1y - s1 * sy) / det
+        npar = 5 if (fit_size and not failed and b * np.sqrt(max(s11 - s1 * s1 / s0, 0.0)) >= size_amplitude) else 4
         for it in range(1, max_iterations + 1):
             if failed:
                 break
@@ -603,7 +615,7 @@ def _fit_spots_numpy(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_l
             dr, dc = np.clip(step[2], -1, 1), np.clip(step[3], -1, 1)
             cy += dr
             cx += dc
-            if fit_size:
+            if npar == 5:
                 lam = min(max(lam + np.clip(step[4], -0.25, 0.25), lam_lo), lam_hi)
             it_done = it
             if abs(dr) < tolerance and abs(dc) < tolerance:
@@ -642,7 +654,8 @@ def _tilt_coefficient(profile):
 
 def _sensitivity_gradient(r, c, amp, shape, min_spots=30):
     """grad S / S at each spot (rows, cols; 1/px) from a quadratic surface fitted to the
-    logarithm of the fitted amplitudes (robust: spots beyond 3 MAD dropped once), or
+    logarithm of the fitted amplitudes (robust: spots beyond 3 robust sigma of the first
+    fit dropped), or
     None with fewer than ``min_spots`` spots."""
     ok = amp > 0
     if ok.sum() < min_spots:
@@ -652,14 +665,12 @@ def _sensitivity_gradient(r, c, amp, shape, min_spots=30):
     y, x = (r - 0.5 * (H - 1)) / L, (c - 0.5 * (W - 1)) / L
     A = np.column_stack([np.ones_like(x), x, y, x * x, x * y, y * y])
     la = np.log(np.where(ok, amp, 1.0))
-    sel = ok.copy()
-    for _ in range(2):
-        coef = np.linalg.lstsq(A[sel], la[sel], rcond=None)[0]
-        res = la - A @ coef
-        mad = 1.4826 * np.median(np.abs(res[sel] - np.median(res[sel])))
-        sel = ok & (np.abs(res) < 3.0 * max(mad, 1e-12))
-        if sel.sum() < min_spots:
-            return None
+    coef = np.linalg.lstsq(A[ok], la[ok], rcond=None)[0]
+    res = la - A @ coef
+    sel = ok & (np.abs(res) < 3.0 * 1.4826 * max(float(np.median(np.abs(res[ok]))), 1e-12))
+    if sel.sum() < min_spots:
+        return None
+    coef = np.linalg.lstsq(A[sel], la[sel], rcond=None)[0]
     gx = (coef[1] + 2 * coef[3] * x + coef[4] * y) / L
     gy = (coef[2] + coef[4] * x + 2 * coef[5] * y) / L
     return gy, gx
@@ -735,7 +746,7 @@ def locate(
     weight_sigma_px=None,
     refine=True,
     max_iterations=20,
-    tolerance_px=1e-3,
+    tolerance_px=None,
     binary=None,
     min_area_px=None,
     max_drift_px=None,
@@ -791,8 +802,10 @@ def locate(
         Refine (True) or keep the pixel of the maximum (False).
     max_iterations : int
         Maximum iterations of the centroid and of the fit.
-    tolerance_px : float
-        Stop when a spot's position changes less than this, pixels.
+    tolerance_px : float, optional
+        Stop when a spot's position changes less than this, pixels (default 5e-3 for
+        the fit, whose last step is then at most a few thousandths of a pixel off its
+        fixed point, 1e-3 for the mean-shift kernels).
     binary : bool, optional
         Treat the image as binarized (connected-blob centroids).  Default: detected
         (exactly two distinct values).
@@ -814,7 +827,9 @@ def locate(
         half the diameter; 0 keeps all).
     fit_size : bool
         ``kernel="fit"``: fit a size factor per spot (spots of one image differ in
-        size, e.g. seeds cut by a slice); it is orthogonal to the centre.
+        size, e.g. seeds cut by a slice; it is orthogonal to the centre), for the spots
+        whose starting amplitude is at least 10 times its noise (a faint spot's size
+        is noise).
     correct_tilt : bool
         ``kernel="fit"``: correct the centres for a smooth brightness gradient across
         the image (a coil sensitivity), measured from the fitted amplitudes (a
@@ -857,6 +872,8 @@ def locate(
         raise ValueError(f"locate: profile must be None, 'gauss' or a SpotProfile, got {profile!r}")
     if img.size == 0:
         return _empty(pixel_size)
+    if tolerance_px is None:
+        tolerance_px = 5e-3 if kernel == "fit" else 1e-3
     if not np.all(np.isfinite(img)):
         bad = ~np.isfinite(img)
         img = img.copy()
@@ -928,7 +945,7 @@ def locate(
         def centre(rms, r0, c0):
             ws = float(weight_sigma_px) if weight_sigma_px is not None else max(rms, 0.7)
             half = int(np.ceil(3.0 * ws))
-            return weighted_centroid(sig, r0, c0, ws, half, min(int(max_iterations), 10), 0.05, 0.0)
+            return weighted_centroid(sig, r0, c0, ws, half, min(int(max_iterations), 4), 0.05, 0.0)  # a start
 
         rc, cc = centre(rms0, r0, c0)
         if isinstance(profile, SpotProfile):
@@ -951,7 +968,8 @@ def locate(
             sep = float(separation_px) if separation_px is not None else d
         tab_t, tab_d, du, w_in, w_out = _template_tables(prof)
         res = fit_spots(sig, rc.astype(np.float64), cc.astype(np.float64), tab_t, tab_d, du, w_in, w_out,
-                        bool(fit_size), 0.5, 2.0, min(int(max_iterations), 10), float(tolerance_px))
+                        bool(fit_size), 0.5, 2.0, min(int(max_iterations), 10), float(tolerance_px),
+                        10.0 * noise)
         r, c, amp, mf, nit = res[:, 0], res[:, 1], res[:, 3], res[:, 5], res[:, 6]
         snr = mf / noise if noise > 0 else np.where(mf > 0, np.inf, 0.0)
         if min_snr is None:  # a skewed noise (the Rayleigh floor of a magnitude image) has a heavier tail

@@ -370,8 +370,8 @@ def test_fit_kernels_match_numpy_reference():
     for prof, fit_size, it in ((SpotProfile(2.9, 0.8), True, 10), (SpotProfile(0.0, 1.6), False, 3),
                                (SpotProfile(2.9, 0.8), True, 1)):
         tabs = _template_tables(prof)
-        a = K.fit_spots(sig, r0, c0, *tabs, fit_size, 0.5, 2.0, it, 1e-4)
-        b = _fit_spots_numpy(sig, r0, c0, *tabs, fit_size, 0.5, 2.0, it, 1e-4)
+        a = K.fit_spots(sig, r0, c0, *tabs, fit_size, 0.5, 2.0, it, 1e-4, 1.0)
+        b = _fit_spots_numpy(sig, r0, c0, *tabs, fit_size, 0.5, 2.0, it, 1e-4, 1.0)
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)  # the border start diverges (n_iter -1)
     rb = np.linspace(0.05, 8, 40)
     from granmri.tracers.location import disc_profile
