@@ -408,19 +408,18 @@ def _background_surface(img, level, noise, block):
         pad[0, 1:-1], pad[-1, 1:-1] = 2 * med[0] - med[1], 2 * med[-1] - med[-2]
     if nb_c > 1:
         pad[:, 0], pad[:, -1] = 2 * pad[:, 1] - pad[:, 2], 2 * pad[:, -2] - pad[:, -3]
-    return _linear_weights(ry, pad.shape[0]) @ pad @ _linear_weights(rx, pad.shape[1]).T
+    iy, fy = _linear_index(ry, pad.shape[0])
+    ix, fx = _linear_index(rx, pad.shape[1])
+    rows = pad[iy] * (1.0 - fy)[:, None] + pad[iy + 1] * fy[:, None]  # separable, no BLAS
+    return rows[:, ix] * (1.0 - fx)[None, :] + rows[:, ix + 1] * fx[None, :]
 
 
-def _linear_weights(u, n):
-    """(len(u), n) matrix of linear interpolation at the fractional indices ``u`` (clamped to the grid)."""
+def _linear_index(u, n):
+    """Lower grid index and fraction of linear interpolation at the fractional indices
+    ``u`` on a grid of ``n >= 2`` points (clamped to the grid)."""
     u = np.clip(u, 0.0, n - 1.0)
-    i = np.minimum(u.astype(np.int64), n - 2) if n > 1 else np.zeros(u.size, np.int64)
-    f = u - i
-    M = np.zeros((u.size, n))
-    M[np.arange(u.size), i] = 1.0 - f
-    if n > 1:
-        M[np.arange(u.size), i + 1] += f
-    return M
+    i = np.minimum(u.astype(np.int64), n - 2)
+    return i, u - i
 
 
 def _fit_disc_profile(r, v, wts, R0, s0, iterations=20):

@@ -279,7 +279,7 @@ def family_errors(seed, family, snr=10.0):
 # RMS bars (px) at SNR 10: mean + 4 sd of the radial RMS over seeds 0..9 (measured with
 # family_errors; mean +- sd, largest): gauss1 0.1234 +- 0.0057 (0.1345), gauss3 0.1118 +-
 # 0.0082 (0.1231), disc3 0.1172 +- 0.0045 (0.1233), disc15 0.0469 +- 0.0040 (0.0545),
-# ellipse 0.0769 +- 0.0049 (0.0828), ellipse_bg_invert 0.0827 +- 0.0052 (0.0899).  Every
+# ellipse 0.0769 +- 0.0049 (0.0828), ellipse_bg_invert 0.0828 +- 0.0052 (0.0900).  Every
 # seed found every spot; at most 1 false detection (disc3, ellipse_bg_invert); the largest
 # |mean error| / standard error over the seeds 2.2, in a half of the pixel 2.5.
 RMS_BAR = {"gauss1": 0.146, "gauss3": 0.144, "disc3": 0.135, "disc15": 0.063, "ellipse": 0.096,
@@ -345,9 +345,9 @@ def test_locate_on_trackpy_artificial_style_spots():
     """The peer's synthetic spots (issue 12: locate(img, 7) gave 0.54/0.46/0.61 px RMS and
     found 84 % at noise 2400, where trackpy.locate(img, 7) gives 0.038/0.104/0.238 px and
     finds all): now at or below trackpy's RMS, every spot found, no false detection.
-    Over seeds 0..9 (both diameters): RMS 0.0318 +- 0.0011 px (noise 400), 0.1000 +- 0.0045
-    (1200), 0.2229 +- 0.0082 (2400); bars mean + 4 sd (0.036, 0.118, 0.256), below trackpy's."""
-    for noise, bar in ((400, 0.036), (1200, 0.118), (2400, 0.256)):
+    Over seeds 0..9 (both diameters): RMS 0.0318 +- 0.0011 px (noise 400), 0.0999 +- 0.0045
+    (1200), 0.2220 +- 0.0076 (2400); bars mean + 4 sd (0.036, 0.118, 0.252), below trackpy's."""
+    for noise, bar in ((400, 0.036), (1200, 0.118), (2400, 0.252)):
         img, r, c = artificial_style_image(np.random.default_rng(noise), noise)
         for d in (None, 7):
             df = locate(img, d)
