@@ -366,8 +366,10 @@ def _autocorrelation_rms(sig, max_lag=40):
     lags = np.arange(1, k + 1)
     vals = prof[1:k + 1]
     ok = vals > 0
-    if ok.sum() >= 2:
-        slope, icpt = np.polyfit(lags[ok] ** 2.0, np.log(vals[ok]), 1)
+    if ok.sum() >= 2:  # straight line log(ac) = icpt + slope r^2 (closed form, no LAPACK)
+        x, y = lags[ok] ** 2.0, np.log(vals[ok])
+        slope = ((x - x.mean()) * (y - y.mean())).sum() / ((x - x.mean()) ** 2).sum()
+        icpt = y.mean() - slope * x.mean()
         a0 = np.exp(icpt) if slope < 0 else p1
     else:
         a0 = 2.0 * p1
@@ -639,7 +641,7 @@ def _tilt_coefficient(profile):
     window (sigma^2 for a Gaussian of sigma).
     """
     w_in, w_out = profile.window()
-    o = np.arange(-np.ceil(w_out), np.ceil(w_out) + 0.001, 0.25)
+    o = np.arange(-np.ceil(w_out), np.ceil(w_out) + 0.001, 0.5)
     X, Y = np.meshgrid(o, o)
     rho = np.hypot(X, Y)
     x = np.clip((w_out - rho) / (w_out - w_in), 0.0, 1.0)
@@ -664,12 +666,19 @@ def _sensitivity_gradient(r, c, amp, shape, min_spots=30):
     y, x = (r - 0.5 * (H - 1)) / L, (c - 0.5 * (W - 1)) / L
     A = np.column_stack([np.ones_like(x), x, y, x * x, x * y, y * y])
     la = np.log(np.where(ok, amp, 1.0))
-    coef = np.linalg.lstsq(A[ok], la[ok], rcond=None)[0]
-    res = la - A @ coef
-    sel = ok & (np.abs(res) < 3.0 * 1.4826 * max(float(np.median(np.abs(res[ok]))), 1e-12))
-    if sel.sum() < min_spots:
+    def lsq(m):  # normal equations of a 6-term surface (einsum: no threaded BLAS for tiny products)
+        Am = A[m]
+        return np.linalg.solve(np.einsum("ij,ik->jk", Am, Am) + 1e-12 * np.eye(6), np.einsum("ij,i->j", Am, la[m]))
+
+    try:
+        coef = lsq(ok)
+        res = la - np.einsum("ij,j->i", A, coef)
+        sel = ok & (np.abs(res) < 3.0 * 1.4826 * max(float(np.median(np.abs(res[ok]))), 1e-12))
+        if sel.sum() < min_spots:
+            return None
+        coef = lsq(sel)
+    except np.linalg.LinAlgError:
         return None
-    coef = np.linalg.lstsq(A[sel], la[sel], rcond=None)[0]
     gx = (coef[1] + 2 * coef[3] * x + coef[4] * y) / L
     gy = (coef[2] + coef[4] * x + 2 * coef[5] * y) / L
     return gy, gx
