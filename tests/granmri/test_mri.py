@@ -119,9 +119,8 @@ def test_outliers_do_not_drag_a_cell(result):
     bad = tracks.copy()
     fixed = (bad["y"] < 15) & (bad["particle"] >= 0) & (bad["frame"] > 0)
     hit = fixed & (rng.random(len(bad)) < 0.05)
-    # a mislink: the track jumps a step onto another seed and stays there (its later
-    # frames move with it), so exactly one link of the track is 7.5 mm off (three steps: with
-    # many links per cell a one-step jump no longer drags the plain mean by 0.02)
+    # a mislink: the track jumps onto another seed and stays there (its later frames move
+    # with it), so exactly one link of the track is 7.5 mm off
     bad = bad.sort_values(["particle", "frame"])
     jumps = hit.reindex(bad.index).astype(int).groupby(bad["particle"]).cumsum()
     bad["x"] += 7.5 * jumps
