@@ -11,6 +11,14 @@ One convention for every angle: measured from the normal of the interface in
 question (Snell's law mu_1 sin(theta_1) = mu_2 sin(theta_2), critical angle
 sin(beta_c) = mu_l / mu_h); the field measurements carry a standard error
 (:class:`MeasuredAngle`).
+
+The zone's centre line is read one of two ways (keyword ``centres`` of every field
+measurement): ``"half"``, where D crosses 1/2 in each row or column (linear
+interpolation, error D_sem / |dD/dx|; :func:`centre_points`), or ``"erf"``, the centre
+of an erf step fitted to each row or column within ``ERF_WINDOW`` mm of that crossing
+(:func:`granmri.profiles.fit_erf`, levels 0 and 1, error from the fit's covariance with
+the D_sem weights; :func:`erf_centre_points`).  For a symmetric profile both give the
+same line; the erf centre uses every cell of the zone, the half crossing two.
 """
 
 from __future__ import annotations
@@ -20,10 +28,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SnellRatio", "InterfaceAngles", "MeasuredAngle", "RefractionAngles", "refraction_angles", "centre_line", "centre_points", "half_crossing",
+__all__ = ["SnellRatio", "InterfaceAngles", "MeasuredAngle", "RefractionAngles", "refraction_angles", "centre_line", "centre_points",
+           "erf_centre_points", "zone_centres", "CENTRES", "ERF_WINDOW", "half_crossing",
            "crossing_on_segment", "snell_ratio", "escaping_fraction", "exit_angle", "incidence_angles",
            "interface_angles", "resample_path"]
 
+
+CENTRES = ("half", "erf")
+"""The ways the field measurements read the zone's centre line (keyword ``centres``)."""
+
+ERF_WINDOW = 3.0
+"""Half-width (mm) of the window around a row's D = 1/2 crossing in which
+:func:`erf_centre_points` fits the erf step (wide enough for the paper's zones, whose
+erf width is 0.5-2 mm, narrow enough to keep a second branch of the zone out)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -195,6 +212,58 @@ def centre_points(ds, along="y"):
     return np.array(oo), np.array(pp), np.array(ee)
 
 
+def erf_centre_points(ds, along="y", *, window=ERF_WINDOW):
+    """The zone's centre line from erf fits, with errors: for every row (``along="y"``:
+    y at each z) or column (``along="z"``: z at each y) where D crosses 1/2, the centre
+    of the erf step D = (1 + erf((x - c) / w)) / 2 (or its fall) fitted
+    (:func:`granmri.profiles.fit_erf`, levels fixed at 0 and 1, weights D_sem) to the
+    cells within ``window`` mm of the first crossing, and its standard error from the
+    fit's covariance.
+
+    Returns
+    -------
+    (other, position, error) : three numpy arrays, mm
+        As :func:`centre_points`; rows whose fit fails or puts the centre outside the
+        window are left out."""
+    from granmri.profiles import fit_erf
+
+    if along not in ("y", "z"):
+        raise ValueError(f"along must be 'y' or 'z', got {along!r}")
+    if not (isinstance(window, (int, float)) and window > 0):
+        raise ValueError(f"window must be a positive length in mm, got {window!r}")
+    other = "z" if along == "y" else "y"
+    D = ds["D"].transpose(other, along).values
+    S = ds["D_sem"].transpose(other, along).values
+    x = ds[along].values
+    o = ds[other].values
+    oo, pp, ee = [], [], []
+    for j in range(D.shape[0]):
+        x0 = half_crossing(x, D[j])
+        if not np.isfinite(x0):
+            continue
+        k = np.abs(x - x0) <= window
+        fit = fit_erf(x[k], D[j][k], S[j][k], fix_levels=True)
+        if not (fit.ok and abs(fit.center - x0) <= window and np.isfinite(fit.center_err)):
+            continue
+        # a fit to noiseless cells still has the grid's quantisation: a floor of a twentieth cell
+        dx = float(np.median(np.diff(x))) if x.size > 1 else 0.0
+        oo.append(o[j])
+        pp.append(fit.center)
+        ee.append(max(fit.center_err, 0.05 * dx))
+    return np.array(oo), np.array(pp), np.array(ee)
+
+
+def zone_centres(ds, along="y", centres="half"):
+    """The zone's centre line read the way ``centres`` names: ``"half"``
+    (:func:`centre_points`, the D = 1/2 crossings) or ``"erf"``
+    (:func:`erf_centre_points`, erf-fit centres); (other, position, error) arrays, mm."""
+    if centres == "half":
+        return centre_points(ds, along=along)
+    if centres == "erf":
+        return erf_centre_points(ds, along=along)
+    raise ValueError(f"centres must be one of {', '.join(map(repr, CENTRES))}, got {centres!r}")
+
+
 def _line_angle(u, v, err, normal_along_u):
     """Weighted straight line v = c + s u through points with errors ``err`` on v; the
     angle of the line from the normal (``normal_along_u``: the normal points along u,
@@ -218,20 +287,37 @@ def _line_angle(u, v, err, normal_along_u):
                          sine_err=float(abs(math.cos(ang)) * dang), points=int(u.size))
 
 
-def exit_angle(scene, ds, interface_y, *, inset=(0.5, 0.7)):
+def exit_angle(scene, ds, interface_y, *, inset=(0.5, 0.7), centres="half"):
     """Angle, from the interface normal (the horizontal, for the vertical interface at
     ``interface_y``), at which the zone of an open split cell leaves the split towards
-    the interface: a weighted straight line z(y) fitted to the D = 1/2 line
-    (:func:`centre_points`, rows of constant z) over the rows whose crossing lies between
-    ``split + inset[0]`` and ``interface_y - inset[1]`` (mm).
+    the interface: a weighted straight line y(z) fitted to the zone's centre line (rows
+    of constant z) over the rows whose centre lies between ``split + inset[0]`` and
+    ``interface_y - inset[1]`` (mm).
+
+    Parameters
+    ----------
+    scene : model.Scene
+        The open cell (its ``split``, mm).
+    ds : xarray.Dataset
+        The field (``D``, ``D_sem``).
+    interface_y : float
+        y of the vertical interface, mm.
+    inset : (float, float)
+        Rows closer than these to the split and to the interface are left out, mm.
+    centres : {"half", "erf"}
+        The centre line: the D = 1/2 crossings (:func:`centre_points`) or the erf-fit
+        centres (:func:`erf_centre_points`).
 
     Returns
     -------
     MeasuredAngle
-        rad from the interface normal; sin(angle) = mu_l / mu_h is total reflection at
-        the critical angle.
+        rad from the interface normal (the horizontal), with its standard error from the
+        weighted fit (scaled by the reduced chi^2 where it exceeds 1); sin(angle) =
+        mu_l / mu_h is total reflection at the critical angle.  The zone's centre line
+        is the median band of an ensemble, which is not the narrow band's optimal path
+        (docs/physics-paper-resolution.md section 2).
     """
-    z, yc, err = centre_points(ds, along="y")
+    z, yc, err = zone_centres(ds, along="y", centres=centres)
     sel = (yc > scene.split + inset[0]) & (yc < interface_y - inset[1])
     if sel.sum() < 3:
         raise ValueError(f"fewer than 3 rows of the zone centre lie between the split and y = {interface_y} mm")
@@ -240,20 +326,36 @@ def exit_angle(scene, ds, interface_y, *, inset=(0.5, 0.7)):
     return m
 
 
-def incidence_angles(scene, ds, h, *, window=(0.3, 0.9)):
+def incidence_angles(scene, ds, h, *, window=(0.3, 0.9), centres="half"):
     """Angles of incidence, from the interface normal (the vertical, for the horizontal
     interface at z = ``h``), of a closed cell's zone on each side: a weighted straight
-    line y(z) fitted to the D = 1/2 line (:func:`centre_points`, columns of constant y,
-    z of the crossing in each column) over the columns whose crossing lies between
-    ``window[0] * h`` and ``window[1] * h`` (mm), left and right of the cell's middle.
+    line z(y) fitted to the zone's centre line (columns of constant y, z of the centre
+    in each column) over the columns whose centre lies between ``window[0] * h`` and
+    ``window[1] * h`` (mm), left and right of the cell's middle.
+
+    Parameters
+    ----------
+    scene : model.Scene
+        The closed cell (its ``width``, mm).
+    ds : xarray.Dataset
+        The field (``D``, ``D_sem``).
+    h : float
+        Height of the horizontal interface (the layer top), mm.
+    window : (float, float)
+        The heights used, as fractions of ``h``.
+    centres : {"half", "erf"}
+        The centre line: the D = 1/2 crossings (:func:`centre_points`) or the erf-fit
+        centres (:func:`erf_centre_points`).
 
     Returns
     -------
     (MeasuredAngle, MeasuredAngle)
-        Left and right side, rad from the interface normal (paper Fig. 7: 1/sin of it,
-        mu_h / mu_l for a zone reflected at the critical angle).
+        Left and right side, rad from the interface normal (the vertical), each with its
+        standard error from the weighted fit (scaled by the reduced chi^2 where it
+        exceeds 1); paper Fig. 7 plots 1/sin of it (``inverse_sine``), mu_h / mu_l for a
+        zone reflected at the critical angle.
     """
-    y, zc, err = centre_points(ds, along="z")
+    y, zc, err = zone_centres(ds, along="z", centres=centres)
     sel = (zc > window[0] * h) & (zc < window[1] * h)
     out = []
     for side in (y < 0.5 * scene.width, y >= 0.5 * scene.width):
@@ -286,14 +388,17 @@ class RefractionAngles:
         return r, r * math.hypot(self.before.sine_err / self.before.sine, self.after.sine_err / self.after.sine)
 
 
-def refraction_angles(scene, ds, line, *, along="z", skip=1.0, reach=8.0):
-    """Refraction angles of a zone at a straight interface, from its D = 1/2 line.
+def refraction_angles(scene, ds, line, *, along="z", skip=1.0, reach=8.0, centres="half"):
+    """Refraction angles of a zone at a straight interface, from its centre line.
 
-    The D = 1/2 line is read with errors (:func:`centre_points`; ``along="z"``: z at each
-    column y, for zones that run across the cell; ``"y"``: y at each row z, for zones that
-    rise); a weighted straight line is fitted on each side of the interface to the points
-    between ``skip`` and ``skip + reach`` mm (measured along the interface normal) from it,
-    and each line's angle is measured from the interface normal.
+    The centre line is read with errors (``centres="half"``: the D = 1/2 crossings,
+    :func:`centre_points`; ``"erf"``: the erf-fit centres, :func:`erf_centre_points`;
+    ``along="z"``: z at each column y, for zones that run across the cell; ``"y"``: y at
+    each row z, for zones that rise); a weighted straight line is fitted on each side of
+    the interface to the points between ``skip`` and ``skip + reach`` mm (measured along
+    the interface normal) from it, and each line's angle is measured from the interface
+    normal, with its standard error from the fit (scaled by the reduced chi^2 where it
+    exceeds 1).
 
     Parameters
     ----------
@@ -302,19 +407,26 @@ def refraction_angles(scene, ds, line, *, along="z", skip=1.0, reach=8.0):
         The field (``D``, ``D_sem``).
     line : ((y0, z0), (y1, z1))
         Two points of the interface, mm.
+    along : {"z", "y"}
+        Which coordinate the centre line gives (see above).
+    skip, reach : float
+        The points used lie between ``skip`` and ``skip + reach`` mm from the interface.
+    centres : {"half", "erf"}
+        How the centre line is read (see above).
 
     Returns
     -------
     RefractionAngles
         ``before`` on the side of the zone's first points (smallest y or z), ``after`` on
-        the other, the friction of each side and the crossing (the mean of the points
-        where the two fitted lines meet the interface).
+        the other (rad from the interface normal, with standard errors), the friction of
+        each side and the crossing (the mean of the points where the two fitted lines
+        meet the interface), mm.
     """
     (y0, z0), (y1, z1) = line
     t = np.array([y1 - y0, z1 - z0], dtype=float)
     t /= np.linalg.norm(t)
     nrm = np.array([-t[1], t[0]])
-    u, v, err = centre_points(ds, along=along)
+    u, v, err = zone_centres(ds, along=along, centres=centres)
     pts = np.column_stack([u, v]) if along == "z" else np.column_stack([v, u])
     dist = (pts - np.array([y0, z0])) @ nrm
     first = np.sign(dist[0]) if dist.size else 1.0

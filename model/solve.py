@@ -7,15 +7,19 @@
   pressure that depends on depth only; the straight chord between a closed cell's ends
   under uniform pressure, unless it runs on a wall that carries no band), else the
   numerical narrow band (:func:`model.narrow_band.narrow_band`) at a resolution taken
-  from the scene's length scales, polished unless the tolerance allows the grid alone;
+  from the scene's length scales and the tolerance (:func:`band_plan`: the grid alone
+  at up to 1 mm for a tolerance of 1e-3 or more, polished at up to 0.5 mm below it, at
+  the default max(W, H)/160 below 1e-4);
 - ``"critical"`` (the critical thickness of a closed cell or the critical distance of an
   open one, mm): the closed form h_c = (W/2) sqrt((mu_h - mu_l)/(mu_h + mu_l)) where it is
   exact (closed cell, uniform pressure: the optimal bands are straight), else the
   bisection of :mod:`model.narrow_band` to the tolerance;
 - ``"field"``, ``"zone_width"``, ``"branch_fractions"``: the Monte Carlo ensemble
-  (:func:`model.montecarlo.ensemble.run`) at paper resolution (mesh scale 1; the bias of
-  coarser scales is measured in ``docs/physics-paper-resolution.md``), with as many
-  realizations as the tolerance on D (or on a fraction) needs.
+  (:func:`model.montecarlo.ensemble.run`, :func:`ensemble_plan`) at the coarsest mesh
+  scale whose measured bias (``docs/physics-paper-resolution.md`` section 1, the
+  largest shift of a fraction of bands: :data:`SCALE_BIAS`) leaves room in the
+  tolerance, as many realizations as the rest of the tolerance needs, and an output
+  grid fine enough that averaging D over a cell stays within a quarter of it.
 
 Every choice and its expected error is recorded in :attr:`Solution.choices`.
 """
@@ -30,7 +34,8 @@ import numpy as np
 
 from model.scene import Scene, SceneError
 
-__all__ = ["Choice", "Solution", "solve", "ensemble_plan", "WANTS", "feature_size"]
+__all__ = ["Choice", "Solution", "solve", "band_plan", "ensemble_plan", "WANTS", "feature_size", "SCALE_BIAS",
+           "BAND_ERRORS"]
 
 WANTS = ("band", "critical", "field", "zone_width", "branch_fractions")
 
@@ -39,6 +44,28 @@ WANTS = ("band", "critical", "field", "zone_width", "branch_fractions")
 # resolution on every scene there, the grid alone within 1e-3
 POLISHED_ERROR = 1e-5
 GRID_ERROR = 1e-3
+
+BAND_ERRORS = (
+    # (smallest tolerance, largest resolution mm, polish, expected relative error)
+    (GRID_ERROR, 1.0, False, 6e-4),
+    (1e-4, 0.5, True, 1e-5),
+    (POLISHED_ERROR, None, True, POLISHED_ERROR),
+)
+"""The narrow band's settings per tolerance on the strength (relative), from
+docs/narrow-band-speed-accuracy.md (stencil 8): the grid alone is within 5.2e-4 of the
+exact strength at 1 mm on every scene there (closed_h14), polished within 4e-6 at
+0.5 mm and finer (1.2e-4 at 1 mm), and within 1e-5 at the default max(W, H)/160
+(``None``); the resolution is also kept below a quarter of the scene's smallest feature."""
+
+SCALE_BIAS = {1.0: 0.0, 2.0: 0.04, 3.0: 0.09, 4.0: 0.18}
+"""Largest bias of a fraction of bands (a branch fraction, or D, the fraction of bands
+passing a cell on one side) at each mesh scale against scale 1, from
+docs/physics-paper-resolution.md section 1 (open_y094 per-column pressure: 0.953,
+0.905, 0.810 against 0.993 at scale 1; the equilibrated pressure moves less)."""
+
+CELL_AVERAGE = 0.02
+"""Bias of D from averaging it over an output cell of side dx across a zone of erf width
+w: dx^2 / 24 * max|D''| = 0.02 (dx / w)^2."""
 
 
 @dataclass(frozen=True)
@@ -186,25 +213,45 @@ def solve(scene: Scene, want: str, tolerance=None, *, seed=0, workers=None, prog
                     seconds=time.perf_counter() - t0)
 
 
+def band_plan(scene: Scene, tolerance=1e-4):
+    """The narrow band :func:`solve` runs for ``want="band"`` at a relative ``tolerance``
+    on the strength: (resolution mm, polish, expected relative error, :class:`Choice`
+    list), from :data:`BAND_ERRORS` and the scene's smallest feature
+    (:func:`feature_size`, a quarter of it at most).
+
+    Raises
+    ------
+    ValueError
+        If ``tolerance`` is below the narrow band's verified accuracy (1e-5)."""
+    from model.narrow_band import default_resolution
+
+    tol = float(tolerance)
+    if tol < POLISHED_ERROR:
+        raise ValueError(f"tolerance {tol:g} on the band strength is below the narrow band's verified accuracy "
+                         f"({POLISHED_ERROR:g}, docs/narrow-band-speed-accuracy.md); use tolerance >= {POLISHED_ERROR:g}")
+    for lowest, h_max, polish, err in BAND_ERRORS:
+        if tol >= lowest:
+            break
+    h0 = default_resolution(scene) if h_max is None else h_max
+    h = min(h0, feature_size(scene) / 4)
+    how = "polished" if polish else "grid alone"
+    src = (f"default max(W, H)/160 = {default_resolution(scene):.3g} mm" if h_max is None
+           else f"{h_max:g} mm for tolerance >= {lowest:g}")
+    return h, polish, err, [
+        Choice("model", "numerical narrow band", "no closed form is exact for this scene"),
+        Choice("resolution", f"{h:.3g} mm", f"min({src}, smallest feature {feature_size(scene):.3g} mm / 4)"),
+        Choice("polish", str(polish), f"strength within {err:g} relative ({how}, stencil 8; "
+               "docs/narrow-band-speed-accuracy.md)")]
+
+
 def _solve_band(scene, tol):
-    from model.narrow_band import default_resolution, narrow_band
+    from model.narrow_band import narrow_band
 
     band, why = _closed_form_band(scene)
     if band is not None:
         return "closed-form", band, [Choice("model", "closed form", f"exact: {why}")]
-    if tol < POLISHED_ERROR:
-        raise ValueError(f"tolerance {tol:g} on the band strength is below the narrow band's verified accuracy "
-                         f"({POLISHED_ERROR:g}, docs/narrow-band-speed-accuracy.md); use tolerance >= {POLISHED_ERROR:g}")
-    h = min(default_resolution(scene), feature_size(scene) / 4)
-    refine = tol < GRID_ERROR
-    band = narrow_band(scene, h, refine=refine)
-    err = (f"strength within {POLISHED_ERROR:g} relative (polished)" if refine
-           else f"strength within {GRID_ERROR:g} relative (grid alone)")
-    return "narrow-band", band, [
-        Choice("model", "numerical narrow band", "no closed form is exact for this scene"),
-        Choice("resolution", f"{h:.3g} mm", "min(max(W, H)/160, smallest feature/4); " + err +
-               " (docs/narrow-band-speed-accuracy.md)"),
-        Choice("polish", str(refine), err)]
+    h, refine, _, choices = band_plan(scene, tol)
+    return "narrow-band", narrow_band(scene, h, refine=refine), choices
 
 
 def _solve_critical(scene, tol):
@@ -227,32 +274,59 @@ def _solve_critical(scene, tol):
             return "closed-form", res, [Choice("model", "closed form h_c",
                                                "exact: uniform pressure, the optimal bands are straight")]
     fn = critical_thickness if scene.cell == "closed" else critical_distance
-    res = fn(scene, tol=tol, resolution=0.5)
+    # the switch is decided by polished strengths; the grid need not resolve the bracket,
+    # but a layer thinner than a few cells must be resolved
+    h = min(0.5, feature_size(scene) / 4)
+    res = fn(scene, tol=tol, resolution=h)
     return "narrow-band", res, [
         Choice("model", f"bisection ({fn.__name__})", "no closed form is exact for this scene"),
-        Choice("tolerance", f"{tol:g} mm", "final bracket width"),
-        Choice("resolution", "0.5 mm, polished", "the switch is decided by polished strengths (1e-5 relative)")]
+        Choice("tolerance", f"{tol:g} mm", f"final bracket width: the switch within {tol / 2:g} mm of its middle"),
+        Choice("resolution", f"{h:.3g} mm, polished", "min(0.5 mm, smallest feature / 4); the switch is decided by "
+               "polished strengths (within 1e-5 relative at <= 0.5 mm, docs/narrow-band-speed-accuracy.md)")]
 
 
 def ensemble_plan(scene: Scene, want: str, tolerance=0.02):
-    """The ensemble :func:`solve` runs for an ensemble ``want``: the keyword arguments of
+    """The ensemble :func:`solve` runs for an ensemble ``want`` within ``tolerance`` on D
+    (or on a fraction of bands): the keyword arguments of
     :func:`model.montecarlo.ensemble.run` (``n``, ``scale``, ``grid``, ``mesh_policy``)
-    and the :class:`Choice` list."""
+    and the :class:`Choice` list, each with its expected error.
+
+    The error budget: the mesh scale's bias b (:data:`SCALE_BIAS`; the coarsest scale
+    with b <= tolerance / sqrt(2)), the standard error 0.5 / sqrt(n - 1) <= sqrt(tol^2 -
+    b^2) (worst case D = 1/2), and an output cell dx whose averaging bias 0.02 (dx / w)^2
+    (:data:`CELL_AVERAGE`, w the largest grain, the narrowest a zone gets) is at most a
+    quarter of the tolerance, between 0.05 mm and min(0.5 mm, smallest feature / 8).
+
+    Raises
+    ------
+    ValueError
+        If the tolerance needs more than 200000 realizations (naming the smallest
+        tolerance that does not)."""
     tol = float(tolerance)
+    scale = max(s for s, b in SCALE_BIAS.items() if b <= tol / math.sqrt(2))
+    bias = SCALE_BIAS[scale]
+    sem = math.sqrt(tol ** 2 - bias ** 2)
     # D_sem = sqrt(D (1 - D) / (N - 1)) <= 0.5 / sqrt(N - 1); a fraction likewise
-    n = int(math.ceil(0.25 / tol ** 2)) + 1
+    n = int(math.ceil(0.25 / sem ** 2)) + 1
     if n > 200_000:
         raise ValueError(f"tolerance {tol:g} needs {n} realizations; use tolerance >= {math.sqrt(0.25 / 2e5):.2g}")
-    grid = min(0.25, feature_size(scene) / 8)
+    w = max(m.grain for m in scene.materials if m.grain is not None) if any(
+        m.grain is not None for m in scene.materials) else 0.5
+    grid_cap = min(0.5, feature_size(scene) / 8)
+    grid = float(min(grid_cap, max(0.05, w * math.sqrt(tol / (4 * CELL_AVERAGE)))))
+    grid = float(f"{grid:.3g}")
     what = "D" if want != "branch_fractions" else "a fraction of bands"
-    kw = {"n": n, "scale": 1.0, "grid": grid, "mesh_policy": "pool:10"}
+    kw = {"n": n, "scale": float(scale), "grid": grid, "mesh_policy": "pool:10"}
     return kw, [
         Choice("model", "Monte Carlo ensemble", f"{want} needs the fluctuating narrow band"),
-        Choice("realizations", str(n), f"standard error of {what} <= {tol:g} (0.5/sqrt(n - 1))"),
-        Choice("mesh scale", "1 (paper resolution)", "coarser scales bias angles and fractions "
-               "(docs/physics-paper-resolution.md)"),
+        Choice("mesh scale", f"{scale:g}" + (" (paper resolution)" if scale == 1 else ""),
+               f"bias of {what} <= {bias:g} against scale 1 (docs/physics-paper-resolution.md section 1)"),
+        Choice("realizations", str(n), f"standard error of {what} <= {0.5 / math.sqrt(n - 1):.3g} "
+               f"(0.5/sqrt(n - 1); with the bias within {tol:g})"),
         Choice("mesh policy", "pool:10", "a fixed mesh biases D beyond D_sem (docs/speed-accuracy.md)"),
-        Choice("grid", f"{grid:.3g} mm", "min(0.25 mm, smallest feature/8)")]
+        Choice("grid", f"{grid:.3g} mm", f"cell averaging biases D by <= 0.02 (dx/w)^2 = "
+               f"{CELL_AVERAGE * (grid / w) ** 2:.2g} (w = {w:g} mm, the largest grain); "
+               f"at most min(0.5 mm, smallest feature/8 = {feature_size(scene) / 8:.3g} mm)")]
 
 
 def _solve_ensemble(scene, want, tol, *, seed, workers, progress):

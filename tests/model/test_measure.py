@@ -9,7 +9,7 @@ from scipy.special import erf
 
 from granmri.fields import make_field
 from model import load_scene
-from model.measure import centre_points, exit_angle, incidence_angles, refraction_angles
+from model.measure import centre_points, erf_centre_points, exit_angle, incidence_angles, refraction_angles
 
 
 def zone_field(signed_distance, y, z, width=1.0, sem=0.01):
@@ -97,3 +97,52 @@ def test_centre_points_error_is_sem_over_slope():
     zz, yc, err = centre_points(f, along="y")
     assert np.allclose(yc, 5.0, atol=1e-3)
     assert np.allclose(err, 0.02 * math.sqrt(math.pi), rtol=0.02)
+
+
+def test_erf_centres_give_the_same_angles_and_a_smaller_error():
+    """centres="erf" (erf fits within 3 mm of each row's crossing) on the known zones:
+    the same angles as the D = 1/2 line within their errors, with errors no larger
+    (the fit uses every cell of the zone, the crossing two); an unknown name is refused."""
+    s = load_scene("closed_h10")
+    beta = math.radians(38.0)
+    y = np.arange(0.125, 45, 0.25)
+    z = np.arange(0.125, 40, 0.25)
+    rng = np.random.default_rng(4)
+    Y, Z = np.meshgrid(y, z)
+    d = (22.5 - np.abs(Y - 22.5)) / math.tan(beta) - Z
+    sem = 0.02
+    D = np.clip(0.5 * (1 + erf(d / 0.8)) + rng.normal(0, sem, d.shape), 0, 1)
+    from granmri.fields import make_field
+    f = make_field(y, z, D, np.full(D.shape, sem), np.full(D.shape, 100))
+    half = incidence_angles(s, f, 10.0)
+    fit = incidence_angles(s, f, 10.0, centres="erf")
+    for h, e in zip(half, fit):
+        assert e.angle == pytest.approx(beta, abs=4 * e.angle_err)
+        assert e.angle_err <= h.angle_err
+        assert abs(e.angle - h.angle) < 4 * math.hypot(e.angle_err, h.angle_err)
+    # the erf centre of a row is the erf's centre, with the fit's error
+    yy, cc, ee = erf_centre_points(f, along="z")
+    assert yy.size > 100 and np.all(ee > 0)
+    with pytest.raises(ValueError, match="centres"):
+        exit_angle(load_scene("open_y066"), f, 26.6, centres="median")
+
+
+def test_erf_centres_on_the_exit_and_refraction_fields():
+    """exit_angle and refraction_angles with centres="erf" on noiseless zones: the
+    construction's angles (as the D = 1/2 line gives them)."""
+    s = load_scene("open_y066")
+    th = math.radians(60.0)
+    y = np.arange(0.125, 40, 0.25)
+    z = np.arange(0.125, 34, 0.25)
+    f = zone_field(lambda Y, Z: ((Y - 20.0) * math.sin(th) - Z * math.cos(th)), y, z, width=0.8)
+    m = exit_angle(s, f, 26.6, centres="erf")
+    assert m.angle == pytest.approx(th, abs=max(3 * m.angle_err, 0.005))
+    rt = load_scene("refraction_tilted")
+    zz = np.arange(0.125, 40, 0.25)
+    yy = np.arange(0.125, 45, 0.25)
+    # a straight zone z = 30 - 0.4 y crossing the tilted interface (no refraction)
+    g = zone_field(lambda Y, Z: 30.0 - 0.4 * Y - Z, yy, zz, width=0.8)
+    a = refraction_angles(rt, g, ((0.0, 10.0), (45.0, 30.0)), centres="erf")
+    b = refraction_angles(rt, g, ((0.0, 10.0), (45.0, 30.0)))
+    for p, q in ((a.before, b.before), (a.after, b.after)):
+        assert p.angle == pytest.approx(q.angle, abs=0.005)

@@ -39,13 +39,15 @@ def test_band_tolerance_picks_grid_or_polish_and_refuses_the_unreachable():
 
 
 def test_ensemble_plan_from_tolerance_and_features():
-    """n from D_sem <= 0.5/sqrt(n - 1); grid from the smallest feature (closed_h10: the
-    10 mm layer, grid 0.25 mm; a 1 mm layer: 0.125 mm), paper resolution."""
+    """n from D_sem <= 0.5/sqrt(n - 1); the grid from the largest grain and the tolerance
+    (0.02 (dx/w)^2 <= tol/4: 0.379 mm for w = 0.48 mm at 0.05) and from the smallest
+    feature (a 1 mm layer: 0.125 mm); paper resolution while the coarser scales' bias
+    (0.04 at scale 2) does not fit in the tolerance."""
     s = load_scene("closed_h10")
     assert feature_size(s) == pytest.approx(10.0)
     kw, choices = ensemble_plan(s, "field", 0.05)
     assert kw["n"] == 101 and 0.5 / math.sqrt(kw["n"] - 1) <= 0.05 and kw["scale"] == 1.0
-    assert kw["grid"] == 0.25
+    assert kw["grid"] == pytest.approx(0.48 * math.sqrt(0.05 / 0.08), abs=1e-3)
     thin = s.replace(layers=[{"material": "corundum", "below": 1.0}, {"material": "glass"}])
     assert ensemble_plan(thin, "field", 0.05)[0]["grid"] == pytest.approx(0.125)
     with pytest.raises(ValueError, match="tolerance >="):
@@ -60,3 +62,27 @@ def test_auto_report_writes_the_choices(tmp_path):
     ch = json.loads((tmp_path / "choices.json").read_text())
     assert ch["method"] == "closed-form" and ch["choices"][0]["what"] == "model"
     assert json.loads((tmp_path / "band.json").read_text())["choices"]
+
+
+def test_looser_tolerances_choose_cheaper_models():
+    """The plans follow the tolerance: the band's grid alone at 1 mm for 1e-2, polished at
+    0.5 mm for 1e-4..1e-3, at max(W, H)/160 below; the ensemble's mesh scale coarsens
+    as the tolerance makes room for its measured bias (scale 2: 0.04, 3: 0.09, 4: 0.18,
+    each within tol/sqrt(2)), with bias and standard error together within the tolerance."""
+    from model.solve import SCALE_BIAS, band_plan
+
+    s = load_scene("refraction_tilted")
+    plans = [band_plan(s, t) for t in (1e-2, 1e-3, 5e-4, 1e-4, 5e-5, 1e-5)]
+    assert [p[1] for p in plans] == [False, False, True, True, True, True]
+    assert [p[0] for p in plans] == pytest.approx([1.0, 1.0, 0.5, 0.5, 45 / 160, 45 / 160])
+    assert all(p[2] <= t for p, t in zip(plans, (1e-2, 1e-3, 5e-4, 1e-4, 5e-5, 1e-5)))
+    scales, ns = [], []
+    for tol in (0.02, 0.06, 0.13, 0.26):
+        kw, ch = ensemble_plan(s, "branch_fractions", tol)
+        bias = SCALE_BIAS[kw["scale"]]
+        assert math.hypot(bias, 0.5 / math.sqrt(kw["n"] - 1)) <= tol + 1e-12
+        scales.append(kw["scale"])
+        ns.append(kw["n"])
+        assert {c.what for c in ch} >= {"mesh scale", "realizations", "grid"}
+    assert scales == [1.0, 2.0, 3.0, 4.0]
+    assert ns == sorted(ns, reverse=True)
