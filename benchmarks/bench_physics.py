@@ -125,6 +125,13 @@ def _crossings(s, n, scale, seed=1, policy=POLICY):
     """Each band's first crossing of the interface y = 26.6 mm: (z of the crossing,
     sin of its chord from the split), NaN where it does not cross; the bands of the
     ensemble ``run(s, n, seed=seed, scale=scale, mesh_policy=policy)`` redone one by one."""
+    cache = None
+    if CACHE is not None:
+        key = json.dumps([s.to_dict(), n, scale, seed, policy], sort_keys=True)
+        cache = Path(CACHE) / f"crossings-{hashlib.sha256(key.encode()).hexdigest()[:16]}.npy"
+        if cache.exists():
+            zc, sn = np.load(cache)
+            return zc, sn
     meshes, zc, sn = {}, [], []
     for i in range(n):
         mid = i % int(policy.split(":")[1])
@@ -140,6 +147,8 @@ def _crossings(s, n, scale, seed=1, policy=POLICY):
         P = q[k[0]]
         zc.append(P[1])
         sn.append(P[1] / math.hypot(P[1], P[0] - s.split))
+    if cache is not None:
+        np.save(cache, np.array([zc, sn]))
     return np.array(zc), np.array(sn)
 
 
@@ -320,10 +329,10 @@ def finite_size_law(out=None, n=200):
     return float(cinf), float(b)
 
 
-def _snell_prediction(cinf, b, scale):
+def _snell_prediction(cinf, b, scale, *, a=None):
     """Chord ratio mu_g sin(theta_g) / (mu_c sin(theta_c)) of refraction_tilted's band
     when each material's strength is mu p (c_inf L + b a^(2/3) L^(1/3)) (the finite-size
-    law of section 5), at mesh ``scale``."""
+    law of section 5), at mesh ``scale`` (or with one lattice constant ``a`` mm in both)."""
     from scipy.optimize import minimize_scalar
 
     rt = load_scene("refraction_tilted")
@@ -332,7 +341,7 @@ def _snell_prediction(cinf, b, scale):
     t = np.array([45.0, 20.0]) / math.hypot(45.0, 20.0)
     nrm = np.array([-t[1], t[0]])
     g, c = rt.material("glass"), rt.material("corundum")
-    ag, ac = g.a_over_d * g.grain * scale, c.a_over_d * c.grain * scale
+    ag, ac = (g.a_over_d * g.grain * scale, c.a_over_d * c.grain * scale) if a is None else (a, a)
 
     def cost(u):
         P = p0 + u * t
@@ -381,10 +390,44 @@ def section_snell(out, scales, m, m1):
             f"{np.degrees(np.mean([a.after.angle for a in ra])):.1f} | {q.mean():.3f} +- {q.std(ddof=1) / math.sqrt(mm):.3f} | "
             f"{re.mean():.3f} +- {re.std(ddof=1) / math.sqrt(mm):.3f} |")
     out("")
+    # control: both materials on one lattice constant (glass as fine as corundum): the
+    # finite-size law then predicts almost no bias
+    g, c = rt.material("glass"), rt.material("corundum")
+    same = rt.replace(materials={"corundum": {"mu": c.mu, "density": c.density, "grain": c.grain, "a_over_d": c.a_over_d},
+                                 "glass": {"mu": g.mu, "density": g.density, "grain": g.grain,
+                                           "a_over_d": c.a_over_d * c.grain / g.grain}})
+    mc = m1 if m1 <= 4 else 8
+    rr = np.array([snell_ratio(same, run(same, 200, seed=10 + k, scale=2.0).field, line).ratio for k in range(mc)])
+    a2 = c.a_over_d * c.grain * 2.0
+    out(f"Control: glass on the corundum's lattice constant (a = {a2:.3f} mm in both at scale 2), {mc} ensembles: "
+        f"chord ratio {rr.mean():.3f} +- {rr.std(ddof=1) / math.sqrt(mc):.3f}; the finite-size law predicts "
+        f"{_snell_prediction(cinf, b, 2.0, a=a2):.3f}.")
+    out("")
 
 
 def section_law(out):
-    finite_size_law(out)
+    cinf, b = finite_size_law(out)
+    # the open cell's exit with the effective frictions: glass runs ~26 mm up the interface,
+    # corundum ~10 mm from the split to it (the narrow band's pieces at equilibrated pressure)
+    out("The open cell's exit (open_y066) by the narrow band with each material's friction times its effective "
+        "factor at scale 1 (glass piece 26 mm, corundum piece 10.4 mm; marginal: c_inf + (b/3) x, average: c_inf + b x, "
+        "x = (L/a)^(-2/3)); sin of the chord from the split to the interface crossing:")
+    out("")
+    out("| pressure | nominal frictions | marginal factors | average factors |")
+    out("|---|---|---|---|")
+    base = load_scene("open_y066")
+    g, c = base.material("glass"), base.material("corundum")
+    xg = (26.0 / (g.a_over_d * g.grain)) ** (-2 / 3)
+    xc = (10.4 / (c.a_over_d * c.grain)) ** (-2 / 3)
+    for pm in ("equilibrated", "hydrostatic"):
+        cells = []
+        for fg, fc in ((1.0, 1.0), (cinf + b / 3 * xg, cinf + b / 3 * xc), (cinf + b * xg, cinf + b * xc)):
+            s = base.replace(pressure=pm, materials={
+                "corundum": {"mu": c.mu, "density": c.density, "grain": c.grain, "a_over_d": c.a_over_d},
+                "glass": {"mu": g.mu * fg / fc, "density": g.density, "grain": g.grain, "a_over_d": g.a_over_d}})
+            cells.append(f"{_nb_exit(s)[1]:.3f} (glass x {fg / fc:.3f})")
+        out(f"| {pm} | " + " | ".join(cells) + " |")
+    out("")
 
 
 def main(argv=None):

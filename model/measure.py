@@ -17,8 +17,10 @@ measurement): ``"half"``, where D crosses 1/2 in each row or column (linear
 interpolation, error D_sem / |dD/dx|; :func:`centre_points`), or ``"erf"``, the centre
 of an erf step fitted to each row or column within ``ERF_WINDOW`` mm of that crossing
 (:func:`granmri.profiles.fit_erf`, levels 0 and 1, error from the fit's covariance with
-the D_sem weights; :func:`erf_centre_points`).  For a symmetric profile both give the
-same line; the erf centre uses every cell of the zone, the half crossing two.
+the D_sem weights, floored at the half crossing's error because the cells of an
+ensemble's row share its bands; :func:`erf_centre_points`).  For a symmetric profile
+both give the same line; the erf centre uses every cell of the zone, the half crossing
+two, so it scatters less.
 """
 
 from __future__ import annotations
@@ -217,8 +219,11 @@ def erf_centre_points(ds, along="y", *, window=ERF_WINDOW):
     y at each z) or column (``along="z"``: z at each y) where D crosses 1/2, the centre
     of the erf step D = (1 + erf((x - c) / w)) / 2 (or its fall) fitted
     (:func:`granmri.profiles.fit_erf`, levels fixed at 0 and 1, weights D_sem) to the
-    cells within ``window`` mm of the first crossing, and its standard error from the
-    fit's covariance.
+    cells within ``window`` mm of the first crossing, and its standard error: the fit's
+    covariance, but no less than the crossing's own error D_sem / |dD/dx| (the cells of
+    an ensemble's row share its N bands, so the fit cannot place the centre better than
+    they do; a field with independent cell noise is read more precisely than this
+    floor says).
 
     Returns
     -------
@@ -245,11 +250,15 @@ def erf_centre_points(ds, along="y", *, window=ERF_WINDOW):
         fit = fit_erf(x[k], D[j][k], S[j][k], fix_levels=True)
         if not (fit.ok and abs(fit.center - x0) <= window and np.isfinite(fit.center_err)):
             continue
-        # a fit to noiseless cells still has the grid's quantisation: a floor of a twentieth cell
-        dx = float(np.median(np.diff(x))) if x.size > 1 else 0.0
+        # the fit treats the cells as independent; the cells of an ensemble's row share its
+        # bands (D is their empirical distribution), so the centre is known no better than
+        # N bands place the D = 1/2 crossing: D_sem / |dD/dx| there (a twentieth cell at least)
+        i = int(np.argmax((D[j] >= 0.5) != (D[j][0] >= 0.5)))
+        slope = abs(D[j][i] - D[j][i - 1]) / (x[i] - x[i - 1])
+        floor = max(0.5 * (S[j][i] + S[j][i - 1]) / slope if slope > 0 else 0.0, 0.05 * (x[i] - x[i - 1]))
         oo.append(o[j])
         pp.append(fit.center)
-        ee.append(max(fit.center_err, 0.05 * dx))
+        ee.append(max(fit.center_err, floor))
     return np.array(oo), np.array(pp), np.array(ee)
 
 

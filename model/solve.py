@@ -9,7 +9,7 @@
   numerical narrow band (:func:`model.narrow_band.narrow_band`) at a resolution taken
   from the scene's length scales and the tolerance (:func:`band_plan`: the grid alone
   at up to 1 mm for a tolerance of 1e-3 or more, polished at up to 0.5 mm below it, at
-  the default max(W, H)/160 below 1e-4);
+  the default max(W, H)/160 below 1e-4, down to 5e-5);
 - ``"critical"`` (the critical thickness of a closed cell or the critical distance of an
   open one, mm): the closed form h_c = (W/2) sqrt((mu_h - mu_l)/(mu_h + mu_l)) where it is
   exact (closed cell, uniform pressure: the optimal bands are straight), else the
@@ -39,23 +39,27 @@ __all__ = ["Choice", "Solution", "solve", "band_plan", "ensemble_plan", "WANTS",
 
 WANTS = ("band", "critical", "field", "zone_width", "branch_fractions")
 
-# measured in docs/narrow-band-speed-accuracy.md (benchmarks/bench_narrow_band.py): the
-# polished strength is within 1e-5 (relative) of the exact answer at the default
-# resolution on every scene there, the grid alone within 1e-3
-POLISHED_ERROR = 1e-5
+# measured in docs/narrow-band-speed-accuracy.md (benchmarks/bench_narrow_band.py, scenes
+# with exact answers) and docs/auto-vs-fixed.md section 2 (benchmarks/bench_auto.py, every
+# shipped scene against a finer polished band): the grid alone is within 1e-3 (relative)
+# at 1 mm, the polished strength within 5e-5 (the open cells' polish: 4.3e-5 at the
+# default resolution, 2.9e-5 at 0.5 mm; the closed cells: 2.4e-6 at 0.5 mm)
+POLISHED_ERROR = 5e-5
 GRID_ERROR = 1e-3
 
 BAND_ERRORS = (
     # (smallest tolerance, largest resolution mm, polish, expected relative error)
-    (GRID_ERROR, 1.0, False, 6e-4),
-    (1e-4, 0.5, True, 1e-5),
+    (GRID_ERROR, 1.0, False, GRID_ERROR),
+    (1e-4, 0.5, True, POLISHED_ERROR),
     (POLISHED_ERROR, None, True, POLISHED_ERROR),
 )
-"""The narrow band's settings per tolerance on the strength (relative), from
-docs/narrow-band-speed-accuracy.md (stencil 8): the grid alone is within 5.2e-4 of the
-exact strength at 1 mm on every scene there (closed_h14), polished within 4e-6 at
-0.5 mm and finer (1.2e-4 at 1 mm), and within 1e-5 at the default max(W, H)/160
-(``None``); the resolution is also kept below a quarter of the scene's smallest feature."""
+"""The narrow band's settings per tolerance on the strength (relative): the grid alone
+at up to 1 mm (measured within 8.2e-4 of the reference on every shipped scene,
+docs/auto-vs-fixed.md section 2; within 5.2e-4 of the exact strength on the scenes of
+docs/narrow-band-speed-accuracy.md), polished at up to 0.5 mm (within 2.9e-5), and
+polished at the default max(W, H)/160 (``None``; within 4.3e-5 of the finer reference,
+at the polish's own accuracy, but closer on the closed cells: 5e-7); the resolution is
+also kept below a quarter of the scene's smallest feature."""
 
 SCALE_BIAS = {1.0: 0.0, 2.0: 0.04, 3.0: 0.09, 4.0: 0.18}
 """Largest bias of a fraction of bands (a branch fraction, or D, the fraction of bands
@@ -177,8 +181,8 @@ def solve(scene: Scene, want: str, tolerance=None, *, seed=0, workers=None, prog
     scene : Scene
     want : {"band", "critical", "field", "zone_width", "branch_fractions"}
     tolerance : float, optional
-        ``"band"``: relative error of the strength (default 1e-4; at least 1e-5, the
-        solver's verified accuracy); ``"critical"``: mm (default 0.05); the ensemble
+        ``"band"``: relative error of the strength (default 1e-4; at least 5e-5, the
+        solver's measured accuracy); ``"critical"``: mm (default 0.05); the ensemble
         wants: the standard error of D (``"field"``, ``"zone_width"``) or of a fraction of
         bands (``"branch_fractions"``) (default 0.02).
     seed, workers, progress
@@ -222,13 +226,13 @@ def band_plan(scene: Scene, tolerance=1e-4):
     Raises
     ------
     ValueError
-        If ``tolerance`` is below the narrow band's verified accuracy (1e-5)."""
+        If ``tolerance`` is below the narrow band's measured accuracy (5e-5)."""
     from model.narrow_band import default_resolution
 
     tol = float(tolerance)
     if tol < POLISHED_ERROR:
-        raise ValueError(f"tolerance {tol:g} on the band strength is below the narrow band's verified accuracy "
-                         f"({POLISHED_ERROR:g}, docs/narrow-band-speed-accuracy.md); use tolerance >= {POLISHED_ERROR:g}")
+        raise ValueError(f"tolerance {tol:g} on the band strength is below the narrow band's measured accuracy "
+                         f"({POLISHED_ERROR:g}, docs/auto-vs-fixed.md section 2); use tolerance >= {POLISHED_ERROR:g}")
     for lowest, h_max, polish, err in BAND_ERRORS:
         if tol >= lowest:
             break
@@ -241,7 +245,7 @@ def band_plan(scene: Scene, tolerance=1e-4):
         Choice("model", "numerical narrow band", "no closed form is exact for this scene"),
         Choice("resolution", f"{h:.3g} mm", f"min({src}, smallest feature {feature_size(scene):.3g} mm / 4)"),
         Choice("polish", str(polish), f"strength within {err:g} relative ({how}, stencil 8; "
-               "docs/narrow-band-speed-accuracy.md)")]
+               "docs/auto-vs-fixed.md section 2)")]
 
 
 def _solve_band(scene, tol):

@@ -99,10 +99,13 @@ def test_centre_points_error_is_sem_over_slope():
     assert np.allclose(err, 0.02 * math.sqrt(math.pi), rtol=0.02)
 
 
-def test_erf_centres_give_the_same_angles_and_a_smaller_error():
+def test_erf_centres_give_the_same_angles():
     """centres="erf" (erf fits within 3 mm of each row's crossing) on the known zones:
-    the same angles as the D = 1/2 line within their errors, with errors no larger
-    (the fit uses every cell of the zone, the crossing two); an unknown name is refused."""
+    the same angles as the D = 1/2 line within their errors; the erf centre's error is
+    floored at the crossing's own error (an ensemble's cells share its bands), so the
+    errors agree within 5 %; an unknown name is refused.  Over seeds 0..29 of the noise
+    (D_sem 0.02): largest pull |angle - beta| / error 1.8 with the floor (3.1 without;
+    bar 4), error ratio at most 1.007, largest pull between the two readings 1.2 (bar 4)."""
     s = load_scene("closed_h10")
     beta = math.radians(38.0)
     y = np.arange(0.125, 45, 0.25)
@@ -118,7 +121,7 @@ def test_erf_centres_give_the_same_angles_and_a_smaller_error():
     fit = incidence_angles(s, f, 10.0, centres="erf")
     for h, e in zip(half, fit):
         assert e.angle == pytest.approx(beta, abs=4 * e.angle_err)
-        assert e.angle_err <= h.angle_err
+        assert e.angle_err <= 1.05 * h.angle_err
         assert abs(e.angle - h.angle) < 4 * math.hypot(e.angle_err, h.angle_err)
     # the erf centre of a row is the erf's centre, with the fit's error
     yy, cc, ee = erf_centre_points(f, along="z")

@@ -32,7 +32,7 @@ def test_band_tolerance_picks_grid_or_polish_and_refuses_the_unreachable():
                                                   layers=[{"material": "corundum", "below": 5.0}, {"material": "glass"}])
     coarse = solve(s, "band", 1e-2)
     assert coarse.method == "narrow-band" and coarse.choices[-1].value == "False"
-    with pytest.raises(ValueError, match=r"tolerance >= 1e-05"):
+    with pytest.raises(ValueError, match=r"tolerance >= 5e-05"):
         solve(s, "band", 1e-7)
     with pytest.raises(ValueError, match="want"):
         solve(s, "strain")
@@ -66,16 +66,17 @@ def test_auto_report_writes_the_choices(tmp_path):
 
 def test_looser_tolerances_choose_cheaper_models():
     """The plans follow the tolerance: the band's grid alone at 1 mm for 1e-2, polished at
-    0.5 mm for 1e-4..1e-3, at max(W, H)/160 below; the ensemble's mesh scale coarsens
+    0.5 mm for 1e-4..1e-3, at max(W, H)/160 below (down to 5e-5); the ensemble's mesh scale coarsens
     as the tolerance makes room for its measured bias (scale 2: 0.04, 3: 0.09, 4: 0.18,
     each within tol/sqrt(2)), with bias and standard error together within the tolerance."""
     from model.solve import SCALE_BIAS, band_plan
 
     s = load_scene("refraction_tilted")
-    plans = [band_plan(s, t) for t in (1e-2, 1e-3, 5e-4, 1e-4, 5e-5, 1e-5)]
+    tols = (1e-2, 1e-3, 5e-4, 1e-4, 7e-5, 5e-5)
+    plans = [band_plan(s, t) for t in tols]
     assert [p[1] for p in plans] == [False, False, True, True, True, True]
     assert [p[0] for p in plans] == pytest.approx([1.0, 1.0, 0.5, 0.5, 45 / 160, 45 / 160])
-    assert all(p[2] <= t for p, t in zip(plans, (1e-2, 1e-3, 5e-4, 1e-4, 5e-5, 1e-5)))
+    assert all(p[2] <= t for p, t in zip(plans, tols))
     scales, ns = [], []
     for tol in (0.02, 0.06, 0.13, 0.26):
         kw, ch = ensemble_plan(s, "branch_fractions", tol)
