@@ -139,21 +139,24 @@ def section_branches(out):
         f"{ref:.3f} +- {ref_err:.3f} (docs/physics-paper-resolution.md section 1); seed 0. The plan "
         "(`model.solve.ensemble_plan`) spends the tolerance on the mesh scale's measured bias and the standard error.")
     out("")
-    out("| tolerance | mesh scale | realizations | grid (mm) | time (s) | fraction in the glass | error | expected error | error / tolerance | within 2 tolerances |")
-    out("|---|---|---|---|---|---|---|---|---|---|")
+    out("| tolerance | mesh scale | realizations | grid (mm) | wall time (s) | CPU time (s) | fraction in the glass | error | expected error | error / tolerance | within 2 tolerances |")
+    out("|---|---|---|---|---|---|---|---|---|---|---|")
     s = load_scene("open_y094").replace(pressure="hydrostatic")
+    solve(s, "branch_fractions", 0.5, seed=0)      # compile and import before the clock runs
     rows = []
     for tol in (0.26, 0.13, 0.06, 0.03):
+        c0 = time.process_time()
         sol, t = _timed(solve, s, "branch_fractions", tol, seed=0)
+        cpu = time.process_time() - c0
         r = sol.result
         f = float(np.mean(r.y_end > 29.4))
         ch = {c.what: c.value for c in sol.choices}
         e = abs(f - ref)
         scale = float(ch["mesh scale"].split()[0])
         expected = float(np.hypot(SCALE_BIAS[scale], 0.5 / np.sqrt(max(1, r.n - 1))))
-        out(f"| {tol:g} | {ch['mesh scale']} | {ch['realizations']} | {ch['grid']} | {t:.1f} | {f:.3f} | {e:.3f} | "
-            f"{expected:.3f} | {e / tol:.2f} | {'yes' if e <= 2 * tol + ref_err else 'NO'} |")
-        rows.append((tol, e, t, expected))
+        out(f"| {tol:g} | {ch['mesh scale']} | {ch['realizations']} | {ch['grid']} | {t:.1f} | {cpu:.1f} | {f:.3f} | "
+            f"{e:.3f} | {expected:.3f} | {e / tol:.2f} | {'yes' if e <= 2 * tol + ref_err else 'NO'} |")
+        rows.append((tol, e, cpu, expected))
     out("")
     times = [t for _, _, t, _ in rows]
     exp = [x for *_, x in rows]
@@ -161,7 +164,8 @@ def section_branches(out):
         "measured error is within it about two times in three and within twice it 19 times in 20. Expected "
         "error: the plan's budget hypot(the scale's bias, 0.5 / sqrt(n - 1)). "
         f"Tighter tolerance, smaller expected error: {'yes' if all(b <= a for a, b in zip(exp, exp[1:])) else 'no'}; "
-        f"looser tolerance, faster run: {'yes' if all(b >= a for a, b in zip(times, times[1:])) else 'no'}.")
+        f"looser tolerance, faster run (CPU time, which the shared machine's load does not inflate): "
+        f"{'yes' if all(b >= a for a, b in zip(times, times[1:])) else 'no'}.")
     out("")
 
 
