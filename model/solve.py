@@ -183,8 +183,10 @@ def solve(scene: Scene, want: str, tolerance=None, *, seed=0, workers=None, prog
     tolerance : float, optional
         ``"band"``: relative error of the strength (default 1e-4; at least 5e-5, the
         solver's measured accuracy); ``"critical"``: mm (default 0.05); the ensemble
-        wants: the standard error of D (``"field"``, ``"zone_width"``) or of a fraction of
-        bands (``"branch_fractions"``) (default 0.02).
+        wants: a one-sigma budget for D (``"field"``, ``"zone_width"``) or for a fraction
+        of bands (``"branch_fractions"``): the mesh scale's bias and the standard error
+        together, hypot(bias, standard error) <= tolerance (default 0.02: paper
+        resolution, 626 realizations; :func:`ensemble_plan`).
     seed, workers, progress
         Passed to the ensemble.
 
