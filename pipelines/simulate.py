@@ -53,8 +53,9 @@ def parse(argv):
     ap.add_argument("--want", default=None, choices=["band", "critical", "field", "zone_width", "branch_fractions"],
                     help="auto: the question (default band)")
     ap.add_argument("--tolerance", type=float, default=None,
-                    help="auto: relative strength error (band), mm (critical) or standard error of D or of a "
-                         "fraction (ensemble wants); default 1e-4, 0.05, 0.02")
+                    help="auto: relative strength error (band), mm (critical) or the one-sigma error budget of D "
+                         "or of a fraction, mesh-scale bias and standard error together (ensemble wants); "
+                         "default 1e-4, 0.05, 0.02")
     ap.add_argument("-o", "--out", required=True,
                     help="output folder (new, or one written by a granmri program before: it is replaced)")
     ap.add_argument("--resolution", type=float, default=None,

@@ -119,7 +119,9 @@ def test_refraction_scene_obeys_snell():
     averaged.  At scale 4 the mean is 0.89-0.94 (+- 0.03): the glass mesh is 5.5 times
     coarser than the corundum one, and the finite-size excess of the effective friction
     is larger on the coarser mesh, so the zone bends a little less than Snell's law
-    says; at scale 2 it is 0.98 +- 0.03 (benchmarks/bench_speed_accuracy.py has scale 1).
+    says; at scale 2 it is 0.98 +- 0.03 (docs/physics-paper-resolution.md, bench_physics.py
+    sections 4-5: 0.966 +- 0.008 at scale 1, the finite-size law of the effective friction
+    predicts 0.984).
     The CI tolerance at scale 4 is therefore 15 % below 1 (these seeds: 0.892 +- 0.013);
     the bias only lowers the ratio, so above 1 no more than 2 standard errors of the mean
     of 8 (0.03) are allowed.  The 5 % bar holds at scale <= 2."""
