@@ -303,7 +303,9 @@ def save_field(ds, path):
     ds : xarray.Dataset
         A field.
     path : str or Path
-        Output ``.nc`` file; written under a temporary name and renamed.
+        Output ``.nc`` file; written under a temporary name and renamed.  A name ending
+        in ``.gz`` (``field.nc.gz``) is the same NetCDF file gzip-compressed (a Monte
+        Carlo field of 0/1 plateaus shrinks about 15 times), read back by :func:`load_field`.
 
     Returns
     -------
@@ -319,6 +321,11 @@ def save_field(ds, path):
             out[var] = out[var].astype(np.int32)
         elif out[var].dtype == bool:
             out[var] = out[var].astype(np.int8)
+    if str(path).endswith(".gz"):
+        import gzip
+
+        data = gzip.compress(bytes(out.to_netcdf(engine="scipy")), 9, mtime=0)
+        return atomic_write(path, lambda tmp: Path(tmp).write_bytes(data))
     return atomic_write(path, lambda tmp: out.to_netcdf(tmp, engine="scipy"))
 
 
@@ -362,7 +369,8 @@ def save_field_csv(ds, path):
 
 
 def load_field(path):
-    """Load and validate a field saved by :func:`save_field`.
+    """Load and validate a field saved by :func:`save_field` (``.nc``, or ``.nc.gz``
+    gzip-compressed).
 
     Raises
     ------
@@ -376,9 +384,16 @@ def load_field(path):
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such field file")
     try:
-        with xr.open_dataset(path, engine="scipy") as f:
+        if path.name.endswith(".gz"):   # a gzip-compressed NetCDF file (save_field to NAME.nc.gz)
+            import gzip
+            import io
+
+            src = io.BytesIO(gzip.decompress(path.read_bytes()))
+        else:
+            src = path
+        with xr.open_dataset(src, engine="scipy") as f:
             ds = f.load()
-    except Exception as exc:  # scipy raises TypeError/ValueError on non-NetCDF files
+    except Exception as exc:  # scipy raises TypeError/ValueError on non-NetCDF files, gzip OSError
         raise FieldError(f"{path}: not a NetCDF field file ({exc})") from None
     validate_field(ds, name=str(path))
     ds["count"] = ds["count"].astype(np.int64)

@@ -208,11 +208,15 @@ def read_series(path) -> SeriesSpec:
 
 # ------------------------------------------------------------------ the model, cached
 def _code_version():
-    """granmri's version and a hash of the Monte Carlo model's source files."""
+    """granmri's version and a hash of the model's source files that make its fields and
+    critical geometries: the scene (pressure), the narrow band, the closed forms and the
+    Monte Carlo package."""
     import granmri
 
+    here = Path(__file__).parent
     h = hashlib.sha256()
-    for f in sorted((Path(__file__).parent / "montecarlo").glob("*.py")):
+    for f in [here / "scene.py", here / "narrow_band.py", here / "analytic.py",
+              *sorted((here / "montecarlo").glob("*.py"))]:
         h.update(f.read_bytes())
     return f"{granmri.__version__}+{h.hexdigest()[:12]}"
 
@@ -252,11 +256,11 @@ def model_field(scene, settings: ModelSettings, *, cache=None, progress=False) -
     t0 = time.perf_counter()
     path = None
     if cache is not None:
-        path = Path(cache) / f"field-{scene.name}-{cache_key(scene, settings)}.nc"
+        path = Path(cache) / f"field-{scene.name}-{cache_key(scene, settings)}.nc.gz"   # ~15 KB
         if path.is_file():
             try:
                 return CachedField(load_field(path), True, time.perf_counter() - t0)
-            except ValueError:
+            except (ValueError, OSError):
                 pass   # a broken cache file is recomputed
     ds = simulate(scene, settings.n, seed=settings.seed, scale=settings.scale, grid=settings.grid,
                   mesh_policy=settings.mesh_policy, progress=progress)

@@ -13,6 +13,14 @@ geometry; built on the fly by ``data_synthetic.study``) and analysed as a user w
 ``analyze_mri.py STUDY --step 2.5 --bottom B`` (``out/demo/mri/study_analysis/``); both
 RMS differences from the model field are printed.
 
+Then the series report (``out/demo/series/``): ``fit_series.py`` on the committed synthetic
+series ``data_synthetic/series/series.toml`` (18 measured fields: the paper's closed cells
+h = 5 ... 14 mm and open cells y = 3.0, 6.6, 9.4 mm, as MRI and as excavation): a table per
+experiment, Fig. 7, the zone paths, the friction ratio three ways with error bars and where
+the series switches branch, as one self-contained ``report.html`` beside ``summary.md``,
+``report.json`` and the figures.  Its Monte Carlo model fields come from the committed cache
+``data_synthetic/series/model_cache/`` when that matches the code.
+
 Then: the narrow-band model on the paper's scenes, with a figure per scene and
 a summary of the critical thickness and distance (closed form beside numerical).
 
@@ -35,6 +43,8 @@ from granmri.cli import check_output, command_line, help_text, output_folder, ru
 
 
 MRI_REFERENCE = ROOT / "data_synthetic" / "reference" / "mri_open_y066"
+SERIES = ROOT / "data_synthetic" / "series" / "series.toml"
+SERIES_MODEL_CACHE = ROOT / "data_synthetic" / "series" / "model_cache"
 
 
 def mri_demo(out: Path, dataset: Path = MRI_REFERENCE):
@@ -110,6 +120,44 @@ def study_demo(out: Path, dataset: Path, model_field, series_cmp):
     return cmp
 
 
+def series_demo(out: Path, series: Path = SERIES, model_cache: Path = SERIES_MODEL_CACHE):
+    """The series report (``fit_series.py``) of the committed synthetic series: 18 measured
+    fields (the paper's closed cells h = 5 ... 14 mm and open cells y = 3.0, 6.6, 9.4 mm, as
+    MRI and as excavation) beside their Monte Carlo model, the friction ratio three ways and
+    the branch switch, in ``out/series/`` (report.html, summary.md, report.json, figures).
+    The Monte Carlo fields are read from the committed cache ``model_cache`` (copied to a
+    temporary folder) when it matches the code; otherwise they are computed (a few minutes).
+    Returns report.json as a dict."""
+    import shutil
+    import tempfile
+
+    from granmri.cli import command_line
+    from model.series_fit import fit_series, read_series
+    from model.series_report import write_series_report
+
+    t0 = time.perf_counter()
+    spec = read_series(series)
+    with tempfile.TemporaryDirectory(prefix="granmri-series-cache-") as cache:
+        if model_cache.is_dir():
+            shutil.copytree(model_cache, cache, dirs_exist_ok=True)
+        fit = fit_series(spec, cache=Path(cache), progress=True)
+    doc = write_series_report(fit, out / "series",
+                              command=command_line("fit_series.py", [str(series.relative_to(ROOT)), "-o", "series/"]))
+    fr = doc["friction_ratio"]
+
+    def est(e):
+        v = e["value"]
+        return "n/a" if v is None or v != v else f"{v:.3f} +- {e['error']:.3f}"
+
+    sw = "; ".join(f"{'h_c' if c == 'closed' else 'y_c'} {est(w['measured'])} mm" for c, w in doc["switch"].items())
+    hits = sum(bool(e["model"]["cache_hit"]) for e in doc["experiments"])
+    print(f"demo.py: series of {len(spec.experiments)} experiments: mu_h/mu_l {est(fr['angle'])} (critical angle), "
+          f"{est(fr['band_corrected'])} (narrow-band path), {est(fr['mc'])} (Monte Carlo surrogate), scenes "
+          f"{fr['scene']['value']:.3f}; {sw} ({time.perf_counter() - t0:.1f} s, model fields of {hits} of "
+          f"{len(spec.experiments)} experiments from the committed cache; report in series/report.html)")
+    return doc
+
+
 def narrow_band_demo(out: Path):
     from model.report import paper_figures
 
@@ -126,16 +174,17 @@ def main(argv):
     ap.add_argument("--csv", action="store_true",
                     help="also write mri/analysis/field.csv (the measured field: y, z, D, D_sem, count)")
     args = ap.parse_args(argv)
-    out = check_output(args.out, inputs=[MRI_REFERENCE])
+    out = check_output(args.out, inputs=[MRI_REFERENCE, SERIES.parent])
     t0 = time.perf_counter()
-    with output_folder(out, inputs=[MRI_REFERENCE], note=command_line("demo.py", argv)) as tmp:
+    with output_folder(out, inputs=[MRI_REFERENCE, SERIES.parent], note=command_line("demo.py", argv)) as tmp:
         mri_demo(tmp)
         if args.csv:
             from granmri.fields import load_field, save_field_csv
 
             save_field_csv(load_field(tmp / "mri" / "analysis" / "field.nc"), tmp / "mri" / "analysis" / "field.csv")
+        series_demo(tmp)
         narrow_band_demo(tmp)
-    print(f"demo.py: wrote {out}/ (mri/, narrow_band/) in {time.perf_counter() - t0:.0f} s; "
+    print(f"demo.py: wrote {out}/ (mri/, series/, narrow_band/) in {time.perf_counter() - t0:.0f} s; "
           f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     return 0
 

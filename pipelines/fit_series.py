@@ -70,7 +70,7 @@ def main(argv):
 
     sw = "; ".join(f"{'h_c' if c == 'closed' else 'y_c'} {est(s['measured'])} mm" for c, s in doc["switch"].items())
     print(f"fit_series.py: {len(spec.experiments)} experiments; mu_h/mu_l (a) {est(fr['angle'])}, "
-          f"(b) {est(fr['band'])}, (c) {est(fr['mc'])}; {sw} ({time.perf_counter() - t0:.0f} s); wrote {args.out}/")
+          f"(b) {est(fr['band'])}, (b') {est(fr['band_corrected'])}, (c) {est(fr['mc'])}; {sw} ({time.perf_counter() - t0:.0f} s); wrote {args.out}/")
     return 0
 
 

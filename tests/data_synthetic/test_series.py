@@ -63,6 +63,25 @@ def test_committed_surrogate_cache_covers_every_scene(plan):
         assert (kw["cache_dir"] / f"{s}-{key[:16]}.nc").is_file(), s
 
 
+def test_committed_model_cache_matches_the_code(plan):
+    """The demo's series report reads the Monte Carlo model field of each scene from
+    data_synthetic/series/model_cache/, keyed by the scene, the [model] settings and a hash
+    of model/montecarlo/*.py: a change of the Monte Carlo code (or of a scene) without
+    regenerating the cache would make the demo compute every field (minutes)."""
+    from model.series_fit import cache_key, read_series
+
+    spec = read_series(TOML)
+    stale = [s for s in SCENES
+             if not (SERIES / "model_cache" / f"field-{s}-{cache_key(load_scene(s), spec.model)}.nc.gz").is_file()]
+    assert not stale, ("data_synthetic/series/model_cache/ is stale for " + ", ".join(stale) + "; regenerate: "
+                       "rm -r data_synthetic/series/model_cache && python3 run.py python pipelines/fit_series.py "
+                       "data_synthetic/series/series.toml -o out/series --cache data_synthetic/series/model_cache")
+    # and nothing else is kept there (the critical geometries are small JSON files)
+    extra = [p.name for p in (SERIES / "model_cache").iterdir()
+             if not (p.name.startswith("field-") and p.name.endswith(".nc.gz")) and p.suffix != ".json"]
+    assert not extra, extra
+
+
 def test_committed_data_stay_small():
     size = sum(p.stat().st_size for p in SERIES.rglob("*") if p.is_file())
     cache = sum(p.stat().st_size for p in (SERIES / "surrogate_cache").glob("*.nc"))

@@ -30,6 +30,22 @@ def test_round_trip(tmp_path):
     assert not list(tmp_path.glob(".*tmp"))  # no temporary left
 
 
+def test_gzip_round_trip(tmp_path):
+    """NAME.nc.gz is the same NetCDF file gzip-compressed: identical values and attributes,
+    smaller; a damaged one is a FieldError naming it."""
+    ds = small_field()
+    plain, packed = save_field(ds, tmp_path / "f.nc"), save_field(ds, tmp_path / "f.nc.gz")
+    back = load_field(packed)
+    assert np.array_equal(back["D"].values, ds["D"].values, equal_nan=True)
+    assert back.attrs == load_field(plain).attrs
+    assert packed.stat().st_size < plain.stat().st_size / 3
+    assert packed.read_bytes()[:2] == b"\x1f\x8b"
+    bad = tmp_path / "bad.nc.gz"
+    bad.write_bytes(packed.read_bytes()[:100])
+    with pytest.raises(FieldError, match="bad.nc.gz"):
+        load_field(bad)
+
+
 def test_save_is_atomic_on_failure(tmp_path, monkeypatch):
     ds = small_field()
     target = tmp_path / "f.nc"
