@@ -882,9 +882,11 @@ def combine(estimates, method="weighted mean") -> Estimate:
 def switch_position(positions, fractions, errors, *, what="h") -> Estimate:
     """Where a series' branch fraction falls through 1/2: linear interpolation between
     the two bracketing experiments (positions sorted; experiments at one position
-    averaged, weighted), the error propagated from their fraction errors (where both
-    bracketing fractions are saturated, within 0.05 of 0 or 1, the bracket / sqrt(12) is
-    added: the switch is only known to lie in it).
+    averaged, weighted), the error propagated from their fraction errors plus the
+    interpolation's own error: the difference from interpolating linearly in probit
+    (a fraction falling like an erf); where both bracketing fractions are saturated,
+    within 0.05 of 0 or 1, the bracket / sqrt(12) instead (the switch is only known to
+    lie in it).
 
     Returns
     -------
@@ -923,6 +925,17 @@ def switch_position(positions, fractions, errors, *, what="h") -> Estimate:
                 # both ends saturated: the switch is only known to lie in the bracket
                 err = math.hypot(err, gap / math.sqrt(12))
                 note += "; both saturated: error includes bracket / sqrt(12)"
+            else:
+                # the shape of f between the two experiments is not known: a fraction that
+                # falls like an erf (linear in probit) puts the switch elsewhere; that
+                # difference is added as the interpolation's own error
+                from scipy.special import ndtri
+
+                zk, zk1 = (float(ndtri(min(max(v, 1e-3), 1 - 1e-3))) for v in (f[k], f[k + 1]))
+                if zk != zk1:
+                    xp = x[k] + zk / (zk - zk1) * gap
+                    err = math.hypot(err, xp - xc)
+                    note += f"; error includes the linear/probit interpolation difference {abs(xp - xc):.3f} mm"
             return Estimate(float(xc), float(err), method, note, 2)
     if len(x) == 0:
         return Estimate.missing(method, "no experiment with a branch fraction")

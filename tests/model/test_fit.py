@@ -109,7 +109,11 @@ def test_switch_position():
     e = switch_position([5, 8, 10, 11, 12.5, 14], [1, 1, 1, 0.8, 0.3, 0.0], [0.01] * 6)
     # linear between (11, 0.8) and (12.5, 0.3): 0.5 at 11.9
     assert e.value == pytest.approx(11.9)
-    assert e.error == pytest.approx(math.hypot(0.4 * 0.01, 0.6 * 0.01) / (0.5 / 1.5))
+    # error: the fractions' (0.4 and 0.6 of 0.01, through the slope) and the interpolation's:
+    # probit(0.8) = 0.8416, probit(0.3) = -0.5244 put 1/2 at 11 + 1.5 * 0.8416 / 1.3660
+    stat = math.hypot(0.4 * 0.01, 0.6 * 0.01) / (0.5 / 1.5)
+    probit = 11 + 1.5 * 0.841621 / (0.841621 + 0.524401)
+    assert e.error == pytest.approx(math.hypot(stat, probit - 11.9), rel=1e-5)
     assert not switch_position([3, 6.6], [1.0, 0.9], [0.01, 0.01], what="y").ok
     # MRI and excavation at the same thickness: one point, their weighted mean
     d = switch_position([11, 11, 12.5, 12.5], [0.7, 0.9, 0.3, 0.3], [0.02, 0.02, 0.01, 0.03])
