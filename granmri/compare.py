@@ -125,7 +125,9 @@ def compare_fields(measured, reference, *, along=None):
         ``rms`` (over cells with data in both), ``n_cells``, ``max_abs``, ``along``,
         ``zone_center_diff`` (one row per profile where both erf fits converged: the
         fixed coordinate under its name, ``measured``, ``reference``, ``diff``,
-        ``width_measured``, ``width_reference``, mm), ``zone_center_max_abs_diff`` and
+        ``width_measured``, ``width_reference``, mm, ``width_measured_resolved``,
+        ``width_reference_resolved``: False where the width is only an upper bound),
+        ``zone_center_max_abs_diff`` and
         ``zone_center_rms_diff`` (mm).
     """
     check_same_cell(measured, reference)
@@ -142,13 +144,21 @@ def compare_fields(measured, reference, *, along=None):
     for a, b in zip(zm.itertuples(), zr.itertuples()):
         if a.ok and b.ok:
             rows.append({other: getattr(a, other), "measured": a.center, "reference": b.center,
-                         "diff": a.center - b.center, "width_measured": a.width, "width_reference": b.width})
+                         "diff": a.center - b.center, "width_measured": a.width, "width_reference": b.width,
+                         "width_measured_resolved": bool(a.resolved), "width_reference_resolved": bool(b.resolved)})
     dc = np.array([r["diff"] for r in rows])
     return dict(rms=rms, n_cells=n, along=along,
                 max_abs=float(np.nanmax(np.abs(diff))) if n else float("nan"),
                 zone_center_diff=rows,
                 zone_center_max_abs_diff=float(np.max(np.abs(dc))) if dc.size else float("nan"),
                 zone_center_rms_diff=float(np.sqrt(np.mean(dc ** 2))) if dc.size else float("nan"))
+
+
+def _width_text(row, which):
+    """A zone width of a ``zone_center_diff`` row for the summary table: "< w" where the
+    samples do not resolve it (an upper bound)."""
+    w = row[f"width_{which}"]
+    return f"{w:.2f}" if row.get(f"width_{which}_resolved", True) else f"< {w:.2f}"
 
 
 def _difference(measured, reference):
@@ -265,7 +275,7 @@ def write_comparison(measured, reference, out, *, scene=None, analysis_summary=N
               "|---|---|---|---|---|---|"]
     for r in cmp["zone_center_diff"]:
         lines.append(f"| {r[other]:.1f} | {r['measured']:.2f} | {r['reference']:.2f} | {r['diff']:+.3f} | "
-                     f"{r['width_measured']:.2f} | {r['width_reference']:.2f} |")
+                     f"{_width_text(r, 'measured')} | {_width_text(r, 'reference')} |")
     step = np.median(np.diff(measured[along].values)) if measured[along].size > 1 else float("nan")
     lines += ["", f"Measured widths include the broadening by the binning (cells of {step:.2f} mm along "
               f"{along}); they are upper bounds where the model zone is narrower than a cell.", "",

@@ -375,10 +375,10 @@ def analyze(
 
 def zone_summary(fld):
     """Zone centre and width per height from erf fits of D(y) (``granmri.profiles.zone_table``),
-    as a list of dicts (mm)."""
+    as a list of dicts (mm; ``resolved`` False: the width is an upper bound)."""
     zt = zone_table(fld, along="y", min_count=1)
     return [dict(z=r.z, center=r.center, width=r.width, center_err=r.center_err, width_err=r.width_err,
-                 ok=bool(r.ok)) for r in zt.itertuples()]
+                 ok=bool(r.ok), resolved=bool(r.resolved)) for r in zt.itertuples()]
 
 
 class GeometryError(ValueError):

@@ -7,6 +7,12 @@ A profile D(x) across a shear zone is fitted with
 where ``width`` (mm) is the erf width parameter (D goes from 8 % to 92 % of the step
 between ``center - width`` and ``center + width``).  A falling profile has
 ``high < low``.
+
+A width below half the spacing of the two samples on either side of the centre is not
+resolved by the samples (a sharper step reads the same; on binned fields, an empty cell
+at the zone centre widens that gap): :func:`fit_erf` then reports ``resolved=False``,
+half that gap as ``width`` (an upper bound, ``width_err`` NaN) and the centre known only
+to within the gap (``center_err`` at least gap / sqrt(12)).
 """
 
 from __future__ import annotations
@@ -30,7 +36,9 @@ def erf_step(x, center, width, low=0.0, high=1.0):
 @dataclass(frozen=True)
 class ErfFit:
     """Result of :func:`fit_erf`: centre and width in mm with their standard errors,
-    step levels, RMS residual and whether the fit converged onto a real step."""
+    step levels, RMS residual, whether the fit converged onto a real step (``ok``) and
+    whether the samples resolve its width (``resolved``; if not, ``width`` is an upper
+    bound, half the gap between the samples around the centre, and ``width_err`` NaN)."""
 
     center: float
     width: float
@@ -41,6 +49,7 @@ class ErfFit:
     rms: float
     n: int
     ok: bool
+    resolved: bool = False
 
     def __call__(self, x):
         return erf_step(x, self.center, self.width, self.low, self.high)
@@ -72,7 +81,10 @@ def fit_erf(x, D, sigma=None, *, fix_levels=False, min_width=1e-3):
     -------
     ErfFit
         ``ok`` is False (and numbers NaN) when there are fewer than 4 points or the
-        profile has no step.
+        profile has no step.  ``resolved`` is False when the fitted width is below half
+        the gap between the samples on either side of the centre: ``width`` is then that
+        half gap (an upper bound), ``width_err`` NaN and ``center_err`` at least
+        gap / sqrt(12) (the centre lies somewhere in the gap).
     """
     x = np.asarray(x, dtype=float)
     D = np.asarray(D, dtype=float)
@@ -118,9 +130,25 @@ def fit_erf(x, D, sigma=None, *, fix_levels=False, min_width=1e-3):
     err = np.sqrt(np.clip(np.diag(cov), 0, np.inf)) if np.all(np.isfinite(cov)) else np.full(len(p), np.nan)
     resid = D - erf_step(x, c, w, lo, hi)
     ok = bool(abs(hi - lo) > 0.2 and x[0] <= c <= x[-1])
+    c_err, w_err = float(err[0]), float(err[1])
+    gap = _gap_around(x, c)
+    resolved = bool(w >= 0.5 * gap)
+    if not resolved:
+        w, w_err = 0.5 * gap, np.nan
+        c_err = float(max(c_err, gap / np.sqrt(12.0))) if np.isfinite(c_err) else gap / np.sqrt(12.0)
     return ErfFit(center=float(c), width=float(w), low=float(lo), high=float(hi),
-                  center_err=float(err[0]), width_err=float(err[1]),
-                  rms=float(np.sqrt(np.mean(resid ** 2))), n=n, ok=ok)
+                  center_err=c_err, width_err=float(w_err),
+                  rms=float(np.sqrt(np.mean(resid ** 2))), n=n, ok=ok, resolved=resolved)
+
+
+def _gap_around(x, c):
+    """Spacing (mm) of the two distinct sample positions ``x`` on either side of ``c`` (the
+    first or last spacing when ``c`` lies outside)."""
+    x = np.unique(x)
+    if x.size < 2:
+        return 0.0
+    i = int(np.clip(np.searchsorted(x, c, side="right"), 1, x.size - 1))
+    return float(x[i] - x[i - 1])
 
 
 def zone_table(ds, along="y", *, fix_levels=False, min_count=1):
@@ -142,7 +170,9 @@ def zone_table(ds, along="y", *, fix_levels=False, min_count=1):
     -------
     pandas.DataFrame
         One row per profile: the fixed coordinate (``z`` or ``y``, mm), ``center``,
-        ``width``, ``center_err``, ``width_err``, ``low``, ``high``, ``rms``, ``n``, ``ok``.
+        ``width``, ``center_err``, ``width_err``, ``low``, ``high``, ``rms``, ``n``, ``ok``,
+        ``resolved`` (see :class:`ErfFit`: where False, ``width`` is an upper bound and
+        not to be averaged with measured widths).
     """
     if along not in ("y", "z"):
         raise ValueError(f"along must be 'y' or 'z', got {along!r}")
@@ -159,7 +189,8 @@ def zone_table(ds, along="y", *, fix_levels=False, min_count=1):
         fit = fit_erf(x, d, None if S is None else S[i], fix_levels=fix_levels)
         rows.append({other: float(v), "center": fit.center, "width": fit.width,
                      "center_err": fit.center_err, "width_err": fit.width_err,
-                     "low": fit.low, "high": fit.high, "rms": fit.rms, "n": fit.n, "ok": fit.ok})
+                     "low": fit.low, "high": fit.high, "rms": fit.rms, "n": fit.n, "ok": fit.ok,
+                     "resolved": fit.resolved})
     return pd.DataFrame(rows)
 
 

@@ -147,7 +147,8 @@ def zones_per_step(field, *, along="y", min_count=1):
     pandas.DataFrame
         One row per step and profile: ``step``, the fixed coordinate (``z`` or ``y``, mm),
         ``center``, ``width``, ``center_err``, ``width_err`` (mm; the errors from the
-        fit's residuals), ``n`` (cells fitted), ``ok``.
+        fit's residuals), ``n`` (cells fitted), ``ok``, ``resolved`` (False: the width is
+        an upper bound, :class:`granmri.profiles.ErfFit`).
     """
     if along not in ("y", "z"):
         raise ValueError(f"along must be 'y' or 'z', got {along!r}")
@@ -163,7 +164,8 @@ def zones_per_step(field, *, along="y", min_count=1):
             d = np.where(C[k, i] >= min_count, D[k, i], np.nan)
             f = fit_erf(x, d, None, fix_levels=True)
             rows.append({"step": int(s), other: float(v), "center": f.center, "width": f.width,
-                         "center_err": f.center_err, "width_err": f.width_err, "n": f.n, "ok": f.ok})
+                         "center_err": f.center_err, "width_err": f.width_err, "n": f.n, "ok": f.ok,
+                         "resolved": f.resolved})
     return pd.DataFrame(rows)
 
 
@@ -253,7 +255,8 @@ def _features(zones, coord, max_missing):
     heights = np.sort(zones[coord].unique())
     mats = []
     for col in ("center", "width"):
-        t = zones.assign(v=np.where(zones["ok"], zones[col], np.nan)).pivot(index="step", columns=coord, values="v")
+        use = zones["ok"] & (zones["resolved"] if col == "width" and "resolved" in zones else True)
+        t = zones.assign(v=np.where(use, zones[col], np.nan)).pivot(index="step", columns=coord, values="v")
         mats.append(t.reindex(index=steps, columns=heights).to_numpy(float))
     good = np.all([np.mean(~np.isfinite(m), axis=0) <= max_missing for m in mats], axis=0)
     X = np.concatenate([m[:, good] for m in mats], axis=1)

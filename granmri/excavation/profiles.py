@@ -322,7 +322,8 @@ def layer_zones(binned: pd.DataFrame, *, width=None, two_steps=None, min_step=0.
     -------
     pandas.DataFrame
         One row per step: ``part`` (``all``, ``left``, ``right``), ``center``, ``width``,
-        ``center_err``, ``width_err``, ``low``, ``high``, ``ok``.
+        ``center_err``, ``width_err``, ``low``, ``high``, ``ok``, ``resolved`` (False: the
+        width is an upper bound, :class:`granmri.profiles.ErfFit`).
     """
     y = binned["y"].to_numpy(float)
     D = binned["D"].to_numpy(float)
@@ -345,5 +346,6 @@ def layer_zones(binned: pd.DataFrame, *, width=None, two_steps=None, min_step=0.
     for part, m in parts:
         f = fit_erf(y[m], D[m], None if sig is None else sig[m])
         rows.append({"part": part, "center": f.center, "width": f.width, "center_err": f.center_err,
-                     "width_err": f.width_err, "low": f.low, "high": f.high, "ok": f.ok})
+                     "width_err": f.width_err, "low": f.low, "high": f.high, "ok": f.ok,
+                     "resolved": f.resolved})
     return pd.DataFrame(rows)

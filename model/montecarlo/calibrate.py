@@ -68,11 +68,12 @@ class ZoneWidth:
 
 def mean_zone_width(ds, z_range) -> ZoneWidth:
     """Mean erf width (mm) and its standard error over the rows of ``ds`` with z in
-    ``z_range`` whose fit succeeded (rows fitted with :func:`granmri.profiles.zone_table`)."""
+    ``z_range`` whose fit succeeded and resolved the width (rows fitted with
+    :func:`granmri.profiles.zone_table`; an unresolved width is only an upper bound)."""
     t = zone_table(ds, along="y", fix_levels=True)
-    sel = t["ok"] & (t["z"] >= z_range[0]) & (t["z"] <= z_range[1]) & np.isfinite(t["width"])
+    sel = t["ok"] & t["resolved"] & (t["z"] >= z_range[0]) & (t["z"] <= z_range[1]) & np.isfinite(t["width"])
     if sel.sum() < 2:
-        raise ValueError(f"the field has fewer than 2 rows with a fitted zone in z = {z_range} mm")
+        raise ValueError(f"the field has fewer than 2 rows with a fitted zone of resolved width in z = {z_range} mm")
     w = t.loc[sel, "width"].to_numpy()
     e = t.loc[sel, "width_err"].to_numpy()
     e = np.where(np.isfinite(e) & (e > 0), e, np.nanmedian(e[e > 0]) if np.any(e > 0) else 0.05)

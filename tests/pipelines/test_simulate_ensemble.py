@@ -2,9 +2,6 @@
 
 import os
 import socket
-import subprocess
-import sys
-import time
 
 import numpy as np
 import pandas as pd
@@ -73,47 +70,43 @@ def _free_port():
 
 
 def test_separate_scheduler_process(tmp_path):
-    """--scheduler ADDRESS: a dask scheduler and a worker in processes of their own (as on
-    a cluster); the worker builds its meshes from the seed, and the field equals the one
-    of a local run bit for bit."""
-    pytest.importorskip("distributed")
-    port = _free_port()
-    addr = f"tcp://127.0.0.1:{port}"
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(ROOT / ".numba_cache"), PYTHONPATH=str(ROOT))
-    procs = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
-                               "--port", str(port), "--no-dashboard"], env=env, cwd=tmp_path,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
-    try:
-        procs.append(subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", addr, "--nworkers", "1",
-                                       "--nthreads", "1", "--no-dashboard", "--local-directory", str(tmp_path)],
-                                      env=env, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        from distributed import Client
+    """--scheduler ADDRESS: the program connects to a scheduler it did not start, whose
+    worker runs in a process of its own (as on a cluster: nothing reaches it but the
+    pickled task, so it must build its meshes from the seed), and the field equals that of
+    a local run bit for bit.  (The in-process LocalCluster of
+    ``tests/model/montecarlo/test_ensemble.py::test_identical_on_a_dask_cluster`` shares
+    the memory; this is the test of a separate worker process.)
 
-        deadline = time.time() + 60
-        while True:   # wait for the worker to join
-            try:
-                with Client(addr, timeout="5s") as c:
-                    if c.scheduler_info()["workers"]:
-                        break
-            except OSError:
-                pass
-            assert time.time() < deadline, "dask worker did not join the scheduler within 60 s"
-            time.sleep(0.5)
-        r = run("open_y066", "--method", "ensemble", "-n", "24", "--scale", "4", "--seed", "5",
-                "--mesh-policy", "pool:2", "--scheduler", addr, "-o", tmp_path / "dask")
-        assert r.returncode == 0, r.stderr
+    Kept fast: the scheduler lives in this process (a LocalCluster with one worker
+    *process*, no polling for the worker to join), the ensemble is small (8 realizations
+    on a pool of 2 meshes: both meshes used 4 times each), and the local reference is
+    computed in this process with the library call the program makes, not by a second
+    program run."""
+    distributed = pytest.importorskip("distributed")
+    from model import load_scene
+    from model.montecarlo.ensemble import run as run_ensemble
+
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(ROOT / ".numba_cache"), PYTHONPATH=str(ROOT))
+    old = dict(os.environ)
+    os.environ.update(env)   # the worker process inherits the environment (numba cache, imports)
+    try:
+        with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None,
+                                      local_directory=str(tmp_path), host="127.0.0.1") as cluster:
+            with distributed.Client(cluster) as c:   # the worker is a process of its own
+                pids = set(c.run(os.getpid).values())
+            assert pids and os.getpid() not in pids
+            r = run("open_y066", "--method", "ensemble", "-n", "8", "--scale", "4", "--seed", "5",
+                    "--mesh-policy", "pool:2", "--scheduler", cluster.scheduler_address, "-o", tmp_path / "dask")
     finally:
-        for p in reversed(procs):
-            p.terminate()
-        for p in procs:
-            p.wait(timeout=30)
-    local = run("open_y066", "--method", "ensemble", "-n", "24", "--scale", "4", "--seed", "5",
-                "--mesh-policy", "pool:2", "--workers", "1", "-o", tmp_path / "local")
-    assert local.returncode == 0, local.stderr
+        os.environ.clear()
+        os.environ.update(old)
+    assert r.returncode == 0, r.stderr
+    assert "8 realizations" in r.stdout
+    local = run_ensemble(load_scene("open_y066"), 8, seed=5, mesh_policy="pool:2", scale=4.0, grid=0.25,
+                         workers=1, progress=False).field
     a = load_field(tmp_path / "dask" / "field.nc")
-    b = load_field(tmp_path / "local" / "field.nc")
     for v in ("D", "D_sem", "count", "band_density"):
-        np.testing.assert_array_equal(a[v].values, b[v].values)
+        np.testing.assert_array_equal(a[v].values, local[v].values)
 
 
 @pytest.mark.parametrize("addr", ["unreachable", "nonsense://x", "localhost:notaport"])

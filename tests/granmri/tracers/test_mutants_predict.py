@@ -1,0 +1,107 @@
+"""Tests killing the survivors of the mutation run of granmri/tracers/predict.py
+(docs/mutation-testing.md, run of 2026-12-19): each checks a value the mutant changes."""
+
+import numpy as np
+from scipy import ndimage
+
+from granmri.tracers import predict_table, table_interpolator, vote_table
+
+
+def test_predict_table_cells_exact_medians_and_edges():
+    """A 3 x 4 grid of cells, each holding its own value (10 iz + iy) three times: the
+    table is exactly those values, the cell centres those of equal bins spanning the
+    range ((hi - lo) / ceil(span / bin) wide: 2.2 mm in 0.5 mm bins are 5 of 0.44 mm,
+    4 mm in 1.6 mm bins 3 of 1.33 mm)."""
+    yc = np.array([0.22, 0.66, 1.10, 1.54, 1.98])
+    zc = np.array([2, 6, 10]) / 3
+    y, z, v = [], [], []
+    for iz, zz in enumerate(zc):
+        for iy, yy in enumerate(yc):
+            for k in range(3):
+                y.append(yy + 0.1 * (k - 1))
+                z.append(zz + 0.4 * (k - 1))
+                v.append(10 * iz + iy + 0.01 * (k - 1))
+    t = predict_table(np.array(v), np.array(y), np.array(z), bin_y=0.5, bin_z=1.6, yz_range=((0, 2.2), (0, 4.0)))
+    np.testing.assert_allclose(t.y, yc, atol=1e-12)
+    np.testing.assert_allclose(t.z, zc, atol=1e-12)
+    np.testing.assert_allclose(t.dx, 10 * np.arange(3)[:, None] + np.arange(5)[None, :], atol=1e-12)
+    assert (t.n == 3).all()
+
+
+def test_predict_table_defaults_min_count_and_smoothing():
+    """Defaults: 0.5 mm bins in y, 1.6 mm in z, the data's range; a cell with fewer than
+    3 values takes its neighbour's median (not its own); ``smooth`` is
+    ndimage.gaussian_filter(mode="nearest") of the filled table."""
+    y = np.r_[np.full(3, 0.1), np.full(2, 0.9), 1.0]        # cell 0: three 1.0; cell 1: two 5.0 (+ a 2.0)
+    z = np.zeros(y.size)
+    z[-1] = 0.0
+    dx = np.r_[np.full(3, 1.0), np.full(2, 5.0), 2.0]
+    t = predict_table(dx, y, z)
+    np.testing.assert_allclose(t.y, [0.325, 0.775])         # 0.1..1.0 in 2 bins of 0.45 mm
+    np.testing.assert_allclose(t.z, [0.0])                  # one value in z: a 1.6 mm cell around it
+    np.testing.assert_array_equal(t.n, [[3, 3]])
+    np.testing.assert_allclose(t.dx, [[1.0, 5.0]])          # three values: the median 5.0
+    few = predict_table(dx[:5], y[:5], z[:5])
+    np.testing.assert_allclose(few.dx, [[1.0, 1.0]])        # two values < min_count 3: filled
+    rng = np.random.default_rng(2)
+    yy, zz = rng.uniform(0, 4, 600), rng.uniform(0, 6, 600)
+    vv = yy * zz
+    raw = predict_table(vv, yy, zz, bin_y=1.0, bin_z=2.0, yz_range=((0, 4), (0, 6)), min_count=1)
+    sm = predict_table(vv, yy, zz, bin_y=1.0, bin_z=2.0, yz_range=((0, 4), (0, 6)), min_count=1, smooth=1.0)
+    np.testing.assert_allclose(sm.dx, ndimage.gaussian_filter(raw.dx, 1.0, mode="nearest"), atol=1e-12)
+    assert np.abs(sm.dx - raw.dx).max() > 0.5
+
+
+def test_predict_table_without_values():
+    """No displacements: a table of zeros over (0, 1) x (0, 1), centres of its bins."""
+    t = predict_table(np.zeros(0), np.zeros(0), np.zeros(0), bin_y=0.4, bin_z=1.5)
+    np.testing.assert_allclose(t.y, [1 / 6, 0.5, 5 / 6])
+    np.testing.assert_allclose(t.z, [0.5])
+    np.testing.assert_array_equal(t.dx, np.zeros((1, 3)))
+
+
+def test_table_interpolator_single_row_or_column_is_constant_across_it():
+    """A table one cell wide in y is constant in y and linear in z (and vice versa)."""
+    f = table_interpolator(np.array([3.0]), np.array([0.0, 2.0, 4.0]), np.array([[1.0], [2.0], [4.0]]))
+    np.testing.assert_allclose(f([-10.0, 3.0, 50.0, 3.0], [1.0, 1.0, 3.0, 9.0]), [1.5, 1.5, 3.0, 4.0])
+    g = table_interpolator(np.array([0.0, 1.0, 2.0]), np.array([5.0]), np.array([[0.0, 2.0, 3.0]]))
+    np.testing.assert_allclose(g([0.5, 1.5, 7.0, 0.25], [-3.0, 5.0, 99.0, 5.0]), [1.0, 2.5, 3.0, 0.5])
+
+
+def _pairs(rng, n, shift_of):
+    A = np.column_stack([rng.uniform(0, 40, n), rng.uniform(0, 20, n), rng.uniform(0, 6, n)])
+    B = A.copy()
+    B[:, 0] += shift_of(A)
+    return A, B
+
+
+def test_vote_table_per_cell_modes_window_and_grid():
+    """Displacements that differ per (y, z) cell (0.6 + 0.15 iy + 0.3 iz per frame, two
+    frames apart) are found in every cell to a histogram bin; copies of every tracer
+    displaced by 1.9 per frame (twice as many, but outside ``dx_range``) must not win."""
+    rng = np.random.default_rng(4)
+    dframe = 2.0
+
+    W, H = 19.99, 5.99       # 4 x 2 cells of about 5 x 3 mm
+
+    def shift(P):
+        iy = np.clip((P[:, 1] // (W / 4)).astype(int), 0, 3)
+        iz = np.clip((P[:, 2] // (H / 2)).astype(int), 0, 1)
+        return dframe * (0.6 + 0.15 * iy + 0.3 * iz)
+
+    A, B = _pairs(rng, 1200, shift)
+    keep = (A[:, 1] < W) & (A[:, 2] < H)
+    A, B = A[keep], B[keep]
+    ghost = A.copy()
+    ghost[:, 0] += dframe * 1.9
+    ghost2 = ghost.copy()
+    ghost2[:, 0] += 0.01
+    Bx = np.vstack([B, ghost, ghost2])
+    t = vote_table(A, Bx, dframe, dx_range=(0.5, 1.6), r_y=0.05, r_z=0.05, bin_y=5.0, bin_z=3.0,
+                   yz_range=((0, W), (0, H)))
+    assert t.dx.shape == (2, 4)
+    np.testing.assert_allclose(t.y, W / 8 * np.array([1, 3, 5, 7]))
+    np.testing.assert_allclose(t.z, H / 4 * np.array([1, 3]))
+    expect = 0.6 + 0.15 * np.arange(4)[None, :] + 0.3 * np.arange(2)[:, None]
+    # to one histogram bin (the 0.7-cell smoothing across cells moves a mode by one)
+    assert np.abs(t.dx - expect).max() <= 0.05 + 1e-9
