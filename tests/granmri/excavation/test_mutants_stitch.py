@@ -29,10 +29,12 @@ def test_default_grid_is_half_a_millimetre_and_history_names_it():
 
 def test_history_y_spacing_is_that_of_the_cells():
     """The y spacing in the history is the cells' own (4 mm over 3 cells of about 1.2 mm
-    are 1.33 mm), and the grid's dy for a single cell."""
+    are 1.33 mm; over 2 cells of about 1.8 mm 2 mm), and the grid's dy for a single cell."""
     profs = [_profile(Y, np.full(Y.size, v)) for v in (0.2, 0.6)]
     ds = stitch(profs, [1.0, 2.0], grid=Grid(dy=1.2, dz=0.5), width=4.0)
     assert ds.sizes["y"] == 3 and "dy = 1.33 mm" in ds.attrs["history"]
+    two = stitch(profs, [1.0, 2.0], grid=Grid(dy=1.8, dz=0.5), width=4.0)
+    assert two.sizes["y"] == 2 and "dy = 2 mm" in two.attrs["history"]
     one = stitch(profs, [1.0, 2.0], grid=Grid(dy=4.0, dz=0.5), width=4.0)
     assert one.sizes["y"] == 1 and "dy = 4 mm" in one.attrs["history"]
 

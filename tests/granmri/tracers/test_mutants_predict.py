@@ -41,6 +41,9 @@ def test_predict_table_defaults_min_count_and_smoothing():
     np.testing.assert_allclose(t.z, [0.0])                  # one value in z: a 1.6 mm cell around it
     np.testing.assert_array_equal(t.n, [[3, 3]])
     np.testing.assert_allclose(t.dx, [[1.0, 5.0]])          # three values: the median 5.0
+    spread = predict_table(np.ones(4), np.array([0.0, 0.9, 0.0, 0.9]), np.array([0.0, 0.0, 3.0, 3.0]))
+    np.testing.assert_allclose(spread.z, [0.75, 2.25])      # 3 mm in bins of about 1.6 mm: 2 of 1.5
+    np.testing.assert_allclose(spread.y, [0.225, 0.675])    # 0.9 mm in bins of about 0.5 mm: 2 of 0.45
     few = predict_table(dx[:5], y[:5], z[:5])
     np.testing.assert_allclose(few.dx, [[1.0, 1.0]])        # two values < min_count 3: filled
     rng = np.random.default_rng(2)
@@ -50,6 +53,17 @@ def test_predict_table_defaults_min_count_and_smoothing():
     sm = predict_table(vv, yy, zz, bin_y=1.0, bin_z=2.0, yz_range=((0, 4), (0, 6)), min_count=1, smooth=1.0)
     np.testing.assert_allclose(sm.dx, ndimage.gaussian_filter(raw.dx, 1.0, mode="nearest"), atol=1e-12)
     assert np.abs(sm.dx - raw.dx).max() > 0.5
+
+
+def test_predict_table_values_on_the_top_edges_go_to_the_last_cells():
+    """The data's own range: the largest y and z lie on the last edges and belong to the
+    last cells (2 x 2 cells: y edges 0, 0.5, 1; z edges 0, 1.5, 3)."""
+    t = predict_table(np.array([1.0, 2.0, 3.0]), np.array([0.0, 0.5, 1.0]), np.array([0.0, 1.0, 3.0]),
+                      bin_y=0.6, bin_z=1.6, min_count=1)
+    np.testing.assert_allclose(t.y, [0.25, 0.75])
+    np.testing.assert_allclose(t.z, [0.75, 2.25])
+    np.testing.assert_array_equal(t.n, [[1, 1], [0, 1]])
+    assert t.dx[0, 0] == 1.0 and t.dx[0, 1] == 2.0 and t.dx[1, 1] == 3.0
 
 
 def test_predict_table_without_values():
@@ -77,31 +91,31 @@ def _pairs(rng, n, shift_of):
 
 def test_vote_table_per_cell_modes_window_and_grid():
     """Displacements that differ per (y, z) cell (0.6 + 0.15 iy + 0.3 iz per frame, two
-    frames apart) are found in every cell to a histogram bin; copies of every tracer
-    displaced by 1.9 per frame (twice as many, but outside ``dx_range``) must not win."""
+    frames apart, 4 x 3 cells) are found in every cell to a histogram bin; four copies of
+    every tracer displaced by 1.95 per frame (four times as many votes, just outside
+    ``dx_range``), and four copies displaced 0.25 per frame more but 1.5 ``r_y`` away in y
+    (not candidates), must not win."""
     rng = np.random.default_rng(4)
     dframe = 2.0
-
-    W, H = 19.99, 5.99       # 4 x 2 cells of about 5 x 3 mm
+    W, H = 19.99, 5.99       # 4 x 3 cells of about 5 x 2 mm
 
     def shift(P):
         iy = np.clip((P[:, 1] // (W / 4)).astype(int), 0, 3)
-        iz = np.clip((P[:, 2] // (H / 2)).astype(int), 0, 1)
+        iz = np.clip((P[:, 2] // (H / 3)).astype(int), 0, 2)
         return dframe * (0.6 + 0.15 * iy + 0.3 * iz)
 
-    A, B = _pairs(rng, 1200, shift)
+    A, B = _pairs(rng, 1500, shift)
     keep = (A[:, 1] < W) & (A[:, 2] < H)
     A, B = A[keep], B[keep]
-    ghost = A.copy()
-    ghost[:, 0] += dframe * 1.9
-    ghost2 = ghost.copy()
-    ghost2[:, 0] += 0.01
-    Bx = np.vstack([B, ghost, ghost2])
-    t = vote_table(A, Bx, dframe, dx_range=(0.5, 1.6), r_y=0.05, r_z=0.05, bin_y=5.0, bin_z=3.0,
-                   yz_range=((0, W), (0, H)))
-    assert t.dx.shape == (2, 4)
+    ghosts = [A + [dframe * 1.95 + 0.003 * k, 0.0, 0.0] for k in range(4)]
+    # and four copies 1.5 r_y away in y (no pairs: |dy| > r_y) displaced 0.25 more
+    ghosts += [A + np.column_stack([shift(A) + dframe * 0.25 + 0.003 * k, np.full(len(A), 0.075),
+                                    np.zeros(len(A))]) for k in range(4)]
+    t = vote_table(A, np.vstack([B, *ghosts]), dframe, dx_range=(0.5, 1.8), r_y=0.05, r_z=0.05, bin_y=5.0,
+                   bin_z=2.0, yz_range=((0, W), (0, H)))
+    assert t.dx.shape == (3, 4)
     np.testing.assert_allclose(t.y, W / 8 * np.array([1, 3, 5, 7]))
-    np.testing.assert_allclose(t.z, H / 4 * np.array([1, 3]))
-    expect = 0.6 + 0.15 * np.arange(4)[None, :] + 0.3 * np.arange(2)[:, None]
+    np.testing.assert_allclose(t.z, H / 6 * np.array([1, 3, 5]))
+    expect = 0.6 + 0.15 * np.arange(4)[None, :] + 0.3 * np.arange(3)[:, None]
     # to one histogram bin (the 0.7-cell smoothing across cells moves a mode by one)
     assert np.abs(t.dx - expect).max() <= 0.05 + 1e-9
