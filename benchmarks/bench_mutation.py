@@ -18,8 +18,8 @@ records, per test, the lines of the module it executes (with the lines its fixtu
 execute; lines run at import time select every test), and the tests are run fastest
 first, stopping at the first failure.  A mutant whose statement no test executes
 survives without a run.  Every survivor is then run again against all of the module's
-test files (``--no-confirm`` skips this where the files are too slow, and the section
-says so), so the result is that of running the whole files.
+test files when those take at most ``--confirm-max`` seconds (the section says whether
+it did), so the result is that of running the whole files.
 
 The score (killed / tested) and every survivor (line, operator, occurrence, the source
 line) are written to ``docs/mutation-testing.md`` (one section per module).
@@ -359,7 +359,10 @@ def run_module(module, tests, slots, *, max_mutants, budget, timeout, seed, conf
 
     # survivors again against the whole test files
     confirmed = False
-    if confirm:
+    if confirm and base_s > confirm:
+        log(f"  {module}: survivors not re-run against the whole files (their traced run took {base_s:.0f} s "
+            f"> --confirm-max {confirm:g} s)")
+    elif confirm:
         confirmed = True
         for spec in tested:
             if outcome[spec[0]] not in ("survived", "uncovered"):
@@ -438,7 +441,9 @@ def main(argv=None):
     ap.add_argument("--timeout", type=float, default=120.0, help="seconds per mutant's test run")
     ap.add_argument("--jobs", type=int, default=2, help="mutants tested at once")
     ap.add_argument("--seed", type=int, default=0, help="seed of the sample")
-    ap.add_argument("--no-confirm", action="store_true", help="do not re-run survivors against the whole files")
+    ap.add_argument("--confirm-max", type=float, default=40.0,
+                    help="re-run survivors against the whole files when their traced run took at most this "
+                         "many seconds (0: never)")
     ap.add_argument("--no-doc", action="store_true", help="print only")
     args = ap.parse_args(argv)
     mods = args.modules or list(TARGETS)
@@ -466,7 +471,7 @@ def main(argv=None):
         scores = {}
         for m in mods:
             r = run_module(m, TARGETS[m], slots, max_mutants=args.max_mutants, budget=args.budget,
-                           timeout=args.timeout, seed=args.seed, confirm=not args.no_confirm)
+                           timeout=args.timeout, seed=args.seed, confirm=args.confirm_max)
             lines, scores[m] = _section(m, [t for t in TARGETS[m] if (ROOT / t).exists()], r, args.seed)
             for ln in lines:
                 print(ln, flush=True)

@@ -53,6 +53,9 @@ def test_format_wraps_at_72_characters_greedily():
     i = lines.index("##$A=( 41 )")
     assert lines[i + 1] == "10" + " 1" * 35
     assert lines[i + 2] == " ".join(["1"] * 5)
+    tens = format_jcamp({"B": np.full(100, 10)}).splitlines()
+    j = tens.index("##$B=( 100 )")
+    assert tens[j + 1:j + 5] == [" ".join(["10"] * 24)] * 4 and tens[j + 5] == " ".join(["10"] * 4)
 
 
 def test_format_long_string_dims():

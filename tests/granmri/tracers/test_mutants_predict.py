@@ -107,6 +107,8 @@ def test_vote_table_per_cell_modes_window_and_grid():
     A, B = _pairs(rng, 1500, shift)
     keep = (A[:, 1] < W) & (A[:, 2] < H)
     A, B = A[keep], B[keep]
+    corner = np.array([[20.0, W, H]])             # a pair on the top edges: the last cell
+    A, B = np.vstack([A, corner]), np.vstack([B, corner + [dframe * 1.65, 0.0, 0.0]])
     ghosts = [A + [dframe * 1.95 + 0.003 * k, 0.0, 0.0] for k in range(4)]
     # and four copies 1.5 r_y away in y (no pairs: |dy| > r_y) displaced 0.25 more
     ghosts += [A + np.column_stack([shift(A) + dframe * 0.25 + 0.003 * k, np.full(len(A), 0.075),
