@@ -135,7 +135,7 @@ def fit_erf(x, D, sigma=None, *, fix_levels=False, min_width=1e-3):
     resolved = bool(w >= 0.5 * gap)
     if not resolved:
         w, w_err = 0.5 * gap, np.nan
-        c_err = float(max(c_err, gap / np.sqrt(12.0))) if np.isfinite(c_err) else gap / np.sqrt(12.0)
+        c_err = float(np.fmax(c_err, gap / np.sqrt(12.0)))   # fmax: a NaN error becomes the gap's
     return ErfFit(center=float(c), width=float(w), low=float(lo), high=float(hi),
                   center_err=c_err, width_err=float(w_err),
                   rms=float(np.sqrt(np.mean(resid ** 2))), n=n, ok=ok, resolved=resolved)
