@@ -67,3 +67,47 @@ def test_layer_profile_shape_mismatch_named():
         layer_profile(lab, np.arange(5.0), np.arange(4.0), S=10.0)
     with pytest.raises(ValueError, match=r"labels are \(4, 6\) but x has 7 and y 4 values"):
         layer_profile(lab, np.arange(7.0), np.arange(4.0), S=10.0)
+    with pytest.raises(ValueError, match=r"labels are \(4, 6\) but x has 6 and y 3 values"):
+        layer_profile(lab, np.arange(6.0), np.arange(3.0), S=10.0)
+
+
+def _labels(cols, nx):
+    """Rows with the downstream colour (1) from column cols[i] on, upstream (0) before."""
+    lab = np.zeros((len(cols), nx), int)
+    for i, c in enumerate(cols):
+        lab[i, c:] = 1
+    return lab
+
+
+def test_boundary_within_edge_of_the_view_is_flagged():
+    """0.1 mm pixels over 0..10 mm, ``edge`` 1 mm: a boundary 0.5 mm from either end of
+    the view has left it (flagged, x_b NaN); one 1.5 mm from the end is read."""
+    x = np.arange(0.05, 10.0, 0.1)
+    y = np.arange(0.05, 3.0, 0.1)
+    n = y.size
+    cols = [5] * 10 + [95] * 10 + [85] * (n - 20)       # boundaries at 0.5, 9.5 and 8.5 mm
+    p = layer_profile(_labels(cols, x.size), x, y, x0=0.0, S=10.0, window=0.6)
+    assert set(p["flag"][:10]) == {"beyond_left"} and set(p["flag"][10:20]) == {"beyond_right"}
+    assert p["x_b"][:20].isna().all()
+    assert set(p["flag"][20:]) == {"ok"}
+    np.testing.assert_allclose(p["x_b"][20:], 8.5, atol=1e-9)
+
+
+def test_x_b_err_is_the_scatter_in_err_window():
+    """x_b_err is 1.4826 x the running median absolute deviation of x_b about its running
+    median over rows within ``err_window`` (2 round(err_window / dy) + 1 rows), here
+    computed directly from the profile's own x_b for two windows."""
+    rng = np.random.default_rng(5)
+    x = np.arange(0.05, 10.0, 0.1)
+    y = np.arange(0.05, 6.0, 0.1)
+    cols = 50 + rng.integers(-3, 4, y.size)
+    for err_window in (1.0, 0.3):
+        p = layer_profile(_labels(cols, x.size), x, y, x0=0.0, S=10.0, window=1.0, err_window=err_window)
+        h = int(round(err_window / 0.1))
+        s = p["x_b"]
+        med = s.rolling(2 * h + 1, center=True, min_periods=3).median()
+        mad = (s - med).abs().rolling(2 * h + 1, center=True, min_periods=3).median()
+        expect = np.maximum(1.4826 * mad.to_numpy(), 1e-3)
+        good = np.isfinite(expect)
+        assert good.sum() > 40
+        np.testing.assert_allclose(p["x_b_err"].to_numpy()[good], expect[good], rtol=1e-9)
