@@ -114,8 +114,9 @@ def test_x_b_err_is_the_scatter_in_err_window():
 
 
 def test_two_steps_judged_on_the_middle_third():
-    """A narrow hump (1 over 13..17 mm of 0..30): the middle third (10..20 mm, mean 0.4)
-    lies 0.4 above both ends, so two steps, though the whole profile's mean is 0.13."""
-    y = np.arange(0.25, 30.0, 0.5)
+    """A narrow hump (1 over 13..17 mm of 2..30): the middle third of the span (11.4..20.6
+    mm, mean 0.44) lies 0.44 above both ends, so two steps, though the whole profile's
+    mean is 0.14."""
+    y = np.arange(2.25, 30.0, 0.5)
     D = ((y > 13) & (y < 17)).astype(float)
     assert list(layer_zones(pd.DataFrame({"y": y, "D": D}))["part"]) == ["left", "right"]
