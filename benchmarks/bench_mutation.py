@@ -62,7 +62,7 @@ TARGETS = {  # module -> the test files that exercise it
                                    "tests/granmri/tracers/test_mutants_predict.py"],
     "granmri/tracers/scan.py": ["tests/granmri/tracers/test_scan.py"],
     "granmri/mri.py": ["tests/granmri/test_mri.py", "tests/granmri/test_mri_accuracy.py",
-                       "tests/granmri/test_mutants_mri.py"],
+                       "tests/granmri/test_mutants_mri.py", "tests/granmri/test_transient.py"],
     "granmri/io/paravision.py": ["tests/granmri/io/test_paravision.py", "tests/granmri/io/test_real_files.py",
                                  "tests/granmri/io/test_third_party_geometry.py",
                                  "tests/granmri/io/test_mutants_paravision.py"],
