@@ -255,7 +255,7 @@ def run_module(module, tests, slots, *, max_mutants, budget, timeout, seed, conf
     import cosmic_ray.plugins
     from cosmic_ray.mutating import mutate_code
 
-    tests = [t for t in tests if (ROOT / t).exists()]
+    tests = [t for t in tests if (Path(slots[0]) / t).exists()]   # the copies made at the start
     src = (ROOT / module).read_text()
     lines = src.splitlines()
     figures = _figure_ranges(src)

@@ -185,9 +185,10 @@ NOTES = """## Notes
   empty and the weighted erf fit puts a step sharper than the 1 mm cells exactly on the
   neighbouring cell (width 0.002 mm, "ok"), because that cell's D_sem (0.00x) is far
   below the model error of fitting cell means with a point erf.  The medians over the
-  heights are tested instead.  This is a weakness of `granmri.profiles.fit_erf` on binned
-  fields (a width below the sample spacing is returned as a measurement), reported in
-  issue 18's hand-back, not changed here.
+  heights are tested instead.  Since then `granmri.profiles.fit_erf` flags such a fit
+  (`resolved=False`: a width below half the gap around the centre, reported as that
+  upper bound, the centre error at least gap / sqrt(12)); the rows above were measured
+  before that change.
 - **What each bar catches** (each bug planted alone, the test failing): the oblique-window
   widening dropped (RMS 0.439 +- 0.018 mm); the slice spacing taken for the thickness in
   the height fit (0.134 +- 0.007 mm over seeds 0..9, smallest 0.125); x from the row pixel size or a 2 % x pixel size
