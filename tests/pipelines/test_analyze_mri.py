@@ -267,10 +267,14 @@ def test_bottom_from_the_localizer(tmp_path, capsys):
 def test_reference_as_study_matches_the_series(reference_run, tmp_path, capsys):
     """Issue 11 item 6: the reference dataset written as a ParaVision study (int16 with
     per-frame slope, scanner offsets, a localizer and a scan of another geometry) and
-    analysed with --step 2.5 --bottom B only: D(y,z) RMS from the model field within
-    0.002 of the npz series' (measured: 0.0156 vs 0.0140 on the dataset of issue 12; 0.0082
-    vs 0.0075 before; the difference is mostly one cell at z = 0.4 mm whose few tracers sit
-    on a step narrower than the cell, data_synthetic/reference/README.md)."""
+    analysed with --step 2.5 --bottom B only gives the npz series' field: the two measured
+    fields within RMS 0.006 of each other (measured 0.0039 over 654 cells, from the int16
+    rounding and the walls estimated from the tracers; the study's field shifted by 0.05 mm
+    in y gives 0.0078, by 0.1 mm 0.0118, so a geometry error of a few hundredths of a mm
+    fails), and their RMS from the model field within 0.003 of each other (measured 0.0156
+    vs 0.0136 with issue 12's renderer and locate; 0.0082 vs 0.0075 before; most of either
+    is one cell at z = 0.4 mm whose few tracers sit on a step narrower than the cell,
+    data_synthetic/reference/README.md)."""
     from data_synthetic.study import write_reference_study
     from granmri.compare import compare_fields
 
@@ -281,7 +285,9 @@ def test_reference_as_study_matches_the_series(reference_run, tmp_path, capsys):
     assert rc == 0, se
     a = compare_fields(load_field(tmp_path / "s" / "field.nc"), model)
     b = compare_fields(load_field(reference_run / "field.nc"), model)
-    assert a["n_cells"] > 700 and abs(a["rms"] - b["rms"]) <= 0.002, (a["rms"], b["rms"])
+    assert a["n_cells"] > 700 and abs(a["rms"] - b["rms"]) <= 0.003, (a["rms"], b["rms"])
+    same = compare_fields(load_field(tmp_path / "s" / "field.nc"), load_field(reference_run / "field.nc"))
+    assert same["n_cells"] > 600 and same["rms"] <= 0.006, same
 
 
 def test_scanner_heights_in_a_series_refused(dataset, tmp_path, capsys):
