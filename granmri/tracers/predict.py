@@ -47,7 +47,7 @@ class DisplacementTable:
 
 def _bin_edges(v, width):
     lo, hi = float(np.min(v)), float(np.max(v))
-    n = max(1, int(np.ceil((hi - lo) / width + 1e-9)))
+    n = max(1, int(np.ceil((hi - lo) / width - 1e-9)))   # a span of exactly k widths is k bins
     return lo + np.arange(n + 1) * ((hi - lo) / n if hi > lo else width) - (0 if hi > lo else width / 2)
 
 

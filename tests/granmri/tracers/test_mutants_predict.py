@@ -121,3 +121,13 @@ def test_vote_table_per_cell_modes_window_and_grid():
     expect = 0.6 + 0.15 * np.arange(4)[None, :] + 0.3 * np.arange(3)[:, None]
     # to one histogram bin (the 0.7-cell smoothing across cells moves a mode by one)
     assert np.abs(t.dx - expect).max() <= 0.05 + 1e-9
+
+
+def test_predict_table_span_of_whole_bins():
+    """A range of exactly k bin widths is k bins of that width (10 mm in 1 mm bins: 10 cells
+    centred at 0.5 ... 9.5 mm; the mutation run found 11 cells of 0.91 mm)."""
+    y = np.arange(0.5, 10.0, 1.0)
+    z = np.full(y.size, 0.5)
+    t = predict_table(y.copy(), y, z, bin_y=1.0, bin_z=1.0, yz_range=((0, 10.0), (0, 1.0)), min_count=1)
+    np.testing.assert_allclose(t.y, y, atol=1e-12)
+    np.testing.assert_allclose(t.dx[0], y, atol=1e-12)
