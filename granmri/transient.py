@@ -255,8 +255,10 @@ def _features(zones, coord, max_missing):
     heights = np.sort(zones[coord].unique())
     mats = []
     for col in ("center", "width"):
-        use = zones["ok"] & (zones["resolved"] if col == "width" and "resolved" in zones else True)
-        t = zones.assign(v=np.where(use, zones[col], np.nan)).pivot(index="step", columns=coord, values="v")
+        # an unresolved width (ErfFit.resolved False) is kept at its upper bound, half the
+        # sample gap: a zone sharper than the cells stays a feature of constant width (leaving
+        # it out dropped every height of a sharp zone from the test)
+        t = zones.assign(v=np.where(zones["ok"], zones[col], np.nan)).pivot(index="step", columns=coord, values="v")
         mats.append(t.reindex(index=steps, columns=heights).to_numpy(float))
     good = np.all([np.mean(~np.isfinite(m), axis=0) <= max_missing for m in mats], axis=0)
     X = np.concatenate([m[:, good] for m in mats], axis=1)

@@ -30,7 +30,7 @@ from model.fit import (Estimate, ExperimentMeasurement, ModelComparison, RatioFi
 
 __all__ = ["SeriesError", "ExperimentSpec", "CalibrationSpec", "ModelSettings", "SeriesSpec", "read_series",
            "model_field", "CachedField", "cache_key", "ExperimentFit", "CalibrationResult", "SeriesFit", "fit_series",
-           "critical_geometries", "default_cache"]
+           "critical_geometries", "default_cache", "model_cache_file"]
 
 METHODS = ("mri", "excavation")
 
@@ -194,12 +194,18 @@ def read_series(path) -> SeriesSpec:
             raise SeriesError(f"{p}: [model] {key} must be a positive number, got {v!r}")
     if not isinstance(d.get("surrogate", {}), dict):
         raise SeriesError(f"{p}: [surrogate] must be a table (options of model.surrogate.fit_friction_ratio_mc)")
-    from model.surrogate import series_settings   # the one reader of [surrogate] (its cache relative to the file)
+    from model import surrogate as surrogate_module
 
-    try:
-        sur = series_settings(p)
-    except ValueError as exc:
-        raise SeriesError(str(exc)) from None
+    reader = getattr(surrogate_module, "series_settings", None)   # the one reader of [surrogate]
+    if reader is None:   # a stand-in surrogate (tests): the table as it is, a cache_dir relative to the file
+        sur = dict(d.get("surrogate", {}) or {})
+        if "cache_dir" in sur:
+            sur["cache_dir"] = base / str(sur["cache_dir"])
+    else:
+        try:
+            sur = reader(p)   # its cache relative to the file
+        except ValueError as exc:
+            raise SeriesError(str(exc)) from None
     if "cache_dir" in sur:
         sur["cache_dir"] = str(Path(sur["cache_dir"]).resolve())
     return SeriesSpec(path=p, title=str(d.get("title", p.stem)), experiments=tuple(out), calibrations=tuple(cals),
@@ -210,13 +216,14 @@ def read_series(path) -> SeriesSpec:
 def _code_version():
     """granmri's version and a hash of the model's source files that make its fields and
     critical geometries: the scene (pressure), the narrow band, the closed forms and the
-    Monte Carlo package."""
+    Monte Carlo mesh, band and ensemble (not its calibration or checkpoints)."""
     import granmri
 
     here = Path(__file__).parent
     h = hashlib.sha256()
+    mc = here / "montecarlo"
     for f in [here / "scene.py", here / "narrow_band.py", here / "analytic.py",
-              *sorted((here / "montecarlo").glob("*.py"))]:
+              mc / "mesh.py", mc / "band.py", mc / "_band_kernels.py", mc / "ensemble.py"]:
         h.update(f.read_bytes())
     return f"{granmri.__version__}+{h.hexdigest()[:12]}"
 
@@ -227,6 +234,13 @@ def cache_key(scene, settings: ModelSettings, what="field") -> str:
     doc = json.dumps({"what": what, "scene": scene.to_dict(), "settings": vars(settings), "code": _code_version()},
                      sort_keys=True, default=str)
     return hashlib.sha256(doc.encode()).hexdigest()[:24]
+
+
+def model_cache_file(cache, scene, settings: ModelSettings) -> Path:
+    """The file of ``cache`` (a folder) that holds the Monte Carlo field of ``scene`` with
+    ``settings``: ``field-NAME-KEY.nc.gz`` (:func:`cache_key`; gzip-compressed NetCDF,
+    10-16 kB for a paper scene)."""
+    return Path(cache) / f"field-{scene.name}-{cache_key(scene, settings)}.nc.gz"
 
 
 def default_cache() -> Path:
@@ -256,7 +270,7 @@ def model_field(scene, settings: ModelSettings, *, cache=None, progress=False) -
     t0 = time.perf_counter()
     path = None
     if cache is not None:
-        path = Path(cache) / f"field-{scene.name}-{cache_key(scene, settings)}.nc.gz"   # ~15 KB
+        path = model_cache_file(cache, scene, settings)
         if path.is_file():
             try:
                 return CachedField(load_field(path), True, time.perf_counter() - t0)

@@ -68,11 +68,14 @@ def test_committed_model_cache_matches_the_code(plan):
     data_synthetic/series/model_cache/, keyed by the scene, the [model] settings and a hash
     of model/montecarlo/*.py: a change of the Monte Carlo code (or of a scene) without
     regenerating the cache would make the demo compute every field (minutes)."""
-    from model.series_fit import cache_key, read_series
+    from model.series_fit import model_cache_file, read_series
 
     spec = read_series(TOML)
-    stale = [s for s in SCENES
-             if not (SERIES / "model_cache" / f"field-{s}-{cache_key(load_scene(s), spec.model)}.nc.gz").is_file()]
+    # the series' surrogate cache is the committed one, relative to the file wherever it is read from
+    assert spec.surrogate["cache_dir"] == str((SERIES / "surrogate_cache").resolve())
+    assert read_series(Path("data_synthetic") / "series" / "series.toml" if Path.cwd() == ROOT else TOML
+                       ).surrogate["cache_dir"] == spec.surrogate["cache_dir"]
+    stale = [s for s in SCENES if not model_cache_file(SERIES / "model_cache", load_scene(s), spec.model).is_file()]
     assert not stale, ("data_synthetic/series/model_cache/ is stale for " + ", ".join(stale) + "; regenerate: "
                        "rm -r data_synthetic/series/model_cache && python3 run.py python pipelines/fit_series.py "
                        "data_synthetic/series/series.toml -o out/series --cache data_synthetic/series/model_cache")

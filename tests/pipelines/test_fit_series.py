@@ -16,7 +16,7 @@ import pytest
 from granmri.cli import run_cli
 from granmri.fields import save_field
 from model import load_scene
-from model.series_fit import ModelSettings, cache_key
+from model.series_fit import ModelSettings, model_cache_file
 from tests.model.fit_fields import open_zone, straight_closed
 from tests.pipelines.programs import ROOT, run_program
 
@@ -55,7 +55,7 @@ def fill_cache(cache, experiments=EXPERIMENTS):
     fit_series looks for, so no Monte Carlo ensemble runs in the test."""
     for k, (name, scene, method, make) in enumerate(experiments):
         sc = load_scene(scene)
-        save_field(make(sc, 90 + k), cache / f"field-{sc.name}-{cache_key(sc, SETTINGS)}.nc")
+        save_field(make(sc, 90 + k), model_cache_file(cache, sc, SETTINGS))
 
 
 @dataclass(frozen=True)
