@@ -202,7 +202,8 @@ class Stationarity:
         Per height (``heights``): the first step's zone centre minus the stationary
         mean, mm, and its standard error.
     width_change, width_change_err : numpy.ndarray
-        The same for the zone width, mm.
+        The same for the zone width, mm (NaN at heights whose width is not resolved
+        in enough steps: those widths are upper bounds and are not used).
     heights : numpy.ndarray
         The fixed coordinate of the features, mm.
     amplitude_center, amplitude_width : float
@@ -250,21 +251,29 @@ class Stationarity:
 
 
 def _features(zones, coord, max_missing):
-    """Feature matrix X (steps, features) of zone centres and widths, with NaNs filled."""
+    """Feature matrix X (steps, features) of zone centres and widths, with NaNs filled.
+
+    A height is used when its centre was fitted in enough steps; its width too when the
+    width was resolved (:class:`granmri.profiles.ErfFit`) in at least half of the steps,
+    the other steps taking the median of the resolved widths (a zone sharper than the
+    cells keeps its centres and drops its widths, which are only upper bounds).
+    Returns the steps, the heights used, X (centres of those heights, then the widths
+    used) and the mask of those heights whose width is used."""
     steps = np.sort(zones["step"].unique())
     heights = np.sort(zones[coord].unique())
     mats = []
     for col in ("center", "width"):
-        # an unresolved width (ErfFit.resolved False) is kept at its upper bound, half the
-        # sample gap: a zone sharper than the cells stays a feature of constant width (leaving
-        # it out dropped every height of a sharp zone from the test)
-        t = zones.assign(v=np.where(zones["ok"], zones[col], np.nan)).pivot(index="step", columns=coord, values="v")
+        use = zones["ok"] & (zones["resolved"] if col == "width" and "resolved" in zones else True)
+        t = zones.assign(v=np.where(use, zones[col], np.nan)).pivot(index="step", columns=coord, values="v")
         mats.append(t.reindex(index=steps, columns=heights).to_numpy(float))
-    good = np.all([np.mean(~np.isfinite(m), axis=0) <= max_missing for m in mats], axis=0)
-    X = np.concatenate([m[:, good] for m in mats], axis=1)
+    good_c = np.mean(~np.isfinite(mats[0]), axis=0) <= max_missing
+    # widths: every used height with at least half of its steps resolved; the unresolved
+    # steps take the median of the resolved ones (no change), like missing fits
+    good_w = good_c & (np.mean(np.isfinite(mats[1]), axis=0) >= 0.5)
+    X = np.concatenate([mats[0][:, good_c], mats[1][:, good_w]], axis=1)
     med = np.nanmedian(X, axis=0) if X.size else np.zeros(0)
     X = np.where(np.isfinite(X), X, med[None, :])
-    return steps, heights[good], X
+    return steps, heights[good_c], X, good_w[good_c]
 
 
 
@@ -407,7 +416,7 @@ def stationarity(zones, *, alpha=0.05, decorrelation=10.0, n_null=999, n_boot=10
     if n_null < 2 / alpha:
         raise ValueError(f"n_null must be at least 2 / alpha = {2 / alpha:.0f} to resolve the threshold, got {n_null}")
     coord = "z" if "z" in zones.columns else "y"
-    steps, heights, X = _features(zones, coord, max_missing)
+    steps, heights, X, wmask = _features(zones, coord, max_missing)
     n = steps.size
     if n < 4:
         raise ValueError(f"stationarity: {n} steps; the test needs at least 4")
@@ -415,8 +424,8 @@ def stationarity(zones, *, alpha=0.05, decorrelation=10.0, n_null=999, n_boot=10
         raise ValueError(f"stationarity: no height has a zone fit in at least {1 - max_missing:.0%} of the "
                          f"{n} steps (too few tracers per step?)")
     rng = np.random.default_rng(seed)
-    m = heights.size
-    groups = [np.arange(m), np.arange(m, 2 * m)]
+    m, mw = heights.size, int(wmask.sum())
+    groups = [np.arange(m)] + ([np.arange(m, m + mw)] if mw else [])
     end, p, thr, q, a = _detect(X, groups, alpha, n_null, rng, decorrelation)
     stat = X[end:]
     mu = stat.mean(axis=0)
@@ -441,9 +450,17 @@ def stationarity(zones, *, alpha=0.05, decorrelation=10.0, n_null=999, n_boot=10
         end_interval=tuple(to_step(int(round(v))) for v in np.quantile(ends, [0.16, 0.84])) if ends.size
         else (to_step(end), to_step(end)),
         alpha=float(alpha), p_value=p, threshold=thr, statistic=q, steps=steps, n_features=int(X.shape[1]),
-        center_shift=shift[:m], center_shift_err=err[:m], width_change=shift[m:], width_change_err=err[m:],
-        heights=heights, amplitude_center=float(np.sqrt(np.mean(shift[:m] ** 2))),
-        amplitude_width=float(np.sqrt(np.mean(shift[m:] ** 2))), amplitude_D=amp_D, noise_D=noise_D)
+        center_shift=shift[:m], center_shift_err=err[:m], width_change=_at(wmask, shift[m:]),
+        width_change_err=_at(wmask, err[m:]), heights=heights, amplitude_center=float(np.sqrt(np.mean(shift[:m] ** 2))),
+        amplitude_width=float(np.sqrt(np.mean(shift[m:] ** 2))) if mw else float("nan"), amplitude_D=amp_D,
+        noise_D=noise_D)
+
+
+def _at(mask, values):
+    """``values`` placed at the True entries of ``mask``, NaN elsewhere."""
+    out = np.full(mask.size, np.nan)
+    out[mask] = values
+    return out
 
 
 def _amplitude_D(field, end):
