@@ -219,12 +219,16 @@ def _fig7(fit, doc):
     return fig
 
 
-def _broken(u, v, jump=2.0):
+def _broken(u, v, jump=2.0, gap=None):
     """A line through (u, v) broken (NaN) where v jumps by more than ``jump`` mm (a profile
-    whose centre moves to the other branch)."""
+    whose centre moves to the other branch) or, with ``gap``, where u skips more than
+    ``gap`` mm (profiles without a value in between)."""
     if u.size < 2:
         return u, v
-    k = np.nonzero(np.abs(np.diff(v)) > jump)[0] + 1
+    bad = np.abs(np.diff(v)) > jump
+    if gap is not None:
+        bad |= np.diff(u) > gap
+    k = np.nonzero(bad)[0] + 1
     return np.insert(u, k, np.nan), np.insert(v, k, np.nan)
 
 
@@ -263,7 +267,10 @@ def _paths(fit, what="centre"):
                 w, wm = m.widths, mm.widths
                 ax.errorbar(w["other"], w["width"], yerr=w["width_err"], fmt=mk, ms=2.5, color=c, elinewidth=0.6)
                 if _pos(x) not in drawn:
-                    ax.plot(wm["other"], wm["width"], "-", color=c, lw=1.1)
+                    u = np.asarray(wm["other"], float)
+                    step = float(np.median(np.diff(u))) if u.size > 1 else 1.0
+                    ax.plot(*_broken(u, np.asarray(wm["width"], float), jump=np.inf, gap=2.5 * step), "-",
+                            color=c, lw=1.1)
             drawn.add(_pos(x))
         for p in pos:
             ax.plot([], [], "-", color=col[p], label=f"{'h' if cell == 'closed' else 'y'} = {p:g} mm")
