@@ -179,6 +179,15 @@ class MeasuredAngle:
         return 1.0 / self.sine, self.sine_err / self.sine ** 2
 
 
+def _rows(ds, along):
+    """D and D_sem as (other, along) arrays, the ``along`` and the other coordinate (mm)."""
+    if along not in ("y", "z"):
+        raise ValueError(f"along must be 'y' or 'z', got {along!r}")
+    other = "z" if along == "y" else "y"
+    return (ds["D"].transpose(other, along).values, ds["D_sem"].transpose(other, along).values,
+            ds[along].values, ds[other].values)
+
+
 def centre_points(ds, along="y"):
     """The D = 1/2 line with errors: for every row (``along="y"``: y at each z) or column
     (``along="z"``: z at each y) where D crosses 1/2, the crossing (linear
@@ -189,13 +198,7 @@ def centre_points(ds, along="y"):
     (other, position, error) : three numpy arrays, mm
         The other coordinate of each crossing row, the crossing and its error; rows
         without a crossing are left out."""
-    if along not in ("y", "z"):
-        raise ValueError(f"along must be 'y' or 'z', got {along!r}")
-    other = "z" if along == "y" else "y"
-    D = ds["D"].transpose(other, along).values
-    S = ds["D_sem"].transpose(other, along).values
-    x = ds[along].values
-    o = ds[other].values
+    D, S, x, o = _rows(ds, along)
     oo, pp, ee = [], [], []
     for j in range(D.shape[0]):
         d = D[j]
@@ -232,15 +235,9 @@ def erf_centre_points(ds, along="y", *, window=ERF_WINDOW):
         window are left out."""
     from granmri.profiles import fit_erf
 
-    if along not in ("y", "z"):
-        raise ValueError(f"along must be 'y' or 'z', got {along!r}")
     if not (isinstance(window, (int, float)) and window > 0):
         raise ValueError(f"window must be a positive length in mm, got {window!r}")
-    other = "z" if along == "y" else "y"
-    D = ds["D"].transpose(other, along).values
-    S = ds["D_sem"].transpose(other, along).values
-    x = ds[along].values
-    o = ds[other].values
+    D, S, x, o = _rows(ds, along)
     oo, pp, ee = [], [], []
     for j in range(D.shape[0]):
         x0 = half_crossing(x, D[j])

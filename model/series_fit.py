@@ -196,16 +196,10 @@ def read_series(path) -> SeriesSpec:
         raise SeriesError(f"{p}: [surrogate] must be a table (options of model.surrogate.fit_friction_ratio_mc)")
     from model import surrogate as surrogate_module
 
-    reader = getattr(surrogate_module, "series_settings", None)   # the one reader of [surrogate]
-    if reader is None:   # a stand-in surrogate (tests): the table as it is, a cache_dir relative to the file
-        sur = dict(d.get("surrogate", {}) or {})
-        if "cache_dir" in sur:
-            sur["cache_dir"] = base / str(sur["cache_dir"])
-    else:
-        try:
-            sur = reader(p)   # its cache relative to the file
-        except ValueError as exc:
-            raise SeriesError(str(exc)) from None
+    try:   # the one reader of [surrogate]: its options, its cache relative to the file
+        sur = surrogate_module.series_settings(p)
+    except ValueError as exc:
+        raise SeriesError(str(exc)) from None
     if "cache_dir" in sur:
         sur["cache_dir"] = str(Path(sur["cache_dir"]).resolve())
     return SeriesSpec(path=p, title=str(d.get("title", p.stem)), experiments=tuple(out), calibrations=tuple(cals),

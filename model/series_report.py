@@ -32,10 +32,16 @@ from granmri.report import atomic_write, figure_problems, write_json, write_text
 from model import html as H
 from model.fit import Estimate, Z_BAR
 
-__all__ = ["series_document", "series_figures", "write_series_report", "versions", "plot_calibration"]
+__all__ = ["series_document", "series_figures", "write_series_report", "versions", "plot_calibration", "format_estimate"]
 
 FIGURES = ("fig7", "paths", "widths", "fractions", "ratio", "calibration")
 
+
+def format_estimate(e) -> str:
+    """``"value +- error"`` (3 decimals) of a report.json estimate, ``"n/a"`` when it has
+    no value: the programs' one-line summaries."""
+    v = e["value"]
+    return "n/a" if v is None or v != v else f"{v:.3f} +- {e['error']:.3f}"
 
 def versions() -> dict:
     """Python, the platform and the versions of granmri and the libraries behind the report."""

@@ -133,7 +133,7 @@ def series_demo(out: Path, series: Path = SERIES, model_cache: Path = SERIES_MOD
 
     from granmri.cli import command_line
     from model.series_fit import fit_series, read_series
-    from model.series_report import write_series_report
+    from model.series_report import format_estimate as est, write_series_report
 
     t0 = time.perf_counter()
     spec = read_series(series)
@@ -144,10 +144,6 @@ def series_demo(out: Path, series: Path = SERIES, model_cache: Path = SERIES_MOD
     doc = write_series_report(fit, out / "series",
                               command=command_line("fit_series.py", [str(series.relative_to(ROOT)), "-o", "series/"]))
     fr = doc["friction_ratio"]
-
-    def est(e):
-        v = e["value"]
-        return "n/a" if v is None or v != v else f"{v:.3f} +- {e['error']:.3f}"
 
     sw = "; ".join(f"{'h_c' if c == 'closed' else 'y_c'} {est(w['measured'])} mm" for c, w in doc["switch"].items())
     hits = sum(bool(e["model"]["cache_hit"]) for e in doc["experiments"])

@@ -51,7 +51,7 @@ def parse(argv):
 def main(argv):
     args = parse(argv)
     from model.series_fit import default_cache, fit_series, read_series
-    from model.series_report import write_series_report
+    from model.series_report import format_estimate as est, write_series_report
 
     t0 = time.perf_counter()
     spec = read_series(args.series)
@@ -63,10 +63,6 @@ def main(argv):
     with output_folder(args.out, inputs=inputs, note=cmd) as tmp:
         doc = write_series_report(fit, tmp, command=cmd)
     fr = doc["friction_ratio"]
-
-    def est(e):
-        v = e["value"]
-        return "n/a" if v is None or v != v else f"{v:.3f} +- {e['error']:.3f}"
 
     sw = "; ".join(f"{'h_c' if c == 'closed' else 'y_c'} {est(s['measured'])} mm" for c, s in doc["switch"].items())
     print(f"fit_series.py: {len(spec.experiments)} experiments; mu_h/mu_l (a) {est(fr['angle'])}, "

@@ -63,6 +63,16 @@ def _aperture_mass(sig_slice, r, c, radius):
                       float(radius))[0]
 
 
+def _slice_window(M, k_lo, slice_z):
+    """The heights (mm) of each seed's window of slices (starting at slice ``k_lo``) and
+    its masses clipped at 0, 0 outside the scan or where not finite, and that mask:
+    (zk, m, valid), each (n, w)."""
+    nz = slice_z.size
+    ks = k_lo[:, None] + np.arange(M.shape[1])[None, :]
+    valid = (ks >= 0) & (ks < nz) & np.isfinite(M)
+    return slice_z[np.clip(ks, 0, nz - 1)], np.where(valid, np.clip(M, 0, None), 0.0), valid
+
+
 def _fit_heights(M, slice_z, k_lo, diameter, thickness, dz_step=0.005, engine="numba"):
     """Least-squares heights from mass profiles.
 
@@ -74,11 +84,7 @@ def _fit_heights(M, slice_z, k_lo, diameter, thickness, dz_step=0.005, engine="n
     :func:`granmri.tracers._kernels.fit_heights`.
     """
     n, w = M.shape
-    nz = slice_z.size
-    ks = k_lo[:, None] + np.arange(w)[None, :]
-    valid = (ks >= 0) & (ks < nz) & np.isfinite(M)
-    zk = slice_z[np.clip(ks, 0, nz - 1)]
-    m = np.where(valid, np.clip(M, 0, None), 0.0)
+    zk, m, valid = _slice_window(M, k_lo, slice_z)
     tot = m.sum(axis=1)
     zc = np.where(tot > 0, (m * zk).sum(axis=1) / np.where(tot > 0, tot, 1), zk[:, w // 2])
     span = 0.5 * (thickness + diameter)
@@ -146,11 +152,7 @@ def _fit_extents(M, slice_z, k_lo, diameter, thickness, mass_noise, *, extent_sd
         Effective diameters (vertical extents), mm.
     """
     n, w = M.shape
-    nz = slice_z.size
-    ks = k_lo[:, None] + np.arange(w)[None, :]
-    valid = (ks >= 0) & (ks < nz) & np.isfinite(M)
-    zk = slice_z[np.clip(ks, 0, nz - 1)]
-    m = np.where(valid, np.clip(M, 0, None), 0.0)
+    zk, m, valid = _slice_window(M, k_lo, slice_z)
     m2 = (m * m).sum(axis=1)
     # noise of one mass plus the model error (aperture losses, neighbours' light): a fraction
     # ``model_error`` of the seed's largest slice mass
@@ -346,10 +348,7 @@ def _seed_heights(M, k_lo, width, zs, jb, nsl, z_method, diameter, thickness, en
     nominal one unless ``z_method="fit"``)."""
     d_eff = np.full(M.shape[0], float(diameter))
     if z_method == "centroid":
-        ks = k_lo[:, None] + np.arange(width)[None, :]
-        valid = (ks >= 0) & (ks < nsl) & np.isfinite(M)
-        mm = np.where(valid, np.clip(M, 0, None), 0.0)
-        zk = zs[np.clip(ks, 0, nsl - 1)]
+        zk, mm, _ = _slice_window(M, k_lo, zs[:nsl])
         t = mm.sum(axis=1)
         z = np.where(t > 0, (mm * zk).sum(axis=1) / np.where(t > 0, t, 1), zs[jb])
     elif z_method == "sphere":

@@ -76,7 +76,14 @@ def _stub_surrogate(calls):
         calls.append((scene.name, options))
         return _StubResult(1.62 if scene.cell == "closed" else 1.64, 0.02, np.linspace(1.4, 1.9, 6), 0.5, True)
 
+    def series_settings(path):   # the stand-in's own options, read as they stand
+        import tomllib
+
+        with open(path, "rb") as f:
+            return dict(tomllib.load(f).get("surrogate", {}))
+
     mod.fit_friction_ratio_mc = fit_friction_ratio_mc
+    mod.series_settings = series_settings
     return mod
 
 
