@@ -26,6 +26,11 @@ line) are written to ``docs/mutation-testing.md`` (one section per module).
 
     python3 run.py bench benchmarks/bench_mutation.py [MODULE ...] [--max-mutants N]
         [--budget S] [--jobs J] [--timeout S] [--seed K]
+
+``--rerun-survivors [--tests FILE ...] [--lines L,...]`` instead re-runs the survivors
+listed in each module's section of the doc (same fork and mutation code) against the
+given test files, to check that new tests kill them; it prints the outcome per mutant
+and writes nothing.
 """
 
 from __future__ import annotations
@@ -72,8 +77,8 @@ TARGETS = {  # module -> the test files that exercise it
                              "tests/model/test_mutants_narrow_band.py"],
     "model/montecarlo/band.py": ["tests/model/montecarlo/test_band.py",
                                  "tests/model/montecarlo/test_mutants_band.py"],
-    "model/measure.py": ["tests/model/test_measure.py", "tests/model/test_narrow_band.py",
-                         "tests/model/montecarlo/test_ensemble.py"],
+    "model/measure.py": ["tests/model/test_measure.py", "tests/model/montecarlo/test_ensemble_physics.py",
+                         "tests/model/test_mutants_measure.py"],
 }
 # Not run: granmri/tracers/location.py and granmri/tracers/_kernels.py (being rewritten
 # in the session of 2026-12-19; their score would describe code about to go).
@@ -389,6 +394,65 @@ def run_module(module, tests, slots, *, max_mutants, budget, timeout, seed, conf
                 stopped=stopped)
 
 
+def _doc_survivors(module):
+    """The survivors listed in the module's section of the doc: [(line, operator, occurrence, source line)]."""
+    text = DOC.read_text() if DOC.exists() else ""
+    head = f"## cosmic-ray: {module}\n"
+    if head not in text:
+        raise SystemExit(f"bench_mutation.py: {DOC} has no section '{head.strip()}'; run the module first")
+    body = text.split(head, 1)[1].split("\n## ", 1)[0]
+    pat = re.compile(r"^\s+(\d+) (\w+) #(\d+)(?: \[no test executes it\])?: (.*)$")
+    return [(int(m[1]), m[2], int(m[3]), m[4].strip()) for m in map(pat.match, body.splitlines()) if m]
+
+
+def rerun_survivors(module, tests, slots, *, timeout, lines=None, log=print):
+    """Re-run the survivors listed in the doc's section of ``module`` (the same mutation
+    code, in forked children) against the test files ``tests`` (all of each file, stopping
+    at the first failure).  Returns [(line, operator, occurrence, outcome)], outcome
+    "killed", "timeout", "survived" or "stale" (the module's line no longer reads as in the
+    doc, or the operator has no such occurrence: the mutant cannot be reproduced)."""
+    import cosmic_ray.plugins
+    from cosmic_ray.mutating import mutate_code
+
+    src = (ROOT / module).read_text()
+    src_lines = src.splitlines()
+    specs = {(op.split("/")[-1], occ): (op, row) for _, op, occ, row in _enumerate(slots[0], module, timeout)}
+    todo = [s for s in _doc_survivors(module) if lines is None or s[0] in lines]
+    out, busy, free, queue = [], {}, list(slots), list(todo)
+    while queue or busy:
+        while free and queue:
+            ln, op, occ, txt = queue.pop(0)
+            full = specs.get((op, occ))
+            if full is None or full[1] != ln or src_lines[ln - 1].strip() != txt:
+                out.append((ln, op, occ, "stale"))
+                continue
+            mutated = mutate_code(src, cosmic_ray.plugins.get_operator(full[0])(), occ)
+            slot = free.pop()
+            (Path(slot) / module).write_text(mutated)
+            pid = _fork(slot, list(tests), Path(slot).parent / f"{Path(slot).name}-rerun.log")
+            busy[pid] = (slot, (ln, op, occ), time.monotonic())
+        for pid, (slot, key, started) in list(busy.items()):
+            done, status = os.waitpid(pid, os.WNOHANG)
+            if not done and time.monotonic() - started <= timeout:
+                continue
+            if not done:
+                try:
+                    os.killpg(pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+                os.waitpid(pid, 0)
+                how = "timeout"
+            else:
+                how = "survived" if os.waitstatus_to_exitcode(status) == 0 else "killed"
+            (Path(slot) / module).write_text(src)
+            del busy[pid]
+            free.append(slot)
+            out.append(key + (how,))
+            log(f"  {key[0]:4d} {key[1]} #{key[2]}: {how}")
+        time.sleep(0.02)
+    return sorted(out)
+
+
 def _section(module, tests, r, seed):
     c = r["counts"]
     killed = c["killed"] + c["timeout"]
@@ -445,6 +509,13 @@ def main(argv=None):
                     help="re-run survivors against the whole files when their traced run took at most this "
                          "many seconds (0: never)")
     ap.add_argument("--no-doc", action="store_true", help="print only")
+    ap.add_argument("--rerun-survivors", action="store_true",
+                    help="re-run the survivors listed in each module's section of the doc against --tests "
+                         "(default: the module's TARGETS) and print killed / survived per mutant; the doc is "
+                         "not written")
+    ap.add_argument("--tests", nargs="+", default=None, help="with --rerun-survivors: the test files to run")
+    ap.add_argument("--lines", default=None,
+                    help="with --rerun-survivors: only the survivors on these lines (comma-separated)")
     args = ap.parse_args(argv)
     mods = args.modules or list(TARGETS)
     if "granmri" in sys.modules or "model" in sys.modules:
@@ -468,6 +539,19 @@ def main(argv=None):
                 __import__(name)
             except Exception:   # noqa: BLE001 - an optional library missing is fine
                 pass
+        if args.rerun_survivors:
+            only = {int(v) for v in args.lines.split(",")} if args.lines else None
+            summary = {}
+            for m in mods:
+                tests = args.tests or [t for t in TARGETS[m] if (ROOT / t).exists()]
+                print(f"{m}: survivors of the doc re-run against {' '.join(tests)}", flush=True)
+                res = rerun_survivors(m, tests, slots, timeout=args.timeout, lines=only)
+                summary[m] = {k: sum(1 for r in res if r[3] == k) for k in ("killed", "timeout", "survived", "stale")}
+                for ln, op, occ, how in res:
+                    if how in ("survived", "stale"):
+                        print(f"  {how}: {ln} {op} #{occ}", flush=True)
+            print(json.dumps({"rerun": summary}))
+            return
         scores = {}
         for m in mods:
             r = run_module(m, TARGETS[m], slots, max_mutants=args.max_mutants, budget=args.budget,
