@@ -394,18 +394,26 @@ def run_module(module, tests, slots, *, max_mutants, budget, timeout, seed, conf
                 stopped=stopped)
 
 
-def _doc_survivors(module):
-    """The survivors listed in the module's section of the doc: [(line, operator, occurrence, source line)]."""
-    text = DOC.read_text() if DOC.exists() else ""
-    head = f"## cosmic-ray: {module}\n"
-    if head not in text:
-        raise SystemExit(f"bench_mutation.py: {DOC} has no section '{head.strip()}'; run the module first")
-    body = text.split(head, 1)[1].split("\n## ", 1)[0]
+def _doc_survivors(module, log=None):
+    """The survivors listed in the module's section of the doc (or in ``log``, the saved
+    output of a run of that module): [(line, operator, occurrence, source line)]."""
+    if log is not None:
+        text = Path(log).read_text()
+        head = f"module {module};"
+        if head not in text:
+            raise SystemExit(f"bench_mutation.py: {log} holds no run of {module}")
+        body = text.split(head, 1)[1].split("\nmodule ", 1)[0]
+    else:
+        text = DOC.read_text() if DOC.exists() else ""
+        head = f"## cosmic-ray: {module}\n"
+        if head not in text:
+            raise SystemExit(f"bench_mutation.py: {DOC} has no section '{head.strip()}'; run the module first")
+        body = text.split(head, 1)[1].split("\n## ", 1)[0]
     pat = re.compile(r"^\s+(\d+) (\w+) #(\d+)(?: \[no test executes it\])?: (.*)$")
     return [(int(m[1]), m[2], int(m[3]), m[4].strip()) for m in map(pat.match, body.splitlines()) if m]
 
 
-def rerun_survivors(module, tests, slots, *, timeout, lines=None, log=print):
+def rerun_survivors(module, tests, slots, *, timeout, lines=None, survivors_log=None, log=print):
     """Re-run the survivors listed in the doc's section of ``module`` (the same mutation
     code, in forked children) against the test files ``tests`` (all of each file, stopping
     at the first failure).  Returns [(line, operator, occurrence, outcome)], outcome
@@ -417,7 +425,7 @@ def rerun_survivors(module, tests, slots, *, timeout, lines=None, log=print):
     src = (ROOT / module).read_text()
     src_lines = src.splitlines()
     specs = {(op.split("/")[-1], occ): (op, row) for _, op, occ, row in _enumerate(slots[0], module, timeout)}
-    todo = [s for s in _doc_survivors(module) if lines is None or s[0] in lines]
+    todo = [s for s in _doc_survivors(module, survivors_log) if lines is None or s[0] in lines]
     out, busy, free, queue = [], {}, list(slots), list(todo)
     while queue or busy:
         while free and queue:
@@ -514,6 +522,9 @@ def main(argv=None):
                          "(default: the module's TARGETS) and print killed / survived per mutant; the doc is "
                          "not written")
     ap.add_argument("--tests", nargs="+", default=None, help="with --rerun-survivors: the test files to run")
+    ap.add_argument("--from-log", default=None,
+                    help="with --rerun-survivors: take the survivors from this saved output of a run (e.g. one "
+                         "made with --no-doc) instead of the doc")
     ap.add_argument("--lines", default=None,
                     help="with --rerun-survivors: only the survivors on these lines (comma-separated)")
     args = ap.parse_args(argv)
@@ -545,7 +556,8 @@ def main(argv=None):
             for m in mods:
                 tests = args.tests or [t for t in TARGETS[m] if (ROOT / t).exists()]
                 print(f"{m}: survivors of the doc re-run against {' '.join(tests)}", flush=True)
-                res = rerun_survivors(m, tests, slots, timeout=args.timeout, lines=only)
+                res = rerun_survivors(m, tests, slots, timeout=args.timeout, lines=only,
+                                      survivors_log=args.from_log)
                 summary[m] = {k: sum(1 for r in res if r[3] == k) for k in ("killed", "timeout", "survived", "stale")}
                 for ln, op, occ, how in res:
                     if how in ("survived", "stale"):
