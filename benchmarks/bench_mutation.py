@@ -29,8 +29,9 @@ line) are written to ``docs/mutation-testing.md`` (one section per module).
 
 ``--rerun-survivors [--tests FILE ...] [--lines L,...]`` instead re-runs the survivors
 listed in each module's section of the doc (same fork and mutation code) against the
-given test files, to check that new tests kill them; it prints the outcome per mutant
-and writes nothing.
+given test files, to check that new tests kill them (``--from-log FILE``: the survivors
+of a run's saved output instead, e.g. one made with ``--no-doc``); it prints the outcome
+per mutant and writes nothing.
 """
 
 from __future__ import annotations
