@@ -67,7 +67,7 @@ def position_errors(tracks, truth, tol=0.5):
 def series_accuracy(field, scene, acq, seed, label, print):
     from data_synthetic.mri import render_series
     from granmri.compare import compare_fields
-    from granmri.mri import analyze
+    from granmri.mri import analyze, displacement_field
 
     t0 = time.perf_counter()
     rendered = render_series(field, scene, seed=seed, acquisition=acq)
@@ -80,6 +80,17 @@ def series_accuracy(field, scene, acq, seed, label, print):
     cmp = compare_fields(res.field, field)
     dc = np.array([r["diff"] for r in cmp["zone_center_diff"]])
     zs = np.array([r["z"] for r in cmp["zone_center_diff"]])
+    zsc = np.array([r["z_score"] for r in cmp["zone_center_diff"]])
+    # the truth measured by the same estimator at the same cells: every true seed's true
+    # displacement binned as analyze bins the measured links (perfect location, heights and
+    # linking); measured - this is the pipeline's own error, this - the field the sampling's
+    t_bin = displacement_field(truth, step=series.step, cell_width=res.summary["cell_width_mm"],
+                               slice_z=series.slice_z)
+    assert np.allclose(t_bin["y"], res.field["y"]) and np.allclose(t_bin["z"], res.field["z"])
+    vs_truth = compare_fields(res.field, t_bin)
+    dt = np.array([r["diff"] for r in vs_truth["zone_center_diff"]])
+    samp = compare_fields(t_bin, field)
+    ds_ = np.array([r["diff"] for r in samp["zone_center_diff"]])
     # the same with unweighted erf fits on both sides (without D_sem): where the field is not
     # an erf (the Monte Carlo band in the upper half) the centre depends on the fit's weights
     plain = compare_fields(res.field.drop_vars("D_sem", errors="ignore"), field.drop_vars("D_sem", errors="ignore"))
@@ -91,7 +102,10 @@ def series_accuracy(field, scene, acq, seed, label, print):
                zone_at=float(zs[np.argmax(np.abs(dc))]), n_zone=int(dc.size), n_heights=int(n_heights),
                zone_max_unweighted=float(np.abs(du).max()), n_zone_unweighted=int(du.size),
                xy_rms=xy, z_rms=zr, shape=series.load(0).shape, n_scans=len(series),
-               per_height=list(zip(zs.tolist(), dc.tolist())))
+               z_max=float(np.nanmax(np.abs(zsc))), z_rms_score=float(np.sqrt(np.nanmean(zsc ** 2))),
+               rms_truth=vs_truth["rms"], zone_max_truth=float(np.abs(dt).max()), n_zone_truth=int(dt.size),
+               rms_sampling=samp["rms"], zone_max_sampling=float(np.abs(ds_).max()),
+               per_height=list(zip(zs.tolist(), dc.tolist(), zsc.tolist())))
     print(f"{label}: {row['n_scans']} scans of {row['shape']} rendered in {t_render:.1f} s; analysis {t_an:.1f} s")
     print(f"  wrong links {q['wrong_pct']:.2f} % of {q['links']} (bar <= 1 %: {'PASS' if q['wrong_pct'] <= 1 else 'FAIL'}), "
           f"links found {q['found_pct']:.1f} %")
@@ -100,8 +114,14 @@ def series_accuracy(field, scene, acq, seed, label, print):
     print(f"  zone centre max |diff| {row['zone_max']:.3f} mm at z = {row['zone_at']:.2f} mm over {dc.size} of "
           f"{n_heights} heights (bar <= 0.1 mm at every height: "
           f"{'PASS' if row['zone_max'] <= 0.1 and dc.size == n_heights else 'FAIL'})")
+    print(f"  zone centre / its standard error (measured and model fits): max |z| {row['z_max']:.2f}, "
+          f"RMS {row['z_rms_score']:.2f} over {zsc.size} heights")
     print(f"  zone centre max |diff| with unweighted erf fits on both sides: {row['zone_max_unweighted']:.3f} mm "
           f"over {du.size} heights")
+    print(f"  against the truth binned by the same estimator (true seeds, true displacements): D RMS "
+          f"{row['rms_truth']:.4f}, zone centre max |diff| {row['zone_max_truth']:.3f} mm over {dt.size} heights; "
+          f"that binned truth against the field: D RMS {row['rms_sampling']:.4f}, zone centre max |diff| "
+          f"{row['zone_max_sampling']:.3f} mm")
     print(f"  tracer position RMS: in-plane {xy * 1000:.1f} um, height {zr * 1000:.1f} um")
     return row
 
@@ -167,7 +187,7 @@ def main(argv=None):
                                     "idealised spheres (Acquisition.ideal())", pr))
     pr("")
     pr("zone centre difference per height (realistic seeds), mm:")
-    pr("  " + ", ".join(f"z {z:.1f}: {d:+.3f}" for z, d in rows[0]["per_height"]))
+    pr("  " + ", ".join(f"z {z:.1f}: {d:+.3f} ({zz:+.1f} se)" for z, d, zz in rows[0]["per_height"]))
     pr("")
     pr("partial-volume heights of locate_scan on one scan (realistic seeds, z 6 .. 18 mm, 25 mm FOV, seeds 0, 1):")
     hrows = height_fit_table(pr)
@@ -179,19 +199,29 @@ def main(argv=None):
           "defaults against the truth.  Bars (issue 12): wrong links <= 1 %, D RMS <= 0.01, zone centre within "
           "0.1 mm at every height.", "",
           "| seeds | render s | analysis s | wrong links % | links found % | D RMS | cells | zone centre max mm "
-          "(heights) | same, unweighted erf fits | in-plane RMS um | height RMS um |",
-          "|---|---|---|---|---|---|---|---|---|---|---|"]
+          "(heights) | max (RMS) of centre diff / its s.e. | same, unweighted erf fits | vs the binned truth: D RMS, "
+          "zone centre max mm | binned truth vs field: D RMS, zone centre max mm | in-plane RMS um | height RMS um |",
+          "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         md.append(f"| {r['label']} | {r['render_s']:.1f} | {r['analysis_s']:.1f} | {r['wrong_pct']:.2f} | "
                   f"{r['found_pct']:.1f} | {r['rms']:.4f} | {r['n_cells']} | {r['zone_max']:.3f} at z {r['zone_at']:.1f} "
-                  f"({r['n_zone']}/{r['n_heights']}) | {r['zone_max_unweighted']:.3f} ({r['n_zone_unweighted']}) | "
+                  f"({r['n_zone']}/{r['n_heights']}) | {r['z_max']:.1f} ({r['z_rms_score']:.2f}) | "
+                  f"{r['zone_max_unweighted']:.3f} ({r['n_zone_unweighted']}) | "
+                  f"{r['rms_truth']:.4f}, {r['zone_max_truth']:.3f} ({r['n_zone_truth']}) | "
+                  f"{r['rms_sampling']:.4f}, {r['zone_max_sampling']:.3f} | "
                   f"{r['xy_rms'] * 1000:.1f} | {r['z_rms'] * 1000:.1f} |")
-    md += ["", "The zone centre is compared as `granmri.compare.compare_fields` does (erf fits weighted by each "
-           "field's D_sem) and, beside it, with unweighted fits on both sides: the centre of a profile that is not "
-           "an erf (the Monte Carlo band in the upper half) depends on the fit's weights by up to 0.2 mm, and the "
-           "unweighted fit of the measured field is the noisier one on the erf field.", "",
-           "Zone centre difference per height (realistic seeds), mm: "
-           + ", ".join(f"{z:.1f}: {d:+.3f}" for z, d in rows[0]["per_height"]), "",
+    md += ["", "The comparison is `granmri.compare.compare_fields`: the field averaged over each measured cell "
+           "(`granmri.fields.cell_means`) and its zone centre measured by the same estimator as the measured "
+           "field's (erf fits at the measured cells, weighted by the measured D_sem); the standard error of a "
+           "centre difference combines the measured fit's (from its D_sem) and the field's own (from the Monte "
+           "Carlo field's D_sem; 0 for the smooth field).  Before (to 2026-12-19) the field was taken at the cell "
+           "centres and fitted with its own D_sem as weights: on the Monte Carlo band, wide and not erf-shaped "
+           "above z ~ 11 mm, the centre depends on the weights by up to 0.25 mm, which was most of the old "
+           "0.23 mm.  Beside it: unweighted fits on both sides, and the truth binned by the same estimator (every "
+           "true seed's true displacement, binned as `analyze` bins the links: the pipeline's own error; and that "
+           "binned truth against the field: the sampling by the tracers).", "",
+           "Zone centre difference per height (realistic seeds), mm (difference over its standard error): "
+           + ", ".join(f"{z:.1f}: {d:+.3f} ({zz:+.1f})" for z, d, zz in rows[0]["per_height"]), "",
            "Partial-volume heights of `locate_scan` on one realistic scan (z 6 .. 18 mm, 25 mm field of view, "
            "seeds 0 and 1; 0.8 mm spacing); bar a quarter of the spacing, 0.2 mm:", "",
            "| thickness mm | z_method | height RMS mm | bias mm | found % |", "|---|---|---|---|---|"]

@@ -8,7 +8,11 @@ the bar.  A bar is acceptable when it is no wider than the 4-sigma bound of the 
 spread (or a physical bound named in the test) and every seed passes it; the printout
 marks rows that break either rule.  Each test names its row in its docstring.
 
-    python3 run.py bench benchmarks/bench_test_tolerances.py [--seeds N]
+    python3 run.py bench benchmarks/bench_test_tolerances.py [--seeds N] [--only NAME,...]
+
+``--only`` re-measures the named measurements (keys of ``MEASUREMENTS``, e.g.
+``mri,heights08``) and replaces only their rows in the existing doc, each marked with
+the date it was re-measured; the other rows stay as they were.
 """
 
 from __future__ import annotations
@@ -153,16 +157,26 @@ def _verdict(row, values, bound):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 (default 10)")
+    ap.add_argument("--only", default=None,
+                    help=f"comma-separated measurements to re-measure ({', '.join(MEASUREMENTS)}); their rows are "
+                         "replaced in the existing doc, the others kept")
     args = ap.parse_args(argv)
+    only = None if args.only is None else [m.strip() for m in args.only.split(",") if m.strip()]
+    if only is not None and (not only or set(only) - set(MEASUREMENTS)):
+        ap.error(f"--only: expected names among {', '.join(MEASUREMENTS)}, got {args.only!r}")
     seeds = range(args.seeds)
     values = {}
     for name, fn in MEASUREMENTS.items():
+        if only is not None and name not in only:
+            continue
         t = time.perf_counter()
         values[name] = [fn(s) for s in seeds]
         print(f"{name}: {args.seeds} seeds in {time.perf_counter() - t:.1f} s", flush=True)
     lines = ["| row | test | mean | sd | min | max | bar | 4-sigma bound | seeds |",
              "|---|---|---|---|---|---|---|---|---|"]
     for row in ROWS:
+        if row.measurement not in values:
+            continue
         v = np.array([d[row.key] for d in values[row.measurement]], float)
         mean, sd = float(v.mean()), float(v.std(ddof=1))
         bound = _bound(row, mean, sd)
@@ -174,6 +188,10 @@ def main(argv=None):
         print(f"{row.name:70s} mean {mean:.5g} sd {sd:.2g} [{v.min():.5g}, {v.max():.5g}] bar {bar} "
               f"4-sigma {bound:.4g}  {verdict}")
     out = Path(__file__).resolve().parents[1] / "docs" / "test-tolerances.md"
+    if only is not None:
+        _replace_rows(out, lines[2:], f"re-measured {time.strftime('%Y-%m-%d')} (--only {','.join(only)})")
+        print(f"wrote {len(lines) - 2} rows into {out}")
+        return
     text = ("# Tolerances of the statistical tests\n\n"
             f"Written by `python3 run.py bench benchmarks/bench_test_tolerances.py` on {time.strftime('%Y-%m-%d')}, "
             f"seeds 0..{args.seeds - 1}; each measurement is the function the test itself calls. "
@@ -183,6 +201,20 @@ def main(argv=None):
             "and every seed must pass it.\n\n" + "\n".join(lines) + "\n\n" + NOTES)
     write_text(out, text)
     print(f"wrote {out}")
+
+
+def _replace_rows(path, new_lines, mark):
+    """Replace in the doc at ``path`` the table rows named like ``new_lines`` (the first
+    cell), each name marked with ``mark``; refuse rows the doc does not have."""
+    text = path.read_text()
+    lines = text.split("\n")
+    index = {ln.split(" | ")[0].split(" (re-measured ")[0]: i for i, ln in enumerate(lines) if ln.startswith("| ")}
+    for new in new_lines:
+        name = new.split(" | ")[0]
+        if name not in index:
+            raise SystemExit(f"bench_test_tolerances.py: {path} has no row {name[2:]!r}; run without --only")
+        lines[index[name]] = new.replace(name, f"{name} ({mark})", 1)
+    write_text(path, "\n".join(lines))
 
 
 NOTES = """## Notes

@@ -2,7 +2,9 @@
 
 :func:`compare_fields` gives the RMS difference of D and the zone-centre difference
 along the field's profiles (D(y) at each height for open cells, D(z) at each y for
-closed cells, where the region below the band moves and every column has one step);
+closed cells, where the region below the band moves and every column has one step),
+the reference averaged over each measured cell (:func:`granmri.fields.cell_means`) and its
+profiles fitted at the measured cells with the measured weights (the same estimator on both);
 :func:`plot_comparison` draws measured, model and difference side by side, and
 :func:`write_comparison` writes the one-page report (``comparison.png``,
 ``comparison.json``, ``summary.md``, ``summary.png``).
@@ -14,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from granmri.fields import field_rms_difference, on_grid, plot_field, scene_dict
+from granmri.fields import cell_means, field_rms_difference, plot_field, scene_dict
 from granmri.profiles import plot_profiles, zone_table
 from granmri.report import save_figure, write_json, write_text
 
@@ -109,7 +111,11 @@ def compare_fields(measured, reference, *, along=None):
     Parameters
     ----------
     measured, reference : xarray.Dataset
-        Fields; the reference is interpolated onto the measured grid.
+        Fields; the reference is averaged over each cell of the measured grid
+        (:func:`granmri.fields.cell_means`), since a measured cell is the mean of the
+        samples spread over it: at a step narrower than a cell the reference's value at
+        the cell centre is not what the cell measures.  Its erf fits and RMS use these
+        cell means.
     along : {"y", "z"}, optional
         Direction of the erf profiles; default :func:`profile_axis` of ``measured``
         (falling back to the reference's scene).
@@ -125,26 +131,40 @@ def compare_fields(measured, reference, *, along=None):
         ``rms`` (over cells with data in both), ``n_cells``, ``max_abs``, ``along``,
         ``zone_center_diff`` (one row per profile where both erf fits converged: the
         fixed coordinate under its name, ``measured``, ``reference``, ``diff``,
-        ``width_measured``, ``width_reference``, mm, ``width_measured_resolved``,
-        ``width_reference_resolved``: False where the width is only an upper bound),
-        ``zone_center_max_abs_diff`` and
+        ``measured_err``, ``reference_err`` (standard errors: the measured fit's from its
+        D_sem, the reference's from its own D_sem, 0 without one), ``z_score`` (``diff``
+        over both errors), ``width_measured``, ``width_reference``, mm,
+        ``width_measured_resolved``, ``width_reference_resolved``: False where the width
+        is only an upper bound), ``zone_center_max_abs_diff`` and
         ``zone_center_rms_diff`` (mm).
+
+    Notes
+    -----
+    The zone centres of both come from the same estimator: the reference's profile is
+    fitted at the measured cells with data and with the measured field's D_sem as the
+    weights (the reference's own D_sem gives only its error).
     """
     check_same_cell(measured, reference)
     if along is None:
         along = profile_axis(measured) if scene_dict(measured) else profile_axis(reference)
     other = "z" if along == "y" else "y"
-    ref_i = on_grid(reference, measured)
+    ref_i = cell_means(reference, measured)
     fd = field_rms_difference(measured, ref_i)
     rms, n = fd.rms, fd.n_cells
     diff = (measured["D"] - ref_i["D"]).values
     zm = zone_table(measured, along=along)
-    zr = zone_table(ref_i, along=along)
+    zr = zone_table(_as_measured(ref_i, measured), along=along)
+    zr_own = zone_table(ref_i, along=along)
+    exact = not ("D_sem" in ref_i and np.isfinite(ref_i["D_sem"].values).any())
     rows = []
-    for a, b in zip(zm.itertuples(), zr.itertuples()):
+    for a, b, e in zip(zm.itertuples(), zr.itertuples(), zr_own.itertuples()):
         if a.ok and b.ok:
+            err_r = 0.0 if exact else float(e.center_err)
+            err = float(np.hypot(a.center_err, err_r))
             rows.append({other: getattr(a, other), "measured": a.center, "reference": b.center,
-                         "diff": a.center - b.center, "width_measured": a.width, "width_reference": b.width,
+                         "diff": a.center - b.center, "measured_err": float(a.center_err), "reference_err": err_r,
+                         "z_score": (a.center - b.center) / err if err > 0 else float("nan"),
+                         "width_measured": a.width, "width_reference": b.width,
                          "width_measured_resolved": bool(a.resolved), "width_reference_resolved": bool(b.resolved)})
     dc = np.array([r["diff"] for r in rows])
     return dict(rms=rms, n_cells=n, along=along,
@@ -152,6 +172,19 @@ def compare_fields(measured, reference, *, along=None):
                 zone_center_diff=rows,
                 zone_center_max_abs_diff=float(np.max(np.abs(dc))) if dc.size else float("nan"),
                 zone_center_rms_diff=float(np.sqrt(np.mean(dc ** 2))) if dc.size else float("nan"))
+
+
+def _as_measured(ref_i, measured):
+    """The reference's cell means as the measured field is fitted: only at the measured
+    cells with data, and with the measured field's ``D_sem`` (or none) as the erf fits'
+    weights.  The zone centre of a profile that is not an erf depends on the fit's
+    weights (by 0.2 mm on the Monte Carlo band's upper half, docs/mri-series-realistic.md),
+    so both fields are measured by the same estimator: the same cells, the same weights."""
+    r = ref_i[["D"]].copy()
+    r["D"] = ref_i["D"].where(np.isfinite(measured["D"].values))
+    if "D_sem" in measured:
+        r["D_sem"] = (("z", "y"), measured["D_sem"].transpose("z", "y").values)
+    return r
 
 
 def _width_text(row, which):
@@ -162,7 +195,7 @@ def _width_text(row, which):
 
 
 def _difference(measured, reference):
-    ref_i = on_grid(reference, measured)
+    ref_i = cell_means(reference, measured)
     diff = measured.copy()
     diff["D"] = measured["D"] - ref_i["D"]
     vals = diff["D"].values
@@ -270,7 +303,8 @@ def write_comparison(measured, reference, out, *, scene=None, analysis_summary=N
             f"{sec.get('total', float('nan')):.1f} s (locate {sec.get('locate', float('nan')):.1f} s, "
             f"link {sec.get('link', float('nan')):.1f} s) |",
         ]
-    lines += ["", f"Zone centre from erf fits of {prof}:", "",
+    lines += ["", f"Zone centre from erf fits of {prof} (the model's cell means fitted at the measured cells "
+              "with the measured weights):", "",
               f"| {other} (mm) | measured (mm) | model (mm) | difference (mm) | width measured (mm) | width model (mm) |",
               "|---|---|---|---|---|---|"]
     for r in cmp["zone_center_diff"]:

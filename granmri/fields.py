@@ -40,6 +40,8 @@ __all__ = [
     "FieldDifference",
     "field_rms_difference",
     "on_grid",
+    "cell_edges",
+    "cell_means",
     "add_steps",
 ]
 
@@ -421,6 +423,115 @@ def on_grid(field, like):
     return field.interp(y=like["y"], z=like["z"])
 
 
+def cell_edges(centres):
+    """Edges of the cells centred at ``centres`` (mm, ascending): midway between
+    neighbouring centres, the outer edges half a spacing beyond the outer centres (a
+    single centre: a cell of zero extent)."""
+    c = np.asarray(centres, dtype=float)
+    if c.size < 2:
+        return np.array([c[0], c[0]]) if c.size else np.zeros(0)
+    mid = 0.5 * (c[1:] + c[:-1])
+    return np.r_[c[0] - (mid[0] - c[0]), mid, c[-1] + (c[-1] - mid[-1])]
+
+
+def _mean_weights(nodes, lo, hi):
+    """``W[k, j]``: the weight of node ``j`` in the mean over ``[lo[k], hi[k]]`` of the
+    piecewise-linear interpolant through ``nodes`` (zero outside the nodes), so that
+    ``W @ values`` is that mean times the covered fraction ``W.sum(1)`` of the interval.
+    An interval of zero length takes the linear interpolation weights at its point."""
+    nodes = np.asarray(nodes, dtype=float)
+    lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    W = np.zeros((lo.size, nodes.size))
+    if nodes.size == 1:
+        W[:, 0] = (lo <= nodes[0] + 1e-9) & (hi >= nodes[0] - 1e-9)
+        return W
+    h = np.diff(nodes)
+    a = np.maximum(lo[:, None], nodes[None, :-1])
+    b = np.minimum(hi[:, None], nodes[None, 1:])
+    overlap = np.clip(b - a, 0.0, None)
+    t = (0.5 * (a + b) - nodes[None, :-1]) / h[None, :]   # the overlap's midpoint in its interval
+    width = hi - lo
+    point = width <= 1e-12 * max(1.0, float(np.ptp(nodes)))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        W[:, :-1] += np.where(point[:, None], 0.0, overlap * (1.0 - t) / width[:, None])
+        W[:, 1:] += np.where(point[:, None], 0.0, overlap * t / width[:, None])
+    for k in np.nonzero(point)[0]:
+        x = lo[k]
+        if nodes[0] - 1e-9 <= x <= nodes[-1] + 1e-9:
+            j = int(np.clip(np.searchsorted(nodes, x, side="right") - 1, 0, nodes.size - 2))
+            u = float(np.clip((x - nodes[j]) / h[j], 0.0, 1.0))
+            W[k, j] += 1.0 - u
+            W[k, j + 1] += u
+    return W
+
+
+def cell_means(field, like, *, min_cover=0.5):
+    """``field`` (a field, or one of its variables) averaged over each cell of ``like``.
+
+    The mean over each cell's y and z extent (:func:`cell_edges` of ``like``'s
+    coordinates) of ``field``'s bilinear interpolant, computed exactly (the interpolant
+    is separable, so the mean is ``W_z F W_y^T`` with the cell means of the hat
+    functions).  This is what a measured cell holds: the mean of the samples (tracers,
+    colour boundaries) spread over it, and it is what a field finer than the cells
+    must be compared with -- at a step narrower than a cell the value at the cell
+    centre is not the cell's mean.  Along an axis where ``field`` is not finer than the
+    cells (its spacing at least 0.99 of theirs: its values are cell values themselves,
+    a measured field for example) it is interpolated linearly at the cell centres
+    instead, and where the two grids agree (to rounding) the values are kept, as in
+    :func:`on_grid`.
+
+    Parameters
+    ----------
+    field : xarray.Dataset or xarray.DataArray
+        Values on a (y, z) grid (mm); every variable with both dims is averaged, the
+        others are dropped (a Dataset) or kept unchanged.
+    like : xarray.Dataset or xarray.DataArray
+        The cells: coordinates ``y`` and ``z`` (mm, ascending) are their centres.
+    min_cover : float
+        Cells of which less than this fraction is covered by ``field``'s finite values
+        (its grid's extent, NaN nodes) are NaN; the others are the mean over the covered
+        part.
+
+    Returns
+    -------
+    xarray.Dataset or xarray.DataArray
+        On ``like``'s (y, z) coordinates; averaged variables are float.
+    """
+    same = (field["y"].size == like["y"].size and field["z"].size == like["z"].size
+            and np.allclose(field["y"], like["y"]) and np.allclose(field["z"], like["z"]))
+    if same:
+        return field.assign_coords(y=like["y"], z=like["z"])
+    W = {}
+    for c in ("y", "z"):
+        e = cell_edges(like[c].values)
+        nodes = field[c].values
+        finer = nodes.size > 1 and float(np.median(np.diff(nodes))) < 0.99 * float(np.median(np.diff(e)))
+        W[c] = _mean_weights(nodes, e[:-1], e[1:]) if finer else _mean_weights(nodes, like[c].values, like[c].values)
+    Wy, Wz = W["y"], W["z"]
+
+    def average(da):
+        other = [d for d in da.dims if d not in ("z", "y")]
+        v = da.transpose(*other, "z", "y").values.astype(float)
+        ok = np.isfinite(v)
+        num = np.einsum("kz,...zy,ly->...kl", Wz, np.where(ok, v, 0.0), Wy)
+        cover = np.einsum("kz,...zy,ly->...kl", Wz, ok.astype(float), Wy)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out = np.where(cover >= min_cover, num / cover, np.nan)
+        coords = {d: da[d] for d in other if d in da.coords}
+        coords.update(y=like["y"].values, z=like["z"].values)
+        res = xr.DataArray(out, dims=(*other, "z", "y"), coords=coords, attrs=da.attrs)
+        return res.transpose(*[d for d in da.dims])
+
+    if isinstance(field, xr.DataArray):
+        return average(field)
+    data = {k: average(v) for k, v in field.data_vars.items() if "y" in v.dims and "z" in v.dims}
+    data.update({k: v for k, v in field.data_vars.items() if "y" not in v.dims and "z" not in v.dims})
+    out = xr.Dataset(data, attrs=field.attrs)
+    out["y"].attrs.update(field["y"].attrs)
+    out["z"].attrs.update(field["z"].attrs)
+    return out
+
+
 @dataclass(frozen=True)
 class FieldDifference:
     """The RMS difference of two fields' D (:func:`field_rms_difference`).
@@ -438,14 +549,15 @@ class FieldDifference:
 
 
 def field_rms_difference(a, b) -> FieldDifference:
-    """RMS of ``a.D - b.D`` over cells where both are finite, after interpolating ``b`` onto ``a``.
+    """RMS of ``a.D - b.D`` over cells where both are finite, ``b`` averaged over each cell
+    of ``a`` (:func:`cell_means`: ``a`` is the measured field, ``b`` the finer reference).
 
     Returns
     -------
     FieldDifference
         ``rms`` (NaN if the fields share no cells with data) and ``n_cells``.
     """
-    diff = (a["D"] - on_grid(b["D"], a)).values
+    diff = (a["D"] - cell_means(b["D"], a)).values
     ok = np.isfinite(diff)
     if not ok.any():
         return FieldDifference(float("nan"), 0)

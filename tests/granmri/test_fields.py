@@ -153,3 +153,61 @@ def test_field_csv_round_trip(tmp_path):
     assert list(tab["z"]) == [1, 1, 1, 3, 3, 3] and list(tab["y"]) == [0.5, 1.5, 2.5] * 2
     np.testing.assert_allclose(tab["D"], D.ravel(), equal_nan=True)
     assert list(tab["count"]) == [4, 5, 0, 6, 7, 8]
+
+
+def test_cell_means_of_a_step_narrower_than_a_cell_is_the_fraction_on_each_side():
+    """A reference on a 0.05 mm grid with a unit step at y = s (midway between two nodes,
+    where the bilinear interpolant's ramp has the step's own integral) averaged over 1 mm
+    cells: the cell holding the step gets exactly the fraction of the cell beyond it, the
+    others 0 or 1; over z the step does not vary, and a z-linear term averages to its
+    value at the cell centre.  The old comparison (the value at the centre) gives 1 or 0."""
+    from granmri.fields import cell_means, on_grid
+
+    yr = np.arange(0.025, 10.0, 0.05)
+    zr = np.arange(0.025, 4.0, 0.05)
+    s = 4.3                                           # between nodes 4.275 and 4.325
+    Dr = (yr[None, :] > s) + 0.01 * zr[:, None]
+    ref = make_field(yr, zr, Dr)
+    cells = make_field(np.arange(0.5, 10.0, 1.0), np.arange(0.4, 4.0, 0.8), np.zeros((5, 10)))
+    got = cell_means(ref, cells)["D"].values
+    want = np.clip(np.arange(0.5, 10.0, 1.0) + 0.5 - s, 0, 1)[None, :] + 0.01 * cells["z"].values[:, None]
+    # the outer cells' edges (y 0, 10; z 0, 4) lie beyond the reference's outer nodes: the
+    # mean is over the covered part, which is exact for a field constant in y and linear in z
+    # except the top and bottom rows (z 0..0.025 missing: 0.01 * 0.0125 / 0.8 off at most)
+    np.testing.assert_allclose(got, want, atol=2e-4)
+    assert got[2, 4] == pytest.approx(0.7 + 0.01 * 2.0, abs=1e-12)
+    assert on_grid(ref, cells)["D"].values[2, 4] == pytest.approx(1.0 + 0.02)
+    # a measured field holding these cell means differs by nothing
+    meas = cells.copy(deep=True)
+    meas["D"] = (("z", "y"), want)
+    assert field_rms_difference(meas, ref).rms < 2e-4
+
+
+def test_cell_means_keeps_the_same_grid_and_skips_uncovered_cells():
+    from granmri.fields import cell_edges, cell_means
+
+    a = small_field()
+    same = cell_means(a.assign_coords(y=a["y"].values + 1e-12), a)
+    assert np.array_equal(same["D"].values, a["D"].values, equal_nan=True)
+    np.testing.assert_allclose(cell_edges([1.0, 2.0, 4.0]), [0.5, 1.5, 3.0, 5.0])
+    # D is linear in y on 20..25: a cell mean there is the value at its centre
+    like = make_field([21.0, 22.0, 23.0], [5.0, 6.0], np.zeros((2, 3)))
+    np.testing.assert_allclose(cell_means(a["D"], like).values, [[0.2, 0.4, 0.6]] * 2, atol=1e-12)
+    # cells beyond the field's last node (y 44.5) are NaN, the one across it the mean of its covered part
+    like = make_field([44.0, 46.0, 48.0], [5.0, 6.0], np.zeros((2, 3)))
+    got = cell_means(a["D"], like).values
+    np.testing.assert_allclose(got[:, 0], 1.0, atol=1e-12)
+    assert np.isnan(got[:, 1:]).all()
+
+
+def test_cell_means_interpolates_a_field_no_finer_than_the_cells():
+    """A field of 1 mm cells shifted by 0.3 mm holds cell values itself: it is interpolated
+    at the cell centres (as on_grid), not smoothed by averaging its interpolant."""
+    from granmri.fields import cell_means, on_grid
+
+    a = small_field()
+    b = a.assign_coords(y=a["y"].values + 0.3)
+    got, want = cell_means(b["D"], a).values, on_grid(b["D"], a).values
+    ok = np.isfinite(want)   # on_grid is NaN beside the NaN node; cell_means the mean of the rest
+    assert ok.sum() > 0.9 * ok.size
+    np.testing.assert_allclose(got[ok], want[ok], atol=1e-12)

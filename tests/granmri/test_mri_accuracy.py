@@ -8,7 +8,7 @@ import pytest
 from scipy.special import erf
 
 from data_synthetic.mri import render_series
-from granmri.fields import make_field
+from granmri.fields import field_rms_difference, make_field
 from granmri.mri import analyze
 from granmri.profiles import zone_table
 from model import load_scene
@@ -46,7 +46,7 @@ def mri_accuracy(seed, **render):
     assert zt["ok"].all()
     dc = zt["center"].to_numpy() - zc
     dw = zt["width"].to_numpy() - WIDTH
-    rms = float(np.sqrt(np.mean((D[fin] - truth[fin]) ** 2)))
+    rms = field_rms_difference(fld, field).rms   # as test_mri.py::test_field_matches_truth: the field's cell means
     return dict(rms=rms, moving=float(D[moving].mean()), fixed=float(D[fixed].mean()),
                 center_median=float(np.median(np.abs(dc))), center_max=float(np.max(np.abs(dc))),
                 width_median=float(np.median(dw)), width_max=float(np.max(np.abs(dw))))
