@@ -271,10 +271,9 @@ def test_reference_as_study_matches_the_series(reference_run, tmp_path, capsys):
     fields within RMS 0.006 of each other (measured 0.0039 over 654 cells, from the int16
     rounding and the walls estimated from the tracers; the study's field shifted by 0.05 mm
     in y gives 0.0078, by 0.1 mm 0.0118, so a geometry error of a few hundredths of a mm
-    fails), and their RMS from the model field within 0.003 of each other (measured 0.0156
-    vs 0.0136 with issue 12's renderer and locate; 0.0082 vs 0.0075 before; most of either
-    is one cell at z = 0.4 mm whose few tracers sit on a step narrower than the cell,
-    data_synthetic/reference/README.md)."""
+    fails), and their RMS from the model field within 0.003 of each other (measured 0.0115
+    vs 0.0095 with the model averaged over each cell; 0.0156 vs 0.0136 with the model at
+    the cell centres; most of either is the bottom row, data_synthetic/reference/README.md)."""
     from data_synthetic.study import write_reference_study
     from granmri.compare import compare_fields
 
