@@ -64,6 +64,39 @@ def position_errors(tracks, truth, tol=0.5):
     return float(np.sqrt(np.mean(dxy ** 2))), float(np.sqrt(np.mean(dz ** 2)))
 
 
+def seed_sem(links, fld):
+    """D_sem of each cell with the seeds, not the links, as the independent samples: a seed
+    stays at its (y, z) and gives up to n_scans - 1 links in one cell, so the spread of its
+    links measures the location noise but not the sampling of D by the seeds' positions.
+    Each link is moved to its cell centre along the field's gradient (as
+    ``granmri.mri.analyze`` bins), each seed's links in a cell averaged, and the cell's
+    standard error is the spread of those seed means over sqrt(seeds), at least the
+    field's D_sem.  Returns (the D_sem array, the median number of links per seed in a cell)."""
+    from granmri.fields import cell_edges
+    from granmri.tracers import fill_table
+
+    yc, zc = fld["y"].values, fld["z"].values
+    ey, ez = cell_edges(yc), cell_edges(zc)
+    iy = np.searchsorted(ey, links["y"].to_numpy(), side="right") - 1
+    iz = np.searchsorted(ez, links["z"].to_numpy(), side="right") - 1
+    ok = (iy >= 0) & (iy < yc.size) & (iz >= 0) & (iz < zc.size)
+    iy, iz = iy[ok], iz[ok]
+    F = fill_table(fld["D"].values)
+    gz, gy = np.gradient(F, zc, axis=0), np.gradient(F, yc, axis=1)
+    v = (links["D"].to_numpy()[ok] + gy[iz, iy] * (yc[iy] - links["y"].to_numpy()[ok])
+         + gz[iz, iy] * (zc[iz] - links["z"].to_numpy()[ok]))
+    import pandas as pd
+
+    t = pd.DataFrame({"iz": iz, "iy": iy, "p": links["particle"].to_numpy()[ok], "v": v})
+    per_seed = t.groupby(["iz", "iy", "p"]).v.agg(["mean", "size"]).reset_index()
+    cell = per_seed.groupby(["iz", "iy"]).agg(sd=("mean", "std"), n=("mean", "size"), links=("size", "sum")).reset_index()
+    sem = np.full(fld["D"].shape, np.nan)
+    sem[cell.iz, cell.iy] = (cell.sd / np.sqrt(cell.n)).to_numpy()
+    S = fld["D_sem"].transpose("z", "y").values
+    sem = np.where(np.isfinite(sem), np.fmax(sem, S), S)
+    return sem, float(np.median(cell.links / cell.n))
+
+
 def series_accuracy(field, scene, acq, seed, label, print):
     from data_synthetic.mri import render_series
     from granmri.compare import compare_fields
@@ -88,6 +121,14 @@ def series_accuracy(field, scene, acq, seed, label, print):
                                slice_z=series.slice_z)
     assert np.allclose(t_bin["y"], res.field["y"]) and np.allclose(t_bin["z"], res.field["z"])
     vs_truth = compare_fields(res.field, t_bin)
+    # the centre differences over the measured fit's error alone (the tracers moved with the
+    # field itself, so the field's own Monte Carlo noise is not a difference), with the
+    # links as the independent samples (D_sem of analyze) and with the seeds
+    zm = np.array([r["diff"] / r["measured_err"] for r in cmp["zone_center_diff"]])
+    sem, links_per_seed = seed_sem(res.links, res.field)
+    by_seed = compare_fields(res.field.assign(D_sem=(("z", "y"), sem)), field)
+    zsd = np.array([r["diff"] / r["measured_err"] for r in by_seed["zone_center_diff"]])
+    dsd = np.array([r["diff"] for r in by_seed["zone_center_diff"]])
     dt = np.array([r["diff"] for r in vs_truth["zone_center_diff"]])
     samp = compare_fields(t_bin, field)
     ds_ = np.array([r["diff"] for r in samp["zone_center_diff"]])
@@ -105,6 +146,9 @@ def series_accuracy(field, scene, acq, seed, label, print):
                z_max=float(np.nanmax(np.abs(zsc))), z_rms_score=float(np.sqrt(np.nanmean(zsc ** 2))),
                rms_truth=vs_truth["rms"], zone_max_truth=float(np.abs(dt).max()), n_zone_truth=int(dt.size),
                rms_sampling=samp["rms"], zone_max_sampling=float(np.abs(ds_).max()),
+               zm_max=float(np.nanmax(np.abs(zm))), zm_rms=float(np.sqrt(np.nanmean(zm ** 2))),
+               zsd_max=float(np.nanmax(np.abs(zsd))), zsd_rms=float(np.sqrt(np.nanmean(zsd ** 2))),
+               zone_max_seed_weights=float(np.abs(dsd).max()), links_per_seed=links_per_seed,
                per_height=list(zip(zs.tolist(), dc.tolist(), zsc.tolist())))
     print(f"{label}: {row['n_scans']} scans of {row['shape']} rendered in {t_render:.1f} s; analysis {t_an:.1f} s")
     print(f"  wrong links {q['wrong_pct']:.2f} % of {q['links']} (bar <= 1 %: {'PASS' if q['wrong_pct'] <= 1 else 'FAIL'}), "
@@ -116,6 +160,10 @@ def series_accuracy(field, scene, acq, seed, label, print):
           f"{'PASS' if row['zone_max'] <= 0.1 and dc.size == n_heights else 'FAIL'})")
     print(f"  zone centre / its standard error (measured and model fits): max |z| {row['z_max']:.2f}, "
           f"RMS {row['z_rms_score']:.2f} over {zsc.size} heights")
+    print(f"  the same over the measured fit's error alone: max |z| {row['zm_max']:.1f}, RMS {row['zm_rms']:.2f}; "
+          f"with the seeds as the independent samples of D_sem ({links_per_seed:.0f} links per seed in a cell): "
+          f"max |z| {row['zsd_max']:.1f}, RMS {row['zsd_rms']:.2f} (zone centre max |diff| with these weights "
+          f"{row['zone_max_seed_weights']:.3f} mm)")
     print(f"  zone centre max |diff| with unweighted erf fits on both sides: {row['zone_max_unweighted']:.3f} mm "
           f"over {du.size} heights")
     print(f"  against the truth binned by the same estimator (true seeds, true displacements): D RMS "
@@ -199,13 +247,14 @@ def main(argv=None):
           "defaults against the truth.  Bars (issue 12): wrong links <= 1 %, D RMS <= 0.01, zone centre within "
           "0.1 mm at every height.", "",
           "| seeds | render s | analysis s | wrong links % | links found % | D RMS | cells | zone centre max mm "
-          "(heights) | max (RMS) of centre diff / its s.e. | same, unweighted erf fits | vs the binned truth: D RMS, "
+          "(heights) | max (RMS) of centre diff / its s.e. | the same, measured s.e. only: links, seeds as samples | same, unweighted erf fits | vs the binned truth: D RMS, "
           "zone centre max mm | binned truth vs field: D RMS, zone centre max mm | in-plane RMS um | height RMS um |",
-          "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+          "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         md.append(f"| {r['label']} | {r['render_s']:.1f} | {r['analysis_s']:.1f} | {r['wrong_pct']:.2f} | "
                   f"{r['found_pct']:.1f} | {r['rms']:.4f} | {r['n_cells']} | {r['zone_max']:.3f} at z {r['zone_at']:.1f} "
                   f"({r['n_zone']}/{r['n_heights']}) | {r['z_max']:.1f} ({r['z_rms_score']:.2f}) | "
+                  f"{r['zm_max']:.1f} ({r['zm_rms']:.2f}); {r['zsd_max']:.1f} ({r['zsd_rms']:.2f}) | "
                   f"{r['zone_max_unweighted']:.3f} ({r['n_zone_unweighted']}) | "
                   f"{r['rms_truth']:.4f}, {r['zone_max_truth']:.3f} ({r['n_zone_truth']}) | "
                   f"{r['rms_sampling']:.4f}, {r['zone_max_sampling']:.3f} | "
@@ -217,9 +266,16 @@ def main(argv=None):
            "Carlo field's D_sem; 0 for the smooth field).  Before (to 2026-12-19) the field was taken at the cell "
            "centres and fitted with its own D_sem as weights: on the Monte Carlo band, wide and not erf-shaped "
            "above z ~ 11 mm, the centre depends on the weights by up to 0.25 mm, which was most of the old "
-           "0.23 mm.  Beside it: unweighted fits on both sides, and the truth binned by the same estimator (every "
-           "true seed's true displacement, binned as `analyze` bins the links: the pipeline's own error; and that "
-           "binned truth against the field: the sampling by the tracers).", "",
+           "0.23 mm.  The tracers moved with this very field, so its own Monte Carlo noise is no difference "
+           "between the two: the next column divides by the measured fit's error alone, once with `analyze`'s "
+           "D_sem (every link an independent sample) and once with the seeds as the independent samples "
+           "(`seed_sem`: a seed stays at its (y, z) and gives about a dozen links in one cell, so the spread of "
+           "its links measures the location noise, not the sampling of D by where the seeds sit; with the "
+           "paper's 1 seed / 8 mm^3 a 1 x 0.8 mm cell holds about 6 seeds (median; about 70 links), so this "
+           "standard error is itself uncertain).  Beside it: unweighted fits on both sides, and the truth "
+           "binned by the same estimator (every true seed's true displacement, binned as `analyze` bins the "
+           "links: measured minus this is the pipeline's own error; and that binned truth against the field, "
+           "fitted with its own weights: the sampling by the seeds).", "",
            "Zone centre difference per height (realistic seeds), mm (difference over its standard error): "
            + ", ".join(f"{z:.1f}: {d:+.3f} ({zz:+.1f})" for z, d, zz in rows[0]["per_height"]), "",
            "Partial-volume heights of `locate_scan` on one realistic scan (z 6 .. 18 mm, 25 mm field of view, "

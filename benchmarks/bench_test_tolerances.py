@@ -80,7 +80,7 @@ ROWS = [
     Row("tracer heights, thickness = spacing 0.8 mm: within a quarter spacing", "heights08", "quarter", 0.85,
         "lower", _H08),
     Row("tracer heights, thickness = spacing 0.8 mm: bias (mm)", "heights08", "bias", 0.022, "abs", _H08),
-    Row("tracer heights, thickness = spacing 0.8 mm: median in-plane error (px)", "heights08", "xy_median_px", 0.097,
+    Row("tracer heights, thickness = spacing 0.8 mm: median in-plane error (px)", "heights08", "xy_median_px", 0.085,
         "upper", _H08),
     Row("tracer heights, thickness = spacing 0.8 mm: plain centroid RMS (mm), for reference", "heights08",
         "centroid_rms", math.nan, "info", "-"),
@@ -111,14 +111,14 @@ ROWS = [
         _MRI + "test_zone_centres_and_widths"),
     Row("MRI zone centre (largest over heights), |error| (mm), not tested", "mri", "center_max", math.nan, "info", "-"),
     Row("MRI zone width (largest over heights), |error| (mm), not tested", "mri", "width_max", math.nan, "info", "-"),
-    Row("MRI field RMS of D", "mri", "rms", 0.0183, "upper", "tests/granmri/test_mri.py::test_field_matches_truth"),
+    Row("MRI field RMS of D", "mri", "rms", 0.0167, "upper", "tests/granmri/test_mri.py::test_field_matches_truth"),
     Row("MRI zone centre (median over heights), |error| (mm), test_mri", "mri", "center_median", 0.118, "upper",
         "tests/granmri/test_mri.py::test_field_matches_truth"),
 ]
 _REAL = "tests/granmri/tracers/test_scan.py::test_realistic_seed_heights_within_a_quarter_spacing"
 for _t, _key, _m, _b in (("1.2", "real12", "rms", 0.103), ("1.2", "real12", "found", 0.935),
                          ("1.2", "real12", "bias", 0.017), ("0.6", "real06", "rms", 0.196),
-                         ("0.6", "real06", "found", 0.90), ("0.6", "real06", "bias", 0.043)):
+                         ("0.6", "real06", "found", 0.90), ("0.6", "real06", "bias", 0.040)):
     ROWS.append(Row(f"realistic seeds, thickness {_t} mm, spacing 0.8 mm: height {_m}" + (" (mm)" if _m != "found" else ""),
                     _key, _m, _b, {"rms": "upper", "found": "lower", "bias": "abs"}[_m], f"{_REAL}[{_t}]"))
 
@@ -189,7 +189,7 @@ def main(argv=None):
               f"4-sigma {bound:.4g}  {verdict}")
     out = Path(__file__).resolve().parents[1] / "docs" / "test-tolerances.md"
     if only is not None:
-        _replace_rows(out, lines[2:], f"re-measured {time.strftime('%Y-%m-%d')} (--only {','.join(only)})")
+        _replace_rows(out, lines[2:], f"re-measured {time.strftime('%Y-%m-%d')} with --only")
         print(f"wrote {len(lines) - 2} rows into {out}")
         return
     text = ("# Tolerances of the statistical tests\n\n"

@@ -46,14 +46,14 @@ def test_field_matches_truth(result, field):
     # the fixed side has ~2.5 tracers per 1 x 0.8 mm cell in a 25 mm field of view,
     # each seen in every scan: a few cells stay below min_count
     assert n >= 0.75 * fld["D"].size
-    assert rms <= 0.0183, rms  # 0.0090 +- 0.0023 over 10 seeds: docs/test-tolerances.md row "MRI field RMS of D"
+    assert rms <= 0.0167, rms  # 0.0089 +- 0.0020 over 10 seeds: docs/test-tolerances.md row "MRI field RMS of D"
     zt = zone_table(fld)
     zr = zone_table(field.interp(z=fld["z"]))
     ok = zt["ok"].to_numpy() & zr["ok"].to_numpy()
     assert ok.all()
     # the largest error over the heights is heavy-tailed (0.78 mm for one seed in ten, an empty
     # cell at the zone centre): the median is checked, row "MRI zone centre (median ...), test_mri"
-    assert np.median(np.abs(zt["center"] - zr["center"])[ok]) <= 0.118  # 0.037 +- 0.020 over 10 seeds
+    assert np.median(np.abs(zt["center"] - zr["center"])[ok]) <= 0.118  # 0.046 +- 0.024 over 10 seeds
     # error bars: the fixed and moving plateaus scatter by about D_sem
     flat = (np.abs(field["D"].interp(y=fld["y"], z=fld["z"]).values - 0.5) > 0.49) & np.isfinite(fld["D"].values)
     pull = np.abs(fld["D"].values - field["D"].interp(y=fld["y"], z=fld["z"]).values)[flat] / fld["D_sem"].values[flat]

@@ -59,7 +59,7 @@ def acc():
 
 def test_plateaus_at_zero_and_one(acc):
     """D is dx / step: the moving plateau is 1 and the fixed one 0.  Over 10 seeds the
-    moving plateau is 0.99992 +- 0.00075 and the fixed one 0.00015 +- 0.00023 on the
+    moving plateau is 0.99992 +- 0.00071 and the fixed one 0.00010 +- 0.00024 on the
     realistic renderer of issue 12 (docs/test-tolerances.md rows "MRI moving plateau",
     "MRI fixed plateau"); bars at about 4 sigma (every seed passes).  A slider step 2 % off moves the moving plateau by 0.02."""
     assert abs(acc["moving"] - 1.0) < 0.0026, acc
@@ -71,8 +71,8 @@ def test_zone_centres_and_widths(acc):
     width.  The field is binned in 1 mm cells: a box average of width dy adds dy^2 / 12
     to the profile's variance w^2 / 2, so the binned erf width is sqrt(w^2 + dy^2 / 6)
     = 1.5546 mm for w = 1.5 mm (measured on the realistic renderer of issue 12: median
-    width error 0.061 +- 0.034 mm over 10 seeds, row "MRI zone width (median over
-    heights)").  Median |centre error| 0.037 +- 0.020 mm (row "MRI zone centre (median
+    width error 0.052 +- 0.036 mm over 10 seeds, row "MRI zone width (median over
+    heights)").  Median |centre error| 0.046 +- 0.024 mm (row "MRI zone centre (median
     over heights)"; 0.046 +- 0.048 on the spheres before).  Bars at 4 sigma around the
     expectation (the width's a little inside it, every seed passes).  The largest errors over the heights are heavy-tailed (one height of one
     seed in ten has its transition cell empty and fits a step sharper than the 1 mm

@@ -63,11 +63,11 @@ def scan_height_errors(seed):
 @pytest.mark.parametrize("seed", [5])
 def test_locate_scan_heights_within_quarter_spacing(seed):
     """Bars from the spread over seeds 0..9 (docs/test-tolerances.md rows "tracer
-    heights, thickness = spacing 0.8 mm ..."), at 4 sigma: found 0.949 +- 0.015 (stacked
-    seeds are hard), height RMS 0.090 +- 0.012 mm, within a quarter spacing 0.937 +-
-    0.023, bias -0.001 +- 0.005 mm, median in-plane error 0.0735 +- 0.006 px (with the
-    effective-diameter fit of issue 12); the partial-volume fit beats the plain centroid
-    (0.118 +- 0.007 mm) on the same scan.
+    heights, thickness = spacing 0.8 mm ..."), at 4 sigma: found 0.953 +- 0.015 (stacked
+    seeds are hard), height RMS 0.090 +- 0.013 mm, within a quarter spacing 0.937 +-
+    0.023, bias -0.000 +- 0.005 mm, median in-plane error 0.069 +- 0.004 px (with the
+    effective-diameter fit and the measuring locate of issue 12); the partial-volume fit
+    beats the plain centroid (0.117 +- 0.005 mm) on the same scan.
     The former bars (found > 0.95, RMS < 0.1, quarter > 0.95) passed for this seed and
     failed for most others."""
     e = scan_height_errors(seed)
@@ -75,7 +75,7 @@ def test_locate_scan_heights_within_quarter_spacing(seed):
     assert e["rms"] < 0.135, e
     assert e["quarter"] > 0.85, e
     assert abs(e["bias"]) < 0.022, e
-    assert e["xy_median_px"] < 0.097, e
+    assert e["xy_median_px"] < 0.085, e
     assert e["rms"] < e["centroid_rms"], e
 
 
@@ -180,12 +180,12 @@ def test_realistic_seed_heights_within_a_quarter_spacing(thickness):
     1.2 mm (overlapping) or 0.6 mm (with gaps) thick every 0.8 mm, the height fit with an
     effective diameter per seed places the seeds within a quarter of the spacing (RMS).
     Seeds 0..9 (docs/test-tolerances.md rows "realistic seeds, thickness ..."): 1.2 mm:
-    height RMS 0.0675 +- 0.0089 mm, found 0.9675 +- 0.0082, bias -0.0019 +- 0.0038 mm;
-    0.6 mm: 0.1716 +- 0.0062 mm (gaps: a seed inside one slab has no profile), found
-    0.955 +- 0.013, bias -0.006 +- 0.009 mm.  Bars at 4 sigma (and below a quarter
+    height RMS 0.0657 +- 0.0087 mm, found 0.9704 +- 0.0078, bias -0.0023 +- 0.0038 mm;
+    0.6 mm: 0.1702 +- 0.0063 mm (gaps: a seed inside one slab has no profile), found
+    0.957 +- 0.015, bias -0.006 +- 0.008 mm.  Bars at 4 sigma (and below a quarter
     spacing, 0.2 mm)."""
     found, rms, bias = realistic_height_errors(2, thickness)
-    bars = {1.2: (0.103, 0.935, 0.017), 0.6: (0.196, 0.90, 0.043)}[thickness]
+    bars = {1.2: (0.103, 0.935, 0.017), 0.6: (0.196, 0.90, 0.040)}[thickness]
     assert rms < bars[0] <= 0.2, rms
     assert found > bars[1], found
     assert abs(bias) < bars[2], bias
