@@ -93,3 +93,31 @@ def test_summary_states_a_verdict_beside_each_bar(tmp_path):
     write_comparison(open_field(shift=0.35), open_field(), tmp_path, dataset="d")  # RMS 0.029, centre 0.35 mm
     md = (tmp_path / "summary.md").read_text()
     assert "(bar 0.3 mm: ABOVE the bar)" in md and "(bar 0.03: within the bar)" in md
+
+
+def test_reference_centre_is_measured_by_the_measured_fields_estimator():
+    """The zone centre of a profile that is not an erf depends on the fit's weights; the
+    reference is fitted at the measured cells with the measured field's D_sem, so a
+    measured field holding exactly the reference's cell means differs by nothing, whatever
+    the reference's own D_sem.  (Fitted with its own weights, as before 2026-12-19, the
+    reference's centre moves by more than 0.1 mm here.)"""
+    from granmri.fields import cell_means
+    from granmri.profiles import zone_table
+
+    yr = np.arange(0.025, 40, 0.05)
+    zr = np.arange(0.25, 4, 0.5)
+    # a skewed band: a sharp rise and a long tail
+    D = 0.6 * erf_step(yr, 18.0, 0.6) + 0.4 * erf_step(yr, 22.0, 3.0)
+    Dr = np.tile(D, (zr.size, 1))
+    sem = 1e-3 + 0.05 * np.exp(-((yr - 18.0) / 1.0) ** 2)      # the reference's own errors, peaked at the rise
+    ref = make_field(yr, zr, Dr, np.tile(sem, (zr.size, 1)), scene={"cell": "open", "name": "o"})
+    cells = make_field(np.arange(0.5, 40, 1.0), np.arange(0.4, 4, 0.8), np.zeros((5, 40)),
+                       scene={"cell": "open", "name": "o"})
+    meas = cell_means(ref, cells)
+    meas["D_sem"] = (("z", "y"), np.full(meas["D"].shape, 0.01))
+    meas["count"] = (("z", "y"), np.full(meas["D"].shape, 10))
+    c = compare_fields(meas, ref)
+    assert c["rms"] < 1e-12 and len(c["zone_center_diff"]) == 5
+    assert c["zone_center_max_abs_diff"] < 1e-6
+    own = zone_table(cell_means(ref, cells))["center"].to_numpy()   # the reference with its own weights
+    assert np.all(np.abs(own - zone_table(meas)["center"].to_numpy()) > 0.1)
