@@ -8,7 +8,11 @@ the bar.  A bar is acceptable when it is no wider than the 4-sigma bound of the 
 spread (or a physical bound named in the test) and every seed passes it; the printout
 marks rows that break either rule.  Each test names its row in its docstring.
 
-    python3 run.py bench benchmarks/bench_test_tolerances.py [--seeds N]
+    python3 run.py bench benchmarks/bench_test_tolerances.py [--seeds N] [--only NAME,...]
+
+``--only`` re-measures the named measurements (keys of ``MEASUREMENTS``, e.g.
+``mri,heights08``) and replaces only their rows in the existing doc, each marked with
+the date it was re-measured; the other rows stay as they were.
 """
 
 from __future__ import annotations
@@ -76,7 +80,7 @@ ROWS = [
     Row("tracer heights, thickness = spacing 0.8 mm: within a quarter spacing", "heights08", "quarter", 0.85,
         "lower", _H08),
     Row("tracer heights, thickness = spacing 0.8 mm: bias (mm)", "heights08", "bias", 0.022, "abs", _H08),
-    Row("tracer heights, thickness = spacing 0.8 mm: median in-plane error (px)", "heights08", "xy_median_px", 0.097,
+    Row("tracer heights, thickness = spacing 0.8 mm: median in-plane error (px)", "heights08", "xy_median_px", 0.085,
         "upper", _H08),
     Row("tracer heights, thickness = spacing 0.8 mm: plain centroid RMS (mm), for reference", "heights08",
         "centroid_rms", math.nan, "info", "-"),
@@ -107,14 +111,14 @@ ROWS = [
         _MRI + "test_zone_centres_and_widths"),
     Row("MRI zone centre (largest over heights), |error| (mm), not tested", "mri", "center_max", math.nan, "info", "-"),
     Row("MRI zone width (largest over heights), |error| (mm), not tested", "mri", "width_max", math.nan, "info", "-"),
-    Row("MRI field RMS of D", "mri", "rms", 0.0183, "upper", "tests/granmri/test_mri.py::test_field_matches_truth"),
+    Row("MRI field RMS of D", "mri", "rms", 0.0167, "upper", "tests/granmri/test_mri.py::test_field_matches_truth"),
     Row("MRI zone centre (median over heights), |error| (mm), test_mri", "mri", "center_median", 0.118, "upper",
         "tests/granmri/test_mri.py::test_field_matches_truth"),
 ]
 _REAL = "tests/granmri/tracers/test_scan.py::test_realistic_seed_heights_within_a_quarter_spacing"
 for _t, _key, _m, _b in (("1.2", "real12", "rms", 0.103), ("1.2", "real12", "found", 0.935),
                          ("1.2", "real12", "bias", 0.017), ("0.6", "real06", "rms", 0.196),
-                         ("0.6", "real06", "found", 0.90), ("0.6", "real06", "bias", 0.043)):
+                         ("0.6", "real06", "found", 0.90), ("0.6", "real06", "bias", 0.040)):
     ROWS.append(Row(f"realistic seeds, thickness {_t} mm, spacing 0.8 mm: height {_m}" + (" (mm)" if _m != "found" else ""),
                     _key, _m, _b, {"rms": "upper", "found": "lower", "bias": "abs"}[_m], f"{_REAL}[{_t}]"))
 
@@ -153,16 +157,26 @@ def _verdict(row, values, bound):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 (default 10)")
+    ap.add_argument("--only", default=None,
+                    help=f"comma-separated measurements to re-measure ({', '.join(MEASUREMENTS)}); their rows are "
+                         "replaced in the existing doc, the others kept")
     args = ap.parse_args(argv)
+    only = None if args.only is None else [m.strip() for m in args.only.split(",") if m.strip()]
+    if only is not None and (not only or set(only) - set(MEASUREMENTS)):
+        ap.error(f"--only: expected names among {', '.join(MEASUREMENTS)}, got {args.only!r}")
     seeds = range(args.seeds)
     values = {}
     for name, fn in MEASUREMENTS.items():
+        if only is not None and name not in only:
+            continue
         t = time.perf_counter()
         values[name] = [fn(s) for s in seeds]
         print(f"{name}: {args.seeds} seeds in {time.perf_counter() - t:.1f} s", flush=True)
     lines = ["| row | test | mean | sd | min | max | bar | 4-sigma bound | seeds |",
              "|---|---|---|---|---|---|---|---|---|"]
     for row in ROWS:
+        if row.measurement not in values:
+            continue
         v = np.array([d[row.key] for d in values[row.measurement]], float)
         mean, sd = float(v.mean()), float(v.std(ddof=1))
         bound = _bound(row, mean, sd)
@@ -174,6 +188,10 @@ def main(argv=None):
         print(f"{row.name:70s} mean {mean:.5g} sd {sd:.2g} [{v.min():.5g}, {v.max():.5g}] bar {bar} "
               f"4-sigma {bound:.4g}  {verdict}")
     out = Path(__file__).resolve().parents[1] / "docs" / "test-tolerances.md"
+    if only is not None:
+        _replace_rows(out, lines[2:], f"re-measured {time.strftime('%Y-%m-%d')} with --only")
+        print(f"wrote {len(lines) - 2} rows into {out}")
+        return
     text = ("# Tolerances of the statistical tests\n\n"
             f"Written by `python3 run.py bench benchmarks/bench_test_tolerances.py` on {time.strftime('%Y-%m-%d')}, "
             f"seeds 0..{args.seeds - 1}; each measurement is the function the test itself calls. "
@@ -183,6 +201,20 @@ def main(argv=None):
             "and every seed must pass it.\n\n" + "\n".join(lines) + "\n\n" + NOTES)
     write_text(out, text)
     print(f"wrote {out}")
+
+
+def _replace_rows(path, new_lines, mark):
+    """Replace in the doc at ``path`` the table rows named like ``new_lines`` (the first
+    cell), each name marked with ``mark``; refuse rows the doc does not have."""
+    text = path.read_text()
+    lines = text.split("\n")
+    index = {ln.split(" | ")[0].split(" (re-measured ")[0]: i for i, ln in enumerate(lines) if ln.startswith("| ")}
+    for new in new_lines:
+        name = new.split(" | ")[0]
+        if name not in index:
+            raise SystemExit(f"bench_test_tolerances.py: {path} has no row {name[2:]!r}; run without --only")
+        lines[index[name]] = new.replace(name, f"{name} ({mark})", 1)
+    write_text(path, "\n".join(lines))
 
 
 NOTES = """## Notes
