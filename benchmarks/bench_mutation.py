@@ -389,6 +389,61 @@ def run_module(module, tests, slots, *, max_mutants, budget, timeout, seed, conf
                 stopped=stopped)
 
 
+# ---------------------------------------------------------------------------------------------
+# the doc's survivors again (after tests were added)
+# ---------------------------------------------------------------------------------------------
+
+_SURVIVOR = re.compile(r"^\s+(\d+) (\w+) #(\d+)(?: \[no test executes it\])?: (.*)$")
+
+
+def rerun_survivors(module, tests, slot, *, timeout, lines=None, log=print):
+    """Run every survivor listed in the doc's section of ``module`` against ``tests``.
+
+    The survivors are read from the section ``cosmic-ray: MODULE`` of the doc (line,
+    operator, occurrence, source line); each is applied to the current source (the
+    source line must still read the same, else the mutant is reported as "moved"), and
+    the test files run with ``-x``.  Returns [(line, operator, occurrence, outcome, the
+    first failing test)], outcome "killed", "timeout", "survived" or "moved".  ``lines``
+    (first, last): only the survivors on those lines.
+    """
+    import cosmic_ray.plugins
+    from cosmic_ray.mutating import mutate_code
+
+    text = DOC.read_text()
+    head = f"## cosmic-ray: {module}\n"
+    if head not in text:
+        raise SystemExit(f"bench_mutation.py: {DOC} has no section '{head.strip()}' to re-run")
+    body = text.split(head, 1)[1].split("\n## ", 1)[0]
+    specs = [(int(m[1]), m[2], int(m[3]), m[4].strip()) for m in map(_SURVIVOR.match, body.splitlines()) if m]
+    if lines:
+        specs = [s for s in specs if lines[0] <= s[0] <= lines[1]]
+    src = (ROOT / module).read_text()
+    lines = src.splitlines()
+    names = {n.split("/")[-1]: n for n in cosmic_ray.plugins.operator_names()}
+    log_file = Path(slot).parent / "rerun.log"
+    out = []
+    for row, op, occ, was in specs:
+        mutated = mutate_code(src, cosmic_ray.plugins.get_operator(names[op])(), occ)
+        changed = [i + 1 for i, (a, b) in enumerate(zip(lines, (mutated or "").splitlines())) if a != b]
+        if mutated is None or lines[row - 1].strip() != was or (changed and changed[0] != row):
+            out.append((row, op, occ, "moved", ""))
+            continue
+        (Path(slot) / module).write_text(mutated)
+        t0 = time.perf_counter()
+        pid = _fork(slot, list(tests), log_file)
+        c = _wait(pid, timeout)
+        (Path(slot) / module).write_text(src)
+        how = "timeout" if c is None else ("survived" if c == 0 else "killed")
+        first = ""
+        if how == "killed":
+            failed = re.findall(r"^(?:FAILED|ERROR) (\S+)", log_file.read_text(), flags=re.M)
+            first = failed[0] if failed else f"exit {c}"
+        out.append((row, op, occ, how, first))
+        now = mutated.splitlines()[row - 1].strip()
+        log(f"  {row:4d} {op} #{occ}: {how} {first} ({time.perf_counter() - t0:.1f} s)\n        -> {now}")
+    return out
+
+
 def _section(module, tests, r, seed):
     c = r["counts"]
     killed = c["killed"] + c["timeout"]
@@ -445,6 +500,11 @@ def main(argv=None):
                     help="re-run survivors against the whole files when their traced run took at most this "
                          "many seconds (0: never)")
     ap.add_argument("--no-doc", action="store_true", help="print only")
+    ap.add_argument("--rerun-survivors", action="store_true",
+                    help="run the survivors the doc lists for each module against its test files (or --tests) "
+                         "and print which now fail; the doc is not written")
+    ap.add_argument("--tests", nargs="+", default=None, help="with --rerun-survivors: these test files or ids")
+    ap.add_argument("--lines", default=None, help="with --rerun-survivors: only the survivors on lines A-B")
     args = ap.parse_args(argv)
     mods = args.modules or list(TARGETS)
     if "granmri" in sys.modules or "model" in sys.modules:
@@ -468,6 +528,15 @@ def main(argv=None):
                 __import__(name)
             except Exception:   # noqa: BLE001 - an optional library missing is fine
                 pass
+        if args.rerun_survivors:
+            for m in mods:
+                tests = args.tests or [t for t in TARGETS[m] if (ROOT / t).exists()]
+                print(f"{m}: the doc's survivors against {' '.join(tests)}", flush=True)
+                span = tuple(int(v) for v in args.lines.split("-")) if args.lines else None
+                res = rerun_survivors(m, tests, slots[0], timeout=args.timeout, lines=span)
+                print(json.dumps({m: {k: sum(1 for r in res if r[3] == k)
+                                      for k in ("killed", "timeout", "survived", "moved")}}), flush=True)
+            return
         scores = {}
         for m in mods:
             r = run_module(m, TARGETS[m], slots, max_mutants=args.max_mutants, budget=args.budget,
