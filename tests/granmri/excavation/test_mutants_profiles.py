@@ -120,3 +120,142 @@ def test_two_steps_judged_on_the_middle_third():
     y = np.arange(2.25, 30.0, 0.5)
     D = ((y > 13) & (y < 17)).astype(float)
     assert list(layer_zones(pd.DataFrame({"y": y, "D": D}))["part"]) == ["left", "right"]
+
+
+# ---------------------------------------------------------------------------------------------
+# _local_fractions: sub-pixel boundaries from the two-colour mixture in linear light
+# ---------------------------------------------------------------------------------------------
+
+_UP_RGB = np.array([0.60, 0.15, 0.10])      # linear light: a red upstream grain
+_DN_RGB = np.array([0.45, 0.45, 0.42])      # a grey-white downstream grain
+_GREEN = np.array([0.02, 0.15, 0.02])       # a speck neither mixture explains
+
+
+@pytest.fixture(scope="module")
+def mixed_layer():
+    """20 rows (0.1 mm) x 150 columns (0.1 mm): upstream colour left of column 70,
+    downstream right of it; column 70 is shared, upstream over a fraction f of its area
+    (0.15 ... 0.85, a different f per row) and shaded to 70 % (a pixel in the gap between
+    two grains), and unclassified (-1).  So the boundary lies at x = 7.0 + 0.1 f mm.
+    In the odd rows the classifier named only 5 upstream pixels (columns 65-69; the rest
+    of the upstream grain is unclassified though its colour is pure): alone such a row has
+    too few pure pixels for its end members (10), its band of 5 rows has enough.  In the
+    even rows an unclassified green speck sits at column 62, upstream of the boundary."""
+    from granmri.excavation.colours import SIDE_DOWN, SIDE_UP, Classification
+
+    ny, nx = 20, 150
+    f = 0.15 + 0.7 * (np.arange(ny) % 7) / 6
+    lin = np.empty((ny, nx, 3))
+    lin[:, :70] = _UP_RGB
+    lin[:, 71:] = _DN_RGB
+    lin[:, 70] = 0.7 * (f[:, None] * _UP_RGB + (1 - f[:, None]) * _DN_RGB)
+    side = np.full((ny, nx), SIDE_DOWN)
+    side[:, :70] = SIDE_UP
+    side[:, 70] = -1
+    side[1::2, :65] = -1
+    lin[0::2, 62] = _GREEN
+    side[0::2, 62] = -1
+    cls = Classification(labels=side.copy(), side=side, palette=None, unknown_fraction=float((side < 0).mean()),
+                         visible=np.ones((ny, nx), bool), linear=lin.astype(np.float32), band_mm=0.5)
+    x = 0.05 + 0.1 * np.arange(nx)
+    y = 0.05 + 0.1 * np.arange(ny)
+    return cls, x, y, 7.0 + 0.1 * f
+
+
+def test_mixed_pixels_give_the_boundary_to_a_hundredth_of_a_pixel(mixed_layer):
+    """Each row's x_b is 7.0 + 0.1 f mm to 1e-4 mm: the shared pixel counts f (A / (A + B)
+    of the least-squares weights of the two local end members, shading cancels), the
+    rows with few classified pixels borrow their band's end members, the green speck
+    (its mixture residual above 0.25 of its colour) takes the side of the split it lies
+    on.  Hard labels would put x_b on a pixel edge (errors up to 0.085 mm)."""
+    cls, x, y, truth = mixed_layer
+    p = layer_profile(cls, x, y, x0=0.0, S=10.0, window=4.0)
+    assert set(p["flag"]) == {"ok"}
+    np.testing.assert_allclose(p["x_b"], truth, atol=1e-4)
+
+
+def test_end_members_are_taken_within_12_mm_of_the_boundary():
+    """The upstream end member is the mean colour of the upstream pixels 0-12 mm before
+    the split: a wall's shadow (upstream grains at 40 % light) from 12 to 20 mm before it
+    does not enter, so the shared pixel still counts its fraction f (a far, darker end member
+    would scale A and move x_b by up to 0.05 mm)."""
+    from granmri.excavation.colours import SIDE_DOWN, SIDE_UP, Classification
+
+    ny, nx, jb = 10, 300, 200
+    f = 0.2 + 0.6 * np.arange(ny) / (ny - 1)
+    lin = np.empty((ny, nx, 3))
+    lin[:, :jb] = _UP_RGB
+    lin[:, :jb - 120] *= 0.4
+    lin[:, jb + 1:] = _DN_RGB
+    lin[:, jb] = 0.7 * (f[:, None] * _UP_RGB + (1 - f[:, None]) * _DN_RGB)
+    side = np.full((ny, nx), SIDE_DOWN)
+    side[:, :jb] = SIDE_UP
+    side[:, jb] = -1
+    cls = Classification(labels=side.copy(), side=side, palette=None, unknown_fraction=0.0,
+                         visible=np.ones((ny, nx), bool), linear=lin.astype(np.float32), band_mm=0.5)
+    x = 0.05 + 0.1 * np.arange(nx)
+    y = 0.05 + 0.1 * np.arange(ny)
+    p = layer_profile(cls, x, y, x0=0.0, S=10.0, window=4.0)
+    np.testing.assert_allclose(p["x_b"], 20.0 + 0.1 * f, atol=1e-4)
+
+
+def test_one_column_has_no_boundary_to_read():
+    """A layer one pixel wide: every row's boundary lies within ``edge`` of the view's
+    ends (its pixel, 1 mm wide by the fallback pixel size), so every row is flagged and
+    no x_b is guessed (and no division by a zero pixel size)."""
+    lab = np.zeros((6, 1), int)
+    lab[3:] = 1
+    p = layer_profile(lab, np.array([4.0]), np.arange(6) * 0.1, x0=0.0, S=10.0)
+    assert p["x_b"].isna().all()
+    assert set(p["flag"]) <= {"beyond_left", "beyond_right"}
+
+
+def test_the_view_ends_at_the_outer_pixel_edges():
+    """The view spans x[0] - px / 2 ... x[-1] + px / 2 (0 ... 10 mm for 0.1 mm pixels):
+    with ``edge`` 0.93 mm a boundary at 9.1 mm (0.9 mm from the right end) or at 0.9 mm
+    has left the view, one at 8.9 or 1.1 mm has not."""
+    x = np.arange(0.05, 10.0, 0.1)
+    y = np.arange(0.05, 4.0, 0.1)
+    cols = [91] * 10 + [89] * 10 + [9] * 10 + [11] * (y.size - 30)
+    p = layer_profile(_labels(cols, x.size), x, y, x0=0.0, S=10.0, window=0.6, edge=0.93)
+    assert set(p["flag"][:10]) == {"beyond_right"} and set(p["flag"][20:30]) == {"beyond_left"}
+    assert set(p["flag"][10:20]) == {"ok"} and set(p["flag"][30:]) == {"ok"}
+    np.testing.assert_allclose(p["x_b"][10:20], 8.9, atol=1e-9)
+    np.testing.assert_allclose(p["x_b"][30:], 1.1, atol=1e-9)
+
+
+def test_a_row_behind_a_wall_near_the_end_is_hidden_not_beyond():
+    """A boundary at 0.8 mm, within ``edge`` (1 mm) of the view's left end: rows where a
+    wall hides the first 0.6 mm (visible fraction of the window 0.79 < ``min_valid`` 0.9)
+    are ``hidden``, rows where those pixels are visible but of no known colour are
+    ``unclassified``, only the clear rows are ``beyond_left`` (``rows_hidden`` of the
+    excavation analysis counts the hidden ones)."""
+    from granmri.excavation.colours import Classification
+
+    x = np.arange(0.05, 10.0, 0.1)
+    y = np.arange(0.05, 3.0, 0.1)
+    side = _labels([8] * y.size, x.size)
+    vis = np.ones(side.shape, bool)
+    side[:20, :6] = -1
+    vis[:10, :6] = False
+    cls = Classification(labels=side.copy(), side=side, palette=None, unknown_fraction=0.05, visible=vis)
+    p = layer_profile(cls, x, y, x0=0.0, S=10.0, window=4.0, min_valid=0.9)
+    assert set(p["flag"][:10]) == {"hidden"}
+    assert set(p["flag"][10:20]) == {"unclassified"}
+    assert set(p["flag"][20:]) == {"beyond_left"}
+
+
+def test_the_widened_window_of_an_oblique_boundary():
+    """A boundary at 45 degrees (x_b = 3 + y, slope 1): the second pass integrates
+    window / 2 + ceil(0.8 slope / px) px = 2.8 mm either side; an upstream grain (3
+    pixels) 3.4 mm downstream of the boundary lies outside and does not move it (a
+    window widened by 1.8 slope would count it: +0.3 mm)."""
+    x = np.arange(0.05, 15.0, 0.1)
+    y = np.arange(0.05, 6.0, 0.1)
+    b = 30 + np.arange(y.size)                       # the boundary on pixel edges, 3 + y mm
+    lab = _labels(b, x.size)
+    for i in range(20, 40, 3):                       # stray grains in interior rows, 3.4-3.6 mm away
+        lab[i, b[i] + 34:b[i] + 37] = 0
+    p = layer_profile(lab, x, y, x0=0.0, S=10.0, window=4.0)
+    inner = slice(8, y.size - 8)
+    np.testing.assert_allclose(p["x_b"][inner], (b * 0.1)[inner], atol=1e-9)
