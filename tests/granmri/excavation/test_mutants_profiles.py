@@ -246,16 +246,42 @@ def test_a_row_behind_a_wall_near_the_end_is_hidden_not_beyond():
 
 
 def test_the_widened_window_of_an_oblique_boundary():
-    """A boundary at 45 degrees (x_b = 3 + y, slope 1): the second pass integrates
-    window / 2 + ceil(0.8 slope / px) px = 2.8 mm either side; an upstream grain (3
-    pixels) 3.4 mm downstream of the boundary lies outside and does not move it (a
-    window widened by 1.8 slope would count it: +0.3 mm)."""
+    """A boundary at 45 degrees (x_b = 3 + y, slope 1, measured over 1 mm of rows: 11
+    rows): the second pass integrates window / 2 + ceil(0.8 slope / px) px = 2.8 mm
+    either side.  An upstream grain (3 pixels) 3.4 mm downstream of the boundary lies
+    outside and does not move it (a window widened by 1.8 slope would count it: +0.3 mm);
+    a one-pixel grain 2.6 mm downstream in rows 6-9 lies inside and counts (+0.1 mm)
+    there: from the 6th row on the slope is measured over full 11-row windows (over 20
+    rows it would still be half the slope, the window 2.4 mm)."""
     x = np.arange(0.05, 15.0, 0.1)
     y = np.arange(0.05, 6.0, 0.1)
     b = 30 + np.arange(y.size)                       # the boundary on pixel edges, 3 + y mm
     lab = _labels(b, x.size)
     for i in range(20, 40, 3):                       # stray grains in interior rows, 3.4-3.6 mm away
         lab[i, b[i] + 34:b[i] + 37] = 0
+    for i in range(6, 10):
+        lab[i, b[i] + 26] = 0
     p = layer_profile(lab, x, y, x0=0.0, S=10.0, window=4.0)
-    inner = slice(8, y.size - 8)
-    np.testing.assert_allclose(p["x_b"][inner], (b * 0.1)[inner], atol=1e-9)
+    expect = b * 0.1 + np.where((np.arange(y.size) >= 6) & (np.arange(y.size) < 10), 0.1, 0.0)
+    inner = slice(6, y.size - 8)
+    np.testing.assert_allclose(p["x_b"][inner], expect[inner], atol=1e-9)
+
+
+def test_the_second_pass_is_centred_on_the_pixel_of_the_first_estimate():
+    """Soft fractions (``Classification.up``): the boundary 0.4 of the way into pixel 51
+    (x_b = 5.14 mm); the second window (+-2 mm, no slope) is centred on pixel 51, where the
+    first estimate lies, so a downstream-coloured pixel at column 30 (2.1 mm before the
+    boundary) is outside it; a window centred a pixel lower would count it (-0.1 mm)."""
+    from granmri.excavation.colours import Classification
+
+    ny, nx = 5, 100
+    up = np.zeros((ny, nx))
+    up[:, :51] = 1.0
+    up[:, 51] = 0.4
+    up[:, 30] = 0.0
+    side = np.where(up > 0.5, 0, 1)
+    cls = Classification(labels=side.copy(), side=side, palette=None, unknown_fraction=0.0,
+                         visible=np.ones((ny, nx), bool), up=up)
+    x = 0.05 + 0.1 * np.arange(nx)
+    p = layer_profile(cls, x, 0.05 + 0.1 * np.arange(ny), x0=0.0, S=10.0, window=4.0)
+    np.testing.assert_allclose(p["x_b"], 5.14, atol=1e-9)
