@@ -60,7 +60,7 @@ TARGETS = {  # module -> the test files that exercise it
                                    "tests/granmri/tracers/test_mutants_linking.py"],
     "granmri/tracers/predict.py": ["tests/granmri/tracers/test_predict.py",
                                    "tests/granmri/tracers/test_mutants_predict.py"],
-    "granmri/tracers/scan.py": ["tests/granmri/tracers/test_scan.py"],
+    "granmri/tracers/scan.py": ["tests/granmri/tracers/test_scan.py", "tests/granmri/tracers/test_mutants_scan.py"],
     "granmri/mri.py": ["tests/granmri/test_mri.py", "tests/granmri/test_mri_accuracy.py",
                        "tests/granmri/test_mutants_mri.py", "tests/granmri/test_transient.py"],
     "granmri/io/paravision.py": ["tests/granmri/io/test_paravision.py", "tests/granmri/io/test_real_files.py",
