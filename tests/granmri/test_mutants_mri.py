@@ -37,7 +37,8 @@ def test_check_motion_across_tolerance_grows_with_the_step():
     motion along +x; with a fixed 0.3 mm tolerance nothing stands out."""
     mc = check_motion(_moving(np.random.default_rng(4), 6.0, 0.45, n=200), 6.0)
     assert mc.direction == "+x" and mc.agrees
-    assert abs(mc.displacement_mm - 6.0) < 0.05     # the sector's random pairs pull the median by ~0.01
+    # the sector's random pairs pull the median: -0.013 +- 0.003 mm over rng seeds 0-11
+    assert abs(mc.displacement_mm - 6.0) < 0.03
 
 
 def test_field_warnings_a_fall_where_the_error_is_unknown():

@@ -118,9 +118,10 @@ def test_extent_fit_recovers_a_vertical_extent_the_profile_determines():
 def test_mass_noise_is_the_spread_of_one_aperture_mass(monkeypatch):
     """The noise given to the extent fit is the standard deviation of one aperture mass
     (sigma sqrt(pi) r for a disc of radius r px in noise of sd sigma per pixel): here
-    compared with the spread of aperture masses measured at 400 empty places of the
-    scan's own background-subtracted slices (within 15 %, the spread of a sd estimated
-    from 400 correlated samples and Rician background statistics)."""
+    compared with the spread of the aperture masses at 49 empty places 6 px apart (their
+    apertures do not overlap) in each of the scan's 4 background-subtracted slices.  Over
+    noise seeds 0-11 the ratio is 1.029 +- 0.052 (Rician background): the bar is 25 %,
+    the bias plus 4 sd."""
     import granmri.tracers.scan as S
 
     P = np.array([[2.0, 2.0, 1.2]])
@@ -134,12 +135,11 @@ def test_mass_noise_is_the_spread_of_one_aperture_mass(monkeypatch):
 
     monkeypatch.setattr(S, "_seed_heights", spy)
     locate_scan(scan, DIAM)
-    dpx = DIAM / PX
-    aperture = 0.5 * dpx + 0.5
-    img = scan.data[2].astype(float)
-    sig = img - S.robust_background(img).level
-    rng = np.random.default_rng(0)
-    r, c = rng.uniform(25, 58, 400), rng.uniform(25, 58, 400)     # away from the seed at (12.8, 12.8) px
-    sd = np.std(S._aperture_mass(sig, r, c, aperture))
+    aperture = 0.5 * DIAM / PX + 0.5
+    g = np.arange(22.0, 60.0, 6.0)                   # away from the seed at (12.8, 12.8) px
+    r, c = (v.ravel() for v in np.meshgrid(g, g))
+    masses = []
+    for img in scan.data.astype(float):
+        masses.append(S._aperture_mass(img - S.robust_background(img).level, r, c, aperture))
     assert seen["noise"].shape == (1,)
-    assert seen["noise"][0] == pytest.approx(sd, rel=0.15)
+    assert seen["noise"][0] == pytest.approx(np.std(np.concatenate(masses)), rel=0.25)
