@@ -178,7 +178,7 @@ def test_end_members_are_taken_within_12_mm_of_the_boundary():
     """The upstream end member is the mean colour of the upstream pixels 0-12 mm before
     the split: a wall's shadow (upstream grains at 40 % light) from 12 to 20 mm before it
     does not enter, so the shared pixel still counts its fraction f (a far, darker end member
-    would scale A and move x_b by up to 0.05 mm)."""
+    would scale A and move x_b by up to 0.005 mm, 0.05 pixel)."""
     from granmri.excavation.colours import SIDE_DOWN, SIDE_UP, Classification
 
     ny, nx, jb = 10, 300, 200
