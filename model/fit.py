@@ -860,23 +860,54 @@ def fit_ratio_narrow_band(meas: ExperimentMeasurement, *, start=None, resolution
     return RatioFit(est, keys, vals, int(u.size), time.perf_counter() - t0, resolution, path)
 
 
-def combine(estimates, method="weighted mean") -> Estimate:
+def combine(estimates, method="weighted mean", *, systematic=None, groups=None) -> Estimate:
     """Weighted mean of the estimates that have a value; its error is 1/sqrt(sum w),
-    scaled by sqrt(chi^2/dof) where the estimates scatter more than their errors."""
-    ok = [e for e in estimates if e.ok and np.isfinite(e.error) and e.error > 0]
-    if not ok:
+    scaled by sqrt(chi^2/dof) where the estimates scatter more than their errors.
+
+    Parameters
+    ----------
+    estimates : sequence of Estimate
+        Their ``error`` is the whole standard error (statistical and systematic in
+        quadrature).
+    method : str
+    systematic : sequence of float, optional
+        The systematic part of each estimate's error (same units; 0 for none): shared, fully
+        correlated, by the estimates of the same ``groups`` entry (e.g. the experiments of
+        one scene, whose systematic error was measured on the same model field), independent
+        between groups.  The mean is then the generalized least-squares mean with that
+        covariance, so a systematic error shared by two experiments is not halved by them.
+    groups : sequence of hashable, optional
+        The group of each estimate (default: each its own).
+    """
+    est = list(estimates)
+    sys_ = np.zeros(len(est)) if systematic is None else np.asarray(systematic, float)
+    grp = list(range(len(est))) if groups is None else list(groups)
+    if sys_.shape != (len(est),) or len(grp) != len(est):
+        raise ValueError(f"combine: {len(est)} estimates but {sys_.size} systematic errors and {len(grp)} groups")
+    keep = [i for i, e in enumerate(est) if e.ok and np.isfinite(e.error) and e.error > 0]
+    if not keep:
         return Estimate.missing(method, "no experiment gives this estimate")
-    v = np.array([e.value for e in ok])
-    w = 1 / np.array([e.error for e in ok]) ** 2
-    mean = float(np.sum(w * v) / np.sum(w))
-    err = float(1 / math.sqrt(np.sum(w)))
-    note = f"{len(ok)} experiments"
-    if len(ok) > 1:
-        chi2 = float(np.sum(w * (v - mean) ** 2)) / (len(ok) - 1)
+    v = np.array([est[i].value for i in keep])
+    err = np.array([est[i].error for i in keep])
+    s = np.minimum(np.nan_to_num(sys_[keep]), err)
+    g = [grp[i] for i in keep]
+    same = np.array([[a == b for b in g] for a in g], float)
+    cov = np.diag(err ** 2 - s ** 2) + same * np.outer(s, s)
+    ci = np.linalg.inv(cov)
+    one = np.ones(len(keep))
+    wsum = float(one @ ci @ one)
+    mean = float(one @ ci @ v) / wsum
+    err_m = float(1 / math.sqrt(wsum))
+    note = f"{len(keep)} experiments"
+    if np.any(s > 0):
+        note += f" ({len(set(g))} groups sharing a systematic error)"
+    if len(keep) > 1:
+        r = v - mean
+        chi2 = float(r @ ci @ r) / (len(keep) - 1)
         if chi2 > 1:
-            err *= math.sqrt(chi2)
+            err_m *= math.sqrt(chi2)
             note += f", errors scaled by sqrt(chi2/dof) = {math.sqrt(chi2):.2f}"
-    return Estimate(mean, err, method, note, len(ok))
+    return Estimate(mean, err_m, method, note, len(keep))
 
 
 def switch_position(positions, fractions, errors, *, what="h") -> Estimate:

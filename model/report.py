@@ -25,6 +25,7 @@ if TYPE_CHECKING:
     from model.montecarlo.calibrate import Calibration
 
 __all__ = ["strength_units", "plot_band", "narrow_band_report", "auto_report", "paper_bands", "paper_figures",
+           "paper_cache_files",
            "PaperFigures", "plot_bands", "plot_ensemble",
            "ensemble_report", "FitReport", "plot_fit_band", "write_fit_report"]
 
@@ -152,9 +153,63 @@ class PaperFigures:
     critical: pd.DataFrame
 
 
-def paper_bands(path, *, names=None, resolution=None, progress=False):
+def _cached(cache, what, doc, compute):
+    """``compute()`` kept in the model cache folder ``cache`` (None: not kept) under a key of
+    ``what``, ``doc`` (JSON-able: scene, settings) and the model's code version
+    (:func:`model.series_fit.cached_json`)."""
+    from model.series_fit import cached_json
+
+    return cached_json(cache, _cache_key(what, doc), compute)[0]
+
+
+def _cache_key(what, doc):
+    import hashlib
+    import json
+
+    from model.series_fit import code_version
+
+    key = json.dumps({**doc, "code": code_version()}, sort_keys=True, default=str)
+    return f"{what}-{hashlib.sha256(key.encode()).hexdigest()[:24]}"
+
+
+def _critical_jobs():
+    """The critical geometries of :func:`paper_figures`: (key, scene, bisection)."""
+    closed = load_scene("closed_h10")
+    opened = load_scene("open_y066")            # pressure = "equilibrated" (the estimate's assumption)
+    return [
+        ("closed_uniform", closed.replace(pressure="uniform", load=0.0), critical_thickness),
+        ("closed_hydrostatic", closed, critical_thickness),
+        ("open_equilibrated", opened.replace(pressure="equilibrated"), critical_distance),
+        ("open_per_column", opened.replace(pressure="hydrostatic"), critical_distance),
+    ]
+
+
+def paper_cache_files(cache, *, resolution=None, critical_resolution=0.5) -> list:
+    """The files :func:`paper_figures` keeps in the model cache folder ``cache`` for the
+    current code (its bands and critical geometries): a test checks the committed cache
+    holds them, so that the demo does not recompute them."""
+    out = [Path(cache) / f"{_cache_key(f'band-paper-{n}', {'scene': load_scene(n).to_dict(), 'resolution': resolution})}.json"
+           for n in PAPER_CLOSED + PAPER_OPEN + PAPER_OTHER]
+    out += [Path(cache) / f"{_cache_key(f'critical-paper-{k}', {'scene': sc.to_dict(), 'function': fn.__name__, 'resolution': critical_resolution})}.json"
+            for k, sc, fn in _critical_jobs()]
+    return out
+
+
+def _band_cached(sc, resolution, cache) -> NarrowBand:
+    def compute():
+        b = narrow_band(sc, resolution)
+        return {"path": b.path.tolist(), "strength": float(b.strength), "grid_strength": float(b.grid_strength),
+                "resolution": float(b.resolution), "stencil": int(b.stencil)}
+
+    d = _cached(cache, f"band-paper-{sc.name}", {"scene": sc.to_dict(), "resolution": resolution}, compute)
+    return NarrowBand(np.asarray(d["path"], float), d["strength"], d["grid_strength"], d["resolution"],
+                      d["stencil"], sc)
+
+
+def paper_bands(path, *, names=None, resolution=None, cache=None, progress=False):
     """The figure ``bands.png`` of :func:`paper_figures`: the least-strength band of each
-    scene of ``names`` (default: every shipped paper scene), written to ``path``."""
+    scene of ``names`` (default: every shipped paper scene), written to ``path``; the
+    bands kept in the model cache folder ``cache`` when given (:func:`paper_figures`)."""
     import matplotlib.pyplot as plt
     from tqdm import tqdm
 
@@ -164,7 +219,7 @@ def paper_bands(path, *, names=None, resolution=None, progress=False):
     fig, axes = plt.subplots(nr, nc, figsize=(4 * nc, 4 * nr + 0.6), squeeze=False)
     for ax, name in zip(axes.ravel(), tqdm(names, desc="narrow bands", disable=not progress)):
         sc = load_scene(name)
-        band = narrow_band(sc, resolution)
+        band = _band_cached(sc, resolution, cache)
         plot_band(sc, band, ax, title=f"{name}\nS = {band.strength:.4g} {strength_units(sc)}")
     for ax in axes.ravel()[len(names):]:
         ax.axis("off")
@@ -175,7 +230,7 @@ def paper_bands(path, *, names=None, resolution=None, progress=False):
     return save_figure(fig, path, dpi=130)
 
 
-def paper_figures(out, *, resolution=None, critical_resolution=0.5, progress=False) -> PaperFigures:
+def paper_figures(out, *, resolution=None, critical_resolution=0.5, cache=None, progress=False) -> PaperFigures:
     """The narrow-band model on the paper's scenes.
 
     Writes ``bands.png`` (every shipped paper scene with its band), ``critical.json``
@@ -183,7 +238,12 @@ def paper_figures(out, *, resolution=None, critical_resolution=0.5, progress=Fal
     critical distance: closed forms beside the numerical bisection for the pressure model
     each formula assumes; the open cell's per-column hydrostatic pressure, another model,
     in a row of its own without a closed form) into ``out``; ``progress`` shows tqdm
-    bars (default False).
+    bars (default False).  ``cache`` (a folder, or None): the bands and the bisections are
+    kept there as ``band-paper-SCENE-HASH.json`` and ``critical-paper-KEY-HASH.json``,
+    keyed like the series' model cache by the scene, the grid and the code
+    (:func:`model.series_fit.cached_json`, :func:`model.series_fit.code_version`), so the
+    demo reads them from its committed cache (they are nearly all of its narrow band's
+    time: about 30 s of CPU for the bands, 50 s for the bisections).
 
     Returns
     -------
@@ -193,26 +253,29 @@ def paper_figures(out, *, resolution=None, critical_resolution=0.5, progress=Fal
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    paper_bands(out / "bands.png", resolution=resolution, progress=progress)
+    paper_bands(out / "bands.png", resolution=resolution, cache=cache, progress=progress)
 
-    closed = load_scene("closed_h10")
-    opened = load_scene("open_y066")            # pressure = "equilibrated" (the estimate's assumption)
+    jobs = _critical_jobs()
+    closed, opened = jobs[1][1], jobs[2][1].replace(pressure="equilibrated")
     mu_l, mu_h = sorted(closed.mu_values)
     crit_deg = math.degrees(critical_angle(mu_l, mu_h))
-    jobs = [
-        ("closed_uniform", closed.replace(pressure="uniform", load=0.0), critical_thickness),
-        ("closed_hydrostatic", closed, critical_thickness),
-        ("open_equilibrated", opened.replace(pressure="equilibrated"), critical_distance),
-        ("open_per_column", opened.replace(pressure="hydrostatic"), critical_distance),
-    ]
     rows = []
-    for key, sc, fn in tqdm(jobs, desc="critical geometries", disable=not progress):
+    def bisect(sc, fn):
         r = fn(sc, resolution=critical_resolution)
+        return {"numerical_mm": None if r.value is None else float(r.value), "switch": bool(r.switch),
+                "bracket_lo_mm": float(r.bracket[0]), "bracket_hi_mm": float(r.bracket[1]),
+                "closed_form_mm": None if r.closed_form is None else float(r.closed_form),
+                "closed_form": r.closed_form_name, "evaluations": int(r.evaluations)}
+
+    for key, sc, fn in tqdm(jobs, desc="critical geometries", disable=not progress):
+        r = _cached(cache, f"critical-paper-{key}", {"scene": sc.to_dict(), "function": fn.__name__,
+                                                      "resolution": critical_resolution},
+                    lambda sc=sc, fn=fn: bisect(sc, fn))
         rows.append({"key": key, "pressure": sc.pressure,
-                     "numerical_mm": np.nan if r.value is None else r.value, "switch": r.switch,
-                     "bracket_lo_mm": r.bracket[0], "bracket_hi_mm": r.bracket[1],
-                     "closed_form_mm": np.nan if r.closed_form is None else r.closed_form,
-                     "closed_form": r.closed_form_name, "evaluations": r.evaluations})
+                     "numerical_mm": np.nan if r["numerical_mm"] is None else r["numerical_mm"], "switch": r["switch"],
+                     "bracket_lo_mm": r["bracket_lo_mm"], "bracket_hi_mm": r["bracket_hi_mm"],
+                     "closed_form_mm": np.nan if r["closed_form_mm"] is None else r["closed_form_mm"],
+                     "closed_form": r["closed_form"], "evaluations": r["evaluations"]})
     tab = pd.DataFrame(rows).set_index("key")
     res = PaperFigures(mu_low=float(mu_l), mu_high=float(mu_h), critical_angle_deg=crit_deg, critical=tab)
     write_json(out / "critical.json", {

@@ -30,7 +30,8 @@ from model.fit import (Estimate, ExperimentMeasurement, ModelComparison, RatioFi
 
 __all__ = ["SeriesError", "ExperimentSpec", "CalibrationSpec", "ModelSettings", "SeriesSpec", "read_series",
            "model_field", "CachedField", "cache_key", "ExperimentFit", "CalibrationResult", "SeriesFit", "fit_series",
-           "critical_geometries", "default_cache", "model_cache_file"]
+           "critical_geometries", "default_cache", "model_cache_file", "calibration_settings",
+           "calibration_key", "cached_json", "code_version"]
 
 METHODS = ("mri", "excavation")
 
@@ -66,15 +67,23 @@ class ExperimentSpec:
 class CalibrationSpec:
     """One ``[[calibration]]`` of a series file: either ``report`` (a ``report.json`` of
     ``fit_report.py --calibrate`` or a ``calibration.json`` of this report, reused) or
-    ``field`` + ``scene`` (+ ``material``) to calibrate, coarse with ``n`` realizations
-    per trial and ``mesh_policy``."""
+    ``field`` + ``scene`` (+ ``material``) to calibrate (:func:`model.montecarlo.calibrate.
+    calibrate_a_over_d`).  The trials' ``n``, ``seed`` (trial k seeded seed + k), mesh
+    ``scale`` and ``mesh_policy`` default to the series' ``[model]`` (None here), so the
+    trials are made as the model fields are, at the mesh scale of the data; ``grid`` (mm)
+    to the measured field's y spacing;
+    ``trials``: the a/d values tried (default 0.5, 1, 2 times the scene's)."""
 
     report: Path | None = None
     field: Path | None = None
     scene: str | None = None
     material: str | None = None
-    n: int = 100
-    mesh_policy: str = "fixed"
+    n: int | None = None
+    mesh_policy: str | None = None
+    scale: float | None = None
+    seed: int | None = None
+    grid: float | None = None
+    trials: tuple | None = None
 
 
 @dataclass(frozen=True)
@@ -103,7 +112,7 @@ class SeriesSpec:
 
 _TOP = {"title", "experiment", "calibration", "model", "surrogate"}
 _EXP = {"name", "field", "scene", "method", "seed"}
-_CAL = {"report", "field", "scene", "material", "n", "mesh_policy"}
+_CAL = {"report", "field", "scene", "material", "n", "mesh_policy", "scale", "seed", "grid", "trials"}
 _MODEL = {"n", "seed", "scale", "grid", "mesh_policy"}
 
 
@@ -178,11 +187,27 @@ def read_series(path) -> SeriesSpec:
         for q, key in ((rp, "report"), (fp, "field")):
             if q is not None and not q.is_file():
                 raise FileNotFoundError(f"{p}: {where}: no such {key} file {c[key]!r} ({q})")
-        n = c.get("n", 100)
-        if isinstance(n, bool) or not isinstance(n, int) or n < 2:
+        n = c.get("n")
+        if n is not None and (isinstance(n, bool) or not isinstance(n, int) or n < 2):
             raise SeriesError(f"{p}: {where}: n must be an integer >= 2, got {n!r}")
+        seed = c.get("seed")
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
+            raise SeriesError(f"{p}: {where}: seed must be an integer, got {seed!r}")
+        for key in ("scale", "grid"):
+            v = c.get(key)
+            if v is not None and not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                                      and v > 0):
+                raise SeriesError(f"{p}: {where}: {key} must be a positive number, got {v!r}")
+        tr = c.get("trials")
+        if tr is not None and not (isinstance(tr, list) and len(tr) >= 2 and all(
+                isinstance(t, (int, float)) and not isinstance(t, bool) and t > 0 for t in tr)):
+            raise SeriesError(f"{p}: {where}: trials must be a list of at least two positive a/d values, got {tr!r}")
         cals.append(CalibrationSpec(report=rp, field=fp, scene=_scene_arg(c["scene"], base) if "scene" in c else None,
-                                    material=c.get("material"), n=n, mesh_policy=str(c.get("mesh_policy", "fixed"))))
+                                    material=c.get("material"), n=n,
+                                    mesh_policy=str(c["mesh_policy"]) if "mesh_policy" in c else None,
+                                    scale=None if c.get("scale") is None else float(c["scale"]), seed=seed,
+                                    grid=None if c.get("grid") is None else float(c["grid"]),
+                                    trials=None if tr is None else tuple(float(t) for t in tr)))
     m = d.get("model", {}) or {}
     _unknown(m, _MODEL, "[model]", p)
     ms = ModelSettings(**{k: m[k] for k in _MODEL if k in m})
@@ -207,7 +232,7 @@ def read_series(path) -> SeriesSpec:
 
 
 # ------------------------------------------------------------------ the model, cached
-def _code_version():
+def code_version():
     """granmri's version and a hash of the model's source files that make its fields and
     critical geometries: the scene (pressure), the narrow band, the closed forms and the
     Monte Carlo mesh, band and ensemble (not its calibration or checkpoints)."""
@@ -224,8 +249,8 @@ def _code_version():
 
 def cache_key(scene, settings: ModelSettings, what="field") -> str:
     """The cache key of a model result: the scene, the ensemble settings and the code
-    version (:func:`_code_version`), hashed."""
-    doc = json.dumps({"what": what, "scene": scene.to_dict(), "settings": vars(settings), "code": _code_version()},
+    version (:func:`code_version`), hashed."""
+    doc = json.dumps({"what": what, "scene": scene.to_dict(), "settings": vars(settings), "code": code_version()},
                      sort_keys=True, default=str)
     return hashlib.sha256(doc.encode()).hexdigest()[:24]
 
@@ -277,7 +302,10 @@ def model_field(scene, settings: ModelSettings, *, cache=None, progress=False) -
     return CachedField(ds, False, time.perf_counter() - t0)
 
 
-def _cached_json(cache, key, compute):
+def cached_json(cache, key, compute):
+    """``compute()`` (a JSON-able value) kept in ``cache`` (a folder, or None for none) as
+    ``KEY.json``: read from there when present and readable, else computed and written
+    (atomically).  Returns (value, whether it came from the cache)."""
     if cache is None:
         return compute(), False
     path = Path(cache) / f"{key}.json"
@@ -297,12 +325,18 @@ def _cached_json(cache, key, compute):
 @dataclass(frozen=True, eq=False)
 class ExperimentFit:
     """One experiment of a series: its measurement, the model's, their comparison and
-    the ratio estimates: ``ratio_angle`` (closed form), ``ratio_band`` (narrow-band path
+    the ratio estimates: ``ratio_angle`` (closed form, its error including the closed form's
+    bias on the scene's geometry measured on the Monte Carlo field of the scene,
+    :func:`_with_model_systematic`; ``ratio_angle_raw`` without it, ``ratio_angle_model`` the
+    closed form on the model field), ``ratio_band`` (narrow-band path
     fit), ``ratio_band_model`` (the same fit on the Monte Carlo field of the scene, whose
     ratio is known), ``ratio_band_corrected`` (``ratio_band`` times scene ratio /
     ``ratio_band_model``: the narrow band's path is not the fluctuating zone's, and the
     model field measures by how much), ``ratio_mc`` (None where :mod:`model.surrogate` is
-    not installed; ``mc_info`` its ``ratios``, ``cost_s``, ``cache_hit``)."""
+    not installed; ``mc_info`` its ``ratios``, ``cost_s``, ``cache_hit``).  ``systematic``:
+    by estimator key (``angle``, ``band_corrected``, ``mc``), the part of its error shared
+    by every experiment of the same scene (measured on the same model field or surrogate),
+    which :func:`model.fit.combine` counts as correlated."""
 
     spec: ExperimentSpec
     measurement: ExperimentMeasurement
@@ -317,6 +351,9 @@ class ExperimentFit:
     model_cache_hit: bool
     model_cost_s: float
     measure_cost_s: float
+    ratio_angle_raw: Estimate | None = None
+    ratio_angle_model: Estimate | None = None
+    systematic: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True, eq=False)
@@ -324,7 +361,8 @@ class CalibrationResult:
     """The a/d calibration shown in the report: ``material``, ``estimate`` (a/d with its
     error), the scene's value, the measured width, the trials table (a/d, width,
     width_err; None when reused from a file without it), where it came from and its
-    cost."""
+    cost (``cost_s`` this run; ``compute_s`` of the trials when they ran, kept in the
+    cache; ``cache_hit``), the heights used (``z_range``, mm)."""
 
     material: str
     estimate: Estimate
@@ -335,6 +373,9 @@ class CalibrationResult:
     source: str
     cost_s: float
     exponent: float | None = None
+    cache_hit: bool = False
+    z_range: tuple | None = None
+    compute_s: float | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -416,9 +457,9 @@ def critical_geometries(scene, *, cache=None, resolution=1.0, tol=0.1) -> dict:
                 "closed_form_name": r.closed_form_name, "switch": r.switch, "reason": r.reason}
 
     doc = json.dumps({"scene": scene.to_dict(), "resolution": resolution, "tol": tol,
-                      "code": _code_version()}, sort_keys=True)
+                      "code": code_version()}, sort_keys=True)
     key = f"critical-{scene.name}-{hashlib.sha256(doc.encode()).hexdigest()[:24]}"
-    r, hit = _cached_json(cache, key, compute)
+    r, hit = cached_json(cache, key, compute)
     what = "h_c" if scene.cell == "closed" else "y_c (from the split)"
     if r["closed_form"] is not None:
         cf = Estimate(float(r["closed_form"]), 0.0, r["closed_form_name"], "exact for its assumptions")
@@ -459,6 +500,33 @@ def _corrected(meas: Estimate, model: Estimate, ratio) -> Estimate:
                     meas.n)
 
 
+def _with_model_systematic(meas: Estimate, model: Estimate, ratio) -> tuple:
+    """The closed form ``meas`` with its systematic error on this geometry added: the closed
+    form applied to the Monte Carlo field of the same scene (ratio ``ratio`` known) gives
+    ``model``; its relative bias b = model / ratio - 1, known to +- model.error / ratio,
+    bounds the closed form's error for this geometry as sqrt(b^2 + sigma_b^2), relative.
+    (A thin layer leaves no straight segment at the critical angle, and a coarse mesh
+    bends the zone: both show on the model field.)  Where the model field gives no closed
+    form, its accuracy on this geometry is unknown and the estimate is missing.
+
+    Returns
+    -------
+    (Estimate, float)
+        The estimate with error sqrt(stat^2 + sys^2), and sys.
+    """
+    if not meas.ok:
+        return meas, 0.0
+    if not model.ok:
+        return Estimate.missing(meas.method, "the model field of the scene gives no closed form "
+                                f"({model.note}): its accuracy on this geometry is unknown"), 0.0
+    b = model.value / ratio - 1
+    sb = model.error / ratio
+    sys_ = abs(meas.value) * math.hypot(b, sb)
+    note = (f"stat +- {meas.error:.3f}, systematic +- {sys_:.3f}: on the model field of the scene (ratio "
+            f"{ratio:.4f}) the closed form gives {model.value:.4f} +- {model.error:.4f} (bias {100 * b:+.1f} %)")
+    return Estimate(meas.value, math.hypot(meas.error, sys_), meas.method, note, meas.n), sys_
+
+
 def _position(spec_scene, cell):
     """The series coordinate of a scene: h (closed) or the interface's distance from the split (open)."""
     from model.fit import interface_position
@@ -467,7 +535,7 @@ def _position(spec_scene, cell):
     return x if cell == "closed" else x - spec_scene.split
 
 
-def _calibrate(cs: CalibrationSpec, cache, progress) -> CalibrationResult:
+def _calibrate(cs: CalibrationSpec, model: ModelSettings, cache, progress) -> CalibrationResult:
     from granmri.fields import load_field
     from granmri.report import read_document
     from model import load_scene
@@ -486,7 +554,7 @@ def _calibrate(cs: CalibrationSpec, cache, progress) -> CalibrationResult:
             scene_value=c.get("scene_a_over_d"), width_measured=c.get("width_measured_mm"),
             width_measured_err=c.get("width_measured_err_mm"), trials=c.get("trials"),
             source=f"reused from {cs.report}", cost_s=time.perf_counter() - t0, exponent=c.get("exponent"))
-    from model.montecarlo.calibrate import calibrate_a_over_d, calibration_material
+    from model.montecarlo.calibrate import calibration_material, material_z_range
 
     scene = load_scene(cs.scene)
     ds = load_field(cs.field)
@@ -494,14 +562,64 @@ def _calibrate(cs: CalibrationSpec, cache, progress) -> CalibrationResult:
 
     check_field_scene(ds, scene, name=str(cs.field))
     material = calibration_material(scene, cs.material)
-    cal = calibrate_a_over_d(ds, scene, material=material, n=cs.n, mesh_policy=cs.mesh_policy, progress=progress)
+    st = calibration_settings(cs, model)
+
+    def compute():
+        try:   # the rows whose width this material's a/d controls
+            z_range = material_z_range(ds, scene, material)
+        except ValueError as exc:
+            raise SeriesError(f"{cs.field}: {exc}; calibrate {material!r} on an experiment whose zone runs "
+                              "in it") from None
+        return _run_calibration(ds, scene, material, {**st, "z_range": list(z_range)}, progress)
+
+    c, hit = cached_json(cache, calibration_key(cs.field, scene, material, st), compute)
+    how = (f"{st['n']} realizations per trial, seeds {st['seed']}+k, mesh scale {st['scale']:g}, "
+           f"mesh policy {st['mesh_policy']}, grid {'of the field' if st['grid'] is None else st['grid']}")
     return CalibrationResult(
-        material=cal.material, estimate=Estimate(cal.a_over_d, cal.a_over_d_err, "calibrate_a_over_d",
-                                                 f"{cs.n} realizations per trial, mesh policy {cs.mesh_policy}"),
-        scene_value=scene.material(material).a_over_d, width_measured=cal.width_measured,
-        width_measured_err=cal.width_measured_err, trials=cal.trials.to_dict("records"),
-        source=f"calibrated on {cs.field} ({scene.name}), {cs.n} realizations per trial, mesh policy "
-               f"{cs.mesh_policy}", cost_s=time.perf_counter() - t0, exponent=cal.exponent)
+        material=material, estimate=Estimate(float(c["a_over_d"]), float(c["a_over_d_err"]), "calibrate_a_over_d", how),
+        scene_value=scene.material(material).a_over_d, width_measured=c["width_measured"],
+        width_measured_err=c["width_measured_err"], trials=c["trials"],
+        source=f"calibrated on {Path(cs.field).parent.name}/{Path(cs.field).name} ({scene.name}), {how}"
+               + (" (from the cache)" if hit else ""),
+        cost_s=time.perf_counter() - t0, exponent=c["exponent"], cache_hit=hit, z_range=tuple(c["z_range"]),
+        compute_s=float(c.get("compute_s", float("nan"))))
+
+
+def calibration_settings(cs: CalibrationSpec, model: ModelSettings) -> dict:
+    """The trial settings of a ``[[calibration]]``: its own where given, else the series'
+    ``[model]`` (``n``, ``seed``, ``scale``, ``mesh_policy``); ``grid`` None (the measured
+    field's y spacing: the trials' profiles are then sampled as the measured ones) unless
+    given; ``trials``."""
+    return {"n": cs.n if cs.n is not None else model.n, "seed": cs.seed if cs.seed is not None else model.seed,
+            "scale": float(cs.scale if cs.scale is not None else model.scale),
+            "grid": None if cs.grid is None else float(cs.grid),
+            "mesh_policy": cs.mesh_policy if cs.mesh_policy is not None else model.mesh_policy,
+            "trials": None if cs.trials is None else list(cs.trials)}
+
+
+def calibration_key(field_path, scene, material, settings: dict) -> str:
+    """The cache key of a calibration: the measured field's bytes, the scene, the material,
+    the trial settings and the code (:func:`code_version` and the calibration's own
+    module): ``calibration-SCENE-MATERIAL-HASH``."""
+    from model.montecarlo import calibrate as cal_module
+
+    h = hashlib.sha256(Path(field_path).read_bytes()).hexdigest()
+    code = hashlib.sha256(Path(cal_module.__file__).read_bytes()).hexdigest()[:12]
+    doc = json.dumps({"field": h, "scene": scene.to_dict(), "material": material, "settings": settings,
+                      "code": code_version(), "calibrate": code}, sort_keys=True, default=str)
+    return f"calibration-{scene.name}-{material}-{hashlib.sha256(doc.encode()).hexdigest()[:24]}"
+
+
+def _run_calibration(ds, scene, material, st, progress) -> dict:
+    from model.montecarlo.calibrate import calibrate_a_over_d
+
+    t0 = time.perf_counter()
+    cal = calibrate_a_over_d(ds, scene, material=material, trial_values=st["trials"], n=st["n"], seed=st["seed"],
+                             grid=st["grid"], z_range=tuple(st["z_range"]), mesh_policy=st["mesh_policy"], scale=st["scale"], progress=progress)
+    return {"material": cal.material, "a_over_d": cal.a_over_d, "a_over_d_err": cal.a_over_d_err,
+            "exponent": cal.exponent, "width_measured": cal.width_measured,
+            "width_measured_err": cal.width_measured_err, "trials": cal.trials.to_dict("records"),
+            "z_range": list(cal.z_range), "compute_s": time.perf_counter() - t0}
 
 
 def fit_series(spec: SeriesSpec, *, cache=None, critical=True, band_fit=True, progress=False) -> SeriesFit:
@@ -558,19 +676,24 @@ def fit_series(spec: SeriesSpec, *, cache=None, critical=True, band_fit=True, pr
             mm = measure_experiment(got.field, scene, name=f"model {scene.name}", method="model")
             ra_m = ratio_from_angle(mm)
             models[key] = (got, mm, fit_ratio_narrow_band(mm, start=ra_m.value if ra_m.ok else None)
-                           if band_fit else _skipped())
-        got, mm, rb_model = models[key]
+                           if band_fit else _skipped(), ra_m)
+        got, mm, rb_model, ra_m = models[key]
+        ratio_scene = float(max(scene.mu_values) / min(scene.mu_values))
         t_model += time.perf_counter() - t
         t = time.perf_counter()
         meas = measure_experiment(ds, scene, name=e.name, method=e.method)
         cmp = compare_experiment(meas, mm)
-        ra = ratio_from_angle(meas)
+        ra_raw = ratio_from_angle(meas)
+        ra, sys_a = _with_model_systematic(ra_raw, ra_m, ratio_scene)
         dt_meas = time.perf_counter() - t
         t_meas += dt_meas
         t = time.perf_counter()
-        rb = fit_ratio_narrow_band(meas, start=ra.value if ra.ok else None) if band_fit else _skipped()
+        rb = fit_ratio_narrow_band(meas, start=ra_raw.value if ra_raw.ok else None) if band_fit else _skipped()
         t_band += time.perf_counter() - t
-        rb_c = _corrected(rb.estimate, rb_model.estimate, float(max(scene.mu_values) / min(scene.mu_values)))
+        rb_c = _corrected(rb.estimate, rb_model.estimate, ratio_scene)
+        systematic = {"angle": sys_a,
+                      "band_corrected": (rb_c.value * rb_model.estimate.error / rb_model.estimate.value
+                                         if rb_c.ok else 0.0)}
         rmc, info = None, {}
         if mc_fn is not None:
             t = time.perf_counter()
@@ -580,17 +703,28 @@ def fit_series(spec: SeriesSpec, *, cache=None, critical=True, band_fit=True, pr
                            f"{len(np.atleast_1d(res.ratios))} ratios", len(np.atleast_1d(res.ratios)))
             info = {"ratios": np.atleast_1d(res.ratios).tolist(), "cost_s": float(res.cost_s),
                     "cache_hit": bool(res.cache_hit)}
+            systematic["mc"] = float(getattr(res, "error_mc", 0.0) or 0.0)
         exps.append(ExperimentFit(spec=e, measurement=meas, model=mm, comparison=cmp, ratio_angle=ra,
                                   ratio_band=rb, ratio_band_model=rb_model, ratio_band_corrected=rb_c, ratio_mc=rmc, mc_info=info, model_cache_hit=got.cache_hit,
-                                  model_cost_s=got.cost_s if first else 0.0, measure_cost_s=dt_meas))
+                                  model_cost_s=got.cost_s if first else 0.0, measure_cost_s=dt_meas,
+                                  ratio_angle_raw=ra_raw, ratio_angle_model=ra_m, systematic=systematic))
     timings.update(model_s=t_model, measure_s=t_meas, band_fit_s=t_band, surrogate_s=t_mc)
     scene_ratios = sorted({round(float(max(s.mu_values) / min(s.mu_values)), 6) for _, s, _ in loaded})
-    ratio = {"angle": combine([x.ratio_angle for x in exps], "closed form 1/sin(beta), weighted mean"),
+    groups = [x.measurement.scene.name for x in exps]
+
+    def shared(key):   # the systematic part of each experiment's error, shared by its scene's
+        return {"systematic": [x.systematic.get(key, 0.0) for x in exps], "groups": groups}
+
+    ratio = {"angle": combine([x.ratio_angle for x in exps], "closed form 1/sin(beta), weighted mean",
+                              **shared("angle")),
+             "angle_raw": combine([x.ratio_angle_raw for x in exps],
+                                  "closed form 1/sin(beta) without its systematic error, weighted mean"),
              "band": combine([x.ratio_band.estimate for x in exps], "narrow-band path fit, weighted mean"),
              "band_corrected": combine([x.ratio_band_corrected for x in exps],
-                                       "narrow-band path fit corrected on the model, weighted mean"),
-             "mc": (combine([x.ratio_mc for x in exps], "Monte Carlo surrogate, weighted mean") if mc_fn else
-                    Estimate.missing("Monte Carlo surrogate", sur_note)),
+                                       "narrow-band path fit corrected on the model, weighted mean",
+                                       **shared("band_corrected")),
+             "mc": (combine([x.ratio_mc for x in exps], "Monte Carlo surrogate, weighted mean", **shared("mc"))
+                    if mc_fn else Estimate.missing("Monte Carlo surrogate", sur_note)),
              "scene": Estimate(scene_ratios[0], 0.0, "the scenes' mu_h / mu_l",
                                "" if len(scene_ratios) == 1 else f"scenes differ: {scene_ratios}")}
     t = time.perf_counter()
@@ -617,7 +751,7 @@ def fit_series(spec: SeriesSpec, *, cache=None, critical=True, band_fit=True, pr
         switch[cell] = entry
     timings["critical_s"] = time.perf_counter() - t
     t = time.perf_counter()
-    cals = tuple(_calibrate(c, cache, progress) for c in spec.calibrations)
+    cals = tuple(_calibrate(c, spec.model, cache, progress) for c in spec.calibrations)
     timings["calibration_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - t0
     return SeriesFit(spec=spec, experiments=tuple(exps), ratio=ratio, switch=switch, calibrations=cals,

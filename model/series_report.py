@@ -36,6 +36,17 @@ __all__ = ["series_document", "series_figures", "write_series_report", "versions
 
 FIGURES = ("fig7", "paths", "widths", "fractions", "ratio", "calibration")
 
+#: The friction-ratio estimators of the report's headline, and its diagnostics: the raw
+#: narrow-band fit (its gap to the fluctuating zone, measured on the model field, is what
+#: (b) divides out) and the closed form without its systematic error.
+HEADLINE = (("angle", "(a) closed form 1/sin(beta), closed cells below h_c (error: stat and the closed form's "
+                      "bias on the scene measured on its model field)"),
+            ("band_corrected", "(b) narrow-band path fit to the centre lines, its bias measured on the Monte "
+                               "Carlo model field of the scene and divided out"),
+            ("mc", "(c) Monte Carlo surrogate"))
+DIAGNOSTICS = (("band", "diagnostic: (b) raw, the narrow band's path fitted without the model correction"),
+               ("angle_raw", "diagnostic: (a) with its statistical error only"))
+
 
 def format_estimate(e) -> str:
     """``"value +- error"`` (3 decimals) of a report.json estimate, ``"n/a"`` when it has
@@ -108,11 +119,14 @@ def series_document(fit, *, command="", figures=()) -> dict:
             "angles": {k: _angle(a) for k, a in m.angles.items()},
             "mean_width_mm": _mean_width(m),
             "notes": list(m.notes),
-            "ratio_angle": _est(x.ratio_angle),
+            "ratio_angle": {**_est(x.ratio_angle), "systematic": x.systematic.get("angle", 0.0)},
+            "ratio_angle_raw": _est(x.ratio_angle_raw),
+            "ratio_angle_model": _est(x.ratio_angle_model),
             "ratio_band": {**_est(rb.estimate), "ratios": rb.ratios.tolist(), "chi2": rb.chi2.tolist(),
                            "points": rb.points, "cost_s": rb.cost_s, "resolution_mm": rb.resolution},
             "ratio_band_model": {**_est(x.ratio_band_model.estimate), "cost_s": x.ratio_band_model.cost_s},
-            "ratio_band_corrected": _est(x.ratio_band_corrected),
+            "ratio_band_corrected": {**_est(x.ratio_band_corrected),
+                                     "systematic": x.systematic.get("band_corrected", 0.0)},
             "ratio_mc": {**_est(x.ratio_mc), **x.mc_info} if x.ratio_mc is not None else _est(None),
             "model": {"fraction": _est(mm.fraction), "angles": {k: _angle(a) for k, a in mm.angles.items()},
                       "mean_width_mm": _mean_width(mm), "cache_hit": x.model_cache_hit,
@@ -132,7 +146,13 @@ def series_document(fit, *, command="", figures=()) -> dict:
     for c in fit.calibrations:
         cals.append({"material": c.material, "a_over_d": _est(c.estimate), "scene_a_over_d": c.scene_value,
                      "width_measured_mm": {"value": c.width_measured, "error": c.width_measured_err},
-                     "exponent": c.exponent, "trials": c.trials, "source": c.source, "cost_s": c.cost_s})
+                     "exponent": c.exponent, "trials": c.trials, "source": c.source, "cost_s": c.cost_s,
+                     "compute_s": c.compute_s, "cache_hit": c.cache_hit,
+                     "z_range_mm": list(c.z_range) if c.z_range else None,
+                     "deviation": (None if not c.scene_value else {
+                         "relative_pct": 100 * (c.estimate.value / c.scene_value - 1),
+                         "sigmas": (c.estimate.value - c.scene_value) / c.estimate.error
+                         if c.estimate.error and c.estimate.error > 0 else None})})
     return {
         "title": spec.title, "series_file": str(spec.path),
         "generated_utc": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
@@ -346,8 +366,8 @@ def _ratio(fit):
     names = [x.spec.name for x in fit.experiments]
     k = np.arange(len(names))
     for j, (key, col, lab) in enumerate((("angle", "C0", "(a) closed form 1/sin(beta)"),
-                                         ("band", "C2", "(b) narrow-band path fit"),
-                                         ("band_corrected", "C3", "(b') corrected on the model"),
+                                         ("band", "C2", "(b) raw narrow-band fit (diagnostic)"),
+                                         ("band_corrected", "C3", "(b) narrow-band fit, corrected on the model"),
                                          ("mc", "C4", "(c) Monte Carlo surrogate"))):
         vals = []
         for x in fit.experiments:
@@ -439,10 +459,7 @@ def _n(doc_key, e, unit="", digits=None):
 def _headline(doc):
     fr = doc["friction_ratio"]
     rows = []
-    for key, lab in (("angle", "(a) closed form 1/sin(beta), closed cells below h_c"),
-                     ("band", "(b) narrow-band path fit to the centre lines"),
-                     ("band_corrected", "(b') the same, its bias measured on the Monte Carlo model field and divided out"),
-                     ("mc", "(c) Monte Carlo surrogate"), ("scene", "the scenes' own mu_h / mu_l")):
+    for key, lab in HEADLINE + DIAGNOSTICS + (("scene", "the scenes' own mu_h / mu_l"),):
         e = fr[key]
         rows.append([H.text(lab), _n(f"friction_ratio.{key}", e), H.text(e.get("note", ""))])
     return rows
@@ -455,6 +472,8 @@ def _html(doc, pngs, summary_md):
                  f"numbers carry their key in <code>report.json</code>.</p>")
     parts.append("<h2>Friction ratio mu_h / mu_l</h2>")
     parts.append(H.table(["estimator", "mu_h / mu_l", "note"], _headline(doc)))
+    if _band_gap(doc):
+        parts.append(f"<p class=\"note\">{H.text(_band_gap(doc))}</p>")
     parts.append("<h2>Where the series switches branch</h2>")
     rows = []
     for cell, sw in doc["switch"].items():
@@ -472,10 +491,13 @@ def _html(doc, pngs, summary_md):
         for i, c in enumerate(doc["calibration"]):
             rows.append([H.text(c["material"]), _n(f"calibration.{i}.a_over_d", c["a_over_d"]),
                          _n(f"calibration.{i}.scene_a_over_d", c["scene_a_over_d"]),
+                         (_n(f"calibration.{i}.deviation.relative_pct", c["deviation"]["relative_pct"], "%", digits=1)
+                          + ", " + _n(f"calibration.{i}.deviation.sigmas", c["deviation"]["sigmas"], "sigma", digits=1))
+                         if c.get("deviation") and c["deviation"].get("sigmas") is not None else "",
                          _n(f"calibration.{i}.width_measured_mm", c["width_measured_mm"], "mm"),
                          H.text(c["source"]), _n(f"calibration.{i}.cost_s", c["cost_s"], "s", digits=1)])
-        parts.append(H.table(["material", "a/d fitted", "a/d of the scene", "measured width", "source", "cost"],
-                             rows))
+        parts.append(H.table(["material", "a/d fitted", "a/d of the scene", "deviation", "measured width", "source",
+                              "cost"], rows))
     for name in FIGURES:
         if name in pngs:
             parts.append(f"<h3>Figure: {name}</h3>" + H.image(pngs[name], name))
@@ -489,11 +511,12 @@ def _html(doc, pngs, summary_md):
         rows.append([H.text(x["name"]), H.text(x["method"]), H.text(x["scene"]),
                      _n(f"{k}.position_mm", x["position_mm"], "mm", digits=2),
                      _n(f"{k}.fraction", x["fraction"]), _n(f"{k}.model.fraction", x["model"]["fraction"]),
-                     _n(f"{k}.ratio_angle", x["ratio_angle"]), _n(f"{k}.ratio_band", x["ratio_band"]),
-                     _n(f"{k}.ratio_band_corrected", x["ratio_band_corrected"]), _n(f"{k}.ratio_mc", x["ratio_mc"]),
+                     _n(f"{k}.ratio_angle", x["ratio_angle"]),
+                     _n(f"{k}.ratio_band_corrected", x["ratio_band_corrected"]), _n(f"{k}.ratio_band", x["ratio_band"]),
+                     _n(f"{k}.ratio_mc", x["ratio_mc"]),
                      H.text(x["comparison"]["centre"]["verdict"])])
     parts.append(H.table(["experiment", "method", "scene", "h or y", "branch fraction", "model fraction",
-                          "ratio (a)", "ratio (b)", "ratio (b')", "ratio (c)", "centre line vs model"], rows))
+                          "ratio (a)", "ratio (b)", "ratio (b) raw", "ratio (c)", "centre line vs model"], rows))
     for i, x in enumerate(doc["experiments"]):
         k = f"experiments.{i}"
         parts.append(f"<h3>{H.text(x['name'])}: {H.text(x['method'])}, scene {H.text(x['scene'])}</h3>")
@@ -526,12 +549,14 @@ def _html(doc, pngs, summary_md):
         parts.append(H.table(["measured - model", "difference", "z", "verdict"], rows))
         rb = x["ratio_band"]
         rows = [[H.text("(a) closed form"), _n(f"{k}.ratio_angle", x["ratio_angle"]), H.text(x["ratio_angle"]["note"])],
-                [H.text("(b) narrow-band fit"), _n(f"{k}.ratio_band", rb),
+                [H.text("(a) on the model field (ratio known)"), _n(f"{k}.ratio_angle_model", x["ratio_angle_model"]),
+                 H.text(x["ratio_angle_model"]["note"])],
+                [H.text("(b) narrow-band fit, corrected on the model"),
+                 _n(f"{k}.ratio_band_corrected", x["ratio_band_corrected"]), H.text(x["ratio_band_corrected"]["note"])],
+                [H.text("(b) raw (diagnostic)"), _n(f"{k}.ratio_band", rb),
                  H.text(rb["note"]) + " (" + _n(f"{k}.ratio_band.cost_s", rb["cost_s"], "s", digits=1) + ")"],
-                [H.text("(b) on the model field (ratio known)"), _n(f"{k}.ratio_band_model", x["ratio_band_model"]),
+                [H.text("(b) raw on the model field (ratio known)"), _n(f"{k}.ratio_band_model", x["ratio_band_model"]),
                  H.text(x["ratio_band_model"]["note"])],
-                [H.text("(b') corrected on the model"), _n(f"{k}.ratio_band_corrected", x["ratio_band_corrected"]),
-                 H.text(x["ratio_band_corrected"]["note"])],
                 [H.text("(c) Monte Carlo surrogate"), _n(f"{k}.ratio_mc", x["ratio_mc"]),
                  H.text(x["ratio_mc"].get("note", ""))]]
         parts.append(H.table(["friction ratio", "mu_h / mu_l", "note"], rows))
@@ -550,17 +575,38 @@ def _html(doc, pngs, summary_md):
     return H.page(doc["title"], "\n".join(parts))
 
 
+def _band_gap(doc):
+    """One sentence: the raw narrow-band fit on the model fields (ratio known), the gap (b)
+    corrects."""
+    vals = [(x["scene"], x["ratio_band_model"]) for x in doc["experiments"]
+            if x["ratio_band_model"].get("value") is not None and x["ratio_band_model"]["value"] == x["ratio_band_model"]["value"]]
+    if not vals:
+        return ""
+    seen = dict(vals)
+    sc = doc["friction_ratio"]["scene"]["value"]
+    parts = ", ".join(f"{k} {v['value']:.3f}" for k, v in seen.items())
+    return (f"The model gap of the raw narrow-band fit: on the Monte Carlo model fields (mu_h/mu_l = {sc:.4f}) "
+            f"it gives {parts}; the narrow band's least-strength path is not the fluctuating zone's centre "
+            "line, and (b) divides that bias out per scene.")
+
+
 def _summary_md(doc):
     fr = doc["friction_ratio"]
     f = H.format_value
     lines = [f"# {doc['title']}", "", f"Series `{doc['series_file']}`, {doc['generated_utc']}; "
              f"`{doc['command']}`.", "", "## Friction ratio mu_h / mu_l", "",
              "| estimator | mu_h / mu_l | note |", "|---|---|---|"]
-    for key, lab in (("angle", "(a) closed form 1/sin(beta)"), ("band", "(b) narrow-band path fit"),
-                     ("band_corrected", "(b') narrow-band fit corrected on the model"),
-                     ("mc", "(c) Monte Carlo surrogate"), ("scene", "the scenes'")):
+    sc = fr["scene"]["value"]
+    for key, lab in HEADLINE + DIAGNOSTICS + (("scene", "the scenes'"),):
         e = fr[key]
-        lines.append(f"| {lab} | {f(e['value'], e['error'])} | {e.get('note', '')} |")
+        dev = ""
+        if key != "scene" and e["value"] is not None and e["value"] == e["value"] and sc:
+            dev = (f"; {100 * (e['value'] / sc - 1):+.1f} % from the scenes', "
+                   f"{abs(e['value'] - sc) / e['error']:.1f} sigma" if e["error"] else "")
+        lines.append(f"| {lab} | {f(e['value'], e['error'])} | {e.get('note', '')}{dev} |")
+    gap = _band_gap(doc)
+    if gap:
+        lines += ["", gap]
     lines += ["", "## Where the series switches branch", "", "| quantity | from | value (mm) |", "|---|---|---|"]
     for cell, sw in doc["switch"].items():
         what = "h_c" if cell == "closed" else "y_c"
@@ -571,16 +617,23 @@ def _summary_md(doc):
                              f"{'(' + e['note'] + ')' if e.get('note') and e['value'] is None else ''} |")
     lines += ["", "## a/d calibration", ""]
     if doc["calibration"]:
-        lines += ["| material | a/d | scene a/d | measured width (mm) | source |", "|---|---|---|---|---|"]
+        lines += ["| material | a/d | scene a/d | deviation | measured width (mm) | source |",
+                  "|---|---|---|---|---|---|"]
         for c in doc["calibration"]:
+            d = c.get("deviation") or {}
+            dev = (f"{d['relative_pct']:+.1f} %, {abs(d['sigmas']):.1f} sigma"
+                   if d.get("relative_pct") is not None and d.get("sigmas") is not None else "")
+            cost = f"{c['cost_s']:.1f} s" + (f"; trials {c['compute_s']:.0f} s when computed"
+                                             if c.get("compute_s") is not None and c["compute_s"] == c["compute_s"] else "")
             lines.append(f"| {c['material']} | {f(c['a_over_d']['value'], c['a_over_d']['error'])} | "
-                         f"{c['scene_a_over_d']} | {f(c['width_measured_mm']['value'], c['width_measured_mm']['error'])}"
-                         f" | {c['source']} ({c['cost_s']:.0f} s) |")
+                         f"{c['scene_a_over_d']} | {dev} | "
+                         f"{f(c['width_measured_mm']['value'], c['width_measured_mm']['error'])}"
+                         f" | {c['source']} ({cost}) |")
         lines += ["", "Figure `calibration.png`."]
     else:
         lines.append("No `[[calibration]]` in the series file (none shown).")
     lines += ["", "## Experiments", "",
-              "| experiment | method | scene | branch fraction | model | ratio (a) | ratio (b) | ratio (b') | ratio (c) "
+              "| experiment | method | scene | branch fraction | model | ratio (a) | ratio (b) | ratio (b) raw | ratio (c) "
               "| centre line vs model |",
               "|---|---|---|---|---|---|---|---|---|---|"]
     for x in doc["experiments"]:
@@ -588,8 +641,8 @@ def _summary_md(doc):
         lines.append(f"| {x['name']} | {x['method']} | {x['scene']} | {f(x['fraction']['value'], x['fraction']['error'])}"
                      f" | {f(x['model']['fraction']['value'], x['model']['fraction']['error'])} | "
                      f"{f(x['ratio_angle']['value'], x['ratio_angle']['error'])} | "
-                     f"{f(x['ratio_band']['value'], x['ratio_band']['error'])} | "
                      f"{f(x['ratio_band_corrected']['value'], x['ratio_band_corrected']['error'])} | "
+                     f"{f(x['ratio_band']['value'], x['ratio_band']['error'])} | "
                      f"{f(x['ratio_mc']['value'], x['ratio_mc']['error'])} | {c['verdict']} "
                      f"(max abs z {f(c['max_abs_z'], digits=1)}) |")
     t = doc["timings_s"]

@@ -120,44 +120,46 @@ def study_demo(out: Path, dataset: Path, model_field, series_cmp):
     return cmp
 
 
-def series_demo(out: Path, series: Path = SERIES, model_cache: Path = SERIES_MODEL_CACHE):
+def series_demo(out: Path, series: Path = SERIES, cache: Path = SERIES_MODEL_CACHE):
     """The series report (``fit_series.py``) of the committed synthetic series: 18 measured
     fields (the paper's closed cells h = 5 ... 14 mm and open cells y = 3.0, 6.6, 9.4 mm, as
     MRI and as excavation) beside their Monte Carlo model, the friction ratio three ways and
     the branch switch, in ``out/series/`` (report.html, summary.md, report.json, figures).
-    The Monte Carlo fields are read from the committed cache ``model_cache`` (copied to a
-    temporary folder) when it matches the code; otherwise they are computed (a few minutes).
-    Returns report.json as a dict."""
-    import shutil
-    import tempfile
-
+    The Monte Carlo fields are read from the model cache ``cache`` (:func:`main` passes a
+    temporary copy of the committed one) when it matches the code; otherwise they are
+    computed (a few minutes) and kept there.  Returns report.json as a dict."""
     from granmri.cli import command_line
     from model.series_fit import fit_series, read_series
     from model.series_report import format_estimate as est, write_series_report
 
     t0 = time.perf_counter()
     spec = read_series(series)
-    with tempfile.TemporaryDirectory(prefix="granmri-series-cache-") as cache:
-        if model_cache.is_dir():
-            shutil.copytree(model_cache, cache, dirs_exist_ok=True)
-        fit = fit_series(spec, cache=Path(cache), progress=True)
+    fit = fit_series(spec, cache=Path(cache), progress=True)
     doc = write_series_report(fit, out / "series",
                               command=command_line("fit_series.py", [str(series.relative_to(ROOT)), "-o", "series/"]))
     fr = doc["friction_ratio"]
 
     sw = "; ".join(f"{'h_c' if c == 'closed' else 'y_c'} {est(w['measured'])} mm" for c, w in doc["switch"].items())
+    cal = "; ".join(f"a/d of {c['material']} {est(c['a_over_d'])} (scene {c['scene_a_over_d']})"
+                    for c in doc["calibration"])
     hits = sum(bool(e["model"]["cache_hit"]) for e in doc["experiments"])
     print(f"demo.py: series of {len(spec.experiments)} experiments: mu_h/mu_l {est(fr['angle'])} (critical angle), "
           f"{est(fr['band_corrected'])} (narrow-band path), {est(fr['mc'])} (Monte Carlo surrogate), scenes "
-          f"{fr['scene']['value']:.3f}; {sw} ({time.perf_counter() - t0:.1f} s, model fields of {hits} of "
+          f"{fr['scene']['value']:.3f}; {sw}" + (f"; {cal}" if cal else "") +
+          f" ({time.perf_counter() - t0:.1f} s, model fields of {hits} of "
           f"{len(spec.experiments)} experiments from the committed cache; report in series/report.html)")
     return doc
 
 
-def narrow_band_demo(out: Path):
+def narrow_band_demo(out: Path, cache: Path | None = None):
+    """The narrow band on the paper's scenes (:func:`model.report.paper_figures`), its
+    critical geometries read from (or kept in) the model cache ``cache``."""
     from model.report import paper_figures
 
-    paper_figures(out / "narrow_band", progress=True)
+    t0 = time.perf_counter()
+    paper_figures(out / "narrow_band", cache=cache, progress=True)
+    print(f"demo.py: narrow band on the paper scenes and its critical geometries ({time.perf_counter() - t0:.1f} s; "
+          "in narrow_band/)")
 
 
 def main(argv):
@@ -167,19 +169,34 @@ def main(argv):
     ap.add_argument("-o", "--out", default=str(ROOT / "out" / "demo"),
                     help="output folder (default out/demo/ in the checkout; new, or one written by a granmri "
                          "program before: it is replaced)")
+    ap.add_argument("--model-cache", metavar="DIR",
+                    help="read and fill DIR as the model cache (Monte Carlo fields, critical geometries, a/d "
+                         "calibrations); default: a temporary copy of the committed data_synthetic/series/model_cache/"
+                         ", so the checkout is never written (give that folder itself to regenerate it)")
     ap.add_argument("--csv", action="store_true",
                     help="also write mri/analysis/field.csv (the measured field: y, z, D, D_sem, count)")
     args = ap.parse_args(argv)
     out = check_output(args.out, inputs=[MRI_REFERENCE, SERIES.parent])
     t0 = time.perf_counter()
-    with output_folder(out, inputs=[MRI_REFERENCE, SERIES.parent], note=command_line("demo.py", argv)) as tmp:
+    import shutil
+    import tempfile
+
+    with output_folder(out, inputs=[MRI_REFERENCE, SERIES.parent], note=command_line("demo.py", argv)) as tmp, \
+            tempfile.TemporaryDirectory(prefix="granmri-series-cache-") as tmp_cache:
+        if args.model_cache:
+            cache = Path(args.model_cache)
+            cache.mkdir(parents=True, exist_ok=True)
+        else:
+            cache = Path(tmp_cache)
+            if SERIES_MODEL_CACHE.is_dir():
+                shutil.copytree(SERIES_MODEL_CACHE, cache, dirs_exist_ok=True)
         mri_demo(tmp)
         if args.csv:
             from granmri.fields import load_field, save_field_csv
 
             save_field_csv(load_field(tmp / "mri" / "analysis" / "field.nc"), tmp / "mri" / "analysis" / "field.csv")
-        series_demo(tmp)
-        narrow_band_demo(tmp)
+        series_demo(tmp, cache=cache)
+        narrow_band_demo(tmp, cache=cache)
     print(f"demo.py: wrote {out}/ (mri/, series/, narrow_band/) in {time.perf_counter() - t0:.0f} s; "
           f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     return 0

@@ -8,9 +8,10 @@ analyze_excavation.py, its scene and method; README "Fitting a series"). For eac
 zone centre lines (both branches where it splits), the angles from the interface
 normal, the branch fraction and zone widths, each with its uncertainty and beside the
 Monte Carlo model of its scene (the model's own noise counted in every difference);
-for the series: the friction ratio mu_h/mu_l three ways (closed form 1/sin(beta), the
-narrow band's path fitted to the centre lines, the Monte Carlo surrogate of
-model.surrogate where installed), where the series switches branch (h_c, y_c) beside
+for the series: the friction ratio mu_h/mu_l three ways (closed form 1/sin(beta) with
+its systematic error on each geometry measured on the model field, the narrow band's
+path fitted to the centre lines with its gap to the model field divided out, the Monte
+Carlo surrogate of model.surrogate where installed), where the series switches branch (h_c, y_c) beside
 the closed form, the narrow band and the Monte Carlo, and the a/d calibrations the file
 asks for. Writes report.html (self-contained: open it from disk), report.json,
 summary.md and the figures (PNG and PDF) into OUT/. Model fields and critical
@@ -65,8 +66,11 @@ def main(argv):
     fr = doc["friction_ratio"]
 
     sw = "; ".join(f"{'h_c' if c == 'closed' else 'y_c'} {est(s['measured'])} mm" for c, s in doc["switch"].items())
+    cal = "".join(f"; a/d of {c['material']} {est(c['a_over_d'])} (scene {c['scene_a_over_d']})"
+                  for c in doc["calibration"])
     print(f"fit_series.py: {len(spec.experiments)} experiments; mu_h/mu_l (a) {est(fr['angle'])}, "
-          f"(b) {est(fr['band'])}, (b') {est(fr['band_corrected'])}, (c) {est(fr['mc'])}; {sw} ({time.perf_counter() - t0:.0f} s); wrote {args.out}/")
+          f"(b) {est(fr['band_corrected'])} (raw fit {est(fr['band'])}), (c) {est(fr['mc'])}; {sw}{cal} "
+          f"({time.perf_counter() - t0:.0f} s); wrote {args.out}/")
     return 0
 
 

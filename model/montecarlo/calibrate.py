@@ -5,8 +5,8 @@ a = (a/d) d of each material.  The paper fixed it by matching the zone width of 
 single-material straight split-bottom cell (a/d = 0.42 for glass beads, 0.11 for
 corundum).  :func:`calibrate_a_over_d` redoes that fit: it measures the erf width of the
 zone in every row of the measured field, simulates the same scene for a few trial a/d,
-fits log(width) against log(a/d) (the width grows as a power of a) and solves for the
-a/d whose simulated width matches the measured one.
+fits log(width) against log(a/d) (the width grows roughly as a power of a;
+:func:`fit_power_law`) and solves for the a/d whose simulated width matches the measured one.
 """
 
 from __future__ import annotations
@@ -18,7 +18,8 @@ import pandas as pd
 
 from granmri.profiles import zone_table
 
-__all__ = ["Calibration", "ZoneWidth", "calibrate_a_over_d", "calibration_material", "mean_zone_width"]
+__all__ = ["Calibration", "ZoneWidth", "calibrate_a_over_d", "calibration_material", "mean_zone_width",
+           "material_z_range", "fit_power_law"]
 
 
 @dataclass(frozen=True)
@@ -31,7 +32,7 @@ class Calibration:
     a_over_d, a_over_d_err : float
         Fitted a/d and its standard error (from the width errors).
     exponent : float
-        d log(width) / d log(a/d) of the simulations.
+        d log(width) / d log(a/d) of the simulations at the fitted a/d.
     width_measured, width_measured_err : float
         Mean erf width of the measured zone over the rows used, mm.
     trials : pandas.DataFrame
@@ -59,27 +60,112 @@ class ZoneWidth:
     width : float
         Mean erf width, mm.
     sem : float
-        Its standard error, mm (from the scatter of the rows, which are correlated).
+        Its standard error, mm: the rows' scatter about a straight line in z (the zone
+        widens with height) over sqrt(N / 4) (neighbouring rows are correlated), at least
+        the fits' own errors over sqrt(N).
     """
 
     width: float
     sem: float
 
 
+def _unweighted(ds):
+    """``ds`` without ``D_sem``: the erf fits of :func:`granmri.profiles.zone_table` then
+    weigh every cell alike."""
+    return ds.drop_vars("D_sem") if "D_sem" in ds else ds
+
+
 def mean_zone_width(ds, z_range) -> ZoneWidth:
     """Mean erf width (mm) and its standard error over the rows of ``ds`` with z in
     ``z_range`` whose fit succeeded and resolved the width (rows fitted with
-    :func:`granmri.profiles.zone_table`; an unresolved width is only an upper bound)."""
-    t = zone_table(ds, along="y", fix_levels=True)
+    :func:`granmri.profiles.zone_table`; an unresolved width is only an upper bound).
+
+    The fits are unweighted: a measured field's D_sem (the measurement's) and a Monte
+    Carlo field's (binomial, near 0 in the tails) weigh a profile's tails differently, and
+    the zone's profile is not exactly an erf (its outer tail is longer), so weighted fits
+    of the same profile differ by 10-15 % in width (the synthetic open_y030 truth against
+    its excavation: 2.78 against 3.11 mm at z = 20 mm weighted, 3.20 against 3.31 mm
+    unweighted).  A calibration compares widths of both kinds of field: one estimator for
+    both."""
+    t = zone_table(_unweighted(ds), along="y", fix_levels=True)
     sel = t["ok"] & t["resolved"] & (t["z"] >= z_range[0]) & (t["z"] <= z_range[1]) & np.isfinite(t["width"])
     if sel.sum() < 2:
         raise ValueError(f"the field has fewer than 2 rows with a fitted zone of resolved width in z = {z_range} mm")
     w = t.loc[sel, "width"].to_numpy()
     e = t.loc[sel, "width_err"].to_numpy()
     e = np.where(np.isfinite(e) & (e > 0), e, np.nanmedian(e[e > 0]) if np.any(e > 0) else 0.05)
-    # neighbouring rows are strongly correlated: use the scatter of the rows, not 1/sqrt(N)
-    err = float(max(np.sqrt(np.mean(e**2) / len(w)), np.std(w, ddof=1) / np.sqrt(max(1, len(w) / 4))))
+    # neighbouring rows are strongly correlated: use the scatter of the rows, not 1/sqrt(N);
+    # the zone widens with height, so the scatter about a straight line in z (the rows'
+    # noise, not the widening) where there are enough rows for it
+    z = t.loc[sel, "z"].to_numpy(float)
+    if len(w) >= 6 and np.ptp(z) > 0:
+        resid = w - np.polyval(np.polyfit(z, w, 1), z)
+        scatter = np.sqrt(np.sum(resid ** 2) / (len(w) - 2))
+    else:
+        scatter = np.std(w, ddof=1)
+    err = float(max(np.sqrt(np.mean(e**2) / len(w)), scatter / np.sqrt(max(1, len(w) / 4))))
     return ZoneWidth(float(np.mean(w)), err)
+
+
+def material_z_range(ds, scene, material, z_range=None) -> tuple:
+    """The heights of ``ds`` where its zone runs inside ``material``: the longest run of
+    consecutive rows of ``z_range`` (default 0.2 H .. 0.8 H) whose profile is one step
+    (:func:`model.fit.split_profile`) and whose fitted zone (erf centre +- its width,
+    resolved, unweighted as in :func:`mean_zone_width`) lies in that material of ``scene``
+    on both sides.  In a cell of two materials this picks the rows whose width that
+    material's a/d alone controls (the zone's width is what a/d sets); a material the zone
+    does not run through has no such rows.
+
+    Returns
+    -------
+    (float, float)
+        The lowest and highest row of that run, mm.
+
+    Raises
+    ------
+    ValueError
+        Fewer than 2 such rows (naming the material and the scene).
+    """
+    if z_range is None:
+        z_range = (0.2 * scene.height, 0.8 * scene.height)
+    names = scene.material_names
+    if material not in names:
+        raise ValueError(f"scene {scene.name!r} has no material {material!r} (has {', '.join(names)})")
+    from model.fit import split_profile
+
+    k = names.index(material)
+    t = zone_table(_unweighted(ds), along="y", fix_levels=True)
+    sel = t["ok"] & t["resolved"] & np.isfinite(t["width"]) & (t["z"] >= z_range[0]) & (t["z"] <= z_range[1])
+    yv = ds["y"].values
+    D = ds["D"].transpose("z", "y")
+    S = ds["D_sem"].transpose("z", "y") if "D_sem" in ds else None
+    good = []
+    for _, r in t[t["z"].between(z_range[0], z_range[1])].iterrows():
+        ok = bool(sel.loc[r.name])
+        if ok:
+            lo, hi = r["center"] - r["width"], r["center"] + r["width"]
+            ok = 0 < lo and hi < scene.width and all(
+                int(scene.material_index(y, r["z"], strict=False)) == k for y in (lo, r["center"], hi))
+        if ok:   # one step: a profile split between two branches has no width of one zone
+            row = D.sel(z=r["z"]).values
+            sp = split_profile(yv, row, None if S is None else S.sel(z=r["z"]).values, rising=True)
+            ok = sp is not None and not sp.split
+        good.append((float(r["z"]), ok))
+    runs, cur = [], []
+    for z, ok in good:   # the longest run of consecutive such rows
+        if ok:
+            cur.append(z)
+        elif cur:
+            runs.append(cur)
+            cur = []
+    if cur:
+        runs.append(cur)
+    best = max(runs, key=len) if runs else []
+    if len(best) < 2:
+        raise ValueError(f"the zone of the field runs inside {material!r} of scene {scene.name!r} as one step "
+                         f"(centre +- width) in fewer than 2 consecutive rows of z = {z_range[0]:g}..{z_range[1]:g} "
+                         "mm: its width does not measure that material's a/d")
+    return (best[0], best[-1])
 
 
 def calibration_material(scene, material=None) -> str:
@@ -106,7 +192,7 @@ def calibration_material(scene, material=None) -> str:
 
 
 def calibrate_a_over_d(ds, scene, *, material=None, trial_values=None, n=300, seed=0,
-                       z_range=None, grid=None, mesh_policy="pool:10", progress=False):
+                       z_range=None, grid=None, mesh_policy="pool:10", scale=1.0, progress=False):
     """Fit a/d of one material so that the simulated zone width matches ``ds``.
 
     Parameters
@@ -131,6 +217,11 @@ def calibrate_a_over_d(ds, scene, *, material=None, trial_values=None, n=300, se
         Of the trial ensembles (default ``"pool:10"``: ten meshes in turn, about 2 GB at
         paper resolution; ``"fixed"``, one mesh, needs a tenth of it and biases the
         width by the mesh's own disorder, ``docs/speed-accuracy.md``).
+    scale : float
+        Mesh scale of the trials (multiplies a everywhere, :func:`model.montecarlo.ensemble.run`).
+        It must be the scale of whatever made ``ds``: 1 for a real experiment (a/d is
+        defined at scale 1), the truth's scale for a synthetic field (the series' truth is
+        at scale 2; calibrated at scale 1 against it the fit answers another question).
 
     Returns
     -------
@@ -155,27 +246,69 @@ def calibrate_a_over_d(ds, scene, *, material=None, trial_values=None, n=300, se
         mats = scene.to_dict()["materials"]
         mats[material]["a_over_d"] = float(ad)
         sc = scene.replace(materials=mats)
-        res = run(sc, n, seed=seed + k, grid=grid, mesh_policy=mesh_policy, progress=progress)
+        res = run(sc, n, seed=seed + k, grid=grid, mesh_policy=mesh_policy, scale=scale, progress=progress)
         zw = mean_zone_width(res.field, z_range)
         w, e = zw.width, zw.sem
         rows.append({"a_over_d": float(ad), "width": w, "width_err": e})
     tab = pd.DataFrame(rows)
-    x = np.log(tab["a_over_d"].to_numpy())
-    yl = np.log(tab["width"].to_numpy())
-    sl = tab["width_err"].to_numpy() / tab["width"].to_numpy()
-    wts = 1 / np.maximum(sl, 1e-6) ** 2
-    A = np.stack([np.ones_like(x), x], axis=1)
-    cov = np.linalg.inv(A.T @ (A * wts[:, None]))
-    c0, c1 = cov @ (A.T @ (wts * yl))
-    if not c1 > 0:
-        raise ValueError(f"the simulated zone width does not grow with a/d over {trials.tolist()}; "
-                         "give other trial_values")
-    lw = np.log(w_meas)
-    xfit = (lw - c0) / c1
-    # error: measured width and the fit's intercept/slope
-    g = np.array([-1 / c1, -(lw - c0) / c1**2])
-    var = g @ cov @ g + (e_meas / w_meas / c1) ** 2
-    ad = float(np.exp(xfit))
-    return Calibration(material=material, a_over_d=ad, a_over_d_err=float(ad * np.sqrt(var)),
-                       exponent=float(c1), width_measured=w_meas, width_measured_err=e_meas,
+    ad, ad_err, slope = fit_power_law(tab, w_meas, e_meas)
+    return Calibration(material=material, a_over_d=ad, a_over_d_err=ad_err,
+                       exponent=slope, width_measured=w_meas, width_measured_err=e_meas,
                        trials=tab, z_range=tuple(map(float, z_range)))
+
+
+def fit_power_law(trials, width, width_err):
+    """The a/d at which the trials' zone width equals ``width`` (mm, +- ``width_err``).
+
+    log(width) of the trials against log(a/d) is fitted by a weighted polynomial, quadratic
+    with three or more trials (the law is not one power over a factor of four: on open_y030
+    at mesh scale 2 the exponent grows from 0.29 to 0.44 between a/d = 0.21, 0.42 and 0.84,
+    and a straight line through the three would put 3.13 mm at a/d 0.388 instead of 0.428),
+    linear with two, and solved for the measured width inside the trials' range (or the
+    nearest root, at most half the trials' span of log(a/d) outside it).
+
+    Parameters
+    ----------
+    trials : pandas.DataFrame
+        ``a_over_d``, ``width``, ``width_err`` (mm).
+    width, width_err : float
+
+    Returns
+    -------
+    (float, float, float)
+        a/d, its standard error (from the measured width's error and the fit's covariance
+        at the root, divided by the local slope) and the local exponent d log w / d log(a/d).
+
+    Raises
+    ------
+    ValueError
+        The width does not grow with a/d there, or no a/d gives the measured width.
+    """
+    x = np.log(trials["a_over_d"].to_numpy(float))
+    yl = np.log(trials["width"].to_numpy(float))
+    sl = trials["width_err"].to_numpy(float) / trials["width"].to_numpy(float)
+    wts = 1 / np.maximum(sl, 1e-6) ** 2
+    deg = 2 if x.size >= 3 else 1
+    xc = float(np.mean(x))
+    A = np.stack([(x - xc) ** k for k in range(deg + 1)], axis=1)
+    cov = np.linalg.inv(A.T @ (A * wts[:, None]))
+    c = cov @ (A.T @ (wts * yl))
+    lw = float(np.log(width))
+    poly = np.polynomial.Polynomial(c) - lw
+    roots = [r.real + xc for r in poly.roots() if abs(r.imag) < 1e-12]
+    lo, hi = float(x.min()), float(x.max())
+
+    def slope_at(xv):
+        return float(np.polynomial.Polynomial(c).deriv()(xv - xc))
+
+    span = hi - lo
+    roots = [r for r in roots if slope_at(r) > 0 and lo - 0.5 * span <= r <= hi + 0.5 * span]
+    if not roots:
+        raise ValueError(f"the simulated zone width does not grow with a/d to {width:.3g} mm within (or near) "
+                         f"a/d = {np.round(np.exp(x), 4).tolist()}; give other trial_values")
+    xr = min(roots, key=lambda r: 0.0 if lo <= r <= hi else min(abs(r - lo), abs(r - hi)))
+    k = slope_at(xr)
+    g = np.array([(xr - xc) ** j for j in range(deg + 1)])
+    var = (g @ cov @ g + (width_err / width) ** 2) / k ** 2
+    ad = float(np.exp(xr))
+    return ad, float(ad * np.sqrt(var)), k

@@ -79,6 +79,18 @@ def test_committed_model_cache_matches_the_code(plan):
     assert not stale, ("data_synthetic/series/model_cache/ is stale for " + ", ".join(stale) + "; regenerate: "
                        "rm -r data_synthetic/series/model_cache && python3 run.py python pipelines/fit_series.py "
                        "data_synthetic/series/series.toml -o out/series --cache data_synthetic/series/model_cache")
+    # the a/d calibrations of series.toml and the demo's narrow band (bands, critical geometries)
+    from model.montecarlo.calibrate import calibration_material
+    from model.report import paper_cache_files
+    from model.series_fit import calibration_key, calibration_settings
+
+    cals = [SERIES / "model_cache" / (calibration_key(c.field, sc, calibration_material(sc, c.material),
+                                                      calibration_settings(c, spec.model)) + ".json")
+            for c in spec.calibrations for sc in [load_scene(c.scene)]]
+    assert len(cals) == 2
+    missing = [p.name for p in cals + paper_cache_files(SERIES / "model_cache") if not p.is_file()]
+    assert not missing, ("data_synthetic/series/model_cache/ lacks " + ", ".join(missing) + "; regenerate: "
+                         "python3 run.py python pipelines/demo.py --model-cache data_synthetic/series/model_cache")
     # and nothing else is kept there (the critical geometries are small JSON files)
     extra = [p.name for p in (SERIES / "model_cache").iterdir()
              if not (p.name.startswith("field-") and p.name.endswith(".nc.gz")) and p.suffix != ".json"]

@@ -135,3 +135,36 @@ def test_cells_without_data_do_not_lose_the_profiles():
     assert len(m.centre) >= 0.9 * ds["y"].size
     a = ratio_from_angle(m)
     assert abs(a.value - RATIO) < 4 * a.error and abs(a.value / RATIO - 1) < 0.03
+
+
+def test_combine_counts_a_shared_systematic_error_once():
+    """Two experiments of one scene share the systematic error measured on the same model
+    field: it is not halved by averaging them; two scenes' systematics are independent."""
+    from model.fit import Estimate, combine
+
+    a = Estimate(1.605, math.hypot(0.01, 0.04))   # closer than their statistical errors: no Birge scaling
+    b = Estimate(1.615, math.hypot(0.01, 0.04))
+    same = combine([a, b], systematic=[0.04, 0.04], groups=["s", "s"])
+    indep = combine([a, b], systematic=[0.04, 0.04], groups=["s", "t"])
+    plain = combine([a, b])
+    # GLS with cov = diag(stat^2) + sys^2 (all ones within a group): error^2 = stat^2/2 + sys^2
+    assert same.value == pytest.approx(1.61)
+    assert same.error == pytest.approx(math.hypot(0.01 / math.sqrt(2), 0.04), rel=1e-9)
+    # independent groups: the plain weighted mean of the total errors
+    assert indep.error == pytest.approx(plain.error, rel=1e-9) == pytest.approx(a.error / math.sqrt(2), rel=1e-9)
+    assert indep.value == pytest.approx(plain.value)
+    with pytest.raises(ValueError, match="systematic"):
+        combine([a, b], systematic=[0.04])
+
+
+def test_closed_form_systematic_from_the_model_field():
+    """(a)'s systematic error on a geometry: the closed form on the model field of the same
+    scene (ratio known) is 2 % low +- 1.5 %: sys = value x hypot(0.02, 0.015)."""
+    from model.fit import Estimate
+    from model.series_fit import _with_model_systematic
+
+    e, sys_ = _with_model_systematic(Estimate(1.60, 0.01, "closed form"), Estimate(0.98 * RATIO, 0.015 * RATIO), RATIO)
+    assert sys_ == pytest.approx(1.60 * 0.025, rel=1e-9)
+    assert e.value == 1.60 and e.error == pytest.approx(math.hypot(0.01, 1.60 * 0.025), rel=1e-9)
+    missing, s0 = _with_model_systematic(Estimate(1.60, 0.01, "closed form"), Estimate.missing("m", "no escape"), RATIO)
+    assert not missing.ok and "model field" in missing.note and s0 == 0.0

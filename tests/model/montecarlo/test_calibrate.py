@@ -48,3 +48,52 @@ def test_bad_input_is_refused():
         calibrate_a_over_d(f, _glass(3.2), material="steel")
     with pytest.raises(ValueError, match="trial_values"):
         calibrate_a_over_d(f, _glass(3.2), trial_values=(1.0,))
+
+
+def test_material_rows_are_where_the_zone_runs_inside_the_material():
+    """A zone rising from the split at slope dz/dy = 2 across open_y066's interface
+    (y = 26.6 mm) with erf width 0.8 mm: its profile lies in the corundum (y < 26.6) up to
+    z = 2 (6.6 - w_fit) and in the glass from z = 2 (6.6 + w_fit), each cut to 0.2-0.8 H;
+    a material the zone never runs in is refused."""
+    from granmri.profiles import erf_step, zone_table
+    from model.montecarlo.calibrate import material_z_range
+    from tests.model.fit_fields import _noisy
+
+    sc = load_scene("open_y066")
+    y = np.arange(0.25, sc.width, 0.5)
+    z = np.arange(0.5, sc.height, 1.0)
+    c = sc.split + 0.5 * z
+    ds = _noisy(sc, y, z, erf_step(y[None, :], c[:, None], 0.8), 2000, 4)
+    w = float(np.median(zone_table(ds, along="y", fix_levels=True)["width"]))   # the erf fit's width
+    lo, hi = material_z_range(ds, sc, "corundum")
+    assert lo == pytest.approx(0.2 * sc.height, abs=1.0) and hi == pytest.approx(2 * (6.6 - w), abs=1.0)
+    lo, hi = material_z_range(ds, sc, "glass")
+    assert lo == pytest.approx(2 * (6.6 + w), abs=1.0) and hi == pytest.approx(0.8 * sc.height, abs=1.0)
+    vertical = _noisy(sc, y, z, erf_step(y[None, :], np.full_like(z, sc.split)[:, None], 0.8), 2000, 4)
+    with pytest.raises(ValueError, match="glass"):
+        material_z_range(vertical, sc, "glass")
+
+
+def test_power_law_fit_follows_a_curved_law():
+    """Trials on a law whose exponent grows with a/d (log w quadratic in log a/d, as the
+    Monte Carlo's): the a/d of a width between two trials is found exactly, where one power
+    through the three trials misses it by several per cent; the error is the width's
+    relative error over the local exponent."""
+    import pandas as pd
+
+    from model.montecarlo.calibrate import fit_power_law
+
+    def law(ad):
+        x = np.log(ad / 0.42)
+        return 3.1 * np.exp(0.36 * x + 0.055 * x ** 2)
+
+    ads = np.array([0.21, 0.42, 0.84])
+    tab = pd.DataFrame({"a_over_d": ads, "width": law(ads), "width_err": 0.001 * law(ads)})
+    for truth in (0.3, 0.45, 0.7):
+        ad, err, k = fit_power_law(tab, law(truth), 0.01 * law(truth))
+        assert ad == pytest.approx(truth, rel=1e-6)
+        slope = 0.36 + 2 * 0.055 * np.log(truth / 0.42)
+        assert k == pytest.approx(slope, rel=1e-6)
+        assert err == pytest.approx(truth * np.hypot(0.01, 0.001 * 0.75) / slope, rel=0.3)
+    with pytest.raises(ValueError, match="grow"):
+        fit_power_law(tab.assign(width=tab["width"][::-1].to_numpy()), 3.0, 0.03)
