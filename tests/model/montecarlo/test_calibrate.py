@@ -23,8 +23,8 @@ def test_recovers_the_a_over_d_of_a_synthetic_field():
     cal = calibrate_a_over_d(measured, _glass(0.42), trial_values=(0.8, 1.6, 3.2), n=250, seed=5)
     assert cal.material == "glass"
     assert cal.exponent > 0.1                       # wider zones on coarser meshes
-    # the reported error covers the miss (3 sigma) and is informative: over measured seeds
-    # 99/7/3 it is 0.16-0.22 of a/d (the 6 % width error divided by the exponent, about 0.3)
+    # the reported error covers the miss (3 sigma) and is informative (the width's error,
+    # from the rows' scatter about a line in z, divided by the exponent, about 0.3)
     assert abs(cal.a_over_d - truth) < 3 * cal.a_over_d_err
     assert 0 < cal.a_over_d_err < 0.3 * truth
     assert cal.a_over_d == pytest.approx(truth, rel=0.25)
@@ -97,3 +97,33 @@ def test_power_law_fit_follows_a_curved_law():
         assert err == pytest.approx(truth * np.hypot(0.01, 0.001 * 0.75) / slope, rel=0.3)
     with pytest.raises(ValueError, match="grow"):
         fit_power_law(tab.assign(width=tab["width"][::-1].to_numpy()), 3.0, 0.03)
+
+
+def test_trials_run_at_the_mesh_scale_asked(monkeypatch):
+    """A stand-in ensemble whose zone width is 1.2 (scale a/d)^0.4 mm (scale multiplies a):
+    a field made at scale 2 with a/d 0.42 is recovered as 0.42 by trials at scale 2, and as
+    0.84 (the same a) by trials at scale 1."""
+    from types import SimpleNamespace
+
+    from granmri.profiles import erf_step
+    from model.montecarlo import ensemble
+    from tests.model.fit_fields import _noisy
+
+    sc = _glass(0.42)
+    y = np.arange(0.25, sc.width, 0.5)
+    z = np.arange(0.5, sc.height, 1.0)
+
+    def field(ad, scale, seed):
+        return _noisy(sc, y, z, erf_step(y[None, :], sc.split + 0.2 * z[:, None], 1.2 * (scale * ad) ** 0.4),
+                      4000, seed)
+
+    def fake_run(scene, n, *, seed=0, scale=1.0, **kw):
+        return SimpleNamespace(field=field(scene.material("glass").a_over_d, scale, seed))
+
+    monkeypatch.setattr(ensemble, "run", fake_run)
+    measured = field(0.42, 2.0, 99)
+    at2 = calibrate_a_over_d(measured, sc, scale=2.0, n=10)
+    at1 = calibrate_a_over_d(measured, sc, trial_values=(0.42, 0.84, 1.68), n=10)
+    assert at2.a_over_d == pytest.approx(0.42, rel=0.03) and abs(at2.a_over_d - 0.42) < 3 * at2.a_over_d_err
+    assert at1.a_over_d == pytest.approx(0.84, rel=0.03)
+    assert at2.exponent == pytest.approx(0.4, abs=0.05)
