@@ -396,18 +396,20 @@ def plot_calibration(ax, *, material, a_over_d, a_over_d_err, trials=None, expon
                      width_err=None, scene_value=None, source=""):
     """The a/d calibration on ``ax``: the Monte Carlo trials' zone width against a/d
     (log-log, ``trials``: records with ``a_over_d``, ``width``, ``width_err``; omitted for a
-    reused calibration without them) with the fitted power law, the measured width, the
+    reused calibration without them) with the fitted law, the measured width, the
     fitted a/d with its error and the scene's value."""
     if trials:
         ad = np.array([t["a_over_d"] for t in trials])
         w = np.array([t["width"] for t in trials])
         we = np.array([t["width_err"] for t in trials])
         ax.errorbar(ad, w, yerr=we, fmt="o", color="C1", label="Monte Carlo trials")
-        if exponent:
+        if exponent:   # the fit of model.montecarlo.calibrate.fit_power_law: log w quadratic in log a/d
+            deg = 2 if ad.size >= 3 else 1
+            c = np.polyfit(np.log(ad), np.log(w), deg, w=w / np.maximum(we, 1e-9))
             xx = np.geomspace(ad.min() * 0.8, ad.max() * 1.25, 50)
-            k = int(np.argmin(np.abs(ad - a_over_d)))
-            ax.plot(xx, w[k] * (xx / ad[k]) ** exponent, "-", color="C1", lw=0.8,
-                    label=f"width ~ (a/d)^{exponent:.2f}")
+            ax.plot(xx, np.exp(np.polyval(c, np.log(xx))), "-", color="C1", lw=0.8,
+                    label=f"fit, log w {'quadratic' if deg == 2 else 'linear'} in log a/d "
+                          f"(exponent {exponent:.2f} at the fit)")
         ax.set_xscale("log")
         ax.set_yscale("log")
     if width is not None:
