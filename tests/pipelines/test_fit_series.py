@@ -224,3 +224,24 @@ def test_fit_report_calibration_in_summary_and_figure(tmp_path):
     md = (tmp_path / "summary.md").read_text()
     assert md.startswith("# fit\n") and "| a/d fitted | **0.410 ± 0.030** (scene: 0.42) |" in md
     assert (tmp_path / "calibration.png").stat().st_size > 0
+
+
+def test_calibration_settings_follow_the_model_and_bad_ones_are_named(tmp_path):
+    """A [[calibration]] runs its trials as [model] makes the fields (n, seed, mesh scale,
+    mesh policy) unless it says otherwise; a bad key is one error naming the file and key."""
+    from model.series_fit import SeriesError, calibration_settings, read_series
+
+    cal = '\n[[calibration]]\nfield = "y066_mri/field.nc"\nscene = "open_y066"\nmaterial = "glass"\n'
+    s = write_series(tmp_path / "a", EXPERIMENTS[2:], extra=cal)
+    spec = read_series(s)
+    st = calibration_settings(spec.calibrations[0], spec.model)
+    assert st == {"n": SETTINGS.n, "seed": SETTINGS.seed, "scale": SETTINGS.scale, "grid": None,
+                  "mesh_policy": SETTINGS.mesh_policy, "trials": None}
+    base = s.read_text()
+    s.write_text(base + "n = 20\nscale = 1.0\ntrials = [0.2, 0.4, 0.8]\n")
+    st = calibration_settings(read_series(s).calibrations[0], spec.model)
+    assert (st["n"], st["scale"], st["trials"], st["seed"]) == (20, 1.0, [0.2, 0.4, 0.8], SETTINGS.seed)
+    for bad, key in (("trials = [0.2]", "trials"), ("scale = -1", "scale"), ("seed = 1.5", "seed")):
+        s.write_text(base + bad + "\n")
+        with pytest.raises(SeriesError, match=key):
+            read_series(s)
