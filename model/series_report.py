@@ -9,7 +9,8 @@
   carry their key in it, :mod:`model.html`);
 - ``summary.md``: the headline numbers (friction ratio, h_c / y_c, a/d) and the table of
   experiments;
-- ``calibration_MATERIAL.json`` for each a/d calibration run (not reused): a series file
+- ``calibration_MATERIAL.json`` for each a/d calibration run (not reused; the second of
+  a material ``calibration_MATERIAL_2.json``, and so on): a series file
   names it as ``report`` to reuse it;
 - the figures as PNG and PDF: ``fig7`` (sin beta against h, Fig. 7 of the paper; the
   open cells' exit sine against y), ``paths`` (zone centre lines, measured and model),
@@ -686,9 +687,11 @@ def write_series_report(fit, out, *, command="") -> dict:
     write_text(out / "summary.md", md)
     write_json(out / "report.json", doc)
     write_text(out / "report.html", _html(doc, pngs, md))
+    seen = {}
     for c in doc["calibration"]:
         if not c["source"].startswith("reused"):
-            write_json(out / f"calibration_{c['material']}.json", {
+            k = seen[c["material"]] = seen.get(c["material"], 0) + 1
+            write_json(out / f"calibration_{c['material']}{'' if k == 1 else f'_{k}'}.json", {
                 "material": c["material"], "a_over_d": c["a_over_d"]["value"], "a_over_d_err": c["a_over_d"]["error"],
                 "scene_a_over_d": c["scene_a_over_d"], "width_measured_mm": c["width_measured_mm"]["value"],
                 "width_measured_err_mm": c["width_measured_mm"]["error"], "exponent": c["exponent"],

@@ -87,7 +87,7 @@ def test_committed_model_cache_matches_the_code(plan):
     cals = [SERIES / "model_cache" / (calibration_key(c.field, sc, calibration_material(sc, c.material),
                                                       calibration_settings(c, spec.model)) + ".json")
             for c in spec.calibrations for sc in [load_scene(c.scene)]]
-    assert len(cals) == 2
+    assert len(cals) == 3
     missing = [p.name for p in cals + paper_cache_files(SERIES / "model_cache") if not p.is_file()]
     assert not missing, ("data_synthetic/series/model_cache/ lacks " + ", ".join(missing) + "; regenerate: "
                          "python3 run.py python pipelines/demo.py --model-cache data_synthetic/series/model_cache")
