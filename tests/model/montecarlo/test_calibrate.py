@@ -23,8 +23,8 @@ def test_recovers_the_a_over_d_of_a_synthetic_field():
     cal = calibrate_a_over_d(measured, _glass(0.42), trial_values=(0.8, 1.6, 3.2), n=250, seed=5)
     assert cal.material == "glass"
     assert cal.exponent > 0.1                       # wider zones on coarser meshes
-    # the reported error covers the miss (3 sigma) and is informative: over measured seeds
-    # 99/7/3 it is 0.16-0.22 of a/d (the 6 % width error divided by the exponent, about 0.3)
+    # the reported error covers the miss (3 sigma) and is informative (the width's error,
+    # from the rows' scatter about a line in z, divided by the exponent, about 0.3)
     assert abs(cal.a_over_d - truth) < 3 * cal.a_over_d_err
     assert 0 < cal.a_over_d_err < 0.3 * truth
     assert cal.a_over_d == pytest.approx(truth, rel=0.25)
@@ -48,3 +48,82 @@ def test_bad_input_is_refused():
         calibrate_a_over_d(f, _glass(3.2), material="steel")
     with pytest.raises(ValueError, match="trial_values"):
         calibrate_a_over_d(f, _glass(3.2), trial_values=(1.0,))
+
+
+def test_material_rows_are_where_the_zone_runs_inside_the_material():
+    """A zone rising from the split at slope dz/dy = 2 across open_y066's interface
+    (y = 26.6 mm) with erf width 0.8 mm: its profile lies in the corundum (y < 26.6) up to
+    z = 2 (6.6 - w_fit) and in the glass from z = 2 (6.6 + w_fit), each cut to 0.2-0.8 H;
+    a material the zone never runs in is refused."""
+    from granmri.profiles import erf_step, zone_table
+    from model.montecarlo.calibrate import material_z_range
+    from tests.model.fit_fields import _noisy
+
+    sc = load_scene("open_y066")
+    y = np.arange(0.25, sc.width, 0.5)
+    z = np.arange(0.5, sc.height, 1.0)
+    c = sc.split + 0.5 * z
+    ds = _noisy(sc, y, z, erf_step(y[None, :], c[:, None], 0.8), 2000, 4)
+    w = float(np.median(zone_table(ds, along="y", fix_levels=True)["width"]))   # the erf fit's width
+    lo, hi = material_z_range(ds, sc, "corundum")
+    assert lo == pytest.approx(0.2 * sc.height, abs=1.0) and hi == pytest.approx(2 * (6.6 - w), abs=1.0)
+    lo, hi = material_z_range(ds, sc, "glass")
+    assert lo == pytest.approx(2 * (6.6 + w), abs=1.0) and hi == pytest.approx(0.8 * sc.height, abs=1.0)
+    vertical = _noisy(sc, y, z, erf_step(y[None, :], np.full_like(z, sc.split)[:, None], 0.8), 2000, 4)
+    with pytest.raises(ValueError, match="glass"):
+        material_z_range(vertical, sc, "glass")
+
+
+def test_power_law_fit_follows_a_curved_law():
+    """Trials on a law whose exponent grows with a/d (log w quadratic in log a/d, as the
+    Monte Carlo's): the a/d of a width between two trials is found exactly, where one power
+    through the three trials misses it by several per cent; the error is the width's
+    relative error over the local exponent."""
+    import pandas as pd
+
+    from model.montecarlo.calibrate import fit_power_law
+
+    def law(ad):
+        x = np.log(ad / 0.42)
+        return 3.1 * np.exp(0.36 * x + 0.055 * x ** 2)
+
+    ads = np.array([0.21, 0.42, 0.84])
+    tab = pd.DataFrame({"a_over_d": ads, "width": law(ads), "width_err": 0.001 * law(ads)})
+    for truth in (0.3, 0.45, 0.7):
+        ad, err, k = fit_power_law(tab, law(truth), 0.01 * law(truth))
+        assert ad == pytest.approx(truth, rel=1e-6)
+        slope = 0.36 + 2 * 0.055 * np.log(truth / 0.42)
+        assert k == pytest.approx(slope, rel=1e-6)
+        assert err == pytest.approx(truth * np.hypot(0.01, 0.001 * 0.75) / slope, rel=0.3)
+    with pytest.raises(ValueError, match="grow"):
+        fit_power_law(tab.assign(width=tab["width"][::-1].to_numpy()), 3.0, 0.03)
+
+
+def test_trials_run_at_the_mesh_scale_asked(monkeypatch):
+    """A stand-in ensemble whose zone width is 1.2 (scale a/d)^0.4 mm (scale multiplies a):
+    a field made at scale 2 with a/d 0.42 is recovered as 0.42 by trials at scale 2, and as
+    0.84 (the same a) by trials at scale 1."""
+    from types import SimpleNamespace
+
+    from granmri.profiles import erf_step
+    from model.montecarlo import ensemble
+    from tests.model.fit_fields import _noisy
+
+    sc = _glass(0.42)
+    y = np.arange(0.25, sc.width, 0.5)
+    z = np.arange(0.5, sc.height, 1.0)
+
+    def field(ad, scale, seed):
+        return _noisy(sc, y, z, erf_step(y[None, :], sc.split + 0.2 * z[:, None], 1.2 * (scale * ad) ** 0.4),
+                      4000, seed)
+
+    def fake_run(scene, n, *, seed=0, scale=1.0, **kw):
+        return SimpleNamespace(field=field(scene.material("glass").a_over_d, scale, seed))
+
+    monkeypatch.setattr(ensemble, "run", fake_run)
+    measured = field(0.42, 2.0, 99)
+    at2 = calibrate_a_over_d(measured, sc, scale=2.0, n=10)
+    at1 = calibrate_a_over_d(measured, sc, trial_values=(0.42, 0.84, 1.68), n=10)
+    assert at2.a_over_d == pytest.approx(0.42, rel=0.03) and abs(at2.a_over_d - 0.42) < 3 * at2.a_over_d_err
+    assert at1.a_over_d == pytest.approx(0.84, rel=0.03)
+    assert at2.exponent == pytest.approx(0.4, abs=0.05)
