@@ -80,7 +80,7 @@ def _solve(A, v, n):
 
 @njit(cache=True)
 def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_hi, max_iterations, tolerance,
-              size_amplitude=0.0):
+              size_amplitude=0.0, min_start=-np.inf):
     """Least-squares fit of a radial template to every spot (Gauss-Newton).
 
     Parameters
@@ -104,6 +104,11 @@ def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_
         ... of the spots whose starting amplitude significance (``b`` times
         ``sqrt(sum w (T - <T>_w)^2)``, image units) is at least this: a faint spot's
         size is noise, and fitting it costs position precision.
+    min_start : float
+        Spots whose starting amplitude significance (as above) is below this are not
+        fitted (iterations -2; their other columns are those of the start): a noise
+        candidate would wander for all the iterations, and its fit could not make it
+        significant.
     lam_lo, lam_hi : float
         Bounds of ``lam``.
     max_iterations : int
@@ -125,7 +130,6 @@ def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_
     inv_du = 1.0 / du
     A = np.empty((5, 5))
     v = np.empty(5)
-    J = np.empty(5)
     r2sq = w_out * w_out
     for k in range(n):
         cy = r0[k]
@@ -136,6 +140,7 @@ def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_
         b = 0.0
         it_done = 0
         failed = False
+        skipped = False
         npar = 4
         for it in range(max_iterations + 1):
             half = int(np.ceil(w_out + 0.5))
@@ -175,47 +180,86 @@ def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_
                     break
                 a = (s11 * sy - s1 * s1y) / det
                 b = (s0 * s1y - s1 * sy) / det
-                if fit_size and b * np.sqrt(max(s11 - s1 * s1 / s0, 0.0)) >= size_amplitude:
+                sig_b = b * np.sqrt(max(s11 - s1 * s1 / s0, 0.0))
+                if sig_b < min_start:
+                    skipped = True
+                    break
+                if fit_size and sig_b >= size_amplitude:
                     npar = 5
                 continue
-            for i in range(5):
-                v[i] = 0.0
-                for j in range(5):
-                    A[i, j] = 0.0
-            for y in range(rb - half, rb + half + 1):
-                if y < 0 or y >= H:
-                    continue
+            # the normal equations in scalars (registers): J = (1, t, g dy, g dx, -b d u / lam)
+            a00 = a01 = a02 = a03 = a04 = 0.0
+            a11 = a12 = a13 = a14 = 0.0
+            a22 = a23 = a24 = a33 = a34 = a44 = 0.0
+            v0 = v1 = v2 = v3 = v4 = 0.0
+            inv_lam = 1.0 / lam
+            for y in range(max(rb - half, 0), min(rb + half + 1, H)):
                 dy = y - cy
-                for x in range(cb - half, cb + half + 1):
-                    if x < 0 or x >= W:
-                        continue
+                dy2 = dy * dy
+                if dy2 >= r2sq:
+                    continue
+                for x in range(max(cb - half, 0), min(cb + half + 1, W)):
                     dx = x - cx
-                    rr = dy * dy + dx * dx
+                    rr = dy2 + dx * dx
                     if rr >= r2sq:
                         continue
                     rho = np.sqrt(rr)
                     w = _taper(rho, r1, r2)
-                    u = rho / lam
+                    u = rho * inv_lam
                     t, d = _table2(tab_t, tab_d, u, inv_du)
                     res = sig[y, x] - a - b * t
-                    J[0] = 1.0
-                    J[1] = t
                     if rho > 1e-12:
-                        g = -b * d / (lam * rho)
-                        J[2] = g * dy
-                        J[3] = g * dx
+                        g = -b * d * inv_lam / rho
                     else:
-                        J[2] = 0.0
-                        J[3] = 0.0
-                    J[4] = -b * d * u / lam
-                    for i in range(npar):
-                        wi = w * J[i]
-                        v[i] += wi * res
-                        for j in range(i, npar):
-                            A[i, j] += wi * J[j]
+                        g = 0.0
+                    j2 = g * dy
+                    j3 = g * dx
+                    j4 = -b * d * u * inv_lam
+                    wt1 = w * t
+                    w2 = w * j2
+                    w3 = w * j3
+                    w4 = w * j4
+                    a00 += w
+                    a01 += wt1
+                    a02 += w2
+                    a03 += w3
+                    a04 += w4
+                    a11 += wt1 * t
+                    a12 += wt1 * j2
+                    a13 += wt1 * j3
+                    a14 += wt1 * j4
+                    a22 += w2 * j2
+                    a23 += w2 * j3
+                    a24 += w2 * j4
+                    a33 += w3 * j3
+                    a34 += w3 * j4
+                    a44 += w4 * j4
+                    v0 += w * res
+                    v1 += wt1 * res
+                    v2 += w2 * res
+                    v3 += w3 * res
+                    v4 += w4 * res
+            A[0, 0] = a00
+            A[0, 1] = A[1, 0] = a01
+            A[0, 2] = A[2, 0] = a02
+            A[0, 3] = A[3, 0] = a03
+            A[0, 4] = A[4, 0] = a04
+            A[1, 1] = a11
+            A[1, 2] = A[2, 1] = a12
+            A[1, 3] = A[3, 1] = a13
+            A[1, 4] = A[4, 1] = a14
+            A[2, 2] = a22
+            A[2, 3] = A[3, 2] = a23
+            A[2, 4] = A[4, 2] = a24
+            A[3, 3] = a33
+            A[3, 4] = A[4, 3] = a34
+            A[4, 4] = a44
+            v[0] = v0
+            v[1] = v1
+            v[2] = v2
+            v[3] = v3
+            v[4] = v4
             for i in range(npar):
-                for j in range(i):
-                    A[i, j] = A[j, i]
                 A[i, i] *= 1.0 + 1e-9
             if not _solve(A, v, npar):
                 failed = True
@@ -279,8 +323,36 @@ def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_
         out[k, 3] = b
         out[k, 4] = lam
         out[k, 5] = wt
-        out[k, 6] = -1.0 if failed else float(it_done)
+        out[k, 6] = -1.0 if failed else (-2.0 if skipped else float(it_done))
     return out
+
+
+@njit(cache=True)
+def radial_bins(sig, r, c, h, r_fit, dr):
+    """Counts, sums of radii and sums of values of the pixels of ``sig`` within ``r_fit``
+    px of the centres (r, c), over the squares of half-width ``h`` px around their
+    pixels (inside the image), in radius bins of ``dr`` px (``int(r_fit / dr) + 1``
+    bins).  The slow reference is ``_radial_bins_numpy`` in
+    :mod:`granmri.tracers.location`."""
+    n = int(r_fit / dr) + 1
+    cnt = np.zeros(n)
+    srho = np.zeros(n)
+    sval = np.zeros(n)
+    inv = 1.0 / dr
+    for k in range(r.size):
+        rb = int(np.rint(r[k]))
+        cb = int(np.rint(c[k]))
+        for y in range(rb - h, rb + h + 1):
+            dy = y - r[k]
+            for x in range(cb - h, cb + h + 1):
+                dx = x - c[k]
+                rho = np.sqrt(dy * dy + dx * dx)
+                if rho < r_fit:
+                    i = int(rho * inv)
+                    cnt[i] += 1.0
+                    srho[i] += rho
+                    sval[i] += sig[y, x]
+    return cnt, srho, sval
 
 
 @njit(cache=True)
@@ -399,3 +471,99 @@ def fit_profile(r, v, w2, R0, s0, iterations):
         if not improved or dc <= 1e-7 * c0 or (R == 0.0 and abs(d2) < 1e-5):
             break
     return R, np.exp(q)
+
+
+@njit(cache=True)
+def gaussian_smooth(img, sigma, truncate):
+    """Separable Gaussian smoothing of a float32 image, edges continued by their
+    nearest pixel: ``scipy.ndimage.gaussian_filter(img, sigma, mode="nearest",
+    truncate=truncate)`` (its slow reference; a test compares both).
+
+    Parameters
+    ----------
+    img : float32 array (rows, cols)
+    sigma : float
+        Standard deviation, px (> 0).
+    truncate : float
+        Kernel half-width in sigmas (radius ``int(truncate * sigma + 0.5)`` px, as scipy).
+
+    Returns
+    -------
+    float32 array (rows, cols)
+    """
+    H, W = img.shape
+    rad = int(truncate * sigma + 0.5)
+    n = 2 * rad + 1
+    wk = np.empty(n)
+    s = 0.0
+    for k in range(n):
+        x = k - rad
+        wk[k] = np.exp(-0.5 * x * x / (sigma * sigma))
+        s += wk[k]
+    for k in range(n):
+        wk[k] /= s
+    wk32 = wk.astype(np.float32)
+    tmp = np.empty((H, W), np.float32)
+    pad = np.empty(W + 2 * rad, np.float32)
+    for y in range(H):
+        for x in range(W + 2 * rad):
+            pad[x] = img[y, min(max(x - rad, 0), W - 1)]
+        for x in range(W):
+            tmp[y, x] = 0.0
+        for k in range(n):
+            wv = wk32[k]
+            for x in range(W):
+                tmp[y, x] += wv * pad[x + k]
+    out = np.empty((H, W), np.float32)
+    acc = np.empty(W, np.float32)
+    for y in range(H):
+        for x in range(W):
+            acc[x] = np.float32(0.0)
+        for k in range(n):
+            yy = min(max(y + k - rad, 0), H - 1)
+            wv = wk32[k]
+            for x in range(W):
+                acc[x] += wv * tmp[yy, x]
+        for x in range(W):
+            out[y, x] = acc[x]
+    return out
+
+
+@njit(cache=True, fastmath={"reassoc", "contract"})
+def axis_autocorrelation(img, lags):
+    """The image's autocorrelation along the two axes: for each lag l the mean of
+    ``img[y, x] img[y, x + l]`` and of ``img[y, x] img[y + l, x]`` over their pixel
+    pairs, averaged (the slow reference is ``_axis_autocorrelation_numpy`` in
+    :mod:`granmri.tracers.location`; a test compares both).  Sums are in float32 per
+    row (reassociated: vectorised), float64 over the rows.
+
+    Parameters
+    ----------
+    img : float32 array (rows, cols)
+    lags : int64 array (m,)
+        Lags, px (0 <= lag < min(rows, cols)).
+
+    Returns
+    -------
+    float64 array (m,)
+    """
+    H, W = img.shape
+    out = np.empty(lags.size)
+    for k in range(lags.size):
+        l = lags[k]
+        tot_x = 0.0
+        tot_y = 0.0
+        for y in range(H):
+            row = img[y]
+            s = np.float32(0.0)
+            for x in range(W - l):  # along x
+                s += row[x] * row[x + l]
+            tot_x += s
+            if y + l < H:
+                row2 = img[y + l]
+                s = np.float32(0.0)
+                for x in range(W):  # along y
+                    s += row[x] * row2[x]
+                tot_y += s
+        out[k] = 0.5 * (tot_x / (H * (W - l)) + tot_y / ((H - l) * W))
+    return out

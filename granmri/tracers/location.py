@@ -109,15 +109,31 @@ def robust_background(img):
     Background
         ``level`` and noise standard deviation ``noise``, image units.
     """
-    sub = img[::2, ::2].ravel() if img.size > 4096 else img.ravel()  # a quarter of the pixels is plenty
-    med = float(np.median(sub))
-    mad = float(np.median(np.abs(sub - med))) * 1.4826
+    level, noise, _ = _robust_stats(img)
+    return Background(level, noise)
+
+
+def _robust_stats(img):
+    """(level, noise, skewness) of :func:`robust_background`: the median and MAD of a
+    sixteenth of the pixels set the window (3.5 MAD around the median), the mean,
+    standard deviation and skewness of a quarter of the pixels within it are returned
+    (the skewness: Gaussian 0, the Rayleigh floor of a magnitude image 0.63, truncated)."""
+    a = np.asarray(img)
+    sub = a[::2, ::2].ravel() if a.size > 4096 else a.ravel()  # a quarter of the pixels is plenty
+    probe = a[::4, ::4].ravel() if a.size > 16384 else sub  # ... and a sixteenth for the window
+    med = float(np.median(probe))
+    mad = float(np.median(np.abs(probe - med))) * 1.4826
     if mad <= 0:
-        return Background(med, 0.0)
+        return med, 0.0, 0.0
     sel = sub[np.abs(sub - med) < 3.5 * mad]
     if sel.size < 16:
-        return Background(med, mad)
-    return Background(float(sel.mean()), float(sel.std()))
+        return med, mad, 0.0
+    m = float(sel.mean())
+    z = sel - m
+    z2 = z * z  # sums, not np.dot: no threaded BLAS for a small product
+    sd = np.sqrt(float(z2.sum()) / z.size)
+    skew = float((z2 * z).sum()) / z.size / sd ** 3 if sd > 0 else 0.0
+    return m, float(sd), skew
 
 
 def _is_binary(img):
@@ -331,38 +347,55 @@ def _template_tables(profile, du=0.02):
     return t, d, du, w_in, w_out
 
 
-def _autocorrelation_rms(sig, max_lag=40):
+def _axis_autocorrelation_numpy(img, lags):
+    """Slow reference of :func:`granmri.tracers._spot_kernels.axis_autocorrelation`."""
+    a = np.asarray(img, dtype=np.float64)
+    H, W = a.shape
+    return np.array([0.5 * ((a[:, :W - l] * a[:, l:]).mean() + (a[:H - l] * a[l:]).mean()) for l in lags])
+
+
+def _autocorrelation_rms(sig, max_lag=40, engine="numba"):
     """Per-axis rms radius of the spots from the image's autocorrelation, px.
 
     For sparse spots the autocorrelation near zero lag is the sum of the spots'
     autocorrelations (white noise only adds to lag 0, which is left out); its
     half-maximum radius is 1.64 times the per-axis rms radius for a Gaussian
     (1.665) as for a sharp disc (1.616).  The zero-lag value is extrapolated from a
-    Gaussian fit of the lags above 0.
+    Gaussian fit of the lags above 0.  The autocorrelation is taken along the two
+    axes only (the mean-subtracted image's products at lags 1, 2, ... until it falls
+    below a quarter of lag 1; the baseline is the median at lags L/2, 3L/4 and L,
+    L = min(max_lag, rows / 3, cols / 3)): a few lags of the direct sum cost less than
+    the 2-D FFT, and for spots at random orientations the axes see the radial mean.
     """
     H, W = sig.shape
     L = int(min(max_lag, H // 3, W // 3))
     if L < 3:
         return np.nan
-    from scipy import fft as sfft
-
-    f = sfft.rfft2(sig.astype(np.float32))
-    ac = sfft.fftshift(sfft.irfft2((f.real * f.real + f.imag * f.imag).astype(np.float32), s=sig.shape))
-    cy, cx = H // 2, W // 2
-    blk = ac[cy - L:cy + L + 1, cx - L:cx + L + 1]
-    o = np.arange(-L, L + 1)
-    rr = np.hypot(o[:, None], o[None, :])
-    ri = np.rint(rr).astype(int).ravel()
-    prof = np.bincount(ri, blk.ravel()) / np.maximum(np.bincount(ri), 1)
-    prof = prof[:L + 1]
-    prof = prof - np.median(prof[L // 2:])
-    p1 = prof[1]
-    if not p1 > 0:
-        return np.nan
-    # lags from 1 down to a quarter of lag 1: log-linear in r^2 for a Gaussian
+    if engine == "numba":
+        from granmri.tracers._spot_kernels import axis_autocorrelation as acf
+    else:
+        acf = _axis_autocorrelation_numpy
+    a = sig.astype(np.float32)
+    a -= np.float32(a.mean())
+    base = float(np.median(acf(a, np.array([L // 2, (3 * L) // 4, L], dtype=np.int64))))
+    prof = np.zeros(L + 1)
+    n_done, step = 1, 4  # lag 0 (the noise's variance) is not used
     k = 2
-    while k < L and prof[k] > 0.25 * p1:
+    while True:
+        if k >= n_done:
+            hi = min(n_done + step, L + 1)
+            prof[n_done:hi] = acf(a, np.arange(n_done, hi, dtype=np.int64)) - base
+            n_done = hi
+        if k == 2 and not prof[1] > 0:
+            return np.nan
+        if k >= L or prof[k] <= 0.25 * prof[1]:
+            break
         k += 1
+    if n_done <= k + 1 and k + 1 <= L:  # the half-maximum needs the lag after the last one
+        prof[n_done:k + 2] = acf(a, np.arange(n_done, k + 2, dtype=np.int64)) - base
+        n_done = k + 2
+    p1 = prof[1]
+    # lags from 1 down to a quarter of lag 1: log-linear in r^2 for a Gaussian
     lags = np.arange(1, k + 1)
     vals = prof[1:k + 1]
     ok = vals > 0
@@ -375,7 +408,7 @@ def _autocorrelation_rms(sig, max_lag=40):
         a0 = 2.0 * p1
     a0 = max(a0, p1)
     # half-maximum radius by linear interpolation
-    below = np.nonzero(prof[1:] < 0.5 * a0)[0]
+    below = np.nonzero(prof[1:n_done] < 0.5 * a0)[0]
     if below.size == 0:
         return np.nan
     j = below[0] + 1
@@ -526,21 +559,16 @@ def measure_profile(sig, rows_px, cols_px, rms_px, *, max_spots=60, order=None, 
     iso = iso[(r[iso] >= h) & (r[iso] <= H - 1 - h) & (c[iso] >= h) & (c[iso] <= W - 1 - h)]
     if iso.size < 3:
         return None
-    rb = np.rint(r[iso]).astype(np.int64)
-    cb = np.rint(c[iso]).astype(np.int64)
-    offs = np.arange(-h, h + 1)
-    P = sig[rb[:, None, None] + offs[None, :, None], cb[:, None, None] + offs[None, None, :]]
-    dy = (rb - r[iso])[:, None, None] + offs[None, :, None]
-    dx = (cb - c[iso])[:, None, None] + offs[None, None, :]
-    rho = np.hypot(dy, dx).ravel()
-    sel = rho < r_fit
-    rho, val = rho[sel], P.ravel()[sel]
     dr = max(0.1, min(0.25, rms_px / 6.0))
-    bi = (rho / dr).astype(np.int64)
-    cnt = np.bincount(bi)
+    if engine == "numba":
+        from granmri.tracers._spot_kernels import radial_bins
+
+        cnt, srho, sval = radial_bins(sig, r[iso], c[iso], h, r_fit, dr)
+    else:
+        cnt, srho, sval = _radial_bins_numpy(sig, r[iso], c[iso], h, r_fit, dr)
     good = cnt > 0
-    rmean = (np.bincount(bi, rho) / np.maximum(cnt, 1))[good]
-    vmean = (np.bincount(bi, val) / np.maximum(cnt, 1))[good]
+    rmean = srho[good] / cnt[good]
+    vmean = sval[good] / cnt[good]
     wts = np.sqrt(cnt[good])
 
     if engine == "numba":
@@ -554,8 +582,27 @@ def measure_profile(sig, rows_px, cols_px, rms_px, *, max_spots=60, order=None, 
     return SpotProfile(R, s, int(iso.size))
 
 
+def _radial_bins_numpy(sig, r, c, h, r_fit, dr):
+    """Slow reference of :func:`granmri.tracers._spot_kernels.radial_bins`: counts, sums
+    of radii and of values of the pixels within ``r_fit`` of the centres (r, c) (in the
+    squares of half-width ``h`` px around their pixels), in radius bins of ``dr`` px."""
+    rb = np.rint(r).astype(np.int64)
+    cb = np.rint(c).astype(np.int64)
+    offs = np.arange(-h, h + 1)
+    P = sig[rb[:, None, None] + offs[None, :, None], cb[:, None, None] + offs[None, None, :]]
+    dy = (rb - r)[:, None, None] + offs[None, :, None]
+    dx = (cb - c)[:, None, None] + offs[None, None, :]
+    rho = np.hypot(dy, dx).ravel()
+    sel = rho < r_fit
+    rho, val = rho[sel], P.ravel()[sel]
+    bi = (rho / dr).astype(np.int64)
+    n = int(r_fit / dr) + 1
+    return (np.bincount(bi, minlength=n).astype(float), np.bincount(bi, rho, minlength=n),
+            np.bincount(bi, val, minlength=n))
+
+
 def _fit_spots_numpy(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_hi, max_iterations,
-                     tolerance, size_amplitude=0.0):
+                     tolerance, size_amplitude=0.0, min_start=-np.inf):
     """Slow reference of :func:`granmri.tracers._spot_kernels.fit_spots` (numpy per spot)."""
     H, W = sig.shape
     out = np.zeros((np.size(r0), 8))
@@ -594,9 +641,11 @@ def _fit_spots_numpy(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_l
         else:
             a = (s11 * sy - s1 * s1y) / det
             b = (s0 * s1y - s1 * sy) / det
-        npar = 5 if (fit_size and not failed and b * np.sqrt(max(s11 - s1 * s1 / s0, 0.0)) >= size_amplitude) else 4
+        sig_b = b * np.sqrt(max(s11 - s1 * s1 / s0, 0.0)) if not failed else 0.0
+        skipped = not failed and sig_b < min_start
+        npar = 5 if (fit_size and not failed and sig_b >= size_amplitude) else 4
         for it in range(1, max_iterations + 1):
-            if failed:
+            if failed or skipped:
                 break
             dy, dx, rho, w, v = window(cy, cx, lam)
             u = rho / lam
@@ -628,7 +677,7 @@ def _fit_spots_numpy(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_l
         tc = t - ((w * t).sum() / w.sum() if w.sum() > 0 else 0.0)
         den = ((w * tc) ** 2).sum()
         free = b * (w * tc * tc).sum() / np.sqrt(den) if den > 0 else 0.0
-        out[k] = (cy, cx, a, b, lam, wt, -1.0 if failed else float(it_done), free)
+        out[k] = (cy, cx, a, b, lam, wt, -1.0 if failed else (-2.0 if skipped else float(it_done)), free)
     return out
 
 
@@ -644,11 +693,21 @@ def _tilt_coefficient(profile):
     o = np.arange(-np.ceil(w_out), np.ceil(w_out) + 0.001, 0.5)
     X, Y = np.meshgrid(o, o)
     rho = np.hypot(X, Y)
+    inside = rho < w_out
+    X, rho = X[inside], rho[inside]
     x = np.clip((w_out - rho) / (w_out - w_in), 0.0, 1.0)
     w = x * x * (3.0 - 2.0 * x)
     t = profile(rho)
-    h = 1e-3
-    tx = (profile(np.hypot(X + h, Y)) - profile(np.hypot(X - h, Y))) / (2 * h)
+    # dT/dx = T'(rho) x / rho, T' in closed form (disc_profile's derivative)
+    R, s = profile.radius_px, profile.sigma_px
+    k = 1.0 / (np.sqrt(2.0) * s)
+    if R * k < 1e-3:
+        dt = -rho / (s * s) * t
+    else:
+        from scipy.special import erf
+
+        dt = (np.exp(-((R + rho) * k) ** 2) - np.exp(-((R - rho) * k) ** 2)) * (k / np.sqrt(np.pi)) / erf(R * k)
+    tx = dt * X / np.maximum(rho, 1e-12)
     den = (w * tx * tx).sum()
     return float(-(w * X * t * tx).sum() / den) if den > 0 else 0.0
 
@@ -684,17 +743,6 @@ def _sensitivity_gradient(r, c, amp, shape, min_spots=30):
     return gy, gx
 
 
-def _noise_skewness(sig, noise):
-    """Skewness of the background pixels of the background-subtracted ``sig`` (within
-    3.5 noise sigma of 0, a sixteenth of the pixels; Gaussian 0, Rayleigh 0.63, truncated)."""
-    sub = sig[::4, ::4].ravel() if sig.size > 16384 else sig.ravel()
-    x = sub[np.abs(sub) < 3.5 * noise]  # sig: background subtracted
-    if x.size < 16 or noise <= 0:
-        return 0.0
-    z = (x - x.mean()) / max(x.std(), 1e-300)
-    return float(np.mean(z ** 3))
-
-
 def _drop_close(r, c, score, separation):
     """Indices kept when, of two points closer than ``separation``, the lower score is dropped (greedy)."""
     keep = np.ones(r.size, dtype=bool)
@@ -704,11 +752,12 @@ def _drop_close(r, c, score, separation):
     pairs = tree.query_pairs(separation, output_type="ndarray")
     if len(pairs) == 0:
         return keep
-    nbrs = [[] for _ in range(r.size)]
-    for i, j in pairs:
+    involved = np.unique(pairs)  # most points have no close neighbour
+    nbrs = {int(i): [] for i in involved}
+    for i, j in pairs.tolist():
         nbrs[i].append(j)
         nbrs[j].append(i)
-    for a in np.argsort(-score, kind="stable"):  # highest first
+    for a in involved[np.argsort(-score[involved], kind="stable")].tolist():  # highest first
         if keep[a]:
             for j in nbrs[a]:
                 keep[j] = False
@@ -719,7 +768,14 @@ def _detect(sig, noise, sigma_d, threshold, separation_px, engine):
     """Local maxima of ``sig`` smoothed by a Gaussian of ``sigma_d`` above ``threshold``
     (default 3.5 sigma of the smoothed noise), no two within ``separation_px``."""
     sig32 = sig.astype(np.float32)
-    sm = ndimage.gaussian_filter(sig32, sigma_d, mode="nearest", truncate=3.0) if sigma_d > 0 else sig32
+    if sigma_d <= 0:
+        sm = sig32
+    elif engine == "numba":
+        from granmri.tracers._spot_kernels import gaussian_smooth
+
+        sm = gaussian_smooth(sig32, float(sigma_d), 3.0)
+    else:
+        sm = ndimage.gaussian_filter(sig32, sigma_d, mode="nearest", truncate=3.0)
     if threshold is None:
         factor = 1.0 / (2.0 * np.sqrt(np.pi) * sigma_d) if sigma_d > 0 else 1.0
         threshold = 3.5 * noise * factor
@@ -898,20 +954,19 @@ def locate(
             areas = np.bincount(lab.ravel())[1:] if n else np.array([np.pi * PAPER_DIAMETER_PX ** 2 / 4])
             d_bin = max(1.5, 2.0 * np.sqrt(np.median(areas[areas >= 2] if (areas >= 2).any() else areas) / np.pi))
         return _locate_binary(img, d_bin, pixel_size, min_area_px, edge_margin_px)
-    b = robust_background(img)
-    bg, noise = b.level, b.noise
+    bg, noise, skew = _robust_stats(img)
     surface = _background_surface(img, bg, noise, max(16, int(4 * (diameter_px or 8.0)))) \
         if background == "auto" and noise > 0 else bg
     sig = img - surface
     if not np.isscalar(surface):
-        noise = robust_background(sig).noise
+        _, noise, skew = _robust_stats(sig)
     attrs = {"background": bg, "noise": noise, "background_surface": not np.isscalar(surface)}
     if isinstance(profile, SpotProfile):
         rms0 = profile.rms_px
     elif diameter_px is not None:
         rms0 = 0.25 * float(diameter_px)
     else:
-        rms0 = _autocorrelation_rms(sig)
+        rms0 = _autocorrelation_rms(sig, engine=engine)
         if not np.isfinite(rms0):
             rms0 = 0.25 * PAPER_DIAMETER_PX
     rms0 = float(np.clip(rms0, 0.5, 25.0))
@@ -975,13 +1030,16 @@ def locate(
             d = prof.diameter_px
             sep = float(separation_px) if separation_px is not None else d
         tab_t, tab_d, du, w_in, w_out = _template_tables(prof)
+        if min_snr is None:  # a skewed noise (the Rayleigh floor of a magnitude image) has a heavier tail
+            min_snr = 5.0 if skew > 0.3 else 4.5
+        # candidates whose starting amplitude significance is 1.5 sigma below the
+        # background-free bar are not fitted (noise: the fit cannot make them significant)
+        min_start = (min_snr - 3.0) * noise if noise > 0 else -np.inf
         res = fit_spots(sig, rc.astype(np.float64), cc.astype(np.float64), tab_t, tab_d, du, w_in, w_out,
                         bool(fit_size), 0.5, 2.0, min(int(max_iterations), 10), float(tolerance_px),
-                        10.0 * noise)
+                        10.0 * noise, min_start)
         r, c, amp, mf, nit = res[:, 0], res[:, 1], res[:, 3], res[:, 5], res[:, 6]
         snr = mf / noise if noise > 0 else np.where(mf > 0, np.inf, 0.0)
-        if min_snr is None:  # a skewed noise (the Rayleigh floor of a magnitude image) has a heavier tail
-            min_snr = 5.0 if _noise_skewness(sig, noise) > 0.3 else 4.5
         md = max(0.5 * d, 1.5) if max_drift_px is None else float(max_drift_px)
         # and significant with the local background free (a smooth background residual
         # raises the matched filter but not the fitted amplitude)
@@ -1011,8 +1069,11 @@ def locate(
     em = 0.5 * float(d) if edge_margin_px is None else float(edge_margin_px)
     if em > 0:  # spots cut by the image border have biased centres
         keep &= _inside(r, c, img.shape, em)
-    df = pd.DataFrame({"x_px": c[keep], "y_px": r[keep], "mass": mass[keep],
-                       "size": gyr[keep], "signal": np.asarray(sgn, float)[keep]})
-    df = _add_mm(df, pixel_size)
+    cols = [c[keep], r[keep], mass[keep], gyr[keep], np.asarray(sgn, float)[keep]]
+    names = list(_COLUMNS)
+    if pixel_size is not None:
+        cols += [cols[0] * pixel_size[1], cols[1] * pixel_size[0]]
+        names += ["x_image", "y_image"]
+    df = pd.DataFrame(np.column_stack(cols), columns=names)  # one block: cheaper than a dict of columns
     df.attrs.update(attrs)
     return df

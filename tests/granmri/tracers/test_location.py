@@ -152,10 +152,11 @@ def test_numba_kernels_match_numpy_reference(snr10_images):
         b = _local_maxima_numpy(sm, 0.05, half)
         np.testing.assert_array_equal(a[0], b[0])
         np.testing.assert_array_equal(a[1], b[1])
-    # and locate gives the same table with either engine
-    for kernel in ("gauss", "ring"):
+    # and locate gives the same table with either engine (to the float32 rounding of the
+    # detection smoothing, whose peak height is the mean-shift kernels' signal column)
+    for kernel in ("gauss", "ring", "fit"):
         a, b = locate(img, engine="numba", kernel=kernel), locate(img, engine="numpy", kernel=kernel)
-        np.testing.assert_allclose(a.to_numpy(), b.to_numpy(), atol=1e-8)
+        np.testing.assert_allclose(a.to_numpy(), b.to_numpy(), atol=1e-6)
 
 
 def ring_polish_gain(seed, n_images=4):
@@ -373,6 +374,27 @@ def test_fit_kernels_match_numpy_reference():
         a = K.fit_spots(sig, r0, c0, *tabs, fit_size, 0.5, 2.0, it, 1e-4, 1.0)
         b = _fit_spots_numpy(sig, r0, c0, *tabs, fit_size, 0.5, 2.0, it, 1e-4, 1.0)
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)  # the border start diverges (n_iter -1)
+    # the starting-significance cut: skipped spots (iterations -2) in both
+    tabs = _template_tables(SpotProfile(2.9, 0.8))
+    a = K.fit_spots(sig, r0, c0, *tabs, True, 0.5, 2.0, 10, 1e-4, 1.0, 2.0)
+    b = _fit_spots_numpy(sig, r0, c0, *tabs, True, 0.5, 2.0, 10, 1e-4, 1.0, 2.0)
+    fitted = a[:, 6] >= 0
+    assert 0 < (a[:, 6] == -2).sum() < r.size, a[:, 6]
+    np.testing.assert_array_equal(a[:, 6] == -2, b[:, 6] == -2)
+    np.testing.assert_allclose(a[fitted], b[fitted], rtol=1e-5, atol=1e-6)
+    # the radial bins of the profile measurement, the axis autocorrelation, the smoothing
+    from granmri.tracers.location import _axis_autocorrelation_numpy, _radial_bins_numpy
+
+    for got, want in zip(K.radial_bins(sig, r[5:15], c[5:15], 6, 5.7, 0.2),
+                         _radial_bins_numpy(sig, r[5:15], c[5:15], 6, 5.7, 0.2)):
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+    s32 = (sig - sig.mean()).astype(np.float32)
+    lags = np.array([0, 1, 2, 7, 31], dtype=np.int64)
+    np.testing.assert_allclose(K.axis_autocorrelation(s32, lags), _axis_autocorrelation_numpy(s32, lags),
+                               rtol=1e-5, atol=1e-7 * float((s32 ** 2).mean()))
+    for sd in (0.7, 1.0, 2.6):  # scipy is the reference; float32 sums
+        np.testing.assert_allclose(K.gaussian_smooth(s32[:, :90], sd, 3.0),
+                                   _ndi.gaussian_filter(s32[:, :90], sd, mode="nearest", truncate=3.0), atol=1e-6)
     rb = np.linspace(0.05, 8, 40)
     from granmri.tracers.location import disc_profile
 
