@@ -356,6 +356,146 @@ def radial_bins(sig, r, c, h, r_fit, dr):
 
 
 @njit(cache=True)
+def outside_pixels(sig, r, c, radius, step):
+    """The pixels ``sig[::step, ::step]`` farther than ``radius`` px from every
+    centre's pixel (``rint`` of (r, c)), in raster order, and the number of pixels of
+    that grid (the slow reference is ``_outside_pixels_numpy`` in
+    :mod:`granmri.tracers.location`)."""
+    H, W = sig.shape
+    mask = np.zeros((H, W), np.bool_)
+    h = int(np.ceil(radius))
+    r2 = radius * radius
+    for k in range(r.size):
+        rb = int(np.rint(r[k]))
+        cb = int(np.rint(c[k]))
+        for dy in range(-h, h + 1):
+            y = rb + dy
+            if y < 0 or y >= H:
+                continue
+            for dx in range(-h, h + 1):
+                x = cb + dx
+                if x < 0 or x >= W or dy * dy + dx * dx > r2:
+                    continue
+                mask[y, x] = True
+    nr = (H + step - 1) // step
+    nc = (W + step - 1) // step
+    out = np.empty(nr * nc)
+    n = 0
+    for y in range(0, H, step):
+        for x in range(0, W, step):
+            if not mask[y, x]:
+                out[n] = sig[y, x]
+                n += 1
+    return out[:n], nr * nc
+
+
+@njit(cache=True)
+def _surface_lsq(A, v, m, coef):
+    """Least squares of the 6-term surface A coef = v over the rows m (normal
+    equations); False when singular."""
+    M = np.zeros((6, 6))
+    b = np.zeros(6)
+    for i in range(A.shape[0]):
+        if not m[i]:
+            continue
+        for j in range(6):
+            b[j] += A[i, j] * v[i]
+            for k in range(6):
+                M[j, k] += A[i, j] * A[i, k]
+    for j in range(6):
+        M[j, j] += 1e-12
+    ok = _solve(M, b, 6)
+    for j in range(6):
+        coef[j] = b[j]
+    return ok
+
+
+@njit(cache=True)
+def quadratic_surface(x, y, v, ok, min_spots):
+    """Robust quadratic surface coef . (1, x, y, x^2, x y, y^2) fitted to the values v of
+    the points ok: least squares, then again without the points beyond 3 robust sigma
+    (1.4826 median |residual|) of the first fit.  Returns (coef, success); fails with
+    fewer than ``min_spots`` points.  The slow reference is ``_quadratic_surface_numpy``
+    in :mod:`granmri.tracers.location`."""
+    n = x.size
+    coef = np.zeros(6)
+    cnt = 0
+    for i in range(n):
+        if ok[i]:
+            cnt += 1
+    if cnt < min_spots:
+        return coef, False
+    A = np.empty((n, 6))
+    for i in range(n):
+        A[i, 0] = 1.0
+        A[i, 1] = x[i]
+        A[i, 2] = y[i]
+        A[i, 3] = x[i] * x[i]
+        A[i, 4] = x[i] * y[i]
+        A[i, 5] = y[i] * y[i]
+    if not _surface_lsq(A, v, ok, coef):
+        return coef, False
+    res = np.empty(n)
+    ares = np.empty(cnt)
+    j = 0
+    for i in range(n):
+        f = 0.0
+        for k in range(6):
+            f += A[i, k] * coef[k]
+        res[i] = v[i] - f
+        if ok[i]:
+            ares[j] = abs(res[i])
+            j += 1
+    cut = 3.0 * 1.4826 * max(np.median(ares), 1e-12)
+    sel = np.zeros(n, np.bool_)
+    cnt = 0
+    for i in range(n):
+        if ok[i] and abs(res[i]) < cut:
+            sel[i] = True
+            cnt += 1
+    if cnt < min_spots:
+        return coef, False
+    if not _surface_lsq(A, v, sel, coef):
+        return coef, False
+    return coef, True
+
+
+@njit(cache=True)
+def robust_stats(sub, probe):
+    """(level, noise, skewness): the median and MAD (x 1.4826) of ``probe`` set a
+    window of 3.5 MAD around the median; the mean, standard deviation and skewness of
+    the values of ``sub`` inside it (the median and MAD alone with fewer than 16).  The
+    slow reference is ``_robust_stats_numpy`` in :mod:`granmri.tracers.location`."""
+    med = np.median(probe)
+    dev = np.empty(probe.size)
+    for i in range(probe.size):
+        dev[i] = abs(probe[i] - med)
+    mad = np.median(dev) * 1.4826
+    if mad <= 0:
+        return med, 0.0, 0.0
+    lim = 3.5 * mad
+    n = 0
+    s1 = 0.0
+    for i in range(sub.size):
+        if abs(sub[i] - med) < lim:
+            n += 1
+            s1 += sub[i]
+    if n < 16:
+        return med, mad, 0.0
+    m = s1 / n
+    s2 = 0.0
+    s3 = 0.0
+    for i in range(sub.size):
+        if abs(sub[i] - med) < lim:
+            z = sub[i] - m
+            s2 += z * z
+            s3 += z * z * z
+    sd = np.sqrt(s2 / n)
+    skew = s3 / n / sd ** 3 if sd > 0 else 0.0
+    return m, sd, skew
+
+
+@njit(cache=True)
 def _disc(r, R, s):
     """disc_profile of :mod:`granmri.tracers.location` at one radius (1 at the centre)."""
     k = 1.0 / (np.sqrt(2.0) * s)

@@ -113,14 +113,29 @@ def robust_background(img):
     return Background(level, noise)
 
 
-def _robust_stats(img):
+def _robust_stats(img, engine="numba"):
     """(level, noise, skewness) of :func:`robust_background`: the median and MAD of a
     sixteenth of the pixels set the window (3.5 MAD around the median), the mean,
     standard deviation and skewness of a quarter of the pixels within it are returned
-    (the skewness: Gaussian 0, the Rayleigh floor of a magnitude image 0.63, truncated)."""
-    a = np.asarray(img)
-    sub = a[::2, ::2].ravel() if a.size > 4096 else a.ravel()  # a quarter of the pixels is plenty
-    probe = a[::4, ::4].ravel() if a.size > 16384 else sub  # ... and a sixteenth for the window
+    (the skewness: Gaussian 0, the Rayleigh floor of a magnitude image 0.63, truncated).
+    A 1-D ``img``: pixels already chosen (all of them, every fourth for the window)."""
+    a = np.asarray(img, dtype=np.float64)
+    if a.ndim == 2:
+        sub = a[::2, ::2].ravel() if a.size > 4096 else a.ravel()  # a quarter of the pixels is plenty
+        probe = a[::4, ::4].ravel() if a.size > 16384 else sub  # ... and a sixteenth for the window
+    else:  # pixels already chosen
+        sub = a.ravel()
+        probe = sub[::4] if sub.size > 4096 else sub
+    if engine == "numba":
+        from granmri.tracers._spot_kernels import robust_stats
+
+        level, noise, skew = robust_stats(np.ascontiguousarray(sub), np.ascontiguousarray(probe))
+        return float(level), float(noise), float(skew)
+    return _robust_stats_numpy(sub, probe)
+
+
+def _robust_stats_numpy(sub, probe):
+    """Slow reference of :func:`granmri.tracers._spot_kernels.robust_stats`."""
     med = float(np.median(probe))
     mad = float(np.median(np.abs(probe - med))) * 1.4826
     if mad <= 0:
@@ -422,15 +437,19 @@ def _autocorrelation_rms(sig, max_lag=40, engine="numba"):
 
 def _background_surface(img, level, noise, block):
     """A smooth background of ``img``: bilinear interpolation of block medians, or the
-    constant ``level`` when the block medians vary by less than 2 noise sigma."""
+    constant ``level`` when the block medians vary by less than one noise sigma (or 6 of
+    their standard errors, if more)."""
     H, W = img.shape
     nb_r, nb_c = max(1, H // block), max(1, W // block)
     if nb_r * nb_c < 4:
         return level
     br, bc = H // nb_r, W // nb_c
     sub = img[:nb_r * br, :nb_c * bc].reshape(nb_r, br, nb_c, bc)[:, ::2, :, ::2]  # a quarter of the pixels
-    med = np.median(sub.transpose(0, 2, 1, 3).reshape(nb_r, nb_c, -1), axis=2)
-    if np.ptp(med) < 2.0 * noise:
+    blocks = sub.transpose(0, 2, 1, 3).reshape(nb_r, nb_c, -1)
+    med = np.median(blocks, axis=2)
+    # flat unless the block medians vary by more than one noise sigma and 6 of their
+    # standard errors (1.25 sigma / sqrt(pixels per block))
+    if np.ptp(med) < noise * max(1.0, 6.0 * 1.25 / np.sqrt(blocks.shape[2])):
         return level
     yc = (np.arange(nb_r) + 0.5) * br - 0.5
     xc = (np.arange(nb_c) + 0.5) * bc - 0.5
@@ -712,35 +731,144 @@ def _tilt_coefficient(profile):
     return float(-(w * X * t * tx).sum() / den) if den > 0 else 0.0
 
 
-def _sensitivity_gradient(r, c, amp, shape, min_spots=30):
-    """grad S / S at each spot (rows, cols; 1/px) from a quadratic surface fitted to the
-    logarithm of the fitted amplitudes (robust: spots beyond 3 robust sigma of the first
-    fit dropped), or
-    None with fewer than ``min_spots`` spots."""
-    ok = amp > 0
+def _quadratic_surface(r, c, v, ok, shape, min_spots=30, engine="numba"):
+    """A quadratic surface in (row, col) fitted to the values ``v`` of the spots ``ok``
+    (robust: spots beyond 3 robust sigma of the first fit dropped): (coef, x, y, L),
+    the six coefficients over the spots' scaled coordinates x, y = (c, r) - centre) / L,
+    or None with fewer than ``min_spots`` spots (or a singular fit)."""
+    ok = np.asarray(ok, dtype=bool)
     if ok.sum() < min_spots:
         return None
     H, W = shape
     L = 0.5 * max(H, W)
     y, x = (r - 0.5 * (H - 1)) / L, (c - 0.5 * (W - 1)) / L
+    v = np.where(ok, v, 0.0).astype(np.float64)
+    if engine == "numba":
+        from granmri.tracers._spot_kernels import quadratic_surface
+
+        coef, good = quadratic_surface(np.asarray(x, np.float64), np.asarray(y, np.float64), v, ok, int(min_spots))
+    else:
+        coef, good = _quadratic_surface_numpy(x, y, v, ok, min_spots)
+    return (coef, x, y, L) if good else None
+
+
+def _quadratic_surface_numpy(x, y, v, ok, min_spots):
+    """Slow reference of :func:`granmri.tracers._spot_kernels.quadratic_surface`."""
     A = np.column_stack([np.ones_like(x), x, y, x * x, x * y, y * y])
-    la = np.log(np.where(ok, amp, 1.0))
+
     def lsq(m):  # normal equations of a 6-term surface (einsum: no threaded BLAS for tiny products)
         Am = A[m]
-        return np.linalg.solve(np.einsum("ij,ik->jk", Am, Am) + 1e-12 * np.eye(6), np.einsum("ij,i->j", Am, la[m]))
+        return np.linalg.solve(np.einsum("ij,ik->jk", Am, Am) + 1e-12 * np.eye(6), np.einsum("ij,i->j", Am, v[m]))
 
+    if ok.sum() < min_spots:
+        return np.zeros(6), False
     try:
         coef = lsq(ok)
-        res = la - np.einsum("ij,j->i", A, coef)
+        res = v - np.einsum("ij,j->i", A, coef)
         sel = ok & (np.abs(res) < 3.0 * 1.4826 * max(float(np.median(np.abs(res[ok]))), 1e-12))
         if sel.sum() < min_spots:
-            return None
-        coef = lsq(sel)
+            return coef, False
+        return lsq(sel), True
     except np.linalg.LinAlgError:
+        return np.zeros(6), False
+
+
+def _surface_values(fit):
+    """The values of a :func:`_quadratic_surface` fit at its spots."""
+    coef, x, y, _ = fit
+    return coef[0] + coef[1] * x + coef[2] * y + coef[3] * x * x + coef[4] * x * y + coef[5] * y * y
+
+
+def _sensitivity_gradient(r, c, amp, shape, min_spots=30, engine="numba"):
+    """grad S / S at each spot (rows, cols; 1/px) from a quadratic surface fitted to the
+    logarithm of the fitted amplitudes (:func:`_quadratic_surface`), or None with fewer
+    than ``min_spots`` spots."""
+    ok = amp > 0
+    fit = _quadratic_surface(r, c, np.log(np.where(ok, amp, 1.0)), ok, shape, min_spots, engine)
+    if fit is None:
         return None
+    coef, x, y, L = fit
     gx = (coef[1] + 2 * coef[3] * x + coef[4] * y) / L
     gy = (coef[2] + coef[4] * x + 2 * coef[5] * y) / L
     return gy, gx
+
+
+def _window_responses(profile):
+    """(background, free) responses of the fit window (:meth:`SpotProfile.window`),
+    from the radial integrals: the matched filter's response to a unit background,
+    sum w T / sqrt(sum (w T)^2), and the ratio of a spot's significance with the local
+    background free, b sum w Tc^2 / sqrt(sum w^2 Tc^2) (Tc = T - <T>_w), to its
+    matched-filter significance, b sum w T^2 / sqrt(sum (w T)^2) (about 0.6 for a
+    Gaussian of 1 px, towards 1 for large discs)."""
+    w_in, w_out = profile.window()
+    rho = np.arange(0.005, w_out, 0.01)
+    x = np.clip((w_out - rho) / (w_out - w_in), 0.0, 1.0)
+    w = x * x * (3.0 - 2.0 * x)
+    t = profile(rho)
+    k = w * t
+    da = 2.0 * np.pi * 0.01 * rho  # area elements, px^2
+    kk = np.sqrt((k * k * da).sum())
+    tc = t - (k * da).sum() / (w * da).sum()
+    free = (w * tc * tc * da).sum() / np.sqrt((w * w * tc * tc * da).sum())
+    return float((k * da).sum() / kk), float(free / ((k * t * da).sum() / kk))
+
+
+def _background_outside(sig, r, c, radius, engine="numba"):
+    """(level, noise, skewness, fraction) of the pixels of ``sig`` farther than
+    ``radius`` px from every point (r, c) (:func:`_robust_stats` of a quarter of them;
+    ``fraction``: of the image's pixels), or (0, 0, 0, 1) when fewer than a quarter of
+    the pixels are left."""
+    if engine == "numba":
+        from granmri.tracers._spot_kernels import outside_pixels
+
+        vals, n_grid = outside_pixels(sig, np.asarray(r, np.float64), np.asarray(c, np.float64), float(radius), 2)
+    else:
+        vals, n_grid = _outside_pixels_numpy(sig, r, c, radius, 2)
+    if vals.size < max(16, n_grid // 4):
+        return 0.0, 0.0, 0.0, 1.0
+    level, noise, skew = _robust_stats(vals, engine)
+    return level, noise, skew, float(vals.size / n_grid)
+
+
+def _outside_pixels_numpy(sig, r, c, radius, step):
+    """Slow reference of :func:`granmri.tracers._spot_kernels.outside_pixels`."""
+    H, W = sig.shape
+    h = int(np.ceil(radius))
+    o = np.arange(-h, h + 1)
+    oy, ox = np.meshgrid(o, o, indexing="ij")
+    disc = oy * oy + ox * ox <= radius * radius
+    oy, ox = oy[disc], ox[disc]
+    rb = np.rint(np.asarray(r, float)).astype(np.int64)
+    cb = np.rint(np.asarray(c, float)).astype(np.int64)
+    mask = np.zeros((H + 2 * h, W + 2 * h), dtype=bool)
+    mask[(rb[:, None] + oy[None, :] + h), (cb[:, None] + ox[None, :] + h)] = True
+    mask = mask[h:h + H, h:h + W]
+    free = ~mask[::step, ::step]
+    return sig[::step, ::step][free].astype(np.float64), free.size
+
+
+def _false_detections(profile, u, area_px, skew=0.0):
+    """Expected number of noise maxima of the matched filter above ``u`` (noise sigmas)
+    in ``area_px`` pixels: the Euler-characteristic density of a smooth Gaussian field,
+    ``area lambda u exp(-u^2 / 2) / (2 pi)^(3/2)``, lambda = var(dX/dx) of the
+    normalised matched filter ``w T`` (1 / (2 sigma^2) for a Gaussian of sigma; within
+    10 % above the counts of 150 noise images of 256 x 256 px for templates of 0.6-3.8 px
+    rms, benchmarks/bench_tracers.py).  A skewed pixel noise (``skew``, the Rayleigh floor
+    of a magnitude image) gives the filter a skewness ``skew sum K^3 / (sum K^2)^(3/2)``;
+    its tail is that of a Gaussian at the Cornish-Fisher equivalent
+    ``u - gamma (u^2 - 1) / 6``."""
+    w_in, w_out = profile.window()
+    rho = np.arange(0.005, w_out, 0.01)
+    x = np.clip((w_out - rho) / (w_out - w_in), 0.0, 1.0)
+    k = x * x * (3.0 - 2.0 * x) * profile(rho)
+    dk = np.gradient(k, 0.01)
+    k2 = (k * k * rho).sum()
+    lam = 0.5 * (dk * dk * rho).sum() / k2
+    u = np.asarray(u, dtype=float)
+    if skew > 0:
+        gamma = skew * (k ** 3 * rho).sum() * 2.0 * np.pi * 0.01 / (2.0 * np.pi * 0.01 * k2) ** 1.5
+        u = u - gamma * (u * u - 1.0) / 6.0
+    return area_px * lam * u * np.exp(-0.5 * u * u) / (2.0 * np.pi) ** 1.5
 
 
 def _drop_close(r, c, score, separation):
@@ -764,9 +892,9 @@ def _drop_close(r, c, score, separation):
     return keep
 
 
-def _detect(sig, noise, sigma_d, threshold, separation_px, engine):
+def _detect(sig, noise, sigma_d, threshold, separation_px, engine, factor=3.5):
     """Local maxima of ``sig`` smoothed by a Gaussian of ``sigma_d`` above ``threshold``
-    (default 3.5 sigma of the smoothed noise), no two within ``separation_px``."""
+    (default ``factor`` sigma of the smoothed noise), no two within ``separation_px``."""
     sig32 = sig.astype(np.float32)
     if sigma_d <= 0:
         sm = sig32
@@ -777,8 +905,8 @@ def _detect(sig, noise, sigma_d, threshold, separation_px, engine):
     else:
         sm = ndimage.gaussian_filter(sig32, sigma_d, mode="nearest", truncate=3.0)
     if threshold is None:
-        factor = 1.0 / (2.0 * np.sqrt(np.pi) * sigma_d) if sigma_d > 0 else 1.0
-        threshold = 3.5 * noise * factor
+        sm_noise = 1.0 / (2.0 * np.sqrt(np.pi) * sigma_d) if sigma_d > 0 else 1.0
+        threshold = factor * noise * sm_noise
     ptp = float(np.ptp(sm))
     if ptp <= 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
@@ -954,12 +1082,12 @@ def locate(
             areas = np.bincount(lab.ravel())[1:] if n else np.array([np.pi * PAPER_DIAMETER_PX ** 2 / 4])
             d_bin = max(1.5, 2.0 * np.sqrt(np.median(areas[areas >= 2] if (areas >= 2).any() else areas) / np.pi))
         return _locate_binary(img, d_bin, pixel_size, min_area_px, edge_margin_px)
-    bg, noise, skew = _robust_stats(img)
+    bg, noise, skew = _robust_stats(img, engine)
     surface = _background_surface(img, bg, noise, max(16, int(4 * (diameter_px or 8.0)))) \
         if background == "auto" and noise > 0 else bg
     sig = img - surface
     if not np.isscalar(surface):
-        _, noise, skew = _robust_stats(sig)
+        _, noise, skew = _robust_stats(sig, engine)
     attrs = {"background": bg, "noise": noise, "background_surface": not np.isscalar(surface)}
     if isinstance(profile, SpotProfile):
         rms0 = profile.rms_px
@@ -980,7 +1108,8 @@ def locate(
         d = float(diameter_px) if diameter_px is not None else 4.0 * rms
         sep = float(separation_px) if separation_px is not None else d
         sd = float(noise_size_px) if noise_size_px is not None else max(rms, 0.7)
-        r0, c0, hgt = _detect(sig, noise, sd, threshold, sep, engine)
+        # the fit's own significance decides later: candidates from 3.2 smoothed sigma
+        r0, c0, hgt = _detect(sig, noise, sd, threshold, sep, engine, 3.2 if kernel == "fit" else 3.5)
         return d, sep, sd, r0, c0, hgt
 
     d, sep, sd, r0, c0, hgt = detect_and_centre(rms0)
@@ -1030,25 +1159,72 @@ def locate(
             d = prof.diameter_px
             sep = float(separation_px) if separation_px is not None else d
         tab_t, tab_d, du, w_in, w_out = _template_tables(prof)
-        if min_snr is None:  # a skewed noise (the Rayleigh floor of a magnitude image) has a heavier tail
-            min_snr = 5.0 if skew > 0.3 else 4.5
-        # candidates whose starting amplitude significance is 1.5 sigma below the
-        # background-free bar are not fitted (noise: the fit cannot make them significant)
+        adaptive = min_snr is None
+        if adaptive:  # the bar: at most 0.5 % of the detections expected from noise (below)
+            min_snr = 3.8
+        # candidates whose starting amplitude significance is far below the bar are not
+        # fitted (noise: the fit cannot make them significant)
         min_start = (min_snr - 3.0) * noise if noise > 0 else -np.inf
         res = fit_spots(sig, rc.astype(np.float64), cc.astype(np.float64), tab_t, tab_d, du, w_in, w_out,
                         bool(fit_size), 0.5, 2.0, min(int(max_iterations), 10), float(tolerance_px),
                         10.0 * noise, min_start)
         r, c, amp, mf, nit = res[:, 0], res[:, 1], res[:, 3], res[:, 5], res[:, 6]
-        snr = mf / noise if noise > 0 else np.where(mf > 0, np.inf, 0.0)
         md = max(0.5 * d, 1.5) if max_drift_px is None else float(max_drift_px)
-        # and significant with the local background free (a smooth background residual
-        # raises the matched filter but not the fitted amplitude)
+        fitted = (nit >= 0) & np.isfinite(r) & np.isfinite(c)
+        # a smooth background residual raises the matched filter (known background) of
+        # every spot: a quadratic surface of the fitted local backgrounds removes it
+        # the background and noise again from the pixels outside every candidate's
+        # window (the spots raised the first estimates: faint ones are then missed)
+        level2, noise2, skew2, free_fraction = _background_outside(sig, r0, c0, w_out + 1.0, engine)
+        if noise2 > 0:
+            noise, skew = noise2, skew2
+            attrs["noise"] = noise
+        bg_fit = _quadratic_surface(r, c, res[:, 2], fitted, img.shape, engine=engine)
+        # On a flat background the matched filter takes the level of the pixels outside
+        # the candidates (the spots raised the first estimate) or, where higher, the
+        # quadratic surface of the fitted local backgrounds (its errors at the image
+        # border must not make spots): the bar is then lowered where the image has many
+        # faint spots (below), and the background-free significance need only be within
+        # 1.5 sigma of a spot's at the bar.  A background surface leaves bumps the
+        # surfaces miss, which raise the matched filter (known background), not the
+        # fitted amplitude: there the level is only raised, the bar is the fixed one and
+        # the background-free significance at least the bar minus 1.5 (as before).
+        structured = not np.isscalar(surface)
+        base = 0.0 if structured else level2
+        lev = base if bg_fit is None else np.maximum(_surface_values(bg_fit), base)
+        bg_response, free_ratio = _window_responses(prof)
+        if structured:
+            free_ratio = 1.0
+        mf = mf - lev * bg_response
+        snr = mf / noise if noise > 0 else np.where(mf > 0, np.inf, 0.0)
         snr_free = res[:, 7] / noise if noise > 0 else snr
-        ok = (nit >= 0) & np.isfinite(r) & np.isfinite(c) & (np.hypot(r - r0, c - c0) <= md) & (snr >= min_snr) \
-            & (snr_free >= min_snr - 1.5)
+        if adaptive:  # never above the former fixed bars
+            u_max = 5.0 if skew > 0.3 else 4.5
+            min_snr = u_max if structured else min_snr
+        ok = fitted & (np.hypot(r - r0, c - c0) <= md) & (snr >= min_snr)
+        if adaptive and not ok.any():
+            min_snr = u_max
+        if adaptive and ok.any() and min_snr < u_max:
+            # the lowest bar on a 0.05 grid at which the expected noise maxima above it
+            # (:func:`_false_detections` over the image) are at most 0.5 % of the spots
+            # above it, and the spots it adds below u_max outnumber the noise maxima it
+            # adds by 3 + twice their expected number (else u_max: a bar lowered for no
+            # spot only adds noise)
+            grid = np.arange(min_snr, u_max + 1e-9, 0.05)
+            okf = ok[None, :] & (snr_free[None, :] >= free_ratio * grid[:, None] - 1.5)
+            n_above = (okf & (snr[None, :] >= grid[:, None])).sum(axis=1)
+            # (noise maxima only where no spot is: the pixels outside the candidates' windows)
+            e_false = _false_detections(prof, grid, free_fraction * img.size, skew if skew > 0.3 else 0.0)
+            good = (e_false <= 0.005 * n_above) & (n_above - n_above[-1] >= 3.0 + 2.0 * (e_false - e_false[-1]))
+            good[-1] = True
+            min_snr = float(grid[np.argmax(good)])
+            ok &= snr >= min_snr
+        ok_free = snr_free >= free_ratio * min_snr - 1.5
+        ok &= ok_free
+        attrs["min_snr"] = float(min_snr)
         r, c, sgn, snr = r[ok], c[ok], amp[ok], snr[ok]
         if correct_tilt:  # a smooth sensitivity tilts each spot: the fitted centre moves kappa grad S / S
-            g = _sensitivity_gradient(r, c, sgn, img.shape)
+            g = _sensitivity_gradient(r, c, sgn, img.shape, engine=engine)
             if g is not None:
                 kappa = _tilt_coefficient(prof)
                 r, c = r - kappa * g[0], c - kappa * g[1]

@@ -404,3 +404,40 @@ def test_fit_kernels_match_numpy_reference():
     b = _fit_disc_profile(rb, v, w, 2.0, 1.0, iterations=20)
     np.testing.assert_allclose(a, b, rtol=1e-5)
     assert abs(a[0] - 3.0) < 0.05 and abs(a[1] - 0.7) < 0.05
+
+
+def test_outside_pixels_kernel_matches_numpy_reference():
+    """The background pixels outside the candidates' windows: numba kernel against numpy."""
+    from granmri.tracers import _spot_kernels as K
+    from granmri.tracers.location import _outside_pixels_numpy
+
+    rng = np.random.default_rng(3)
+    sig = rng.normal(size=(61, 47))
+    r, c = rng.uniform(-2, 62, 25), rng.uniform(-2, 48, 25)  # some centres off the image
+    for radius, step in ((3.5, 2), (6.2, 1), (0.5, 3)):
+        a, na = K.outside_pixels(sig, r, c, radius, step)
+        b, nb = _outside_pixels_numpy(sig, r, c, radius, step)
+        assert na == nb
+        np.testing.assert_array_equal(a, b)
+
+
+def test_surface_and_robust_stats_kernels_match_numpy_reference():
+    """The robust quadratic surface (background and sensitivity) and the robust
+    background statistics: numba kernels against their numpy references."""
+    from granmri.tracers import _spot_kernels as K
+    from granmri.tracers.location import _quadratic_surface_numpy, _robust_stats_numpy
+
+    rng = np.random.default_rng(8)
+    x, y = rng.uniform(-1, 1, 80), rng.uniform(-1, 1, 80)
+    v = 0.3 + 0.2 * x - 0.1 * y * y + rng.normal(0, 0.01, 80)
+    v[:4] += 1.0  # outliers, dropped by the second fit
+    ok = rng.uniform(size=80) > 0.1
+    a, ga = K.quadratic_surface(x, y, v, ok, 30)
+    b, gb = _quadratic_surface_numpy(x, y, v, ok, 30)
+    assert ga and gb
+    np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(a[[0, 1, 5]], [0.3, 0.2, -0.1], atol=0.02)
+    assert not K.quadratic_surface(x, y, v, ok, 90)[1] and not _quadratic_surface_numpy(x, y, v, ok, 90)[1]
+    sub = np.concatenate([rng.rayleigh(1.0, 5000), rng.uniform(5, 9, 300)])  # a Rayleigh floor and spots
+    probe = sub[::4]
+    np.testing.assert_allclose(K.robust_stats(sub, probe), _robust_stats_numpy(sub, probe), rtol=1e-9)
