@@ -26,8 +26,9 @@ Prints, on synthetic data of known truth, and writes to docs/mri-speed-accuracy.
 
 ``--location-only`` runs 1 and 1b (about 5 minutes) and replaces only their sections
 of the table file.  The machine is shared (2 cores, other engineers' jobs running), so
-timings are pessimistic; location times are the best of 3 runs per image, and ratios
-are taken in one run on the same inputs.
+timings are pessimistic; location times are CPU times (time.process_time), the best of 5
+runs per image, with the wall times beside them, and ratios are taken in one run on the
+same inputs.
 """
 
 from __future__ import annotations
@@ -248,23 +249,27 @@ def trackpy_best(imgs, diameters, invert=False, tol=2.0):
     return best
 
 
-def _timed(fn, imgs, repeats=3):
-    """Mean over the images of the best of ``repeats`` runs, s; and the last outputs."""
+def _timed(fn, imgs, repeats=5):
+    """Mean over the images of the best of ``repeats`` runs: (wall s, CPU s), the CPU
+    time being ``time.process_time`` (this process, all threads: what the run costs on
+    a loaded machine, where wall times are 5-7x longer); and the last outputs."""
     fn(imgs[0][0])  # warm-up (numba compilation, caches)
-    times, outs = [], []
+    walls, cpus, outs = [], [], []
     for im, _, _ in imgs:
-        best = np.inf
+        best_w = best_c = np.inf
         for _ in range(repeats):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             out = fn(im)
-            best = min(best, time.perf_counter() - t0)
-        times.append(best)
+            best_c = min(best_c, time.process_time() - c0)
+            best_w = min(best_w, time.perf_counter() - t0)
+        walls.append(best_w)
+        cpus.append(best_c)
         outs.append(out)
-    return float(np.mean(times)), outs
+    return (float(np.mean(walls)), float(np.mean(cpus))), outs
 
 
 def _ours(imgs, invert=False, **kw):
-    dt, dets = _timed(lambda im: locate(im, invert=invert, **kw), imgs)
+    (dt, dc), dets = _timed(lambda im: locate(im, invert=invert, **kw), imgs)
     sc = [score(d, r, c) for d, (_, r, c) in zip(dets, imgs)]
     ey = np.concatenate([s["ey"] for s in sc])
     ex = np.concatenate([s["ex"] for s in sc])
@@ -277,29 +282,32 @@ def _ours(imgs, invert=False, **kw):
         if ey.size > 2 else np.nan
     return dict(rms=rms, found=float(np.mean([s["found"] for s in sc])), false=float(np.mean([s["false"] for s in sc])),
                 p=p, z=z, bias=(float(ey.mean()) if ey.size else np.nan, float(ex.mean()) if ex.size else np.nan),
-                ms=1e3 * dt, n=int(np.mean([r.size for _, r, _ in imgs])))
+                ms=1e3 * dc, wall_ms=1e3 * dt, n=int(np.mean([r.size for _, r, _ in imgs])))
 
 
 def _peer_time(imgs, best, invert=False):
-    dt, _ = _timed(lambda im: trackpy_locate(im, best["diameter"], best["minmass"], invert), imgs)
-    return 1e3 * dt
+    """trackpy's (CPU ms, wall ms) per image at its best setting."""
+    (dt, dc), _ = _timed(lambda im: trackpy_locate(im, best["diameter"], best["minmass"], invert), imgs)
+    return 1e3 * dc, 1e3 * dt
 
 
 def _row_line(name, level, g, t):
     if t is None:
         return (f"| {name} | {level} | {g['n']} | {g['rms']:.3f} | {g['found']:.3f} | {g['false']:.1f} | {g['p']:.2f} | "
-                f"{g['z']:.1f} | {g['ms']:.1f} | - | - | - | - | - | - | - |")
+                f"{g['z']:.1f} | {g['ms']:.1f} ({g['wall_ms']:.0f}) | - | - | - | - | - | - | - |")
     err = t["rms"] / g["rms"] if g["rms"] > 0 else np.nan
     spd = t["ms"] / g["ms"] if g["ms"] > 0 else np.nan
     ok = (g["rms"] <= t["rms"] * 1.0) and (g["found"] >= t["max_found"] - 1e-9) and (g["false"] <= 0.01 * g["n"]) \
         and (spd >= 1.5)
     return (f"| {name} | {level} | {g['n']} | {g['rms']:.3f} | {g['found']:.3f} | {g['false']:.1f} | {g['p']:.2f} | "
-            f"{g['z']:.1f} | {g['ms']:.1f} | {t['rms']:.3f} (d={t['diameter']}) | {t['max_found']:.3f} | "
-            f"{t['false']:.1f} | {t['ms']:.1f} | {err:.2f} | {spd:.2f} | {'yes' if ok else 'NO'} |")
+            f"{g['z']:.1f} | {g['ms']:.1f} ({g['wall_ms']:.0f}) | {t['rms']:.3f} (d={t['diameter']}) | "
+            f"{t['max_found']:.3f} | {t['false']:.1f} | {t['ms']:.1f} ({t['wall_ms']:.0f}) | {err:.2f} | {spd:.2f} | "
+            f"{'yes' if ok else 'NO'} |")
 
 
 LOC_HEADER = ["| spots | SNR / noise | spots per image | granmri RMS px | found | false / image | bias p | bias z | "
-              "ms/image | trackpy best RMS px | trackpy found | false / image | ms/image | error ratio | speed ratio "
+              "CPU ms/image (wall) | trackpy best RMS px | trackpy found | false / image | CPU ms/image (wall) | "
+              "error ratio | speed ratio (CPU) "
               "| all bars |",
               "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
 
@@ -324,7 +332,7 @@ def bench_location(snrs, n_images, families=None):
             if tp is not None:
                 t = trackpy_best(imgs, diameters, invert=invert)
                 if t is not None:
-                    t["ms"] = _peer_time(imgs, t, invert)
+                    t["ms"], t["wall_ms"] = _peer_time(imgs, t, invert)
             line = _row_line(fam, snr, g, t)
             print(line)
             lines.append(line)
@@ -334,7 +342,7 @@ def bench_location(snrs, n_images, families=None):
             imgs = [artificial_image(rng, noise) for _ in range(n_images)]
             g = _ours(imgs)
             t = trackpy_best(imgs, (3, 5, 7, 9, 11))
-            t["ms"] = _peer_time(imgs, t)
+            t["ms"], t["wall_ms"] = _peer_time(imgs, t)
             g7 = _ours(imgs, diameter_px=7)
             fam = "trackpy.artificial (size 1.6, 12 bit)"
             line = _row_line(fam, f"noise {noise}", g, t)
@@ -347,7 +355,8 @@ def bench_location(snrs, n_images, families=None):
              "bias z: the larger of |mean error| / standard error over x and y (no measurable bias: z < 3); "
              "trackpy best: the odd diameter of the smallest RMS, minmass the lowest with <= 1 % false detections; "
              "trackpy found: the largest over the diameters; error ratio = trackpy / granmri RMS; speed ratio = "
-             "trackpy / granmri time (same images, after warm-up, best of 3); all bars: RMS no worse than "
+             "trackpy / granmri CPU time (time.process_time, same images, after warm-up, best of 5; wall times in "
+             "brackets, 5-7x longer on the loaded machine); all bars: RMS no worse than "
              "trackpy's best, found at least trackpy's, <= 1 % false, speed ratio >= 1.5."]
     return rows, lines + notes
 
@@ -361,7 +370,9 @@ def bench_refinement(n_images):
              ("+ least-squares fit, Gaussian of the measured rms (profile='gauss')", dict(profile="gauss")),
              ("+ fit of the measured profile, fixed size (fit_size=False)", dict(fit_size=False)),
              ("+ size factor per spot = default", {}),
+             ("default, no tilt correction (correct_tilt=False)", dict(correct_tilt=False)),
              ("default, flat background (background='flat')", dict(background="flat")),
+             ("default, fixed bar min_snr=4.5 (no adaptive detection bar)", dict(min_snr=4.5)),
              ("default, numpy reference kernels (engine='numpy')", dict(engine="numpy"))]
     fams = ["Gaussian sigma 1", "disc d 7 + PSF", "disc d 15 + PSF", "ellipse, +-30 % background",
             "paper seeds (renderer, Rician)"]
@@ -377,7 +388,8 @@ def bench_refinement(n_images):
         line = f"| {label} | " + " | ".join(cells) + " |"
         print(line)
         lines.append(line)
-    lines += ["", "Each cell: radial RMS error, found fraction, time per 256 x 256 image (same images in a row)."]
+    lines += ["", "Each cell: radial RMS error, found fraction, CPU time per 256 x 256 image (time.process_time, "
+              "best of 5; same images in a row)."]
     return lines
 
 
@@ -615,9 +627,15 @@ METHOD = ("`granmri.tracers.locate` measures the spots before it locates them: r
           "Gaussian for radius 0) fitted to the stacked brightest isolated spots, and a least-squares fit of that "
           "profile to every spot (centre, amplitude, local background; a size factor for spots above 10 sigma) "
           "in a tapered window centred on the current estimate, the centres corrected for the tilt of a smooth "
-          "coil sensitivity (a quadratic surface of the fitted amplitudes); a spot is kept when its matched-filter "
-          "SNR is at least 4.5 (5 on the skewed Rayleigh floor of a magnitude image) and its amplitude with the "
-          "local background free at least 3 sigma. Every model "
+          "coil sensitivity (a quadratic surface of the fitted amplitudes); the background and noise are measured "
+          "again outside every candidate's window; a spot is kept when its matched-filter SNR (the level: that "
+          "background, or where higher a quadratic surface of the fitted local backgrounds) passes a bar and its "
+          "amplitude with the local background free is within 1.5 sigma of a spot's at the bar. On a flat "
+          "background the bar is the lowest (from 3.8) at which the expected noise maxima above it (the "
+          "Euler-characteristic density of the matched filter's Gaussian field, skew-corrected on a Rayleigh "
+          "floor) are at most 0.5 % of the detections and the spots it adds outnumber them; it is never above "
+          "4.5 (5 on the skewed Rayleigh floor of a magnitude image), the fixed bar kept when a background "
+          "surface was subtracted (there the free amplitude must be at least the bar minus 1.5). Every model "
           "and window is symmetric about the current estimate, so a point-symmetric spot has its fixed point at "
           "its centre (no pull to pixel centres). `locate_scan` chains "
           "the detections of adjacent slices (mutual nearest within d/2, split at brightness minima or when "
@@ -644,8 +662,8 @@ def write_table(loc_lines, step_lines, link_results, setting_rows, full, path, s
              "Written by `benchmarks/bench_tracers.py` (synthetic data of known truth: the spot families of "
              "issue 12, trackpy.artificial images, and the renderer's 0.75 mm seeds at",
              "0.156 mm pixels, 0.8 mm slices, PSF 0.1 mm, Rician noise, 1 seed per 8 mm^3, 2.5 mm steps).",
-             f"Timings on a shared 2-core machine with other jobs running: pessimistic (location: best of 3 "
-             f"runs per image). Peer: {TRACKPY}.", "",
+             f"Timings on a shared 2-core machine with other jobs running: pessimistic (location: CPU time, "
+             f"best of 5 runs per image). Peer: {TRACKPY}.", "",
              "## Method in one paragraph", "", METHOD, "",
              "## Linking against trackpy (3-D tracer tables from locate_series, 16 px steps)", "",
              "| linker | links | wrong % | found % | strangers | time s |", "|---|---|---|---|---|---|"]

@@ -496,6 +496,35 @@ def robust_stats(sub, probe):
 
 
 @njit(cache=True)
+def drop_close(r, c, score, separation):
+    """Of two points (r, c) at most ``separation`` apart, the one of lower ``score`` is
+    dropped (greedy, highest score first; ties in index order): the mask of the points
+    kept.  The slow reference is ``_drop_close_numpy`` in :mod:`granmri.tracers.location`
+    (a k-d tree)."""
+    n = r.size
+    keep = np.ones(n, np.bool_)
+    if n < 2:
+        return keep
+    oy = np.argsort(r, kind="mergesort")
+    rs = r[oy]
+    s2 = separation * separation
+    for a in np.argsort(-score, kind="mergesort"):
+        if not keep[a]:
+            continue
+        lo = np.searchsorted(rs, r[a] - separation, side="left")
+        hi = np.searchsorted(rs, r[a] + separation, side="right")
+        for q in range(lo, hi):
+            j = oy[q]
+            if j == a or not keep[j]:
+                continue
+            dy = r[j] - r[a]
+            dx = c[j] - c[a]
+            if dy * dy + dx * dx <= s2:
+                keep[j] = False
+    return keep
+
+
+@njit(cache=True)
 def _disc(r, R, s):
     """disc_profile of :mod:`granmri.tracers.location` at one radius (1 at the centre)."""
     k = 1.0 / (np.sqrt(2.0) * s)

@@ -4,7 +4,7 @@
 robust statistics (:func:`robust_background`; a smooth background surface when the
 image has one), the spot scale from the image's autocorrelation (when no diameter is
 given), detection as local maxima of the image smoothed at that scale (a matched
-filter), then the spots' radial profile (:class:`SpotProfile`, a disc blurred by a
+filter; the significance bar measured from the image's own background, see ``min_snr``), then the spots' radial profile (:class:`SpotProfile`, a disc blurred by a
 Gaussian, which is a Gaussian for a zero radius) fitted to the stacked brightest
 isolated spots (:func:`measure_profile`), and a least-squares fit of that profile to
 every spot (centre, amplitude, local background and a size factor, in a tapered
@@ -152,6 +152,8 @@ def _robust_stats_numpy(sub, probe):
 
 
 def _is_binary(img):
+    if np.unique(img.ravel()[:64]).size > 2:  # most images: decided by their first pixels
+        return False
     lo, hi = float(img.min()), float(img.max())
     if hi == lo:
         return False
@@ -700,35 +702,57 @@ def _fit_spots_numpy(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_l
     return out
 
 
-def _tilt_coefficient(profile):
-    """Shift of the fitted centre per unit relative brightness gradient, px^2.
+def _window_integrals(profile):
+    """Integrals of the fit window (:meth:`SpotProfile.window`, taper ``w``) and the
+    template ``T`` (its derivative in closed form), as radial integrals on a 0.01 px
+    grid: a dict of
 
-    A spot whose brightness is multiplied by (1 + g . (x - c)) (a smooth coil
-    sensitivity S, g = grad S / S) is fitted with the symmetric template off its
-    centre by ``kappa g``: ``kappa = -sum w x T dT/dx / sum w (dT/dx)^2`` over the fit
-    window (sigma^2 for a Gaussian of sigma).
+    - ``background``: the matched filter's response to a unit background,
+      sum w T / sqrt(sum (w T)^2);
+    - ``free``: the ratio of a spot's significance with the local background free,
+      b sum w Tc^2 / sqrt(sum w^2 Tc^2) (Tc = T - <T>_w), to its matched-filter
+      significance b sum w T^2 / sqrt(sum (w T)^2) (about 0.75 for a Gaussian of 1 px);
+    - ``lam``: var(dX/dx) of the normalised matched filter X (kernel K = w T),
+      sum (dK/dx)^2 / sum K^2 (1 / (2 sigma^2) for a Gaussian of sigma), px^-2;
+    - ``skew_factor``: sum K^3 / (sum K^2)^(3/2), the filter's skewness per unit pixel
+      skewness;
+    - ``kappa``: the tilt coefficient, px^2: a spot whose brightness is multiplied by
+      (1 + g . (x - c)) (a smooth coil sensitivity S, g = grad S / S) is fitted with the
+      symmetric template off its centre by ``kappa g``, kappa = -sum w x T dT/dx / sum w
+      (dT/dx)^2 = -int w rho^2 T T' / int w rho T'^2 (sigma^2 for a Gaussian of sigma).
     """
     w_in, w_out = profile.window()
-    o = np.arange(-np.ceil(w_out), np.ceil(w_out) + 0.001, 0.5)
-    X, Y = np.meshgrid(o, o)
-    rho = np.hypot(X, Y)
-    inside = rho < w_out
-    X, rho = X[inside], rho[inside]
+    h = 0.01
+    rho = np.arange(0.5 * h, w_out, h)
     x = np.clip((w_out - rho) / (w_out - w_in), 0.0, 1.0)
     w = x * x * (3.0 - 2.0 * x)
     t = profile(rho)
-    # dT/dx = T'(rho) x / rho, T' in closed form (disc_profile's derivative)
-    R, s = profile.radius_px, profile.sigma_px
-    k = 1.0 / (np.sqrt(2.0) * s)
+    R, sg = profile.radius_px, profile.sigma_px
+    k = 1.0 / (np.sqrt(2.0) * sg)
     if R * k < 1e-3:
-        dt = -rho / (s * s) * t
+        dt = -rho / (sg * sg) * t
     else:
         from scipy.special import erf
 
         dt = (np.exp(-((R + rho) * k) ** 2) - np.exp(-((R - rho) * k) ** 2)) * (k / np.sqrt(np.pi)) / erf(R * k)
-    tx = dt * X / np.maximum(rho, 1e-12)
-    den = (w * tx * tx).sum()
-    return float(-(w * X * t * tx).sum() / den) if den > 0 else 0.0
+    da = 2.0 * np.pi * h * rho  # area elements, px^2
+    K = w * t
+    kk = np.sqrt((K * K * da).sum())
+    tc = t - (K * da).sum() / (w * da).sum()
+    free = (w * tc * tc * da).sum() / np.sqrt((w * w * tc * tc * da).sum())
+    dK = np.gradient(K, h)
+    den = (w * dt * dt * rho).sum()
+    return {"background": float((K * da).sum() / kk),
+            "free": float(free / ((K * t * da).sum() / kk)),
+            "lam": float(0.5 * (dK * dK * da).sum() / (kk * kk)),
+            "skew_factor": float((K ** 3 * da).sum() / kk ** 3),
+            "kappa": float(-(w * rho * rho * t * dt).sum() / den) if den > 0 else 0.0}
+
+
+def _tilt_coefficient(profile):
+    """Shift of the fitted centre per unit relative brightness gradient, px^2
+    (``kappa`` of :func:`_window_integrals`)."""
+    return _window_integrals(profile)["kappa"]
 
 
 def _quadratic_surface(r, c, v, ok, shape, min_spots=30, engine="numba"):
@@ -793,26 +817,6 @@ def _sensitivity_gradient(r, c, amp, shape, min_spots=30, engine="numba"):
     return gy, gx
 
 
-def _window_responses(profile):
-    """(background, free) responses of the fit window (:meth:`SpotProfile.window`),
-    from the radial integrals: the matched filter's response to a unit background,
-    sum w T / sqrt(sum (w T)^2), and the ratio of a spot's significance with the local
-    background free, b sum w Tc^2 / sqrt(sum w^2 Tc^2) (Tc = T - <T>_w), to its
-    matched-filter significance, b sum w T^2 / sqrt(sum (w T)^2) (about 0.6 for a
-    Gaussian of 1 px, towards 1 for large discs)."""
-    w_in, w_out = profile.window()
-    rho = np.arange(0.005, w_out, 0.01)
-    x = np.clip((w_out - rho) / (w_out - w_in), 0.0, 1.0)
-    w = x * x * (3.0 - 2.0 * x)
-    t = profile(rho)
-    k = w * t
-    da = 2.0 * np.pi * 0.01 * rho  # area elements, px^2
-    kk = np.sqrt((k * k * da).sum())
-    tc = t - (k * da).sum() / (w * da).sum()
-    free = (w * tc * tc * da).sum() / np.sqrt((w * w * tc * tc * da).sum())
-    return float((k * da).sum() / kk), float(free / ((k * t * da).sum() / kk))
-
-
 def _background_outside(sig, r, c, radius, engine="numba"):
     """(level, noise, skewness, fraction) of the pixels of ``sig`` farther than
     ``radius`` px from every point (r, c) (:func:`_robust_stats` of a quarter of them;
@@ -847,32 +851,38 @@ def _outside_pixels_numpy(sig, r, c, radius, step):
     return sig[::step, ::step][free].astype(np.float64), free.size
 
 
-def _false_detections(profile, u, area_px, skew=0.0):
+def _false_detections(integrals, u, area_px, skew=0.0):
     """Expected number of noise maxima of the matched filter above ``u`` (noise sigmas)
     in ``area_px`` pixels: the Euler-characteristic density of a smooth Gaussian field,
     ``area lambda u exp(-u^2 / 2) / (2 pi)^(3/2)``, lambda = var(dX/dx) of the
-    normalised matched filter ``w T`` (1 / (2 sigma^2) for a Gaussian of sigma; within
-    10 % above the counts of 150 noise images of 256 x 256 px for templates of 0.6-3.8 px
-    rms, benchmarks/bench_tracers.py).  A skewed pixel noise (``skew``, the Rayleigh floor
-    of a magnitude image) gives the filter a skewness ``skew sum K^3 / (sum K^2)^(3/2)``;
-    its tail is that of a Gaussian at the Cornish-Fisher equivalent
-    ``u - gamma (u^2 - 1) / 6``."""
-    w_in, w_out = profile.window()
-    rho = np.arange(0.005, w_out, 0.01)
-    x = np.clip((w_out - rho) / (w_out - w_in), 0.0, 1.0)
-    k = x * x * (3.0 - 2.0 * x) * profile(rho)
-    dk = np.gradient(k, 0.01)
-    k2 = (k * k * rho).sum()
-    lam = 0.5 * (dk * dk * rho).sum() / k2
+    normalised matched filter (``integrals``: :func:`_window_integrals` of the
+    template).  Against the noise maxima the fit keeps in 150 images of 256 x 256 px of
+    Gaussian noise, for templates of 0.6-3.8 px rms at bars 3.8-4.4: the counts are
+    0.6-1.05 times the model (the larger templates below it); with locate itself,
+    1.05-1.1 times for a Gaussian of 1 px (tests/granmri/tracers/test_location.py).  A
+    skewed pixel noise (``skew``, the Rayleigh floor of a magnitude image) gives the
+    filter a skewness gamma = ``skew`` sum K^3 / (sum K^2)^(3/2); its tail is that of a
+    Gaussian at the Cornish-Fisher equivalent ``u - gamma (u^2 - 1) / 6``."""
     u = np.asarray(u, dtype=float)
     if skew > 0:
-        gamma = skew * (k ** 3 * rho).sum() * 2.0 * np.pi * 0.01 / (2.0 * np.pi * 0.01 * k2) ** 1.5
+        gamma = skew * integrals["skew_factor"]
         u = u - gamma * (u * u - 1.0) / 6.0
-    return area_px * lam * u * np.exp(-0.5 * u * u) / (2.0 * np.pi) ** 1.5
+    return area_px * integrals["lam"] * u * np.exp(-0.5 * u * u) / (2.0 * np.pi) ** 1.5
 
 
-def _drop_close(r, c, score, separation):
-    """Indices kept when, of two points closer than ``separation``, the lower score is dropped (greedy)."""
+def _drop_close(r, c, score, separation, engine="numba"):
+    """Mask of the points kept when, of two points at most ``separation`` apart, the one of
+    lower score is dropped (greedy, highest score first)."""
+    if engine == "numba":
+        from granmri.tracers._spot_kernels import drop_close
+
+        return drop_close(np.asarray(r, np.float64), np.asarray(c, np.float64), np.asarray(score, np.float64),
+                          float(separation))
+    return _drop_close_numpy(r, c, score, separation)
+
+
+def _drop_close_numpy(r, c, score, separation):
+    """Slow reference of :func:`granmri.tracers._spot_kernels.drop_close` (a k-d tree)."""
     keep = np.ones(r.size, dtype=bool)
     if r.size < 2:
         return keep
@@ -919,7 +929,7 @@ def _detect(sig, noise, sigma_d, threshold, separation_px, engine, factor=3.5):
     else:
         r0, c0 = _local_maxima_numpy(sm, threshold, half_sep)
     hgt = sm[r0, c0].astype(float)
-    keep = _drop_close(r0, c0, hgt, separation_px)  # plateaus and close pairs: keep the higher maximum
+    keep = _drop_close(r0, c0, hgt, separation_px, engine)  # plateaus and close pairs: keep the higher maximum
     return r0[keep].astype(np.int64), c0[keep].astype(np.int64), hgt[keep]
 
 
@@ -972,7 +982,8 @@ def locate(
         Pixel size (row, col), mm per pixel; adds the columns ``x_image, y_image``.
     threshold : float, optional
         Minimum smoothed peak height above the background of a candidate, image
-        units (default 3.5 sigma of the smoothed noise).
+        units (default 3.2 sigma of the smoothed noise with ``kernel="fit"``, whose
+        own significance bar decides; 3.5 with the mean-shift kernels).
     minmass : float, optional
         Minimum aperture mass (image units x pixels).  Default: none with
         ``kernel="fit"`` (``min_snr`` decides), 5 noise sigma of the aperture sum
@@ -980,9 +991,18 @@ def locate(
     min_snr : float, optional
         ``kernel="fit"``: minimum matched-filter signal-to-noise ratio of a spot
         (the fitted profile correlated with the image at the spot's centre, over its
-        noise).  Default 4.5 (about one false detection per 256 x 256 image of
-        Gaussian noise), 5 when the background noise is skewed (skewness > 0.3: the
-        Rayleigh floor of a magnitude image, whose tail is heavier).
+        noise; background and noise measured outside every candidate's window, the
+        level raised where a quadratic surface of the fitted local backgrounds is
+        higher).  Default: measured from the image.  On a flat background, the lowest
+        bar from 3.8 (steps of 0.05) at which the expected number of noise maxima
+        above it (the Euler-characteristic density of the matched filter's Gaussian
+        field over the pixels outside the candidates, skew-corrected on the Rayleigh
+        floor of a magnitude image) is at most 0.5 % of the spots above it and the
+        spots it adds outnumber those maxima; never above 4.5 (5 when the background
+        noise is skewed, skewness > 0.3), the bar kept when a background surface was
+        subtracted.  A given value is used as the bar.  Spots must also have an
+        amplitude with the local background free within 1.5 sigma of what a spot at
+        the bar would have (with a background surface: at least the bar minus 1.5).
     separation_px : float, optional
         Minimum distance between two spots, pixels (default the diameter).
     noise_size_px : float, optional
@@ -1044,7 +1064,8 @@ def locate(
         background with ``kernel="fit"``, else the smoothed peak height), plus
         ``x_image, y_image`` (mm, image frame) when ``pixel_size`` is given.
         ``attrs``: ``background`` (level), ``noise`` (sigma), ``diameter_px`` (used),
-        ``profile_radius_px``, ``profile_sigma_px`` (the fitted template).
+        ``profile_radius_px``, ``profile_sigma_px`` (the fitted template), ``min_snr``
+        (the bar used).
         Empty (with these columns) when nothing is found, for example on a blank or
         saturated (constant) image.
     """
@@ -1192,7 +1213,8 @@ def locate(
         structured = not np.isscalar(surface)
         base = 0.0 if structured else level2
         lev = base if bg_fit is None else np.maximum(_surface_values(bg_fit), base)
-        bg_response, free_ratio = _window_responses(prof)
+        integrals = _window_integrals(prof)
+        bg_response, free_ratio = integrals["background"], integrals["free"]
         if structured:
             free_ratio = 1.0
         mf = mf - lev * bg_response
@@ -1214,7 +1236,7 @@ def locate(
             okf = ok[None, :] & (snr_free[None, :] >= free_ratio * grid[:, None] - 1.5)
             n_above = (okf & (snr[None, :] >= grid[:, None])).sum(axis=1)
             # (noise maxima only where no spot is: the pixels outside the candidates' windows)
-            e_false = _false_detections(prof, grid, free_fraction * img.size, skew if skew > 0.3 else 0.0)
+            e_false = _false_detections(integrals, grid, free_fraction * img.size, skew if skew > 0.3 else 0.0)
             good = (e_false <= 0.005 * n_above) & (n_above - n_above[-1] >= 3.0 + 2.0 * (e_false - e_false[-1]))
             good[-1] = True
             min_snr = float(grid[np.argmax(good)])
@@ -1226,10 +1248,10 @@ def locate(
         if correct_tilt:  # a smooth sensitivity tilts each spot: the fitted centre moves kappa grad S / S
             g = _sensitivity_gradient(r, c, sgn, img.shape, engine=engine)
             if g is not None:
-                kappa = _tilt_coefficient(prof)
+                kappa = integrals["kappa"]
                 r, c = r - kappa * g[0], c - kappa * g[1]
                 attrs["sensitivity_range"] = float(np.ptp(np.log(np.clip(sgn, 1e-300, None))))
-        keep = _drop_close(r, c, snr, 0.5 * min(sep, d))  # two starts that converged on one spot
+        keep = _drop_close(r, c, snr, 0.5 * min(sep, d), engine)  # two starts that converged on one spot
         r, c, sgn = r[keep], c[keep], sgn[keep]
         attrs.update(profile_radius_px=prof.radius_px, profile_sigma_px=prof.sigma_px)
     attrs["diameter_px"] = d

@@ -441,3 +441,37 @@ def test_surface_and_robust_stats_kernels_match_numpy_reference():
     sub = np.concatenate([rng.rayleigh(1.0, 5000), rng.uniform(5, 9, 300)])  # a Rayleigh floor and spots
     probe = sub[::4]
     np.testing.assert_allclose(K.robust_stats(sub, probe), _robust_stats_numpy(sub, probe), rtol=1e-9)
+
+
+def test_expected_noise_detections_match_noise_images():
+    """The adaptive bar's model of false detections (the Euler-characteristic density of
+    the matched filter's Gaussian field) against locate on images of pure Gaussian noise
+    at a fixed bar: 2.9 and 0.95 detections per 256 x 256 image at bars 4.0 and 4.3 for a
+    Gaussian template of 1 px (model 2.76, 0.85); the count within 4 Poisson sigma plus
+    10 % (the model's error) of the model."""
+    from granmri.tracers import SpotProfile
+    from granmri.tracers.location import _false_detections, _window_integrals
+
+    p, n_img = SpotProfile(0.0, 1.0), 30
+    rng = np.random.default_rng(5)
+    imgs = [rng.normal(0, 1, (256, 256)) for _ in range(n_img)]
+    for u in (4.0, 4.3):
+        n = sum(len(locate(im, 4.0, profile=p, min_snr=u)) for im in imgs)
+        e = n_img * _false_detections(_window_integrals(p), u, 252 * 252)  # inside the edge margin (d / 2 = 2 px)
+        assert abs(n - e) < 4 * np.sqrt(e) + 0.1 * e, (u, n, e)
+
+
+def test_drop_close_kernel_matches_numpy_reference():
+    """Close pairs (plateaus, two starts on one spot): the numba kernel against the k-d tree
+    reference, with ties in the scores."""
+    from granmri.tracers import _spot_kernels as K
+    from granmri.tracers.location import _drop_close_numpy
+
+    rng = np.random.default_rng(2)
+    r, c = rng.uniform(0, 60, 300), rng.uniform(0, 60, 300)
+    score = np.round(rng.uniform(0, 5, 300))  # many ties
+    for sep in (0.5, 2.0, 4.5):
+        a = K.drop_close(r, c, score, sep)
+        b = _drop_close_numpy(r, c, score, sep)
+        assert 0 < a.sum() < r.size
+        np.testing.assert_array_equal(a, b)
