@@ -439,8 +439,9 @@ def _autocorrelation_rms(sig, max_lag=40, engine="numba"):
 
 def _background_surface(img, level, noise, block):
     """A smooth background of ``img``: bilinear interpolation of block medians, or the
-    constant ``level`` when the block medians vary by less than one noise sigma (or 6 of
-    their standard errors, if more)."""
+    constant ``level`` when their smooth part (a quadratic surface over 12 blocks or
+    more) spans less than 0.4 noise sigma or 6 of its standard errors (fewer blocks:
+    when the medians span less than one noise sigma)."""
     H, W = img.shape
     nb_r, nb_c = max(1, H // block), max(1, W // block)
     if nb_r * nb_c < 4:
@@ -449,9 +450,22 @@ def _background_surface(img, level, noise, block):
     sub = img[:nb_r * br, :nb_c * bc].reshape(nb_r, br, nb_c, bc)[:, ::2, :, ::2]  # a quarter of the pixels
     blocks = sub.transpose(0, 2, 1, 3).reshape(nb_r, nb_c, -1)
     med = np.median(blocks, axis=2)
-    # flat unless the block medians vary by more than one noise sigma and 6 of their
-    # standard errors (1.25 sigma / sqrt(pixels per block))
-    if np.ptp(med) < noise * max(1.0, 6.0 * 1.25 / np.sqrt(blocks.shape[2])):
+    if nb_r * nb_c >= 12:
+        # flat unless the smooth part of the block medians (a quadratic surface over the
+        # blocks) spans more than 0.4 noise sigma and 6 of its standard errors (the
+        # medians' scatter about it, noise and spots, times sqrt(6 / blocks)): a smooth
+        # background, not the blocks' spots, makes it vary
+        from granmri.tracers._spot_kernels import quadratic_surface
+
+        by, bx = np.meshgrid(np.linspace(-1, 1, nb_r), np.linspace(-1, 1, nb_c), indexing="ij")
+        coef, good = quadratic_surface(bx.ravel(), by.ravel(), med.ravel(), np.ones(med.size, np.bool_), 6)
+        if good:
+            x, y = bx.ravel(), by.ravel()
+            fit = coef[0] + coef[1] * x + coef[2] * y + coef[3] * x * x + coef[4] * x * y + coef[5] * y * y
+            scatter = float(np.std(med.ravel() - fit))
+            if np.ptp(fit) < max(0.4 * noise, 6.0 * scatter * np.sqrt(6.0 / med.size)):
+                return level
+    elif np.ptp(med) < noise:  # few blocks: the medians' range
         return level
     yc = (np.arange(nb_r) + 0.5) * br - 0.5
     xc = (np.arange(nb_c) + 0.5) * bc - 0.5
