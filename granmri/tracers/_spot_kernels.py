@@ -525,6 +525,27 @@ def drop_close(r, c, score, separation):
 
 
 @njit(cache=True)
+def bilinear_rows_cols(grid, iy, fy, ix, fx):
+    """The bilinear interpolation of ``grid`` at every (row, col) of the output: rows at
+    grid index ``iy + fy``, columns at ``ix + fx`` (lower index and fraction per output
+    row / column).  The slow reference is the numpy expression in
+    ``_bilinear_numpy`` of :mod:`granmri.tracers.location`."""
+    H = iy.size
+    W = ix.size
+    out = np.empty((H, W))
+    for y in range(H):
+        a = iy[y]
+        f = fy[y]
+        for x in range(W):
+            b = ix[x]
+            g = fx[x]
+            top = grid[a, b] * (1.0 - g) + grid[a, b + 1] * g
+            bot = grid[a + 1, b] * (1.0 - g) + grid[a + 1, b + 1] * g
+            out[y, x] = top * (1.0 - f) + bot * f
+    return out
+
+
+@njit(cache=True)
 def _disc(r, R, s):
     """disc_profile of :mod:`granmri.tracers.location` at one radius (1 at the centre)."""
     k = 1.0 / (np.sqrt(2.0) * s)

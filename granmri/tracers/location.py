@@ -437,7 +437,7 @@ def _autocorrelation_rms(sig, max_lag=40, engine="numba"):
     return float(hw / 1.64)
 
 
-def _background_surface(img, level, noise, block):
+def _background_surface(img, level, noise, block, engine="numba"):
     """A smooth background of ``img``: bilinear interpolation of block medians, or the
     constant ``level`` when their smooth part (a quadratic surface over 12 blocks or
     more) spans less than 0.4 noise sigma or 6 of its standard errors (fewer blocks:
@@ -480,7 +480,16 @@ def _background_surface(img, level, noise, block):
         pad[:, 0], pad[:, -1] = 2 * pad[:, 1] - pad[:, 2], 2 * pad[:, -2] - pad[:, -3]
     iy, fy = _linear_index(ry, pad.shape[0])
     ix, fx = _linear_index(rx, pad.shape[1])
-    rows = pad[iy] * (1.0 - fy)[:, None] + pad[iy + 1] * fy[:, None]  # separable, no BLAS
+    if engine == "numba":
+        from granmri.tracers._spot_kernels import bilinear_rows_cols
+
+        return bilinear_rows_cols(pad, iy, fy, ix, fx)
+    return _bilinear_numpy(pad, iy, fy, ix, fx)
+
+
+def _bilinear_numpy(grid, iy, fy, ix, fx):
+    """Slow reference of :func:`granmri.tracers._spot_kernels.bilinear_rows_cols`."""
+    rows = grid[iy] * (1.0 - fy)[:, None] + grid[iy + 1] * fy[:, None]  # separable, no BLAS
     return rows[:, ix] * (1.0 - fx)[None, :] + rows[:, ix + 1] * fx[None, :]
 
 
@@ -1118,7 +1127,7 @@ def locate(
             d_bin = max(1.5, 2.0 * np.sqrt(np.median(areas[areas >= 2] if (areas >= 2).any() else areas) / np.pi))
         return _locate_binary(img, d_bin, pixel_size, min_area_px, edge_margin_px)
     bg, noise, skew = _robust_stats(img, engine)
-    surface = _background_surface(img, bg, noise, max(16, int(4 * (diameter_px or 8.0)))) \
+    surface = _background_surface(img, bg, noise, max(16, int(4 * (diameter_px or 8.0))), engine) \
         if background == "auto" and noise > 0 else bg
     sig = img - surface
     if not np.isscalar(surface):

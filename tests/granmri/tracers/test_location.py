@@ -475,3 +475,26 @@ def test_drop_close_kernel_matches_numpy_reference():
         b = _drop_close_numpy(r, c, score, sep)
         assert 0 < a.sum() < r.size
         np.testing.assert_array_equal(a, b)
+
+
+def test_background_surface_interpolation_kernel_matches_numpy_reference():
+    """The background surface's bilinear interpolation: numba kernel against numpy, and
+    a smooth background recovered by the surface of block medians."""
+    from granmri.tracers import _spot_kernels as K
+    from granmri.tracers.location import _background_surface, _bilinear_numpy, _linear_index
+
+    rng = np.random.default_rng(9)
+    grid = rng.normal(size=(7, 9))
+    iy, fy = _linear_index(np.linspace(-0.3, 6.4, 40), 7)
+    ix, fx = _linear_index(np.linspace(0.0, 8.0, 33), 9)
+    np.testing.assert_allclose(K.bilinear_rows_cols(grid, iy, fy, ix, fx), _bilinear_numpy(grid, iy, fy, ix, fx),
+                               rtol=1e-12, atol=1e-12)
+    yy, xx = np.mgrid[0:256, 0:256]
+    smooth = 0.5 * np.sin(xx / 70.0) + 0.3 * np.cos(yy / 90.0)
+    img = smooth + rng.normal(0, 0.1, smooth.shape)
+    a = _background_surface(img, 0.0, 0.1, 32, "numba")
+    b = _background_surface(img, 0.0, 0.1, 32, "numpy")
+    np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+    inner = (slice(16, -16), slice(16, -16))  # bilinear between block centres
+    assert np.sqrt(np.mean((a - smooth)[inner] ** 2)) < 0.03
+    assert np.isscalar(_background_surface(rng.normal(0, 0.1, (256, 256)), 0.0, 0.1, 32))  # flat: no surface
