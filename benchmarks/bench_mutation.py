@@ -61,6 +61,7 @@ TARGETS = {  # module -> the test files that exercise it
     "granmri/tracers/predict.py": ["tests/granmri/tracers/test_predict.py",
                                    "tests/granmri/tracers/test_mutants_predict.py"],
     "granmri/tracers/scan.py": ["tests/granmri/tracers/test_scan.py"],
+    "granmri/tracers/location.py": ["tests/granmri/tracers/test_location.py"],
     "granmri/mri.py": ["tests/granmri/test_mri.py", "tests/granmri/test_mri_accuracy.py",
                        "tests/granmri/test_mutants_mri.py", "tests/granmri/test_transient.py"],
     "granmri/io/paravision.py": ["tests/granmri/io/test_paravision.py", "tests/granmri/io/test_real_files.py",
@@ -75,8 +76,8 @@ TARGETS = {  # module -> the test files that exercise it
     "model/measure.py": ["tests/model/test_measure.py", "tests/model/test_narrow_band.py",
                          "tests/model/montecarlo/test_ensemble.py"],
 }
-# Not run: granmri/tracers/location.py and granmri/tracers/_kernels.py (being rewritten
-# in the session of 2026-12-19; their score would describe code about to go).
+# Not run: granmri/tracers/_kernels.py (numba kernels: their numpy references are what
+# the tests compare; location.py is run since the evening session of 2026-12-19).
 
 # Figure code: functions that only draw (colours, limits, labels); checked by eye in the
 # pipelines' figures, not by value.  Mutants inside them are not generated.
