@@ -434,7 +434,9 @@ def _autocorrelation_rms(sig, max_lag=40, engine="numba"):
     else:
         y0, y1 = prof[j - 1], prof[j]
         hw = (j - 1) + (y0 - 0.5 * a0) / (y0 - y1)
-    return float(hw / 1.64)
+    # 1.08: the axis estimate's measured bias (0.83-1.0 of the fitted profile's rms over the
+    # families of benchmarks/bench_tracers.py, 0.92 typical; a start: the profile fit follows)
+    return float(1.08 * hw / 1.64)
 
 
 def _background_surface(img, level, noise, block, engine="numba"):
@@ -725,10 +727,11 @@ def _fit_spots_numpy(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_l
     return out
 
 
-def _window_integrals(profile):
+def _window_integrals(profile, tables=None):
     """Integrals of the fit window (:meth:`SpotProfile.window`, taper ``w``) and the
-    template ``T`` (its derivative in closed form), as radial integrals on a 0.01 px
-    grid: a dict of
+    template ``T`` and its derivative, as radial integrals on the 0.02 px
+    grid (the template tables' grid, :func:`_template_tables`, given or computed): a
+    dict of
 
     - ``background``: the matched filter's response to a unit background,
       sum w T / sqrt(sum (w T)^2);
@@ -745,19 +748,15 @@ def _window_integrals(profile):
       (dT/dx)^2 = -int w rho^2 T T' / int w rho T'^2 (sigma^2 for a Gaussian of sigma).
     """
     w_in, w_out = profile.window()
-    h = 0.01
-    rho = np.arange(0.5 * h, w_out, h)
+    if tables is None:
+        tables = _template_tables(profile)
+    tab_t, tab_d, h = tables[0], tables[1], tables[2]
+    n = int(np.ceil(w_out / h))
+    rho = np.arange(n) * h + 0.5 * h  # midpoints of the tables' grid
     x = np.clip((w_out - rho) / (w_out - w_in), 0.0, 1.0)
     w = x * x * (3.0 - 2.0 * x)
-    t = profile(rho)
-    R, sg = profile.radius_px, profile.sigma_px
-    k = 1.0 / (np.sqrt(2.0) * sg)
-    if R * k < 1e-3:
-        dt = -rho / (sg * sg) * t
-    else:
-        from scipy.special import erf
-
-        dt = (np.exp(-((R + rho) * k) ** 2) - np.exp(-((R - rho) * k) ** 2)) * (k / np.sqrt(np.pi)) / erf(R * k)
+    t = 0.5 * (tab_t[:n] + tab_t[1:n + 1])
+    dt = 0.5 * (tab_d[:n] + tab_d[1:n + 1])
     da = 2.0 * np.pi * h * rho  # area elements, px^2
     K = w * t
     kk = np.sqrt((K * K * da).sum())
@@ -1236,7 +1235,7 @@ def locate(
         structured = not np.isscalar(surface)
         base = 0.0 if structured else level2
         lev = base if bg_fit is None else np.maximum(_surface_values(bg_fit), base)
-        integrals = _window_integrals(prof)
+        integrals = _window_integrals(prof, (tab_t, tab_d, du))
         bg_response, free_ratio = integrals["background"], integrals["free"]
         if structured:
             free_ratio = 1.0
