@@ -283,6 +283,9 @@ def family_errors(seed, family, snr=10.0):
 # ellipse 0.0769 +- 0.0049 (0.0828), ellipse_bg_invert 0.0828 +- 0.0052 (0.0900).  Every
 # seed found every spot; at most 1 false detection (disc3, ellipse_bg_invert); the largest
 # |mean error| / standard error over the seeds 2.2, in a half of the pixel 2.5.
+# Re-derived after the measured detection bar and the faster kernels (evening session of
+# 2026-12-19): every mean and sd within 0.0002 px of these, every spot found, at most 1
+# false detection; the bars stand.
 RMS_BAR = {"gauss1": 0.146, "gauss3": 0.144, "disc3": 0.135, "disc15": 0.063, "ellipse": 0.096,
            "ellipse_bg_invert": 0.103}
 
@@ -301,6 +304,26 @@ def test_locate_measures_every_spot_family_without_bias(family):
         assert abs(b) < 4 * se, e
     lo, se_lo, hi, se_hi = e["frac"]
     assert abs(lo) < 4 * se_lo and abs(hi) < 4 * se_hi, e
+
+
+# Detection at SNR 3 of the smallest spots (issue 12 item 3), three images pooled: over
+# seeds 0..9 (images 3 s, 3 s + 1, 3 s + 2) gauss1 finds 0.865 +- 0.029 with 0.34 +-
+# 0.36 % false detections, disc3 0.956 +- 0.015 with 0.55 +- 0.43 % (trackpy at its best:
+# 0.92 and 0.985 at <= 1 % false; the fixed bar of before: 0.63 and 0.84).  Bars: found at
+# least mean - 4 sd, false at most mean + 4 sd.
+SNR3_BARS = {"gauss1": (0.750, 0.0176), "disc3": (0.895, 0.0229)}
+
+
+@pytest.mark.parametrize("family", list(SNR3_BARS))
+def test_locate_detects_faint_small_spots(family, seed=1):
+    """At SNR 3 the detection bar is measured from the image (background and noise outside
+    the candidates, expected noise maxima at most 0.5 % of the detections): most of the
+    faint 1-px spots found, few false ones."""
+    es = [family_errors(3 * seed + k, family, snr=3.0) for k in range(3)]
+    found = np.mean([e["found"] for e in es])
+    false = sum(e["false"] for e in es) / sum(e["n"] for e in es)
+    bar_found, bar_false = SNR3_BARS[family]
+    assert found >= bar_found and false <= bar_false, (found, false)
 
 
 def test_locate_measures_the_profile():
@@ -347,7 +370,8 @@ def test_locate_on_trackpy_artificial_style_spots():
     found 84 % at noise 2400, where trackpy.locate(img, 7) gives 0.038/0.104/0.238 px and
     finds all): now at or below trackpy's RMS, every spot found, no false detection.
     Over seeds 0..9 (both diameters): RMS 0.0318 +- 0.0011 px (noise 400), 0.0999 +- 0.0045
-    (1200), 0.2220 +- 0.0076 (2400); bars mean + 4 sd (0.036, 0.118, 0.252), below trackpy's."""
+    (1200), 0.2220 +- 0.0076 (2400); bars mean + 4 sd (0.036, 0.118, 0.252), below trackpy's
+    (re-derived after the measured detection bar: unchanged)."""
     for noise, bar in ((400, 0.036), (1200, 0.118), (2400, 0.252)):
         img, r, c = artificial_style_image(np.random.default_rng(noise), noise)
         for d in (None, 7):
