@@ -622,7 +622,7 @@ STEPS_TITLE = "Location: what each refinement step costs and gains"
 METHOD = ("`granmri.tracers.locate` measures the spots before it locates them: robust background (median/MAD, "
           "then the mean of the background pixels; a surface of block medians when the image has a smooth "
           "background), the spot scale from the image's autocorrelation when no diameter is given, detection as "
-          "local maxima of the image smoothed at that scale (a matched filter) above 3.5 sigma of the smoothed "
+          "local maxima of the image smoothed at that scale (a matched filter) above 3.2 sigma of the smoothed "
           "noise, a Gaussian-weighted centroid, the radial profile (a disc with Gaussian-blurred edges, a "
           "Gaussian for radius 0) fitted to the stacked brightest isolated spots, and a least-squares fit of that "
           "profile to every spot (centre, amplitude, local background; a size factor for spots above 10 sigma) "
@@ -650,9 +650,11 @@ METHOD = ("`granmri.tracers.locate` measures the spots before it locates them: r
 
 
 def write_location_sections(path, loc_lines, step_lines):
-    """Replace the two location sections of ``path`` (the rest of the file stays)."""
+    """Replace the method paragraph and the two location sections of ``path`` (the rest
+    of the file stays)."""
     from benchmarks._doc import write_doc_section
 
+    write_doc_section(path, "Method in one paragraph", [METHOD], verbatim=True)
     write_doc_section(path, LOC_TITLE, loc_lines, verbatim=True)
     write_doc_section(path, STEPS_TITLE, step_lines, verbatim=True)
 
