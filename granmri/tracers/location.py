@@ -4,7 +4,7 @@
 robust statistics (:func:`robust_background`; a smooth background surface when the
 image has one), the spot scale from the image's autocorrelation (when no diameter is
 given), detection as local maxima of the image smoothed at that scale (a matched
-filter), then the spots' radial profile (:class:`SpotProfile`, a disc blurred by a
+filter; the significance bar measured from the image's own background, see ``min_snr``), then the spots' radial profile (:class:`SpotProfile`, a disc blurred by a
 Gaussian, which is a Gaussian for a zero radius) fitted to the stacked brightest
 isolated spots (:func:`measure_profile`), and a least-squares fit of that profile to
 every spot (centre, amplitude, local background and a size factor, in a tapered
@@ -109,18 +109,51 @@ def robust_background(img):
     Background
         ``level`` and noise standard deviation ``noise``, image units.
     """
-    sub = img[::2, ::2].ravel() if img.size > 4096 else img.ravel()  # a quarter of the pixels is plenty
-    med = float(np.median(sub))
-    mad = float(np.median(np.abs(sub - med))) * 1.4826
+    level, noise, _ = _robust_stats(img)
+    return Background(level, noise)
+
+
+def _robust_stats(img, engine="numba"):
+    """(level, noise, skewness) of :func:`robust_background`: the median and MAD of a
+    sixteenth of the pixels set the window (3.5 MAD around the median), the mean,
+    standard deviation and skewness of a quarter of the pixels within it are returned
+    (the skewness: Gaussian 0, the Rayleigh floor of a magnitude image 0.63, truncated).
+    A 1-D ``img``: pixels already chosen (all of them, every fourth for the window)."""
+    a = np.asarray(img, dtype=np.float64)
+    if a.ndim == 2:
+        sub = a[::2, ::2].ravel() if a.size > 4096 else a.ravel()  # a quarter of the pixels is plenty
+        probe = a[::4, ::4].ravel() if a.size > 16384 else sub  # ... and a sixteenth for the window
+    else:  # pixels already chosen
+        sub = a.ravel()
+        probe = sub[::4] if sub.size > 4096 else sub
+    if engine == "numba":
+        from granmri.tracers._spot_kernels import robust_stats
+
+        level, noise, skew = robust_stats(np.ascontiguousarray(sub), np.ascontiguousarray(probe))
+        return float(level), float(noise), float(skew)
+    return _robust_stats_numpy(sub, probe)
+
+
+def _robust_stats_numpy(sub, probe):
+    """Slow reference of :func:`granmri.tracers._spot_kernels.robust_stats`."""
+    med = float(np.median(probe))
+    mad = float(np.median(np.abs(probe - med))) * 1.4826
     if mad <= 0:
-        return Background(med, 0.0)
+        return med, 0.0, 0.0
     sel = sub[np.abs(sub - med) < 3.5 * mad]
     if sel.size < 16:
-        return Background(med, mad)
-    return Background(float(sel.mean()), float(sel.std()))
+        return med, mad, 0.0
+    m = float(sel.mean())
+    z = sel - m
+    z2 = z * z  # sums, not np.dot: no threaded BLAS for a small product
+    sd = np.sqrt(float(z2.sum()) / z.size)
+    skew = float((z2 * z).sum()) / z.size / sd ** 3 if sd > 0 else 0.0
+    return m, float(sd), skew
 
 
 def _is_binary(img):
+    if np.unique(img.ravel()[:64]).size > 2:  # most images: decided by their first pixels
+        return False
     lo, hi = float(img.min()), float(img.max())
     if hi == lo:
         return False
@@ -331,38 +364,55 @@ def _template_tables(profile, du=0.02):
     return t, d, du, w_in, w_out
 
 
-def _autocorrelation_rms(sig, max_lag=40):
+def _axis_autocorrelation_numpy(img, lags):
+    """Slow reference of :func:`granmri.tracers._spot_kernels.axis_autocorrelation`."""
+    a = np.asarray(img, dtype=np.float64)
+    H, W = a.shape
+    return np.array([0.5 * ((a[:, :W - l] * a[:, l:]).mean() + (a[:H - l] * a[l:]).mean()) for l in lags])
+
+
+def _autocorrelation_rms(sig, max_lag=40, engine="numba"):
     """Per-axis rms radius of the spots from the image's autocorrelation, px.
 
     For sparse spots the autocorrelation near zero lag is the sum of the spots'
     autocorrelations (white noise only adds to lag 0, which is left out); its
     half-maximum radius is 1.64 times the per-axis rms radius for a Gaussian
     (1.665) as for a sharp disc (1.616).  The zero-lag value is extrapolated from a
-    Gaussian fit of the lags above 0.
+    Gaussian fit of the lags above 0.  The autocorrelation is taken along the two
+    axes only (the mean-subtracted image's products at lags 1, 2, ... until it falls
+    below a quarter of lag 1; the baseline is the median at lags L/2, 3L/4 and L,
+    L = min(max_lag, rows / 3, cols / 3)): a few lags of the direct sum cost less than
+    the 2-D FFT, and for spots at random orientations the axes see the radial mean.
     """
     H, W = sig.shape
     L = int(min(max_lag, H // 3, W // 3))
     if L < 3:
         return np.nan
-    from scipy import fft as sfft
-
-    f = sfft.rfft2(sig.astype(np.float32))
-    ac = sfft.fftshift(sfft.irfft2((f.real * f.real + f.imag * f.imag).astype(np.float32), s=sig.shape))
-    cy, cx = H // 2, W // 2
-    blk = ac[cy - L:cy + L + 1, cx - L:cx + L + 1]
-    o = np.arange(-L, L + 1)
-    rr = np.hypot(o[:, None], o[None, :])
-    ri = np.rint(rr).astype(int).ravel()
-    prof = np.bincount(ri, blk.ravel()) / np.maximum(np.bincount(ri), 1)
-    prof = prof[:L + 1]
-    prof = prof - np.median(prof[L // 2:])
-    p1 = prof[1]
-    if not p1 > 0:
-        return np.nan
-    # lags from 1 down to a quarter of lag 1: log-linear in r^2 for a Gaussian
+    if engine == "numba":
+        from granmri.tracers._spot_kernels import axis_autocorrelation as acf
+    else:
+        acf = _axis_autocorrelation_numpy
+    a = sig.astype(np.float32)
+    a -= np.float32(a.mean())
+    base = float(np.median(acf(a, np.array([L // 2, (3 * L) // 4, L], dtype=np.int64))))
+    prof = np.zeros(L + 1)
+    n_done, step = 1, 4  # lag 0 (the noise's variance) is not used
     k = 2
-    while k < L and prof[k] > 0.25 * p1:
+    while True:
+        if k >= n_done:
+            hi = min(n_done + step, L + 1)
+            prof[n_done:hi] = acf(a, np.arange(n_done, hi, dtype=np.int64)) - base
+            n_done = hi
+        if k == 2 and not prof[1] > 0:
+            return np.nan
+        if k >= L or prof[k] <= 0.25 * prof[1]:
+            break
         k += 1
+    if n_done <= k + 1 and k + 1 <= L:  # the half-maximum needs the lag after the last one
+        prof[n_done:k + 2] = acf(a, np.arange(n_done, k + 2, dtype=np.int64)) - base
+        n_done = k + 2
+    p1 = prof[1]
+    # lags from 1 down to a quarter of lag 1: log-linear in r^2 for a Gaussian
     lags = np.arange(1, k + 1)
     vals = prof[1:k + 1]
     ok = vals > 0
@@ -375,7 +425,7 @@ def _autocorrelation_rms(sig, max_lag=40):
         a0 = 2.0 * p1
     a0 = max(a0, p1)
     # half-maximum radius by linear interpolation
-    below = np.nonzero(prof[1:] < 0.5 * a0)[0]
+    below = np.nonzero(prof[1:n_done] < 0.5 * a0)[0]
     if below.size == 0:
         return np.nan
     j = below[0] + 1
@@ -384,20 +434,40 @@ def _autocorrelation_rms(sig, max_lag=40):
     else:
         y0, y1 = prof[j - 1], prof[j]
         hw = (j - 1) + (y0 - 0.5 * a0) / (y0 - y1)
-    return float(hw / 1.64)
+    # 1.08: the axis estimate's measured bias (0.83-1.0 of the fitted profile's rms over the
+    # families of benchmarks/bench_tracers.py, 0.92 typical; a start: the profile fit follows)
+    return float(1.08 * hw / 1.64)
 
 
-def _background_surface(img, level, noise, block):
+def _background_surface(img, level, noise, block, engine="numba"):
     """A smooth background of ``img``: bilinear interpolation of block medians, or the
-    constant ``level`` when the block medians vary by less than 2 noise sigma."""
+    constant ``level`` when their smooth part (a quadratic surface over 12 blocks or
+    more) spans less than 0.4 noise sigma or 6 of its standard errors (fewer blocks:
+    when the medians span less than one noise sigma)."""
     H, W = img.shape
     nb_r, nb_c = max(1, H // block), max(1, W // block)
     if nb_r * nb_c < 4:
         return level
     br, bc = H // nb_r, W // nb_c
     sub = img[:nb_r * br, :nb_c * bc].reshape(nb_r, br, nb_c, bc)[:, ::2, :, ::2]  # a quarter of the pixels
-    med = np.median(sub.transpose(0, 2, 1, 3).reshape(nb_r, nb_c, -1), axis=2)
-    if np.ptp(med) < 2.0 * noise:
+    blocks = sub.transpose(0, 2, 1, 3).reshape(nb_r, nb_c, -1)
+    med = np.median(blocks, axis=2)
+    if nb_r * nb_c >= 12:
+        # flat unless the smooth part of the block medians (a quadratic surface over the
+        # blocks) spans more than 0.4 noise sigma and 6 of its standard errors (the
+        # medians' scatter about it, noise and spots, times sqrt(6 / blocks)): a smooth
+        # background, not the blocks' spots, makes it vary
+        from granmri.tracers._spot_kernels import quadratic_surface
+
+        by, bx = np.meshgrid(np.linspace(-1, 1, nb_r), np.linspace(-1, 1, nb_c), indexing="ij")
+        coef, good = quadratic_surface(bx.ravel(), by.ravel(), med.ravel(), np.ones(med.size, np.bool_), 6)
+        if good:
+            x, y = bx.ravel(), by.ravel()
+            fit = coef[0] + coef[1] * x + coef[2] * y + coef[3] * x * x + coef[4] * x * y + coef[5] * y * y
+            scatter = float(np.std(med.ravel() - fit))
+            if np.ptp(fit) < max(0.4 * noise, 6.0 * scatter * np.sqrt(6.0 / med.size)):
+                return level
+    elif np.ptp(med) < noise:  # few blocks: the medians' range
         return level
     yc = (np.arange(nb_r) + 0.5) * br - 0.5
     xc = (np.arange(nb_c) + 0.5) * bc - 0.5
@@ -412,7 +482,16 @@ def _background_surface(img, level, noise, block):
         pad[:, 0], pad[:, -1] = 2 * pad[:, 1] - pad[:, 2], 2 * pad[:, -2] - pad[:, -3]
     iy, fy = _linear_index(ry, pad.shape[0])
     ix, fx = _linear_index(rx, pad.shape[1])
-    rows = pad[iy] * (1.0 - fy)[:, None] + pad[iy + 1] * fy[:, None]  # separable, no BLAS
+    if engine == "numba":
+        from granmri.tracers._spot_kernels import bilinear_rows_cols
+
+        return bilinear_rows_cols(pad, iy, fy, ix, fx)
+    return _bilinear_numpy(pad, iy, fy, ix, fx)
+
+
+def _bilinear_numpy(grid, iy, fy, ix, fx):
+    """Slow reference of :func:`granmri.tracers._spot_kernels.bilinear_rows_cols`."""
+    rows = grid[iy] * (1.0 - fy)[:, None] + grid[iy + 1] * fy[:, None]  # separable, no BLAS
     return rows[:, ix] * (1.0 - fx)[None, :] + rows[:, ix + 1] * fx[None, :]
 
 
@@ -526,21 +605,16 @@ def measure_profile(sig, rows_px, cols_px, rms_px, *, max_spots=60, order=None, 
     iso = iso[(r[iso] >= h) & (r[iso] <= H - 1 - h) & (c[iso] >= h) & (c[iso] <= W - 1 - h)]
     if iso.size < 3:
         return None
-    rb = np.rint(r[iso]).astype(np.int64)
-    cb = np.rint(c[iso]).astype(np.int64)
-    offs = np.arange(-h, h + 1)
-    P = sig[rb[:, None, None] + offs[None, :, None], cb[:, None, None] + offs[None, None, :]]
-    dy = (rb - r[iso])[:, None, None] + offs[None, :, None]
-    dx = (cb - c[iso])[:, None, None] + offs[None, None, :]
-    rho = np.hypot(dy, dx).ravel()
-    sel = rho < r_fit
-    rho, val = rho[sel], P.ravel()[sel]
     dr = max(0.1, min(0.25, rms_px / 6.0))
-    bi = (rho / dr).astype(np.int64)
-    cnt = np.bincount(bi)
+    if engine == "numba":
+        from granmri.tracers._spot_kernels import radial_bins
+
+        cnt, srho, sval = radial_bins(sig, r[iso], c[iso], h, r_fit, dr)
+    else:
+        cnt, srho, sval = _radial_bins_numpy(sig, r[iso], c[iso], h, r_fit, dr)
     good = cnt > 0
-    rmean = (np.bincount(bi, rho) / np.maximum(cnt, 1))[good]
-    vmean = (np.bincount(bi, val) / np.maximum(cnt, 1))[good]
+    rmean = srho[good] / cnt[good]
+    vmean = sval[good] / cnt[good]
     wts = np.sqrt(cnt[good])
 
     if engine == "numba":
@@ -554,8 +628,27 @@ def measure_profile(sig, rows_px, cols_px, rms_px, *, max_spots=60, order=None, 
     return SpotProfile(R, s, int(iso.size))
 
 
+def _radial_bins_numpy(sig, r, c, h, r_fit, dr):
+    """Slow reference of :func:`granmri.tracers._spot_kernels.radial_bins`: counts, sums
+    of radii and of values of the pixels within ``r_fit`` of the centres (r, c) (in the
+    squares of half-width ``h`` px around their pixels), in radius bins of ``dr`` px."""
+    rb = np.rint(r).astype(np.int64)
+    cb = np.rint(c).astype(np.int64)
+    offs = np.arange(-h, h + 1)
+    P = sig[rb[:, None, None] + offs[None, :, None], cb[:, None, None] + offs[None, None, :]]
+    dy = (rb - r)[:, None, None] + offs[None, :, None]
+    dx = (cb - c)[:, None, None] + offs[None, None, :]
+    rho = np.hypot(dy, dx).ravel()
+    sel = rho < r_fit
+    rho, val = rho[sel], P.ravel()[sel]
+    bi = (rho / dr).astype(np.int64)
+    n = int(r_fit / dr) + 1
+    return (np.bincount(bi, minlength=n).astype(float), np.bincount(bi, rho, minlength=n),
+            np.bincount(bi, val, minlength=n))
+
+
 def _fit_spots_numpy(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_hi, max_iterations,
-                     tolerance, size_amplitude=0.0):
+                     tolerance, size_amplitude=0.0, min_start=-np.inf):
     """Slow reference of :func:`granmri.tracers._spot_kernels.fit_spots` (numpy per spot)."""
     H, W = sig.shape
     out = np.zeros((np.size(r0), 8))
@@ -594,9 +687,11 @@ def _fit_spots_numpy(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_l
         else:
             a = (s11 * sy - s1 * s1y) / det
             b = (s0 * s1y - s1 * sy) / det
-        npar = 5 if (fit_size and not failed and b * np.sqrt(max(s11 - s1 * s1 / s0, 0.0)) >= size_amplitude) else 4
+        sig_b = b * np.sqrt(max(s11 - s1 * s1 / s0, 0.0)) if not failed else 0.0
+        skipped = not failed and sig_b < min_start
+        npar = 5 if (fit_size and not failed and sig_b >= size_amplitude) else 4
         for it in range(1, max_iterations + 1):
-            if failed:
+            if failed or skipped:
                 break
             dy, dx, rho, w, v = window(cy, cx, lam)
             u = rho / lam
@@ -628,75 +723,188 @@ def _fit_spots_numpy(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_l
         tc = t - ((w * t).sum() / w.sum() if w.sum() > 0 else 0.0)
         den = ((w * tc) ** 2).sum()
         free = b * (w * tc * tc).sum() / np.sqrt(den) if den > 0 else 0.0
-        out[k] = (cy, cx, a, b, lam, wt, -1.0 if failed else float(it_done), free)
+        out[k] = (cy, cx, a, b, lam, wt, -1.0 if failed else (-2.0 if skipped else float(it_done)), free)
     return out
 
 
-def _tilt_coefficient(profile):
-    """Shift of the fitted centre per unit relative brightness gradient, px^2.
+def _window_integrals(profile, tables=None):
+    """Integrals of the fit window (:meth:`SpotProfile.window`, taper ``w``) and the
+    template ``T`` and its derivative, as radial integrals on the 0.02 px
+    grid (the template tables' grid, :func:`_template_tables`, given or computed): a
+    dict of
 
-    A spot whose brightness is multiplied by (1 + g . (x - c)) (a smooth coil
-    sensitivity S, g = grad S / S) is fitted with the symmetric template off its
-    centre by ``kappa g``: ``kappa = -sum w x T dT/dx / sum w (dT/dx)^2`` over the fit
-    window (sigma^2 for a Gaussian of sigma).
+    - ``background``: the matched filter's response to a unit background,
+      sum w T / sqrt(sum (w T)^2);
+    - ``free``: the ratio of a spot's significance with the local background free,
+      b sum w Tc^2 / sqrt(sum w^2 Tc^2) (Tc = T - <T>_w), to its matched-filter
+      significance b sum w T^2 / sqrt(sum (w T)^2) (about 0.75 for a Gaussian of 1 px);
+    - ``lam``: var(dX/dx) of the normalised matched filter X (kernel K = w T),
+      sum (dK/dx)^2 / sum K^2 (1 / (2 sigma^2) for a Gaussian of sigma), px^-2;
+    - ``skew_factor``: sum K^3 / (sum K^2)^(3/2), the filter's skewness per unit pixel
+      skewness;
+    - ``kappa``: the tilt coefficient, px^2: a spot whose brightness is multiplied by
+      (1 + g . (x - c)) (a smooth coil sensitivity S, g = grad S / S) is fitted with the
+      symmetric template off its centre by ``kappa g``, kappa = -sum w x T dT/dx / sum w
+      (dT/dx)^2 = -int w rho^2 T T' / int w rho T'^2 (sigma^2 for a Gaussian of sigma).
     """
     w_in, w_out = profile.window()
-    o = np.arange(-np.ceil(w_out), np.ceil(w_out) + 0.001, 0.5)
-    X, Y = np.meshgrid(o, o)
-    rho = np.hypot(X, Y)
+    if tables is None:
+        tables = _template_tables(profile)
+    tab_t, tab_d, h = tables[0], tables[1], tables[2]
+    n = int(np.ceil(w_out / h))
+    rho = np.arange(n) * h + 0.5 * h  # midpoints of the tables' grid
     x = np.clip((w_out - rho) / (w_out - w_in), 0.0, 1.0)
     w = x * x * (3.0 - 2.0 * x)
-    t = profile(rho)
-    h = 1e-3
-    tx = (profile(np.hypot(X + h, Y)) - profile(np.hypot(X - h, Y))) / (2 * h)
-    den = (w * tx * tx).sum()
-    return float(-(w * X * t * tx).sum() / den) if den > 0 else 0.0
+    t = 0.5 * (tab_t[:n] + tab_t[1:n + 1])
+    dt = 0.5 * (tab_d[:n] + tab_d[1:n + 1])
+    da = 2.0 * np.pi * h * rho  # area elements, px^2
+    K = w * t
+    kk = np.sqrt((K * K * da).sum())
+    tc = t - (K * da).sum() / (w * da).sum()
+    free = (w * tc * tc * da).sum() / np.sqrt((w * w * tc * tc * da).sum())
+    dK = np.gradient(K, h)
+    den = (w * dt * dt * rho).sum()
+    return {"background": float((K * da).sum() / kk),
+            "free": float(free / ((K * t * da).sum() / kk)),
+            "lam": float(0.5 * (dK * dK * da).sum() / (kk * kk)),
+            "skew_factor": float((K ** 3 * da).sum() / kk ** 3),
+            "kappa": float(-(w * rho * rho * t * dt).sum() / den) if den > 0 else 0.0}
 
 
-def _sensitivity_gradient(r, c, amp, shape, min_spots=30):
-    """grad S / S at each spot (rows, cols; 1/px) from a quadratic surface fitted to the
-    logarithm of the fitted amplitudes (robust: spots beyond 3 robust sigma of the first
-    fit dropped), or
-    None with fewer than ``min_spots`` spots."""
-    ok = amp > 0
+def _tilt_coefficient(profile):
+    """Shift of the fitted centre per unit relative brightness gradient, px^2
+    (``kappa`` of :func:`_window_integrals`)."""
+    return _window_integrals(profile)["kappa"]
+
+
+def _quadratic_surface(r, c, v, ok, shape, min_spots=30, engine="numba"):
+    """A quadratic surface in (row, col) fitted to the values ``v`` of the spots ``ok``
+    (robust: spots beyond 3 robust sigma of the first fit dropped): (coef, x, y, L),
+    the six coefficients over the spots' scaled coordinates x, y = (c, r) - centre) / L,
+    or None with fewer than ``min_spots`` spots (or a singular fit)."""
+    ok = np.asarray(ok, dtype=bool)
     if ok.sum() < min_spots:
         return None
     H, W = shape
     L = 0.5 * max(H, W)
     y, x = (r - 0.5 * (H - 1)) / L, (c - 0.5 * (W - 1)) / L
+    v = np.where(ok, v, 0.0).astype(np.float64)
+    if engine == "numba":
+        from granmri.tracers._spot_kernels import quadratic_surface
+
+        coef, good = quadratic_surface(np.asarray(x, np.float64), np.asarray(y, np.float64), v, ok, int(min_spots))
+    else:
+        coef, good = _quadratic_surface_numpy(x, y, v, ok, min_spots)
+    return (coef, x, y, L) if good else None
+
+
+def _quadratic_surface_numpy(x, y, v, ok, min_spots):
+    """Slow reference of :func:`granmri.tracers._spot_kernels.quadratic_surface`."""
     A = np.column_stack([np.ones_like(x), x, y, x * x, x * y, y * y])
-    la = np.log(np.where(ok, amp, 1.0))
+
     def lsq(m):  # normal equations of a 6-term surface (einsum: no threaded BLAS for tiny products)
         Am = A[m]
-        return np.linalg.solve(np.einsum("ij,ik->jk", Am, Am) + 1e-12 * np.eye(6), np.einsum("ij,i->j", Am, la[m]))
+        return np.linalg.solve(np.einsum("ij,ik->jk", Am, Am) + 1e-12 * np.eye(6), np.einsum("ij,i->j", Am, v[m]))
 
+    if ok.sum() < min_spots:
+        return np.zeros(6), False
     try:
         coef = lsq(ok)
-        res = la - np.einsum("ij,j->i", A, coef)
+        res = v - np.einsum("ij,j->i", A, coef)
         sel = ok & (np.abs(res) < 3.0 * 1.4826 * max(float(np.median(np.abs(res[ok]))), 1e-12))
         if sel.sum() < min_spots:
-            return None
-        coef = lsq(sel)
+            return coef, False
+        return lsq(sel), True
     except np.linalg.LinAlgError:
+        return np.zeros(6), False
+
+
+def _surface_values(fit):
+    """The values of a :func:`_quadratic_surface` fit at its spots."""
+    coef, x, y, _ = fit
+    return coef[0] + coef[1] * x + coef[2] * y + coef[3] * x * x + coef[4] * x * y + coef[5] * y * y
+
+
+def _sensitivity_gradient(r, c, amp, shape, min_spots=30, engine="numba"):
+    """grad S / S at each spot (rows, cols; 1/px) from a quadratic surface fitted to the
+    logarithm of the fitted amplitudes (:func:`_quadratic_surface`), or None with fewer
+    than ``min_spots`` spots."""
+    ok = amp > 0
+    fit = _quadratic_surface(r, c, np.log(np.where(ok, amp, 1.0)), ok, shape, min_spots, engine)
+    if fit is None:
         return None
+    coef, x, y, L = fit
     gx = (coef[1] + 2 * coef[3] * x + coef[4] * y) / L
     gy = (coef[2] + coef[4] * x + 2 * coef[5] * y) / L
     return gy, gx
 
 
-def _noise_skewness(sig, noise):
-    """Skewness of the background pixels of the background-subtracted ``sig`` (within
-    3.5 noise sigma of 0, a sixteenth of the pixels; Gaussian 0, Rayleigh 0.63, truncated)."""
-    sub = sig[::4, ::4].ravel() if sig.size > 16384 else sig.ravel()
-    x = sub[np.abs(sub) < 3.5 * noise]  # sig: background subtracted
-    if x.size < 16 or noise <= 0:
-        return 0.0
-    z = (x - x.mean()) / max(x.std(), 1e-300)
-    return float(np.mean(z ** 3))
+def _background_outside(sig, r, c, radius, engine="numba"):
+    """(level, noise, skewness, fraction) of the pixels of ``sig`` farther than
+    ``radius`` px from every point (r, c) (:func:`_robust_stats` of a quarter of them;
+    ``fraction``: of the image's pixels), or (0, 0, 0, 1) when fewer than a quarter of
+    the pixels are left."""
+    if engine == "numba":
+        from granmri.tracers._spot_kernels import outside_pixels
+
+        vals, n_grid = outside_pixels(sig, np.asarray(r, np.float64), np.asarray(c, np.float64), float(radius), 2)
+    else:
+        vals, n_grid = _outside_pixels_numpy(sig, r, c, radius, 2)
+    if vals.size < max(16, n_grid // 4):
+        return 0.0, 0.0, 0.0, 1.0
+    level, noise, skew = _robust_stats(vals, engine)
+    return level, noise, skew, float(vals.size / n_grid)
 
 
-def _drop_close(r, c, score, separation):
-    """Indices kept when, of two points closer than ``separation``, the lower score is dropped (greedy)."""
+def _outside_pixels_numpy(sig, r, c, radius, step):
+    """Slow reference of :func:`granmri.tracers._spot_kernels.outside_pixels`."""
+    H, W = sig.shape
+    h = int(np.ceil(radius))
+    o = np.arange(-h, h + 1)
+    oy, ox = np.meshgrid(o, o, indexing="ij")
+    disc = oy * oy + ox * ox <= radius * radius
+    oy, ox = oy[disc], ox[disc]
+    rb = np.rint(np.asarray(r, float)).astype(np.int64)
+    cb = np.rint(np.asarray(c, float)).astype(np.int64)
+    mask = np.zeros((H + 2 * h, W + 2 * h), dtype=bool)
+    mask[(rb[:, None] + oy[None, :] + h), (cb[:, None] + ox[None, :] + h)] = True
+    mask = mask[h:h + H, h:h + W]
+    free = ~mask[::step, ::step]
+    return sig[::step, ::step][free].astype(np.float64), free.size
+
+
+def _false_detections(integrals, u, area_px, skew=0.0):
+    """Expected number of noise maxima of the matched filter above ``u`` (noise sigmas)
+    in ``area_px`` pixels: the Euler-characteristic density of a smooth Gaussian field,
+    ``area lambda u exp(-u^2 / 2) / (2 pi)^(3/2)``, lambda = var(dX/dx) of the
+    normalised matched filter (``integrals``: :func:`_window_integrals` of the
+    template).  Against the noise maxima the fit keeps in 150 images of 256 x 256 px of
+    Gaussian noise, for templates of 0.6-3.8 px rms at bars 3.8-4.4: the counts are
+    0.6-1.05 times the model (the larger templates below it); with locate itself,
+    1.05-1.1 times for a Gaussian of 1 px (tests/granmri/tracers/test_location.py).  A
+    skewed pixel noise (``skew``, the Rayleigh floor of a magnitude image) gives the
+    filter a skewness gamma = ``skew`` sum K^3 / (sum K^2)^(3/2); its tail is that of a
+    Gaussian at the Cornish-Fisher equivalent ``u - gamma (u^2 - 1) / 6``."""
+    u = np.asarray(u, dtype=float)
+    if skew > 0:
+        gamma = skew * integrals["skew_factor"]
+        u = u - gamma * (u * u - 1.0) / 6.0
+    return area_px * integrals["lam"] * u * np.exp(-0.5 * u * u) / (2.0 * np.pi) ** 1.5
+
+
+def _drop_close(r, c, score, separation, engine="numba"):
+    """Mask of the points kept when, of two points at most ``separation`` apart, the one of
+    lower score is dropped (greedy, highest score first)."""
+    if engine == "numba":
+        from granmri.tracers._spot_kernels import drop_close
+
+        return drop_close(np.asarray(r, np.float64), np.asarray(c, np.float64), np.asarray(score, np.float64),
+                          float(separation))
+    return _drop_close_numpy(r, c, score, separation)
+
+
+def _drop_close_numpy(r, c, score, separation):
+    """Slow reference of :func:`granmri.tracers._spot_kernels.drop_close` (a k-d tree)."""
     keep = np.ones(r.size, dtype=bool)
     if r.size < 2:
         return keep
@@ -704,25 +912,33 @@ def _drop_close(r, c, score, separation):
     pairs = tree.query_pairs(separation, output_type="ndarray")
     if len(pairs) == 0:
         return keep
-    nbrs = [[] for _ in range(r.size)]
-    for i, j in pairs:
+    involved = np.unique(pairs)  # most points have no close neighbour
+    nbrs = {int(i): [] for i in involved}
+    for i, j in pairs.tolist():
         nbrs[i].append(j)
         nbrs[j].append(i)
-    for a in np.argsort(-score, kind="stable"):  # highest first
+    for a in involved[np.argsort(-score[involved], kind="stable")].tolist():  # highest first
         if keep[a]:
             for j in nbrs[a]:
                 keep[j] = False
     return keep
 
 
-def _detect(sig, noise, sigma_d, threshold, separation_px, engine):
+def _detect(sig, noise, sigma_d, threshold, separation_px, engine, factor=3.5):
     """Local maxima of ``sig`` smoothed by a Gaussian of ``sigma_d`` above ``threshold``
-    (default 3.5 sigma of the smoothed noise), no two within ``separation_px``."""
+    (default ``factor`` sigma of the smoothed noise), no two within ``separation_px``."""
     sig32 = sig.astype(np.float32)
-    sm = ndimage.gaussian_filter(sig32, sigma_d, mode="nearest", truncate=3.0) if sigma_d > 0 else sig32
+    if sigma_d <= 0:
+        sm = sig32
+    elif engine == "numba":
+        from granmri.tracers._spot_kernels import gaussian_smooth
+
+        sm = gaussian_smooth(sig32, float(sigma_d), 3.0)
+    else:
+        sm = ndimage.gaussian_filter(sig32, sigma_d, mode="nearest", truncate=3.0)
     if threshold is None:
-        factor = 1.0 / (2.0 * np.sqrt(np.pi) * sigma_d) if sigma_d > 0 else 1.0
-        threshold = 3.5 * noise * factor
+        sm_noise = 1.0 / (2.0 * np.sqrt(np.pi) * sigma_d) if sigma_d > 0 else 1.0
+        threshold = factor * noise * sm_noise
     ptp = float(np.ptp(sm))
     if ptp <= 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
@@ -735,7 +951,7 @@ def _detect(sig, noise, sigma_d, threshold, separation_px, engine):
     else:
         r0, c0 = _local_maxima_numpy(sm, threshold, half_sep)
     hgt = sm[r0, c0].astype(float)
-    keep = _drop_close(r0, c0, hgt, separation_px)  # plateaus and close pairs: keep the higher maximum
+    keep = _drop_close(r0, c0, hgt, separation_px, engine)  # plateaus and close pairs: keep the higher maximum
     return r0[keep].astype(np.int64), c0[keep].astype(np.int64), hgt[keep]
 
 
@@ -788,7 +1004,8 @@ def locate(
         Pixel size (row, col), mm per pixel; adds the columns ``x_image, y_image``.
     threshold : float, optional
         Minimum smoothed peak height above the background of a candidate, image
-        units (default 3.5 sigma of the smoothed noise).
+        units (default 3.2 sigma of the smoothed noise with ``kernel="fit"``, whose
+        own significance bar decides; 3.5 with the mean-shift kernels).
     minmass : float, optional
         Minimum aperture mass (image units x pixels).  Default: none with
         ``kernel="fit"`` (``min_snr`` decides), 5 noise sigma of the aperture sum
@@ -796,9 +1013,18 @@ def locate(
     min_snr : float, optional
         ``kernel="fit"``: minimum matched-filter signal-to-noise ratio of a spot
         (the fitted profile correlated with the image at the spot's centre, over its
-        noise).  Default 4.5 (about one false detection per 256 x 256 image of
-        Gaussian noise), 5 when the background noise is skewed (skewness > 0.3: the
-        Rayleigh floor of a magnitude image, whose tail is heavier).
+        noise; background and noise measured outside every candidate's window, the
+        level raised where a quadratic surface of the fitted local backgrounds is
+        higher).  Default: measured from the image.  On a flat background, the lowest
+        bar from 3.8 (steps of 0.05) at which the expected number of noise maxima
+        above it (the Euler-characteristic density of the matched filter's Gaussian
+        field over the pixels outside the candidates, skew-corrected on the Rayleigh
+        floor of a magnitude image) is at most 0.5 % of the spots above it and the
+        spots it adds outnumber those maxima; never above 4.5 (5 when the background
+        noise is skewed, skewness > 0.3), the bar kept when a background surface was
+        subtracted.  A given value is used as the bar.  Spots must also have an
+        amplitude with the local background free within 1.5 sigma of what a spot at
+        the bar would have (with a background surface: at least the bar minus 1.5).
     separation_px : float, optional
         Minimum distance between two spots, pixels (default the diameter).
     noise_size_px : float, optional
@@ -860,7 +1086,8 @@ def locate(
         background with ``kernel="fit"``, else the smoothed peak height), plus
         ``x_image, y_image`` (mm, image frame) when ``pixel_size`` is given.
         ``attrs``: ``background`` (level), ``noise`` (sigma), ``diameter_px`` (used),
-        ``profile_radius_px``, ``profile_sigma_px`` (the fitted template).
+        ``profile_radius_px``, ``profile_sigma_px`` (the fitted template), ``min_snr``
+        (the bar used).
         Empty (with these columns) when nothing is found, for example on a blank or
         saturated (constant) image.
     """
@@ -898,20 +1125,19 @@ def locate(
             areas = np.bincount(lab.ravel())[1:] if n else np.array([np.pi * PAPER_DIAMETER_PX ** 2 / 4])
             d_bin = max(1.5, 2.0 * np.sqrt(np.median(areas[areas >= 2] if (areas >= 2).any() else areas) / np.pi))
         return _locate_binary(img, d_bin, pixel_size, min_area_px, edge_margin_px)
-    b = robust_background(img)
-    bg, noise = b.level, b.noise
-    surface = _background_surface(img, bg, noise, max(16, int(4 * (diameter_px or 8.0)))) \
+    bg, noise, skew = _robust_stats(img, engine)
+    surface = _background_surface(img, bg, noise, max(16, int(4 * (diameter_px or 8.0))), engine) \
         if background == "auto" and noise > 0 else bg
     sig = img - surface
     if not np.isscalar(surface):
-        noise = robust_background(sig).noise
+        _, noise, skew = _robust_stats(sig, engine)
     attrs = {"background": bg, "noise": noise, "background_surface": not np.isscalar(surface)}
     if isinstance(profile, SpotProfile):
         rms0 = profile.rms_px
     elif diameter_px is not None:
         rms0 = 0.25 * float(diameter_px)
     else:
-        rms0 = _autocorrelation_rms(sig)
+        rms0 = _autocorrelation_rms(sig, engine=engine)
         if not np.isfinite(rms0):
             rms0 = 0.25 * PAPER_DIAMETER_PX
     rms0 = float(np.clip(rms0, 0.5, 25.0))
@@ -925,7 +1151,8 @@ def locate(
         d = float(diameter_px) if diameter_px is not None else 4.0 * rms
         sep = float(separation_px) if separation_px is not None else d
         sd = float(noise_size_px) if noise_size_px is not None else max(rms, 0.7)
-        r0, c0, hgt = _detect(sig, noise, sd, threshold, sep, engine)
+        # the fit's own significance decides later: candidates from 3.2 smoothed sigma
+        r0, c0, hgt = _detect(sig, noise, sd, threshold, sep, engine, 3.2 if kernel == "fit" else 3.5)
         return d, sep, sd, r0, c0, hgt
 
     d, sep, sd, r0, c0, hgt = detect_and_centre(rms0)
@@ -975,27 +1202,78 @@ def locate(
             d = prof.diameter_px
             sep = float(separation_px) if separation_px is not None else d
         tab_t, tab_d, du, w_in, w_out = _template_tables(prof)
+        adaptive = min_snr is None
+        if adaptive:  # the bar: at most 0.5 % of the detections expected from noise (below)
+            min_snr = 3.8
+        # candidates whose starting amplitude significance is far below the bar are not
+        # fitted (noise: the fit cannot make them significant)
+        min_start = (min_snr - 3.0) * noise if noise > 0 else -np.inf
         res = fit_spots(sig, rc.astype(np.float64), cc.astype(np.float64), tab_t, tab_d, du, w_in, w_out,
                         bool(fit_size), 0.5, 2.0, min(int(max_iterations), 10), float(tolerance_px),
-                        10.0 * noise)
+                        10.0 * noise, min_start)
         r, c, amp, mf, nit = res[:, 0], res[:, 1], res[:, 3], res[:, 5], res[:, 6]
-        snr = mf / noise if noise > 0 else np.where(mf > 0, np.inf, 0.0)
-        if min_snr is None:  # a skewed noise (the Rayleigh floor of a magnitude image) has a heavier tail
-            min_snr = 5.0 if _noise_skewness(sig, noise) > 0.3 else 4.5
         md = max(0.5 * d, 1.5) if max_drift_px is None else float(max_drift_px)
-        # and significant with the local background free (a smooth background residual
-        # raises the matched filter but not the fitted amplitude)
+        fitted = (nit >= 0) & np.isfinite(r) & np.isfinite(c)
+        # a smooth background residual raises the matched filter (known background) of
+        # every spot: a quadratic surface of the fitted local backgrounds removes it
+        # the background and noise again from the pixels outside every candidate's
+        # window (the spots raised the first estimates: faint ones are then missed)
+        level2, noise2, skew2, free_fraction = _background_outside(sig, r0, c0, w_out + 1.0, engine)
+        if noise2 > 0:
+            noise, skew = noise2, skew2
+            attrs["noise"] = noise
+        bg_fit = _quadratic_surface(r, c, res[:, 2], fitted, img.shape, engine=engine)
+        # On a flat background the matched filter takes the level of the pixels outside
+        # the candidates (the spots raised the first estimate) or, where higher, the
+        # quadratic surface of the fitted local backgrounds (its errors at the image
+        # border must not make spots): the bar is then lowered where the image has many
+        # faint spots (below), and the background-free significance need only be within
+        # 1.5 sigma of a spot's at the bar.  A background surface leaves bumps the
+        # surfaces miss, which raise the matched filter (known background), not the
+        # fitted amplitude: there the level is only raised, the bar is the fixed one and
+        # the background-free significance at least the bar minus 1.5 (as before).
+        structured = not np.isscalar(surface)
+        base = 0.0 if structured else level2
+        lev = base if bg_fit is None else np.maximum(_surface_values(bg_fit), base)
+        integrals = _window_integrals(prof, (tab_t, tab_d, du))
+        bg_response, free_ratio = integrals["background"], integrals["free"]
+        if structured:
+            free_ratio = 1.0
+        mf = mf - lev * bg_response
+        snr = mf / noise if noise > 0 else np.where(mf > 0, np.inf, 0.0)
         snr_free = res[:, 7] / noise if noise > 0 else snr
-        ok = (nit >= 0) & np.isfinite(r) & np.isfinite(c) & (np.hypot(r - r0, c - c0) <= md) & (snr >= min_snr) \
-            & (snr_free >= min_snr - 1.5)
+        if adaptive:  # never above the former fixed bars
+            u_max = 5.0 if skew > 0.3 else 4.5
+            min_snr = u_max if structured else min_snr
+        ok = fitted & (np.hypot(r - r0, c - c0) <= md) & (snr >= min_snr)
+        if adaptive and not ok.any():
+            min_snr = u_max
+        if adaptive and ok.any() and min_snr < u_max:
+            # the lowest bar on a 0.05 grid at which the expected noise maxima above it
+            # (:func:`_false_detections` over the image) are at most 0.5 % of the spots
+            # above it, and the spots it adds below u_max outnumber the noise maxima it
+            # adds by 3 + twice their expected number (else u_max: a bar lowered for no
+            # spot only adds noise)
+            grid = np.arange(min_snr, u_max + 1e-9, 0.05)
+            okf = ok[None, :] & (snr_free[None, :] >= free_ratio * grid[:, None] - 1.5)
+            n_above = (okf & (snr[None, :] >= grid[:, None])).sum(axis=1)
+            # (noise maxima only where no spot is: the pixels outside the candidates' windows)
+            e_false = _false_detections(integrals, grid, free_fraction * img.size, skew if skew > 0.3 else 0.0)
+            good = (e_false <= 0.005 * n_above) & (n_above - n_above[-1] >= 3.0 + 2.0 * (e_false - e_false[-1]))
+            good[-1] = True
+            min_snr = float(grid[np.argmax(good)])
+            ok &= snr >= min_snr
+        ok_free = snr_free >= free_ratio * min_snr - 1.5
+        ok &= ok_free
+        attrs["min_snr"] = float(min_snr)
         r, c, sgn, snr = r[ok], c[ok], amp[ok], snr[ok]
         if correct_tilt:  # a smooth sensitivity tilts each spot: the fitted centre moves kappa grad S / S
-            g = _sensitivity_gradient(r, c, sgn, img.shape)
+            g = _sensitivity_gradient(r, c, sgn, img.shape, engine=engine)
             if g is not None:
-                kappa = _tilt_coefficient(prof)
+                kappa = integrals["kappa"]
                 r, c = r - kappa * g[0], c - kappa * g[1]
                 attrs["sensitivity_range"] = float(np.ptp(np.log(np.clip(sgn, 1e-300, None))))
-        keep = _drop_close(r, c, snr, 0.5 * min(sep, d))  # two starts that converged on one spot
+        keep = _drop_close(r, c, snr, 0.5 * min(sep, d), engine)  # two starts that converged on one spot
         r, c, sgn = r[keep], c[keep], sgn[keep]
         attrs.update(profile_radius_px=prof.radius_px, profile_sigma_px=prof.sigma_px)
     attrs["diameter_px"] = d
@@ -1011,8 +1289,11 @@ def locate(
     em = 0.5 * float(d) if edge_margin_px is None else float(edge_margin_px)
     if em > 0:  # spots cut by the image border have biased centres
         keep &= _inside(r, c, img.shape, em)
-    df = pd.DataFrame({"x_px": c[keep], "y_px": r[keep], "mass": mass[keep],
-                       "size": gyr[keep], "signal": np.asarray(sgn, float)[keep]})
-    df = _add_mm(df, pixel_size)
+    cols = [c[keep], r[keep], mass[keep], gyr[keep], np.asarray(sgn, float)[keep]]
+    names = list(_COLUMNS)
+    if pixel_size is not None:
+        cols += [cols[0] * pixel_size[1], cols[1] * pixel_size[0]]
+        names += ["x_image", "y_image"]
+    df = pd.DataFrame(np.column_stack(cols), columns=names)  # one block: cheaper than a dict of columns
     df.attrs.update(attrs)
     return df

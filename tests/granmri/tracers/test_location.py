@@ -152,10 +152,11 @@ def test_numba_kernels_match_numpy_reference(snr10_images):
         b = _local_maxima_numpy(sm, 0.05, half)
         np.testing.assert_array_equal(a[0], b[0])
         np.testing.assert_array_equal(a[1], b[1])
-    # and locate gives the same table with either engine
-    for kernel in ("gauss", "ring"):
+    # and locate gives the same table with either engine (to the float32 rounding of the
+    # detection smoothing, whose peak height is the mean-shift kernels' signal column)
+    for kernel in ("gauss", "ring", "fit"):
         a, b = locate(img, engine="numba", kernel=kernel), locate(img, engine="numpy", kernel=kernel)
-        np.testing.assert_allclose(a.to_numpy(), b.to_numpy(), atol=1e-8)
+        np.testing.assert_allclose(a.to_numpy(), b.to_numpy(), atol=1e-6)
 
 
 def ring_polish_gain(seed, n_images=4):
@@ -282,6 +283,9 @@ def family_errors(seed, family, snr=10.0):
 # ellipse 0.0769 +- 0.0049 (0.0828), ellipse_bg_invert 0.0828 +- 0.0052 (0.0900).  Every
 # seed found every spot; at most 1 false detection (disc3, ellipse_bg_invert); the largest
 # |mean error| / standard error over the seeds 2.2, in a half of the pixel 2.5.
+# Re-derived after the measured detection bar and the faster kernels (evening session of
+# 2026-12-19): every mean and sd within 0.0002 px of these, every spot found, at most 1
+# false detection; the bars stand.
 RMS_BAR = {"gauss1": 0.146, "gauss3": 0.144, "disc3": 0.135, "disc15": 0.063, "ellipse": 0.096,
            "ellipse_bg_invert": 0.103}
 
@@ -300,6 +304,26 @@ def test_locate_measures_every_spot_family_without_bias(family):
         assert abs(b) < 4 * se, e
     lo, se_lo, hi, se_hi = e["frac"]
     assert abs(lo) < 4 * se_lo and abs(hi) < 4 * se_hi, e
+
+
+# Detection at SNR 3 of the smallest spots (issue 12 item 3), three images pooled: over
+# seeds 0..9 (images 3 s, 3 s + 1, 3 s + 2) gauss1 finds 0.865 +- 0.029 with 0.34 +-
+# 0.36 % false detections, disc3 0.956 +- 0.015 with 0.55 +- 0.43 % (trackpy at its best:
+# 0.92 and 0.985 at <= 1 % false; the fixed bar of before: 0.63 and 0.84).  Bars: found at
+# least mean - 4 sd, false at most mean + 4 sd.
+SNR3_BARS = {"gauss1": (0.750, 0.0176), "disc3": (0.895, 0.0229)}
+
+
+@pytest.mark.parametrize("family", list(SNR3_BARS))
+def test_locate_detects_faint_small_spots(family, seed=1):
+    """At SNR 3 the detection bar is measured from the image (background and noise outside
+    the candidates, expected noise maxima at most 0.5 % of the detections): most of the
+    faint 1-px spots found, few false ones."""
+    es = [family_errors(3 * seed + k, family, snr=3.0) for k in range(3)]
+    found = np.mean([e["found"] for e in es])
+    false = sum(e["false"] for e in es) / sum(e["n"] for e in es)
+    bar_found, bar_false = SNR3_BARS[family]
+    assert found >= bar_found and false <= bar_false, (found, false)
 
 
 def test_locate_measures_the_profile():
@@ -346,7 +370,8 @@ def test_locate_on_trackpy_artificial_style_spots():
     found 84 % at noise 2400, where trackpy.locate(img, 7) gives 0.038/0.104/0.238 px and
     finds all): now at or below trackpy's RMS, every spot found, no false detection.
     Over seeds 0..9 (both diameters): RMS 0.0318 +- 0.0011 px (noise 400), 0.0999 +- 0.0045
-    (1200), 0.2220 +- 0.0076 (2400); bars mean + 4 sd (0.036, 0.118, 0.252), below trackpy's."""
+    (1200), 0.2220 +- 0.0076 (2400); bars mean + 4 sd (0.036, 0.118, 0.252), below trackpy's
+    (re-derived after the measured detection bar: unchanged)."""
     for noise, bar in ((400, 0.036), (1200, 0.118), (2400, 0.252)):
         img, r, c = artificial_style_image(np.random.default_rng(noise), noise)
         for d in (None, 7):
@@ -373,6 +398,27 @@ def test_fit_kernels_match_numpy_reference():
         a = K.fit_spots(sig, r0, c0, *tabs, fit_size, 0.5, 2.0, it, 1e-4, 1.0)
         b = _fit_spots_numpy(sig, r0, c0, *tabs, fit_size, 0.5, 2.0, it, 1e-4, 1.0)
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)  # the border start diverges (n_iter -1)
+    # the starting-significance cut: skipped spots (iterations -2) in both
+    tabs = _template_tables(SpotProfile(2.9, 0.8))
+    a = K.fit_spots(sig, r0, c0, *tabs, True, 0.5, 2.0, 10, 1e-4, 1.0, 2.0)
+    b = _fit_spots_numpy(sig, r0, c0, *tabs, True, 0.5, 2.0, 10, 1e-4, 1.0, 2.0)
+    fitted = a[:, 6] >= 0
+    assert 0 < (a[:, 6] == -2).sum() < r.size, a[:, 6]
+    np.testing.assert_array_equal(a[:, 6] == -2, b[:, 6] == -2)
+    np.testing.assert_allclose(a[fitted], b[fitted], rtol=1e-5, atol=1e-6)
+    # the radial bins of the profile measurement, the axis autocorrelation, the smoothing
+    from granmri.tracers.location import _axis_autocorrelation_numpy, _radial_bins_numpy
+
+    for got, want in zip(K.radial_bins(sig, r[5:15], c[5:15], 6, 5.7, 0.2),
+                         _radial_bins_numpy(sig, r[5:15], c[5:15], 6, 5.7, 0.2)):
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+    s32 = (sig - sig.mean()).astype(np.float32)
+    lags = np.array([0, 1, 2, 7, 31], dtype=np.int64)
+    np.testing.assert_allclose(K.axis_autocorrelation(s32, lags), _axis_autocorrelation_numpy(s32, lags),
+                               rtol=1e-5, atol=1e-7 * float((s32 ** 2).mean()))
+    for sd in (0.7, 1.0, 2.6):  # scipy is the reference; float32 sums
+        np.testing.assert_allclose(K.gaussian_smooth(s32[:, :90], sd, 3.0),
+                                   _ndi.gaussian_filter(s32[:, :90], sd, mode="nearest", truncate=3.0), atol=1e-6)
     rb = np.linspace(0.05, 8, 40)
     from granmri.tracers.location import disc_profile
 
@@ -382,3 +428,97 @@ def test_fit_kernels_match_numpy_reference():
     b = _fit_disc_profile(rb, v, w, 2.0, 1.0, iterations=20)
     np.testing.assert_allclose(a, b, rtol=1e-5)
     assert abs(a[0] - 3.0) < 0.05 and abs(a[1] - 0.7) < 0.05
+
+
+def test_outside_pixels_kernel_matches_numpy_reference():
+    """The background pixels outside the candidates' windows: numba kernel against numpy."""
+    from granmri.tracers import _spot_kernels as K
+    from granmri.tracers.location import _outside_pixels_numpy
+
+    rng = np.random.default_rng(3)
+    sig = rng.normal(size=(61, 47))
+    r, c = rng.uniform(-2, 62, 25), rng.uniform(-2, 48, 25)  # some centres off the image
+    for radius, step in ((3.5, 2), (6.2, 1), (0.5, 3)):
+        a, na = K.outside_pixels(sig, r, c, radius, step)
+        b, nb = _outside_pixels_numpy(sig, r, c, radius, step)
+        assert na == nb
+        np.testing.assert_array_equal(a, b)
+
+
+def test_surface_and_robust_stats_kernels_match_numpy_reference():
+    """The robust quadratic surface (background and sensitivity) and the robust
+    background statistics: numba kernels against their numpy references."""
+    from granmri.tracers import _spot_kernels as K
+    from granmri.tracers.location import _quadratic_surface_numpy, _robust_stats_numpy
+
+    rng = np.random.default_rng(8)
+    x, y = rng.uniform(-1, 1, 80), rng.uniform(-1, 1, 80)
+    v = 0.3 + 0.2 * x - 0.1 * y * y + rng.normal(0, 0.01, 80)
+    v[:4] += 1.0  # outliers, dropped by the second fit
+    ok = rng.uniform(size=80) > 0.1
+    a, ga = K.quadratic_surface(x, y, v, ok, 30)
+    b, gb = _quadratic_surface_numpy(x, y, v, ok, 30)
+    assert ga and gb
+    np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(a[[0, 1, 5]], [0.3, 0.2, -0.1], atol=0.02)
+    assert not K.quadratic_surface(x, y, v, ok, 90)[1] and not _quadratic_surface_numpy(x, y, v, ok, 90)[1]
+    sub = np.concatenate([rng.rayleigh(1.0, 5000), rng.uniform(5, 9, 300)])  # a Rayleigh floor and spots
+    probe = sub[::4]
+    np.testing.assert_allclose(K.robust_stats(sub, probe), _robust_stats_numpy(sub, probe), rtol=1e-9)
+
+
+def test_expected_noise_detections_match_noise_images():
+    """The adaptive bar's model of false detections (the Euler-characteristic density of
+    the matched filter's Gaussian field) against locate on images of pure Gaussian noise
+    at a fixed bar: 2.9 and 0.95 detections per 256 x 256 image at bars 4.0 and 4.3 for a
+    Gaussian template of 1 px (model 2.76, 0.85); the count within 4 Poisson sigma plus
+    10 % (the model's error) of the model."""
+    from granmri.tracers import SpotProfile
+    from granmri.tracers.location import _false_detections, _window_integrals
+
+    p, n_img = SpotProfile(0.0, 1.0), 30
+    rng = np.random.default_rng(5)
+    imgs = [rng.normal(0, 1, (256, 256)) for _ in range(n_img)]
+    for u in (4.0, 4.3):
+        n = sum(len(locate(im, 4.0, profile=p, min_snr=u)) for im in imgs)
+        e = n_img * _false_detections(_window_integrals(p), u, 252 * 252)  # inside the edge margin (d / 2 = 2 px)
+        assert abs(n - e) < 4 * np.sqrt(e) + 0.1 * e, (u, n, e)
+
+
+def test_drop_close_kernel_matches_numpy_reference():
+    """Close pairs (plateaus, two starts on one spot): the numba kernel against the k-d tree
+    reference, with ties in the scores."""
+    from granmri.tracers import _spot_kernels as K
+    from granmri.tracers.location import _drop_close_numpy
+
+    rng = np.random.default_rng(2)
+    r, c = rng.uniform(0, 60, 300), rng.uniform(0, 60, 300)
+    score = np.round(rng.uniform(0, 5, 300))  # many ties
+    for sep in (0.5, 2.0, 4.5):
+        a = K.drop_close(r, c, score, sep)
+        b = _drop_close_numpy(r, c, score, sep)
+        assert 0 < a.sum() < r.size
+        np.testing.assert_array_equal(a, b)
+
+
+def test_background_surface_interpolation_kernel_matches_numpy_reference():
+    """The background surface's bilinear interpolation: numba kernel against numpy, and
+    a smooth background recovered by the surface of block medians."""
+    from granmri.tracers import _spot_kernels as K
+    from granmri.tracers.location import _background_surface, _bilinear_numpy, _linear_index
+
+    rng = np.random.default_rng(9)
+    grid = rng.normal(size=(7, 9))
+    iy, fy = _linear_index(np.linspace(-0.3, 6.4, 40), 7)
+    ix, fx = _linear_index(np.linspace(0.0, 8.0, 33), 9)
+    np.testing.assert_allclose(K.bilinear_rows_cols(grid, iy, fy, ix, fx), _bilinear_numpy(grid, iy, fy, ix, fx),
+                               rtol=1e-12, atol=1e-12)
+    yy, xx = np.mgrid[0:256, 0:256]
+    smooth = 0.5 * np.sin(xx / 70.0) + 0.3 * np.cos(yy / 90.0)
+    img = smooth + rng.normal(0, 0.1, smooth.shape)
+    a = _background_surface(img, 0.0, 0.1, 32, "numba")
+    b = _background_surface(img, 0.0, 0.1, 32, "numpy")
+    np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+    inner = (slice(16, -16), slice(16, -16))  # bilinear between block centres
+    assert np.sqrt(np.mean((a - smooth)[inner] ** 2)) < 0.03
+    assert np.isscalar(_background_surface(rng.normal(0, 0.1, (256, 256)), 0.0, 0.1, 32))  # flat: no surface
