@@ -7,8 +7,20 @@ x-displacements of the links divided by the slider step on a (y, z) grid in the
 cell frame (:func:`displacement_field`).  Each cell's value is a clipped mean: values
 farther than ``clip`` robust standard deviations (1.4826 MAD, at least
 ``min_spread``) from the cell's median are dropped before averaging, so a
-mislinked tracer does not drag a cell's mean; ``D_sem`` is the standard deviation of
-the kept values over sqrt(n).
+mislinked tracer does not drag a cell's mean.  ``D_sem`` (standard error of D,
+dimensionless like D) counts the tracers, not the links, as the independent samples: a
+tracer stays in its cell for many scans and gives a dozen links there that share its
+location error and its place in the cell, so the links' spread over sqrt(links) is
+about sqrt(links per tracer) too small.  It is the cluster-robust (sandwich) standard
+error of the link-weighted mean with the tracer as the cluster, G / (G - 1) *
+sum_g n_g^2 (m_g - D)^2 / n^2 over the G tracers of n_g kept links, mean m_g (with one
+link per tracer the links' sd / sqrt(n)), and no less than the links' sd / sqrt(n) (a
+floor for the noisy estimate from a few tracers); a cell seen by a single tracer has no
+spread between tracers and gets its links' standard deviation (the whole cell one
+sample).
+``count`` is the kept links, ``n_tracks`` the tracers behind them.  The fields of
+single steps (:func:`displacement_field_per_step`) have one link per tracer and keep
+the links' sd / sqrt(n).
 
 The user's geometry is checked against the data before a field is made
 (:func:`check_motion`: the tracers' motion between successive scans, before linking,
@@ -67,7 +79,26 @@ def link_displacements(tracks, step):
     })
 
 
-def _clipped_stats(v, clip, min_spread):
+def _clipped_stats(v, clip, min_spread, groups=None):
+    """The clipped mean of one cell's values ``v`` and its standard error.
+
+    Values farther than ``clip`` robust standard deviations (1.4826 MAD, at least
+    ``min_spread``) from the median are dropped; the mean of the kept n values is the
+    cell's D.  Its standard error is cluster-robust with ``groups`` (one label per value,
+    the tracer of each link) as the clusters: the links of one tracer share its location
+    error and where it sits in the cell, so they are not independent samples.  With G
+    tracers of n_g kept links, mean m_g each, the variance of the link-weighted mean D is
+    the sandwich estimate G / (G - 1) * sum_g n_g^2 (m_g - D)^2 / n^2 (the CR1 small-
+    sample factor; with one link per tracer exactly sd^2 / n, the independent-sample
+    formula used without ``groups``), at least that independent-sample sd / sqrt(n)
+    (links of one tracer are positively correlated, so the clustered variance is not
+    smaller in expectation; the floor cuts the low tail of the estimate from a few
+    tracers: with G = 2 it is below half its mean in a third of the cells).  A single
+    tracer (G = 1) has no spread between tracers: its standard error is the kept links'
+    standard deviation, as if the cell were one sample (NaN with a single link).
+
+    Returns (mean, standard error, kept values n, dropped values, tracers G).
+    """
     med = np.median(v)
     s = max(1.4826 * np.median(np.abs(v - med)), min_spread)
     keep = np.abs(v - med) <= clip * s
@@ -75,7 +106,15 @@ def _clipped_stats(v, clip, min_spread):
     n = k.size
     mean = float(k.mean())
     sd = float(k.std(ddof=1)) if n > 1 else np.nan
-    return mean, sd / np.sqrt(n) if n > 1 else np.nan, n, int(v.size - n)
+    if groups is None:
+        return mean, sd / np.sqrt(n) if n > 1 else np.nan, n, int(v.size - n), n
+    _, g = np.unique(np.asarray(groups)[keep], return_inverse=True)
+    G = int(g.max()) + 1
+    if G < 2:
+        return mean, sd, n, int(v.size - n), G
+    resid = np.bincount(g, weights=k - mean, minlength=G)        # n_g (m_g - D)
+    cr = float(np.sqrt(G / (G - 1) * np.sum(resid ** 2)) / n)
+    return mean, max(cr, sd / np.sqrt(n)), n, int(v.size - n), G
 
 
 def displacement_field(
@@ -114,7 +153,7 @@ def displacement_field(
         Slice heights, mm: the default z layers (default: the series' slice
         heights, or the distinct tracer heights rounded to 0.1 mm).
     min_count : int
-        Cells with fewer kept samples get D = NaN.
+        Cells with fewer kept links get D = NaN.
     clip : float
         Outlier rejection: values farther than ``clip`` robust standard
         deviations from the cell median are dropped.
@@ -135,8 +174,10 @@ def displacement_field(
     Returns
     -------
     xarray.Dataset
-        A field (:func:`granmri.fields.make_field`) with ``D``, ``D_sem``,
-        ``count`` (kept samples) and ``outliers`` (rejected samples) per cell.
+        A field (:func:`granmri.fields.make_field`) with ``D``, ``D_sem``
+        (cluster-robust over the tracers, see the module docstring), ``count`` (kept
+        links), ``n_tracks`` (tracers behind the kept links) and ``outliers``
+        (rejected links) per cell.
     """
     grid = Grid.of(grid)
     if not isinstance(series_or_tracks, pd.DataFrame):
@@ -173,6 +214,7 @@ def _bin_links(links, tracks, *, grid, cell_width, slice_z, min_count, clip, min
     S = np.full((nz, ny), np.nan)
     C = np.zeros((nz, ny), dtype=np.int64)
     O = np.zeros((nz, ny), dtype=np.int64)
+    T = np.zeros((nz, ny), dtype=np.int64)
     if len(links):
         ly = links["y"].to_numpy()
         lz = links["z"].to_numpy()
@@ -181,10 +223,11 @@ def _bin_links(links, tracks, *, grid, cell_width, slice_z, min_count, clip, min
         ok = (iy >= 0) & (iy < ny) & (iz >= 0) & (iz < nz)
         key = (iz * ny + iy)[ok]
         raw = links["D"].to_numpy()[ok]
+        pid = links["particle"].to_numpy()[ok]
         dyc = (yc[iy[ok]] - ly[ok])
         dzc = (zc[iz[ok]] - lz[ok])
         order = np.argsort(key, kind="stable")
-        key, raw, dyc, dzc = key[order], raw[order], dyc[order], dzc[order]
+        key, raw, pid, dyc, dzc = key[order], raw[order], pid[order], dyc[order], dzc[order]
         starts = np.r_[0, np.nonzero(np.diff(key))[0] + 1] if key.size else np.zeros(0, int)
         ends = np.r_[starts[1:], key.size] if key.size else np.zeros(0, int)
         vals = raw
@@ -200,15 +243,17 @@ def _bin_links(links, tracks, *, grid, cell_width, slice_z, min_count, clip, min
                 vals = raw + gy.flat[key] * dyc + gz.flat[key] * dzc
             for s, e in zip(starts, ends):
                 k = key[s]
-                m, se, n, nout = _clipped_stats(vals[s:e], clip, min_spread)
+                m, se, n, nout, ntr = _clipped_stats(vals[s:e], clip, min_spread, pid[s:e])
                 C.flat[k] = n
                 O.flat[k] = nout
+                T.flat[k] = ntr
                 D.flat[k] = m if n >= min_count else np.nan
                 S.flat[k] = se if n >= min_count else np.nan
     return make_field(yc, zc, D, S, C, source=source,
                       history=f"binned from a linked tracer table; {len(links)} links; "
-                              f"clipped mean (clip={clip}, min_count={min_count})",
-                      scene=scene, outliers=O)
+                              f"clipped mean (clip={clip}, min_count={min_count}), D_sem cluster-robust "
+                              f"over the tracers",
+                      scene=scene, outliers=O, n_tracks=T)
 
 
 @dataclass(frozen=True)
