@@ -130,6 +130,7 @@ def series_accuracy(field, scene, acq, seed, label, print):
     zsd = np.array([r["diff"] / r["measured_err"] for r in by_seed["zone_center_diff"]])
     dsd = np.array([r["diff"] for r in by_seed["zone_center_diff"]])
     dt = np.array([r["diff"] for r in vs_truth["zone_center_diff"]])
+    zt = np.array([r["diff"] / r["measured_err"] for r in vs_truth["zone_center_diff"]])
     samp = compare_fields(t_bin, field)
     ds_ = np.array([r["diff"] for r in samp["zone_center_diff"]])
     # the same with unweighted erf fits on both sides (without D_sem): where the field is not
@@ -149,6 +150,7 @@ def series_accuracy(field, scene, acq, seed, label, print):
                zm_max=float(np.nanmax(np.abs(zm))), zm_rms=float(np.sqrt(np.nanmean(zm ** 2))),
                zsd_max=float(np.nanmax(np.abs(zsd))), zsd_rms=float(np.sqrt(np.nanmean(zsd ** 2))),
                zone_max_seed_weights=float(np.abs(dsd).max()), links_per_seed=links_per_seed,
+               zt_rms=float(np.sqrt(np.nanmean(zt ** 2))), zt_max=float(np.nanmax(np.abs(zt))),
                per_height=list(zip(zs.tolist(), dc.tolist(), zsc.tolist())))
     print(f"{label}: {row['n_scans']} scans of {row['shape']} rendered in {t_render:.1f} s; analysis {t_an:.1f} s")
     print(f"  wrong links {q['wrong_pct']:.2f} % of {q['links']} (bar <= 1 %: {'PASS' if q['wrong_pct'] <= 1 else 'FAIL'}), "
@@ -167,7 +169,8 @@ def series_accuracy(field, scene, acq, seed, label, print):
     print(f"  zone centre max |diff| with unweighted erf fits on both sides: {row['zone_max_unweighted']:.3f} mm "
           f"over {du.size} heights")
     print(f"  against the truth binned by the same estimator (true seeds, true displacements): D RMS "
-          f"{row['rms_truth']:.4f}, zone centre max |diff| {row['zone_max_truth']:.3f} mm over {dt.size} heights; "
+          f"{row['rms_truth']:.4f}, zone centre max |diff| {row['zone_max_truth']:.3f} mm over {dt.size} heights "
+          f"(over the measured fit's error: max |z| {row['zt_max']:.1f}, RMS {row['zt_rms']:.2f}); "
           f"that binned truth against the field: D RMS {row['rms_sampling']:.4f}, zone centre max |diff| "
           f"{row['zone_max_sampling']:.3f} mm")
     print(f"  tracer position RMS: in-plane {xy * 1000:.1f} um, height {zr * 1000:.1f} um")
@@ -247,8 +250,8 @@ def main(argv=None):
           "defaults against the truth.  Bars (issue 12): wrong links <= 1 %, D RMS <= 0.01, zone centre within "
           "0.1 mm at every height.", "",
           "| seeds | render s | analysis s | wrong links % | links found % | D RMS | cells | zone centre max mm "
-          "(heights) | max (RMS) of centre diff / its s.e. | the same, measured s.e. only: links, seeds as samples | same, unweighted erf fits | vs the binned truth: D RMS, "
-          "zone centre max mm | binned truth vs field: D RMS, zone centre max mm | in-plane RMS um | height RMS um |",
+          "(heights) | max (RMS) of centre diff / its s.e. | the same, measured s.e. only: D_sem, seed_sem | same, unweighted erf fits | vs the binned truth: D RMS, "
+          "zone centre max mm, max (RMS) of diff / measured s.e. | binned truth vs field: D RMS, zone centre max mm | in-plane RMS um | height RMS um |",
           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         md.append(f"| {r['label']} | {r['render_s']:.1f} | {r['analysis_s']:.1f} | {r['wrong_pct']:.2f} | "
@@ -256,7 +259,8 @@ def main(argv=None):
                   f"({r['n_zone']}/{r['n_heights']}) | {r['z_max']:.1f} ({r['z_rms_score']:.2f}) | "
                   f"{r['zm_max']:.1f} ({r['zm_rms']:.2f}); {r['zsd_max']:.1f} ({r['zsd_rms']:.2f}) | "
                   f"{r['zone_max_unweighted']:.3f} ({r['n_zone_unweighted']}) | "
-                  f"{r['rms_truth']:.4f}, {r['zone_max_truth']:.3f} ({r['n_zone_truth']}) | "
+                  f"{r['rms_truth']:.4f}, {r['zone_max_truth']:.3f} ({r['n_zone_truth']}), {r['zt_max']:.1f} "
+                  f"({r['zt_rms']:.2f}) | "
                   f"{r['rms_sampling']:.4f}, {r['zone_max_sampling']:.3f} | "
                   f"{r['xy_rms'] * 1000:.1f} | {r['z_rms'] * 1000:.1f} |")
     md += ["", "The comparison is `granmri.compare.compare_fields`: the field averaged over each measured cell "
@@ -268,8 +272,10 @@ def main(argv=None):
            "above z ~ 11 mm, the centre depends on the weights by up to 0.25 mm, which was most of the old "
            "0.23 mm.  The tracers moved with this very field, so its own Monte Carlo noise is no difference "
            "between the two: the next column divides by the measured fit's error alone, once with `analyze`'s "
-           "D_sem (every link an independent sample) and once with the seeds as the independent samples "
-           "(`seed_sem`: a seed stays at its (y, z) and gives about a dozen links in one cell, so the spread of "
+           "D_sem (since 2026-12-19 cluster-robust with the seed as the cluster, at least the links' sd / "
+           "sqrt(n); before, every link an independent sample: 10.2 (3.54) on the realistic seeds) and once with "
+           "`seed_sem` (the unweighted seed means' spread over sqrt(seeds), at least D_sem; larger than the "
+           "cluster-robust error of the link-weighted D where the seeds' link counts differ; a seed stays at its (y, z) and gives about a dozen links in one cell, so the spread of "
            "its links measures the location noise, not the sampling of D by where the seeds sit; with the "
            "paper's 1 seed / 8 mm^3 a 1 x 0.8 mm cell holds about 6 seeds (median; about 70 links), so this "
            "standard error is itself uncertain).  Beside it: unweighted fits on both sides, and the truth "
