@@ -121,7 +121,9 @@ def test_hydrostatic_band_bent_in_one_material():
 
 def test_critical_distance_open_beside_estimate():
     s = open_cell(6.6, rho_l=2.0)  # equal densities: the estimate's assumptions but for straight segments
-    r = critical_distance(s, resolution=0.5)
+    # resolution 1 mm, bisection to 0.2 mm (issue 18 item 7: 5 s instead of 14 s CPU): 9.61 mm,
+    # bracket (9.53, 9.69); at 0.5 mm / 0.05 mm it is 9.668, bracket (9.648, 9.688)
+    r = critical_distance(s, resolution=1.0, tol=0.2)
     print(f"open cell y_c: numerical {r.value:.2f} mm, paper estimate {r.closed_form:.2f} mm")
     assert r.closed_form == pytest.approx(critical_distance_open(34.0, MU_L, MU_H))
     # curved bands are cheaper than the estimate's straight ones: bending persists further out

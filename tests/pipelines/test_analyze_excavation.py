@@ -13,7 +13,7 @@ from data_synthetic.excavation import Camera, demo_field, make_dataset
 from granmri.cli import run_cli
 from granmri.fields import FieldDifference, field_rms_difference, load_field, save_field
 from model import load_scene
-from tests.pipelines.programs import ROOT, run_program
+from tests.pipelines.programs import ROOT
 
 sys.path.insert(0, str(ROOT / "pipelines"))
 import analyze_excavation  # noqa: E402
@@ -112,11 +112,20 @@ def test_bad_grid_option_one_line(tmp_path, capsys, opt, value):
     assert not (tmp_path / "o").exists()
 
 
-def _run(args):
-    return run_program("analyze_excavation.py", *args, timeout=None)
+class _Result:
+    def __init__(self, returncode, stdout, stderr):
+        self.returncode, self.stdout, self.stderr = returncode, stdout, stderr
 
 
-def test_bad_input_one_line(dataset, tmp_path):
+def _run(args, capsys):
+    """The program in this process (run_cli, as its __main__ does; a program start costs 1-2 s
+    CPU of imports; test_shell_behaviour.py runs every program's bad options as processes)."""
+    rc = run_cli(analyze_excavation.main, [str(a) for a in args], prog="analyze_excavation.py")
+    out = capsys.readouterr()
+    return _Result(rc, out.out, out.err)
+
+
+def test_bad_input_one_line(dataset, tmp_path, capsys):
     out, _ = dataset
     lay = pd.read_csv(out / "layers.csv")
     bad = tmp_path / "missing.csv"
@@ -124,31 +133,35 @@ def test_bad_input_one_line(dataset, tmp_path):
     lay2.loc[3, "photo"] = "layer_99.jpg"
     lay2.to_csv(bad, index=False)
     (tmp_path / "rig.json").write_bytes((out / "rig.json").read_bytes())
-    r = _run([str(out / "photos"), str(bad), "-o", str(tmp_path / "o1"), "-q"])
+    r = _run([str(out / "photos"), str(bad), "-o", str(tmp_path / "o1"), "-q"], capsys)
     assert r.returncode == 2
     assert r.stderr.count("\n") == 1 and "line 5: photo" in r.stderr and "layer_99.jpg is listed but missing" in r.stderr
     rep = tmp_path / "rep.csv"
     lay3 = lay.copy()
     lay3.loc[6, "z_mm"] = lay3.loc[5, "z_mm"]
     lay3.to_csv(rep, index=False)
-    r = _run([str(out / "photos"), str(rep), "-o", str(tmp_path / "o2"), "-q"])
+    r = _run([str(out / "photos"), str(rep), "-o", str(tmp_path / "o2"), "-q"], capsys)
     assert r.returncode == 2 and "repeats line 7" in r.stderr and r.stderr.count("\n") == 1
     norig = tmp_path / "norig"
     norig.mkdir()
     lay.to_csv(norig / "layers.csv", index=False)
-    r = _run([str(out / "photos"), str(norig / "layers.csv"), "-o", str(tmp_path / "o3"), "-q"])
+    r = _run([str(out / "photos"), str(norig / "layers.csv"), "-o", str(tmp_path / "o3"), "-q"], capsys)
     assert r.returncode == 2 and "no rig.json" in r.stderr
     assert not (tmp_path / "o1" / "field.nc").exists()
 
 
-def test_make_synthetic_excavation(tmp_path):
+def test_make_synthetic_excavation(tmp_path, capsys):
+    import make_synthetic
+
     scene = load_scene("open_y066")
     fpath = tmp_path / "f.nc"
     save_field(demo_field(scene), fpath)
     out = tmp_path / "ds"
-    r = run_program("make_synthetic.py", "open_y066", "--excavation", "--field", fpath, "--layers", "2", "-o", out,
-                    timeout=None)
-    assert r.returncode == 0, r.stderr
-    assert "2 layers" in r.stdout and "seed 0" in r.stdout
+    # in this process (run_cli, as the program's __main__; saves a program start)
+    rc = run_cli(make_synthetic.main, ["open_y066", "--excavation", "--field", str(fpath), "--layers", "2", "-o",
+                                       str(out)], prog="make_synthetic.py")
+    r = capsys.readouterr()
+    assert rc == 0, r.err
+    assert "2 layers" in r.out and "seed 0" in r.out
     assert len(list((out / "photos").glob("*.jpg"))) == 2
     assert (out / "rig.json").is_file() and (out / "truth" / "field.nc").is_file()

@@ -16,7 +16,7 @@ def model_run(tmp_path_factory):
     """The model of split_glass run once (coarse mesh), compared with itself."""
     out = tmp_path_factory.mktemp("fit")
     r = run(ROOT / "data_synthetic" / "reference" / "mri_open_y066" / "field.nc", "split_glass",
-            "-o", out / "a", "-n", "64", "--scale", "3")
+            "-o", out / "a", "-n", "16", "--scale", "3")  # 16: the checks need no converged field
     assert r.returncode == 0, r.stderr
     return out, r
 

@@ -2,6 +2,7 @@
 
 import os
 import socket
+import sys
 
 import numpy as np
 import pandas as pd
@@ -16,33 +17,40 @@ def run(*args):
 
 
 def test_ensemble_outputs_and_resume(tmp_path):
+    """Outputs of a checkpointed run; asking for more with the same checkpoint resumes and
+    gives the field of a fresh run bit for bit; a checkpoint of another seed is refused.
+    (Kept fast, issue 18 item 7: 16 then 24 realizations, was 40 then 56; the fresh
+    reference is the library call the program makes, in this process, with one worker,
+    so the resumed run's default workers against one worker is still compared.)"""
+    from model import load_scene
+    from model.montecarlo.ensemble import run as run_ensemble
+
     out = tmp_path / "out"
     ck = tmp_path / "ck.npz"
-    r = run("open_y066", "--method", "ensemble", "-n", "40", "--scale", "4", "--seed", "3",
+    r = run("open_y066", "--method", "ensemble", "-n", "16", "--scale", "4", "--seed", "3",
             "--checkpoint", ck, "-o", out)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.count("\n") == 1 and "40 realizations" in r.stdout
+    assert r.stdout.count("\n") == 1 and "16 realizations" in r.stdout
     ds = load_field(out / "field.nc")
-    assert int(ds["count"].max()) == 40 and "band_density" in ds
+    assert int(ds["count"].max()) == 16 and "band_density" in ds
     D = ds["D"].values
     assert D[:, 0].max() == 0 and D[:, -1].min() == 1
     bands = pd.read_csv(out / "bands.csv")
-    assert len(bands) == 40 and np.allclose(bands["z_end_mm"], 34.0)
+    assert len(bands) == 16 and np.allclose(bands["z_end_mm"], 34.0)
     for png in ("ensemble.png", "bands.png"):
         assert (out / png).stat().st_size > 20_000
     # asking for more with the same checkpoint resumes; the result equals a fresh run
-    r2 = run("open_y066", "--method", "ensemble", "-n", "56", "--scale", "4", "--seed", "3",
+    r2 = run("open_y066", "--method", "ensemble", "-n", "24", "--scale", "4", "--seed", "3",
              "--checkpoint", ck, "-o", tmp_path / "resumed")
     assert r2.returncode == 0, r2.stderr
-    r3 = run("open_y066", "--method", "ensemble", "-n", "56", "--scale", "4", "--seed", "3",
-             "--workers", "1", "-o", tmp_path / "fresh")
-    assert r3.returncode == 0, r3.stderr
     a = load_field(tmp_path / "resumed" / "field.nc")
-    b = load_field(tmp_path / "fresh" / "field.nc")
-    np.testing.assert_array_equal(a["D"].values, b["D"].values)
+    b = run_ensemble(load_scene("open_y066"), 24, seed=3, scale=4.0, grid=0.25, workers=1, progress=False).field
+    assert int(a["count"].max()) == 24
+    for v in ("D", "D_sem", "count"):
+        np.testing.assert_array_equal(a[v].values, b[v].values)
     # a checkpoint of another seed is refused in one line and left untouched
     before = ck.read_bytes()
-    r4 = run("open_y066", "--method", "ensemble", "-n", "60", "--scale", "4", "--seed", "4",
+    r4 = run("open_y066", "--method", "ensemble", "-n", "28", "--scale", "4", "--seed", "4",
              "--checkpoint", ck, "-o", tmp_path / "x")
     assert r4.returncode == 2
     err = r4.stderr.strip().splitlines()
@@ -56,11 +64,25 @@ def test_ensemble_outputs_and_resume(tmp_path):
     (["--scale", "0.0005"], "use scale >="),
     (["--grid", "-1"], "grid"),
 ])
-def test_bad_arguments_one_line(tmp_path, args, word):
-    r = run("closed_h10", "--method", "ensemble", *args, "-o", tmp_path / "out")
-    assert r.returncode == 2
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and word in lines[0], r.stderr
+def test_bad_arguments_one_line(tmp_path, capsys, args, word):
+    # in this process (run_cli, what the program's __main__ calls): a program start costs
+    # 1-2 s CPU of imports; tests/pipelines/test_shell_behaviour.py runs the programs' bad
+    # options as processes
+    rc = _in_process("closed_h10", "--method", "ensemble", *args, "-o", tmp_path / "out")
+    err = capsys.readouterr().err
+    assert rc == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and word in lines[0], err
+    assert not (tmp_path / "out").exists()
+
+
+def _in_process(*args):
+    from granmri.cli import run_cli
+
+    sys.path.insert(0, str(ROOT / "pipelines"))
+    import simulate
+
+    return run_cli(simulate.main, [str(a) for a in args], prog="simulate.py")
 
 
 def _free_port():
@@ -69,7 +91,7 @@ def _free_port():
         return s.getsockname()[1]
 
 
-def test_separate_scheduler_process(tmp_path):
+def test_separate_scheduler_process(tmp_path, capsys):
     """--scheduler ADDRESS: the program connects to a scheduler it did not start, whose
     worker runs in a process of its own (as on a cluster: nothing reaches it but the
     pickled task, so it must build its meshes from the seed), and the field equals that of
@@ -81,7 +103,7 @@ def test_separate_scheduler_process(tmp_path):
     *process*, no polling for the worker to join), the ensemble is small (8 realizations
     on a pool of 2 meshes: both meshes used 4 times each), and the local reference is
     computed in this process with the library call the program makes, not by a second
-    program run."""
+    program run; the program itself runs in this process too (run_cli), its worker does not."""
     distributed = pytest.importorskip("distributed")
     from model import load_scene
     from model.montecarlo.ensemble import run as run_ensemble
@@ -95,13 +117,16 @@ def test_separate_scheduler_process(tmp_path):
             with distributed.Client(cluster) as c:   # the worker is a process of its own
                 pids = set(c.run(os.getpid).values())
             assert pids and os.getpid() not in pids
-            r = run("open_y066", "--method", "ensemble", "-n", "8", "--scale", "4", "--seed", "5",
-                    "--mesh-policy", "pool:2", "--scheduler", cluster.scheduler_address, "-o", tmp_path / "dask")
+            # the program in this process (run_cli, as its __main__): the worker is the separate process
+            rc = _in_process("open_y066", "--method", "ensemble", "-n", "8", "--scale", "4", "--seed", "5",
+                             "--mesh-policy", "pool:2", "--scheduler", cluster.scheduler_address, "-o",
+                             tmp_path / "dask")
     finally:
         os.environ.clear()
         os.environ.update(old)
-    assert r.returncode == 0, r.stderr
-    assert "8 realizations" in r.stdout
+    out = capsys.readouterr()
+    assert rc == 0, out.err
+    assert "8 realizations" in out.out
     local = run_ensemble(load_scene("open_y066"), 8, seed=5, mesh_policy="pool:2", scale=4.0, grid=0.25,
                          workers=1, progress=False).field
     a = load_field(tmp_path / "dask" / "field.nc")
@@ -110,11 +135,13 @@ def test_separate_scheduler_process(tmp_path):
 
 
 @pytest.mark.parametrize("addr", ["unreachable", "nonsense://x", "localhost:notaport"])
-def test_bad_scheduler_one_line(tmp_path, addr):
+def test_bad_scheduler_one_line(tmp_path, capsys, addr):
     if addr == "unreachable":   # nobody listens there: refused until the (shortened) timeout
         addr = f"tcp://127.0.0.1:{_free_port()}"
-    r = run("open_y066", "--method", "ensemble", "-n", "4", "--scale", "4", "--scheduler", addr,
-            "--scheduler-timeout", "1", "-o", tmp_path)
-    assert r.returncode == 2
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "--scheduler" in lines[0] and "cannot connect" in lines[0], r.stderr
+    rc = _in_process("open_y066", "--method", "ensemble", "-n", "4", "--scale", "4", "--scheduler", addr,
+                     "--scheduler-timeout", "1", "-o", tmp_path / "out")
+    err = capsys.readouterr().err
+    assert rc == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "--scheduler" in lines[0] and "cannot connect" in lines[0], err
+    assert not (tmp_path / "out").exists()
