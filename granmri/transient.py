@@ -429,7 +429,10 @@ def stationarity(zones, *, alpha=0.05, decorrelation=10.0, n_null=999, n_boot=10
     end, p, thr, q, a = _detect(X, groups, alpha, n_null, rng, decorrelation)
     stat = X[end:]
     mu = stat.mean(axis=0)
-    s = _standardize(X, decorrelation)[2][0]
+    # the scatter of each feature from the stationary steps alone: the transient's steps would
+    # inflate it (their differences from the later steps are the transient, not noise); a
+    # stationary part of fewer than 4 steps is too short for the variogram, then all steps
+    s = _standardize(X[end:] if n - end >= 4 else X, decorrelation)[2][0]
     ends = np.zeros(0)
     if n_boot > 0:
         # parametric bootstrap: the transient's steps as measured, the stationary ones at their

@@ -117,7 +117,14 @@ def test_transient_end_and_amplitude():
     # the first step's width departs by amp = 1 mm at every height, its centre not
     np.testing.assert_allclose(st.width_change, 1.0, atol=5 * 0.1)
     assert abs(st.amplitude_width - 1.0) < 0.15 and st.amplitude_center < 0.3
-    assert np.all(st.width_change_err > 0.05) and np.all(st.width_change_err < 0.3)
+    # the change's error: the scatter of the stationary steps (sd 0.1) times sqrt(1 + 1/m),
+    # m the stationary steps.  Per height it is a MAD over few correlated steps (log spread
+    # 0.37); their median over the 12 heights / that truth is 0.963 +- 0.134 over seeds 0-39
+    # (the bar is 4 sigma).  Estimated from all steps, the transient inflated it to 1.6x
+    # (seeds 0, 2, 8, 9 of 0-9 failed the old bar of 0.3 per height).
+    truth = 0.1 * np.sqrt(1 + 1 / (19 - st.end))
+    assert np.all(np.isfinite(st.width_change_err)) and np.all(st.width_change_err > 0)
+    assert 0.963 - 4 * 0.134 <= np.median(st.width_change_err) / truth <= 0.963 + 4 * 0.134
     d = st.to_dict()
     assert d["end"] == st.end and len(d["width_change_mm"]) == 12
 
