@@ -41,6 +41,14 @@ from granmri.tracers import fill_table, link
 __all__ = ["link_pairs", "pairs_to_relink", "zones_per_step", "Stationarity", "stationarity", "PerStepResult",
            "analyze_per_step", "ExcavationComparison", "excavation_comparison", "step_field", "grid_of"]
 
+# The initial transient is assumed shorter than this fraction of the series: the scatter of the
+# zone fits between steps (_standardize) and the reference share of linked tracers
+# (pairs_to_relink) come from the steps (pairs) after it, so that the transient's own steps do
+# not inflate them (with the whole series, a transient of 3 of 11 steps went undetected, or its
+# later pairs were not linked again: seeds 2, 5, 9 of 0-9 of
+# tests/data_synthetic/test_transient_render.py).
+_INITIAL = 1.0 / 3.0
+
 
 def step_field(field, step):
     """The field of one step (``D_step`` etc. of step number ``step``) as a plain D(z, y) field."""
@@ -110,7 +118,9 @@ def pairs_to_relink(report):
 
     A pair whose displacements the pooled prediction misses (a transient) links fewer of its
     tracers: those with ``linked / min(n_a, n_b)`` below the median by more than
-    max(0.02, 3 x 1.4826 MAD) are linked again on their own (:func:`link_pairs`).
+    max(0.02, 3 x 1.4826 MAD) are linked again on their own (:func:`link_pairs`); the median
+    and MAD are those of the pairs after the first third of the series (the transient's own
+    pairs would lower the median and widen the MAD).
 
     Parameters
     ----------
@@ -124,8 +134,9 @@ def pairs_to_relink(report):
         return []
     p = report.pairs
     f = p["linked"].to_numpy(float) / np.maximum(np.minimum(p["n_a"], p["n_b"]).to_numpy(float), 1)
-    med = np.median(f)
-    cut = med - max(0.02, 3 * 1.4826 * np.median(np.abs(f - med)))
+    ref = f[int(f.size * _INITIAL):]  # the pairs after the initial transient (_INITIAL)
+    med = np.median(ref)
+    cut = med - max(0.02, 3 * 1.4826 * np.median(np.abs(ref - med)))
     return [int(a) for a in p["frame_a"].to_numpy()[f < cut]]
 
 
@@ -179,7 +190,10 @@ class Stationarity:
         The first step of the stationary part (0: no transient detected); step numbers
         as in the field's ``step`` coordinate.
     end_err : float
-        Standard deviation of ``end`` over the parametric bootstrap, steps.
+        Half the 16-84 % range of ``end`` over the parametric bootstrap, steps (a standard
+        deviation were it normal; the replicates that raise a false alarm in the stationary
+        steps, about ``alpha`` of them, ending far later, would dominate the standard
+        deviation: 1.8-2.6 steps where the 16-84 % range is one step).
     end_interval : tuple of int
         Its 16 and 84 % bootstrap quantiles, steps.
     alpha : float
@@ -325,14 +339,18 @@ def _standardize(X, decorrelation):
     ``decorrelation``.  Its intercept and slope are fitted at lags up to half the series
     (the variogram of each feature from 1.4826 MAD of its differences, robust to the few
     pairs a short transient spoils; the median over the features in units of each feature's
-    scatter at lags of at least a quarter of the series); the scatter ``s`` is the plateau."""
-    n = X.shape[-2]
+    scatter at lags of at least a quarter of the series); the scatter ``s`` is the plateau.
+    All of it from the steps after the first third of the series (``_INITIAL``): the
+    transient's steps differ from the later ones by the transient, not by noise."""
+    Xs = X[..., int(X.shape[-2] * _INITIAL):, :]
+    n = Xs.shape[-2]
     h = n - n // 2
     lags = np.arange(1, h)
-    s4 = _mad(_pair_diffs(X, range(max(1, min(n // 4, h - 1)), h))) / np.sqrt(2)
+    s4 = _mad(_pair_diffs(Xs, range(max(1, min(n // 4, h - 1)), h))) / np.sqrt(2)
     s4 = np.maximum(s4, 1e-3 * np.median(s4, axis=-1, keepdims=True) + 1e-300)
+    Zs = Xs / s4
     Z = X / s4
-    g = np.stack([np.median(_mad(_pair_diffs(Z, [lag]))[..., 0, :] ** 2, axis=-1) / 2 for lag in lags], axis=-1)
+    g = np.stack([np.median(_mad(_pair_diffs(Zs, [lag]))[..., 0, :] ** 2, axis=-1) / 2 for lag in lags], axis=-1)
     L = float(decorrelation)
     x = np.minimum(lags, L)
     xm, gm = x.mean(), g.mean(axis=-1, keepdims=True)
@@ -449,7 +467,7 @@ def stationarity(zones, *, alpha=0.05, decorrelation=10.0, n_null=999, n_boot=10
         amp_D, noise_D = _amplitude_D(field, int(steps[min(end, n - 1)]))
     to_step = lambda i: int(steps[i]) if i < n else int(steps[-1]) + 1  # noqa: E731
     return Stationarity(
-        end=to_step(end), end_err=float(ends.std()) if ends.size else float("nan"),
+        end=to_step(end), end_err=float(np.diff(np.quantile(ends, [0.16, 0.84]))[0] / 2) if ends.size else float("nan"),
         end_interval=tuple(to_step(int(round(v))) for v in np.quantile(ends, [0.16, 0.84])) if ends.size
         else (to_step(end), to_step(end)),
         alpha=float(alpha), p_value=p, threshold=thr, statistic=q, steps=steps, n_features=int(X.shape[1]),

@@ -112,8 +112,10 @@ def test_per_step_field_end_and_excavation(transient_run):
     np.testing.assert_array_equal(per["count_step"].sel(step=5).values, one["count"].values)
     # MRI beside the excavation of the same shear (the truth's integral): the transient explains
     # most of the difference from the stationary MRI field
+    # (render seeds 0-9: rms_residual 0.0124 +- 0.0045, the bar is 4 sigma above; explained 0.85-0.98;
+    # the end is 3 for every one of them)
     c = excavation_comparison(ps, tf, step=2.5)
-    assert c.rms_difference > 0.03 and c.explained > 0.7 and c.rms_residual < 0.02, c.to_dict()
+    assert c.rms_difference > 0.03 and c.explained > 0.7 and c.rms_residual < 0.0124 + 4 * 0.0045, c.to_dict()
 
 
 def test_excavation_figure_and_summary(transient_run, tmp_path):
