@@ -91,7 +91,7 @@ def _free_port():
         return s.getsockname()[1]
 
 
-def test_separate_scheduler_process(tmp_path, capsys):
+def test_separate_scheduler_process(tmp_path):
     """--scheduler ADDRESS: the program connects to a scheduler it did not start, whose
     worker runs in a process of its own (as on a cluster: nothing reaches it but the
     pickled task, so it must build its meshes from the seed), and the field equals that of
@@ -103,7 +103,7 @@ def test_separate_scheduler_process(tmp_path, capsys):
     *process*, no polling for the worker to join), the ensemble is small (8 realizations
     on a pool of 2 meshes: both meshes used 4 times each), and the local reference is
     computed in this process with the library call the program makes, not by a second
-    program run; the program itself runs in this process too (run_cli), its worker does not."""
+    program run."""
     distributed = pytest.importorskip("distributed")
     from model import load_scene
     from model.montecarlo.ensemble import run as run_ensemble
@@ -117,16 +117,13 @@ def test_separate_scheduler_process(tmp_path, capsys):
             with distributed.Client(cluster) as c:   # the worker is a process of its own
                 pids = set(c.run(os.getpid).values())
             assert pids and os.getpid() not in pids
-            # the program in this process (run_cli, as its __main__): the worker is the separate process
-            rc = _in_process("open_y066", "--method", "ensemble", "-n", "8", "--scale", "4", "--seed", "5",
-                             "--mesh-policy", "pool:2", "--scheduler", cluster.scheduler_address, "-o",
-                             tmp_path / "dask")
+            r = run("open_y066", "--method", "ensemble", "-n", "8", "--scale", "4", "--seed", "5",
+                    "--mesh-policy", "pool:2", "--scheduler", cluster.scheduler_address, "-o", tmp_path / "dask")
     finally:
         os.environ.clear()
         os.environ.update(old)
-    out = capsys.readouterr()
-    assert rc == 0, out.err
-    assert "8 realizations" in out.out
+    assert r.returncode == 0, r.stderr
+    assert "8 realizations" in r.stdout
     local = run_ensemble(load_scene("open_y066"), 8, seed=5, mesh_policy="pool:2", scale=4.0, grid=0.25,
                          workers=1, progress=False).field
     a = load_field(tmp_path / "dask" / "field.nc")
@@ -135,13 +132,14 @@ def test_separate_scheduler_process(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("addr", ["unreachable", "nonsense://x", "localhost:notaport"])
-def test_bad_scheduler_one_line(tmp_path, capsys, addr):
+def test_bad_scheduler_one_line(tmp_path, addr):
+    # as a program, not in this process: a failed connection leaves dask's global
+    # configuration naming the scheduler, and later tests' dask computations try it
     if addr == "unreachable":   # nobody listens there: refused until the (shortened) timeout
         addr = f"tcp://127.0.0.1:{_free_port()}"
-    rc = _in_process("open_y066", "--method", "ensemble", "-n", "4", "--scale", "4", "--scheduler", addr,
-                     "--scheduler-timeout", "1", "-o", tmp_path / "out")
-    err = capsys.readouterr().err
-    assert rc == 2
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and "--scheduler" in lines[0] and "cannot connect" in lines[0], err
+    r = run("open_y066", "--method", "ensemble", "-n", "4", "--scale", "4", "--scheduler", addr,
+            "--scheduler-timeout", "1", "-o", tmp_path / "out")
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--scheduler" in lines[0] and "cannot connect" in lines[0], r.stderr
     assert not (tmp_path / "out").exists()
