@@ -229,6 +229,20 @@ def main(argv):
 #: Carlo truth and the rendering of both methods.
 SERIES = (("closed_h05", 5), ("closed_h08", 8), ("closed_h10", 10), ("closed_h11", 11), ("closed_h125", 125),
           ("closed_h14", 14), ("open_y030", 30), ("open_y066", 66), ("open_y094", 94))
+#: Experiments made only for an a/d calibration (scene, seed, method): the paper's own
+#: calibration geometry of a/d, the single-material split cell (paper Fig. 4), measured by
+#: excavation; not an [[experiment]] of series.toml (a one-material cell has no friction
+#: ratio), only a [[calibration]].
+SERIES_CALIBRATION_SCENES = (("split_corundum", 40, "excavation"),)
+#: The [[calibration]] entries of series.toml: (experiment, scene, material, own trial
+#: settings).  Glass on open_y030 (its zone runs in the glass above z = 11-13 mm), corundum
+#: on the split cell (open_y094's zone stays in the corundum as one step over only ~10 rows:
+#: its width, hence a/d, is 2-3x less precise there), its trials with the truth's 1000
+#: realizations (the split cell's width is measured to 0.8 %, 300 realizations' trials put
+#: a/d at -3.3 %).
+SERIES_CALIBRATIONS = (("open_y030_excavation", "open_y030", "glass", {}),
+                       ("open_y030_mri", "open_y030", "glass", {}),
+                       ("split_corundum_excavation", "split_corundum", "corundum", {"n": 1000}))
 SERIES_TITLE = "Closed and open cells, paper scenes"
 #: The compact acquisitions of the series (options of this program): 8 MRI scans of a
 #: 20 mm field of view along x, closed cells up to z = 24.4 mm (the zone stays below
@@ -248,9 +262,13 @@ SERIES_FORBIDDEN = ("field", "format", "scans", "layers", "z_range", "fov_x", "b
 
 
 def series_plan():
-    """The series' experiments in order: a list of dicts name, scene, method, seed."""
-    return [{"name": f"{scene}_{method}", "scene": scene, "method": method, "seed": seed}
-            for scene, seed in SERIES for method in ("mri", "excavation")]
+    """The series' experiments in order: a list of dicts name, scene, method, seed,
+    calibration_only (an experiment made only for an a/d calibration,
+    ``SERIES_CALIBRATION_SCENES``)."""
+    return ([{"name": f"{scene}_{method}", "scene": scene, "method": method, "seed": seed, "calibration_only": False}
+             for scene, seed in SERIES for method in ("mri", "excavation")]
+            + [{"name": f"{scene}_{method}", "scene": scene, "method": method, "seed": seed, "calibration_only": True}
+               for scene, seed, method in SERIES_CALIBRATION_SCENES])
 
 
 def parse_series(args):
@@ -374,7 +392,23 @@ def _write_series_toml(out, args):
              "# scale and mesh policy, fewer realizations.",
              "[model]", "n = 300", "seed = 1", f"scale = {float(args.scale)!r}", "grid = 0.5",
              f'mesh_policy = "{SERIES_MESH_POLICY}"', ""]
+    lines += ["# The a/d calibrations (model.series_fit, model.montecarlo.calibrate): the zone width of an",
+              "# experiment matched by Monte Carlo trials at a/d = 0.5, 1 and 2 times the scene's, made as",
+              "# [model] makes the model fields (mesh scale 2 = the truth's, pool:10, 300 realizations,",
+              "# trial k seeded 1 + k: independent of the truths' seeds), on the rows where the zone runs",
+              "# inside that material as one step (model.montecarlo.calibrate.material_z_range).  Glass:",
+              "# open_y030 (excavation and MRI), whose zone runs in the glass above z = 11-13 mm; corundum:",
+              "# split_corundum_excavation, the paper's calibration cell of a/d (Fig. 4, corundum only),",
+              "# made for it alone (not an [[experiment]]), its trials with the truth's 1000 realizations:",
+              "# open_y094's zone stays in the corundum as one step over only ~10 rows (z = 7-12 mm), a/d",
+              "# -5.7 +- 5.5 % there.  Kept in model_cache/."]
+    for name, scene, material, own in SERIES_CALIBRATIONS:
+        if (out / name / "field.nc").is_file():
+            lines += ["[[calibration]]", f'field = "{name}/field.nc"', f'scene = "{scene}"',
+                      f'material = "{material}"', *(f"{k} = {v!r}" for k, v in own.items()), ""]
     for e in series_plan():
+        if e["calibration_only"]:
+            continue
         meta = out / e["name"] / "meta.json"
         if not (out / e["name"] / "field.nc").is_file() or not meta.is_file():
             continue
@@ -459,6 +493,8 @@ def make_series(args, argv):
             diff = field_rms_difference(measured, truth)
             field = compact_field(measured, scene, history=f"series {e['name']}: float32, grid spanning the cell")
             meta = {"name": e["name"], "scene": e["scene"], "method": e["method"], "seed": seed,
+                    **({"used_for": "the a/d calibration of series.toml only (not an [[experiment]])"}
+                       if e["calibration_only"] else {}),
                     "truth": truths[e["scene"]],
                     "render": {"command": shlex.join(["pipelines/" + render[0], *render[1:]]).replace(str(work), "WORK"),
                                "output": render_line.replace(str(work), "WORK"), "time_s": round(t_render, 1)},
@@ -477,7 +513,7 @@ def make_series(args, argv):
         if args.surrogate:
             from model.surrogate import DEFAULT_RATIOS, surrogate
 
-            for scene_name in dict.fromkeys(e["scene"] for e in args.plan):
+            for scene_name in dict.fromkeys(e["scene"] for e in args.plan if not e["calibration_only"]):
                 sur = surrogate(load_scene(scene_name), DEFAULT_RATIOS, n=args.surrogate_n, seed=SERIES_SURROGATE_SEED,
                                 scale=args.scale, grid=0.5, splits=4, cache_dir=out / "surrogate_cache",
                                 progress=True)

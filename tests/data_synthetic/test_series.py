@@ -55,6 +55,25 @@ def test_every_field_exists_matches_its_cell_and_is_a_displacement(plan, i):
     assert meta["measured_vs_truth"]["rms_D"] < 0.03, meta["measured_vs_truth"]
 
 
+def test_calibration_fields_exist_and_corundum_is_calibrated_on_the_split_cell(plan):
+    """[[calibration]]: glass on open_y030 (excavation, MRI), corundum on the paper's own
+    calibration cell (split_corundum, corundum only, Fig. 4), made for it alone: measured
+    from its truth as the experiments are (D within 0.03 RMS), not an [[experiment]]."""
+    cals = {(c["scene"], c["material"], c["field"]) for c in plan["calibration"]}
+    assert cals == {("open_y030", "glass", "open_y030_excavation/field.nc"),
+                    ("open_y030", "glass", "open_y030_mri/field.nc"),
+                    ("split_corundum", "corundum", "split_corundum_excavation/field.nc")}
+    assert "split_corundum" not in {e["scene"] for e in plan["experiment"]}
+    path = TOML.parent / "split_corundum_excavation" / "field.nc"
+    field = load_field(path)
+    check_field_scene(field, load_scene("split_corundum"), name=str(path))
+    meta = json.loads((path.parent / "meta.json").read_text())
+    assert meta["scene"] == "split_corundum" and meta["method"] == "excavation"
+    assert meta["seed"] not in {e["seed"] for e in plan["experiment"]}       # an independent truth
+    assert meta["truth"]["realizations"] == 1000 and meta["truth"]["scale"] == plan["model"]["scale"]
+    assert meta["measured_vs_truth"]["rms_D"] < 0.03, meta["measured_vs_truth"]
+
+
 def test_committed_surrogate_cache_covers_every_scene(plan):
     kw = series_settings(TOML)
     for s in SCENES:
