@@ -19,7 +19,9 @@ scene the Monte Carlo truth (``--realizations``, ``--scale``, the scene's seed),
 method the raw data rendered by this program and analysed by ``analyze_mri.py`` or
 ``analyze_excavation.py``; DIR/NAME/ gets the measured ``field.nc`` (float32, on a grid
 spanning the cell) and ``meta.json`` (seeds, commands, versions, times), DIR/series.toml
-lists the experiments.  The raw data are regenerated from the seeds (``--keep-raw WORK/``
+lists the experiments and the a/d calibrations (``split_corundum_excavation``: the split
+corundum cell as excavation, made for the corundum's calibration alone).  The raw data
+are regenerated from the seeds (``--keep-raw WORK/``
 keeps them).  ``--only`` picks experiments by name (shell patterns, comma separated:
 ``'*_mri'``); ``--surrogate`` also writes the Monte Carlo surrogate's cache of every
 scene into DIR/surrogate_cache/ (``model.surrogate``; ``--surrogate-only``: that alone).  Each DIR/NAME/ is replaced as a
