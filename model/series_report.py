@@ -24,6 +24,7 @@ import io
 import math
 import platform
 import sys
+import textwrap
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -424,7 +425,8 @@ def plot_calibration(ax, *, material, a_over_d, a_over_d_err, trials=None, expon
         ax.axvline(scene_value, color="k", ls="--", lw=1, label=f"scene a/d = {scene_value:g}")
     ax.set_xlabel("a/d (-)")
     ax.set_ylabel("erf zone width (mm)")
-    ax.set_title(f"a/d of {material}" + (f"\n({source[:70]})" if source else ""), fontsize=9)
+    short = textwrap.shorten(source, 70, placeholder=" ...") if source else ""   # at a word: "1000", not "100"
+    ax.set_title(f"a/d of {material}" + (f"\n({short})" if short else ""), fontsize=9)
     ax.legend(fontsize=7, loc="best")
     return ax
 
