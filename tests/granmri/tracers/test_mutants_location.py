@@ -1,0 +1,165 @@
+"""Tests that kill the surviving mutants of granmri/tracers/location.py (issue 18 item 6;
+docs/mutation-testing.md, "What became of the survivors").  Small noise-free or
+few-spot images: each test well under a second."""
+
+import numpy as np
+import pytest
+
+from granmri.tracers import locate
+from granmri.tracers.location import (
+    SpotProfile,
+    _background_surface,
+    _quadratic_surface,
+    _surface_values,
+    _window_integrals,
+    measure_profile,
+)
+
+
+def _gauss_image(shape, points, amplitudes, sigma=1.0):
+    """Sum of Gaussian spots of rms ``sigma`` px sampled at the pixel centres."""
+    yy, xx = np.mgrid[:shape[0], :shape[1]]
+    img = np.zeros(shape)
+    for (y, x), a in zip(points, amplitudes):
+        img += a * np.exp(-((yy - y) ** 2 + (xx - x) ** 2) / (2.0 * sigma * sigma))
+    return img
+
+
+def _lattice_image(seed, lo, hi, *, shape=(128, 128), spacing=8.0, rician=False):
+    """Gaussian spots (rms 1 px) on a jittered lattice, amplitudes uniform in [lo, hi],
+    in unit Gaussian noise (or, ``rician``, the magnitude of the two channels: a
+    Rayleigh floor).  Returns (image, true (row, col) centres)."""
+    rng = np.random.default_rng(seed)
+    g = np.stack(np.meshgrid(np.arange(8, shape[0] - 7, spacing), np.arange(8, shape[1] - 7, spacing),
+                             indexing="ij"), -1).reshape(-1, 2)
+    g = g + rng.uniform(-0.5, 0.5, g.shape)
+    amp = rng.uniform(lo, hi, len(g))
+    yy, xx = np.mgrid[:shape[0], :shape[1]]
+    img = np.zeros(shape)
+    for (y, x), a in zip(g, amp):
+        sl = (slice(int(y) - 5, int(y) + 6), slice(int(x) - 5, int(x) + 6))
+        img[sl] += a * np.exp(-((yy[sl] - y) ** 2 + (xx[sl] - x) ** 2) / 2.0)
+    if rician:
+        return np.hypot(img + rng.normal(0, 1, shape), rng.normal(0, 1, shape)), g
+    return img + rng.normal(0, 1, shape), g
+
+
+def _unmatched(df, truth, tol=1.5):
+    """Detections farther than ``tol`` px from every true centre."""
+    from scipy.spatial import cKDTree
+
+    d = cKDTree(truth).query(np.column_stack([df["y_px"], df["x_px"]]))[0]
+    return int((d > tol).sum())
+
+
+@pytest.mark.parametrize("sigma", [0.8, 1.0, 1.5])
+def test_window_integrals_of_a_gaussian_match_their_closed_forms(sigma):
+    """For a Gaussian template of rms s the tilt coefficient is s^2 (kills 758: the
+    template's midpoint values tripled, which tripled kappa alone), the filter's
+    skewness factor sum K^3 / (sum K^2)^(3/2) = 2 / (3 sqrt(pi) s) (kills 770:
+    K ** 3 -> K % 3) and lam = 1 / (2 s^2); the taper of the window (its outer
+    radius 3-4 s) changes them by < 0.2 %, < 0.5 % and < 5 %."""
+    w = _window_integrals(SpotProfile(0.0, sigma))
+    assert w["kappa"] == pytest.approx(sigma ** 2, rel=0.01)
+    assert w["skew_factor"] == pytest.approx(2.0 / (3.0 * np.sqrt(np.pi) * sigma), rel=0.015)
+    assert w["lam"] == pytest.approx(0.5 / sigma ** 2, rel=0.05)
+
+
+def test_background_surface_sees_a_gradient_of_half_a_noise_sigma():
+    """36 blocks (>= 12: the quadratic-surface test): a linear background rising by 0.5
+    noise sigma across the image is subtracted (its fitted range 0.5 sigma exceeds the
+    bar 0.4 sigma by 4 of its standard errors, ~0.025 sigma).  Kills 455 (>= 12 ->
+    <= 12: many blocks judged by the medians' raw range, below one sigma here)."""
+    rng = np.random.default_rng(3)
+    H = W = 192
+    ramp = 0.5 * np.arange(W) / (W - 1)
+    img = 10.0 + ramp[None, :] + rng.normal(0.0, 1.0, (H, W))
+    surf = _background_surface(img, float(np.median(img)), 1.0, 32)
+    assert not np.isscalar(surf)
+    # the recovered surface follows the ramp (block medians of 256 pixels: se ~0.08)
+    prof = np.asarray(surf).mean(axis=0)
+    assert np.ptp(prof) == pytest.approx(0.5, abs=0.15)
+    assert np.corrcoef(prof, ramp)[0, 1] > 0.95
+
+
+@pytest.mark.parametrize("engine", ["numba", "numpy"])
+def test_surface_values_reproduce_an_exact_quadratic(engine):
+    """The fitted surface's values at the spots equal an exact quadratic in (row, col)
+    (kills 825: the x and y terms joined by % instead of +).  The scaled coordinates'
+    offset (line 790, r - centre -> r + centre) is equivalent: the quadratic basis in
+    (x, y + 2) spans the same space, so the values are the same."""
+    rng = np.random.default_rng(5)
+    r, c = rng.uniform(0, 99, 60), rng.uniform(0, 149, 60)
+    v = 3.0 + 0.02 * c - 0.03 * r + 1e-4 * c * c + 2e-4 * r * c - 1.5e-4 * r * r
+    fit = _quadratic_surface(r, c, v, np.ones(60, bool), (100, 150), engine=engine)
+    assert fit is not None
+    np.testing.assert_allclose(_surface_values(fit), v, rtol=0, atol=1e-8)
+
+
+def test_profile_ignores_spots_cut_by_the_right_border():
+    """Two bright spots centred on the last column (half of each outside the image)
+    must not be stacked: the profile of the six whole spots is the true Gaussian of
+    1 px (1.0006).  Kills 605 (both: the right-border bound W - 1 - h -> W & 1 - h or
+    W - 1 // h, so the cut spots, first in brightness order, enter the stack and their
+    missing half makes the profile 8 % narrow)."""
+    pts = [(12.2, 12.4), (12.7, 32.1), (32.3, 12.6), (32.1, 32.8), (52.4, 12.3), (52.6, 32.5),
+           (22.3, 63.0), (44.6, 63.0)]
+    amps = [10.0] * 6 + [30.0, 30.0]
+    sig = _gauss_image((64, 64), pts, amps)
+    r, c = np.array(pts).T
+    p = measure_profile(sig, r, c, 1.0, order=np.argsort(-np.array(amps), kind="stable"))
+    assert p is not None and p.n_spots == 6
+    assert p.rms_px == pytest.approx(1.0, abs=0.02)
+
+
+def test_centroid_window_stops_at_three_weight_sigmas():
+    """``kernel="gauss"`` with a weight of 4 px: a spot 10 times brighter 16 px away
+    (outside the window of 3 weight sigmas = 12 px) must not pull the centroid
+    (error 0.007 px, the window's truncation of the spot's own tail).  Kills 1165
+    (3.0 * ws -> 3.0 ** ws: a window of 81 px, the neighbour pulls by 0.1 px)."""
+    rng = np.random.default_rng(0)
+    img = _gauss_image((64, 64), [(32.3, 30.4), (32.3, 46.4)], [1.0, 10.0]) + rng.normal(0, 1e-3, (64, 64))
+    df = locate(img, 4.0, kernel="gauss", weight_sigma_px=4.0, threshold=0.05, minmass=0.0)
+    faint = df.iloc[int(np.argmin(df["x_px"]))]
+    assert faint["x_px"] == pytest.approx(30.4, abs=0.03)
+    assert faint["y_px"] == pytest.approx(32.3, abs=0.03)
+
+
+@pytest.fixture(scope="module")
+def faint_lattice():
+    return _lattice_image(1, 2.2, 3.2)
+
+
+def test_bar_drops_where_many_faint_spots_outnumber_the_noise_maxima(faint_lattice):
+    """225 spots of matched-filter SNR 3.9-5.7 in 128 x 128 px of Gaussian noise: the
+    expected noise maxima above 3.85 (~0.4) are below 0.5 % of the spots above it, so
+    the bar drops from 4.5 to 3.8-3.9 (seeds 0-5) and about 150 spots are found (110
+    at 4.5), with at most 2 detections away from a true spot.  Kills 1259 (& -> |,
+    >= -> ==, >= -> is not: the spots above each bar miscounted, the bar stays 4.5)."""
+    img, truth = faint_lattice
+    df = locate(img)
+    assert df.attrs["min_snr"] <= 4.0
+    assert len(df) >= 135
+    assert _unmatched(df, truth) <= 2
+
+
+def test_bar_stays_at_its_cap_when_lowering_adds_no_spot():
+    """105 bright spots (SNR ~14), nothing near the bar: no lower bar adds a spot, so
+    the bar is the cap 4.5 itself (the last grid point, always acceptable).  Kills
+    1263 (good[-1] -> good[-2]: the bar one grid step below the cap, 4.45)."""
+    img, truth = _lattice_image(0, 8.0, 8.0, shape=(64, 128))
+    df = locate(img)
+    assert df.attrs["min_snr"] == pytest.approx(4.5, abs=1e-9)
+    assert len(df) == len(truth) and _unmatched(df, truth) == 0
+
+
+def test_bar_on_a_rayleigh_floor_counts_its_skewed_noise():
+    """The same lattice as a magnitude image (Rayleigh floor, skewness ~0.6 > 0.3): the
+    skew-corrected expected noise maxima exceed 0.5 % of the spots at every bar up to
+    the cap 5, so the bar stays at 5.0 and the detections away from a true spot stay
+    at most 2.  Kills 1261 (both: skew > 0.3 -> skew < 0.3 or <= 0.3: the Rayleigh
+    floor's skewness dropped from the false-detection model, the bar falls to ~4.05)."""
+    img, truth = _lattice_image(2, 2.4, 3.6, rician=True)
+    df = locate(img)
+    assert df.attrs["min_snr"] >= 4.6
+    assert _unmatched(df, truth) <= 2
