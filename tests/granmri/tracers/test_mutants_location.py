@@ -58,7 +58,7 @@ def test_window_integrals_of_a_gaussian_match_their_closed_forms(sigma):
     template's midpoint values tripled, which tripled kappa alone), the filter's
     skewness factor sum K^3 / (sum K^2)^(3/2) = 2 / (3 sqrt(pi) s) (kills 770:
     K ** 3 -> K % 3) and lam = 1 / (2 s^2); the taper of the window (its outer
-    radius 3-4 s) changes them by < 0.2 %, < 0.5 % and < 5 %."""
+    radius 3-4 s) changes them by < 0.1 %, < 1 % and < 5 %."""
     w = _window_integrals(SpotProfile(0.0, sigma))
     assert w["kappa"] == pytest.approx(sigma ** 2, rel=0.01)
     assert w["skew_factor"] == pytest.approx(2.0 / (3.0 * np.sqrt(np.pi) * sigma), rel=0.015)
@@ -67,8 +67,8 @@ def test_window_integrals_of_a_gaussian_match_their_closed_forms(sigma):
 
 def test_background_surface_sees_a_gradient_of_half_a_noise_sigma():
     """36 blocks (>= 12: the quadratic-surface test): a linear background rising by 0.5
-    noise sigma across the image is subtracted (its fitted range 0.5 sigma exceeds the
-    bar 0.4 sigma by 4 of its standard errors, ~0.025 sigma).  Kills 455 (>= 12 ->
+    noise sigma across the image is subtracted (its fitted range exceeds the bar 0.4
+    sigma; found for noise seeds 0-5, range 0.38-0.58).  Kills 455 (>= 12 ->
     <= 12: many blocks judged by the medians' raw range, below one sigma here)."""
     rng = np.random.default_rng(3)
     H = W = 192
@@ -115,7 +115,7 @@ def test_profile_ignores_spots_cut_by_the_right_border():
 def test_centroid_window_stops_at_three_weight_sigmas():
     """``kernel="gauss"`` with a weight of 4 px: a spot 10 times brighter 16 px away
     (outside the window of 3 weight sigmas = 12 px) must not pull the centroid
-    (error 0.007 px, the window's truncation of the spot's own tail).  Kills 1165
+    (error <= 0.009 px over noise seeds 0-5: the window's truncation of the spot's own tail).  Kills 1165
     (3.0 * ws -> 3.0 ** ws: a window of 81 px, the neighbour pulls by 0.1 px)."""
     rng = np.random.default_rng(0)
     img = _gauss_image((64, 64), [(32.3, 30.4), (32.3, 46.4)], [1.0, 10.0]) + rng.normal(0, 1e-3, (64, 64))
@@ -132,10 +132,11 @@ def faint_lattice():
 
 def test_bar_drops_where_many_faint_spots_outnumber_the_noise_maxima(faint_lattice):
     """225 spots of matched-filter SNR 3.9-5.7 in 128 x 128 px of Gaussian noise: the
-    expected noise maxima above 3.85 (~0.4) are below 0.5 % of the spots above it, so
-    the bar drops from 4.5 to 3.8-3.9 (seeds 0-5) and about 150 spots are found (110
-    at 4.5), with at most 2 detections away from a true spot.  Kills 1259 (& -> |,
-    >= -> ==, >= -> is not: the spots above each bar miscounted, the bar stays 4.5)."""
+    expected noise maxima above 3.8-3.9 (pixels outside the candidates) are below 0.5 %
+    of the spots above it, so the bar drops from 4.5 to 3.8-3.9 (seeds 0-5) and 141-161
+    spots are found (96-116 at 4.5), with at most 1 detection away from a true spot over
+    seeds 0-5 (bar 2).  Kills 1259 (& -> |, >= -> ==, >= -> is not: the spots above
+    each bar miscounted, the bar stays 4.5)."""
     img, truth = faint_lattice
     df = locate(img)
     assert df.attrs["min_snr"] <= 4.0
@@ -156,8 +157,8 @@ def test_bar_stays_at_its_cap_when_lowering_adds_no_spot():
 def test_bar_on_a_rayleigh_floor_counts_its_skewed_noise():
     """The same lattice as a magnitude image (Rayleigh floor, skewness ~0.6 > 0.3): the
     skew-corrected expected noise maxima exceed 0.5 % of the spots at every bar up to
-    the cap 5, so the bar stays at 5.0 and the detections away from a true spot stay
-    at most 2.  Kills 1261 (both: skew > 0.3 -> skew < 0.3 or <= 0.3: the Rayleigh
+    the cap 5, so the bar stays at 5.0 (seeds 0-5) and the detections away from a true spot
+    stay at most 1 (bar 2).  Kills 1261 (both: skew > 0.3 -> skew < 0.3 or <= 0.3: the Rayleigh
     floor's skewness dropped from the false-detection model, the bar falls to ~4.05)."""
     img, truth = _lattice_image(2, 2.4, 3.6, rician=True)
     df = locate(img)
