@@ -164,3 +164,24 @@ def test_bar_on_a_rayleigh_floor_counts_its_skewed_noise():
     df = locate(img)
     assert df.attrs["min_snr"] >= 4.6
     assert _unmatched(df, truth) <= 2
+
+
+def test_profile_radius_beyond_twice_the_stacking_radius_is_refused():
+    """Noise-free blurred discs (edge blur 2 px) stacked with a first rms estimate of
+    0.5 px (stacking radius 3.5 px): the fit recovers a 6.5 px disc (6.54 px, blur 2.01)
+    and refuses a 7.25 px one (fitted at 7.32 px), beyond the bound 6 rms + 4 = 7 px, twice
+    the stacking radius.  Kills 626 (the bound 6.0 rms + 4 -> 7.0 rms + 4 = 7.5 px)."""
+    from granmri.tracers.location import disc_profile
+
+    yy, xx = np.mgrid[:64, :64]
+    pts = [(16.2, 16.4), (16.6, 46.3), (46.1, 16.7), (46.4, 46.2)]
+    r, c = np.array(pts).T
+
+    def stack(radius):
+        sig = sum(disc_profile(np.hypot(yy - y, xx - x), radius, 2.0) for y, x in pts)
+        return measure_profile(sig, r, c, 0.5)
+
+    p = stack(6.5)
+    assert p is not None
+    assert p.radius_px == pytest.approx(6.5, abs=0.1) and p.sigma_px == pytest.approx(2.0, abs=0.05)
+    assert stack(7.25) is None
