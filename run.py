@@ -56,7 +56,11 @@ def main(argv):
     if cmd == "demo":
         args = [str(PY), str(ROOT / "pipelines" / "demo.py"), *rest]
     elif cmd == "test":
-        args = [str(PY), "-m", "pytest", "-q", *rest]
+        # the test files run in parallel, one worker per core (at most 4), each file in one
+        # worker (module-scoped fixtures are built once); ``-n 0`` runs them in this process
+        par = [] if any(a == "-n" or a.startswith(("-n=", "--numprocesses")) for a in rest) else \
+            ["-n", str(max(1, min(4, os.cpu_count() or 1))), "--dist", "loadfile"]
+        args = [str(PY), "-m", "pytest", "-q", *par, *rest]
     elif cmd == "bench":
         args = [str(PY), *rest]
     else:
