@@ -185,3 +185,23 @@ def test_profile_radius_beyond_twice_the_stacking_radius_is_refused():
     assert p is not None
     assert p.radius_px == pytest.approx(6.5, abs=0.1) and p.sigma_px == pytest.approx(2.0, abs=0.05)
     assert stack(7.25) is None
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_wrong_autocorrelation_scale_is_remeasured_from_the_profile(seed, monkeypatch):
+    """Where the autocorrelation's spot scale is far off (here made 2.5x too large, as a
+    correlated background or clustered spots make it), the profile fitted to the brightest
+    spots re-measures it and detection runs again at the measured scale: every spot of a
+    6-px lattice is found, none twice (kills 1192: ``prof.rms_px / rms0 - 1.0`` ->
+    ``// 1.0`` re-detects only when the profile is wider, never when it is narrower; at
+    the too-wide scale the detection merges neighbours and finds 304-318 of 361 over
+    seeds 0-5, the code 361 of 361 on each)."""
+    import granmri.tracers.location as loc
+
+    img, truth = _lattice_image(seed, 15, 25, shape=(128, 128), spacing=6.0)
+    orig = loc._autocorrelation_rms
+    monkeypatch.setattr(loc, "_autocorrelation_rms",
+                        lambda sig, max_lag=40, engine="numba": 2.5 * np.asarray(orig(sig, max_lag, engine)))
+    df = locate(img)
+    assert len(df) >= 0.98 * len(truth)
+    assert _unmatched(df, truth) == 0
