@@ -1,15 +1,13 @@
 """Tests killing survivors of the mutation run of granmri/tracers/scan.py
 (docs/mutation-testing.md, run of 2026-12-19): each checks a value the mutant changes."""
 
-from types import SimpleNamespace
-
 import numpy as np
 import pandas as pd
 import pytest
 
-from data_synthetic.mri import add_rician_noise, draw_tracers, slab_profile
 from granmri.tracers import locate_scan
 from granmri.tracers.scan import _chain_slices, _split_chains
+from tests.granmri.tracers.test_scan import _render_scan
 
 
 def test_chains_join_mutual_nearest_neighbours_only():
@@ -52,15 +50,8 @@ DIAM = 0.75
 
 
 def _scan(P, diam, slice_z, thickness, seed, shape=(48, 48), snr=30.0):
-    rng = np.random.default_rng(seed)
-    data = []
-    for zs in slice_z:
-        fill, rad = slab_profile(P[:, 2] - zs, diam, thickness)
-        m = fill > 0
-        img = draw_tracers(shape, P[m, 1] / PX, P[m, 0] / PX, rad[m] / PX, fill[m], psf_sigma_px=0.64)
-        data.append(add_rician_noise(img, 1.0 / snr, rng))
-    return SimpleNamespace(data=np.array(data), pixel_size=(PX, PX), slice_z=np.asarray(slice_z),
-                           slice_thickness=thickness)
+    """A small scan from the renderer's building blocks (test_scan's composer)."""
+    return _render_scan(P, diam, slice_z, thickness, np.random.default_rng(seed), shape=shape, snr=snr)
 
 
 @pytest.fixture(scope="module")
