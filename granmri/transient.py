@@ -228,6 +228,12 @@ class Stationarity:
     noise_D : float
         The same for a stationary step (median over the stationary steps): what
         ``amplitude_D`` is with no transient at all.
+    end_support : float
+        Fraction of the bootstrap replicates whose end lies within one step of ``end``
+        (NaN without a bootstrap).  Below 1/2 the end is not reproducible: typically one
+        late step crossed the threshold by a little (a false alarm, about ``alpha`` of
+        stationary series have one) while the replicates end much earlier;
+        :func:`analyze_per_step` then says so in its ``warning``.
     """
 
     end: int
@@ -248,6 +254,7 @@ class Stationarity:
     amplitude_width: float
     amplitude_D: float = float("nan")
     noise_D: float = float("nan")
+    end_support: float = float("nan")
 
     def to_dict(self):
         """JSON-able numbers (for ``summary.json``)."""
@@ -256,7 +263,7 @@ class Stationarity:
                     statistic=[float(v) for v in self.statistic], steps=[int(s) for s in self.steps],
                     n_features=int(self.n_features), amplitude_center_mm=float(self.amplitude_center),
                     amplitude_width_mm=float(self.amplitude_width), amplitude_D=float(self.amplitude_D),
-                    noise_D=float(self.noise_D),
+                    noise_D=float(self.noise_D), end_support=float(self.end_support),
                     heights_mm=[float(v) for v in self.heights],
                     center_shift_mm=[float(v) for v in self.center_shift],
                     center_shift_err_mm=[float(v) for v in self.center_shift_err],
@@ -470,6 +477,7 @@ def stationarity(zones, *, alpha=0.05, decorrelation=10.0, n_null=999, n_boot=10
         end=to_step(end), end_err=float(np.diff(np.quantile(ends, [0.16, 0.84]))[0] / 2) if ends.size else float("nan"),
         end_interval=tuple(to_step(int(round(v))) for v in np.quantile(ends, [0.16, 0.84])) if ends.size
         else (to_step(end), to_step(end)),
+        end_support=float(np.mean(np.abs(ends - end) <= 1)) if ends.size else float("nan"),
         alpha=float(alpha), p_value=p, threshold=thr, statistic=q, steps=steps, n_features=int(X.shape[1]),
         center_shift=shift[:m], center_shift_err=err[:m], width_change=_at(wmask, shift[m:]),
         width_change_err=_at(wmask, err[m:]), heights=heights, amplitude_center=float(np.sqrt(np.mean(shift[:m] ** 2))),
@@ -611,6 +619,11 @@ def analyze_per_step(result, *, step=None, min_count=2, along=None, alpha=0.05, 
         st = stationarity(zones, alpha=alpha, n_null=n_null, n_boot=n_boot, seed=seed, field=fld)
     except ValueError as exc:
         warning = f"no stationarity test: {exc}"
+    if st is not None and st.end_support < 0.5:
+        warning = (f"the transient's end (step {st.end}) is reproduced by {st.end_support:.0%} of the bootstrap "
+                   f"replicates only (their 16-84 % range: steps {st.end_interval[0]}-{st.end_interval[1]}): a late "
+                   "step crossed the threshold by a little; look at the statistic per step (zone_steps.png) "
+                   "before trusting it")
     transient = None
     if st is not None:
         tk = result.tracks

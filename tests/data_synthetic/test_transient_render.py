@@ -129,3 +129,21 @@ def test_excavation_figure_and_summary(transient_run, tmp_path):
     assert back["stationarity"]["end"] == ps.stationarity.end and back["steps"] == list(range(11))
     save_figure(plot_excavation_comparison(excavation_comparison(ps, tf, step=2.5), scene=SCENE), tmp_path / "e.png")
     assert (tmp_path / "e.png").stat().st_size > 10000
+
+
+def test_an_unreproduced_end_is_a_warning(transient_run, monkeypatch):
+    """Where the bootstrap does not reproduce the detected end (support below 1/2: the
+    benchmark series of tests/granmri/transient_data/ gives 0.06-0.18),
+    analyze_per_step says so in its warning, naming the end and the replicates' range;
+    the clean run of the fixture has no warning."""
+    import dataclasses
+
+    import granmri.transient as tr
+
+    res, clean = transient_run[2], transient_run[3]
+    assert clean.warning == "" and clean.stationarity.end_support >= 0.5
+    real = tr.stationarity
+    monkeypatch.setattr(tr, "stationarity",
+                        lambda *a, **k: dataclasses.replace(real(*a, **k), end_support=0.1))
+    ps = analyze_per_step(res, n_boot=50)
+    assert f"end (step {ps.stationarity.end}) is reproduced by 10% of the bootstrap" in ps.warning

@@ -114,6 +114,7 @@ def test_transient_end_and_amplitude():
     st = stationarity(z, seed=1, n_null=400, n_boot=50)
     assert abs(st.end - 4) <= 1 and st.p_value < 0.01
     assert 0 <= st.end_err < 1.5 and st.end_interval[0] <= st.end <= st.end_interval[1] + 1
+    assert st.end_support >= 0.5  # the bootstrap reproduces the end (0.92-1.0 over rng seeds 0-5)
     # the first step's width departs by amp = 1 mm at every height, its centre not
     np.testing.assert_allclose(st.width_change, 1.0, atol=5 * 0.1)
     assert abs(st.amplitude_width - 1.0) < 0.15 and st.amplitude_center < 0.3
@@ -201,3 +202,21 @@ def test_per_step_refuses_a_series_without_steps():
         analyze_per_step(res)
     with pytest.raises(ValueError, match="no link"):
         displacement_field_per_step(one_scan, f, step=2.5)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_late_marginal_crossing_is_flagged_by_its_bootstrap(seed):
+    """A benchmark series (transient_data/README.md: a true transient of 4 steps) whose
+    detection ends at step 15, one late step crossing the threshold by a little: its
+    bootstrap replicates end at steps 4-5, so the end's support (replicates within one
+    step of it) is 0.06-0.18 over bootstrap seeds 0-5, below the 1/2 at which
+    analyze_per_step warns; on the clean transient of test_transient_end_and_amplitude
+    it is 0.92-1.0 over rng seeds 0-5.  Catches an end reported with a small error
+    where its own bootstrap disagrees with it."""
+    from pathlib import Path
+
+    z = pd.read_csv(Path(__file__).parent / "transient_data" / "zones_bench_seed0.csv")
+    st = stationarity(z, seed=seed, n_null=400, n_boot=50)
+    assert st.end == 15
+    assert st.end_support < 0.5
+    assert st.end_interval[0] <= 5
