@@ -224,7 +224,12 @@ def plot_comparison(measured, reference, *, scene=None, title=None, cmp=None):
     import matplotlib.pyplot as plt
 
     ref_i, diff, lim = _difference(measured, reference)
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2), constrained_layout=True)
+    # equal-aspect maps: the figure's height follows the field's z/y extent (a wide cell
+    # in a fixed 4.2 in left a blank band under the title)
+    yv, zv = measured["y"].values, measured["z"].values
+    aspect = float(np.ptp(zv) / np.ptp(yv)) if yv.size > 1 and zv.size > 1 and np.ptp(yv) > 0 else 1.0
+    fig, axes = plt.subplots(1, 3, figsize=(15, float(np.clip(3.4 * aspect + 1.2, 2.4, 8.0))),
+                             constrained_layout=True)
     plot_field(measured, ax=axes[0], scene=scene, title="measured D(y, z)")
     plot_field(ref_i, ax=axes[1], scene=scene, title="model D(y, z)")
     plot_field(diff, ax=axes[2], scene=scene, cmap="RdBu_r", vmin=-lim, vmax=lim, title="measured - model",
