@@ -14,6 +14,7 @@ def recorder(lines):
 
     def _print(*a, **k):
         lines.append(" ".join(str(x) for x in a))
+        k.setdefault("flush", True)  # a long benchmark's lines appear as they are made
         builtins.print(*a, **k)
 
     return _print

@@ -34,7 +34,7 @@ os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache"))
 
 import numpy as np  # noqa: E402
 
-from benchmarks._doc import write_doc_section  # noqa: E402
+from benchmarks._doc import recorder, write_doc_section  # noqa: E402
 from model import list_scenes, load_scene  # noqa: E402
 from model.narrow_band import critical_thickness, default_resolution, narrow_band  # noqa: E402
 from model.solve import SCALE_BIAS, solve  # noqa: E402
@@ -191,9 +191,7 @@ def main(argv=None):
             raise SystemExit(f"unknown section {sec!r} (1-4)")
         lines = []
 
-        def out(s=""):
-            print(s, flush=True)
-            lines.append(s)
+        out = recorder(lines)
 
         t0 = time.perf_counter()
         out(f"bench_auto section {sec}, {platform.machine()}, {os.cpu_count()} cores, load average "

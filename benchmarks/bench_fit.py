@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache"))
 
-from benchmarks._doc import write_doc_section  # noqa: E402
+from benchmarks._doc import recorder, write_doc_section  # noqa: E402
 from model import load_scene  # noqa: E402
 from model.fit import combine, fit_ratio_narrow_band, measure_experiment, ratio_from_angle  # noqa: E402
 from model.narrow_band import narrow_band  # noqa: E402
@@ -44,9 +44,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     lines = []
 
-    def out(s=""):
-        print(s, flush=True)
-        lines.append(s)
+    out = recorder(lines)
 
     out(f"bench_fit, {platform.machine()}, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at start "
         "(a shared machine: times are pessimistic).")

@@ -47,7 +47,7 @@ os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache"))
 
 import numpy as np  # noqa: E402
 
-from benchmarks._doc import write_doc_section  # noqa: E402
+from benchmarks._doc import recorder, write_doc_section  # noqa: E402
 from model import load_scene  # noqa: E402
 from model.measure import (escaping_fraction, exit_angle, half_crossing, incidence_angles,  # noqa: E402
                            refraction_angles, resample_path, snell_ratio)
@@ -448,9 +448,7 @@ def main(argv=None):
     for sec in args.section.split(","):
         lines = []
 
-        def out(s=""):
-            print(s, flush=True)
-            lines.append(s)
+        out = recorder(lines)
 
         t0 = time.perf_counter()
         out(f"bench_physics {'--quick ' if args.quick else ''}section {sec}, {datetime.date.today().isoformat()}, "

@@ -29,6 +29,7 @@ os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache"))
 
 import numpy as np  # noqa: E402
 
+from benchmarks._doc import recorder  # noqa: E402
 from granmri.report import write_text  # noqa: E402
 from granmri.profiles import fit_erf  # noqa: E402
 from model import load_scene  # noqa: E402
@@ -60,9 +61,7 @@ def main(argv=None):
     q = args.quick
     lines = []
 
-    def out(s=""):
-        print(s, flush=True)
-        lines.append(s)
+    out = recorder(lines)
 
     load0 = os.getloadavg()[0]
     out("# Fluctuating narrow band: speed and accuracy")

@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache"))
 
-from benchmarks._doc import write_doc_section  # noqa: E402
+from benchmarks._doc import recorder, write_doc_section  # noqa: E402
 from granmri.fields import load_field  # noqa: E402
 from model import load_scene  # noqa: E402
 from model.surrogate import fit_friction_ratio_mc, series_settings  # noqa: E402
@@ -47,9 +47,7 @@ def main(argv=None):
     kw = series_settings(toml)
     lines = []
 
-    def out(s=""):
-        print(s, flush=True)
-        lines.append(s)
+    out = recorder(lines)
 
     out(f"bench_surrogate, {platform.machine()}, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at "
         "start (a shared machine: times are pessimistic).")
