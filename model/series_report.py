@@ -50,6 +50,12 @@ DIAGNOSTICS = (("band", "diagnostic: (b) raw, the narrow band's path fitted with
                ("angle_raw", "diagnostic: (a) with its statistical error only"))
 
 
+_CALIBRATION_CAVEAT = ("The a/d error counts the scatter of the measured and the trials' zone widths over rows "
+                       "only, not the trials' seed-to-seed spread from the disorder of their meshes, which is "
+                       "several times larger with the series' mesh pool (docs/fit-estimators.md, "
+                       "benchmarks/bench_calibration_spread.py): read it as a lower bound.")
+
+
 def format_estimate(e) -> str:
     """``"value +- error"`` (3 decimals) of a report.json estimate, ``"n/a"`` when it has
     no value: the programs' one-line summaries."""
@@ -503,6 +509,7 @@ def _html(doc, pngs, summary_md):
                          H.text(c["source"]), _n(f"calibration.{i}.cost_s", c["cost_s"], "s", digits=1)])
         parts.append(H.table(["material", "a/d fitted", "a/d of the scene", "deviation", "measured width", "source",
                               "cost"], rows))
+        parts.append(f"<p>{H.text(_CALIBRATION_CAVEAT)}</p>")
     for name in FIGURES:
         if name in pngs:
             parts.append(f"<h3>Figure: {name}</h3>" + H.image(pngs[name], name))
@@ -634,7 +641,7 @@ def _summary_md(doc):
                          f"{c['scene_a_over_d']} | {dev} | "
                          f"{f(c['width_measured_mm']['value'], c['width_measured_mm']['error'])}"
                          f" | {c['source']} ({cost}) |")
-        lines += ["", "Figure `calibration.png`."]
+        lines += ["", _CALIBRATION_CAVEAT, "", "Figure `calibration.png`."]
     else:
         lines.append("No `[[calibration]]` in the series file (none shown).")
     lines += ["", "## Experiments", "",

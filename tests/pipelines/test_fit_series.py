@@ -124,6 +124,9 @@ def test_files_and_figures(report):
     # the reused a/d calibration, in summary.md and report.json
     assert doc["calibration"][0]["a_over_d"]["value"] == 0.41
     assert "| glass | 0.410 ± 0.030 |" in (report / "summary.md").read_text()
+    # its error bar is stated as a lower bound (the trials' mesh disorder is not in it)
+    assert "read it as a lower bound" in (report / "summary.md").read_text()
+    assert "read it as a lower bound" in (report / "report.html").read_text()
     # every model field came from the cache
     assert all(x["model"]["cache_hit"] for x in doc["experiments"])
     # the closed form on the straight zone of h = 8 mm recovers the ratio within 3 %
