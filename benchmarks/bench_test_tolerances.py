@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import sys
 import time
 from dataclasses import dataclass
@@ -32,12 +33,96 @@ from granmri.report import write_text  # noqa: E402
 from tests.granmri.excavation.test_profiles import oblique_boundary_rms  # noqa: E402
 from tests.granmri.test_mri_accuracy import WIDTH, mri_accuracy  # noqa: E402
 from tests.granmri.tracers.test_anisotropic import anisotropic_errors  # noqa: E402
-from tests.granmri.tracers.test_location import ring_polish_gain  # noqa: E402
+from tests.granmri.tracers.test_location import (  # noqa: E402
+    FAMILIES,
+    RMS_BAR,
+    SNR3_BARS,
+    artificial_style_errors,
+    family_errors,
+    ring_polish_gain,
+    snr10_image_set,
+    snr10_shape_stats,
+    snr10_stats,
+)
+from tests.granmri.test_mri_sem import sem_ratio  # noqa: E402
+from tests.granmri.test_transient import false_alarm_ends, transient_decision  # noqa: E402
+from tests.model.fit_fields import RATIO  # noqa: E402
+from tests.model.test_fit import band_fit, open_bent_measurement, split_closed_measurement, straight_closed_fit  # noqa: E402
+from tests.model.montecarlo.test_ensemble_physics import (  # noqa: E402
+    closed_series,
+    d_sem_honesty,
+    incidence_excess,
+    open_branches,
+    open_exit,
+    snell_ratios,
+    split_glass,
+)
 from tests.granmri.tracers.test_scan import (  # noqa: E402
     realistic_height_errors,
     scan_height_errors,
     thick_slice_height_errors,
 )
+
+def _family(seed, family):
+    e = family_errors(seed, family)
+    lo, se_lo, hi, se_hi = e["frac"]
+    pulls = [abs(b) / se for b, se in zip(e["bias"], e["se"])] + [abs(lo) / se_lo, abs(hi) / se_hi]
+    return dict(rms=e["rms"], found=e["found"], false=e["false"], pull=max(pulls))
+
+
+def _snr3(seed, family):
+    """The SNR-3 test's three pooled images 3 seed .. 3 seed + 2."""
+    es = [family_errors(3 * seed + k, family, snr=3.0) for k in range(3)]
+    return dict(found=float(np.mean([e["found"] for e in es])),
+                false=sum(e["false"] for e in es) / sum(e["n"] for e in es))
+
+
+def _fit_straight(seed):
+    m, a = straight_closed_fit(seed)
+    return dict(pull=(a.value - RATIO) / a.error, rel=a.value / RATIO - 1, err=a.error, frac=m.fraction.value)
+
+
+_BAND = []
+
+
+def _fit_band(seed):
+    if not _BAND:
+        from model import load_scene
+        from model.narrow_band import narrow_band
+        _BAND.append(narrow_band(load_scene("closed_h10"), 0.6, stencil=6))
+    m, f = band_fit(seed, _BAND[0])
+    e = f.estimate
+    from model.fit import ratio_from_angle
+    return dict(pull=(e.value - RATIO) / e.error, rel=e.value / RATIO - 1, cost=f.cost_s,
+                angle_rel=ratio_from_angle(m).value / RATIO - 1)
+
+
+def _fit_split(seed):
+    m = split_closed_measurement(seed)
+    f = m.fraction
+    t = m.branches.table
+    mid = t[(t["other"] > 20) & (t["other"] < 25)]
+    return dict(dev=f.value - 0.4, pull=(f.value - 0.4) / f.error, c1=float(np.max(np.abs(mid["centre_1"] - 3.0))),
+                c2=float(np.max(np.abs(mid["centre_2"] - 12.5))))
+
+
+def _fit_open(seed):
+    f = open_bent_measurement(seed).fraction
+    return dict(dev=f.value - 0.3, pull=(f.value - 0.3) / f.error)
+
+
+def _transient(seed):
+    z, st, truth = transient_decision(seed)
+    return dict(end=st.end, p=st.p_value, end_err=st.end_err, support=st.end_support,
+                change=float(np.max(np.abs(st.width_change - 1.0))), amp_w=st.amplitude_width,
+                amp_c=st.amplitude_center, err_ratio=float(np.median(st.width_change_err) / truth))
+
+
+def _snr10(seed):
+    images = snr10_image_set(seed)
+    out = {**snr10_stats(images), **snr10_shape_stats(images)}
+    return {k: v for k, v in out.items() if np.ndim(v) == 0 and not hasattr(v, "columns")}
+
 
 MEASUREMENTS = {
     "oblique": lambda s: {"rms": oblique_boundary_rms(s)},
@@ -49,13 +134,39 @@ MEASUREMENTS = {
     "mri": mri_accuracy,
     "real12": lambda s: dict(zip(("found", "rms", "bias"), realistic_height_errors(s, 1.2))),
     "real06": lambda s: dict(zip(("found", "rms", "bias"), realistic_height_errors(s, 0.6))),
+    # tracer location (tests/granmri/tracers/test_location.py)
+    **{f"fam_{f}": (lambda s, f=f: _family(s, f)) for f in FAMILIES},
+    **{f"snr3_{f}": (lambda s, f=f: _snr3(s, f)) for f in SNR3_BARS},
+    "snr10": lambda s: _snr10(s),
+    "trackpy_style": lambda s: {f"{k[0]}_{k[1]}_{q}": v[i] for k, v in artificial_style_errors(s).items()
+                                for i, q in enumerate(("rms", "found", "false"))},
+    "sem": lambda s: {"ratio": sem_ratio(s)[0]},
+    # the stationarity test (tests/granmri/test_transient.py)
+    "transient": _transient,
+    "false_alarms": lambda s: {"n": sum(e > 0 for e in false_alarm_ends(s))},
+    # the fits on synthetic fields (tests/model/test_fit.py)
+    "fit_straight": _fit_straight,
+    "fit_band": _fit_band,
+    "fit_split": _fit_split,
+    "fit_open": _fit_open,
+    # Monte Carlo physics at CI scale (tests/model/montecarlo/test_ensemble_physics.py)
+    "mc_closed": closed_series,
+    "mc_incidence": lambda s: {"rel": incidence_excess(s)[0]},
+    "mc_exit": open_exit,
+    "mc_branches": open_branches,
+    "mc_split": split_glass,
+    "mc_snell": lambda s: {"mean": float(np.mean(snell_ratios(s)))},
+    "mc_dsem": d_sem_honesty,
 }
 
 
 @dataclass(frozen=True)
 class Row:
     """One tolerance: the measurement and key it reads, the test's bar and its sense
-    (``upper``: value < bar; ``lower``: value > bar; ``abs``: |value - expected| < bar)."""
+    (``upper``: value < bar; ``lower``: value > bar; ``abs``: |value - expected| < bar;
+    ``range``: bar < value < hi).  ``physical`` names a bound the physics sets (the claim
+    the test checks, e.g. "more than half escape"), which a bar may take instead of the
+    4-sigma bound."""
 
     name: str
     measurement: str
@@ -64,6 +175,8 @@ class Row:
     kind: str
     test: str
     expected: float = 0.0
+    hi: float = math.nan
+    physical: str = ""
 
 
 _MRI = "tests/granmri/test_mri_accuracy.py::"
@@ -115,6 +228,159 @@ ROWS = [
     Row("MRI zone centre (median over heights), |error| (mm), test_mri", "mri", "center_median", 0.118, "upper",
         "tests/granmri/test_mri.py::test_field_matches_truth"),
 ]
+_LOC = "tests/granmri/tracers/test_location.py::"
+for _f in FAMILIES:
+    _t = f"{_LOC}test_locate_measures_every_spot_family_without_bias[{_f}]"
+    ROWS += [
+        Row(f"spot family {_f} at SNR 10: radial RMS (px)", f"fam_{_f}", "rms", RMS_BAR[_f], "upper", _t),
+        Row(f"spot family {_f} at SNR 10: found fraction", f"fam_{_f}", "found", 0.99, "lower", _t,
+            physical="every spot found (1 % slack)"),
+        Row(f"spot family {_f} at SNR 10: false detections (of 200)", f"fam_{_f}", "false", 2.5, "upper", _t,
+            physical="at most 1 % false spots (2 of 200)"),
+        Row(f"spot family {_f} at SNR 10: largest |mean error| / standard error", f"fam_{_f}", "pull", 4.0, "upper",
+            _t, physical="no bias: 4 standard errors of each image's own mean"),
+    ]
+_T = {k: f"{_LOC}test_locate_{k}" for k in ("snr10_rms_error_below_0p1_px", "no_subpixel_bias",
+                                                 "pixel_size_and_columns", "binarized_blob_centroids",
+                                                 "clipped_tracer_peaks")}
+ROWS += [
+    Row("SNR-10 images (4 x 200 paper seeds): radial RMS (px)", "snr10", "rms", 0.093, "upper",
+        _T["snr10_rms_error_below_0p1_px"]),
+    Row("SNR-10 images: found fraction", "snr10", "found", 0.99, "lower", _T["snr10_rms_error_below_0p1_px"],
+        physical="every isolated seed found (1 % slack)"),
+    Row("SNR-10 images: detections / seeds", "snr10", "detections", 1.01, "upper",
+        _T["snr10_rms_error_below_0p1_px"], physical="no false detection (1 % slack)"),
+    Row("SNR-10 images: chi-square p of the fractional positions", "snr10", "p_frac", 0.01, "lower",
+        _T["no_subpixel_bias"], physical="a uniformity test at the 1 % level"),
+    Row("SNR-10 images: mean x error, true fraction 0.1-0.4 (px)", "snr10", "lo", 0.017, "abs",
+        _T["no_subpixel_bias"]),
+    Row("SNR-10 images: mean x error, true fraction 0.6-0.9 (px)", "snr10", "hi", 0.015, "abs",
+        _T["no_subpixel_bias"]),
+    Row("SNR-10 images: median mass / (pi R^2)", "snr10", "mass", 0.7, "range", _T["pixel_size_and_columns"],
+        hi=1.15, physical="the disc's area minus what the PSF spills"),
+    Row("SNR-10 images: median size / R", "snr10", "size", 0.35, "range", _T["pixel_size_and_columns"], hi=0.75,
+        physical="a disc's radius of gyration per axis R / 2"),
+    Row("SNR-10 images: binarized clean image, found fraction", "snr10", "bin_found", 0.99, "lower",
+        _T["binarized_blob_centroids"], physical="every blob found"),
+    Row("SNR-10 images: binarized clean image, radial RMS (px)", "snr10", "bin_rms", 0.128, "upper",
+        _T["binarized_blob_centroids"]),
+    Row("SNR-10 images: clipped at 0.6, found fraction", "snr10", "clip_found", 0.98, "lower",
+        _T["clipped_tracer_peaks"], physical="(almost) every spot found"),
+    Row("SNR-10 images: clipped at 0.6, radial RMS (px)", "snr10", "clip_rms", 0.123, "upper",
+        _T["clipped_tracer_peaks"]),
+]
+for _f, (_bf, _bx) in SNR3_BARS.items():
+    _t = f"{_LOC}test_locate_detects_faint_small_spots[{_f}]"
+    ROWS += [Row(f"spot family {_f} at SNR 3 (3 images): found fraction", f"snr3_{_f}", "found", _bf, "lower", _t),
+             Row(f"spot family {_f} at SNR 3 (3 images): false share", f"snr3_{_f}", "false", _bx, "upper", _t)]
+for _n, _b in ((400, 0.036), (1200, 0.118), (2400, 0.278)):
+    _t = f"{_LOC}test_locate_on_trackpy_artificial_style_spots"
+    for _d in (None, 7):
+        ROWS += [Row(f"trackpy-style spots, noise {_n}, diameter {_d}: radial RMS (px)", "trackpy_style",
+                     f"{_n}_{_d}_rms", _b, "upper", _t),
+                 Row(f"trackpy-style spots, noise {_n}, diameter {_d}: found fraction", "trackpy_style",
+                     f"{_n}_{_d}_found", 0.99, "lower", _t, physical="every spot found (1 % slack)"),
+                 Row(f"trackpy-style spots, noise {_n}, diameter {_d}: false detections (of 120)", "trackpy_style",
+                     f"{_n}_{_d}_false", 1.5, "upper", _t, physical="at most 1 false spot")]
+ROWS.append(Row("D_sem of correlated links (800 cells x 6 tracers x 12 links): var(D) / mean(D_sem^2)", "sem",
+                 "ratio", 4 * math.sqrt(2 / 799 + 2 / (5 * 800)), "abs",
+                 "tests/granmri/test_mri_sem.py::test_sem_matches_the_spread_of_correlated_cells", 1.0,
+                 physical="4 sigma of the chi-square spread of the variances"))
+_TR = "tests/granmri/test_transient.py::test_transient_end_and_amplitude"
+ROWS += [
+    Row("transient (4 steps, width +1 mm): detected end (step)", "transient", "end", 1.5, "abs", _TR, 4.0,
+        physical="within one step of the truth"),
+    Row("transient: p-value", "transient", "p", 0.01, "upper", _TR, physical="significant at 1 %"),
+    Row("transient: end error (steps)", "transient", "end_err", 1.5, "upper", _TR,
+        physical="an error below 1.5 steps"),
+    Row("transient: end support (bootstrap share within one step)", "transient", "support", 0.5, "lower", _TR,
+        physical="below 1/2 analyze_per_step warns"),
+    Row("transient: largest |width change - 1 mm| over heights (mm)", "transient", "change", 0.5, "upper", _TR,
+        physical="5 sigma of the steps' scatter (0.1 mm)"),
+    Row("transient: |width amplitude - 1 mm|", "transient", "amp_w", 0.15, "abs", _TR, 1.0),
+    Row("transient: centre amplitude (mm)", "transient", "amp_c", 0.185, "upper", _TR),
+    Row("transient: median width-change error / truth", "transient", "err_ratio", 0.963 - 4 * 0.134, "range", _TR,
+        hi=0.963 + 4 * 0.134, physical="4 sigma over seeds 0..39 (0.963 +- 0.134, commit a353d0a)"),
+    Row("transient: false alarms of 25 stationary series at alpha 0.05", "false_alarms", "n", 5.5, "upper",
+        "tests/granmri/test_transient.py::test_false_alarm_rate_of_stationary_series",
+        physical="binomial 1.25 + 4 sd (1.1) = 5.6"),
+]
+_FIT = "tests/model/test_fit.py::"
+_PULL = "4 of the estimate's own standard errors"
+ROWS += [
+    Row("fit, straight closed zone: (ratio - truth) / error", "fit_straight", "pull", 4.0, "abs",
+        _FIT + "test_closed_form_ratio_on_straight_segments", physical=_PULL),
+    Row("fit, straight closed zone: ratio / truth - 1", "fit_straight", "rel", 0.01, "abs",
+        _FIT + "test_closed_form_ratio_on_straight_segments"),
+    Row("fit, straight closed zone: error of the ratio", "fit_straight", "err", 0.05, "upper",
+        _FIT + "test_closed_form_ratio_on_straight_segments", physical="an informative error"),
+    Row("fit, straight closed zone: escaped fraction", "fit_straight", "frac", 0.01, "abs",
+        _FIT + "test_closed_form_ratio_on_straight_segments", 1.0),
+    Row("fit, narrow-band zone: (ratio - truth) / error", "fit_band", "pull", 4.0, "abs",
+        _FIT + "test_band_fit_on_a_finer_narrow_band_field", physical=_PULL),
+    Row("fit, narrow-band zone: ratio / truth - 1", "fit_band", "rel", 0.018, "abs",
+        _FIT + "test_band_fit_on_a_finer_narrow_band_field"),
+    Row("fit, narrow-band zone: closed form on the curved zone / truth - 1", "fit_band", "angle_rel", 0.01,
+        "lower", _FIT + "test_band_fit_on_a_finer_narrow_band_field",
+        physical="the closed form reads a curved zone high"),
+    Row("fit, split closed zone: escaped fraction - 0.4", "fit_split", "dev", 0.008, "abs",
+        _FIT + "test_branch_fraction_and_both_branches_of_a_split_closed_zone"),
+    Row("fit, split closed zone: (fraction - 0.4) / error", "fit_split", "pull", 4.0, "abs",
+        _FIT + "test_branch_fraction_and_both_branches_of_a_split_closed_zone", physical=_PULL),
+    Row("fit, split closed zone: largest |lower centre - 3 mm| (mm)", "fit_split", "c1", 0.5, "upper",
+        _FIT + "test_branch_fraction_and_both_branches_of_a_split_closed_zone"),
+    Row("fit, split closed zone: largest |upper centre - 12.5 mm| (mm)", "fit_split", "c2", 0.24, "upper",
+        _FIT + "test_branch_fraction_and_both_branches_of_a_split_closed_zone"),
+    Row("fit, open bent fraction - 0.3", "fit_open", "dev", 0.01, "abs",
+        _FIT + "test_open_cell_bent_fraction_and_no_closed_form"),
+    Row("fit, open bent fraction: (fraction - 0.3) / error", "fit_open", "pull", 4.0, "abs",
+        _FIT + "test_open_cell_bent_fraction_and_no_closed_form", physical=_PULL),
+]
+_PH = "tests/model/montecarlo/test_ensemble_physics.py::"
+_BIN = "more (fewer) than half of the bands, 3 binomial sigma of n = 100 from 1/2"
+ROWS += [
+    Row("closed series (n = 100, scale 4): thickness where the escaping fraction crosses 1/2 (mm)", "mc_closed",
+        "h_half", 11.5, "range", _PH + "test_closed_series_escape_and_critical_thickness", hi=13.5,
+        physical="the paper's 12.5 mm +- 1 mm"),
+    Row("closed series (n = 100, scale 4): escaping fraction at h = 5 mm", "mc_closed", "f5", 0.65, "lower",
+        _PH + "test_closed_series_escape_and_critical_thickness", physical=_BIN),
+    Row("closed series (n = 100, scale 4): escaping fraction at h = 8 mm", "mc_closed", "f8", 0.65, "lower",
+        _PH + "test_closed_series_escape_and_critical_thickness", physical=_BIN),
+    Row("closed series (n = 100, scale 4): escaping fraction at h = 10 mm", "mc_closed", "f10", 0.65, "lower",
+        _PH + "test_closed_series_escape_and_critical_thickness", physical=_BIN),
+    Row("closed series (n = 100, scale 4): escaping fraction at h = 14 mm", "mc_closed", "f14", 0.35, "upper",
+        _PH + "test_closed_series_escape_and_critical_thickness", physical=_BIN),
+    Row("closed_h08 incidence (n = 200, scale 3): mean 1/sin beta / (mu_h / mu_l) - 1", "mc_incidence", "rel",
+        -0.092, "range", _PH + "test_closed_cell_angle_of_incidence_fig7", hi=0.020),
+    Row("open_y066 exit (n = 300, scale 3): sin of the exit angle", "mc_exit", "sine", 0.742, "range",
+        _PH + "test_open_cell_exit_angle_against_the_paper_resolution_value", hi=0.869,
+        physical="the scale-1 value 0.772 minus the scale-3 bias, plus the fixed-mesh bias"),
+    Row("open_y066 exit (n = 300, scale 3): standard error of the sine", "mc_exit", "sine_err", 0.02, "upper",
+        _PH + "test_open_cell_exit_angle_against_the_paper_resolution_value",
+        physical="an error below 0.02 (informative)"),
+    Row("open_y066 exit (n = 300, scale 3): share of bands ending in the glass", "mc_exit", "in_glass", 0.80,
+        "lower", _PH + "test_open_cell_exit_angle_against_the_paper_resolution_value",
+        physical="most bands end in the glass"),
+    Row("open branches (n = 300, scale 3): open_y094 share ending in the glass", "mc_branches", "y094", 0.20,
+        "range", _PH + "test_open_cell_both_branches_at_9_4_mm", hi=0.80, physical="at least 20 % in each branch"),
+    Row("open branches (n = 300, scale 3): open_y094, per-column pressure, share in the glass", "mc_branches",
+        "y094_column", 0.80, "lower", _PH + "test_open_cell_both_branches_at_9_4_mm",
+        physical="the per-column pressure sends most bands into the glass"),
+    Row("open branches (n = 100, scale 3): open_y030 share ending in the glass", "mc_branches", "y030", 0.85,
+        "lower", _PH + "test_open_cell_both_branches_at_9_4_mm", physical="almost only the bent branch"),
+    Row("split_glass (n = 300 fresh meshes, scale 3): mirror chi2 per cell", "mc_split", "chi2", 0.5, "range",
+        _PH + "test_single_material_split_cell_symmetric_and_widening", hi=1.6),
+    Row("split_glass (n = 300 fresh meshes, scale 3): largest |centre - split| / (3 err + 0.3 mm)", "mc_split",
+        "pull_max", 1.0, "upper", _PH + "test_single_material_split_cell_symmetric_and_widening",
+        physical="the centre on the split within 3 of its errors + 0.3 mm"),
+    Row("split_glass (n = 300 fresh meshes, scale 3): smaller width ratio of successive heights", "mc_split",
+        "w_ratio", 1.0, "lower", _PH + "test_single_material_split_cell_symmetric_and_widening",
+        physical="the zone widens upwards"),
+    Row("refraction_tilted Snell ratio, mean of 8 ensembles of 150 (scale 4)", "mc_snell", "mean", 0.85, "range",
+        _PH + "test_refraction_scene_obeys_snell", hi=1.03),
+    Row("split_glass D_sem honesty (20 x 25 bands, fresh meshes): spread / mean D_sem", "mc_dsem", "ratio", 0.20,
+        "abs", _PH + "test_d_sem_is_honest_for_fresh_meshes", 1.0),
+]
 _REAL = "tests/granmri/tracers/test_scan.py::test_realistic_seed_heights_within_a_quarter_spacing"
 for _t, _key, _m, _b in (("1.2", "real12", "rms", 0.103), ("1.2", "real12", "found", 0.935),
                          ("1.2", "real12", "bias", 0.017), ("0.6", "real06", "rms", 0.196),
@@ -124,6 +390,8 @@ for _t, _key, _m, _b in (("1.2", "real12", "rms", 0.103), ("1.2", "real12", "fou
 
 
 def _bound(row, mean, sd):
+    if row.kind == "range":
+        return (mean - 4 * sd, mean + 4 * sd)
     if row.kind == "upper":
         return mean + 4 * sd
     if row.kind == "lower":
@@ -134,6 +402,8 @@ def _bound(row, mean, sd):
 
 
 def _passes(row, v):
+    if row.kind == "range":
+        return row.bar < v < row.hi
     if row.kind == "upper":
         return v < row.bar
     if row.kind == "lower":
@@ -147,11 +417,17 @@ def _verdict(row, values, bound):
     if row.kind == "info":
         return "-"
     ok_seeds = all(_passes(row, v) for v in values)
-    if row.kind == "lower":
+    if row.kind == "range":
+        width = bound[1] - bound[0]
+        tight = row.bar >= bound[0] - 0.05 * width and row.hi <= bound[1] + 0.05 * width
+    elif row.kind == "lower":
         tight = row.bar >= bound - 0.05 * abs(bound)
     else:
         tight = row.bar <= bound * 1.05 + 1e-12
-    return ("every seed passes" if ok_seeds else "A SEED FAILS") + ("" if tight else "; BAR WIDER THAN 4 SIGMA")
+    verdict = "every seed passes" if ok_seeds else "A SEED FAILS"
+    if not tight:
+        verdict += f"; physical bound: {row.physical}" if row.physical else "; BAR WIDER THAN 4 SIGMA"
+    return verdict
 
 
 def main(argv=None):
@@ -180,13 +456,17 @@ def main(argv=None):
         v = np.array([d[row.key] for d in values[row.measurement]], float)
         mean, sd = float(v.mean()), float(v.std(ddof=1))
         bound = _bound(row, mean, sd)
-        sense = {"upper": "< ", "lower": "> ", "abs": f"\\|v - {row.expected:.4g}\\| < ", "info": ""}[row.kind]
-        bar = "-" if row.kind == "info" else f"{sense}{row.bar:.4g}"
+        sense = {"upper": "< ", "lower": "> ", "abs": f"\\|v - {row.expected:.4g}\\| < ", "info": "",
+                 "range": ""}[row.kind]
+        if row.kind == "range":
+            bar, shown = f"{row.bar:.4g} .. {row.hi:.4g}", f"{bound[0]:.4g} .. {bound[1]:.4g}"
+        else:
+            bar, shown = ("-" if row.kind == "info" else f"{sense}{row.bar:.4g}"), f"{bound:.4g}"
         verdict = _verdict(row, v, bound)
         lines.append(f"| {row.name} | `{row.test}` | {mean:.5g} | {sd:.2g} | {v.min():.5g} | {v.max():.5g} | {bar} "
-                     f"| {bound:.4g} | {verdict} |")
+                     f"| {shown} | {verdict} |")
         print(f"{row.name:70s} mean {mean:.5g} sd {sd:.2g} [{v.min():.5g}, {v.max():.5g}] bar {bar} "
-              f"4-sigma {bound:.4g}  {verdict}")
+              f"4-sigma {shown}  {verdict}")
     out = Path(__file__).resolve().parents[1] / "docs" / "test-tolerances.md"
     if only is not None:
         _replace_rows(out, lines[2:], f"re-measured {time.strftime('%Y-%m-%d')} with --only")
@@ -199,24 +479,35 @@ def main(argv=None):
             "mean - 4 sd (lower bars) or |mean - expected| + 4 sd (two-sided bars). "
             "A test's bar must not be wider than its 4-sigma bound (or a physical bound the test names) "
             "and every seed must pass it.\n\n" + "\n".join(lines) + "\n\n" + NOTES)
+    old = out.read_text() if out.exists() else ""
+    if INVENTORY in old:  # the inventory of the statistical tests is kept as it is (edited by hand)
+        text = text.rstrip("\n") + "\n\n" + old[old.index(INVENTORY):]
     write_text(out, text)
     print(f"wrote {out}")
 
 
 def _replace_rows(path, new_lines, mark):
     """Replace in the doc at ``path`` the table rows named like ``new_lines`` (the first
-    cell), each name marked with ``mark``; refuse rows the doc does not have."""
+    cell), each name marked with ``mark``; rows the doc does not have yet are added at the
+    end of its (first) table."""
     text = path.read_text()
     lines = text.split("\n")
-    index = {ln.split(" | ")[0].split(" (re-measured ")[0]: i for i, ln in enumerate(lines) if ln.startswith("| ")}
+    end = lines.index(INVENTORY) if INVENTORY in lines else len(lines)  # the inventory's table is not the rows'
+    index = {re.sub(r" \((re-)?measured [^)]*\)$", "", ln.split(" | ")[0]): i
+             for i, ln in enumerate(lines[:end]) if ln.startswith("| ")}
+    last = max(index.values())
+    added = []
     for new in new_lines:
         name = new.split(" | ")[0]
-        if name not in index:
-            raise SystemExit(f"bench_test_tolerances.py: {path} has no row {name[2:]!r}; run without --only")
-        lines[index[name]] = new.replace(name, f"{name} ({mark})", 1)
+        if name in index:
+            lines[index[name]] = new.replace(name, f"{name} ({mark})", 1)
+        else:
+            added.append(new.replace(name, f"{name} (measured {mark.split(' ', 1)[1]})", 1))
+    lines[last + 1:last + 1] = added
     write_text(path, "\n".join(lines))
 
 
+INVENTORY = "## Inventory of the statistical tests"
 NOTES = """## Notes
 
 - **Expected values.** The excavation oblique-boundary RMS has a physical floor: summing

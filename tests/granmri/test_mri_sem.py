@@ -29,6 +29,15 @@ def _field(t, cells):
                               min_count=2, clip=50.0, gradient_correction=False)
 
 
+def sem_ratio(seed, N=800, G=6, L=12):
+    """var(D) over N cells of G tracers of L correlated links / mean(D_sem^2): (ratio, field,
+    link values)."""
+    rng = np.random.default_rng(seed)
+    t, d = _tracks(rng, N, G, L, 0.05, 0.05)
+    fld = _field(t, N)
+    return float(np.var(fld["D"].values[0], ddof=1) / np.mean(fld["D_sem"].values[0] ** 2)), fld, d
+
+
 @pytest.mark.parametrize("seed", [0, 1])
 def test_sem_matches_the_spread_of_correlated_cells(seed):
     # N cells of G tracers of L links with a per-tracer offset as large as the link noise:
@@ -39,13 +48,11 @@ def test_sem_matches_the_spread_of_correlated_cells(seed):
     # cell, G - 1 degrees of freedom).  The links-as-samples formula sd_links / sqrt(n)
     # is too small here: var(D) = (1 + 1/L) sd^2 / G = 0.181 sd^2 against its expected
     # (sd^2 (n - L) / (n - 1) + sd^2) / n = 0.0256 sd^2 (n = G L), a ratio of ~ 7.
+    # docs/test-tolerances.md row "D_sem of correlated links ..." (seeds 0..9)
     N, G, L = 800, 6, 12
-    rng = np.random.default_rng(seed)
-    t, d = _tracks(rng, N, G, L, 0.05, 0.05)
-    fld = _field(t, N)
-    D, S = fld["D"].values[0], fld["D_sem"].values[0]
+    ratio, fld, d = sem_ratio(seed, N, G, L)
+    D = fld["D"].values[0]
     assert np.all(fld["n_tracks"].values[0] == G) and np.all(fld["count"].values[0] == G * L)
-    ratio = np.var(D, ddof=1) / np.mean(S ** 2)
     tol = 4 * np.sqrt(2 / (N - 1) + 2 / ((G - 1) * N))
     assert abs(ratio - 1) < tol, (ratio, tol)
     links = d.reshape(N, G * L)

@@ -102,28 +102,43 @@ def _zones(rng, n=19, m=12, K=0, amp=0.0, rho=0.6, sd=0.1):
 def test_false_alarm_rate_of_stationary_series():
     """25 stationary series with correlated noise: false alarms at alpha = 0.05 stay within
     4 sigma of the binomial mean (1.25 +- 1.1); a test that ignored the correlation between
-    steps or the scale's noise fires in a third of them."""
-    rng = np.random.default_rng(5)
-    ends = [stationarity(_zones(rng), n_boot=0, n_null=100, seed=i).end for i in range(25)]
+    steps or the scale's noise fires in a third of them.  docs/test-tolerances.md row
+    "transient: false alarms of 25 stationary series" (seeds 0..9)."""
+    ends = false_alarm_ends(5)
     assert sum(e > 0 for e in ends) <= 5, ends
 
 
-def test_transient_end_and_amplitude():
-    rng = np.random.default_rng(6)
+def false_alarm_ends(seed):
+    """The detected ends of 25 stationary series (rng seed ``seed``), alpha = 0.05."""
+    rng = np.random.default_rng(seed)
+    return [stationarity(_zones(rng), n_boot=0, n_null=100, seed=i).end for i in range(25)]
+
+
+def transient_decision(seed):
+    """stationarity (n_null 400, n_boot 50, seed 1) of a 4-step transient of amplitude 1 mm in
+    the width (rng seed ``seed``): (zones, result, truth of the change's error)."""
+    rng = np.random.default_rng(seed)
     z = _zones(rng, K=4, amp=1.0)
     st = stationarity(z, seed=1, n_null=400, n_boot=50)
+    return z, st, 0.1 * np.sqrt(1 + 1 / (19 - st.end))
+
+
+def test_transient_end_and_amplitude():
+    """docs/test-tolerances.md rows "transient: ..." (seeds 0..9; the error ratio's bar from
+    seeds 0..39, commit a353d0a)."""
+    z, st, truth = transient_decision(6)
     assert abs(st.end - 4) <= 1 and st.p_value < 0.01
     assert 0 <= st.end_err < 1.5 and st.end_interval[0] <= st.end <= st.end_interval[1] + 1
     assert st.end_support >= 0.5  # the bootstrap reproduces the end (0.92-1.0 over rng seeds 0-5)
     # the first step's width departs by amp = 1 mm at every height, its centre not
     np.testing.assert_allclose(st.width_change, 1.0, atol=5 * 0.1)
-    assert abs(st.amplitude_width - 1.0) < 0.15 and st.amplitude_center < 0.3
+    # centre amplitude 0.108 +- 0.019 mm over rng seeds 0..9: bar mean + 4 sd
+    assert abs(st.amplitude_width - 1.0) < 0.15 and st.amplitude_center < 0.185
     # the change's error: the scatter of the stationary steps (sd 0.1) times sqrt(1 + 1/m),
     # m the stationary steps.  Per height it is a MAD over few correlated steps (log spread
     # 0.37); their median over the 12 heights / that truth is 0.963 +- 0.134 over seeds 0-39
     # (the bar is 4 sigma).  Estimated from all steps, the transient inflated it to 1.6x
     # (seeds 0, 2, 8, 9 of 0-9 failed the old bar of 0.3 per height).
-    truth = 0.1 * np.sqrt(1 + 1 / (19 - st.end))
     assert np.all(np.isfinite(st.width_change_err)) and np.all(st.width_change_err > 0)
     assert 0.963 - 4 * 0.134 <= np.median(st.width_change_err) / truth <= 0.963 + 4 * 0.134
     d = st.to_dict()

@@ -18,29 +18,42 @@ from tests.model.fit_fields import RATIO, band_closed, open_zone, straight_close
 @pytest.mark.parametrize("seed", [0, 1])
 def test_closed_form_ratio_on_straight_segments(seed):
     """A zone rising at the critical angle (straight, the paper's picture) with binomial
-    noise: 1/sin(beta) gives mu_h/mu_l within its error bar (4 sigma) and within 3 %."""
+    noise: 1/sin(beta) gives mu_h/mu_l within its error bar (4 sigma) and within 3 %.
+    docs/test-tolerances.md rows "fit, straight closed zone ..." (seeds 0..9)."""
+    m, a = straight_closed_fit(seed)
+    assert m.fraction.value == pytest.approx(1.0, abs=0.01)
+    assert abs(a.value - RATIO) < 4 * a.error
+    assert abs(a.value / RATIO - 1) < 0.01  # 0.0002 +- 0.0023 over seeds 0..9: mean + 4 sd
+    assert 0 < a.error < 0.05
+
+
+def straight_closed_fit(seed):
+    """(measurement, closed-form estimate) of closed_h10's straight zone, field seed ``seed``."""
     sc = load_scene("closed_h10")
     m = measure_experiment(straight_closed(sc, 10.0, seed=seed), sc, name="straight")
-    assert m.fraction.value == pytest.approx(1.0, abs=0.01)
-    a = ratio_from_angle(m)
-    assert abs(a.value - RATIO) < 4 * a.error
-    assert abs(a.value / RATIO - 1) < 0.03
-    assert 0 < a.error < 0.05
+    return m, ratio_from_angle(m)
+
+
+def band_fit(seed, band=None):
+    """(measurement, narrow-band fit) of closed_h10's zone along a finer narrow band (0.6 mm,
+    stencil 6; pass ``band`` to reuse it), field seed ``seed``."""
+    sc = load_scene("closed_h10")
+    band = narrow_band(sc, 0.6, stencil=6) if band is None else band
+    m = measure_experiment(band_closed(sc, band.path, seed=seed), sc, name="band")
+    return m, fit_ratio_narrow_band(m)
 
 
 def test_band_fit_on_a_finer_narrow_band_field():
     """The narrow band solved finer (0.6 mm, stencil 6) than the fit solves it (1 mm,
     stencil 4), erf-smoothed and noisy: the path fit recovers 1.63 within its error bar
     (4 sigma) and 3 %, in less than 10 s; the closed form on the same (curved) zone reads
-    it 3-4 % high, the curvature of the band under hydrostatic pressure."""
-    sc = load_scene("closed_h10")
-    band = narrow_band(sc, 0.6, stencil=6)
-    m = measure_experiment(band_closed(sc, band.path, seed=3), sc, name="band")
-    f = fit_ratio_narrow_band(m)
+    it 3-4 % high, the curvature of the band under hydrostatic pressure.
+    docs/test-tolerances.md rows "fit, narrow-band zone ..." (seeds 0..9)."""
+    m, f = band_fit(3)
     e = f.estimate
     assert e.ok, e.note
     assert abs(e.value - RATIO) < 4 * e.error
-    assert abs(e.value / RATIO - 1) < 0.03
+    assert abs(e.value / RATIO - 1) < 0.018  # 0.0033 +- 0.0037 over seeds 0..9: |mean| + 4 sd
     assert f.cost_s < 10
     assert ratio_from_angle(m).value / RATIO - 1 > 0.01
 
@@ -48,19 +61,34 @@ def test_band_fit_on_a_finer_narrow_band_field():
 def test_branch_fraction_and_both_branches_of_a_split_closed_zone():
     """A closed cell's zone of which 40 % escaped and 60 % run flat 3 mm above the bottom: the
     fraction is 0.40 within 4 sigma (and 0.03), both centre lines are found in the middle
-    columns, and the estimators refuse (the zone is not one branch)."""
-    sc = load_scene("closed_h125")
-    ds = straight_closed(sc, 12.5, fraction=0.4, seed=5, lower=3.0)
-    m = measure_experiment(ds, sc, name="split")
+    columns, and the estimators refuse (the zone is not one branch).
+    docs/test-tolerances.md rows "fit, split closed zone ..." (seeds 0..9)."""
+    m = split_closed_measurement(5)
     f = m.fraction
-    assert abs(f.value - 0.4) < max(4 * f.error, 0.03)
+    # -0.0009 +- 0.0017 over seeds 0..9 (bar |mean| + 4 sd); the reported error is about 15x
+    # that scatter (pull sd 0.07), so 4 errors alone would allow 0.1
+    assert abs(f.value - 0.4) < min(4 * f.error, 0.008)
     t = m.branches.table
     mid = t[(t["other"] > 20) & (t["other"] < 25)]
     assert mid["split"].all()
-    assert np.allclose(mid["centre_1"], 3.0, atol=0.3)
-    assert np.allclose(mid["centre_2"], 12.5, atol=0.3)
+    # largest misses over the middle columns, seeds 0..9: 0.139 +- 0.095 (up to 0.326) and
+    # 0.103 +- 0.034 mm; bars at mean + 4 sd
+    assert np.allclose(mid["centre_1"], 3.0, atol=0.5)
+    assert np.allclose(mid["centre_2"], 12.5, atol=0.24)
     assert not ratio_from_angle(m).ok and "fraction" in ratio_from_angle(m).note
     assert not fit_ratio_narrow_band(m).estimate.ok
+
+
+def split_closed_measurement(seed):
+    """measure_experiment of closed_h125's zone, 40 % escaped and 60 % flat at 3 mm."""
+    sc = load_scene("closed_h125")
+    return measure_experiment(straight_closed(sc, 12.5, fraction=0.4, seed=seed, lower=3.0), sc, name="split")
+
+
+def open_bent_measurement(seed):
+    """measure_experiment of open_y094's zone, 30 % bent."""
+    sc = load_scene("open_y094")
+    return measure_experiment(open_zone(sc, fraction=0.3, seed=seed), sc, name="open")
 
 
 def test_split_profile_single_step_stays_single():
@@ -73,9 +101,10 @@ def test_split_profile_single_step_stays_single():
 
 
 def test_open_cell_bent_fraction_and_no_closed_form():
-    sc = load_scene("open_y094")
-    m = measure_experiment(open_zone(sc, fraction=0.3, seed=2), sc, name="open")
-    assert abs(m.fraction.value - 0.3) < max(4 * m.fraction.error, 0.03)
+    """docs/test-tolerances.md row "fit, open bent fraction ..." (seeds 0..9)."""
+    m = open_bent_measurement(2)
+    # -0.0003 +- 0.0024 over seeds 0..9, bar |mean| + 4 sd (the reported error is ~10x the scatter)
+    assert abs(m.fraction.value - 0.3) < min(4 * m.fraction.error, 0.01)
     assert not ratio_from_angle(m).ok and "open cell" in ratio_from_angle(m).note
     assert not fit_ratio_narrow_band(m).estimate.ok
 

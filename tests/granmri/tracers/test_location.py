@@ -30,9 +30,12 @@ def _match(df, rows, cols, tol=1.5):
     return df[ok], rows[i[ok]], cols[i[ok]], ok
 
 
-@pytest.fixture(scope="module")
-def snr10_images():
-    rng = np.random.default_rng(10)
+SNR10_SEED = 10  # the image seed of the snr10_images tests; the benchmark varies it over 0..9
+
+
+def snr10_image_set(seed):
+    """Four 256 x 256 SNR-10 images of 200 isolated paper seeds: (image, clean, rows, cols)."""
+    rng = np.random.default_rng(seed)
     out = []
     for _ in range(4):
         r, c = _isolated_spots(rng, 200)
@@ -41,64 +44,97 @@ def snr10_images():
     return out
 
 
-def test_locate_snr10_rms_error_below_0p1_px(snr10_images):
-    errs, found, total = [], 0, 0
-    for img, _, r, c in snr10_images:
-        df = locate(img, PAPER_DIAMETER_PX)
-        m, rr, cc, ok = _match(df, r, c)
+@pytest.fixture(scope="module")
+def snr10_images():
+    return snr10_image_set(SNR10_SEED)
+
+
+def snr10_stats(images):
+    """What the SNR-10 tests measure on ``images`` (snr10_image_set): radial RMS (px) and
+    found fraction of locate(img, PAPER_DIAMETER_PX), detections / spots without a
+    diameter, the chi-square p-value of the fractional positions, the mean x error for true
+    fractional x in (0.1, 0.4) and (0.6, 0.9).  docs/test-tolerances.md rows "SNR-10
+    images ..."."""
+    errs, found, total, n_det, frac, ex, fr = [], 0, 0, 0, [], [], []
+    for img, _, r, c in images:
+        m, rr, cc, ok = _match(locate(img, PAPER_DIAMETER_PX), r, c)
         errs.append(np.hypot(m["y_px"] - rr, m["x_px"] - cc))
         found += ok.sum()
         total += r.size
+        df = locate(img)
+        n_det += len(df)
+        m, rr, cc, _ = _match(df, r, c)
+        frac.append(np.r_[m["x_px"].to_numpy() % 1, m["y_px"].to_numpy() % 1])
+        ex.append(m["x_px"].to_numpy() - cc)
+        fr.append(cc % 1)
     e = np.concatenate(errs)
-    rms = np.sqrt(np.mean(e ** 2))
-    assert rms <= 0.1, rms  # radial RMS error, px (the issue's bar)
-    assert found >= 0.99 * total  # every isolated seed at SNR 10 is found
+    counts = np.histogram(np.concatenate(frac), bins=10, range=(0, 1))[0]
+    ex, fr = np.concatenate(ex), np.concatenate(fr)
+    return dict(rms=float(np.sqrt(np.mean(e ** 2))), found=found / total, detections=n_det / total,
+                p_frac=float(chisquare(counts).pvalue), counts=counts,
+                lo=float(ex[(fr > 0.1) & (fr < 0.4)].mean()), hi=float(ex[(fr > 0.6) & (fr < 0.9)].mean()))
+
+
+def test_locate_snr10_rms_error_below_0p1_px(snr10_images):
+    """docs/test-tolerances.md rows "SNR-10 images ...": RMS 0.0858 +- 0.0018 px over seeds
+    0..9, bar mean + 4 sd = 0.093 (the issue's bar: 0.1)."""
+    e = snr10_stats(snr10_images)
+    assert e["rms"] <= 0.093, e  # radial RMS error, px
+    assert e["found"] >= 0.99  # every isolated seed at SNR 10 is found
     # and no false detections far from any tracer
-    assert sum(len(locate(img)) for img, *_ in snr10_images) <= total * 1.01
+    assert e["detections"] <= 1.01
 
 
 def test_locate_no_subpixel_bias(snr10_images):
-    frac = []
-    for img, _, r, c in snr10_images:
-        m, rr, cc, _ = _match(locate(img), r, c)
-        frac.append(np.r_[m["x_px"].to_numpy() % 1, m["y_px"].to_numpy() % 1])
-    frac = np.concatenate(frac)
-    counts = np.histogram(frac, bins=10, range=(0, 1))[0]
+    """docs/test-tolerances.md rows "SNR-10 images ..."."""
+    e = snr10_stats(snr10_images)
     # flat within Poisson error: chi-square test at the 1 % level
-    assert chisquare(counts).pvalue > 0.01, counts
-    # and the error does not depend on the true fractional position (no pull to pixel centres)
-    errs, fr = [], []
-    for img, _, r, c in snr10_images:
-        m, rr, cc, _ = _match(locate(img), r, c)
-        errs.append(m["x_px"].to_numpy() - cc)
-        fr.append(cc % 1)
-    errs, fr = np.concatenate(errs), np.concatenate(fr)
-    lo, hi = errs[(fr > 0.1) & (fr < 0.4)].mean(), errs[(fr > 0.6) & (fr < 0.9)].mean()
-    assert abs(lo) < 0.02 and abs(hi) < 0.02, (lo, hi)
+    assert e["p_frac"] > 0.01, e["counts"]
+    # and the error does not depend on the true fractional position (no pull to pixel centres):
+    # -0.0041 +- 0.0033 and 0.0037 +- 0.0027 px over seeds 0..9, bars |mean| + 4 sd
+    assert abs(e["lo"]) < 0.017 and abs(e["hi"]) < 0.015, e
+
+
+def snr10_shape_stats(images):
+    """Median mass / (pi R^2) and size / R of locate on the first image; found fraction,
+    detections / matched and radial RMS (px) on its binarized clean image, and on the second
+    image clipped at 0.6 (found fraction, RMS).  docs/test-tolerances.md rows "SNR-10
+    images ..."."""
+    R = 0.5 * PAPER_DIAMETER_PX
+    img, clean, r, c = images[0]
+    df = locate(img, pixel_size=PX)
+    binary = (clean > 0.5).astype(np.float32)
+    db = locate(binary)
+    mb, rr, cc, okb = _match(db, r, c)
+    img1, _, r1, c1 = images[1]
+    mc, rr1, cc1, okc = _match(locate(np.minimum(img1, 0.6)), r1, c1)  # detector saturation: flat tops
+    return dict(df=df, mass=float(df["mass"].median() / (np.pi * R ** 2)), size=float(df["size"].median() / R),
+                bin_found=float(okb.mean()), bin_extra=len(db) - len(mb), bin_signal=mb["signal"].to_numpy(),
+                bin_rms=float(np.sqrt(np.mean((mb["y_px"] - rr) ** 2 + (mb["x_px"] - cc) ** 2))),
+                clip_found=float(okc.mean()),
+                clip_rms=float(np.sqrt(np.mean((mc["y_px"] - rr1) ** 2 + (mc["x_px"] - cc1) ** 2))))
 
 
 def test_locate_pixel_size_and_columns(snr10_images):
-    img, _, r, c = snr10_images[0]
-    df = locate(img, pixel_size=PX)
+    """docs/test-tolerances.md rows "SNR-10 images: median mass ..." and "... size ..."."""
+    e = snr10_shape_stats(snr10_images)
+    df = e["df"]
     assert list(df.columns) == ["x_px", "y_px", "mass", "size", "signal", "x_image", "y_image"]
     np.testing.assert_allclose(df["x_image"], df["x_px"] * PX)
     np.testing.assert_allclose(df["y_image"], df["y_px"] * PX)
     # mass: the integrated disc brightness, ~ pi R^2 (amplitude 1) minus what the PSF spills
-    R = 0.5 * PAPER_DIAMETER_PX
-    assert 0.7 * np.pi * R ** 2 < df["mass"].median() < 1.15 * np.pi * R ** 2
+    assert 0.7 < e["mass"] < 1.15, e["mass"]
     # size: radius of gyration of a disc is R / sqrt(2) (per axis R / 2)
-    assert 0.35 * R < df["size"].median() < 0.75 * R
+    assert 0.35 < e["size"] < 0.75, e["size"]
 
 
 def test_locate_binarized_blob_centroids(snr10_images):
-    _, clean, r, c = snr10_images[0]
-    binary = (clean > 0.5).astype(np.float32)
-    df = locate(binary)
-    m, rr, cc, ok = _match(df, r, c)
-    assert ok.mean() > 0.99 and len(df) == len(m)
-    rms = np.sqrt(np.mean((m["y_px"] - rr) ** 2 + (m["x_px"] - cc) ** 2))
-    assert rms < 0.2, rms  # pixel quantisation of a 5-px disc: ~0.1 px per axis
-    np.testing.assert_array_equal(m["signal"], 1.0)
+    """docs/test-tolerances.md rows "SNR-10 images: binarized ..."."""
+    e = snr10_shape_stats(snr10_images)
+    assert e["bin_found"] > 0.99 and e["bin_extra"] == 0
+    # pixel quantisation of a 5-px disc: 0.1146 +- 0.0033 px over seeds 0..9, bar mean + 4 sd
+    assert e["bin_rms"] < 0.128, e["bin_rms"]
+    np.testing.assert_array_equal(e["bin_signal"], 1.0)
 
 
 def test_locate_blank_and_saturated_slices():
@@ -113,11 +149,10 @@ def test_locate_blank_and_saturated_slices():
 
 
 def test_locate_clipped_tracer_peaks(snr10_images):
-    img, _, r, c = snr10_images[1]
-    sat = np.minimum(img, 0.6)  # detector saturation: flat-topped spots
-    m, rr, cc, ok = _match(locate(sat), r, c)
-    assert ok.mean() > 0.98
-    assert np.sqrt(np.mean((m["y_px"] - rr) ** 2 + (m["x_px"] - cc) ** 2)) < 0.15
+    """docs/test-tolerances.md rows "SNR-10 images: clipped ..."."""
+    e = snr10_shape_stats(snr10_images)
+    assert e["clip_found"] > 0.98
+    assert e["clip_rms"] < 0.123, e["clip_rms"]  # 0.1041 +- 0.0047 px over seeds 0..9, bar mean + 4 sd
 
 
 
@@ -296,7 +331,8 @@ def test_locate_measures_every_spot_family_without_bias(family):
     ellipses of aspect 1-1.5 at random orientation, and dark ellipses on a +-30 % bright
     background (invert=True): every spot found, no false one, the RMS within its measured
     bar, and no bias: the mean error and the mean error at fractional positions in either
-    half of the pixel are within 4 standard errors of 0 (no pull to pixel centres)."""
+    half of the pixel are within 4 standard errors of 0 (no pull to pixel centres).
+    docs/test-tolerances.md rows "spot family <family> at SNR 10 ..."."""
     e = family_errors(3, family)
     assert e["found"] >= 0.99 and e["false"] <= max(1, 0.01 * e["n"]), e
     assert e["rms"] < RMS_BAR[family], e
@@ -318,7 +354,8 @@ SNR3_BARS = {"gauss1": (0.750, 0.0176), "disc3": (0.895, 0.0229)}
 def test_locate_detects_faint_small_spots(family, seed=1):
     """At SNR 3 the detection bar is measured from the image (background and noise outside
     the candidates, expected noise maxima at most 0.5 % of the detections): most of the
-    faint 1-px spots found, few false ones."""
+    faint 1-px spots found, few false ones.  docs/test-tolerances.md rows "spot family
+    <family> at SNR 3 ..." (seeds 0..9)."""
     es = [family_errors(3 * seed + k, family, snr=3.0) for k in range(3)]
     found = np.mean([e["found"] for e in es])
     false = sum(e["false"] for e in es) / sum(e["n"] for e in es)
@@ -369,17 +406,30 @@ def test_locate_on_trackpy_artificial_style_spots():
     """The peer's synthetic spots (issue 12: locate(img, 7) gave 0.54/0.46/0.61 px RMS and
     found 84 % at noise 2400, where trackpy.locate(img, 7) gives 0.038/0.104/0.238 px and
     finds all): now at or below trackpy's RMS, every spot found, no false detection.
-    Over seeds 0..9 (both diameters): RMS 0.0318 +- 0.0011 px (noise 400), 0.0999 +- 0.0045
-    (1200), 0.2220 +- 0.0076 (2400); bars mean + 4 sd (0.036, 0.118, 0.252), below trackpy's
-    (re-derived after the measured detection bar: unchanged)."""
-    for noise, bar in ((400, 0.036), (1200, 0.118), (2400, 0.252)):
-        img, r, c = artificial_style_image(np.random.default_rng(noise), noise)
+    Over seeds 0..9 of artificial_style_errors (both diameters; docs/test-tolerances.md rows
+    "trackpy-style spots ..."): RMS 0.0318 +- 0.0012 px (noise 400), 0.0996 +- 0.0045
+    (1200), 0.2236 +- 0.014 (2400; seed 9: 0.2529, the RMS of 120 spots scatters by
+    RMS / sqrt(240) = 0.014); bars mean + 4 sd (0.036, 0.118, 0.278).  The mean stays
+    below trackpy's at 1200 and 2400."""
+    bars = {400: 0.036, 1200: 0.118, 2400: 0.278}
+    for (noise, d), (rms, found, false) in artificial_style_errors(0).items():
+        assert rms < bars[noise], (noise, d, rms)
+        assert found >= 0.99 and false <= 1, (noise, d, found, false)
+
+
+def artificial_style_errors(seed):
+    """{(noise, diameter): (radial RMS px, found fraction, false detections)} of locate on
+    artificial_style_image at noise 400, 1200, 2400 (image rng seed noise + seed), diameter
+    None and 7."""
+    out = {}
+    for noise in (400, 1200, 2400):
+        img, r, c = artificial_style_image(np.random.default_rng(noise + seed), noise)
         for d in (None, 7):
             df = locate(img, d)
             m, rr, cc, ok = _match(df, r, c, tol=2.0)
-            rms = np.sqrt(np.mean((m["y_px"] - rr) ** 2 + (m["x_px"] - cc) ** 2))
-            assert rms < bar, (noise, d, rms)
-            assert ok.sum() >= 0.99 * r.size and (~ok).sum() <= 1, (noise, d, ok.sum(), (~ok).sum())
+            rms = float(np.sqrt(np.mean((m["y_px"] - rr) ** 2 + (m["x_px"] - cc) ** 2)))
+            out[(noise, d)] = (rms, ok.sum() / r.size, int((~ok).sum()))
+    return out
 
 
 def test_fit_kernels_match_numpy_reference():

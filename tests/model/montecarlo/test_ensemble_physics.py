@@ -18,19 +18,32 @@ CLOSED = {"closed_h05": 5.0, "closed_h08": 8.0, "closed_h10": 10.0, "closed_h11"
           "closed_h125": 12.5, "closed_h14": 14.0}
 
 
-def test_closed_series_escape_and_critical_thickness():
-    """The band escapes the corundum for h = 5, 8, 10 mm and stays in it at 14 mm; the
-    escaping fraction crosses 1/2 between 11.5 and 13.5 mm (paper: 12.5 mm)."""
-    n = 100
+def closed_series(seed, n=100):
+    """The escaping fraction (bands reaching 1 mm into the glass) of each closed scene,
+    n realizations at scale 4, and the thickness where it crosses 1/2: dict ``frac`` (h ->
+    fraction), ``h_half`` (mm), ``f10`` and ``f14`` (the fractions at 10 and 14 mm).  Also
+    measured over seeds by benchmarks/bench_test_tolerances.py."""
     frac = {}
     for name, h in CLOSED.items():
-        res = run(load_scene(name), n, seed=1, scale=4.0, grid=0.5, progress=False)
+        res = run(load_scene(name), n, seed=seed, scale=4.0, grid=0.5, progress=False)
         frac[h] = escaping_fraction(res, h)     # reaches at least 1 mm into the glass
+    h_half = half_crossing(list(frac), list(frac.values()))
+    return dict(frac=frac, h_half=float(h_half), f10=frac[10.0], f14=frac[14.0], f8=frac[8.0], f5=frac[5.0])
+
+
+def test_closed_series_escape_and_critical_thickness():
+    """The band escapes the corundum for h = 5, 8, 10 mm and stays in it at 14 mm; the
+    escaping fraction crosses 1/2 between 11.5 and 13.5 mm (paper: 12.5 mm).
+    docs/test-tolerances.md rows "closed series ...": the binomial 3-sigma bars on the
+    fractions and the crossing's window against its seed-to-seed spread."""
+    n = 100
+    m = closed_series(1, n)
+    frac = m["frac"]
     err = 3 * np.sqrt(0.25 / n)
     for h in (5.0, 8.0, 10.0):
         assert frac[h] > 0.5 + err, frac
     assert frac[14.0] < 0.5 - err, frac
-    h_half = half_crossing(list(frac), list(frac.values()))
+    h_half = m["h_half"]
     assert 11.5 <= h_half <= 13.5, (h_half, frac)
 
 
@@ -40,12 +53,20 @@ def test_closed_cell_angle_of_incidence_fig7():
     1.628.  docs/physics-paper-resolution.md section 3 (n = 400, pool:10): -3.6 % +- 1.0 %
     at scale 3, within 3 % at scale 1.  Bar at scale 3, n = 200 (fit error about 1.4 %):
     the bias plus 4 sigma, -9.2 % .. +2.0 %; an angle from the horizontal would be -22 %."""
+    rel, (L, R) = incidence_excess(1)
+    assert -0.092 < rel < 0.020, (L, R)
+
+
+def incidence_excess(seed):
+    """(mean 1/sin beta of both sides / (mu_h / mu_l) - 1, (left, right) measurements) of
+    closed_h08, n = 200 at scale 3, pool:10.  docs/test-tolerances.md row "closed_h08
+    incidence"."""
     s = load_scene("closed_h08")
-    res = run(s, 200, seed=1, scale=3.0, grid=0.25, mesh_policy="pool:10", progress=False)
+    res = run(s, 200, seed=seed, scale=3.0, grid=0.25, mesh_policy="pool:10", progress=False)
     L, R = incidence_angles(s, res.field, 8.0)
     ratio = s.material("corundum").mu / s.material("glass").mu
     mean = 0.5 * (L.inverse_sine[0] + R.inverse_sine[0])
-    assert -0.092 < mean / ratio - 1 < 0.020, (L, R)
+    return float(mean / ratio - 1), (L, R)
 
 
 def test_open_cell_exit_angle_against_the_paper_resolution_value():
@@ -57,14 +78,23 @@ def test_open_cell_exit_angle_against_the_paper_resolution_value():
     0.772 - 0.03 .. 0.772 + 0.067 + 0.03 (the fixed-mesh bias plus about 6 sigma of the
     fit); it fails for the per-column pressure or an angle measured from the vertical
     (sin 0.54)."""
-    s = load_scene("open_y066")
-    res = run(s, 300, seed=1, scale=3.0, grid=0.25, progress=False)
-    m = exit_angle(s, res.field, 26.6)
+    e = open_exit(1)
+    m = e["m"]
     assert 0.742 < m.sine < 0.869, m
     assert 0 < m.sine_err < 0.02
     # most bands end in the glass (0.89 at scale 3 for this seed, sigma 0.018; the share
     # at each scale is in section 2 of the doc)
-    assert np.mean(res.y_end > 26.6) > 0.80
+    assert e["in_glass"] > 0.80
+
+
+def open_exit(seed):
+    """open_y066, n = 300 at scale 3 on a fixed mesh: dict ``m`` (exit_angle), ``sine``,
+    ``sine_err`` and ``in_glass`` (share of bands ending beyond the interface).
+    docs/test-tolerances.md rows "open_y066 exit ..."."""
+    s = load_scene("open_y066")
+    res = run(s, 300, seed=seed, scale=3.0, grid=0.25, progress=False)
+    m = exit_angle(s, res.field, 26.6)
+    return dict(m=m, sine=float(m.sine), sine_err=float(m.sine_err), in_glass=float(np.mean(res.y_end > 26.6)))
 
 
 def test_open_cell_both_branches_at_9_4_mm():
@@ -75,23 +105,35 @@ def test_open_cell_both_branches_at_9_4_mm():
     scale 1, 0.905 at scale 3.  Bar at scale 3, n = 300 (sigma 0.027): at
     least 20 % in each branch for the shipped scene, more than 80 % in the glass for the
     per-column pressure (so the scene's pressure model is what decides)."""
-    s = load_scene("open_y094")
-    res = run(s, 300, seed=2, scale=3.0, grid=0.5, progress=False)
-    in_glass = float(np.mean(res.y_end > 29.4))
-    assert 0.20 < in_glass < 0.80, in_glass
-    col = run(s.replace(pressure="hydrostatic"), 300, seed=2, scale=3.0, grid=0.5, progress=False)
-    assert np.mean(col.y_end > 29.4) > 0.80
+    b = open_branches(2)
+    assert 0.20 < b["y094"] < 0.80, b
+    assert b["y094_column"] > 0.80, b
     # and far from the interface (y030 reaches the glass almost at once) almost only the
     # bent branch (0.95 for this seed at scale 3, sigma 0.02)
-    r3 = run(load_scene("open_y030"), 100, seed=2, scale=3.0, grid=0.5, progress=False)
-    assert np.mean(r3.y_end > 23.0) > 0.85
+    assert b["y030"] > 0.85, b
 
 
-def test_single_material_split_cell_symmetric_and_widening():
+def open_branches(seed):
+    """Shares of bands ending in the glass at scale 3: open_y094 (n = 300), the same with
+    the per-column pressure, open_y030 (n = 100).  docs/test-tolerances.md rows "open
+    branches ..."."""
+    s = load_scene("open_y094")
+    res = run(s, 300, seed=seed, scale=3.0, grid=0.5, progress=False)
+    col = run(s.replace(pressure="hydrostatic"), 300, seed=seed, scale=3.0, grid=0.5, progress=False)
+    r3 = run(load_scene("open_y030"), 100, seed=seed, scale=3.0, grid=0.5, progress=False)
+    return dict(y094=float(np.mean(res.y_end > 29.4)), y094_column=float(np.mean(col.y_end > 29.4)),
+                y030=float(np.mean(r3.y_end > 23.0)))
+
+
+def split_glass(seed):
+    """split_glass, n = 300 fresh meshes at scale 3: dict ``chi2`` (mean squared mirror
+    residual / its error), ``widths`` (z -> erf width), ``pull_max`` (largest
+    |centre - split| / (3 centre_err + 0.3)) and ``fits_ok``.  docs/test-tolerances.md rows
+    "split_glass ..."."""
     s = load_scene("split_glass")
     # a fixed mesh has its own small asymmetry (beyond D_sem, see the D_sem test);
     # fresh meshes average it out
-    res = run(s, 300, seed=3, scale=3.0, grid=0.5, mesh_policy="fresh", progress=False)
+    res = run(s, 300, seed=seed, scale=3.0, grid=0.5, mesh_policy="fresh", progress=False)
     ds = res.field
     D, sem, y, z = ds["D"].values, ds["D_sem"].values, ds["y"].values, ds["z"].values
     # mirror about the split: D(split + d) = 1 - D(split - d) within the statistical error
@@ -100,15 +142,26 @@ def test_single_material_split_cell_symmetric_and_widening():
     e = np.hypot(sem[:, :k][:, ::-1], sem[:, k:])
     zone = (e > 0)
     chi2 = np.mean(((left - (1 - right))[zone] / e[zone]) ** 2)
-    # neighbouring cells are correlated, so chi2/dof scatters more than for independent
-    # cells; its mean must still be about one
-    assert 0.5 < chi2 < 1.6, chi2
-    widths = {}
+    widths, pulls, ok = {}, [], True
     for zz in (4.0, 16.0, 30.0):
         j = int(np.argmin(np.abs(z - zz)))
         fit = fit_erf(y, D[j], sem[j], fix_levels=True)
-        assert fit.ok and abs(fit.center - s.split) < 3 * fit.center_err + 0.3
+        ok = ok and fit.ok
+        pulls.append(abs(fit.center - s.split) / (3 * fit.center_err + 0.3))
         widths[zz] = fit.width
+    return dict(chi2=float(chi2), widths=widths, pull_max=float(max(pulls)), fits_ok=bool(ok),
+                w_ratio=float(min(widths[16.0] / widths[4.0], widths[30.0] / widths[16.0])))
+
+
+def test_single_material_split_cell_symmetric_and_widening():
+    """Mirror symmetry about the split within D_sem and a zone widening upwards.
+    docs/test-tolerances.md rows "split_glass ..."."""
+    m = split_glass(3)
+    # neighbouring cells are correlated, so chi2/dof scatters more than for independent
+    # cells; its mean must still be about one
+    assert 0.5 < m["chi2"] < 1.6, m
+    assert m["fits_ok"] and m["pull_max"] < 1, m
+    widths = m["widths"]
     assert widths[4.0] < widths[16.0] < widths[30.0], widths
 
 
@@ -125,24 +178,38 @@ def test_refraction_scene_obeys_snell():
     The CI tolerance at scale 4 is therefore 15 % below 1 (these seeds: 0.892 +- 0.013);
     the bias only lowers the ratio, so above 1 no more than 2 standard errors of the mean
     of 8 (0.03) are allowed.  The 5 % bar holds at scale <= 2."""
-    s = load_scene("refraction_tilted")
-    ratios = [snell_ratio(s, run(s, 150, seed=10 + k, scale=4.0, progress=False).field, INTERFACE).ratio
-              for k in range(8)]
+    ratios = snell_ratios(0)
     assert 0.85 < np.mean(ratios) < 1.03, ratios
+
+
+def snell_ratios(seed):
+    """The Snell ratio of 8 ensembles of 150 bands at scale 4, seeds 10 + 8 seed + k (seed 0:
+    10..17).  docs/test-tolerances.md row "refraction_tilted Snell ratio"."""
+    s = load_scene("refraction_tilted")
+    return [snell_ratio(s, run(s, 150, seed=10 + 8 * seed + k, scale=4.0, progress=False).field, INTERFACE).ratio
+            for k in range(8)]
 
 
 def test_d_sem_is_honest_for_fresh_meshes():
     """Across 20 ensembles with different seeds, the spread of D agrees with the mean
     D_sem within 20 % (mesh_policy = "fresh")."""
+    m = d_sem_honesty(0)
+    assert m["zone_cells"] > 30
+    assert m["ratio"] == pytest.approx(1.0, rel=0.20), m
+
+
+def d_sem_honesty(seed):
+    """20 ensembles of 25 bands (seeds 100 + 20 seed + k, fresh meshes): dict ``ratio`` (mean
+    spread of D / mean D_sem over the zone's cells) and ``zone_cells``.
+    docs/test-tolerances.md row "split_glass D_sem honesty"."""
     s = load_scene("split_glass")
     Ds, sems = [], []
-    for seed in range(20):
-        f = run(s, 25, seed=100 + seed, scale=4.0, grid=1.0, mesh_policy="fresh", progress=False).field
+    for k in range(20):
+        f = run(s, 25, seed=100 + 20 * seed + k, scale=4.0, grid=1.0, mesh_policy="fresh", progress=False).field
         Ds.append(f["D"].values)
         sems.append(f["D_sem"].values)
     Ds, sems = np.array(Ds), np.array(sems)
     zone = (Ds.mean(0) > 0.15) & (Ds.mean(0) < 0.85)
     spread = Ds.std(0, ddof=1)[zone]
     mean_sem = sems.mean(0)[zone]
-    assert zone.sum() > 30
-    assert np.mean(spread) == pytest.approx(np.mean(mean_sem), rel=0.20)
+    return dict(ratio=float(np.mean(spread) / np.mean(mean_sem)), zone_cells=int(zone.sum()))
