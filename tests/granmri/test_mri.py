@@ -13,6 +13,7 @@ from model import load_scene
 
 SCENE = load_scene("open_y066")
 Z_RANGE = (10.0, 13.2)  # 5 slices: a band of heights keeps the tests fast
+MRI_SEED = 11  # render seed of the module's series (+1, +2, +3 for the other renders); the benchmark varies it
 
 
 def toy_field(slope=0.3, width=1.5, moving=True):
@@ -30,7 +31,7 @@ def field():
 
 @pytest.fixture(scope="module")
 def rendered(field):
-    return render_series(field, SCENE, seed=11, n_scans=6, z_range=Z_RANGE, fov_x=25.0)
+    return render_series(field, SCENE, seed=MRI_SEED, n_scans=6, z_range=Z_RANGE, fov_x=25.0)
 
 
 @pytest.fixture(scope="module")
@@ -39,28 +40,52 @@ def result(rendered):
     return analyze(series)
 
 
-def test_field_matches_truth(result, field):
-    fld = result.field
+def field_checks(fld, field):
+    """The measured field ``fld`` against the true ``field``: share of cells with D, field
+    RMS, median |zone-centre error| (mm), whether every height's zones fit, and the median
+    |D - truth| / D_sem on the plateaus."""
     fd = field_rms_difference(fld, field)
-    rms, n = fd.rms, fd.n_cells
-    # the fixed side has ~2.5 tracers per 1 x 0.8 mm cell in a 25 mm field of view,
-    # each seen in every scan: a few cells stay below min_count
-    assert n >= 0.75 * fld["D"].size
-    assert rms <= 0.0167, rms  # 0.0089 +- 0.0020 over 10 seeds: docs/test-tolerances.md row "MRI field RMS of D"
     zt = zone_table(fld)
     zr = zone_table(field.interp(z=fld["z"]))
     ok = zt["ok"].to_numpy() & zr["ok"].to_numpy()
-    assert ok.all()
+    truth = field["D"].interp(y=fld["y"], z=fld["z"]).values
+    flat = (np.abs(truth - 0.5) > 0.49) & np.isfinite(fld["D"].values)
+    pull = np.abs(fld["D"].values - truth)[flat] / fld["D_sem"].values[flat]
+    return dict(n_frac=fd.n_cells / fld["D"].size, rms=fd.rms, zones_ok=bool(ok.all()),
+                center_median=float(np.median(np.abs(zt["center"] - zr["center"])[ok])), pull_median=float(np.median(pull)))
+
+
+def test_field_matches_truth(result, field):
+    """docs/test-tolerances.md rows "MRI field RMS of D", "MRI zone centre (median ...),
+    test_mri" and "MRI series (test_mri.py): plateau pull ..."."""
+    e = field_checks(result.field, field)
+    # the fixed side has ~2.5 tracers per 1 x 0.8 mm cell in a 25 mm field of view,
+    # each seen in every scan: a few cells stay below min_count
+    assert e["n_frac"] >= 0.79  # 0.890 +- 0.023 over seeds 0..9 (rows "MRI series (test_mri.py): ..."): mean - 4 sd
+    assert e["rms"] <= 0.0167, e  # 0.0089 +- 0.0020 over 10 seeds: docs/test-tolerances.md row "MRI field RMS of D"
+    assert e["zones_ok"]
     # the largest error over the heights is heavy-tailed (0.78 mm for one seed in ten, an empty
     # cell at the zone centre): the median is checked, row "MRI zone centre (median ...), test_mri"
-    assert np.median(np.abs(zt["center"] - zr["center"])[ok]) <= 0.118  # 0.046 +- 0.024 over 10 seeds
-    # error bars: the fixed and moving plateaus scatter by about D_sem
-    flat = (np.abs(field["D"].interp(y=fld["y"], z=fld["z"]).values - 0.5) > 0.49) & np.isfinite(fld["D"].values)
-    pull = np.abs(fld["D"].values - field["D"].interp(y=fld["y"], z=fld["z"]).values)[flat] / fld["D_sem"].values[flat]
-    assert np.median(pull) < 2.0
+    assert e["center_median"] <= 0.118, e  # 0.046 +- 0.024 over 10 seeds
+    # error bars: the fixed and moving plateaus scatter by about D_sem (median |pull| 0.67 for
+    # Gaussian errors; 0.559 +- 0.048 over seeds 0..9, bar mean + 4 sd; the former bar was 2.0)
+    assert e["pull_median"] < 0.75, e
 
 
 def test_links_mostly_right(result, rendered):
+    """docs/test-tolerances.md rows "MRI series (test_mri.py): links ..."."""
+    e = link_checks(result, rendered)
+    assert e["known"] > 0.85
+    assert e["wrong"] <= 0.01
+    # no link from a seed that left the imaged volume, none to a seed that just entered it
+    assert e["from_left"] == 0 and e["to_entered"] == 0
+    assert e["entering"] > 50  # there were seeds entering
+
+
+def link_checks(result, rendered):
+    """Links of ``result`` against the render's truth: share of links whose both ends are
+    known seeds, share of those joining two different seeds, links from a seed absent in the
+    next scan or to one absent in this, seeds entering after the first scan."""
     from scipy.spatial import cKDTree
 
     truth = rendered.truth
@@ -75,14 +100,12 @@ def test_links_mostly_right(result, rendered):
     same = o["particle"].to_numpy()[1:] == o["particle"].to_numpy()[:-1]
     ta, tb = o["tid"].to_numpy()[:-1][same], o["tid"].to_numpy()[1:][same]
     known = (ta >= 0) & (tb >= 0)
-    assert known.mean() > 0.85
-    assert np.mean(ta[known] != tb[known]) <= 0.01
-    # no link from a seed that left the imaged volume, none to a seed that just entered it
     present = set(zip(truth["particle"], truth["scan"]))
     fa = o["frame"].to_numpy()[:-1][same]
-    assert sum((a, f + 1) not in present for a, f in zip(ta, fa) if a >= 0) == 0
-    assert sum((b, f) not in present for b, f in zip(tb, fa) if b >= 0) == 0
-    assert (truth.groupby("particle")["scan"].min() > 0).sum() > 50  # there were seeds entering
+    return dict(known=float(known.mean()), wrong=float(np.mean(ta[known] != tb[known])),
+                from_left=sum((a, f + 1) not in present for a, f in zip(ta, fa) if a >= 0),
+                to_entered=sum((b, f) not in present for b, f in zip(tb, fa) if b >= 0),
+                entering=int((truth.groupby("particle")["scan"].min() > 0).sum()))
 
 
 def test_outliers_do_not_drag_a_cell(result):
@@ -173,35 +196,57 @@ def test_gradient_correction_in_height(dy):
     np.testing.assert_allclose(fld["D"].values, np.broadcast_to(0.1 * zc[:, None], plain.shape), atol=1e-9)
 
 
-def test_binarized_series():
+def binarized_series(seed):
+    """(binary images?, cells, field RMS) of a 4-scan series binarized at 0.3."""
     f = toy_field()
-    rendered = render_series(f, SCENE, seed=12, n_scans=4, z_range=Z_RANGE, fov_x=25.0, binarize=0.3)
+    rendered = render_series(f, SCENE, seed=seed, n_scans=4, z_range=Z_RANGE, fov_x=25.0, binarize=0.3)
     series = rendered.series
-    assert set(np.unique(series.load(0).data)) <= {0.0, 1.0}
-    res = analyze(series)
-    fd = field_rms_difference(res.field, f)
-    rms, n = fd.rms, fd.n_cells
-    assert n > 100 and rms <= 0.05, rms
+    fd = field_rms_difference(analyze(series).field, f)
+    return set(np.unique(series.load(0).data)) <= {0.0, 1.0}, fd.n_cells, fd.rms
+
+
+def test_binarized_series():
+    """docs/test-tolerances.md row "MRI series (test_mri.py): binarized ..."."""
+    binary, n, rms = binarized_series(MRI_SEED + 1)
+    assert binary
+    assert n > 100 and rms <= 0.035, rms  # 0.0145 +- 0.0052 over seeds 0..9: mean + 4 sd (was 0.05)
+
+
+def no_moving_series(seed):
+    """A series of a field without motion: dict share of cells with D, largest |D|, links /
+    (2 x the fewest tracers per scan)."""
+    f = toy_field(moving=False)
+    rendered = render_series(f, SCENE, seed=seed, n_scans=3, z_range=(10.0, 11.6), fov_x=25.0)
+    res = analyze(rendered.series, min_count=2)
+    D = res.field["D"].values
+    return dict(finite=float(np.isfinite(D).mean()), max_abs=float(np.nanmax(np.abs(D))),
+                links=res.summary["n_links"] / (min(res.summary["tracers_per_scan"]) * 2))
 
 
 def test_no_moving_tracers():
-    f = toy_field(moving=False)
-    rendered = render_series(f, SCENE, seed=13, n_scans=3, z_range=(10.0, 11.6), fov_x=25.0)
-    series = rendered.series
-    res = analyze(series, min_count=2)
-    D = res.field["D"].values
-    assert np.isfinite(D).mean() > 0.8
-    assert np.nanmax(np.abs(D)) < 0.03
-    assert res.summary["n_links"] > 0.9 * min(res.summary["tracers_per_scan"]) * 2
+    """docs/test-tolerances.md rows "MRI series (test_mri.py): no motion ..."."""
+    e = no_moving_series(MRI_SEED + 2)
+    # seeds 0..9: 0.934 +- 0.022, 0.0161 +- 0.0029, 0.992 +- 0.005 (bars were 0.8, 0.03, 0.9)
+    assert e["finite"] > 0.84
+    assert e["max_abs"] < 0.028, e
+    assert e["links"] > 0.97, e
 
 
-def test_missing_scan_and_single_scan(rendered, field):
+def missing_scan(rendered, field):
+    """(result, field RMS) of the series with scan 2 lost."""
     series = rendered.series
     scans = [series.load(i) for i in (0, 1, 3, 4)]  # scan 2 lost: meta["scan"] keeps the step numbers
     gap = ScanSeries(scans=tuple(scans), step=series.step, walls_px=series.walls_px, slice_z=series.slice_z)
     res = analyze(gap)
+    return res, field_rms_difference(res.field, field).rms
+
+
+def test_missing_scan_and_single_scan(rendered, field):
+    """docs/test-tolerances.md row "MRI series (test_mri.py): a scan missing ..."."""
+    series = rendered.series
+    res, rms = missing_scan(rendered, field)
     assert res.summary["frames"] == [0, 1, 3, 4]
-    assert field_rms_difference(res.field, field).rms <= 0.03
+    assert rms <= 0.017, rms  # 0.0084 +- 0.0021 over seeds 0..9: mean + 4 sd (was 0.03)
     one = ScanSeries(scans=(series.load(0),), step=series.step, walls_px=series.walls_px, slice_z=series.slice_z)
     res1 = analyze(one)
     assert "single scan" in res1.summary["warning"]
@@ -218,17 +263,39 @@ def test_zero_or_missing_step(result):
         ScanSeries(scans=(Scan(np.zeros((1, 8, 8)), (0.156, 0.156), [0.0], 0.8),), step=0.0)
 
 
-def test_walls_estimated_from_tracers(rendered, field):
+def walls_from_tracers(rendered, field):
+    """The series analysed without walls: dict estimated?, |cell width - 40| (mm), largest
+    wall miss (px), field RMS."""
     series = rendered.series
     nowalls = ScanSeries(scans=series.scans, step=series.step, walls_px=None, slice_z=series.slice_z)
     res = analyze(nowalls, grid=Grid(dy=1.0))
-    assert res.summary["walls_estimated"]
-    assert abs(res.summary["cell_width_mm"] - 40.0) < 0.3
-    assert np.allclose(res.summary["walls_px"], series.walls_px, atol=2.0)
-    assert field_rms_difference(res.field, field).rms <= 0.04
+    return dict(estimated=res.summary["walls_estimated"], width=abs(res.summary["cell_width_mm"] - 40.0),
+                walls=float(np.max(np.abs(np.subtract(res.summary["walls_px"], series.walls_px)))),
+                rms=field_rms_difference(res.field, field).rms)
+
+
+def test_walls_estimated_from_tracers(rendered, field):
+    """docs/test-tolerances.md rows "MRI series (test_mri.py): walls from the tracers ..."."""
+    e = walls_from_tracers(rendered, field)
+    assert e["estimated"]
+    # seeds 0..9: |width - 40| 0.142 +- 0.093 mm (up to 0.345: the former 0.3 failed a seed),
+    # walls 0.68 +- 0.49 px, RMS 0.0112 +- 0.0050 (bar was 0.04); bars mean + 4 sd
+    assert e["width"] < 0.52, e
+    assert e["walls"] <= 2.0, e
+    assert e["rms"] <= 0.031, e
 
 
 def test_blank_and_saturated_slices(rendered, field):
+    """docs/test-tolerances.md row "MRI series (test_mri.py): blank and saturated slices ..."."""
+    e = blank_slices(rendered, field)
+    # seeds 0..9: 114.5 +- 2.1 cells, RMS 0.0087 +- 0.0015 (bars were 60 and 0.05); mean -+ 4 sd
+    assert e["n"] > 106 and e["rms"] <= 0.015, e
+    assert e["tracers0"] > 300
+
+
+def blank_slices(rendered, field):
+    """The series with slice 1 blank and slice 3 saturated: cells and field RMS of the good
+    slices, tracers in the first scan."""
     series = rendered.series
     scans = []
     for i in range(len(series)):
@@ -243,20 +310,23 @@ def test_blank_and_saturated_slices(rendered, field):
     # the good slices still give the field; the lost ones are not invented
     good = D.sel(z=[10.0, 11.6, 13.2], method="nearest")
     fd = field_rms_difference(good.to_dataset(name="D"), field)
-    rms, n = fd.rms, fd.n_cells
-    assert n > 60 and rms <= 0.05, rms
-    assert res.summary["tracers_per_scan"][0] > 300
+    return dict(n=fd.n_cells, rms=fd.rms, tracers0=res.summary["tracers_per_scan"][0])
+
+
+def rows_series(seed, field):
+    """(rows are x?, cells, field RMS) of a 4-scan series with the shear down the columns."""
+    rendered = render_series(field, SCENE, seed=seed, n_scans=4, z_range=(10.0, 12.4), fov_x=25.0, x_axis="rows")
+    series = rendered.series
+    fd = field_rms_difference(analyze(series).field, field)
+    return series.x_axis == "rows" and series.load(0).shape[1] == 160, fd.n_cells, fd.rms
 
 
 def test_shear_along_image_rows(field):
-    """x_axis = "rows" (the shear runs down the image columns): the same field comes out."""
-    rendered = render_series(field, SCENE, seed=14, n_scans=4, z_range=(10.0, 12.4), fov_x=25.0, x_axis="rows")
-    series = rendered.series
-    assert series.x_axis == "rows" and series.load(0).shape[1] == 160  # rows are x
-    res = analyze(series)
-    fd = field_rms_difference(res.field, field)
-    rms, n = fd.rms, fd.n_cells
-    assert n > 100 and rms <= 0.03, rms
+    """x_axis = "rows" (the shear runs down the image columns): the same field comes out.
+    docs/test-tolerances.md row "MRI series (test_mri.py): shear along rows ..."."""
+    rows_are_x, n, rms = rows_series(MRI_SEED + 3, field)
+    assert rows_are_x  # rows are x
+    assert n > 100 and rms <= 0.026, rms  # 0.0108 +- 0.0039 over seeds 0..9: mean + 4 sd (was 0.03)
 
 
 # --- geometry checks against the data (issue 11 item 3) -------------------------------------------

@@ -23,7 +23,7 @@ def test_closed_form_ratio_on_straight_segments(seed):
     m, a = straight_closed_fit(seed)
     assert m.fraction.value == pytest.approx(1.0, abs=0.01)
     assert abs(a.value - RATIO) < 4 * a.error
-    assert abs(a.value / RATIO - 1) < 0.01  # 0.0002 +- 0.0023 over seeds 0..9: mean + 4 sd
+    assert abs(a.value / RATIO - 1) < 0.0094  # 0.0002 +- 0.0023 over seeds 0..9: |mean| + 4 sd
     assert 0 < a.error < 0.05
 
 
@@ -67,7 +67,7 @@ def test_branch_fraction_and_both_branches_of_a_split_closed_zone():
     f = m.fraction
     # -0.0009 +- 0.0017 over seeds 0..9 (bar |mean| + 4 sd); the reported error is about 15x
     # that scatter (pull sd 0.07), so 4 errors alone would allow 0.1
-    assert abs(f.value - 0.4) < min(4 * f.error, 0.008)
+    assert abs(f.value - 0.4) < min(4 * f.error, 0.0076)
     t = m.branches.table
     mid = t[(t["other"] > 20) & (t["other"] < 25)]
     assert mid["split"].all()

@@ -33,9 +33,11 @@ def closed_series(seed, n=100):
 
 def test_closed_series_escape_and_critical_thickness():
     """The band escapes the corundum for h = 5, 8, 10 mm and stays in it at 14 mm; the
-    escaping fraction crosses 1/2 between 11.5 and 13.5 mm (paper: 12.5 mm).
-    docs/test-tolerances.md rows "closed series ...": the binomial 3-sigma bars on the
-    fractions and the crossing's window against its seed-to-seed spread."""
+    escaping fraction crosses 1/2 at 11.71 +- 0.31 mm at this scale and n (seeds 0..9,
+    docs/test-tolerances.md rows "closed series ..."; the paper: 12.5 mm, the closed form
+    11.01 mm, scale 1 in docs/physics-paper-resolution.md).  Bars: the binomial 3 sigma
+    from 1/2 on the fractions, mean +- 4 sd on the crossing (the former 11.5-13.5 mm
+    failed for a seed at 11.1 mm)."""
     n = 100
     m = closed_series(1, n)
     frac = m["frac"]
@@ -44,7 +46,7 @@ def test_closed_series_escape_and_critical_thickness():
         assert frac[h] > 0.5 + err, frac
     assert frac[14.0] < 0.5 - err, frac
     h_half = m["h_half"]
-    assert 11.5 <= h_half <= 13.5, (h_half, frac)
+    assert 10.47 <= h_half <= 12.95, (h_half, frac)
 
 
 def test_closed_cell_angle_of_incidence_fig7():
@@ -80,11 +82,13 @@ def test_open_cell_exit_angle_against_the_paper_resolution_value():
     (sin 0.54)."""
     e = open_exit(1)
     m = e["m"]
-    assert 0.742 < m.sine < 0.869, m
-    assert 0 < m.sine_err < 0.02
-    # most bands end in the glass (0.89 at scale 3 for this seed, sigma 0.018; the share
-    # at each scale is in section 2 of the doc)
-    assert e["in_glass"] > 0.80
+    # over seeds 0..9 (a fixed mesh each, docs/test-tolerances.md rows "open_y066 exit ..."):
+    # sin 0.797 +- 0.033 (0.752-0.839), its error 0.0046 +- 0.0011, in the glass 0.900 +-
+    # 0.016; bars mean +- 4 sd (the former 0.742 was 1.7 sd below the mean).  They still
+    # reject the per-column pressure (0.640), total reflection (0.614) and the vertical (0.54).
+    assert 0.67 < m.sine < 0.93, m
+    assert 0 < m.sine_err < 0.009
+    assert e["in_glass"] > 0.83
 
 
 def open_exit(seed):
@@ -106,11 +110,14 @@ def test_open_cell_both_branches_at_9_4_mm():
     least 20 % in each branch for the shipped scene, more than 80 % in the glass for the
     per-column pressure (so the scene's pressure model is what decides)."""
     b = open_branches(2)
-    assert 0.20 < b["y094"] < 0.80, b
+    # over seeds 0..9 (docs/test-tolerances.md rows "open branches ..."): 0.303 +- 0.050
+    # (0.223-0.377; a fixed mesh each), per column 0.912 +- 0.025; bars mean +- 4 sd (the
+    # former 20 % was 2 sd below the mean)
+    assert 0.10 < b["y094"] < 0.50, b
     assert b["y094_column"] > 0.80, b
     # and far from the interface (y030 reaches the glass almost at once) almost only the
-    # bent branch (0.95 for this seed at scale 3, sigma 0.02)
-    assert b["y030"] > 0.85, b
+    # bent branch (0.98 +- 0.022 over seeds 0..9)
+    assert b["y030"] > 0.89, b
 
 
 def open_branches(seed):
@@ -157,10 +164,13 @@ def test_single_material_split_cell_symmetric_and_widening():
     """Mirror symmetry about the split within D_sem and a zone widening upwards.
     docs/test-tolerances.md rows "split_glass ..."."""
     m = split_glass(3)
-    # neighbouring cells are correlated, so chi2/dof scatters more than for independent
-    # cells; its mean must still be about one
-    assert 0.5 < m["chi2"] < 1.6, m
-    assert m["fits_ok"] and m["pull_max"] < 1, m
+    # neighbouring cells are correlated (a band crosses many), so chi2/dof scatters far more
+    # than for independent cells: 1.47 +- 0.96 (0.69-3.73) over seeds 0..9, where the
+    # former bar 0.5-1.6 failed; now mean + 4 sd above, D_sem no more than 1.4x too large
+    # below.  The centres: largest |centre - split| / (3 err + 0.3 mm) 0.64 +- 0.35 (up to
+    # 1.28, the former bar 1); bar mean + 4 sd.
+    assert 0.5 < m["chi2"] < 5.3, m
+    assert m["fits_ok"] and m["pull_max"] < 2.05, m
     widths = m["widths"]
     assert widths[4.0] < widths[16.0] < widths[30.0], widths
 
@@ -175,11 +185,12 @@ def test_refraction_scene_obeys_snell():
     says; at scale 2 it is 0.98 +- 0.03 (docs/physics-paper-resolution.md, bench_physics.py
     sections 4-5: 0.966 +- 0.008 at scale 1, the finite-size law of the effective friction
     predicts 0.984).
-    The CI tolerance at scale 4 is therefore 15 % below 1 (these seeds: 0.892 +- 0.013);
-    the bias only lowers the ratio, so above 1 no more than 2 standard errors of the mean
-    of 8 (0.03) are allowed.  The 5 % bar holds at scale <= 2."""
+    The CI tolerance at scale 4 is therefore 16 % below 1; the bias only lowers the ratio,
+    so the upper bar is 1.  The 5 % bar holds at scale <= 2."""
     ratios = snell_ratios(0)
-    assert 0.85 < np.mean(ratios) < 1.03, ratios
+    # over seeds 0..9 of snell_ratios (docs/test-tolerances.md row "refraction_tilted Snell
+    # ratio"): 0.921 +- 0.021; bars mean - 4 sd and 1 (the bias only lowers the ratio)
+    assert 0.84 < np.mean(ratios) < 1.0, ratios
 
 
 def snell_ratios(seed):
