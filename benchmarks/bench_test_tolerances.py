@@ -132,6 +132,28 @@ def _mri_suite(seed):
     return out
 
 
+def _pipeline_mri(seed):
+    """tests/pipelines/test_analyze_mri.py::test_pipeline_outputs's run with dataset seed ``seed``."""
+    import contextlib
+    import io
+    import tempfile
+
+    from granmri.cli import run_cli
+    from tests.pipelines import test_analyze_mri as tp
+
+    with tempfile.TemporaryDirectory() as tmp:
+        ds = tp.make_small_dataset(Path(tmp) / "ds", seed)
+        out = Path(tmp) / "res"
+        with contextlib.redirect_stdout(io.StringIO()):
+            rc = run_cli(tp.analyze_mri.main, [str(ds), "-o", str(out), "--compare", str(ds / "field.nc"),
+                                               "--no-progress"], prog="analyze_mri.py")
+        if rc != 0:
+            raise SystemExit(f"bench_test_tolerances.py: analyze_mri.py failed for seed {seed}")
+        e = tp.pipeline_stats(ds, out)
+    e.pop("summary")
+    return e
+
+
 def _transient(seed):
     z, st, truth = transient_decision(seed)
     return dict(end=st.end, p=st.p_value, end_err=st.end_err, support=st.end_support,
@@ -163,6 +185,7 @@ MEASUREMENTS = {
                                 for i, q in enumerate(("rms", "found", "false"))},
     "sem": lambda s: {"ratio": sem_ratio(s)[0]},
     "mri_suite": _mri_suite,
+    "pipeline_mri": _pipeline_mri,
     # the stationarity test (tests/granmri/test_transient.py)
     "transient": _transient,
     "false_alarms": lambda s: {"n": sum(e > 0 for e in false_alarm_ends(s))},
@@ -344,6 +367,19 @@ ROWS += [
         _M + "test_no_moving_tracers"),
     Row(_MS + "shear along rows (render seed + 3): field RMS", "mri_suite", "rows_rms", 0.026, "upper",
         _M + "test_shear_along_image_rows"),
+]
+_PM = "tests/pipelines/test_analyze_mri.py::test_pipeline_outputs"
+ROWS += [
+    Row("analyze_mri pipeline (5 scans, 4 slices): smallest located / true tracers", "pipeline_mri", "located_min",
+        0.8, "lower", _PM),
+    Row("analyze_mri pipeline: largest located / true tracers", "pipeline_mri", "located_max", 0.915, "upper", _PM),
+    Row("analyze_mri pipeline: comparison RMS of D", "pipeline_mri", "rms", 0.023, "upper", _PM),
+    Row("analyze_mri pipeline: largest zone-centre difference (mm)", "pipeline_mri", "zone_max", 0.53, "upper", _PM),
+    Row("analyze_mri pipeline: smallest linked share of a scan pair", "pipeline_mri", "linked", 0.915, "lower", _PM),
+    Row("analyze_mri pipeline: largest D", "pipeline_mri", "D_max", 0.95, "lower", _PM,
+        physical="the moving plateau is reached"),
+    Row("analyze_mri pipeline: smallest D", "pipeline_mri", "D_min", 0.05, "upper", _PM,
+        physical="the fixed plateau is reached"),
 ]
 _TR = "tests/granmri/test_transient.py::test_transient_end_and_amplitude"
 ROWS += [
@@ -584,7 +620,45 @@ NOTES = """## Notes
   the height fit (0.130 +- 0.007 mm over seeds 0..9, smallest 0.117, with the
   effective-diameter fit of issue 12; 0.134 +- 0.007, smallest 0.125, before); x from the row pixel size or a 2 % x pixel size
   (slope 1.02); the ring polish dropped (ratio 1); the slider step 2 % off (moving
-  plateau 0.98).
+  plateau 0.98).- **Physical bounds.** A row whose verdict says "physical bound: ..." has a bar wider than
+  its 4-sigma bound because the bar is the claim the test checks (e.g. "more than half of
+  the bands escape", "at most 1 false spot", "4 of the estimate's own standard errors");
+  a row without it and wider than 4 sigma is marked "BAR WIDER THAN 4 SIGMA".  A bar
+  narrower than its 4-sigma bound is accepted when every seed passes (e.g. the D_sem
+  honesty 20 %, the closed_h08 incidence window from docs/physics-paper-resolution.md).
+- **Seeds of the tests.** Each test keeps its own seed (e.g. MRI_SEED = 11 in
+  tests/granmri/test_mri.py, SNR10_SEED = 10 in tests/granmri/tracers/test_location.py,
+  seed 1 of the closed series); the benchmark calls the same measurement function with
+  seeds 0..9 in its place, so "every seed passes" means the test passes for any of them.
+  Where a test draws several sets, the benchmark's seed offsets them: Snell ensembles
+  10 + 8 seed + k, the D_sem ensembles 100 + 20 seed + k, the SNR-3 images 3 seed + k,
+  the trackpy-style images noise + seed, the MRI renders seed, seed + 1, + 2, + 3.
+- **Bars that failed a seed (2026-12-19, fixed in the tests at the 4-sigma bound):** the
+  closed series' crossing (11.71 +- 0.31 mm at scale 4, n = 100; 11.1 mm for one seed,
+  the window 11.5-13.5 was the paper's 12.5 +- 1); split_glass's mirror chi2 (1.47 +-
+  0.96, up to 3.73: the cells a band crosses are strongly correlated, so the mean chi2 of
+  one ensemble is heavy-tailed; the check has little power now, and a decorrelated
+  statistic is open) and its centre pulls (up to 1.28 of 3 err + 0.3 mm); the walls
+  estimated from the tracers (|cell width - 40| up to 0.345 mm against 0.3); the
+  trackpy-style RMS at noise 2400 (0.2236 +- 0.014, seed 9 0.2529 against 0.252: the RMS
+  of 120 spots scatters by RMS / sqrt(240) = 0.014, the docstring's 0.0076 was
+  optimistic); the split closed zone's lower centre (up to 0.326 mm against 0.3).
+- **Bars close to failing, widened to 4 sigma:** the open_y066 exit sine (0.797 +- 0.033
+  over fixed meshes; the bar 0.742 was 1.7 sd below the mean) and open_y094's share in
+  the glass (0.303 +- 0.050; the bar 0.20 was 2 sd below).  Both still reject the
+  per-column pressure (0.640, 0.91) and total reflection.
+- **Errors that are too large (for the owners of model/fit.py):** the branch fractions'
+  reported errors are 10-15 times their seed-to-seed scatter (pull sd 0.068 for the split
+  closed zone, 0.10 for the open bent fraction), the closed-form ratio's about 3 times
+  (pull sd 0.35); "within 4 errors" is therefore a weak check there, and the tests now
+  also bound the miss by 4 sd of the scatter.
+- **transient error ratio:** the median width-change error / truth is 0.797 +- 0.12 over
+  rng seeds 0..9 here, against 0.963 +- 0.134 over seeds 0..39 in the test's comment
+  (commit a353d0a, before the end-support commit 30dcbdd); the bar 0.427-1.499 holds
+  for both.
+- **D_sem of correlated links:** the test's bar is analytic (4 sigma of the chi-square
+  spread, 0.219); the measured spread, 0.041, is within the sampling error of 10 seeds of
+  the analytic 0.055.
 """
 
 

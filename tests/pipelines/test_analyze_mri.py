@@ -22,17 +22,40 @@ from granmri.io import read_experiment, write_experiment  # noqa: E402
 from model import load_scene  # noqa: E402
 
 
-@pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
+DATASET_SEED = 3  # the dataset's render seed; benchmarks/bench_test_tolerances.py varies it over 0..9
+
+
+def make_small_dataset(out, seed=DATASET_SEED):
+    """The module's dataset (5 scans, 4 slices, 25 mm field of view of a toy erf field) in ``out``."""
     scene = load_scene("open_y066")
     y = np.linspace(0, 40, 81)
     z = np.linspace(0, 34, 35)
     Y, Z = np.meshgrid(y, z)
     f = make_field(y, z, 0.5 * (1 + erf((Y - (20 + 0.3 * Z)) / 1.5)), source="toy")
-    out = tmp_path_factory.mktemp("mri") / "ds"
-    make_dataset(f, scene, out, n_scans=5, z_range=(10.0, 12.4), fov_x=25.0, progress=False, seed=3,
+    make_dataset(f, scene, out, n_scans=5, z_range=(10.0, 12.4), fov_x=25.0, progress=False, seed=seed,
                  npz_dtype="uint16")
     return out
+
+
+def pipeline_stats(dataset, out):
+    """Numbers of an ``analyze_mri.py DATASET -o OUT --compare DATASET/field.nc`` run: located /
+    true tracers per scan (smallest, largest), the comparison's RMS and largest zone-centre
+    difference (mm), the smallest linked share of a scan pair, D's range.
+    docs/test-tolerances.md rows "analyze_mri pipeline ..."."""
+    summary = json.loads((out / "summary.json").read_text())
+    truth = pd.read_csv(dataset / "truth.csv")
+    n_true = truth.groupby("scan").size().to_numpy()  # seeds seen by any slice, caps included
+    located = np.asarray(summary["tracers_per_scan"]) / n_true
+    fld = load_field(out / "field.nc")
+    return dict(summary=summary, located_min=float(located.min()), located_max=float(located.max()),
+                rms=summary["comparison"]["rms"], zone_max=summary["comparison"]["zone_center_max_abs_diff"],
+                linked=min(p["linked"] / p["n_a"] for p in summary["link_pairs"]),
+                D_max=float(np.nanmax(fld["D"].values)), D_min=float(np.nanmin(fld["D"].values)))
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    return make_small_dataset(tmp_path_factory.mktemp("mri") / "ds")
 
 
 def _run(args, capsys):
@@ -56,18 +79,20 @@ def test_pipeline_outputs(dataset, tmp_path, capsys):
                  "subpixel.png"):
         assert (out / name).is_file(), name
     assert not list(out.glob(".*.tmp"))  # no half-written files left
-    summary = json.loads((out / "summary.json").read_text())
+    e = pipeline_stats(dataset, out)
+    summary = e["summary"]
     assert summary["n_scans"] == 5 and len(summary["tracers_per_scan"]) == 5
-    truth = pd.read_csv(dataset / "truth.csv")
-    n_true = truth.groupby("scan").size().to_numpy()  # seeds seen by any slice, caps included
-    located = np.asarray(summary["tracers_per_scan"])
-    assert np.all(located > 0.8 * n_true) and np.all(located < 1.02 * n_true), (located, n_true)
-    assert summary["comparison"]["rms"] <= 0.03
-    assert summary["comparison"]["zone_center_max_abs_diff"] <= 0.3
+    # over dataset seeds 0..9 (docs/test-tolerances.md rows "analyze_mri pipeline ..."):
+    # located 0.866 +- 0.010 .. 0.885 +- 0.007, RMS 0.0109 +- 0.0030 (the bar was 0.03), the
+    # largest zone-centre difference 0.161 +- 0.091 mm, up to 0.310 (the bar 0.3 failed a
+    # seed: the largest over the heights is heavy-tailed), linked 0.934 +- 0.004; bars at
+    # mean -+ 4 sd
+    assert e["located_min"] > 0.8 and e["located_max"] < 0.915, e
+    assert e["rms"] <= 0.023, e
+    assert e["zone_max"] <= 0.53, e
     assert len(summary["zones"]) == 4 and all(z["ok"] for z in summary["zones"])
-    assert all(p["linked"] > 0.9 * p["n_a"] for p in summary["link_pairs"])
-    fld = load_field(out / "field.nc")
-    assert np.nanmax(fld["D"].values) > 0.95 and np.nanmin(fld["D"].values) < 0.05
+    assert e["linked"] > 0.915, e
+    assert e["D_max"] > 0.95 and e["D_min"] < 0.05
     assert "RMS vs reference" in so
 
 
