@@ -154,6 +154,28 @@ def _pipeline_mri(seed):
     return e
 
 
+def _erf_fit(seed):
+    from tests.granmri.test_profiles import noisy_erf_fit
+
+    f = noisy_erf_fit(seed)
+    return dict(c_pull=(f.center - 23.4) / f.center_err, w_pull=(f.width - 2.5) / f.width_err,
+                c_err=f.center_err, rms=f.rms / 0.03)
+
+
+def _closed_bottom(seed):
+    from tests.model.montecarlo.test_ensemble import closed_bottom_and_top
+
+    return closed_bottom_and_top(seed)
+
+
+def _linking(seed):
+    from tests.granmri.tracers import test_linking as tl
+
+    e = tl.paper_density_links(tl._tracks_truth(seed))
+    (e["gap_wrong"], e["gap_made"]), (e["still_wrong"], e["still_made"]) = tl.gap_and_still_links(seed, seed + 10)
+    return e
+
+
 def _transient(seed):
     z, st, truth = transient_decision(seed)
     return dict(end=st.end, p=st.p_value, end_err=st.end_err, support=st.end_support,
@@ -186,6 +208,9 @@ MEASUREMENTS = {
     "sem": lambda s: {"ratio": sem_ratio(s)[0]},
     "mri_suite": _mri_suite,
     "pipeline_mri": _pipeline_mri,
+    "linking": _linking,
+    "erf_fit": _erf_fit,
+    "mc_bottom": lambda s: dict(zip(("bottom", "top"), _closed_bottom(s))),
     # the stationarity test (tests/granmri/test_transient.py)
     "transient": _transient,
     "false_alarms": lambda s: {"n": sum(e > 0 for e in false_alarm_ends(s))},
@@ -368,6 +393,38 @@ ROWS += [
     Row(_MS + "shear along rows (render seed + 3): field RMS", "mri_suite", "rows_rms", 0.026, "upper",
         _M + "test_shear_along_image_rows"),
 ]
+_LK = "tests/granmri/tracers/test_linking.py::"
+ROWS += [
+    Row("linking at paper density (6 frames, 2.5 mm steps): wrong / made links", "linking", "wrong", 0.01, "upper",
+        _LK + "test_link_paper_density_16px_steps", physical="the 1 % of issue 12"),
+    Row("linking at paper density: made / possible links", "linking", "made", 0.98, "lower",
+        _LK + "test_link_paper_density_16px_steps"),
+    Row("linking at paper density: prediction, largest |dx| fixed side (mm)", "linking", "dx_fixed", 0.04, "upper",
+        _LK + "test_link_paper_density_16px_steps"),
+    Row("linking at paper density: prediction, largest |dx - 2.5| moving side (mm)", "linking", "dx_moving", 0.053,
+        "upper", _LK + "test_link_paper_density_16px_steps"),
+    Row("linking at paper density: plain nearest neighbour, wrong share", "linking", "nn_wrong", 0.05, "lower",
+        _LK + "test_link_paper_density_16px_steps", physical="nearest neighbour fails (why we predict)"),
+    Row("linking, a scan missing: wrong / made links", "linking", "gap_wrong", 0.01, "upper",
+        _LK + "test_link_missing_scan_and_no_moving_tracers", physical="the 1 % of issue 12"),
+    Row("linking, a scan missing: made / possible links", "linking", "gap_made", 0.97, "lower",
+        _LK + "test_link_missing_scan_and_no_moving_tracers"),
+    Row("linking, no motion (seed + 10): wrong / made links", "linking", "still_wrong", 0.01, "upper",
+        _LK + "test_link_missing_scan_and_no_moving_tracers", physical="the 1 % of issue 12"),
+    Row("linking, no motion: made / possible links", "linking", "still_made", 0.98, "lower",
+        _LK + "test_link_missing_scan_and_no_moving_tracers"),
+]
+_EF = "tests/granmri/test_profiles.py::test_fit_recovers_centre_and_width_within_errors"
+ROWS += [Row("erf fit of a noisy step (161 samples, noise 0.03): (centre - truth) / error", "erf_fit", "c_pull", 4.0,
+             "abs", _EF, physical="4 of the fit's own errors"),
+         Row("erf fit of a noisy step: (width - truth) / error", "erf_fit", "w_pull", 4.0, "abs", _EF,
+             physical="4 of the fit's own errors"),
+         Row("erf fit of a noisy step: centre error (mm)", "erf_fit", "c_err", 0.044, "upper", _EF),
+         Row("erf fit of a noisy step: residual RMS / noise", "erf_fit", "rms", 0.2, "abs", _EF, 1.0)]
+_EN = "tests/model/montecarlo/test_ensemble.py::test_closed_cell_moving_part_is_below_the_band"
+ROWS += [Row("closed_h10 (n = 24, scale 4): mean D of the bottom row", "mc_bottom", "bottom", 0.996, "lower", _EN),
+         Row("closed_h10 (n = 24, scale 4): largest D of the top row", "mc_bottom", "top", 1e-12, "upper", _EN,
+             physical="the top row never moves")]
 _PM = "tests/pipelines/test_analyze_mri.py::test_pipeline_outputs"
 ROWS += [
     Row("analyze_mri pipeline (5 scans, 4 slices): smallest located / true tracers", "pipeline_mri", "located_min",

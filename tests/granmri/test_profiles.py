@@ -7,16 +7,23 @@ from granmri.fields import make_field
 from granmri.profiles import erf_step, fit_erf, zone_table
 
 
-def test_fit_recovers_centre_and_width_within_errors():
-    rng = np.random.default_rng(3)
+def noisy_erf_fit(seed, sig=0.03):
+    """fit_erf of an erf step (centre 23.4, width 2.5, 161 samples over 40 mm) with Gaussian
+    noise ``sig`` (rng seed ``seed``)."""
+    rng = np.random.default_rng(seed)
     x = np.linspace(0, 40, 161)
-    sig = 0.03
     D = erf_step(x, 23.4, 2.5) + rng.normal(0, sig, x.size)
-    f = fit_erf(x, D, np.full(x.size, sig))
+    return fit_erf(x, D, np.full(x.size, sig))
+
+
+def test_fit_recovers_centre_and_width_within_errors():
+    """docs/test-tolerances.md rows "erf fit of a noisy step ..." (seeds 0..9)."""
+    sig = 0.03
+    f = noisy_erf_fit(3, sig)
     assert f.ok
     assert abs(f.center - 23.4) < 4 * f.center_err
     assert abs(f.width - 2.5) < 4 * f.width_err
-    assert f.center_err < 0.05
+    assert f.center_err < 0.044  # 0.0410 +- 0.0007 over seeds 0..9: mean + 4 sd (was 0.05)
     assert f.rms == pytest.approx(sig, rel=0.2)
 
 

@@ -49,24 +49,33 @@ def paper_density_tracks():
     return _tracks_truth(7)
 
 
-def test_link_paper_density_16px_steps(paper_density_tracks):
-    tr = paper_density_tracks
+def paper_density_links(tr):
+    """Linking the paper-density tracks ``tr`` (_tracks_truth): wrong / made links, made /
+    possible, the prediction table's largest |dx| on the fixed side and |dx - 2.5| on the
+    moving side (mm), and the wrong share of plain nearest-neighbour links of frames 0-1."""
     res = link(tr.drop(columns="truth"), step=2.5)
     out, rep = res.tracks, res.report
     out["truth"] = tr["truth"].to_numpy()
     n, wrong, possible = _link_errors(out)
-    assert wrong <= 0.01 * n, (wrong, n)
-    assert n >= 0.98 * possible  # and nearly every true link is made
-    # the prediction recovers the field: moving side ~2.5 mm, fixed side ~0
     t = rep.table
-    assert t.loc[(t.y < 12) & (t.n > 5), "dx"].abs().max() < 0.1
-    assert (t.loc[(t.y > 30) & (t.n > 5), "dx"] - 2.5).abs().max() < 0.1
-    # plain nearest neighbour (no prediction) fails at this density: why we predict
     two = tr[tr["frame"] < 2]
     nn = link(two.drop(columns="truth"), predict=None, step=2.5, search_range=2.0).tracks
     nn["truth"] = two["truth"].to_numpy()
     n_nn, wrong_nn, _ = _link_errors(nn)
-    assert wrong_nn > 0.05 * n_nn
+    return dict(wrong=wrong / n, made=n / possible, dx_fixed=float(t.loc[(t.y < 12) & (t.n > 5), "dx"].abs().max()),
+                dx_moving=float((t.loc[(t.y > 30) & (t.n > 5), "dx"] - 2.5).abs().max()), nn_wrong=wrong_nn / n_nn)
+
+
+def test_link_paper_density_16px_steps(paper_density_tracks):
+    """docs/test-tolerances.md rows "linking at paper density ..." (track seeds 0..9)."""
+    e = paper_density_links(paper_density_tracks)
+    assert e["wrong"] <= 0.01, e
+    assert e["made"] >= 0.98, e  # and nearly every true link is made
+    # the prediction recovers the field: moving side ~2.5 mm, fixed side ~0
+    # (0.024 +- 0.004 and 0.028 +- 0.006 over seeds 0..9, bars mean + 4 sd; they were 0.1)
+    assert e["dx_fixed"] < 0.04 and e["dx_moving"] < 0.053, e
+    # plain nearest neighbour (no prediction) fails at this density: why we predict
+    assert e["nn_wrong"] > 0.05, e
 
 
 def test_link_leaving_and_entering_tracers_never_linked_to_strangers(paper_density_tracks):
@@ -85,17 +94,24 @@ def test_link_leaving_and_entering_tracers_never_linked_to_strangers(paper_densi
     assert (out.groupby("truth")["frame"].min() > 0).sum() > 100
 
 
+def gap_and_still_links(seed_gap, seed_still):
+    """(wrong / made, made / possible) of tracks with scan 3 missing (seed ``seed_gap``) and of
+    tracks without motion (seed ``seed_still``)."""
+    out = []
+    for tr in (_tracks_truth(seed_gap, n_frames=6, skip=(3,)),
+               _tracks_truth(seed_still, n_frames=4, D=lambda y, z: np.zeros_like(y))):
+        lk = link(tr.drop(columns="truth"), step=2.5).tracks
+        lk["truth"] = tr["truth"].to_numpy()
+        n, wrong, possible = _link_errors(lk)
+        out.append((wrong / n, n / possible))
+    return out
+
+
 def test_link_missing_scan_and_no_moving_tracers():
-    tr = _tracks_truth(8, n_frames=6, skip=(3,))
-    out = link(tr.drop(columns="truth"), step=2.5).tracks
-    out["truth"] = tr["truth"].to_numpy()
-    n, wrong, possible = _link_errors(out)
-    assert wrong <= 0.01 * n and n >= 0.97 * possible
-    still = _tracks_truth(9, n_frames=4, D=lambda y, z: np.zeros_like(y))
-    out = link(still.drop(columns="truth"), step=2.5).tracks
-    out["truth"] = still["truth"].to_numpy()
-    n, wrong, possible = _link_errors(out)
-    assert wrong <= 0.01 * n and n >= 0.98 * possible
+    """docs/test-tolerances.md rows "linking, a scan missing ..." and "linking, no motion ..."."""
+    (gw, gm), (sw, sm) = gap_and_still_links(8, 9)
+    assert gw <= 0.01 and gm >= 0.97, (gw, gm)
+    assert sw <= 0.01 and sm >= 0.98, (sw, sm)
 
 
 def test_link_bad_input_and_degenerate_series():

@@ -91,12 +91,18 @@ def test_moving_part_and_statistics(open_scene):
     assert np.allclose(res.z_end, open_scene.height)
 
 
+def closed_bottom_and_top(seed):
+    """closed_h10, 24 realizations at scale 4: (mean D of the bottom row away from the
+    corners, largest D of the top row)."""
+    D = simulate(load_scene("closed_h10"), 24, seed=seed, scale=SCALE, progress=False)["D"].values
+    return float(D[0, 8:-8].mean()), float(D[-1].max())
+
+
 def test_closed_cell_moving_part_is_below_the_band():
-    s = load_scene("closed_h10")
-    ds = simulate(s, 24, seed=2, scale=SCALE, progress=False)
-    D = ds["D"].values
-    assert D[0, 8:-8].mean() > 0.95         # bottom row (away from the corners) moves
-    assert np.all(D[-1] == 0)               # top row is fixed
+    """docs/test-tolerances.md rows "closed_h10 (n = 24) ..." (seeds 0..9)."""
+    bottom, top = closed_bottom_and_top(2)
+    assert bottom > 0.996, bottom  # the bottom row (away from the corners) moves: 0.9994 +- 0.0008, mean - 4 sd
+    assert top == 0                         # top row is fixed
 
 
 @pytest.fixture(scope="module")
