@@ -162,6 +162,24 @@ def _erf_fit(seed):
                 c_err=f.center_err, rms=f.rms / 0.03)
 
 
+def _seed_shapes(seed, n=20000):
+    """The quantities of tests/data_synthetic/test_mri_seeds.py::test_seed_shape_distributions
+    (rng seed ``seed`` in place of its 7), each as (value - expected) / the test's bar."""
+    from scipy import stats
+
+    from data_synthetic import mri
+
+    s = mri.seed_shapes(n, np.random.default_rng(seed))
+    amp = s.amplitude / 1000.0
+    cz = np.abs(s.rotation[:, 2, 0])
+    return dict(aspect=(s.aspect.mean() - 1.25) / (4 * (0.5 / np.sqrt(12)) / np.sqrt(n)),
+                ks=stats.kstest((s.aspect - 1.0) / 0.5, "uniform").pvalue,
+                diameter=(s.diameter.mean() - 0.75) / (4 * 0.06 / np.sqrt(n)),
+                diameter_sd=(s.diameter.std() / 0.06 - 1) / (4 / np.sqrt(2 * n)),
+                amp=(amp.mean() - 1.0) / (4 * 0.15 / np.sqrt(n)), amp_sd=amp.std() / 0.15 - 1,
+                cz=(cz.mean() - 0.5) / (4 / np.sqrt(12 * n)))
+
+
 def _closed_bottom(seed):
     from tests.model.montecarlo.test_ensemble import closed_bottom_and_top
 
@@ -210,6 +228,7 @@ MEASUREMENTS = {
     "pipeline_mri": _pipeline_mri,
     "linking": _linking,
     "erf_fit": _erf_fit,
+    "seed_shapes": _seed_shapes,
     "mc_bottom": lambda s: dict(zip(("bottom", "top"), _closed_bottom(s))),
     # the stationarity test (tests/granmri/test_transient.py)
     "transient": _transient,
@@ -414,6 +433,15 @@ ROWS += [
     Row("linking, no motion: made / possible links", "linking", "still_made", 0.98, "lower",
         _LK + "test_link_missing_scan_and_no_moving_tracers"),
 ]
+_SS = "tests/data_synthetic/test_mri_seeds.py::test_seed_shape_distributions"
+ROWS += [Row(f"seed shapes (n = 20000): {_q} mean - truth, in units of the test's 4-SE bar", "seed_shapes", _k, 1.0,
+             "abs", _SS, physical="4 standard errors of the mean")
+         for _q, _k in (("aspect", "aspect"), ("diameter", "diameter"), ("amplitude", "amp"), ("|cos| of the long axis", "cz"))]
+ROWS += [Row("seed shapes: diameter sd / 0.06 - 1, in units of the test's bar 4 / sqrt(2n)", "seed_shapes",
+             "diameter_sd", 1.0, "abs", _SS, physical="4 standard errors of the sd"),
+         Row("seed shapes: amplitude sd / 0.15 - 1", "seed_shapes", "amp_sd", 0.021, "abs", _SS),
+         Row("seed shapes: KS p of the aspect", "seed_shapes", "ks", 1e-4, "lower", _SS,
+             physical="a uniformity test at 1e-4")]
 _EF = "tests/granmri/test_profiles.py::test_fit_recovers_centre_and_width_within_errors"
 ROWS += [Row("erf fit of a noisy step (161 samples, noise 0.03): (centre - truth) / error", "erf_fit", "c_pull", 4.0,
              "abs", _EF, physical="4 of the fit's own errors"),

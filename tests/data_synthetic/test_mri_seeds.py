@@ -40,7 +40,8 @@ def test_seed_kernel_matches_numpy_reference():
 def test_seed_shape_distributions():
     """Aspect ratio uniform on [1, 1.5], volume-equivalent diameter 0.75 +- 0.06 mm,
     oil-content spread 15 % about the mean signal, orientations uniform on the sphere;
-    bars 4 standard errors of the mean (n = 20000)."""
+    bars 4 standard errors of the mean (n = 20000).  docs/test-tolerances.md rows "seed
+    shapes ..." (seeds 0..9)."""
     n = 20000
     s = mri.seed_shapes(n, np.random.default_rng(7))
     a = s.aspect
@@ -54,7 +55,9 @@ def test_seed_shape_distributions():
     assert s.diameter.std() == pytest.approx(0.06, rel=4 / np.sqrt(2 * n))
     amp = s.amplitude / 1000.0
     assert abs(amp.mean() - 1.0) < 4 * 0.15 / np.sqrt(n)
-    assert amp.std() == pytest.approx(0.15, rel=0.05)  # log-normal: the sd of the sd is ~1.2x the normal one
+    # log-normal: the sd of the sd is ~1.2x the normal one; -0.0012 +- 0.0049 relative over seeds 0..9,
+    # bar |mean| + 4 sd (was 0.05)
+    assert amp.std() == pytest.approx(0.15, rel=0.021)
     # rotations: orthonormal, and the long axis's z component uniform in |cos| (isotropic)
     R = s.rotation
     np.testing.assert_allclose(R @ np.swapaxes(R, 1, 2), np.broadcast_to(np.eye(3), R.shape), atol=1e-12)
