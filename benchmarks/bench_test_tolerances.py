@@ -180,6 +180,14 @@ def _seed_shapes(seed, n=20000):
                 cz=(cz.mean() - 0.5) / (4 / np.sqrt(12 * n)))
 
 
+def _rician(seed):
+    from tests.data_synthetic.test_mri import rician_samples
+
+    bg, hi = rician_samples(seed)
+    return dict(bg_mean=bg.mean() / (3 * np.sqrt(np.pi / 2)) - 1, bg_sq=np.mean(bg.astype(float) ** 2) / 18 - 1,
+                hi_mean=hi.mean() - (60 + 9 / 120), hi_sd=hi.std() / 3 - 1)
+
+
 def _closed_bottom(seed):
     from tests.model.montecarlo.test_ensemble import closed_bottom_and_top
 
@@ -229,6 +237,7 @@ MEASUREMENTS = {
     "linking": _linking,
     "erf_fit": _erf_fit,
     "seed_shapes": _seed_shapes,
+    "rician": _rician,
     "mc_bottom": lambda s: dict(zip(("bottom", "top"), _closed_bottom(s))),
     # the stationarity test (tests/granmri/test_transient.py)
     "transient": _transient,
@@ -433,6 +442,13 @@ ROWS += [
     Row("linking, no motion: made / possible links", "linking", "still_made", 0.98, "lower",
         _LK + "test_link_missing_scan_and_no_moving_tracers"),
 ]
+_RI = "tests/data_synthetic/test_mri.py::test_rician_noise_statistics"
+_AN = "4 sigma of n = 160000 samples"
+ROWS += [Row("Rician noise (400 x 400, sigma 3): background mean / sigma sqrt(pi/2) - 1", "rician", "bg_mean", 0.0053,
+             "abs", _RI, physical=_AN),
+         Row("Rician noise: background mean square / 2 sigma^2 - 1", "rician", "bg_sq", 0.01, "abs", _RI, physical=_AN),
+         Row("Rician noise: mean on 60 - (60 + sigma^2 / 120)", "rician", "hi_mean", 0.03, "abs", _RI, physical=_AN),
+         Row("Rician noise: sd on 60 / sigma - 1", "rician", "hi_sd", 0.0071, "abs", _RI, physical=_AN)]
 _SS = "tests/data_synthetic/test_mri_seeds.py::test_seed_shape_distributions"
 ROWS += [Row(f"seed shapes (n = 20000): {_q} mean - truth, in units of the test's 4-SE bar", "seed_shapes", _k, 1.0,
              "abs", _SS, physical="4 standard errors of the mean")

@@ -46,18 +46,25 @@ def test_draw_tracers_additive_and_clipped_at_edges():
         draw_tracers((8, 8), [1], [1], -1.0, 1.0)
 
 
+def rician_samples(seed, sigma=3.0):
+    """(background, bright) of 400 x 400 pixels of Rician noise ``sigma`` on 0 and on 60."""
+    rng = np.random.default_rng(seed)
+    return add_rician_noise(np.zeros((400, 400)), sigma, rng), add_rician_noise(np.full((400, 400), 60.0), sigma, rng)
+
+
 def test_rician_noise_statistics():
-    rng = np.random.default_rng(1)
+    """docs/test-tolerances.md rows "Rician noise ..." (seeds 0..9)."""
     sigma = 3.0
-    bg = add_rician_noise(np.zeros((400, 400)), sigma, rng)
+    bg, hi = rician_samples(1, sigma)
     assert bg.dtype == np.float32
-    # Rayleigh background: mean sigma sqrt(pi/2), mean of squares 2 sigma^2 (n = 160000: 0.5 % error)
-    assert bg.mean() == pytest.approx(sigma * np.sqrt(np.pi / 2), rel=0.01)
+    # Rayleigh background: mean sigma sqrt(pi/2) (relative sd 0.523 / sqrt(n) = 0.13 % for
+    # n = 160000: the bar is 4 of them), mean of squares 2 sigma^2 (relative sd 1 / sqrt(n))
+    assert bg.mean() == pytest.approx(sigma * np.sqrt(np.pi / 2), rel=0.0053)
     assert np.mean(bg.astype(float) ** 2) == pytest.approx(2 * sigma**2, rel=0.01)
-    hi = add_rician_noise(np.full((400, 400), 60.0), sigma, rng)
-    # at high SNR, Rician ~ Gaussian(A + sigma^2/(2A), sigma)
+    # at high SNR, Rician ~ Gaussian(A + sigma^2/(2A), sigma): mean to 4 sigma / sqrt(n),
+    # sd to 4 / sqrt(2 n) relative
     assert hi.mean() == pytest.approx(60.0 + sigma**2 / 120.0, abs=0.03)
-    assert hi.std() == pytest.approx(sigma, rel=0.01)
+    assert hi.std() == pytest.approx(sigma, rel=0.0071)
 
 
 def test_slab_profile_partial_volume():
