@@ -188,6 +188,19 @@ def _rician(seed):
                 hi_mean=hi.mean() - (60 + 9 / 120), hi_sd=hi.std() / 3 - 1)
 
 
+def _check_motion(seed):
+    """check_motion on the tables of test_mri.py::test_check_motion_finds_the_direction (step
+    2.5 mm) and test_mutants_mri.py::test_check_motion_across_tolerance_grows_with_the_step
+    (6 mm with 0.45 mm across), rng seed ``seed``."""
+    from granmri.mri import check_motion
+    from tests.granmri.test_mutants_mri import _moving
+
+    a = check_motion(_tm._tracer_table(np.random.default_rng(seed)), 2.5)
+    b = check_motion(_moving(np.random.default_rng(seed), 6.0, 0.45, n=200), 6.0)
+    return dict(disp=a.displacement_mm - 2.5, count=a.counts["+x"], right=float(a.direction == "+x"),
+                disp6=b.displacement_mm - 6.0, right6=float(b.direction == "+x"))
+
+
 def _closed_bottom(seed):
     from tests.model.montecarlo.test_ensemble import closed_bottom_and_top
 
@@ -238,6 +251,7 @@ MEASUREMENTS = {
     "erf_fit": _erf_fit,
     "seed_shapes": _seed_shapes,
     "rician": _rician,
+    "check_motion": _check_motion,
     "mc_bottom": lambda s: dict(zip(("bottom", "top"), _closed_bottom(s))),
     # the stationarity test (tests/granmri/test_transient.py)
     "transient": _transient,
@@ -442,6 +456,16 @@ ROWS += [
     Row("linking, no motion: made / possible links", "linking", "still_made", 0.98, "lower",
         _LK + "test_link_missing_scan_and_no_moving_tracers"),
 ]
+_CM = "tests/granmri/test_mri.py::test_check_motion_finds_the_direction[2.5-False-+x]"
+_CM6 = "tests/granmri/test_mutants_mri.py::test_check_motion_across_tolerance_grows_with_the_step"
+ROWS += [Row("check_motion (600 x 3 tracers, step 2.5 mm): displacement - 2.5 (mm)", "check_motion", "disp", 0.013,
+             "abs", _CM),
+         Row("check_motion (step 2.5 mm): pairs in the +x sector", "check_motion", "count", 800, "lower", _CM,
+             physical="the moving tracers' pairs stand out (2108 +- 36 counted)"),
+         Row("check_motion (step 6 mm, 0.45 mm across): displacement - 6 (mm)", "check_motion", "disp6", 0.025, "abs",
+             _CM6),
+         Row("check_motion (step 6 mm, 0.45 mm across): +x found", "check_motion", "right6", 0.5, "lower", _CM6,
+             physical="the direction is found")]
 _RI = "tests/data_synthetic/test_mri.py::test_rician_noise_statistics"
 _AN = "4 sigma of n = 160000 samples"
 ROWS += [Row("Rician noise (400 x 400, sigma 3): background mean / sigma sqrt(pi/2) - 1", "rician", "bg_mean", 0.0053,

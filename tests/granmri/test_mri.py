@@ -358,8 +358,10 @@ def test_check_motion_finds_the_direction(step, swap, seen):
         mc = check_motion(t, step)
         assert mc.direction == seen and mc.expected == ("+x" if step > 0 else "-x")
         assert mc.agrees == (seen == mc.expected)
-        assert abs(mc.displacement_mm - 2.5) < 0.02
-        assert mc.counts[seen] > 800  # ~900 moving tracers; random pairs ~50 per sector
+        # the random pairs pull the median: -0.0086 +- 0.0010 mm over rng seeds 0..9 (+x, docs/test-tolerances.md
+        # rows "check_motion ..."), bar |mean| + 4 sd (was 0.02); the sector holds 2108 +- 36 pairs
+        assert abs(mc.displacement_mm - 2.5) < 0.013
+        assert mc.counts[seen] > 800
 
 
 def test_check_motion_none_without_motion():

@@ -38,7 +38,8 @@ def test_check_motion_across_tolerance_grows_with_the_step():
     mc = check_motion(_moving(np.random.default_rng(4), 6.0, 0.45, n=200), 6.0)
     assert mc.direction == "+x" and mc.agrees
     # the sector's random pairs pull the median: -0.013 +- 0.003 mm over rng seeds 0-11
-    assert abs(mc.displacement_mm - 6.0) < 0.03
+    # (-0.0123 +- 0.0032 over 0..9, docs/test-tolerances.md row "check_motion (step 6 mm ...)"): |mean| + 4 sd
+    assert abs(mc.displacement_mm - 6.0) < 0.025
 
 
 def test_field_warnings_a_fall_where_the_error_is_unknown():
