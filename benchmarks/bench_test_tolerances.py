@@ -201,6 +201,12 @@ def _check_motion(seed):
                 disp6=b.displacement_mm - 6.0, right6=float(b.direction == "+x"))
 
 
+def _texture(seed):
+    from tests.data_synthetic.test_excavation_render import texture_boundary_errors
+
+    return texture_boundary_errors(seed)
+
+
 def _closed_bottom(seed):
     from tests.model.montecarlo.test_ensemble import closed_bottom_and_top
 
@@ -252,6 +258,7 @@ MEASUREMENTS = {
     "seed_shapes": _seed_shapes,
     "rician": _rician,
     "check_motion": _check_motion,
+    "texture": lambda s: dict(zip(("mean", "sd"), _texture(s))),
     "mc_bottom": lambda s: dict(zip(("bottom", "top"), _closed_bottom(s))),
     # the stationarity test (tests/granmri/test_transient.py)
     "transient": _transient,
@@ -456,6 +463,9 @@ ROWS += [
     Row("linking, no motion: made / possible links", "linking", "still_made", 0.98, "lower",
         _LK + "test_link_missing_scan_and_no_moving_tracers"),
 ]
+_TX = "tests/data_synthetic/test_excavation_render.py::test_texture_boundary_is_unbiased"
+ROWS += [Row("layer texture (400 rows, 0.05 mm pixels): mean of area - x_b (mm)", "texture", "mean", 0.095, "abs", _TX),
+         Row("layer texture: sd of area - x_b (mm)", "texture", "sd", 0.28, "upper", _TX)]
 _CM = "tests/granmri/test_mri.py::test_check_motion_finds_the_direction[2.5-False-+x]"
 _CM6 = "tests/granmri/test_mutants_mri.py::test_check_motion_across_tolerance_grows_with_the_step"
 ROWS += [Row("check_motion (600 x 3 tracers, step 2.5 mm): displacement - 2.5 (mm)", "check_motion", "disp", 0.013,

@@ -62,18 +62,28 @@ def test_truth_boundary_follows_the_field():
 
 
 def test_texture_boundary_is_unbiased():
-    # the area of upstream colour in each row integrates to x_b (smear is symmetric)
+    """docs/test-tolerances.md rows "layer texture ..." (salts 0..9)."""
+    mean, sd = texture_boundary_errors(5)
+    # each row crosses ~50 grains; its mixing zone has a handful: the mean is one over ~50
+    # grain rows (0.21 / sqrt(50) = 0.03); over salts 0..9 the mean is 0.000 +- 0.024 and the
+    # sd 0.215 +- 0.017 mm; bars |mean| + 4 sd and mean + 4 sd (they were 0.06, 2 sigma, and 0.6)
+    assert abs(mean) < 0.095
+    assert sd < 0.28
+
+
+def texture_boundary_errors(salt):
+    """(mean, sd) over 400 rows of (upstream colour area / pixel row - x_b) (mm) of a layer
+    texture with the given ``salt``: the area of upstream colour in each row integrates to
+    x_b (the smear is symmetric)."""
     pixel_size = 0.05
     ny, nx = 400, 1200
     ys = (np.arange(ny) + 0.5) * pixel_size
     xb = 28.0 + 0.2 * ys
     up_c, dn_c = np.array([0.0, 0.0, 1.0], np.float32), np.array([1.0, 1.0, 1.0], np.float32)
-    tex = layer_texture(xb, [(0.4, (up_c, dn_c), False)], np.zeros(ny, int), 0.0, nx, ny, pixel_size, salt=5)
+    tex = layer_texture(xb, [(0.4, (up_c, dn_c), False)], np.zeros(ny, int), 0.0, nx, ny, pixel_size, salt=salt)
     up = tex[..., 0] < 0.5 * tex[..., 2]  # blue grains (gaps keep the hue)
     est = up.sum(axis=1) * pixel_size
-    # each row crosses ~50 grains; its mixing zone has a handful: mean over 50 grain rows
-    assert abs(np.mean(est - xb)) < 0.06
-    assert np.std(est - xb) < 0.6
+    return float(np.mean(est - xb)), float(np.std(est - xb))
 
 
 def test_markers_and_rectification_accuracy(closed):
