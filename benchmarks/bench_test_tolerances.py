@@ -207,6 +207,19 @@ def _texture(seed):
     return texture_boundary_errors(seed)
 
 
+def _small_series(seed):
+    from model import load_scene
+    from tests.data_synthetic import test_mri as td
+
+    scene = load_scene("open_y066")
+    ser = td.render_small_series(td.open_erf_field(scene), scene, seed)
+    slice_pull, scan_pull = td.tracer_count_pulls(ser, scene)
+    resid = td.jitter_residuals(ser[1])
+    n, sigma_rel, snr_rel = td.measured_noise_and_snr(ser)
+    return dict(slice_pull=slice_pull, scan_pull=scan_pull, jit_mean=resid.mean() / (0.02 / np.sqrt(len(resid))),
+                jit_sd=resid.std() / 0.02 - 1, n=n, sigma=sigma_rel, snr=snr_rel)
+
+
 def _closed_bottom(seed):
     from tests.model.montecarlo.test_ensemble import closed_bottom_and_top
 
@@ -258,6 +271,7 @@ MEASUREMENTS = {
     "seed_shapes": _seed_shapes,
     "rician": _rician,
     "check_motion": _check_motion,
+    "small_series": _small_series,
     "texture": lambda s: dict(zip(("mean", "sd"), _texture(s))),
     "mc_bottom": lambda s: dict(zip(("bottom", "top"), _closed_bottom(s))),
     # the stationarity test (tests/granmri/test_transient.py)
@@ -463,6 +477,20 @@ ROWS += [
     Row("linking, no motion: made / possible links", "linking", "still_made", 0.98, "lower",
         _LK + "test_link_missing_scan_and_no_moving_tracers"),
 ]
+_SM = "tests/data_synthetic/test_mri.py::"
+ROWS += [Row("small series (4 scans, 6 slices): largest |n - expected| / sqrt(expected) per slice", "small_series",
+             "slice_pull", 3.5, "upper", _SM + "test_tracer_count_per_slice_matches_density",
+             physical="3.5 Poisson sigma of 24 slices (hard-core placement is sub-Poisson)"),
+         Row("small series: largest |n - expected| / sqrt(expected) per scan", "small_series", "scan_pull", 3.0,
+             "upper", _SM + "test_tracer_count_per_slice_matches_density", physical="3 Poisson sigma of 4 scans"),
+         Row("small series: jitter mean / its standard error", "small_series", "jit_mean", 4.0, "abs",
+             _SM + "test_truth_displacement_is_field_times_step", physical="4 standard errors"),
+         Row("small series: jitter sd / 0.02 mm - 1", "small_series", "jit_sd", 0.1, "abs",
+             _SM + "test_truth_displacement_is_field_times_step"),
+         Row("small series: measured / requested noise sigma - 1", "small_series", "sigma", 0.0037, "abs",
+             _SM + "test_measured_snr_matches_request"),
+         Row("small series: measured / requested SNR - 1", "small_series", "snr", 0.0092, "abs",
+             _SM + "test_measured_snr_matches_request")]
 _TX = "tests/data_synthetic/test_excavation_render.py::test_texture_boundary_is_unbiased"
 ROWS += [Row("layer texture (400 rows, 0.05 mm pixels): mean of area - x_b (mm)", "texture", "mean", 0.095, "abs", _TX),
          Row("layer texture: sd of area - x_b (mm)", "texture", "sd", 0.28, "upper", _TX)]
@@ -689,7 +717,7 @@ def main(argv=None):
         else:
             bar, shown = ("-" if row.kind == "info" else f"{sense}{row.bar:.4g}"), f"{bound:.4g}"
         verdict = _verdict(row, v, bound)
-        lines.append(f"| {row.name} | `{row.test}` | {mean:.5g} | {sd:.2g} | {v.min():.5g} | {v.max():.5g} | {bar} "
+        lines.append(f"| {row.name.replace('|', chr(92) + '|')} | `{row.test}` | {mean:.5g} | {sd:.2g} | {v.min():.5g} | {v.max():.5g} | {bar} "
                      f"| {shown} | {verdict} |")
         print(f"{row.name:70s} mean {mean:.5g} sd {sd:.2g} [{v.min():.5g}, {v.max():.5g}] bar {bar} "
               f"4-sigma {shown}  {verdict}")
@@ -719,14 +747,16 @@ def _replace_rows(path, new_lines, mark):
     text = path.read_text()
     lines = text.split("\n")
     end = lines.index(INVENTORY) if INVENTORY in lines else len(lines)  # the inventory's table is not the rows'
-    index = {re.sub(r" \((re-)?measured [^)]*\)$", "", ln.split(" | ")[0]): i
-             for i, ln in enumerate(lines[:end]) if ln.startswith("| ")}
+    def key(cell):  # the row's name without its date mark or the escapes of its "|"
+        return re.sub(r" \((re-)?measured [^)]*\)$", "", cell).replace("\\|", "|")
+
+    index = {key(ln.split(" | ")[0]): i for i, ln in enumerate(lines[:end]) if ln.startswith("| ")}
     last = max(index.values())
     added = []
     for new in new_lines:
         name = new.split(" | ")[0]
-        if name in index:
-            lines[index[name]] = new.replace(name, f"{name} ({mark})", 1)
+        if key(name) in index:
+            lines[index[key(name)]] = new.replace(name, f"{name} ({mark})", 1)
         else:
             added.append(new.replace(name, f"{name} (measured {mark.split(' ', 1)[1]})", 1))
     lines[last + 1:last + 1] = added

@@ -99,6 +99,10 @@ def scene():
 
 @pytest.fixture(scope="module")
 def erf_field(scene):
+    return open_erf_field(scene)
+
+
+def open_erf_field(scene):
     """An open-cell-like field: erf step in y whose centre moves out with height."""
     y = np.linspace(0, scene.width, 81)
     z = np.linspace(0, scene.height, 69)
@@ -107,13 +111,43 @@ def erf_field(scene):
     return make_field(y, z, erf_step(y[None, :], yc[:, None], w[:, None]), source="test erf", scene=scene)
 
 
+SERIES_SEED = 3  # render seed of small_series; benchmarks/bench_test_tolerances.py varies it over 0..9
+
+
+def render_small_series(erf_field, scene, seed=SERIES_SEED):
+    """(series, truth, acquisition) of 4 scans, 6 slices, 20 mm field of view, jitter 0.02 mm."""
+    kw = dict(n_scans=4, z_range=(8.0, 12.0), fov_x=20.0, jitter=0.02)
+    rendered = mri.render_series(erf_field, scene, seed=seed, **kw)
+    return rendered.series, rendered.truth, mri.Acquisition(**kw)
+
+
 @pytest.fixture(scope="module")
 def small_series(erf_field, scene):
-    kw = dict(n_scans=4, z_range=(8.0, 12.0), fov_x=20.0, jitter=0.02)
-    rendered = mri.render_series(erf_field, scene, seed=3, **kw)
-    series = rendered.series
-    truth = rendered.truth
-    return series, truth, mri.Acquisition(**kw)
+    return render_small_series(erf_field, scene)
+
+
+def tracer_count_pulls(small_series, scene):
+    """Largest |n - expected| / sqrt(expected) over the slices, and over the scans (all slices
+    of one scan), of the tracers whose centres lie within half a spacing of a slice."""
+    series, truth, acq = small_series
+    r = acq.tracer_diameter / 2
+    vol_per_slice = acq.density * 20.0 * (scene.width - 2 * r) * acq.slice_spacing
+    per_slice, per_scan = [], []
+    for k in range(len(series)):
+        t = truth[truth.scan == k]
+        ns = [int((np.abs(t.z - zs) < acq.slice_spacing / 2).sum()) for zs in series.slice_z]
+        per_slice += [abs(n - vol_per_slice) / np.sqrt(vol_per_slice) for n in ns]
+        exp_all = vol_per_slice * len(series.slice_z)
+        per_scan.append(abs(sum(ns) - exp_all) / np.sqrt(exp_all))
+    return max(per_slice), max(per_scan)
+
+
+def jitter_residuals(truth):
+    """Scan 1 -> 2 motion minus the intended one (mm) of the tracers seen in both."""
+    a = truth[truth.scan == 1].set_index("particle")
+    b = truth[truth.scan == 2].set_index("particle")
+    both = a.index.intersection(b.index)
+    return (b.x[both] - a.x[both]) - a.dx_true[both]
 
 
 def test_series_geometry(small_series, scene):
@@ -135,19 +169,11 @@ def test_series_geometry(small_series, scene):
 
 
 def test_tracer_count_per_slice_matches_density(small_series, scene):
-    series, truth, acq = small_series
-    r = acq.tracer_diameter / 2
-    vol_per_slice = acq.density * 20.0 * (scene.width - 2 * r) * acq.slice_spacing
-    for k in range(len(series)):
-        t = truth[truth.scan == k]
-        for zs in series.slice_z:
-            n = int((np.abs(t.z - zs) < acq.slice_spacing / 2).sum())
-            # hard-core placement is sub-Poisson: within 3.5 Poisson sigmas
-            assert abs(n - vol_per_slice) < 3.5 * np.sqrt(vol_per_slice), (k, zs, n, vol_per_slice)
-        # all slices of one scan together (scans share their tracers, so test each scan)
-        n_all = int(sum((np.abs(t.z - zs) < acq.slice_spacing / 2).sum() for zs in series.slice_z))
-        exp_all = vol_per_slice * len(series.slice_z)
-        assert abs(n_all - exp_all) < 3 * np.sqrt(exp_all), (k, n_all, exp_all)
+    """docs/test-tolerances.md rows "small series ..." (render seeds 0..9)."""
+    slice_pull, scan_pull = tracer_count_pulls(small_series, scene)
+    # hard-core placement is sub-Poisson: within 3.5 Poisson sigmas per slice; all slices of
+    # one scan together within 3 (scans share their tracers, so each scan is tested)
+    assert slice_pull < 3.5 and scan_pull < 3, (slice_pull, scan_pull)
 
 
 def test_truth_displacement_is_field_times_step(small_series, erf_field):
@@ -155,17 +181,28 @@ def test_truth_displacement_is_field_times_step(small_series, erf_field):
     Dref = erf_field["D"].interp(y=("p", truth.y.to_numpy()), z=("p", truth.z.to_numpy())).values
     assert np.allclose(truth.D_true, Dref, atol=1e-9)
     assert np.allclose(truth.dx_true, Dref * 2.5, atol=1e-9)
-    # the actual motion is the intended one plus the jitter (sd 0.02 mm per axis)
-    a = truth[truth.scan == 1].set_index("particle")
-    b = truth[truth.scan == 2].set_index("particle")
-    both = a.index.intersection(b.index)
-    resid = (b.x[both] - a.x[both]) - a.dx_true[both]
-    assert abs(resid.mean()) < 4 * 0.02 / np.sqrt(len(both))
+    # the actual motion is the intended one plus the jitter (sd 0.02 mm per axis); docs/test-tolerances.md
+    # rows "small series ..."
+    resid = jitter_residuals(truth)
+    assert abs(resid.mean()) < 4 * 0.02 / np.sqrt(len(resid))
     assert resid.std() == pytest.approx(0.02, rel=0.1)
+    a = truth[truth.scan == 1]
     assert (a.dx_true.max() > 2.4) and (a.dx_true.min() < 0.1)  # moving and fixed parts both present
 
 
 def test_measured_snr_matches_request(small_series):
+    """docs/test-tolerances.md rows "small series ..."."""
+    n, sigma_rel, snr_rel = measured_noise_and_snr(small_series)
+    assert n > 100
+    # ~1e5 background pixels: 0.2 % statistical error; over render seeds 0..9 the noise is
+    # +0.0003 +- 0.0008 and the SNR +0.0029 +- 0.0016 relative (the plateau of a 2.4 px disc
+    # blurred by 0.64 px is flat); bars |mean| + 4 sd (they were 0.02 and 0.04)
+    assert abs(sigma_rel) < 0.0037, sigma_rel
+    assert abs(snr_rel) < 0.0092, snr_rel
+
+
+def measured_noise_and_snr(small_series):
+    """(bright tracers used, measured / requested noise sigma - 1, measured / requested SNR - 1)."""
     series, truth, acq = small_series
     sigma = acq.noise_sigma()
     vals, bgs = [], []
@@ -188,12 +225,7 @@ def test_measured_snr_matches_request(small_series):
     bg = np.concatenate(bgs)
     sigma_meas = np.sqrt(np.mean(bg**2) / 2)  # Rayleigh background: E[M^2] = 2 sigma^2
     peak_meas = np.concatenate(vals).mean()
-    assert len(np.concatenate(vals)) > 100
-    assert sigma_meas == pytest.approx(sigma, rel=0.02)  # ~1e5 background pixels: 0.2 % statistical error
-    snr = peak_meas / sigma_meas
-    assert snr == pytest.approx(acq.snr, rel=0.10)
-    # (it is in fact much closer: the plateau of a 2.4 px disc blurred by 0.64 px is flat)
-    assert snr == pytest.approx(acq.snr, rel=0.04)
+    return len(np.concatenate(vals)), sigma_meas / sigma - 1, peak_meas / sigma_meas / acq.snr - 1
 
 
 def test_brightness_falls_as_slice_moves_off_tracer():
