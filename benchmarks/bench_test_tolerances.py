@@ -12,7 +12,10 @@ marks rows that break either rule.  Each test names its row in its docstring.
 
 ``--only`` re-measures the named measurements (keys of ``MEASUREMENTS``, e.g.
 ``mri,heights08``) and replaces only their rows in the existing doc, each marked with
-the date it was re-measured; the other rows stay as they were.
+the date it was re-measured (rows the doc does not have yet are added to its table); the
+other rows stay as they were.  A row may name a physical bound (the claim the test
+checks), which its bar may take instead of the 4-sigma bound.  The doc's hand-written
+inventory of the statistical tests (its last section) is kept by every run.
 """
 
 from __future__ import annotations
@@ -220,6 +223,19 @@ def _small_series(seed):
                 jit_sd=resid.std() / 0.02 - 1, n=n, sigma=sigma_rel, snr=snr_rel)
 
 
+def _excavation(seed):
+    import tempfile
+
+    from tests.data_synthetic import test_excavation_render as te
+
+    closed = te.render_closed(seed)
+    found, rms, err = te.marker_errors(closed)
+    with tempfile.TemporaryDirectory() as tmp:
+        res, sc = te.analyze_closed(closed, Path(tmp))
+    return dict(found=float(found), marker_rms=rms, corner=err, x0=abs(res.x0 - 30.0), marker_max=sc.marker_err_max_mm,
+                D_rms=sc.D_rms_max, zone=sc.zone_err_max_mm)
+
+
 def _closed_bottom(seed):
     from tests.model.montecarlo.test_ensemble import closed_bottom_and_top
 
@@ -272,6 +288,7 @@ MEASUREMENTS = {
     "rician": _rician,
     "check_motion": _check_motion,
     "small_series": _small_series,
+    "excavation": _excavation,
     "texture": lambda s: dict(zip(("mean", "sd"), _texture(s))),
     "mc_bottom": lambda s: dict(zip(("bottom", "top"), _closed_bottom(s))),
     # the stationarity test (tests/granmri/test_transient.py)
@@ -491,6 +508,19 @@ ROWS += [Row("small series (4 scans, 6 slices): largest |n - expected| / sqrt(ex
              _SM + "test_measured_snr_matches_request"),
          Row("small series: measured / requested SNR - 1", "small_series", "snr", 0.0092, "abs",
              _SM + "test_measured_snr_matches_request")]
+_EX = "tests/data_synthetic/test_excavation_render.py::"
+ROWS += [Row("excavation photos (4 layers, 900 x 600): largest marker RMS (mm)", "excavation", "marker_rms", 0.061,
+             "upper", _EX + "test_markers_and_rectification_accuracy"),
+         Row("excavation photos: largest corner error through the rim homography (mm)", "excavation", "corner", 0.036,
+             "upper", _EX + "test_markers_and_rectification_accuracy"),
+         Row("excavation photos, analysed: |x0 - 30 mm|", "excavation", "x0", 0.16, "upper",
+             _EX + "test_end_to_end_small_photos"),
+         Row("excavation photos, analysed: largest marker error (mm)", "excavation", "marker_max", 0.036, "upper",
+             _EX + "test_end_to_end_small_photos"),
+         Row("excavation photos, analysed: largest D RMS of a layer", "excavation", "D_rms", 0.018, "upper",
+             _EX + "test_end_to_end_small_photos"),
+         Row("excavation photos, analysed: largest zone-centre error (mm)", "excavation", "zone", 0.2, "upper",
+             _EX + "test_end_to_end_small_photos")]
 _TX = "tests/data_synthetic/test_excavation_render.py::test_texture_boundary_is_unbiased"
 ROWS += [Row("layer texture (400 rows, 0.05 mm pixels): mean of area - x_b (mm)", "texture", "mean", 0.095, "abs", _TX),
          Row("layer texture: sd of area - x_b (mm)", "texture", "sd", 0.28, "upper", _TX)]

@@ -15,13 +15,21 @@ from model import load_scene
 SMALL = Camera(image_size=(900, 600))
 
 
-@pytest.fixture(scope="module")
-def closed():
+EXC_SEED = 3  # render seed of the module's photos; benchmarks/bench_test_tolerances.py varies it over 0..9
+
+
+def render_closed(seed=EXC_SEED):
+    """closed_h10's demo field photographed at 4 layers (two glass layers, brown/grey, above two
+    corundum layers, dark blue/white): (scene, field, photos, layers, truth)."""
     scene = load_scene("closed_h10")
     field = demo_field(scene)
-    # two glass layers (brown/grey) above two corundum layers (dark blue/white)
-    r = render_layers(field, scene, seed=3, z=[24.0, 15.0, 7.0, 2.5], S=55.0, camera=SMALL)
+    r = render_layers(field, scene, seed=seed, z=[24.0, 15.0, 7.0, 2.5], S=55.0, camera=SMALL)
     return scene, field, r.photos, r.layers, r.truth
+
+
+@pytest.fixture(scope="module")
+def closed():
+    return render_closed()
 
 
 def _decode(b):
@@ -87,14 +95,25 @@ def texture_boundary_errors(salt):
 
 
 def test_markers_and_rectification_accuracy(closed):
+    """docs/test-tolerances.md rows "excavation photos ..." (render seeds 0..9)."""
+    found, rms, err = marker_errors(closed)
+    assert found
+    # 0.0513 +- 0.0023 and 0.0236 +- 0.0031 mm over render seeds 0..9: bars mean + 4 sd (were 0.1)
+    assert rms < 0.061 and err < 0.036, (rms, err)
+
+
+def marker_errors(closed):
+    """(all six markers found in every photo?, largest marker RMS (mm), largest error (mm) of
+    the true corner pixels mapped by the estimated rim homography)."""
     scene, field, photos, layers, truth = closed
     rig = truth.rig
     tm = truth.markers
+    found, rms, worst = True, 0.0, 0.0
     for i, b in enumerate(photos):
         img = _decode(b)
         r = rectify(img, rig, float(layers["z_mm"][i]), name=layers["photo"][i])
-        assert r.markers_found == (0, 1, 2, 3, 4, 5)
-        assert r.marker_rms_mm < 0.1
+        found = found and r.markers_found == (0, 1, 2, 3, 4, 5)
+        rms = max(rms, r.marker_rms_mm)
         # the true corner pixels, mapped by the estimated rim homography, land within 0.1 mm
         m = tm[tm["photo"] == layers["photo"][i]]
         R, _ = cv2.Rodrigues(r.pose[0])
@@ -102,18 +121,28 @@ def test_markers_and_rectification_accuracy(closed):
         H0 = K @ np.column_stack([R[:, 0], R[:, 1], r.pose[1]])
         xy = cv2.perspectiveTransform(m[["u_px", "v_px"]].to_numpy().reshape(-1, 1, 2), np.linalg.inv(H0))
         err = np.hypot(xy[:, 0, 0] - m["x_mm"], xy[:, 0, 1] - m["y_mm"])
-        assert err.max() < 0.1
+        worst = max(worst, float(err.max()))
+    return found, rms, worst
 
 
-def test_end_to_end_small_photos(closed, tmp_path):
+def analyze_closed(closed, tmp_path):
+    """(result, score) of the analysis of the photos of ``closed`` written to ``tmp_path``."""
     scene, field, photos, layers, truth = closed
     d = _write(tmp_path, photos, layers, truth)
     res = analyze(d, tmp_path / "layers.csv", progress=False)
-    assert abs(res.x0 - 30.0) < 0.3
-    s = score(res, truth)
-    assert s.marker_err_max_mm < 0.1
-    assert s.D_rms_max < 0.02, s.per_layer
-    assert s.zone_err_max_mm < 0.3, s.per_layer
+    return res, score(res, truth)
+
+
+def test_end_to_end_small_photos(closed, tmp_path):
+    """docs/test-tolerances.md rows "excavation photos ..." (render seeds 0..9)."""
+    scene, field, photos, layers, truth = closed
+    res, s = analyze_closed(closed, tmp_path)
+    # over render seeds 0..9: |x0 - 30| 0.043 +- 0.030 mm, marker 0.0236 +- 0.0031 mm, D RMS
+    # 0.0105 +- 0.0018, zone centre 0.077 +- 0.031 mm; bars mean + 4 sd (were 0.3, 0.1, 0.02, 0.3)
+    assert abs(res.x0 - 30.0) < 0.16
+    assert s.marker_err_max_mm < 0.036
+    assert s.D_rms_max < 0.018, s.per_layer
+    assert s.zone_err_max_mm < 0.2, s.per_layer
     # 4 layers 4.5-9 mm apart are too few to stitch (the pipeline test uses 20); at the
     # layers' own heights the stitched field is the measured profile
     for _, lay in layers.iterrows():
