@@ -236,6 +236,27 @@ def _excavation(seed):
                 D_rms=sc.D_rms_max, zone=sc.zone_err_max_mm)
 
 
+def _pipeline_excavation(seed):
+    """tests/pipelines/test_analyze_excavation.py::test_analyze_pipeline's run with dataset seed ``seed``."""
+    import contextlib
+    import io
+    import tempfile
+
+    from granmri.cli import run_cli
+    from tests.pipelines import test_analyze_excavation as tp
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out, res = Path(tmp) / "closed", Path(tmp) / "res"
+        tp.make_closed_dataset(out, seed)
+        with contextlib.redirect_stdout(io.StringIO()):
+            rc = run_cli(tp.analyze_excavation.main, [str(out / "photos"), str(out / "layers.csv"), "-o", str(res),
+                                                      "--truth", str(out / "truth" / "field.nc"), "-q"])
+        if rc != 0:
+            raise SystemExit(f"bench_test_tolerances.py: analyze_excavation.py failed for seed {seed}")
+        e = tp.excavation_pipeline_stats(out, res)
+    return {k: v for k, v in e.items() if k not in ("field", "summary")}
+
+
 def _closed_bottom(seed):
     from tests.model.montecarlo.test_ensemble import closed_bottom_and_top
 
@@ -289,6 +310,7 @@ MEASUREMENTS = {
     "check_motion": _check_motion,
     "small_series": _small_series,
     "excavation": _excavation,
+    "pipeline_excavation": _pipeline_excavation,
     "texture": lambda s: dict(zip(("mean", "sd"), _texture(s))),
     "mc_bottom": lambda s: dict(zip(("bottom", "top"), _closed_bottom(s))),
     # the stationarity test (tests/granmri/test_transient.py)
@@ -521,6 +543,19 @@ ROWS += [Row("excavation photos (4 layers, 900 x 600): largest marker RMS (mm)",
              _EX + "test_end_to_end_small_photos"),
          Row("excavation photos, analysed: largest zone-centre error (mm)", "excavation", "zone", 0.2, "upper",
              _EX + "test_end_to_end_small_photos")]
+_PE = "tests/pipelines/test_analyze_excavation.py::test_analyze_pipeline"
+ROWS += [Row("analyze_excavation pipeline (20 layers, 720 x 480): field RMS of D", "pipeline_excavation", "rms", 0.0117,
+             "upper", _PE),
+         Row("analyze_excavation pipeline: cells compared", "pipeline_excavation", "n", 4660, "lower", _PE),
+         Row("analyze_excavation pipeline: |x0 - 30 mm|", "pipeline_excavation", "x0", 0.093, "upper", _PE),
+         Row("analyze_excavation pipeline: largest marker RMS (mm)", "pipeline_excavation", "marker_rms", 0.09,
+             "upper", _PE),
+         Row("analyze_excavation pipeline: largest marker error (mm)", "pipeline_excavation", "marker_max", 0.19,
+             "upper", _PE),
+         Row("analyze_excavation pipeline: layers with two zones", "pipeline_excavation", "two", 0.5, "lower", _PE,
+             physical="some layer lies below the apex"),
+         Row("analyze_excavation pipeline: largest |mean of the two centres - W/2| (mm)", "pipeline_excavation", "sym",
+             0.6, "upper", _PE)]
 _TX = "tests/data_synthetic/test_excavation_render.py::test_texture_boundary_is_unbiased"
 ROWS += [Row("layer texture (400 rows, 0.05 mm pixels): mean of area - x_b (mm)", "texture", "mean", 0.095, "abs", _TX),
          Row("layer texture: sd of area - x_b (mm)", "texture", "sd", 0.28, "upper", _TX)]

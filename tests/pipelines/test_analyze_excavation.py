@@ -19,13 +19,37 @@ sys.path.insert(0, str(ROOT / "pipelines"))
 import analyze_excavation  # noqa: E402
 
 
+DATASET_SEED = 7  # the dataset's render seed; benchmarks/bench_test_tolerances.py varies it over 0..9
+
+
+def make_closed_dataset(out, seed=DATASET_SEED):
+    """closed_h10's 20-layer dataset of 720 x 480 photos in ``out``: the make_dataset summary line."""
+    scene = load_scene("closed_h10")
+    return make_dataset(demo_field(scene), scene, out, seed=seed, n_layers=20, camera=Camera(image_size=(720, 480)),
+                        progress=False)
+
+
+def excavation_pipeline_stats(out, res):
+    """Numbers of an ``analyze_excavation.py`` run on the dataset ``out`` written to ``res``:
+    field RMS against the truth and its cells, |x0 - 30| (mm), the largest marker RMS and
+    error (mm), the two-zone layers and the largest |mean of their two centres - W/2| (mm).
+    docs/test-tolerances.md rows "analyze_excavation pipeline ..."."""
+    f = load_field(res / "field.nc")
+    fd = field_rms_difference(f, load_field(out / "truth" / "field.nc"))
+    summ = json.loads((res / "summary.json").read_text())
+    two = [L for L in summ["layers"] if [z["part"] for z in L["zones"]] == ["left", "right"]
+           and all(z["ok"] for z in L["zones"])]
+    sym = [abs((L["zones"][0]["center"] + L["zones"][1]["center"]) / 2 - 22.5) for L in two]
+    return dict(field=f, summary=summ, rms=fd.rms, n=fd.n_cells, x0=abs(summ["x0_mm"] - 30.0),
+                marker_rms=max(L["marker_rms_mm"] for L in summ["layers"]),
+                marker_max=max(L["marker_max_mm"] for L in summ["layers"]), two=len(two),
+                sym=max(sym) if sym else float("nan"))
+
+
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
     out = tmp_path_factory.mktemp("exc") / "closed"
-    scene = load_scene("closed_h10")
-    info = make_dataset(demo_field(scene), scene, out, seed=7, n_layers=20, camera=Camera(image_size=(720, 480)),
-                        progress=False)
-    return out, info
+    return out, make_closed_dataset(out)
 
 
 def test_dataset_layout(dataset):
@@ -45,7 +69,7 @@ def test_dataset_layout(dataset):
         D = f["D"].interp(z=lay["z_mm"], y=t["y_mm"].clip(f.y.values[0], f.y.values[-1])).values
         np.testing.assert_allclose(t["D"], D, atol=2e-6)  # CSV keeps 6 digits
     params = json.loads((out / "truth" / "params.json").read_text())
-    assert params["seed"] == 7 and params["camera"]["jpeg_quality"] == 85
+    assert params["seed"] == DATASET_SEED and params["camera"]["jpeg_quality"] == 85
     assert (out / "preview.png").stat().st_size > 10000
 
 
@@ -54,7 +78,7 @@ def test_read_truth_gives_back_what_was_rendered(dataset):
 
     out, _ = dataset
     scene = load_scene("closed_h10")
-    rendered = render_layers(demo_field(scene), scene, seed=7, n_layers=20,
+    rendered = render_layers(demo_field(scene), scene, seed=DATASET_SEED, n_layers=20,
                              camera=Camera(image_size=(720, 480)))  # as the fixture made it
     layers, truth = rendered.layers, rendered.truth
     back = read_truth(out)
@@ -75,26 +99,21 @@ def test_analyze_pipeline(dataset, tmp_path, capsys):
     rc = run_cli(analyze_excavation.main, [str(out / "photos"), str(out / "layers.csv"), "-o", str(res),
                                            "--truth", str(out / "truth" / "field.nc"), "-q"])
     assert rc == 0, capsys.readouterr().err
-    f = load_field(res / "field.nc")
-    truth = load_field(out / "truth" / "field.nc")
-    fd = field_rms_difference(f, truth)
-    rms, n = fd.rms, fd.n_cells
-    assert rms < 0.03 and n > 2000
+    e = excavation_pipeline_stats(out, res)
+    f, summ = e["field"], e["summary"]
+    # over dataset seeds 0..9 (docs/test-tolerances.md rows "analyze_excavation pipeline ..."): RMS
+    # 0.0082 +- 0.0009 over 5541 +- 220 cells, |x0 - 30| 0.054 +- 0.010 mm, marker RMS 0.0808 +-
+    # 0.0022 and max 0.135 +- 0.014 mm, centre symmetry 0.15 +- 0.11 mm; bars mean -+ 4 sd (they
+    # were 0.03 / 2000, 0.3, 0.1, 0.2 and 1.0)
+    assert e["rms"] < 0.0117 and e["n"] > 4660, e
     assert f.z.values[0] == pytest.approx(pd.read_csv(out / "layers.csv")["z_mm"].min())
-    summ = json.loads((res / "summary.json").read_text())
-    assert summ["truth"]["field_rms"] == pytest.approx(rms)
-    assert abs(summ["x0_mm"] - 30.0) < 0.3
+    assert summ["truth"]["field_rms"] == pytest.approx(e["rms"])
+    assert e["x0"] < 0.093, e
     assert len(summ["layers"]) == 20
     # 720 px photos: 0.25 mm per pixel, so 0.1 mm is 0.4 px (12 MP photos: benchmark)
-    assert max(L["marker_rms_mm"] for L in summ["layers"]) < 0.1
-    assert max(L["marker_max_mm"] for L in summ["layers"]) < 0.2
+    assert e["marker_rms"] < 0.09 and e["marker_max"] < 0.19, e
     # a layer below the arched band's apex has two zone centres, symmetric about W/2
-    two = [L for L in summ["layers"] if [z["part"] for z in L["zones"]] == ["left", "right"]
-           and all(z["ok"] for z in L["zones"])]
-    assert two
-    for L in two:
-        c = [z["center"] for z in L["zones"]]
-        assert abs((c[0] + c[1]) / 2 - 22.5) < 1.0
+    assert e["two"] > 0 and e["sym"] < 0.6, e
     p = pd.read_csv(res / "profiles" / "layer_01.csv")
     assert list(p.columns) == ["y", "x_b", "x_b_err", "D", "D_err", "valid_frac", "flag"]
     for fig in ("montage.png", "field.png", "profiles.png"):
