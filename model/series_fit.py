@@ -31,7 +31,7 @@ from model.fit import (Estimate, ExperimentMeasurement, ModelComparison, RatioFi
 __all__ = ["SeriesError", "ExperimentSpec", "CalibrationSpec", "ModelSettings", "SeriesSpec", "read_series",
            "model_field", "CachedField", "cache_key", "ExperimentFit", "CalibrationResult", "SeriesFit", "fit_series",
            "critical_geometries", "default_cache", "model_cache_file", "calibration_settings",
-           "calibration_key", "cached_json", "code_version"]
+           "calibration_key", "cached_json", "code_version", "provenance_warnings"]
 
 METHODS = ("mri", "excavation")
 
@@ -398,6 +398,10 @@ class SeriesFit:
         Seconds per stage.
     surrogate : str
         ``"model.surrogate"`` or why it was not used.
+    warnings : tuple of str
+        What makes a number of the report suspect although it was computed, e.g. a
+        synthetic truth made at another mesh scale than the model it is compared with
+        (:func:`provenance_warnings`).
     """
 
     spec: SeriesSpec
@@ -407,6 +411,53 @@ class SeriesFit:
     calibrations: tuple
     timings: dict
     surrogate: str
+    warnings: tuple = ()
+
+
+def provenance_warnings(spec: SeriesSpec) -> tuple:
+    """Where a synthetic experiment's truth was made otherwise than the model it meets.
+
+    A synthetic experiment (``make_synthetic.py --series``) records how its truth was
+    made in ``meta.json`` beside its field (``truth``: ``scale``, ``mesh_policy``).  The
+    Monte Carlo's zone paths and widths move with the mesh scale (``SCALE_BIAS`` of
+    :mod:`model.solve`: scale 3 against 1 is -4 to -8 % in the friction ratio), so a
+    series whose ``[model]`` or ``[surrogate]`` runs at another scale than its truth
+    gives biased ratios and a/d with error bars that do not contain the bias.  Measured
+    experiments have no such record, and give no warning.
+
+    Parameters
+    ----------
+    spec : SeriesSpec
+
+    Returns
+    -------
+    tuple of str
+        One line per experiment and setting that differs, naming both values.
+    """
+    out = []
+    checks = [("[model]", "scale", float(spec.model.scale)), ("[model]", "mesh_policy", str(spec.model.mesh_policy))]
+    if spec.surrogate.get("scale") is not None:
+        checks.append(("[surrogate]", "scale", float(spec.surrogate["scale"])))
+    fields = [(e.name, e.field) for e in spec.experiments]
+    fields += [(f"calibration {c.material or ''}".rstrip(), c.field) for c in spec.calibrations if c.field is not None]
+    for name, field in fields:
+        meta = Path(field).parent / "meta.json"
+        try:
+            truth = json.loads(meta.read_text()).get("truth", {})
+        except (OSError, ValueError, AttributeError):
+            continue
+        if not isinstance(truth, dict):
+            continue
+        for table, key, value in checks:
+            if key not in truth:
+                continue
+            made = truth[key]
+            same = (math.isclose(float(made), value, rel_tol=1e-9) if key == "scale" else str(made) == value)
+            if not same:
+                out.append(f"{name}: its truth was made with mesh {key} {made} ({meta}), the series' {table} "
+                           f"uses {value}: the model's paths and widths differ between the two, so the "
+                           f"ratios and a/d of this experiment are biased beyond their error bars")
+    return tuple(out)
 
 
 def _surrogate():
@@ -755,4 +806,4 @@ def fit_series(spec: SeriesSpec, *, cache=None, critical=True, band_fit=True, pr
     timings["calibration_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - t0
     return SeriesFit(spec=spec, experiments=tuple(exps), ratio=ratio, switch=switch, calibrations=cals,
-                     timings=timings, surrogate=sur_note)
+                     timings=timings, surrogate=sur_note, warnings=provenance_warnings(spec))

@@ -168,7 +168,7 @@ def series_document(fit, *, command="", figures=()) -> dict:
         "model": vars(spec.model), "surrogate": fit.surrogate,
         "friction_ratio": {k: _est(v) for k, v in fit.ratio.items()},
         "switch": sw, "calibration": cals, "experiments": exps, "timings_s": fit.timings,
-        "z_bar": Z_BAR, "figures": list(figures),
+        "z_bar": Z_BAR, "figures": list(figures), "warnings": list(getattr(fit, "warnings", ())),
     }
 
 
@@ -481,6 +481,9 @@ def _html(doc, pngs, summary_md):
     parts.append(f"<p>Series file <code>{H.text(doc['series_file'])}</code>, written "
                  f"{H.text(doc['generated_utc'])}. Every number is followed by its standard error; "
                  f"numbers carry their key in <code>report.json</code>.</p>")
+    if doc.get("warnings"):
+        parts.append("<h2>Warnings</h2>")
+        parts.append("<ul>" + "".join(f"<li>{H.text(w)}</li>" for w in doc["warnings"]) + "</ul>")
     parts.append("<h2>Friction ratio mu_h / mu_l</h2>")
     parts.append(H.table(["estimator", "mu_h / mu_l", "note"], _headline(doc)))
     if _band_gap(doc):
@@ -606,7 +609,10 @@ def _summary_md(doc):
     fr = doc["friction_ratio"]
     f = H.format_value
     lines = [f"# {doc['title']}", "", f"Series `{doc['series_file']}`, {doc['generated_utc']}; "
-             f"`{doc['command']}`.", "", "## Friction ratio mu_h / mu_l", "",
+             f"`{doc['command']}`.", ""]
+    if doc.get("warnings"):
+        lines += ["## Warnings", ""] + [f"- {w}" for w in doc["warnings"]] + [""]
+    lines += ["## Friction ratio mu_h / mu_l", "",
              "| estimator | mu_h / mu_l | note |", "|---|---|---|"]
     sc = fr["scene"]["value"]
     for key, lab in HEADLINE + DIAGNOSTICS + (("scene", "the scenes'"),):

@@ -64,6 +64,8 @@ def main(argv):
     with output_folder(args.out, inputs=inputs, note=cmd) as tmp:
         doc = write_series_report(fit, tmp, command=cmd)
     fr = doc["friction_ratio"]
+    for w in doc["warnings"]:
+        print(f"fit_series.py: warning: {w}", file=sys.stderr)
 
     sw = "; ".join(f"{'h_c' if c == 'closed' else 'y_c'} {est(s['measured'])} mm" for c, s in doc["switch"].items())
     cal = "".join(f"; a/d of {c['material']} {est(c['a_over_d'])} (scene {c['scene_a_over_d']})"

@@ -96,6 +96,8 @@ def report(tmp_path_factory):
     (base / "data").mkdir()
     (base / "data" / "cal.json").write_text(json.dumps(cal))
     series = write_series(base / "data", extra='\n[surrogate]\ngrid_points = 6\n\n[[calibration]]\nreport = "cal.json"\n')
+    # the first experiment's synthetic truth made at another mesh scale than [model]'s
+    (base / "data" / EXPERIMENTS[0][0] / "meta.json").write_text(json.dumps({"truth": {"scale": 2.0}}))
     cache = base / "cache"
     cache.mkdir()
     fill_cache(cache)
@@ -227,6 +229,41 @@ def test_fit_report_calibration_in_summary_and_figure(tmp_path):
     md = (tmp_path / "summary.md").read_text()
     assert md.startswith("# fit\n") and "| a/d fitted | **0.410 ± 0.030** (scene: 0.42) |" in md
     assert (tmp_path / "calibration.png").stat().st_size > 0
+
+
+def test_a_truth_made_at_another_mesh_scale_is_warned_in_every_output(report):
+    """The first experiment's meta.json says its truth was made at mesh scale 2, the
+    series' [model] runs at 4: report.json, summary.md and report.html carry one warning
+    naming that experiment and both scales; the others (no meta.json) carry none."""
+    doc = json.loads((report / "report.json").read_text())
+    assert len(doc["warnings"]) == 1
+    w = doc["warnings"][0]
+    assert w.startswith(f"{EXPERIMENTS[0][0]}: ") and "scale 2.0" in w and f"uses {SETTINGS.scale}" in w
+    md = (report / "summary.md").read_text()
+    assert "## Warnings" in md and w in md
+    assert "<h2>Warnings</h2>" in (report / "report.html").read_text()
+
+
+def test_provenance_warnings_compare_scale_and_mesh_policy(tmp_path):
+    """Each recorded truth setting is compared with the series' own: the same scale and
+    policy give nothing, another policy or a [surrogate] scale is named, an unreadable
+    meta.json is no record."""
+    from model.series_fit import provenance_warnings, read_series
+
+    s = write_series(tmp_path / "a", EXPERIMENTS[2:])
+    meta = tmp_path / "a" / EXPERIMENTS[2][0] / "meta.json"
+    assert provenance_warnings(read_series(s)) == ()
+    meta.write_text(json.dumps({"truth": {"scale": SETTINGS.scale, "mesh_policy": SETTINGS.mesh_policy}}))
+    assert provenance_warnings(read_series(s)) == ()
+    meta.write_text(json.dumps({"truth": {"scale": SETTINGS.scale, "mesh_policy": "fresh"}}))
+    (w,) = provenance_warnings(read_series(s))
+    assert "mesh_policy fresh" in w and f"uses {SETTINGS.mesh_policy}" in w
+    meta.write_text(json.dumps({"truth": {"scale": SETTINGS.scale}}))
+    s.write_text(s.read_text() + "\n[surrogate]\nscale = 2.0\n")
+    (w,) = provenance_warnings(read_series(s))
+    assert "[surrogate] uses 2.0" in w
+    meta.write_text("{not json")
+    assert provenance_warnings(read_series(s)) == ()
 
 
 def test_calibration_settings_follow_the_model_and_bad_ones_are_named(tmp_path):
