@@ -31,7 +31,8 @@ from model.fit import (Estimate, ExperimentMeasurement, ModelComparison, RatioFi
 __all__ = ["SeriesError", "ExperimentSpec", "CalibrationSpec", "ModelSettings", "SeriesSpec", "read_series",
            "model_field", "CachedField", "cache_key", "ExperimentFit", "CalibrationResult", "SeriesFit", "fit_series",
            "critical_geometries", "default_cache", "model_cache_file", "calibration_settings",
-           "calibration_key", "cached_json", "code_version", "provenance_warnings"]
+           "calibration_key", "cached_json", "code_version", "provenance_warnings",
+           "truth_mismatches"]
 
 METHODS = ("mri", "excavation")
 
@@ -414,6 +415,49 @@ class SeriesFit:
     warnings: tuple = ()
 
 
+def truth_mismatches(field, settings, *, name, where) -> list:
+    """How a synthetic field's truth was made otherwise than the model it is compared with.
+
+    Parameters
+    ----------
+    field : str or Path
+        A measured field; its folder's ``meta.json`` (``make_synthetic.py --series``)
+        records under ``truth`` the mesh ``scale`` and ``mesh_policy`` of its synthetic
+        truth.  No ``meta.json``, or an unreadable one, is no record (nothing to say).
+    settings : dict
+        The model's settings to compare, e.g. ``{"scale": 2.0, "mesh_policy": "pool:10"}``.
+    name, where : str
+        The experiment's name and where the settings come from (``"[model]"``), for the
+        message.
+
+    Returns
+    -------
+    list of str
+        One line per setting that differs, naming both values.
+    """
+    meta = Path(field).parent / "meta.json"
+    try:
+        truth = json.loads(meta.read_text()).get("truth", {})
+    except (OSError, ValueError, AttributeError):
+        return []
+    if not isinstance(truth, dict):
+        return []
+    out = []
+    for key, value in settings.items():
+        if key not in truth or value is None:
+            continue
+        made = truth[key]
+        try:
+            same = math.isclose(float(made), float(value), rel_tol=1e-9) if key == "scale" else str(made) == str(value)
+        except (TypeError, ValueError):
+            same = False
+        if not same:
+            out.append(f"{name}: its truth was made with mesh {key} {made} ({meta}), the {where} uses {value}: "
+                       f"the model's paths and widths differ between the two, so the ratios and a/d of this "
+                       f"experiment are biased beyond their error bars")
+    return out
+
+
 def provenance_warnings(spec: SeriesSpec) -> tuple:
     """Where a synthetic experiment's truth was made otherwise than the model it meets.
 
@@ -423,7 +467,7 @@ def provenance_warnings(spec: SeriesSpec) -> tuple:
     :mod:`model.solve`: scale 3 against 1 is -4 to -8 % in the friction ratio), so a
     series whose ``[model]`` or ``[surrogate]`` runs at another scale than its truth
     gives biased ratios and a/d with error bars that do not contain the bias.  Measured
-    experiments have no such record, and give no warning.
+    experiments have no such record, and give no warning (:func:`truth_mismatches`).
 
     Parameters
     ----------
@@ -434,29 +478,14 @@ def provenance_warnings(spec: SeriesSpec) -> tuple:
     tuple of str
         One line per experiment and setting that differs, naming both values.
     """
-    out = []
-    checks = [("[model]", "scale", float(spec.model.scale)), ("[model]", "mesh_policy", str(spec.model.mesh_policy))]
-    if spec.surrogate.get("scale") is not None:
-        checks.append(("[surrogate]", "scale", float(spec.surrogate["scale"])))
+    model = {"scale": float(spec.model.scale), "mesh_policy": str(spec.model.mesh_policy)}
     fields = [(e.name, e.field) for e in spec.experiments]
     fields += [(f"calibration {c.material or ''}".rstrip(), c.field) for c in spec.calibrations if c.field is not None]
+    out = []
     for name, field in fields:
-        meta = Path(field).parent / "meta.json"
-        try:
-            truth = json.loads(meta.read_text()).get("truth", {})
-        except (OSError, ValueError, AttributeError):
-            continue
-        if not isinstance(truth, dict):
-            continue
-        for table, key, value in checks:
-            if key not in truth:
-                continue
-            made = truth[key]
-            same = (math.isclose(float(made), value, rel_tol=1e-9) if key == "scale" else str(made) == value)
-            if not same:
-                out.append(f"{name}: its truth was made with mesh {key} {made} ({meta}), the series' {table} "
-                           f"uses {value}: the model's paths and widths differ between the two, so the "
-                           f"ratios and a/d of this experiment are biased beyond their error bars")
+        out += truth_mismatches(field, model, name=name, where="series' [model]")
+        if spec.surrogate.get("scale") is not None:
+            out += truth_mismatches(field, {"scale": spec.surrogate["scale"]}, name=name, where="series' [surrogate]")
     return tuple(out)
 
 

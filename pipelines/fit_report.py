@@ -76,6 +76,11 @@ def main(argv):
     if args.model:
         model = load_field(args.model)
         check_same_cell(measured, model, names=(args.field, args.model))
+    if model is None:   # a synthetic field made at another mesh scale than the ensemble run here
+        from model.series_fit import truth_mismatches
+
+        for w in truth_mismatches(args.field, {"scale": args.scale}, name=Path(args.field).name, where="--scale"):
+            print(f"fit_report.py: warning: {w}", file=sys.stderr)
     out = Path(args.out)
     t0 = time.perf_counter()
     with output_folder(out, inputs=[args.field, args.model], note=command_line("fit_report.py", argv)) as tmp:

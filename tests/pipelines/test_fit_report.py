@@ -1,6 +1,7 @@
 """pipelines/fit_report.py: experiment beside model, end to end and bad input."""
 
 import json
+import shutil
 
 import pytest
 
@@ -15,10 +16,21 @@ def run(*args):
 def model_run(tmp_path_factory):
     """The model of split_glass run once (coarse mesh), compared with itself."""
     out = tmp_path_factory.mktemp("fit")
-    r = run(ROOT / "data_synthetic" / "reference" / "mri_open_y066" / "field.nc", "split_glass",
-            "-o", out / "a", "-n", "16", "--scale", "3")  # 16: the checks need no converged field
+    data = out / "data"   # the reference field, with a series-style meta.json: truth made at mesh scale 1
+    data.mkdir()
+    shutil.copy(ROOT / "data_synthetic" / "reference" / "mri_open_y066" / "field.nc", data / "field.nc")
+    (data / "meta.json").write_text(json.dumps({"truth": {"scale": 1.0}}))
+    r = run(data / "field.nc", "split_glass", "-o", out / "a", "-n", "16", "--scale", "3")  # 16: the checks need no converged field
     assert r.returncode == 0, r.stderr
     return out, r
+
+
+def test_truth_at_another_mesh_scale_is_warned(model_run):
+    """The ensemble runs at --scale 3, the field's truth was made at 1: one warning line
+    naming both, and the run still succeeds."""
+    _, r = model_run
+    (w,) = [line for line in r.stderr.splitlines() if "warning" in line]
+    assert w.startswith("fit_report.py: warning: field.nc: ") and "scale 1.0" in w and "--scale uses 3.0" in w
 
 
 def test_report_files_and_self_comparison(model_run):
