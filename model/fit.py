@@ -42,7 +42,7 @@ from granmri.profiles import erf_step, fit_erf
 from model.measure import MeasuredAngle, centre_points, exit_angle, incidence_angles
 
 __all__ = ["Estimate", "ProfileSplit", "split_profile", "BranchLines", "ExperimentMeasurement",
-           "measure_experiment", "interface_position", "Difference", "ModelComparison", "compare_experiment",
+           "measure_experiment", "at_measured_cells", "interface_position", "Difference", "ModelComparison", "compare_experiment",
            "RatioFit", "ratio_from_angle", "fit_ratio_narrow_band", "with_ratio", "combine", "switch_position",
            "Z_BAR", "MIN_FRACTION", "WIDE_WINDOW"]
 
@@ -430,6 +430,41 @@ def measure_experiment(ds, scene, *, name="field", method="") -> ExperimentMeasu
     return ExperimentMeasurement(name=str(name), method=str(method), scene=scene, interface=h, along=along,
                                  centre=centre, branches=BranchLines(tab), fraction=fraction, angles=angles,
                                  widths=widths, notes=tuple(notes))
+
+
+def at_measured_cells(model, measured):
+    """A model field as the measured field sees it: averaged over each measured cell
+    (:func:`granmri.fields.cell_means`, the one implementation) and kept only at the
+    measured cells with data (NaN where the measurement has none), so that
+    :func:`measure_experiment` reads both with the same cells: a measured cell holds the
+    mean of the samples spread over it, and at a zone narrower than a cell (the MRI's
+    0.8 mm slices, 1 mm columns) the model's values at its own finer nodes are not what
+    the cell measures; the D = 1/2 crossings, erf widths and angles of the two then
+    differ by the binning alone.
+
+    Parameters
+    ----------
+    model : xarray.Dataset
+        The model field (``D``, ``D_sem``; a Monte Carlo field on its own grid).
+    measured : xarray.Dataset
+        The measured field (``D``): its (y, z) cells and which of them hold data.
+
+    Returns
+    -------
+    xarray.Dataset
+        ``D`` and ``D_sem`` on the measured grid, the model's attributes (its scene).
+        ``D_sem`` is the cell mean of the model's D_sem, not divided by the nodes a cell
+        averages: the nodes of an ensemble share its bands, so their mean is known no
+        better than one of them.
+    """
+    from granmri.fields import cell_means
+
+    keep = [v for v in ("D", "D_sem") if v in model]
+    out = cell_means(model[keep], measured)
+    has = np.isfinite(measured["D"].transpose(*out["D"].dims).values)
+    for v in keep:
+        out[v] = out[v].where(has)
+    return out
 
 
 def _with_data(ds):

@@ -25,8 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-from model.fit import (Estimate, ExperimentMeasurement, ModelComparison, RatioFit, combine, compare_experiment,
-                       fit_ratio_narrow_band, measure_experiment, ratio_from_angle, switch_position)
+from model.fit import (Estimate, ExperimentMeasurement, ModelComparison, RatioFit, at_measured_cells, combine,
+                       compare_experiment, fit_ratio_narrow_band, measure_experiment, ratio_from_angle,
+                       switch_position)
 
 __all__ = ["SeriesError", "ExperimentSpec", "CalibrationSpec", "ModelSettings", "SeriesSpec", "read_series",
            "model_field", "CachedField", "cache_key", "ExperimentFit", "CalibrationResult", "SeriesFit", "fit_series",
@@ -324,8 +325,10 @@ def cached_json(cache, key, compute):
 # ------------------------------------------------------------------ the series
 @dataclass(frozen=True, eq=False)
 class ExperimentFit:
-    """One experiment of a series: its measurement, the model's, their comparison and
-    the ratio estimates: ``ratio_angle`` (closed form, its error including the closed form's
+    """One experiment of a series: its measurement, the model's (the Monte Carlo field of
+    its scene averaged over this experiment's cells and kept at its cells with data,
+    :func:`model.fit.at_measured_cells`: MRI and excavation of one scene see the one model
+    field at their own resolutions), their comparison and the ratio estimates: ``ratio_angle`` (closed form, its error including the closed form's
     bias on the scene's geometry measured on the Monte Carlo field of the scene,
     :func:`_with_model_systematic`; ``ratio_angle_raw`` without it, ``ratio_angle_model`` the
     closed form on the model field), ``ratio_band`` (narrow-band path
@@ -480,10 +483,9 @@ def critical_geometries(scene, *, cache=None, resolution=1.0, tol=0.1) -> dict:
     return {"closed_form": cf, "narrow_band": nb, "cost_s": time.perf_counter() - t0, "cache_hit": hit}
 
 
-def _skipped():
+def _skipped(note="not run (band_fit False, --no-band-fit)"):
     e = np.array([])
-    return RatioFit(Estimate.missing("narrow-band path fit", "not run (band_fit False, --no-band-fit)"), e, e, 0,
-                    0.0, float("nan"))
+    return RatioFit(Estimate.missing("narrow-band path fit", note), e, e, 0, 0.0, float("nan"))
 
 
 def _corrected(meas: Estimate, model: Estimate, ratio) -> Estimate:
@@ -672,12 +674,14 @@ def fit_series(spec: SeriesSpec, *, cache=None, critical=True, band_fit=True, pr
         t = time.perf_counter()
         first = key not in models
         if first:
-            got = model_field(scene, spec.model, cache=cache, progress=progress)
-            mm = measure_experiment(got.field, scene, name=f"model {scene.name}", method="model")
-            ra_m = ratio_from_angle(mm)
-            models[key] = (got, mm, fit_ratio_narrow_band(mm, start=ra_m.value if ra_m.ok else None)
-                           if band_fit else _skipped(), ra_m)
-        got, mm, rb_model, ra_m = models[key]
+            models[key] = model_field(scene, spec.model, cache=cache, progress=progress)
+        got = models[key]
+        # the model measured as this experiment is: averaged over its cells, at its cells
+        # with data (model.fit.at_measured_cells), so every model-measurement difference
+        # and the model's (a) bias and (b) gap are those of the measurement's resolution
+        mm = measure_experiment(at_measured_cells(got.field, ds), scene, name=f"model {scene.name}",
+                                method="model")
+        ra_m = ratio_from_angle(mm)
         ratio_scene = float(max(scene.mu_values) / min(scene.mu_values))
         t_model += time.perf_counter() - t
         t = time.perf_counter()
@@ -689,6 +693,10 @@ def fit_series(spec: SeriesSpec, *, cache=None, critical=True, band_fit=True, pr
         t_meas += dt_meas
         t = time.perf_counter()
         rb = fit_ratio_narrow_band(meas, start=ra_raw.value if ra_raw.ok else None) if band_fit else _skipped()
+        # the same fit on the model at this experiment's cells: its gap, where there is a fit to correct
+        rb_model = (fit_ratio_narrow_band(mm, start=ra_m.value if ra_m.ok else None) if rb.estimate.ok else
+                    _skipped(f"not run: the measured field gives no path fit ({rb.estimate.note})") if band_fit
+                    else _skipped())
         t_band += time.perf_counter() - t
         rb_c = _corrected(rb.estimate, rb_model.estimate, ratio_scene)
         systematic = {"angle": sys_a,

@@ -6,7 +6,9 @@ one to mu_h = r * mu_l (only the ratio matters to the band; the scene's other
 parameters, its mesh and the random numbers are the same at every r: the ensembles are
 seeded alike, so the fields differ by the ratio alone, not by independent noise).  The
 surrogate D(y, z; r) interpolates these fields monotonically (PCHIP) in r between grid
-points.  The measured field is compared with it cell by cell,
+points.  The measured field is compared with it cell by cell, the surrogate averaged over
+each measured cell (:func:`granmri.fields.cell_means`: what a cell holds is the mean of
+the samples spread over it, not the value at its centre),
 
     chi2(r) = sum_cells (D_meas - D(r))^2 / (D_sem_meas^2 + sem_floor^2 + D_sem_model(r)^2),
 
@@ -430,7 +432,7 @@ def _jackknife(values):
 
 
 def fit_friction_ratio_mc(field, scene, *, ratios=None, n=400, seed=0, scale=1.0, grid=0.5, splits=4,
-                          sem_floor=0.01, cache_dir=None, progress=False) -> FrictionRatioFit:
+                          sem_floor=0.0, cache_dir=None, progress=False) -> FrictionRatioFit:
     """Fit mu_h / mu_l of ``scene`` to a measured field through the Monte Carlo surrogate.
 
     Parameters
@@ -455,13 +457,18 @@ def fit_friction_ratio_mc(field, scene, *, ratios=None, n=400, seed=0, scale=1.0
         Mesh scale of the ensembles (default 1, the paper's resolution; use the scale
         the measurement's zone width matches, e.g. that of a synthetic truth).
     grid : float
-        Output cell size of the ensembles, mm (interpolated onto the field's cells).
+        Output cell size of the ensembles, mm (averaged over each of the field's cells,
+        :func:`granmri.fields.cell_means`).
     splits : int
         Sub-ensembles of the surrogate (the Monte Carlo part of the error bar).
     sem_floor : float
-        Added in quadrature to the measured D_sem: the measurement's systematic error of
-        D (dimensionless; the MRI and excavation pipelines are within about 0.01 of the
-        truth in fields of known truth).
+        Added in quadrature to the measured D_sem: a systematic error of D the
+        measurement's D_sem does not hold (dimensionless; default 0).  On the committed
+        synthetic series the residuals at the fitted ratio are within the stated errors
+        without one (per-cell pulls RMS 0.86 over 27 000 cells; 0.61-0.95 in 16 of 18
+        fields, 1.3 in the two closed_h05 fields alike, i.e. the truth's, not the
+        measurement's), so a floor would only count D_sem twice
+        (docs/fit-estimators.md, "sem_floor").
     cache_dir : str or Path, optional
         Folder of the surrogate's cache files (:func:`surrogate`).
     progress : bool
@@ -478,7 +485,7 @@ def fit_friction_ratio_mc(field, scene, *, ratios=None, n=400, seed=0, scale=1.0
         argument is invalid (naming it).
     """
     from granmri.compare import check_field_scene
-    from granmri.fields import on_grid, validate_field
+    from granmri.fields import cell_means, validate_field
 
     t0 = time.perf_counter()
     validate_field(field, name="field")
@@ -492,7 +499,10 @@ def fit_friction_ratio_mc(field, scene, *, ratios=None, n=400, seed=0, scale=1.0
     Dm = field["D"].transpose("z", "y").values.astype(float)
     Sm = field["D_sem"].transpose("z", "y").values.astype(float)
     tmpl = sur.fields()
-    parts = np.stack([on_grid(tmpl.copy(data=sur.moved[j].astype(float)), field).transpose("ratio", "z", "y").values
+    # each sub-ensemble's counts averaged over every measured cell (granmri.fields.cell_means: a
+    # cell holds the mean of the samples spread over it, not the value at its centre; the
+    # counts are linear in the realizations, so their cell means still add up to the whole)
+    parts = np.stack([cell_means(tmpl.copy(data=sur.moved[j].astype(float)), field).transpose("ratio", "z", "y").values
                       for j in range(sur.splits)])                    # (splits, k, nz, ny) counts, NaN outside
     m_sub = sur.n // sur.splits
     model = parts.sum(axis=0) / sur.n
