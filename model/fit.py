@@ -8,8 +8,9 @@ branch fraction (a two-step erf fit of every profile, :func:`split_profile`); th
 angles from the interface normal (:func:`model.measure.incidence_angles` for a closed
 cell, :func:`model.measure.exit_angle` for an open one); the erf zone width of every
 profile.  :func:`compare_experiment` sets it beside the same measurement of a model
-field, each difference divided by sqrt(err_measured^2 + err_model^2), so the model's
-own Monte Carlo noise counts, with a verdict.
+field (read at the measured cells: :func:`at_measured_cells`), each difference divided by
+sqrt(err_measured^2 + err_model^2), so the model's own Monte Carlo noise counts, with a
+verdict.
 
 The friction ratio r = mu_h / mu_l (mu_l kept at the scene's value):
 

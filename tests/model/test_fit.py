@@ -168,3 +168,44 @@ def test_closed_form_systematic_from_the_model_field():
     assert e.value == 1.60 and e.error == pytest.approx(math.hypot(0.01, 1.60 * 0.025), rel=1e-9)
     missing, s0 = _with_model_systematic(Estimate(1.60, 0.01, "closed form"), Estimate.missing("m", "no escape"), RATIO)
     assert not missing.ok and "model field" in missing.note and s0 == 0.0
+
+
+def test_model_at_measured_cells_is_read_as_the_measurement():
+    """A model zone narrower than the measured cells (erf width 0.4 mm on a 0.25 mm grid;
+    cells 1 mm x 0.8 mm, as the MRI series'), measured as cells measure it: each cell the
+    mean of 16 x 16 samples spread over it of the model's bilinear interpolant (not
+    cell_means), and no data above z = 30 mm.  at_measured_cells gives those means (to
+    the midpoint rule's 5e-4 over a cell: bar 1e-3) with the same empty cells, and the
+    model read there has the measurement's zone width and centre line (bars 5 and 2 um,
+    from that 5e-4 over the erf's slope of ~1 per mm); read at its own nodes it is 0.2 mm
+    narrower (the cells' binning) and its D = 1/2 line 0.03 mm away."""
+    from granmri.fields import make_field
+    from granmri.profiles import erf_step
+    from model.fit import at_measured_cells
+
+    sc = load_scene("closed_h08")
+    beta = math.asin(1 / RATIO)
+    g = 0.25
+    ym, zm = np.arange(g / 2, sc.width, g), np.arange(g / 2, sc.height, g)
+    zc = np.minimum(8.0, np.minimum(ym, sc.width - ym) / math.tan(beta))
+    model = make_field(ym, zm, 1 - erf_step(zm[:, None], zc[None, :], 0.4), np.full((zm.size, ym.size), 0.01),
+                       scene=sc)
+    yc, zcs, k = np.arange(0.5, sc.width, 1.0), np.arange(0.4, sc.height, 0.8), 16
+    u = (np.arange(k) + 0.5) / k - 0.5
+    Y, Z = (yc[:, None] + u[None, :]).ravel(), (zcs[:, None] + 0.8 * u[None, :]).ravel()
+    Dm = model["D"].interp(y=Y, z=Z).values.reshape(zcs.size, k, yc.size, k).mean(axis=(1, 3))
+    Dm[zcs > 30] = np.nan
+    meas = make_field(yc, zcs, Dm, np.full(Dm.shape, 0.01), scene=sc)
+    cells = at_measured_cells(model, meas)
+    assert set(cells.data_vars) == {"D", "D_sem"}
+    assert np.array_equal(np.isnan(cells["D"].values), np.isnan(Dm))
+    assert np.nanmax(np.abs(cells["D"].values - Dm)) < 1e-3
+    assert np.nanmax(np.abs(cells["D_sem"].values - 0.01)) < 1e-9
+    a, b, c = (measure_experiment(f, sc) for f in (meas, cells, model))
+    assert abs(b.mean_width.value - a.mean_width.value) < 0.005
+    ca, cb = a.centre.set_index("other")["centre"], b.centre.set_index("other")["centre"]
+    assert len(ca) == len(cb) >= 40 and np.max(np.abs(ca - cb)) < 0.002
+    # what the cells change: read at the model's own nodes the zone is the erf's 0.4 mm
+    assert a.mean_width.value - c.mean_width.value > 0.15
+    cn = np.interp(ca.index, c.centre["other"], c.centre["centre"])
+    assert np.max(np.abs(ca.values - cn)) > 0.02
