@@ -590,16 +590,18 @@ def _html(doc, pngs, summary_md):
 def _band_gap(doc):
     """One sentence: the raw narrow-band fit on the model fields (ratio known), the gap (b)
     corrects."""
-    vals = [(x["scene"], x["ratio_band_model"]) for x in doc["experiments"]
+    vals = [(x["scene"], x["method"], x["ratio_band_model"]) for x in doc["experiments"]
             if x["ratio_band_model"].get("value") is not None and x["ratio_band_model"]["value"] == x["ratio_band_model"]["value"]]
     if not vals:
         return ""
-    seen = dict(vals)
+    seen = {}
+    for scene, method, v in vals:   # the model is read at each experiment's cells: one value per method
+        seen.setdefault(scene, []).append(f"{v['value']:.3f} ({method})")
     sc = doc["friction_ratio"]["scene"]["value"]
-    parts = ", ".join(f"{k} {v['value']:.3f}" for k, v in seen.items())
-    return (f"The model gap of the raw narrow-band fit: on the Monte Carlo model fields (mu_h/mu_l = {sc:.4f}) "
-            f"it gives {parts}; the narrow band's least-strength path is not the fluctuating zone's centre "
-            "line, and (b) divides that bias out per scene.")
+    parts = ", ".join(f"{k} {' / '.join(v)}" for k, v in seen.items())
+    return (f"The model gap of the raw narrow-band fit: on the Monte Carlo model fields (mu_h/mu_l = {sc:.4f}), "
+            f"read at each experiment's cells, it gives {parts}; the narrow band's least-strength path is not "
+            "the fluctuating zone's centre line, and (b) divides that bias out per experiment.")
 
 
 def _summary_md(doc):
