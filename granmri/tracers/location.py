@@ -588,7 +588,26 @@ def measure_profile(sig, rows_px, cols_px, rms_px, *, max_spots=60, order=None, 
     c = np.asarray(cols_px, float)
     if r.size < 3 or not np.isfinite(rms_px) or rms_px <= 0:
         return None
+    iso, h, r_fit, dr = _stack_selection(r, c, rms_px, sig.shape, max_spots, order)
+    if iso is None:
+        return None
+    if engine == "numba":
+        from granmri.tracers._spot_kernels import radial_bins
+
+        cnt, srho, sval = radial_bins(sig, r[iso], c[iso], h, r_fit, dr)
+    else:
+        cnt, srho, sval = _radial_bins_numpy(sig, r[iso], c[iso], h, r_fit, dr)
+    fit = _fit_binned_profile(cnt, srho, sval, rms_px, engine)
+    return None if fit is None else SpotProfile(fit[0], fit[1], int(iso.size))
+
+
+def _stack_selection(r, c, rms_px, shape, max_spots, order):
+    """The spots :func:`measure_profile` stacks: (indices or None with fewer than 3, the
+    half-width ``h`` of their squares, the stacking radius ``3 rms_px + 2`` and the
+    radius bin, px)."""
     r_fit = 3.0 * rms_px + 2.0
+    h = int(np.ceil(r_fit))
+    dr = max(0.1, min(0.25, rms_px / 6.0))
     if r.size > 1:
         dnn = cKDTree(np.column_stack([r, c])).query(np.column_stack([r, c]), k=2)[0][:, 1]
     else:
@@ -598,25 +617,24 @@ def measure_profile(sig, rows_px, cols_px, rms_px, *, max_spots=60, order=None, 
     if iso.size < 3:
         iso = idx[dnn[idx] > r_fit]
     if iso.size < 3:
-        return None
+        return None, h, r_fit, dr
     iso = iso[:max_spots]
-    h = int(np.ceil(r_fit))
-    H, W = sig.shape
+    H, W = shape
     iso = iso[(r[iso] >= h) & (r[iso] <= H - 1 - h) & (c[iso] >= h) & (c[iso] <= W - 1 - h)]
-    if iso.size < 3:
-        return None
-    dr = max(0.1, min(0.25, rms_px / 6.0))
-    if engine == "numba":
-        from granmri.tracers._spot_kernels import radial_bins
+    return (iso if iso.size >= 3 else None), h, r_fit, dr
 
-        cnt, srho, sval = radial_bins(sig, r[iso], c[iso], h, r_fit, dr)
-    else:
-        cnt, srho, sval = _radial_bins_numpy(sig, r[iso], c[iso], h, r_fit, dr)
+
+def _fit_binned_profile(cnt, srho, sval, rms_px, engine="numba"):
+    """(R, s) of a + b :func:`disc_profile` fitted to the radius bins (counts, sums of
+    radii and of values), started from R = 1.2 rms_px, s = 0.6 rms_px; None when the fit
+    fails or is out of bounds (s < 0.2, s > 4 rms_px + 2 or R > 6 rms_px + 4, twice
+    the stacking radius)."""
     good = cnt > 0
+    if good.sum() < 3:
+        return None
     rmean = srho[good] / cnt[good]
     vmean = sval[good] / cnt[good]
     wts = np.sqrt(cnt[good])
-
     if engine == "numba":
         from granmri.tracers._spot_kernels import fit_profile
 
@@ -625,7 +643,47 @@ def measure_profile(sig, rows_px, cols_px, rms_px, *, max_spots=60, order=None, 
         R, s = _fit_disc_profile(rmean, vmean, wts, 1.2 * rms_px, 0.6 * rms_px, iterations=20)
     if not (np.isfinite(R) and np.isfinite(s)) or s < 0.2 or s > 4.0 * rms_px + 2.0 or R > 6.0 * rms_px + 4.0:
         return None
-    return SpotProfile(R, s, int(iso.size))
+    return float(R), float(s)
+
+
+def _self_consistent_profile(sig, r, c, prof, order, *, max_spots=60, iterations=3, engine="numba"):
+    """The profile of :func:`measure_profile` measured again about the stacked spots'
+    fitted centres until it no longer changes (rms within 0.5 %, at most ``iterations``).
+
+    The starts (Gaussian-weighted centroids, weight ``max(rms, 0.7)`` px) of undersampled
+    spots (rms below ~1 px) are pulled to their pixel centres (the weight times the spot
+    is narrower than either, and is sampled at whole pixels), and the stack about
+    pixel-locked centres reads narrow and flat-topped (a disc): 5 % narrow at 0.6 px in
+    little noise, where the template fitted with it locks the fitted centres in turn.  A
+    fit with the spots' own profile has no such pull, so the profile is stacked again
+    about the centres the fit gives with it (fixed size, from the same starts) and
+    refitted.  ``order``: spot indices, brightest first (as for :func:`measure_profile`).
+
+    Returns the profile (``prof`` itself where no refit succeeds).
+    """
+    if engine == "numba":
+        from granmri.tracers._spot_kernels import fit_spots
+    else:
+        fit_spots = _fit_spots_numpy
+    r = np.asarray(r, float)
+    c = np.asarray(c, float)
+    for _ in range(int(iterations)):
+        iso = _stack_selection(r, c, prof.rms_px, sig.shape, max_spots, order)[0]
+        if iso is None:
+            break
+        tab_t, tab_d, du, w_in, w_out = _template_tables(prof)
+        fits = fit_spots(sig, r[iso], c[iso], tab_t, tab_d, du, w_in, w_out, False, 1.0, 1.0, 10, 1e-3,
+                         0.0, -np.inf)
+        ok = (fits[:, 6] >= 0) & np.isfinite(fits[:, 0]) & np.isfinite(fits[:, 1]) \
+            & (np.hypot(fits[:, 0] - r[iso], fits[:, 1] - c[iso]) <= 1.0)
+        new = measure_profile(sig, fits[ok, 0], fits[ok, 1], prof.rms_px, max_spots=max_spots, engine=engine)
+        if new is None:
+            break
+        done = abs(new.rms_px / prof.rms_px - 1.0) < 0.005
+        prof = new
+        if done:
+            break
+    return prof
 
 
 def _radial_bins_numpy(sig, r, c, h, r_fit, dr):
@@ -1196,6 +1254,8 @@ def locate(
                 if r0.size == 0:
                     return _empty(pixel_size)
                 rc, cc = centre(rms0, r0, c0)
+            if prof.n_spots:  # measured: again about the centres the fit gives with it
+                prof = _self_consistent_profile(sig, rc, cc, prof, np.argsort(-hgt, kind="stable"), engine=engine)
             if profile == "gauss":
                 prof = SpotProfile(0.0, prof.rms_px, prof.n_spots)
         if diameter_px is None:

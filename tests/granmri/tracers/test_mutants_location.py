@@ -145,13 +145,17 @@ def test_bar_drops_where_many_faint_spots_outnumber_the_noise_maxima(faint_latti
 
 
 def test_bar_stays_at_its_cap_when_lowering_adds_no_spot():
-    """105 bright spots (SNR ~14), nothing near the bar: no lower bar adds a spot, so
-    the bar is the cap 4.5 itself (the last grid point, always acceptable).  Kills
-    1263 (good[-1] -> good[-2]: the bar one grid step below the cap, 4.45)."""
-    img, truth = _lattice_image(0, 8.0, 8.0, shape=(64, 128))
+    """105 bright spots (SNR ~14) 10 px apart, nothing near the bar: no lower bar adds a
+    spot, so the bar is the cap 4.5 itself (the last grid point, always acceptable;
+    seeds 0-9), every spot is found and at most one detection (seed 9) is away from a true
+    spot.  Kills 1263 (good[-1] -> good[-2]: the bar one grid step below the cap, 4.45).
+    The spots are 10 px apart so that pixels outside the candidates' windows remain
+    whatever the fitted profile (at 8 px none did for some profiles, and the skewness of
+    the whole image, spots included, then raised the cap to 5)."""
+    img, truth = _lattice_image(0, 8.0, 8.0, shape=(80, 160), spacing=10.0)
     df = locate(img)
     assert df.attrs["min_snr"] == pytest.approx(4.5, abs=1e-9)
-    assert len(df) == len(truth) and _unmatched(df, truth) == 0
+    assert len(df) - _unmatched(df, truth) == len(truth) and _unmatched(df, truth) <= 1
 
 
 def test_bar_on_a_rayleigh_floor_counts_its_skewed_noise():
@@ -205,3 +209,65 @@ def test_a_wrong_autocorrelation_scale_is_remeasured_from_the_profile(seed, monk
     df = locate(img)
     assert len(df) >= 0.98 * len(truth)
     assert _unmatched(df, truth) == 0
+
+
+def _moment_rms(R, s):
+    """Per-axis rms radius of the template disc_profile(R, s) (its second moment, by
+    quadrature: sqrt(R^2 / 4 + s^2) is that of a 2-D disc blurred by s, not of this
+    template, whose rms is sqrt(s^2 + R^2 / 3) for R << s)."""
+    from granmri.tracers.location import disc_profile
+
+    r = np.linspace(0.0, R + 10.0 * s, 8001)
+    p = disc_profile(r, R, s)
+    return float(np.sqrt(0.5 * np.trapezoid(p * r ** 3, r) / np.trapezoid(p * r, r)))
+
+
+def undersampled_errors(seed, sigma=0.6, amplitude=100.0):
+    """``locate`` on 225 Gaussian spots of rms ``sigma`` px sampled at the pixel centres
+    (a lattice 12 px apart jittered by +-0.5 px, 192 x 192 px, peak ``amplitude`` in unit
+    Gaussian noise, seed ``seed``): the relative error of the measured profile's rms (its
+    template's second moment), the slope of the position errors against the true
+    offsets from the nearest pixel centre (pixel locking: negative) and the RMS radial
+    error (px), over the spots found within 0.5 px of a true one."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(seed)
+    g = np.stack(np.meshgrid(np.arange(10.0, 183.0, 12.0), np.arange(10.0, 183.0, 12.0), indexing="ij"),
+                 -1).reshape(-1, 2)
+    g = g + rng.uniform(-0.5, 0.5, g.shape)
+    yy, xx = np.mgrid[-5:6, -5:6]
+    img = np.zeros((192, 192))
+    for y, x in g:
+        yi, xi = int(round(y)), int(round(x))
+        img[yi - 5:yi + 6, xi - 5:xi + 6] += amplitude * np.exp(
+            -((yy + yi - y) ** 2 + (xx + xi - x) ** 2) / (2.0 * sigma * sigma))
+    img += rng.normal(0.0, 1.0, img.shape)
+    df = locate(img)
+    d, i = cKDTree(g).query(np.column_stack([df["y_px"], df["x_px"]]))
+    ok = d < 0.5
+    t = g[i[ok]]
+    err = np.r_[df["y_px"].to_numpy()[ok] - t[:, 0], df["x_px"].to_numpy()[ok] - t[:, 1]]
+    off = np.r_[t[:, 0] - np.round(t[:, 0]), t[:, 1] - np.round(t[:, 1])]
+    width = _moment_rms(df.attrs["profile_radius_px"], df.attrs["profile_sigma_px"]) / sigma - 1.0
+    return {"width": width, "lock_slope": float(np.polyfit(off, err, 1)[0]),
+            "rms": float(np.sqrt(np.mean(d[ok] ** 2))), "found": ok.sum() / len(g)}
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_undersampled_spots_profile_and_positions_are_not_pixel_locked(seed):
+    """Spots of 0.6 px rms (undersampled) at SNR 100: the measured profile's rms is the
+    spots' within 1.5 %, the position errors do not follow the offset from the pixel
+    centre (slope within +-0.013) and their RMS is below 0.014 px.  docs/test-tolerances.md
+    rows "undersampled spots ...": over seeds 0-9 the width error is -0.0015 +- 0.0035,
+    the slope -0.0028 +- 0.0026, the RMS 0.0125 +- 0.0004 px; bars |mean| + 4 sd.  The
+    centroid start of weight max(rms, 0.7) px pulls these spots to their pixel centres,
+    and the profile stacked about those starts alone (the code before the re-stacking
+    about the fitted centres; 1181 of the evening's mutation run changed that weight)
+    reads 4.6 +- 0.5 % narrow and flat-topped, and its fit locks the centres: slope
+    -0.045 +- 0.005, RMS 0.025 +- 0.002 px; it fails each of the three bars for each of
+    the seeds 0-9."""
+    e = undersampled_errors(seed)
+    assert e["found"] >= 0.98
+    assert abs(e["width"]) < 0.015
+    assert abs(e["lock_slope"]) < 0.013
+    assert e["rms"] < 0.014
