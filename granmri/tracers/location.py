@@ -6,7 +6,9 @@ image has one), the spot scale from the image's autocorrelation (when no diamete
 given), detection as local maxima of the image smoothed at that scale (a matched
 filter; the significance bar measured from the image's own background, see ``min_snr``), then the spots' radial profile (:class:`SpotProfile`, a disc blurred by a
 Gaussian, which is a Gaussian for a zero radius) fitted to the stacked brightest
-isolated spots (:func:`measure_profile`), and a least-squares fit of that profile to
+isolated spots (:func:`measure_profile`; for undersampled spots, whose centroid starts
+are pulled to the pixel centres, stacked again about the centres its own fit gives),
+and a least-squares fit of that profile to
 every spot (centre, amplitude, local background and a size factor, in a tapered
 window centred on the current estimate), started from an iterative Gaussian-weighted
 centroid.  Every model and window is symmetric about the current estimate, so a
@@ -646,39 +648,54 @@ def _fit_binned_profile(cnt, srho, sval, rms_px, engine="numba"):
     return float(R), float(s)
 
 
+def _start_locking(rms_px, weight_px):
+    """Pull of a Gaussian-weighted centroid (weight ``weight_px``) to the pixel centres on
+    a Gaussian spot of ``rms_px``, relative to the offset: exp(-2 pi^2 q^2), the first
+    alias of the product of weight and spot (rms q, q^-2 = rms^-2 + weight^-2) sampled at
+    whole pixels (5e-5 for 1 px spots at a matched weight, 0.02 at 0.6 px with the floor
+    0.7 px)."""
+    q2 = rms_px * rms_px * weight_px * weight_px / (rms_px * rms_px + weight_px * weight_px)
+    return float(np.exp(-2.0 * np.pi * np.pi * q2))
+
+
 def _self_consistent_profile(sig, r, c, prof, order, *, max_spots=60, iterations=3, engine="numba"):
     """The profile of :func:`measure_profile` measured again about the stacked spots'
     fitted centres until it no longer changes (rms within 0.5 %, at most ``iterations``).
 
     The starts (Gaussian-weighted centroids, weight ``max(rms, 0.7)`` px) of undersampled
-    spots (rms below ~1 px) are pulled to their pixel centres (the weight times the spot
-    is narrower than either, and is sampled at whole pixels), and the stack about
-    pixel-locked centres reads narrow and flat-topped (a disc): 5 % narrow at 0.6 px in
-    little noise, where the template fitted with it locks the fitted centres in turn.  A
-    fit with the spots' own profile has no such pull, so the profile is stacked again
-    about the centres the fit gives with it (fixed size, from the same starts) and
-    refitted.  ``order``: spot indices, brightest first (as for :func:`measure_profile`).
+    spots (rms below ~0.9 px, :func:`_start_locking` above 1e-3) are pulled to their pixel
+    centres, and the stack about pixel-locked centres reads narrow and flat-topped (a
+    disc; 4.6 % narrow at 0.6 px and SNR 100), whose template locks the fitted centres in
+    turn.  A fit with the spots' own profile has no such pull, so the same spots are
+    stacked again about the centres the fit gives with the profile (fixed size, from the
+    same starts) and the profile refitted.  ``order``: spot indices, brightest first (as
+    for :func:`measure_profile`).
 
     Returns the profile (``prof`` itself where no refit succeeds).
     """
     if engine == "numba":
-        from granmri.tracers._spot_kernels import fit_spots
+        from granmri.tracers._spot_kernels import fit_spots, radial_bins
     else:
-        fit_spots = _fit_spots_numpy
+        fit_spots, radial_bins = _fit_spots_numpy, _radial_bins_numpy
     r = np.asarray(r, float)
     c = np.asarray(c, float)
+    iso, h, r_fit, dr = _stack_selection(r, c, prof.rms_px, sig.shape, max_spots, order)
+    if iso is None:
+        return prof
+    H, W = sig.shape
     for _ in range(int(iterations)):
-        iso = _stack_selection(r, c, prof.rms_px, sig.shape, max_spots, order)[0]
-        if iso is None:
-            break
         tab_t, tab_d, du, w_in, w_out = _template_tables(prof)
         fits = fit_spots(sig, r[iso], c[iso], tab_t, tab_d, du, w_in, w_out, False, 1.0, 1.0, 10, 1e-3,
                          0.0, -np.inf)
-        ok = (fits[:, 6] >= 0) & np.isfinite(fits[:, 0]) & np.isfinite(fits[:, 1]) \
-            & (np.hypot(fits[:, 0] - r[iso], fits[:, 1] - c[iso]) <= 1.0)
-        new = measure_profile(sig, fits[ok, 0], fits[ok, 1], prof.rms_px, max_spots=max_spots, engine=engine)
-        if new is None:
+        fr, fc = fits[:, 0], fits[:, 1]
+        ok = (fits[:, 6] >= 0) & (np.hypot(fr - r[iso], fc - c[iso]) <= 1.0) \
+            & (fr >= h) & (fr <= H - 1 - h) & (fc >= h) & (fc <= W - 1 - h)
+        if ok.sum() < 3:
             break
+        fit = _fit_binned_profile(*radial_bins(sig, fr[ok], fc[ok], h, r_fit, dr), prof.rms_px, engine)
+        if fit is None:
+            break
+        new = SpotProfile(fit[0], fit[1], int(ok.sum()))
         done = abs(new.rms_px / prof.rms_px - 1.0) < 0.005
         prof = new
         if done:
@@ -1254,7 +1271,8 @@ def locate(
                 if r0.size == 0:
                     return _empty(pixel_size)
                 rc, cc = centre(rms0, r0, c0)
-            if prof.n_spots:  # measured: again about the centres the fit gives with it
+            ws0 = float(weight_sigma_px) if weight_sigma_px is not None else max(rms0, 0.7)
+            if prof.n_spots and _start_locking(prof.rms_px, ws0) > 1e-3:  # measured about pixel-locked starts
                 prof = _self_consistent_profile(sig, rc, cc, prof, np.argsort(-hgt, kind="stable"), engine=engine)
             if profile == "gauss":
                 prof = SpotProfile(0.0, prof.rms_px, prof.n_spots)

@@ -222,7 +222,7 @@ def _moment_rms(R, s):
     return float(np.sqrt(0.5 * np.trapezoid(p * r ** 3, r) / np.trapezoid(p * r, r)))
 
 
-def undersampled_errors(seed, sigma=0.6, amplitude=100.0):
+def undersampled_errors(seed, sigma=0.6, amplitude=100.0, **locate_kw):
     """``locate`` on 225 Gaussian spots of rms ``sigma`` px sampled at the pixel centres
     (a lattice 12 px apart jittered by +-0.5 px, 192 x 192 px, peak ``amplitude`` in unit
     Gaussian noise, seed ``seed``): the relative error of the measured profile's rms (its
@@ -242,7 +242,7 @@ def undersampled_errors(seed, sigma=0.6, amplitude=100.0):
         img[yi - 5:yi + 6, xi - 5:xi + 6] += amplitude * np.exp(
             -((yy + yi - y) ** 2 + (xx + xi - x) ** 2) / (2.0 * sigma * sigma))
     img += rng.normal(0.0, 1.0, img.shape)
-    df = locate(img)
+    df = locate(img, **locate_kw)
     d, i = cKDTree(g).query(np.column_stack([df["y_px"], df["x_px"]]))
     ok = d < 0.5
     t = g[i[ok]]
@@ -271,3 +271,16 @@ def test_undersampled_spots_profile_and_positions_are_not_pixel_locked(seed):
     assert abs(e["width"]) < 0.015
     assert abs(e["lock_slope"]) < 0.013
     assert e["rms"] < 0.014
+
+
+def test_undersampled_profile_same_with_the_numpy_reference():
+    """The re-stacking of undersampled spots' profile (fit, radius bins, profile fit) gives
+    the same profile and centres with the numpy references as with the numba kernels."""
+    rng = np.random.default_rng(3)
+    g = np.stack(np.meshgrid(np.arange(8.0, 57.0, 12.0), np.arange(8.0, 57.0, 12.0), indexing="ij"),
+                 -1).reshape(-1, 2) + rng.uniform(-0.5, 0.5, (25, 2))
+    img = _gauss_image((64, 64), g, [30.0] * len(g), sigma=0.6) + rng.normal(0.0, 1.0, (64, 64))
+    a, b = locate(img), locate(img, engine="numpy")
+    for key in ("profile_radius_px", "profile_sigma_px"):
+        assert a.attrs[key] == pytest.approx(b.attrs[key], rel=1e-6, abs=1e-9)
+    np.testing.assert_allclose(a[["x_px", "y_px"]].to_numpy(), b[["x_px", "y_px"]].to_numpy(), atol=1e-6)
