@@ -33,11 +33,13 @@ from tests.granmri.excavation.test_profiles import oblique_boundary_rms  # noqa:
 from tests.granmri.test_mri_accuracy import WIDTH, mri_accuracy  # noqa: E402
 from tests.granmri.tracers.test_anisotropic import anisotropic_errors  # noqa: E402
 from tests.granmri.tracers.test_location import ring_polish_gain  # noqa: E402
+from tests.granmri.tracers.test_mutants_location import undersampled_errors  # noqa: E402
 from tests.granmri.tracers.test_scan import (  # noqa: E402
     realistic_height_errors,
     scan_height_errors,
     thick_slice_height_errors,
 )
+from tests.granmri.tracers.test_subpixel import faint_fraction_errors  # noqa: E402
 
 MEASUREMENTS = {
     "oblique": lambda s: {"rms": oblique_boundary_rms(s)},
@@ -49,6 +51,8 @@ MEASUREMENTS = {
     "mri": mri_accuracy,
     "real12": lambda s: dict(zip(("found", "rms", "bias"), realistic_height_errors(s, 1.2))),
     "real06": lambda s: dict(zip(("found", "rms", "bias"), realistic_height_errors(s, 0.6))),
+    "undersampled": undersampled_errors,
+    "faint": faint_fraction_errors,
 }
 
 
@@ -114,6 +118,21 @@ ROWS = [
     Row("MRI field RMS of D", "mri", "rms", 0.0167, "upper", "tests/granmri/test_mri.py::test_field_matches_truth"),
     Row("MRI zone centre (median over heights), |error| (mm), test_mri", "mri", "center_median", 0.118, "upper",
         "tests/granmri/test_mri.py::test_field_matches_truth"),
+]
+_US = "tests/granmri/tracers/test_mutants_location.py::test_undersampled_spots_profile_and_positions_are_not_pixel_locked"
+_FAINT = "tests/granmri/tracers/test_subpixel.py::test_faint_spots_fractional_positions_are_flat"
+ROWS += [
+    Row("undersampled spots (Gaussian 0.6 px, SNR 100): profile rms, relative error", "undersampled", "width",
+        0.015, "abs", _US),
+    Row("undersampled spots (Gaussian 0.6 px, SNR 100): error slope on the offset from the pixel centre",
+        "undersampled", "lock_slope", 0.013, "abs", _US),
+    Row("undersampled spots (Gaussian 0.6 px, SNR 100): RMS radial error (px)", "undersampled", "rms", 0.014,
+        "upper", _US),
+    Row("faint spots (Gaussian 1-1.5 px, peak SNR 3-8): excess in the half pixel around integers", "faint",
+        "excess", 0.073, "abs", _FAINT),
+    Row("faint spots (Gaussian 1-1.5 px, peak SNR 3-8): error slope on the offset from the pixel centre", "faint",
+        "lock_slope", 0.022, "abs", _FAINT),
+    Row("faint spots (Gaussian 1-1.5 px, peak SNR 3-8): found fraction", "faint", "found", 0.992, "lower", _FAINT),
 ]
 _REAL = "tests/granmri/tracers/test_scan.py::test_realistic_seed_heights_within_a_quarter_spacing"
 for _t, _key, _m, _b in (("1.2", "real12", "rms", 0.103), ("1.2", "real12", "found", 0.935),
@@ -205,14 +224,18 @@ def main(argv=None):
 
 def _replace_rows(path, new_lines, mark):
     """Replace in the doc at ``path`` the table rows named like ``new_lines`` (the first
-    cell), each name marked with ``mark``; refuse rows the doc does not have."""
+    cell), each name marked with ``mark``; rows the doc does not have (a new row of
+    ``ROWS``) are added at the end of its table."""
     text = path.read_text()
     lines = text.split("\n")
     index = {ln.split(" | ")[0].split(" (re-measured ")[0]: i for i, ln in enumerate(lines) if ln.startswith("| ")}
+    last = max(index.values()) if index else len(lines) - 1
     for new in new_lines:
         name = new.split(" | ")[0]
         if name not in index:
-            raise SystemExit(f"bench_test_tolerances.py: {path} has no row {name[2:]!r}; run without --only")
+            last += 1
+            lines.insert(last, new.replace(name, f"{name} ({mark})", 1))
+            continue
         lines[index[name]] = new.replace(name, f"{name} ({mark})", 1)
     write_text(path, "\n".join(lines))
 
