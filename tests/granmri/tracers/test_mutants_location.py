@@ -284,3 +284,18 @@ def test_undersampled_profile_same_with_the_numpy_reference():
     for key in ("profile_radius_px", "profile_sigma_px"):
         assert a.attrs[key] == pytest.approx(b.attrs[key], rel=1e-6, abs=1e-9)
     np.testing.assert_allclose(a[["x_px", "y_px"]].to_numpy(), b[["x_px", "y_px"]].to_numpy(), atol=1e-6)
+
+
+def test_profile_needs_three_whole_spots():
+    """Three isolated whole spots are enough for a profile (the true Gaussian of 1 px);
+    two are not (None).  Kills 626 of the 2026-12-20 lines (``iso.size >= 3`` -> ``!= 3``:
+    exactly three refused, fewer stacked)."""
+    pts = [(16.3, 16.2), (16.6, 46.4), (46.2, 30.7)]
+    sig = _gauss_image((64, 64), pts, [10.0, 10.0, 10.0])
+    r, c = np.array(pts).T
+    p = measure_profile(sig, r, c, 1.0)
+    assert p is not None and p.n_spots == 3
+    assert p.rms_px == pytest.approx(1.0, abs=0.02)
+    cut = [(16.3, 16.2), (16.6, 46.4), (46.2, 63.0)]  # the third cut by the right border
+    r, c = np.array(cut).T
+    assert measure_profile(_gauss_image((64, 64), cut, [10.0] * 3), r, c, 1.0) is None
