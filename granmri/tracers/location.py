@@ -632,8 +632,6 @@ def _fit_binned_profile(cnt, srho, sval, rms_px, engine="numba"):
     fails or is out of bounds (s < 0.2, s > 4 rms_px + 2 or R > 6 rms_px + 4, twice
     the stacking radius)."""
     good = cnt > 0
-    if good.sum() < 3:
-        return None
     rmean = srho[good] / cnt[good]
     vmean = sval[good] / cnt[good]
     wts = np.sqrt(cnt[good])
@@ -649,11 +647,13 @@ def _fit_binned_profile(cnt, srho, sval, rms_px, engine="numba"):
 
 
 def _start_locking(rms_px, weight_px):
-    """Pull of a Gaussian-weighted centroid (weight ``weight_px``) to the pixel centres on
-    a Gaussian spot of ``rms_px``, relative to the offset: exp(-2 pi^2 q^2), the first
-    alias of the product of weight and spot (rms q, q^-2 = rms^-2 + weight^-2) sampled at
-    whole pixels (5e-5 for 1 px spots at a matched weight, 0.02 at 0.6 px with the floor
-    0.7 px)."""
+    """Size of the pull of a Gaussian-weighted centroid (weight w = ``weight_px``) to the
+    pixel centres on a Gaussian spot of rms s = ``rms_px``: L = exp(-2 pi^2 q^2), the first
+    alias of the product of weight and spot (rms q, q^-2 = s^-2 + w^-2) sampled at whole
+    pixels.  The centroid's fixed point on a spot at offset m from a pixel centre is off
+    by -4 pi q^2 (s^2 + w^2) / w^2 L sin(2 pi m) (Poisson summation, to first order in L):
+    L is 5e-5 for 1 px spots at a matched weight, 0.017 at 0.6 px with the floor 0.7 px
+    (0.073 px off at m = 1/4)."""
     q2 = rms_px * rms_px * weight_px * weight_px / (rms_px * rms_px + weight_px * weight_px)
     return float(np.exp(-2.0 * np.pi * np.pi * q2))
 

@@ -299,3 +299,22 @@ def test_profile_needs_three_whole_spots():
     cut = [(16.3, 16.2), (16.6, 46.4), (46.2, 63.0)]  # the third cut by the right border
     r, c = np.array(cut).T
     assert measure_profile(_gauss_image((64, 64), cut, [10.0] * 3), r, c, 1.0) is None
+
+
+@pytest.mark.parametrize("s, w, rel", [(0.6, 0.7, 0.05), (0.8, 0.8, 0.01), (0.7, 1.0, 0.01), (1.0, 1.0, 0.01)])
+def test_start_locking_predicts_the_centroid_pull(s, w, rel):
+    """``_start_locking`` (the gate of the profile's re-stacking) is the size of the pull of
+    the Gaussian-weighted centroid start to the pixel centres: on a noise-free Gaussian spot
+    of rms s sampled at the pixel centres, a quarter pixel off, the centroid of weight w
+    (iterated to its fixed point) is off by -4 pi q^2 (s^2 + w^2) / w^2 L (q^-2 = s^-2 +
+    w^-2; Poisson summation to first order in L): measured within 0.3 % (w >= 0.8) and 2.5 %
+    (0.6, 0.7: second order in L = 0.017).  Kills the mutants of its formula."""
+    from granmri.tracers._kernels import weighted_centroid
+    from granmri.tracers.location import _start_locking
+
+    yy, xx = np.mgrid[:32, :32]
+    img = np.exp(-((yy - 16.0) ** 2 + (xx - 16.25) ** 2) / (2.0 * s * s))
+    _, c = weighted_centroid(img, np.array([16]), np.array([16]), w, int(np.ceil(4 * w)), 500, 1e-12, 0.0)
+    q2 = s * s * w * w / (s * s + w * w)
+    want = -4.0 * np.pi * q2 * (s * s + w * w) / (w * w) * _start_locking(s, w)
+    assert c[0] - 16.25 == pytest.approx(want, rel=rel)
