@@ -416,12 +416,24 @@ def _doc_survivors(module, log=None):
     return [(int(m[1]), m[2], int(m[3]), m[4].strip()) for m in map(pat.match, body.splitlines()) if m]
 
 
+def _moved(specs, src_lines, op, txt):
+    """(line, occurrence) of a survivor whose line moved (edits above it): the only line of
+    the module reading ``txt`` and the only ``op`` mutant on it; None when ambiguous."""
+    rows = [i + 1 for i, t in enumerate(src_lines) if t.strip() == txt]
+    if len(rows) != 1:
+        return None
+    occs = [o for (o_op, o), (_, row) in specs.items() if o_op == op and row == rows[0]]
+    return (rows[0], occs[0]) if len(occs) == 1 else None
+
+
 def rerun_survivors(module, tests, slots, *, timeout, lines=None, survivors_log=None, log=print):
     """Re-run the survivors listed in the doc's section of ``module`` (the same mutation
     code, in forked children) against the test files ``tests`` (all of each file, stopping
     at the first failure).  Returns [(line, operator, occurrence, outcome)], outcome
     "killed", "timeout", "survived" or "stale" (the module's line no longer reads as in the
-    doc, or the operator has no such occurrence: the mutant cannot be reproduced)."""
+    doc, or the operator has no such occurrence: the mutant cannot be reproduced; a line
+    that only moved is followed where its text and operator are unambiguous, see
+    :func:`_moved`)."""
     import cosmic_ray.plugins
     from cosmic_ray.mutating import mutate_code
 
@@ -435,8 +447,13 @@ def rerun_survivors(module, tests, slots, *, timeout, lines=None, survivors_log=
             ln, op, occ, txt = queue.pop(0)
             full = specs.get((op, occ))
             if full is None or full[1] != ln or src_lines[ln - 1].strip() != txt:
-                out.append((ln, op, occ, "stale"))
-                continue
+                moved = _moved(specs, src_lines, op, txt)
+                if moved is None:
+                    out.append((ln, op, occ, "stale"))
+                    continue
+                log(f"  {ln} {op} #{occ}: moved to line {moved[0]} #{moved[1]}")
+                ln, occ = moved
+                full = specs[(op, occ)]
             mutated = mutate_code(src, cosmic_ray.plugins.get_operator(full[0])(), occ)
             slot = free.pop()
             (Path(slot) / module).write_text(mutated)

@@ -123,9 +123,9 @@ _US = "tests/granmri/tracers/test_mutants_location.py::test_undersampled_spots_p
 _FAINT = "tests/granmri/tracers/test_subpixel.py::test_faint_spots_fractional_positions_are_flat"
 ROWS += [
     Row("undersampled spots (Gaussian 0.6 px, SNR 100): profile rms, relative error", "undersampled", "width",
-        0.015, "abs", _US),
+        0.012, "abs", _US),
     Row("undersampled spots (Gaussian 0.6 px, SNR 100): error slope on the offset from the pixel centre",
-        "undersampled", "lock_slope", 0.013, "abs", _US),
+        "undersampled", "lock_slope", 0.012, "abs", _US),
     Row("undersampled spots (Gaussian 0.6 px, SNR 100): RMS radial error (px)", "undersampled", "rms", 0.014,
         "upper", _US),
     Row("faint spots (Gaussian 1-1.5 px, peak SNR 3-8): excess in the half pixel around integers", "faint",

@@ -658,7 +658,7 @@ def _start_locking(rms_px, weight_px):
     return float(np.exp(-2.0 * np.pi * np.pi * q2))
 
 
-def _self_consistent_profile(sig, r, c, prof, order, *, max_spots=60, iterations=3, engine="numba"):
+def _self_consistent_profile(sig, r, c, prof, order, *, max_spots=60, iterations=6, engine="numba"):
     """The profile of :func:`measure_profile` measured again about the stacked spots'
     fitted centres until it no longer changes (rms within 0.5 %, at most ``iterations``).
 

@@ -256,10 +256,10 @@ def undersampled_errors(seed, sigma=0.6, amplitude=100.0, **locate_kw):
 @pytest.mark.parametrize("seed", [0, 1])
 def test_undersampled_spots_profile_and_positions_are_not_pixel_locked(seed):
     """Spots of 0.6 px rms (undersampled) at SNR 100: the measured profile's rms is the
-    spots' within 1.5 %, the position errors do not follow the offset from the pixel
-    centre (slope within +-0.013) and their RMS is below 0.014 px.  docs/test-tolerances.md
-    rows "undersampled spots ...": over seeds 0-9 the width error is -0.0015 +- 0.0035,
-    the slope -0.0028 +- 0.0026, the RMS 0.0125 +- 0.0004 px; bars |mean| + 4 sd.  The
+    spots' within 1.2 %, the position errors do not follow the offset from the pixel
+    centre (slope within +-0.012) and their RMS is below 0.014 px.  docs/test-tolerances.md
+    rows "undersampled spots ...": over seeds 0-9 the width error is -0.0007 +- 0.0029,
+    the slope -0.0020 +- 0.0025, the RMS 0.0125 +- 0.0004 px; bars |mean| + 4 sd.  The
     centroid start of weight max(rms, 0.7) px pulls these spots to their pixel centres,
     and the profile stacked about those starts alone (the code before the re-stacking
     about the fitted centres; 1181 of the evening's mutation run changed that weight)
@@ -268,8 +268,8 @@ def test_undersampled_spots_profile_and_positions_are_not_pixel_locked(seed):
     the seeds 0-9."""
     e = undersampled_errors(seed)
     assert e["found"] >= 0.98
-    assert abs(e["width"]) < 0.015
-    assert abs(e["lock_slope"]) < 0.013
+    assert abs(e["width"]) < 0.012
+    assert abs(e["lock_slope"]) < 0.012
     assert e["rms"] < 0.014
 
 
