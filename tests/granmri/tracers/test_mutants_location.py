@@ -318,3 +318,44 @@ def test_start_locking_predicts_the_centroid_pull(s, w, rel):
     q2 = s * s * w * w / (s * s + w * w)
     want = -4.0 * np.pi * q2 * (s * s + w * w) / (w * w) * _start_locking(s, w)
     assert c[0] - 16.25 == pytest.approx(want, rel=rel)
+
+
+def test_restacking_drops_spots_whose_fit_leaves_the_stackable_area():
+    """Spots whose starts lie on the stack's border (h px from the image edge) but whose
+    fitted centres lie 0.8 px beyond it would have their squares read outside the image:
+    the re-stacking drops them, so the profile is that of the three interior spots alone,
+    to the last bit.  Kills the mutants of the border conditions (any one off lets a spot
+    in) and of the count guard (exactly three left: ``< 3`` -> ``== 3`` or ``< 4`` stop
+    there and return the first profile)."""
+    from granmri.tracers.location import _self_consistent_profile
+
+    h = 4  # ceil(3 * 0.6 + 2), the stacking half-width for rms 0.6 px
+    inner = [(14.3, 14.2), (14.6, 33.4), (33.2, 24.7)]
+    edge_true = [(h - 0.8, 24.3), (47.0 - h + 0.8, 12.4), (30.4, h - 0.8), (12.6, 47.0 - h + 0.8)]
+    edge_start = [(h, 24.3), (47.0 - h, 12.4), (30.4, h), (12.6, 47.0 - h)]
+    sig = _gauss_image((48, 48), inner + edge_true, [100.0] * 7, sigma=0.6)
+    prof = SpotProfile(0.3, 0.5, 3)
+    r, c = np.array(inner + edge_start).T
+    got = _self_consistent_profile(sig, r, c, prof, None)
+    r3, c3 = np.array(inner).T
+    want = _self_consistent_profile(sig, r3, c3, prof, None)
+    assert want != prof and want.n_spots == 3
+    assert (got.radius_px, got.sigma_px, got.n_spots) == (want.radius_px, want.sigma_px, want.n_spots)
+
+
+def test_restacking_runs_only_where_starts_lock_and_stops_when_converged(monkeypatch):
+    """Spots of 1 px (start lock 5e-5) are not re-stacked (one profile fit: the first
+    stack); at 0.6 px and SNR 100 the re-stacked rms changes by less than 0.5 % after
+    four passes and stops there, before the at most six (5 profile fits in all, seeds
+    0-9).  Kills the mutants of the gate (always re-stacking) and of the stopping rule
+    (never stopping: 7 fits)."""
+    import granmri.tracers.location as loc
+
+    fits = []
+    orig = loc._fit_binned_profile
+    monkeypatch.setattr(loc, "_fit_binned_profile", lambda *a, **k: fits.append(1) or orig(*a, **k))
+    undersampled_errors(0, sigma=1.0, amplitude=100.0)
+    assert len(fits) == 1
+    fits.clear()
+    undersampled_errors(0)
+    assert 2 <= len(fits) <= 6
