@@ -324,38 +324,53 @@ def test_restacking_drops_spots_whose_fit_leaves_the_stackable_area():
     """Spots whose starts lie on the stack's border (h px from the image edge) but whose
     fitted centres lie 0.8 px beyond it would have their squares read outside the image:
     the re-stacking drops them, so the profile is that of the three interior spots alone,
-    to the last bit.  Kills the mutants of the border conditions (any one off lets a spot
-    in) and of the count guard (exactly three left: ``< 3`` -> ``== 3`` or ``< 4`` stop
-    there and return the first profile)."""
+    to the last bit; with two interior spots it stops and returns the first profile (a
+    stack needs three).  Kills the mutants of the border conditions (any one off lets a
+    spot in; 44 rows: H - 1 = 43 has no bit of h = 4, so H - 1 ^ h != H - 1 - h) and of
+    the count guard (``< 3`` -> ``== 3``, ``< 4``, ``< 2``)."""
     from granmri.tracers.location import _self_consistent_profile
 
-    h = 4  # ceil(3 * 0.6 + 2), the stacking half-width for rms 0.6 px
-    inner = [(14.3, 14.2), (14.6, 33.4), (33.2, 24.7)]
-    edge_true = [(h - 0.8, 24.3), (47.0 - h + 0.8, 12.4), (30.4, h - 0.8), (12.6, 47.0 - h + 0.8)]
-    edge_start = [(h, 24.3), (47.0 - h, 12.4), (30.4, h), (12.6, 47.0 - h)]
-    sig = _gauss_image((48, 48), inner + edge_true, [100.0] * 7, sigma=0.6)
+    h = 4  # ceil(3 * 0.522 + 2), the stacking half-width of the first profile below
+    H, W = 44, 48
+    inner = [(14.3, 14.2), (14.6, 33.4), (31.2, 24.7)]
+    edge_true = [(h - 0.8, 24.3), (H - 1 - h + 0.8, 12.4), (28.4, h - 0.8), (12.6, W - 1 - h + 0.8)]
+    edge_start = [(h, 24.3), (H - 1 - h, 12.4), (28.4, h), (12.6, W - 1 - h)]
     prof = SpotProfile(0.3, 0.5, 3)
-    r, c = np.array(inner + edge_start).T
-    got = _self_consistent_profile(sig, r, c, prof, None)
-    r3, c3 = np.array(inner).T
-    want = _self_consistent_profile(sig, r3, c3, prof, None)
+
+    def restack(spots, starts):
+        sig = _gauss_image((H, W), spots, [100.0] * len(spots), sigma=0.6)
+        r, c = np.array(starts).T
+        return _self_consistent_profile(sig, r, c, prof, None)
+
+    got = restack(inner + edge_true, inner + edge_start)
+    want = restack(inner, inner)
     assert want != prof and want.n_spots == 3
     assert (got.radius_px, got.sigma_px, got.n_spots) == (want.radius_px, want.sigma_px, want.n_spots)
+    assert restack(inner[:2] + edge_true, inner[:2] + edge_start) == prof
 
 
 def test_restacking_runs_only_where_starts_lock_and_stops_when_converged(monkeypatch):
     """Spots of 1 px (start lock 5e-5) are not re-stacked (one profile fit: the first
     stack); at 0.6 px and SNR 100 the re-stacked rms changes by less than 0.5 % after
-    four passes and stops there, before the at most six (5 profile fits in all, seeds
-    0-9).  Kills the mutants of the gate (always re-stacking) and of the stopping rule
-    (never stopping: 7 fits)."""
+    four passes and stops there, at the first pass that changes it by less, before the
+    at most six (5 profile fits in all, seed 0).  Kills the mutants of the gate (always
+    re-stacking) and of the stopping rule (never stopping: 7 fits; stopping at the first
+    pass whose rms is smaller, ``ratio // 1``)."""
     import granmri.tracers.location as loc
 
     fits = []
     orig = loc._fit_binned_profile
-    monkeypatch.setattr(loc, "_fit_binned_profile", lambda *a, **k: fits.append(1) or orig(*a, **k))
+
+    def spy(*a, **k):
+        out = orig(*a, **k)
+        fits.append(SpotProfile(*out).rms_px)
+        return out
+
+    monkeypatch.setattr(loc, "_fit_binned_profile", spy)
     undersampled_errors(0, sigma=1.0, amplitude=100.0)
     assert len(fits) == 1
     fits.clear()
     undersampled_errors(0)
-    assert 2 <= len(fits) <= 6
+    change = np.abs(np.diff(fits) / np.array(fits[:-1]))
+    assert 2 <= len(fits) <= 6  # the first stack and 1-5 passes, not the 6 allowed
+    assert np.all(change[:-1] >= 0.005) and change[-1] < 0.005  # stopped at the first small change
