@@ -6,7 +6,9 @@ image has one), the spot scale from the image's autocorrelation (when no diamete
 given), detection as local maxima of the image smoothed at that scale (a matched
 filter; the significance bar measured from the image's own background, see ``min_snr``), then the spots' radial profile (:class:`SpotProfile`, a disc blurred by a
 Gaussian, which is a Gaussian for a zero radius) fitted to the stacked brightest
-isolated spots (:func:`measure_profile`), and a least-squares fit of that profile to
+isolated spots (:func:`measure_profile`; for undersampled spots, whose centroid starts
+are pulled to the pixel centres, stacked again about the centres its own fit gives),
+and a least-squares fit of that profile to
 every spot (centre, amplitude, local background and a size factor, in a tapered
 window centred on the current estimate), started from an iterative Gaussian-weighted
 centroid.  Every model and window is symmetric about the current estimate, so a
@@ -588,7 +590,26 @@ def measure_profile(sig, rows_px, cols_px, rms_px, *, max_spots=60, order=None, 
     c = np.asarray(cols_px, float)
     if r.size < 3 or not np.isfinite(rms_px) or rms_px <= 0:
         return None
+    iso, h, r_fit, dr = _stack_selection(r, c, rms_px, sig.shape, max_spots, order)
+    if iso is None:
+        return None
+    if engine == "numba":
+        from granmri.tracers._spot_kernels import radial_bins
+
+        cnt, srho, sval = radial_bins(sig, r[iso], c[iso], h, r_fit, dr)
+    else:
+        cnt, srho, sval = _radial_bins_numpy(sig, r[iso], c[iso], h, r_fit, dr)
+    fit = _fit_binned_profile(cnt, srho, sval, rms_px, engine)
+    return None if fit is None else SpotProfile(fit[0], fit[1], int(iso.size))
+
+
+def _stack_selection(r, c, rms_px, shape, max_spots, order):
+    """The spots :func:`measure_profile` stacks: (indices or None with fewer than 3, the
+    half-width ``h`` of their squares, the stacking radius ``3 rms_px + 2`` and the
+    radius bin, px)."""
     r_fit = 3.0 * rms_px + 2.0
+    h = int(np.ceil(r_fit))
+    dr = max(0.1, min(0.25, rms_px / 6.0))
     if r.size > 1:
         dnn = cKDTree(np.column_stack([r, c])).query(np.column_stack([r, c]), k=2)[0][:, 1]
     else:
@@ -598,25 +619,22 @@ def measure_profile(sig, rows_px, cols_px, rms_px, *, max_spots=60, order=None, 
     if iso.size < 3:
         iso = idx[dnn[idx] > r_fit]
     if iso.size < 3:
-        return None
+        return None, h, r_fit, dr
     iso = iso[:max_spots]
-    h = int(np.ceil(r_fit))
-    H, W = sig.shape
+    H, W = shape
     iso = iso[(r[iso] >= h) & (r[iso] <= H - 1 - h) & (c[iso] >= h) & (c[iso] <= W - 1 - h)]
-    if iso.size < 3:
-        return None
-    dr = max(0.1, min(0.25, rms_px / 6.0))
-    if engine == "numba":
-        from granmri.tracers._spot_kernels import radial_bins
+    return (iso if iso.size >= 3 else None), h, r_fit, dr
 
-        cnt, srho, sval = radial_bins(sig, r[iso], c[iso], h, r_fit, dr)
-    else:
-        cnt, srho, sval = _radial_bins_numpy(sig, r[iso], c[iso], h, r_fit, dr)
+
+def _fit_binned_profile(cnt, srho, sval, rms_px, engine="numba"):
+    """(R, s) of a + b :func:`disc_profile` fitted to the radius bins (counts, sums of
+    radii and of values), started from R = 1.2 rms_px, s = 0.6 rms_px; None when the fit
+    fails or is out of bounds (s < 0.2, s > 4 rms_px + 2 or R > 6 rms_px + 4, twice
+    the stacking radius)."""
     good = cnt > 0
     rmean = srho[good] / cnt[good]
     vmean = sval[good] / cnt[good]
     wts = np.sqrt(cnt[good])
-
     if engine == "numba":
         from granmri.tracers._spot_kernels import fit_profile
 
@@ -625,7 +643,64 @@ def measure_profile(sig, rows_px, cols_px, rms_px, *, max_spots=60, order=None, 
         R, s = _fit_disc_profile(rmean, vmean, wts, 1.2 * rms_px, 0.6 * rms_px, iterations=20)
     if not (np.isfinite(R) and np.isfinite(s)) or s < 0.2 or s > 4.0 * rms_px + 2.0 or R > 6.0 * rms_px + 4.0:
         return None
-    return SpotProfile(R, s, int(iso.size))
+    return float(R), float(s)
+
+
+def _start_locking(rms_px, weight_px):
+    """Size of the pull of a Gaussian-weighted centroid (weight w = ``weight_px``) to the
+    pixel centres on a Gaussian spot of rms s = ``rms_px``: L = exp(-2 pi^2 q^2), the first
+    alias of the product of weight and spot (rms q, q^-2 = s^-2 + w^-2) sampled at whole
+    pixels.  The centroid's fixed point on a spot at offset m from a pixel centre is off
+    by -4 pi q^2 (s^2 + w^2) / w^2 L sin(2 pi m) (Poisson summation, to first order in L):
+    L is 5e-5 for 1 px spots at a matched weight, 0.017 at 0.6 px with the floor 0.7 px
+    (0.073 px off at m = 1/4)."""
+    q2 = rms_px * rms_px * weight_px * weight_px / (rms_px * rms_px + weight_px * weight_px)
+    return float(np.exp(-2.0 * np.pi * np.pi * q2))
+
+
+def _self_consistent_profile(sig, r, c, prof, order, *, max_spots=60, iterations=6, engine="numba"):
+    """The profile of :func:`measure_profile` measured again about the stacked spots'
+    fitted centres until it no longer changes (rms within 0.5 %, at most ``iterations``).
+
+    The starts (Gaussian-weighted centroids, weight ``max(rms, 0.7)`` px) of undersampled
+    spots (rms below ~0.9 px, :func:`_start_locking` above 1e-3) are pulled to their pixel
+    centres, and the stack about pixel-locked centres reads narrow and flat-topped (a
+    disc; 4.6 % narrow at 0.6 px and SNR 100), whose template locks the fitted centres in
+    turn.  A fit with the spots' own profile has no such pull, so the same spots are
+    stacked again about the centres the fit gives with the profile (fixed size, from the
+    same starts) and the profile refitted.  ``order``: spot indices, brightest first (as
+    for :func:`measure_profile`).
+
+    Returns the profile (``prof`` itself where no refit succeeds).
+    """
+    if engine == "numba":
+        from granmri.tracers._spot_kernels import fit_spots, radial_bins
+    else:
+        fit_spots, radial_bins = _fit_spots_numpy, _radial_bins_numpy
+    r = np.asarray(r, float)
+    c = np.asarray(c, float)
+    iso, h, r_fit, dr = _stack_selection(r, c, prof.rms_px, sig.shape, max_spots, order)
+    if iso is None:
+        return prof
+    H, W = sig.shape
+    for _ in range(int(iterations)):
+        tab_t, tab_d, du, w_in, w_out = _template_tables(prof)
+        fits = fit_spots(sig, r[iso], c[iso], tab_t, tab_d, du, w_in, w_out, False, 1.0, 1.0, 10, 1e-3,
+                         0.0, -np.inf)
+        fr, fc = fits[:, 0], fits[:, 1]
+        ok = (fits[:, 6] >= 0) & (np.hypot(fr - r[iso], fc - c[iso]) <= 1.0) \
+            & (fr >= h) & (fr <= H - 1 - h) & (fc >= h) & (fc <= W - 1 - h)
+        if ok.sum() < 3:
+            break
+        fit = _fit_binned_profile(*radial_bins(sig, fr[ok], fc[ok], h, r_fit, dr), prof.rms_px, engine)
+        if fit is None:
+            break
+        new = SpotProfile(fit[0], fit[1], int(ok.sum()))
+        done = abs(new.rms_px / prof.rms_px - 1.0) < 0.005
+        prof = new
+        if done:
+            break
+    return prof
 
 
 def _radial_bins_numpy(sig, r, c, h, r_fit, dr):
@@ -1196,6 +1271,9 @@ def locate(
                 if r0.size == 0:
                     return _empty(pixel_size)
                 rc, cc = centre(rms0, r0, c0)
+            ws0 = float(weight_sigma_px) if weight_sigma_px is not None else max(rms0, 0.7)
+            if prof.n_spots and _start_locking(prof.rms_px, ws0) > 1e-3:  # measured about pixel-locked starts
+                prof = _self_consistent_profile(sig, rc, cc, prof, np.argsort(-hgt, kind="stable"), engine=engine)
             if profile == "gauss":
                 prof = SpotProfile(0.0, prof.rms_px, prof.n_spots)
         if diameter_px is None:

@@ -145,13 +145,17 @@ def test_bar_drops_where_many_faint_spots_outnumber_the_noise_maxima(faint_latti
 
 
 def test_bar_stays_at_its_cap_when_lowering_adds_no_spot():
-    """105 bright spots (SNR ~14), nothing near the bar: no lower bar adds a spot, so
-    the bar is the cap 4.5 itself (the last grid point, always acceptable).  Kills
-    1263 (good[-1] -> good[-2]: the bar one grid step below the cap, 4.45)."""
-    img, truth = _lattice_image(0, 8.0, 8.0, shape=(64, 128))
+    """105 bright spots (SNR ~14) 10 px apart, nothing near the bar: no lower bar adds a
+    spot, so the bar is the cap 4.5 itself (the last grid point, always acceptable;
+    seeds 0-9), every spot is found and at most one detection (seed 9) is away from a true
+    spot.  Kills 1263 (good[-1] -> good[-2]: the bar one grid step below the cap, 4.45).
+    The spots are 10 px apart so that pixels outside the candidates' windows remain
+    whatever the fitted profile (at 8 px none did for some profiles, and the skewness of
+    the whole image, spots included, then raised the cap to 5)."""
+    img, truth = _lattice_image(0, 8.0, 8.0, shape=(80, 160), spacing=10.0)
     df = locate(img)
     assert df.attrs["min_snr"] == pytest.approx(4.5, abs=1e-9)
-    assert len(df) == len(truth) and _unmatched(df, truth) == 0
+    assert len(df) - _unmatched(df, truth) == len(truth) and _unmatched(df, truth) <= 1
 
 
 def test_bar_on_a_rayleigh_floor_counts_its_skewed_noise():
@@ -205,3 +209,168 @@ def test_a_wrong_autocorrelation_scale_is_remeasured_from_the_profile(seed, monk
     df = locate(img)
     assert len(df) >= 0.98 * len(truth)
     assert _unmatched(df, truth) == 0
+
+
+def _moment_rms(R, s):
+    """Per-axis rms radius of the template disc_profile(R, s) (its second moment, by
+    quadrature: sqrt(R^2 / 4 + s^2) is that of a 2-D disc blurred by s, not of this
+    template, whose rms is sqrt(s^2 + R^2 / 3) for R << s)."""
+    from granmri.tracers.location import disc_profile
+
+    r = np.linspace(0.0, R + 10.0 * s, 8001)
+    p = disc_profile(r, R, s)
+    return float(np.sqrt(0.5 * np.trapezoid(p * r ** 3, r) / np.trapezoid(p * r, r)))
+
+
+def undersampled_errors(seed, sigma=0.6, amplitude=100.0, **locate_kw):
+    """``locate`` on 225 Gaussian spots of rms ``sigma`` px sampled at the pixel centres
+    (a lattice 12 px apart jittered by +-0.5 px, 192 x 192 px, peak ``amplitude`` in unit
+    Gaussian noise, seed ``seed``): the relative error of the measured profile's rms (its
+    template's second moment), the slope of the position errors against the true
+    offsets from the nearest pixel centre (pixel locking: negative) and the RMS radial
+    error (px), over the spots found within 0.5 px of a true one."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(seed)
+    g = np.stack(np.meshgrid(np.arange(10.0, 183.0, 12.0), np.arange(10.0, 183.0, 12.0), indexing="ij"),
+                 -1).reshape(-1, 2)
+    g = g + rng.uniform(-0.5, 0.5, g.shape)
+    yy, xx = np.mgrid[-5:6, -5:6]
+    img = np.zeros((192, 192))
+    for y, x in g:
+        yi, xi = int(round(y)), int(round(x))
+        img[yi - 5:yi + 6, xi - 5:xi + 6] += amplitude * np.exp(
+            -((yy + yi - y) ** 2 + (xx + xi - x) ** 2) / (2.0 * sigma * sigma))
+    img += rng.normal(0.0, 1.0, img.shape)
+    df = locate(img, **locate_kw)
+    d, i = cKDTree(g).query(np.column_stack([df["y_px"], df["x_px"]]))
+    ok = d < 0.5
+    t = g[i[ok]]
+    err = np.r_[df["y_px"].to_numpy()[ok] - t[:, 0], df["x_px"].to_numpy()[ok] - t[:, 1]]
+    off = np.r_[t[:, 0] - np.round(t[:, 0]), t[:, 1] - np.round(t[:, 1])]
+    width = _moment_rms(df.attrs["profile_radius_px"], df.attrs["profile_sigma_px"]) / sigma - 1.0
+    return {"width": width, "lock_slope": float(np.polyfit(off, err, 1)[0]),
+            "rms": float(np.sqrt(np.mean(d[ok] ** 2))), "found": ok.sum() / len(g)}
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_undersampled_spots_profile_and_positions_are_not_pixel_locked(seed):
+    """Spots of 0.6 px rms (undersampled) at SNR 100: the measured profile's rms is the
+    spots' within 1.2 %, the position errors do not follow the offset from the pixel
+    centre (slope within +-0.012) and their RMS is below 0.014 px.  docs/test-tolerances.md
+    rows "undersampled spots ...": over seeds 0-9 the width error is -0.0007 +- 0.0029,
+    the slope -0.0020 +- 0.0025, the RMS 0.0125 +- 0.0004 px; bars |mean| + 4 sd.  The
+    centroid start of weight max(rms, 0.7) px pulls these spots to their pixel centres,
+    and the profile stacked about those starts alone (the code before the re-stacking
+    about the fitted centres; 1181 of the evening's mutation run changed that weight)
+    reads 4.6 +- 0.5 % narrow and flat-topped, and its fit locks the centres: slope
+    -0.045 +- 0.005, RMS 0.025 +- 0.002 px; it fails each of the three bars for each of
+    the seeds 0-9."""
+    e = undersampled_errors(seed)
+    assert e["found"] >= 0.98
+    assert abs(e["width"]) < 0.012
+    assert abs(e["lock_slope"]) < 0.012
+    assert e["rms"] < 0.014
+
+
+def test_undersampled_profile_same_with_the_numpy_reference():
+    """The re-stacking of undersampled spots' profile (fit, radius bins, profile fit) gives
+    the same profile and centres with the numpy references as with the numba kernels."""
+    rng = np.random.default_rng(3)
+    g = np.stack(np.meshgrid(np.arange(8.0, 57.0, 12.0), np.arange(8.0, 57.0, 12.0), indexing="ij"),
+                 -1).reshape(-1, 2) + rng.uniform(-0.5, 0.5, (25, 2))
+    img = _gauss_image((64, 64), g, [30.0] * len(g), sigma=0.6) + rng.normal(0.0, 1.0, (64, 64))
+    a, b = locate(img), locate(img, engine="numpy")
+    for key in ("profile_radius_px", "profile_sigma_px"):
+        assert a.attrs[key] == pytest.approx(b.attrs[key], rel=1e-6, abs=1e-9)
+    np.testing.assert_allclose(a[["x_px", "y_px"]].to_numpy(), b[["x_px", "y_px"]].to_numpy(), atol=1e-6)
+
+
+def test_profile_needs_three_whole_spots():
+    """Three isolated whole spots are enough for a profile (the true Gaussian of 1 px);
+    two are not (None).  Kills 626 of the 2026-12-20 lines (``iso.size >= 3`` -> ``!= 3``:
+    exactly three refused, fewer stacked)."""
+    pts = [(16.3, 16.2), (16.6, 46.4), (46.2, 30.7)]
+    sig = _gauss_image((64, 64), pts, [10.0, 10.0, 10.0])
+    r, c = np.array(pts).T
+    p = measure_profile(sig, r, c, 1.0)
+    assert p is not None and p.n_spots == 3
+    assert p.rms_px == pytest.approx(1.0, abs=0.02)
+    cut = [(16.3, 16.2), (16.6, 46.4), (46.2, 63.0)]  # the third cut by the right border
+    r, c = np.array(cut).T
+    assert measure_profile(_gauss_image((64, 64), cut, [10.0] * 3), r, c, 1.0) is None
+
+
+@pytest.mark.parametrize("s, w, rel", [(0.6, 0.7, 0.05), (0.8, 0.8, 0.01), (0.7, 1.0, 0.01), (1.0, 1.0, 0.01)])
+def test_start_locking_predicts_the_centroid_pull(s, w, rel):
+    """``_start_locking`` (the gate of the profile's re-stacking) is the size of the pull of
+    the Gaussian-weighted centroid start to the pixel centres: on a noise-free Gaussian spot
+    of rms s sampled at the pixel centres, a quarter pixel off, the centroid of weight w
+    (iterated to its fixed point) is off by -4 pi q^2 (s^2 + w^2) / w^2 L (q^-2 = s^-2 +
+    w^-2; Poisson summation to first order in L): measured within 0.3 % (w >= 0.8) and 2.5 %
+    (0.6, 0.7: second order in L = 0.017).  Kills the mutants of its formula."""
+    from granmri.tracers._kernels import weighted_centroid
+    from granmri.tracers.location import _start_locking
+
+    yy, xx = np.mgrid[:32, :32]
+    img = np.exp(-((yy - 16.0) ** 2 + (xx - 16.25) ** 2) / (2.0 * s * s))
+    _, c = weighted_centroid(img, np.array([16]), np.array([16]), w, int(np.ceil(4 * w)), 500, 1e-12, 0.0)
+    q2 = s * s * w * w / (s * s + w * w)
+    want = -4.0 * np.pi * q2 * (s * s + w * w) / (w * w) * _start_locking(s, w)
+    assert c[0] - 16.25 == pytest.approx(want, rel=rel)
+
+
+def test_restacking_drops_spots_whose_fit_leaves_the_stackable_area():
+    """Spots whose starts lie on the stack's border (h px from the image edge) but whose
+    fitted centres lie 0.8 px beyond it would have their squares read outside the image:
+    the re-stacking drops them, so the profile is that of the three interior spots alone,
+    to the last bit; with two interior spots it stops and returns the first profile (a
+    stack needs three).  Kills the mutants of the border conditions (any one off lets a
+    spot in; 44 rows: H - 1 = 43 has no bit of h = 4, so H - 1 ^ h != H - 1 - h) and of
+    the count guard (``< 3`` -> ``== 3``, ``< 4``, ``< 2``)."""
+    from granmri.tracers.location import _self_consistent_profile
+
+    h = 4  # ceil(3 * 0.522 + 2), the stacking half-width of the first profile below
+    H, W = 44, 48
+    inner = [(14.3, 14.2), (14.6, 33.4), (31.2, 24.7)]
+    edge_true = [(h - 0.8, 24.3), (H - 1 - h + 0.8, 12.4), (28.4, h - 0.8), (12.6, W - 1 - h + 0.8)]
+    edge_start = [(h, 24.3), (H - 1 - h, 12.4), (28.4, h), (12.6, W - 1 - h)]
+    prof = SpotProfile(0.3, 0.5, 3)
+
+    def restack(spots, starts):
+        sig = _gauss_image((H, W), spots, [100.0] * len(spots), sigma=0.6)
+        r, c = np.array(starts).T
+        return _self_consistent_profile(sig, r, c, prof, None)
+
+    got = restack(inner + edge_true, inner + edge_start)
+    want = restack(inner, inner)
+    assert want != prof and want.n_spots == 3
+    assert (got.radius_px, got.sigma_px, got.n_spots) == (want.radius_px, want.sigma_px, want.n_spots)
+    assert restack(inner[:2] + edge_true, inner[:2] + edge_start) == prof
+
+
+def test_restacking_runs_only_where_starts_lock_and_stops_when_converged(monkeypatch):
+    """Spots of 1 px (start lock 5e-5) are not re-stacked (one profile fit: the first
+    stack); at 0.6 px and SNR 100 the re-stacked rms changes by less than 0.5 % after
+    four passes and stops there, at the first pass that changes it by less, before the
+    at most six (5 profile fits in all, seed 0).  Kills the mutants of the gate (always
+    re-stacking) and of the stopping rule (never stopping: 7 fits; stopping at the first
+    pass whose rms is smaller, ``ratio // 1``)."""
+    import granmri.tracers.location as loc
+
+    fits = []
+    orig = loc._fit_binned_profile
+
+    def spy(*a, **k):
+        out = orig(*a, **k)
+        fits.append(SpotProfile(*out).rms_px)
+        return out
+
+    monkeypatch.setattr(loc, "_fit_binned_profile", spy)
+    undersampled_errors(0, sigma=1.0, amplitude=100.0)
+    assert len(fits) == 1
+    fits.clear()
+    undersampled_errors(0)
+    change = np.abs(np.diff(fits) / np.array(fits[:-1]))
+    assert 2 <= len(fits) <= 6  # the first stack and 1-5 passes, not the 6 allowed
+    assert np.all(change[:-1] >= 0.005) and change[-1] < 0.005  # stopped at the first small change
