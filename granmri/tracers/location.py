@@ -46,6 +46,11 @@ PAPER_TRACER_MM = 0.75  # poppy seed diameter, mm
 PAPER_DIAMETER_PX = PAPER_TRACER_MM / PAPER_PIXEL_MM  # ~4.8 px
 
 _COLUMNS = ["x_px", "y_px", "mass", "size", "signal"]
+# the adaptive detection bar: the expected noise maxima above it at most this fraction of
+# the detections (issue 12: at most 1 % false detections; measured 0.77 % and 0.88 % for
+# 1-px Gaussians and 3-px discs at SNR 3 over 20 images, the model's count being 0.6-1.1
+# times the noise maxima kept)
+_FALSE_FRACTION = 0.01
 
 
 def _empty(pixel_size, extra=()):
@@ -926,7 +931,9 @@ def _drop_close_numpy(r, c, score, separation):
 
 def _detect(sig, noise, sigma_d, threshold, separation_px, engine, factor=3.5):
     """Local maxima of ``sig`` smoothed by a Gaussian of ``sigma_d`` above ``threshold``
-    (default ``factor`` sigma of the smoothed noise), no two within ``separation_px``."""
+    (default ``factor`` sigma of the smoothed noise), no two within ``separation_px``:
+    (rows, cols, heights, smoothed image, threshold used, smoothed-noise factor), the
+    factor being the smoothed noise per unit pixel noise, 1 / (2 sqrt(pi) sigma_d)."""
     sig32 = sig.astype(np.float32)
     if sigma_d <= 0:
         sm = sig32
@@ -936,9 +943,16 @@ def _detect(sig, noise, sigma_d, threshold, separation_px, engine, factor=3.5):
         sm = gaussian_smooth(sig32, float(sigma_d), 3.0)
     else:
         sm = ndimage.gaussian_filter(sig32, sigma_d, mode="nearest", truncate=3.0)
+    sm_noise = 1.0 / (2.0 * np.sqrt(np.pi) * sigma_d) if sigma_d > 0 else 1.0
     if threshold is None:
-        sm_noise = 1.0 / (2.0 * np.sqrt(np.pi) * sigma_d) if sigma_d > 0 else 1.0
         threshold = factor * noise * sm_noise
+    r0, c0, hgt = _maxima(sm, threshold, separation_px, engine)
+    return r0, c0, hgt, sm, float(threshold), sm_noise
+
+
+def _maxima(sm, threshold, separation_px, engine):
+    """Local maxima of the smoothed image ``sm`` above ``threshold``, no two within
+    ``separation_px`` (the higher kept): (rows, cols, heights)."""
     ptp = float(np.ptp(sm))
     if ptp <= 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
@@ -1005,7 +1019,11 @@ def locate(
     threshold : float, optional
         Minimum smoothed peak height above the background of a candidate, image
         units (default 3.2 sigma of the smoothed noise with ``kernel="fit"``, whose
-        own significance bar decides; 3.5 with the mean-shift kernels).
+        own significance bar decides; 3.5 with the mean-shift kernels).  With
+        ``kernel="fit"`` a second pass follows when the level and noise of the
+        pixels outside the candidates put that threshold more than 0.1 sigma lower
+        (faint spots raised the first estimates): the maxima of the same smoothed
+        image above 2.9 sigma on that level are added.
     minmass : float, optional
         Minimum aperture mass (image units x pixels).  Default: none with
         ``kernel="fit"`` (``min_snr`` decides), 5 noise sigma of the aperture sum
@@ -1019,7 +1037,7 @@ def locate(
         bar from 3.8 (steps of 0.05) at which the expected number of noise maxima
         above it (the Euler-characteristic density of the matched filter's Gaussian
         field over the pixels outside the candidates, skew-corrected on the Rayleigh
-        floor of a magnitude image) is at most 0.5 % of the spots above it and the
+        floor of a magnitude image) is at most 1 % of the spots above it and the
         spots it adds outnumber those maxima; never above 4.5 (5 when the background
         noise is skewed, skewness > 0.3), the bar kept when a background surface was
         subtracted.  A given value is used as the bar.  Spots must also have an
@@ -1152,9 +1170,11 @@ def locate(
         sep = float(separation_px) if separation_px is not None else d
         sd = float(noise_size_px) if noise_size_px is not None else max(rms, 0.7)
         # the fit's own significance decides later: candidates from 3.2 smoothed sigma
-        r0, c0, hgt = _detect(sig, noise, sd, threshold, sep, engine, 3.2 if kernel == "fit" else 3.5)
+        r0, c0, hgt, sm, thr, smn = _detect(sig, noise, sd, threshold, sep, engine, 3.2 if kernel == "fit" else 3.5)
+        det.update(sm=sm, threshold=thr, sm_noise=smn, sep=sep)
         return d, sep, sd, r0, c0, hgt
 
+    det = {}
     d, sep, sd, r0, c0, hgt = detect_and_centre(rms0)
     if r0.size == 0:
         return _empty(pixel_size)
@@ -1203,11 +1223,30 @@ def locate(
             sep = float(separation_px) if separation_px is not None else d
         tab_t, tab_d, du, w_in, w_out = _template_tables(prof)
         adaptive = min_snr is None
-        if adaptive:  # the bar: at most 0.5 % of the detections expected from noise (below)
+        if adaptive:  # the bar: at most 1 % of the detections expected from noise (below)
             min_snr = 3.8
         # candidates whose starting amplitude significance is far below the bar are not
         # fitted (noise: the fit cannot make them significant)
         min_start = (min_snr - 3.0) * noise if noise > 0 else -np.inf
+        # the background and noise again from the pixels outside every candidate's
+        # window (the spots raised the first estimates: faint ones are then missed)
+        level2, noise2, skew2, free_fraction = _background_outside(sig, r0, c0, w_out + 1.0, engine)
+        if threshold is None and noise2 > 0:
+            # Second pass: the first threshold stood on the level and noise of all pixels,
+            # which faint spots raise (at SNR 3 by about 0.3 sigma of the smoothed noise);
+            # the maxima of the same smoothed image above the threshold on the level and
+            # noise outside the candidates are added (their own significance decides).
+            # Where they did (by more than 0.1 sigma), faint spots are present and the
+            # bar will be low: the candidates then go down to 2.9 sigma.
+            smn2 = noise2 * det["sm_noise"]
+            if level2 + 3.2 * smn2 < det["threshold"] - 0.1 * smn2:
+                r1, c1, h1 = _maxima(det["sm"], level2 + 2.9 * smn2, det["sep"], engine)
+                W_ = img.shape[1]
+                new = ~np.isin(r1 * W_ + c1, r0 * W_ + c0)
+                if new.any():
+                    rn, cn = centre(rms0, r1[new], c1[new])
+                    r0, c0, hgt = np.r_[r0, r1[new]], np.r_[c0, c1[new]], np.r_[hgt, h1[new]]
+                    rc, cc = np.r_[rc, rn], np.r_[cc, cn]
         res = fit_spots(sig, rc.astype(np.float64), cc.astype(np.float64), tab_t, tab_d, du, w_in, w_out,
                         bool(fit_size), 0.5, 2.0, min(int(max_iterations), 10), float(tolerance_px),
                         10.0 * noise, min_start)
@@ -1216,9 +1255,6 @@ def locate(
         fitted = (nit >= 0) & np.isfinite(r) & np.isfinite(c)
         # a smooth background residual raises the matched filter (known background) of
         # every spot: a quadratic surface of the fitted local backgrounds removes it
-        # the background and noise again from the pixels outside every candidate's
-        # window (the spots raised the first estimates: faint ones are then missed)
-        level2, noise2, skew2, free_fraction = _background_outside(sig, r0, c0, w_out + 1.0, engine)
         if noise2 > 0:
             noise, skew = noise2, skew2
             attrs["noise"] = noise
@@ -1250,7 +1286,7 @@ def locate(
             min_snr = u_max
         if adaptive and ok.any() and min_snr < u_max:
             # the lowest bar on a 0.05 grid at which the expected noise maxima above it
-            # (:func:`_false_detections` over the image) are at most 0.5 % of the spots
+            # (:func:`_false_detections` over the image) are at most 1 % of the spots
             # above it, and the spots it adds below u_max outnumber the noise maxima it
             # adds by 3 + twice their expected number (else u_max: a bar lowered for no
             # spot only adds noise)
@@ -1259,7 +1295,7 @@ def locate(
             n_above = (okf & (snr[None, :] >= grid[:, None])).sum(axis=1)
             # (noise maxima only where no spot is: the pixels outside the candidates' windows)
             e_false = _false_detections(integrals, grid, free_fraction * img.size, skew if skew > 0.3 else 0.0)
-            good = (e_false <= 0.005 * n_above) & (n_above - n_above[-1] >= 3.0 + 2.0 * (e_false - e_false[-1]))
+            good = (e_false <= _FALSE_FRACTION * n_above) & (n_above - n_above[-1] >= 3.0 + 2.0 * (e_false - e_false[-1]))
             good[-1] = True
             min_snr = float(grid[np.argmax(good)])
             ok &= snr >= min_snr

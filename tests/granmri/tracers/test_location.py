@@ -307,11 +307,14 @@ def test_locate_measures_every_spot_family_without_bias(family):
 
 
 # Detection at SNR 3 of the smallest spots (issue 12 item 3), three images pooled: over
-# seeds 0..9 (images 3 s, 3 s + 1, 3 s + 2) gauss1 finds 0.865 +- 0.029 with 0.34 +-
-# 0.36 % false detections, disc3 0.956 +- 0.015 with 0.55 +- 0.43 % (trackpy at its best:
-# 0.92 and 0.985 at <= 1 % false; the fixed bar of before: 0.63 and 0.84).  Bars: found at
-# least mean - 4 sd, false at most mean + 4 sd.
-SNR3_BARS = {"gauss1": (0.750, 0.0176), "disc3": (0.895, 0.0229)}
+# seeds 0..9 (images 3 s, 3 s + 1, 3 s + 2) gauss1 finds 0.914 +- 0.022 (lowest 0.874)
+# with 1.12 +- 0.60 % false detections, disc3 0.977 +- 0.009 (lowest 0.964) with 1.09 +-
+# 0.61 % (the second detection pass on the level outside the candidates and the bar at
+# 1 % expected noise maxima; before them 0.865 +- 0.029 with 0.34 % and 0.956 +- 0.015
+# with 0.55 %; trackpy at its best on the benchmark's images: 0.907 and 0.979 at <= 1 %
+# false, granmri there 0.912 and 0.976 at 0.77 and 0.88 %; the fixed bar of the session
+# before: 0.63 and 0.84).  Bars: found at least mean - 4 sd, false at most mean + 4 sd.
+SNR3_BARS = {"gauss1": (0.827, 0.035), "disc3": (0.940, 0.035)}
 
 
 @pytest.mark.parametrize("family", list(SNR3_BARS))
