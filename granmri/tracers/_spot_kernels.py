@@ -16,8 +16,14 @@ import math
 import numpy as np
 from numba import njit
 
+# The spot fit's kernels (fit_spots and its helpers) allow fused multiply-adds,
+# reciprocals and approximate library functions, but no reassociation and no NaN /
+# infinity assumptions (the fit's outputs are checked for finiteness): 9-25 % less time
+# than strict IEEE, positions within 1e-5 px of it (timed on the benchmark's families,
+# paired runs on locate's own inputs).
 
-@njit(cache=True)
+
+@njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"})
 def _table(tab, u, inv_du):
     """Linear interpolation of ``tab`` (grid step 1 / inv_du from 0) at u >= 0; 0 beyond."""
     t = u * inv_du
@@ -28,7 +34,7 @@ def _table(tab, u, inv_du):
     return tab[i] * (1.0 - f) + tab[i + 1] * f
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"})
 def _table2(tab_t, tab_d, u, inv_du):
     """Both tables at u (one index computation)."""
     t = u * inv_du
@@ -39,7 +45,7 @@ def _table2(tab_t, tab_d, u, inv_du):
     return tab_t[i] * (1.0 - f) + tab_t[i + 1] * f, tab_d[i] * (1.0 - f) + tab_d[i + 1] * f
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"})
 def _taper(rho, r1, r2):
     """1 within r1, 0 beyond r2, a smoothstep (3 x^2 - 2 x^3) between."""
     if rho <= r1:
@@ -78,7 +84,53 @@ def _solve(A, v, n):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"})
+def _window_sums(sig, cy, cx, lam, tab_t, inv_du, w_in, w_out):
+    """Sums over the tapered window (weight ``w``: 1 within ``w_in`` of (cy, cx), a
+    smoothstep to 0 at ``w_out``; pixels outside the image left out) of the template
+    ``t = T(rho / lam)`` and the image ``v``: (sum w, sum w t, sum w t^2, sum w v,
+    sum w t v, sum w^2, sum w^2 t, sum w^2 t^2).  The linear start and the matched
+    filter of :func:`fit_spots` both read them."""
+    H, W = sig.shape
+    half = int(np.ceil(w_out + 0.5))
+    rb = int(np.rint(cy))
+    cb = int(np.rint(cx))
+    r2sq = w_out * w_out
+    s0 = 0.0
+    s1 = 0.0
+    s11 = 0.0
+    sy = 0.0
+    s1y = 0.0
+    g0 = 0.0
+    g1 = 0.0
+    g11 = 0.0
+    for y in range(max(rb - half, 0), min(rb + half + 1, H)):
+        dy = y - cy
+        dy2 = dy * dy
+        if dy2 >= r2sq:
+            continue
+        for x in range(max(cb - half, 0), min(cb + half + 1, W)):
+            dx = x - cx
+            rr = dy2 + dx * dx
+            if rr >= r2sq:
+                continue
+            rho = np.sqrt(rr)
+            w = _taper(rho, w_in, w_out)
+            t = _table(tab_t, rho / lam, inv_du)
+            v = sig[y, x]
+            wt = w * t
+            s0 += w
+            s1 += wt
+            s11 += wt * t
+            sy += w * v
+            s1y += wt * v
+            g0 += w * w
+            g1 += w * wt
+            g11 += wt * wt
+    return s0, s1, s11, sy, s1y, g0, g1, g11
+
+
+@njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"})
 def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_hi, max_iterations, tolerance,
               size_amplitude=0.0, min_start=-np.inf):
     """Least-squares fit of a radial template to every spot (Gauss-Newton).
@@ -141,6 +193,8 @@ def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_
         it_done = 0
         failed = False
         skipped = False
+        sums_at_start = False
+        s0 = s1 = s11 = sy = s1y = g0 = g1 = g11 = 0.0
         npar = 4
         for it in range(max_iterations + 1):
             half = int(np.ceil(w_out + 0.5))
@@ -149,31 +203,10 @@ def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_
             r1 = w_in
             r2 = w_out
             if it == 0:
-                # a, b by linear least squares (weighted)
-                s0 = 0.0
-                s1 = 0.0
-                s11 = 0.0
-                sy = 0.0
-                s1y = 0.0
-                for y in range(rb - half, rb + half + 1):
-                    if y < 0 or y >= H:
-                        continue
-                    dy = y - cy
-                    for x in range(cb - half, cb + half + 1):
-                        if x < 0 or x >= W:
-                            continue
-                        dx = x - cx
-                        rr = dy * dy + dx * dx
-                        if rr >= r2sq:
-                            continue
-                        rho = np.sqrt(rr)
-                        w = _taper(rho, r1, r2)
-                        t = _table(tab_t, rho / lam, inv_du)
-                        s0 += w
-                        s1 += w * t
-                        s11 += w * t * t
-                        sy += w * sig[y, x]
-                        s1y += w * t * sig[y, x]
+                # a, b by linear least squares (weighted); the sums also give the matched
+                # filter of a spot that stays at its start (skipped or singular)
+                s0, s1, s11, sy, s1y, g0, g1, g11 = _window_sums(sig, cy, cx, lam, tab_t, inv_du, r1, r2)
+                sums_at_start = True
                 det = s0 * s11 - s1 * s1
                 if s0 <= 0.0 or abs(det) < 1e-300:
                     failed = True
@@ -188,6 +221,7 @@ def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_
                     npar = 5
                 continue
             # the normal equations in scalars (registers): J = (1, t, g dy, g dx, -b d u / lam)
+            sums_at_start = False
             a00 = a01 = a02 = a03 = a04 = 0.0
             a11 = a12 = a13 = a14 = 0.0
             a22 = a23 = a24 = a33 = a34 = a44 = 0.0
@@ -275,42 +309,13 @@ def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_
             it_done = it
             if abs(dr) < tolerance and abs(dc) < tolerance:
                 break
-        # matched-filter weight of the amplitude at the final centre
-        half = int(np.ceil(w_out + 0.5))
-        rb = int(np.rint(cy))
-        cb = int(np.rint(cx))
-        r1 = w_in
-        r2 = w_out
-        s1y = 0.0
-        s22 = 0.0
-        f0 = 0.0
-        f1 = 0.0
-        f11 = 0.0
-        g0 = 0.0
-        g1 = 0.0
-        g11 = 0.0
-        for y in range(rb - half, rb + half + 1):
-            if y < 0 or y >= H:
-                continue
-            dy = y - cy
-            for x in range(cb - half, cb + half + 1):
-                if x < 0 or x >= W:
-                    continue
-                dx = x - cx
-                rr = dy * dy + dx * dx
-                if rr >= r2sq:
-                    continue
-                rho = np.sqrt(rr)
-                w = _taper(rho, r1, r2)
-                t = _table(tab_t, rho / lam, inv_du)
-                s1y += w * t * sig[y, x]
-                s22 += w * t * w * t
-                f0 += w
-                f1 += w * t
-                f11 += w * t * t
-                g0 += w * w
-                g1 += w * w * t
-                g11 += w * w * t * t
+        # matched-filter weight of the amplitude at the final centre (the start's sums
+        # when the spot never moved)
+        if not sums_at_start:
+            f0, f1, f11, sy, s1y, g0, g1, g11 = _window_sums(sig, cy, cx, lam, tab_t, inv_du, w_in, w_out)
+        else:
+            f0, f1, f11 = s0, s1, s11
+        s22 = g11
         wt = s1y / np.sqrt(s22) if s22 > 0 else 0.0
         # the amplitude's significance with the local background free: b sum w Tc^2 /
         # sqrt(sum w^2 Tc^2), Tc = T - <T>_w (noise units: the image noise)
@@ -522,6 +527,27 @@ def drop_close(r, c, score, separation):
             if dy * dy + dx * dx <= s2:
                 keep[j] = False
     return keep
+
+
+@njit(cache=True)
+def block_medians(img, nb_r, br, nb_c, bc):
+    """The median of the pixels in every other row and column (a quarter of them) of
+    each of the nb_r x nb_c blocks of br x bc pixels of ``img`` (the background
+    surface's nodes; the slow reference is ``_block_medians_numpy`` in
+    :mod:`granmri.tracers.location`)."""
+    nr = (br + 1) // 2
+    nc = (bc + 1) // 2
+    buf = np.empty(nr * nc)
+    med = np.empty((nb_r, nb_c))
+    for i in range(nb_r):
+        for j in range(nb_c):
+            n = 0
+            for y in range(i * br, (i + 1) * br, 2):
+                for x in range(j * bc, (j + 1) * bc, 2):
+                    buf[n] = img[y, x]
+                    n += 1
+            med[i, j] = np.median(buf)
+    return med
 
 
 @njit(cache=True)

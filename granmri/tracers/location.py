@@ -454,9 +454,12 @@ def _background_surface(img, level, noise, block, engine="numba"):
     if nb_r * nb_c < 4:
         return level
     br, bc = H // nb_r, W // nb_c
-    sub = img[:nb_r * br, :nb_c * bc].reshape(nb_r, br, nb_c, bc)[:, ::2, :, ::2]  # a quarter of the pixels
-    blocks = sub.transpose(0, 2, 1, 3).reshape(nb_r, nb_c, -1)
-    med = np.median(blocks, axis=2)
+    if engine == "numba":
+        from granmri.tracers._spot_kernels import block_medians
+
+        med = block_medians(np.ascontiguousarray(img, dtype=np.float64), nb_r, br, nb_c, bc)
+    else:
+        med = _block_medians_numpy(img, nb_r, br, nb_c, bc)
     if nb_r * nb_c >= 12:
         # flat unless the smooth part of the block medians (a quadratic surface over the
         # blocks) spans more than 0.4 noise sigma and 6 of its standard errors (the
@@ -492,6 +495,14 @@ def _background_surface(img, level, noise, block, engine="numba"):
 
         return bilinear_rows_cols(pad, iy, fy, ix, fx)
     return _bilinear_numpy(pad, iy, fy, ix, fx)
+
+
+def _block_medians_numpy(img, nb_r, br, nb_c, bc):
+    """Slow reference of :func:`granmri.tracers._spot_kernels.block_medians`: the median
+    of every other row and column (a quarter of the pixels) of each of the nb_r x nb_c
+    blocks of br x bc pixels."""
+    sub = img[:nb_r * br, :nb_c * bc].reshape(nb_r, br, nb_c, bc)[:, ::2, :, ::2]
+    return np.median(sub.transpose(0, 2, 1, 3).reshape(nb_r, nb_c, -1), axis=2)
 
 
 def _bilinear_numpy(grid, iy, fy, ix, fx):

@@ -505,8 +505,8 @@ def test_drop_close_kernel_matches_numpy_reference():
 
 
 def test_background_surface_interpolation_kernel_matches_numpy_reference():
-    """The background surface's bilinear interpolation: numba kernel against numpy, and
-    a smooth background recovered by the surface of block medians."""
+    """The background surface's block medians and bilinear interpolation: numba kernels
+    against numpy, and a smooth background recovered by the surface of block medians."""
     from granmri.tracers import _spot_kernels as K
     from granmri.tracers.location import _background_surface, _bilinear_numpy, _linear_index
 
@@ -519,6 +519,12 @@ def test_background_surface_interpolation_kernel_matches_numpy_reference():
     yy, xx = np.mgrid[0:256, 0:256]
     smooth = 0.5 * np.sin(xx / 70.0) + 0.3 * np.cos(yy / 90.0)
     img = smooth + rng.normal(0, 0.1, smooth.shape)
+    from granmri.tracers.location import _block_medians_numpy
+
+    for shape, nb, bs in (((256, 256), (8, 8), (32, 32)), ((61, 47), (3, 2), (19, 23))):  # odd block sizes too
+        x = rng.normal(size=shape)
+        np.testing.assert_array_equal(K.block_medians(x, nb[0], bs[0], nb[1], bs[1]),
+                                      _block_medians_numpy(x, nb[0], bs[0], nb[1], bs[1]))
     a = _background_surface(img, 0.0, 0.1, 32, "numba")
     b = _background_surface(img, 0.0, 0.1, 32, "numpy")
     np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
