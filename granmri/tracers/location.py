@@ -1182,7 +1182,7 @@ def locate(
         sd = float(noise_size_px) if noise_size_px is not None else max(rms, 0.7)
         # the fit's own significance decides later: candidates from 3.2 smoothed sigma
         r0, c0, hgt, sm, thr, smn = _detect(sig, noise, sd, threshold, sep, engine, 3.2 if kernel == "fit" else 3.5)
-        det.update(sm=sm, threshold=thr, sm_noise=smn, sep=sep)
+        det.update(sm=sm, threshold=thr, sm_noise=smn, sep=sep, sd=sd)
         return d, sep, sd, r0, c0, hgt
 
     det = {}
@@ -1242,15 +1242,21 @@ def locate(
         # the background and noise again from the pixels outside every candidate's
         # window (the spots raised the first estimates: faint ones are then missed)
         level2, noise2, skew2, free_fraction = _background_outside(sig, r0, c0, w_out + 1.0, engine)
-        if threshold is None and noise2 > 0:
+        if threshold is None and noise2 > 0 and det["sd"] > 0:
             # Second pass: the first threshold stood on the level and noise of all pixels,
             # which faint spots raise (at SNR 3 by about 0.3 sigma of the smoothed noise);
             # the maxima of the same smoothed image above the threshold on the level and
             # noise outside the candidates are added (their own significance decides).
-            # Where they did (by more than 0.1 sigma), faint spots are present and the
-            # bar will be low: the candidates then go down to 2.9 sigma.
+            # It matters only where faint spots are (the bar is then lowered): when the
+            # candidates below 6 sigma (on that level) outnumber three times the noise
+            # maxima expected above the first threshold (the Euler-characteristic
+            # density of the smoothed noise, lambda = 1 / (4 sd^2)), plus 10.  The
+            # candidates then go down to 2.9 sigma.
             smn2 = noise2 * det["sm_noise"]
-            if level2 + 3.2 * smn2 < det["threshold"] - 0.1 * smn2:
+            u1 = (det["threshold"] - level2) / smn2
+            n_noise = img.size / (4.0 * det["sd"] ** 2) * u1 * np.exp(-0.5 * u1 * u1) / (2.0 * np.pi) ** 1.5
+            n_faint = int(np.count_nonzero(hgt < level2 + 6.0 * smn2))
+            if n_faint > 3.0 * n_noise + 10.0 and level2 + 2.9 * smn2 < det["threshold"]:
                 r1, c1, h1 = _maxima(det["sm"], level2 + 2.9 * smn2, det["sep"], engine)
                 W_ = img.shape[1]
                 new = ~np.isin(r1 * W_ + c1, r0 * W_ + c0)
