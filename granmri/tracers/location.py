@@ -47,10 +47,12 @@ PAPER_DIAMETER_PX = PAPER_TRACER_MM / PAPER_PIXEL_MM  # ~4.8 px
 
 _COLUMNS = ["x_px", "y_px", "mass", "size", "signal"]
 # the adaptive detection bar: the expected noise maxima above it at most this fraction of
-# the detections (issue 12: at most 1 % false detections; measured 0.77 % and 0.88 % for
-# 1-px Gaussians and 3-px discs at SNR 3 over 20 images, the model's count being 0.6-1.1
-# times the noise maxima kept)
-_FALSE_FRACTION = 0.01
+# the detections (issue 12: at most 1 % false detections).  The model's count is 0.6-1.1
+# times the noise maxima kept; at SNR 3 (1-px Gaussians, 3-px discs) a fraction of 1 %
+# gave 0.77-0.88 % false detections on 20 benchmark images, 1.1 % on 30 test images and
+# 1.7 % in one benchmark row; 0.75 % gives 0.58-0.77 % (found 0.897 and 0.970 against
+# 0.912 and 0.976 at 1 %, trackpy at its best 0.907 and 0.979 at its 0.98 %).
+_FALSE_FRACTION = 0.0075
 
 
 def _empty(pixel_size, extra=()):
@@ -1048,7 +1050,7 @@ def locate(
         bar from 3.8 (steps of 0.05) at which the expected number of noise maxima
         above it (the Euler-characteristic density of the matched filter's Gaussian
         field over the pixels outside the candidates, skew-corrected on the Rayleigh
-        floor of a magnitude image) is at most 1 % of the spots above it and the
+        floor of a magnitude image) is at most 0.75 % of the spots above it and the
         spots it adds outnumber those maxima; never above 4.5 (5 when the background
         noise is skewed, skewness > 0.3), the bar kept when a background surface was
         subtracted.  A given value is used as the bar.  Spots must also have an
@@ -1234,7 +1236,7 @@ def locate(
             sep = float(separation_px) if separation_px is not None else d
         tab_t, tab_d, du, w_in, w_out = _template_tables(prof)
         adaptive = min_snr is None
-        if adaptive:  # the bar: at most 1 % of the detections expected from noise (below)
+        if adaptive:  # the bar: at most 0.75 % of the detections expected from noise (below)
             min_snr = 3.8
         # candidates whose starting amplitude significance is far below the bar are not
         # fitted (noise: the fit cannot make them significant)
@@ -1303,7 +1305,7 @@ def locate(
             min_snr = u_max
         if adaptive and ok.any() and min_snr < u_max:
             # the lowest bar on a 0.05 grid at which the expected noise maxima above it
-            # (:func:`_false_detections` over the image) are at most 1 % of the spots
+            # (:func:`_false_detections` over the image) are at most 0.75 % of the spots
             # above it, and the spots it adds below u_max outnumber the noise maxima it
             # adds by 3 + twice their expected number (else u_max: a bar lowered for no
             # spot only adds noise)

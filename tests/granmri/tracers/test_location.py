@@ -307,14 +307,15 @@ def test_locate_measures_every_spot_family_without_bias(family):
 
 
 # Detection at SNR 3 of the smallest spots (issue 12 item 3), three images pooled: over
-# seeds 0..9 (images 3 s, 3 s + 1, 3 s + 2) gauss1 finds 0.914 +- 0.022 (lowest 0.874)
-# with 1.12 +- 0.60 % false detections, disc3 0.977 +- 0.009 (lowest 0.964) with 1.09 +-
-# 0.61 % (the second detection pass on the level outside the candidates and the bar at
-# 1 % expected noise maxima; before them 0.865 +- 0.029 with 0.34 % and 0.956 +- 0.015
-# with 0.55 %; trackpy at its best on the benchmark's images: 0.907 and 0.979 at <= 1 %
-# false, granmri there 0.912 and 0.976 at 0.77 and 0.88 %; the fixed bar of the session
-# before: 0.63 and 0.84).  Bars: found at least mean - 4 sd, false at most mean + 4 sd.
-SNR3_BARS = {"gauss1": (0.827, 0.035), "disc3": (0.940, 0.035)}
+# seeds 0..9 (images 3 s, 3 s + 1, 3 s + 2) gauss1 finds 0.898 +- 0.024 (lowest 0.856)
+# with 0.72 +- 0.46 % false detections, disc3 0.970 +- 0.013 (lowest 0.952) with 0.78 +-
+# 0.53 % (the second detection pass on the level outside the candidates and the bar at
+# 0.75 % expected noise maxima; before them 0.865 +- 0.029 with 0.34 % and 0.956 +- 0.015
+# with 0.55 %; trackpy at its best on 20 of the benchmark's images: 0.907 and 0.979 at
+# <= 1 % false, granmri there 0.897 and 0.970 at 0.58 and 0.64 %; the fixed bar of the
+# session before: 0.63 and 0.84).  Bars: found at least mean - 4 sd, false at most mean
+# + 4 sd.
+SNR3_BARS = {"gauss1": (0.801, 0.026), "disc3": (0.920, 0.029)}
 
 
 @pytest.mark.parametrize("family", list(SNR3_BARS))
@@ -409,6 +410,9 @@ def test_fit_kernels_match_numpy_reference():
     assert 0 < (a[:, 6] == -2).sum() < r.size, a[:, 6]
     np.testing.assert_array_equal(a[:, 6] == -2, b[:, 6] == -2)
     np.testing.assert_allclose(a[fitted], b[fitted], rtol=1e-5, atol=1e-6)
+    # a skipped spot's matched filter and free significance: the start's window sums (reused)
+    skipped = a[:, 6] == -2
+    np.testing.assert_allclose(a[skipped], b[skipped], rtol=1e-9, atol=1e-12)
     # the radial bins of the profile measurement, the axis autocorrelation, the smoothing
     from granmri.tracers.location import _axis_autocorrelation_numpy, _radial_bins_numpy
 
