@@ -1033,10 +1033,11 @@ def locate(
         Minimum smoothed peak height above the background of a candidate, image
         units (default 3.2 sigma of the smoothed noise with ``kernel="fit"``, whose
         own significance bar decides; 3.5 with the mean-shift kernels).  With
-        ``kernel="fit"`` a second pass follows when the level and noise of the
-        pixels outside the candidates put that threshold more than 0.1 sigma lower
-        (faint spots raised the first estimates): the maxima of the same smoothed
-        image above 2.9 sigma on that level are added.
+        ``kernel="fit"`` and no threshold given, a second pass follows where many
+        candidates are faint (those below 6 sigma outnumber three times the noise
+        maxima expected above the first threshold, plus 10): the maxima of the same
+        smoothed image above 2.9 sigma on the level and noise of the pixels outside
+        the candidates (which faint spots do not raise) are added.
     minmass : float, optional
         Minimum aperture mass (image units x pixels).  Default: none with
         ``kernel="fit"`` (``min_snr`` decides), 5 noise sigma of the aperture sum
