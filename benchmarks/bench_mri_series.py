@@ -24,8 +24,18 @@ docs/mri-series-realistic.md:
    sphere fit and the plain centroid, at slice thickness 0.8 (= spacing), 1.2 and
    0.6 mm with 0.8 mm spacing; bar: a quarter of the spacing (0.2 mm).
 
+4. the bottom row in detail (tracer centres reach it only from half a diameter, 0.375 mm,
+   up): its zone centre measured, by the model over the part of the cells tracer centres
+   reach (the comparison's default) and over the whole cells, and by the binned truth;
+   the largest difference above it either way;
+5. the bottom row's sampling by the seeds alone (``--sampling N`` seeds, default 30: the
+   true tracks of ``data_synthetic.mri.true_tracks`` binned as ``analyze`` bins): the
+   mean and spread over seeds of its zone-centre difference against the model over the
+   reach and over the whole cells.
+
 Run: python3 run.py bench benchmarks/bench_mri_series.py [--quick] [--field FIELD.nc]
-(``--quick``: 8 scans and no idealised-seed row, nothing written).
+[--sampling N] [--no-ideal] [--no-heights] (``--quick``: 8 scans, no idealised-seed row
+and no sampling study; the docs are written only by a full run).
 """
 
 from __future__ import annotations
@@ -118,7 +128,7 @@ def series_accuracy(field, scene, acq, seed, label, print):
     # displacement binned as analyze bins the measured links (perfect location, heights and
     # linking); measured - this is the pipeline's own error, this - the field the sampling's
     t_bin = displacement_field(truth, step=series.step, cell_width=res.summary["cell_width_mm"],
-                               slice_z=series.slice_z)
+                               slice_z=series.slice_z, scene=series.meta["scene"] if isinstance(series.meta.get("scene"), dict) else None)
     assert np.allclose(t_bin["y"], res.field["y"]) and np.allclose(t_bin["z"], res.field["z"])
     vs_truth = compare_fields(res.field, t_bin)
     # the centre differences over the measured fit's error alone (the tracers moved with the
@@ -138,12 +148,17 @@ def series_accuracy(field, scene, acq, seed, label, print):
     plain = compare_fields(res.field.drop_vars("D_sem", errors="ignore"), field.drop_vars("D_sem", errors="ignore"))
     du = np.array([r["diff"] for r in plain["zone_center_diff"]])
     n_heights = res.field["z"].size
+    # the model over the whole cells (the comparison before 2026-12-20) beside the model over
+    # the part of each cell that tracer centres reach (the default): the bottom row in detail
+    whole = compare_fields(res.field, field, reach=False)
+    dw = np.array([r["diff"] for r in whole["zone_center_diff"]])
+    bottom = bottom_row(res.field, field, t_bin, cmp, whole, vs_truth)
     xy, zr = position_errors(res.tracks, truth)
     row = dict(label=label, render_s=t_render, analysis_s=t_an, wrong_pct=q["wrong_pct"], found_pct=q["found_pct"],
                links=q["links"], rms=cmp["rms"], n_cells=cmp["n_cells"], zone_max=float(np.abs(dc).max()),
                zone_at=float(zs[np.argmax(np.abs(dc))]), n_zone=int(dc.size), n_heights=int(n_heights),
                zone_max_unweighted=float(np.abs(du).max()), n_zone_unweighted=int(du.size),
-               xy_rms=xy, z_rms=zr, shape=series.load(0).shape, n_scans=len(series),
+               xy_rms=xy, z_rms=zr, shape=series.load(0).shape, n_scans=len(series), slice_z=series.slice_z,
                z_max=float(np.nanmax(np.abs(zsc))), z_rms_score=float(np.sqrt(np.nanmean(zsc ** 2))),
                rms_truth=vs_truth["rms"], zone_max_truth=float(np.abs(dt).max()), n_zone_truth=int(dt.size),
                rms_sampling=samp["rms"], zone_max_sampling=float(np.abs(ds_).max()),
@@ -151,7 +166,11 @@ def series_accuracy(field, scene, acq, seed, label, print):
                zsd_max=float(np.nanmax(np.abs(zsd))), zsd_rms=float(np.sqrt(np.nanmean(zsd ** 2))),
                zone_max_seed_weights=float(np.abs(dsd).max()), links_per_seed=links_per_seed,
                zt_rms=float(np.sqrt(np.nanmean(zt ** 2))), zt_max=float(np.nanmax(np.abs(zt))),
-               per_height=list(zip(zs.tolist(), dc.tolist(), zsc.tolist())))
+               per_height=list(zip(zs.tolist(), dc.tolist(), zsc.tolist())),
+               rms_whole=whole["rms"], zone_max_whole=float(np.abs(dw).max()),
+               zone_at_whole=float(np.array([r["z"] for r in whole["zone_center_diff"]])[np.argmax(np.abs(dw))]),
+               others_max=float(np.abs(dc[1:]).max()), others_max_whole=float(np.abs(dw[1:]).max()),
+               worse_heights=int(np.sum(np.abs(dc[1:]) > np.abs(dw[1:]) + 1e-9)), bottom=bottom)
     print(f"{label}: {row['n_scans']} scans of {row['shape']} rendered in {t_render:.1f} s; analysis {t_an:.1f} s")
     print(f"  wrong links {q['wrong_pct']:.2f} % of {q['links']} (bar <= 1 %: {'PASS' if q['wrong_pct'] <= 1 else 'FAIL'}), "
           f"links found {q['found_pct']:.1f} %")
@@ -174,7 +193,99 @@ def series_accuracy(field, scene, acq, seed, label, print):
           f"that binned truth against the field: D RMS {row['rms_sampling']:.4f}, zone centre max |diff| "
           f"{row['zone_max_sampling']:.3f} mm")
     print(f"  tracer position RMS: in-plane {xy * 1000:.1f} um, height {zr * 1000:.1f} um")
+    print(f"  the model over the whole cells instead of the part tracer centres reach: D RMS {whole['rms']:.4f}, "
+          f"zone centre max |diff| {row['zone_max_whole']:.3f} mm at z = {row['zone_at_whole']:.2f} mm; above the "
+          f"bottom row max |diff| {row['others_max']:.3f} (reach) / {row['others_max_whole']:.3f} (whole) mm, "
+          f"{row['worse_heights']} heights worse with the reach")
+    print("  " + bottom["text"])
     return row
+
+
+def bottom_row(measured, field, t_bin, cmp, whole, vs_truth):
+    """The bottom row in detail: its zone centre measured, by the model over the part of the
+    cells tracer centres reach and over the whole cells, and by the binned truth; D of the
+    cells where the model's reach mean is neither plateau (0.05 .. 0.95).  Returns a dict
+    (numbers in mm and D) with a one-line ``text``."""
+    from granmri.fields import cell_means
+
+    def first(c, key):
+        r = c["zone_center_diff"]
+        return r[0][key] if r and abs(r[0]["z"] - float(measured["z"][0])) < 1e-9 else float("nan")
+
+    lo, hi = float(measured["z_reach_lo"][0]), float(measured["z_reach_hi"][0])
+    reach = cell_means(field["D"], measured).values[0]
+    wholeD = cell_means(field["D"], measured, reach=False).values[0]
+    cols = np.nonzero((reach > 0.05) & (reach < 0.95))[0]
+    out = dict(z=float(measured["z"][0]), reach=(lo, hi), measured=first(cmp, "measured"),
+               model_reach=first(cmp, "reference"), model_whole=first(whole, "reference"),
+               binned_truth=first(vs_truth, "reference"), err=first(cmp, "measured_err"),
+               y=measured["y"].values[cols].tolist(), D=measured["D"].values[0, cols].tolist(),
+               D_truth=t_bin["D"].values[0, cols].tolist(), D_reach=reach[cols].tolist(),
+               D_whole=wholeD[cols].tolist(), n_tracks=measured["n_tracks"].values[0, cols].tolist())
+    f = lambda v: ", ".join(f"{x:.3f}" for x in v)  # noqa: E731
+    out["text"] = (f"bottom row z = {out['z']:.1f} mm (tracer centres reach z {lo:.3f} .. {hi:.3f} mm): zone centre "
+                   f"measured {out['measured']:.3f} (fit s.e. {out['err']:.3f}), model over the reach "
+                   f"{out['model_reach']:.3f} (diff {out['measured'] - out['model_reach']:+.3f}), over the whole cell "
+                   f"{out['model_whole']:.3f} (diff {out['measured'] - out['model_whole']:+.3f}), binned truth "
+                   f"{out['binned_truth']:.3f} (the pipeline's own error {out['measured'] - out['binned_truth']:+.3f}); "
+                   f"cells y {f(out['y'])} mm: D measured {f(out['D'])}, binned truth {f(out['D_truth'])}, model over "
+                   f"the reach {f(out['D_reach'])}, over the whole cell {f(out['D_whole'])}, tracers "
+                   f"{', '.join(str(int(n)) for n in out['n_tracks'])}")
+    return out
+
+
+def bottom_row_sampling(field, scene, acq, slice_z, seeds, print):
+    """The sampling of the bottom row by the seeds alone: for each seed the true tracks of the
+    series (``data_synthetic.mri.true_tracks``: perfect location, heights and linking) binned
+    as ``analyze`` bins, against the model over the part of the cells tracer centres reach and
+    over the whole cells.  Prints and returns the mean and standard deviation over the seeds
+    of the bottom row's zone-centre difference, the fraction within 0.1 mm, the mean measured
+    D of the cells where the model is neither plateau beside the model's two means, and the
+    median standard deviation of the zone-centre difference above the bottom row."""
+    from data_synthetic.mri import true_tracks
+    from granmri.compare import compare_fields
+    from granmri.fields import cell_means
+    from granmri.mri import displacement_field
+
+    diffs = {True: [], False: []}
+    above = {True: [], False: []}
+    Ds = []
+    for s in seeds:
+        tr = true_tracks(field, scene, seed=int(s), acquisition=acq)
+        fld = displacement_field(tr, step=acq.step, cell_width=float(scene.width), slice_z=slice_z,
+                                 scene=scene.to_dict())
+        for reach in (True, False):
+            c = compare_fields(fld, field, reach=reach)
+            r = c["zone_center_diff"]
+            if len(r) == fld["z"].size:
+                diffs[reach].append(r[0]["diff"])
+                above[reach].append([x["diff"] for x in r[1:]])
+        Ds.append(fld["D"].values[0])
+    reachD = cell_means(field["D"], fld).values[0]
+    wholeD = cell_means(field["D"], fld, reach=False).values[0]
+    cols = np.nonzero((reachD > 0.05) & (reachD < 0.95))[0]
+    Ds = np.array(Ds)[:, cols]
+    out = dict(n=len(seeds), cols=fld["y"].values[cols].tolist(), D_mean=np.nanmean(Ds, 0).tolist(),
+               D_se=(np.nanstd(Ds, 0, ddof=1) / np.sqrt(np.isfinite(Ds).sum(0))).tolist(),
+               D_reach=reachD[cols].tolist(), D_whole=wholeD[cols].tolist())
+    for reach in (True, False):
+        d = np.array(diffs[reach])
+        a = np.array(above[reach])
+        key = "reach" if reach else "whole"
+        out[key] = dict(mean=float(d.mean()), sd=float(d.std(ddof=1)), within=float(np.mean(np.abs(d) <= 0.1)),
+                        n=int(d.size), above_sd=float(np.median(a.std(0, ddof=1))),
+                        above_mean_max=float(np.abs(a.mean(0)).max()))
+    f = lambda v: ", ".join(f"{x:.3f}" for x in v)  # noqa: E731
+    print(f"bottom-row sampling by the seeds alone (true tracks of {out['n']} seeds {seeds[0]}..{seeds[-1]}, binned as "
+          f"analyze bins): cells y {f(out['cols'])} mm: mean measured D {f(out['D_mean'])} (s.e. {f(out['D_se'])}); "
+          f"model over the reach {f(out['D_reach'])}, over the whole cell {f(out['D_whole'])}")
+    for key in ("reach", "whole"):
+        o = out[key]
+        print(f"  against the model over the {key}: bottom-row zone centre diff {o['mean']:+.3f} +- {o['sd']:.3f} mm "
+              f"(mean, sd over {o['n']} seeds; s.e. of the mean {o['sd'] / np.sqrt(o['n']):.3f}), within 0.1 mm in "
+              f"{100 * o['within']:.0f} %; above the bottom row: median sd {o['above_sd']:.3f} mm, largest |mean| "
+              f"{o['above_mean_max']:.3f} mm")
+    return out
 
 
 def height_fit_table(print, seeds=(0, 1)):
@@ -215,6 +326,10 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--field", default=None, help="field .nc of the open_y066 cell (default: smooth_band_field)")
     ap.add_argument("--seed", type=int, default=9)
+    ap.add_argument("--sampling", type=int, default=None,
+                    help="seeds of the bottom-row sampling study (true tracks only; default 30, 0 with --quick)")
+    ap.add_argument("--no-ideal", action="store_true", help="skip the idealised-sphere row")
+    ap.add_argument("--no-heights", action="store_true", help="skip the partial-volume height table")
     args = ap.parse_args(argv)
     from data_synthetic.mri import Acquisition, smooth_band_field
     from granmri.fields import load_field
@@ -233,16 +348,25 @@ def main(argv=None):
     pr(f"open_y066, {fname}, seed {args.seed}, {n} scans, full height and field of view; "
        f"{os.cpu_count()} cores, load average {load:.1f}")
     rows = [series_accuracy(field, scene, Acquisition(n_scans=n), args.seed, "realistic seeds (Acquisition())", pr)]
-    if not args.quick:
+    if not (args.quick or args.no_ideal):
         rows.append(series_accuracy(field, scene, Acquisition.ideal(n_scans=n), args.seed,
                                     "idealised spheres (Acquisition.ideal())", pr))
     pr("")
     pr("zone centre difference per height (realistic seeds), mm:")
     pr("  " + ", ".join(f"z {z:.1f}: {d:+.3f} ({zz:+.1f} se)" for z, d, zz in rows[0]["per_height"]))
-    pr("")
-    pr("partial-volume heights of locate_scan on one scan (realistic seeds, z 6 .. 18 mm, 25 mm FOV, seeds 0, 1):")
-    hrows = height_fit_table(pr)
-    if args.quick:
+    n_samp = (0 if args.quick else 30) if args.sampling is None else args.sampling
+    samp = None
+    if n_samp > 0:
+        pr("")
+        acq = Acquisition(n_scans=n)
+        samp = bottom_row_sampling(field, scene, acq, rows[0]["slice_z"], list(range(1000, 1000 + n_samp)), pr)
+    hrows = []
+    if not args.no_heights:
+        pr("")
+        pr("partial-volume heights of locate_scan on one scan (realistic seeds, z 6 .. 18 mm, 25 mm FOV, seeds 0, 1):")
+        hrows = height_fit_table(pr)
+    if args.quick or args.no_ideal or args.no_heights or n_samp == 0:
+        print("(a partial run: docs not written)")
         return 0
     md = [f"Command: `python3 run.py bench benchmarks/bench_mri_series.py{' --field ' + args.field if args.field else ''}` "
           f"({fname}; seed {args.seed}; {os.cpu_count()} cores, load average {load:.1f}).", "",
@@ -282,7 +406,31 @@ def main(argv=None):
            "binned by the same estimator (every true seed's true displacement, binned as `analyze` bins the "
            "links: measured minus this is the pipeline's own error; and that binned truth against the field, "
            "fitted with its own weights: the sampling by the seeds).", "",
-           "Zone centre difference per height (realistic seeds), mm (difference over its standard error): "
+           "Beside the walls (since 2026-12-20) a tracer's centre stays half a diameter (0.375 mm) from the "
+           "bottom, the side walls and the top: the bottom row of 0.8 mm is sampled only from 0.375 mm up.  "
+           "`analyze` records that reach per cell (`granmri.fields.add_reach`), its gradient correction moves the "
+           "samples to the reach's centre (before: to the cell centre, an extrapolation into the strip no tracer "
+           "reaches), the bottom slab's seeds rest on the bottom in the height fit (`locate_scan(bottom=0)`; "
+           "before, a seed wholly inside the lowest slab was put at z = 0: 15 % of the bottom row's tracers, "
+           "height RMS there 0.19 mm), and the comparison averages the model over the same part of each cell.  "
+           "Bottom row (realistic seeds): " + rows[0]["bottom"]["text"] + ".  The model over the whole cells "
+           f"instead: D RMS {rows[0]['rms_whole']:.4f}, zone centre max |diff| {rows[0]['zone_max_whole']:.3f} mm "
+           f"at z {rows[0]['zone_at_whole']:.1f}; above the bottom row max |diff| {rows[0]['others_max']:.3f} mm "
+           f"(reach) / {rows[0]['others_max_whole']:.3f} mm (whole cells), {rows[0]['worse_heights']} heights "
+           "worse with the reach.", ""]
+    if samp is not None:
+        md += [f"Bottom-row sampling by the seeds alone ({samp['n']} seeds 1000..{999 + samp['n']}, "
+               "`data_synthetic.mri.true_tracks`: the true tracks binned as `analyze` bins, perfect location and "
+               "linking): cells y " + ", ".join(f"{v:.1f}" for v in samp["cols"]) + " mm: mean measured D "
+               + ", ".join(f"{v:.3f} +- {e:.3f}" for v, e in zip(samp["D_mean"], samp["D_se"]))
+               + "; model over the reach " + ", ".join(f"{v:.3f}" for v in samp["D_reach"])
+               + ", over the whole cell " + ", ".join(f"{v:.3f}" for v in samp["D_whole"]) + ".", "",
+               "| model averaged over | bottom-row zone centre diff, mean +- sd over seeds, mm | within 0.1 mm | "
+               "above the bottom row: median sd, largest abs mean, mm |", "|---|---|---|---|"]
+        md += [f"| {k} | {samp[k]['mean']:+.3f} +- {samp[k]['sd']:.3f} | {100 * samp[k]['within']:.0f} % | "
+               f"{samp[k]['above_sd']:.3f}, {samp[k]['above_mean_max']:.3f} |" for k in ("reach", "whole")]
+        md += [""]
+    md += ["Zone centre difference per height (realistic seeds), mm (difference over its standard error): "
            + ", ".join(f"{z:.1f}: {d:+.3f} ({zz:+.1f})" for z, d, zz in rows[0]["per_height"]), "",
            "Partial-volume heights of `locate_scan` on one realistic scan (z 6 .. 18 mm, 25 mm field of view, "
            "seeds 0 and 1; 0.8 mm spacing); bar a quarter of the spacing, 0.2 mm:", "",

@@ -50,6 +50,7 @@ __all__ = [
     "field_sampler",
     "place_tracers",
     "render_series",
+    "true_tracks",
     "make_dataset",
     "widened_field",
     "transient_field",
@@ -1241,6 +1242,42 @@ def render_series(field, scene, *, seed, progress=False, **params) -> RenderedSe
         slice_z=geo["slice_z"], path=None, meta=_series_meta(scene, acq, geo, seed, sigma, pos.shape[1]),
     )
     return RenderedSeries(series=series, truth=truth)
+
+
+def true_tracks(field, scene, *, seed, **params):
+    """The tracers' true motion of :func:`render_series` without rendering the scans.
+
+    The same seed and parameters give the same seeds at the same positions (the scans'
+    noise and coil are drawn after the motion), so this is the ``truth`` of
+    :func:`render_series` (its rows: a tracer while it is inside the field of view in x
+    and the imaged heights) for the columns below, in a fraction of the time: for
+    studies of the binning and the comparison with perfect location and linking.
+
+    Parameters
+    ----------
+    field, scene, seed, **params
+        As :func:`render_series` (``acquisition=`` or fields of :class:`Acquisition`).
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``x, y, z`` (mm, cell frame), ``frame``, ``particle`` (true id), ``D_true``.
+    """
+    import pandas as pd
+
+    acq = params.pop("acquisition", None) or Acquisition(**params)
+    geo = _geometry(scene, acq)
+    seeds, pos, Dk = _simulate_motion(field, scene, acq, geo, np.random.default_rng(seed))
+    px, t, sz = geo["px"], geo["t"], geo["slice_z"]
+    hz = seeds.half_extent[:, 2]
+    pid = np.arange(pos.shape[1])
+    frames = []
+    for k in range(pos.shape[0]):
+        x, y, z = pos[k, :, 0], pos[k, :, 1], pos[k, :, 2]
+        cols = x / px
+        vis = (cols > -0.5) & (cols < geo["n_cols"] - 0.5) & (z > sz[0] - 0.5 * t - hz) & (z < sz[-1] + 0.5 * t + hz)
+        frames.append(pd.DataFrame(dict(x=x[vis], y=y[vis], z=z[vis], frame=k, particle=pid[vis], D_true=Dk[k, vis])))
+    return pd.concat(frames, ignore_index=True)
 
 
 def plot_preview(scan_image, truth_slice, *, pixel_size, walls_px=None, title="", ax=None, x_axis="cols"):

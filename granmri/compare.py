@@ -3,8 +3,9 @@
 :func:`compare_fields` gives the RMS difference of D and the zone-centre difference
 along the field's profiles (D(y) at each height for open cells, D(z) at each y for
 closed cells, where the region below the band moves and every column has one step),
-the reference averaged over each measured cell (:func:`granmri.fields.cell_means`) and its
-profiles fitted at the measured cells with the measured weights (the same estimator on both);
+the reference averaged over each measured cell (:func:`granmri.fields.cell_means`; beside
+a wall over the part of the cell that tracer centres reach, where the measured field
+records it) and its profiles fitted at the measured cells with the measured weights (the same estimator on both);
 :func:`plot_comparison` draws measured, model and difference side by side, and
 :func:`write_comparison` writes the one-page report (``comparison.png``,
 ``comparison.json``, ``summary.md``, ``summary.png``).
@@ -105,7 +106,7 @@ def _verdict(value, bar):
     return "within the bar" if value <= bar else "ABOVE the bar"
 
 
-def compare_fields(measured, reference, *, along=None):
+def compare_fields(measured, reference, *, along=None, reach=True):
     """RMS difference and zone-centre differences of a measured field from a reference field.
 
     Parameters
@@ -119,6 +120,12 @@ def compare_fields(measured, reference, *, along=None):
     along : {"y", "z"}, optional
         Direction of the erf profiles; default :func:`profile_axis` of ``measured``
         (falling back to the reference's scene).
+    reach : bool
+        Where ``measured`` records the part of its cells that tracer centres reach
+        (:func:`granmri.fields.add_reach`, written by :func:`granmri.mri.analyze`:
+        beside the bottom, the side walls and the top a centre stays a tracer radius
+        away), the reference is averaged over that part, what such a cell measures
+        (default); False: over the whole cells (the comparison before 2026-12-20).
 
     Raises
     ------
@@ -148,7 +155,7 @@ def compare_fields(measured, reference, *, along=None):
     if along is None:
         along = profile_axis(measured) if scene_dict(measured) else profile_axis(reference)
     other = "z" if along == "y" else "y"
-    ref_i = cell_means(reference, measured)
+    ref_i = cell_means(reference, measured, reach=reach)
     fd = field_rms_difference(measured, ref_i)
     rms, n = fd.rms, fd.n_cells
     diff = (measured["D"] - ref_i["D"]).values

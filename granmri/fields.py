@@ -42,6 +42,9 @@ __all__ = [
     "on_grid",
     "cell_edges",
     "cell_means",
+    "REACH_COORDS",
+    "add_reach",
+    "cell_reach",
     "add_steps",
 ]
 
@@ -465,7 +468,92 @@ def _mean_weights(nodes, lo, hi):
     return W
 
 
-def cell_means(field, like, *, min_cover=0.5):
+#: The non-index coordinates of a field that give, for each column (``y``) and each row
+#: (``z``), the part of its cells that the samples' centres can reach, mm
+#: (:func:`add_reach`, :func:`cell_reach`).
+REACH_COORDS = {"y": ("y_reach_lo", "y_reach_hi"), "z": ("z_reach_lo", "z_reach_hi")}
+
+
+def add_reach(ds, *, y=None, z=None):
+    """A field whose cells record the part of them that the samples' centres can reach.
+
+    A tracer's centre stays at least its radius from a wall: in a cell beside the
+    bottom, a side wall or the free surface the samples fill only the part of the cell
+    beyond that distance, and the cell's value is the mean over that part
+    (:func:`cell_means` then averages a reference over it).  The bounds are stored as
+    the non-index coordinates :data:`REACH_COORDS` (``y_reach_lo``, ``y_reach_hi`` along
+    ``y``, ``z_reach_lo``, ``z_reach_hi`` along ``z``): each column's and row's cell
+    edges (:func:`cell_edges`) clipped to the range, so interior cells keep their whole
+    extent (a cell wholly outside it: zero extent at its edge nearest the range).  The data
+    variables are unchanged; a field without these coordinates is one whose samples
+    fill every cell.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset or xarray.DataArray
+        A field (or one of its variables).
+    y, z : (float, float), optional
+        The range the samples' centres can reach along that axis, mm (tracers of
+        diameter d in a cell 0 .. W wide: ``(d / 2, W - d / 2)``); ``None`` or an
+        infinite bound: that side is not limited.
+
+    Returns
+    -------
+    xarray.Dataset or xarray.DataArray
+        ``ds`` with the four coordinates (mm).
+
+    Raises
+    ------
+    FieldError
+        A range that is not ``lo <= hi``.
+    """
+    out = ds
+    for c, rng in (("y", y), ("z", z)):
+        e = cell_edges(ds[c].values)
+        lo, hi = (-np.inf, np.inf) if rng is None else (float(rng[0]), float(rng[1]))
+        if not lo <= hi:
+            raise FieldError(f"add_reach: the {c} range the samples reach must be lo <= hi (mm), got {rng!r}")
+        a = np.minimum(np.maximum(e[:-1], lo), e[1:])
+        b = np.maximum(np.minimum(e[1:], hi), a)
+        a = np.minimum(a, b)
+        names = REACH_COORDS[c]
+        out = out.assign_coords({names[0]: (c, a), names[1]: (c, b)})
+        for n, side in zip(names, ("lower", "upper")):
+            out[n].attrs.update(units="mm", long_name=f"{side} {c} bound of the part of each cell the samples' "
+                                                      "centres reach")
+    return out
+
+
+def cell_reach(like, axis, *, reach=True):
+    """The extent of each cell of ``like`` along ``axis`` that its samples fill, mm.
+
+    Parameters
+    ----------
+    like : xarray.Dataset or xarray.DataArray
+        The cells: coordinate ``axis`` (mm, ascending) are their centres.
+    axis : {"y", "z"}
+    reach : bool
+        Use ``like``'s reach coordinates (:func:`add_reach`) where it has them; False:
+        the whole cells.
+
+    Returns
+    -------
+    lo, hi : numpy.ndarray
+        The bounds of each cell (its :func:`cell_edges` where ``like`` records no reach).
+    centre : numpy.ndarray
+        The centre of that extent (the cell centres, ``like[axis]``, where ``like``
+        records no reach).
+    """
+    e = cell_edges(like[axis].values)
+    names = REACH_COORDS[axis]
+    if reach and all(n in like.coords for n in names):
+        lo = np.asarray(like[names[0]].values, dtype=float)
+        hi = np.asarray(like[names[1]].values, dtype=float)
+        return lo, hi, 0.5 * (lo + hi)
+    return e[:-1], e[1:], np.asarray(like[axis].values, dtype=float)
+
+
+def cell_means(field, like, *, min_cover=0.5, reach=True):
     """``field`` (a field, or one of its variables) averaged over each cell of ``like``.
 
     The mean over each cell's y and z extent (:func:`cell_edges` of ``like``'s
@@ -480,6 +568,14 @@ def cell_means(field, like, *, min_cover=0.5):
     instead, and where the two grids agree (to rounding) the values are kept, as in
     :func:`on_grid`.
 
+    Beside a wall the samples cannot fill the whole cell: a tracer's centre stays at
+    least its radius (0.375 mm for the paper's 0.75 mm poppy seeds) from the bottom, the
+    side walls and the free surface.  Where ``like`` records the part of its cells that
+    the samples reach (the coordinates :data:`REACH_COORDS`, :func:`add_reach`; written
+    by :func:`granmri.mri.analyze`), the mean is over that part (along an axis where
+    ``field`` is not finer: the value at its centre) -- that is what such a cell
+    measures.  Without them (or with ``reach=False``) the whole cell.
+
     Parameters
     ----------
     field : xarray.Dataset or xarray.DataArray
@@ -491,6 +587,9 @@ def cell_means(field, like, *, min_cover=0.5):
         Cells of which less than this fraction is covered by ``field``'s finite values
         (its grid's extent, NaN nodes) are NaN; the others are the mean over the covered
         part.
+    reach : bool
+        Average over the part of each cell that ``like``'s samples reach where ``like``
+        records it (:func:`add_reach`); False: over the whole cell.
 
     Returns
     -------
@@ -504,9 +603,10 @@ def cell_means(field, like, *, min_cover=0.5):
     W = {}
     for c in ("y", "z"):
         e = cell_edges(like[c].values)
+        lo, hi, mid = cell_reach(like, c, reach=reach)
         nodes = field[c].values
         finer = nodes.size > 1 and float(np.median(np.diff(nodes))) < 0.99 * float(np.median(np.diff(e)))
-        W[c] = _mean_weights(nodes, e[:-1], e[1:]) if finer else _mean_weights(nodes, like[c].values, like[c].values)
+        W[c] = _mean_weights(nodes, lo, hi) if finer else _mean_weights(nodes, mid, mid)
     Wy, Wz = W["y"], W["z"]
 
     def average(da):

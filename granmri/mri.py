@@ -18,8 +18,17 @@ link per tracer the links' sd / sqrt(n)), and no less than the links' sd / sqrt(
 floor for the noisy estimate from a few tracers); a cell seen by a single tracer has no
 spread between tracers and gets its links' standard deviation (the whole cell one
 sample).
-``count`` is the kept links, ``n_tracks`` the tracers behind them.  The fields of
-single steps (:func:`displacement_field_per_step`) have one link per tracer and keep
+``count`` is the kept links, ``n_tracks`` the tracers behind them.
+
+A tracer's centre stays at least its radius (half the tracer ``diameter``, 0.375 mm for
+the paper's seeds) from the side walls, the bottom and the top (the scene's height): in
+the cells beside them the samples fill only the part beyond that distance (in the bottom
+row of 0.8 mm the upper 0.425 mm), so such a cell measures the mean of D over that part.
+The field records it (coordinates ``y_reach_lo, y_reach_hi, z_reach_lo, z_reach_hi``,
+:func:`granmri.fields.add_reach`), the gradient correction moves the samples to its
+centre (not to the cell centre: that would extrapolate into the strip no tracer
+reaches), and :func:`granmri.fields.cell_means` averages a model over the same part.  The
+fields of single steps (:func:`displacement_field_per_step`) have one link per tracer and keep
 the links' sd / sqrt(n).
 
 The user's geometry is checked against the data before a field is made
@@ -39,7 +48,7 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
-from granmri.fields import Grid, add_steps, make_field
+from granmri.fields import Grid, add_reach, add_steps, cell_reach, make_field
 from granmri.profiles import zone_table
 from granmri.tracers import PAPER_TRACER_MM, LinkReport, XYScan, fill_table, link, locate_series
 
@@ -129,6 +138,7 @@ def displacement_field(
     min_spread=0.02,
     gradient_correction=True,
     scene=None,
+    diameter=PAPER_TRACER_MM,
     source="granmri.mri.displacement_field",
     **analyze_kw,
 ):
@@ -162,9 +172,16 @@ def displacement_field(
     gradient_correction : bool
         Move every sample to its cell centre along the local gradient of D (from a
         first pass) before averaging, so that tracers sitting off-centre in a cell
-        of the shear zone do not bias it.
+        of the shear zone do not bias it; beside a wall, to the centre of the part of
+        the cell that tracer centres reach (``diameter``).
     scene : dict or object with ``to_dict()``, optional
-        Stored in the field's ``scene`` attribute.
+        Stored in the field's ``scene`` attribute; its ``height`` (mm) is the top that
+        tracer centres stay half a diameter below.
+    diameter : float or None
+        Tracer diameter, mm: centres stay half of it from the side walls (y = 0 and
+        the cell width), the bottom (z = 0) and the top; the field records the part of
+        each cell they reach (:func:`granmri.fields.add_reach`).  None: every cell
+        whole (no reach coordinates).
     source : str
         The field's ``source`` attribute.
     **analyze_kw
@@ -177,23 +194,26 @@ def displacement_field(
         A field (:func:`granmri.fields.make_field`) with ``D``, ``D_sem``
         (cluster-robust over the tracers, see the module docstring), ``count`` (kept
         links), ``n_tracks`` (tracers behind the kept links) and ``outliers``
-        (rejected links) per cell.
+        (rejected links) per cell, and (with ``diameter``) the part of each cell that
+        tracer centres reach (coordinates ``y_reach_lo, y_reach_hi`` along y,
+        ``z_reach_lo, z_reach_hi`` along z, mm).
     """
     grid = Grid.of(grid)
     if not isinstance(series_or_tracks, pd.DataFrame):
         res = analyze(series_or_tracks, grid=grid, step=step, min_count=min_count, clip=clip,
-                      min_spread=min_spread, gradient_correction=gradient_correction, scene=scene, **analyze_kw)
+                      min_spread=min_spread, gradient_correction=gradient_correction, scene=scene,
+                      diameter=diameter, **analyze_kw)
         return res.field
     tracks = series_or_tracks
     if step is None:
         raise ValueError("displacement_field: give step= (slider displacement per scan, mm) with a tracer table")
     return _bin_links(link_displacements(tracks, step), tracks, grid=grid, cell_width=cell_width, slice_z=slice_z,
                       min_count=min_count, clip=clip, min_spread=min_spread, gradient_correction=gradient_correction,
-                      scene=scene, source=source)
+                      scene=scene, source=source, diameter=diameter)
 
 
 def _bin_links(links, tracks, *, grid, cell_width, slice_z, min_count, clip, min_spread, gradient_correction,
-               scene, source):
+               scene, source, diameter=None):
     """The field of :func:`displacement_field` from its links (:func:`link_displacements`
     of ``tracks``; ``tracks`` gives the default extent)."""
     if cell_width is None:
@@ -210,6 +230,11 @@ def _bin_links(links, tracks, *, grid, cell_width, slice_z, min_count, clip, min
     ny, nz = ye.size - 1, ze.size - 1
     yc = 0.5 * (ye[1:] + ye[:-1])
     zc = 0.5 * (ze[1:] + ze[:-1])
+    box = _reach_box(diameter, cell_width, scene)
+    cells = add_reach(xr.Dataset(coords={"y": yc, "z": zc}), y=box[0], z=box[1])
+    # where the samples' centres can be: the gradient correction moves each sample to the
+    # centre of that part of its cell (the cell centre away from the walls)
+    yt, zt = (cell_reach(cells, c)[2] for c in ("y", "z")) if diameter is not None else (yc, zc)
     D = np.full((nz, ny), np.nan)
     S = np.full((nz, ny), np.nan)
     C = np.zeros((nz, ny), dtype=np.int64)
@@ -224,22 +249,24 @@ def _bin_links(links, tracks, *, grid, cell_width, slice_z, min_count, clip, min
         key = (iz * ny + iy)[ok]
         raw = links["D"].to_numpy()[ok]
         pid = links["particle"].to_numpy()[ok]
-        dyc = (yc[iy[ok]] - ly[ok])
-        dzc = (zc[iz[ok]] - lz[ok])
+        dyc = (yt[iy[ok]] - ly[ok])
+        dzc = (zt[iz[ok]] - lz[ok])
         order = np.argsort(key, kind="stable")
         key, raw, pid, dyc, dzc = key[order], raw[order], pid[order], dyc[order], dzc[order]
         starts = np.r_[0, np.nonzero(np.diff(key))[0] + 1] if key.size else np.zeros(0, int)
         ends = np.r_[starts[1:], key.size] if key.size else np.zeros(0, int)
         vals = raw
         # pass 1: plain cell statistics; pass 2 (gradient_correction): every sample is
-        # moved to its cell centre along the local gradient of pass 1, so that where
-        # D is steep (the shear zone) a cell's few tracers sitting off-centre do not
-        # shift its value
+        # moved to the centre of the part of its cell that tracers reach (the cell centre
+        # away from the walls) along the local gradient of pass 1 (taken between those
+        # centres), so that where D is steep (the shear zone) a cell's few tracers sitting
+        # off-centre do not shift its value, and beside a wall no value is extrapolated
+        # into the strip no tracer centre reaches
         for npass in range(2 if gradient_correction else 1):
             if npass == 1:
                 F = fill_table(D)
-                gz = np.gradient(F, zc, axis=0) if nz > 1 else np.zeros_like(F)
-                gy = np.gradient(F, yc, axis=1) if ny > 1 else np.zeros_like(F)
+                gz = np.gradient(F, zt, axis=0) if nz > 1 else np.zeros_like(F)
+                gy = np.gradient(F, yt, axis=1) if ny > 1 else np.zeros_like(F)
                 vals = raw + gy.flat[key] * dyc + gz.flat[key] * dzc
             for s, e in zip(starts, ends):
                 k = key[s]
@@ -249,11 +276,24 @@ def _bin_links(links, tracks, *, grid, cell_width, slice_z, min_count, clip, min
                 T.flat[k] = ntr
                 D.flat[k] = m if n >= min_count else np.nan
                 S.flat[k] = se if n >= min_count else np.nan
-    return make_field(yc, zc, D, S, C, source=source,
-                      history=f"binned from a linked tracer table; {len(links)} links; "
-                              f"clipped mean (clip={clip}, min_count={min_count}), D_sem cluster-robust "
-                              f"over the tracers",
-                      scene=scene, outliers=O, n_tracks=T)
+    fld = make_field(yc, zc, D, S, C, source=source,
+                     history=f"binned from a linked tracer table; {len(links)} links; "
+                             f"clipped mean (clip={clip}, min_count={min_count}), D_sem cluster-robust "
+                             f"over the tracers",
+                     scene=scene, outliers=O, n_tracks=T)
+    return fld if diameter is None else add_reach(fld, y=box[0], z=box[1])
+
+
+def _reach_box(diameter, cell_width, scene):
+    """The y and z ranges (mm) the centres of tracers of ``diameter`` (mm; None: no
+    limit) reach in the cell frame: half a diameter from the side walls (0, W), the
+    bottom (z = 0) and the top (the scene's height, where the field has a scene)."""
+    if diameter is None:
+        return None, None
+    r = 0.5 * float(diameter)
+    sd = scene.to_dict() if hasattr(scene, "to_dict") else (scene if isinstance(scene, dict) else {})
+    top = float(sd["height"]) - r if sd.get("height") is not None else np.inf
+    return (r, float(cell_width) - r), (r, top)
 
 
 @dataclass(frozen=True)
@@ -316,7 +356,9 @@ def analyze(
     step : float, optional
         Slider displacement per scan, mm (default ``series.step``).
     diameter : float
-        Tracer diameter, mm.
+        Tracer diameter, mm: the location's nominal size; the tracers' centres keep
+        half of it from the walls (the field's reach coordinates, see
+        :func:`displacement_field`).
     min_count, clip, min_spread, gradient_correction
         See :func:`displacement_field`.
     scene : optional
@@ -391,7 +433,8 @@ def analyze(
     links = link_displacements(tracks, step)
     fld = _bin_links(links, tracks, grid=grid, cell_width=located.cell_width, slice_z=series.slice_z,
                      min_count=min_count, clip=clip, min_spread=min_spread, gradient_correction=gradient_correction,
-                     scene=scene, source=f"granmri.mri.analyze({series.path or 'in-memory series'})")
+                     scene=scene, source=f"granmri.mri.analyze({series.path or 'in-memory series'})",
+                     diameter=diameter)
     t3 = time.perf_counter()
     summary = dict(
         n_scans=len(series), step_mm=step, frames=list(located.frames), walls_px=list(located.walls_px),
@@ -738,7 +781,8 @@ def displacement_field_per_step(tracks, field, *, step, min_count=3, clip=3.0, m
 
     The links of one step (tracers seen in scans k and k + 1) are binned on the grid of
     the average field ``field`` with the same clipped mean as :func:`displacement_field`;
-    with ``gradient_correction`` every sample is moved to its cell centre along the
+    with ``gradient_correction`` every sample is moved to its cell centre (beside a wall
+    the centre of the part tracers reach, where ``field`` records it) along the
     gradient of the average field (a step has too few tracers per cell for its own
     gradient).  Links across a missing scan (two steps at once) are left out of the
     per-step fields (they stay in the average).
@@ -793,10 +837,12 @@ def displacement_field_per_step(tracks, field, *, step, min_count=3, clip=3.0, m
         iy, iz, ik = iy[ok], iz[ok], ik[ok]
         vals = links["D"].to_numpy()[ok]
         if gradient_correction:
+            # to the centre of the part of each cell tracers reach, as the average field
+            yt, zt = cell_reach(field, "y")[2], cell_reach(field, "z")[2]
             F = fill_table(np.asarray(field["D"].values, float))
-            gz = np.gradient(F, zc, axis=0) if nz > 1 else np.zeros_like(F)
-            gy = np.gradient(F, yc, axis=1) if ny > 1 else np.zeros_like(F)
-            vals = vals + gy[iz, iy] * (yc[iy] - ly[ok]) + gz[iz, iy] * (zc[iz] - lz[ok])
+            gz = np.gradient(F, zt, axis=0) if nz > 1 else np.zeros_like(F)
+            gy = np.gradient(F, yt, axis=1) if ny > 1 else np.zeros_like(F)
+            vals = vals + gy[iz, iy] * (yt[iy] - ly[ok]) + gz[iz, iy] * (zt[iz] - lz[ok])
         key = (ik * nz + iz) * ny + iy
         # the clipped mean of _clipped_stats for every cell of every step at once
         g = pd.DataFrame({"k": key, "v": vals})

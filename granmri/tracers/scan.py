@@ -342,9 +342,10 @@ def _mass_profiles(det, seeds, sigs, nsl, aperture_px, merge_radius_px):
     return M, k_lo, width
 
 
-def _seed_heights(M, k_lo, width, zs, jb, nsl, z_method, diameter, thickness, engine, mass_noise):
+def _seed_heights(M, k_lo, width, zs, jb, nsl, z_method, diameter, thickness, engine, mass_noise, bottom=None):
     """Stage 6: the seeds' heights (mm) from their mass profiles (``zs``: slice heights
-    by rank), clipped to the imaged slabs, and their effective diameters (mm; the
+    by rank), clipped to the imaged slabs and to at least half their effective diameter
+    above ``bottom`` (mm, None: no bottom), and their effective diameters (mm; the
     nominal one unless ``z_method="fit"``)."""
     d_eff = np.full(M.shape[0], float(diameter))
     if z_method == "centroid":
@@ -358,7 +359,13 @@ def _seed_heights(M, k_lo, width, zs, jb, nsl, z_method, diameter, thickness, en
     else:
         raise ValueError(f"locate_scan: z_method must be 'fit', 'sphere', 'centroid' or 'peak', got {z_method!r}")
     # a seed centred outside the imaged slabs cannot be placed beyond them
-    return np.clip(z, zs[0] - 0.5 * thickness, zs[-1] + 0.5 * thickness), d_eff
+    z = np.clip(z, zs[0] - 0.5 * thickness, zs[-1] + 0.5 * thickness)
+    if bottom is not None:
+        # nor below the cell bottom: a seed wholly inside the lowest slab has the same mass
+        # profile at any height there (nothing is imaged below it), and the fit's first
+        # optimum is the slab's lower edge; the seed rests on the bottom at the lowest
+        z = np.maximum(z, float(bottom) + 0.5 * d_eff)
+    return z, d_eff
 
 
 def locate_scan(
@@ -367,6 +374,7 @@ def locate_scan(
     *,
     merge_radius_px=None,
     z_method="fit",
+    bottom=None,
     progress=False,
     **locate_kw,
 ):
@@ -399,6 +407,14 @@ def locate_scan(
         with a 10 % Gaussian prior on it; default), the fit with the fixed
         ``diameter`` (spheres), the mass-weighted mean of the slice heights, or the
         height of the brightest slice.
+    bottom : float, optional
+        Height of the cell bottom in the frame of ``slice_z``, mm: a seed's centre lies
+        at least half its (effective) diameter above it.  Where the lowest slab starts at
+        the bottom, a seed wholly inside that slab has the same mass profile at every
+        height it can take (nothing is imaged below it); without ``bottom`` it is put at
+        the slab's lower edge (0.3-0.4 mm below its centre for the paper's seeds in 0.8 mm
+        slabs), with it on the bottom.  None: the heights are only clipped to the
+        imaged slabs.
     progress : bool
         Show a tqdm bar over the slices.
     **locate_kw
@@ -453,7 +469,7 @@ def locate_scan(
         # one aperture mass: the noise of about pi aperture^2 pixels (the seed's brightest slice's noise)
         mass_noise = noise[seeds["jb"]] * np.sqrt(np.pi) * aperture
         z, _ = _seed_heights(M, k_lo, width, zs, seeds["jb"], nsl, z_method, diameter, thickness,
-                             locate_kw.get("engine", "numba"), mass_noise)
+                             locate_kw.get("engine", "numba"), mass_noise, bottom=bottom)
     xs, ys = seeds["xs"], seeds["ys"]
     return pd.DataFrame({
         "x_image": xs * pcol, "y_image": ys * prow, "z": z, "x_px": xs, "y_px": ys,

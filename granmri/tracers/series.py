@@ -189,7 +189,9 @@ def locate_series(series, diameter=PAPER_TRACER_MM, *, progress=False, keep_view
         Scans whose :class:`XYScan` is kept in the result (for figures), so that no
         scan is loaded twice.
     **kw
-        Passed to :func:`locate_scan` and :func:`granmri.tracers.locate`.
+        Passed to :func:`locate_scan` and :func:`granmri.tracers.locate` (``bottom``
+        defaults to 0: the heights are in the cell frame, the bottom at z = 0, so no
+        seed is placed less than its radius above it).
 
     Returns
     -------
@@ -210,7 +212,7 @@ def locate_series(series, diameter=PAPER_TRACER_MM, *, progress=False, keep_view
         if i in keep:
             views[i] = scan
         pix = scan.pixel_size
-        df = locate_scan(scan, diameter, **kw)
+        df = locate_scan(scan, diameter, **{"bottom": 0.0, **kw})
         df["scan"] = i
         df["frame"] = int(frames[i])
         out.append(df)

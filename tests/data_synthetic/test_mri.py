@@ -127,6 +127,15 @@ def test_series_geometry(small_series, scene):
     assert len(ids0 - ids3) > 20 and len(ids3 - ids0) > 20
 
 
+def test_true_tracks_are_the_rendered_truth(small_series, erf_field, scene):
+    """true_tracks gives render_series' truth (same seed and parameters) without the scans."""
+    series, truth, acq = small_series
+    t = mri.true_tracks(erf_field, scene, seed=3, acquisition=acq)
+    assert len(t) == len(truth)
+    for c in ("x", "y", "z", "frame", "particle", "D_true"):
+        np.testing.assert_array_equal(t[c].to_numpy(), truth[c].to_numpy())
+
+
 def test_tracer_count_per_slice_matches_density(small_series, scene):
     series, truth, acq = small_series
     r = acq.tracer_diameter / 2

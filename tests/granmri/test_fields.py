@@ -211,3 +211,57 @@ def test_cell_means_interpolates_a_field_no_finer_than_the_cells():
     ok = np.isfinite(want)   # on_grid is NaN beside the NaN node; cell_means the mean of the rest
     assert ok.sum() > 0.9 * ok.size
     np.testing.assert_allclose(got[ok], want[ok], atol=1e-12)
+
+
+def test_cell_means_over_the_part_of_a_wall_cell_that_tracers_reach():
+    """A ramp beside the bottom: D = 0 below z = 0.475 mm, rising linearly to 1 at 0.725 mm
+    (both kinks at nodes of the 0.05 mm reference grid, so its bilinear interpolant is the
+    ramp itself), averaged over 0.8 mm rows.  Tracers of 0.75 mm keep their centres
+    0.375 mm above the bottom: the bottom cell's reach is 0.375 .. 0.8 mm, over which the
+    ramp's mean is exactly (0.125 + 0.075) / 0.425; over the whole (covered) cell,
+    0.025 .. 0.8 mm, it is 0.2 / 0.775.  Rows above are unchanged; a side wall's reach
+    (y 0.375 ..) does not change a field constant in y; ``reach=False`` and a field without
+    the coordinates give the whole cell."""
+    from granmri.fields import REACH_COORDS, add_reach, cell_means, cell_reach
+
+    yr = np.arange(0.025, 4.0, 0.05)
+    zr = np.arange(0.025, 3.2, 0.05)
+    Dr = np.tile(np.clip((zr - 0.475) / 0.25, 0, 1)[:, None], (1, yr.size))
+    ref = make_field(yr, zr, Dr)
+    cells = make_field(np.arange(0.5, 4.0, 1.0), np.arange(0.4, 3.2, 0.8), np.zeros((4, 4)))
+    reached = add_reach(cells, y=(0.375, 4.0 - 0.375), z=(0.375, np.inf))
+    assert set(reached.coords) >= set(REACH_COORDS["y"] + REACH_COORDS["z"])
+    np.testing.assert_allclose(reached["z_reach_lo"].values, [0.375, 0.8, 1.6, 2.4])
+    np.testing.assert_allclose(reached["z_reach_hi"].values, [0.8, 1.6, 2.4, 3.2])
+    np.testing.assert_allclose(reached["y_reach_lo"].values, [0.375, 1.0, 2.0, 3.0])
+    np.testing.assert_allclose(reached["y_reach_hi"].values, [1.0, 2.0, 3.0, 3.625])
+    got = cell_means(ref, reached)["D"].values
+    np.testing.assert_allclose(got[0], 0.2 / 0.425, atol=1e-12)
+    np.testing.assert_allclose(got[1:], 1.0, atol=1e-12)
+    whole = 0.2 / 0.775
+    np.testing.assert_allclose(cell_means(ref, reached, reach=False)["D"].values[0], whole, atol=1e-12)
+    np.testing.assert_allclose(cell_means(ref, cells)["D"].values[0], whole, atol=1e-12)
+    lo, hi, mid = cell_reach(reached, "z")
+    np.testing.assert_allclose(mid, [0.5875, 1.2, 2.0, 2.8])
+    np.testing.assert_allclose(cell_reach(cells, "z")[2], cells["z"].values)
+
+
+def test_add_reach_bounds_and_file_round_trip(tmp_path):
+    """A cell wholly beyond the range shrinks to zero extent at its edge nearest the range,
+    a range bound inside a cell clips that cell only; a reversed range is an error naming it; the
+    coordinates survive save/load and leave the data unchanged."""
+    from granmri.fields import add_reach
+
+    a = small_field()
+    r = add_reach(a, y=(1.2, 2.7), z=None)
+    np.testing.assert_allclose(r["y_reach_lo"].values[:4], [1.0, 1.2, 2.0, 3.0])
+    np.testing.assert_allclose(r["y_reach_hi"].values[:4], [1.0, 2.0, 2.7, 3.0])
+    np.testing.assert_array_equal(r["y_reach_lo"].values[3:], r["y_reach_hi"].values[3:])
+    np.testing.assert_array_equal(r["y_reach_lo"].values[3:], a["y"].values[3:] - 0.5)
+    np.testing.assert_array_equal(r["z_reach_lo"].values, a["z"].values - 0.5)
+    with pytest.raises(FieldError, match="z range .* lo <= hi"):
+        add_reach(a, z=(3.0, 1.0))
+    back = load_field(save_field(r, tmp_path / "f.nc"))
+    for c in ("y_reach_lo", "y_reach_hi", "z_reach_lo", "z_reach_hi"):
+        np.testing.assert_array_equal(back[c].values, r[c].values)
+    assert np.array_equal(back["D"].values, a["D"].values, equal_nan=True)

@@ -373,3 +373,42 @@ def test_phantom_without_tracers_is_flagged():
     assert any(s.startswith("no tracer motion of the step's size") for s in w), w
     with pytest.raises(GeometryError, match="check\\(s\\) failed \\(strict\\): no tracer motion"):
         analyze(series, strict=True)
+
+
+def test_bottom_row_measures_the_mean_over_the_part_tracers_reach():
+    """The ramp of test_cell_means_over_the_part_of_a_wall_cell_that_tracers_reach as the
+    motion (D = 0 below z = 0.475 mm, 1 above 0.725 mm), 0.75 mm tracers on a lattice
+    filling only what their centres reach: the bottom row from 0.375 mm (85 heights every
+    0.005 mm, the ramp's kinks on sub-interval edges, so the tracers' mean D is exactly the
+    ramp's mean over 0.375 .. 0.8 mm, 0.2 / 0.425), the row above whole.  The field records
+    that reach, its gradient correction moves the samples to the reach's centre (their mean
+    height: no change), and the comparison averages the reference over the same part:
+    no difference.  Averaged over the whole bottom cell (``reach=False``, the comparison
+    before) the reference is 0.2 / 0.775 and the measured row looks 0.21 too high."""
+    import pandas as pd
+
+    from granmri.compare import compare_fields
+
+    zt = np.r_[0.375 + 0.005 * (np.arange(85) + 0.5), 0.8 + 0.01 * (np.arange(80) + 0.5)]
+    yt = 0.5 + np.arange(4) * 1.0                   # one tracer column per cell centre
+    Y, Z = np.meshgrid(yt, zt)
+    y, z = Y.ravel(), Z.ravel()
+    n = y.size
+    D = np.clip((z - 0.475) / 0.25, 0, 1)
+    t = pd.DataFrame(dict(x=np.r_[np.zeros(n), 2.5 * D], y=np.r_[y, y], z=np.r_[z, z],
+                          frame=np.repeat([0, 1], n), particle=np.r_[np.arange(n), np.arange(n)]))
+    scene = {"cell": "closed", "name": "ramp", "width": 4.0, "height": 20.0}
+    fld = displacement_field(t, step=2.5, cell_width=4.0, slice_z=[0.4, 1.2], scene=scene)
+    np.testing.assert_allclose(fld["z_reach_lo"].values, [0.375, 0.8])
+    np.testing.assert_allclose(fld["y_reach_lo"].values, [0.375, 1.0, 2.0, 3.0])
+    np.testing.assert_allclose(fld["D"].values[0], 0.2 / 0.425, atol=1e-12)
+    np.testing.assert_allclose(fld["D"].values[1], 1.0, atol=1e-12)
+    yr, zr = np.arange(0.025, 4.0, 0.05), np.arange(0.025, 3.2, 0.05)
+    ref = make_field(yr, zr, np.tile(np.clip((zr - 0.475) / 0.25, 0, 1)[:, None], (1, yr.size)), scene=scene)
+    c = compare_fields(fld, ref)
+    assert c["rms"] < 1e-12 and c["n_cells"] == 8
+    old = compare_fields(fld, ref, reach=False)
+    assert old["max_abs"] == pytest.approx(0.2 / 0.425 - 0.2 / 0.775, abs=1e-12)
+    # without a diameter the cells are whole (no reach coordinates), as before
+    assert "z_reach_lo" not in displacement_field(t, step=2.5, cell_width=4.0, slice_z=[0.4, 1.2],
+                                                   diameter=None).coords

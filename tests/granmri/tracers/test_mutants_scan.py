@@ -120,9 +120,9 @@ def test_mass_noise_is_the_spread_of_one_aperture_mass(monkeypatch):
     seen = {}
     real = S._seed_heights
 
-    def spy(*args):
+    def spy(*args, **kw):
         seen["noise"] = np.asarray(args[-1], float)
-        return real(*args)
+        return real(*args, **kw)
 
     monkeypatch.setattr(S, "_seed_heights", spy)
     locate_scan(scan, DIAM)

@@ -189,3 +189,36 @@ def test_realistic_seed_heights_within_a_quarter_spacing(thickness):
     assert rms < bars[0] <= 0.2, rms
     assert found > bars[1], found
     assert abs(bias) < bars[2], bias
+
+
+def bottom_height_errors(seed, bottom):
+    """locate_scan on one 128 x 128 x 3-slice scan whose lowest 0.8 mm slab starts at the
+    cell bottom (z = 0), paper seeds (0.75 mm) from 0.375 mm up: for the seeds centred in the
+    lowest slab, (height RMS mm, height bias mm, fraction placed below 0.2 mm, lowest height
+    mm)."""
+    rng = np.random.default_rng(seed)
+    L = 128 * PX
+    P = place_tracers(159, [0.4, 0.4, 0.375], [L - 0.4, L - 0.4, 2.0], 0.85, rng)
+    scan = _render_scan(P, 0.75, 0.4 + 0.8 * np.arange(3), 0.8, rng)
+    df = locate_scan(scan, bottom=bottom)
+    low = P[(P[:, 2] < 0.8) & (P[:, 0] > 0.8) & (P[:, 0] < L - 0.8) & (P[:, 1] > 0.8) & (P[:, 1] < L - 0.8)]
+    d, i = cKDTree(df[["x_image", "y_image"]].to_numpy()).query(low[:, :2])
+    z = df["z"].to_numpy()[i[d < 0.4]]
+    dz = z - low[d < 0.4, 2]
+    return float(np.sqrt(np.mean(dz ** 2))), float(dz.mean()), float(np.mean(z < 0.2)), float(df["z"].min())
+
+
+def test_a_seed_inside_the_lowest_slab_rests_on_the_bottom():
+    """A seed wholly inside the lowest slab (centre 0.375 .. 0.425 mm for 0.75 mm seeds in a
+    0.8 mm slab from the bottom) has the same mass profile at any height there: nothing is
+    imaged below it.  Without ``bottom`` the fit's first optimum, the slab's lower edge
+    z = 0, takes it: seeds 0..11 put 0.105 .. 0.282 of the lowest slab's seeds below 0.2 mm,
+    height RMS 0.222 +- 0.037 mm (0.160 .. 0.273), bias -0.075 +- 0.031 mm.  With
+    ``bottom=0`` no seed is placed lower than half the smallest effective diameter
+    (0.65 x 0.75 / 2 mm) above it; the height RMS of those seeds is 0.093 +- 0.021 mm
+    (0.067 .. 0.127), bias -0.002 +- 0.013 mm.  Bars at 4 sigma."""
+    rms, bias, below, lowest = bottom_height_errors(3, 0.0)
+    assert lowest >= 0.5 * 0.65 * 0.75 - 1e-9 and below == 0.0
+    assert rms < 0.175 and abs(bias) < 0.055, (rms, bias)
+    rms0, bias0, below0, lowest0 = bottom_height_errors(3, None)
+    assert lowest0 == 0.0 and below0 > 0.05 and bias0 < bias - 0.02, (rms0, bias0, below0)
