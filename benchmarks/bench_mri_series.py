@@ -281,7 +281,7 @@ def bottom_row_sampling(field, scene, acq, slice_z, seeds, print):
           f"model over the reach {f(out['D_reach'])}, over the whole cell {f(out['D_whole'])}")
     for key in ("reach", "whole"):
         o = out[key]
-        print(f"  against the model over the {key}: bottom-row zone centre diff {o['mean']:+.3f} +- {o['sd']:.3f} mm "
+        print(f"  against the model over the {key if key == 'reach' else 'whole cells'}: bottom-row zone centre diff {o['mean']:+.3f} +- {o['sd']:.3f} mm "
               f"(mean, sd over {o['n']} seeds; s.e. of the mean {o['sd'] / np.sqrt(o['n']):.3f}), within 0.1 mm in "
               f"{100 * o['within']:.0f} %; above the bottom row: median sd {o['above_sd']:.3f} mm, largest |mean| "
               f"{o['above_mean_max']:.3f} mm")
