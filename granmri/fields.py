@@ -572,9 +572,12 @@ def cell_means(field, like, *, min_cover=0.5, reach=True):
     least its radius (0.375 mm for the paper's 0.75 mm poppy seeds) from the bottom, the
     side walls and the free surface.  Where ``like`` records the part of its cells that
     the samples reach (the coordinates :data:`REACH_COORDS`, :func:`add_reach`; written
-    by :func:`granmri.mri.analyze`), the mean is over that part (along an axis where
-    ``field`` is not finer: the value at its centre) -- that is what such a cell
-    measures.  Without them (or with ``reach=False``) the whole cell.
+    by :func:`granmri.mri.analyze`), the mean is over that part -- that is what such a
+    cell measures.  Along an axis where ``field`` is not finer the value at that part's
+    centre is interpolated, between ``field``'s values placed at the centres of the parts
+    of its own cells that it records (a measured field on another grid: the two bottom
+    rows' values agree where both are the mean over 0.375 .. 0.8 mm).  Without the
+    coordinates (or with ``reach=False``) the whole cells and the cell centres.
 
     Parameters
     ----------
@@ -606,7 +609,10 @@ def cell_means(field, like, *, min_cover=0.5, reach=True):
         lo, hi, mid = cell_reach(like, c, reach=reach)
         nodes = field[c].values
         finer = nodes.size > 1 and float(np.median(np.diff(nodes))) < 0.99 * float(np.median(np.diff(e)))
-        W[c] = _mean_weights(nodes, lo, hi) if finer else _mean_weights(nodes, mid, mid)
+        if finer:
+            W[c] = _mean_weights(nodes, lo, hi)
+        else:   # cell values: each sits at the centre of the part of its cell its samples reach
+            W[c] = _mean_weights(cell_reach(field, c, reach=reach)[2], mid, mid)
     Wy, Wz = W["y"], W["z"]
 
     def average(da):

@@ -265,3 +265,21 @@ def test_add_reach_bounds_and_file_round_trip(tmp_path):
     for c in ("y_reach_lo", "y_reach_hi", "z_reach_lo", "z_reach_hi"):
         np.testing.assert_array_equal(back[c].values, r[c].values)
     assert np.array_equal(back["D"].values, a["D"].values, equal_nan=True)
+
+
+def test_cell_means_of_a_measured_field_on_another_grid_keeps_its_wall_rows():
+    """Two measured fields with the bottom row's reach 0.375 .. 0.8 mm, one on a grid shifted
+    by 0.3 mm in y (not the same grid, no finer: interpolated): each bottom-row value is the
+    mean over the same 0.375 .. 0.8 mm, so it is compared with the other's bottom row (0.3),
+    not with a value interpolated at 0.5875 mm between the other's rows at 0.4 and 1.2 mm
+    (0.3 + 0.7 * 0.1875 / 0.8 = 0.464)."""
+    from granmri.fields import add_reach, cell_means
+
+    y, z = np.arange(0.5, 10.0, 1.0), np.arange(0.4, 3.2, 0.8)
+    D = np.tile(np.array([0.3, 1.0, 1.0, 1.0])[:, None], (1, y.size))
+    a = add_reach(make_field(y, z, D), y=(0.375, 9.625), z=(0.375, np.inf))
+    b = add_reach(make_field(y + 0.3, z, D), y=(0.675, 9.925), z=(0.375, np.inf))
+    got = cell_means(b["D"], a).values
+    np.testing.assert_allclose(got[0, 1:-1], 0.3, atol=1e-12)
+    np.testing.assert_allclose(got[1:, 1:-1], 1.0, atol=1e-12)
+    assert cell_means(b["D"], a, reach=False).values[0, 1] == pytest.approx(0.3, abs=1e-12)

@@ -268,8 +268,8 @@ def test_reference_as_study_matches_the_series(reference_run, tmp_path, capsys):
     """Issue 11 item 6: the reference dataset written as a ParaVision study (int16 with
     per-frame slope, scanner offsets, a localizer and a scan of another geometry) and
     analysed with --step 2.5 --bottom B only gives the npz series' field: the two measured
-    fields within RMS 0.006 of each other (measured 0.0048 over 758 cells, 0.0044 over 739
-    before the bottom row's reach of 2026-12-20, from the int16 rounding and the walls
+    fields within RMS 0.006 of each other (measured 0.0043 over 739 cells, 0.0044 before the
+    bottom row's reach of 2026-12-20, from the int16 rounding and the walls
     estimated from the tracers; the study's field shifted by 0.05 mm in y gives 0.0078, by
     0.1 mm 0.0118, so a geometry error of a few hundredths of a mm fails), and their RMS
     from the model field within 0.003 of each other (measured 0.0087 vs 0.0062 with the
