@@ -619,8 +619,8 @@ def cell_means(field, like, *, min_cover=0.5, reach=True):
         other = [d for d in da.dims if d not in ("z", "y")]
         v = da.transpose(*other, "z", "y").values.astype(float)
         ok = np.isfinite(v)
-        num = np.einsum("kz,...zy,ly->...kl", Wz, np.where(ok, v, 0.0), Wy)
-        cover = np.einsum("kz,...zy,ly->...kl", Wz, ok.astype(float), Wy)
+        num = np.einsum("kz,...zy,ly->...kl", Wz, np.where(ok, v, 0.0), Wy, optimize=True)
+        cover = np.einsum("kz,...zy,ly->...kl", Wz, ok.astype(float), Wy, optimize=True)
         with np.errstate(invalid="ignore", divide="ignore"):
             out = np.where(cover >= min_cover, num / cover, np.nan)
         coords = {d: da[d] for d in other if d in da.coords}
