@@ -235,7 +235,8 @@ def plot_profiles(fld, ax=None, n=6, truth=None):
     ax.set_xlabel("y (mm)")
     ax.set_ylabel(VAR_LABELS["D"])
     ax.set_ylim(-0.1, 1.15)
-    ax.set_xlim(y[0], y[-1])
+    if y[-1] > y[0]:   # one column of cells: matplotlib's own margins
+        ax.set_xlim(y[0], y[-1])
     ax.legend(fontsize=7, loc="best")
     ax.set_title("D(y) profiles, erf fits" + (" (dashed: model)" if truth is not None else ""))
     return ax
