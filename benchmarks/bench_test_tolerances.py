@@ -47,6 +47,7 @@ from tests.granmri.tracers.test_location import (  # noqa: E402
     snr10_shape_stats,
     snr10_stats,
 )
+from tests.granmri.tracers.test_mutants_location import undersampled_errors  # noqa: E402
 from tests.granmri import test_mri as _tm  # noqa: E402
 from tests.granmri.test_mri_sem import sem_ratio  # noqa: E402
 from tests.granmri.test_transient import false_alarm_ends, transient_decision  # noqa: E402
@@ -66,6 +67,7 @@ from tests.granmri.tracers.test_scan import (  # noqa: E402
     scan_height_errors,
     thick_slice_height_errors,
 )
+from tests.granmri.tracers.test_subpixel import faint_fraction_errors  # noqa: E402
 
 def _family(seed, family):
     e = family_errors(seed, family)
@@ -294,6 +296,8 @@ MEASUREMENTS = {
     "mri": mri_accuracy,
     "real12": lambda s: dict(zip(("found", "rms", "bias"), realistic_height_errors(s, 1.2))),
     "real06": lambda s: dict(zip(("found", "rms", "bias"), realistic_height_errors(s, 0.6))),
+    "undersampled": undersampled_errors,
+    "faint": faint_fraction_errors,
     # tracer location (tests/granmri/tracers/test_location.py)
     **{f"fam_{f}": (lambda s, f=f: _family(s, f)) for f in FAMILIES},
     **{f"snr3_{f}": (lambda s, f=f: _snr3(s, f)) for f in SNR3_BARS},
@@ -699,6 +703,21 @@ ROWS += [
         _PH + "test_refraction_scene_obeys_snell", hi=1.0, physical="above: 1, the bias only lowers the ratio"),
     Row("split_glass D_sem honesty (20 x 25 bands, fresh meshes): spread / mean D_sem", "mc_dsem", "ratio", 0.20,
         "abs", _PH + "test_d_sem_is_honest_for_fresh_meshes", 1.0),
+]
+_US = "tests/granmri/tracers/test_mutants_location.py::test_undersampled_spots_profile_and_positions_are_not_pixel_locked"
+_FAINT = "tests/granmri/tracers/test_subpixel.py::test_faint_spots_fractional_positions_are_flat"
+ROWS += [
+    Row("undersampled spots (Gaussian 0.6 px, SNR 100): profile rms, relative error", "undersampled", "width",
+        0.012, "abs", _US),
+    Row("undersampled spots (Gaussian 0.6 px, SNR 100): error slope on the offset from the pixel centre",
+        "undersampled", "lock_slope", 0.012, "abs", _US),
+    Row("undersampled spots (Gaussian 0.6 px, SNR 100): RMS radial error (px)", "undersampled", "rms", 0.014,
+        "upper", _US),
+    Row("faint spots (Gaussian 1-1.5 px, peak SNR 3-8): excess in the half pixel around integers", "faint",
+        "excess", 0.073, "abs", _FAINT),
+    Row("faint spots (Gaussian 1-1.5 px, peak SNR 3-8): error slope on the offset from the pixel centre", "faint",
+        "lock_slope", 0.022, "abs", _FAINT),
+    Row("faint spots (Gaussian 1-1.5 px, peak SNR 3-8): found fraction", "faint", "found", 0.992, "lower", _FAINT),
 ]
 _REAL = "tests/granmri/tracers/test_scan.py::test_realistic_seed_heights_within_a_quarter_spacing"
 for _t, _key, _m, _b in (("1.2", "real12", "rms", 0.103), ("1.2", "real12", "found", 0.935),

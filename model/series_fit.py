@@ -25,13 +25,15 @@ from pathlib import Path
 
 import numpy as np
 
-from model.fit import (Estimate, ExperimentMeasurement, ModelComparison, RatioFit, combine, compare_experiment,
-                       fit_ratio_narrow_band, measure_experiment, ratio_from_angle, switch_position)
+from model.fit import (Estimate, ExperimentMeasurement, ModelComparison, RatioFit, at_measured_cells, combine,
+                       compare_experiment, fit_ratio_narrow_band, measure_experiment, ratio_from_angle,
+                       switch_position)
 
 __all__ = ["SeriesError", "ExperimentSpec", "CalibrationSpec", "ModelSettings", "SeriesSpec", "read_series",
            "model_field", "CachedField", "cache_key", "ExperimentFit", "CalibrationResult", "SeriesFit", "fit_series",
            "critical_geometries", "default_cache", "model_cache_file", "calibration_settings",
-           "calibration_key", "cached_json", "code_version"]
+           "calibration_key", "cached_json", "code_version", "provenance_warnings",
+           "truth_mismatches"]
 
 METHODS = ("mri", "excavation")
 
@@ -324,8 +326,10 @@ def cached_json(cache, key, compute):
 # ------------------------------------------------------------------ the series
 @dataclass(frozen=True, eq=False)
 class ExperimentFit:
-    """One experiment of a series: its measurement, the model's, their comparison and
-    the ratio estimates: ``ratio_angle`` (closed form, its error including the closed form's
+    """One experiment of a series: its measurement, the model's (the Monte Carlo field of
+    its scene averaged over this experiment's cells and kept at its cells with data,
+    :func:`model.fit.at_measured_cells`: MRI and excavation of one scene see the one model
+    field at their own resolutions), their comparison and the ratio estimates: ``ratio_angle`` (closed form, its error including the closed form's
     bias on the scene's geometry measured on the Monte Carlo field of the scene,
     :func:`_with_model_systematic`; ``ratio_angle_raw`` without it, ``ratio_angle_model`` the
     closed form on the model field), ``ratio_band`` (narrow-band path
@@ -398,6 +402,10 @@ class SeriesFit:
         Seconds per stage.
     surrogate : str
         ``"model.surrogate"`` or why it was not used.
+    warnings : tuple of str
+        What makes a number of the report suspect although it was computed, e.g. a
+        synthetic truth made at another mesh scale than the model it is compared with
+        (:func:`provenance_warnings`).
     """
 
     spec: SeriesSpec
@@ -407,6 +415,81 @@ class SeriesFit:
     calibrations: tuple
     timings: dict
     surrogate: str
+    warnings: tuple = ()
+
+
+def truth_mismatches(field, settings, *, name, where) -> list:
+    """How a synthetic field's truth was made otherwise than the model it is compared with.
+
+    Parameters
+    ----------
+    field : str or Path
+        A measured field; its folder's ``meta.json`` (``make_synthetic.py --series``)
+        records under ``truth`` the mesh ``scale`` and ``mesh_policy`` of its synthetic
+        truth.  No ``meta.json``, or an unreadable one, is no record (nothing to say).
+    settings : dict
+        The model's settings to compare, e.g. ``{"scale": 2.0, "mesh_policy": "pool:10"}``.
+    name, where : str
+        The experiment's name and where the settings come from (``"[model]"``), for the
+        message.
+
+    Returns
+    -------
+    list of str
+        One line per setting that differs, naming both values.
+    """
+    meta = Path(field).parent / "meta.json"
+    try:
+        truth = json.loads(meta.read_text()).get("truth", {})
+    except (OSError, ValueError, AttributeError):
+        return []
+    if not isinstance(truth, dict):
+        return []
+    out = []
+    for key, value in settings.items():
+        if key not in truth or value is None:
+            continue
+        made = truth[key]
+        try:
+            same = math.isclose(float(made), float(value), rel_tol=1e-9) if key == "scale" else str(made) == str(value)
+        except (TypeError, ValueError):
+            same = False
+        if not same:
+            out.append(f"{name}: its truth was made with mesh {key} {made} ({meta}), the {where} uses {value}: "
+                       f"the model's paths and widths differ between the two, so the ratios and a/d of this "
+                       f"experiment are biased beyond their error bars")
+    return out
+
+
+def provenance_warnings(spec: SeriesSpec) -> tuple:
+    """Where a synthetic experiment's truth was made otherwise than the model it meets.
+
+    A synthetic experiment (``make_synthetic.py --series``) records how its truth was
+    made in ``meta.json`` beside its field (``truth``: ``scale``, ``mesh_policy``).  The
+    Monte Carlo's zone paths and widths move with the mesh scale (``SCALE_BIAS`` of
+    :mod:`model.solve`: scale 3 against 1 is -4 to -8 % in the friction ratio), so a
+    series whose ``[model]`` or ``[surrogate]`` runs at another scale than its truth
+    gives biased ratios and a/d with error bars that do not contain the bias.  Measured
+    experiments have no such record, and give no warning (:func:`truth_mismatches`).
+
+    Parameters
+    ----------
+    spec : SeriesSpec
+
+    Returns
+    -------
+    tuple of str
+        One line per experiment and setting that differs, naming both values.
+    """
+    model = {"scale": float(spec.model.scale), "mesh_policy": str(spec.model.mesh_policy)}
+    fields = [(e.name, e.field) for e in spec.experiments]
+    fields += [(f"calibration {c.material or ''}".rstrip(), c.field) for c in spec.calibrations if c.field is not None]
+    out = []
+    for name, field in fields:
+        out += truth_mismatches(field, model, name=name, where="series' [model]")
+        if spec.surrogate.get("scale") is not None:
+            out += truth_mismatches(field, {"scale": spec.surrogate["scale"]}, name=name, where="series' [surrogate]")
+    return tuple(out)
 
 
 def _surrogate():
@@ -480,10 +563,9 @@ def critical_geometries(scene, *, cache=None, resolution=1.0, tol=0.1) -> dict:
     return {"closed_form": cf, "narrow_band": nb, "cost_s": time.perf_counter() - t0, "cache_hit": hit}
 
 
-def _skipped():
+def _skipped(note="not run (band_fit False, --no-band-fit)"):
     e = np.array([])
-    return RatioFit(Estimate.missing("narrow-band path fit", "not run (band_fit False, --no-band-fit)"), e, e, 0,
-                    0.0, float("nan"))
+    return RatioFit(Estimate.missing("narrow-band path fit", note), e, e, 0, 0.0, float("nan"))
 
 
 def _corrected(meas: Estimate, model: Estimate, ratio) -> Estimate:
@@ -672,12 +754,14 @@ def fit_series(spec: SeriesSpec, *, cache=None, critical=True, band_fit=True, pr
         t = time.perf_counter()
         first = key not in models
         if first:
-            got = model_field(scene, spec.model, cache=cache, progress=progress)
-            mm = measure_experiment(got.field, scene, name=f"model {scene.name}", method="model")
-            ra_m = ratio_from_angle(mm)
-            models[key] = (got, mm, fit_ratio_narrow_band(mm, start=ra_m.value if ra_m.ok else None)
-                           if band_fit else _skipped(), ra_m)
-        got, mm, rb_model, ra_m = models[key]
+            models[key] = model_field(scene, spec.model, cache=cache, progress=progress)
+        got = models[key]
+        # the model measured as this experiment is: averaged over its cells, at its cells
+        # with data (model.fit.at_measured_cells), so every model-measurement difference
+        # and the model's (a) bias and (b) gap are those of the measurement's resolution
+        mm = measure_experiment(at_measured_cells(got.field, ds), scene, name=f"model {scene.name}",
+                                method="model")
+        ra_m = ratio_from_angle(mm)
         ratio_scene = float(max(scene.mu_values) / min(scene.mu_values))
         t_model += time.perf_counter() - t
         t = time.perf_counter()
@@ -689,6 +773,10 @@ def fit_series(spec: SeriesSpec, *, cache=None, critical=True, band_fit=True, pr
         t_meas += dt_meas
         t = time.perf_counter()
         rb = fit_ratio_narrow_band(meas, start=ra_raw.value if ra_raw.ok else None) if band_fit else _skipped()
+        # the same fit on the model at this experiment's cells: its gap, where there is a fit to correct
+        rb_model = (fit_ratio_narrow_band(mm, start=ra_m.value if ra_m.ok else None) if rb.estimate.ok else
+                    _skipped(f"not run: the measured field gives no path fit ({rb.estimate.note})") if band_fit
+                    else _skipped())
         t_band += time.perf_counter() - t
         rb_c = _corrected(rb.estimate, rb_model.estimate, ratio_scene)
         systematic = {"angle": sys_a,
@@ -755,4 +843,4 @@ def fit_series(spec: SeriesSpec, *, cache=None, critical=True, band_fit=True, pr
     timings["calibration_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - t0
     return SeriesFit(spec=spec, experiments=tuple(exps), ratio=ratio, switch=switch, calibrations=cals,
-                     timings=timings, surrogate=sur_note)
+                     timings=timings, surrogate=sur_note, warnings=provenance_warnings(spec))

@@ -6,7 +6,9 @@ image has one), the spot scale from the image's autocorrelation (when no diamete
 given), detection as local maxima of the image smoothed at that scale (a matched
 filter; the significance bar measured from the image's own background, see ``min_snr``), then the spots' radial profile (:class:`SpotProfile`, a disc blurred by a
 Gaussian, which is a Gaussian for a zero radius) fitted to the stacked brightest
-isolated spots (:func:`measure_profile`), and a least-squares fit of that profile to
+isolated spots (:func:`measure_profile`; for undersampled spots, whose centroid starts
+are pulled to the pixel centres, stacked again about the centres its own fit gives),
+and a least-squares fit of that profile to
 every spot (centre, amplitude, local background and a size factor, in a tapered
 window centred on the current estimate), started from an iterative Gaussian-weighted
 centroid.  Every model and window is symmetric about the current estimate, so a
@@ -46,6 +48,13 @@ PAPER_TRACER_MM = 0.75  # poppy seed diameter, mm
 PAPER_DIAMETER_PX = PAPER_TRACER_MM / PAPER_PIXEL_MM  # ~4.8 px
 
 _COLUMNS = ["x_px", "y_px", "mass", "size", "signal"]
+# the adaptive detection bar: the expected noise maxima above it at most this fraction of
+# the detections (issue 12: at most 1 % false detections).  The model's count is 0.6-1.1
+# times the noise maxima kept; at SNR 3 (1-px Gaussians, 3-px discs) a fraction of 1 %
+# gave 0.77-0.88 % false detections on 20 benchmark images, 1.1 % on 30 test images and
+# 1.7 % in one benchmark row; 0.75 % gives 0.58-0.77 % (found 0.897 and 0.970 against
+# 0.912 and 0.976 at 1 %, trackpy at its best 0.907 and 0.979 at its 0.98 %).
+_FALSE_FRACTION = 0.0075
 
 
 def _empty(pixel_size, extra=()):
@@ -449,9 +458,12 @@ def _background_surface(img, level, noise, block, engine="numba"):
     if nb_r * nb_c < 4:
         return level
     br, bc = H // nb_r, W // nb_c
-    sub = img[:nb_r * br, :nb_c * bc].reshape(nb_r, br, nb_c, bc)[:, ::2, :, ::2]  # a quarter of the pixels
-    blocks = sub.transpose(0, 2, 1, 3).reshape(nb_r, nb_c, -1)
-    med = np.median(blocks, axis=2)
+    if engine == "numba":
+        from granmri.tracers._spot_kernels import block_medians
+
+        med = block_medians(np.ascontiguousarray(img, dtype=np.float64), nb_r, br, nb_c, bc)
+    else:
+        med = _block_medians_numpy(img, nb_r, br, nb_c, bc)
     if nb_r * nb_c >= 12:
         # flat unless the smooth part of the block medians (a quadratic surface over the
         # blocks) spans more than 0.4 noise sigma and 6 of its standard errors (the
@@ -487,6 +499,14 @@ def _background_surface(img, level, noise, block, engine="numba"):
 
         return bilinear_rows_cols(pad, iy, fy, ix, fx)
     return _bilinear_numpy(pad, iy, fy, ix, fx)
+
+
+def _block_medians_numpy(img, nb_r, br, nb_c, bc):
+    """Slow reference of :func:`granmri.tracers._spot_kernels.block_medians`: the median
+    of every other row and column (a quarter of the pixels) of each of the nb_r x nb_c
+    blocks of br x bc pixels."""
+    sub = img[:nb_r * br, :nb_c * bc].reshape(nb_r, br, nb_c, bc)[:, ::2, :, ::2]
+    return np.median(sub.transpose(0, 2, 1, 3).reshape(nb_r, nb_c, -1), axis=2)
 
 
 def _bilinear_numpy(grid, iy, fy, ix, fx):
@@ -588,7 +608,26 @@ def measure_profile(sig, rows_px, cols_px, rms_px, *, max_spots=60, order=None, 
     c = np.asarray(cols_px, float)
     if r.size < 3 or not np.isfinite(rms_px) or rms_px <= 0:
         return None
+    iso, h, r_fit, dr = _stack_selection(r, c, rms_px, sig.shape, max_spots, order)
+    if iso is None:
+        return None
+    if engine == "numba":
+        from granmri.tracers._spot_kernels import radial_bins
+
+        cnt, srho, sval = radial_bins(sig, r[iso], c[iso], h, r_fit, dr)
+    else:
+        cnt, srho, sval = _radial_bins_numpy(sig, r[iso], c[iso], h, r_fit, dr)
+    fit = _fit_binned_profile(cnt, srho, sval, rms_px, engine)
+    return None if fit is None else SpotProfile(fit[0], fit[1], int(iso.size))
+
+
+def _stack_selection(r, c, rms_px, shape, max_spots, order):
+    """The spots :func:`measure_profile` stacks: (indices or None with fewer than 3, the
+    half-width ``h`` of their squares, the stacking radius ``3 rms_px + 2`` and the
+    radius bin, px)."""
     r_fit = 3.0 * rms_px + 2.0
+    h = int(np.ceil(r_fit))
+    dr = max(0.1, min(0.25, rms_px / 6.0))
     if r.size > 1:
         dnn = cKDTree(np.column_stack([r, c])).query(np.column_stack([r, c]), k=2)[0][:, 1]
     else:
@@ -598,25 +637,22 @@ def measure_profile(sig, rows_px, cols_px, rms_px, *, max_spots=60, order=None, 
     if iso.size < 3:
         iso = idx[dnn[idx] > r_fit]
     if iso.size < 3:
-        return None
+        return None, h, r_fit, dr
     iso = iso[:max_spots]
-    h = int(np.ceil(r_fit))
-    H, W = sig.shape
+    H, W = shape
     iso = iso[(r[iso] >= h) & (r[iso] <= H - 1 - h) & (c[iso] >= h) & (c[iso] <= W - 1 - h)]
-    if iso.size < 3:
-        return None
-    dr = max(0.1, min(0.25, rms_px / 6.0))
-    if engine == "numba":
-        from granmri.tracers._spot_kernels import radial_bins
+    return (iso if iso.size >= 3 else None), h, r_fit, dr
 
-        cnt, srho, sval = radial_bins(sig, r[iso], c[iso], h, r_fit, dr)
-    else:
-        cnt, srho, sval = _radial_bins_numpy(sig, r[iso], c[iso], h, r_fit, dr)
+
+def _fit_binned_profile(cnt, srho, sval, rms_px, engine="numba"):
+    """(R, s) of a + b :func:`disc_profile` fitted to the radius bins (counts, sums of
+    radii and of values), started from R = 1.2 rms_px, s = 0.6 rms_px; None when the fit
+    fails or is out of bounds (s < 0.2, s > 4 rms_px + 2 or R > 6 rms_px + 4, twice
+    the stacking radius)."""
     good = cnt > 0
     rmean = srho[good] / cnt[good]
     vmean = sval[good] / cnt[good]
     wts = np.sqrt(cnt[good])
-
     if engine == "numba":
         from granmri.tracers._spot_kernels import fit_profile
 
@@ -625,7 +661,64 @@ def measure_profile(sig, rows_px, cols_px, rms_px, *, max_spots=60, order=None, 
         R, s = _fit_disc_profile(rmean, vmean, wts, 1.2 * rms_px, 0.6 * rms_px, iterations=20)
     if not (np.isfinite(R) and np.isfinite(s)) or s < 0.2 or s > 4.0 * rms_px + 2.0 or R > 6.0 * rms_px + 4.0:
         return None
-    return SpotProfile(R, s, int(iso.size))
+    return float(R), float(s)
+
+
+def _start_locking(rms_px, weight_px):
+    """Size of the pull of a Gaussian-weighted centroid (weight w = ``weight_px``) to the
+    pixel centres on a Gaussian spot of rms s = ``rms_px``: L = exp(-2 pi^2 q^2), the first
+    alias of the product of weight and spot (rms q, q^-2 = s^-2 + w^-2) sampled at whole
+    pixels.  The centroid's fixed point on a spot at offset m from a pixel centre is off
+    by -4 pi q^2 (s^2 + w^2) / w^2 L sin(2 pi m) (Poisson summation, to first order in L):
+    L is 5e-5 for 1 px spots at a matched weight, 0.017 at 0.6 px with the floor 0.7 px
+    (0.073 px off at m = 1/4)."""
+    q2 = rms_px * rms_px * weight_px * weight_px / (rms_px * rms_px + weight_px * weight_px)
+    return float(np.exp(-2.0 * np.pi * np.pi * q2))
+
+
+def _self_consistent_profile(sig, r, c, prof, order, *, max_spots=60, iterations=6, engine="numba"):
+    """The profile of :func:`measure_profile` measured again about the stacked spots'
+    fitted centres until it no longer changes (rms within 0.5 %, at most ``iterations``).
+
+    The starts (Gaussian-weighted centroids, weight ``max(rms, 0.7)`` px) of undersampled
+    spots (rms below ~0.9 px, :func:`_start_locking` above 1e-3) are pulled to their pixel
+    centres, and the stack about pixel-locked centres reads narrow and flat-topped (a
+    disc; 4.6 % narrow at 0.6 px and SNR 100), whose template locks the fitted centres in
+    turn.  A fit with the spots' own profile has no such pull, so the same spots are
+    stacked again about the centres the fit gives with the profile (fixed size, from the
+    same starts) and the profile refitted.  ``order``: spot indices, brightest first (as
+    for :func:`measure_profile`).
+
+    Returns the profile (``prof`` itself where no refit succeeds).
+    """
+    if engine == "numba":
+        from granmri.tracers._spot_kernels import fit_spots, radial_bins
+    else:
+        fit_spots, radial_bins = _fit_spots_numpy, _radial_bins_numpy
+    r = np.asarray(r, float)
+    c = np.asarray(c, float)
+    iso, h, r_fit, dr = _stack_selection(r, c, prof.rms_px, sig.shape, max_spots, order)
+    if iso is None:
+        return prof
+    H, W = sig.shape
+    for _ in range(int(iterations)):
+        tab_t, tab_d, du, w_in, w_out = _template_tables(prof)
+        fits = fit_spots(sig, r[iso], c[iso], tab_t, tab_d, du, w_in, w_out, False, 1.0, 1.0, 10, 1e-3,
+                         0.0, -np.inf)
+        fr, fc = fits[:, 0], fits[:, 1]
+        ok = (fits[:, 6] >= 0) & (np.hypot(fr - r[iso], fc - c[iso]) <= 1.0) \
+            & (fr >= h) & (fr <= H - 1 - h) & (fc >= h) & (fc <= W - 1 - h)
+        if ok.sum() < 3:
+            break
+        fit = _fit_binned_profile(*radial_bins(sig, fr[ok], fc[ok], h, r_fit, dr), prof.rms_px, engine)
+        if fit is None:
+            break
+        new = SpotProfile(fit[0], fit[1], int(ok.sum()))
+        done = abs(new.rms_px / prof.rms_px - 1.0) < 0.005
+        prof = new
+        if done:
+            break
+    return prof
 
 
 def _radial_bins_numpy(sig, r, c, h, r_fit, dr):
@@ -926,7 +1019,9 @@ def _drop_close_numpy(r, c, score, separation):
 
 def _detect(sig, noise, sigma_d, threshold, separation_px, engine, factor=3.5):
     """Local maxima of ``sig`` smoothed by a Gaussian of ``sigma_d`` above ``threshold``
-    (default ``factor`` sigma of the smoothed noise), no two within ``separation_px``."""
+    (default ``factor`` sigma of the smoothed noise), no two within ``separation_px``:
+    (rows, cols, heights, smoothed image, threshold used, smoothed-noise factor), the
+    factor being the smoothed noise per unit pixel noise, 1 / (2 sqrt(pi) sigma_d)."""
     sig32 = sig.astype(np.float32)
     if sigma_d <= 0:
         sm = sig32
@@ -936,9 +1031,16 @@ def _detect(sig, noise, sigma_d, threshold, separation_px, engine, factor=3.5):
         sm = gaussian_smooth(sig32, float(sigma_d), 3.0)
     else:
         sm = ndimage.gaussian_filter(sig32, sigma_d, mode="nearest", truncate=3.0)
+    sm_noise = 1.0 / (2.0 * np.sqrt(np.pi) * sigma_d) if sigma_d > 0 else 1.0
     if threshold is None:
-        sm_noise = 1.0 / (2.0 * np.sqrt(np.pi) * sigma_d) if sigma_d > 0 else 1.0
         threshold = factor * noise * sm_noise
+    r0, c0, hgt = _maxima(sm, threshold, separation_px, engine)
+    return r0, c0, hgt, sm, float(threshold), sm_noise
+
+
+def _maxima(sm, threshold, separation_px, engine):
+    """Local maxima of the smoothed image ``sm`` above ``threshold``, no two within
+    ``separation_px`` (the higher kept): (rows, cols, heights)."""
     ptp = float(np.ptp(sm))
     if ptp <= 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
@@ -1005,7 +1107,12 @@ def locate(
     threshold : float, optional
         Minimum smoothed peak height above the background of a candidate, image
         units (default 3.2 sigma of the smoothed noise with ``kernel="fit"``, whose
-        own significance bar decides; 3.5 with the mean-shift kernels).
+        own significance bar decides; 3.5 with the mean-shift kernels).  With
+        ``kernel="fit"`` and no threshold given, a second pass follows where many
+        candidates are faint (those below 6 sigma outnumber three times the noise
+        maxima expected above the first threshold, plus 10): the maxima of the same
+        smoothed image above 2.9 sigma on the level and noise of the pixels outside
+        the candidates (which faint spots do not raise) are added.
     minmass : float, optional
         Minimum aperture mass (image units x pixels).  Default: none with
         ``kernel="fit"`` (``min_snr`` decides), 5 noise sigma of the aperture sum
@@ -1019,7 +1126,7 @@ def locate(
         bar from 3.8 (steps of 0.05) at which the expected number of noise maxima
         above it (the Euler-characteristic density of the matched filter's Gaussian
         field over the pixels outside the candidates, skew-corrected on the Rayleigh
-        floor of a magnitude image) is at most 0.5 % of the spots above it and the
+        floor of a magnitude image) is at most 0.75 % of the spots above it and the
         spots it adds outnumber those maxima; never above 4.5 (5 when the background
         noise is skewed, skewness > 0.3), the bar kept when a background surface was
         subtracted.  A given value is used as the bar.  Spots must also have an
@@ -1152,9 +1259,11 @@ def locate(
         sep = float(separation_px) if separation_px is not None else d
         sd = float(noise_size_px) if noise_size_px is not None else max(rms, 0.7)
         # the fit's own significance decides later: candidates from 3.2 smoothed sigma
-        r0, c0, hgt = _detect(sig, noise, sd, threshold, sep, engine, 3.2 if kernel == "fit" else 3.5)
+        r0, c0, hgt, sm, thr, smn = _detect(sig, noise, sd, threshold, sep, engine, 3.2 if kernel == "fit" else 3.5)
+        det.update(sm=sm, threshold=thr, sm_noise=smn, sep=sep, sd=sd)
         return d, sep, sd, r0, c0, hgt
 
+    det = {}
     d, sep, sd, r0, c0, hgt = detect_and_centre(rms0)
     if r0.size == 0:
         return _empty(pixel_size)
@@ -1196,6 +1305,9 @@ def locate(
                 if r0.size == 0:
                     return _empty(pixel_size)
                 rc, cc = centre(rms0, r0, c0)
+            ws0 = float(weight_sigma_px) if weight_sigma_px is not None else max(rms0, 0.7)
+            if prof.n_spots and _start_locking(prof.rms_px, ws0) > 1e-3:  # measured about pixel-locked starts
+                prof = _self_consistent_profile(sig, rc, cc, prof, np.argsort(-hgt, kind="stable"), engine=engine)
             if profile == "gauss":
                 prof = SpotProfile(0.0, prof.rms_px, prof.n_spots)
         if diameter_px is None:
@@ -1203,11 +1315,36 @@ def locate(
             sep = float(separation_px) if separation_px is not None else d
         tab_t, tab_d, du, w_in, w_out = _template_tables(prof)
         adaptive = min_snr is None
-        if adaptive:  # the bar: at most 0.5 % of the detections expected from noise (below)
+        if adaptive:  # the bar: at most 0.75 % of the detections expected from noise (below)
             min_snr = 3.8
         # candidates whose starting amplitude significance is far below the bar are not
         # fitted (noise: the fit cannot make them significant)
         min_start = (min_snr - 3.0) * noise if noise > 0 else -np.inf
+        # the background and noise again from the pixels outside every candidate's
+        # window (the spots raised the first estimates: faint ones are then missed)
+        level2, noise2, skew2, free_fraction = _background_outside(sig, r0, c0, w_out + 1.0, engine)
+        if threshold is None and noise2 > 0 and det["sd"] > 0:
+            # Second pass: the first threshold stood on the level and noise of all pixels,
+            # which faint spots raise (at SNR 3 by about 0.3 sigma of the smoothed noise);
+            # the maxima of the same smoothed image above the threshold on the level and
+            # noise outside the candidates are added (their own significance decides).
+            # It matters only where faint spots are (the bar is then lowered): when the
+            # candidates below 6 sigma (on that level) outnumber three times the noise
+            # maxima expected above the first threshold (the Euler-characteristic
+            # density of the smoothed noise, lambda = 1 / (4 sd^2)), plus 10.  The
+            # candidates then go down to 2.9 sigma.
+            smn2 = noise2 * det["sm_noise"]
+            u1 = (det["threshold"] - level2) / smn2
+            n_noise = img.size / (4.0 * det["sd"] ** 2) * u1 * np.exp(-0.5 * u1 * u1) / (2.0 * np.pi) ** 1.5
+            n_faint = int(np.count_nonzero(hgt < level2 + 6.0 * smn2))
+            if n_faint > 3.0 * n_noise + 10.0 and level2 + 2.9 * smn2 < det["threshold"]:
+                r1, c1, h1 = _maxima(det["sm"], level2 + 2.9 * smn2, det["sep"], engine)
+                W_ = img.shape[1]
+                new = ~np.isin(r1 * W_ + c1, r0 * W_ + c0)
+                if new.any():
+                    rn, cn = centre(rms0, r1[new], c1[new])
+                    r0, c0, hgt = np.r_[r0, r1[new]], np.r_[c0, c1[new]], np.r_[hgt, h1[new]]
+                    rc, cc = np.r_[rc, rn], np.r_[cc, cn]
         res = fit_spots(sig, rc.astype(np.float64), cc.astype(np.float64), tab_t, tab_d, du, w_in, w_out,
                         bool(fit_size), 0.5, 2.0, min(int(max_iterations), 10), float(tolerance_px),
                         10.0 * noise, min_start)
@@ -1216,9 +1353,6 @@ def locate(
         fitted = (nit >= 0) & np.isfinite(r) & np.isfinite(c)
         # a smooth background residual raises the matched filter (known background) of
         # every spot: a quadratic surface of the fitted local backgrounds removes it
-        # the background and noise again from the pixels outside every candidate's
-        # window (the spots raised the first estimates: faint ones are then missed)
-        level2, noise2, skew2, free_fraction = _background_outside(sig, r0, c0, w_out + 1.0, engine)
         if noise2 > 0:
             noise, skew = noise2, skew2
             attrs["noise"] = noise
@@ -1250,7 +1384,7 @@ def locate(
             min_snr = u_max
         if adaptive and ok.any() and min_snr < u_max:
             # the lowest bar on a 0.05 grid at which the expected noise maxima above it
-            # (:func:`_false_detections` over the image) are at most 0.5 % of the spots
+            # (:func:`_false_detections` over the image) are at most 0.75 % of the spots
             # above it, and the spots it adds below u_max outnumber the noise maxima it
             # adds by 3 + twice their expected number (else u_max: a bar lowered for no
             # spot only adds noise)
@@ -1259,7 +1393,7 @@ def locate(
             n_above = (okf & (snr[None, :] >= grid[:, None])).sum(axis=1)
             # (noise maxima only where no spot is: the pixels outside the candidates' windows)
             e_false = _false_detections(integrals, grid, free_fraction * img.size, skew if skew > 0.3 else 0.0)
-            good = (e_false <= 0.005 * n_above) & (n_above - n_above[-1] >= 3.0 + 2.0 * (e_false - e_false[-1]))
+            good = (e_false <= _FALSE_FRACTION * n_above) & (n_above - n_above[-1] >= 3.0 + 2.0 * (e_false - e_false[-1]))
             good[-1] = True
             min_snr = float(grid[np.argmax(good)])
             ok &= snr >= min_snr

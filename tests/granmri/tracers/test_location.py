@@ -343,11 +343,15 @@ def test_locate_measures_every_spot_family_without_bias(family):
 
 
 # Detection at SNR 3 of the smallest spots (issue 12 item 3), three images pooled: over
-# seeds 0..9 (images 3 s, 3 s + 1, 3 s + 2) gauss1 finds 0.865 +- 0.029 with 0.34 +-
-# 0.36 % false detections, disc3 0.956 +- 0.015 with 0.55 +- 0.43 % (trackpy at its best:
-# 0.92 and 0.985 at <= 1 % false; the fixed bar of before: 0.63 and 0.84).  Bars: found at
-# least mean - 4 sd, false at most mean + 4 sd.
-SNR3_BARS = {"gauss1": (0.750, 0.0176), "disc3": (0.895, 0.0229)}
+# seeds 0..9 (images 3 s, 3 s + 1, 3 s + 2) gauss1 finds 0.898 +- 0.024 (lowest 0.856)
+# with 0.72 +- 0.46 % false detections, disc3 0.970 +- 0.013 (lowest 0.952) with 0.78 +-
+# 0.53 % (the second detection pass on the level outside the candidates and the bar at
+# 0.75 % expected noise maxima; before them 0.865 +- 0.029 with 0.34 % and 0.956 +- 0.015
+# with 0.55 %; trackpy at its best on 20 of the benchmark's images: 0.907 and 0.979 at
+# <= 1 % false, granmri there 0.897 and 0.970 at 0.58 and 0.64 %; the fixed bar of the
+# session before: 0.63 and 0.84).  Bars: found at least mean - 4 sd, false at most mean
+# + 4 sd.
+SNR3_BARS = {"gauss1": (0.801, 0.026), "disc3": (0.920, 0.029)}
 
 
 @pytest.mark.parametrize("family", list(SNR3_BARS))
@@ -456,6 +460,9 @@ def test_fit_kernels_match_numpy_reference():
     assert 0 < (a[:, 6] == -2).sum() < r.size, a[:, 6]
     np.testing.assert_array_equal(a[:, 6] == -2, b[:, 6] == -2)
     np.testing.assert_allclose(a[fitted], b[fitted], rtol=1e-5, atol=1e-6)
+    # a skipped spot's matched filter and free significance: the start's window sums (reused)
+    skipped = a[:, 6] == -2
+    np.testing.assert_allclose(a[skipped], b[skipped], rtol=1e-9, atol=1e-12)
     # the radial bins of the profile measurement, the axis autocorrelation, the smoothing
     from granmri.tracers.location import _axis_autocorrelation_numpy, _radial_bins_numpy
 
@@ -552,8 +559,8 @@ def test_drop_close_kernel_matches_numpy_reference():
 
 
 def test_background_surface_interpolation_kernel_matches_numpy_reference():
-    """The background surface's bilinear interpolation: numba kernel against numpy, and
-    a smooth background recovered by the surface of block medians."""
+    """The background surface's block medians and bilinear interpolation: numba kernels
+    against numpy, and a smooth background recovered by the surface of block medians."""
     from granmri.tracers import _spot_kernels as K
     from granmri.tracers.location import _background_surface, _bilinear_numpy, _linear_index
 
@@ -566,6 +573,12 @@ def test_background_surface_interpolation_kernel_matches_numpy_reference():
     yy, xx = np.mgrid[0:256, 0:256]
     smooth = 0.5 * np.sin(xx / 70.0) + 0.3 * np.cos(yy / 90.0)
     img = smooth + rng.normal(0, 0.1, smooth.shape)
+    from granmri.tracers.location import _block_medians_numpy
+
+    for shape, nb, bs in (((256, 256), (8, 8), (32, 32)), ((61, 47), (3, 2), (19, 23))):  # odd block sizes too
+        x = rng.normal(size=shape)
+        np.testing.assert_array_equal(K.block_medians(x, nb[0], bs[0], nb[1], bs[1]),
+                                      _block_medians_numpy(x, nb[0], bs[0], nb[1], bs[1]))
     a = _background_surface(img, 0.0, 0.1, 32, "numba")
     b = _background_surface(img, 0.0, 0.1, 32, "numpy")
     np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
