@@ -392,7 +392,7 @@ ROWS = [
     Row("ring polish: ring RMS (px)", "ring", "ring", 0.095, "upper",
         "tests/granmri/tracers/test_location.py::test_ring_polish_gains_what_it_claims"),
     Row("Gaussian centroid alone: RMS (px), for reference", "ring", "gauss", math.nan, "info", "-"),
-    Row("MRI moving plateau", "mri", "moving", 0.0026, "abs", _MRI + "test_plateaus_at_zero_and_one", 1.0),
+    Row("MRI moving plateau", "mri", "moving", 0.0025, "abs", _MRI + "test_plateaus_at_zero_and_one", 1.0),
     Row("MRI fixed plateau", "mri", "fixed", 0.001, "abs", _MRI + "test_plateaus_at_zero_and_one", 0.0),
     Row("MRI zone width (median over heights), error (mm)", "mri", "width_median", 0.11, "abs",
         _MRI + "test_zone_centres_and_widths", math.sqrt(WIDTH ** 2 + 1 / 6) - WIDTH),

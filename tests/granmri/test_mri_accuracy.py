@@ -62,7 +62,7 @@ def test_plateaus_at_zero_and_one(acc):
     moving plateau is 0.99992 +- 0.00071 and the fixed one 0.00010 +- 0.00024 on the
     realistic renderer of issue 12 (docs/test-tolerances.md rows "MRI moving plateau",
     "MRI fixed plateau"); bars at about 4 sigma (every seed passes).  A slider step 2 % off moves the moving plateau by 0.02."""
-    assert abs(acc["moving"] - 1.0) < 0.0026, acc
+    assert abs(acc["moving"] - 1.0) < 0.0025, acc
     assert abs(acc["fixed"]) < 0.001, acc
 
 
