@@ -4,6 +4,7 @@ the friction ratio mu_h / mu_l estimated from fields the fitted function did not
 fit; mixtures of two zones for the branch fractions)."""
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -49,12 +50,14 @@ def test_band_fit_on_a_finer_narrow_band_field():
     (4 sigma) and 3 %, in less than 10 s; the closed form on the same (curved) zone reads
     it 3-4 % high, the curvature of the band under hydrostatic pressure.
     docs/test-tolerances.md rows "fit, narrow-band zone ..." (seeds 0..9)."""
+    cpu = time.process_time()
     m, f = band_fit(3)
+    cpu = time.process_time() - cpu   # CPU, not f.cost_s (wall): the bar must not move with the load
     e = f.estimate
     assert e.ok, e.note
     assert abs(e.value - RATIO) < 4 * e.error
     assert abs(e.value / RATIO - 1) < 0.018  # 0.0033 +- 0.0037 over seeds 0..9: |mean| + 4 sd
-    assert f.cost_s < 10
+    assert cpu < 10 and f.cost_s > 0
     assert ratio_from_angle(m).value / RATIO - 1 > 0.01
 
 
