@@ -31,7 +31,7 @@ from model.fit import (Estimate, ExperimentMeasurement, ModelComparison, RatioFi
 __all__ = ["SeriesError", "ExperimentSpec", "CalibrationSpec", "ModelSettings", "SeriesSpec", "read_series",
            "model_field", "CachedField", "cache_key", "ExperimentFit", "CalibrationResult", "SeriesFit", "fit_series",
            "critical_geometries", "default_cache", "model_cache_file", "calibration_settings",
-           "calibration_key", "cached_json", "code_version"]
+           "calibration_key", "calibration_record", "cached_json", "code_version"]
 
 METHODS = ("mri", "excavation")
 
@@ -68,10 +68,11 @@ class CalibrationSpec:
     """One ``[[calibration]]`` of a series file: either ``report`` (a ``report.json`` of
     ``fit_report.py --calibrate`` or a ``calibration.json`` of this report, reused) or
     ``field`` + ``scene`` (+ ``material``) to calibrate (:func:`model.montecarlo.calibrate.
-    calibrate_a_over_d`).  The trials' ``n``, ``seed`` (trial k seeded seed + k), mesh
-    ``scale`` and ``mesh_policy`` default to the series' ``[model]`` (None here), so the
-    trials are made as the model fields are, at the mesh scale of the data; ``grid`` (mm)
-    to the measured field's y spacing;
+    calibrate_a_over_d`).  The trials' ``n``, ``seed`` and mesh ``scale`` default to the
+    series' ``[model]`` (None here), so the trials are made at the mesh scale of the data;
+    each trial is ``groups`` sub-ensembles (default 10) of ``mesh_policy`` each (default
+    ``"fixed"``, one mesh per sub-ensemble: :func:`model.montecarlo.calibrate.
+    calibrate_a_over_d`'s defaults); ``grid`` (mm) to the measured field's y spacing;
     ``trials``: the a/d values tried (default 0.5, 1, 2 times the scene's)."""
 
     report: Path | None = None
@@ -84,6 +85,7 @@ class CalibrationSpec:
     seed: int | None = None
     grid: float | None = None
     trials: tuple | None = None
+    groups: int | None = None
 
 
 @dataclass(frozen=True)
@@ -112,7 +114,7 @@ class SeriesSpec:
 
 _TOP = {"title", "experiment", "calibration", "model", "surrogate"}
 _EXP = {"name", "field", "scene", "method", "seed"}
-_CAL = {"report", "field", "scene", "material", "n", "mesh_policy", "scale", "seed", "grid", "trials"}
+_CAL = {"report", "field", "scene", "material", "n", "mesh_policy", "scale", "seed", "grid", "trials", "groups"}
 _MODEL = {"n", "seed", "scale", "grid", "mesh_policy"}
 
 
@@ -193,6 +195,11 @@ def read_series(path) -> SeriesSpec:
         seed = c.get("seed")
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
             raise SeriesError(f"{p}: {where}: seed must be an integer, got {seed!r}")
+        groups = c.get("groups")
+        if groups is not None and (isinstance(groups, bool) or not isinstance(groups, int) or groups < 2
+                                   or (n is not None and n < groups)):
+            raise SeriesError(f"{p}: {where}: groups (sub-ensembles per trial) must be an integer >= 2 and "
+                              f"at most n, got {groups!r}")
         for key in ("scale", "grid"):
             v = c.get(key)
             if v is not None and not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
@@ -207,7 +214,7 @@ def read_series(path) -> SeriesSpec:
                                     mesh_policy=str(c["mesh_policy"]) if "mesh_policy" in c else None,
                                     scale=None if c.get("scale") is None else float(c["scale"]), seed=seed,
                                     grid=None if c.get("grid") is None else float(c["grid"]),
-                                    trials=None if tr is None else tuple(float(t) for t in tr)))
+                                    trials=None if tr is None else tuple(float(t) for t in tr), groups=groups))
     m = d.get("model", {}) or {}
     _unknown(m, _MODEL, "[model]", p)
     ms = ModelSettings(**{k: m[k] for k in _MODEL if k in m})
@@ -362,7 +369,8 @@ class CalibrationResult:
     error), the scene's value, the measured width, the trials table (a/d, width,
     width_err; None when reused from a file without it), where it came from and its
     cost (``cost_s`` this run; ``compute_s`` of the trials when they ran, kept in the
-    cache; ``cache_hit``), the heights used (``z_range``, mm)."""
+    cache; ``cache_hit``), the heights used (``z_range``, mm), the trials' part of the
+    error (``error_trials``, None when reused from a file without it)."""
 
     material: str
     estimate: Estimate
@@ -376,6 +384,7 @@ class CalibrationResult:
     cache_hit: bool = False
     z_range: tuple | None = None
     compute_s: float | None = None
+    error_trials: float | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -570,11 +579,11 @@ def _calibrate(cs: CalibrationSpec, model: ModelSettings, cache, progress) -> Ca
         except ValueError as exc:
             raise SeriesError(f"{cs.field}: {exc}; calibrate {material!r} on an experiment whose zone runs "
                               "in it") from None
-        return _run_calibration(ds, scene, material, {**st, "z_range": list(z_range)}, progress)
+        return calibration_record(ds, scene, material, {**st, "z_range": list(z_range)}, progress)
 
     c, hit = cached_json(cache, calibration_key(cs.field, scene, material, st), compute)
-    how = (f"{st['n']} realizations per trial, seeds {st['seed']}+k, mesh scale {st['scale']:g}, "
-           f"mesh policy {st['mesh_policy']}, grid {'of the field' if st['grid'] is None else st['grid']}")
+    how = (f"{st['n']} realizations per trial in {st['groups']} sub-ensembles of mesh policy {st['mesh_policy']} "
+           f"(seed {st['seed']}), mesh scale {st['scale']:g}, grid {'of the field' if st['grid'] is None else st['grid']}")
     return CalibrationResult(
         material=material, estimate=Estimate(float(c["a_over_d"]), float(c["a_over_d_err"]), "calibrate_a_over_d", how),
         scene_value=scene.material(material).a_over_d, width_measured=c["width_measured"],
@@ -582,18 +591,25 @@ def _calibrate(cs: CalibrationSpec, model: ModelSettings, cache, progress) -> Ca
         source=f"calibrated on {Path(cs.field).parent.name}/{Path(cs.field).name} ({scene.name}), {how}"
                + (" (from the cache)" if hit else ""),
         cost_s=time.perf_counter() - t0, exponent=c["exponent"], cache_hit=hit, z_range=tuple(c["z_range"]),
-        compute_s=float(c.get("compute_s", float("nan"))))
+        compute_s=float(c.get("compute_s", float("nan"))), error_trials=c.get("a_over_d_err_trials"))
 
 
 def calibration_settings(cs: CalibrationSpec, model: ModelSettings) -> dict:
     """The trial settings of a ``[[calibration]]``: its own where given, else the series'
-    ``[model]`` (``n``, ``seed``, ``scale``, ``mesh_policy``); ``grid`` None (the measured
-    field's y spacing: the trials' profiles are then sampled as the measured ones) unless
-    given; ``trials``."""
+    ``[model]`` (``n``, ``seed``, ``scale``); ``grid`` None (the measured field's y spacing:
+    the trials' profiles are then sampled as the measured ones) unless given; ``trials``;
+    ``groups`` and ``mesh_policy`` (of each sub-ensemble) else
+    :func:`model.montecarlo.calibrate.calibrate_a_over_d`'s defaults (10, ``"fixed"``)."""
+    import inspect
+
+    from model.montecarlo.calibrate import calibrate_a_over_d
+
+    dflt = inspect.signature(calibrate_a_over_d).parameters
     return {"n": cs.n if cs.n is not None else model.n, "seed": cs.seed if cs.seed is not None else model.seed,
             "scale": float(cs.scale if cs.scale is not None else model.scale),
             "grid": None if cs.grid is None else float(cs.grid),
-            "mesh_policy": cs.mesh_policy if cs.mesh_policy is not None else model.mesh_policy,
+            "mesh_policy": cs.mesh_policy if cs.mesh_policy is not None else dflt["mesh_policy"].default,
+            "groups": int(cs.groups if cs.groups is not None else dflt["groups"].default),
             "trials": None if cs.trials is None else list(cs.trials)}
 
 
@@ -610,13 +626,20 @@ def calibration_key(field_path, scene, material, settings: dict) -> str:
     return f"calibration-{scene.name}-{material}-{hashlib.sha256(doc.encode()).hexdigest()[:24]}"
 
 
-def _run_calibration(ds, scene, material, st, progress) -> dict:
+def calibration_record(ds, scene, material, st, progress=False) -> dict:
+    """The a/d calibration of ``material`` on the measured field ``ds`` of ``scene`` with the
+    trial settings ``st`` (:func:`calibration_settings` and ``z_range``, mm) as the JSON
+    record the cache keeps under :func:`calibration_key`: a/d, its error and the trials'
+    part of it, the exponent, the measured width, the trials, the rows and the seconds
+    the trials took (``compute_s``)."""
     from model.montecarlo.calibrate import calibrate_a_over_d
 
     t0 = time.perf_counter()
     cal = calibrate_a_over_d(ds, scene, material=material, trial_values=st["trials"], n=st["n"], seed=st["seed"],
-                             grid=st["grid"], z_range=tuple(st["z_range"]), mesh_policy=st["mesh_policy"], scale=st["scale"], progress=progress)
+                             grid=st["grid"], z_range=tuple(st["z_range"]), mesh_policy=st["mesh_policy"],
+                             groups=st["groups"], scale=st["scale"], progress=progress)
     return {"material": cal.material, "a_over_d": cal.a_over_d, "a_over_d_err": cal.a_over_d_err,
+            "a_over_d_err_trials": cal.a_over_d_err_trials, "groups": cal.groups,
             "exponent": cal.exponent, "width_measured": cal.width_measured,
             "width_measured_err": cal.width_measured_err, "trials": cal.trials.to_dict("records"),
             "z_range": list(cal.z_range), "compute_s": time.perf_counter() - t0}

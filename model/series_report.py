@@ -50,10 +50,15 @@ DIAGNOSTICS = (("band", "diagnostic: (b) raw, the narrow band's path fitted with
                ("angle_raw", "diagnostic: (a) with its statistical error only"))
 
 
-_CALIBRATION_CAVEAT = ("The a/d error counts the scatter of the measured and the trials' zone widths over rows "
-                       "only, not the trials' seed-to-seed spread from the disorder of their meshes, which is "
-                       "several times larger with the series' mesh pool (docs/fit-estimators.md, "
-                       "benchmarks/bench_calibration_spread.py): read it as a lower bound.")
+_CALIBRATION_CAVEAT = ("The a/d error is the measured width's (the scatter of its rows) and the Monte Carlo "
+                       "trials' (the jackknife over each trial's independent sub-ensembles, their meshes' "
+                       "disorder included), propagated through the fit of log width against log a/d; its "
+                       "trials' part matches the seed-to-seed spread of the calibrated a/d "
+                       "(benchmarks/bench_calibration_spread.py, docs/fit-estimators.md). It is the error of "
+                       "the a/d that makes the model's zone as wide as the measured one. A synthetic field "
+                       "inherits its truth's own Monte Carlo offset in width (the truth is one finite "
+                       "ensemble), which no estimator reading that field can see: against a synthetic truth's "
+                       "a/d, add it (docs/fit-estimators.md).")
 
 
 def format_estimate(e) -> str:
@@ -154,6 +159,7 @@ def series_document(fit, *, command="", figures=()) -> dict:
     for c in fit.calibrations:
         cals.append({"material": c.material, "a_over_d": _est(c.estimate), "scene_a_over_d": c.scene_value,
                      "width_measured_mm": {"value": c.width_measured, "error": c.width_measured_err},
+                     "a_over_d_err_trials": c.error_trials,
                      "exponent": c.exponent, "trials": c.trials, "source": c.source, "cost_s": c.cost_s,
                      "compute_s": c.compute_s, "cache_hit": c.cache_hit,
                      "z_range_mm": list(c.z_range) if c.z_range else None,

@@ -239,12 +239,13 @@ SERIES_CALIBRATION_SCENES = (("split_corundum", 40, "excavation"),)
 #: The [[calibration]] entries of series.toml: (experiment, scene, material, own trial
 #: settings).  Glass on open_y030 (its zone runs in the glass above z = 11-13 mm), corundum
 #: on the split cell (open_y094's zone stays in the corundum as one step over only ~10 rows:
-#: its width, hence a/d, is 2-3x less precise there), its trials with the truth's 1000
-#: realizations (the split cell's width is measured to 0.8 %, 300 realizations' trials put
-#: a/d at -3.3 %).
-SERIES_CALIBRATIONS = (("open_y030_excavation", "open_y030", "glass", {}),
-                       ("open_y030_mri", "open_y030", "glass", {}),
-                       ("split_corundum_excavation", "split_corundum", "corundum", {"n": 1000}))
+#: its width, hence a/d, is 2-3x less precise there).  Every trial: 1000 realizations in 10
+#: sub-ensembles with their own 3 meshes each (30 meshes; the width's error is their
+#: jackknife, model.montecarlo.calibrate; docs/fit-estimators.md).
+SERIES_CALIBRATION_TRIALS = {"n": 1000, "groups": 10, "mesh_policy": "pool:3"}
+SERIES_CALIBRATIONS = (("open_y030_excavation", "open_y030", "glass", SERIES_CALIBRATION_TRIALS),
+                       ("open_y030_mri", "open_y030", "glass", SERIES_CALIBRATION_TRIALS),
+                       ("split_corundum_excavation", "split_corundum", "corundum", SERIES_CALIBRATION_TRIALS))
 SERIES_TITLE = "Closed and open cells, paper scenes"
 #: The compact acquisitions of the series (options of this program): 8 MRI scans of a
 #: 20 mm field of view along x, closed cells up to z = 24.4 mm (the zone stays below
@@ -395,15 +396,15 @@ def _write_series_toml(out, args):
              "[model]", "n = 300", "seed = 1", f"scale = {float(args.scale)!r}", "grid = 0.5",
              f'mesh_policy = "{SERIES_MESH_POLICY}"', ""]
     lines += ["# The a/d calibrations (model.series_fit, model.montecarlo.calibrate): the zone width of an",
-              "# experiment matched by Monte Carlo trials at a/d = 0.5, 1 and 2 times the scene's, made as",
-              "# [model] makes the model fields (mesh scale 2 = the truth's, pool:10, 300 realizations,",
-              "# trial k seeded 1 + k: independent of the truths' seeds), on the rows where the zone runs",
-              "# inside that material as one step (model.montecarlo.calibrate.material_z_range).  Glass:",
-              "# open_y030 (excavation and MRI), whose zone runs in the glass above z = 11-13 mm; corundum:",
-              "# split_corundum_excavation, the paper's calibration cell of a/d (Fig. 4, corundum only),",
-              "# made for it alone (not an [[experiment]]), its trials with the truth's 1000 realizations:",
-              "# open_y094's zone stays in the corundum as one step over only ~10 rows (z = 7-12 mm), a/d",
-              "# -5.7 +- 5.5 % there.  Kept in model_cache/."]
+              "# experiment matched by Monte Carlo trials at a/d = 0.5, 1 and 2 times the scene's (mesh",
+              "# scale 2 = the truth's, seed 1 of [model]), each 1000 realizations in 10 sub-ensembles with",
+              "# their own seeds and 3 meshes each (30 meshes; the width's error is their jackknife, which",
+              "# sees the meshes' disorder), on the rows where the zone runs inside that material as one",
+              "# step (model.montecarlo.calibrate.material_z_range).  Glass: open_y030 (excavation and MRI),",
+              "# whose zone runs in the glass above z = 11-13 mm; corundum: split_corundum_excavation, the",
+              "# paper's calibration cell of a/d (Fig. 4, corundum only), made for it alone (not an",
+              "# [[experiment]]): open_y094's zone stays in the corundum as one step over only ~10 rows",
+              "# (z = 7-12 mm), a/d -5.7 +- 5.5 % there.  Kept in model_cache/."]
     for name, scene, material, own in SERIES_CALIBRATIONS:
         if (out / name / "field.nc").is_file():
             lines += ["[[calibration]]", f'field = "{name}/field.nc"', f'scene = "{scene}"',

@@ -7,6 +7,16 @@ corundum).  :func:`calibrate_a_over_d` redoes that fit: it measures the erf widt
 zone in every row of the measured field, simulates the same scene for a few trial a/d,
 fits log(width) against log(a/d) (the width grows roughly as a power of a;
 :func:`fit_power_law`) and solves for the a/d whose simulated width matches the measured one.
+
+Each trial is run as ``groups`` independent sub-ensembles, each with its own seed and so
+its own meshes (:func:`subensemble_seeds`); the trial's width is that of the pooled field
+and its error the jackknife over the sub-ensembles (:func:`pooled_zone_width`), which
+enters the fit.  An ensemble's width varies with the disorder of its meshes and with
+its realizations as a whole (a band wanders over all rows at once), neither of which the
+scatter of one ensemble's rows sees: on split_corundum at mesh scale 2 the rows' error of
+a 1000-realization, 10-mesh ensemble is 0.5 % of the width, its seed-to-seed spread
+2-3 % (docs/fit-estimators.md, benchmarks/bench_calibration_spread.py).  Independent
+sub-ensembles see both.
 """
 
 from __future__ import annotations
@@ -19,7 +29,10 @@ import pandas as pd
 from granmri.profiles import zone_table
 
 __all__ = ["Calibration", "ZoneWidth", "calibrate_a_over_d", "calibration_material", "mean_zone_width",
-           "material_z_range", "fit_power_law"]
+           "material_z_range", "fit_power_law", "pooled_zone_width", "subensemble_seeds", "SUBENSEMBLE_SEED_TAG"]
+
+SUBENSEMBLE_SEED_TAG = 14
+"""Last entry of every sub-ensemble's seed sequence [seed, trial, group, SUBENSEMBLE_SEED_TAG]."""
 
 
 @dataclass(frozen=True)
@@ -30,15 +43,24 @@ class Calibration:
     ----------
     material : str
     a_over_d, a_over_d_err : float
-        Fitted a/d and its standard error (from the width errors).
+        Fitted a/d and its standard error (from the measured width's error and the
+        trials' jackknife errors, :func:`fit_power_law`).
     exponent : float
         d log(width) / d log(a/d) of the simulations at the fitted a/d.
     width_measured, width_measured_err : float
         Mean erf width of the measured zone over the rows used, mm.
     trials : pandas.DataFrame
-        ``a_over_d``, ``width``, ``width_err`` of every simulated trial.
+        ``a_over_d``, ``width`` (mm, of the pooled sub-ensembles), ``width_err`` (mm, the
+        jackknife over the sub-ensembles: realizations and meshes) and ``width_err_rows``
+        (mm, the rows' scatter of the pooled field alone, :func:`mean_zone_width`, which
+        misses the meshes' disorder) of every simulated trial.
     z_range : tuple
         Rows used, mm.
+    a_over_d_err_trials : float
+        The part of ``a_over_d_err`` from the trials alone (what a rerun with other seeds
+        would change; the measured width's part is the rest, in quadrature).
+    groups : int
+        Sub-ensembles per trial.
     """
 
     material: str
@@ -49,6 +71,8 @@ class Calibration:
     width_measured_err: float
     trials: pd.DataFrame
     z_range: tuple
+    a_over_d_err_trials: float = float("nan")
+    groups: int = 1
 
 
 @dataclass(frozen=True)
@@ -191,8 +215,67 @@ def calibration_material(scene, material=None) -> str:
     return material
 
 
+def subensemble_seeds(seed, trial, groups) -> list:
+    """The seeds of the ``groups`` sub-ensembles of trial ``trial`` of a calibration seeded
+    with ``seed``: 32-bit integers from ``numpy.random.SeedSequence([seed, trial, group,
+    SUBENSEMBLE_SEED_TAG])``, so every sub-ensemble has its own meshes and realizations,
+    and none shares them with an ensemble seeded with a small integer (a synthetic
+    truth's seed) except by a 1 in 2**32 chance."""
+    return [int(np.random.SeedSequence([int(seed), int(trial), int(g), SUBENSEMBLE_SEED_TAG])
+                .generate_state(1, np.uint32)[0]) for g in range(int(groups))]
+
+
+def _pooled(fields, counts, keep):
+    """The field of the realizations of ``fields[keep]`` together (D weighted by count)."""
+    c = np.asarray(counts, float)[keep]
+    D = sum(ci * fields[i]["D"].values for ci, i in zip(c, np.nonzero(keep)[0])) / c.sum()
+    ds = fields[0].drop_vars([v for v in ("D_sem", "band_density") if v in fields[0]]).copy()
+    ds["D"] = (fields[0]["D"].dims, D)
+    if "count" in ds:
+        ds["count"] = (fields[0]["count"].dims, np.full(D.shape, int(c.sum()), dtype=np.int64))
+    return ds
+
+
+def pooled_zone_width(fields, counts, z_range) -> tuple:
+    """The mean zone width of independent sub-ensembles pooled, with its jackknife error.
+
+    Parameters
+    ----------
+    fields : sequence of xarray.Dataset
+        Fields of independent ensembles of one scene on one grid (each its own meshes).
+    counts : sequence of int
+        Their realizations (the weights of the pooling).
+    z_range : (float, float)
+        Heights, mm (:func:`mean_zone_width`).
+
+    Returns
+    -------
+    (ZoneWidth, float)
+        The pooled field's width (mm) with the jackknife standard error over the
+        sub-ensembles as ``sem`` (sqrt((G - 1) / G sum (w_-g - mean w_-g)^2), w_-g the
+        width of all but sub-ensemble g pooled: it sees every source of difference
+        between independent ensembles, meshes included), and the rows' error of the
+        pooled field alone (mm, :attr:`ZoneWidth.sem` of :func:`mean_zone_width`).
+
+    Raises
+    ------
+    ValueError
+        Fewer than 2 sub-ensembles, or a pooled field without a measurable width.
+    """
+    G = len(fields)
+    if G < 2 or len(counts) != G:
+        raise ValueError(f"pooled_zone_width needs at least 2 sub-ensembles with one count each, got {G} fields "
+                         f"and {len(counts)} counts")
+    allk = np.ones(G, dtype=bool)
+    whole = mean_zone_width(_pooled(fields, counts, allk), z_range)
+    loo = np.array([mean_zone_width(_pooled(fields, counts, allk & (np.arange(G) != g)), z_range).width
+                    for g in range(G)])
+    jk = float(np.sqrt((G - 1) / G * np.sum((loo - loo.mean()) ** 2)))
+    return ZoneWidth(whole.width, jk), whole.sem
+
+
 def calibrate_a_over_d(ds, scene, *, material=None, trial_values=None, n=300, seed=0,
-                       z_range=None, grid=None, mesh_policy="pool:10", scale=1.0, progress=False):
+                       z_range=None, grid=None, mesh_policy="fixed", groups=10, scale=1.0, progress=False):
     """Fit a/d of one material so that the simulated zone width matches ``ds``.
 
     Parameters
@@ -207,16 +290,23 @@ def calibrate_a_over_d(ds, scene, *, material=None, trial_values=None, n=300, se
     trial_values : sequence of float, optional
         a/d values to simulate (default: 0.5, 1 and 2 times the scene's value).
     n : int
-        Realizations per trial.
+        Realizations per trial, in all (split as evenly as can be among the ``groups``).
     seed : int
+        Seed of the calibration: sub-ensemble g of trial k is seeded with
+        ``subensemble_seeds(seed, k, groups)[g]``.
     z_range : (float, float), optional
         Heights used, mm (default 0.2 H .. 0.8 H: away from the split and the surface).
     grid : granmri.fields.Grid or float, optional
         Output grid of the simulations (default: the field's y spacing).
     mesh_policy : str
-        Of the trial ensembles (default ``"pool:10"``: ten meshes in turn, about 2 GB at
-        paper resolution; ``"fixed"``, one mesh, needs a tenth of it and biases the
-        width by the mesh's own disorder, ``docs/speed-accuracy.md``).
+        Of each sub-ensemble (default ``"fixed"``: one mesh each, about 200 MB at paper
+        resolution; ``"pool:K"``, K meshes in turn, needs K times that): a trial averages
+        ``groups`` times as many meshes.  The width of M meshes and N realizations
+        varies as sigma_m^2 / M + sigma_r^2 / N, a mesh costing about 15 realizations at
+        mesh scale 2: docs/fit-estimators.md gives sigma_m, sigma_r and the choice.
+    groups : int
+        Independent sub-ensembles per trial (at least 2; 10 gives the error to about
+        25 %), each with its own meshes: the trial's width error is their jackknife.
     scale : float
         Mesh scale of the trials (multiplies a everywhere, :func:`model.montecarlo.ensemble.run`).
         It must be the scale of whatever made ``ds``: 1 for a real experiment (a/d is
@@ -234,6 +324,10 @@ def calibrate_a_over_d(ds, scene, *, material=None, trial_values=None, n=300, se
     trials = np.asarray(trial_values if trial_values is not None else (0.5 * a0, a0, 2 * a0), dtype=float)
     if trials.size < 2 or np.any(trials <= 0):
         raise ValueError("trial_values must be at least two positive a/d values")
+    if isinstance(groups, bool) or not isinstance(groups, (int, np.integer)) or groups < 2:
+        raise ValueError(f"groups (sub-ensembles per trial) must be an integer >= 2, got {groups!r}")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < groups:
+        raise ValueError(f"n (realizations per trial) must be an integer >= groups = {groups}, got {n!r}")
     if z_range is None:
         z_range = (0.2 * scene.height, 0.8 * scene.height)
     if grid is None:
@@ -246,15 +340,18 @@ def calibrate_a_over_d(ds, scene, *, material=None, trial_values=None, n=300, se
         mats = scene.to_dict()["materials"]
         mats[material]["a_over_d"] = float(ad)
         sc = scene.replace(materials=mats)
-        res = run(sc, n, seed=seed + k, grid=grid, mesh_policy=mesh_policy, scale=scale, progress=progress)
-        zw = mean_zone_width(res.field, z_range)
-        w, e = zw.width, zw.sem
-        rows.append({"a_over_d": float(ad), "width": w, "width_err": e})
+        sizes = [len(c) for c in np.array_split(np.arange(int(n)), int(groups))]
+        fields = [run(sc, m, seed=s, grid=grid, mesh_policy=mesh_policy, scale=scale, progress=progress).field
+                  for m, s in zip(sizes, subensemble_seeds(seed, k, groups))]
+        zw, rows_err = pooled_zone_width(fields, sizes, z_range)
+        rows.append({"a_over_d": float(ad), "width": zw.width, "width_err": zw.sem, "width_err_rows": rows_err})
     tab = pd.DataFrame(rows)
     ad, ad_err, slope = fit_power_law(tab, w_meas, e_meas)
+    ad_err_trials = fit_power_law(tab, w_meas, 0.0)[1]
     return Calibration(material=material, a_over_d=ad, a_over_d_err=ad_err,
                        exponent=slope, width_measured=w_meas, width_measured_err=e_meas,
-                       trials=tab, z_range=tuple(map(float, z_range)))
+                       trials=tab, z_range=tuple(map(float, z_range)), a_over_d_err_trials=ad_err_trials,
+                       groups=int(groups))
 
 
 def fit_power_law(trials, width, width_err):

@@ -124,9 +124,11 @@ def test_files_and_figures(report):
     # the reused a/d calibration, in summary.md and report.json
     assert doc["calibration"][0]["a_over_d"]["value"] == 0.41
     assert "| glass | 0.410 ± 0.030 |" in (report / "summary.md").read_text()
-    # its error bar is stated as a lower bound (the trials' mesh disorder is not in it)
-    assert "read it as a lower bound" in (report / "summary.md").read_text()
-    assert "read it as a lower bound" in (report / "report.html").read_text()
+    # what its error bar holds is stated (the trials' meshes are in it, a synthetic truth's own offset is not)
+    for name in ("summary.md", "report.html"):
+        text = (report / name).read_text()
+        assert "lower bound" not in text and "independent sub-ensembles" in text, name
+        assert "truth's own Monte Carlo offset" in text.replace("&#x27;", "'"), name
     # every model field came from the cache
     assert all(x["model"]["cache_hit"] for x in doc["experiments"])
     # the closed form on the straight zone of h = 8 mm recovers the ratio within 3 %
@@ -230,8 +232,9 @@ def test_fit_report_calibration_in_summary_and_figure(tmp_path):
 
 
 def test_calibration_settings_follow_the_model_and_bad_ones_are_named(tmp_path):
-    """A [[calibration]] runs its trials as [model] makes the fields (n, seed, mesh scale,
-    mesh policy) unless it says otherwise; a bad key is one error naming the file and key."""
+    """A [[calibration]] runs its trials with [model]'s n, seed and mesh scale, in 10
+    sub-ensembles of one mesh each, unless it says otherwise; a bad key is one error naming
+    the file and key."""
     from model.series_fit import SeriesError, calibration_settings, read_series
 
     cal = '\n[[calibration]]\nfield = "y066_mri/field.nc"\nscene = "open_y066"\nmaterial = "glass"\n'
@@ -239,12 +242,14 @@ def test_calibration_settings_follow_the_model_and_bad_ones_are_named(tmp_path):
     spec = read_series(s)
     st = calibration_settings(spec.calibrations[0], spec.model)
     assert st == {"n": SETTINGS.n, "seed": SETTINGS.seed, "scale": SETTINGS.scale, "grid": None,
-                  "mesh_policy": SETTINGS.mesh_policy, "trials": None}
+                  "mesh_policy": "fixed", "groups": 10, "trials": None}
     base = s.read_text()
-    s.write_text(base + "n = 20\nscale = 1.0\ntrials = [0.2, 0.4, 0.8]\n")
+    s.write_text(base + "n = 20\nscale = 1.0\ntrials = [0.2, 0.4, 0.8]\ngroups = 4\nmesh_policy = 'pool:3'\n")
     st = calibration_settings(read_series(s).calibrations[0], spec.model)
-    assert (st["n"], st["scale"], st["trials"], st["seed"]) == (20, 1.0, [0.2, 0.4, 0.8], SETTINGS.seed)
-    for bad, key in (("trials = [0.2]", "trials"), ("scale = -1", "scale"), ("seed = 1.5", "seed")):
+    assert (st["n"], st["scale"], st["trials"], st["seed"], st["groups"], st["mesh_policy"]) == (
+        20, 1.0, [0.2, 0.4, 0.8], SETTINGS.seed, 4, "pool:3")
+    for bad, key in (("trials = [0.2]", "trials"), ("scale = -1", "scale"), ("seed = 1.5", "seed"),
+                     ("groups = 1", "groups"), ("n = 5\ngroups = 10", "groups")):
         s.write_text(base + bad + "\n")
         with pytest.raises(SeriesError, match=key):
             read_series(s)

@@ -17,18 +17,19 @@ def _glass(ad):
 
 def test_recovers_the_a_over_d_of_a_synthetic_field():
     """A field made with a/d = 1.6 (a coarse stand-in for 0.42 at scale 3.8) is fitted
-    back from trials 0.8, 1.6, 3.2 made with other seeds."""
+    back from trials 0.8, 1.6, 3.2 made with other seeds, each 5 sub-ensembles of 50
+    realizations on their own mesh (their jackknife is the trials' error)."""
     truth = 1.6
     measured = run(_glass(truth), 400, seed=99, grid=0.5, mesh_policy="pool:10", progress=False).field
-    cal = calibrate_a_over_d(measured, _glass(0.42), trial_values=(0.8, 1.6, 3.2), n=250, seed=5)
-    assert cal.material == "glass"
+    cal = calibrate_a_over_d(measured, _glass(0.42), trial_values=(0.8, 1.6, 3.2), n=250, seed=5, groups=5)
+    assert cal.material == "glass" and cal.groups == 5
     assert cal.exponent > 0.1                       # wider zones on coarser meshes
-    # the reported error covers the miss (3 sigma) and is informative (the width's error,
-    # from the rows' scatter about a line in z, divided by the exponent, about 0.3)
+    # the reported error covers the miss (3 sigma) and is informative (the widths' errors
+    # divided by the exponent, about 0.3)
     assert abs(cal.a_over_d - truth) < 3 * cal.a_over_d_err
-    assert 0 < cal.a_over_d_err < 0.3 * truth
+    assert 0 < cal.a_over_d_err_trials < cal.a_over_d_err < 0.3 * truth
     assert cal.a_over_d == pytest.approx(truth, rel=0.25)
-    assert list(cal.trials.columns) == ["a_over_d", "width", "width_err"]
+    assert list(cal.trials.columns) == ["a_over_d", "width", "width_err", "width_err_rows"]
     # the simulated width grows monotonically with a/d
     assert np.all(np.diff(cal.trials["width"]) > 0)
 
@@ -48,6 +49,10 @@ def test_bad_input_is_refused():
         calibrate_a_over_d(f, _glass(3.2), material="steel")
     with pytest.raises(ValueError, match="trial_values"):
         calibrate_a_over_d(f, _glass(3.2), trial_values=(1.0,))
+    with pytest.raises(ValueError, match="groups"):
+        calibrate_a_over_d(f, _glass(3.2), groups=1)
+    with pytest.raises(ValueError, match="n .realizations"):
+        calibrate_a_over_d(f, _glass(3.2), n=5, groups=10)
 
 
 def test_material_rows_are_where_the_zone_runs_inside_the_material():
@@ -122,8 +127,8 @@ def test_trials_run_at_the_mesh_scale_asked(monkeypatch):
 
     monkeypatch.setattr(ensemble, "run", fake_run)
     measured = field(0.42, 2.0, 99)
-    at2 = calibrate_a_over_d(measured, sc, scale=2.0, n=10)
-    at1 = calibrate_a_over_d(measured, sc, trial_values=(0.42, 0.84, 1.68), n=10)
+    at2 = calibrate_a_over_d(measured, sc, scale=2.0, n=10, groups=2)
+    at1 = calibrate_a_over_d(measured, sc, trial_values=(0.42, 0.84, 1.68), n=10, groups=2)
     assert at2.a_over_d == pytest.approx(0.42, rel=0.03) and abs(at2.a_over_d - 0.42) < 3 * at2.a_over_d_err
     assert at1.a_over_d == pytest.approx(0.84, rel=0.03)
     assert at2.exponent == pytest.approx(0.4, abs=0.05)
