@@ -132,3 +132,33 @@ def test_trials_run_at_the_mesh_scale_asked(monkeypatch):
     assert at2.a_over_d == pytest.approx(0.42, rel=0.03) and abs(at2.a_over_d - 0.42) < 3 * at2.a_over_d_err
     assert at1.a_over_d == pytest.approx(0.84, rel=0.03)
     assert at2.exponent == pytest.approx(0.4, abs=0.05)
+
+
+def test_pooled_width_error_sees_an_offset_common_to_all_rows():
+    """Sub-ensembles whose zones differ in width by an offset common to all their rows (as
+    a mesh's disorder makes them): the jackknife error of the pooled width is the groups'
+    standard error, SD(w_g) / sqrt(G) (exact for an estimator linear in the groups, to a
+    few per cent for the pooled erf fit at 3 % spread), while the rows' scatter of the
+    pooled field, which sees only row-to-row noise, is several times smaller.  Any seed."""
+    from granmri.profiles import erf_step
+    from model.montecarlo.calibrate import pooled_zone_width, subensemble_seeds
+    from tests.model.fit_fields import _noisy
+
+    sc = _glass(0.42)
+    y = np.arange(0.25, sc.width, 0.5)
+    z = np.arange(8.5, 26.0, 2.0)
+    rng = np.random.default_rng(11)
+    G = 8
+    w = 2.0 * (1 + 0.03 * rng.standard_normal(G))
+    fields = [_noisy(sc, y, z, erf_step(y[None, :], sc.split + 0.2 * z[:, None], wg), 20000, s)
+              for wg, s in zip(w, subensemble_seeds(3, 0, G))]
+    zw, rows_err = pooled_zone_width(fields, [100] * G, (8, 26))
+    se = w.std(ddof=1) / np.sqrt(G)
+    assert zw.width == pytest.approx(w.mean(), abs=2 * se)
+    assert zw.sem == pytest.approx(se, rel=0.15)
+    assert rows_err < 0.5 * zw.sem
+    with pytest.raises(ValueError, match="2 sub-ensembles"):
+        pooled_zone_width(fields[:1], [100], (8, 26))
+    # every sub-ensemble its own seed, none a small integer (a truth's)
+    seeds = subensemble_seeds(1, 0, 10) + subensemble_seeds(1, 1, 10) + subensemble_seeds(2, 0, 10)
+    assert len(set(seeds)) == 30 and min(seeds) > 1000
