@@ -20,8 +20,9 @@ realization part: G fixed meshes (seeds 1000 + g), on each 30 realizations and t
 
 Both write their tables into docs/fit-estimators.md ("The corundum calibration's trial
 spread", "The trial width's variance: meshes and realizations").  A calibration costs
-about 200 s of CPU at the series' settings (1000 realizations and 30 meshes per trial);
-the decomposition 4.5 s per mesh.
+about 400 s of CPU at the series' settings (1000 realizations and 30 meshes per trial; the
+0.055 trial, whose mesh has 4 times the nodes, three quarters of it), 65-90 s with
+``--trials 0.11,0.22``; the decomposition 4.5 s per mesh.
 """
 
 from __future__ import annotations
