@@ -174,7 +174,8 @@ def main(argv=None):
 
         trials = None if args.trials is None else [float(t) for t in args.trials.split(",")]
         calibrations([int(s) for s in args.seeds.split(",")], print_, args.cache or default_cache(), trials)
-        section = "The corundum calibration's trial spread" + ("" if trials is None else ", trials " + args.trials)
+        section = ("The corundum calibration's trial spread" if trials is None
+                   else f"A cheaper check of the corundum calibration (trials {args.trials})")
     if not args.no_doc:
         write_doc_section(DOC, section, lines, verbatim=True)
     return 0
