@@ -17,18 +17,19 @@ def _glass(ad):
 
 def test_recovers_the_a_over_d_of_a_synthetic_field():
     """A field made with a/d = 1.6 (a coarse stand-in for 0.42 at scale 3.8) is fitted
-    back from trials 0.8, 1.6, 3.2 made with other seeds."""
+    back from trials 0.8, 1.6, 3.2 made with other seeds, each 5 sub-ensembles of 50
+    realizations on their own mesh (their jackknife is the trials' error)."""
     truth = 1.6
     measured = run(_glass(truth), 400, seed=99, grid=0.5, mesh_policy="pool:10", progress=False).field
-    cal = calibrate_a_over_d(measured, _glass(0.42), trial_values=(0.8, 1.6, 3.2), n=250, seed=5)
-    assert cal.material == "glass"
+    cal = calibrate_a_over_d(measured, _glass(0.42), trial_values=(0.8, 1.6, 3.2), n=250, seed=5, groups=5)
+    assert cal.material == "glass" and cal.groups == 5
     assert cal.exponent > 0.1                       # wider zones on coarser meshes
-    # the reported error covers the miss (3 sigma) and is informative (the width's error,
-    # from the rows' scatter about a line in z, divided by the exponent, about 0.3)
+    # the reported error covers the miss (3 sigma) and is informative (the widths' errors
+    # divided by the exponent, about 0.3)
     assert abs(cal.a_over_d - truth) < 3 * cal.a_over_d_err
-    assert 0 < cal.a_over_d_err < 0.3 * truth
+    assert 0 < cal.a_over_d_err_trials < cal.a_over_d_err < 0.3 * truth
     assert cal.a_over_d == pytest.approx(truth, rel=0.25)
-    assert list(cal.trials.columns) == ["a_over_d", "width", "width_err"]
+    assert list(cal.trials.columns) == ["a_over_d", "width", "width_err", "width_err_rows"]
     # the simulated width grows monotonically with a/d
     assert np.all(np.diff(cal.trials["width"]) > 0)
 
@@ -48,6 +49,10 @@ def test_bad_input_is_refused():
         calibrate_a_over_d(f, _glass(3.2), material="steel")
     with pytest.raises(ValueError, match="trial_values"):
         calibrate_a_over_d(f, _glass(3.2), trial_values=(1.0,))
+    with pytest.raises(ValueError, match="groups"):
+        calibrate_a_over_d(f, _glass(3.2), groups=1)
+    with pytest.raises(ValueError, match="n .realizations"):
+        calibrate_a_over_d(f, _glass(3.2), n=5, groups=10)
 
 
 def test_material_rows_are_where_the_zone_runs_inside_the_material():
@@ -122,8 +127,38 @@ def test_trials_run_at_the_mesh_scale_asked(monkeypatch):
 
     monkeypatch.setattr(ensemble, "run", fake_run)
     measured = field(0.42, 2.0, 99)
-    at2 = calibrate_a_over_d(measured, sc, scale=2.0, n=10)
-    at1 = calibrate_a_over_d(measured, sc, trial_values=(0.42, 0.84, 1.68), n=10)
+    at2 = calibrate_a_over_d(measured, sc, scale=2.0, n=10, groups=2)
+    at1 = calibrate_a_over_d(measured, sc, trial_values=(0.42, 0.84, 1.68), n=10, groups=2)
     assert at2.a_over_d == pytest.approx(0.42, rel=0.03) and abs(at2.a_over_d - 0.42) < 3 * at2.a_over_d_err
     assert at1.a_over_d == pytest.approx(0.84, rel=0.03)
     assert at2.exponent == pytest.approx(0.4, abs=0.05)
+
+
+def test_pooled_width_error_sees_an_offset_common_to_all_rows():
+    """Sub-ensembles whose zones differ in width by an offset common to all their rows (as
+    a mesh's disorder makes them): the jackknife error of the pooled width is the groups'
+    standard error, SD(w_g) / sqrt(G) (exact for an estimator linear in the groups, to a
+    few per cent for the pooled erf fit at 3 % spread), while the rows' scatter of the
+    pooled field, which sees only row-to-row noise, is several times smaller.  Any seed."""
+    from granmri.profiles import erf_step
+    from model.montecarlo.calibrate import pooled_zone_width, subensemble_seeds
+    from tests.model.fit_fields import _noisy
+
+    sc = _glass(0.42)
+    y = np.arange(0.25, sc.width, 0.5)
+    z = np.arange(8.5, 26.0, 2.0)
+    rng = np.random.default_rng(11)
+    G = 8
+    w = 2.0 * (1 + 0.03 * rng.standard_normal(G))
+    fields = [_noisy(sc, y, z, erf_step(y[None, :], sc.split + 0.2 * z[:, None], wg), 20000, s)
+              for wg, s in zip(w, subensemble_seeds(3, 0, G))]
+    zw, rows_err = pooled_zone_width(fields, [100] * G, (8, 26))
+    se = w.std(ddof=1) / np.sqrt(G)
+    assert zw.width == pytest.approx(w.mean(), abs=2 * se)
+    assert zw.sem == pytest.approx(se, rel=0.15)
+    assert rows_err < 0.5 * zw.sem
+    with pytest.raises(ValueError, match="2 sub-ensembles"):
+        pooled_zone_width(fields[:1], [100], (8, 26))
+    # every sub-ensemble its own seed, none a small integer (a truth's)
+    seeds = subensemble_seeds(1, 0, 10) + subensemble_seeds(1, 1, 10) + subensemble_seeds(2, 0, 10)
+    assert len(set(seeds)) == 30 and min(seeds) > 1000
