@@ -286,6 +286,35 @@ def _snr10(seed):
     return {k: v for k, v in out.items() if np.ndim(v) == 0 and not hasattr(v, "columns")}
 
 
+def _tolb_location(seed):
+    """The kernel tests' accuracy checks of tests/granmri/tracers/test_location.py."""
+    from tests.granmri.tracers import test_location as tl
+
+    r, e = tl.profile_fit_error(seed)
+    return dict(prof_r=r, prof_e=e, surface=tl.surface_fit_error(seed), background=tl.background_surface_rms(seed))
+
+
+def _tolb_profile(seed):
+    from tests.granmri.tracers.test_location import profile_errors
+
+    g = profile_errors(seed, "gauss3")
+    d = profile_errors(seed, "disc15")
+    return dict(g_rms=g[2], g_R_minus_s=g[0] - g[1], d_R=d[0], d_s=d[1])
+
+
+def _tolb_scan(seed):
+    from tests.granmri.tracers.test_mutants_scan import mass_noise_ratio
+    from tests.granmri.tracers.test_scan import height_kernel_rms
+
+    return dict(kernel_rms=height_kernel_rms(seed), mass_noise=mass_noise_ratio(seed)[1])
+
+
+def _tolb_compare(seed):
+    from tests.granmri.test_compare import noise_rms_error
+
+    return dict(rel=noise_rms_error(seed))
+
+
 MEASUREMENTS = {
     "oblique": lambda s: {"rms": oblique_boundary_rms(s)},
     "heights": lambda s: dict(zip(("found", "rms"), thick_slice_height_errors(s))),
@@ -333,6 +362,11 @@ MEASUREMENTS = {
     "mc_split": split_glass,
     "mc_snell": lambda s: {"mean": float(np.mean(snell_ratios(s)))},
     "mc_dsem": d_sem_honesty,
+    # helper tolB (2026-12-20): kernel-test accuracy checks, fitted profiles, scan noise, compare
+    "kernels_location": _tolb_location,
+    "profile": _tolb_profile,
+    "scan_kernels": _tolb_scan,
+    "compare_noise": _tolb_compare,
 }
 
 
@@ -725,6 +759,34 @@ for _t, _key, _m, _b in (("1.2", "real12", "rms", 0.103), ("1.2", "real12", "fou
                          ("0.6", "real06", "found", 0.90), ("0.6", "real06", "bias", 0.040)):
     ROWS.append(Row(f"realistic seeds, thickness {_t} mm, spacing 0.8 mm: height {_m}" + (" (mm)" if _m != "found" else ""),
                     _key, _m, _b, {"rms": "upper", "found": "lower", "bias": "abs"}[_m], f"{_REAL}[{_t}]"))
+
+_TL = "tests/granmri/tracers/test_location.py::"
+ROWS += [Row("profile fit kernel (40 bins, noise 0.01): |radius - 3| (px)", "kernels_location", "prof_r", 0.026, "upper",
+             _TL + "test_fit_kernels_match_numpy_reference"),
+         Row("profile fit kernel (40 bins, noise 0.01): |edge - 0.7| (px)", "kernels_location", "prof_e", 0.024, "upper",
+             _TL + "test_fit_kernels_match_numpy_reference"),
+         Row("robust quadratic surface (80 points, noise 0.01): largest |coefficient - truth|", "kernels_location",
+             "surface", 0.013, "upper", _TL + "test_surface_and_robust_stats_kernels_match_numpy_reference"),
+         Row("background surface of block medians (256 x 256, noise 0.1): RMS against the smooth background",
+             "kernels_location", "background", 0.0136, "upper",
+             _TL + "test_background_surface_interpolation_kernel_matches_numpy_reference"),
+         Row("spot family gauss3 at SNR 10: profile rms radius (px)", "profile", "g_rms", 0.15, "abs",
+             _TL + "test_locate_measures_the_profile", 3.0),
+         Row("spot family gauss3 at SNR 10: profile disc radius - edge blur (px)", "profile", "g_R_minus_s", 0.0,
+             "upper", _TL + "test_locate_measures_the_profile", physical="a Gaussian: the disc part below the blur"),
+         Row("spot family disc15 at SNR 10: profile disc radius (px)", "profile", "d_R", 0.05, "abs",
+             _TL + "test_locate_measures_the_profile", 7.5),
+         Row("spot family disc15 at SNR 10: profile edge blur (px)", "profile", "d_s", 0.68, "range",
+             _TL + "test_locate_measures_the_profile", hi=0.75,
+             physical="about the PSF plus the pixel, sqrt(0.64^2 + 1/12) = 0.70"),
+         Row("height fit kernel (300 seeds, 2 % mass noise): RMS (mm)", "scan_kernels", "kernel_rms", 0.065, "upper",
+             "tests/granmri/tracers/test_scan.py::test_height_fit_kernel_matches_numpy_reference"),
+         Row("aperture mass noise (64 x 64 x 4 scan): given noise / measured sd of 196 masses", "scan_kernels",
+             "mass_noise", 0.205, "abs",
+             "tests/granmri/tracers/test_mutants_scan.py::test_mass_noise_is_the_spread_of_one_aperture_mass", 1.0),
+         Row("compare_fields: RMS of added noise 0.02 (2720 cells) / 0.02 - 1", "compare_noise", "rel", 0.05, "abs",
+             "tests/granmri/test_compare.py::test_identical_fields_and_noise_level",
+             physical="3.7 sigma of 1 / sqrt(2 N) = 1.36 %")]
 
 
 def _bound(row, mean, sd):

@@ -48,11 +48,19 @@ def test_closed_cell_zone_shift_is_measured_along_z():
     assert "y" in c["zone_center_diff"][0]
 
 
+def noise_rms_error(seed):
+    """The RMS difference (relative to 0.02) between a field with added normal noise of sd
+    0.02 (rng seed ``seed``) and the noiseless field, minus 1.  Also used by
+    benchmarks/bench_test_tolerances.py."""
+    return compare_fields(open_field(noise=0.02, seed=seed), open_field())["rms"] / 0.02 - 1.0
+
+
 def test_identical_fields_and_noise_level():
+    """Row "compare_fields: RMS of added noise 0.02 ..." of docs/test-tolerances.md."""
     assert compare_fields(open_field(), open_field())["rms"] == 0.0
-    c = compare_fields(open_field(noise=0.02, seed=3), open_field())
-    # the RMS of N = 2720 normal deviates scatters by 1 / sqrt(2 N) = 1.4 % (relative): 3.7 sigma
-    assert c["rms"] == pytest.approx(0.02, rel=0.05)
+    # the RMS of N = 2720 normal deviates scatters by 1 / sqrt(2 N) = 1.36 % (relative): the bar
+    # 5 % is 3.7 sigma of that (measured over seeds 0-9: see the row)
+    assert abs(noise_rms_error(3)) < 0.05
 
 
 def test_write_comparison_report(tmp_path):

@@ -370,14 +370,26 @@ def test_locate_detects_faint_small_spots(family, seed=1):
 def test_locate_measures_the_profile():
     """The fitted profile names the spot: a Gaussian of sigma 3 px has a per-axis rms radius
     of 3 px (the disc part at most the blur), a disc of 15 px through a 0.64 px PSF a
-    radius of 7.5 px and an edge blur of about the PSF plus the pixel (sqrt(0.64^2 + 1/12))."""
+    radius of 7.5 px and an edge blur of about the PSF plus the pixel (sqrt(0.64^2 + 1/12)).
+    Rows "spot family gauss3 at SNR 10: profile ..." and "spot family disc15 at SNR 10:
+    profile ..." of docs/test-tolerances.md (profile_errors, seeds 0-9)."""
+    R, s, rms = profile_errors(1, "gauss3")
+    assert abs(rms - 3.0) < PROFILE_BARS["gauss3_rms"] and R < s, (R, s)
+    R, s, rms = profile_errors(1, "disc15")
+    assert abs(R - 7.5) < PROFILE_BARS["disc15_R"] and 0.68 < s < 0.75, (R, s)
+
+
+PROFILE_BARS = {"gauss3_rms": 0.15, "disc15_R": 0.05}  # 4-sigma bounds (were 0.15, 0.2; blur 0.55-0.95)
+
+
+def profile_errors(seed, family):
+    """(disc radius px, edge blur px, per-axis rms radius px) of the profile locate fits
+    on one SNR-10 image of ``family`` (family_errors' image, rng seed ``seed``).  Also
+    used by benchmarks/bench_test_tolerances.py."""
     from granmri.tracers import SpotProfile
 
-    R, s = family_errors(1, "gauss3")["profile"]
-    p = SpotProfile(R, s)
-    assert abs(p.rms_px - 3.0) < 0.15 and R < s, (R, s)
-    R, s = family_errors(1, "disc15")["profile"]
-    assert abs(R - 7.5) < 0.2 and 0.55 < s < 0.95, (R, s)
+    R, s = family_errors(seed, family)["profile"]
+    return float(R), float(s), float(SpotProfile(R, s).rms_px)
 
 
 def test_invert_locates_dark_spots_as_their_bright_twins():
@@ -476,15 +488,23 @@ def test_fit_kernels_match_numpy_reference():
     for sd in (0.7, 1.0, 2.6):  # scipy is the reference; float32 sums
         np.testing.assert_allclose(K.gaussian_smooth(s32[:, :90], sd, 3.0),
                                    _ndi.gaussian_filter(s32[:, :90], sd, mode="nearest", truncate=3.0), atol=1e-6)
-    rb = np.linspace(0.05, 8, 40)
-    from granmri.tracers.location import disc_profile
+    a, b = profile_fit_kernels(rng)
+    np.testing.assert_allclose(a, b, rtol=1e-5)
+    # row "profile fit kernel (40 bins, noise 0.01) ..." of docs/test-tolerances.md
+    assert abs(a[0] - 3.0) < 0.026 and abs(a[1] - 0.7) < 0.024  # 4-sigma bounds (were 0.05)
 
+
+def profile_fit_kernels(rng):
+    """The disc-profile fit (numba kernel, numpy reference) of a noisy radial profile (radius
+    3 px, edge 0.7 px, noise 0.01 in 40 bins, random weights): the two fitted parameter
+    arrays (radius, edge, ...)."""
+    from granmri.tracers import _spot_kernels as K
+    from granmri.tracers.location import _fit_disc_profile, disc_profile
+
+    rb = np.linspace(0.05, 8, 40)
     v = 0.1 + 2.0 * disc_profile(rb, 3.0, 0.7) + rng.normal(0, 0.01, rb.size)
     w = rng.uniform(1, 3, rb.size)
-    a = K.fit_profile(rb, v, w * w, 2.0, 1.0, 20)
-    b = _fit_disc_profile(rb, v, w, 2.0, 1.0, iterations=20)
-    np.testing.assert_allclose(a, b, rtol=1e-5)
-    assert abs(a[0] - 3.0) < 0.05 and abs(a[1] - 0.7) < 0.05
+    return K.fit_profile(rb, v, w * w, 2.0, 1.0, 20), _fit_disc_profile(rb, v, w, 2.0, 1.0, iterations=20)
 
 
 def test_outside_pixels_kernel_matches_numpy_reference():
@@ -509,19 +529,44 @@ def test_surface_and_robust_stats_kernels_match_numpy_reference():
     from granmri.tracers.location import _quadratic_surface_numpy, _robust_stats_numpy
 
     rng = np.random.default_rng(8)
-    x, y = rng.uniform(-1, 1, 80), rng.uniform(-1, 1, 80)
-    v = 0.3 + 0.2 * x - 0.1 * y * y + rng.normal(0, 0.01, 80)
-    v[:4] += 1.0  # outliers, dropped by the second fit
-    ok = rng.uniform(size=80) > 0.1
+    x, y, v, ok = surface_points(rng)
     a, ga = K.quadratic_surface(x, y, v, ok, 30)
     b, gb = _quadratic_surface_numpy(x, y, v, ok, 30)
     assert ga and gb
     np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(a[[0, 1, 5]], [0.3, 0.2, -0.1], atol=0.02)
+    # row "robust quadratic surface (80 points, noise 0.01) ..." of docs/test-tolerances.md
+    np.testing.assert_allclose(a[[0, 1, 5]], [0.3, 0.2, -0.1], atol=0.013)  # 4-sigma bound (was 0.02)
     assert not K.quadratic_surface(x, y, v, ok, 90)[1] and not _quadratic_surface_numpy(x, y, v, ok, 90)[1]
     sub = np.concatenate([rng.rayleigh(1.0, 5000), rng.uniform(5, 9, 300)])  # a Rayleigh floor and spots
     probe = sub[::4]
     np.testing.assert_allclose(K.robust_stats(sub, probe), _robust_stats_numpy(sub, probe), rtol=1e-9)
+
+
+def surface_points(rng):
+    """80 points (x, y in -1..1) of the surface 0.3 + 0.2 x - 0.1 y^2 with noise 0.01, four of
+    them outliers (+1), about 10 % masked: (x, y, v, ok)."""
+    x, y = rng.uniform(-1, 1, 80), rng.uniform(-1, 1, 80)
+    v = 0.3 + 0.2 * x - 0.1 * y * y + rng.normal(0, 0.01, 80)
+    v[:4] += 1.0  # outliers, dropped by the second fit
+    ok = rng.uniform(size=80) > 0.1
+    return x, y, v, ok
+
+
+def surface_fit_error(seed):
+    """Largest |coefficient - truth| of the constant, x and y^2 terms of the robust quadratic
+    surface (numba kernel) fitted to surface_points(rng seed ``seed``).  Also used by
+    benchmarks/bench_test_tolerances.py."""
+    from granmri.tracers import _spot_kernels as K
+
+    a, _ = K.quadratic_surface(*surface_points(np.random.default_rng(seed)), 30)
+    return float(np.max(np.abs(a[[0, 1, 5]] - [0.3, 0.2, -0.1])))
+
+
+def profile_fit_error(seed):
+    """(|radius - 3|, |edge - 0.7|) px of the disc-profile fit kernel on profile_fit_kernels'
+    noisy profile (rng seed ``seed``).  Also used by benchmarks/bench_test_tolerances.py."""
+    a, _ = profile_fit_kernels(np.random.default_rng(seed))
+    return float(abs(a[0] - 3.0)), float(abs(a[1] - 0.7))
 
 
 def test_expected_noise_detections_match_noise_images():
@@ -570,9 +615,7 @@ def test_background_surface_interpolation_kernel_matches_numpy_reference():
     ix, fx = _linear_index(np.linspace(0.0, 8.0, 33), 9)
     np.testing.assert_allclose(K.bilinear_rows_cols(grid, iy, fy, ix, fx), _bilinear_numpy(grid, iy, fy, ix, fx),
                                rtol=1e-12, atol=1e-12)
-    yy, xx = np.mgrid[0:256, 0:256]
-    smooth = 0.5 * np.sin(xx / 70.0) + 0.3 * np.cos(yy / 90.0)
-    img = smooth + rng.normal(0, 0.1, smooth.shape)
+    smooth, img = smooth_background_image(rng)
     from granmri.tracers.location import _block_medians_numpy
 
     for shape, nb, bs in (((256, 256), (8, 8), (32, 32)), ((61, 47), (3, 2), (19, 23))):  # odd block sizes too
@@ -582,6 +625,28 @@ def test_background_surface_interpolation_kernel_matches_numpy_reference():
     a = _background_surface(img, 0.0, 0.1, 32, "numba")
     b = _background_surface(img, 0.0, 0.1, 32, "numpy")
     np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
-    inner = (slice(16, -16), slice(16, -16))  # bilinear between block centres
-    assert np.sqrt(np.mean((a - smooth)[inner] ** 2)) < 0.03
+    # row "background surface of block medians (256 x 256, noise 0.1) ..." of docs/test-tolerances.md
+    assert _inner_rms(a - smooth) < 0.0136  # 4-sigma bound (was 0.03)
     assert np.isscalar(_background_surface(rng.normal(0, 0.1, (256, 256)), 0.0, 0.1, 32))  # flat: no surface
+
+
+def smooth_background_image(rng):
+    """A smooth background 0.5 sin(x / 70) + 0.3 cos(y / 90) on 256 x 256 pixels and the same
+    with normal noise of sd 0.1: (smooth, noisy)."""
+    yy, xx = np.mgrid[0:256, 0:256]
+    smooth = 0.5 * np.sin(xx / 70.0) + 0.3 * np.cos(yy / 90.0)
+    return smooth, smooth + rng.normal(0, 0.1, smooth.shape)
+
+
+def _inner_rms(d):
+    return float(np.sqrt(np.mean(d[16:-16, 16:-16] ** 2)))  # bilinear between block centres
+
+
+def background_surface_rms(seed):
+    """RMS (in the inner part, between block centres) of the background surface of 32-px
+    block medians minus the smooth background of smooth_background_image (rng seed
+    ``seed``).  Also used by benchmarks/bench_test_tolerances.py."""
+    from granmri.tracers.location import _background_surface
+
+    smooth, img = smooth_background_image(np.random.default_rng(seed))
+    return _inner_rms(_background_surface(img, 0.0, 0.1, 32, "numba") - smooth)

@@ -106,17 +106,30 @@ def test_extent_fit_recovers_a_vertical_extent_the_profile_determines():
     np.testing.assert_allclose(z, z_true, atol=0.005)
 
 
-def test_mass_noise_is_the_spread_of_one_aperture_mass(monkeypatch):
+def test_mass_noise_is_the_spread_of_one_aperture_mass():
     """The noise given to the extent fit is the standard deviation of one aperture mass
     (sigma sqrt(pi) r for a disc of radius r px in noise of sd sigma per pixel): here
     compared with the spread of the aperture masses at 49 empty places 6 px apart (their
-    apertures do not overlap) in each of the scan's 4 background-subtracted slices.  Over
-    noise seeds 0-11 the ratio is 1.029 +- 0.052 (Rician background): the bar is 25 %,
-    the bias plus 4 sd."""
+    apertures do not overlap) in each of the scan's 4 background-subtracted slices (the sd
+    of 196 masses scatters by 1 / sqrt(392) = 5 %).  Row "aperture mass noise ..." of
+    docs/test-tolerances.md (mass_noise_ratio, noise seeds 0-9): the bar is the bias plus
+    4 sd."""
+    n, ratio = mass_noise_ratio(1)
+    assert n == 1
+    assert abs(ratio - 1.0) < MASS_NOISE_BAR
+
+
+MASS_NOISE_BAR = 0.205  # 4-sigma bound (was 0.25)
+
+
+def mass_noise_ratio(seed):
+    """(number of noise values, the noise locate_scan gives the extent fit of one seed /
+    the measured sd of the aperture masses at empty places) on a 64 x 64 x 4 scan of
+    noise seed ``seed``.  Also used by benchmarks/bench_test_tolerances.py."""
     import granmri.tracers.scan as S
 
     P = np.array([[2.0, 2.0, 1.2]])
-    scan = _scan(P, np.full(1, DIAM), [0.0, 0.8, 1.6, 2.4], 0.8, seed=1, shape=(64, 64))
+    scan = _scan(P, np.full(1, DIAM), [0.0, 0.8, 1.6, 2.4], 0.8, seed=seed, shape=(64, 64))
     seen = {}
     real = S._seed_heights
 
@@ -124,13 +137,15 @@ def test_mass_noise_is_the_spread_of_one_aperture_mass(monkeypatch):
         seen["noise"] = np.asarray(args[-1], float)
         return real(*args, **kw)
 
-    monkeypatch.setattr(S, "_seed_heights", spy)
-    locate_scan(scan, DIAM)
+    S._seed_heights = spy
+    try:
+        locate_scan(scan, DIAM)
+    finally:
+        S._seed_heights = real
     aperture = 0.5 * DIAM / PX + 0.5
     g = np.arange(22.0, 60.0, 6.0)                   # away from the seed at (12.8, 12.8) px
     r, c = (v.ravel() for v in np.meshgrid(g, g))
     masses = []
     for img in scan.data.astype(float):
         masses.append(S._aperture_mass(img - S.robust_background(img).level, r, c, aperture))
-    assert seen["noise"].shape == (1,)
-    assert seen["noise"][0] == pytest.approx(np.std(np.concatenate(masses)), rel=0.25)
+    return seen["noise"].size, float(seen["noise"][0] / np.std(np.concatenate(masses)))

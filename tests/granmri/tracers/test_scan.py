@@ -82,21 +82,41 @@ def test_locate_scan_heights_within_quarter_spacing(seed):
 def test_height_fit_kernel_matches_numpy_reference():
     from granmri.tracers.scan import _fit_heights
 
-    rng = np.random.default_rng(4)
-    slice_z = 0.4 + 0.8 * np.arange(10)
-    z_true = rng.uniform(1.0, 7.0, 300)
-    k_lo = np.clip(np.floor((z_true - 0.4) / 0.8).astype(int) - 1, -1, 9)
-    w = 4
-    ks = k_lo[:, None] + np.arange(w)[None, :]
-    M = 1000 * slab_mass_model(z_true[:, None] - slice_z[np.clip(ks, 0, 9)], 0.75, 0.8)
-    M += rng.normal(0, 20, M.shape)
-    M[ks > 9] = np.nan
+    z_true, M, slice_z, k_lo = height_fit_masses(4)
     a = _fit_heights(M, slice_z, k_lo, 0.75, 0.8, engine="numba")
     b = _fit_heights(M, slice_z, k_lo, 0.75, 0.8, engine="numpy")
     np.testing.assert_allclose(a, b, atol=1e-9)
     # 2 % mass noise; a seed near a slice centre has only tiny caps outside it, so its height
-    # is least certain there (the cap volume grows with the square of the offset)
-    assert np.sqrt(np.mean((a - z_true) ** 2)) < 0.08
+    # is least certain there (the cap volume grows with the square of the offset).  Row
+    # "height fit kernel (300 seeds, 2 % mass noise): RMS (mm)" of docs/test-tolerances.md
+    assert np.sqrt(np.mean((a - z_true) ** 2)) < HEIGHT_KERNEL_BAR
+
+
+HEIGHT_KERNEL_BAR = 0.065  # 4-sigma bound (was 0.08)
+
+
+def height_fit_masses(seed):
+    """Slab masses of 300 seeds (diameter 0.75 mm, heights 1-7 mm) in 10 slices 0.8 mm thick
+    every 0.8 mm, with 2 % normal mass noise (rng seed ``seed``), NaN past the last slice:
+    (z_true, masses (300, 4), slice_z, k_lo)."""
+    rng = np.random.default_rng(seed)
+    slice_z = 0.4 + 0.8 * np.arange(10)
+    z_true = rng.uniform(1.0, 7.0, 300)
+    k_lo = np.clip(np.floor((z_true - 0.4) / 0.8).astype(int) - 1, -1, 9)
+    ks = k_lo[:, None] + np.arange(4)[None, :]
+    M = 1000 * slab_mass_model(z_true[:, None] - slice_z[np.clip(ks, 0, 9)], 0.75, 0.8)
+    M += rng.normal(0, 20, M.shape)
+    M[ks > 9] = np.nan
+    return z_true, M, slice_z, k_lo
+
+
+def height_kernel_rms(seed):
+    """RMS (mm) of the height fit (numba kernel) on height_fit_masses(seed).  Also used by
+    benchmarks/bench_test_tolerances.py."""
+    from granmri.tracers.scan import _fit_heights
+
+    z_true, M, slice_z, k_lo = height_fit_masses(seed)
+    return float(np.sqrt(np.mean((_fit_heights(M, slice_z, k_lo, 0.75, 0.8, engine="numba") - z_true) ** 2)))
 
 
 def test_unknown_thickness_is_an_error_not_the_spacing():
