@@ -309,6 +309,20 @@ def _tolb_scan(seed):
     return dict(kernel_rms=height_kernel_rms(seed), mass_noise=mass_noise_ratio(seed)[1])
 
 
+def _tolb_mutants_location(seed):
+    from tests.granmri.tracers import test_mutants_location as tm
+
+    out = {f"grad_{k}": v for k, v in tm.gradient_surface_errors(seed).items()}
+    out["centroid"] = tm.centroid_window_error(seed)
+    img, truth = tm._lattice_image(seed, 2.2, 3.2)
+    out.update({f"faint_{k}": v for k, v in tm.lattice_detections(img, truth).items()})
+    out["faint_gain"] = out["faint_found"] / len(tm.locate(img, min_snr=4.5))
+    out.update({f"rayleigh_{k}": v for k, v in
+                tm.lattice_detections(*tm._lattice_image(seed, 2.4, 3.6, rician=True)).items()})
+    out.update({f"wrong_{k}": v for k, v in tm.wrong_scale_detections(seed).items()})
+    return out
+
+
 def _tolb_compare(seed):
     from tests.granmri.test_compare import noise_rms_error
 
@@ -367,6 +381,7 @@ MEASUREMENTS = {
     "profile": _tolb_profile,
     "scan_kernels": _tolb_scan,
     "compare_noise": _tolb_compare,
+    "mutants_location": _tolb_mutants_location,
 }
 
 
@@ -787,6 +802,33 @@ ROWS += [Row("profile fit kernel (40 bins, noise 0.01): |radius - 3| (px)", "ker
          Row("compare_fields: RMS of added noise 0.02 (2720 cells) / 0.02 - 1", "compare_noise", "rel", 0.05, "abs",
              "tests/granmri/test_compare.py::test_identical_fields_and_noise_level",
              physical="3.7 sigma of 1 / sqrt(2 N) = 1.36 %")]
+_TM = "tests/granmri/tracers/test_mutants_location.py::"
+ROWS += [Row("background surface of a 0.5-sigma ramp (192 x 192): range of the fitted profile", "mutants_location",
+             "grad_ptp", 0.30, "abs", _TM + "test_background_surface_sees_a_gradient_of_half_a_noise_sigma", 0.5),
+         Row("background surface of a 0.5-sigma ramp: correlation with the ramp", "mutants_location", "grad_corr",
+             0.95, "lower", _TM + "test_background_surface_sees_a_gradient_of_half_a_noise_sigma"),
+         Row("centroid window (gauss kernel, weight 4 px, a 10x spot 16 px away): |error| (px)", "mutants_location",
+             "centroid", 0.021, "upper", _TM + "test_centroid_window_stops_at_three_weight_sigmas"),
+         Row("faint lattice (225 spots, SNR 3.9-5.7): adaptive bar", "mutants_location", "faint_min_snr", 4.0,
+             "upper", _TM + "test_bar_drops_where_many_faint_spots_outnumber_the_noise_maxima",
+             physical="the bar drops below 4 from its cap 4.5"),
+         Row("faint lattice: detections / detections at the bar 4.5", "mutants_location", "faint_gain", 1.17, "lower",
+             _TM + "test_bar_drops_where_many_faint_spots_outnumber_the_noise_maxima"),
+         Row("faint lattice: detections away from a true spot", "mutants_location", "faint_unmatched", 2.5, "upper",
+             _TM + "test_bar_drops_where_many_faint_spots_outnumber_the_noise_maxima",
+             physical="at most 2 false detections (about 1 %)"),
+         Row("Rayleigh lattice (225 spots, magnitude image): adaptive bar", "mutants_location", "rayleigh_min_snr",
+             4.6, "lower", _TM + "test_bar_on_a_rayleigh_floor_counts_its_skewed_noise",
+             physical="the bar stays near its cap 5"),
+         Row("Rayleigh lattice: detections away from a true spot", "mutants_location", "rayleigh_unmatched", 2.5,
+             "upper", _TM + "test_bar_on_a_rayleigh_floor_counts_its_skewed_noise",
+             physical="at most 2 false detections (about 1 %)"),
+         Row("wrong autocorrelation scale (x 2.5, 361 spots 6 px apart): found fraction", "mutants_location",
+             "wrong_found", 0.98, "lower", _TM + "test_a_wrong_autocorrelation_scale_is_remeasured_from_the_profile",
+             physical="every spot found"),
+         Row("wrong autocorrelation scale: detections away from a true spot", "mutants_location", "wrong_unmatched",
+             0.5, "upper", _TM + "test_a_wrong_autocorrelation_scale_is_remeasured_from_the_profile",
+             physical="no false detection")]
 
 
 def _bound(row, mean, sd):

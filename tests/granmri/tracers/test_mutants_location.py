@@ -68,18 +68,31 @@ def test_window_integrals_of_a_gaussian_match_their_closed_forms(sigma):
 def test_background_surface_sees_a_gradient_of_half_a_noise_sigma():
     """36 blocks (>= 12: the quadratic-surface test): a linear background rising by 0.5
     noise sigma across the image is subtracted (its fitted range exceeds the bar 0.4
-    sigma; found for noise seeds 0-5, range 0.38-0.58).  Kills 455 (>= 12 ->
+    sigma; found for noise seeds 0-9, range 0.36-0.58).  Kills 455 (>= 12 ->
     <= 12: many blocks judged by the medians' raw range, below one sigma here)."""
-    rng = np.random.default_rng(3)
+    e = gradient_surface_errors(3)
+    assert e["surface"]
+    # the recovered surface follows the ramp (block medians of 256 pixels: se ~0.08); rows
+    # "background surface of a 0.5-sigma ramp ..." of docs/test-tolerances.md
+    # (the range's 4-sigma bound over seeds 0-9, 0.30; was 0.15, 2 sd of the measured spread)
+    assert e["ptp"] == pytest.approx(0.5, abs=0.30)
+    assert e["corr"] > 0.95
+
+
+def gradient_surface_errors(seed):
+    """The background surface of a 192 x 192 image of unit normal noise (seed ``seed``) on a
+    linear ramp rising by 0.5 across the columns: dict of surface (a surface, not a
+    constant, was fitted), ptp (range of its column profile) and corr (correlation of
+    that profile with the ramp).  Also used by benchmarks/bench_test_tolerances.py."""
+    rng = np.random.default_rng(seed)
     H = W = 192
     ramp = 0.5 * np.arange(W) / (W - 1)
     img = 10.0 + ramp[None, :] + rng.normal(0.0, 1.0, (H, W))
     surf = _background_surface(img, float(np.median(img)), 1.0, 32)
-    assert not np.isscalar(surf)
-    # the recovered surface follows the ramp (block medians of 256 pixels: se ~0.08)
+    if np.isscalar(surf):
+        return dict(surface=0.0, ptp=0.0, corr=0.0)
     prof = np.asarray(surf).mean(axis=0)
-    assert np.ptp(prof) == pytest.approx(0.5, abs=0.15)
-    assert np.corrcoef(prof, ramp)[0, 1] > 0.95
+    return dict(surface=1.0, ptp=float(np.ptp(prof)), corr=float(np.corrcoef(prof, ramp)[0, 1]))
 
 
 @pytest.mark.parametrize("engine", ["numba", "numpy"])
@@ -115,14 +128,21 @@ def test_profile_ignores_spots_cut_by_the_right_border():
 def test_centroid_window_stops_at_three_weight_sigmas():
     """``kernel="gauss"`` with a weight of 4 px: a spot 10 times brighter 16 px away
     (outside the window of 3 weight sigmas = 12 px) must not pull the centroid
-    (error <= 0.009 px over noise seeds 0-5: the window's truncation of the spot's own tail).  Kills 1165
+    (error 0.0056 +- 0.0039 px over noise seeds 0-9: the window's truncation of the spot's own tail).  Kills 1165
     (3.0 * ws -> 3.0 ** ws: a window of 81 px, the neighbour pulls by 0.1 px)."""
-    rng = np.random.default_rng(0)
+    # row "centroid window ..." of docs/test-tolerances.md
+    assert centroid_window_error(0) < 0.021  # 4-sigma bound (was 0.03)
+
+
+def centroid_window_error(seed):
+    """Largest |error| (px, x or y) of the faint spot's gauss-kernel centroid beside a spot
+    10 times brighter 16 px away, in normal noise of 1e-3 (seed ``seed``).  Also used by
+    benchmarks/bench_test_tolerances.py."""
+    rng = np.random.default_rng(seed)
     img = _gauss_image((64, 64), [(32.3, 30.4), (32.3, 46.4)], [1.0, 10.0]) + rng.normal(0, 1e-3, (64, 64))
     df = locate(img, 4.0, kernel="gauss", weight_sigma_px=4.0, threshold=0.05, minmass=0.0)
     faint = df.iloc[int(np.argmin(df["x_px"]))]
-    assert faint["x_px"] == pytest.approx(30.4, abs=0.03)
-    assert faint["y_px"] == pytest.approx(32.3, abs=0.03)
+    return float(max(abs(faint["x_px"] - 30.4), abs(faint["y_px"] - 32.3)))
 
 
 @pytest.fixture(scope="module")
@@ -133,15 +153,26 @@ def faint_lattice():
 def test_bar_drops_where_many_faint_spots_outnumber_the_noise_maxima(faint_lattice):
     """225 spots of matched-filter SNR 3.9-5.7 in 128 x 128 px of Gaussian noise: the
     expected noise maxima above 3.8-3.9 (pixels outside the candidates) are below 0.5 %
-    of the spots above it, so the bar drops from 4.5 to 3.8-3.9 (seeds 0-5) and 141-161
-    spots are found (96-116 at 4.5), with at most 1 detection away from a true spot over
-    seeds 0-5 (bar 2).  Kills 1259 (& -> |, >= -> ==, >= -> is not: the spots above
+    of the spots above it, so the bar drops from 4.5 to 3.8-3.95 (seeds 0-9) and 1.44-1.81
+    times the spots above 4.5 are found (121-178 of them, 72-117 at 4.5), with at most 2
+    detections away from a true spot over seeds 0-9 (bar 2).  Kills 1259 (& -> |, >= -> ==, >= -> is not: the spots above
     each bar miscounted, the bar stays 4.5)."""
-    img, truth = faint_lattice
+    e = lattice_detections(*faint_lattice)  # rows "faint lattice ..." of docs/test-tolerances.md
+    assert e["min_snr"] <= 4.0
+    # the spots found beyond those above the cap 4.5 (a count >= 135 failed noise seeds 3, 8)
+    assert e["found"] > FAINT_GAIN_BAR * len(locate(faint_lattice[0], min_snr=4.5))
+    assert e["unmatched"] <= 2
+
+
+FAINT_GAIN_BAR = 1.17  # 4-sigma bound of detections / detections at the bar 4.5 (1.61 +- 0.11)
+
+
+def lattice_detections(img, truth):
+    """locate on a lattice image: dict of min_snr (the adaptive bar), found (detections)
+    and unmatched (detections farther than 1.5 px from every true centre).  With
+    _lattice_image also used by benchmarks/bench_test_tolerances.py."""
     df = locate(img)
-    assert df.attrs["min_snr"] <= 4.0
-    assert len(df) >= 135
-    assert _unmatched(df, truth) <= 2
+    return dict(min_snr=float(df.attrs["min_snr"]), found=len(df), unmatched=_unmatched(df, truth))
 
 
 def test_bar_stays_at_its_cap_when_lowering_adds_no_spot():
@@ -164,10 +195,9 @@ def test_bar_on_a_rayleigh_floor_counts_its_skewed_noise():
     the cap 5, so the bar stays at 5.0 (seeds 0-5) and the detections away from a true spot
     stay at most 1 (bar 2).  Kills 1261 (both: skew > 0.3 -> skew < 0.3 or <= 0.3: the Rayleigh
     floor's skewness dropped from the false-detection model, the bar falls to ~4.05)."""
-    img, truth = _lattice_image(2, 2.4, 3.6, rician=True)
-    df = locate(img)
-    assert df.attrs["min_snr"] >= 4.6
-    assert _unmatched(df, truth) <= 2
+    e = lattice_detections(*_lattice_image(2, 2.4, 3.6, rician=True))  # rows "Rayleigh lattice ..."
+    assert e["min_snr"] >= 4.6
+    assert e["unmatched"] <= 2
 
 
 def test_profile_radius_beyond_twice_the_stacking_radius_is_refused():
@@ -192,7 +222,7 @@ def test_profile_radius_beyond_twice_the_stacking_radius_is_refused():
 
 
 @pytest.mark.parametrize("seed", [0, 1])
-def test_a_wrong_autocorrelation_scale_is_remeasured_from_the_profile(seed, monkeypatch):
+def test_a_wrong_autocorrelation_scale_is_remeasured_from_the_profile(seed):
     """Where the autocorrelation's spot scale is far off (here made 2.5x too large, as a
     correlated background or clustered spots make it), the profile fitted to the brightest
     spots re-measures it and detection runs again at the measured scale: every spot of a
@@ -200,15 +230,25 @@ def test_a_wrong_autocorrelation_scale_is_remeasured_from_the_profile(seed, monk
     ``// 1.0`` re-detects only when the profile is wider, never when it is narrower; at
     the too-wide scale the detection merges neighbours and finds 304-318 of 361 over
     seeds 0-5, the code 361 of 361 on each)."""
+    e = wrong_scale_detections(seed)  # rows "wrong autocorrelation scale ..." of docs/test-tolerances.md
+    assert e["found"] >= 0.98
+    assert e["unmatched"] == 0
+
+
+def wrong_scale_detections(seed):
+    """locate on a 6-px lattice of 361 bright spots (seed ``seed``) with the autocorrelation's
+    spot scale made 2.5 times too large: dict of found (detections / spots) and unmatched.
+    Also used by benchmarks/bench_test_tolerances.py."""
     import granmri.tracers.location as loc
 
     img, truth = _lattice_image(seed, 15, 25, shape=(128, 128), spacing=6.0)
     orig = loc._autocorrelation_rms
-    monkeypatch.setattr(loc, "_autocorrelation_rms",
-                        lambda sig, max_lag=40, engine="numba": 2.5 * np.asarray(orig(sig, max_lag, engine)))
-    df = locate(img)
-    assert len(df) >= 0.98 * len(truth)
-    assert _unmatched(df, truth) == 0
+    loc._autocorrelation_rms = lambda sig, max_lag=40, engine="numba": 2.5 * np.asarray(orig(sig, max_lag, engine))
+    try:
+        df = locate(img)
+    finally:
+        loc._autocorrelation_rms = orig
+    return dict(found=len(df) / len(truth), unmatched=float(_unmatched(df, truth)))
 
 
 def _moment_rms(R, s):
