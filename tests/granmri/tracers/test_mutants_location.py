@@ -122,7 +122,7 @@ def test_profile_ignores_spots_cut_by_the_right_border():
     r, c = np.array(pts).T
     p = measure_profile(sig, r, c, 1.0, order=np.argsort(-np.array(amps), kind="stable"))
     assert p is not None and p.n_spots == 6
-    assert p.rms_px == pytest.approx(1.0, abs=0.02)
+    assert p.rms_px == pytest.approx(1.0006, abs=0.005)  # noise-free: pinned (was 1.0 +- 0.02)
 
 
 def test_centroid_window_stops_at_three_weight_sigmas():
