@@ -323,6 +323,14 @@ def _tolb_mutants_location(seed):
     return out
 
 
+def _tolb_strangers(seed):
+    from tests.granmri.tracers import test_linking as tl
+
+    e = tl.stranger_links(tl._tracks_truth(seed))
+    e["strangers"] = e["from_left"] + e["to_entered"]
+    return e
+
+
 def _tolb_compare(seed):
     from tests.granmri.test_compare import noise_rms_error
 
@@ -382,6 +390,7 @@ MEASUREMENTS = {
     "scan_kernels": _tolb_scan,
     "compare_noise": _tolb_compare,
     "mutants_location": _tolb_mutants_location,
+    "linking_strangers": _tolb_strangers,
 }
 
 
@@ -829,6 +838,11 @@ ROWS += [Row("background surface of a 0.5-sigma ramp (192 x 192): range of the f
          Row("wrong autocorrelation scale: detections away from a true spot", "mutants_location", "wrong_unmatched",
              0.5, "upper", _TM + "test_a_wrong_autocorrelation_scale_is_remeasured_from_the_profile",
              physical="no false detection")]
+_LS = "tests/granmri/tracers/test_linking.py::test_link_leaving_and_entering_tracers_never_linked_to_strangers"
+ROWS += [Row("linking, leaving and entering (paper density): tracers entered after the first scan", "linking_strangers",
+             "entered", 140, "lower", _LS),
+         Row("linking, leaving and entering: links to or from a stranger", "linking_strangers", "strangers", 0.5,
+             "upper", _LS, physical="none")]
 
 
 def _bound(row, mean, sd):

@@ -79,7 +79,21 @@ def test_link_paper_density_16px_steps(paper_density_tracks):
 
 
 def test_link_leaving_and_entering_tracers_never_linked_to_strangers(paper_density_tracks):
-    tr = paper_density_tracks
+    """Rows "linking, leaving and entering ..." of docs/test-tolerances.md."""
+    e = stranger_links(paper_density_tracks)
+    assert e["from_left"] == 0 and e["to_entered"] == 0
+    # there were tracers leaving and entering in the moving part
+    assert e["entered"] > ENTERED_BAR
+
+
+ENTERED_BAR = 140  # 4-sigma bound over track seeds 0-9: 175.6 +- 8.8 (was 100)
+
+
+def stranger_links(tr):
+    """Linking the paper-density tracks ``tr`` (_tracks_truth): dict of from_left (links
+    from a tracer that has left the view), to_entered (links to a tracer just entered) and
+    entered (tracers first seen after the first scan).  Also used by
+    benchmarks/bench_test_tolerances.py."""
     out = link(tr.drop(columns="truth"), step=2.5).tracks
     out["truth"] = tr["truth"].to_numpy()
     present = set(zip(tr["truth"], tr["frame"]))
@@ -89,9 +103,8 @@ def test_link_leaving_and_entering_tracers_never_linked_to_strangers(paper_densi
     a, b = a[same], b[same]
     leaving = np.array([(t, f + 1) not in present for t, f in zip(a["truth"], a["frame"])])
     entering = np.array([(t, f - 1) not in present for t, f in zip(b["truth"], b["frame"])])
-    assert leaving.sum() == 0 and entering.sum() == 0
-    # there were tracers leaving and entering in the moving part
-    assert (out.groupby("truth")["frame"].min() > 0).sum() > 100
+    return dict(from_left=int(leaving.sum()), to_entered=int(entering.sum()),
+                entered=int((out.groupby("truth")["frame"].min() > 0).sum()))
 
 
 def gap_and_still_links(seed_gap, seed_still):
