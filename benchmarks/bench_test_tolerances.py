@@ -331,6 +331,15 @@ def _tolb_strangers(seed):
     return e
 
 
+def _tolb_predict(seed):
+    from tests.granmri.tracers.test_predict import predict_table_errors
+
+    from tests.granmri.tracers.test_mutants_predict import smoothed_tables
+
+    raw, sm = smoothed_tables(seed)
+    return dict(err=predict_table_errors(seed)[2], smooth=float(np.abs(sm.dx - raw.dx).max()))
+
+
 def _tolb_compare(seed):
     from tests.granmri.test_compare import noise_rms_error
 
@@ -391,6 +400,7 @@ MEASUREMENTS = {
     "compare_noise": _tolb_compare,
     "mutants_location": _tolb_mutants_location,
     "linking_strangers": _tolb_strangers,
+    "predict": _tolb_predict,
 }
 
 
@@ -843,6 +853,11 @@ ROWS += [Row("linking, leaving and entering (paper density): tracers entered aft
              "entered", 140, "lower", _LS),
          Row("linking, leaving and entering: links to or from a stranger", "linking_strangers", "strangers", 0.5,
              "upper", _LS, physical="none")]
+ROWS += [Row("predict_table (400 values, noise 0.01 mm, 1 x 2 mm cells): largest |median - truth| (mm)", "predict",
+             "err", 0.012, "upper", "tests/granmri/tracers/test_predict.py::test_predict_table_medians_and_counts"),
+         Row("predict_table smoothing (dx = y z, one cell): largest change of the table (mm)", "predict", "smooth",
+             3.1, "lower",
+             "tests/granmri/tracers/test_mutants_predict.py::test_predict_table_defaults_min_count_and_smoothing")]
 
 
 def _bound(row, mean, sd):

@@ -46,13 +46,21 @@ def test_predict_table_defaults_min_count_and_smoothing():
     np.testing.assert_allclose(spread.y, [0.225, 0.675])    # 0.9 mm in bins of about 0.5 mm: 2 of 0.45
     few = predict_table(dx[:5], y[:5], z[:5])
     np.testing.assert_allclose(few.dx, [[1.0, 1.0]])        # two values < min_count 3: filled
-    rng = np.random.default_rng(2)
+    raw, sm = smoothed_tables(2)
+    np.testing.assert_allclose(sm.dx, ndimage.gaussian_filter(raw.dx, 1.0, mode="nearest"), atol=1e-12)
+    # row "predict_table smoothing ..." of docs/test-tolerances.md
+    assert np.abs(sm.dx - raw.dx).max() > 3.1  # 4-sigma bound over seeds 0-9: 4.01 +- 0.22 (was 0.5)
+
+
+def smoothed_tables(seed):
+    """predict_table of dx = y z at 600 random points (seed ``seed``) in 1 x 2 mm cells, raw
+    and smoothed by one cell: (raw, smoothed).  Also used by
+    benchmarks/bench_test_tolerances.py."""
+    rng = np.random.default_rng(seed)
     yy, zz = rng.uniform(0, 4, 600), rng.uniform(0, 6, 600)
     vv = yy * zz
     raw = predict_table(vv, yy, zz, bin_y=1.0, bin_z=2.0, yz_range=((0, 4), (0, 6)), min_count=1)
-    sm = predict_table(vv, yy, zz, bin_y=1.0, bin_z=2.0, yz_range=((0, 4), (0, 6)), min_count=1, smooth=1.0)
-    np.testing.assert_allclose(sm.dx, ndimage.gaussian_filter(raw.dx, 1.0, mode="nearest"), atol=1e-12)
-    assert np.abs(sm.dx - raw.dx).max() > 0.5
+    return raw, predict_table(vv, yy, zz, bin_y=1.0, bin_z=2.0, yz_range=((0, 4), (0, 6)), min_count=1, smooth=1.0)
 
 
 def test_predict_table_values_on_the_top_edges_go_to_the_last_cells():

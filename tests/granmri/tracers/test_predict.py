@@ -26,16 +26,29 @@ def test_table_interpolator_bilinear_and_clamped():
 
 
 def test_predict_table_medians_and_counts():
-    rng = np.random.default_rng(0)
+    """Row "predict_table (400 values, noise 0.01 mm) ..." of docs/test-tolerances.md."""
+    t, n, err = predict_table_errors(0)
+    assert isinstance(t, DisplacementTable) and t.dx.shape == (t.z.size, t.y.size) == t.n.shape
+    assert t.n.sum() == n
+    assert err < PREDICT_BAR
+
+
+PREDICT_BAR = 0.012  # 4-sigma bound over seeds 0-9: 0.0057 +- 0.0016 mm (was 0.02)
+
+
+def predict_table_errors(seed):
+    """predict_table of 400 displacements (a step 0 -> 2.5 mm at y = 5 mm, normal noise
+    0.01 mm, seed ``seed``) in 1 x 2 mm cells: (the table, the number of values, the largest
+    |cell median - truth| away from the step and |interpolated - truth| at two points, mm).
+    Also used by benchmarks/bench_test_tolerances.py."""
+    rng = np.random.default_rng(seed)
     y = rng.uniform(0, 10, 400)
     z = rng.uniform(0, 4, 400)
     dx = np.where(y > 5, 2.5, 0.0) + rng.normal(0, 0.01, y.size)
     t = predict_table(dx, y, z, bin_y=1.0, bin_z=2.0, yz_range=((0, 10), (0, 4)))
-    assert isinstance(t, DisplacementTable) and t.dx.shape == (t.z.size, t.y.size) == t.n.shape
-    assert t.n.sum() == y.size
-    np.testing.assert_allclose(t.dx[:, t.y > 5.5], 2.5, atol=0.02)
-    np.testing.assert_allclose(t.dx[:, t.y < 4.5], 0.0, atol=0.02)
-    np.testing.assert_allclose(t.interpolator()([9.0, 1.0], [1.0, 3.0]), [2.5, 0.0], atol=0.02)
+    err = max(np.abs(t.dx[:, t.y > 5.5] - 2.5).max(), np.abs(t.dx[:, t.y < 4.5]).max(),
+              np.abs(t.interpolator()([9.0, 1.0], [1.0, 3.0]) - [2.5, 0.0]).max())
+    return t, y.size, float(err)
 
 
 def test_vote_table_finds_the_step():
