@@ -340,6 +340,15 @@ def _tolb_predict(seed):
     return dict(err=predict_table_errors(seed)[2], smooth=float(np.abs(sm.dx - raw.dx).max()))
 
 
+def _tolb_mesh(seed):
+    from model import load_scene
+    from model.montecarlo.mesh import build_mesh
+    from tests.model.montecarlo.test_mesh import node_count_ratio, orientation_anisotropy
+
+    dev, n = orientation_anisotropy(build_mesh(load_scene("closed_h10"), seed, scale=3.0))
+    return dict(iso=dev, bonds=n, nodes=node_count_ratio(seed))
+
+
 def _tolb_compare(seed):
     from tests.granmri.test_compare import noise_rms_error
 
@@ -401,6 +410,7 @@ MEASUREMENTS = {
     "mutants_location": _tolb_mutants_location,
     "linking_strangers": _tolb_strangers,
     "predict": _tolb_predict,
+    "mesh": _tolb_mesh,
 }
 
 
@@ -858,6 +868,12 @@ ROWS += [Row("predict_table (400 values, noise 0.01 mm, 1 x 2 mm cells): largest
          Row("predict_table smoothing (dx = y z, one cell): largest change of the table (mm)", "predict", "smooth",
              3.1, "lower",
              "tests/granmri/tracers/test_mutants_predict.py::test_predict_table_defaults_min_count_and_smoothing")]
+_ME = "tests/model/montecarlo/test_mesh.py::"
+ROWS += [Row("mesh bond orientations (closed_h10, scale 3, corundum): largest |bin / mean - 1| of 12", "mesh", "iso",
+             0.034, "upper", _ME + "test_bond_orientations_are_isotropic"),
+         Row("mesh bond orientations: bonds counted, for reference", "mesh", "bonds", math.nan, "info", "-"),
+         Row("mesh nodes / estimate_mesh (closed_h10, scale 4)", "mesh", "nodes", 0.029, "abs",
+             _ME + "test_scale_sets_the_resolution", 1.0)]
 
 
 def _bound(row, mean, sd):

@@ -30,7 +30,18 @@ def test_node_density_follows_each_material(closed):
 
 
 def test_bond_orientations_are_isotropic(closed):
-    scene, m = closed
+    """Row "mesh bond orientations ..." of docs/test-tolerances.md (mesh seeds 0-9)."""
+    dev, n = orientation_anisotropy(closed[1])
+    assert dev < ISOTROPY_BAR, (dev, n)
+
+
+ISOTROPY_BAR = 0.034  # 4-sigma bound over mesh seeds 0-9: 0.019 +- 0.0039 (was 0.08; 87000 bonds: 1.2 % Poisson per bin)
+
+
+def orientation_anisotropy(m):
+    """Largest |count / mean - 1| of the 12-bin histogram of bond directions (0..pi) of the
+    bonds of mesh ``m`` in the corundum layer away from the walls (closed_h10), and the
+    number of those bonds.  Also used by benchmarks/bench_test_tolerances.py."""
     p = m.points
     mid = 0.5 * (p[m.edges[:, 0]] + p[m.edges[:, 1]])
     sel = (mid[:, 1] > 1) & (mid[:, 1] < 9) & (mid[:, 0] > 1) & (mid[:, 0] < 44)
@@ -38,7 +49,14 @@ def test_bond_orientations_are_isotropic(closed):
     ang = np.mod(np.arctan2(d[:, 1], d[:, 0]), np.pi)
     h, _ = np.histogram(ang, bins=12, range=(0, np.pi))
     expect = sel.sum() / 12
-    assert np.all(np.abs(h - expect) < 0.08 * expect), h / expect
+    return float(np.max(np.abs(h / expect - 1))), int(sel.sum())
+
+
+def node_count_ratio(seed, scale=4.0):
+    """Nodes of build_mesh(closed_h10, ``seed``, ``scale``) / estimate_mesh's count.  Also
+    used by benchmarks/bench_test_tolerances.py."""
+    s = load_scene("closed_h10")
+    return build_mesh(s, seed, scale=scale).n_nodes / estimate_mesh(s, scale=scale).nodes
 
 
 def test_strengths_are_exact_integrals_and_walls_excluded(closed):
@@ -97,8 +115,11 @@ def test_scale_sets_the_resolution():
     est = [estimate_mesh(s, scale=k).nodes for k in (1.0, 2.0)]
     assert est[0] == pytest.approx(375_000, rel=0.05)      # the paper's resolution
     assert est[1] == pytest.approx(est[0] / 4, rel=0.05)
-    m = build_mesh(s, 0, scale=4.0)
-    assert m.n_nodes == pytest.approx(estimate_mesh(s, scale=4.0).nodes, rel=0.05)
+    # row "mesh nodes / estimate ..." of docs/test-tolerances.md
+    assert abs(node_count_ratio(0) - 1) < NODE_COUNT_BAR
+
+
+NODE_COUNT_BAR = 0.029  # 4-sigma bound: 0.9742 +- 0.0009 over mesh seeds 0-9 (was 0.05)
 
 
 def test_too_large_mesh_is_refused_before_allocating():
