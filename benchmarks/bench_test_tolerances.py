@@ -349,6 +349,20 @@ def _tolb_mesh(seed):
     return dict(iso=dev, bonds=n, nodes=node_count_ratio(seed))
 
 
+def _tolb_directions(seed):
+    """check_motion on test_mutants_mri.py::test_check_motion_sees_every_direction's tables."""
+    from granmri.mri import check_motion
+    from tests.granmri.test_mutants_mri import _moving
+
+    out = {}
+    for name, (dx, dy) in (("-x", (-2.5, 0.0)), ("-y", (0.0, -2.5)), ("+y", (0.0, 2.5))):
+        mc = check_motion(_moving(np.random.default_rng(seed), dx, dy), 2.5)
+        out[f"{name}_disp"] = mc.displacement_mm - 2.5
+        out[f"{name}_count"] = mc.counts[name]
+        out[f"{name}_right"] = float(mc.direction == name)
+    return out
+
+
 def _tolb_compare(seed):
     from tests.granmri.test_compare import noise_rms_error
 
@@ -411,6 +425,7 @@ MEASUREMENTS = {
     "linking_strangers": _tolb_strangers,
     "predict": _tolb_predict,
     "mesh": _tolb_mesh,
+    "check_motion_dirs": _tolb_directions,
 }
 
 
@@ -868,6 +883,14 @@ ROWS += [Row("predict_table (400 values, noise 0.01 mm, 1 x 2 mm cells): largest
          Row("predict_table smoothing (dx = y z, one cell): largest change of the table (mm)", "predict", "smooth",
              3.1, "lower",
              "tests/granmri/tracers/test_mutants_predict.py::test_predict_table_defaults_min_count_and_smoothing")]
+_CD = "tests/granmri/test_mutants_mri.py::test_check_motion_sees_every_direction"
+for _d in ("-x", "-y", "+y"):
+    ROWS += [Row(f"check_motion along {_d} (600 x 3 tracers, step 2.5 mm): displacement - 2.5 (mm)", "check_motion_dirs",
+                 f"{_d}_disp", 0.013, "abs", _CD),
+             Row(f"check_motion along {_d}: pairs in its sector", "check_motion_dirs", f"{_d}_count", 800, "lower", _CD,
+                 physical="the moving tracers' pairs stand out"),
+             Row(f"check_motion along {_d}: direction found", "check_motion_dirs", f"{_d}_right", 0.5, "lower", _CD,
+                 physical="the direction is found")]
 _ME = "tests/model/montecarlo/test_mesh.py::"
 ROWS += [Row("mesh bond orientations (closed_h10, scale 3, corundum): largest |bin / mean - 1| of 12", "mesh", "iso",
              0.034, "upper", _ME + "test_bond_orientations_are_isotropic"),

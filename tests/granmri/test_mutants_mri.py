@@ -24,11 +24,15 @@ def _moving(rng, dx, dy, n=600):
 @pytest.mark.parametrize("dx, dy, seen", [(-2.5, 0.0, "-x"), (0.0, -2.5, "-y"), (0.0, 2.5, "+y")])
 def test_check_motion_sees_every_direction(dx, dy, seen):
     """Motion along -x, -y or +y by one step is seen as that direction (each of the four
-    sectors of _DIRS measured, not only +x), with the step as its displacement."""
+    sectors of _DIRS measured, not only +x), with the step as its displacement.  Rows
+    "check_motion along -x / -y / +y ..." of docs/test-tolerances.md (rng seeds 0-9)."""
     mc = check_motion(_moving(np.random.default_rng(2), dx, dy), 2.5)
     assert mc.direction == seen and mc.agrees == (seen == "+x")
-    assert abs(mc.displacement_mm - 2.5) < 0.02
+    assert abs(mc.displacement_mm - 2.5) < DIRECTION_DISP_BAR
     assert mc.counts[seen] > 800
+
+
+DIRECTION_DISP_BAR = 0.013  # 4-sigma bounds over rng seeds 0-9: 0.0125-0.0142 (was 0.02; +x: 0.013)
 
 
 def test_check_motion_across_tolerance_grows_with_the_step():
