@@ -363,6 +363,17 @@ def _tolb_directions(seed):
     return out
 
 
+def _tolb_localizer(seed):
+    import tempfile
+
+    from tests.granmri.test_mutants_mri import localizer_errors, write_localizer
+
+    with tempfile.TemporaryDirectory() as tmp:
+        e = localizer_errors(*write_localizer(Path(tmp), seed))
+    e["frames"] = float(e["frames"] == (0, 1))
+    return e
+
+
 def _tolb_compare(seed):
     from tests.granmri.test_compare import noise_rms_error
 
@@ -426,6 +437,7 @@ MEASUREMENTS = {
     "predict": _tolb_predict,
     "mesh": _tolb_mesh,
     "check_motion_dirs": _tolb_directions,
+    "localizer": _tolb_localizer,
 }
 
 
@@ -891,6 +903,15 @@ for _d in ("-x", "-y", "+y"):
                  physical="the moving tracers' pairs stand out"),
              Row(f"check_motion along {_d}: direction found", "check_motion_dirs", f"{_d}_right", 0.5, "lower", _CD,
                  physical="the direction is found")]
+_LB = "tests/granmri/test_mutants_mri.py::test_localizer_bottom_from_the_vertical_frames"
+ROWS += [Row("localizer bottom (2 x 20 tracers, 0.25 mm pixels): estimate outside the true centres' estimator (mm)",
+             "localizer", "vs_centres", 0.099, "upper", _LB),
+         Row("localizer bottom: sd outside the true centres' sqrt(3) / lam, relative", "localizer", "sd_rel", 0.31,
+             "upper", _LB),
+         Row("localizer bottom: (estimate - true bottom) / sd", "localizer", "pull", 3.0, "abs", _LB,
+             physical="3 sd of the estimator"),
+         Row("localizer bottom: true tracers not counted", "localizer", "missing", 0.5, "upper", _LB,
+             physical="every tracer counted")]
 _ME = "tests/model/montecarlo/test_mesh.py::"
 ROWS += [Row("mesh bond orientations (closed_h10, scale 3, corundum): largest |bin / mean - 1| of 12", "mesh", "iso",
              0.034, "upper", _ME + "test_bond_orientations_are_isotropic"),

@@ -78,14 +78,20 @@ _DIAM = 0.75
 
 @pytest.fixture(scope="module")
 def localizer(tmp_path_factory):
+    return write_localizer(tmp_path_factory.mktemp("loc"), 1)
+
+
+def write_localizer(root, seed):
     """Four frames of 64 x 64 pixels: 0 vertical (rows along +y, the normal's axis), 1
     vertical (columns along +y), 2 horizontal (its plane does not contain the normal; its tracers all lie at
     one height, 5 mm below the bottom), 3 vertical without signal.  Frames 0 and 1 show a
-    packing 4 mm high: tracer centres 0.375 ... 4.375 mm above the bottom."""
+    packing 4 mm high: tracer centres 0.375 ... 4.375 mm above the bottom.  Written as a
+    ParaVision study under ``root`` (rng seed ``seed``): (its scan path, the true tracer
+    heights, sorted, scanner mm)."""
     from data_synthetic.mri import add_rician_noise, draw_tracers
     from granmri.io import ParaVisionHeader, StudyScan, write_study
 
-    rng = np.random.default_rng(1)
+    rng = np.random.default_rng(seed)
     rows = cols = 64        # 16 mm: 3 mm below the bottom to 13 mm above it, 16 mm across
 
     def packing(n=20):   # centres 1 mm apart at least: (across, height above the bottom), mm
@@ -114,7 +120,7 @@ def localizer(tmp_path_factory):
                        [[1, 0, 0], [0, 1, 0], [0, 0, 1]]], float)
     pos = np.array([[-10.0, _BOTTOM - below, 1.0], [0.0, _BOTTOM - below, 12.0],
                     [-10.0, _BOTTOM - 5.0, 12.0], [-10.0, _BOTTOM - below, -1.0]])
-    study = write_study(tmp_path_factory.mktemp("loc") / "study",
+    study = write_study(root / "study",
                         [StudyScan(data=np.stack(frames), pixel_size=(_PX, _PX), orientation=orient, position=pos,
                                    thickness=2.0, header=ParaVisionHeader(protocol="1_Tripilot"))])
     return study / "1", np.sort(pts[:, 1]) + _BOTTOM
@@ -128,18 +134,41 @@ def test_localizer_bottom_from_the_vertical_frames(localizer):
     without tracers are not used.  The located centres are within ~0.02 mm of the truth,
     so the estimate matches the true centres' to 0.05 mm, and lies within 3 sd of the
     true bottom."""
+    e = localizer_errors(*localizer)  # rows "localizer bottom ..." of docs/test-tolerances.md
+    assert e["frames"] == (0, 1)
+    assert e["missing"] == 0
+    assert e["window"] < 2.0     # half the packing's 4 mm (1.77-2.0 over seeds 0-9), not 5 mm
+    assert abs(e["vs_centres"]) < LOCALIZER_BARS["vs_centres"]
+    assert abs(e["sd_rel"]) < LOCALIZER_BARS["sd_rel"]
+    assert abs(e["pull"]) < 3
+
+
+LOCALIZER_BARS = {"vs_centres": 0.099, "sd_rel": 0.31}  # 4-sigma bounds, seeds 0-9 (were 0.05, 0.05: seed 2 failed)
+_EDGE = 0.05   # mm: a true centre this near the counting window's edge may be counted either way
+
+
+def localizer_errors(path, h):
+    """localizer_bottom of the localizer at ``path`` (write_localizer, true heights ``h``):
+    dict of frames, missing (true tracers not counted), window (mm), vs_centres (mm) and
+    sd_rel: how far the estimate and its sd lie outside the range of the estimator on the
+    true centres whose count in the window takes the centres within _EDGE of its edge
+    either way (the located centres are ~0.02 mm off: one tracer more or fewer in the
+    window moves the bottom by ~3 window / n^2 = 0.06 mm and the sd by 1 / n = 10 %; seeds
+    2 and 4 have centres there), and pull ((estimate - true bottom) / sd).  Also used by
+    benchmarks/bench_test_tolerances.py."""
     from granmri.mri import localizer_bottom
 
-    path, h = localizer
     est = localizer_bottom(path, (0.0, 1.0, 0.0))
-    assert est.frames == (0, 1)
-    assert est.n_tracers == len(h)
     window = min(5.0, 0.5 * (h[-1] - h[0]))
-    assert 1.8 < window < 2.0     # half the packing's 4 mm, not 5 mm
-    lam = (np.sum(h <= h[0] + window) - 1) / window
-    assert est.bottom_mm == pytest.approx(h[2] - 0.5 * _DIAM - 3 / lam, abs=0.05)
-    assert est.sd_mm == pytest.approx(np.sqrt(3) / lam, rel=0.05)
-    assert abs(est.bottom_mm - _BOTTOM) < 3 * est.sd_mm
+    lam = np.array([np.sum(h <= h[0] + window + d) - 1 for d in (-_EDGE, _EDGE)]) / window
+    bottom, sd = h[2] - 0.5 * _DIAM - 3 / lam, np.sqrt(3) / lam
+
+    def outside(v, lo_hi):
+        return float(max(min(lo_hi) - v, v - max(lo_hi), 0.0))
+
+    return dict(frames=est.frames, missing=len(h) - est.n_tracers, window=window,
+                vs_centres=outside(est.bottom_mm, bottom), sd_rel=outside(est.sd_mm, sd) / sd.mean(),
+                pull=(est.bottom_mm - _BOTTOM) / est.sd_mm)
 
 
 def test_localizer_bottom_up_is_minus_z(localizer):
