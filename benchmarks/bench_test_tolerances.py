@@ -374,6 +374,12 @@ def _tolb_localizer(seed):
     return e
 
 
+def _tolb_series(seed):
+    from tests.granmri.tracers.test_series import series_checks, small_series
+
+    return series_checks(small_series(seed))
+
+
 def _tolb_compare(seed):
     from tests.granmri.test_compare import noise_rms_error
 
@@ -438,6 +444,7 @@ MEASUREMENTS = {
     "mesh": _tolb_mesh,
     "check_motion_dirs": _tolb_directions,
     "localizer": _tolb_localizer,
+    "tracer_series": _tolb_series,
 }
 
 
@@ -912,6 +919,10 @@ ROWS += [Row("localizer bottom (2 x 20 tracers, 0.25 mm pixels): estimate outsid
              physical="3 sd of the estimator"),
          Row("localizer bottom: true tracers not counted", "localizer", "missing", 0.5, "upper", _LB,
              physical="every tracer counted")]
+_TS = "tests/granmri/tracers/test_series.py::test_locate_series_cell_frame_columns_and_views"
+ROWS += [Row("small series (2 scans, one slice, open_y066): cell width - 40 (mm)", "tracer_series", "width", 1e-9, "abs",
+             _TS),
+         Row("small series (2 scans, one slice): fewest tracers in a scan", "tracer_series", "least", 43, "lower", _TS)]
 _ME = "tests/model/montecarlo/test_mesh.py::"
 ROWS += [Row("mesh bond orientations (closed_h10, scale 3, corundum): largest |bin / mean - 1| of 12", "mesh", "iso",
              0.034, "upper", _ME + "test_bond_orientations_are_isotropic"),

@@ -12,12 +12,25 @@ from model import load_scene
 
 @pytest.fixture(scope="module")
 def series():
+    return small_series(4)
+
+
+def small_series(seed):
+    """Two scans of one 0.8 mm slice (8 mm field of view along x, x along the image rows) of
+    a toy erf field in open_y066, render seed ``seed``."""
     y = np.linspace(0, 40, 81)
     z = np.linspace(0, 34, 35)
     Y, Z = np.meshgrid(y, z)
     f = make_field(y, z, 0.5 * (1 + erf((Y - (20 + 0.3 * Z)) / 1.5)), source="toy")
-    return render_series(f, load_scene("open_y066"), seed=4, n_scans=2, z_range=(10.0, 10.8), fov_x=8.0,
+    return render_series(f, load_scene("open_y066"), seed=seed, n_scans=2, z_range=(10.0, 10.8), fov_x=8.0,
                          x_axis="rows").series
+
+
+def series_checks(series):
+    """locate_series on ``series``: dict of width (cell width - 40 mm) and least (fewest
+    tracers in a scan).  Also used by benchmarks/bench_test_tolerances.py."""
+    res = locate_series(series)
+    return dict(width=res.cell_width - 40.0, least=min(res.n_per_scan))
 
 
 def test_locate_series_cell_frame_columns_and_views(series):
@@ -31,8 +44,9 @@ def test_locate_series_cell_frame_columns_and_views(series):
     assert w1 > w0 and not res.walls_estimated
     np.testing.assert_allclose(tr["y"], (tr["y_px"] - w0) * res.pixel_size[0])
     np.testing.assert_allclose(tr["x"], tr["x_px"] * res.pixel_size[1])
-    assert res.cell_width == pytest.approx(40.0, abs=0.2)
-    assert res.frames == (0, 1) and sum(res.n_per_scan) == len(tr) and min(res.n_per_scan) > 20
+    # rows "small series (2 scans, one slice): ..." of docs/test-tolerances.md (render seeds 0-9)
+    assert res.cell_width == pytest.approx(40.0, abs=1e-9)  # walls given: exact (was 0.2)
+    assert res.frames == (0, 1) and sum(res.n_per_scan) == len(tr) and min(res.n_per_scan) > 43  # was 20
     assert set(res.views) == {1}
     v = res.views[1]
     assert isinstance(v, XYScan) and v.index == 1
