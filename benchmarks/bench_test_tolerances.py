@@ -380,6 +380,22 @@ def _tolb_series(seed):
     return series_checks(small_series(seed))
 
 
+def _tolb_friction(seed):
+    from tests.model.montecarlo.test_band import friction_run
+
+    return dict(median_end=float(np.median(friction_run(1.0, seed).y_end)))
+
+
+def _tolb_friction20(seed):
+    from model.measure import centre_line
+    from tests.model.montecarlo.test_band import friction_run
+
+    res = friction_run(20.0, seed)
+    yc = centre_line(res.field, along="y")
+    z = res.field["z"].values
+    return dict(end=float(np.min(res.y_end)), centre=float(np.min(yc[(z > 3) & (z < 30)])))
+
+
 def _tolb_compare(seed):
     from tests.granmri.test_compare import noise_rms_error
 
@@ -445,6 +461,8 @@ MEASUREMENTS = {
     "check_motion_dirs": _tolb_directions,
     "localizer": _tolb_localizer,
     "tracer_series": _tolb_series,
+    "friction1": _tolb_friction,
+    "friction20": _tolb_friction20,
 }
 
 
@@ -921,8 +939,16 @@ ROWS += [Row("localizer bottom (2 x 20 tracers, 0.25 mm pixels): estimate outsid
              physical="every tracer counted")]
 _TS = "tests/granmri/tracers/test_series.py::test_locate_series_cell_frame_columns_and_views"
 ROWS += [Row("small series (2 scans, one slice, open_y066): cell width - 40 (mm)", "tracer_series", "width", 1e-9, "abs",
-             _TS),
+             _TS, physical="exact (the walls are given)"),
          Row("small series (2 scans, one slice): fewest tracers in a scan", "tracer_series", "least", 43, "lower", _TS)]
+ROWS += [Row("friction ratio 1 (open_y066, n = 40, scale 4): median band end y (mm)", "friction1", "median_end", 17.7,
+             "range", "tests/model/montecarlo/test_band.py::test_friction_ratio_extremes[1.0]", hi=22.4),
+         Row("friction ratio 20: smallest band end y (mm)", "friction20", "end", 26.6 - 0.1452, "lower",
+             "tests/model/montecarlo/test_band.py::test_friction_ratio_extremes[20.0]",
+             physical="every band ends in the glass (y > 26.6 mm) to one corundum mesh spacing (0.145 mm)"),
+         Row("friction ratio 20: smallest zone centre y at z 3-30 mm (mm)", "friction20", "centre", 26.6, "lower",
+             "tests/model/montecarlo/test_band.py::test_friction_ratio_extremes[20.0]",
+             physical="the zone is in the glass from 3 mm up")]
 _ME = "tests/model/montecarlo/test_mesh.py::"
 ROWS += [Row("mesh bond orientations (closed_h10, scale 3, corundum): largest |bin / mean - 1| of 12", "mesh", "iso",
              0.034, "upper", _ME + "test_bond_orientations_are_isotropic"),

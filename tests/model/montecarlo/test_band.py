@@ -95,33 +95,48 @@ def test_tiny_mesh_of_a_few_dozen_nodes():
         assert weakest_band(m, R).strength == pytest.approx(scipy_band(m, R)[0], rel=1e-9)
 
 
-@pytest.mark.parametrize("ratio", [1.0, 20.0])
-def test_friction_ratio_extremes(ratio):
+def friction_scene(ratio):
+    """open_y066 with the corundum's friction ``ratio`` times the glass's."""
     scene = load_scene("open_y066")
     mats = scene.to_dict()["materials"]
     mats["corundum"]["mu"] = mats["glass"]["mu"] * ratio
-    sc = scene.replace(materials=mats)
+    return scene.replace(materials=mats)
+
+
+def friction_run(ratio, seed):
+    """The ensemble (n = 40, scale 4, grid 0.5 mm) of friction_scene(``ratio``), ensemble
+    seed ``seed``.  Also used by benchmarks/bench_test_tolerances.py."""
+    from model.montecarlo.ensemble import run
+
+    return run(friction_scene(ratio), 40, seed=seed, scale=4.0, grid=0.5, progress=False)
+
+
+@pytest.mark.parametrize("ratio", [1.0, 20.0])
+def test_friction_ratio_extremes(ratio):
+    """Row "friction ratio 1 ..." of docs/test-tolerances.md (ensemble seeds 0-9)."""
+    sc = friction_scene(ratio)
     m = build_mesh(sc, 2, scale=4.0)
     R = np.random.default_rng(3).uniform(size=m.n_edges)
     b = weakest_band(m, R)
     assert b.strength == pytest.approx(scipy_band(m, R)[0], rel=1e-9)
-    from model.montecarlo.ensemble import run
-
-    res = run(sc, 40, seed=1, scale=4.0, grid=0.5, progress=False)
+    res = friction_run(ratio, 1)
     D = res.field["D"].values
     assert np.all(np.isfinite(D)) and D.min() == 0 and D.max() == 1
     if ratio == 20.0:
         # sin(beta_c) = 1/20: the band runs to the glass almost horizontally and ends there
         from model.measure import centre_line
 
-        assert np.all(res.y_end > 26.6)
+        # (to a mesh spacing: seed 3 of 0-9 ends at 26.574 mm, on a corundum node beside the
+        # interface; the corundum's a is 0.145 mm at scale 4; row "friction ratio 20 ...")
+        assert np.all(res.y_end > 26.6 - 4.0 * sc.material("corundum").a)
         yc = centre_line(res.field, along="y")
         z = res.field["z"].values
         assert np.all(yc[(z > 3) & (z < 30)] > 26.6)   # in the glass from 3 mm up
     else:
-        # one material in effect: the zone rises from the split, centred near it
-        # (an open split-bottom cell's zone drifts outward, towards y > split, with height)
-        assert 20.0 < np.median(res.y_end) < 30.0
+        # one material in effect: the zone rises from the split, centred near it: over
+        # ensemble seeds 0-9 the median band end is 20.07 +- 0.58 mm (19.29-21.00; the bar
+        # 20-30 failed seeds), the 4-sigma window 17.7-22.4 (row "friction ratio 1 ...")
+        assert 17.7 < np.median(res.y_end) < 22.4
 
 
 def _work(mesh, R):
