@@ -396,6 +396,12 @@ def _tolb_friction20(seed):
     return dict(end=float(np.min(res.y_end)), centre=float(np.min(yc[(z > 3) & (z < 30)])))
 
 
+def _tolb_stand_in(seed):
+    from tests.model.montecarlo.test_calibrate import mesh_scale_trials
+
+    return mesh_scale_trials(seed, cal_seed=1000 + seed)
+
+
 def _tolb_compare(seed):
     from tests.granmri.test_compare import noise_rms_error
 
@@ -463,6 +469,7 @@ MEASUREMENTS = {
     "tracer_series": _tolb_series,
     "friction1": _tolb_friction,
     "friction20": _tolb_friction20,
+    "stand_in_calibration": _tolb_stand_in,
 }
 
 
@@ -949,6 +956,14 @@ ROWS += [Row("friction ratio 1 (open_y066, n = 40, scale 4): median band end y (
          Row("friction ratio 20: smallest zone centre y at z 3-30 mm (mm)", "friction20", "centre", 26.6, "lower",
              "tests/model/montecarlo/test_band.py::test_friction_ratio_extremes[20.0]",
              physical="the zone is in the glass from 3 mm up")]
+_SI = "tests/model/montecarlo/test_calibrate.py::test_trials_run_at_the_mesh_scale_asked"
+ROWS += [Row("stand-in trials at the mesh scale (scale 2): a/d / 0.42 - 1", "stand_in_calibration", "at2_rel", 0.03,
+             "abs", _SI),
+         Row("stand-in trials at the mesh scale (scale 2): (a/d - 0.42) / error", "stand_in_calibration", "at2_pull",
+             3.0, "abs", _SI, physical="3 errors"),
+         Row("stand-in trials at scale 1: a/d / 0.84 - 1", "stand_in_calibration", "at1_rel", 0.03, "abs", _SI),
+         Row("stand-in trials at the mesh scale (scale 2): exponent", "stand_in_calibration", "exponent", 0.0074, "abs",
+             _SI, 0.4)]
 _ME = "tests/model/montecarlo/test_mesh.py::"
 ROWS += [Row("mesh bond orientations (closed_h10, scale 3, corundum): largest |bin / mean - 1| of 12", "mesh", "iso",
              0.034, "upper", _ME + "test_bond_orientations_are_isotropic"),

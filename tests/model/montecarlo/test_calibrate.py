@@ -104,10 +104,26 @@ def test_power_law_fit_follows_a_curved_law():
         fit_power_law(tab.assign(width=tab["width"][::-1].to_numpy()), 3.0, 0.03)
 
 
-def test_trials_run_at_the_mesh_scale_asked(monkeypatch):
+def test_trials_run_at_the_mesh_scale_asked():
     """A stand-in ensemble whose zone width is 1.2 (scale a/d)^0.4 mm (scale multiplies a):
     a field made at scale 2 with a/d 0.42 is recovered as 0.42 by trials at scale 2, and as
-    0.84 (the same a) by trials at scale 1."""
+    0.84 (the same a) by trials at scale 1.  Rows "stand-in trials at the mesh scale ..."
+    of docs/test-tolerances.md (noise seeds 0-9)."""
+    e = mesh_scale_trials(99)
+    assert abs(e["at2_rel"]) < STAND_IN_BARS["at2_rel"] and abs(e["at2_pull"]) < 3
+    assert abs(e["at1_rel"]) < STAND_IN_BARS["at1_rel"]
+    assert abs(e["exponent"] - 0.4) < STAND_IN_BARS["exponent"]
+
+
+STAND_IN_BARS = {"at2_rel": 0.03, "at1_rel": 0.03, "exponent": 0.0074}  # exponent: 4-sigma bound (was 0.05)
+
+
+def mesh_scale_trials(seed, cal_seed=0):
+    """calibrate_a_over_d of a stand-in field (noise seed ``seed``) with ensemble.run
+    replaced by noisy erf fields of width 1.2 (scale a/d)^0.4 mm (trial seeds from
+    ``cal_seed``): dict of at2_rel, at2_pull (trials at scale 2: a/d / 0.42 - 1 and
+    (a/d - 0.42) / error), at1_rel (trials at scale 1: a/d / 0.84 - 1) and exponent (at
+    scale 2).  Also used by benchmarks/bench_test_tolerances.py."""
     from types import SimpleNamespace
 
     from granmri.profiles import erf_step
@@ -125,13 +141,16 @@ def test_trials_run_at_the_mesh_scale_asked(monkeypatch):
     def fake_run(scene, n, *, seed=0, scale=1.0, **kw):
         return SimpleNamespace(field=field(scene.material("glass").a_over_d, scale, seed))
 
-    monkeypatch.setattr(ensemble, "run", fake_run)
-    measured = field(0.42, 2.0, 99)
-    at2 = calibrate_a_over_d(measured, sc, scale=2.0, n=10, groups=2)
-    at1 = calibrate_a_over_d(measured, sc, trial_values=(0.42, 0.84, 1.68), n=10, groups=2)
-    assert at2.a_over_d == pytest.approx(0.42, rel=0.03) and abs(at2.a_over_d - 0.42) < 3 * at2.a_over_d_err
-    assert at1.a_over_d == pytest.approx(0.84, rel=0.03)
-    assert at2.exponent == pytest.approx(0.4, abs=0.05)
+    real = ensemble.run
+    ensemble.run = fake_run
+    try:
+        measured = field(0.42, 2.0, seed)
+        at2 = calibrate_a_over_d(measured, sc, scale=2.0, n=10, groups=2, seed=cal_seed)
+        at1 = calibrate_a_over_d(measured, sc, trial_values=(0.42, 0.84, 1.68), n=10, groups=2, seed=cal_seed)
+    finally:
+        ensemble.run = real
+    return dict(at2_rel=at2.a_over_d / 0.42 - 1, at2_pull=(at2.a_over_d - 0.42) / at2.a_over_d_err,
+                at1_rel=at1.a_over_d / 0.84 - 1, exponent=at2.exponent)
 
 
 def test_pooled_width_error_sees_an_offset_common_to_all_rows():
