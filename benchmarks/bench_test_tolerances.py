@@ -402,6 +402,14 @@ def _tolb_stand_in(seed):
     return mesh_scale_trials(seed, cal_seed=1000 + seed)
 
 
+def _tolb_calibrate(seed):
+    from tests.model.montecarlo.test_calibrate import material_row_errors, width_ratio
+
+    out = dict(zip(("c_lo", "c_hi", "g_lo", "g_hi"), material_row_errors(seed)))
+    out["ratio"] = width_ratio(seed)
+    return out
+
+
 def _tolb_compare(seed):
     from tests.granmri.test_compare import noise_rms_error
 
@@ -470,6 +478,7 @@ MEASUREMENTS = {
     "friction1": _tolb_friction,
     "friction20": _tolb_friction20,
     "stand_in_calibration": _tolb_stand_in,
+    "calibrate_rows": _tolb_calibrate,
 }
 
 
@@ -964,6 +973,13 @@ ROWS += [Row("stand-in trials at the mesh scale (scale 2): a/d / 0.42 - 1", "sta
          Row("stand-in trials at scale 1: a/d / 0.84 - 1", "stand_in_calibration", "at1_rel", 0.03, "abs", _SI),
          Row("stand-in trials at the mesh scale (scale 2): exponent", "stand_in_calibration", "exponent", 0.0074, "abs",
              _SI, 0.4)]
+_CR = "tests/model/montecarlo/test_calibrate.py::test_material_rows_are_where_the_zone_runs_inside_the_material"
+ROWS += [Row("zone width ratio, a/d 3.2 over 0.8 (split_glass, n = 150)", "calibrate_rows", "ratio", 1.3, "lower",
+             "tests/model/montecarlo/test_calibrate.py::test_zone_width_grows_with_a")]
+ROWS += [Row(f"material rows (open_y066, slope 2 zone): {_q} (mm)", "calibrate_rows", _k, 1.0, "abs", _CR,
+             physical="one row of the field (1 mm)")
+         for _q, _k in (("corundum from - 0.2 H", "c_lo"), ("corundum to - 2 (6.6 - w)", "c_hi"),
+                        ("glass from - 2 (6.6 + w)", "g_lo"), ("glass to - 0.8 H", "g_hi"))]
 _ME = "tests/model/montecarlo/test_mesh.py::"
 ROWS += [Row("mesh bond orientations (closed_h10, scale 3, corundum): largest |bin / mean - 1| of 12", "mesh", "iso",
              0.034, "upper", _ME + "test_bond_orientations_are_isotropic"),

@@ -35,9 +35,21 @@ def test_recovers_the_a_over_d_of_a_synthetic_field():
 
 
 def test_zone_width_grows_with_a():
-    w = [mean_zone_width(run(_glass(ad), 150, seed=1, grid=0.5, progress=False).field, (8, 26)).width
+    """Row "zone width ratio, a/d 3.2 over 0.8 ..." of docs/test-tolerances.md (ensemble
+    seeds 0-9)."""
+    assert width_ratio(1) > WIDTH_RATIO_BAR
+
+
+WIDTH_RATIO_BAR = 1.3
+
+
+def width_ratio(seed):
+    """Mean zone width (z 8-26 mm) of split_glass ensembles (n = 150, ensemble seed
+    ``seed``) with a/d 3.2 over that with a/d 0.8.  Also used by
+    benchmarks/bench_test_tolerances.py."""
+    w = [mean_zone_width(run(_glass(ad), 150, seed=seed, grid=0.5, progress=False).field, (8, 26)).width
          for ad in (0.8, 3.2)]
-    assert w[1] > 1.3 * w[0]
+    return w[1] / w[0]
 
 
 def test_bad_input_is_refused():
@@ -67,16 +79,31 @@ def test_material_rows_are_where_the_zone_runs_inside_the_material():
     sc = load_scene("open_y066")
     y = np.arange(0.25, sc.width, 0.5)
     z = np.arange(0.5, sc.height, 1.0)
-    c = sc.split + 0.5 * z
-    ds = _noisy(sc, y, z, erf_step(y[None, :], c[:, None], 0.8), 2000, 4)
-    w = float(np.median(zone_table(ds, along="y", fix_levels=True)["width"]))   # the erf fit's width
-    lo, hi = material_z_range(ds, sc, "corundum")
-    assert lo == pytest.approx(0.2 * sc.height, abs=1.0) and hi == pytest.approx(2 * (6.6 - w), abs=1.0)
-    lo, hi = material_z_range(ds, sc, "glass")
-    assert lo == pytest.approx(2 * (6.6 + w), abs=1.0) and hi == pytest.approx(0.8 * sc.height, abs=1.0)
+    # to one row of the field (1 mm); rows "material rows ..." of docs/test-tolerances.md
+    for miss in material_row_errors(4):
+        assert abs(miss) < 1.0
+    vertical = _noisy(sc, y, z, erf_step(y[None, :], np.full_like(z, sc.split)[:, None], 0.8), 2000, 4)
     vertical = _noisy(sc, y, z, erf_step(y[None, :], np.full_like(z, sc.split)[:, None], 0.8), 2000, 4)
     with pytest.raises(ValueError, match="glass"):
         material_z_range(vertical, sc, "glass")
+
+
+def material_row_errors(seed):
+    """material_z_range on the zone of test_material_rows_are_where_the_zone_runs_inside_the_material
+    (noise seed ``seed``): the four misses (mm) of the corundum's and the glass's z range
+    against 0.2 H, 2 (6.6 - w), 2 (6.6 + w) and 0.8 H (w the erf fit's median width).
+    Also used by benchmarks/bench_test_tolerances.py."""
+    from granmri.profiles import erf_step, zone_table
+    from model.montecarlo.calibrate import material_z_range
+    from tests.model.fit_fields import _noisy
+
+    sc = load_scene("open_y066")
+    y = np.arange(0.25, sc.width, 0.5)
+    z = np.arange(0.5, sc.height, 1.0)
+    ds = _noisy(sc, y, z, erf_step(y[None, :], (sc.split + 0.5 * z)[:, None], 0.8), 2000, seed)
+    w = float(np.median(zone_table(ds, along="y", fix_levels=True)["width"]))   # the erf fit's width
+    (lo1, hi1), (lo2, hi2) = material_z_range(ds, sc, "corundum"), material_z_range(ds, sc, "glass")
+    return (lo1 - 0.2 * sc.height, hi1 - 2 * (6.6 - w), lo2 - 2 * (6.6 + w), hi2 - 0.8 * sc.height)
 
 
 def test_power_law_fit_follows_a_curved_law():
