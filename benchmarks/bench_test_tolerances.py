@@ -410,6 +410,16 @@ def _tolb_calibrate(seed):
     return out
 
 
+def _tolb_mislinks(seed):
+    """test_mri.py::test_outliers_do_not_drag_a_cell's realistic part on render seed ``seed``."""
+    from data_synthetic.mri import render_series
+    from granmri.mri import analyze
+
+    rendered = render_series(_tm.toy_field(), _tm.SCENE, seed=seed, n_scans=6, z_range=_tm.Z_RANGE, fov_x=25.0)
+    rob, pln = _tm.mislink_fractions(analyze(rendered.series).tracks, np.random.default_rng(seed))
+    return dict(robust=rob, gap=rob - pln)
+
+
 def _tolb_compare(seed):
     from tests.granmri.test_compare import noise_rms_error
 
@@ -479,6 +489,7 @@ MEASUREMENTS = {
     "friction20": _tolb_friction20,
     "stand_in_calibration": _tolb_stand_in,
     "calibrate_rows": _tolb_calibrate,
+    "mri_mislinks": _tolb_mislinks,
 }
 
 
@@ -980,6 +991,11 @@ ROWS += [Row(f"material rows (open_y066, slope 2 zone): {_q} (mm)", "calibrate_r
              physical="one row of the field (1 mm)")
          for _q, _k in (("corundum from - 0.2 H", "c_lo"), ("corundum to - 2 (6.6 - w)", "c_hi"),
                         ("glass from - 2 (6.6 + w)", "g_lo"), ("glass to - 0.8 H", "g_hi"))]
+_OD = "tests/granmri/test_mri.py::test_outliers_do_not_drag_a_cell"
+ROWS += [Row("MRI series (test_mri.py): mislinks 5 %, robust cells within 0.02 of the clean field", "mri_mislinks",
+             "robust", 0.95, "lower", _OD),
+         Row("MRI series (test_mri.py): mislinks 5 %, robust minus plain share within 0.02", "mri_mislinks", "gap",
+             0.44, "lower", _OD)]
 _ME = "tests/model/montecarlo/test_mesh.py::"
 ROWS += [Row("mesh bond orientations (closed_h10, scale 3, corundum): largest |bin / mean - 1| of 12", "mesh", "iso",
              0.034, "upper", _ME + "test_bond_orientations_are_isotropic"),

@@ -136,7 +136,18 @@ def test_outliers_do_not_drag_a_cell(result):
     # a float grid is shorthand for Grid(dy=g, dz=g)
     np.testing.assert_array_equal(displacement_field(t, grid=1.0, **kw)["D"].values,
                                   displacement_field(t, grid=Grid(dy=1.0, dz=1.0), **kw)["D"].values)
-    # realistic: mislink 5 % of the fixed side's tracers in the analysed series, to a seed
+    # realistic: rows "MRI series (test_mri.py): mislinks ..." of docs/test-tolerances.md
+    good_rob, good_pln = mislink_fractions(tracks, rng)
+    # gap 0.68 +- 0.058 over render seeds 0-9: its 4-sigma bound 0.44 (was 0.2)
+    assert good_rob > 0.95 and good_pln < good_rob - 0.44, (good_rob, good_pln)
+
+
+def mislink_fractions(tracks, rng):
+    """Share of the fixed side's cells (y < 15 mm) whose robust and whose plain (clip = inf)
+    D stay within 0.02 of the clean field's when 5 % of the fixed side's links of
+    ``tracks`` (drawn with ``rng``) are mislinked three steps away: (robust, plain).  Also
+    used by benchmarks/bench_test_tolerances.py."""
+    # mislink 5 % of the fixed side's tracers in the analysed series, to a seed
     # three steps away (a one-step jump drags a cell of n links by 1 / n only, below the
     # 0.02 bar once locate finds more than 50 links per cell)
     bad = tracks.copy()
@@ -155,7 +166,7 @@ def test_outliers_do_not_drag_a_cell(result):
     ok = np.isfinite(clean) & np.isfinite(rob) & np.isfinite(pln)
     good_rob = np.mean(np.abs(rob - clean)[ok] < 0.02)
     good_pln = np.mean(np.abs(pln - clean)[ok] < 0.02)
-    assert good_rob > 0.95 and good_pln < good_rob - 0.2, (good_rob, good_pln)
+    return float(good_rob), float(good_pln)
 
 
 def test_series_and_table_give_the_same_field(rendered, result):
