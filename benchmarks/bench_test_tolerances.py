@@ -420,6 +420,24 @@ def _tolb_mislinks(seed):
     return dict(robust=rob, gap=rob - pln)
 
 
+def _tolb_recover(seed):
+    from tests.model.montecarlo.test_calibrate import recovered_a_over_d
+
+    c = recovered_a_over_d(seed, 1000 + seed)
+    return dict(pull=(c.a_over_d - 1.6) / c.a_over_d_err, err=c.a_over_d_err / 1.6, rel=c.a_over_d / 1.6 - 1,
+                exponent=c.exponent, trials=c.a_over_d_err_trials / c.a_over_d_err)
+
+
+def _tolb_surrogate(seed):
+    """tests/model/test_surrogate.py's coarse fit with truth seed 20 + ``seed`` (the test's 11
+    and the 11-15 of its comment left out) and surrogate seed 100 + ``seed``."""
+    from tests.model.test_surrogate import PAPER_RATIO, coarse_ratio_fit
+
+    f = coarse_ratio_fit(20 + seed, 100 + seed)
+    return dict(pull=(f.value - PAPER_RATIO) / f.error, rel=f.value / PAPER_RATIO - 1, err=f.error / PAPER_RATIO,
+                bounded=float(f.bounded))
+
+
 def _tolb_compare(seed):
     from tests.granmri.test_compare import noise_rms_error
 
@@ -490,6 +508,8 @@ MEASUREMENTS = {
     "stand_in_calibration": _tolb_stand_in,
     "calibrate_rows": _tolb_calibrate,
     "mri_mislinks": _tolb_mislinks,
+    "recover_ad": _tolb_recover,
+    "surrogate_coarse": _tolb_surrogate,
 }
 
 
@@ -996,6 +1016,23 @@ ROWS += [Row("MRI series (test_mri.py): mislinks 5 %, robust cells within 0.02 o
              "robust", 0.95, "lower", _OD),
          Row("MRI series (test_mri.py): mislinks 5 %, robust minus plain share within 0.02", "mri_mislinks", "gap",
              0.44, "lower", _OD)]
+_RA = "tests/model/montecarlo/test_calibrate.py::test_recovers_the_a_over_d_of_a_synthetic_field"
+ROWS += [Row("a/d 1.6 recovered (split_glass, n = 400; trials 3 x 250): (a/d - 1.6) / error", "recover_ad", "pull", 3.0,
+             "abs", _RA, physical="3 errors"),
+         Row("a/d 1.6 recovered: error / 1.6", "recover_ad", "err", 0.3, "upper", _RA,
+             physical="informative: the widths' errors over the exponent"),
+         Row("a/d 1.6 recovered: a/d / 1.6 - 1", "recover_ad", "rel", 0.25, "abs", _RA),
+         Row("a/d 1.6 recovered: exponent", "recover_ad", "exponent", 0.1, "lower", _RA,
+             physical="wider zones on coarser meshes"),
+         Row("a/d 1.6 recovered: the trials' error / the error", "recover_ad", "trials", 1.0, "upper", _RA,
+             physical="the trials' error is part of the error")]
+_SU = "tests/model/test_surrogate.py::test_recovers_the_ratio_of_an_independent_monte_carlo_field"
+ROWS += [Row("coarse surrogate fit (closed_h10, scale 4): (ratio - 1.628) / error", "surrogate_coarse", "pull", 4.0,
+             "abs", _SU, physical="4 error bars"),
+         Row("coarse surrogate fit: ratio / 1.628 - 1", "surrogate_coarse", "rel", 0.05, "abs", _SU),
+         Row("coarse surrogate fit: error / 1.628, for reference", "surrogate_coarse", "err", math.nan, "info", "-"),
+         Row("coarse surrogate fit: bounded", "surrogate_coarse", "bounded", 0.5, "lower", _SU,
+             physical="the minimum inside the grid")]
 _ME = "tests/model/montecarlo/test_mesh.py::"
 ROWS += [Row("mesh bond orientations (closed_h10, scale 3, corundum): largest |bin / mean - 1| of 12", "mesh", "iso",
              0.034, "upper", _ME + "test_bond_orientations_are_isotropic"),

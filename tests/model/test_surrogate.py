@@ -16,16 +16,24 @@ def coarse_fit(tmp_path_factory):
     """A cold fit at a coarse mesh (scale 4) on an ensemble of other seeds and meshes
     (the truth: 1600 realizations on a pool of 8 meshes, seed 11; the surrogate: 4
     sub-ensembles of 40, seeds 0..3), then the same fit from the cache it wrote."""
-    scene = load_scene("closed_h10")
-    truth = simulate(scene, 1600, seed=11, scale=4.0, mesh_policy="pool:8")
     cache = tmp_path_factory.mktemp("surrogate_cache")
-    kw = dict(ratios=(1.3, 1.45, 1.6, 1.75, 1.9, 2.05), n=160, seed=0, scale=4.0, cache_dir=cache)
-    cold = S.fit_friction_ratio_mc(truth, scene, **kw)
-    warm = S.fit_friction_ratio_mc(truth, scene, **kw)
+    cold = coarse_ratio_fit(11, 0, cache)
+    warm = coarse_ratio_fit(11, 0, cache)
     return cold, warm, cache
 
 
+def coarse_ratio_fit(truth_seed, seed, cache_dir=None):
+    """fit_friction_ratio_mc at scale 4 of a closed_h10 Monte Carlo field (1600 realizations
+    on a pool of 8 meshes, seed ``truth_seed``) from 4 sub-ensembles of 40 per ratio (seed
+    ``seed``).  Also used by benchmarks/bench_test_tolerances.py."""
+    scene = load_scene("closed_h10")
+    truth = simulate(scene, 1600, seed=truth_seed, scale=4.0, mesh_policy="pool:8")
+    return S.fit_friction_ratio_mc(truth, scene, ratios=(1.3, 1.45, 1.6, 1.75, 1.9, 2.05), n=160, seed=seed,
+                                   scale=4.0, cache_dir=cache_dir)
+
+
 def test_recovers_the_ratio_of_an_independent_monte_carlo_field(coarse_fit):
+    """Rows "coarse surrogate fit ..." of docs/test-tolerances.md (truth seeds 20-29)."""
     # the truth is the Monte Carlo field at the paper's ratio with another seed and other
     # meshes; its own noise is not in the error bar (truth seeds 11-15: deviations -1.2,
     # 2.1, -0.6, 0.9, 1.0 error bars), so 4 error bars, the statistical bar of the suite

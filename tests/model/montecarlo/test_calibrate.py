@@ -20,8 +20,7 @@ def test_recovers_the_a_over_d_of_a_synthetic_field():
     back from trials 0.8, 1.6, 3.2 made with other seeds, each 5 sub-ensembles of 50
     realizations on their own mesh (their jackknife is the trials' error)."""
     truth = 1.6
-    measured = run(_glass(truth), 400, seed=99, grid=0.5, mesh_policy="pool:10", progress=False).field
-    cal = calibrate_a_over_d(measured, _glass(0.42), trial_values=(0.8, 1.6, 3.2), n=250, seed=5, groups=5)
+    cal = recovered_a_over_d(99, 5)  # rows "a/d 1.6 recovered ..." of docs/test-tolerances.md
     assert cal.material == "glass" and cal.groups == 5
     assert cal.exponent > 0.1                       # wider zones on coarser meshes
     # the reported error covers the miss (3 sigma) and is informative (the widths' errors
@@ -32,6 +31,14 @@ def test_recovers_the_a_over_d_of_a_synthetic_field():
     assert list(cal.trials.columns) == ["a_over_d", "width", "width_err", "width_err_rows"]
     # the simulated width grows monotonically with a/d
     assert np.all(np.diff(cal.trials["width"]) > 0)
+
+
+def recovered_a_over_d(seed, cal_seed):
+    """calibrate_a_over_d of a split_glass field made with a/d = 1.6 (n = 400, ensemble seed
+    ``seed``) from trials 0.8, 1.6, 3.2 (n = 250 in 5 groups, seed ``cal_seed``).  Also
+    used by benchmarks/bench_test_tolerances.py."""
+    measured = run(_glass(1.6), 400, seed=seed, grid=0.5, mesh_policy="pool:10", progress=False).field
+    return calibrate_a_over_d(measured, _glass(0.42), trial_values=(0.8, 1.6, 3.2), n=250, seed=cal_seed, groups=5)
 
 
 def test_zone_width_grows_with_a():
