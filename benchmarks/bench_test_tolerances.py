@@ -33,7 +33,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the tests package of this checkout
 
 from granmri.report import write_text  # noqa: E402
-from tests.granmri.excavation.test_profiles import oblique_boundary_rms  # noqa: E402
+from tests.granmri.excavation.test_profiles import oblique_boundary_rms, x0_shear_errors  # noqa: E402
 from tests.granmri.test_mri_accuracy import WIDTH, mri_accuracy  # noqa: E402
 from tests.granmri.tracers.test_anisotropic import anisotropic_errors  # noqa: E402
 from tests.granmri.tracers.test_location import (  # noqa: E402
@@ -288,6 +288,7 @@ def _snr10(seed):
 
 MEASUREMENTS = {
     "oblique": lambda s: {"rms": oblique_boundary_rms(s)},
+    "x0_shear": x0_shear_errors,
     "heights": lambda s: dict(zip(("found", "rms"), thick_slice_height_errors(s))),
     "heights08": scan_height_errors,
     "aniso_cols": lambda s: anisotropic_errors(s, "cols"),
@@ -360,6 +361,10 @@ _H08 = "tests/granmri/tracers/test_scan.py::test_locate_scan_heights_within_quar
 ROWS = [
     Row("excavation oblique boundary RMS (mm)", "oblique", "rms", 0.396, "upper",
         "tests/granmri/excavation/test_profiles.py::test_oblique_boundary_read_at_the_counting_noise_floor"),
+    Row("x0 from noisy boundaries (500 + 500 at 0.2 mm, 300 between): error (mm)", "x0_shear", "x0", 0.039, "abs",
+        "tests/granmri/excavation/test_profiles.py::test_x0_and_shear_estimates"),
+    Row("shear from noisy boundaries (500 + 500 at 0.2 mm, 300 between): error (mm)", "x0_shear", "shear", 0.053,
+        "abs", "tests/granmri/excavation/test_profiles.py::test_x0_and_shear_estimates"),
     Row("tracer heights, thickness 1.2 mm, spacing 0.8 mm: RMS (mm)", "heights", "rms", 0.116, "upper",
         "tests/granmri/tracers/test_scan.py::test_heights_use_the_slice_thickness_not_the_spacing"),
     Row("tracer heights, thickness 1.2 mm, spacing 0.8 mm: found fraction", "heights", "found", 0.91, "lower",

@@ -102,12 +102,22 @@ def test_hidden_rows():
     np.testing.assert_allclose(p["D"][30:], 0.2, atol=1e-9)
 
 
-def test_x0_and_shear_estimates():
-    rng = np.random.default_rng(0)
+def x0_shear_errors(seed):
+    """estimate_x0 - 30 mm and estimate_shear - 55 mm (both mm) on 500 boundaries at x0 = 30,
+    500 at x0 + S = 85 (each scattered by 0.2 mm) and 300 spread uniformly between, rng seed
+    ``seed``.  Also used by benchmarks/bench_test_tolerances.py."""
+    rng = np.random.default_rng(seed)
     xb = np.concatenate([30 + rng.normal(0, 0.2, 500), 85 + rng.normal(0, 0.2, 500), rng.uniform(30, 85, 300)])
     x0 = estimate_x0(xb)
-    assert abs(x0 - 30.0) < 0.1
-    assert abs(estimate_shear(xb, x0) - 55.0) < 0.2
+    return dict(x0=float(x0 - 30.0), shear=float(estimate_shear(xb, x0) - 55.0))
+
+
+def test_x0_and_shear_estimates():
+    """Bars: docs/test-tolerances.md rows "x0 from noisy boundaries" and "shear from noisy
+    boundaries"."""
+    e = x0_shear_errors(0)
+    assert abs(e["x0"]) < 0.039  # was 0.1
+    assert abs(e["shear"]) < 0.053  # was 0.2
     with pytest.raises(ExcavationError, match="S_mm"):
         estimate_shear(np.full(10, 30.0), 30.0)
 
