@@ -259,6 +259,19 @@ def _pipeline_excavation(seed):
     return {k: v for k, v in e.items() if k not in ("field", "summary")}
 
 
+def _calib_chess(seed):
+    from tests.granmri.excavation import test_calibration as tc
+
+    rb, items = tc.chess_photos(seed)
+    return {**tc.chess_calibration_errors(rb, items)[1], "large": tc.large_chess_corner_error(rb, items)}
+
+
+def _calib_charuco(seed):
+    from tests.granmri.excavation.test_calibration import charuco_errors
+
+    return charuco_errors(seed)[1]
+
+
 def _closed_bottom(seed):
     from tests.model.montecarlo.test_ensemble import closed_bottom_and_top
 
@@ -289,6 +302,8 @@ def _snr10(seed):
 MEASUREMENTS = {
     "oblique": lambda s: {"rms": oblique_boundary_rms(s)},
     "x0_shear": x0_shear_errors,
+    "calib_chess": _calib_chess,
+    "calib_charuco": _calib_charuco,
     "heights": lambda s: dict(zip(("found", "rms"), thick_slice_height_errors(s))),
     "heights08": scan_height_errors,
     "aniso_cols": lambda s: anisotropic_errors(s, "cols"),
@@ -357,6 +372,7 @@ class Row:
 
 
 _MRI = "tests/granmri/test_mri_accuracy.py::"
+_CAL = "tests/granmri/excavation/test_calibration.py::"
 _H08 = "tests/granmri/tracers/test_scan.py::test_locate_scan_heights_within_quarter_spacing"
 ROWS = [
     Row("excavation oblique boundary RMS (mm)", "oblique", "rms", 0.396, "upper",
@@ -365,6 +381,34 @@ ROWS = [
         "tests/granmri/excavation/test_profiles.py::test_x0_and_shear_estimates"),
     Row("shear from noisy boundaries (500 + 500 at 0.2 mm, 300 between): error (mm)", "x0_shear", "shear", 0.053,
         "abs", "tests/granmri/excavation/test_profiles.py::test_x0_and_shear_estimates"),
+    Row("chessboard calibration (10 photos, 800 x 600): reprojection RMS (px)", "calib_chess", "rms", 0.058, "upper",
+        _CAL + "test_calibration_recovers_the_lens_and_matches_opencv"),
+    Row("chessboard calibration: largest |fitted - true| / std of the camera and lens", "calib_chess", "pull", 5.0,
+        "upper", _CAL + "test_calibration_recovers_the_lens_and_matches_opencv",
+        physical="5 of OpenCV's own standard deviations (the corner noise is not white)"),
+    Row("chessboard calibration: OpenCV textbook recipe's RMS (px)", "calib_chess", "cv_rms", 0.053, "upper",
+        _CAL + "test_calibration_recovers_the_lens_and_matches_opencv"),
+    Row("chessboard calibration: camera against OpenCV's, / max(std cx, std fx)", "calib_chess", "cv_camera", 1.8,
+        "upper", _CAL + "test_calibration_recovers_the_lens_and_matches_opencv"),
+    Row("chessboard calibration: k1, k2 against OpenCV's, / std k2", "calib_chess", "cv_k", 1.0, "upper",
+        _CAL + "test_calibration_recovers_the_lens_and_matches_opencv"),
+    Row("chessboard photo upsampled 3x (2400 px, searched at 1000): largest corner error (px)", "calib_chess",
+        "large", 0.5, "upper", _CAL + "test_find_board_on_a_large_photo_refines_at_full_resolution"),
+    Row("ChArUco calibration (6 photos): reprojection RMS (px)", "calib_charuco", "rms", 0.118, "upper",
+        _CAL + "test_charuco_and_refusals"),
+    Row("ChArUco calibration: |k1 - true| / std k1", "calib_charuco", "k1_pull", 5.0, "upper",
+        _CAL + "test_charuco_and_refusals", physical="5 of OpenCV's own standard deviations"),
+    Row("ChArUco calibration: |fx - true| / std fx", "calib_charuco", "fx_pull", 5.0, "upper",
+        _CAL + "test_charuco_and_refusals", physical="5 of OpenCV's own standard deviations"),
+    Row("ChArUco photo at its own size: corner RMS (px)", "calib_charuco", "e1", 0.18, "upper",
+        _CAL + "test_charuco_and_refusals"),
+    Row("ChArUco photo upsampled 3x: corners found", "calib_charuco", "n3", 20, "lower",
+        _CAL + "test_charuco_and_refusals"),
+    Row("ChArUco photo upsampled 3x: corner RMS (px of the large photo)", "calib_charuco", "e3", 0.247, "upper",
+        _CAL + "test_charuco_and_refusals"),
+    Row("ChArUco photo upsampled 3x: corner RMS - 3 x the RMS at its own size (px)", "calib_charuco", "e3_excess",
+        0.1, "upper", _CAL + "test_charuco_and_refusals",
+        physical="as good as at the photo's own size (0.1 px slack)"),
     Row("tracer heights, thickness 1.2 mm, spacing 0.8 mm: RMS (mm)", "heights", "rms", 0.116, "upper",
         "tests/granmri/tracers/test_scan.py::test_heights_use_the_slice_thickness_not_the_spacing"),
     Row("tracer heights, thickness 1.2 mm, spacing 0.8 mm: found fraction", "heights", "found", 0.91, "lower",
@@ -910,6 +954,14 @@ NOTES = """## Notes
   rng seeds 0..9 here, against 0.963 +- 0.134 over seeds 0..39 in the test's comment
   (commit a353d0a, before the end-support commit 30dcbdd); the bar 0.427-1.499 holds
   for both.
+- **ChArUco corners on a large photo (fixed 2026-12-20, tolA):** `find_board` refined the
+  corners of a photo searched at a reduced size with a cornerSubPix window of a third of
+  the corner spacing; on the 3x-upsampled ChArUco photo that window (25 px half-width)
+  reached the ArUco markers' edges 20 px from each corner, and the corner RMS was
+  0.40 +- 0.32 px (up to 1.17, seeds 0..9), failing "as good as at the photo's own size"
+  (e3 < 3 e1 + 0.1) for seeds 0, 1, 2, 6, 9 (the test's seed 4 passed).  The window is now
+  also kept within 0.8 of the white margin between the corner and the markers: 0.149 +-
+  0.025 px, every seed passes.
 - **D_sem of correlated links:** the test's bar is analytic (4 sigma of the chi-square
   spread, 0.219); the measured spread, 0.041, is within the sampling error of 10 seeds of
   the analytic 0.055.

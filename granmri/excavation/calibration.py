@@ -196,10 +196,14 @@ def find_board(grey, board: Board, *, max_detect_px=2000):
     if scale < 1:
         c = (c + 0.5) / scale - 0.5
         ref = c.astype(np.float32).reshape(-1, 1, 2)
-        # a third of the corner spacing (the nearest neighbour of each corner, median)
+        # a third of the corner spacing (the nearest neighbour of each corner, median), and
+        # inside the white margin between the corner and the ArUco markers' edges (the
+        # markers' edges pull a wider window off the corner)
         dd = np.linalg.norm(c[:, None, :] - c[None, :, :], axis=2)
         np.fill_diagonal(dd, np.inf)
-        win = int(max(3, min(25, np.median(dd.min(axis=1)) / 3)))
+        spacing = np.median(dd.min(axis=1))
+        margin = 0.5 * (board.square - board.marker) / board.square * spacing
+        win = int(max(3, min(25, spacing / 3, 0.8 * margin)))
         cv2.cornerSubPix(grey, ref, (win, win), (-1, -1), crit)
         c = ref.reshape(-1, 2).astype(np.float64)
     return c, board.object_points()[ids.ravel()]

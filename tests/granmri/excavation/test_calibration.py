@@ -19,10 +19,44 @@ def _grey(b):
     return cv2.imdecode(np.frombuffer(b, np.uint8), cv2.IMREAD_GRAYSCALE)
 
 
+def chess_photos(seed):
+    """Ten rendered photos of the 9x6 chessboard of 8 mm squares through CAM, render seed
+    ``seed``: the rendering and the (name, grey image) pairs."""
+    rb = render_board_photos(CAM, "chessboard:9x6:8", seed=seed, n=10)
+    return rb, [(n, _grey(p)) for n, p in zip(rb.names, rb.photos)]
+
+
 @pytest.fixture(scope="module")
 def chess():
-    rb = render_board_photos(CAM, "chessboard:9x6:8", seed=11, n=10)
-    return rb, [(n, _grey(p)) for n, p in zip(rb.names, rb.photos)]
+    return chess_photos(11)
+
+
+def chess_calibration_errors(rb, items):
+    """calibrate_camera on the chessboard photos ``(rb, items)`` (chess_photos), and OpenCV's
+    textbook recipe on the same photos (findChessboardCorners, cornerSubPix 11x11,
+    calibrateCamera with k3 fixed).  Returns the calibration and a dict: ``rms`` its
+    reprojection RMS (px), ``pull`` the largest |fitted - true| / OpenCV's std over the
+    camera and lens parameters, ``cv_rms`` the textbook recipe's RMS (px), ``cv_camera``
+    and ``cv_k`` the largest difference of the camera / k1, k2 from the recipe's in units
+    of max(std cx, std fx) / std k2.  Also used by benchmarks/bench_test_tolerances.py."""
+    cal = calibrate_camera(items, "chessboard:9x6:8")
+    K = CAM.matrix()
+    truth = dict(fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2], k1=LENS[0], k2=LENS[1], p1=LENS[2], p2=LENS[3])
+    got = dict(zip(("fx", "fy", "cx", "cy"), cal.camera)) | dict(zip(("k1", "k2", "p1", "p2"), cal.distortion))
+    pull = max(abs(got[k] - v) / cal.std[k] for k, v in truth.items())
+    obj, img = [], []
+    for _, g in items:
+        ok, c = cv2.findChessboardCorners(g, (9, 6))
+        assert ok
+        c = cv2.cornerSubPix(g, c, (11, 11), (-1, -1), (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 1e-3))
+        img.append(c)
+        obj.append(parse_board("chessboard:9x6:8").object_points().astype(np.float32))
+    rms, K2, d2, _, _ = cv2.calibrateCamera(obj, img, (800, 600), None, None, flags=cv2.CALIB_FIX_K3)
+    d2 = d2.ravel()
+    cam = np.max(np.abs(np.asarray(cal.camera) - [K2[0, 0], K2[1, 1], K2[0, 2], K2[1, 2]]))
+    return cal, dict(rms=float(cal.rms_px), pull=float(pull), cv_rms=float(rms),
+                     cv_camera=float(cam / max(cal.std["cx"], cal.std["fx"])),
+                     cv_k=float(np.max(np.abs(np.asarray(cal.distortion[:2]) - d2[:2])) / cal.std["k2"]))
 
 
 def test_parse_board():
@@ -42,41 +76,30 @@ def test_parse_board():
 
 
 def test_calibration_recovers_the_lens_and_matches_opencv(chess):
+    """Bars: docs/test-tolerances.md rows "chessboard calibration ..." (the lens within 5 of
+    OpenCV's standard deviations: the corner noise is not white)."""
     rb, items = chess
-    cal = calibrate_camera(items, "chessboard:9x6:8")
+    cal, e = chess_calibration_errors(rb, items)
     assert len(cal.per_photo_px) == 10 and cal.rejected == () and cal.image_size == (800, 600)
     # corner noise of the rendered photos (blur 0.6 px, JPEG q85) is a few hundredths of a px
-    assert cal.rms_px < 0.1
-    K = CAM.matrix()
-    truth = dict(fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2], k1=LENS[0], k2=LENS[1], p1=LENS[2], p2=LENS[3])
-    got = dict(zip(("fx", "fy", "cx", "cy"), cal.camera)) | dict(zip(("k1", "k2", "p1", "p2"), cal.distortion))
-    for k, v in truth.items():  # within 5 of OpenCV's standard deviations (the corner noise is not white)
-        assert abs(got[k] - v) <= 5 * cal.std[k] + 1e-9, (k, got[k], v, cal.std[k])
+    assert e["rms"] < 0.058  # was 0.1
+    assert e["pull"] <= 5
     assert cal.distortion[4] == 0.0 and cal.fix_k3
-    # OpenCV's textbook recipe on the same photos: findChessboardCorners, cornerSubPix 11x11,
-    # calibrateCamera with k3 fixed
-    obj, img = [], []
-    for _, g in items:
-        ok, c = cv2.findChessboardCorners(g, (9, 6))
-        assert ok
-        c = cv2.cornerSubPix(g, c, (11, 11), (-1, -1), (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 1e-3))
-        img.append(c)
-        obj.append(parse_board("chessboard:9x6:8").object_points().astype(np.float32))
-    rms, K2, d2, _, _ = cv2.calibrateCamera(obj, img, (800, 600), None, None, flags=cv2.CALIB_FIX_K3)
-    d2 = d2.ravel()
-    np.testing.assert_allclose(cal.camera, [K2[0, 0], K2[1, 1], K2[0, 2], K2[1, 2]],
-                               atol=5 * max(cal.std["cx"], cal.std["fx"]))
-    np.testing.assert_allclose(cal.distortion[:2], d2[:2], atol=5 * cal.std["k2"])
-    assert rms < 0.15
+    # OpenCV's textbook recipe on the same photos
+    assert e["cv_camera"] < 1.8 and e["cv_k"] < 1.0  # were 5 and 5
+    assert e["cv_rms"] < 0.053  # was 0.15
 
 
-def test_charuco_and_refusals(tmp_path):
-    rb = render_board_photos(CAM, "charuco:8x6:7:5", seed=4, n=6)
+def charuco_errors(seed):
+    """calibrate_camera on six rendered photos of the 8x6 ChArUco board (render seed
+    ``seed``), and find_board on the first photo at its own size and upsampled 3x (searched
+    at 1000 px, refined at full resolution).  Returns the rendering and a dict: ``rms`` the
+    reprojection RMS (px), ``n`` the photos used, ``k1_pull`` and ``fx_pull`` |fitted -
+    true| / OpenCV's std, ``n3`` the corners found on the large photo, ``e1`` and ``e3``
+    their RMS errors (px of each photo), ``e3_excess`` = e3 - 3 e1.  Also used by
+    benchmarks/bench_test_tolerances.py."""
+    rb = render_board_photos(CAM, "charuco:8x6:7:5", seed=seed, n=6)
     cal = calibrate_camera([(n, _grey(p)) for n, p in zip(rb.names, rb.photos)], "charuco:8x6:7:5")
-    assert len(cal.per_photo_px) == 6 and cal.rms_px < 0.2
-    assert abs(cal.distortion[0] - LENS[0]) <= 5 * cal.std["k1"] + 1e-9
-    assert abs(cal.camera[0] - CAM.focal_px) <= 5 * cal.std["fx"]
-    # a large photo: searched at a reduced size, refined at full resolution
     ch = parse_board("charuco:8x6:7:5")
 
     def err(g, k):
@@ -84,9 +107,23 @@ def test_charuco_and_refusals(tmp_path):
         ids = [int(np.flatnonzero((ch.object_points() == o).all(1))[0]) for o in op]
         return len(ip), float(np.sqrt(np.mean((ip - ((rb.corners[0][ids] + 0.5) * k - 0.5)) ** 2)))
 
-    n1, e1 = err(_grey(rb.photos[0]), 1)
+    _, e1 = err(_grey(rb.photos[0]), 1)
     n3, e3 = err(cv2.resize(_grey(rb.photos[0]), None, fx=3, fy=3, interpolation=cv2.INTER_CUBIC), 3)
-    assert n3 >= 20 and e1 < 0.25 and e3 < 3 * e1 + 0.1  # as good as at the photo's own size (units x3)
+    return rb, dict(rms=float(cal.rms_px), n=len(cal.per_photo_px),
+                    k1_pull=float(abs(cal.distortion[0] - LENS[0]) / cal.std["k1"]),
+                    fx_pull=float(abs(cal.camera[0] - CAM.focal_px) / cal.std["fx"]),
+                    n3=n3, e1=e1, e3=e3, e3_excess=e3 - 3 * e1)
+
+
+def test_charuco_and_refusals(tmp_path):
+    """Bars: docs/test-tolerances.md rows "ChArUco calibration ..." (the lens within 5 of
+    OpenCV's standard deviations)."""
+    rb, e = charuco_errors(4)
+    assert e["n"] == 6 and e["rms"] < 0.118  # was 0.2
+    assert e["k1_pull"] <= 5 and e["fx_pull"] <= 5
+    # a large photo: searched at a reduced size, refined at full resolution
+    assert e["n3"] >= 20 and e["e1"] < 0.18 and e["e3"] < 0.247  # e1 was 0.25
+    assert e["e3_excess"] < 0.1  # as good as at the photo's own size (x3)
     # wrong board size: not found, the photos named
     with pytest.raises(ExcavationError, match=r"found in 0 of 6 photos.*board_01.jpg"):
         calibrate_camera([(n, _grey(p)) for n, p in zip(rb.names, rb.photos)], "chessboard:8x5:7")
@@ -99,13 +136,20 @@ def test_charuco_and_refusals(tmp_path):
         calibrate_camera(tmp_path, "chessboard:9x6:8")
 
 
-def test_find_board_on_a_large_photo_refines_at_full_resolution(chess):
-    rb, items = chess
-    g = cv2.resize(items[0][1], None, fx=3, fy=3, interpolation=cv2.INTER_CUBIC)  # 2400 px: searched smaller
+def large_chess_corner_error(rb, items):
+    """The largest corner error (px) of find_board on the first chessboard photo of
+    ``(rb, items)`` (chess_photos) upsampled 3x to 2400 px (searched at 1000 px, refined at
+    full resolution).  Also used by benchmarks/bench_test_tolerances.py."""
+    g = cv2.resize(items[0][1], None, fx=3, fy=3, interpolation=cv2.INTER_CUBIC)
     ip, op = find_board(g, parse_board("chessboard:9x6:8"), max_detect_px=1000)
     truth = (rb.corners[0] + 0.5) * 3 - 0.5
-    err = np.minimum(np.abs(ip - truth).max(), np.abs(ip - truth[::-1]).max())
-    assert err < 0.5  # 3x upsampled: about 3x the 0.1 px of the original
+    return float(np.minimum(np.abs(ip - truth).max(), np.abs(ip - truth[::-1]).max()))
+
+
+def test_find_board_on_a_large_photo_refines_at_full_resolution(chess):
+    """3x upsampled: about 3x the 0.1 px of the original.  Bar: docs/test-tolerances.md row
+    "chessboard photo upsampled 3x ..."."""
+    assert large_chess_corner_error(*chess) < 0.5
 
 
 def test_apply_calibration_keeps_the_markers(chess):
