@@ -21,6 +21,7 @@ inventory of the statistical tests (its last section) is kept by every run.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import re
 import sys
@@ -157,6 +158,73 @@ def _pipeline_mri(seed):
         e = tp.pipeline_stats(ds, out)
     e.pop("summary")
     return e
+
+
+def _pipeline_mri_gaps(seed):
+    """tests/pipelines/test_analyze_mri.py's scan-missing and study runs with dataset seed ``seed``."""
+    import contextlib
+    import io
+    import tempfile
+
+    from data_synthetic.study import write_reference_study
+    from granmri.cli import run_cli
+    from tests.pipelines import test_analyze_mri as tp
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        ds = tp.make_small_dataset(tmp / "ds", seed)
+        rc, se, summary = tp.missing_scan_run(ds, tmp / "gap")
+        if rc != 0:
+            raise SystemExit(f"bench_test_tolerances.py: analyze_mri.py (a scan missing) failed for seed {seed}: {se}")
+        study = write_reference_study(ds, tmp / "pv" / "study", other_after=2)
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            rc = run_cli(tp.analyze_mri.main, tp.study_args(study, ds, tmp / "o", tmp / "exp" / "experiment.toml"),
+                         prog="analyze_mri.py")
+        if rc != 0:
+            raise SystemExit(f"bench_test_tolerances.py: analyze_mri.py (the study) failed for seed {seed}")
+        study_rms = json.loads((tmp / "o" / "summary.json").read_text())["comparison"]["rms"]
+    return dict(missing_rms=summary["comparison"]["rms"], study_rms=study_rms)
+
+
+def _per_step(seed):
+    """tests/pipelines/test_per_step.py's make_synthetic.py --transient and analyze_mri.py
+    --per-step run with render seed ``seed``."""
+    import contextlib
+    import io
+    import tempfile
+
+    from granmri.cli import run_cli
+    from tests.pipelines import test_per_step as tp
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            ds = tp.make_transient_dataset(tmp, seed)
+            rc = run_cli(tp.analyze_mri.main, [str(ds), "-o", str(tmp / "res"), "--per-step", "--no-progress"],
+                         prog="analyze_mri.py")
+        if rc != 0:
+            raise SystemExit(f"bench_test_tolerances.py: analyze_mri.py --per-step failed for seed {seed}")
+        return tp.per_step_stats(tmp / "res")[1]
+
+
+def _format_ratio(seed):
+    """tests/pipelines/test_make_synthetic_mri.py::test_make_dataset_every_format_reads_back's
+    median written signal / true peak, per format, render seed ``seed``."""
+    import tempfile
+
+    from tests.pipelines import test_make_synthetic_mri as tm
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        ff = tm.write_field_file(tmp / "erf.nc")
+        return {fmt: tm.format_signal_ratio(ff, tmp / fmt, fmt, seed)[3] for fmt in ("npz", "nifti", "dicom", "tiff")}
+
+
+def _transient_render(seed):
+    from tests.data_synthetic import test_transient_render as tt
+
+    tf, _, _, ps = tt.transient_render(seed)
+    return tt.transient_render_stats(tf, ps)
 
 
 def _erf_fit(seed):
@@ -323,6 +391,10 @@ MEASUREMENTS = {
     "sem": lambda s: {"ratio": sem_ratio(s)[0]},
     "mri_suite": _mri_suite,
     "pipeline_mri": _pipeline_mri,
+    "pipeline_mri_gaps": _pipeline_mri_gaps,
+    "per_step": _per_step,
+    "format_ratio": _format_ratio,
+    "transient_render": _transient_render,
     "linking": _linking,
     "erf_fit": _erf_fit,
     "seed_shapes": _seed_shapes,
@@ -661,6 +733,48 @@ ROWS += [
         physical="the moving plateau is reached"),
     Row("analyze_mri pipeline: smallest D", "pipeline_mri", "D_min", 0.05, "upper", _PM,
         physical="the fixed plateau is reached"),
+    Row("analyze_mri pipeline, a scan missing: RMS", "pipeline_mri_gaps", "missing_rms", 0.019, "upper",
+        "tests/pipelines/test_analyze_mri.py::test_pipeline_scan_missing_from_series"),
+    Row("analyze_mri pipeline, the study: RMS", "pipeline_mri_gaps", "study_rms", 0.03, "upper",
+        "tests/pipelines/test_analyze_mri.py::test_study_end_to_end_and_written_experiment"),
+    Row("per-step pipeline (make_synthetic --transient 3, 12 scans): end of the transient (step)", "per_step", "end",
+        0.5, "abs", "tests/pipelines/test_per_step.py::test_transient_dataset_and_per_step_analysis", 3.0,
+        physical="a whole number of steps: exactly the true end"),
+    Row("per-step pipeline: mean centre shift (mm, 4 mm true)", "per_step", "shift", 0.41, "abs",
+        "tests/pipelines/test_per_step.py::test_transient_dataset_and_per_step_analysis", 4.0),
+    *[Row(f"written signal / true peak, {_fmt} (median over the bright tracers)", "format_ratio", _fmt, 0.05, "abs",
+          f"tests/pipelines/test_make_synthetic_mri.py::test_make_dataset_every_format_reads_back[{_fmt}]", 1.0)
+      for _fmt in ("npz", "nifti", "dicom", "tiff")],
+]
+_TRR = "tests/data_synthetic/test_transient_render.py::test_per_step_field_end_and_excavation"
+ROWS += [
+    Row("transient render (12 scans, K = 3, 4 slices): share of step cells with data", "transient_render", "cells",
+        0.63, "lower", _TRR),
+    Row("transient render: per-step D RMS against each step's truth", "transient_render", "rms", 0.020, "upper",
+        _TRR),
+    Row("transient render: first step's zones fitted (of 4)", "transient_render", "first_n", 3, "lower", _TRR,
+        physical="most heights fitted"),
+    Row("transient render: first step, median zone-centre error (mm)", "transient_render", "first_median", 0.38,
+        "upper", _TRR),
+    Row("transient render: first step, largest zone-centre error (mm)", "transient_render", "first_max", 0.64,
+        "upper", _TRR),
+    Row("transient render: last step's zones fitted (of 4)", "transient_render", "last_n", 3, "lower", _TRR,
+        physical="most heights fitted"),
+    Row("transient render: last step, median zone-centre error (mm)", "transient_render", "last_median", 0.28,
+        "upper", _TRR),
+    Row("transient render: last step, largest zone-centre error (mm)", "transient_render", "last_max", 1.33,
+        "upper", _TRR),
+    Row("transient render: end of the transient (step)", "transient_render", "end", 0.5, "abs", _TRR, 3.0,
+        physical="a whole number of steps: exactly the true end"),
+    Row("transient render: p-value / alpha of the end", "transient_render", "p", 1.0, "upper", _TRR,
+        physical="significant at the test's alpha"),
+    Row("transient render: mean centre shift (mm, 4 mm true)", "transient_render", "shift", 0.38, "abs", _TRR, 4.0),
+    Row("transient render: excavation comparison, RMS difference from the stationary MRI field",
+        "transient_render", "rms_difference", 0.037, "lower", _TRR),
+    Row("transient render: excavation comparison, share explained by the transient", "transient_render",
+        "explained", 0.79, "lower", _TRR),
+    Row("transient render: excavation comparison, RMS residual", "transient_render", "rms_residual", 0.029, "upper",
+        _TRR),
 ]
 _TR = "tests/granmri/test_transient.py::test_transient_end_and_amplitude"
 ROWS += [

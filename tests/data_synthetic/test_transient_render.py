@@ -64,37 +64,64 @@ def test_rendered_tracers_move_with_their_step():
         render_series(tf, SCENE, seed=3, n_scans=7, z_range=(10.0, 10.8), fov_x=10.0)
 
 
-@pytest.fixture(scope="module")
-def transient_run():
-    """12 scans, the zone 4 mm off for the first K = 3 steps, 4 slices."""
+def transient_render(seed=21):
+    """12 scans, the zone 4 mm off for the first K = 3 steps, 4 slices, render seed ``seed``:
+    the step field, the stationary field, the analysis and its per-step analysis."""
     f, s = toy(), toy(center=24.0)
     tf = transient_field(f, s, steps=3, n_steps=11)
-    rendered = render_series(tf, SCENE, seed=21, n_scans=12, z_range=(10.0, 12.4), fov_x=25.0)
+    rendered = render_series(tf, SCENE, seed=seed, n_scans=12, z_range=(10.0, 12.4), fov_x=25.0)
     series = rendered.series
     res = analyze(series)
     return tf, f, res, analyze_per_step(res, n_boot=50)
 
 
+@pytest.fixture(scope="module")
+def transient_run():
+    return transient_render(21)
+
+
+def transient_render_stats(tf, ps):
+    """The per-step analysis ``ps`` of the step field ``tf`` checked against its truth:
+    ``cells`` the share of cells with data, ``rms`` the per-step D RMS, ``first_n`` /
+    ``last_n`` the zones fitted at step 0 / 10, ``first_median`` / ``first_max`` and
+    ``last_median`` / ``last_max`` their zone-centre errors (mm), ``end`` the detected end,
+    ``p`` its p-value / alpha, ``shift`` the mean centre shift (mm), and the excavation
+    comparison's ``rms_difference``, ``explained`` and ``rms_residual``.  Also used by
+    benchmarks/bench_test_tolerances.py."""
+    fld = ps.field
+    d = fld["D_step"].values - tf.interp(y=fld.y, z=fld.z)["D_step"].values
+    ok = np.isfinite(d)
+    out = dict(cells=float(ok.mean()), rms=float(np.sqrt(np.mean(d[ok] ** 2))))
+    zt = ps.zones
+    for name, step, c0 in (("first", 0, 24.0), ("last", 10, 20.0)):
+        rows = zt[(zt.step == step) & zt.ok]
+        err = np.abs(rows["center"] - (c0 + 0.3 * rows["z"])).to_numpy()
+        out.update({f"{name}_n": len(rows), f"{name}_median": float(np.median(err)) if len(err) else np.inf,
+                    f"{name}_max": float(err.max()) if len(err) else np.inf})
+    st = ps.stationarity
+    out.update(end=st.end, p=st.p_value / st.alpha, shift=float(np.mean(st.center_shift)))
+    c = excavation_comparison(ps, tf, step=2.5)
+    out.update(rms_difference=c.rms_difference, explained=c.explained, rms_residual=c.rms_residual)
+    return out
+
+
 def test_per_step_field_end_and_excavation(transient_run):
+    """Bars: docs/test-tolerances.md rows "transient render ..."."""
     tf, f, res, ps = transient_run
     fld = ps.field
     assert fld["D_step"].shape == (11,) + res.field["D"].shape
+    e = transient_render_stats(tf, ps)
     # per-step D against the truth of each step (cells with data)
-    d = fld["D_step"].values - tf.interp(y=fld.y, z=fld.z)["D_step"].values
-    ok = np.isfinite(d)
-    assert ok.mean() > 0.5 and np.sqrt(np.mean(d[ok] ** 2)) <= 0.05
+    assert e["cells"] > 0.63 and e["rms"] <= 0.020  # were 0.5, 0.05
     # the zone centre of the first step is 4 mm off, of the last on the truth
-    zt = ps.zones
-    first = zt[(zt.step == 0) & zt.ok]
-    last = zt[(zt.step == 10) & zt.ok]
     # (each scan pair linked with its own prediction: with the pooled one the first step's
     # centre came out 3.8 mm off, on the stationary one; a step's fit scatters by ~0.3 mm)
-    for rows, c0 in ((first, 24.0), (last, 20.0)):
-        err = np.abs(rows["center"] - (c0 + 0.3 * rows["z"]))
-        assert len(rows) >= 3 and np.median(err) < 0.4 and err.max() < 1.5, err
-    st = ps.stationarity
-    assert abs(st.end - 3) <= 1 and st.p_value < st.alpha  # (4 heights only: a weak test)
-    assert abs(np.mean(st.center_shift) - 4.0) < 0.4
+    # (render seeds 0-9: medians 0.131 +- 0.062 / 0.077 +- 0.051 mm, largest 0.27 +- 0.09 /
+    # 0.22 +- 0.28, up to 0.95; the bars were 0.4 and 1.5 for both)
+    assert e["first_n"] >= 3 and e["first_median"] < 0.38 and e["first_max"] < 0.64, e
+    assert e["last_n"] >= 3 and e["last_median"] < 0.28 and e["last_max"] < 1.33, e
+    assert e["end"] == 3 and e["p"] < 1  # p < alpha (4 heights only: a weak test); the end was 3 +- 1
+    assert abs(e["shift"] - 4.0) < 0.38  # was 0.4
     # a step's field is the clipped mean of that step's links alone
     from granmri.mri import displacement_field, displacement_field_per_step
     from granmri.transient import grid_of, link_pairs
@@ -112,10 +139,10 @@ def test_per_step_field_end_and_excavation(transient_run):
     np.testing.assert_array_equal(per["count_step"].sel(step=5).values, one["count"].values)
     # MRI beside the excavation of the same shear (the truth's integral): the transient explains
     # most of the difference from the stationary MRI field
-    # (render seeds 0-9: rms_residual 0.0124 +- 0.0045, the bar is 4 sigma above; explained 0.85-0.98;
-    # the end is 3 for every one of them)
-    c = excavation_comparison(ps, tf, step=2.5)
-    assert c.rms_difference > 0.03 and c.explained > 0.7 and c.rms_residual < 0.0124 + 4 * 0.0045, c.to_dict()
+    # (render seeds 0-9: rms_residual 0.0114 +- 0.0044, explained 0.945 +- 0.038, RMS difference
+    # 0.0504 +- 0.0032; the end is 3 for every one of them; bars at mean -+ 4 sd, were 0.0304,
+    # 0.7, 0.03)
+    assert e["rms_difference"] > 0.037 and e["explained"] > 0.79 and e["rms_residual"] < 0.029, e
 
 
 def test_excavation_figure_and_summary(transient_run, tmp_path):

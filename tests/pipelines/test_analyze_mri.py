@@ -96,19 +96,33 @@ def test_pipeline_outputs(dataset, tmp_path, capsys):
     assert "RMS vs reference" in so
 
 
-def test_pipeline_scan_missing_from_series(dataset, tmp_path, capsys):
-    ds = tmp_path / "gap"
+def missing_scan_run(dataset, tmp):
+    """The dataset copied into ``tmp``/gap without scan_002 (and its experiment.toml line),
+    analysed with ``--compare`` into ``tmp``/o.  Returns (exit status, stderr, summary or
+    None).  Also used by benchmarks/bench_test_tolerances.py."""
+    import contextlib
+    import io
+
+    ds = tmp / "gap"
     shutil.copytree(dataset, ds)
     (ds / "scan_002.npz").unlink()
     exp = read_experiment(ds)
     write_experiment(ds, step_mm=exp.step_mm, x_axis=exp.x_axis, walls_px=exp.walls_px,
                      slice_z_mm=exp.slice_z_mm, scans=[s for s in exp.scans if s != "scan_002.npz"])
-    rc, so, se = _run([str(ds), "-o", str(tmp_path / "o"), "--compare", str(ds / "field.nc"), "--no-progress"],
-                      capsys)
+    so, se = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(so), contextlib.redirect_stderr(se):
+        rc = run_cli(analyze_mri.main, [str(ds), "-o", str(tmp / "o"), "--compare", str(ds / "field.nc"),
+                                        "--no-progress"], prog="analyze_mri.py")
+    summary = json.loads((tmp / "o" / "summary.json").read_text()) if rc == 0 else None
+    return rc, se.getvalue(), summary
+
+
+def test_pipeline_scan_missing_from_series(dataset, tmp_path):
+    """Bar: docs/test-tolerances.md row "analyze_mri pipeline, a scan missing: RMS"."""
+    rc, se, summary = missing_scan_run(dataset, tmp_path)
     assert rc == 0, se
-    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert summary["frames"] == [0, 1, 3, 4]  # the gap is seen from the file names: a double step
-    assert summary["comparison"]["rms"] <= 0.04
+    assert summary["comparison"]["rms"] <= 0.019  # was 0.04
 
 
 @pytest.mark.parametrize("case, expect", [
@@ -193,15 +207,22 @@ def _summary(out):
     return json.loads((out / "summary.json").read_text())
 
 
+def study_args(study, dataset, out, exp):
+    """analyze_mri.py's arguments for the study of ``dataset`` (the ``study`` fixture's
+    write_reference_study), compared with the dataset's field, into ``out``, writing the
+    experiment ``exp``.  Also used by benchmarks/bench_test_tolerances.py."""
+    return [str(study.path), "--step", "2.5", "--bottom", f"{study.bottom_mm}", "-o", str(out),
+            "--compare", str(dataset / "field.nc"), "--write-experiment", str(exp), "--no-progress"]
+
+
 def test_study_end_to_end_and_written_experiment(study, dataset, tmp_path, capsys):
     """STUDY --step --bottom: the image scans of one geometry in acquisition order, the
     localizer and the scan of another geometry skipped and named, heights in the cell
     frame; --write-experiment gives an experiment.toml whose series run gives the same
-    field (catches wrong scans, frames or heights in it)."""
+    field (catches wrong scans, frames or heights in it).  Bar of the RMS:
+    docs/test-tolerances.md row "analyze_mri pipeline, the study: RMS"."""
     out, exp = tmp_path / "o", tmp_path / "exp" / "experiment.toml"
-    rc, so, se = _run([str(study.path), "--step", "2.5", "--bottom", f"{study.bottom_mm}", "-o", str(out),
-                       "--compare", str(dataset / "field.nc"), "--write-experiment", str(exp), "--no-progress"],
-                      capsys)
+    rc, so, se = _run(study_args(study, dataset, out, exp), capsys)
     assert rc == 0, se
     s = _summary(out)
     assert s["study"]["scans"] == [2, 3, 5, 6, 7] and s["frames"] == [0, 1, 2, 3, 4]

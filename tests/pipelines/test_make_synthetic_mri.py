@@ -10,17 +10,22 @@ from granmri.profiles import erf_step
 from tests.pipelines.programs import ROOT, run_program
 
 
-@pytest.fixture(scope="module")
-def field_file(tmp_path_factory):
+def write_field_file(p):
+    """The module's erf field of open_y066 (centre 20 -> 26 mm, width 0.8 -> 3.5 mm up the
+    cell) saved at ``p``."""
     from model import load_scene
 
     scene = load_scene("open_y066")
     y = np.linspace(0, scene.width, 81)
     z = np.linspace(0, scene.height, 69)
     D = erf_step(y[None, :], (20 + 6.0 * z / scene.height)[:, None], (0.8 + 0.08 * z)[:, None])
-    p = tmp_path_factory.mktemp("field") / "erf.nc"
     save_field(make_field(y, z, D, source="test erf", scene=scene), p)
     return p
+
+
+@pytest.fixture(scope="module")
+def field_file(tmp_path_factory):
+    return write_field_file(tmp_path_factory.mktemp("field") / "erf.nc")
 
 
 def _run(*args):
@@ -61,20 +66,30 @@ def test_make_synthetic_mri_bad_input(tmp_path):
     assert len(r.stderr.strip().splitlines()) == 1
 
 
-@pytest.mark.parametrize("fmt", ["npz", "nifti", "dicom", "tiff"])
-def test_make_dataset_every_format_reads_back(tmp_path, field_file, fmt):
+def format_signal_ratio(field_file, out, fmt, seed=2):
+    """make_dataset of the field at ``field_file`` in format ``fmt`` into ``out`` (2 scans
+    of 3 slices x 263 x 51 px, render seed ``seed``), read back.  Returns the info line,
+    the series, the second scan and the median of the written value at each bright
+    tracer's pixel / its true peak signal.  Also used by benchmarks/bench_test_tolerances.py."""
     from model import load_scene
 
     from data_synthetic.mri import make_dataset
 
-    info = make_dataset(load_field(field_file), load_scene("open_y066"), tmp_path / fmt, format=fmt, seed=2,
+    info = make_dataset(load_field(field_file), load_scene("open_y066"), out, format=fmt, seed=seed,
                         n_scans=2, z_range=(10.0, 11.6), fov_x=8.0, progress=False)
-    assert info.startswith(f"2 {fmt} scans of 3 slices x 263 x 51 px")
-    ser = read_series(tmp_path / fmt)
-    truth = pd.read_csv(tmp_path / fmt / "truth.csv")
+    ser = read_series(out)
+    truth = pd.read_csv(out / "truth.csv")
     t = truth[(truth.scan == 1) & (truth.signal > 600) & (truth.x_px > 1) & (truth.x_px < 49)]
     sc = ser.load(1)
-    assert sc.shape == (3, 263, 51) and np.allclose(sc.slice_z, [10.0, 10.8, 11.6], atol=1e-5)
     vals = sc.data[t.slice, np.rint(t.y_px).astype(int), np.rint(t.x_px).astype(int)]
+    return info, ser, sc, float(np.median(vals / t.signal))
+
+
+@pytest.mark.parametrize("fmt", ["npz", "nifti", "dicom", "tiff"])
+def test_make_dataset_every_format_reads_back(tmp_path, field_file, fmt):
+    """Bar of the signal ratio: docs/test-tolerances.md rows "written signal / true peak ..."."""
+    info, ser, sc, ratio = format_signal_ratio(field_file, tmp_path / fmt, fmt)
+    assert info.startswith(f"2 {fmt} scans of 3 slices x 263 x 51 px")
+    assert sc.shape == (3, 263, 51) and np.allclose(sc.slice_z, [10.0, 10.8, 11.6], atol=1e-5)
     # DICOM stores int16 with a rescale: tiny error; the others are exact float32
-    assert np.median(vals / t.signal) == pytest.approx(1.0, abs=0.05)
+    assert ratio == pytest.approx(1.0, abs=0.05)
