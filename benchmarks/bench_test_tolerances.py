@@ -306,6 +306,40 @@ def _excavation(seed):
                 D_rms=sc.D_rms_max, zone=sc.zone_err_max_mm)
 
 
+def _excavation_more(seed):
+    """tests/data_synthetic/test_excavation_render.py's other-colours, hidden-marker,
+    EXIF-rotated and boundary-beyond-the-view checks, render seed ``seed``."""
+    import tempfile
+
+    from tests.data_synthetic import test_excavation_render as te
+
+    c = te.render_closed(seed)
+    out = dict(colours=te.other_colours_error(c))
+    found, out["hidden"] = te.hidden_marker_shift(c)
+    out["hidden_found"] = float(found == (0, 2, 3, 4, 5))
+    with tempfile.TemporaryDirectory() as tmp:
+        out.update(te.rotated_photo_errors(c, te.rotated_back(c[2][3], Path(tmp))))
+    out.update({f"far_{k}": v for k, v in te.far_boundary_errors(seed)[2].items()})
+    out["gap_sd"] = te.layer_gaps(seed)[1]
+    with tempfile.TemporaryDirectory() as tmp:
+        out["frames_marker_max"] = te.tagged_frames_marker_max(c, Path(tmp))[2]
+    return out
+
+
+def _lens(seed):
+    """tests/data_synthetic/test_excavation_render.py::test_lens_distortion_rendered_and_undistorted's
+    measurements, render seed ``seed``."""
+    import tempfile
+
+    from granmri.excavation import read_photo
+    from tests.data_synthetic import test_excavation_render as te
+
+    _, r = te.render_phone_set(seed)
+    with tempfile.TemporaryDirectory() as tmp:
+        d = te._write(Path(tmp), r.photos, r.layers, r.truth)
+        return te.lens_errors(r, d, read_photo(d / "layer_01.jpg", sensor_frame=True))[2]
+
+
 def _pipeline_excavation(seed):
     """tests/pipelines/test_analyze_excavation.py::test_analyze_pipeline's run with dataset seed ``seed``."""
     import contextlib
@@ -402,6 +436,8 @@ MEASUREMENTS = {
     "check_motion": _check_motion,
     "small_series": _small_series,
     "excavation": _excavation,
+    "excavation_more": _excavation_more,
+    "lens": _lens,
     "pipeline_excavation": _pipeline_excavation,
     "texture": lambda s: dict(zip(("mean", "sd"), _texture(s))),
     "mc_bottom": lambda s: dict(zip(("bottom", "top"), _closed_bottom(s))),
@@ -746,6 +782,54 @@ ROWS += [
           f"tests/pipelines/test_make_synthetic_mri.py::test_make_dataset_every_format_reads_back[{_fmt}]", 1.0)
       for _fmt in ("npz", "nifti", "dicom", "tiff")],
 ]
+_ER = "tests/data_synthetic/test_excavation_render.py::"
+ROWS += [
+    Row("excavation photos, the glass layer read with every layer's palette: largest |D - truth|", "excavation_more",
+        "colours", 0.0135, "upper", _ER + "test_a_layer_of_the_other_materials_colours"),
+    Row("excavation photos, a marker hidden: markers 0, 2-5 found", "excavation_more", "hidden_found", 0.5, "lower",
+        _ER + "test_hidden_marker", physical="every visible marker found"),
+    Row("excavation photos, a marker hidden: median |x_b - x_b with every marker| (mm)", "excavation_more",
+        "hidden", 0.0105, "upper", _ER + "test_hidden_marker"),
+    Row("excavation photos, EXIF-rotated JPEG read back: marker RMS (mm)", "excavation_more", "marker_rms", 0.059,
+        "upper", _ER + "test_grey_scale_and_exif_rotated_photos"),
+    Row("excavation photos, EXIF-rotated JPEG read back: median |D - D of the original|", "excavation_more",
+        "D_median", 0.0011, "upper", _ER + "test_grey_scale_and_exif_rotated_photos"),
+    Row("excavation photo, boundary beyond the view (S = 100 mm): rows flagged beyond_right", "excavation_more",
+        "far_beyond", 77, "lower", _ER + "test_boundary_leaves_the_photo"),
+    Row("excavation photo, boundary beyond the view: rows ok", "excavation_more", "far_ok", 273, "lower",
+        _ER + "test_boundary_leaves_the_photo"),
+    Row("excavation photo, boundary beyond the view: median |x_b error| of the ok rows (mm)", "excavation_more",
+        "far_median", 0.3, "upper", _ER + "test_boundary_leaves_the_photo"),
+    Row("excavation photo, boundary beyond the view: 90th percentile |x_b error| (mm)", "excavation_more",
+        "far_p90", 0.99, "upper", _ER + "test_boundary_leaves_the_photo"),
+    Row("excavation photo, boundary beyond the view: largest distance of a > 3 mm error from y = 26.6 mm",
+        "excavation_more", "far_big_off", 0.3, "upper", _ER + "test_boundary_leaves_the_photo",
+        physical="only the row that straddles the material interface (0.3 mm)"),
+    Row("excavation photos, EXIF-tagged sensor / software-rotated frames analysed: largest marker error (mm)",
+        "excavation_more", "frames_marker_max", 0.1, "upper",
+        _ER + "test_analyze_reads_the_frame_that_fits_the_calibration"),
+    Row("layer heights (20, 22, 25 layers in 40 mm): smallest sd of the gaps (mm)", "excavation_more", "gap_sd",
+        0.22, "lower", _ER + "test_layer_heights_uneven_and_apart"),
+]
+_LN = _ER + "test_lens_distortion_rendered_and_undistorted"
+ROWS += [
+    Row("phone lens (1 MP): largest marker-corner error (px)", "lens", "corner_max", 0.49, "upper", _LN),
+    Row("phone lens: marker-corner RMS (px)", "lens", "corner_rms", 0.29, "upper", _LN),
+    Row("phone lens: rectification's largest marker error through the lens (mm)", "lens", "marker_max", 0.076,
+        "upper", _LN),
+    Row("phone lens: pinhole rig's marker error / the lens rig's", "lens", "pin_ratio", 6.8, "lower", _LN),
+    Row("phone lens, analysed: largest marker error (mm)", "lens", "marker_err", 0.027, "upper", _LN),
+    Row("phone lens, analysed: largest D RMS of a layer", "lens", "D_rms", 0.0169, "upper", _LN),
+    Row("phone lens, analysed as a pinhole: marker z of the lens check", "lens", "marker_z", 6, "lower", _LN,
+        physical="the lens check's own threshold"),
+    Row("phone lens, analysed as a pinhole: rim z of the lens check", "lens", "rim_z", 6, "lower", _LN,
+        physical="the lens check's own threshold"),
+    Row("phone lens, analysed as a pinhole: rim bow (mm)", "lens", "rim_bow", 0.0, "upper", _LN,
+        physical="barrel: the rim bows inwards"),
+    Row("phone lens, analysed as a pinhole: k1 the lens check adds", "lens", "k1_extra", -0.16, "upper", _LN),
+    Row("phone lens, analysed as a pinhole: marker error / the lens analysis's", "lens", "score_ratio", 6.4,
+        "lower", _LN),
+]
 _TRR = "tests/data_synthetic/test_transient_render.py::test_per_step_field_end_and_excavation"
 ROWS += [
     Row("transient render (12 scans, K = 3, 4 slices): share of step cells with data", "transient_render", "cells",
@@ -924,7 +1008,7 @@ def _verdict(row, values, bound):
     elif row.kind == "lower":
         tight = row.bar >= bound - 0.05 * abs(bound)
     else:
-        tight = row.bar <= bound * 1.05 + 1e-12
+        tight = row.bar <= bound + 0.05 * abs(bound) + 1e-12  # (bound * 1.05 misjudged negative bounds)
     verdict = "every seed passes" if ok_seeds else "A SEED FAILS"
     if not tight:
         verdict += f"; physical bound: {row.physical}" if row.physical else "; BAR WIDER THAN 4 SIGMA"

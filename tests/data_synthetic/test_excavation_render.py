@@ -46,14 +46,25 @@ def _write(tmp_path, photos, layers, truth, names=None):
     return d
 
 
+def layer_gaps(seed):
+    """layer_heights for 20, 22 and 25 layers in a 40 mm cell, one rng of seed ``seed``:
+    the heights of each and ``gap_sd`` the smallest standard deviation of their gaps (mm).
+    Also used by benchmarks/bench_test_tolerances.py."""
+    rng = np.random.default_rng(seed)
+    zs = [layer_heights(rng, n, 40.0) for n in (20, 22, 25)]
+    return zs, float(min(np.std(-np.diff(z)) for z in zs))
+
+
 def test_layer_heights_uneven_and_apart():
-    rng = np.random.default_rng(0)
-    for n in (20, 22, 25):
-        z = layer_heights(rng, n, 40.0)
+    """Bar of the gaps' spread: docs/test-tolerances.md row "layer heights ..."."""
+    zs, gap_sd = layer_gaps(0)
+    for n, z in zip((20, 22, 25), zs):
         assert len(z) == n and np.all(np.diff(z) < 0)  # excavation order
         gaps = -np.diff(z)
-        assert gaps.min() >= 1.0 - 1e-9 and gaps.std() > 0.1
+        assert gaps.min() >= 1.0 - 1e-9
         assert z.min() >= 1.0 and z.max() <= 38.5
+    assert gap_sd > 0.22  # was 0.1 (uniform gaps of 1-2.2 mm: 0.35, less where rescaled to fit)
+    rng = np.random.default_rng(0)
     with pytest.raises(ValueError, match="do not fit"):
         layer_heights(rng, 40, 20.0)
 
@@ -162,82 +173,146 @@ def test_end_to_end_small_photos(closed, tmp_path):
     assert side_near((0.87, 0.07)) == 0  # brown upstream
 
 
-def test_a_layer_of_the_other_materials_colours(closed):
+def other_colours_error(closed, check_refusal=False):
+    """The largest |D - truth| of the glass layer (layer_01) of ``closed`` (render_closed)
+    read with the palette learned from all layers, the two corundum layers and it.  With
+    ``check_refusal`` first checks that the corundum layers' palette alone refuses it.
+    Also used by benchmarks/bench_test_tolerances.py."""
     scene, field, photos, layers, truth = closed
     rig = truth.rig
     rects = [rectify(_decode(photos[i]), rig, float(layers["z_mm"][i]), name=layers["photo"][i]) for i in (2, 3)]
     glass = rectify(_decode(photos[0]), rig, float(layers["z_mm"][0]), name=layers["photo"][0])
-    corundum_only = learn_palette(rects)
-    with pytest.raises(ExcavationError, match=r"layer_01.jpg: \d+% of the visible layer matches no colour"):
-        classify(glass, corundum_only)
+    if check_refusal:
+        corundum_only = learn_palette(rects)
+        with pytest.raises(ExcavationError, match=r"layer_01.jpg: \d+% of the visible layer matches no colour"):
+            classify(glass, corundum_only)
     # learned from all layers (what analyze does) it is read correctly
     pal = learn_palette(rects + [glass])
     p = layer_profile(classify(glass, pal), glass.x, glass.y, x0=30.0, S=55.0)
     tb = truth.boundaries
     t = tb[tb["photo"] == "layer_01.jpg"]
-    assert np.nanmax(np.abs(p["D"] - np.interp(p["y"], t["y_mm"], t["D"]))) < 0.03
+    return float(np.nanmax(np.abs(p["D"] - np.interp(p["y"], t["y_mm"], t["D"]))))
 
 
-def test_hidden_marker(closed):
+def test_a_layer_of_the_other_materials_colours(closed):
+    """Bar: docs/test-tolerances.md row "excavation photos, the glass layer ..."."""
+    assert other_colours_error(closed, check_refusal=True) < 0.0135  # was 0.03
+
+
+def _cover(im, m, mid):
+    """Paint over marker ``mid`` (of the truth's marker table ``m`` of one photo), 1.4x its size."""
+    c = m[m["id"] == mid][["u_px", "v_px"]].to_numpy()
+    ctr = c.mean(axis=0)
+    poly = (ctr + 1.4 * (c - ctr)).astype(np.int32)
+    cv2.fillPoly(im, [poly], (200, 200, 200))  # a finger / a grain heap on it
+
+
+def hidden_marker_shift(closed):
+    """Layer 3 of ``closed`` (render_closed) rectified with marker 1 covered: the markers
+    found and the median |x_b - x_b with every marker| (mm).  Also used by
+    benchmarks/bench_test_tolerances.py."""
     scene, field, photos, layers, truth = closed
     rig = truth.rig
     img = _decode(photos[2])
     tm = truth.markers
     m = tm[(tm["photo"] == layers["photo"][2])]
-
-    def cover(im, mid):
-        c = m[m["id"] == mid][["u_px", "v_px"]].to_numpy()
-        ctr = c.mean(axis=0)
-        poly = (ctr + 1.4 * (c - ctr)).astype(np.int32)
-        cv2.fillPoly(im, [poly], (200, 200, 200))  # a finger / a grain heap on it
-
     one = img.copy()
-    cover(one, 1)
+    _cover(one, m, 1)
     r = rectify(one, rig, float(layers["z_mm"][2]), name="one_hidden.jpg")
-    assert r.markers_found == (0, 2, 3, 4, 5)
     full = rectify(img, rig, float(layers["z_mm"][2]))
-    # the layer maps to the same place within 0.05 mm: compare where x_b lands
     cls = learn_palette([full])
     pa = layer_profile(classify(full, cls), full.x, full.y, x0=30.0, S=55.0)
     pb = layer_profile(classify(r, cls), r.x, r.y, x0=30.0, S=55.0)
-    assert np.nanmedian(np.abs(pa["x_b"] - pb["x_b"])) < 0.05
+    return r.markers_found, float(np.nanmedian(np.abs(pa["x_b"] - pb["x_b"])))
+
+
+def test_hidden_marker(closed):
+    """Bar: docs/test-tolerances.md row "excavation photos, a marker hidden ..."."""
+    scene, field, photos, layers, truth = closed
+    rig = truth.rig
+    img = _decode(photos[2])
+    tm = truth.markers
+    m = tm[(tm["photo"] == layers["photo"][2])]
+    markers_found, shift = hidden_marker_shift(closed)
+    assert markers_found == (0, 2, 3, 4, 5)
+    # the layer maps to the same place: compare where x_b lands
+    assert shift < 0.0105  # was 0.05
     side = img.copy()
     for mid in (3, 4, 5):  # a whole rim hidden
-        cover(side, mid)
+        _cover(side, m, mid)
     with pytest.raises(ExcavationError, match=r"side.jpg: found markers \[0, 1, 2\] of \[0, 1, 2, 3, 4, 5\]"):
         rectify(side, rig, float(layers["z_mm"][2]), name="side.jpg")
 
 
-def test_boundary_leaves_the_photo():
+def far_boundary_errors(seed=4):
+    """open_y066's demo field photographed at z = 20 mm with a shear S = 100 mm, so large
+    that the moved part's boundary lies beyond the view (120 mm), render seed ``seed``.
+    Returns (profile, truth x_b at its rows, dict): ``beyond`` / ``ok`` the rows flagged
+    beyond_right / ok, ``median`` and ``p90`` of the ok rows' |x_b error| (mm), ``big_off``
+    the largest distance (mm) of a row with an error above 3 mm from the material interface
+    y = 26.6 mm (0 if none).  Also used by benchmarks/bench_test_tolerances.py."""
     scene = load_scene("open_y066")
     field = demo_field(scene)
-    # a shear so large that the moved part's boundary (x0 + S) lies beyond the view (120 mm)
-    rendered = render_layers(field, scene, seed=4, z=[20.0], S=100.0, camera=SMALL)
+    rendered = render_layers(field, scene, seed=seed, z=[20.0], S=100.0, camera=SMALL)
     photos, truth = rendered.photos, rendered.truth
-    rig = truth.rig
-    r = rectify(_decode(photos[0]), rig, 20.0, name="far.jpg")
+    r = rectify(_decode(photos[0]), truth.rig, 20.0, name="far.jpg")
     p = layer_profile(classify(r, learn_palette([r])), r.x, r.y, x0=30.0, S=100.0)
     t = truth.boundaries
     xt = np.interp(p["y"], t["y_mm"], t["x_b_mm"])
-    beyond = p["flag"] == "beyond_right"
-    assert beyond.sum() > 50
-    assert (xt[beyond] > 118.0).all() and p.loc[beyond, "D"].isna().all()
     ok = p["flag"] == "ok"
-    assert ok.sum() > 100
     err = np.abs(p.loc[ok, "x_b"] - xt[ok])
-    assert np.median(err) < 0.3
+    big = p.loc[ok, "y"][err > 3.0]
+    return p, xt, dict(beyond=int((p["flag"] == "beyond_right").sum()), ok=int(ok.sum()),
+                       median=float(np.median(err)), p90=float(np.percentile(err, 90)),
+                       big_off=float(np.abs(big - 26.6).max()) if len(big) else 0.0)
+
+
+def test_boundary_leaves_the_photo():
+    """Bars: docs/test-tolerances.md rows "excavation photo, boundary beyond the view ..."."""
+    p, xt, e = far_boundary_errors(4)
+    beyond = p["flag"] == "beyond_right"
+    assert e["beyond"] > 77  # was 50
+    assert (xt[beyond] > 118.0).all() and p.loc[beyond, "D"].isna().all()
+    assert e["ok"] > 273  # was 100
+    assert e["median"] < 0.3
     # where the boundary runs almost along the rows (dx_b/dy ~ 25 here: one grain in y
     # spans 10 mm in x) a row is read to about a mm
-    assert np.percentile(err, 90) < 1.5
+    assert e["p90"] < 0.99  # was 1.5
     # worse only in the row that straddles the material interface (y = 26.6 mm), whose
     # pixels mix four colours
-    big = p.loc[ok, "y"][err > 3.0]
-    assert (np.abs(big - 26.6) < 0.3).all()
+    assert e["big_off"] < 0.3
+
+
+def rotated_photo_errors(closed, back):
+    """Layer 4 of ``closed`` (render_closed) against ``back``, the same photo read back
+    from a JPEG stored rotated with its EXIF orientation (quality 95): ``marker_rms`` of the
+    read-back photo's rectification (mm) and ``D_median`` the median |D - D of the
+    original|.  Also used by benchmarks/bench_test_tolerances.py."""
+    scene, field, photos, layers, truth = closed
+    rig = truth.rig
+    z = float(layers["z_mm"][3])
+    a = rectify(_decode(photos[3]), rig, z)
+    b = rectify(back, rig, z, name="rot.jpg")
+    pal = learn_palette([a])
+    pa = layer_profile(classify(a, pal), a.x, a.y, x0=30.0, S=55.0)
+    pb = layer_profile(classify(b, pal), b.x, b.y, x0=30.0, S=55.0)
+    return dict(marker_rms=float(b.marker_rms_mm), D_median=float(np.nanmedian(np.abs(pa["D"] - pb["D"]))))
+
+
+def rotated_back(photo, tmp_path):
+    """``photo`` (JPEG bytes) stored rotated with EXIF orientation 8 in ``tmp_path``/rot.jpg
+    and read back with read_photo."""
+    from PIL import Image
+
+    im = Image.open(__import__("io").BytesIO(photo))
+    ex = im.getexif()
+    ex[0x0112] = 8  # "rotate 270 CW to display"
+    im.transpose(Image.Transpose.ROTATE_270).save(tmp_path / "rot.jpg", exif=ex, quality=95)
+    return read_photo(tmp_path / "rot.jpg")
 
 
 def test_grey_scale_and_exif_rotated_photos(closed, tmp_path):
-    from PIL import Image
-
+    """Bars: docs/test-tolerances.md rows "excavation photos, EXIF-rotated ..."."""
     scene, field, photos, layers, truth = closed
     rig = truth.rig
     img = _decode(photos[3])
@@ -246,20 +321,11 @@ def test_grey_scale_and_exif_rotated_photos(closed, tmp_path):
     with pytest.raises(ExcavationError, match="grey.jpg: grey-scale photo"):
         read_photo(tmp_path / "grey.jpg")
     # the camera held upright: pixels stored rotated, EXIF says how to show them
-    im = Image.open(__import__("io").BytesIO(photos[3]))
-    ex = im.getexif()
-    ex[0x0112] = 8  # "rotate 270 CW to display"
-    im.transpose(Image.Transpose.ROTATE_270).save(tmp_path / "rot.jpg", exif=ex, quality=95)
-    back = read_photo(tmp_path / "rot.jpg")
+    back = rotated_back(photos[3], tmp_path)
     assert back.shape == img.shape
-    z = float(layers["z_mm"][3])
-    a = rectify(img, rig, z)
-    b = rectify(back, rig, z, name="rot.jpg")
-    assert b.marker_rms_mm < 0.1
-    pal = learn_palette([a])
-    pa = layer_profile(classify(a, pal), a.x, a.y, x0=30.0, S=55.0)
-    pb = layer_profile(classify(b, pal), b.x, b.y, x0=30.0, S=55.0)
-    assert np.nanmedian(np.abs(pa["D"] - pb["D"])) < 0.003
+    e = rotated_photo_errors(closed, back)
+    assert e["marker_rms"] < 0.059  # was 0.1
+    assert e["D_median"] < 0.0011  # was 0.003
 
 
 def test_phone_camera_sizes():
@@ -272,19 +338,52 @@ def test_phone_camera_sizes():
         Camera.phone(0.1)
 
 
-@pytest.fixture(scope="module")
-def phone_set():
+def render_phone_set(seed=21):
     """A phone's wide lens (1 MP to stay fast), EXIF tags as a phone held in turn portrait,
-    upside down and portrait the other way."""
+    upside down and portrait the other way, render seed ``seed``: (camera, rendering)."""
     scene = load_scene("closed_h10")
     cam = Camera.phone(1.0, orientations=(6, 3, 8))
-    r = render_layers(demo_field(scene), scene, seed=21, z=[30.0, 17.0, 4.0], S=55.0, camera=cam)
+    r = render_layers(demo_field(scene), scene, seed=seed, z=[30.0, 17.0, 4.0], S=55.0, camera=cam)
     return cam, r
 
 
-def test_lens_distortion_rendered_and_undistorted(phone_set, tmp_path):
+@pytest.fixture(scope="module")
+def phone_set():
+    return render_phone_set(21)
+
+
+def lens_errors(r, d, raw):
+    """The phone set ``r`` (render_phone_set) written in ``d`` (its photos, layers.csv one
+    level up), ``raw`` layer_01 in the sensor's frame: ``corner_max`` / ``corner_rms`` the
+    detected marker corners against the true (distorted) ones (px), ``marker_max`` the
+    rectification's largest marker error through the lens (mm) and ``pin_ratio`` that of a
+    pinhole rig / it; the analysis with the true lens: ``marker_err`` and ``D_rms`` (the
+    score's largest over the layers), ``warnings``, ``rim_edges``; as a pinhole: ``warnings0``,
+    the lens check's ``marker_z``, ``rim_z``, ``rim_bow``, ``k1_extra`` and ``score_ratio``
+    its marker error / the lens one's.  Also used by benchmarks/bench_test_tolerances.py."""
     from dataclasses import replace
 
+    rig = r.truth.rig
+    tm = r.truth.markers
+    rr = rectify(raw, rig, 30.0, name="layer_01.jpg")
+    m = tm[tm["photo"] == "layer_01.jpg"].sort_values(["id", "corner"])
+    e = np.hypot(*(rr.corners_px - m[["u_px", "v_px"]].to_numpy()).T)
+    pin = replace(rig, distortion=())
+    out = dict(corner_max=float(e.max()), corner_rms=float(np.sqrt(np.mean(e ** 2))),
+               marker_max=float(rr.marker_max_mm), pin_ratio=float(rectify(raw, pin, 30.0).marker_max_mm / rr.marker_max_mm))
+    res = analyze(d, d.parent / "layers.csv", progress=False)
+    s = score(res, r.truth)
+    res0 = analyze(d, d.parent / "layers.csv", rig=pin, progress=False)
+    s0 = score(res0, replace(r.truth, rig=pin))
+    out.update(marker_err=float(s.marker_err_max_mm), D_rms=float(s.D_rms_max), warnings=len(res.warnings),
+               rim_edges=res.lens.rim_edges, warnings0=len(res0.warnings), marker_z=res0.lens.marker_z,
+               rim_z=res0.lens.rim_z, rim_bow=res0.lens.rim_bow_mm, k1_extra=res0.lens.k1_extra,
+               score_ratio=float(s0.marker_err_max_mm / s.marker_err_max_mm))
+    return res0, s, out
+
+
+def test_lens_distortion_rendered_and_undistorted(phone_set, tmp_path):
+    """Bars: docs/test-tolerances.md rows "phone lens ..."."""
     from PIL import Image
 
     cam, r = phone_set
@@ -299,34 +398,31 @@ def test_lens_distortion_rendered_and_undistorted(phone_set, tmp_path):
     raw = read_photo(d / "layer_01.jpg", sensor_frame=True)
     assert raw.shape[:2] == cam.image_size[::-1]
     # the true (distorted) marker corners are where the detector finds them, and the
-    # rectification through the lens maps them onto the rim within 0.1 mm
-    tm = r.truth.markers
-    rr = rectify(raw, rig, 30.0, name="layer_01.jpg")
-    m = tm[tm["photo"] == "layer_01.jpg"].sort_values(["id", "corner"])
-    e = np.hypot(*(rr.corners_px - m[["u_px", "v_px"]].to_numpy()).T)
+    # rectification through the lens maps them onto the rim
+    res0, s, e = lens_errors(r, d, raw)
     # ArUco corners on a 1 MP photo: a few tenths of a px (the lens moves them by tens of px)
-    assert e.max() < 0.5 and np.sqrt(np.mean(e ** 2)) < 0.25
-    assert rr.marker_max_mm < 0.1
-    pin = replace(rig, distortion=())
-    assert rectify(raw, pin, 30.0).marker_max_mm > 2 * rr.marker_max_mm
+    # (seeds 0-9: RMS 0.216 +- 0.020 px, up to 0.258 (the bar 0.25 failed seed 5), largest
+    # 0.326 +- 0.042; markers 0.059 +- 0.004 mm; pinhole / lens 14.1 +- 1.8)
+    assert e["corner_max"] < 0.49 and e["corner_rms"] < 0.29  # were 0.5, 0.25
+    assert e["marker_max"] < 0.076  # was 0.1
+    assert e["pin_ratio"] > 6.8  # was 2
     # end to end with the true lens: within the issue's tolerances, no warning
-    res = analyze(d, tmp_path / "layers.csv", progress=False)
-    s = score(res, r.truth)
-    assert s.marker_err_max_mm < 0.1 and s.D_rms_max < 0.02, s.per_layer
-    assert res.warnings == () and res.lens.rim_edges >= 4
+    # (seeds 0-9: 0.0138 +- 0.0035 mm, D RMS 0.0084 +- 0.0019; this seed's 0.0166 is the
+    # largest of the eleven, 4.2 sd above)
+    assert e["marker_err"] < 0.027 and e["D_rms"] < 0.0169, s.per_layer  # were 0.1, 0.02
+    assert e["warnings"] == 0 and e["rim_edges"] >= 4
     # the same photos analysed as a pinhole: the lens check warns and names the program
-    res0 = analyze(d, tmp_path / "layers.csv", rig=pin, progress=False)
-    assert len(res0.warnings) == 1 and "calibrate_camera.py" in res0.warnings[0]
-    assert res0.lens.marker_z > 6 and res0.lens.rim_z > 6 and res0.lens.rim_bow_mm < 0  # barrel
-    assert res0.lens.k1_extra < -0.05
-    s0 = score(res0, replace(r.truth, rig=pin))
-    assert s0.marker_err_max_mm > 3 * s.marker_err_max_mm
+    assert e["warnings0"] == 1 and "calibrate_camera.py" in res0.warnings[0]
+    assert e["marker_z"] > 6 and e["rim_z"] > 6 and e["rim_bow"] < 0  # barrel
+    assert e["k1_extra"] < -0.16  # was -0.05 (seeds 0-9: -0.1654 +- 0.0014)
+    assert e["score_ratio"] > 6.4  # was 3
 
 
-def test_analyze_reads_the_frame_that_fits_the_calibration(closed, tmp_path):
-    """A phone stores the sensor's pixels and a tag (read as taken); software that rotated
-    the pixels and tagged them back is read as displayed; untagged rotated pixels are
-    refused with the sizes named."""
+def tagged_frames_marker_max(closed, tmp_path):
+    """Layers 1 and 4 of ``closed`` (render_closed) written in ``tmp_path``/photos, the first
+    as a phone stores it (sensor pixels, EXIF 6), the second rotated by software and tagged
+    back (EXIF 8), and analysed: (photo folder, layer table, largest marker error in mm).
+    Also used by benchmarks/bench_test_tolerances.py."""
     from PIL import Image
 
     scene, field, photos, layers, truth = closed
@@ -345,7 +441,19 @@ def test_analyze_reads_the_frame_that_fits_the_calibration(closed, tmp_path):
     sel.to_csv(tmp_path / "layers.csv", index=False)
     save_rig(truth.rig, tmp_path / "rig.json")
     res = analyze(d, tmp_path / "layers.csv", progress=False)
-    assert (res.layers["marker_max_mm"] < 0.1).all()
+    return d, sel, float(res.layers["marker_max_mm"].max())
+
+
+def test_analyze_reads_the_frame_that_fits_the_calibration(closed, tmp_path):
+    """A phone stores the sensor's pixels and a tag (read as taken); software that rotated
+    the pixels and tagged them back is read as displayed; untagged rotated pixels are
+    refused with the sizes named.  Bar: docs/test-tolerances.md row "excavation photos,
+    EXIF-tagged ..."."""
+    from PIL import Image
+
+    scene, field, photos, layers, truth = closed
+    d, sel, largest = tagged_frames_marker_max(closed, tmp_path)
+    assert largest < 0.1
     Image.open(__import__("io").BytesIO(photos[0])).transpose(Image.Transpose.ROTATE_90).save(d / sel["photo"][0])
     with pytest.raises(ExcavationError, match=r"photo is 600x900 px but the camera was calibrated for 900x600"):
         analyze(d, tmp_path / "layers.csv", progress=False)
