@@ -340,6 +340,33 @@ def _lens(seed):
         return te.lens_errors(r, d, read_photo(d / "layer_01.jpg", sensor_frame=True))[2]
 
 
+def _calib_pipeline(seed):
+    """tests/pipelines/test_calibrate_camera.py's calibration into a rig and its
+    uncalibrated-then-calibrated analysis, board and layer render seeds ``seed``."""
+    import contextlib
+    import io
+    import tempfile
+
+    from granmri.cli import run_cli
+    from tests.pipelines import test_calibrate_camera as tc
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        (tmp / "boards").mkdir()
+        tc.write_boards(tmp / "boards", seed)
+        tc._rig(tmp / "rig0.json")
+        with contextlib.redirect_stdout(io.StringIO()):
+            rc = run_cli(tc.calibrate_camera.main, [str(tmp / "boards"), "--board", "chessboard:7x5:8", "--rig",
+                                                    str(tmp / "rig0.json")])
+        if rc != 0:
+            raise SystemExit(f"bench_test_tolerances.py: calibrate_camera.py failed for seed {seed}")
+        out = tc.calibrated_rig_errors(tmp / "rig0.json")[1]
+        runs, _, _, e = tc.lens_warning_run(tmp / "boards", tmp, seed)
+        if any(rc for rc, _ in runs):
+            raise SystemExit(f"bench_test_tolerances.py: the lens-warning run failed for seed {seed}")
+    return {**out, **e, "ratio": e["uncal"] / e["cal"]}
+
+
 def _pipeline_excavation(seed):
     """tests/pipelines/test_analyze_excavation.py::test_analyze_pipeline's run with dataset seed ``seed``."""
     import contextlib
@@ -438,6 +465,7 @@ MEASUREMENTS = {
     "excavation": _excavation,
     "excavation_more": _excavation_more,
     "lens": _lens,
+    "calib_pipeline": _calib_pipeline,
     "pipeline_excavation": _pipeline_excavation,
     "texture": lambda s: dict(zip(("mean", "sd"), _texture(s))),
     "mc_bottom": lambda s: dict(zip(("bottom", "top"), _closed_bottom(s))),
@@ -829,6 +857,21 @@ ROWS += [
     Row("phone lens, analysed as a pinhole: k1 the lens check adds", "lens", "k1_extra", -0.16, "upper", _LN),
     Row("phone lens, analysed as a pinhole: marker error / the lens analysis's", "lens", "score_ratio", 6.4,
         "lower", _LN),
+]
+_CC = "tests/pipelines/test_calibrate_camera.py::"
+ROWS += [
+    Row("calibrate_camera.py (8 photos of a 7x5 board, 720 x 480): recorded RMS (px)", "calib_pipeline", "rms", 0.054,
+        "upper", _CC + "test_calibrates_into_the_rig_in_place"),
+    Row("calibrate_camera.py: |fx - true| / recorded std", "calib_pipeline", "fx_pull", 5.0, "upper",
+        _CC + "test_calibrates_into_the_rig_in_place", physical="5 of OpenCV's own standard deviations"),
+    Row("calibrate_camera.py: |k1 - true| / recorded std", "calib_pipeline", "k1_pull", 5.0, "upper",
+        _CC + "test_calibrates_into_the_rig_in_place", physical="5 of OpenCV's own standard deviations"),
+    Row("calibrate_camera.py then analyze_excavation.py: largest marker error, calibrated (mm)", "calib_pipeline",
+        "cal", 0.15, "upper", _CC + "test_uncalibrated_warning_then_calibrated"),
+    Row("calibrate_camera.py then analyze_excavation.py: uncalibrated / calibrated marker error", "calib_pipeline",
+        "ratio", 1.5, "lower", _CC + "test_uncalibrated_warning_then_calibrated"),
+    Row("calibrate_camera.py then analyze_excavation.py: the pinhole run's lens-check k1", "calib_pipeline",
+        "k1_extra", -0.25, "upper", _CC + "test_uncalibrated_warning_then_calibrated"),
 ]
 _TRR = "tests/data_synthetic/test_transient_render.py::test_per_step_field_end_and_excavation"
 ROWS += [

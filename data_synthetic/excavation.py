@@ -863,7 +863,7 @@ class RenderedBoards:
 
 
 def render_board_photos(camera: Camera, board, *, seed, n=12, tilt_deg=(10.0, 45.0), fill=(0.45, 0.8),
-                        tries=400) -> RenderedBoards:
+                        tries=4000) -> RenderedBoards:
     """Photos of a flat calibration board taken with ``camera`` (its lens, blur, noise,
     vignetting, exposure, JPEG and EXIF orientation tags), the calibration set of the
     camera that takes the layer photos.
@@ -883,6 +883,9 @@ def render_board_photos(camera: Camera, board, *, seed, n=12, tilt_deg=(10.0, 45
         Number of photos.
     tilt_deg, fill : tuple of float
         Ranges of the board's tilt (degrees) and of its width over the picture's width.
+    tries : int
+        Random placements drawn per photo before giving up (400 gave up on render seed 0
+        of a 7x5 board on 720 x 480 photos; a seed that succeeds draws the same photos).
 
     Returns
     -------
