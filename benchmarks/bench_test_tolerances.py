@@ -34,7 +34,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the tests package of this checkout
 
 from granmri.report import write_text  # noqa: E402
-from tests.granmri.excavation.test_profiles import oblique_boundary_rms, x0_shear_errors  # noqa: E402
+from tests.granmri.excavation.test_profiles import oblique_boundary_rms, smeared_boundary_bias, x0_shear_errors  # noqa: E402
 from tests.granmri.test_mri_accuracy import WIDTH, mri_accuracy  # noqa: E402
 from tests.granmri.tracers.test_anisotropic import anisotropic_errors  # noqa: E402
 from tests.granmri.tracers.test_location import (  # noqa: E402
@@ -431,6 +431,7 @@ def _snr10(seed):
 MEASUREMENTS = {
     "oblique": lambda s: {"rms": oblique_boundary_rms(s)},
     "x0_shear": x0_shear_errors,
+    "smeared": smeared_boundary_bias,
     "calib_chess": _calib_chess,
     "calib_charuco": _calib_charuco,
     "heights": lambda s: dict(zip(("found", "rms"), thick_slice_height_errors(s))),
@@ -517,6 +518,11 @@ ROWS = [
         "tests/granmri/excavation/test_profiles.py::test_x0_and_shear_estimates"),
     Row("shear from noisy boundaries (500 + 500 at 0.2 mm, 300 between): error (mm)", "x0_shear", "shear", 0.053,
         "abs", "tests/granmri/excavation/test_profiles.py::test_x0_and_shear_estimates"),
+    Row("smeared grain boundary (0.4 mm grains, 0.6 grain smear): |mean x_b - truth| / its standard error", "smeared",
+        "pull", 4.0, "abs", "tests/granmri/excavation/test_profiles.py::test_layer_profile_unbiased_for_a_randomly_smeared_boundary",
+        physical="no bias: 4 of its own standard errors"),
+    Row("smeared grain boundary: standard error of the mean x_b (mm), for reference", "smeared", "err", math.nan,
+        "info", "-"),
     Row("chessboard calibration (10 photos, 800 x 600): reprojection RMS (px)", "calib_chess", "rms", 0.058, "upper",
         _CAL + "test_calibration_recovers_the_lens_and_matches_opencv"),
     Row("chessboard calibration: largest |fitted - true| / std of the camera and lens", "calib_chess", "pull", 5.0,
@@ -879,13 +885,13 @@ ROWS += [
         0.63, "lower", _TRR),
     Row("transient render: per-step D RMS against each step's truth", "transient_render", "rms", 0.020, "upper",
         _TRR),
-    Row("transient render: first step's zones fitted (of 4)", "transient_render", "first_n", 3, "lower", _TRR,
+    Row("transient render: first step's zones fitted (of 4)", "transient_render", "first_n", 2.5, "lower", _TRR,
         physical="most heights fitted"),
     Row("transient render: first step, median zone-centre error (mm)", "transient_render", "first_median", 0.38,
         "upper", _TRR),
     Row("transient render: first step, largest zone-centre error (mm)", "transient_render", "first_max", 0.64,
         "upper", _TRR),
-    Row("transient render: last step's zones fitted (of 4)", "transient_render", "last_n", 3, "lower", _TRR,
+    Row("transient render: last step's zones fitted (of 4)", "transient_render", "last_n", 2.5, "lower", _TRR,
         physical="most heights fitted"),
     Row("transient render: last step, median zone-centre error (mm)", "transient_render", "last_median", 0.28,
         "upper", _TRR),

@@ -40,10 +40,12 @@ def test_layer_profile_sub_pixel_on_exact_area_fractions():
     np.testing.assert_allclose(p["D"], (xb(y) - 20.0) / 10.0, atol=1e-7)
 
 
-def test_layer_profile_unbiased_for_a_randomly_smeared_boundary():
-    # grains of 0.4 mm decide their colour against x_b + N(0, 0.6 grain): the mean of the
-    # row estimates must be x_b within its statistical error
-    rng = np.random.default_rng(1)
+def smeared_boundary_bias(seed):
+    """Grains of 0.4 mm decide their colour against x_b = 41.3 mm + N(0, 0.6 grain), rng
+    seed ``seed``: ``bias`` the mean of the row estimates - 41.3 (mm), ``err`` its standard
+    error (the rows' sd / sqrt(100 independent grain rows), mm) and ``pull`` = bias / err.
+    Also used by benchmarks/bench_test_tolerances.py."""
+    rng = np.random.default_rng(seed)
     x, y = _grid(nx=800, ny=400, pixel_size=0.1)
     a = 0.4
     gx = np.arange(0, 80, a) + a / 2
@@ -55,8 +57,16 @@ def test_layer_profile_unbiased_for_a_randomly_smeared_boundary():
     side = np.where(up_grain[np.ix_(iy, ix)], 0, 1).astype(np.int8)
     p = layer_profile(side, x, y, x0=30.0, S=20.0)
     # 100 independent grain rows, each with ~sqrt(#mixed grains) * a scatter
-    err = p["x_b"].std() / np.sqrt(len(gy))
-    assert abs(p["x_b"].mean() - 41.3) < max(4 * err, 0.02)
+    err = float(p["x_b"].std() / np.sqrt(len(gy)))
+    bias = float(p["x_b"].mean() - 41.3)
+    return dict(bias=bias, err=err, pull=bias / err)
+
+
+def test_layer_profile_unbiased_for_a_randomly_smeared_boundary():
+    """The mean of the row estimates must be x_b within its statistical error (4 standard
+    errors; docs/test-tolerances.md rows "smeared grain boundary ...")."""
+    e = smeared_boundary_bias(1)
+    assert abs(e["bias"]) < max(4 * e["err"], 0.02)
 
 
 def test_layer_profile_two_steps_and_unknown_pixels():
