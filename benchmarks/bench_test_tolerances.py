@@ -21,6 +21,7 @@ inventory of the statistical tests (its last section) is kept by every run.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import re
 import sys
@@ -33,7 +34,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the tests package of this checkout
 
 from granmri.report import write_text  # noqa: E402
-from tests.granmri.excavation.test_profiles import oblique_boundary_rms  # noqa: E402
+from tests.granmri.excavation.test_profiles import oblique_boundary_rms, smeared_boundary_bias, x0_shear_errors  # noqa: E402
 from tests.granmri.test_mri_accuracy import WIDTH, mri_accuracy  # noqa: E402
 from tests.granmri.tracers.test_anisotropic import anisotropic_errors  # noqa: E402
 from tests.granmri.tracers.test_location import (  # noqa: E402
@@ -159,6 +160,73 @@ def _pipeline_mri(seed):
     return e
 
 
+def _pipeline_mri_gaps(seed):
+    """tests/pipelines/test_analyze_mri.py's scan-missing and study runs with dataset seed ``seed``."""
+    import contextlib
+    import io
+    import tempfile
+
+    from data_synthetic.study import write_reference_study
+    from granmri.cli import run_cli
+    from tests.pipelines import test_analyze_mri as tp
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        ds = tp.make_small_dataset(tmp / "ds", seed)
+        rc, se, summary = tp.missing_scan_run(ds, tmp / "gap")
+        if rc != 0:
+            raise SystemExit(f"bench_test_tolerances.py: analyze_mri.py (a scan missing) failed for seed {seed}: {se}")
+        study = write_reference_study(ds, tmp / "pv" / "study", other_after=2)
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            rc = run_cli(tp.analyze_mri.main, tp.study_args(study, ds, tmp / "o", tmp / "exp" / "experiment.toml"),
+                         prog="analyze_mri.py")
+        if rc != 0:
+            raise SystemExit(f"bench_test_tolerances.py: analyze_mri.py (the study) failed for seed {seed}")
+        study_rms = json.loads((tmp / "o" / "summary.json").read_text())["comparison"]["rms"]
+    return dict(missing_rms=summary["comparison"]["rms"], study_rms=study_rms)
+
+
+def _per_step(seed):
+    """tests/pipelines/test_per_step.py's make_synthetic.py --transient and analyze_mri.py
+    --per-step run with render seed ``seed``."""
+    import contextlib
+    import io
+    import tempfile
+
+    from granmri.cli import run_cli
+    from tests.pipelines import test_per_step as tp
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            ds = tp.make_transient_dataset(tmp, seed)
+            rc = run_cli(tp.analyze_mri.main, [str(ds), "-o", str(tmp / "res"), "--per-step", "--no-progress"],
+                         prog="analyze_mri.py")
+        if rc != 0:
+            raise SystemExit(f"bench_test_tolerances.py: analyze_mri.py --per-step failed for seed {seed}")
+        return tp.per_step_stats(tmp / "res")[1]
+
+
+def _format_ratio(seed):
+    """tests/pipelines/test_make_synthetic_mri.py::test_make_dataset_every_format_reads_back's
+    median written signal / true peak, per format, render seed ``seed``."""
+    import tempfile
+
+    from tests.pipelines import test_make_synthetic_mri as tm
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        ff = tm.write_field_file(tmp / "erf.nc")
+        return {fmt: tm.format_signal_ratio(ff, tmp / fmt, fmt, seed)[3] for fmt in ("npz", "nifti", "dicom", "tiff")}
+
+
+def _transient_render(seed):
+    from tests.data_synthetic import test_transient_render as tt
+
+    tf, _, _, ps = tt.transient_render(seed)
+    return tt.transient_render_stats(tf, ps)
+
+
 def _erf_fit(seed):
     from tests.granmri.test_profiles import noisy_erf_fit
 
@@ -238,6 +306,67 @@ def _excavation(seed):
                 D_rms=sc.D_rms_max, zone=sc.zone_err_max_mm)
 
 
+def _excavation_more(seed):
+    """tests/data_synthetic/test_excavation_render.py's other-colours, hidden-marker,
+    EXIF-rotated and boundary-beyond-the-view checks, render seed ``seed``."""
+    import tempfile
+
+    from tests.data_synthetic import test_excavation_render as te
+
+    c = te.render_closed(seed)
+    out = dict(colours=te.other_colours_error(c))
+    found, out["hidden"] = te.hidden_marker_shift(c)
+    out["hidden_found"] = float(found == (0, 2, 3, 4, 5))
+    with tempfile.TemporaryDirectory() as tmp:
+        out.update(te.rotated_photo_errors(c, te.rotated_back(c[2][3], Path(tmp))))
+    out.update({f"far_{k}": v for k, v in te.far_boundary_errors(seed)[2].items()})
+    out["gap_sd"] = te.layer_gaps(seed)[1]
+    with tempfile.TemporaryDirectory() as tmp:
+        out["frames_marker_max"] = te.tagged_frames_marker_max(c, Path(tmp))[2]
+    return out
+
+
+def _lens(seed):
+    """tests/data_synthetic/test_excavation_render.py::test_lens_distortion_rendered_and_undistorted's
+    measurements, render seed ``seed``."""
+    import tempfile
+
+    from granmri.excavation import read_photo
+    from tests.data_synthetic import test_excavation_render as te
+
+    _, r = te.render_phone_set(seed)
+    with tempfile.TemporaryDirectory() as tmp:
+        d = te._write(Path(tmp), r.photos, r.layers, r.truth)
+        return te.lens_errors(r, d, read_photo(d / "layer_01.jpg", sensor_frame=True))[2]
+
+
+def _calib_pipeline(seed):
+    """tests/pipelines/test_calibrate_camera.py's calibration into a rig and its
+    uncalibrated-then-calibrated analysis, board and layer render seeds ``seed``."""
+    import contextlib
+    import io
+    import tempfile
+
+    from granmri.cli import run_cli
+    from tests.pipelines import test_calibrate_camera as tc
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        (tmp / "boards").mkdir()
+        tc.write_boards(tmp / "boards", seed)
+        tc._rig(tmp / "rig0.json")
+        with contextlib.redirect_stdout(io.StringIO()):
+            rc = run_cli(tc.calibrate_camera.main, [str(tmp / "boards"), "--board", "chessboard:7x5:8", "--rig",
+                                                    str(tmp / "rig0.json")])
+        if rc != 0:
+            raise SystemExit(f"bench_test_tolerances.py: calibrate_camera.py failed for seed {seed}")
+        out = tc.calibrated_rig_errors(tmp / "rig0.json")[1]
+        runs, _, _, e = tc.lens_warning_run(tmp / "boards", tmp, seed)
+        if any(rc for rc, _ in runs):
+            raise SystemExit(f"bench_test_tolerances.py: the lens-warning run failed for seed {seed}")
+    return {**out, **e, "ratio": e["uncal"] / e["cal"]}
+
+
 def _pipeline_excavation(seed):
     """tests/pipelines/test_analyze_excavation.py::test_analyze_pipeline's run with dataset seed ``seed``."""
     import contextlib
@@ -257,6 +386,19 @@ def _pipeline_excavation(seed):
             raise SystemExit(f"bench_test_tolerances.py: analyze_excavation.py failed for seed {seed}")
         e = tp.excavation_pipeline_stats(out, res)
     return {k: v for k, v in e.items() if k not in ("field", "summary")}
+
+
+def _calib_chess(seed):
+    from tests.granmri.excavation import test_calibration as tc
+
+    rb, items = tc.chess_photos(seed)
+    return {**tc.chess_calibration_errors(rb, items)[1], "large": tc.large_chess_corner_error(rb, items)}
+
+
+def _calib_charuco(seed):
+    from tests.granmri.excavation.test_calibration import charuco_errors
+
+    return charuco_errors(seed)[1]
 
 
 def _closed_bottom(seed):
@@ -446,6 +588,10 @@ def _tolb_compare(seed):
 
 MEASUREMENTS = {
     "oblique": lambda s: {"rms": oblique_boundary_rms(s)},
+    "x0_shear": x0_shear_errors,
+    "smeared": smeared_boundary_bias,
+    "calib_chess": _calib_chess,
+    "calib_charuco": _calib_charuco,
     "heights": lambda s: dict(zip(("found", "rms"), thick_slice_height_errors(s))),
     "heights08": scan_height_errors,
     "aniso_cols": lambda s: anisotropic_errors(s, "cols"),
@@ -465,6 +611,10 @@ MEASUREMENTS = {
     "sem": lambda s: {"ratio": sem_ratio(s)[0]},
     "mri_suite": _mri_suite,
     "pipeline_mri": _pipeline_mri,
+    "pipeline_mri_gaps": _pipeline_mri_gaps,
+    "per_step": _per_step,
+    "format_ratio": _format_ratio,
+    "transient_render": _transient_render,
     "linking": _linking,
     "erf_fit": _erf_fit,
     "seed_shapes": _seed_shapes,
@@ -472,6 +622,9 @@ MEASUREMENTS = {
     "check_motion": _check_motion,
     "small_series": _small_series,
     "excavation": _excavation,
+    "excavation_more": _excavation_more,
+    "lens": _lens,
+    "calib_pipeline": _calib_pipeline,
     "pipeline_excavation": _pipeline_excavation,
     "texture": lambda s: dict(zip(("mean", "sd"), _texture(s))),
     "mc_bottom": lambda s: dict(zip(("bottom", "top"), _closed_bottom(s))),
@@ -533,10 +686,48 @@ class Row:
 
 
 _MRI = "tests/granmri/test_mri_accuracy.py::"
+_CAL = "tests/granmri/excavation/test_calibration.py::"
 _H08 = "tests/granmri/tracers/test_scan.py::test_locate_scan_heights_within_quarter_spacing"
 ROWS = [
     Row("excavation oblique boundary RMS (mm)", "oblique", "rms", 0.396, "upper",
         "tests/granmri/excavation/test_profiles.py::test_oblique_boundary_read_at_the_counting_noise_floor"),
+    Row("x0 from noisy boundaries (500 + 500 at 0.2 mm, 300 between): error (mm)", "x0_shear", "x0", 0.039, "abs",
+        "tests/granmri/excavation/test_profiles.py::test_x0_and_shear_estimates"),
+    Row("shear from noisy boundaries (500 + 500 at 0.2 mm, 300 between): error (mm)", "x0_shear", "shear", 0.053,
+        "abs", "tests/granmri/excavation/test_profiles.py::test_x0_and_shear_estimates"),
+    Row("smeared grain boundary (0.4 mm grains, 0.6 grain smear): |mean x_b - truth| / its standard error", "smeared",
+        "pull", 4.0, "abs", "tests/granmri/excavation/test_profiles.py::test_layer_profile_unbiased_for_a_randomly_smeared_boundary",
+        physical="no bias: 4 of its own standard errors"),
+    Row("smeared grain boundary: standard error of the mean x_b (mm), for reference", "smeared", "err", math.nan,
+        "info", "-"),
+    Row("chessboard calibration (10 photos, 800 x 600): reprojection RMS (px)", "calib_chess", "rms", 0.058, "upper",
+        _CAL + "test_calibration_recovers_the_lens_and_matches_opencv"),
+    Row("chessboard calibration: largest |fitted - true| / std of the camera and lens", "calib_chess", "pull", 5.0,
+        "upper", _CAL + "test_calibration_recovers_the_lens_and_matches_opencv",
+        physical="5 of OpenCV's own standard deviations (the corner noise is not white)"),
+    Row("chessboard calibration: OpenCV textbook recipe's RMS (px)", "calib_chess", "cv_rms", 0.053, "upper",
+        _CAL + "test_calibration_recovers_the_lens_and_matches_opencv"),
+    Row("chessboard calibration: camera against OpenCV's, / max(std cx, std fx)", "calib_chess", "cv_camera", 1.8,
+        "upper", _CAL + "test_calibration_recovers_the_lens_and_matches_opencv"),
+    Row("chessboard calibration: k1, k2 against OpenCV's, / std k2", "calib_chess", "cv_k", 1.0, "upper",
+        _CAL + "test_calibration_recovers_the_lens_and_matches_opencv"),
+    Row("chessboard photo upsampled 3x (2400 px, searched at 1000): largest corner error (px)", "calib_chess",
+        "large", 0.5, "upper", _CAL + "test_find_board_on_a_large_photo_refines_at_full_resolution"),
+    Row("ChArUco calibration (6 photos): reprojection RMS (px)", "calib_charuco", "rms", 0.118, "upper",
+        _CAL + "test_charuco_and_refusals"),
+    Row("ChArUco calibration: |k1 - true| / std k1", "calib_charuco", "k1_pull", 5.0, "upper",
+        _CAL + "test_charuco_and_refusals", physical="5 of OpenCV's own standard deviations"),
+    Row("ChArUco calibration: |fx - true| / std fx", "calib_charuco", "fx_pull", 5.0, "upper",
+        _CAL + "test_charuco_and_refusals", physical="5 of OpenCV's own standard deviations"),
+    Row("ChArUco photo at its own size: corner RMS (px)", "calib_charuco", "e1", 0.18, "upper",
+        _CAL + "test_charuco_and_refusals"),
+    Row("ChArUco photo upsampled 3x: corners found", "calib_charuco", "n3", 20, "lower",
+        _CAL + "test_charuco_and_refusals"),
+    Row("ChArUco photo upsampled 3x: corner RMS (px of the large photo)", "calib_charuco", "e3", 0.247, "upper",
+        _CAL + "test_charuco_and_refusals"),
+    Row("ChArUco photo upsampled 3x: corner RMS - 3 x the RMS at its own size (px)", "calib_charuco", "e3_excess",
+        0.1, "upper", _CAL + "test_charuco_and_refusals",
+        physical="as good as at the photo's own size (0.1 px slack)"),
     Row("tracer heights, thickness 1.2 mm, spacing 0.8 mm: RMS (mm)", "heights", "rms", 0.116, "upper",
         "tests/granmri/tracers/test_scan.py::test_heights_use_the_slice_thickness_not_the_spacing"),
     Row("tracer heights, thickness 1.2 mm, spacing 0.8 mm: found fraction", "heights", "found", 0.91, "lower",
@@ -789,6 +980,111 @@ ROWS += [
         physical="the moving plateau is reached"),
     Row("analyze_mri pipeline: smallest D", "pipeline_mri", "D_min", 0.05, "upper", _PM,
         physical="the fixed plateau is reached"),
+    Row("analyze_mri pipeline, a scan missing: RMS", "pipeline_mri_gaps", "missing_rms", 0.019, "upper",
+        "tests/pipelines/test_analyze_mri.py::test_pipeline_scan_missing_from_series"),
+    Row("analyze_mri pipeline, the study: RMS", "pipeline_mri_gaps", "study_rms", 0.03, "upper",
+        "tests/pipelines/test_analyze_mri.py::test_study_end_to_end_and_written_experiment"),
+    Row("per-step pipeline (make_synthetic --transient 3, 12 scans): end of the transient (step)", "per_step", "end",
+        0.5, "abs", "tests/pipelines/test_per_step.py::test_transient_dataset_and_per_step_analysis", 3.0,
+        physical="a whole number of steps: exactly the true end"),
+    Row("per-step pipeline: mean centre shift (mm, 4 mm true)", "per_step", "shift", 0.41, "abs",
+        "tests/pipelines/test_per_step.py::test_transient_dataset_and_per_step_analysis", 4.0),
+    *[Row(f"written signal / true peak, {_fmt} (median over the bright tracers)", "format_ratio", _fmt, 0.05, "abs",
+          f"tests/pipelines/test_make_synthetic_mri.py::test_make_dataset_every_format_reads_back[{_fmt}]", 1.0)
+      for _fmt in ("npz", "nifti", "dicom", "tiff")],
+]
+_ER = "tests/data_synthetic/test_excavation_render.py::"
+ROWS += [
+    Row("excavation photos, the glass layer read with every layer's palette: largest |D - truth|", "excavation_more",
+        "colours", 0.0135, "upper", _ER + "test_a_layer_of_the_other_materials_colours"),
+    Row("excavation photos, a marker hidden: markers 0, 2-5 found", "excavation_more", "hidden_found", 0.5, "lower",
+        _ER + "test_hidden_marker", physical="every visible marker found"),
+    Row("excavation photos, a marker hidden: median |x_b - x_b with every marker| (mm)", "excavation_more",
+        "hidden", 0.0105, "upper", _ER + "test_hidden_marker"),
+    Row("excavation photos, EXIF-rotated JPEG read back: marker RMS (mm)", "excavation_more", "marker_rms", 0.059,
+        "upper", _ER + "test_grey_scale_and_exif_rotated_photos"),
+    Row("excavation photos, EXIF-rotated JPEG read back: median |D - D of the original|", "excavation_more",
+        "D_median", 0.0011, "upper", _ER + "test_grey_scale_and_exif_rotated_photos"),
+    Row("excavation photo, boundary beyond the view (S = 100 mm): rows flagged beyond_right", "excavation_more",
+        "far_beyond", 77, "lower", _ER + "test_boundary_leaves_the_photo"),
+    Row("excavation photo, boundary beyond the view: rows ok", "excavation_more", "far_ok", 273, "lower",
+        _ER + "test_boundary_leaves_the_photo"),
+    Row("excavation photo, boundary beyond the view: median |x_b error| of the ok rows (mm)", "excavation_more",
+        "far_median", 0.3, "upper", _ER + "test_boundary_leaves_the_photo"),
+    Row("excavation photo, boundary beyond the view: 90th percentile |x_b error| (mm)", "excavation_more",
+        "far_p90", 0.99, "upper", _ER + "test_boundary_leaves_the_photo"),
+    Row("excavation photo, boundary beyond the view: largest distance of a > 3 mm error from y = 26.6 mm",
+        "excavation_more", "far_big_off", 0.3, "upper", _ER + "test_boundary_leaves_the_photo",
+        physical="only the row that straddles the material interface (0.3 mm)"),
+    Row("excavation photos, EXIF-tagged sensor / software-rotated frames analysed: largest marker error (mm)",
+        "excavation_more", "frames_marker_max", 0.1, "upper",
+        _ER + "test_analyze_reads_the_frame_that_fits_the_calibration"),
+    Row("layer heights (20, 22, 25 layers in 40 mm): smallest sd of the gaps (mm)", "excavation_more", "gap_sd",
+        0.22, "lower", _ER + "test_layer_heights_uneven_and_apart"),
+]
+_LN = _ER + "test_lens_distortion_rendered_and_undistorted"
+ROWS += [
+    Row("phone lens (1 MP): largest marker-corner error (px)", "lens", "corner_max", 0.49, "upper", _LN),
+    Row("phone lens: marker-corner RMS (px)", "lens", "corner_rms", 0.29, "upper", _LN),
+    Row("phone lens: rectification's largest marker error through the lens (mm)", "lens", "marker_max", 0.076,
+        "upper", _LN),
+    Row("phone lens: pinhole rig's marker error / the lens rig's", "lens", "pin_ratio", 6.8, "lower", _LN),
+    Row("phone lens, analysed: largest marker error (mm)", "lens", "marker_err", 0.027, "upper", _LN),
+    Row("phone lens, analysed: largest D RMS of a layer", "lens", "D_rms", 0.0169, "upper", _LN),
+    Row("phone lens, analysed as a pinhole: marker z of the lens check", "lens", "marker_z", 6, "lower", _LN,
+        physical="the lens check's own threshold"),
+    Row("phone lens, analysed as a pinhole: rim z of the lens check", "lens", "rim_z", 6, "lower", _LN,
+        physical="the lens check's own threshold"),
+    Row("phone lens, analysed as a pinhole: rim bow (mm)", "lens", "rim_bow", 0.0, "upper", _LN,
+        physical="barrel: the rim bows inwards"),
+    Row("phone lens, analysed as a pinhole: k1 the lens check adds", "lens", "k1_extra", -0.16, "upper", _LN),
+    Row("phone lens, analysed as a pinhole: marker error / the lens analysis's", "lens", "score_ratio", 6.4,
+        "lower", _LN),
+]
+_CC = "tests/pipelines/test_calibrate_camera.py::"
+ROWS += [
+    Row("calibrate_camera.py (8 photos of a 7x5 board, 720 x 480): recorded RMS (px)", "calib_pipeline", "rms", 0.054,
+        "upper", _CC + "test_calibrates_into_the_rig_in_place"),
+    Row("calibrate_camera.py: |fx - true| / recorded std", "calib_pipeline", "fx_pull", 5.0, "upper",
+        _CC + "test_calibrates_into_the_rig_in_place", physical="5 of OpenCV's own standard deviations"),
+    Row("calibrate_camera.py: |k1 - true| / recorded std", "calib_pipeline", "k1_pull", 5.0, "upper",
+        _CC + "test_calibrates_into_the_rig_in_place", physical="5 of OpenCV's own standard deviations"),
+    Row("calibrate_camera.py then analyze_excavation.py: largest marker error, calibrated (mm)", "calib_pipeline",
+        "cal", 0.15, "upper", _CC + "test_uncalibrated_warning_then_calibrated"),
+    Row("calibrate_camera.py then analyze_excavation.py: uncalibrated / calibrated marker error", "calib_pipeline",
+        "ratio", 1.5, "lower", _CC + "test_uncalibrated_warning_then_calibrated"),
+    Row("calibrate_camera.py then analyze_excavation.py: the pinhole run's lens-check k1", "calib_pipeline",
+        "k1_extra", -0.25, "upper", _CC + "test_uncalibrated_warning_then_calibrated"),
+]
+_TRR = "tests/data_synthetic/test_transient_render.py::test_per_step_field_end_and_excavation"
+ROWS += [
+    Row("transient render (12 scans, K = 3, 4 slices): share of step cells with data", "transient_render", "cells",
+        0.63, "lower", _TRR),
+    Row("transient render: per-step D RMS against each step's truth", "transient_render", "rms", 0.020, "upper",
+        _TRR),
+    Row("transient render: first step's zones fitted (of 4)", "transient_render", "first_n", 2.5, "lower", _TRR,
+        physical="most heights fitted"),
+    Row("transient render: first step, median zone-centre error (mm)", "transient_render", "first_median", 0.38,
+        "upper", _TRR),
+    Row("transient render: first step, largest zone-centre error (mm)", "transient_render", "first_max", 0.64,
+        "upper", _TRR),
+    Row("transient render: last step's zones fitted (of 4)", "transient_render", "last_n", 2.5, "lower", _TRR,
+        physical="most heights fitted"),
+    Row("transient render: last step, median zone-centre error (mm)", "transient_render", "last_median", 0.28,
+        "upper", _TRR),
+    Row("transient render: last step, largest zone-centre error (mm)", "transient_render", "last_max", 1.33,
+        "upper", _TRR),
+    Row("transient render: end of the transient (step)", "transient_render", "end", 0.5, "abs", _TRR, 3.0,
+        physical="a whole number of steps: exactly the true end"),
+    Row("transient render: p-value / alpha of the end", "transient_render", "p", 1.0, "upper", _TRR,
+        physical="significant at the test's alpha"),
+    Row("transient render: mean centre shift (mm, 4 mm true)", "transient_render", "shift", 0.38, "abs", _TRR, 4.0),
+    Row("transient render: excavation comparison, RMS difference from the stationary MRI field",
+        "transient_render", "rms_difference", 0.037, "lower", _TRR),
+    Row("transient render: excavation comparison, share explained by the transient", "transient_render",
+        "explained", 0.79, "lower", _TRR),
+    Row("transient render: excavation comparison, RMS residual", "transient_render", "rms_residual", 0.029, "upper",
+        _TRR),
 ]
 _TR = "tests/granmri/test_transient.py::test_transient_end_and_amplitude"
 ROWS += [
@@ -1075,7 +1371,7 @@ def _verdict(row, values, bound):
     elif row.kind == "lower":
         tight = row.bar >= bound - 0.05 * abs(bound)
     else:
-        tight = row.bar <= bound * 1.05 + 1e-12
+        tight = row.bar <= bound + 0.05 * abs(bound) + 1e-12  # (bound * 1.05 misjudged negative bounds)
     verdict = "every seed passes" if ok_seeds else "A SEED FAILS"
     if not tight:
         verdict += f"; physical bound: {row.physical}" if row.physical else "; BAR WIDER THAN 4 SIGMA"
@@ -1219,6 +1515,14 @@ NOTES = """## Notes
   rng seeds 0..9 here, against 0.963 +- 0.134 over seeds 0..39 in the test's comment
   (commit a353d0a, before the end-support commit 30dcbdd); the bar 0.427-1.499 holds
   for both.
+- **ChArUco corners on a large photo (fixed 2026-12-20, tolA):** `find_board` refined the
+  corners of a photo searched at a reduced size with a cornerSubPix window of a third of
+  the corner spacing; on the 3x-upsampled ChArUco photo that window (25 px half-width)
+  reached the ArUco markers' edges 20 px from each corner, and the corner RMS was
+  0.40 +- 0.32 px (up to 1.17, seeds 0..9), failing "as good as at the photo's own size"
+  (e3 < 3 e1 + 0.1) for seeds 0, 1, 2, 6, 9 (the test's seed 4 passed).  The window is now
+  also kept within 0.8 of the white margin between the corner and the markers: 0.149 +-
+  0.025 px, every seed passes.
 - **D_sem of correlated links:** the test's bar is analytic (4 sigma of the chi-square
   spread, 0.219); the measured spread, 0.041, is within the sampling error of 10 seeds of
   the analytic 0.055.
