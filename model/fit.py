@@ -41,6 +41,7 @@ from scipy.optimize import curve_fit
 from granmri.compare import check_field_scene
 from granmri.profiles import erf_step, fit_erf
 from model.measure import MeasuredAngle, centre_points, exit_angle, incidence_angles
+from model.surrogate import with_ratio  # the one scene-at-a-ratio (re-exported here)
 
 __all__ = ["Estimate", "ProfileSplit", "split_profile", "BranchLines", "ExperimentMeasurement",
            "measure_experiment", "at_measured_cells", "interface_position", "Difference", "ModelComparison", "compare_experiment",
@@ -662,14 +663,6 @@ def compare_experiment(meas: ExperimentMeasurement, model: ExperimentMeasurement
 def _mus(scene):
     lo, hi = sorted(scene.materials, key=lambda mt: mt.mu)
     return lo, hi
-
-
-def with_ratio(scene, ratio):
-    """``scene`` with mu_h = ``ratio`` * mu_l (mu_l kept), validated."""
-    lo, hi = _mus(scene)
-    mats = scene.to_dict()["materials"]
-    mats[hi.name]["mu"] = float(ratio) * lo.mu
-    return scene.replace(materials=mats)
 
 
 def ratio_from_angle(meas: ExperimentMeasurement) -> Estimate:
