@@ -13,6 +13,8 @@ photometry) and :func:`_seed_heights` (the height from the profile).
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pandas as pd
 from scipy.spatial import cKDTree
@@ -452,6 +454,13 @@ def locate_scan(
         merge_radius_px = 0.5 * dpx
     order = np.argsort(slice_z, kind="stable")
     nsl = data.shape[0]
+    if bottom is not None and float(np.min(slice_z)) < float(bottom):
+        # a slab centred below the bottom: slice_z is not in the frame of ``bottom`` (scanner
+        # coordinates, say); clamping there would lift real seeds onto a wrong bottom
+        warnings.warn(f"locate_scan: the lowest slice is centred at z = {float(np.min(slice_z)):.3f} mm, below "
+                      f"the cell bottom {float(bottom):g} mm: slice_z and bottom are in different frames "
+                      f"(give the series' slice heights in the cell frame); heights are not held above it")
+        bottom = None
     det, sigs, noise = _locate_slices(data, order, dpx, progress, locate_kw)
     if len(det) == 0:
         return pd.DataFrame({c: pd.Series(dtype=float) for c in SCAN_COLUMNS})

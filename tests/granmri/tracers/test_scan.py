@@ -242,3 +242,21 @@ def test_a_seed_inside_the_lowest_slab_rests_on_the_bottom():
     assert rms < 0.175 and abs(bias) < 0.055, (rms, bias)
     rms0, bias0, below0, lowest0 = bottom_height_errors(3, None)
     assert lowest0 == 0.0 and below0 > 0.05 and bias0 < bias - 0.02, (rms0, bias0, below0)
+
+
+def test_slices_below_the_bottom_are_another_frame_and_not_clamped():
+    """Slice heights in another frame than ``bottom`` (the scan shifted 20 mm down, as
+    scanner coordinates are): the lowest slab's centre lies below the bottom, so the
+    heights cannot be held above it; locate_scan warns naming both and returns exactly the
+    heights it gives without a bottom (no seed lifted onto z = 0.375 mm)."""
+    rng = np.random.default_rng(5)
+    L = 128 * PX
+    P = place_tracers(159, [0.4, 0.4, 0.375], [L - 0.4, L - 0.4, 2.0], 0.85, rng)
+    scan = _render_scan(P, 0.75, 0.4 + 0.8 * np.arange(3), 0.8, rng)
+    scan.slice_z = scan.slice_z - 20.0   # the same images, heights in another frame
+    with pytest.warns(UserWarning, match="below the cell bottom 0 mm"):
+        got = locate_scan(scan, bottom=0.0)
+    ref = locate_scan(scan, bottom=None)
+    assert len(got) == len(ref) > 100
+    np.testing.assert_array_equal(got["z"].to_numpy(), ref["z"].to_numpy())
+    assert got["z"].min() < -19.0
