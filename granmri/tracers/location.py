@@ -864,12 +864,6 @@ def _window_integrals(profile, tables=None):
             "kappa": float(-(w * rho * rho * t * dt).sum() / den) if den > 0 else 0.0}
 
 
-def _tilt_coefficient(profile):
-    """Shift of the fitted centre per unit relative brightness gradient, px^2
-    (``kappa`` of :func:`_window_integrals`)."""
-    return _window_integrals(profile)["kappa"]
-
-
 def _quadratic_surface(r, c, v, ok, shape, min_spots=30, engine="numba"):
     """A quadratic surface in (row, col) fitted to the values ``v`` of the spots ``ok``
     (robust: spots beyond 3 robust sigma of the first fit dropped): (coef, x, y, L),

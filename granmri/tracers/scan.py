@@ -198,13 +198,14 @@ def _locate_slices(data, order, diameter_px, progress, locate_kw):
         k = order[j]
         img = np.asarray(data[k], dtype=np.float64)
         df = locate(img, diameter_px, **locate_kw)
+        rb = robust_background(img)   # once per slice: its noise, and the level if locate gave none
         bg = df.attrs.get("background")
         if bg is None:
-            bg = robust_background(img).level
+            bg = rb.level
         df["_j"] = j
         per.append(df)
         sigs[j] = img - bg
-        noise[j] = robust_background(img).noise
+        noise[j] = rb.noise
     det = pd.concat(per, ignore_index=True) if per else pd.DataFrame()
     if len(det):
         det = det.sort_values("_j", kind="stable").reset_index(drop=True)
