@@ -491,13 +491,16 @@ def provenance_warnings(spec: SeriesSpec) -> tuple:
         One line per experiment and setting that differs, naming both values.
     """
     model = {"scale": float(spec.model.scale), "mesh_policy": str(spec.model.mesh_policy)}
-    fields = [(e.name, e.field) for e in spec.experiments]
-    fields += [(f"calibration {c.material or ''}".rstrip(), c.field) for c in spec.calibrations if c.field is not None]
     out = []
-    for name, field in fields:
-        out += truth_mismatches(field, model, name=name, where="series' [model]")
+    for e in spec.experiments:
+        out += truth_mismatches(e.field, model, name=e.name, where="series' [model]")
         if spec.surrogate.get("scale") is not None:
-            out += truth_mismatches(field, {"scale": spec.surrogate["scale"]}, name=name, where="series' [surrogate]")
+            out += truth_mismatches(e.field, {"scale": spec.surrogate["scale"]}, name=e.name,
+                                    where="series' [surrogate]")
+    for c in spec.calibrations:   # the trials run at their own settings (calibration_settings); their
+        if c.field is not None:   # sub-ensembles' mesh policy differs from the truth's by design
+            out += truth_mismatches(c.field, {"scale": calibration_settings(c, spec.model)["scale"]},
+                                    name=f"calibration {c.material or ''}".rstrip(), where="calibration's trials")
     return tuple(out)
 
 

@@ -266,6 +266,18 @@ def test_provenance_warnings_compare_scale_and_mesh_policy(tmp_path):
     assert "[surrogate] uses 2.0" in w
     meta.write_text("{not json")
     assert provenance_warnings(read_series(s)) == ()
+    # a calibration on that field is checked against its trials' own scale, not [model]'s
+    meta.write_text(json.dumps({"truth": {"scale": 1.0, "mesh_policy": "pool:10"}}))
+    cal = f'\n[[calibration]]\nfield = "{EXPERIMENTS[2][0]}/field.nc"\nscene = "open_y066"\nmaterial = "glass"\n'
+    s2 = write_series(tmp_path / "b", EXPERIMENTS[2:], extra=cal + "scale = 1.0\n")
+    (tmp_path / "b" / EXPERIMENTS[2][0] / "meta.json").write_text(meta.read_text())
+    ws = provenance_warnings(read_series(s2))
+    assert [w for w in ws if w.startswith("calibration")] == []      # trials at 1.0, as the truth
+    assert any(w.startswith(EXPERIMENTS[2][0]) for w in ws)         # the experiment's [model] at 4.0
+    s2.write_text(s2.read_text().replace("scale = 1.0\n", "scale = 2.0\n").replace(
+        f"scale = {SETTINGS.scale}", "scale = 1.0"))
+    (w,) = provenance_warnings(read_series(s2))
+    assert w.startswith("calibration glass: ") and "calibration's trials uses 2.0" in w
 
 
 def test_calibration_settings_follow_the_model_and_bad_ones_are_named(tmp_path):
