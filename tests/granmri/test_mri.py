@@ -68,8 +68,9 @@ def test_field_matches_truth(result, field):
     # cell at the zone centre): the median is checked, row "MRI zone centre (median ...), test_mri"
     assert e["center_median"] <= 0.118, e  # 0.046 +- 0.024 over 10 seeds
     # error bars: the fixed and moving plateaus scatter by about D_sem (median |pull| 0.67 for
-    # Gaussian errors; 0.559 +- 0.048 over seeds 0..9, bar mean + 4 sd; the former bar was 2.0)
-    assert e["pull_median"] < 0.75, e
+    # Gaussian errors; 0.555 +- 0.050 over seeds 0..9, bars mean -+ 4 sd: an inflated D_sem
+    # fails the lower one; the former bar was 2.0)
+    assert 0.35 < e["pull_median"] < 0.75, e
 
 
 def test_links_mostly_right(result, rendered):

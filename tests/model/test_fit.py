@@ -25,7 +25,7 @@ def test_closed_form_ratio_on_straight_segments(seed):
     assert m.fraction.value == pytest.approx(1.0, abs=0.01)
     assert abs(a.value - RATIO) < 4 * a.error
     assert abs(a.value / RATIO - 1) < 0.0094  # 0.0002 +- 0.0023 over seeds 0..9: |mean| + 4 sd
-    assert 0 < a.error < 0.05
+    assert 0 < a.error < 0.021  # 0.0111 +- 0.0025 over seeds 0..9: mean + 4 sd
 
 
 def straight_closed_fit(seed):
