@@ -921,7 +921,10 @@ def combine(estimates, method="weighted mean", *, systematic=None, groups=None) 
     s = np.minimum(np.nan_to_num(sys_[keep]), err)
     g = [grp[i] for i in keep]
     same = np.array([[a == b for b in g] for a in g], float)
-    cov = np.diag(err ** 2 - s ** 2) + same * np.outer(s, s)
+    # the statistical part floored at 1e-6 of the error: an estimate whose error is all
+    # the shared systematic leaves the covariance singular (a disagreement then shows as a
+    # huge sqrt(chi2/dof) in the note, not as a LinAlgError)
+    cov = np.diag(np.maximum(err ** 2 - s ** 2, 1e-12 * err ** 2)) + same * np.outer(s, s)
     ci = np.linalg.inv(cov)
     one = np.ones(len(keep))
     wsum = float(one @ ci @ one)

@@ -187,6 +187,12 @@ def test_combine_counts_a_shared_systematic_error_once():
     assert indep.value == pytest.approx(plain.value)
     with pytest.raises(ValueError, match="systematic"):
         combine([a, b], systematic=[0.04])
+    # errors that are all one shared systematic: no LinAlgError; agreeing estimates keep it
+    # (the systematic is not halved), disagreeing ones are flagged by a huge Birge factor
+    c = combine([Estimate(1.6, 0.1), Estimate(1.6, 0.1)], systematic=[0.1, 0.1], groups=["s", "s"])
+    assert c.value == pytest.approx(1.6) and c.error == pytest.approx(0.1, rel=1e-6)
+    d = combine([Estimate(1.6, 0.1), Estimate(1.7, 0.1)], systematic=[0.1, 0.1], groups=["s", "s"])
+    assert d.value == pytest.approx(1.65) and d.error > 100 and "scaled" in d.note
 
 
 def test_closed_form_systematic_from_the_model_field():
