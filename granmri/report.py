@@ -346,6 +346,8 @@ def save_mri_analysis(result, out, *, scene=None, extra=None, per_step=None):
     if per_step is not None:
         summary["per_step"] = save_mri_per_step(per_step, out, scene=scene)
     summary.update(extra or {})
+    if per_step is not None and per_step.warning:   # beside the analysis' own warnings, in the file
+        summary["warnings"] = list(summary.get("warnings", [])) + [f"per step: {per_step.warning}"]
     write_json(out / "summary.json", summary)
     fig, ax = plt.subplots(figsize=(6.5, 5))
     plot_field(fld, ax=ax, scene=scene, title="measured D(y, z)")

@@ -214,8 +214,6 @@ def run(dataset, out, *, dy=1.0, dz=None, min_count=5, search_range=0.7, diamete
         per = analyze_per_step(res)
     extra["seconds"] = dict(res.summary["seconds"], analysis_wall=round(time.perf_counter() - t0, 3))
     summary = save_mri_analysis(res, out, extra=extra, per_step=per)
-    if per is not None and per.warning:
-        summary.setdefault("warnings", []).append(f"per step: {per.warning}")
     if csv:
         from granmri.fields import save_field_csv
 

@@ -1,6 +1,8 @@
 """Series with an initial transient (data_synthetic.mri.transient_field / widened_field) and their
 analysis step by step (granmri.transient) end to end on a thin slab of heights."""
 
+import json
+
 import numpy as np
 import pytest
 from scipy.special import erf
@@ -158,7 +160,7 @@ def test_excavation_figure_and_summary(transient_run, tmp_path):
     assert (tmp_path / "e.png").stat().st_size > 10000
 
 
-def test_an_unreproduced_end_is_a_warning(transient_run, monkeypatch):
+def test_an_unreproduced_end_is_a_warning(transient_run, monkeypatch, tmp_path):
     """Where the bootstrap does not reproduce the detected end (support below 1/2: the
     benchmark series of tests/granmri/transient_data/ gives 0.06-0.18),
     analyze_per_step says so in its warning, naming the end and the replicates' range;
@@ -174,3 +176,9 @@ def test_an_unreproduced_end_is_a_warning(transient_run, monkeypatch):
                         lambda *a, **k: dataclasses.replace(real(*a, **k), end_support=0.1))
     ps = analyze_per_step(res, n_boot=50)
     assert f"end (step {ps.stationarity.end}) is reproduced by 10% of the bootstrap" in ps.warning
+    # and summary.json carries it among its warnings (not only the program's stderr)
+    from granmri.report import save_mri_analysis
+
+    summary = save_mri_analysis(res, tmp_path / "out", per_step=ps)
+    on_disk = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert f"per step: {ps.warning}" in on_disk["warnings"] and on_disk["warnings"] == summary["warnings"]
