@@ -1329,7 +1329,7 @@ def locate(
             # candidates then go down to 2.9 sigma.
             smn2 = noise2 * det["sm_noise"]
             u1 = (det["threshold"] - level2) / smn2
-            n_noise = img.size / (4.0 * det["sd"] ** 2) * u1 * np.exp(-0.5 * u1 * u1) / (2.0 * np.pi) ** 1.5
+            n_noise = float(_false_detections({"lam": 1.0 / (4.0 * det["sd"] ** 2)}, u1, img.size))
             n_faint = int(np.count_nonzero(hgt < level2 + 6.0 * smn2))
             if n_faint > 3.0 * n_noise + 10.0 and level2 + 2.9 * smn2 < det["threshold"]:
                 r1, c1, h1 = _maxima(det["sm"], level2 + 2.9 * smn2, det["sep"], engine)
