@@ -699,6 +699,22 @@ def write_table(loc_lines, step_lines, link_results, setting_rows, full, path, s
     print(f"\nwrote {path}")
 
 
+def check_artificial_copy(seeds=(0, 1, 2)):
+    """The tests' own copy of trackpy.artificial.draw_spots (CI has no trackpy:
+    tests/granmri/tracers/test_location.py ``artificial_style_image``) against the peer's
+    function, noise-free, on the same points: prints whether they are pixel-identical."""
+    from trackpy.artificial import draw_spots
+
+    from tests.granmri.tracers.test_location import artificial_style_image
+
+    for seed in seeds:
+        img, y, x = artificial_style_image(np.random.default_rng(seed), 0)
+        ref = np.asarray(draw_spots(img.shape, np.c_[y, x], 1.6, noise_level=0, bitdepth=12)).astype(np.int64)
+        diff = np.abs(ref - img.astype(np.int64))
+        print(f"the tests' artificial_style_image against trackpy.artificial.draw_spots, seed {seed}: "
+              + ("pixel-identical" if not diff.any() else f"{np.count_nonzero(diff)} px differ, by up to {diff.max()}"))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument("--quick", action="store_true", help="fewer images and scans")
@@ -707,6 +723,7 @@ def main(argv=None):
     ap.add_argument("--no-table-file", action="store_true", help="do not write docs/mri-speed-accuracy.md")
     args = ap.parse_args(argv)
     print("bench_tracers: timings on a shared, loaded 2-core machine (pessimistic)")
+    check_artificial_copy()
     snrs = (3, 5, 10, 20, 50)
     _, loc_lines = bench_location(snrs, 2)
     step_lines = bench_refinement(2)

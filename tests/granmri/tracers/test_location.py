@@ -405,7 +405,8 @@ def artificial_style_image(rng, noise, n=120, shape=(256, 256), size=1.6, sep=14
     """Spots as trackpy.artificial.draw_spots draws them, written here independently:
     max_value exp(-d^2 / size^2) evaluated at pixel centres in a box of 4 size around each
     centre, truncated to integers, on uniform integer noise 0..noise, clipped to the bit
-    depth."""
+    depth.  Noise-free it is pixel-identical to draw_spots on the same points (seeds 0-2;
+    printed by ``benchmarks/bench_tracers.py``, where trackpy is installed)."""
     pts = _spread_points(rng, n, shape, sep, 8.0)
     top = 2 ** bitdepth - 1
     img = rng.integers(0, noise + 1, shape).astype(np.int64)
