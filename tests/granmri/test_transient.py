@@ -136,11 +136,12 @@ def test_transient_end_and_amplitude():
     assert abs(st.amplitude_width - 1.0) < 0.15 and st.amplitude_center < 0.185
     # the change's error: the scatter of the stationary steps (sd 0.1) times sqrt(1 + 1/m),
     # m the stationary steps.  Per height it is a MAD over few correlated steps (log spread
-    # 0.37); their median over the 12 heights / that truth is 0.963 +- 0.134 over seeds 0-39
-    # (the bar is 4 sigma).  Estimated from all steps, the transient inflated it to 1.6x
-    # (seeds 0, 2, 8, 9 of 0-9 failed the old bar of 0.3 per height).
+    # 0.37); their median over the 12 heights / that truth is 0.797 +- 0.12 over seeds 0..9
+    # (docs/test-tolerances.md row "transient: median width-change error / truth"; the bar is
+    # 4 sigma).  Estimated from all steps, the transient inflated it to 1.6x (seeds 0, 2, 8, 9
+    # of 0-9 failed the old bar of 0.3 per height).
     assert np.all(np.isfinite(st.width_change_err)) and np.all(st.width_change_err > 0)
-    assert 0.963 - 4 * 0.134 <= np.median(st.width_change_err) / truth <= 0.963 + 4 * 0.134
+    assert 0.33 <= np.median(st.width_change_err) / truth <= 1.27
     d = st.to_dict()
     assert d["end"] == st.end and len(d["width_change_mm"]) == 12
 
