@@ -33,7 +33,7 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
-from granmri.fields import Grid, make_field, on_grid
+from granmri.fields import Grid, cell_means, make_field
 from granmri.mri import displacement_field, displacement_field_per_step
 from granmri.profiles import fit_erf
 from granmri.tracers import fill_table, link
@@ -701,8 +701,9 @@ def excavation_comparison(per_step, excavation, *, step, shear=None):
         With a stationarity test and its stationary field (:func:`analyze_per_step`).
     excavation : xarray.Dataset
         An excavation field of the same scene (for example
-        :func:`granmri.excavation.analyze`'s, or a model field); interpolated onto the
-        MRI grid.
+        :func:`granmri.excavation.analyze`'s, or a model field); averaged over each MRI
+        cell (:func:`granmri.fields.cell_means`, beside a wall over the part of the cell
+        that tracer centres reach), what the cell measures.
     step : float
         Slider displacement per MRI step, mm.
     shear : float, optional
@@ -727,15 +728,18 @@ def excavation_comparison(per_step, excavation, *, step, shear=None):
     if not (np.isfinite(shear) and shear >= n_tr * abs(step) and shear > 0):
         raise ValueError(f"excavation_comparison: shear must be a displacement in mm of at least the transient's "
                          f"{n_tr} steps x {abs(step)} mm, got {shear!r}")
-    Ds = on_grid(per_step.stationary["D"], fld).values
+    # every field as the MRI cells see it (granmri.fields.cell_means, as granmri.compare does):
+    # the MRI fields are on these cells already, a finer excavation or model field is averaged
+    # over each cell (at a zone narrower than a cell its value at the centre is not the cell's)
+    Ds = cell_means(per_step.stationary["D"], fld).values
     Ds = np.where(np.isfinite(Ds), Ds, fld["D"].values)
     if per_step.transient is None:
         trans = np.zeros_like(Ds)
     else:  # the transient's steps binned together: sum_{k < end} (D_k - D_stat) = n_tr (D_tr - D_stat)
-        Dt = on_grid(per_step.transient["D"], fld).values
+        Dt = cell_means(per_step.transient["D"], fld).values
         trans = n_tr * abs(step) / shear * (fill_table(Dt) - Ds)
     integral = Ds + trans
-    E = on_grid(excavation["D"], fld).values
+    E = cell_means(excavation["D"], fld).values
     diff = E - Ds
     resid = diff - trans
     maps = xr.Dataset({k: (("z", "y"), v) for k, v in dict(stationary=Ds, integral=integral, excavation=E,

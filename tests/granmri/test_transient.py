@@ -207,6 +207,33 @@ def test_excavation_comparison_of_a_known_transient():
         excavation_comparison(ps, exc, step=2.5, shear=5.0)  # shorter than the transient's 3 x 2.5 mm
 
 
+def test_excavation_comparison_reads_a_finer_field_as_cell_means():
+    """An excavation field finer than the MRI cells is read as the cells see it, averaged over
+    each cell (granmri.fields.cell_means, as granmri.compare does), not at the cell centres:
+    a step at y = 20.3 mm, narrower than the 1 mm cells, fills 0.7 of the cell 20..21 mm, and
+    an MRI field holding exactly those fractions differs from it by nothing (point values at
+    the centres differed by 0.3 in that cell, an RMS difference of 0.047 over the 40 columns)."""
+    from granmri.transient import PerStepResult, Stationarity
+
+    f = _toy()
+    y = f["y"].values
+    frac = np.clip(y + 0.5 - 20.3, 0.0, 1.0)  # the share of each 1 mm cell above the step
+    mri = make_field(y, f["z"].values, frac[None, :] * np.ones((f["z"].size, 1)), source="cell fractions")
+    yf, zf = np.linspace(0.0, 40.0, 4001), np.linspace(9.6, 12.0, 13)
+    exc = make_field(yf, zf, 0.5 * (1 + erf((yf[None, :] - 20.3) / 0.002)) * np.ones((zf.size, 1)),
+                     source="a sharp excavation step")
+    n = 6
+    st = Stationarity(end=0, end_err=0.0, end_interval=(0, 0), alpha=0.05, p_value=0.5, threshold=1.0,
+                      statistic=np.zeros(n - 1), steps=np.arange(n), n_features=3, center_shift=np.zeros(3),
+                      center_shift_err=np.zeros(3), width_change=np.zeros(3), width_change_err=np.zeros(3),
+                      heights=f["z"].values, amplitude_center=0.0, amplitude_width=0.0)
+    ps = PerStepResult(field=add_steps(mri, np.arange(n), np.stack([mri["D"].values] * n)), zones=pd.DataFrame(),
+                       stationarity=st, stationary=mri, transient=None, along="y", seconds=0.0)
+    c = excavation_comparison(ps, exc, step=2.5)
+    np.testing.assert_allclose(c.maps["excavation"].sel(y=20.5).values, 0.7, atol=2e-3)
+    assert c.rms_difference < 1e-3 and c.n_cells == 3 * y.size, c
+
+
 def test_per_step_refuses_a_series_without_steps():
     from granmri.mri import MRIResult
     from granmri.transient import analyze_per_step
