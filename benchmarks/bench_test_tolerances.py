@@ -1061,12 +1061,12 @@ ROWS += [
 _TRR = "tests/data_synthetic/test_transient_render.py::test_per_step_field_end_and_excavation"
 ROWS += [
     Row("transient render (12 scans, K = 3, 4 slices): share of step cells with data", "transient_render", "cells",
-        0.63, "lower", _TRR),
+        0.635, "lower", _TRR),
     Row("transient render: per-step D RMS against each step's truth", "transient_render", "rms", 0.020, "upper",
         _TRR),
     Row("transient render: first step's zones fitted (of 4)", "transient_render", "first_n", 2.5, "lower", _TRR,
         physical="most heights fitted"),
-    Row("transient render: first step, median zone-centre error (mm)", "transient_render", "first_median", 0.38,
+    Row("transient render: first step, median zone-centre error (mm)", "transient_render", "first_median", 0.379,
         "upper", _TRR),
     Row("transient render: first step, largest zone-centre error (mm)", "transient_render", "first_max", 0.64,
         "upper", _TRR),
@@ -1074,7 +1074,7 @@ ROWS += [
         physical="most heights fitted"),
     Row("transient render: last step, median zone-centre error (mm)", "transient_render", "last_median", 0.28,
         "upper", _TRR),
-    Row("transient render: last step, largest zone-centre error (mm)", "transient_render", "last_max", 1.33,
+    Row("transient render: last step, largest zone-centre error (mm)", "transient_render", "last_max", 1.32,
         "upper", _TRR),
     Row("transient render: end of the transient (step)", "transient_render", "end", 0.5, "abs", _TRR, 3.0,
         physical="a whole number of steps: exactly the true end"),
@@ -1082,10 +1082,10 @@ ROWS += [
         physical="significant at the test's alpha"),
     Row("transient render: mean centre shift (mm, 4 mm true)", "transient_render", "shift", 0.38, "abs", _TRR, 4.0),
     Row("transient render: excavation comparison, RMS difference from the stationary MRI field",
-        "transient_render", "rms_difference", 0.037, "lower", _TRR),
+        "transient_render", "rms_difference", 0.039, "lower", _TRR),
     Row("transient render: excavation comparison, share explained by the transient", "transient_render",
-        "explained", 0.79, "lower", _TRR),
-    Row("transient render: excavation comparison, RMS residual", "transient_render", "rms_residual", 0.029, "upper",
+        "explained", 0.81, "lower", _TRR),
+    Row("transient render: excavation comparison, RMS residual", "transient_render", "rms_residual", 0.0287, "upper",
         _TRR),
 ]
 _TR = "tests/granmri/test_transient.py::test_transient_end_and_amplitude"

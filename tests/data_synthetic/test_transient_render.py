@@ -114,14 +114,14 @@ def test_per_step_field_end_and_excavation(transient_run):
     assert fld["D_step"].shape == (11,) + res.field["D"].shape
     e = transient_render_stats(tf, ps)
     # per-step D against the truth of each step (cells with data)
-    assert e["cells"] > 0.63 and e["rms"] <= 0.020  # were 0.5, 0.05
+    assert e["cells"] > 0.635 and e["rms"] <= 0.020  # were 0.5, 0.05
     # the zone centre of the first step is 4 mm off, of the last on the truth
     # (each scan pair linked with its own prediction: with the pooled one the first step's
     # centre came out 3.8 mm off, on the stationary one; a step's fit scatters by ~0.3 mm)
     # (render seeds 0-9: medians 0.131 +- 0.062 / 0.077 +- 0.051 mm, largest 0.27 +- 0.09 /
     # 0.22 +- 0.28, up to 0.95; the bars were 0.4 and 1.5 for both)
-    assert e["first_n"] >= 3 and e["first_median"] < 0.38 and e["first_max"] < 0.64, e
-    assert e["last_n"] >= 3 and e["last_median"] < 0.28 and e["last_max"] < 1.33, e
+    assert e["first_n"] >= 3 and e["first_median"] < 0.379 and e["first_max"] < 0.64, e
+    assert e["last_n"] >= 3 and e["last_median"] < 0.28 and e["last_max"] < 1.32, e
     assert e["end"] == 3 and e["p"] < 1  # p < alpha (4 heights only: a weak test); the end was 3 +- 1
     assert abs(e["shift"] - 4.0) < 0.38  # was 0.4
     # a step's field is the clipped mean of that step's links alone
@@ -139,12 +139,12 @@ def test_per_step_field_end_and_excavation(transient_run):
     per = displacement_field_per_step(pairs, res.field, step=2.5, min_count=2, gradient_correction=False)
     np.testing.assert_allclose(per["D_step"].sel(step=5).values, one["D"].values, atol=1e-12)
     np.testing.assert_array_equal(per["count_step"].sel(step=5).values, one["count"].values)
-    # MRI beside the excavation of the same shear (the truth's integral): the transient explains
-    # most of the difference from the stationary MRI field
-    # (render seeds 0-9: rms_residual 0.0114 +- 0.0044, explained 0.945 +- 0.038, RMS difference
-    # 0.0504 +- 0.0032; the end is 3 for every one of them; bars at mean -+ 4 sd, were 0.0304,
-    # 0.7, 0.03)
-    assert e["rms_difference"] > 0.037 and e["explained"] > 0.79 and e["rms_residual"] < 0.029, e
+    # MRI beside the excavation of the same shear (the truth's integral, read as the MRI cells'
+    # means): the transient explains most of the difference from the stationary MRI field
+    # (render seeds 0-9: rms_residual 0.0106 +- 0.0045, explained 0.953 +- 0.036, RMS difference
+    # 0.0513 +- 0.0032; the end is 3 for every one of them; bars at mean -+ 4 sd, were 0.0304,
+    # 0.7, 0.03, then 0.029, 0.79, 0.037 with the truth read at the cell centres)
+    assert e["rms_difference"] > 0.039 and e["explained"] > 0.81 and e["rms_residual"] < 0.0287, e
 
 
 def test_excavation_figure_and_summary(transient_run, tmp_path):
