@@ -1101,8 +1101,8 @@ ROWS += [
         physical="5 sigma of the steps' scatter (0.1 mm)"),
     Row("transient: |width amplitude - 1 mm|", "transient", "amp_w", 0.15, "abs", _TR, 1.0),
     Row("transient: centre amplitude (mm)", "transient", "amp_c", 0.185, "upper", _TR),
-    Row("transient: median width-change error / truth", "transient", "err_ratio", 0.33, "range", _TR,
-        hi=1.27),
+    Row("transient: median width-change error / truth", "transient", "err_ratio", 0.52, "range", _TR,
+        hi=1.38),
     Row("transient: false alarms of 25 stationary series at alpha 0.05", "false_alarms", "n", 5.5, "upper",
         "tests/granmri/test_transient.py::test_false_alarm_rate_of_stationary_series",
         physical="binomial 1.25 + 4 sd (1.1) = 5.6"),
@@ -1513,10 +1513,11 @@ NOTES = """## Notes
   closed zone, 0.10 for the open bent fraction), the closed-form ratio's about 3 times
   (pull sd 0.35); "within 4 errors" is therefore a weak check there, and the tests now
   also bound the miss by 4 sd of the scatter.
-- **transient error ratio:** the median width-change error / truth is 0.797 +- 0.12 over
-  rng seeds 0..9 here, against 0.963 +- 0.134 over seeds 0..39 in the test's comment
-  (commit a353d0a, before the end-support commit 30dcbdd); the bar is the 4-sigma
-  range of the code as it is, 0.33-1.27 (was 0.427-1.499, centred on the old commit).
+- **transient error ratio:** the median width-change error / truth is 0.953 +- 0.11 over
+  rng seeds 0..9 (2026-12-20, mend), the bar its 4-sigma range 0.52-1.38.  It had been
+  0.797 +- 0.12 (bar 0.33-1.27) since da69d0c made `_standardize` drop the first third of
+  the steps it is given, so that `stationarity` dropped a third of the stationary steps
+  a second time; one trim restores about a353d0a's 0.963 +- 0.134 (seeds 0..39).
 - **ChArUco corners on a large photo (fixed 2026-12-20, tolA):** `find_board` refined the
   corners of a photo searched at a reduced size with a cornerSubPix window of a third of
   the corner spacing; on the 3x-upsampled ChArUco photo that window (25 px half-width)

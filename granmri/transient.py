@@ -335,7 +335,7 @@ def _mad(d):
     return 1.4826 * np.median(np.abs(d - np.median(d, axis=-2, keepdims=True)), axis=-2, keepdims=True)
 
 
-def _standardize(X, decorrelation):
+def _standardize(X, decorrelation, initial=_INITIAL):
     """Z = X / scatter per feature (last axis; leading axes are batches), and the correlation
     of the fits between steps against lag.
 
@@ -347,9 +347,10 @@ def _standardize(X, decorrelation):
     (the variogram of each feature from 1.4826 MAD of its differences, robust to the few
     pairs a short transient spoils; the median over the features in units of each feature's
     scatter at lags of at least a quarter of the series); the scatter ``s`` is the plateau.
-    All of it from the steps after the first third of the series (``_INITIAL``): the
-    transient's steps differ from the later ones by the transient, not by noise."""
-    Xs = X[..., int(X.shape[-2] * _INITIAL):, :]
+    All of it from the steps after the first ``initial`` of the series (default
+    ``_INITIAL``, a third: the transient's steps differ from the later ones by the
+    transient, not by noise); 0 for steps already known to be stationary (all of them)."""
+    Xs = X[..., int(X.shape[-2] * initial):, :]
     n = Xs.shape[-2]
     h = n - n // 2
     lags = np.arange(1, h)
@@ -454,10 +455,13 @@ def stationarity(zones, *, alpha=0.05, decorrelation=10.0, n_null=999, n_boot=10
     end, p, thr, q, a = _detect(X, groups, alpha, n_null, rng, decorrelation)
     stat = X[end:]
     mu = stat.mean(axis=0)
-    # the scatter of each feature from the stationary steps alone: the transient's steps would
+    # the scatter of each feature from the stationary steps alone, all of them (they are the
+    # stationary part already: trimming its first third again, as _standardize does for a
+    # series whose end is not known, threw away a third of them): the transient's steps would
     # inflate it (their differences from the later steps are the transient, not noise); a
-    # stationary part of fewer than 4 steps is too short for the variogram, then all steps
-    s = _standardize(X[end:] if n - end >= 4 else X, decorrelation)[2][0]
+    # stationary part of fewer than 4 steps is too short for the variogram, then the steps
+    # after the first third of the series, as the detection's standardization
+    s = (_standardize(X[end:], decorrelation, initial=0.0) if n - end >= 4 else _standardize(X, decorrelation))[2][0]
     ends = np.zeros(0)
     if n_boot > 0:
         # parametric bootstrap: the transient's steps as measured, the stationary ones at their

@@ -162,7 +162,7 @@ def test_excavation_figure_and_summary(transient_run, tmp_path):
 
 def test_an_unreproduced_end_is_a_warning(transient_run, monkeypatch, tmp_path):
     """Where the bootstrap does not reproduce the detected end (support below 1/2: the
-    benchmark series of tests/granmri/transient_data/ gives 0.06-0.18),
+    benchmark series of tests/granmri/transient_data/ gives 0.24-0.34),
     analyze_per_step says so in its warning, naming the end and the replicates' range;
     the clean run of the fixture has no warning."""
     import dataclasses

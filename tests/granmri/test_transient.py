@@ -124,8 +124,7 @@ def transient_decision(seed):
 
 
 def test_transient_end_and_amplitude():
-    """docs/test-tolerances.md rows "transient: ..." (seeds 0..9; the error ratio's bar from
-    seeds 0..39, commit a353d0a)."""
+    """docs/test-tolerances.md rows "transient: ..." (seeds 0..9)."""
     z, st, truth = transient_decision(6)
     assert abs(st.end - 4) <= 1 and st.p_value < 0.01
     assert 0 <= st.end_err < 1.5 and st.end_interval[0] <= st.end <= st.end_interval[1] + 1
@@ -136,14 +135,31 @@ def test_transient_end_and_amplitude():
     assert abs(st.amplitude_width - 1.0) < 0.15 and st.amplitude_center < 0.185
     # the change's error: the scatter of the stationary steps (sd 0.1) times sqrt(1 + 1/m),
     # m the stationary steps.  Per height it is a MAD over few correlated steps (log spread
-    # 0.37); their median over the 12 heights / that truth is 0.797 +- 0.12 over seeds 0..9
+    # 0.37); their median over the 12 heights / that truth is 0.953 +- 0.11 over seeds 0..9
     # (docs/test-tolerances.md row "transient: median width-change error / truth"; the bar is
-    # 4 sigma).  Estimated from all steps, the transient inflated it to 1.6x (seeds 0, 2, 8, 9
+    # 4 sigma; 0.797 +- 0.12 while the first third of the stationary steps was trimmed a second
+    # time).  Estimated from all steps, the transient inflated it to 1.6x (seeds 0, 2, 8, 9
     # of 0-9 failed the old bar of 0.3 per height).
     assert np.all(np.isfinite(st.width_change_err)) and np.all(st.width_change_err > 0)
-    assert 0.33 <= np.median(st.width_change_err) / truth <= 1.27
+    assert 0.52 <= np.median(st.width_change_err) / truth <= 1.38
     d = st.to_dict()
     assert d["end"] == st.end and len(d["width_change_mm"]) == 12
+
+
+def test_change_errors_come_from_every_stationary_step():
+    """The errors of the first step's change are the scatter of all the stationary steps: the
+    same steps in reverse order (the same differences at every lag) give the same errors and
+    the same end.  While _standardize trimmed the first third of the stationary part a second
+    time, they depended on which steps came first (a reversal moved them by up to 200 % at rng
+    seed 6)."""
+    z, st, _ = transient_decision(6)
+    last = int(z["step"].max())
+    late = z["step"] >= st.end
+    rev = z.assign(step=np.where(late, last + st.end - z["step"], z["step"])).sort_values(["step", "z"])
+    back = stationarity(rev.reset_index(drop=True), seed=1, n_null=400, n_boot=50)
+    assert back.end == st.end
+    np.testing.assert_allclose(back.width_change_err, st.width_change_err, rtol=1e-9)
+    np.testing.assert_allclose(back.center_shift_err, st.center_shift_err, rtol=1e-9)
 
 
 def test_stationarity_refuses_what_it_cannot_test():
@@ -252,9 +268,9 @@ def test_a_late_marginal_crossing_is_flagged_by_its_bootstrap(seed):
     """A benchmark series (transient_data/README.md: a true transient of 4 steps) whose
     detection ends at step 15, one late step crossing the threshold by a little: its
     bootstrap replicates end at steps 4-5, so the end's support (replicates within one
-    step of it) is 0.06-0.18 over bootstrap seeds 0-5, below the 1/2 at which
-    analyze_per_step warns; on the clean transient of test_transient_end_and_amplitude
-    it is 0.92-1.0 over rng seeds 0-5.  Catches an end reported with a small error
+    step of it) is 0.24-0.34 over bootstrap seeds 0-5 (0.06-0.18 while the stationary
+    steps were trimmed twice), below the 1/2 at which analyze_per_step warns; on the
+    clean transient of test_transient_end_and_amplitude it is 0.92-1.0 over rng seeds 0-5.  Catches an end reported with a small error
     where its own bootstrap disagrees with it."""
     from pathlib import Path
 
