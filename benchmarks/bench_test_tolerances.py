@@ -1100,7 +1100,7 @@ ROWS += [
     Row("transient: largest |width change - 1 mm| over heights (mm)", "transient", "change", 0.5, "upper", _TR,
         physical="5 sigma of the steps' scatter (0.1 mm)"),
     Row("transient: |width amplitude - 1 mm|", "transient", "amp_w", 0.15, "abs", _TR, 1.0),
-    Row("transient: centre amplitude (mm)", "transient", "amp_c", 0.185, "upper", _TR),
+    Row("transient: centre amplitude (mm)", "transient", "amp_c", 0.184, "upper", _TR),
     Row("transient: median width-change error / truth", "transient", "err_ratio", 0.52, "range", _TR,
         hi=1.38),
     Row("transient: false alarms of 25 stationary series at alpha 0.05", "false_alarms", "n", 5.5, "upper",

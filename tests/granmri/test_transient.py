@@ -132,7 +132,7 @@ def test_transient_end_and_amplitude():
     # the first step's width departs by amp = 1 mm at every height, its centre not
     np.testing.assert_allclose(st.width_change, 1.0, atol=5 * 0.1)
     # centre amplitude 0.108 +- 0.019 mm over rng seeds 0..9: bar mean + 4 sd
-    assert abs(st.amplitude_width - 1.0) < 0.15 and st.amplitude_center < 0.185
+    assert abs(st.amplitude_width - 1.0) < 0.15 and st.amplitude_center < 0.184
     # the change's error: the scatter of the stationary steps (sd 0.1) times sqrt(1 + 1/m),
     # m the stationary steps.  Per height it is a MAD over few correlated steps (log spread
     # 0.37); their median over the 12 heights / that truth is 0.953 +- 0.11 over seeds 0..9
