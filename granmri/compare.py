@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from granmri.fields import cell_means, field_rms_difference, plot_field, scene_dict
+from granmri.fields import cell_means, field_rms_difference, measured_cell_means, plot_field, scene_dict
 from granmri.profiles import plot_profiles, zone_table
 from granmri.report import save_figure, write_json, write_text
 
@@ -186,9 +186,9 @@ def _as_measured(ref_i, measured):
     cells with data, and with the measured field's ``D_sem`` (or none) as the erf fits'
     weights.  The zone centre of a profile that is not an erf depends on the fit's
     weights (by 0.2 mm on the Monte Carlo band's upper half, docs/mri-series-realistic.md),
-    so both fields are measured by the same estimator: the same cells, the same weights."""
-    r = ref_i[["D"]].copy()
-    r["D"] = ref_i["D"].where(np.isfinite(measured["D"].values))
+    so both fields are measured by the same estimator: the same cells
+    (:func:`granmri.fields.measured_cell_means`; ``ref_i`` is on them already), the same weights."""
+    r = measured_cell_means(ref_i[["D"]], measured)
     if "D_sem" in measured:
         r["D_sem"] = (("z", "y"), measured["D_sem"].transpose("z", "y").values)
     return r

@@ -42,6 +42,7 @@ __all__ = [
     "on_grid",
     "cell_edges",
     "cell_means",
+    "measured_cell_means",
     "REACH_COORDS",
     "add_reach",
     "cell_reach",
@@ -635,6 +636,42 @@ def cell_means(field, like, *, min_cover=0.5, reach=True):
     out = xr.Dataset(data, attrs=field.attrs)
     out["y"].attrs.update(field["y"].attrs)
     out["z"].attrs.update(field["z"].attrs)
+    return out
+
+
+def measured_cell_means(field, measured, *, reach=True):
+    """``field`` as a measured field sees it: averaged over each of its cells
+    (:func:`cell_means`) and kept only at the cells where ``measured`` has data (NaN
+    where it has none), so that both are read at the same cells (the one implementation
+    behind :func:`granmri.compare.compare_fields`'s zone fits and
+    :func:`model.fit.at_measured_cells`).
+
+    Parameters
+    ----------
+    field : xarray.Dataset or xarray.DataArray
+        Values on a (y, z) grid (mm), for example a model field; a field already on
+        ``measured``'s cells is kept as it is and only masked.
+    measured : xarray.Dataset
+        The measured field: its (y, z) cells and, from its ``D``, which of them hold data.
+    reach : bool
+        Passed to :func:`cell_means`.
+
+    Returns
+    -------
+    xarray.Dataset or xarray.DataArray
+        On ``measured``'s (y, z) coordinates; every variable with both dims NaN where
+        ``measured.D`` is not finite (whatever its other dims, a step for example).
+    """
+    out = cell_means(field, measured, reach=reach)
+    has = xr.DataArray(np.isfinite(measured["D"].transpose("z", "y").values), dims=("z", "y"))
+
+    def mask(da):
+        return da.where(has).transpose(*da.dims) if "y" in da.dims and "z" in da.dims else da
+
+    if isinstance(out, xr.DataArray):
+        return mask(out)
+    for k in list(out.data_vars):
+        out[k] = mask(out[k])
     return out
 
 

@@ -436,8 +436,8 @@ def measure_experiment(ds, scene, *, name="field", method="") -> ExperimentMeasu
 
 def at_measured_cells(model, measured):
     """A model field as the measured field sees it: averaged over each measured cell
-    (:func:`granmri.fields.cell_means`, the one implementation) and kept only at the
-    measured cells with data (NaN where the measurement has none), so that
+    and kept only at the measured cells with data (NaN where the measurement has none;
+    :func:`granmri.fields.measured_cell_means`, the one implementation), so that
     :func:`measure_experiment` reads both with the same cells: a measured cell holds the
     mean of the samples spread over it, and at a zone narrower than a cell (the MRI's
     0.8 mm slices, 1 mm columns) the model's values at its own finer nodes are not what
@@ -459,14 +459,9 @@ def at_measured_cells(model, measured):
         averages: the nodes of an ensemble share its bands, so their mean is known no
         better than one of them.
     """
-    from granmri.fields import cell_means
+    from granmri.fields import measured_cell_means
 
-    keep = [v for v in ("D", "D_sem") if v in model]
-    out = cell_means(model[keep], measured)
-    has = np.isfinite(measured["D"].transpose(*out["D"].dims).values)
-    for v in keep:
-        out[v] = out[v].where(has)
-    return out
+    return measured_cell_means(model[[v for v in ("D", "D_sem") if v in model]], measured)
 
 
 def _with_data(ds):

@@ -183,6 +183,30 @@ def test_cell_means_of_a_step_narrower_than_a_cell_is_the_fraction_on_each_side(
     assert field_rms_difference(meas, ref).rms < 2e-4
 
 
+def test_measured_cell_means_are_the_cell_means_at_the_cells_with_data():
+    """The reference as the measured field sees it: its cell means (the fraction of the cell
+    beyond a step at y = 4.3 mm) wherever the measurement has data, NaN where it has none, in
+    every variable with both dims (D, D_sem, one with a step dimension too)."""
+    from granmri.fields import measured_cell_means
+
+    yr, zr = np.arange(0.025, 10.0, 0.05), np.arange(0.025, 4.0, 0.05)
+    ref = make_field(yr, zr, (yr[None, :] > 4.3) * np.ones((zr.size, 1)), np.full((zr.size, yr.size), 0.01))
+    ref["D_step"] = (("step", "z", "y"), np.stack([ref["D"].values, 2 * ref["D"].values]))
+    D = np.zeros((5, 10))
+    D[1, 4] = D[3, 0] = np.nan
+    meas = make_field(np.arange(0.5, 10.0, 1.0), np.arange(0.4, 4.0, 0.8), D)
+    got = measured_cell_means(ref, meas)
+    frac = np.clip(np.arange(0.5, 10.0, 1.0) + 0.5 - 4.3, 0, 1)
+    for k, want in (("D", frac), ("D_sem", 0.01 + 0 * frac)):
+        v = got[k].values
+        assert np.isnan(v[1, 4]) and np.isnan(v[3, 0]) and np.isfinite(v).sum() == D.size - 2
+        np.testing.assert_allclose(v[2], want, atol=1e-9)
+    assert got["D_step"].dims == ("step", "z", "y") and np.isnan(got["D_step"].values[:, 1, 4]).all()
+    np.testing.assert_allclose(got["D_step"].values[1, 2], 2 * frac, atol=1e-9)
+    # a DataArray is masked alike
+    assert np.isnan(measured_cell_means(ref["D"], meas).values[1, 4])
+
+
 def test_cell_means_keeps_the_same_grid_and_skips_uncovered_cells():
     from granmri.fields import cell_edges, cell_means
 
