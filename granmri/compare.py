@@ -283,10 +283,14 @@ def write_comparison(measured, reference, out, *, scene=None, analysis_summary=N
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    cmp = compare_fields(measured, reference)
+    check_same_cell(measured, reference)
+    # the reference's cell means once: the numbers, both figures and the page all read them
+    # (cell_means keeps a field that is on the measured cells already as it is)
+    ref_i = cell_means(reference, measured)
+    cmp = compare_fields(measured, ref_i)
     title = title or f"{dataset}: measured vs {reference_name}"
     write_json(out / "comparison.json", cmp)
-    save_figure(plot_comparison(measured, reference, scene=scene, title=title, cmp=cmp), out / "comparison.png")
+    save_figure(plot_comparison(measured, ref_i, scene=scene, title=title, cmp=cmp), out / "comparison.png")
     s = analysis_summary or {}
     along = cmp["along"]
     other = "z" if along == "y" else "y"
@@ -329,7 +333,7 @@ def write_comparison(measured, reference, out, *, scene=None, analysis_summary=N
     text = "\n".join(lines) + "\n"
     write_text(out / "summary.md", text)
 
-    ref_i, diff, lim = _difference(measured, reference)
+    ref_i, diff, lim = _difference(measured, ref_i)
     fig = plt.figure(figsize=(15, 9.5))
     gs = fig.add_gridspec(3, 3, height_ratios=[0.2, 0.8, 0.8], hspace=0.45, wspace=0.6)
     axt = fig.add_subplot(gs[0, :])
