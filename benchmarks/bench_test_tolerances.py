@@ -586,6 +586,142 @@ def _tolb_compare(seed):
     return dict(rel=noise_rms_error(seed))
 
 
+# helper tolD (2026-12-20): tests/model, tests/data_synthetic, tests/pipelines
+
+
+def _told_empty(seed):
+    """tests/data_synthetic/test_mri.py::test_empty_cell_renders_pure_noise, render seed ``seed``."""
+    from model import load_scene
+    from tests.data_synthetic import test_mri as td
+
+    scene = load_scene("open_y066")
+    n, rel, npx = td.empty_cell_sigma(td.open_erf_field(scene), scene, seed)
+    return dict(tracers=n, rel=rel, pull=rel * 2 * np.sqrt(npx))
+
+
+def _flat_field():
+    from granmri.fields import make_field
+    from model import load_scene
+
+    scene = load_scene("open_y066")
+    y, z = np.linspace(0, scene.width, 5), np.linspace(0, scene.height, 5)
+    return make_field(y, z, np.zeros((5, 5)), source="test: no motion", scene=scene), scene
+
+
+def _told_rician_bg(seed):
+    """tests/data_synthetic/test_mri_seeds.py::test_rician_background_statistics, render seed ``seed``:
+    each moment's relative error in units of its standard error RICIAN_SE / sqrt(n)."""
+    from tests.data_synthetic import test_mri_seeds as ts
+
+    n_tr, n, rel = ts.rician_background(*_flat_field(), seed)
+    return {"tracers": n_tr, **{k: v * np.sqrt(n) / ts.RICIAN_SE[k] for k, v in rel.items()}}
+
+
+def _told_series_truth(seed):
+    """tests/data_synthetic/test_mri_seeds.py::test_series_truth_matches_its_images, render seed ``seed``."""
+    from tests.data_synthetic import test_mri_seeds as ts
+
+    inner, e = ts.series_truth_errors(*_flat_field(), seed)
+    inplane = np.abs(np.concatenate([e["dy"], e["dx"]]))
+    r = e["ratio"]
+    return dict(n=len(inner), coil=float(inner.coil.max() - inner.coil.min()), px_max=inplane.max(),
+                px_median=float(np.median(inplane)), z_max=float(np.abs(e["dz"]).max()), ratio_sd=r.std(),
+                ratio_mean=r.mean(), coil_gain=float((r * inner.coil.to_numpy()).std() / r.std()))
+
+
+_MESH4 = []
+
+
+def _told_hashed_R(seed):
+    """tests/model/montecarlo/test_band.py::test_hashed_R_is_uniform_and_reproducible with ensemble
+    seed ``seed`` (realizations 17, 18) on its closed_h10 mesh (seed 3, scale 4)."""
+    from tests.model.montecarlo.test_band import hashed_R_pulls
+
+    if not _MESH4:
+        from model import load_scene
+        from model.montecarlo.mesh import build_mesh
+
+        _MESH4.append(build_mesh(load_scene("closed_h10"), 3, scale=4.0))
+    return hashed_R_pulls(_MESH4[0], seed)[1]
+
+
+def _told_node_density(seed):
+    """tests/model/montecarlo/test_mesh.py::test_node_density_follows_each_material, mesh seed ``seed``."""
+    from model import load_scene
+    from model.montecarlo.mesh import build_mesh
+    from tests.model.montecarlo.test_mesh import node_density_pulls
+
+    scene = load_scene("closed_h10")
+    return node_density_pulls(scene, build_mesh(scene, seed, scale=3.0))
+
+
+def _told_counts(seed):
+    """tests/data_synthetic/test_mri.py's small series (render seed ``seed``): the spread of the
+    signed per-slice count pulls within one render, and scan 0's pull (all its slices)."""
+    from model import load_scene
+    from tests.data_synthetic import test_mri as td
+
+    scene = load_scene("open_y066")
+    per_slice, per_scan = td.signed_count_pulls(td.render_small_series(td.open_erf_field(scene), scene, seed), scene)
+    return dict(slice_sd=float(per_slice.std(ddof=1)), slice_mean=float(per_slice.mean()), scan0=float(per_scan[0]))
+
+
+def _told_erf_v(seed):
+    """tests/model/test_measure.py::test_erf_centres_give_the_same_angles, rng seed ``seed``."""
+    from tests.model.test_measure import erf_incidence_pulls
+
+    p = erf_incidence_pulls(seed)
+    return dict(pull_l=p["pull"][0], pull_r=p["pull"][1], half_l=p["half_pull"][0], half_r=p["half_pull"][1],
+                pull_max=max(map(abs, p["pull"])), ratio_max=max(p["err_ratio"]),
+                between_max=max(map(abs, p["between"])), between_l=p["between"][0])
+
+
+def _told_gappy(seed):
+    """tests/model/test_fit.py::test_cells_without_data_do_not_lose_the_profiles, seed ``seed``."""
+    from tests.model.test_fit import gappy_ratio
+
+    kept, a = gappy_ratio(seed)
+    return dict(kept=kept, pull=(a.value - RATIO) / a.error, rel=a.value / RATIO - 1)
+
+
+def _told_fit_series(seed):
+    """tests/pipelines/test_fit_series.py's series report with field seeds 10 ``seed`` + k and
+    model seeds 10 ``seed`` + 5 + k."""
+    import contextlib
+    import io
+    import tempfile
+
+    from tests.pipelines import test_fit_series as tf
+
+    with tempfile.TemporaryDirectory() as tmp, contextlib.redirect_stdout(io.StringIO()), \
+            contextlib.redirect_stderr(io.StringIO()):
+        rc, out, _ = tf.series_report(Path(tmp), 10 * seed, 10 * seed + 5)
+        if rc != 0:
+            raise SystemExit(f"bench_test_tolerances.py: fit_series.py failed for seed {seed}")
+        return tf.series_numbers(out)
+
+
+def _told_make_mri(seed):
+    """tests/pipelines/test_make_synthetic_mri.py::test_make_synthetic_mri_dataset's tracers per
+    slice: make_dataset (the renderer make_synthetic.py --mri calls; npz, the format does not
+    change the truth) of 2 scans, seed ``seed``."""
+    import tempfile
+
+    import pandas as pd
+
+    from data_synthetic.mri import make_dataset
+    from granmri.fields import load_field
+    from model import load_scene
+    from tests.pipelines import test_make_synthetic_mri as tm
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        make_dataset(load_field(tm.write_field_file(tmp / "erf.nc")), load_scene("open_y066"), tmp / "ds",
+                     format="npz", seed=seed, n_scans=2)
+        n, pull = tm.slice_count_pull(pd.read_csv(tmp / "ds" / "truth.csv"))
+    return dict(slices=n, pull=pull)
+
+
 MEASUREMENTS = {
     "oblique": lambda s: {"rms": oblique_boundary_rms(s)},
     "x0_shear": x0_shear_errors,
@@ -663,6 +799,17 @@ MEASUREMENTS = {
     "mri_mislinks": _tolb_mislinks,
     "recover_ad": _tolb_recover,
     "surrogate_coarse": _tolb_surrogate,
+    # helper tolD (2026-12-20)
+    "told_empty": _told_empty,
+    "told_rician_bg": _told_rician_bg,
+    "told_series_truth": _told_series_truth,
+    "told_hashed_R": _told_hashed_R,
+    "told_node_density": _told_node_density,
+    "told_counts": _told_counts,
+    "told_erf_v": _told_erf_v,
+    "told_gappy": _told_gappy,
+    "told_fit_series": _told_fit_series,
+    "told_make_mri": _told_make_mri,
 }
 
 
@@ -892,44 +1039,43 @@ ROWS += [
 ]
 _SM = "tests/data_synthetic/test_mri.py::"
 ROWS += [Row("small series (4 scans, 6 slices): largest |n - expected| / sqrt(expected) per slice", "small_series",
-             "slice_pull", 3.5, "upper", _SM + "test_tracer_count_per_slice_matches_density",
-             physical="3.5 Poisson sigma of 24 slices (hard-core placement is sub-Poisson)"),
+             "slice_pull", 2.93, "upper", _SM + "test_tracer_count_per_slice_matches_density"),
          Row("small series: largest |n - expected| / sqrt(expected) per scan", "small_series", "scan_pull", 3.0,
              "upper", _SM + "test_tracer_count_per_slice_matches_density", physical="3 Poisson sigma of 4 scans"),
          Row("small series: jitter mean / its standard error", "small_series", "jit_mean", 4.0, "abs",
              _SM + "test_truth_displacement_is_field_times_step", physical="4 standard errors"),
          Row("small series: jitter sd / 0.02 mm - 1", "small_series", "jit_sd", 0.1, "abs",
              _SM + "test_truth_displacement_is_field_times_step"),
-         Row("small series: measured / requested noise sigma - 1", "small_series", "sigma", 0.0037, "abs",
+         Row("small series: measured / requested noise sigma - 1", "small_series", "sigma", 0.00359, "abs",
              _SM + "test_measured_snr_matches_request"),
-         Row("small series: measured / requested SNR - 1", "small_series", "snr", 0.0092, "abs",
+         Row("small series: measured / requested SNR - 1", "small_series", "snr", 0.0091, "abs",
              _SM + "test_measured_snr_matches_request")]
 _EX = "tests/data_synthetic/test_excavation_render.py::"
-ROWS += [Row("excavation photos (4 layers, 900 x 600): largest marker RMS (mm)", "excavation", "marker_rms", 0.061,
+ROWS += [Row("excavation photos (4 layers, 900 x 600): largest marker RMS (mm)", "excavation", "marker_rms", 0.0606,
              "upper", _EX + "test_markers_and_rectification_accuracy"),
-         Row("excavation photos: largest corner error through the rim homography (mm)", "excavation", "corner", 0.036,
+         Row("excavation photos: largest corner error through the rim homography (mm)", "excavation", "corner", 0.0358,
              "upper", _EX + "test_markers_and_rectification_accuracy"),
          Row("excavation photos, analysed: |x0 - 30 mm|", "excavation", "x0", 0.16, "upper",
              _EX + "test_end_to_end_small_photos"),
-         Row("excavation photos, analysed: largest marker error (mm)", "excavation", "marker_max", 0.036, "upper",
+         Row("excavation photos, analysed: largest marker error (mm)", "excavation", "marker_max", 0.0358, "upper",
              _EX + "test_end_to_end_small_photos"),
-         Row("excavation photos, analysed: largest D RMS of a layer", "excavation", "D_rms", 0.018, "upper",
+         Row("excavation photos, analysed: largest D RMS of a layer", "excavation", "D_rms", 0.0178, "upper",
              _EX + "test_end_to_end_small_photos"),
          Row("excavation photos, analysed: largest zone-centre error (mm)", "excavation", "zone", 0.2, "upper",
              _EX + "test_end_to_end_small_photos")]
 _PE = "tests/pipelines/test_analyze_excavation.py::test_analyze_pipeline"
-ROWS += [Row("analyze_excavation pipeline (20 layers, 720 x 480): field RMS of D", "pipeline_excavation", "rms", 0.0117,
+ROWS += [Row("analyze_excavation pipeline (20 layers, 720 x 480): field RMS of D", "pipeline_excavation", "rms", 0.0116,
              "upper", _PE),
          Row("analyze_excavation pipeline: cells compared", "pipeline_excavation", "n", 4660, "lower", _PE),
-         Row("analyze_excavation pipeline: |x0 - 30 mm|", "pipeline_excavation", "x0", 0.093, "upper", _PE),
-         Row("analyze_excavation pipeline: largest marker RMS (mm)", "pipeline_excavation", "marker_rms", 0.09,
+         Row("analyze_excavation pipeline: |x0 - 30 mm|", "pipeline_excavation", "x0", 0.0929, "upper", _PE),
+         Row("analyze_excavation pipeline: largest marker RMS (mm)", "pipeline_excavation", "marker_rms", 0.0897,
              "upper", _PE),
          Row("analyze_excavation pipeline: largest marker error (mm)", "pipeline_excavation", "marker_max", 0.19,
              "upper", _PE),
          Row("analyze_excavation pipeline: layers with two zones", "pipeline_excavation", "two", 0.5, "lower", _PE,
              physical="some layer lies below the apex"),
          Row("analyze_excavation pipeline: largest |mean of the two centres - W/2| (mm)", "pipeline_excavation", "sym",
-             0.6, "upper", _PE)]
+             0.592, "upper", _PE)]
 _TX = "tests/data_synthetic/test_excavation_render.py::test_texture_boundary_is_unbiased"
 ROWS += [Row("layer texture (400 rows, 0.05 mm pixels): mean of area - x_b (mm)", "texture", "mean", 0.095, "abs", _TX),
          Row("layer texture: sd of area - x_b (mm)", "texture", "sd", 0.28, "upper", _TX)]
@@ -956,7 +1102,7 @@ ROWS += [Row(f"seed shapes (n = 20000): {_q} mean - truth, in units of the test'
          for _q, _k in (("aspect", "aspect"), ("diameter", "diameter"), ("amplitude", "amp"), ("|cos| of the long axis", "cz"))]
 ROWS += [Row("seed shapes: diameter sd / 0.06 - 1, in units of the test's bar 4 / sqrt(2n)", "seed_shapes",
              "diameter_sd", 1.0, "abs", _SS, physical="4 standard errors of the sd"),
-         Row("seed shapes: amplitude sd / 0.15 - 1", "seed_shapes", "amp_sd", 0.021, "abs", _SS),
+         Row("seed shapes: amplitude sd / 0.15 - 1", "seed_shapes", "amp_sd", 0.0206, "abs", _SS),
          Row("seed shapes: KS p of the aspect", "seed_shapes", "ks", 1e-4, "lower", _SS,
              physical="a uniformity test at 1e-4")]
 _EF = "tests/granmri/test_profiles.py::test_fit_recovers_centre_and_width_within_errors"
@@ -967,7 +1113,7 @@ ROWS += [Row("erf fit of a noisy step (161 samples, noise 0.03): (centre - truth
          Row("erf fit of a noisy step: centre error (mm)", "erf_fit", "c_err", 0.044, "upper", _EF),
          Row("erf fit of a noisy step: residual RMS / noise", "erf_fit", "rms", 0.2, "abs", _EF, 1.0)]
 _EN = "tests/model/montecarlo/test_ensemble.py::test_closed_cell_moving_part_is_below_the_band"
-ROWS += [Row("closed_h10 (n = 24, scale 4): mean D of the bottom row", "mc_bottom", "bottom", 0.996, "lower", _EN),
+ROWS += [Row("closed_h10 (n = 24, scale 4): mean D of the bottom row", "mc_bottom", "bottom", 0.997, "lower", _EN),
          Row("closed_h10 (n = 24, scale 4): largest D of the top row", "mc_bottom", "top", 1e-12, "upper", _EN,
              physical="the top row never moves")]
 _PM = "tests/pipelines/test_analyze_mri.py::test_pipeline_outputs"
@@ -1008,7 +1154,7 @@ ROWS += [
     Row("excavation photos, EXIF-rotated JPEG read back: median |D - D of the original|", "excavation_more",
         "D_median", 0.0011, "upper", _ER + "test_grey_scale_and_exif_rotated_photos"),
     Row("excavation photo, boundary beyond the view (S = 100 mm): rows flagged beyond_right", "excavation_more",
-        "far_beyond", 77, "lower", _ER + "test_boundary_leaves_the_photo"),
+        "far_beyond", 77.1, "lower", _ER + "test_boundary_leaves_the_photo"),
     Row("excavation photo, boundary beyond the view: rows ok", "excavation_more", "far_ok", 273, "lower",
         _ER + "test_boundary_leaves_the_photo"),
     Row("excavation photo, boundary beyond the view: median |x_b error| of the ok rows (mm)", "excavation_more",
@@ -1022,7 +1168,7 @@ ROWS += [
         "excavation_more", "frames_marker_max", 0.1, "upper",
         _ER + "test_analyze_reads_the_frame_that_fits_the_calibration"),
     Row("layer heights (20, 22, 25 layers in 40 mm): smallest sd of the gaps (mm)", "excavation_more", "gap_sd",
-        0.22, "lower", _ER + "test_layer_heights_uneven_and_apart"),
+        0.223, "lower", _ER + "test_layer_heights_uneven_and_apart"),
 ]
 _LN = _ER + "test_lens_distortion_rendered_and_undistorted"
 ROWS += [
@@ -1030,9 +1176,10 @@ ROWS += [
     Row("phone lens: marker-corner RMS (px)", "lens", "corner_rms", 0.29, "upper", _LN),
     Row("phone lens: rectification's largest marker error through the lens (mm)", "lens", "marker_max", 0.076,
         "upper", _LN),
-    Row("phone lens: pinhole rig's marker error / the lens rig's", "lens", "pin_ratio", 6.8, "lower", _LN),
+    Row("phone lens: pinhole rig's marker error / the lens rig's", "lens", "pin_ratio", 6.82, "lower", _LN),
     Row("phone lens, analysed: largest marker error (mm)", "lens", "marker_err", 0.027, "upper", _LN),
-    Row("phone lens, analysed: largest D RMS of a layer", "lens", "D_rms", 0.0169, "upper", _LN),
+    Row("phone lens, analysed: largest D RMS of a layer", "lens", "D_rms", 0.0169, "upper", _LN,
+        physical="the test's own seed 21 (0.0166, 4.2 sd above seeds 0..9) passes"),
     Row("phone lens, analysed as a pinhole: marker z of the lens check", "lens", "marker_z", 6, "lower", _LN,
         physical="the lens check's own threshold"),
     Row("phone lens, analysed as a pinhole: rim z of the lens check", "lens", "rim_z", 6, "lower", _LN,
@@ -1040,7 +1187,7 @@ ROWS += [
     Row("phone lens, analysed as a pinhole: rim bow (mm)", "lens", "rim_bow", 0.0, "upper", _LN,
         physical="barrel: the rim bows inwards"),
     Row("phone lens, analysed as a pinhole: k1 the lens check adds", "lens", "k1_extra", -0.16, "upper", _LN),
-    Row("phone lens, analysed as a pinhole: marker error / the lens analysis's", "lens", "score_ratio", 6.4,
+    Row("phone lens, analysed as a pinhole: marker error / the lens analysis's", "lens", "score_ratio", 6.48,
         "lower", _LN),
 ]
 _CC = "tests/pipelines/test_calibrate_camera.py::"
@@ -1056,7 +1203,7 @@ ROWS += [
     Row("calibrate_camera.py then analyze_excavation.py: uncalibrated / calibrated marker error", "calib_pipeline",
         "ratio", 1.5, "lower", _CC + "test_uncalibrated_warning_then_calibrated"),
     Row("calibrate_camera.py then analyze_excavation.py: the pinhole run's lens-check k1", "calib_pipeline",
-        "k1_extra", -0.25, "upper", _CC + "test_uncalibrated_warning_then_calibrated"),
+        "k1_extra", -0.255, "upper", _CC + "test_uncalibrated_warning_then_calibrated"),
 ]
 _TRR = "tests/data_synthetic/test_transient_render.py::test_per_step_field_end_and_excavation"
 ROWS += [
@@ -1112,7 +1259,7 @@ _PULL = "4 of the estimate's own standard errors"
 ROWS += [
     Row("fit, straight closed zone: (ratio - truth) / error", "fit_straight", "pull", 4.0, "abs",
         _FIT + "test_closed_form_ratio_on_straight_segments", physical=_PULL),
-    Row("fit, straight closed zone: ratio / truth - 1", "fit_straight", "rel", 0.0094, "abs",
+    Row("fit, straight closed zone: ratio / truth - 1", "fit_straight", "rel", 0.00938, "abs",
         _FIT + "test_closed_form_ratio_on_straight_segments"),
     Row("fit, straight closed zone: error of the ratio", "fit_straight", "err", 0.021, "upper",
         _FIT + "test_closed_form_ratio_on_straight_segments"),
@@ -1120,20 +1267,20 @@ ROWS += [
         _FIT + "test_closed_form_ratio_on_straight_segments", 1.0, physical="every band escapes (exactly 1 here)"),
     Row("fit, narrow-band zone: (ratio - truth) / error", "fit_band", "pull", 4.0, "abs",
         _FIT + "test_band_fit_on_a_finer_narrow_band_field", physical=_PULL),
-    Row("fit, narrow-band zone: ratio / truth - 1", "fit_band", "rel", 0.018, "abs",
+    Row("fit, narrow-band zone: ratio / truth - 1", "fit_band", "rel", 0.0179, "abs",
         _FIT + "test_band_fit_on_a_finer_narrow_band_field"),
     Row("fit, narrow-band zone: closed form on the curved zone / truth - 1", "fit_band", "angle_rel", 0.01,
         "lower", _FIT + "test_band_fit_on_a_finer_narrow_band_field",
         physical="the closed form reads a curved zone high"),
-    Row("fit, split closed zone: escaped fraction - 0.4", "fit_split", "dev", 0.0076, "abs",
+    Row("fit, split closed zone: escaped fraction - 0.4", "fit_split", "dev", 0.00756, "abs",
         _FIT + "test_branch_fraction_and_both_branches_of_a_split_closed_zone"),
     Row("fit, split closed zone: (fraction - 0.4) / error", "fit_split", "pull", 4.0, "abs",
         _FIT + "test_branch_fraction_and_both_branches_of_a_split_closed_zone", physical=_PULL),
     Row("fit, split closed zone: largest |lower centre - 3 mm| (mm)", "fit_split", "c1", 0.5, "upper",
         _FIT + "test_branch_fraction_and_both_branches_of_a_split_closed_zone"),
-    Row("fit, split closed zone: largest |upper centre - 12.5 mm| (mm)", "fit_split", "c2", 0.24, "upper",
+    Row("fit, split closed zone: largest |upper centre - 12.5 mm| (mm)", "fit_split", "c2", 0.238, "upper",
         _FIT + "test_branch_fraction_and_both_branches_of_a_split_closed_zone"),
-    Row("fit, open bent fraction - 0.3", "fit_open", "dev", 0.01, "abs",
+    Row("fit, open bent fraction - 0.3", "fit_open", "dev", 0.00989, "abs",
         _FIT + "test_open_cell_bent_fraction_and_no_closed_form"),
     Row("fit, open bent fraction: (fraction - 0.3) / error", "fit_open", "pull", 4.0, "abs",
         _FIT + "test_open_cell_bent_fraction_and_no_closed_form", physical=_PULL),
@@ -1155,22 +1302,22 @@ ROWS += [
         -0.092, "range", _PH + "test_closed_cell_angle_of_incidence_fig7", hi=0.020),
     Row("open_y066 exit (n = 300, scale 3): sin of the exit angle", "mc_exit", "sine", 0.67, "range",
         _PH + "test_open_cell_exit_angle_against_the_paper_resolution_value", hi=0.93),
-    Row("open_y066 exit (n = 300, scale 3): standard error of the sine", "mc_exit", "sine_err", 0.009, "upper",
+    Row("open_y066 exit (n = 300, scale 3): standard error of the sine", "mc_exit", "sine_err", 0.00897, "upper",
         _PH + "test_open_cell_exit_angle_against_the_paper_resolution_value"),
-    Row("open_y066 exit (n = 300, scale 3): share of bands ending in the glass", "mc_exit", "in_glass", 0.83,
+    Row("open_y066 exit (n = 300, scale 3): share of bands ending in the glass", "mc_exit", "in_glass", 0.835,
         "lower", _PH + "test_open_cell_exit_angle_against_the_paper_resolution_value"),
     Row("open branches (n = 300, scale 3): open_y094 share ending in the glass", "mc_branches", "y094", 0.10,
         "range", _PH + "test_open_cell_both_branches_at_9_4_mm", hi=0.50),
     Row("open branches (n = 300, scale 3): open_y094, per-column pressure, share in the glass", "mc_branches",
-        "y094_column", 0.80, "lower", _PH + "test_open_cell_both_branches_at_9_4_mm",
+        "y094_column", 0.811, "lower", _PH + "test_open_cell_both_branches_at_9_4_mm",
         physical="the per-column pressure sends most bands into the glass"),
-    Row("open branches (n = 100, scale 3): open_y030 share ending in the glass", "mc_branches", "y030", 0.89,
+    Row("open branches (n = 100, scale 3): open_y030 share ending in the glass", "mc_branches", "y030", 0.892,
         "lower", _PH + "test_open_cell_both_branches_at_9_4_mm"),
     Row("split_glass (n = 300 fresh meshes, scale 3): mirror chi2 per cell", "mc_split", "chi2", 0.5, "range",
         _PH + "test_single_material_split_cell_symmetric_and_widening", hi=5.3,
         physical="below: D_sem at most 1.4x too large (mean - 4 sd is negative)"),
     Row("split_glass (n = 300 fresh meshes, scale 3): largest |centre - split| / (3 err + 0.3 mm)", "mc_split",
-        "pull_max", 2.05, "upper", _PH + "test_single_material_split_cell_symmetric_and_widening"),
+        "pull_max", 2.04, "upper", _PH + "test_single_material_split_cell_symmetric_and_widening"),
     Row("split_glass (n = 300 fresh meshes, scale 3): smaller width ratio of successive heights", "mc_split",
         "w_ratio", 1.0, "lower", _PH + "test_single_material_split_cell_symmetric_and_widening",
         physical="the zone widens upwards"),
@@ -1337,6 +1484,83 @@ ROWS += [Row("mesh bond orientations (closed_h10, scale 3, corundum): largest |b
          Row("mesh bond orientations: bonds counted, for reference", "mesh", "bonds", math.nan, "info", "-"),
          Row("mesh nodes / estimate_mesh (closed_h10, scale 4)", "mesh", "nodes", 0.029, "abs",
              _ME + "test_scale_sets_the_resolution", 1.0)]
+
+# helper tolD (2026-12-20): the "not derived" and "analytic" bars of tests/model, tests/data_synthetic,
+# tests/pipelines
+_EC = "tests/data_synthetic/test_mri.py::test_empty_cell_renders_pure_noise"
+ROWS += [Row("empty cell (1 slice, 5 mm view): (measured / requested noise sigma - 1) / (1 / 2 sqrt(n))",
+             "told_empty", "pull", 4.0, "abs", _EC, physical="4 sigma of sqrt(mean M^2 / 2), n = 8416 pixels"),
+         Row("empty cell: measured / requested noise sigma - 1 (the test's bar: 4 / (2 sqrt(8416)))", "told_empty",
+             "rel", 0.0218, "abs", _EC)]
+_RB = "tests/data_synthetic/test_mri_seeds.py::test_rician_background_statistics"
+ROWS += [Row(f"empty-cell Rayleigh background (2 scans, 3 slices, n = 100992): {_q} - 1, in standard errors", "told_rician_bg",
+             _k, 4.0, "abs", _RB, physical="4 standard errors of n independent pixels")
+         for _q, _k in (("mean / sigma sqrt(pi/2)", "mean"), ("mean square / 2 sigma^2", "square"),
+                        ("sd / sigma sqrt(2 - pi/2)", "sd"))]
+_ST = "tests/data_synthetic/test_mri_seeds.py::test_series_truth_matches_its_images"
+ROWS += [Row("noise-free series truth (0.1 mm slices, seeds 3 mm apart): largest in-plane |moment - truth| (px)",
+             "told_series_truth", "px_max", 0.442, "upper", _ST),
+         Row("noise-free series truth: median in-plane |moment - truth| (px)", "told_series_truth", "px_median", 0.0289,
+             "upper", _ST),
+         Row("noise-free series truth: largest |z moment - truth| (mm)", "told_series_truth", "z_max", 0.0124, "upper", _ST),
+         Row("noise-free series truth: sd of image mass / (amplitude x coil x volume)", "told_series_truth", "ratio_sd",
+             0.0239, "upper", _ST),
+         Row("noise-free series truth: mean of image mass / (amplitude x coil x volume)", "told_series_truth",
+             "ratio_mean", 1.07, "range", _ST, hi=1.09),
+         Row("noise-free series truth: sd of the ratio x coil / sd of the ratio", "told_series_truth", "coil_gain", 2.0,
+             "lower", _ST, physical="the coil factor explains most of the spread"),
+         Row("noise-free series truth: seeds measured", "told_series_truth", "n", 15, "lower", _ST,
+             physical="enough seeds for a spread"),
+         Row("noise-free series truth: coil range under them", "told_series_truth", "coil", 0.15, "lower", _ST,
+             physical="the coil varies")]
+_HR = "tests/model/montecarlo/test_band.py::test_hashed_R_is_uniform_and_reproducible"
+ROWS += [Row(f"hashed R (71353 bonds, realizations 17, 18): {_q}, in standard errors", "told_hashed_R", _k, 5.0, "abs",
+             _HR, physical="5 standard errors of independent uniforms")
+         for _q, _k in (("mean - 1/2", "mean"), ("variance - 1/12", "var"), ("correlation of the two", "corr"))]
+_ND = "tests/model/montecarlo/test_mesh.py::test_node_density_follows_each_material"
+ROWS += [Row(f"mesh node density (closed_h10, scale 3): {_m} (count - area / a^2) / sqrt(area / a^2)",
+             "told_node_density", _m, _b, "abs", _ND) for _m, _b in (("corundum", 0.577), ("glass", 0.635))]
+_TC = "tests/data_synthetic/test_mri.py::test_tracer_count_per_slice_matches_density"
+ROWS += [Row("small series: sd of the 24 signed per-slice count pulls of one render", "told_counts", "slice_sd",
+             math.nan, "info", "-"),
+         Row("small series: mean of the 24 signed per-slice count pulls of one render", "told_counts", "slice_mean",
+             math.nan, "info", "-"),
+         Row("small series: scan 0's count pull (6 slices together)", "told_counts", "scan0", 3.0, "abs", _TC,
+             physical="3 Poisson sigma")]
+_EV = "tests/model/test_measure.py::test_erf_centres_give_the_same_angles"
+ROWS += [Row("erf centres of a noisy V zone (D_sem 0.02): erf reading's (angle - beta) / error, left", "told_erf_v",
+             "pull_l", math.nan, "info", "-"),
+         Row("erf centres of a noisy V zone: erf reading's (angle - beta) / error, right", "told_erf_v", "pull_r",
+             math.nan, "info", "-"),
+         Row("erf centres of a noisy V zone: D = 1/2 reading's (angle - beta) / error, left", "told_erf_v", "half_l",
+             math.nan, "info", "-"),
+         Row("erf centres of a noisy V zone: D = 1/2 reading's (angle - beta) / error, right", "told_erf_v", "half_r",
+             math.nan, "info", "-"),
+         Row("erf centres of a noisy V zone: largest |erf pull| of the two sides", "told_erf_v", "pull_max", 1.95,
+             "upper", _EV),
+         Row("erf centres of a noisy V zone: largest erf error / D = 1/2 error", "told_erf_v", "ratio_max", 1.05,
+             "upper", _EV),
+         Row("erf centres of a noisy V zone: largest |erf - D = 1/2 reading| / hypot of their errors", "told_erf_v",
+             "between_max", 1.73, "upper", _EV),
+         Row("erf centres of a noisy V zone: (erf - D = 1/2 reading) / hypot of their errors, left", "told_erf_v",
+             "between_l", math.nan, "info", "-")]
+_GP = "tests/model/test_fit.py::test_cells_without_data_do_not_lose_the_profiles"
+ROWS += [Row("fit, gappy closed zone (6 % empty cells, rows above 30 mm empty): profiles kept / columns", "told_gappy",
+             "kept", 0.9, "lower", _GP, physical="most profiles kept"),
+         Row("fit, gappy closed zone: (ratio - truth) / error", "told_gappy", "pull", 4.0, "abs", _GP,
+             physical="4 of the estimate's own standard errors"),
+         Row("fit, gappy closed zone: ratio / truth - 1", "told_gappy", "rel", 0.0157, "abs", _GP)]
+_FS = "tests/pipelines/test_fit_series.py::test_files_and_figures"
+ROWS += [Row("fit_series.py (h08, h125, y066 fields; cached models): closed-form ratio / scenes' ratio - 1",
+             "told_fit_series", "angle_rel", 0.0152, "abs", _FS),
+         Row("fit_series.py: closed series' measured switch (mm)", "told_fit_series", "switch", 11.18, "range", _FS,
+             hi=11.25),
+         Row("fit_series.py: the switch's error (mm), for reference", "told_fit_series", "switch_err", math.nan, "info",
+             "-")]
+ROWS += [Row("make_synthetic.py --mri (2 scans, 42 slices): (mean tracers per inner slice - 157) / (Poisson sd of "
+             "the mean, 2)", "told_make_mri", "pull", 3.0, "abs",
+             "tests/pipelines/test_make_synthetic_mri.py::test_make_synthetic_mri_dataset[paravision]",
+             physical="3 Poisson sigma")]
 
 
 def _bound(row, mean, sd):

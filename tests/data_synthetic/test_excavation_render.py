@@ -63,7 +63,7 @@ def test_layer_heights_uneven_and_apart():
         gaps = -np.diff(z)
         assert gaps.min() >= 1.0 - 1e-9
         assert z.min() >= 1.0 and z.max() <= 38.5
-    assert gap_sd > 0.22  # was 0.1 (uniform gaps of 1-2.2 mm: 0.35, less where rescaled to fit)
+    assert gap_sd > 0.223  # 4-sigma bound 0.2222 rounded toward the mean (was 0.22; before that 0.1) (uniform gaps of 1-2.2 mm: 0.35, less where rescaled to fit)
     rng = np.random.default_rng(0)
     with pytest.raises(ValueError, match="do not fit"):
         layer_heights(rng, 40, 20.0)
@@ -110,7 +110,7 @@ def test_markers_and_rectification_accuracy(closed):
     found, rms, err = marker_errors(closed)
     assert found
     # 0.0513 +- 0.0023 and 0.0236 +- 0.0031 mm over render seeds 0..9: bars mean + 4 sd (were 0.1)
-    assert rms < 0.061 and err < 0.036, (rms, err)
+    assert rms < 0.0606 and err < 0.0358, (rms, err)  # 4-sigma bounds 0.06065, 0.03589 (were 0.061, 0.036)
 
 
 def marker_errors(closed):
@@ -151,8 +151,8 @@ def test_end_to_end_small_photos(closed, tmp_path):
     # over render seeds 0..9: |x0 - 30| 0.043 +- 0.030 mm, marker 0.0236 +- 0.0031 mm, D RMS
     # 0.0105 +- 0.0018, zone centre 0.077 +- 0.031 mm; bars mean + 4 sd (were 0.3, 0.1, 0.02, 0.3)
     assert abs(res.x0 - 30.0) < 0.16
-    assert s.marker_err_max_mm < 0.036
-    assert s.D_rms_max < 0.018, s.per_layer
+    assert s.marker_err_max_mm < 0.0358  # 4-sigma bound 0.03589 (was 0.036)
+    assert s.D_rms_max < 0.0178, s.per_layer  # 4-sigma bound 0.01782 (was 0.018)
     assert s.zone_err_max_mm < 0.2, s.per_layer
     # 4 layers 4.5-9 mm apart are too few to stitch (the pipeline test uses 20); at the
     # layers' own heights the stitched field is the measured profile
@@ -271,7 +271,7 @@ def test_boundary_leaves_the_photo():
     """Bars: docs/test-tolerances.md rows "excavation photo, boundary beyond the view ..."."""
     p, xt, e = far_boundary_errors(4)
     beyond = p["flag"] == "beyond_right"
-    assert e["beyond"] > 77  # was 50
+    assert e["beyond"] > 77.1  # 4-sigma bound 77.07 (was 77; before that 50)
     assert (xt[beyond] > 118.0).all() and p.loc[beyond, "D"].isna().all()
     assert e["ok"] > 273  # was 100
     assert e["median"] < 0.3
@@ -405,7 +405,7 @@ def test_lens_distortion_rendered_and_undistorted(phone_set, tmp_path):
     # 0.326 +- 0.042; markers 0.059 +- 0.004 mm; pinhole / lens 14.1 +- 1.8)
     assert e["corner_max"] < 0.49 and e["corner_rms"] < 0.29  # were 0.5, 0.25
     assert e["marker_max"] < 0.076  # was 0.1
-    assert e["pin_ratio"] > 6.8  # was 2
+    assert e["pin_ratio"] > 6.82  # 4-sigma bound 6.818 (was 6.8; before that 2)
     # end to end with the true lens: within the issue's tolerances, no warning
     # (seeds 0-9: 0.0138 +- 0.0035 mm, D RMS 0.0084 +- 0.0019; this seed's 0.0166 is the
     # largest of the eleven, 4.2 sd above)
@@ -415,7 +415,7 @@ def test_lens_distortion_rendered_and_undistorted(phone_set, tmp_path):
     assert e["warnings0"] == 1 and "calibrate_camera.py" in res0.warnings[0]
     assert e["marker_z"] > 6 and e["rim_z"] > 6 and e["rim_bow"] < 0  # barrel
     assert e["k1_extra"] < -0.16  # was -0.05 (seeds 0-9: -0.1654 +- 0.0014)
-    assert e["score_ratio"] > 6.4  # was 3
+    assert e["score_ratio"] > 6.48  # 4-sigma bound 6.473 (was 6.4; before that 3)
 
 
 def tagged_frames_marker_max(closed, tmp_path):

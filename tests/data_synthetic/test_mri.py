@@ -129,17 +129,24 @@ def small_series(erf_field, scene):
 def tracer_count_pulls(small_series, scene):
     """Largest |n - expected| / sqrt(expected) over the slices, and over the scans (all slices
     of one scan), of the tracers whose centres lie within half a spacing of a slice."""
+    per_slice, per_scan = signed_count_pulls(small_series, scene)
+    return float(np.abs(per_slice).max()), float(np.abs(per_scan).max())
+
+
+def signed_count_pulls(small_series, scene):
+    """(n - expected) / sqrt(expected) per slice and scan (array of scans x slices) and per
+    scan (all its slices together) of :func:`tracer_count_pulls`."""
     series, truth, acq = small_series
     r = acq.tracer_diameter / 2
     vol_per_slice = acq.density * 20.0 * (scene.width - 2 * r) * acq.slice_spacing
     per_slice, per_scan = [], []
     for k in range(len(series)):
         t = truth[truth.scan == k]
-        ns = [int((np.abs(t.z - zs) < acq.slice_spacing / 2).sum()) for zs in series.slice_z]
-        per_slice += [abs(n - vol_per_slice) / np.sqrt(vol_per_slice) for n in ns]
+        ns = np.array([int((np.abs(t.z - zs) < acq.slice_spacing / 2).sum()) for zs in series.slice_z])
+        per_slice.append((ns - vol_per_slice) / np.sqrt(vol_per_slice))
         exp_all = vol_per_slice * len(series.slice_z)
-        per_scan.append(abs(sum(ns) - exp_all) / np.sqrt(exp_all))
-    return max(per_slice), max(per_scan)
+        per_scan.append((ns.sum() - exp_all) / np.sqrt(exp_all))
+    return np.array(per_slice), np.array(per_scan)
 
 
 def jitter_residuals(truth):
@@ -180,9 +187,12 @@ def test_true_tracks_are_the_rendered_truth(small_series, erf_field, scene):
 def test_tracer_count_per_slice_matches_density(small_series, scene):
     """docs/test-tolerances.md rows "small series ..." (render seeds 0..9)."""
     slice_pull, scan_pull = tracer_count_pulls(small_series, scene)
-    # hard-core placement is sub-Poisson: within 3.5 Poisson sigmas per slice; all slices of
-    # one scan together within 3 (scans share their tracers, so each scan is tested)
-    assert slice_pull < 3.5 and scan_pull < 3, (slice_pull, scan_pull)
+    # hard-core placement is sub-Poisson (the per-slice pulls of one render spread by 0.66 +- 0.13,
+    # row "small series: sd of the 24 signed per-slice count pulls ..."): the largest of 24 within
+    # its 4-sigma bound 2.93 (was 3.5 Poisson sigmas); all slices of one scan together within 3
+    # Poisson sigmas (scan 0's pull spreads by 1.0 over render seeds 0..9; scans share their
+    # tracers, so each scan is tested)
+    assert slice_pull < 2.93 and scan_pull < 3, (slice_pull, scan_pull)
 
 
 def test_truth_displacement_is_field_times_step(small_series, erf_field):
@@ -205,9 +215,10 @@ def test_measured_snr_matches_request(small_series):
     assert n > 100
     # ~1e5 background pixels: 0.2 % statistical error; over render seeds 0..9 the noise is
     # +0.0003 +- 0.0008 and the SNR +0.0029 +- 0.0016 relative (the plateau of a 2.4 px disc
-    # blurred by 0.64 px is flat); bars |mean| + 4 sd (they were 0.02 and 0.04)
-    assert abs(sigma_rel) < 0.0037, sigma_rel
-    assert abs(snr_rel) < 0.0092, snr_rel
+    # blurred by 0.64 px is flat); bars |mean| + 4 sd, 0.0035997 and 0.0091085, rounded toward the
+    # mean (they were 0.0037 and 0.0092; before that 0.02 and 0.04)
+    assert abs(sigma_rel) < 0.00359, sigma_rel
+    assert abs(snr_rel) < 0.00910, snr_rel
 
 
 def measured_noise_and_snr(small_series):
@@ -347,12 +358,24 @@ def test_field_sampler_fills_nan_and_clamps(scene):
         mri.field_sampler(make_field(y, z, np.full((3, 3), np.nan)))
 
 
-def test_empty_cell_renders_pure_noise(erf_field, scene):
-    rendered = mri.render_series(erf_field, scene, seed=1, n_scans=2, z_range=(5.0, 5.0), fov_x=5.0,
-                                      density=1e-7)
-    series = rendered.series
-    truth = rendered.truth
-    assert len(truth) == 0
-    img = series.load(0).data.astype(float)
+EMPTY_SEED = 1  # render seed of empty_cell_sigma; benchmarks/bench_test_tolerances.py varies it over 0..9
+
+
+def empty_cell_sigma(erf_field, scene, seed=EMPTY_SEED):
+    """(tracers rendered, measured / requested noise sigma - 1, pixels) of one scan of an
+    empty cell (density 1e-7, one slice, 5 mm field of view): the Rayleigh background's
+    sqrt(E[M^2] / 2).  Also used by benchmarks/bench_test_tolerances.py."""
+    rendered = mri.render_series(erf_field, scene, seed=seed, n_scans=2, z_range=(5.0, 5.0), fov_x=5.0,
+                                 density=1e-7)
+    img = rendered.series.load(0).data.astype(float)
     sigma = mri.Acquisition().noise_sigma()
-    assert np.sqrt(np.mean(img**2) / 2) == pytest.approx(sigma, rel=0.03)
+    return len(rendered.truth), np.sqrt(np.mean(img**2) / 2) / sigma - 1, img.size
+
+
+def test_empty_cell_renders_pure_noise(erf_field, scene):
+    """docs/test-tolerances.md row "empty cell: measured / requested noise sigma - 1"
+    (render seeds 0..9): M^2 of a Rayleigh pixel is exponential, so sqrt(mean M^2 / 2) of
+    n = 8416 pixels has relative sd 1 / (2 sqrt(n)) = 0.55 %; the bar is 4 of them (was 3 %)."""
+    n_tracers, rel, n_px = empty_cell_sigma(erf_field, scene)
+    assert n_tracers == 0
+    assert abs(rel) < 4 / (2 * np.sqrt(n_px)), (rel, n_px)

@@ -57,7 +57,7 @@ def test_seed_shape_distributions():
     assert abs(amp.mean() - 1.0) < 4 * 0.15 / np.sqrt(n)
     # log-normal: the sd of the sd is ~1.2x the normal one; -0.0012 +- 0.0049 relative over seeds 0..9,
     # bar |mean| + 4 sd (was 0.05)
-    assert amp.std() == pytest.approx(0.15, rel=0.021)
+    assert amp.std() == pytest.approx(0.15, rel=0.0206)  # 4-sigma bound 0.02063 (was 0.021)
     # rotations: orthonormal, and the long axis's z component uniform in |cos| (isotropic)
     R = s.rotation
     np.testing.assert_allclose(R @ np.swapaxes(R, 1, 2), np.broadcast_to(np.eye(3), R.shape), atol=1e-12)
@@ -109,36 +109,64 @@ def test_truth_is_the_seed_centroid():
         assert m == pytest.approx(one.amplitude[0] * one.volume[0] / (t * PX * PX), rel=0.01)
 
 
-def test_series_truth_matches_its_images(flat_field, scene):
-    """Isolated seeds of a noise-free rendered series: the moments of the magnitude image
-    over the slices a seed reaches sit at the truth's position (to 0.25 px: the magnitude
-    rectifies the ringing of the neighbours), and the image mass is proportional to
-    amplitude x coil x volume (the ratio spreads by < 2 %; without the coil factor it
-    would spread by the coil's ~6 %; it is a few per cent above 1 because the magnitude
-    image rectifies the ringing's negative lobes)."""
+TRUTH_SEED = 3  # render seed of series_truth_errors; benchmarks/bench_test_tolerances.py varies it over 0..9
+
+
+def series_truth_errors(flat_field, scene, seed=TRUTH_SEED):
+    """Isolated seeds (3 mm apart) of a noise-free series (one scan of 0.1 mm slices): for
+    each seed well inside the image, the first moments of the magnitude image over the
+    slices it reaches against its truth (row, column in px, z in mm) and its image mass /
+    (amplitude x coil x volume).  Returns the seeds' table and a dict of arrays ``dy``,
+    ``dx``, ``dz`` (signed errors) and ``ratio``.  Also used by
+    benchmarks/bench_test_tolerances.py."""
     kw = dict(n_scans=2, z_range=(7.05, 12.95), slice_spacing=0.1, fov_x=25.0, density=0.01, snr=1e9,
               min_separation=3.0)
-    r = mri.render_series(flat_field, scene, seed=3, **kw)
+    r = mri.render_series(flat_field, scene, seed=seed, **kw)
     data = r.series.load(0).data.astype(float)
     sz = r.series.slice_z
     t = r.truth[r.truth.scan == 0]
-    inner = t[(t.z > 7.7) & (t.z < 12.3) & (t.x_px > 12) & (t.x_px < data.shape[2] - 13)]
-    assert len(inner) >= 15
-    assert inner.coil.max() - inner.coil.min() > 0.15  # the coil profile does vary under them
+    inner = t[(t.z > 7.7) & (t.z < 12.3) & (t.x_px > 12) & (t.x_px < data.shape[2] - 13) & (t.y_px > 12)
+              & (t.y_px < data.shape[1] - 13)]  # (the window within the image: seeds 0, ... have one at the wall)
     rr, cc = np.mgrid[-12:13, -12:13]
-    ratios = []
+    out = {k: [] for k in ("dy", "dx", "dz", "ratio")}
     for _, s in inner.iterrows():
         r0, c0 = int(round(s.y_px)), int(round(s.x_px))
         here = np.abs(sz - s.z) < 0.5 * s.extent_z + 0.05  # the slices the seed reaches
         win = data[here, r0 - 12:r0 + 13, c0 - 12:c0 + 13]
         m = win.sum()
-        assert (win.sum(axis=(0, 2)) @ rr[:, 0] / m + r0) == pytest.approx(s.y_px, abs=0.25)
-        assert (win.sum(axis=(0, 1)) @ cc[0] / m + c0) == pytest.approx(s.x_px, abs=0.25)
-        assert (win.sum(axis=(1, 2)) @ sz[here] / m) == pytest.approx(s.z, abs=0.02)
-        ratios.append(m / (1000.0 * s.amplitude * s.coil * np.pi / 6 * s.diameter ** 3 / (0.1 * PX * PX)))
-    ratios = np.array(ratios)
-    assert ratios.std() < 0.02 and 1.0 < ratios.mean() < 1.12, ratios
+        out["dy"].append(win.sum(axis=(0, 2)) @ rr[:, 0] / m + r0 - s.y_px)
+        out["dx"].append(win.sum(axis=(0, 1)) @ cc[0] / m + c0 - s.x_px)
+        out["dz"].append(win.sum(axis=(1, 2)) @ sz[here] / m - s.z)
+        out["ratio"].append(m / (1000.0 * s.amplitude * s.coil * np.pi / 6 * s.diameter ** 3 / (0.1 * PX * PX)))
+    return inner, {k: np.array(v) for k, v in out.items()}
+
+
+def test_series_truth_matches_its_images(flat_field, scene):
+    """Isolated seeds of a noise-free rendered series: the moments of the magnitude image
+    over the slices a seed reaches sit at the truth's position (the magnitude rectifies the
+    ringing of the neighbours), and the image mass is proportional to amplitude x coil x
+    volume (the ratio's spread is well below the coil's ~6 %; it is a few per cent above 1
+    because the magnitude image rectifies the ringing's negative lobes).  docs/test-tolerances.md
+    rows "noise-free series truth ..." (render seeds 0..9): the bars are their 4-sigma
+    bounds (TRUTH_BARS)."""
+    inner, e = series_truth_errors(flat_field, scene)
+    assert len(inner) >= 15
+    assert inner.coil.max() - inner.coil.min() > 0.15  # the coil profile does vary under them
+    inplane = np.abs(np.concatenate([e["dy"], e["dx"]]))
+    assert inplane.max() < TRUTH_BARS["px"] and np.median(inplane) < TRUTH_BARS["px_median"], e
+    assert np.abs(e["dz"]).max() < TRUTH_BARS["z"], e["dz"]
+    ratios = e["ratio"]
+    assert ratios.std() < TRUTH_BARS["ratio_sd"], ratios
+    assert TRUTH_BARS["ratio_mean"][0] < ratios.mean() < TRUTH_BARS["ratio_mean"][1], ratios
     assert (ratios * inner.coil.to_numpy()).std() > 2 * ratios.std()
+
+
+# 4-sigma bounds over render seeds 0..9 (docs/test-tolerances.md rows "noise-free series truth ..."),
+# rounded toward the mean: the largest in-plane error 0.150 +- 0.073 px (heavy-tailed: one seed
+# of ~35 at 0.25-0.30 px in seeds 0 and 6, which failed the former 0.25; the median
+# 0.016 +- 0.003 px), the largest z error 0.0057 +- 0.0017 mm (was 0.02), the ratios' sd
+# 0.0144 +- 0.0024 and mean 1.0785 +- 0.0034 (were 0.02 and 1.0-1.12)
+TRUTH_BARS = dict(px=0.442, px_median=0.0289, z=0.0124, ratio_sd=0.0239, ratio_mean=(1.07, 1.09))
 
 
 def test_gibbs_ringing_only_with_k_space_truncation():
@@ -156,17 +184,37 @@ def test_gibbs_ringing_only_with_k_space_truncation():
         assert off.max() <= 1.0 + 1e-4 and off.min() >= -1e-4, (psf, off.max(), off.min())
 
 
+RICIAN_SEED = 1  # render seed of rician_background; benchmarks/bench_test_tolerances.py varies it over 0..9
+
+
+def rician_background(flat_field, scene, seed=RICIAN_SEED):
+    """(tracers rendered, pixels n, dict of relative errors ``mean``, ``square``, ``sd``) of
+    the background of an empty cell (2 scans, 3 slices, 10 mm field of view) against the
+    Rayleigh moments sigma sqrt(pi/2), 2 sigma^2, sigma sqrt(2 - pi/2).  Also used by
+    benchmarks/bench_test_tolerances.py."""
+    r = mri.render_series(flat_field, scene, seed=seed, n_scans=2, z_range=(5.0, 6.6), fov_x=10.0, density=1e-7)
+    img = np.concatenate([r.series.load(k).data.ravel() for k in range(2)]).astype(float)
+    sigma = mri.Acquisition().noise_sigma()
+    return len(r.truth), img.size, dict(mean=img.mean() / (sigma * np.sqrt(np.pi / 2)) - 1,
+                                        square=np.mean(img ** 2) / (2 * sigma ** 2) - 1,
+                                        sd=img.std() / (sigma * np.sqrt(2 - np.pi / 2)) - 1)
+
+
+# relative standard errors x sqrt(n) of a Rayleigh sample's mean (sd / mean = sqrt((4 - pi) / pi)),
+# mean square (M^2 exponential: 1) and sd (sqrt((excess kurtosis + 2) / 4), excess kurtosis 0.2451)
+RICIAN_SE = dict(mean=0.5227, square=1.0, sd=0.7492)
+
+
 def test_rician_background_statistics(flat_field, scene):
     """The background of an empty cell is Rayleigh: mean sigma sqrt(pi/2), mean square
-    2 sigma^2 (1e5 pixels: standard errors 0.2 %, bars 1 %)."""
-    r = mri.render_series(flat_field, scene, seed=1, n_scans=2, z_range=(5.0, 6.6), fov_x=10.0, density=1e-7)
-    assert len(r.truth) == 0
-    img = np.concatenate([r.series.load(k).data.ravel() for k in range(2)]).astype(float)
-    assert img.size > 1e5
-    sigma = mri.Acquisition().noise_sigma()
-    assert img.mean() == pytest.approx(sigma * np.sqrt(np.pi / 2), rel=0.01)
-    assert np.mean(img ** 2) == pytest.approx(2 * sigma ** 2, rel=0.01)
-    assert img.std() == pytest.approx(sigma * np.sqrt(2 - np.pi / 2), rel=0.01)
+    2 sigma^2, sd sigma sqrt(2 - pi/2).  Analytic bars: 4 relative standard errors
+    RICIAN_SE / sqrt(n) of n independent pixels (were 1 % each, 4.4-7.6 of them);
+    docs/test-tolerances.md rows "empty-cell Rayleigh background ..." (render seeds 0..9)
+    measured the pulls."""
+    n_tracers, n, rel = rician_background(flat_field, scene)
+    assert n_tracers == 0 and n > 1e5
+    for k, v in rel.items():
+        assert abs(v) < 4 * RICIAN_SE[k] / np.sqrt(n), (k, v, n)
 
 
 def test_ideal_acquisition_is_the_sphere_renderer():

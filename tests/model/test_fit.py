@@ -24,7 +24,7 @@ def test_closed_form_ratio_on_straight_segments(seed):
     m, a = straight_closed_fit(seed)
     assert m.fraction.value == pytest.approx(1.0, abs=0.01)
     assert abs(a.value - RATIO) < 4 * a.error
-    assert abs(a.value / RATIO - 1) < 0.0094  # 0.0002 +- 0.0023 over seeds 0..9: |mean| + 4 sd
+    assert abs(a.value / RATIO - 1) < 0.00938  # 0.0002 +- 0.0023 over seeds 0..9: |mean| + 4 sd (0.009388; was 0.0094)
     assert 0 < a.error < 0.021  # 0.0111 +- 0.0025 over seeds 0..9: mean + 4 sd
 
 
@@ -56,7 +56,7 @@ def test_band_fit_on_a_finer_narrow_band_field():
     e = f.estimate
     assert e.ok, e.note
     assert abs(e.value - RATIO) < 4 * e.error
-    assert abs(e.value / RATIO - 1) < 0.018  # 0.0033 +- 0.0037 over seeds 0..9: |mean| + 4 sd
+    assert abs(e.value / RATIO - 1) < 0.0179  # 0.0033 +- 0.0037 over seeds 0..9: |mean| + 4 sd (0.01793; was 0.018)
     assert cpu < 10 and f.cost_s > 0
     assert ratio_from_angle(m).value / RATIO - 1 > 0.01
 
@@ -70,14 +70,14 @@ def test_branch_fraction_and_both_branches_of_a_split_closed_zone():
     f = m.fraction
     # -0.0009 +- 0.0017 over seeds 0..9 (bar |mean| + 4 sd); the reported error is about 15x
     # that scatter (pull sd 0.07), so 4 errors alone would allow 0.1
-    assert abs(f.value - 0.4) < min(4 * f.error, 0.0076)
+    assert abs(f.value - 0.4) < min(4 * f.error, 0.00756)  # (4-sigma bound 0.007565; was 0.0076)
     t = m.branches.table
     mid = t[(t["other"] > 20) & (t["other"] < 25)]
     assert mid["split"].all()
     # largest misses over the middle columns, seeds 0..9: 0.139 +- 0.095 (up to 0.326) and
-    # 0.103 +- 0.034 mm; bars at mean + 4 sd
+    # 0.103 +- 0.034 mm; bars at mean + 4 sd (the upper 0.2389 -> 0.238; was 0.24)
     assert np.allclose(mid["centre_1"], 3.0, atol=0.5)
-    assert np.allclose(mid["centre_2"], 12.5, atol=0.24)
+    assert np.abs(mid["centre_2"] - 12.5).max() < 0.238
     assert not ratio_from_angle(m).ok and "fraction" in ratio_from_angle(m).note
     assert not fit_ratio_narrow_band(m).estimate.ok
 
@@ -106,8 +106,9 @@ def test_split_profile_single_step_stays_single():
 def test_open_cell_bent_fraction_and_no_closed_form():
     """docs/test-tolerances.md row "fit, open bent fraction ..." (seeds 0..9)."""
     m = open_bent_measurement(2)
-    # -0.0003 +- 0.0024 over seeds 0..9, bar |mean| + 4 sd (the reported error is ~10x the scatter)
-    assert abs(m.fraction.value - 0.3) < min(4 * m.fraction.error, 0.01)
+    # -0.0003 +- 0.0024 over seeds 0..9, bar |mean| + 4 sd 0.009897 -> 0.00989 (was 0.01; the
+    # reported error is ~10x the scatter)
+    assert abs(m.fraction.value - 0.3) < min(4 * m.fraction.error, 0.00989)
     assert not ratio_from_angle(m).ok and "open cell" in ratio_from_angle(m).note
     assert not fit_ratio_narrow_band(m).estimate.ok
 
@@ -152,21 +153,35 @@ def test_switch_position():
     assert d.value == pytest.approx(11 + 0.3 / 0.5 * 1.5)
 
 
-def test_cells_without_data_do_not_lose_the_profiles():
-    """An MRI-like field: 6 % of the cells without a tracer (NaN) and empty rows above the
-    packing, as analyze_mri.py writes it spanning the cell: the centre line keeps most
-    profiles and the closed form still recovers the ratio within 4 sigma and 3 %."""
+GAPPY_SEED = 4  # field and gap seed of gappy_ratio; benchmarks/bench_test_tolerances.py varies it over 0..9
+
+
+def gappy_ratio(seed=GAPPY_SEED):
+    """An MRI-like field: straight_closed (closed_h10, h = 10 mm, field seed ``seed``) with 6 %
+    of the cells without a tracer (NaN, rng seed ``seed``) and empty rows above the packing
+    (z > 30 mm), as analyze_mri.py writes it spanning the cell.  Returns (profiles kept /
+    columns, ratio_from_angle's estimate).  Also used by benchmarks/bench_test_tolerances.py."""
     sc = load_scene("closed_h10")
-    ds = straight_closed(sc, 10.0, seed=4)
+    ds = straight_closed(sc, 10.0, seed=seed)
     D = ds["D"].values.copy()
-    rng = np.random.default_rng(4)
+    rng = np.random.default_rng(seed)
     D[rng.random(D.shape) < 0.06] = np.nan
     D[ds["z"].values > 30, :] = np.nan
     ds["D"] = (ds["D"].dims, D)
     m = measure_experiment(ds, sc, name="gappy")
-    assert len(m.centre) >= 0.9 * ds["y"].size
-    a = ratio_from_angle(m)
-    assert abs(a.value - RATIO) < 4 * a.error and abs(a.value / RATIO - 1) < 0.03
+    return len(m.centre) / ds["y"].size, ratio_from_angle(m)
+
+
+def test_cells_without_data_do_not_lose_the_profiles():
+    """The centre line of a field with empty cells and rows keeps most profiles and the
+    closed form still recovers the ratio within 4 of its errors and GAPPY_REL; docs/test-tolerances.md
+    rows "fit, gappy closed zone ..." (seeds 0..9)."""
+    kept, a = gappy_ratio()
+    assert kept >= 0.9
+    assert abs(a.value - RATIO) < 4 * a.error and abs(a.value / RATIO - 1) < GAPPY_REL
+
+
+GAPPY_REL = 0.0157  # 4-sigma bound over seeds 0..9: -0.0005 +- 0.0038 (was 0.03); the pull's sd is 0.42
 
 
 def test_combine_counts_a_shared_systematic_error_once():

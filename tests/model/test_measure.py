@@ -99,31 +99,59 @@ def test_centre_points_error_is_sem_over_slope():
     assert np.allclose(err, 0.02 * math.sqrt(math.pi), rtol=0.02)
 
 
+NOISE_SEED = 4  # rng seed of noisy_v_zone; benchmarks/bench_test_tolerances.py varies it over 0..9
+
+
+def noisy_v_zone(seed=NOISE_SEED, sem=0.02):
+    """closed_h10's V-shaped zone at beta = 38 deg (erf width 0.8 mm, 0.25 mm cells) with
+    Gaussian noise ``sem`` on D (clipped to 0..1) and D_sem = ``sem``: (scene, field, beta)."""
+    s = load_scene("closed_h10")
+    beta = math.radians(38.0)
+    y = np.arange(0.125, 45, 0.25)
+    z = np.arange(0.125, 40, 0.25)
+    rng = np.random.default_rng(seed)
+    Y, Z = np.meshgrid(y, z)
+    d = (22.5 - np.abs(Y - 22.5)) / math.tan(beta) - Z
+    D = np.clip(0.5 * (1 + erf(d / 0.8)) + rng.normal(0, sem, d.shape), 0, 1)
+    return s, make_field(y, z, D, np.full(D.shape, sem), np.full(D.shape, 100)), beta
+
+
+def erf_incidence_pulls(seed=NOISE_SEED):
+    """incidence_angles (h = 10 mm) of :func:`noisy_v_zone` read at the D = 1/2 line and with
+    erf centres: per side (left, right) the erf reading's pull (angle - beta) / error, its
+    error / the D = 1/2 line's, and the pull between the two readings.  Returns a dict of
+    lists (2 sides) ``pull``, ``half_pull``, ``err_ratio``, ``between``.  Also used by
+    benchmarks/bench_test_tolerances.py."""
+    s, f, beta = noisy_v_zone(seed)
+    half = incidence_angles(s, f, 10.0)
+    fit = incidence_angles(s, f, 10.0, centres="erf")
+    out = dict(pull=[], half_pull=[], err_ratio=[], between=[])
+    for h, e in zip(half, fit):
+        out["pull"].append((e.angle - beta) / e.angle_err)
+        out["half_pull"].append((h.angle - beta) / h.angle_err)
+        out["err_ratio"].append(e.angle_err / h.angle_err)
+        out["between"].append((e.angle - h.angle) / math.hypot(e.angle_err, h.angle_err))
+    return out
+
+
 def test_erf_centres_give_the_same_angles():
     """centres="erf" (erf fits within 3 mm of each row's crossing) on the known zones:
     the same angles as the D = 1/2 line within their errors; the erf centre's error is
     floored at the crossing's own error (an ensemble's cells share its bands), so the
     errors agree within 5 %; an unknown name is refused.  Over seeds 0..29 of the noise
     (D_sem 0.02): largest pull |angle - beta| / error 1.8 with the floor (3.1 without;
-    bar 4), error ratio at most 1.007, largest pull between the two readings 1.2 (bar 4)."""
-    s = load_scene("closed_h10")
-    beta = math.radians(38.0)
-    y = np.arange(0.125, 45, 0.25)
-    z = np.arange(0.125, 40, 0.25)
-    rng = np.random.default_rng(4)
-    Y, Z = np.meshgrid(y, z)
-    d = (22.5 - np.abs(Y - 22.5)) / math.tan(beta) - Z
-    sem = 0.02
-    D = np.clip(0.5 * (1 + erf(d / 0.8)) + rng.normal(0, sem, d.shape), 0, 1)
-    from granmri.fields import make_field
-    f = make_field(y, z, D, np.full(D.shape, sem), np.full(D.shape, 100))
-    half = incidence_angles(s, f, 10.0)
-    fit = incidence_angles(s, f, 10.0, centres="erf")
-    for h, e in zip(half, fit):
-        assert e.angle == pytest.approx(beta, abs=4 * e.angle_err)
-        assert e.angle_err <= 1.05 * h.angle_err
-        assert abs(e.angle - h.angle) < 4 * math.hypot(e.angle_err, h.angle_err)
+    bar 4), error ratio at most 1.007, largest pull between the two readings 1.2 (bar 4).
+    docs/test-tolerances.md rows "erf centres of a noisy V zone ..." (rng seeds 0..9)."""
+    p = erf_incidence_pulls()
+    # the floored error is conservative: over seeds 0..9 the erf pulls spread by 0.33-0.56, the
+    # pulls between the readings by 0.42 (the two share the noise); the bars are the 4-sigma
+    # bounds of the largest of the two sides (were 4 and 4)
+    for pull, ratio, between in zip(p["pull"], p["err_ratio"], p["between"]):
+        assert abs(pull) < 1.95
+        assert ratio <= 1.05
+        assert abs(between) < 1.73
     # the erf centre of a row is the erf's centre, with the fit's error
+    s, f, beta = noisy_v_zone()
     yy, cc, ee = erf_centre_points(f, along="z")
     assert yy.size > 100 and np.all(ee > 0)
     with pytest.raises(ValueError, match="centres"):

@@ -105,15 +105,15 @@ def test_analyze_pipeline(dataset, tmp_path, capsys):
     # 0.0082 +- 0.0009 over 5541 +- 220 cells, |x0 - 30| 0.054 +- 0.010 mm, marker RMS 0.0808 +-
     # 0.0022 and max 0.135 +- 0.014 mm, centre symmetry 0.15 +- 0.11 mm; bars mean -+ 4 sd (they
     # were 0.03 / 2000, 0.3, 0.1, 0.2 and 1.0)
-    assert e["rms"] < 0.0117 and e["n"] > 4660, e
+    assert e["rms"] < 0.0116 and e["n"] > 4660, e  # 4-sigma bound 0.01165 (was 0.0117)
     assert f.z.values[0] == pytest.approx(pd.read_csv(out / "layers.csv")["z_mm"].min())
     assert summ["truth"]["field_rms"] == pytest.approx(e["rms"])
-    assert e["x0"] < 0.093, e
+    assert e["x0"] < 0.0929, e  # 4-sigma bound 0.09299 (was 0.093)
     assert len(summ["layers"]) == 20
     # 720 px photos: 0.25 mm per pixel, so 0.1 mm is 0.4 px (12 MP photos: benchmark)
-    assert e["marker_rms"] < 0.09 and e["marker_max"] < 0.19, e
+    assert e["marker_rms"] < 0.0897 and e["marker_max"] < 0.19, e  # 4-sigma bound 0.08977 (was 0.09)
     # a layer below the arched band's apex has two zone centres, symmetric about W/2
-    assert e["two"] > 0 and e["sym"] < 0.6, e
+    assert e["two"] > 0 and e["sym"] < 0.592, e  # 4-sigma bound 0.5928 (was 0.6)
     p = pd.read_csv(res / "profiles" / "layer_01.csv")
     assert list(p.columns) == ["y", "x_b", "x_b_err", "D", "D_err", "valid_frac", "flag"]
     for fig in ("montage.png", "field.png", "profiles.png"):

@@ -155,7 +155,7 @@ def test_uncalibrated_warning_then_calibrated(boards, tmp_path):
     assert rc == 0 and rc_cal == 0 and rc2 == 0
     assert "warning: lens distortion not described by the rig" in err and "calibrate_camera.py" in err
     assert len(summ0["warnings"]) == 1 and summ0["camera"]["distortion_k1_k2_p1_p2_k3"] is None
-    assert e["k1_extra"] < -0.25  # was -0.1
+    assert e["k1_extra"] < -0.255  # 4-sigma bound -0.2548 rounded toward the mean (was -0.25; before that -0.1)
     assert "warning" not in err2
     rig = load_rig(tmp_path / "rig.json")
     assert summ["warnings"] == [] and summ["camera"]["distortion_k1_k2_p1_p2_k3"] == list(rig.distortion)

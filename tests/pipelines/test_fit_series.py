@@ -27,6 +27,8 @@ EXPERIMENTS = [  # name, scene, method, field maker
     ("y066_mri", "open_y066", "mri", lambda sc, seed: open_zone(sc, seed=seed)),
 ]
 SETTINGS = ModelSettings(n=50, seed=1, scale=4.0, grid=1.0)
+DATA_SEED = 20   # experiment k's field seed is DATA_SEED + k; benchmarks/bench_test_tolerances.py uses 10 s
+MODEL_SEED = 90  # and its cached model field's MODEL_SEED + k; the benchmark uses 10 s + 5 (s = 0..9)
 
 
 def _main():
@@ -36,26 +38,26 @@ def _main():
     return mod.main
 
 
-def write_series(folder, experiments=EXPERIMENTS, extra=""):
+def write_series(folder, experiments=EXPERIMENTS, extra="", seed=DATA_SEED):
     folder.mkdir(parents=True, exist_ok=True)
     lines = ['title = "test series"', "[model]", f"n = {SETTINGS.n}", f"seed = {SETTINGS.seed}",
              f"scale = {SETTINGS.scale}", f"grid = {SETTINGS.grid}", ""]
     for k, (name, scene, method, make) in enumerate(experiments):
         sc = load_scene(scene)
         (folder / name).mkdir(exist_ok=True)
-        save_field(make(sc, 20 + k), folder / name / "field.nc")
+        save_field(make(sc, seed + k), folder / name / "field.nc")
         lines += ["[[experiment]]", f'name = "{name}"', f'field = "{name}/field.nc"', f'scene = "{scene}"',
-                  f'method = "{method}"', f"seed = {20 + k}", ""]
+                  f'method = "{method}"', f"seed = {seed + k}", ""]
     (folder / "SERIES.toml").write_text("\n".join(lines) + extra)
     return folder / "SERIES.toml"
 
 
-def fill_cache(cache, experiments=EXPERIMENTS):
+def fill_cache(cache, experiments=EXPERIMENTS, seed=MODEL_SEED):
     """The 'model' of each scene: the same geometry with other noise, stored under the key
     fit_series looks for, so no Monte Carlo ensemble runs in the test."""
     for k, (name, scene, method, make) in enumerate(experiments):
         sc = load_scene(scene)
-        save_field(make(sc, 90 + k), model_cache_file(cache, sc, SETTINGS))
+        save_field(make(sc, seed + k), model_cache_file(cache, sc, SETTINGS))
 
 
 @dataclass(frozen=True)
@@ -87,20 +89,23 @@ def _stub_surrogate(calls):
     return mod
 
 
-@pytest.fixture(scope="module")
-def report(tmp_path_factory):
-    base = tmp_path_factory.mktemp("series")
+def series_report(base, data_seed=DATA_SEED, model_seed=MODEL_SEED):
+    """fit_series.py on the series of EXPERIMENTS (field seeds ``data_seed`` + k, cached
+    model fields ``model_seed`` + k, the surrogate stubbed, a reused a/d calibration) into
+    ``base``/out.  Returns (exit status, out folder, the stub's calls).  Also used by
+    benchmarks/bench_test_tolerances.py."""
     cal = {"material": "glass", "a_over_d": 0.41, "a_over_d_err": 0.03, "scene_a_over_d": 0.42,
            "width_measured_mm": 1.2, "width_measured_err_mm": 0.05, "exponent": 0.5,
            "trials": [{"a_over_d": a, "width": 1.2 * (a / 0.41) ** 0.5, "width_err": 0.04} for a in (0.21, 0.42, 0.84)]}
     (base / "data").mkdir()
     (base / "data" / "cal.json").write_text(json.dumps(cal))
-    series = write_series(base / "data", extra='\n[surrogate]\ngrid_points = 6\n\n[[calibration]]\nreport = "cal.json"\n')
+    series = write_series(base / "data", extra='\n[surrogate]\ngrid_points = 6\n\n[[calibration]]\nreport = "cal.json"\n',
+                          seed=data_seed)
     # the first experiment's synthetic truth made at another mesh scale than [model]'s
     (base / "data" / EXPERIMENTS[0][0] / "meta.json").write_text(json.dumps({"truth": {"scale": 2.0}}))
     cache = base / "cache"
     cache.mkdir()
-    fill_cache(cache)
+    fill_cache(cache, seed=model_seed)
     out = base / "out"
     calls = []
     import model
@@ -111,6 +116,21 @@ def report(tmp_path_factory):
         mp.setattr(model, "surrogate", stub, raising=False)
         rc = run_cli(_main(), [str(series), "-o", str(out), "--cache", str(cache), "--no-critical", "--no-band-fit"],
                      prog="fit_series.py")
+    return rc, out, calls
+
+
+def series_numbers(out):
+    """report.json's closed-form ratio / the scenes' ratio - 1 and the closed series'
+    measured switch (value, error in mm) of a series_report folder ``out``."""
+    doc = json.loads((out / "report.json").read_text())
+    fr = doc["friction_ratio"]
+    sw = doc["switch"]["closed"]["measured"]
+    return dict(angle_rel=fr["angle"]["value"] / fr["scene"]["value"] - 1, switch=sw["value"], switch_err=sw["error"])
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    rc, out, calls = series_report(tmp_path_factory.mktemp("series"))
     assert rc == 0
     # the surrogate was called once per experiment with the [surrogate] options of the file
     assert calls == [(e[1], {"grid_points": 6}) for e in EXPERIMENTS]
@@ -133,16 +153,25 @@ def test_files_and_figures(report):
         assert "truth's own Monte Carlo offset" in text.replace("&#x27;", "'"), name
     # every model field came from the cache
     assert all(x["model"]["cache_hit"] for x in doc["experiments"])
-    # the closed form on the straight zone of h = 8 mm recovers the ratio within 3 %
+    # the closed form on the straight zone of h = 8 mm recovers the ratio; docs/test-tolerances.md
+    # rows "fit_series.py ..." (field and model seeds 10 s, 10 s + 5, s = 0..9)
+    num = series_numbers(report)
+    assert abs(num["angle_rel"]) < SERIES_BARS["angle_rel"]
     fr = doc["friction_ratio"]
-    assert abs(fr["angle"]["value"] / fr["scene"]["value"] - 1) < 0.03
     # the surrogate's estimates (a stub here) combined with their errors, cost and cache state kept
     assert fr["mc"]["value"] == pytest.approx((2 * 1.62 + 1.64) / 3)
     assert fr["mc"]["error"] == pytest.approx(0.02 / math.sqrt(3))
     assert all(x["ratio_mc"]["cache_hit"] and x["ratio_mc"]["cost_s"] == 0.5 for x in doc["experiments"])
     # the closed series switches between 8 mm (escaped) and 12.5 mm (30 % escaped)
-    sw = doc["switch"]["closed"]["measured"]
-    assert 8.0 < sw["value"] < 12.5 and sw["error"] > 0
+    lo, hi = SERIES_BARS["switch"]
+    assert lo < num["switch"] < hi and num["switch_err"] > 0
+
+
+# 4-sigma bounds over field / model seeds 10 s, 10 s + 5 (s = 0..9), docs/test-tolerances.md rows
+# "fit_series.py ...": the closed form 0.0041 +- 0.0028 (was 3 %); the switch 11.216 +- 0.010 mm (was
+# 8-12.5 mm, the two experiments' heights; the line through their escaped fractions, 1.0 at 8 mm and
+# 0.3 at 12.5 mm, crosses 1/2 at 8 + 4.5 / 1.4 = 11.21 mm)
+SERIES_BARS = dict(angle_rel=0.0152, switch=(11.18, 11.25))
 
 
 def test_html_self_contained_and_numbers_match_report_json(report):

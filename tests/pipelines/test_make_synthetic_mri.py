@@ -34,30 +34,47 @@ def _run(*args):
                        env={"MPLBACKEND": "Agg", "NUMBA_CACHE_DIR": str(ROOT / ".numba_cache"), "PATH": "/usr/bin:/bin"})
 
 
+MAKE_SEED = 7  # make_synthetic.py --seed of the dataset; benchmarks/bench_test_tolerances.py varies it over 0..9
+PER_SLICE = 160 * 39.25 / 40  # tracer centres per slice: 40 x (40 - 0.75) x 0.8 mm / 8 mm^3
+
+
+def slice_count_pull(truth):
+    """(slices of scan 0, (mean tracers per inner slice of scan 0 - PER_SLICE) / sqrt(160 / 40),
+    the Poisson sd of a mean of 40 slices of 160) of a truth table.  Also used by
+    benchmarks/bench_test_tolerances.py."""
+    per_slice = truth[truth.scan == 0].groupby("slice").size()
+    return per_slice.size, (per_slice.iloc[1:-1].mean() - PER_SLICE) / np.sqrt(160 / 40)
+
+
 @pytest.mark.parametrize("fmt", ["paravision"])
 def test_make_synthetic_mri_dataset(tmp_path, field_file, fmt):
     out = tmp_path / "ds"
-    r = _run("open_y066", "--mri", "--field", field_file, "--format", fmt, "--scans", 2, "--seed", 7, "-o", out)
+    r = _run("open_y066", "--mri", "--field", field_file, "--format", fmt, "--scans", 2, "--seed", MAKE_SEED,
+             "-o", out)
     assert r.returncode == 0, r.stderr
     assert "2 " + fmt + " scans of 42 slices" in r.stdout
     for f in ("experiment.toml", "truth.csv", "field.nc", "preview.png"):
         assert (out / f).is_file(), f
     ser = read_series(out)
     assert len(ser) == 2 and ser.step == 2.5 and ser.slice_z.size == 42
-    assert ser.meta["seed"] == 7 and ser.meta["scene"] == "open_y066"
+    assert ser.meta["seed"] == MAKE_SEED and ser.meta["scene"] == "open_y066"
     scan = ser.load(1)
     assert scan.shape == (42, 263, 256) and scan.pixel_size == pytest.approx((0.156, 0.156))
     truth = pd.read_csv(out / "truth.csv")
     assert {"x", "y", "z", "x_px", "y_px", "slice", "scan", "frame", "particle", "dx_true", "D_true"} <= set(truth)
-    # full height: tracers in every slice, 40 x 40 x 0.8 mm / 8 mm^3 = 160 centres per slice
-    per_slice = truth[truth.scan == 0].groupby("slice").size()
-    assert per_slice.size == 42 and abs(per_slice.iloc[1:-1].mean() - 160 * 39.25 / 40) < 3 * np.sqrt(160 / 40)
+    # full height: tracers in every slice, 40 x 40 x 0.8 mm / 8 mm^3 = 160 centres per slice;
+    # docs/test-tolerances.md row "make_synthetic.py --mri: mean tracers per inner slice ..."
+    n_slices, pull = slice_count_pull(truth)
+    assert n_slices == 42 and abs(pull) < SLICE_COUNT_BAR, pull
     # the truth sits on bright pixels of the written scans
     t1 = truth[(truth.scan == 1) & (truth.signal > 600)]
     vals = scan.data[t1.slice, np.rint(t1.y_px).astype(int), np.rint(t1.x_px).clip(0, 255).astype(int)]
     assert np.median(vals) > 10 * ser.meta["noise_sigma"]
     # the field is stored with the data
     assert load_field(out / "field.nc")["D"].shape == load_field(field_file)["D"].shape
+
+
+SLICE_COUNT_BAR = 3.0  # Poisson sigmas of the mean of 40 slices; set from the row
 
 
 def test_make_synthetic_mri_bad_input(tmp_path):

@@ -31,16 +31,31 @@ def test_kernel_equals_scipy(k):
     np.testing.assert_array_equal(band.path, mesh.points[band.nodes])
 
 
-def test_hashed_R_is_uniform_and_reproducible(meshes):
-    m = meshes["closed_h10"]
-    R = realization_R(m, 5, 17)
-    assert np.all((R > 0) & (R < 1))
+R_SEED = 5  # ensemble seed of hashed_R_pulls; benchmarks/bench_test_tolerances.py varies it over 0..9
+
+
+def hashed_R_pulls(mesh, seed=R_SEED, i=17):
+    """The R numbers of realizations ``i`` and ``i + 1`` of ensemble ``seed`` on ``mesh``
+    against independent uniforms, each in units of its standard error for n = bonds: (mean
+    - 1/2) / sqrt(1/12 n), (variance - 1/12) / sqrt(1/180 n) and the correlation of the two
+    realizations times sqrt(n).  Returns (R, dict of the three pulls).  Also used by
+    benchmarks/bench_test_tolerances.py."""
+    R = realization_R(mesh, seed, i)
     n = R.size
-    assert abs(R.mean() - 0.5) < 5 * np.sqrt(1 / 12 / n)
-    assert abs(R.var() - 1 / 12) < 5 * np.sqrt(1 / 180 / n)
-    np.testing.assert_array_equal(R, realization_R(m, 5, 17))
-    R2 = realization_R(m, 5, 18)
-    assert abs(np.corrcoef(R, R2)[0, 1]) < 5 / np.sqrt(n)
+    return R, dict(mean=(R.mean() - 0.5) / np.sqrt(1 / 12 / n), var=(R.var() - 1 / 12) / np.sqrt(1 / 180 / n),
+                   corr=np.corrcoef(R, realization_R(mesh, seed, i + 1))[0, 1] * np.sqrt(n))
+
+
+def test_hashed_R_is_uniform_and_reproducible(meshes):
+    """Analytic bars, 5 standard errors of n independent uniforms; docs/test-tolerances.md
+    rows "hashed R ..." (ensemble seeds 0..9: pull sds near 1, the uniforms behave as
+    independent)."""
+    m = meshes["closed_h10"]
+    R, pulls = hashed_R_pulls(m)
+    assert np.all((R > 0) & (R < 1))
+    for k, v in pulls.items():
+        assert abs(v) < 5, (k, v)
+    np.testing.assert_array_equal(R, realization_R(m, R_SEED, 17))
 
 
 def test_zero_strength_bonds_on_free_surface(meshes):

@@ -101,7 +101,7 @@ def closed_bottom_and_top(seed):
 def test_closed_cell_moving_part_is_below_the_band():
     """docs/test-tolerances.md rows "closed_h10 (n = 24) ..." (seeds 0..9)."""
     bottom, top = closed_bottom_and_top(2)
-    assert bottom > 0.996, bottom  # the bottom row (away from the corners) moves: 0.9994 +- 0.0008, mean - 4 sd
+    assert bottom > 0.997, bottom  # the bottom row (away from the corners) moves: 0.9994 +- 0.0008, mean - 4 sd 0.9964 (rounded toward the mean; was 0.996)
     assert top == 0                         # top row is fixed
 
 

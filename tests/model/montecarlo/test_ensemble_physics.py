@@ -84,11 +84,12 @@ def test_open_cell_exit_angle_against_the_paper_resolution_value():
     m = e["m"]
     # over seeds 0..9 (a fixed mesh each, docs/test-tolerances.md rows "open_y066 exit ..."):
     # sin 0.797 +- 0.033 (0.752-0.839), its error 0.0046 +- 0.0011, in the glass 0.900 +-
-    # 0.016; bars mean +- 4 sd (the former 0.742 was 1.7 sd below the mean).  They still
+    # 0.016; bars mean +- 4 sd (the former 0.742 was 1.7 sd below the mean; the error's and the
+    # share's bars rounded toward the mean, 0.009 -> 0.00897, 0.83 -> 0.835).  They still
     # reject the per-column pressure (0.640), total reflection (0.614) and the vertical (0.54).
     assert 0.67 < m.sine < 0.93, m
-    assert 0 < m.sine_err < 0.009
-    assert e["in_glass"] > 0.83
+    assert 0 < m.sine_err < 0.00897
+    assert e["in_glass"] > 0.835
 
 
 def open_exit(seed):
@@ -112,12 +113,12 @@ def test_open_cell_both_branches_at_9_4_mm():
     b = open_branches(2)
     # over seeds 0..9 (docs/test-tolerances.md rows "open branches ..."): 0.303 +- 0.050
     # (0.223-0.377; a fixed mesh each), per column 0.912 +- 0.025; bars mean +- 4 sd (the
-    # former 20 % was 2 sd below the mean)
+    # former 20 % was 2 sd below the mean; per column mean - 4 sd 0.811, was 0.80)
     assert 0.10 < b["y094"] < 0.50, b
-    assert b["y094_column"] > 0.80, b
+    assert b["y094_column"] > 0.811, b
     # and far from the interface (y030 reaches the glass almost at once) almost only the
-    # bent branch (0.98 +- 0.022 over seeds 0..9)
-    assert b["y030"] > 0.89, b
+    # bent branch (0.98 +- 0.022 over seeds 0..9; mean - 4 sd 0.892, was 0.89)
+    assert b["y030"] > 0.892, b
 
 
 def open_branches(seed):
@@ -168,9 +169,9 @@ def test_single_material_split_cell_symmetric_and_widening():
     # than for independent cells: 1.47 +- 0.96 (0.69-3.73) over seeds 0..9, where the
     # former bar 0.5-1.6 failed; now mean + 4 sd above, D_sem no more than 1.4x too large
     # below.  The centres: largest |centre - split| / (3 err + 0.3 mm) 0.64 +- 0.35 (up to
-    # 1.28, the former bar 1); bar mean + 4 sd.
+    # 1.28, the former bar 1); bar mean + 4 sd (2.048, rounded toward the mean; was 2.05).
     assert 0.5 < m["chi2"] < 5.3, m
-    assert m["fits_ok"] and m["pull_max"] < 2.05, m
+    assert m["fits_ok"] and m["pull_max"] < 2.04, m
     widths = m["widths"]
     assert widths[4.0] < widths[16.0] < widths[30.0], widths
 

@@ -10,23 +10,40 @@ from model import load_scene
 from model.montecarlo.mesh import build_mesh, estimate_mesh
 
 
+MESH_SEED = 11  # seed of the closed_h10 mesh at scale 3; benchmarks/bench_test_tolerances.py varies it over 0..9
+
+
 @pytest.fixture(scope="module")
 def closed():
     scene = load_scene("closed_h10")
-    return scene, build_mesh(scene, 11, scale=3.0)
+    return scene, build_mesh(scene, MESH_SEED, scale=3.0)
 
 
-def test_node_density_follows_each_material(closed):
-    """Away from the walls, nodes per mm^2 = 1/a^2 of the local material (Poisson-like
-    count; 5 sigma)."""
-    scene, m = closed
+def node_density_pulls(scene, m):
+    """(count - expected) / sqrt(expected) of the nodes of mesh ``m`` (scale 3) away from
+    the walls in the corundum (z 1-9 mm) and glass (z 12-38 mm) layers, expected =
+    area / a^2 of the material.  Also used by benchmarks/bench_test_tolerances.py."""
     y, z = m.points.T
+    out = {}
     for name, (z0, z1) in (("corundum", (1.0, 9.0)), ("glass", (12.0, 38.0))):
         a = scene.material(name).a * 3.0
         sel = (y > 2) & (y < scene.width - 2) & (z > z0) & (z < z1)
         expect = (scene.width - 4) * (z1 - z0) / a**2
-        # jittered lattice: the count fluctuates far less than Poisson; 5 sqrt(N) is generous
-        assert abs(sel.sum() - expect) < 5 * np.sqrt(expect), name
+        out[name] = (sel.sum() - expect) / np.sqrt(expect)
+    return out
+
+
+def test_node_density_follows_each_material(closed):
+    """Away from the walls, nodes per mm^2 = 1/a^2 of the local material.  The count of a
+    jittered lattice fluctuates far less than Poisson: docs/test-tolerances.md rows "mesh
+    node density ..." (mesh seeds 0..9) give the bars, in Poisson sigmas (were 5)."""
+    for name, pull in node_density_pulls(*closed).items():
+        assert abs(pull) < NODE_DENSITY_BAR[name], (name, pull)
+
+
+# 4-sigma bounds over mesh seeds 0..9 (pulls 0.037 +- 0.14 and 0.030 +- 0.15: a jittered lattice is
+# sub-Poisson by 7x, the 5 Poisson sigmas the bar was were 35 of its sd)
+NODE_DENSITY_BAR = dict(corundum=0.577, glass=0.635)
 
 
 def test_bond_orientations_are_isotropic(closed):
