@@ -701,6 +701,13 @@ def _told_fit_series(seed):
         return tf.series_numbers(out)
 
 
+def _told_centroids(seed):
+    """tests/data_synthetic/test_mri_seeds.py::test_truth_is_the_seed_centroid, rng seed ``seed``."""
+    from tests.data_synthetic.test_mri_seeds import seed_centroid_errors
+
+    return seed_centroid_errors(seed)
+
+
 def _told_make_mri(seed):
     """tests/pipelines/test_make_synthetic_mri.py::test_make_synthetic_mri_dataset's tracers per
     slice: make_dataset (the renderer make_synthetic.py --mri calls; npz, the format does not
@@ -810,6 +817,7 @@ MEASUREMENTS = {
     "told_gappy": _told_gappy,
     "told_fit_series": _told_fit_series,
     "told_make_mri": _told_make_mri,
+    "told_centroids": _told_centroids,
 }
 
 
@@ -1491,7 +1499,7 @@ _EC = "tests/data_synthetic/test_mri.py::test_empty_cell_renders_pure_noise"
 ROWS += [Row("empty cell (1 slice, 5 mm view): (measured / requested noise sigma - 1) / (1 / 2 sqrt(n))",
              "told_empty", "pull", 4.0, "abs", _EC, physical="4 sigma of sqrt(mean M^2 / 2), n = 8416 pixels"),
          Row("empty cell: measured / requested noise sigma - 1 (the test's bar: 4 / (2 sqrt(8416)))", "told_empty",
-             "rel", 0.0218, "abs", _EC)]
+             "rel", 0.0218, "abs", _EC, physical="4 sigma of sqrt(mean M^2 / 2), n = 8416 pixels")]
 _RB = "tests/data_synthetic/test_mri_seeds.py::test_rician_background_statistics"
 ROWS += [Row(f"empty-cell Rayleigh background (2 scans, 3 slices, n = 100992): {_q} - 1, in standard errors", "told_rician_bg",
              _k, 4.0, "abs", _RB, physical="4 standard errors of n independent pixels")
@@ -1557,6 +1565,12 @@ ROWS += [Row("fit_series.py (h08, h125, y066 fields; cached models): closed-form
              hi=11.25),
          Row("fit_series.py: the switch's error (mm), for reference", "told_fit_series", "switch_err", math.nan, "info",
              "-")]
+_SC = "tests/data_synthetic/test_mri_seeds.py::test_truth_is_the_seed_centroid"
+ROWS += [Row("isolated seed centroids (12 seeds, noise-free, 0.05 mm slabs): largest in-plane |moment - truth| (px)",
+             "told_centroids", "px", 0.03, "upper", _SC),
+         Row("isolated seed centroids: largest |z moment - truth| (mm)", "told_centroids", "z", 0.00094, "upper", _SC),
+         Row("isolated seed centroids: largest |image mass / (amplitude x volume) - 1|", "told_centroids", "mass", 0.01,
+             "upper", _SC, physical="the fine grid's 1 %")]
 ROWS += [Row("make_synthetic.py --mri (2 scans, 42 slices): (mean tracers per inner slice - 157) / (Poisson sd of "
              "the mean, 2)", "told_make_mri", "pull", 3.0, "abs",
              "tests/pipelines/test_make_synthetic_mri.py::test_make_synthetic_mri_dataset[paravision]",

@@ -87,26 +87,41 @@ def test_coil_profile_range_and_smoothness():
     assert np.all(mri.CoilProfile.random(lo, hi, 0.0, np.random.default_rng(0)).grid([0, 9], [3], [4]) == 1.0)
 
 
-def test_truth_is_the_seed_centroid():
-    """An isolated seed (random size, elongation and tilt) rendered without noise in thin
-    slabs that tile z: the first moments of its images are its centroid (in-plane to
-    0.03 px: the k-space truncation's tails beyond the 41 px window; in z to 5 um: the
-    slabs' midpoint rule) and their sum is its volume x amplitude (to the fine grid's 1 %)."""
-    rng = np.random.default_rng(11)
-    seeds = mri.seed_shapes(12, rng)
+CENTROID_SEED = 11  # rng seed of seed_centroid_errors; benchmarks/bench_test_tolerances.py varies it over 0..9
+
+
+def seed_centroid_errors(seed=CENTROID_SEED, n=12):
+    """``n`` isolated seeds (random size, elongation and tilt, rng ``seed``) rendered without
+    noise in 0.05 mm slabs that tile z: the largest |first moment - truth| in-plane (px) and
+    in z (mm), and the largest |image mass / (amplitude x volume) - 1|.  Also used by
+    benchmarks/bench_test_tolerances.py."""
+    rng = np.random.default_rng(seed)
+    seeds = mri.seed_shapes(n, rng)
     t = 0.05
     zs = np.arange(-0.6, 0.6, t) + 0.5 * t
     rr, cc = np.mgrid[:41, :41]
-    for i in range(12):
+    px, z, mass = [], [], []
+    for i in range(n):
         one = seeds.subset([i])
         r0, c0, z0 = 20 + rng.random(), 20 + rng.random(), rng.uniform(-0.05, 0.05)
         stack = np.array([mri.draw_seeds((41, 41), [r0], [c0], [z0 - z], one, pixel_size=PX, thickness=t)
                           for z in zs], dtype=float)
         m = stack.sum()
-        assert (stack.sum(axis=0) * rr).sum() / m == pytest.approx(r0, abs=0.03)
-        assert (stack.sum(axis=0) * cc).sum() / m == pytest.approx(c0, abs=0.03)
-        assert stack.sum(axis=(1, 2)) @ zs / m == pytest.approx(z0, abs=0.005)
-        assert m == pytest.approx(one.amplitude[0] * one.volume[0] / (t * PX * PX), rel=0.01)
+        px += [abs((stack.sum(axis=0) * rr).sum() / m - r0), abs((stack.sum(axis=0) * cc).sum() / m - c0)]
+        z.append(abs(stack.sum(axis=(1, 2)) @ zs / m - z0))
+        mass.append(abs(m / (one.amplitude[0] * one.volume[0] / (t * PX * PX)) - 1))
+    return dict(px=max(px), z=max(z), mass=max(mass))
+
+
+def test_truth_is_the_seed_centroid():
+    """An isolated seed (random size, elongation and tilt) rendered without noise in thin
+    slabs that tile z: the first moments of its images are its centroid (in-plane to
+    0.03 px: the k-space truncation's tails beyond the 41 px window; in z to 0.94 um: the
+    slabs' midpoint rule) and their sum is its volume x amplitude (to the fine grid's 1 %).
+    docs/test-tolerances.md rows "isolated seed centroids ..." (rng seeds 0..9: 0.0154 +-
+    0.0046 px, 0.31 +- 0.16 um, 0.0060 +- 0.0015; the z bar is its 4-sigma bound, was 5 um)."""
+    e = seed_centroid_errors()
+    assert e["px"] < 0.03 and e["z"] < 0.00094 and e["mass"] < 0.01, e
 
 
 TRUTH_SEED = 3  # render seed of series_truth_errors; benchmarks/bench_test_tolerances.py varies it over 0..9
@@ -126,7 +141,7 @@ def series_truth_errors(flat_field, scene, seed=TRUTH_SEED):
     sz = r.series.slice_z
     t = r.truth[r.truth.scan == 0]
     inner = t[(t.z > 7.7) & (t.z < 12.3) & (t.x_px > 12) & (t.x_px < data.shape[2] - 13) & (t.y_px > 12)
-              & (t.y_px < data.shape[1] - 13)]  # (the window within the image: seeds 0, ... have one at the wall)
+              & (t.y_px < data.shape[1] - 13)]  # (the window inside the image: render seed 0 has a seed at the wall)
     rr, cc = np.mgrid[-12:13, -12:13]
     out = {k: [] for k in ("dy", "dx", "dz", "ratio")}
     for _, s in inner.iterrows():
@@ -208,7 +223,7 @@ RICIAN_SE = dict(mean=0.5227, square=1.0, sd=0.7492)
 def test_rician_background_statistics(flat_field, scene):
     """The background of an empty cell is Rayleigh: mean sigma sqrt(pi/2), mean square
     2 sigma^2, sd sigma sqrt(2 - pi/2).  Analytic bars: 4 relative standard errors
-    RICIAN_SE / sqrt(n) of n independent pixels (were 1 % each, 4.4-7.6 of them);
+    RICIAN_SE / sqrt(n) of n independent pixels (were 1 % each: 6.1, 3.2 and 4.2 of them);
     docs/test-tolerances.md rows "empty-cell Rayleigh background ..." (render seeds 0..9)
     measured the pulls."""
     n_tracers, n, rel = rician_background(flat_field, scene)
