@@ -586,6 +586,50 @@ def _tolb_compare(seed):
     return dict(rel=noise_rms_error(seed))
 
 
+def _tolc_noise(seed):
+    """tests/granmri/tracers/test_location.py::test_expected_noise_detections_match_noise_images's
+    counts on 30 noise images (rng seed ``seed``): per bar, |n - e| / the test's bar
+    (4 sqrt(e) + 0.2 e), the Poisson pull (n - e) / sqrt(e) and n / e."""
+    from tests.granmri.tracers.test_location import noise_detection_counts
+
+    out = {}
+    for u, (n, e) in noise_detection_counts(seed).items():
+        out[f"{u:.1f}_bar"] = abs(n - e) / (4 * math.sqrt(e) + 0.2 * e)
+        out[f"{u:.1f}_pull"] = (n - e) / math.sqrt(e)
+        out[f"{u:.1f}_ratio"] = n / e
+    return out
+
+
+def _tolc_blank(seed):
+    """test_location.py::test_locate_blank_and_saturated_slices's noise slice (seed ``seed``),
+    and the detections on ten more slices (seeds 100 + 10 seed + k) for the rate."""
+    from tests.granmri.tracers.test_location import blank_false_maxima
+
+    return dict(n=blank_false_maxima(seed), n10=sum(blank_false_maxima(100 + 10 * seed + k) for k in range(10)))
+
+
+def _tolc_falling(seed):
+    """tests/granmri/test_mutants_profiles.py::test_falling_profile_with_fixed_levels's fit
+    (noise seed ``seed``): centre and width pulls (value - truth) / the fit's error."""
+    from tests.granmri.test_mutants_profiles import falling_profile_fit
+
+    f = falling_profile_fit(seed)
+    return dict(c_pull=(f.center - 12.3) / f.center_err, w_pull=(f.width - 1.7) / f.width_err,
+                c_err=f.center_err, ok=float(f.ok and f.low == 1.0 and f.high == 0.0))
+
+
+def _tolc_bottom(seed):
+    from tests.granmri.tracers.test_scan import bottom_checks
+
+    return bottom_checks(seed)
+
+
+def _tolc_end_slabs(seed):
+    from tests.granmri.tracers.test_mutants_scan import end_slab_errors
+
+    return end_slab_errors(seed)
+
+
 MEASUREMENTS = {
     "oblique": lambda s: {"rms": oblique_boundary_rms(s)},
     "x0_shear": x0_shear_errors,
@@ -663,6 +707,12 @@ MEASUREMENTS = {
     "mri_mislinks": _tolb_mislinks,
     "recover_ad": _tolb_recover,
     "surrogate_coarse": _tolb_surrogate,
+    # helper tolC (2026-12-20): the analytic and comment-only bars of tests/granmri
+    "tolc_noise_detections": _tolc_noise,
+    "tolc_blank": _tolc_blank,
+    "tolc_falling": _tolc_falling,
+    "tolc_bottom": _tolc_bottom,
+    "tolc_end_slabs": _tolc_end_slabs,
 }
 
 
@@ -683,6 +733,17 @@ class Row:
     expected: float = 0.0
     hi: float = math.nan
     physical: str = ""
+
+
+def _none_of(n, what, fail_at):
+    """The physical bound of a count that was 0 on every seed (sd 0, the 4-sigma bound
+    degenerate): none of 10 x ``n`` ``what`` over seeds 0..9 puts the rate below 3 / (10 n)
+    at 95 % (the rule of three); at that rate a test's ``fail_at`` of ``n`` (the first
+    count its bar fails) have the Poisson probability p (tolC)."""
+    lam = 0.3  # n x 3 / (10 n)
+    p = 1.0 - sum(math.exp(-lam) * lam ** k / math.factorial(k) for k in range(fail_at))
+    return (f"binomial: 0 {what} in 10 x {n} over seeds 0..9, a rate below {3 / (10 * n):.2g} (95 %); "
+            f"{fail_at} of {n} (the bar fails) then have p {p:.1g}")
 
 
 _MRI = "tests/granmri/test_mri_accuracy.py::"
@@ -730,28 +791,28 @@ ROWS = [
         physical="as good as at the photo's own size (0.1 px slack)"),
     Row("tracer heights, thickness 1.2 mm, spacing 0.8 mm: RMS (mm)", "heights", "rms", 0.116, "upper",
         "tests/granmri/tracers/test_scan.py::test_heights_use_the_slice_thickness_not_the_spacing"),
-    Row("tracer heights, thickness 1.2 mm, spacing 0.8 mm: found fraction", "heights", "found", 0.91, "lower",
+    Row("tracer heights, thickness 1.2 mm, spacing 0.8 mm: found fraction", "heights", "found", 0.926, "lower",
         "tests/granmri/tracers/test_scan.py::test_heights_use_the_slice_thickness_not_the_spacing"),
-    Row("tracer heights, thickness = spacing 0.8 mm: found fraction", "heights08", "found", 0.88, "lower", _H08),
+    Row("tracer heights, thickness = spacing 0.8 mm: found fraction", "heights08", "found", 0.895, "lower", _H08),
     Row("tracer heights, thickness = spacing 0.8 mm: RMS (mm)", "heights08", "rms", 0.135, "upper", _H08),
     Row("tracer heights, thickness = spacing 0.8 mm: within a quarter spacing", "heights08", "quarter", 0.85,
         "lower", _H08),
-    Row("tracer heights, thickness = spacing 0.8 mm: bias (mm)", "heights08", "bias", 0.022, "abs", _H08),
+    Row("tracer heights, thickness = spacing 0.8 mm: bias (mm)", "heights08", "bias", 0.0209, "abs", _H08),
     Row("tracer heights, thickness = spacing 0.8 mm: median in-plane error (px)", "heights08", "xy_median_px", 0.085,
         "upper", _H08),
     Row("tracer heights, thickness = spacing 0.8 mm: plain centroid RMS (mm), for reference", "heights08",
         "centroid_rms", math.nan, "info", "-"),
-    Row("non-square pixels, x along columns: x RMS (mm)", "aniso_cols", "x_rms", 0.016, "upper",
+    Row("non-square pixels, x along columns: x RMS (mm)", "aniso_cols", "x_rms", 0.0155, "upper",
         "tests/granmri/tracers/test_anisotropic.py::test_locate_series_non_square_pixels_x_and_y_in_mm[cols]"),
-    Row("non-square pixels, x along columns: y RMS (mm)", "aniso_cols", "y_rms", 0.013, "upper",
+    Row("non-square pixels, x along columns: y RMS (mm)", "aniso_cols", "y_rms", 0.0145, "upper",
         "tests/granmri/tracers/test_anisotropic.py::test_locate_series_non_square_pixels_x_and_y_in_mm[cols]"),
     Row("non-square pixels, x along columns: x slope", "aniso_cols", "x_slope", 3.2e-3, "abs",
         "tests/granmri/tracers/test_anisotropic.py::test_locate_series_non_square_pixels_x_and_y_in_mm[cols]", 1.0),
     Row("non-square pixels, x along columns: y slope", "aniso_cols", "y_slope", 3.2e-3, "abs",
         "tests/granmri/tracers/test_anisotropic.py::test_locate_series_non_square_pixels_x_and_y_in_mm[cols]", 1.0),
-    Row("non-square pixels, x along rows: x RMS (mm)", "aniso_rows", "x_rms", 0.016, "upper",
+    Row("non-square pixels, x along rows: x RMS (mm)", "aniso_rows", "x_rms", 0.0155, "upper",
         "tests/granmri/tracers/test_anisotropic.py::test_locate_series_non_square_pixels_x_and_y_in_mm[rows]"),
-    Row("non-square pixels, x along rows: y RMS (mm)", "aniso_rows", "y_rms", 0.013, "upper",
+    Row("non-square pixels, x along rows: y RMS (mm)", "aniso_rows", "y_rms", 0.0145, "upper",
         "tests/granmri/tracers/test_anisotropic.py::test_locate_series_non_square_pixels_x_and_y_in_mm[rows]"),
     Row("non-square pixels, x along rows: x slope", "aniso_rows", "x_slope", 3.2e-3, "abs",
         "tests/granmri/tracers/test_anisotropic.py::test_locate_series_non_square_pixels_x_and_y_in_mm[rows]", 1.0),
@@ -778,9 +839,9 @@ for _f in FAMILIES:
     ROWS += [
         Row(f"spot family {_f} at SNR 10: radial RMS (px)", f"fam_{_f}", "rms", RMS_BAR[_f], "upper", _t),
         Row(f"spot family {_f} at SNR 10: found fraction", f"fam_{_f}", "found", 0.99, "lower", _t,
-            physical="every spot found (1 % slack)"),
+            physical=_none_of(200, "misses", 3)),
         Row(f"spot family {_f} at SNR 10: false detections (of 200)", f"fam_{_f}", "false", 2.5, "upper", _t,
-            physical="at most 1 % false spots (2 of 200)"),
+            physical="at most 1 % false spots (2 of 200); " + _none_of(200, "false spots", 3)),
         Row(f"spot family {_f} at SNR 10: largest |mean error| / standard error", f"fam_{_f}", "pull", 4.0, "upper",
             _t, physical="no bias: 4 standard errors of each image's own mean"),
     ]
@@ -790,42 +851,43 @@ _T = {k: f"{_LOC}test_locate_{k}" for k in ("snr10_rms_error_below_0p1_px", "no_
 ROWS += [
     Row("SNR-10 images (4 x 200 paper seeds): radial RMS (px)", "snr10", "rms", 0.093, "upper",
         _T["snr10_rms_error_below_0p1_px"]),
-    Row("SNR-10 images: found fraction", "snr10", "found", 0.99, "lower", _T["snr10_rms_error_below_0p1_px"],
-        physical="every isolated seed found (1 % slack)"),
-    Row("SNR-10 images: detections / seeds", "snr10", "detections", 1.01, "upper",
+    Row("SNR-10 images: found fraction", "snr10", "found", 0.996, "lower", _T["snr10_rms_error_below_0p1_px"],
+        physical=_none_of(800, "misses", 4)),
+    Row("SNR-10 images: detections / seeds", "snr10", "detections", 1.005, "upper",
         _T["snr10_rms_error_below_0p1_px"], physical="no false detection (1 % slack)"),
     Row("SNR-10 images: chi-square p of the fractional positions", "snr10", "p_frac", 0.01, "lower",
         _T["no_subpixel_bias"], physical="a uniformity test at the 1 % level"),
     Row("SNR-10 images: mean x error, true fraction 0.1-0.4 (px)", "snr10", "lo", 0.017, "abs",
         _T["no_subpixel_bias"]),
-    Row("SNR-10 images: mean x error, true fraction 0.6-0.9 (px)", "snr10", "hi", 0.015, "abs",
+    Row("SNR-10 images: mean x error, true fraction 0.6-0.9 (px)", "snr10", "hi", 0.0146, "abs",
         _T["no_subpixel_bias"]),
     Row("SNR-10 images: median mass / (pi R^2)", "snr10", "mass", 0.7, "range", _T["pixel_size_and_columns"],
         hi=1.15, physical="the disc's area minus what the PSF spills"),
     Row("SNR-10 images: median size / R", "snr10", "size", 0.35, "range", _T["pixel_size_and_columns"], hi=0.75,
         physical="a disc's radius of gyration per axis R / 2"),
     Row("SNR-10 images: binarized clean image, found fraction", "snr10", "bin_found", 0.99, "lower",
-        _T["binarized_blob_centroids"], physical="every blob found"),
-    Row("SNR-10 images: binarized clean image, radial RMS (px)", "snr10", "bin_rms", 0.128, "upper",
+        _T["binarized_blob_centroids"], physical=_none_of(200, "blobs missed", 3)),
+    Row("SNR-10 images: binarized clean image, radial RMS (px)", "snr10", "bin_rms", 0.127, "upper",
         _T["binarized_blob_centroids"]),
-    Row("SNR-10 images: clipped at 0.6, found fraction", "snr10", "clip_found", 0.98, "lower",
+    Row("SNR-10 images: clipped at 0.6, found fraction", "snr10", "clip_found", 0.994, "lower",
         _T["clipped_tracer_peaks"], physical="(almost) every spot found"),
-    Row("SNR-10 images: clipped at 0.6, radial RMS (px)", "snr10", "clip_rms", 0.123, "upper",
+    Row("SNR-10 images: clipped at 0.6, radial RMS (px)", "snr10", "clip_rms", 0.122, "upper",
         _T["clipped_tracer_peaks"]),
 ]
 for _f, (_bf, _bx) in SNR3_BARS.items():
     _t = f"{_LOC}test_locate_detects_faint_small_spots[{_f}]"
     ROWS += [Row(f"spot family {_f} at SNR 3 (3 images): found fraction", f"snr3_{_f}", "found", _bf, "lower", _t),
              Row(f"spot family {_f} at SNR 3 (3 images): false share", f"snr3_{_f}", "false", _bx, "upper", _t)]
-for _n, _b in ((400, 0.036), (1200, 0.118), (2400, 0.278)):
+for _n, _b in ((400, 0.036), (1200, 0.117), (2400, 0.273)):
     _t = f"{_LOC}test_locate_on_trackpy_artificial_style_spots"
     for _d in (None, 7):
         ROWS += [Row(f"trackpy-style spots, noise {_n}, diameter {_d}: radial RMS (px)", "trackpy_style",
                      f"{_n}_{_d}_rms", _b, "upper", _t),
                  Row(f"trackpy-style spots, noise {_n}, diameter {_d}: found fraction", "trackpy_style",
-                     f"{_n}_{_d}_found", 0.99, "lower", _t, physical="every spot found (1 % slack)"),
+                     f"{_n}_{_d}_found", 0.99, "lower", _t, physical=_none_of(120, "misses", 2)),
                  Row(f"trackpy-style spots, noise {_n}, diameter {_d}: false detections (of 120)", "trackpy_style",
-                     f"{_n}_{_d}_false", 1.5, "upper", _t, physical="at most 1 false spot")]
+                     f"{_n}_{_d}_false", 1.5, "upper", _t,
+                     physical="at most 1 false spot; " + _none_of(120, "false spots", 2))]
 ROWS.append(Row("D_sem of correlated links (800 cells x 6 tracers x 12 links): var(D) / mean(D_sem^2)", "sem",
                  "ratio", 4 * math.sqrt(2 / 799 + 2 / (5 * 800)), "abs",
                  "tests/granmri/test_mri_sem.py::test_sem_matches_the_spread_of_correlated_cells", 1.0,
@@ -873,22 +935,22 @@ _LK = "tests/granmri/tracers/test_linking.py::"
 ROWS += [
     Row("linking at paper density (6 frames, 2.5 mm steps): wrong / made links", "linking", "wrong", 0.01, "upper",
         _LK + "test_link_paper_density_16px_steps", physical="the 1 % of issue 12"),
-    Row("linking at paper density: made / possible links", "linking", "made", 0.98, "lower",
+    Row("linking at paper density: made / possible links", "linking", "made", 0.9994, "lower",
+        _LK + "test_link_paper_density_16px_steps", physical=_none_of(5750, "links missed", 4)),
+    Row("linking at paper density: prediction, largest |dx| fixed side (mm)", "linking", "dx_fixed", 0.0399, "upper",
         _LK + "test_link_paper_density_16px_steps"),
-    Row("linking at paper density: prediction, largest |dx| fixed side (mm)", "linking", "dx_fixed", 0.04, "upper",
-        _LK + "test_link_paper_density_16px_steps"),
-    Row("linking at paper density: prediction, largest |dx - 2.5| moving side (mm)", "linking", "dx_moving", 0.053,
+    Row("linking at paper density: prediction, largest |dx - 2.5| moving side (mm)", "linking", "dx_moving", 0.0526,
         "upper", _LK + "test_link_paper_density_16px_steps"),
     Row("linking at paper density: plain nearest neighbour, wrong share", "linking", "nn_wrong", 0.05, "lower",
         _LK + "test_link_paper_density_16px_steps", physical="nearest neighbour fails (why we predict)"),
     Row("linking, a scan missing: wrong / made links", "linking", "gap_wrong", 0.01, "upper",
         _LK + "test_link_missing_scan_and_no_moving_tracers", physical="the 1 % of issue 12"),
-    Row("linking, a scan missing: made / possible links", "linking", "gap_made", 0.97, "lower",
+    Row("linking, a scan missing: made / possible links", "linking", "gap_made", 0.9995, "lower",
         _LK + "test_link_missing_scan_and_no_moving_tracers"),
     Row("linking, no motion (seed + 10): wrong / made links", "linking", "still_wrong", 0.01, "upper",
         _LK + "test_link_missing_scan_and_no_moving_tracers", physical="the 1 % of issue 12"),
-    Row("linking, no motion: made / possible links", "linking", "still_made", 0.98, "lower",
-        _LK + "test_link_missing_scan_and_no_moving_tracers"),
+    Row("linking, no motion: made / possible links", "linking", "still_made", 0.999, "lower",
+        _LK + "test_link_missing_scan_and_no_moving_tracers", physical=_none_of(3590, "links missed", 4)),
 ]
 _SM = "tests/data_synthetic/test_mri.py::"
 ROWS += [Row("small series (4 scans, 6 slices): largest |n - expected| / sqrt(expected) per slice", "small_series",
@@ -964,7 +1026,7 @@ ROWS += [Row("erf fit of a noisy step (161 samples, noise 0.03): (centre - truth
              "abs", _EF, physical="4 of the fit's own errors"),
          Row("erf fit of a noisy step: (width - truth) / error", "erf_fit", "w_pull", 4.0, "abs", _EF,
              physical="4 of the fit's own errors"),
-         Row("erf fit of a noisy step: centre error (mm)", "erf_fit", "c_err", 0.044, "upper", _EF),
+         Row("erf fit of a noisy step: centre error (mm)", "erf_fit", "c_err", 0.0439, "upper", _EF),
          Row("erf fit of a noisy step: residual RMS / noise", "erf_fit", "rms", 0.2, "abs", _EF, 1.0)]
 _EN = "tests/model/montecarlo/test_ensemble.py::test_closed_cell_moving_part_is_below_the_band"
 ROWS += [Row("closed_h10 (n = 24, scale 4): mean D of the bottom row", "mc_bottom", "bottom", 0.996, "lower", _EN),
@@ -1192,12 +1254,12 @@ ROWS += [
         "excess", 0.073, "abs", _FAINT),
     Row("faint spots (Gaussian 1-1.5 px, peak SNR 3-8): error slope on the offset from the pixel centre", "faint",
         "lock_slope", 0.022, "abs", _FAINT),
-    Row("faint spots (Gaussian 1-1.5 px, peak SNR 3-8): found fraction", "faint", "found", 0.992, "lower", _FAINT),
+    Row("faint spots (Gaussian 1-1.5 px, peak SNR 3-8): found fraction", "faint", "found", 0.993, "lower", _FAINT),
 ]
 _REAL = "tests/granmri/tracers/test_scan.py::test_realistic_seed_heights_within_a_quarter_spacing"
-for _t, _key, _m, _b in (("1.2", "real12", "rms", 0.103), ("1.2", "real12", "found", 0.935),
-                         ("1.2", "real12", "bias", 0.017), ("0.6", "real06", "rms", 0.196),
-                         ("0.6", "real06", "found", 0.90), ("0.6", "real06", "bias", 0.040)):
+for _t, _key, _m, _b in (("1.2", "real12", "rms", 0.0997), ("1.2", "real12", "found", 0.939),
+                         ("1.2", "real12", "bias", 0.0166), ("0.6", "real06", "rms", 0.197),
+                         ("0.6", "real06", "found", 0.90), ("0.6", "real06", "bias", 0.0349)):
     ROWS.append(Row(f"realistic seeds, thickness {_t} mm, spacing 0.8 mm: height {_m}" + (" (mm)" if _m != "found" else ""),
                     _key, _m, _b, {"rms": "upper", "found": "lower", "bias": "abs"}[_m], f"{_REAL}[{_t}]"))
 
@@ -1250,25 +1312,25 @@ ROWS += [Row("background surface of a 0.5-sigma ramp (192 x 192): range of the f
              "upper", _TM + "test_bar_on_a_rayleigh_floor_counts_its_skewed_noise",
              physical="at most 2 false detections (about 1 %)"),
          Row("wrong autocorrelation scale (x 2.5, 361 spots 6 px apart): found fraction", "mutants_location",
-             "wrong_found", 0.98, "lower", _TM + "test_a_wrong_autocorrelation_scale_is_remeasured_from_the_profile",
-             physical="every spot found"),
+             "wrong_found", 0.99, "lower", _TM + "test_a_wrong_autocorrelation_scale_is_remeasured_from_the_profile",
+             physical="every spot found; " + _none_of(361, "misses", 4)),
          Row("wrong autocorrelation scale: detections away from a true spot", "mutants_location", "wrong_unmatched",
              0.5, "upper", _TM + "test_a_wrong_autocorrelation_scale_is_remeasured_from_the_profile",
              physical="no false detection")]
 _LS = "tests/granmri/tracers/test_linking.py::test_link_leaving_and_entering_tracers_never_linked_to_strangers"
 ROWS += [Row("linking, leaving and entering (paper density): tracers entered after the first scan", "linking_strangers",
-             "entered", 140, "lower", _LS),
+             "entered", 141, "lower", _LS),
          Row("linking, leaving and entering: links to or from a stranger", "linking_strangers", "strangers", 0.5,
              "upper", _LS, physical="none")]
 ROWS += [Row("predict_table (400 values, noise 0.01 mm, 1 x 2 mm cells): largest |median - truth| (mm)", "predict",
              "err", 0.012, "upper", "tests/granmri/tracers/test_predict.py::test_predict_table_medians_and_counts"),
          Row("predict_table smoothing (dx = y z, one cell): largest change of the table (mm)", "predict", "smooth",
-             3.1, "lower",
+             3.12, "lower",
              "tests/granmri/tracers/test_mutants_predict.py::test_predict_table_defaults_min_count_and_smoothing")]
 _CD = "tests/granmri/test_mutants_mri.py::test_check_motion_sees_every_direction"
 for _d in ("-x", "-y", "+y"):
     ROWS += [Row(f"check_motion along {_d} (600 x 3 tracers, step 2.5 mm): displacement - 2.5 (mm)", "check_motion_dirs",
-                 f"{_d}_disp", 0.013, "abs", _CD),
+                 f"{_d}_disp", {"-x": 0.0141, "-y": 0.0132, "+y": 0.0125}[_d], "abs", _CD),
              Row(f"check_motion along {_d}: pairs in its sector", "check_motion_dirs", f"{_d}_count", 800, "lower", _CD,
                  physical="the moving tracers' pairs stand out"),
              Row(f"check_motion along {_d}: direction found", "check_motion_dirs", f"{_d}_right", 0.5, "lower", _CD,
@@ -1285,7 +1347,7 @@ ROWS += [Row("localizer bottom (2 x 20 tracers, 0.25 mm pixels): estimate outsid
 _TS = "tests/granmri/tracers/test_series.py::test_locate_series_cell_frame_columns_and_views"
 ROWS += [Row("small series (2 scans, one slice, open_y066): cell width - 40 (mm)", "tracer_series", "width", 1e-9, "abs",
              _TS, physical="exact (the walls are given)"),
-         Row("small series (2 scans, one slice): fewest tracers in a scan", "tracer_series", "least", 43, "lower", _TS)]
+         Row("small series (2 scans, one slice): fewest tracers in a scan", "tracer_series", "least", 43.4, "lower", _TS)]
 ROWS += [Row("friction ratio 1 (open_y066, n = 40, scale 4): median band end y (mm)", "friction1", "median_end", 17.7,
              "range", "tests/model/montecarlo/test_band.py::test_friction_ratio_extremes[1.0]", hi=22.4),
          Row("friction ratio 20: smallest band end y (mm)", "friction20", "end", 26.6 - 0.1452, "lower",
@@ -1339,6 +1401,50 @@ ROWS += [Row("mesh bond orientations (closed_h10, scale 3, corundum): largest |b
              _ME + "test_scale_sets_the_resolution", 1.0)]
 
 
+_NZ = "tests/granmri/tracers/test_location.py::test_expected_noise_detections_match_noise_images"
+for _u in ("4.0", "4.3"):
+    ROWS += [Row(f"noise detections (30 noise images 256 x 256, fixed bar {_u}): |n - e| / (4 sqrt(e) + 0.2 e)",
+                 "tolc_noise_detections", f"{_u}_bar", 1.0, "upper", _NZ,
+                 physical="4 Poisson sigma of the model's count plus its 20 % error (measured: 10 % and 18 % low)"),
+             Row(f"noise detections, fixed bar {_u}: Poisson pull (n - e) / sqrt(e), for reference",
+                 "tolc_noise_detections", f"{_u}_pull", math.nan, "info", "-"),
+             Row(f"noise detections, fixed bar {_u}: n / e, for reference", "tolc_noise_detections", f"{_u}_ratio",
+                 math.nan, "info", "-")]
+ROWS += [Row("blank slice (128 x 128 Rician noise, sigma 0.1): detections", "tolc_blank", "n", 7.48, "upper",
+             "tests/granmri/tracers/test_location.py::test_locate_blank_and_saturated_slices"),
+         Row("blank slice: detections on 10 slices, for reference", "tolc_blank", "n10", math.nan, "info", "-")]
+_FP = "tests/granmri/test_mutants_profiles.py::test_falling_profile_with_fixed_levels"
+ROWS += [Row("falling erf step (41 samples, noise 0.01, fixed levels): (centre - 12.3) / error", "tolc_falling",
+             "c_pull", 4.0, "abs", _FP, physical="4 of the fit's own errors (the test adds 1e-3 mm)"),
+         Row("falling erf step: (width - 1.7) / error", "tolc_falling", "w_pull", 4.0, "abs", _FP,
+             physical="4 of the fit's own errors (the test adds 1e-3 mm)"),
+         Row("falling erf step: centre error (mm), for reference", "tolc_falling", "c_err", math.nan, "info", "-"),
+         Row("falling erf step: ok with the levels 1 and 0", "tolc_falling", "ok", 0.5, "lower", _FP,
+             physical="the fit is ok")]
+_BT = "tests/granmri/tracers/test_scan.py::test_a_seed_inside_the_lowest_slab_rests_on_the_bottom"
+ROWS += [Row("seeds in the lowest slab (bottom 0): height RMS (mm)", "tolc_bottom", "rms", 0.175, "upper", _BT),
+         Row("seeds in the lowest slab (bottom 0): height bias (mm)", "tolc_bottom", "bias", 0.055, "abs", _BT),
+         Row("seeds in the lowest slab (bottom 0): share placed below 0.2 mm", "tolc_bottom", "below", 1e-12, "upper",
+             _BT, physical="none: the bottom holds them"),
+         Row("seeds in the lowest slab (bottom 0): lowest height - 0.65 x 0.75 / 2 (mm)", "tolc_bottom",
+             "lowest_margin", -1e-9, "lower", _BT, physical="never below half the smallest effective diameter"),
+         Row("seeds in the lowest slab (no bottom): share placed below 0.2 mm", "tolc_bottom", "below0", 0.05,
+             "lower", _BT),
+         Row("seeds in the lowest slab (no bottom): bias - the bias with bottom 0 (mm)", "tolc_bottom", "bias_gap",
+             -0.02, "upper", _BT),
+         Row("seeds in the lowest slab (no bottom): lowest height (mm)", "tolc_bottom", "lowest0", 1e-12, "upper", _BT,
+             physical="the fit's first optimum, the slab's lower edge z = 0"),
+         Row("seeds in the lowest slab (no bottom): height RMS (mm), for reference", "tolc_bottom", "rms0", math.nan,
+             "info", "-")]
+_ES = "tests/granmri/tracers/test_mutants_scan.py::test_seeds_in_the_end_slabs_keep_their_height"
+ROWS += [Row("end-slab seeds (4 slabs of 0.8 mm, SNR 30): top seed z - 2.2 (mm)", "tolc_end_slabs", "top", 0.0389,
+             "abs", _ES),
+         Row("end-slab seeds: bottom seed z - 0.2 (mm)", "tolc_end_slabs", "bottom", 0.0383, "abs", _ES),
+         Row("end-slab seeds: seeds located", "tolc_end_slabs", "n", 0.5, "abs", _ES, 2.0, physical="both, exactly")]
+ROWS += [Row("undersampled spots (Gaussian 0.6 px, SNR 100): found fraction", "undersampled", "found", 0.985, "lower",
+             _US, physical=_none_of(225, "misses", 4))]
+
+
 def _bound(row, mean, sd):
     if row.kind == "range":
         return (mean - 4 * sd, mean + 4 * sd)
@@ -1375,6 +1481,8 @@ def _verdict(row, values, bound):
     else:
         tight = row.bar <= bound + 0.05 * abs(bound) + 1e-12  # (bound * 1.05 misjudged negative bounds)
     verdict = "every seed passes" if ok_seeds else "A SEED FAILS"
+    if row.physical and np.ptp(values) == 0:  # sd 0: the 4-sigma bound is the value itself (tolC)
+        tight = False
     if not tight:
         verdict += f"; physical bound: {row.physical}" if row.physical else "; BAR WIDER THAN 4 SIGMA"
     return verdict

@@ -26,13 +26,16 @@ def test_check_motion_sees_every_direction(dx, dy, seen):
     """Motion along -x, -y or +y by one step is seen as that direction (each of the four
     sectors of _DIRS measured, not only +x), with the step as its displacement.  Rows
     "check_motion along -x / -y / +y ..." of docs/test-tolerances.md (rng seeds 0-9)."""
-    mc = check_motion(_moving(np.random.default_rng(2), dx, dy), 2.5)
+    mc = check_motion(_moving(np.random.default_rng(DIRECTION_SEED), dx, dy), 2.5)
     assert mc.direction == seen and mc.agrees == (seen == "+x")
-    assert abs(mc.displacement_mm - 2.5) < DIRECTION_DISP_BAR
+    assert abs(mc.displacement_mm - 2.5) < DIRECTION_DISP_BAR[seen]
     assert mc.counts[seen] > 800
 
 
-DIRECTION_DISP_BAR = 0.013  # 4-sigma bounds over rng seeds 0-9: 0.0125-0.0142 (was 0.02; +x: 0.013)
+DIRECTION_SEED = 2  # the rng seed of the test above; the benchmark varies it over 0..9
+# each direction's 4-sigma bound over rng seeds 0-9, rounded towards the mean (was 0.013 for
+# all three, wider than +y's 0.01251, tolC; before 0.02; +x, test_mri.py: 0.013)
+DIRECTION_DISP_BAR = {"-x": 0.0141, "-y": 0.0132, "+y": 0.0125}
 
 
 def test_check_motion_across_tolerance_grows_with_the_step():

@@ -28,13 +28,22 @@ def test_four_points_are_enough():
 def test_falling_profile_with_fixed_levels():
     """A falling step with ``fix_levels``: the levels are 1 then 0, the centre and width
     those of the profile (direction from the ends' means)."""
-    x = np.linspace(0, 20, 41)
-    rng = np.random.default_rng(1)
-    D = 1 - _erf(x, 12.3, 1.7) + rng.normal(0, 0.01, x.size)
-    f = fit_erf(x, D, fix_levels=True)
+    f = falling_profile_fit(FALLING_SEED)
     assert f.ok and f.low == 1.0 and f.high == 0.0
     assert f.center == pytest.approx(12.3, abs=4 * f.center_err + 1e-3)
     assert f.width == pytest.approx(1.7, abs=4 * f.width_err + 1e-3)
+
+
+FALLING_SEED = 1  # the noise seed of the test above; the benchmark varies it over 0..9
+
+
+def falling_profile_fit(seed):
+    """fit_erf with fixed levels of a falling step (centre 12.3 mm, width 1.7 mm, 41 samples
+    over 0-20 mm, normal noise 0.01, rng seed ``seed``).  Also used by
+    benchmarks/bench_test_tolerances.py (rows "falling erf step ...")."""
+    x = np.linspace(0, 20, 41)
+    D = 1 - _erf(x, 12.3, 1.7) + np.random.default_rng(seed).normal(0, 0.01, x.size)
+    return fit_erf(x, D, fix_levels=True)
 
 
 @pytest.mark.parametrize("x0, c", [(5.0, 7.2), (-10.0, -6.0)])

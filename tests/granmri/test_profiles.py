@@ -23,7 +23,7 @@ def test_fit_recovers_centre_and_width_within_errors():
     assert f.ok
     assert abs(f.center - 23.4) < 4 * f.center_err
     assert abs(f.width - 2.5) < 4 * f.width_err
-    assert f.center_err < 0.044  # 0.0410 +- 0.0007 over seeds 0..9: mean + 4 sd (was 0.05)
+    assert f.center_err < 0.0439  # 0.0410 +- 0.0007 over seeds 0..9: mean + 4 sd, 0.04398 (was 0.05, then 0.044)
     assert f.rms == pytest.approx(sig, rel=0.2)
 
 

@@ -73,6 +73,9 @@ def anisotropic_errors(seed, x_axis="cols"):
                 x_slope=float(np.polyfit(xt, x, 1)[0]), y_slope=float(np.polyfit(yt, y, 1)[0]))
 
 
+ANISO_SEED = 2  # the render seed of the test below; the benchmark varies it over 0..9
+
+
 @pytest.mark.parametrize("x_axis", ["cols", "rows"])
 def test_locate_series_non_square_pixels_x_and_y_in_mm(x_axis):
     """x (mm) comes from the column pixel size, y from the row pixel size; each is
@@ -82,8 +85,10 @@ def test_locate_series_non_square_pixels_x_and_y_in_mm(x_axis):
     pixels ..."); bars at mean + 4 sigma.  A 2 % error in the x pixel size moves x by
     0.2 mm at x = 10 mm (slope 1.02), x computed with the row pixel size by 40 %.  With
     the shear along the image rows the scan is stored transposed and the pixel sizes swap
-    with it."""
-    e = anisotropic_errors(2, x_axis)
-    assert e["x_rms"] < 0.016 and e["y_rms"] < 0.013, e
+    with it.  Re-measured 2026-12-20 (tolC): x RMS 0.0104 +- 0.0013, y RMS 0.0098 +- 0.0012
+    mm (the y RMS grew since the first row, 0.0089 +- 0.0009, with the changes to locate);
+    the bars follow the 4-sigma bounds 0.01557 and 0.01458 (were 0.016 and 0.013)."""
+    e = anisotropic_errors(ANISO_SEED, x_axis)
+    assert e["x_rms"] < 0.0155 and e["y_rms"] < 0.0145, e
     assert e["x_slope"] == pytest.approx(1.0, abs=3.2e-3)
     assert e["y_slope"] == pytest.approx(1.0, abs=3.2e-3)

@@ -62,7 +62,7 @@ def paper_density_links(tr):
     nn = link(two.drop(columns="truth"), predict=None, step=2.5, search_range=2.0).tracks
     nn["truth"] = two["truth"].to_numpy()
     n_nn, wrong_nn, _ = _link_errors(nn)
-    return dict(wrong=wrong / n, made=n / possible, dx_fixed=float(t.loc[(t.y < 12) & (t.n > 5), "dx"].abs().max()),
+    return dict(wrong=wrong / n, made=n / possible, possible=possible, dx_fixed=float(t.loc[(t.y < 12) & (t.n > 5), "dx"].abs().max()),
                 dx_moving=float((t.loc[(t.y > 30) & (t.n > 5), "dx"] - 2.5).abs().max()), nn_wrong=wrong_nn / n_nn)
 
 
@@ -70,10 +70,13 @@ def test_link_paper_density_16px_steps(paper_density_tracks):
     """docs/test-tolerances.md rows "linking at paper density ..." (track seeds 0..9)."""
     e = paper_density_links(paper_density_tracks)
     assert e["wrong"] <= 0.01, e
-    assert e["made"] >= 0.98, e  # and nearly every true link is made
+    # and every true link is made: none missed of 10 x ~6000 over seeds 0..9, a miss rate
+    # below 5e-5 (95 %); the bar allows 0.1 % (was 0.98, tolC)
+    assert e["made"] >= 0.999, e
     # the prediction recovers the field: moving side ~2.5 mm, fixed side ~0
-    # (0.024 +- 0.004 and 0.028 +- 0.006 over seeds 0..9, bars mean + 4 sd; they were 0.1)
-    assert e["dx_fixed"] < 0.04 and e["dx_moving"] < 0.053, e
+    # (0.024 +- 0.004 and 0.028 +- 0.006 over seeds 0..9, bars mean + 4 sd; they were 0.1,
+    # then 0.04 and 0.053 against bounds 0.0399 and 0.05264, tolC)
+    assert e["dx_fixed"] < 0.0399 and e["dx_moving"] < 0.0526, e
     # plain nearest neighbour (no prediction) fails at this density: why we predict
     assert e["nn_wrong"] > 0.05, e
 
@@ -86,7 +89,7 @@ def test_link_leaving_and_entering_tracers_never_linked_to_strangers(paper_densi
     assert e["entered"] > ENTERED_BAR
 
 
-ENTERED_BAR = 140  # 4-sigma bound over track seeds 0-9: 175.6 +- 8.8 (was 100)
+ENTERED_BAR = 141  # 4-sigma bound over track seeds 0-9: 175.6 +- 8.8, 140.4 (was 100, then 140)
 
 
 def stranger_links(tr):
@@ -120,11 +123,16 @@ def gap_and_still_links(seed_gap, seed_still):
     return out
 
 
+GAP_SEED = 8  # the track seeds of the test below: GAP_SEED (a scan missing), GAP_SEED + 10 (no motion)
+
+
 def test_link_missing_scan_and_no_moving_tracers():
     """docs/test-tolerances.md rows "linking, a scan missing ..." and "linking, no motion ..."."""
-    (gw, gm), (sw, sm) = gap_and_still_links(8, 9)
-    assert gw <= 0.01 and gm >= 0.97, (gw, gm)
-    assert sw <= 0.01 and sm >= 0.98, (sw, sm)
+    (gw, gm), (sw, sm) = gap_and_still_links(GAP_SEED, GAP_SEED + 10)
+    # made / possible: 0.99994 +- 0.0001 with a scan missing (bound 0.9995), 1 on every seed
+    # without motion (none missed of 10 x ~3000; the bar allows 0.1 %); were 0.97 and 0.98 (tolC)
+    assert gw <= 0.01 and gm >= 0.9995, (gw, gm)
+    assert sw <= 0.01 and sm >= 0.999, (sw, sm)
 
 
 def test_link_bad_input_and_degenerate_series():

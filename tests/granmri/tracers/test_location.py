@@ -82,7 +82,7 @@ def test_locate_snr10_rms_error_below_0p1_px(snr10_images):
     assert e["rms"] <= 0.093, e  # radial RMS error, px
     assert e["found"] >= 0.99  # every isolated seed at SNR 10 is found
     # and no false detections far from any tracer
-    assert e["detections"] <= 1.01
+    assert e["detections"] <= 1.005  # 4-sigma bound 1.006 (was 1.01, tolC)
 
 
 def test_locate_no_subpixel_bias(snr10_images):
@@ -92,7 +92,8 @@ def test_locate_no_subpixel_bias(snr10_images):
     assert e["p_frac"] > 0.01, e["counts"]
     # and the error does not depend on the true fractional position (no pull to pixel centres):
     # -0.0041 +- 0.0033 and 0.0037 +- 0.0027 px over seeds 0..9, bars |mean| + 4 sd
-    assert abs(e["lo"]) < 0.017 and abs(e["hi"]) < 0.015, e
+    # (the second was 0.015 against its bound 0.01461, tolC)
+    assert abs(e["lo"]) < 0.017 and abs(e["hi"]) < 0.0146, e
 
 
 def snr10_shape_stats(images):
@@ -133,14 +134,28 @@ def test_locate_binarized_blob_centroids(snr10_images):
     e = snr10_shape_stats(snr10_images)
     assert e["bin_found"] > 0.99 and e["bin_extra"] == 0
     # pixel quantisation of a 5-px disc: 0.1146 +- 0.0033 px over seeds 0..9, bar mean + 4 sd
-    assert e["bin_rms"] < 0.128, e["bin_rms"]
+    # (0.1276; was 0.128, tolC)
+    assert e["bin_rms"] < 0.127, e["bin_rms"]
     np.testing.assert_array_equal(e["bin_signal"], 1.0)
 
 
+BLANK_SEED = 1  # the noise seed of the blank slice below; the benchmark varies it over 0..9
+
+
+def blank_false_maxima(seed):
+    """Detections of locate on a 128 x 128 slice of Rician noise of sigma 0.1 alone (rng
+    seed ``seed``).  Also used by benchmarks/bench_test_tolerances.py."""
+    return len(locate(add_rician_noise(np.zeros((128, 128)), 0.1, np.random.default_rng(seed))))
+
+
 def test_locate_blank_and_saturated_slices():
-    rng = np.random.default_rng(1)
-    noise_only = add_rician_noise(np.zeros((128, 128)), 0.1, rng)
-    assert len(locate(noise_only)) <= 1  # 5 sigma: ~0.02 false maxima per slice
+    """docs/test-tolerances.md rows "blank slice ...": on a slice of Rician noise alone the
+    bar stays at its cap of 5 sigma, yet the template fitted to the noise (1.7-3.8 px) and
+    the Rayleigh floor's bright tail give 1.1 +- 1.6 detections per 128 x 128 slice over
+    seeds 0..9 (0-5; 1.15 per slice over 110 slices, clustered: the sd of ten-slice sums
+    is 1.6 x Poisson), not the ~0.02 the former comment expected of 5 Gaussian sigma; the
+    former bar (<= 1) failed seeds 2, 4 and 3 others.  Bar: the 4-sigma bound 7.48 (tolC)."""
+    assert blank_false_maxima(BLANK_SEED) <= 7
     for img in (np.zeros((64, 64)), np.full((64, 64), 4095.0)):
         df = locate(img)
         assert len(df) == 0 and {"x_px", "y_px", "mass"} <= set(df.columns)
@@ -151,8 +166,10 @@ def test_locate_blank_and_saturated_slices():
 def test_locate_clipped_tracer_peaks(snr10_images):
     """docs/test-tolerances.md rows "SNR-10 images: clipped ..."."""
     e = snr10_shape_stats(snr10_images)
-    assert e["clip_found"] > 0.98
-    assert e["clip_rms"] < 0.123, e["clip_rms"]  # 0.1041 +- 0.0047 px over seeds 0..9, bar mean + 4 sd
+    # found 0.9995 +- 0.0016 (one miss of 200 on one seed of 0..9), RMS 0.1041 +- 0.0047 px:
+    # bars at their 4-sigma bounds 0.9932 and 0.1229 (were 0.98 and 0.123, tolC)
+    assert e["clip_found"] > 0.994
+    assert e["clip_rms"] < 0.122, e["clip_rms"]
 
 
 
@@ -321,8 +338,12 @@ def family_errors(seed, family, snr=10.0):
 # Re-derived after the measured detection bar and the faster kernels (evening session of
 # 2026-12-19): every mean and sd within 0.0002 px of these, every spot found, at most 1
 # false detection; the bars stand.
-RMS_BAR = {"gauss1": 0.146, "gauss3": 0.144, "disc3": 0.135, "disc15": 0.063, "ellipse": 0.096,
+# gauss1 0.146 and disc15 0.063 were wider than their bounds 0.1456, 0.06284 (tolC).
+RMS_BAR = {"gauss1": 0.145, "gauss3": 0.144, "disc3": 0.135, "disc15": 0.0628, "ellipse": 0.096,
            "ellipse_bg_invert": 0.103}
+
+
+FAMILY_SEED = 3  # the image seed of the test below; the benchmark varies it over 0..9
 
 
 @pytest.mark.parametrize("family", list(FAMILIES))
@@ -333,7 +354,7 @@ def test_locate_measures_every_spot_family_without_bias(family):
     bar, and no bias: the mean error and the mean error at fractional positions in either
     half of the pixel are within 4 standard errors of 0 (no pull to pixel centres).
     docs/test-tolerances.md rows "spot family <family> at SNR 10 ..."."""
-    e = family_errors(3, family)
+    e = family_errors(FAMILY_SEED, family)
     assert e["found"] >= 0.99 and e["false"] <= max(1, 0.01 * e["n"]), e
     assert e["rms"] < RMS_BAR[family], e
     for b, se in zip(e["bias"], e["se"]):
@@ -351,7 +372,9 @@ def test_locate_measures_every_spot_family_without_bias(family):
 # <= 1 % false, granmri there 0.897 and 0.970 at 0.58 and 0.64 %; the fixed bar of the
 # session before: 0.63 and 0.84).  Bars: found at least mean - 4 sd, false at most mean
 # + 4 sd.
-SNR3_BARS = {"gauss1": (0.801, 0.026), "disc3": (0.920, 0.029)}
+# (gauss1's false share 0.026 and disc3's found 0.920 were wider than their bounds 0.02557,
+# 0.9202: tolC.)
+SNR3_BARS = {"gauss1": (0.801, 0.0255), "disc3": (0.921, 0.029)}
 
 
 @pytest.mark.parametrize("family", list(SNR3_BARS))
@@ -419,6 +442,9 @@ def artificial_style_image(rng, noise, n=120, shape=(256, 256), size=1.6, sep=14
     return np.clip(img, 0, top).astype(np.uint16), pts[:, 0], pts[:, 1]
 
 
+TRACKPY_SEED = 0  # the image seed offset of the test below; the benchmark varies it over 0..9
+
+
 def test_locate_on_trackpy_artificial_style_spots():
     """The peer's synthetic spots (issue 12: locate(img, 7) gave 0.54/0.46/0.61 px RMS and
     found 84 % at noise 2400, where trackpy.locate(img, 7) gives 0.038/0.104/0.238 px and
@@ -426,10 +452,11 @@ def test_locate_on_trackpy_artificial_style_spots():
     Over seeds 0..9 of artificial_style_errors (both diameters; docs/test-tolerances.md rows
     "trackpy-style spots ..."): RMS 0.0318 +- 0.0012 px (noise 400), 0.0996 +- 0.0045
     (1200), 0.2236 +- 0.014 (2400; seed 9: 0.2529, the RMS of 120 spots scatters by
-    RMS / sqrt(240) = 0.014); bars mean + 4 sd (0.036, 0.118, 0.278).  The mean stays
-    below trackpy's at 1200 and 2400."""
-    bars = {400: 0.036, 1200: 0.118, 2400: 0.278}
-    for (noise, d), (rms, found, false) in artificial_style_errors(0).items():
+    RMS / sqrt(240) = 0.014); bars mean + 4 sd, the smaller of the two diameters' bounds
+    (0.036, 0.117, 0.273; were 0.118 and 0.278 against bounds 0.1176 and 0.2735, tolC).
+    The mean stays below trackpy's at 1200 and 2400."""
+    bars = {400: 0.036, 1200: 0.117, 2400: 0.273}
+    for (noise, d), (rms, found, false) in artificial_style_errors(TRACKPY_SEED).items():
         assert rms < bars[noise], (noise, d, rms)
         assert found >= 0.99 and false <= 1, (noise, d, found, false)
 
@@ -575,17 +602,31 @@ def test_expected_noise_detections_match_noise_images():
     the matched filter's Gaussian field) against locate on images of pure Gaussian noise
     at a fixed bar: 2.9 and 0.95 detections per 256 x 256 image at bars 4.0 and 4.3 for a
     Gaussian template of 1 px (model 2.76, 0.85); the count within 4 Poisson sigma plus
-    10 % (the model's error) of the model."""
+    20 % (the model's error) of the model.  docs/test-tolerances.md rows "noise
+    detections ..." (tolC, seeds 0..9): n / e is 1.10 +- 0.11 at 4.0 and 1.18 +- 0.13 at
+    4.3 (the Euler characteristic counts maxima minus saddles, fewer than the maxima at
+    these bars), so the model reads 10-18 % low, more than the 10 % this bar allowed; the
+    Poisson pulls (n - e) / sqrt(e) scatter by 0.98 and 0.64."""
+    for u, (n, e) in noise_detection_counts(NOISE_SEED).items():
+        assert abs(n - e) < 4 * np.sqrt(e) + 0.2 * e, (u, n, e)
+
+
+NOISE_SEED = 5  # the noise seed of the test above; the benchmark varies it over 0..9
+
+
+def noise_detection_counts(seed, n_img=30):
+    """{bar u: (detections, expected)} of locate on ``n_img`` 256 x 256 images of unit normal
+    noise (rng seed ``seed``) at the fixed bars 4.0 and 4.3, Gaussian template of 1 px, and
+    the model's expected count (_false_detections inside the edge margin, d / 2 = 2 px).
+    Also used by benchmarks/bench_test_tolerances.py (rows "noise detections ...")."""
     from granmri.tracers import SpotProfile
     from granmri.tracers.location import _false_detections, _window_integrals
 
-    p, n_img = SpotProfile(0.0, 1.0), 30
-    rng = np.random.default_rng(5)
+    p = SpotProfile(0.0, 1.0)
+    rng = np.random.default_rng(seed)
     imgs = [rng.normal(0, 1, (256, 256)) for _ in range(n_img)]
-    for u in (4.0, 4.3):
-        n = sum(len(locate(im, 4.0, profile=p, min_snr=u)) for im in imgs)
-        e = n_img * _false_detections(_window_integrals(p), u, 252 * 252)  # inside the edge margin (d / 2 = 2 px)
-        assert abs(n - e) < 4 * np.sqrt(e) + 0.1 * e, (u, n, e)
+    return {u: (sum(len(locate(im, 4.0, profile=p, min_snr=u)) for im in imgs),
+                n_img * _false_detections(_window_integrals(p), u, 252 * 252)) for u in (4.0, 4.3)}
 
 
 def test_drop_close_kernel_matches_numpy_reference():

@@ -231,7 +231,8 @@ def test_a_wrong_autocorrelation_scale_is_remeasured_from_the_profile(seed):
     the too-wide scale the detection merges neighbours and finds 304-318 of 361 over
     seeds 0-5, the code 361 of 361 on each)."""
     e = wrong_scale_detections(seed)  # rows "wrong autocorrelation scale ..." of docs/test-tolerances.md
-    assert e["found"] >= 0.98
+    # 361 of 361 on each of seeds 0-9: at most 3 misses (was 0.98: 7, tolC)
+    assert e["found"] >= 0.99
     assert e["unmatched"] == 0
 
 
@@ -307,7 +308,7 @@ def test_undersampled_spots_profile_and_positions_are_not_pixel_locked(seed):
     -0.045 +- 0.005, RMS 0.025 +- 0.002 px; it fails each of the three bars for each of
     the seeds 0-9."""
     e = undersampled_errors(seed)
-    assert e["found"] >= 0.98
+    assert e["found"] >= 0.985  # 225 of 225 on each of seeds 0-9: at most 3 misses (was 0.98: 4, tolC)
     assert abs(e["width"]) < 0.012
     assert abs(e["lock_slope"]) < 0.012
     assert e["rms"] < 0.014

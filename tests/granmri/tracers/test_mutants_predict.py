@@ -49,7 +49,7 @@ def test_predict_table_defaults_min_count_and_smoothing():
     raw, sm = smoothed_tables(2)
     np.testing.assert_allclose(sm.dx, ndimage.gaussian_filter(raw.dx, 1.0, mode="nearest"), atol=1e-12)
     # row "predict_table smoothing ..." of docs/test-tolerances.md
-    assert np.abs(sm.dx - raw.dx).max() > 3.1  # 4-sigma bound over seeds 0-9: 4.01 +- 0.22 (was 0.5)
+    assert np.abs(sm.dx - raw.dx).max() > 3.12  # 4-sigma bound over seeds 0-9: 4.01 +- 0.22, 3.117 (was 0.5, then 3.1)
 
 
 def smoothed_tables(seed):

@@ -59,20 +59,42 @@ def edge_seeds():
     """Four slices of 0.8 mm at 0, 0.8, 1.6, 2.4 mm (slabs -0.4 ... 2.8 mm); one seed in
     the top slab below its centre (z = 2.2 mm, its lower cap in the slab below) and one
     in the bottom slab above its centre (z = 0.2 mm)."""
+    return _edge_scan(EDGE_SEED)
+
+
+EDGE_SEED = 0  # the noise seed of the end-slab scan; the benchmark varies it over 0..9
+
+
+def _edge_scan(seed):
     P = np.array([[2.0, 2.0, 2.2], [5.0, 5.0, 0.2]])
-    return _scan(P, np.full(2, DIAM), [0.0, 0.8, 1.6, 2.4], 0.8, seed=0), P
+    return _scan(P, np.full(2, DIAM), [0.0, 0.8, 1.6, 2.4], 0.8, seed=seed), P
+
+
+def end_slab_errors(seed):
+    """Height errors (mm) of locate_scan for the two end-slab seeds of _edge_scan(seed):
+    top (z 2.2 mm), bottom (z 0.2 mm) and the number located.  Also used by
+    benchmarks/bench_test_tolerances.py (rows "end-slab seeds ...")."""
+    scan, P = _edge_scan(seed)
+    t = locate_scan(scan, DIAM).sort_values("x_px").reset_index(drop=True)
+    if len(t) != 2:
+        return dict(n=len(t), top=np.nan, bottom=np.nan)
+    return dict(n=len(t), top=float(t["z"][0] - P[0, 2]), bottom=float(t["z"][1] - P[1, 2]))
 
 
 def test_seeds_in_the_end_slabs_keep_their_height(edge_seeds):
     """The seeds of the end slabs are placed at their heights: the heights are clipped to
     the imaged slabs' outer faces (-0.4 and 2.8 mm), not to half a slab inside them (the
     top one at 2.0 mm, 0.2 mm below the seed).  Over noise seeds 0-9 the errors are
-    -0.006 +- 0.008 (top) and 0.004 +- 0.008 mm (bottom), at most 0.017: the bar 0.05 mm
-    is 4 sd plus the bias, with room."""
+    -0.006 +- 0.008 (top) and 0.004 +- 0.008 mm (bottom), at most 0.017; docs/test-tolerances.md
+    rows "end-slab seeds ..." (tolC): bars at the 4-sigma bounds (were 0.05 mm for both,
+    "with room")."""
     scan, P = edge_seeds
     t = locate_scan(scan, DIAM).sort_values("x_px").reset_index(drop=True)
     assert len(t) == 2
-    np.testing.assert_allclose(t["z"], P[:, 2], atol=0.05)
+    assert abs(t["z"][0] - P[0, 2]) < END_SLAB_BARS["top"] and abs(t["z"][1] - P[1, 2]) < END_SLAB_BARS["bottom"], t
+
+
+END_SLAB_BARS = {"top": 0.0389, "bottom": 0.0383}  # 4-sigma bounds over noise seeds 0-9 (were 0.05)
 
 
 def test_an_unknown_z_method_is_refused(edge_seeds):

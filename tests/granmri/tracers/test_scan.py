@@ -69,12 +69,14 @@ def test_locate_scan_heights_within_quarter_spacing(seed):
     effective-diameter fit and the measuring locate of issue 12); the partial-volume fit
     beats the plain centroid (0.117 +- 0.005 mm) on the same scan.
     The former bars (found > 0.95, RMS < 0.1, quarter > 0.95) passed for this seed and
-    failed for most others."""
+    failed for most others; found > 0.88 and |bias| < 0.022 were wider than their 4-sigma
+    bounds (0.8943, 0.0211; re-measured 2026-12-20: 0.8914, 0.0209) and are now at them
+    (tolC)."""
     e = scan_height_errors(seed)
-    assert e["found"] > 0.88, e
+    assert e["found"] > 0.895, e
     assert e["rms"] < 0.135, e
     assert e["quarter"] > 0.85, e
-    assert abs(e["bias"]) < 0.022, e
+    assert abs(e["bias"]) < 0.0209, e
     assert e["xy_median_px"] < 0.085, e
     assert e["rms"] < e["centroid_rms"], e
 
@@ -160,9 +162,10 @@ def test_heights_use_the_slice_thickness_not_the_spacing(seed):
     rows "tracer heights, thickness 1.2 mm, spacing 0.8 mm"; 0.092 with the fixed-diameter
     fit before issue 12); taking the spacing for the thickness gives 0.130 +- 0.007 mm
     (0.117 .. ; 0.134 before).  Bar 0.116 mm: mean + 2.3 sigma, between the two; found
-    fraction 0.967 +- 0.012, bar 0.91 (4 sigma)."""
+    fraction 0.972 +- 0.012, bar 0.926 (its 4-sigma bound 0.9254; was 0.91, below the
+    bound, tolC)."""
     found, rms = thick_slice_height_errors(seed)
-    assert found > 0.91
+    assert found > 0.926
     assert rms < 0.116, rms
 
 
@@ -194,6 +197,9 @@ def realistic_height_errors(seed, thickness=1.2, spacing=0.8, z_method="fit"):
     return float(ok.mean()), float(np.sqrt(np.mean(dz ** 2))), float(dz.mean())
 
 
+REALISTIC_SEED = 2  # the render seed of the realistic-seed test; the benchmark varies it over 0..9
+
+
 @pytest.mark.parametrize("thickness", [1.2, 0.6])
 def test_realistic_seed_heights_within_a_quarter_spacing(thickness):
     """Issue 12: on the realistic renderer (non-spherical seeds at random tilts), slices
@@ -203,9 +209,11 @@ def test_realistic_seed_heights_within_a_quarter_spacing(thickness):
     height RMS 0.0657 +- 0.0087 mm, found 0.9704 +- 0.0078, bias -0.0023 +- 0.0038 mm;
     0.6 mm: 0.1702 +- 0.0063 mm (gaps: a seed inside one slab has no profile), found
     0.957 +- 0.015, bias -0.006 +- 0.008 mm.  Bars at 4 sigma (and below a quarter
-    spacing, 0.2 mm)."""
-    found, rms, bias = realistic_height_errors(2, thickness)
-    bars = {1.2: (0.103, 0.935, 0.017), 0.6: (0.196, 0.90, 0.040)}[thickness]
+    spacing, 0.2 mm), rounded towards the mean: re-measured 2026-12-20 (tolC), 1.2 mm: RMS
+    0.0653 +- 0.0086, found 0.9723 +- 0.0083, bias -0.0024 +- 0.0036; 0.6 mm: RMS 0.1706 +-
+    0.0068, bias -0.0069 +- 0.0070 (bars were 0.103, 0.935, 0.017 and 0.196, 0.040)."""
+    found, rms, bias = realistic_height_errors(REALISTIC_SEED, thickness)
+    bars = {1.2: (0.0997, 0.939, 0.0166), 0.6: (0.197, 0.90, 0.0349)}[thickness]
     assert rms < bars[0] <= 0.2, rms
     assert found > bars[1], found
     assert abs(bias) < bars[2], bias
@@ -228,6 +236,20 @@ def bottom_height_errors(seed, bottom):
     return float(np.sqrt(np.mean(dz ** 2))), float(dz.mean()), float(np.mean(z < 0.2)), float(df["z"].min())
 
 
+BOTTOM_SEED = 3  # the scan seed of the lowest-slab test; the benchmark varies it over 0..9
+
+
+def bottom_checks(seed):
+    """bottom_height_errors(seed, 0) and (seed, None) as one dict (keys rms, bias, below,
+    lowest and the same with a 0 for no bottom), and lowest - half the smallest effective
+    diameter, bias0 - bias.  Also used by benchmarks/bench_test_tolerances.py."""
+    e = dict(zip(("rms", "bias", "below", "lowest"), bottom_height_errors(seed, 0.0)))
+    e.update(zip(("rms0", "bias0", "below0", "lowest0"), bottom_height_errors(seed, None)))
+    e["lowest_margin"] = e["lowest"] - 0.5 * 0.65 * 0.75
+    e["bias_gap"] = e["bias0"] - e["bias"]
+    return e
+
+
 def test_a_seed_inside_the_lowest_slab_rests_on_the_bottom():
     """A seed wholly inside the lowest slab (centre 0.375 .. 0.425 mm for 0.75 mm seeds in a
     0.8 mm slab from the bottom) has the same mass profile at any height there: nothing is
@@ -236,11 +258,13 @@ def test_a_seed_inside_the_lowest_slab_rests_on_the_bottom():
     height RMS 0.222 +- 0.037 mm (0.160 .. 0.273), bias -0.075 +- 0.031 mm.  With
     ``bottom=0`` no seed is placed lower than half the smallest effective diameter
     (0.65 x 0.75 / 2 mm) above it; the height RMS of those seeds is 0.093 +- 0.021 mm
-    (0.067 .. 0.127), bias -0.002 +- 0.013 mm.  Bars at 4 sigma."""
-    rms, bias, below, lowest = bottom_height_errors(3, 0.0)
+    (0.067 .. 0.127), bias -0.002 +- 0.013 mm.  Bars at 4 sigma; docs/test-tolerances.md
+    rows "seeds in the lowest slab ..." (tolC, seeds 0..9)."""
+    e = bottom_checks(BOTTOM_SEED)
+    rms, bias, below, lowest = e["rms"], e["bias"], e["below"], e["lowest"]
     assert lowest >= 0.5 * 0.65 * 0.75 - 1e-9 and below == 0.0
     assert rms < 0.175 and abs(bias) < 0.055, (rms, bias)
-    rms0, bias0, below0, lowest0 = bottom_height_errors(3, None)
+    rms0, bias0, below0, lowest0 = e["rms0"], e["bias0"], e["below0"], e["lowest0"]
     assert lowest0 == 0.0 and below0 > 0.05 and bias0 < bias - 0.02, (rms0, bias0, below0)
 
 

@@ -46,7 +46,7 @@ def test_locate_series_cell_frame_columns_and_views(series):
     np.testing.assert_allclose(tr["x"], tr["x_px"] * res.pixel_size[1])
     # rows "small series (2 scans, one slice): ..." of docs/test-tolerances.md (render seeds 0-9)
     assert res.cell_width == pytest.approx(40.0, abs=1e-9)  # walls given: exact (was 0.2)
-    assert res.frames == (0, 1) and sum(res.n_per_scan) == len(tr) and min(res.n_per_scan) > 43  # was 20
+    assert res.frames == (0, 1) and sum(res.n_per_scan) == len(tr) and min(res.n_per_scan) > 43.4  # 4-sigma bound 43.32 (was 20, then 43)
     assert set(res.views) == {1}
     v = res.views[1]
     assert isinstance(v, XYScan) and v.index == 1

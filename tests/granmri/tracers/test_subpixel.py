@@ -60,6 +60,9 @@ def faint_fraction_errors(seed, n_images=6, peak=(3.0, 8.0)):
             "found": found / total, "n": int(meas.size)}
 
 
+FAINT_SEED = 0  # the image seed of the test below; the benchmark varies it over 0..9
+
+
 def test_faint_spots_fractional_positions_are_flat():
     """Faint Gaussian spots (rms 1-1.5 px, peak SNR 3-8): the measured positions fill the
     pixel evenly and the errors do not follow the offset from the pixel centre.
@@ -70,7 +73,7 @@ def test_faint_spots_fractional_positions_are_flat():
     slope of about -0.07 (the slope bar); the excess bar, at 1 / sqrt(3300) per test,
     catches only a pull of over ~7 % in the half pixel.  Before and after the re-stacking
     of undersampled spots' profile these are the same (it does not run at 1 px)."""
-    e = faint_fraction_errors(0)
-    assert e["found"] > 0.992
+    e = faint_fraction_errors(FAINT_SEED)
+    assert e["found"] > 0.993  # 4-sigma bound 0.9921 rounded towards the mean (was 0.992, tolC)
     assert abs(e["excess"]) < 0.073
     assert abs(e["lock_slope"]) < 0.022
