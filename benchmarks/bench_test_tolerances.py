@@ -1636,6 +1636,34 @@ NOTES = """## Notes
 - **D_sem of correlated links:** the test's bar is analytic (4 sigma of the chi-square
   spread, 0.219); the measured spread, 0.041, is within the sampling error of 10 seeds of
   the analytic 0.055.
+- **Zero-spread rows (tolC):** where a count or fraction is the same on every seed (every
+  spot found, no false detection: sd 0), the 4-sigma bound is the value itself; such a
+  row names its binomial bound instead (`_none_of` in the benchmark): none in 10 x N over
+  the seeds puts the rate below 3 / (10 N) at 95 % (the rule of three), and at that rate
+  the count at which the test's bar fails has the Poisson probability the row states
+  (0.0003 for 4 of N; the spot families' 0.99 of 200 fail at 3, p 0.004; the
+  trackpy-style 0.99 of 120 at 2, p 0.04).  Bars that allowed more were tightened so that
+  the fourth miss fails: SNR-10 found 0.99 -> 0.996 (of 800), linking made 0.98 -> 0.9994
+  and 0.999, the wrong-scale lattice 0.98 -> 0.99, the undersampled lattice 0.98 -> 0.985.
+  The verdict shows a row's physical bound whenever its values do not vary.
+- **Blank slice (tolC):** on a 128 x 128 slice of Rician noise alone (sigma 0.1) `locate`
+  keeps its bar at the cap of 5 sigma, yet finds 1.1 +- 1.6 detections (0-5) over seeds
+  0..9, 1.15 per slice over 110 slices, in clusters (the ten-slice sums scatter 1.6 times
+  Poisson): the profile fitted to noise is 1.7-3.8 px and the Rayleigh floor's bright tail
+  is heavier than the Gaussian the 5 sigma assume.  The test's comment expected ~0.02 per
+  slice and its bar (<= 1) failed 5 of the 10 seeds; it is now the 4-sigma bound, 7.  A
+  blank slice of a real scan would give about one false tracer per 128 x 128 px; whether
+  `locate` should know a slice without spots is open (locate's owners).
+- **Noise-detection model (tolC):** the Euler-characteristic count of noise maxima behind
+  the adaptive bar reads low: n / e = 1.10 +- 0.11 at the bar 4.0 and 1.18 +- 0.13 at 4.3
+  (30 images of 256 x 256 per seed, seeds 0..9; the Poisson pulls scatter by 0.98 and
+  0.64).  At these bars the Euler characteristic counts maxima minus saddles, fewer than
+  the maxima.  The test allowed the model 10 %, now 20 %; every seed passed either bar.
+- **Re-measured (tolC, 2026-12-20):** the tracer-height, non-square-pixel and
+  realistic-seed rows moved a little since they were written (the changes to `locate`):
+  the y RMS on non-square pixels 0.0089 +- 0.0009 -> 0.0098 +- 0.0012 mm, the realistic
+  0.6 mm height bias -0.006 +- 0.008 -> -0.007 +- 0.007 mm; the bars follow the new bounds
+  (y RMS 0.013 -> 0.0145, the one bar made wider).
 """
 
 

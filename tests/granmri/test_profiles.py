@@ -16,10 +16,13 @@ def noisy_erf_fit(seed, sig=0.03):
     return fit_erf(x, D, np.full(x.size, sig))
 
 
+ERF_SEED = 3  # the noise seed of the test below; the benchmark varies it over 0..9
+
+
 def test_fit_recovers_centre_and_width_within_errors():
     """docs/test-tolerances.md rows "erf fit of a noisy step ..." (seeds 0..9)."""
     sig = 0.03
-    f = noisy_erf_fit(3, sig)
+    f = noisy_erf_fit(ERF_SEED, sig)
     assert f.ok
     assert abs(f.center - 23.4) < 4 * f.center_err
     assert abs(f.width - 2.5) < 4 * f.width_err
