@@ -630,6 +630,12 @@ def _tolc_end_slabs(seed):
     return end_slab_errors(seed)
 
 
+def _tolc_cap(seed):
+    from tests.granmri.tracers.test_mutants_location import cap_lattice_detections
+
+    return cap_lattice_detections(seed)
+
+
 MEASUREMENTS = {
     "oblique": lambda s: {"rms": oblique_boundary_rms(s)},
     "x0_shear": x0_shear_errors,
@@ -713,6 +719,7 @@ MEASUREMENTS = {
     "tolc_falling": _tolc_falling,
     "tolc_bottom": _tolc_bottom,
     "tolc_end_slabs": _tolc_end_slabs,
+    "tolc_cap": _tolc_cap,
 }
 
 
@@ -1441,6 +1448,12 @@ ROWS += [Row("end-slab seeds (4 slabs of 0.8 mm, SNR 30): top seed z - 2.2 (mm)"
              "abs", _ES),
          Row("end-slab seeds: bottom seed z - 0.2 (mm)", "tolc_end_slabs", "bottom", 0.0383, "abs", _ES),
          Row("end-slab seeds: seeds located", "tolc_end_slabs", "n", 0.5, "abs", _ES, 2.0, physical="both, exactly")]
+_CP = "tests/granmri/tracers/test_mutants_location.py::test_bar_stays_at_its_cap_when_lowering_adds_no_spot"
+ROWS += [Row("bright lattice at the cap (105 spots, SNR ~14, 10 px apart): bar - 4.5", "tolc_cap", "min_snr", 1e-9,
+             "abs", _CP, 4.5, physical="the cap itself"),
+         Row("bright lattice at the cap: true spots missed", "tolc_cap", "missed", 0.5, "upper", _CP,
+             physical="none: a spot of SNR ~14 falls below the bar 4.5 with p ~ 1e-21 (9.5 sigma)"),
+         Row("bright lattice at the cap: detections away from a true spot", "tolc_cap", "unmatched", 1.36, "upper", _CP)]
 ROWS += [Row("undersampled spots (Gaussian 0.6 px, SNR 100): found fraction", "undersampled", "found", 0.985, "lower",
              _US, physical=_none_of(225, "misses", 4))]
 

@@ -131,7 +131,10 @@ def test_centroid_window_stops_at_three_weight_sigmas():
     (error 0.0056 +- 0.0039 px over noise seeds 0-9: the window's truncation of the spot's own tail).  Kills 1165
     (3.0 * ws -> 3.0 ** ws: a window of 81 px, the neighbour pulls by 0.1 px)."""
     # row "centroid window ..." of docs/test-tolerances.md
-    assert centroid_window_error(0) < 0.021  # 4-sigma bound (was 0.03)
+    assert centroid_window_error(CENTROID_SEED) < 0.021  # 4-sigma bound (was 0.03)
+
+
+CENTROID_SEED = 0  # the noise seed of the test above; the benchmark varies it over 0..9
 
 
 def centroid_window_error(seed):
@@ -183,10 +186,23 @@ def test_bar_stays_at_its_cap_when_lowering_adds_no_spot():
     The spots are 10 px apart so that pixels outside the candidates' windows remain
     whatever the fitted profile (at 8 px none did for some profiles, and the skewness of
     the whole image, spots included, then raised the cap to 5)."""
-    img, truth = _lattice_image(0, 8.0, 8.0, shape=(80, 160), spacing=10.0)
+    e = cap_lattice_detections(CAP_SEED)  # rows "bright lattice at the cap ..." of docs/test-tolerances.md (tolC)
+    assert e["min_snr"] == pytest.approx(4.5, abs=1e-9)
+    assert e["missed"] == 0 and e["unmatched"] <= 1
+
+
+CAP_SEED = 0  # the noise seed of the test above; the benchmark varies it over 0..9
+
+
+def cap_lattice_detections(seed):
+    """locate on 105 bright spots (SNR ~14) 10 px apart (_lattice_image, noise seed
+    ``seed``): the bar min_snr, the true spots not matched (len(truth) - matched
+    detections) and the detections away from a true spot.  Also used by
+    benchmarks/bench_test_tolerances.py."""
+    img, truth = _lattice_image(seed, 8.0, 8.0, shape=(80, 160), spacing=10.0)
     df = locate(img)
-    assert df.attrs["min_snr"] == pytest.approx(4.5, abs=1e-9)
-    assert len(df) - _unmatched(df, truth) == len(truth) and _unmatched(df, truth) <= 1
+    un = _unmatched(df, truth)
+    return dict(min_snr=float(df.attrs["min_snr"]), missed=len(truth) - (len(df) - un), unmatched=un)
 
 
 def test_bar_on_a_rayleigh_floor_counts_its_skewed_noise():
