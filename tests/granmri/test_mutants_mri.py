@@ -38,11 +38,14 @@ DIRECTION_SEED = 2  # the rng seed of the test above; the benchmark varies it ov
 DIRECTION_DISP_BAR = {"-x": 0.0141, "-y": 0.0132, "+y": 0.0125}
 
 
+ACROSS_SEED = 4  # the rng seed of the test below; the benchmark varies it over 0..9
+
+
 def test_check_motion_across_tolerance_grows_with_the_step():
     """The across-track tolerance is max(0.3 mm, 0.1 |step|): a 6 mm step whose tracers
     also drift 0.45 mm across (the slider 4 degrees off the image's x axis) is still
     motion along +x; with a fixed 0.3 mm tolerance nothing stands out."""
-    mc = check_motion(_moving(np.random.default_rng(4), 6.0, 0.45, n=200), 6.0)
+    mc = check_motion(_moving(np.random.default_rng(ACROSS_SEED), 6.0, 0.45, n=200), 6.0)
     assert mc.direction == "+x" and mc.agrees
     # the sector's random pairs pull the median: -0.013 +- 0.003 mm over rng seeds 0-11
     # (-0.0123 +- 0.0032 over 0..9, docs/test-tolerances.md row "check_motion (step 6 mm ...)"): |mean| + 4 sd

@@ -26,9 +26,13 @@ def chess_photos(seed):
     return rb, [(n, _grey(p)) for n, p in zip(rb.names, rb.photos)]
 
 
+CHESS_SEED = 11  # the photo seed of the chessboard fixture; the benchmark varies it over 0..9
+CHARUCO_SEED = 4  # the photo seed of test_charuco_and_refusals; the benchmark varies it over 0..9
+
+
 @pytest.fixture(scope="module")
 def chess():
-    return chess_photos(11)
+    return chess_photos(CHESS_SEED)
 
 
 def chess_calibration_errors(rb, items):
@@ -118,7 +122,7 @@ def charuco_errors(seed):
 def test_charuco_and_refusals(tmp_path):
     """Bars: docs/test-tolerances.md rows "ChArUco calibration ..." (the lens within 5 of
     OpenCV's standard deviations)."""
-    rb, e = charuco_errors(4)
+    rb, e = charuco_errors(CHARUCO_SEED)
     assert e["n"] == 6 and e["rms"] < 0.118  # was 0.2
     assert e["k1_pull"] <= 5 and e["fx_pull"] <= 5
     # a large photo: searched at a reduced size, refined at full resolution

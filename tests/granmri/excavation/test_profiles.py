@@ -62,10 +62,13 @@ def smeared_boundary_bias(seed):
     return dict(bias=bias, err=err, pull=bias / err)
 
 
+SMEARED_SEED = 1  # the smear seed of the test below; the benchmark varies it over 0..9
+
+
 def test_layer_profile_unbiased_for_a_randomly_smeared_boundary():
     """The mean of the row estimates must be x_b within its statistical error (4 standard
     errors; docs/test-tolerances.md rows "smeared grain boundary ...")."""
-    e = smeared_boundary_bias(1)
+    e = smeared_boundary_bias(SMEARED_SEED)
     assert abs(e["bias"]) < max(4 * e["err"], 0.02)
 
 
@@ -122,10 +125,13 @@ def x0_shear_errors(seed):
     return dict(x0=float(x0 - 30.0), shear=float(estimate_shear(xb, x0) - 55.0))
 
 
+X0_SEED = 0  # the noise seed of the test below; the benchmark varies it over 0..9
+
+
 def test_x0_and_shear_estimates():
     """Bars: docs/test-tolerances.md rows "x0 from noisy boundaries" and "shear from noisy
     boundaries"."""
-    e = x0_shear_errors(0)
+    e = x0_shear_errors(X0_SEED)
     assert abs(e["x0"]) < 0.039  # was 0.1
     assert abs(e["shear"]) < 0.053  # was 0.2
     with pytest.raises(ExcavationError, match="S_mm"):

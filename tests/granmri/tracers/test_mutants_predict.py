@@ -46,10 +46,13 @@ def test_predict_table_defaults_min_count_and_smoothing():
     np.testing.assert_allclose(spread.y, [0.225, 0.675])    # 0.9 mm in bins of about 0.5 mm: 2 of 0.45
     few = predict_table(dx[:5], y[:5], z[:5])
     np.testing.assert_allclose(few.dx, [[1.0, 1.0]])        # two values < min_count 3: filled
-    raw, sm = smoothed_tables(2)
+    raw, sm = smoothed_tables(SMOOTH_SEED)
     np.testing.assert_allclose(sm.dx, ndimage.gaussian_filter(raw.dx, 1.0, mode="nearest"), atol=1e-12)
     # row "predict_table smoothing ..." of docs/test-tolerances.md
     assert np.abs(sm.dx - raw.dx).max() > 3.12  # 4-sigma bound over seeds 0-9: 4.01 +- 0.22, 3.117 (was 0.5, then 3.1)
+
+
+SMOOTH_SEED = 2  # the rng seed of the test above; the benchmark varies it over 0..9
 
 
 def smoothed_tables(seed):

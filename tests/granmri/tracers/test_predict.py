@@ -27,13 +27,14 @@ def test_table_interpolator_bilinear_and_clamped():
 
 def test_predict_table_medians_and_counts():
     """Row "predict_table (400 values, noise 0.01 mm) ..." of docs/test-tolerances.md."""
-    t, n, err = predict_table_errors(0)
+    t, n, err = predict_table_errors(PREDICT_SEED)
     assert isinstance(t, DisplacementTable) and t.dx.shape == (t.z.size, t.y.size) == t.n.shape
     assert t.n.sum() == n
     assert err < PREDICT_BAR
 
 
 PREDICT_BAR = 0.012  # 4-sigma bound over seeds 0-9: 0.0057 +- 0.0016 mm (was 0.02)
+PREDICT_SEED = 0  # the rng seed of the test above; the benchmark varies it over 0..9
 
 
 def predict_table_errors(seed):

@@ -10,9 +10,12 @@ from granmri.tracers import LocatedSeries, XYScan, estimate_walls, frame_numbers
 from model import load_scene
 
 
+SERIES_SEED = 4  # the render seed of the series fixture; the benchmark varies it over 0..9
+
+
 @pytest.fixture(scope="module")
 def series():
-    return small_series(4)
+    return small_series(SERIES_SEED)
 
 
 def small_series(seed):
