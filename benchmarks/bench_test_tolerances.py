@@ -1663,7 +1663,9 @@ NOTES = """## Notes
   keeps its bar at the cap of 5 sigma, yet finds 1.1 +- 1.6 detections (0-5) over seeds
   0..9, 1.15 per slice over 110 slices, in clusters (the ten-slice sums scatter 1.6 times
   Poisson): the profile fitted to noise is 1.7-3.8 px and the Rayleigh floor's bright tail
-  is heavier than the Gaussian the 5 sigma assume.  The test's comment expected ~0.02 per
+  is heavier than the Gaussian the 5 sigma assume (over seeds 0..99: 0.94 per slice; 0.44
+  with the paper diameter given; 0.15 on Gaussian noise of the same sigma, where the
+  template fitted to noise alone still makes it more than 0.02).  The test's comment expected ~0.02 per
   slice and its bar (<= 1) failed 5 of the 10 seeds; it is now the 4-sigma bound, 7.  A
   blank slice of a real scan would give about one false tracer per 128 x 128 px; whether
   `locate` should know a slice without spots is open (locate's owners).
