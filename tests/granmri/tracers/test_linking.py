@@ -70,9 +70,10 @@ def test_link_paper_density_16px_steps(paper_density_tracks):
     """docs/test-tolerances.md rows "linking at paper density ..." (track seeds 0..9)."""
     e = paper_density_links(paper_density_tracks)
     assert e["wrong"] <= 0.01, e
-    # and every true link is made: none missed of 10 x ~6000 over seeds 0..9, a miss rate
-    # below 5e-5 (95 %); the bar allows 0.1 % (was 0.98, tolC)
-    assert e["made"] >= 0.999, e
+    # and every true link is made: none missed of 10 x ~5750 over seeds 0..9, a miss rate
+    # below 5.2e-5 (95 %); the bar allows 3 misses, the 4th fails (p 0.0003 at that rate;
+    # was 0.98, tolC)
+    assert e["made"] >= 0.9994, e
     # the prediction recovers the field: moving side ~2.5 mm, fixed side ~0
     # (0.024 +- 0.004 and 0.028 +- 0.006 over seeds 0..9, bars mean + 4 sd; they were 0.1,
     # then 0.04 and 0.053 against bounds 0.0399 and 0.05264, tolC)
@@ -130,7 +131,7 @@ def test_link_missing_scan_and_no_moving_tracers():
     """docs/test-tolerances.md rows "linking, a scan missing ..." and "linking, no motion ..."."""
     (gw, gm), (sw, sm) = gap_and_still_links(GAP_SEED, GAP_SEED + 10)
     # made / possible: 0.99994 +- 0.0001 with a scan missing (bound 0.9995), 1 on every seed
-    # without motion (none missed of 10 x ~3000; the bar allows 0.1 %); were 0.97 and 0.98 (tolC)
+    # without motion (none missed of 10 x ~3590; the bar allows 3 misses); were 0.97 and 0.98 (tolC)
     assert gw <= 0.01 and gm >= 0.9995, (gw, gm)
     assert sw <= 0.01 and sm >= 0.999, (sw, sm)
 
