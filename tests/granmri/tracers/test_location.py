@@ -80,7 +80,9 @@ def test_locate_snr10_rms_error_below_0p1_px(snr10_images):
     0..9, bar mean + 4 sd = 0.093 (the issue's bar: 0.1)."""
     e = snr10_stats(snr10_images)
     assert e["rms"] <= 0.093, e  # radial RMS error, px
-    assert e["found"] >= 0.99  # every isolated seed at SNR 10 is found
+    # every isolated seed at SNR 10 is found: none missed of 8000 over seeds 0..9; the bar
+    # allows 3 of 800, the 4th fails (p 0.0003 at the rate's 95 % bound; was 0.99, tolC)
+    assert e["found"] >= 0.996
     # and no false detections far from any tracer
     assert e["detections"] <= 1.005  # 4-sigma bound 1.006 (was 1.01, tolC)
 

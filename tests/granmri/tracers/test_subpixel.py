@@ -74,6 +74,6 @@ def test_faint_spots_fractional_positions_are_flat():
     catches only a pull of over ~7 % in the half pixel.  Before and after the re-stacking
     of undersampled spots' profile these are the same (it does not run at 1 px)."""
     e = faint_fraction_errors(FAINT_SEED)
-    assert e["found"] > 0.993  # 4-sigma bound 0.9921 rounded towards the mean (was 0.992, tolC)
+    assert e["found"] > 0.993  # 4-sigma bound 0.9921 (re-measured 0.9926) rounded towards the mean (was 0.992, tolC)
     assert abs(e["excess"]) < 0.073
     assert abs(e["lock_slope"]) < 0.022
