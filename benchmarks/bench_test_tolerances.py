@@ -1838,7 +1838,8 @@ NOTES = """## Notes
   the height fit (0.130 +- 0.007 mm over seeds 0..9, smallest 0.117, with the
   effective-diameter fit of issue 12; 0.134 +- 0.007, smallest 0.125, before); x from the row pixel size or a 2 % x pixel size
   (slope 1.02); the ring polish dropped (ratio 1); the slider step 2 % off (moving
-  plateau 0.98).- **Physical bounds.** A row whose verdict says "physical bound: ..." has a bar wider than
+  plateau 0.98).
+- **Physical bounds.** A row whose verdict says "physical bound: ..." has a bar wider than
   its 4-sigma bound because the bar is the claim the test checks (e.g. "more than half of
   the bands escape", "at most 1 false spot", "4 of the estimate's own standard errors");
   a row without it and wider than 4 sigma is marked "BAR WIDER THAN 4 SIGMA".  A bar

@@ -54,7 +54,8 @@ def test_closed_cell_angle_of_incidence_fig7():
     from the interface normal on each side of the zone, 1/sin beta against mu_h/mu_l =
     1.628.  docs/physics-paper-resolution.md section 3 (n = 400, pool:10): -3.6 % +- 1.0 %
     at scale 3, within 3 % at scale 1.  Bar at scale 3, n = 200 (fit error about 1.4 %):
-    the bias plus 4 sigma, -9.2 % .. +2.0 %; an angle from the horizontal would be -22 %."""
+    the bias plus 4 sigma, -9.2 % .. +2.0 %; an angle from the horizontal would be -22 %.
+    Row "closed_h08 incidence ..." of docs/test-tolerances.md (seeds 0..9)."""
     rel, (L, R) = incidence_excess(1)
     assert -0.092 < rel < 0.020, (L, R)
 
@@ -204,7 +205,9 @@ def snell_ratios(seed):
 
 def test_d_sem_is_honest_for_fresh_meshes():
     """Across 20 ensembles with different seeds, the spread of D agrees with the mean
-    D_sem within 20 % (mesh_policy = "fresh")."""
+    D_sem within 20 % (mesh_policy = "fresh").  Row "split_glass D_sem honesty ..." of
+    docs/test-tolerances.md (seeds 0..9; the bar is narrower than its 4-sigma bound and
+    every seed passes)."""
     m = d_sem_honesty(0)
     assert m["zone_cells"] > 30
     assert m["ratio"] == pytest.approx(1.0, rel=0.20), m
