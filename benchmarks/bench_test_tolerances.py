@@ -1248,13 +1248,12 @@ ROWS += [
 _LN = _ER + "test_lens_distortion_rendered_and_undistorted"
 ROWS += [
     Row("phone lens (1 MP): largest marker-corner error (px)", "lens", "corner_max", 0.49, "upper", _LN),
-    Row("phone lens: marker-corner RMS (px)", "lens", "corner_rms", 0.29, "upper", _LN),
-    Row("phone lens: rectification's largest marker error through the lens (mm)", "lens", "marker_max", 0.076,
+    Row("phone lens: marker-corner RMS (px)", "lens", "corner_rms", 0.318, "upper", _LN),
+    Row("phone lens: rectification's largest marker error through the lens (mm)", "lens", "marker_max", 0.0908,
         "upper", _LN),
     Row("phone lens: pinhole rig's marker error / the lens rig's", "lens", "pin_ratio", 6.82, "lower", _LN),
     Row("phone lens, analysed: largest marker error (mm)", "lens", "marker_err", 0.027, "upper", _LN),
-    Row("phone lens, analysed: largest D RMS of a layer", "lens", "D_rms", 0.0169, "upper", _LN,
-        physical="the test's own seed 21 (0.0166, 4.2 sd above seeds 0..9) passes"),
+    Row("phone lens, analysed: largest D RMS of a layer", "lens", "D_rms", 0.0186, "upper", _LN),
     Row("phone lens, analysed as a pinhole: marker z of the lens check", "lens", "marker_z", 6, "lower", _LN,
         physical="the lens check's own threshold"),
     Row("phone lens, analysed as a pinhole: rim z of the lens check", "lens", "rim_z", 6, "lower", _LN,

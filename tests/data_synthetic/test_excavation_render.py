@@ -401,15 +401,19 @@ def test_lens_distortion_rendered_and_undistorted(phone_set, tmp_path):
     # rectification through the lens maps them onto the rim
     res0, s, e = lens_errors(r, d, raw)
     # ArUco corners on a 1 MP photo: a few tenths of a px (the lens moves them by tens of px)
-    # (seeds 0-9: RMS 0.216 +- 0.020 px, up to 0.258 (the bar 0.25 failed seed 5), largest
-    # 0.326 +- 0.042; markers 0.059 +- 0.004 mm; pinhole / lens 14.1 +- 1.8)
-    assert e["corner_max"] < 0.49 and e["corner_rms"] < 0.29  # were 0.5, 0.25
-    assert e["marker_max"] < 0.076  # was 0.1
+    # Rows "phone lens ..." of docs/test-tolerances.md, measured over render seeds 0..29
+    # (`bench_test_tolerances.py --only lens --seeds 30`): the bars set from seeds 0..9
+    # (RMS 0.29, markers 0.076 mm) failed seeds 10..29 (up to 0.305 px, 0.086 mm: the
+    # tails are heavier than ten seeds show), so the bars are the 30-seed 4-sigma bounds.
+    # (seeds 0-29: RMS 0.223 +- 0.024 px, largest 0.334 +- 0.045; markers 0.060 +- 0.008 mm;
+    # pinhole / lens 14.3 +- 1.9)
+    assert e["corner_max"] < 0.49 and e["corner_rms"] < 0.318  # were 0.5, 0.25, 0.29
+    assert e["marker_max"] < 0.0908  # was 0.1, 0.076
     assert e["pin_ratio"] > 6.82  # 4-sigma bound 6.818 (was 6.8; before that 2)
     # end to end with the true lens: within the tolerances, no warning
-    # (seeds 0-9: 0.0138 +- 0.0035 mm, D RMS 0.0084 +- 0.0019; this seed's 0.0166 is the
-    # largest of the eleven, 4.2 sd above)
-    assert e["marker_err"] < 0.027 and e["D_rms"] < 0.0169, s.per_layer  # were 0.1, 0.02
+    # (seeds 0-29: 0.0164 +- 0.0035 mm, D RMS 0.0086 +- 0.0025, up to 0.0166; with seeds
+    # 0-9 alone this seed's 0.0166 looked 4.2 sd out: the spread of ten seeds was small)
+    assert e["marker_err"] < 0.027 and e["D_rms"] < 0.0186, s.per_layer  # were 0.1, 0.02, 0.0169
     assert e["warnings"] == 0 and e["rim_edges"] >= 4
     # the same photos analysed as a pinhole: the lens check warns and names the program
     assert e["warnings0"] == 1 and "calibrate_camera.py" in res0.warnings[0]
