@@ -3,7 +3,10 @@
 with each of the seeds 0..9 in place of their own (issue 18 item 2: no test depends on its
 seed).
 
-    python3 run.py bench benchmarks/bench_test_seeds.py [--seeds N] [--only WORD,...]
+    python3 run.py bench benchmarks/bench_test_seeds.py [--seeds N] [--first K] [--only WORD,...]
+
+``--first K`` runs the seeds K..K+N-1 instead: seeds that the tolerance benchmark did not
+measure, to check that the bars set from seeds 0..9 hold for others.
 
 Each test keeps its seed as a module constant (e.g. FAMILY_SEED in
 tests/granmri/tracers/test_location.py) or a parameter; here the constant is set to each
@@ -129,10 +132,14 @@ def cases():
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 (default 10)")
+    ap.add_argument("--first", type=int, default=0, help="first seed (default 0)")
     ap.add_argument("--only", default=None, help="comma-separated words; run the tests whose label has one")
     args = ap.parse_args(argv)
     if args.seeds < 1:
         ap.error(f"--seeds: expected at least 1, got {args.seeds}")
+    if args.first < 0:
+        ap.error(f"--first: expected a seed >= 0, got {args.first}")
+    seeds = range(args.first, args.first + args.seeds)
     words = None if args.only is None else [w.strip() for w in args.only.split(",") if w.strip()]
     warnings.simplefilter("ignore")
     failed = 0
@@ -141,13 +148,13 @@ def main(argv=None):
             continue
         t = time.process_time()
         bad = []
-        for s in range(args.seeds):
+        for s in seeds:
             try:
                 fn(s)
             except AssertionError as e:
                 bad.append((s, str(e).splitlines()[0][:160] if str(e) else "assert"))
         failed += len(bad)
-        verdict = f"every seed 0..{args.seeds - 1} passes" if not bad else f"SEEDS FAIL: {[b[0] for b in bad]}"
+        verdict = f"every seed {seeds[0]}..{seeds[-1]} passes" if not bad else f"SEEDS FAIL: {[b[0] for b in bad]}"
         print(f"{label:52s} {verdict}  ({time.process_time() - t:.1f} s CPU)", flush=True)
         for s, m in bad:
             print(f"    seed {s}: {m}")
