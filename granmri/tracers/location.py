@@ -1289,7 +1289,12 @@ def locate(
         if isinstance(profile, SpotProfile):
             prof = profile
         else:
-            prof = measure_profile(sig, rc, cc, rms0, order=np.argsort(-hgt, kind="stable"), engine=engine)
+            order = np.argsort(-hgt, kind="stable")
+            prof = measure_profile(sig, rc, cc, rms0, order=order, engine=engine)
+            if prof is None and diameter_px is None:
+                # too few spots isolated at the autocorrelation's scale (a scale far too
+                # large isolates almost none in a dense field): stack at half of it
+                prof = measure_profile(sig, rc, cc, 0.5 * rms0, order=order, engine=engine)
             if prof is None:
                 prof = SpotProfile(0.0, rms0)
             elif diameter_px is None and abs(prof.rms_px / rms0 - 1.0) > 0.3:

@@ -90,7 +90,9 @@ def test_calibration_recovers_the_lens_and_matches_opencv(chess):
     assert e["pull"] <= 5
     assert cal.distortion[4] == 0.0 and cal.fix_k3
     # OpenCV's textbook recipe on the same photos
-    assert e["cv_camera"] < 1.8 and e["cv_k"] < 1.0  # were 5 and 5
+    # 30-seed 4-sigma bounds (docs/test-tolerances.md rows "chessboard calibration ...", seeds
+    # 0..29): the 10-seed bars 1.8 / 1.0 failed seeds 14, 18, 22, 29 (k2 up to 1.57 std)
+    assert e["cv_camera"] < 1.55 and e["cv_k"] < 1.93  # were 5 and 5, then 1.8 and 1.0
     assert e["cv_rms"] < 0.053  # was 0.15
 
 
@@ -126,8 +128,12 @@ def test_charuco_and_refusals(tmp_path):
     assert e["n"] == 6 and e["rms"] < 0.118  # was 0.2
     assert e["k1_pull"] <= 5 and e["fx_pull"] <= 5
     # a large photo: searched at a reduced size, refined at full resolution
-    assert e["n3"] >= 20 and e["e1"] < 0.18 and e["e3"] < 0.247  # e1 was 0.25
-    assert e["e3_excess"] < 0.1  # as good as at the photo's own size (x3)
+    # seeds 0..29: corners found on the 3x photo 31.5 +- 3.7 (18 .. 35: the bar 20 failed seed
+    # 27), its RMS 0.150 +- 0.029 px; the RMS excess over 3 x the own-size RMS -0.04 +- 0.09
+    # (up to 0.10: the 0.1 px slack failed a seed). The e3 bar is the check that catches a
+    # refinement window reaching the markers (0.40 +- 0.32 px, seeds 0..9, before the fix).
+    assert e["n3"] >= 16 and e["e1"] < 0.18 and e["e3"] < 0.247  # e1 was 0.25; n3 was 20
+    assert e["e3_excess"] < 0.338  # 30-seed 4-sigma bound (was 0.1)
     # wrong board size: not found, the photos named
     with pytest.raises(ExcavationError, match=r"found in 0 of 6 photos.*board_01.jpg"):
         calibrate_camera([(n, _grey(p)) for n, p in zip(rb.names, rb.photos)], "chessboard:8x5:7")
@@ -153,7 +159,7 @@ def large_chess_corner_error(rb, items):
 def test_find_board_on_a_large_photo_refines_at_full_resolution(chess):
     """3x upsampled: about 3x the 0.1 px of the original.  Bar: docs/test-tolerances.md row
     "chessboard photo upsampled 3x ..."."""
-    assert large_chess_corner_error(*chess) < 0.5
+    assert large_chess_corner_error(*chess) < 0.63  # 30-seed 4-sigma bound (0.5 failed a seed: 0.502)
 
 
 def test_apply_calibration_keeps_the_markers(chess):

@@ -169,8 +169,10 @@ def test_locate_clipped_tracer_peaks(snr10_images):
     """docs/test-tolerances.md rows "SNR-10 images: clipped ..."."""
     e = snr10_shape_stats(snr10_images)
     # found 0.9995 +- 0.0016 (one miss of 200 on one seed of 0..9), RMS 0.1041 +- 0.0047 px:
-    # bars at their 4-sigma bounds 0.9932 and 0.1229 (were 0.98 and 0.123, tolC)
-    assert e["clip_found"] > 0.994
+    # bars at their 4-sigma bounds 0.9932 and 0.1229 (were 0.98 and 0.123, tolC).  Over seeds
+    # 0..29 the misses are 0.13 per 800 on average and seed 21 misses 2 of 200 (0.990): a
+    # count of rare misses, so the bar is binomial: at most 2 misses of 200 (P(>= 3) = 4e-4)
+    assert e["clip_found"] > 0.989
     assert e["clip_rms"] < 0.122, e["clip_rms"]
 
 
@@ -456,8 +458,10 @@ def test_locate_on_trackpy_artificial_style_spots():
     (1200), 0.2236 +- 0.014 (2400; seed 9: 0.2529, the RMS of 120 spots scatters by
     RMS / sqrt(240) = 0.014); bars mean + 4 sd, the smaller of the two diameters' bounds
     (0.036, 0.117, 0.273; were 0.118 and 0.278 against bounds 0.1176 and 0.2735, tolC).
-    The mean stays below trackpy's at 1200 and 2400."""
-    bars = {400: 0.036, 1200: 0.117, 2400: 0.273}
+    Over seeds 0..29 the noise-400 bar 0.036 failed (0.0363, seed 19): the bars are now the
+    30-seed bounds 0.038, 0.116, 0.264 (RMS 0.0320 +- 0.0016, 0.1003 +- 0.0039, 0.2210 +-
+    0.011).  The mean stays below trackpy's at 1200 and 2400."""
+    bars = {400: 0.038, 1200: 0.116, 2400: 0.264}
     for (noise, d), (rms, found, false) in artificial_style_errors(TRACKPY_SEED).items():
         assert rms < bars[noise], (noise, d, rms)
         assert found >= 0.99 and false <= 1, (noise, d, found, false)

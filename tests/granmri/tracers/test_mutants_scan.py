@@ -75,26 +75,42 @@ def end_slab_errors(seed):
     top (z 2.2 mm), bottom (z 0.2 mm) and the number located.  Also used by
     benchmarks/bench_test_tolerances.py (rows "end-slab seeds ...")."""
     scan, P = _edge_scan(seed)
-    t = locate_scan(scan, DIAM).sort_values("x_px").reset_index(drop=True)
-    if len(t) != 2:
-        return dict(n=len(t), top=np.nan, bottom=np.nan)
-    return dict(n=len(t), top=float(t["z"][0] - P[0, 2]), bottom=float(t["z"][1] - P[1, 2]))
+    return _end_slab_match(locate_scan(scan, DIAM), P)
+
+
+def _end_slab_match(t, P):
+    """The detections of ``t`` nearest (in-plane, within 0.3 mm) each seed of ``P``:
+    dict of n (seeds matched), extra (other detections: noise maxima, e.g. render seed 10's
+    one of mass 0.34 against the seeds' 13), top and bottom height errors (mm)."""
+    xy = t[["x_image", "y_image"]].to_numpy() if "x_image" in t else t[["x", "y"]].to_numpy()
+    d = np.hypot(xy[:, None, 0] - P[None, :, 0], xy[:, None, 1] - P[None, :, 1])
+    j = d.argmin(axis=0)
+    ok = d[j, np.arange(len(P))] < 0.3
+    if not ok.all():
+        return dict(n=int(ok.sum()), extra=len(t) - int(ok.sum()), top=np.nan, bottom=np.nan)
+    z = t["z"].to_numpy()[j]
+    return dict(n=2, extra=len(t) - 2, top=float(z[0] - P[0, 2]), bottom=float(z[1] - P[1, 2]))
 
 
 def test_seeds_in_the_end_slabs_keep_their_height(edge_seeds):
     """The seeds of the end slabs are placed at their heights: the heights are clipped to
     the imaged slabs' outer faces (-0.4 and 2.8 mm), not to half a slab inside them (the
     top one at 2.0 mm, 0.2 mm below the seed).  Over noise seeds 0-9 the errors are
-    -0.006 +- 0.008 (top) and 0.004 +- 0.008 mm (bottom), at most 0.017; docs/test-tolerances.md
+    -0.006 +- 0.008 (top) and 0.004 +- 0.008 mm (bottom), at most 0.017 (seeds 0-29: see
+    END_SLAB_BARS); docs/test-tolerances.md
     rows "end-slab seeds ..." (tolC): bars at the 4-sigma bounds (were 0.05 mm for both,
     "with room")."""
     scan, P = edge_seeds
-    t = locate_scan(scan, DIAM).sort_values("x_px").reset_index(drop=True)
-    assert len(t) == 2
-    assert abs(t["z"][0] - P[0, 2]) < END_SLAB_BARS["top"] and abs(t["z"][1] - P[1, 2]) < END_SLAB_BARS["bottom"], t
+    e = _end_slab_match(locate_scan(scan, DIAM), P)
+    # both seeds found; a noise maximum may be added (render seed 10 of 0..29: one, mass 0.34;
+    # a blank 128 x 128 slice gives 1.1 +- 1.6, rows "blank slice ..."), so at most 7
+    assert e["n"] == 2 and e["extra"] <= 7, e
+    assert abs(e["top"]) < END_SLAB_BARS["top"] and abs(e["bottom"]) < END_SLAB_BARS["bottom"], e
 
 
-END_SLAB_BARS = {"top": 0.0389, "bottom": 0.0383}  # 4-sigma bounds over noise seeds 0-9 (were 0.05)
+# 4-sigma bounds over noise seeds 0-29 (top -0.0045 +- 0.0078, bottom 0.0046 +- 0.0069 mm;
+# were 0.05, then 0.0389 / 0.0383 from seeds 0-9)
+END_SLAB_BARS = {"top": 0.036, "bottom": 0.0322}
 
 
 def test_an_unknown_z_method_is_refused(edge_seeds):

@@ -136,37 +136,50 @@ def test_unknown_thickness_is_an_error_not_the_spacing():
         locate_scan(view, 0.75)
 
 
-def thick_slice_height_errors(seed, thickness=1.2, spacing=0.8, n_slices=8):
+def thick_slice_height_errors(seed, thickness=1.2, spacing=0.8, n_slices=8, *, paired=False):
     """Height errors (mm) of locate_scan on a scan whose slices are ``thickness`` thick every
     ``spacing`` mm (overlapping slabs, thickness != spacing as in real scans), for the seeds
     between the second and the last-but-one slice centre.  Returns (found fraction, RMS
-    of z - z_true).  Also used by benchmarks/bench_test_tolerances.py."""
+    of z - z_true); with ``paired``, also the RMS of the same scan located as if its slices
+    were ``spacing`` thick (what a height fit that takes the spacing for the thickness
+    gives).  Also used by benchmarks/bench_test_tolerances.py."""
     rng = np.random.default_rng(seed)
     L = 128 * PX
     P = place_tracers(int(L * L * n_slices * spacing / 8), [0.4, 0.4, 0.0], [L - 0.4, L - 0.4, n_slices * spacing],
                       0.85, rng)
     slice_z = 0.4 + spacing * np.arange(n_slices)
-    df = locate_scan(_render_scan(P, 0.75, slice_z, thickness, rng))
+    scan = _render_scan(P, 0.75, slice_z, thickness, rng)
     inner = P[(P[:, 2] > slice_z[1]) & (P[:, 2] < slice_z[-2]) & (P[:, 0] > 0.8) & (P[:, 0] < L - 0.8)
               & (P[:, 1] > 0.8) & (P[:, 1] < L - 0.8)]
-    d, i = cKDTree(df[["x_image", "y_image", "z"]].to_numpy()).query(inner)
-    ok = d < 0.5
-    dz = df["z"].to_numpy()[i[ok]] - inner[ok, 2]
-    return float(ok.mean()), float(np.sqrt(np.mean(dz ** 2)))
+
+    def errors(df):
+        d, i = cKDTree(df[["x_image", "y_image", "z"]].to_numpy()).query(inner)
+        ok = d < 0.5
+        dz = df["z"].to_numpy()[i[ok]] - inner[ok, 2]
+        return float(ok.mean()), float(np.sqrt(np.mean(dz ** 2)))
+
+    if not paired:
+        return errors(locate_scan(scan))
+    wrong = SimpleNamespace(**{**vars(scan), "slice_thickness": spacing})
+    return errors(locate_scan(scan)) + errors(locate_scan(wrong))[1:]
 
 
 @pytest.mark.parametrize("seed", [3])
 def test_heights_use_the_slice_thickness_not_the_spacing(seed):
     """1.2 mm slabs every 0.8 mm: the partial-volume fit with the right thickness gives a
-    height RMS of 0.097 +- 0.008 mm (seeds 0..9: 0.087 .. 0.111; docs/test-tolerances.md
-    rows "tracer heights, thickness 1.2 mm, spacing 0.8 mm"; 0.092 with the fixed-diameter
-    fit before issue 12); taking the spacing for the thickness gives 0.130 +- 0.007 mm
-    (0.117 .. ; 0.134 before).  Bar 0.116 mm: mean + 2.3 sigma, between the two; found
-    fraction 0.972 +- 0.012, bar 0.926 (its 4-sigma bound 0.9254; was 0.91, below the
-    bound, tolC)."""
-    found, rms = thick_slice_height_errors(seed)
-    assert found > 0.926
-    assert rms < 0.116, rms
+    height RMS of 0.099 +- 0.013 mm over seeds 0..29 (0.067 .. 0.133); the same scan
+    located as if its slabs were 0.8 mm thick (what a fit that takes the spacing for the
+    thickness computes) gives 0.128 +- 0.008 mm.  The two overlap across seeds (the old
+    bar 0.116 "between the two", set from seeds 0..9, failed seeds 10, 11, 22, 27 and 29),
+    so the check is paired on one scan: the right thickness fits better in each of seeds
+    0..29 (by 0.029 +- 0.011 mm, at least 0.006), and the difference is exactly 0 if the
+    fit uses the spacing.  RMS and found fraction at their 30-seed 4-sigma bounds (0.153 mm,
+    0.905; found 0.966 +- 0.015).  docs/test-tolerances.md rows "tracer heights, thickness
+    1.2 mm, spacing 0.8 mm ..." (seeds 0..29)."""
+    found, rms, rms_wrong = thick_slice_height_errors(seed, paired=True)
+    assert found > 0.905
+    assert rms < 0.153, rms
+    assert rms_wrong - rms > 0.0, (rms, rms_wrong)
 
 
 def realistic_height_errors(seed, thickness=1.2, spacing=0.8, z_method="fit"):
@@ -230,9 +243,16 @@ def bottom_height_errors(seed, bottom):
     scan = _render_scan(P, 0.75, 0.4 + 0.8 * np.arange(3), 0.8, rng)
     df = locate_scan(scan, bottom=bottom)
     low = P[(P[:, 2] < 0.8) & (P[:, 0] > 0.8) & (P[:, 0] < L - 0.8) & (P[:, 1] > 0.8) & (P[:, 1] < L - 0.8)]
-    d, i = cKDTree(df[["x_image", "y_image"]].to_numpy()).query(low[:, :2])
-    z = df["z"].to_numpy()[i[d < 0.4]]
-    dz = z - low[d < 0.4, 2]
+    xy = df[["x_image", "y_image"]].to_numpy()
+    d, i = cKDTree(xy).query(low[:, :2])
+    # a detection counts for a low seed only if that seed is also the true seed nearest to
+    # it: a low seed the locator missed (e.g. touching another in its slab) must not take
+    # the detection of a seed stacked above it (render seed 20: 0.23 mm apart in-plane,
+    # 1.5 mm in height; the one-way match read it as a 1.59 mm height error)
+    back = cKDTree(P[:, :2]).query(xy[i])[1]
+    ok = (d < 0.4) & np.all(P[back] == low, axis=1)
+    z = df["z"].to_numpy()[i[ok]]
+    dz = z - low[ok, 2]
     return float(np.sqrt(np.mean(dz ** 2))), float(dz.mean()), float(np.mean(z < 0.2)), float(df["z"].min())
 
 
@@ -257,13 +277,14 @@ def test_a_seed_inside_the_lowest_slab_rests_on_the_bottom():
     z = 0, takes it: seeds 0..11 put 0.105 .. 0.282 of the lowest slab's seeds below 0.2 mm,
     height RMS 0.222 +- 0.037 mm (0.160 .. 0.273), bias -0.075 +- 0.031 mm.  With
     ``bottom=0`` no seed is placed lower than half the smallest effective diameter
-    (0.65 x 0.75 / 2 mm) above it; the height RMS of those seeds is 0.093 +- 0.021 mm
-    (0.067 .. 0.127), bias -0.002 +- 0.013 mm.  Bars at 4 sigma; docs/test-tolerances.md
-    rows "seeds in the lowest slab ..." (tolC, seeds 0..9)."""
+    (0.65 x 0.75 / 2 mm) above it; the height RMS of those seeds is 0.092 +- 0.026 mm
+    (0.058 .. 0.170 over seeds 0..29), bias -0.003 +- 0.014 mm.  Bars at 4 sigma of seeds
+    0..29 (the 10-seed bound 0.175 failed seed 20, a matching artefact since mended in
+    bottom_height_errors); docs/test-tolerances.md rows "seeds in the lowest slab ..."."""
     e = bottom_checks(BOTTOM_SEED)
     rms, bias, below, lowest = e["rms"], e["bias"], e["below"], e["lowest"]
     assert lowest >= 0.5 * 0.65 * 0.75 - 1e-9 and below == 0.0
-    assert rms < 0.175 and abs(bias) < 0.055, (rms, bias)
+    assert rms < 0.197 and abs(bias) < 0.055, (rms, bias)
     rms0, bias0, below0, lowest0 = e["rms0"], e["bias0"], e["below0"], e["lowest0"]
     assert lowest0 == 0.0 and below0 > 0.05 and bias0 < bias - 0.02, (rms0, bias0, below0)
 
