@@ -7,18 +7,33 @@ x-displacements of the links divided by the slider step on a (y, z) grid in the
 cell frame (:func:`displacement_field`).  Each cell's value is a clipped mean: values
 farther than ``clip`` robust standard deviations (1.4826 MAD, at least
 ``min_spread``) from the cell's median are dropped before averaging, so a
-mislinked tracer does not drag a cell's mean.  ``D_sem`` (standard error of D,
-dimensionless like D) counts the tracers, not the links, as the independent samples: a
-tracer stays in its cell for many scans and gives a dozen links there that share its
-location error and its place in the cell, so the links' spread over sqrt(links) is
-about sqrt(links per tracer) too small.  It is the cluster-robust (sandwich) standard
-error of the link-weighted mean with the tracer as the cluster, G / (G - 1) *
-sum_g n_g^2 (m_g - D)^2 / n^2 over the G tracers of n_g kept links, mean m_g (with one
-link per tracer the links' sd / sqrt(n)), and no less than the links' sd / sqrt(n) (a
-floor for the noisy estimate from a few tracers); a cell seen by a single tracer has no
-spread between tracers and gets its links' standard deviation (the whole cell one
-sample).
-``count`` is the kept links, ``n_tracks`` the tracers behind them.
+mislinked tracer does not drag a cell's mean (the robust spread is at least that of the
+tracers' means and, after the gradient correction, the change of D across the cell over
+sqrt(12): the clip is for mislinked links, not for tracers that differ by where they
+sit).  ``D_sem`` (standard error of D, dimensionless like D) counts the tracers, not the
+links, as the independent samples: a tracer stays in its cell for many scans and gives a
+dozen links there that share its place in the cell (and, where D is steep, the D of that
+place), so the links' spread over sqrt(links) is not the error of the cell's mean.  Three
+parts:
+
+- the cell's own estimate, the leave-one-tracer-out jackknife of the link-weighted mean
+  (CR3: with equal tracers the cluster-robust sandwich; with one tracer holding most of
+  the links the sandwich would be far too small, the jackknife is not);
+- pooling: with G tracers the own estimate has G - 1 degrees of freedom (with two it is
+  below a quarter of its mean in 38 % of the cells) and a cell of one tracer has none
+  (64 of 764 cells in the demo; its links' spread is its location noise, not the error of
+  its place), so the per-tracer variance is pooled over the cells of like change of D
+  across the cell (the field's own plateau, flank and step cells) and mixed with the
+  cell's own estimate by degrees of freedom (G - 1 against 4); a cell of one tracer gets
+  the pooled variance (NaN, unknown, in a field where no cell has two tracers: nothing
+  to pool);
+- the gradient correction's error: the correction is the pass-1 gradient times the mean
+  offset of the cell's samples from the centre; the gradient's variance is propagated from
+  the pass-1 variances of the cells it is taken from (:func:`_gradient_variance`).
+
+Measured by ``benchmarks/bench_mri_sem.py`` (docs/mri-dsem.md): the pulls
+(D - truth) / D_sem of the full-height series, bottom-row step cells, single-tracer cells
+and the rest, and of rendered series.  ``count`` is the kept links, ``n_tracks`` the tracers behind them.
 
 A tracer's centre stays at least its radius (half the tracer ``diameter``, 0.375 mm for
 the paper's seeds) from the side walls, the bottom and the top (the scene's height): in
@@ -88,42 +103,143 @@ def link_displacements(tracks, step):
     })
 
 
-def _clipped_stats(v, clip, min_spread, groups=None):
-    """The clipped mean of one cell's values ``v`` and its standard error.
+def _clipped_stats(v, clip, min_spread, groups=None, spread=0.0):
+    """The clipped mean of one cell's values ``v`` and the cell's own estimate of its variance.
 
-    Values farther than ``clip`` robust standard deviations (1.4826 MAD, at least
-    ``min_spread``) from the median are dropped; the mean of the kept n values is the
-    cell's D.  Its standard error is cluster-robust with ``groups`` (one label per value,
-    the tracer of each link) as the clusters: the links of one tracer share its location
-    error and where it sits in the cell, so they are not independent samples.  With G
-    tracers of n_g kept links, mean m_g each, the variance of the link-weighted mean D is
-    the sandwich estimate G / (G - 1) * sum_g n_g^2 (m_g - D)^2 / n^2 (the CR1 small-
-    sample factor; with one link per tracer exactly sd^2 / n, the independent-sample
-    formula used without ``groups``), at least that independent-sample sd / sqrt(n)
-    (links of one tracer are positively correlated, so the clustered variance is not
-    smaller in expectation; the floor cuts the low tail of the estimate from a few
-    tracers: with G = 2 it is below half its mean in a third of the cells).  A single
-    tracer (G = 1) has no spread between tracers: its standard error is the kept links'
-    standard deviation, as if the cell were one sample (NaN with a single link).
+    Values farther than ``clip`` robust standard deviations from the median are dropped;
+    the mean of the kept n values is the cell's D.  The robust standard deviation is the
+    largest of 1.4826 MAD of the values, ``min_spread``, ``spread`` (the spread D has
+    across the cell, given by the caller) and, with ``groups`` of three tracers or more,
+    1.4826 MAD of the tracers' means (each tracer once; of two tracers either could be
+    the odd one): where D varies across the cell its tracers differ by where they sit,
+    and the links of the tracer with most of them must not make the other tracers' links
+    outliers (the clip is for mislinked links).
 
-    Returns (mean, standard error, kept values n, dropped values, tracers G).
+    With ``groups`` (one label per value, the tracer of each link) the tracers are the
+    clusters: the links of one tracer share where it sits in the cell, so they are not
+    independent samples.  With G tracers of n_g kept links (n in all), mean m_g each, the
+    variance of the link-weighted mean D is estimated by the leave-one-tracer-out
+    jackknife (G - 1) / G * sum_g (D_(-g) - D)^2, D_(-g) - D = -n_g (m_g - D) / (n - n_g)
+    (CR3; for equal n_g the CR1 sandwich G / (G - 1) * sum_g n_g^2 (m_g - D)^2 / n^2, with
+    one link per tracer sd^2 / n).  The sandwich without the leverage term is far too small
+    when one tracer holds most of the links (two tracers of 19 and 1 links: 2 % of the
+    variance in expectation).  NaN for G = 1.  Without ``groups`` every value is its own
+    cluster (sd^2 / n).
+
+    Returns (mean, variance estimate or NaN, kept values n, dropped values, tracers G,
+    sum_g n_g^2 / n^2, the kept values' mask).
     """
     med = np.median(v)
-    s = max(1.4826 * np.median(np.abs(v - med)), min_spread)
+    s = max(1.4826 * np.median(np.abs(v - med)), min_spread, spread)
+    if groups is not None:
+        # the spread between the tracers too (each tracer's mean once): where D varies
+        # across the cell the tracers differ by where they sit, and a tracer with most of
+        # the links must not make the others' links outliers
+        _, g0 = np.unique(np.asarray(groups), return_inverse=True)
+        if g0.max() >= 2:
+            tm = np.bincount(g0, weights=v) / np.bincount(g0)
+            s = max(s, 1.4826 * float(np.median(np.abs(tm - np.median(tm)))))
     keep = np.abs(v - med) <= clip * s
     k = v[keep]
     n = k.size
     mean = float(k.mean())
-    sd = float(k.std(ddof=1)) if n > 1 else np.nan
     if groups is None:
-        return mean, sd / np.sqrt(n) if n > 1 else np.nan, n, int(v.size - n), n
+        return mean, float(k.var(ddof=1)) / n if n > 1 else np.nan, n, int(v.size - n), n, 1.0 / n, keep
     _, g = np.unique(np.asarray(groups)[keep], return_inverse=True)
     G = int(g.max()) + 1
+    ng = np.bincount(g, minlength=G)
+    w = float(np.sum(ng.astype(float) ** 2)) / n ** 2
     if G < 2:
-        return mean, sd, n, int(v.size - n), G
+        return mean, np.nan, n, int(v.size - n), G, w, keep
     resid = np.bincount(g, weights=k - mean, minlength=G)        # n_g (m_g - D)
-    cr = float(np.sqrt(G / (G - 1) * np.sum(resid ** 2)) / n)
-    return mean, max(cr, sd / np.sqrt(n)), n, int(v.size - n), G
+    # the leave-one-tracer-out means: D_(-g) - D = -n_g (m_g - D) / (n - n_g)
+    cr = (G - 1) / G * float(np.sum((resid / (n - ng)) ** 2))
+    return mean, cr, n, int(v.size - n), G, w, keep
+
+
+#: Classes of the change of D across a cell (|grad D| times the cell's reach, pass 1) in
+#: which the per-tracer variance is pooled (:func:`_pooled_sem`).
+_U_EDGES = (0.03, 0.1, 0.3)
+#: Degrees of freedom a pooled class needs; smaller classes join their neighbour.
+_POOL_MIN_DOF = 20
+#: Prior degrees of freedom of the pooled per-tracer variance in a cell's own estimate.
+_POOL_DOF = 4.0
+
+
+def _pooled_sem(own, w, G, u, use):
+    """Each cell's variance of D from its own estimate and the per-tracer variance pooled
+    over the cells of its class.
+
+    A cell's own estimate ``own`` (:func:`_clipped_stats`) has G - 1 degrees of freedom:
+    with two tracers it is below a quarter of its mean in 38 % of the cells (chi-square, 1
+    dof), with three in 22 %, and a cell of one tracer has none (its links' spread is
+    not the error of its mean: the tracer's place in the cell is shared by all its
+    links).  The per-tracer variance own / w (``w`` = sum_g n_g^2 / n^2, 1 / G for equal
+    tracers: the random-effects variance of a link-weighted mean is w times a tracer's
+    variance) is pooled over the cells of the same class of ``u`` (the change of D across
+    the part of the cell tracers reach, pass 1; classes split at :data:`_U_EDGES`;
+    weighted by G - 1; consecutive classes of fewer than :data:`_POOL_MIN_DOF` degrees of
+    freedom joined).  A cell's variance is the mean of its own estimate and the pooled
+    one times w, weighted by G - 1 and :data:`_POOL_DOF`; a cell of one tracer gets the
+    pooled one.  ``use``: the cells whose estimates are pooled (those with a D).
+
+    Returns the variance per cell (NaN where no cell of two tracers gives a pooled value).
+    Measured on full-height series of true tracks and on rendered series:
+    docs/mri-dsem.md (``benchmarks/bench_mri_sem.py``).
+    """
+    own, w, G, u = (np.asarray(a, float) for a in (own, w, G, u))
+    cls = np.searchsorted(np.asarray(_U_EDGES), np.nan_to_num(u, nan=0.0), side="right")
+    nc = len(_U_EDGES) + 1
+    src = use & (G >= 2) & np.isfinite(own) & (w > 0)
+    dof = np.bincount(cls[src], weights=G[src] - 1, minlength=nc)
+    ss = np.bincount(cls[src], weights=(G[src] - 1) * own[src] / w[src], minlength=nc)
+    # consecutive classes joined until each group has _POOL_MIN_DOF degrees of freedom
+    # (a short remainder joins the group below)
+    label = np.zeros(nc, dtype=np.int64)
+    cur, acc = 0, 0.0
+    for c in range(nc):
+        label[c] = cur
+        acc += dof[c]
+        if acc >= _POOL_MIN_DOF and c < nc - 1:
+            cur, acc = cur + 1, 0.0
+    if acc < _POOL_MIN_DOF and cur > 0:
+        label[label == cur] = cur - 1
+    gdof = np.bincount(label, weights=dof)
+    pooled = np.where(gdof > 0, np.bincount(label, weights=ss) / np.where(gdof > 0, gdof, 1.0), np.nan)[label]
+    model = pooled[cls] * w
+    k = np.where(G >= 2, G - 1, 0.0)
+    own0 = np.where(np.isfinite(own), own, 0.0)
+    var = np.where(np.isfinite(model), (k * own0 + _POOL_DOF * np.nan_to_num(model)) / (k + _POOL_DOF),
+                   np.where(G >= 2, own, np.nan))
+    return var
+
+
+def _gradient_weights(x):
+    """The weights of ``numpy.gradient(f, x)`` (edge_order 1): rows (a_lower, a_self, a_upper)
+    with g_i = a_lower f_(i-1) + a_self f_i + a_upper f_(i+1) (at the ends one-sided)."""
+    x = np.asarray(x, float)
+    a = np.zeros((3, x.size))
+    if x.size < 2:
+        return a
+    h = np.diff(x)
+    h1, h2 = h[:-1], h[1:]
+    a[0, 1:-1] = -h2 / (h1 * (h1 + h2))
+    a[1, 1:-1] = (h2 - h1) / (h1 * h2)
+    a[2, 1:-1] = h1 / (h2 * (h1 + h2))
+    a[1, 0], a[2, 0] = -1 / h[0], 1 / h[0]
+    a[0, -1], a[1, -1] = -1 / h[-1], 1 / h[-1]
+    return a
+
+
+def _gradient_variance(V, x, axis):
+    """Variance of ``numpy.gradient(F, x, axis=axis)`` for a table F of independent cells of
+    variance ``V`` (same shape; NaN taken as 0)."""
+    V = np.moveaxis(np.nan_to_num(np.asarray(V, float)), axis, -1)
+    a = _gradient_weights(x) ** 2
+    out = a[1] * V
+    out[..., 1:] += a[0, 1:] * V[..., :-1]
+    out[..., :-1] += a[2, :-1] * V[..., 1:]
+    return np.moveaxis(out, -1, axis)
 
 
 def displacement_field(
@@ -192,7 +308,7 @@ def displacement_field(
     -------
     xarray.Dataset
         A field (:func:`granmri.fields.make_field`) with ``D``, ``D_sem``
-        (cluster-robust over the tracers, see the module docstring), ``count`` (kept
+        (over the tracers, pooled where they are few, see the module docstring), ``count`` (kept
         links), ``n_tracks`` (tracers behind the kept links) and ``outliers``
         (rejected links) per cell, and (with ``diameter``) the part of each cell that
         tracer centres reach (coordinates ``y_reach_lo, y_reach_hi`` along y,
@@ -235,6 +351,9 @@ def _bin_links(links, tracks, *, grid, cell_width, slice_z, min_count, clip, min
     # where the samples' centres can be: the gradient correction moves each sample to the
     # centre of that part of its cell (the cell centre away from the walls)
     yt, zt = (cell_reach(cells, c)[2] for c in ("y", "z")) if diameter is not None else (yc, zc)
+    # the extent of the part of each cell that tracers reach (the change of D across it)
+    hy = (cell_reach(cells, "y")[1] - cell_reach(cells, "y")[0]) if diameter is not None else np.diff(ye)
+    hz = (cell_reach(cells, "z")[1] - cell_reach(cells, "z")[0]) if diameter is not None else np.diff(ze)
     D = np.full((nz, ny), np.nan)
     S = np.full((nz, ny), np.nan)
     C = np.zeros((nz, ny), dtype=np.int64)
@@ -256,6 +375,8 @@ def _bin_links(links, tracks, *, grid, cell_width, slice_z, min_count, clip, min
         starts = np.r_[0, np.nonzero(np.diff(key))[0] + 1] if key.size else np.zeros(0, int)
         ends = np.r_[starts[1:], key.size] if key.size else np.zeros(0, int)
         vals = raw
+        gy = gz = np.zeros((nz, ny))
+        V1 = None
         # pass 1: plain cell statistics; pass 2 (gradient_correction): every sample is
         # moved to the centre of the part of its cell that tracers reach (the cell centre
         # away from the walls) along the local gradient of pass 1 (taken between those
@@ -264,22 +385,43 @@ def _bin_links(links, tracks, *, grid, cell_width, slice_z, min_count, clip, min
         # into the strip no tracer centre reaches
         for npass in range(2 if gradient_correction else 1):
             if npass == 1:
-                F = fill_table(D)
-                gz = np.gradient(F, zt, axis=0) if nz > 1 else np.zeros_like(F)
-                gy = np.gradient(F, yt, axis=1) if ny > 1 else np.zeros_like(F)
                 vals = raw + gy.flat[key] * dyc + gz.flat[key] * dzc
+            floor = U / np.sqrt(12.0) if npass == 1 else np.zeros((nz, ny))
+            own = np.full((nz, ny), np.nan)
+            W = np.full((nz, ny), np.nan)
+            oy = np.zeros((nz, ny))
+            oz = np.zeros((nz, ny))
             for s, e in zip(starts, ends):
                 k = key[s]
-                m, se, n, nout, ntr = _clipped_stats(vals[s:e], clip, min_spread, pid[s:e])
+                m, var, n, nout, ntr, w, keep = _clipped_stats(vals[s:e], clip, min_spread, pid[s:e], floor.flat[k])
                 C.flat[k] = n
                 O.flat[k] = nout
                 T.flat[k] = ntr
                 D.flat[k] = m if n >= min_count else np.nan
-                S.flat[k] = se if n >= min_count else np.nan
+                own.flat[k], W.flat[k] = var, w
+                oy.flat[k], oz.flat[k] = dyc[s:e][keep].mean(), dzc[s:e][keep].mean()
+            if npass == 0:
+                # the gradient of pass 1 (the correction's, and the change of D across each
+                # cell that classes the pooled variance)
+                F = fill_table(D)
+                gz = np.gradient(F, zt, axis=0) if nz > 1 else np.zeros_like(F)
+                gy = np.gradient(F, yt, axis=1) if ny > 1 else np.zeros_like(F)
+                U = np.hypot(gy * hy[None, :], gz * hz[:, None])
+            has = np.isfinite(D)
+            var = _pooled_sem(own, W, T, U, has)
+            if npass == 1:
+                # the correction gy * oy + gz * oz (oy, oz the kept samples' mean offset to the
+                # centre) with the gradient's own error from the pass-1 variances of the
+                # cells it is taken from (a cell without a D: its nearest cell's)
+                V1f = fill_table(np.where(has1, V1, np.nan))
+                var = var + (oy ** 2 * (_gradient_variance(V1f, yt, 1) if ny > 1 else 0.0)
+                             + oz ** 2 * (_gradient_variance(V1f, zt, 0) if nz > 1 else 0.0))
+            V1, has1 = var, has
+            S = np.where(has, np.sqrt(var), np.nan)
     fld = make_field(yc, zc, D, S, C, source=source,
                      history=f"binned from a linked tracer table; {len(links)} links; "
-                             f"clipped mean (clip={clip}, min_count={min_count}), D_sem cluster-robust "
-                             f"over the tracers",
+                             f"clipped mean (clip={clip}, min_count={min_count}), D_sem tracer jackknife pooled "
+                             f"with the cells of like gradient, plus the gradient correction's error",
                      scene=scene, outliers=O, n_tracks=T)
     return fld if diameter is None else add_reach(fld, y=box[0], z=box[1])
 
