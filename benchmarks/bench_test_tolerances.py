@@ -50,7 +50,7 @@ from tests.granmri.tracers.test_location import (  # noqa: E402
 )
 from tests.granmri.tracers.test_mutants_location import undersampled_errors  # noqa: E402
 from tests.granmri import test_mri as _tm  # noqa: E402
-from tests.granmri.test_mri_sem import sem_ratio  # noqa: E402
+from tests.granmri.test_mri_sem import sem_ratio, step_pulls  # noqa: E402
 from tests.granmri.test_transient import false_alarm_ends, transient_decision  # noqa: E402
 from tests.model.fit_fields import RATIO  # noqa: E402
 from tests.model.test_fit import band_fit, open_bent_measurement, split_closed_measurement, straight_closed_fit  # noqa: E402
@@ -609,6 +609,8 @@ MEASUREMENTS = {
     "trackpy_style": lambda s: {f"{k[0]}_{k[1]}_{q}": v[i] for k, v in artificial_style_errors(s).items()
                                 for i, q in enumerate(("rms", "found", "false"))},
     "sem": lambda s: {"ratio": sem_ratio(s)[0]},
+    "sem_step": lambda s: (lambda ps, p1: {"rms": float(np.sqrt(np.mean(ps ** 2))), "median": float(np.median(np.abs(ps))),
+                                           "rms1": float(np.sqrt(np.mean(p1 ** 2)))})(*step_pulls(s)),
     "mri_suite": _mri_suite,
     "pipeline_mri": _pipeline_mri,
     "pipeline_mri_gaps": _pipeline_mri_gaps,
@@ -760,16 +762,16 @@ ROWS = [
     Row("ring polish: ring RMS (px)", "ring", "ring", 0.095, "upper",
         "tests/granmri/tracers/test_location.py::test_ring_polish_gains_what_it_claims"),
     Row("Gaussian centroid alone: RMS (px), for reference", "ring", "gauss", math.nan, "info", "-"),
-    Row("MRI moving plateau", "mri", "moving", 0.0025, "abs", _MRI + "test_plateaus_at_zero_and_one", 1.0),
+    Row("MRI moving plateau", "mri", "moving", 0.0024, "abs", _MRI + "test_plateaus_at_zero_and_one", 1.0),
     Row("MRI fixed plateau", "mri", "fixed", 0.001, "abs", _MRI + "test_plateaus_at_zero_and_one", 0.0),
-    Row("MRI zone width (median over heights), error (mm)", "mri", "width_median", 0.11, "abs",
+    Row("MRI zone width (median over heights), error (mm)", "mri", "width_median", 0.084, "abs",
         _MRI + "test_zone_centres_and_widths", math.sqrt(WIDTH ** 2 + 1 / 6) - WIDTH),
-    Row("MRI zone centre (median over heights), |error| (mm)", "mri", "center_median", 0.118, "upper",
+    Row("MRI zone centre (median over heights), |error| (mm)", "mri", "center_median", 0.094, "upper",
         _MRI + "test_zone_centres_and_widths"),
     Row("MRI zone centre (largest over heights), |error| (mm), not tested", "mri", "center_max", math.nan, "info", "-"),
     Row("MRI zone width (largest over heights), |error| (mm), not tested", "mri", "width_max", math.nan, "info", "-"),
-    Row("MRI field RMS of D", "mri", "rms", 0.0167, "upper", "tests/granmri/test_mri.py::test_field_matches_truth"),
-    Row("MRI zone centre (median over heights), |error| (mm), test_mri", "mri", "center_median", 0.118, "upper",
+    Row("MRI field RMS of D", "mri", "rms", 0.0142, "upper", "tests/granmri/test_mri.py::test_field_matches_truth"),
+    Row("MRI zone centre (median over heights), |error| (mm), test_mri", "mri", "center_median", 0.094, "upper",
         "tests/granmri/test_mri.py::test_field_matches_truth"),
 ]
 _LOC = "tests/granmri/tracers/test_location.py::"
@@ -830,6 +832,12 @@ ROWS.append(Row("D_sem of correlated links (800 cells x 6 tracers x 12 links): v
                  "ratio", 4 * math.sqrt(2 / 799 + 2 / (5 * 800)), "abs",
                  "tests/granmri/test_mri_sem.py::test_sem_matches_the_spread_of_correlated_cells", 1.0,
                  physical="4 sigma of the chi-square spread of the variances"))
+_SP = "tests/granmri/test_mri_sem.py::test_sem_honest_in_steep_cells_of_few_tracers"
+ROWS += [Row("D_sem in steep cells of few tracers (erf step 0.35 mm, ~4 tracers per 1 x 0.8 mm cell): pull RMS",
+             "sem_step", "rms", 2.5, "upper", _SP),
+         Row("D_sem in steep cells of few tracers: median |pull|", "sem_step", "median", 0.45, "range", _SP, hi=0.90),
+         Row("D_sem in steep cells of few tracers: pull RMS of the cells of one tracer", "sem_step", "rms1", 0.57,
+             "range", _SP, hi=1.20)]
 _M = "tests/granmri/test_mri.py::"
 _MS = "MRI series (test_mri.py): "
 ROWS += [
@@ -837,8 +845,8 @@ ROWS += [
         _M + "test_field_matches_truth"),
     Row(_MS + "plateau pull, median |D - truth| / D_sem: not inflated", "mri_suite", "field_pull_median", 0.35,
         "lower", _M + "test_field_matches_truth"),
-    Row(_MS + "share of cells with D", "mri_suite", "field_n_frac", 0.79, "lower", _M + "test_field_matches_truth"),
-    Row(_MS + "links with both ends known", "mri_suite", "links_known", 0.85, "lower",
+    Row(_MS + "share of cells with D", "mri_suite", "field_n_frac", 0.794, "lower", _M + "test_field_matches_truth"),
+    Row(_MS + "links with both ends known", "mri_suite", "links_known", 0.865, "lower",
         _M + "test_links_mostly_right"),
     Row(_MS + "links joining two different seeds", "mri_suite", "links_wrong", 0.01, "upper",
         _M + "test_links_mostly_right", physical="the 1 % of issue 12"),
@@ -846,27 +854,27 @@ ROWS += [
         _M + "test_links_mostly_right", physical="none"),
     Row(_MS + "seeds entering after the first scan", "mri_suite", "links_entering", 50, "lower",
         _M + "test_links_mostly_right", physical="some seeds enter (the check is not empty)"),
-    Row(_MS + "a scan missing: field RMS", "mri_suite", "missing_rms", 0.017, "upper",
+    Row(_MS + "a scan missing: field RMS", "mri_suite", "missing_rms", 0.0153, "upper",
         _M + "test_missing_scan_and_single_scan"),
-    Row(_MS + "walls from the tracers: |cell width - 40 mm|", "mri_suite", "walls_width", 0.52, "upper",
+    Row(_MS + "walls from the tracers: |cell width - 40 mm|", "mri_suite", "walls_width", 0.515, "upper",
         _M + "test_walls_estimated_from_tracers"),
     Row(_MS + "walls from the tracers: largest wall miss (px)", "mri_suite", "walls_walls", 2.0, "upper",
         _M + "test_walls_estimated_from_tracers"),
-    Row(_MS + "walls from the tracers: field RMS", "mri_suite", "walls_rms", 0.031, "upper",
+    Row(_MS + "walls from the tracers: field RMS", "mri_suite", "walls_rms", 0.030, "upper",
         _M + "test_walls_estimated_from_tracers"),
-    Row(_MS + "blank and saturated slices: field RMS of the good slices", "mri_suite", "blank_rms", 0.015, "upper",
+    Row(_MS + "blank and saturated slices: field RMS of the good slices", "mri_suite", "blank_rms", 0.0106, "upper",
         _M + "test_blank_and_saturated_slices"),
     Row(_MS + "blank and saturated slices: cells", "mri_suite", "blank_n", 106, "lower",
         _M + "test_blank_and_saturated_slices"),
-    Row(_MS + "binarized at 0.3 (render seed + 1): field RMS", "mri_suite", "bin_rms", 0.035, "upper",
+    Row(_MS + "binarized at 0.3 (render seed + 1): field RMS", "mri_suite", "bin_rms", 0.0232, "upper",
         _M + "test_binarized_series"),
-    Row(_MS + "no motion (render seed + 2): largest |D|", "mri_suite", "still_max_abs", 0.028, "upper",
+    Row(_MS + "no motion (render seed + 2): largest |D|", "mri_suite", "still_max_abs", 0.0276, "upper",
         _M + "test_no_moving_tracers"),
-    Row(_MS + "no motion: share of cells with D", "mri_suite", "still_finite", 0.84, "lower",
+    Row(_MS + "no motion: share of cells with D", "mri_suite", "still_finite", 0.846, "lower",
         _M + "test_no_moving_tracers"),
-    Row(_MS + "no motion: links / (2 x tracers per scan)", "mri_suite", "still_links", 0.97, "lower",
+    Row(_MS + "no motion: links / (2 x tracers per scan)", "mri_suite", "still_links", 0.971, "lower",
         _M + "test_no_moving_tracers"),
-    Row(_MS + "shear along rows (render seed + 3): field RMS", "mri_suite", "rows_rms", 0.026, "upper",
+    Row(_MS + "shear along rows (render seed + 3): field RMS", "mri_suite", "rows_rms", 0.0234, "upper",
         _M + "test_shear_along_image_rows"),
 ]
 _LK = "tests/granmri/tracers/test_linking.py::"
@@ -973,16 +981,16 @@ ROWS += [Row("closed_h10 (n = 24, scale 4): mean D of the bottom row", "mc_botto
 _PM = "tests/pipelines/test_analyze_mri.py::test_pipeline_outputs"
 ROWS += [
     Row("analyze_mri pipeline (5 scans, 4 slices): smallest located / true tracers", "pipeline_mri", "located_min",
-        0.8, "lower", _PM),
+        0.825, "lower", _PM),
     Row("analyze_mri pipeline: largest located / true tracers", "pipeline_mri", "located_max", 0.915, "upper", _PM),
-    Row("analyze_mri pipeline: comparison RMS of D", "pipeline_mri", "rms", 0.023, "upper", _PM),
-    Row("analyze_mri pipeline: largest zone-centre difference (mm)", "pipeline_mri", "zone_max", 0.53, "upper", _PM),
+    Row("analyze_mri pipeline: comparison RMS of D", "pipeline_mri", "rms", 0.019, "upper", _PM),
+    Row("analyze_mri pipeline: largest zone-centre difference (mm)", "pipeline_mri", "zone_max", 0.33, "upper", _PM),
     Row("analyze_mri pipeline: smallest linked share of a scan pair", "pipeline_mri", "linked", 0.915, "lower", _PM),
-    Row("analyze_mri pipeline: largest D", "pipeline_mri", "D_max", 0.95, "lower", _PM,
+    Row("analyze_mri pipeline: largest D", "pipeline_mri", "D_max", 0.992, "lower", _PM,
         physical="the moving plateau is reached"),
-    Row("analyze_mri pipeline: smallest D", "pipeline_mri", "D_min", 0.05, "upper", _PM,
+    Row("analyze_mri pipeline: smallest D", "pipeline_mri", "D_min", 0.0003, "upper", _PM,
         physical="the fixed plateau is reached"),
-    Row("analyze_mri pipeline, a scan missing: RMS", "pipeline_mri_gaps", "missing_rms", 0.019, "upper",
+    Row("analyze_mri pipeline, a scan missing: RMS", "pipeline_mri_gaps", "missing_rms", 0.0186, "upper",
         "tests/pipelines/test_analyze_mri.py::test_pipeline_scan_missing_from_series"),
     Row("analyze_mri pipeline, the study: RMS", "pipeline_mri_gaps", "study_rms", 0.03, "upper",
         "tests/pipelines/test_analyze_mri.py::test_study_end_to_end_and_written_experiment"),

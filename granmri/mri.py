@@ -29,7 +29,8 @@ parts:
   to pool);
 - the gradient correction's error: the correction is the pass-1 gradient times the mean
   offset of the cell's samples from the centre; the gradient's variance is propagated from
-  the pass-1 variances of the cells it is taken from (:func:`_gradient_variance`).
+  the pass-1 variances of the cells it is taken from (:func:`_gradient_variance`).  The
+  gradient is taken between cells with a D only (:func:`_gradient`).
 
 Measured by ``benchmarks/bench_mri_sem.py`` (docs/mri-dsem.md): the pulls
 (D - truth) / D_sem of the full-height series, bottom-row step cells, single-tracer cells
@@ -214,31 +215,51 @@ def _pooled_sem(own, w, G, u, use):
     return var
 
 
-def _gradient_weights(x):
-    """The weights of ``numpy.gradient(f, x)`` (edge_order 1): rows (a_lower, a_self, a_upper)
-    with g_i = a_lower f_(i-1) + a_self f_i + a_upper f_(i+1) (at the ends one-sided)."""
+def _gradient(F, finite, x, axis):
+    """The gradient of the table ``F`` along ``axis`` (coordinates ``x``) from the cells that
+    have a value (``finite``), and its weights.
+
+    Where both neighbours have a value it is ``numpy.gradient``'s (second order, uneven
+    spacing; one-sided at the ends); where one has, the one-sided difference to it; where
+    none has, 0.  A neighbour filled from a farther cell (:func:`granmri.tracers.fill_table`)
+    would put that cell's D a cell away and bend the correction.  Returns (g, (a_lower,
+    a_self, a_upper)) with g_i = a_lower f_(i-1) + a_self f_i + a_upper f_(i+1).
+    """
+    F = np.moveaxis(np.asarray(F, float), axis, -1)
+    fin = np.moveaxis(np.asarray(finite, bool), axis, -1)
     x = np.asarray(x, float)
-    a = np.zeros((3, x.size))
-    if x.size < 2:
-        return a
-    h = np.diff(x)
-    h1, h2 = h[:-1], h[1:]
-    a[0, 1:-1] = -h2 / (h1 * (h1 + h2))
-    a[1, 1:-1] = (h2 - h1) / (h1 * h2)
-    a[2, 1:-1] = h1 / (h2 * (h1 + h2))
-    a[1, 0], a[2, 0] = -1 / h[0], 1 / h[0]
-    a[0, -1], a[1, -1] = -1 / h[-1], 1 / h[-1]
-    return a
+    n = x.size
+    lo, me, hi = (np.zeros(F.shape) for _ in range(3))
+    if n >= 2:
+        h = np.diff(x)
+        has_lo = np.zeros(F.shape, bool)
+        has_hi = np.zeros(F.shape, bool)
+        has_lo[..., 1:] = fin[..., :-1]
+        has_hi[..., :-1] = fin[..., 1:]
+        both = has_lo & has_hi
+        h1 = np.r_[np.nan, h]          # spacing to the lower neighbour
+        h2 = np.r_[h, np.nan]          # to the upper one
+        with np.errstate(invalid="ignore", divide="ignore"):
+            c_lo, c_me, c_hi = -h2 / (h1 * (h1 + h2)), (h2 - h1) / (h1 * h2), h1 / (h2 * (h1 + h2))
+        only_hi = has_hi & ~both
+        only_lo = has_lo & ~both
+        lo = np.where(both, c_lo, np.where(only_lo, -1 / h1, 0.0))
+        me = np.where(both, c_me, np.where(only_hi, -1 / h2, np.where(only_lo, 1 / h1, 0.0)))
+        hi = np.where(both, c_hi, np.where(only_hi, 1 / h2, 0.0))
+    g = me * F
+    g[..., 1:] += lo[..., 1:] * F[..., :-1]
+    g[..., :-1] += hi[..., :-1] * F[..., 1:]
+    return np.moveaxis(g, -1, axis), tuple(np.moveaxis(a, -1, axis) for a in (lo, me, hi))
 
 
-def _gradient_variance(V, x, axis):
-    """Variance of ``numpy.gradient(F, x, axis=axis)`` for a table F of independent cells of
-    variance ``V`` (same shape; NaN taken as 0)."""
+def _gradient_variance(weights, V, axis):
+    """Variance of a gradient of :func:`_gradient` (its ``weights``) of a table of
+    independent cells of variance ``V`` (NaN taken as 0)."""
+    lo, me, hi = (np.moveaxis(a, axis, -1) for a in weights)
     V = np.moveaxis(np.nan_to_num(np.asarray(V, float)), axis, -1)
-    a = _gradient_weights(x) ** 2
-    out = a[1] * V
-    out[..., 1:] += a[0, 1:] * V[..., :-1]
-    out[..., :-1] += a[2, :-1] * V[..., 1:]
+    out = me ** 2 * V
+    out[..., 1:] += lo[..., 1:] ** 2 * V[..., :-1]
+    out[..., :-1] += hi[..., :-1] ** 2 * V[..., 1:]
     return np.moveaxis(out, -1, axis)
 
 
@@ -404,19 +425,17 @@ def _bin_links(links, tracks, *, grid, cell_width, slice_z, min_count, clip, min
                 # the gradient of pass 1 (the correction's, and the change of D across each
                 # cell that classes the pooled variance)
                 F = fill_table(D)
-                gz = np.gradient(F, zt, axis=0) if nz > 1 else np.zeros_like(F)
-                gy = np.gradient(F, yt, axis=1) if ny > 1 else np.zeros_like(F)
+                gz, wz = _gradient(F, np.isfinite(D), zt, 0)
+                gy, wy = _gradient(F, np.isfinite(D), yt, 1)
                 U = np.hypot(gy * hy[None, :], gz * hz[:, None])
             has = np.isfinite(D)
             var = _pooled_sem(own, W, T, U, has)
             if npass == 1:
                 # the correction gy * oy + gz * oz (oy, oz the kept samples' mean offset to the
                 # centre) with the gradient's own error from the pass-1 variances of the
-                # cells it is taken from (a cell without a D: its nearest cell's)
-                V1f = fill_table(np.where(has1, V1, np.nan))
-                var = var + (oy ** 2 * (_gradient_variance(V1f, yt, 1) if ny > 1 else 0.0)
-                             + oz ** 2 * (_gradient_variance(V1f, zt, 0) if nz > 1 else 0.0))
-            V1, has1 = var, has
+                # cells it is taken from
+                var = var + oy ** 2 * _gradient_variance(wy, V1, 1) + oz ** 2 * _gradient_variance(wz, V1, 0)
+            V1 = var
             S = np.where(has, np.sqrt(var), np.nan)
     fld = make_field(yc, zc, D, S, C, source=source,
                      history=f"binned from a linked tracer table; {len(links)} links; "
@@ -981,9 +1000,10 @@ def displacement_field_per_step(tracks, field, *, step, min_count=3, clip=3.0, m
         if gradient_correction:
             # to the centre of the part of each cell tracers reach, as the average field
             yt, zt = cell_reach(field, "y")[2], cell_reach(field, "z")[2]
-            F = fill_table(np.asarray(field["D"].values, float))
-            gz = np.gradient(F, zt, axis=0) if nz > 1 else np.zeros_like(F)
-            gy = np.gradient(F, yt, axis=1) if ny > 1 else np.zeros_like(F)
+            D0 = np.asarray(field["D"].values, float)
+            F = fill_table(D0)
+            gz = _gradient(F, np.isfinite(D0), zt, 0)[0]
+            gy = _gradient(F, np.isfinite(D0), yt, 1)[0]
             vals = vals + gy[iz, iy] * (yt[iy] - ly[ok]) + gz[iz, iy] * (zt[iz] - lz[ok])
         key = (ik * nz + iz) * ny + iy
         # the clipped mean of _clipped_stats for every cell of every step at once

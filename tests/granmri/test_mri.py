@@ -61,14 +61,14 @@ def test_field_matches_truth(result, field):
     e = field_checks(result.field, field)
     # the fixed side has ~2.5 tracers per 1 x 0.8 mm cell in a 25 mm field of view,
     # each seen in every scan: a few cells stay below min_count
-    assert e["n_frac"] >= 0.79  # 0.890 +- 0.023 over seeds 0..9 (rows "MRI series (test_mri.py): ..."): mean - 4 sd
-    assert e["rms"] <= 0.0167, e  # 0.0089 +- 0.0020 over 10 seeds: docs/test-tolerances.md row "MRI field RMS of D"
+    assert e["n_frac"] >= 0.794  # 0.8905 +- 0.024 over seeds 0..9 (rows "MRI series (test_mri.py): ..."): mean - 4 sd
+    assert e["rms"] <= 0.0142, e  # 0.0075 +- 0.0017 over 10 seeds: docs/test-tolerances.md row "MRI field RMS of D"
     assert e["zones_ok"]
     # the largest error over the heights is heavy-tailed (0.78 mm for one seed in ten, an empty
     # cell at the zone centre): the median is checked, row "MRI zone centre (median ...), test_mri"
-    assert e["center_median"] <= 0.118, e  # 0.046 +- 0.024 over 10 seeds
+    assert e["center_median"] <= 0.094, e  # 0.031 +- 0.016 over 10 seeds
     # error bars: the fixed and moving plateaus scatter by about D_sem (median |pull| 0.67 for
-    # Gaussian errors; 0.555 +- 0.050 over seeds 0..9, bars mean -+ 4 sd: an inflated D_sem
+    # Gaussian errors; 0.593 +- 0.069 over seeds 0..9, bars mean -+ 4 sd: an inflated D_sem
     # fails the lower one; the former bar was 2.0)
     assert 0.35 < e["pull_median"] < 0.75, e
 
@@ -76,7 +76,7 @@ def test_field_matches_truth(result, field):
 def test_links_mostly_right(result, rendered):
     """docs/test-tolerances.md rows "MRI series (test_mri.py): links ..."."""
     e = link_checks(result, rendered)
-    assert e["known"] > 0.85
+    assert e["known"] > 0.865  # 0.905 +- 0.010 over seeds 0..9: mean - 4 sd
     assert e["wrong"] <= 0.01
     # no link from a seed that left the imaged volume, none to a seed that just entered it
     assert e["from_left"] == 0 and e["to_entered"] == 0
@@ -221,7 +221,7 @@ def test_binarized_series():
     """docs/test-tolerances.md row "MRI series (test_mri.py): binarized ..."."""
     binary, n, rms = binarized_series(MRI_SEED + 1)
     assert binary
-    assert n > 100 and rms <= 0.035, rms  # 0.0145 +- 0.0052 over seeds 0..9: mean + 4 sd (was 0.05)
+    assert n > 100 and rms <= 0.0232, rms  # 0.0102 +- 0.0032 over seeds 0..9: mean + 4 sd (was 0.05)
 
 
 def no_moving_series(seed):
@@ -238,10 +238,10 @@ def no_moving_series(seed):
 def test_no_moving_tracers():
     """docs/test-tolerances.md rows "MRI series (test_mri.py): no motion ..."."""
     e = no_moving_series(MRI_SEED + 2)
-    # seeds 0..9: 0.934 +- 0.022, 0.0161 +- 0.0029, 0.992 +- 0.005 (bars were 0.8, 0.03, 0.9)
-    assert e["finite"] > 0.84
-    assert e["max_abs"] < 0.028, e
-    assert e["links"] > 0.97, e
+    # seeds 0..9: 0.934 +- 0.022, 0.0163 +- 0.0033, 0.992 +- 0.005 (bars were 0.8, 0.03, 0.9)
+    assert e["finite"] > 0.846
+    assert e["max_abs"] < 0.0276, e
+    assert e["links"] > 0.971, e
 
 
 def missing_scan(rendered, field):
@@ -258,7 +258,7 @@ def test_missing_scan_and_single_scan(rendered, field):
     series = rendered.series
     res, rms = missing_scan(rendered, field)
     assert res.summary["frames"] == [0, 1, 3, 4]
-    assert rms <= 0.017, rms  # 0.0084 +- 0.0021 over seeds 0..9: mean + 4 sd (was 0.03)
+    assert rms <= 0.0153, rms  # 0.0087 +- 0.0024 over seeds 0..9: mean + 4 sd (was 0.03)
     one = ScanSeries(scans=(series.load(0),), step=series.step, walls_px=series.walls_px, slice_z=series.slice_z)
     res1 = analyze(one)
     assert "single scan" in res1.summary["warning"]
@@ -291,17 +291,17 @@ def test_walls_estimated_from_tracers(rendered, field):
     e = walls_from_tracers(rendered, field)
     assert e["estimated"]
     # seeds 0..9: |width - 40| 0.142 +- 0.093 mm (up to 0.345: the former 0.3 failed a seed),
-    # walls 0.68 +- 0.49 px, RMS 0.0112 +- 0.0050 (bar was 0.04); bars mean + 4 sd
-    assert e["width"] < 0.52, e
+    # walls 0.68 +- 0.49 px, RMS 0.0101 +- 0.0050 (bar was 0.04); bars mean + 4 sd
+    assert e["width"] < 0.515, e
     assert e["walls"] <= 2.0, e
-    assert e["rms"] <= 0.031, e
+    assert e["rms"] <= 0.030, e
 
 
 def test_blank_and_saturated_slices(rendered, field):
     """docs/test-tolerances.md row "MRI series (test_mri.py): blank and saturated slices ..."."""
     e = blank_slices(rendered, field)
-    # seeds 0..9: 114.5 +- 2.1 cells, RMS 0.0087 +- 0.0015 (bars were 60 and 0.05); mean -+ 4 sd
-    assert e["n"] > 106 and e["rms"] <= 0.015, e
+    # seeds 0..9: 114.5 +- 2.1 cells, RMS 0.0055 +- 0.0013 (bars were 60 and 0.05); mean -+ 4 sd
+    assert e["n"] > 106 and e["rms"] <= 0.0106, e
     assert e["tracers0"] > 300
 
 
@@ -338,7 +338,7 @@ def test_shear_along_image_rows(field):
     docs/test-tolerances.md row "MRI series (test_mri.py): shear along rows ..."."""
     rows_are_x, n, rms = rows_series(MRI_SEED + 3, field)
     assert rows_are_x  # rows are x
-    assert n > 100 and rms <= 0.026, rms  # 0.0108 +- 0.0039 over seeds 0..9: mean + 4 sd (was 0.03)
+    assert n > 100 and rms <= 0.0234, rms  # 0.0084 +- 0.0042 over seeds 0..9: mean + 4 sd (was 0.03)
 
 
 # --- geometry checks against the data (issue 11 item 3) -------------------------------------------

@@ -59,10 +59,10 @@ def acc():
 
 def test_plateaus_at_zero_and_one(acc):
     """D is dx / step: the moving plateau is 1 and the fixed one 0.  Over 10 seeds the
-    moving plateau is 0.99992 +- 0.00071 and the fixed one 0.00010 +- 0.00024 on the
+    moving plateau is 0.99976 +- 0.00054 and the fixed one 0.00014 +- 0.00026 on the
     realistic renderer of issue 12 (docs/test-tolerances.md rows "MRI moving plateau",
     "MRI fixed plateau"); bars at about 4 sigma (every seed passes).  A slider step 2 % off moves the moving plateau by 0.02."""
-    assert abs(acc["moving"] - 1.0) < 0.0025, acc
+    assert abs(acc["moving"] - 1.0) < 0.0024, acc
     assert abs(acc["fixed"]) < 0.001, acc
 
 
@@ -71,12 +71,13 @@ def test_zone_centres_and_widths(acc):
     width.  The field is binned in 1 mm cells: a box average of width dy adds dy^2 / 12
     to the profile's variance w^2 / 2, so the binned erf width is sqrt(w^2 + dy^2 / 6)
     = 1.5546 mm for w = 1.5 mm (measured on the realistic renderer of issue 12: median
-    width error 0.052 +- 0.036 mm over 10 seeds, row "MRI zone width (median over
-    heights)").  Median |centre error| 0.046 +- 0.024 mm (row "MRI zone centre (median
-    over heights)"; 0.046 +- 0.048 on the spheres before).  Bars at 4 sigma around the
+    width error 0.054 +- 0.021 mm over 10 seeds, row "MRI zone width (median over
+    heights)").  Median |centre error| 0.031 +- 0.016 mm (row "MRI zone centre (median
+    over heights)"; 0.046 +- 0.024 before the clip spared the tracers of steep cells,
+    0.046 +- 0.048 on the spheres before).  Bars at 4 sigma around the
     expectation (the width's a little inside it, every seed passes).  The largest errors over the heights are heavy-tailed (one height of one
     seed in ten has its transition cell empty and fits a step sharper than the 1 mm
     cells, see docs/test-tolerances.md), so the medians are tested."""
     binned = np.sqrt(WIDTH ** 2 + 1.0 / 6.0) - WIDTH
-    assert abs(acc["width_median"] - binned) < 0.11, acc
-    assert acc["center_median"] < 0.118, acc
+    assert abs(acc["width_median"] - binned) < 0.084, acc
+    assert acc["center_median"] < 0.094, acc

@@ -8,7 +8,7 @@ import pytest
 from scipy.special import erf
 
 from granmri.fields import Grid
-from granmri.mri import _POOL_DOF, _clipped_stats, _gradient_variance, displacement_field
+from granmri.mri import _POOL_DOF, _clipped_stats, _gradient, _gradient_variance, displacement_field
 
 D0 = 0.5
 
@@ -115,15 +115,30 @@ def _cell_values(t, cell):
     return ln["D"].to_numpy()[m], ln["particle"].to_numpy()[m]
 
 
-def test_gradient_variance_against_the_linear_map_of_numpy_gradient():
-    # the variance of numpy.gradient of independent cells: sum_k a_ik^2 V_k with a the
-    # gradient's matrix, built here column by column from numpy.gradient itself
+def test_gradient_and_its_variance_against_numpy_gradient():
+    # with every cell known: numpy.gradient, and the variance of independent cells sum_k
+    # a_ik^2 V_k with a the gradient's matrix, built here column by column from
+    # numpy.gradient itself
     rng = np.random.default_rng(5)
     x = np.cumsum(rng.uniform(0.5, 1.5, 7))
+    F = rng.normal(0, 1, (3, 7))
     V = rng.uniform(0.1, 1.0, (3, 7))
     A = np.stack([np.gradient(e, x) for e in np.eye(7)], axis=1)          # g = A f
-    assert np.allclose(_gradient_variance(V, x, 1), V @ (A ** 2).T, rtol=1e-12)
-    assert np.allclose(_gradient_variance(V.T, x, 0), (V @ (A ** 2).T).T, rtol=1e-12)
+    g, w = _gradient(F, np.ones(F.shape, bool), x, 1)
+    assert np.allclose(g, np.gradient(F, x, axis=1), rtol=1e-12, atol=1e-12)
+    assert np.allclose(_gradient_variance(w, V, 1), V @ (A ** 2).T, rtol=1e-12)
+    gT, wT = _gradient(F.T, np.ones(F.T.shape, bool), x, 0)
+    assert np.allclose(gT, g.T) and np.allclose(_gradient_variance(wT, V.T, 0), (V @ (A ** 2).T).T, rtol=1e-12)
+    # a neighbour without a value (filled from a farther cell) is not used: one-sided to the
+    # other, 0 with neither
+    known = np.ones(7, bool)
+    known[[2, 5]] = False
+    F1 = np.where(known, F[0], 99.0)
+    g1, w1 = _gradient(F1, known, x, 0)
+    assert np.isclose(g1[1], (F1[1] - F1[0]) / (x[1] - x[0])) and np.isclose(g1[3], (F1[4] - F1[3]) / (x[4] - x[3]))
+    assert np.isclose(g1[4], (F1[4] - F1[3]) / (x[4] - x[3])) and np.isclose(g1[6], 0.0)
+    assert np.isclose(g1[2], np.gradient(F1, x)[2])          # a cell without a value: from both neighbours
+    assert np.isclose(_gradient_variance(w1, V[0], 0)[1], (V[0, 0] + V[0, 1]) / (x[1] - x[0]) ** 2)
 
 
 def _step_tracks(rng, rows=120, width_y=12.0, per_cell=4.0, links=10, erf_width=0.35, sd_link=0.01):
@@ -164,13 +179,13 @@ def test_sem_honest_in_steep_cells_of_few_tracers(seed):
     residual that depends on where it sits, and the tracer with most links used to make
     the others outliers and carry the cell (the clip on the links' spread), with a
     sandwich error that lost the leverage.  docs/test-tolerances.md rows "D_sem in steep
-    cells of few tracers ..." (seeds 0..9): step cells' pull RMS 1.26 +- 0.33 (the old
-    estimate 7.5 +- 0.6), median |pull| 0.672 +- 0.056 (Gaussian 0.674); one-tracer
-    cells' pull RMS 0.88 +- 0.09 (the old 3.5 +- 0.5).  Bars at 4 sd.  The pull RMS of
+    cells of few tracers ..." (seeds 0..9): step cells' pull RMS 1.50 +- 0.42 (the old
+    estimate 7.5 +- 0.6), median |pull| 0.675 +- 0.059 (Gaussian 0.674); one-tracer
+    cells' pull RMS 0.89 +- 0.08 (the old 3.5 +- 0.5).  Bars at 4 sd.  The pull RMS of
     the step cells stays above 1 (heavy tails: a variance estimate from a few tracers)."""
     ps, p1 = step_pulls(seed)
     assert ps.size > 200 and p1.size > 80
     rms, med, rms1 = np.sqrt(np.mean(ps ** 2)), np.median(np.abs(ps)), np.sqrt(np.mean(p1 ** 2))
     assert rms < 2.5, rms
     assert 0.45 < med < 0.90, med
-    assert 0.52 < rms1 < 1.24, rms1
+    assert 0.57 < rms1 < 1.20, rms1

@@ -83,16 +83,16 @@ def test_pipeline_outputs(dataset, tmp_path, capsys):
     summary = e["summary"]
     assert summary["n_scans"] == 5 and len(summary["tracers_per_scan"]) == 5
     # over dataset seeds 0..9 (docs/test-tolerances.md rows "analyze_mri pipeline ..."):
-    # located 0.866 +- 0.010 .. 0.885 +- 0.007, RMS 0.0109 +- 0.0030 (the bar was 0.03), the
-    # largest zone-centre difference 0.161 +- 0.091 mm, up to 0.310 (the bar 0.3 failed a
-    # seed: the largest over the heights is heavy-tailed), linked 0.934 +- 0.004; bars at
-    # mean -+ 4 sd
-    assert e["located_min"] > 0.8 and e["located_max"] < 0.915, e
-    assert e["rms"] <= 0.023, e
-    assert e["zone_max"] <= 0.53, e
+    # located 0.866 +- 0.010 .. 0.889 +- 0.009, RMS 0.0093 +- 0.0042 (the bar was 0.03), the
+    # largest zone-centre difference 0.092 +- 0.079 mm, up to 0.268 (0.161 +- 0.091 before the
+    # D_sem and gradient mends of 2026-12-20), linked 0.932 +- 0.005, largest D 1.008 +-
+    # 0.003, smallest -0.0072 +- 0.0019; bars at mean -+ 4 sd
+    assert e["located_min"] > 0.825 and e["located_max"] < 0.915, e
+    assert e["rms"] <= 0.019, e
+    assert e["zone_max"] <= 0.33, e
     assert len(summary["zones"]) == 4 and all(z["ok"] for z in summary["zones"])
     assert e["linked"] > 0.915, e
-    assert e["D_max"] > 0.95 and e["D_min"] < 0.05
+    assert e["D_max"] > 0.992 and e["D_min"] < 0.0003, e
     assert "RMS vs reference" in so
 
 
@@ -122,7 +122,7 @@ def test_pipeline_scan_missing_from_series(dataset, tmp_path):
     rc, se, summary = missing_scan_run(dataset, tmp_path)
     assert rc == 0, se
     assert summary["frames"] == [0, 1, 3, 4]  # the gap is seen from the file names: a double step
-    assert summary["comparison"]["rms"] <= 0.019  # was 0.04
+    assert summary["comparison"]["rms"] <= 0.0186  # 0.0079 +- 0.0033 over seeds 0..9 (was 0.04)
 
 
 @pytest.mark.parametrize("case, expect", [
