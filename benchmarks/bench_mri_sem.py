@@ -27,8 +27,8 @@ Series:
 
 Writes docs/mri-dsem.md.  Run: python3 run.py bench benchmarks/bench_mri_sem.py
 [--seeds N] [--rendered N] [--library DIR] (``--library``: import granmri from another
-checkout, e.g. an older commit's worktree, for a before/after comparison; the doc is
-then not written).
+checkout, e.g. an older commit's worktree, for a before/after comparison; written to a
+section of its own, titled with that checkout's commit).
 """
 
 from __future__ import annotations
@@ -179,13 +179,17 @@ def main(argv=None):
     head = (f"granmri from {lib}; {wall:.0f} s wall, {cpu:.0f} s CPU, load average {os.getloadavg()[0]:.1f}")
     print(head)
     print("\n".join(lines))
-    if args.library:
-        print("(another library: docs not written)")
-        return 0
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from _doc import write_doc_section
 
-    write_doc_section(DOC, "pulls", "\n".join([
+    title = "pulls"
+    if args.library:
+        import subprocess
+
+        rev = subprocess.run(["git", "-C", str(lib), "log", "-1", "--format=%h %s"], capture_output=True,
+                             text=True).stdout.strip()
+        title = f"pulls of another checkout's granmri ({rev[:60]})"
+    write_doc_section(DOC, title, verbatim=True, lines=([
         "Written by `python3 run.py bench benchmarks/bench_mri_sem.py` "
         f"(--seeds {args.seeds} --rendered {args.rendered}); " + head.split("; ", 1)[1] + ".", "",
         "Pull = (D - truth) / D_sem per cell, truth the model's mean over the part of the cell tracer "
