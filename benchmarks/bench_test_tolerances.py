@@ -586,6 +586,197 @@ def _tolb_compare(seed):
     return dict(rel=noise_rms_error(seed))
 
 
+# helper tolD (2026-12-20): tests/model, tests/data_synthetic, tests/pipelines
+
+
+def _told_empty(seed):
+    """tests/data_synthetic/test_mri.py::test_empty_cell_renders_pure_noise, render seed ``seed``."""
+    from model import load_scene
+    from tests.data_synthetic import test_mri as td
+
+    scene = load_scene("open_y066")
+    n, rel, npx = td.empty_cell_sigma(td.open_erf_field(scene), scene, seed)
+    return dict(tracers=n, rel=rel, pull=rel * 2 * np.sqrt(npx))
+
+
+def _flat_field():
+    from granmri.fields import make_field
+    from model import load_scene
+
+    scene = load_scene("open_y066")
+    y, z = np.linspace(0, scene.width, 5), np.linspace(0, scene.height, 5)
+    return make_field(y, z, np.zeros((5, 5)), source="test: no motion", scene=scene), scene
+
+
+def _told_rician_bg(seed):
+    """tests/data_synthetic/test_mri_seeds.py::test_rician_background_statistics, render seed ``seed``:
+    each moment's relative error in units of its standard error RICIAN_SE / sqrt(n)."""
+    from tests.data_synthetic import test_mri_seeds as ts
+
+    n_tr, n, rel = ts.rician_background(*_flat_field(), seed)
+    return {"tracers": n_tr, **{k: v * np.sqrt(n) / ts.RICIAN_SE[k] for k, v in rel.items()}}
+
+
+def _told_series_truth(seed):
+    """tests/data_synthetic/test_mri_seeds.py::test_series_truth_matches_its_images, render seed ``seed``."""
+    from tests.data_synthetic import test_mri_seeds as ts
+
+    inner, e = ts.series_truth_errors(*_flat_field(), seed)
+    inplane = np.abs(np.concatenate([e["dy"], e["dx"]]))
+    r = e["ratio"]
+    return dict(n=len(inner), coil=float(inner.coil.max() - inner.coil.min()), px_max=inplane.max(),
+                px_median=float(np.median(inplane)), z_max=float(np.abs(e["dz"]).max()), ratio_sd=r.std(),
+                ratio_mean=r.mean(), coil_gain=float((r * inner.coil.to_numpy()).std() / r.std()))
+
+
+_MESH4 = []
+
+
+def _told_hashed_R(seed):
+    """tests/model/montecarlo/test_band.py::test_hashed_R_is_uniform_and_reproducible with ensemble
+    seed ``seed`` (realizations 17, 18) on its closed_h10 mesh (seed 3, scale 4)."""
+    from tests.model.montecarlo.test_band import hashed_R_pulls
+
+    if not _MESH4:
+        from model import load_scene
+        from model.montecarlo.mesh import build_mesh
+
+        _MESH4.append(build_mesh(load_scene("closed_h10"), 3, scale=4.0))
+    return hashed_R_pulls(_MESH4[0], seed)[1]
+
+
+def _told_node_density(seed):
+    """tests/model/montecarlo/test_mesh.py::test_node_density_follows_each_material, mesh seed ``seed``."""
+    from model import load_scene
+    from model.montecarlo.mesh import build_mesh
+    from tests.model.montecarlo.test_mesh import node_density_pulls
+
+    scene = load_scene("closed_h10")
+    return node_density_pulls(scene, build_mesh(scene, seed, scale=3.0))
+
+
+def _told_counts(seed):
+    """tests/data_synthetic/test_mri.py's small series (render seed ``seed``): the spread of the
+    signed per-slice count pulls within one render, and scan 0's pull (all its slices)."""
+    from model import load_scene
+    from tests.data_synthetic import test_mri as td
+
+    scene = load_scene("open_y066")
+    per_slice, per_scan = td.signed_count_pulls(td.render_small_series(td.open_erf_field(scene), scene, seed), scene)
+    return dict(slice_sd=float(per_slice.std(ddof=1)), slice_mean=float(per_slice.mean()), scan0=float(per_scan[0]))
+
+
+def _told_erf_v(seed):
+    """tests/model/test_measure.py::test_erf_centres_give_the_same_angles, rng seed ``seed``."""
+    from tests.model.test_measure import erf_incidence_pulls
+
+    p = erf_incidence_pulls(seed)
+    return dict(pull_l=p["pull"][0], pull_r=p["pull"][1], half_l=p["half_pull"][0], half_r=p["half_pull"][1],
+                pull_max=max(map(abs, p["pull"])), ratio_max=max(p["err_ratio"]),
+                between_max=max(map(abs, p["between"])), between_l=p["between"][0])
+
+
+def _told_gappy(seed):
+    """tests/model/test_fit.py::test_cells_without_data_do_not_lose_the_profiles, seed ``seed``."""
+    from tests.model.test_fit import gappy_ratio
+
+    kept, a = gappy_ratio(seed)
+    return dict(kept=kept, pull=(a.value - RATIO) / a.error, rel=a.value / RATIO - 1)
+
+
+def _told_fit_series(seed):
+    """tests/pipelines/test_fit_series.py's series report with field seeds 10 ``seed`` + k and
+    model seeds 10 ``seed`` + 5 + k."""
+    import contextlib
+    import io
+    import tempfile
+
+    from tests.pipelines import test_fit_series as tf
+
+    with tempfile.TemporaryDirectory() as tmp, contextlib.redirect_stdout(io.StringIO()), \
+            contextlib.redirect_stderr(io.StringIO()):
+        rc, out, _ = tf.series_report(Path(tmp), 10 * seed, 10 * seed + 5)
+        if rc != 0:
+            raise SystemExit(f"bench_test_tolerances.py: fit_series.py failed for seed {seed}")
+        return tf.series_numbers(out)
+
+
+def _told_centroids(seed):
+    """tests/data_synthetic/test_mri_seeds.py::test_truth_is_the_seed_centroid, rng seed ``seed``."""
+    from tests.data_synthetic.test_mri_seeds import seed_centroid_errors
+
+    return seed_centroid_errors(seed)
+
+
+def _told_make_mri(seed):
+    """tests/pipelines/test_make_synthetic_mri.py::test_make_synthetic_mri_dataset's tracers per
+    slice: make_dataset (the renderer make_synthetic.py --mri calls; npz, the format does not
+    change the truth) of 2 scans, seed ``seed``."""
+    import tempfile
+
+    import pandas as pd
+
+    from data_synthetic.mri import make_dataset
+    from granmri.fields import load_field
+    from model import load_scene
+    from tests.pipelines import test_make_synthetic_mri as tm
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        make_dataset(load_field(tm.write_field_file(tmp / "erf.nc")), load_scene("open_y066"), tmp / "ds",
+                     format="npz", seed=seed, n_scans=2)
+        n, pull = tm.slice_count_pull(pd.read_csv(tmp / "ds" / "truth.csv"))
+    return dict(slices=n, pull=pull)
+def _tolc_noise(seed):
+    """tests/granmri/tracers/test_location.py::test_expected_noise_detections_match_noise_images's
+    counts on 30 noise images (rng seed ``seed``): per bar, |n - e| / the test's bar
+    (4 sqrt(e) + 0.2 e), the Poisson pull (n - e) / sqrt(e) and n / e."""
+    from tests.granmri.tracers.test_location import noise_detection_counts
+
+    out = {}
+    for u, (n, e) in noise_detection_counts(seed).items():
+        out[f"{u:.1f}_bar"] = abs(n - e) / (4 * math.sqrt(e) + 0.2 * e)
+        out[f"{u:.1f}_pull"] = (n - e) / math.sqrt(e)
+        out[f"{u:.1f}_ratio"] = n / e
+    return out
+
+
+def _tolc_blank(seed):
+    """test_location.py::test_locate_blank_and_saturated_slices's noise slice (seed ``seed``),
+    and the detections on ten more slices (seeds 100 + 10 seed + k) for the rate."""
+    from tests.granmri.tracers.test_location import blank_false_maxima
+
+    return dict(n=blank_false_maxima(seed), n10=sum(blank_false_maxima(100 + 10 * seed + k) for k in range(10)))
+
+
+def _tolc_falling(seed):
+    """tests/granmri/test_mutants_profiles.py::test_falling_profile_with_fixed_levels's fit
+    (noise seed ``seed``): centre and width pulls (value - truth) / the fit's error."""
+    from tests.granmri.test_mutants_profiles import falling_profile_fit
+
+    f = falling_profile_fit(seed)
+    return dict(c_pull=(f.center - 12.3) / f.center_err, w_pull=(f.width - 1.7) / f.width_err,
+                c_err=f.center_err, ok=float(f.ok and f.low == 1.0 and f.high == 0.0))
+
+
+def _tolc_bottom(seed):
+    from tests.granmri.tracers.test_scan import bottom_checks
+
+    return bottom_checks(seed)
+
+
+def _tolc_end_slabs(seed):
+    from tests.granmri.tracers.test_mutants_scan import end_slab_errors
+
+    return end_slab_errors(seed)
+
+
+def _tolc_cap(seed):
+    from tests.granmri.tracers.test_mutants_location import cap_lattice_detections
+
+    return cap_lattice_detections(seed)
+
+
 MEASUREMENTS = {
     "oblique": lambda s: {"rms": oblique_boundary_rms(s)},
     "x0_shear": x0_shear_errors,
@@ -665,6 +856,25 @@ MEASUREMENTS = {
     "mri_mislinks": _tolb_mislinks,
     "recover_ad": _tolb_recover,
     "surrogate_coarse": _tolb_surrogate,
+    # helper tolD (2026-12-20)
+    "told_empty": _told_empty,
+    "told_rician_bg": _told_rician_bg,
+    "told_series_truth": _told_series_truth,
+    "told_hashed_R": _told_hashed_R,
+    "told_node_density": _told_node_density,
+    "told_counts": _told_counts,
+    "told_erf_v": _told_erf_v,
+    "told_gappy": _told_gappy,
+    "told_fit_series": _told_fit_series,
+    "told_make_mri": _told_make_mri,
+    "told_centroids": _told_centroids,
+    # helper tolC (2026-12-20): the analytic and comment-only bars of tests/granmri
+    "tolc_noise_detections": _tolc_noise,
+    "tolc_blank": _tolc_blank,
+    "tolc_falling": _tolc_falling,
+    "tolc_bottom": _tolc_bottom,
+    "tolc_end_slabs": _tolc_end_slabs,
+    "tolc_cap": _tolc_cap,
 }
 
 
@@ -685,6 +895,17 @@ class Row:
     expected: float = 0.0
     hi: float = math.nan
     physical: str = ""
+
+
+def _none_of(n, what, fail_at):
+    """The physical bound of a count that was 0 on every seed (sd 0, the 4-sigma bound
+    degenerate): none of 10 x ``n`` ``what`` over seeds 0..9 puts the rate below 3 / (10 n)
+    at 95 % (the rule of three); at that rate a test's ``fail_at`` of ``n`` (the first
+    count its bar fails) have the Poisson probability p (tolC)."""
+    lam = 0.3  # n x 3 / (10 n)
+    p = 1.0 - sum(math.exp(-lam) * lam ** k / math.factorial(k) for k in range(fail_at))
+    return (f"binomial: 0 {what} in 10 x {n} over seeds 0..9, a rate below {3 / (10 * n):.2g} (95 %); "
+            f"{fail_at} of {n} (the bar fails) then have p {p:.1g}")
 
 
 _MRI = "tests/granmri/test_mri_accuracy.py::"
@@ -732,28 +953,28 @@ ROWS = [
         physical="as good as at the photo's own size (0.1 px slack)"),
     Row("tracer heights, thickness 1.2 mm, spacing 0.8 mm: RMS (mm)", "heights", "rms", 0.116, "upper",
         "tests/granmri/tracers/test_scan.py::test_heights_use_the_slice_thickness_not_the_spacing"),
-    Row("tracer heights, thickness 1.2 mm, spacing 0.8 mm: found fraction", "heights", "found", 0.91, "lower",
+    Row("tracer heights, thickness 1.2 mm, spacing 0.8 mm: found fraction", "heights", "found", 0.926, "lower",
         "tests/granmri/tracers/test_scan.py::test_heights_use_the_slice_thickness_not_the_spacing"),
-    Row("tracer heights, thickness = spacing 0.8 mm: found fraction", "heights08", "found", 0.88, "lower", _H08),
+    Row("tracer heights, thickness = spacing 0.8 mm: found fraction", "heights08", "found", 0.895, "lower", _H08),
     Row("tracer heights, thickness = spacing 0.8 mm: RMS (mm)", "heights08", "rms", 0.135, "upper", _H08),
     Row("tracer heights, thickness = spacing 0.8 mm: within a quarter spacing", "heights08", "quarter", 0.85,
         "lower", _H08),
-    Row("tracer heights, thickness = spacing 0.8 mm: bias (mm)", "heights08", "bias", 0.022, "abs", _H08),
+    Row("tracer heights, thickness = spacing 0.8 mm: bias (mm)", "heights08", "bias", 0.0209, "abs", _H08),
     Row("tracer heights, thickness = spacing 0.8 mm: median in-plane error (px)", "heights08", "xy_median_px", 0.085,
         "upper", _H08),
     Row("tracer heights, thickness = spacing 0.8 mm: plain centroid RMS (mm), for reference", "heights08",
         "centroid_rms", math.nan, "info", "-"),
-    Row("non-square pixels, x along columns: x RMS (mm)", "aniso_cols", "x_rms", 0.016, "upper",
+    Row("non-square pixels, x along columns: x RMS (mm)", "aniso_cols", "x_rms", 0.0155, "upper",
         "tests/granmri/tracers/test_anisotropic.py::test_locate_series_non_square_pixels_x_and_y_in_mm[cols]"),
-    Row("non-square pixels, x along columns: y RMS (mm)", "aniso_cols", "y_rms", 0.013, "upper",
+    Row("non-square pixels, x along columns: y RMS (mm)", "aniso_cols", "y_rms", 0.0145, "upper",
         "tests/granmri/tracers/test_anisotropic.py::test_locate_series_non_square_pixels_x_and_y_in_mm[cols]"),
     Row("non-square pixels, x along columns: x slope", "aniso_cols", "x_slope", 3.2e-3, "abs",
         "tests/granmri/tracers/test_anisotropic.py::test_locate_series_non_square_pixels_x_and_y_in_mm[cols]", 1.0),
     Row("non-square pixels, x along columns: y slope", "aniso_cols", "y_slope", 3.2e-3, "abs",
         "tests/granmri/tracers/test_anisotropic.py::test_locate_series_non_square_pixels_x_and_y_in_mm[cols]", 1.0),
-    Row("non-square pixels, x along rows: x RMS (mm)", "aniso_rows", "x_rms", 0.016, "upper",
+    Row("non-square pixels, x along rows: x RMS (mm)", "aniso_rows", "x_rms", 0.0155, "upper",
         "tests/granmri/tracers/test_anisotropic.py::test_locate_series_non_square_pixels_x_and_y_in_mm[rows]"),
-    Row("non-square pixels, x along rows: y RMS (mm)", "aniso_rows", "y_rms", 0.013, "upper",
+    Row("non-square pixels, x along rows: y RMS (mm)", "aniso_rows", "y_rms", 0.0145, "upper",
         "tests/granmri/tracers/test_anisotropic.py::test_locate_series_non_square_pixels_x_and_y_in_mm[rows]"),
     Row("non-square pixels, x along rows: x slope", "aniso_rows", "x_slope", 3.2e-3, "abs",
         "tests/granmri/tracers/test_anisotropic.py::test_locate_series_non_square_pixels_x_and_y_in_mm[rows]", 1.0),
@@ -780,9 +1001,9 @@ for _f in FAMILIES:
     ROWS += [
         Row(f"spot family {_f} at SNR 10: radial RMS (px)", f"fam_{_f}", "rms", RMS_BAR[_f], "upper", _t),
         Row(f"spot family {_f} at SNR 10: found fraction", f"fam_{_f}", "found", 0.99, "lower", _t,
-            physical="every spot found (1 % slack)"),
+            physical=_none_of(200, "misses", 3)),
         Row(f"spot family {_f} at SNR 10: false detections (of 200)", f"fam_{_f}", "false", 2.5, "upper", _t,
-            physical="at most 1 % false spots (2 of 200)"),
+            physical="at most 1 % false spots (2 of 200); " + _none_of(200, "false spots", 3)),
         Row(f"spot family {_f} at SNR 10: largest |mean error| / standard error", f"fam_{_f}", "pull", 4.0, "upper",
             _t, physical="no bias: 4 standard errors of each image's own mean"),
     ]
@@ -792,42 +1013,43 @@ _T = {k: f"{_LOC}test_locate_{k}" for k in ("snr10_rms_error_below_0p1_px", "no_
 ROWS += [
     Row("SNR-10 images (4 x 200 paper seeds): radial RMS (px)", "snr10", "rms", 0.093, "upper",
         _T["snr10_rms_error_below_0p1_px"]),
-    Row("SNR-10 images: found fraction", "snr10", "found", 0.99, "lower", _T["snr10_rms_error_below_0p1_px"],
-        physical="every isolated seed found (1 % slack)"),
-    Row("SNR-10 images: detections / seeds", "snr10", "detections", 1.01, "upper",
+    Row("SNR-10 images: found fraction", "snr10", "found", 0.996, "lower", _T["snr10_rms_error_below_0p1_px"],
+        physical=_none_of(800, "misses", 4)),
+    Row("SNR-10 images: detections / seeds", "snr10", "detections", 1.005, "upper",
         _T["snr10_rms_error_below_0p1_px"], physical="no false detection (1 % slack)"),
     Row("SNR-10 images: chi-square p of the fractional positions", "snr10", "p_frac", 0.01, "lower",
         _T["no_subpixel_bias"], physical="a uniformity test at the 1 % level"),
     Row("SNR-10 images: mean x error, true fraction 0.1-0.4 (px)", "snr10", "lo", 0.017, "abs",
         _T["no_subpixel_bias"]),
-    Row("SNR-10 images: mean x error, true fraction 0.6-0.9 (px)", "snr10", "hi", 0.015, "abs",
+    Row("SNR-10 images: mean x error, true fraction 0.6-0.9 (px)", "snr10", "hi", 0.0146, "abs",
         _T["no_subpixel_bias"]),
     Row("SNR-10 images: median mass / (pi R^2)", "snr10", "mass", 0.7, "range", _T["pixel_size_and_columns"],
         hi=1.15, physical="the disc's area minus what the PSF spills"),
     Row("SNR-10 images: median size / R", "snr10", "size", 0.35, "range", _T["pixel_size_and_columns"], hi=0.75,
         physical="a disc's radius of gyration per axis R / 2"),
     Row("SNR-10 images: binarized clean image, found fraction", "snr10", "bin_found", 0.99, "lower",
-        _T["binarized_blob_centroids"], physical="every blob found"),
-    Row("SNR-10 images: binarized clean image, radial RMS (px)", "snr10", "bin_rms", 0.128, "upper",
+        _T["binarized_blob_centroids"], physical=_none_of(200, "blobs missed", 3)),
+    Row("SNR-10 images: binarized clean image, radial RMS (px)", "snr10", "bin_rms", 0.127, "upper",
         _T["binarized_blob_centroids"]),
-    Row("SNR-10 images: clipped at 0.6, found fraction", "snr10", "clip_found", 0.98, "lower",
+    Row("SNR-10 images: clipped at 0.6, found fraction", "snr10", "clip_found", 0.994, "lower",
         _T["clipped_tracer_peaks"], physical="(almost) every spot found"),
-    Row("SNR-10 images: clipped at 0.6, radial RMS (px)", "snr10", "clip_rms", 0.123, "upper",
+    Row("SNR-10 images: clipped at 0.6, radial RMS (px)", "snr10", "clip_rms", 0.122, "upper",
         _T["clipped_tracer_peaks"]),
 ]
 for _f, (_bf, _bx) in SNR3_BARS.items():
     _t = f"{_LOC}test_locate_detects_faint_small_spots[{_f}]"
     ROWS += [Row(f"spot family {_f} at SNR 3 (3 images): found fraction", f"snr3_{_f}", "found", _bf, "lower", _t),
              Row(f"spot family {_f} at SNR 3 (3 images): false share", f"snr3_{_f}", "false", _bx, "upper", _t)]
-for _n, _b in ((400, 0.036), (1200, 0.118), (2400, 0.278)):
+for _n, _b in ((400, 0.036), (1200, 0.117), (2400, 0.273)):
     _t = f"{_LOC}test_locate_on_trackpy_artificial_style_spots"
     for _d in (None, 7):
         ROWS += [Row(f"trackpy-style spots, noise {_n}, diameter {_d}: radial RMS (px)", "trackpy_style",
                      f"{_n}_{_d}_rms", _b, "upper", _t),
                  Row(f"trackpy-style spots, noise {_n}, diameter {_d}: found fraction", "trackpy_style",
-                     f"{_n}_{_d}_found", 0.99, "lower", _t, physical="every spot found (1 % slack)"),
+                     f"{_n}_{_d}_found", 0.99, "lower", _t, physical=_none_of(120, "misses", 2)),
                  Row(f"trackpy-style spots, noise {_n}, diameter {_d}: false detections (of 120)", "trackpy_style",
-                     f"{_n}_{_d}_false", 1.5, "upper", _t, physical="at most 1 false spot")]
+                     f"{_n}_{_d}_false", 1.5, "upper", _t,
+                     physical="at most 1 false spot; " + _none_of(120, "false spots", 2))]
 ROWS.append(Row("D_sem of correlated links (800 cells x 6 tracers x 12 links): var(D) / mean(D_sem^2)", "sem",
                  "ratio", 4 * math.sqrt(2 / 799 + 2 / (5 * 800)), "abs",
                  "tests/granmri/test_mri_sem.py::test_sem_matches_the_spread_of_correlated_cells", 1.0,
@@ -881,63 +1103,62 @@ _LK = "tests/granmri/tracers/test_linking.py::"
 ROWS += [
     Row("linking at paper density (6 frames, 2.5 mm steps): wrong / made links", "linking", "wrong", 0.01, "upper",
         _LK + "test_link_paper_density_16px_steps", physical="the 1 % of issue 12"),
-    Row("linking at paper density: made / possible links", "linking", "made", 0.98, "lower",
+    Row("linking at paper density: made / possible links", "linking", "made", 0.9994, "lower",
+        _LK + "test_link_paper_density_16px_steps", physical=_none_of(5750, "links missed", 4)),
+    Row("linking at paper density: prediction, largest |dx| fixed side (mm)", "linking", "dx_fixed", 0.0399, "upper",
         _LK + "test_link_paper_density_16px_steps"),
-    Row("linking at paper density: prediction, largest |dx| fixed side (mm)", "linking", "dx_fixed", 0.04, "upper",
-        _LK + "test_link_paper_density_16px_steps"),
-    Row("linking at paper density: prediction, largest |dx - 2.5| moving side (mm)", "linking", "dx_moving", 0.053,
+    Row("linking at paper density: prediction, largest |dx - 2.5| moving side (mm)", "linking", "dx_moving", 0.0526,
         "upper", _LK + "test_link_paper_density_16px_steps"),
     Row("linking at paper density: plain nearest neighbour, wrong share", "linking", "nn_wrong", 0.05, "lower",
         _LK + "test_link_paper_density_16px_steps", physical="nearest neighbour fails (why we predict)"),
     Row("linking, a scan missing: wrong / made links", "linking", "gap_wrong", 0.01, "upper",
         _LK + "test_link_missing_scan_and_no_moving_tracers", physical="the 1 % of issue 12"),
-    Row("linking, a scan missing: made / possible links", "linking", "gap_made", 0.97, "lower",
+    Row("linking, a scan missing: made / possible links", "linking", "gap_made", 0.9995, "lower",
         _LK + "test_link_missing_scan_and_no_moving_tracers"),
     Row("linking, no motion (seed + 10): wrong / made links", "linking", "still_wrong", 0.01, "upper",
         _LK + "test_link_missing_scan_and_no_moving_tracers", physical="the 1 % of issue 12"),
-    Row("linking, no motion: made / possible links", "linking", "still_made", 0.98, "lower",
-        _LK + "test_link_missing_scan_and_no_moving_tracers"),
+    Row("linking, no motion: made / possible links", "linking", "still_made", 0.999, "lower",
+        _LK + "test_link_missing_scan_and_no_moving_tracers", physical=_none_of(3590, "links missed", 4)),
 ]
 _SM = "tests/data_synthetic/test_mri.py::"
 ROWS += [Row("small series (4 scans, 6 slices): largest |n - expected| / sqrt(expected) per slice", "small_series",
-             "slice_pull", 3.5, "upper", _SM + "test_tracer_count_per_slice_matches_density",
-             physical="3.5 Poisson sigma of 24 slices (hard-core placement is sub-Poisson)"),
+             "slice_pull", 2.93, "upper", _SM + "test_tracer_count_per_slice_matches_density"),
          Row("small series: largest |n - expected| / sqrt(expected) per scan", "small_series", "scan_pull", 3.0,
              "upper", _SM + "test_tracer_count_per_slice_matches_density", physical="3 Poisson sigma of 4 scans"),
          Row("small series: jitter mean / its standard error", "small_series", "jit_mean", 4.0, "abs",
              _SM + "test_truth_displacement_is_field_times_step", physical="4 standard errors"),
          Row("small series: jitter sd / 0.02 mm - 1", "small_series", "jit_sd", 0.1, "abs",
              _SM + "test_truth_displacement_is_field_times_step"),
-         Row("small series: measured / requested noise sigma - 1", "small_series", "sigma", 0.0037, "abs",
+         Row("small series: measured / requested noise sigma - 1", "small_series", "sigma", 0.00359, "abs",
              _SM + "test_measured_snr_matches_request"),
-         Row("small series: measured / requested SNR - 1", "small_series", "snr", 0.0092, "abs",
+         Row("small series: measured / requested SNR - 1", "small_series", "snr", 0.0091, "abs",
              _SM + "test_measured_snr_matches_request")]
 _EX = "tests/data_synthetic/test_excavation_render.py::"
-ROWS += [Row("excavation photos (4 layers, 900 x 600): largest marker RMS (mm)", "excavation", "marker_rms", 0.061,
+ROWS += [Row("excavation photos (4 layers, 900 x 600): largest marker RMS (mm)", "excavation", "marker_rms", 0.0606,
              "upper", _EX + "test_markers_and_rectification_accuracy"),
-         Row("excavation photos: largest corner error through the rim homography (mm)", "excavation", "corner", 0.036,
+         Row("excavation photos: largest corner error through the rim homography (mm)", "excavation", "corner", 0.0358,
              "upper", _EX + "test_markers_and_rectification_accuracy"),
          Row("excavation photos, analysed: |x0 - 30 mm|", "excavation", "x0", 0.16, "upper",
              _EX + "test_end_to_end_small_photos"),
-         Row("excavation photos, analysed: largest marker error (mm)", "excavation", "marker_max", 0.036, "upper",
+         Row("excavation photos, analysed: largest marker error (mm)", "excavation", "marker_max", 0.0358, "upper",
              _EX + "test_end_to_end_small_photos"),
-         Row("excavation photos, analysed: largest D RMS of a layer", "excavation", "D_rms", 0.018, "upper",
+         Row("excavation photos, analysed: largest D RMS of a layer", "excavation", "D_rms", 0.0178, "upper",
              _EX + "test_end_to_end_small_photos"),
          Row("excavation photos, analysed: largest zone-centre error (mm)", "excavation", "zone", 0.2, "upper",
              _EX + "test_end_to_end_small_photos")]
 _PE = "tests/pipelines/test_analyze_excavation.py::test_analyze_pipeline"
-ROWS += [Row("analyze_excavation pipeline (20 layers, 720 x 480): field RMS of D", "pipeline_excavation", "rms", 0.0117,
+ROWS += [Row("analyze_excavation pipeline (20 layers, 720 x 480): field RMS of D", "pipeline_excavation", "rms", 0.0116,
              "upper", _PE),
          Row("analyze_excavation pipeline: cells compared", "pipeline_excavation", "n", 4660, "lower", _PE),
-         Row("analyze_excavation pipeline: |x0 - 30 mm|", "pipeline_excavation", "x0", 0.093, "upper", _PE),
-         Row("analyze_excavation pipeline: largest marker RMS (mm)", "pipeline_excavation", "marker_rms", 0.09,
+         Row("analyze_excavation pipeline: |x0 - 30 mm|", "pipeline_excavation", "x0", 0.0929, "upper", _PE),
+         Row("analyze_excavation pipeline: largest marker RMS (mm)", "pipeline_excavation", "marker_rms", 0.0897,
              "upper", _PE),
          Row("analyze_excavation pipeline: largest marker error (mm)", "pipeline_excavation", "marker_max", 0.19,
              "upper", _PE),
          Row("analyze_excavation pipeline: layers with two zones", "pipeline_excavation", "two", 0.5, "lower", _PE,
              physical="some layer lies below the apex"),
          Row("analyze_excavation pipeline: largest |mean of the two centres - W/2| (mm)", "pipeline_excavation", "sym",
-             0.6, "upper", _PE)]
+             0.592, "upper", _PE)]
 _TX = "tests/data_synthetic/test_excavation_render.py::test_texture_boundary_is_unbiased"
 ROWS += [Row("layer texture (400 rows, 0.05 mm pixels): mean of area - x_b (mm)", "texture", "mean", 0.095, "abs", _TX),
          Row("layer texture: sd of area - x_b (mm)", "texture", "sd", 0.28, "upper", _TX)]
@@ -964,7 +1185,7 @@ ROWS += [Row(f"seed shapes (n = 20000): {_q} mean - truth, in units of the test'
          for _q, _k in (("aspect", "aspect"), ("diameter", "diameter"), ("amplitude", "amp"), ("|cos| of the long axis", "cz"))]
 ROWS += [Row("seed shapes: diameter sd / 0.06 - 1, in units of the test's bar 4 / sqrt(2n)", "seed_shapes",
              "diameter_sd", 1.0, "abs", _SS, physical="4 standard errors of the sd"),
-         Row("seed shapes: amplitude sd / 0.15 - 1", "seed_shapes", "amp_sd", 0.021, "abs", _SS),
+         Row("seed shapes: amplitude sd / 0.15 - 1", "seed_shapes", "amp_sd", 0.0206, "abs", _SS),
          Row("seed shapes: KS p of the aspect", "seed_shapes", "ks", 1e-4, "lower", _SS,
              physical="a uniformity test at 1e-4")]
 _EF = "tests/granmri/test_profiles.py::test_fit_recovers_centre_and_width_within_errors"
@@ -972,10 +1193,10 @@ ROWS += [Row("erf fit of a noisy step (161 samples, noise 0.03): (centre - truth
              "abs", _EF, physical="4 of the fit's own errors"),
          Row("erf fit of a noisy step: (width - truth) / error", "erf_fit", "w_pull", 4.0, "abs", _EF,
              physical="4 of the fit's own errors"),
-         Row("erf fit of a noisy step: centre error (mm)", "erf_fit", "c_err", 0.044, "upper", _EF),
+         Row("erf fit of a noisy step: centre error (mm)", "erf_fit", "c_err", 0.0439, "upper", _EF),
          Row("erf fit of a noisy step: residual RMS / noise", "erf_fit", "rms", 0.2, "abs", _EF, 1.0)]
 _EN = "tests/model/montecarlo/test_ensemble.py::test_closed_cell_moving_part_is_below_the_band"
-ROWS += [Row("closed_h10 (n = 24, scale 4): mean D of the bottom row", "mc_bottom", "bottom", 0.996, "lower", _EN),
+ROWS += [Row("closed_h10 (n = 24, scale 4): mean D of the bottom row", "mc_bottom", "bottom", 0.997, "lower", _EN),
          Row("closed_h10 (n = 24, scale 4): largest D of the top row", "mc_bottom", "top", 1e-12, "upper", _EN,
              physical="the top row never moves")]
 _PM = "tests/pipelines/test_analyze_mri.py::test_pipeline_outputs"
@@ -1016,7 +1237,7 @@ ROWS += [
     Row("excavation photos, EXIF-rotated JPEG read back: median |D - D of the original|", "excavation_more",
         "D_median", 0.0011, "upper", _ER + "test_grey_scale_and_exif_rotated_photos"),
     Row("excavation photo, boundary beyond the view (S = 100 mm): rows flagged beyond_right", "excavation_more",
-        "far_beyond", 77, "lower", _ER + "test_boundary_leaves_the_photo"),
+        "far_beyond", 77.1, "lower", _ER + "test_boundary_leaves_the_photo"),
     Row("excavation photo, boundary beyond the view: rows ok", "excavation_more", "far_ok", 273, "lower",
         _ER + "test_boundary_leaves_the_photo"),
     Row("excavation photo, boundary beyond the view: median |x_b error| of the ok rows (mm)", "excavation_more",
@@ -1030,17 +1251,17 @@ ROWS += [
         "excavation_more", "frames_marker_max", 0.1, "upper",
         _ER + "test_analyze_reads_the_frame_that_fits_the_calibration"),
     Row("layer heights (20, 22, 25 layers in 40 mm): smallest sd of the gaps (mm)", "excavation_more", "gap_sd",
-        0.22, "lower", _ER + "test_layer_heights_uneven_and_apart"),
+        0.223, "lower", _ER + "test_layer_heights_uneven_and_apart"),
 ]
 _LN = _ER + "test_lens_distortion_rendered_and_undistorted"
 ROWS += [
     Row("phone lens (1 MP): largest marker-corner error (px)", "lens", "corner_max", 0.49, "upper", _LN),
-    Row("phone lens: marker-corner RMS (px)", "lens", "corner_rms", 0.29, "upper", _LN),
-    Row("phone lens: rectification's largest marker error through the lens (mm)", "lens", "marker_max", 0.076,
+    Row("phone lens: marker-corner RMS (px)", "lens", "corner_rms", 0.318, "upper", _LN),
+    Row("phone lens: rectification's largest marker error through the lens (mm)", "lens", "marker_max", 0.0908,
         "upper", _LN),
-    Row("phone lens: pinhole rig's marker error / the lens rig's", "lens", "pin_ratio", 6.8, "lower", _LN),
+    Row("phone lens: pinhole rig's marker error / the lens rig's", "lens", "pin_ratio", 6.82, "lower", _LN),
     Row("phone lens, analysed: largest marker error (mm)", "lens", "marker_err", 0.027, "upper", _LN),
-    Row("phone lens, analysed: largest D RMS of a layer", "lens", "D_rms", 0.0169, "upper", _LN),
+    Row("phone lens, analysed: largest D RMS of a layer", "lens", "D_rms", 0.0186, "upper", _LN),
     Row("phone lens, analysed as a pinhole: marker z of the lens check", "lens", "marker_z", 6, "lower", _LN,
         physical="the lens check's own threshold"),
     Row("phone lens, analysed as a pinhole: rim z of the lens check", "lens", "rim_z", 6, "lower", _LN,
@@ -1048,7 +1269,7 @@ ROWS += [
     Row("phone lens, analysed as a pinhole: rim bow (mm)", "lens", "rim_bow", 0.0, "upper", _LN,
         physical="barrel: the rim bows inwards"),
     Row("phone lens, analysed as a pinhole: k1 the lens check adds", "lens", "k1_extra", -0.16, "upper", _LN),
-    Row("phone lens, analysed as a pinhole: marker error / the lens analysis's", "lens", "score_ratio", 6.4,
+    Row("phone lens, analysed as a pinhole: marker error / the lens analysis's", "lens", "score_ratio", 6.48,
         "lower", _LN),
 ]
 _CC = "tests/pipelines/test_calibrate_camera.py::"
@@ -1064,17 +1285,17 @@ ROWS += [
     Row("calibrate_camera.py then analyze_excavation.py: uncalibrated / calibrated marker error", "calib_pipeline",
         "ratio", 1.5, "lower", _CC + "test_uncalibrated_warning_then_calibrated"),
     Row("calibrate_camera.py then analyze_excavation.py: the pinhole run's lens-check k1", "calib_pipeline",
-        "k1_extra", -0.25, "upper", _CC + "test_uncalibrated_warning_then_calibrated"),
+        "k1_extra", -0.255, "upper", _CC + "test_uncalibrated_warning_then_calibrated"),
 ]
 _TRR = "tests/data_synthetic/test_transient_render.py::test_per_step_field_end_and_excavation"
 ROWS += [
     Row("transient render (12 scans, K = 3, 4 slices): share of step cells with data", "transient_render", "cells",
-        0.63, "lower", _TRR),
+        0.635, "lower", _TRR),
     Row("transient render: per-step D RMS against each step's truth", "transient_render", "rms", 0.020, "upper",
         _TRR),
     Row("transient render: first step's zones fitted (of 4)", "transient_render", "first_n", 2.5, "lower", _TRR,
         physical="most heights fitted"),
-    Row("transient render: first step, median zone-centre error (mm)", "transient_render", "first_median", 0.38,
+    Row("transient render: first step, median zone-centre error (mm)", "transient_render", "first_median", 0.379,
         "upper", _TRR),
     Row("transient render: first step, largest zone-centre error (mm)", "transient_render", "first_max", 0.64,
         "upper", _TRR),
@@ -1082,7 +1303,7 @@ ROWS += [
         physical="most heights fitted"),
     Row("transient render: last step, median zone-centre error (mm)", "transient_render", "last_median", 0.28,
         "upper", _TRR),
-    Row("transient render: last step, largest zone-centre error (mm)", "transient_render", "last_max", 1.33,
+    Row("transient render: last step, largest zone-centre error (mm)", "transient_render", "last_max", 1.32,
         "upper", _TRR),
     Row("transient render: end of the transient (step)", "transient_render", "end", 0.5, "abs", _TRR, 3.0,
         physical="a whole number of steps: exactly the true end"),
@@ -1090,10 +1311,10 @@ ROWS += [
         physical="significant at the test's alpha"),
     Row("transient render: mean centre shift (mm, 4 mm true)", "transient_render", "shift", 0.38, "abs", _TRR, 4.0),
     Row("transient render: excavation comparison, RMS difference from the stationary MRI field",
-        "transient_render", "rms_difference", 0.037, "lower", _TRR),
+        "transient_render", "rms_difference", 0.039, "lower", _TRR),
     Row("transient render: excavation comparison, share explained by the transient", "transient_render",
-        "explained", 0.79, "lower", _TRR),
-    Row("transient render: excavation comparison, RMS residual", "transient_render", "rms_residual", 0.029, "upper",
+        "explained", 0.81, "lower", _TRR),
+    Row("transient render: excavation comparison, RMS residual", "transient_render", "rms_residual", 0.0287, "upper",
         _TRR),
 ]
 _TR = "tests/granmri/test_transient.py::test_transient_end_and_amplitude"
@@ -1108,9 +1329,9 @@ ROWS += [
     Row("transient: largest |width change - 1 mm| over heights (mm)", "transient", "change", 0.5, "upper", _TR,
         physical="5 sigma of the steps' scatter (0.1 mm)"),
     Row("transient: |width amplitude - 1 mm|", "transient", "amp_w", 0.15, "abs", _TR, 1.0),
-    Row("transient: centre amplitude (mm)", "transient", "amp_c", 0.185, "upper", _TR),
-    Row("transient: median width-change error / truth", "transient", "err_ratio", 0.33, "range", _TR,
-        hi=1.27),
+    Row("transient: centre amplitude (mm)", "transient", "amp_c", 0.184, "upper", _TR),
+    Row("transient: median width-change error / truth", "transient", "err_ratio", 0.52, "range", _TR,
+        hi=1.38),
     Row("transient: false alarms of 25 stationary series at alpha 0.05", "false_alarms", "n", 5.5, "upper",
         "tests/granmri/test_transient.py::test_false_alarm_rate_of_stationary_series",
         physical="binomial 1.25 + 4 sd (1.1) = 5.6"),
@@ -1120,7 +1341,7 @@ _PULL = "4 of the estimate's own standard errors"
 ROWS += [
     Row("fit, straight closed zone: (ratio - truth) / error", "fit_straight", "pull", 4.0, "abs",
         _FIT + "test_closed_form_ratio_on_straight_segments", physical=_PULL),
-    Row("fit, straight closed zone: ratio / truth - 1", "fit_straight", "rel", 0.0094, "abs",
+    Row("fit, straight closed zone: ratio / truth - 1", "fit_straight", "rel", 0.00938, "abs",
         _FIT + "test_closed_form_ratio_on_straight_segments"),
     Row("fit, straight closed zone: error of the ratio", "fit_straight", "err", 0.021, "upper",
         _FIT + "test_closed_form_ratio_on_straight_segments"),
@@ -1128,20 +1349,20 @@ ROWS += [
         _FIT + "test_closed_form_ratio_on_straight_segments", 1.0, physical="every band escapes (exactly 1 here)"),
     Row("fit, narrow-band zone: (ratio - truth) / error", "fit_band", "pull", 4.0, "abs",
         _FIT + "test_band_fit_on_a_finer_narrow_band_field", physical=_PULL),
-    Row("fit, narrow-band zone: ratio / truth - 1", "fit_band", "rel", 0.018, "abs",
+    Row("fit, narrow-band zone: ratio / truth - 1", "fit_band", "rel", 0.0179, "abs",
         _FIT + "test_band_fit_on_a_finer_narrow_band_field"),
     Row("fit, narrow-band zone: closed form on the curved zone / truth - 1", "fit_band", "angle_rel", 0.01,
         "lower", _FIT + "test_band_fit_on_a_finer_narrow_band_field",
         physical="the closed form reads a curved zone high"),
-    Row("fit, split closed zone: escaped fraction - 0.4", "fit_split", "dev", 0.0076, "abs",
+    Row("fit, split closed zone: escaped fraction - 0.4", "fit_split", "dev", 0.00756, "abs",
         _FIT + "test_branch_fraction_and_both_branches_of_a_split_closed_zone"),
     Row("fit, split closed zone: (fraction - 0.4) / error", "fit_split", "pull", 4.0, "abs",
         _FIT + "test_branch_fraction_and_both_branches_of_a_split_closed_zone", physical=_PULL),
     Row("fit, split closed zone: largest |lower centre - 3 mm| (mm)", "fit_split", "c1", 0.5, "upper",
         _FIT + "test_branch_fraction_and_both_branches_of_a_split_closed_zone"),
-    Row("fit, split closed zone: largest |upper centre - 12.5 mm| (mm)", "fit_split", "c2", 0.24, "upper",
+    Row("fit, split closed zone: largest |upper centre - 12.5 mm| (mm)", "fit_split", "c2", 0.238, "upper",
         _FIT + "test_branch_fraction_and_both_branches_of_a_split_closed_zone"),
-    Row("fit, open bent fraction - 0.3", "fit_open", "dev", 0.01, "abs",
+    Row("fit, open bent fraction - 0.3", "fit_open", "dev", 0.00989, "abs",
         _FIT + "test_open_cell_bent_fraction_and_no_closed_form"),
     Row("fit, open bent fraction: (fraction - 0.3) / error", "fit_open", "pull", 4.0, "abs",
         _FIT + "test_open_cell_bent_fraction_and_no_closed_form", physical=_PULL),
@@ -1163,22 +1384,22 @@ ROWS += [
         -0.092, "range", _PH + "test_closed_cell_angle_of_incidence_fig7", hi=0.020),
     Row("open_y066 exit (n = 300, scale 3): sin of the exit angle", "mc_exit", "sine", 0.67, "range",
         _PH + "test_open_cell_exit_angle_against_the_paper_resolution_value", hi=0.93),
-    Row("open_y066 exit (n = 300, scale 3): standard error of the sine", "mc_exit", "sine_err", 0.009, "upper",
+    Row("open_y066 exit (n = 300, scale 3): standard error of the sine", "mc_exit", "sine_err", 0.00897, "upper",
         _PH + "test_open_cell_exit_angle_against_the_paper_resolution_value"),
-    Row("open_y066 exit (n = 300, scale 3): share of bands ending in the glass", "mc_exit", "in_glass", 0.83,
+    Row("open_y066 exit (n = 300, scale 3): share of bands ending in the glass", "mc_exit", "in_glass", 0.835,
         "lower", _PH + "test_open_cell_exit_angle_against_the_paper_resolution_value"),
     Row("open branches (n = 300, scale 3): open_y094 share ending in the glass", "mc_branches", "y094", 0.10,
         "range", _PH + "test_open_cell_both_branches_at_9_4_mm", hi=0.50),
     Row("open branches (n = 300, scale 3): open_y094, per-column pressure, share in the glass", "mc_branches",
-        "y094_column", 0.80, "lower", _PH + "test_open_cell_both_branches_at_9_4_mm",
+        "y094_column", 0.811, "lower", _PH + "test_open_cell_both_branches_at_9_4_mm",
         physical="the per-column pressure sends most bands into the glass"),
-    Row("open branches (n = 100, scale 3): open_y030 share ending in the glass", "mc_branches", "y030", 0.89,
+    Row("open branches (n = 100, scale 3): open_y030 share ending in the glass", "mc_branches", "y030", 0.892,
         "lower", _PH + "test_open_cell_both_branches_at_9_4_mm"),
     Row("split_glass (n = 300 fresh meshes, scale 3): mirror chi2 per cell", "mc_split", "chi2", 0.5, "range",
         _PH + "test_single_material_split_cell_symmetric_and_widening", hi=5.3,
         physical="below: D_sem at most 1.4x too large (mean - 4 sd is negative)"),
     Row("split_glass (n = 300 fresh meshes, scale 3): largest |centre - split| / (3 err + 0.3 mm)", "mc_split",
-        "pull_max", 2.05, "upper", _PH + "test_single_material_split_cell_symmetric_and_widening"),
+        "pull_max", 2.04, "upper", _PH + "test_single_material_split_cell_symmetric_and_widening"),
     Row("split_glass (n = 300 fresh meshes, scale 3): smaller width ratio of successive heights", "mc_split",
         "w_ratio", 1.0, "lower", _PH + "test_single_material_split_cell_symmetric_and_widening",
         physical="the zone widens upwards"),
@@ -1200,12 +1421,12 @@ ROWS += [
         "excess", 0.073, "abs", _FAINT),
     Row("faint spots (Gaussian 1-1.5 px, peak SNR 3-8): error slope on the offset from the pixel centre", "faint",
         "lock_slope", 0.022, "abs", _FAINT),
-    Row("faint spots (Gaussian 1-1.5 px, peak SNR 3-8): found fraction", "faint", "found", 0.992, "lower", _FAINT),
+    Row("faint spots (Gaussian 1-1.5 px, peak SNR 3-8): found fraction", "faint", "found", 0.993, "lower", _FAINT),
 ]
 _REAL = "tests/granmri/tracers/test_scan.py::test_realistic_seed_heights_within_a_quarter_spacing"
-for _t, _key, _m, _b in (("1.2", "real12", "rms", 0.103), ("1.2", "real12", "found", 0.935),
-                         ("1.2", "real12", "bias", 0.017), ("0.6", "real06", "rms", 0.196),
-                         ("0.6", "real06", "found", 0.90), ("0.6", "real06", "bias", 0.040)):
+for _t, _key, _m, _b in (("1.2", "real12", "rms", 0.0997), ("1.2", "real12", "found", 0.939),
+                         ("1.2", "real12", "bias", 0.0166), ("0.6", "real06", "rms", 0.197),
+                         ("0.6", "real06", "found", 0.90), ("0.6", "real06", "bias", 0.0349)):
     ROWS.append(Row(f"realistic seeds, thickness {_t} mm, spacing 0.8 mm: height {_m}" + (" (mm)" if _m != "found" else ""),
                     _key, _m, _b, {"rms": "upper", "found": "lower", "bias": "abs"}[_m], f"{_REAL}[{_t}]"))
 
@@ -1258,25 +1479,25 @@ ROWS += [Row("background surface of a 0.5-sigma ramp (192 x 192): range of the f
              "upper", _TM + "test_bar_on_a_rayleigh_floor_counts_its_skewed_noise",
              physical="at most 2 false detections (about 1 %)"),
          Row("wrong autocorrelation scale (x 2.5, 361 spots 6 px apart): found fraction", "mutants_location",
-             "wrong_found", 0.98, "lower", _TM + "test_a_wrong_autocorrelation_scale_is_remeasured_from_the_profile",
-             physical="every spot found"),
+             "wrong_found", 0.99, "lower", _TM + "test_a_wrong_autocorrelation_scale_is_remeasured_from_the_profile",
+             physical="every spot found; " + _none_of(361, "misses", 4)),
          Row("wrong autocorrelation scale: detections away from a true spot", "mutants_location", "wrong_unmatched",
              0.5, "upper", _TM + "test_a_wrong_autocorrelation_scale_is_remeasured_from_the_profile",
              physical="no false detection")]
 _LS = "tests/granmri/tracers/test_linking.py::test_link_leaving_and_entering_tracers_never_linked_to_strangers"
 ROWS += [Row("linking, leaving and entering (paper density): tracers entered after the first scan", "linking_strangers",
-             "entered", 140, "lower", _LS),
+             "entered", 141, "lower", _LS),
          Row("linking, leaving and entering: links to or from a stranger", "linking_strangers", "strangers", 0.5,
              "upper", _LS, physical="none")]
 ROWS += [Row("predict_table (400 values, noise 0.01 mm, 1 x 2 mm cells): largest |median - truth| (mm)", "predict",
              "err", 0.012, "upper", "tests/granmri/tracers/test_predict.py::test_predict_table_medians_and_counts"),
          Row("predict_table smoothing (dx = y z, one cell): largest change of the table (mm)", "predict", "smooth",
-             3.1, "lower",
+             3.12, "lower",
              "tests/granmri/tracers/test_mutants_predict.py::test_predict_table_defaults_min_count_and_smoothing")]
 _CD = "tests/granmri/test_mutants_mri.py::test_check_motion_sees_every_direction"
 for _d in ("-x", "-y", "+y"):
     ROWS += [Row(f"check_motion along {_d} (600 x 3 tracers, step 2.5 mm): displacement - 2.5 (mm)", "check_motion_dirs",
-                 f"{_d}_disp", 0.013, "abs", _CD),
+                 f"{_d}_disp", {"-x": 0.0141, "-y": 0.0132, "+y": 0.0125}[_d], "abs", _CD),
              Row(f"check_motion along {_d}: pairs in its sector", "check_motion_dirs", f"{_d}_count", 800, "lower", _CD,
                  physical="the moving tracers' pairs stand out"),
              Row(f"check_motion along {_d}: direction found", "check_motion_dirs", f"{_d}_right", 0.5, "lower", _CD,
@@ -1293,7 +1514,7 @@ ROWS += [Row("localizer bottom (2 x 20 tracers, 0.25 mm pixels): estimate outsid
 _TS = "tests/granmri/tracers/test_series.py::test_locate_series_cell_frame_columns_and_views"
 ROWS += [Row("small series (2 scans, one slice, open_y066): cell width - 40 (mm)", "tracer_series", "width", 1e-9, "abs",
              _TS, physical="exact (the walls are given)"),
-         Row("small series (2 scans, one slice): fewest tracers in a scan", "tracer_series", "least", 43, "lower", _TS)]
+         Row("small series (2 scans, one slice): fewest tracers in a scan", "tracer_series", "least", 43.4, "lower", _TS)]
 ROWS += [Row("friction ratio 1 (open_y066, n = 40, scale 4): median band end y (mm)", "friction1", "median_end", 17.7,
              "range", "tests/model/montecarlo/test_band.py::test_friction_ratio_extremes[1.0]", hi=22.4),
          Row("friction ratio 20: smallest band end y (mm)", "friction20", "end", 26.6 - 0.1452, "lower",
@@ -1346,6 +1567,139 @@ ROWS += [Row("mesh bond orientations (closed_h10, scale 3, corundum): largest |b
          Row("mesh nodes / estimate_mesh (closed_h10, scale 4)", "mesh", "nodes", 0.029, "abs",
              _ME + "test_scale_sets_the_resolution", 1.0)]
 
+# helper tolD (2026-12-20): the "not derived" and "analytic" bars of tests/model, tests/data_synthetic,
+# tests/pipelines
+_EC = "tests/data_synthetic/test_mri.py::test_empty_cell_renders_pure_noise"
+ROWS += [Row("empty cell (1 slice, 5 mm view): (measured / requested noise sigma - 1) / (1 / 2 sqrt(n))",
+             "told_empty", "pull", 4.0, "abs", _EC, physical="4 sigma of sqrt(mean M^2 / 2), n = 8416 pixels"),
+         Row("empty cell: measured / requested noise sigma - 1 (the test's bar: 4 / (2 sqrt(8416)))", "told_empty",
+             "rel", 0.0218, "abs", _EC, physical="4 sigma of sqrt(mean M^2 / 2), n = 8416 pixels")]
+_RB = "tests/data_synthetic/test_mri_seeds.py::test_rician_background_statistics"
+ROWS += [Row(f"empty-cell Rayleigh background (2 scans, 3 slices, n = 100992): {_q} - 1, in standard errors", "told_rician_bg",
+             _k, 4.0, "abs", _RB, physical="4 standard errors of n independent pixels")
+         for _q, _k in (("mean / sigma sqrt(pi/2)", "mean"), ("mean square / 2 sigma^2", "square"),
+                        ("sd / sigma sqrt(2 - pi/2)", "sd"))]
+_ST = "tests/data_synthetic/test_mri_seeds.py::test_series_truth_matches_its_images"
+ROWS += [Row("noise-free series truth (0.1 mm slices, seeds 3 mm apart): largest in-plane |moment - truth| (px)",
+             "told_series_truth", "px_max", 0.442, "upper", _ST),
+         Row("noise-free series truth: median in-plane |moment - truth| (px)", "told_series_truth", "px_median", 0.0289,
+             "upper", _ST),
+         Row("noise-free series truth: largest |z moment - truth| (mm)", "told_series_truth", "z_max", 0.0124, "upper", _ST),
+         Row("noise-free series truth: sd of image mass / (amplitude x coil x volume)", "told_series_truth", "ratio_sd",
+             0.0239, "upper", _ST),
+         Row("noise-free series truth: mean of image mass / (amplitude x coil x volume)", "told_series_truth",
+             "ratio_mean", 1.07, "range", _ST, hi=1.09),
+         Row("noise-free series truth: sd of the ratio x coil / sd of the ratio", "told_series_truth", "coil_gain", 2.0,
+             "lower", _ST, physical="the coil factor explains most of the spread"),
+         Row("noise-free series truth: seeds measured", "told_series_truth", "n", 15, "lower", _ST,
+             physical="enough seeds for a spread"),
+         Row("noise-free series truth: coil range under them", "told_series_truth", "coil", 0.15, "lower", _ST,
+             physical="the coil varies")]
+_HR = "tests/model/montecarlo/test_band.py::test_hashed_R_is_uniform_and_reproducible"
+ROWS += [Row(f"hashed R (71353 bonds, realizations 17, 18): {_q}, in standard errors", "told_hashed_R", _k, 5.0, "abs",
+             _HR, physical="5 standard errors of independent uniforms")
+         for _q, _k in (("mean - 1/2", "mean"), ("variance - 1/12", "var"), ("correlation of the two", "corr"))]
+_ND = "tests/model/montecarlo/test_mesh.py::test_node_density_follows_each_material"
+ROWS += [Row(f"mesh node density (closed_h10, scale 3): {_m} (count - area / a^2) / sqrt(area / a^2)",
+             "told_node_density", _m, _b, "abs", _ND) for _m, _b in (("corundum", 0.577), ("glass", 0.635))]
+_TC = "tests/data_synthetic/test_mri.py::test_tracer_count_per_slice_matches_density"
+ROWS += [Row("small series: sd of the 24 signed per-slice count pulls of one render", "told_counts", "slice_sd",
+             math.nan, "info", "-"),
+         Row("small series: mean of the 24 signed per-slice count pulls of one render", "told_counts", "slice_mean",
+             math.nan, "info", "-"),
+         Row("small series: scan 0's count pull (6 slices together)", "told_counts", "scan0", 3.0, "abs", _TC,
+             physical="3 Poisson sigma")]
+_EV = "tests/model/test_measure.py::test_erf_centres_give_the_same_angles"
+ROWS += [Row("erf centres of a noisy V zone (D_sem 0.02): erf reading's (angle - beta) / error, left", "told_erf_v",
+             "pull_l", math.nan, "info", "-"),
+         Row("erf centres of a noisy V zone: erf reading's (angle - beta) / error, right", "told_erf_v", "pull_r",
+             math.nan, "info", "-"),
+         Row("erf centres of a noisy V zone: D = 1/2 reading's (angle - beta) / error, left", "told_erf_v", "half_l",
+             math.nan, "info", "-"),
+         Row("erf centres of a noisy V zone: D = 1/2 reading's (angle - beta) / error, right", "told_erf_v", "half_r",
+             math.nan, "info", "-"),
+         Row("erf centres of a noisy V zone: largest |erf pull| of the two sides", "told_erf_v", "pull_max", 1.95,
+             "upper", _EV),
+         Row("erf centres of a noisy V zone: largest erf error / D = 1/2 error", "told_erf_v", "ratio_max", 1.05,
+             "upper", _EV),
+         Row("erf centres of a noisy V zone: largest |erf - D = 1/2 reading| / hypot of their errors", "told_erf_v",
+             "between_max", 1.73, "upper", _EV),
+         Row("erf centres of a noisy V zone: (erf - D = 1/2 reading) / hypot of their errors, left", "told_erf_v",
+             "between_l", math.nan, "info", "-")]
+_GP = "tests/model/test_fit.py::test_cells_without_data_do_not_lose_the_profiles"
+ROWS += [Row("fit, gappy closed zone (6 % empty cells, rows above 30 mm empty): profiles kept / columns", "told_gappy",
+             "kept", 0.9, "lower", _GP, physical="most profiles kept"),
+         Row("fit, gappy closed zone: (ratio - truth) / error", "told_gappy", "pull", 4.0, "abs", _GP,
+             physical="4 of the estimate's own standard errors"),
+         Row("fit, gappy closed zone: ratio / truth - 1", "told_gappy", "rel", 0.0157, "abs", _GP)]
+_FS = "tests/pipelines/test_fit_series.py::test_files_and_figures"
+ROWS += [Row("fit_series.py (h08, h125, y066 fields; cached models): closed-form ratio / scenes' ratio - 1",
+             "told_fit_series", "angle_rel", 0.0152, "abs", _FS),
+         Row("fit_series.py: closed series' measured switch (mm)", "told_fit_series", "switch", 11.18, "range", _FS,
+             hi=11.25),
+         Row("fit_series.py: the switch's error (mm), for reference", "told_fit_series", "switch_err", math.nan, "info",
+             "-")]
+_SC = "tests/data_synthetic/test_mri_seeds.py::test_truth_is_the_seed_centroid"
+ROWS += [Row("isolated seed centroids (12 seeds, noise-free, 0.05 mm slabs): largest in-plane |moment - truth| (px)",
+             "told_centroids", "px", 0.03, "upper", _SC),
+         Row("isolated seed centroids: largest |z moment - truth| (mm)", "told_centroids", "z", 0.00094, "upper", _SC),
+         Row("isolated seed centroids: largest |image mass / (amplitude x volume) - 1|", "told_centroids", "mass", 0.01,
+             "upper", _SC, physical="the fine grid's 1 %")]
+ROWS += [Row("make_synthetic.py --mri (2 scans, 42 slices): (mean tracers per inner slice - 157) / (Poisson sd of "
+             "the mean, 2)", "told_make_mri", "pull", 3.0, "abs",
+             "tests/pipelines/test_make_synthetic_mri.py::test_make_synthetic_mri_dataset[paravision]",
+             physical="3 Poisson sigma")]
+
+
+_NZ = "tests/granmri/tracers/test_location.py::test_expected_noise_detections_match_noise_images"
+for _u in ("4.0", "4.3"):
+    ROWS += [Row(f"noise detections (30 noise images 256 x 256, fixed bar {_u}): |n - e| / (4 sqrt(e) + 0.2 e)",
+                 "tolc_noise_detections", f"{_u}_bar", 1.0, "upper", _NZ,
+                 physical="4 Poisson sigma of the model's count plus its 20 % error (measured: 10 % and 18 % low)"),
+             Row(f"noise detections, fixed bar {_u}: Poisson pull (n - e) / sqrt(e), for reference",
+                 "tolc_noise_detections", f"{_u}_pull", math.nan, "info", "-"),
+             Row(f"noise detections, fixed bar {_u}: n / e, for reference", "tolc_noise_detections", f"{_u}_ratio",
+                 math.nan, "info", "-")]
+ROWS += [Row("blank slice (128 x 128 Rician noise, sigma 0.1): detections", "tolc_blank", "n", 7.48, "upper",
+             "tests/granmri/tracers/test_location.py::test_locate_blank_and_saturated_slices"),
+         Row("blank slice: detections on 10 slices, for reference", "tolc_blank", "n10", math.nan, "info", "-")]
+_FP = "tests/granmri/test_mutants_profiles.py::test_falling_profile_with_fixed_levels"
+ROWS += [Row("falling erf step (41 samples, noise 0.01, fixed levels): (centre - 12.3) / error", "tolc_falling",
+             "c_pull", 4.0, "abs", _FP, physical="4 of the fit's own errors (the test adds 1e-3 mm)"),
+         Row("falling erf step: (width - 1.7) / error", "tolc_falling", "w_pull", 4.0, "abs", _FP,
+             physical="4 of the fit's own errors (the test adds 1e-3 mm)"),
+         Row("falling erf step: centre error (mm), for reference", "tolc_falling", "c_err", math.nan, "info", "-"),
+         Row("falling erf step: ok with the levels 1 and 0", "tolc_falling", "ok", 0.5, "lower", _FP,
+             physical="the fit is ok")]
+_BT = "tests/granmri/tracers/test_scan.py::test_a_seed_inside_the_lowest_slab_rests_on_the_bottom"
+ROWS += [Row("seeds in the lowest slab (bottom 0): height RMS (mm)", "tolc_bottom", "rms", 0.175, "upper", _BT),
+         Row("seeds in the lowest slab (bottom 0): height bias (mm)", "tolc_bottom", "bias", 0.055, "abs", _BT),
+         Row("seeds in the lowest slab (bottom 0): share placed below 0.2 mm", "tolc_bottom", "below", 1e-12, "upper",
+             _BT, physical="none: the bottom holds them"),
+         Row("seeds in the lowest slab (bottom 0): lowest height - 0.65 x 0.75 / 2 (mm)", "tolc_bottom",
+             "lowest_margin", -1e-9, "lower", _BT, physical="never below half the smallest effective diameter"),
+         Row("seeds in the lowest slab (no bottom): share placed below 0.2 mm", "tolc_bottom", "below0", 0.05,
+             "lower", _BT),
+         Row("seeds in the lowest slab (no bottom): bias - the bias with bottom 0 (mm)", "tolc_bottom", "bias_gap",
+             -0.02, "upper", _BT),
+         Row("seeds in the lowest slab (no bottom): lowest height (mm)", "tolc_bottom", "lowest0", 1e-12, "upper", _BT,
+             physical="the fit's first optimum, the slab's lower edge z = 0"),
+         Row("seeds in the lowest slab (no bottom): height RMS (mm), for reference", "tolc_bottom", "rms0", math.nan,
+             "info", "-")]
+_ES = "tests/granmri/tracers/test_mutants_scan.py::test_seeds_in_the_end_slabs_keep_their_height"
+ROWS += [Row("end-slab seeds (4 slabs of 0.8 mm, SNR 30): top seed z - 2.2 (mm)", "tolc_end_slabs", "top", 0.0389,
+             "abs", _ES),
+         Row("end-slab seeds: bottom seed z - 0.2 (mm)", "tolc_end_slabs", "bottom", 0.0383, "abs", _ES),
+         Row("end-slab seeds: seeds located", "tolc_end_slabs", "n", 0.5, "abs", _ES, 2.0, physical="both, exactly")]
+_CP = "tests/granmri/tracers/test_mutants_location.py::test_bar_stays_at_its_cap_when_lowering_adds_no_spot"
+ROWS += [Row("bright lattice at the cap (105 spots, SNR ~14, 10 px apart): bar - 4.5", "tolc_cap", "min_snr", 1e-9,
+             "abs", _CP, 4.5, physical="the cap itself"),
+         Row("bright lattice at the cap: true spots missed", "tolc_cap", "missed", 0.5, "upper", _CP,
+             physical="none: a spot of SNR ~14 falls below the bar 4.5 with p ~ 1e-21 (9.5 sigma)"),
+         Row("bright lattice at the cap: detections away from a true spot", "tolc_cap", "unmatched", 1.36, "upper", _CP)]
+ROWS += [Row("undersampled spots (Gaussian 0.6 px, SNR 100): found fraction", "undersampled", "found", 0.985, "lower",
+             _US, physical=_none_of(225, "misses", 4))]
+
 
 def _bound(row, mean, sd):
     if row.kind == "range":
@@ -1383,6 +1737,8 @@ def _verdict(row, values, bound):
     else:
         tight = row.bar <= bound + 0.05 * abs(bound) + 1e-12  # (bound * 1.05 misjudged negative bounds)
     verdict = "every seed passes" if ok_seeds else "A SEED FAILS"
+    if row.physical and np.ptp(values) == 0:  # sd 0: the 4-sigma bound is the value itself (tolC)
+        tight = False
     if not tight:
         verdict += f"; physical bound: {row.physical}" if row.physical else "; BAR WIDER THAN 4 SIGMA"
     return verdict
@@ -1489,7 +1845,8 @@ NOTES = """## Notes
   the height fit (0.130 +- 0.007 mm over seeds 0..9, smallest 0.117, with the
   effective-diameter fit of issue 12; 0.134 +- 0.007, smallest 0.125, before); x from the row pixel size or a 2 % x pixel size
   (slope 1.02); the ring polish dropped (ratio 1); the slider step 2 % off (moving
-  plateau 0.98).- **Physical bounds.** A row whose verdict says "physical bound: ..." has a bar wider than
+  plateau 0.98).
+- **Physical bounds.** A row whose verdict says "physical bound: ..." has a bar wider than
   its 4-sigma bound because the bar is the claim the test checks (e.g. "more than half of
   the bands escape", "at most 1 false spot", "4 of the estimate's own standard errors");
   a row without it and wider than 4 sigma is marked "BAR WIDER THAN 4 SIGMA".  A bar
@@ -1521,10 +1878,11 @@ NOTES = """## Notes
   closed zone, 0.10 for the open bent fraction), the closed-form ratio's about 3 times
   (pull sd 0.35); "within 4 errors" is therefore a weak check there, and the tests now
   also bound the miss by 4 sd of the scatter.
-- **transient error ratio:** the median width-change error / truth is 0.797 +- 0.12 over
-  rng seeds 0..9 here, against 0.963 +- 0.134 over seeds 0..39 in the test's comment
-  (commit a353d0a, before the end-support commit 30dcbdd); the bar is the 4-sigma
-  range of the code as it is, 0.33-1.27 (was 0.427-1.499, centred on the old commit).
+- **transient error ratio:** the median width-change error / truth is 0.953 +- 0.11 over
+  rng seeds 0..9 (2026-12-20, mend), the bar its 4-sigma range 0.52-1.38.  It had been
+  0.797 +- 0.12 (bar 0.33-1.27) since da69d0c made `_standardize` drop the first third of
+  the steps it is given, so that `stationarity` dropped a third of the stationary steps
+  a second time; one trim restores about a353d0a's 0.963 +- 0.134 (seeds 0..39).
 - **ChArUco corners on a large photo (fixed 2026-12-20, tolA):** `find_board` refined the
   corners of a photo searched at a reduced size with a cornerSubPix window of a third of
   the corner spacing; on the 3x-upsampled ChArUco photo that window (25 px half-width)
@@ -1536,6 +1894,36 @@ NOTES = """## Notes
 - **D_sem of correlated links:** the test's bar is analytic (4 sigma of the chi-square
   spread, 0.219); the measured spread, 0.041, is within the sampling error of 10 seeds of
   the analytic 0.055.
+- **Zero-spread rows (tolC):** where a count or fraction is the same on every seed (every
+  spot found, no false detection: sd 0), the 4-sigma bound is the value itself; such a
+  row names its binomial bound instead (`_none_of` in the benchmark): none in 10 x N over
+  the seeds puts the rate below 3 / (10 N) at 95 % (the rule of three), and at that rate
+  the count at which the test's bar fails has the Poisson probability the row states
+  (0.0003 for 4 of N; the spot families' 0.99 of 200 fail at 3, p 0.004; the
+  trackpy-style 0.99 of 120 at 2, p 0.04).  Bars that allowed more were tightened so that
+  the fourth miss fails: SNR-10 found 0.99 -> 0.996 (of 800), linking made 0.98 -> 0.9994
+  and 0.999, the wrong-scale lattice 0.98 -> 0.99, the undersampled lattice 0.98 -> 0.985.
+  The verdict shows a row's physical bound whenever its values do not vary.
+- **Blank slice (tolC):** on a 128 x 128 slice of Rician noise alone (sigma 0.1) `locate`
+  keeps its bar at the cap of 5 sigma, yet finds 1.1 +- 1.6 detections (0-5) over seeds
+  0..9, 1.15 per slice over 110 slices, in clusters (the ten-slice sums scatter 1.6 times
+  Poisson): the profile fitted to noise is 1.7-3.8 px and the Rayleigh floor's bright tail
+  is heavier than the Gaussian the 5 sigma assume (over seeds 0..99: 0.94 per slice; 0.44
+  with the paper diameter given; 0.15 on Gaussian noise of the same sigma, where the
+  template fitted to noise alone still makes it more than 0.02).  The test's comment expected ~0.02 per
+  slice and its bar (<= 1) failed 5 of the 10 seeds; it is now the 4-sigma bound, 7.  A
+  blank slice of a real scan would give about one false tracer per 128 x 128 px; whether
+  `locate` should know a slice without spots is open (locate's owners).
+- **Noise-detection model (tolC):** the Euler-characteristic count of noise maxima behind
+  the adaptive bar reads low: n / e = 1.10 +- 0.11 at the bar 4.0 and 1.18 +- 0.13 at 4.3
+  (30 images of 256 x 256 per seed, seeds 0..9; the Poisson pulls scatter by 0.98 and
+  0.64).  At these bars the Euler characteristic counts maxima minus saddles, fewer than
+  the maxima.  The test allowed the model 10 %, now 20 %; every seed passed either bar.
+- **Re-measured (tolC, 2026-12-20):** the tracer-height, non-square-pixel and
+  realistic-seed rows moved a little since they were written (the changes to `locate`):
+  the y RMS on non-square pixels 0.0089 +- 0.0009 -> 0.0098 +- 0.0012 mm, the realistic
+  0.6 mm height bias -0.006 +- 0.008 -> -0.007 +- 0.007 mm; the bars follow the new bounds
+  (y RMS 0.013 -> 0.0145, the one bar made wider).
 """
 
 

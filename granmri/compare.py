@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from granmri.fields import cell_means, field_rms_difference, plot_field, scene_dict
+from granmri.fields import cell_means, field_rms_difference, measured_cell_means, plot_field, scene_dict
 from granmri.profiles import plot_profiles, zone_table
 from granmri.report import save_figure, write_json, write_text
 
@@ -186,9 +186,9 @@ def _as_measured(ref_i, measured):
     cells with data, and with the measured field's ``D_sem`` (or none) as the erf fits'
     weights.  The zone centre of a profile that is not an erf depends on the fit's
     weights (by 0.2 mm on the Monte Carlo band's upper half, docs/mri-series-realistic.md),
-    so both fields are measured by the same estimator: the same cells, the same weights."""
-    r = ref_i[["D"]].copy()
-    r["D"] = ref_i["D"].where(np.isfinite(measured["D"].values))
+    so both fields are measured by the same estimator: the same cells
+    (:func:`granmri.fields.measured_cell_means`; ``ref_i`` is on them already), the same weights."""
+    r = measured_cell_means(ref_i[["D"]], measured)
     if "D_sem" in measured:
         r["D_sem"] = (("z", "y"), measured["D_sem"].transpose("z", "y").values)
     return r
@@ -283,10 +283,14 @@ def write_comparison(measured, reference, out, *, scene=None, analysis_summary=N
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    cmp = compare_fields(measured, reference)
+    check_same_cell(measured, reference)
+    # the reference's cell means once: the numbers, both figures and the page all read them
+    # (cell_means keeps a field that is on the measured cells already as it is)
+    ref_i = cell_means(reference, measured)
+    cmp = compare_fields(measured, ref_i)
     title = title or f"{dataset}: measured vs {reference_name}"
     write_json(out / "comparison.json", cmp)
-    save_figure(plot_comparison(measured, reference, scene=scene, title=title, cmp=cmp), out / "comparison.png")
+    save_figure(plot_comparison(measured, ref_i, scene=scene, title=title, cmp=cmp), out / "comparison.png")
     s = analysis_summary or {}
     along = cmp["along"]
     other = "z" if along == "y" else "y"
@@ -329,7 +333,7 @@ def write_comparison(measured, reference, out, *, scene=None, analysis_summary=N
     text = "\n".join(lines) + "\n"
     write_text(out / "summary.md", text)
 
-    ref_i, diff, lim = _difference(measured, reference)
+    ref_i, diff, lim = _difference(measured, ref_i)
     fig = plt.figure(figsize=(15, 9.5))
     gs = fig.add_gridspec(3, 3, height_ratios=[0.2, 0.8, 0.8], hspace=0.45, wspace=0.6)
     axt = fig.add_subplot(gs[0, :])

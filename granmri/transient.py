@@ -33,7 +33,7 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
-from granmri.fields import Grid, make_field, on_grid
+from granmri.fields import Grid, cell_means, make_field
 from granmri.mri import displacement_field, displacement_field_per_step
 from granmri.profiles import fit_erf
 from granmri.tracers import fill_table, link
@@ -335,7 +335,7 @@ def _mad(d):
     return 1.4826 * np.median(np.abs(d - np.median(d, axis=-2, keepdims=True)), axis=-2, keepdims=True)
 
 
-def _standardize(X, decorrelation):
+def _standardize(X, decorrelation, initial=_INITIAL):
     """Z = X / scatter per feature (last axis; leading axes are batches), and the correlation
     of the fits between steps against lag.
 
@@ -347,9 +347,10 @@ def _standardize(X, decorrelation):
     (the variogram of each feature from 1.4826 MAD of its differences, robust to the few
     pairs a short transient spoils; the median over the features in units of each feature's
     scatter at lags of at least a quarter of the series); the scatter ``s`` is the plateau.
-    All of it from the steps after the first third of the series (``_INITIAL``): the
-    transient's steps differ from the later ones by the transient, not by noise."""
-    Xs = X[..., int(X.shape[-2] * _INITIAL):, :]
+    All of it from the steps after the first ``initial`` of the series (default
+    ``_INITIAL``, a third: the transient's steps differ from the later ones by the
+    transient, not by noise); 0 for steps already known to be stationary (all of them)."""
+    Xs = X[..., int(X.shape[-2] * initial):, :]
     n = Xs.shape[-2]
     h = n - n // 2
     lags = np.arange(1, h)
@@ -454,10 +455,13 @@ def stationarity(zones, *, alpha=0.05, decorrelation=10.0, n_null=999, n_boot=10
     end, p, thr, q, a = _detect(X, groups, alpha, n_null, rng, decorrelation)
     stat = X[end:]
     mu = stat.mean(axis=0)
-    # the scatter of each feature from the stationary steps alone: the transient's steps would
+    # the scatter of each feature from the stationary steps alone, all of them (they are the
+    # stationary part already: trimming its first third again, as _standardize does for a
+    # series whose end is not known, threw away a third of them): the transient's steps would
     # inflate it (their differences from the later steps are the transient, not noise); a
-    # stationary part of fewer than 4 steps is too short for the variogram, then all steps
-    s = _standardize(X[end:] if n - end >= 4 else X, decorrelation)[2][0]
+    # stationary part of fewer than 4 steps is too short for the variogram, then the steps
+    # after the first third of the series, as the detection's standardization
+    s = (_standardize(X[end:], decorrelation, initial=0.0) if n - end >= 4 else _standardize(X, decorrelation))[2][0]
     ends = np.zeros(0)
     if n_boot > 0:
         # parametric bootstrap: the transient's steps as measured, the stationary ones at their
@@ -701,8 +705,9 @@ def excavation_comparison(per_step, excavation, *, step, shear=None):
         With a stationarity test and its stationary field (:func:`analyze_per_step`).
     excavation : xarray.Dataset
         An excavation field of the same scene (for example
-        :func:`granmri.excavation.analyze`'s, or a model field); interpolated onto the
-        MRI grid.
+        :func:`granmri.excavation.analyze`'s, or a model field); averaged over each MRI
+        cell (:func:`granmri.fields.cell_means`, beside a wall over the part of the cell
+        that tracer centres reach), what the cell measures.
     step : float
         Slider displacement per MRI step, mm.
     shear : float, optional
@@ -727,15 +732,18 @@ def excavation_comparison(per_step, excavation, *, step, shear=None):
     if not (np.isfinite(shear) and shear >= n_tr * abs(step) and shear > 0):
         raise ValueError(f"excavation_comparison: shear must be a displacement in mm of at least the transient's "
                          f"{n_tr} steps x {abs(step)} mm, got {shear!r}")
-    Ds = on_grid(per_step.stationary["D"], fld).values
+    # every field as the MRI cells see it (granmri.fields.cell_means, as granmri.compare does):
+    # the MRI fields are on these cells already, a finer excavation or model field is averaged
+    # over each cell (at a zone narrower than a cell its value at the centre is not the cell's)
+    Ds = cell_means(per_step.stationary["D"], fld).values
     Ds = np.where(np.isfinite(Ds), Ds, fld["D"].values)
     if per_step.transient is None:
         trans = np.zeros_like(Ds)
     else:  # the transient's steps binned together: sum_{k < end} (D_k - D_stat) = n_tr (D_tr - D_stat)
-        Dt = on_grid(per_step.transient["D"], fld).values
+        Dt = cell_means(per_step.transient["D"], fld).values
         trans = n_tr * abs(step) / shear * (fill_table(Dt) - Ds)
     integral = Ds + trans
-    E = on_grid(excavation["D"], fld).values
+    E = cell_means(excavation["D"], fld).values
     diff = E - Ds
     resid = diff - trans
     maps = xr.Dataset({k: (("z", "y"), v) for k, v in dict(stationary=Ds, integral=integral, excavation=E,

@@ -10,9 +10,12 @@ from granmri.tracers import LocatedSeries, XYScan, estimate_walls, frame_numbers
 from model import load_scene
 
 
+SERIES_SEED = 4  # the render seed of the series fixture; the benchmark varies it over 0..9
+
+
 @pytest.fixture(scope="module")
 def series():
-    return small_series(4)
+    return small_series(SERIES_SEED)
 
 
 def small_series(seed):
@@ -46,7 +49,7 @@ def test_locate_series_cell_frame_columns_and_views(series):
     np.testing.assert_allclose(tr["x"], tr["x_px"] * res.pixel_size[1])
     # rows "small series (2 scans, one slice): ..." of docs/test-tolerances.md (render seeds 0-9)
     assert res.cell_width == pytest.approx(40.0, abs=1e-9)  # walls given: exact (was 0.2)
-    assert res.frames == (0, 1) and sum(res.n_per_scan) == len(tr) and min(res.n_per_scan) > 43  # was 20
+    assert res.frames == (0, 1) and sum(res.n_per_scan) == len(tr) and min(res.n_per_scan) > 43.4  # 4-sigma bound 43.32 (was 20, then 43)
     assert set(res.views) == {1}
     v = res.views[1]
     assert isinstance(v, XYScan) and v.index == 1
