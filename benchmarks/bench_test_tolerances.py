@@ -565,8 +565,11 @@ def _tolb_mislinks(seed):
 def _tolb_recover(seed):
     from tests.model.montecarlo.test_calibrate import recovered_a_over_d
 
+    from tests.model.montecarlo.test_calibrate import TRUTH_WIDTH, error_with_truth_term
+
     c = recovered_a_over_d(seed, 1000 + seed)
-    return dict(pull=(c.a_over_d - 1.6) / c.a_over_d_err, err=c.a_over_d_err / 1.6, rel=c.a_over_d / 1.6 - 1,
+    return dict(pull=(c.a_over_d - 1.6) / error_with_truth_term(c), pull_quoted=(c.a_over_d - 1.6) / c.a_over_d_err,
+                err=c.a_over_d_err / 1.6, rel=c.a_over_d / 1.6 - 1, truth_w=c.width_measured / TRUTH_WIDTH - 1,
                 exponent=c.exponent, trials=c.a_over_d_err_trials / c.a_over_d_err)
 
 
@@ -1315,11 +1318,15 @@ ROWS += [Row("MRI series (test_mri.py): mislinks 5 %, robust cells within 0.02 o
          Row("MRI series (test_mri.py): mislinks 5 %, robust minus plain share within 0.02", "mri_mislinks", "gap",
              0.44, "lower", _OD)]
 _RA = "tests/model/montecarlo/test_calibrate.py::test_recovers_the_a_over_d_of_a_synthetic_field"
-ROWS += [Row("a/d 1.6 recovered (split_glass, n = 400; trials 3 x 250): (a/d - 1.6) / error", "recover_ad", "pull", 3.0,
-             "abs", _RA, physical="3 errors"),
+ROWS += [Row("a/d 1.6 recovered (split_glass, n = 400; trials 3 x 250): (a/d - 1.6) / (error + the truth's own term)",
+             "recover_ad", "pull", 3.0, "abs", _RA, physical="3 errors"),
+         Row("a/d 1.6 recovered: (a/d - 1.6) / the quoted error alone (no bar: the truth's own term missing)",
+             "recover_ad", "pull_quoted", math.nan, "info", _RA),
+         Row("a/d 1.6 recovered: stand-in truth's width / 6.40 mm - 1 (its sd is the truth's own term)", "recover_ad",
+             "truth_w", 0.14, "abs", _RA),
          Row("a/d 1.6 recovered: error / 1.6", "recover_ad", "err", 0.3, "upper", _RA,
              physical="informative: the widths' errors over the exponent"),
-         Row("a/d 1.6 recovered: a/d / 1.6 - 1", "recover_ad", "rel", 0.25, "abs", _RA),
+         Row("a/d 1.6 recovered: a/d / 1.6 - 1", "recover_ad", "rel", 0.47, "abs", _RA),
          Row("a/d 1.6 recovered: exponent", "recover_ad", "exponent", 0.1, "lower", _RA,
              physical="wider zones on coarser meshes"),
          Row("a/d 1.6 recovered: the trials' error / the error", "recover_ad", "trials", 1.0, "upper", _RA,

@@ -18,19 +18,58 @@ def _glass(ad):
 def test_recovers_the_a_over_d_of_a_synthetic_field():
     """A field made with a/d = 1.6 (a coarse stand-in for 0.42 at scale 3.8) is fitted
     back from trials 0.8, 1.6, 3.2 made with other seeds, each 5 sub-ensembles of 50
-    realizations on their own mesh (their jackknife is the trials' error)."""
+    realizations on their own mesh (their jackknife is the trials' error).
+
+    The stand-in truth is itself one Monte Carlo ensemble (400 realizations on 10 meshes):
+    its width is off that of the mean ensemble by its own meshes' disorder, which the
+    calibration's error does not hold (a real experiment has no such term, and the rows'
+    scatter of one field cannot see it).  The miss is read against the error with that
+    term added in quadrature to the measured width's error (``TRUTH_WIDTH_SD``)."""
     truth = 1.6
     cal = recovered_a_over_d(99, 5)  # rows "a/d 1.6 recovered ..." of docs/test-tolerances.md
     assert cal.material == "glass" and cal.groups == 5
     assert cal.exponent > 0.1                       # wider zones on coarser meshes
-    # the reported error covers the miss (3 sigma) and is informative (the widths' errors
+    # the stand-in's width is the ensemble's (rows "stand-in truth's width ...")
+    assert abs(cal.width_measured / TRUTH_WIDTH - 1) < TRUTH_WIDTH_BAR
+    # the error with the truth's own term covers the miss (3 sigma: the pull's sd is 1.0-1.1
+    # over seeds 0-29) and the calibration's own error is informative (the widths' errors
     # divided by the exponent, about 0.3)
-    assert abs(cal.a_over_d - truth) < 3 * cal.a_over_d_err
+    assert abs(cal.a_over_d - truth) < 3 * error_with_truth_term(cal)
     assert 0 < cal.a_over_d_err_trials < cal.a_over_d_err < 0.3 * truth
-    assert cal.a_over_d == pytest.approx(truth, rel=0.25)
+    assert cal.a_over_d == pytest.approx(truth, rel=REL_BAR)
     assert list(cal.trials.columns) == ["a_over_d", "width", "width_err", "width_err_rows"]
     # the simulated width grows monotonically with a/d
     assert np.all(np.diff(cal.trials["width"]) > 0)
+
+
+TRUTH_WIDTH = 6.40
+"""Mean zone width (mm, z = 6.8-27.2 mm) of the stand-in truth, run(_glass(1.6), 400,
+grid=0.5, mesh_policy="pool:10"): 6.396 +- 0.034 over ensemble seeds 100-159 (6.381 +- 0.042
+over seeds 0-29)."""
+
+TRUTH_WIDTH_SD = 0.040
+"""The stand-in truth's own relative width spread beyond the rows' error the calibration
+already holds: over ensemble seeds 100-159 (not the benchmark's 0-29) the width's relative
+sd is 0.0408 +- 0.0038 and the rows' error 0.0090 (rms), so sqrt(0.0408^2 - 0.0090^2) =
+0.040 (seeds 0-29: 0.0356 and 0.0093, 0.034).  In a/d it is 0.040 / exponent (0.36),
+about 11 % of the truth, as large as the calibration's own error (13 %)."""
+
+TRUTH_WIDTH_BAR = 0.14
+"""|width / TRUTH_WIDTH - 1| of the stand-in truth: 4 sd of its spread over ensemble seeds 0-29
+(-0.003 +- 0.036, -0.098..0.060); 3.4 sd of seeds 100-159's (0.041)."""
+
+REL_BAR = 0.47
+"""|a/d / 1.6 - 1|: 3 sd of its spread over ensemble seeds 0-29 (0.018 +- 0.158, -0.21..0.36)."""
+
+
+def error_with_truth_term(cal):
+    """The a/d error of ``cal`` (a :class:`model.montecarlo.calibrate.Calibration` of the
+    stand-in) with the stand-in truth's own width term ``TRUTH_WIDTH_SD`` added in
+    quadrature to the measured width's error, propagated through the same fit."""
+    from model.montecarlo.calibrate import fit_power_law
+
+    w = cal.width_measured
+    return fit_power_law(cal.trials, w, float(np.hypot(cal.width_measured_err, TRUTH_WIDTH_SD * w)))[1]
 
 
 def recovered_a_over_d(seed, cal_seed):

@@ -1,0 +1,227 @@
+"""Is the a/d calibration biased?  The stand-in recovery over many seeds, the stand-in truth's own width spread, the width against the number of meshes pooled, and the series' glass truth against independent truths.
+
+    python3 run.py bench benchmarks/bench_calibration_bias.py [--seeds 30] [--parts standin,truth,meshes,series]
+
+Parts (all by default), each printed and written into docs/calibration-bias.md:
+
+``standin``
+    tests/model/montecarlo/test_calibrate.py's ``recovered_a_over_d`` (a split_glass field
+    made with a/d = 1.6 on 10 meshes, fitted back from trials 0.8, 1.6, 3.2 of 5 one-mesh
+    sub-ensembles) at ensemble seeds 0..N-1 (trial seeds 1000 + seed): the mean of
+    a/d / 1.6 - 1 with its standard error, the median, and the pulls against the quoted error
+    and against the error with the truth's own term (``error_with_truth_term``).
+``truth``
+    The stand-in truth alone at ensemble seeds 100..159 (not the benchmark's): its mean width
+    and relative spread, the rows' error the calibration already holds and the rest, which is
+    the test's ``TRUTH_WIDTH`` and ``TRUTH_WIDTH_SD``.
+``meshes``
+    600 one-mesh ensembles of 50 realizations at a/d 1.6: the width of M of them pooled
+    (disjoint groups) for M = 1..600 - how much of the truth-against-trials difference the
+    mesh count makes (the truth pools 10 meshes, a stand-in trial 5, a series trial 30).
+``series``
+    open_y030 truths as the series made its glass truth (1000 realizations, mesh scale 2,
+    pool:10, grid 0.25 mm; seed 30 is the series' own) at the rows of the excavation and the
+    MRI calibrations, beside the measured fields' widths and the committed trials' width at
+    a/d 0.42 (data_synthetic/series/model_cache): what of the glass's +8 % / +11 % is the
+    measurement, the truth's seed and the trials' noise.
+``trials``
+    The series' glass trial at a/d 0.42 alone (the excavation calibration's: mesh scale 2,
+    10 sub-ensembles of 100 realizations on 3 meshes each, grid the field's y spacing) at
+    calibration seeds ``--trial-seeds`` (seed 1 is the series' own: it reproduces the
+    committed width to the digit): the trials' mean width, against the truths' of ``series``.
+
+CPU (2026-12-20): standin 6.4 s per seed, truth 1.3 s per seed, meshes 35 s + 60 s of fits,
+series 15 s per truth, trials 26 s per seed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from benchmarks._doc import recorder, write_doc_section  # noqa: E402
+
+DOC = ROOT / "docs" / "calibration-bias.md"
+SERIES = ROOT / "data_synthetic" / "series"
+PARTS = ("standin", "truth", "meshes", "series", "trials")
+
+
+def _field_like(proto, D):
+    ds = proto.drop_vars([v for v in ("D_sem", "band_density") if v in proto]).copy()
+    ds["D"] = (proto["D"].dims, D)
+    return ds
+
+
+def standin(seeds, print_):
+    from tests.model.montecarlo.test_calibrate import error_with_truth_term, recovered_a_over_d
+
+    rows = []
+    for s in seeds:
+        c = recovered_a_over_d(s, 1000 + s)
+        rows.append((c.a_over_d / 1.6 - 1, (c.a_over_d - 1.6) / c.a_over_d_err,
+                     (c.a_over_d - 1.6) / error_with_truth_term(c), c.a_over_d_err / 1.6, c.exponent))
+    rel, pq, pt, err, ex = np.array(rows).T
+    n = len(rel)
+    print_(f"stand-in a/d 1.6, ensemble seeds {seeds[0]}..{seeds[-1]} ({n}):")
+    print_(f"  a/d / 1.6 - 1: mean {rel.mean():+.4f} +- {rel.std(ddof=1) / np.sqrt(n):.4f} (standard error), "
+           f"median {np.median(rel):+.4f}, sd {rel.std(ddof=1):.4f}, {rel.min():+.3f}..{rel.max():+.3f}")
+    print_(f"  log(a/d / 1.6): mean {np.mean(np.log1p(rel)):+.4f} +- {np.std(np.log1p(rel), ddof=1) / np.sqrt(n):.4f}")
+    print_(f"  pull, quoted error:         mean {pq.mean():+.3f} sd {pq.std(ddof=1):.3f}, "
+           f"{pq.min():+.2f}..{pq.max():+.2f}")
+    print_(f"  pull, + the truth's term:   mean {pt.mean():+.3f} sd {pt.std(ddof=1):.3f}, "
+           f"{pt.min():+.2f}..{pt.max():+.2f}")
+    print_(f"  quoted error / 1.6: mean {err.mean():.4f} ({err.min():.3f}..{err.max():.3f}); "
+           f"exponent {ex.mean():.3f} +- {ex.std(ddof=1):.3f}")
+
+
+def truth(seeds, print_):
+    from model.montecarlo.calibrate import mean_zone_width
+    from model.montecarlo.ensemble import run
+    from tests.model.montecarlo.test_calibrate import _glass
+
+    out = np.array([[(zw := mean_zone_width(run(_glass(1.6), 400, seed=s, grid=0.5, mesh_policy="pool:10").field,
+                                             (6.8, 27.2))).width, zw.sem] for s in seeds])
+    w, e = out.T
+    sd = w.std(ddof=1) / w.mean()
+    rows = float(np.sqrt(np.mean((e / w) ** 2)))
+    print_(f"stand-in truth (a/d 1.6, 400 realizations, 10 meshes), ensemble seeds {seeds[0]}..{seeds[-1]} "
+           f"({len(w)}), z = 6.8-27.2 mm:")
+    print_(f"  width {w.mean():.4f} +- {w.std(ddof=1) / np.sqrt(len(w)):.4f} mm, relative sd {sd:.4f} "
+           f"+- {sd / np.sqrt(2 * (len(w) - 1)):.4f}; rows' error (rms) {rows:.4f}; "
+           f"the rest sqrt(sd^2 - rows^2) {np.sqrt(max(sd ** 2 - rows ** 2, 0)):.4f}")
+
+
+def meshes(print_, n_mesh=600, per_mesh=50):
+    from model.montecarlo.calibrate import mean_zone_width, subensemble_seeds
+    from model.montecarlo.ensemble import run
+    from tests.model.montecarlo.test_calibrate import _glass
+
+    fields = [run(_glass(1.6), per_mesh, seed=s, grid=0.5).field for s in subensemble_seeds(827, 16, n_mesh)]
+    D = np.stack([f["D"].values for f in fields])
+    print_(f"width of M one-mesh ensembles pooled (a/d 1.6, {per_mesh} realizations each, {n_mesh} meshes in "
+           "disjoint groups), z = 6.8-27.2 mm:")
+    print_("  M     groups  width (mm)  +- (se)   sd")
+    for M in (1, 2, 3, 5, 10, 20, 30, 60, 120, 600):
+        if M > n_mesh:
+            continue
+        ws = np.array([mean_zone_width(_field_like(fields[0], D[g * M:(g + 1) * M].mean(0)), (6.8, 27.2)).width
+                       for g in range(n_mesh // M)])
+        se = ws.std(ddof=1) / np.sqrt(len(ws)) if len(ws) > 1 else float("nan")
+        sd = ws.std(ddof=1) if len(ws) > 1 else float("nan")
+        print_(f"  {M:<5d} {len(ws):<7d} {ws.mean():.4f}      {se:.4f}    {sd:.4f}")
+    print_("  (the groups share the bank, so the widths of different M are correlated: their differences are "
+           "better known than the +- say)")
+
+
+def series(seeds, print_):
+    from granmri.fields import load_field
+    from model import load_scene
+    from model.montecarlo.calibrate import mean_zone_width
+    from model.montecarlo.ensemble import run
+
+    fields = {k: load_field(SERIES / f"open_y030_{k}" / "field.nc") for k in ("excavation", "mri")}
+    cals = {}
+    for f in sorted((SERIES / "model_cache").glob("calibration-open_y030-glass-*.json")):
+        d = json.loads(f.read_text())
+        for kind, fld in fields.items():   # the field it was calibrated on: the one of its measured width
+            meas = mean_zone_width(fld, tuple(d["z_range"]))
+            if abs(meas.width - d["width_measured"]) < 1e-9:
+                cals[kind] = d
+                t042 = next(t for t in d["trials"] if abs(t["a_over_d"] - 0.42) < 1e-9)
+                print_(f"open_y030 {kind}, z = {d['z_range'][0]:.2f}-{d['z_range'][1]:.2f} mm: measured width "
+                       f"{meas.width:.4f} +- {meas.sem:.4f} mm; committed trial a/d 0.42: {t042['width']:.4f} +- "
+                       f"{t042['width_err']:.4f} mm; calibrated a/d {d['a_over_d']:.4f} +- {d['a_over_d_err']:.4f}")
+    sc = load_scene("open_y030")
+    ws = {k: [] for k in cals}
+    for s in seeds:
+        f = run(sc, 1000, seed=s, scale=2.0, mesh_policy="pool:10", grid=0.25).field
+        line = []
+        for kind, d in cals.items():
+            ws[kind].append(mean_zone_width(f, tuple(d["z_range"])).width)
+            line.append(f"{kind} rows {ws[kind][-1]:.4f}")
+        print_(f"  truth seed {s}{' (the series’ own)' if s == 30 else ''}: " + ", ".join(line) + " mm")
+    for kind, d in cals.items():
+        w = np.array(ws[kind])
+        meas = d["width_measured"]
+        t042 = next(t for t in d["trials"] if abs(t["a_over_d"] - 0.42) < 1e-9)
+        own = w[list(seeds).index(30)] if 30 in seeds else float("nan")
+        k = d["exponent"]
+        print_(f"  {kind}: truths {w.mean():.4f} +- {w.std(ddof=1) / np.sqrt(len(w)):.4f} mm (sd "
+               f"{w.std(ddof=1) / w.mean():.4f} relative); in a/d at exponent {k:.3f}: measured / own truth "
+               f"{(meas / own - 1) / k:+.3f}, own truth / truths' mean {(own / w.mean() - 1) / k:+.3f}, "
+               f"truths' mean / trial 0.42 {(w.mean() / t042['width'] - 1) / k:+.3f} +- "
+               f"{np.hypot(w.std(ddof=1) / np.sqrt(len(w)) / w.mean(), t042['width_err'] / t042['width']) / k:.3f}")
+
+
+def trials(seeds, print_):
+    from granmri.fields import load_field
+    from model import load_scene
+    from model.montecarlo.calibrate import pooled_zone_width, subensemble_seeds
+    from model.montecarlo.ensemble import run
+
+    meas = load_field(SERIES / "open_y030_excavation" / "field.nc")
+    grid = float(np.median(np.diff(meas["y"].values)))
+    d = next(json.loads(f.read_text()) for f in sorted((SERIES / "model_cache").glob("calibration-open_y030-glass-*.json"))
+             if json.loads(f.read_text())["z_range"][0] < 12)   # the excavation's (its rows start lower than the MRI's)
+    zr, sc = tuple(d["z_range"]), load_scene("open_y030")
+    ws = []
+    for seed in seeds:
+        sizes = [100] * 10
+        fields = [run(sc, m, seed=s, grid=grid, mesh_policy="pool:3", scale=2.0).field
+                  for m, s in zip(sizes, subensemble_seeds(seed, 1, 10))]   # trial 1 of 3: a/d 0.42
+        zw, _ = pooled_zone_width(fields, sizes, zr)
+        ws.append(zw.width)
+        print_(f"  trial a/d 0.42, calibration seed {seed}: {zw.width:.4f} +- {zw.sem:.4f} mm (jackknife)")
+    w = np.array(ws)
+    print_(f"open_y030 glass trial a/d 0.42 (excavation rows z = {zr[0]:.2f}-{zr[1]:.2f} mm), seeds "
+           f"{seeds[0]}..{seeds[-1]}: {w.mean():.4f} +- {w.std(ddof=1) / np.sqrt(len(w)):.4f} mm, sd "
+           f"{w.std(ddof=1) / w.mean():.4f} relative")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=30, help="stand-in ensemble seeds 0..N-1 (default 30)")
+    ap.add_argument("--series-seeds", default="30-37", help="open_y030 truth seeds, A-B (default 30-37)")
+    ap.add_argument("--trial-seeds", default="1-15", help="calibration seeds of the trials part, A-B (default 1-15)")
+    ap.add_argument("--parts", default=",".join(PARTS), help=f"comma-separated among {', '.join(PARTS)}")
+    args = ap.parse_args(argv)
+    parts = [p.strip() for p in args.parts.split(",") if p.strip()]
+    if not parts or set(parts) - set(PARTS):
+        ap.error(f"--parts: expected names among {', '.join(PARTS)}, got {args.parts!r}")
+    try:
+        a, b = (int(x) for x in args.series_seeds.split("-"))
+        ta, tb = (int(x) for x in args.trial_seeds.split("-"))
+    except ValueError:
+        ap.error(f"--series-seeds, --trial-seeds: expected A-B, got {args.series_seeds!r}, {args.trial_seeds!r}")
+    titles = {"standin": "The stand-in recovery over seeds", "truth": "The stand-in truth's own width spread",
+              "meshes": "Width against the meshes pooled", "series": "The series' glass truth",
+              "trials": "The series' glass trial at a/d 0.42 over seeds"}
+    for p in parts:
+        lines = []
+        print_ = recorder(lines)
+        t = time.process_time()
+        if p == "standin":
+            standin(list(range(args.seeds)), print_)
+        elif p == "truth":
+            truth(list(range(100, 160)), print_)
+        elif p == "meshes":
+            meshes(print_)
+        elif p == "series":
+            series(list(range(a, b + 1)), print_)
+        else:
+            trials(list(range(ta, tb + 1)), print_)
+        print_(f"({time.process_time() - t:.0f} s of CPU)")
+        write_doc_section(DOC, titles[p], lines)
+    print(f"wrote {DOC}")
+
+
+if __name__ == "__main__":
+    main()
