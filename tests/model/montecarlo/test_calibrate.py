@@ -31,8 +31,8 @@ def test_recovers_the_a_over_d_of_a_synthetic_field():
     assert cal.exponent > 0.1                       # wider zones on coarser meshes
     # the stand-in's width is the ensemble's (rows "stand-in truth's width ...")
     assert abs(cal.width_measured / TRUTH_WIDTH - 1) < TRUTH_WIDTH_BAR
-    # the error with the truth's own term covers the miss (3 sigma: the pull's sd is 1.0-1.1
-    # over seeds 0-29) and the calibration's own error is informative (the widths' errors
+    # the error with the truth's own term covers the miss (3 sigma: the pull is -0.07 +- 1.0,
+    # -2.14..1.99, over seeds 0-29; against the quoted error alone its sd is 1.8) and the calibration's own error is informative (the widths' errors
     # divided by the exponent, about 0.3)
     assert abs(cal.a_over_d - truth) < 3 * error_with_truth_term(cal)
     assert 0 < cal.a_over_d_err_trials < cal.a_over_d_err < 0.3 * truth
@@ -51,7 +51,8 @@ TRUTH_WIDTH_SD = 0.040
 """The stand-in truth's own relative width spread beyond the rows' error the calibration
 already holds: over ensemble seeds 100-159 (not the benchmark's 0-29) the width's relative
 sd is 0.0408 +- 0.0038 and the rows' error 0.0090 (rms), so sqrt(0.0408^2 - 0.0090^2) =
-0.040 (seeds 0-29: 0.0356 and 0.0093, 0.034).  In a/d it is 0.040 / exponent (0.36),
+0.040 (seeds 0-29: 0.0356 and 0.0093, 0.034; benchmarks/bench_calibration_bias.py, part
+"truth").  In a/d it is 0.040 / exponent (0.36),
 about 11 % of the truth, as large as the calibration's own error (13 %)."""
 
 TRUTH_WIDTH_BAR = 0.14
