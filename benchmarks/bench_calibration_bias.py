@@ -147,7 +147,8 @@ def series(seeds, print_):
         for kind, d in cals.items():
             ws[kind].append(mean_zone_width(f, tuple(d["z_range"])).width)
             line.append(f"{kind} rows {ws[kind][-1]:.4f}")
-        print_(f"  truth seed {s}{' (the series’ own)' if s == 30 else ''}: " + ", ".join(line) + " mm")
+        tag = " (the series' own)" if s == 30 else ""
+        print_(f"  truth seed {s}{tag}: " + ", ".join(line) + " mm")
     for kind, d in cals.items():
         w = np.array(ws[kind])
         meas = d["width_measured"]
