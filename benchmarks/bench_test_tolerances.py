@@ -580,6 +580,14 @@ def _tolb_surrogate(seed):
                 bounded=float(f.bounded))
 
 
+def _surr_jackknife(seed, splits=None):
+    """tests/model/test_surrogate.py's band surrogates of known noise (40 fits, seed ``seed``)."""
+    from model.surrogate import DEFAULT_SPLITS
+    from tests.model.test_surrogate import jackknife_honesty
+
+    return jackknife_honesty(seed, splits=DEFAULT_SPLITS if splits is None else splits)
+
+
 def _tolb_compare(seed):
     from tests.granmri.test_compare import noise_rms_error
 
@@ -663,6 +671,8 @@ MEASUREMENTS = {
     "mri_mislinks": _tolb_mislinks,
     "recover_ad": _tolb_recover,
     "surrogate_coarse": _tolb_surrogate,
+    "surrogate_jackknife": _surr_jackknife,
+    "surrogate_jackknife4": lambda s: _surr_jackknife(s, splits=4),
 }
 
 
@@ -1331,6 +1341,18 @@ ROWS += [Row("coarse surrogate fit (closed_h10, scale 4): (ratio - 1.628) / erro
          Row("coarse surrogate fit: error / 1.628, for reference", "surrogate_coarse", "err", math.nan, "info", "-"),
          Row("coarse surrogate fit: bounded", "surrogate_coarse", "bounded", 0.5, "lower", _SU,
              physical="the minimum inside the grid")]
+_SJ = "tests/model/test_surrogate.py::test_the_monte_carlo_error_is_honest_and_steady_on_a_band_of_known_noise"
+ROWS += [Row("surrogate jackknife on a rigid band (40 fits, 16 sub-ensembles): coefficient of variation of the "
+             "Monte Carlo error", "surrogate_jackknife", "cv", 0.288, "upper", _SJ,
+             physical="1 / sqrt(2 x 15 dof) = 0.18 for chi-square errors"),
+         Row("surrogate jackknife on a rigid band: RMS Monte Carlo error / spread of the fitted ratios",
+             "surrogate_jackknife", "ratio", 0.63, "range", _SJ, hi=1.43, physical="1: an honest error"),
+         Row("surrogate jackknife on a rigid band: fits quoting less than half the spread (of 40)",
+             "surrogate_jackknife", "half", 2.2, "upper", _SJ, physical="0.2 % of fits for 15 dof"),
+         Row("surrogate jackknife on a rigid band with 4 sub-ensembles: coefficient of variation, for reference",
+             "surrogate_jackknife4", "cv", math.nan, "info", "-"),
+         Row("surrogate jackknife on a rigid band with 4 sub-ensembles: fits below half the spread (of 40), "
+             "for reference", "surrogate_jackknife4", "half", math.nan, "info", "-")]
 _ME = "tests/model/montecarlo/test_mesh.py::"
 ROWS += [Row("mesh bond orientations (closed_h10, scale 3, corundum): largest |bin / mean - 1| of 12", "mesh", "iso",
              0.034, "upper", _ME + "test_bond_orientations_are_isotropic"),

@@ -27,7 +27,13 @@ of r.  Its error bar adds in quadrature
   sub-ensembles (each its own seed and mesh), the fit is repeated with each left out,
   and the jackknife error of these fits is that of the full fit due to the surrogate's
   noise.  It counts what chi2 cannot: one realization's band moves many cells together,
-  and a mesh's disorder biases D beyond its D_sem.
+  and a mesh's disorder biases D beyond its D_sem.  The cells' binomial errors say
+  nothing of it (propagated as independent cells, the chi2 half-width, they are 40-200x
+  smaller on the coarse test of tests/model/test_surrogate.py), so the jackknife is the
+  only measure, with ``splits - 1`` degrees of freedom: :data:`DEFAULT_SPLITS` = 16
+  (with 4 the error came out 4-6x too small in 2 of 10 seeds of that test).  Each fit's
+  minimum is refined by a parabola (:func:`_vertex`) so that the leave-one-out fits,
+  which differ by about error / sqrt(splits), are not rounded to the fine grid's step.
 
 The ensembles of a scene, ratio grid, realizations, seed, mesh scale, output grid and
 model version are cached as one small NetCDF file (:func:`cache_key`), so a second fit
@@ -50,8 +56,8 @@ if TYPE_CHECKING:
 
     from model.scene import Scene
 
-__all__ = ["SURROGATE_VERSION", "DEFAULT_RATIOS", "JACKKNIFE_BLOCKS", "FrictionRatioFit", "Surrogate", "cache_key", "friction_pair",
-           "with_ratio", "surrogate", "fit_friction_ratio_mc", "series_settings"]
+__all__ = ["SURROGATE_VERSION", "DEFAULT_RATIOS", "DEFAULT_SPLITS", "FINE_POINTS", "LOO_WINDOW", "JACKKNIFE_BLOCKS", "FrictionRatioFit", "Surrogate", "cache_key", "friction_pair",
+           "with_ratio", "surrogate", "fit_friction_ratio_mc", "fit_to_surrogate", "series_settings"]
 
 SURROGATE_VERSION = 1
 """Version of the surrogate's cache format and of the Monte Carlo model behind it; part of
@@ -59,6 +65,21 @@ every cache key (bump it when :mod:`model.montecarlo` changes its fields)."""
 
 JACKKNIFE_BLOCKS = 8
 """Slabs of the compared cells (by height) of the block jackknife of the measurement's error."""
+
+FINE_POINTS = 801
+"""Points of the fine grid of r (over the grid ratios) on which chi2 is scanned; the
+minimum is refined by a parabola through its neighbours."""
+
+LOO_WINDOW = 100
+"""Fine-grid steps either side of the full fit's minimum that a leave-one-out fit is
+scanned over (the whole grid where its minimum reaches the window's end)."""
+
+DEFAULT_SPLITS = 16
+"""Default sub-ensembles of a surrogate: the jackknife of the Monte Carlo part of the
+error has splits - 1 degrees of freedom.  With 4 (3 degrees of freedom) an honest
+variance is quoted below 1/4 of itself with probability 2 % and below 1/2 with 14 %
+(chi-square, 3 dof): a confident wrong answer in one fit of ten or so
+(docs/test-tolerances.md, "coarse surrogate fit"); with 16 these are 1e-6 and 0.2 %."""
 
 DEFAULT_RATIOS = tuple(round(1.3 + 0.1 * i, 2) for i in range(8))
 """The default ratio grid mu_h / mu_l: 1.3, 1.4, ..., 2.0 (the paper's 1.63 inside)."""
@@ -252,7 +273,7 @@ def _ratio_grid(ratios):
     return r
 
 
-def cache_key(scene, ratios=None, *, n, seed, scale, grid=0.5, splits=4) -> str:
+def cache_key(scene, ratios=None, *, n, seed, scale, grid=0.5, splits=DEFAULT_SPLITS) -> str:
     """The cache key of a surrogate: SHA-256 (hex) of the scene's dict, the ratio grid,
     the realizations, seed, mesh scale, output grid, sub-ensembles and the versions
     (:data:`SURROGATE_VERSION`, granmri's); any change of them changes the key."""
@@ -313,7 +334,7 @@ def _cached_moved(ds):
     return np.frombuffer(raw, dtype=ds.attrs["moved_dtype"]).reshape(shape).astype(np.int64)
 
 
-def surrogate(scene, ratios=None, *, n=400, seed=0, scale=1.0, grid=0.5, splits=4, cache_dir=None,
+def surrogate(scene, ratios=None, *, n=400, seed=0, scale=1.0, grid=0.5, splits=DEFAULT_SPLITS, cache_dir=None,
               progress=False) -> Surrogate:
     """Monte Carlo fields of ``scene`` at each friction ratio of ``ratios``, from the cache
     if there.
@@ -402,9 +423,10 @@ def _interval(rf, c2, level):
     return lo, hi
 
 
-def _scan(d, var_m, Mk, r, n, blocks=None, nblocks=1):
+def _scan(d, var_m, Mk, r, n, blocks=None, nblocks=1, window=None):
     """chi2 on a fine grid of r between the grid ratios (PCHIP in r), per block of cells
-    (``blocks``: a label 0..nblocks-1 per cell); and chi2 at the grid ratios."""
+    (``blocks``: a label 0..nblocks-1 per cell), or on the points ``window`` of it; and
+    chi2 at the grid ratios."""
     from scipy.interpolate import PchipInterpolator
 
     interp = PchipInterpolator(r, Mk, axis=0)
@@ -420,9 +442,28 @@ def _scan(d, var_m, Mk, r, n, blocks=None, nblocks=1):
         D = np.clip(interp(rr), 0.0, 1.0)                  # (len(rr), cells)
         return ((d - D) ** 2 / var) @ onehot              # (len(rr), nblocks)
 
-    rf = np.linspace(r[0], r[-1], 801)
+    rf = _fine_grid(r) if window is None else window
     c2 = np.concatenate([chi2_at(rf[i:i + 100]) for i in range(0, rf.size, 100)])
     return chi2_at(r).sum(axis=1), rf, c2
+
+
+def _fine_grid(r):
+    """The fine grid of r on which chi2 is scanned (801 points over the grid ratios)."""
+    return np.linspace(r[0], r[-1], FINE_POINTS)
+
+
+def _vertex(rf, c2):
+    """The minimum of ``c2`` on ``rf``, refined by the parabola through it and its two
+    neighbours (so that fits differing by less than a step of ``rf`` -- the leave-one-out
+    fits of many sub-ensembles -- still differ; the step is kept where the minimum is at
+    an end or the three points are not convex)."""
+    i = int(np.argmin(c2))
+    if 0 < i < rf.size - 1:
+        a, b, c = c2[i - 1], c2[i], c2[i + 1]
+        den = a - 2.0 * b + c
+        if den > 0:
+            return float(rf[i] + 0.5 * (a - c) / den * (rf[i + 1] - rf[i]))
+    return float(rf[i])
 
 
 def _jackknife(values):
@@ -431,7 +472,7 @@ def _jackknife(values):
     return float(np.sqrt((k - 1) / k * np.sum((v - v.mean()) ** 2)))
 
 
-def fit_friction_ratio_mc(field, scene, *, ratios=None, n=400, seed=0, scale=1.0, grid=0.5, splits=4,
+def fit_friction_ratio_mc(field, scene, *, ratios=None, n=400, seed=0, scale=1.0, grid=0.5, splits=DEFAULT_SPLITS,
                           sem_floor=0.0, cache_dir=None, progress=False) -> FrictionRatioFit:
     """Fit mu_h / mu_l of ``scene`` to a measured field through the Monte Carlo surrogate.
 
@@ -485,16 +526,47 @@ def fit_friction_ratio_mc(field, scene, *, ratios=None, n=400, seed=0, scale=1.0
         argument is invalid (naming it).
     """
     from granmri.compare import check_field_scene
-    from granmri.fields import cell_means, validate_field
+    from granmri.fields import validate_field
 
-    t0 = time.perf_counter()
     validate_field(field, name="field")
     check_field_scene(field, scene, name="field")
     if not (np.isfinite(sem_floor) and sem_floor >= 0):
         raise ValueError(f"sem_floor must be a number >= 0, got {sem_floor!r}")
-    high, _, low, mu_l = friction_pair(scene)
+    friction_pair(scene)
     sur = surrogate(scene, ratios, n=n, seed=seed, scale=scale, grid=grid, splits=splits, cache_dir=cache_dir,
                     progress=progress)
+    return fit_to_surrogate(field, scene, sur, sem_floor=sem_floor)
+
+
+def fit_to_surrogate(field, scene, sur, *, sem_floor=0.0) -> FrictionRatioFit:
+    """The fit of :func:`fit_friction_ratio_mc` against a given :class:`Surrogate` (of
+    ``scene``, from :func:`surrogate` or built by other means: a synthetic ensemble of
+    known noise).
+
+    Parameters
+    ----------
+    field : xarray.Dataset
+        The measured field (D, D_sem; cells without them are left out), of the scene's
+        cell (not checked here: :func:`fit_friction_ratio_mc` checks it).
+    scene : model.Scene
+        Its scene: the names of the two materials and mu_l.
+    sur : Surrogate
+        The ensembles; the fit's ``cost_s`` adds theirs.
+    sem_floor : float
+        As in :func:`fit_friction_ratio_mc`.
+
+    Returns
+    -------
+    FrictionRatioFit
+    """
+    import xarray as xr
+
+    from granmri.fields import cell_means
+
+    t0 = time.perf_counter() - sur.cost_s     # cost_s: the ensembles' (run or read) and the fit's
+    if not (np.isfinite(sem_floor) and sem_floor >= 0):
+        raise ValueError(f"sem_floor must be a number >= 0, got {sem_floor!r}")
+    high, _, low, mu_l = friction_pair(scene)
     r = sur.ratios
     Dm = field["D"].transpose("z", "y").values.astype(float)
     Sm = field["D_sem"].transpose("z", "y").values.astype(float)
@@ -502,8 +574,8 @@ def fit_friction_ratio_mc(field, scene, *, ratios=None, n=400, seed=0, scale=1.0
     # each sub-ensemble's counts averaged over every measured cell (granmri.fields.cell_means: a
     # cell holds the mean of the samples spread over it, not the value at its centre; the
     # counts are linear in the realizations, so their cell means still add up to the whole)
-    parts = np.stack([cell_means(tmpl.copy(data=sur.moved[j].astype(float)), field).transpose("ratio", "z", "y").values
-                      for j in range(sur.splits)])                    # (splits, k, nz, ny) counts, NaN outside
+    counts = xr.DataArray(sur.moved.astype(float), dims=("split", *tmpl.dims), coords=tmpl.coords)
+    parts = cell_means(counts, field).transpose("split", "ratio", "z", "y").values   # (splits, k, nz, ny), NaN outside
     m_sub = sur.n // sur.splits
     model = parts.sum(axis=0) / sur.n
     zone = np.any((model > 0.01) & (model < 0.99), axis=0) | ((Dm > 0.01) & (Dm < 0.99))
@@ -522,7 +594,7 @@ def fit_friction_ratio_mc(field, scene, *, ratios=None, n=400, seed=0, scale=1.0
     c2_grid, rf, c2b = _scan(d, var_m, model[:, use], r, sur.n, blocks, nb)
     c2 = c2b.sum(axis=1)
     i = int(np.argmin(c2))
-    value, c2min = float(rf[i]), float(c2[i])
+    value, c2min = _vertex(rf, c2), float(c2[i])
     lo, hi = _interval(rf, c2, c2min + 1.0)
     dof = cells - 1
     birge = float(np.sqrt(c2min / dof))
@@ -533,12 +605,22 @@ def fit_friction_ratio_mc(field, scene, *, ratios=None, n=400, seed=0, scale=1.0
         half = abs(value - (lo if np.isfinite(lo) else hi))      # the side that closes
     else:
         half = float("inf")
-    err_blocks = _jackknife([rf[int(np.argmin(c2 - c2b[:, b]))] for b in range(nb)]) if nb > 1 else 0.0
+    err_blocks = _jackknife([_vertex(rf, c2 - c2b[:, b]) for b in range(nb)]) if nb > 1 else 0.0
     err_chi2 = max(half * max(1.0, birge), err_blocks)
     total = parts.sum(axis=0)
     n_loo = sur.n - m_sub
-    split_values = np.array([rf[int(np.argmin(_scan(d, var_m, (total[:, use] - parts[j][:, use]) / n_loo, r,
-                                                     n_loo)[2].sum(axis=1)))] for j in range(sur.splits)])
+    # each sub-ensemble left out in turn, scanned near the full fit's minimum (the whole
+    # grid where its minimum reaches the window's end)
+    win = rf[max(i - LOO_WINDOW, 0):i + LOO_WINDOW + 1]
+    split_values = np.empty(sur.splits)
+    for j in range(sur.splits):
+        Mj = (total[:, use] - parts[j][:, use]) / n_loo
+        c2j = _scan(d, var_m, Mj, r, n_loo, window=win)[2].sum(axis=1)
+        k = int(np.argmin(c2j))
+        if (k == 0 and win[0] > rf[0]) or (k == win.size - 1 and win[-1] < rf[-1]):
+            split_values[j] = _vertex(rf, _scan(d, var_m, Mj, r, n_loo)[2].sum(axis=1))
+        else:
+            split_values[j] = _vertex(win, c2j)
     err_mc = _jackknife(split_values)
     error = float(np.hypot(err_chi2, err_mc))
     return FrictionRatioFit(value, error, float(err_chi2), float(err_blocks), err_mc, split_values, (lo, hi), bounded,

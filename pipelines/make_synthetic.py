@@ -260,6 +260,9 @@ SERIES_SCALE = 2.0
 SERIES_MESH_POLICY = "pool:10"
 SERIES_SURROGATE_SEED = 0
 SERIES_SURROGATE_N = 200
+#: Sub-ensembles of the surrogate: its Monte Carlo error is a jackknife over them, with splits - 1
+#: degrees of freedom (with 4 it came out 4-6x too small in 2 of 10 seeds, model.surrogate.DEFAULT_SPLITS).
+SERIES_SURROGATE_SPLITS = 20
 SERIES_FORBIDDEN = ("field", "format", "scans", "layers", "z_range", "fov_x", "binarize", "compact", "transient",
                     "transient_start", "csv")
 
@@ -287,9 +290,10 @@ def parse_series(args):
         raise InputError("--seed does not apply to --series (each scene has its seed, in series.toml)")
     args.realizations = SERIES_REALIZATIONS if args.realizations is None else args.realizations
     require_int("--realizations", args.realizations, 1)
-    require_int("--surrogate-n", args.surrogate_n, 4)
-    if args.surrogate_n % 4:
-        raise InputError(f"--surrogate-n must be a multiple of 4 (the surrogate's sub-ensembles), got {args.surrogate_n}")
+    require_int("--surrogate-n", args.surrogate_n, 1)
+    if args.surrogate_n % SERIES_SURROGATE_SPLITS:
+        raise InputError(f"--surrogate-n must be a multiple of {SERIES_SURROGATE_SPLITS} (the surrogate's "
+                         f"sub-ensembles), got {args.surrogate_n}")
     args.surrogate = args.surrogate or args.surrogate_only
     args.scale = SERIES_SCALE if args.scale is None else args.scale
     require_positive("--scale", args.scale, "a positive mesh scale")
@@ -389,7 +393,7 @@ def _write_series_toml(out, args):
              "#   field, scene, **model.surrogate.series_settings(this file)) reads it instead of running the",
              "# Monte Carlo.  scale is the mesh scale of the truth fields (each experiment's meta.json).",
              "[surrogate]", 'cache = "surrogate_cache"', f"n = {int(args.surrogate_n)}",
-             f"seed = {SERIES_SURROGATE_SEED}", f"scale = {float(args.scale)!r}", "grid = 0.5", "splits = 4",
+             f"seed = {SERIES_SURROGATE_SEED}", f"scale = {float(args.scale)!r}", "grid = 0.5", f"splits = {SERIES_SURROGATE_SPLITS}",
              "ratios = [" + ", ".join(repr(float(r)) for r in DEFAULT_RATIOS) + "]", "",
              "# The Monte Carlo model each experiment is compared with (model.series_fit): the truth's mesh",
              "# scale and mesh policy, fewer realizations.",
@@ -518,7 +522,7 @@ def make_series(args, argv):
 
             for scene_name in dict.fromkeys(e["scene"] for e in args.plan if not e["calibration_only"]):
                 sur = surrogate(load_scene(scene_name), DEFAULT_RATIOS, n=args.surrogate_n, seed=SERIES_SURROGATE_SEED,
-                                scale=args.scale, grid=0.5, splits=4, cache_dir=out / "surrogate_cache",
+                                scale=args.scale, grid=0.5, splits=SERIES_SURROGATE_SPLITS, cache_dir=out / "surrogate_cache",
                                 progress=True)
                 for old in (out / "surrogate_cache").glob(f"{scene_name}-*.nc"):
                     if old.name != Path(sur.cache_file).name:

@@ -16,7 +16,7 @@ BAD = [
     (["--series", "--seed", "3"], "--seed does not apply"),
     (["--series", "--scans", "4"], "--scans does not apply"),
     (["--series", "--scale", "0"], "--scale"),
-    (["--series", "--surrogate-n", "10"], "multiple of 4"),
+    (["--series", "--surrogate-n", "10"], "multiple of 20"),
     (["closed_h10", "--mri", "--only", "x"], "--only applies to --series only"),
     (["closed_h10", "--mri", "--surrogate"], "--series only"),
 ]
