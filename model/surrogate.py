@@ -355,7 +355,8 @@ def surrogate(scene, ratios=None, *, n=400, seed=0, scale=1.0, grid=0.5, splits=
     grid : float
         Output cell size, mm.
     splits : int
-        Independent sub-ensembles (>= 2), for the Monte Carlo part of the error.
+        Independent sub-ensembles (>= 2), for the Monte Carlo part of the error
+        (default :data:`DEFAULT_SPLITS`; its jackknife has splits - 1 degrees of freedom).
     cache_dir : str or Path, optional
         Folder of cache files (``SCENE-KEY.nc``); read if the key matches, written after
         a run.
@@ -501,7 +502,8 @@ def fit_friction_ratio_mc(field, scene, *, ratios=None, n=400, seed=0, scale=1.0
         Output cell size of the ensembles, mm (averaged over each of the field's cells,
         :func:`granmri.fields.cell_means`).
     splits : int
-        Sub-ensembles of the surrogate (the Monte Carlo part of the error bar).
+        Sub-ensembles of the surrogate (the Monte Carlo part of the error bar; default
+        :data:`DEFAULT_SPLITS`, n a multiple of it).
     sem_floor : float
         Added in quadrature to the measured D_sem: a systematic error of D the
         measurement's D_sem does not hold (dimensionless; default 0).  On the committed

@@ -104,6 +104,23 @@ def test_the_monte_carlo_error_is_honest_and_steady_on_a_band_of_known_noise():
     assert h["half"] <= 2, h               # 0.3 +- 0.5 of 40
 
 
+def test_leave_one_out_fits_near_the_minimum_are_those_of_the_whole_grid(monkeypatch):
+    """The leave-one-out fits scan a window around the full fit's minimum (LOO_WINDOW steps),
+    the whole grid where theirs reaches its end: any window gives the whole grid's values."""
+    from scipy.special import ndtr
+
+    scene = load_scene("closed_h10")
+    D = ndtr((H0 + 3.0 - BAND_Z[:, None]) / np.hypot(SIGMA, TAU)) * np.ones((1, BAND_Y.size))   # ratio 2.0
+    truth = granmri.fields.make_field(BAND_Y, BAND_Z, D, np.full(D.shape, 0.005), scene=scene)
+    sur = band_surrogate(5)
+    got = {}
+    for w in (1, 3, 10 ** 4):
+        monkeypatch.setattr(S, "LOO_WINDOW", w)
+        got[w] = S.fit_to_surrogate(truth, scene, sur).split_values
+    assert np.array_equal(got[1], got[10 ** 4]) and np.array_equal(got[3], got[10 ** 4])
+    assert np.ptp(got[1]) > 0
+
+
 def test_second_fit_reads_the_cache(coarse_fit):
     cold, warm, cache = coarse_fit
     assert not cold.cache_hit and warm.cache_hit
