@@ -79,7 +79,7 @@ DEFAULT_SPLITS = 16
 error has splits - 1 degrees of freedom.  With 4 (3 degrees of freedom) an honest
 variance is quoted below 1/4 of itself with probability 2 % and below 1/2 with 14 %
 (chi-square, 3 dof): a confident wrong answer in one fit of ten or so
-(docs/test-tolerances.md, "coarse surrogate fit"); with 16 these are 1e-6 and 0.2 %."""
+(docs/test-tolerances.md, "coarse surrogate fit"); with 16 these are 2e-7 and 0.16 %."""
 
 DEFAULT_RATIOS = tuple(round(1.3 + 0.1 * i, 2) for i in range(8))
 """The default ratio grid mu_h / mu_l: 1.3, 1.4, ..., 2.0 (the paper's 1.63 inside)."""
