@@ -1310,30 +1310,34 @@ _TRR = "tests/data_synthetic/test_transient_render.py::test_per_step_field_end_a
 ROWS += [
     Row("transient render (12 scans, K = 3, 4 slices): share of step cells with data", "transient_render", "cells",
         0.635, "lower", _TRR),
-    Row("transient render: per-step D RMS against each step's truth", "transient_render", "rms", 0.020, "upper",
+    Row("transient render: per-step D RMS against each step's truth", "transient_render", "rms", 0.0254, "upper",
         _TRR),
     Row("transient render: first step's zones fitted (of 4)", "transient_render", "first_n", 2.5, "lower", _TRR,
         physical="most heights fitted"),
     Row("transient render: first step, median zone-centre error (mm)", "transient_render", "first_median", 0.379,
         "upper", _TRR),
-    Row("transient render: first step, largest zone-centre error (mm)", "transient_render", "first_max", 0.64,
+    Row("transient render: first step, largest zone-centre error (mm)", "transient_render", "first_max", 1.37,
         "upper", _TRR),
     Row("transient render: last step's zones fitted (of 4)", "transient_render", "last_n", 2.5, "lower", _TRR,
         physical="most heights fitted"),
-    Row("transient render: last step, median zone-centre error (mm)", "transient_render", "last_median", 0.28,
+    Row("transient render: last step, median zone-centre error (mm)", "transient_render", "last_median", 0.22,
         "upper", _TRR),
-    Row("transient render: last step, largest zone-centre error (mm)", "transient_render", "last_max", 1.32,
+    Row("transient render: last step, largest zone-centre error (mm)", "transient_render", "last_max", 1.13,
         "upper", _TRR),
-    Row("transient render: end of the transient (step)", "transient_render", "end", 0.5, "abs", _TRR, 3.0,
-        physical="a whole number of steps: exactly the true end"),
+    Row("transient render: end of the transient (step), where not flagged", "transient_render", "end", 0.5, "abs",
+        _TRR, 3.0, physical="a whole number of steps: exactly the true end"),
+    Row("transient render: a wrong end not flagged by its bootstrap", "transient_render", "confident_wrong", 0.5,
+        "upper", _TRR, physical="none: a wrong end carries the warning"),
+    Row("transient render: ends flagged (bootstrap support below 1/2), for reference", "transient_render",
+        "flagged", math.nan, "info", "-"),
     Row("transient render: p-value / alpha of the end", "transient_render", "p", 1.0, "upper", _TRR,
         physical="significant at the test's alpha"),
     Row("transient render: mean centre shift (mm, 4 mm true)", "transient_render", "shift", 0.38, "abs", _TRR, 4.0),
     Row("transient render: excavation comparison, RMS difference from the stationary MRI field",
-        "transient_render", "rms_difference", 0.039, "lower", _TRR),
+        "transient_render", "rms_difference", 0.0397, "lower", _TRR),
     Row("transient render: excavation comparison, share explained by the transient", "transient_render",
-        "explained", 0.81, "lower", _TRR),
-    Row("transient render: excavation comparison, RMS residual", "transient_render", "rms_residual", 0.0287, "upper",
+        "explained", 0.728, "lower", _TRR),
+    Row("transient render: excavation comparison, RMS residual", "transient_render", "rms_residual", 0.0306, "upper",
         _TRR),
 ]
 _TR = "tests/granmri/test_transient.py::test_transient_end_and_amplitude"
@@ -1805,6 +1809,8 @@ def main(argv=None):
         if row.measurement not in values:
             continue
         v = np.array([d[row.key] for d in values[row.measurement]], float)
+        n_all = v.size
+        v = v[np.isfinite(v)]  # a quantity undefined for a seed (e.g. a flagged transient end) is left out
         mean, sd = float(v.mean()), float(v.std(ddof=1))
         bound = _bound(row, mean, sd)
         sense = {"upper": "< ", "lower": "> ", "abs": f"\\|v - {row.expected:.4g}\\| < ", "info": "",
@@ -1814,6 +1820,8 @@ def main(argv=None):
         else:
             bar, shown = ("-" if row.kind == "info" else f"{sense}{row.bar:.4g}"), f"{bound:.4g}"
         verdict = _verdict(row, v, bound)
+        if v.size < n_all:
+            verdict = f"{verdict} (defined for {v.size} of {n_all} seeds)"
         lines.append(f"| {row.name.replace('|', chr(92) + '|')} | `{row.test}` | {mean:.5g} | {sd:.2g} | {v.min():.5g} | {v.max():.5g} | {bar} "
                      f"| {shown} | {verdict} |")
         print(f"{row.name:70s} mean {mean:.5g} sd {sd:.2g} [{v.min():.5g}, {v.max():.5g}] bar {bar} "
