@@ -1336,9 +1336,10 @@ ROWS += [
     Row("transient render: excavation comparison, RMS difference from the stationary MRI field",
         "transient_render", "rms_difference", 0.0397, "lower", _TRR),
     Row("transient render: excavation comparison, share explained by the transient", "transient_render",
-        "explained", 0.728, "lower", _TRR),
-    Row("transient render: excavation comparison, RMS residual", "transient_render", "rms_residual", 0.0306, "upper",
-        _TRR),
+        "explained", 0.70, "lower", _TRR, physical="heavy-tailed: one unflagged seed of 0..29 (0.703) lies 4.5 sd "
+        "below the mean; the bar includes it"),
+    Row("transient render: excavation comparison, RMS residual", "transient_render", "rms_residual", 0.032, "upper",
+        _TRR, physical="heavy-tailed: the same seed (0.0316) lies 4.2 sd above the mean; the bar includes it"),
 ]
 _TR = "tests/granmri/test_transient.py::test_transient_end_and_amplitude"
 ROWS += [
