@@ -516,6 +516,20 @@ def _tolb_localizer(seed):
     return e
 
 
+def _lead_localizer_bottom(seed):
+    """tests/pipelines/test_analyze_mri.py::test_bottom_from_the_localizer's bottom, dataset
+    seed ``seed``: its sd (mm) and (bottom - true) / sd."""
+    import tempfile
+
+    from tests.pipelines.test_analyze_mri import localizer_bottom
+
+    with tempfile.TemporaryDirectory() as tmp:
+        b, true, rc, _ = localizer_bottom(tmp, seed)
+    if rc != 0:
+        return dict(sd=math.nan, pull=math.nan, ok=0.0)
+    return dict(sd=float(b["sd_mm"]), pull=float((b["bottom_mm"] - true) / b["sd_mm"]), ok=1.0)
+
+
 def _tolb_series(seed):
     from tests.granmri.tracers.test_series import series_checks, small_series
 
@@ -868,6 +882,7 @@ MEASUREMENTS = {
     "mri_mislinks": _tolb_mislinks,
     "recover_ad": _tolb_recover,
     "surrogate_coarse": _tolb_surrogate,
+    "localizer_bottom": _lead_localizer_bottom,
     # helper tolD (2026-12-20)
     "told_empty": _told_empty,
     "told_rician_bg": _told_rician_bg,
@@ -1272,6 +1287,13 @@ ROWS += [
     Row("layer heights (20, 22, 25 layers in 40 mm): smallest sd of the gaps (mm)", "excavation_more", "gap_sd",
         0.223, "lower", _ER + "test_layer_heights_uneven_and_apart"),
 ]
+_LB = "tests/pipelines/test_analyze_mri.py::test_bottom_from_the_localizer"
+ROWS += [Row("localizer bottom through analyze_mri (study of 2 scans, toy field): analysed", "localizer_bottom", "ok",
+             0.5, "lower", _LB, physical="the study is read"),
+         Row("localizer bottom through analyze_mri: its sd (mm)", "localizer_bottom", "sd", 0.11, "lower", _LB),
+         Row("localizer bottom through analyze_mri: its sd (mm), upper", "localizer_bottom", "sd", 0.297, "upper", _LB),
+         Row("localizer bottom through analyze_mri: (bottom - true) / sd", "localizer_bottom", "pull", 2.13, "abs", _LB,
+             0.0)]
 _LN = _ER + "test_lens_distortion_rendered_and_undistorted"
 ROWS += [
     Row("phone lens (1 MP): largest marker-corner error (px)", "lens", "corner_max", 0.49, "upper", _LN),
@@ -1483,11 +1505,11 @@ ROWS += [Row("profile fit kernel (40 bins, noise 0.01): |radius - 3| (px)", "ker
              physical="3.7 sigma of 1 / sqrt(2 N) = 1.36 %")]
 _TM = "tests/granmri/tracers/test_mutants_location.py::"
 ROWS += [Row("background surface of a 0.5-sigma ramp (192 x 192): range of the fitted profile", "mutants_location",
-             "grad_ptp", 0.30, "abs", _TM + "test_background_surface_sees_a_gradient_of_half_a_noise_sigma", 0.5),
+             "grad_ptp", 0.268, "abs", _TM + "test_background_surface_sees_a_gradient_of_half_a_noise_sigma", 0.5),
          Row("background surface of a 0.5-sigma ramp: correlation with the ramp", "mutants_location", "grad_corr",
              0.95, "lower", _TM + "test_background_surface_sees_a_gradient_of_half_a_noise_sigma"),
          Row("centroid window (gauss kernel, weight 4 px, a 10x spot 16 px away): |error| (px)", "mutants_location",
-             "centroid", 0.021, "upper", _TM + "test_centroid_window_stops_at_three_weight_sigmas"),
+             "centroid", 0.0173, "upper", _TM + "test_centroid_window_stops_at_three_weight_sigmas"),
          Row("faint lattice (225 spots, SNR 3.9-5.7): adaptive bar", "mutants_location", "faint_min_snr", 4.0,
              "upper", _TM + "test_bar_drops_where_many_faint_spots_outnumber_the_noise_maxima",
              physical="the bar drops below 4 from its cap 4.5"),

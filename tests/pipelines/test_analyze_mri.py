@@ -288,24 +288,44 @@ def test_warnings_on_stderr_errors_with_strict(dataset, tmp_path, capsys):
     assert rc == 2 and "check(s) failed (strict): only 1 cells across" in se
 
 
-def test_bottom_from_the_localizer(tmp_path, capsys):
-    """Without --bottom the cell bottom comes from the study's TriPilot localizer, with its
-    uncertainty, in summary.json; it agrees with the true one within 4 standard deviations
-    (over 8 seeds the error was -0.16 +- 0.60 sd)."""
+LOCALIZER_SEED = 5  # the dataset seed of the test below; the benchmark varies it over 0..9
+
+
+def localizer_bottom(tmp, seed):
+    """analyze_mri.py on a reference study (toy erf field, 2 scans, render ``seed``) written
+    into ``tmp`` without --bottom: (the summary's bottom dict, the true bottom in mm, the
+    return code, stderr).  Also used by benchmarks/bench_test_tolerances.py."""
+    import contextlib
+    import io
+
     from data_synthetic.mri import make_dataset
     from data_synthetic.study import write_reference_study
 
+    tmp = Path(tmp)
     y = np.linspace(0, 40, 81)
     z = np.linspace(0, 34, 35)
     Y, Z = np.meshgrid(y, z)
     f = make_field(y, z, 0.5 * (1 + erf((Y - 20) / 1.5)), source="toy")
-    make_dataset(f, load_scene("open_y066"), tmp_path / "ds", n_scans=2, z_range=(0.4, 2.0), fov_x=25.0, seed=5)
-    st = write_reference_study(tmp_path / "ds", tmp_path / "study", other_after=0)
-    rc, so, se = _run([str(st.path), "--step", "2.5", "-o", str(tmp_path / "o"), "--no-progress"], capsys)
+    make_dataset(f, load_scene("open_y066"), tmp / "ds", n_scans=2, z_range=(0.4, 2.0), fov_x=25.0, seed=seed)
+    st = write_reference_study(tmp / "ds", tmp / "study", other_after=0)
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        rc = run_cli(analyze_mri.main, [str(st.path), "--step", "2.5", "-o", str(tmp / "o"), "--no-progress"],
+                     prog="analyze_mri.py")
+    return _summary(tmp / "o")["study"]["bottom"] if rc == 0 else None, st.bottom_mm, rc, err.getvalue()
+
+
+def test_bottom_from_the_localizer(tmp_path):
+    """Without --bottom the cell bottom comes from the study's TriPilot localizer, with its
+    uncertainty, in summary.json; it agrees with the true one.  docs/test-tolerances.md rows
+    "localizer bottom through analyze_mri ..." (seeds 0..9): sd 0.203 +- 0.024 mm, pull
+    (bottom - true) / sd -0.53 +- 0.40, so the quoted sd is about 2.5 times the bottom's
+    seed-to-seed spread (cautious, not confident); bars at the 4-sigma bounds (were 0.05-0.6 mm
+    and 4 sd, not derived)."""
+    b, true, rc, se = localizer_bottom(tmp_path, LOCALIZER_SEED)
     assert rc == 0, se
-    b = _summary(tmp_path / "o")["study"]["bottom"]
     assert b["source"] == "localizer scan 1 (1_Tripilot)" and b["frames"] == [0, 1]  # the two vertical planes
-    assert 0.05 < b["sd_mm"] < 0.6 and abs(b["bottom_mm"] - st.bottom_mm) <= 4 * b["sd_mm"]
+    assert 0.11 < b["sd_mm"] < 0.297 and abs(b["bottom_mm"] - true) <= 2.13 * b["sd_mm"]
     assert "cell bottom from localizer scan 1:" in se
 
 

@@ -74,8 +74,9 @@ def test_background_surface_sees_a_gradient_of_half_a_noise_sigma():
     assert e["surface"]
     # the recovered surface follows the ramp (block medians of 256 pixels: se ~0.08); rows
     # "background surface of a 0.5-sigma ramp ..." of docs/test-tolerances.md
-    # (the range's 4-sigma bound over seeds 0-9, 0.30; was 0.15, 2 sd of the measured spread)
-    assert e["ptp"] == pytest.approx(0.5, abs=0.30)
+    # (the range's 4-sigma bound over seeds 0-29, 0.268: 0.499 +- 0.067, 0.36 .. 0.65; was 0.15,
+    # 2 sd of the measured spread, then 0.30 from seeds 0-9)
+    assert e["ptp"] == pytest.approx(0.5, abs=0.268)
     assert e["corr"] > 0.95
 
 
@@ -131,7 +132,7 @@ def test_centroid_window_stops_at_three_weight_sigmas():
     (error 0.0056 +- 0.0039 px over noise seeds 0-9: the window's truncation of the spot's own tail).  Kills 1165
     (3.0 * ws -> 3.0 ** ws: a window of 81 px, the neighbour pulls by 0.1 px)."""
     # row "centroid window ..." of docs/test-tolerances.md
-    assert centroid_window_error(CENTROID_SEED) < 0.021  # 4-sigma bound (was 0.03)
+    assert centroid_window_error(CENTROID_SEED) < 0.0173  # 4-sigma bound of seeds 0-29 (was 0.03, 0.021)
 
 
 CENTROID_SEED = 0  # the noise seed of the test above; the benchmark varies it over 0..9
