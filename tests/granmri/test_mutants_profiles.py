@@ -27,7 +27,9 @@ def test_four_points_are_enough():
 
 def test_falling_profile_with_fixed_levels():
     """A falling step with ``fix_levels``: the levels are 1 then 0, the centre and width
-    those of the profile (direction from the ends' means)."""
+    those of the profile (direction from the ends' means).  docs/test-tolerances.md rows
+    "falling erf step ..." (seeds 0..9: centre and width pulls -0.55 +- 0.96, -0.52 +- 0.66;
+    the bars are 4 of the fit's own errors)."""
     f = falling_profile_fit(FALLING_SEED)
     assert f.ok and f.low == 1.0 and f.high == 0.0
     assert f.center == pytest.approx(12.3, abs=4 * f.center_err + 1e-3)
