@@ -532,12 +532,23 @@ def fit_friction_ratio_mc(field, scene, *, ratios=None, n=400, seed=0, scale=1.0
 
     validate_field(field, name="field")
     check_field_scene(field, scene, name="field")
-    if not (np.isfinite(sem_floor) and sem_floor >= 0):
+    if not (np.isfinite(sem_floor) and sem_floor >= 0):   # checked before the ensembles are run
         raise ValueError(f"sem_floor must be a number >= 0, got {sem_floor!r}")
-    friction_pair(scene)
     sur = surrogate(scene, ratios, n=n, seed=seed, scale=scale, grid=grid, splits=splits, cache_dir=cache_dir,
                     progress=progress)
     return fit_to_surrogate(field, scene, sur, sem_floor=sem_floor)
+
+
+def _check_surrogate(sur):
+    """Refuse a hand-built :class:`Surrogate` whose counts do not match its own n, splits
+    and ratios (the jackknife would read them silently wrong)."""
+    moved = np.asarray(sur.moved)
+    k = np.asarray(sur.ratios).size
+    if sur.splits < 2 or sur.n % sur.splits:
+        raise ValueError(f"surrogate: n = {sur.n} must be a multiple of splits = {sur.splits} >= 2")
+    if moved.ndim != 4 or moved.shape[:2] != (sur.splits, k):
+        raise ValueError(f"surrogate: moved must have shape (splits = {sur.splits}, ratios = {k}, z, y), "
+                         f"got {moved.shape}")
 
 
 def fit_to_surrogate(field, scene, sur, *, sem_floor=0.0) -> FrictionRatioFit:
@@ -549,7 +560,7 @@ def fit_to_surrogate(field, scene, sur, *, sem_floor=0.0) -> FrictionRatioFit:
     ----------
     field : xarray.Dataset
         The measured field (D, D_sem; cells without them are left out), of the scene's
-        cell (not checked here: :func:`fit_friction_ratio_mc` checks it).
+        cell (checked, as in :func:`fit_friction_ratio_mc`).
     scene : model.Scene
         Its scene: the names of the two materials and mu_l.
     sur : Surrogate
@@ -565,9 +576,15 @@ def fit_to_surrogate(field, scene, sur, *, sem_floor=0.0) -> FrictionRatioFit:
 
     from granmri.fields import cell_means
 
+    from granmri.compare import check_field_scene
+    from granmri.fields import validate_field
+
     t0 = time.perf_counter() - sur.cost_s     # cost_s: the ensembles' (run or read) and the fit's
+    validate_field(field, name="field")
+    check_field_scene(field, scene, name="field")
     if not (np.isfinite(sem_floor) and sem_floor >= 0):
         raise ValueError(f"sem_floor must be a number >= 0, got {sem_floor!r}")
+    _check_surrogate(sur)
     high, _, low, mu_l = friction_pair(scene)
     r = sur.ratios
     Dm = field["D"].transpose("z", "y").values.astype(float)

@@ -170,3 +170,19 @@ def test_bad_arguments_are_named():
     open_field = simulate(load_scene("open_y066"), 2, seed=0, scale=4.0)
     with pytest.raises(ValueError, match="another cell"):
         S.fit_friction_ratio_mc(open_field, scene, n=8, scale=4.0)
+
+
+def test_a_hand_built_surrogate_that_contradicts_itself_is_refused():
+    """fit_to_surrogate checks a given Surrogate's counts against its own n, splits and
+    ratios (a jackknife over the wrong number of sub-ensembles would quote a wrong error
+    without complaint), and the field against the scene."""
+    import dataclasses
+
+    scene = load_scene("closed_h10")
+    sur = band_surrogate(5)
+    D = np.full((BAND_Z.size, BAND_Y.size), 0.5)
+    field = granmri.fields.make_field(BAND_Y, BAND_Z, D, np.full(D.shape, 0.01), scene=scene)
+    with pytest.raises(ValueError, match="must be a multiple of splits"):
+        S.fit_to_surrogate(field, scene, dataclasses.replace(sur, n=sur.n + 1))
+    with pytest.raises(ValueError, match="moved must have shape"):
+        S.fit_to_surrogate(field, scene, dataclasses.replace(sur, splits=sur.splits // 2, n=sur.n))
