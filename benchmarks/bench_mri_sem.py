@@ -143,7 +143,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20, help="seeds of each full-height study (default 20)")
     ap.add_argument("--rendered", type=int, default=10, help="render seeds of the rendered study (default 10)")
-    ap.add_argument("--library", default=None, help="import granmri from this checkout instead (doc not written)")
+    ap.add_argument("--library", default=None, help="import granmri from this checkout instead (written as its own doc section)")
     args = ap.parse_args(argv)
     if args.seeds < 2 or args.rendered < 0:
         print("bench_mri_sem.py: --seeds must be >= 2 and --rendered >= 0")

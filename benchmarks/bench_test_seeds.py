@@ -39,6 +39,12 @@ def _with(mod, name, seed, fn, *args):
         setattr(mod, name, old)
 
 
+def _in_tmp(fn):
+    """``fn(directory)`` in a temporary directory removed afterwards."""
+    with tempfile.TemporaryDirectory() as d:
+        return fn(Path(d))
+
+
 def cases():
     """[(label, f(seed))] of the tests run by this benchmark."""
     from tests.granmri import test_mutants_mri as tmm
@@ -124,7 +130,7 @@ def cases():
         ("excavation/test_profiles: oblique boundary", ep.test_oblique_boundary_read_at_the_counting_noise_floor),
         ("excavation/test_calibration: chessboard (3 tests)", chess),
         ("excavation/test_calibration: ChArUco",
-         lambda s: _with(ec, "CHARUCO_SEED", s, ec.test_charuco_and_refusals, Path(tempfile.mkdtemp()))),
+         lambda s: _in_tmp(lambda d: _with(ec, "CHARUCO_SEED", s, ec.test_charuco_and_refusals, d))),
     ]
     return out
 

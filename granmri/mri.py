@@ -941,7 +941,9 @@ def displacement_field_per_step(tracks, field, *, step, min_count=3, clip=3.0, m
     """The field of every slider step beside the average: D(step, z, y).
 
     The links of one step (tracers seen in scans k and k + 1) are binned on the grid of
-    the average field ``field`` with the same clipped mean as :func:`displacement_field`;
+    the average field ``field`` with the links' median clip of :func:`displacement_field`
+    (without its floors from the spread of the tracers' means and of D across the cell, which
+    one step's few links cannot estimate);
     with ``gradient_correction`` every sample is moved to its cell centre (beside a wall
     the centre of the part tracers reach, where ``field`` records it) along the
     gradient of the average field (a step has too few tracers per cell for its own
@@ -1006,7 +1008,8 @@ def displacement_field_per_step(tracks, field, *, step, min_count=3, clip=3.0, m
             gy = _gradient(F, np.isfinite(D0), yt, 1)[0]
             vals = vals + gy[iz, iy] * (yt[iy] - ly[ok]) + gz[iz, iy] * (zt[iz] - lz[ok])
         key = (ik * nz + iz) * ny + iy
-        # the clipped mean of _clipped_stats for every cell of every step at once
+        # the links' median clip of _clipped_stats for every cell of every step at once (not its
+        # floors from the tracers' spread and the change of D across the cell)
         g = pd.DataFrame({"k": key, "v": vals})
         med = g.groupby("k")["v"].transform("median").to_numpy()
         dev = np.abs(vals - med)

@@ -225,7 +225,8 @@ def test_rician_background_statistics(flat_field, scene):
     2 sigma^2, sd sigma sqrt(2 - pi/2).  Analytic bars: 4 relative standard errors
     RICIAN_SE / sqrt(n) of n independent pixels (were 1 % each: 6.1, 3.2 and 4.2 of them);
     docs/test-tolerances.md rows "empty-cell Rayleigh background ..." (render seeds 0..9)
-    measured the pulls."""
+    measured the pulls: sd 1.0, 1.2, 1.2, consistent with 1 within the +-0.24 sampling error
+    of a 10-seed sd (the pixels' correlation, if any, is below what 10 seeds resolve)."""
     n_tracers, n, rel = rician_background(flat_field, scene)
     assert n_tracers == 0 and n > 1e5
     for k, v in rel.items():

@@ -70,8 +70,9 @@ def test_locate_scan_heights_within_quarter_spacing(seed):
     beats the plain centroid (0.117 +- 0.005 mm) on the same scan.
     The former bars (found > 0.95, RMS < 0.1, quarter > 0.95) passed for this seed and
     failed for most others; found > 0.88 and |bias| < 0.022 were wider than their 4-sigma
-    bounds (0.8943, 0.0211; re-measured 2026-12-20: 0.8914, 0.0209) and are now at them
-    (tolC)."""
+    bounds (0.8943, 0.0211) and were set to them (tolC); re-measured 2026-12-20 the bounds
+    are 0.8914 and 0.0209, so found > 0.895 is now slightly inside its bound (every seed
+    0..29 passes it)."""
     e = scan_height_errors(seed)
     assert e["found"] > 0.895, e
     assert e["rms"] < 0.135, e
@@ -274,8 +275,8 @@ def test_a_seed_inside_the_lowest_slab_rests_on_the_bottom():
     """A seed wholly inside the lowest slab (centre 0.375 .. 0.425 mm for 0.75 mm seeds in a
     0.8 mm slab from the bottom) has the same mass profile at any height there: nothing is
     imaged below it.  Without ``bottom`` the fit's first optimum, the slab's lower edge
-    z = 0, takes it: seeds 0..11 put 0.105 .. 0.282 of the lowest slab's seeds below 0.2 mm,
-    height RMS 0.222 +- 0.037 mm (0.160 .. 0.273), bias -0.075 +- 0.031 mm.  With
+    z = 0, takes it: seeds 0..29 put 0.105 .. 0.313 of the lowest slab's seeds below 0.2 mm,
+    height RMS 0.226 +- 0.033 mm (0.160 .. 0.281), bias -0.081 +- 0.032 mm.  With
     ``bottom=0`` no seed is placed lower than half the smallest effective diameter
     (0.65 x 0.75 / 2 mm) above it; the height RMS of those seeds is 0.092 +- 0.026 mm
     (0.058 .. 0.170 over seeds 0..29), bias -0.003 +- 0.014 mm.  Bars at 4 sigma of seeds
