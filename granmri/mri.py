@@ -158,6 +158,101 @@ def _clipped_stats(v, clip, min_spread, groups=None, spread=0.0):
     return mean, cr, n, int(v.size - n), G, w, keep
 
 
+def _group_median(x, label, n):
+    """The median of ``x`` in each of ``n`` groups (``label`` 0 .. n - 1 per value; NaN for
+    a group without values): ``numpy.median``'s value bit for bit (the middle value, or
+    the mean of the two middle ones), from one sort by group and value."""
+    x = np.asarray(x, float)
+    order = np.lexsort((x, label))
+    xs = x[order]
+    cnt = np.bincount(label, minlength=n)
+    st = np.cumsum(cnt) - cnt
+    out = np.full(n, np.nan)
+    has = cnt > 0
+    lo, hi = (st + (cnt - 1) // 2)[has], (st + cnt // 2)[has]
+    out[has] = 0.5 * (xs[lo] + xs[hi])
+    return out
+
+
+def _cell_stats(key, v, groups, clip, min_spread, spread, offsets):
+    """:func:`_clipped_stats` of every cell at once, with the kept samples' mean offsets.
+
+    Parameters
+    ----------
+    key : numpy.ndarray
+        The cell of every value (flat index into a table; sorted, each cell's values
+        together).
+    v : numpy.ndarray
+        The values (D).
+    groups : numpy.ndarray
+        The tracer of every value (non-negative integers).
+    clip, min_spread : float
+        As :func:`_clipped_stats`.
+    spread : numpy.ndarray
+        Per cell (indexed by ``key``): the spread D has across the cell.
+    offsets : tuple of numpy.ndarray
+        Per value: arrays whose mean over each cell's kept values is returned (the
+        samples' offsets from the centre).
+
+    Returns
+    -------
+    tuple
+        (cells: the distinct keys; per cell: mean, variance estimate (NaN for one
+        tracer), kept values n, dropped values, tracers G, sum_g n_g^2 / n^2, and a
+        tuple of the offsets' means).  The values of :func:`_clipped_stats` cell by cell
+        (:func:`_cell_stats_loop`, the slow reference it is tested against) up to the
+        round-off of summing in another order.
+    """
+    key = np.asarray(key)
+    v = np.asarray(v, float)
+    groups = np.asarray(groups, dtype=np.int64)
+    cells, ci = np.unique(key, return_inverse=True)
+    nc = cells.size
+    med = _group_median(v, ci, nc)
+    dev = np.abs(v - med[ci])
+    s = np.maximum(np.maximum(1.4826 * _group_median(dev, ci, nc), min_spread), np.asarray(spread).flat[cells])
+    # the spread between the tracers' means (each tracer once), in cells of three or more
+    P = int(groups.max()) + 1 if groups.size else 1
+    pairs, pl = np.unique(ci * P + groups, return_inverse=True)
+    pc = pairs // P                                             # the cell of each (cell, tracer)
+    tm = np.bincount(pl, weights=v) / np.bincount(pl)
+    tmed = _group_median(tm, pc, nc)
+    tmad = _group_median(np.abs(tm - tmed[pc]), pc, nc)
+    three = np.bincount(pc, minlength=nc) >= 3
+    s[three] = np.maximum(s[three], 1.4826 * tmad[three])
+    keep = dev <= clip * s[ci]
+    ck = ci[keep]
+    n = np.bincount(ck, minlength=nc)
+    nout = np.bincount(ci, minlength=nc) - n
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.bincount(ck, weights=v[keep], minlength=nc) / n
+        ng = np.bincount(pl[keep], minlength=pairs.size)
+        G = np.bincount(pc, weights=(ng > 0).astype(float), minlength=nc).astype(np.int64)
+        w = np.bincount(pc, weights=ng.astype(float) ** 2, minlength=nc) / n.astype(float) ** 2
+        # the leave-one-tracer-out jackknife: D_(-g) - D = -n_g (m_g - D) / (n - n_g)
+        resid = np.bincount(pl[keep], weights=v[keep] - mean[ck], minlength=pairs.size)    # n_g (m_g - D)
+        term = np.where(ng > 0, resid / (n[pc] - ng), 0.0) ** 2
+        cr = np.where(G >= 2, (G - 1) / G * np.bincount(pc, weights=term, minlength=nc), np.nan)
+        means = tuple(np.bincount(ck, weights=np.asarray(o, float)[keep], minlength=nc) / n for o in offsets)
+    return cells, mean, cr, n, nout, G, w, means
+
+
+def _cell_stats_loop(key, v, groups, clip, min_spread, spread, offsets):
+    """:func:`_cell_stats` cell by cell with :func:`_clipped_stats`: the slow reference."""
+    key = np.asarray(key)
+    starts = np.r_[0, np.nonzero(np.diff(key))[0] + 1] if key.size else np.zeros(0, int)
+    ends = np.r_[starts[1:], key.size] if key.size else np.zeros(0, int)
+    rows = []
+    for s, e in zip(starts, ends):
+        m, var, n, nout, ntr, w, keep = _clipped_stats(v[s:e], clip, min_spread, groups[s:e],
+                                                       np.asarray(spread).flat[key[s]])
+        rows.append((key[s], m, var, n, nout, ntr, w) + tuple(np.asarray(o)[s:e][keep].mean() for o in offsets))
+    cols = list(zip(*rows)) if rows else [()] * (7 + len(offsets))
+    cells, mean, cr, n, nout, G, w = (np.asarray(c) for c in cols[:7])
+    return (cells.astype(np.int64), mean.astype(float), cr.astype(float), n.astype(np.int64), nout.astype(np.int64),
+            G.astype(np.int64), w.astype(float), tuple(np.asarray(c, float) for c in cols[7:]))
+
+
 #: Classes of the change of D across a cell (|grad D| times the cell's reach, pass 1) in
 #: which the per-tracer variance is pooled (:func:`_pooled_sem`).
 _U_EDGES = (0.03, 0.1, 0.3)
@@ -250,6 +345,21 @@ def _gradient(F, finite, x, axis):
     g[..., 1:] += lo[..., 1:] * F[..., :-1]
     g[..., :-1] += hi[..., :-1] * F[..., 1:]
     return np.moveaxis(g, -1, axis), tuple(np.moveaxis(a, -1, axis) for a in (lo, me, hi))
+
+
+def _pass1_gradients(D, yt, zt):
+    """The gradients of a (z, y) table of D along y and z (:func:`_gradient`, between the
+    cells that have a D, the others filled from the nearest such cell,
+    :func:`granmri.tracers.fill_table`; ``yt``, ``zt`` the cells' centres, mm).
+
+    Returns (gy, weights of gy, gz, weights of gz), per mm.
+    """
+    D = np.asarray(D, float)
+    F = fill_table(D)
+    fin = np.isfinite(D)
+    gy, wy = _gradient(F, fin, yt, 1)
+    gz, wz = _gradient(F, fin, zt, 0)
+    return gy, wy, gz, wz
 
 
 def _gradient_variance(weights, V, axis):
@@ -350,9 +460,10 @@ def displacement_field(
 
 
 def _bin_links(links, tracks, *, grid, cell_width, slice_z, min_count, clip, min_spread, gradient_correction,
-               scene, source, diameter=None):
+               scene, source, diameter=None, cell_stats=_cell_stats):
     """The field of :func:`displacement_field` from its links (:func:`link_displacements`
-    of ``tracks``; ``tracks`` gives the default extent)."""
+    of ``tracks``; ``tracks`` gives the default extent).  ``cell_stats``: the per-cell
+    pass (:func:`_cell_stats`; :func:`_cell_stats_loop` is its slow reference)."""
     if cell_width is None:
         cell_width = float(np.ceil(tracks["y"].max())) if len(tracks) else 1.0
     ye = grid.edges("y", (0.0, float(cell_width)))
@@ -393,8 +504,6 @@ def _bin_links(links, tracks, *, grid, cell_width, slice_z, min_count, clip, min
         dzc = (zt[iz[ok]] - lz[ok])
         order = np.argsort(key, kind="stable")
         key, raw, pid, dyc, dzc = key[order], raw[order], pid[order], dyc[order], dzc[order]
-        starts = np.r_[0, np.nonzero(np.diff(key))[0] + 1] if key.size else np.zeros(0, int)
-        ends = np.r_[starts[1:], key.size] if key.size else np.zeros(0, int)
         vals = raw
         gy = gz = np.zeros((nz, ny))
         V1 = None
@@ -412,21 +521,15 @@ def _bin_links(links, tracks, *, grid, cell_width, slice_z, min_count, clip, min
             W = np.full((nz, ny), np.nan)
             oy = np.zeros((nz, ny))
             oz = np.zeros((nz, ny))
-            for s, e in zip(starts, ends):
-                k = key[s]
-                m, var, n, nout, ntr, w, keep = _clipped_stats(vals[s:e], clip, min_spread, pid[s:e], floor.flat[k])
-                C.flat[k] = n
-                O.flat[k] = nout
-                T.flat[k] = ntr
-                D.flat[k] = m if n >= min_count else np.nan
-                own.flat[k], W.flat[k] = var, w
-                oy.flat[k], oz.flat[k] = dyc[s:e][keep].mean(), dzc[s:e][keep].mean()
+            k, m, var, n, nout, ntr, w, (my, mz) = cell_stats(key, vals, pid, clip, min_spread, floor, (dyc, dzc))
+            C.flat[k], O.flat[k], T.flat[k] = n, nout, ntr
+            D.flat[k] = np.where(n >= min_count, m, np.nan)
+            own.flat[k], W.flat[k] = var, w
+            oy.flat[k], oz.flat[k] = my, mz
             if npass == 0:
                 # the gradient of pass 1 (the correction's, and the change of D across each
                 # cell that classes the pooled variance)
-                F = fill_table(D)
-                gz, wz = _gradient(F, np.isfinite(D), zt, 0)
-                gy, wy = _gradient(F, np.isfinite(D), yt, 1)
+                gy, wy, gz, wz = _pass1_gradients(D, yt, zt)
                 U = np.hypot(gy * hy[None, :], gz * hz[:, None])
             has = np.isfinite(D)
             var = _pooled_sem(own, W, T, U, has)
@@ -1003,17 +1106,15 @@ def displacement_field_per_step(tracks, field, *, step, min_count=3, clip=3.0, m
             # to the centre of the part of each cell tracers reach, as the average field
             yt, zt = cell_reach(field, "y")[2], cell_reach(field, "z")[2]
             D0 = np.asarray(field["D"].values, float)
-            F = fill_table(D0)
-            gz = _gradient(F, np.isfinite(D0), zt, 0)[0]
-            gy = _gradient(F, np.isfinite(D0), yt, 1)[0]
+            gy, _, gz, _ = _pass1_gradients(D0, yt, zt)
             vals = vals + gy[iz, iy] * (yt[iy] - ly[ok]) + gz[iz, iy] * (zt[iz] - lz[ok])
         key = (ik * nz + iz) * ny + iy
         # the links' median clip of _clipped_stats for every cell of every step at once (not its
         # floors from the tracers' spread and the change of D across the cell)
         g = pd.DataFrame({"k": key, "v": vals})
-        med = g.groupby("k")["v"].transform("median").to_numpy()
-        dev = np.abs(vals - med)
-        mad = pd.Series(dev).groupby(key).transform("median").to_numpy()
+        cells, ci = np.unique(key, return_inverse=True)
+        dev = np.abs(vals - _group_median(vals, ci, cells.size)[ci])
+        mad = _group_median(dev, ci, cells.size)[ci]
         keep = dev <= clip * np.maximum(1.4826 * mad, min_spread)
         st = g[keep].groupby("k")["v"].agg(["count", "mean", "std"])
         k = st.index.to_numpy()
