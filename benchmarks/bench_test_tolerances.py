@@ -1332,8 +1332,8 @@ _TRR = "tests/data_synthetic/test_transient_render.py::test_per_step_field_end_a
 ROWS += [
     Row("transient render (12 scans, K = 3, 4 slices): share of step cells with data", "transient_render", "cells",
         0.635, "lower", _TRR),
-    Row("transient render: per-step D RMS against each step's truth", "transient_render", "rms", 0.0254, "upper",
-        _TRR),
+    Row("transient render: per-step D RMS against each step's truth averaged over the cells", "transient_render",
+        "rms", 0.0249, "upper", _TRR),
     Row("transient render: first step's zones fitted (of 4)", "transient_render", "first_n", 2.5, "lower", _TRR,
         physical="most heights fitted"),
     Row("transient render: first step, median zone-centre error (mm)", "transient_render", "first_median", 0.379,

@@ -8,7 +8,7 @@ import pytest
 from scipy.special import erf
 
 from data_synthetic.mri import field_sampler, render_series, transient_field, widened_field
-from granmri.fields import make_field
+from granmri.fields import cell_means, make_field
 from granmri.mri import analyze
 from granmri.profiles import zone_table
 from granmri.transient import analyze_per_step, excavation_comparison
@@ -84,14 +84,20 @@ def transient_run():
 
 def transient_render_stats(tf, ps):
     """The per-step analysis ``ps`` of the step field ``tf`` checked against its truth:
-    ``cells`` the share of cells with data, ``rms`` the per-step D RMS, ``first_n`` /
+    ``cells`` the share of cells with data, ``rms`` the per-step D RMS against each step's
+    truth averaged over the cells (:func:`granmri.fields.cell_means`, what a cell measures;
+    the point truth at the cell centres gave 0.0148 +- 0.0027 over render seeds 0..29, the
+    cell means 0.0143 +- 0.0027), ``first_n`` /
     ``last_n`` the zones fitted at step 0 / 10, ``first_median`` / ``first_max`` and
     ``last_median`` / ``last_max`` their zone-centre errors (mm), ``end`` the detected end,
     ``p`` its p-value / alpha, ``shift`` the mean centre shift (mm), and the excavation
     comparison's ``rms_difference``, ``explained`` and ``rms_residual``.  Also used by
     benchmarks/bench_test_tolerances.py."""
     fld = ps.field
-    d = fld["D_step"].values - tf.interp(y=fld.y, z=fld.z)["D_step"].values
+    # at every cell where the step has data (measured_cell_means would keep only the cells where
+    # the pooled D has data: 0-4 fewer per seed)
+    truth = cell_means(tf[["D_step"]], fld)["D_step"].transpose("step", "z", "y").values
+    d = fld["D_step"].transpose("step", "z", "y").values - truth
     ok = np.isfinite(d)
     out = dict(cells=float(ok.mean()), rms=float(np.sqrt(np.mean(d[ok] ** 2))))
     zt = ps.zones
@@ -117,13 +123,13 @@ def test_per_step_field_end_and_excavation(transient_run):
     fld = ps.field
     assert fld["D_step"].shape == (11,) + res.field["D"].shape
     e = transient_render_stats(tf, ps)
-    # per-step D against the truth of each step (cells with data)
+    # per-step D against the truth of each step averaged over the cells (cells with data)
     # render seeds 0..29 (rows "transient render ..."): one of them (seed 21, this test's own)
     # ends at step 8 with a bootstrap support of 0.14, which the per-step analysis flags (its
     # warning); the end and the excavation comparison are read only where the end is not flagged,
     # and no seed gives a wrong end unflagged.  Bars at the 30-seed 4-sigma bounds.
     assert e["confident_wrong"] == 0.0, e
-    assert e["cells"] > 0.635 and e["rms"] <= 0.0254  # were 0.5, 0.05, 0.020
+    assert e["cells"] > 0.635 and e["rms"] <= 0.0249  # were 0.5, 0.05, 0.020, 0.0254 (the point truth)
     # the zone centre of the first step is 4 mm off, of the last on the truth
     # (each scan pair linked with its own prediction: with the pooled one the first step's
     # centre came out 3.8 mm off, on the stationary one; a step's fit scatters by ~0.3 mm)
