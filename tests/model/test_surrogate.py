@@ -74,17 +74,22 @@ def band_surrogate(seed, n=160, splits=S.DEFAULT_SPLITS):
                        1.0, 1.0, "", False, "", 0.0)
 
 
+def band_truth(scene, height=H0):
+    """The exact ensemble mean of the rigid band above, its mean height ``height`` (mm; H0 at
+    PAPER_RATIO), as a measured field of ``scene`` with D_sem 0.005."""
+    from scipy.special import ndtr
+
+    D = ndtr((height - BAND_Z[:, None]) / np.hypot(SIGMA, TAU)) * np.ones((1, BAND_Y.size))
+    return granmri.fields.make_field(BAND_Y, BAND_Z, D, np.full(D.shape, 0.005), scene=scene)
+
+
 def jackknife_honesty(seed, splits=S.DEFAULT_SPLITS, fits=40):
     """Fits of the exact truth (D_sem 0.005) to ``fits`` band surrogates (seeds 1000 seed + i):
     the coefficient of variation of their Monte Carlo errors, their RMS over the actual
     spread of the fitted values, and how many fall below half that spread.  Also used by
     benchmarks/bench_test_tolerances.py."""
-    from scipy.special import ndtr
-
     scene = load_scene("closed_h10")
-    D = ndtr((H0 - BAND_Z[:, None]) / np.hypot(SIGMA, TAU)) * np.ones((1, BAND_Y.size))
-    truth = granmri.fields.make_field(BAND_Y, BAND_Z, D, np.full(D.shape, 0.005), np.full(D.shape, 1000),
-                                      scene=scene)
+    truth = band_truth(scene)
     res = [S.fit_to_surrogate(truth, scene, band_surrogate(1000 * seed + i, splits=splits)) for i in range(fits)]
     v = np.array([f.value for f in res])
     e = np.array([f.error_mc for f in res])
@@ -107,11 +112,8 @@ def test_the_monte_carlo_error_is_honest_and_steady_on_a_band_of_known_noise():
 def test_leave_one_out_fits_near_the_minimum_are_those_of_the_whole_grid(monkeypatch):
     """The leave-one-out fits scan a window around the full fit's minimum (LOO_WINDOW steps),
     the whole grid where theirs reaches its end: any window gives the whole grid's values."""
-    from scipy.special import ndtr
-
     scene = load_scene("closed_h10")
-    D = ndtr((H0 + 3.0 - BAND_Z[:, None]) / np.hypot(SIGMA, TAU)) * np.ones((1, BAND_Y.size))   # ratio 2.0
-    truth = granmri.fields.make_field(BAND_Y, BAND_Z, D, np.full(D.shape, 0.005), scene=scene)
+    truth = band_truth(scene, H0 + 3.0)   # ratio 2.0
     sur = band_surrogate(5)
     got = {}
     for w in (1, 3, 10 ** 4):
