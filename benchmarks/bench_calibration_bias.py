@@ -5,9 +5,9 @@
 Parts (all by default), each printed and written into docs/calibration-bias.md:
 
 ``standin``
-    tests/model/montecarlo/test_calibrate.py's ``recovered_a_over_d`` (a split_glass field
-    made with a/d = 1.6 on 10 meshes, fitted back from trials 0.8, 1.6, 3.2 of 5 one-mesh
-    sub-ensembles) at ensemble seeds 0..N-1 (trial seeds 1000 + seed): the mean of
+    tests/model/montecarlo/test_calibrate.py's ``recovery_errors`` (``recovered_a_over_d``: a
+    split_glass field made with a/d = 1.6 on 10 meshes, fitted back from trials 0.8, 1.6, 3.2
+    of 5 one-mesh sub-ensembles) at ensemble seeds 0..N-1 (trial seeds 1000 + seed): the mean of
     a/d / 1.6 - 1 with its standard error, the median, and the pulls against the quoted error
     and against the error with the truth's own term (``error_with_truth_term``).
 ``truth``
@@ -61,14 +61,10 @@ def _field_like(proto, D):
 
 
 def standin(seeds, print_):
-    from tests.model.montecarlo.test_calibrate import error_with_truth_term, recovered_a_over_d
+    from tests.model.montecarlo.test_calibrate import recovery_errors
 
-    rows = []
-    for s in seeds:
-        c = recovered_a_over_d(s, 1000 + s)
-        rows.append((c.a_over_d / 1.6 - 1, (c.a_over_d - 1.6) / c.a_over_d_err,
-                     (c.a_over_d - 1.6) / error_with_truth_term(c), c.a_over_d_err / 1.6, c.exponent))
-    rel, pq, pt, err, ex = np.array(rows).T
+    e = [recovery_errors(s) for s in seeds]   # the measurement of the test's rows "a/d 1.6 recovered ..."
+    rel, pq, pt, err, ex = (np.array([d[k] for d in e]) for k in ("rel", "pull_quoted", "pull", "err", "exponent"))
     n = len(rel)
     print_(f"stand-in a/d 1.6, ensemble seeds {seeds[0]}..{seeds[-1]} ({n}):")
     print_(f"  a/d / 1.6 - 1: mean {rel.mean():+.4f} +- {rel.std(ddof=1) / np.sqrt(n):.4f} (standard error), "

@@ -577,14 +577,9 @@ def _tolb_mislinks(seed):
 
 
 def _tolb_recover(seed):
-    from tests.model.montecarlo.test_calibrate import recovered_a_over_d
+    from tests.model.montecarlo.test_calibrate import recovery_errors
 
-    from tests.model.montecarlo.test_calibrate import TRUTH_WIDTH, error_with_truth_term
-
-    c = recovered_a_over_d(seed, 1000 + seed)
-    return dict(pull=(c.a_over_d - 1.6) / error_with_truth_term(c), pull_quoted=(c.a_over_d - 1.6) / c.a_over_d_err,
-                err=c.a_over_d_err / 1.6, rel=c.a_over_d / 1.6 - 1, truth_w=c.width_measured / TRUTH_WIDTH - 1,
-                exponent=c.exponent, trials=c.a_over_d_err_trials / c.a_over_d_err)
+    return recovery_errors(seed)
 
 
 def _tolb_surrogate(seed):

@@ -81,6 +81,19 @@ def recovered_a_over_d(seed, cal_seed):
     return calibrate_a_over_d(measured, _glass(0.42), trial_values=(0.8, 1.6, 3.2), n=250, seed=cal_seed, groups=5)
 
 
+def recovery_errors(seed):
+    """How :func:`recovered_a_over_d` at ensemble seed ``seed`` (trial seed 1000 + ``seed``)
+    misses the true a/d 1.6: ``pull`` against :func:`error_with_truth_term`, ``pull_quoted``
+    against the quoted error, ``err`` the quoted error / 1.6, ``rel`` a/d / 1.6 - 1,
+    ``truth_w`` the stand-in truth's width / ``TRUTH_WIDTH`` - 1, ``exponent`` and ``trials``
+    (the trials' share of the error).  Also used by benchmarks/bench_test_tolerances.py and
+    benchmarks/bench_calibration_bias.py (part ``standin``)."""
+    c = recovered_a_over_d(seed, 1000 + seed)
+    return dict(pull=(c.a_over_d - 1.6) / error_with_truth_term(c), pull_quoted=(c.a_over_d - 1.6) / c.a_over_d_err,
+                err=c.a_over_d_err / 1.6, rel=c.a_over_d / 1.6 - 1, truth_w=c.width_measured / TRUTH_WIDTH - 1,
+                exponent=c.exponent, trials=c.a_over_d_err_trials / c.a_over_d_err)
+
+
 def test_zone_width_grows_with_a():
     """Row "zone width ratio, a/d 3.2 over 0.8 ..." of docs/test-tolerances.md (ensemble
     seeds 0-9)."""
