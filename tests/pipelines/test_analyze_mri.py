@@ -1,5 +1,7 @@
 """pipelines/analyze_mri.py end to end on a small synthetic dataset, and its bad input."""
 
+import contextlib
+import io
 import json
 import shutil
 import sys
@@ -58,7 +60,14 @@ def dataset(tmp_path_factory):
     return make_small_dataset(tmp_path_factory.mktemp("mri") / "ds")
 
 
-def _run(args, capsys):
+def _run(args, capsys=None):
+    """analyze_mri.py ``args``: (return code, stdout, stderr), read from pytest's ``capsys``
+    or, without it (a benchmark's call), caught by redirecting both streams."""
+    if capsys is None:
+        out, err = io.StringIO(), io.StringIO()
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
+            rc = run_cli(analyze_mri.main, args, prog="analyze_mri.py")
+        return rc, out.getvalue(), err.getvalue()
     rc = run_cli(analyze_mri.main, args, prog="analyze_mri.py")
     cap = capsys.readouterr()
     return rc, cap.out, cap.err
@@ -295,9 +304,6 @@ def localizer_bottom(tmp, seed):
     """analyze_mri.py on a reference study (toy erf field, 2 scans, render ``seed``) written
     into ``tmp`` without --bottom: (the summary's bottom dict, the true bottom in mm, the
     return code, stderr).  Also used by benchmarks/bench_test_tolerances.py."""
-    import contextlib
-    import io
-
     from data_synthetic.mri import make_dataset
     from data_synthetic.study import write_reference_study
 
@@ -308,11 +314,8 @@ def localizer_bottom(tmp, seed):
     f = make_field(y, z, 0.5 * (1 + erf((Y - 20) / 1.5)), source="toy")
     make_dataset(f, load_scene("open_y066"), tmp / "ds", n_scans=2, z_range=(0.4, 2.0), fov_x=25.0, seed=seed)
     st = write_reference_study(tmp / "ds", tmp / "study", other_after=0)
-    err = io.StringIO()
-    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
-        rc = run_cli(analyze_mri.main, [str(st.path), "--step", "2.5", "-o", str(tmp / "o"), "--no-progress"],
-                     prog="analyze_mri.py")
-    return _summary(tmp / "o")["study"]["bottom"] if rc == 0 else None, st.bottom_mm, rc, err.getvalue()
+    rc, _, err = _run([str(st.path), "--step", "2.5", "-o", str(tmp / "o"), "--no-progress"])
+    return _summary(tmp / "o")["study"]["bottom"] if rc == 0 else None, st.bottom_mm, rc, err
 
 
 def test_bottom_from_the_localizer(tmp_path):
