@@ -228,9 +228,15 @@ def plot_comparison(measured, reference, *, scene=None, title=None, cmp=None):
     -------
     matplotlib.figure.Figure
     """
+    return _draw_comparison(measured, reference, _difference(measured, reference), scene=scene, title=title, cmp=cmp)
+
+
+def _draw_comparison(measured, reference, difference, *, scene=None, title=None, cmp=None):
+    """:func:`plot_comparison` given ``difference``, :func:`_difference`'s (the reference's
+    cell means, the difference, its colour limit)."""
     import matplotlib.pyplot as plt
 
-    ref_i, diff, lim = _difference(measured, reference)
+    ref_i, diff, lim = difference
     # equal-aspect maps: the figure's height follows the field's z/y extent (a wide cell
     # in a fixed 4.2 in left a blank band under the title)
     yv, zv = measured["y"].values, measured["z"].values
@@ -283,14 +289,14 @@ def write_comparison(measured, reference, out, *, scene=None, analysis_summary=N
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    check_same_cell(measured, reference)
-    # the reference's cell means once: the numbers, both figures and the page all read them
-    # (cell_means keeps a field that is on the measured cells already as it is)
-    ref_i = cell_means(reference, measured)
-    cmp = compare_fields(measured, ref_i)
+    cmp = compare_fields(measured, reference)   # the reference itself: it checks the cell
+    # the reference's cell means and the difference once: both figures and the page read them
+    difference = _difference(measured, reference)
+    ref_i, diff, lim = difference
     title = title or f"{dataset}: measured vs {reference_name}"
     write_json(out / "comparison.json", cmp)
-    save_figure(plot_comparison(measured, ref_i, scene=scene, title=title, cmp=cmp), out / "comparison.png")
+    save_figure(_draw_comparison(measured, reference, difference, scene=scene, title=title, cmp=cmp),
+                out / "comparison.png")
     s = analysis_summary or {}
     along = cmp["along"]
     other = "z" if along == "y" else "y"
@@ -333,7 +339,6 @@ def write_comparison(measured, reference, out, *, scene=None, analysis_summary=N
     text = "\n".join(lines) + "\n"
     write_text(out / "summary.md", text)
 
-    ref_i, diff, lim = _difference(measured, ref_i)
     fig = plt.figure(figsize=(15, 9.5))
     gs = fig.add_gridspec(3, 3, height_ratios=[0.2, 0.8, 0.8], hspace=0.45, wspace=0.6)
     axt = fig.add_subplot(gs[0, :])

@@ -72,7 +72,7 @@ def test_write_comparison_report(tmp_path):
     assert "0.100" in (tmp_path / "summary.md").read_text()
 
 
-def test_fields_of_different_cells_are_refused():
+def test_fields_of_different_cells_are_refused(tmp_path):
     """analyze_mri.py --compare against a field of another cell printed an RMS."""
     from granmri.compare import check_field_scene
 
@@ -83,6 +83,10 @@ def test_fields_of_different_cells_are_refused():
     moved.attrs["scene"] = "{}"
     with pytest.raises(ValueError, match=r"covers y 100.25..139.75.*only 0% of the measured field's cells"):
         compare_fields(open_field(), moved)
+    # and the report (its cell means, on the measured cells, would pass the overlap test)
+    for other, match in ((closed_field(), "another cell"), (moved, "only 0% of the measured field's cells")):
+        with pytest.raises(ValueError, match=match):
+            write_comparison(open_field(), other, tmp_path)
 
     class Scene:
         width, height = 40.0, 34.0
