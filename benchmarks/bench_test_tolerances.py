@@ -1831,12 +1831,8 @@ def main(argv=None):
         v = v[np.isfinite(v)]  # a quantity undefined for a seed (e.g. a flagged transient end) is left out
         mean, sd = float(v.mean()), float(v.std(ddof=1))
         bound = _bound(row, mean, sd)
-        sense = {"upper": "< ", "lower": "> ", "abs": f"\\|v - {row.expected:.4g}\\| < ", "info": "",
-                 "range": ""}[row.kind]
-        if row.kind == "range":
-            bar, shown = f"{row.bar:.4g} .. {row.hi:.4g}", f"{bound[0]:.4g} .. {bound[1]:.4g}"
-        else:
-            bar, shown = ("-" if row.kind == "info" else f"{sense}{row.bar:.4g}"), f"{bound:.4g}"
+        bar = bar_text(row)
+        shown = f"{bound[0]:.4g} .. {bound[1]:.4g}" if row.kind == "range" else f"{bound:.4g}"
         verdict = _verdict(row, v, bound)
         if v.size < n_all:
             verdict = f"{verdict} (defined for {v.size} of {n_all} seeds)"
@@ -1863,6 +1859,23 @@ def main(argv=None):
     print(f"wrote {out}")
 
 
+def bar_text(row):
+    """The bar column of ``row`` in docs/test-tolerances.md (also read by
+    tests/test_tolerance_rows.py)."""
+    if row.kind == "range":
+        return f"{row.bar:.4g} .. {row.hi:.4g}"
+    if row.kind == "info":
+        return "-"
+    sense = {"upper": "< ", "lower": "> ", "abs": f"\\|v - {row.expected:.4g}\\| < "}[row.kind]
+    return f"{sense}{row.bar:.4g}"
+
+
+def doc_row_name(cell):
+    """A row's name from the first cell of its line in docs/test-tolerances.md: without its
+    date mark or the escapes of its "|" (also read by tests/test_tolerance_rows.py)."""
+    return re.sub(r" \((re-)?measured [^)]*\)$", "", cell).replace("\\|", "|")
+
+
 def _replace_rows(path, new_lines, mark):
     """Replace in the doc at ``path`` the table rows named like ``new_lines`` (the first
     cell), each name marked with ``mark``; rows the doc does not have yet are added at the
@@ -1870,9 +1883,7 @@ def _replace_rows(path, new_lines, mark):
     text = path.read_text()
     lines = text.split("\n")
     end = lines.index(INVENTORY) if INVENTORY in lines else len(lines)  # the inventory's table is not the rows'
-    def key(cell):  # the row's name without its date mark or the escapes of its "|"
-        return re.sub(r" \((re-)?measured [^)]*\)$", "", cell).replace("\\|", "|")
-
+    key = doc_row_name
     index = {key(ln.split(" | ")[0]): i for i, ln in enumerate(lines[:end]) if ln.startswith("| ")}
     last = max(index.values())
     added = []
