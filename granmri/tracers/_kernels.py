@@ -16,6 +16,22 @@ from numba import njit
 
 
 @njit(cache=True)
+def _gauss_weights(d0, m, inv, q_step, w, d):
+    """w[j] = exp(-(d0 + j)^2 inv), d[j] = d0 + j for j < m, by the recurrence
+    w[j + 1] = w[j] q[j], q[j] = exp(-(2 (d0 + j) + 1) inv) = q[j - 1] q_step (q_step =
+    exp(-2 inv)); the start is exact again every 8 steps (no drift of the products)."""
+    for j in range(m):
+        dj = d0 + j
+        d[j] = dj
+        if j % 8 == 0:
+            w[j] = np.exp(-dj * dj * inv)
+            q = np.exp(-(2.0 * dj + 1.0) * inv)
+        else:
+            w[j] = w[j - 1] * q
+            q *= q_step
+
+
+@njit(cache=True)
 def weighted_centroid(sig, r0, c0, sigma_w, half, max_iterations, tolerance, ring_radius=0.0):
     """Iterative Gaussian-weighted centroid (mean shift) of every spot.
 
@@ -52,38 +68,51 @@ def weighted_centroid(sig, r0, c0, sigma_w, half, max_iterations, tolerance, rin
     inv = 1.0 / (2.0 * sigma_w * sigma_w)
     m = 2 * half + 1
     wx = np.empty(m)
+    wxd = np.empty(m)
+    wy_ = np.empty(m)
+    wyd = np.empty(m)
+    q_step = np.exp(-2.0 * inv)
     for k in range(n):
         for _ in range(max_iterations):
             rb = int(np.rint(r[k]))
             cb = int(np.rint(c[k]))
             rb = min(max(rb, 0), H - 1)
             cb = min(max(cb, 0), W - 1)
-            for j in range(m):
-                dx = cb - half + j - c[k]
-                wx[j] = np.exp(-dx * dx * inv)
+            # the weights along each axis by recurrence, exp(-(d + 1)^2 inv) =
+            # exp(-d^2 inv) exp(-(2 d + 1) inv), three exponentials per axis
+            _gauss_weights(cb - half - c[k], m, inv, q_step, wx, wxd)
+            _gauss_weights(rb - half - r[k], m, inv, q_step, wy_, wyd)
             s = 0.0
             sr = 0.0
             sc = 0.0
+            x_lo = max(cb - half, 0)
+            x_hi = min(cb + half + 1, W)
             for i in range(m):
                 y = rb - half + i
                 if y < 0 or y >= H:
                     continue
                 dy = y - r[k]
-                wy = np.exp(-dy * dy * inv)
-                for j in range(m):
-                    x = cb - half + j
-                    if x < 0 or x >= W:
-                        continue
-                    dxx = x - c[k]
-                    if ring_radius > 0.0:
+                if ring_radius > 0.0:
+                    for x in range(x_lo, x_hi):
+                        dxx = x - c[k]
                         rho = np.sqrt(dy * dy + dxx * dxx)
                         t = rho - ring_radius
                         w = np.exp(-t * t * inv) / max(rho, 0.5) * sig[y, x]
-                    else:
-                        w = wy * wx[j] * sig[y, x]
-                    s += w
-                    sr += w * dy
-                    sc += w * dxx
+                        s += w
+                        sr += w * dy
+                        sc += w * dxx
+                else:  # the Gaussian weight is separable: row sums first
+                    wy = wy_[i]
+                    rs = 0.0
+                    rsx = 0.0
+                    for x in range(x_lo, x_hi):
+                        j = x - cb + half
+                        wv = wx[j] * sig[y, x]
+                        rs += wv
+                        rsx += wv * wxd[j]
+                    s += wy * rs
+                    sr += wy * rs * dy
+                    sc += wy * rsx
             if s <= 0.0:
                 break
             dr = min(max(sr / s, -1.0), 1.0)

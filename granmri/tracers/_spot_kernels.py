@@ -164,6 +164,7 @@ def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_
     lam_lo, lam_hi : float
         Bounds of ``lam``.
     max_iterations : int
+        Most Gauss-Newton steps.
     tolerance : float
         Stop when both coordinates move less than this, px.
 
@@ -171,10 +172,20 @@ def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_
     -------
     out : float64 array (n, 8)
         Columns row, col, a, b, lam, the matched filter ``sum w T sig / sqrt(sum
-        (w T)^2)`` at the final centre (the background known: its noise is the
-        image noise), the number of iterations (negative: the normal equations
+        (w T)^2)``, the number of iterations (negative: the normal equations
         were singular) and the amplitude's significance with the local background
-        free, ``b sum w Tc^2 / sqrt(sum (w Tc)^2)`` with ``Tc = T - <T>_w``.
+        free, ``b sum w Tc^2 / sqrt(sum (w Tc)^2)`` with ``Tc = T - <T>_w``.  The
+        matched filter and the free significance are taken in the window of the last
+        step (its centre and size within ``tolerance`` of the final ones), else (the
+        fit stopped at ``max_iterations``, or the size moved more) at the final centre.
+
+    Notes
+    -----
+    One pass over the window per step: its sums do not depend on ``a`` and ``b``
+    (the centre and size columns of the Jacobian are ``b`` times the unit-amplitude
+    ones), so the linear start (``a``, ``b`` by weighted least squares at the
+    starting centre) and the first step share a pass, and each pass also gives the
+    window sums of the matched filter.
     """
     H, W = sig.shape
     n = r0.size
@@ -183,49 +194,27 @@ def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_
     A = np.empty((5, 5))
     v = np.empty(5)
     r2sq = w_out * w_out
+    half = int(np.ceil(w_out + 0.5))
     for k in range(n):
         cy = r0[k]
         cx = c0[k]
         lam = 1.0
-        # linear start: a, b from the template at the starting centre
         a = 0.0
         b = 0.0
         it_done = 0
         failed = False
         skipped = False
-        sums_at_start = False
-        s0 = s1 = s11 = sy = s1y = g0 = g1 = g11 = 0.0
+        converged = False
         npar = 4
-        for it in range(max_iterations + 1):
-            half = int(np.ceil(w_out + 0.5))
+        s0 = s1 = s11 = sy = s1y = g0 = g1 = g11 = 0.0
+        for it in range(max(max_iterations, 1)):
+            # one pass: the window sums (s, g) and the unit-amplitude normal equations
             rb = int(np.rint(cy))
             cb = int(np.rint(cx))
-            r1 = w_in
-            r2 = w_out
-            if it == 0:
-                # a, b by linear least squares (weighted); the sums also give the matched
-                # filter of a spot that stays at its start (skipped or singular)
-                s0, s1, s11, sy, s1y, g0, g1, g11 = _window_sums(sig, cy, cx, lam, tab_t, inv_du, r1, r2)
-                sums_at_start = True
-                det = s0 * s11 - s1 * s1
-                if s0 <= 0.0 or abs(det) < 1e-300:
-                    failed = True
-                    break
-                a = (s11 * sy - s1 * s1y) / det
-                b = (s0 * s1y - s1 * sy) / det
-                sig_b = b * np.sqrt(max(s11 - s1 * s1 / s0, 0.0))
-                if sig_b < min_start:
-                    skipped = True
-                    break
-                if fit_size and sig_b >= size_amplitude:
-                    npar = 5
-                continue
-            # the normal equations in scalars (registers): J = (1, t, g dy, g dx, -b d u / lam)
-            sums_at_start = False
-            a00 = a01 = a02 = a03 = a04 = 0.0
-            a11 = a12 = a13 = a14 = 0.0
-            a22 = a23 = a24 = a33 = a34 = a44 = 0.0
-            v0 = v1 = v2 = v3 = v4 = 0.0
+            s0 = s1 = s11 = sy = s1y = g0 = g1 = g11 = 0.0
+            p2 = p3 = p4 = q2 = q3 = q4 = 0.0
+            h22 = h23 = h24 = h33 = h34 = h44 = 0.0
+            z2 = z3 = z4 = 0.0
             inv_lam = 1.0 / lam
             for y in range(max(rb - half, 0), min(rb + half + 1, H)):
                 dy = y - cy
@@ -238,61 +227,83 @@ def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_
                     if rr >= r2sq:
                         continue
                     rho = np.sqrt(rr)
-                    w = _taper(rho, r1, r2)
+                    w = _taper(rho, w_in, w_out)
                     u = rho * inv_lam
                     t, d = _table2(tab_t, tab_d, u, inv_du)
-                    res = sig[y, x] - a - b * t
+                    val = sig[y, x]
                     if rho > 1e-12:
-                        g = -b * d * inv_lam / rho
+                        g = -d * inv_lam / rho
                     else:
                         g = 0.0
                     j2 = g * dy
                     j3 = g * dx
-                    j4 = -b * d * u * inv_lam
+                    j4 = -d * u * inv_lam
                     wt1 = w * t
                     w2 = w * j2
                     w3 = w * j3
                     w4 = w * j4
-                    a00 += w
-                    a01 += wt1
-                    a02 += w2
-                    a03 += w3
-                    a04 += w4
-                    a11 += wt1 * t
-                    a12 += wt1 * j2
-                    a13 += wt1 * j3
-                    a14 += wt1 * j4
-                    a22 += w2 * j2
-                    a23 += w2 * j3
-                    a24 += w2 * j4
-                    a33 += w3 * j3
-                    a34 += w3 * j4
-                    a44 += w4 * j4
-                    v0 += w * res
-                    v1 += wt1 * res
-                    v2 += w2 * res
-                    v3 += w3 * res
-                    v4 += w4 * res
-            A[0, 0] = a00
-            A[0, 1] = A[1, 0] = a01
-            A[0, 2] = A[2, 0] = a02
-            A[0, 3] = A[3, 0] = a03
-            A[0, 4] = A[4, 0] = a04
-            A[1, 1] = a11
-            A[1, 2] = A[2, 1] = a12
-            A[1, 3] = A[3, 1] = a13
-            A[1, 4] = A[4, 1] = a14
-            A[2, 2] = a22
-            A[2, 3] = A[3, 2] = a23
-            A[2, 4] = A[4, 2] = a24
-            A[3, 3] = a33
-            A[3, 4] = A[4, 3] = a34
-            A[4, 4] = a44
-            v[0] = v0
-            v[1] = v1
-            v[2] = v2
-            v[3] = v3
-            v[4] = v4
+                    s0 += w
+                    s1 += wt1
+                    s11 += wt1 * t
+                    sy += w * val
+                    s1y += wt1 * val
+                    g0 += w * w
+                    g1 += w * wt1
+                    g11 += wt1 * wt1
+                    p2 += w2
+                    p3 += w3
+                    p4 += w4
+                    q2 += w2 * t
+                    q3 += w3 * t
+                    q4 += w4 * t
+                    h22 += w2 * j2
+                    h23 += w2 * j3
+                    h24 += w2 * j4
+                    h33 += w3 * j3
+                    h34 += w3 * j4
+                    h44 += w4 * j4
+                    z2 += w2 * val
+                    z3 += w3 * val
+                    z4 += w4 * val
+            if it == 0:
+                # linear start: a, b by weighted least squares at the starting centre
+                det = s0 * s11 - s1 * s1
+                if s0 <= 0.0 or abs(det) < 1e-300:
+                    failed = True
+                    break
+                a = (s11 * sy - s1 * s1y) / det
+                b = (s0 * s1y - s1 * sy) / det
+                sig_b = b * np.sqrt(max(s11 - s1 * s1 / s0, 0.0))
+                if sig_b < min_start:
+                    skipped = True
+                    break
+                if fit_size and sig_b >= size_amplitude:
+                    npar = 5
+                if max_iterations == 0:
+                    converged = True
+                    break
+            # the normal equations at the current a, b: J = (1, t, b j2, b j3, b j4)
+            bb = b * b
+            A[0, 0] = s0
+            A[0, 1] = A[1, 0] = s1
+            A[0, 2] = A[2, 0] = b * p2
+            A[0, 3] = A[3, 0] = b * p3
+            A[0, 4] = A[4, 0] = b * p4
+            A[1, 1] = s11
+            A[1, 2] = A[2, 1] = b * q2
+            A[1, 3] = A[3, 1] = b * q3
+            A[1, 4] = A[4, 1] = b * q4
+            A[2, 2] = bb * h22
+            A[2, 3] = A[3, 2] = bb * h23
+            A[2, 4] = A[4, 2] = bb * h24
+            A[3, 3] = bb * h33
+            A[3, 4] = A[4, 3] = bb * h34
+            A[4, 4] = bb * h44
+            v[0] = sy - a * s0 - b * s1
+            v[1] = s1y - a * s1 - b * s11
+            v[2] = b * (z2 - a * p2 - b * q2)
+            v[3] = b * (z3 - a * p3 - b * q3)
+            v[4] = b * (z4 - a * p4 - b * q4)
             for i in range(npar):
                 A[i, i] *= 1.0 + 1e-9
             if not _solve(A, v, npar):
@@ -304,24 +315,25 @@ def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_
             dc = min(max(v[3], -1.0), 1.0)
             cy += dr
             cx += dc
+            dlam = 0.0
             if npar == 5:
-                lam = min(max(lam + min(max(v[4], -0.25), 0.25), lam_lo), lam_hi)
-            it_done = it
+                lam_new = min(max(lam + min(max(v[4], -0.25), 0.25), lam_lo), lam_hi)
+                dlam = lam_new - lam
+                lam = lam_new
+            it_done = it + 1
             if abs(dr) < tolerance and abs(dc) < tolerance:
+                # the window sums of this pass serve the matched filter unless the size moved
+                converged = abs(dlam) < tolerance
                 break
-        # matched-filter weight of the amplitude at the final centre (the start's sums
-        # when the spot never moved)
-        if not sums_at_start:
-            f0, f1, f11, sy, s1y, g0, g1, g11 = _window_sums(sig, cy, cx, lam, tab_t, inv_du, w_in, w_out)
-        else:
-            f0, f1, f11 = s0, s1, s11
-        s22 = g11
-        wt = s1y / np.sqrt(s22) if s22 > 0 else 0.0
+        if not (converged or failed or skipped):
+            # stopped unconverged (or the size still moving): the window sums at the final centre
+            s0, s1, s11, sy, s1y, g0, g1, g11 = _window_sums(sig, cy, cx, lam, tab_t, inv_du, w_in, w_out)
+        wt = s1y / np.sqrt(g11) if g11 > 0 else 0.0
         # the amplitude's significance with the local background free: b sum w Tc^2 /
         # sqrt(sum w^2 Tc^2), Tc = T - <T>_w (noise units: the image noise)
-        m = f1 / f0 if f0 > 0 else 0.0
+        m = s1 / s0 if s0 > 0 else 0.0
         den = g11 - 2.0 * m * g1 + m * m * g0
-        out[k, 7] = b * (f11 - m * f1) / np.sqrt(den) if den > 0 else 0.0
+        out[k, 7] = b * (s11 - m * s1) / np.sqrt(den) if den > 0 else 0.0
         out[k, 0] = cy
         out[k, 1] = cx
         out[k, 2] = a
@@ -783,3 +795,159 @@ def axis_autocorrelation(img, lags):
                 tot_y += s
         out[k] = 0.5 * (tot_x / (H * (W - l)) + tot_y / ((H - l) * W))
     return out
+
+
+@njit(cache=True)
+def nearest_distances(r, c):
+    """Distance from every point (r, c) to its nearest other point, px (inf for a lone
+    point): the points sorted by row, each scanned outwards until the row gap exceeds
+    the nearest distance found.  The slow reference is ``_nearest_distances_numpy`` in
+    :mod:`granmri.tracers.location` (a k-d tree)."""
+    n = r.size
+    out = np.full(n, np.inf)
+    if n < 2:
+        return out
+    order = np.argsort(r, kind="mergesort")
+    rs = r[order]
+    cs = c[order]
+    for q in range(n):
+        best = np.inf
+        j = q + 1
+        while j < n:
+            dy = rs[j] - rs[q]
+            if dy * dy >= best:
+                break
+            dx = cs[j] - cs[q]
+            d2 = dy * dy + dx * dx
+            if d2 < best:
+                best = d2
+            j += 1
+        j = q - 1
+        while j >= 0:
+            dy = rs[q] - rs[j]
+            if dy * dy >= best:
+                break
+            dx = cs[j] - cs[q]
+            d2 = dy * dy + dx * dx
+            if d2 < best:
+                best = d2
+            j -= 1
+        out[order[q]] = np.sqrt(best)
+    return out
+
+
+@njit(cache=True)
+def template_tables(R, s, du, n):
+    """The template disc(u; R, s) (``_disc``) and its derivative on the grid u = k du,
+    k = 0 .. n - 1 (the derivative by central differences, one-sided at
+    the far end, 0 at u = 0: ``numpy.gradient``).  The slow reference is
+    ``_template_tables`` with ``engine="numpy"`` in :mod:`granmri.tracers.location`."""
+    t = np.empty(n)
+    for i in range(n):
+        t[i] = _disc(i * du, R, s)
+    d = np.empty(n)
+    d[0] = 0.0
+    for i in range(1, n - 1):
+        d[i] = (t[i + 1] - t[i - 1]) / (2.0 * du)
+    d[n - 1] = (t[n - 1] - t[n - 2]) / du
+    return t, d
+
+
+@njit(cache=True)
+def window_integrals(tab_t, tab_d, h, w_in, w_out):
+    """(background, free, lam, skew_factor, kappa) of ``_window_integrals`` in
+    :mod:`granmri.tracers.location` (its slow reference, ``engine="numpy"``): radial
+    integrals of the tapered window and the template at the midpoints of the tables'
+    grid (step ``h``)."""
+    n = int(np.ceil(w_out / h))
+    K = np.empty(n)
+    w = np.empty(n)
+    t = np.empty(n)
+    da = np.empty(n)
+    skk = 0.0
+    sk = 0.0
+    sw = 0.0
+    sk3 = 0.0
+    skt = 0.0
+    num = 0.0
+    den = 0.0
+    for i in range(n):
+        rho = i * h + 0.5 * h
+        x = min(max((w_out - rho) / (w_out - w_in), 0.0), 1.0)
+        wi = x * x * (3.0 - 2.0 * x)
+        ti = 0.5 * (tab_t[i] + tab_t[i + 1])
+        dti = 0.5 * (tab_d[i] + tab_d[i + 1])
+        dai = 2.0 * np.pi * h * rho
+        Ki = wi * ti
+        K[i] = Ki
+        w[i] = wi
+        t[i] = ti
+        da[i] = dai
+        skk += Ki * Ki * dai
+        sk += Ki * dai
+        sw += wi * dai
+        sk3 += Ki * Ki * Ki * dai
+        skt += Ki * ti * dai
+        num += wi * rho * rho * ti * dti
+        den += wi * dti * dti * rho
+    kk = np.sqrt(skk)
+    mt = sk / sw
+    f1 = 0.0
+    f2 = 0.0
+    for i in range(n):
+        tc = t[i] - mt
+        f1 += w[i] * tc * tc * da[i]
+        f2 += w[i] * w[i] * tc * tc * da[i]
+    free = f1 / np.sqrt(f2)
+    # sum (dK/drho)^2 da, the derivative as numpy.gradient (central, one-sided at the ends)
+    sd = 0.0
+    for i in range(n):
+        if i == 0:
+            g = (K[1] - K[0]) / h
+        elif i == n - 1:
+            g = (K[n - 1] - K[n - 2]) / h
+        else:
+            g = (K[i + 1] - K[i - 1]) / (2.0 * h)
+        sd += g * g * da[i]
+    kappa = -num / den if den > 0 else 0.0
+    return sk / kk, free / (skt / kk), 0.5 * sd / (kk * kk), sk3 / kk ** 3, kappa
+
+
+@njit(cache=True)
+def block_surface_span(med):
+    """(success, range, scatter) of the quadratic surface (``quadratic_surface``) fitted
+    to the block medians ``med`` (rows, cols) over block coordinates spread evenly on
+    [-1, 1]: the surface's range over the blocks and the medians' standard deviation
+    about it.  The slow reference is ``_block_surface_span_numpy`` in
+    :mod:`granmri.tracers.location`."""
+    nb_r, nb_c = med.shape
+    m = nb_r * nb_c
+    x = np.empty(m)
+    y = np.empty(m)
+    v = np.empty(m)
+    for i in range(nb_r):
+        yi = -1.0 + 2.0 * i / (nb_r - 1) if nb_r > 1 else -1.0
+        for j in range(nb_c):
+            q = i * nb_c + j
+            x[q] = -1.0 + 2.0 * j / (nb_c - 1) if nb_c > 1 else -1.0
+            y[q] = yi
+            v[q] = med[i, j]
+    coef, good = quadratic_surface(x, y, v, np.ones(m, np.bool_), 6)
+    if not good:
+        return False, 0.0, 0.0
+    lo = np.inf
+    hi = -np.inf
+    s1 = 0.0
+    s2 = 0.0
+    res = np.empty(m)
+    for q in range(m):
+        f = coef[0] + coef[1] * x[q] + coef[2] * y[q] + coef[3] * x[q] * x[q] + coef[4] * x[q] * y[q] \
+            + coef[5] * y[q] * y[q]
+        lo = min(lo, f)
+        hi = max(hi, f)
+        res[q] = v[q] - f
+        s1 += res[q]
+    mean = s1 / m
+    for q in range(m):
+        s2 += (res[q] - mean) ** 2
+    return True, hi - lo, np.sqrt(s2 / m)

@@ -364,9 +364,18 @@ class SpotProfile:
         return w_in, w_in + max(1.5, self.sigma_px)
 
 
-def _template_tables(profile, du=0.02):
+def _template_tables(profile, du=0.02, engine="numba"):
+    """The fit's template tables: (T, dT/du, du, w_in, w_out), T = the profile on the
+    grid u = k du from 0 to its window's outer radius + 2 px (u = rho / lam <= w_out
+    inside the window), its derivative by central differences (0 at u = 0)."""
     w_in, w_out = profile.window()
-    u = np.arange(0.0, w_out + 2.0, du)  # u = rho / lam <= w_out inside the window
+    if engine == "numba":
+        from granmri.tracers._spot_kernels import template_tables
+
+        n = np.arange(0.0, w_out + 2.0, du).size  # the grid of the reference
+        t, d = template_tables(float(profile.radius_px), float(profile.sigma_px), float(du), n)
+        return t, d, du, w_in, w_out
+    u = np.arange(0.0, w_out + 2.0, du)
     t = profile(u)
     d = np.gradient(t, du)
     d[0] = 0.0
@@ -469,16 +478,14 @@ def _background_surface(img, level, noise, block, engine="numba"):
         # blocks) spans more than 0.4 noise sigma and 6 of its standard errors (the
         # medians' scatter about it, noise and spots, times sqrt(6 / blocks)): a smooth
         # background, not the blocks' spots, makes it vary
-        from granmri.tracers._spot_kernels import quadratic_surface
+        if engine == "numba":
+            from granmri.tracers._spot_kernels import block_surface_span
 
-        by, bx = np.meshgrid(np.linspace(-1, 1, nb_r), np.linspace(-1, 1, nb_c), indexing="ij")
-        coef, good = quadratic_surface(bx.ravel(), by.ravel(), med.ravel(), np.ones(med.size, np.bool_), 6)
-        if good:
-            x, y = bx.ravel(), by.ravel()
-            fit = coef[0] + coef[1] * x + coef[2] * y + coef[3] * x * x + coef[4] * x * y + coef[5] * y * y
-            scatter = float(np.std(med.ravel() - fit))
-            if np.ptp(fit) < max(0.4 * noise, 6.0 * scatter * np.sqrt(6.0 / med.size)):
-                return level
+            good, span, scatter = block_surface_span(med)
+        else:
+            good, span, scatter = _block_surface_span_numpy(med)
+        if good and span < max(0.4 * noise, 6.0 * scatter * np.sqrt(6.0 / med.size)):
+            return level
     elif np.ptp(med) < noise:  # few blocks: the medians' range
         return level
     yc = (np.arange(nb_r) + 0.5) * br - 0.5
@@ -499,6 +506,18 @@ def _background_surface(img, level, noise, block, engine="numba"):
 
         return bilinear_rows_cols(pad, iy, fy, ix, fx)
     return _bilinear_numpy(pad, iy, fy, ix, fx)
+
+
+def _block_surface_span_numpy(med):
+    """Slow reference of :func:`granmri.tracers._spot_kernels.block_surface_span`."""
+    nb_r, nb_c = med.shape
+    by, bx = np.meshgrid(np.linspace(-1, 1, nb_r), np.linspace(-1, 1, nb_c), indexing="ij")
+    x, y = bx.ravel(), by.ravel()
+    coef, good = _quadratic_surface_numpy(x, y, med.ravel().astype(float), np.ones(med.size, bool), 6)
+    if not good:
+        return False, 0.0, 0.0
+    fit = coef[0] + coef[1] * x + coef[2] * y + coef[3] * x * x + coef[4] * x * y + coef[5] * y * y
+    return True, float(np.ptp(fit)), float(np.std(med.ravel() - fit))
 
 
 def _block_medians_numpy(img, nb_r, br, nb_c, bc):
@@ -608,7 +627,7 @@ def measure_profile(sig, rows_px, cols_px, rms_px, *, max_spots=60, order=None, 
     c = np.asarray(cols_px, float)
     if r.size < 3 or not np.isfinite(rms_px) or rms_px <= 0:
         return None
-    iso, h, r_fit, dr = _stack_selection(r, c, rms_px, sig.shape, max_spots, order)
+    iso, h, r_fit, dr = _stack_selection(r, c, rms_px, sig.shape, max_spots, order, engine)
     if iso is None:
         return None
     if engine == "numba":
@@ -621,17 +640,31 @@ def measure_profile(sig, rows_px, cols_px, rms_px, *, max_spots=60, order=None, 
     return None if fit is None else SpotProfile(fit[0], fit[1], int(iso.size))
 
 
-def _stack_selection(r, c, rms_px, shape, max_spots, order):
+def _nearest_distances(r, c, engine="numba"):
+    """Distance from every point (r, c) to its nearest other point, px (inf when alone)."""
+    if engine == "numba":
+        from granmri.tracers._spot_kernels import nearest_distances
+
+        return nearest_distances(np.asarray(r, np.float64), np.asarray(c, np.float64))
+    return _nearest_distances_numpy(r, c)
+
+
+def _nearest_distances_numpy(r, c):
+    """Slow reference of :func:`granmri.tracers._spot_kernels.nearest_distances` (a k-d tree)."""
+    if np.size(r) < 2:
+        return np.full(np.size(r), np.inf)
+    pts = np.column_stack([r, c]).astype(float)
+    return cKDTree(pts).query(pts, k=2)[0][:, 1]
+
+
+def _stack_selection(r, c, rms_px, shape, max_spots, order, engine="numba"):
     """The spots :func:`measure_profile` stacks: (indices or None with fewer than 3, the
     half-width ``h`` of their squares, the stacking radius ``3 rms_px + 2`` and the
     radius bin, px)."""
     r_fit = 3.0 * rms_px + 2.0
     h = int(np.ceil(r_fit))
     dr = max(0.1, min(0.25, rms_px / 6.0))
-    if r.size > 1:
-        dnn = cKDTree(np.column_stack([r, c])).query(np.column_stack([r, c]), k=2)[0][:, 1]
-    else:
-        dnn = np.full(r.size, np.inf)
+    dnn = _nearest_distances(r, c, engine)
     idx = np.arange(r.size) if order is None else np.asarray(order)
     iso = idx[dnn[idx] > 2.0 * r_fit]
     if iso.size < 3:
@@ -697,12 +730,12 @@ def _self_consistent_profile(sig, r, c, prof, order, *, max_spots=60, iterations
         fit_spots, radial_bins = _fit_spots_numpy, _radial_bins_numpy
     r = np.asarray(r, float)
     c = np.asarray(c, float)
-    iso, h, r_fit, dr = _stack_selection(r, c, prof.rms_px, sig.shape, max_spots, order)
+    iso, h, r_fit, dr = _stack_selection(r, c, prof.rms_px, sig.shape, max_spots, order, engine)
     if iso is None:
         return prof
     H, W = sig.shape
     for _ in range(int(iterations)):
-        tab_t, tab_d, du, w_in, w_out = _template_tables(prof)
+        tab_t, tab_d, du, w_in, w_out = _template_tables(prof, engine=engine)
         fits = fit_spots(sig, r[iso], c[iso], tab_t, tab_d, du, w_in, w_out, False, 1.0, 1.0, 10, 1e-3,
                          0.0, -np.inf)
         fr, fc = fits[:, 0], fits[:, 1]
@@ -783,9 +816,11 @@ def _fit_spots_numpy(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_l
         sig_b = b * np.sqrt(max(s11 - s1 * s1 / s0, 0.0)) if not failed else 0.0
         skipped = not failed and sig_b < min_start
         npar = 5 if (fit_size and not failed and sig_b >= size_amplitude) else 4
+        last, converged = (cy, cx, lam), max_iterations == 0  # the window of the last step
         for it in range(1, max_iterations + 1):
             if failed or skipped:
                 break
+            last = (cy, cx, lam)
             dy, dx, rho, w, v = window(cy, cx, lam)
             u = rho / lam
             t, d = table(tab_t, u), table(tab_d, u)
@@ -804,13 +839,18 @@ def _fit_spots_numpy(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_l
             dr, dc = np.clip(step[2], -1, 1), np.clip(step[3], -1, 1)
             cy += dr
             cx += dc
+            lam_prev = lam
             if npar == 5:
                 lam = min(max(lam + np.clip(step[4], -0.25, 0.25), lam_lo), lam_hi)
             it_done = it
             if abs(dr) < tolerance and abs(dc) < tolerance:
+                converged = abs(lam - lam_prev) < tolerance
                 break
-        dy, dx, rho, w, v = window(cy, cx, lam)
-        t = table(tab_t, rho / lam)
+        # the matched filter in the window of the last step (converged: centre and size
+        # within the tolerance of the final ones), else at the final centre
+        wy, wx, wl = last if converged and not (failed or skipped) else (cy, cx, lam)
+        dy, dx, rho, w, v = window(wy, wx, wl)
+        t = table(tab_t, rho / wl)
         s22 = ((w * t) ** 2).sum()
         wt = (w * t * v).sum() / np.sqrt(s22) if s22 > 0 else 0.0
         tc = t - ((w * t).sum() / w.sum() if w.sum() > 0 else 0.0)
@@ -820,7 +860,7 @@ def _fit_spots_numpy(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_l
     return out
 
 
-def _window_integrals(profile, tables=None):
+def _window_integrals(profile, tables=None, engine="numba"):
     """Integrals of the fit window (:meth:`SpotProfile.window`, taper ``w``) and the
     template ``T`` and its derivative, as radial integrals on the 0.02 px
     grid (the template tables' grid, :func:`_template_tables`, given or computed): a
@@ -842,8 +882,13 @@ def _window_integrals(profile, tables=None):
     """
     w_in, w_out = profile.window()
     if tables is None:
-        tables = _template_tables(profile)
+        tables = _template_tables(profile, engine=engine)
     tab_t, tab_d, h = tables[0], tables[1], tables[2]
+    if engine == "numba":
+        from granmri.tracers._spot_kernels import window_integrals
+
+        vals = window_integrals(tab_t, tab_d, float(h), float(w_in), float(w_out))
+        return dict(zip(("background", "free", "lam", "skew_factor", "kappa"), map(float, vals)))
     n = int(np.ceil(w_out / h))
     rho = np.arange(n) * h + 0.5 * h  # midpoints of the tables' grid
     x = np.clip((w_out - rho) / (w_out - w_in), 0.0, 1.0)
@@ -1312,7 +1357,7 @@ def locate(
         if diameter_px is None:
             d = prof.diameter_px
             sep = float(separation_px) if separation_px is not None else d
-        tab_t, tab_d, du, w_in, w_out = _template_tables(prof)
+        tab_t, tab_d, du, w_in, w_out = _template_tables(prof, engine=engine)
         adaptive = min_snr is None
         if adaptive:  # the bar: at most 0.75 % of the detections expected from noise (below)
             min_snr = 3.8
@@ -1368,7 +1413,7 @@ def locate(
         structured = not np.isscalar(surface)
         base = 0.0 if structured else level2
         lev = base if bg_fit is None else np.maximum(_surface_values(bg_fit), base)
-        integrals = _window_integrals(prof, (tab_t, tab_d, du))
+        integrals = _window_integrals(prof, (tab_t, tab_d, du), engine)
         bg_response, free_ratio = integrals["background"], integrals["free"]
         if structured:
             free_ratio = 1.0
