@@ -951,3 +951,61 @@ def block_surface_span(med):
     for q in range(m):
         s2 += (res[q] - mean) ** 2
     return True, hi - lo, np.sqrt(s2 / m)
+
+
+@njit(cache=True)
+def autocorrelation_halfwidth(a, L):
+    """The half-maximum lag (px) of the axis autocorrelation (``axis_autocorrelation``)
+    of the mean-subtracted float32 image ``a``, nan when undefined: the baseline is the
+    median at lags L/2, 3L/4 and L; lags 1, 2, ... are computed until the profile falls
+    to a quarter of lag 1 (at most L); the zero-lag value is extrapolated by a straight
+    line in (lag^2, log profile) through the positive lags, and the half maximum found by
+    linear interpolation.  The slow reference is ``_autocorrelation_halfwidth_numpy`` in
+    :mod:`granmri.tracers.location`."""
+    one = np.empty(1, np.int64)
+    base = np.median(axis_autocorrelation(a, np.array([L // 2, (3 * L) // 4, L], dtype=np.int64)))
+    prof = np.zeros(L + 1)
+    one[0] = 1
+    prof[1] = axis_autocorrelation(a, one)[0] - base
+    if not prof[1] > 0:
+        return np.nan
+    k = 1
+    while k < L:
+        k += 1
+        one[0] = k
+        prof[k] = axis_autocorrelation(a, one)[0] - base
+        if prof[k] <= 0.25 * prof[1]:
+            break
+    p1 = prof[1]
+    # straight line log(profile) = icpt + slope lag^2 through the positive lags 1..k
+    n = 0
+    mx = 0.0
+    my = 0.0
+    for l in range(1, k + 1):
+        if prof[l] > 0:
+            n += 1
+            mx += l * l
+            my += np.log(prof[l])
+    if n >= 2:
+        mx /= n
+        my /= n
+        sxy = 0.0
+        sxx = 0.0
+        for l in range(1, k + 1):
+            if prof[l] > 0:
+                dx = l * l - mx
+                sxy += dx * (np.log(prof[l]) - my)
+                sxx += dx * dx
+        slope = sxy / sxx
+        a0 = np.exp(my - slope * mx) if slope < 0 else p1
+    else:
+        a0 = 2.0 * p1
+    a0 = max(a0, p1)
+    for j in range(1, k + 1):
+        if prof[j] < 0.5 * a0:
+            if j == 1:
+                return min(max(0.5 * a0 / max(a0 - p1, 1e-30), 0.3), 1.0)
+            y0 = prof[j - 1]
+            y1 = prof[j]
+            return (j - 1) + (y0 - 0.5 * a0) / (y0 - y1)
+    return np.nan

@@ -406,29 +406,38 @@ def _autocorrelation_rms(sig, max_lag=40, engine="numba"):
     L = int(min(max_lag, H // 3, W // 3))
     if L < 3:
         return np.nan
-    if engine == "numba":
-        from granmri.tracers._spot_kernels import axis_autocorrelation as acf
-    else:
-        acf = _axis_autocorrelation_numpy
     a = sig.astype(np.float32)
     a -= np.float32(a.mean())
+    if engine == "numba":
+        from granmri.tracers._spot_kernels import autocorrelation_halfwidth
+
+        hw = float(autocorrelation_halfwidth(a, L))
+    else:
+        hw = _autocorrelation_halfwidth_numpy(a, L)
+    if not np.isfinite(hw):
+        return np.nan
+    # 1.08: the axis estimate's measured bias (0.83-1.0 of the fitted profile's rms over the
+    # families of benchmarks/bench_tracers.py, 0.92 typical; a start: the profile fit follows)
+    return float(1.08 * hw / 1.64)
+
+
+def _autocorrelation_halfwidth_numpy(a, L):
+    """Slow reference of :func:`granmri.tracers._spot_kernels.autocorrelation_halfwidth`:
+    the half-maximum lag of the axis autocorrelation of the mean-subtracted float32
+    image ``a`` (px; nan when undefined), the lags computed one at a time from 1 until
+    the profile falls below a quarter of lag 1 (or lag ``L``)."""
+    acf = _axis_autocorrelation_numpy
     base = float(np.median(acf(a, np.array([L // 2, (3 * L) // 4, L], dtype=np.int64))))
     prof = np.zeros(L + 1)
-    n_done, step = 1, 4  # lag 0 (the noise's variance) is not used
-    k = 2
-    while True:
-        if k >= n_done:
-            hi = min(n_done + step, L + 1)
-            prof[n_done:hi] = acf(a, np.arange(n_done, hi, dtype=np.int64)) - base
-            n_done = hi
-        if k == 2 and not prof[1] > 0:
-            return np.nan
-        if k >= L or prof[k] <= 0.25 * prof[1]:
-            break
+    prof[1] = acf(a, [1])[0] - base
+    if not prof[1] > 0:
+        return np.nan
+    k = 1
+    while k < L:
         k += 1
-    if n_done <= k + 1 and k + 1 <= L:  # the half-maximum needs the lag after the last one
-        prof[n_done:k + 2] = acf(a, np.arange(n_done, k + 2, dtype=np.int64)) - base
-        n_done = k + 2
+        prof[k] = acf(a, [k])[0] - base
+        if prof[k] <= 0.25 * prof[1]:
+            break
     p1 = prof[1]
     # lags from 1 down to a quarter of lag 1: log-linear in r^2 for a Gaussian
     lags = np.arange(1, k + 1)
@@ -443,18 +452,14 @@ def _autocorrelation_rms(sig, max_lag=40, engine="numba"):
         a0 = 2.0 * p1
     a0 = max(a0, p1)
     # half-maximum radius by linear interpolation
-    below = np.nonzero(prof[1:n_done] < 0.5 * a0)[0]
+    below = np.nonzero(prof[1:k + 1] < 0.5 * a0)[0]
     if below.size == 0:
         return np.nan
     j = below[0] + 1
     if j == 1:
-        hw = float(np.clip(0.5 * a0 / max(a0 - p1, 1e-30), 0.3, 1.0))
-    else:
-        y0, y1 = prof[j - 1], prof[j]
-        hw = (j - 1) + (y0 - 0.5 * a0) / (y0 - y1)
-    # 1.08: the axis estimate's measured bias (0.83-1.0 of the fitted profile's rms over the
-    # families of benchmarks/bench_tracers.py, 0.92 typical; a start: the profile fit follows)
-    return float(1.08 * hw / 1.64)
+        return float(np.clip(0.5 * a0 / max(a0 - p1, 1e-30), 0.3, 1.0))
+    y0, y1 = prof[j - 1], prof[j]
+    return float((j - 1) + (y0 - 0.5 * a0) / (y0 - y1))
 
 
 def _background_surface(img, level, noise, block, engine="numba"):

@@ -73,3 +73,23 @@ def test_gaussian_centroid_recurrence_matches_numpy():
         a = K0.weighted_centroid(sig, r0, c0, sw, half, it, 1e-3, 0.0)
         b = _weighted_centroid_numpy(sig, r0, c0, sw, half, it, 1e-3, 0.0)
         np.testing.assert_allclose(np.r_[a], np.r_[b], rtol=0, atol=1e-10)
+
+
+def test_autocorrelation_halfwidth_matches_numpy():
+    """The spot scale's half-maximum lag: the kernel (lags computed until the profile
+    falls to a quarter of lag 1) against the numpy loop, on Gaussian spots of 1 and 2.5
+    px and on pure noise (undefined: nan in both)."""
+    from granmri.tracers.location import _autocorrelation_halfwidth_numpy
+
+    rng = np.random.default_rng(6)
+    yy, xx = np.mgrid[0:96, 0:96]
+    for s in (1.0, 2.5):
+        img = sum(np.exp(-((yy - y) ** 2 + (xx - x) ** 2) / (2 * s * s)) for y, x in rng.uniform(5, 91, (30, 2)))
+        a = (img + rng.normal(0, 0.1, img.shape)).astype(np.float32)
+        a -= np.float32(a.mean())
+        got, want = K.autocorrelation_halfwidth(a, 32), _autocorrelation_halfwidth_numpy(a, 32)
+        assert 1.0 * s < got < 2.5 * s  # the half maximum of a Gaussian's autocorrelation: 1.665 s
+        np.testing.assert_allclose(got, want, rtol=1e-5)
+    a = rng.normal(size=(96, 96)).astype(np.float32)
+    a -= np.float32(a.mean())
+    assert np.isnan(K.autocorrelation_halfwidth(a, 32)) == np.isnan(_autocorrelation_halfwidth_numpy(a, 32))
