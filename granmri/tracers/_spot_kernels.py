@@ -56,6 +56,15 @@ def _taper(rho, r1, r2):
     return x * x * (3.0 - 2.0 * x)
 
 
+@njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"})
+def _chord(cx, dy2, r2sq, lo, hi, W):
+    """The columns [x_lo, x_hi) of the row at squared distance ``dy2`` from the centre
+    (column ``cx``) that can lie within the circle of squared radius ``r2sq`` (one column
+    of margin each side: the caller's exact test decides), within [lo, hi) and the image."""
+    h = np.sqrt(r2sq - dy2)
+    return max(lo, int(np.floor(cx - h)) - 1, 0), min(hi, int(np.floor(cx + h)) + 2, W)
+
+
 @njit(cache=True)
 def _solve(A, v, n):
     """Solve the symmetric positive system A x = v (n x n, Gaussian elimination with
@@ -109,7 +118,8 @@ def _window_sums(sig, cy, cx, lam, tab_t, inv_du, w_in, w_out):
         dy2 = dy * dy
         if dy2 >= r2sq:
             continue
-        for x in range(max(cb - half, 0), min(cb + half + 1, W)):
+        x_lo, x_hi = _chord(cx, dy2, r2sq, cb - half, cb + half + 1, W)
+        for x in range(x_lo, x_hi):
             dx = x - cx
             rr = dy2 + dx * dx
             if rr >= r2sq:
@@ -221,7 +231,8 @@ def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_
                 dy2 = dy * dy
                 if dy2 >= r2sq:
                     continue
-                for x in range(max(cb - half, 0), min(cb + half + 1, W)):
+                x_lo, x_hi = _chord(cx, dy2, r2sq, cb - half, cb + half + 1, W)
+                for x in range(x_lo, x_hi):
                     dx = x - cx
                     rr = dy2 + dx * dx
                     if rr >= r2sq:
