@@ -301,8 +301,42 @@ def _timed(fn, imgs, repeats=5):
     return (float(np.mean(walls)), float(np.mean(cpus))), outs
 
 
-def _ours(imgs, invert=False, **kw):
-    (dt, dc), dets = _timed(lambda im: locate(im, invert=invert, **kw), imgs)
+def _timed_pair(fa, fb, imgs, repeats=5):
+    """Both functions timed on the same images, their runs alternating (a, b, a, b, ...),
+    so that both see the same load of the shared machine: ((wall s, CPU s) of ``fa``,
+    (wall s, CPU s) of ``fb``), each the mean over the images of the best of
+    ``repeats`` runs (CPU: ``time.process_time``)."""
+    fa(imgs[0][0])  # warm-up (numba compilation, caches)
+    fb(imgs[0][0])
+    best = {0: ([], []), 1: ([], [])}
+    for im, _, _ in imgs:
+        bw, bc = [np.inf, np.inf], [np.inf, np.inf]
+        for _ in range(repeats):
+            for k, fn in enumerate((fa, fb)):
+                t0, c0 = time.perf_counter(), time.process_time()
+                fn(im)
+                bc[k] = min(bc[k], time.process_time() - c0)
+                bw[k] = min(bw[k], time.perf_counter() - t0)
+        for k in (0, 1):
+            best[k][0].append(bw[k])
+            best[k][1].append(bc[k])
+    return tuple((float(np.mean(best[k][0])), float(np.mean(best[k][1]))) for k in (0, 1))
+
+
+def _paired_times(g, t, imgs, invert=False, **kw):
+    """granmri's and trackpy's (at its best setting) CPU and wall ms per image, timed
+    alternately (:func:`_timed_pair`), written into the result dicts ``g`` and ``t``."""
+    (gw, gc), (tw, tc) = _timed_pair(lambda im: locate(im, invert=invert, **kw),
+                                     lambda im: trackpy_locate(im, t["diameter"], t["minmass"], invert), imgs)
+    g["ms"], g["wall_ms"], t["ms"], t["wall_ms"] = 1e3 * gc, 1e3 * gw, 1e3 * tc, 1e3 * tw
+
+
+def _ours(imgs, invert=False, time_it=True, **kw):
+    if time_it:
+        (dt, dc), dets = _timed(lambda im: locate(im, invert=invert, **kw), imgs)
+    else:
+        dt = dc = np.nan
+        dets = [locate(im, invert=invert, **kw) for im, _, _ in imgs]
     sc = [score(d, r, c) for d, (_, r, c) in zip(dets, imgs)]
     ey = np.concatenate([s["ey"] for s in sc])
     ex = np.concatenate([s["ex"] for s in sc])
@@ -317,12 +351,6 @@ def _ours(imgs, invert=False, **kw):
                 found=float(np.mean([s["found"] for s in sc])), false=float(np.mean([s["false"] for s in sc])),
                 p=p, z=z, bias=(float(ey.mean()) if ey.size else np.nan, float(ex.mean()) if ex.size else np.nan),
                 ms=1e3 * dc, wall_ms=1e3 * dt, n=int(np.mean([r.size for _, r, _ in imgs])))
-
-
-def _peer_time(imgs, best, invert=False):
-    """trackpy's (CPU ms, wall ms) per image at its best setting."""
-    (dt, dc), _ = _timed(lambda im: trackpy_locate(im, best["diameter"], best["minmass"], invert), imgs)
-    return 1e3 * dc, 1e3 * dt
 
 
 def rms_no_worse(g, t):
@@ -375,12 +403,14 @@ def bench_location(snrs, n_images, families=None):
         diameters = list(range(3, int(2 * ext + 4), 2))
         for snr in snrs:
             imgs = [family_image(rng, fam, snr) for _ in range(n_images)]
-            g = _ours(imgs, invert=invert)
+            g = _ours(imgs, invert=invert, time_it=tp is None)
             t = None
             if tp is not None:
                 t = trackpy_best(imgs, diameters, invert=invert)
                 if t is not None:
-                    t["ms"], t["wall_ms"] = _peer_time(imgs, t, invert)
+                    _paired_times(g, t, imgs, invert)
+                else:
+                    g = _ours(imgs, invert=invert)
             line = _row_line(fam, snr, g, t)
             print(line)
             lines.append(line)
@@ -388,9 +418,9 @@ def bench_location(snrs, n_images, families=None):
     if tp is not None:
         for noise in (400, 1200, 2400):
             imgs = [artificial_image(rng, noise) for _ in range(n_images)]
-            g = _ours(imgs)
+            g = _ours(imgs, time_it=False)
             t = trackpy_best(imgs, (3, 5, 7, 9, 11))
-            t["ms"], t["wall_ms"] = _peer_time(imgs, t)
+            _paired_times(g, t, imgs)
             g7 = _ours(imgs, diameter_px=7)
             fam = "trackpy.artificial (size 1.6, 12 bit)"
             line = _row_line(fam, f"noise {noise}", g, t)
@@ -403,8 +433,9 @@ def bench_location(snrs, n_images, families=None):
              "bias z: the larger of |mean error| / standard error over x and y (no measurable bias: z < 3); "
              "trackpy best: the odd diameter of the smallest RMS, minmass the lowest with <= 1 % false detections; "
              "trackpy found: the largest over the diameters; error ratio = trackpy / granmri RMS; speed ratio = "
-             "trackpy / granmri CPU time (time.process_time, same images, after warm-up, best of 5; wall times in "
-             "brackets, 5-7x longer on the loaded machine); RMS +- its standard error (delta method over the "
+             "trackpy / granmri CPU time (time.process_time, same images, after warm-up, best of 5, the two "
+             "timed alternately so that both see the same load; wall times in brackets, 5-7x longer on the loaded "
+             "machine); RMS +- its standard error (delta method over the "
              "matched spots); RMS granmri - trackpy, same spots: the two RMS over the true spots both found (trackpy "
              "at its best setting) and the standard error of the paired difference; all bars: RMS no worse than "
              "trackpy's best, found at least trackpy's, <= 1 % false, speed ratio >= 1.5, where 'no worse' is the "
