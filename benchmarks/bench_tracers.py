@@ -475,6 +475,115 @@ def paper_rms_study(n_sets, snr=5.0, n_images=2):
     return rows
 
 
+SUBPIXEL_READING = ["(reading, written by hand from the tables above: filled in below)"]
+SUBPIXEL_TITLE = "Location: the reference dataset's sub-pixel histogram (issue 12 item 2)"
+REFERENCE = ROOT / "data_synthetic" / "reference" / "mri_open_y066"
+
+
+def _near_integer_excess(f):
+    """Excess of positions within a tenth of a pixel of an integer, P / 0.2 - 1, and its
+    binomial standard error."""
+    f = np.asarray(f, float)
+    near = np.abs(f - np.round(f)) < 0.1
+    return float(near.mean() / 0.2 - 1.0), float(np.sqrt(0.2 * 0.8 / max(f.size, 1)) / 0.2)
+
+
+def subpixel_study(n_scans=20, n_noise=30, seed=5):
+    """Where the reference dataset's near-integer excess comes from: per-slice detections
+    (``locate`` as ``locate_scan`` calls it) matched to the truth, by signal-to-noise bin,
+    under variants that each remove one suspect; and the fixed points of the spot fit
+    from uniformly random starts on white pixel noise, per template.  Prints; returns
+    the lines of the doc section."""
+    from granmri.io import read_series
+    from granmri.tracers import SpotProfile, robust_background
+    from granmri.tracers._spot_kernels import fit_spots
+    from granmri.tracers.location import _template_tables
+
+    print(f"\n== {SUBPIXEL_TITLE}: {n_scans} scans ==")
+    series = read_series(REFERENCE)
+    truth = pd.read_csv(REFERENCE / "truth.csv.gz")
+    sz = np.asarray(series.slice_z, float)
+    dpx = 0.75 / PX
+    variants = {"default": {}, "candidates from 2.6 sigma (threshold)": "thr",
+                "converged (tolerance 1e-5 px, 100 iterations)": dict(tolerance_px=1e-5, max_iterations=100),
+                "no tilt correction, no size factor": dict(correct_tilt=False, fit_size=False),
+                "template blur floored at 0.8 px": "floor"}
+    got = {k: [] for k in variants}
+    profs = []
+    for s_ in range(min(n_scans, len(series))):
+        data = np.asarray(series.load(s_).data, float)
+        ts = truth[truth["scan"] == s_]
+        for k in range(data.shape[0]):
+            img = data[k]
+            tk = ts[np.abs(ts["z"] - sz[k]) < 0.8]  # seeds that reach slab k (radius 0.375 + half slab 0.4 mm)
+            for name, kw in variants.items():
+                if kw == "thr":
+                    kw = dict(threshold=2.6 * robust_background(img).noise / (2.0 * np.sqrt(np.pi) * 0.25 * dpx))
+                elif kw == "floor":
+                    a = got["default"][-1][1]
+                    kw = dict(profile=SpotProfile(a["profile_radius_px"], max(a["profile_sigma_px"], 0.8)))
+                df = locate(img, dpx, **kw)
+                if name == "default":
+                    profs.append((df.attrs.get("profile_radius_px", np.nan), df.attrs.get("profile_sigma_px", np.nan)))
+                snr = df["signal"].to_numpy() / df.attrs["noise"] if len(df) else np.zeros(0)
+                xy = df[["x_px", "y_px"]].to_numpy()
+                tr = np.full((len(df), 2), np.nan)
+                if len(tk) and len(df):
+                    d, i = cKDTree(tk[["x_px", "y_px"]].to_numpy()).query(xy)
+                    ok = d < 1.5
+                    tr[ok] = tk[["x_px", "y_px"]].to_numpy()[i[ok]]
+                got[name].append((np.c_[xy, snr, tr], dict(df.attrs)))
+    profs = np.array(profs)
+    lines = [f"Per-slice detections of the committed reference dataset ({n_scans} scans x {len(sz)} slices, "
+             f"`locate(slice, 0.75 mm / pixel)` as `locate_scan` calls it; measured profiles R "
+             f"{np.nanmin(profs[:, 0]):.2f}-{np.nanmax(profs[:, 0]):.2f} px, blur s {np.nanmin(profs[:, 1]):.2f}-"
+             f"{np.nanmax(profs[:, 1]):.2f} px), matched to the truth (seeds reaching the slab, nearest within 1.5 px). "
+             "Excess: positions (x and y) within a tenth of a pixel of an integer, P / 0.2 - 1 (0 when flat; "
+             "binomial standard error); slope: of the position error on the true offset from the pixel centre "
+             "(a pull to the pixel centres is negative).", "",
+             "| locate | SNR | detections | measured excess | true positions' excess | error RMS px | slope |",
+             "|---|---|---|---|---|---|---|"]
+    print("\n".join(lines[-2:]))
+    for name in variants:
+        a = np.concatenate([g[0] for g in got[name]])
+        for lo, hi in ((0, 8), (8, 15), (15, np.inf)):
+            m = (a[:, 2] >= lo) & (a[:, 2] < hi)
+            mt = m & np.isfinite(a[:, 3])
+            fm, ft = np.r_[a[m, 0], a[m, 1]], np.r_[a[mt, 3], a[mt, 4]]
+            em, sm = _near_integer_excess(fm)
+            et, st = _near_integer_excess(ft)
+            err = np.r_[a[mt, 0] - a[mt, 3], a[mt, 1] - a[mt, 4]]
+            slope = float(np.polyfit(ft - np.round(ft), err, 1)[0]) if err.size > 10 else np.nan
+            line = (f"| {name} | {lo:g}-{hi:g} | {int(m.sum())} | {100 * em:+.1f} +- {100 * sm:.1f} % | "
+                    f"{100 * et:+.1f} +- {100 * st:.1f} % | {np.sqrt(np.mean(err ** 2)):.3f} | {slope:+.4f} |")
+            print(line)
+            lines.append(line)
+    # the fit's fixed points on white noise from uniformly random starts: a property of the
+    # estimator and the template on the pixel grid, not of the starts or of any selection
+    rng = np.random.default_rng(seed)
+    lines += ["", f"Fixed points of the spot fit (`fit_spots`, fixed size, 50 iterations, tolerance 1e-5 px) from "
+              f"uniformly random starts on {n_noise} images of 256 x 256 px of white Gaussian noise (3000 starts "
+              "each; converged, positive amplitude): the excess within a tenth of a pixel of the integers, per "
+              "template.", "", "| template | fixed points | excess |", "|---|---|---|"]
+    print("\n".join(lines[-4:]))
+    for R, sg in ((1.92, 0.55), (1.92, 0.8), (0.0, 1.2), (0.0, 0.8)):
+        tabs = _template_tables(SpotProfile(R, sg))
+        f = []
+        for _ in range(n_noise):
+            img = rng.normal(0.0, 1.0, (256, 256))
+            r0, c0 = rng.uniform(10, 246, 3000), rng.uniform(10, 246, 3000)
+            out = fit_spots(img, r0, c0, *tabs, False, 1.0, 1.0, 50, 1e-5, 0.0, -np.inf)
+            ok = (out[:, 6] >= 0) & (out[:, 6] < 50) & (out[:, 3] > 0)
+            f.append(np.r_[out[ok, 0], out[ok, 1]])
+        f = np.concatenate(f)
+        e, se = _near_integer_excess(f)
+        kind = "Gaussian" if R == 0 else f"disc R {R}"
+        line = f"| {kind}, blur {sg} px | {f.size} | {100 * e:+.1f} +- {100 * se:.1f} % |"
+        print(line)
+        lines.append(line)
+    return lines
+
+
 def bench_refinement(n_images):
     """The cost and gain of each refinement step on a few families at SNR 10."""
     print("\n== 1b. what each refinement step costs and gains (SNR 10) ==")
@@ -835,6 +944,9 @@ def main(argv=None):
     ap.add_argument("--location-only", action="store_true",
                     help="only the location sections (1, 1b); they replace their sections of the table file")
     ap.add_argument("--no-table-file", action="store_true", help="do not write docs/mri-speed-accuracy.md")
+    ap.add_argument("--subpixel-study", action="store_true",
+                    help="only the study of the reference dataset's sub-pixel histogram (issue 12 item 2); "
+                         "replaces its section of the table file")
     ap.add_argument("--paper-rms-sets", type=int, default=0, metavar="N",
                     help="only the noise study of the paper seeds' position RMS at SNR 5 (N sets of 2 images); "
                          "prints, writes nothing")
@@ -844,6 +956,15 @@ def main(argv=None):
         return 2
     if args.paper_rms_sets:
         paper_rms_study(args.paper_rms_sets)
+        return 0
+    if args.subpixel_study:
+        from benchmarks._doc import write_doc_section
+
+        lines = subpixel_study()
+        if not args.no_table_file:
+            path = ROOT / "docs" / "mri-speed-accuracy.md"
+            write_doc_section(path, SUBPIXEL_TITLE, lines + [""] + SUBPIXEL_READING, verbatim=True)
+            print(f"\nwrote the sub-pixel section of {path}")
         return 0
     print("bench_tracers: timings on a shared, loaded 2-core machine (pessimistic)")
     check_artificial_copy()
