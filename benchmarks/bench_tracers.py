@@ -475,7 +475,24 @@ def paper_rms_study(n_sets, snr=5.0, n_images=2):
     return rows
 
 
-SUBPIXEL_READING = ["(reading, written by hand from the tables above: filled in below)"]
+SUBPIXEL_READING = [
+    "Reading (2026-12-20, from the run of `bench_tracers.py --subpixel-study`; numbers of that run): the faint "
+    "(SNR < 8) per-slice detections show +4.7 +- 1.2 % excess within a tenth of a pixel of the integers while the "
+    "true positions of the same detections are flat (+1.3 +- 1.2 %), so it is the estimator, not a selection of "
+    "seeds by their sub-pixel position; it is not a linear pull to the pixel centres (the error's slope on the "
+    "true offset is +0.011, a slight push away). Ruled out: the candidates' threshold (from 2.6 instead of 3.2 "
+    "sigma: +4.7 %), the fit's convergence (tolerance 1e-5 px, 100 iterations: +4.8 %), the start (the fit's "
+    "fixed points from uniformly random starts on pure noise show the same excess), the tilt correction and the "
+    "size factor (without both: +7.5 %, larger). The fixed points of the fit on white pixel noise depend on the "
+    "template: flat within 1 % for a Gaussian of 1.2 px and a disc with a 0.8 px edge, +6.1 % for the disc with "
+    "the 0.55 px edge the reference slices measure (their band-limited seeds, Gibbs ringing, give measured edge "
+    "blurs of 0.49-0.73 px), -10.9 % for a Gaussian of 0.8 px: a template with content near the pixel frequency "
+    "makes the noise-driven part of the position (at SNR < 8 it dominates: 0.3 px RMS) prefer some sub-pixel "
+    "offsets. Not fixed: flooring the template's blur at 0.8 px lowers the measured excess to +2.8 +- 1.3 % but "
+    "not its difference from the true positions' (+4.1 +- 1.8 %), and costs accuracy where the signal is "
+    "(0.142 -> 0.162 px RMS at SNR 8-15, 0.081 -> 0.088 at SNR > 15); a template band-limited to the pixel grid "
+    "only for the faint spots (a second table chosen per spot by its starting significance, with the bar's "
+    "window integrals of that template) is the candidate fix."]
 SUBPIXEL_TITLE = "Location: the reference dataset's sub-pixel histogram (issue 12 item 2)"
 REFERENCE = ROOT / "data_synthetic" / "reference" / "mri_open_y066"
 
@@ -889,7 +906,7 @@ def write_table(loc_lines, step_lines, link_results, setting_rows, full, path, s
              "issue 12, trackpy.artificial images, and the renderer's 0.75 mm seeds at",
              "0.156 mm pixels, 0.8 mm slices, PSF 0.1 mm, Rician noise, 1 seed per 8 mm^3, 2.5 mm steps).",
              f"Timings on a shared 2-core machine with other jobs running: pessimistic (location: CPU time, "
-             f"best of 5 runs per image). Peer: {TRACKPY}.", "",
+             f"best of 5 runs per image, ours and trackpy's alternately). Peer: {TRACKPY}.", "",
              "## Method in one paragraph", "", METHOD, "",
              "## Linking against trackpy (3-D tracer tables from locate_series, 16 px steps)", "",
              "| linker | links | wrong % | found % | strangers | time s |", "|---|---|---|---|---|---|"]

@@ -24,17 +24,6 @@ from numba import njit
 
 
 @njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"})
-def _table(tab, u, inv_du):
-    """Linear interpolation of ``tab`` (grid step 1 / inv_du from 0) at u >= 0; 0 beyond."""
-    t = u * inv_du
-    i = int(t)
-    if i >= tab.size - 1:
-        return 0.0
-    f = t - i
-    return tab[i] * (1.0 - f) + tab[i + 1] * f
-
-
-@njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"})
 def _table2(tab_t, tab_d, u, inv_du):
     """Both tables at u (one index computation)."""
     t = u * inv_du
@@ -91,53 +80,6 @@ def _solve(A, v, n):
             s -= A[k, j] * v[j]
         v[k] = s / A[k, k]
     return True
-
-
-@njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"})
-def _window_sums(sig, cy, cx, lam, tab_t, inv_du, w_in, w_out):
-    """Sums over the tapered window (weight ``w``: 1 within ``w_in`` of (cy, cx), a
-    smoothstep to 0 at ``w_out``; pixels outside the image left out) of the template
-    ``t = T(rho / lam)`` and the image ``v``: (sum w, sum w t, sum w t^2, sum w v,
-    sum w t v, sum w^2, sum w^2 t, sum w^2 t^2).  The linear start and the matched
-    filter of :func:`fit_spots` both read them."""
-    H, W = sig.shape
-    half = int(np.ceil(w_out + 0.5))
-    rb = int(np.rint(cy))
-    cb = int(np.rint(cx))
-    r2sq = w_out * w_out
-    s0 = 0.0
-    s1 = 0.0
-    s11 = 0.0
-    sy = 0.0
-    s1y = 0.0
-    g0 = 0.0
-    g1 = 0.0
-    g11 = 0.0
-    for y in range(max(rb - half, 0), min(rb + half + 1, H)):
-        dy = y - cy
-        dy2 = dy * dy
-        if dy2 >= r2sq:
-            continue
-        x_lo, x_hi = _chord(cx, dy2, r2sq, cb - half, cb + half + 1, W)
-        for x in range(x_lo, x_hi):
-            dx = x - cx
-            rr = dy2 + dx * dx
-            if rr >= r2sq:
-                continue
-            rho = np.sqrt(rr)
-            w = _taper(rho, w_in, w_out)
-            t = _table(tab_t, rho / lam, inv_du)
-            v = sig[y, x]
-            wt = w * t
-            s0 += w
-            s1 += wt
-            s11 += wt * t
-            sy += w * v
-            s1y += wt * v
-            g0 += w * w
-            g1 += w * wt
-            g11 += wt * wt
-    return s0, s1, s11, sy, s1y, g0, g1, g11
 
 
 @njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"})
@@ -214,10 +156,10 @@ def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_
         it_done = 0
         failed = False
         skipped = False
-        converged = False
+        final = False  # the next pass only gives the window sums at the final centre
         npar = 4
         s0 = s1 = s11 = sy = s1y = g0 = g1 = g11 = 0.0
-        for it in range(max(max_iterations, 1)):
+        for it in range(max_iterations + 1):
             # one pass: the window sums (s, g) and the unit-amplitude normal equations
             rb = int(np.rint(cy))
             cb = int(np.rint(cx))
@@ -276,6 +218,8 @@ def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_
                     z2 += w2 * val
                     z3 += w3 * val
                     z4 += w4 * val
+            if final:
+                break
             if it == 0:
                 # linear start: a, b by weighted least squares at the starting centre
                 det = s0 * s11 - s1 * s1
@@ -290,9 +234,8 @@ def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_
                     break
                 if fit_size and sig_b >= size_amplitude:
                     npar = 5
-                if max_iterations == 0:
-                    converged = True
-                    break
+            if it == max_iterations:
+                break  # unconverged (or no steps): this pass was at the final centre
             # the normal equations at the current a, b: J = (1, t, b j2, b j3, b j4)
             bb = b * b
             A[0, 0] = s0
@@ -333,12 +276,11 @@ def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_
                 lam = lam_new
             it_done = it + 1
             if abs(dr) < tolerance and abs(dc) < tolerance:
-                # the window sums of this pass serve the matched filter unless the size moved
-                converged = abs(dlam) < tolerance
-                break
-        if not (converged or failed or skipped):
-            # stopped unconverged (or the size still moving): the window sums at the final centre
-            s0, s1, s11, sy, s1y, g0, g1, g11 = _window_sums(sig, cy, cx, lam, tab_t, inv_du, w_in, w_out)
+                # the window sums of this pass serve the matched filter unless the size moved:
+                # then one more pass, at the final centre, for them
+                if abs(dlam) < tolerance:
+                    break
+                final = True
         wt = s1y / np.sqrt(g11) if g11 > 0 else 0.0
         # the amplitude's significance with the local background free: b sum w Tc^2 /
         # sqrt(sum w^2 Tc^2), Tc = T - <T>_w (noise units: the image noise)
