@@ -203,6 +203,8 @@ def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_
                     g0 += w * w
                     g1 += w * wt1
                     g11 += wt1 * wt1
+                    if final:  # the window sums only
+                        continue
                     p2 += w2
                     p3 += w3
                     p4 += w4
