@@ -120,7 +120,15 @@ def series_accuracy(field, scene, acq, seed, label, print):
     res = analyze(series)
     t_an = time.perf_counter() - t0
     q = link_quality(res.tracks, "particle", truth_ids(res.tracks, truth), truth)
+    # the zone centres fitted to the tracers at their own positions (the default since
+    # 2026-12-20, granmri.profiles.tracer_zone_table) and, beside them, the cell fits (before)
     cmp = compare_fields(res.field, field)
+    cells = compare_fields(res.field, field, tracers=False)
+    dcl = np.array([r["diff"] for r in cells["zone_center_diff"]])
+    zcl = np.array([r["z_score"] for r in cells["zone_center_diff"]])
+    zs_c = np.array([r["z"] for r in cells["zone_center_diff"]])
+    own = res.field["zone_centre"].values - model_centres(field, res.field)
+    own_ok = np.isfinite(own)
     dc = np.array([r["diff"] for r in cmp["zone_center_diff"]])
     zs = np.array([r["z"] for r in cmp["zone_center_diff"]])
     zsc = np.array([r["z_score"] for r in cmp["zone_center_diff"]])
@@ -131,12 +139,13 @@ def series_accuracy(field, scene, acq, seed, label, print):
                                slice_z=series.slice_z, scene=series.meta["scene"] if isinstance(series.meta.get("scene"), dict) else None)
     assert np.allclose(t_bin["y"], res.field["y"]) and np.allclose(t_bin["z"], res.field["z"])
     vs_truth = compare_fields(res.field, t_bin)
+    vs_truth_cells = compare_fields(res.field, t_bin, tracers=False)
     # the centre differences over the measured fit's error alone (the tracers moved with the
     # field itself, so the field's own Monte Carlo noise is not a difference), with the
     # links as the independent samples (D_sem of analyze) and with the seeds
     zm = np.array([r["diff"] / r["measured_err"] for r in cmp["zone_center_diff"]])
     sem, links_per_seed = seed_sem(res.links, res.field)
-    by_seed = compare_fields(res.field.assign(D_sem=(("z", "y"), sem)), field)
+    by_seed = compare_fields(res.field.assign(D_sem=(("z", "y"), sem)), field, tracers=False)
     zsd = np.array([r["diff"] / r["measured_err"] for r in by_seed["zone_center_diff"]])
     dsd = np.array([r["diff"] for r in by_seed["zone_center_diff"]])
     dt = np.array([r["diff"] for r in vs_truth["zone_center_diff"]])
@@ -145,14 +154,21 @@ def series_accuracy(field, scene, acq, seed, label, print):
     ds_ = np.array([r["diff"] for r in samp["zone_center_diff"]])
     # the same with unweighted erf fits on both sides (without D_sem): where the field is not
     # an erf (the Monte Carlo band in the upper half) the centre depends on the fit's weights
-    plain = compare_fields(res.field.drop_vars("D_sem", errors="ignore"), field.drop_vars("D_sem", errors="ignore"))
+    plain = compare_fields(res.field.drop_vars("D_sem", errors="ignore"), field.drop_vars("D_sem", errors="ignore"),
+                           tracers=False)
     du = np.array([r["diff"] for r in plain["zone_center_diff"]])
     n_heights = res.field["z"].size
     # the model over the whole cells (the comparison before 2026-12-20) beside the model over
     # the part of each cell that tracer centres reach (the default): the bottom row in detail
-    whole = compare_fields(res.field, field, reach=False)
+    whole = compare_fields(res.field, field, reach=False, tracers=False)
     dw = np.array([r["diff"] for r in whole["zone_center_diff"]])
-    bottom = bottom_row(res.field, field, t_bin, cmp, whole, vs_truth)
+    bottom = bottom_row(res.field, field, t_bin, cells, whole, vs_truth_cells)
+    b0 = cmp["zone_center_diff"][0]
+    bottom["text_tracers"] = (f"the tracer fits: measured {b0['measured']:.3f} (s.e. {b0['measured_err']:.3f}), the model at "
+                              f"the same tracers {b0['reference']:.3f} (diff {b0['diff']:+.3f}, {b0['z_score']:+.1f} s.e.), "
+                              f"the model's own centre {model_centres(field, res.field)[0]:.3f} (diff {own[0]:+.3f}), the "
+                              f"true tracks' tracer fit {vs_truth['zone_center_diff'][0]['reference']:.3f} (the pipeline's "
+                              f"own error {vs_truth['zone_center_diff'][0]['diff']:+.3f})")
     xy, zr = position_errors(res.tracks, truth)
     row = dict(label=label, render_s=t_render, analysis_s=t_an, wrong_pct=q["wrong_pct"], found_pct=q["found_pct"],
                links=q["links"], rms=cmp["rms"], n_cells=cmp["n_cells"], zone_max=float(np.abs(dc).max()),
@@ -169,18 +185,30 @@ def series_accuracy(field, scene, acq, seed, label, print):
                per_height=list(zip(zs.tolist(), dc.tolist(), zsc.tolist())),
                rms_whole=whole["rms"], zone_max_whole=float(np.abs(dw).max()),
                zone_at_whole=float(np.array([r["z"] for r in whole["zone_center_diff"]])[np.argmax(np.abs(dw))]),
-               others_max=float(np.abs(dc[1:]).max()), others_max_whole=float(np.abs(dw[1:]).max()),
-               worse_heights=int(np.sum(np.abs(dc[1:]) > np.abs(dw[1:]) + 1e-9)), bottom=bottom)
+               others_max=float(np.abs(dcl[1:]).max()), others_max_whole=float(np.abs(dw[1:]).max()),
+               worse_heights=int(np.sum(np.abs(dcl[1:]) > np.abs(dw[1:]) + 1e-9)), bottom=bottom,
+               pull_sd=float(np.nanstd(zsc, ddof=1)),
+               zone_max_cells=float(np.abs(dcl).max()), zone_at_cells=float(zs_c[np.argmax(np.abs(dcl))]),
+               n_zone_cells=int(dcl.size), z_max_cells=float(np.nanmax(np.abs(zcl))),
+               z_rms_cells=float(np.sqrt(np.nanmean(zcl ** 2))), pull_sd_cells=float(np.nanstd(zcl, ddof=1)),
+               own_max=float(np.nanmax(np.abs(own))), own_at=float(res.field["z"].values[own_ok][np.argmax(np.abs(own[own_ok]))]),
+               n_own=int(own_ok.sum()), estimator=cmp["zone_estimator"],
+               per_height_cells=list(zip(zs_c.tolist(), dcl.tolist(), zcl.tolist())))
     print(f"{label}: {row['n_scans']} scans of {row['shape']} rendered in {t_render:.1f} s; analysis {t_an:.1f} s")
     print(f"  wrong links {q['wrong_pct']:.2f} % of {q['links']} (bar <= 1 %: {'PASS' if q['wrong_pct'] <= 1 else 'FAIL'}), "
           f"links found {q['found_pct']:.1f} %")
     print(f"  D RMS vs truth {cmp['rms']:.4f} over {cmp['n_cells']} cells (bar <= 0.01: "
           f"{'PASS' if cmp['rms'] <= 0.01 else 'FAIL'})")
-    print(f"  zone centre max |diff| {row['zone_max']:.3f} mm at z = {row['zone_at']:.2f} mm over {dc.size} of "
-          f"{n_heights} heights (bar <= 0.1 mm at every height: "
+    print(f"  zone centre ({cmp['zone_estimator']} fits, the model at the same tracers) max |diff| {row['zone_max']:.3f} mm "
+          f"at z = {row['zone_at']:.2f} mm over {dc.size} of {n_heights} heights (bar <= 0.1 mm at every height: "
           f"{'PASS' if row['zone_max'] <= 0.1 and dc.size == n_heights else 'FAIL'})")
     print(f"  zone centre / its standard error (measured and model fits): max |z| {row['z_max']:.2f}, "
-          f"RMS {row['z_rms_score']:.2f} over {zsc.size} heights")
+          f"RMS {row['z_rms_score']:.2f}, sd {row['pull_sd']:.2f} over {zsc.size} heights")
+    print(f"  the tracer fits against the model's own centre (its D over each row's reach, erf fit on a fine grid): "
+          f"max |diff| {row['own_max']:.3f} mm at z = {row['own_at']:.2f} mm over {row['n_own']} heights")
+    print(f"  the cell fits (before 2026-12-20): zone centre max |diff| {row['zone_max_cells']:.3f} mm at z = "
+          f"{row['zone_at_cells']:.2f} mm over {dcl.size} heights; diff / s.e. max |z| {row['z_max_cells']:.2f}, "
+          f"RMS {row['z_rms_cells']:.2f}, sd {row['pull_sd_cells']:.2f}")
     print(f"  the same over the measured fit's error alone: max |z| {row['zm_max']:.1f}, RMS {row['zm_rms']:.2f}; "
           f"with the seeds as the independent samples of D_sem ({links_per_seed:.0f} links per seed in a cell): "
           f"max |z| {row['zsd_max']:.1f}, RMS {row['zsd_rms']:.2f} (zone centre max |diff| with these weights "
@@ -198,7 +226,30 @@ def series_accuracy(field, scene, acq, seed, label, print):
           f"bottom row max |diff| {row['others_max']:.3f} (reach) / {row['others_max_whole']:.3f} (whole) mm, "
           f"{row['worse_heights']} heights worse with the reach")
     print("  " + bottom["text"])
+    print("  bottom row, " + bottom["text_tracers"])
     return row
+
+
+def model_centres(field, like, *, step=0.02):
+    """The model's own zone centre at each profile (row) of ``like``: the erf fit
+    (:func:`granmri.profiles.fit_erf`, unweighted) of the model's D averaged over the part
+    of the row that tracer centres reach (nine heights), on a ``step`` mm grid of y inside
+    the reach; independent of where any tracer sits (the "truth" of a single realization's
+    estimate; the paired comparison of ``compare_fields`` reads the model at the tracers)."""
+    from granmri.fields import cell_reach
+    from granmri.profiles import fit_erf
+    from granmri.tracers import fill_table, table_interpolator
+
+    f = table_interpolator(field["y"].values.astype(float), field["z"].values.astype(float),
+                           fill_table(field["D"].transpose("z", "y").values.astype(float)))
+    ylo, yhi, _ = cell_reach(like, "y")
+    yy = np.arange(ylo.min(), yhi.max() + 1e-9, step)
+    out = []
+    for a, b in zip(*cell_reach(like, "z")[:2]):
+        D = np.mean([f(yy, np.full_like(yy, z)) for z in np.linspace(a, b, 9)], axis=0)
+        fit = fit_erf(yy, D)
+        out.append(fit.center if fit.ok else np.nan)
+    return np.array(out)
 
 
 def bottom_row(measured, field, t_bin, cmp, whole, vs_truth):
@@ -235,31 +286,49 @@ def bottom_row(measured, field, t_bin, cmp, whole, vs_truth):
 
 
 def bottom_row_sampling(field, scene, acq, slice_z, seeds, print):
-    """The sampling of the bottom row by the seeds alone: for each seed the true tracks of the
-    series (``data_synthetic.mri.true_tracks``: perfect location, heights and linking) binned
-    as ``analyze`` bins, against the model over the part of the cells tracer centres reach and
-    over the whole cells.  Prints and returns the mean and standard deviation over the seeds
-    of the bottom row's zone-centre difference, the fraction within 0.1 mm, the mean measured
-    D of the cells where the model is neither plateau beside the model's two means, and the
-    median standard deviation of the zone-centre difference above the bottom row."""
+    """The sampling of the zone centre by the seeds alone: for each seed the true tracks of
+    the series (``data_synthetic.mri.true_tracks``: perfect location, heights and linking)
+    binned as ``analyze`` bins, with four estimators of the zone-centre difference at every
+    height: the cell fits against the model over the part of the cells tracer centres reach
+    (``reach``, the comparison before 2026-12-20) and over the whole cells (``whole``), the
+    tracer fits against the model read at the same tracers (``tracers``, the comparison
+    since), and the tracer fits against the model's own centre (``own``,
+    :func:`model_centres`: what a single realization's centre scatters by around the
+    model's).  Prints and returns per estimator the bottom row's mean and standard
+    deviation over the seeds, its fraction within 0.1 mm, the fraction of seeds with every
+    height within 0.1 mm, the worst height's fraction, the pulls (difference over its
+    standard error: sd at the bottom row and over all heights), the mean measured D of the
+    bottom-row cells where the model is neither plateau beside the model's two means, and
+    the median standard deviation above the bottom row."""
     from data_synthetic.mri import true_tracks
     from granmri.compare import compare_fields
     from granmri.fields import cell_means
     from granmri.mri import displacement_field
 
-    diffs = {True: [], False: []}
-    above = {True: [], False: []}
+    keys = ("reach", "whole", "tracers", "own")
+    diffs = {k: [] for k in keys}
+    pulls = {k: [] for k in keys}
     Ds = []
+    own_c = None
+    nz = None
     for s in seeds:
         tr = true_tracks(field, scene, seed=int(s), acquisition=acq)
         fld = displacement_field(tr, step=acq.step, cell_width=float(scene.width), slice_z=slice_z,
                                  scene=scene.to_dict())
-        for reach in (True, False):
-            c = compare_fields(fld, field, reach=reach)
-            r = c["zone_center_diff"]
-            if len(r) == fld["z"].size:
-                diffs[reach].append(r[0]["diff"])
-                above[reach].append([x["diff"] for x in r[1:]])
+        nz = fld["z"].size
+        if own_c is None:
+            own_c = model_centres(field, fld)
+        for key, kw in (("reach", dict(tracers=False)), ("whole", dict(tracers=False, reach=False)), ("tracers", {})):
+            c = compare_fields(fld, field, **kw)
+            d, p = np.full(nz, np.nan), np.full(nz, np.nan)
+            idx = np.searchsorted(fld["z"].values, [r["z"] for r in c["zone_center_diff"]])
+            d[idx] = [r["diff"] for r in c["zone_center_diff"]]
+            p[idx] = [r["z_score"] for r in c["zone_center_diff"]]
+            diffs[key].append(d)
+            pulls[key].append(p)
+        d = fld["zone_centre"].values - own_c
+        diffs["own"].append(d)
+        pulls["own"].append(d / fld["zone_centre_err"].values)
         Ds.append(fld["D"].values[0])
     reachD = cell_means(field["D"], fld).values[0]
     wholeD = cell_means(field["D"], fld, reach=False).values[0]
@@ -267,24 +336,36 @@ def bottom_row_sampling(field, scene, acq, slice_z, seeds, print):
     Ds = np.array(Ds)[:, cols]
     out = dict(n=len(seeds), cols=fld["y"].values[cols].tolist(), D_mean=np.nanmean(Ds, 0).tolist(),
                D_se=(np.nanstd(Ds, 0, ddof=1) / np.sqrt(np.isfinite(Ds).sum(0))).tolist(),
-               D_reach=reachD[cols].tolist(), D_whole=wholeD[cols].tolist())
-    for reach in (True, False):
-        d = np.array(diffs[reach])
-        a = np.array(above[reach])
-        key = "reach" if reach else "whole"
-        out[key] = dict(mean=float(d.mean()), sd=float(d.std(ddof=1)), within=float(np.mean(np.abs(d) <= 0.1)),
-                        n=int(d.size), above_sd=float(np.median(a.std(0, ddof=1))),
-                        above_mean_max=float(np.abs(a.mean(0)).max()))
+               D_reach=reachD[cols].tolist(), D_whole=wholeD[cols].tolist(), z=fld["z"].values.tolist())
+    for key in keys:
+        d = np.array(diffs[key])
+        p = np.array(pulls[key])
+        ok = np.isfinite(d[:, 0])
+        within = np.where(np.isfinite(d), np.abs(d) <= 0.1, False)
+        per_h = within.mean(0)
+        out[key] = dict(mean=float(d[ok, 0].mean()), sd=float(d[ok, 0].std(ddof=1)), within=float(within[:, 0].mean()),
+                        n=int(ok.sum()), above_sd=float(np.median(np.nanstd(d[:, 1:], 0, ddof=1))),
+                        above_mean_max=float(np.nanmax(np.abs(np.nanmean(d[:, 1:], 0)))),
+                        all_within=float(within.all(1).mean()), worst_within=float(per_h.min()),
+                        worst_at=float(fld["z"].values[np.argmin(per_h)]),
+                        pull_sd_bottom=float(np.nanstd(p[:, 0], ddof=1)),
+                        pull_sd=float(np.nanstd(p[np.isfinite(p)], ddof=1)),
+                        pull_rms=float(np.sqrt(np.nanmean(p ** 2))),
+                        max_abs=float(np.nanmax(np.abs(d))), per_height_within=per_h.tolist())
     f = lambda v: ", ".join(f"{x:.3f}" for x in v)  # noqa: E731
-    print(f"bottom-row sampling by the seeds alone (true tracks of {out['n']} seeds {seeds[0]}..{seeds[-1]}, binned as "
-          f"analyze bins): cells y {f(out['cols'])} mm: mean measured D {f(out['D_mean'])} (s.e. {f(out['D_se'])}); "
-          f"model over the reach {f(out['D_reach'])}, over the whole cell {f(out['D_whole'])}")
-    for key in ("reach", "whole"):
+    print(f"zone-centre sampling by the seeds alone (true tracks of {out['n']} seeds {seeds[0]}..{seeds[-1]}, binned as "
+          f"analyze bins): bottom-row cells y {f(out['cols'])} mm: mean measured D {f(out['D_mean'])} (s.e. "
+          f"{f(out['D_se'])}); model over the reach {f(out['D_reach'])}, over the whole cell {f(out['D_whole'])}")
+    names = {"reach": "cell fits, the model over the reach", "whole": "cell fits, the model over the whole cells",
+             "tracers": "tracer fits, the model at the same tracers", "own": "tracer fits, the model's own centre"}
+    for key in keys:
         o = out[key]
-        print(f"  against the model over the {key if key == 'reach' else 'whole cells'}: bottom-row zone centre diff {o['mean']:+.3f} +- {o['sd']:.3f} mm "
-              f"(mean, sd over {o['n']} seeds; s.e. of the mean {o['sd'] / np.sqrt(o['n']):.3f}), within 0.1 mm in "
-              f"{100 * o['within']:.0f} %; above the bottom row: median sd {o['above_sd']:.3f} mm, largest |mean| "
-              f"{o['above_mean_max']:.3f} mm")
+        print(f"  {names[key]}: bottom-row diff {o['mean']:+.3f} +- {o['sd']:.3f} mm (mean, sd over {o['n']} seeds; "
+              f"s.e. of the mean {o['sd'] / np.sqrt(o['n']):.3f}), within 0.1 mm in {100 * o['within']:.0f} %; every height "
+              f"within 0.1 mm in {100 * o['all_within']:.0f} % of seeds (worst height z {o['worst_at']:.1f}: "
+              f"{100 * o['worst_within']:.0f} %; largest |diff| {o['max_abs']:.3f} mm); pull sd {o['pull_sd_bottom']:.2f} "
+              f"(bottom row), {o['pull_sd']:.2f} (all heights, RMS {o['pull_rms']:.2f}); above the bottom row: median sd "
+              f"{o['above_sd']:.3f} mm, largest |mean| {o['above_mean_max']:.3f} mm")
     return out
 
 
@@ -373,21 +454,39 @@ def main(argv=None):
           "Full-height 20-scan series of open_y066 (42 slices x 263 x 256 px), `granmri.mri.analyze` at its "
           "defaults against the truth.  Bars (issue 12): wrong links <= 1 %, D RMS <= 0.01, zone centre within "
           "0.1 mm at every height.", "",
-          "| seeds | render s | analysis s | wrong links % | links found % | D RMS | cells | zone centre max mm "
-          "(heights) | max (RMS) of centre diff / its s.e. | the same, measured s.e. only: D_sem, seed_sem | same, unweighted erf fits | vs the binned truth: D RMS, "
+          "| seeds | render s | analysis s | wrong links % | links found % | D RMS | cells | zone centre max mm, "
+          "tracer fits (heights) | max (RMS; sd) of centre diff / its s.e. | cell fits (before): zone centre max mm "
+          "(heights), max (RMS; sd) of diff / s.e. | tracer fits vs the model's own centre: max mm (heights) | "
+          "cell fits, measured s.e. only: D_sem, seed_sem | cell fits, unweighted | vs the binned truth: D RMS, "
           "zone centre max mm, max (RMS) of diff / measured s.e. | binned truth vs field: D RMS, zone centre max mm | in-plane RMS um | height RMS um |",
-          "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+          "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         md.append(f"| {r['label']} | {r['render_s']:.1f} | {r['analysis_s']:.1f} | {r['wrong_pct']:.2f} | "
                   f"{r['found_pct']:.1f} | {r['rms']:.4f} | {r['n_cells']} | {r['zone_max']:.3f} at z {r['zone_at']:.1f} "
-                  f"({r['n_zone']}/{r['n_heights']}) | {r['z_max']:.1f} ({r['z_rms_score']:.2f}) | "
+                  f"({r['n_zone']}/{r['n_heights']}) | {r['z_max']:.1f} ({r['z_rms_score']:.2f}; {r['pull_sd']:.2f}) | "
+                  f"{r['zone_max_cells']:.3f} at z {r['zone_at_cells']:.1f} ({r['n_zone_cells']}), {r['z_max_cells']:.1f} "
+                  f"({r['z_rms_cells']:.2f}; {r['pull_sd_cells']:.2f}) | {r['own_max']:.3f} at z {r['own_at']:.1f} "
+                  f"({r['n_own']}) | "
                   f"{r['zm_max']:.1f} ({r['zm_rms']:.2f}); {r['zsd_max']:.1f} ({r['zsd_rms']:.2f}) | "
                   f"{r['zone_max_unweighted']:.3f} ({r['n_zone_unweighted']}) | "
                   f"{r['rms_truth']:.4f}, {r['zone_max_truth']:.3f} ({r['n_zone_truth']}), {r['zt_max']:.1f} "
                   f"({r['zt_rms']:.2f}) | "
                   f"{r['rms_sampling']:.4f}, {r['zone_max_sampling']:.3f} | "
                   f"{r['xy_rms'] * 1000:.1f} | {r['z_rms'] * 1000:.1f} |")
-    md += ["", "The comparison is `granmri.compare.compare_fields`: the field averaged over each measured cell "
+    md += ["", "The zone centres (since 2026-12-20) are erf fits to the tracers themselves: one point per tracer and "
+           "height row, its links' mean D at its own mean (y, z), weighted by that mean's error, the tracers' y moved "
+           "along the centre line's slope to the row's height (`granmri.profiles.tracer_points`, "
+           "`tracer_zone_table`; `analyze` stores them in the field: `zone_centre`, `zone_centre_err`, ..., and the "
+           "points, `granmri.profiles.add_tracer_zones`), and `compare_fields` reads the model at the same tracers "
+           "(bilinear, as the renderer moves them) and fits it with the same weights; the error of a difference is the "
+           "measured fit's, scaled by the paired residuals' reduced chi^2 where above 1 (the model's shape, erf or not, "
+           "is shared by both fits).  A cell mean at a step narrower than a cell depends on where in the cell its few "
+           "tracers sit; a fit at the tracers' positions does not.  The model's own centre (its D averaged over each "
+           "row's reach, erf fit on a 0.02 mm grid; `model_centres`) does not depend on the tracers: the tracer fits "
+           "against it scatter by the sampling of a profile that is not an erf.  The cell fits (the comparison before): "
+           "`compare_fields(..., tracers=False)`, described next; the D_sem, seed_sem, unweighted and whole-cell "
+           "columns and the bottom-row detail are of the cell fits.", "",
+           "The cell fits of `granmri.compare.compare_fields(tracers=False)`: the field averaged over each measured cell "
            "(`granmri.fields.cell_means`) and its zone centre measured by the same estimator as the measured "
            "field's (erf fits at the measured cells, weighted by the measured D_sem); the standard error of a "
            "centre difference combines the measured fit's (from its D_sem) and the field's own (from the Monte "
@@ -417,21 +516,30 @@ def main(argv=None):
            f"instead: D RMS {rows[0]['rms_whole']:.4f}, zone centre max |diff| {rows[0]['zone_max_whole']:.3f} mm "
            f"at z {rows[0]['zone_at_whole']:.1f}; above the bottom row max |diff| {rows[0]['others_max']:.3f} mm "
            f"(reach) / {rows[0]['others_max_whole']:.3f} mm (whole cells), {rows[0]['worse_heights']} heights "
-           "worse with the reach.", ""]
+           "worse with the reach.  Bottom row, " + rows[0]["bottom"]["text_tracers"] + ".", ""]
     if samp is not None:
-        md += [f"Bottom-row sampling by the seeds alone ({samp['n']} seeds 1000..{999 + samp['n']}, "
+        md += [f"Zone-centre sampling by the seeds alone ({samp['n']} seeds 1000..{999 + samp['n']}, "
                "`data_synthetic.mri.true_tracks`: the true tracks binned as `analyze` bins, perfect location and "
-               "linking): cells y " + ", ".join(f"{v:.1f}" for v in samp["cols"]) + " mm: mean measured D "
+               "linking): bottom-row cells y " + ", ".join(f"{v:.1f}" for v in samp["cols"]) + " mm: mean measured D "
                + ", ".join(f"{v:.3f} +- {e:.3f}" for v, e in zip(samp["D_mean"], samp["D_se"]))
                + "; model over the reach " + ", ".join(f"{v:.3f}" for v in samp["D_reach"])
                + ", over the whole cell " + ", ".join(f"{v:.3f}" for v in samp["D_whole"]) + ".", "",
-               "| model averaged over | bottom-row zone centre diff, mean +- sd over seeds, mm | within 0.1 mm | "
-               "above the bottom row: median sd, largest abs mean, mm |", "|---|---|---|---|"]
-        md += [f"| {k} | {samp[k]['mean']:+.3f} +- {samp[k]['sd']:.3f} | {100 * samp[k]['within']:.0f} % | "
-               f"{samp[k]['above_sd']:.3f}, {samp[k]['above_mean_max']:.3f} |" for k in ("reach", "whole")]
+               "| estimator, against | bottom-row zone centre diff, mean +- sd over seeds, mm | bottom row within "
+               "0.1 mm | every height within 0.1 mm | worst height: within 0.1 mm | largest abs diff mm | pull sd: "
+               "bottom row, all heights | above the bottom row: median sd, largest abs mean, mm |",
+               "|---|---|---|---|---|---|---|---|"]
+        names = {"reach": "cell fits, the model over the reach (before)", "whole": "cell fits, the model over the whole cells",
+                 "tracers": "tracer fits, the model at the same tracers (the comparison now)",
+                 "own": "tracer fits, the model's own centre"}
+        md += [f"| {names[k]} | {samp[k]['mean']:+.3f} +- {samp[k]['sd']:.3f} | {100 * samp[k]['within']:.0f} % | "
+               f"{100 * samp[k]['all_within']:.0f} % | z {samp[k]['worst_at']:.1f}: {100 * samp[k]['worst_within']:.0f} % | "
+               f"{samp[k]['max_abs']:.3f} | {samp[k]['pull_sd_bottom']:.2f}, {samp[k]['pull_sd']:.2f} | "
+               f"{samp[k]['above_sd']:.3f}, {samp[k]['above_mean_max']:.3f} |" for k in ("reach", "whole", "tracers", "own")]
         md += [""]
-    md += ["Zone centre difference per height (realistic seeds), mm (difference over its standard error): "
+    md += ["Zone centre difference per height (realistic seeds, tracer fits), mm (difference over its standard error): "
            + ", ".join(f"{z:.1f}: {d:+.3f} ({zz:+.1f})" for z, d, zz in rows[0]["per_height"]), "",
+           "The same with the cell fits (before): "
+           + ", ".join(f"{z:.1f}: {d:+.3f} ({zz:+.1f})" for z, d, zz in rows[0]["per_height_cells"]), "",
            "Partial-volume heights of `locate_scan` on one realistic scan (z 6 .. 18 mm, 25 mm field of view, "
            "seeds 0 and 1; 0.8 mm spacing); bar a quarter of the spacing, 0.2 mm:", "",
            "| thickness mm | z_method | height RMS mm | bias mm | found % |", "|---|---|---|---|---|"]

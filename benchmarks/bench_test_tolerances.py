@@ -69,6 +69,7 @@ from tests.granmri.tracers.test_scan import (  # noqa: E402
     thick_slice_height_errors,
 )
 from tests.granmri.tracers.test_subpixel import faint_fraction_errors  # noqa: E402
+from tests.granmri.test_profiles_tracers import known_points, step_comparison, tracer_fit_pulls  # noqa: E402
 
 def _family(seed, family):
     e = family_errors(seed, family)
@@ -566,6 +567,23 @@ def _tolb_calibrate(seed):
     return out
 
 
+def _zonefit_known(seed):
+    """tests/granmri/test_profiles_tracers.py's known-erf fits: the pulls of draw ``seed`` (its
+    three rows), its middle row's centre error, and the sd of the 30 centre / width pulls of
+    draws seed*1000 .. + 29 (test_tracer_fit_errors_are_honest)."""
+    from granmri.profiles import tracer_zone_table
+
+    pts, like = known_points(seed)
+    t = tracer_zone_table(pts, like)
+    from tests.granmri.test_profiles_tracers import C0, W0
+
+    pc, pw = tracer_fit_pulls(seed, draws=30)
+    return dict(c_pull=float(np.max(np.abs((t["center"] - C0) / t["center_err"]))),
+                w_pull=float(np.nanmax(np.abs((t["width"] - W0) / t["width_err"]))),
+                c_err=float(t["center_err"].iloc[1]) if t["resolved"].iloc[1] else float("nan"),
+                sd30=float(np.std(pc, ddof=1)), mean30=float(np.mean(pc)), wsd30=float(np.nanstd(pw, ddof=1)))
+
+
 def _tolb_mislinks(seed):
     """test_mri.py::test_outliers_do_not_drag_a_cell's realistic part on render seed ``seed``."""
     from data_synthetic.mri import render_series
@@ -904,6 +922,9 @@ MEASUREMENTS = {
     "tolc_cap": _tolc_cap,
     "surrogate_jackknife": _surr_jackknife,
     "surrogate_jackknife4": lambda s: _surr_jackknife(s, splits=4),
+    # helper zonefit (2026-12-20): the zone centre fitted to the tracers (tests/granmri/test_profiles_tracers.py)
+    "zonefit_known": _zonefit_known,
+    "zonefit_step": lambda s: step_comparison(s)[0],
 }
 
 
@@ -1229,6 +1250,25 @@ ROWS += [Row("erf fit of a noisy step (161 samples, noise 0.03): (centre - truth
              physical="4 of the fit's own errors"),
          Row("erf fit of a noisy step: centre error (mm)", "erf_fit", "c_err", 0.0439, "upper", _EF),
          Row("erf fit of a noisy step: residual RMS / noise", "erf_fit", "rms", 0.2, "abs", _EF, 1.0)]
+_ZK = "tests/granmri/test_profiles_tracers.py::test_tracer_fit_recovers_a_known_centre_within_its_error"
+_ZH = "tests/granmri/test_profiles_tracers.py::test_tracer_fit_errors_are_honest"
+_ZS = "tests/granmri/test_profiles_tracers.py::test_cell_fit_is_biased_by_where_the_tracers_sit_and_the_tracer_fit_is_not"
+ROWS += [Row("tracer zone fit of a known erf (3 rows of 150 tracers, D and y errors): largest |centre - truth| / error",
+             "zonefit_known", "c_pull", 4.0, "upper", _ZK, physical="4 of the fit's own errors"),
+         Row("tracer zone fit of a known erf: largest |width - truth| / error", "zonefit_known", "w_pull", 4.0, "upper",
+             _ZK, physical="4 of the fit's own errors"),
+         Row("tracer zone fit of a known erf: centre error (mm) where the width is resolved", "zonefit_known", "c_err",
+             0.043, "upper", _ZK),
+         Row("tracer zone fit of a known erf: sd of 30 centre pulls", "zonefit_known", "sd30", 0.74, "abs", _ZH, 1.0),
+         Row("tracer zone fit of a known erf: mean of 30 centre pulls", "zonefit_known", "mean30", 0.73, "abs", _ZH,
+             physical="4 / sqrt(30) of unit pulls"),
+         Row("tracer zone fit of a known erf: sd of 30 width pulls", "zonefit_known", "wsd30", 0.95, "abs", _ZH, 1.0),
+         Row("near-step with the step cell's tracers on one side (6 rows): tracer fits' largest |diff| / s.e.",
+             "zonefit_step", "pull", 4.0, "upper", _ZS, physical="4 of the comparison's own errors"),
+         Row("near-step with the step cell's tracers on one side: tracer fits' largest |diff| (mm)", "zonefit_step",
+             "diff", 0.012, "upper", _ZS),
+         Row("near-step with the step cell's tracers on one side: cell fits' mean diff (mm)", "zonefit_step",
+             "cells_mean", 0.05, "lower", _ZS)]
 _EN = "tests/model/montecarlo/test_ensemble.py::test_closed_cell_moving_part_is_below_the_band"
 ROWS += [Row("closed_h10 (n = 24, scale 4): mean D of the bottom row", "mc_bottom", "bottom", 0.997, "lower", _EN),
          Row("closed_h10 (n = 24, scale 4): largest D of the top row", "mc_bottom", "top", 1e-12, "upper", _EN,

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from granmri.fields import cell_means, field_rms_difference, measured_cell_means, plot_field, scene_dict
-from granmri.profiles import plot_profiles, zone_table
+from granmri.profiles import plot_profiles, stored_points, stored_zones, tracer_zone_table, zone_table
 from granmri.report import save_figure, write_json, write_text
 
 __all__ = ["profile_axis", "check_same_cell", "check_field_scene", "compare_fields", "plot_comparison",
@@ -106,7 +106,7 @@ def _verdict(value, bar):
     return "within the bar" if value <= bar else "ABOVE the bar"
 
 
-def compare_fields(measured, reference, *, along=None, reach=True):
+def compare_fields(measured, reference, *, along=None, reach=True, tracers=True):
     """RMS difference and zone-centre differences of a measured field from a reference field.
 
     Parameters
@@ -126,6 +126,11 @@ def compare_fields(measured, reference, *, along=None, reach=True):
         beside the bottom, the side walls and the top a centre stays a tracer radius
         away), the reference is averaged over that part, what such a cell measures
         (default); False: over the whole cells (the comparison before 2026-12-20).
+    tracers : bool
+        Where ``measured`` holds zone fits to its tracers at their own positions
+        (:func:`granmri.profiles.add_tracer_zones`, written by :func:`granmri.mri.analyze`),
+        compare those (see Notes; default); False, or without them: the erf fits of the
+        cell means.
 
     Raises
     ------
@@ -143,13 +148,25 @@ def compare_fields(measured, reference, *, along=None, reach=True):
         over both errors), ``width_measured``, ``width_reference``, mm,
         ``width_measured_resolved``, ``width_reference_resolved``: False where the width
         is only an upper bound), ``zone_center_max_abs_diff`` and
-        ``zone_center_rms_diff`` (mm).
+        ``zone_center_rms_diff`` (mm), ``zone_estimator`` (``"tracers"`` or ``"cells"``).
 
     Notes
     -----
-    The zone centres of both come from the same estimator: the reference's profile is
-    fitted at the measured cells with data and with the measured field's D_sem as the
-    weights (the reference's own D_sem gives only its error).
+    The zone centres of both come from the same estimator.  With the tracer fits
+    (``zone_estimator`` ``"tracers"``): the measured centre is the erf fit to the tracers'
+    own mean D at their own positions (:func:`granmri.profiles.tracer_zone_table`), and the
+    reference is read at the same points (bilinear, :func:`granmri.tracers.table_interpolator`,
+    the interpolation the synthetic renderer moves its tracers with) and fitted with the same
+    weights; a reference that holds tracer fits of its own (a field binned from other
+    tracers, the true tracks of a synthetic series for example) is compared by those.  The
+    standard error of the measured centre is then the fit's with the tracers' D errors,
+    scaled by the square root of the reduced chi^2 of the paired residuals (measured minus
+    reference at each point, less the two fits) where it exceeds 1: the reference's shape,
+    erf or not, is shared by both fits and is no error of the difference.  A reference
+    already on the measured cells (cell values: its value at a tracer is unknown) and a
+    measured field without tracer fits are compared by the cell fits: the reference's
+    profile fitted at the measured cells with data and with the measured field's D_sem as
+    the weights (the reference's own D_sem gives only its error).
     """
     check_same_cell(measured, reference)
     if along is None:
@@ -159,26 +176,77 @@ def compare_fields(measured, reference, *, along=None, reach=True):
     fd = field_rms_difference(measured, ref_i)
     rms, n = fd.rms, fd.n_cells
     diff = (measured["D"] - ref_i["D"]).values
-    zm = zone_table(measured, along=along)
-    zr = zone_table(_as_measured(ref_i, measured), along=along)
-    zr_own = zone_table(ref_i, along=along)
-    exact = not ("D_sem" in ref_i and np.isfinite(ref_i["D_sem"].values).any())
+    fits = _tracer_fits(measured, reference, along) if tracers else None
+    if fits is not None:
+        zm, zr, err_m, err_r_all = fits
+    else:
+        zm = zone_table(measured, along=along)
+        zr = zone_table(_as_measured(ref_i, measured), along=along)
+        zr_own = zone_table(ref_i, along=along)
+        exact = not ("D_sem" in ref_i and np.isfinite(ref_i["D_sem"].values).any())
+        err_m = zm["center_err"].to_numpy(float)
+        err_r_all = np.zeros(len(zm)) if exact else zr_own["center_err"].to_numpy(float)
     rows = []
-    for a, b, e in zip(zm.itertuples(), zr.itertuples(), zr_own.itertuples()):
+    for a, b, em, er in zip(zm.itertuples(), zr.itertuples(), err_m, err_r_all):
         if a.ok and b.ok:
-            err_r = 0.0 if exact else float(e.center_err)
-            err = float(np.hypot(a.center_err, err_r))
+            err_r = float(er)
+            err = float(np.hypot(em, err_r))
             rows.append({other: getattr(a, other), "measured": a.center, "reference": b.center,
-                         "diff": a.center - b.center, "measured_err": float(a.center_err), "reference_err": err_r,
+                         "diff": a.center - b.center, "measured_err": float(em), "reference_err": err_r,
                          "z_score": (a.center - b.center) / err if err > 0 else float("nan"),
                          "width_measured": a.width, "width_reference": b.width,
                          "width_measured_resolved": bool(a.resolved), "width_reference_resolved": bool(b.resolved)})
     dc = np.array([r["diff"] for r in rows])
     return dict(rms=rms, n_cells=n, along=along,
                 max_abs=float(np.nanmax(np.abs(diff))) if n else float("nan"),
-                zone_center_diff=rows,
+                zone_center_diff=rows, zone_estimator="tracers" if fits is not None else "cells",
                 zone_center_max_abs_diff=float(np.max(np.abs(dc))) if dc.size else float("nan"),
                 zone_center_rms_diff=float(np.sqrt(np.mean(dc ** 2))) if dc.size else float("nan"))
+
+
+def _tracer_fits(measured, reference, along):
+    """The zone fits of ``measured``'s tracers and of ``reference`` by the same estimator
+    (see :func:`compare_fields`' Notes), or None where they cannot be made.
+
+    Returns (measured table, reference table, measured centre errors, reference centre
+    errors), the tables of :func:`granmri.profiles.tracer_zone_table`'s columns.
+    """
+    from granmri.tracers import fill_table, table_interpolator
+
+    zm = stored_zones(measured, along)
+    if zm is None:
+        return None
+    other = "z" if along == "y" else "y"
+    own = stored_zones(reference, along)
+    if own is not None and own[other].size == zm[other].size and np.allclose(own[other], zm[other]):
+        return zm, own, zm["center_err"].to_numpy(float), own["center_err"].to_numpy(float)
+    pts = stored_points(measured)
+    on_cells = (reference["y"].size == measured["y"].size and reference["z"].size == measured["z"].size
+                and np.allclose(reference["y"], measured["y"]) and np.allclose(reference["z"], measured["z"]))
+    if pts is None or on_cells or not np.isfinite(reference["D"].values).any():
+        return None
+    yr, zr_ = reference["y"].values.astype(float), reference["z"].values.astype(float)
+
+    def at_points(var):
+        return table_interpolator(yr, zr_, fill_table(reference[var].transpose("z", "y").values.astype(float)))(
+            pts["y"].to_numpy(float), pts["z"].to_numpy(float))
+
+    ref_pts = pts.assign(D=at_points("D"))
+    zm_fit, res_m = tracer_zone_table(pts, measured, along=along, residuals=True)
+    zr, res_r = tracer_zone_table(ref_pts, measured, along=along, residuals=True)
+    # the paired residuals: the reference's shape, erf or not, is in both fits
+    d2 = ((res_m - res_r) ** 2).groupby(pts["row"].to_numpy()).agg(["sum", "size"])
+    chi2p = np.full(len(zm), np.nan)
+    npar = 4
+    chi2p[d2.index.to_numpy(int)] = d2["sum"].to_numpy() / np.maximum(1, d2["size"].to_numpy() - npar)
+    plain = zm_fit["center_err"].to_numpy(float) / np.sqrt(np.fmax(1.0, zm_fit["chi2"].to_numpy(float)))
+    err_m = plain * np.sqrt(np.fmax(1.0, np.nan_to_num(chi2p, nan=1.0)))
+    err_r = np.zeros(len(zm))
+    if "D_sem" in reference and np.isfinite(reference["D_sem"].values).any() and np.nanmax(reference["D_sem"].values) > 0:
+        # the reference's own noise (a Monte Carlo field's D_sem) at the same points
+        zs = tracer_zone_table(ref_pts.assign(D_err=np.fmax(at_points("D_sem"), 1e-6)), measured, along=along)
+        err_r = (zs["center_err"] / np.sqrt(np.fmax(1.0, zs["chi2"]))).to_numpy(float)
+    return zm, zr, err_m, np.nan_to_num(err_r)
 
 
 def _as_measured(ref_i, measured):

@@ -5,7 +5,9 @@ ascending; data variables ``D`` (dimensionless mean displacement, NaN where ther
 is no data), ``D_sem`` (standard error of the mean) and ``count`` (samples behind
 each cell), all with dims ``("z", "y")``; string attributes ``source``,
 ``history``, ``scene`` (JSON) and ``granmri_version``.  Extra data variables (for
-example ``band_density``) are allowed and kept.
+example ``band_density``) are allowed and kept; beside ``("z", "y")`` they may have one of
+:data:`EXTRA_DIMS`: a value per profile (``("z",)`` or ``("y",)``, the zone fits of
+:func:`granmri.profiles.add_tracer_zones`) or per tracer point (``("point",)``).
 
 A time-resolved field (:func:`granmri.mri.displacement_field_per_step`) carries, beside
 the average ``D(z, y)``, variables with dims ``("step", "z", "y")`` (``D_step``,
@@ -53,6 +55,9 @@ REQUIRED_VARS = ("D", "D_sem", "count")
 REQUIRED_ATTRS = ("source", "history", "scene", "granmri_version")
 DIMS = ("z", "y")
 STEP_DIMS = ("step", "z", "y")
+#: Dims an extra variable may have beside DIMS: a step's field, a value per profile (along
+#: ``z`` or ``y``) and a value per tracer point (``point``; :func:`granmri.profiles.add_tracer_zones`).
+EXTRA_DIMS = (STEP_DIMS, ("z",), ("y",), ("point",))
 
 
 class FieldError(ValueError):
@@ -276,10 +281,10 @@ def validate_field(ds, *, name="dataset"):
             raise FieldError(f"{name}: missing data variable {var!r}")
     stepped = [var for var in ds.data_vars if tuple(ds[var].dims) == STEP_DIMS]
     for var in ds.data_vars:
-        if tuple(ds[var].dims) != DIMS and (var in REQUIRED_VARS or tuple(ds[var].dims) != STEP_DIMS):
+        if tuple(ds[var].dims) != DIMS and (var in REQUIRED_VARS or tuple(ds[var].dims) not in EXTRA_DIMS):
             raise FieldError(
                 f"{name}: variable {var!r} has dims {tuple(ds[var].dims)}, expected {DIMS}"
-                + ("" if var in REQUIRED_VARS else f" or {STEP_DIMS}")
+                + ("" if var in REQUIRED_VARS else " or one of " + ", ".join(map(str, EXTRA_DIMS)))
             )
     if stepped or "step" in ds.dims:
         if "step" not in ds.coords:

@@ -65,7 +65,7 @@ import pandas as pd
 import xarray as xr
 
 from granmri.fields import Grid, add_reach, add_steps, cell_reach, make_field
-from granmri.profiles import zone_table
+from granmri.profiles import add_tracer_zones, zone_table
 from granmri.tracers import PAPER_TRACER_MM, LinkReport, XYScan, fill_table, link, locate_series
 
 __all__ = ["link_displacements", "displacement_field", "MRIResult", "analyze", "zone_summary", "GeometryError",
@@ -331,9 +331,12 @@ def displacement_field(
         A field (:func:`granmri.fields.make_field`) with ``D``, ``D_sem``
         (over the tracers, pooled where they are few, see the module docstring), ``count`` (kept
         links), ``n_tracks`` (tracers behind the kept links) and ``outliers``
-        (rejected links) per cell, and (with ``diameter``) the part of each cell that
+        (rejected links) per cell, (with ``diameter``) the part of each cell that
         tracer centres reach (coordinates ``y_reach_lo, y_reach_hi`` along y,
-        ``z_reach_lo, z_reach_hi`` along z, mm).
+        ``z_reach_lo, z_reach_hi`` along z, mm), and the zone centre and width of each
+        profile fitted to the tracers at their own positions with the points of that fit
+        (:func:`granmri.profiles.add_tracer_zones`: ``zone_centre``, ``zone_centre_err``,
+        ... along the profiles' fixed coordinate, ``point_y``, ... along ``point``).
     """
     grid = Grid.of(grid)
     if not isinstance(series_or_tracks, pd.DataFrame):
@@ -344,9 +347,12 @@ def displacement_field(
     tracks = series_or_tracks
     if step is None:
         raise ValueError("displacement_field: give step= (slider displacement per scan, mm) with a tracer table")
-    return _bin_links(link_displacements(tracks, step), tracks, grid=grid, cell_width=cell_width, slice_z=slice_z,
-                      min_count=min_count, clip=clip, min_spread=min_spread, gradient_correction=gradient_correction,
-                      scene=scene, source=source, diameter=diameter)
+    links = link_displacements(tracks, step)
+    fld = _bin_links(links, tracks, grid=grid, cell_width=cell_width, slice_z=slice_z,
+                     min_count=min_count, clip=clip, min_spread=min_spread, gradient_correction=gradient_correction,
+                     scene=scene, source=source, diameter=diameter)
+    return _with_tracer_zones(fld, links, clip, min_spread)
+
 
 
 def _bin_links(links, tracks, *, grid, cell_width, slice_z, min_count, clip, min_spread, gradient_correction,
@@ -455,6 +461,14 @@ def _reach_box(diameter, cell_width, scene):
     sd = scene.to_dict() if hasattr(scene, "to_dict") else (scene if isinstance(scene, dict) else {})
     top = float(sd["height"]) - r if sd.get("height") is not None else np.inf
     return (r, float(cell_width) - r), (r, top)
+
+
+def _with_tracer_zones(fld, links, clip, min_spread):
+    """The field with the zone fits to its tracers at their own positions
+    (:func:`granmri.profiles.add_tracer_zones`, along the field's profile direction)."""
+    from granmri.compare import profile_axis
+
+    return add_tracer_zones(fld, links, along=profile_axis(fld), clip=clip, min_spread=min_spread)
 
 
 @dataclass(frozen=True)
@@ -596,6 +610,7 @@ def analyze(
                      min_count=min_count, clip=clip, min_spread=min_spread, gradient_correction=gradient_correction,
                      scene=scene, source=f"granmri.mri.analyze({series.path or 'in-memory series'})",
                      diameter=diameter)
+    fld = _with_tracer_zones(fld, links, clip, min_spread)
     t3 = time.perf_counter()
     summary = dict(
         n_scans=len(series), step_mm=step, frames=list(located.frames), walls_px=list(located.walls_px),

@@ -8,6 +8,12 @@ where ``width`` (mm) is the erf width parameter (D goes from 8 % to 92 % of the 
 between ``center - width`` and ``center + width``).  A falling profile has
 ``high < low``.
 
+:func:`tracer_zone_table` fits the same profile to the tracers themselves (one point per
+tracer and profile, at the tracer's own position, :func:`tracer_points`) instead of to cell
+means: a step narrower than a cell moves a cell mean by where the cell's few tracers sit,
+but not a fit at the tracers' positions.  :func:`add_tracer_zones` stores those fits and
+points in a field (:data:`ZONE_VARS`, :data:`POINT_VARS`).
+
 A width below half the spacing of the two samples on either side of the centre is not
 resolved by the samples (a sharper step reads the same; on binned fields, an empty cell
 at the zone centre widens that gap): :func:`fit_erf` then reports ``resolved=False``,
@@ -24,7 +30,8 @@ import pandas as pd
 from scipy.optimize import curve_fit
 from scipy.special import erf
 
-__all__ = ["ErfFit", "erf_step", "fit_erf", "zone_table", "plot_profiles"]
+__all__ = ["ErfFit", "erf_step", "fit_erf", "zone_table", "tracer_points", "tracer_zone_table", "ZONE_VARS",
+           "POINT_VARS", "add_tracer_zones", "stored_points", "stored_zones", "plot_profiles"]
 
 
 def erf_step(x, center, width, low=0.0, high=1.0):
@@ -59,7 +66,7 @@ _FAILED = dict(center=np.nan, width=np.nan, low=np.nan, high=np.nan,
                center_err=np.nan, width_err=np.nan, rms=np.nan, ok=False)
 
 
-def fit_erf(x, D, sigma=None, *, fix_levels=False, min_width=1e-3):
+def fit_erf(x, D, sigma=None, *, fix_levels=False, min_width=1e-3, min_inside=None):
     """Fit an erf step to a profile D(x).
 
     Parameters
@@ -76,6 +83,11 @@ def fit_erf(x, D, sigma=None, *, fix_levels=False, min_width=1e-3):
         fitting ``low`` and ``high``.
     min_width : float
         Smallest allowed width, mm (a sharp band fits at this bound).
+    min_inside : int, optional
+        Scattered samples (tracers at their own positions): the width is resolved also
+        where at least this many samples lie within one width of the centre, beside a gap
+        wider than twice the width (the step is sampled inside it).  None: the gap rule alone
+        (samples on a grid, cell values).
 
     Returns
     -------
@@ -133,6 +145,8 @@ def fit_erf(x, D, sigma=None, *, fix_levels=False, min_width=1e-3):
     c_err, w_err = float(err[0]), float(err[1])
     gap = _gap_around(x, c)
     resolved = bool(w >= 0.5 * gap)
+    if not resolved and min_inside is not None:
+        resolved = bool(np.sum(np.abs(x - c) < w) >= min_inside)
     if not resolved:
         w, w_err = 0.5 * gap, np.nan
         c_err = float(np.fmax(c_err, gap / np.sqrt(12.0)))   # fmax: a NaN error becomes the gap's
@@ -192,6 +206,317 @@ def zone_table(ds, along="y", *, fix_levels=False, min_count=1):
                      "low": fit.low, "high": fit.high, "rms": fit.rms, "n": fit.n, "ok": fit.ok,
                      "resolved": fit.resolved})
     return pd.DataFrame(rows)
+
+
+#: Per-profile variables :func:`add_tracer_zones` writes (dim: the profiles' fixed
+#: coordinate, ``z`` for D(y) profiles): the zone centre and width of the fit to the
+#: tracers (mm), their standard errors (mm), the tracers in the fit, the reduced chi^2 of
+#: the fit (its errors are scaled by sqrt(chi^2) where it exceeds 1), whether the fit
+#: converged (``zone_ok``) and resolves the width (``zone_resolved``).
+ZONE_VARS = ("zone_centre", "zone_centre_err", "zone_width", "zone_width_err", "zone_n", "zone_chi2", "zone_ok",
+             "zone_resolved")
+#: Per-point variables :func:`add_tracer_zones` writes (dim ``point``, one per tracer and
+#: profile, :func:`tracer_points`): the profile's index, the tracer's mean position (mm),
+#: its mean D, the standard errors of that mean and of the position (mm), its links.
+POINT_VARS = ("point_row", "point_y", "point_z", "point_D", "point_D_err", "point_y_err", "point_z_err", "point_links")
+_POINT_COLS = ("row", "y", "z", "D", "D_err", "y_err", "z_err", "links")
+
+
+def tracer_points(links, like, *, along="y", clip=3.0, min_spread=0.02, prior_dof=4.0):
+    """One point per tracer and profile: where the tracer sits and the mean D of its links there.
+
+    A tracer stays at its (y, z) while the slider moves (the shear is along x), so its links
+    in one profile (one row of cells for ``along="y"``) are repeated measurements of D at one
+    place.  Their mean is one sample of the profile at the tracer's own position, which a
+    cell mean is not: at a step narrower than a cell, a cell mean depends on where in the
+    cell its few tracers sit.
+
+    Parameters
+    ----------
+    links : pandas.DataFrame
+        One row per link (:func:`granmri.mri.link_displacements`): ``y``, ``z`` (mm, the
+        link's midpoint), ``D``, ``particle`` (negative: unlinked, ignored) and, if there,
+        ``frame`` (the first scan of the link: successive links are told apart by it).
+    like : xarray.Dataset
+        The field whose profiles the points belong to: a link is in the profile whose cell
+        along the fixed coordinate (``z`` for ``along="y"``) holds its midpoint.
+    along : {"y", "z"}
+        Direction of the profiles.
+    clip, min_spread : float
+        A tracer's links farther than ``clip`` robust standard deviations (1.4826 MAD of its
+        links, at least ``min_spread``, in units of D) from their median are dropped (a
+        mislinked link), as in the field's cells.
+    prior_dof : float
+        A tracer's own variance estimates are mixed with the ones pooled over the profile's
+        tracers (weights: its degrees of freedom and ``prior_dof``), so that a tracer of one
+        or two links has errors too.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per (profile, tracer): ``row`` (index of the profile in ``like``),
+        ``particle``, ``y``, ``z`` (mean of the kept links' midpoints, mm), ``D`` (mean of
+        the kept links), ``D_err``, ``y_err``, ``z_err`` (standard errors of the mean D,
+        and of the mean position as the place where that D was sampled, mm), ``links``
+        (kept), ``outliers`` (dropped).
+
+    Notes
+    -----
+    Successive links of a tracer share a located position (D_k = (x_(k+1) - x_k) / step),
+    so the location noise of x makes their D anticorrelated and telescopes in the mean.
+    ``D_err`` is the variance of the mean of such a series, (g0 + 2 g1 (1 - 1/n)) / n, with
+    the tracer's own variance g0 (mixed with the pooled one) and the lag-1
+    autocorrelation g1 / g0 pooled over the profile's successive links (between -0.5 and
+    0.5).  The mean position's error is from the successive links' midpoints: their
+    difference has the variance (s^2 + j^2) / 2 for location noise s and a true motion
+    j per step, so 2 mean(diff^2) / n bounds s^2 / n from above.
+    """
+    from granmri.fields import cell_edges
+
+    if along not in ("y", "z"):
+        raise ValueError(f"along must be 'y' or 'z', got {along!r}")
+    other = "z" if along == "y" else "y"
+    edges = cell_edges(like[other].values)
+    cols = ["row", "particle", "y", "z", "D", "D_err", "y_err", "z_err", "links", "outliers"]
+    t = links[(links["particle"].to_numpy() >= 0) & np.isfinite(links["D"].to_numpy())]
+    row = np.searchsorted(edges, t[other].to_numpy(), side="right") - 1
+    ok = (row >= 0) & (row < edges.size - 1)
+    frame = t["frame"].to_numpy()[ok] if "frame" in t else np.arange(int(ok.sum()))
+    df = pd.DataFrame({"row": row[ok], "particle": t["particle"].to_numpy()[ok], "frame": frame,
+                       "y": t["y"].to_numpy(float)[ok], "z": t["z"].to_numpy(float)[ok],
+                       "D": t["D"].to_numpy(float)[ok]})
+    if df.empty:
+        return pd.DataFrame({c: [] for c in cols})
+    df = df.sort_values(["row", "particle", "frame"], kind="stable").reset_index(drop=True)
+    key = [df["row"], df["particle"]]
+    med = df.groupby(key)["D"].transform("median")
+    dev = (df["D"] - med).abs()
+    s = np.maximum(1.4826 * dev.groupby(key).transform("median"), min_spread)
+    keep = (dev <= clip * s).to_numpy()
+    dropped = pd.Series(~keep).groupby([df["row"].to_numpy(), df["particle"].to_numpy()]).sum()
+    k = df[keep].reset_index(drop=True)
+    g = k.groupby(["row", "particle"], sort=True)
+    out = g.agg(y=("y", "mean"), z=("z", "mean"), D=("D", "mean"), var=("D", "var"), links=("D", "size")).reset_index()
+    out["outliers"] = dropped.reindex(pd.MultiIndex.from_frame(out[["row", "particle"]])).to_numpy().astype(int)
+    # successive links of one tracer (consecutive frames, both kept)
+    gid = g.ngroup().to_numpy()
+    nxt = (gid[1:] == gid[:-1]) & (np.diff(k["frame"].to_numpy()) == 1)
+    dD = k["D"].to_numpy() - out["D"].to_numpy()[gid]
+    lag = np.zeros(len(out))
+    np.add.at(lag, gid[:-1][nxt], dD[:-1][nxt] * dD[1:][nxt])
+    npair = np.bincount(gid[:-1][nxt], minlength=len(out)).astype(float)
+    sq = {c: np.bincount(gid[:-1][nxt], weights=np.diff(k[c].to_numpy())[nxt] ** 2, minlength=len(out))
+          for c in ("y", "z")}
+    n = out["links"].to_numpy(float)
+    rows = out["row"].to_numpy()
+    v = np.nan_to_num(out["var"].to_numpy(float))
+    dof = np.maximum(n - 1, 0.0)
+
+    def mixed(own_sum, own_dof, floor):
+        """Own estimates (sum of squares over their degrees of freedom) mixed with the
+        profile's pooled one (all profiles' where a profile has none)."""
+        ps = pd.Series(own_sum).groupby(rows).transform("sum").to_numpy()
+        pd_ = pd.Series(own_dof).groupby(rows).transform("sum").to_numpy()
+        tot = float(np.sum(own_dof))
+        allv = float(np.sum(own_sum) / tot) if tot > 0 else floor
+        pooled = np.where(pd_ > 0, ps / np.where(pd_ > 0, pd_, 1.0), allv)
+        return (own_sum + prior_dof * pooled) / (own_dof + prior_dof)
+
+    g0 = mixed(dof * v, dof, min_spread ** 2)
+    # lag-1 autocorrelation pooled per profile (location noise of x: about -1/2 .. 0)
+    s_lag = pd.Series(lag).groupby(rows).transform("sum").to_numpy()
+    s_var = pd.Series(dof * v).groupby(rows).transform("sum").to_numpy()
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rho = np.clip(np.where(s_var > 0, s_lag / s_var, 0.0), -0.5, 0.5)
+    out["D_err"] = np.sqrt(np.maximum(g0 * (1 + 2 * rho * (1 - 1 / n)), 0.0) / n)
+    for c in ("y", "z"):
+        msd = mixed(sq[c], npair, 0.0)
+        out[f"{c}_err"] = np.sqrt(2 * msd / n)
+    return out[cols]
+
+
+#: Tracers within one width of the centre that resolve a tracer fit's width beside a gap
+#: wider than twice the width (:func:`fit_erf`'s ``min_inside``): two points inside the step
+#: fix its centre and width where the plateaus fix its levels.
+_MIN_INSIDE = 2
+
+
+def _erf_slope(fit, x):
+    """dD/dx of an :class:`ErfFit` at ``x`` (1/mm)."""
+    return (fit.high - fit.low) / (fit.width * np.sqrt(np.pi)) * np.exp(-((x - fit.center) / fit.width) ** 2)
+
+
+def _profile_slope(centre, ok, at):
+    """d(centre)/d(fixed coordinate) of a zone's centre line at each profile (0 where fewer
+    than two profiles converged; between converged neighbours only)."""
+    good = np.asarray(ok, bool) & np.isfinite(centre)
+    out = np.zeros(len(centre))
+    if good.sum() < 2:
+        return out
+    g = np.gradient(np.asarray(centre, float)[good], np.asarray(at, float)[good])
+    out[good] = g
+    return out
+
+
+def tracer_zone_table(points, like, *, along="y", fix_levels=False, slope=True, residuals=False):
+    """Erf fits (:func:`fit_erf`) of each profile to its tracers at their own positions.
+
+    Parameters
+    ----------
+    points : pandas.DataFrame
+        :func:`tracer_points` (``row``, ``y``, ``z``, ``D``, ``D_err``).
+    like : xarray.Dataset
+        The field the points belong to: its profiles are measured at the centre of the part
+        of each cell along the fixed coordinate that tracer centres reach
+        (:func:`granmri.fields.cell_reach`; the cell centre away from the walls), the
+        height the field's own values stand for.
+    along : {"y", "z"}
+        Direction of the profiles.
+    fix_levels : bool
+        Passed to :func:`fit_erf`.
+    slope : bool
+        A profile's tracers sit at different heights (along the fixed coordinate) inside
+        its cells and the zone's centre line is tilted: each tracer's position along the
+        profile is moved along the centre line's slope (from a first pass of these fits,
+        between neighbouring profiles) to the profile's height before the fit.
+
+    Notes
+    -----
+    Two passes: the first fits with the points' ``D_err``; the second moves the points
+    along the centre line's slope and adds their position errors (``y_err``, ``z_err``
+    where given, the one along the fixed coordinate times the slope) times the first
+    pass's dD/dx to their D errors (the effective variance: where D is steep, a point
+    placed 5 um off errs by 5 um times the gradient).
+    residuals : bool
+        Also return the normalised residual (D - fit) / D_err of every point (with the
+        floors of :func:`fit_erf`), as a Series aligned with ``points``.
+
+    Returns
+    -------
+    pandas.DataFrame (and a Series with ``residuals``)
+        One row per profile of ``like``: the fixed coordinate (``z`` or ``y``, mm, the cell
+        centre), ``at`` (the height the fit stands for, mm), ``center``, ``width``,
+        ``center_err``, ``width_err`` (mm; from the fit's covariance with the points'
+        ``D_err``, scaled by sqrt(chi2) where ``chi2``, the reduced chi^2, exceeds 1: where
+        the profile is not an erf the misfit counts as error), ``chi2``, ``low``, ``high``,
+        ``rms``, ``n`` (points), ``ok``, ``resolved`` (see :class:`ErfFit`), ``slope``
+        (of the centre line used, mm/mm).
+    """
+    from granmri.fields import cell_reach
+
+    if along not in ("y", "z"):
+        raise ValueError(f"along must be 'y' or 'z', got {along!r}")
+    other = "z" if along == "y" else "y"
+    fixed = like[other].values
+    at = cell_reach(like, other)[2]
+    nrow = fixed.size
+    rows_of = points["row"].to_numpy(int) if len(points) else np.zeros(0, int)
+    idx = [np.nonzero(rows_of == i)[0] for i in range(nrow)]
+    x0 = points[along].to_numpy(float) if len(points) else np.zeros(0)
+    h = points[other].to_numpy(float) if len(points) else np.zeros(0)
+    Dv = points["D"].to_numpy(float) if len(points) else np.zeros(0)
+    Sv = points["D_err"].to_numpy(float) if len(points) else np.zeros(0)
+    # the position errors along the profile and along the fixed coordinate (0 if not given)
+    Ea = points[f"{along}_err"].to_numpy(float) if f"{along}_err" in points else np.zeros(len(points))
+    Eo = points[f"{other}_err"].to_numpy(float) if f"{other}_err" in points else np.zeros(len(points))
+    res = np.full(len(points), np.nan)
+    sl = np.zeros(nrow)
+    fits = [None] * nrow
+    for npass in range(2):
+        rows = []
+        for i in range(nrow):
+            j = idx[i]
+            x = x0[j] - sl[i] * (h[j] - at[i])
+            sig = Sv[j]
+            prev = fits[i]
+            if npass == 1 and prev is not None and prev.ok:
+                # a position error moves the point along the profile's slope: the effective
+                # variance of D there (the first pass's erf for the slope)
+                ea2 = np.nan_to_num(Ea[j]) ** 2 + (sl[i] * np.nan_to_num(Eo[j])) ** 2
+                sig = np.sqrt(sig ** 2 + _erf_slope(prev, x) ** 2 * ea2)
+            fit = fit_erf(x, Dv[j], sig, fix_levels=fix_levels, min_inside=_MIN_INSIDE)
+            chi2 = np.nan
+            if fit.ok:
+                fin = np.isfinite(sig) & (sig > 0)
+                sg = np.maximum(np.where(fin, sig, np.median(sig[fin]) if fin.any() else 1.0), 1e-3)
+                r = (Dv[j] - fit(x)) / sg
+                res[j] = r
+                chi2 = float(np.sum(r ** 2) / max(1, j.size - (2 if fix_levels else 4)))
+            scale = np.sqrt(max(1.0, chi2)) if np.isfinite(chi2) else 1.0
+            fits[i] = fit
+            rows.append({other: float(fixed[i]), "at": float(at[i]), "center": fit.center, "width": fit.width,
+                         "center_err": fit.center_err * scale, "width_err": fit.width_err * scale, "chi2": chi2,
+                         "low": fit.low, "high": fit.high, "rms": fit.rms, "n": fit.n, "ok": fit.ok,
+                         "resolved": fit.resolved, "slope": float(sl[i])})
+        if npass == 0 and slope:
+            sl = _profile_slope([f.center for f in fits], [f.ok for f in fits], at)
+    table = pd.DataFrame(rows)
+    return (table, pd.Series(res, index=points.index)) if residuals else table
+
+
+def add_tracer_zones(ds, links, *, along="y", **points_kw):
+    """``ds`` with the zone fits to its tracers (:func:`tracer_zone_table`) and their points.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A field binned from ``links`` (:func:`granmri.mri.analyze`).
+    links : pandas.DataFrame
+        Its links (:func:`granmri.mri.link_displacements`).
+    along : {"y", "z"}
+        Direction of the profiles (``"z"`` for a closed cell).
+    **points_kw
+        Passed to :func:`tracer_points`.
+
+    Returns
+    -------
+    xarray.Dataset
+        ``ds`` with :data:`ZONE_VARS` along the fixed coordinate, :data:`POINT_VARS`
+        along ``point`` and the attribute ``zone_along``; :func:`granmri.compare.compare_fields`
+        compares these centres (and fits a reference at the same points) where present.
+    """
+    other = "z" if along == "y" else "y"
+    pts = tracer_points(links, ds, along=along, **points_kw)
+    for c in ("y", "z", "D", "D_err", "y_err", "z_err"):   # the fits of the points as stored
+        pts[c] = pts[c].to_numpy(np.float32).astype(float)
+    zt = tracer_zone_table(pts, ds, along=along)
+    out = ds.copy()
+    for var, col in zip(ZONE_VARS, ("center", "center_err", "width", "width_err", "n", "chi2", "ok", "resolved")):
+        vals = zt[col].to_numpy()
+        out[var] = ((other,), vals.astype(np.int64) if col in ("n", "ok", "resolved") else vals.astype(float))
+    for var, col in zip(POINT_VARS, _POINT_COLS):
+        vals = pts[col].to_numpy()
+        # float32 (a few thousand points; 1e-7 relative is far below the location noise)
+        out[var] = (("point",), vals.astype(np.int32) if col in ("row", "links") else vals.astype(np.float32))
+    for var, unit in (("zone_centre", "mm"), ("zone_centre_err", "mm"), ("zone_width", "mm"),
+                      ("zone_width_err", "mm"), ("point_y", "mm"), ("point_z", "mm"), ("point_D", "1")):
+        out[var].attrs["units"] = unit
+    out.attrs["zone_along"] = along
+    return out
+
+
+def stored_points(ds):
+    """The tracer points :func:`add_tracer_zones` stored in a field (a :func:`tracer_points`
+    table), or None."""
+    if not all(v in ds for v in POINT_VARS):
+        return None
+    return pd.DataFrame({c: ds[v].values.astype(int if c in ("row", "links") else float)
+                         for c, v in zip(_POINT_COLS, POINT_VARS)})
+
+
+def stored_zones(ds, along="y"):
+    """The zone fits :func:`add_tracer_zones` stored in a field along ``along`` (a
+    :func:`tracer_zone_table` of the columns ``center``, ``center_err``, ``width``,
+    ``width_err``, ``n``, ``chi2``, ``ok``, ``resolved`` and the fixed coordinate), or None."""
+    other = "z" if along == "y" else "y"
+    if ds.attrs.get("zone_along") != along or not all(v in ds for v in ZONE_VARS):
+        return None
+    t = pd.DataFrame({c: ds[v].values for c, v in zip(("center", "center_err", "width", "width_err", "n", "chi2",
+                                                       "ok", "resolved"), ZONE_VARS)})
+    t.insert(0, other, ds[other].values.astype(float))
+    t["ok"] = t["ok"].astype(bool)
+    t["resolved"] = t["resolved"].astype(bool)
+    return t
 
 
 def plot_profiles(fld, ax=None, n=6, truth=None):
