@@ -143,7 +143,8 @@ def series_accuracy(field, scene, acq, seed, label, print):
     # the centre differences over the measured fit's error alone (the tracers moved with the
     # field itself, so the field's own Monte Carlo noise is not a difference), with the
     # links as the independent samples (D_sem of analyze) and with the seeds
-    zm = np.array([r["diff"] / r["measured_err"] for r in cmp["zone_center_diff"]])
+    zm = np.array([r["diff"] / r["measured_err"] for r in cells["zone_center_diff"]])
+    zmt = np.array([r["diff"] / r["measured_err"] for r in cmp["zone_center_diff"]])
     sem, links_per_seed = seed_sem(res.links, res.field)
     by_seed = compare_fields(res.field.assign(D_sem=(("z", "y"), sem)), field, tracers=False)
     zsd = np.array([r["diff"] / r["measured_err"] for r in by_seed["zone_center_diff"]])
@@ -179,6 +180,8 @@ def series_accuracy(field, scene, acq, seed, label, print):
                rms_truth=vs_truth["rms"], zone_max_truth=float(np.abs(dt).max()), n_zone_truth=int(dt.size),
                rms_sampling=samp["rms"], zone_max_sampling=float(np.abs(ds_).max()),
                zm_max=float(np.nanmax(np.abs(zm))), zm_rms=float(np.sqrt(np.nanmean(zm ** 2))),
+               zmt_max=float(np.nanmax(np.abs(zmt))), zmt_rms=float(np.sqrt(np.nanmean(zmt ** 2))),
+               zmt_sd=float(np.nanstd(zmt, ddof=1)),
                zsd_max=float(np.nanmax(np.abs(zsd))), zsd_rms=float(np.sqrt(np.nanmean(zsd ** 2))),
                zone_max_seed_weights=float(np.abs(dsd).max()), links_per_seed=links_per_seed,
                zt_rms=float(np.sqrt(np.nanmean(zt ** 2))), zt_max=float(np.nanmax(np.abs(zt))),
@@ -209,7 +212,9 @@ def series_accuracy(field, scene, acq, seed, label, print):
     print(f"  the cell fits (before 2026-12-20): zone centre max |diff| {row['zone_max_cells']:.3f} mm at z = "
           f"{row['zone_at_cells']:.2f} mm over {dcl.size} heights; diff / s.e. max |z| {row['z_max_cells']:.2f}, "
           f"RMS {row['z_rms_cells']:.2f}, sd {row['pull_sd_cells']:.2f}")
-    print(f"  the same over the measured fit's error alone: max |z| {row['zm_max']:.1f}, RMS {row['zm_rms']:.2f}; "
+    print(f"  the tracer fits over the measured fit's error alone (the tracers moved with this very field): max |z| "
+          f"{row['zmt_max']:.2f}, RMS {row['zmt_rms']:.2f}, sd {row['zmt_sd']:.2f}")
+    print(f"  the cell fits over the measured fit's error alone: max |z| {row['zm_max']:.1f}, RMS {row['zm_rms']:.2f}; "
           f"with the seeds as the independent samples of D_sem ({links_per_seed:.0f} links per seed in a cell): "
           f"max |z| {row['zsd_max']:.1f}, RMS {row['zsd_rms']:.2f} (zone centre max |diff| with these weights "
           f"{row['zone_max_seed_weights']:.3f} mm)")
@@ -296,8 +301,9 @@ def bottom_row_sampling(field, scene, acq, slice_z, seeds, print):
     :func:`model_centres`: what a single realization's centre scatters by around the
     model's).  Prints and returns per estimator the bottom row's mean and standard
     deviation over the seeds, its fraction within 0.1 mm, the fraction of seeds with every
-    height within 0.1 mm, the worst height's fraction, the pulls (difference over its
-    standard error: sd at the bottom row and over all heights), the mean measured D of the
+    height within 0.1 mm, the worst height's fraction, the pulls (difference over the
+    measured fit's standard error: the tracers moved with this very field, so its own Monte
+    Carlo noise is no difference; sd at the bottom row and over all heights), the mean measured D of the
     bottom-row cells where the model is neither plateau beside the model's two means, and
     the median standard deviation above the bottom row."""
     from data_synthetic.mri import true_tracks
@@ -323,7 +329,7 @@ def bottom_row_sampling(field, scene, acq, slice_z, seeds, print):
             d, p = np.full(nz, np.nan), np.full(nz, np.nan)
             idx = np.searchsorted(fld["z"].values, [r["z"] for r in c["zone_center_diff"]])
             d[idx] = [r["diff"] for r in c["zone_center_diff"]]
-            p[idx] = [r["z_score"] for r in c["zone_center_diff"]]
+            p[idx] = [r["diff"] / r["measured_err"] for r in c["zone_center_diff"]]
             diffs[key].append(d)
             pulls[key].append(p)
         d = fld["zone_centre"].values - own_c
@@ -455,15 +461,17 @@ def main(argv=None):
           "defaults against the truth.  Bars (issue 12): wrong links <= 1 %, D RMS <= 0.01, zone centre within "
           "0.1 mm at every height.", "",
           "| seeds | render s | analysis s | wrong links % | links found % | D RMS | cells | zone centre max mm, "
-          "tracer fits (heights) | max (RMS; sd) of centre diff / its s.e. | cell fits (before): zone centre max mm "
+          "tracer fits (heights) | max (RMS; sd) of centre diff / its s.e. | the same over the measured s.e. only | "
+          "cell fits (before): zone centre max mm "
           "(heights), max (RMS; sd) of diff / s.e. | tracer fits vs the model's own centre: max mm (heights) | "
           "cell fits, measured s.e. only: D_sem, seed_sem | cell fits, unweighted | vs the binned truth: D RMS, "
           "zone centre max mm, max (RMS) of diff / measured s.e. | binned truth vs field: D RMS, zone centre max mm | in-plane RMS um | height RMS um |",
-          "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+          "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         md.append(f"| {r['label']} | {r['render_s']:.1f} | {r['analysis_s']:.1f} | {r['wrong_pct']:.2f} | "
                   f"{r['found_pct']:.1f} | {r['rms']:.4f} | {r['n_cells']} | {r['zone_max']:.3f} at z {r['zone_at']:.1f} "
                   f"({r['n_zone']}/{r['n_heights']}) | {r['z_max']:.1f} ({r['z_rms_score']:.2f}; {r['pull_sd']:.2f}) | "
+                  f"{r['zmt_max']:.1f} ({r['zmt_rms']:.2f}; {r['zmt_sd']:.2f}) | "
                   f"{r['zone_max_cells']:.3f} at z {r['zone_at_cells']:.1f} ({r['n_zone_cells']}), {r['z_max_cells']:.1f} "
                   f"({r['z_rms_cells']:.2f}; {r['pull_sd_cells']:.2f}) | {r['own_max']:.3f} at z {r['own_at']:.1f} "
                   f"({r['n_own']}) | "
@@ -525,8 +533,8 @@ def main(argv=None):
                + "; model over the reach " + ", ".join(f"{v:.3f}" for v in samp["D_reach"])
                + ", over the whole cell " + ", ".join(f"{v:.3f}" for v in samp["D_whole"]) + ".", "",
                "| estimator, against | bottom-row zone centre diff, mean +- sd over seeds, mm | bottom row within "
-               "0.1 mm | every height within 0.1 mm | worst height: within 0.1 mm | largest abs diff mm | pull sd: "
-               "bottom row, all heights | above the bottom row: median sd, largest abs mean, mm |",
+               "0.1 mm | every height within 0.1 mm | worst height: within 0.1 mm | largest abs diff mm | pull sd "
+               "(diff / measured s.e.): bottom row, all heights | above the bottom row: median sd, largest abs mean, mm |",
                "|---|---|---|---|---|---|---|---|"]
         names = {"reach": "cell fits, the model over the reach (before)", "whole": "cell fits, the model over the whole cells",
                  "tracers": "tracer fits, the model at the same tracers (the comparison now)",

@@ -159,10 +159,11 @@ def compare_fields(measured, reference, *, along=None, reach=True, tracers=True)
     the interpolation the synthetic renderer moves its tracers with) and fitted with the same
     weights; a reference that holds tracer fits of its own (a field binned from other
     tracers, the true tracks of a synthetic series for example) is compared by those.  The
-    standard error of the measured centre is then the fit's with the tracers' D errors,
-    scaled by the square root of the reduced chi^2 of the paired residuals (measured minus
-    reference at each point, less the two fits) where it exceeds 1: the reference's shape,
-    erf or not, is shared by both fits and is no error of the difference.  A reference
+    standard error of the measured centre is then the larger of the fit's own (from the
+    tracers' D and position errors) and the sandwich error of the paired residuals (measured
+    minus reference at each point, less the two fits; HC2): the reference's shape, erf or
+    not, is shared by both fits and is no error of the difference, but a tracer's error that
+    its own links do not show (a height off for the whole series) is.  A reference
     already on the measured cells (cell values: its value at a tracer is unknown) and a
     measured field without tracer fits are compared by the cell fits: the reference's
     profile fitted at the measured cells with data and with the measured field's D_sem as
@@ -234,18 +235,18 @@ def _tracer_fits(measured, reference, along):
     ref_pts = pts.assign(D=at_points("D"))
     zm_fit, res_m = tracer_zone_table(pts, measured, along=along, residuals=True)
     zr, res_r = tracer_zone_table(ref_pts, measured, along=along, residuals=True)
-    # the paired residuals: the reference's shape, erf or not, is in both fits
-    d2 = ((res_m - res_r) ** 2).groupby(pts["row"].to_numpy()).agg(["sum", "size"])
-    chi2p = np.full(len(zm), np.nan)
-    npar = 4
-    chi2p[d2.index.to_numpy(int)] = d2["sum"].to_numpy() / np.maximum(1, d2["size"].to_numpy() - npar)
-    plain = zm_fit["center_err"].to_numpy(float) / np.sqrt(np.fmax(1.0, zm_fit["chi2"].to_numpy(float)))
-    err_m = plain * np.sqrt(np.fmax(1.0, np.nan_to_num(chi2p, nan=1.0)))
+    # the sandwich error of the difference from the paired residuals (measured minus reference,
+    # less the two fits; HC2): the reference's shape, erf or not, is in both fits
+    hc = (res_m["r"] - res_r["r"]) ** 2 / np.clip(1 - res_m["leverage"], 0.05, 1)
+    var = (res_m["influence"] ** 2 * hc).groupby(pts["row"].to_numpy()).sum()
+    sand = np.zeros(len(zm))
+    sand[var.index.to_numpy(int)] = np.sqrt(np.nan_to_num(var.to_numpy(float)))
+    err_m = np.fmax(zm_fit["center_err_fit"].to_numpy(float), sand)
     err_r = np.zeros(len(zm))
     if "D_sem" in reference and np.isfinite(reference["D_sem"].values).any() and np.nanmax(reference["D_sem"].values) > 0:
         # the reference's own noise (a Monte Carlo field's D_sem) at the same points
         zs = tracer_zone_table(ref_pts.assign(D_err=np.fmax(at_points("D_sem"), 1e-6)), measured, along=along)
-        err_r = (zs["center_err"] / np.sqrt(np.fmax(1.0, zs["chi2"]))).to_numpy(float)
+        err_r = zs["center_err_fit"].to_numpy(float)
     return zm, zr, err_m, np.nan_to_num(err_r)
 
 

@@ -210,9 +210,9 @@ def zone_table(ds, along="y", *, fix_levels=False, min_count=1):
 
 #: Per-profile variables :func:`add_tracer_zones` writes (dim: the profiles' fixed
 #: coordinate, ``z`` for D(y) profiles): the zone centre and width of the fit to the
-#: tracers (mm), their standard errors (mm), the tracers in the fit, the reduced chi^2 of
-#: the fit (its errors are scaled by sqrt(chi^2) where it exceeds 1), whether the fit
-#: converged (``zone_ok``) and resolves the width (``zone_resolved``).
+#: tracers (mm), their standard errors (mm; :func:`tracer_zone_table`), the tracers in the
+#: fit, the reduced chi^2 of the fit, whether the fit converged (``zone_ok``) and resolves
+#: the width (``zone_resolved``).
 ZONE_VARS = ("zone_centre", "zone_centre_err", "zone_width", "zone_width_err", "zone_n", "zone_chi2", "zone_ok",
              "zone_resolved")
 #: Per-point variables :func:`add_tracer_zones` writes (dim ``point``, one per tracer and
@@ -341,6 +341,25 @@ def tracer_points(links, like, *, along="y", clip=3.0, min_spread=0.02, prior_do
 _MIN_INSIDE = 2
 
 
+def _sandwich(fit, x, sg, r, fix_levels):
+    """The centre's and width's influence functions and the points' leverages of an erf fit
+    (weighted by 1 / ``sg``), and the points' squared normalised residuals ``r`` over 1 -
+    leverage (HC2): sum(a^2 hc) is the sandwich variance of the centre, sum(a^2) the fit's
+    own.  None where the fit's normal matrix is singular."""
+    u = (x - fit.center) / fit.width
+    g = (fit.high - fit.low) / (fit.width * np.sqrt(np.pi)) * np.exp(-u * u)
+    cols = [-g, -g * u] + ([] if fix_levels else [1 - 0.5 * (1 + erf(u)), 0.5 * (1 + erf(u))])
+    J = np.column_stack(cols) / sg[:, None]
+    try:
+        Minv = np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        return None
+    B = J @ Minv
+    lv = np.einsum("ij,ij->i", B, J)
+    hc = r ** 2 / np.clip(1 - lv, 0.05, 1)
+    return B[:, 0], B[:, 1], lv, hc
+
+
 def _erf_slope(fit, x):
     """dD/dx of an :class:`ErfFit` at ``x`` (1/mm)."""
     return (fit.high - fit.low) / (fit.width * np.sqrt(np.pi)) * np.exp(-((x - fit.center) / fit.width) ** 2)
@@ -388,17 +407,19 @@ def tracer_zone_table(points, like, *, along="y", fix_levels=False, slope=True, 
     pass's dD/dx to their D errors (the effective variance: where D is steep, a point
     placed 5 um off errs by 5 um times the gradient).
     residuals : bool
-        Also return the normalised residual (D - fit) / D_err of every point (with the
-        floors of :func:`fit_erf`), as a Series aligned with ``points``.
+        Also return, per point (a DataFrame aligned with ``points``), the normalised residual
+        ``r`` = (D - fit) / error (the effective error of the second pass, with the floors of
+        :func:`fit_erf`), the centre's ``influence`` (d centre / d r, mm) and the ``leverage``.
 
     Returns
     -------
-    pandas.DataFrame (and a Series with ``residuals``)
+    pandas.DataFrame (and a DataFrame with ``residuals``)
         One row per profile of ``like``: the fixed coordinate (``z`` or ``y``, mm, the cell
         centre), ``at`` (the height the fit stands for, mm), ``center``, ``width``,
-        ``center_err``, ``width_err`` (mm; from the fit's covariance with the points'
-        ``D_err``, scaled by sqrt(chi2) where ``chi2``, the reduced chi^2, exceeds 1: where
-        the profile is not an erf the misfit counts as error), ``chi2``, ``low``, ``high``,
+        ``center_err``, ``width_err`` (mm; the larger of the fit's own error, from the points'
+        errors, and the sandwich error from its residuals (HC2): where the profile is not an
+        erf, or the points' errors are too small, the misfit near the centre counts),
+        ``center_err_fit`` (the fit's own), ``chi2`` (reduced chi^2), ``low``, ``high``,
         ``rms``, ``n`` (points), ``ok``, ``resolved`` (see :class:`ErfFit`), ``slope``
         (of the centre line used, mm/mm).
     """
@@ -420,6 +441,8 @@ def tracer_zone_table(points, like, *, along="y", fix_levels=False, slope=True, 
     Ea = points[f"{along}_err"].to_numpy(float) if f"{along}_err" in points else np.zeros(len(points))
     Eo = points[f"{other}_err"].to_numpy(float) if f"{other}_err" in points else np.zeros(len(points))
     res = np.full(len(points), np.nan)
+    infl = np.full(len(points), np.nan)
+    lev = np.full(len(points), np.nan)
     sl = np.zeros(nrow)
     fits = [None] * nrow
     for npass in range(2):
@@ -436,22 +459,30 @@ def tracer_zone_table(points, like, *, along="y", fix_levels=False, slope=True, 
                 sig = np.sqrt(sig ** 2 + _erf_slope(prev, x) ** 2 * ea2)
             fit = fit_erf(x, Dv[j], sig, fix_levels=fix_levels, min_inside=_MIN_INSIDE)
             chi2 = np.nan
+            c_err, w_err = fit.center_err, fit.width_err
             if fit.ok:
                 fin = np.isfinite(sig) & (sig > 0)
                 sg = np.maximum(np.where(fin, sig, np.median(sig[fin]) if fin.any() else 1.0), 1e-3)
                 r = (Dv[j] - fit(x)) / sg
                 res[j] = r
                 chi2 = float(np.sum(r ** 2) / max(1, j.size - (2 if fix_levels else 4)))
-            scale = np.sqrt(max(1.0, chi2)) if np.isfinite(chi2) else 1.0
+                sw = _sandwich(fit, x, sg, r, fix_levels)
+                if sw is not None:
+                    a, b, lv, hc = sw
+                    infl[j], lev[j] = a, lv
+                    c_err = float(np.fmax(c_err, np.sqrt(np.sum(a ** 2 * hc))))
+                    w_err = float(np.fmax(w_err, np.sqrt(np.sum(b ** 2 * hc)))) if fit.resolved else np.nan
             fits[i] = fit
             rows.append({other: float(fixed[i]), "at": float(at[i]), "center": fit.center, "width": fit.width,
-                         "center_err": fit.center_err * scale, "width_err": fit.width_err * scale, "chi2": chi2,
+                         "center_err": c_err, "width_err": w_err, "center_err_fit": fit.center_err, "chi2": chi2,
                          "low": fit.low, "high": fit.high, "rms": fit.rms, "n": fit.n, "ok": fit.ok,
                          "resolved": fit.resolved, "slope": float(sl[i])})
         if npass == 0 and slope:
             sl = _profile_slope([f.center for f in fits], [f.ok for f in fits], at)
     table = pd.DataFrame(rows)
-    return (table, pd.Series(res, index=points.index)) if residuals else table
+    if residuals:
+        return table, pd.DataFrame({"r": res, "influence": infl, "leverage": lev}, index=points.index)
+    return table
 
 
 def add_tracer_zones(ds, links, *, along="y", **points_kw):
