@@ -222,7 +222,7 @@ POINT_VARS = ("point_row", "point_y", "point_z", "point_D", "point_D_err", "poin
 _POINT_COLS = ("row", "y", "z", "D", "D_err", "y_err", "z_err", "links")
 
 
-def tracer_points(links, like, *, along="y", clip=3.0, min_spread=0.02, prior_dof=4.0):
+def tracer_points(links, like, *, along="y", clip=3.0, min_spread=0.02, prior_dof=4.0, min_links=3):
     """One point per tracer and profile: where the tracer sits and the mean D of its links there.
 
     A tracer stays at its (y, z) while the slider moves (the shear is along x), so its links
@@ -248,8 +248,13 @@ def tracer_points(links, like, *, along="y", clip=3.0, min_spread=0.02, prior_do
         mislinked link), as in the field's cells.
     prior_dof : float
         A tracer's own variance estimates are mixed with the ones pooled over the profile's
-        tracers (weights: its degrees of freedom and ``prior_dof``), so that a tracer of one
-        or two links has errors too.
+        tracers (weights: its degrees of freedom and ``prior_dof``), so that a tracer of few
+        links has errors too.
+    min_links : int
+        Tracers with fewer kept links in a profile give no point there: the clip cannot
+        tell a mislinked link among one or two (on the Monte Carlo field's seed-11 series a
+        single link of D 0.20 where the field has 0.63 moved the bottom row's centre by
+        0.15 mm); their links still count in the pooled variances.
 
     Returns
     -------
@@ -332,7 +337,7 @@ def tracer_points(links, like, *, along="y", clip=3.0, min_spread=0.02, prior_do
     for c in ("y", "z"):
         msd = mixed(sq[c], npair, 0.0)
         out[f"{c}_err"] = np.sqrt(2 * msd / n)
-    return out[cols]
+    return out.loc[out["links"] >= min_links, cols].reset_index(drop=True)
 
 
 #: Tracers within one width of the centre that resolve a tracer fit's width beside a gap

@@ -67,21 +67,21 @@ def test_tracer_fit_recovers_a_known_centre_within_its_error():
         assert abs(r.center - C0) < 4 * r.center_err
         if r.resolved:
             assert abs(r.width - W0) < 4 * r.width_err
-            assert r.center_err < 0.043     # row "... centre error": 0.014 +- 0.007 (seeds 0..29): mean + 4 sd
+            assert r.center_err < 0.054     # row "... centre error": 0.016 +- 0.009 (seeds 0..29): mean + 4 sd
         else:   # a gap wider than twice the width with fewer than two tracers inside the step
             assert np.isnan(r.width_err) and r.center_err > 0.1
 
 
 def test_tracer_fit_errors_are_honest():
     """The sd of 30 pulls of the centre and of the width (draws 1000 PULL_SEED ..): rows
-    "tracer zone fit of a known erf: sd of 30 ... pulls" (seeds 0..29: centre 0.98 +- 0.18,
-    width 1.04 +- 0.23; the bars are 4 of those spreads, wider than the chi distribution's
-    4 / sqrt(58) = 0.53: the pulls' tails are heavier than a normal's), and their mean
-    (0.01 +- 0.17; bar 4 / sqrt(30) of unit pulls)."""
+    "tracer zone fit of a known erf: sd of 30 ... pulls" (seeds 0..29: centre 0.88 +- 0.13,
+    width 0.96 +- 0.17: the errors are honest, the centre's 12 % on the safe side, the larger
+    of the fit's and the sandwich error; bars |sd - 1| < |mean - 1| + 4 sd), and their mean
+    (-0.01 +- 0.16; bar 4 / sqrt(30) of unit pulls)."""
     pc, pw = tracer_fit_pulls(PULL_SEED, draws=30)
-    assert abs(np.std(pc, ddof=1) - 1) < 0.74
+    assert abs(np.std(pc, ddof=1) - 1) < 0.66
     assert abs(np.mean(pc)) < 4 / np.sqrt(30)
-    assert abs(np.nanstd(pw, ddof=1) - 1) < 0.95
+    assert abs(np.nanstd(pw, ddof=1) - 1) < 0.73
 
 
 def test_slope_moves_the_tracers_to_the_rows_height():
@@ -108,7 +108,8 @@ def test_tracer_points_mean_clip_and_errors():
     d = 0.3 + 0.01 * np.array([1, -1] * 5)
     rows = [(0, f, 10.0 + 0.001 * f, 0.45, v) for f, v in enumerate(d)] + [(0, 10, 10.01, 0.45, 0.9)]
     rows += [(1, 3, 30.0, 0.5, 0.7), (2, 0, 5.0, 1.3, 0.1), (2, 1, 5.0, 1.3, 0.1), (-1, 0, 7.0, 0.5, 0.2)]
-    p = tracer_points(_links(rows), like).set_index("particle")
+    assert set(tracer_points(_links(rows), like)["particle"]) == {0}   # fewer than 3 links: no point
+    p = tracer_points(_links(rows), like, min_links=1).set_index("particle")
     assert p.loc[0, "D"] == pytest.approx(0.3) and p.loc[0, "links"] == 10 and p.loc[0, "outliers"] == 1
     assert p.loc[0, "y"] == pytest.approx(10.0045) and p.loc[0, "row"] == 0 and p.loc[2, "row"] == 1
     assert -1 not in p.index                                       # unlinked rows are ignored
@@ -164,7 +165,7 @@ STEP_SEED = 2
 
 def test_cell_fit_is_biased_by_where_the_tracers_sit_and_the_tracer_fit_is_not():
     """docs/test-tolerances.md rows "near-step with the step cell's tracers on one side ..."
-    (seeds 0..29): the tracer fits within 4 of their errors (largest of six rows: 1.8 +- 0.6)
+    (seeds 0..29): the tracer fits within 4 of their errors (largest of six rows: 1.7 +- 0.6)
     and 0.012 mm (0.0047 +- 0.0019: mean + 4 sd); the cell fits off by 0.161 +- 0.028 mm on
     the mean of the six rows (bar > 0.05, mean - 4 sd: four times the tracer fits' bar)."""
     m, a, b, fld, model = step_comparison(STEP_SEED)
@@ -193,3 +194,29 @@ def test_tracer_zones_round_trip_and_the_fallbacks(tmp_path):
     # without tracer fits in the measured field: the cell fits
     plain = fld.drop_vars([v for v in fld.data_vars if v.startswith(("zone_", "point_"))])
     assert compare_fields(plain, model)["zone_estimator"] == "cells"
+
+
+def test_closed_cell_columns_are_fitted_along_z():
+    """A closed cell's profiles are D(z) in each column y, falling across the band: the
+    tracers of a column at their own z, moved along the band's slope in y to the column's
+    centre (an arch top(y), slope 0.2 mm / mm at the columns' offsets)."""
+    rng = np.random.default_rng(3)
+    y = np.arange(0.5, 10, 1.0)
+    like = make_field(y, np.arange(0.5, 20, 1.0), np.full((20, y.size), np.nan), scene={"cell": "closed"})
+    out = []
+    for i, yc in enumerate(y):
+        yy = yc + rng.uniform(-0.5, 0.5, 120)
+        z = rng.uniform(0.4, 19.6, 120)
+        top = 8.0 + 0.2 * yy
+        D = 1 - erf_step(z, top, 0.8) + rng.normal(0, 0.01, 120)
+        out.append(pd.DataFrame({"row": i, "particle": np.arange(120), "y": yy, "z": z, "D": D, "D_err": 0.01,
+                                 "y_err": 0.0, "z_err": 0.005, "links": 10, "outliers": 0}))
+    t = tracer_zone_table(pd.concat(out, ignore_index=True), like, along="z")
+    assert list(t.columns[:2]) == ["y", "at"] and t["ok"].all()
+    # the slope between neighbouring columns' first-pass centres: sd 0.015 per column, 0.0017
+    # for the mean of the eight inner ones (rng seeds 0..9, by hand 2026-12-20; largest
+    # deviation of 80 columns 0.053): bars about 4 sd
+    assert np.all(np.abs(t["slope"][1:-1] - 0.2) < 0.07) and abs(t["slope"][1:-1].mean() - 0.2) < 0.01
+    truth = 8.0 + 0.2 * y
+    assert np.all(np.abs(t["center"] - truth) < 4 * t["center_err"])
+    assert np.all(t["high"] < t["low"])
