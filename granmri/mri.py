@@ -65,7 +65,7 @@ import pandas as pd
 import xarray as xr
 
 from granmri.fields import Grid, add_reach, add_steps, cell_reach, make_field
-from granmri.profiles import add_tracer_zones, zone_table
+from granmri.profiles import add_tracer_zones, stored_zones, zone_table
 from granmri.tracers import PAPER_TRACER_MM, LinkReport, XYScan, fill_table, link, locate_series
 
 __all__ = ["link_displacements", "displacement_field", "MRIResult", "analyze", "zone_summary", "GeometryError",
@@ -638,11 +638,16 @@ def analyze(
 
 
 def zone_summary(fld):
-    """Zone centre and width per height from erf fits of D(y) (``granmri.profiles.zone_table``),
-    as a list of dicts (mm; ``resolved`` False: the width is an upper bound)."""
-    zt = zone_table(fld, along="y", min_count=1)
+    """Zone centre and width per height from erf fits of D(y), as a list of dicts (mm;
+    ``resolved`` False: the width is an upper bound; ``estimator``): the fits to the tracers
+    at their own positions where the field holds them (:func:`granmri.profiles.add_tracer_zones`,
+    ``"tracers"``), else of the cell means (``granmri.profiles.zone_table``, ``"cells"``)."""
+    zt = stored_zones(fld, "y")
+    est = "tracers"
+    if zt is None:
+        zt, est = zone_table(fld, along="y", min_count=1), "cells"
     return [dict(z=r.z, center=r.center, width=r.width, center_err=r.center_err, width_err=r.width_err,
-                 ok=bool(r.ok), resolved=bool(r.resolved)) for r in zt.itertuples()]
+                 ok=bool(r.ok), resolved=bool(r.resolved), estimator=est) for r in zt.itertuples()]
 
 
 class GeometryError(ValueError):

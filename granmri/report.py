@@ -354,7 +354,8 @@ def save_mri_analysis(result, out, *, scene=None, extra=None, per_step=None):
     zs = summary["zones"]
     zz = [r["z"] for r in zs if r["ok"]]
     cc = [r["center"] for r in zs if r["ok"]]
-    ax.plot(cc, zz, "w.", ms=3, label="zone centre (erf fit)")
+    by = " to the tracers" if zs and zs[0].get("estimator") == "tracers" else ""
+    ax.plot(cc, zz, "w.", ms=3, label=f"zone centre (erf fit{by})")
     ax.legend(loc="upper left", fontsize=7)
     save_figure(fig, out / "field.png")
     save_figure(plot_profiles(fld).figure, out / "profiles.png")
