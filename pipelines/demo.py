@@ -120,6 +120,15 @@ def study_demo(out: Path, dataset: Path, model_field, series_cmp):
     return cmp
 
 
+def _calibrated_on(source):
+    """`` (EXPERIMENT)`` from a calibration's ``source`` ("calibrated on EXPERIMENT/field.nc
+    ..."), so that two calibrations of one material are told apart; empty if it names none."""
+    import re
+
+    m = re.match(r"calibrated on ([^/\s]+)/", source or "")
+    return f" ({m.group(1)})" if m else ""
+
+
 def series_demo(out: Path, series: Path = SERIES, cache: Path = SERIES_MODEL_CACHE):
     """The series report (``fit_series.py``) of the committed synthetic series: 18 measured
     fields (the paper's closed cells h = 5 ... 14 mm and open cells y = 3.0, 6.6, 9.4 mm, as
@@ -140,8 +149,8 @@ def series_demo(out: Path, series: Path = SERIES, cache: Path = SERIES_MODEL_CAC
     fr = doc["friction_ratio"]
 
     sw = "; ".join(f"{'h_c' if c == 'closed' else 'y_c'} {est(w['measured'])} mm" for c, w in doc["switch"].items())
-    cal = "; ".join(f"a/d of {c['material']} {est(c['a_over_d'])} (scene {c['scene_a_over_d']})"
-                    for c in doc["calibration"])
+    cal = "; ".join(f"a/d of {c['material']}{_calibrated_on(c['source'])} {est(c['a_over_d'])} "
+                    f"(scene {c['scene_a_over_d']})" for c in doc["calibration"])
     hits = sum(bool(e["model"]["cache_hit"]) for e in doc["experiments"])
     print(f"demo.py: series of {len(spec.experiments)} experiments: mu_h/mu_l {est(fr['angle'])} (critical angle), "
           f"{est(fr['band_corrected'])} (narrow-band path), {est(fr['mc'])} (Monte Carlo surrogate), scenes "
