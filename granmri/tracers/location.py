@@ -325,12 +325,15 @@ class SpotProfile:
     ``radius_px`` with edges blurred by ``sigma_px`` (:func:`disc_profile`; a Gaussian
     when the radius is 0).
 
-    ``n_spots`` is the number of spots it was measured on (0: given, not measured).
+    ``n_spots`` is the number of spots it was measured on (0: given, not measured);
+    ``stack_rms_px`` the first estimate of the rms radius whose stacking radius
+    (``3 stack_rms_px + 2``) it was measured at (NaN: given).
     """
 
     radius_px: float
     sigma_px: float
     n_spots: int = 0
+    stack_rms_px: float = float("nan")
 
     def __post_init__(self):
         if not (np.isfinite(self.radius_px) and self.radius_px >= 0):
@@ -576,7 +579,7 @@ def _fit_disc_profile(r, v, wts, R0, s0, iterations=20):
     return float(R), float(np.exp(q))
 
 
-def measure_profile(sig, rows_px, cols_px, rms_px, *, max_spots=60, order=None, engine="numba"):
+def measure_profile(sig, rows_px, cols_px, rms_px, *, max_spots=60, order=None, retry=False, engine="numba"):
     """The spots' radial profile from the stacked brightest isolated spots.
 
     The pixels within ``3 rms_px + 2`` px of each spot centre (spots whose nearest
@@ -596,29 +599,57 @@ def measure_profile(sig, rows_px, cols_px, rms_px, *, max_spots=60, order=None, 
         Most spots stacked.
     order : array_like, optional
         Spot indices, brightest first (default: the given order).
+    retry : bool
+        When fewer than 3 spots are isolated at ``rms_px`` although 3 or more are
+        given, stack again at half of it (a scale far too large, e.g. an
+        autocorrelation widened by a dense or clustered field, isolates almost no
+        spot of a dense field; :func:`locate` with no diameter given).
     engine : {"numba", "numpy"}
         The profile fit's kernel or its slow numpy reference.
 
     Returns
     -------
     SpotProfile or None
-        None with fewer than 3 usable spots.
+        The profile, its ``stack_rms_px`` the scale it was stacked at (``rms_px`` or,
+        after a retry, half of it); None with fewer than 3 usable spots at every scale
+        tried.
     """
     r = np.asarray(rows_px, float)
     c = np.asarray(cols_px, float)
     if r.size < 3 or not np.isfinite(rms_px) or rms_px <= 0:
         return None
-    iso, h, r_fit, dr = _stack_selection(r, c, rms_px, sig.shape, max_spots, order)
-    if iso is None:
-        return None
-    if engine == "numba":
-        from granmri.tracers._spot_kernels import radial_bins
+    for scale in ((rms_px, 0.5 * rms_px) if retry else (rms_px,)):
+        iso, h, r_fit, dr = _stack_selection(r, c, scale, sig.shape, max_spots, order)
+        if iso is None:
+            continue
+        if engine == "numba":
+            from granmri.tracers._spot_kernels import radial_bins
 
-        cnt, srho, sval = radial_bins(sig, r[iso], c[iso], h, r_fit, dr)
-    else:
-        cnt, srho, sval = _radial_bins_numpy(sig, r[iso], c[iso], h, r_fit, dr)
-    fit = _fit_binned_profile(cnt, srho, sval, rms_px, engine)
-    return None if fit is None else SpotProfile(fit[0], fit[1], int(iso.size))
+            cnt, srho, sval = radial_bins(sig, r[iso], c[iso], h, r_fit, dr)
+        else:
+            cnt, srho, sval = _radial_bins_numpy(sig, r[iso], c[iso], h, r_fit, dr)
+        fit = _fit_binned_profile(cnt, srho, sval, scale, engine)
+        if fit is not None:
+            return SpotProfile(fit[0], fit[1], int(iso.size), float(scale))
+    return None
+
+
+def _unmeasured_profile(rms_px, n_candidates, retried):
+    """The template where :func:`measure_profile` measured none: a Gaussian of the
+    scale's rms ``rms_px`` (the diameter's or the autocorrelation's; ``n_spots`` 0,
+    :func:`locate`'s ``attrs["profile_measured"]`` False).  With fewer than 3 candidates (a sparse
+    slice: nothing to stack) that is the expected case; with 3 or more, none isolated
+    at ``rms_px`` nor (``retried``) at half of it, the field is denser than either
+    scale can resolve and a RuntimeWarning names the scales tried: the image is still
+    located (a scan's other slices are not lost), with the scale it has."""
+    if n_candidates >= 3:
+        import warnings
+
+        tried = f"{rms_px:.3g} px" + (f" and {0.5 * rms_px:.3g} px" if retried else "")
+        warnings.warn(f"locate: no 3 of the {n_candidates} candidates are isolated at the spot scales tried "
+                      f"(rms {tried}): the spot profile is not measured; a Gaussian of rms {rms_px:.3g} px "
+                      "(the scale given or the autocorrelation's) is used", RuntimeWarning, stacklevel=3)
+    return SpotProfile(0.0, rms_px)
 
 
 def _stack_selection(r, c, rms_px, shape, max_spots, order):
@@ -1187,7 +1218,10 @@ def locate(
         background with ``kernel="fit"``, else the smoothed peak height), plus
         ``x_image, y_image`` (mm, image frame) when ``pixel_size`` is given.
         ``attrs``: ``background`` (level), ``noise`` (sigma), ``diameter_px`` (used),
-        ``profile_radius_px``, ``profile_sigma_px`` (the fitted template), ``min_snr``
+        ``profile_radius_px``, ``profile_sigma_px`` (the fitted template),
+        ``profile_measured`` (False: given, or a Gaussian of the scale where no 3
+        spots could be stacked, with a RuntimeWarning when 3 or more candidates were
+        there but none isolated at the scale nor at half of it), ``min_snr``
         (the bar used).
         Empty (with these columns) when nothing is found, for example on a blank or
         saturated (constant) image.
@@ -1290,13 +1324,9 @@ def locate(
             prof = profile
         else:
             order = np.argsort(-hgt, kind="stable")
-            prof = measure_profile(sig, rc, cc, rms0, order=order, engine=engine)
-            if prof is None and diameter_px is None:
-                # too few spots isolated at the autocorrelation's scale (a scale far too
-                # large isolates almost none in a dense field): stack at half of it
-                prof = measure_profile(sig, rc, cc, 0.5 * rms0, order=order, engine=engine)
+            prof = measure_profile(sig, rc, cc, rms0, order=order, retry=diameter_px is None, engine=engine)
             if prof is None:
-                prof = SpotProfile(0.0, rms0)
+                prof = _unmeasured_profile(rms0, rc.size, diameter_px is None)
             elif diameter_px is None and abs(prof.rms_px / rms0 - 1.0) > 0.3:
                 # the autocorrelation's scale was off: detect again at the measured one
                 rms0 = prof.rms_px
@@ -1408,7 +1438,7 @@ def locate(
                 attrs["sensitivity_range"] = float(np.ptp(np.log(np.clip(sgn, 1e-300, None))))
         keep = _drop_close(r, c, snr, 0.5 * min(sep, d), engine)  # two starts that converged on one spot
         r, c, sgn = r[keep], c[keep], sgn[keep]
-        attrs.update(profile_radius_px=prof.radius_px, profile_sigma_px=prof.sigma_px)
+        attrs.update(profile_radius_px=prof.radius_px, profile_sigma_px=prof.sigma_px, profile_measured=prof.n_spots > 0)
     attrs["diameter_px"] = d
     # photometry in a circular aperture
     ap = 0.5 * float(d) + 0.5

@@ -394,6 +394,43 @@ def test_locate_detects_faint_small_spots(family, seed=1):
     assert found >= bar_found and false <= bar_false, (found, false)
 
 
+def test_measure_profile_retries_at_half_a_scale_that_isolates_no_spot():
+    """A scale 2.5x too large (rms 2.5 px for spots of 1 px on an 8-px lattice: stacking
+    radius 9.5 px, beyond the spacing) isolates no spot: None without ``retry``; with it
+    the profile is stacked at half the scale (radius 5.75 px), says so
+    (``stack_rms_px`` 1.25) and measures the spots' rms (1 px; noise-free, the
+    neighbours' tails within the radius: 0.956)."""
+    from granmri.tracers import measure_profile
+
+    yy, xx = np.mgrid[:64, :64]
+    g = np.arange(8, 57, 8.0) + 0.3
+    pts = [(y, x) for y in g for x in g]
+    sig = sum(10.0 * np.exp(-((yy - y) ** 2 + (xx - x) ** 2) / 2.0) for y, x in pts)
+    r, c = np.array(pts).T
+    assert measure_profile(sig, r, c, 2.5) is None
+    p = measure_profile(sig, r, c, 2.5, retry=True)
+    assert p is not None and p.stack_rms_px == 1.25 and p.n_spots == 49
+    assert p.rms_px == pytest.approx(1.0, abs=0.06)
+    assert measure_profile(sig, r, c, 1.0).stack_rms_px == 1.0  # isolated at the first scale: no retry
+
+
+def test_an_unmeasured_profile_is_the_scales_gaussian_and_warns_only_with_candidates():
+    """Where no profile is measured locate uses a Gaussian of the scale it has (the
+    autocorrelation's or the diameter's), n_spots 0; 3 or more candidates of which none
+    is isolated at the scales tried give a RuntimeWarning naming them (a field denser
+    than the scales resolve), fewer (a sparse slice) none."""
+    import warnings
+
+    from granmri.tracers.location import _unmeasured_profile
+
+    with pytest.warns(RuntimeWarning, match=r"no 3 of the 40 candidates .* \(rms 3 px and 1.5 px\)"):
+        p = _unmeasured_profile(3.0, 40, True)
+    assert (p.radius_px, p.sigma_px, p.n_spots) == (0.0, 3.0, 0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert _unmeasured_profile(1.2, 2, True).sigma_px == 1.2
+
+
 def test_locate_measures_the_profile():
     """The fitted profile names the spot: a Gaussian of sigma 3 px has a per-axis rms radius
     of 3 px (the disc part at most the blur), a disc of 15 px through a 0.64 px PSF a
