@@ -774,6 +774,25 @@ def _tolc_blank(seed):
     return dict(n=blank_false_maxima(seed), n10=sum(blank_false_maxima(100 + 10 * seed + k) for k in range(10)))
 
 
+def _locdet_few_spots(seed):
+    """test_location.py::test_a_slice_with_a_few_spots_keeps_them's slices (seed 1000 + ``seed``):
+    2 seeds at SNR 4 and 3 at SNR 5, the spots found and the other detections."""
+    from tests.granmri.tracers.test_location import few_spot_slice
+
+    f2, x2 = few_spot_slice(1000 + seed, 2, 4.0)
+    f3, x3 = few_spot_slice(1000 + seed, 3, 5.0)
+    return dict(found2=f2, extra2=x2, found3=f3, extra3=x3)
+
+
+def _locdet_rayleigh(seed):
+    """test_location.py::test_expected_noise_detections_on_a_rayleigh_floor's counts (seed
+    ``seed``): n / e of the Rayleigh model and n / e of the Gaussian model."""
+    from tests.granmri.tracers.test_location import rayleigh_noise_counts
+
+    n, e, eg = rayleigh_noise_counts(seed)
+    return dict(ratio=n / e, ratio_gauss=n / eg)
+
+
 def _tolc_falling(seed):
     """tests/granmri/test_mutants_profiles.py::test_falling_profile_with_fixed_levels's fit
     (noise seed ``seed``): centre and width pulls (value - truth) / the fit's error."""
@@ -898,6 +917,9 @@ MEASUREMENTS = {
     # helper tolC (2026-12-20): the analytic and comment-only bars of tests/granmri
     "tolc_noise_detections": _tolc_noise,
     "tolc_blank": _tolc_blank,
+    # helper locdet (2026-12-20): blank slices, a few spots, the Rayleigh floor's noise model
+    "locdet_few_spots": _locdet_few_spots,
+    "locdet_rayleigh": _locdet_rayleigh,
     "tolc_falling": _tolc_falling,
     "tolc_bottom": _tolc_bottom,
     "tolc_end_slabs": _tolc_end_slabs,
@@ -1722,9 +1744,24 @@ for _u in ("4.0", "4.3"):
                  "tolc_noise_detections", f"{_u}_pull", math.nan, "info", "-"),
              Row(f"noise detections, fixed bar {_u}: n / e, for reference", "tolc_noise_detections", f"{_u}_ratio",
                  math.nan, "info", "-")]
-ROWS += [Row("blank slice (128 x 128 Rician noise, sigma 0.1): detections", "tolc_blank", "n", 7.48, "upper",
-             "tests/granmri/tracers/test_location.py::test_locate_blank_and_saturated_slices"),
+ROWS += [Row("blank slice (128 x 128 Rician noise, sigma 0.1): detections", "tolc_blank", "n", 1.5, "upper",
+             "tests/granmri/tracers/test_location.py::test_locate_blank_and_saturated_slices",
+             physical="Poisson: 0.005-0.015 per slice over seeds 0..199 (locdet), two in a slice then p 1e-4"),
          Row("blank slice: detections on 10 slices, for reference", "tolc_blank", "n10", math.nan, "info", "-")]
+_FS = "tests/granmri/tracers/test_location.py::test_a_slice_with_a_few_spots_keeps_them"
+ROWS += [Row("slice of 2 seeds at SNR 4 (128 x 128 Rician): seeds found", "locdet_few_spots", "found2", 0.5, "abs",
+             _FS, 2.0, physical="both, exactly"),
+         Row("slice of 2 seeds at SNR 4: other detections", "locdet_few_spots", "extra2", 1.5, "upper", _FS,
+             physical="Poisson: 0.075 per slice over seeds 1000..1039, two then p 0.003"),
+         Row("slice of 3 seeds at SNR 5: seeds found", "locdet_few_spots", "found3", 0.5, "abs", _FS, 3.0,
+             physical="all three, exactly"),
+         Row("slice of 3 seeds at SNR 5: other detections", "locdet_few_spots", "extra3", 1.5, "upper", _FS,
+             physical="Poisson: 0.05 per slice over seeds 1000..1039, two then p 0.001")]
+_RF = "tests/granmri/tracers/test_location.py::test_expected_noise_detections_on_a_rayleigh_floor"
+ROWS += [Row("Rayleigh-floor noise detections (10 blank 256 x 256 Rician slices, bar 4.5): n / e", "locdet_rayleigh",
+             "ratio", 0.88, "range", _RF, hi=1.52),
+         Row("Rayleigh-floor noise detections: n / e of the Gaussian model, for reference", "locdet_rayleigh",
+             "ratio_gauss", math.nan, "info", "-")]
 _FP = "tests/granmri/test_mutants_profiles.py::test_falling_profile_with_fixed_levels"
 ROWS += [Row("falling erf step (41 samples, noise 0.01, fixed levels): (centre - 12.3) / error", "tolc_falling",
              "c_pull", 4.0, "abs", _FP, physical="4 of the fit's own errors (the test adds 1e-3 mm)"),
@@ -1972,16 +2009,19 @@ NOTES = """## Notes
   the fourth miss fails: SNR-10 found 0.99 -> 0.996 (of 800), linking made 0.98 -> 0.9994
   and 0.999, the wrong-scale lattice 0.98 -> 0.99, the undersampled lattice 0.98 -> 0.985.
   The verdict shows a row's physical bound whenever its values do not vary.
-- **Blank slice (tolC):** on a 128 x 128 slice of Rician noise alone (sigma 0.1) `locate`
-  keeps its bar at the cap of 5 sigma, yet finds 1.1 +- 1.6 detections (0-5) over seeds
-  0..9, 1.15 per slice over 110 slices, in clusters (the ten-slice sums scatter 1.6 times
-  Poisson): the profile fitted to noise is 1.7-3.8 px and the Rayleigh floor's bright tail
-  is heavier than the Gaussian the 5 sigma assume (over seeds 0..99: 0.94 per slice; 0.44
-  with the paper diameter given; 0.15 on Gaussian noise of the same sigma, where the
-  template fitted to noise alone still makes it more than 0.02).  The test's comment expected ~0.02 per
-  slice and its bar (<= 1) failed 5 of the 10 seeds; it is now the 4-sigma bound, 7.  A
-  blank slice of a real scan would give about one false tracer per 128 x 128 px; whether
-  `locate` should know a slice without spots is open (locate's owners).
+- **Blank slice (tolC, then locdet):** on a 128 x 128 slice of Rician noise alone (sigma
+  0.1) `locate` kept its bar at the cap of 5 sigma and found 1.1 +- 1.6 detections (0-5)
+  over seeds 0..9: the template fitted to noise candidates and the Rayleigh floor's bright
+  tail, far heavier than the Gaussian the 5 sigma assume.  Now (locdet, 2026-12-20) the
+  noise model on a Rayleigh floor is the saddlepoint tail of the matched filter's pixel
+  weights, in units of the robust level and noise (n / e 1.10-1.31 over bars 4-5, as on
+  Gaussian noise), only candidates above 5 smoothed sigma are stacked for the profile,
+  and where even the cap leaves the detections mostly noise the bar rises above it until
+  the expected noise maxima are at most 0.9 % of the detections above it, on a blank
+  slice to none: 0.005-0.015 per slice over seeds 0..199 (0.01-0.02 on Gaussian noise
+  and on 256 x 256 slices).  The bar is now at most one (two in a slice: p 1e-4).  Slices
+  with 1-3 seeds at SNR 3-5 keep every seed on 40 of 40 seeds 1000..1039 (before: 36-40
+  of 40), with 0.03-0.08 other detections per slice (before 0.15-0.68).
 - **Noise-detection model (tolC):** the Euler-characteristic count of noise maxima behind
   the adaptive bar reads low: n / e = 1.10 +- 0.11 at the bar 4.0 and 1.18 +- 0.13 at 4.3
   (30 images of 256 x 256 per seed, seeds 0..9; the Poisson pulls scatter by 0.98 and

@@ -1,15 +1,17 @@
 """Numba kernels of :mod:`granmri.tracers` (plain arrays in, plain arrays out).
 
 Called by :mod:`granmri.tracers.location` (``weighted_centroid``, ``photometry``,
-``local_maxima``) and :mod:`granmri.tracers.scan` (``photometry``, ``fit_heights``).
+``local_maxima``, ``rayleigh_sum_tail``, ``nearest_distances``) and :mod:`granmri.tracers.scan` (``photometry``, ``fit_heights``).
 Each kernel has a slow numpy reference beside its caller
-(``_weighted_centroid_numpy``, ``_photometry_numpy``, ``_local_maxima_numpy`` in
-:mod:`granmri.tracers.location`; ``_fit_heights(engine="numpy")`` in
+(``_weighted_centroid_numpy``, ``_photometry_numpy``, ``_local_maxima_numpy``,
+``_rayleigh_sum_tail``, ``_nearest_distances_numpy`` in :mod:`granmri.tracers.location`; ``_fit_heights(engine="numpy")`` in
 :mod:`granmri.tracers.scan`) and a test comparing both.
 Pixels outside the image count as zero.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numba import njit
@@ -242,4 +244,78 @@ def fit_heights(m, zk, valid, z_start, diameter, thickness, grids):
                         best = sc
                         zbest = zt
             out[g] = zbest
+    return out
+
+
+@njit(cache=True)
+def _rayleigh_log_mgf(x):
+    """log M, (log M)', (log M)'' of the unit Rayleigh moment generating function at
+    x >= 0 (as ``_rayleigh_log_mgf`` of :mod:`granmri.tracers.location`)."""
+    q = math.sqrt(2.0 * math.pi) * math.exp(0.5 * x * x) * 0.5 * math.erfc(-x / math.sqrt(2.0))
+    dq = x * q + 1.0
+    den = 1.0 + x * q
+    num = q * (1.0 + x * x) + x
+    dnum = dq * (1.0 + x * x) + 2.0 * x * q + 1.0
+    return math.log(den), num / den, (dnum * den - num * (q + x * dq)) / (den * den)
+
+
+@njit(cache=True)
+def rayleigh_sum_tail(k, counts, y, mean, sd, iterations):
+    """P(sum_j k_j X_j > y) for every y, X_j standardised Rayleigh variables (mean
+    ``mean``, sd ``sd`` of the unit Rayleigh), ``counts[j]`` terms of weight ``k[j]``:
+    the Lugannani-Rice saddlepoint approximation, Newton on the cumulant generating
+    function's slope (the slow reference is ``_rayleigh_sum_tail`` of
+    :mod:`granmri.tracers.location`)."""
+    out = np.empty(y.size)
+    for i in range(y.size):
+        t = y[i]
+        for _ in range(iterations):
+            c1 = 0.0
+            c2 = 0.0
+            for j in range(k.size):
+                _, l1, l2 = _rayleigh_log_mgf(k[j] * t / sd)
+                c1 += counts[j] * k[j] * (l1 - mean)
+                c2 += counts[j] * k[j] * k[j] * l2
+            step = (c1 / sd - y[i]) / (c2 / (sd * sd))
+            t = max(t - step, 1e-9)
+            if abs(step) < 1e-6:
+                break
+        cgf = 0.0
+        c2 = 0.0
+        for j in range(k.size):
+            l0, _, l2 = _rayleigh_log_mgf(k[j] * t / sd)
+            cgf += counts[j] * (l0 - k[j] * t * mean / sd)
+            c2 += counts[j] * k[j] * k[j] * l2
+        w = math.sqrt(max(2.0 * (t * y[i] - cgf), 1e-300))
+        v = t * math.sqrt(c2) / sd
+        p = 0.5 * math.erfc(w / math.sqrt(2.0)) + math.exp(-0.5 * w * w) / math.sqrt(2.0 * math.pi) * (1.0 / v - 1.0 / w)
+        out[i] = min(max(p, 1e-300), 1.0)
+    return out
+
+
+@njit(cache=True)
+def nearest_distances(r, c):
+    """The distance of every point (r, c) to its nearest other point (inf for a single
+    point): a sweep over the points sorted by row, outward until the row gap exceeds
+    the best distance (the slow reference is a k-d tree, ``_nearest_distances_numpy``
+    in :mod:`granmri.tracers.location`)."""
+    n = r.size
+    out = np.full(n, np.inf)
+    order = np.argsort(r, kind="mergesort")
+    rs = r[order]
+    cs = c[order]
+    for i in range(n):
+        best2 = np.inf
+        for step in (-1, 1):
+            j = i + step
+            while 0 <= j < n:
+                dy = rs[j] - rs[i]
+                if dy * dy >= best2:
+                    break
+                dx = cs[j] - cs[i]
+                d2 = dy * dy + dx * dx
+                if d2 < best2:
+                    best2 = d2
+                j += step
+        out[order[i]] = math.sqrt(best2)
     return out

@@ -54,7 +54,8 @@ _COLUMNS = ["x_px", "y_px", "mass", "size", "signal"]
 # gave 0.77-0.88 % false detections on 20 benchmark images, 1.1 % on 30 test images and
 # 1.7 % in one benchmark row; 0.75 % gives 0.58-0.77 % (found 0.897 and 0.970 against
 # 0.912 and 0.976 at 1 %, trackpy at its best 0.907 and 0.979 at its 0.98 %).
-_FALSE_FRACTION = 0.0075
+_FALSE_FRACTION = 0.009
+_CORE_FLOOR = 3.65  # the adaptive bar's floor where a hard core is measured (else 3.8)
 
 
 def _empty(pixel_size, extra=()):
@@ -634,19 +635,26 @@ def measure_profile(sig, rows_px, cols_px, rms_px, *, max_spots=60, order=None, 
     return None
 
 
-def _unmeasured_profile(rms_px, n_candidates, retried):
-    """The template where :func:`measure_profile` measured none: a Gaussian of the
-    scale's rms ``rms_px`` (the diameter's or the autocorrelation's; ``n_spots`` 0,
-    :func:`locate`'s ``attrs["profile_measured"]`` False).  With fewer than 3 candidates (a sparse
-    slice: nothing to stack) that is the expected case; with 3 or more, none isolated
-    at ``rms_px`` nor (``retried``) at half of it, the field is denser than either
-    scale can resolve and a RuntimeWarning names the scales tried: the image is still
-    located (a scan's other slices are not lost), with the scale it has."""
-    if n_candidates >= 3:
+def _unmeasured_profile(r, c, rms_px, shape, retried):
+    """The template where :func:`measure_profile` measured none at the candidates (r, c):
+    a Gaussian of the scale's rms ``rms_px`` (the diameter's or the autocorrelation's;
+    ``n_spots`` 0, :func:`locate`'s ``attrs["profile_measured"]`` False).  Where there is
+    nothing to stack (fewer than 3 candidates: a sparse slice, whose few noise candidates
+    may converge on its spots) or the stack of noise candidates fits no profile (a slice
+    without spots) that is the expected case.  Where most candidates are within the
+    smallest stacking radius of another (a median nearest-neighbour distance of at most
+    ``3 rms + 2`` px at the smallest scale) and none is isolated at ``rms_px`` nor
+    (``retried``) at half of it, the field is denser than either scale resolves: a RuntimeWarning
+    names the scales tried, and the image is still located with the scale it has (the
+    only measurement of it; a scan's other slices are not lost to an error)."""
+    scales = (rms_px, 0.5 * rms_px) if retried else (rms_px,)
+    dense = r.size >= 3 and np.median(cKDTree(np.column_stack([r, c])).query(np.column_stack([r, c]), k=2)[0][:, 1]) \
+        <= 3.0 * scales[-1] + 2.0  # most candidates within the smallest stacking radius of another
+    if dense and all(_stack_selection(r, c, s, shape, 60, None)[0] is None for s in scales):
         import warnings
 
-        tried = f"{rms_px:.3g} px" + (f" and {0.5 * rms_px:.3g} px" if retried else "")
-        warnings.warn(f"locate: no 3 of the {n_candidates} candidates are isolated at the spot scales tried "
+        tried = " and ".join(f"{s:.3g} px" for s in scales)
+        warnings.warn(f"locate: no 3 of the {r.size} candidates are isolated at the spot scales tried "
                       f"(rms {tried}): the spot profile is not measured; a Gaussian of rms {rms_px:.3g} px "
                       "(the scale given or the autocorrelation's) is used", RuntimeWarning, stacklevel=3)
     return SpotProfile(0.0, rms_px)
@@ -991,7 +999,70 @@ def _outside_pixels_numpy(sig, r, c, radius, step):
     return sig[::step, ::step][free].astype(np.float64), free.size
 
 
-def _false_detections(integrals, u, area_px, skew=0.0):
+def _hard_core(r, c, score, confident, ok, separation, min_spots=30, engine="numba"):
+    """(exclusion radius, ok) of the spacing the confident spots keep: 0.75 times the 5 %
+    quantile of their nearest-neighbour distances where at least ``min_spots`` are
+    confident and it exceeds 1.5 ``separation`` (spots placed apart, as seeds in a
+    sparse layer or a benchmark's hard-core layout; randomly placed or touching spots
+    have neighbours down to a diameter, and the radius stays ``separation``).  Of two
+    candidates ``ok`` closer than it the one of lower ``score`` is then not a spot
+    (:func:`_drop_close`)."""
+    if confident.sum() < min_spots:
+        return float(separation), ok
+    nn = _nearest_distances(r[confident], c[confident], engine)
+    q = int(0.05 * (nn.size - 1))
+    core = 0.75 * float(np.partition(nn, q)[q])  # (the 5 % quantile)
+    if not core > 1.5 * separation:
+        return float(separation), ok
+    idx = np.nonzero(ok)[0]
+    keep = _drop_close(r[idx], c[idx], score[idx], core, engine)
+    ok = ok.copy()
+    ok[idx[~keep]] = False
+    return core, ok
+
+
+def _nearest_distances(r, c, engine="numba"):
+    """Distance of every point (r, c) to its nearest other point, px (inf for one point)."""
+    r = np.asarray(r, np.float64)
+    c = np.asarray(c, np.float64)
+    if engine == "numba":
+        from granmri.tracers._kernels import nearest_distances
+
+        return nearest_distances(r, c)
+    return _nearest_distances_numpy(r, c)
+
+
+def _nearest_distances_numpy(r, c):
+    """Slow reference of :func:`granmri.tracers._kernels.nearest_distances` (a k-d tree)."""
+    if r.size < 2:
+        return np.full(r.size, np.inf)
+    P = np.column_stack([r, c])
+    return cKDTree(P).query(P, k=2)[0][:, 1]
+
+
+def _noise_area(sig, r, c, separation, margin, engine="numba"):
+    """Pixels of ``sig`` where a noise maximum can be a detection of :func:`locate`: at
+    least ``margin`` px inside the border and farther than ``separation`` px from every
+    spot (r, c) (a maximum within the separation of a brighter spot is dropped; every
+    other pixel of the image counts, the windows of the noise candidates too).  Counted
+    on every other row and column (:func:`_background_outside`'s grid)."""
+    H, W = sig.shape
+    m = max(0, int(np.ceil(margin)))
+    inner = sig[m:H - m, m:W - m]
+    if inner.size == 0:
+        return 0.0
+    if engine == "numba":
+        from granmri.tracers._spot_kernels import outside_pixels
+
+        vals, n_grid = outside_pixels(np.ascontiguousarray(inner), np.asarray(r, np.float64) - m,
+                                      np.asarray(c, np.float64) - m, float(separation), 2)
+    else:
+        vals, n_grid = _outside_pixels_numpy(inner, np.asarray(r, float) - m, np.asarray(c, float) - m,
+                                             separation, 2)
+    return float(vals.size) / n_grid * inner.size
+
+
+def _false_detections(integrals, u, area_px, rayleigh_kernel=None, engine="numba"):
     """Expected number of noise maxima of the matched filter above ``u`` (noise sigmas)
     in ``area_px`` pixels: the Euler-characteristic density of a smooth Gaussian field,
     ``area lambda u exp(-u^2 / 2) / (2 pi)^(3/2)``, lambda = var(dX/dx) of the
@@ -999,15 +1070,128 @@ def _false_detections(integrals, u, area_px, skew=0.0):
     template).  Against the noise maxima the fit keeps in 150 images of 256 x 256 px of
     Gaussian noise, for templates of 0.6-3.8 px rms at bars 3.8-4.4: the counts are
     0.6-1.05 times the model (the larger templates below it); with locate itself,
-    1.05-1.1 times for a Gaussian of 1 px (tests/granmri/tracers/test_location.py).  A
-    skewed pixel noise (``skew``, the Rayleigh floor of a magnitude image) gives the
-    filter a skewness gamma = ``skew`` sum K^3 / (sum K^2)^(3/2); its tail is that of a
-    Gaussian at the Cornish-Fisher equivalent ``u - gamma (u^2 - 1) / 6``."""
+    1.05-1.1 times for a Gaussian of 1 px (tests/granmri/tracers/test_location.py).  On
+    the Rayleigh floor of a magnitude image (``rayleigh_kernel``: the filter's
+    normalised pixel weights and their counts, :func:`_pixel_kernel`) the filter's tail is heavier: its
+    exceedance probability at ``u`` (:func:`_rayleigh_sum_tail`) is that of a Gaussian at
+    an equivalent level, at which the density is taken."""
     u = np.asarray(u, dtype=float)
-    if skew > 0:
-        gamma = skew * integrals["skew_factor"]
-        u = u - gamma * (u * u - 1.0) / 6.0
+    if rayleigh_kernel is not None:
+        u = _rayleigh_equivalent(rayleigh_kernel, u, engine=engine)
     return area_px * integrals["lam"] * u * np.exp(-0.5 * u * u) / (2.0 * np.pi) ** 1.5
+
+
+def _pixel_kernel(tab_t, du, w_in, w_out):
+    """The matched filter's pixel weights (template times taper, :func:`_template_tables`)
+    about a pixel centre, normalised to unit sum of squares: the pixels of a noise
+    maximum of the filter (its heaviest-tailed position on a skewed floor), as (the
+    distinct weights, how many pixels have each) -- the pixels at one distance share a
+    weight, and the tail's sums over a dozen distinct weights cost less than over every
+    pixel."""
+    h = int(np.ceil(w_out))
+    o = np.arange(0, h + 1)
+    d2 = (o[:, None] ** 2 + o[None, :] ** 2).ravel()  # squared distances of one quadrant's offsets
+    mult = ((2 - (o[:, None] == 0)) * (2 - (o[None, :] == 0))).ravel()  # pixels of the four quadrants
+    d2u = np.unique(d2)
+    n = np.bincount(np.searchsorted(d2u, d2), weights=mult).astype(float)
+    rho = np.sqrt(d2u.astype(float))
+    x = np.clip((w_out - rho) / (w_out - w_in), 0.0, 1.0)
+    k = x * x * (3.0 - 2.0 * x) * np.interp(rho / du, np.arange(tab_t.size), tab_t) * (rho < w_out)
+    keep = k > 0
+    k, n = k[keep], n[keep]
+    return k / np.sqrt((n * k * k).sum()), n
+
+
+_RAYLEIGH_MEAN, _RAYLEIGH_SD = np.sqrt(np.pi / 2.0), np.sqrt(2.0 - np.pi / 2.0)  # unit Rayleigh
+# the level and noise :func:`robust_background` measures on a unit Rayleigh floor (the mean
+# and standard deviation within 3.5 MAD of its median, by quadrature): below the true
+# 1.2533 and 0.6551, so the noise's matched-filter values read 1.5 % high
+_RAYLEIGH_ROBUST_LEVEL, _RAYLEIGH_ROBUST_SD = 1.24788, 0.64520
+
+
+def _rayleigh_log_mgf(x):
+    """log M, (log M)' and (log M)'' of the unit Rayleigh distribution's moment
+    generating function M(x) = 1 + x q(x), q = sqrt(2 pi) exp(x^2 / 2) Phi(x), x >= 0."""
+    from scipy.special import ndtr
+
+    q = np.sqrt(2.0 * np.pi) * np.exp(0.5 * x * x) * ndtr(x)  # (x <= ~25 here: no overflow)
+    dq = x * q + 1.0
+    den = 1.0 + x * q
+    num = q * (1.0 + x * x) + x  # M'
+    dnum = dq * (1.0 + x * x) + 2.0 * x * q + 1.0
+    return np.log(den), num / den, (dnum * den - num * (q + x * dq)) / (den * den)
+
+
+def _rayleigh_sum_tail(k, y, counts=None, iterations=30):
+    """P(Y > y) of Y = sum_j k_j X_j, X_j independent standardised Rayleigh variables
+    (the floor of a magnitude image) and sum k_j^2 = 1 (``counts``: how many terms have
+    each weight, default one): the Lugannani-Rice saddlepoint approximation (Newton on
+    the cumulant generating function's slope).  Against 2e6 Monte Carlo sums of
+    Gaussian kernels of 0.3-1.5 px at y = 3-5: within the Monte Carlo's error (5 % at
+    4e-5)."""
+    k = np.asarray(k, float)[None, :]
+    n = np.ones_like(k) if counts is None else np.asarray(counts, float)[None, :]
+    nk, nkk = n * k, n * k * k
+    y = np.atleast_1d(np.asarray(y, float))[:, None]
+    m, sd = _RAYLEIGH_MEAN, _RAYLEIGH_SD
+    t = y.copy()
+    for _ in range(int(iterations)):
+        _, l1, l2 = _rayleigh_log_mgf(k * t / sd)
+        c1 = (nk * (l1 - m)).sum(axis=1, keepdims=True) / sd
+        c2 = (nkk * l2).sum(axis=1, keepdims=True) / (sd * sd)
+        step = (c1 - y) / c2
+        t = np.maximum(t - step, 1e-9)
+        if np.all(np.abs(step) < 1e-6):
+            break
+    l0, _, l2 = _rayleigh_log_mgf(k * t / sd)
+    cgf = (n * l0 - nk * t * m / sd).sum(axis=1, keepdims=True)
+    w = np.sqrt(np.maximum(2.0 * (t * y - cgf), 1e-300))
+    v = t * np.sqrt((nkk * l2).sum(axis=1, keepdims=True)) / sd
+    from scipy.special import ndtr
+
+    p = ndtr(-w) + np.exp(-0.5 * w * w) / np.sqrt(2.0 * np.pi) * (1.0 / v - 1.0 / w)
+    return np.clip(p[:, 0], 1e-300, 1.0)
+
+
+def _rayleigh_equivalent(kernel, u, nodes=4, engine="numba"):
+    """The Gaussian level of the same exceedance probability as the filter of pixel
+    weights ``kernel`` (:func:`_pixel_kernel`) on a Rayleigh floor at ``u``
+    (:func:`_rayleigh_sum_tail`; ``u`` in
+    units of the level and noise :func:`robust_background` measures on it; at most
+    ``nodes`` levels evaluated, linear between them: it is smooth in u)."""
+    from scipy.special import ndtri
+
+    u = np.minimum(np.asarray(u, dtype=float), 12.0)  # (beyond 12 no floor makes a noise maximum)
+    lo, hi = float(u.min()), float(u.max())
+    x = np.linspace(lo, hi, nodes) if hi > lo else np.array([lo])
+    # the filter's value in units of the measured (robust) level and noise: sd_r / sd times
+    # the standardised sum, plus the level's offset times the filter's sum of weights
+    k, n = kernel
+    y = (x - (_RAYLEIGH_MEAN - _RAYLEIGH_ROBUST_LEVEL) / _RAYLEIGH_ROBUST_SD * float(np.sum(n * k))) \
+        * _RAYLEIGH_ROBUST_SD / _RAYLEIGH_SD
+    if engine == "numba":
+        from granmri.tracers._kernels import rayleigh_sum_tail
+
+        p = rayleigh_sum_tail(np.ascontiguousarray(k, np.float64), np.ascontiguousarray(n, np.float64),
+                              np.ascontiguousarray(y, np.float64), _RAYLEIGH_MEAN, _RAYLEIGH_SD, 30)
+    else:
+        p = _rayleigh_sum_tail(k, y, n)
+    g = -ndtri(p)
+    return np.interp(u, x, g) if x.size > 1 else np.full(u.shape, g[0])
+
+
+def _bar_above_cap(snr, cap, integrals, area_px, rayleigh_kernel=None, engine="numba"):
+    """The bar where even the cap ``cap`` leaves mostly noise (its expected noise maxima
+    above :data:`_FALSE_FRACTION` of the detections ``snr`` above it, e.g. a slice above
+    or below the material): the lowest of the detections' own values at which the
+    expected noise maxima above it are at most that fraction of the detections above
+    it, or infinity when none is (the image holds no spot)."""
+    s = np.sort(np.asarray(snr, float)[np.asarray(snr) >= cap])[::-1]
+    if s.size == 0:
+        return np.inf
+    e = _false_detections(integrals, s, area_px, rayleigh_kernel, engine)
+    good = np.nonzero(e <= _FALSE_FRACTION * np.arange(1, s.size + 1))[0]
+    return float(s[good[-1]]) if good.size else np.inf
 
 
 def _drop_close(r, c, score, separation, engine="numba"):
@@ -1148,15 +1332,23 @@ def locate(
         noise; background and noise measured outside every candidate's window, the
         level raised where a quadratic surface of the fitted local backgrounds is
         higher).  Default: measured from the image.  On a flat background, the lowest
-        bar from 3.8 (steps of 0.05) at which the expected number of noise maxima
+        bar from 3.8 (steps of 0.025) at which the expected number of noise maxima
         above it (the Euler-characteristic density of the matched filter's Gaussian
-        field over the pixels outside the candidates, skew-corrected on the Rayleigh
-        floor of a magnitude image) is at most 0.75 % of the spots above it and the
-        spots it adds outnumber those maxima; never above 4.5 (5 when the background
-        noise is skewed, skewness > 0.3), the bar kept when a background surface was
-        subtracted.  A given value is used as the bar.  Spots must also have an
-        amplitude with the local background free within 1.5 sigma of what a spot at
-        the bar would have (with a background surface: at least the bar minus 1.5).
+        field; on the Rayleigh floor of a magnitude image, skewness > 0.3, at the
+        Gaussian level of the filter's saddlepoint tail there) in the area where a
+        noise maximum can be a detection (inside the edge margin, farther than the
+        separation from every spot) is at most 0.9 % of the spots above it and the
+        spots it adds outnumber those maxima; never above 4.5 (5 on the Rayleigh
+        floor), the bar kept when a background surface was subtracted, except where
+        even that cap leaves the detections mostly noise (a slice without spots): the
+        bar then rises to the lowest detection at which the fraction holds, or past
+        them all (an empty table).  Where at least 30 spots above the cap keep a
+        spacing (0.75 of the 5 % quantile of their nearest-neighbour distances,
+        beyond 1.5 separations), of two candidates closer than it the fainter is
+        dropped and that spacing replaces the separation in the area.  A given value
+        is used as the bar.  Spots must also have an amplitude with the local
+        background free within 1.5 sigma of what a spot at the bar (at most the cap)
+        would have (with a background surface: at least the bar minus 1.5).
     separation_px : float, optional
         Minimum distance between two spots, pixels (default the diameter).
     noise_size_px : float, optional
@@ -1222,7 +1414,7 @@ def locate(
         ``profile_measured`` (False: given, or a Gaussian of the scale where no 3
         spots could be stacked, with a RuntimeWarning when 3 or more candidates were
         there but none isolated at the scale nor at half of it), ``min_snr``
-        (the bar used).
+        (the bar used; infinite where the image holds no spot).
         Empty (with these columns) when nothing is found, for example on a blank or
         saturated (constant) image.
     """
@@ -1324,9 +1516,12 @@ def locate(
             prof = profile
         else:
             order = np.argsort(-hgt, kind="stable")
+            # only significant candidates are stacked: in a sparse or blank slice the noise
+            # candidates would outnumber the spots and make the profile theirs
+            order = order[hgt[order] >= 5.0 * noise * det["sm_noise"]]
             prof = measure_profile(sig, rc, cc, rms0, order=order, retry=diameter_px is None, engine=engine)
             if prof is None:
-                prof = _unmeasured_profile(rms0, rc.size, diameter_px is None)
+                prof = _unmeasured_profile(rc, cc, rms0, sig.shape, diameter_px is None)
             elif diameter_px is None and abs(prof.rms_px / rms0 - 1.0) > 0.3:
                 # the autocorrelation's scale was off: detect again at the measured one
                 rms0 = prof.rms_px
@@ -1417,16 +1612,31 @@ def locate(
             # above it, and the spots it adds below u_max outnumber the noise maxima it
             # adds by 3 + twice their expected number (else u_max: a bar lowered for no
             # spot only adds noise)
-            grid = np.arange(min_snr, u_max + 1e-9, 0.05)
+            # where the confident spots keep a spacing (a hard core), fainter candidates
+            # closer than it to one are not spots (dropped), and no noise maximum there counts
+            core, ok = _hard_core(r, c, snr, ok & (snr >= u_max), ok, sep, engine=engine)
+            if core > sep:  # (few noise maxima are left: the bar may go lower)
+                ok0 = fitted & (np.hypot(r - r0, c - c0) <= md) & (snr >= _CORE_FLOOR)
+                core, ok = _hard_core(r, c, snr, ok0 & (snr >= u_max), ok0, sep, engine=engine)
+                min_snr = _CORE_FLOOR
+            grid = np.arange(min_snr, u_max + 1e-9, 0.025)
             okf = ok[None, :] & (snr_free[None, :] >= free_ratio * grid[:, None] - 1.5)
             n_above = (okf & (snr[None, :] >= grid[:, None])).sum(axis=1)
-            # (noise maxima only where no spot is: the pixels outside the candidates' windows)
-            e_false = _false_detections(integrals, grid, free_fraction * img.size, skew if skew > 0.3 else 0.0)
+            # noise maxima are counted where a detection can be one: inside the edge
+            # margin and farther than the separation (or the hard core) from every spot
+            # (one within it is dropped beside the brighter spot)
+            em = 0.5 * float(d) if edge_margin_px is None else float(edge_margin_px)
+            area = _noise_area(sig, r[okf[0]], c[okf[0]], core, em, engine)
+            kern = _pixel_kernel(tab_t, du, w_in, w_out) if skew > 0.3 else None  # a Rayleigh floor
+            e_false = _false_detections(integrals, grid, area, kern, engine)
             good = (e_false <= _FALSE_FRACTION * n_above) & (n_above - n_above[-1] >= 3.0 + 2.0 * (e_false - e_false[-1]))
-            good[-1] = True
-            min_snr = float(grid[np.argmax(good)])
+            if good.any() or e_false[-1] <= _FALSE_FRACTION * n_above[-1]:
+                good[-1] = True
+                min_snr = float(grid[np.argmax(good)])
+            else:  # even the cap leaves mostly noise (a slice without spots): the bar rises
+                min_snr = _bar_above_cap(snr[okf[-1]], u_max, integrals, area, kern, engine)
             ok &= snr >= min_snr
-        ok_free = snr_free >= free_ratio * min_snr - 1.5
+        ok_free = snr_free >= free_ratio * min(min_snr, u_max if adaptive else min_snr) - 1.5
         ok &= ok_free
         attrs["min_snr"] = float(min_snr)
         r, c, sgn, snr = r[ok], c[ok], amp[ok], snr[ok]

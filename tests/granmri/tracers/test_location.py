@@ -152,17 +152,53 @@ def blank_false_maxima(seed):
 
 def test_locate_blank_and_saturated_slices():
     """docs/test-tolerances.md rows "blank slice ...": on a slice of Rician noise alone the
-    bar stays at its cap of 5 sigma, yet the template fitted to the noise (1.7-3.8 px) and
-    the Rayleigh floor's bright tail give 1.1 +- 1.6 detections per 128 x 128 slice over
-    seeds 0..9 (0-5; 1.15 per slice over 110 slices, clustered: the sd of ten-slice sums
-    is 1.6 x Poisson), not the ~0.02 the former comment expected of 5 Gaussian sigma; the
-    former bar (<= 1) failed seeds 2, 4 and 3 others.  Bar: the 4-sigma bound 7.48 (tolC)."""
-    assert blank_false_maxima(BLANK_SEED) <= 7
+    detections at the cap of 5 sigma are mostly noise (their expected number, the Rayleigh
+    floor's tail of the matched filter, above 0.9 % of them), so the bar rises above the
+    cap until the detections above it outnumber their noise maxima that much, here to
+    none: 0.015 +- 0.12 detections per 128 x 128 slice over seeds 0..199 (3 slices with
+    one; 0.02 on Gaussian noise of the same sigma and on 256 x 256 slices; before, at the
+    cap, 1.1 +- 1.6, 0-5).  Bar: at most one (a rate of 0.015 per slice gives two with
+    p 1e-4; the 4-sigma bound, 0.5, fails every slice with one)."""
+    assert blank_false_maxima(BLANK_SEED) <= 1
     for img in (np.zeros((64, 64)), np.full((64, 64), 4095.0)):
         df = locate(img)
         assert len(df) == 0 and {"x_px", "y_px", "mass"} <= set(df.columns)
     with pytest.raises(ValueError, match="2-D"):
         locate(np.zeros((2, 3, 4)))
+
+
+def few_spot_slice(seed, n_spots, snr, shape=(128, 128)):
+    """locate on a slice of ``n_spots`` paper seeds (at least 12 px apart, 15 px from the
+    border) in Rician noise, peak / sigma = ``snr`` (rng seed ``seed``): (true spots found
+    within 2 px, other detections)."""
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(15, shape[0] - 15, (n_spots, 2))
+    while n_spots > 1 and cKDTree(pts).query(pts, 2)[0][:, 1].min() < 12:
+        pts = rng.uniform(15, shape[0] - 15, (n_spots, 2))
+    psf = 0.1 / PX
+    clean = draw_tracers(shape, pts[:, 0], pts[:, 1], 0.5 * PAPER_DIAMETER_PX, 1.0, psf_sigma_px=psf)
+    peak = 1.0 - np.exp(-(0.5 * PAPER_DIAMETER_PX) ** 2 / (2 * psf ** 2))
+    df = locate(add_rician_noise(clean, peak / snr, rng))
+    if len(df) == 0:
+        return 0, 0
+    d, i = cKDTree(pts).query(df[["y_px", "x_px"]].to_numpy())
+    return int(np.unique(i[d < 2.0]).size), int((d >= 2.0).sum())
+
+
+def test_a_slice_with_a_few_spots_keeps_them():
+    """A slice with a few real spots is not taken for a blank one: their matched-filter
+    SNR (about 13 at peak SNR 4, 19 at 5) is far above the noise's, so the bar that
+    rises above the cap stops below them.  Over seeds 1000..1039: 2 seeds at SNR 4 all
+    found on 39 slices of 40, 3 at SNR 5 on 40 (the same spots as before the bar could
+    rise: the one miss, seed 1037, was missed then too), with 0.10 and 0.05 other
+    detections per slice, at most one (before: 0.48 and 0.15, up to 3).  Bars: every
+    spot, at most one other (two have p 0.005 at 0.1 per slice)."""
+    for n, snr in ((2, 4.0), (3, 5.0)):
+        found, extra = few_spot_slice(FEW_SEED, n, snr)
+        assert found == n and extra <= 1, (n, found, extra)
+
+
+FEW_SEED = 1000  # the slice seed of the test above; the benchmark varies it over 1000..1009
 
 
 def test_locate_clipped_tracer_peaks(snr10_images):
@@ -414,21 +450,29 @@ def test_measure_profile_retries_at_half_a_scale_that_isolates_no_spot():
     assert measure_profile(sig, r, c, 1.0).stack_rms_px == 1.0  # isolated at the first scale: no retry
 
 
-def test_an_unmeasured_profile_is_the_scales_gaussian_and_warns_only_with_candidates():
+def test_an_unmeasured_profile_is_the_scales_gaussian_and_warns_only_for_a_dense_field():
     """Where no profile is measured locate uses a Gaussian of the scale it has (the
-    autocorrelation's or the diameter's), n_spots 0; 3 or more candidates of which none
-    is isolated at the scales tried give a RuntimeWarning naming them (a field denser
-    than the scales resolve), fewer (a sparse slice) none."""
+    autocorrelation's or the diameter's), n_spots 0.  Candidates of which none is
+    isolated at the scales tried (a 3-px lattice at rms 1 and 0.5 px: stacking radii 5
+    and 3.5 px) give a RuntimeWarning naming them (a field denser than the scales
+    resolve); fewer than 3 candidates (a sparse slice), isolated ones, or a few crowded
+    about one spot among sparse ones (noise candidates converged on it), none."""
     import warnings
 
     from granmri.tracers.location import _unmeasured_profile
 
-    with pytest.warns(RuntimeWarning, match=r"no 3 of the 40 candidates .* \(rms 3 px and 1.5 px\)"):
-        p = _unmeasured_profile(3.0, 40, True)
-    assert (p.radius_px, p.sigma_px, p.n_spots) == (0.0, 3.0, 0)
+    g = np.arange(8.0, 57.0, 3.0)
+    r, c = (a.ravel() for a in np.meshgrid(g, g, indexing="ij"))
+    with pytest.warns(RuntimeWarning, match=r"no 3 of the 289 candidates .* \(rms 1 px and 0.5 px\)"):
+        p = _unmeasured_profile(r, c, 1.0, (64, 64), True)
+    assert (p.radius_px, p.sigma_px, p.n_spots) == (0.0, 1.0, 0)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert _unmeasured_profile(1.2, 2, True).sigma_px == 1.2
+        assert _unmeasured_profile(r[:2], c[:2], 1.2, (64, 64), True).sigma_px == 1.2
+        iso_r, iso_c = np.array([12.0, 12.0, 50.0]), np.array([12.0, 50.0, 30.0])  # isolated: the fit failed
+        assert _unmeasured_profile(iso_r, iso_c, 1.0, (64, 64), True).n_spots == 0
+        few_r, few_c = np.r_[iso_r, 30.0, 30.2, 30.1, 45.0], np.r_[iso_c, 30.0, 30.1, 29.9, 10.0]
+        assert _unmeasured_profile(few_r, few_c, 1.0, (64, 64), True).n_spots == 0
 
 
 def test_locate_measures_the_profile():
@@ -652,6 +696,97 @@ def test_expected_noise_detections_match_noise_images():
     Poisson pulls (n - e) / sqrt(e) scatter by 0.98 and 0.64."""
     for u, (n, e) in noise_detection_counts(NOISE_SEED).items():
         assert abs(n - e) < 4 * np.sqrt(e) + 0.2 * e, (u, n, e)
+
+
+def test_rayleigh_tail_of_the_matched_filter():
+    """The saddlepoint tail of a matched filter on the Rayleigh floor of a magnitude image
+    (the adaptive bar's noise model there): one pixel against the closed form
+    exp(-(mu + sd y)^2 / 2) within 1 % at y = 3-5 (the approximation's error: 0.4-0.7 %),
+    five pixels against 4e5 Monte Carlo sums at y = 3 within 4 binomial sigma (5.4 % of
+    its 0.0034); the level and noise robust_background measures on a unit Rayleigh floor
+    (4e6 pixels: standard errors 3e-4) are the constants the model takes (1.24788,
+    0.64520, below the true 1.2533 and 0.6551); the numba kernel matches this numpy
+    reference."""
+    from granmri.tracers.location import (_RAYLEIGH_MEAN, _RAYLEIGH_ROBUST_LEVEL, _RAYLEIGH_ROBUST_SD,
+                                          _RAYLEIGH_SD, _rayleigh_sum_tail, _robust_stats)
+
+    y = np.array([3.0, 4.0, 5.0])
+    exact = np.exp(-0.5 * (_RAYLEIGH_MEAN + _RAYLEIGH_SD * y) ** 2)
+    np.testing.assert_allclose(_rayleigh_sum_tail(np.array([1.0]), y), exact, rtol=0.01)
+    rng = np.random.default_rng(0)
+    k = np.array([1.0, 0.6, 0.6, 0.6, 0.6])
+    k /= np.sqrt((k * k).sum())
+    sums = ((np.sqrt(-2.0 * np.log(rng.random((400_000, 5)))) - _RAYLEIGH_MEAN) / _RAYLEIGH_SD) @ k
+    p_mc = (sums > 3.0).mean()
+    assert abs(_rayleigh_sum_tail(k, 3.0)[0] - p_mc) < 4.0 * np.sqrt(p_mc / 4e5), p_mc
+    from granmri.tracers._kernels import rayleigh_sum_tail  # the numba kernel against this reference
+
+    kk, nn, yy = np.array([0.5, 0.3, 0.1]), np.array([1.0, 4.0, 8.0]), np.array([3.0, 4.5, 6.0, 9.0])
+    kk /= np.sqrt((nn * kk * kk).sum())
+    np.testing.assert_allclose(rayleigh_sum_tail(kk, nn, yy, _RAYLEIGH_MEAN, _RAYLEIGH_SD, 30),
+                               _rayleigh_sum_tail(kk, yy, nn), rtol=1e-6)
+    level, noise, _ = _robust_stats(np.sqrt(-2.0 * np.log(rng.random(4_000_000))))
+    assert abs(level - _RAYLEIGH_ROBUST_LEVEL) < 1.2e-3 and abs(noise - _RAYLEIGH_ROBUST_SD) < 1.2e-3
+
+
+def test_expected_noise_detections_on_a_rayleigh_floor():
+    """The noise model on the Rayleigh floor of a magnitude image (blank Rician slices,
+    Gaussian template of 1 px, fixed bar 4.5): the matched filter's tail there is far
+    heavier than a Gaussian's (the Gaussian model expects 0.37 per 256 x 256 image, locate
+    finds 4.5), and the saddlepoint model (3.78) reads low, as the Gaussian model does on
+    Gaussian noise (it counts maxima minus saddles): n / e = 1.20 +- 0.08 over seeds 0..9
+    of ten images (1.11-1.35; 1.16, 1.31, 1.10 at bars 4, 4.5, 5 on 30 images).  Bar:
+    n / e within its 4-sigma bounds, 0.88-1.52."""
+    n, e, e_gauss = rayleigh_noise_counts(RAYLEIGH_SEED)
+    assert 0.88 < n / e < 1.52, (n, e)
+    assert n > 5.0 * e_gauss  # not the Gaussian model's count
+
+
+RAYLEIGH_SEED = 3  # the noise seed of the test above; the benchmark varies it over 0..9
+
+
+def rayleigh_noise_counts(seed, n_img=10):
+    """(detections, the Rayleigh model's expected count, the Gaussian model's) of locate on
+    ``n_img`` blank 256 x 256 Rician slices (rng seed ``seed``) at the fixed bar 4.5, a
+    Gaussian template of 1 px, inside the edge margin (2 px).  Also used by
+    benchmarks/bench_test_tolerances.py (rows "Rayleigh-floor noise detections ...")."""
+    from granmri.tracers import SpotProfile
+    from granmri.tracers.location import _false_detections, _pixel_kernel, _template_tables, _window_integrals
+
+    p = SpotProfile(0.0, 1.0)
+    tabs = _template_tables(p)
+    kern = _pixel_kernel(tabs[0], tabs[2], tabs[3], tabs[4])
+    rng = np.random.default_rng(seed)
+    n = sum(len(locate(add_rician_noise(np.zeros((256, 256)), 0.1, rng), profile=p, min_snr=4.5))
+            for _ in range(n_img))
+    integrals = _window_integrals(p, tabs)
+    return n, n_img * _false_detections(integrals, 4.5, 252 * 252, kern), \
+        n_img * _false_detections(integrals, 4.5, 252 * 252)
+
+
+def test_hard_core_of_spaced_spots_drops_the_fainter_neighbour():
+    """Spots that keep a spacing (a jittered 12-px lattice of 400 confident spots, the
+    separation 4 px) have a hard core of 0.75 times the 5 % quantile of their
+    nearest-neighbour distances (the jitter +-1 px: 10-12 px, so 7.5-9 px), within which
+    a fainter candidate (a noise maximum 6 px from a spot) is dropped and one 21 px from
+    the nearest kept; random spots (Poisson, 400 in 256 x 256: neighbours down to 1 px) keep the
+    separation and every candidate.  The nearest-distance kernel matches its k-d tree
+    reference."""
+    from granmri.tracers.location import _hard_core, _nearest_distances
+
+    rng = np.random.default_rng(0)
+    g = np.arange(10.0, 250.0, 12.0)
+    r, c = (a.ravel() + rng.uniform(-1.0, 1.0, a.size) for a in np.meshgrid(g, g, indexing="ij"))
+    r, c = np.r_[r, r[50] + 6.0, 253.0], np.r_[c, c[50], 253.0]  # a faint one 6 px from a spot, one 21 px
+    snr = np.r_[np.full(r.size - 2, 8.0), 4.2, 4.2]
+    ok = np.ones(r.size, bool)
+    core, kept = _hard_core(r, c, snr, snr >= 4.5, ok, 4.0)
+    assert 7.5 <= core <= 9.0 and not kept[-2] and kept[-1] and kept[:-2].all()
+    rr, cc = rng.uniform(0, 256, 400), rng.uniform(0, 256, 400)
+    core, kept = _hard_core(rr, cc, np.full(400, 8.0), np.ones(400, bool), np.ones(400, bool), 4.0)
+    assert core == 4.0 and kept.all()
+    np.testing.assert_allclose(_nearest_distances(rr, cc), _nearest_distances(rr, cc, "numpy"))
+    assert np.isinf(_nearest_distances(rr[:1], cc[:1])).all()
 
 
 NOISE_SEED = 5  # the noise seed of the test above; the benchmark varies it over 0..9
