@@ -1541,11 +1541,9 @@ ROWS += [Row("background surface of a 0.5-sigma ramp (192 x 192): range of the f
              _TM + "test_bar_drops_where_many_faint_spots_outnumber_the_noise_maxima",
              physical="at most 2 false detections (about 1 %)"),
          Row("Rayleigh lattice (225 spots, magnitude image): adaptive bar", "mutants_location", "rayleigh_min_snr",
-             4.6, "lower", _TM + "test_bar_on_a_rayleigh_floor_counts_its_skewed_noise",
-             physical="the bar stays near its cap 5"),
-         Row("Rayleigh lattice: detections away from a true spot", "mutants_location", "rayleigh_unmatched", 2.5,
-             "upper", _TM + "test_bar_on_a_rayleigh_floor_counts_its_skewed_noise",
-             physical="at most 2 false detections (about 1 %)"),
+             3.9, "lower", _TM + "test_bar_on_a_rayleigh_floor_counts_its_skewed_noise"),
+         Row("Rayleigh lattice: detections away from a true spot", "mutants_location", "rayleigh_unmatched", 4.5,
+             "upper", _TM + "test_bar_on_a_rayleigh_floor_counts_its_skewed_noise"),
          Row("wrong autocorrelation scale (x 2.5, 361 spots 6 px apart): found fraction", "mutants_location",
              "wrong_found", 0.99, "lower", _TM + "test_a_wrong_autocorrelation_scale_is_remeasured_from_the_profile",
              physical="every spot found; " + _none_of(361, "misses", 4)),
@@ -1746,7 +1744,8 @@ for _u in ("4.0", "4.3"):
                  math.nan, "info", "-")]
 ROWS += [Row("blank slice (128 x 128 Rician noise, sigma 0.1): detections", "tolc_blank", "n", 1.5, "upper",
              "tests/granmri/tracers/test_location.py::test_locate_blank_and_saturated_slices",
-             physical="Poisson: 0.005-0.015 per slice over seeds 0..199 (locdet), two in a slice then p 1e-4"),
+             physical="Poisson: 0.005 per slice over seeds 0..199, 0.027 over seeds 100..399 (locdet), "
+                      "two in a slice then p 4e-4"),
          Row("blank slice: detections on 10 slices, for reference", "tolc_blank", "n10", math.nan, "info", "-")]
 _FS = "tests/granmri/tracers/test_location.py::test_a_slice_with_a_few_spots_keeps_them"
 ROWS += [Row("slice of 2 seeds at SNR 4 (128 x 128 Rician): seeds found", "locdet_few_spots", "found2", 0.5, "abs",
@@ -1759,7 +1758,7 @@ ROWS += [Row("slice of 2 seeds at SNR 4 (128 x 128 Rician): seeds found", "locde
              physical="Poisson: 0.05 per slice over seeds 1000..1039, two then p 0.001")]
 _RF = "tests/granmri/tracers/test_location.py::test_expected_noise_detections_on_a_rayleigh_floor"
 ROWS += [Row("Rayleigh-floor noise detections (10 blank 256 x 256 Rician slices, bar 4.5): n / e", "locdet_rayleigh",
-             "ratio", 0.88, "range", _RF, hi=1.52),
+             "ratio", 0.67, "range", _RF, hi=1.81),
          Row("Rayleigh-floor noise detections: n / e of the Gaussian model, for reference", "locdet_rayleigh",
              "ratio_gauss", math.nan, "info", "-")]
 _FP = "tests/granmri/test_mutants_profiles.py::test_falling_profile_with_fixed_levels"
@@ -1797,7 +1796,9 @@ ROWS += [Row("bright lattice at the cap (105 spots, SNR ~14, 10 px apart): bar -
              "abs", _CP, 4.5, physical="the cap itself"),
          Row("bright lattice at the cap: true spots missed", "tolc_cap", "missed", 0.5, "upper", _CP,
              physical="none: a spot of SNR ~14 falls below the bar 4.5 with p ~ 1e-21 (9.5 sigma)"),
-         Row("bright lattice at the cap: detections away from a true spot", "tolc_cap", "unmatched", 1.36, "upper", _CP)]
+         Row("bright lattice at the cap: detections away from a true spot", "tolc_cap", "unmatched", 1.36, "upper", _CP,
+             physical="at most 1 of 105 (1 %); 0 on every seed since locdet's noise area; " +
+             _none_of(105, "false detections", 2))]
 ROWS += [Row("undersampled spots (Gaussian 0.6 px, SNR 100): found fraction", "undersampled", "found", 0.985, "lower",
              _US, physical=_none_of(225, "misses", 4))]
 
@@ -2018,8 +2019,9 @@ NOTES = """## Notes
   Gaussian noise), only candidates above 5 smoothed sigma are stacked for the profile,
   and where even the cap leaves the detections mostly noise the bar rises above it until
   the expected noise maxima are at most 0.9 % of the detections above it, on a blank
-  slice to none: 0.005-0.015 per slice over seeds 0..199 (0.01-0.02 on Gaussian noise
-  and on 256 x 256 slices).  The bar is now at most one (two in a slice: p 1e-4).  Slices
+  slice to none: 0.005 per slice over seeds 0..199, 0.027 over the 300 slices of seeds
+  100..399 (0.01-0.02 on Gaussian noise and on 256 x 256 slices).  The bar is now at
+  most one (two in a slice: p 4e-4).  Slices
   with 1-3 seeds at SNR 3-5 keep every seed on 40 of 40 seeds 1000..1039 (before: 36-40
   of 40), with 0.03-0.08 other detections per slice (before 0.15-0.68).
 - **Noise-detection model (tolC):** the Euler-characteristic count of noise maxima behind

@@ -49,13 +49,18 @@ PAPER_DIAMETER_PX = PAPER_TRACER_MM / PAPER_PIXEL_MM  # ~4.8 px
 
 _COLUMNS = ["x_px", "y_px", "mass", "size", "signal"]
 # the adaptive detection bar: the expected noise maxima above it at most this fraction of
-# the detections (issue 12: at most 1 % false detections).  The model's count is 0.6-1.1
-# times the noise maxima kept; at SNR 3 (1-px Gaussians, 3-px discs) a fraction of 1 %
-# gave 0.77-0.88 % false detections on 20 benchmark images, 1.1 % on 30 test images and
-# 1.7 % in one benchmark row; 0.75 % gives 0.58-0.77 % (found 0.897 and 0.970 against
-# 0.912 and 0.976 at 1 %, trackpy at its best 0.907 and 0.979 at its 0.98 %).
+# the detections (issue 12: at most 1 % false detections).  With the noise maxima counted
+# where a detection can be one (inside the edge margin, beyond the separation from every
+# spot; before: outside every candidate's window, which read 1.1-1.4 times low) the false
+# detections at SNR 3 are 1.00-1.13 times the model's count (1-px Gaussians, 3-px discs,
+# 20 benchmark images); 0.75 % then gave 0.67-0.79 % false detections, 0.9 % 0.65-1.07 %
+# (found 0.908 and 0.972 over 80 images against trackpy at its best, 0.909 and 0.977).
+# The hard core (below) then leaves few noise maxima: 0.72 % and 0.51 % false, found
+# 0.954 and 0.987 over 80 images (benchmarks/bench_tracers.py's images, seeds 0-3).
 _FALSE_FRACTION = 0.009
-_CORE_FLOOR = 3.65  # the adaptive bar's floor where a hard core is measured (else 3.8)
+# the adaptive bar's floor where a hard core is measured (else 3.8): 3.5 gave 0.94-1.07 %
+# false detections on the SNR-3 rows above, 3.65 0.60-0.75 %
+_CORE_FLOOR = 3.65
 
 
 def _empty(pixel_size, extra=()):

@@ -155,10 +155,11 @@ def test_locate_blank_and_saturated_slices():
     detections at the cap of 5 sigma are mostly noise (their expected number, the Rayleigh
     floor's tail of the matched filter, above 0.9 % of them), so the bar rises above the
     cap until the detections above it outnumber their noise maxima that much, here to
-    none: 0.015 +- 0.12 detections per 128 x 128 slice over seeds 0..199 (3 slices with
-    one; 0.02 on Gaussian noise of the same sigma and on 256 x 256 slices; before, at the
-    cap, 1.1 +- 1.6, 0-5).  Bar: at most one (a rate of 0.015 per slice gives two with
-    p 1e-4; the 4-sigma bound, 0.5, fails every slice with one)."""
+    none: 0.005 +- 0.07 detections per 128 x 128 slice over seeds 0..199 (one slice with
+    one), 0.027 per slice over the 300 of seeds 100..399 (0.01-0.02 on Gaussian noise of
+    the same sigma and on 256 x 256 slices; before, at the cap, 1.1 +- 1.6, 0-5).  Bar:
+    at most one (a rate of 0.027 per slice gives two with p 4e-4; the 4-sigma bound of
+    the 0..29 seeds, 0, fails every slice with one)."""
     assert blank_false_maxima(BLANK_SEED) <= 1
     for img in (np.zeros((64, 64)), np.full((64, 64), 4095.0)):
         df = locate(img)
@@ -404,23 +405,21 @@ def test_locate_measures_every_spot_family_without_bias(family):
 
 
 # Detection at SNR 3 of the smallest spots (issue 12 item 3), three images pooled: over
-# seeds 0..9 (images 3 s, 3 s + 1, 3 s + 2) gauss1 finds 0.898 +- 0.024 (lowest 0.856)
-# with 0.72 +- 0.46 % false detections, disc3 0.970 +- 0.013 (lowest 0.952) with 0.78 +-
-# 0.53 % (the second detection pass on the level outside the candidates and the bar at
-# 0.75 % expected noise maxima; before them 0.865 +- 0.029 with 0.34 % and 0.956 +- 0.015
-# with 0.55 %; trackpy at its best on 20 of the benchmark's images: 0.907 and 0.979 at
-# <= 1 % false, granmri there 0.897 and 0.970 at 0.58 and 0.64 %; the fixed bar of the
-# session before: 0.63 and 0.84).  Bars: found at least mean - 4 sd, false at most mean
-# + 4 sd.
-# (gauss1's false share 0.026 and disc3's found 0.920 were wider than their bounds 0.02557,
-# 0.9202: tolC.)
-SNR3_BARS = {"gauss1": (0.801, 0.0255), "disc3": (0.921, 0.029)}
+# seeds 0..29 (images 3 s, 3 s + 1, 3 s + 2) gauss1 finds 0.949 +- 0.013 (lowest 0.921)
+# with 0.80 +- 0.45 % false detections, disc3 0.987 +- 0.005 (lowest 0.975) with 0.45 +-
+# 0.34 % (locdet: noise maxima counted where a detection can be one, the bar at 0.9 %
+# expected noise maxima, the hard core of the confident spots; before, over seeds 0..9:
+# 0.898 +- 0.024 with 0.72 % and 0.970 +- 0.013 with 0.78 %; trackpy at its best over 80
+# of the benchmark's images: 0.909 and 0.977 at <= 1 % false, granmri there 0.954 and
+# 0.987 at 0.72 and 0.51 %).  Bars: found at least mean - 4 sd, false at most mean + 4 sd
+# (gauss1's 0.0259 is wider than its former bar 0.0255, kept).
+SNR3_BARS = {"gauss1": (0.895, 0.0255), "disc3": (0.966, 0.0182)}
 
 
 @pytest.mark.parametrize("family", list(SNR3_BARS))
 def test_locate_detects_faint_small_spots(family, seed=1):
     """At SNR 3 the detection bar is measured from the image (background and noise outside
-    the candidates, expected noise maxima at most 0.5 % of the detections): most of the
+    the candidates, expected noise maxima at most 0.9 % of the detections): most of the
     faint 1-px spots found, few false ones.  docs/test-tolerances.md rows "spot family
     <family> at SNR 3 ..." (seeds 0..9)."""
     es = [family_errors(3 * seed + k, family, snr=3.0) for k in range(3)]
@@ -734,11 +733,11 @@ def test_expected_noise_detections_on_a_rayleigh_floor():
     Gaussian template of 1 px, fixed bar 4.5): the matched filter's tail there is far
     heavier than a Gaussian's (the Gaussian model expects 0.37 per 256 x 256 image, locate
     finds 4.5), and the saddlepoint model (3.78) reads low, as the Gaussian model does on
-    Gaussian noise (it counts maxima minus saddles): n / e = 1.20 +- 0.08 over seeds 0..9
-    of ten images (1.11-1.35; 1.16, 1.31, 1.10 at bars 4, 4.5, 5 on 30 images).  Bar:
-    n / e within its 4-sigma bounds, 0.88-1.52."""
+    Gaussian noise (it counts maxima minus saddles): n / e = 1.24 +- 0.14 over seeds 0..29
+    of ten images (0.93-1.56; 1.16, 1.31, 1.10 at bars 4, 4.5, 5 on 30 images; the
+    Gaussian model's n / e is 12.6).  Bar: n / e within its 4-sigma bounds, 0.67-1.81."""
     n, e, e_gauss = rayleigh_noise_counts(RAYLEIGH_SEED)
-    assert 0.88 < n / e < 1.52, (n, e)
+    assert 0.67 < n / e < 1.81, (n, e)
     assert n > 5.0 * e_gauss  # not the Gaussian model's count
 
 

@@ -208,13 +208,15 @@ def cap_lattice_detections(seed):
 
 def test_bar_on_a_rayleigh_floor_counts_its_skewed_noise():
     """The same lattice as a magnitude image (Rayleigh floor, skewness ~0.6 > 0.3): the
-    skew-corrected expected noise maxima exceed 0.5 % of the spots at every bar up to
-    the cap 5, so the bar stays at 5.0 (seeds 0-5) and the detections away from a true spot
-    stay at most 1 (bar 2).  Kills 1261 (both: skew > 0.3 -> skew < 0.3 or <= 0.3: the Rayleigh
-    floor's skewness dropped from the false-detection model, the bar falls to ~4.05)."""
+    expected noise maxima of the Rayleigh floor's heavier tail (the saddlepoint model)
+    keep the bar high, 4.64 +- 0.18 over seeds 0..29 (4.2-5; 97 of 225 spots found, 0.83
+    +- 0.95 detections away from a true spot, at most 3: 0.85 %; with the Cornish-Fisher
+    model before, 5.0, 74 spots, 0.4).  Bars: the 30-seed 4-sigma bounds, 3.9 and 4.
+    Kills 1261 (skew > 0.3 -> skew < 0.3: the floor taken for Gaussian noise, the bar
+    falls to 3.65-3.8 with 4-10 false detections)."""
     e = lattice_detections(*_lattice_image(2, 2.4, 3.6, rician=True))  # rows "Rayleigh lattice ..."
-    assert e["min_snr"] >= 4.6
-    assert e["unmatched"] <= 2
+    assert e["min_snr"] >= 3.9
+    assert e["unmatched"] <= 4
 
 
 def test_profile_radius_beyond_twice_the_stacking_radius_is_refused():
