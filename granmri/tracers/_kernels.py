@@ -1,10 +1,12 @@
 """Numba kernels of :mod:`granmri.tracers` (plain arrays in, plain arrays out).
 
 Called by :mod:`granmri.tracers.location` (``weighted_centroid``, ``photometry``,
-``local_maxima``, ``rayleigh_sum_tail``, ``nearest_distances``) and :mod:`granmri.tracers.scan` (``photometry``, ``fit_heights``).
+``local_maxima``, ``rayleigh_sum_tail``, ``nearest_distances``) and
+:mod:`granmri.tracers.scan` (``photometry``, ``fit_heights``).
 Each kernel has a slow numpy reference beside its caller
 (``_weighted_centroid_numpy``, ``_photometry_numpy``, ``_local_maxima_numpy``,
-``_rayleigh_sum_tail``, ``_nearest_distances_numpy`` in :mod:`granmri.tracers.location`; ``_fit_heights(engine="numpy")`` in
+``_rayleigh_sum_tail``, ``_nearest_distances_numpy`` in :mod:`granmri.tracers.location`;
+``_fit_heights(engine="numpy")`` in
 :mod:`granmri.tracers.scan`) and a test comparing both.
 Pixels outside the image count as zero.
 """
@@ -288,7 +290,8 @@ def rayleigh_sum_tail(k, counts, y, mean, sd, iterations):
             c2 += counts[j] * k[j] * k[j] * l2
         w = math.sqrt(max(2.0 * (t * y[i] - cgf), 1e-300))
         v = t * math.sqrt(c2) / sd
-        p = 0.5 * math.erfc(w / math.sqrt(2.0)) + math.exp(-0.5 * w * w) / math.sqrt(2.0 * math.pi) * (1.0 / v - 1.0 / w)
+        p = 0.5 * math.erfc(w / math.sqrt(2.0)) \
+            + math.exp(-0.5 * w * w) / math.sqrt(2.0 * math.pi) * (1.0 / v - 1.0 / w)
         out[i] = min(max(p, 1e-300), 1.0)
     return out
 

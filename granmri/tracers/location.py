@@ -1049,22 +1049,23 @@ def _noise_area(sig, r, c, separation, margin, engine="numba"):
     """Pixels of ``sig`` where a noise maximum can be a detection of :func:`locate`: at
     least ``margin`` px inside the border and farther than ``separation`` px from every
     spot (r, c) (a maximum within the separation of a brighter spot is dropped; every
-    other pixel of the image counts, the windows of the noise candidates too).  Counted
-    on every other row and column (:func:`_background_outside`'s grid)."""
+    other pixel of the image counts, the windows of the noise candidates too): the
+    fraction of the image's pixels farther than the separation from every spot (on
+    every other row and column, :func:`_background_outside`'s grid) times the pixels
+    inside the margin."""
     H, W = sig.shape
-    m = max(0, int(np.ceil(margin)))
-    inner = sig[m:H - m, m:W - m]
-    if inner.size == 0:
+    m = max(0.0, float(margin))
+    inner = max(H - 2.0 * m, 0.0) * max(W - 2.0 * m, 0.0)
+    if inner == 0.0:
         return 0.0
     if engine == "numba":
         from granmri.tracers._spot_kernels import outside_pixels
 
-        vals, n_grid = outside_pixels(np.ascontiguousarray(inner), np.asarray(r, np.float64) - m,
-                                      np.asarray(c, np.float64) - m, float(separation), 2)
+        vals, n_grid = outside_pixels(sig, np.asarray(r, np.float64), np.asarray(c, np.float64),
+                                      float(separation), 2)
     else:
-        vals, n_grid = _outside_pixels_numpy(inner, np.asarray(r, float) - m, np.asarray(c, float) - m,
-                                             separation, 2)
-    return float(vals.size) / n_grid * inner.size
+        vals, n_grid = _outside_pixels_numpy(sig, np.asarray(r, float), np.asarray(c, float), separation, 2)
+    return float(vals.size) / n_grid * inner
 
 
 def _false_detections(integrals, u, area_px, rayleigh_kernel=None, engine="numba"):
@@ -1653,7 +1654,8 @@ def locate(
                 attrs["sensitivity_range"] = float(np.ptp(np.log(np.clip(sgn, 1e-300, None))))
         keep = _drop_close(r, c, snr, 0.5 * min(sep, d), engine)  # two starts that converged on one spot
         r, c, sgn = r[keep], c[keep], sgn[keep]
-        attrs.update(profile_radius_px=prof.radius_px, profile_sigma_px=prof.sigma_px, profile_measured=prof.n_spots > 0)
+        attrs.update(profile_radius_px=prof.radius_px, profile_sigma_px=prof.sigma_px,
+                     profile_measured=prof.n_spots > 0)
     attrs["diameter_px"] = d
     # photometry in a circular aperture
     ap = 0.5 * float(d) + 0.5
