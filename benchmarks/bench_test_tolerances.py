@@ -1541,8 +1541,8 @@ ROWS += [Row("background surface of a 0.5-sigma ramp (192 x 192): range of the f
              _TM + "test_bar_drops_where_many_faint_spots_outnumber_the_noise_maxima",
              physical="at most 2 false detections (about 1 %)"),
          Row("Rayleigh lattice (225 spots, magnitude image): adaptive bar", "mutants_location", "rayleigh_min_snr",
-             3.9, "lower", _TM + "test_bar_on_a_rayleigh_floor_counts_its_skewed_noise"),
-         Row("Rayleigh lattice: detections away from a true spot", "mutants_location", "rayleigh_unmatched", 4.5,
+             4.0, "lower", _TM + "test_bar_on_a_rayleigh_floor_counts_its_skewed_noise"),
+         Row("Rayleigh lattice: detections away from a true spot", "mutants_location", "rayleigh_unmatched", 4.05,
              "upper", _TM + "test_bar_on_a_rayleigh_floor_counts_its_skewed_noise"),
          Row("wrong autocorrelation scale (x 2.5, 361 spots 6 px apart): found fraction", "mutants_location",
              "wrong_found", 0.99, "lower", _TM + "test_a_wrong_autocorrelation_scale_is_remeasured_from_the_profile",
@@ -1744,7 +1744,7 @@ for _u in ("4.0", "4.3"):
                  math.nan, "info", "-")]
 ROWS += [Row("blank slice (128 x 128 Rician noise, sigma 0.1): detections", "tolc_blank", "n", 1.5, "upper",
              "tests/granmri/tracers/test_location.py::test_locate_blank_and_saturated_slices",
-             physical="Poisson: 0.005 per slice over seeds 0..199, 0.027 over seeds 100..399 (locdet), "
+             physical="Poisson: 0.015 per slice over seeds 0..199, 0.027 over seeds 100..399 (locdet), "
                       "two in a slice then p 4e-4"),
          Row("blank slice: detections on 10 slices, for reference", "tolc_blank", "n10", math.nan, "info", "-")]
 _FS = "tests/granmri/tracers/test_location.py::test_a_slice_with_a_few_spots_keeps_them"
@@ -2019,8 +2019,8 @@ NOTES = """## Notes
   Gaussian noise), only candidates above 5 smoothed sigma are stacked for the profile,
   and where even the cap leaves the detections mostly noise the bar rises above it until
   the expected noise maxima are at most 0.9 % of the detections above it, on a blank
-  slice to none: 0.005 per slice over seeds 0..199, 0.027 over the 300 slices of seeds
-  100..399 (0.01-0.02 on Gaussian noise and on 256 x 256 slices).  The bar is now at
+  slice to none: 0.015 per slice over seeds 0..199, 0.027 over the 300 slices of seeds
+  100..399 (0.015-0.02 on Gaussian noise and on 256 x 256 slices).  The bar is now at
   most one (two in a slice: p 4e-4).  Slices
   with 1-3 seeds at SNR 3-5 keep every seed on 40 of 40 seeds 1000..1039 (before: 36-40
   of 40), with 0.03-0.08 other detections per slice (before 0.15-0.68).

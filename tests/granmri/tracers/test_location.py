@@ -155,8 +155,8 @@ def test_locate_blank_and_saturated_slices():
     detections at the cap of 5 sigma are mostly noise (their expected number, the Rayleigh
     floor's tail of the matched filter, above 0.9 % of them), so the bar rises above the
     cap until the detections above it outnumber their noise maxima that much, here to
-    none: 0.005 +- 0.07 detections per 128 x 128 slice over seeds 0..199 (one slice with
-    one), 0.027 per slice over the 300 of seeds 100..399 (0.01-0.02 on Gaussian noise of
+    none: 0.015 +- 0.12 detections per 128 x 128 slice over seeds 0..199 (3 slices with
+    one), 0.027 per slice over the 300 of seeds 100..399 (0.015-0.02 on Gaussian noise of
     the same sigma and on 256 x 256 slices; before, at the cap, 1.1 +- 1.6, 0-5).  Bar:
     at most one (a rate of 0.027 per slice gives two with p 4e-4; the 4-sigma bound of
     the 0..29 seeds, 0, fails every slice with one)."""
@@ -405,15 +405,15 @@ def test_locate_measures_every_spot_family_without_bias(family):
 
 
 # Detection at SNR 3 of the smallest spots (issue 12 item 3), three images pooled: over
-# seeds 0..29 (images 3 s, 3 s + 1, 3 s + 2) gauss1 finds 0.949 +- 0.013 (lowest 0.921)
-# with 0.80 +- 0.45 % false detections, disc3 0.987 +- 0.005 (lowest 0.975) with 0.45 +-
+# seeds 0..29 (images 3 s, 3 s + 1, 3 s + 2) gauss1 finds 0.948 +- 0.014 (lowest 0.918)
+# with 0.77 +- 0.44 % false detections, disc3 0.987 +- 0.005 (lowest 0.975) with 0.45 +-
 # 0.34 % (locdet: noise maxima counted where a detection can be one, the bar at 0.9 %
 # expected noise maxima, the hard core of the confident spots; before, over seeds 0..9:
 # 0.898 +- 0.024 with 0.72 % and 0.970 +- 0.013 with 0.78 %; trackpy at its best over 80
 # of the benchmark's images: 0.909 and 0.977 at <= 1 % false, granmri there 0.954 and
 # 0.987 at 0.72 and 0.51 %).  Bars: found at least mean - 4 sd, false at most mean + 4 sd
-# (gauss1's 0.0259 is wider than its former bar 0.0255, kept).
-SNR3_BARS = {"gauss1": (0.895, 0.0255), "disc3": (0.966, 0.0182)}
+# (gauss1's false bound 0.0254 is about its former bar 0.0255, kept).
+SNR3_BARS = {"gauss1": (0.892, 0.0255), "disc3": (0.966, 0.0182)}
 
 
 @pytest.mark.parametrize("family", list(SNR3_BARS))

@@ -209,13 +209,14 @@ def cap_lattice_detections(seed):
 def test_bar_on_a_rayleigh_floor_counts_its_skewed_noise():
     """The same lattice as a magnitude image (Rayleigh floor, skewness ~0.6 > 0.3): the
     expected noise maxima of the Rayleigh floor's heavier tail (the saddlepoint model)
-    keep the bar high, 4.64 +- 0.18 over seeds 0..29 (4.2-5; 97 of 225 spots found, 0.83
-    +- 0.95 detections away from a true spot, at most 3: 0.85 %; with the Cornish-Fisher
-    model before, 5.0, 74 spots, 0.4).  Bars: the 30-seed 4-sigma bounds, 3.9 and 4.
+    keep the bar high, 4.72 +- 0.17 over seeds 0..29 (4.33-5.01; about 97 of 225 spots
+    found, 0.70 +- 0.84 detections away from a true spot, at most 3: 0.7 %; with the
+    Cornish-Fisher model before, 5.0, 74 spots, 0.4).  Bars: the 30-seed 4-sigma bounds,
+    4.0 (4.05) and 4.
     Kills 1261 (skew > 0.3 -> skew < 0.3: the floor taken for Gaussian noise, the bar
     falls to 3.65-3.8 with 4-10 false detections)."""
     e = lattice_detections(*_lattice_image(2, 2.4, 3.6, rician=True))  # rows "Rayleigh lattice ..."
-    assert e["min_snr"] >= 3.9
+    assert e["min_snr"] >= 4.0
     assert e["unmatched"] <= 4
 
 
