@@ -1613,11 +1613,11 @@ def locate(
         if adaptive and not ok.any():
             min_snr = u_max
         if adaptive and ok.any() and min_snr < u_max:
-            # the lowest bar on a 0.05 grid at which the expected noise maxima above it
-            # (:func:`_false_detections` over the image) are at most 0.75 % of the spots
-            # above it, and the spots it adds below u_max outnumber the noise maxima it
-            # adds by 3 + twice their expected number (else u_max: a bar lowered for no
-            # spot only adds noise)
+            # the lowest bar on a 0.025 grid at which the expected noise maxima above it
+            # (:func:`_false_detections`) are at most 0.9 % of the spots above it, and
+            # the spots it adds below u_max outnumber the noise maxima it adds by 3 +
+            # twice their expected number (else u_max: a bar lowered for no spot only
+            # adds noise; above u_max where even u_max leaves mostly noise)
             # where the confident spots keep a spacing (a hard core), fainter candidates
             # closer than it to one are not spots (dropped), and no noise maximum there counts
             core, ok = _hard_core(r, c, snr, ok & (snr >= u_max), ok, sep, engine=engine)
