@@ -1004,26 +1004,28 @@ def _outside_pixels_numpy(sig, r, c, radius, step):
     return sig[::step, ::step][free].astype(np.float64), free.size
 
 
-def _hard_core(r, c, score, confident, ok, separation, min_spots=30, engine="numba"):
-    """(exclusion radius, ok) of the spacing the confident spots keep: 0.75 times the 5 %
+def _hard_core(r, c, confident, separation, min_spots=30, engine="numba"):
+    """The spacing the ``confident`` spots keep (a hard core), px: 0.75 times the 5 %
     quantile of their nearest-neighbour distances where at least ``min_spots`` are
     confident and it exceeds 1.5 ``separation`` (spots placed apart, as seeds in a
     sparse layer or a benchmark's hard-core layout; randomly placed or touching spots
-    have neighbours down to a diameter, and the radius stays ``separation``).  Of two
-    candidates ``ok`` closer than it the one of lower ``score`` is then not a spot
-    (:func:`_drop_close`)."""
+    have neighbours down to a diameter), else ``separation``."""
     if confident.sum() < min_spots:
-        return float(separation), ok
+        return float(separation)
     nn = _nearest_distances(r[confident], c[confident], engine)
     q = int(0.05 * (nn.size - 1))
     core = 0.75 * float(np.partition(nn, q)[q])  # (the 5 % quantile)
-    if not core > 1.5 * separation:
-        return float(separation), ok
+    return core if core > 1.5 * separation else float(separation)
+
+
+def _drop_within(r, c, score, ok, radius, engine="numba"):
+    """``ok`` without the candidates of which one of higher ``score`` is within ``radius``
+    (:func:`_drop_close` among the candidates ``ok``)."""
     idx = np.nonzero(ok)[0]
-    keep = _drop_close(r[idx], c[idx], score[idx], core, engine)
+    keep = _drop_close(r[idx], c[idx], score[idx], radius, engine)
     ok = ok.copy()
     ok[idx[~keep]] = False
-    return core, ok
+    return ok
 
 
 def _nearest_distances(r, c, engine="numba"):
@@ -1050,21 +1052,21 @@ def _noise_area(sig, r, c, separation, margin, engine="numba"):
     least ``margin`` px inside the border and farther than ``separation`` px from every
     spot (r, c) (a maximum within the separation of a brighter spot is dropped; every
     other pixel of the image counts, the windows of the noise candidates too): the
-    fraction of the image's pixels farther than the separation from every spot (on
-    every other row and column, :func:`_background_outside`'s grid) times the pixels
-    inside the margin."""
+    fraction of the image's pixels farther than the separation from every spot (on a
+    grid of every other row and column) times the pixels inside the margin."""
     H, W = sig.shape
     m = max(0.0, float(margin))
     inner = max(H - 2.0 * m, 0.0) * max(W - 2.0 * m, 0.0)
     if inner == 0.0:
         return 0.0
+    grid = np.zeros(((H + 1) // 2, (W + 1) // 2))  # the grid's pixels, at half the scale
+    r2, c2, s2 = 0.5 * np.asarray(r, np.float64), 0.5 * np.asarray(c, np.float64), 0.5 * float(separation)
     if engine == "numba":
         from granmri.tracers._spot_kernels import outside_pixels
 
-        vals, n_grid = outside_pixels(sig, np.asarray(r, np.float64), np.asarray(c, np.float64),
-                                      float(separation), 2)
+        vals, n_grid = outside_pixels(grid, r2, c2, s2, 1)
     else:
-        vals, n_grid = _outside_pixels_numpy(sig, np.asarray(r, float), np.asarray(c, float), separation, 2)
+        vals, n_grid = _outside_pixels_numpy(grid, r2, c2, s2, 1)
     return float(vals.size) / n_grid * inner
 
 
@@ -1091,16 +1093,11 @@ def _pixel_kernel(tab_t, du, w_in, w_out):
     """The matched filter's pixel weights (template times taper, :func:`_template_tables`)
     about a pixel centre, normalised to unit sum of squares: the pixels of a noise
     maximum of the filter (its heaviest-tailed position on a skewed floor), as (the
-    distinct weights, how many pixels have each) -- the pixels at one distance share a
-    weight, and the tail's sums over a dozen distinct weights cost less than over every
-    pixel."""
+    weights of one quadrant's offsets, how many pixels of the four quadrants have each)."""
     h = int(np.ceil(w_out))
     o = np.arange(0, h + 1)
-    d2 = (o[:, None] ** 2 + o[None, :] ** 2).ravel()  # squared distances of one quadrant's offsets
-    mult = ((2 - (o[:, None] == 0)) * (2 - (o[None, :] == 0))).ravel()  # pixels of the four quadrants
-    d2u = np.unique(d2)
-    n = np.bincount(np.searchsorted(d2u, d2), weights=mult).astype(float)
-    rho = np.sqrt(d2u.astype(float))
+    rho = np.sqrt((o[:, None] ** 2 + o[None, :] ** 2).ravel().astype(float))
+    n = ((2 - (o[:, None] == 0)) * (2 - (o[None, :] == 0))).ravel().astype(float)  # mirror images
     x = np.clip((w_out - rho) / (w_out - w_in), 0.0, 1.0)
     k = x * x * (3.0 - 2.0 * x) * np.interp(rho / du, np.arange(tab_t.size), tab_t) * (rho < w_out)
     keep = k > 0
@@ -1620,11 +1617,11 @@ def locate(
             # adds noise; above u_max where even u_max leaves mostly noise)
             # where the confident spots keep a spacing (a hard core), fainter candidates
             # closer than it to one are not spots (dropped), and no noise maximum there counts
-            core, ok = _hard_core(r, c, snr, ok & (snr >= u_max), ok, sep, engine=engine)
+            core = _hard_core(r, c, ok & (snr >= u_max), sep, engine=engine)
             if core > sep:  # (few noise maxima are left: the bar may go lower)
-                ok0 = fitted & (np.hypot(r - r0, c - c0) <= md) & (snr >= _CORE_FLOOR)
-                core, ok = _hard_core(r, c, snr, ok0 & (snr >= u_max), ok0, sep, engine=engine)
                 min_snr = _CORE_FLOOR
+                ok = _drop_within(r, c, snr, fitted & (np.hypot(r - r0, c - c0) <= md) & (snr >= min_snr), core,
+                                  engine)
             grid = np.arange(min_snr, u_max + 1e-9, 0.025)
             okf = ok[None, :] & (snr_free[None, :] >= free_ratio * grid[:, None] - 1.5)
             n_above = (okf & (snr[None, :] >= grid[:, None])).sum(axis=1)

@@ -771,19 +771,18 @@ def test_hard_core_of_spaced_spots_drops_the_fainter_neighbour():
     the nearest kept; random spots (Poisson, 400 in 256 x 256: neighbours down to 1 px) keep the
     separation and every candidate.  The nearest-distance kernel matches its k-d tree
     reference."""
-    from granmri.tracers.location import _hard_core, _nearest_distances
+    from granmri.tracers.location import _drop_within, _hard_core, _nearest_distances
 
     rng = np.random.default_rng(0)
     g = np.arange(10.0, 250.0, 12.0)
     r, c = (a.ravel() + rng.uniform(-1.0, 1.0, a.size) for a in np.meshgrid(g, g, indexing="ij"))
     r, c = np.r_[r, r[50] + 6.0, 253.0], np.r_[c, c[50], 253.0]  # a faint one 6 px from a spot, one 21 px
     snr = np.r_[np.full(r.size - 2, 8.0), 4.2, 4.2]
-    ok = np.ones(r.size, bool)
-    core, kept = _hard_core(r, c, snr, snr >= 4.5, ok, 4.0)
+    core = _hard_core(r, c, snr >= 4.5, 4.0)
+    kept = _drop_within(r, c, snr, np.ones(r.size, bool), core)
     assert 7.5 <= core <= 9.0 and not kept[-2] and kept[-1] and kept[:-2].all()
     rr, cc = rng.uniform(0, 256, 400), rng.uniform(0, 256, 400)
-    core, kept = _hard_core(rr, cc, np.full(400, 8.0), np.ones(400, bool), np.ones(400, bool), 4.0)
-    assert core == 4.0 and kept.all()
+    assert _hard_core(rr, cc, np.ones(400, bool), 4.0) == 4.0
     np.testing.assert_allclose(_nearest_distances(rr, cc), _nearest_distances(rr, cc, "numpy"))
     assert np.isinf(_nearest_distances(rr[:1], cc[:1])).all()
 
