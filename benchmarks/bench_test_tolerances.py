@@ -1824,8 +1824,8 @@ ROWS += [Row("end-slab seeds (4 slabs of 0.8 mm, SNR 30): top seed z - 2.2 (mm)"
              "abs", _ES),
          Row("end-slab seeds: bottom seed z - 0.2 (mm)", "tolc_end_slabs", "bottom", 0.0322, "abs", _ES),
          Row("end-slab seeds: seeds located", "tolc_end_slabs", "n", 0.5, "abs", _ES, 2.0, physical="both, exactly"),
-         Row("end-slab seeds: other detections (noise maxima)", "tolc_end_slabs", "extra", 7, "upper", _ES,
-             physical="the blank slice's 4-sigma bound")]
+         Row("end-slab seeds: other detections (noise maxima)", "tolc_end_slabs", "extra", 1.5, "upper", _ES,
+             physical="the blank slice's bound (at most 1)")]
 _CP = "tests/granmri/tracers/test_mutants_location.py::test_bar_stays_at_its_cap_when_lowering_adds_no_spot"
 ROWS += [Row("bright lattice at the cap (105 spots, SNR ~14, 10 px apart): bar - 4.5", "tolc_cap", "min_snr", 1e-9,
              "abs", _CP, 4.5, physical="the cap itself"),

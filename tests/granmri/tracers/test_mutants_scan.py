@@ -103,8 +103,9 @@ def test_seeds_in_the_end_slabs_keep_their_height(edge_seeds):
     scan, P = edge_seeds
     e = _end_slab_match(locate_scan(scan, DIAM), P)
     # both seeds found; a noise maximum may be added (render seed 10 of 0..29: one, mass 0.34;
-    # a blank 128 x 128 slice gives 1.1 +- 1.6, rows "blank slice ..."), so at most 7
-    assert e["n"] == 2 and e["extra"] <= 7, e
+    # a blank 128 x 128 slice gives 0.015 +- 0.12 since locate recognises one, rows "blank
+    # slice ..."; here 0.03 +- 0.18 over seeds 0..29, at most 1), so at most 1
+    assert e["n"] == 2 and e["extra"] <= 1, e
     assert abs(e["top"]) < END_SLAB_BARS["top"] and abs(e["bottom"]) < END_SLAB_BARS["bottom"], e
 
 
