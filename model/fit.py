@@ -141,6 +141,18 @@ def _crossing(x, u, level):
     return float(x[k - 1] + (level - u[k - 1]) / (u[k] - u[k - 1]) * (x[k] - x[k - 1]))
 
 
+def _crossing_in(x, u, level):
+    """:func:`_crossing`, but the window's first point where every point is at or above
+    ``level`` (the crossing lies before the window) and its last where every point is
+    below it (after the window)."""
+    above = u >= level
+    if above.all():
+        return float(x[0])
+    if not above.any():
+        return float(x[-1])
+    return _crossing(x, u, level)
+
+
 def _probit_step(x, u, s):
     """A rising erf step with levels 0 and 1 fitted as a straight line in probit space,
     erfinv(2 u - 1) = (x - c) / w, weighted, over the points with 0.03 < u < 0.97 (the
@@ -222,20 +234,24 @@ def split_profile(x, d, sem=None, *, rising=True, min_fraction=0.05, separation=
     noise = float(np.median(s)) if s is not None else 0.01
     if one.rms < max(0.02, 2 * noise):
         return single            # one clean step: no room for a plateau
-    x10, x90 = _crossing(x, u, 0.1), _crossing(x, u, 0.9)
-    if not (np.isfinite(x10) and np.isfinite(x90)) or x90 - x10 < 2 * separation * 0.2:
+    # a profile may start (end) inside its first (last) step: the window of an excavation
+    # begins above the bottom, where a staying branch's step lies.  Its crossings are then
+    # at the window's end (_crossing_in), and the first step's centre may lie below it.
+    x10, x90 = _crossing_in(x, u, 0.1), _crossing_in(x, u, 0.9)
+    if x90 - x10 < 2 * separation * 0.2:
         return single
     mid = (x >= x10) & (x <= x90)
     q0 = float(np.clip(np.median(u[mid]), 0.15, 0.85)) if mid.any() else 0.5
-    c1 = _crossing(x, u, 0.5 * q0)
-    c2 = _crossing(x, u, 0.5 * (1 + q0))
-    if not (np.isfinite(c1) and np.isfinite(c2)) or c2 <= c1:
+    c1 = _crossing_in(x, u, 0.5 * q0)
+    c2 = _crossing_in(x, u, 0.5 * (1 + q0))
+    if c2 <= c1:
         return single
     span = float(np.ptp(x))
     try:
         p, cov = curve_fit(_two_erf, x, u, p0=[q0, c1, 0.5, c2 - c1, 0.5], sigma=s,
                            absolute_sigma=s is not None,
-                           bounds=([0.0, x[0], 1e-3, 1e-3, 1e-3], [1.0, x[-1], span, span, span]), maxfev=4000)
+                           bounds=([0.0, x[0] - span, 1e-3, 1e-3, 1e-3], [1.0, x[-1], span, 2 * span, span]),
+                           maxfev=4000)
     except (RuntimeError, ValueError):
         return single
     q, c1, w1, dc, w2 = p

@@ -103,6 +103,24 @@ def test_split_profile_single_step_stays_single():
     assert not sp.split and sp.centres[0] == pytest.approx(9.3, abs=0.01)
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_split_profile_window_starting_inside_the_first_step(seed):
+    """A profile whose window begins above most of its first step (an excavation's rows
+    start 2.75 mm above the bottom, where closed_h11's staying branch lies): the two steps
+    are still found, and the fraction is the plateau's (it was read as one 9 mm wide step,
+    escaped fraction 1.000 +- 0.005 against a true 0.8).  Noise 0.02 on the 11 plateau
+    points: q's error ~0.006, bar 0.03 (5 sigma)."""
+    from granmri.profiles import erf_step
+
+    x = np.arange(2.75, 20.0, 0.5)
+    u = 0.2 * erf_step(x, 1.5, 1.5) + 0.8 * erf_step(x, 13.5, 1.5)
+    u = u + np.random.default_rng(seed).normal(0, 0.02, x.size)
+    assert u[0] > 0.1   # the window starts above the 10 % crossing
+    sp = split_profile(x, 1 - u, np.full(x.size, 0.02), rising=False)
+    assert sp.split and sp.fraction == pytest.approx(0.2, abs=0.03)
+    assert sp.centres[1] == pytest.approx(13.5, abs=0.2)
+
+
 def test_open_cell_bent_fraction_and_no_closed_form():
     """docs/test-tolerances.md row "fit, open bent fraction ..." (seeds 0..9)."""
     m = open_bent_measurement(2)
