@@ -615,10 +615,11 @@ class ModelComparison:
     Attributes
     ----------
     centre : pandas.DataFrame
-        Per profile: ``other``, ``measured``, ``measured_err``, ``model``, ``model_err``,
-        ``difference``, ``error`` (combined), ``z`` (mm, mm, -).
+        Per profile: ``other``, ``measured``, ``measured_err`` (with the field's own
+        Monte Carlo noise, ``own_noise`` of :func:`compare_experiment`), ``model``,
+        ``model_err``, ``difference``, ``error`` (combined), ``z`` (mm, mm, -).
     centre_summary : dict
-        ``n``, ``rms_difference`` (mm), ``chi2_per_point``, ``max_abs_z``, ``verdict``
+        ``n``, ``own_noise``, ``rms_difference`` (mm), ``chi2_per_point``, ``max_abs_z``, ``verdict``
         (``consistent`` when the largest |z| <= :data:`Z_BAR`).
     quantities : tuple of Difference
         Angles (sin), branch fraction, mean zone width.
@@ -629,10 +630,28 @@ class ModelComparison:
     quantities: tuple
 
 
-def compare_experiment(meas: ExperimentMeasurement, model: ExperimentMeasurement) -> ModelComparison:
+def compare_experiment(meas: ExperimentMeasurement, model: ExperimentMeasurement, *,
+                       own_noise=0.0) -> ModelComparison:
     """Every measured quantity of ``meas`` beside ``model`` (the same measurement of a
     model field), each difference with the error of both (the model's Monte Carlo noise
-    from its D_sem counts)."""
+    from its D_sem counts).
+
+    Parameters
+    ----------
+    meas, model : ExperimentMeasurement
+    own_noise : float
+        The variance of the measured field's own Monte Carlo noise as a multiple of the
+        model's (dimensionless, >= 0).  A synthetic field rendered from a truth of n_t
+        realizations carries that finite ensemble's own offsets, which its measurement
+        error cannot see: made as the model's n_m realizations are (same mesh scale and
+        policy), their variance is n_m / n_t times the model's
+        (:func:`model.series_fit.truth_realizations`).  It is added to each measured
+        error (``measured_err``).  0 (default): a measured field, its error is all it has.
+    """
+    own_noise = float(own_noise)
+    if not (np.isfinite(own_noise) and own_noise >= 0):
+        raise ValueError(f"compare_experiment: own_noise must be a finite number >= 0, got {own_noise!r}")
+    k = math.sqrt(own_noise)
     m, r = meas.centre, model.centre.sort_values("other")
     ro, rc, re = r["other"].to_numpy(), r["centre"].to_numpy(), r["error"].to_numpy()
     inside = (m["other"] >= ro.min()) & (m["other"] <= ro.max()) if ro.size else np.zeros(len(m), bool)
@@ -645,28 +664,31 @@ def compare_experiment(meas: ExperimentMeasurement, model: ExperimentMeasurement
         gap = np.array([np.min(np.abs(ro - v)) for v in mm["other"]]) > 2 * step
         mc = np.where(gap, np.nan, mc)
     diff = mm["centre"].to_numpy() - mc
-    err = np.hypot(mm["error"].to_numpy(), me)
+    m_err = np.hypot(mm["error"].to_numpy(), k * me)
+    err = np.hypot(m_err, me)
     tab = pd.DataFrame({"other": mm["other"].to_numpy(), "measured": mm["centre"].to_numpy(),
-                        "measured_err": mm["error"].to_numpy(), "model": mc, "model_err": me,
+                        "measured_err": m_err, "model": mc, "model_err": me,
                         "difference": diff, "error": err, "z": diff / err}).dropna()
     if len(tab):
         zmax = float(np.max(np.abs(tab["z"])))
-        summ = {"n": int(len(tab)), "rms_difference": float(np.sqrt(np.mean(tab["difference"] ** 2))),
+        summ = {"n": int(len(tab)), "own_noise": own_noise,
+                "rms_difference": float(np.sqrt(np.mean(tab["difference"] ** 2))),
                 "chi2_per_point": float(np.mean(tab["z"] ** 2)), "max_abs_z": zmax,
                 "verdict": "consistent" if zmax <= Z_BAR else "differs"}
     else:
-        summ = {"n": 0, "rms_difference": float("nan"), "chi2_per_point": float("nan"),
+        summ = {"n": 0, "own_noise": own_noise, "rms_difference": float("nan"), "chi2_per_point": float("nan"),
                 "max_abs_z": float("nan"), "verdict": "not measured"}
     q = []
     for key, a in meas.angles.items():
         b = model.angles.get(key)
         if b is not None:
-            q.append(Difference(f"sin({key})", a.sine, a.sine_err, b.sine, b.sine_err))
-    q.append(Difference(f"{meas.branch_name} fraction", meas.fraction.value, meas.fraction.error,
+            q.append(Difference(f"sin({key})", a.sine, math.hypot(a.sine_err, k * b.sine_err), b.sine, b.sine_err))
+    q.append(Difference(f"{meas.branch_name} fraction", meas.fraction.value,
+                        math.hypot(meas.fraction.error, k * model.fraction.error),
                         model.fraction.value, model.fraction.error))
     wm, wr = meas.mean_width, model.mean_width
     if wm.ok and wr.ok:
-        q.append(Difference("mean zone width (mm)", wm.value, wm.error, wr.value, wr.error))
+        q.append(Difference("mean zone width (mm)", wm.value, math.hypot(wm.error, k * wr.error), wr.value, wr.error))
     return ModelComparison(centre=tab, centre_summary=summ, quantities=tuple(q))
 
 

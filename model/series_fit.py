@@ -33,7 +33,7 @@ __all__ = ["SeriesError", "ExperimentSpec", "CalibrationSpec", "ModelSettings", 
            "model_field", "CachedField", "cache_key", "ExperimentFit", "CalibrationResult", "SeriesFit", "fit_series",
            "critical_geometries", "default_cache", "model_cache_file", "calibration_settings",
            "calibration_key", "calibration_record", "cached_json", "code_version", "provenance_warnings",
-           "truth_mismatches"]
+           "truth_mismatches", "truth_realizations"]
 
 METHODS = ("mri", "excavation")
 
@@ -470,6 +470,30 @@ def truth_mismatches(field, settings, *, name, where) -> list:
     return out
 
 
+def truth_realizations(field):
+    """The number of realizations of a synthetic field's Monte Carlo truth, or None.
+
+    Parameters
+    ----------
+    field : str or Path
+        A measured field; its folder's ``meta.json`` (``make_synthetic.py --series``)
+        records ``truth.realizations``.  No ``meta.json``, an unreadable one or no such
+        record: None (a measured experiment, no truth of its own).
+
+    Returns
+    -------
+    int or None
+        A positive count, or None.
+    """
+    meta = Path(field).parent / "meta.json"
+    try:
+        n = json.loads(meta.read_text()).get("truth", {}).get("realizations")
+        n = int(n)
+    except (OSError, ValueError, AttributeError, TypeError):
+        return None
+    return n if n > 0 else None
+
+
 def provenance_warnings(spec: SeriesSpec) -> tuple:
     """Where a synthetic experiment's truth was made otherwise than the model it meets.
 
@@ -792,7 +816,10 @@ def fit_series(spec: SeriesSpec, *, cache=None, critical=True, band_fit=True, pr
         t_model += time.perf_counter() - t
         t = time.perf_counter()
         meas = measure_experiment(ds, scene, name=e.name, method=e.method)
-        cmp = compare_experiment(meas, mm)
+        # a synthetic field carries its truth's own Monte Carlo noise, n_model / n_truth
+        # times the model's variance (model.fit.compare_experiment's own_noise)
+        n_truth = truth_realizations(e.field)
+        cmp = compare_experiment(meas, mm, own_noise=spec.model.n / n_truth if n_truth else 0.0)
         ra_raw = ratio_from_angle(meas)
         ra, sys_a = _with_model_systematic(ra_raw, ra_m, ratio_scene)
         dt_meas = time.perf_counter() - t

@@ -524,7 +524,8 @@ def _html(doc, pngs, summary_md):
             parts.append(f"<h3>Figure: {name}</h3>" + H.image(pngs[name], name))
     parts.append("<h2>Experiments</h2>")
     parts.append(f"<p class=\"note\">Each model difference is divided by sqrt(err_measured^2 + err_model^2): "
-                 f"the model's own Monte Carlo noise counts. Verdict <i>consistent</i> when |z| &lt;= "
+                 f"the model's own Monte Carlo noise counts, and so does a synthetic field's truth's "
+                 f"({H.text(_OWN_NOISE)}). Verdict <i>consistent</i> when |z| &lt;= "
                  f"{doc['z_bar']:g}.</p>")
     rows = []
     for i, x in enumerate(doc["experiments"]):
@@ -594,6 +595,11 @@ def _html(doc, pngs, summary_md):
     parts.append(H.table(["software", "version"], rows))
     parts.append("<h2>summary.md</h2><pre>" + H.text(summary_md) + "</pre>")
     return H.page(doc["title"], "\n".join(parts))
+
+
+#: How a synthetic field's own Monte Carlo noise enters the comparison (model.fit.compare_experiment).
+_OWN_NOISE = ("its truth is a finite ensemble of n_truth realizations, meta.json: its own offsets, n_model / "
+              "n_truth times the model's variance, are added to the measured error")
 
 
 def _band_gap(doc):
@@ -671,6 +677,9 @@ def _summary_md(doc):
                      f"{f(x['ratio_band']['value'], x['ratio_band']['error'])} | "
                      f"{f(x['ratio_mc']['value'], x['ratio_mc']['error'])} | {c['verdict']} "
                      f"(max abs z {f(c['max_abs_z'], digits=1)}) |")
+    lines += ["", f"Centre line vs model: the largest |z| over the profiles, consistent when <= {doc['z_bar']:g}; "
+              f"each difference's error holds the measurement's, the model's Monte Carlo noise and a synthetic "
+              f"field's truth's ({_OWN_NOISE})."]
     t = doc["timings_s"]
     lines += ["", f"Total {t.get('total_s', float('nan')):.0f} s. Figures: "
               + ", ".join(f"`{n}.png`" for n in doc["figures"]) + " (and PDF); `report.html`, `report.json`.", ""]

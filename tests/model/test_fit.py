@@ -7,6 +7,7 @@ import math
 import time
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from model import load_scene
@@ -154,6 +155,50 @@ def test_model_noise_counts_in_the_comparison():
     assert row["error"] == pytest.approx(math.hypot(row["measured_err"], row["model_err"]))
     shifted = measure_experiment(straight_closed(sc, 9.0, seed=11, n=200), sc, name="shifted")
     assert compare_experiment(a, shifted).centre_summary["verdict"] == "differs"
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_synthetic_fields_own_ensemble_noise_counts_in_the_comparison(seed):
+    """A synthetic field is rendered from a finite Monte Carlo truth: its centre line
+    carries the truth's own offsets (here as large as the model's, n_truth = n_model),
+    which its small measurement error (an excavation's 0.025 mm) does not see.  Without
+    ``own_noise`` the pulls' sd is sqrt(2) (closed_h08_mri and closed_h11_mri read
+    "differs" at max |z| 4.1, 4.2 on fields rendered from their model); with it 1.  400
+    columns: the sd's error 1/sqrt(800) = 0.035, bar 0.14 (4 sigma)."""
+    from dataclasses import replace
+
+    sc = load_scene("closed_h08")
+    a = measure_experiment(straight_closed(sc, 8.0, seed=10, n=200), sc, name="a")
+    rng = np.random.default_rng(seed)
+    y = np.arange(400) * 0.1
+    line = 5 + 0.1 * y
+    s_meas, s_model = 0.025, 0.14
+    truth = line + rng.normal(0, s_model, y.size)   # the truth's own ensemble (n_truth = n_model)
+    meas = replace(a, centre=pd.DataFrame({"other": y, "centre": truth + rng.normal(0, s_meas, y.size),
+                                           "error": np.full(y.size, s_meas)}))
+    model = replace(a, centre=pd.DataFrame({"other": y, "centre": line + rng.normal(0, s_model, y.size),
+                                            "error": np.full(y.size, s_model)}))
+    without = compare_experiment(meas, model).centre["z"].std()
+    assert without == pytest.approx(math.sqrt(2), abs=0.14 * math.sqrt(2))
+    c = compare_experiment(meas, model, own_noise=1.0)
+    assert c.centre["z"].std() == pytest.approx(1.0, abs=0.14)
+    assert c.centre_summary["own_noise"] == 1.0
+    with pytest.raises(ValueError, match="own_noise"):
+        compare_experiment(meas, model, own_noise=-1)
+
+
+def test_truth_realizations_from_meta_json(tmp_path):
+    """The series fit reads a synthetic truth's realizations from meta.json beside its
+    field; a measured field (no meta.json, or no record) has none."""
+    from model.series_fit import truth_realizations
+
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / "meta.json").write_text('{"truth": {"realizations": 1000, "mesh_policy": "pool:10"}}')
+    assert truth_realizations(tmp_path / "a" / "field.nc") == 1000
+    assert truth_realizations(tmp_path / "field.nc") is None
+    (tmp_path / "b").mkdir()
+    (tmp_path / "b" / "meta.json").write_text('{"render": {}}')
+    assert truth_realizations(tmp_path / "b" / "field.nc") is None
 
 
 def test_switch_position():
