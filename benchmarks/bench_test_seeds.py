@@ -92,6 +92,8 @@ def cases():
            lambda s, ax=ax: _with(ta, "ANISO_SEED", s, ta.test_locate_series_non_square_pixels_x_and_y_in_mm, ax))
           for ax in ("cols", "rows")],
         ("test_subpixel: faint spots", lambda s: _with(tsp, "FAINT_SEED", s, tsp.test_faint_spots_fractional_positions_are_flat)),
+        ("test_subpixel: faint refit", lambda s: _with(tsp, "REFIT_SEED", s,
+                                                       tsp.test_faint_centres_are_refitted_with_a_smoother_template)),
         ("test_location: SNR-10 images (5 tests)", snr10),
         ("test_location: blank slice", lambda s: _with(tl, "BLANK_SEED", s, tl.test_locate_blank_and_saturated_slices)),
         *[(f"test_location: family {f}",

@@ -68,7 +68,7 @@ from tests.granmri.tracers.test_scan import (  # noqa: E402
     scan_height_errors,
     thick_slice_height_errors,
 )
-from tests.granmri.tracers.test_subpixel import faint_fraction_errors  # noqa: E402
+from tests.granmri.tracers.test_subpixel import faint_fraction_errors, faint_refit_errors  # noqa: E402
 from tests.granmri.test_profiles_tracers import known_points, step_comparison, tracer_fit_pulls  # noqa: E402
 
 def _family(seed, family):
@@ -851,6 +851,7 @@ MEASUREMENTS = {
     "real06": lambda s: dict(zip(("found", "rms", "bias"), realistic_height_errors(s, 0.6))),
     "undersampled": undersampled_errors,
     "faint": faint_fraction_errors,
+    "faint_refit": lambda s: {"rms_ratio": faint_refit_errors(s)["rms_ratio"]},
     # tracer location (tests/granmri/tracers/test_location.py)
     **{f"fam_{f}": (lambda s, f=f: _family(s, f)) for f in FAMILIES},
     **{f"snr3_{f}": (lambda s, f=f: _snr3(s, f)) for f in SNR3_BARS},
@@ -1525,6 +1526,9 @@ ROWS += [
     Row("faint spots (Gaussian 1-1.5 px, peak SNR 3-8): error slope on the offset from the pixel centre", "faint",
         "lock_slope", 0.022, "abs", _FAINT),
     Row("faint spots (Gaussian 1-1.5 px, peak SNR 3-8): found fraction", "faint", "found", 0.993, "lower", _FAINT),
+    Row("faint sharp discs refitted with a smoother template (smooth_faint): RMS ratio to the first fit",
+        "faint_refit", "rms_ratio", 1.20, "upper",
+        "tests/granmri/tracers/test_subpixel.py::test_faint_centres_are_refitted_with_a_smoother_template"),
 ]
 _REAL = "tests/granmri/tracers/test_scan.py::test_realistic_seed_heights_within_a_quarter_spacing"
 for _t, _key, _m, _b in (("1.2", "real12", "rms", 0.0997), ("1.2", "real12", "found", 0.939),

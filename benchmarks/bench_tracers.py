@@ -476,23 +476,32 @@ def paper_rms_study(n_sets, snr=5.0, n_images=2):
 
 
 SUBPIXEL_READING = [
-    "Reading (2026-12-20, from the run of `bench_tracers.py --subpixel-study`; numbers of that run): the faint "
+    "Reading (2026-12-20 06:10, from the run of `bench_tracers.py --subpixel-study`; numbers of that run): the faint "
     "(SNR < 8) per-slice detections show +4.7 +- 1.2 % excess within a tenth of a pixel of the integers while the "
     "true positions of the same detections are flat (+1.3 +- 1.2 %), so it is the estimator, not a selection of "
     "seeds by their sub-pixel position; it is not a linear pull to the pixel centres (the error's slope on the "
     "true offset is +0.011, a slight push away). Ruled out: the candidates' threshold (from 2.6 instead of 3.2 "
-    "sigma: +4.7 %), the fit's convergence (tolerance 1e-5 px, 100 iterations: +4.8 %), the start (the fit's "
+    "sigma: +4.9 %), the fit's convergence (tolerance 1e-5 px, 100 iterations: +4.8 %), the start (the fit's "
     "fixed points from uniformly random starts on pure noise show the same excess), the tilt correction and the "
-    "size factor (without both: +7.5 %, larger). The fixed points of the fit on white pixel noise depend on the "
-    "template: flat within 1 % for a Gaussian of 1.2 px and a disc with a 0.8 px edge, +6.1 % for the disc with "
+    "size factor (without both: +7.7 %, larger). The fixed points of the fit on white pixel noise depend on the "
+    "template: flat within 1 % for Gaussians of 1.2 and 1.0 px and a disc with a 0.8 px edge, +6.1 % for the disc with "
     "the 0.55 px edge the reference slices measure (their band-limited seeds, Gibbs ringing, give measured edge "
-    "blurs of 0.49-0.73 px), -10.9 % for a Gaussian of 0.8 px: a template with content near the pixel frequency "
+    "blurs of 0.49-0.67 px), -10.9 % for a Gaussian of 0.8 px: a template with content near the pixel frequency "
     "makes the noise-driven part of the position (at SNR < 8 it dominates: 0.3 px RMS) prefer some sub-pixel "
-    "offsets. Not fixed: flooring the template's blur at 0.8 px lowers the measured excess to +2.8 +- 1.3 % but "
-    "not its difference from the true positions' (+4.1 +- 1.8 %), and costs accuracy where the signal is "
-    "(0.142 -> 0.162 px RMS at SNR 8-15, 0.081 -> 0.088 at SNR > 15); a template band-limited to the pixel grid "
-    "only for the faint spots (a second table chosen per spot by its starting significance, with the bar's "
-    "window integrals of that template) is the candidate fix."]
+    "offsets. Not fixed: flooring the template's blur at 0.8 px lowers the measured excess to +2.4 +- 1.3 % but "
+    "not its difference from the true positions' (+3.8 +- 1.8 %), and costs accuracy where the signal is "
+    "(0.141 -> 0.162 px RMS at SNR 8-15, 0.081 -> 0.088 at SNR > 15). Works, off by default "
+    "(`locate(..., smooth_faint=True)`, 2026-12-20 06:10): the detected spots whose fitted amplitude is below 8 "
+    "noise sigma get one Gauss-Newton step of their centre with a smoother template (the measured profile with "
+    "its blur raised to 0.8 px, 1.0 px for a Gaussian profile; detection, amplitudes and the brighter spots are "
+    "untouched): the faint excess falls to +1.8 +- 1.2 % against the true positions' +1.3 +- 1.2 %, RMS 0.295 px "
+    "as before. Not the default: it costs 0.6 ms of ~5.5 ms CPU per 256 x 256 image where every spot is faint "
+    "(paper seeds at SNR 3, 30 interleaved repeats: min 5.73 against 5.15 ms), which takes that row's speed "
+    "ratio to trackpy (1.56 on main) below the 1.5 bar (1.30, 1.26, 1.37 in three `--location-only` runs); and "
+    "where the sharp template is the spots' own (discs with a 0.45 px edge drawn by "
+    "`data_synthetic.mri.draw_tracers`, peak SNR 4-7) it raises the faint RMS by 7.4 +- 3.2 % (paired, seeds "
+    "0-9; tests/granmri/tracers/test_subpixel.py), while on the reference slices (band-limited seeds, which the "
+    "measured disc does not model) it leaves the RMS unchanged."]
 SUBPIXEL_TITLE = "Location: the reference dataset's sub-pixel histogram (issue 12 item 2)"
 REFERENCE = ROOT / "data_synthetic" / "reference" / "mri_open_y066"
 
@@ -524,7 +533,8 @@ def subpixel_study(n_scans=20, n_noise=30, seed=5):
     variants = {"default": {}, "candidates from 2.6 sigma (threshold)": "thr",
                 "converged (tolerance 1e-5 px, 100 iterations)": dict(tolerance_px=1e-5, max_iterations=100),
                 "no tilt correction, no size factor": dict(correct_tilt=False, fit_size=False),
-                "template blur floored at 0.8 px": "floor"}
+                "template blur floored at 0.8 px": "floor",
+                "faint centres refitted with a smoother template (smooth_faint=True)": dict(smooth_faint=True)}
     got = {k: [] for k in variants}
     profs = []
     for s_ in range(min(n_scans, len(series))):
@@ -583,7 +593,7 @@ def subpixel_study(n_scans=20, n_noise=30, seed=5):
               "each; converged, positive amplitude): the excess within a tenth of a pixel of the integers, per "
               "template.", "", "| template | fixed points | excess |", "|---|---|---|"]
     print("\n".join(lines[-4:]))
-    for R, sg in ((1.92, 0.55), (1.92, 0.8), (0.0, 1.2), (0.0, 0.8)):
+    for R, sg in ((1.92, 0.55), (1.92, 0.8), (0.0, 1.2), (0.0, 0.8), (0.0, 1.0)):
         tabs = _template_tables(SpotProfile(R, sg))
         f = []
         for _ in range(n_noise):

@@ -909,6 +909,56 @@ def _fit_spots_numpy(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_l
     return out
 
 
+# below this fitted amplitude (noise units) the noise dominates a spot's position: its
+# centre is refitted with the smoother template of :func:`_faint_profile`
+_FAINT_SNR = 8.0
+
+
+def _faint_profile(profile):
+    """The smoother template the faint spots' centres are refitted with: the profile
+    with its blur raised to at least 0.8 px (a disc) or 1.0 px (a Gaussian,
+    :attr:`SpotProfile.is_gaussian`).
+
+    The fit's fixed points on white pixel noise (``benchmarks/bench_tracers.py
+    --subpixel-study``) are flat within about 1 % for such templates; sharper ones
+    prefer some sub-pixel offsets (a disc of R 1.92 with a 0.55 px edge +6 % within a
+    tenth of a pixel of the integers, a Gaussian of 0.8 px -11 %).
+    """
+    floor = 1.0 if profile.is_gaussian else 0.8
+    if profile.sigma_px >= floor:
+        return profile
+    return SpotProfile(profile.radius_px, floor, profile.n_spots, profile.stack_rms_px)
+
+
+def _refit_faint(sig, r, c, amp_snr, prof, r0, c0, max_drift, kappa, fit_spots, engine="numba"):
+    """The centres of the detected spots whose fitted amplitude ``amp_snr`` (noise
+    units) is below :data:`_FAINT_SNR` refitted with :func:`_faint_profile`'s template
+    (fixed size, one Gauss-Newton step from their fits; ``fit_spots`` the engine's
+    kernel): (rows, cols, kappa), kappa the tilt coefficient per
+    spot (:func:`_window_integrals`; the refitted spots take their template's).  A refit
+    that fails, or moves farther than ``max_drift`` px from the candidate (r0, c0),
+    keeps its first centre."""
+    faint = amp_snr < _FAINT_SNR
+    soft = _faint_profile(prof)
+    if not faint.any() or soft is prof:
+        return r, c, kappa
+    tab_t, tab_d, du, w_in, w_out = _template_tables(soft, engine=engine)
+    # one Gauss-Newton step (tolerance 1 px: the step is clipped at 1 px, so the fit stops
+    # after it, one pass over the window): the first fit is close (~0.04 px), and a step
+    # leaves an error second order in that
+    res = fit_spots(sig, r[faint].astype(np.float64), c[faint].astype(np.float64), tab_t, tab_d, du, w_in, w_out,
+                    False, 1.0, 1.0, 1, 1.0, np.inf, -np.inf)
+    rf, cf = res[:, 0], res[:, 1]
+    good = (res[:, 6] >= 0) & np.isfinite(rf) & np.isfinite(cf) & (res[:, 3] > 0) \
+        & (np.hypot(rf - r0[faint], cf - c0[faint]) <= max_drift)
+    r, c = np.array(r, np.float64), np.array(c, np.float64)
+    idx = np.nonzero(faint)[0][good]
+    r[idx], c[idx] = rf[good], cf[good]
+    k = np.full(r.size, float(kappa))
+    k[idx] = _window_integrals(soft, (tab_t, tab_d, du), engine)["kappa"]
+    return r, c, k
+
+
 def _window_integrals(profile, tables=None, engine="numba"):
     """Integrals of the fit window (:meth:`SpotProfile.window`, taper ``w``) and the
     template ``T`` and its derivative, as radial integrals on the 0.02 px
@@ -1343,6 +1393,7 @@ def locate(
     edge_margin_px=None,
     fit_size=True,
     correct_tilt=True,
+    smooth_faint=False,
     background="auto",
     engine="numba",
 ):
@@ -1447,6 +1498,17 @@ def locate(
         quadratic surface of their logarithm, at least 30 spots): the symmetric
         template sees a tilted spot off its centre by kappa grad S / S
         (kappa = sigma^2 for a Gaussian).
+    smooth_faint : bool
+        ``kernel="fit"``: refit the centres of the detected spots whose fitted
+        amplitude is below :data:`_FAINT_SNR` times the noise with a smoother template
+        (:func:`_faint_profile`), starting from their fits; their other columns stay.
+        Where noise dominates the position, a template sharp on the pixel grid makes
+        the fit prefer some sub-pixel offsets (pixel locking): on the reference
+        dataset's faint detections the excess within a tenth of a pixel of the
+        integers falls from +4.7 to +1.8 +- 1.2 % (their truth +1.3 %), RMS unchanged;
+        but it costs ~11 % CPU where every spot is faint (SNR 3), and where the sharp
+        template is the spots' own it raises their RMS by ~7 %, so it is off by default
+        (``benchmarks/bench_tracers.py --subpixel-study``).
     background : {"auto", "flat"}
         ``"auto"``: subtract a smooth background surface (block medians) when the
         image has one; ``"flat"``: a constant level.
@@ -1693,10 +1755,12 @@ def locate(
         ok &= ok_free
         attrs["min_snr"] = float(min_snr)
         r, c, sgn, snr = r[ok], c[ok], amp[ok], snr[ok]
+        kappa = integrals["kappa"]
+        if smooth_faint and noise > 0:
+            r, c, kappa = _refit_faint(sig, r, c, sgn / noise, prof, r0[ok], c0[ok], md, kappa, fit_spots, engine)
         if correct_tilt:  # a smooth sensitivity tilts each spot: the fitted centre moves kappa grad S / S
             g = _sensitivity_gradient(r, c, sgn, img.shape, engine=engine)
             if g is not None:
-                kappa = integrals["kappa"]
                 r, c = r - kappa * g[0], c - kappa * g[1]
                 attrs["sensitivity_range"] = float(np.ptp(np.log(np.clip(sgn, 1e-300, None))))
         keep = _drop_close(r, c, snr, 0.5 * min(sep, d), engine)  # two starts that converged on one spot

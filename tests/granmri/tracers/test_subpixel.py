@@ -77,3 +77,66 @@ def test_faint_spots_fractional_positions_are_flat():
     assert e["found"] > 0.993  # 4-sigma bound 0.9921 (re-measured 0.9926) rounded towards the mean (was 0.992, tolC)
     assert abs(e["excess"]) < 0.073
     assert abs(e["lock_slope"]) < 0.022
+
+
+
+def faint_refit_errors(seed):
+    """``locate`` with and without ``smooth_faint`` on one image of sharp discs (R 2 px,
+    edge blur 0.45 px, drawn by ``draw_tracers``; every other one faint, peak SNR 4-7,
+    the rest at 30) on a 14 px lattice jittered at random (seed ``seed``): the RMS error
+    of the faint spots (below ``_FAINT_SNR``) refitted over their first fit
+    (``rms_ratio``), the largest move of the brighter spots (``bright_moved``, px), the
+    fraction of faint spots moved by over 1e-4 px, their number, the two tables and the
+    measured edge blur."""
+    from data_synthetic.mri import draw_tracers
+
+    rng = np.random.default_rng(seed)
+    g = np.stack(np.meshgrid(np.arange(12.0, 245, 14), np.arange(12.0, 245, 14), indexing="ij"), -1).reshape(-1, 2)
+    g = g + rng.uniform(-0.5, 0.5, g.shape)
+    amp = np.where(np.arange(len(g)) % 2 == 0, rng.uniform(4.0, 7.0, len(g)), 30.0)
+    clean = draw_tracers((256, 256), g[:, 0], g[:, 1], 2.0, amp, psf_sigma_px=0.45)
+    img = 10.0 + clean + rng.normal(0.0, 1.0, clean.shape)
+    on, off = locate(img, smooth_faint=True), locate(img)
+    if len(on) != len(off):
+        raise AssertionError(f"smooth_faint changed the detections: {len(on)} against {len(off)}")
+    moved = np.hypot(on["x_px"] - off["x_px"], on["y_px"] - off["y_px"]).to_numpy()
+    faint = on["signal"].to_numpy() < 8.0 * on.attrs["noise"]
+    e2 = []
+    for df in (on, off):
+        d, _ = cKDTree(g).query(np.column_stack([df["y_px"], df["x_px"]]))
+        e2.append(d[faint] ** 2)
+    return {"rms_ratio": float(np.sqrt(e2[0].mean() / e2[1].mean())),
+            "bright_moved": float(moved[~faint].max()), "faint_moved": float((moved[faint] > 1e-4).mean()),
+            "n_faint": int(faint.sum()), "sigma_px": float(on.attrs["profile_sigma_px"]), "img": img,
+            "on": on}
+
+
+REFIT_SEED = 3  # the image seed of the test below; the benchmarks vary it over 0..9
+
+
+def test_faint_centres_are_refitted_with_a_smoother_template():
+    """Faint sharp discs (:func:`faint_refit_errors`) with ``smooth_faint=True``: their
+    centres are refitted with the smoother template (``_faint_profile``: blur at least
+    0.8 px for a disc, 1.0 px for a Gaussian), the numba and numpy engines agree on the
+    refitted table, and the brighter spots keep their first fit (to the tilt
+    correction's surface, fitted at all the centres: < 1e-4 px; measured <= 7.3e-6).
+    The price where the sharp template is the spots' own (these discs are drawn with
+    it): the faint spots' RMS error rises by 7.4 +- 3.2 % (paired ratio 1.074, sd 0.032
+    over seeds 0-9, one-step refit; docs/test-tolerances.md row "faint sharp discs
+    refitted ..."); bar mean + 4 sd = 1.20.  On the reference dataset's faint detections
+    (benchmarks/bench_tracers.py --subpixel-study) the RMS is unchanged and the excess
+    within a tenth of a pixel of the integers falls from +4.7 to +1.8 +- 1.2 % (their
+    truth +1.3 %)."""
+    from granmri.tracers import SpotProfile
+    from granmri.tracers.location import _faint_profile
+
+    assert _faint_profile(SpotProfile(1.92, 0.55)) == SpotProfile(1.92, 0.8)
+    assert _faint_profile(SpotProfile(0.0, 0.8)) == SpotProfile(0.0, 1.0)
+    p = SpotProfile(1.92, 0.9)
+    assert _faint_profile(p) is p
+    e = faint_refit_errors(REFIT_SEED)
+    b = locate(e["img"], smooth_faint=True, engine="numpy")
+    np.testing.assert_allclose(e["on"].to_numpy(), b.to_numpy(), atol=1e-6)
+    assert e["sigma_px"] < 0.8  # the measured template is sharp: the refit runs
+    assert e["n_faint"] > 50 and e["faint_moved"] > 0.9 and e["bright_moved"] < 1e-4
+    assert e["rms_ratio"] < 1.20
