@@ -349,12 +349,21 @@ def _truth_noise(field):
 
 
 def compact_field(field, scene, *, history=""):
-    """A measured field stored compactly: D, D_sem float32, count int32, nothing else,
-    the scene attached, the grid extended with empty rows and columns (no data) so that
-    it spans the scene's cell (``granmri.compare.check_field_scene``)."""
+    """A measured field stored compactly, the scene attached, the grid extended with empty
+    rows and columns (no data) so that it spans the scene's cell
+    (``granmri.compare.check_field_scene``).
+
+    Kept: D, D_sem (float32), count (int32); the part of each cell that tracer centres
+    reach (the coordinates ``granmri.fields.REACH_COORDS``, mm, where ``field`` has them;
+    an added cell: its whole extent, ``granmri.fields.cell_edges``, it has no data); the
+    zone fits to the tracers per profile (``granmri.profiles.ZONE_VARS`` and the attribute
+    ``zone_along``, where ``field`` has them; float32, an added profile: NaN, its counts and
+    flags 0).  Not kept: the per-tracer points (``granmri.profiles.POINT_VARS``, ~330 kB a
+    field) and every other variable."""
     import numpy as np
 
-    from granmri.fields import make_field
+    from granmri.fields import REACH_COORDS, cell_edges, make_field
+    from granmri.profiles import ZONE_VARS
 
     def span(v, top):
         v = np.asarray(v, float)
@@ -366,6 +375,7 @@ def compact_field(field, scene, *, history=""):
     y, iy = span(field["y"].values, scene.width)
     z, iz = span(field["z"].values, scene.height)
     shape = (z.size, y.size)
+    at = {"y": (y, iy, field["y"].size), "z": (z, iz, field["z"].size)}
     out = {}
     for var, fill in (("D", np.nan), ("D_sem", np.nan), ("count", 0)):
         a = np.full(shape, fill, dtype=float)
@@ -377,6 +387,27 @@ def compact_field(field, scene, *, history=""):
                    history=hist, scene=scene)
     f["D"] = f["D"].astype(np.float32)
     f["D_sem"] = f["D_sem"].astype(np.float32)
+    for c, names in REACH_COORDS.items():
+        if not all(n in field.coords for n in names):
+            continue
+        full, i0, n = at[c]
+        e = cell_edges(full)
+        for n_, bound in zip(names, (e[:-1].copy(), e[1:].copy())):
+            bound[i0:i0 + n] = np.asarray(field[n_].values, float)
+            f = f.assign_coords({n_: (c, bound)})
+            f[n_].attrs.update(field[n_].attrs)
+    along = field.attrs.get("zone_along")
+    if along in ("y", "z") and all(v in field.data_vars for v in ZONE_VARS):
+        other = "z" if along == "y" else "y"
+        full, i0, n = at[other]
+        for var in ZONE_VARS:
+            v = np.asarray(field[var].values)
+            integer = np.issubdtype(v.dtype, np.integer) or v.dtype == bool
+            a = np.zeros(full.size, np.int32) if integer else np.full(full.size, np.nan, np.float32)
+            a[i0:i0 + n] = v
+            f[var] = ((other,), a)
+            f[var].attrs.update(field[var].attrs)
+        f.attrs["zone_along"] = along
     f["y"] = f["y"].astype(np.float32)
     f["z"] = f["z"].astype(np.float32)
     return f
