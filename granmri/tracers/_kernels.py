@@ -1,11 +1,12 @@
 """Numba kernels of :mod:`granmri.tracers` (plain arrays in, plain arrays out).
 
 Called by :mod:`granmri.tracers.location` (``weighted_centroid``, ``photometry``,
-``local_maxima``, ``rayleigh_sum_tail``, ``nearest_distances``) and
+``local_maxima``, ``rayleigh_sum_tail``; ``nearest_distances`` is in
+:mod:`granmri.tracers._spot_kernels`) and
 :mod:`granmri.tracers.scan` (``photometry``, ``fit_heights``).
 Each kernel has a slow numpy reference beside its caller
 (``_weighted_centroid_numpy``, ``_photometry_numpy``, ``_local_maxima_numpy``,
-``_rayleigh_sum_tail``, ``_nearest_distances_numpy`` in :mod:`granmri.tracers.location`;
+``_rayleigh_sum_tail`` in :mod:`granmri.tracers.location`;
 ``_fit_heights(engine="numpy")`` in
 :mod:`granmri.tracers.scan`) and a test comparing both.
 Pixels outside the image count as zero.
@@ -322,32 +323,4 @@ def rayleigh_sum_tail(k, counts, y, mean, sd, iterations):
         p = 0.5 * math.erfc(w / math.sqrt(2.0)) \
             + math.exp(-0.5 * w * w) / math.sqrt(2.0 * math.pi) * (1.0 / v - 1.0 / w)
         out[i] = min(max(p, 1e-300), 1.0)
-    return out
-
-
-@njit(cache=True)
-def nearest_distances(r, c):
-    """The distance of every point (r, c) to its nearest other point (inf for a single
-    point): a sweep over the points sorted by row, outward until the row gap exceeds
-    the best distance (the slow reference is a k-d tree, ``_nearest_distances_numpy``
-    in :mod:`granmri.tracers.location`)."""
-    n = r.size
-    out = np.full(n, np.inf)
-    order = np.argsort(r, kind="mergesort")
-    rs = r[order]
-    cs = c[order]
-    for i in range(n):
-        best2 = np.inf
-        for step in (-1, 1):
-            j = i + step
-            while 0 <= j < n:
-                dy = rs[j] - rs[i]
-                if dy * dy >= best2:
-                    break
-                dx = cs[j] - cs[i]
-                d2 = dy * dy + dx * dx
-                if d2 < best2:
-                    best2 = d2
-                j += step
-        out[order[i]] = math.sqrt(best2)
     return out

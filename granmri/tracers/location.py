@@ -1128,25 +1128,6 @@ def _drop_within(r, c, score, ok, radius, engine="numba"):
     return ok
 
 
-def _nearest_distances(r, c, engine="numba"):
-    """Distance of every point (r, c) to its nearest other point, px (inf for one point)."""
-    r = np.asarray(r, np.float64)
-    c = np.asarray(c, np.float64)
-    if engine == "numba":
-        from granmri.tracers._kernels import nearest_distances
-
-        return nearest_distances(r, c)
-    return _nearest_distances_numpy(r, c)
-
-
-def _nearest_distances_numpy(r, c):
-    """Slow reference of :func:`granmri.tracers._kernels.nearest_distances` (a k-d tree)."""
-    if r.size < 2:
-        return np.full(r.size, np.inf)
-    P = np.column_stack([r, c])
-    return cKDTree(P).query(P, k=2)[0][:, 1]
-
-
 def _noise_area(sig, r, c, separation, margin, engine="numba"):
     """Pixels of ``sig`` where a noise maximum can be a detection of :func:`locate`: at
     least ``margin`` px inside the border and farther than ``separation`` px from every
