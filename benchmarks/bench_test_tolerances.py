@@ -1345,12 +1345,12 @@ ROWS += [
     Row("layer heights (20, 22, 25 layers in 40 mm): smallest sd of the gaps (mm)", "excavation_more", "gap_sd",
         0.223, "lower", _ER + "test_layer_heights_uneven_and_apart"),
 ]
-_LB = "tests/pipelines/test_analyze_mri.py::test_bottom_from_the_localizer"
+_LBA = "tests/pipelines/test_analyze_mri.py::test_bottom_from_the_localizer"
 ROWS += [Row("localizer bottom through analyze_mri (study of 2 scans, toy field): analysed", "localizer_bottom", "ok",
-             0.5, "lower", _LB, physical="the study is read"),
-         Row("localizer bottom through analyze_mri: its sd (mm)", "localizer_bottom", "sd", 0.11, "lower", _LB),
-         Row("localizer bottom through analyze_mri: its sd (mm), upper", "localizer_bottom", "sd", 0.297, "upper", _LB),
-         Row("localizer bottom through analyze_mri: (bottom - true) / sd", "localizer_bottom", "pull", 2.13, "abs", _LB,
+             0.5, "lower", _LBA, physical="the study is read"),
+         Row("localizer bottom through analyze_mri: its sd (mm)", "localizer_bottom", "sd", 0.11, "lower", _LBA),
+         Row("localizer bottom through analyze_mri: its sd (mm), upper", "localizer_bottom", "sd", 0.297, "upper", _LBA),
+         Row("localizer bottom through analyze_mri: (bottom - true) / sd", "localizer_bottom", "pull", 2.13, "abs", _LBA,
              0.0)]
 _LN = _ER + "test_lens_distortion_rendered_and_undistorted"
 ROWS += [
@@ -1786,14 +1786,14 @@ ROWS += [Row("blank slice (128 x 128 Rician noise, sigma 0.1): detections", "tol
              physical="Poisson: 0.015 per slice over seeds 0..199, 0.027 over seeds 100..399 (locdet), "
                       "two in a slice then p 4e-4"),
          Row("blank slice: detections on 10 slices, for reference", "tolc_blank", "n10", math.nan, "info", "-")]
-_FS = "tests/granmri/tracers/test_location.py::test_a_slice_with_a_few_spots_keeps_them"
+_FEW = "tests/granmri/tracers/test_location.py::test_a_slice_with_a_few_spots_keeps_them"
 ROWS += [Row("slice of 2 seeds at SNR 4 (128 x 128 Rician): seeds found", "locdet_few_spots", "found2", 0.5, "abs",
-             _FS, 2.0, physical="both, exactly"),
-         Row("slice of 2 seeds at SNR 4: other detections", "locdet_few_spots", "extra2", 1.5, "upper", _FS,
+             _FEW, 2.0, physical="both, exactly"),
+         Row("slice of 2 seeds at SNR 4: other detections", "locdet_few_spots", "extra2", 1.5, "upper", _FEW,
              physical="Poisson: 0.075 per slice over seeds 1000..1039, two then p 0.003"),
-         Row("slice of 3 seeds at SNR 5: seeds found", "locdet_few_spots", "found3", 0.5, "abs", _FS, 3.0,
+         Row("slice of 3 seeds at SNR 5: seeds found", "locdet_few_spots", "found3", 0.5, "abs", _FEW, 3.0,
              physical="all three, exactly"),
-         Row("slice of 3 seeds at SNR 5: other detections", "locdet_few_spots", "extra3", 1.5, "upper", _FS,
+         Row("slice of 3 seeds at SNR 5: other detections", "locdet_few_spots", "extra3", 1.5, "upper", _FEW,
              physical="Poisson: 0.05 per slice over seeds 1000..1039, two then p 0.001")]
 _RF = "tests/granmri/tracers/test_location.py::test_expected_noise_detections_on_a_rayleigh_floor"
 ROWS += [Row("Rayleigh-floor noise detections (10 blank 256 x 256 Rician slices, bar 4.5): n / e", "locdet_rayleigh",
