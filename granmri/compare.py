@@ -15,6 +15,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import warnings
+
 import numpy as np
 
 from granmri.fields import cell_means, field_rms_difference, measured_cell_means, plot_field, scene_dict
@@ -234,6 +236,14 @@ def _tracer_fits(measured, reference, along):
 
     ref_pts = pts.assign(D=at_points("D"))
     zm_fit, res_m = tracer_zone_table(pts, measured, along=along, residuals=True)
+    if not np.allclose(zm_fit["center"].to_numpy(float), zm["center"].to_numpy(float), rtol=1e-6, atol=1e-5,
+                       equal_nan=True):
+        # the stored fits are not those of the stored tracers (a field edited or cut after
+        # analyze): a comparison by them would be confidently wrong, so the cell fits decide
+        warnings.warn("compare_fields: the measured field's stored tracer zone fits do not follow from its "
+                      "stored tracer points (edited or cut after analyze?); the zone centres are compared "
+                      "by the cell fits", RuntimeWarning, stacklevel=3)
+        return None
     zr, res_r = tracer_zone_table(ref_pts, measured, along=along, residuals=True)
     # the sandwich error of the difference from the paired residuals (measured minus reference,
     # less the two fits; HC2): the reference's shape, erf or not, is in both fits

@@ -536,8 +536,12 @@ def stored_points(ds):
     table), or None."""
     if not all(v in ds for v in POINT_VARS):
         return None
-    return pd.DataFrame({c: ds[v].values.astype(int if c in ("row", "links") else float)
-                         for c, v in zip(_POINT_COLS, POINT_VARS)})
+    t = pd.DataFrame({c: ds[v].values.astype(int if c in ("row", "links") else float)
+                      for c, v in zip(_POINT_COLS, POINT_VARS)})
+    other = "z" if ds.attrs.get("zone_along", "y") == "y" else "y"
+    if len(t) and (t["row"].min() < 0 or t["row"].max() >= ds.sizes.get(other, 0)):
+        return None   # rows of another grid (a field cut after analyze): no points of this one
+    return t
 
 
 def stored_zones(ds, along="y"):

@@ -664,7 +664,7 @@ def measure_profile(sig, rows_px, cols_px, rms_px, *, max_spots=60, order=None, 
     return None
 
 
-def _unmeasured_profile(r, c, rms_px, shape, retried):
+def _unmeasured_profile(r, c, rms_px, shape, retried, engine="numba"):
     """The template where :func:`measure_profile` measured none at the candidates (r, c):
     a Gaussian of the scale's rms ``rms_px`` (the diameter's or the autocorrelation's;
     ``n_spots`` 0, :func:`locate`'s ``attrs["profile_measured"]`` False).  Where there is
@@ -677,9 +677,9 @@ def _unmeasured_profile(r, c, rms_px, shape, retried):
     names the scales tried, and the image is still located with the scale it has (the
     only measurement of it; a scan's other slices are not lost to an error)."""
     scales = (rms_px, 0.5 * rms_px) if retried else (rms_px,)
-    dense = r.size >= 3 and np.median(cKDTree(np.column_stack([r, c])).query(np.column_stack([r, c]), k=2)[0][:, 1]) \
+    dense = r.size >= 3 and np.median(_nearest_distances(r, c, engine)) \
         <= 3.0 * scales[-1] + 2.0  # most candidates within the smallest stacking radius of another
-    if dense and all(_stack_selection(r, c, s, shape, 60, None)[0] is None for s in scales):
+    if dense and all(_stack_selection(r, c, s, shape, 60, None, engine)[0] is None for s in scales):
         import warnings
 
         tried = " and ".join(f"{s:.3g} px" for s in scales)
@@ -1617,7 +1617,7 @@ def locate(
             order = order[hgt[order] >= 5.0 * noise * det["sm_noise"]]
             prof = measure_profile(sig, rc, cc, rms0, order=order, retry=diameter_px is None, engine=engine)
             if prof is None:
-                prof = _unmeasured_profile(rc, cc, rms0, sig.shape, diameter_px is None)
+                prof = _unmeasured_profile(rc, cc, rms0, sig.shape, diameter_px is None, engine)
             elif diameter_px is None and abs(prof.rms_px / rms0 - 1.0) > 0.3:
                 # the autocorrelation's scale was off: detect again at the measured one
                 rms0 = prof.rms_px
@@ -1732,7 +1732,7 @@ def locate(
             else:  # even the cap leaves mostly noise (a slice without spots): the bar rises
                 min_snr = _bar_above_cap(snr[okf[-1]], u_max, integrals, area, kern, engine)
             ok &= snr >= min_snr
-        ok_free = snr_free >= free_ratio * min(min_snr, u_max if adaptive else min_snr) - 1.5
+        ok_free = snr_free >= free_ratio * (min(min_snr, u_max) if adaptive else min_snr) - 1.5
         ok &= ok_free
         attrs["min_snr"] = float(min_snr)
         r, c, sgn, snr = r[ok], c[ok], amp[ok], snr[ok]

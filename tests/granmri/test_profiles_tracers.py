@@ -220,3 +220,18 @@ def test_closed_cell_columns_are_fitted_along_z():
     truth = 8.0 + 0.2 * y
     assert np.all(np.abs(t["center"] - truth) < 4 * t["center_err"])
     assert np.all(t["high"] < t["low"])
+
+
+def test_stored_fits_that_do_not_follow_from_the_stored_tracers_are_not_trusted():
+    """A field edited or cut after analyze: its stored zone fits no longer follow from its
+    stored tracer points (moved centres), or its points name rows of another grid (cut in
+    z).  Comparing by them would be confidently wrong: compare_fields warns and falls back
+    to the cell fits; stored_points gives no points of rows the field does not have."""
+    _, _, _, fld, model = step_comparison(STEP_SEED)
+    moved = fld.assign(zone_centre=fld["zone_centre"] + 0.3)
+    with pytest.warns(RuntimeWarning, match="do not follow from its stored tracer points"):
+        c = compare_fields(moved, model)
+    assert c["zone_estimator"] == "cells"
+    cut = fld.isel(z=slice(0, 3))
+    assert stored_points(fld)["row"].max() >= 3 and stored_points(cut) is None
+    assert compare_fields(cut, model)["zone_estimator"] == "cells"
