@@ -478,16 +478,25 @@ def truth_realizations(field):
     field : str or Path
         A measured field; its folder's ``meta.json`` (``make_synthetic.py --series``)
         records ``truth.realizations``.  No ``meta.json``, an unreadable one or no such
-        record: None (a measured experiment, no truth of its own).
+        record, a file not named ``field.nc`` or a ``meta.json`` naming another experiment
+        than its folder: None (a measured experiment, no truth of its own; a real field
+        put beside a synthetic one's meta.json must not get its noise).
 
     Returns
     -------
     int or None
         A positive count, or None.
     """
-    meta = Path(field).parent / "meta.json"
+    field = Path(field)
+    if field.name != "field.nc":
+        return None   # make_synthetic writes field.nc: another file beside a meta.json is not its field
     try:
-        n = json.loads(meta.read_text()).get("truth", {}).get("realizations")
+        meta = json.loads((field.parent / "meta.json").read_text())
+        if meta.get("name", field.parent.name) != field.parent.name:
+            return None   # the meta.json of another experiment
+        n = meta.get("truth", {}).get("realizations")
+        if isinstance(n, bool):
+            return None
         n = int(n)
     except (OSError, ValueError, AttributeError, TypeError):
         return None

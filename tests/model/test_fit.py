@@ -199,6 +199,15 @@ def test_truth_realizations_from_meta_json(tmp_path):
     (tmp_path / "b").mkdir()
     (tmp_path / "b" / "meta.json").write_text('{"render": {}}')
     assert truth_realizations(tmp_path / "b" / "field.nc") is None
+    # a real field beside a synthetic experiment's meta.json, a meta.json of another
+    # experiment, a count that is not one: none of them gets the truth's noise
+    assert truth_realizations(tmp_path / "a" / "real.nc") is None
+    (tmp_path / "c").mkdir()
+    (tmp_path / "c" / "meta.json").write_text('{"name": "other", "truth": {"realizations": 1000}}')
+    assert truth_realizations(tmp_path / "c" / "field.nc") is None
+    (tmp_path / "d").mkdir()
+    (tmp_path / "d" / "meta.json").write_text('{"name": "d", "truth": {"realizations": true}}')
+    assert truth_realizations(tmp_path / "d" / "field.nc") is None
 
 
 def test_switch_position():
