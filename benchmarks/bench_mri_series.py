@@ -127,7 +127,8 @@ def series_accuracy(field, scene, acq, seed, label, print):
     dcl = np.array([r["diff"] for r in cells["zone_center_diff"]])
     zcl = np.array([r["z_score"] for r in cells["zone_center_diff"]])
     zs_c = np.array([r["z"] for r in cells["zone_center_diff"]])
-    own = res.field["zone_centre"].values - model_centres(field, res.field)
+    mc = model_centres(field, res.field)
+    own = res.field["zone_centre"].values - mc
     own_ok = np.isfinite(own)
     dc = np.array([r["diff"] for r in cmp["zone_center_diff"]])
     zs = np.array([r["z"] for r in cmp["zone_center_diff"]])
@@ -167,7 +168,7 @@ def series_accuracy(field, scene, acq, seed, label, print):
     b0 = cmp["zone_center_diff"][0]
     bottom["text_tracers"] = (f"the tracer fits: measured {b0['measured']:.3f} (s.e. {b0['measured_err']:.3f}), the model at "
                               f"the same tracers {b0['reference']:.3f} (diff {b0['diff']:+.3f}, {b0['z_score']:+.1f} s.e.), "
-                              f"the model's own centre {model_centres(field, res.field)[0]:.3f} (diff {own[0]:+.3f}), the "
+                              f"the model's own centre {mc[0]:.3f} (diff {own[0]:+.3f}), the "
                               f"true tracks' tracer fit {vs_truth['zone_center_diff'][0]['reference']:.3f} (the pipeline's "
                               f"own error {vs_truth['zone_center_diff'][0]['diff']:+.3f})")
     xy, zr = position_errors(res.tracks, truth)
