@@ -19,8 +19,10 @@ import warnings
 
 import numpy as np
 
-from granmri.fields import cell_means, field_rms_difference, measured_cell_means, plot_field, scene_dict
-from granmri.profiles import plot_profiles, stored_points, stored_zones, tracer_zone_table, zone_table
+from granmri.fields import (cell_means, field_rms_difference, measured_cell_means, plot_field, same_grid, scene_dict,
+                            values_at)
+from granmri.profiles import (paired_centre_error, plot_profiles, stored_points, stored_residuals, stored_zones,
+                              tracer_zone_table, zone_table)
 from granmri.report import save_figure, write_json, write_text
 
 __all__ = ["profile_axis", "check_same_cell", "check_field_scene", "compare_fields", "plot_comparison",
@@ -157,9 +159,9 @@ def compare_fields(measured, reference, *, along=None, reach=True, tracers=True)
     The zone centres of both come from the same estimator.  With the tracer fits
     (``zone_estimator`` ``"tracers"``): the measured centre is the erf fit to the tracers'
     own mean D at their own positions (:func:`granmri.profiles.tracer_zone_table`), and the
-    reference is read at the same points (bilinear, :func:`granmri.tracers.table_interpolator`,
-    the interpolation the synthetic renderer moves its tracers with) and fitted with the same
-    weights; a reference that holds tracer fits of its own (a field binned from other
+    reference is read at the same points (bilinear, :func:`granmri.fields.values_at`: clamped
+    at its grid's edges, NaN where it has no data, those points left out of its fit as the
+    cell path leaves out its empty cells) and fitted with the same weights; a reference that holds tracer fits of its own (a field binned from other
     tracers, the true tracks of a synthetic series for example) is compared by those.  The
     standard error of the measured centre is then the larger of the fit's own (from the
     tracers' D and position errors) and the sandwich error of the paired residuals (measured
@@ -172,10 +174,15 @@ def compare_fields(measured, reference, *, along=None, reach=True, tracers=True)
     the weights (the reference's own D_sem gives only its error).
     """
     check_same_cell(measured, reference)
+    return _compare(measured, reference, cell_means(reference, measured, reach=reach), along=along, tracers=tracers)
+
+
+def _compare(measured, reference, ref_i, *, along=None, tracers=True):
+    """:func:`compare_fields` given ``ref_i``, the reference's :func:`granmri.fields.cell_means`
+    on the measured cells (the cells checked)."""
     if along is None:
         along = profile_axis(measured) if scene_dict(measured) else profile_axis(reference)
     other = "z" if along == "y" else "y"
-    ref_i = cell_means(reference, measured, reach=reach)
     fd = field_rms_difference(measured, ref_i)
     rms, n = fd.rms, fd.n_cells
     diff = (measured["D"] - ref_i["D"]).values
@@ -211,11 +218,23 @@ def _tracer_fits(measured, reference, along):
     """The zone fits of ``measured``'s tracers and of ``reference`` by the same estimator
     (see :func:`compare_fields`' Notes), or None where they cannot be made.
 
+    The measured fits are the stored ones (:func:`granmri.profiles.stored_zones`) with the
+    residuals stored beside them (:func:`granmri.profiles.stored_residuals`); where those
+    are missing or do not match the field (an older field, or one edited or cut after
+    analyze), the stored points are fitted again, and fits that the refit does not reproduce
+    are not trusted (a warning; None: the cell fits decide).
+
+    The reference is read at the tracers by :func:`granmri.fields.values_at`: clamped at
+    its grid's edges (a model field covers the whole cell; its outer nodes stand for the
+    strip up to the walls) and NaN where it has no data (as the cell path's
+    :func:`granmri.fields.cell_means` gives NaN for a cell its data covers too little;
+    before 2026-12-20 such holes were filled from the nearest node).  Those points are
+    then left out of the reference's fit and of the paired residuals, as the cell path
+    leaves the reference's empty cells out of its fit.
+
     Returns (measured table, reference table, measured centre errors, reference centre
     errors), the tables of :func:`granmri.profiles.tracer_zone_table`'s columns.
     """
-    from granmri.tracers import fill_table, table_interpolator
-
     zm = stored_zones(measured, along)
     if zm is None:
         return None
@@ -224,38 +243,34 @@ def _tracer_fits(measured, reference, along):
     if own is not None and own[other].size == zm[other].size and np.allclose(own[other], zm[other]):
         return zm, own, zm["center_err"].to_numpy(float), own["center_err"].to_numpy(float)
     pts = stored_points(measured)
-    on_cells = (reference["y"].size == measured["y"].size and reference["z"].size == measured["z"].size
-                and np.allclose(reference["y"], measured["y"]) and np.allclose(reference["z"], measured["z"]))
-    if pts is None or on_cells or not np.isfinite(reference["D"].values).any():
+    if pts is None or same_grid(reference, measured) or not np.isfinite(reference["D"].values).any():
         return None
-    yr, zr_ = reference["y"].values.astype(float), reference["z"].values.astype(float)
-
-    def at_points(var):
-        return table_interpolator(yr, zr_, fill_table(reference[var].transpose("z", "y").values.astype(float)))(
-            pts["y"].to_numpy(float), pts["z"].to_numpy(float))
-
-    ref_pts = pts.assign(D=at_points("D"))
-    zm_fit, res_m = tracer_zone_table(pts, measured, along=along, residuals=True)
-    if not np.allclose(zm_fit["center"].to_numpy(float), zm["center"].to_numpy(float), rtol=1e-6, atol=1e-5,
-                       equal_nan=True):
-        # the stored fits are not those of the stored tracers (a field edited or cut after
-        # analyze): a comparison by them would be confidently wrong, so the cell fits decide
-        warnings.warn("compare_fields: the measured field's stored tracer zone fits do not follow from its "
-                      "stored tracer points (edited or cut after analyze?); the zone centres are compared "
-                      "by the cell fits", RuntimeWarning, stacklevel=3)
-        return None
+    py, pz = pts["y"].to_numpy(float), pts["z"].to_numpy(float)
+    ref_pts = pts.assign(D=values_at(reference, py, pz))
+    stored = stored_residuals(measured)
+    if stored is not None:
+        err_fit, res_m = stored
+    else:
+        zm_fit, res_m = tracer_zone_table(pts, measured, along=along, residuals=True)
+        if not np.allclose(zm_fit["center"].to_numpy(float), zm["center"].to_numpy(float), rtol=1e-6, atol=1e-5,
+                           equal_nan=True):
+            # the stored fits are not those of the stored tracers (a field edited or cut after
+            # analyze): a comparison by them would be confidently wrong, so the cell fits decide
+            warnings.warn("compare_fields: the measured field's stored tracer zone fits do not follow from its "
+                          "stored tracer points (edited or cut after analyze?); the zone centres are compared "
+                          "by the cell fits", RuntimeWarning, stacklevel=4)
+            return None
+        err_fit = zm_fit["center_err_fit"].to_numpy(float)
     zr, res_r = tracer_zone_table(ref_pts, measured, along=along, residuals=True)
-    # the sandwich error of the difference from the paired residuals (measured minus reference,
-    # less the two fits; HC2): the reference's shape, erf or not, is in both fits
-    hc = (res_m["r"] - res_r["r"]) ** 2 / np.clip(1 - res_m["leverage"], 0.05, 1)
-    var = (res_m["influence"] ** 2 * hc).groupby(pts["row"].to_numpy()).sum()
-    sand = np.zeros(len(zm))
-    sand[var.index.to_numpy(int)] = np.sqrt(np.nan_to_num(var.to_numpy(float)))
-    err_m = np.fmax(zm_fit["center_err_fit"].to_numpy(float), sand)
+    # the sandwich error of the difference from the paired residuals: the reference's shape,
+    # erf or not, is in both fits
+    err_m = np.fmax(err_fit, paired_centre_error(res_m, res_r, pts["row"].to_numpy(), len(zm)))
     err_r = np.zeros(len(zm))
     if "D_sem" in reference and np.isfinite(reference["D_sem"].values).any() and np.nanmax(reference["D_sem"].values) > 0:
         # the reference's own noise (a Monte Carlo field's D_sem) at the same points
-        zs = tracer_zone_table(ref_pts.assign(D_err=np.fmax(at_points("D_sem"), 1e-6)), measured, along=along)
+        s = values_at(reference, py, pz, var="D_sem")
+        zs = tracer_zone_table(ref_pts.assign(D_err=np.where(np.isfinite(s), np.fmax(s, 1e-6), np.nan)), measured,
+                               along=along)
         err_r = zs["center_err_fit"].to_numpy(float)
     return zm, zr, err_m, np.nan_to_num(err_r)
 
@@ -280,8 +295,9 @@ def _width_text(row, which):
     return f"{w:.2f}" if row.get(f"width_{which}_resolved", True) else f"< {w:.2f}"
 
 
-def _difference(measured, reference):
-    ref_i = cell_means(reference, measured)
+def _difference(measured, ref_i):
+    """The reference's cell means ``ref_i`` (:func:`granmri.fields.cell_means` on the measured
+    cells), the measured field less them and the colour limit of that difference."""
     diff = measured.copy()
     diff["D"] = measured["D"] - ref_i["D"]
     vals = diff["D"].values
@@ -307,12 +323,16 @@ def plot_comparison(measured, reference, *, scene=None, title=None, cmp=None):
     -------
     matplotlib.figure.Figure
     """
-    return _draw_comparison(measured, reference, _difference(measured, reference), scene=scene, title=title, cmp=cmp)
+    if cmp is None:
+        check_same_cell(measured, reference)
+    ref_i = cell_means(reference, measured)
+    cmp = _compare(measured, reference, ref_i) if cmp is None else cmp
+    return _draw_comparison(measured, _difference(measured, ref_i), cmp, scene=scene, title=title)
 
 
-def _draw_comparison(measured, reference, difference, *, scene=None, title=None, cmp=None):
+def _draw_comparison(measured, difference, cmp, *, scene=None, title=None):
     """:func:`plot_comparison` given ``difference``, :func:`_difference`'s (the reference's
-    cell means, the difference, its colour limit)."""
+    cell means, the difference, its colour limit), and the comparison ``cmp``."""
     import matplotlib.pyplot as plt
 
     ref_i, diff, lim = difference
@@ -326,7 +346,6 @@ def _draw_comparison(measured, reference, difference, *, scene=None, title=None,
     plot_field(ref_i, ax=axes[1], scene=scene, title="model D(y, z)")
     plot_field(diff, ax=axes[2], scene=scene, cmap="RdBu_r", vmin=-lim, vmax=lim, title="measured - model",
                label="D diff. (slider = 1)")
-    cmp = compare_fields(measured, reference) if cmp is None else cmp
     pts = _centre_points(cmp)
     for ax, key in ((axes[0], "measured"), (axes[1], "reference")):
         ax.plot(*pts[key], "w.", ms=3, label="zone centre")
@@ -368,14 +387,14 @@ def write_comparison(measured, reference, out, *, scene=None, analysis_summary=N
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    cmp = compare_fields(measured, reference)   # the reference itself: it checks the cell
-    # the reference's cell means and the difference once: both figures and the page read them
-    difference = _difference(measured, reference)
+    check_same_cell(measured, reference)
+    # the reference's cell means once: the comparison, both figures and the page read them
+    difference = _difference(measured, cell_means(reference, measured))
     ref_i, diff, lim = difference
+    cmp = _compare(measured, reference, ref_i)
     title = title or f"{dataset}: measured vs {reference_name}"
     write_json(out / "comparison.json", cmp)
-    save_figure(_draw_comparison(measured, reference, difference, scene=scene, title=title, cmp=cmp),
-                out / "comparison.png")
+    save_figure(_draw_comparison(measured, difference, cmp, scene=scene, title=title), out / "comparison.png")
     s = analysis_summary or {}
     along = cmp["along"]
     other = "z" if along == "y" else "y"

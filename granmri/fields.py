@@ -42,6 +42,8 @@ __all__ = [
     "FieldDifference",
     "field_rms_difference",
     "on_grid",
+    "same_grid",
+    "values_at",
     "cell_edges",
     "cell_means",
     "measured_cell_means",
@@ -425,11 +427,60 @@ def on_grid(field, like):
     with ``like``'s coordinates; otherwise they are interpolated linearly (NaN outside
     ``field``'s grid).
     """
-    same = (field["y"].size == like["y"].size and field["z"].size == like["z"].size
-            and np.allclose(field["y"], like["y"]) and np.allclose(field["z"], like["z"]))
-    if same:
+    if same_grid(field, like):
         return field.assign_coords(y=like["y"], z=like["z"])
     return field.interp(y=like["y"], z=like["z"])
+
+
+def same_grid(a, b) -> bool:
+    """Whether two fields (or variables) have the same (y, z) grid: as many ``y`` and ``z``
+    coordinates, equal to rounding (:func:`numpy.allclose`)."""
+    return bool(a["y"].size == b["y"].size and a["z"].size == b["z"].size
+                and np.allclose(a["y"], b["y"]) and np.allclose(a["z"], b["z"]))
+
+
+def values_at(field, y, z, *, var="D", min_cover=0.5):
+    """A field's variable read at points: bilinear between its (y, z) nodes, clamped at its
+    grid's edges.
+
+    The interpolation of :func:`granmri.tracers.table_interpolator` (the one the synthetic
+    renderer moves its tracers with).  A field that covers the whole cell (a model field)
+    stops its nodes short of the walls; a point between the outer nodes and a wall takes
+    the outer nodes' values.  Where nodes are NaN (no data there) a point is read from the
+    finite nodes around it, weighted as the interpolant weighs them, and is NaN where those
+    carry less than ``min_cover`` of the weight -- as :func:`cell_means` treats a cell that
+    the field's data covers too little (holes are not filled from farther nodes).
+
+    Parameters
+    ----------
+    field : xarray.Dataset
+        Values on a (y, z) grid (mm).
+    y, z : array_like
+        The points, mm (1-D, of one length).
+    var : str
+        The variable, with dims ``y`` and ``z``.
+    min_cover : float
+        The least weight of finite nodes a point needs.
+
+    Returns
+    -------
+    numpy.ndarray
+        The values at the points; all NaN where ``field[var]`` has no finite value.
+    """
+    from granmri.tracers import table_interpolator
+
+    yc, zc = field["y"].values.astype(float), field["z"].values.astype(float)
+    T = field[var].transpose("z", "y").values.astype(float)
+    y, z = np.asarray(y, float), np.asarray(z, float)
+    ok = np.isfinite(T)
+    if ok.all():
+        return table_interpolator(yc, zc, T)(y, z)
+    if not ok.any():
+        return np.full(y.shape, np.nan)
+    num = table_interpolator(yc, zc, np.where(ok, T, 0.0))(y, z)
+    cover = table_interpolator(yc, zc, ok.astype(float))(y, z)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(cover >= min_cover, num / cover, np.nan)
 
 
 def cell_edges(centres):
@@ -605,9 +656,7 @@ def cell_means(field, like, *, min_cover=0.5, reach=True):
     xarray.Dataset or xarray.DataArray
         On ``like``'s (y, z) coordinates; averaged variables are float.
     """
-    same = (field["y"].size == like["y"].size and field["z"].size == like["z"].size
-            and np.allclose(field["y"], like["y"]) and np.allclose(field["z"], like["z"]))
-    if same:
+    if same_grid(field, like):
         return field.assign_coords(y=like["y"], z=like["z"])
     W = {}
     for c in ("y", "z"):

@@ -30,8 +30,9 @@ import pandas as pd
 from scipy.optimize import curve_fit
 from scipy.special import erf
 
-__all__ = ["ErfFit", "erf_step", "fit_erf", "zone_table", "tracer_points", "tracer_zone_table", "ZONE_VARS",
-           "POINT_VARS", "add_tracer_zones", "stored_points", "stored_zones", "plot_profiles"]
+__all__ = ["ErfFit", "erf_step", "fit_erf", "zone_table", "tracer_points", "tracer_zone_table", "paired_centre_error",
+           "ZONE_VARS", "POINT_VARS", "FIT_VARS", "add_tracer_zones", "stored_points", "stored_zones",
+           "stored_residuals", "plot_profiles"]
 
 
 def erf_step(x, center, width, low=0.0, high=1.0):
@@ -220,6 +221,11 @@ ZONE_VARS = ("zone_centre", "zone_centre_err", "zone_width", "zone_width_err", "
 #: its mean D, the standard errors of that mean and of the position (mm), its links.
 POINT_VARS = ("point_row", "point_y", "point_z", "point_D", "point_D_err", "point_y_err", "point_z_err", "point_links")
 _POINT_COLS = ("row", "y", "z", "D", "D_err", "y_err", "z_err", "links")
+#: What :func:`add_tracer_zones` also writes so that a comparison need not fit the tracers
+#: again (:func:`stored_residuals`): per profile the centre's error of the fit alone
+#: (``center_err_fit``, mm), per point :func:`tracer_zone_table`'s residuals (``r``,
+#: ``influence`` in mm, ``leverage``); and the attribute ``zone_digest``.
+FIT_VARS = ("zone_centre_err_fit", "point_r", "point_influence", "point_leverage")
 
 
 def tracer_points(links, like, *, along="y", clip=3.0, min_spread=0.02, prior_dof=4.0, min_links=3):
@@ -352,7 +358,7 @@ def _sandwich(fit, x, sg, r, fix_levels):
     leverage (HC2): sum(a^2 hc) is the sandwich variance of the centre, sum(a^2) the fit's
     own.  None where the fit's normal matrix is singular."""
     u = (x - fit.center) / fit.width
-    g = (fit.high - fit.low) / (fit.width * np.sqrt(np.pi)) * np.exp(-u * u)
+    g = _erf_slope(fit, x)   # -dD/dcenter; -dD/dwidth is g u
     cols = [-g, -g * u] + ([] if fix_levels else [1 - 0.5 * (1 + erf(u)), 0.5 * (1 + erf(u))])
     J = np.column_stack(cols) / sg[:, None]
     try:
@@ -361,8 +367,44 @@ def _sandwich(fit, x, sg, r, fix_levels):
         return None
     B = J @ Minv
     lv = np.einsum("ij,ij->i", B, J)
-    hc = r ** 2 / np.clip(1 - lv, 0.05, 1)
-    return B[:, 0], B[:, 1], lv, hc
+    return B[:, 0], B[:, 1], lv, _hc2(r, lv)
+
+
+def _hc2(r, leverage):
+    """The HC2 squared residuals r^2 / (1 - leverage) (the leverage at most 0.95) of the
+    sandwich variance sum(influence^2 hc)."""
+    return r ** 2 / np.clip(1 - leverage, 0.05, 1)
+
+
+def paired_centre_error(residuals, other_residuals, rows, n_rows):
+    """The sandwich standard error (HC2) of the difference of two zone-centre fits made at
+    the same points with the same weights, from their paired residuals.
+
+    The points' difference (one fit's normalised residual minus the other's) is what the
+    difference of the two centres responds to: a shape the two profiles share (erf or not)
+    is in both fits and no error of the difference.
+
+    Parameters
+    ----------
+    residuals, other_residuals : pandas.DataFrame
+        :func:`tracer_zone_table`'s residuals of the two fits (aligned, one row per point):
+        ``r`` of both, the first's ``influence`` (mm) and ``leverage``.  A point with a
+        residual NaN in either does not count.
+    rows : array_like of int
+        The profile of each point (:func:`tracer_points`' ``row``).
+    n_rows : int
+        Number of profiles.
+
+    Returns
+    -------
+    numpy.ndarray
+        Per profile, mm (0 for a profile without points).
+    """
+    hc = _hc2(residuals["r"] - other_residuals["r"], residuals["leverage"])
+    var = (residuals["influence"] ** 2 * hc).groupby(np.asarray(rows)).sum()
+    out = np.zeros(n_rows)
+    out[var.index.to_numpy(int)] = np.sqrt(np.nan_to_num(var.to_numpy(float)))
+    return out
 
 
 def _erf_slope(fit, x):
@@ -508,14 +550,15 @@ def add_tracer_zones(ds, links, *, along="y", **points_kw):
     -------
     xarray.Dataset
         ``ds`` with :data:`ZONE_VARS` along the fixed coordinate, :data:`POINT_VARS`
-        along ``point`` and the attribute ``zone_along``; :func:`granmri.compare.compare_fields`
+        along ``point``, :data:`FIT_VARS` and the attributes ``zone_along`` and
+        ``zone_digest`` (:func:`stored_residuals`); :func:`granmri.compare.compare_fields`
         compares these centres (and fits a reference at the same points) where present.
     """
     other = "z" if along == "y" else "y"
     pts = tracer_points(links, ds, along=along, **points_kw)
     for c in ("y", "z", "D", "D_err", "y_err", "z_err"):   # the fits of the points as stored
         pts[c] = pts[c].to_numpy(np.float32).astype(float)
-    zt = tracer_zone_table(pts, ds, along=along)
+    zt, res = tracer_zone_table(pts, ds, along=along, residuals=True)
     out = ds.copy()
     for var, col in zip(ZONE_VARS, ("center", "center_err", "width", "width_err", "n", "chi2", "ok", "resolved")):
         vals = zt[col].to_numpy()
@@ -524,11 +567,39 @@ def add_tracer_zones(ds, links, *, along="y", **points_kw):
         vals = pts[col].to_numpy()
         # float32 (a few thousand points; 1e-7 relative is far below the location noise)
         out[var] = (("point",), vals.astype(np.int32) if col in ("row", "links") else vals.astype(np.float32))
+    out[FIT_VARS[0]] = ((other,), zt["center_err_fit"].to_numpy(float))
+    for var, col in zip(FIT_VARS[1:], _RESIDUAL_COLS):
+        out[var] = (("point",), res[col].to_numpy(float))   # float64: a comparison reads the fit's own numbers
     for var, unit in (("zone_centre", "mm"), ("zone_centre_err", "mm"), ("zone_width", "mm"),
-                      ("zone_width_err", "mm"), ("point_y", "mm"), ("point_z", "mm"), ("point_D", "1")):
+                      ("zone_width_err", "mm"), ("zone_centre_err_fit", "mm"), ("point_y", "mm"), ("point_z", "mm"),
+                      ("point_D", "1"), ("point_influence", "mm")):
         out[var].attrs["units"] = unit
     out.attrs["zone_along"] = along
+    out.attrs["zone_digest"] = _zone_digest(out, along)
     return out
+
+
+_RESIDUAL_COLS = ("r", "influence", "leverage")
+
+
+def _zone_digest(ds, along):
+    """A digest of everything a field's stored tracer fits follow from and are: the
+    points, the fits, their residuals, the profiles' coordinates and the part of their cells
+    the tracers reach (:func:`granmri.fields.cell_reach`), and ``along``.  The values as
+    float64 (a file's integers may come back narrower), NaN as a flag."""
+    import hashlib
+
+    from granmri.fields import cell_reach
+
+    other = "z" if along == "y" else "y"
+    h = hashlib.sha256(along.encode())
+    for a in [ds[v].values for v in ZONE_VARS + POINT_VARS + FIT_VARS] + [ds[other].values,
+                                                                         *cell_reach(ds, other)[:2]]:
+        a = np.asarray(a, dtype=np.float64).ravel()
+        h.update(str(a.size).encode())
+        h.update(np.isnan(a).tobytes())
+        h.update(np.nan_to_num(a, nan=0.0).tobytes())
+    return h.hexdigest()
 
 
 def stored_points(ds):
@@ -542,6 +613,26 @@ def stored_points(ds):
     if len(t) and (t["row"].min() < 0 or t["row"].max() >= ds.sizes.get(other, 0)):
         return None   # rows of another grid (a field cut after analyze): no points of this one
     return t
+
+
+def stored_residuals(ds):
+    """What :func:`add_tracer_zones` stored beside a field's tracer fits (:data:`FIT_VARS`):
+    the fits' own centre errors (per profile, mm) and the points' residuals (a
+    :func:`tracer_zone_table` residuals table, aligned with :func:`stored_points`); or None
+    without them, or where the field's fits, points, residuals or profiles are not those
+    it was written with (its ``zone_digest`` attribute does not match: a field edited or cut
+    after :func:`granmri.mri.analyze`; fit the stored points again to know).
+
+    Returns
+    -------
+    (numpy.ndarray, pandas.DataFrame) or None
+    """
+    along = ds.attrs.get("zone_along")
+    if (along not in ("y", "z") or not all(v in ds for v in ZONE_VARS + POINT_VARS + FIT_VARS)
+            or ds.attrs.get("zone_digest") != _zone_digest(ds, along)):
+        return None
+    res = pd.DataFrame({c: ds[v].values.astype(float) for c, v in zip(_RESIDUAL_COLS, FIT_VARS[1:])})
+    return ds[FIT_VARS[0]].values.astype(float), res
 
 
 def stored_zones(ds, along="y"):

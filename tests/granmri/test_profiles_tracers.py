@@ -10,7 +10,8 @@ import pytest
 from granmri.compare import compare_fields
 from granmri.fields import load_field, make_field, save_field
 from granmri.mri import displacement_field
-from granmri.profiles import erf_step, stored_points, stored_zones, tracer_points, tracer_zone_table
+from granmri.profiles import (FIT_VARS, erf_step, stored_points, stored_residuals, stored_zones, tracer_points,
+                              tracer_zone_table)
 
 C0, W0 = 20.3, 0.5      # the known zone: centre and erf width (mm)
 
@@ -235,3 +236,53 @@ def test_stored_fits_that_do_not_follow_from_the_stored_tracers_are_not_trusted(
     cut = fld.isel(z=slice(0, 3))
     assert stored_points(fld)["row"].max() >= 3 and stored_points(cut) is None
     assert compare_fields(cut, model)["zone_estimator"] == "cells"
+
+
+def test_stored_residuals_are_the_refits_and_a_changed_field_is_fitted_again(tmp_path):
+    """add_tracer_zones stores the fits' residuals beside them (FIT_VARS) so that
+    compare_fields need not fit the tracers again: they are the refit's own numbers (to
+    1e-12), survive a file (the digest matches after save and load), and a field whose
+    stored numbers changed is fitted again (the comparison is the refit's, not the edited
+    residuals')."""
+    _, a, _, fld, model = step_comparison(STEP_SEED)
+    err_fit, res = stored_residuals(fld)
+    t, r = tracer_zone_table(stored_points(fld), fld, residuals=True)
+    np.testing.assert_allclose(err_fit, t["center_err_fit"], rtol=1e-12, atol=0)
+    for c in ("r", "influence", "leverage"):
+        np.testing.assert_allclose(res[c], r[c], rtol=1e-12, atol=1e-15)
+    save_field(fld, tmp_path / "f.nc")
+    assert stored_residuals(load_field(tmp_path / "f.nc")) is not None
+    refit = fld.drop_vars(list(FIT_VARS))          # an older field: the refit path
+    edited = fld.assign(point_influence=fld["point_influence"] * 3)
+    assert stored_residuals(refit) is None and stored_residuals(edited) is None
+    for other in (refit, edited):
+        c = compare_fields(other, model)
+        assert c["zone_estimator"] == "tracers"
+        for x, y in zip(a["zone_center_diff"], c["zone_center_diff"]):
+            assert x["measured_err"] == pytest.approx(y["measured_err"], rel=1e-12)
+            assert x["diff"] == pytest.approx(y["diff"], rel=1e-12)
+
+
+def test_a_reference_without_data_at_the_tracers_is_not_filled():
+    """A reference with a hole over one row's tracers (z 2.0 +- 0.3 mm; no data within 0.45 mm
+    of 2.0): read NaN there (granmri.fields.values_at), that row is compared by neither
+    estimator (the cell path's cell means are NaN there too; before 2026-12-20 the tracer path
+    filled the hole from the nearest node and compared it).  The rows whose tracers and
+    centre-line neighbours the hole does not touch keep their reference centres (to 1e-9 mm);
+    the two next to it only change the neighbours of their slope (the model has none: by
+    under 0.01 mm)."""
+    _, a, _, fld, model = step_comparison(STEP_SEED)
+    z = fld["z"].values
+    D = model["D"].values.copy()
+    D[np.abs(model["z"].values - z[2]) < 0.45, :] = np.nan
+    holed = model.assign(D=(("z", "y"), D))
+    for kw in ({}, dict(tracers=False)):
+        c = compare_fields(fld, holed, **kw)
+        assert c["zone_estimator"] == ("tracers" if not kw else "cells")
+        assert [r["z"] for r in c["zone_center_diff"]] == pytest.approx(list(np.delete(z, 2)))
+    before = {round(r["z"], 6): r["reference"] for r in a["zone_center_diff"]}
+    after = {round(r["z"], 6): r["reference"] for r in compare_fields(fld, holed)["zone_center_diff"]}
+    for i in (0, 4, 5):
+        assert after[round(z[i], 6)] == pytest.approx(before[round(z[i], 6)], abs=1e-9)
+    for i in (1, 3):
+        assert after[round(z[i], 6)] == pytest.approx(before[round(z[i], 6)], abs=0.01)
