@@ -242,17 +242,15 @@ def model_centres(field, like, *, step=0.02):
     of the row that tracer centres reach (nine heights), on a ``step`` mm grid of y inside
     the reach; independent of where any tracer sits (the "truth" of a single realization's
     estimate; the paired comparison of ``compare_fields`` reads the model at the tracers)."""
-    from granmri.fields import cell_reach
+    from granmri.fields import cell_reach, values_at
     from granmri.profiles import fit_erf
-    from granmri.tracers import fill_table, table_interpolator
 
-    f = table_interpolator(field["y"].values.astype(float), field["z"].values.astype(float),
-                           fill_table(field["D"].transpose("z", "y").values.astype(float)))
     ylo, yhi, _ = cell_reach(like, "y")
     yy = np.arange(ylo.min(), yhi.max() + 1e-9, step)
     out = []
     for a, b in zip(*cell_reach(like, "z")[:2]):
-        D = np.mean([f(yy, np.full_like(yy, z)) for z in np.linspace(a, b, 9)], axis=0)
+        # the model read as compare_fields reads it at the tracers
+        D = np.mean([values_at(field, yy, np.full_like(yy, z)) for z in np.linspace(a, b, 9)], axis=0)
         fit = fit_erf(yy, D)
         out.append(fit.center if fit.ok else np.nan)
     return np.array(out)

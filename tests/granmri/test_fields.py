@@ -307,3 +307,27 @@ def test_cell_means_of_a_measured_field_on_another_grid_keeps_its_wall_rows():
     np.testing.assert_allclose(got[0, 1:-1], 0.3, atol=1e-12)
     np.testing.assert_allclose(got[1:, 1:-1], 1.0, atol=1e-12)
     assert cell_means(b["D"], a, reach=False).values[0, 1] == pytest.approx(0.3, abs=1e-12)
+
+
+def test_values_at_is_bilinear_clamped_and_leaves_holes_empty():
+    """values_at: exact on a bilinear field inside the grid, the edge nodes' value beyond
+    them (a model covering the cell), a point beside a hole read from the finite nodes with
+    the interpolant's weights, NaN where those carry less than half the weight."""
+    from granmri.fields import same_grid, values_at
+
+    y, z = np.array([0.5, 1.5, 2.5, 3.5]), np.array([0.25, 0.75, 1.25])
+    D = 0.2 * y[None, :] + 0.4 * z[:, None] + 0.1 * y[None, :] * z[:, None]
+    f = make_field(y, z, D)
+    yp, zp = np.array([1.0, 2.2, 3.4, 0.1, 3.9]), np.array([0.5, 1.0, 0.3, 0.6, 1.4])
+    yc, zc = np.clip(yp, 0.5, 3.5), np.clip(zp, 0.25, 1.25)
+    np.testing.assert_allclose(values_at(f, yp, zp), 0.2 * yc + 0.4 * zc + 0.1 * yc * zc, rtol=0, atol=1e-12)
+    H = D.copy()
+    H[1, 1] = np.nan
+    h = make_field(y, z, H)
+    # (1.0, 0.5): weights 1/4 each on (0.5|1.5) x (0.25|0.75); the NaN node's quarter left out
+    fin = [D[0, 0], D[0, 1], D[1, 0]]
+    got = values_at(h, [1.0, 1.4, 3.0], [0.5, 0.7, 1.0])
+    assert got[0] == pytest.approx(np.mean(fin), abs=1e-12)
+    assert np.isnan(got[1])                      # 0.81 of its weight on the hole
+    assert got[2] == pytest.approx(values_at(f, [3.0], [1.0])[0], abs=1e-12)   # away from it: unchanged
+    assert same_grid(f, h) and not same_grid(f, f.isel(y=slice(1, None)))
