@@ -64,6 +64,7 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
+from granmri._robust import median_spread
 from granmri.fields import Grid, add_reach, add_steps, cell_reach, make_field
 from granmri.profiles import add_tracer_zones, stored_zones, zone_table
 from granmri.tracers import PAPER_TRACER_MM, LinkReport, XYScan, fill_table, link, locate_series
@@ -158,22 +159,6 @@ def _clipped_stats(v, clip, min_spread, groups=None, spread=0.0):
     return mean, cr, n, int(v.size - n), G, w, keep
 
 
-def _group_median(x, label, n):
-    """The median of ``x`` in each of ``n`` groups (``label`` 0 .. n - 1 per value; NaN for
-    a group without values): ``numpy.median``'s value bit for bit (the middle value, or
-    the mean of the two middle ones), from one sort by group and value."""
-    x = np.asarray(x, float)
-    order = np.lexsort((x, label))
-    xs = x[order]
-    cnt = np.bincount(label, minlength=n)
-    st = np.cumsum(cnt) - cnt
-    out = np.full(n, np.nan)
-    has = cnt > 0
-    lo, hi = (st + (cnt - 1) // 2)[has], (st + cnt // 2)[has]
-    out[has] = 0.5 * (xs[lo] + xs[hi])
-    return out
-
-
 def _cell_stats(key, v, groups, clip, min_spread, spread, offsets):
     """:func:`_clipped_stats` of every cell at once, with the kept samples' mean offsets.
 
@@ -208,18 +193,16 @@ def _cell_stats(key, v, groups, clip, min_spread, spread, offsets):
     groups = np.asarray(groups, dtype=np.int64)
     cells, ci = np.unique(key, return_inverse=True)
     nc = cells.size
-    med = _group_median(v, ci, nc)
-    dev = np.abs(v - med[ci])
-    s = np.maximum(np.maximum(1.4826 * _group_median(dev, ci, nc), min_spread), np.asarray(spread).flat[cells])
+    dev, s = median_spread(v, ci, nc, min_spread)
+    s = np.maximum(s, np.asarray(spread).flat[cells])
     # the spread between the tracers' means (each tracer once), in cells of three or more
     P = int(groups.max()) + 1 if groups.size else 1
     pairs, pl = np.unique(ci * P + groups, return_inverse=True)
     pc = pairs // P                                             # the cell of each (cell, tracer)
     tm = np.bincount(pl, weights=v) / np.bincount(pl)
-    tmed = _group_median(tm, pc, nc)
-    tmad = _group_median(np.abs(tm - tmed[pc]), pc, nc)
+    ts = median_spread(tm, pc, nc, 0.0)[1]
     three = np.bincount(pc, minlength=nc) >= 3
-    s[three] = np.maximum(s[three], 1.4826 * tmad[three])
+    s[three] = np.maximum(s[three], ts[three])
     keep = dev <= clip * s[ci]
     ck = ci[keep]
     n = np.bincount(ck, minlength=nc)
@@ -1133,9 +1116,8 @@ def displacement_field_per_step(tracks, field, *, step, min_count=3, clip=3.0, m
         # floors from the tracers' spread and the change of D across the cell)
         g = pd.DataFrame({"k": key, "v": vals})
         cells, ci = np.unique(key, return_inverse=True)
-        dev = np.abs(vals - _group_median(vals, ci, cells.size)[ci])
-        mad = _group_median(dev, ci, cells.size)[ci]
-        keep = dev <= clip * np.maximum(1.4826 * mad, min_spread)
+        dev, s = median_spread(vals, ci, cells.size, min_spread)
+        keep = dev <= clip * s[ci]
         st = g[keep].groupby("k")["v"].agg(["count", "mean", "std"])
         k = st.index.to_numpy()
         n = st["count"].to_numpy()

@@ -30,6 +30,8 @@ import pandas as pd
 from scipy.optimize import curve_fit
 from scipy.special import erf
 
+from granmri._robust import median_spread
+
 __all__ = ["ErfFit", "erf_step", "fit_erf", "zone_table", "tracer_points", "tracer_zone_table", "paired_centre_error",
            "ZONE_VARS", "POINT_VARS", "FIT_VARS", "add_tracer_zones", "stored_points", "stored_zones",
            "stored_residuals", "plot_profiles"]
@@ -299,11 +301,9 @@ def tracer_points(links, like, *, along="y", clip=3.0, min_spread=0.02, prior_do
     if df.empty:
         return pd.DataFrame({c: [] for c in cols})
     df = df.sort_values(["row", "particle", "frame"], kind="stable").reset_index(drop=True)
-    key = [df["row"], df["particle"]]
-    med = df.groupby(key)["D"].transform("median")
-    dev = (df["D"] - med).abs()
-    s = np.maximum(1.4826 * dev.groupby(key).transform("median"), min_spread)
-    keep = (dev <= clip * s).to_numpy()
+    tracer = df.groupby(["row", "particle"], sort=True).ngroup().to_numpy()
+    dev, s = median_spread(df["D"].to_numpy(float), tracer, int(tracer.max()) + 1, min_spread)
+    keep = dev <= clip * s[tracer]
     dropped = pd.Series(~keep).groupby([df["row"].to_numpy(), df["particle"].to_numpy()]).sum()
     k = df[keep].reset_index(drop=True)
     g = k.groupby(["row", "particle"], sort=True)

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from data_synthetic.mri import Acquisition, true_tracks
+from granmri._robust import group_median as _group_median
 from granmri.fields import Grid, load_field
-from granmri.mri import _bin_links, _cell_stats, _cell_stats_loop, _group_median, link_displacements
+from granmri.mri import _bin_links, _cell_stats, _cell_stats_loop, link_displacements
 from model import load_scene
 
 ROOT = Path(__file__).resolve().parents[2]
