@@ -809,10 +809,10 @@ def _locdet_rayleigh(seed):
 def _tolc_falling(seed):
     """tests/granmri/test_mutants_profiles.py::test_falling_profile_with_fixed_levels's fit
     (noise seed ``seed``): centre and width pulls (value - truth) / the fit's error."""
-    from tests.granmri.test_mutants_profiles import falling_profile_fit
+    from tests.granmri.test_mutants_profiles import FALLING_CENTRE, FALLING_WIDTH, falling_profile_fit
 
     f = falling_profile_fit(seed)
-    return dict(c_pull=(f.center - 12.3) / f.center_err, w_pull=(f.width - 1.7) / f.width_err,
+    return dict(c_pull=(f.center - FALLING_CENTRE) / f.center_err, w_pull=(f.width - FALLING_WIDTH) / f.width_err,
                 c_err=f.center_err, ok=float(f.ok and f.low == 1.0 and f.high == 0.0))
 
 

@@ -32,19 +32,20 @@ def test_falling_profile_with_fixed_levels():
     the bars are 4 of the fit's own errors)."""
     f = falling_profile_fit(FALLING_SEED)
     assert f.ok and f.low == 1.0 and f.high == 0.0
-    assert f.center == pytest.approx(12.3, abs=4 * f.center_err + 1e-3)
-    assert f.width == pytest.approx(1.7, abs=4 * f.width_err + 1e-3)
+    assert f.center == pytest.approx(FALLING_CENTRE, abs=4 * f.center_err + 1e-3)
+    assert f.width == pytest.approx(FALLING_WIDTH, abs=4 * f.width_err + 1e-3)
 
 
 FALLING_SEED = 1  # the noise seed of the test above; the benchmark varies it over 0..9
+FALLING_CENTRE, FALLING_WIDTH = 12.3, 1.7   # the falling step's truth (mm); the benchmark's too
 
 
 def falling_profile_fit(seed):
-    """fit_erf with fixed levels of a falling step (centre 12.3 mm, width 1.7 mm, 41 samples
-    over 0-20 mm, normal noise 0.01, rng seed ``seed``).  Also used by
+    """fit_erf with fixed levels of a falling step (centre FALLING_CENTRE, width FALLING_WIDTH,
+    41 samples over 0-20 mm, normal noise 0.01, rng seed ``seed``).  Also used by
     benchmarks/bench_test_tolerances.py (rows "falling erf step ...")."""
     x = np.linspace(0, 20, 41)
-    D = 1 - _erf(x, 12.3, 1.7) + np.random.default_rng(seed).normal(0, 0.01, x.size)
+    D = 1 - _erf(x, FALLING_CENTRE, FALLING_WIDTH) + np.random.default_rng(seed).normal(0, 0.01, x.size)
     return fit_erf(x, D, fix_levels=True)
 
 
