@@ -21,13 +21,12 @@ from numba import njit
 
 
 @njit(cache=True)
-def _gauss_weights(d0, m, inv, q_step, w, d):
-    """w[j] = exp(-(d0 + j)^2 inv), d[j] = d0 + j for j < m, by the recurrence
+def _gauss_weights(d0, m, inv, q_step, w):
+    """w[j] = exp(-(d0 + j)^2 inv) for j < m, by the recurrence
     w[j + 1] = w[j] q[j], q[j] = exp(-(2 (d0 + j) + 1) inv) = q[j - 1] q_step (q_step =
     exp(-2 inv)); the start is exact again every 8 steps (no drift of the products)."""
     for j in range(m):
         dj = d0 + j
-        d[j] = dj
         if j % 8 == 0:
             w[j] = np.exp(-dj * dj * inv)
             q = np.exp(-(2.0 * dj + 1.0) * inv)
@@ -75,7 +74,6 @@ def weighted_centroid(sig, r0, c0, sigma_w, half, max_iterations, tolerance, rin
     wx = np.empty(m)
     wxd = np.empty(m)
     wy_ = np.empty(m)
-    wyd = np.empty(m)
     q_step = np.exp(-2.0 * inv)
     for k in range(n):
         for _ in range(max_iterations):
@@ -85,8 +83,11 @@ def weighted_centroid(sig, r0, c0, sigma_w, half, max_iterations, tolerance, rin
             cb = min(max(cb, 0), W - 1)
             # the weights along each axis by recurrence, exp(-(d + 1)^2 inv) =
             # exp(-d^2 inv) exp(-(2 d + 1) inv), three exponentials per axis
-            _gauss_weights(cb - half - c[k], m, inv, q_step, wx, wxd)
-            _gauss_weights(rb - half - r[k], m, inv, q_step, wy_, wyd)
+            dx0 = cb - half - c[k]
+            _gauss_weights(dx0, m, inv, q_step, wx)
+            _gauss_weights(rb - half - r[k], m, inv, q_step, wy_)
+            for j in range(m):   # the columns' offsets (the rows' is dy below)
+                wxd[j] = dx0 + j
             s = 0.0
             sr = 0.0
             sc = 0.0

@@ -168,6 +168,8 @@ def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_
             h22 = h23 = h24 = h33 = h34 = h44 = 0.0
             z2 = z3 = z4 = 0.0
             inv_lam = 1.0 / lam
+            # the pass at max_iterations takes no step: its window sums only, as after convergence
+            sums_only = final or it == max_iterations
             for y in range(max(rb - half, 0), min(rb + half + 1, H)):
                 dy = y - cy
                 dy2 = dy * dy
@@ -203,7 +205,7 @@ def fit_spots(sig, r0, c0, tab_t, tab_d, du, w_in, w_out, fit_size, lam_lo, lam_
                     g0 += w * w
                     g1 += w * wt1
                     g11 += wt1 * wt1
-                    if final:  # the window sums only
+                    if sums_only:  # the window sums only
                         continue
                     p2 += w2
                     p3 += w3
@@ -810,7 +812,7 @@ def template_tables(R, s, du, n):
 
 @njit(cache=True)
 def window_integrals(tab_t, tab_d, h, w_in, w_out):
-    """(background, free, lam, skew_factor, kappa) of ``_window_integrals`` in
+    """(background, free, lam, kappa) of ``_window_integrals`` in
     :mod:`granmri.tracers.location` (its slow reference, ``engine="numpy"``): radial
     integrals of the tapered window and the template at the midpoints of the tables'
     grid (step ``h``)."""
@@ -822,7 +824,6 @@ def window_integrals(tab_t, tab_d, h, w_in, w_out):
     skk = 0.0
     sk = 0.0
     sw = 0.0
-    sk3 = 0.0
     skt = 0.0
     num = 0.0
     den = 0.0
@@ -841,7 +842,6 @@ def window_integrals(tab_t, tab_d, h, w_in, w_out):
         skk += Ki * Ki * dai
         sk += Ki * dai
         sw += wi * dai
-        sk3 += Ki * Ki * Ki * dai
         skt += Ki * ti * dai
         num += wi * rho * rho * ti * dti
         den += wi * dti * dti * rho
@@ -865,7 +865,7 @@ def window_integrals(tab_t, tab_d, h, w_in, w_out):
             g = (K[i + 1] - K[i - 1]) / (2.0 * h)
         sd += g * g * da[i]
     kappa = -num / den if den > 0 else 0.0
-    return sk / kk, free / (skt / kk), 0.5 * sd / (kk * kk), sk3 / kk ** 3, kappa
+    return sk / kk, free / (skt / kk), 0.5 * sd / (kk * kk), kappa
 
 
 @njit(cache=True)

@@ -972,8 +972,6 @@ def _window_integrals(profile, tables=None, engine="numba"):
       significance b sum w T^2 / sqrt(sum (w T)^2) (about 0.75 for a Gaussian of 1 px);
     - ``lam``: var(dX/dx) of the normalised matched filter X (kernel K = w T),
       sum (dK/dx)^2 / sum K^2 (1 / (2 sigma^2) for a Gaussian of sigma), px^-2;
-    - ``skew_factor``: sum K^3 / (sum K^2)^(3/2), the filter's skewness per unit pixel
-      skewness;
     - ``kappa``: the tilt coefficient, px^2: a spot whose brightness is multiplied by
       (1 + g . (x - c)) (a smooth coil sensitivity S, g = grad S / S) is fitted with the
       symmetric template off its centre by ``kappa g``, kappa = -sum w x T dT/dx / sum w
@@ -987,7 +985,7 @@ def _window_integrals(profile, tables=None, engine="numba"):
         from granmri.tracers._spot_kernels import window_integrals
 
         vals = window_integrals(tab_t, tab_d, float(h), float(w_in), float(w_out))
-        return dict(zip(("background", "free", "lam", "skew_factor", "kappa"), map(float, vals)))
+        return dict(zip(("background", "free", "lam", "kappa"), map(float, vals)))
     n = int(np.ceil(w_out / h))
     rho = np.arange(n) * h + 0.5 * h  # midpoints of the tables' grid
     x = np.clip((w_out - rho) / (w_out - w_in), 0.0, 1.0)
@@ -1004,7 +1002,6 @@ def _window_integrals(profile, tables=None, engine="numba"):
     return {"background": float((K * da).sum() / kk),
             "free": float(free / ((K * t * da).sum() / kk)),
             "lam": float(0.5 * (dK * dK * da).sum() / (kk * kk)),
-            "skew_factor": float((K ** 3 * da).sum() / kk ** 3),
             "kappa": float(-(w * rho * rho * t * dt).sum() / den) if den > 0 else 0.0}
 
 
@@ -1570,6 +1567,10 @@ def locate(
     else:
         photometry, weighted_centroid, fit_spots = _photometry_numpy, _weighted_centroid_numpy, _fit_spots_numpy
 
+    def edge_margin(d):
+        """The margin (px) beside the image border where a located spot is cut by it."""
+        return 0.5 * float(d) if edge_margin_px is None else float(edge_margin_px)
+
     def detect_and_centre(rms):
         d = float(diameter_px) if diameter_px is not None else 4.0 * rms
         sep = float(separation_px) if separation_px is not None else d
@@ -1721,8 +1722,7 @@ def locate(
             # noise maxima are counted where a detection can be one: inside the edge
             # margin and farther than the separation (or the hard core) from every spot
             # (one within it is dropped beside the brighter spot)
-            em = 0.5 * float(d) if edge_margin_px is None else float(edge_margin_px)
-            area = _noise_area(sig, r[okf[0]], c[okf[0]], core, em, engine)
+            area = _noise_area(sig, r[okf[0]], c[okf[0]], core, edge_margin(d), engine)
             kern = _pixel_kernel(tab_t, du, w_in, w_out) if skew > 0.3 else None  # a Rayleigh floor
             e_false = _false_detections(integrals, grid, area, kern, engine)
             good = (e_false <= _FALSE_FRACTION * n_above) & (n_above - n_above[-1] >= 3.0 + 2.0 * (e_false - e_false[-1]))
@@ -1758,7 +1758,7 @@ def locate(
         n_ap = int(((oo[:, None] ** 2 + oo[None, :] ** 2) <= ap * ap).sum())
         minmass = 5.0 * noise * np.sqrt(n_ap)
     keep = mass >= minmass if minmass is not None else np.ones(mass.size, dtype=bool)
-    em = 0.5 * float(d) if edge_margin_px is None else float(edge_margin_px)
+    em = edge_margin(d)
     if em > 0:  # spots cut by the image border have biased centres
         keep &= _inside(r, c, img.shape, em)
     cols = [c[keep], r[keep], mass[keep], gyr[keep], np.asarray(sgn, float)[keep]]

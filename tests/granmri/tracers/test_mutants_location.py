@@ -55,13 +55,12 @@ def _unmatched(df, truth, tol=1.5):
 @pytest.mark.parametrize("sigma", [0.8, 1.0, 1.5])
 def test_window_integrals_of_a_gaussian_match_their_closed_forms(sigma):
     """For a Gaussian template of rms s the tilt coefficient is s^2 (kills 758: the
-    template's midpoint values tripled, which tripled kappa alone), the filter's
-    skewness factor sum K^3 / (sum K^2)^(3/2) = 2 / (3 sqrt(pi) s) (kills 770:
-    K ** 3 -> K % 3) and lam = 1 / (2 s^2); the taper of the window (its outer
-    radius 3-4 s) changes them by < 0.1 %, < 1 % and < 5 %."""
+    template's midpoint values tripled, which tripled kappa alone) and lam = 1 / (2 s^2);
+    the taper of the window (its outer radius 3-4 s) changes them by < 0.1 % and < 5 %.
+    (Mutant 770 was in the filter's skewness factor, an integral nothing used: removed
+    2026-12-20.)"""
     w = _window_integrals(SpotProfile(0.0, sigma))
     assert w["kappa"] == pytest.approx(sigma ** 2, rel=0.01)
-    assert w["skew_factor"] == pytest.approx(2.0 / (3.0 * np.sqrt(np.pi) * sigma), rel=0.015)
     assert w["lam"] == pytest.approx(0.5 / sigma ** 2, rel=0.05)
 
 
