@@ -63,6 +63,9 @@ COMPUTED = {
     **{f"check_motion along {d}: direction found": ("mc.direction == seen", "a boolean: found (1) > 0.5")
        for d in ("-x", "-y", "+y")},
     "coarse surrogate fit: bounded": ("assert cold.bounded", "a boolean: bounded (1) > 0.5"),
+    # (until 2026-12-20 found only by chance: the width pulls' bar was 0.73 too)
+    "tracer zone fit of a known erf: mean of 30 centre pulls":
+        ("abs(np.mean(pc)) < 4 / np.sqrt(30)", "4 / sqrt(30) of unit pulls: 0.7303"),
     "excavation photos, a marker hidden: markers 0, 2-5 found":
         ("markers_found == (0, 2, 3, 4, 5)", "a boolean: found (1) > 0.5"),
     "seeds in the lowest slab (no bottom): bias - the bias with bottom 0 (mm)":

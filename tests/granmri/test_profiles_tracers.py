@@ -77,12 +77,13 @@ def test_tracer_fit_errors_are_honest():
     """The sd of 30 pulls of the centre and of the width (draws 1000 PULL_SEED ..): rows
     "tracer zone fit of a known erf: sd of 30 ... pulls" (seeds 0..29: centre 0.88 +- 0.13,
     width 0.96 +- 0.17: the errors are honest, the centre's 12 % on the safe side, the larger
-    of the fit's and the sandwich error; bars |sd - 1| < |mean - 1| + 4 sd), and their mean
-    (-0.01 +- 0.16; bar 4 / sqrt(30) of unit pulls)."""
+    of the fit's and the sandwich error; bars mean -+ 4 sd, 0.341 .. 1.417 and 0.276 .. 1.636:
+    until 2026-12-20 |sd - 1| < |mean - 1| + 4 sd, 0.66 and 0.73, which let the centre's sd
+    reach 1.66), and their mean (-0.01 +- 0.16; bar 4 / sqrt(30) of unit pulls)."""
     pc, pw = tracer_fit_pulls(PULL_SEED, draws=30)
-    assert abs(np.std(pc, ddof=1) - 1) < 0.66
+    assert 0.35 < np.std(pc, ddof=1) < 1.41
     assert abs(np.mean(pc)) < 4 / np.sqrt(30)
-    assert abs(np.nanstd(pw, ddof=1) - 1) < 0.73
+    assert 0.28 < np.nanstd(pw, ddof=1) < 1.63
 
 
 def test_slope_moves_the_tracers_to_the_rows_height():
