@@ -161,8 +161,9 @@ def compare_fields(measured, reference, *, along=None, reach=True, tracers=True)
     own mean D at their own positions (:func:`granmri.profiles.tracer_zone_table`), and the
     reference is read at the same points (bilinear, :func:`granmri.fields.values_at`: clamped
     at its grid's edges, NaN where it has no data, those points left out of its fit as the
-    cell path leaves out its empty cells) and fitted with the same weights; a reference that holds tracer fits of its own (a field binned from other
-    tracers, the true tracks of a synthetic series for example) is compared by those.  The
+    cell path leaves out its empty cells) and fitted with the same weights; a reference that
+    holds tracer fits of its own (a field binned from other tracers, the true tracks of a
+    synthetic series for example) is compared by those.  The
     standard error of the measured centre is then the larger of the fit's own (from the
     tracers' D and position errors) and the sandwich error of the paired residuals (measured
     minus reference at each point, less the two fits; HC2): the reference's shape, erf or

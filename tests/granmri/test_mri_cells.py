@@ -9,6 +9,7 @@ import pytest
 
 from data_synthetic.mri import Acquisition, true_tracks
 from granmri._robust import group_median as _group_median
+from granmri._robust import median_spread
 from granmri.fields import Grid, load_field
 from granmri.mri import _bin_links, _cell_stats, _cell_stats_loop, link_displacements
 from model import load_scene
@@ -103,3 +104,19 @@ def test_group_median_is_numpys():
     m = _group_median(x, label, 52)
     ref = np.array([np.median(x[label == i]) if np.any(label == i) else np.nan for i in range(52)])
     assert np.array_equal(m, ref, equal_nan=True)
+
+
+def test_median_spread_is_the_median_and_mad_clip_of_each_group():
+    """granmri._robust.median_spread (behind the cells' clip and tracer_points'): per value its
+    distance from its group's median, per group 1.4826 MAD floored at min_spread, as numpy
+    computes them group by group (bit for bit)."""
+    rng = np.random.default_rng(1)
+    label = rng.integers(0, 40, 1500)
+    x = np.round(rng.standard_t(3, size=1500), 3)
+    dev, s = median_spread(x, label, 41, 0.5)
+    for i in range(40):
+        g = label == i
+        d = np.abs(x[g] - np.median(x[g]))
+        assert np.array_equal(dev[g], d)
+        assert s[i] == max(1.4826 * np.median(d), 0.5)
+    assert np.isnan(s[40])                                        # a group without values
