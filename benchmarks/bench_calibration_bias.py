@@ -19,19 +19,29 @@ Parts (all by default), each printed and written into docs/calibration-bias.md:
     (disjoint groups) for M = 1..600 - how much of the truth-against-trials difference the
     mesh count makes (the truth pools 10 meshes, a stand-in trial 5, a series trial 30).
 ``series``
-    open_y030 truths as the series made its glass truth (1000 realizations, mesh scale 2,
-    pool:10, grid 0.25 mm; seed 30 is the series' own) at the rows of the excavation and the
-    MRI calibrations, beside the measured fields' widths and the committed trials' width at
-    a/d 0.42 (data_synthetic/series/model_cache): what of the glass's +8 % / +11 % is the
-    measurement, the truth's seed and the trials' noise.
+    open_y030 truths made as the series made its glass truth before 2026-12-20 (1000
+    realizations, mesh scale 2, pool:10, grid 0.25 mm; seed 30 was the series' own), read on
+    the cells of the excavation's and the MRI's committed fields at their calibration rows
+    (``granmri.fields.measured_cell_means``, as the calibration reads its trials), beside the
+    measured fields' widths and the committed trials' width at a/d 0.42
+    (data_synthetic/series/model_cache): how far one such truth strays from the mean of many,
+    which is why the series' glass truth now pools 800 meshes.
 ``trials``
-    The series' glass trial at a/d 0.42 alone (the excavation calibration's: mesh scale 2,
-    10 sub-ensembles of 100 realizations on 3 meshes each, grid the field's y spacing) at
-    calibration seeds ``--trial-seeds`` (seed 1 is the series' own: it reproduces the
-    committed width to the digit): the trials' mean width, against the truths' of ``series``.
+    A glass trial at a/d 0.42 at the series' former trial settings (mesh scale 2, 10
+    sub-ensembles of 100 realizations on 3 meshes each, grid 0.25 mm, read on the excavation
+    field's cells) at calibration seeds ``--trial-seeds``: the spread of one such trial set,
+    against the truths' of ``series``.
+``render``
+    The measurement against its own truth: one open_y030 truth (1000 realizations, pool:10,
+    seed 30) rendered as the series renders it (MRI: 8 scans, 20 mm along x; excavation: 18
+    layers) at render seeds ``--render-seeds`` and analysed by the series' pipelines; each
+    measured width against the truth read on that measurement's cells
+    (``granmri.fields.measured_cell_means``, as the calibration now reads its trials) over
+    the glass rows of the committed field: the measurement's own bias and spread, beside the
+    width error it quotes (the rows' scatter, ``mean_zone_width``).
 
 CPU (2026-12-20): standin 6.4 s per seed, truth 1.3 s per seed, meshes 35 s + 60 s of fits,
-series 15 s per truth, trials 26 s per seed.
+series 15 s per truth, trials 26 s per seed, render 11 s + 10 s per seed and method.
 """
 
 from __future__ import annotations
@@ -51,7 +61,7 @@ from benchmarks._doc import recorder, write_doc_section  # noqa: E402
 
 DOC = ROOT / "docs" / "calibration-bias.md"
 SERIES = ROOT / "data_synthetic" / "series"
-PARTS = ("standin", "truth", "meshes", "series", "trials")
+PARTS = ("standin", "truth", "meshes", "series", "trials", "render")
 
 
 def _field_like(proto, D):
@@ -118,7 +128,7 @@ def meshes(print_, n_mesh=600, per_mesh=50):
 
 
 def series(seeds, print_):
-    from granmri.fields import load_field
+    from granmri.fields import load_field, measured_cell_means
     from model import load_scene
     from model.montecarlo.calibrate import mean_zone_width
     from model.montecarlo.ensemble import run
@@ -141,7 +151,7 @@ def series(seeds, print_):
         f = run(sc, 1000, seed=s, scale=2.0, mesh_policy="pool:10", grid=0.25).field
         line = []
         for kind, d in cals.items():
-            ws[kind].append(mean_zone_width(f, tuple(d["z_range"])).width)
+            ws[kind].append(mean_zone_width(measured_cell_means(f[["D"]], fields[kind]), tuple(d["z_range"])).width)
             line.append(f"{kind} rows {ws[kind][-1]:.4f}")
         tag = " (the series' own)" if s == 30 else ""
         print_(f"  truth seed {s}{tag}: " + ", ".join(line) + " mm")
@@ -165,7 +175,7 @@ def trials(seeds, print_):
     from model.montecarlo.ensemble import run
 
     meas = load_field(SERIES / "open_y030_excavation" / "field.nc")
-    grid = float(np.median(np.diff(meas["y"].values)))
+    grid = 0.25
     d = next(json.loads(f.read_text()) for f in sorted((SERIES / "model_cache").glob("calibration-open_y030-glass-*.json"))
              if json.loads(f.read_text())["z_range"][0] < 12)   # the excavation's (its rows start lower than the MRI's)
     zr, sc = tuple(d["z_range"]), load_scene("open_y030")
@@ -174,7 +184,7 @@ def trials(seeds, print_):
         sizes = [100] * 10
         fields = [run(sc, m, seed=s, grid=grid, mesh_policy="pool:3", scale=2.0).field
                   for m, s in zip(sizes, subensemble_seeds(seed, 1, 10))]   # trial 1 of 3: a/d 0.42
-        zw, _ = pooled_zone_width(fields, sizes, zr)
+        zw, _ = pooled_zone_width(fields, sizes, zr, like=meas)
         ws.append(zw.width)
         print_(f"  trial a/d 0.42, calibration seed {seed}: {zw.width:.4f} +- {zw.sem:.4f} mm (jackknife)")
     w = np.array(ws)
@@ -183,11 +193,55 @@ def trials(seeds, print_):
            f"{w.std(ddof=1) / w.mean():.4f} relative")
 
 
+def render(seeds, print_):
+    import subprocess
+    import tempfile
+
+    from granmri.fields import load_field, measured_cell_means, save_field
+    from model import load_scene
+    from model.montecarlo.calibrate import material_z_range, mean_zone_width
+    from model.montecarlo.ensemble import run
+
+    sc = load_scene("open_y030")
+    py = sys.executable
+    with tempfile.TemporaryDirectory(prefix="bench_render_") as tmp:
+        tmp = Path(tmp)
+        truth = run(sc, 1000, seed=30, scale=2.0, mesh_policy="pool:10", grid=0.25).field
+        save_field(truth, tmp / "truth.nc")
+        for kind in ("mri", "excavation"):
+            zr = material_z_range(load_field(SERIES / f"open_y030_{kind}" / "field.nc"), sc, "glass")
+            rel, quoted = [], []
+            for s in seeds:
+                raw, an = tmp / f"{kind}{s}" / "raw", tmp / f"{kind}{s}" / "an"
+                opts = (["--mri", "--scans", "8", "--fov-x", "20", "--compact"] if kind == "mri"
+                        else ["--excavation", "--layers", "18"])
+                subprocess.run([py, str(ROOT / "pipelines" / "make_synthetic.py"), "open_y030", *opts, "--field",
+                                str(tmp / "truth.nc"), "--seed", str(s), "-o", str(raw)], check=True,
+                               capture_output=True, cwd=ROOT)
+                analyze = ([py, str(ROOT / "pipelines" / "analyze_mri.py"), str(raw), "-o", str(an), "--no-progress"]
+                           if kind == "mri" else
+                           [py, str(ROOT / "pipelines" / "analyze_excavation.py"), str(raw / "photos"),
+                            str(raw / "layers.csv"), "-o", str(an), "-q", "--no-figures"])
+                subprocess.run(analyze, check=True, capture_output=True, cwd=ROOT)
+                ds = load_field(an / "field.nc")
+                wm = mean_zone_width(ds, zr)
+                wt = mean_zone_width(measured_cell_means(truth[["D"]], ds), zr).width
+                rel.append(wm.width / wt - 1)
+                quoted.append(wm.sem / wm.width)
+                print_(f"  {kind} render seed {s}: measured {wm.width:.4f} +- {wm.sem:.4f} mm, truth on its cells "
+                       f"{wt:.4f} mm: {rel[-1]:+.4f}")
+            r = np.array(rel)
+            print_(f"{kind}, z = {zr[0]:.2f}-{zr[1]:.2f} mm, {len(r)} render seeds: measured / truth - 1 = "
+                   f"{r.mean():+.4f} +- {r.std(ddof=1) / np.sqrt(len(r)):.4f}, sd {r.std(ddof=1):.4f}; quoted "
+                   f"relative error (rows' scatter) rms {np.sqrt(np.mean(np.square(quoted))):.4f}")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=30, help="stand-in ensemble seeds 0..N-1 (default 30)")
     ap.add_argument("--series-seeds", default="30-37", help="open_y030 truth seeds, A-B (default 30-37)")
     ap.add_argument("--trial-seeds", default="1-15", help="calibration seeds of the trials part, A-B (default 1-15)")
+    ap.add_argument("--render-seeds", default="101-106", help="render seeds of the render part, A-B (default 101-106)")
     ap.add_argument("--parts", default=",".join(PARTS), help=f"comma-separated among {', '.join(PARTS)}")
     args = ap.parse_args(argv)
     parts = [p.strip() for p in args.parts.split(",") if p.strip()]
@@ -196,11 +250,14 @@ def main(argv=None):
     try:
         a, b = (int(x) for x in args.series_seeds.split("-"))
         ta, tb = (int(x) for x in args.trial_seeds.split("-"))
+        ra, rb = (int(x) for x in args.render_seeds.split("-"))
     except ValueError:
-        ap.error(f"--series-seeds, --trial-seeds: expected A-B, got {args.series_seeds!r}, {args.trial_seeds!r}")
+        ap.error(f"--series-seeds, --trial-seeds, --render-seeds: expected A-B, got {args.series_seeds!r}, "
+                 f"{args.trial_seeds!r}, {args.render_seeds!r}")
     titles = {"standin": "The stand-in recovery over seeds", "truth": "The stand-in truth's own width spread",
               "meshes": "Width against the meshes pooled", "series": "The series' glass truth",
-              "trials": "The series' glass trial at a/d 0.42 over seeds"}
+              "trials": "The series' glass trial at a/d 0.42 over seeds",
+              "render": "The measurement against its own truth, on its cells"}
     for p in parts:
         lines = []
         print_ = recorder(lines)
@@ -213,8 +270,10 @@ def main(argv=None):
             meshes(print_)
         elif p == "series":
             series(list(range(a, b + 1)), print_)
-        else:
+        elif p == "trials":
             trials(list(range(ta, tb + 1)), print_)
+        else:
+            render(list(range(ra, rb + 1)), print_)
         print_(f"({time.process_time() - t:.0f} s of CPU)")
         write_doc_section(DOC, titles[p], lines)
     print(f"wrote {DOC}")

@@ -427,6 +427,32 @@ class SeriesFit:
     warnings: tuple = ()
 
 
+#: Meshes an ensemble must pool for its meshes' disorder not to bias D beyond its D_sem
+#: (a fixed mesh's does; the series' [model] pools 10): two ensembles that both pool at
+#: least this many are alike whatever their counts (the zone width grows by 0.2 % from 10
+#: to 600 meshes, docs/calibration-bias.md, "Width against the meshes pooled").
+ENOUGH_MESHES = 10
+
+
+def _meshes(policy, groups, realizations):
+    """Meshes an ensemble of mesh ``policy`` in ``groups`` independent sub-ensembles
+    pools (``fresh``: one per realization; None when that count is unknown)."""
+    from model.montecarlo.ensemble import parse_mesh_policy
+
+    mp = parse_mesh_policy(policy)
+    if mp.kind == "fresh":
+        return None if realizations is None else int(realizations)
+    return int(groups) * mp.k
+
+
+def _meshes_agree(a, b):
+    """Whether ensembles pooling ``a`` and ``b`` meshes (None: one per realization, many)
+    are alike: the same count, or both at least :data:`ENOUGH_MESHES`."""
+    a = float("inf") if a is None else a
+    b = float("inf") if b is None else b
+    return a == b or min(a, b) >= ENOUGH_MESHES
+
+
 def truth_mismatches(field, settings, *, name, where) -> list:
     """How a synthetic field's truth was made otherwise than the model it is compared with.
 
@@ -438,6 +464,10 @@ def truth_mismatches(field, settings, *, name, where) -> list:
         truth.  No ``meta.json``, or an unreadable one, is no record (nothing to say).
     settings : dict
         The model's settings to compare, e.g. ``{"scale": 2.0, "mesh_policy": "pool:10"}``.
+        A mesh policy is compared by the meshes it pools (a truth of ``groups``
+        sub-ensembles pools groups x K with ``pool:K``): counts that differ where either
+        is below :data:`ENOUGH_MESHES` (one fixed mesh against a pool, say) are named; a
+        truth on 800 meshes against a model on 10 is not.
     name, where : str
         The experiment's name and where the settings come from (``"[model]"``), for the
         message.
@@ -460,7 +490,13 @@ def truth_mismatches(field, settings, *, name, where) -> list:
             continue
         made = truth[key]
         try:
-            same = math.isclose(float(made), float(value), rel_tol=1e-9) if key == "scale" else str(made) == str(value)
+            if key == "scale":
+                same = math.isclose(float(made), float(value), rel_tol=1e-9)
+            elif key == "mesh_policy":
+                same = _meshes_agree(_meshes(made, truth.get("groups", 1), truth.get("realizations")),
+                                     _meshes(value, 1, None))
+            else:
+                same = str(made) == str(value)
         except (TypeError, ValueError):
             same = False
         if not same:
@@ -662,7 +698,7 @@ def _position(spec_scene, cell):
     return x if cell == "closed" else x - spec_scene.split
 
 
-def _calibrate(cs: CalibrationSpec, model: ModelSettings, cache, progress) -> CalibrationResult:
+def _calibrate(cs: CalibrationSpec, model: ModelSettings, cache, progress, trial_cache=None) -> CalibrationResult:
     from granmri.fields import load_field
     from granmri.report import read_document
     from model import load_scene
@@ -697,11 +733,12 @@ def _calibrate(cs: CalibrationSpec, model: ModelSettings, cache, progress) -> Ca
         except ValueError as exc:
             raise SeriesError(f"{cs.field}: {exc}; calibrate {material!r} on an experiment whose zone runs "
                               "in it") from None
-        return calibration_record(ds, scene, material, {**st, "z_range": list(z_range)}, progress)
+        return calibration_record(ds, scene, material, {**st, "z_range": list(z_range)}, progress, trial_cache)
 
+    grid_text = "half the field's spacing, at most 0.25 mm" if st["grid"] is None else f"{st['grid']:g} mm"
     c, hit = cached_json(cache, calibration_key(cs.field, scene, material, st), compute)
     how = (f"{st['n']} realizations per trial in {st['groups']} sub-ensembles of mesh policy {st['mesh_policy']} "
-           f"(seed {st['seed']}), mesh scale {st['scale']:g}, grid {'of the field' if st['grid'] is None else st['grid']}")
+           f"(seed {st['seed']}), mesh scale {st['scale']:g}, grid {grid_text}, read on its cells")
     return CalibrationResult(
         material=material, estimate=Estimate(float(c["a_over_d"]), float(c["a_over_d_err"]), "calibrate_a_over_d", how),
         scene_value=scene.material(material).a_over_d, width_measured=c["width_measured"],
@@ -714,8 +751,8 @@ def _calibrate(cs: CalibrationSpec, model: ModelSettings, cache, progress) -> Ca
 
 def calibration_settings(cs: CalibrationSpec, model: ModelSettings) -> dict:
     """The trial settings of a ``[[calibration]]``: its own where given, else the series'
-    ``[model]`` (``n``, ``seed``, ``scale``); ``grid`` None (the measured field's y spacing:
-    the trials' profiles are then sampled as the measured ones) unless given; ``trials``;
+    ``[model]`` (``n``, ``seed``, ``scale``); ``grid`` None (half the measured field's y
+    spacing, at most 0.25 mm: the trials are averaged over its cells) unless given; ``trials``;
     ``groups`` and ``mesh_policy`` (of each sub-ensemble) else
     :func:`model.montecarlo.calibrate.calibrate_a_over_d`'s defaults (10, ``"fixed"``)."""
     import inspect
@@ -744,7 +781,7 @@ def calibration_key(field_path, scene, material, settings: dict) -> str:
     return f"calibration-{scene.name}-{material}-{hashlib.sha256(doc.encode()).hexdigest()[:24]}"
 
 
-def calibration_record(ds, scene, material, st, progress=False) -> dict:
+def calibration_record(ds, scene, material, st, progress=False, trial_cache=None) -> dict:
     """The a/d calibration of ``material`` on the measured field ``ds`` of ``scene`` with the
     trial settings ``st`` (:func:`calibration_settings` and ``z_range``, mm) as the JSON
     record the cache keeps under :func:`calibration_key`: a/d, its error and the trials'
@@ -755,7 +792,7 @@ def calibration_record(ds, scene, material, st, progress=False) -> dict:
     t0 = time.perf_counter()
     cal = calibrate_a_over_d(ds, scene, material=material, trial_values=st["trials"], n=st["n"], seed=st["seed"],
                              grid=st["grid"], z_range=tuple(st["z_range"]), mesh_policy=st["mesh_policy"],
-                             groups=st["groups"], scale=st["scale"], progress=progress)
+                             groups=st["groups"], scale=st["scale"], progress=progress, trial_cache=trial_cache)
     return {"material": cal.material, "a_over_d": cal.a_over_d, "a_over_d_err": cal.a_over_d_err,
             "a_over_d_err_trials": cal.a_over_d_err_trials, "groups": cal.groups,
             "exponent": cal.exponent, "width_measured": cal.width_measured,
@@ -901,7 +938,8 @@ def fit_series(spec: SeriesSpec, *, cache=None, critical=True, band_fit=True, pr
         switch[cell] = entry
     timings["critical_s"] = time.perf_counter() - t
     t = time.perf_counter()
-    cals = tuple(_calibrate(c, spec.model, cache, progress) for c in spec.calibrations)
+    trial_cache = {}   # the MRI and the excavation of one cell share their trials (same settings)
+    cals = tuple(_calibrate(c, spec.model, cache, progress, trial_cache) for c in spec.calibrations)
     timings["calibration_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - t0
     return SeriesFit(spec=spec, experiments=tuple(exps), ratio=ratio, switch=switch, calibrations=cals,

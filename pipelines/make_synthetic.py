@@ -239,12 +239,17 @@ SERIES_CALIBRATION_SCENES = (("split_corundum", 40, "excavation"),)
 #: The [[calibration]] entries of series.toml: (experiment, scene, material, own trial
 #: settings).  Glass on open_y030 (its zone runs in the glass above z = 11-13 mm), corundum
 #: on the split cell (open_y094's zone stays in the corundum as one step over only ~10 rows:
-#: its width, hence a/d, is 2-3x less precise there).  Every trial: 1000 realizations in 10
-#: sub-ensembles with their own 3 meshes each (30 meshes; the width's error is their
-#: jackknife, model.montecarlo.calibrate; docs/fit-estimators.md).
+#: its width, hence a/d, is 2-3x less precise there).  A trial is run as independent
+#: sub-ensembles with their own meshes (the width's error is their jackknife,
+#: model.montecarlo.calibrate; docs/fit-estimators.md) and read on the measured field's
+#: cells.  Glass: 40000 realizations in 100 sub-ensembles of 8 meshes each, as precise as
+#: its truth (SERIES_PRECISE_TRUTHS; the MRI and the excavation share the trials, about
+#: 35 min of CPU for the three); corundum: 1000 in 10 of 3 meshes (its mesh is 5x finer,
+#: and its truth is one 10-mesh ensemble).
 SERIES_CALIBRATION_TRIALS = {"n": 1000, "groups": 10, "mesh_policy": "pool:3"}
-SERIES_CALIBRATIONS = (("open_y030_excavation", "open_y030", "glass", SERIES_CALIBRATION_TRIALS),
-                       ("open_y030_mri", "open_y030", "glass", SERIES_CALIBRATION_TRIALS),
+SERIES_GLASS_TRIALS = {"n": 40000, "groups": 100, "mesh_policy": "pool:8"}
+SERIES_CALIBRATIONS = (("open_y030_excavation", "open_y030", "glass", SERIES_GLASS_TRIALS),
+                       ("open_y030_mri", "open_y030", "glass", SERIES_GLASS_TRIALS),
                        ("split_corundum_excavation", "split_corundum", "corundum", SERIES_CALIBRATION_TRIALS))
 SERIES_TITLE = "Closed and open cells, paper scenes"
 #: The compact acquisitions of the series (options of this program): 8 MRI scans of a
@@ -258,6 +263,15 @@ SERIES_REALIZATIONS = 1000
 SERIES_SCALE = 2.0
 #: The truth averages over 10 meshes (a fixed mesh's disorder biases D beyond its D_sem).
 SERIES_MESH_POLICY = "pool:10"
+#: Scenes whose truth is an a/d calibration's reference: its zone width must be the mean
+#: ensemble's to a fraction of the 3 % a/d bar (issue 14), while one 1000-realization,
+#: 10-mesh ensemble is off it by 2-3 % in width (7-9 % in a/d at the exponent 0.31;
+#: docs/calibration-bias.md).  These truths pool independent sub-ensembles
+#: (model.montecarlo.calibrate.subensembles, seeded by the scene's seed, trial 0):
+#: 40000 realizations on 100 x 8 = 800 meshes, about 0.3 % in width (the realizations'
+#: 41 % / sqrt(40000) and the meshes' 4-8 % / sqrt(800), docs/fit-estimators.md), about
+#: 10 min of CPU at mesh scale 2.  --realizations does not change them.
+SERIES_PRECISE_TRUTHS = {"open_y030": {"n": 40000, "groups": 100, "mesh_policy": "pool:8"}}
 SERIES_SURROGATE_SEED = 0
 SERIES_SURROGATE_N = 200
 #: Sub-ensembles of the surrogate: its Monte Carlo error is a jackknife over them, with splits - 1
@@ -432,14 +446,17 @@ def _write_series_toml(out, args):
              f'mesh_policy = "{SERIES_MESH_POLICY}"', ""]
     lines += ["# The a/d calibrations (model.series_fit, model.montecarlo.calibrate): the zone width of an",
               "# experiment matched by Monte Carlo trials at a/d = 0.5, 1 and 2 times the scene's (mesh",
-              "# scale 2 = the truth's, seed 1 of [model]), each 1000 realizations in 10 sub-ensembles with",
-              "# their own seeds and 3 meshes each (30 meshes; the width's error is their jackknife, which",
-              "# sees the meshes' disorder), on the rows where the zone runs inside that material as one",
-              "# step (model.montecarlo.calibrate.material_z_range).  Glass: open_y030 (excavation and MRI),",
-              "# whose zone runs in the glass above z = 11-13 mm; corundum: split_corundum_excavation, the",
-              "# paper's calibration cell of a/d (Fig. 4, corundum only), made for it alone (not an",
-              "# [[experiment]]): open_y094's zone stays in the corundum as one step over only ~10 rows",
-              "# (z = 7-12 mm), a/d -5.7 +- 5.5 % there.  Kept in model_cache/."]
+              "# scale 2 = the truth's, seed 1 of [model]), each run as independent sub-ensembles with their",
+              "# own seeds and meshes (the width's error is their jackknife, which sees the meshes'",
+              "# disorder) on a 0.25 mm grid and read on the measured field's cells, on the rows where the",
+              "# zone runs inside that material as one step (model.montecarlo.calibrate.material_z_range).",
+              "# Glass: open_y030 (excavation and MRI, which share the trials), whose zone runs in the",
+              "# glass above z = 11-13 mm, 40000 realizations per trial in 100 sub-ensembles of 8 meshes",
+              "# (about 0.3 % in width, as precise as the open_y030 truth); corundum:",
+              "# split_corundum_excavation, the paper's calibration cell of a/d (Fig. 4, corundum only),",
+              "# made for it alone (not an [[experiment]]), 1000 realizations in 10 sub-ensembles of 3",
+              "# meshes: open_y094's zone stays in the corundum as one step over only ~10 rows (z = 7-12",
+              "# mm), a/d -5.7 +- 5.5 % there.  Kept in model_cache/."]
     for name, scene, material, own in SERIES_CALIBRATIONS:
         if (out / name / "field.nc").is_file():
             lines += ["[[calibration]]", f'field = "{name}/field.nc"', f'scene = "{scene}"',
@@ -500,15 +517,28 @@ def make_series(args, argv):
             tfile = work / f"truth_{e['scene']}.nc"
             if e["scene"] not in truths:
                 t = time.perf_counter()
-                truth = simulate(scene, args.realizations, seed=seed, scale=args.scale, mesh_policy=SERIES_MESH_POLICY,
-                                 progress=True)
+                precise = SERIES_PRECISE_TRUTHS.get(e["scene"])
+                if precise is None:
+                    truth = simulate(scene, args.realizations, seed=seed, scale=args.scale,
+                                     mesh_policy=SERIES_MESH_POLICY, progress=True)
+                    how = {"realizations": args.realizations, "seed": seed, "scale": args.scale,
+                           "mesh_policy": SERIES_MESH_POLICY}
+                    call = (f"model.montecarlo.simulate(load_scene({e['scene']!r}), {args.realizations}, seed={seed}, "
+                            f"scale={args.scale:g}, mesh_policy={SERIES_MESH_POLICY!r})")
+                else:
+                    from model.montecarlo.calibrate import pool_fields, subensembles
+
+                    truth = pool_fields(*subensembles(scene, precise["n"], groups=precise["groups"], seed=seed,
+                                                      mesh_policy=precise["mesh_policy"], grid=0.25, scale=args.scale,
+                                                      progress=True))
+                    how = {"realizations": precise["n"], "seed": seed, "scale": args.scale,
+                           "mesh_policy": precise["mesh_policy"], "groups": precise["groups"]}
+                    call = (f"model.montecarlo.calibrate.pool_fields(*subensembles(load_scene({e['scene']!r}), "
+                            f"{precise['n']}, groups={precise['groups']}, seed={seed}, "
+                            f"mesh_policy={precise['mesh_policy']!r}, grid=0.25, scale={args.scale:g}))")
                 save_field(truth, tfile)
-                truths[e["scene"]] = {"realizations": args.realizations, "seed": seed, "scale": args.scale,
-                                      "mesh_policy": SERIES_MESH_POLICY, "grid_mm": 0.25, **_truth_noise(truth),
-                                      "time_s": round(time.perf_counter() - t, 1),
-                                      "command": (f"model.montecarlo.simulate(load_scene({e['scene']!r}), "
-                                                  f"{args.realizations}, seed={seed}, scale={args.scale:g}, "
-                                                  f"mesh_policy={SERIES_MESH_POLICY!r})")}
+                truths[e["scene"]] = {**how, "grid_mm": 0.25, **_truth_noise(truth),
+                                      "time_s": round(time.perf_counter() - t, 1), "command": call}
             raw, an = wdir / "raw", wdir / "analysis"
             if e["method"] == "mri":
                 acq = list(SERIES_MRI) + (list(SERIES_MRI_CLOSED_Z) if scene.cell == "closed" else [])

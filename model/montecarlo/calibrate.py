@@ -21,15 +21,18 @@ sub-ensembles see both.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 
+from granmri.fields import Grid, measured_cell_means
 from granmri.profiles import zone_table
 
 __all__ = ["Calibration", "ZoneWidth", "calibrate_a_over_d", "calibration_material", "mean_zone_width",
-           "material_z_range", "fit_power_law", "pooled_zone_width", "subensemble_seeds", "SUBENSEMBLE_SEED_TAG"]
+           "material_z_range", "fit_power_law", "pool_fields", "pooled_zone_width", "subensembles", "subensemble_seeds",
+           "SUBENSEMBLE_SEED_TAG"]
 
 SUBENSEMBLE_SEED_TAG = 14
 """Last entry of every sub-ensemble's seed sequence [seed, trial, group, SUBENSEMBLE_SEED_TAG]."""
@@ -225,18 +228,99 @@ def subensemble_seeds(seed, trial, groups) -> list:
                 .generate_state(1, np.uint32)[0]) for g in range(int(groups))]
 
 
-def _pooled(fields, counts, keep):
-    """The field of the realizations of ``fields[keep]`` together (D weighted by count)."""
-    c = np.asarray(counts, float)[keep]
-    D = sum(ci * fields[i]["D"].values for ci, i in zip(c, np.nonzero(keep)[0])) / c.sum()
-    ds = fields[0].drop_vars([v for v in ("D_sem", "band_density") if v in fields[0]]).copy()
+def pool_fields(fields, counts):
+    """The field of independent ensembles' realizations together.
+
+    Parameters
+    ----------
+    fields : sequence of xarray.Dataset
+        Monte Carlo fields (:func:`model.montecarlo.ensemble.run`) of one scene on one grid.
+    counts : sequence of int
+        Their realizations.
+
+    Returns
+    -------
+    xarray.Dataset
+        ``D`` and ``band_density`` weighted by the counts, ``count`` their sum N and
+        ``D_sem`` = sqrt(D (1 - D) / (N - 1)) as for one ensemble of N realizations (the
+        binomial error of :func:`model.montecarlo.ensemble.run`); the attributes of the
+        first field with ``n_realizations`` = N, no ``seed`` and the pooling in ``history``.
+    """
+    fields = list(fields)
+    c = np.asarray(counts, float)
+    if len(fields) < 1 or c.shape != (len(fields),) or np.any(c < 1):
+        raise ValueError(f"pool_fields needs one count >= 1 per field, got {len(fields)} fields and counts {counts!r}")
+    N = float(c.sum())
+    ds = fields[0].copy()
+    D = sum(ci * f["D"].values for ci, f in zip(c, fields)) / N
     ds["D"] = (fields[0]["D"].dims, D)
+    if "band_density" in ds:
+        ds["band_density"] = (fields[0]["band_density"].dims,
+                              sum(ci * f["band_density"].values for ci, f in zip(c, fields)) / N)
+    if "D_sem" in ds:
+        sem = np.sqrt(np.maximum(D * (1 - D), 0.0) / (N - 1)) if N > 1 else np.full(D.shape, np.nan)
+        ds["D_sem"] = (fields[0]["D_sem"].dims, sem)
     if "count" in ds:
-        ds["count"] = (fields[0]["count"].dims, np.full(D.shape, int(c.sum()), dtype=np.int64))
+        ds["count"] = (fields[0]["count"].dims, np.full(D.shape, int(N), dtype=np.int64))
+    for v in ("D", "D_sem", "band_density", "count"):
+        if v in ds:
+            ds[v].attrs.update(fields[0][v].attrs)
+    # one seed does not describe the pool (and a sub-ensemble's 32-bit seed does not fit a
+    # netCDF-3 integer attribute)
+    ds.attrs.pop("seed", None)
+    ds.attrs["n_realizations"] = int(N)
+    if len(fields) > 1:
+        ds.attrs["history"] = (f"{ds.attrs.get('history', '')}; pooled with {len(fields) - 1} further independent "
+                               f"sub-ensembles (model.montecarlo.calibrate.pool_fields): n={int(N)} realizations")
     return ds
 
 
-def pooled_zone_width(fields, counts, z_range) -> tuple:
+def subensembles(scene, n, *, groups, seed, trial=0, mesh_policy="fixed", grid=0.25, scale=1.0, progress=False):
+    """``n`` realizations of ``scene`` as ``groups`` independent sub-ensembles, each with its
+    own seed (:func:`subensemble_seeds` of (``seed``, ``trial``)) and so its own meshes
+    (``mesh_policy`` within each: ``pool:K`` gives groups x K meshes in all while only K are
+    held in memory at a time).
+
+    Parameters
+    ----------
+    scene : model.Scene
+    n : int
+        Realizations in all, split as evenly as can be among the groups.
+    groups : int
+    seed, trial : int
+        Seed of the set and its index (a calibration's trial k; 0 for a single set).
+    mesh_policy, grid, scale
+        Of each sub-ensemble (:func:`model.montecarlo.ensemble.run`; grid in mm).
+    progress : bool
+        A tqdm bar over the sub-ensembles.
+
+    Returns
+    -------
+    (list of xarray.Dataset, list of int)
+        The sub-ensembles' fields and their realizations; :func:`pool_fields` joins them.
+    """
+    from tqdm.auto import tqdm
+
+    from model.montecarlo.ensemble import run
+
+    sizes = [len(c) for c in np.array_split(np.arange(int(n)), int(groups))]
+    seeds = subensemble_seeds(seed, trial, groups)
+    fields = [run(scene, m, seed=s, grid=grid, mesh_policy=mesh_policy, scale=scale).field
+              for m, s in tqdm(list(zip(sizes, seeds)), disable=not progress, desc=f"sub-ensembles {scene.name}",
+                               unit="group")]
+    return fields, sizes
+
+
+def _pooled(fields, counts, keep, like=None):
+    """The field of the realizations of ``fields[keep]`` together, as ``like`` (a measured
+    field) sees it where given (:func:`granmri.fields.measured_cell_means`)."""
+    idx = np.nonzero(keep)[0]
+    ds = pool_fields([fields[i] for i in idx], np.asarray(counts)[idx])
+    ds = ds.drop_vars([v for v in ("D_sem", "band_density") if v in ds])
+    return ds if like is None else measured_cell_means(ds, like)
+
+
+def pooled_zone_width(fields, counts, z_range, like=None) -> tuple:
     """The mean zone width of independent sub-ensembles pooled, with its jackknife error.
 
     Parameters
@@ -247,6 +331,10 @@ def pooled_zone_width(fields, counts, z_range) -> tuple:
         Their realizations (the weights of the pooling).
     z_range : (float, float)
         Heights, mm (:func:`mean_zone_width`).
+    like : xarray.Dataset, optional
+        A measured field: every pooled field is first averaged over its cells and kept
+        only where it has data (:func:`granmri.fields.measured_cell_means`), so that the
+        widths are those the measurement would read.
 
     Returns
     -------
@@ -267,15 +355,16 @@ def pooled_zone_width(fields, counts, z_range) -> tuple:
         raise ValueError(f"pooled_zone_width needs at least 2 sub-ensembles with one count each, got {G} fields "
                          f"and {len(counts)} counts")
     allk = np.ones(G, dtype=bool)
-    whole = mean_zone_width(_pooled(fields, counts, allk), z_range)
-    loo = np.array([mean_zone_width(_pooled(fields, counts, allk & (np.arange(G) != g)), z_range).width
+    whole = mean_zone_width(_pooled(fields, counts, allk, like), z_range)
+    loo = np.array([mean_zone_width(_pooled(fields, counts, allk & (np.arange(G) != g), like), z_range).width
                     for g in range(G)])
     jk = float(np.sqrt((G - 1) / G * np.sum((loo - loo.mean()) ** 2)))
     return ZoneWidth(whole.width, jk), whole.sem
 
 
 def calibrate_a_over_d(ds, scene, *, material=None, trial_values=None, n=300, seed=0,
-                       z_range=None, grid=None, mesh_policy="fixed", groups=10, scale=1.0, progress=False):
+                       z_range=None, grid=None, mesh_policy="fixed", groups=10, scale=1.0, progress=False,
+                       trial_cache=None):
     """Fit a/d of one material so that the simulated zone width matches ``ds``.
 
     Parameters
@@ -297,7 +386,14 @@ def calibrate_a_over_d(ds, scene, *, material=None, trial_values=None, n=300, se
     z_range : (float, float), optional
         Heights used, mm (default 0.2 H .. 0.8 H: away from the split and the surface).
     grid : granmri.fields.Grid or float, optional
-        Output grid of the simulations (default: the field's y spacing).
+        Output grid of the simulations, mm (default: half the field's y spacing, at most
+        0.25 mm).  The trials are read as the measurement reads its zone: each pooled
+        trial field is averaged over the measured field's cells (the part its samples
+        reach where it records it) and kept only where the field has data
+        (:func:`granmri.fields.measured_cell_means`).  A cell as wide as the zone's step
+        widens it (a 1 mm MRI cell: +0.8 % on open_y030, +2.6 % in a/d), and which cells
+        hold data moves a row's erf width (the profile is not an erf), so both sides
+        must see the same cells.
     mesh_policy : str
         Of each sub-ensemble (default ``"fixed"``: one mesh each, about 200 MB at paper
         resolution; ``"pool:K"``, K meshes in turn, needs K times that): a trial averages
@@ -317,8 +413,6 @@ def calibrate_a_over_d(ds, scene, *, material=None, trial_values=None, n=300, se
     -------
     Calibration
     """
-    from model.montecarlo.ensemble import run
-
     material = calibration_material(scene, material)
     a0 = scene.material(material).a_over_d
     trials = np.asarray(trial_values if trial_values is not None else (0.5 * a0, a0, 2 * a0), dtype=float)
@@ -332,7 +426,7 @@ def calibrate_a_over_d(ds, scene, *, material=None, trial_values=None, n=300, se
         z_range = (0.2 * scene.height, 0.8 * scene.height)
     if grid is None:
         yv = ds["y"].values
-        grid = float(np.median(np.diff(yv))) if yv.size > 1 else 0.5
+        grid = min(0.25, 0.5 * float(np.median(np.diff(yv)))) if yv.size > 1 else 0.25
     zw = mean_zone_width(ds, z_range)
     w_meas, e_meas = zw.width, zw.sem
     rows = []
@@ -340,10 +434,17 @@ def calibrate_a_over_d(ds, scene, *, material=None, trial_values=None, n=300, se
         mats = scene.to_dict()["materials"]
         mats[material]["a_over_d"] = float(ad)
         sc = scene.replace(materials=mats)
-        sizes = [len(c) for c in np.array_split(np.arange(int(n)), int(groups))]
-        fields = [run(sc, m, seed=s, grid=grid, mesh_policy=mesh_policy, scale=scale, progress=progress).field
-                  for m, s in zip(sizes, subensemble_seeds(seed, k, groups))]
-        zw, rows_err = pooled_zone_width(fields, sizes, z_range)
+        key = json.dumps({"scene": sc.to_dict(), "n": int(n), "seed": int(seed), "trial": k, "groups": int(groups),
+                          "mesh_policy": str(mesh_policy), "grid": repr(Grid.of(grid, name="grid")),
+                          "scale": float(scale)}, sort_keys=True, default=str)
+        if trial_cache is not None and key in trial_cache:
+            fields, sizes = trial_cache[key]
+        else:
+            fields, sizes = subensembles(sc, n, groups=groups, seed=seed, trial=k, mesh_policy=mesh_policy,
+                                         grid=grid, scale=scale, progress=progress)
+            if trial_cache is not None:
+                trial_cache[key] = (fields, sizes)
+        zw, rows_err = pooled_zone_width(fields, sizes, z_range, like=ds)
         rows.append({"a_over_d": float(ad), "width": zw.width, "width_err": zw.sem, "width_err_rows": rows_err})
     tab = pd.DataFrame(rows)
     ad, ad_err, slope = fit_power_law(tab, w_meas, e_meas)

@@ -277,8 +277,8 @@ def test_a_truth_made_at_another_mesh_scale_is_warned_in_every_output(report):
 
 def test_provenance_warnings_compare_scale_and_mesh_policy(tmp_path):
     """Each recorded truth setting is compared with the series' own: the same scale and
-    policy give nothing, another policy or a [surrogate] scale is named, an unreadable
-    meta.json is no record."""
+    policy give nothing, a policy pooling another number of meshes where either has fewer
+    than 10, or a [surrogate] scale, is named, an unreadable meta.json is no record."""
     from model.series_fit import provenance_warnings, read_series
 
     s = write_series(tmp_path / "a", EXPERIMENTS[2:])
@@ -286,9 +286,18 @@ def test_provenance_warnings_compare_scale_and_mesh_policy(tmp_path):
     assert provenance_warnings(read_series(s)) == ()
     meta.write_text(json.dumps({"truth": {"scale": SETTINGS.scale, "mesh_policy": SETTINGS.mesh_policy}}))
     assert provenance_warnings(read_series(s)) == ()
-    meta.write_text(json.dumps({"truth": {"scale": SETTINGS.scale, "mesh_policy": "fresh"}}))
+    meta.write_text(json.dumps({"truth": {"scale": SETTINGS.scale, "mesh_policy": "fixed"}}))
     (w,) = provenance_warnings(read_series(s))
-    assert "mesh_policy fresh" in w and f"uses {SETTINGS.mesh_policy}" in w
+    assert "mesh_policy fixed" in w and f"uses {SETTINGS.mesh_policy}" in w
+    # a truth pooling more meshes than the model's 10 (sub-ensembles, or one per band) is alike;
+    # one pooling fewer is not
+    for truth in ({"mesh_policy": "pool:8", "groups": 100}, {"mesh_policy": "fresh", "realizations": 400},
+                  {"mesh_policy": "pool:30"}):
+        meta.write_text(json.dumps({"truth": {"scale": SETTINGS.scale, **truth}}))
+        assert provenance_warnings(read_series(s)) == (), truth
+    meta.write_text(json.dumps({"truth": {"scale": SETTINGS.scale, "mesh_policy": "pool:2", "groups": 3}}))
+    (w,) = provenance_warnings(read_series(s))
+    assert "mesh_policy pool:2" in w
     meta.write_text(json.dumps({"truth": {"scale": SETTINGS.scale}}))
     s.write_text(s.read_text() + "\n[surrogate]\nscale = 2.0\n")
     (w,) = provenance_warnings(read_series(s))

@@ -268,3 +268,100 @@ def test_pooled_width_error_sees_an_offset_common_to_all_rows():
     # every sub-ensemble its own seed, none a small integer (a truth's)
     seeds = subensemble_seeds(1, 0, 10) + subensemble_seeds(1, 1, 10) + subensemble_seeds(2, 0, 10)
     assert len(set(seeds)) == 30 and min(seeds) > 1000
+
+
+def test_pooled_sub_ensembles_are_one_ensemble_of_all_their_realizations(tmp_path):
+    """pool_fields: one field comes back unchanged (D, D_sem, count, band_density of
+    ensemble.run); two are their realizations together: D and band_density weighted by the
+    counts, count the sum N, D_sem the binomial sqrt(D (1 - D) / (N - 1)) of run.  A pool of
+    sub-ensembles with 32-bit seeds (subensemble_seeds) saves as a field (a seed above 2^31
+    is no netCDF-3 attribute)."""
+    from granmri.fields import load_field, save_field
+    from model.montecarlo.calibrate import pool_fields, subensembles
+
+    sc = _glass(3.2)
+    a = run(sc, 12, seed=1, grid=1.0).field
+    b = run(sc, 20, seed=2, grid=1.0).field
+    one = pool_fields([a], [12])
+    for v in ("D", "D_sem", "count", "band_density"):
+        np.testing.assert_allclose(one[v].values, a[v].values, rtol=1e-12, atol=0)
+    ab = pool_fields([a, b], [12, 20])
+    D = (12 * a["D"].values + 20 * b["D"].values) / 32
+    np.testing.assert_allclose(ab["D"].values, D, rtol=1e-12)
+    np.testing.assert_allclose(ab["band_density"].values,
+                               (12 * a["band_density"].values + 20 * b["band_density"].values) / 32, rtol=1e-12)
+    np.testing.assert_allclose(ab["D_sem"].values, np.sqrt(D * (1 - D) / 31), rtol=1e-12)
+    assert int(ab["count"].max()) == 32 == ab.attrs["n_realizations"]
+    assert 0 < (D * (1 - D)).max()        # the fields are not trivially 0 / 1
+    with pytest.raises(ValueError, match="count"):
+        pool_fields([a, b], [12])
+    fields, sizes = subensembles(sc, 6, groups=2, seed=30, grid=1.0)
+    assert sizes == [3, 3] and max(f.attrs["seed"] for f in fields) > 2**31   # this set's seeds
+    save_field(pool_fields(fields, sizes), tmp_path / "pooled.nc")
+    back = load_field(tmp_path / "pooled.nc")
+    assert back.attrs["n_realizations"] == 6 and "seed" not in back.attrs
+
+
+def test_trials_are_read_on_the_measured_cells():
+    """A zone of erf width 2 mm measured on 1 mm cells (the cell means of the step, as an
+    MRI's cells hold the mean of their tracers; two cells empty) is 2 % wider than the step
+    itself (to first order the step's variance w^2 / 2 grows by 1/12 mm^2: sqrt(1 + 2 / 12 / 4) - 1).  Trials on a
+    0.25 mm grid read with ``like`` = the measured field give its width to the fit's
+    precision; read at their own points they miss it by the cells' widening."""
+    from granmri.fields import make_field, measured_cell_means
+    from granmri.profiles import erf_step
+    from model.montecarlo.calibrate import mean_zone_width, pooled_zone_width
+
+    sc = _glass(0.42)
+    yf = np.arange(0.125, sc.width, 0.25)
+    z = np.arange(8.5, 26.0, 1.0)
+    fine = make_field(yf, z, erf_step(yf[None, :], sc.split + 0.2 * z[:, None], 2.0), scene=sc)
+    yc = np.arange(0.5, sc.width, 1.0)
+    coarse = make_field(yc, z, np.zeros((z.size, yc.size)), scene=sc)
+    measured = measured_cell_means(fine[["D"]], coarse)
+    measured["D"][3, 20] = np.nan
+    measured["D"][7, 21] = np.nan
+    w_meas = mean_zone_width(measured, (8, 26)).width
+    read, _ = pooled_zone_width([fine, fine], [10, 10], (8, 26), like=measured)
+    point, _ = pooled_zone_width([fine, fine], [10, 10], (8, 26))
+    assert read.width == pytest.approx(w_meas, rel=1e-6)
+    # to first order (2.1 %); the erf fit of the box-averaged profile, no longer an erf, reads 2.3 %
+    assert w_meas / point.width - 1 == pytest.approx(np.sqrt(1 + 2 / 12 / 4) - 1, rel=0.2)
+
+
+def test_a_second_calibration_reuses_the_trials():
+    """With a ``trial_cache`` the second calibration of the same scene and material (another
+    measured field, other rows) runs no ensemble and reads the same trial fields; other
+    settings (n) run their own."""
+    from types import SimpleNamespace
+
+    from granmri.profiles import erf_step
+    from model.montecarlo import ensemble
+    from tests.model.fit_fields import _noisy
+
+    sc = _glass(0.42)
+    y = np.arange(0.25, sc.width, 0.5)
+    z = np.arange(0.5, sc.height, 1.0)
+    calls = []
+
+    def fake_run(scene, n, *, seed=0, scale=1.0, **kw):
+        calls.append(seed)
+        w = 1.2 * (scale * scene.material("glass").a_over_d) ** 0.4
+        return SimpleNamespace(field=_noisy(sc, y, z, erf_step(y[None, :], sc.split + 0.2 * z[:, None], w), 4000, seed))
+
+    m1 = _noisy(sc, y, z, erf_step(y[None, :], sc.split + 0.2 * z[:, None], 1.2 * 0.84 ** 0.4), 4000, 5)
+    m2 = _noisy(sc, y, z, erf_step(y[None, :], sc.split + 0.2 * z[:, None], 1.2 * 0.84 ** 0.4), 4000, 6)
+    cache = {}
+    real = ensemble.run
+    ensemble.run = fake_run
+    try:
+        c1 = calibrate_a_over_d(m1, sc, scale=2.0, n=10, groups=2, seed=3, trial_cache=cache)
+        first = len(calls)
+        c2 = calibrate_a_over_d(m2, sc, scale=2.0, n=10, groups=2, seed=3, trial_cache=cache, z_range=(10, 30))
+        again = len(calls) - first
+        calibrate_a_over_d(m2, sc, scale=2.0, n=12, groups=2, seed=3, trial_cache=cache)
+    finally:
+        ensemble.run = real
+    assert first == 6 and again == 0 and len(calls) == 12 and len(cache) == 6
+    assert c1.width_measured != c2.width_measured
+    assert c1.a_over_d == pytest.approx(0.42, rel=0.05) and c2.a_over_d == pytest.approx(0.42, rel=0.05)
