@@ -202,6 +202,9 @@ def render(seeds, print_):
     from model.montecarlo.calibrate import material_z_range, mean_zone_width
     from model.montecarlo.ensemble import run
 
+    sys.path.insert(0, str(ROOT / "pipelines"))
+    import make_synthetic as ms   # the series' own acquisitions (SERIES_MRI, SERIES_EXCAVATION)
+
     sc = load_scene("open_y030")
     py = sys.executable
     with tempfile.TemporaryDirectory(prefix="bench_render_") as tmp:
@@ -213,8 +216,7 @@ def render(seeds, print_):
             rel, quoted = [], []
             for s in seeds:
                 raw, an = tmp / f"{kind}{s}" / "raw", tmp / f"{kind}{s}" / "an"
-                opts = (["--mri", "--scans", "8", "--fov-x", "20", "--compact"] if kind == "mri"
-                        else ["--excavation", "--layers", "18"])
+                opts = ["--mri", *ms.SERIES_MRI] if kind == "mri" else ["--excavation", *ms.SERIES_EXCAVATION]
                 subprocess.run([py, str(ROOT / "pipelines" / "make_synthetic.py"), "open_y030", *opts, "--field",
                                 str(tmp / "truth.nc"), "--seed", str(s), "-o", str(raw)], check=True,
                                capture_output=True, cwd=ROOT)

@@ -236,6 +236,15 @@ SERIES = (("closed_h05", 5), ("closed_h08", 8), ("closed_h10", 10), ("closed_h11
 #: excavation; not an [[experiment]] of series.toml (a one-material cell has no friction
 #: ratio), only a [[calibration]].
 SERIES_CALIBRATION_SCENES = (("split_corundum", 40, "excavation"),)
+#: Scenes whose truth is an a/d calibration's reference: its zone width must be the mean
+#: ensemble's to a fraction of the 3 % a/d bar (issue 14), while one 1000-realization,
+#: 10-mesh ensemble is off it by 2-3 % in width (7-9 % in a/d at the exponent 0.31;
+#: docs/calibration-bias.md).  These truths pool independent sub-ensembles
+#: (model.montecarlo.calibrate.subensembles, seeded by the scene's seed, trial 0):
+#: 40000 realizations on 100 x 8 = 800 meshes, about 0.3 % in width (the realizations'
+#: 41 % / sqrt(40000) and the meshes' 4-8 % / sqrt(800), docs/fit-estimators.md), about
+#: 10 min of CPU at mesh scale 2.  --realizations does not change them.
+SERIES_PRECISE_TRUTHS = {"open_y030": {"n": 40000, "groups": 100, "mesh_policy": "pool:8"}}
 #: The [[calibration]] entries of series.toml: (experiment, scene, material, own trial
 #: settings).  Glass on open_y030 (its zone runs in the glass above z = 11-13 mm), corundum
 #: on the split cell (open_y094's zone stays in the corundum as one step over only ~10 rows:
@@ -247,7 +256,7 @@ SERIES_CALIBRATION_SCENES = (("split_corundum", 40, "excavation"),)
 #: 35 min of CPU for the three); corundum: 1000 in 10 of 3 meshes (its mesh is 5x finer,
 #: and its truth is one 10-mesh ensemble).
 SERIES_CALIBRATION_TRIALS = {"n": 1000, "groups": 10, "mesh_policy": "pool:3"}
-SERIES_GLASS_TRIALS = {"n": 40000, "groups": 100, "mesh_policy": "pool:8"}
+SERIES_GLASS_TRIALS = SERIES_PRECISE_TRUTHS["open_y030"]   # the trials as precise as the truth
 SERIES_CALIBRATIONS = (("open_y030_excavation", "open_y030", "glass", SERIES_GLASS_TRIALS),
                        ("open_y030_mri", "open_y030", "glass", SERIES_GLASS_TRIALS),
                        ("split_corundum_excavation", "split_corundum", "corundum", SERIES_CALIBRATION_TRIALS))
@@ -263,15 +272,6 @@ SERIES_REALIZATIONS = 1000
 SERIES_SCALE = 2.0
 #: The truth averages over 10 meshes (a fixed mesh's disorder biases D beyond its D_sem).
 SERIES_MESH_POLICY = "pool:10"
-#: Scenes whose truth is an a/d calibration's reference: its zone width must be the mean
-#: ensemble's to a fraction of the 3 % a/d bar (issue 14), while one 1000-realization,
-#: 10-mesh ensemble is off it by 2-3 % in width (7-9 % in a/d at the exponent 0.31;
-#: docs/calibration-bias.md).  These truths pool independent sub-ensembles
-#: (model.montecarlo.calibrate.subensembles, seeded by the scene's seed, trial 0):
-#: 40000 realizations on 100 x 8 = 800 meshes, about 0.3 % in width (the realizations'
-#: 41 % / sqrt(40000) and the meshes' 4-8 % / sqrt(800), docs/fit-estimators.md), about
-#: 10 min of CPU at mesh scale 2.  --realizations does not change them.
-SERIES_PRECISE_TRUTHS = {"open_y030": {"n": 40000, "groups": 100, "mesh_policy": "pool:8"}}
 SERIES_SURROGATE_SEED = 0
 SERIES_SURROGATE_N = 200
 #: Sub-ensembles of the surrogate: its Monte Carlo error is a jackknife over them, with splits - 1
