@@ -40,6 +40,16 @@ Parts (all by default), each printed and written into docs/calibration-bias.md:
     the glass rows of the committed field: the measurement's own bias and spread, beside the
     width error it quotes (the rows' scatter, ``mean_zone_width``).
 
+``sets``
+    Independent 40000-realization ensembles of open_y030 made as the series makes its glass
+    truth and trials (``model.montecarlo.calibrate.subensembles``: 100 sub-ensembles of 8
+    meshes, mesh scale 2, grid 0.25 mm): truths at ensemble seeds 30, 31 (trial 0, the
+    scene's a/d) and trial sets at a/d 0.42 with calibration seeds 1, 2, 3 (trial 1, as
+    ``calibrate_a_over_d`` seeds them; seed 1 is the committed one), each read on the
+    committed excavation and MRI fields' cells at their glass rows with its jackknife; their
+    spread against the jackknife (chi-square), with and without seed 1.  About 15 min of
+    CPU per ensemble (``--sets-n`` makes it smaller, for a quick look).
+
 CPU (2026-12-20): standin 6.4 s per seed, truth 1.3 s per seed, meshes 35 s + 60 s of fits,
 series 15 s per truth, trials 26 s per seed, render 11 s + 10 s per seed and method.
 """
@@ -61,7 +71,7 @@ from benchmarks._doc import recorder, write_doc_section  # noqa: E402
 
 DOC = ROOT / "docs" / "calibration-bias.md"
 SERIES = ROOT / "data_synthetic" / "series"
-PARTS = ("standin", "truth", "meshes", "series", "trials", "render")
+PARTS = ("standin", "truth", "meshes", "series", "trials", "render", "sets")
 
 
 def _field_like(proto, D):
@@ -238,12 +248,51 @@ def render(seeds, print_):
                    f"relative error (rows' scatter) rms {np.sqrt(np.mean(np.square(quoted))):.4f}")
 
 
+def sets(print_, n=40000, truth_seeds=(30, 31), trial_seeds=(1, 2, 3)):
+    from granmri.fields import load_field
+    from model import load_scene
+    from model.montecarlo.calibrate import material_z_range, pooled_zone_width, subensembles
+
+    sc = load_scene("open_y030")
+    meas = {k: load_field(SERIES / f"open_y030_{k}" / "field.nc") for k in ("excavation", "mri")}
+    zr = {k: material_z_range(f, sc, "glass") for k, f in meas.items()}
+    mats = sc.to_dict()["materials"]
+    mats["glass"]["a_over_d"] = 0.42
+    trial_scene = sc.replace(materials=mats)
+    runs = [(f"truth seed {s}", sc, s, 0) for s in truth_seeds] + [(f"trial 0.42 seed {s}", trial_scene, s, 1)
+                                                                     for s in trial_seeds]
+    res = {k: [] for k in meas}
+    for name, scene, seed, trial in runs:
+        fields, sizes = subensembles(scene, n, groups=100, seed=seed, trial=trial, mesh_policy="pool:8", grid=0.25,
+                                     scale=2.0)
+        line = []
+        for k, f in meas.items():
+            zw, _ = pooled_zone_width(fields, sizes, zr[k], like=f)
+            res[k].append((name, zw.width, zw.sem))
+            line.append(f"{k} cells {zw.width:.4f} +- {zw.sem:.4f}")
+        print_(f"  {name}: " + ", ".join(line) + " mm")
+    for k, rows in res.items():
+        w = np.array([r[1] for r in rows])
+        e = np.array([r[2] for r in rows])
+        for label, keep in (("all", np.ones(len(w), bool)),
+                            ("without trial seed 1", np.array([r[0] != "trial 0.42 seed 1" for r in rows]))):
+            if keep.sum() < 2:
+                continue
+            wk, ek = w[keep], e[keep]
+            m = np.sum(wk / ek**2) / np.sum(1 / ek**2)
+            chi2 = float(np.sum(((wk - m) / ek) ** 2))
+            print_(f"{k}, {label} ({keep.sum()} ensembles): mean {wk.mean():.4f} mm, sd {wk.std(ddof=1) / wk.mean():.4f} "
+                   f"relative, rms jackknife {np.sqrt(np.mean(ek**2)) / wk.mean():.4f}; chi-square {chi2:.1f} for "
+                   f"{keep.sum() - 1} degrees of freedom")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=30, help="stand-in ensemble seeds 0..N-1 (default 30)")
     ap.add_argument("--series-seeds", default="30-37", help="open_y030 truth seeds, A-B (default 30-37)")
     ap.add_argument("--trial-seeds", default="1-15", help="calibration seeds of the trials part, A-B (default 1-15)")
     ap.add_argument("--render-seeds", default="101-106", help="render seeds of the render part, A-B (default 101-106)")
+    ap.add_argument("--sets-n", type=int, default=40000, help="realizations per ensemble of the sets part (default 40000)")
     ap.add_argument("--parts", default=",".join(PARTS), help=f"comma-separated among {', '.join(PARTS)}")
     args = ap.parse_args(argv)
     parts = [p.strip() for p in args.parts.split(",") if p.strip()]
@@ -259,7 +308,8 @@ def main(argv=None):
     titles = {"standin": "The stand-in recovery over seeds", "truth": "The stand-in truth's own width spread",
               "meshes": "Width against the meshes pooled", "series": "The series' glass truth",
               "trials": "The series' glass trial at a/d 0.42 over seeds",
-              "render": "The measurement against its own truth, on its cells"}
+              "render": "The measurement against its own truth, on its cells",
+              "sets": "Independent 40000-realization ensembles against their jackknife"}
     for p in parts:
         lines = []
         print_ = recorder(lines)
@@ -274,8 +324,10 @@ def main(argv=None):
             series(list(range(a, b + 1)), print_)
         elif p == "trials":
             trials(list(range(ta, tb + 1)), print_)
-        else:
+        elif p == "render":
             render(list(range(ra, rb + 1)), print_)
+        else:
+            sets(print_, n=args.sets_n)
         print_(f"({time.process_time() - t:.0f} s of CPU)")
         write_doc_section(DOC, titles[p], lines)
     print(f"wrote {DOC}")

@@ -21,8 +21,8 @@ import numpy as np
 
 from granmri.fields import (cell_means, field_rms_difference, measured_cell_means, plot_field, same_grid, scene_dict,
                             values_at)
-from granmri.profiles import (paired_centre_error, plot_profiles, stored_points, stored_residuals, stored_zones,
-                              tracer_zone_table, zone_table)
+from granmri.profiles import (POINT_VARS, paired_centre_error, plot_profiles, stored_points, stored_residuals,
+                              stored_zones, tracer_zone_table, zone_table)
 from granmri.report import save_figure, write_json, write_text
 
 __all__ = ["profile_axis", "check_same_cell", "check_field_scene", "compare_fields", "plot_comparison",
@@ -240,28 +240,34 @@ def _tracer_fits(measured, reference, along):
     if zm is None:
         return None
     other = "z" if along == "y" else "y"
+    pts = stored_points(measured)
+    if pts is None and all(v in measured for v in POINT_VARS):
+        # points stored, but of rows or a span the field no longer has: cut after analyze
+        warnings.warn("compare_fields: the measured field's stored tracer points lie outside its grid (cut after "
+                      "analyze?); the zone centres are compared by the cell fits", RuntimeWarning, stacklevel=4)
+        return None
+    if pts is not None:   # are the stored fits those of the stored tracers?  (before any use of them)
+        stored = stored_residuals(measured)
+        if stored is not None:
+            err_fit, res_m = stored
+        else:
+            zm_fit, res_m = tracer_zone_table(pts, measured, along=along, residuals=True)
+            if not np.allclose(zm_fit["center"].to_numpy(float), zm["center"].to_numpy(float), rtol=1e-6, atol=1e-5,
+                               equal_nan=True):
+                # the stored fits are not those of the stored tracers (a field edited or cut after
+                # analyze): a comparison by them would be confidently wrong, so the cell fits decide
+                warnings.warn("compare_fields: the measured field's stored tracer zone fits do not follow from its "
+                              "stored tracer points (edited or cut after analyze?); the zone centres are compared "
+                              "by the cell fits", RuntimeWarning, stacklevel=4)
+                return None
+            err_fit = zm_fit["center_err_fit"].to_numpy(float)
     own = stored_zones(reference, along)
     if own is not None and own[other].size == zm[other].size and np.allclose(own[other], zm[other]):
         return zm, own, zm["center_err"].to_numpy(float), own["center_err"].to_numpy(float)
-    pts = stored_points(measured)
     if pts is None or same_grid(reference, measured) or not np.isfinite(reference["D"].values).any():
         return None
     py, pz = pts["y"].to_numpy(float), pts["z"].to_numpy(float)
     ref_pts = pts.assign(D=values_at(reference, py, pz))
-    stored = stored_residuals(measured)
-    if stored is not None:
-        err_fit, res_m = stored
-    else:
-        zm_fit, res_m = tracer_zone_table(pts, measured, along=along, residuals=True)
-        if not np.allclose(zm_fit["center"].to_numpy(float), zm["center"].to_numpy(float), rtol=1e-6, atol=1e-5,
-                           equal_nan=True):
-            # the stored fits are not those of the stored tracers (a field edited or cut after
-            # analyze): a comparison by them would be confidently wrong, so the cell fits decide
-            warnings.warn("compare_fields: the measured field's stored tracer zone fits do not follow from its "
-                          "stored tracer points (edited or cut after analyze?); the zone centres are compared "
-                          "by the cell fits", RuntimeWarning, stacklevel=4)
-            return None
-        err_fit = zm_fit["center_err_fit"].to_numpy(float)
     zr, res_r = tracer_zone_table(ref_pts, measured, along=along, residuals=True)
     # the sandwich error of the difference from the paired residuals: the reference's shape,
     # erf or not, is in both fits

@@ -446,7 +446,8 @@ def values_at(field, y, z, *, var="D", min_cover=0.5):
     The interpolation of :func:`granmri.tracers.table_interpolator` (the one the synthetic
     renderer moves its tracers with).  A field that covers the whole cell (a model field)
     stops its nodes short of the walls; a point between the outer nodes and a wall takes
-    the outer nodes' values.  Where nodes are NaN (no data there) a point is read from the
+    the outer nodes' values, within the outer nodes' own half cell (:func:`cell_edges`);
+    a point beyond it is NaN (the field does not reach it).  Where nodes are NaN (no data there) a point is read from the
     finite nodes around it, weighted as the interpolant weighs them, and is NaN where those
     carry less than ``min_cover`` of the weight -- as :func:`cell_means` treats a cell that
     the field's data covers too little (holes are not filled from farther nodes).
@@ -465,20 +466,27 @@ def values_at(field, y, z, *, var="D", min_cover=0.5):
     Returns
     -------
     numpy.ndarray
-        The values at the points; all NaN where ``field[var]`` has no finite value.
+        The values at the points; NaN beyond the field's outer cell edges, and everywhere
+        where ``field[var]`` has no finite value.
     """
     from granmri.tracers import table_interpolator
 
     yc, zc = field["y"].values.astype(float), field["z"].values.astype(float)
     T = field[var].transpose("z", "y").values.astype(float)
     y, z = np.asarray(y, float), np.asarray(z, float)
+    # the outer nodes stand for their own half cell only: a point farther out (a field that
+    # does not reach it, a model cut short of the walls) has no value, not the edge's
+    inside = np.ones(y.shape, bool)
+    for c, v in ((yc, y), (zc, z)):
+        e = cell_edges(c) if c.size > 1 else np.array([-np.inf, np.inf])
+        inside &= (v >= e[0] - 1e-9) & (v <= e[-1] + 1e-9)
     ok = np.isfinite(T)
-    if ok.all():
-        return table_interpolator(yc, zc, T)(y, z)
     if not ok.any():
         return np.full(y.shape, np.nan)
+    if ok.all():
+        return np.where(inside, table_interpolator(yc, zc, T)(y, z), np.nan)
     num = table_interpolator(yc, zc, np.where(ok, T, 0.0))(y, z)
-    cover = table_interpolator(yc, zc, ok.astype(float))(y, z)
+    cover = np.where(inside, table_interpolator(yc, zc, ok.astype(float))(y, z), 0.0)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(cover >= min_cover, num / cover, np.nan)
 

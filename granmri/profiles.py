@@ -494,6 +494,7 @@ def tracer_zone_table(points, like, *, along="y", fix_levels=False, slope=True, 
     fits = [None] * nrow
     for npass in range(2):
         rows = []
+        res[:], infl[:], lev[:] = np.nan, np.nan, np.nan   # a row whose last fit fails keeps none of the first's
         for i in range(nrow):
             j = idx[i]
             x = x0[j] - sl[i] * (h[j] - at[i])
@@ -507,7 +508,7 @@ def tracer_zone_table(points, like, *, along="y", fix_levels=False, slope=True, 
             fit = fit_erf(x, Dv[j], sig, fix_levels=fix_levels, min_inside=_MIN_INSIDE)
             chi2 = np.nan
             c_err, w_err = fit.center_err, fit.width_err
-            if fit.ok:
+            if fit.ok and npass == 1:   # the first pass only gives the slope and the erf of the second
                 fin = np.isfinite(sig) & (sig > 0)
                 sg = np.maximum(np.where(fin, sig, np.median(sig[fin]) if fin.any() else 1.0), 1e-3)
                 r = (Dv[j] - fit(x)) / sg
@@ -604,14 +605,22 @@ def _zone_digest(ds, along):
 
 def stored_points(ds):
     """The tracer points :func:`add_tracer_zones` stored in a field (a :func:`tracer_points`
-    table), or None."""
+    table), or None (none stored, or points of rows or of a span along the profile that the
+    field no longer has: a field cut after analyze)."""
     if not all(v in ds for v in POINT_VARS):
         return None
     t = pd.DataFrame({c: ds[v].values.astype(int if c in ("row", "links") else float)
                       for c, v in zip(_POINT_COLS, POINT_VARS)})
-    other = "z" if ds.attrs.get("zone_along", "y") == "y" else "y"
+    along = ds.attrs.get("zone_along", "y")
+    other = "z" if along == "y" else "y"
     if len(t) and (t["row"].min() < 0 or t["row"].max() >= ds.sizes.get(other, 0)):
         return None   # rows of another grid (a field cut after analyze): no points of this one
+    if len(t) and ds.sizes.get(along, 0) > 1:
+        from granmri.fields import cell_edges
+
+        e = cell_edges(ds[along].values.astype(float))
+        if t[along].min() < e[0] - 1e-6 or t[along].max() > e[-1] + 1e-6:
+            return None   # points beyond the field's cells along the profile: a field cut after analyze
     return t
 
 

@@ -331,3 +331,22 @@ def test_values_at_is_bilinear_clamped_and_leaves_holes_empty():
     assert np.isnan(got[1])                      # 0.81 of its weight on the hole
     assert got[2] == pytest.approx(values_at(f, [3.0], [1.0])[0], abs=1e-12)   # away from it: unchanged
     assert same_grid(f, h) and not same_grid(f, f.isel(y=slice(1, None)))
+
+
+def test_values_at_reads_nothing_beyond_the_outer_cells():
+    """values_at clamps a point between the outer nodes and the cell's edge (a model field's
+    strip up to the wall) but gives NaN beyond the field's outer cell edges: a field cut short
+    (nodes up to y = 20.55 mm, its cells up to 20.6) has no value at y = 21 or 30, where
+    clamping would read the edge's value as if it were there (and the same in z)."""
+    from granmri.fields import make_field, values_at
+
+    y, z = np.arange(0.05, 20.6, 0.1), np.arange(0.05, 5.0, 0.1)
+    D = np.broadcast_to(y / 20.6, (z.size, y.size))
+    f = make_field(y, z, D)
+    v = values_at(f, np.array([0.0, 10.0, 20.58, 20.62, 21.0, 30.0, 10.0, 10.0]),
+                  np.array([1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 4.99, 5.2]))
+    np.testing.assert_allclose(v[:3], [0.05 / 20.6, 10.0 / 20.6, 20.55 / 20.6], rtol=1e-12)
+    assert np.isnan(v[3:6]).all() and np.isfinite(v[6]) and np.isnan(v[7])
+    holed = f.assign(D=f["D"].where(f["y"] < 15))   # the hole path keeps the same bounds
+    w = values_at(holed, np.array([5.0, 21.0]), np.array([1.0, 1.0]))
+    assert np.isfinite(w[0]) and np.isnan(w[1])

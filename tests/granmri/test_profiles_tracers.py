@@ -227,8 +227,9 @@ def test_closed_cell_columns_are_fitted_along_z():
 def test_stored_fits_that_do_not_follow_from_the_stored_tracers_are_not_trusted():
     """A field edited or cut after analyze: its stored zone fits no longer follow from its
     stored tracer points (moved centres), or its points name rows of another grid (cut in
-    z).  Comparing by them would be confidently wrong: compare_fields warns and falls back
-    to the cell fits; stored_points gives no points of rows the field does not have."""
+    z or in y).  Comparing by them would be confidently wrong: compare_fields warns and falls
+    back to the cell fits, also against a reference with stored fits of its own;
+    stored_points gives no points of rows or spans the field does not have."""
     _, _, _, fld, model = step_comparison(STEP_SEED)
     moved = fld.assign(zone_centre=fld["zone_centre"] + 0.3)
     with pytest.warns(RuntimeWarning, match="do not follow from its stored tracer points"):
@@ -236,7 +237,20 @@ def test_stored_fits_that_do_not_follow_from_the_stored_tracers_are_not_trusted(
     assert c["zone_estimator"] == "cells"
     cut = fld.isel(z=slice(0, 3))
     assert stored_points(fld)["row"].max() >= 3 and stored_points(cut) is None
-    assert compare_fields(cut, model)["zone_estimator"] == "cells"
+    with pytest.warns(RuntimeWarning, match="outside its grid"):
+        assert compare_fields(cut, model)["zone_estimator"] == "cells"
+    # cut along the profile (y <= 14.5 mm, short of the step at 20.3): the points beyond are
+    # not the field's, and its stored fits of the whole width are not trusted
+    cut_y = fld.isel(y=slice(0, 15))
+    assert stored_points(cut_y) is None
+    with pytest.warns(RuntimeWarning, match="outside its grid"):
+        assert compare_fields(cut_y, model)["zone_estimator"] == "cells"
+    # against a reference with stored fits of its own (another measured field), the edited
+    # field's fits are checked first: not compared by them (they would differ by the edit, 0.3 mm)
+    with pytest.warns(RuntimeWarning, match="do not follow from its stored tracer points"):
+        c = compare_fields(moved, fld)
+    assert c["zone_estimator"] == "cells"
+    assert compare_fields(fld, fld)["zone_estimator"] == "tracers"
 
 
 def test_stored_residuals_are_the_refits_and_a_changed_field_is_fitted_again(tmp_path):
