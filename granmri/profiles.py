@@ -69,6 +69,13 @@ _FAILED = dict(center=np.nan, width=np.nan, low=np.nan, high=np.nan,
                center_err=np.nan, width_err=np.nan, rms=np.nan, ok=False)
 
 
+def _fill_sigma(sigma):
+    """Errors of D as a fit weighs them: a missing or non-positive one is the median of the
+    others (1 if none), and none is below 1e-3."""
+    fin = np.isfinite(sigma) & (sigma > 0)
+    return np.maximum(np.where(fin, sigma, np.median(sigma[fin]) if fin.any() else 1.0), 1e-3)
+
+
 def fit_erf(x, D, sigma=None, *, fix_levels=False, min_width=1e-3, min_inside=None):
     """Fit an erf step to a profile D(x).
 
@@ -113,11 +120,7 @@ def fit_erf(x, D, sigma=None, *, fix_levels=False, min_width=1e-3, min_inside=No
     order = np.argsort(x)
     x, D = x[order], D[order]
     if sigma is not None:
-        sigma = sigma[order]
-        fin = np.isfinite(sigma) & (sigma > 0)
-        fill = np.median(sigma[fin]) if fin.any() else 1.0
-        sigma = np.where(fin, sigma, fill)
-        sigma = np.maximum(sigma, 1e-3)
+        sigma = _fill_sigma(sigma[order])
     k = max(1, n // 8)
     lo0, hi0 = np.mean(D[:k]), np.mean(D[-k:])
     mid = 0.5 * (lo0 + hi0)
@@ -509,8 +512,7 @@ def tracer_zone_table(points, like, *, along="y", fix_levels=False, slope=True, 
             chi2 = np.nan
             c_err, w_err = fit.center_err, fit.width_err
             if fit.ok and npass == 1:   # the first pass only gives the slope and the erf of the second
-                fin = np.isfinite(sig) & (sig > 0)
-                sg = np.maximum(np.where(fin, sig, np.median(sig[fin]) if fin.any() else 1.0), 1e-3)
+                sg = _fill_sigma(sig)
                 r = (Dv[j] - fit(x)) / sg
                 res[j] = r
                 chi2 = float(np.sum(r ** 2) / max(1, j.size - (2 if fix_levels else 4)))

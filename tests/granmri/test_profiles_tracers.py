@@ -190,9 +190,17 @@ def test_tracer_zones_round_trip_and_the_fallbacks(tmp_path):
     # a reference on the measured cells (cell values: no value at a tracer): the cell fits
     on_cells = model.interp(y=fld["y"], z=fld["z"])
     assert compare_fields(fld, on_cells)["zone_estimator"] == "cells"
-    # a reference with its own tracer fits is compared by them (here: itself, no difference)
+    # a reference with its own tracer fits is compared by them (itself: no difference;
+    # another seed's field on the same rows: the difference of the two fits, its errors theirs)
     own = compare_fields(fld, fld)
     assert own["zone_estimator"] == "tracers" and own["zone_center_max_abs_diff"] == 0.0
+    other = step_comparison(STEP_SEED + 1)[3]
+    zm, zo = stored_zones(fld), stored_zones(other)
+    np.testing.assert_allclose(zm["z"], zo["z"])
+    two = compare_fields(fld, other)
+    assert two["zone_estimator"] == "tracers" and two["zone_center_max_abs_diff"] > 0
+    np.testing.assert_allclose([r["diff"] for r in two["zone_center_diff"]], zm["center"] - zo["center"], rtol=1e-12)
+    np.testing.assert_allclose([r["reference_err"] for r in two["zone_center_diff"]], zo["center_err"], rtol=1e-12)
     # without tracer fits in the measured field: the cell fits
     plain = fld.drop_vars([v for v in fld.data_vars if v.startswith(("zone_", "point_"))])
     assert compare_fields(plain, model)["zone_estimator"] == "cells"
